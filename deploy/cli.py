@@ -64,12 +64,17 @@ def _bench_sim(args: argparse.Namespace) -> int:
 
 
 def _up(args: argparse.Namespace) -> int:
+    from deploy.config import ConfigError
     from deploy.session import config_from_args
     from deploy.up import run_up
 
     cfg = config_from_args(args)  # a bad config exits with status 2, naming the key
     out = Path(args.out) if args.out else Path(cfg.run.out_dir)
-    run_up(cfg, out, args.duration, progress=not args.quiet, recording=not args.no_recording)
+    try:
+        run_up(cfg, out, args.duration, progress=not args.quiet, recording=not args.no_recording)
+    except ConfigError as exc:  # found at start-up (a vehicle that never answered)
+        print(f"config error: {exc}", file=sys.stderr)
+        return 2
     return 0
 
 

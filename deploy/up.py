@@ -27,11 +27,11 @@ from pathlib import Path
 from typing import Any
 
 from deploy import wire
-from deploy.config import DeployConfig, dump_config
+from deploy.config import ConfigError, DeployConfig, dump_config
 from deploy.observer import Observer
 from deploy.security import OBSERVER, make_credentials, router_locator
 from deploy.session import client_config, direct, open_session
-from deploy.supervise import Child, Supervisor, ready_file
+from deploy.supervise import Child, ChildNotReady, Supervisor, ready_file
 
 READY_TIMEOUT_S = 30.0
 
@@ -138,7 +138,7 @@ class Fleet:
                 f"radio-{r.name}", ["radio", "--name", r.name, *self._common(f"radio-{r.name}")]
             )
         for r in cfg.radios:
-            self._wait(f"radio-{r.name}")
+            self._wait_radio(r.name)
         self._open_observer()
         for i in range(1, cfg.fleet.n + 1):
             self.start_agent(i, wait=False)
@@ -149,6 +149,34 @@ class Fleet:
             print(f"warning: the fleet was ready {late:.1f} s after t = 0", file=sys.stderr)
         while self.mission_time() < 0:
             self.pump(min(0.1, -self.mission_time()))
+
+    def _wait_radio(self, name: str) -> None:
+        """Wait for radio ``name``; a vehicle it could not bring up is a configuration error
+        naming the vehicle's key (the radio lists its failures in its ready file, also when
+        it gives up because none came up)."""
+        try:
+            self._wait(f"radio-{name}")
+        except ChildNotReady:
+            if not self._vehicle_failures(name):
+                raise
+        for agent, why in self._vehicle_failures(name).items():
+            real = [k for k, v in enumerate(self.cfg.vehicles.real) if v.agent == agent]
+            if real:
+                key, value = f"vehicles.real[{real[0]}].uri", self.cfg.vehicles.real[real[0]].uri
+            else:
+                key, value = "vehicles.base_port", self.cfg.vehicles.base_port + agent - 1
+            raise ConfigError(
+                f"{key} = {value!r}: expected a vehicle that answers MAVLink "
+                f"(radio {name}, agent {agent}: {why})",
+                key,
+            )
+
+    def _vehicle_failures(self, name: str) -> dict[int, str]:
+        try:
+            info = json.loads(self.ready_path(f"radio-{name}").read_text())
+        except (OSError, ValueError):
+            return {}
+        return {int(a): str(why) for a, why in dict(info.get("failures", {})).items()}
 
     def startup_margin(self) -> float:
         """Seconds from launch to t = 0: measured here, each infrastructure process (started

@@ -416,6 +416,7 @@ class Bridge:
         self.selector.register(inbox.read_fd, selectors.EVENT_READ, None)
         self.started_at = 0.0
         self.ready_written = False
+        self.gave_up = False  # no vehicle came up: the ready file stays, listing the failures
         self.stopping = False
         self._cpu = (time.process_time(), time.monotonic())
         self.cpu_percent = 0.0
@@ -634,18 +635,20 @@ class Bridge:
             for v in self.vehicles
             if not v.ready_once
         }
-        if self.vehicles and not ready:
+        give_up = bool(self.vehicles) and not ready
+        if give_up:
             log.error("radio %s: no vehicle came up: %s", self.s.name, failures)
-            return True
-        if failures:
+        elif failures:
             log.warning("radio %s: ready with failures: %s", self.s.name, failures)
+        # also when giving up: the launcher reads the failures from it and names the key
         write_ready(
             self.s.ready_file,
             {"role": ROLE, "name": self.s.name, "ready": ready, "failures": failures,
              "startup_s": round(now - self.started_at, 3)},
         )
-        self.ready_written = True
-        return False
+        self.ready_written = not give_up
+        self.gave_up = give_up
+        return give_up
 
     # ------------------------------------------------------------ reports
 
@@ -869,7 +872,7 @@ def main(conf: Any, settings: Settings) -> int:
     came up before the start-up deadline)."""
     import zenoh
 
-    from deploy.session import open_session
+    from deploy.session import direct, open_session
 
     zenoh.init_log_from_env_or("error")
     radio = settings.radio
@@ -882,6 +885,7 @@ def main(conf: Any, settings: Settings) -> int:
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     entities: list[Any] = []
+    keep_ready_file = False
     try:
         with open_session(conf, settings.open_timeout_s) as session:
             p = settings.cfg.key_prefix
@@ -904,14 +908,16 @@ def main(conf: Any, settings: Settings) -> int:
                 entities.append(
                     session.liveliness().declare_token(wire.alive_key(p, ROLE, settings.name))
                 )
-                entities.extend(
-                    session.declare_subscriber(wire.cmd_key(p, i), sink(i)) for i in radio.agents
+                entities.extend(  # direct: the hand-off to a Python thread costs 0.3-1 ms
+                    session.declare_subscriber(wire.cmd_key(p, i), direct(sink(i)))
+                    for i in radio.agents
                 )
                 log.info(
                     "radio %s: serving agents %s (%s mode, %.0f Hz)",
                     settings.name, list(radio.agents), radio.mode, radio.setpoint_rate_hz,
                 )
                 status = bridge.run()
+                keep_ready_file = bridge.gave_up
             finally:
                 _undeclare(entities)
                 _undeclare(publishers.values())
@@ -920,7 +926,7 @@ def main(conf: Any, settings: Settings) -> int:
         for s, handler in previous.items():
             signal.signal(s, handler)
         inbox.close()
-        if settings.ready_file is not None:
+        if settings.ready_file is not None and not keep_ready_file:
             settings.ready_file.unlink(missing_ok=True)
     return status
 

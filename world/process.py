@@ -74,7 +74,7 @@ from deploy import wire
 from deploy.config import DeployConfig
 from deploy.linkmodel import DelayLine, LinkCounters, LinkModel
 from deploy.recording import Recording
-from deploy.session import MissionClock, initial_positions, open_session, write_ready
+from deploy.session import MissionClock, direct, initial_positions, open_session, write_ready
 from world.bearing_sensor import UndefinedBearing, bearing_rng, measure
 from world.mavlink_vehicle import MavlinkVehicle
 from world.mocap import MocapParams, capture, mocap_rng
@@ -350,11 +350,13 @@ class World:
             em.publisher = s.declare_publisher(wire.pose_key(p, em.agent))
             self.entities.append(em.publisher)
         self.entities.append(
-            s.declare_queryable(self.bearing_pattern, self.inbox.sink("query", wake=True))
+            s.declare_queryable(self.bearing_pattern, direct(self.inbox.sink("query", wake=True)))
         )
         for i in self.real:
             self.entities.append(
-                s.declare_subscriber(wire.pose_key(p, i), self.inbox.sink("pose", wake=False))
+                s.declare_subscriber(
+                    wire.pose_key(p, i), direct(self.inbox.sink("pose", wake=False))
+                )
             )
         self.metrics_pub = s.declare_publisher(wire.metrics_key(p, ROLE, NAME))
         self.entities.append(self.metrics_pub)

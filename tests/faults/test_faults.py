@@ -295,8 +295,7 @@ def test_bad_config(fault_out, fault_table):
 @pytest.mark.integration
 def test_missing_vehicle(fault_out, fault_table):
     row = faults.missing_vehicle(faults.SEED, fault_out)
-    gap = "circumnav up starts the fleet even when a radio reports a vehicle that never answered"
-    judge_config(row, fault_table, known={"up_exit_2": gap, "key_named": gap})
+    judge_config(row, fault_table)
 
 
 def judge_config(row: FaultResult, table: list[FaultResult],
