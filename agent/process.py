@@ -108,6 +108,15 @@ def _links(cfg: DeployConfig, name: str, i: int) -> tuple[LinkModel, LinkModel] 
     )
 
 
+def command_lead(cfg: DeployConfig) -> float:
+    """How far ahead [s] a velocity command is computed: the vehicle's velocity lag
+    (second-order model) plus the fixed delays of the links a command crosses on its way
+    (agent -> radio, radio -> vehicle).  A command that arrives that late then points where
+    the agent will be, not where it was (docs/FAULTS.md, radio delay)."""
+    lag = cfg.vehicles.tau_v_s if cfg.vehicles.model == "second_order" else 0.0
+    return lag + cfg.links.command.delay_s + cfg.links.mavlink.delay_s
+
+
 def main(conf: Any, cfg: DeployConfig, st: AgentSettings) -> int:
     import zenoh
 
@@ -137,7 +146,7 @@ def main(conf: Any, cfg: DeployConfig, st: AgentSettings) -> int:
             command_hold=1.0 / cfg.rates.mocap_hz,
             telemetry_period=1.0 / cfg.rates.telemetry_hz,
             altitude=cfg.vehicles.altitude_m,
-            velocity_lead=cfg.vehicles.tau_v_s if cfg.vehicles.model == "second_order" else 0.0,
+            velocity_lead=command_lead(cfg),
             start_time=0.0,
             cloud_link=_links(cfg, "cloud", i),
             # links.bearing is applied by the world (the sensor's side), links.mocap by the

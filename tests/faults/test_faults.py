@@ -255,8 +255,7 @@ def test_agent_netns(fault_baseline, fault_out, fault_table):
 @pytest.mark.integration
 def test_radio_loss(fault_baseline, fault_out, fault_table):
     row = faults.radio_loss(faults.SEED, fault_out, fault_baseline)
-    judge(row, fault_table, "formation", "kept_flying", "spacing_kept",
-          known={"formation": "commands 100 ms late, not led: the orbit settles ~35 % wide"})
+    judge(row, fault_table, "formation", "kept_flying", "spacing_kept")
 
 
 @pytest.mark.slow
