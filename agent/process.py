@@ -210,6 +210,7 @@ def main(conf: Any, cfg: DeployConfig, st: AgentSettings) -> int:
                     )
                     last_status = key
             elif kind == "alive":
+                shell.on_neighbour(now, msg)
                 transport.publish_event(
                     wire.AgentEvent(
                         i, now, "neighbour_joined" if msg else "neighbour_left", f"agent {j}"

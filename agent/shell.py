@@ -181,6 +181,10 @@ class AgentShell:
         else:
             line.push(now, (req_id, msg))
 
+    def on_neighbour(self, now: float, alive: bool) -> None:
+        """The neighbour's process left or came back (liveliness); the core re-plans."""
+        self.core.on_neighbour(now, alive)
+
     def tick(self, now: float) -> None:
         """Release due messages, time out lost requests, run due accesses and outputs."""
         for line in (self._out, self._bearing_out):
@@ -354,6 +358,7 @@ class AgentShell:
         self._next_telemetry = max(self._next_telemetry + self.telemetry_period, now)
         c = self.core
         beta = c.beta_hat if math.isfinite(c.beta_hat) else 0.0
+        t_meas = c.next_measurement_time()
         self.transport.publish_telemetry(
             wire.AgentTelemetry(
                 self.i,
@@ -363,7 +368,7 @@ class AgentShell:
                 beta,
                 c.omega,
                 c.tau_next,
-                c.next_measurement_time(),
+                t_meas if math.isfinite(t_meas) else -1.0,
                 c.counters.accesses,
                 c.counters.measurements,
             )

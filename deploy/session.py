@@ -147,6 +147,7 @@ def control_params(cfg: DeployConfig) -> ControlParams:
         ),
         rule_c=RuleCParams(**dict(f.rule_c)),
         min_dwell=f.min_dwell_s,
+        min_separation=f.min_separation_rad,
         timeout_policy=cfg.cloud.retry_policy,
         retry_backoff=cfg.cloud.retry_backoff_s or (0.05,),
     )

@@ -238,7 +238,8 @@ class AgentTelemetry:
         beta_hat: estimated counterclockwise angle to the neighbour [rad], eq. (12).
         omega: angular speed in use [rad/s], eq. (8a).
         tau_next: next scheduled cloud access [s].
-        t_next_meas: next scheduled bearing measurement [s], eq. (13).
+        t_next_meas: next scheduled bearing measurement [s], eq. (13); -1 for none (the
+            agent holds still, so (13) never fires).
         accesses: cloud accesses since start.
         measurements: bearing measurements since start.
     """

@@ -13,12 +13,18 @@ input                  meaning                                      output
 ``on_access``          the neighbour's row (or ``None``: no row     ``AccessOutcome``: ω, the
                        yet), downloaded at t                        next τ, the row to upload
 ``on_access_timeout``  the cloud did not answer in time             the time to try again
+``on_neighbour``       the neighbour's process left / came back     the time of the next access
 =====================  ===========================================  ==========================
 
 Network effects are expressible without the core knowing networks: a late answer is an input
 with a later ``t``; an out-of-order (older) row is detected by its ``tau`` and the newest row seen
 is used instead; a lost answer is ``on_access_timeout``; a missing row is ``row=None``.
 Meanwhile the agent keeps its last angular speed.
+
+Outside the paper, a safety layer (``params.min_separation`` > 0, off by default): the agent
+holds while it is closer than β_min to its neighbour, and a neighbour whose process is gone is
+taken to stand still where its radio holds it (its row frozen with ω_j = 0), so that the
+follower stops behind it instead of flying into it.
 
 Phases: ``UNMEASURED`` (no target estimate yet: no velocity, no access) -> ``RUNNING``.
 """
@@ -65,6 +71,7 @@ class AccessOutcome:
         upload: the quadruple to write to the cloud (Table I).
         dwell_bound: the rule asked for an interval shorter than ``min_dwell``.
         stale_row: the downloaded row was older than one seen before; the newer one was used.
+        held: the separation guard holds the agent (β̂ < β_min, ω = 0).
     """
 
     t: float
@@ -74,6 +81,7 @@ class AccessOutcome:
     upload: CloudRow
     dwell_bound: bool = False
     stale_row: bool = False
+    held: bool = False
 
 
 @dataclass(slots=True)
@@ -84,6 +92,8 @@ class AgentCounters:
     no_row: int = 0
     timeouts: int = 0
     stale_rows: int = 0
+    separation_holds: int = 0
+    neighbour_left: int = 0
 
 
 @dataclass(slots=True)
@@ -103,6 +113,8 @@ class AgentCore:
     tau_next: float = 0.0
     last_interval: float = math.nan
     neighbour_row: CloudRow | None = None
+    neighbour_gone: bool = False
+    _t_left: float = math.inf
     failures: int = 0
     counters: AgentCounters = field(default_factory=AgentCounters)
     _swept: float = 0.0  # angle swept about x̂ since t_meas, up to _t_change
@@ -148,7 +160,10 @@ class AgentCore:
         return self.next_measurement_time()
 
     def next_measurement_time(self) -> float:
-        """t_{i,k+1} of (13) if the agent moves exactly by (4), (8): φ̂ turns at ω about x̂."""
+        """t_{i,k+1} of (13) if the agent moves exactly by (4), (8): φ̂ turns at ω about x̂
+        (never, while the separation guard holds it with ω = 0)."""
+        if self.omega == 0.0:
+            return math.inf
         return self._t_change + (HALF_PI - self._swept) / self.omega
 
     def phi_hat(self, y: Vec) -> Vec:
@@ -216,20 +231,33 @@ class AgentCore:
                 self.counters.stale_rows += 1
                 row = known
             self.neighbour_row = row
+            if self.neighbour_gone and row.tau > self._t_left:
+                self.neighbour_gone = False  # a row written after it left: it is back
+            if self.neighbour_gone and self.params.min_separation > 0.0:
+                row = self._held_view(row)
         if row is None:
             self.counters.no_row += 1
             beta_hat = None
             tau_next = t + self.params.no_row_retry
             bound = False
         else:
+            p = self.params
             beta_hat = angle_estimate(phi_hat, row, t)  # (12)
-            omega = angular_speed(self.params.kappa, self.params.alpha, beta_hat)  # (8a)
+            held = beta_hat < p.min_separation  # the separation guard (not the paper)
+            omega = 0.0 if held else angular_speed(p.kappa, p.alpha, beta_hat)  # (8a)
             self._set_omega(t, omega)
-            ctx = AccessContext(self.i, self.j, t, omega, beta_hat, row)
-            tau_next = self.rule.next_access(ctx)
-            bound = tau_next - t < self.params.min_dwell
+            if held:
+                self.counters.separation_holds += 1
+                tau_next = t + p.hold_poll
+            else:
+                ctx = AccessContext(self.i, self.j, t, omega, beta_hat, row)
+                tau_next = self.rule.next_access(ctx)
+                if p.min_separation > 0.0 and row.omega < p.kappa * p.alpha:
+                    # the neighbour stands still: be back before closing to β_min
+                    tau_next = min(tau_next, t + (beta_hat - p.min_separation) / omega)
+            bound = tau_next - t < p.min_dwell
             if bound:
-                tau_next = t + self.params.min_dwell
+                tau_next = t + p.min_dwell
                 self.counters.dwell_binds += 1
             self.beta_hat = beta_hat
         if tau_next <= t:
@@ -237,7 +265,8 @@ class AgentCore:
         self.last_interval = tau_next - t
         self.tau, self.tau_next = t, tau_next
         upload = CloudRow(self.i, t, phi_hat, self.omega, tau_next)
-        return AccessOutcome(t, beta_hat, self.omega, tau_next, upload, bound, stale)
+        held = row is not None and self.omega == 0.0
+        return AccessOutcome(t, beta_hat, self.omega, tau_next, upload, bound, stale, held)
 
     def on_access_timeout(self, t: float) -> float:
         """The cloud did not answer the access started before ``t``: keep ω, pick a new time."""
@@ -252,6 +281,34 @@ class AgentCore:
             delay = max(interval, p.retry_backoff[0])
         self.tau_next = t + delay
         return self.tau_next
+
+    def on_neighbour(self, t: float, alive: bool) -> float:
+        """The neighbour's process left (``alive`` False) or came back; returns τ_next.
+
+        With the separation guard on, a departure freezes the neighbour's row where its vehicle
+        will stand (its last row extrapolated by ``neighbour_hold_delay``, then ω_j = 0) and
+        brings the next access forward to now, so the agent re-plans against a vehicle that
+        stands still.  Any newer row the neighbour writes (after it is back) replaces the
+        frozen one.  Without the guard (the paper) nothing changes.
+        """
+        self._advance(t)
+        if alive:
+            self.neighbour_gone = False
+            return self.tau_next
+        self.counters.neighbour_left += 1
+        self.neighbour_gone, self._t_left = True, t
+        if self.params.min_separation > 0.0 and self.phase is Phase.RUNNING:
+            self.tau_next = min(self.tau_next, t)
+        return self.tau_next
+
+    def _held_view(self, row: CloudRow) -> CloudRow:
+        """The row of a gone neighbour as its vehicle will be: extrapolated until its radio
+        holds it (``neighbour_hold_delay`` after the row's τ), then standing still."""
+        if row.omega == 0.0:
+            return row
+        t_held = row.tau + self.params.neighbour_hold_delay
+        phi = rot(row.phi_hat, row.omega * (t_held - row.tau))
+        return CloudRow(row.agent, t_held, phi, 0.0, t_held)
 
     def _require_running(self) -> None:
         if self.phase is not Phase.RUNNING:

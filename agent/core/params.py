@@ -132,6 +132,13 @@ class ControlParams:
             ``retry_backoff[k]`` (k = consecutive failures, last value repeated), or
             ``"skip"`` the access and try again one previous interval later.
         retry_backoff: back-off delays for ``"retry"`` [s].
+        min_separation: β_min [rad], a safety layer outside the paper (0: off, the paper's
+            law): while β̂ < β_min the agent holds (ω = 0), and while its neighbour is not
+            running (8a) (a row with ω_j < κα: held, or gone) it accesses again before it can
+            close to β_min.  It keeps a follower from flying into a stopped vehicle.
+        neighbour_hold_delay: when the neighbour's process is gone, its vehicle is taken to
+            stand still from its last row's τ plus this [s] (its radio's watchdog holds it).
+        hold_poll: while holding for ``min_separation``, access again after this long [s].
     """
 
     n: int = 5
@@ -145,6 +152,9 @@ class ControlParams:
     no_row_retry: float = 0.1
     timeout_policy: TimeoutPolicy = "retry"
     retry_backoff: tuple[float, ...] = (0.05, 0.1, 0.2, 0.4, 0.8)
+    min_separation: float = 0.0
+    neighbour_hold_delay: float = 0.3
+    hold_poll: float = 0.2
 
     def __post_init__(self) -> None:
         if not isinstance(self.n, int) or self.n < 2:
@@ -164,6 +174,14 @@ class ControlParams:
             raise ValueError("retry_backoff = (): expected at least one delay")
         for k, d in enumerate(self.retry_backoff):
             _positive(f"retry_backoff[{k}]", d)
+        _non_negative("min_separation", self.min_separation)
+        if self.min_separation >= 2.0 * math.pi / self.n:
+            raise ValueError(
+                f"min_separation = {self.min_separation!r}: expected < 2π/N = "
+                f"{2.0 * math.pi / self.n:.4f} (the formation's own spacing)"
+            )
+        _non_negative("neighbour_hold_delay", self.neighbour_hold_delay)
+        _positive("hold_poll", self.hold_poll)
 
     @property
     def neighbour_offset(self) -> int:

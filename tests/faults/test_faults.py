@@ -204,8 +204,8 @@ def judge(row: FaultResult, table: list[FaultResult], *mission: str,
 
 LOSS_GAP = ("Rule B at kappa = 1 does not settle under cloud loss + delay: timeouts stretch "
             "access intervals and lost uploads leave an outdated omega in the cloud")
-HELD_GAP = ("the follower of a silent agent flies into its held vehicle and passes it; the "
-            "ring settles with winding m = 2")
+HELD_GAP = ("a partitioned agent stays alive for Zenoh (10 s lease > 3 s cut): its follower "
+            "extrapolates the last row into the held vehicle; the ring may settle with m = 2")
 
 
 @pytest.mark.slow
@@ -230,7 +230,7 @@ def test_cloud_kill(fault_baseline, fault_out, fault_table):
 def test_agent_restart(fault_baseline, fault_out, fault_table):
     row = faults.agent_restart(faults.SEED, fault_out, fault_baseline)
     judge(row, fault_table, "formation", "neighbour_left_joined", "rejoined_from_cloud",
-          known={"formation": HELD_GAP, "recovered": HELD_GAP})
+          "recovered")
 
 
 @pytest.mark.slow

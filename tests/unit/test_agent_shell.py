@@ -174,3 +174,68 @@ def test_rows_in_the_cloud_are_the_last_acknowledged():
         row = net.table.get(sh.i)
         assert isinstance(row, CloudRow)
         assert row.tau == pytest.approx(sh.core.tau, abs=1e-9)
+
+
+def _gone_neighbour_run(min_separation):
+    """Agent 3 dies at t = 15 s (its vehicle stands still where its radio holds it); agent 2 is
+    told by liveliness; agent 3 is restarted at 25 s and rejoins from the cloud."""
+    p = ControlParams(n=5, d_star=1.0, kappa=1.0, alpha=0.5, min_separation=min_separation)
+    pos = off_circle_positions(np.random.default_rng(1), TARGET, 5, 1.5, 3.0)
+    net = FakeNet(p, pos)
+    for i in range(1, 6):
+        net.shells.append(AgentShell(i, p, net.transport(i), control_period=0.02))
+    net.run(15.0)
+    alive = net.shells[2]
+
+    class Dead:  # no poses handled, no ticks: the process is gone
+        def on_pose(self, *a):
+            pass
+
+        def tick(self, *a):
+            pass
+
+        def on_reply(self, *a):
+            pass
+
+    net.shells[2] = Dead()
+    net.u[2] = (0.0, 0.0)
+    net.shells[1].on_neighbour(net.now, alive=False)
+    gaps = []
+    while net.now < 25.0:
+        net.run(net.now + 0.05)
+        gaps.append(net.angles()[1])  # from agent 2 to agent 3's vehicle
+    net.shells[2] = AgentShell(3, p, net.transport(3), control_period=0.02)
+    net.shells[1].on_neighbour(net.now, alive=True)
+    net.run(60.0)
+    return net, gaps, alive
+
+
+def test_follower_stops_behind_a_gone_neighbour_and_the_ring_reforms():
+    net, gaps, _ = _gone_neighbour_run(min_separation=0.2)
+    # it closes in on the held vehicle but stays beta_min behind it (no overtaking: every
+    # gap stays in (0, 2pi/N + ...) and never wraps past 2pi - eps)
+    assert min(gaps) > 0.2 * 0.9  # 10 %: 50 ms of flight at the lowest speed between checks
+    assert max(gaps) < math.pi
+    assert net.shells[1].core.counters.neighbour_left == 1
+    assert net.shells[1].core.counters.separation_holds > 0
+    assert_formation(net, dist_tol=0.05, angle_tol=0.05)  # re-formed with winding 1
+
+
+def test_without_the_guard_the_follower_flies_through_the_gone_neighbour():
+    _, gaps, _ = _gone_neighbour_run(min_separation=0.0)  # the paper's law alone
+    assert min(gaps) < 0.05 or max(gaps) > math.pi  # reached it, or passed it (the gap wraps)
+
+
+def test_a_held_agent_publishes_only_finite_telemetry():
+    p = ControlParams(n=5, d_star=1.0, kappa=1.0, alpha=0.5, min_separation=0.2)
+    net = FakeNet(p, [(1.0, 0.0), (0.995, 0.0998), (-1.0, 0.0), (0.0, -1.0), (0.5, -0.8)])
+    sent = []
+
+    class Recording(type(net.transport(1))):
+        def publish_telemetry(self, msg):
+            sent.append(wire.encode(msg))  # the wire refuses non-finite numbers
+
+    net.shells = [AgentShell(1, p, Recording(), control_period=0.02)]
+    net.shells += [AgentShell(i, p, net.transport(i), control_period=0.02) for i in range(2, 6)]
+    net.run(2.0)
+    assert net.shells[0].core.counters.separation_holds > 0 and sent
