@@ -36,6 +36,59 @@ def _pct(xs: list[float], q: float) -> float:
     return xs[min(len(xs) - 1, int(q * len(xs)))]
 
 
+def machine_floor(duration: float, period: float = 1e-3) -> dict[str, float]:
+    """How late this machine wakes a sleeping thread: a loop that sleeps ``period`` [s] in
+    ``select`` for ``duration`` [s] and records every oversleep.
+
+    ``random_wait_p99_ms`` is the 99th percentile of the wait an event arriving at a random
+    instant would see before a process that is ready for it runs (the residual of the
+    stall it lands in): no latency sampled on this machine can have a p99 below it.
+    """
+    import select
+
+    stalls: list[float] = []
+    t0 = last = time.monotonic()
+    wakeups = 0
+    while last - t0 < duration:
+        select.select([], [], [], period)
+        now = time.monotonic()
+        late = now - last - period
+        if late > 0.0:
+            stalls.append(late)
+        last = now
+        wakeups += 1
+    total = last - t0
+    return {
+        "duration_s": round(total, 3),
+        "wakeups": wakeups,
+        "oversleep_p50_ms": 1e3 * _pct(stalls, 0.5),
+        "oversleep_p99_ms": 1e3 * _pct(stalls, 0.99),
+        "oversleep_max_ms": 1e3 * max(stalls, default=0.0),
+        "stalls_over_10ms": sum(1 for x in stalls if x > 0.01),
+        "time_in_stalls_over_10ms_pct": 100.0 * sum(x for x in stalls if x > 0.01) / total,
+        "random_wait_p99_ms": 1e3 * residual_wait_quantile(stalls, total, 0.99),
+    }
+
+
+def residual_wait_quantile(stalls: list[float], total: float, q: float) -> float:
+    """The ``q`` quantile of the wait [s] of an event arriving at a uniformly random instant
+    of a ``total`` [s] timeline with these stalls: landing in a stall of length L it waits
+    the rest of it, so P(wait > x) = Σ max(L - x, 0) / total."""
+
+    def exceed(x: float) -> float:
+        return sum(s - x for s in stalls if s > x) / total
+
+    lo, hi = 0.0, max(stalls, default=0.0)
+    for _ in range(60):  # bisection: exceed is continuous and decreasing
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if exceed(mid) > 1.0 - q else (lo, mid)
+    return hi
+
+
+def _floor_proc(duration: float, out: Any) -> None:
+    out.put(machine_floor(duration))
+
+
 def _client(
     router: str, fleet: str, agent: int, n: int, count: int, duration: float, out: Any
 ) -> None:
@@ -146,11 +199,18 @@ def fleet_run(n: int, duration: float, out_dir: Path) -> dict[str, Any]:
         "initial.radius_max": "1.5",
     }
     cfg = load_config(None, overrides)
+    ctx = mp.get_context("spawn")
+    q = ctx.Queue()
     with Fleet(cfg, out_dir / f"fleet{n}", recording=False) as fleet:
+        # the machine's own wake-up floor while the fleet flies (one more sleeping process)
+        probe = ctx.Process(target=_floor_proc, args=(duration, q), daemon=True)
+        probe.start()
         t_end = time.monotonic() + duration
         while time.monotonic() < t_end:
             fleet.pump(1.0)
             fleet.sample_usage()
+        floor = q.get(timeout=60)
+        probe.join(10)
         codes = fleet.stop()
         m = fleet.metrics(codes)
     rtt50, rtt99, lat = [], [], {}
@@ -169,6 +229,7 @@ def fleet_run(n: int, duration: float, out_dir: Path) -> dict[str, Any]:
         "access_rtt_p50_ms_median_over_agents": 1e3 * statistics.median(rtt50) if rtt50 else None,
         "access_rtt_p99_ms_worst_agent": 1e3 * max(rtt99) if rtt99 else None,
         "pose_to_setpoint": lat,
+        "machine_floor": floor,
         "cpu_s": {k: u["cpu_s"] for k, u in usage.items() if not k.startswith("agent-")},
         "agent_cpu_s_mean": statistics.mean(agents_cpu) if agents_cpu else None,
         "agent_rss_mb_mean": statistics.mean(agents_rss) / 2**20 if agents_rss else None,
@@ -180,7 +241,14 @@ def fleet_run(n: int, duration: float, out_dir: Path) -> dict[str, Any]:
 
 
 def main(out: Path, sizes: list[int], duration: float) -> dict[str, Any]:
-    res: dict[str, Any] = {"isolation": isolation()}
+    floor = machine_floor(10.0)
+    print(
+        f"machine floor (idle, 10 s of 1 ms sleeps): oversleep p99 {floor['oversleep_p99_ms']:.2f} "
+        f"ms, max {floor['oversleep_max_ms']:.1f} ms, {floor['stalls_over_10ms']} stalls > 10 ms "
+        f"({floor['time_in_stalls_over_10ms_pct']:.2f} % of the time); an event at a random "
+        f"instant waits up to {floor['random_wait_p99_ms']:.2f} ms (p99)"
+    )
+    res: dict[str, Any] = {"machine_floor_idle": floor, "isolation": isolation()}
     iso = res["isolation"]
     print(
         f"isolation: access (download + acked upload) p50 {iso['access_rtt_p50_ms']:.3f} ms, "
@@ -196,7 +264,9 @@ def main(out: Path, sizes: list[int], duration: float) -> dict[str, Any]:
                 f"fleet N={n}: access p50 {r['access_rtt_p50_ms_median_over_agents']} ms, "
                 f"p99 {r['access_rtt_p99_ms_worst_agent']} ms; pose->setpoint "
                 f"{r['pose_to_setpoint']}; agent CPU {r['agent_cpu_s_mean']} s, "
-                f"RSS {r['agent_rss_mb_mean']} MB"
+                f"RSS {r['agent_rss_mb_mean']} MB; machine floor meanwhile: random-instant "
+                f"wait p99 {r['machine_floor']['random_wait_p99_ms']:.2f} ms, "
+                f"{r['machine_floor']['stalls_over_10ms']} stalls > 10 ms"
             )
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(res, indent=2, default=str))

@@ -73,6 +73,10 @@ def ge(bound: float) -> Check:
     return Check(lambda v: v >= bound, f" >= {bound}")
 
 
+def lt(bound: float) -> Check:
+    return Check(lambda v: v < bound, f" < {bound}")
+
+
 def between(lo: float, hi: float) -> Check:
     return Check(lambda v: lo <= v <= hi, f" in [{lo}, {hi}]")
 
@@ -317,9 +321,9 @@ class FleetSection:
     alpha: float = setting(0.4, check=(gt(0),))
     rule: Literal["A", "B", "C"] = "B"
     min_dwell_s: float = setting(0.001, check=(gt(0),))  # shortest access interval [s]
-    # safety layer (not the paper; 0 turns it off): hold while closer than this to the
-    # neighbour, and stop behind a neighbour whose process is gone [rad]
-    min_separation_rad: float = setting(0.2, check=(ge(0),))
+    # safety layer (not the paper; 0 turns it off): hold while closer to the neighbour than
+    # this fraction of the formation's spacing 2pi/n, and stop behind a gone neighbour
+    min_separation: float = setting(0.15, check=(ge(0), lt(1)))
     rule_a: RuleA = field(default_factory=RuleA)
     rule_c: Mapping[str, float] = setting(factory=lambda: types.MappingProxyType({}))
 
@@ -330,12 +334,6 @@ class FleetSection:
 
         from agent.core.params import RuleCParams
 
-        if self.min_separation_rad >= 2.0 * math.pi / self.n:
-            yield Issue(
-                "min_separation_rad",
-                self.min_separation_rad,
-                f"a number < 2π/n = {2.0 * math.pi / self.n:.4f} (the formation's spacing)",
-            )
         names = [f.name for f in dc.fields(RuleCParams)]
         for key, value in self.rule_c.items():
             if key not in names:

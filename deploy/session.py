@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import time
 from collections.abc import Sequence
@@ -147,7 +148,7 @@ def control_params(cfg: DeployConfig) -> ControlParams:
         ),
         rule_c=RuleCParams(**dict(f.rule_c)),
         min_dwell=f.min_dwell_s,
-        min_separation=f.min_separation_rad,
+        min_separation=f.min_separation * 2.0 * math.pi / f.n,
         timeout_policy=cfg.cloud.retry_policy,
         retry_backoff=cfg.cloud.retry_backoff_s or (0.05,),
     )

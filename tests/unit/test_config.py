@@ -224,6 +224,8 @@ BAD: list[tuple[str, str, tuple[str, ...]]] = [
         "vehicles.real[1].agent",
         ("an agent not already given by vehicles.real[0]",),
     ),
+    ("[fleet]\nmin_separation = 1.0", "fleet.min_separation", ("= 1.0: expected a number < 1",)),
+    ("[fleet]\nmin_separation = -0.1", "fleet.min_separation", ("expected a number >= 0",)),
     # ---- duplicate ports
     (
         "[vehicles]\nbase_port = 7445",

@@ -1,0 +1,26 @@
+"""The machine-floor figure of ``circumnav bench runtime``."""
+
+import pytest
+
+from deploy.bench_runtime import machine_floor, residual_wait_quantile
+
+
+def test_one_stall_of_100_ms_a_second_puts_the_random_instant_p99_at_90_ms():
+    # 10 % of the time is stalled; 1 % of instants wait more than 100 - 90 ms
+    assert residual_wait_quantile([0.1], 1.0, 0.99) == pytest.approx(0.09, abs=1e-9)
+
+
+def test_short_stalls_cover_less_than_one_percent_and_leave_no_wait():
+    assert residual_wait_quantile([0.001] * 5, 1.0, 0.99) == pytest.approx(0.0, abs=1e-9)
+    assert residual_wait_quantile([], 1.0, 0.99) == 0.0
+
+
+def test_the_quantile_grows_with_the_stalls():
+    qs = [residual_wait_quantile([s] * 3, 2.0, 0.99) for s in (0.02, 0.05, 0.2)]
+    assert qs == sorted(qs) and qs[-1] < 0.2
+
+
+def test_probe_reports_its_figures():
+    f = machine_floor(0.3)
+    assert f["wakeups"] > 10 and f["duration_s"] >= 0.3
+    assert 0.0 <= f["random_wait_p99_ms"] <= f["oversleep_max_ms"] + 1e-9
