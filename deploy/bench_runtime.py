@@ -161,6 +161,8 @@ def isolation(
         if kind != "ok":
             raise RuntimeError(f"latency client failed: {rtts}")
         # throughput: several clients at once
+        cloud_cpu0 = sup.children["cloud"].resource_usage().cpu_s
+        router_cpu0 = sup.children["router"].resource_usage().cpu_s
         procs = [
             ctx.Process(target=_client, args=(router, fleet, a, n, 0, duration, q))
             for a in range(1, clients + 1)
@@ -173,6 +175,8 @@ def isolation(
         total = sum(len(r[2]) for r in results if r[0] == "ok")
         conc = [x for r in results if r[0] == "ok" for x in r[2]]
         cloud_usage = sup.children["cloud"].resource_usage()
+        router_cpu = sup.children["router"].resource_usage().cpu_s - router_cpu0
+        cloud_cpu = cloud_usage.cpu_s - cloud_cpu0
     return {
         "durability": durability,
         "samples": len(rtts),
@@ -184,6 +188,13 @@ def isolation(
         "throughput_rtt_p50_ms": 1e3 * _pct(conc, 0.5),
         "throughput_rtt_p99_ms": 1e3 * _pct(conc, 0.99),
         "cloud_cpu_s": cloud_usage.cpu_s,
+        # the cloud's own cost: CPU per access while the clients hammer it, and what one core
+        # given to the cloud alone would sustain at that cost (the clients and the router
+        # share the same two cores in this measurement)
+        "throughput_cloud_cpu_pct": 100.0 * cloud_cpu / duration,
+        "throughput_router_cpu_pct": 100.0 * router_cpu / duration,
+        "cloud_cpu_per_access_us": 1e6 * cloud_cpu / max(total, 1),
+        "cloud_capacity_per_core_accesses_per_s": total / cloud_cpu if cloud_cpu > 0 else None,
         "targets": {"p50_ms": 0.5, "p99_ms": 2.0, "accesses_per_s": 5000},
     }
 
@@ -253,7 +264,11 @@ def main(out: Path, sizes: list[int], duration: float) -> dict[str, Any]:
     print(
         f"isolation: access (download + acked upload) p50 {iso['access_rtt_p50_ms']:.3f} ms, "
         f"p99 {iso['access_rtt_p99_ms']:.3f} ms; {iso['throughput_accesses_per_s']:.0f} "
-        f"accesses/s with {iso['throughput_clients']} clients"
+        f"accesses/s with {iso['throughput_clients']} clients (cloud CPU "
+        f"{iso['throughput_cloud_cpu_pct']:.0f} %, "
+        f"router {iso['throughput_router_cpu_pct']:.0f} %; "
+        f"{iso['cloud_cpu_per_access_us']:.0f} us of cloud CPU per access: "
+        f"{iso['cloud_capacity_per_core_accesses_per_s'] or 0:.0f} accesses/s per core)"
     )
     res["fleet"] = []
     with tempfile.TemporaryDirectory() as tmp:
