@@ -198,6 +198,7 @@ def main(conf: Any, cfg: DeployConfig, st: AgentSettings) -> int:
             elif kind == "reply":
                 shell.on_reply(now, req_id, msg)
             elif kind == "status":
+                shell.on_vehicle(now, msg)
                 key = (msg.armed, msg.mode, msg.link_ok)
                 if key != last_status:
                     transport.publish_event(

@@ -185,6 +185,13 @@ class AgentShell:
         """The neighbour's process left or came back (liveliness); the core re-plans."""
         self.core.on_neighbour(now, alive)
 
+    def on_vehicle(self, now: float, status: wire.VehicleStatus) -> None:
+        """A status of this agent's vehicle from its radio: does it follow the commands?"""
+        following = status.link_ok and status.armed and status.mode == "OFFBOARD"
+        if following == self.core.vehicle_held:  # a change
+            self.core.on_vehicle(now, following)
+            self._event(now, "vehicle_follows" if following else "vehicle_held", status.mode)
+
     def tick(self, now: float) -> None:
         """Release due messages, time out lost requests, run due accesses and outputs."""
         for line in (self._out, self._bearing_out):

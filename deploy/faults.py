@@ -1182,8 +1182,8 @@ def radio_cut(seed: int, out: Path, base: RunRecord) -> FaultResult:
         land[i] = first_below(track, t0, alt - 0.05) - t0
         st = [s for s in rec.probe.status if s.agent == i]
         lost[i] = any(not s.link_ok for s in st if t0 <= s.t <= t1 + 0.5)
-        ev = [t for t, a, k, d in rec.observer.events
-              if a == i and k == "vehicle" and t >= t0 and "mode=OFFBOARD" not in d]
+        ev = [t for t, a, k, d in rec.observer.events if a == i and t >= t0 and (
+              k == "vehicle_held" or (k == "vehicle" and "mode=OFFBOARD" not in d))]
         knows[i] = ev[0] - t0 if ev else math.nan
         back = [s.t for s in st if s.t > t1 and s.mode == "OFFBOARD" and s.armed]
         again[i] = back[0] - t1 if back else math.nan
@@ -1208,7 +1208,8 @@ def radio_cut(seed: int, out: Path, base: RunRecord) -> FaultResult:
         Check("link_loss_reported", all(lost.values()),
               f"VehicleStatus link_ok=False seen during the cut: {lost}"),
         Check("agent_knows", all(math.isfinite(v) for v in knows.values()),
-              f"first non-OFFBOARD 'vehicle' event [s after the cut] {show(knows)}"),
+              f"first 'vehicle_held' or non-OFFBOARD 'vehicle' event [s after the cut] "
+              f"{show(knows)}"),
         Check("vehicles_back", all(math.isfinite(v) for v in again.values())
               and all(math.isfinite(v) for v in up.values()),
               f"OFFBOARD again [s after the link returned] {show(again)}; back at altitude "
@@ -1218,7 +1219,7 @@ def radio_cut(seed: int, out: Path, base: RunRecord) -> FaultResult:
     ]
     notes = [f"stop {fmt(min(hold.values()))}-{fmt(max(hold.values()))} s, descent "
              f"{fmt(min(land.values()))}-{fmt(max(land.values()))} s after cut",
-             f"agents told {fmt(max(knows.values()))} s after cut (on link return)",
+             f"agents told {fmt(max(knows.values()))} s after cut",
              f"OFFBOARD again {fmt(max(again.values()))} s after link return"]
     return finish("radio_cut", f"links.mavlink partitions [[{t0:.0f}, {t1:.0f}]] (all vehicles)",
                   rec, base, checks, notes, rec_s)

@@ -211,7 +211,7 @@ class VehicleStatus:
         t: time of the report [s, fleet clock].
         armed: vehicle armed.
         mode: flight mode name as reported by the vehicle (e.g. ``"OFFBOARD"``).
-        link_ok: heartbeats received recently.
+        link_ok: the vehicle was heard (heartbeat or telemetry) within the last 1.5 s.
         setpoints_sent: set-points sent since start.
         acks: acknowledgements (COMMAND_ACK or equivalent) received since start.
         heartbeats: heartbeats received since start.
@@ -268,6 +268,8 @@ EVENT_KINDS: Final = frozenset(
         "neighbour_left",
         "neighbour_joined",
         "vehicle",
+        "vehicle_held",  # the vehicle stopped following the commands: rows say omega = 0
+        "vehicle_follows",  # it follows them again
     }
 )
 

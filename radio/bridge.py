@@ -80,7 +80,7 @@ ROLE: Final = "radio"
 MAX_BACKLOG: Final = 8192
 """Inbox entries beyond which new commands are dropped (and counted)."""
 LINK_OK_S: Final = 1.5
-"""A link is OK while its last heartbeat is younger than this [s]."""
+"""A link is OK while the vehicle was heard (heartbeat or telemetry) this recently [s]."""
 _SETPOINT_IDS: Final = frozenset({82, 84})  # SET_ATTITUDE_TARGET, SET_POSITION_TARGET_LOCAL_NED
 _ENGAGE_IDS: Final = (176, 400)  # MAV_CMD_DO_SET_MODE, MAV_CMD_COMPONENT_ARM_DISARM
 _LAND_ID: Final = 21  # MAV_CMD_NAV_LAND
@@ -289,6 +289,7 @@ class Vehicle:
     # telemetry seen
     heartbeat: Heartbeat | None = None
     heartbeat_at: float | None = None
+    heard_at: float | None = None  # the last heartbeat or telemetry from the vehicle
     pose: LocalPosition | None = None
     pose_seq: int = 0
     land_sent: CommandOutcome | None = None
@@ -558,9 +559,11 @@ class Bridge:
         link = v.link
         if link.heartbeat is not v.heartbeat:
             v.heartbeat, v.heartbeat_at = link.heartbeat, now
+            v.heard_at = now
         pose = link.pose
         if pose is not v.pose and pose is not None:
             v.pose = pose
+            v.heard_at = now
             if self.telemetry_poses:
                 x, y, z = pose.position_enu
                 msg = wire.Pose(v.agent, now, x, y, z, v.pose_seq)
@@ -654,7 +657,7 @@ class Bridge:
 
     def _status(self, v: Vehicle, now: float) -> wire.VehicleStatus:
         stats = v.link.stats(now)
-        link_ok = v.heartbeat_at is not None and now - v.heartbeat_at < LINK_OK_S
+        link_ok = v.heard_at is not None and now - v.heard_at < LINK_OK_S
         return wire.VehicleStatus(
             agent=v.agent,
             t=now,
@@ -686,7 +689,7 @@ class Bridge:
         for state in LinkState:
             out[f"link.{state.value}"] = sum(v.link.state is state for v in self.vehicles)
         out["link_ok"] = sum(
-            v.heartbeat_at is not None and now - v.heartbeat_at < LINK_OK_S
+            v.heard_at is not None and now - v.heard_at < LINK_OK_S
             for v in self.vehicles
         )
         for stream in Stream:

@@ -14,6 +14,7 @@ input                  meaning                                      output
                        yet), downloaded at t                        next τ, the row to upload
 ``on_access_timeout``  the cloud did not answer in time             the time to try again
 ``on_neighbour``       the neighbour's process left / came back     the time of the next access
+``on_vehicle``         the vehicle stopped / resumed following      the time of the next access
 =====================  ===========================================  ==========================
 
 Network effects are expressible without the core knowing networks: a late answer is an input
@@ -114,6 +115,7 @@ class AgentCore:
     last_interval: float = math.nan
     neighbour_row: CloudRow | None = None
     neighbour_gone: bool = False
+    vehicle_held: bool = False
     _t_left: float = math.inf
     failures: int = 0
     counters: AgentCounters = field(default_factory=AgentCounters)
@@ -243,11 +245,12 @@ class AgentCore:
         else:
             p = self.params
             beta_hat = angle_estimate(phi_hat, row, t)  # (12)
-            held = beta_hat < p.min_separation  # the separation guard (not the paper)
+            guard = beta_hat < p.min_separation  # the separation guard (not the paper)
+            held = guard or self.vehicle_held
             omega = 0.0 if held else angular_speed(p.kappa, p.alpha, beta_hat)  # (8a)
             self._set_omega(t, omega)
             if held:
-                self.counters.separation_holds += 1
+                self.counters.separation_holds += guard
                 tau_next = t + p.hold_poll
             else:
                 ctx = AccessContext(self.i, self.j, t, omega, beta_hat, row)
@@ -298,6 +301,21 @@ class AgentCore:
         self.counters.neighbour_left += 1
         self.neighbour_gone, self._t_left = True, t
         if self.params.min_separation > 0.0 and self.phase is Phase.RUNNING:
+            self.tau_next = min(self.tau_next, t)
+        return self.tau_next
+
+    def on_vehicle(self, t: float, following: bool) -> float:
+        """The vehicle stopped following the commands (its link is down, its watchdog holds
+        or lands it: ``following`` False) or follows them again; returns τ_next.
+
+        While it does not follow, the agent's rows say ω = 0 (the truth: it stands still), so
+        the neighbour behind does not extrapolate it forward; both changes are uploaded at
+        once (the next access is brought forward to now)."""
+        self._advance(t)
+        if following == (not self.vehicle_held):
+            return self.tau_next
+        self.vehicle_held = not following
+        if self.phase is Phase.RUNNING:
             self.tau_next = min(self.tau_next, t)
         return self.tau_next
 

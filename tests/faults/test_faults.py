@@ -263,9 +263,7 @@ def test_radio_loss(fault_baseline, fault_out, fault_table):
 def test_radio_cut(fault_baseline, fault_out, fault_table):
     row = faults.radio_cut(faults.SEED, fault_out, fault_baseline)
     judge(row, fault_table, "formation", "hold_after_0.5s", "land_after_2s", "watchdog_counted",
-          "link_loss_reported", "agent_knows", "vehicles_back",
-          known={"formation": "rows extrapolate vehicles that stood still: long transient",
-                 "formation_back": "rows extrapolate vehicles that stood still"})
+          "link_loss_reported", "agent_knows", "vehicles_back", "formation_back")
 
 
 @pytest.mark.slow

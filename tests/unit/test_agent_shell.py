@@ -239,3 +239,23 @@ def test_a_held_agent_publishes_only_finite_telemetry():
     net.shells += [AgentShell(i, p, net.transport(i), control_period=0.02) for i in range(2, 6)]
     net.run(2.0)
     assert net.shells[0].core.counters.separation_holds > 0 and sent
+
+
+def test_a_vehicle_status_that_stops_following_is_uploaded_as_standing_still():
+    net = fleet("B")
+    net.run(10.0)
+    sh = net.shells[0]
+    events = []
+    sh.transport.publish_event = events.append
+    stopped = wire.VehicleStatus(1, net.now, True, "AUTO_LOITER", False, 0, 0, 0)
+    sh.on_vehicle(net.now, stopped)
+    sh.on_vehicle(net.now, stopped)  # a repeat is no change
+    net.u[0] = (0.0, 0.0)
+    net.run(net.now + 0.3)
+    assert [e.kind for e in events if e.kind.startswith("vehicle")] == ["vehicle_held"]
+    assert net.table.get(1).omega == 0.0  # the cloud row tells the truth at once
+    ok = wire.VehicleStatus(1, net.now, True, "OFFBOARD", True, 0, 0, 0)
+    sh.on_vehicle(net.now, ok)
+    net.run(net.now + 0.1)
+    assert net.table.get(1).omega > 0.0
+    assert [e.kind for e in events if e.kind.startswith("vehicle")][-1] == "vehicle_follows"

@@ -108,3 +108,17 @@ def test_neighbour_events_without_the_guard_change_nothing():
 def test_min_separation_out_of_range_is_named(bad):
     with pytest.raises(ValueError, match="min_separation"):
         ControlParams(n=5, min_separation=bad)
+
+
+def test_a_vehicle_that_does_not_follow_is_reported_standing_still():
+    a, y = agent(min_separation=0.0)  # independent of the guard
+    first = a.on_access(0.0, y, row(0.0, 1.2, 1.7, 0.7))
+    assert a.on_vehicle(0.3, following=False) == 0.3  # upload the truth now
+    out = a.on_access(0.3, y, row(0.0, 1.2, 1.7, 0.7))
+    assert out.held and out.omega == 0.0 and out.upload.omega == 0.0
+    assert out.tau_next == pytest.approx(0.3 + a.params.hold_poll)
+    assert a.on_vehicle(0.5, following=False) == out.tau_next  # no change, no re-plan
+    assert a.on_vehicle(0.6, following=True) <= 0.6  # resume at once (the poll was due)
+    back = a.on_access(0.6, y, row(0.5, 1.2, 1.7, 1.0))
+    assert not back.held and back.omega == pytest.approx(KAPPA * (ALPHA + back.beta_hat))
+    assert first.omega > 0.0
