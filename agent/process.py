@@ -13,12 +13,14 @@ from __future__ import annotations
 import json
 import queue
 import signal
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
 from typing import Any
 
+from agent.clock_sync import ClockEstimate, ClockSample, estimate
 from agent.core.row import CloudRow
 from agent.shell import AgentShell
 from deploy import wire
@@ -108,6 +110,30 @@ def _links(cfg: DeployConfig, name: str, i: int) -> tuple[LinkModel, LinkModel] 
     )
 
 
+def sync_clock(
+    session: Any, p: str, i: int, clock: MissionClock, cfg: DeployConfig, budget_s: float = 3.0
+) -> ClockEstimate | None:
+    """Round trips to the world's clock (``cfg.clock.samples`` of them, within ``budget_s``),
+    and the offset of the fastest one (:mod:`agent.clock_sync`); None when the world did not
+    answer fast enough (the agent then runs on its own clock, with a warning)."""
+    samples: list[ClockSample] = []
+    deadline = time.monotonic() + budget_s
+    key = wire.clock_key(p, i)
+    while len(samples) < cfg.clock.samples and time.monotonic() < deadline:
+        sent = clock.now()
+        replies = list(session.get(key, timeout=0.5))
+        received = clock.now()
+        for reply in replies[:1]:
+            try:
+                msg = wire.decode(reply.ok.payload.to_bytes(), wire.ClockReading)
+            except (wire.WireError, AttributeError):
+                continue
+            samples.append(ClockSample(sent, msg.t, received))
+        if not replies:
+            time.sleep(0.05)  # no world yet
+    return estimate(samples, cfg.clock.max_rtt_s)
+
+
 def command_lead(cfg: DeployConfig) -> float:
     """How far ahead [s] a velocity command is computed: the vehicle's velocity lag
     (second-order model) plus the fixed delays of the links a command crosses on its way
@@ -136,6 +162,15 @@ def main(conf: Any, cfg: DeployConfig, st: AgentSettings) -> int:
         signal.signal(s, on_signal)
     j = i % cfg.fleet.n + 1
     with open_session(conf, st.open_timeout) as session:
+        synced = sync_clock(session, p, i, clock, cfg) if cfg.clock.sync else None
+        if synced is not None:  # read the world's clock from now on
+            clock = MissionClock(st.epoch, st.clock_offset + synced.offset)
+        elif cfg.clock.sync:
+            print(
+                f"agent {i}: warning: no round trip to the world's clock within "
+                f"clock.max_rtt_s = {cfg.clock.max_rtt_s} s; running on the local clock",
+                file=sys.stderr,
+            )
         transport = ZenohTransport(session, p, i, inbox, cfg.cloud.request_timeout_s)
         shell = AgentShell(
             i,
@@ -232,6 +267,12 @@ def main(conf: Any, cfg: DeployConfig, st: AgentSettings) -> int:
     rec.close()
     out = shell.metrics()
     out["bad_inputs"] = bad
+    out["clock"] = {
+        "synced": synced is not None,
+        "offset_s": synced.offset if synced else 0.0,
+        "error_bound_s": synced.error_bound if synced else None,
+        "samples": synced.samples if synced else 0,
+    }
     (st.run_dir / "metrics").mkdir(parents=True, exist_ok=True)
     (st.run_dir / "metrics" / f"agent-{i}.json").write_text(json.dumps(out, indent=1))
     return 0

@@ -538,6 +538,15 @@ class LinksSection:
 
 
 @dataclass(frozen=True, slots=True)
+class ClockSection:
+    """Each agent synchronises its mission clock to the world's (agent/clock_sync.py)."""
+
+    sync: bool = True  # estimate the offset to the world's clock before t = 0
+    samples: int = setting(16, check=(ge(1),))  # round trips; the fastest one is used
+    max_rtt_s: float = setting(0.02, check=(gt(0),))  # a slower round trip is not trusted
+
+
+@dataclass(frozen=True, slots=True)
 class RunSection:
     duration_s: float = setting(120.0, check=(gt(0),))
     out_dir: str = "runs"
@@ -560,6 +569,7 @@ class DeployConfig:
     sensors: SensorsSection = field(default_factory=SensorsSection)
     cloud: CloudSection = field(default_factory=CloudSection)
     links: LinksSection = field(default_factory=LinksSection)
+    clock: ClockSection = field(default_factory=ClockSection)
     run: RunSection = field(default_factory=RunSection)
 
     def __post_init__(self) -> None:

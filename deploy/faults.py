@@ -1315,25 +1315,25 @@ def offsets_of(rec: RunRecord) -> dict[int, float]:
 
 def clock_offset(seed: int, out: Path, base: RunRecord) -> FaultResult:
     """Agents' clocks skewed by tens of ms (``--clock-offset``): the bias of β̂ and of the
-    formation, then the mitigation: offsets estimated from the agents' stamped telemetry and
-    corrected at start (a second run with ``--clock-offset`` δ − δ̂)."""
+    formation with ``clock.sync`` off, then the mitigation: the same skew with the agents
+    synchronising to the world's clock before t = 0 (agent/clock_sync.py)."""
     start = time.monotonic()
     n = N
     delta = {i: OFFSETS.get(i, 0.0) for i in range(1, n + 1)}
     args = {i: ["--clock-offset", repr(d)] for i, d in OFFSETS.items()}
-    rec = run_fleet("clock_offset", fault_config(seed), out, agent_args=args, offsets=OFFSETS)
+    rec = run_fleet("clock_offset", fault_config(seed, {"clock.sync": "false"}), out,
+                    agent_args=args, offsets=OFFSETS)
     t_from = rec.marks["stop"] - 2 * TAIL_S
     est, true, omega = beta_bias(rec, t_from)
     b_est, b_true, _ = beta_bias(base, t_from)
     pred = {i: omega * (delta[i] - delta[i % n + 1]) for i in range(1, n + 1)}
-    hat = offsets_of(rec)
-    fix = {i: -hat[i] for i in range(1, n + 1) if abs(hat[i]) > 0.005}
-    residual = {i: delta[i] + fix.get(i, 0.0) for i in range(1, n + 1)}
-    args2 = {i: ["--clock-offset", repr(r)] for i, r in residual.items() if r != 0.0}
-    rec2 = run_fleet("clock_offset_corrected", fault_config(seed), out, agent_args=args2,
-                     offsets=residual)
+    seen = offsets_of(rec)  # the launcher's view of the skew, from the telemetry stamps
+    rec2 = run_fleet("clock_offset_synced", fault_config(seed), out, agent_args=args)
+    clocks = {i: rec2.agent_metrics(i).get("clock", {}) for i in range(1, n + 1)}
+    theta = {i: float(c.get("offset_s", math.nan)) for i, c in clocks.items()}
+    residual = {i: delta[i] + theta[i] for i in range(1, n + 1)}  # what sync left over
+    rec2.offsets = {i: r for i, r in residual.items() if math.isfinite(r)}
     est2, true2, _ = beta_bias(rec2, t_from)
-
     def worst(d: Mapping[int, float]) -> float:
         return max(abs(v) for v in d.values())
 
@@ -1347,25 +1347,29 @@ def clock_offset(seed: int, out: Path, base: RunRecord) -> FaultResult:
         Check("formation_bias", worst(true) > worst(b_true) + 0.05,
               f"mean beta - 2pi/N [rad] {show(true)}; baseline {show(b_true)}; skewed run "
               + formation_check(rec, TOL).detail),
-        Check("offsets_estimated", all(abs(hat[i] - delta[i]) < 0.005 for i in hat),
-              f"estimated offsets [s] {show(hat, '+.4f')} (true {show(delta, '+.3f')})"),
+        Check("offsets_estimated",
+              all(c.get("synced") for c in clocks.values())
+              and all(abs(r) < 0.002 for r in residual.values()),
+              f"agents' own offsets to the world's clock [s] {show(theta, '+.4f')} (true skew "
+              f"{show(delta, '+.3f')}; left over {show(residual, '+.4f')}, < 2 ms); the "
+              f"launcher saw {show(seen, '+.4f')} in the unsynchronised run"),
         Check("mitigated", worst(est2) <= 0.25 * worst(est) and worst(true2) <= 0.25 * worst(true)
               and worst(est2) <= worst(b_est) + 0.05,
-              f"after correction (at least 4x smaller, within 0.05 rad of the baseline): "
+              f"synchronised (at least 4x smaller, within 0.05 rad of the baseline): "
               f"beta_hat - beta {show(est2)}, beta - 2pi/N {show(true2)}"),
     ]
     data2, lost2 = data_check(rec2)
     proc2 = process_check(rec2)
-    checks += [Check("data_corrected_run", data2.ok, data2.detail),
-               Check("processes_corrected_run", proc2.ok, proc2.detail)]
-    notes = [f"beta_hat bias up to {worst(est):.3f} rad (baseline {worst(b_est):.3f}; naive "
-             f"omega*delta {worst(pred):.3f})", f"offsets estimated within "
-             f"{max(abs(hat[i] - delta[i]) for i in hat) * 1e3:.1f} ms",
-             f"corrected: {worst(est2):.3f} rad"]
-    res = finish("clock_offset", "--clock-offset agent 2 +60 ms, agent 4 -40 ms; then "
-                 "corrected by the estimated offsets", rec, base, checks, notes,
+    checks += [Check("data_synced_run", data2.ok, data2.detail),
+               Check("processes_synced_run", proc2.ok, proc2.detail)]
+    notes = [f"beta_hat bias up to {worst(est):.3f} rad unsynchronised (baseline "
+             f"{worst(b_est):.3f}; naive omega*delta {worst(pred):.3f})",
+             f"agents synchronised within {worst(residual) * 1e3:.2f} ms",
+             f"then: {worst(est2):.3f} rad"]
+    res = finish("clock_offset", "--clock-offset agent 2 +60 ms, agent 4 -40 ms; clock.sync "
+                 "off, then on", rec, base, checks, notes,
                  wall_s=time.monotonic() - start,
-                 mission=formation_check(rec2, TOL, "formation_corrected_run"))
+                 mission=formation_check(rec2, TOL, "formation_synced_run"))
     return FaultResult(res.fault, res.parameters, res.outcome, res.recovery_s,
                        res.extra_accesses, res.data_lost + lost2, res.notes, res.checks,
                        res.wall_s, res.run_dir)

@@ -104,7 +104,7 @@ def grants(cfg: DeployConfig) -> tuple[Grant, ...]:
         Grant(CLOUD, "publish", (wire.metrics_key(p, "cloud", "main"),)),
         Grant(CLOUD, "token", (wire.alive_key(p, "cloud", "main"),)),
         Grant(WORLD, "publish", (wire.pose_key(p, "*"), f"{p}/metrics/world/*")),
-        Grant(WORLD, "serve", (wire.bearing_key(p, "*"),)),
+        Grant(WORLD, "serve", (wire.bearing_key(p, "*"), wire.clock_key(p, "*"))),
         Grant(WORLD, "subscribe", (wire.pose_key(p, "*"),)),  # real vehicles' lab poses
         Grant(WORLD, "token", (wire.alive_key(p, "world", "main"),)),
     ]
@@ -123,7 +123,12 @@ def grants(cfg: DeployConfig) -> tuple[Grant, ...]:
         own = (wire.cmd_key(p, i), wire.telemetry_key(p, i), wire.event_key(p, i))
         out += [
             Grant(who, "publish", (*own, wire.row_key(p, i))),
-            Grant(who, "query", (wire.write_key(p, i), wire.row_key(p, j), wire.bearing_key(p, i))),
+            Grant(
+                who,
+                "query",
+                (wire.write_key(p, i), wire.row_key(p, j), wire.bearing_key(p, i),
+                 wire.clock_key(p, i)),
+            ),
             Grant(who, "subscribe", (wire.pose_key(p, i), wire.status_key(p, i))),
             Grant(who, "token", (wire.alive_key(p, "agent", str(i)),)),
             Grant(who, "watch", (wire.alive_key(p, "agent", str(j)),)),

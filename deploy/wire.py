@@ -22,6 +22,8 @@ Key space (``p = prefix(fleet)`` = ``circumnav/<fleet>``; ``i`` is an agent inde
   is a ``WriteAck`` sent once the row is durable, or an ``ErrorReply`` (reply_err) for junk.
 * ``{p}/mocap/pose/{i}``: ``Pose``, published by the world at 100 Hz.
 * ``{p}/world/bearing/{i}``: queryable, query payload ``BearingRequest``, reply ``Bearing``.
+* ``{p}/world/clock/{i}``: queryable, no payload, reply ``ClockReading``: the world's mission
+  time, the fleet's time reference (agent i synchronises to it, :mod:`agent.clock_sync`).
 * ``{p}/radio/cmd/{i}``: ``VelocityCommand``, agent -> radio bridge.
 * ``{p}/radio/status/{i}``: ``VehicleStatus``, radio bridge -> anyone.
 * ``{p}/agent/telemetry/{i}``: ``AgentTelemetry``; ``{p}/agent/event/{i}``: ``AgentEvent``.
@@ -181,6 +183,13 @@ class Bearing:
 
 
 @dataclass(frozen=True, slots=True)
+class ClockReading:
+    """Reply on ``{p}/world/clock/{i}``: the world's mission time ``t`` [s] when it answered."""
+
+    t: float
+
+
+@dataclass(frozen=True, slots=True)
 class VelocityCommand:
     """Velocity set-point from agent ``agent`` to its radio bridge.
 
@@ -312,6 +321,7 @@ Message: TypeAlias = (
     | Pose
     | BearingRequest
     | Bearing
+    | ClockReading
     | VelocityCommand
     | VehicleStatus
     | AgentTelemetry
@@ -453,6 +463,7 @@ _SCHEMAS: Final = (
         (("agent", _agent), ("t", _float), ("phi_x", _float), ("phi_y", _float)),
         _bearing_unit,
     ),
+    _Schema("clock", ClockReading, (("t", _float),)),
     _Schema(
         "velocity_command",
         VelocityCommand,
@@ -641,6 +652,11 @@ def pose_key(p: str, i: int | str) -> str:
 def bearing_key(p: str, i: int | str) -> str:
     """Bearing sensor of agent ``i`` (a queryable)."""
     return f"{p}/world/bearing/{_agent_chunk(i)}"
+
+
+def clock_key(p: str, i: int | str) -> str:
+    """The world's clock, as read by agent ``i`` (a queryable)."""
+    return f"{p}/world/clock/{_agent_chunk(i)}"
 
 
 def cmd_key(p: str, i: int | str) -> str:

@@ -352,6 +352,10 @@ class World:
         self.entities.append(
             s.declare_queryable(self.bearing_pattern, direct(self.inbox.sink("query", wake=True)))
         )
+        # the fleet's time reference, answered in the callback (no loop hop in the round trip)
+        self.entities.append(
+            s.declare_queryable(wire.clock_key(p, "*"), direct(self._on_clock), complete=True)
+        )
         for i in self.real:
             self.entities.append(
                 s.declare_subscriber(
@@ -456,6 +460,11 @@ class World:
         if now >= self._next_metrics:
             self._publish_metrics(time.monotonic())
             self._next_metrics = max(self._next_metrics + METRICS_PERIOD_S, now)
+
+    def _on_clock(self, query: zenoh.Query) -> None:
+        """A read of the world's mission clock (agents synchronise to it before t = 0)."""
+        with query, contextlib.suppress(zenoh.ZError):
+            query.reply(query.key_expr, wire.encode(wire.ClockReading(self._mission_now())))
 
     def _on_wake(self, _t: float) -> None:
         self.inbox.clear_wake()

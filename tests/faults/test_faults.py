@@ -277,7 +277,7 @@ def test_mocap(fault_baseline, fault_out, fault_table):
 @pytest.mark.integration
 def test_clock_offset(fault_baseline, fault_out, fault_table):
     row = faults.clock_offset(faults.SEED, fault_out, fault_baseline)
-    judge(row, fault_table, "formation_corrected_run", "beta_hat_bias", "formation_bias",
+    judge(row, fault_table, "formation_synced_run", "beta_hat_bias", "formation_bias",
           "offsets_estimated", "mitigated")
 
 

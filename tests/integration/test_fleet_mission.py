@@ -77,6 +77,16 @@ def test_every_agent_is_its_own_os_process_and_nothing_is_left(mission):
     assert (run_dir / "recording.rrd").stat().st_size > 1000
 
 
+def test_every_agent_reads_the_worlds_clock(mission):
+    cfg, _, _, _, m, _, _ = mission
+    for i in range(1, cfg.fleet.n + 1):
+        clock = m["processes"][f"agent-{i}"]["clock"]
+        # one host, no skew: the offset found is within its own bound (half the fastest
+        # loopback round trip, well under a millisecond)
+        assert clock["synced"] and clock["samples"] == cfg.clock.samples
+        assert abs(clock["offset_s"]) <= clock["error_bound_s"] + 1e-4 < 2e-3
+
+
 def test_simulator_and_distributed_run_agree(mission):
     """Same core, same start: β_i(t) of the processes follows the exact simulator's."""
     cfg, _, _, _, _, obs, _ = mission
