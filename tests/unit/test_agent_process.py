@@ -3,6 +3,7 @@
 import pytest
 
 from agent.process import command_lead
+from deploy import wire
 from deploy.config import load_config
 
 
@@ -18,3 +19,62 @@ from deploy.config import load_config
 )
 def test_command_lead_covers_the_lag_and_the_delays_a_command_crosses(overrides, lead):
     assert command_lead(load_config(None, overrides)) == pytest.approx(lead, abs=1e-12)
+
+
+class _Payload:
+    def __init__(self, data):
+        self._data = data
+
+    def to_bytes(self):
+        return self._data
+
+
+class _Reply:
+    def __init__(self, data):
+        self.ok = type("Ok", (), {"payload": _Payload(data)})()
+
+
+class _WorldClock:
+    """A session whose world clock runs ``ahead`` [s] of the agent's and answers after ``rtt``."""
+
+    def __init__(self, clock, ahead, rtt, answer=True):
+        self.clock, self.ahead, self.rtt, self.answer, self.keys = clock, ahead, rtt, answer, []
+
+    def get(self, key, timeout):
+        self.keys.append(key)
+        if not self.answer:
+            return []
+        self.clock.t += self.rtt / 2
+        reply = _Reply(wire.encode(wire.ClockReading(self.clock.t + self.ahead)))
+        self.clock.t += self.rtt / 2
+        return [reply]
+
+
+class _Clock:
+    def __init__(self):
+        self.t = 100.0
+
+    def now(self):
+        return self.t
+
+
+def test_sync_clock_finds_the_worlds_offset_from_round_trips():
+    from agent.process import sync_clock
+
+    cfg = load_config(None, {})
+    clock = _Clock()
+    session = _WorldClock(clock, ahead=-0.06, rtt=0.0006)  # the agent runs 60 ms ahead
+    est = sync_clock(session, "circumnav/demo", 2, clock, cfg)
+    assert est is not None and est.samples == cfg.clock.samples
+    assert est.offset == pytest.approx(-0.06, abs=est.error_bound + 1e-12)
+    assert set(session.keys) == {wire.clock_key("circumnav/demo", 2)}
+
+
+def test_sync_clock_without_a_world_gives_up_within_its_budget():
+    from agent.process import sync_clock
+
+    clock = _Clock()
+    session = _WorldClock(clock, ahead=0.0, rtt=0.0, answer=False)
+    assert sync_clock(session, "circumnav/demo", 1, clock, load_config(None, {}), 0.2) is None
+    slow = _WorldClock(_Clock(), ahead=0.0, rtt=0.05)  # slower than clock.max_rtt_s = 20 ms
+    assert sync_clock(slow, "circumnav/demo", 1, slow.clock, load_config(None, {})) is None
