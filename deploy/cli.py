@@ -231,7 +231,7 @@ def build_parser() -> argparse.ArgumentParser:
     fa = sub.add_parser(
         "faults",
         help="the network-fault suite: each fault on a real fleet, pass/fail, recovery, cost",
-        description="Runs a baseline fleet and each fault scenario of deploy/faults.py (cloud "
+        description="Runs a baseline fleet and each fault scenario of deploy/faults/ (cloud "
         "loss and bursts, cloud and agent kills, partitions, radio loss and cuts, mocap gaps, "
         "clock offsets, bad configurations), prints the results table and writes "
         "OUT/faults.md and OUT/faults.json. Exit status 1 if a scenario failed.",

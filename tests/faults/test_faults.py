@@ -1,4 +1,4 @@
-"""The network-fault suite: each scenario of deploy/faults.py on a real fleet (processes on
+"""The network-fault suite: each scenario of deploy/faults/ on a real fleet (processes on
 loopback), checked for the mission and for the data, and compared with one baseline run.
 
 First the pure helpers the checks rest on (table-driven, fast); then one slow test per

@@ -1,0 +1,159 @@
+"""The network-fault suite: scenarios, their runner and the results table (``circumnav faults``).
+
+The package: :mod:`.settings` (constants), :mod:`.results` (checks and rows), :mod:`.analysis`
+(pure, unit-tested), :mod:`.runner` (side session, fleet runner), :mod:`.checks` (shared checks),
+the scenarios in :mod:`.cloud_agents`, :mod:`.vehicles` and :mod:`.configs`, and :mod:`.suite`.
+Every public name is re-exported here.
+
+Each scenario runs the whole fleet as real OS processes on loopback (:class:`deploy.up.Fleet`)
+with one fault injected, and returns one :class:`FaultResult` row: the fault, its parameters,
+pass/fail, the recovery time, the extra cloud accesses against a baseline run without the fault
+(same seed, same initial positions), the acknowledged rows lost (must be 0) and notes.  A
+scenario is a function ``f(seed, out, base) -> FaultResult``; ``base`` is the baseline
+:class:`RunRecord` (run once, shared), ``out`` the folder that receives the run folders.
+
+Definitions (N = 5, κ = 1, α = 0.5, single-integrator vehicles, start radius 1.2-2.0 m):
+
+* *formation*: over the last ``TAIL_S`` seconds of the mission, the distance errors
+  ``|‖y_i − x‖ − D*|`` are below ``tol·D*`` and the angle errors ``|β_i − 2π/N|`` below
+  ``tol·2π/N`` (``tol`` = ``TOL`` = 10 % as in ``tests/integration/test_fleet_mission.py``;
+  looser where a scenario says so), from the motion-capture poses the observer saw, applied
+  to the 90th percentile over the window of each sample's worst error: a scheduling stall of
+  a loaded machine moves every vehicle off the circle together for 0.1-0.5 s;
+* *recovery time*: from the end of the fault to the first in-tolerance sample from which
+  every 1 s window to the end has >= 80 % of its samples within tolerance (0 if it never
+  left);
+* *acknowledged upload*: an upload the agent itself saw acknowledged.  The agent publishes an
+  ``access`` event for each new row (its ``t`` is the row's τ) and a ``timeout`` event
+  "cloud upload; re-sending" for each unacknowledged attempt; an attempt that was neither
+  timed out nor cut short (by the next access, a kill or the stop) before its deadline
+  ``request_timeout_s`` (+ ``ACK_MARGIN_S`` of scheduling slack) was acknowledged
+  (:func:`acked_uploads`).  *Data lost* counts agents whose final row in the cloud's SQLite
+  file is older than their last acknowledged upload, or differs from what the agent
+  announced for that τ (:func:`row_problems`).
+
+Pure helpers (no clock, socket or process) come first and are unit-tested; then the run
+machinery (a side Zenoh session, the fleet runner, network namespaces), the scenarios, and the
+suite with its command line.  ``python -m deploy.faults netns-exec NS MODULE ARGS...`` is the
+small exec wrapper that starts a process inside network namespace ``NS``.
+"""
+
+from __future__ import annotations
+
+from deploy.faults.analysis import (  # noqa: F401
+    _ACCESS,
+    AccessInfo,
+    Series,
+    acked_uploads,
+    angular_rate,
+    estimate_offset,
+    first_below,
+    first_still,
+    fmt,
+    format_table,
+    in_tolerance,
+    parse_access,
+    recovery_time,
+    row_problems,
+    speeds,
+    window_errors,
+)
+from deploy.faults.checks import (  # noqa: F401
+    acked_by_agent,
+    converge_time,
+    data_check,
+    finish,
+    formation_check,
+    link_totals,
+    process_check,
+    timeouts,
+)
+from deploy.faults.cloud_agents import (  # noqa: F401
+    Netns,
+    NetnsError,
+    NetnsFleet,
+    _after_restart,
+    _cloud_loss,
+    _collect_rows,
+    _free_subnet,
+    _ip,
+    _netns_exec,
+    _read_disk,
+    access_window,
+    agent_netns,
+    agent_partition,
+    agent_restart,
+    baseline_row,
+    cloud_burst,
+    cloud_kill,
+    cloud_loss,
+    netns_capability,
+    ride_out,
+    ride_out_check,
+    run_baseline,
+    set_link,
+    still_check,
+    veth_namespace,
+)
+from deploy.faults.configs import (  # noqa: F401
+    BAD_CONFIGS,
+    _case_check,
+    _procs_mentioning,
+    bad_config,
+    missing_vehicle,
+    run_up,
+)
+from deploy.faults.results import (  # noqa: F401
+    Check,
+    FaultResult,
+    outcome_of,
+)
+from deploy.faults.runner import (  # noqa: F401
+    Action,
+    Probe,
+    RunRecord,
+    _run_once,
+    cloud_db,
+    fault_config,
+    kill,
+    machine_stall,
+    read_rows,
+    restart,
+    run_fleet,
+    write_csv,
+)
+from deploy.faults.settings import (  # noqa: F401
+    ACK_MARGIN_S,
+    BASE_OVERRIDES,
+    FAULT_T,
+    LINKS,
+    LOOSE,
+    MISSION_S,
+    SEED,
+    STALL_LATE_MEAN_MS,
+    TAIL_S,
+    TOL,
+    N,
+)
+from deploy.faults.suite import (  # noqa: F401
+    BEGIN,
+    END,
+    SCENARIOS,
+    Scenario,
+    _row_json,
+    main,
+    run_suite,
+    table_block,
+    write_doc,
+)
+from deploy.faults.vehicles import (  # noqa: F401
+    OFFSETS,
+    Angles,
+    beta_bias,
+    clock_offset,
+    mocap,
+    offsets_of,
+    radio_cut,
+    radio_loss,
+    world_vehicle,
+)

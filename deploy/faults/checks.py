@@ -1,0 +1,119 @@
+"""Checks every scenario shares: formation, data, processes, and the row builder."""
+
+from __future__ import annotations
+
+import math
+
+from agent.core.geometry import TWO_PI
+from deploy.faults.analysis import acked_uploads, recovery_time, row_problems, window_errors
+from deploy.faults.results import Check, FaultResult, outcome_of
+from deploy.faults.runner import RunRecord
+from deploy.faults.settings import TAIL_S, TOL
+
+# =========================================================================== common checks
+
+
+def acked_by_agent(rec: RunRecord) -> dict[int, list[tuple[float, float]]]:
+    """Each agent's acknowledged uploads ``(tau, acked_by)`` from its events (agent clock)."""
+    out = {}
+    for i in range(1, rec.n + 1):
+        out[i] = acked_uploads(
+            rec.observer.accesses.get(i, []),
+            rec.events(i, "timeout", "cloud upload"),
+            rec.ends.get(i, []),
+            rec.cfg.cloud.request_timeout_s,
+            rejects=rec.events(i, "write_rejected"),
+        )
+    return out
+
+
+def data_check(rec: RunRecord) -> tuple[Check, int]:
+    """No acknowledged row lost: the final SQLite rows against each agent's acknowledged
+    uploads (:func:`acked_uploads`, :func:`row_problems`).  Returns the check and the number
+    of agents whose acknowledged data is not in the cloud."""
+    acked = acked_by_agent(rec)
+    problems = row_problems(rec.rows, {i: [a for a, _ in v] for i, v in acked.items()},
+                            rec.probe.accesses)
+    n_acked = sum(len(v) for v in acked.values())
+    lost = len({i for i, _ in problems})
+    detail = (f"{n_acked} of {rec.accesses()} uploads provably acknowledged; final SQLite "
+              f"rows {len(rec.rows)}/{rec.n}")
+    if problems:
+        detail += "; " + "; ".join(why for _, why in problems)
+    return Check("data", lost == 0 and n_acked > 0 and len(rec.rows) == rec.n, detail), lost
+
+
+def process_check(rec: RunRecord) -> Check:
+    import psutil
+
+    def running(pid: int) -> bool:
+        try:
+            return psutil.Process(pid).status() != psutil.STATUS_ZOMBIE
+        except psutil.Error:
+            return False
+
+    bad = {k: c for k, c in rec.codes.items() if c != 0}
+    alive = [k for k, pid in rec.pids.items() if running(pid)]
+    return Check("processes", not bad and not alive,
+                 f"exit codes not 0: {bad or 'none'}; left running: {alive or 'none'}")
+
+
+def formation_check(rec: RunRecord, tol: float = TOL, name: str = "formation") -> Check:
+    """Formation over the last TAIL_S: the 90th percentile of the per-sample worst errors
+    within ``tol`` (the worst sample is reported too)."""
+    t1 = rec.marks["stop"]
+    q90 = window_errors(rec.series(), t1 - TAIL_S, t1, rec.n, 0.9)
+    worst = window_errors(rec.series(), t1 - TAIL_S, t1, rec.n)
+    if q90 is None or worst is None:
+        return Check(name, False, "no poses in the tail window")
+    d_star = rec.cfg.fleet.d_star
+    ok = q90[0] < tol * d_star and q90[1] < tol * TWO_PI / rec.n
+    return Check(name, ok, f"last {TAIL_S:.0f} s, p90 (max): |dist-D*| {q90[0]:.3f} "
+                 f"({worst[0]:.3f}) m, |beta-2pi/N| {q90[1]:.3f} ({worst[1]:.3f}) rad; "
+                 f"tolerance {tol:.0%} = {tol * d_star:.3f} m, {tol * TWO_PI / rec.n:.3f} rad")
+
+
+def finish(
+    fault: str,
+    parameters: str,
+    rec: RunRecord,
+    base: RunRecord | None,
+    checks: list[Check],
+    notes: list[str],
+    recovery_s: float = math.nan,
+    tol: float = TOL,
+    wall_s: float | None = None,
+    mission: Check | None = None,
+) -> FaultResult:
+    """The row of a fleet scenario: the mission check (default: the formation at ``tol``),
+    its own checks, then data and processes."""
+    data, lost = data_check(rec)
+    first = mission if mission is not None else formation_check(rec, tol)
+    all_checks = [first, *checks, data, process_check(rec)]
+    extra = rec.accesses() - base.accesses() if base is not None else None
+    stalls = rec.extras.get("stalls", [])
+    if stalls:
+        notes = [*notes, f"re-run {len(stalls)}x: {stalls[0]}"]
+    return FaultResult(fault, parameters, outcome_of(all_checks), recovery_s, extra, lost,
+                       "; ".join(notes), tuple(all_checks),
+                       rec.wall_s if wall_s is None else wall_s, str(rec.run_dir))
+
+
+def link_totals(rec: RunRecord, link: str) -> dict[str, float]:
+    """Sum of every agent's counters of its own ``link`` model (both legs)."""
+    tot: dict[str, float] = {}
+    for i in range(1, rec.n + 1):
+        for leg in rec.agent_metrics(i).get(f"link_{link}", {}).values():
+            for k, v in leg.items():
+                tot[k] = tot.get(k, 0) + v
+    return tot
+
+
+def timeouts(rec: RunRecord) -> int:
+    return sum(rec.observer.timeouts.values())
+
+
+def converge_time(rec: RunRecord, tol: float = TOL) -> float:
+    """First time from which the formation stays within ``tol`` (NaN: never)."""
+    t = recovery_time(rec.series(), 0.0, 0.0, rec.n, rec.cfg.fleet.d_star, tol)
+    return t

@@ -1,0 +1,323 @@
+"""The run machinery: the scenarios' config, a side Zenoh session, the fleet runner."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import queue
+import shutil
+import sqlite3
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from agent.core.row import CloudRow
+from deploy import wire
+from deploy.config import DeployConfig, load_config
+from deploy.faults.analysis import AccessInfo, parse_access
+from deploy.faults.settings import BASE_OVERRIDES, LINKS, MISSION_S, STALL_LATE_MEAN_MS, N
+from deploy.observer import Observer
+from deploy.ports import free_port, free_udp_block
+from deploy.up import Fleet
+
+# =========================================================================== configuration
+
+
+# free_port and free_udp_block: deploy.ports (shared with the tests and benchmarks)
+
+
+def fault_config(seed: int, overrides: Mapping[str, str] | None = None, n: int = N) -> DeployConfig:
+    """The suite's fleet on fresh loopback ports; ``seed`` seeds the start and every link."""
+    values = {
+        "fleet.n": str(n),
+        "fleet.name": f"faults{free_port()}",
+        "zenoh.router": f'"tcp/127.0.0.1:{free_port()}"',
+        "vehicles.base_port": str(free_udp_block(n)),
+        "initial.seed": str(seed),
+        **{f"links.{name}.seed": str(seed) for name in LINKS},
+        **BASE_OVERRIDES,
+    }
+    values.update(overrides or {})
+    return load_config(None, values)
+
+
+# =========================================================================== the side session
+
+
+class Probe:
+    """A second Zenoh session recording what the observer does not keep: access details,
+    vehicle status, agent telemetry (with arrival times), and optionally full poses with z.
+    Callbacks only enqueue the raw sample and its arrival time; :meth:`drain` decodes."""
+
+    def __init__(self, cfg: DeployConfig, epoch: float, poses: bool = False) -> None:
+        self.cfg, self.epoch, self.want_poses = cfg, epoch, poses
+        self.accesses: dict[int, list[AccessInfo]] = {}
+        self.status: list[wire.VehicleStatus] = []
+        self.telemetry: list[tuple[wire.AgentTelemetry, float]] = []
+        self.poses: dict[int, list[tuple[float, float, float, float]]] = {}
+        self._inbox: queue.SimpleQueue[tuple[str, bytes, float]] = queue.SimpleQueue()
+        self._session: Any = None
+        self._subs: list[Any] = []
+
+    def __enter__(self) -> Probe:
+        from deploy.session import client_config, direct, open_session
+
+        p = self.cfg.key_prefix
+        self._session = open_session(client_config([self.cfg.zenoh.router]), 10.0)
+        box = self._inbox
+
+        def sink(kind: str) -> Any:
+            def cb(sample: Any) -> None:
+                box.put((kind, sample.payload.to_bytes(), time.time()))
+
+            return direct(cb)
+
+        keys = [("event", wire.event_key(p, "*")), ("status", wire.status_key(p, "*")),
+                ("telemetry", wire.telemetry_key(p, "*"))]
+        if self.want_poses:
+            keys.append(("pose", wire.pose_key(p, "*")))
+        self._subs = [self._session.declare_subscriber(k, sink(kind)) for kind, k in keys]
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        try:
+            for s in self._subs:
+                with contextlib.suppress(Exception):
+                    s.undeclare()
+        finally:
+            if self._session is not None:
+                self._session.close()
+                self._session = None
+
+    def drain(self) -> None:
+        while True:
+            try:
+                kind, data, arrival = self._inbox.get_nowait()
+            except queue.Empty:
+                return
+            try:
+                self._on(kind, data, arrival - self.epoch)
+            except wire.WireError:
+                continue
+
+    def _on(self, kind: str, data: bytes, arrival: float) -> None:
+        if kind == "event":
+            e = wire.decode(data, wire.AgentEvent)
+            if e.kind == "access" and (info := parse_access(e.t, e.detail)) is not None:
+                self.accesses.setdefault(e.agent, []).append(info)
+        elif kind == "status":
+            self.status.append(wire.decode(data, wire.VehicleStatus))
+        elif kind == "telemetry":
+            self.telemetry.append((wire.decode(data, wire.AgentTelemetry), arrival))
+        else:
+            pose = wire.decode(data, wire.Pose)
+            track = self.poses.setdefault(pose.agent, [])
+            if not track or pose.t - track[-1][0] >= 0.02:
+                track.append((pose.t, pose.x, pose.y, pose.z))
+
+
+# =========================================================================== the runner
+
+
+@dataclass(frozen=True, slots=True)
+class Action:
+    """Do ``do(fleet, record)`` at mission time ``t`` [s]; its start and end times are kept in
+    ``record.marks[label]`` and ``record.marks[label + ".done"]``."""
+
+    t: float
+    label: str
+    do: Callable[[Fleet, RunRecord], None]
+
+
+@dataclass(slots=True)
+class RunRecord:
+    """What one fleet run left behind, for the checks."""
+
+    name: str
+    cfg: DeployConfig
+    run_dir: Path
+    observer: Observer
+    probe: Probe
+    offsets: dict[int, float] = field(default_factory=dict)
+    marks: dict[str, float] = field(default_factory=dict)
+    extras: dict[str, Any] = field(default_factory=dict)
+    ends: dict[int, list[tuple[float, float]]] = field(default_factory=dict)
+    pids: dict[str, int] = field(default_factory=dict)
+    codes: dict[str, int | None] = field(default_factory=dict)
+    processes: dict[str, Any] = field(default_factory=dict)
+    rows: dict[int, CloudRow] = field(default_factory=dict)
+    wall_s: float = 0.0
+
+    @property
+    def n(self) -> int:
+        return self.cfg.fleet.n
+
+    @property
+    def target(self) -> tuple[float, float]:
+        return (self.cfg.target.x, self.cfg.target.y)
+
+    def series(self) -> list[tuple[float, list[float], list[float]]]:
+        if "series" not in self.extras:
+            self.extras["series"] = self.observer.series()
+        return self.extras["series"]  # type: ignore[no-any-return]
+
+    def accesses(self) -> int:
+        return sum(len(v) for v in self.observer.accesses.values())
+
+    def agent_metrics(self, i: int) -> dict[str, Any]:
+        return self.processes.get(f"agent-{i}", {})  # type: ignore[no-any-return]
+
+    def events(self, agent: int, kind: str, prefix: str = "") -> list[float]:
+        return [t for t, a, k, d in self.observer.events
+                if a == agent and k == kind and d.startswith(prefix)]
+
+
+def read_rows(db: Path) -> dict[int, CloudRow]:
+    """The rows of the cloud's SQLite file (read-only)."""
+    if not db.exists():
+        return {}
+    conn = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+    try:
+        cur = conn.execute("SELECT agent, tau, phi_x, phi_y, omega, tau_next FROM rows")
+        return {a: CloudRow(a, tau, (px, py), om, tn) for a, tau, px, py, om, tn in cur}
+    finally:
+        conn.close()
+
+
+def cloud_db(rec_or_fleet: RunRecord | Fleet) -> Path:
+    db = Path(rec_or_fleet.cfg.cloud.db)
+    return db if db.is_absolute() else rec_or_fleet.run_dir / db
+
+
+def run_fleet(
+    name: str,
+    cfg: DeployConfig,
+    out: Path,
+    *,
+    mission_s: float = MISSION_S,
+    actions: Sequence[Action] = (),
+    agent_args: Mapping[int, list[str]] | None = None,
+    offsets: Mapping[int, float] | None = None,
+    poses: bool = False,
+    make_fleet: Callable[..., Fleet] = Fleet,
+    reruns: int = 1,
+) -> RunRecord:
+    """Run the fleet ``cfg`` for ``mission_s`` seconds of mission time with ``actions``.
+
+    ``offsets``: agents' clock offsets [s] (only to read their stamps; pass the matching
+    ``--clock-offset`` in ``agent_args``).  Every wait is bounded: start-up by the fleet's
+    readiness deadlines, the mission by ``mission_s``, actions by their own deadlines, the stop
+    by the supervisor's timeouts.  A run during which the machine did not keep up
+    (:func:`machine_stall`) is made again, at most ``reruns`` times; the record says why.
+    """
+    why: list[str] = []
+    wall = 0.0
+    for attempt in range(reruns + 1):
+        rec = _run_once(name if attempt == 0 else f"{name}-rerun{attempt}", cfg, out,
+                        mission_s, actions, agent_args, offsets, poses, make_fleet)
+        wall += rec.wall_s
+        stall = machine_stall(rec)
+        if stall is None:
+            break
+        why.append(stall)
+    rec.extras["stalls"] = why
+    rec.wall_s = wall
+    return rec
+
+
+def machine_stall(rec: RunRecord) -> str | None:
+    """Why the run does not count (the world's 200 Hz loop fell behind: every process was
+    starved), or None."""
+    main = rec.processes.get("world", {}).get("main", {})
+    skipped, late = main.get("tick.skipped_steps", 0), main.get("tick.late_mean_ms", 0.0)
+    if skipped > 0 or late > STALL_LATE_MEAN_MS:
+        return f"world loop stalled ({skipped} steps skipped, ticks {late:.1f} ms late on average)"
+    return None
+
+
+def _run_once(
+    name: str,
+    cfg: DeployConfig,
+    out: Path,
+    mission_s: float,
+    actions: Sequence[Action],
+    agent_args: Mapping[int, list[str]] | None,
+    offsets: Mapping[int, float] | None,
+    poses: bool,
+    make_fleet: Callable[..., Fleet],
+) -> RunRecord:
+    run_dir = out / name
+    shutil.rmtree(run_dir, ignore_errors=True)
+    start = time.monotonic()
+    args = {i: list(v) for i, v in (agent_args or {}).items()}
+    with make_fleet(cfg, run_dir, recording=False, agent_args=args) as fleet:
+        probe = Probe(cfg, fleet.epoch, poses=poses)
+        rec = RunRecord(name, cfg, run_dir, fleet.observer, probe, dict(offsets or {}))
+        with probe:
+            todo = sorted(actions, key=lambda a: a.t)
+            while (now := fleet.mission_time()) < mission_s:
+                if todo and now >= todo[0].t:
+                    act = todo.pop(0)
+                    rec.marks[act.label] = fleet.mission_time()
+                    act.do(fleet, rec)
+                    rec.marks[act.label + ".done"] = fleet.mission_time()
+                    continue
+                until = todo[0].t if todo else mission_s
+                fleet.pump(max(0.0, min(0.1, until - now)))
+                probe.drain()
+            rec.marks["stop"] = fleet.mission_time()
+            rec.pids = {k: c.pid for k, c in fleet.sup.children.items()}
+            rec.codes = fleet.stop()
+            probe.drain()
+        rec.processes = fleet.metrics(rec.codes)["processes"]
+    rec.rows = read_rows(cloud_db(rec))
+    for i in range(1, cfg.fleet.n + 1):
+        rec.ends.setdefault(i, []).append((rec.marks["stop"] + rec.offsets.get(i, 0.0), math.inf))
+    write_csv(rec)
+    rec.wall_s = time.monotonic() - start
+    return rec
+
+
+def write_csv(rec: RunRecord) -> None:
+    """poses.csv, events.csv (accesses with their details included) and marks.json into the
+    run folder, for a post-mortem."""
+    with (rec.run_dir / "poses.csv").open("w") as fh:
+        fh.write("t,agent,x,y\n")
+        for i, ps in sorted(rec.observer.poses.items()):
+            fh.writelines(f"{t:.4f},{i},{x:.5f},{y:.5f}\n" for t, x, y in ps)
+    with (rec.run_dir / "events.csv").open("w") as fh:
+        fh.write("t,agent,kind,detail\n")
+        rows = [(t, a, k, d) for t, a, k, d in rec.observer.events]
+        rows += [(x.t, i, "access", f"beta_hat={x.beta_hat} omega={x.omega} "
+                  f"tau_next={x.tau_next}") for i, xs in rec.probe.accesses.items() for x in xs]
+        fh.writelines(f"{t:.4f},{a},{k},\"{d}\"\n" for t, a, k, d in sorted(rows))
+    (rec.run_dir / "marks.json").write_text(json.dumps(rec.marks, indent=1))
+
+
+def kill(name: str, then: Callable[[Fleet, RunRecord], None] | None = None) -> Callable[..., None]:
+    """An action: SIGKILL child ``name`` and wait (bounded) until it is gone."""
+
+    def do(fleet: Fleet, rec: RunRecord) -> None:
+        child = fleet.sup.children[name]
+        before = fleet.mission_time()
+        child.kill()
+        if child.wait(5.0) is None:
+            raise RuntimeError(f"{name} did not die within 5 s of SIGKILL")
+        if name.startswith("agent-"):
+            i = int(name.removeprefix("agent-"))
+            d = rec.offsets.get(i, 0.0)
+            rec.ends.setdefault(i, []).append((before + d, fleet.mission_time() + d))
+        if then is not None:
+            then(fleet, rec)
+
+    return do
+
+
+def restart(name: str) -> Callable[..., None]:
+    def do(fleet: Fleet, rec: RunRecord) -> None:
+        fleet.restart(name)
+
+    return do

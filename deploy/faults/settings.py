@@ -1,0 +1,24 @@
+"""Constants of the fault suite: the fleet, the mission's timing, tolerances and the seed."""
+
+from __future__ import annotations
+
+N = 5
+MISSION_S = 25.0  # mission time of every run [s]
+FAULT_T = 8.0  # when a timed fault starts [s]; the baseline is formed within 10 % by ~6 s
+TAIL_S = 5.0  # the formation is judged over the last TAIL_S of the mission [s]
+TOL = 0.10  # formation tolerance, fraction of D* and of 2π/N
+LOOSE = 0.30  # the looser tolerance of a fleet flying through a lossy, late radio link
+ACK_MARGIN_S = 0.1  # scheduling slack added to the request timeout when reading acks [s]
+STALL_LATE_MEAN_MS = 3.0  # a run whose world ticks are later than this on average is re-made
+BASE_OVERRIDES: dict[str, str] = {
+    "fleet.kappa": "1.0",
+    "fleet.alpha": "0.5",
+    "vehicles.model": '"single_integrator"',
+    "initial.radius_min": "1.2",
+    "initial.radius_max": "2.0",
+}
+LINKS = ("cloud", "mocap", "bearing", "command", "mavlink")
+SEED = 18
+"""Default seed: its start has no two agents within 0.55 rad of bearing of each other.  (With
+seed 1 agents 4 and 5 start 0.01 rad apart and, under timing noise, sometimes swap order and
+settle in the m = 2 formation, a run-to-run difference that would mask the faults.)"""

@@ -1,0 +1,129 @@
+"""The suite: run the scenarios, write the table (``circumnav faults``)."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from deploy.faults.analysis import format_table
+from deploy.faults.cloud_agents import (
+    agent_netns,
+    agent_partition,
+    agent_restart,
+    baseline_row,
+    cloud_burst,
+    cloud_kill,
+    cloud_loss,
+    run_baseline,
+)
+from deploy.faults.configs import bad_config, missing_vehicle
+from deploy.faults.results import FaultResult
+from deploy.faults.runner import RunRecord
+from deploy.faults.settings import SEED
+from deploy.faults.vehicles import clock_offset, mocap, radio_cut, radio_loss
+
+# =========================================================================== the suite
+
+
+Scenario = Callable[[int, Path, RunRecord], FaultResult]
+
+SCENARIOS: dict[str, tuple[Scenario, bool]] = {
+    # name: (function, needs the baseline run)
+    "cloud_loss": (cloud_loss, True),
+    "cloud_burst": (cloud_burst, True),
+    "cloud_kill": (cloud_kill, True),
+    "agent_restart": (agent_restart, True),
+    "agent_partition": (agent_partition, True),
+    "agent_netns": (agent_netns, True),
+    "radio_loss": (radio_loss, True),
+    "radio_cut": (radio_cut, True),
+    "mocap": (mocap, True),
+    "clock_offset": (clock_offset, True),
+    "bad_config": (bad_config, False),  # type: ignore[dict-item]
+    "missing_vehicle": (missing_vehicle, False),  # type: ignore[dict-item]
+}
+
+
+def run_suite(
+    out: Path, seed: int = SEED, only: Sequence[str] = (), progress: bool = True
+) -> list[FaultResult]:
+    """Run the scenarios (``only``: a subset, by name) after one baseline run if any needs
+    it; returns the rows, the baseline's first."""
+    names = list(only) or list(SCENARIOS)
+    unknown = [x for x in names if x not in SCENARIOS]
+    if unknown:
+        raise ValueError(f"unknown scenarios {unknown}: expected some of {list(SCENARIOS)}")
+    rows: list[FaultResult] = []
+    base: RunRecord | None = None
+    if any(SCENARIOS[x][1] for x in names):
+        base = run_baseline(seed, out)
+        rows.append(baseline_row(base))
+        if progress:
+            print(f"baseline: {rows[-1].outcome} ({base.wall_s:.0f} s)", flush=True)
+    for name in names:
+        fn, _ = SCENARIOS[name]
+        row = fn(seed, out, base)  # type: ignore[arg-type]
+        rows.append(row)
+        if progress:
+            print(f"{name}: {row.outcome} ({row.wall_s:.0f} s)", flush=True)
+            for c in row.failed():
+                print(f"  FAILED {c.name}: {c.detail}", flush=True)
+    return rows
+
+
+BEGIN, END = "<!-- faults-table:begin -->", "<!-- faults-table:end -->"
+
+
+def table_block(rows: Sequence[FaultResult], command: str) -> str:
+    wall = sum(r.wall_s for r in rows)
+    return (f"{BEGIN}\nProduced by `{command}` ({time.strftime('%Y-%m-%d')}, "
+            f"{wall:.0f} s wall clock):\n\n{format_table(rows)}\n{END}")
+
+
+def write_doc(path: Path, block: str) -> None:
+    """Replace the table between the markers of ``path`` (append it if there are none)."""
+    text = path.read_text() if path.exists() else ""
+    if BEGIN in text and END in text:
+        head, rest = text.split(BEGIN, 1)
+        text = head + block + rest.split(END, 1)[1]
+    else:
+        text = text + ("\n" if text else "") + block + "\n"
+    path.write_text(text)
+
+
+def main(out: Path, seed: int = SEED, only: Sequence[str] = (), doc: Path | None = None) -> int:
+    """``circumnav faults``: run, print the table, write ``out/faults.md`` and
+    ``out/faults.json`` (and the table into ``doc``); exit 1 if a scenario failed, 2 for an
+    unknown scenario name."""
+    unknown = [x for x in only if x not in SCENARIOS]
+    if unknown:
+        print(f"error: --only {unknown[0]}: expected one of {', '.join(SCENARIOS)}",
+              file=sys.stderr)
+        return 2
+    out.mkdir(parents=True, exist_ok=True)
+    rows = run_suite(out, seed, only)
+    command = "circumnav faults" + "".join(f" --only {x}" for x in only) + (
+        f" --seed {seed}" if seed != SEED else "")
+    block = table_block(rows, command)
+    print()
+    print(format_table(rows))
+    (out / "faults.md").write_text(block + "\n")
+    (out / "faults.json").write_text(json.dumps([_row_json(r) for r in rows], indent=1))
+    if doc is not None:
+        write_doc(doc, block)
+    return 1 if any(r.outcome == "fail" for r in rows) else 0
+
+
+def _row_json(r: FaultResult) -> dict[str, Any]:
+    return {
+        "fault": r.fault, "parameters": r.parameters, "outcome": r.outcome,
+        "recovery_s": r.recovery_s if math.isfinite(r.recovery_s) else None,
+        "extra_accesses": r.extra_accesses, "data_lost": r.data_lost, "notes": r.notes,
+        "wall_s": round(r.wall_s, 1), "run_dir": r.run_dir,
+        "checks": [{"name": c.name, "ok": c.ok, "detail": c.detail} for c in r.checks],
+    }

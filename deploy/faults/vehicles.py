@@ -1,0 +1,264 @@
+"""Scenarios of the radio link, the motion capture and the clocks."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agent.core.geometry import TWO_PI
+from deploy.faults.analysis import (
+    estimate_offset,
+    first_below,
+    first_still,
+    fmt,
+    recovery_time,
+    window_errors,
+)
+from deploy.faults.checks import converge_time, data_check, finish, formation_check, process_check
+from deploy.faults.results import Check, FaultResult
+from deploy.faults.runner import RunRecord, fault_config, run_fleet
+from deploy.faults.settings import FAULT_T, LOOSE, TAIL_S, TOL, N
+
+# --------------------------------------------------------------------------- radio link
+
+
+def world_vehicle(rec: RunRecord, i: int, key: str) -> Any:
+    return rec.processes.get("world", {}).get("vehicles", {}).get(str(i), {}).get(key)
+
+
+def radio_loss(seed: int, out: Path, base: RunRecord) -> FaultResult:
+    """Radio <-> vehicle MAVLink: 30 % loss and 100 ms delay each way, the whole run."""
+    cfg = fault_config(seed, {"links.mavlink.loss_p": "0.3", "links.mavlink.delay_s": "0.1"})
+    rec = run_fleet("radio_loss", cfg, out)
+    holds = {i: (world_vehicle(rec, i, "watchdog_holds"), world_vehicle(rec, i, "watchdog_lands"))
+             for i in range(1, rec.n + 1)}
+    vals = rec.processes.get("radio-radio0", {}).get("values", {})
+    sent = sum(vals.get(f"linkmodel.{k}.sent", 0) for k in ("mavlink_out", "mavlink_in"))
+    dropped = sum(vals.get(f"linkmodel.{k}.dropped", 0) for k in ("mavlink_out", "mavlink_in"))
+    t1 = rec.marks["stop"]
+    ang = window_errors(rec.series(), t1 - TAIL_S, t1, rec.n, 0.9)
+    checks = [
+        Check("kept_flying", all(la == 0 for _, la in holds.values()),
+              f"vehicle watchdog (holds, lands) per vehicle {holds}: no landing"),
+        Check("drops_counted", dropped > 0, f"MAVLink link model dropped {dropped} of {sent}"),
+        Check("spacing_kept", ang is not None and ang[1] < LOOSE * TWO_PI / rec.n,
+              f"last {TAIL_S:.0f} s p90 |beta-2pi/N| {fmt(ang[1] if ang else None, '.3f')} rad "
+              f"(< {LOOSE:.0%}); p90 |dist-D*| {fmt(ang[0] if ang else None, '.3f')} m"),
+    ]
+    notes = [f"dropped {dropped / max(sent, 1):.0%} of {sent} MAVLink frames",
+             f"{sum(h for h, _ in holds.values())} watchdog holds, no landing",
+             f"formed ({LOOSE:.0%}) from t = {fmt(converge_time(rec, LOOSE), '.1f')} s"]
+    return finish("radio_loss", "links.mavlink loss_p=0.3, delay 100 ms", rec, base, checks,
+                  notes, tol=LOOSE)
+
+
+def radio_cut(seed: int, out: Path, base: RunRecord) -> FaultResult:
+    """Radio <-> vehicle MAVLink cut completely for 3 s (every vehicle)."""
+    t0, t1 = FAULT_T, FAULT_T + 3.0
+    cfg = fault_config(seed, {"links.mavlink.partitions": f"[[{t0}, {t1}]]"})
+    rec = run_fleet("radio_cut", cfg, out, poses=True)
+    alt = cfg.vehicles.altitude_m
+    hold, land, lost, knows, again, up = {}, {}, {}, {}, {}, {}
+    for i in range(1, rec.n + 1):
+        track = rec.probe.poses.get(i, [])
+        hold[i] = first_still(track, t0) - t0
+        land[i] = first_below(track, t0, alt - 0.05) - t0
+        st = [s for s in rec.probe.status if s.agent == i]
+        lost[i] = any(not s.link_ok for s in st if t0 <= s.t <= t1 + 0.5)
+        ev = [t for t, a, k, d in rec.observer.events if a == i and t >= t0 and (
+              k == "vehicle_held" or (k == "vehicle" and "mode=OFFBOARD" not in d))]
+        knows[i] = ev[0] - t0 if ev else math.nan
+        back = [s.t for s in st if s.t > t1 and s.mode == "OFFBOARD" and s.armed]
+        again[i] = back[0] - t1 if back else math.nan
+        high = [t for t, _, _, z in track if t > t1 + 0.5 and z > alt - 0.05]
+        up[i] = high[0] - t1 if high else math.nan
+    counters = {i: (world_vehicle(rec, i, "watchdog_holds"),
+                    world_vehicle(rec, i, "watchdog_lands")) for i in range(1, rec.n + 1)}
+    rec_s = recovery_time(rec.series(), t0, t1, rec.n, cfg.fleet.d_star, TOL)
+
+    def show(d: Mapping[int, float]) -> str:
+        return ", ".join(f"{i}: {fmt(v)}" for i, v in d.items())
+
+    checks = [
+        Check("hold_after_0.5s", all(0.4 <= v <= 0.75 for v in hold.values()),
+              f"vehicle stops [s after the cut] {show(hold)} (expected 0.5, +<=0.25)"),
+        Check("land_after_2s", all(1.9 <= v <= 2.4 for v in land.values()),
+              f"descent below {alt - 0.05:.2f} m [s after the cut] {show(land)} "
+              "(expected 2.0 + 0.1 for 5 cm at 0.5 m/s)"),
+        Check("watchdog_counted", all((h or 0) >= 1 and (la or 0) >= 1
+                                      for h, la in counters.values()),
+              f"world (holds, lands) per vehicle {counters}"),
+        Check("link_loss_reported", all(lost.values()),
+              f"VehicleStatus link_ok=False seen during the cut: {lost}"),
+        Check("agent_knows", all(math.isfinite(v) for v in knows.values()),
+              f"first 'vehicle_held' or non-OFFBOARD 'vehicle' event [s after the cut] "
+              f"{show(knows)}"),
+        Check("vehicles_back", all(math.isfinite(v) for v in again.values())
+              and all(math.isfinite(v) for v in up.values()),
+              f"OFFBOARD again [s after the link returned] {show(again)}; back at altitude "
+              f"{show(up)}"),
+        Check("formation_back", math.isfinite(rec_s),
+              f"formation back {fmt(rec_s)} s after the link returned"),
+    ]
+    notes = [f"stop {fmt(min(hold.values()))}-{fmt(max(hold.values()))} s, descent "
+             f"{fmt(min(land.values()))}-{fmt(max(land.values()))} s after cut",
+             f"agents told {fmt(max(knows.values()))} s after cut",
+             f"OFFBOARD again {fmt(max(again.values()))} s after link return"]
+    return finish("radio_cut", f"links.mavlink partitions [[{t0:.0f}, {t1:.0f}]] (all vehicles)",
+                  rec, base, checks, notes, rec_s)
+
+
+# --------------------------------------------------------------------------- motion capture
+
+
+def mocap(seed: int, out: Path, base: RunRecord) -> FaultResult:
+    """Mocap noise 1 cm, 30 % of frames dropped, and 400 ms gaps every 2.5 s from t = 4 s."""
+    gaps = [[t, t + 0.4] for t in (4.0, 6.5, 9.0, 11.5)]
+    cfg = fault_config(seed, {"sensors.mocap_noise_std_m": "0.01",
+                              "sensors.mocap_dropout_p": "0.3",
+                              "links.mocap.partitions": json.dumps(gaps)})
+    rec = run_fleet("mocap", cfg, out)
+    t_end = rec.marks["stop"]
+
+    def x_err(t0: float, t1: float) -> float:
+        return max((math.hypot(m.x_hat - cfg.target.x, m.y_hat - cfg.target.y)
+                    for m, _ in rec.probe.telemetry if t0 <= m.t <= t1), default=math.nan)
+
+    run_err, tail_err = x_err(3.0, t_end), x_err(t_end - TAIL_S, t_end)
+    betas = [m.beta_hat for m, _ in rec.probe.telemetry if m.t >= 3.0]
+    in_range = bool(betas) and all(0.0 <= b < TWO_PI for b in betas)
+    main = rec.processes.get("world", {}).get("main", {})
+    dropped, cut = main.get("mocap.dropped", 0), main.get("link.mocap.dropped_partition", 0)
+    checks = [
+        Check("estimates_bounded", run_err < 0.35 and tail_err < TOL * cfg.fleet.d_star
+              and in_range,
+              f"max |x_hat - x| from t = 3 s {run_err:.3f} m (< 0.35: a 0.4 s gap "
+              "dead-reckoned along the tangent is ~0.3 m off), in the last "
+              f"{TAIL_S:.0f} s {tail_err:.3f} m (< {TOL * cfg.fleet.d_star:.2f}, the formation's"
+              f" distance tolerance); beta_hat in [0, 2pi): {in_range}"),
+        Check("gaps_seen", dropped > 0 and cut > 0,
+              f"world dropped {dropped} frames at random and {cut} in the gaps"),
+    ]
+    rec_s = recovery_time(rec.series(), gaps[0][0], gaps[-1][1], rec.n, cfg.fleet.d_star, TOL)
+    notes = [f"x_hat off by up to {run_err:.2f} m in the gaps, {tail_err:.3f} m at the end",
+             f"formed (10 %) from t = {fmt(converge_time(rec), '.1f')} s"]
+    return finish("mocap", "sensors.mocap_noise_std_m=0.01, mocap_dropout_p=0.3, "
+                  "links.mocap gaps 0.4 s at t=4, 6.5, 9, 11.5 s", rec, base, checks, notes,
+                  rec_s)
+
+
+# --------------------------------------------------------------------------- clocks
+
+
+OFFSETS: dict[int, float] = {2: 0.06, 4: -0.04}
+
+
+class Angles:
+    """Interpolated true angles θ_i(t) [rad, unwrapped] about the target from the poses."""
+
+    def __init__(self, rec: RunRecord) -> None:
+        self.n = rec.n
+        self.ts: dict[int, np.ndarray] = {}
+        self.th: dict[int, np.ndarray] = {}
+        tx, ty = rec.target
+        for i, ps in rec.observer.poses.items():
+            arr = np.array(ps)
+            self.ts[i] = arr[:, 0]
+            self.th[i] = np.unwrap(np.arctan2(arr[:, 2] - ty, arr[:, 1] - tx))
+
+    def beta(self, i: int, t: float) -> float:
+        """β_i(t): the counterclockwise angle from agent i to agent i + 1, in [0, 2π)."""
+        j = i % self.n + 1
+        a = np.interp(t, self.ts[i], self.th[i])
+        b = np.interp(t, self.ts[j], self.th[j])
+        return float((b - a) % TWO_PI)
+
+
+def beta_bias(rec: RunRecord, t0: float) -> tuple[dict[int, float], dict[int, float], float]:
+    """Over accesses after t0 (true time): per agent, mean (β̂_i − β_i) and mean
+    (β_i − 2π/N); and the mean ω announced."""
+    ang = Angles(rec)
+    est, true, omegas = {}, {}, []
+    for i in range(1, rec.n + 1):
+        d = rec.offsets.get(i, 0.0)
+        acc = [a for a in rec.probe.accesses.get(i, []) if a.t - d >= t0 and a.beta_hat is not None]
+        errs = [a.beta_hat - ang.beta(i, a.t - d) for a in acc if a.beta_hat is not None]
+        devs = [ang.beta(i, a.t - d) - TWO_PI / rec.n for a in acc]
+        omegas += [a.omega for a in acc]
+        est[i] = float(np.mean(errs)) if errs else math.nan
+        true[i] = float(np.mean(devs)) if devs else math.nan
+    return est, true, float(np.mean(omegas)) if omegas else math.nan
+
+
+def offsets_of(rec: RunRecord) -> dict[int, float]:
+    """Each agent's clock offset estimated from its telemetry stamps vs their arrival here."""
+    return {i: estimate_offset([(m.t, arr) for m, arr in rec.probe.telemetry if m.agent == i])
+            for i in range(1, rec.n + 1)}
+
+
+def clock_offset(seed: int, out: Path, base: RunRecord) -> FaultResult:
+    """Agents' clocks skewed by tens of ms (``--clock-offset``): the bias of β̂ and of the
+    formation with ``clock.sync`` off, then the mitigation: the same skew with the agents
+    synchronising to the world's clock before t = 0 (agent/clock_sync.py)."""
+    start = time.monotonic()
+    n = N
+    delta = {i: OFFSETS.get(i, 0.0) for i in range(1, n + 1)}
+    args = {i: ["--clock-offset", repr(d)] for i, d in OFFSETS.items()}
+    rec = run_fleet("clock_offset", fault_config(seed, {"clock.sync": "false"}), out,
+                    agent_args=args, offsets=OFFSETS)
+    t_from = rec.marks["stop"] - 2 * TAIL_S
+    est, true, omega = beta_bias(rec, t_from)
+    b_est, b_true, _ = beta_bias(base, t_from)
+    pred = {i: omega * (delta[i] - delta[i % n + 1]) for i in range(1, n + 1)}
+    seen = offsets_of(rec)  # the launcher's view of the skew, from the telemetry stamps
+    rec2 = run_fleet("clock_offset_synced", fault_config(seed), out, agent_args=args)
+    clocks = {i: rec2.agent_metrics(i).get("clock", {}) for i in range(1, n + 1)}
+    theta = {i: float(c.get("offset_s", math.nan)) for i, c in clocks.items()}
+    residual = {i: delta[i] + theta[i] for i in range(1, n + 1)}  # what sync left over
+    rec2.offsets = {i: r for i, r in residual.items() if math.isfinite(r)}
+    est2, true2, _ = beta_bias(rec2, t_from)
+    def worst(d: Mapping[int, float]) -> float:
+        return max(abs(v) for v in d.values())
+
+    def show(d: Mapping[int, float], spec: str = "+.3f") -> str:
+        return ", ".join(f"{i}: {v:{spec}}" for i, v in d.items())
+
+    checks = [
+        Check("beta_hat_bias", worst(est) > worst(b_est) + 0.05,
+              f"mean beta_hat - beta [rad] per agent {show(est)}; baseline {show(b_est)}; "
+              f"naive omega*(d_i - d_j) {show(pred)} (omega {omega:.3f})"),
+        Check("formation_bias", worst(true) > worst(b_true) + 0.05,
+              f"mean beta - 2pi/N [rad] {show(true)}; baseline {show(b_true)}; skewed run "
+              + formation_check(rec, TOL).detail),
+        Check("offsets_estimated",
+              all(c.get("synced") for c in clocks.values())
+              and all(abs(r) < 0.002 for r in residual.values()),
+              f"agents' own offsets to the world's clock [s] {show(theta, '+.4f')} (true skew "
+              f"{show(delta, '+.3f')}; left over {show(residual, '+.4f')}, < 2 ms); the "
+              f"launcher saw {show(seen, '+.4f')} in the unsynchronised run"),
+        Check("mitigated", worst(est2) <= 0.25 * worst(est) and worst(true2) <= 0.25 * worst(true)
+              and worst(est2) <= worst(b_est) + 0.05,
+              f"synchronised (at least 4x smaller, within 0.05 rad of the baseline): "
+              f"beta_hat - beta {show(est2)}, beta - 2pi/N {show(true2)}"),
+    ]
+    data2, lost2 = data_check(rec2)
+    proc2 = process_check(rec2)
+    checks += [Check("data_synced_run", data2.ok, data2.detail),
+               Check("processes_synced_run", proc2.ok, proc2.detail)]
+    notes = [f"beta_hat bias up to {worst(est):.3f} rad unsynchronised (baseline "
+             f"{worst(b_est):.3f}; naive omega*delta {worst(pred):.3f})",
+             f"agents synchronised within {worst(residual) * 1e3:.2f} ms",
+             f"then: {worst(est2):.3f} rad"]
+    res = finish("clock_offset", "--clock-offset agent 2 +60 ms, agent 4 -40 ms; clock.sync "
+                 "off, then on", rec, base, checks, notes,
+                 wall_s=time.monotonic() - start,
+                 mission=formation_check(rec2, TOL, "formation_synced_run"))
+    return FaultResult(res.fault, res.parameters, res.outcome, res.recovery_s,
+                       res.extra_accesses, res.data_lost + lost2, res.notes, res.checks,
+                       res.wall_s, res.run_dir)
