@@ -24,6 +24,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
+from tests.integration.mavlink_client import mavlink2_client
 from world.mavlink_vehicle import MavlinkVehicle, run_vehicles
 from world.vehicle import VehicleParams, VehicleState
 
@@ -149,27 +150,6 @@ def armed(hb: Any) -> bool:
 
 def speed(m: Any) -> float:
     return math.sqrt(m.vx**2 + m.vy**2 + m.vz**2)
-
-
-@contextlib.contextmanager
-def mavlink2_client(port: int) -> Iterator[Any]:
-    """mavutil ``udpout`` connection speaking MAVLink 2; restores mavutil's dialect after."""
-    old_env, old_dialect = os.environ.get("MAVLINK20"), mavutil.current_dialect
-    os.environ["MAVLINK20"] = "1"
-    conn = None
-    try:
-        conn = mavutil.mavlink_connection(
-            f"udpout:127.0.0.1:{port}", source_system=255, source_component=190, dialect="common"
-        )
-        yield conn
-    finally:
-        if conn is not None:
-            conn.close()
-        if old_env is None:
-            os.environ.pop("MAVLINK20", None)
-        else:
-            os.environ["MAVLINK20"] = old_env
-        mavutil.set_dialect(old_dialect)
 
 
 @pytest.fixture

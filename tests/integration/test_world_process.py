@@ -26,13 +26,14 @@ from typing import Any
 
 import psutil
 import pytest
-from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
 from deploy import wire
 from deploy.config import DeployConfig, load_config
+from deploy.ports import free_port, free_udp_block
 from deploy.session import client_config, initial_positions, open_session
 from deploy.supervise import Child, Supervisor, ready_file
+from tests.integration.mavlink_client import mavlink2_client
 
 pytestmark = pytest.mark.integration
 
@@ -54,31 +55,6 @@ VELOCITY_MASK = (
 
 
 # --------------------------------------------------------------------------- ports and fixture
-
-
-def free_tcp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def free_udp_base(n: int, attempts: int = 50) -> int:
-    """A port p such that UDP p .. p + n - 1 on 127.0.0.1 are free right now."""
-    for _ in range(attempts):
-        with contextlib.ExitStack() as stack:
-            first = stack.enter_context(socket.socket(socket.AF_INET, socket.SOCK_DGRAM))
-            first.bind(("127.0.0.1", 0))
-            base = int(first.getsockname()[1])
-            if base + n - 1 > 65535:
-                continue
-            try:
-                for k in range(1, n):
-                    s = stack.enter_context(socket.socket(socket.AF_INET, socket.SOCK_DGRAM))
-                    s.bind(("127.0.0.1", base + k))
-            except OSError:
-                continue
-            return base
-    raise RuntimeError(f"no {n} consecutive free UDP ports found")
 
 
 @dataclass
@@ -108,9 +84,9 @@ def start_world(sup: Supervisor, tmp: Path, name: str, endpoint: str, overrides:
 @pytest.fixture(scope="module")
 def lab(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Lab]:
     tmp = tmp_path_factory.mktemp("world")
-    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     fleet = f"w{os.getpid()}"
-    overrides = [f"fleet.n={N}", f"fleet.name={fleet}", f"vehicles.base_port={free_udp_base(N)}"]
+    overrides = [f"fleet.n={N}", f"fleet.name={fleet}", f"vehicles.base_port={free_udp_block(N)}"]
     with Supervisor(tmp / "logs") as sup:
         router_ready = tmp / "router.ready"
         router = sup.start("router", ["deploy.router", "--listen", endpoint,
@@ -281,27 +257,6 @@ def test_metrics_and_liveliness(lab: Lab) -> None:
     assert mv.values["armed"] is False and mv.values["mocap.published"] > 0
 
 
-@contextlib.contextmanager
-def mavlink2_client(port: int) -> Iterator[Any]:
-    """A mavutil ``udpout`` connection speaking MAVLink 2; restores mavutil's dialect after."""
-    old_env, old_dialect = os.environ.get("MAVLINK20"), mavutil.current_dialect
-    os.environ["MAVLINK20"] = "1"
-    conn = None
-    try:
-        conn = mavutil.mavlink_connection(
-            f"udpout:127.0.0.1:{port}", source_system=255, source_component=190, dialect="common"
-        )
-        yield conn
-    finally:
-        if conn is not None:
-            conn.close()
-        if old_env is None:
-            os.environ.pop("MAVLINK20", None)
-        else:
-            os.environ["MAVLINK20"] = old_env
-        mavutil.set_dialect(old_dialect)
-
-
 class Pilot:
     """Streams a velocity setpoint at 20 Hz while it waits for acknowledgements."""
 
@@ -367,7 +322,7 @@ def test_sensor_and_link_impairments(lab: Lab) -> None:
     p = wire.prefix(fleet)
     epoch = time.time()
     overrides = [
-        "fleet.n=2", f"fleet.name={fleet}", f"vehicles.base_port={free_udp_base(2)}",
+        "fleet.n=2", f"fleet.name={fleet}", f"vehicles.base_port={free_udp_block(2)}",
         "sensors.mocap_latency_s=0.04", "links.mocap.delay_s=0.05", "sensors.mocap_dropout_p=0.3",
         "sensors.mocap_noise_std_m=0.01", "sensors.bearing_noise_std_rad=0.05",
         "links.bearing.delay_s=0.2", "links.bearing.loss_p=0.5",
@@ -419,7 +374,7 @@ def test_sensor_and_link_impairments(lab: Lab) -> None:
 
 
 def test_real_vehicle_gets_no_mocap_and_bearings_from_its_pose(lab: Lab) -> None:
-    base = free_udp_base(2)
+    base = free_udp_block(2)
     fleet = f"{lab.fleet}r"
     p = wire.prefix(fleet)
     real = f'[{{agent = 1, uri = "udpout:127.0.0.1:{base + 2}"}}]'  # never bound by the world
@@ -455,7 +410,7 @@ def test_real_vehicle_gets_no_mocap_and_bearings_from_its_pose(lab: Lab) -> None
 
 
 def test_sigterm_stops_the_world_cleanly(lab: Lab) -> None:
-    overrides = ["fleet.n=2", f"fleet.name={lab.fleet}x", f"vehicles.base_port={free_udp_base(2)}"]
+    overrides = ["fleet.n=2", f"fleet.name={lab.fleet}x", f"vehicles.base_port={free_udp_block(2)}"]
     world = start_world(lab.sup, lab.tmp, "world-stop", lab.endpoint, overrides, time.time())
     pid = world.pid
     world.kill(signal.SIGTERM)
