@@ -336,7 +336,7 @@ def open_vehicle(
         on_latency(value)
 
     transport = Transport(
-        link._sock,
+        link.socket,
         peer,
         clock,
         record,
@@ -344,8 +344,7 @@ def open_vehicle(
         in_line=make_line(mav, cfg.links.rng("mavlink", agent, 1)),
         learn_peer=learn,
     )
-    # VehicleLink has no transport parameter yet: its socket is swapped for the Transport.
-    link._sock = transport  # type: ignore[assignment]
+    link.use_transport(transport)
     return Vehicle(
         agent=agent,
         link=link,

@@ -35,7 +35,7 @@ import math
 import socket
 from dataclasses import dataclass
 from enum import Enum
-from typing import Any
+from typing import Any, Protocol
 
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -275,6 +275,20 @@ class OffboardStartup:
 # ================================================================ I/O shell
 
 
+class Datagrams(Protocol):
+    """What a :class:`VehicleLink` needs of its socket: a UDP socket, or a transport around one."""
+
+    def fileno(self) -> int: ...
+
+    def getsockname(self) -> Any: ...
+
+    def recv(self, bufsize: int) -> bytes: ...
+
+    def sendto(self, frame: bytes, addr: Any) -> int: ...
+
+    def close(self) -> None: ...
+
+
 class VehicleLink:
     """One vehicle: a UDP socket, a :class:`Commander`, telemetry, the OFFBOARD start-up.
 
@@ -322,7 +336,7 @@ class VehicleLink:
         self._source_system = source_system
         self._decoder = Decoder(system=sysid)
         self._commander = Commander(self._write, encoder=self._encoder, mode=mode)
-        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock: Datagrams = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self._sock.setblocking(False)
             self._sock.bind((local_host, local_port))
@@ -398,6 +412,20 @@ class VehicleLink:
 
     def fileno(self) -> int:
         return self._sock.fileno()
+
+    @property
+    def socket(self) -> socket.socket:
+        """The UDP socket the link opened (bound, non-blocking)."""
+        sock = self._sock
+        if not isinstance(sock, socket.socket):
+            raise RuntimeError("the link's datagrams go through a transport; its socket is inside")
+        return sock
+
+    def use_transport(self, transport: Datagrams) -> None:
+        """Send and receive through ``transport`` instead of the socket (the radio bridge puts
+        its link model and latency stamping there); the transport owns the socket from now on
+        and closes it with :meth:`close`."""
+        self._sock = transport
 
     # ------------------------------------------------------------ actions
 

@@ -489,3 +489,39 @@ def test_constructor_checks() -> None:
         VehicleLink(1, ("127.0.0.1", 9), rate_hz=2.0)
     with pytest.raises(ValueError, match="sysid"):
         VehicleLink(0, ("127.0.0.1", 9))
+
+
+def test_a_transport_takes_over_the_links_datagrams() -> None:
+    class Recorder:
+        def __init__(self, sock: socket.socket) -> None:
+            self.sock, self.sent, self.closed = sock, [], False
+
+        def fileno(self) -> int:
+            return self.sock.fileno()
+
+        def getsockname(self) -> object:
+            return self.sock.getsockname()
+
+        def recv(self, bufsize: int) -> bytes:
+            return self.sock.recv(bufsize)
+
+        def sendto(self, frame: bytes, addr: object) -> int:
+            self.sent.append((frame, addr))
+            return len(frame)
+
+        def close(self) -> None:
+            self.closed = True
+            self.sock.close()
+
+    link = VehicleLink(1, ("127.0.0.1", 9), 0)
+    rec = Recorder(link.socket)
+    link.use_transport(rec)
+    with pytest.raises(RuntimeError, match="transport"):
+        link.socket  # noqa: B018
+    link.start_offboard(0.0)
+    link.poll(0.0)
+    link.keepalive(0.1)
+    assert rec.sent and all(addr == ("127.0.0.1", 9) for _, addr in rec.sent)
+    assert rec.sent[0][0][0] == 0xFD  # MAVLink 2 frames
+    link.close()
+    assert rec.closed
