@@ -666,6 +666,22 @@ def attack_bearing(rogue: Rogue) -> None:
     run_examples(st.tuples(JUNK_CHUNKS, st.just(b"") | payloads("random", BEARING_REQUEST)), query)
 
 
+def attack_clock(rogue: Rogue) -> None:
+    """The world's clock takes no input: junk payloads and key chunks each get one reading
+    (read-only, nothing to corrupt; the ACL limits who may ask)."""
+    pattern = wire.clock_key(rogue.p, "*")
+
+    def query(case: tuple[str, bytes]) -> None:
+        chunk, payload = case
+        replies = rogue.get(f"{pattern[:-2]}/{chunk}", payload)
+        assert len(replies) == 1, f"{len(replies)} clock replies"
+        reading = wire.decode(replies[0].ok.payload.to_bytes(), wire.ClockReading)
+        assert math.isfinite(reading.t)
+
+    run_examples(st.tuples(st.integers(1, N).map(str) | JUNK_CHUNKS,
+                           st.just(b"") | payloads("random", BEARING_REQUEST)), query)
+
+
 def attack_subscribers(rogue: Rogue) -> None:
     """Junk on the keys the radio bridge and the agents subscribe to."""
     boundaries = (
@@ -813,7 +829,8 @@ def outcome(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Outcome]:
             t0 = fleet.mission_time()
             for attack in (
                 lambda: attack_cloud(rogue), lambda: replay_rows(rogue, old),
-                lambda: attack_bearing(rogue), lambda: attack_subscribers(rogue),
+                lambda: attack_bearing(rogue), lambda: attack_clock(rogue),
+                lambda: attack_subscribers(rogue),
                 lambda: replay_streams(rogue), lambda: attack_vehicles(rogue),
                 lambda: attack_radio_mavlink(rogue, ports),
             ):

@@ -26,6 +26,7 @@ SAMPLES: list[Any] = [
     wire.VehicleStatus(5, 3.0, True, "OFFBOARD", True, 300, 2, 3),
     wire.AgentTelemetry(2, 4.0, 0.1, -0.1, 1.25, 0.8, 4.5, 4.1, 10, 40),
     wire.AgentEvent(2, 4.0, "access", "neighbour 3"),
+    wire.ClockReading(12.345),  # keep new types here: the tests index the ones above
     wire.Metrics("cloud", "main", 1.7e9, {"acks": 3, "commit_ms_max": 1.5, "ok": True, "s": "x"}),
 ]
 
@@ -164,6 +165,7 @@ REJECTIONS: list[tuple[str, bytes, type | None, str]] = [
     ("phi_hat NaN", _raw(phi_hat=[math.nan, 1.0]), None, "non_finite"),
     ("pose x inf", _kind_map(SAMPLES[4], x=math.inf), None, "non_finite"),
     ("metric NaN", _kind_map(SAMPLES[-1], values={"a": math.nan}), None, "non_finite"),
+    ("clock NaN", _kind_map(SAMPLES[-2], t=math.nan), None, "non_finite"),
     ("seq negative", _kind_map(SAMPLES[4], seq=-1), None, "out_of_range"),
     ("seq beyond 2**63", _kind_map(SAMPLES[4], seq=_BIG), None, "out_of_range"),
     ("metric beyond 2**63", _kind_map(SAMPLES[-1], values={"a": _BIG}), None, "out_of_range"),
