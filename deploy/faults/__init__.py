@@ -129,6 +129,7 @@ from deploy.faults.settings import (  # noqa: F401
     LINKS,
     LOOSE,
     MISSION_S,
+    NOISY,
     SEED,
     STALL_LATE_MEAN_MS,
     TAIL_S,

@@ -8,6 +8,9 @@ FAULT_T = 8.0  # when a timed fault starts [s]; the baseline is formed within 10
 TAIL_S = 5.0  # the formation is judged over the last TAIL_S of the mission [s]
 TOL = 0.10  # formation tolerance, fraction of D* and of 2π/N
 LOOSE = 0.30  # the looser tolerance of a fleet flying through a lossy, late radio link
+NOISY = 0.20  # the formation tolerance under 1 cm mocap noise: each agent balances its gaps
+# about its own x_hat, which the mocap scenario bounds by TOL * D* = 0.1 m at the end; two
+# neighbours' centres 0.2 m apart make up to 0.2 rad (16 % of 2pi/5) of physical gap error
 ACK_MARGIN_S = 0.1  # scheduling slack added to the request timeout when reading acks [s]
 STALL_LATE_MEAN_MS = 3.0  # a run whose world ticks are later than this on average is re-made
 BASE_OVERRIDES: dict[str, str] = {

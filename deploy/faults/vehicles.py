@@ -23,7 +23,7 @@ from deploy.faults.analysis import (
 from deploy.faults.checks import converge_time, data_check, finish, formation_check, process_check
 from deploy.faults.results import Check, FaultResult
 from deploy.faults.runner import RunRecord, fault_config, run_fleet
-from deploy.faults.settings import FAULT_T, LOOSE, TAIL_S, TOL, N
+from deploy.faults.settings import FAULT_T, LOOSE, NOISY, TAIL_S, TOL, N
 
 # --------------------------------------------------------------------------- radio link
 
@@ -145,12 +145,14 @@ def mocap(seed: int, out: Path, base: RunRecord) -> FaultResult:
         Check("gaps_seen", dropped > 0 and cut > 0,
               f"world dropped {dropped} frames at random and {cut} in the gaps"),
     ]
-    rec_s = recovery_time(rec.series(), gaps[0][0], gaps[-1][1], rec.n, cfg.fleet.d_star, TOL)
+    rec_s = recovery_time(rec.series(), gaps[0][0], gaps[-1][1], rec.n, cfg.fleet.d_star,
+                          NOISY)
     notes = [f"x_hat off by up to {run_err:.2f} m in the gaps, {tail_err:.3f} m at the end",
-             f"formed (10 %) from t = {fmt(converge_time(rec), '.1f')} s"]
+             f"formed (10 %) from t = {fmt(converge_time(rec), '.1f')} s",
+             f"({NOISY:.0%}) from t = {fmt(converge_time(rec, NOISY), '.1f')} s"]
     return finish("mocap", "sensors.mocap_noise_std_m=0.01, mocap_dropout_p=0.3, "
                   "links.mocap gaps 0.4 s at t=4, 6.5, 9, 11.5 s", rec, base, checks, notes,
-                  rec_s)
+                  rec_s, tol=NOISY)
 
 
 # --------------------------------------------------------------------------- clocks
