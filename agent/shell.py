@@ -136,6 +136,7 @@ class AgentShell:
     _next_telemetry: float = -math.inf
     _cmd_seq: int = 0
     _u: Vec = (0.0, 0.0)
+    _commands: list[tuple[float, Vec]] = field(default_factory=list)  # (sent, u) since the pose
     _started: bool = False
 
     def __post_init__(self) -> None:
@@ -154,6 +155,9 @@ class AgentShell:
             self.counters.stale_poses += 1
             return
         self._pose_seq = pose.seq
+        # the commands since this pose, from the one in force when it was taken
+        keep = [k for k, (t_k, _) in enumerate(self._commands) if t_k <= pose.t]
+        self._commands = self._commands[keep[-1] if keep else 0 :] or [(pose.t, self._u)]
         self._pose = (pose.x, pose.y)
         self._pose_z = pose.z
         self._pose_t = pose.t
@@ -228,9 +232,10 @@ class AgentShell:
         return max(now, min(times))
 
     def _y(self, t: float) -> Vec:
-        """This agent's position at mission time t, dead-reckoned from the latest pose."""
+        """This agent's position at mission time t, dead-reckoned from the latest pose along
+        the commands sent since."""
         assert self._pose is not None
-        return predict_position(self._pose, self._pose_t, self._u, t)
+        return predict_position(self._pose, self._pose_t, self._commands, t)
 
     # ---------------------------------------------------------------- requests
     def _new_request(self, now: float, kind: str, **kw: Any) -> _Pending:
@@ -352,6 +357,10 @@ class AgentShell:
             vx, vy = self.core.velocity(y, self.command_hold, self.velocity_lead)  # (8b)
         vz = self.altitude_gain * (self.altitude - self._pose_z) if self._pose else 0.0
         self._u = (vx, vy)
+        if len(self._commands) < 64:  # ≥ 0.64 s of commands: more than dead reckoning uses
+            self._commands.append((now, self._u))
+        else:  # no pose for long: keep the early ones, and the latest last
+            self._commands[-1] = (now, self._u)
         self._cmd_seq += 1
         self.counters.commands += 1
         pose_t = self._pose_t if math.isfinite(self._pose_t) else now

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 from agent.core.geometry import Vec, add, angle_ccw, normalized, perp, rot, scale, sub
 from agent.core.row import CloudRow
 
@@ -41,10 +43,37 @@ def velocity(d_star: float, omega: float, phi_hat: Vec) -> Vec:
     return scale(d_star * omega, perp(phi_hat))
 
 
-def predict_position(y: Vec, t_y: float, u: Vec, t: float, max_age: float = 0.1) -> Vec:
-    """Dead-reckon a pose y measured at t_y to time t with the velocity u being commanded
+def predict_position(
+    y: Vec,
+    t_y: float,
+    commands: Sequence[tuple[float, Vec]],
+    t: float,
+    max_age: float = 0.5,
+) -> Vec:
+    """Dead-reckon a pose y measured at t_y to time t along the velocity commands sent since
     [m, m/s, s].  (9a) needs y and φ at the same instant, and (12) needs φ̂ at the access: a
-    mocap pose is some milliseconds old (at 1.8 m/s, 10 ms is 1.8 % of D* = 1 m).  Ages beyond
-    ``max_age`` are not extrapolated further (a stale stream is not trusted)."""
-    dt = min(max(t - t_y, 0.0), max_age)
-    return (y[0] + u[0] * dt, y[1] + u[1] * dt)
+    mocap pose is some milliseconds old (at 1.8 m/s, 10 ms is 1.8 % of D* = 1 m), and in a
+    gap of the stream several hundred.
+
+    ``commands``: (time sent, u) in time order, starting with the one in force at t_y; each
+    holds until the next.  Integrating them, rather than extrapolating the last one along a
+    straight line, follows the arc the chord-corrected commands (8b) fly: after a 0.4 s gap at
+    1.8 rad/s a straight line ends ~0.25 m outside the circle.  Ages beyond ``max_age`` are not
+    extrapolated further (a stale stream is not trusted)."""
+    t_end = min(t, t_y + max_age)
+    if t_end <= t_y or not commands:
+        return y
+    x0, x1 = y
+    start = t_y
+    u = commands[0][1]
+    for t_k, u_k in commands[1:]:
+        if t_k >= t_end:
+            break
+        if t_k > start:
+            x0 += u[0] * (t_k - start)
+            x1 += u[1] * (t_k - start)
+            start = t_k
+        u = u_k
+    x0 += u[0] * (t_end - start)
+    x1 += u[1] * (t_end - start)
+    return (x0, x1)

@@ -136,10 +136,11 @@ def mocap(seed: int, out: Path, base: RunRecord) -> FaultResult:
     main = rec.processes.get("world", {}).get("main", {})
     dropped, cut = main.get("mocap.dropped", 0), main.get("link.mocap.dropped_partition", 0)
     checks = [
-        Check("estimates_bounded", run_err < 0.35 and tail_err < TOL * cfg.fleet.d_star
+        Check("estimates_bounded", run_err < 0.15 and tail_err < TOL * cfg.fleet.d_star
               and in_range,
-              f"max |x_hat - x| from t = 3 s {run_err:.3f} m (< 0.35: a 0.4 s gap "
-              "dead-reckoned along the tangent is ~0.3 m off), in the last "
+              f"max |x_hat - x| from t = 3 s {run_err:.3f} m (< 0.15: a 0.4 s gap is "
+              "dead-reckoned along the commands sent; along the last one's straight line it "
+              "was 0.20-0.24 m off), in the last "
               f"{TAIL_S:.0f} s {tail_err:.3f} m (< {TOL * cfg.fleet.d_star:.2f}, the formation's"
               f" distance tolerance); beta_hat in [0, 2pi): {in_range}"),
         Check("gaps_seen", dropped > 0 and cut > 0,

@@ -161,3 +161,29 @@ def test_lead_compensates_a_first_order_velocity_lag():
     # steady state of the lag for a command rotating at ω: v = u_cmd / (1 + iωτ)
     c = complex(*u_cmd) / complex(1.0, w * tau)
     assert (c.real, c.imag) == pytest.approx(u_ideal, abs=1e-12)
+
+
+def test_dead_reckoning_follows_the_commands_sent_since_the_pose():
+    from agent.core.estimates import predict_position
+
+    y, t_y = (1.0, 0.0), 10.0
+    cmds = [(9.99, (0.0, 1.0)), (10.1, (-1.0, 0.0)), (10.2, (0.0, -2.0))]
+    # 0.1 s at (0, 1), 0.1 s at (-1, 0), 0.05 s at (0, -2)
+    assert predict_position(y, t_y, cmds, 10.25) == pytest.approx((0.9, 0.0))
+    assert predict_position(y, t_y, cmds, 9.0) == y  # no prediction backwards
+    assert predict_position(y, t_y, [], 11.0) == y
+    # capped at max_age: a stale stream is not extrapolated further
+    assert predict_position(y, t_y, cmds[:1], 12.0, max_age=0.5) == pytest.approx((1.0, 0.5))
+
+
+def test_dead_reckoning_along_the_arc_beats_the_straight_line():
+    # commands of a vehicle on the unit circle at 1.8 rad/s, one every 10 ms, through a 0.4 s gap
+    from agent.core.estimates import predict_position
+
+    w, dt = 1.8, 0.01
+    cmds = [(k * dt, (-w * math.sin(w * k * dt), w * math.cos(w * k * dt))) for k in range(40)]
+    end = predict_position((1.0, 0.0), 0.0, cmds, 0.4)
+    line = predict_position((1.0, 0.0), 0.0, cmds[:1], 0.4)
+    truth = (math.cos(w * 0.4), math.sin(w * 0.4))
+    err_arc, err_line = math.dist(end, truth), math.dist(line, truth)
+    assert err_arc < 0.02 < 0.2 < err_line  # ~1 cm (Euler at 10 ms) against ~0.25 m
