@@ -1,5 +1,5 @@
 """An agent's clock synchronised to the world's: Cristian's algorithm with NTP's minimum-delay
-filter.  Pure: the samples are given; :func:`measure` in :mod:`agent.process` takes them.
+filter.  Pure: the samples are given; :func:`agent.process.sync_clock` takes them.
 
 Why it matters (docs/FAULTS.md, clock offsets): the world stamps mocap poses and answers the
 bearing sensor with its mission clock, and every agent's row carries the agent's own clock.

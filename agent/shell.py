@@ -192,8 +192,9 @@ class AgentShell:
     def on_vehicle(self, now: float, status: wire.VehicleStatus) -> None:
         """A status of this agent's vehicle from its radio: does it follow the commands?"""
         following = status.link_ok and status.armed and status.mode == "OFFBOARD"
-        if following == self.core.vehicle_held:  # a change
-            self.core.on_vehicle(now, following)
+        was_held = self.core.vehicle_held
+        self.core.on_vehicle(now, following)
+        if self.core.vehicle_held != was_held:
             self._event(now, "vehicle_follows" if following else "vehicle_held", status.mode)
 
     def tick(self, now: float) -> None:

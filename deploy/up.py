@@ -156,10 +156,12 @@ class Fleet:
         it gives up because none came up)."""
         try:
             self._wait(f"radio-{name}")
+            failures = self._vehicle_failures(name)
         except ChildNotReady:
-            if not self._vehicle_failures(name):
+            failures = self._vehicle_failures(name)
+            if not failures:
                 raise
-        for agent, why in self._vehicle_failures(name).items():
+        for agent, why in failures.items():
             real = [k for k, v in enumerate(self.cfg.vehicles.real) if v.agent == agent]
             if real:
                 key, value = f"vehicles.real[{real[0]}].uri", self.cfg.vehicles.real[real[0]].uri

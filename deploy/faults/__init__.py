@@ -41,7 +41,6 @@ small exec wrapper that starts a process inside network namespace ``NS``.
 from __future__ import annotations
 
 from deploy.faults.analysis import (  # noqa: F401
-    _ACCESS,
     AccessInfo,
     Series,
     acked_uploads,
@@ -72,13 +71,6 @@ from deploy.faults.cloud_agents import (  # noqa: F401
     Netns,
     NetnsError,
     NetnsFleet,
-    _after_restart,
-    _cloud_loss,
-    _collect_rows,
-    _free_subnet,
-    _ip,
-    _netns_exec,
-    _read_disk,
     access_window,
     agent_netns,
     agent_partition,
@@ -97,8 +89,6 @@ from deploy.faults.cloud_agents import (  # noqa: F401
 )
 from deploy.faults.configs import (  # noqa: F401
     BAD_CONFIGS,
-    _case_check,
-    _procs_mentioning,
     bad_config,
     missing_vehicle,
     run_up,
@@ -112,7 +102,6 @@ from deploy.faults.runner import (  # noqa: F401
     Action,
     Probe,
     RunRecord,
-    _run_once,
     cloud_db,
     fault_config,
     kill,
@@ -141,7 +130,6 @@ from deploy.faults.suite import (  # noqa: F401
     END,
     SCENARIOS,
     Scenario,
-    _row_json,
     main,
     run_suite,
     table_block,

@@ -12,6 +12,7 @@ never known gaps.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -188,7 +189,9 @@ def judge(row: FaultResult, table: list[FaultResult], *mission: str,
     """Record the row; assert the mission checks exist, every non-gap check holds and no
     acknowledged row was lost; report failed known gaps as xfail."""
     table.append(row)
-    if row.outcome == "skip":
+    if row.outcome == "skip":  # only the real partition: no network namespace on this machine
+        if os.environ.get("CI"):  # CI's machines create them: a missing capability is a failure
+            pytest.fail(f"{row.fault} could not run in CI: {row.notes}")
         pytest.skip(row.notes)
     for name in (*mission, "data", "processes"):
         row.check(name)  # KeyError if the scenario lost one of its assertions
