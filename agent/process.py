@@ -2,7 +2,8 @@
 
 Zenoh callbacks only decode and enqueue; ONE loop drains the inbox into the shell and calls
 ``shell.tick`` at the shell's next wake-up.  Keys (``deploy.wire``, p = circumnav/<fleet>):
-subscribes ``{p}/mocap/pose/{i}`` (or the radio's telemetry poses) and ``{p}/radio/status/{i}``;
+subscribes ``{p}/mocap/pose/{i}`` (or the radio's telemetry poses), ``{p}/radio/status/{i}`` and
+its neighbour's ``{p}/radio/status/{j}``;
 queries ``{p}/world/bearing/{i}``, ``{p}/cloud/row/{j}``, ``{p}/cloud/write/{i}``; publishes
 ``{p}/radio/cmd/{i}``, ``{p}/agent/telemetry/{i}``, ``{p}/agent/event/{i}``; liveliness token
 ``{p}/alive/agent/{i}``, and watches ``{p}/alive/agent/{j}`` of its neighbour.
@@ -184,6 +185,9 @@ def main(conf: Any, cfg: DeployConfig, st: AgentSettings) -> int:
             velocity_lead=command_lead(cfg),
             start_time=0.0,
             cloud_link=_links(cfg, "cloud", i),
+            # microseconds of the wall clock: a restarted process's commands continue above
+            # its predecessor's (100 commands/s against 10^6 numbers/s)
+            cmd_seq_start=time.time_ns() // 1000,
             # links.bearing is applied by the world (the sensor's side), links.mocap by the
             # world, links.command and links.mavlink by the radio bridge: each link once.
         )
@@ -194,20 +198,27 @@ def main(conf: Any, cfg: DeployConfig, st: AgentSettings) -> int:
             except wire.WireError:
                 inbox.put(("bad", None, None))
 
-        def on_status(sample: Any) -> None:
-            try:
-                status = wire.decode(sample.payload.to_bytes(), wire.VehicleStatus)
-            except wire.WireError:
-                inbox.put(("bad", None, None))
-                return
-            inbox.put(("status", None, status) if status.agent == i else ("bad", None, None))
+        def status_cb(kind: str, agent: int) -> Any:
+            def on_status(sample: Any) -> None:
+                try:
+                    status = wire.decode(sample.payload.to_bytes(), wire.VehicleStatus)
+                except wire.WireError:
+                    inbox.put(("bad", None, None))
+                    return
+                ok = status.agent == agent
+                inbox.put((kind, None, status) if ok else ("bad", None, None))
+
+            return on_status
 
         def on_alive(sample: Any) -> None:
             inbox.put(("alive", None, sample.kind == zenoh.SampleKind.PUT))
 
         subs = [
             session.declare_subscriber(wire.pose_key(p, i), direct(on_pose)),
-            session.declare_subscriber(wire.status_key(p, i), direct(on_status)),
+            session.declare_subscriber(wire.status_key(p, i), direct(status_cb("status", i))),
+            session.declare_subscriber(
+                wire.status_key(p, j), direct(status_cb("neighbour_status", j))
+            ),
             session.liveliness().declare_subscriber(
                 wire.alive_key(p, "agent", str(j)), on_alive, history=True
             ),
@@ -245,6 +256,8 @@ def main(conf: Any, cfg: DeployConfig, st: AgentSettings) -> int:
                         )
                     )
                     last_status = key
+            elif kind == "neighbour_status":
+                shell.on_neighbour_vehicle(now, msg)
             elif kind == "alive":
                 shell.on_neighbour(now, msg)
                 transport.publish_event(

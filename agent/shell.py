@@ -114,6 +114,9 @@ class AgentShell:
     velocity_lead: float = 0.0  # [s] the vehicle's velocity-loop time constant, if any
     start_time: float = -math.inf  # mission time before which the agent only hovers
     cloud_link: tuple[LinkModel, LinkModel] | None = None  # (request leg, reply leg)
+    # the first command's sequence number - 1: the radio drops a command whose seq is not above
+    # the last it took, so a restarted process must continue above its predecessor's
+    cmd_seq_start: int = 0
     bearing_link: tuple[LinkModel, LinkModel] | None = None
     core: AgentCore = field(init=False)
     counters: ShellCounters = field(default_factory=ShellCounters)
@@ -138,9 +141,12 @@ class AgentShell:
     _u: Vec = (0.0, 0.0)
     _commands: list[tuple[float, Vec]] = field(default_factory=list)  # (sent, u) since the pose
     _started: bool = False
+    _neighbour_alive: bool = True  # liveliness of the neighbour's process
+    _neighbour_commanded: bool = True  # its radio streams its commands (VehicleStatus.stream)
 
     def __post_init__(self) -> None:
         self.core = AgentCore(self.i, self.params)
+        self._cmd_seq = self.cmd_seq_start
         if self.cloud_link is not None:
             self._out = DelayLine(self.cloud_link[0])
             self._in = DelayLine(self.cloud_link[1])
@@ -187,11 +193,41 @@ class AgentShell:
 
     def on_neighbour(self, now: float, alive: bool) -> None:
         """The neighbour's process left or came back (liveliness); the core re-plans."""
-        self.core.on_neighbour(now, alive)
+        self._neighbour_present(now, alive=alive, commanded=self._neighbour_commanded)
+
+    def on_neighbour_vehicle(self, now: float, status: wire.VehicleStatus) -> None:
+        """A status of the neighbour's vehicle from its radio.  When its commands stop
+        arriving there (the radio holds it: ``stream`` not ``"fresh"``) the neighbour's process
+        may be alive but cut off from the network, cloud included, so its row cannot say that
+        its vehicle stands still: the core takes it as gone until it writes a newer row."""
+        if status.stream == "waiting":
+            return  # its radio has had no command since it started: nothing to go by
+        commanded = status.stream == "fresh"
+        if commanded != self._neighbour_commanded:
+            kind = "neighbour_follows" if commanded else "neighbour_held"
+            self._event(now, kind, f"agent {status.agent}: stream {status.stream}")
+        # held since stream_since: it stands where its row puts it then
+        stopped_at = None if commanded else min(status.stream_since, now)
+        self._neighbour_present(now, self._neighbour_alive, commanded, stopped_at)
+
+    def _neighbour_present(
+        self, now: float, alive: bool, commanded: bool, stopped_at: float | None = None
+    ) -> None:
+        was = self._neighbour_alive and self._neighbour_commanded
+        self._neighbour_alive, self._neighbour_commanded = alive, commanded
+        if (alive and commanded) != was:
+            self.core.on_neighbour(now, alive and commanded, stopped_at)
 
     def on_vehicle(self, now: float, status: wire.VehicleStatus) -> None:
-        """A status of this agent's vehicle from its radio: does it follow the commands?"""
-        following = status.link_ok and status.armed and status.mode == "OFFBOARD"
+        """A status of this agent's vehicle from its radio: does it follow the commands?  Not
+        when the link is down, it is not armed in OFFBOARD, or this agent's commands do not
+        reach the radio (``stream`` holding or stopped)."""
+        following = (
+            status.link_ok
+            and status.armed
+            and status.mode == "OFFBOARD"
+            and status.stream in ("fresh", "waiting")
+        )
         was_held = self.core.vehicle_held
         self.core.on_vehicle(now, following)
         if self.core.vehicle_held != was_held:

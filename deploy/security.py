@@ -93,9 +93,10 @@ def grants(cfg: DeployConfig) -> tuple[Grant, ...]:
 
     Agent i (neighbour j = i mod N + 1) writes only its own row (put on ``cloud/row/i``, get
     on ``cloud/write/i``), reads only row j, measures only its own bearing, publishes only its
-    own command, telemetry and events.  Only the world publishes poses and answers bearing
-    queries; only the cloud answers row and write queries; radios publish only their agents'
-    status (and poses when ``vehicles.pose_source = "telemetry"``); the observer reads.
+    own command, telemetry and events, and hears its own vehicle's status and its neighbour's.
+    Only the world publishes poses and answers bearing queries; only the cloud answers row and
+    write queries; radios publish only their agents' status (and poses when
+    ``vehicles.pose_source = "telemetry"``); the observer reads.
     """
     p, n = cfg.key_prefix, cfg.fleet.n
     out = [
@@ -129,7 +130,11 @@ def grants(cfg: DeployConfig) -> tuple[Grant, ...]:
                 (wire.write_key(p, i), wire.row_key(p, j), wire.bearing_key(p, i),
                  wire.clock_key(p, i)),
             ),
-            Grant(who, "subscribe", (wire.pose_key(p, i), wire.status_key(p, i))),
+            Grant(
+                who,
+                "subscribe",
+                (wire.pose_key(p, i), wire.status_key(p, i), wire.status_key(p, j)),
+            ),
             Grant(who, "token", (wire.alive_key(p, "agent", str(i)),)),
             Grant(who, "watch", (wire.alive_key(p, "agent", str(j)),)),
         ]

@@ -50,7 +50,7 @@ import msgpack
 
 from agent.core.row import CloudRow
 
-SCHEMA_VERSION: Final = 1
+SCHEMA_VERSION: Final = 2
 MAX_PAYLOAD: Final = 4096
 """Largest accepted encoded message [bytes]."""
 AGENT_MAX: Final = 9999
@@ -224,6 +224,14 @@ class VehicleStatus:
         setpoints_sent: set-points sent since start.
         acks: acknowledgements (COMMAND_ACK or equivalent) received since start.
         heartbeats: heartbeats received since start.
+        stream: what the radio streams to the vehicle (``STREAM_STATES``): ``"fresh"`` while
+            the agent's commands arrive, ``"holding"`` once they are 0.3 s stale (zero-velocity
+            hold), ``"stopped"`` from 2 s (the vehicle's failsafe acts), ``"waiting"`` before
+            the first command.  Not ``"fresh"``: the vehicle does not follow its agent, which
+            may not be able to tell the cloud (agent/shell.py, ``on_neighbour_vehicle``).
+        stream_since: when the stream entered that state [s, the radio's fleet clock]; for
+            ``"holding"`` the instant the last command went stale, i.e. when the vehicle was
+            told to stand still.
     """
 
     agent: int
@@ -234,6 +242,8 @@ class VehicleStatus:
     setpoints_sent: int
     acks: int
     heartbeats: int
+    stream: str
+    stream_since: float
 
 
 @dataclass(frozen=True, slots=True)
@@ -265,6 +275,9 @@ class AgentTelemetry:
     measurements: int
 
 
+STREAM_STATES: Final = frozenset({"waiting", "fresh", "holding", "stopped"})
+"""``VehicleStatus.stream``: the radio's command watchdog (radio/watchdog.py, ``Stream``)."""
+
 EVENT_KINDS: Final = frozenset(
     {
         "start",
@@ -276,6 +289,8 @@ EVENT_KINDS: Final = frozenset(
         "error",
         "neighbour_left",
         "neighbour_joined",
+        "neighbour_held",  # the neighbour's radio holds its vehicle: its commands are stale
+        "neighbour_follows",  # its commands reach its radio again
         "vehicle",
         "vehicle_held",  # the vehicle stopped following the commands: rows say omega = 0
         "vehicle_follows",  # it follows them again
@@ -370,6 +385,13 @@ def _str(name: str, v: Any) -> str:
     if len(v) > STR_MAX:
         raise WireError("too_large", f"{name} has {len(v)} characters (max {STR_MAX})")
     return v
+
+
+def _stream_state(name: str, v: Any) -> str:
+    s = _str(name, v)
+    if s not in STREAM_STATES:
+        raise WireError("out_of_range", f"{name}={s!r} is not one of {sorted(STREAM_STATES)}")
+    return s
 
 
 def _event_kind(name: str, v: Any) -> str:
@@ -489,6 +511,8 @@ _SCHEMAS: Final = (
             ("setpoints_sent", _count),
             ("acks", _count),
             ("heartbeats", _count),
+            ("stream", _stream_state),
+            ("stream_since", _float),
         ),
     ),
     _Schema(

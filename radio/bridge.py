@@ -666,6 +666,8 @@ class Bridge:
             setpoints_sent=stats["setpoints_sent"],
             acks=stats["acks_received"],
             heartbeats=stats["heartbeats_received"],
+            stream=v.watchdog.state.value,
+            stream_since=v.watchdog.since,
         )
 
     def _publish_status(self, now: float) -> None:

@@ -116,13 +116,14 @@ class CommandWatchdog:
     """The staleness policy of one vehicle (module docstring table)."""
 
     __slots__ = (
-        "_accepted", "_dropped", "_holds", "_last_at", "_last_seq", "_resumes", "_stops",
-        "params", "state",
+        "_accepted", "_dropped", "_holds", "_last_at", "_last_seq", "_resumes", "_since",
+        "_stops", "params", "state",
     )
 
     def __init__(self, params: WatchdogParams | None = None) -> None:
         self.params = params or WatchdogParams()
         self.state = Stream.WAITING
+        self._since = 0.0
         self._last_seq: int | None = None
         self._last_at: float | None = None
         self._accepted = self._dropped = self._holds = self._stops = self._resumes = 0
@@ -131,6 +132,12 @@ class CommandWatchdog:
     def last_command_at(self) -> float | None:
         """Arrival time [s] of the last accepted command, None before the first."""
         return self._last_at
+
+    @property
+    def since(self) -> float:
+        """When [s] the stream entered its current state: for HOLDING the instant the command
+        went stale (``last_command_at + stale_after_s``, not the later tick that noticed)."""
+        return self._since
 
     @property
     def last_seq(self) -> int | None:
@@ -156,7 +163,7 @@ class CommandWatchdog:
             self._resumes += 1
         self._last_seq, self._last_at = seq, now
         self._accepted += 1
-        return self._fire("command")
+        return self._fire("command", now)
 
     def tick(self, now: float) -> Action:
         """Time passes: HOLD / STOP when the last command has grown stale, else NONE."""
@@ -165,9 +172,9 @@ class CommandWatchdog:
         # Compared as absolute times, exactly as next_deadline() computes them, so that a
         # wake-up at the deadline always fires (now - last >= d can fail by round-off).
         if now >= self._last_at + self.params.stop_after_s:
-            return self._fire("expired")
+            return self._fire("expired", self._last_at + self.params.stop_after_s)
         if self.state is Stream.FRESH and now >= self._last_at + self.params.stale_after_s:
-            return self._fire("stale")
+            return self._fire("stale", self._last_at + self.params.stale_after_s)
         return Action.NONE
 
     def next_deadline(self) -> float | None:
@@ -180,11 +187,14 @@ class CommandWatchdog:
             return self._last_at + self.params.stop_after_s
         return None
 
-    def _fire(self, event: str) -> Action:
+    def _fire(self, event: str, at: float) -> Action:
         key = (self.state, event)
         if key not in _TRANSITIONS:
             raise RuntimeError(f"command watchdog: no transition for {event!r} in {self.state}")
+        before = self.state
         self.state, action = _TRANSITIONS[key]
+        if self.state is not before:
+            self._since = at
         if action is Action.HOLD:
             self._holds += 1
         elif action is Action.STOP:

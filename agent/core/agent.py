@@ -13,7 +13,7 @@ input                  meaning                                      output
 ``on_access``          the neighbour's row (or ``None``: no row     ``AccessOutcome``: ω, the
                        yet), downloaded at t                        next τ, the row to upload
 ``on_access_timeout``  the cloud did not answer in time             the time to try again
-``on_neighbour``       the neighbour's process left / came back     the time of the next access
+``on_neighbour``       the neighbour left / came back               the time of the next access
 ``on_vehicle``         the vehicle stopped / resumed following      the time of the next access
 =====================  ===========================================  ==========================
 
@@ -117,6 +117,7 @@ class AgentCore:
     neighbour_gone: bool = False
     vehicle_held: bool = False
     _t_left: float = math.inf
+    _t_stopped: float = math.inf  # when a gone neighbour's vehicle stood still
     failures: int = 0
     counters: AgentCounters = field(default_factory=AgentCounters)
     _swept: float = 0.0  # angle swept about x̂ since t_meas, up to _t_change
@@ -245,19 +246,23 @@ class AgentCore:
         else:
             p = self.params
             beta_hat = angle_estimate(phi_hat, row, t)  # (12)
-            guard = beta_hat < p.min_separation  # the separation guard (not the paper)
+            omega = angular_speed(p.kappa, p.alpha, beta_hat)  # (8a)
+            horizon = math.inf
+            if p.min_separation > 0.0:  # the separation guard (not the paper)
+                horizon = self._safe_horizon(t, beta_hat, omega, row)
+            # hold below β_min, or when the gap could close to it within two guard leads (an
+            # access planned one lead early would then be due at once)
+            guard = beta_hat < p.min_separation or horizon < 2.0 * p.guard_lead
             held = guard or self.vehicle_held
-            omega = 0.0 if held else angular_speed(p.kappa, p.alpha, beta_hat)  # (8a)
+            if held:
+                omega = 0.0
             self._set_omega(t, omega)
             if held:
                 self.counters.separation_holds += guard
                 tau_next = t + p.hold_poll
             else:
                 ctx = AccessContext(self.i, self.j, t, omega, beta_hat, row)
-                tau_next = self.rule.next_access(ctx)
-                if p.min_separation > 0.0 and row.omega < p.kappa * p.alpha:
-                    # the neighbour stands still: be back before closing to β_min
-                    tau_next = min(tau_next, t + (beta_hat - p.min_separation) / omega)
+                tau_next = min(self.rule.next_access(ctx), t + horizon - p.guard_lead)
             bound = tau_next - t < p.min_dwell
             if bound:
                 tau_next = t + p.min_dwell
@@ -285,21 +290,25 @@ class AgentCore:
         self.tau_next = t + delay
         return self.tau_next
 
-    def on_neighbour(self, t: float, alive: bool) -> float:
-        """The neighbour's process left (``alive`` False) or came back; returns τ_next.
+    def on_neighbour(self, t: float, alive: bool, stopped_at: float | None = None) -> float:
+        """The neighbour left (``alive`` False: its process is gone, or its vehicle no longer
+        gets its commands) or came back; returns τ_next.
 
         With the separation guard on, a departure freezes the neighbour's row where its vehicle
-        will stand (its last row extrapolated by ``neighbour_hold_delay``, then ω_j = 0) and
+        stands (its last row extrapolated to ``stopped_at`` when its radio said when it held
+        the vehicle, else to ``t + neighbour_hold_delay``: the radio holds a vehicle that long
+        after its last command, sent just before the process went; then ω_j = 0) and
         brings the next access forward to now, so the agent re-plans against a vehicle that
-        stands still.  Any newer row the neighbour writes (after it is back) replaces the
-        frozen one.  Without the guard (the paper) nothing changes.
+        stands still.  Only a row the neighbour writes after it left replaces the frozen one:
+        its return alone does not (its vehicle starts from where it was held, not from where
+        its old row extrapolates to).  Without the guard (the paper) nothing changes.
         """
         self._advance(t)
         if alive:
-            self.neighbour_gone = False
             return self.tau_next
         self.counters.neighbour_left += 1
         self.neighbour_gone, self._t_left = True, t
+        self._t_stopped = t + self.params.neighbour_hold_delay if stopped_at is None else stopped_at
         if self.params.min_separation > 0.0 and self.phase is Phase.RUNNING:
             self.tau_next = min(self.tau_next, t)
         return self.tau_next
@@ -319,12 +328,26 @@ class AgentCore:
             self.tau_next = min(self.tau_next, t)
         return self.tau_next
 
+    def _safe_horizon(self, t: float, beta_hat: float, omega: float, row: CloudRow) -> float:
+        """How long [s] the agent may fly at ``omega`` before the gap could close to β_min
+        (0 if it is below already): the neighbour keeps ω_j until its announced τ_next_j
+        (Table I; a row only changes at an access) and may stand still from then on (its own
+        guard, or its vehicle held), or from now if τ_next_j has passed."""
+        room = beta_hat - self.params.min_separation
+        if room <= 0.0:
+            return 0.0
+        until = max(row.tau_next - t, 0.0)  # the neighbour keeps ω_j this long
+        closing = omega - row.omega  # rate at which the gap shrinks meanwhile
+        if closing * until >= room:
+            return room / closing  # it closes before the neighbour's access
+        return until + (room - closing * until) / omega  # then as if it stood still
+
     def _held_view(self, row: CloudRow) -> CloudRow:
-        """The row of a gone neighbour as its vehicle will be: extrapolated until its radio
-        holds it (``neighbour_hold_delay`` after the row's τ), then standing still."""
+        """The row of a gone neighbour as its vehicle stands: extrapolated until its radio
+        held it (:meth:`on_neighbour`), then still."""
         if row.omega == 0.0:
             return row
-        t_held = row.tau + self.params.neighbour_hold_delay
+        t_held = max(row.tau, self._t_stopped)
         phi = rot(row.phi_hat, row.omega * (t_held - row.tau))
         return CloudRow(row.agent, t_held, phi, 0.0, t_held)
 

@@ -133,11 +133,15 @@ class ControlParams:
             ``"skip"`` the access and try again one previous interval later.
         retry_backoff: back-off delays for ``"retry"`` [s].
         min_separation: β_min [rad], a safety layer outside the paper (0: off, the paper's
-            law): while β̂ < β_min the agent holds (ω = 0), and while its neighbour is not
-            running (8a) (a row with ω_j < κα: held, or gone) it accesses again before it can
-            close to β_min.  It keeps a follower from flying into a stopped vehicle.
+            law): while β̂ < β_min the agent holds (ω = 0), and it accesses again before it
+            could close to β_min if its neighbour stopped at its own next access (the row's
+            τ_next_j; at once if that has passed, or if it is held or gone).  It keeps a
+            follower from flying into a stopped vehicle.
+        guard_lead: the separation guard plans that access this long [s] early: the access
+            itself is late by the agent's scheduling and the download's round trip.
         neighbour_hold_delay: when the neighbour's process is gone, its vehicle is taken to
-            stand still from its last row's τ plus this [s] (its radio's watchdog holds it).
+            stand still from this long [s] after the agent learnt it (its radio's watchdog
+            holds a vehicle 0.3 s after its last command).
         hold_poll: while holding for ``min_separation``, access again after this long [s].
     """
 
@@ -155,6 +159,7 @@ class ControlParams:
     min_separation: float = 0.0
     neighbour_hold_delay: float = 0.3
     hold_poll: float = 0.2
+    guard_lead: float = 0.05
 
     def __post_init__(self) -> None:
         if not isinstance(self.n, int) or self.n < 2:
@@ -182,6 +187,7 @@ class ControlParams:
             )
         _non_negative("neighbour_hold_delay", self.neighbour_hold_delay)
         _positive("hold_poll", self.hold_poll)
+        _non_negative("guard_lead", self.guard_lead)
 
     @property
     def neighbour_offset(self) -> int:

@@ -90,7 +90,8 @@ def finish(
     data, lost = data_check(rec)
     first = mission if mission is not None else formation_check(rec, tol)
     all_checks = [first, *checks, data, process_check(rec)]
-    extra = rec.accesses() - base.accesses() if base is not None else None
+    # over the baseline's mission only: a scenario given longer to recover is not charged for it
+    extra = rec.accesses(base.marks["stop"]) - base.accesses() if base is not None else None
     stalls = rec.extras.get("stalls", [])
     if stalls:
         notes = [*notes, f"re-run {len(stalls)}x: {stalls[0]}"]

@@ -31,7 +31,7 @@ from deploy.faults.runner import (
     restart,
     run_fleet,
 )
-from deploy.faults.settings import FAULT_T, TOL
+from deploy.faults.settings import FAULT_T, RECOVERY_MISSION_S, TOL
 from deploy.up import Fleet
 
 # =========================================================================== scenarios
@@ -211,11 +211,16 @@ def agent_partition(seed: int, out: Path, base: RunRecord) -> FaultResult:
     victim, t0, t1 = 3, FAULT_T, FAULT_T + 6.0
     cfg = fault_config(seed)
     args = {victim: ["--set", f"links.cloud.partitions=[[{t0}, {t1}]]"]}
-    rec = run_fleet("agent_partition", cfg, out, agent_args=args)
+    rec = run_fleet("agent_partition", cfg, out, agent_args=args, mission_s=RECOVERY_MISSION_S)
     tot = rec.agent_metrics(victim).get("link_cloud", {})
     cut = sum(leg.get("dropped_partition", 0) for leg in tot.values())
     others = [i for i in range(1, rec.n + 1) if i != victim]
-    n_f, n_b = access_window(rec, others, t0, t1), access_window(base, others, t0, t1)
+    # the victim's follower accesses more often (the separation guard: a neighbour whose row is
+    # overdue may have stopped); the others' accesses are compared with the baseline
+    follower = (victim - 2) % rec.n + 1
+    rest = [i for i in others if i != follower]
+    n_f, n_b = access_window(rec, rest, t0, t1), access_window(base, rest, t0, t1)
+    f_f, f_b = (access_window(r, [follower], t0, t1) for r in (rec, base))
     # the angles that do not involve the victim: beta_i for i, i + 1 != victim
     pairs = [i for i in range(1, rec.n + 1) if victim not in (i, i % rec.n + 1)]
     sub = [(t, d, [b[i - 1] for i in pairs]) for t, d, b in rec.series()]
@@ -234,15 +239,16 @@ def agent_partition(seed: int, out: Path, base: RunRecord) -> FaultResult:
               undisturbed and abs(n_f - n_b) <= max(3, 0.15 * n_b),
               f"during the cut (p90): |dist-D*| {fmt(err[0] if err else None, '.3f')} m, "
               f"|beta_i-2pi/N| for i in {pairs} {fmt(err[1] if err else None, '.3f')} rad; "
-              f"others' accesses {n_f} "
-              f"(baseline {n_b})"),
+              f"accesses of agents {rest} {n_f} (baseline {n_b}, within 15 %); agent "
+              f"{follower}'s {f_f} (baseline {f_b})"),
         # after a long cut the agent is at its last back-off step: its first attempt after the
         # cut comes within that step plus one request timeout (plus scheduling slack)
         Check("recovered", bool(back) and rec_s < recover_bound,
               f"agent {victim}'s first access after the cut {fmt(rec_s)} s after its end "
               f"(bound {recover_bound:.2f} s)"),
     ]
-    notes = [f"{cut} msgs cut", f"others' accesses {n_f} vs {n_b} in baseline",
+    notes = [f"{cut} msgs cut", f"accesses of agents {rest} {n_f} vs {n_b} in baseline, "
+             f"agent {follower}'s {f_f} vs {f_b}",
              f"first access {fmt(rec_s)} s after the cut"]
     return finish("agent_partition", f"agent {victim}: links.cloud partitions "
                   f"[[{t0:.0f}, {t1:.0f}]] (per-agent --set)", rec, base, checks, notes, rec_s)
@@ -384,26 +390,43 @@ def agent_netns(seed: int, out: Path, base: RunRecord) -> FaultResult:
             s.bind((ns.host_ip, 0))
             endpoint = f"tcp/{ns.host_ip}:{s.getsockname()[1]}"
         make = functools.partial(NetnsFleet, ns=ns, agent=victim, endpoint=endpoint)
-        rec = run_fleet("agent_netns", fault_config(seed), out, make_fleet=make, actions=[
+        rec = run_fleet("agent_netns", fault_config(seed), out, make_fleet=make,
+                        mission_s=RECOVERY_MISSION_S, actions=[
             Action(t0, "down", lambda f, r: set_link(ns, False)),
             Action(t1, "up", lambda f, r: set_link(ns, True)),
         ])
-    others = [i for i in range(1, rec.n + 1) if i != victim]
+    follower = (victim - 2) % rec.n + 1
+    others = [i for i in range(1, rec.n + 1) if i not in (victim, follower)]
     rates = {i: ride_out(rec, i, t0 + 0.5, t1) for i in others}
-    circling = all(r >= 0.8 * w for r, w in rates.values())
     back = [t for t in rec.observer.accesses.get(victim, []) if t >= t1]
     rec_s = recovery_time(rec.series(), t0, t1, rec.n, rec.cfg.fleet.d_star, TOL)
-    left = [t for t in rec.events(victim - 1, "neighbour_left") if t >= t0]
+    left = [t for t in rec.events(follower, "neighbour_left") if t >= t0]
+    told = [t for t in rec.events(follower, "neighbour_held") if t >= t0]
+    beta_min = rec.cfg.fleet.min_separation * TWO_PI / rec.n
+    after = [beta for t, _, beta in rec.series() if t >= t0]
+    gap = min((min(beta) for beta in after), default=math.nan)
+    wound = sum(abs(sum(beta) - TWO_PI) > 1.0 for beta in after)  # samples of winding != 1
     checks = [
         still_check(rec, victim, t0 + 0.6, t1, "vehicle_held"),
-        Check("others_circling", circling, "angular speed vs last omega: " + ", ".join(
-            f"{i}: {r:.2f}/{w:.2f}" for i, (r, w) in rates.items())),
+        # its commands cannot reach its radio either, so its vehicle stands: the others cannot
+        # be undisturbed.  Its follower is told by the radio and stops behind it, the agents
+        # behind the follower slow in turn, and no two vehicles come closer than beta_min / 2
+        Check("follower_told", bool(told) and told[0] - t0 < 1.0,
+              f"agent {follower} told {fmt(told[0] - t0 if told else None)} s after the cut "
+              f"(< 1 s: the radio's 0.3 s staleness + its 10 Hz status + slack)"),
+        Check("no_collision", gap > 0.5 * beta_min and wound == 0,
+              f"smallest gap in the ring from the cut on {gap:.3f} rad (> beta_min/2 = "
+              f"{0.5 * beta_min:.3f}); ring order kept ({wound} samples with winding != 1); "
+              "others' angular speed vs last omega over the cut: " + ", ".join(
+                  f"{i}: {r:.2f}/{w:.2f}" for i, (r, w) in rates.items())),
         Check("recovered", bool(back) and math.isfinite(rec_s),
               f"agent {victim}'s first access after the cut at {fmt(back[0] if back else None)}"
               f" s; formation back {fmt(rec_s)} s after the link came up"),
     ]
     notes = [f"first access {fmt(back[0] - t1 if back else None)} s after link up",
-             "vehicle held by the radio watchdog", "liveliness "
+             f"vehicle held by the radio watchdog; agent {follower} told "
+             f"{fmt(told[0] - t0 if told else None)} s after the cut by the radio's status; "
+             f"smallest gap {gap:.2f} rad", "liveliness "
              + ("lost" if left else "kept (Zenoh lease 10 s > cut)")]
     return finish("agent_netns", params, rec, base, checks, notes, rec_s,
                   wall_s=time.monotonic() - start)

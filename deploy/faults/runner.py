@@ -164,8 +164,9 @@ class RunRecord:
             self.extras["series"] = self.observer.series()
         return self.extras["series"]  # type: ignore[no-any-return]
 
-    def accesses(self) -> int:
-        return sum(len(v) for v in self.observer.accesses.values())
+    def accesses(self, until: float = math.inf) -> int:
+        """Cloud accesses of the fleet up to mission time ``until``."""
+        return sum(sum(t <= until for t in v) for v in self.observer.accesses.values())
 
     def agent_metrics(self, i: int) -> dict[str, Any]:
         return self.processes.get(f"agent-{i}", {})  # type: ignore[no-any-return]

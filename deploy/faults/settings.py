@@ -5,6 +5,8 @@ from __future__ import annotations
 N = 5
 MISSION_S = 25.0  # mission time of every run [s]
 FAULT_T = 8.0  # when a timed fault starts [s]; the baseline is formed within 10 % by ~6 s
+RECOVERY_MISSION_S = 30.0  # the partition scenarios: the whole ring piles up behind the cut
+# agent (or drifts from its slot) and re-spreads; 5 s more than MISSION_S to judge the tail
 TAIL_S = 5.0  # the formation is judged over the last TAIL_S of the mission [s]
 TOL = 0.10  # formation tolerance, fraction of D* and of 2π/N
 LOOSE = 0.30  # the looser tolerance of a fleet flying through a lossy, late radio link

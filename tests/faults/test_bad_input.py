@@ -20,7 +20,7 @@ get ``{p}/world/bearing/<k>``  world queryable    world.json ``bearing_rejected`
 put ``{p}/radio/cmd/<i>``      radio bridge       ``commands.bad_commands`` / ``wrong_agent`` /
                                                   ``dropped_old``
 put ``{p}/mocap/pose/<i>``     agent i            ``bad_inputs``, ``shell.stale_poses``
-put ``{p}/radio/status/<i>``   agent i            ``bad_inputs``
+put ``{p}/radio/status/<i>``   agents i and i - 1 ``bad_inputs``
 put ``{p}/agent/event/<i>``    the launcher       (its observer keeps counting accesses)
 tokens ``{p}/alive/agent/<j>`` agent j - 1        (events only)
 UDP ``vehicles.port(i)``       emulated vehicle   world.json vehicle counters
@@ -684,23 +684,29 @@ def attack_clock(rogue: Rogue) -> None:
 
 def attack_subscribers(rogue: Rogue) -> None:
     """Junk on the keys the radio bridge and the agents subscribe to."""
+    def behind(i: int) -> int:  # the agent whose neighbour is i
+        return (i - 2) % N + 1
+
     boundaries = (
         (wire.cmd_key, lambda i: wire.VelocityCommand(i, 1.0, 0.1, 0.2, 0.0, 2**62, 0.9),
-         command_verdict, lambda i: rogue.ledger.radio),
+         command_verdict, lambda i: [rogue.ledger.radio]),
         (wire.pose_key, lambda i: wire.Pose(i, 1.0, 1.0, 0.0, 1.0, 0),
-         pose_verdict, lambda i: rogue.ledger.agents[i]),
-        (wire.status_key, lambda i: wire.VehicleStatus(i, 1.0, True, "OFFBOARD", True, 1, 1, 1),
-         status_verdict, lambda i: rogue.ledger.agents[i]),
+         pose_verdict, lambda i: [rogue.ledger.agents[i]]),
+        # vehicle i's status is heard by agent i and by the agent behind it
+        (wire.status_key,
+         lambda i: wire.VehicleStatus(i, 1.0, True, "OFFBOARD", True, 1, 1, 1, "fresh", 0.0),
+         status_verdict, lambda i: [rogue.ledger.agents[i], rogue.ledger.agents[behind(i)]]),
     )
-    for key, make, verdict, book in boundaries:
+    for key, make, verdict, books in boundaries:
 
         def put(case: tuple[int, bytes], key: Any = key, verdict: Any = verdict,
-                book: Any = book) -> None:
+                books: Any = books) -> None:
             i, payload = case
             counter = verdict(i, payload)
             assume(counter != "accepted")
             rogue.put(key(rogue.p, i), payload)
-            book(i)[counter] += 1
+            for book in books(i):
+                book[counter] += 1
 
         for how in PAYLOAD_CLASSES:
             if not (key is wire.status_key and how == "beyond_f32"):  # a status has no limits

@@ -207,8 +207,6 @@ def judge(row: FaultResult, table: list[FaultResult], *mission: str,
 
 LOSS_GAP = ("Rule B at kappa = 1 does not settle under cloud loss + delay: timeouts stretch "
             "access intervals and lost uploads leave an outdated omega in the cloud")
-HELD_GAP = ("a partitioned agent stays alive for Zenoh (10 s lease > 3 s cut): its follower "
-            "extrapolates the last row into the held vehicle; the ring may settle with m = 2")
 
 
 @pytest.mark.slow
@@ -240,18 +238,16 @@ def test_agent_restart(fault_baseline, fault_out, fault_table):
 @pytest.mark.integration
 def test_agent_partition(fault_baseline, fault_out, fault_table):
     row = faults.agent_partition(faults.SEED, fault_out, fault_baseline)
-    # the formation 11 s after a 6 s cut sits at the 10 % tolerance (p90 0.126 rad against
-    # 0.1257 in one CI run): reported, not asserted; the partition mechanics are asserted
     judge(row, fault_table, "formation", "cut_counted", "ride_out", "others_undisturbed",
-          "recovered", known={"formation": "re-converging 11 s after a 6 s cut (docs/FAULTS.md)"})
+          "recovered")
 
 
 @pytest.mark.slow
 @pytest.mark.integration
 def test_agent_netns(fault_baseline, fault_out, fault_table):
     row = faults.agent_netns(faults.SEED, fault_out, fault_baseline)
-    judge(row, fault_table, "formation", "vehicle_held", "others_circling",
-          known={"formation": HELD_GAP, "recovered": HELD_GAP})
+    judge(row, fault_table, "formation", "vehicle_held", "follower_told", "no_collision",
+          "recovered")
 
 
 @pytest.mark.slow

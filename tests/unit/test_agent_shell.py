@@ -177,8 +177,9 @@ def test_rows_in_the_cloud_are_the_last_acknowledged():
 
 
 def _gone_neighbour_run(min_separation):
-    """Agent 3 dies at t = 15 s (its vehicle stands still where its radio holds it); agent 2 is
-    told by liveliness; agent 3 is restarted at 25 s and rejoins from the cloud."""
+    """Agent 3 dies at t = 15 s (its vehicle stands still where its radio holds it, 0.3 s
+    later); agent 2 is told by liveliness at once; agent 3 is restarted at 25 s and rejoins
+    from the cloud."""
     p = ControlParams(n=5, d_star=1.0, kappa=1.0, alpha=0.5, min_separation=min_separation)
     pos = off_circle_positions(np.random.default_rng(1), TARGET, 5, 1.5, 3.0)
     net = FakeNet(p, pos)
@@ -198,8 +199,9 @@ def _gone_neighbour_run(min_separation):
             pass
 
     net.shells[2] = Dead()
-    net.u[2] = (0.0, 0.0)
     net.shells[1].on_neighbour(net.now, alive=False)
+    net.run(net.now + 0.3)  # its radio re-streams the last command until it is 0.3 s stale
+    net.u[2] = (0.0, 0.0)
     gaps = []
     while net.now < 25.0:
         net.run(net.now + 0.05)
@@ -214,7 +216,11 @@ def test_follower_stops_behind_a_gone_neighbour_and_the_ring_reforms():
     net, gaps, _ = _gone_neighbour_run(min_separation=0.2)
     # it closes in on the held vehicle but stays beta_min behind it (no overtaking: every
     # gap stays in (0, 2pi/N + ...) and never wraps past 2pi - eps)
-    assert min(gaps) > 0.2 * 0.9  # 10 %: 50 ms of flight at the lowest speed between checks
+    # It plans its access for when beta_hat reaches beta_min = 0.2 and holds there (beta_hat
+    # 0.184: one 10 ms pose late at 2.3 rad/s); beta_hat is about its own x_hat, the held row
+    # about agent 3's, each a few cm off the target at 15 s, so the physical gap ends some
+    # 0.03 rad smaller (0.15): half of beta_min is the margin the guard keeps for that.
+    assert min(gaps) > 0.5 * 0.2
     assert max(gaps) < math.pi
     assert net.shells[1].core.counters.neighbour_left == 1
     assert net.shells[1].core.counters.separation_holds > 0
@@ -224,6 +230,84 @@ def test_follower_stops_behind_a_gone_neighbour_and_the_ring_reforms():
 def test_without_the_guard_the_follower_flies_through_the_gone_neighbour():
     _, gaps, _ = _gone_neighbour_run(min_separation=0.0)  # the paper's law alone
     assert min(gaps) < 0.05 or max(gaps) > math.pi  # reached it, or passed it (the gap wraps)
+
+
+def _cut_off_neighbour_run(min_separation):
+    """Agent 3 is cut off from the network at t = 15 s for 6 s (a partition): its process lives
+    on but hears nothing and reaches nobody, so it cannot tell the cloud; its radio holds its
+    vehicle 0.3 s after its last command and says so in the status agent 2 hears (liveliness
+    does not notice: Zenoh's lease outlasts the cut)."""
+    p = ControlParams(n=5, d_star=1.0, kappa=1.0, alpha=0.5, min_separation=min_separation)
+    pos = off_circle_positions(np.random.default_rng(1), TARGET, 5, 1.5, 3.0)
+    net = FakeNet(p, pos)
+    for i in range(1, 6):
+        net.shells.append(AgentShell(i, p, net.transport(i), control_period=0.02))
+    net.run(15.0)
+    cut_off = net.shells[2]
+
+    class Unreachable:  # nothing gets in or out
+        def on_pose(self, *a):
+            pass
+
+        def tick(self, *a):
+            pass
+
+        def on_reply(self, *a):
+            pass
+
+    def status(stream, since):
+        return wire.VehicleStatus(3, net.now, True, "OFFBOARD", True, 0, 0, 0, stream, since)
+
+    net.shells[2] = Unreachable()
+    net.run(15.3)  # the radio re-streams the last command until it is 0.3 s stale
+    net.u[2] = (0.0, 0.0)
+    net.run(15.4)  # the next 10 Hz status
+    net.shells[1].on_neighbour_vehicle(net.now, status("holding", 15.3))
+    gaps = []
+    while net.now < 21.0:
+        net.run(net.now + 0.05)
+        gaps.append(net.angles()[1])  # from agent 2 to agent 3's vehicle
+    net.shells[2] = cut_off  # back: it kept its state and its last omega
+    net.shells[1].on_neighbour_vehicle(net.now, status("fresh", net.now))
+    net.run(60.0)
+    return net, gaps
+
+
+def test_follower_stops_behind_a_neighbour_cut_off_from_the_network():
+    net, gaps = _cut_off_neighbour_run(min_separation=0.2)
+    assert min(gaps) > 0.5 * 0.2  # as for the gone neighbour
+    assert max(gaps) < math.pi
+    follower = net.shells[1].core
+    assert follower.counters.neighbour_left == 1 and follower.counters.separation_holds > 0
+    assert not follower.neighbour_gone  # agent 3's rows after the cut replaced the held view
+    assert_formation(net, dist_tol=0.05, angle_tol=0.05)
+
+
+def test_without_the_radio_status_the_follower_flies_into_the_cut_off_neighbour():
+    _, gaps = _cut_off_neighbour_run(min_separation=0.0)  # the paper's law alone
+    assert min(gaps) < 0.05 or max(gaps) > math.pi
+
+
+def test_the_neighbours_vehicle_status_is_acted_on_only_when_it_changes():
+    p = ControlParams(n=5, d_star=1.0, kappa=1.0, alpha=0.5, min_separation=0.2)
+    events = []
+
+    class T:
+        def __getattr__(self, name):
+            return lambda *a: events.append(a[0]) if name == "publish_event" else None
+
+    sh = AgentShell(2, p, T())
+    fresh = wire.VehicleStatus(3, 1.0, True, "OFFBOARD", True, 0, 0, 0, "fresh", 0.0)
+    held = wire.VehicleStatus(3, 1.1, True, "OFFBOARD", True, 0, 0, 0, "holding", 0.0)
+    for st in (fresh, fresh, held, held):
+        sh.on_neighbour_vehicle(st.t, st)
+    assert sh.core.counters.neighbour_left == 1
+    assert [e.kind for e in events] == ["neighbour_held"]
+    sh.on_neighbour(1.2, alive=False)  # gone by liveliness too: still one departure
+    assert sh.core.counters.neighbour_left == 1
+    sh.on_neighbour_vehicle(1.3, fresh)
+    assert sh.core.neighbour_gone  # alive again by the radio, not by liveliness: still gone
+    assert [e.kind for e in events] == ["neighbour_held", "neighbour_follows"]
 
 
 def test_a_held_agent_publishes_only_finite_telemetry():
@@ -247,15 +331,40 @@ def test_a_vehicle_status_that_stops_following_is_uploaded_as_standing_still():
     sh = net.shells[0]
     events = []
     sh.transport.publish_event = events.append
-    stopped = wire.VehicleStatus(1, net.now, True, "AUTO_LOITER", False, 0, 0, 0)
+    stopped = wire.VehicleStatus(1, net.now, True, "AUTO_LOITER", False, 0, 0, 0, "fresh", 0.0)
     sh.on_vehicle(net.now, stopped)
     sh.on_vehicle(net.now, stopped)  # a repeat is no change
     net.u[0] = (0.0, 0.0)
     net.run(net.now + 0.3)
     assert [e.kind for e in events if e.kind.startswith("vehicle")] == ["vehicle_held"]
     assert net.table.get(1).omega == 0.0  # the cloud row tells the truth at once
-    ok = wire.VehicleStatus(1, net.now, True, "OFFBOARD", True, 0, 0, 0)
+    ok = wire.VehicleStatus(1, net.now, True, "OFFBOARD", True, 0, 0, 0, "fresh", 0.0)
     sh.on_vehicle(net.now, ok)
     net.run(net.now + 0.1)
     assert net.table.get(1).omega > 0.0
     assert [e.kind for e in events if e.kind.startswith("vehicle")][-1] == "vehicle_follows"
+
+
+@pytest.mark.parametrize("stream", ["holding", "stopped"])
+def test_commands_that_do_not_reach_the_radio_count_as_not_following(stream):
+    net = fleet("B")
+    net.run(10.0)
+    sh = net.shells[0]
+    held = wire.VehicleStatus(1, net.now, True, "OFFBOARD", True, 0, 0, 0, stream, net.now)
+    sh.on_vehicle(net.now, held)
+    net.run(net.now + 0.1)
+    assert sh.core.vehicle_held and net.table.get(1).omega == 0.0
+
+
+def test_a_restarted_agent_numbers_its_commands_above_its_predecessor():
+    p = ControlParams(n=5)
+    sent = []
+
+    class T:
+        def __getattr__(self, name):
+            return sent.append if name == "publish_command" else (lambda *a: None)
+
+    sh = AgentShell(1, p, T(), cmd_seq_start=10**15)
+    sh.on_pose(0.0, wire.Pose(1, 0.0, 1.0, 0.0, 1.0, 0))
+    sh.tick(0.0)
+    assert sent and sent[0].seq == 10**15 + 1

@@ -17,9 +17,13 @@ def on_circle(theta):
     return (math.cos(theta), math.sin(theta))
 
 
-def agent(min_separation=BETA_MIN, **kw):
+def agent(min_separation=BETA_MIN, guard_lead=0.0, **kw):
     a = AgentCore(
-        1, ControlParams(n=5, kappa=KAPPA, alpha=ALPHA, min_separation=min_separation, **kw)
+        1,
+        ControlParams(
+            n=5, kappa=KAPPA, alpha=ALPHA, min_separation=min_separation,
+            guard_lead=guard_lead, **kw,
+        ),
     )
     y = on_circle(0.0)
     a.on_measurement(0.0, y, bearing(TARGET, y))
@@ -47,11 +51,43 @@ def test_closer_than_beta_min_holds_and_polls():
     assert a.counters.separation_holds == 1
 
 
-def test_a_running_neighbour_does_not_shorten_rule_b():
-    # omega_j >= kappa*alpha: it runs (8a) and moves away at least that fast
+def test_a_neighbour_running_past_our_interval_does_not_shorten_rule_b():
+    # it keeps omega_j = kappa*alpha until its access at 2 s, after Rule B's 0.71 s
     a, y = agent()
     out = a.on_access(0.0, y, row(0.0, 1.2, KAPPA * ALPHA, 2.0))
     assert out.tau_next == pytest.approx(1.2 / (KAPPA * (ALPHA + 1.2)))
+
+
+def test_a_neighbour_that_may_stop_at_its_next_access_shortens_the_interval():
+    # it keeps omega_j = 1.7 until 0.1 s, then may stand still (its own guard, or held): the
+    # gap shrinks by (omega - 1.7) * 0.1, then at omega, and must not fall below beta_min
+    a, y = agent()
+    out = a.on_access(0.0, y, row(0.0, 1.2, 1.7, 0.1))
+    omega = KAPPA * (ALPHA + 1.2)
+    assert out.omega == pytest.approx(omega)
+    room_left = 1.2 - BETA_MIN - (omega - 1.7) * 0.1
+    assert out.tau_next == pytest.approx(0.1 + room_left / omega)
+    assert out.tau_next < 1.2 / omega  # earlier than Rule B's own interval
+
+
+def test_within_two_leads_of_beta_min_it_holds_instead_of_accessing_every_millisecond():
+    a, y = agent(guard_lead=0.05)
+    omega = KAPPA * (ALPHA + 0.25)
+    # behind a standing neighbour 0.25 rad ahead: it would reach beta_min in 0.067 s < 0.1 s
+    out = a.on_access(0.0, y, row(0.0, 0.25, 0.0, 0.0))
+    assert (0.25 - BETA_MIN) / omega < 0.1
+    assert out.held and out.omega == 0.0 and out.tau_next == pytest.approx(a.params.hold_poll)
+    # 0.3 rad ahead: 0.133 s of room, so one access 0.05 s early
+    out = a.on_access(0.2, y, row(0.2, 0.3, 0.0, 0.0))
+    omega = KAPPA * (ALPHA + 0.3)
+    assert not out.held
+    assert out.tau_next == pytest.approx(0.2 + (0.3 - BETA_MIN) / omega - 0.05)
+
+
+def test_the_guard_plans_guard_lead_early():
+    a, y = agent(guard_lead=0.05)
+    out = a.on_access(0.0, y, row(0.0, 1.0, 0.0, 0.0))
+    assert out.tau_next == pytest.approx((1.0 - BETA_MIN) / out.omega - 0.05)
 
 
 def test_a_standing_neighbour_is_approached_no_closer_than_beta_min():
@@ -71,11 +107,11 @@ def test_a_gone_neighbour_is_taken_as_held_where_its_radio_stops_it():
     t_left = 0.4
     assert a.on_neighbour(t_left, alive=False) == t_left  # re-plan now
     # the cloud serves its last row (written at 0.1 s, after the one this agent saw): its
-    # vehicle flew on until 0.1 + 0.3 s and stands there
+    # process went at about t_left, its radio held its vehicle 0.3 s later, and it stands there
     y_now = rot(y, first.omega * t_left)
     last = CloudRow(2, 0.1, rot(bearing(TARGET, on_circle(1.2)), 1.7 * 0.1), 1.8, 0.8)
     out = a.on_access(t_left, y_now, last)
-    gap = 1.2 + 1.7 * 0.1 + 1.8 * 0.3 - first.omega * t_left
+    gap = 1.2 + 1.7 * 0.1 + 1.8 * (t_left + 0.3 - 0.1) - first.omega * t_left
     assert out.beta_hat == pytest.approx(gap, abs=1e-9)
     assert out.tau_next == pytest.approx(t_left + (gap - BETA_MIN) / out.omega)
     assert a.neighbour_row == last  # the real row is kept; the held view is computed from it
@@ -83,6 +119,20 @@ def test_a_gone_neighbour_is_taken_as_held_where_its_radio_stops_it():
     a.on_neighbour(0.6, alive=True)
     back = a.on_access(out.tau_next, y_now, row(out.tau_next, 2.0, 1.5, out.tau_next + 0.5))
     assert a.neighbour_row.omega == 1.5 and not a.neighbour_gone and not back.held
+
+
+def test_a_neighbour_held_by_its_radio_stands_where_its_row_puts_it_then():
+    a, y = agent()
+    first = a.on_access(0.0, y, row(0.0, 1.2, 1.7, 0.7))
+    # its radio reports at 0.9 s that it held the vehicle from 0.55 s (the commands went stale)
+    a.on_neighbour(0.9, alive=False, stopped_at=0.55)
+    y_now = rot(y, first.omega * 0.9)
+    out = a.on_access(0.9, y_now, row(0.0, 1.2, 1.7, 0.7))
+    assert out.beta_hat == pytest.approx(1.2 + 1.7 * 0.55 - first.omega * 0.9, abs=1e-9)
+    a.on_neighbour(1.0, alive=True)  # commanded again: the view holds until it writes a row
+    assert a.neighbour_gone
+    a.on_access(1.1, y_now, row(1.05, 2.0, 1.5, 1.6))
+    assert not a.neighbour_gone
 
 
 def test_a_row_written_after_leaving_proves_the_neighbour_is_back():

@@ -23,7 +23,7 @@ SAMPLES: list[Any] = [
     wire.BearingRequest(4, 7.0),
     wire.Bearing(4, 7.0, math.cos(1.0), math.sin(1.0)),
     wire.VelocityCommand(5, 3.0, 0.1, -0.2, 0.0, 9, 2.99),
-    wire.VehicleStatus(5, 3.0, True, "OFFBOARD", True, 300, 2, 3),
+    wire.VehicleStatus(5, 3.0, True, "OFFBOARD", True, 300, 2, 3, "holding", 0.0),
     wire.AgentTelemetry(2, 4.0, 0.1, -0.1, 1.25, 0.8, 4.5, 4.1, 10, 40),
     wire.AgentEvent(2, 4.0, "access", "neighbour 3"),
     wire.ClockReading(12.345),  # keep new types here: the tests index the ones above
@@ -47,7 +47,7 @@ def test_round_trip(msg: Any) -> None:
 
 def test_row_layout_on_the_wire() -> None:
     assert msgpack.unpackb(wire.encode(SAMPLES[0])) == {
-        "v": 1,
+        "v": 2,
         "k": "row",
         "agent": 3,
         "tau": 12.5,
@@ -133,10 +133,11 @@ REJECTIONS: list[tuple[str, bytes, type | None, str]] = [
     ("list", msgpack.packb([1, 2]), None, "not_a_map"),
     ("integer", msgpack.packb(5), None, "not_a_map"),
     ("nil", msgpack.packb(None), None, "not_a_map"),
-    ("version 2", _raw(v=2), None, "schema_version"),
+    ("next version", _raw(v=wire.SCHEMA_VERSION + 1), None, "schema_version"),
+    ("previous version", _raw(v=wire.SCHEMA_VERSION - 1), None, "schema_version"),
     ("version 0", _raw(v=0), None, "schema_version"),
     ("version missing", _raw(v=_DROP), None, "schema_version"),
-    ("version as text", _raw(v="1"), None, "schema_version"),
+    ("version as text", _raw(v=str(wire.SCHEMA_VERSION)), None, "schema_version"),
     ("version as bool", _raw(v=True), None, "schema_version"),
     ("unknown kind", _raw(k="teleport"), None, "unknown_kind"),
     ("kind missing", _raw(k=_DROP), None, "unknown_kind"),
@@ -156,6 +157,7 @@ REJECTIONS: list[tuple[str, bytes, type | None, str]] = [
     ("accepted as int", _kind_map(SAMPLES[2], accepted=1), None, "wrong_type"),
     ("seq as float", _kind_map(SAMPLES[4], seq=1.0), None, "wrong_type"),
     ("mode as int", _kind_map(SAMPLES[8], mode=5), None, "wrong_type"),
+    ("unknown stream state", _kind_map(SAMPLES[8], stream="flying"), None, "out_of_range"),
     ("metric value a map", _kind_map(SAMPLES[-1], values={"a": {}}), None, "wrong_type"),
     ("metrics not a map", _kind_map(SAMPLES[-1], values=[1]), None, "wrong_type"),
     ("tau NaN", _raw(tau=math.nan), None, "non_finite"),
