@@ -188,6 +188,8 @@ def main(conf: Any, cfg: DeployConfig, st: AgentSettings) -> int:
             # microseconds of the wall clock: a restarted process's commands continue above
             # its predecessor's (100 commands/s against 10^6 numbers/s)
             cmd_seq_start=time.time_ns() // 1000,
+            request_copies=cfg.cloud.request_copies,
+            loss_memory=cfg.cloud.loss_memory_s,
             # links.bearing is applied by the world (the sensor's side), links.mocap by the
             # world, links.command and links.mavlink by the radio bridge: each link once.
         )

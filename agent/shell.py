@@ -60,6 +60,8 @@ class ShellCounters:
     upload_retries: int = 0
     upload_rejects: int = 0
     late_replies: int = 0
+    copies_sent: int = 0  # extra copies of cloud requests (``request_copies``)
+    duplicate_replies: int = 0  # answers to a copy after the first answer
     commands: int = 0
     bad_replies: int = 0
     pose_age_sum: float = 0.0  # Σ (arrival − capture) of poses [s]
@@ -117,6 +119,11 @@ class AgentShell:
     # the first command's sequence number - 1: the radio drops a command whose seq is not above
     # the last it took, so a restarted process must continue above its predecessor's
     cmd_seq_start: int = 0
+    # redundancy against loss: while a cloud request went unanswered within ``loss_memory``
+    # [s], each download and upload is sent ``request_copies`` times (same id; the first
+    # answer counts, the cloud stores an identical row once)
+    request_copies: int = 1
+    loss_memory: float = 10.0
     bearing_link: tuple[LinkModel, LinkModel] | None = None
     core: AgentCore = field(init=False)
     counters: ShellCounters = field(default_factory=ShellCounters)
@@ -141,6 +148,8 @@ class AgentShell:
     _u: Vec = (0.0, 0.0)
     _commands: list[tuple[float, Vec]] = field(default_factory=list)  # (sent, u) since the pose
     _started: bool = False
+    _last_loss: float = -math.inf
+    _answered: dict[int, None] = field(default_factory=dict)  # recent ids, for duplicates
     _neighbour_alive: bool = True  # liveliness of the neighbour's process
     _neighbour_commanded: bool = True  # its radio streams its commands (VehicleStatus.stream)
 
@@ -283,10 +292,15 @@ class AgentShell:
 
     def _queue(self, now: float, kind: str, req_id: int, payload: Any) -> None:
         line = self._bearing_out if kind == "bearing" else self._out
-        if line is None:
-            self._send(kind, req_id, payload)
-        else:
-            line.push(now, (kind, req_id, payload))
+        copies = 1
+        if kind != "bearing" and now - self._last_loss < self.loss_memory:
+            copies = self.request_copies
+            self.counters.copies_sent += copies - 1
+        for _ in range(copies):
+            if line is None:
+                self._send(kind, req_id, payload)
+            else:
+                line.push(now, (kind, req_id, payload))
 
     def _send(self, kind: str, req_id: int, payload: Any) -> None:
         if kind == "bearing":
@@ -326,11 +340,13 @@ class AgentShell:
                 self.counters.bearing_timeouts += 1
                 self._event(now, "timeout", "bearing")
             elif pend.kind == "row":
+                self._last_loss = now
                 self.counters.download_timeouts += 1
                 self._access_busy = False
                 nxt = self.core.on_access_timeout(now)
                 self._event(now, "timeout", f"cloud download; next attempt at {nxt:.3f}")
             elif pend.row is not None and self._upload is pend:
+                self._last_loss = now
                 self._event(now, "timeout", "cloud upload; re-sending")
                 self._write(now, pend.row, retry=True)
 
@@ -338,8 +354,14 @@ class AgentShell:
     def _handle_reply(self, now: float, req_id: int, msg: Any) -> None:
         pend = self._pending.pop(req_id, None)
         if pend is None:
-            self.counters.late_replies += 1
+            if req_id in self._answered:
+                self.counters.duplicate_replies += 1
+            else:
+                self.counters.late_replies += 1
             return
+        self._answered[req_id] = None
+        if len(self._answered) > 64:
+            del self._answered[next(iter(self._answered))]
         if pend.kind == "bearing":
             if not isinstance(msg, wire.Bearing) or pend.pose is None:
                 self.counters.bad_replies += 1

@@ -480,6 +480,10 @@ class CloudSection:
     request_timeout_s: float = setting(0.25, check=(gt(0),))
     retry_policy: Literal["retry", "skip"] = "retry"
     retry_backoff_s: tuple[float, ...] = setting((0.05, 0.1, 0.2, 0.4, 0.8), each=(gt(0),))
+    # copies of each download and upload sent at once while a cloud request has gone
+    # unanswered within the last loss_memory_s (1: never duplicate); the first answer counts
+    request_copies: int = setting(2, check=(ge(1),))
+    loss_memory_s: float = setting(10.0, check=(gt(0),))
 
     def _issues(self) -> Iterator[Issue]:
         if self.retry_policy == "retry" and not self.retry_backoff_s:

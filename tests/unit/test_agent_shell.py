@@ -98,8 +98,9 @@ class FakeNet:
         return [math.hypot(*v) for v in self.y]
 
 
-def fleet(rule="B", cloud_link=None, latency=0.002, seed=1):
-    p = ControlParams(n=5, d_star=1.0, kappa=1.0, alpha=0.5, rule=rule)
+def fleet(rule="B", cloud_link=None, latency=0.002, seed=1, copies=1, min_separation=0.0):
+    p = ControlParams(n=5, d_star=1.0, kappa=1.0, alpha=0.5, rule=rule,
+                      min_separation=min_separation)
     pos = off_circle_positions(np.random.default_rng(seed), TARGET, 5, 1.5, 3.0)
     net = FakeNet(p, pos, latency)
     for i in range(1, 6):
@@ -108,7 +109,8 @@ def fleet(rule="B", cloud_link=None, latency=0.002, seed=1):
             links = (LinkModel(cloud_link, np.random.default_rng([seed, i, 0])),
                      LinkModel(cloud_link, np.random.default_rng([seed, i, 1])))
         net.shells.append(AgentShell(i, p, net.transport(i), request_timeout=0.25,
-                                     control_period=0.02, cloud_link=links))
+                                     control_period=0.02, cloud_link=links,
+                                     request_copies=copies))
     return net
 
 
@@ -152,6 +154,44 @@ def test_cloud_loss_and_delay_are_survived():
     assert max(errs) < 0.12 * TWO_PI / 5
     assert sum(sh.counters.download_timeouts for sh in net.shells) > 10
     assert sum(sh.counters.upload_retries for sh in net.shells) > 10
+
+
+def test_requests_are_duplicated_only_after_a_loss_and_the_first_answer_counts():
+    net = fleet("B", copies=2)
+    net.run(5.0)
+    assert sum(sh.counters.copies_sent for sh in net.shells) == 0  # a clean link: no copies
+    net.down = True
+    net.run(5.5)
+    net.down = False
+    net.run(8.0)
+    sh = net.shells[0]
+    assert sh.counters.copies_sent > 0
+    assert sh.counters.duplicate_replies > 0 and sh.counters.bad_replies == 0
+    # the cloud took each duplicated upload once: the stored row is the last the agent made
+    assert net.table.get(1).tau == pytest.approx(sh.core.tau, abs=1e-9)
+    net.run(20.0)  # loss_memory (10 s) after the last timeout: single requests again
+    before = sh.counters.copies_sent
+    net.run(22.0)
+    assert sh.counters.copies_sent == before
+
+
+def test_duplicated_requests_keep_the_ring_from_winding_up_under_loss_and_delay():
+    """20 % loss on each leg and 50 +- 20 ms (the fault suite's cloud_loss): with single requests
+    most seeds wind up (docs/FAULTS.md, section 1); with two copies after a loss and the
+    separation guard every seed forms with winding 1 (8 of 8 on this harness when written)."""
+    lossy = LinkModelConfig(delay_s=0.05, jitter="uniform", jitter_scale_s=0.02, loss_p=0.2)
+    formed = []
+    for seed in (1, 2, 3, 4):
+        net = fleet("B", cloud_link=lossy, seed=seed, copies=2,
+                    min_separation=0.15 * TWO_PI / 5)
+        net.run(30.0)
+        tail = []
+        for k in range(10):
+            net.run(30.0 + 0.5 * (k + 1))
+            tail.append(max(abs(b - TWO_PI / 5) for b in net.angles()))
+        formed.append(max(tail) < 0.1 * TWO_PI / 5)
+        assert round(sum(net.angles()) / TWO_PI) == 1, f"seed {seed} wound up"
+    assert all(formed), formed
 
 
 def test_cloud_outage_keeps_last_speed_then_recovers():

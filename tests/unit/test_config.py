@@ -64,6 +64,9 @@ BAD: list[tuple[str, str, tuple[str, ...]]] = [
     ("[fleet]\nd_star = -1.0", "fleet.d_star", ("expected a number > 0",)),
     ("[fleet]\nmin_dwell_s = 0.0", "fleet.min_dwell_s", ("expected a number > 0",)),
     ("[fleet.rule_a]\nsigma0 = 0.0", "fleet.rule_a.sigma0", ("expected a number > 0",)),
+    ("[cloud]\nrequest_copies = 0", "cloud.request_copies", ("expected an integer >= 1",)),
+    ("[cloud]\nrequest_copies = 1.5", "cloud.request_copies", ("expected an integer",)),
+    ("[cloud]\nloss_memory_s = 0", "cloud.loss_memory_s", ("expected a number > 0",)),
     ("[fleet.rule_a]\neta0 = -2.0", "fleet.rule_a.eta0", ("expected a number > 0",)),
     # ---- wrong types
     ('[fleet]\nn = "5"', "fleet.n", ('fleet.n = "5": expected an integer',)),
