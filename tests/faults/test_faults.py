@@ -205,16 +205,23 @@ def judge(row: FaultResult, table: list[FaultResult], *mission: str,
         pytest.xfail("; ".join(f"known gap {c.name} ({gaps[c.name]}): {c.detail}" for c in soft))
 
 
-LOSS_GAP = ("Rule B at kappa = 1 does not settle under cloud loss + delay: timeouts stretch "
-            "access intervals and lost uploads leave an outdated omega in the cloud")
+BURST_GAP = ("Rule B at kappa = 1 under bursts of lost requests: an agent's requests fail "
+             "in runs (duplicated requests fall in the same burst), its neighbour overtakes "
+             "it in the off-circle transient and the ring may wind up (docs/FAULTS.md, 1)")
 
 
 @pytest.mark.slow
 @pytest.mark.integration
-@pytest.mark.parametrize("scenario", ["cloud_loss", "cloud_burst"])
-def test_cloud_loss_and_bursts(scenario, fault_baseline, fault_out, fault_table):
-    row = faults.SCENARIOS[scenario][0](faults.SEED, fault_out, fault_baseline)
-    judge(row, fault_table, "formation", "drops_counted", known={"formation": LOSS_GAP})
+def test_cloud_loss(fault_baseline, fault_out, fault_table):
+    row = faults.cloud_loss(faults.SEED, fault_out, fault_baseline)
+    judge(row, fault_table, "formation", "drops_counted")
+
+
+@pytest.mark.slow
+@pytest.mark.integration
+def test_cloud_burst(fault_baseline, fault_out, fault_table):
+    row = faults.cloud_burst(faults.SEED, fault_out, fault_baseline)
+    judge(row, fault_table, "formation", "drops_counted", known={"formation": BURST_GAP})
 
 
 @pytest.mark.slow
