@@ -385,9 +385,10 @@ class AgentShell:
             self.accesses.append(rec)
             self._write(now, out.upload)
             bh = "none" if out.beta_hat is None else f"{out.beta_hat:.4f}"
-            self._event(
-                now, "access", f"beta_hat={bh} omega={out.omega:.4f} tau_next={out.tau_next:.3f}"
-            )
+            detail = f"beta_hat={bh} omega={out.omega:.4f} tau_next={out.tau_next:.3f}"
+            if out.overtaken:  # past its neighbour (β̂ < 0): held until it has passed again
+                detail += " overtaken"
+            self._event(now, "access", detail)
             if self.on_access_hook is not None:
                 self.on_access_hook(now, rec)
         else:

@@ -482,7 +482,7 @@ class CloudSection:
     retry_backoff_s: tuple[float, ...] = setting((0.05, 0.1, 0.2, 0.4, 0.8), each=(gt(0),))
     # copies of each download and upload sent at once while a cloud request has gone
     # unanswered within the last loss_memory_s (1: never duplicate); the first answer counts
-    request_copies: int = setting(2, check=(ge(1),))
+    request_copies: int = setting(4, check=(ge(1),))
     loss_memory_s: float = setting(10.0, check=(gt(0),))
 
     def _issues(self) -> Iterator[Issue]:

@@ -49,6 +49,7 @@ from agent.core.row import CloudRow
 from agent.core.rules import AccessContext, AccessRule, make_rule
 
 HALF_PI = 0.5 * math.pi
+TWO_PI = 2.0 * math.pi
 
 
 class Phase(Enum):
@@ -73,6 +74,7 @@ class AccessOutcome:
         dwell_bound: the rule asked for an interval shorter than ``min_dwell``.
         stale_row: the downloaded row was older than one seen before; the newer one was used.
         held: the separation guard holds the agent (β̂ < β_min, ω = 0).
+        overtaken: the agent found itself past its neighbour (β̂ < 0, :meth:`_unwrap`).
     """
 
     t: float
@@ -83,6 +85,7 @@ class AccessOutcome:
     dwell_bound: bool = False
     stale_row: bool = False
     held: bool = False
+    overtaken: bool = False
 
 
 @dataclass(slots=True)
@@ -95,6 +98,7 @@ class AgentCounters:
     stale_rows: int = 0
     separation_holds: int = 0
     neighbour_left: int = 0
+    overtaken: int = 0
 
 
 @dataclass(slots=True)
@@ -123,6 +127,10 @@ class AgentCore:
     _swept: float = 0.0  # angle swept about x̂ since t_meas, up to _t_change
     _t_change: float = 0.0
     _t_last: float = -math.inf
+    _travel: float = 0.0  # angle the poses swept about x̂ [rad], unwrapped (safety layer)
+    _heading: float = math.nan  # heading of φ̂ at the last pose tracked
+    _travel_at_access: float = 0.0
+    _past_since: float = math.inf  # since when β̂ has been unwrapped below 0
 
     def __post_init__(self) -> None:
         if not 1 <= self.i <= self.params.n:
@@ -155,7 +163,10 @@ class AgentCore:
         """A bearing measurement φ_i(t_{i,k}) at pose y_i(t_{i,k}); returns the next
         measurement time predicted by (13) under the ideal kinematics (4)."""
         self._advance(t)
+        self._track(y)
         self.x_hat = target_estimate(y, phi, self.params.d_star)  # (9a)
+        self._heading = math.nan  # the travel goes on about the new x̂ from here
+        self._track(y)
         self.t_meas, self.phi_meas = t, phi
         self._swept, self._t_change = 0.0, t
         self.phase = Phase.RUNNING
@@ -187,6 +198,7 @@ class AgentCore:
         at rate ω into a response (1 + iωτ)⁻¹ times it (shrunk and lagging, so the orbit drifts
         outwards); commanding u + τ du/dt, with du/dt = ω rot(u, π/2) from (10), cancels it.
         """
+        self._track(y)
         u = velocity(self.params.d_star, self.omega, self.phi_hat(y))
         r = (y[0] - self.x_hat[0], y[1] - self.x_hat[1])
         rate = self.params.d_star * self.omega / math.hypot(r[0], r[1])
@@ -204,6 +216,7 @@ class AgentCore:
         The angle is the one swept counterclockwise from φ_i(t_{i,k}) to φ̂_i(t), signed in
         (-π, π] so that a vehicle pushed slightly backwards does not read as 2π - ε.
         """
+        self._track(y)
         swept = wrap_pi(heading(self.phi_hat(y)) - heading(self.phi_meas))
         return swept >= HALF_PI
 
@@ -221,10 +234,12 @@ class AgentCore:
         """An access at τ_{i,k} = t with the downloaded neighbour row (``None``: no row yet)."""
         self._advance(t)
         self._require_running()
+        self._track(y)
         phi_hat = self.phi_hat(y)
         self.failures = 0
         self.counters.accesses += 1
         stale = False
+        before = self._prediction_base()
         if row is not None:
             if row.agent != self.j:
                 raise CoreError(f"agent {self.i} was given the row of agent {row.agent}")
@@ -238,6 +253,7 @@ class AgentCore:
                 self.neighbour_gone = False  # a row written after it left: it is back
             if self.neighbour_gone and self.params.min_separation > 0.0:
                 row = self._held_view(row)
+        overtaken = False
         if row is None:
             self.counters.no_row += 1
             beta_hat = None
@@ -246,9 +262,13 @@ class AgentCore:
         else:
             p = self.params
             beta_hat = angle_estimate(phi_hat, row, t)  # (12)
-            omega = angular_speed(p.kappa, p.alpha, beta_hat)  # (8a)
             horizon = math.inf
             if p.min_separation > 0.0:  # the separation guard (not the paper)
+                beta_hat = self._unwrap(t, beta_hat, before)
+                overtaken = beta_hat < 0.0
+                self.counters.overtaken += overtaken
+            omega = angular_speed(p.kappa, p.alpha, beta_hat)  # (8a)
+            if p.min_separation > 0.0:
                 horizon = self._safe_horizon(t, beta_hat, omega, row)
             # hold below β_min, or when the gap could close to it within two guard leads (an
             # access planned one lead early would then be due at once)
@@ -272,9 +292,11 @@ class AgentCore:
             raise CoreError(f"agent {self.i}: zero access interval at t = {t} (min_dwell = 0)")
         self.last_interval = tau_next - t
         self.tau, self.tau_next = t, tau_next
+        self._travel_at_access = self._travel
         upload = CloudRow(self.i, t, phi_hat, self.omega, tau_next)
         held = row is not None and self.omega == 0.0
-        return AccessOutcome(t, beta_hat, self.omega, tau_next, upload, bound, stale, held)
+        return AccessOutcome(t, beta_hat, self.omega, tau_next, upload, bound, stale, held,
+                             overtaken)
 
     def on_access_timeout(self, t: float) -> float:
         """The cloud did not answer the access started before ``t``: keep ω, pick a new time."""
@@ -341,6 +363,65 @@ class AgentCore:
         if closing * until >= room:
             return room / closing  # it closes before the neighbour's access
         return until + (room - closing * until) / omega  # then as if it stood still
+
+    def _track(self, y: Vec) -> None:
+        """Add the angle the pose ``y`` swept about x̂ since the last pose tracked (the safety
+        layer only): the shorter way round, since a vehicle moves far less than π between two
+        poses its agent is given (it holds 0.3 s after its last command)."""
+        if self.params.min_separation <= 0.0 or self.phase is not Phase.RUNNING:
+            return
+        h = heading(self.phi_hat(y))
+        if math.isfinite(self._heading):
+            self._travel += wrap_pi(h - self._heading)
+        self._heading = h
+
+    def _prediction_base(self) -> tuple[float, float, float, CloudRow] | None:
+        """(τ, β̂, own travel since, neighbour row as used) of the last access that had a row."""
+        row = self.neighbour_row
+        if row is None or not math.isfinite(self.beta_hat):
+            return None
+        if self.neighbour_gone and self.params.min_separation > 0.0:
+            row = self._held_view(row)
+        return self.tau, self.beta_hat, self._travel - self._travel_at_access, row
+
+    def _unwrap(
+        self, t: float, raw: float, before: tuple[float, float, float, CloudRow] | None
+    ) -> float:
+        """β̂ unwrapped across an overtaking (the safety layer, not the paper).
+
+        (12) gives β̂ in [0, 2π).  If the agent flew past its neighbour while it could not reach
+        the cloud (its guard's access was lost), the gap reads 2π − ε and (8a) would speed it
+        on: the ring winds up (docs/FAULTS.md, section 1).  From the last access the gap is
+        known to be about g = β̂_prev + ω_j (t − τ_prev) − Δθ_i, and at least
+        g_lb = β̂_prev + ω_j (min(t, τ_next_j) − τ_prev)⁺ − Δθ_i (the neighbour keeps ω_j until
+        its τ_next_j and may stand from then on; ω_j ≥ 0 always), where Δθ_i is the angle the
+        agent's own poses swept about x̂ since (:meth:`_track`; not ω_i (t − τ_prev): a vehicle
+        its radio held while the agent was cut off did not move).  The reading is
+        taken as the negative gap raw − 2π when the agent could have reached the guard
+        (g_lb < β_min), raw − 2π is nearer g than raw is, and the agent is less than one slot
+        2π/N (at most π/2) past.  The guard then holds the agent (β̂ < 0 < β_min) until its
+        neighbour has passed it again, and the ring keeps its order.
+
+        A running neighbour flies at ω_j ≥ κα, so it passes within (slot + β_min)/(κα); if the
+        reading still says "past" after that, it is not an overtaking (or the neighbour stands
+        for good) and the reading is taken as it is, so that an agent can never wait for ever.
+        """
+        if before is None:
+            return raw
+        tau_prev, beta_prev, own, row = before
+        dt = t - tau_prev
+        g_nom = beta_prev + row.omega * dt - own
+        g_lb = beta_prev + row.omega * max(min(t, row.tau_next) - tau_prev, 0.0) - own
+        past = raw - TWO_PI
+        slot = min(TWO_PI / self.params.n, HALF_PI)
+        p = self.params
+        if g_lb < p.min_separation and past >= -slot and g_nom - past < raw - g_nom:
+            self._past_since = min(self._past_since, t)
+            if t - self._past_since <= (slot + p.min_separation) / (p.kappa * p.alpha):
+                return past
+            return raw
+        self._past_since = math.inf
+        return raw
 
     def _held_view(self, row: CloudRow) -> CloudRow:
         """The row of a gone neighbour as its vehicle stands: extrapolated until its radio

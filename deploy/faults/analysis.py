@@ -29,11 +29,12 @@ class AccessInfo:
     tau_next: float
 
 
-_ACCESS = re.compile(r"beta_hat=(\S+) omega=(\S+) tau_next=(\S+)")
+_ACCESS = re.compile(r"beta_hat=(\S+) omega=(\S+) tau_next=(\S+)( overtaken)?")
 
 
 def parse_access(t: float, detail: str) -> AccessInfo | None:
-    """The access event detail ``beta_hat=B omega=W tau_next=T`` (B may be ``none``)."""
+    """The access event detail ``beta_hat=B omega=W tau_next=T`` (B may be ``none``), with
+    `` overtaken`` appended when the agent found itself past its neighbour (B < 0)."""
     m = _ACCESS.fullmatch(detail)
     if m is None:
         return None

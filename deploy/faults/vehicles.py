@@ -132,7 +132,8 @@ def mocap(seed: int, out: Path, base: RunRecord) -> FaultResult:
 
     run_err, tail_err = x_err(3.0, t_end), x_err(t_end - TAIL_S, t_end)
     betas = [m.beta_hat for m, _ in rec.probe.telemetry if m.t >= 3.0]
-    in_range = bool(betas) and all(0.0 <= b < TWO_PI for b in betas)
+    slot = min(TWO_PI / rec.n, 0.5 * math.pi)  # an agent past its neighbour reads β̂ < 0
+    in_range = bool(betas) and all(-slot <= b < TWO_PI for b in betas)
     main = rec.processes.get("world", {}).get("main", {})
     dropped, cut = main.get("mocap.dropped", 0), main.get("link.mocap.dropped_partition", 0)
     checks = [
@@ -142,7 +143,7 @@ def mocap(seed: int, out: Path, base: RunRecord) -> FaultResult:
               "dead-reckoned along the commands sent; along the last one's straight line it "
               "was 0.20-0.24 m off), in the last "
               f"{TAIL_S:.0f} s {tail_err:.3f} m (< {TOL * cfg.fleet.d_star:.2f}, the formation's"
-              f" distance tolerance); beta_hat in [0, 2pi): {in_range}"),
+              f" distance tolerance); beta_hat in [-2pi/N, 2pi): {in_range}"),
         Check("gaps_seen", dropped > 0 and cut > 0,
               f"world dropped {dropped} frames at random and {cut} in the gaps"),
     ]

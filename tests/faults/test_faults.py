@@ -154,6 +154,8 @@ def test_estimate_offset_takes_the_least_delayed_message(offset, latencies):
     [
         ("beta_hat=1.2566 omega=1.7566 tau_next=3.142", AccessInfo(2.0, 1.2566, 1.7566, 3.142)),
         ("beta_hat=none omega=0.5000 tau_next=2.100", AccessInfo(2.0, None, 0.5, 2.1)),
+        ("beta_hat=-0.2500 omega=0.0000 tau_next=2.100 overtaken",
+         AccessInfo(2.0, -0.25, 0.0, 2.1)),
         ("beta_hat=x omega=1 tau_next=2", None),
         ("first pose at (1, 2)", None),
     ],
@@ -205,11 +207,6 @@ def judge(row: FaultResult, table: list[FaultResult], *mission: str,
         pytest.xfail("; ".join(f"known gap {c.name} ({gaps[c.name]}): {c.detail}" for c in soft))
 
 
-BURST_GAP = ("Rule B at kappa = 1 under bursts of lost requests: an agent's requests fail "
-             "in runs (duplicated requests fall in the same burst), its neighbour overtakes "
-             "it in the off-circle transient and the ring may wind up (docs/FAULTS.md, 1)")
-
-
 @pytest.mark.slow
 @pytest.mark.integration
 def test_cloud_loss(fault_baseline, fault_out, fault_table):
@@ -221,7 +218,7 @@ def test_cloud_loss(fault_baseline, fault_out, fault_table):
 @pytest.mark.integration
 def test_cloud_burst(fault_baseline, fault_out, fault_table):
     row = faults.cloud_burst(faults.SEED, fault_out, fault_baseline)
-    judge(row, fault_table, "formation", "drops_counted", known={"formation": BURST_GAP})
+    judge(row, fault_table, "formation", "drops_counted")
 
 
 @pytest.mark.slow

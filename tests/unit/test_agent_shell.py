@@ -194,6 +194,29 @@ def test_duplicated_requests_keep_the_ring_from_winding_up_under_loss_and_delay(
     assert all(formed), formed
 
 
+def test_bursts_of_lost_requests_do_not_wind_the_ring_up():
+    """Gilbert-Elliott bursts on each leg (the fault suite's cloud_burst: good->bad 0.05,
+    bad->good 0.25 per message, ~17 % loss in bursts of 4) and 50 +- 20 ms.  Copies of a request
+    fall in the same burst, so an agent can be blind for seconds and fly past its neighbour.
+    With four copies and the guard's unwrapping of beta_hat (an agent found past its neighbour
+    holds until it has passed again) these seeds form with winding 1; with four copies and no
+    unwrapping each of them winds up, and with two copies 14 of seeds 1-24 did (when written)."""
+    bursts = LinkModelConfig(delay_s=0.05, jitter="uniform", jitter_scale_s=0.02,
+                             p_good_to_bad=0.05, p_bad_to_good=0.25, loss_in_good=0.0,
+                             loss_in_bad=1.0)
+    for seed in (6, 16, 23):
+        net = fleet("B", cloud_link=bursts, seed=seed, copies=4,
+                    min_separation=0.15 * TWO_PI / 5)
+        net.run(30.0)
+        tail = []
+        for k in range(10):
+            net.run(30.0 + 0.5 * (k + 1))
+            tail.append(max(abs(b - TWO_PI / 5) for b in net.angles()))
+        assert round(sum(net.angles()) / TWO_PI) == 1, f"seed {seed} wound up"
+        assert max(tail) < 0.1 * TWO_PI / 5, (seed, max(tail))
+        assert sum(sh.counters.download_timeouts for sh in net.shells) > 10
+
+
 def test_cloud_outage_keeps_last_speed_then_recovers():
     net = fleet("B")
     net.run(20.0)

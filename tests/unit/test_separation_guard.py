@@ -172,3 +172,82 @@ def test_a_vehicle_that_does_not_follow_is_reported_standing_still():
     back = a.on_access(0.6, y, row(0.5, 1.2, 1.7, 1.0))
     assert not back.held and back.omega == pytest.approx(KAPPA * (ALPHA + back.beta_hat))
     assert first.omega > 0.0
+
+
+def _blind_pass(min_separation):
+    """Agent 1 plans behind a neighbour 0.5 rad ahead that announces ω_j = 0.5 until 0.5 s;
+    the neighbour then stands (its own guard) while agent 1's accesses are lost and it flies
+    on at ω = 1 for 1 s, past the neighbour by 0.25 rad."""
+    a, y = agent(min_separation=min_separation)
+    first = a.on_access(0.0, y, row(0.0, 0.5, 0.5, 0.5))
+    assert first.omega == pytest.approx(KAPPA * (ALPHA + 0.5))
+    a.on_access_timeout(first.tau_next + 0.25)  # the access the guard planned got no answer
+    y = on_circle(1.0)
+    return a, a.on_access(1.0, y, row(0.5, 0.75, 0.0, 1.1)), y
+
+
+def test_an_agent_that_flew_past_its_neighbour_unseen_holds_until_it_has_passed_again():
+    a, out, y = _blind_pass(BETA_MIN)
+    # (12) reads 2π − 0.25; from the last access the gap was known to be about 0 (and at
+    # least -0.25): the agent is 0.25 rad past its neighbour, and holds
+    assert out.overtaken and out.beta_hat == pytest.approx(-0.25)
+    assert out.held and out.omega == 0.0 and out.upload.omega == 0.0
+    assert a.counters.overtaken == 1
+    # the neighbour moves on and passes it: the gap is positive again, still held below β_min
+    out = a.on_access(1.3, y, row(1.3, 1.1, 0.5, 1.5))
+    assert not out.overtaken and out.beta_hat == pytest.approx(0.1) and out.held
+    # and once it is β_min ahead, the agent follows it again, in the ring's order
+    out = a.on_access(2.0, y, row(2.0, 1.5, 0.5, 2.5))
+    assert not out.held and out.beta_hat == pytest.approx(0.5)
+    assert out.omega == pytest.approx(KAPPA * (ALPHA + 0.5))
+
+
+def test_without_the_guard_the_overtaking_agent_speeds_on_and_the_ring_winds_up():
+    _, out, _ = _blind_pass(0.0)
+    assert not out.overtaken and out.beta_hat == pytest.approx(2 * math.pi - 0.25)
+    assert out.omega == pytest.approx(KAPPA * (ALPHA + 2 * math.pi - 0.25))  # (8a) as printed
+
+
+def test_a_gap_that_grew_as_announced_is_not_taken_for_an_overtaking():
+    # the neighbour announced ω_j = 6 until 2 s: a gap of 5.5 rad after 1 s is what it said
+    a, y = agent()
+    a.on_access(0.0, y, row(0.0, 1.0, 6.0, 2.0))
+    y = on_circle(1.5)
+    out = a.on_access(1.0, y, row(1.0, 7.0, 6.0, 2.0))
+    assert not out.overtaken and out.beta_hat == pytest.approx(5.5)
+    assert out.omega == pytest.approx(KAPPA * (ALPHA + 5.5))
+
+
+def test_a_reading_more_than_one_slot_past_is_taken_as_read():
+    # the agent could have reached its neighbour, but 2π − 1.5 is more than 2π/N = 1.26 past:
+    # an overtaking that far is not assumed
+    a, y = agent()
+    first = a.on_access(0.0, y, row(0.0, 0.5, 0.0, 0.0))  # behind a standing neighbour
+    assert first.omega == pytest.approx(1.0)
+    y = on_circle(2.0)  # its accesses lost, it flew on at 1 rad/s for 2 s
+    out = a.on_access(2.0, y, row(2.0, 0.5, 0.0, 2.0))
+    assert not out.overtaken and out.beta_hat == pytest.approx(2 * math.pi - 1.5)
+
+
+def test_an_agent_past_a_neighbour_that_never_comes_waits_only_a_bounded_time():
+    # a running neighbour flies at >= κα and passes within (2π/N + β_min)/(κα) = 2.9 s; one
+    # that does not (it stands for good, or it was no overtaking) cannot hold the agent for ever
+    a, out, y = _blind_pass(BETA_MIN)
+    assert out.overtaken
+    patience = (2 * math.pi / 5 + BETA_MIN) / (KAPPA * ALPHA)
+    out = a.on_access(1.0 + patience - 0.1, y, row(1.0, 0.75, 0.0, 1.0))
+    assert out.overtaken and out.held
+    out = a.on_access(1.0 + patience + 0.1, y, row(1.0, 0.75, 0.0, 1.0))
+    assert not out.overtaken and out.beta_hat == pytest.approx(2 * math.pi - 0.25)
+    assert not out.held
+
+
+def test_the_own_travel_is_the_poses_not_the_commanded_speed():
+    # cut off for 6 s, its vehicle held by the radio where it was: the agent's poses did not
+    # move, so a large gap on its return is what it reads (the others closed up behind it),
+    # not an overtaking, although ω_i (t - τ) says it flew 6 rad
+    a, y = agent()
+    first = a.on_access(0.0, y, row(0.0, 1.2, 1.0, 0.7))
+    assert first.omega == pytest.approx(1.7)
+    out = a.on_access(6.0, y, row(6.0, 5.5, 1.0, 6.7))  # its neighbour came round behind it
+    assert not out.overtaken and out.beta_hat == pytest.approx(5.5)
