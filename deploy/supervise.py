@@ -23,7 +23,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType, TracebackType
@@ -36,6 +36,28 @@ POLL_S = 0.01  # polling period of readiness probes and stop waits [s]
 
 class SupervisorError(RuntimeError):
     """A child could not be started, made ready or stopped."""
+
+
+@contextlib.contextmanager
+def _sigint_reaches_children() -> Iterator[None]:
+    """Start children with SIGINT at its default, even if this process ignores it.
+
+    A shell starts a background job (``circumnav up &`` in a script) with SIGINT ignored, an
+    ignored signal stays ignored across exec, and Python then installs no KeyboardInterrupt
+    handler: the children would shrug off the SIGINT that asks them to stop cleanly, and be
+    terminated after the grace period instead.  A handled signal is reset to its default at
+    exec, so a no-op handler is installed around the fork (main thread only)."""
+    ignored = (
+        threading.current_thread() is threading.main_thread()
+        and signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+    )
+    if ignored:
+        signal.signal(signal.SIGINT, lambda _s, _f: None)
+    try:
+        yield
+    finally:
+        if ignored:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 class ChildNotReady(SupervisorError):
@@ -103,15 +125,16 @@ class Child:
             log.write(f"--- circumnav supervisor: starting {' '.join(cmd)}\n".encode())
             log.flush()
             try:
-                self._popen = subprocess.Popen(
-                    cmd,
-                    stdin=subprocess.DEVNULL,
-                    stdout=log,
-                    stderr=subprocess.STDOUT,
-                    env=self._env,
-                    cwd=self._cwd,
-                    start_new_session=True,
-                )
+                with _sigint_reaches_children():
+                    self._popen = subprocess.Popen(
+                        cmd,
+                        stdin=subprocess.DEVNULL,
+                        stdout=log,
+                        stderr=subprocess.STDOUT,
+                        env=self._env,
+                        cwd=self._cwd,
+                        start_new_session=True,
+                    )
             except OSError as exc:
                 raise SupervisorError(f"{self.name}: cannot start {cmd}: {exc}") from exc
 

@@ -268,3 +268,19 @@ def test_exception_in_the_block_still_tears_down(tmp_path: Path, env: dict[str, 
         child.wait_ready(ready_file(tmp_path / "a.ready", child), timeout=10.0)
         raise RuntimeError("boom")
     assert gone(child.pid) and child.returncode == 0
+
+
+def test_children_stop_cleanly_on_sigint_even_when_the_launcher_ignores_it(
+    sup: Supervisor, env: dict[str, str], tmp_path: Path
+) -> None:
+    # a shell starts a background job (`circumnav up &` in a script) with SIGINT ignored, and
+    # an ignored signal stays ignored across exec: the child would only stop on SIGTERM
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        ready = tmp_path / "a.ready"
+        child = start(sup, env, "a", "ready", str(ready))
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    child.wait_ready(ready_file(ready, child), timeout=10.0)
+    assert sup.stop_all() == {"a": 0}
+    assert "clean shutdown" in (tmp_path / "logs" / "a.log").read_text()
