@@ -174,6 +174,7 @@ class AgentShell:
         keep = [k for k, (t_k, _) in enumerate(self._commands) if t_k <= pose.t]
         self._commands = self._commands[keep[-1] if keep else 0 :] or [(pose.t, self._u)]
         self._pose = (pose.x, pose.y)
+        self.core.on_pose(pose.t, self._pose)
         self._pose_z = pose.z
         self._pose_t = pose.t
         self.counters.poses += 1
@@ -468,6 +469,7 @@ class AgentShell:
             "shell": {k: getattr(self.counters, k) for k in self.counters.__dataclass_fields__},
             "access_rtt_p50_s": pct(0.5),
             "access_rtt_p99_s": pct(0.99),
+            "pose_noise_std_m": self.core.pose_noise.std,  # learnt from the poses (C5')
             "access_times": [a.t for a in self.accesses],
         }
         for name, link in (("cloud", self.cloud_link), ("bearing", self.bearing_link)):

@@ -44,6 +44,7 @@ from agent.core.estimates import (
     velocity,
 )
 from agent.core.geometry import Vec, heading, rot, wrap_pi
+from agent.core.noise import PoseNoise
 from agent.core.params import ControlParams
 from agent.core.row import CloudRow
 from agent.core.rules import AccessContext, AccessRule, make_rule
@@ -124,6 +125,7 @@ class AgentCore:
     _t_stopped: float = math.inf  # when a gone neighbour's vehicle stood still
     failures: int = 0
     counters: AgentCounters = field(default_factory=AgentCounters)
+    pose_noise: PoseNoise = field(default_factory=PoseNoise)
     _swept: float = 0.0  # angle swept about x̂ since t_meas, up to _t_change
     _t_change: float = 0.0
     _t_last: float = -math.inf
@@ -157,6 +159,19 @@ class AgentCore:
         self._swept = self._swept_at(t)
         self._t_change = t
         self.omega = omega
+
+    # -- poses -------------------------------------------------------------------------
+    def on_pose(self, t: float, y: Vec) -> None:
+        """A raw pose y_i(t) as measured (not dead-reckoned): only its noise is learnt here
+        (``agent.core.noise``), for Rule C's dead band (C5').  Optional: a shell with ideal
+        poses (the simulator) need not call it."""
+        self.pose_noise.add(t, y)
+
+    @property
+    def beta_noise(self) -> float:
+        """σ_β ≈ √2 σ_y / D* [rad]: the white noise of β̂ from this agent's pose noise and its
+        neighbour's, taken to be alike."""
+        return math.sqrt(2.0) * self.pose_noise.std / self.params.d_star
 
     # -- measurements: (9) and (13) -----------------------------------------------------
     def on_measurement(self, t: float, y: Vec, phi: Vec) -> float:
@@ -281,7 +296,7 @@ class AgentCore:
                 self.counters.separation_holds += guard
                 tau_next = t + p.hold_poll
             else:
-                ctx = AccessContext(self.i, self.j, t, omega, beta_hat, row)
+                ctx = AccessContext(self.i, self.j, t, omega, beta_hat, row, self.beta_noise)
                 tau_next = min(self.rule.next_access(ctx), t + horizon - p.guard_lead)
             bound = tau_next - t < p.min_dwell
             if bound:

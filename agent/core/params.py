@@ -84,6 +84,10 @@ class RuleCParams:
         hold_cap: h_cap, the longest hold while converging, κ h ≤ h_cap (C8); must be < 1.  0.9.
         max_interval: h_max, the longest hold in the dead band [s] (C8): the worst-case delay
             before an agent sees a disturbance of its neighbour.  5.0.
+        noise_band: ν, the dead band is raised to ν σ_N g σ_β when β̂ has a white noise of std
+            σ_β (C5'), which the agent infers from its own poses: the rule then enters its dead
+            band once the formation error is within about ν noise stds, instead of never.
+            3.0.  0 keeps the dead band fixed; on ideal poses (σ_β = 0) it changes nothing.
     """
 
     sigma: float = 0.59
@@ -94,6 +98,7 @@ class RuleCParams:
     min_interval: float = 0.28
     hold_cap: float = 0.9
     max_interval: float = 5.0
+    noise_band: float = 8.0
 
     def __post_init__(self) -> None:
         _positive("rule_c.sigma", self.sigma)
@@ -106,6 +111,7 @@ class RuleCParams:
         if self.hold_cap >= 1.0:
             raise ValueError(f"rule_c.hold_cap = {self.hold_cap!r}: expected a number < 1")
         _positive("rule_c.max_interval", self.max_interval)
+        _non_negative("rule_c.noise_band", self.noise_band)
         if self.max_interval < self.min_interval:
             raise ValueError(
                 f"rule_c.max_interval = {self.max_interval!r}: expected >= rule_c.min_interval"

@@ -10,6 +10,7 @@ agent i knows β̂ = β̂_{i,k} (12), its new ω_{i,k} (8a) and the neighbour's 
     x       = β̂ - m̂ β*,  m̂ = clip(round(β̂/β*), 1, N-1),  β* = 2π/N,  g = 2 sin(π/N)         (C3)
     M       = max(g|x|, M_prev e^{-c_λ κλ (τ - τ_prev)})      envelope of the local error       (C4)
     ς       = max(σ_N M, ς_0),  σ_N = σ √(β*/(α + β*)),  ς_0 = ε g β*                        (C5)
+    ς_0    ← max(ς_0, ν σ_N g σ_β)                 σ_β: the noise of β̂ seen in own poses   (C5')
     J       = ρ σ_N M + ρ_0 ς_0                  the neighbour's sample change at τ_{j,h+1}   (C6)
     E(t)    = κ|d|(t - τ) + κ J (t - τ̄_j)^+,  τ̄_j = max(τ_{j,h+1}, τ);  t* = inf{E(t) ≥ ς} (C7)
     τ_{i,k+1} = τ + min(max(t* - τ, h_min), H),  H = h_cap/κ if σ_N M ≥ ς_0 else h_max       (C8)
@@ -51,6 +52,7 @@ class RuleC:
         # σ_N = σ √(β*/(α + β*)), (C5): √ of Rule B's balanced interval κ h_B* = β*/(α + β*)
         self._sigma = rc.sigma * math.sqrt(self._beta_star / (params.alpha + self._beta_star))
         self._floor = rc.deadband * self._g * self._beta_star  # ς_0                   (C5)
+        self._noise_gain = rc.noise_band * self._sigma * self._g  # ν σ_N g           (C5')
         self._rho = rc.jump
         self._rho0 = rc.jump_floor
         self._h_min = rc.min_interval
@@ -81,12 +83,13 @@ class RuleC:
             m_env = max(now, self._envelope * math.exp(-self._decay * (tau - self._tau_prev)))
         self._envelope, self._tau_prev = m_env, tau  # (C4)
         rel = self._sigma * m_env
-        threshold = max(rel, self._floor)  # (C5)
-        jump = self._rho * rel + self._rho0 * self._floor  # (C6)
+        floor = max(self._floor, self._noise_gain * ctx.beta_noise)  # (C5')
+        threshold = max(rel, floor)  # (C5)
+        jump = self._rho * rel + self._rho0 * floor  # (C6)
         t_star = self._first_crossing(
             tau, kappa * abs(d), kappa * jump, ctx.row.tau_next, threshold
         )  # (C7)
-        cap = self._h_conv if rel >= self._floor else self._h_max  # (C8)
+        cap = self._h_conv if rel >= floor else self._h_max  # (C8)
         h = min(max(t_star - tau, self._h_min), max(cap, self._h_min))
         return tau + h
 

@@ -25,6 +25,8 @@ class AccessContext:
         omega: ω_{i,k} just computed by (8a) [rad/s].
         beta_hat: β̂_{i,k} from (12) [rad].
         row: the neighbour's row used for β̂ (its τ_{j,h}, φ̂_j, ω_{j,h}, τ_{j,h+1}).
+        beta_noise: the std of β̂'s white noise [rad] the agent infers from its own poses
+            (``agent.core.noise``); 0 on ideal poses (the simulator).
     """
 
     i: int
@@ -33,6 +35,7 @@ class AccessContext:
     omega: float
     beta_hat: float
     row: CloudRow
+    beta_noise: float = 0.0
 
 
 class AccessRule(Protocol):

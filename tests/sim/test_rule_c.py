@@ -107,11 +107,29 @@ def test_local_error_uses_the_nearest_balanced_spacing() -> None:
         ({"max_interval": 0.1}, "rule_c.max_interval"),
         ({"sigma": -1.0}, "rule_c.sigma"),
         ({"deadband": math.nan}, "rule_c.deadband"),
+        ({"noise_band": -1.0}, "rule_c.noise_band"),
     ],
 )
 def test_params_are_validated(kwargs: dict[str, float], fragment: str) -> None:
     with pytest.raises(ValueError, match=fragment):
         RuleCParams(**kwargs)
+
+
+def test_the_dead_band_rises_above_the_noise_of_beta_hat() -> None:
+    """(C5'): x = 0.02 rad is a formation error without noise (a converging hold, capped at
+    h_cap/κ), but within the noise when β̂ has σ_β = 0.014 rad (1 cm of pose noise at D* = 1 m):
+    then the dead band ν σ_N g σ_β holds the agent until that much correction is due."""
+    quiet = RuleC(P).next_access(ctx(1.0, BETA_STAR + 0.02, BETA_STAR - 0.01, 20.0))
+    assert quiet - 1.0 == pytest.approx(SIGMA_N * G * 0.02 / (KAPPA * 0.03))  # (C7), 0.39 s
+    noisy_ctx = replace(ctx(1.0, BETA_STAR + 0.02, BETA_STAR - 0.01, 20.0), beta_noise=0.014)
+    noisy = RuleC(P).next_access(noisy_ctx)
+    floor = RC.noise_band * SIGMA_N * G * 0.014
+    assert floor > SIGMA_N * G * 0.02 > FLOOR  # inside the raised band, outside the fixed one
+    assert noisy - 1.0 == pytest.approx(floor / (KAPPA * 0.03))  # 2.2 s, beyond h_cap/κ
+    assert noisy - 1.0 > RC.hold_cap / KAPPA
+    # ideal poses (σ_β below ς_0 / (ν σ_N g)) change nothing
+    tiny = replace(ctx(1.0, BETA_STAR + 0.02, BETA_STAR - 0.01, 20.0), beta_noise=1e-4)
+    assert RuleC(P).next_access(tiny) == quiet
 
 
 def test_min_interval_must_leave_room_for_the_hold_cap() -> None:

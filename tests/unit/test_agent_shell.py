@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from agent.core.geometry import TWO_PI, angle_ccw, bearing
-from agent.core.params import ControlParams
+from agent.core.params import ControlParams, RuleCParams
 from agent.core.row import CloudRow
 from agent.shell import AgentShell
 from cloud.table import Reject, RowTable
@@ -23,8 +23,10 @@ class FakeNet:
     """World (single integrators, 100 Hz poses), cloud and bearing sensor; every request is
     answered after ``latency`` seconds unless the cloud is ``down``."""
 
-    def __init__(self, params, positions, latency=0.002, dt=0.005):
+    def __init__(self, params, positions, latency=0.002, dt=0.005, pose_noise=0.0, seed=0):
         self.p = params
+        self.pose_noise = pose_noise  # std of white noise on each pose axis [m]
+        self.rng = np.random.default_rng(seed)
         self.dt = dt
         self.latency = latency
         self.y = [list(v) for v in positions]
@@ -80,7 +82,11 @@ class FakeNet:
                 self.shells[i - 1].on_reply(self.now, req_id, msg)
             if k % 2 == 0:  # 100 Hz mocap
                 for i, sh in enumerate(self.shells, start=1):
-                    sh.on_pose(self.now, wire.Pose(i, self.now, *self.y[i - 1], 1.0, k))
+                    x, y = self.y[i - 1]
+                    if self.pose_noise > 0.0:
+                        nx, ny = self.rng.normal(0.0, self.pose_noise, 2)
+                        x, y = x + nx, y + ny
+                    sh.on_pose(self.now, wire.Pose(i, self.now, x, y, 1.0, k))
             for sh in self.shells:
                 sh.tick(self.now)
             for v, u in zip(self.y, self.u):
@@ -215,6 +221,33 @@ def test_bursts_of_lost_requests_do_not_wind_the_ring_up():
         assert round(sum(net.angles()) / TWO_PI) == 1, f"seed {seed} wound up"
         assert max(tail) < 0.1 * TWO_PI / 5, (seed, max(tail))
         assert sum(sh.counters.download_timeouts for sh in net.shells) > 10
+
+
+def _noisy_rate(rule, noise_band):
+    """Fleet access rate over 40-60 s with 1 cm of white noise on every pose (seed 1)."""
+    p = ControlParams(n=5, d_star=1.0, kappa=1.0, alpha=0.5, rule=rule,
+                      rule_c=RuleCParams(noise_band=noise_band))
+    pos = off_circle_positions(np.random.default_rng(1), TARGET, 5, 1.5, 3.0)
+    net = FakeNet(p, pos, pose_noise=0.01, seed=1)
+    for i in range(1, 6):
+        net.shells.append(AgentShell(i, p, net.transport(i), request_timeout=0.25,
+                                     control_period=0.02))
+    net.run(60.0)
+    assert round(sum(net.angles()) / TWO_PI) == 1
+    assert max(abs(b - TWO_PI / 5) for b in net.angles()) < 0.1 * TWO_PI / 5
+    for sh in net.shells:  # each agent learnt its pose noise (1 cm) from its poses
+        assert sh.core.pose_noise.std == pytest.approx(0.01, rel=0.15)
+    return sum(sum(1 for a in sh.accesses if a.t > 40.0) for sh in net.shells) / 20.0
+
+
+def test_rule_c_raises_its_dead_band_above_the_pose_noise():
+    """With 1 cm of pose noise β̂ is noisy by ~0.014 rad, above Rule C's fixed dead band: the
+    rule would never enter it and access faster than Rule B (12 Hz against 6.8 when written).
+    The dead band raised to noise_band stds (C5') brings it below Rule B's rate (5.1 Hz)."""
+    rate_b = _noisy_rate("B", 0.0)
+    assert rate_b == pytest.approx(1.0 * (0.5 + TWO_PI / 5) / (TWO_PI / 5) * 5, rel=0.05)
+    assert _noisy_rate("C", 0.0) > 1.5 * rate_b
+    assert _noisy_rate("C", RuleCParams().noise_band) < 0.85 * rate_b
 
 
 def test_cloud_outage_keeps_last_speed_then_recovers():

@@ -1,0 +1,63 @@
+"""How noisy an agent's own poses are, from the poses alone (pure: no clock, no I/O).
+
+Rule C's dead band (C5) must sit above the noise of β̂, or the rule never enters it and keeps
+its intervals short (docs/RULES.md, §3 and "Flown").  β̂ (12) is the angle between two
+bearings taken from noisy poses (the agent's now, its neighbour's at its access), so its white
+noise is about √2 σ_y / D* for a pose noise σ_y [m] (the neighbour's taken to be the same).
+
+σ_y is estimated from the residual of each pose against the straight line through its two
+neighbours in time: for white noise of std σ on each axis the residual has variance
+σ² (1 + a² + b²), a and b the interpolation weights (3/2 σ² at a uniform rate), while the
+motion on the circle adds only its curvature, ω² D* Δt² / 2 ≈ 0.15 mm at 100 Hz and 1.8 rad/s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from agent.core.geometry import Vec
+
+
+@dataclass(slots=True)
+class PoseNoise:
+    """An exponentially weighted estimate of the std of the pose noise per axis [m].
+
+    Attributes:
+        weight: the weight of each new residual (1/weight ≈ the number of poses averaged).
+        max_gap: triples of poses more than this apart [s] are skipped (a dropout: the motion
+            over the gap is no longer a straight line to within the noise).
+    """
+
+    weight: float = 0.005
+    max_gap: float = 0.05
+    _prev: tuple[float, Vec] | None = None
+    _last: tuple[float, Vec] | None = None
+    _var: float = 0.0  # EWMA of the normalised squared residual per axis [m²]
+    _count: int = 0
+
+    def add(self, t: float, y: Vec) -> None:
+        """A pose y [m] taken at t [s]; poses must come in time order (others are ignored)."""
+        last = self._last
+        if last is not None and t <= last[0]:
+            return
+        prev, self._prev, self._last = self._prev, last, (t, y)
+        if prev is None or last is None or t - prev[0] > self.max_gap:
+            return
+        (t0, y0), (t1, y1) = prev, last
+        a, b = (t - t1) / (t - t0), (t1 - t0) / (t - t0)  # y1 ≈ a y0 + b y
+        rx = y1[0] - (a * y0[0] + b * y[0])
+        ry = y1[1] - (a * y0[1] + b * y[1])
+        sample = 0.5 * (rx * rx + ry * ry) / (1.0 + a * a + b * b)
+        self._count += 1
+        w = max(self.weight, 1.0 / self._count)  # a plain mean until 1/weight samples
+        self._var += w * (sample - self._var)
+
+    @property
+    def std(self) -> float:
+        """σ_y [m]; 0 before the first triple."""
+        return math.sqrt(self._var)
+
+    @property
+    def samples(self) -> int:
+        return self._count
