@@ -131,7 +131,7 @@ class AgentCore:
     _t_last: float = -math.inf
     _travel: float = 0.0  # angle the poses swept about x̂ [rad], unwrapped (safety layer)
     _heading: float = math.nan  # heading of φ̂ at the last pose tracked
-    _travel_at_access: float = 0.0
+    _base: tuple[float, float, float] | None = None  # (τ, β̂, travel) of the last access with a row
     _past_since: float = math.inf  # since when β̂ has been unwrapped below 0
 
     def __post_init__(self) -> None:
@@ -303,11 +303,11 @@ class AgentCore:
                 tau_next = t + p.min_dwell
                 self.counters.dwell_binds += 1
             self.beta_hat = beta_hat
+            self._base = (t, beta_hat, self._travel)
         if tau_next <= t:
             raise CoreError(f"agent {self.i}: zero access interval at t = {t} (min_dwell = 0)")
         self.last_interval = tau_next - t
         self.tau, self.tau_next = t, tau_next
-        self._travel_at_access = self._travel
         upload = CloudRow(self.i, t, phi_hat, self.omega, tau_next)
         held = row is not None and self.omega == 0.0
         return AccessOutcome(t, beta_hat, self.omega, tau_next, upload, bound, stale, held,
@@ -391,13 +391,14 @@ class AgentCore:
         self._heading = h
 
     def _prediction_base(self) -> tuple[float, float, float, CloudRow] | None:
-        """(τ, β̂, own travel since, neighbour row as used) of the last access that had a row."""
+        """(τ, β̂, own travel since, neighbour row as known) of the last access that had a row."""
         row = self.neighbour_row
-        if row is None or not math.isfinite(self.beta_hat):
+        if row is None or self._base is None:
             return None
         if self.neighbour_gone and self.params.min_separation > 0.0:
             row = self._held_view(row)
-        return self.tau, self.beta_hat, self._travel - self._travel_at_access, row
+        tau, beta_hat, travel = self._base
+        return tau, beta_hat, self._travel - travel, row
 
     def _unwrap(
         self, t: float, raw: float, before: tuple[float, float, float, CloudRow] | None

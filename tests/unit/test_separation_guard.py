@@ -251,3 +251,13 @@ def test_the_own_travel_is_the_poses_not_the_commanded_speed():
     assert first.omega == pytest.approx(1.7)
     out = a.on_access(6.0, y, row(6.0, 5.5, 1.0, 6.7))  # its neighbour came round behind it
     assert not out.overtaken and out.beta_hat == pytest.approx(5.5)
+
+
+def test_an_access_without_a_row_does_not_move_the_prediction_base():
+    # as _blind_pass, with an answer "no row yet" in between (a cloud that lost its rows): the
+    # gap is still predicted from the last access that had a row
+    a, y = agent()
+    a.on_access(0.0, y, row(0.0, 0.5, 0.5, 0.5))
+    a.on_access(0.6, on_circle(0.6), None)
+    out = a.on_access(1.0, on_circle(1.0), row(0.5, 0.75, 0.0, 1.1))
+    assert out.overtaken and out.beta_hat == pytest.approx(-0.25)
