@@ -246,22 +246,28 @@ def build_parser() -> argparse.ArgumentParser:
 
     bench = sub.add_parser("bench", help="benchmarks (print figures and write JSON)")
     bsub = bench.add_subparsers(dest="bench_command", required=True, metavar="BENCH")
-    bs = bsub.add_parser(
-        "sim",
-        help="simulator speed: the VII-A table time, events/s, scaling in N and T",
-    )
-    bs.add_argument("--out", default="out/bench_sim.json", help="JSON output file")
-    bs.add_argument("--repeats", type=int, default=5, help="repeats of the table (median)")
+    bs_help = "simulator speed: the VII-A table time, events/s, scaling in N and T"
+    bs = bsub.add_parser("sim", help=bs_help, description=bs_help + " (prints, writes JSON)")
+    bs.add_argument("--out", default="out/bench_sim.json",
+                    help="JSON output file (default: out/bench_sim.json)")
+    bs.add_argument("--repeats", type=int, default=5,
+                    help="repeats of the table, the median is reported (default: 5)")
     bs.add_argument("--quick", action="store_true", help="fewer repeats and sizes")
     bs.set_defaults(func=_bench_sim)
+    br_help = ("distributed runtime: cloud access round trip and throughput, pose-to-setpoint "
+               "latency, CPU and memory per process with 5, 20 and 50 agent processes")
     br = bsub.add_parser(
-        "runtime",
-        help="distributed runtime: cloud access round trip and throughput, pose-to-setpoint "
-        "latency, CPU and memory per process with 5, 20 and 50 agent processes",
+        "runtime", help=br_help,
+        description=br_help + ". First the machine's own wake-up latency, then the cloud in "
+        "isolation, then one fleet per size on loopback; prints the figures and writes JSON "
+        "(docs/RUNTIME.md explains them and the targets).",
     )
-    br.add_argument("--out", default="out/bench_runtime.json", help="JSON output file")
-    br.add_argument("--sizes", default="5,20,50", help="fleet sizes, comma-separated")
-    br.add_argument("--duration", type=float, default=20.0, help="seconds of mission per size")
+    br.add_argument("--out", default="out/bench_runtime.json",
+                    help="JSON output file (default: out/bench_runtime.json)")
+    br.add_argument("--sizes", default="5,20,50",
+                    help="fleet sizes, comma-separated (default: 5,20,50)")
+    br.add_argument("--duration", type=float, default=20.0,
+                    help="seconds of mission per size (default: 20)")
     br.set_defaults(func=_bench_runtime)
     return ap
 
