@@ -47,10 +47,8 @@ import os
 import queue
 import selectors
 import signal
-import socket
 import threading
 import time
-from collections import deque
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -63,6 +61,7 @@ from deploy.linkmodel import DelayLine, LinkModel, LinkModelConfig
 from deploy.recording import Recording
 from deploy.session import write_ready
 from radio.mavlink_codec import Heartbeat, LocalPosition
+from radio.transport import Transport
 from radio.vehicle_link import CommandOutcome, LinkState, OffboardStartup, VehicleLink
 from radio.watchdog import (
     Action,
@@ -81,7 +80,6 @@ MAX_BACKLOG: Final = 8192
 """Inbox entries beyond which new commands are dropped (and counted)."""
 LINK_OK_S: Final = 1.5
 """A link is OK while the vehicle was heard (heartbeat or telemetry) this recently [s]."""
-_SETPOINT_IDS: Final = frozenset({82, 84})  # SET_ATTITUDE_TARGET, SET_POSITION_TARGET_LOCAL_NED
 _ENGAGE_IDS: Final = (176, 400)  # MAV_CMD_DO_SET_MODE, MAV_CMD_COMPONENT_ARM_DISARM
 _LAND_ID: Final = 21  # MAV_CMD_NAV_LAND
 _INF: Final = math.inf
@@ -122,138 +120,6 @@ class Settings:
                 return radio
         names = ", ".join(r.name for r in self.cfg.radios)
         raise KeyError(f"no radio named {self.name!r} in the config (radios: {names})")
-
-
-# ================================================================ the socket seam
-
-
-def _is_setpoint(frame: bytes) -> bool:
-    """A MAVLink 2 frame (0xFD, msgid in bytes 7..9) carrying a setpoint."""
-    return len(frame) > 9 and frame[0] == 0xFD and (
-        frame[7] | frame[8] << 8 | frame[9] << 16
-    ) in _SETPOINT_IDS
-
-
-class Transport:
-    """The socket of one :class:`VehicleLink`, with the MAVLink link model in both directions.
-
-    Socket-shaped (``sendto``, ``recv``, ``fileno``, ``getsockname``, ``close``), it replaces
-    the link's own socket: frames the Commander hands to ``send_packet`` go through the
-    ``out`` DelayLine before the socket, datagrams read from the socket through the ``in``
-    DelayLine before the parser.  ``None`` lines (perfect links) pass straight through.
-    Frames go to ``peer``; with ``learn_peer`` (``udpin``) the peer is whoever talks last, and
-    frames are dropped (``no_peer``) until someone has.  ``tag``, set by the bridge before it
-    commands a setpoint, is the command's pose stamp [s]: the first setpoint frame written
-    after that carries it, and ``on_latency(clock() - tag)`` is called when that frame leaves.
-    """
-
-    def __init__(
-        self,
-        sock: socket.socket,
-        peer: tuple[str, int] | None,
-        clock: Callable[[], float],
-        on_latency: Callable[[float], None],
-        *,
-        out_line: DelayLine[tuple[bytes, list[float | None]]] | None = None,
-        in_line: DelayLine[bytes] | None = None,
-        learn_peer: bool = False,
-    ) -> None:
-        self._sock = sock
-        self.peer = peer
-        self._clock = clock
-        self._on_latency = on_latency
-        self.out_line = out_line
-        self.in_line = in_line
-        self._learn = learn_peer
-        self._ready: deque[bytes] = deque()
-        self.tag: float | None = None
-        self.no_peer = 0
-        self.send_errors = 0
-
-    # socket-like surface used by VehicleLink
-    def fileno(self) -> int:
-        return self._sock.fileno()
-
-    def getsockname(self) -> Any:
-        return self._sock.getsockname()
-
-    def close(self) -> None:
-        self._sock.close()
-
-    def sendto(self, frame: bytes, _addr: object) -> int:
-        tag = None
-        if self.tag is not None and _is_setpoint(frame):
-            tag, self.tag = self.tag, None
-        if self.out_line is None:
-            self._emit(frame, [tag], raise_errors=True)
-        else:
-            self.out_line.push(self._clock(), (frame, [tag]))
-        return len(frame)
-
-    def recv(self, bufsize: int) -> bytes:
-        if self.in_line is None:
-            data, addr = self._sock.recvfrom(bufsize)
-            if self._learn:
-                self.peer = (addr[0], addr[1])
-            return data
-        self._drain_socket(bufsize)
-        if not self._ready:
-            self._ready.extend(self.in_line.pop_due(self._clock()))
-        if self._ready:
-            return self._ready.popleft()
-        raise BlockingIOError
-
-    # bridge side
-    def input_due(self, now: float) -> bool:
-        """Delayed datagrams are waiting for the parser at ``now``."""
-        if self._ready:
-            return True
-        due = self.in_line.next_due() if self.in_line is not None else None
-        return due is not None and due <= now
-
-    def flush(self, now: float) -> None:
-        """Send every delayed frame due at ``now``."""
-        if self.out_line is not None:
-            for frame, tag in self.out_line.pop_due(now):
-                self._emit(frame, tag, raise_errors=False)
-
-    def next_due(self) -> float:
-        """The next DelayLine delivery [s], or inf."""
-        due = _INF
-        for line in (self.out_line, self.in_line):
-            t = line.next_due() if line is not None else None
-            if t is not None and t < due:
-                due = t
-        return due
-
-    def _drain_socket(self, bufsize: int) -> None:
-        assert self.in_line is not None
-        for _ in range(256):
-            try:
-                data, addr = self._sock.recvfrom(bufsize)
-            except BlockingIOError:
-                return
-            if self._learn:
-                self.peer = (addr[0], addr[1])
-            self.in_line.push(self._clock(), data)
-
-    def _emit(self, frame: bytes, tag: list[float | None], *, raise_errors: bool) -> None:
-        """Send ``frame``; ``tag`` is shared by a frame's duplicates, so only the first copy
-        to leave is a latency sample."""
-        if self.peer is None:
-            self.no_peer += 1
-            return
-        try:
-            self._sock.sendto(frame, self.peer)
-        except OSError:
-            if raise_errors:
-                raise  # VehicleLink counts it
-            self.send_errors += 1
-            return
-        stamp = tag[0]
-        if stamp is not None:
-            tag[0] = None
-            self._on_latency(self._clock() - stamp)
 
 
 # ================================================================ one vehicle

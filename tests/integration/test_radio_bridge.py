@@ -31,7 +31,7 @@ from deploy.linkmodel import DelayLine, LinkModel, LinkModelConfig
 from deploy.session import client_config, open_session
 from deploy.supervise import Child, Supervisor, ready_file
 from radio import mavlink_codec as codec
-from radio.bridge import Transport
+from radio.transport import Transport
 from world.mavlink_vehicle import MavlinkVehicle, run_vehicles
 from world.offboard import Phase
 from world.vehicle import VehicleParams, VehicleState

@@ -1,0 +1,145 @@
+"""The socket seam of the radio bridge: a :class:`radio.vehicle_link.VehicleLink`'s socket with
+the MAVLink link model (``links.mavlink``) in both directions, and the latency of each command's
+first setpoint measured where it leaves for the vehicle."""
+
+from __future__ import annotations
+
+import math
+import socket
+from collections import deque
+from collections.abc import Callable
+from typing import Any, Final
+
+from deploy.linkmodel import DelayLine
+
+_SETPOINT_IDS: Final = frozenset({82, 84})  # SET_ATTITUDE_TARGET, SET_POSITION_TARGET_LOCAL_NED
+_INF: Final = math.inf
+
+
+def _is_setpoint(frame: bytes) -> bool:
+    """A MAVLink 2 frame (0xFD, msgid in bytes 7..9) carrying a setpoint."""
+    return len(frame) > 9 and frame[0] == 0xFD and (
+        frame[7] | frame[8] << 8 | frame[9] << 16
+    ) in _SETPOINT_IDS
+
+
+class Transport:
+    """The socket of one :class:`VehicleLink`, with the MAVLink link model in both directions.
+
+    Socket-shaped (``sendto``, ``recv``, ``fileno``, ``getsockname``, ``close``), it replaces
+    the link's own socket: frames the Commander hands to ``send_packet`` go through the
+    ``out`` DelayLine before the socket, datagrams read from the socket through the ``in``
+    DelayLine before the parser.  ``None`` lines (perfect links) pass straight through.
+    Frames go to ``peer``; with ``learn_peer`` (``udpin``) the peer is whoever talks last, and
+    frames are dropped (``no_peer``) until someone has.  ``tag``, set by the bridge before it
+    commands a setpoint, is the command's pose stamp [s]: the first setpoint frame written
+    after that carries it, and ``on_latency(clock() - tag)`` is called when that frame leaves.
+    """
+
+    def __init__(
+        self,
+        sock: socket.socket,
+        peer: tuple[str, int] | None,
+        clock: Callable[[], float],
+        on_latency: Callable[[float], None],
+        *,
+        out_line: DelayLine[tuple[bytes, list[float | None]]] | None = None,
+        in_line: DelayLine[bytes] | None = None,
+        learn_peer: bool = False,
+    ) -> None:
+        self._sock = sock
+        self.peer = peer
+        self._clock = clock
+        self._on_latency = on_latency
+        self.out_line = out_line
+        self.in_line = in_line
+        self._learn = learn_peer
+        self._ready: deque[bytes] = deque()
+        self.tag: float | None = None
+        self.no_peer = 0
+        self.send_errors = 0
+
+    # socket-like surface used by VehicleLink
+    def fileno(self) -> int:
+        return self._sock.fileno()
+
+    def getsockname(self) -> Any:
+        return self._sock.getsockname()
+
+    def close(self) -> None:
+        self._sock.close()
+
+    def sendto(self, frame: bytes, _addr: object) -> int:
+        tag = None
+        if self.tag is not None and _is_setpoint(frame):
+            tag, self.tag = self.tag, None
+        if self.out_line is None:
+            self._emit(frame, [tag], raise_errors=True)
+        else:
+            self.out_line.push(self._clock(), (frame, [tag]))
+        return len(frame)
+
+    def recv(self, bufsize: int) -> bytes:
+        if self.in_line is None:
+            data, addr = self._sock.recvfrom(bufsize)
+            if self._learn:
+                self.peer = (addr[0], addr[1])
+            return data
+        self._drain_socket(bufsize)
+        if not self._ready:
+            self._ready.extend(self.in_line.pop_due(self._clock()))
+        if self._ready:
+            return self._ready.popleft()
+        raise BlockingIOError
+
+    # bridge side
+    def input_due(self, now: float) -> bool:
+        """Delayed datagrams are waiting for the parser at ``now``."""
+        if self._ready:
+            return True
+        due = self.in_line.next_due() if self.in_line is not None else None
+        return due is not None and due <= now
+
+    def flush(self, now: float) -> None:
+        """Send every delayed frame due at ``now``."""
+        if self.out_line is not None:
+            for frame, tag in self.out_line.pop_due(now):
+                self._emit(frame, tag, raise_errors=False)
+
+    def next_due(self) -> float:
+        """The next DelayLine delivery [s], or inf."""
+        due = _INF
+        for line in (self.out_line, self.in_line):
+            t = line.next_due() if line is not None else None
+            if t is not None and t < due:
+                due = t
+        return due
+
+    def _drain_socket(self, bufsize: int) -> None:
+        assert self.in_line is not None
+        for _ in range(256):
+            try:
+                data, addr = self._sock.recvfrom(bufsize)
+            except BlockingIOError:
+                return
+            if self._learn:
+                self.peer = (addr[0], addr[1])
+            self.in_line.push(self._clock(), data)
+
+    def _emit(self, frame: bytes, tag: list[float | None], *, raise_errors: bool) -> None:
+        """Send ``frame``; ``tag`` is shared by a frame's duplicates, so only the first copy
+        to leave is a latency sample."""
+        if self.peer is None:
+            self.no_peer += 1
+            return
+        try:
+            self._sock.sendto(frame, self.peer)
+        except OSError:
+            if raise_errors:
+                raise  # VehicleLink counts it
+            self.send_errors += 1
+            return
+        stamp = tag[0]
+        if stamp is not None:
+            tag[0] = None
+            self._on_latency(self._clock() - stamp)
