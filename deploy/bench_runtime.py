@@ -3,7 +3,11 @@
 1. In isolation (router + cloud only): the cloud access round trip as an agent does it
    (download the neighbour's row, then the acknowledged upload of its own), p50 and p99, and
    the most accesses per second the cloud sustains with several concurrent client processes.
-2. With the whole fleet running (5, 20, 50 agent processes): the access round trip seen by the
+2. The transport floor: the same clients, the same access pattern, against a bare server
+   whose queryables answer constant replies in Zenoh's callback thread (no validation, no
+   store), through the router and straight to the server: what of the round trip and of the
+   cloud's CPU is zenoh-python's and not ours.
+3. With the whole fleet running (5, 20, 50 agent processes): the access round trip seen by the
    agents, the latency from a mocap pose to the setpoint leaving for the vehicle, and CPU and
    memory per process.
 
@@ -18,6 +22,7 @@ import multiprocessing as mp
 import statistics
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -120,6 +125,126 @@ def _client(
     out.put(("ok", agent, rtts))
 
 
+def _bare_cloud(router: str, fleet: str, listen: str | None, ready: Any, stop: Any) -> None:
+    """The transport floor's server: queryables on the cloud's keys that answer in Zenoh's own
+    callback thread with constant replies (a stored row, an ack) -- no validation, no store,
+    no hand-off.  What is left of an access against it is zenoh-python and the router.  With
+    ``listen`` the server is itself a router listening there (clients connect to it directly)."""
+    import json
+
+    import zenoh
+
+    p = wire.prefix(fleet)
+    row = wire.encode(CloudRow(1, 1.0, (1.0, 0.0), 1.0, 1.5))
+    ack = wire.encode(wire.WriteAck(1, 1.0, True, ""))
+
+    def answer(payload: bytes) -> Any:
+        def on_query(query: Any) -> None:
+            with query:
+                query.reply(query.key_expr, payload)
+
+        return zenoh.handlers.Callback(on_query, indirect=False)
+
+    conf = client_config([router])
+    if listen is not None:
+        conf.insert_json5("mode", json.dumps("router"))
+        conf.insert_json5("listen/endpoints", json.dumps([listen]))
+    with open_session(conf, 10.0) as s:
+        entities = [
+            s.declare_queryable(wire.row_key(p, "*"), answer(row), complete=True),
+            s.declare_queryable(wire.write_key(p, "*"), answer(ack), complete=True),
+        ]
+        ready.set()
+        stop.wait(300)
+        for e in entities:
+            e.undeclare()
+
+
+def _accesses(
+    router: str,
+    fleet: str,
+    n: int,
+    samples: int,
+    clients: int,
+    duration: float,
+    between: Callable[[], None] = lambda: None,
+) -> tuple[list[float], list[float], int]:
+    """Run the access clients against whatever serves ``fleet`` behind ``router``: one client
+    alone for ``samples`` accesses (latency), then (after calling ``between``) ``clients`` at
+    once for ``duration`` s.  Returns (latency RTTs, concurrent RTTs, concurrent accesses)."""
+    ctx = mp.get_context("spawn")
+    q = ctx.Queue()
+    pr = ctx.Process(target=_client, args=(router, fleet, 1, n, samples, 0.0, q))
+    pr.start()
+    kind, _, rtts = q.get(timeout=120)
+    pr.join(10)
+    if kind != "ok":
+        raise RuntimeError(f"latency client failed: {rtts}")
+    between()
+    procs = [
+        ctx.Process(target=_client, args=(router, fleet, a, n, 0, duration, q))
+        for a in range(1, clients + 1)
+    ]
+    for pr in procs:
+        pr.start()
+    results = [q.get(timeout=120) for _ in procs]
+    for pr in procs:
+        pr.join(10)
+    conc = [x for r in results if r[0] == "ok" for x in r[2]]
+    return rtts, conc, len(conc)
+
+
+def transport_floor(
+    samples: int = 3000, clients: int = 4, duration: float = 3.0, direct: bool = False
+) -> dict[str, Any]:
+    """The same accesses, the same router and clients, against :func:`_bare_cloud`: the part
+    of the access round trip and of the cloud's CPU that is Zenoh's and not ours.  ``direct``:
+    the clients connect to the server itself (in router mode), not through the router."""
+    import psutil
+
+    router = f"tcp/127.0.0.1:{free_port()}"
+    listen = f"tcp/127.0.0.1:{free_port()}" if direct else None
+    fleet, n = "bench", max(clients, 2)
+    ctx = mp.get_context("spawn")
+    with tempfile.TemporaryDirectory() as tmp, Supervisor(Path(tmp) / "logs") as sup:
+        t = Path(tmp)
+        sup.start(
+            "router", ["deploy.router", "--listen", router, "--ready-file", str(t / "router.ready")]
+        )
+        sup.children["router"].wait_ready(ready_file(t / "router.ready"), 20)
+        ready, stop = ctx.Event(), ctx.Event()
+        server = ctx.Process(target=_bare_cloud, args=(router, fleet, listen, ready, stop))
+        server.start()
+        try:
+            deadline = time.monotonic() + 30
+            while not ready.wait(0.1):
+                if not server.is_alive() or time.monotonic() > deadline:
+                    raise RuntimeError("transport floor: the bare server did not start")
+            proc = psutil.Process(server.pid)
+            cpu0 = [0.0]
+
+            def mark() -> None:
+                cpu0[0] = sum(proc.cpu_times()[:2])
+
+            to = listen or router
+            rtts, conc, total = _accesses(to, fleet, n, samples, clients, duration, mark)
+            cpu = sum(proc.cpu_times()[:2]) - cpu0[0]
+        finally:
+            stop.set()
+            server.join(10)
+            if server.is_alive():
+                server.kill()
+    return {
+        "direct": direct,
+        "access_rtt_p50_ms": 1e3 * _pct(rtts, 0.5),
+        "access_rtt_p99_ms": 1e3 * _pct(rtts, 0.99),
+        "throughput_clients": clients,
+        "throughput_accesses_per_s": total / duration,
+        "throughput_rtt_p99_ms": 1e3 * _pct(conc, 0.99),
+        "server_cpu_per_access_us": 1e6 * cpu / max(total, 1),
+    }
+
+
 def isolation(
     samples: int = 3000, clients: int = 4, duration: float = 3.0, durability: str = "process"
 ) -> dict[str, Any]:
@@ -151,32 +276,16 @@ def isolation(
             ],
         )
         sup.children["cloud"].wait_ready(ready_file(t / "cloud.ready"), 20)
-        ctx = mp.get_context("spawn")
-        q = ctx.Queue()
-        # latency: one client alone
-        pr = ctx.Process(target=_client, args=(router, fleet, 1, n, samples, 0.0, q))
-        pr.start()
-        kind, _, rtts = q.get(timeout=120)
-        pr.join(10)
-        if kind != "ok":
-            raise RuntimeError(f"latency client failed: {rtts}")
-        # throughput: several clients at once
-        cloud_cpu0 = sup.children["cloud"].resource_usage().cpu_s
-        router_cpu0 = sup.children["router"].resource_usage().cpu_s
-        procs = [
-            ctx.Process(target=_client, args=(router, fleet, a, n, 0, duration, q))
-            for a in range(1, clients + 1)
-        ]
-        for pr in procs:
-            pr.start()
-        results = [q.get(timeout=120) for _ in procs]
-        for pr in procs:
-            pr.join(10)
-        total = sum(len(r[2]) for r in results if r[0] == "ok")
-        conc = [x for r in results if r[0] == "ok" for x in r[2]]
+        usage0: dict[str, float] = {}
+
+        def mark() -> None:  # CPU counted over the throughput phase only
+            for name in ("cloud", "router"):
+                usage0[name] = sup.children[name].resource_usage().cpu_s
+
+        rtts, conc, total = _accesses(router, fleet, n, samples, clients, duration, mark)
         cloud_usage = sup.children["cloud"].resource_usage()
-        router_cpu = sup.children["router"].resource_usage().cpu_s - router_cpu0
-        cloud_cpu = cloud_usage.cpu_s - cloud_cpu0
+        router_cpu = sup.children["router"].resource_usage().cpu_s - usage0["router"]
+        cloud_cpu = cloud_usage.cpu_s - usage0["cloud"]
     return {
         "durability": durability,
         "samples": len(rtts),
@@ -261,6 +370,7 @@ def main(out: Path, sizes: list[int], duration: float) -> dict[str, Any]:
     )
     res: dict[str, Any] = {"machine_floor_idle": floor, "isolation": isolation()}
     iso = res["isolation"]
+    res["transport_floor"] = [transport_floor(), transport_floor(direct=True)]
     print(
         f"isolation: access (download + acked upload) p50 {iso['access_rtt_p50_ms']:.3f} ms, "
         f"p99 {iso['access_rtt_p99_ms']:.3f} ms; {iso['throughput_accesses_per_s']:.0f} "
@@ -270,6 +380,14 @@ def main(out: Path, sizes: list[int], duration: float) -> dict[str, Any]:
         f"{iso['cloud_cpu_per_access_us']:.0f} us of cloud CPU per access: "
         f"{iso['cloud_capacity_per_core_accesses_per_s'] or 0:.0f} accesses/s per core)"
     )
+    for bare in res["transport_floor"]:
+        print(
+            f"transport floor ({'straight to the server' if bare['direct'] else 'via the router'}"
+            f"; the same clients against queryables answering constant replies in Zenoh's "
+            f"callback): access p50 {bare['access_rtt_p50_ms']:.3f} ms, p99 "
+            f"{bare['access_rtt_p99_ms']:.3f} ms; {bare['throughput_accesses_per_s']:.0f} "
+            f"accesses/s; {bare['server_cpu_per_access_us']:.0f} us of server CPU per access"
+        )
     res["fleet"] = []
     with tempfile.TemporaryDirectory() as tmp:
         for n in sizes:

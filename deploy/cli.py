@@ -259,7 +259,9 @@ def build_parser() -> argparse.ArgumentParser:
     br = bsub.add_parser(
         "runtime", help=br_help,
         description=br_help + ". First the machine's own wake-up latency, then the cloud in "
-        "isolation, then one fleet per size on loopback; prints the figures and writes JSON "
+        "isolation, then the transport floor (the same clients against bare Zenoh queryables "
+        "that answer constant replies, through the router and straight to the server), then "
+        "one fleet per size on loopback; prints the figures and writes JSON "
         "(docs/RUNTIME.md explains them and the targets).",
     )
     br.add_argument("--out", default="out/bench_runtime.json",
