@@ -254,10 +254,15 @@ def test_the_own_travel_is_the_poses_not_the_commanded_speed():
 
 
 def test_an_access_without_a_row_does_not_move_the_prediction_base():
-    # as _blind_pass, with an answer "no row yet" in between (a cloud that lost its rows): the
-    # gap is still predicted from the last access that had a row
+    # behind a standing neighbour 0.5 rad ahead, agent 1 flies at ω = 1; its guard's access is
+    # answered "no row yet" at 0.5 s (a cloud that lost its rows), and at 0.7 s it is 0.2 rad
+    # past.  The gap is predicted from the last access that HAD a row (0.5 − 0.7 = −0.2 < β_min,
+    # an overtaking).  Predicted from the row-less access instead (the β̂ of 0 s, and only the
+    # 0.2 rad flown since 0.5 s), it would read 0.3 ≥ β_min, and 2π − 0.2 would wind the ring.
     a, y = agent()
-    a.on_access(0.0, y, row(0.0, 0.5, 0.5, 0.5))
-    a.on_access(0.6, on_circle(0.6), None)
-    out = a.on_access(1.0, on_circle(1.0), row(0.5, 0.75, 0.0, 1.1))
-    assert out.overtaken and out.beta_hat == pytest.approx(-0.25)
+    first = a.on_access(0.0, y, row(0.0, 0.5, 0.0, 0.0))
+    assert first.omega == pytest.approx(1.0)
+    a.on_access(0.5, on_circle(0.5), None)
+    out = a.on_access(0.7, on_circle(0.7), row(0.7, 0.5, 0.0, 0.7))
+    assert out.overtaken and out.beta_hat == pytest.approx(-0.2)
+    assert out.held and out.omega == 0.0
