@@ -1,13 +1,10 @@
 """One typed configuration for a deployment, read from TOML by every process.
 
-The schema is a tree of frozen dataclasses. A field's Python type says what TOML value it takes
-(``int``, ``float``, ``str``, ``bool``, ``Literal[...]``, ``tuple[X, ...]`` arrays, fixed-length
-``tuple[float, float]`` pairs, a nested dataclass for a table, ``tuple[Dataclass, ...]`` for an
-array of tables, ``Mapping[str, float]`` for a free table, ``X | None`` for an optional key), and
-its metadata (made with :func:`setting`) adds value checks. One generic loader walks the tree:
-unknown keys, wrong types and failed checks raise :class:`ConfigError` naming the dotted key,
-the value and what was expected, e.g. ``fleet.kappa = -1.0: expected a number > 0``. Checks that
-span several fields live in a class's ``_issues`` method and are reported the same way.
+The schema is a tree of frozen dataclasses checked by the generic loader of
+:mod:`deploy.typed_config`: unknown keys, wrong types and failed checks raise
+:class:`ConfigError` naming the dotted key, the value and what was expected, e.g.
+``fleet.kappa = -1.0: expected a number > 0``. Checks that span several fields live in a
+class's ``_issues`` method and are reported the same way.
 
 Units: lengths [m] in the world frame (ENU-planar, see the README), times [s], rates [Hz],
 angles [rad].
@@ -16,285 +13,38 @@ angles [rad].
 from __future__ import annotations
 
 import dataclasses
-import functools
 import importlib.resources
 import itertools
-import math
 import re
 import tomllib
 import types
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from os import PathLike
-from typing import Any, Literal, TypeVar, Union, get_args, get_origin, get_type_hints
+from typing import Any, Literal
 
 import numpy as np
 
 from deploy.linkmodel import LinkModelConfig, link_rng
-
-C = TypeVar("C")
+from deploy.typed_config import (
+    NAME,
+    PROBABILITY,
+    Check,
+    ConfigError,
+    Issue,
+    between,
+    build,
+    dump_table,
+    fail,
+    ge,
+    gt,
+    join_key,
+    lt,
+    matches,
+    setting,
+)
 
 LINK_NAMES: tuple[str, ...] = ("cloud", "mocap", "bearing", "command", "mavlink")
-
-
-class ConfigError(ValueError):
-    """A configuration value (file, override or default) is unknown, mistyped or out of range."""
-
-    def __init__(self, message: str, key: str | None = None) -> None:
-        super().__init__(message)
-        self.key = key
-
-
-# --------------------------------------------------------------------------- checks and fields
-
-
-@dataclass(frozen=True, slots=True)
-class Check:
-    """A value check; ``condition`` completes the type's noun, e.g. ``" > 0"``."""
-
-    ok: Callable[[Any], bool]
-    condition: str
-
-
-@dataclass(frozen=True, slots=True)
-class Issue:
-    """A cross-field problem; ``key`` is relative to the table whose ``_issues`` found it."""
-
-    key: str
-    value: Any
-    expected: str
-
-
-def gt(bound: float) -> Check:
-    return Check(lambda v: v > bound, f" > {bound}")
-
-
-def ge(bound: float) -> Check:
-    return Check(lambda v: v >= bound, f" >= {bound}")
-
-
-def lt(bound: float) -> Check:
-    return Check(lambda v: v < bound, f" < {bound}")
-
-
-def between(lo: float, hi: float) -> Check:
-    return Check(lambda v: lo <= v <= hi, f" in [{lo}, {hi}]")
-
-
-def matches(pattern: str, what: str) -> Check:
-    rx = re.compile(pattern)
-    return Check(lambda v: rx.fullmatch(v) is not None, f" {what}")
-
-
-NAME = matches(r"[A-Za-z0-9_-]+", "of letters, digits, '_' or '-'")
-PROBABILITY = between(0, 1)
-
-
-def setting(
-    default: Any = dataclasses.MISSING,
-    *,
-    check: tuple[Check, ...] = (),
-    each: tuple[Check, ...] = (),
-    factory: Callable[[], Any] | None = None,
-) -> Any:
-    """A schema field: ``check`` tests the whole value, ``each`` every item of an array."""
-    meta = {"check": check, "each": each}
-    if factory is not None:
-        return dataclasses.field(default_factory=factory, metadata=meta)
-    return dataclasses.field(default=default, metadata=meta)
-
-
-# --------------------------------------------------------------------------- generic loader
-
-
-@functools.cache
-def _hints(cls: type) -> dict[str, Any]:
-    return get_type_hints(cls)
-
-
-def _strip_optional(tp: Any) -> Any:
-    if get_origin(tp) in (Union, types.UnionType):
-        args = [a for a in get_args(tp) if a is not type(None)]
-        return args[0] if len(args) == 1 else tp
-    return tp
-
-
-def _is_table_array(tp: Any) -> bool:
-    args = get_args(tp)
-    return (
-        get_origin(tp) is tuple
-        and len(args) == 2
-        and args[1] is ...
-        and (dataclasses.is_dataclass(args[0]))
-    )
-
-
-def _noun(tp: Any, plural: bool = False) -> str:
-    """What a value of type ``tp`` is called in error messages."""
-    tp = _strip_optional(tp)
-    origin, args = get_origin(tp), get_args(tp)
-    simple = {
-        bool: ("a boolean", "booleans"),
-        int: ("an integer", "integers"),
-        float: ("a number", "numbers"),
-        str: ("a string", "strings"),
-    }
-    if tp in simple:
-        return simple[tp][plural]
-    if origin is Literal:
-        return "one of " + ", ".join(_toml_value(a) for a in args)
-    if dataclasses.is_dataclass(tp):
-        return "tables" if plural else "a table"
-    if origin is tuple and len(args) == 2 and args[1] is ...:
-        return ("arrays of " if plural else "an array of ") + _noun(args[0], plural=True)
-    if origin is tuple:
-        kind = "arrays" if plural else "an array"
-        return f"{kind} of {len(args)} {_noun(args[0], plural=True)}"
-    if origin is Mapping:
-        return "tables" if plural else f"a table of {_noun(args[1], plural=True)}"
-    raise TypeError(f"unsupported schema type {tp!r}")
-
-
-def _join(prefix: str, name: str) -> str:
-    key = name if re.fullmatch(r"[A-Za-z0-9_-]+", name) else _toml_value(name)
-    return f"{prefix}.{key}" if prefix else key
-
-
-def _fail(key: str, value: Any, expected: str) -> ConfigError:
-    return ConfigError(f"{key} = {_toml_value(value)}: expected {expected}", key)
-
-
-def _convert(raw: Any, tp: Any, key: str) -> Any:
-    """The TOML value ``raw`` as a value of schema type ``tp`` (type checks only)."""
-    tp = _strip_optional(tp)
-    origin, args = get_origin(tp), get_args(tp)
-    is_num = isinstance(raw, int | float) and not isinstance(raw, bool)
-    if tp is bool and isinstance(raw, bool):
-        return raw
-    if tp is int and is_num and isinstance(raw, int):
-        return raw
-    if tp is float and is_num and math.isfinite(raw):
-        return float(raw)
-    if tp is str and isinstance(raw, str):
-        return raw
-    if origin is Literal and any(raw == a and type(raw) is type(a) for a in args):
-        return raw
-    if dataclasses.is_dataclass(tp) and isinstance(raw, dict):
-        return build(tp, raw, key)  # type: ignore[arg-type]
-    if origin is tuple and isinstance(raw, list):
-        if len(args) == 2 and args[1] is ...:
-            return tuple(_convert(x, args[0], f"{key}[{i}]") for i, x in enumerate(raw))
-        if len(raw) == len(args):
-            pairs = enumerate(zip(raw, args, strict=True))
-            return tuple(_convert(x, a, f"{key}[{i}]") for i, (x, a) in pairs)
-    if origin is Mapping and isinstance(raw, dict):
-        return types.MappingProxyType(
-            {k: _convert(v, args[1], _join(key, k)) for k, v in raw.items()}
-        )
-    if tp is float and is_num:
-        raise _fail(key, raw, "a finite number")
-    raise _fail(key, raw, _noun(tp))
-
-
-def _checked(raw: Any, f: dataclasses.Field[Any], tp: Any, key: str) -> Any:
-    value = _convert(raw, tp, key)
-    for chk in f.metadata.get("check", ()):
-        if not chk.ok(value):
-            raise _fail(key, raw, _noun(tp) + chk.condition)
-    item_tp = get_args(_strip_optional(tp))[0] if f.metadata.get("each") else None
-    for chk in f.metadata.get("each", ()):
-        for i, item in enumerate(value):
-            if not chk.ok(item):
-                raise _fail(f"{key}[{i}]", raw[i], _noun(item_tp) + chk.condition)
-    return value
-
-
-def build(cls: type[C], raw: Mapping[str, Any], prefix: str = "") -> C:
-    """An instance of schema class ``cls`` from the TOML table ``raw`` at dotted key ``prefix``."""
-    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-    for name, value in raw.items():
-        if name not in fields:
-            raise _fail(
-                _join(prefix, name),
-                value,
-                f"a key known in {prefix or 'the top level'}: {', '.join(fields)}",
-            )
-    kwargs = {}
-    for name, f in fields.items():
-        key = _join(prefix, name)
-        if name in raw:
-            kwargs[name] = _checked(raw[name], f, _hints(cls)[name], key)
-        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
-            raise ConfigError(f"{key} is missing: expected {_noun(_hints(cls)[name])}", key)
-    obj = cls(**kwargs)
-    for issue in getattr(obj, "_issues", lambda: ())():
-        raise _fail(f"{prefix}.{issue.key}" if prefix else issue.key, issue.value, issue.expected)
-    return obj
-
-
-# --------------------------------------------------------------------------- TOML writer
-
-
-def _toml_str(s: str) -> str:
-    out = []
-    for ch in s:
-        if ch in '"\\':
-            out.append("\\" + ch)
-        elif ch in "\b\t\n\f\r":
-            out.append({"\b": "\\b", "\t": "\\t", "\n": "\\n", "\f": "\\f", "\r": "\\r"}[ch])
-        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
-            out.append(f"\\u{ord(ch):04X}")
-        else:
-            out.append(ch)
-    return '"' + "".join(out) + '"'
-
-
-def _toml_value(v: Any) -> str:
-    """``v`` as a TOML value (inline tables for mappings)."""
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if math.isnan(v):
-            return "nan"
-        return repr(v) if math.isfinite(v) else ("inf" if v > 0 else "-inf")
-    if isinstance(v, str):
-        return _toml_str(v)
-    if isinstance(v, list | tuple):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    if isinstance(v, Mapping):
-        items = ", ".join(f"{_join('', k)} = {_toml_value(x)}" for k, x in v.items())
-        return "{ " + items + " }" if items else "{}"
-    return _toml_str(str(v))
-
-
-def _dump_table(obj: Any, prefix: str, out: list[str]) -> None:
-    hints = _hints(type(obj))
-    subtables: list[tuple[str, Any]] = []
-    arrays: list[tuple[str, Any]] = []
-    for f in dataclasses.fields(obj):
-        value, tp = getattr(obj, f.name), _strip_optional(hints[f.name])
-        if value is None:
-            continue
-        if dataclasses.is_dataclass(tp) or get_origin(tp) is Mapping:
-            subtables.append((f.name, value))
-        elif _is_table_array(tp):
-            arrays.append((f.name, value))
-        else:
-            out.append(f"{_join('', f.name)} = {_toml_value(value)}")
-    for name, value in subtables:
-        path = _join(prefix, name)
-        out.extend(("", f"[{path}]"))
-        if isinstance(value, Mapping):
-            out.extend(f"{_join('', k)} = {_toml_value(x)}" for k, x in value.items())
-        else:
-            _dump_table(value, path, out)
-    for name, items in arrays:
-        path = _join(prefix, name)
-        for item in items:
-            out.extend(("", f"[[{path}]]"))
-            _dump_table(item, path, out)
 
 
 # --------------------------------------------------------------------------- schema
@@ -716,9 +466,9 @@ def _apply_override(raw: dict[str, Any], dotted: str, text: str) -> None:
     for seg, nxt in itertools.pairwise(path):
         if isinstance(seg, str):
             if not isinstance(node, dict):
-                raise _fail(where, node, f"a table (override {dotted})")
+                raise fail(where, node, f"a table (override {dotted})")
             node = node.setdefault(seg, {} if isinstance(nxt, str) else [])
-            where = _join(where, seg)
+            where = join_key(where, seg)
         else:
             if not isinstance(node, list) or seg >= len(node):
                 size = len(node) if isinstance(node, list) else 0
@@ -731,7 +481,7 @@ def _apply_override(raw: dict[str, Any], dotted: str, text: str) -> None:
             where = f"{where}[{seg}]"
     last = path[-1]
     if isinstance(last, int) or not isinstance(node, dict):
-        raise _fail(where, node, f"a table (override {dotted})")
+        raise fail(where, node, f"a table (override {dotted})")
     node[last] = _override_value(text)
 
 
@@ -766,5 +516,5 @@ def load_config(
 def dump_config(cfg: DeployConfig) -> str:
     """``cfg`` as TOML that :func:`parse_config` reads back to an equal configuration."""
     out = ["# circumnav deployment configuration (written by deploy.config.dump_config)"]
-    _dump_table(cfg, "", out)
+    dump_table(cfg, "", out)
     return "\n".join(out) + "\n"
