@@ -56,12 +56,10 @@ import math
 import queue
 import selectors
 import signal
-import socket
 import sys
-import threading
 import time
 from collections import Counter
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
@@ -72,23 +70,28 @@ import zenoh
 
 from deploy import wire
 from deploy.config import DeployConfig
-from deploy.linkmodel import DelayLine, LinkCounters, LinkModel
+from deploy.linkmodel import DelayLine, LinkModel
 from deploy.recording import Recording
-from deploy.session import MissionClock, direct, initial_positions, open_session, write_ready
+from deploy.session import MissionClock, direct, open_session, write_ready
 from world.bearing_sensor import UndefinedBearing, bearing_rng, measure
-from world.mavlink_vehicle import MavlinkVehicle
 from world.mocap import MocapParams, capture, mocap_rng
-from world.vehicle import VehicleParams, VehicleState
+from world.parts import (
+    BearingChannel,
+    Emulated,
+    Inbox,
+    Pending,
+    Reject,
+    TickStats,
+    bind_vehicles,
+    link_totals,
+)
 
 ROLE: Final = "world"
 NAME: Final = "main"
-MAX_BACKLOG: Final = 4096
-"""Inbox items beyond which new ones are dropped (and counted; queries are finalized)."""
 MAX_CATCHUP_S: Final = 0.25
 """Longest lateness [s] made up with extra dynamics steps; beyond it the stall is skipped."""
 METRICS_PERIOD_S: Final = 1.0
 RECORD_HZ: Final = 10.0
-LINK_FIELDS: Final = tuple(LinkCounters().as_dict())
 VEHICLE_TOTALS: Final = (
     "rx_packets", "bad_data", "rx_errors", "setpoints", "setpoints_rejected", "commands",
     "commands_denied", "telemetry_sent", "tx_errors", "watchdog_holds", "watchdog_lands",
@@ -113,183 +116,6 @@ def settings_from_args(args: Any) -> Settings:
         ready_file=args.ready_file,
         recording_id=args.recording_id,
     )
-
-
-# --------------------------------------------------------------------------- small parts
-
-
-class Reject(Exception):
-    """A request the world answers with ``reply_err``: ``reason`` is the counter name."""
-
-    def __init__(self, reason: str, detail: str) -> None:
-        super().__init__(f"{reason}: {detail}")
-        self.reason = reason
-        self.detail = detail[: wire.STR_MAX]
-
-
-class TickStats:
-    """Loop timing per window: tick handler runs and dynamics steps (a late tick makes up
-    with extra steps), lateness [s] of each tick's start past its deadline, skipped steps."""
-
-    __slots__ = ("_cpu0", "_late_max", "_late_max_total", "_late_sum", "_start", "_steps",
-                 "_ticks", "catchup", "overruns", "skipped", "ticks_total")
-
-    def __init__(self, now: float, cpu: float) -> None:
-        self.ticks_total = self.catchup = self.skipped = self.overruns = 0
-        self._late_max_total = 0.0
-        self._reset(now, cpu)
-
-    def _reset(self, now: float, cpu: float) -> None:
-        self._start, self._cpu0 = now, cpu
-        self._ticks = self._steps = 0
-        self._late_sum = self._late_max = 0.0
-
-    def record(self, lateness: float, steps: int, skipped: int, dt: float) -> None:
-        self._ticks += 1
-        self._steps += steps
-        self.ticks_total += 1
-        self._late_sum += lateness
-        self._late_max = max(self._late_max, lateness)
-        self._late_max_total = max(self._late_max_total, lateness)
-        self.catchup += steps - 1
-        self.skipped += skipped
-        self.overruns += lateness >= dt
-
-    def snapshot(self, now: float, cpu: float) -> dict[str, wire.MetricValue]:
-        """The window's figures (rate [Hz], lateness [ms], CPU [% of one core]); resets it."""
-        span = max(now - self._start, 1e-9)
-        out: dict[str, wire.MetricValue] = {
-            "tick.rate_hz": round(self._ticks / span, 2),
-            "tick.step_rate_hz": round(self._steps / span, 2),
-            "tick.late_mean_ms": round(1e3 * self._late_sum / max(self._ticks, 1), 3),
-            "tick.late_max_ms": round(1e3 * self._late_max, 3),
-            "tick.late_max_total_ms": round(1e3 * self._late_max_total, 3),
-            "tick.ticks": self.ticks_total,
-            "tick.catchup_steps": self.catchup,
-            "tick.skipped_steps": self.skipped,
-            "tick.overruns": self.overruns,
-            "cpu_pct": round(100.0 * (cpu - self._cpu0) / span, 1),
-        }
-        self._reset(now, cpu)
-        return out
-
-
-class Inbox:
-    """The one queue Zenoh callbacks feed; queries also write to the wake-up socket."""
-
-    def __init__(self) -> None:
-        self.items: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
-        self.wake_r, self._wake_w = socket.socketpair()
-        self.wake_r.setblocking(False)
-        self._wake_w.setblocking(False)
-        self._lock = threading.Lock()
-        self.dropped = 0
-        self.stop = False
-
-    def sink(self, kind: str, wake: bool) -> Callable[[Any], None]:
-        def enqueue(item: Any) -> None:
-            if self.items.qsize() < MAX_BACKLOG:
-                self.items.put((kind, item))
-                if wake:
-                    self.wake()
-                return
-            with self._lock:
-                self.dropped += 1
-            if isinstance(item, zenoh.Query):
-                item.drop()
-
-        return enqueue
-
-    def wake(self) -> None:
-        with contextlib.suppress(OSError):  # a full buffer already means "wake up"
-            self._wake_w.send(b"\0")
-
-    def request_stop(self) -> None:
-        self.stop = True
-        self.wake()
-
-    def clear_wake(self) -> None:
-        with contextlib.suppress(OSError):
-            while self.wake_r.recv(4096):
-                pass
-
-    def close(self) -> None:
-        self.wake_r.close()
-        self._wake_w.close()
-
-
-class Emulated:
-    """One emulated vehicle with its pose publisher, mocap delay line and counters."""
-
-    __slots__ = ("agent", "captured", "dropped", "line", "published", "publisher", "vehicle")
-
-    def __init__(self, agent: int, vehicle: MavlinkVehicle, line: DelayLine[bytes]) -> None:
-        self.agent = agent
-        self.vehicle = vehicle
-        self.line = line
-        self.publisher: Any = None
-        self.captured = self.dropped = self.published = 0
-
-
-class Pending:
-    """A bearing reply waiting in the link: the held query and how many copies are still due."""
-
-    __slots__ = ("copies", "key", "payload", "query")
-
-    def __init__(self, query: Any, key: str, payload: bytes) -> None:
-        self.query, self.key, self.payload = query, key, payload
-        self.copies = 0
-
-
-class BearingChannel:
-    """Agent i's bearing sensor generator and reply link."""
-
-    __slots__ = ("line", "lost", "replies", "rng")
-
-    def __init__(self, rng: np.random.Generator, line: DelayLine[Pending]) -> None:
-        self.rng, self.line = rng, line
-        self.lost = self.replies = 0
-
-
-def vehicle_params(cfg: DeployConfig) -> VehicleParams:
-    v = cfg.vehicles
-    return VehicleParams(model=v.model, tau_v=v.tau_v_s, a_max=v.a_max, v_max=v.v_max)
-
-
-def bind_vehicles(cfg: DeployConfig) -> list[Emulated]:
-    """Bind every emulated vehicle's UDP port; on failure close those bound and raise OSError."""
-    real = {r.agent for r in cfg.vehicles.real}
-    params = vehicle_params(cfg)
-    z = cfg.vehicles.altitude_m
-    out: list[Emulated] = []
-    try:
-        for i, (x, y) in enumerate(initial_positions(cfg), start=1):
-            if i in real:
-                continue
-            port = cfg.vehicles.port(i)
-            try:
-                start = (float(x), float(y), float(z))  # initial_positions may give numpy floats
-                vehicle = MavlinkVehicle(i, port, params, VehicleState(start))
-            except OSError as exc:
-                raise OSError(f"vehicle {i}: cannot bind UDP 127.0.0.1:{port}: {exc}") from exc
-            line: DelayLine[bytes] = DelayLine(
-                LinkModel(cfg.links.mocap.model(), cfg.links.rng("mocap", i))
-            )
-            out.append(Emulated(i, vehicle, line))
-    except BaseException:
-        for em in out:
-            em.vehicle.close()
-        raise
-    return out
-
-
-def _link_totals(counters: list[LinkCounters]) -> dict[str, float]:
-    total = dict.fromkeys(LINK_FIELDS, 0)
-    for c in counters:
-        for name, value in c.as_dict().items():
-            total[name] += value
-    total["total_delay_s"] = round(float(total["total_delay_s"]), 6)
-    return total
 
 
 # --------------------------------------------------------------------------- the world
@@ -648,7 +474,7 @@ class World:
             ("mocap", [em.line.model.counters for em in self.emulated]),
             ("bearing", [ch.line.model.counters for ch in self.bearing.values()]),
         ):
-            for name, value in _link_totals(counters).items():
+            for name, value in link_totals(counters).items():
                 values[f"link.{link}.{name}"] = value
         return values
 
