@@ -57,15 +57,12 @@ from typing import Any, Final
 
 from deploy import wire
 from deploy.config import DeployConfig, RadioSection
-from deploy.linkmodel import DelayLine, LinkModel, LinkModelConfig
 from deploy.recording import Recording
 from deploy.session import write_ready
-from radio.mavlink_codec import Heartbeat, LocalPosition
-from radio.transport import Transport
-from radio.vehicle_link import CommandOutcome, LinkState, OffboardStartup, VehicleLink
+from radio.served_vehicle import Vehicle, open_vehicle
+from radio.vehicle_link import LinkState, OffboardStartup
 from radio.watchdog import (
     Action,
-    CommandWatchdog,
     LatencyWindow,
     Stream,
     WatchdogParams,
@@ -120,105 +117,6 @@ class Settings:
                 return radio
         names = ", ".join(r.name for r in self.cfg.radios)
         raise KeyError(f"no radio named {self.name!r} in the config (radios: {names})")
-
-
-# ================================================================ one vehicle
-
-
-@dataclass(eq=False, slots=True)
-class Vehicle:
-    """Everything the bridge keeps about agent ``agent``'s vehicle."""
-
-    agent: int
-    link: VehicleLink
-    transport: Transport
-    watchdog: CommandWatchdog
-    commands: DelayLine[wire.VelocityCommand] | None
-    latency: LatencyWindow
-    readable: bool = False
-    woken: bool = False
-    due: float = 0.0
-    # start-up
-    failed_noted: bool = False
-    startup_failures: int = 0
-    failure: str = ""
-    retry_at: float = 0.0
-    ready_once: bool = False
-    # re-engagement (a second OffboardStartup run on a READY link)
-    engage: OffboardStartup | None = None
-    engage_base: int = 0
-    engage_seen: dict[int, CommandOutcome | None] = field(default_factory=dict)
-    engage_hb: Heartbeat | None = None
-    engage_retry_at: float = 0.0
-    engages: int = 0
-    engage_failures: int = 0
-    # telemetry seen
-    heartbeat: Heartbeat | None = None
-    heartbeat_at: float | None = None
-    heard_at: float | None = None  # the last heartbeat or telemetry from the vehicle
-    pose: LocalPosition | None = None
-    pose_seq: int = 0
-    land_sent: CommandOutcome | None = None
-    landing: bool = False
-    last_report: tuple[Any, ...] = ()
-
-
-def make_line(config: LinkModelConfig, rng: Any) -> DelayLine[Any] | None:
-    """A DelayLine for ``config``, or None for a perfect link (the cheap path)."""
-    return None if config.is_perfect else DelayLine(LinkModel(config, rng))
-
-
-def open_vehicle(
-    settings: Settings, agent: int, clock: Callable[[], float], on_latency: Callable[[float], None]
-) -> Vehicle:
-    """The VehicleLink of agent ``agent``: emulated (127.0.0.1:vehicles.port(agent)) or the
-    ``vehicles.real`` URI (``udpout``: send there; ``udpin``: bind there, answer the talker).
-    The vehicle's MAVLink system id is ``agent`` in both cases (set MAV_SYS_ID on a real one)."""
-    cfg, radio = settings.cfg, settings.radio
-    real = {r.agent: r for r in cfg.vehicles.real}.get(agent)
-    learn = False
-    if real is None:
-        peer: tuple[str, int] | None = ("127.0.0.1", cfg.vehicles.port(agent))
-        local: tuple[str, int] = ("127.0.0.1", 0)
-    else:
-        kind, host, port = real.endpoint
-        if kind == "udpout":
-            peer, local = (host, port), ("0.0.0.0", 0)
-        else:
-            peer, local, learn = None, (host, port), True
-    link = VehicleLink(
-        agent,
-        peer or ("0.0.0.0", 0),
-        local[1],
-        local_host=local[0],
-        mode=radio.mode,
-        rate_hz=radio.setpoint_rate_hz,
-    )
-    mav = cfg.links.mavlink.model()
-    latency = LatencyWindow()
-
-    def record(value: float) -> None:
-        latency.add(value)
-        on_latency(value)
-
-    transport = Transport(
-        link.socket,
-        peer,
-        clock,
-        record,
-        out_line=make_line(mav, cfg.links.rng("mavlink", agent, 0)),
-        in_line=make_line(mav, cfg.links.rng("mavlink", agent, 1)),
-        learn_peer=learn,
-    )
-    link.use_transport(transport)
-    return Vehicle(
-        agent=agent,
-        link=link,
-        transport=transport,
-        watchdog=CommandWatchdog(settings.watchdog),
-        commands=make_line(cfg.links.command.model(), cfg.links.rng("command", agent)),
-        latency=latency,
-    )
 
 
 # ================================================================ the bridge
@@ -288,7 +186,10 @@ class Bridge:
         self.cpu_percent = 0.0
         try:
             for agent in self.radio.agents:
-                v = open_vehicle(settings, agent, self.clock, self.latency.add)
+                v = open_vehicle(
+                    settings.cfg, self.radio, settings.watchdog, agent, self.clock,
+                    self.latency.add,
+                )
                 self.vehicles.append(v)
                 self.by_agent[agent] = v
                 self.selector.register(v.link.fileno(), selectors.EVENT_READ, v)
