@@ -7,9 +7,11 @@ noise the mocap adds, against the configured target.
 
 from __future__ import annotations
 
+import itertools
 import math
 from bisect import bisect_left
 from dataclasses import dataclass, field
+from typing import Any
 
 from agent.core.geometry import TWO_PI, angle_ccw, bearing
 from deploy import wire
@@ -108,6 +110,40 @@ class Observer:
             i: sum(1 for t in self.accesses.get(i, []) if t_from <= t < t_to) / span
             for i in range(1, self.n + 1)
         }
+
+    def ring_order(self) -> dict[str, Any]:
+        """What became of the ring's order (docs/RULES.md, "Off the circle the ring can wind"):
+        the winding number m (Σβ_i = 2πm) at the first and the last sample, and the closest two
+        vehicles over the run and at its end: ``{"winding_initial", "winding_final",
+        "closest_m", "closest_pair", "closest_t_s", "closest_final_m"}`` (None without poses).
+
+        An agent that passes its neighbour raises m by one; consensus then drives the angles to
+        2πm/N, which :meth:`convergence` and :meth:`final_errors` measure against, so a wound
+        ring still "converges" there -- with two vehicles on one point when gcd(m, N) > 1."""
+        out: dict[str, Any] = dict.fromkeys(
+            ("winding_initial", "winding_final", "closest_m", "closest_pair", "closest_t_s",
+             "closest_final_m")
+        )
+        ser = self.series()
+        if not ser:
+            return out
+        out["winding_initial"] = round(sum(ser[0][2]) / TWO_PI)
+        out["winding_final"] = round(sum(ser[-1][2]) / TWO_PI)
+        best = (math.inf, (0, 0), math.nan)
+        final = math.inf
+        for t, _, _ in ser:
+            ys = [self._at(i, t) for i in range(1, self.n + 1)]
+            d, pair = min(
+                (math.dist(a, b), (i + 1, k + 1))
+                for (i, a), (k, b) in itertools.combinations(enumerate(ys), 2)
+                if a is not None and b is not None
+            )
+            if d < best[0]:
+                best = (d, pair, t)
+            final = d
+        out["closest_m"], out["closest_pair"], out["closest_t_s"] = best[0], list(best[1]), best[2]
+        out["closest_final_m"] = final
+        return out
 
     def final_errors(self) -> dict[str, list[float]]:
         ser = self.series()

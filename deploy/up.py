@@ -349,6 +349,7 @@ class Fleet:
             "duration_s": t_end,
             "convergence": conv,
             "final_errors": obs.final_errors(),
+            "ring": obs.ring_order(),
             "accesses": {i: len(obs.accesses.get(i, [])) for i in range(1, f.n + 1)},
             "measurements": {i: len(obs.measurements.get(i, [])) for i in range(1, f.n + 1)},
             "access_rate_hz": obs.access_rates(t0, t_end),
@@ -438,4 +439,13 @@ def run_up(
         f"done: angles converged (1 %) from t = {conv['t_angles_s']} s, distances from "
         f"t = {conv['t_distance_s']} s; results in {run_dir}"
     )
+    ring = m["ring"]
+    if ring["winding_initial"] is not None and ring["winding_final"] != ring["winding_initial"]:
+        print(
+            f"warning: the ring's order changed during the run (winding {ring['winding_initial']}"
+            f" -> {ring['winding_final']}): the angles went to 2π·{ring['winding_final']}/N, and "
+            f"vehicles {ring['closest_pair'][0]} and {ring['closest_pair'][1]} came within "
+            f"{ring['closest_m']:.3f} m of each other (docs/RULES.md, \"Off the circle the ring "
+            f"can wind\")"
+        )
     return m

@@ -38,6 +38,29 @@ def test_sim_run_from_flags_and_toml(tmp_path, capsys):
     assert rec["converged"] and rec["rule"] == "B"
 
 
+def test_sim_run_says_when_the_ring_wound_up_off_the_circle(capsys):
+    # N = 6 from seed 1 off the circle, the paper's VII-B gains and the separation guard of the
+    # deployments: in the transient an agent passes its neighbour (β̂ compares bearings about
+    # different, still wrong target estimates), the ring's winding goes 1 -> 2, and consensus
+    # then drives agents 1 and 4 onto one point.  The report must say so, not just "not
+    # converged" (docs/RULES.md, "Off the circle the ring can wind").
+    argv = ["sim", "run", "--n", "6", "--kappa", "0.2", "--alpha", "0.4", "--mode", "planar",
+            "--seed", "1", "--horizon", "200", "--min-separation", "0.15"]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "final winding m=2 (initially 1)" in out and "vehicles share positions" in out
+    line = next(x for x in out.splitlines() if "closest two vehicles" in x)
+    assert line.split()[-3] == "0.000"  # "... 1 and 4, 0.000 m apart"
+
+
+def test_sim_run_reports_the_closest_pair_of_a_formation_that_kept_its_order(capsys):
+    assert main(["sim", "run", "--seed", "3"]) == 0  # on the circle, N = 5: 2 sin(π/5) apart
+    out = capsys.readouterr().out
+    assert "order changed" not in out
+    line = next(x for x in out.splitlines() if "closest two vehicles" in x)
+    assert float(line.split()[-3]) == pytest.approx(2 * 0.5878, abs=0.01)
+
+
 @pytest.mark.parametrize(
     ("argv", "message"),
     [

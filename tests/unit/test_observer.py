@@ -53,3 +53,31 @@ def test_a_replayed_pose_cannot_freeze_an_agents_track():
     obs.on_pose(wire.Pose(1, 1e300, 5.0, 5.0, 1.0, 3))  # old seq, absurd time: a replay
     obs.on_pose(wire.Pose(1, 0.2, 0.0, 1.0, 1.0, 30))
     assert [p[0] for p in obs.poses[1]] == [0.0, 0.2]
+
+
+def test_an_agent_passing_its_neighbour_is_reported_with_the_vehicles_it_brought_together():
+    # N = 4: agent 1 runs ahead past agent 2 (the winding goes 1 -> 2), then the wound ring
+    # settles at β = π, where agents 1 and 3 share a point: "converged", yet a collision
+    obs = Observer(n=4, target=(0.0, 0.0), d_star=1.0, sample_period=0.1)
+    for k in range(60):
+        t = k * 0.1
+        a1 = min(0.3 * t, 1.2 + 0.01 * k)  # 0 -> past agent 2 at 1.0
+        ring_poses(obs, t, [a1, 1.0, 2.5, 4.0])
+    for k in range(60, 120):
+        t = k * 0.1
+        ring_poses(obs, t, [math.pi, 0.0, math.pi, 0.0])
+    ring = obs.ring_order()
+    assert (ring["winding_initial"], ring["winding_final"]) == (1, 2)
+    assert ring["closest_pair"] == [1, 3] and ring["closest_m"] == pytest.approx(0.0, abs=1e-9)
+    assert ring["closest_final_m"] == pytest.approx(0.0, abs=1e-9)
+    assert obs.final_errors()["angle_rad"] == pytest.approx([0.0] * 4, abs=1e-9)
+
+
+def test_a_ring_that_keeps_its_order_reports_its_spacing():
+    obs = Observer(n=4, target=(0.0, 0.0), d_star=1.0, sample_period=0.1)
+    for k in range(20):
+        ring_poses(obs, k * 0.1, [0.0, 0.5 * math.pi, math.pi, 1.5 * math.pi])
+    ring = obs.ring_order()
+    assert ring["winding_initial"] == ring["winding_final"] == 1
+    assert ring["closest_m"] == pytest.approx(math.sqrt(2), abs=1e-9)
+    assert Observer(n=4, target=(0.0, 0.0), d_star=1.0).ring_order()["winding_final"] is None

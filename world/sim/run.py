@@ -2,24 +2,29 @@
 
 TOML keys are the long flags with ``_`` for ``-`` (``n``, ``kappa``, ``alpha``, ``rule``,
 ``d_star``, ``reading``, ``min_dwell``, ``target = [x, y]``, ``positions = [[x, y], ...]``,
-``seed``, ``mode``, ``r_min``, ``r_max``, ``unsorted``, ``horizon``, ``download_age``, ``t0``),
+``seed``, ``mode``, ``r_min``, ``r_max``, ``unsorted``, ``horizon``, ``download_age``, ``t0``,
+``min_separation``),
 at the top level or under ``[sim]``.  Unknown keys are errors naming the key.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import math
 import sys
 import tomllib
+from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from agent.core.geometry import Vec
 from agent.core.params import ControlParams, RuleAParams
+from world.sim.metrics import winding_number
 from world.sim.scenario import (
     Scenario,
     off_circle_positions,
@@ -45,6 +50,7 @@ DEFAULTS: dict[str, Any] = {
     "horizon": 25.0,
     "download_age": 0.0,
     "t0": "snapshot",
+    "min_separation": 0.0,
 }
 
 
@@ -76,6 +82,12 @@ def add_run_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--horizon", type=float, help="T [s] (25)")
     ap.add_argument("--download-age", type=float, help="age of every download [s] (0)")
     ap.add_argument("--t0", choices=["snapshot", "sequential"], help="cloud at t = 0")
+    ap.add_argument(
+        "--min-separation",
+        type=float,
+        help="the separation guard (not the paper), as a fraction of 2π/N like the fleet "
+        "config's fleet.min_separation (0: off, the paper's law; deployments use 0.15)",
+    )
     ap.add_argument("--out", help="folder for record.json and figures (optional)")
 
 
@@ -121,6 +133,7 @@ def build(cfg: dict[str, Any]) -> Scenario:
             rule=cfg["rule"],
             min_dwell=float(cfg["min_dwell"]),
             rule_a=RuleAParams(reading=cfg["reading"]),
+            min_separation=float(cfg["min_separation"]) * 2.0 * math.pi / int(cfg["n"]),
         )
         target = (float(cfg["target"][0]), float(cfg["target"][1]))
         rng = np.random.default_rng(int(cfg["seed"]))
@@ -146,6 +159,35 @@ def build(cfg: dict[str, Any]) -> Scenario:
         )
     except ValueError as exc:
         raise SystemExit(f"error: {exc}") from None
+
+
+def closest_pair(ys: Sequence[Vec]) -> tuple[int, int, float]:
+    """(i, k, distance [m]) of the two vehicles closest to each other, agents numbered from 1."""
+    pairs = itertools.combinations(range(len(ys)), 2)
+    return min(((a + 1, b + 1, math.dist(ys[a], ys[b])) for a, b in pairs), key=lambda x: x[2])
+
+
+def order_report(scn: Scenario, final: Sequence[Vec], m0: int) -> list[str]:
+    """What became of the ring's order: the final winding number against the initial one (an
+    agent that passed its neighbour on the way changes it), and the closest two vehicles.
+
+    With winding m, consensus drives every β_i to 2πm/N: for m > 1 the vehicles still stand
+    on the circle, but each follows a neighbour m slots ahead, and when gcd(m, N) > 1 (an even
+    N with m = 2) two of them converge onto the same point."""
+    from world.sim.reference import true_angles
+
+    m = winding_number(true_angles(scn.target, list(final)))
+    i, k, d = closest_pair(final)
+    out = []
+    if m != m0:
+        shared = math.gcd(m, scn.params.n) > 1
+        out.append(
+            f"the ring's order changed on the way: final winding m={m} (initially {m0}); the "
+            f"angles go to 2π·{m}/N"
+            + (", where vehicles share positions" if shared else "")
+        )
+    out.append(f"closest two vehicles at the end: {i} and {k}, {d:.3f} m apart")
+    return out
 
 
 def run_from_args(args: argparse.Namespace) -> int:
@@ -182,6 +224,8 @@ def run_from_args(args: argparse.Namespace) -> int:
         f"  final max |β_i − 2πm/N| = {r.final_angle_error:.3e} rad; "
         f"max |‖y_i − x‖ − D*| = {max(abs(d) for d in dist):.3e} m"
     )
+    for line in order_report(scn, res.final_positions, r.winding):
+        print("  " + line)
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
