@@ -112,7 +112,8 @@ class Observer:
         }
 
     def ring_order(self) -> dict[str, Any]:
-        """What became of the ring's order (docs/RULES.md, "Off the circle the ring can wind"):
+        """What became of the ring's order (docs/REPRODUCTION.md, "Off the circle the ring can
+        wind"):
         the winding number m (Σβ_i = 2πm) at the first and the last sample, and the closest two
         vehicles over the run and at its end: ``{"winding_initial", "winding_final",
         "closest_m", "closest_pair", "closest_t_s", "closest_final_m"}`` (None without poses).

@@ -295,10 +295,11 @@ class Fleet:
         dist, beta = snap
         m = round(sum(beta) / (2 * math.pi)) or 1
         target = 2 * math.pi * m / self.cfg.fleet.n
+        wound = f"  RING WOUND (m = {m}: angles to 2pi*{m}/N)" if m != 1 else ""
         return (
             f"t = {t:6.1f} s  max|dist-D*| = {max(abs(d) for d in dist):.3f} m  "
-            f"max|beta-2pi/N| = {max(abs(b - target) for b in beta):.3f} rad  "
-            f"access rate {rate:5.2f} Hz (fleet, last 5 s)  accesses {acc}"
+            f"max|beta-2pi*m/N| = {max(abs(b - target) for b in beta):.3f} rad  "
+            f"access rate {rate:5.2f} Hz (fleet, last 5 s)  accesses {acc}{wound}"
         )
 
     # ------------------------------------------------------------------ stop
@@ -445,7 +446,7 @@ def run_up(
             f"warning: the ring's order changed during the run (winding {ring['winding_initial']}"
             f" -> {ring['winding_final']}): the angles went to 2π·{ring['winding_final']}/N, and "
             f"vehicles {ring['closest_pair'][0]} and {ring['closest_pair'][1]} came within "
-            f"{ring['closest_m']:.3f} m of each other (docs/RULES.md, \"Off the circle the ring "
-            f"can wind\")"
+            f"{ring['closest_m']:.3f} m of each other (docs/REPRODUCTION.md, \"Off the circle the "
+            f"ring can wind\")"
         )
     return m

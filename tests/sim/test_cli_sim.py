@@ -43,7 +43,7 @@ def test_sim_run_says_when_the_ring_wound_up_off_the_circle(capsys):
     # deployments: in the transient an agent passes its neighbour (β̂ compares bearings about
     # different, still wrong target estimates), the ring's winding goes 1 -> 2, and consensus
     # then drives agents 1 and 4 onto one point.  The report must say so, not just "not
-    # converged" (docs/RULES.md, "Off the circle the ring can wind").
+    # converged" (docs/REPRODUCTION.md, "Off the circle the ring can wind").
     argv = ["sim", "run", "--n", "6", "--kappa", "0.2", "--alpha", "0.4", "--mode", "planar",
             "--seed", "1", "--horizon", "200", "--min-separation", "0.15"]
     assert main(argv) == 0
