@@ -148,6 +148,7 @@ class AgentShell:
     _u: Vec = (0.0, 0.0)
     _commands: list[tuple[float, Vec]] = field(default_factory=list)  # (sent, u) since the pose
     _started: bool = False
+    _fresh_for: float = math.nan  # the τ_next a bearing was asked for (params.fresh_bearing)
     _last_loss: float = -math.inf
     _answered: dict[int, None] = field(default_factory=dict)  # recent ids, for duplicates
     _neighbour_alive: bool = True  # liveliness of the neighbour's process
@@ -261,7 +262,7 @@ class AgentShell:
             self._write(now, self.core.initial_row(now, self._y(now)))
             self._hello_done = True
         if self._hello_done and not self._access_busy and now >= self.core.tau_next:
-            self._download(now)
+            self._access(now)
         self._control(now)
         self._telemetry(now)
 
@@ -270,7 +271,7 @@ class AgentShell:
         times = [self._next_control, self._next_telemetry]
         if now < self.start_time:
             times.append(self.start_time)
-        if self._hello_done and not self._access_busy:
+        if self._hello_done and not self._access_busy and not self._awaiting_fresh_bearing():
             times.append(self.core.tau_next)
         times.extend(p.deadline for p in self._pending.values())
         for line in (self._out, self._in, self._bearing_out, self._bearing_in):
@@ -317,6 +318,26 @@ class AgentShell:
         pend = self._new_request(now, "bearing", pose=self._pose)
         self.counters.bearing_requests += 1
         self._queue(now, "bearing", pend.req_id, wire.BearingRequest(self.i, now))
+
+    def _access(self, now: float) -> None:
+        """The access due at τ_next: its download, after a bearing measured at or after τ_next
+        when ``params.fresh_bearing`` (a retry after a timeout measures again; a lost bearing
+        does not stop the access: it goes on with x̂).  A bearing taken even 0.25 s before
+        τ_next was measured to be too old: off the circle the ring then still wound up."""
+        tau = self.core.tau_next
+        if self.params.fresh_bearing and not self.core.t_meas >= tau:
+            if self._fresh_for != tau:
+                self._fresh_for = tau
+                self._request_bearing(now)  # (or the one already on its way)
+                return
+            if self._awaiting_fresh_bearing():
+                return
+        self._download(now)
+
+    def _awaiting_fresh_bearing(self) -> bool:
+        return self._fresh_for == self.core.tau_next and any(
+            p.kind == "bearing" for p in self._pending.values()
+        )
 
     def _download(self, now: float) -> None:
         pend = self._new_request(now, "row")

@@ -74,6 +74,9 @@ class FleetSection:
     # safety layer (not the paper; 0 turns it off): hold while closer to the neighbour than
     # this fraction of the formation's spacing 2pi/n, and stop behind a gone neighbour
     min_separation: float = setting(0.15, check=(ge(0), lt(1)))
+    # not the paper: measure the bearing at every cloud access, so that the rows carry measured
+    # bearings and an agent cannot pass its neighbour on the way in (docs/REPRODUCTION.md)
+    fresh_bearing: bool = True
     rule_a: RuleA = field(default_factory=RuleA)
     rule_c: Mapping[str, float] = setting(factory=lambda: types.MappingProxyType({}))
 

@@ -149,6 +149,12 @@ class ControlParams:
             stand still from this long [s] after the agent learnt it (its radio's watchdog
             holds a vehicle 0.3 s after its last command).
         hold_poll: while holding for ``min_separation``, access again after this long [s].
+        fresh_bearing: measure the bearing at every cloud access, before it (not the paper,
+            which measures only when (13) fires).  Then x̂ (9a) is re-anchored and the row's φ̂
+            is the measured bearing φ_i(τ_{i,k}) itself, not an estimate about a still-wrong
+            x̂: (12) then compares true bearings.  Off the circle this keeps agents from
+            passing their neighbours on the way in (docs/REPRODUCTION.md, "Off the circle the
+            ring can wind"); on the circle it changes nothing but the count of measurements.
     """
 
     n: int = 5
@@ -166,6 +172,7 @@ class ControlParams:
     neighbour_hold_delay: float = 0.3
     hold_poll: float = 0.2
     guard_lead: float = 0.05
+    fresh_bearing: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.n, int) or self.n < 2:
@@ -194,6 +201,8 @@ class ControlParams:
         _non_negative("neighbour_hold_delay", self.neighbour_hold_delay)
         _positive("hold_poll", self.hold_poll)
         _non_negative("guard_lead", self.guard_lead)
+        if not isinstance(self.fresh_bearing, bool):
+            raise ValueError(f"fresh_bearing = {self.fresh_bearing!r}: expected true or false")
 
     @property
     def neighbour_offset(self) -> int:

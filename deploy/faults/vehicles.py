@@ -230,6 +230,9 @@ def clock_offset(seed: int, out: Path, base: RunRecord) -> FaultResult:
     def worst(d: Mapping[int, float]) -> float:
         return max(abs(v) for v in d.values())
 
+    def excess(d: Mapping[int, float], base: Mapping[int, float]) -> float:
+        return max(worst(d) - worst(base), 0.0)
+
     def show(d: Mapping[int, float], spec: str = "+.3f") -> str:
         return ", ".join(f"{i}: {v:{spec}}" for i, v in d.items())
 
@@ -246,10 +249,15 @@ def clock_offset(seed: int, out: Path, base: RunRecord) -> FaultResult:
               f"agents' own offsets to the world's clock [s] {show(theta, '+.4f')} (true skew "
               f"{show(delta, '+.3f')}; left over {show(residual, '+.4f')}, < 2 ms); the "
               f"launcher saw {show(seen, '+.4f')} in the unsynchronised run"),
-        Check("mitigated", worst(est2) <= 0.25 * worst(est) and worst(true2) <= 0.25 * worst(true)
+        # the skew's share of the bias is what lies above the unskewed baseline's
+        Check("mitigated", excess(est2, b_est) <= 0.25 * excess(est, b_est)
+              and excess(true2, b_true) <= 0.25 * excess(true, b_true)
               and worst(est2) <= worst(b_est) + 0.05,
-              f"synchronised (at least 4x smaller, within 0.05 rad of the baseline): "
-              f"beta_hat - beta {show(est2)}, beta - 2pi/N {show(true2)}"),
+              f"synchronised (the bias above the baseline's at least 4x smaller, and within "
+              f"0.05 rad of the baseline): beta_hat - beta {show(est2)}, beta - 2pi/N "
+              f"{show(true2)}; above the baseline: beta_hat {excess(est2, b_est):.3f} rad "
+              f"(unsynchronised {excess(est, b_est):.3f}), beta {excess(true2, b_true):.3f} rad "
+              f"(unsynchronised {excess(true, b_true):.3f})"),
     ]
     data2, lost2 = data_check(rec2)
     proc2 = process_check(rec2)

@@ -53,6 +53,16 @@ def test_sim_run_says_when_the_ring_wound_up_off_the_circle(capsys):
     assert line.split()[-3] == "0.000"  # "... 1 and 4, 0.000 m apart"
 
 
+def test_a_bearing_measured_at_every_access_keeps_that_ring_in_order(capsys):
+    argv = ["sim", "run", "--n", "6", "--kappa", "0.2", "--alpha", "0.4", "--mode", "planar",
+            "--seed", "1", "--horizon", "200", "--min-separation", "0.15", "--fresh-bearing"]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "order changed" not in out and "converged: t_c" in out
+    line = next(x for x in out.splitlines() if "closest two vehicles" in x)
+    assert float(line.split()[-3]) == pytest.approx(1.0, abs=0.01)  # the hexagon's side, D*
+
+
 def test_sim_run_reports_the_closest_pair_of_a_formation_that_kept_its_order(capsys):
     assert main(["sim", "run", "--seed", "3"]) == 0  # on the circle, N = 5: 2 sin(π/5) apart
     out = capsys.readouterr().out

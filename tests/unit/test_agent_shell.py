@@ -37,6 +37,8 @@ class FakeNet:
         self.now = 0.0
         self.k = 0
         self.down = False
+        self.bearing_down = False  # the bearing sensor's replies are lost
+        self.log = []  # (time, agent, "bearing" | "row") of every request
         self.shells = []
 
     def transport(self, i):
@@ -50,10 +52,14 @@ class FakeNet:
                 heapq.heappush(net.queue, (net.now + net.latency, net.seq, i, req_id, msg))
 
             def request_bearing(self, req_id, msg):
+                net.log.append((net.now, i, "bearing"))
+                if net.bearing_down:
+                    return
                 phi = bearing(TARGET, tuple(net.y[i - 1]))
                 self._reply(req_id, wire.Bearing(i, net.now, *phi))
 
             def request_row(self, req_id, agent):
+                net.log.append((net.now, i, "row"))
                 row = net.table.get(agent)
                 self._reply(req_id, row if row is not None else wire.NoRow(agent))
 
@@ -124,7 +130,8 @@ def assert_formation(net, dist_tol=0.02, angle_tol=0.02):
     # first-order vehicles stepped at 5 ms and bearings 2 ms late: D* within 2 %, the angles
     # within 2 % of 2π/N
     assert max(abs(d - 1.0) for d in net.distances()) < dist_tol
-    assert max(abs(b - TWO_PI / 5) for b in net.angles()) < angle_tol * TWO_PI / 5
+    n = len(net.y)
+    assert max(abs(b - TWO_PI / n) for b in net.angles()) < angle_tol * TWO_PI / n
 
 
 @pytest.mark.parametrize("rule", ["A", "B"])
@@ -464,3 +471,59 @@ def test_a_restarted_agent_numbers_its_commands_above_its_predecessor():
     sh.on_pose(0.0, wire.Pose(1, 0.0, 1.0, 0.0, 1.0, 0))
     sh.tick(0.0)
     assert sent and sent[0].seq == 10**15 + 1
+
+
+def _off_circle_six(fresh_bearing, seed=1):
+    """N = 6 from seed 1 of the simulator's off-circle draw, the paper's VII-B gains, the
+    separation guard on: the exact simulator winds this ring up (docs/REPRODUCTION.md)."""
+    n = 6
+    p = ControlParams(n=n, d_star=1.0, kappa=0.2, alpha=0.4, rule="B",
+                      min_separation=0.15 * 2 * math.pi / n, fresh_bearing=fresh_bearing)
+    pos = off_circle_positions(np.random.default_rng(seed), TARGET, n, 1.5, 3.0)
+    net = FakeNet(p, pos)
+    for i in range(1, n + 1):
+        net.shells.append(AgentShell(i, p, net.transport(i), request_timeout=0.25,
+                                     control_period=0.02))
+    return net
+
+
+def closest(net):
+    return min(math.dist(a, b) for k, a in enumerate(net.y) for b in net.y[k + 1:])
+
+
+def test_off_the_circle_a_bearing_measured_at_each_access_keeps_the_ring_in_order():
+    # without: an agent passes its neighbour while the estimates of (9a) are off, the winding
+    # goes to 2, and consensus drives two vehicles onto one point; with: the rows carry
+    # measured bearings, the order holds and the hexagon forms (150 s: the ring formed by then)
+    wound = _off_circle_six(fresh_bearing=False)
+    wound.run(150.0)
+    assert round(sum(wound.angles()) / TWO_PI) == 2 and closest(wound) < 0.05
+    net = _off_circle_six(fresh_bearing=True)
+    net.run(150.0)
+    assert round(sum(net.angles()) / TWO_PI) == 1
+    assert_formation(net, dist_tol=0.02, angle_tol=0.02)
+    assert closest(net) == pytest.approx(1.0, abs=0.03)  # the hexagon's side is D*
+
+
+def test_with_fresh_bearings_every_download_waits_for_a_bearing_asked_for_it():
+    net = _off_circle_six(fresh_bearing=True)
+    net.run(30.0)
+    for t, i, kind in net.log:
+        if kind != "row" or t == 0.0:
+            continue
+        asked = [tb for tb, ib, kb in net.log if ib == i and kb == "bearing" and tb <= t]
+        # asked when the access fell due, answered 2 ms later, the download on the next tick
+        assert asked and t - asked[-1] <= net.latency + 2 * net.dt + 1e-9
+    sh = net.shells[0]
+    assert sh.counters.bearing_requests >= sh.counters.downloads - 1
+
+
+def test_a_lost_bearing_does_not_stop_the_access():
+    net = _off_circle_six(fresh_bearing=True)
+    net.run(10.0)
+    before = [sh.counters.downloads for sh in net.shells]
+    net.bearing_down = True
+    net.run(25.0)
+    for sh, d0 in zip(net.shells, before):
+        assert sh.counters.bearing_timeouts > 0
+        assert sh.counters.downloads > d0  # it waited one request timeout, then went on

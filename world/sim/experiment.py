@@ -41,6 +41,8 @@ class Batch:
             and p.rule_a.reading == "bound"
             and self.download_age == 0.0
             and p.min_dwell > 0.0
+            and p.min_separation == 0.0  # the paper's law only: no safety layer on that path
+            and not p.fresh_bearing
         )
 
     def resolved_engine(self) -> Literal["fast", "reference"]:
@@ -48,8 +50,9 @@ class Batch:
             return "fast" if self.fast_applies() else "reference"
         if self.engine == "fast" and not self.fast_applies():
             raise ValueError(
-                "engine = 'fast': only Rules A ('bound' reading) and B with download_age = 0 "
-                "and min_dwell > 0 have a fast path; use engine = 'reference'"
+                "engine = 'fast': only Rules A ('bound' reading) and B with download_age = 0, "
+                "min_dwell > 0, no separation guard and no fresh_bearing have a fast path; use "
+                "engine = 'reference'"
             )
         return self.engine
 

@@ -3,7 +3,7 @@
 TOML keys are the long flags with ``_`` for ``-`` (``n``, ``kappa``, ``alpha``, ``rule``,
 ``d_star``, ``reading``, ``min_dwell``, ``target = [x, y]``, ``positions = [[x, y], ...]``,
 ``seed``, ``mode``, ``r_min``, ``r_max``, ``unsorted``, ``horizon``, ``download_age``, ``t0``,
-``min_separation``),
+``min_separation``, ``fresh_bearing``),
 at the top level or under ``[sim]``.  Unknown keys are errors naming the key.
 """
 
@@ -51,6 +51,7 @@ DEFAULTS: dict[str, Any] = {
     "download_age": 0.0,
     "t0": "snapshot",
     "min_separation": 0.0,
+    "fresh_bearing": False,
 }
 
 
@@ -87,6 +88,13 @@ def add_run_arguments(ap: argparse.ArgumentParser) -> None:
         type=float,
         help="the separation guard (not the paper), as a fraction of 2π/N like the fleet "
         "config's fleet.min_separation (0: off, the paper's law; deployments use 0.15)",
+    )
+    ap.add_argument(
+        "--fresh-bearing",
+        action="store_true",
+        default=None,
+        help="measure the bearing at every cloud access (not the paper; deployments do): "
+        "keeps the ring's order off the circle",
     )
     ap.add_argument("--out", help="folder for record.json and figures (optional)")
 
@@ -134,6 +142,7 @@ def build(cfg: dict[str, Any]) -> Scenario:
             min_dwell=float(cfg["min_dwell"]),
             rule_a=RuleAParams(reading=cfg["reading"]),
             min_separation=float(cfg["min_separation"]) * 2.0 * math.pi / int(cfg["n"]),
+            fresh_bearing=bool(cfg["fresh_bearing"]),
         )
         target = (float(cfg["target"][0]), float(cfg["target"][1]))
         rng = np.random.default_rng(int(cfg["seed"]))
