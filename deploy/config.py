@@ -75,8 +75,16 @@ class FleetSection:
     # this fraction of the formation's spacing 2pi/n, and stop behind a gone neighbour
     min_separation: float = setting(0.15, check=(ge(0), lt(1)))
     # not the paper: measure the bearing at every cloud access, so that the rows carry measured
-    # bearings and an agent cannot pass its neighbour on the way in (docs/REPRODUCTION.md)
-    fresh_bearing: bool = True
+    # bearings and an agent cannot pass its neighbour on the way in (docs/REPRODUCTION.md).
+    # "auto": on for an even n, where a ring that winds up puts two vehicles on one point; off
+    # for an odd n (a wound ring is still a regular polygon), pending its effect under bursty
+    # cloud loss (docs/FAULTS.md)
+    fresh_bearing: Literal["auto", "on", "off"] = "auto"
+
+    @property
+    def fresh_bearing_on(self) -> bool:
+        """Whether the agents measure a bearing at every access (``fresh_bearing`` resolved)."""
+        return self.fresh_bearing == "on" or (self.fresh_bearing == "auto" and self.n % 2 == 0)
     rule_a: RuleA = field(default_factory=RuleA)
     rule_c: Mapping[str, float] = setting(factory=lambda: types.MappingProxyType({}))
 

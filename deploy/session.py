@@ -149,7 +149,7 @@ def control_params(cfg: DeployConfig) -> ControlParams:
         rule_c=RuleCParams(**dict(f.rule_c)),
         min_dwell=f.min_dwell_s,
         min_separation=f.min_separation * 2.0 * math.pi / f.n,
-        fresh_bearing=f.fresh_bearing,
+        fresh_bearing=f.fresh_bearing_on,
         timeout_policy=cfg.cloud.retry_policy,
         retry_backoff=cfg.cloud.retry_backoff_s or (0.05,),
     )

@@ -458,3 +458,20 @@ def test_rule_c_table_is_checked_against_the_core(override, message):
     with pytest.raises(ConfigError) as err:
         load_config(None, override)
     assert message in str(err.value)
+
+
+@pytest.mark.parametrize(
+    ("value", "n", "on"),
+    [("auto", 5, False), ("auto", 6, True), ("on", 5, True), ("off", 6, False)],
+)
+def test_fresh_bearing_auto_is_on_for_an_even_fleet(value, n, on):
+    # an even ring that winds up puts two vehicles on one point (docs/REPRODUCTION.md)
+    from deploy.session import control_params
+
+    cfg = load_config(None, {"fleet.fresh_bearing": value, "fleet.n": str(n)})
+    assert cfg.fleet.fresh_bearing_on is on and control_params(cfg).fresh_bearing is on
+
+
+def test_fresh_bearing_takes_a_word_not_a_boolean():
+    with pytest.raises(ConfigError, match=r'fleet\.fresh_bearing = true: expected one of "auto"'):
+        load_config(None, {"fleet.fresh_bearing": "true"})
