@@ -325,7 +325,7 @@ class AgentShell:
         does not stop the access: it goes on with x̂).  A bearing taken even 0.25 s before
         τ_next was measured to be too old: off the circle the ring then still wound up."""
         tau = self.core.tau_next
-        if self.params.fresh_bearing and not self.core.t_meas >= tau:
+        if self.core.bearing_due_before_access(tau):
             if self._fresh_for != tau:
                 self._fresh_for = tau
                 self._request_bearing(now)  # (or the one already on its way)

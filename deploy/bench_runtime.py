@@ -125,6 +125,14 @@ def _client(
     out.put(("ok", agent, rtts))
 
 
+def _start_router(sup: Supervisor, router: str, tmp: Path) -> None:
+    """The Zenoh router of a bench, listening on ``router``; returns once it is ready."""
+    sup.start(
+        "router", ["deploy.router", "--listen", router, "--ready-file", str(tmp / "router.ready")]
+    )
+    sup.children["router"].wait_ready(ready_file(tmp / "router.ready"), 20)
+
+
 def _bare_cloud(router: str, fleet: str, listen: str | None, ready: Any, stop: Any) -> None:
     """The transport floor's server: queryables on the cloud's keys that answer in Zenoh's own
     callback thread with constant replies (a stored row, an ack) -- no validation, no store,
@@ -208,10 +216,7 @@ def transport_floor(
     ctx = mp.get_context("spawn")
     with tempfile.TemporaryDirectory() as tmp, Supervisor(Path(tmp) / "logs") as sup:
         t = Path(tmp)
-        sup.start(
-            "router", ["deploy.router", "--listen", router, "--ready-file", str(t / "router.ready")]
-        )
-        sup.children["router"].wait_ready(ready_file(t / "router.ready"), 20)
+        _start_router(sup, router, t)
         ready, stop = ctx.Event(), ctx.Event()
         server = ctx.Process(target=_bare_cloud, args=(router, fleet, listen, ready, stop))
         server.start()
@@ -253,10 +258,7 @@ def isolation(
     n = max(clients, 2)
     with tempfile.TemporaryDirectory() as tmp, Supervisor(Path(tmp) / "logs") as sup:
         t = Path(tmp)
-        sup.start(
-            "router", ["deploy.router", "--listen", router, "--ready-file", str(t / "router.ready")]
-        )
-        sup.children["router"].wait_ready(ready_file(t / "router.ready"), 20)
+        _start_router(sup, router, t)
         sup.start(
             "cloud",
             [

@@ -7,7 +7,6 @@ noise the mocap adds, against the configured target.
 
 from __future__ import annotations
 
-import itertools
 import math
 from bisect import bisect_left
 from dataclasses import dataclass, field
@@ -15,6 +14,7 @@ from typing import Any
 
 from agent.core.geometry import TWO_PI, angle_ccw, bearing
 from deploy import wire
+from world.sim.metrics import closest_pair, winding_number
 
 
 @dataclass(slots=True)
@@ -128,20 +128,14 @@ class Observer:
         ser = self.series()
         if not ser:
             return out
-        out["winding_initial"] = round(sum(ser[0][2]) / TWO_PI)
-        out["winding_final"] = round(sum(ser[-1][2]) / TWO_PI)
+        out["winding_initial"] = winding_number(ser[0][2])
+        out["winding_final"] = winding_number(ser[-1][2])
         best = (math.inf, (0, 0), math.nan)
         final = math.inf
-        for t, _, _ in ser:
-            ys = [self._at(i, t) for i in range(1, self.n + 1)]
-            d, pair = min(
-                (math.dist(a, b), (i + 1, k + 1))
-                for (i, a), (k, b) in itertools.combinations(enumerate(ys), 2)
-                if a is not None and b is not None
-            )
-            if d < best[0]:
-                best = (d, pair, t)
-            final = d
+        for t, _, _ in ser:  # every agent has a pose at each sample of the series
+            i, k, final = closest_pair([p for a in range(1, self.n + 1) if (p := self._at(a, t))])
+            if final < best[0]:
+                best = (final, (i, k), t)
         out["closest_m"], out["closest_pair"], out["closest_t_s"] = best[0], list(best[1]), best[2]
         out["closest_final_m"] = final
         return out

@@ -195,6 +195,11 @@ class AgentCore:
             return math.inf
         return self._t_change + (HALF_PI - self._swept) / self.omega
 
+    def bearing_due_before_access(self, tau: float) -> bool:
+        """Whether the access at τ = ``tau`` waits for a bearing measured at or after τ first
+        (``params.fresh_bearing``, not the paper; an agent measured at τ already needs none)."""
+        return self.params.fresh_bearing and not self.t_meas >= tau
+
     def phi_hat(self, y: Vec) -> Vec:
         """φ̂_i(t) from the current pose, eq. (9b)."""
         self._require_running()

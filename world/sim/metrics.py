@@ -8,7 +8,9 @@ angles sum to 2πm and the balanced formation has β_i = 2πm/N: the target angl
 
 from __future__ import annotations
 
+import itertools
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
 CONVERGENCE_TOL = 0.01
@@ -66,6 +68,12 @@ class RunRecord:
             freq_after_hz=self.freq_after_hz,
         )
         return d
+
+
+def closest_pair(ys: Sequence[tuple[float, float]]) -> tuple[int, int, float]:
+    """(i, k, distance [m]) of the two vehicles closest to each other, agents numbered from 1."""
+    pairs = itertools.combinations(range(len(ys)), 2)
+    return min(((a + 1, b + 1, math.dist(ys[a], ys[b])) for a, b in pairs), key=lambda x: x[2])
 
 
 def winding_number(betas: list[float] | tuple[float, ...]) -> int:

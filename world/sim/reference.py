@@ -170,7 +170,7 @@ def simulate(
         if events > max_events:
             raise RuntimeError(f"more than {max_events} events before t = {scn.horizon}")
         a = agents[i]
-        if p.fresh_bearing and a.t_meas < t:
+        if a.bearing_due_before_access(t):
             measure(i, t)  # the bearing first, then the access (ControlParams.fresh_bearing)
         out = a.on_access(t, bodies[i].at(t), download(a.j, t))
         cloud[a.i] = out.upload

@@ -10,7 +10,6 @@ at the top level or under ``[sim]``.  Unknown keys are errors naming the key.
 from __future__ import annotations
 
 import argparse
-import itertools
 import json
 import math
 import sys
@@ -24,7 +23,7 @@ import numpy as np
 
 from agent.core.geometry import Vec
 from agent.core.params import ControlParams, RuleAParams
-from world.sim.metrics import winding_number
+from world.sim.metrics import closest_pair, winding_number
 from world.sim.scenario import (
     Scenario,
     off_circle_positions,
@@ -168,12 +167,6 @@ def build(cfg: dict[str, Any]) -> Scenario:
         )
     except ValueError as exc:
         raise SystemExit(f"error: {exc}") from None
-
-
-def closest_pair(ys: Sequence[Vec]) -> tuple[int, int, float]:
-    """(i, k, distance [m]) of the two vehicles closest to each other, agents numbered from 1."""
-    pairs = itertools.combinations(range(len(ys)), 2)
-    return min(((a + 1, b + 1, math.dist(ys[a], ys[b])) for a, b in pairs), key=lambda x: x[2])
 
 
 def order_report(scn: Scenario, final: Sequence[Vec], m0: int) -> list[str]:
