@@ -7,6 +7,7 @@ loads a transport.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -42,8 +43,11 @@ def _sim_readings(args: argparse.Namespace) -> int:
 def _sim_compare(args: argparse.Namespace) -> int:
     from world.sim.compare import Setting, main
 
+    if args.lookahead < 0.0:
+        raise SystemExit(f"error: --lookahead = {args.lookahead!r}: expected a number >= 0")
     st = Setting(
-        "custom", n=args.n, horizon=args.horizon, download_age=args.download_age, runs=args.runs
+        "custom", n=args.n, horizon=args.horizon, download_age=args.download_age, runs=args.runs,
+        lookahead=args.lookahead,
     )
     main(Path(args.out), args.suite, st, progress=not args.no_progress)
     return 0
@@ -171,6 +175,13 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--horizon", type=float, default=25.0, help="T [s] (25)")
     cp.add_argument("--download-age", type=float, default=0.0, help="age of downloads [s]")
     cp.add_argument("--runs", type=int, default=100, help="seeds (100)")
+    cp.add_argument(
+        "--lookahead",
+        type=float,
+        default=1.0,
+        help="Rule C's lookahead ℓ, (C0) of docs/RULES.md (1; 0: Rule C holding β̂ as the "
+        "paper's (8a) does); also applies to --suite",
+    )
     cp.add_argument("--no-progress", action="store_true", help="no progress bar")
     cp.set_defaults(func=_sim_compare)
 
@@ -293,6 +304,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader went away (`circumnav sim run | head`): not an error
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # so the interpreter's final flush stays quiet
+        return 0
 
 
 if __name__ == "__main__":

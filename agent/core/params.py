@@ -99,9 +99,11 @@ class RuleCParams:
     hold_cap: float = 0.9
     max_interval: float = 5.0
     noise_band: float = 8.0
+    lookahead: float = 1.0
 
     def __post_init__(self) -> None:
         _positive("rule_c.sigma", self.sigma)
+        _non_negative("rule_c.lookahead", self.lookahead)
         _positive("rule_c.envelope_decay", self.envelope_decay)
         _non_negative("rule_c.jump", self.jump)
         _positive("rule_c.jump_floor", self.jump_floor)

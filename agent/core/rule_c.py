@@ -1,12 +1,15 @@
-"""Rule C: a self-triggered cloud-access rule with a relative, locally normalised threshold.
+"""Rule C: a self-triggered cloud-access rule with a relative, locally normalised threshold,
+holding the gap the coming hold will reach rather than the one it starts from.
 
-Equation numbers (C1)-(C8) are those of docs/RULES.md, which also gives the convergence
+Equation numbers (C0)-(C8) are those of docs/RULES.md, which also gives the convergence
 argument, the lower bound on the intervals and the measurements.  At its access τ = τ_{i,k}
-agent i knows β̂ = β̂_{i,k} (12), its new ω_{i,k} (8a) and the neighbour's row
-(τ_{j,h}, φ̂_j, ω_{j,h}, τ_{j,h+1}); the rule keeps two numbers of its own past (M, τ_{i,k-1}).
+agent i knows β̂ = β̂_{i,k} (12) and the neighbour's row (τ_{j,h}, φ̂_j, ω_{j,h}, τ_{j,h+1});
+the rule keeps two numbers of its own past (M, τ_{i,k-1}).
 
-    b_j     = ω_{j,h}/κ - α                       the neighbour's own β̂_{j,h}, (8a) inverted  (C1)
-    d       = b_j - β̂;   e_i(t) = -κ d (t - τ)    exact sampling error for t ≤ τ_{j,h+1}       (C2)
+    b_i     = (β̂ + η b_j)/(1 + η),  η = ℓ η*(N),  ω_{i,k} = κ(α + b_i)   the value held (C0)
+              (b_i = β̂, the paper's (8a), for ℓ = 0 or a neighbour standing still, ω_{j,h} ≤ 0)
+    b_j     = ω_{j,h}/κ - α                       the neighbour's held value, (8a) inverted   (C1)
+    d       = b_j - b_i;   the gap drifts at κd   exactly, for t ≤ τ_{j,h+1}                   (C2)
     x       = β̂ - m̂ β*,  m̂ = clip(round(β̂/β*), 1, N-1),  β* = 2π/N,  g = 2 sin(π/N)         (C3)
     M       = max(g|x|, M_prev e^{-c_λ κλ (τ - τ_prev)})      envelope of the local error       (C4)
     ς       = max(σ_N M, ς_0),  σ_N = σ √(β*/(α + β*)),  ς_0 = ε g β*                        (C5)
@@ -28,6 +31,32 @@ import math
 from agent.core.graph import ring_constants
 from agent.core.params import ControlParams
 from agent.core.rules import AccessContext
+
+
+def lookahead_gain(n: int, ell: float) -> float:
+    """η = ℓ η*(N), η*(N) = ½(√((2 - λ)/λ) - 1), λ = 1 - cos(2π/N)  (C0).
+
+    η* maximises the decay rate of the slowest ring mode when every agent holds (C0) and
+    accesses often: that rate is κλ(1 + 2η)/(1 + 2ηλ + 2η²λ) (docs/RULES.md, §3).
+    """
+    lam = ring_constants(n).lam
+    return ell * 0.5 * (math.sqrt((2.0 - lam) / lam) - 1.0)
+
+
+def anticipated_gap(beta_hat: float, omega_j: float, kappa: float, alpha: float,
+                    eta: float) -> float:
+    """(C0): the gap agent i's hold is computed from, b_i = (β̂ + η b_j)/(1 + η) [rad].
+
+    With b_j = ω_{j,h}/κ - α the neighbour's held value (C1), this is where the gap β_i stands
+    after η/κ seconds of the coming hold if both keep their speeds: β_i(τ + s) = β̂ + κ(b_j -
+    b_i)s at s = η/κ.  η = 0 gives b_i = β̂, the paper's (8a).  A neighbour that stands still
+    (ω_{j,h} ≤ 0: held by the separation guard, or stopped) carries no consensus value, and
+    then b_i = β̂ as well.
+    """
+    if eta <= 0.0 or omega_j <= 0.0:
+        return beta_hat
+    b_j = omega_j / kappa - alpha  # (C1)
+    return (beta_hat + eta * b_j) / (1.0 + eta)
 
 
 class RuleC:
@@ -75,7 +104,8 @@ class RuleC:
     def next_access(self, ctx: AccessContext) -> float:
         kappa, tau = self._kappa, ctx.tau
         b_j = ctx.row.omega / kappa - self._alpha  # (C1)
-        d = b_j - ctx.beta_hat  # (C2): the gap β_i drifts at κ d until τ_{j,h+1}
+        b_i = ctx.omega / kappa - self._alpha  # the value held: (C0), ω = κ(α + b_i)
+        d = b_j - b_i  # (C2): the gap β_i drifts at κ d until τ_{j,h+1}
         now = self._g * abs(self.local_error(ctx.beta_hat))  # (C3)
         if math.isnan(self._envelope):
             m_env = now

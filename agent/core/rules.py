@@ -22,7 +22,7 @@ class AccessContext:
     Attributes:
         i: the agent (1-based); ``j`` its neighbour i % N + 1.
         tau: τ_{i,k}, the time of this access [s].
-        omega: ω_{i,k} just computed by (8a) [rad/s].
+        omega: ω_{i,k} just computed by (8a), of β̂ (Rules A, B) or of (C0)'s b_i (Rule C) [rad/s].
         beta_hat: β̂_{i,k} from (12) [rad].
         row: the neighbour's row used for β̂ (its τ_{j,h}, φ̂_j, ω_{j,h}, τ_{j,h+1}).
         beta_noise: the std of β̂'s white noise [rad] the agent infers from its own poses

@@ -78,6 +78,7 @@ def test_sim_run_reports_the_closest_pair_of_a_formation_that_kept_its_order(cap
         (["--n", "1"], "n = 1: expected an integer >= 2"),
         (["--d-star", "0"], "d_star = 0.0: expected a finite number > 0"),
         (["--target", "1;2"], "--target = '1;2': expected 'x,y'"),
+        (["--rule", "C", "--lookahead", "-1"], "rule_c.lookahead = -1.0: expected a finite number >= 0"),
     ],
 )
 def test_sim_run_bad_input_names_key_value_and_expectation(argv, message):
@@ -95,3 +96,35 @@ def test_unknown_toml_key_is_named(tmp_path):
         [sys.executable, "-m", "deploy.cli", "sim", "run", str(cfg)], capture_output=True, text=True
     )
     assert p.returncode != 0 and "unknown key 'kapa'" in p.stderr
+
+
+def _t_c_and_accesses(out: str) -> tuple[float, int]:
+    t_c = float(next(x for x in out.splitlines() if "t_c =" in x).split("=")[1].split()[0])
+    acc = int(next(x for x in out.splitlines() if "accesses before" in x).split()[3].rstrip(","))
+    return t_c, acc
+
+
+def test_sim_run_lookahead_selects_rule_cs_held_value(capsys):
+    """--lookahead 0 is Rule C holding β̂ as (8a) does; the default (C0) converges sooner with
+    fewer accesses (docs/RULES.md §5: 6.0 s and 73 against 7.8 s and 100 on 100 seeds)."""
+    assert main(["sim", "run", "--rule", "C", "--seed", "3"]) == 0
+    ahead = _t_c_and_accesses(capsys.readouterr().out)
+    assert main(["sim", "run", "--rule", "C", "--seed", "3", "--lookahead", "0"]) == 0
+    plain = _t_c_and_accesses(capsys.readouterr().out)
+    assert ahead[0] < 0.9 * plain[0] and ahead[1] < 0.9 * plain[1]
+
+
+def test_sim_compare_rejects_a_negative_lookahead():
+    p = subprocess.run(
+        [sys.executable, "-m", "deploy.cli", "sim", "compare", "--lookahead", "-0.5"],
+        capture_output=True, text=True,
+    )
+    assert p.returncode != 0 and "--lookahead = -0.5: expected a number >= 0" in p.stderr
+
+
+def test_a_closed_pipe_is_not_an_error():
+    p = subprocess.run(
+        f"{sys.executable} -m deploy.cli sim run --seed 3 | head -c 10", shell=True,
+        capture_output=True, text=True,
+    )
+    assert p.returncode == 0 and "Traceback" not in p.stderr and "BrokenPipe" not in p.stderr

@@ -15,8 +15,9 @@ from agent.core.geometry import angle_ccw, bearing
 from agent.core.graph import ring_constants
 from agent.core.params import ControlParams, RuleCParams
 from agent.core.row import CloudRow
-from agent.core.rule_c import RuleC
+from agent.core.rule_c import RuleC, anticipated_gap, lookahead_gain
 from agent.core.rules import AccessContext
+from world.sim.compare import params_for
 from world.sim.experiment import Batch, run_batch, scenario_for, summarise
 from world.sim.metrics import CONVERGENCE_TOL
 from world.sim.reference import simulate
@@ -108,6 +109,7 @@ def test_local_error_uses_the_nearest_balanced_spacing() -> None:
         ({"sigma": -1.0}, "rule_c.sigma"),
         ({"deadband": math.nan}, "rule_c.deadband"),
         ({"noise_band": -1.0}, "rule_c.noise_band"),
+        ({"lookahead": -0.5}, "rule_c.lookahead"),
     ],
 )
 def test_params_are_validated(kwargs: dict[str, float], fragment: str) -> None:
@@ -136,6 +138,64 @@ def test_min_interval_must_leave_room_for_the_hold_cap() -> None:
     p = replace(P, kappa=4.0, rule_c=RuleCParams(min_interval=0.3))
     with pytest.raises(ValueError, match="kappa \\* min_interval"):
         RuleC(p)
+
+
+# ---------------------------------------------------------------- (C0), the lookahead
+
+
+def _slow_mode_rate(n: int, eta: float) -> float:
+    """Decay rate / κ of the slowest ring mode when every agent holds (C0) continuously:
+    Re of κ w/(1 + ηw), w = 1 - e^{i2π/N}, computed from the complex number itself."""
+    w = 1.0 - complex(math.cos(2 * math.pi / n), math.sin(2 * math.pi / n))
+    return (w / (1.0 + eta * w)).real
+
+
+@pytest.mark.parametrize("n", [5, 10, 20, 50])
+def test_lookahead_gain_maximises_the_slowest_modes_rate(n: int) -> None:
+    eta = lookahead_gain(n, 1.0)
+    best = _slow_mode_rate(n, eta)
+    for other in np.linspace(0.0, 4.0 * eta, 81):
+        assert _slow_mode_rate(n, float(other)) <= best + 1e-12
+    lam = ring_constants(n).lam
+    assert _slow_mode_rate(n, 0.0) == pytest.approx(lam)  # η = 0: κλ, the paper's (8a)
+    assert best == pytest.approx(lam * (1 + 2 * eta) / (1 + 2 * eta * lam + 2 * eta**2 * lam))
+    assert lookahead_gain(n, 0.0) == 0.0 and lookahead_gain(n, 2.0) == 2.0 * eta
+
+
+def test_anticipated_gap_is_a_convex_combination_with_the_balanced_fixed_point() -> None:
+    eta, b_j = 0.8, 1.1
+    w_j = KAPPA * (ALPHA + b_j)
+    got = anticipated_gap(1.5, w_j, KAPPA, ALPHA, eta)
+    assert got == pytest.approx((1.5 + eta * b_j) / (1 + eta))
+    assert b_j < got < 1.5
+    # where the gap stands after η/κ s if both keep their speeds: β̂ + κ(b_j - b_i) η/κ
+    assert got == pytest.approx(1.5 + (b_j - got) * eta)
+    w_star = KAPPA * (ALPHA + BETA_STAR)
+    assert anticipated_gap(BETA_STAR, w_star, KAPPA, ALPHA, eta) == pytest.approx(BETA_STAR)
+    assert anticipated_gap(1.5, w_j, KAPPA, ALPHA, 0.0) == 1.5  # the paper's (8a)
+    assert anticipated_gap(1.5, 0.0, KAPPA, ALPHA, eta) == 1.5  # a neighbour standing still
+
+
+@pytest.mark.parametrize("ell", [0.0, 1.0])
+def test_the_core_holds_the_anticipated_gap(ell: float) -> None:
+    """Agent 1 at angle 0, its neighbour's row from angle 1.5 rad: ω = κ(α + b_i) with b_i
+    from (C0); ℓ = 0 is the paper's ω = κ(α + β̂)."""
+    p = replace(P, rule_c=RuleCParams(lookahead=ell))
+    core = AgentCore(1, p)
+    y = (1.0, 0.0)
+    core.on_measurement(0.0, y, bearing(TARGET, y))
+    y2 = (math.cos(1.5), math.sin(1.5))
+    b_j = 1.1
+    row = CloudRow(2, 1.0, bearing(TARGET, y2), KAPPA * (ALPHA + b_j), 3.0)
+    out = core.on_access(1.0, y, row)
+    assert out.beta_hat == pytest.approx(1.5)
+    eta = lookahead_gain(N, ell)
+    assert out.omega == pytest.approx(KAPPA * (ALPHA + (1.5 + eta * b_j) / (1 + eta)))
+    assert out.upload.omega == out.omega  # the row carries the speed actually flown
+    for rule in "AB":  # the paper's rules keep (8a) whatever rule_c says
+        other = AgentCore(1, replace(p, rule=rule))
+        other.on_measurement(0.0, y, bearing(TARGET, y))
+        assert other.on_access(1.0, y, row).omega == pytest.approx(KAPPA * (ALPHA + 1.5))
 
 
 # ---------------------------------------------------------------- (a) the lower bound, long runs
@@ -180,11 +240,13 @@ def test_targets_on_thirty_seeds() -> None:
     a, b, c = _summary("A"), _summary("B"), _summary("C")
     for s in (a, b, c):
         assert s["runs"]["converged"] == len(SEEDS)
-    assert c["t_c"]["mean"] <= 1.3 * a["t_c"]["mean"]
-    assert c["t_c"]["mean"] <= 0.6 * b["t_c"]["mean"]
-    assert c["accesses_before"]["mean"] <= 0.95 * b["accesses_before"]["mean"]
-    assert c["freq_after_hz"]["mean"] <= 0.6 * b["freq_after_hz"]["mean"]
-    assert c["t_c"]["worst"] <= 1.4 * a["t_c"]["worst"]
+    # the issue's targets are 1.3 t_A, B's accesses and 0.6 of B's rate after; the bounds
+    # below are tighter, to notice a regression (docs/RULES.md §6 gives the margins)
+    assert c["t_c"]["mean"] <= 1.0 * a["t_c"]["mean"]
+    assert c["t_c"]["mean"] <= 0.45 * b["t_c"]["mean"]
+    assert c["accesses_before"]["mean"] <= 0.75 * b["accesses_before"]["mean"]
+    assert c["freq_after_hz"]["mean"] <= 0.55 * b["freq_after_hz"]["mean"]
+    assert c["t_c"]["worst"] <= 1.1 * a["t_c"]["worst"]
 
 
 @pytest.mark.slow
@@ -194,18 +256,47 @@ def test_robust_settings_on_thirty_seeds() -> None:
         r: summarise(run_batch(Batch(replace(P, rule=r), SEEDS, 25.0, download_age=0.05)))
         for r in "ABC"
     }
-    p10 = replace(P, n=10)
-    n10 = {r: summarise(run_batch(Batch(replace(p10, rule=r), SEEDS, 100.0))) for r in "BC"}
-    for s in (*age.values(), *n10.values()):
+    for s in age.values():
         assert s["runs"]["converged"] == len(SEEDS)
     a, b, c = age["A"], age["B"], age["C"]
     assert c["t_c"]["mean"] <= 1.3 * a["t_c"]["mean"]
     assert c["accesses_before"]["mean"] <= b["accesses_before"]["mean"]
-    assert c["freq_after_hz"]["mean"] <= 0.62 * b["freq_after_hz"]["mean"]
-    b, c = n10["B"], n10["C"]
-    assert c["t_c"]["mean"] <= 0.85 * b["t_c"]["mean"]
-    assert c["accesses_before"]["mean"] <= 1.03 * b["accesses_before"]["mean"]
-    assert c["freq_after_hz"]["mean"] <= 0.5 * b["freq_after_hz"]["mean"]
+    assert c["freq_after_hz"]["mean"] <= 0.6 * b["freq_after_hz"]["mean"]
+
+
+def _large_n(n: int, seeds: tuple[int, ...], horizon: float, rule: str,
+             lookahead: float = 1.0) -> dict[str, dict[str, float]]:
+    return summarise(run_batch(Batch(params_for(rule, n, lookahead), seeds, horizon)))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("n", "seeds", "horizon"), [(10, SEEDS, 100.0), (20, SEEDS[:8], 250.0)])
+def test_targets_hold_for_ten_and_twenty_agents(
+    n: int, seeds: tuple[int, ...], horizon: float
+) -> None:
+    """docs/RULES.md §5: at N = 10 and 20 Rule C still meets every target against Rules A and B
+    on the same seeds (the measured margins on 100 seeds: t_c 0.55 and 0.29 t_A, accesses 0.28
+    and 0.11 of B's, rate after 0.25 and 0.23 of B's), and every run converges."""
+    a, b, c = (_large_n(n, seeds, horizon, r) for r in "ABC")
+    for s in (a, b, c):
+        assert s["runs"]["converged"] == len(seeds)
+    assert c["t_c"]["mean"] <= 1.3 * a["t_c"]["mean"]
+    assert c["t_c"]["worst"] <= 1.3 * a["t_c"]["worst"]
+    assert c["accesses_before"]["mean"] <= b["accesses_before"]["mean"]
+    assert c["accesses_before"]["worst"] <= b["accesses_before"]["worst"]
+    assert c["freq_after_hz"]["mean"] <= 0.6 * b["freq_after_hz"]["mean"]
+
+
+def test_without_the_lookahead_ten_agents_miss_rule_as_pace() -> None:
+    """(R3): a rule that only picks access times, holding β̂ as (8a) does, sits on the periodic
+    frontier: at N = 10 it is far slower than 1.3 t_A (1.45 t_A on 100 seeds) at about Rule
+    B's accesses; (C0) is what makes the difference (0.55 t_A).  Rule A's mean t_c on these
+    seeds is pinned by docs/RULES.md §5 (20.6 s on 100 seeds), so only C runs here."""
+    seeds = SEEDS[:10]
+    plain, ahead = (_large_n(10, seeds, 100.0, "C", ell) for ell in (0.0, 1.0))
+    assert plain["t_c"]["mean"] > 1.3 * 20.0
+    assert ahead["t_c"]["mean"] < 0.5 * plain["t_c"]["mean"]
+    assert ahead["accesses_before"]["mean"] < 0.5 * plain["accesses_before"]["mean"]
 
 
 # ---------------------------------------------------------------- (c) disturbances

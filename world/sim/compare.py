@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from agent.core.graph import ring_constants
-from agent.core.params import ControlParams, RuleAParams
+from agent.core.params import ControlParams, RuleAParams, RuleCParams
 from world.sim.experiment import Batch, paired_tests, run_batch, summarise
 from world.sim.figures import plot_pareto
 from world.sim.metrics import RunRecord
@@ -31,6 +31,7 @@ class Setting:
     horizon: float = 25.0
     download_age: float = 0.0
     runs: int = 100
+    lookahead: float = 1.0  # Rule C's ℓ, (C0)
 
 
 SUITE = (
@@ -41,8 +42,11 @@ SUITE = (
 )
 
 
-def params_for(rule: str, n: int) -> ControlParams:
-    p = ControlParams(n=n, d_star=1.0, kappa=1.0, alpha=0.5, rule=rule)  # type: ignore[arg-type]
+def params_for(rule: str, n: int, lookahead: float = 1.0) -> ControlParams:
+    p = ControlParams(
+        n=n, d_star=1.0, kappa=1.0, alpha=0.5, rule=rule,  # type: ignore[arg-type]
+        rule_c=RuleCParams(lookahead=lookahead),
+    )
     if rule == "A" and n != 5:
         lam = ring_constants(n, p.kappa).lam
         p = replace(p, rule_a=RuleAParams(lambda_sigma=0.98 * p.kappa * lam))
@@ -56,7 +60,8 @@ def run_setting(
     recs: dict[str, list[RunRecord]] = {}
     wall: dict[str, float] = {}
     for rule in rules:
-        b = Batch(params_for(rule, st.n), seeds, st.horizon, download_age=st.download_age)
+        p = params_for(rule, st.n, st.lookahead)
+        b = Batch(p, seeds, st.horizon, download_age=st.download_age)
         t0 = time.perf_counter()
         recs[rule] = run_batch(b, progress=progress)
         wall[rule] = time.perf_counter() - t0
@@ -78,7 +83,8 @@ def format_setting(res: dict[str, Any]) -> str:
     st = res["setting"]
     lines = [
         f"{st['label']}: N = {st['n']}, T = {st['horizon']} s, download age "
-        f"{st['download_age'] * 1e3:.0f} ms, {st['runs']} paired runs",
+        f"{st['download_age'] * 1e3:.0f} ms, {st['runs']} paired runs, Rule C lookahead "
+        f"{st['lookahead']:g}",
         f"  {'rule':4s} {'converged':>9s} {'t_c mean ± std (worst)':>26s} "
         f"{'accesses before (worst)':>24s} {'rate after [Hz] (worst)':>24s}",
     ]
@@ -99,7 +105,7 @@ def format_setting(res: dict[str, Any]) -> str:
 def main(out: Path, suite: bool, st: Setting, progress: bool = True) -> dict[str, Any]:
     from tqdm import tqdm
 
-    settings = SUITE if suite else (st,)
+    settings = tuple(replace(s, lookahead=st.lookahead) for s in SUITE) if suite else (st,)
     total = sum(s.runs for s in settings) * len(RULES)
     bar = tqdm(total=total, desc="runs", unit="run", disable=not progress)
     results = []

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from agent.core.geometry import Vec
-from agent.core.params import ControlParams, RuleAParams
+from agent.core.params import ControlParams, RuleAParams, RuleCParams
 from world.sim.metrics import closest_pair, winding_number
 from world.sim.scenario import (
     Scenario,
@@ -51,6 +51,7 @@ DEFAULTS: dict[str, Any] = {
     "t0": "snapshot",
     "min_separation": 0.0,
     "fresh_bearing": False,
+    "lookahead": 1.0,
 }
 
 
@@ -94,6 +95,12 @@ def add_run_arguments(ap: argparse.ArgumentParser) -> None:
         default=None,
         help="measure the bearing at every cloud access (not the paper; deployments do): "
         "keeps the ring's order off the circle",
+    )
+    ap.add_argument(
+        "--lookahead",
+        type=float,
+        help="Rule C's lookahead ℓ (C0) in units of η*(N): the hold is computed from where the "
+        "gap will stand after η/κ s, (β̂ + η b_j)/(1 + η); 0 is the paper's (8a) (1)",
     )
     ap.add_argument("--out", help="folder for record.json and figures (optional)")
 
@@ -142,6 +149,7 @@ def build(cfg: dict[str, Any]) -> Scenario:
             rule_a=RuleAParams(reading=cfg["reading"]),
             min_separation=float(cfg["min_separation"]) * 2.0 * math.pi / int(cfg["n"]),
             fresh_bearing=bool(cfg["fresh_bearing"]),
+            rule_c=RuleCParams(lookahead=float(cfg["lookahead"])),
         )
         target = (float(cfg["target"][0]), float(cfg["target"][1]))
         rng = np.random.default_rng(int(cfg["seed"]))
