@@ -53,14 +53,29 @@ class Observer:
 
     # ------------------------------------------------------------------ derived
     def _at(self, agent: int, t: float) -> tuple[float, float] | None:
+        """The agent's position at t, interpolated between the two kept poses around t (held
+        at the first or last one outside them).  The kept poses of different agents need not
+        share instants (one per ``sample_period``, counted from each agent's own first pose or
+        from its last gap), and at 1.8 rad/s a 25 ms offset is 0.044 rad, 3.5 % of 2π/5:
+        comparing the nearest poses instead made angle errors out of sampling phase."""
         ps = self.poses.get(agent)
         if not ps:
             return None
         k = bisect_left(ps, (t, -math.inf, -math.inf))
-        k = min(k, len(ps) - 1)
-        if k > 0 and abs(ps[k - 1][0] - t) < abs(ps[k][0] - t):
-            k -= 1
-        return ps[k][1], ps[k][2]
+        if k == 0:
+            return ps[0][1], ps[0][2]
+        if k == len(ps):
+            return ps[-1][1], ps[-1][2]
+        (t0, x0, y0), (t1, x1, y1) = ps[k - 1], ps[k]
+        w = 0.0 if t1 <= t0 else (t - t0) / (t1 - t0)
+        return x0 + w * (x1 - x0), y0 + w * (y1 - y0)
+
+    def common_time(self) -> float | None:
+        """The latest time every vehicle has a pose for (None until all have one): the live
+        snapshot is taken there, where no vehicle's position has to be extrapolated."""
+        if len(self._last_pose_t) < self.n:
+            return None
+        return min(self._last_pose_t.values())
 
     def snapshot(self, t: float) -> tuple[list[float], list[float]] | None:
         """(distance errors ‖y_i − x‖ − D*, angles β_i) at time t, or None without poses."""

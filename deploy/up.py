@@ -286,7 +286,8 @@ class Fleet:
 
     def progress_line(self) -> str:
         t = self.mission_time()
-        snap = self.observer.snapshot(t)
+        common = self.observer.common_time()
+        snap = None if common is None else self.observer.snapshot(min(t, common))
         acc = sum(len(v) for v in self.observer.accesses.values())
         window = self.observer.access_rates(t - 5.0, t)
         rate = sum(window.values())
