@@ -20,22 +20,23 @@ from deploy.config import DeployConfig, load_config
 from deploy.faults.analysis import AccessInfo, parse_access
 from deploy.faults.settings import BASE_OVERRIDES, LINKS, MISSION_S, STALL_LATE_MEAN_MS, N
 from deploy.observer import Observer
-from deploy.ports import free_port, free_udp_block
+from deploy.ports import fleet_ports, free_port
 from deploy.up import Fleet
 
 # =========================================================================== configuration
 
 
-# free_port and free_udp_block: deploy.ports (shared with the tests and benchmarks)
+# free_port and fleet_ports: deploy.ports (shared with the tests and benchmarks)
 
 
 def fault_config(seed: int, overrides: Mapping[str, str] | None = None, n: int = N) -> DeployConfig:
     """The suite's fleet on fresh loopback ports; ``seed`` seeds the start and every link."""
+    router, base = fleet_ports(n)
     values = {
         "fleet.n": str(n),
         "fleet.name": f"faults{free_port()}",
-        "zenoh.router": f'"tcp/127.0.0.1:{free_port()}"',
-        "vehicles.base_port": str(free_udp_block(n)),
+        "zenoh.router": f'"tcp/127.0.0.1:{router}"',
+        "vehicles.base_port": str(base),
         "initial.seed": str(seed),
         **{f"links.{name}.seed": str(seed) for name in LINKS},
         **BASE_OVERRIDES,
