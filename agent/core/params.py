@@ -87,7 +87,11 @@ class RuleCParams:
         noise_band: ν, the dead band is raised to ν σ_N g σ_β when β̂ has a white noise of std
             σ_β (C5'), which the agent infers from its own poses: the rule then enters its dead
             band once the formation error is within about ν noise stds, instead of never.
-            3.0.  0 keeps the dead band fixed; on ideal poses (σ_β = 0) it changes nothing.
+            8.0.  0 keeps the dead band fixed; on ideal poses (σ_β = 0) it changes nothing.
+        lookahead: ℓ of (C0): the agent holds b_i = (β̂ + η b_j)/(1 + η), η = ℓ η*(N), the gap
+            its hold reaches after η/κ s at the neighbour's held speed (from the row), instead
+            of β̂; η*(N) = ½(√((2 - λ)/λ) - 1) maximises the slowest ring mode's decay rate.
+            1.0.  0 holds β̂, the paper's (8a).
     """
 
     sigma: float = 0.59
