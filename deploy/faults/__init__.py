@@ -80,6 +80,7 @@ from deploy.faults.cloud_agents import (  # noqa: F401
     cloud_kill,
     cloud_loss,
     netns_capability,
+    off_plan,
     ride_out,
     ride_out_check,
     run_baseline,

@@ -4,6 +4,7 @@ partition in a network namespace)."""
 from __future__ import annotations
 
 import contextlib
+import itertools
 import math
 import os
 import shutil
@@ -205,6 +206,29 @@ def access_window(rec: RunRecord, agents: Sequence[int], t0: float, t1: float) -
     return sum(1 for i in agents for t in rec.observer.accesses.get(i, []) if t0 <= t < t1)
 
 
+# The separation guard plans an access before the gap could close to β_min if the neighbour
+# stood still from its announced τ_next on.  An agent that happens to access just before its
+# neighbour's next access therefore plans ((β̂ - β_min)/ω - guard_lead) ahead instead of Rule
+# B's β̂/ω, lands just before the neighbour's following access again, and stays phase-locked:
+# up to 0.715/0.544 = 1.31 x Rule B's accesses at N = 5 with the suite's guard.  Whether two
+# agents lock is a matter of phase, in the baseline as in a fault run, so access counts of two
+# runs can differ by that much with nothing disturbed.  ON_PLAN_SLACK_S: scheduling slack.
+PHASE_LOCK = 1.35
+ON_PLAN_SLACK_S = 0.15
+
+
+def off_plan(rec: RunRecord, agents: Sequence[int], t0: float, t1: float) -> int:
+    """Accesses of ``agents`` in [t0, t1) that did not come when the previous access planned
+    them (its τ_next, within ON_PLAN_SLACK_S): a retry, a re-plan, a late cloud."""
+    late = 0
+    for i in agents:
+        xs = sorted(rec.probe.accesses.get(i, []), key=lambda a: a.t)
+        for a, b in itertools.pairwise(xs):
+            if t0 <= b.t < t1 and abs(b.t - a.tau_next) > ON_PLAN_SLACK_S:
+                late += 1
+    return late
+
+
 def agent_partition(seed: int, out: Path, base: RunRecord) -> FaultResult:
     """Agent 3 alone cut off from the cloud for 6 s: a per-agent ``--set`` of its
     ``links.cloud.partitions`` (the cloud link model lives in the agent process)."""
@@ -220,6 +244,8 @@ def agent_partition(seed: int, out: Path, base: RunRecord) -> FaultResult:
     follower = (victim - 2) % rec.n + 1
     rest = [i for i in others if i != follower]
     n_f, n_b = access_window(rec, rest, t0, t1), access_window(base, rest, t0, t1)
+    moved = off_plan(rec, rest, t0, t1)
+    cut_t = sum(1 for i in rest for t in rec.events(i, "timeout") if t0 <= t < t1)
     f_f, f_b = (access_window(r, [follower], t0, t1) for r in (rec, base))
     # the angles that do not involve the victim: beta_i for i, i + 1 != victim
     pairs = [i for i in range(1, rec.n + 1) if victim not in (i, i % rec.n + 1)]
@@ -236,11 +262,13 @@ def agent_partition(seed: int, out: Path, base: RunRecord) -> FaultResult:
               f"{len(rec.events(victim, 'timeout'))} timeouts"),
         ride_out_check(rec, [victim], t0 + 0.5, t1),
         Check("others_undisturbed",
-              undisturbed and abs(n_f - n_b) <= max(3, 0.15 * n_b),
+              undisturbed and moved == 0 and cut_t == 0
+              and n_b / PHASE_LOCK - 3 <= n_f <= PHASE_LOCK * n_b + 3,
               f"during the cut (p90): |dist-D*| {fmt(err[0] if err else None, '.3f')} m, "
               f"|beta_i-2pi/N| for i in {pairs} {fmt(err[1] if err else None, '.3f')} rad; "
-              f"accesses of agents {rest} {n_f} (baseline {n_b}, within 15 %); agent "
-              f"{follower}'s {f_f} (baseline {f_b})"),
+              f"agents {rest}: {moved} accesses off their plan, {cut_t} timeouts, {n_f} "
+              f"accesses (baseline {n_b}, within the guard's phase lock x{PHASE_LOCK} ± 3); "
+              f"agent {follower}'s {f_f} (baseline {f_b})"),
         # after a long cut the agent is at its last back-off step: its first attempt after the
         # cut comes within that step plus one request timeout (plus scheduling slack)
         Check("recovered", bool(back) and rec_s < recover_bound,

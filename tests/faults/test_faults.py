@@ -164,6 +164,22 @@ def test_parse_access(detail, expected):
     assert faults.parse_access(2.0, detail) == expected
 
 
+def test_off_plan_counts_accesses_that_did_not_come_when_planned():
+    """The guard's phase lock shortens intervals but keeps every access on its plan; a retry
+    or a re-plan does not."""
+    def run(times_plans):
+        probe = type("P", (), {"accesses": {1: [AccessInfo(t, 1.2, 1.7, tn)
+                                                for t, tn in times_plans]}})()
+        return type("R", (), {"probe": probe})()
+
+    locked = [(7.5, 8.05), (8.06, 8.6), (8.61, 9.15), (9.16, 9.7)]  # 0.54 s, on plan
+    assert faults.off_plan(run(locked), [1], 8.0, 10.0) == 0
+    retried = [(7.5, 8.2), (8.2, 8.9), (8.5, 9.2), (9.2, 9.9)]  # one came 0.4 s early
+    assert faults.off_plan(run(retried), [1], 8.0, 10.0) == 1
+    assert faults.off_plan(run(retried), [1], 9.0, 10.0) == 0  # outside the window
+    assert faults.off_plan(run(retried), [2], 8.0, 10.0) == 0  # no accesses of agent 2
+
+
 def test_table_and_doc_block(tmp_path: Path):
     rows = [
         FaultResult("a", "p|q", "pass", 1.234, -3, 0, "n", (Check("x", True, ""),)),
