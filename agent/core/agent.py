@@ -47,7 +47,6 @@ from agent.core.geometry import Vec, heading, rot, wrap_pi
 from agent.core.noise import PoseNoise
 from agent.core.params import ControlParams
 from agent.core.row import CloudRow
-from agent.core.rule_c import anticipated_gap, lookahead_gain
 from agent.core.rules import AccessContext, AccessRule, make_rule
 
 HALF_PI = 0.5 * math.pi
@@ -134,14 +133,11 @@ class AgentCore:
     _heading: float = math.nan  # heading of φ̂ at the last pose tracked
     _base: tuple[float, float, float] | None = None  # (τ, β̂, travel) of the last access with a row
     _past_since: float = math.inf  # since when β̂ has been unwrapped below 0
-    _eta: float = 0.0  # (C0)'s η: Rule C's lookahead, 0 for Rules A and B (the paper's (8a))
 
     def __post_init__(self) -> None:
         if not 1 <= self.i <= self.params.n:
             raise ValueError(f"agent = {self.i}: expected 1..{self.params.n}")
         self.rule = make_rule(self.params)
-        if self.params.rule == "C":
-            self._eta = lookahead_gain(self.params.n, self.params.rule_c.lookahead)
         self.omega = angular_speed(self.params.kappa, self.params.alpha, 0.0)
 
     @property
@@ -291,7 +287,7 @@ class AgentCore:
                 beta_hat = self._unwrap(t, beta_hat, before)
                 overtaken = beta_hat < 0.0
                 self.counters.overtaken += overtaken
-            held_gap = anticipated_gap(beta_hat, row.omega, p.kappa, p.alpha, self._eta)  # (C0)
+            held_gap = self.rule.held_gap(beta_hat, row.omega)  # β̂, or Rule C's (C0)
             omega = angular_speed(p.kappa, p.alpha, held_gap)  # (8a)
             if p.min_separation > 0.0:
                 horizon = self._safe_horizon(t, beta_hat, omega, row)

@@ -87,6 +87,7 @@ class RuleC:
         self._h_min = rc.min_interval
         self._h_conv = rc.hold_cap / kappa
         self._h_max = max(rc.max_interval, rc.min_interval)
+        self._eta = lookahead_gain(n, rc.lookahead)  # (C0)
         self._envelope = math.nan  # M_{i,k-1}
         self._tau_prev = math.nan  # τ_{i,k-1}
 
@@ -100,6 +101,10 @@ class RuleC:
         bs = self._beta_star
         m = min(max(round(beta_hat / bs), 1), self._n - 1)
         return beta_hat - m * bs
+
+    def held_gap(self, beta_hat: float, omega_j: float) -> float:
+        """(C0): the gap held until the next access, from β̂ and the neighbour's ω_{j,h}."""
+        return anticipated_gap(beta_hat, omega_j, self._kappa, self._alpha, self._eta)
 
     def next_access(self, ctx: AccessContext) -> float:
         kappa, tau = self._kappa, ctx.tau

@@ -39,14 +39,25 @@ class AccessContext:
 
 
 class AccessRule(Protocol):
-    """τ_{i,k+1} as an absolute time ≥ ``ctx.tau`` (the caller applies the minimum dwell)."""
+    """τ_{i,k+1} as an absolute time ≥ ``ctx.tau`` (the caller applies the minimum dwell), and
+    the gap value the agent holds until then (β̂ itself under the paper's (8a))."""
 
     name: str
+
+    def held_gap(self, beta_hat: float, omega_j: float) -> float: ...
 
     def next_access(self, ctx: AccessContext) -> float: ...
 
 
-class RuleA:
+class _HoldsBetaHat:
+    """The paper's (8a): the agent holds β̂_{i,k} until its next access."""
+
+    @staticmethod
+    def held_gap(beta_hat: float, omega_j: float) -> float:
+        return beta_hat
+
+
+class RuleA(_HoldsBetaHat):
     """Eqs. (21)-(27): access when the bound σ_{i,k}(t) reaches the threshold ς_i(t)."""
 
     name = "A"
@@ -60,7 +71,7 @@ class RuleA:
         )
 
 
-class RuleB:
+class RuleB(_HoldsBetaHat):
     """Eq. (28): access after sweeping β̂_{i,k} at ω_{i,k}: τ_{i,k+1} = τ_{i,k} + β̂_{i,k}/ω_{i,k}."""
 
     name = "B"
