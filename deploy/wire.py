@@ -20,6 +20,15 @@ Key space (``p = prefix(fleet)`` = ``circumnav/<fleet>``; ``i`` is an agent inde
   an agent without a row (never a block); a put is an unacknowledged ``CloudRow`` write.
 * ``{p}/cloud/write/{i}``: acknowledged write, a get whose payload is a ``CloudRow``; the reply
   is a ``WriteAck`` sent once the row is durable, or an ``ErrorReply`` (reply_err) for junk.
+* ``{p}/cloud/req/{i}`` and ``{p}/cloud/rep/{i}``: agent i's access channel, what agents use.
+  Agent i publishes a ``RowRequest`` (read its neighbour's row) or a ``RowUpload`` (the
+  acknowledged write of its own row) on ``req/{i}``; the cloud publishes the ``CloudReply``
+  carrying the same ``req`` number on ``rep/{i}``: the row or ``NoRow``, the ``WriteAck`` once
+  the row is durable, or an ``ErrorReply``.  Same rules and the same store as the two keys
+  above, at one Zenoh message each way instead of a query, its reply and its final message
+  (docs/RUNTIME.md).  The cloud serves on ``req/{i}`` only agent i's own row and its
+  neighbour's (i mod N + 1): the key says who asks, and the access control lets only agent i
+  publish there.
 * ``{p}/mocap/pose/{i}``: ``Pose``, published by the world at 100 Hz.
 * ``{p}/world/bearing/{i}``: queryable, query payload ``BearingRequest``, reply ``Bearing``.
 * ``{p}/world/clock/{i}``: queryable, no payload, reply ``ClockReading``: the world's mission
@@ -31,10 +40,12 @@ Key space (``p = prefix(fleet)`` = ``circumnav/<fleet>``; ``i`` is an agent inde
 * ``{p}/metrics/{role}/{name}``: ``Metrics``, about once a second.
 
 A cloud access of agent i (Section III of the paper) is two round trips: download the
-neighbour's row with a get on ``row_key(p, i % N + 1)`` (optionally with the selector
-parameter ``reader=i`` for the cloud's access log, see :func:`row_selector`), then upload the
-own row with a get on ``write_key(p, i)``. There is no separate ``cloud/access`` key. A get on
-``row_key(p, "*")`` returns one reply per agent of the fleet: its row, or ``NoRow``.
+neighbour's row, then upload the own row, acknowledged.  The agents do it on their access
+channel (``RowRequest`` for row i % N + 1, then ``RowUpload``); with Zenoh's storage
+semantics the same access is a get on ``row_key(p, i % N + 1)`` (optionally with the selector
+parameter ``reader=i`` for the cloud's access log, see :func:`row_selector`), then a get on
+``write_key(p, i)``, which is what other Zenoh tools use. A get on ``row_key(p, "*")`` returns
+one reply per agent of the fleet: its row, or ``NoRow``.
 """
 
 from __future__ import annotations
@@ -140,6 +151,39 @@ class ErrorReply:
 
     reason: str
     detail: str
+
+
+@dataclass(frozen=True, slots=True)
+class RowRequest:
+    """On ``{p}/cloud/req/{i}``: agent i asks for the row of agent ``agent``.
+
+    Attributes:
+        req: the asker's request number, echoed in the :class:`CloudReply`.
+        agent: whose row (the neighbour's, i mod N + 1; or i's own).
+    """
+
+    req: int
+    agent: int
+
+
+@dataclass(frozen=True, slots=True)
+class RowUpload:
+    """On ``{p}/cloud/req/{i}``: agent i's acknowledged write of its own ``row``."""
+
+    req: int
+    row: CloudRow
+
+
+@dataclass(frozen=True, slots=True)
+class CloudReply:
+    """On ``{p}/cloud/rep/{i}``: the cloud's answer to agent i's request ``req``.
+
+    ``body``: the row or ``NoRow`` for a ``RowRequest``; the ``WriteAck`` (sent once the row is
+    committed) for a ``RowUpload``; an ``ErrorReply`` for a request the cloud refuses.
+    """
+
+    req: int
+    body: CloudRow | NoRow | WriteAck | ErrorReply
 
 
 @dataclass(frozen=True, slots=True)
@@ -333,6 +377,9 @@ Message: TypeAlias = (
     | NoRow
     | WriteAck
     | ErrorReply
+    | RowRequest
+    | RowUpload
+    | CloudReply
     | Pose
     | BearingRequest
     | Bearing
@@ -435,6 +482,24 @@ def _metric_values(name: str, v: Any) -> Mapping[str, MetricValue]:
     return MappingProxyType(out)
 
 
+def _nested(*classes: type) -> _Check:
+    """Check of a field holding a message of one of ``classes``: an instance when encoding,
+    its map (with its own ``"v"`` and ``"k"``) when decoding."""
+
+    def check(name: str, v: Any) -> Any:
+        if isinstance(v, classes):
+            return v
+        if type(v) is not dict:
+            raise WireError("wrong_type", f"{name} must be a message map")
+        msg = _from_obj(v)
+        if not isinstance(msg, classes):
+            kinds = ", ".join(repr(_BY_CLASS[c].kind) for c in classes)
+            raise WireError("wrong_kind", f"{name} is {v.get('k')!r}, expected one of {kinds}")
+        return msg
+
+    return check
+
+
 def _bearing_unit(msg: Bearing) -> None:
     _unit("phi", msg.phi_x, msg.phi_y)
 
@@ -466,6 +531,13 @@ _SCHEMAS: Final = (
         (("agent", _agent), ("tau", _float), ("accepted", _bool), ("reason", _str)),
     ),
     _Schema("error", ErrorReply, (("reason", _str), ("detail", _str))),
+    _Schema("row_request", RowRequest, (("req", _count), ("agent", _agent))),
+    _Schema("row_upload", RowUpload, (("req", _count), ("row", _nested(CloudRow)))),
+    _Schema(
+        "cloud_reply",
+        CloudReply,
+        (("req", _count), ("body", _nested(CloudRow, NoRow, WriteAck, ErrorReply))),
+    ),
     _Schema(
         "pose",
         Pose,
@@ -560,8 +632,7 @@ def _ext_hook(code: int, data: bytes) -> Any:
     raise ValueError(f"msgpack extension type {code} is not part of the schema")
 
 
-def encode(msg: Message) -> bytes:
-    """Encode ``msg`` as one msgpack map; raises :class:`WireError` if ``msg`` is invalid."""
+def _to_obj(msg: Message) -> dict[str, Any]:
     schema = _BY_CLASS.get(type(msg))
     if schema is None:
         raise TypeError(f"{type(msg).__name__} is not a wire message")
@@ -572,12 +643,19 @@ def encode(msg: Message) -> bytes:
             value = list(value)
         elif isinstance(value, Mapping):
             value = dict(value)
+        elif type(value) in _BY_CLASS:  # a nested message (_nested)
+            value = _to_obj(value)
         out[name] = value
     if schema.post is not None:
         schema.post(msg)
-    data: bytes = msgpack.packb(out, use_bin_type=True)
+    return out
+
+
+def encode(msg: Message) -> bytes:
+    """Encode ``msg`` as one msgpack map; raises :class:`WireError` if ``msg`` is invalid."""
+    data: bytes = msgpack.packb(_to_obj(msg), use_bin_type=True)
     if len(data) > MAX_PAYLOAD:
-        raise WireError("too_large", f"{schema.kind} encodes to {len(data)} bytes")
+        raise WireError("too_large", f"{_BY_CLASS[type(msg)].kind} encodes to {len(data)} bytes")
     return data
 
 
@@ -604,6 +682,11 @@ def decode(data: bytes | bytearray | memoryview, expected: type | None = None) -
         raise WireError("undecodable", str(exc)) from None
     if type(obj) is not dict:
         raise WireError("not_a_map", f"top-level value is {type(obj).__name__}")
+    return _from_obj(obj, expected)
+
+
+def _from_obj(obj: dict[Any, Any], expected: type | None = None) -> Any:
+    """The message of a decoded msgpack map, validated (and of class ``expected``)."""
     if type(obj.get("v")) is not int or obj["v"] != SCHEMA_VERSION:
         raise WireError("schema_version", f"v={obj.get('v')!r}, expected {SCHEMA_VERSION}")
     kind = obj.get("k")
@@ -666,6 +749,16 @@ def write_key(p: str, i: int | str) -> str:
     """Key of agent ``i``'s acknowledged write (a get whose payload is the row; ``"*"`` for
     the cloud's queryable)."""
     return f"{p}/cloud/write/{_agent_chunk(i)}"
+
+
+def request_key(p: str, i: int | str) -> str:
+    """Agent ``i``'s access requests to the cloud (``RowRequest``, ``RowUpload``)."""
+    return f"{p}/cloud/req/{_agent_chunk(i)}"
+
+
+def reply_key(p: str, i: int | str) -> str:
+    """The cloud's replies to agent ``i`` (``CloudReply``)."""
+    return f"{p}/cloud/rep/{_agent_chunk(i)}"
 
 
 def pose_key(p: str, i: int | str) -> str:

@@ -26,6 +26,12 @@ SAMPLES: list[Any] = [
     wire.VehicleStatus(5, 3.0, True, "OFFBOARD", True, 300, 2, 3, "holding", 0.0),
     wire.AgentTelemetry(2, 4.0, 0.1, -0.1, 1.25, 0.8, 4.5, 4.1, 10, 40),
     wire.AgentEvent(2, 4.0, "access", "neighbour 3"),
+    wire.RowRequest(7, 3),
+    wire.RowUpload(8, CloudRow(2, 12.5, (0.6, -0.8), 0.45, 13.25)),
+    wire.CloudReply(7, CloudRow(3, 12.5, (0.6, -0.8), 0.45, 13.25)),
+    wire.CloudReply(8, wire.WriteAck(2, 12.5, True, "stored")),
+    wire.CloudReply(9, wire.NoRow(3)),
+    wire.CloudReply(10, wire.ErrorReply("forbidden", "agent 2 reads only row 3")),
     wire.ClockReading(12.345),  # keep new types here: the tests index the ones above
     wire.Metrics("cloud", "main", 1.7e9, {"acks": 3, "commit_ms_max": 1.5, "ok": True, "s": "x"}),
 ]
@@ -349,3 +355,43 @@ def test_wire_imports_no_transport() -> None:
     code = "import sys, deploy.wire; print(sorted({'zenoh', 'socket'} & set(sys.modules)))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+# --------------------------------------------------------------------------- the access channel
+
+
+def test_access_channel_keys() -> None:
+    p = wire.prefix("f")
+    assert wire.request_key(p, 3) == "circumnav/f/cloud/req/3"
+    assert wire.reply_key(p, "*") == "circumnav/f/cloud/rep/*"
+    assert wire.agent_of_key(wire.request_key(p, 12), wire.request_key(p, "*")) == 12
+
+
+def test_nested_row_is_checked_like_a_row() -> None:
+    """A row inside an upload gets every check a row gets: non-finite numbers, a bearing
+    that is not a unit vector and unknown fields are refused with the row's reasons."""
+    good = msgpack.unpackb(wire.encode(wire.RowUpload(1, SAMPLES[0])))
+    for field, value, reason in [
+        ("omega", float("nan"), "non_finite"),
+        ("phi_hat", [1.0, 1.0], "not_unit"),
+        ("extra", 1, "unknown_field"),
+        ("v", 1, "schema_version"),
+    ]:
+        bad = {**good, "row": {**good["row"], field: value}}
+        with pytest.raises(WireError) as info:
+            wire.decode(msgpack.packb(bad), wire.RowUpload)
+        assert info.value.reason == reason, field
+
+
+def test_nested_message_of_the_wrong_kind_is_refused() -> None:
+    inner = msgpack.unpackb(wire.encode(wire.Pose(1, 1.0, 0.0, 0.0, 0.0, 1)))
+    for outer in (
+        {"v": 2, "k": "row_upload", "req": 1, "row": inner},
+        {"v": 2, "k": "cloud_reply", "req": 1, "body": inner},
+    ):
+        with pytest.raises(WireError) as info:
+            wire.decode(msgpack.packb(outer))
+        assert info.value.reason == "wrong_kind"
+    with pytest.raises(WireError) as info:
+        wire.decode(msgpack.packb({"v": 2, "k": "cloud_reply", "req": 1, "body": [1, 2]}))
+    assert info.value.reason == "wrong_type"
