@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 
+from deploy.config import DeployConfig
 from deploy.security import agent_identity
 from deploy.session import (
     add_common_args,
@@ -20,6 +21,9 @@ its vehicle's pose from the motion-capture stream, asks the world's bearing sens
 measurement when trigger (13) fires, accesses the cloud when its rule says so (download the
 neighbour's row, compute, upload its own, acknowledged), and streams velocity commands (8b) to
 its radio bridge. It stops cleanly on SIGINT/SIGTERM and writes <run-dir>/metrics/agent-I.json.
+
+Its cloud accesses go on the access channel (cloud.access = "channel"): over a direct link to
+the cloud at cloud.listen (or --cloud-connect) when there is one, else through the router.
 """
 
 
@@ -36,6 +40,13 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         default=0.0,
         help="add this many seconds to this agent's clock (fault tests)",
     )
+    ap.add_argument(
+        "--cloud-connect",
+        action="append",
+        metavar="ENDPOINT",
+        help="the cloud's direct link for the access channel, repeatable (default: "
+        'cloud.listen of the config; "" or a secured deployment: through the router)',
+    )
     add_common_args(ap)
     return ap.parse_args(argv)
 
@@ -48,7 +59,14 @@ def run(argv: Sequence[str] | None = None) -> int:
     if not 1 <= args.id <= cfg.fleet.n:
         raise SystemExit(f"error: --id = {args.id}: expected an agent id in 1..{cfg.fleet.n}")
     conf = client_config(connect_of(args, cfg), security_of(args, agent_identity(args.id)))
-    return main(conf, cfg, settings_from_args(args))
+    return main(conf, cfg, settings_from_args(args), cloud_of(args, cfg))
+
+
+def cloud_of(args: argparse.Namespace, cfg: DeployConfig) -> list[str]:
+    """Endpoints of the direct link to the cloud ([] for none: through the router)."""
+    if args.cloud_connect:
+        return [e for e in args.cloud_connect if e]
+    return [cfg.cloud_direct] if cfg.cloud_direct and cfg.cloud.access == "channel" else []
 
 
 if __name__ == "__main__":

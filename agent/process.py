@@ -4,18 +4,22 @@ Zenoh callbacks only decode and enqueue; ONE loop drains the inbox into the shel
 ``shell.tick`` at the shell's next wake-up.  Keys (``deploy.wire``, p = circumnav/<fleet>):
 subscribes ``{p}/mocap/pose/{i}`` (or the radio's telemetry poses), ``{p}/radio/status/{i}`` and
 its neighbour's ``{p}/radio/status/{j}``;
-queries ``{p}/world/bearing/{i}``, ``{p}/cloud/row/{j}``, ``{p}/cloud/write/{i}``; publishes
-``{p}/radio/cmd/{i}``, ``{p}/agent/telemetry/{i}``, ``{p}/agent/event/{i}``; liveliness token
-``{p}/alive/agent/{i}``, and watches ``{p}/alive/agent/{j}`` of its neighbour.
+queries ``{p}/world/bearing/{i}``; accesses the cloud on ``{p}/cloud/req/{i}`` (publishes) and
+``{p}/cloud/rep/{i}`` (subscribes), or with ``cloud.access = "queries"`` by gets on
+``{p}/cloud/row/{j}`` and ``{p}/cloud/write/{i}``; publishes ``{p}/radio/cmd/{i}``,
+``{p}/agent/telemetry/{i}``, ``{p}/agent/event/{i}``; liveliness token ``{p}/alive/agent/{i}``,
+and watches ``{p}/alive/agent/{j}`` of its neighbour.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import queue
 import signal
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
@@ -28,16 +32,36 @@ from deploy import wire
 from deploy.config import DeployConfig
 from deploy.linkmodel import LinkModel
 from deploy.recording import Recording
-from deploy.session import MissionClock, control_params, direct, open_session, write_ready
+from deploy.session import (
+    MissionClock,
+    cloud_link_config,
+    control_params,
+    direct,
+    open_session,
+    write_ready,
+)
 
 _STOP = ("stop", None, None)
 
 
 class ZenohTransport:
-    """:class:`agent.shell.Transport` over a Zenoh session; replies land in ``inbox``."""
+    """:class:`agent.shell.Transport` over a Zenoh session; replies land in ``inbox``.
+
+    ``access``: ``"channel"`` -- cloud requests are ``RowRequest`` / ``RowUpload`` messages on
+    ``cloud/req/i``, answered on ``cloud/rep/i`` (the cloud's request number is the shell's);
+    ``"queries"`` -- gets on ``cloud/row/j`` and ``cloud/write/i``.  Either way the shell sees
+    ``("reply", req_id, message or None)``.  ``channel``: a second session, on the direct link
+    to the cloud, that carries the access channel (None: ``session``, through the router)."""
 
     def __init__(
-        self, session: Any, p: str, i: int, inbox: queue.SimpleQueue[Any], timeout: float
+        self,
+        session: Any,
+        p: str,
+        i: int,
+        inbox: queue.SimpleQueue[Any],
+        timeout: float,
+        access: str = "channel",
+        channel: Any = None,
     ) -> None:
         self.s, self.p, self.i, self.inbox = session, p, i, inbox
         self.timeout = timeout
@@ -45,6 +69,20 @@ class ZenohTransport:
         self.tel = session.declare_publisher(wire.telemetry_key(p, i))
         self.evt = session.declare_publisher(wire.event_key(p, i))
         self.bad_replies = 0
+        self.channel = access == "channel"
+        if self.channel:  # on the direct link's session ``channel`` if there is one
+            via = channel if channel is not None else session
+            self.req = via.declare_publisher(wire.request_key(p, i))
+            self.rep = via.declare_subscriber(wire.reply_key(p, i), direct(self._on_reply))
+
+    def _on_reply(self, sample: Any) -> None:
+        try:
+            reply = wire.decode(sample.payload.to_bytes(), wire.CloudReply)
+        except wire.WireError:
+            self.bad_replies += 1
+            return
+        body = None if isinstance(reply.body, wire.ErrorReply) else reply.body
+        self.inbox.put(("reply", reply.req, body))
 
     def _cb(self, req_id: int, expected: tuple[type, ...]) -> Any:
         def on_reply(reply: Any) -> None:
@@ -73,10 +111,16 @@ class ZenohTransport:
         self._get(wire.bearing_key(self.p, self.i), req_id, (wire.Bearing,), wire.encode(msg))
 
     def request_row(self, req_id: int, agent: int) -> None:
+        if self.channel:
+            self.req.put(wire.encode(wire.RowRequest(req_id, agent)))
+            return
         key = wire.row_selector(self.p, agent, reader=self.i)
         self._get(key, req_id, (CloudRow, wire.NoRow), None)
 
     def write_row(self, req_id: int, row: CloudRow) -> None:
+        if self.channel:
+            self.req.put(wire.encode(wire.RowUpload(req_id, row)))
+            return
         self._get(wire.write_key(self.p, self.i), req_id, (wire.WriteAck,), wire.encode(row))
 
     def publish_command(self, cmd: wire.VelocityCommand) -> None:
@@ -144,7 +188,11 @@ def command_lead(cfg: DeployConfig) -> float:
     return lag + cfg.links.command.delay_s + cfg.links.mavlink.delay_s
 
 
-def main(conf: Any, cfg: DeployConfig, st: AgentSettings) -> int:
+def main(
+    conf: Any, cfg: DeployConfig, st: AgentSettings, cloud_direct: Sequence[str] = ()
+) -> int:
+    """Run agent ``st.i`` until SIGINT/SIGTERM.  ``cloud_direct``: endpoints of the cloud's
+    direct link for the access channel (empty: the channel goes through the router)."""
     import zenoh
 
     zenoh.init_log_from_env_or("error")
@@ -162,7 +210,20 @@ def main(conf: Any, cfg: DeployConfig, st: AgentSettings) -> int:
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, on_signal)
     j = i % cfg.fleet.n + 1
-    with open_session(conf, st.open_timeout) as session:
+    with contextlib.ExitStack() as sessions:
+        session = sessions.enter_context(open_session(conf, st.open_timeout))
+        channel = None
+        if cloud_direct:
+            try:
+                channel = sessions.enter_context(
+                    open_session(cloud_link_config(cloud_direct), st.open_timeout)
+                )
+            except zenoh.ZError as exc:
+                raise SystemExit(
+                    f"agent {i}: error: no cloud listening at {', '.join(cloud_direct)} within "
+                    f"{st.open_timeout:g} s (cloud.listen, or --cloud-connect; cloud.listen = "
+                    f'"" sends the accesses through the router): {exc}'
+                ) from None
         synced = sync_clock(session, p, i, clock, cfg) if cfg.clock.sync else None
         if synced is not None:  # read the world's clock from now on
             clock = MissionClock(st.epoch, st.clock_offset + synced.offset)
@@ -172,7 +233,9 @@ def main(conf: Any, cfg: DeployConfig, st: AgentSettings) -> int:
                 f"clock.max_rtt_s = {cfg.clock.max_rtt_s} s; running on the local clock",
                 file=sys.stderr,
             )
-        transport = ZenohTransport(session, p, i, inbox, cfg.cloud.request_timeout_s)
+        transport = ZenohTransport(
+            session, p, i, inbox, cfg.cloud.request_timeout_s, cfg.cloud.access, channel
+        )
         shell = AgentShell(
             i,
             control_params(cfg),

@@ -157,6 +157,9 @@ class AgentShell:
     def __post_init__(self) -> None:
         self.core = AgentCore(self.i, self.params)
         self._cmd_seq = self.cmd_seq_start
+        # request numbers too: a late reply to a predecessor's request (cloud/rep/i carries
+        # only the number) cannot be taken for an answer to this process's
+        self._next_id = self.cmd_seq_start
         if self.cloud_link is not None:
             self._out = DelayLine(self.cloud_link[0])
             self._in = DelayLine(self.cloud_link[1])

@@ -22,6 +22,11 @@ router at --connect (multicast scouting off), declares the liveliness token
 circumnav/<fleet>/alive/cloud/main, publishes its counters on
 circumnav/<fleet>/metrics/cloud/main every --metrics-period seconds, and stops cleanly on
 SIGINT or SIGTERM. On start it serves every row committed to --db by an earlier run.
+
+The agents' access channel: a RowRequest or RowUpload published on
+circumnav/<fleet>/cloud/req/<i> is answered on circumnav/<fleet>/cloud/rep/<i> (same rules, same
+store). With --access-listen the channel is served on a direct link: the cloud also listens
+there (as a Zenoh router of its own) and the agents connect to it, one router hop less.
 """
 
 
@@ -40,6 +45,13 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         action="append",
         metavar="ENDPOINT",
         help="Zenoh router endpoint, repeatable (default tcp/127.0.0.1:7447)",
+    )
+    parser.add_argument(
+        "--access-listen",
+        action="append",
+        metavar="ENDPOINT",
+        help="serve the agents' access channel on a direct link listening here, repeatable "
+        "(cloud.listen; default: through the router)",
     )
     parser.add_argument(
         "--ready-file",
@@ -96,6 +108,7 @@ def run(argv: Sequence[str] | None = None) -> int:
         durability=args.durability,
         run_dir=args.run_dir,
         recording_id=args.recording_id,
+        access_listen=tuple(args.access_listen or ()),
     )
     conf = client_config(args.connect or ["tcp/127.0.0.1:7447"], security_of(args, CLOUD))
     return service.main(conf, settings)

@@ -18,6 +18,14 @@ Key space (see :mod:`deploy.wire`, ``p = prefix(fleet)``):
 * queryable ``{p}/cloud/write/*``: the query payload is a ``CloudRow``; the reply is a
   ``WriteAck`` sent after the commit, or an ``ErrorReply`` (reply_err) for junk.
 * subscriber ``{p}/cloud/row/*``: unacknowledged writes, same rules.
+* subscriber ``{p}/cloud/req/*`` and publishers ``{p}/cloud/rep/{i}``: the agents' access
+  channel.  A ``RowRequest`` or ``RowUpload`` on ``req/i`` is answered by a ``CloudReply`` on
+  ``rep/i`` with the request's number, after the same group commit: the same rules, store
+  and access log as the queryables, at one Zenoh message each way.  On ``req/i`` only rows i
+  and i mod N + 1 are served (``ErrorReply("forbidden")`` otherwise).  With
+  ``Settings.access_listen`` the channel is served on a second session, in router mode,
+  listening there: the agents connect to it directly (no router hop; not authenticated,
+  see docs/SECURITY.md); otherwise on the main session, through the router.
 * liveliness token ``{p}/alive/cloud/main``; metrics on ``{p}/metrics/cloud/main``.
 """
 
@@ -68,6 +76,8 @@ class Settings:
         durability: ``"process"`` (survive a SIGKILL) or ``"power"`` (fsync every write).
         run_dir: where the final counters go (``<run_dir>/metrics/cloud.json``) and the rerun
             recording part (``<run_dir>/rrd/cloud.rrd``, with ``recording_id``).
+        access_listen: endpoints of the direct link for the agents' access channel (a second
+            session, in router mode); empty: the channel goes through the router.
     """
 
     fleet: str
@@ -79,6 +89,7 @@ class Settings:
     durability: str = "process"
     run_dir: Path | None = None
     recording_id: str | None = None
+    access_listen: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True, slots=True)
@@ -115,6 +126,7 @@ class Repository:
         self._store = store
         self._row_pattern = wire.row_key(p, "*")
         self._write_pattern = wire.write_key(p, "*")
+        self._request_pattern = wire.request_key(p, "*")
         self._counts: Counter[str] = Counter()
         self._commit_max_s = 0.0
         self._pending: dict[int, CloudRow] = {}  # accepted, not yet committed (group commit)
@@ -143,17 +155,8 @@ class Repository:
         replies = []
         for agent in range(1, self._table.n + 1):
             key = wire.row_key(self._p, agent)
-            if not matches(key):
-                continue
-            row = self._table.get(agent)
-            if row is None:
-                self._counts["no_rows"] += 1
-                replies.append(Reply(key, wire.encode(wire.NoRow(agent))))
-                self._store.log_access(who, "read", agent, None, "no_row")
-            else:
-                self._counts["reads"] += 1
-                replies.append(Reply(key, wire.encode(row)))
-                self._store.log_access(who, "read", agent, row.tau, "row")
+            if matches(key):
+                replies.append(Reply(key, wire.encode(self._row_of(agent, who))))
         if not replies:
             exc = wire.WireError("bad_agent", f"no agent of 1..{self._table.n} matches")
             self._reject(who, None, None, exc.reason)
@@ -168,6 +171,33 @@ class Repository:
         ack = self._store_row(*decoded)
         self._counts["acks"] += 1
         return Reply(key, wire.encode(ack))
+
+    def request(self, key: str, payload: bytes | None) -> tuple[int, wire.CloudReply] | None:
+        """A request on agent i's access channel (``key`` = ``req/i``): (i, the reply to
+        publish on ``rep/i``), or None for junk (counted and logged; there is no request
+        number to answer)."""
+        try:
+            asker = wire.agent_of_key(key, self._request_pattern)
+            msg = wire.decode(payload if payload is not None else b"")
+            if not isinstance(msg, wire.RowRequest | wire.RowUpload):
+                raise wire.WireError("wrong_kind", f"{type(msg).__name__} is not a request")
+        except wire.WireError as exc:
+            self._reject("?", None, None, exc.reason)
+            return None
+        who = f"agent/{asker}"
+        if asker > self._table.n:
+            exc = wire.WireError("bad_agent", f"agent {asker} is not one of 1..{self._table.n}")
+            self._reject(who, asker, None, exc.reason)
+            return asker, wire.CloudReply(msg.req, wire.ErrorReply(exc.reason, exc.detail))
+        if isinstance(msg, wire.RowUpload):
+            self._counts["acks"] += 1
+            return asker, wire.CloudReply(msg.req, self._store_row(asker, msg.row))
+        neighbour = asker % self._table.n + 1
+        if msg.agent not in (asker, neighbour):
+            self._reject(who, msg.agent, None, "forbidden")
+            detail = f"agent {asker} reads only rows {asker} and {neighbour}, not {msg.agent}"
+            return asker, wire.CloudReply(msg.req, wire.ErrorReply("forbidden", detail))
+        return asker, wire.CloudReply(msg.req, self._row_of(msg.agent, who))
 
     def put(self, key: str, payload: bytes | None) -> wire.WriteAck | None:
         """Unacknowledged write (a Zenoh put on a row key); ``payload`` None for a delete.
@@ -196,6 +226,18 @@ class Repository:
         out["rows"] = len(self._table.rows())
         out["commit_ms_max"] = round(self._commit_max_s * 1e3, 3)
         return out
+
+    def _row_of(self, agent: int, who: str) -> CloudRow | wire.NoRow:
+        """The stored row of ``agent`` (1..N) or ``NoRow``, counted and logged as read by
+        ``who``."""
+        row = self._table.get(agent)
+        if row is None:
+            self._counts["no_rows"] += 1
+            self._store.log_access(who, "read", agent, None, "no_row")
+            return wire.NoRow(agent)
+        self._counts["reads"] += 1
+        self._store.log_access(who, "read", agent, row.tau, "row")
+        return row
 
     def _store_row(self, agent: int, row: CloudRow) -> wire.WriteAck:
         who = f"agent/{agent}"
@@ -299,8 +341,12 @@ def main(conf: zenoh.Config, settings: Settings) -> int:
             repo = Repository(p, table, store)
             rec = Recording(settings.run_dir or Path("."), "cloud", settings.recording_id)
             try:
-                with open_session(conf, settings.open_timeout) as session:
-                    _serve(session, p, settings, repo, store, inbox, rec)
+                with contextlib.ExitStack() as sessions:
+                    session = sessions.enter_context(open_session(conf, settings.open_timeout))
+                    channel = session
+                    if settings.access_listen:
+                        channel = sessions.enter_context(_open_access(settings.access_listen))
+                    _serve(session, channel, p, settings, repo, store, inbox, rec)
             finally:
                 rec.close()
                 if settings.run_dir is not None:
@@ -315,8 +361,30 @@ def main(conf: zenoh.Config, settings: Settings) -> int:
     return 0
 
 
+def _open_access(listen: tuple[str, ...]) -> zenoh.Session:
+    """The direct link's session, or a clear exit when it cannot listen there."""
+    try:
+        return zenoh.open(access_listener_config(listen))
+    except zenoh.ZError as exc:
+        raise SystemExit(
+            f"cloud: error: cannot listen for the agents' access channel at "
+            f"{', '.join(listen)} (cloud.listen, --access-listen): {exc}"
+        ) from None
+
+
+def access_listener_config(listen: tuple[str, ...]) -> zenoh.Config:
+    """The direct link's session: a router listening on ``listen``, connected to nothing,
+    multicast scouting off, that only the agents' access channel uses."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps("router"))
+    conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    conf.insert_json5("scouting/multicast/enabled", json.dumps(False))
+    return conf
+
+
 def _serve(
     session: zenoh.Session,
+    channel: zenoh.Session,
     p: str,
     settings: Settings,
     repo: Repository,
@@ -330,12 +398,20 @@ def _serve(
         session.declare_queryable(row_pattern, direct(inbox.sink("read")), complete=True),
         session.declare_queryable(write_pattern, direct(inbox.sink("write")), complete=True),
         session.declare_subscriber(row_pattern, direct(inbox.sink("put"))),
+        channel.declare_subscriber(wire.request_key(p, "*"), direct(inbox.sink("request"))),
     ]
+    reply_to = [channel.declare_publisher(wire.reply_key(p, i)) for i in range(1, settings.n + 1)]
     token = session.liveliness().declare_token(wire.alive_key(p, ROLE, NAME))
     publisher = session.declare_publisher(wire.metrics_key(p, ROLE, NAME))
     if settings.ready_file is not None:
         rows = repo.counters()["rows"]
-        _write_ready(settings.ready_file, {"pid": os.getpid(), "prefix": p, "rows": rows})
+        info = {
+            "pid": os.getpid(),
+            "prefix": p,
+            "rows": rows,
+            "access": list(settings.access_listen),
+        }
+        _write_ready(settings.ready_file, info)
     failed_replies = 0
     next_metrics = time.monotonic()
     while True:
@@ -360,6 +436,7 @@ def _serve(
                 batch.append(inbox.items.get_nowait())
         repo.begin_batch()
         answers: list[tuple[zenoh.Query, list[Reply] | Reply | ErrorOut]] = []
+        replies: list[tuple[int, wire.CloudReply]] = []
         stop = False
         try:
             for kind, item in batch:
@@ -369,6 +446,10 @@ def _serve(
                     sample: zenoh.Sample = item
                     deleted = sample.kind == zenoh.SampleKind.DELETE
                     repo.put(str(sample.key_expr), None if deleted else sample.payload.to_bytes())
+                elif kind == "request":
+                    answer = repo.request(str(item.key_expr), item.payload.to_bytes())
+                    if answer is not None:
+                        replies.append(answer)
                 elif kind == "read":
                     reader = item.parameters.get(wire.READER_PARAM)
                     answers.append((item, repo.read(item.key_expr.intersects, reader)))
@@ -385,9 +466,14 @@ def _serve(
         for query, out in answers:
             with query:
                 failed_replies += 0 if _send(query, out) else 1
+        for asker, reply in replies:
+            if asker <= settings.n:
+                reply_to[asker - 1].put(wire.encode(reply))
+            else:  # an id outside the fleet: no publisher declared for it
+                channel.put(wire.reply_key(p, asker), wire.encode(reply))
         if stop:
             break
     token.undeclare()
     publisher.undeclare()
-    for entity in entities:
+    for entity in [*entities, *reply_to]:
         entity.undeclare()

@@ -85,6 +85,7 @@ class FleetSection:
     def fresh_bearing_on(self) -> bool:
         """Whether the agents measure a bearing at every access (``fresh_bearing`` resolved)."""
         return self.fresh_bearing == "on" or (self.fresh_bearing == "auto" and self.n % 2 == 0)
+
     rule_a: RuleA = field(default_factory=RuleA)
     rule_c: Mapping[str, float] = setting(factory=lambda: types.MappingProxyType({}))
 
@@ -104,8 +105,11 @@ class FleetSection:
                 RuleCParams(**dict(self.rule_c))
             except (TypeError, ValueError) as exc:
                 key = str(exc).split(" ", 1)[0]
-                yield Issue(key, self.rule_c.get(key.removeprefix("rule_c."), "?"),
-                            str(exc).split(": ", 1)[-1].removeprefix("expected "))
+                yield Issue(
+                    key,
+                    self.rule_c.get(key.removeprefix("rule_c."), "?"),
+                    str(exc).split(": ", 1)[-1].removeprefix("expected "),
+                )
 
 
 @dataclass(frozen=True, slots=True)
@@ -188,6 +192,9 @@ class Enabled:
 LOCATOR = matches(
     r"(tcp|udp|tls|quic)/(\[[0-9A-Fa-f:.]+\]|[^:/\[\]\s]+):\d{1,5}", 'like "tcp/HOST:PORT"'
 )
+TCP_LOCATOR_OR_NONE = matches(
+    r"|tcp/(\[[0-9A-Fa-f:.]+\]|[^:/\[\]\s]+):\d{1,5}", 'like "tcp/HOST:PORT", or "" for none'
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -210,8 +217,13 @@ class ZenohSection:
     @property
     def router_endpoint(self) -> tuple[str, int]:
         """(host, port) of ``router``."""
-        host, port = self.router.split("/", 1)[1].rsplit(":", 1)
-        return host.strip("[]"), int(port)
+        return _endpoint(self.router)
+
+
+def _endpoint(locator: str) -> tuple[str, int]:
+    """(host, port) of a locator ``proto/HOST:PORT``."""
+    host, port = locator.split("/", 1)[1].rsplit(":", 1)
+    return host.strip("[]"), int(port)
 
 
 @dataclass(frozen=True, slots=True)
@@ -238,6 +250,13 @@ class CloudSection:
 
     db: str = "cloud.sqlite"
     durability: Literal["process", "power"] = "process"  # survive a SIGKILL / a power cut
+    # how agents access it: "channel" (a message each way on cloud/req/i and cloud/rep/i) or
+    # "queries" (Zenoh gets on cloud/row/j and cloud/write/i, the storage semantics)
+    access: Literal["channel", "queries"] = "channel"
+    # where the cloud also listens for its access channel, and the agents connect for it: a
+    # direct agent<->cloud link (no router hop, docs/RUNTIME.md). "" = through the router.
+    # Not authenticated: with zenoh.auth or zenoh.tls on, the channel goes through the router
+    listen: str = setting("tcp/127.0.0.1:7448", check=(TCP_LOCATOR_OR_NONE,))
     request_timeout_s: float = setting(0.25, check=(gt(0),))
     retry_policy: Literal["retry", "skip"] = "retry"
     retry_backoff_s: tuple[float, ...] = setting((0.05, 0.1, 0.2, 0.4, 0.8), each=(gt(0),))
@@ -347,6 +366,14 @@ class DeployConfig:
         """Zenoh key prefix of this deployment."""
         return f"circumnav/{self.fleet.name}"
 
+    @property
+    def cloud_direct(self) -> str:
+        """The endpoint of the direct agent<->cloud link, or "" when the agents' access
+        channel goes through the router: ``cloud.listen`` unless it is "" or the deployment
+        authenticates its links (the direct link does not, docs/SECURITY.md)."""
+        secured = self.zenoh.auth.enabled or self.zenoh.tls.enabled
+        return "" if secured else self.cloud.listen
+
     def _issues(self) -> Iterator[Issue]:
         n = self.fleet.n
         pos = self.initial.positions
@@ -423,6 +450,11 @@ class DeployConfig:
 
         host, port = self.zenoh.router_endpoint
         yield from claim(host, port, "zenoh.router", self.zenoh.router, f"zenoh.router port {port}")
+        if self.cloud.listen:
+            host, port = _endpoint(self.cloud.listen)
+            yield from claim(
+                host, port, "cloud.listen", self.cloud.listen, f"cloud.listen port {port}"
+            )
         real = {r.agent for r in self.vehicles.real}
         for k, r in enumerate(self.vehicles.real):
             _, rhost, rport = r.endpoint

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import socket
 from collections.abc import Iterable
+from typing import NamedTuple
 
 
 def free_port(kind: int = socket.SOCK_STREAM) -> int:
@@ -39,18 +40,36 @@ def free_udp_block(n: int, avoid: Iterable[int] = ()) -> int:
     raise RuntimeError(f"no block of {n} free UDP ports on 127.0.0.1")
 
 
-def fleet_ports(n: int) -> tuple[int, int]:
-    """(router TCP port, vehicles' UDP base port), disjoint, for a fleet of n on loopback."""
+class FleetPorts(NamedTuple):
+    """The loopback ports of one fleet: the router's and the cloud's direct link (TCP), and
+    the base of the vehicles' UDP block."""
+
+    router: int
+    cloud: int
+    base: int
+
+    def overrides(self) -> dict[str, str]:
+        """The config overrides that put a fleet on these ports."""
+        return {
+            "zenoh.router": f'"tcp/127.0.0.1:{self.router}"',
+            "cloud.listen": f'"tcp/127.0.0.1:{self.cloud}"',
+            "vehicles.base_port": str(self.base),
+        }
+
+
+def fleet_ports(n: int) -> FleetPorts:
+    """Disjoint ports for a fleet of n on loopback (the config refuses a number used twice)."""
     router = free_port()
-    return router, free_udp_block(n, avoid=(router,))
+    cloud = free_port()
+    while cloud == router:
+        cloud = free_port()
+    return FleetPorts(router, cloud, free_udp_block(n, avoid=(router, cloud)))
 
 
 def loopback_overrides(n: int, name: str | None = None) -> dict[str, str]:
     """Config overrides putting a fleet of n on fresh ports with its own key prefix."""
-    router, base = fleet_ports(n)
     return {
         "fleet.n": str(n),
         "fleet.name": name or f"t{free_port()}",
-        "zenoh.router": f'"tcp/127.0.0.1:{router}"',
-        "vehicles.base_port": str(base),
+        **fleet_ports(n).overrides(),
     }

@@ -11,7 +11,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 from agent.core.params import ControlParams, RuleAParams, RuleCParams
 from deploy.config import ConfigError, DeployConfig, load_config, parse_override
@@ -34,6 +34,24 @@ def client_config(connect: Sequence[str], security: tuple[Path, str] | None = No
         secrets_dir, identity = security
         for key, value in client_extras(load_credentials(secrets_dir), identity).items():
             conf.insert_json5(key, json.dumps(value))
+    return conf
+
+
+CLOUD_LINK_RETRY: Final = {
+    "period_init_ms": 100,
+    "period_max_ms": 500,
+    "period_increase_factor": 1.5,
+}
+"""How fast a session of the cloud's direct link retries after losing it: a restarted cloud is
+found within 0.5 s instead of Zenoh's default 1-2-4 s back-off, which kept a fleet blind for
+3.3 s after a 0.8 s cloud restart (the fault suite's cloud_kill)."""
+
+
+def cloud_link_config(endpoints: Sequence[str]) -> Any:
+    """Client configuration of an agent's session on the cloud's direct link (``cloud.listen``):
+    :func:`client_config` with a fast reconnection (:data:`CLOUD_LINK_RETRY`)."""
+    conf = client_config(endpoints)
+    conf.insert_json5("connect/retry", json.dumps(CLOUD_LINK_RETRY))
     return conf
 
 

@@ -203,6 +203,7 @@ class Fleet:
                 router_locator(self.cfg),
                 "--durability",
                 self.cfg.cloud.durability,
+                *(["--access-listen", self.cfg.cloud_direct] if self.cfg.cloud_direct else []),
                 "--run-dir",
                 str(self.run_dir),
                 *(["--recording-id", self.recording_id] if self.recording_id else []),

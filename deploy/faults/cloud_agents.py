@@ -367,19 +367,28 @@ def netns_capability() -> str | None:
 
 
 class NetnsFleet(Fleet):
-    """A fleet whose router also listens on ``endpoint`` (the veth's host address) and whose
-    agent ``agent`` runs inside namespace ``ns``, connected through the veth.  Everything else
-    stays on 127.0.0.1."""
+    """A fleet whose router also listens on ``endpoint`` (the veth's host address), whose
+    cloud's direct link (if any) also listens on ``cloud_endpoint``, and whose agent ``agent``
+    runs inside namespace ``ns``, connected to both through the veth.  Everything else stays
+    on 127.0.0.1."""
 
-    def __init__(self, *args: Any, ns: Netns, agent: int, endpoint: str, **kw: Any) -> None:
+    def __init__(
+        self, *args: Any, ns: Netns, agent: int, endpoint: str, cloud_endpoint: str, **kw: Any
+    ) -> None:
         super().__init__(*args, **kw)
         self.ns, self.agent, self.endpoint = ns, agent, endpoint
+        self.cloud_endpoint = cloud_endpoint
 
     def _start(self, name: str, argv: list[str]) -> Any:
+        direct = bool(self.cfg.cloud_direct)
         if name == "router":
             argv = [*argv, "--listen", self.endpoint]
+        elif name == "cloud" and direct:
+            argv = [*argv, "--access-listen", self.cloud_endpoint]
         elif name == f"agent-{self.agent}":
-            argv = ["deploy.faults", "netns-exec", self.ns.name, *argv, "--connect", self.endpoint]
+            via = ["--cloud-connect", self.cloud_endpoint] if direct else []
+            argv = ["deploy.faults", "netns-exec", self.ns.name, *argv, "--connect",
+                    self.endpoint, *via]
         return super()._start(name, argv)
 
 
@@ -414,10 +423,13 @@ def agent_netns(seed: int, out: Path, base: RunRecord) -> FaultResult:
     import functools
 
     with veth_namespace() as ns:
-        with socket.socket() as s:
+        with socket.socket() as s, socket.socket() as c:
             s.bind((ns.host_ip, 0))
+            c.bind((ns.host_ip, 0))
             endpoint = f"tcp/{ns.host_ip}:{s.getsockname()[1]}"
-        make = functools.partial(NetnsFleet, ns=ns, agent=victim, endpoint=endpoint)
+            cloud_endpoint = f"tcp/{ns.host_ip}:{c.getsockname()[1]}"
+        make = functools.partial(NetnsFleet, ns=ns, agent=victim, endpoint=endpoint,
+                                 cloud_endpoint=cloud_endpoint)
         rec = run_fleet("agent_netns", fault_config(seed), out, make_fleet=make,
                         mission_s=RECOVERY_MISSION_S, actions=[
             Action(t0, "down", lambda f, r: set_link(ns, False)),

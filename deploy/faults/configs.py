@@ -117,10 +117,11 @@ def missing_vehicle(seed: int, out: Path, base: RunRecord | None = None) -> Faul
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as silent:
         silent.bind(("127.0.0.1", 0))  # nothing is ever answered from here
         uri = f"udpout:127.0.0.1:{silent.getsockname()[1]}"
-        router, base = fleet_ports(2)
+        ports = fleet_ports(2)
         args = ["--set", "fleet.n=2", "--set", f"fleet.name=miss{free_port()}",
-                "--set", f"zenoh.router=tcp/127.0.0.1:{router}",
-                "--set", f"vehicles.base_port={base}",
+                "--set", f"zenoh.router=tcp/127.0.0.1:{ports.router}",
+                "--set", f"cloud.listen=tcp/127.0.0.1:{ports.cloud}",
+                "--set", f"vehicles.base_port={ports.base}",
                 "--set", f'vehicles.real=[{{agent = 1, uri = "{uri}"}}]',
                 "--duration", "1", "--quiet", "--no-recording"]
         rc, err, left = run_up(args, root, timeout=90)

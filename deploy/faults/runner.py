@@ -31,12 +31,10 @@ from deploy.up import Fleet
 
 def fault_config(seed: int, overrides: Mapping[str, str] | None = None, n: int = N) -> DeployConfig:
     """The suite's fleet on fresh loopback ports; ``seed`` seeds the start and every link."""
-    router, base = fleet_ports(n)
     values = {
         "fleet.n": str(n),
         "fleet.name": f"faults{free_port()}",
-        "zenoh.router": f'"tcp/127.0.0.1:{router}"',
-        "vehicles.base_port": str(base),
+        **fleet_ports(n).overrides(),
         "initial.seed": str(seed),
         **{f"links.{name}.seed": str(seed) for name in LINKS},
         **BASE_OVERRIDES,

@@ -16,6 +16,7 @@ key / port (p = key prefix)    listener           rejections counted in
 put ``{p}/cloud/row/<k>``      cloud subscriber   cloud metrics ``rejected.<reason>``
 get ``{p}/cloud/write/<k>``    cloud queryable    the same; the reply (error or refusing ack)
 get ``{p}/cloud/row/<k>``      cloud queryable    ``rejected.bad_agent``; an error reply
+put ``{p}/cloud/req/<k>``      cloud channel      ``rejected.<reason>`` (on the direct link)
 get ``{p}/world/bearing/<k>``  world queryable    world.json ``bearing_rejected``; the reply
 put ``{p}/radio/cmd/<i>``      radio bridge       ``commands.bad_commands`` / ``wrong_agent`` /
                                                   ``dropped_old``
@@ -229,6 +230,26 @@ def cloud_verdict(chunk: str, payload: bytes, pattern: str) -> tuple[str, bool]:
     if not 1 <= agent <= N:
         return "bad_agent", True
     return ("stale" if row.tau < 0 else "accepted"), True
+
+
+def channel_verdict(chunk: str, payload: bytes, pattern: str) -> str:
+    """The cloud's counter for ``payload`` on the access channel ``<pattern base>/<chunk>``:
+    the wire schema, then who may read which row, then Table I (the template row is older
+    than any the agents have stored)."""
+    try:
+        asker = wire.agent_of_key(f"{pattern[:-2]}/{chunk}", pattern)
+        msg = wire.decode(payload)
+    except wire.WireError as exc:
+        return exc.reason
+    if not isinstance(msg, wire.RowRequest | wire.RowUpload):
+        return "wrong_kind"
+    if asker > N:
+        return "bad_agent"
+    if isinstance(msg, wire.RowRequest):
+        return "accepted" if msg.agent in (asker, asker % N + 1) else "forbidden"
+    if msg.row.agent != asker:
+        return "key_mismatch"
+    return "stale" if msg.row.tau < 0 else "accepted"
 
 
 def bearing_verdict(chunk: str, payload: bytes, pattern: str) -> str:
@@ -468,6 +489,9 @@ class Rogue:
     def __init__(self, cfg: DeployConfig) -> None:
         self.cfg, self.p = cfg, cfg.key_prefix
         self.session = open_session(client_config([cfg.zenoh.router]), 10.0)
+        # the access channel is served on the cloud's direct link when the fleet has one
+        at = cfg.cloud_direct
+        self.channel = open_session(client_config([at]), 10.0) if at else self.session
         self.udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.udp.bind(("127.0.0.1", 0))
         self.udp.settimeout(0.2)
@@ -492,6 +516,8 @@ class Rogue:
     def close(self) -> None:
         for sub in self._subs:
             sub.undeclare()
+        if self.channel is not self.session:
+            self.channel.close()
         self.session.close()
         self.udp.close()
 
@@ -541,6 +567,9 @@ class Rogue:
     def put(self, key: str, payload: bytes) -> None:
         self.session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
 
+    def channel_put(self, key: str, payload: bytes) -> None:
+        self.channel.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
+
     def get(self, selector: str, payload: bytes | None) -> list[Any]:
         return list(self.session.get(selector, payload=payload, timeout=GET_TIMEOUT_S))
 
@@ -576,6 +605,8 @@ class Rogue:
 # counters must show at the end.
 
 ROW = template(CloudRow(1, -5.0, (0.6, 0.8), 0.5, -4.0))
+UPLOAD = template(wire.RowUpload(7, CloudRow(1, -5.0, (0.6, 0.8), 0.5, -4.0)))
+READ = template(wire.RowRequest(8, 2))
 BEARING_REQUEST = template(wire.BearingRequest(1, 1.0))
 
 
@@ -601,6 +632,12 @@ def _cloud_cases(how: str) -> st.SearchStrategy[tuple[str, bytes]]:
     if how == "key":
         return st.tuples(JUNK_CHUNKS, payloads("random", ROW) | st.just(pack(ROW)))
     return st.tuples(st.integers(1, N).map(str), payloads(how, ROW))
+
+
+def _channel_cases(how: str, base: dict[str, Any]) -> st.SearchStrategy[tuple[str, bytes]]:
+    if how == "key":
+        return st.tuples(JUNK_CHUNKS, payloads("random", base) | st.just(pack(base)))
+    return st.tuples(st.integers(1, N).map(str), payloads(how, base))
 
 
 def attack_cloud(rogue: Rogue) -> None:
@@ -630,9 +667,20 @@ def attack_cloud(rogue: Rogue) -> None:
         assert len(replies) == 1 and replies[0].ok is not None
         assert wire.decode(replies[0].ok.payload.to_bytes(), CloudRow).agent == 1
 
+    requests = wire.request_key(rogue.p, "*")
+
+    def request(case: tuple[str, bytes]) -> None:  # on the access channel: no reply to junk
+        chunk, payload = case
+        reason = channel_verdict(chunk, payload, requests)
+        assume(reason != "accepted")
+        rogue.channel_put(f"{requests[:-2]}/{chunk}", payload)
+        rogue.ledger.cloud[reason] += 1
+
     for how in (*PAYLOAD_CLASSES, "key"):
         run_examples(_cloud_cases(how), write)
         run_examples(_cloud_cases(how), put)
+        run_examples(_channel_cases(how, UPLOAD), request)
+    run_examples(_channel_cases("agent", READ), request)
     run_examples(st.tuples(JUNK_CHUNKS, st.text(KEY_ALPHABET + "=;&%", max_size=12)), read)
 
 

@@ -75,6 +75,7 @@ def table(**overrides: str) -> tuple[security.Grant, ...]:
     """The grants of fleet "f" with N agents and one radio (dotted-key overrides)."""
     return security.grants(load_config(None, {"fleet.n": str(N), "fleet.name": "f", **overrides}))
 
+
 GRANT_CASES = [
     # (identity, action, key, allowed) for N = 3, one radio serving every agent
     ("agent-2", "publish", f"{P}/cloud/row/2", True),
@@ -112,6 +113,15 @@ GRANT_CASES = [
     ("observer", "query", f"{P}/cloud/write/2", False),
     ("observer", "publish", f"{P}/cloud/row/2", False),
     ("router", "publish", f"{P}/cloud/row/2", False),
+    # the access channel: each agent on its own, the cloud on all
+    ("agent-2", "publish", f"{P}/cloud/req/2", True),
+    ("agent-2", "publish", f"{P}/cloud/req/3", False),
+    ("agent-2", "subscribe", f"{P}/cloud/rep/2", True),
+    ("agent-2", "subscribe", f"{P}/cloud/rep/3", False),
+    ("agent-2", "publish", f"{P}/cloud/rep/2", False),
+    ("cloud", "subscribe", f"{P}/cloud/req/3", True),
+    ("cloud", "publish", f"{P}/cloud/rep/3", True),
+    ("observer", "publish", f"{P}/cloud/req/2", False),
 ]
 
 
@@ -177,15 +187,34 @@ def deployment(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPath
     with Supervisor(tmp / "logs") as sup:
         router = sup.start(
             "router",
-            ["deploy.router", "--listen", locator, "--secrets", str(creds.dir),
-             "--ready-file", str(tmp / "router.ready")],
+            [
+                "deploy.router",
+                "--listen",
+                locator,
+                "--secrets",
+                str(creds.dir),
+                "--ready-file",
+                str(tmp / "router.ready"),
+            ],
         )
         router.wait_ready(ready_file(tmp / "router.ready", router), DEADLINE)
         cloud = sup.start(
             "cloud",
-            ["cloud", "--fleet", cfg.fleet.name, "--n", str(N), "--db", str(tmp / "cloud.db"),
-             "--connect", locator, "--secrets", str(creds.dir),
-             "--ready-file", str(tmp / "cloud.ready")],
+            [
+                "cloud",
+                "--fleet",
+                cfg.fleet.name,
+                "--n",
+                str(N),
+                "--db",
+                str(tmp / "cloud.db"),
+                "--connect",
+                locator,
+                "--secrets",
+                str(creds.dir),
+                "--ready-file",
+                str(tmp / "cloud.ready"),
+            ],
         )
         cloud.wait_ready(ready_file(tmp / "cloud.ready", cloud), DEADLINE)
         yield Deployment(variant, creds, locator, cfg.key_prefix)
@@ -286,6 +315,65 @@ def test_agent_cannot_write_another_agents_row(deployment: Deployment, open_as: 
     assert poll(lambda: rows()[2] == row(2, 7.0))
     assert rows()[3] == row(3, 1.0)
     assert replies(a2, wire.row_key(p, 3)) == [row(3, 1.0)]  # agent 2 reads its neighbour
+
+
+@pytest.mark.integration
+def test_agent_cannot_use_another_agents_access_channel(
+    deployment: Deployment, open_as: Any
+) -> None:
+    """On the access channel (through the router, since the deployment is secured) agent 2
+    reads its neighbour's row and writes its own; it cannot speak on agent 3's channel, hear
+    agent 3's replies, or read a row other than its own and its neighbour's."""
+    p = deployment.p
+    a2, a3 = open_as("agent-2"), open_as("agent-3")
+    heard: dict[int, queue.SimpleQueue[wire.CloudReply]] = {
+        2: queue.SimpleQueue(),
+        3: queue.SimpleQueue(),
+    }
+    subs = [
+        a2.declare_subscriber(
+            wire.reply_key(p, 2),
+            lambda s: heard[2].put(wire.decode(s.payload.to_bytes(), wire.CloudReply)),
+        ),
+        a2.declare_subscriber(
+            wire.reply_key(p, 3),
+            lambda s: heard[3].put(wire.decode(s.payload.to_bytes(), wire.CloudReply)),
+        ),  # denied: hears nothing
+    ]
+    own3: queue.SimpleQueue[wire.CloudReply] = queue.SimpleQueue()
+    subs.append(
+        a3.declare_subscriber(
+            wire.reply_key(p, 3),
+            lambda s: own3.put(wire.decode(s.payload.to_bytes(), wire.CloudReply)),
+        )
+    )
+
+    def ask(session: Any, i: int, msg: Any, box: queue.SimpleQueue[wire.CloudReply]) -> Any:
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline:  # until the subscriber's declaration is through
+            session.put(wire.request_key(p, i), wire.encode(msg))
+            try:
+                reply = box.get(timeout=0.5)
+            except queue.Empty:
+                continue
+            if reply.req == msg.req:
+                return reply.body
+        return None
+
+    assert ask(a2, 2, wire.RowUpload(1, row(2, 3.0)), heard[2]) == wire.WriteAck(
+        2, 3.0, True, "stored"
+    )
+    assert ask(a3, 3, wire.RowUpload(2, row(3, 4.0)), own3) == wire.WriteAck(3, 4.0, True, "stored")
+    assert ask(a2, 2, wire.RowRequest(3, 3), heard[2]) == row(3, 4.0)  # its neighbour
+    refused = ask(a2, 2, wire.RowRequest(4, 1), heard[2])  # not its neighbour: the cloud says no
+    assert isinstance(refused, wire.ErrorReply) and refused.reason == "forbidden"
+    a2.put(wire.request_key(p, 3), wire.encode(wire.RowUpload(5, row(3, 9.0))))  # denied
+    # agent 2's next request follows the forged one on the same link: had the router let the
+    # forged upload through, the cloud would have stored it before answering this
+    assert ask(a2, 2, wire.RowRequest(6, 3), heard[2]) == row(3, 4.0)
+    assert heard[3].empty()  # agent 2 never heard agent 3's replies
+    for sub in subs:
+        sub.undeclare()
 
 
 @pytest.mark.integration

@@ -28,7 +28,7 @@ import zenoh
 
 from agent.core.row import CloudRow
 from deploy import wire
-from deploy.session import client_config, open_session
+from deploy.session import client_config, cloud_link_config, open_session
 
 pytestmark = pytest.mark.integration
 
@@ -232,7 +232,7 @@ class MetricsWatch:
 @pytest.mark.parametrize(
     ("module", "words"),
     [
-        ("cloud", ["--fleet", "--n", "--db", "--connect", "WriteAck"]),
+        ("cloud", ["--fleet", "--n", "--db", "--connect", "WriteAck", "--access-listen"]),
         ("deploy.router", ["--listen"]),
     ],
 )
@@ -336,3 +336,76 @@ def test_cloud_serves_durably_and_rejects_junk(
     assert ("agent/1", "reject", 1, "stale") in log
     assert ("agent/2", "read", 1, "row") in log
     assert ("agent/1", "read", 2, "no_row") in log
+
+
+# --------------------------------------------------------------------------- the access channel
+
+
+class Channel:
+    """Agent i's access channel on a session (the direct link or the router): requests on
+    ``cloud/req/i``, replies on ``cloud/rep/i`` matched by their number."""
+
+    def __init__(self, s: zenoh.Session, p: str, i: int) -> None:
+        self.s, self.p, self.i, self.number = s, p, i, 0
+        self.inbox: queue.SimpleQueue[wire.CloudReply] = queue.SimpleQueue()
+        self.sub = s.declare_subscriber(
+            wire.reply_key(p, i),
+            lambda smp: self.inbox.put(wire.decode(smp.payload.to_bytes(), wire.CloudReply)),
+        )
+
+    def ask(self, make: Any, deadline_s: float = READY_DEADLINE) -> Any:
+        """Send ``make(number)`` until it is answered (the link may be coming up)."""
+        deadline = time.monotonic() + deadline_s
+        while time.monotonic() < deadline:
+            self.number += 1
+            self.s.put(wire.request_key(self.p, self.i), wire.encode(make(self.number)))
+            end = time.monotonic() + TIMEOUT
+            while (left := end - time.monotonic()) > 0:
+                try:
+                    reply = self.inbox.get(timeout=left)
+                except queue.Empty:
+                    break
+                if reply.req == self.number:
+                    return reply.body
+        pytest.fail(f"agent {self.i}'s channel got no answer in {deadline_s} s")
+
+
+def test_access_channel_on_the_direct_link_survives_a_kill(
+    fleet: Fleet, children: Children, session: zenoh.Session
+) -> None:
+    """The cloud's direct link: agents read and write on their channel without the router;
+    an acknowledged upload survives a SIGKILL of the cloud, the agents' sessions reconnect
+    by themselves to the restarted cloud, and the same rows come back on the storage keys."""
+    direct_at = f"tcp/127.0.0.1:{free_port()}"
+    args = [
+        "--fleet",
+        fleet.fleet,
+        "--n",
+        str(N),
+        "--db",
+        str(fleet.db),
+        "--connect",
+        fleet.endpoint,
+        "--access-listen",
+        direct_at,
+    ]
+    cloud = children.start("cloud", "cloud", *args)
+    link = open_session(cloud_link_config([direct_at]), timeout=10.0)
+    try:
+        a1, a2 = Channel(link, fleet.p, 1), Channel(link, fleet.p, 2)
+        assert a1.ask(lambda k: wire.RowRequest(k, 2)) == wire.NoRow(2)  # never blocks
+        ack = a2.ask(lambda k: wire.RowUpload(k, row(2, 1.0)))
+        assert ack == wire.WriteAck(2, 1.0, True, "stored")
+        assert a1.ask(lambda k: wire.RowRequest(k, 2)) == row(2, 1.0)
+        refused = a1.ask(lambda k: wire.RowRequest(k, 3))  # neither its own row nor j = 2
+        assert isinstance(refused, wire.ErrorReply) and refused.reason == "forbidden"
+        stale = a2.ask(lambda k: wire.RowUpload(k, row(2, 0.5)))  # older than the stored row
+        assert not stale.accepted and stale.reason == "stale"
+
+        children.kill(cloud)
+        children.start("cloud", "cloud", *args)  # the same direct link, the same file
+        assert a1.ask(lambda k: wire.RowRequest(k, 2)) == row(2, 1.0)  # reconnected, durable
+        assert a2.ask(lambda k: wire.RowUpload(k, row(2, 2.0))).accepted
+        assert read_all(session, fleet.p)[2] == row(2, 2.0)  # the storage keys agree
+    finally:
+        link.close()

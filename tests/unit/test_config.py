@@ -259,6 +259,21 @@ BAD: list[tuple[str, str, tuple[str, ...]]] = [
         ("already used by zenoh.router port 7447",),
     ),
     (
+        '[cloud]\nlisten = "tcp/127.0.0.1:7447"',
+        "cloud.listen",
+        ('"tcp/127.0.0.1:7447": expected a port not already used by zenoh.router port 7447',),
+    ),
+    (
+        "[vehicles]\nbase_port = 7448",
+        "vehicles.base_port",
+        ("= 7448: expected a port not already used by cloud.listen port 7448",),
+    ),
+    (
+        '[cloud]\nlisten = "udp/127.0.0.1:7448"',
+        "cloud.listen",
+        ('expected a string like "tcp/HOST:PORT", or "" for none',),
+    ),
+    (
         "[vehicles]\nbase_port = 65534",
         "vehicles.base_port",
         ("vehicles.base_port = 65534: expected an integer <= 65531",),
@@ -475,3 +490,12 @@ def test_fresh_bearing_auto_is_on_for_an_even_fleet(value, n, on):
 def test_fresh_bearing_takes_a_word_not_a_boolean():
     with pytest.raises(ConfigError, match=r'fleet\.fresh_bearing = true: expected one of "auto"'):
         load_config(None, {"fleet.fresh_bearing": "true"})
+
+
+def test_the_direct_cloud_link_is_off_in_a_secured_deployment() -> None:
+    """cloud.listen has no authentication: with zenoh.auth or zenoh.tls on, the agents'
+    access channel goes through the router (whose access control covers it)."""
+    assert load_config(None, {}).cloud_direct == "tcp/127.0.0.1:7448"
+    assert load_config(None, {"cloud.listen": '""'}).cloud_direct == ""
+    for key in ("zenoh.auth.enabled", "zenoh.tls.enabled"):
+        assert load_config(None, {key: "true"}).cloud_direct == ""

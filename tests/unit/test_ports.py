@@ -33,7 +33,8 @@ def test_a_udp_block_skips_the_ports_it_is_told_to_avoid(monkeypatch):
 
 def test_fleet_ports_pass_the_configs_port_check():
     for _ in range(20):
-        router, base = ports.fleet_ports(5)
-        assert router not in range(base, base + 5)
+        router, cloud, base = ports.fleet_ports(5)
+        assert router != cloud
+        assert router not in range(base, base + 5) and cloud not in range(base, base + 5)
         over = ports.loopback_overrides(5)
         load_config(None, over)  # raises ConfigError on a port used twice
