@@ -634,10 +634,21 @@ def _cloud_cases(how: str) -> st.SearchStrategy[tuple[str, bytes]]:
     return st.tuples(st.integers(1, N).map(str), payloads(how, ROW))
 
 
+NESTED = ("non_finite", "beyond_f32", "agent")
+"""Classes of junk that need number or agent fields: an upload has them in its row."""
+
+
 def _channel_cases(how: str, base: dict[str, Any]) -> st.SearchStrategy[tuple[str, bytes]]:
+    """(key chunk, junk of class ``how``) for the access channel; an upload's row is
+    corrupted inside the upload for the classes in :data:`NESTED`."""
     if how == "key":
         return st.tuples(JUNK_CHUNKS, payloads("random", base) | st.just(pack(base)))
-    return st.tuples(st.integers(1, N).map(str), payloads(how, base))
+    junk = payloads(how, base)
+    if how in NESTED and "row" in base:
+        junk = payloads(how, base["row"]).map(
+            lambda row: pack({**base, "row": msgpack.unpackb(row, raw=False)})
+        )
+    return st.tuples(st.integers(1, N).map(str), junk)
 
 
 def attack_cloud(rogue: Rogue) -> None:
