@@ -2,11 +2,14 @@
 
 1. In isolation (router + cloud only): the cloud access round trip as an agent does it
    (download the neighbour's row, then the acknowledged upload of its own), p50 and p99, and
-   the most accesses per second the cloud sustains with several concurrent client processes.
+   the most accesses per second the cloud sustains with several concurrent client processes;
+   three ways: the access channel on the cloud's direct link (what agents do by default,
+   ``cloud.listen``), the same channel through the router, and Zenoh's storage semantics
+   (two gets through the router, ``cloud.access = "queries"``).
 2. The transport floor: the same clients, the same access pattern, against a bare server
-   whose queryables answer constant replies in Zenoh's callback thread (no validation, no
-   store), through the router and straight to the server: what of the round trip and of the
-   cloud's CPU is zenoh-python's and not ours.
+   that answers constant replies in Zenoh's callback thread (no validation, no store), on
+   the direct link and through the router: what of the round trip and of the cloud's CPU is
+   zenoh-python's and not ours.
 3. With the whole fleet running (5, 20, 50 agent processes): the access round trip seen by the
    agents, the latency from a mocap pose to the setpoint leaving for the vehicle, and CPU and
    memory per process.
@@ -19,6 +22,7 @@ from __future__ import annotations
 import json
 import math
 import multiprocessing as mp
+import queue
 import statistics
 import tempfile
 import time
@@ -26,11 +30,13 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import msgpack
+
 from agent.core.row import CloudRow
 from deploy import wire
 from deploy.config import load_config
 from deploy.ports import free_port, loopback_overrides
-from deploy.session import client_config, open_session
+from deploy.session import client_config, cloud_link_config, open_session
 from deploy.supervise import Supervisor, ready_file
 
 
@@ -95,13 +101,53 @@ def _floor_proc(duration: float, out: Any) -> None:
 
 
 def _client(
-    router: str, fleet: str, agent: int, n: int, count: int, duration: float, out: Any
+    router: str,
+    fleet: str,
+    agent: int,
+    n: int,
+    count: int,
+    duration: float,
+    out: Any,
+    access: str = "channel",
+    channel_at: str | None = None,
 ) -> None:
-    """One agent-like client: ``count`` accesses back to back (or for ``duration`` s)."""
+    """One agent-like client: ``count`` accesses back to back (or for ``duration`` s), each a
+    download of the neighbour's row then the acknowledged upload of its own, the way agents
+    do it (``access`` = ``cloud.access``: ``"channel"`` or ``"queries"``; ``channel_at``: the
+    cloud's direct link, which then carries the channel)."""
+    import contextlib
+
+    import zenoh
+
     p = wire.prefix(fleet)
     j = agent % n + 1
     rtts: list[float] = []
-    with open_session(client_config([router]), 10.0) as s:
+    replies: queue.SimpleQueue[bytes] = queue.SimpleQueue()
+    with contextlib.ExitStack() as sessions:
+        s = sessions.enter_context(open_session(client_config([router]), 10.0))
+        via = s
+        if channel_at is not None:
+            via = sessions.enter_context(open_session(cloud_link_config([channel_at]), 10.0))
+        req = via.declare_publisher(wire.request_key(p, agent))
+
+        def on_reply(sample: Any) -> None:
+            replies.put(sample.payload.to_bytes())
+
+        sub = via.declare_subscriber(
+            wire.reply_key(p, agent), zenoh.handlers.Callback(on_reply, indirect=False)
+        )
+        number = 0
+
+        def channel(msg: wire.RowRequest | wire.RowUpload) -> Any:
+            req.put(wire.encode(msg))
+            while True:  # skip a late answer to an earlier request
+                try:
+                    reply = wire.decode(replies.get(timeout=5.0), wire.CloudReply)
+                except queue.Empty:
+                    return None
+                if reply.req == msg.req:
+                    return reply.body
+
         # make sure both rows exist so reads return rows
         for a in (agent, j):
             row = CloudRow(a, 0.0, (1.0, 0.0), 1.0, 0.0)
@@ -111,17 +157,22 @@ def _client(
         tau = 1.0
         while (count and k < count) or (not count and time.perf_counter() < t_end):
             t0 = time.perf_counter()
-            got = [r for r in s.get(wire.row_selector(p, j, reader=agent), timeout=5.0)]
             row = CloudRow(agent, tau, (1.0, 0.0), 1.0, tau + 0.5)
-            acks = [
-                r for r in s.get(wire.write_key(p, agent), payload=wire.encode(row), timeout=5.0)
-            ]
+            if access == "channel":
+                number += 2
+                ok = isinstance(channel(wire.RowRequest(number - 1, j)), CloudRow)
+                ok = isinstance(channel(wire.RowUpload(number, row)), wire.WriteAck) and ok
+            else:
+                got = list(s.get(wire.row_selector(p, j, reader=agent), timeout=5.0))
+                acks = list(s.get(wire.write_key(p, agent), payload=wire.encode(row), timeout=5.0))
+                ok = bool(got) and bool(acks)
             rtts.append(time.perf_counter() - t0)
-            if not got or not acks:
+            if not ok:
                 out.put(("error", agent, "no reply"))
                 return
             tau += 1e-3
             k += 1
+        sub.undeclare()
     out.put(("ok", agent, rtts))
 
 
@@ -134,10 +185,11 @@ def _start_router(sup: Supervisor, router: str, tmp: Path) -> None:
 
 
 def _bare_cloud(router: str, fleet: str, listen: str | None, ready: Any, stop: Any) -> None:
-    """The transport floor's server: queryables on the cloud's keys that answer in Zenoh's own
-    callback thread with constant replies (a stored row, an ack) -- no validation, no store,
-    no hand-off.  What is left of an access against it is zenoh-python and the router.  With
-    ``listen`` the server is itself a router listening there (clients connect to it directly)."""
+    """The transport floor's server: queryables on the cloud's keys, and a subscriber on its
+    access channel, that answer in Zenoh's own callback thread with constant replies (a stored
+    row, an ack) -- no validation, no store, no hand-off.  What is left of an access against
+    it is zenoh-python and the router.  With ``listen`` the server is itself a router
+    listening there (clients connect to it directly)."""
     import json
 
     import zenoh
@@ -145,6 +197,11 @@ def _bare_cloud(router: str, fleet: str, listen: str | None, ready: Any, stop: A
     p = wire.prefix(fleet)
     row = wire.encode(CloudRow(1, 1.0, (1.0, 0.0), 1.0, 1.5))
     ack = wire.encode(wire.WriteAck(1, 1.0, True, ""))
+    # what the channel's replies weigh: the same row and ack inside a CloudReply
+    on_channel = {
+        "row_request": wire.encode(wire.CloudReply(1, CloudRow(1, 1.0, (1.0, 0.0), 1.0, 1.5))),
+        "row_upload": wire.encode(wire.CloudReply(1, wire.WriteAck(1, 1.0, True, ""))),
+    }
 
     def answer(payload: bytes) -> Any:
         def on_query(query: Any) -> None:
@@ -158,9 +215,23 @@ def _bare_cloud(router: str, fleet: str, listen: str | None, ready: Any, stop: A
         conf.insert_json5("mode", json.dumps("router"))
         conf.insert_json5("listen/endpoints", json.dumps([listen]))
     with open_session(conf, 10.0) as s:
+        publishers: dict[str, Any] = {}
+
+        def on_request(sample: Any) -> None:
+            # the request number must be echoed: read it (msgpack only, no validation)
+            msg = msgpack.unpackb(sample.payload.to_bytes())
+            key = str(sample.key_expr).replace("/cloud/req/", "/cloud/rep/")
+            pub = publishers.get(key) or publishers.setdefault(key, s.declare_publisher(key))
+            reply = msgpack.unpackb(on_channel[msg["k"]])
+            reply["req"] = msg["req"]
+            pub.put(msgpack.packb(reply))
+
         entities = [
             s.declare_queryable(wire.row_key(p, "*"), answer(row), complete=True),
             s.declare_queryable(wire.write_key(p, "*"), answer(ack), complete=True),
+            s.declare_subscriber(
+                wire.request_key(p, "*"), zenoh.handlers.Callback(on_request, indirect=False)
+            ),
         ]
         ready.set()
         stop.wait(300)
@@ -176,13 +247,17 @@ def _accesses(
     clients: int,
     duration: float,
     between: Callable[[], None] = lambda: None,
+    access: str = "channel",
+    channel_at: str | None = None,
 ) -> tuple[list[float], list[float], int]:
     """Run the access clients against whatever serves ``fleet`` behind ``router``: one client
     alone for ``samples`` accesses (latency), then (after calling ``between``) ``clients`` at
     once for ``duration`` s.  Returns (latency RTTs, concurrent RTTs, concurrent accesses)."""
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
-    pr = ctx.Process(target=_client, args=(router, fleet, 1, n, samples, 0.0, q))
+    pr = ctx.Process(
+        target=_client, args=(router, fleet, 1, n, samples, 0.0, q, access, channel_at)
+    )
     pr.start()
     kind, _, rtts = q.get(timeout=120)
     pr.join(10)
@@ -190,7 +265,7 @@ def _accesses(
         raise RuntimeError(f"latency client failed: {rtts}")
     between()
     procs = [
-        ctx.Process(target=_client, args=(router, fleet, a, n, 0, duration, q))
+        ctx.Process(target=_client, args=(router, fleet, a, n, 0, duration, q, access, channel_at))
         for a in range(1, clients + 1)
     ]
     for pr in procs:
@@ -203,7 +278,11 @@ def _accesses(
 
 
 def transport_floor(
-    samples: int = 3000, clients: int = 4, duration: float = 3.0, direct: bool = False
+    samples: int = 3000,
+    clients: int = 4,
+    duration: float = 3.0,
+    direct: bool = False,
+    access: str = "channel",
 ) -> dict[str, Any]:
     """The same accesses, the same router and clients, against :func:`_bare_cloud`: the part
     of the access round trip and of the cloud's CPU that is Zenoh's and not ours.  ``direct``:
@@ -232,7 +311,7 @@ def transport_floor(
                 cpu0[0] = sum(proc.cpu_times()[:2])
 
             to = listen or router
-            rtts, conc, total = _accesses(to, fleet, n, samples, clients, duration, mark)
+            rtts, conc, total = _accesses(to, fleet, n, samples, clients, duration, mark, access)
             cpu = sum(proc.cpu_times()[:2]) - cpu0[0]
         finally:
             stop.set()
@@ -241,6 +320,7 @@ def transport_floor(
                 server.kill()
     return {
         "direct": direct,
+        "access": access,
         "access_rtt_p50_ms": 1e3 * _pct(rtts, 0.5),
         "access_rtt_p99_ms": 1e3 * _pct(rtts, 0.99),
         "throughput_clients": clients,
@@ -251,9 +331,18 @@ def transport_floor(
 
 
 def isolation(
-    samples: int = 3000, clients: int = 4, duration: float = 3.0, durability: str = "process"
+    samples: int = 3000,
+    clients: int = 4,
+    duration: float = 3.0,
+    durability: str = "process",
+    access: str = "channel",
+    direct: bool = True,
 ) -> dict[str, Any]:
+    """Router and cloud alone: one client's access round trips, then ``clients`` at once.
+    ``direct``: the cloud serves the access channel on its direct link (``cloud.listen``, as
+    the agents use it by default), otherwise through the router."""
     router = f"tcp/127.0.0.1:{free_port()}"
+    listen = f"tcp/127.0.0.1:{free_port()}" if direct and access == "channel" else None
     fleet = "bench"
     n = max(clients, 2)
     with tempfile.TemporaryDirectory() as tmp, Supervisor(Path(tmp) / "logs") as sup:
@@ -273,6 +362,7 @@ def isolation(
                 router,
                 "--durability",
                 durability,
+                *(["--access-listen", listen] if listen else []),
                 "--ready-file",
                 str(t / "cloud.ready"),
             ],
@@ -284,11 +374,15 @@ def isolation(
             for name in ("cloud", "router"):
                 usage0[name] = sup.children[name].resource_usage().cpu_s
 
-        rtts, conc, total = _accesses(router, fleet, n, samples, clients, duration, mark)
+        rtts, conc, total = _accesses(
+            router, fleet, n, samples, clients, duration, mark, access, listen
+        )
         cloud_usage = sup.children["cloud"].resource_usage()
         router_cpu = sup.children["router"].resource_usage().cpu_s - usage0["router"]
         cloud_cpu = cloud_usage.cpu_s - usage0["cloud"]
     return {
+        "access": access,
+        "direct_link": listen is not None,
         "durability": durability,
         "samples": len(rtts),
         "access_rtt_p50_ms": 1e3 * _pct(rtts, 0.5),
@@ -310,11 +404,15 @@ def isolation(
     }
 
 
-def fleet_run(n: int, duration: float, out_dir: Path) -> dict[str, Any]:
+def fleet_run(
+    n: int, duration: float, out_dir: Path, extra: dict[str, str] | None = None
+) -> dict[str, Any]:
+    """A fleet of ``n`` flying for ``duration`` s on loopback (``extra``: more overrides)."""
     from deploy.up import Fleet
 
     overrides = {
         **loopback_overrides(n, f"bench{n}"),
+        **(extra or {}),
         "fleet.kappa": "1.0",
         "fleet.alpha": "0.5",
         "initial.radius_min": "1.0",
@@ -370,23 +468,35 @@ def main(out: Path, sizes: list[int], duration: float) -> dict[str, Any]:
         f"({floor['time_in_stalls_over_10ms_pct']:.2f} % of the time); an event at a random "
         f"instant waits up to {floor['random_wait_p99_ms']:.2f} ms (p99)"
     )
-    res: dict[str, Any] = {"machine_floor_idle": floor, "isolation": isolation()}
-    iso = res["isolation"]
-    res["transport_floor"] = [transport_floor(), transport_floor(direct=True)]
-    print(
-        f"isolation: access (download + acked upload) p50 {iso['access_rtt_p50_ms']:.3f} ms, "
-        f"p99 {iso['access_rtt_p99_ms']:.3f} ms; {iso['throughput_accesses_per_s']:.0f} "
-        f"accesses/s with {iso['throughput_clients']} clients (cloud CPU "
-        f"{iso['throughput_cloud_cpu_pct']:.0f} %, "
-        f"router {iso['throughput_router_cpu_pct']:.0f} %; "
-        f"{iso['cloud_cpu_per_access_us']:.0f} us of cloud CPU per access: "
-        f"{iso['cloud_capacity_per_core_accesses_per_s'] or 0:.0f} accesses/s per core)"
-    )
+    res: dict[str, Any] = {"machine_floor_idle": floor}
+    # what agents do by default (the channel on the direct link), then the same channel
+    # through the router, then Zenoh's storage semantics (two gets through the router)
+    variants = [("channel", True), ("channel", False), ("queries", False)]
+    res["isolation_variants"] = [isolation(access=a, direct=d) for a, d in variants]
+    res["isolation"] = res["isolation_variants"][0]
+    for iso in res["isolation_variants"]:
+        how = "direct link" if iso["direct_link"] else "via the router"
+        print(
+            f"isolation ({iso['access']}, {how}): access (download + acked upload) p50 "
+            f"{iso['access_rtt_p50_ms']:.3f} ms, p99 {iso['access_rtt_p99_ms']:.3f} ms; "
+            f"{iso['throughput_accesses_per_s']:.0f} accesses/s with "
+            f"{iso['throughput_clients']} clients (cloud CPU "
+            f"{iso['throughput_cloud_cpu_pct']:.0f} %, "
+            f"router {iso['throughput_router_cpu_pct']:.0f} %; "
+            f"{iso['cloud_cpu_per_access_us']:.0f} us of cloud CPU per access: "
+            f"{iso['cloud_capacity_per_core_accesses_per_s'] or 0:.0f} accesses/s per core)"
+        )
+    res["transport_floor"] = [
+        transport_floor(direct=True),
+        transport_floor(),
+        transport_floor(access="queries"),
+    ]
     for bare in res["transport_floor"]:
         print(
-            f"transport floor ({'straight to the server' if bare['direct'] else 'via the router'}"
-            f"; the same clients against queryables answering constant replies in Zenoh's "
-            f"callback): access p50 {bare['access_rtt_p50_ms']:.3f} ms, p99 "
+            f"transport floor ({bare['access']}, "
+            f"{'straight to the server' if bare['direct'] else 'via the router'}; the same "
+            f"clients against a server answering constant replies in Zenoh's callback): "
+            f"access p50 {bare['access_rtt_p50_ms']:.3f} ms, p99 "
             f"{bare['access_rtt_p99_ms']:.3f} ms; {bare['throughput_accesses_per_s']:.0f} "
             f"accesses/s; {bare['server_cpu_per_access_us']:.0f} us of server CPU per access"
         )

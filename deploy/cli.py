@@ -219,7 +219,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="override a config key (e.g. zenoh.router=tcp/127.0.0.1:7448)",
+        help="override a config key (e.g. zenoh.router=tcp/127.0.0.1:7450)",
     )
     st.add_argument("--timeout", type=float, default=2.0, help="seconds to wait for answers")
     st.add_argument(
@@ -270,10 +270,12 @@ def build_parser() -> argparse.ArgumentParser:
     br = bsub.add_parser(
         "runtime", help=br_help,
         description=br_help + ". First the machine's own wake-up latency, then the cloud in "
-        "isolation, then the transport floor (the same clients against bare Zenoh queryables "
-        "that answer constant replies, through the router and straight to the server), then "
-        "one fleet per size on loopback; prints the figures and writes JSON "
-        "(docs/RUNTIME.md explains them and the targets).",
+        "isolation (the agents' access channel on the cloud's direct link, as agents use it "
+        "by default; the same channel through the router; the storage queries through the "
+        "router), then the transport floor (the same clients against a bare Zenoh server "
+        "that answers constant replies in its callback), then one fleet per size on "
+        "loopback; prints the figures and writes JSON (docs/RUNTIME.md explains them and "
+        "the targets).",
     )
     br.add_argument("--out", default="out/bench_runtime.json",
                     help="JSON output file (default: out/bench_runtime.json)")
