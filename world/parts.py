@@ -35,17 +35,47 @@ class Reject(Exception):
         self.detail = detail[: wire.STR_MAX]
 
 
+CLOCK_STEP_S: Final = 0.002
+"""How far the wall clock may move from the world's monotonic time base before the world
+follows it [s]: far above the drift of an NTP slew (at most 0.5 ms/s, re-anchored every few
+seconds at worst), far below what breaks the fleet (a suspended virtual machine's wall clock
+came back seconds ahead of its monotonic clock; the world kept stamping poses seconds behind
+every other process's clock)."""
+
+
+def reanchor(
+    t0: float, offset: float, mono_now: float, wall_now: float
+) -> tuple[float, float, float]:
+    """Keep the world's mission time (monotonic + ``offset``) on the fleet's wall-clock mission
+    time ``wall_now``: returns (t0, offset, step).  ``t0`` is the monotonic instant of tick 0
+    of the schedule ``t0 + k dt``; both move by the opposite of each other, so the mission
+    time of tick k (``t0 + offset + k dt``) is unchanged and the schedule absorbs the step.
+    A step forward makes the ticks of the gap due at once (the loop's catch-up, and past
+    ``MAX_CATCHUP_S`` its skip, like any stall); a step back makes the next tick wait for the
+    wall clock to come back: the vehicles hold.  No step within ``CLOCK_STEP_S``."""
+    step = wall_now - (mono_now + offset)
+    if abs(step) <= CLOCK_STEP_S:
+        return t0, offset, 0.0
+    return t0 - step, offset + step, step
+
+
 class TickStats:
     """Loop timing per window: tick handler runs and dynamics steps (a late tick makes up
-    with extra steps), lateness [s] of each tick's start past its deadline, skipped steps."""
+    with extra steps), lateness [s] of each tick's start past its deadline, skipped steps,
+    and the steps of the wall clock the world followed (:func:`reanchor`)."""
 
     __slots__ = ("_cpu0", "_late_max", "_late_max_total", "_late_sum", "_start", "_steps",
-                 "_ticks", "catchup", "overruns", "skipped", "ticks_total")
+                 "_ticks", "catchup", "clock_step_max", "clock_steps", "overruns", "skipped",
+                 "ticks_total")
 
     def __init__(self, now: float, cpu: float) -> None:
-        self.ticks_total = self.catchup = self.skipped = self.overruns = 0
-        self._late_max_total = 0.0
+        self.ticks_total = self.catchup = self.skipped = self.overruns = self.clock_steps = 0
+        self._late_max_total = self.clock_step_max = 0.0
         self._reset(now, cpu)
+
+    def clock_step(self, step: float) -> None:
+        self.clock_steps += 1
+        self.clock_step_max = max(self.clock_step_max, abs(step))
 
     def _reset(self, now: float, cpu: float) -> None:
         self._start, self._cpu0 = now, cpu
@@ -76,6 +106,8 @@ class TickStats:
             "tick.catchup_steps": self.catchup,
             "tick.skipped_steps": self.skipped,
             "tick.overruns": self.overruns,
+            "clock.steps": self.clock_steps,
+            "clock.step_max_ms": round(1e3 * self.clock_step_max, 3),
             "cpu_pct": round(100.0 * (cpu - self._cpu0) / span, 1),
         }
         self._reset(now, cpu)

@@ -28,7 +28,11 @@ subscribes to those keys (only those) and answers bearing queries of a real agen
 latest pose (``t`` is that pose's stamp); before the first pose it replies ``no_pose``.
 
 Time. ONE loop runs at ``rates.world_hz``: tick k is due at ``t0 + k dt`` on the monotonic
-clock (no drift), and the dynamics advance with the fixed ``dt = 1 / world_hz``. Mission time
+clock (no drift), and the dynamics advance with the fixed ``dt = 1 / world_hz``. The fleet's
+time is the wall clock (every other process reads it), so when the wall clock steps away from
+the monotonic one by more than ``parts.CLOCK_STEP_S`` (a suspended virtual machine, an NTP
+step) the schedule follows it (``parts.reanchor``): forward like a stall, backward by holding
+the next tick; counted as ``clock.steps``. Mission time
 of tick k is ``T0 + k dt``, where ``T0`` is the :class:`~deploy.session.MissionClock` reading
 at ``t0``; stamps are therefore the physics time of the state they describe, unperturbed by
 scheduling lateness. A late loop catches up with extra steps (up to ``MAX_CATCHUP_S``), and
@@ -84,6 +88,7 @@ from world.parts import (
     TickStats,
     bind_vehicles,
     link_totals,
+    reanchor,
 )
 
 ROLE: Final = "world"
@@ -160,8 +165,8 @@ class World:
         self.entities: list[Any] = []
         self.metrics_pub: Any = None
         self.vehicle_pubs: dict[int, Any] = {}
-        clock = MissionClock(settings.epoch)
-        self.offset = clock.now() - time.monotonic()  # mission time = monotonic + offset
+        self.clock = MissionClock(settings.epoch)  # the fleet's time: the wall clock
+        self.offset = self.clock.now() - time.monotonic()  # mission time = monotonic + offset
         self.t_state = time.monotonic() + self.offset
         self.recording = Recording(settings.run_dir, "world", settings.recording_id)
         self.stats = TickStats(time.monotonic(), time.process_time())
@@ -250,6 +255,10 @@ class World:
                 for key, _ in sel.select(max(0.0, deadline - now)):
                     key.data(time.monotonic() + self.offset)
                 now = time.monotonic()
+                t0, self.offset, step = reanchor(t0, self.offset, now, self.clock.now())
+                if step:  # the wall clock stepped (a suspended VM, NTP): follow it
+                    self.stats.clock_step(step)
+                    deadline = t0 + (k + 1) * dt
                 if now < deadline or self.inbox.stop:
                     continue
                 steps = max(k + 1, int((now - t0) / dt)) - k  # ticks due, >= 1

@@ -325,6 +325,7 @@ def test_agent_cannot_use_another_agents_access_channel(
     reads its neighbour's row and writes its own; it cannot speak on agent 3's channel, hear
     agent 3's replies, or read a row other than its own and its neighbour's."""
     p = deployment.p
+    T = 1000.0  # newer than any row the module's other tests write to the shared deployment
     a2, a3 = open_as("agent-2"), open_as("agent-3")
     heard: dict[int, queue.SimpleQueue[wire.CloudReply]] = {
         2: queue.SimpleQueue(),
@@ -360,17 +361,19 @@ def test_agent_cannot_use_another_agents_access_channel(
                 return reply.body
         return None
 
-    assert ask(a2, 2, wire.RowUpload(1, row(2, 3.0)), heard[2]) == wire.WriteAck(
-        2, 3.0, True, "stored"
+    assert ask(a2, 2, wire.RowUpload(1, row(2, T + 3.0)), heard[2]) == wire.WriteAck(
+        2, T + 3.0, True, "stored"
     )
-    assert ask(a3, 3, wire.RowUpload(2, row(3, 4.0)), own3) == wire.WriteAck(3, 4.0, True, "stored")
-    assert ask(a2, 2, wire.RowRequest(3, 3), heard[2]) == row(3, 4.0)  # its neighbour
+    assert ask(a3, 3, wire.RowUpload(2, row(3, T + 4.0)), own3) == wire.WriteAck(
+        3, T + 4.0, True, "stored"
+    )
+    assert ask(a2, 2, wire.RowRequest(3, 3), heard[2]) == row(3, T + 4.0)  # its neighbour
     refused = ask(a2, 2, wire.RowRequest(4, 1), heard[2])  # not its neighbour: the cloud says no
     assert isinstance(refused, wire.ErrorReply) and refused.reason == "forbidden"
-    a2.put(wire.request_key(p, 3), wire.encode(wire.RowUpload(5, row(3, 9.0))))  # denied
+    a2.put(wire.request_key(p, 3), wire.encode(wire.RowUpload(5, row(3, T + 9.0))))  # denied
     # agent 2's next request follows the forged one on the same link: had the router let the
     # forged upload through, the cloud would have stored it before answering this
-    assert ask(a2, 2, wire.RowRequest(6, 3), heard[2]) == row(3, 4.0)
+    assert ask(a2, 2, wire.RowRequest(6, 3), heard[2]) == row(3, T + 4.0)
     assert heard[3].empty()  # agent 2 never heard agent 3's replies
     for sub in subs:
         sub.undeclare()

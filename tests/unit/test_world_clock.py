@@ -1,0 +1,44 @@
+"""The world follows the fleet's wall clock when it steps (world.parts.reanchor).
+
+Found by a CI run on 2026-12-18: the virtual machine's wall clock came back seconds ahead of
+its monotonic clock, the world (scheduled on the monotonic clock) kept stamping poses 0.3-7 s
+behind every other process, and the agents flew their dead reckoning off the circle."""
+
+import pytest
+
+from world.parts import CLOCK_STEP_S, reanchor
+
+DT = 0.005
+
+
+def mission_of_tick(t0: float, offset: float, k: int) -> float:
+    return t0 + offset + k * DT
+
+
+def test_no_step_within_the_threshold() -> None:
+    """NTP slews (at most 0.5 ms/s) and clock-reading jitter leave the schedule alone."""
+    t0, offset = 100.0, -90.0
+    mono = 130.0
+    wall = mono + offset + 0.9 * CLOCK_STEP_S
+    assert reanchor(t0, offset, mono, wall) == (t0, offset, 0.0)
+
+
+@pytest.mark.parametrize("step", [0.3, 7.0, -0.05, -2.0])
+def test_a_step_moves_the_schedule_not_the_ticks_mission_times(step: float) -> None:
+    t0, offset, k = 100.0, -90.0, 5000
+    mono = t0 + k * DT + 0.001  # tick k + 1 not yet due
+    new_t0, new_offset, seen = reanchor(t0, offset, mono, mono + offset + step)
+    assert seen == pytest.approx(step)
+    # mission time now reads the wall clock again
+    assert mono + new_offset == pytest.approx(mono + offset + step)
+    # the ticks already taken keep their mission times (stamps stay consistent)
+    assert mission_of_tick(new_t0, new_offset, k) == pytest.approx(mission_of_tick(t0, offset, k))
+    # forward: the gap's ticks are due at once (catch-up / skip); back: the next tick waits
+    # until the wall clock has come back
+    next_due = new_t0 + (k + 1) * DT
+    if step > 0:
+        assert int((mono - new_t0) / DT) - k == pytest.approx(step / DT, abs=1)
+    else:
+        assert next_due - mono == pytest.approx(-step + DT - 0.001)
+    # and once followed, the same clocks give no further step
+    assert reanchor(new_t0, new_offset, mono, mono + offset + step)[2] == 0.0
