@@ -281,21 +281,22 @@ class Repository:
 
 # --------------------------------------------------------------------------- Zenoh shell
 
-_STOP: Final = ("stop", None)
+_STOP: Final = ("stop", None, 0.0)
 
 
 class _Inbox:
-    """The one queue that Zenoh callbacks and signal handlers feed (``put`` is reentrant)."""
+    """The one queue that Zenoh callbacks and signal handlers feed (``put`` is reentrant);
+    each item carries the ``perf_counter`` instant it arrived."""
 
     def __init__(self) -> None:
-        self.items: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
+        self.items: queue.SimpleQueue[tuple[str, Any, float]] = queue.SimpleQueue()
         self._lock = threading.Lock()
         self.dropped = 0
 
     def sink(self, kind: str) -> Callable[[Any], None]:
         def enqueue(item: Any) -> None:
             if self.items.qsize() < MAX_BACKLOG:
-                self.items.put((kind, item))
+                self.items.put((kind, item, time.perf_counter()))
                 return
             with self._lock:
                 self.dropped += 1
@@ -303,6 +304,47 @@ class _Inbox:
                 item.drop()
 
         return enqueue
+
+
+class ServiceTimes:
+    """How long requests spend in the cloud: from the Zenoh callback that received one to its
+    reply handed back to Zenoh (inbox, group commit, encoding) [s].  Per metrics window
+    (p50, p99, max, reset by :meth:`snapshot`) and over the whole run (max)."""
+
+    KEEP: Final = 100_000  # samples kept per window and per run (beyond: newest dropped)
+
+    def __init__(self) -> None:
+        self._window: list[float] = []
+        self._run: list[float] = []
+        self.count = 0
+        self.max_total = 0.0
+
+    def record(self, seconds: float) -> None:
+        self.count += 1
+        self.max_total = max(self.max_total, seconds)
+        for kept in (self._window, self._run):
+            if len(kept) < self.KEEP:
+                kept.append(seconds)
+
+    def snapshot(self) -> dict[str, wire.MetricValue]:
+        """The window's p50, p99 and max [ms], the run's max and count; resets the window."""
+        out = {**_quantiles_ms(self._window), "serve_max_total_ms": 1e3 * self.max_total}
+        self._window = []
+        return {**{k: round(v, 3) for k, v in out.items()}, "served": self.count}
+
+    def summary(self) -> dict[str, float | int]:
+        """The whole run's p50, p99 and max [ms] and count (for ``metrics/cloud.json``)."""
+        out = {k: round(v, 3) for k, v in _quantiles_ms(self._run).items()}
+        return {**out, "served": self.count}
+
+
+def _quantiles_ms(samples: list[float]) -> dict[str, float]:
+    w = sorted(samples)
+
+    def ms(q: float) -> float:
+        return 1e3 * w[min(len(w) - 1, int(q * len(w)))] if w else 0.0
+
+    return {"serve_p50_ms": ms(0.5), "serve_p99_ms": ms(0.99), "serve_max_ms": ms(1.0)}
 
 
 def _send(query: zenoh.Query, out: list[Reply] | Reply | ErrorOut) -> bool:
@@ -340,19 +382,21 @@ def main(conf: zenoh.Config, settings: Settings) -> int:
             table = RowTable(settings.n, store.load_all())
             repo = Repository(p, table, store)
             rec = Recording(settings.run_dir or Path("."), "cloud", settings.recording_id)
+            service: dict[str, float | int] = {}  # the requests' service times, once served
             try:
                 with contextlib.ExitStack() as sessions:
                     session = sessions.enter_context(open_session(conf, settings.open_timeout))
                     channel = session
                     if settings.access_listen:
                         channel = sessions.enter_context(_open_access(settings.access_listen))
-                    _serve(session, channel, p, settings, repo, store, inbox, rec)
+                    service = _serve(session, channel, p, settings, repo, store, inbox, rec)
             finally:
                 rec.close()
                 if settings.run_dir is not None:
                     out = settings.run_dir / "metrics"
                     out.mkdir(parents=True, exist_ok=True)
-                    (out / "cloud.json").write_text(json.dumps(repo.counters(), indent=1))
+                    final = {**repo.counters(), **service}
+                    (out / "cloud.json").write_text(json.dumps(final, indent=1))
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
@@ -391,7 +435,7 @@ def _serve(
     store: RowStore,
     inbox: _Inbox,
     rec: Recording,
-) -> None:
+) -> dict[str, float | int]:
     row_pattern = wire.row_key(p, "*")
     write_pattern = wire.write_key(p, "*")
     entities = [
@@ -413,12 +457,14 @@ def _serve(
         }
         _write_ready(settings.ready_file, info)
     failed_replies = 0
+    served = ServiceTimes()
     next_metrics = time.monotonic()
     while True:
         now = time.monotonic()
         if now >= next_metrics:
             values = repo.counters()
             values.update(dropped=inbox.dropped, failed_replies=failed_replies)
+            values.update(served.snapshot())
             publisher.put(wire.encode(wire.Metrics(ROLE, NAME, time.time(), values)))
             store.flush()
             next_metrics = max(next_metrics + settings.metrics_period, now)
@@ -435,11 +481,11 @@ def _serve(
             while len(batch) < MAX_BATCH:
                 batch.append(inbox.items.get_nowait())
         repo.begin_batch()
-        answers: list[tuple[zenoh.Query, list[Reply] | Reply | ErrorOut]] = []
-        replies: list[tuple[int, wire.CloudReply]] = []
+        answers: list[tuple[zenoh.Query, list[Reply] | Reply | ErrorOut, float]] = []
+        replies: list[tuple[int, wire.CloudReply, float]] = []
         stop = False
         try:
-            for kind, item in batch:
+            for kind, item, arrived in batch:
                 if kind == "stop":
                     stop = True
                 elif kind == "put":
@@ -449,13 +495,13 @@ def _serve(
                 elif kind == "request":
                     answer = repo.request(str(item.key_expr), item.payload.to_bytes())
                     if answer is not None:
-                        replies.append(answer)
+                        replies.append((*answer, arrived))
                 elif kind == "read":
                     reader = item.parameters.get(wire.READER_PARAM)
-                    answers.append((item, repo.read(item.key_expr.intersects, reader)))
+                    answers.append((item, repo.read(item.key_expr.intersects, reader), arrived))
                 else:
                     payload = item.payload.to_bytes() if item.payload is not None else None
-                    answers.append((item, repo.write(str(item.key_expr), payload)))
+                    answers.append((item, repo.write(str(item.key_expr), payload), arrived))
         finally:
             repo.commit()
         if rec.enabled:
@@ -463,17 +509,20 @@ def _serve(
                 rec.scalar(row.tau, f"cloud/omega/{row.agent}", row.omega)
                 rec.text(row.tau, "cloud/writes", f"agent {row.agent}: tau_next={row.tau_next:.3f}")
             repo.committed = []
-        for query, out in answers:
+        for query, out, arrived in answers:
             with query:
                 failed_replies += 0 if _send(query, out) else 1
-        for asker, reply in replies:
+            served.record(time.perf_counter() - arrived)
+        for asker, reply, arrived in replies:
             if asker <= settings.n:
                 reply_to[asker - 1].put(wire.encode(reply))
             else:  # an id outside the fleet: no publisher declared for it
                 channel.put(wire.reply_key(p, asker), wire.encode(reply))
+            served.record(time.perf_counter() - arrived)
         if stop:
             break
     token.undeclare()
     publisher.undeclare()
     for entity in [*entities, *reply_to]:
         entity.undeclare()
+    return served.summary()

@@ -123,3 +123,21 @@ def test_starting_rows_must_fit_the_fleet(start: dict[int, CloudRow]) -> None:
 def test_fleet_size_must_be_positive_int(n: int) -> None:
     with pytest.raises(ValueError):
         RowTable(n)
+
+
+def test_service_times_report_the_window_and_the_run() -> None:
+    """The cloud's service-time figures: per window (reset by each snapshot) and per run."""
+    from cloud.service import ServiceTimes
+
+    st = ServiceTimes()
+    for k in range(100):
+        st.record(1e-4 * (k + 1))  # 0.1 .. 10 ms
+    first = st.snapshot()
+    assert first["serve_p50_ms"] == 5.1 and first["serve_p99_ms"] == 10.0
+    assert first["serve_max_ms"] == 10.0 and first["served"] == 100
+    st.record(0.002)
+    second = st.snapshot()
+    assert second["serve_max_ms"] == 2.0 and second["serve_max_total_ms"] == 10.0
+    assert st.snapshot()["serve_max_ms"] == 0.0  # an empty window
+    run = st.summary()
+    assert run["served"] == 101 and run["serve_max_ms"] == 10.0 and run["serve_p50_ms"] == 5.0
