@@ -33,6 +33,7 @@ from deploy.config import DeployConfig
 from deploy.linkmodel import LinkModel
 from deploy.recording import Recording
 from deploy.session import (
+    GcPauses,
     MissionClock,
     cloud_link_config,
     control_params,
@@ -290,6 +291,8 @@ def main(
         ]
         token = session.liveliness().declare_token(wire.alive_key(p, "agent", str(i)))
         write_ready(st.ready_file, {"agent": i})
+        gc_pauses = GcPauses()
+        gc_pauses.start()  # the start-up heap frozen: shorter collector pauses in flight
         bad = 0
         last_status: tuple[bool, str, bool] | None = None
         while True:
@@ -345,6 +348,7 @@ def main(
     rec.close()
     out = shell.metrics()
     out["bad_inputs"] = bad
+    out["gc"] = gc_pauses.as_dict()
     out["clock"] = {
         "synced": synced is not None,
         "offset_s": synced.offset if synced else 0.0,

@@ -55,6 +55,44 @@ def cloud_link_config(endpoints: Sequence[str]) -> Any:
     return conf
 
 
+class GcPauses:
+    """How long this process's garbage collector stops it: a pass of generation 2 walks every
+    tracked object (6 ms for an agent's start-up heap here), and the process's Zenoh
+    callbacks and loop wait meanwhile.  :meth:`start` collects and freezes the start-up heap
+    (as the world does; a frozen object is never walked again) and times every later pass
+    with ``gc.callbacks``."""
+
+    def __init__(self) -> None:
+        self.count = [0, 0, 0]
+        self.max_s = [0.0, 0.0, 0.0]
+        self.total_s = 0.0
+        self._t = 0.0
+
+    def start(self) -> None:
+        import gc
+
+        gc.collect()
+        gc.freeze()
+        gc.callbacks.append(self._on_gc)
+
+    def _on_gc(self, phase: str, info: dict[str, int]) -> None:
+        if phase == "start":
+            self._t = time.perf_counter()
+            return
+        took, g = time.perf_counter() - self._t, info["generation"]
+        self.count[g] += 1
+        self.max_s[g] = max(self.max_s[g], took)
+        self.total_s += took
+
+    def as_dict(self) -> dict[str, float | int]:
+        """Passes per generation and the longest of each [ms], and the total [ms]."""
+        out: dict[str, float | int] = {"total_ms": round(1e3 * self.total_s, 3)}
+        for g in range(3):
+            out[f"gen{g}_count"] = self.count[g]
+            out[f"gen{g}_max_ms"] = round(1e3 * self.max_s[g], 3)
+        return out
+
+
 def open_session(conf: Any, timeout: float) -> Any:
     """Open a session, retrying for ``timeout`` [s] (a client fails at once without a router)."""
     import zenoh
@@ -87,6 +125,40 @@ class MissionClock:
 
     def now(self) -> float:
         return time.time() - self.epoch + self.offset
+
+
+CLOCK_STEP_S: Final = 0.002
+"""How far the wall clock may move from a process's monotonic time base before the process
+follows it [s]: far above the drift of an NTP slew (at most 0.5 ms/s, so a re-anchoring
+every few seconds at worst), far below what breaks a fleet. A CI run on 2026-12-18 had the
+wall clock come back seconds ahead of the monotonic one (most likely a suspended virtual
+machine). The world and the radio, scheduled on the monotonic clock, then stamped poses and
+statuses seconds behind every other process's clock (docs/FAULTS.md §11)."""
+
+
+class FleetClock:
+    """The fleet's mission time (:class:`MissionClock`, the wall clock) read through the
+    monotonic clock, which does not jitter with the wall clock's corrections, re-anchored
+    whenever the two part by more than :data:`CLOCK_STEP_S`. Forward steps are followed at
+    once; after a backward step the time reads earlier (deadlines in it wait).
+    ``steps`` and ``step_max`` count what was followed."""
+
+    def __init__(self, mission: MissionClock) -> None:
+        self.mission = mission
+        self.offset = mission.now() - time.monotonic()
+        self.steps = 0
+        self.step_max = 0.0
+
+    def __call__(self) -> float:
+        mono = time.monotonic()
+        t = mono + self.offset
+        wall = self.mission.now()
+        if abs(wall - t) > CLOCK_STEP_S:
+            self.steps += 1
+            self.step_max = max(self.step_max, abs(wall - t))
+            self.offset = wall - mono
+            return wall
+        return t
 
 
 def add_common_args(ap: argparse.ArgumentParser) -> None:

@@ -58,7 +58,7 @@ from typing import Any, Final
 from deploy import wire
 from deploy.config import DeployConfig, RadioSection
 from deploy.recording import Recording
-from deploy.session import write_ready
+from deploy.session import FleetClock, MissionClock, write_ready
 from radio.served_vehicle import Vehicle, open_vehicle
 from radio.vehicle_link import LinkState, OffboardStartup
 from radio.watchdog import (
@@ -166,8 +166,9 @@ class Bridge:
         self.p = settings.cfg.key_prefix
         self._publish = publish
         self.inbox = inbox
-        offset = (time.time() - settings.epoch) - time.monotonic()
-        self.clock: Callable[[], float] = lambda: time.monotonic() + offset
+        # the fleet's time, following the wall clock's steps (deploy.session.FleetClock)
+        self.fleet_clock = FleetClock(MissionClock(settings.epoch))
+        self.clock: Callable[[], float] = self.fleet_clock
         self.latency = LatencyWindow()
         self.inbox_wait = LatencyWindow()
         """From a Zenoh callback's enqueue to the loop's handling [s] (the bridge's own share)."""
@@ -546,6 +547,8 @@ class Bridge:
             "values": self.metrics(),
             "latency": self.latency.summary(),
             "inbox_wait": self.inbox_wait.summary(),
+            "clock": {"steps": self.fleet_clock.steps,
+                      "step_max_ms": round(1e3 * self.fleet_clock.step_max, 3)},
             "vehicles": per_vehicle,
         }
 

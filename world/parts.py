@@ -17,7 +17,7 @@ import zenoh
 from deploy import wire
 from deploy.config import DeployConfig
 from deploy.linkmodel import DelayLine, LinkCounters, LinkModel
-from deploy.session import initial_positions
+from deploy.session import CLOCK_STEP_S, initial_positions
 from world.mavlink_vehicle import MavlinkVehicle
 from world.vehicle import VehicleParams, VehicleState
 
@@ -33,14 +33,6 @@ class Reject(Exception):
         super().__init__(f"{reason}: {detail}")
         self.reason = reason
         self.detail = detail[: wire.STR_MAX]
-
-
-CLOCK_STEP_S: Final = 0.002
-"""How far the wall clock may move from the world's monotonic time base before the world
-follows it [s]: far above the drift of an NTP slew (at most 0.5 ms/s, re-anchored every few
-seconds at worst), far below what breaks the fleet (a suspended virtual machine's wall clock
-came back seconds ahead of its monotonic clock; the world kept stamping poses seconds behind
-every other process's clock)."""
 
 
 def reanchor(

@@ -42,3 +42,26 @@ def test_a_step_moves_the_schedule_not_the_ticks_mission_times(step: float) -> N
         assert next_due - mono == pytest.approx(-step + DT - 0.001)
     # and once followed, the same clocks give no further step
     assert reanchor(new_t0, new_offset, mono, mono + offset + step)[2] == 0.0
+
+
+def test_the_fleet_clock_follows_a_wall_clock_step(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The radio's clock (deploy.session.FleetClock): smooth on the monotonic clock, and on
+    the wall clock again as soon as the two part by more than CLOCK_STEP_S."""
+    import time
+
+    from deploy.session import FleetClock, MissionClock
+
+    wall, mono = [1000.0], [50.0]
+    monkeypatch.setattr(time, "time", lambda: wall[0])
+    monkeypatch.setattr(time, "monotonic", lambda: mono[0])
+    clock = FleetClock(MissionClock(epoch=990.0))
+    assert clock() == pytest.approx(10.0)
+    mono[0] += 1.0
+    wall[0] += 1.0 + 0.5 * CLOCK_STEP_S  # reading jitter / slew: the monotonic time stands
+    assert clock() == pytest.approx(11.0) and clock.steps == 0
+    wall[0] += 7.0  # the VM was suspended: the wall clock comes back 7 s ahead
+    assert clock() == pytest.approx(18.0 + 0.5 * CLOCK_STEP_S) and clock.steps == 1
+    mono[0] += 0.5
+    wall[0] += 0.5
+    assert clock() == pytest.approx(18.5 + 0.5 * CLOCK_STEP_S) and clock.steps == 1
+    assert clock.step_max == pytest.approx(7.0, abs=CLOCK_STEP_S)
