@@ -52,6 +52,7 @@ from cloud.store import RowStore
 from cloud.table import Reject, RowTable
 from deploy import wire
 from deploy.recording import Recording
+from deploy.router import router_config
 from deploy.session import direct, open_session
 
 ROLE: Final = "cloud"
@@ -406,24 +407,16 @@ def main(conf: zenoh.Config, settings: Settings) -> int:
 
 
 def _open_access(listen: tuple[str, ...]) -> zenoh.Session:
-    """The direct link's session, or a clear exit when it cannot listen there."""
+    """The direct link's session -- a router of its own listening on ``listen``, connected to
+    nothing, that only the agents' access channel uses -- or a clear exit when it cannot
+    listen there."""
     try:
-        return zenoh.open(access_listener_config(listen))
+        return zenoh.open(router_config(listen))
     except zenoh.ZError as exc:
         raise SystemExit(
             f"cloud: error: cannot listen for the agents' access channel at "
             f"{', '.join(listen)} (cloud.listen, --access-listen): {exc}"
         ) from None
-
-
-def access_listener_config(listen: tuple[str, ...]) -> zenoh.Config:
-    """The direct link's session: a router listening on ``listen``, connected to nothing,
-    multicast scouting off, that only the agents' access channel uses."""
-    conf = zenoh.Config()
-    conf.insert_json5("mode", json.dumps("router"))
-    conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
-    conf.insert_json5("scouting/multicast/enabled", json.dumps(False))
-    return conf
 
 
 def _serve(
