@@ -5,7 +5,13 @@ from __future__ import annotations
 import math
 
 from agent.core.geometry import TWO_PI
-from deploy.faults.analysis import acked_uploads, recovery_time, row_problems, window_errors
+from deploy.faults.analysis import (
+    acked_uploads,
+    estimate_offset,
+    recovery_time,
+    row_problems,
+    window_errors,
+)
 from deploy.faults.results import Check, FaultResult, outcome_of
 from deploy.faults.runner import RunRecord
 from deploy.faults.settings import TAIL_S, TOL
@@ -68,9 +74,47 @@ def formation_check(rec: RunRecord, tol: float = TOL, name: str = "formation") -
         return Check(name, False, "no poses in the tail window")
     d_star = rec.cfg.fleet.d_star
     ok = q90[0] < tol * d_star and q90[1] < tol * TWO_PI / rec.n
-    return Check(name, ok, f"last {TAIL_S:.0f} s, p90 (max): |dist-D*| {q90[0]:.3f} "
-                 f"({worst[0]:.3f}) m, |beta-2pi/N| {q90[1]:.3f} ({worst[1]:.3f}) rad; "
-                 f"tolerance {tol:.0%} = {tol * d_star:.3f} m, {tol * TWO_PI / rec.n:.3f} rad")
+    detail = (f"last {TAIL_S:.0f} s, p90 (max): |dist-D*| {q90[0]:.3f} "
+              f"({worst[0]:.3f}) m, |beta-2pi/N| {q90[1]:.3f} ({worst[1]:.3f}) rad; "
+              f"tolerance {tol:.0%} = {tol * d_star:.3f} m, {tol * TWO_PI / rec.n:.3f} rad")
+    if not ok:  # what a failure on a machine we cannot look at needs said
+        detail += "; " + formation_diagnosis(rec)
+    return Check(name, ok, detail)
+
+
+def formation_diagnosis(rec: RunRecord) -> str:
+    """Why a formation may be off, in one line: the true gaps β_i at the end, each agent's
+    last access (β̂, ω), each agent's clock against this process's over the tail (its
+    telemetry stamps against their arrival, :func:`estimate_offset`) and its own clock
+    synchronisation, and the wall-clock steps the world and radios followed."""
+    series = rec.series()
+    gaps = " ".join(f"{b:.2f}" for b in series[-1][2]) if series else "-"
+    t1 = rec.marks.get("stop", math.inf)
+    last, clocks, x_err = [], [], []
+    for i in range(1, rec.n + 1):
+        acc = [a for a in rec.probe.accesses.get(i, []) if a.beta_hat is not None]
+        last.append(f"{i}: {acc[-1].beta_hat:.2f}/{acc[-1].omega:.2f}" if acc else f"{i}: -")
+        tail = [(m.t, arr) for m, arr in rec.probe.telemetry
+                if m.agent == i and t1 - TAIL_S <= arr <= t1]
+        stamp = estimate_offset(tail) - rec.offsets.get(i, 0.0)
+        sync = rec.agent_metrics(i).get("clock", {}).get("offset_s", math.nan)
+        clocks.append(f"{i}: {1e3 * stamp:+.1f}/{1e3 * sync:+.2f}")
+        mine = [m for m, _ in rec.probe.telemetry if m.agent == i]
+        tx, ty = rec.target
+        x_err.append(f"{math.hypot(mine[-1].x_hat - tx, mine[-1].y_hat - ty):.3f}"
+                     if mine else "-")
+    steps = []
+    for name, m in sorted(rec.processes.items()):
+        clock = m.get("clock") or {}
+        if name == "world":
+            clock = {"steps": m.get("main", {}).get("clock.steps"),
+                     "step_max_ms": m.get("main", {}).get("clock.step_max_ms")}
+        if clock.get("steps"):
+            steps.append(f"{name} {clock['steps']}x up to {clock.get('step_max_ms')} ms")
+    return (f"gaps at the end [rad] {gaps}; last beta_hat/omega {', '.join(last)}; "
+            f"|x_hat - target| [m] {' '.join(x_err)}; "
+            f"clocks [ms] (telemetry stamp - arrival over the tail / own sync) "
+            f"{', '.join(clocks)}; wall-clock steps followed: {', '.join(steps) or 'none'}")
 
 
 def finish(

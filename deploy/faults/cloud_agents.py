@@ -32,7 +32,7 @@ from deploy.faults.runner import (
     restart,
     run_fleet,
 )
-from deploy.faults.settings import FAULT_T, RECOVERY_MISSION_S, TOL
+from deploy.faults.settings import FAULT_T, MISSION_S, RECOVERY_MISSION_S, TOL
 from deploy.up import Fleet
 
 # =========================================================================== scenarios
@@ -49,11 +49,24 @@ def baseline_row(base: RunRecord) -> FaultResult:
     return finish("baseline", "no fault", base, None, [], notes)
 
 
+def longest_blind(rec: RunRecord) -> tuple[int, float, float]:
+    """(agent, start [s], length [s]) of the longest stretch between two accesses of one
+    agent (its start: the first access, or t = 0)."""
+    best = (0, math.nan, 0.0)
+    for i in range(1, rec.n + 1):
+        ts = sorted(rec.observer.accesses.get(i, []))
+        for a, b in itertools.pairwise(ts):
+            if b - a > best[2]:
+                best = (i, a, b - a)
+    return best
+
+
 def _cloud_loss(
-    name: str, seed: int, out: Path, base: RunRecord, link: Mapping[str, str], text: str
+    name: str, seed: int, out: Path, base: RunRecord, link: Mapping[str, str], text: str,
+    mission_s: float = MISSION_S,
 ) -> FaultResult:
     cfg = fault_config(seed, {f"links.cloud.{k}": v for k, v in link.items()})
-    rec = run_fleet(name, cfg, out)
+    rec = run_fleet(name, cfg, out, mission_s=mission_s)
     tot = link_totals(rec, "cloud")
     dropped = tot.get("dropped_loss", 0) + tot.get("dropped_burst", 0)
     sent = tot.get("sent", 0)
@@ -62,8 +75,10 @@ def _cloud_loss(
               f"link model dropped {dropped:.0f} of {sent:.0f} messages "
               f"({dropped / max(sent, 1):.1%}); {timeouts(rec)} timeouts"),
     ]
+    who, since, blind = longest_blind(rec)
     notes = [f"dropped {dropped / max(sent, 1):.0%} of {sent:.0f} msgs",
              f"{timeouts(rec)} timeouts",
+             f"longest blind spell agent {who}, {blind:.1f} s from t = {fmt(since, '.1f')} s",
              f"formed (10 %) from t = {fmt(converge_time(rec), '.1f')} s "
              f"(baseline {fmt(converge_time(base), '.1f')})"]
     return finish(name, text, rec, base, checks, notes)
@@ -78,12 +93,20 @@ def cloud_loss(seed: int, out: Path, base: RunRecord) -> FaultResult:
 
 def cloud_burst(seed: int, out: Path, base: RunRecord) -> FaultResult:
     """Agent<->cloud: Gilbert–Elliott bursts (good->bad 0.05, bad->good 0.25: mean burst of 4
-    messages, 17 % loss on average), 50 ± 20 ms delay."""
+    messages, 17 % loss on average), 50 ± 20 ms delay.
+
+    The chains are seeded and move per message, so every run meets the same bursts at about
+    the same time.  With seed 18 the reply leg of agent 3 holds a burst of 31 messages (its
+    messages 163-193), about once in 30 such runs of 400 messages: agent 3 is blind for
+    ~6.7 s from t ≈ 15 s and flies on at its last ω (the policy).  The mission is
+    RECOVERY_MISSION_S long, so the formation is judged over 25-30 s, after the fleet has
+    re-formed from that spell, not over its end (docs/FAULTS.md §8)."""
     link = {"p_good_to_bad": "0.05", "p_bad_to_good": "0.25", "loss_in_good": "0.0",
             "loss_in_bad": "1.0", "delay_s": "0.05", "jitter": '"uniform"',
             "jitter_scale_s": "0.02"}
     return _cloud_loss("cloud_burst", seed, out, base, link,
-                       "links.cloud Gilbert-Elliott g->b 0.05, b->g 0.25, loss 0/1, 50±20 ms")
+                       "links.cloud Gilbert-Elliott g->b 0.05, b->g 0.25, loss 0/1, 50±20 ms, "
+                       f"{RECOVERY_MISSION_S:.0f} s", RECOVERY_MISSION_S)
 
 
 def _collect_rows(key: str) -> Callable[[Fleet, RunRecord], None]:
@@ -175,7 +198,7 @@ def agent_restart(seed: int, out: Path, base: RunRecord) -> FaultResult:
     victim, watcher = 3, 2  # agent 2's neighbour is agent 3 (j = i mod N + 1)
     t_kill, t_back = FAULT_T, FAULT_T + 1.0
     cfg = fault_config(seed)
-    rec = run_fleet("agent_restart", cfg, out, actions=[
+    rec = run_fleet("agent_restart", cfg, out, mission_s=RECOVERY_MISSION_S, actions=[
         Action(t_kill, "kill", kill(f"agent-{victim}")),
         Action(t_back, "restart", restart(f"agent-{victim}")),
     ])

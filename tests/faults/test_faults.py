@@ -116,6 +116,53 @@ def test_window_errors_quantile_ignores_a_short_excursion():
     assert faults.window_errors(ser, 30.0, 31.0, 5) is None
 
 
+def _record(clock_of_3: float) -> faults.RunRecord:
+    """A finished run of 5 in memory: a biased ring, agent 3's clock ``clock_of_3`` s ahead
+    (its telemetry stamps against their arrival), the world having followed two steps."""
+    from types import SimpleNamespace
+
+    from deploy import wire
+
+    gaps = [1.0, 1.0, 2.287, 1.0, 1.0]  # agent 3's gap 1.03 rad too wide
+    series = [(t * 0.1, [0.0] * 5, gaps) for t in range(300)]
+    acc = {i: [AccessInfo(29.0, 1.5, 2.0, 29.7), AccessInfo(29.8, None, 0.5, 30.0)]
+           for i in range(1, 6)}
+    telemetry = [(wire.AgentTelemetry(i, t + 0.001 + (clock_of_3 if i == 3 else 0.0), 0.5,
+                                      0.0, 1.5, 2.0, 30.0, -1.0, 9, 9), t + 0.001)
+                 for t in (26.0, 27.0, 28.0) for i in range(1, 6)]
+    accesses = {i: [0.5 * k for k in range(60)] for i in range(1, 6)}
+    accesses[2] = [0.5, 1.0, 8.0, 8.5]  # blind from 1.0 s to 8.0 s
+    return faults.RunRecord(
+        "x", faults.fault_config(faults.SEED), Path("/nonexistent"),
+        observer=SimpleNamespace(series=lambda: series, accesses=accesses),
+        probe=SimpleNamespace(accesses=acc, telemetry=telemetry),
+        marks={"stop": 30.0},
+        processes={"world": {"main": {"clock.steps": 2, "clock.step_max_ms": 812.5}},
+                   **{f"agent-{i}": {"clock": {"offset_s": 1e-4}} for i in range(1, 6)}},
+    )
+
+
+def test_a_failed_formation_says_what_each_agent_saw_and_its_clock():
+    rec = _record(clock_of_3=0.8)
+    check = faults.formation_check(rec)
+    assert not check.ok
+    assert "gaps at the end [rad] 1.00 1.00 2.29 1.00 1.00" in check.detail
+    assert "last beta_hat/omega 1: 1.50/2.00" in check.detail  # the last access with a row
+    assert "3: +800.0/+0.10" in check.detail  # 0.8 s ahead, though its own sync said 0.1 ms
+    assert "1: +0.0/+0.10" in check.detail
+    assert "|x_hat - target| [m] 0.500" in check.detail
+    assert "world 2x up to 812.5 ms" in check.detail
+    assert faults.longest_blind(rec) == (2, 1.0, 7.0)
+
+
+def test_a_formation_that_holds_is_reported_short():
+    rec = _record(0.0)
+    rec.observer.series = lambda: [(t * 0.1, [0.0] * 5, [TWO_PI / 5] * 5) for t in range(300)]
+    rec.extras.clear()
+    check = faults.formation_check(rec)
+    assert check.ok and "gaps at the end" not in check.detail
+
+
 @pytest.mark.parametrize("omega", [0.5, 1.757, -1.0])
 def test_angular_rate_of_a_circle(omega):
     poses = [(k * 0.05, 2.0 + math.cos(omega * k * 0.05), 1.0 + math.sin(omega * k * 0.05))
