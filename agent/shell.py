@@ -495,6 +495,12 @@ class AgentShell:
             "access_rtt_p99_s": pct(0.99),
             "pose_noise_std_m": self.core.pose_noise.std,  # learnt from the poses (C5')
             "access_times": [a.t for a in self.accesses],
+            # each access's round trip (download + acknowledged upload) [s], None when its
+            # upload was not acknowledged: a fleet's p99 pools these (deploy.bench_runtime)
+            "access_rtts_s": [
+                round(a.rtt_download + a.rtt_upload, 7) if math.isfinite(a.rtt_upload) else None
+                for a in self.accesses
+            ],
         }
         for name, link in (("cloud", self.cloud_link), ("bearing", self.bearing_link)):
             if link is not None:

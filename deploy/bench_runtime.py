@@ -47,6 +47,12 @@ def _pct(xs: list[float], q: float) -> float:
     return xs[min(len(xs) - 1, int(q * len(xs)))]
 
 
+def _quantiles_ms(xs: list[float]) -> dict[str, Any]:
+    """p50, p99 and max [ms] of round trips [s], with their count."""
+    return {"n": len(xs), "p50": 1e3 * _pct(xs, 0.5), "p99": 1e3 * _pct(xs, 0.99),
+            "max": 1e3 * max(xs) if xs else math.nan}
+
+
 def machine_floor(duration: float, period: float = 1e-3) -> dict[str, float]:
     """How late this machine wakes a sleeping thread: a loop that sleeps ``period`` [s] in
     ``select`` for ``duration`` [s] and records every oversleep.
@@ -433,11 +439,12 @@ def fleet_run(
         probe.join(10)
         codes = fleet.stop()
         m = fleet.metrics(codes)
-    rtt50, rtt99, lat = [], [], {}
+    rtt50, rtt99, pooled, lat = [], [], [], {}
     for name, pm in m["processes"].items():
         if name.startswith("agent-"):
             rtt50.append(pm.get("access_rtt_p50_s", math.nan))
             rtt99.append(pm.get("access_rtt_p99_s", math.nan))
+            pooled += [r for r in pm.get("access_rtts_s", []) if r is not None]
         if name.startswith("radio"):
             lat = pm.get("latency", pm.get("pose_to_setpoint", {}))
     usage = m["resources"]
@@ -448,6 +455,9 @@ def fleet_run(
         "duration_s": duration,
         "access_rtt_p50_ms_median_over_agents": 1e3 * statistics.median(rtt50) if rtt50 else None,
         "access_rtt_p99_ms_worst_agent": 1e3 * max(rtt99) if rtt99 else None,
+        # every access of the fleet together: an agent makes ~1.4 accesses/s, so one agent's
+        # p99 over a 30 s flight is its single slowest access
+        "access_rtt_fleet_ms": _quantiles_ms(pooled),
         "pose_to_setpoint": lat,
         "machine_floor": floor,
         "cpu_s": {k: u["cpu_s"] for k, u in usage.items() if not k.startswith("agent-")},
@@ -507,7 +517,10 @@ def main(out: Path, sizes: list[int], duration: float) -> dict[str, Any]:
             res["fleet"].append(r)
             print(
                 f"fleet N={n}: access p50 {r['access_rtt_p50_ms_median_over_agents']} ms, "
-                f"p99 {r['access_rtt_p99_ms_worst_agent']} ms; pose->setpoint "
+                f"p99 {r['access_rtt_p99_ms_worst_agent']} ms (worst agent), all "
+                f"{r['access_rtt_fleet_ms']['n']} accesses p50 "
+                f"{r['access_rtt_fleet_ms']['p50']:.2f} / p99 "
+                f"{r['access_rtt_fleet_ms']['p99']:.2f} ms; pose->setpoint "
                 f"{r['pose_to_setpoint']}; agent CPU {r['agent_cpu_s_mean']} s, "
                 f"RSS {r['agent_rss_mb_mean']} MB; machine floor meanwhile: random-instant "
                 f"wait p99 {r['machine_floor']['random_wait_p99_ms']:.2f} ms, "

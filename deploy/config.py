@@ -76,10 +76,10 @@ class FleetSection:
     min_separation: float = setting(0.15, check=(ge(0), lt(1)))
     # not the paper: measure the bearing at every cloud access, so that the rows carry measured
     # bearings and an agent cannot pass its neighbour on the way in (docs/REPRODUCTION.md).
-    # "auto": on for an even n, where a ring that winds up puts two vehicles on one point; off
-    # for an odd n (a wound ring is still a regular polygon), pending its effect under bursty
-    # cloud loss (docs/FAULTS.md)
-    fresh_bearing: Literal["auto", "on", "off"] = "auto"
+    # "on" (default): every n; a ring that winds up forms the star polygon 2πm/N, not the
+    # mission's polygon (two CI runs of N = 5 ended so, docs/FAULTS.md §12); "auto": on for
+    # an even n only, where a wound ring puts two vehicles on one point; "off": the paper
+    fresh_bearing: Literal["auto", "on", "off"] = "on"
 
     @property
     def fresh_bearing_on(self) -> bool:

@@ -83,12 +83,15 @@ def formation_check(rec: RunRecord, tol: float = TOL, name: str = "formation") -
 
 
 def formation_diagnosis(rec: RunRecord) -> str:
-    """Why a formation may be off, in one line: the true gaps β_i at the end, each agent's
+    """Why a formation may be off, in one line: the true gaps β_i at the end and their
+    winding number, each agent's
     last access (β̂, ω), each agent's clock against this process's over the tail (its
     telemetry stamps against their arrival, :func:`estimate_offset`) and its own clock
     synchronisation, and the wall-clock steps the world and radios followed."""
     series = rec.series()
     gaps = " ".join(f"{b:.2f}" for b in series[-1][2]) if series else "-"
+    if series:  # Σβ_i = 2πm: m = 2 is the star polygon a ring that wound up forms
+        gaps += f" (winding {round(sum(b % TWO_PI for b in series[-1][2]) / TWO_PI)})"
     t1 = rec.marks.get("stop", math.inf)
     last, clocks, x_err = [], [], []
     for i in range(1, rec.n + 1):

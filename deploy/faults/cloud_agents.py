@@ -96,11 +96,12 @@ def cloud_burst(seed: int, out: Path, base: RunRecord) -> FaultResult:
     messages, 17 % loss on average), 50 ± 20 ms delay.
 
     The chains are seeded and move per message, so every run meets the same bursts at about
-    the same time.  With seed 18 the reply leg of agent 3 holds a burst of 31 messages (its
-    messages 163-193), about once in 30 such runs of 400 messages: agent 3 is blind for
-    ~6.7 s from t ≈ 15 s and flies on at its last ω (the policy).  The mission is
-    RECOVERY_MISSION_S long, so the formation is judged over 25-30 s, after the fleet has
-    re-formed from that spell, not over its end (docs/FAULTS.md §8)."""
+    the same message.  With seed 18 the reply leg of agent 3 holds a burst of 31 messages
+    (its messages 163-193), about once in 30 such legs of 400 messages.  How long it blinds
+    the agent depends on how fast it sends: ~6.7 s from t ≈ 15 s without fresh bearings,
+    under 1.5 s with them (one run).  The blind agent flies on at its last ω (the policy).
+    The mission is RECOVERY_MISSION_S long, so the formation is judged over 25-30 s, after
+    the fleet has re-formed from such a spell, not over its end (docs/FAULTS.md §12)."""
     link = {"p_good_to_bad": "0.05", "p_bad_to_good": "0.25", "loss_in_good": "0.0",
             "loss_in_bad": "1.0", "delay_s": "0.05", "jitter": '"uniform"',
             "jitter_scale_s": "0.02"}

@@ -146,13 +146,21 @@ def test_a_failed_formation_says_what_each_agent_saw_and_its_clock():
     rec = _record(clock_of_3=0.8)
     check = faults.formation_check(rec)
     assert not check.ok
-    assert "gaps at the end [rad] 1.00 1.00 2.29 1.00 1.00" in check.detail
+    assert "gaps at the end [rad] 1.00 1.00 2.29 1.00 1.00 (winding 1)" in check.detail
     assert "last beta_hat/omega 1: 1.50/2.00" in check.detail  # the last access with a row
     assert "3: +800.0/+0.10" in check.detail  # 0.8 s ahead, though its own sync said 0.1 ms
     assert "1: +0.0/+0.10" in check.detail
     assert "|x_hat - target| [m] 0.500" in check.detail
     assert "world 2x up to 812.5 ms" in check.detail
     assert faults.longest_blind(rec) == (2, 1.0, 7.0)
+
+
+def test_a_ring_that_wound_up_is_named():
+    rec = _record(0.0)
+    star = [2 * TWO_PI / 5] * 5  # m = 2: every gap 4π/5, the error 2π/5 = 1.257 rad
+    rec.observer.series = lambda: [(t * 0.1, [0.0] * 5, star) for t in range(300)]
+    check = faults.formation_check(rec)
+    assert not check.ok and "(winding 2)" in check.detail and "(1.257) rad" in check.detail
 
 
 def test_a_formation_that_holds_is_reported_short():

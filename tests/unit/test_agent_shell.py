@@ -142,6 +142,10 @@ def test_mission_over_in_memory_links(rule):
     for sh in net.shells:
         assert sh.counters.download_timeouts == 0 and sh.counters.late_replies == 0
         assert sh.core.counters.accesses == len(sh.accesses)
+        rtts = sh.metrics()["access_rtts_s"]  # one round trip per access: 4 legs of 2 ms
+        done = [r for r in rtts if r is not None]  # the last upload may be unacknowledged
+        assert len(rtts) == len(sh.accesses) and len(done) >= len(rtts) - 1
+        assert min(done) >= 4 * 0.002 - 1e-9
 
 
 def test_steady_state_access_rate_is_rule_b_prediction():

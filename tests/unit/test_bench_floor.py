@@ -24,3 +24,13 @@ def test_probe_reports_its_figures():
     f = machine_floor(0.3)
     assert f["wakeups"] > 10 and f["duration_s"] >= 0.3
     assert 0.0 <= f["random_wait_p99_ms"] <= f["oversleep_max_ms"] + 1e-9
+
+
+def test_fleet_quantiles_pool_every_access():
+    from deploy.bench_runtime import _quantiles_ms
+
+    # 200 accesses of a fleet: 198 at 2 ms, one at 9 ms, one at 30 ms -> p99 is the 2nd slowest
+    q = _quantiles_ms([0.002] * 198 + [0.009, 0.030])
+    assert q["n"] == 200 and q["p50"] == pytest.approx(2.0)
+    assert q["p99"] == pytest.approx(9.0) and q["max"] == pytest.approx(30.0)
+    assert _quantiles_ms([])["n"] == 0

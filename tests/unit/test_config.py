@@ -487,6 +487,15 @@ def test_fresh_bearing_auto_is_on_for_an_even_fleet(value, n, on):
     assert cfg.fleet.fresh_bearing_on is on and control_params(cfg).fresh_bearing is on
 
 
+@pytest.mark.parametrize("n", [5, 6])
+def test_fresh_bearing_is_on_by_default_for_every_fleet(n):
+    # a wound ring of odd N is a star polygon, not the mission's (docs/FAULTS.md §12)
+    from deploy.session import control_params
+
+    cfg = load_config(None, {"fleet.n": str(n)})
+    assert cfg.fleet.fresh_bearing == "on" and control_params(cfg).fresh_bearing
+
+
 def test_fresh_bearing_takes_a_word_not_a_boolean():
     with pytest.raises(ConfigError, match=r'fleet\.fresh_bearing = true: expected one of "auto"'):
         load_config(None, {"fleet.fresh_bearing": "true"})
