@@ -6,9 +6,14 @@ Two layers:
   rows, acknowledged writes, unacknowledged puts. It validates through :mod:`deploy.wire` and
   :class:`cloud.table.RowTable`, writes through :class:`cloud.store.RowStore` *before* it
   builds the acknowledgement, logs every access and counts every rejection.
-* :func:`main` is the Zenoh shell. Zenoh callbacks only enqueue into one inbox; ONE loop
-  drains it, so requests are handled in arrival order, one at a time, on the thread that owns
-  the SQLite connection. The loop also publishes the counters every ``metrics_period``.
+* :func:`main` is the Zenoh shell. ONE loop handles every request, on the thread that owns
+  the SQLite connection. The agents' access channel reaches it through Zenoh's own FIFO
+  channel (``recv`` releases the interpreter; no Python callback, no hand-off: 27-44 % less
+  CPU per access than a callback feeding a queue, docs/RUNTIME.md). The queryables' and the
+  puts' callbacks enqueue into a Python inbox and, when the loop is waiting on the channel,
+  wake it with a sample published only within the session (``wire.wake_key``); so do a
+  signal and a ticker thread, which makes the loop publish the counters every
+  ``metrics_period``.
 
 Key space (see :mod:`deploy.wire`, ``p = prefix(fleet)``):
 
@@ -60,7 +65,8 @@ NAME: Final = "main"
 MAX_BATCH: Final = 64
 """Requests handled per group commit at most."""
 MAX_BACKLOG: Final = 4096
-"""Requests waiting in the inbox beyond which new ones are dropped (and counted)."""
+"""Requests waiting in the inbox beyond which new ones are dropped (and counted); the access
+channel's FIFO holds as many, then holds Zenoh back (nothing on it is dropped)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -293,11 +299,30 @@ class _Inbox:
         self.items: queue.SimpleQueue[tuple[str, Any, float]] = queue.SimpleQueue()
         self._lock = threading.Lock()
         self.dropped = 0
+        self.waiting = False  # the serving loop is (about to be) blocked on the access channel
+        self._wake: Callable[[], None] | None = None
+
+    def arm(self, wake: Callable[[], None] | None) -> None:
+        """What wakes the serving loop while it waits on the access channel (None: nothing)."""
+        self._wake = wake
+
+    def poke(self) -> None:
+        """Wake the serving loop if it waits on the access channel. The loop sets ``waiting``
+        before it looks at ``items`` one last time, so an item put before this call is seen
+        either by that look or after the wake-up."""
+        wake = self._wake
+        if self.waiting and wake is not None:
+            with contextlib.suppress(zenoh.ZError):
+                wake()
+
+    def put(self, item: tuple[str, Any, float]) -> None:
+        self.items.put(item)
+        self.poke()
 
     def sink(self, kind: str) -> Callable[[Any], None]:
         def enqueue(item: Any) -> None:
             if self.items.qsize() < MAX_BACKLOG:
-                self.items.put((kind, item, time.perf_counter()))
+                self.put((kind, item, time.perf_counter()))
                 return
             with self._lock:
                 self.dropped += 1
@@ -308,8 +333,9 @@ class _Inbox:
 
 
 class ServiceTimes:
-    """How long requests spend in the cloud: from the Zenoh callback that received one to its
-    reply handed back to Zenoh (inbox, group commit, encoding) [s].  Per metrics window
+    """How long requests spend in the cloud: from the Zenoh callback that received one (for
+    the access channel: from the serving loop taking it off Zenoh's FIFO) to its reply handed
+    back to Zenoh (inbox, group commit, encoding) [s].  Per metrics window
     (p50, p99, max, reset by :meth:`snapshot`) and over the whole run (max)."""
 
     KEEP: Final = 100_000  # samples kept per window and per run (beyond: newest dropped)
@@ -375,7 +401,7 @@ def main(conf: zenoh.Config, settings: Settings) -> int:
     inbox = _Inbox()
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
-        inbox.items.put(_STOP)
+        inbox.put(_STOP)
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
@@ -435,8 +461,24 @@ def _serve(
         session.declare_queryable(row_pattern, direct(inbox.sink("read")), complete=True),
         session.declare_queryable(write_pattern, direct(inbox.sink("write")), complete=True),
         session.declare_subscriber(row_pattern, direct(inbox.sink("put"))),
-        channel.declare_subscriber(wire.request_key(p, "*"), direct(inbox.sink("request"))),
     ]
+    # the access channel: Zenoh's FIFO, read by this loop; a full one holds Zenoh back
+    requests = channel.declare_subscriber(
+        wire.request_key(p, "*"), zenoh.handlers.FifoChannel(MAX_BACKLOG)
+    )
+    waker = channel.declare_publisher(
+        wire.wake_key(p), allowed_destination=zenoh.Locality.SESSION_LOCAL
+    )
+    wake_key = wire.wake_key(p)
+    inbox.arm(lambda: waker.put(b""))
+    ticking = threading.Event()
+
+    def tick() -> None:  # the counters' period (within a quarter), while the loop waits
+        while not ticking.wait(settings.metrics_period / 4):
+            inbox.poke()
+
+    ticker = threading.Thread(target=tick, name="cloud-metrics-tick", daemon=True)
+    ticker.start()
     reply_to = [channel.declare_publisher(wire.reply_key(p, i)) for i in range(1, settings.n + 1)]
     token = session.liveliness().declare_token(wire.alive_key(p, ROLE, NAME))
     publisher = session.declare_publisher(wire.metrics_key(p, ROLE, NAME))
@@ -462,17 +504,26 @@ def _serve(
             store.flush()
             next_metrics = max(next_metrics + settings.metrics_period, now)
             continue
-        try:
-            first = inbox.items.get(timeout=next_metrics - now)
-        except queue.Empty:
-            continue
+        # Wait for the first request: on the access channel, unless the inbox has one.
+        inbox.waiting = True
+        taken = [] if not inbox.items.empty() else [requests.recv()]
+        inbox.waiting = False
+        taken_at = time.perf_counter()  # a channel request's service time counts from here
         # Group commit: take whatever else is already waiting (up to MAX_BATCH), handle it all,
         # commit the accepted rows in one transaction, and only then send the replies, in
         # arrival order.  Nothing is acknowledged (or served) before it is on disk.
-        batch = [first]
+        while len(taken) < MAX_BATCH:
+            more = requests.try_recv()
+            if more is None:
+                break
+            taken.append(more)
+        batch = [("request", sample, taken_at) for sample in taken
+                 if str(sample.key_expr) != wake_key]
         with contextlib.suppress(queue.Empty):
             while len(batch) < MAX_BATCH:
                 batch.append(inbox.items.get_nowait())
+        if not batch:  # only wake-ups: the counters, or nothing
+            continue
         repo.begin_batch()
         answers: list[tuple[zenoh.Query, list[Reply] | Reply | ErrorOut, float]] = []
         replies: list[tuple[int, wire.CloudReply, float]] = []
@@ -514,8 +565,11 @@ def _serve(
             served.record(time.perf_counter() - arrived)
         if stop:
             break
+    ticking.set()
+    inbox.arm(None)
+    ticker.join(timeout=2.0)
     token.undeclare()
     publisher.undeclare()
-    for entity in [*entities, *reply_to]:
+    for entity in [*entities, *reply_to, requests, waker]:
         entity.undeclare()
     return served.summary()

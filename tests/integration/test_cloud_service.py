@@ -409,3 +409,28 @@ def test_access_channel_on_the_direct_link_survives_a_kill(
         assert read_all(session, fleet.p)[2] == row(2, 2.0)  # the storage keys agree
     finally:
         link.close()
+
+
+def test_an_idle_cloud_publishes_its_counters_and_stops_at_once(
+    children: Children, fleet: Fleet, session: zenoh.Session
+) -> None:
+    """The serving loop waits in Zenoh's FIFO of the access channel; a ticker and the signal
+    handler wake it (cloud/service.py): with nothing to serve it still publishes its counters
+    every metrics period, answers a storage query, and a SIGTERM ends it promptly."""
+    watch = MetricsWatch(session, fleet.p)
+    cloud = start_cloud(children, fleet)  # --metrics-period 0.2
+    arrivals = []
+    deadline = time.monotonic() + 10.0
+    while len(arrivals) < 6 and time.monotonic() < deadline:
+        with contextlib.suppress(queue.Empty):
+            watch.inbox.get(timeout=1.0)
+            arrivals.append(time.monotonic())
+    assert len(arrivals) == 6, tail(cloud)
+    gaps = [b - a for a, b in zip(arrivals, arrivals[1:])]
+    # period 0.2 s, the ticker wakes the loop every 0.05 s: each gap 0.2-0.25 s, plus
+    # scheduling stalls on a shared machine (up to ~0.2 s)
+    assert statistics.median(gaps) < 0.35, gaps
+    assert read_all(session, fleet.p) == {i: wire.NoRow(i) for i in range(1, N + 1)}
+    t0 = time.monotonic()
+    assert children.stop(cloud, timeout=5.0) == 0, tail(cloud)
+    assert time.monotonic() - t0 < 2.0, tail(cloud)
