@@ -8,6 +8,7 @@ SIGKILL) even when the test fails. Readiness is the child's ready file, polled w
 from __future__ import annotations
 
 import contextlib
+import itertools
 import math
 import os
 import queue
@@ -426,7 +427,7 @@ def test_an_idle_cloud_publishes_its_counters_and_stops_at_once(
             watch.inbox.get(timeout=1.0)
             arrivals.append(time.monotonic())
     assert len(arrivals) == 6, tail(cloud)
-    gaps = [b - a for a, b in zip(arrivals, arrivals[1:])]
+    gaps = [b - a for a, b in itertools.pairwise(arrivals)]
     # period 0.2 s, the ticker wakes the loop every 0.05 s: each gap 0.2-0.25 s, plus
     # scheduling stalls on a shared machine (up to ~0.2 s)
     assert statistics.median(gaps) < 0.35, gaps
