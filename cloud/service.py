@@ -466,10 +466,8 @@ def _serve(
     requests = channel.declare_subscriber(
         wire.request_key(p, "*"), zenoh.handlers.FifoChannel(MAX_BACKLOG)
     )
-    waker = channel.declare_publisher(
-        wire.wake_key(p), allowed_destination=zenoh.Locality.SESSION_LOCAL
-    )
     wake_key = wire.wake_key(p)
+    waker = channel.declare_publisher(wake_key, allowed_destination=zenoh.Locality.SESSION_LOCAL)
     inbox.arm(lambda: waker.put(b""))
     ticking = threading.Event()
 

@@ -136,6 +136,14 @@ machine). The world and the radio, scheduled on the monotonic clock, then stampe
 statuses seconds behind every other process's clock (docs/FAULTS.md §11)."""
 
 
+def clock_step(offset: float, mono_now: float, wall_now: float) -> float:
+    """How far [s] the fleet's (wall-clock) time ``wall_now`` has moved from a process's
+    time base ``mono_now + offset``, or 0 while within :data:`CLOCK_STEP_S`: the amount to
+    add to ``offset`` to follow it."""
+    step = wall_now - (mono_now + offset)
+    return step if abs(step) > CLOCK_STEP_S else 0.0
+
+
 class FleetClock:
     """The fleet's mission time (:class:`MissionClock`, the wall clock) read through the
     monotonic clock, which does not jitter with the wall clock's corrections, re-anchored
@@ -151,14 +159,12 @@ class FleetClock:
 
     def __call__(self) -> float:
         mono = time.monotonic()
-        t = mono + self.offset
-        wall = self.mission.now()
-        if abs(wall - t) > CLOCK_STEP_S:
+        step = clock_step(self.offset, mono, self.mission.now())
+        if step:
             self.steps += 1
-            self.step_max = max(self.step_max, abs(wall - t))
-            self.offset = wall - mono
-            return wall
-        return t
+            self.step_max = max(self.step_max, abs(step))
+            self.offset += step
+        return mono + self.offset
 
 
 def add_common_args(ap: argparse.ArgumentParser) -> None:

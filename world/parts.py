@@ -17,7 +17,7 @@ import zenoh
 from deploy import wire
 from deploy.config import DeployConfig
 from deploy.linkmodel import DelayLine, LinkCounters, LinkModel
-from deploy.session import CLOCK_STEP_S, initial_positions
+from deploy.session import clock_step, initial_positions
 from world.mavlink_vehicle import MavlinkVehicle
 from world.vehicle import VehicleParams, VehicleState
 
@@ -45,9 +45,7 @@ def reanchor(
     A step forward makes the ticks of the gap due at once (the loop's catch-up, and past
     ``MAX_CATCHUP_S`` its skip, like any stall); a step back makes the next tick wait for the
     wall clock to come back: the vehicles hold.  No step within ``CLOCK_STEP_S``."""
-    step = wall_now - (mono_now + offset)
-    if abs(step) <= CLOCK_STEP_S:
-        return t0, offset, 0.0
+    step = clock_step(offset, mono_now, wall_now)
     return t0 - step, offset + step, step
 
 

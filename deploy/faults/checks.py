@@ -15,6 +15,7 @@ from deploy.faults.analysis import (
 from deploy.faults.results import Check, FaultResult, outcome_of
 from deploy.faults.runner import RunRecord
 from deploy.faults.settings import TAIL_S, TOL
+from world.sim.metrics import winding_number
 
 # =========================================================================== common checks
 
@@ -84,16 +85,17 @@ def formation_check(rec: RunRecord, tol: float = TOL, name: str = "formation") -
 
 def formation_diagnosis(rec: RunRecord) -> str:
     """Why a formation may be off, in one line: the true gaps β_i at the end and their
-    winding number, each agent's
-    last access (β̂, ω), each agent's clock against this process's over the tail (its
-    telemetry stamps against their arrival, :func:`estimate_offset`) and its own clock
-    synchronisation, and the wall-clock steps the world and radios followed."""
+    winding number, each agent's last access (β̂, ω) and target estimate x̂, each agent's
+    clock against this process's over the tail (its telemetry stamps against their arrival,
+    :func:`estimate_offset`) and its own clock synchronisation, and the wall-clock steps the
+    world and radios followed."""
     series = rec.series()
     gaps = " ".join(f"{b:.2f}" for b in series[-1][2]) if series else "-"
     if series:  # Σβ_i = 2πm: m = 2 is the star polygon a ring that wound up forms
-        gaps += f" (winding {round(sum(b % TWO_PI for b in series[-1][2]) / TWO_PI)})"
+        gaps += f" (winding {winding_number(series[-1][2])})"
     t1 = rec.marks.get("stop", math.inf)
     last, clocks, x_err = [], [], []
+    tx, ty = rec.target
     for i in range(1, rec.n + 1):
         acc = [a for a in rec.probe.accesses.get(i, []) if a.beta_hat is not None]
         last.append(f"{i}: {acc[-1].beta_hat:.2f}/{acc[-1].omega:.2f}" if acc else f"{i}: -")
@@ -103,7 +105,6 @@ def formation_diagnosis(rec: RunRecord) -> str:
         sync = rec.agent_metrics(i).get("clock", {}).get("offset_s", math.nan)
         clocks.append(f"{i}: {1e3 * stamp:+.1f}/{1e3 * sync:+.2f}")
         mine = [m for m, _ in rec.probe.telemetry if m.agent == i]
-        tx, ty = rec.target
         x_err.append(f"{math.hypot(mine[-1].x_hat - tx, mine[-1].y_hat - ty):.3f}"
                      if mine else "-")
     steps = []

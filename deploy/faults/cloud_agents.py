@@ -50,8 +50,8 @@ def baseline_row(base: RunRecord) -> FaultResult:
 
 
 def longest_blind(rec: RunRecord) -> tuple[int, float, float]:
-    """(agent, start [s], length [s]) of the longest stretch between two accesses of one
-    agent (its start: the first access, or t = 0)."""
+    """(agent, start [s], length [s]) of the longest stretch between two successive accesses
+    of one agent ((0, NaN, 0) if no agent accessed twice)."""
     best = (0, math.nan, 0.0)
     for i in range(1, rec.n + 1):
         ts = sorted(rec.observer.accesses.get(i, []))

@@ -12,6 +12,7 @@ from deploy.session import control_params, initial_positions
 from deploy.status import collect, format_status
 from deploy.up import Fleet
 from tests.integration.conftest import fleet_config
+from world.sim.metrics import winding_number
 from world.sim.reference import simulate
 from world.sim.scenario import Scenario
 
@@ -49,7 +50,7 @@ def test_formation_distance_and_angles(mission):
     assert tail, "no poses in the last 5 s"
     dist = max(abs(d) for _, ds, _ in tail for d in ds)
     ang = max(abs(b - TWO_PI / 5) for _, _, bs in tail for b in bs)
-    winding = round(sum(b % TWO_PI for b in tail[-1][2]) / TWO_PI)  # 2: the star polygon
+    winding = winding_number(tail[-1][2])  # 2: the star polygon
     assert dist < 0.10 * cfg.fleet.d_star
     assert ang < 0.10 * TWO_PI / 5, f"gaps at the end {tail[-1][2]}, winding {winding}"
 

@@ -6,7 +6,8 @@ behind every other process, and the agents flew their dead reckoning off the cir
 
 import pytest
 
-from world.parts import CLOCK_STEP_S, reanchor
+from deploy.session import CLOCK_STEP_S
+from world.parts import reanchor
 
 DT = 0.005
 
