@@ -12,7 +12,6 @@ never known gaps.
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -263,9 +262,9 @@ def judge(row: FaultResult, table: list[FaultResult], *mission: str,
     acknowledged row was lost; report failed known gaps as xfail."""
     table.append(row)
     if row.outcome == "skip":  # only the real partition: no network namespace on this machine
-        if os.environ.get("CI"):  # CI's machines create them: a missing capability is a failure
-            pytest.fail(f"{row.fault} could not run in CI: {row.notes}")
-        pytest.skip(row.notes)
+        # a scenario that could not run proves nothing: a failure, here as in CI
+        pytest.fail(f"{row.fault} could not run: {row.notes} (it creates network namespaces "
+                    "and a veth pair: root or CAP_NET_ADMIN; deselect it with -k 'not netns')")
     for name in (*mission, "data", "processes"):
         row.check(name)  # KeyError if the scenario lost one of its assertions
     gaps = known or {}
