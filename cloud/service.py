@@ -137,6 +137,8 @@ class Repository:
         self._counts: Counter[str] = Counter()
         self._commit_max_s = 0.0
         self._pending: dict[int, CloudRow] = {}  # accepted, not yet committed (group commit)
+        self._encoded: dict[int, bytes] = {}  # agent -> its stored row (or NoRow), encoded
+        self._askers: dict[str, int] = {}  # access channel key req/i -> i, for i in 1..N
         self._batching = False
         self.committed: list[CloudRow] = []  # the rows of the last commit
 
@@ -163,7 +165,7 @@ class Repository:
         for agent in range(1, self._table.n + 1):
             key = wire.row_key(self._p, agent)
             if matches(key):
-                replies.append(Reply(key, wire.encode(self._row_of(agent, who))))
+                replies.append(Reply(key, self._served(agent, who)))
         if not replies:
             exc = wire.WireError("bad_agent", f"no agent of 1..{self._table.n} matches")
             self._reject(who, None, None, exc.reason)
@@ -179,32 +181,37 @@ class Repository:
         self._counts["acks"] += 1
         return Reply(key, wire.encode(ack))
 
-    def request(self, key: str, payload: bytes | None) -> tuple[int, wire.CloudReply] | None:
-        """A request on agent i's access channel (``key`` = ``req/i``): (i, the reply to
-        publish on ``rep/i``), or None for junk (counted and logged; there is no request
-        number to answer)."""
+    def request(self, key: str, payload: bytes | None) -> tuple[int, bytes] | None:
+        """A request on agent i's access channel (``key`` = ``req/i``): (i, the encoded
+        ``CloudReply`` to publish on ``rep/i``), or None for junk (counted and logged; there is
+        no request number to answer)."""
         try:
-            asker = wire.agent_of_key(key, self._request_pattern)
+            asker = self._askers.get(key) or wire.agent_of_key(key, self._request_pattern)
             msg = wire.decode(payload if payload is not None else b"")
             if not isinstance(msg, wire.RowRequest | wire.RowUpload):
                 raise wire.WireError("wrong_kind", f"{type(msg).__name__} is not a request")
         except wire.WireError as exc:
             self._reject("?", None, None, exc.reason)
             return None
+        if asker <= self._table.n:
+            self._askers[key] = asker  # a fleet's keys only: N entries at most
         who = f"agent/{asker}"
         if asker > self._table.n:
             exc = wire.WireError("bad_agent", f"agent {asker} is not one of 1..{self._table.n}")
             self._reject(who, asker, None, exc.reason)
-            return asker, wire.CloudReply(msg.req, wire.ErrorReply(exc.reason, exc.detail))
+            refusal = wire.ErrorReply(exc.reason, exc.detail)
+            return asker, wire.encode(wire.CloudReply(msg.req, refusal))
         if isinstance(msg, wire.RowUpload):
             self._counts["acks"] += 1
-            return asker, wire.CloudReply(msg.req, self._store_row(asker, msg.row))
+            ack = wire.encode(self._store_row(asker, msg.row))
+            return asker, wire.encode_cloud_reply(msg.req, ack)
         neighbour = asker % self._table.n + 1
         if msg.agent not in (asker, neighbour):
             self._reject(who, msg.agent, None, "forbidden")
             detail = f"agent {asker} reads only rows {asker} and {neighbour}, not {msg.agent}"
-            return asker, wire.CloudReply(msg.req, wire.ErrorReply("forbidden", detail))
-        return asker, wire.CloudReply(msg.req, self._row_of(msg.agent, who))
+            refusal = wire.ErrorReply("forbidden", detail)
+            return asker, wire.encode(wire.CloudReply(msg.req, refusal))
+        return asker, wire.encode_cloud_reply(msg.req, self._served(msg.agent, who))
 
     def put(self, key: str, payload: bytes | None) -> wire.WriteAck | None:
         """Unacknowledged write (a Zenoh put on a row key); ``payload`` None for a delete.
@@ -234,17 +241,20 @@ class Repository:
         out["commit_ms_max"] = round(self._commit_max_s * 1e3, 3)
         return out
 
-    def _row_of(self, agent: int, who: str) -> CloudRow | wire.NoRow:
-        """The stored row of ``agent`` (1..N) or ``NoRow``, counted and logged as read by
-        ``who``."""
+    def _served(self, agent: int, who: str) -> bytes:
+        """The stored row of ``agent`` (1..N) or ``NoRow``, encoded, counted and logged as
+        read by ``who``.  Each row is encoded once, when first served after it was stored."""
         row = self._table.get(agent)
         if row is None:
             self._counts["no_rows"] += 1
             self._store.log_access(who, "read", agent, None, "no_row")
-            return wire.NoRow(agent)
-        self._counts["reads"] += 1
-        self._store.log_access(who, "read", agent, row.tau, "row")
-        return row
+        else:
+            self._counts["reads"] += 1
+            self._store.log_access(who, "read", agent, row.tau, "row")
+        data = self._encoded.get(agent)
+        if data is None:
+            data = self._encoded[agent] = wire.encode(wire.NoRow(agent) if row is None else row)
+        return data
 
     def _store_row(self, agent: int, row: CloudRow) -> wire.WriteAck:
         who = f"agent/{agent}"
@@ -257,6 +267,7 @@ class Repository:
             return wire.WriteAck(agent, row.tau, False, verdict.reason)
         if verdict.changed:
             self._pending[agent] = row
+            self._encoded.pop(agent, None)
             if not self._batching:
                 self.commit()
         reason = "stored" if verdict.changed else "duplicate"
@@ -515,8 +526,11 @@ def _serve(
             if more is None:
                 break
             taken.append(more)
-        batch = [("request", sample, taken_at) for sample in taken
-                 if str(sample.key_expr) != wake_key]
+        batch: list[tuple[str, Any, float]] = []
+        for sample in taken:
+            key = str(sample.key_expr)
+            if key != wake_key:
+                batch.append(("request", (key, sample.payload.to_bytes()), taken_at))
         with contextlib.suppress(queue.Empty):
             while len(batch) < MAX_BATCH:
                 batch.append(inbox.items.get_nowait())
@@ -524,7 +538,7 @@ def _serve(
             continue
         repo.begin_batch()
         answers: list[tuple[zenoh.Query, list[Reply] | Reply | ErrorOut, float]] = []
-        replies: list[tuple[int, wire.CloudReply, float]] = []
+        replies: list[tuple[int, bytes, float]] = []
         stop = False
         try:
             for kind, item, arrived in batch:
@@ -535,7 +549,7 @@ def _serve(
                     deleted = sample.kind == zenoh.SampleKind.DELETE
                     repo.put(str(sample.key_expr), None if deleted else sample.payload.to_bytes())
                 elif kind == "request":
-                    answer = repo.request(str(item.key_expr), item.payload.to_bytes())
+                    answer = repo.request(*item)
                     if answer is not None:
                         replies.append((*answer, arrived))
                 elif kind == "read":
@@ -557,9 +571,9 @@ def _serve(
             served.record(time.perf_counter() - arrived)
         for asker, reply, arrived in replies:
             if asker <= settings.n:
-                reply_to[asker - 1].put(wire.encode(reply))
+                reply_to[asker - 1].put(reply)
             else:  # an id outside the fleet: no publisher declared for it
-                channel.put(wire.reply_key(p, asker), wire.encode(reply))
+                channel.put(wire.reply_key(p, asker), reply)
             served.record(time.perf_counter() - arrived)
         if stop:
             break

@@ -6,10 +6,10 @@ commit has been written to the WAL file, so an acknowledged row survives a SIGKI
 process (the kernel holds the data) but not a power cut.  ``durability="power"``
 (``synchronous=FULL``): the WAL is also fsync'ed before the acknowledgement, so it survives a
 power cut too, at the price of an fsync per write (milliseconds, with stalls of 100 ms and more
-on shared disks). Row writes
-are never batched. Access-log entries are buffered and written with the next row commit or by
-:meth:`RowStore.flush` (the service flushes once a second and on exit), so a crash may lose
-the last second of the log, never an acknowledged row.
+on shared disks). Row writes are never deferred.  Access-log entries are buffered and written
+by :meth:`RowStore.flush` (the service flushes once a second and on exit) or once ``log_batch``
+of them wait, in a transaction of their own and never on the way to an acknowledgement, so a
+crash may lose the last second of the log, never an acknowledged row.
 
 Schema::
 
@@ -75,7 +75,9 @@ class RowStore:
     context manager, to flush the access log.
     """
 
-    def __init__(self, path: str | Path, log_batch: int = 256, durability: str = "process") -> None:
+    def __init__(
+        self, path: str | Path, log_batch: int = 8192, durability: str = "process"
+    ) -> None:
         if durability not in ("process", "power"):
             raise ValueError(f"durability = {durability!r}: expected 'process' or 'power'")
         self._conn = sqlite3.connect(str(path), isolation_level=None)
@@ -118,13 +120,11 @@ class RowStore:
         values = [(r.agent, r.tau, *r.phi_hat, r.omega, r.tau_next, now) for r in rows]
         self._conn.execute("BEGIN IMMEDIATE")
         try:
-            self._write_log()
             self._conn.executemany(_UPSERT, values)
         except BaseException:
             self._conn.execute("ROLLBACK")
             raise
         self._conn.execute("COMMIT")
-        self._log.clear()
 
     def log_access(
         self, who: str, what: str, agent: int | None, tau: float | None, reason: str

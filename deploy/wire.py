@@ -456,7 +456,9 @@ def _unit(name: str, x: float, y: float) -> None:
 def _unit2(name: str, v: Any) -> tuple[float, float]:
     if type(v) not in (list, tuple) or len(v) != 2:
         raise WireError("wrong_type", f"{name} must be a list of 2 numbers")
-    x, y = _float(f"{name}[0]", v[0]), _float(f"{name}[1]", v[1])
+    x, y = v
+    if not (type(x) is float and type(y) is float and math.isfinite(x) and math.isfinite(y)):
+        x, y = _float(f"{name}[0]", x), _float(f"{name}[1]", y)  # names built only here
     _unit(name, x, y)
     return (x, y)
 
@@ -616,6 +618,10 @@ _SCHEMAS: Final = (
 )
 _BY_CLASS: Final[dict[type, _Schema]] = {s.cls: s for s in _SCHEMAS}
 _BY_KIND: Final[dict[str, _Schema]] = {s.kind: s for s in _SCHEMAS}
+_KEYS: Final[dict[str, frozenset[str]]] = {
+    s.kind: frozenset({"v", "k", *(name for name, _ in s.fields)}) for s in _SCHEMAS
+}
+_SCALARS: Final = frozenset({bool, int, float, str})
 MESSAGE_TYPES: Final = tuple(s.cls for s in _SCHEMAS)
 """Every message class, in schema order."""
 
@@ -639,12 +645,15 @@ def _to_obj(msg: Message) -> dict[str, Any]:
     out: dict[str, Any] = {"v": SCHEMA_VERSION, "k": schema.kind}
     for name, check in schema.fields:
         value = check(name, getattr(msg, name))
-        if isinstance(value, tuple):
+        t = type(value)
+        if t in _SCALARS:
+            pass
+        elif t is tuple:
             value = list(value)
+        elif t in _BY_CLASS:  # a nested message (_nested)
+            value = _to_obj(value)
         elif isinstance(value, Mapping):
             value = dict(value)
-        elif type(value) in _BY_CLASS:  # a nested message (_nested)
-            value = _to_obj(value)
         out[name] = value
     if schema.post is not None:
         schema.post(msg)
@@ -657,6 +666,18 @@ def encode(msg: Message) -> bytes:
     if len(data) > MAX_PAYLOAD:
         raise WireError("too_large", f"{_BY_CLASS[type(msg)].kind} encodes to {len(data)} bytes")
     return data
+
+
+_REPLY_HEAD: Final = b"\x84" + b"".join(
+    msgpack.packb(x) for x in ("v", SCHEMA_VERSION, "k", "cloud_reply", "req")
+)
+_REPLY_BODY: Final = msgpack.packb("body")
+
+
+def encode_cloud_reply(req: int, body: bytes) -> bytes:
+    """``encode(CloudReply(req, b))`` given ``body = encode(b)``, byte for byte: the cloud
+    keeps each stored row encoded once and splices it into every reply that serves it."""
+    return b"".join((_REPLY_HEAD, msgpack.packb(_count("req", req)), _REPLY_BODY, body))
 
 
 def decode(data: bytes | bytearray | memoryview, expected: type | None = None) -> Any:
@@ -677,7 +698,8 @@ def decode(data: bytes | bytearray | memoryview, expected: type | None = None) -
     if len(data) > MAX_PAYLOAD:
         raise WireError("too_large", f"payload of {len(data)} bytes (max {MAX_PAYLOAD})")
     try:
-        obj = msgpack.unpackb(bytes(data), raw=False, strict_map_key=True, ext_hook=_ext_hook)
+        raw = data if type(data) is bytes else bytes(data)
+        obj = msgpack.unpackb(raw, raw=False, strict_map_key=True, ext_hook=_ext_hook)
     except (ValueError, TypeError, msgpack.UnpackException) as exc:
         raise WireError("undecodable", str(exc)) from None
     if type(obj) is not dict:
@@ -695,16 +717,16 @@ def _from_obj(obj: dict[Any, Any], expected: type | None = None) -> Any:
         raise WireError("unknown_kind", f"k={kind!r}")
     if expected is not None and schema.cls is not expected:
         raise WireError("wrong_kind", f"got {kind!r}, expected {_BY_CLASS[expected].kind!r}")
-    names = {name for name, _ in schema.fields}
-    extra = sorted(str(k) for k in obj.keys() - names - {"v", "k"})
-    if extra:
-        raise WireError("unknown_field", f"{kind}: {', '.join(extra)}")
-    values: dict[str, Any] = {}
+    if len(obj) != len(schema.fields) + 2 or not obj.keys() <= _KEYS[kind]:
+        extra = sorted(str(k) for k in obj.keys() - _KEYS[kind])
+        if extra:
+            raise WireError("unknown_field", f"{kind}: {', '.join(extra)}")
+    values = []
     for name, check in schema.fields:
         if name not in obj:
             raise WireError("missing_field", f"{kind}.{name}")
-        values[name] = check(name, obj[name])
-    msg = schema.cls(**values)
+        values.append(check(name, obj[name]))
+    msg = schema.cls(*values)
     if schema.post is not None:
         schema.post(msg)
     return msg

@@ -395,3 +395,27 @@ def test_nested_message_of_the_wrong_kind_is_refused() -> None:
     with pytest.raises(WireError) as info:
         wire.decode(msgpack.packb({"v": 2, "k": "cloud_reply", "req": 1, "body": [1, 2]}))
     assert info.value.reason == "wrong_type"
+
+
+def test_decode_builds_each_message_in_its_class_field_order() -> None:
+    import dataclasses
+
+    # decode constructs messages positionally: the schema's field order is the class's
+    for msg in SAMPLES:
+        names = [f.name for f in dataclasses.fields(type(msg))]
+        assert list(msgpack.unpackb(wire.encode(msg)))[2:] == names
+
+
+@pytest.mark.parametrize("req", [0, 1, 127, 128, 2**16, 2**32, 2**63 - 1])
+@pytest.mark.parametrize("body", [SAMPLES[0], wire.NoRow(2), SAMPLES[2], SAMPLES[3]],
+                         ids=lambda m: type(m).__name__)
+def test_a_spliced_cloud_reply_is_the_encoded_reply_byte_for_byte(req: int, body: Any) -> None:
+    assert wire.encode_cloud_reply(req, wire.encode(body)) == wire.encode(
+        wire.CloudReply(req, body)
+    )
+
+
+def test_a_spliced_cloud_reply_refuses_a_bad_request_number() -> None:
+    with pytest.raises(WireError) as err:
+        wire.encode_cloud_reply(-1, wire.encode(wire.NoRow(2)))
+    assert err.value.reason == "out_of_range"
