@@ -5,7 +5,9 @@
    the most accesses per second the cloud sustains with several concurrent client processes;
    three ways: the access channel on the cloud's direct link (what agents do by default,
    ``cloud.listen``), the same channel through the router, and Zenoh's storage semantics
-   (two gets through the router, ``cloud.access = "queries"``).
+   (two gets through the router, ``cloud.access = "queries"``).  Then the cloud's capacity
+   (:mod:`deploy.bench_capacity`): load processes playing many agents at once, so that
+   the figure is the cloud's and not four closed-loop clients'.
 2. The transport floor: the same clients, the same access pattern, against a bare server
    that answers constant replies in Zenoh's callback thread (no validation, no store), on
    the direct link and through the router: what of the round trip and of the cloud's CPU is
@@ -190,6 +192,24 @@ def _start_router(sup: Supervisor, router: str, tmp: Path) -> None:
     sup.children["router"].wait_ready(ready_file(tmp / "router.ready"), 20)
 
 
+def _start_cloud(
+    sup: Supervisor, tmp: Path, fleet: str, n: int, router: str, durability: str,
+    listen: str | None,
+) -> None:
+    """The cloud of a bench (``n`` rows, its SQLite file in ``tmp``, connected to ``router``,
+    serving the access channel on ``listen`` when given); returns once it is ready."""
+    sup.start(
+        "cloud",
+        [
+            "cloud", "--fleet", fleet, "--n", str(n), "--db", str(tmp / "cloud.sqlite"),
+            "--connect", router, "--durability", durability,
+            *(["--access-listen", listen] if listen else []),
+            "--ready-file", str(tmp / "cloud.ready"),
+        ],
+    )
+    sup.children["cloud"].wait_ready(ready_file(tmp / "cloud.ready"), 20)
+
+
 def _bare_cloud(router: str, fleet: str, listen: str | None, ready: Any, stop: Any) -> None:
     """The transport floor's server: queryables on the cloud's keys, and a subscriber on its
     access channel, that answer in Zenoh's own callback thread with constant replies (a stored
@@ -354,26 +374,7 @@ def isolation(
     with tempfile.TemporaryDirectory() as tmp, Supervisor(Path(tmp) / "logs") as sup:
         t = Path(tmp)
         _start_router(sup, router, t)
-        sup.start(
-            "cloud",
-            [
-                "cloud",
-                "--fleet",
-                fleet,
-                "--n",
-                str(n),
-                "--db",
-                str(t / "cloud.sqlite"),
-                "--connect",
-                router,
-                "--durability",
-                durability,
-                *(["--access-listen", listen] if listen else []),
-                "--ready-file",
-                str(t / "cloud.ready"),
-            ],
-        )
-        sup.children["cloud"].wait_ready(ready_file(t / "cloud.ready"), 20)
+        _start_cloud(sup, t, fleet, n, router, durability, listen)
         usage0: dict[str, float] = {}
 
         def mark() -> None:  # CPU counted over the throughput phase only
@@ -496,6 +497,20 @@ def main(out: Path, sizes: list[int], duration: float) -> dict[str, Any]:
             f"{iso['cloud_cpu_per_access_us']:.0f} us of cloud CPU per access: "
             f"{iso['cloud_capacity_per_core_accesses_per_s'] or 0:.0f} accesses/s per core)"
         )
+    from deploy.bench_capacity import sweep
+
+    res["capacity"] = sweep()
+    for run in res["capacity"]["runs"]:
+        print(
+            f"capacity ({run['load_processes']} load processes x "
+            f"{run['agents_in_flight'] // run['load_processes']} agents in flight on the direct "
+            f"link): {run['accesses_per_s']:.0f} accesses/s, access p50 "
+            f"{run['access_rtt_p50_ms']:.2f} ms, p99 {run['access_rtt_p99_ms']:.1f} ms under "
+            f"that load; {run['cloud_cpu_per_access_us']:.0f} us of cloud CPU per access; CPU % "
+            f"{run['cpu_pct']}; {run['error_count']} errors"
+        )
+    print(f"capacity: the cloud sustained {res['capacity']['best']['accesses_per_s']:.0f} "
+          f"accesses/s at most (target 5,000)")
     res["transport_floor"] = [
         transport_floor(direct=True),
         transport_floor(),
