@@ -30,3 +30,16 @@ def test_the_cloud_serves_every_access_variant(access: str, direct: bool) -> Non
     assert r["samples"] == 40  # each one a row read and an acknowledged, stored upload
     assert 0.0 < r["access_rtt_p50_ms"] <= r["access_rtt_p99_ms"]
     assert r["throughput_accesses_per_s"] > 0 and r["cloud_cpu_per_access_us"] > 0
+
+
+def test_the_capacity_load_completes_checked_accesses_against_the_cloud() -> None:
+    from deploy.bench_capacity import capacity
+
+    r = capacity(clients=2, per_client=3, warmup=0.2, duration=0.5)
+    # every reply was the right kind (a row or NoRow, then an accepted WriteAck) and none
+    # went missing; the six played agents completed accesses inside the window
+    assert r["error_count"] == 0, r["errors"]
+    assert r["agents_in_flight"] == 6 and r["accesses"] > 6
+    assert r["accesses_completed_in_all"] >= r["accesses"]
+    assert 0.0 < r["access_rtt_p50_ms"] <= r["access_rtt_p99_ms"]
+    assert r["cloud_cpu_per_access_us"] > 0 and r["cpu_pct"]["cloud"] > 0
