@@ -43,6 +43,8 @@ from deploy.session import (
 )
 
 _STOP = ("stop", None, None)
+MAX_BATCH = 256
+"""Inputs taken off the inbox per turn of the loop at most."""
 
 
 class ZenohTransport:
@@ -180,6 +182,21 @@ def sync_clock(
     return estimate(samples, cfg.clock.max_rtt_s)
 
 
+def coalesce_poses(batch: list[tuple[str, Any, Any]]) -> tuple[list[tuple[str, Any, Any]], int]:
+    """The inputs of ``batch`` (``(kind, req_id, msg)``, in arrival order) without each pose
+    that a newer pose (higher ``seq``) follows at once, and how many were left out.  Only a
+    pose superseded before anything else arrived goes: every other input still sees the pose
+    it would have seen."""
+    kept = []
+    for k, item in enumerate(batch):
+        if item[0] == "pose" and k + 1 < len(batch):
+            after, _, newer = batch[k + 1]
+            if after == "pose" and newer.seq > item[2].seq:
+                continue
+        kept.append(item)
+    return kept, len(batch) - len(kept)
+
+
 def command_lead(cfg: DeployConfig) -> float:
     """How far ahead [s] a velocity command is computed: the vehicle's velocity lag
     (second-order model) plus the fixed delays of the links a command crosses on its way
@@ -295,16 +312,9 @@ def main(
         gc_pauses.start()  # the start-up heap frozen: shorter collector pauses in flight
         bad = 0
         last_status: tuple[bool, str, bool] | None = None
-        while True:
-            now = clock.now()
-            wait = min(max(shell.next_wakeup(now) - now, 0.0), 0.05)
-            try:
-                kind, req_id, msg = inbox.get(timeout=wait)
-            except queue.Empty:
-                kind = "tick"
-            now = clock.now()
-            if kind == "stop":
-                break
+
+        def _handle(kind: str, req_id: Any, msg: Any, now: float) -> None:
+            nonlocal bad, last_status
             if kind == "pose":
                 shell.on_pose(now, msg)
                 if rec.enabled and shell.counters.poses % 10 == 0:
@@ -335,8 +345,37 @@ def main(
                 )
             elif kind == "bad":
                 bad += 1
+
+        superseded = 0  # poses skipped because a newer one waited right behind them
+        stop = False
+        while not stop:
+            now = clock.now()
+            wait = min(max(shell.next_wakeup(now) - now, 0.0), 0.05)
+            try:
+                batch = [inbox.get(timeout=wait)]
+            except queue.Empty:
+                batch = []
+            # whatever else has arrived meanwhile, handled in order before one tick: a pose
+            # followed at once by a newer one (higher seq) is skipped, as if the mocap had
+            # dropped it, so a loop that falls behind catches up instead of answering stale
+            # poses one by one
+            with contextlib.suppress(queue.Empty):
+                while len(batch) < MAX_BATCH:
+                    batch.append(inbox.get_nowait())
+            now = clock.now()
+            batch, skipped = coalesce_poses(batch)
+            superseded += skipped
+            replied = False
+            for kind, req_id, msg in batch:
+                if kind == "stop":
+                    stop = True
+                    break
+                replied = replied or kind == "reply"
+                _handle(kind, req_id, msg, now)
+            if stop:
+                break
             shell.tick(now)
-            if rec.enabled and kind == "reply" and shell.accesses and shell.accesses[-1].t == now:
+            if rec.enabled and replied and shell.accesses and shell.accesses[-1].t == now:
                 a = shell.accesses[-1]
                 if a.beta_hat is not None:
                     rec.scalar(now, f"beta_hat/{i}", a.beta_hat)
@@ -348,6 +387,7 @@ def main(
     rec.close()
     out = shell.metrics()
     out["bad_inputs"] = bad
+    out["poses_superseded"] = superseded
     out["gc"] = gc_pauses.as_dict()
     out["clock"] = {
         "synced": synced is not None,

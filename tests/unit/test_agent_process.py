@@ -2,7 +2,7 @@
 
 import pytest
 
-from agent.process import command_lead
+from agent.process import coalesce_poses, command_lead
 from deploy import wire
 from deploy.config import load_config
 
@@ -78,3 +78,23 @@ def test_sync_clock_without_a_world_gives_up_within_its_budget():
     assert sync_clock(session, "circumnav/demo", 1, clock, load_config(None, {}), 0.2) is None
     slow = _WorldClock(_Clock(), ahead=0.0, rtt=0.05)  # slower than clock.max_rtt_s = 20 ms
     assert sync_clock(slow, "circumnav/demo", 1, slow.clock, load_config(None, {})) is None
+
+
+def _pose(seq):
+    return ("pose", None, wire.Pose(1, 0.01 * seq, 1.0, 0.0, 0.5, seq))
+
+
+def test_a_pose_that_a_newer_one_follows_at_once_is_left_out():
+    reply = ("reply", 7, None)
+    batch = [_pose(1), _pose(2), _pose(3), reply, _pose(4), ("status", None, None), _pose(5)]
+    kept, skipped = coalesce_poses(batch)
+    # the reply still sees pose 3 (the newest before it) and the status pose 4
+    assert kept == [_pose(3), reply, _pose(4), ("status", None, None), _pose(5)]
+    assert skipped == 2
+
+
+def test_a_reordered_older_pose_never_displaces_a_newer_one():
+    kept, skipped = coalesce_poses([_pose(5), _pose(3), _pose(6)])
+    assert kept == [_pose(5), _pose(6)] and skipped == 1  # 3 (stale) goes, 5 and 6 stay
+    assert coalesce_poses([]) == ([], 0)
+    assert coalesce_poses([_pose(1)]) == ([_pose(1)], 0)
