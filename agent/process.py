@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import queue
 import signal
 import sys
@@ -183,18 +184,15 @@ def sync_clock(
 
 
 def coalesce_poses(batch: list[tuple[str, Any, Any]]) -> tuple[list[tuple[str, Any, Any]], int]:
-    """The inputs of ``batch`` (``(kind, req_id, msg)``, in arrival order) without each pose
-    that a newer pose (higher ``seq``) follows at once, and how many were left out.  Only a
-    pose superseded before anything else arrived goes: every other input still sees the pose
-    it would have seen."""
-    kept = []
-    for k, item in enumerate(batch):
-        if item[0] == "pose" and k + 1 < len(batch):
-            after, _, newer = batch[k + 1]
-            if after == "pose" and newer.seq > item[2].seq:
-                continue
-        kept.append(item)
-    return kept, len(batch) - len(kept)
+    """The inputs of ``batch`` (``(kind, req_id, msg)``, in arrival order) with only its
+    newest pose (highest ``seq``), put first, and how many poses were left out.  The other
+    inputs keep their order and see the freshest pose there is (a left-out pose is one the
+    mocap might as well have dropped: the shell keeps only the newest anyway)."""
+    poses = [item for item in batch if item[0] == "pose"]
+    if len(poses) <= 1:
+        return batch, 0
+    newest = max(poses, key=lambda item: item[2].seq)
+    return [newest, *(item for item in batch if item[0] != "pose")], len(poses) - 1
 
 
 def command_lead(cfg: DeployConfig) -> float:
@@ -218,6 +216,8 @@ def main(
     i = st.i
     if not 1 <= i <= cfg.fleet.n:
         raise SystemExit(f"--id {i}: expected an agent id in 1..{cfg.fleet.n}")
+    if cfg.run.agent_nice:  # before any thread starts: Zenoh's inherit it
+        os.nice(cfg.run.agent_nice)
     clock = MissionClock(st.epoch, st.clock_offset)
     inbox: queue.SimpleQueue[Any] = queue.SimpleQueue()
     rec = Recording(st.run_dir, f"agent-{i}", st.recording_id)
@@ -355,10 +355,9 @@ def main(
                 batch = [inbox.get(timeout=wait)]
             except queue.Empty:
                 batch = []
-            # whatever else has arrived meanwhile, handled in order before one tick: a pose
-            # followed at once by a newer one (higher seq) is skipped, as if the mocap had
-            # dropped it, so a loop that falls behind catches up instead of answering stale
-            # poses one by one
+            # whatever else has arrived meanwhile, handled before one tick, with only the
+            # newest pose: a loop that falls behind catches up at once instead of answering
+            # stale poses one by one
             with contextlib.suppress(queue.Empty):
                 while len(batch) < MAX_BATCH:
                     batch.append(inbox.get_nowait())

@@ -440,14 +440,15 @@ def fleet_run(
         probe.join(10)
         codes = fleet.stop()
         m = fleet.metrics(codes)
-    rtt50, rtt99, pooled, lat = [], [], [], {}
+    rtt50, rtt99, pooled, lat, early = [], [], [], {}, {}
     for name, pm in m["processes"].items():
         if name.startswith("agent-"):
             rtt50.append(pm.get("access_rtt_p50_s", math.nan))
             rtt99.append(pm.get("access_rtt_p99_s", math.nan))
             pooled += [r for r in pm.get("access_rtts_s", []) if r is not None]
         if name.startswith("radio"):
-            lat = pm.get("latency", pm.get("pose_to_setpoint", {}))
+            lat = pm.get("latency", pm.get("pose_to_setpoint", {}))  # from the start (t = 0)
+            early = pm.get("latency_before_start", {})
     usage = m["resources"]
     agents_cpu = [u["cpu_s"] for k, u in usage.items() if k.startswith("agent-")]
     agents_rss = [u["rss_max_bytes"] for k, u in usage.items() if k.startswith("agent-")]
@@ -460,6 +461,7 @@ def fleet_run(
         # p99 over a 30 s flight is its single slowest access
         "access_rtt_fleet_ms": _quantiles_ms(pooled),
         "pose_to_setpoint": lat,
+        "pose_to_setpoint_before_start": early,
         "machine_floor": floor,
         "cpu_s": {k: u["cpu_s"] for k, u in usage.items() if not k.startswith("agent-")},
         "agent_cpu_s_mean": statistics.mean(agents_cpu) if agents_cpu else None,
@@ -469,6 +471,19 @@ def fleet_run(
         },
         "exit_codes_nonzero": {k: v for k, v in codes.items() if v not in (0, None)},
     }
+
+
+def _latency_ms(lat: dict[str, Any]) -> str:
+    """A radio's latency summary [s] as one line [ms]: the whole flight's p50 / p99 / max."""
+    if not lat.get("count"):
+        return "no samples"
+
+    def ms(key: str) -> str:
+        v = lat.get(key)
+        return "-" if v is None else f"{1e3 * v:.2f}"
+
+    return (f"p50 {ms('run_p50_s')} / p99 {ms('run_p99_s')} / max {ms('max_s')} ms over "
+            f"{lat['count']} setpoints")
 
 
 def main(out: Path, sizes: list[int], duration: float) -> dict[str, Any]:
@@ -536,7 +551,7 @@ def main(out: Path, sizes: list[int], duration: float) -> dict[str, Any]:
                 f"{r['access_rtt_fleet_ms']['n']} accesses p50 "
                 f"{r['access_rtt_fleet_ms']['p50']:.2f} / p99 "
                 f"{r['access_rtt_fleet_ms']['p99']:.2f} ms; pose->setpoint "
-                f"{r['pose_to_setpoint']}; agent CPU {r['agent_cpu_s_mean']} s, "
+                f"{_latency_ms(r['pose_to_setpoint'])}; agent CPU {r['agent_cpu_s_mean']} s, "
                 f"RSS {r['agent_rss_mb_mean']} MB; machine floor meanwhile: random-instant "
                 f"wait p99 {r['machine_floor']['random_wait_p99_ms']:.2f} ms, "
                 f"{r['machine_floor']['stalls_over_10ms']} stalls > 10 ms"

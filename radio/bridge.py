@@ -33,7 +33,9 @@ Policies (pure parts in :mod:`radio.watchdog`):
   for the 2 s of its failsafe before it lands anyway.
 * latency: for every command, mission time when its first setpoint leaves for the vehicle
   (after any injected MAVLink delay) minus ``VelocityCommand.pose_t``.  Keep-alive re-sends of
-  the same command are not samples (their age is the keep-alive policy, not latency).
+  the same command are not samples (their age is the keep-alive policy, not latency).  Samples
+  of setpoints sent before the mission's start (mission time 0, while the fleet's processes
+  are still starting) are kept apart (``latency_before_start``).
 """
 
 from __future__ import annotations
@@ -170,11 +172,16 @@ class Bridge:
         self.fleet_clock = FleetClock(MissionClock(settings.epoch))
         self.clock: Callable[[], float] = self.fleet_clock
         self.latency = LatencyWindow()
+        """Pose-to-setpoint latencies of setpoints sent from the mission's start (t = 0) on."""
+        self.latency_before_start = LatencyWindow()
+        """The same, before the start: while the fleet's processes are still starting."""
         self.inbox_wait = LatencyWindow()
         """From a Zenoh callback's enqueue to the loop's handling [s] (the bridge's own share)."""
         self.rec = Recording(settings.run_dir, f"radio-{settings.name}", settings.recording_id)
         self.telemetry_poses = settings.cfg.vehicles.pose_source == "telemetry"
-        self.counts = dict.fromkeys(("bad_commands", "wrong_agent", "loop_iterations"), 0)
+        self.counts = dict.fromkeys(
+            ("bad_commands", "wrong_agent", "superseded", "loop_iterations"), 0
+        )
         self.vehicles: list[Vehicle] = []
         self.by_agent: dict[int, Vehicle] = {}
         self.selector = selectors.DefaultSelector()
@@ -189,7 +196,7 @@ class Bridge:
             for agent in self.radio.agents:
                 v = open_vehicle(
                     settings.cfg, self.radio, settings.watchdog, agent, self.clock,
-                    self.latency.add,
+                    self._record_latency,
                 )
                 self.vehicles.append(v)
                 self.by_agent[agent] = v
@@ -239,11 +246,18 @@ class Bridge:
         return 0
 
     def _drain_inbox(self, now: float) -> bool:
-        """Handle queued commands; True if a stop was requested."""
+        """Handle queued commands; True if a stop was requested.  Of several new commands for
+        one vehicle waiting together only the newest (highest ``seq``) is sent, as a radio that
+        streams the latest setpoint would; the others are counted as ``superseded``.  One the
+        watchdog takes as old (a duplicate, or older than the last sent) goes to it as before.
+        With a command link model every command crosses the modelled link."""
+        latest: dict[int, tuple[Vehicle, wire.VelocityCommand]] = {}
         while True:
             try:
                 kind, agent, payload, queued_at = self.inbox.items.get_nowait()
             except queue.Empty:
+                for v, cmd in latest.values():
+                    self._apply(v, cmd, now)
                 return False
             if kind == "stop":
                 return True
@@ -263,7 +277,14 @@ class Bridge:
                 self.counts["wrong_agent"] += 1
                 continue
             if v.commands is None:
-                self._apply(v, cmd, now)
+                waiting = latest.get(agent)
+                if v.watchdog.is_old(cmd.seq):
+                    self._apply(v, cmd, now)  # the watchdog drops it, and counts it
+                elif waiting is not None and cmd.seq <= waiting[1].seq:
+                    self.counts["superseded"] += 1  # a newer one waits already
+                else:
+                    self.counts["superseded"] += waiting is not None
+                    latest[agent] = (v, cmd)
             else:
                 v.commands.push(now, cmd)
             v.woken = True
@@ -495,6 +516,10 @@ class Bridge:
             if value is not None:
                 name = key.replace("_s", "_ms")
                 out[f"latency.{name}"] = value if key == "count" else round(value * 1e3, 3)
+        early = self.latency_before_start
+        if early.count:
+            out["latency_before_start.count"] = early.count
+            out["latency_before_start.max_ms"] = round(1e3 * (early.max or 0.0), 3)
         wait = self.inbox_wait
         if wait.count:
             out["inbox_wait.p99_ms"] = round(1e3 * (wait.percentile(99.0) or 0.0), 3)
@@ -502,6 +527,9 @@ class Bridge:
         out["loop_iterations"] = self.counts["loop_iterations"]
         out["cpu_percent"] = round(self._cpu_percent(), 1)
         return out
+
+    def _record_latency(self, value: float, flying: bool) -> None:
+        (self.latency if flying else self.latency_before_start).add(value)
 
     def _metrics_bytes(self) -> bytes:
         msg = wire.Metrics(ROLE, self.s.name, time.time(), self.metrics())
@@ -531,6 +559,7 @@ class Bridge:
                 "engages": v.engages,
                 "engage_failures": v.engage_failures,
                 "latency": v.latency.summary(),
+                "latency_before_start": v.latency_before_start.summary(),
                 "linkmodel": {
                     name: line.model.counters.as_dict()
                     for name, line in (("command", v.commands),
@@ -546,6 +575,7 @@ class Bridge:
             "t": now,
             "values": self.metrics(),
             "latency": self.latency.summary(),
+            "latency_before_start": self.latency_before_start.summary(),
             "inbox_wait": self.inbox_wait.summary(),
             "clock": {"steps": self.fleet_clock.steps,
                       "step_max_ms": round(1e3 * self.fleet_clock.step_max, 3)},

@@ -26,6 +26,7 @@ class Vehicle:
     watchdog: CommandWatchdog
     commands: DelayLine[wire.VelocityCommand] | None
     latency: LatencyWindow
+    latency_before_start: LatencyWindow
     readable: bool = False
     woken: bool = False
     due: float = 0.0
@@ -65,12 +66,14 @@ def open_vehicle(
     watchdog: WatchdogParams,
     agent: int,
     clock: Callable[[], float],
-    on_latency: Callable[[float], None],
+    on_latency: Callable[[float, bool], None],
 ) -> Vehicle:
     """The VehicleLink of agent ``agent`` on ``radio``: emulated (127.0.0.1:vehicles.port(agent))
     or the ``vehicles.real`` URI (``udpout``: send there; ``udpin``: bind there, answer the
     talker).  The vehicle's MAVLink system id is ``agent`` in both cases (set MAV_SYS_ID on a
-    real one).  ``on_latency`` gets every command-to-setpoint latency sample [s]."""
+    real one).  ``on_latency`` gets every pose-to-setpoint latency sample [s], and whether its
+    setpoint left after the mission's start (mission time 0; before it the fleet is still
+    starting its processes, and those samples are kept apart)."""
     real = {r.agent: r for r in cfg.vehicles.real}.get(agent)
     learn = False
     if real is None:
@@ -91,11 +94,12 @@ def open_vehicle(
         rate_hz=radio.setpoint_rate_hz,
     )
     mav = cfg.links.mavlink.model()
-    latency = LatencyWindow()
+    latency, before_start = LatencyWindow(), LatencyWindow()
 
     def record(value: float) -> None:
-        latency.add(value)
-        on_latency(value)
+        flying = clock() >= 0.0
+        (latency if flying else before_start).add(value)
+        on_latency(value, flying)
 
     transport = Transport(
         link.socket,
@@ -114,4 +118,5 @@ def open_vehicle(
         watchdog=CommandWatchdog(watchdog),
         commands=make_line(cfg.links.command.model(), cfg.links.rng("command", agent)),
         latency=latency,
+        latency_before_start=before_start,
     )

@@ -39,6 +39,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import Enum
+from typing import Final
 
 from radio.mavlink_codec import (
     PX4_MAIN_MODE_ACRO,
@@ -149,14 +150,19 @@ class CommandWatchdog:
             self._accepted, self._dropped, self._holds, self._stops, self._resumes
         )
 
-    def on_command(self, seq: int, now: float) -> Action:
-        """A command with sequence number ``seq`` arrived at ``now``: SEND, or NONE if it is a
-        duplicate or older than the last accepted one (dropped and counted)."""
-        if (
+    def is_old(self, seq: int) -> bool:
+        """Would :meth:`on_command` drop a command numbered ``seq`` (a duplicate, or older than
+        the last accepted one, while the stream has not stopped)?"""
+        return (
             self.state is not Stream.STOPPED
             and self._last_seq is not None
             and seq <= self._last_seq
-        ):
+        )
+
+    def on_command(self, seq: int, now: float) -> Action:
+        """A command with sequence number ``seq`` arrived at ``now``: SEND, or NONE if it is a
+        duplicate or older than the last accepted one (dropped and counted)."""
+        if self.is_old(seq):
             self._dropped += 1
             return Action.NONE
         if self.state in (Stream.HOLDING, Stream.STOPPED):
@@ -230,13 +236,18 @@ def needs_engage(
 
 
 class LatencyWindow:
-    """Latencies [s]: count, mean and max since start; p50 / p99 over the last ``size``.
+    """Latencies [s]: count, mean and max since start; p50 / p99 over the last ``size``, and
+    over the whole run.
 
     A ring of the most recent ``size`` samples is the bounded reservoir (deterministic, and
-    its percentiles describe the current regime rather than the whole run).
+    its percentiles describe the current regime rather than the whole run).  The whole run's
+    percentiles come from a histogram of :data:`RUN_BIN_S` bins (a sample counts as the upper
+    edge of its bin, so they are at most one bin above the exact ones).
     """
 
-    __slots__ = ("_i", "_ring", "_size", "count", "max", "total")
+    RUN_BIN_S: Final = 1e-4
+
+    __slots__ = ("_bins", "_i", "_ring", "_size", "count", "max", "total")
 
     def __init__(self, size: int = 4096) -> None:
         if size < 1:
@@ -247,8 +258,11 @@ class LatencyWindow:
         self.count = 0
         self.total = 0.0
         self.max: float | None = None
+        self._bins: dict[int, int] = {}
 
     def add(self, latency: float) -> None:
+        b = max(0, math.ceil(latency / self.RUN_BIN_S))
+        self._bins[b] = self._bins.get(b, 0) + 1
         self.count += 1
         self.total += latency
         self.max = latency if self.max is None or latency > self.max else self.max
@@ -268,17 +282,35 @@ class LatencyWindow:
         k = max(1, math.ceil(q / 100.0 * len(ranked)))
         return ranked[k - 1]
 
+    def run_percentile(self, q: float) -> float | None:
+        """Nearest-rank percentile ``q`` in [0, 100] of every sample so far (to the bin's
+        upper edge, never above the maximum), None if empty."""
+        if not 0.0 <= q <= 100.0:
+            raise ValueError(f"q must be in [0, 100], got {q!r}")
+        if not self.count or self.max is None:
+            return None
+        rank = max(1, math.ceil(q / 100.0 * self.count))
+        seen = 0
+        for b in sorted(self._bins):
+            seen += self._bins[b]
+            if seen >= rank:
+                return min(b * self.RUN_BIN_S, self.max)
+        return self.max
+
     @property
     def mean(self) -> float | None:
         return self.total / self.count if self.count else None
 
     def summary(self) -> dict[str, float | int | None]:
-        """count, mean_s, p50_s, p99_s, max_s."""
+        """count, mean_s, p50_s, p99_s (the last ``size`` samples), run_p50_s, run_p99_s
+        (every sample), max_s."""
         return {
             "count": self.count,
             "mean_s": self.mean,
             "p50_s": self.percentile(50.0),
             "p99_s": self.percentile(99.0),
+            "run_p50_s": self.run_percentile(50.0),
+            "run_p99_s": self.run_percentile(99.0),
             "max_s": self.max,
         }
 

@@ -462,3 +462,32 @@ def test_transport_duplicated_frame_is_one_latency_sample(
     t.flush(clock.t)
     assert vehicle.recv(65535) == frame and vehicle.recv(65535) == frame  # both copies sent
     assert latencies == [pytest.approx(1.5)]
+
+
+def test_a_burst_of_commands_is_sent_newest_first_and_every_one_accounted_for(
+    deployment: Deployment,
+) -> None:
+    """Commands that wait together in the bridge's inbox: only the newest of each vehicle's
+    goes out (the older ones are superseded, never sent), and every command published is
+    either sent, dropped as old by the watchdog, or superseded -- exactly once."""
+    dep = deployment
+    with vehicles_on_consecutive_ports([(0.0, 0.0, 1.0), (3.0, 0.0, 1.0)]) as (v1, _v2):
+        radio = dep.start_radio(v1.port)
+        burst = 500
+        for _ in range(burst - 1):  # back to back: they pile up in the inbox
+            dep.command(1, -0.5, 0.0)
+        dep.stream({1: (0.5, 0.0)}, duration=0.6)  # the last word, then 20 Hz
+        assert v1.state.velocity[0] > 0.3
+        dep.command(1, 0.5, 0.0, seq=1)  # and one old one
+        published = dep.seq[1] + 1
+        wait_until(
+            lambda: any(m.values.get("commands.dropped_old", 0) >= 1 for m in iter_queue(dep.metrics)),
+            5.0, "the old command dropped by the watchdog",
+        )
+        assert radio.stop() == 0
+
+    report = final_metrics(dep)
+    dog = report["vehicles"]["1"]["watchdog"]
+    superseded = report["values"]["commands.superseded"]
+    assert superseded > 0 and dog["dropped_old"] >= 1
+    assert dog["accepted"] + dog["dropped_old"] + superseded == published

@@ -84,17 +84,16 @@ def _pose(seq):
     return ("pose", None, wire.Pose(1, 0.01 * seq, 1.0, 0.0, 0.5, seq))
 
 
-def test_a_pose_that_a_newer_one_follows_at_once_is_left_out():
-    reply = ("reply", 7, None)
-    batch = [_pose(1), _pose(2), _pose(3), reply, _pose(4), ("status", None, None), _pose(5)]
+def test_only_the_newest_pose_of_a_batch_is_handled_and_first():
+    reply, status = ("reply", 7, None), ("status", None, None)
+    batch = [_pose(1), _pose(2), reply, _pose(4), status, _pose(3)]
     kept, skipped = coalesce_poses(batch)
-    # the reply still sees pose 3 (the newest before it) and the status pose 4
-    assert kept == [_pose(3), reply, _pose(4), ("status", None, None), _pose(5)]
-    assert skipped == 2
+    # the reply and the status keep their order and both see pose 4, the newest there is
+    assert kept == [_pose(4), reply, status] and skipped == 3
 
 
-def test_a_reordered_older_pose_never_displaces_a_newer_one():
-    kept, skipped = coalesce_poses([_pose(5), _pose(3), _pose(6)])
-    assert kept == [_pose(5), _pose(6)] and skipped == 1  # 3 (stale) goes, 5 and 6 stay
+def test_a_batch_with_one_pose_or_none_is_left_as_it_is():
+    reply = ("reply", 7, None)
     assert coalesce_poses([]) == ([], 0)
-    assert coalesce_poses([_pose(1)]) == ([_pose(1)], 0)
+    assert coalesce_poses([reply, _pose(1)]) == ([reply, _pose(1)], 0)
+    assert coalesce_poses([reply]) == ([reply], 0)

@@ -225,7 +225,7 @@ def test_px4_mode_name(heartbeat: Heartbeat | None, name: str) -> None:
 def test_latency_window_percentiles_and_ring() -> None:
     w = LatencyWindow(size=4)
     assert w.summary() == {"count": 0, "mean_s": None, "p50_s": None, "p99_s": None,
-                           "max_s": None}
+                           "run_p50_s": None, "run_p99_s": None, "max_s": None}
     for x in (0.4, 0.1, 0.3, 0.2):
         w.add(x)
     assert (w.percentile(50), w.percentile(99), w.percentile(0), w.percentile(100)) == (
@@ -238,3 +238,22 @@ def test_latency_window_percentiles_and_ring() -> None:
         w.percentile(101)
     with pytest.raises(ValueError):
         LatencyWindow(0)
+
+
+def test_latency_window_run_percentiles_cover_samples_the_ring_forgot() -> None:
+    w = LatencyWindow(size=10)
+    for _ in range(980):
+        w.add(0.002)
+    for _ in range(20):  # 2 % slow samples, all before the ring's window
+        w.add(0.5)
+    for _ in range(10):
+        w.add(0.001)
+    assert w.percentile(99) == 0.001  # the ring only holds the last ten
+    # 1,010 samples: rank 1,000 of the sorted run is a slow one, rank 505 a 2 ms one; each
+    # reported at its 0.1 ms bin's upper edge
+    assert w.run_percentile(99) == pytest.approx(0.5, abs=LatencyWindow.RUN_BIN_S)
+    assert w.run_percentile(50) == pytest.approx(0.002, abs=LatencyWindow.RUN_BIN_S)
+    assert w.run_percentile(100) == w.max == 0.5
+    assert w.run_percentile(0) == pytest.approx(0.001, abs=LatencyWindow.RUN_BIN_S)
+    with pytest.raises(ValueError):
+        w.run_percentile(-1)
