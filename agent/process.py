@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import os
 import queue
 import signal
 import sys
@@ -216,8 +215,6 @@ def main(
     i = st.i
     if not 1 <= i <= cfg.fleet.n:
         raise SystemExit(f"--id {i}: expected an agent id in 1..{cfg.fleet.n}")
-    if cfg.run.agent_nice:  # before any thread starts: Zenoh's inherit it
-        os.nice(cfg.run.agent_nice)
     clock = MissionClock(st.epoch, st.clock_offset)
     inbox: queue.SimpleQueue[Any] = queue.SimpleQueue()
     rec = Recording(st.run_dir, f"agent-{i}", st.recording_id)

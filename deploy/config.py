@@ -334,10 +334,6 @@ class ClockSection:
 class RunSection:
     duration_s: float = setting(120.0, check=(gt(0),))
     out_dir: str = "runs"
-    # niceness each agent process adds to its own (0..19): when a host runs more agent
-    # processes than it has cores, the processes every agent waits on (router, world, radio,
-    # cloud) then run first instead of getting one share in fifty (docs/RUNTIME.md)
-    agent_nice: int = setting(0, check=(between(0, 19),))
 
 
 _LOCAL_HOSTS = {"127.0.0.1", "localhost", "0.0.0.0", "::1", "::"}
