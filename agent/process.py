@@ -19,7 +19,7 @@ import queue
 import signal
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
@@ -182,16 +182,21 @@ def sync_clock(
     return estimate(samples, cfg.clock.max_rtt_s)
 
 
-def coalesce_poses(batch: list[tuple[str, Any, Any]]) -> tuple[list[tuple[str, Any, Any]], int]:
-    """The inputs of ``batch`` (``(kind, req_id, msg)``, in arrival order) with only its
-    newest pose (highest ``seq``), put first, and how many poses were left out.  The other
-    inputs keep their order and see the freshest pose there is (a left-out pose is one the
-    mocap might as well have dropped: the shell keeps only the newest anyway)."""
-    poses = [item for item in batch if item[0] == "pose"]
-    if len(poses) <= 1:
+def coalesce_poses(
+    batch: list[tuple[str, Any, Any]], takes: Callable[[wire.Pose], bool]
+) -> tuple[list[tuple[str, Any, Any]], int]:
+    """The inputs of ``batch`` (``(kind, req_id, msg)``, in arrival order) with only the
+    newest (highest ``seq``) of the poses that the shell ``takes``, put first, and how many of
+    those were left out.  Poses it does not take stay where they are (the shell drops and
+    counts them); every other input keeps its order and sees the freshest pose there is (a
+    left-out pose is one the mocap might as well have dropped)."""
+    usable = [item for item in batch if item[0] == "pose" and takes(item[2])]
+    if len(usable) <= 1:
         return batch, 0
-    newest = max(poses, key=lambda item: item[2].seq)
-    return [newest, *(item for item in batch if item[0] != "pose")], len(poses) - 1
+    newest = max(usable, key=lambda item: item[2].seq)
+    usable_ids = {id(item) for item in usable}
+    rest = [item for item in batch if id(item) not in usable_ids]
+    return [newest, *rest], len(usable) - 1
 
 
 def command_lead(cfg: DeployConfig) -> float:
@@ -343,9 +348,9 @@ def main(
             elif kind == "bad":
                 bad += 1
 
-        superseded = 0  # poses skipped because a newer one waited right behind them
+        superseded = 0  # poses left out: a newer one waited in the same batch
         stop = False
-        while not stop:
+        while True:
             now = clock.now()
             wait = min(max(shell.next_wakeup(now) - now, 0.0), 0.05)
             try:
@@ -359,7 +364,7 @@ def main(
                 while len(batch) < MAX_BATCH:
                     batch.append(inbox.get_nowait())
             now = clock.now()
-            batch, skipped = coalesce_poses(batch)
+            batch, skipped = coalesce_poses(batch, shell.takes_pose)
             superseded += skipped
             replied = False
             for kind, req_id, msg in batch:

@@ -168,9 +168,13 @@ class AgentShell:
             self._bearing_in = DelayLine(self.bearing_link[1])
 
     # ---------------------------------------------------------------- inputs
+    def takes_pose(self, pose: wire.Pose) -> bool:
+        """Would :meth:`on_pose` use ``pose`` (this agent's, newer than the last one used)?"""
+        return pose.agent == self.i and pose.seq > self._pose_seq
+
     def on_pose(self, now: float, pose: wire.Pose) -> None:
         """A mocap pose of this agent's vehicle (older or duplicate samples are dropped)."""
-        if pose.agent != self.i or pose.seq <= self._pose_seq:
+        if not self.takes_pose(pose):
             self.counters.stale_poses += 1
             return
         self._pose_seq = pose.seq

@@ -80,20 +80,31 @@ def test_sync_clock_without_a_world_gives_up_within_its_budget():
     assert sync_clock(slow, "circumnav/demo", 1, slow.clock, load_config(None, {})) is None
 
 
-def _pose(seq):
-    return ("pose", None, wire.Pose(1, 0.01 * seq, 1.0, 0.0, 0.5, seq))
+def _pose(seq, agent=1):
+    return ("pose", None, wire.Pose(agent, 0.01 * seq, 1.0, 0.0, 0.5, seq))
+
+
+def _takes(last_seq):  # the shell's rule: agent 1's own poses, newer than the last one used
+    return lambda pose: pose.agent == 1 and pose.seq > last_seq
 
 
 def test_only_the_newest_pose_of_a_batch_is_handled_and_first():
     reply, status = ("reply", 7, None), ("status", None, None)
     batch = [_pose(1), _pose(2), reply, _pose(4), status, _pose(3)]
-    kept, skipped = coalesce_poses(batch)
+    kept, skipped = coalesce_poses(batch, _takes(0))
     # the reply and the status keep their order and both see pose 4, the newest there is
     assert kept == [_pose(4), reply, status] and skipped == 3
 
 
-def test_a_batch_with_one_pose_or_none_is_left_as_it_is():
+def test_poses_the_shell_would_drop_stay_for_it_to_count_and_never_displace_the_newest():
+    stale, foreign = _pose(0), _pose(10**6, agent=2)  # the rogue's replays in the fault suite
+    batch = [_pose(5), foreign, stale, _pose(6), _pose(7)]
+    kept, skipped = coalesce_poses(batch, _takes(4))
+    assert kept == [_pose(7), foreign, stale] and skipped == 2
+
+
+def test_a_batch_with_one_usable_pose_or_none_is_left_as_it_is():
     reply = ("reply", 7, None)
-    assert coalesce_poses([]) == ([], 0)
-    assert coalesce_poses([reply, _pose(1)]) == ([reply, _pose(1)], 0)
-    assert coalesce_poses([reply]) == ([reply], 0)
+    assert coalesce_poses([], _takes(0)) == ([], 0)
+    assert coalesce_poses([reply, _pose(1)], _takes(0)) == ([reply, _pose(1)], 0)
+    assert coalesce_poses([_pose(3), _pose(2)], _takes(2)) == ([_pose(3), _pose(2)], 0)
