@@ -388,6 +388,7 @@ def main(
     rec.close()
     out = shell.metrics()
     out["bad_inputs"] = bad
+    out["undecodable_replies"] = transport.bad_replies  # on the access channel
     out["poses_superseded"] = superseded
     out["gc"] = gc_pauses.as_dict()
     out["clock"] = {

@@ -1,8 +1,11 @@
 """The agent process's choices from the config (no Zenoh)."""
 
+import queue
+
 import pytest
 
-from agent.process import coalesce_poses, command_lead
+from agent.core.row import CloudRow
+from agent.process import ZenohTransport, coalesce_poses, command_lead
 from deploy import wire
 from deploy.config import load_config
 
@@ -108,3 +111,38 @@ def test_a_batch_with_one_usable_pose_or_none_is_left_as_it_is():
     assert coalesce_poses([], _takes(0)) == ([], 0)
     assert coalesce_poses([reply, _pose(1)], _takes(0)) == ([reply, _pose(1)], 0)
     assert coalesce_poses([_pose(3), _pose(2)], _takes(2)) == ([_pose(3), _pose(2)], 0)
+
+
+class _Session:
+    """Just enough of a Zenoh session for ZenohTransport: it keeps what is declared."""
+
+    def __init__(self):
+        self.subscribers = {}
+
+    def declare_publisher(self, key):
+        return key
+
+    def declare_subscriber(self, key, handler):
+        self.subscribers[key] = handler
+        return key
+
+
+class _Sample:
+    def __init__(self, data):
+        self.payload = _Payload(data)
+
+
+def test_the_access_channel_hands_replies_on_and_counts_the_undecodable():
+    inbox = queue.SimpleQueue()
+    session = _Session()
+    transport = ZenohTransport(session, wire.prefix("f"), 2, inbox, 0.25, "channel")
+    handler = session.subscribers[wire.reply_key(wire.prefix("f"), 2)]
+    row = CloudRow(3, 1.0, (1.0, 0.0), 0.5, 1.5)
+    for data in (b"junk", wire.encode(wire.CloudReply(7, row)), wire.encode(row)):
+        handler.callback(_Sample(data))
+    refusal = wire.CloudReply(8, wire.ErrorReply("forbidden", "not yours"))
+    handler.callback(_Sample(wire.encode(refusal)))
+    assert transport.bad_replies == 2  # the junk, and a row that is not a CloudReply
+    assert inbox.get_nowait() == ("reply", 7, row)
+    assert inbox.get_nowait() == ("reply", 8, None)  # a refusal reaches the shell as None
+    assert inbox.empty()
