@@ -283,7 +283,7 @@ class Bridge:
                 elif waiting is not None and cmd.seq <= waiting[1].seq:
                     self.counts["superseded"] += 1  # a newer one waits already
                 else:
-                    self.counts["superseded"] += waiting is not None
+                    self.counts["superseded"] += int(waiting is not None)
                     latest[agent] = (v, cmd)
             else:
                 v.commands.push(now, cmd)
