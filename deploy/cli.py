@@ -272,8 +272,10 @@ def build_parser() -> argparse.ArgumentParser:
         description=br_help + ". First the machine's own wake-up latency, then the cloud in "
         "isolation (the agents' access channel on the cloud's direct link, as agents use it "
         "by default; the same channel through the router; the storage queries through the "
-        "router), then the transport floor (the same clients against a bare Zenoh server "
-        "that answers constant replies in its callback), then one fleet per size on "
+        "router), then the cloud's capacity (load processes each playing many agents at once "
+        "on the direct link: the most accesses per second it sustains), then the transport "
+        "floor (the same clients against a bare Zenoh server that answers constant replies "
+        "in its callback), then one fleet per size on "
         "loopback; prints the figures and writes JSON (docs/RUNTIME.md explains them and "
         "the targets).",
     )
