@@ -439,8 +439,8 @@ def run_up(
         m = fleet.write_results(codes)
     conv = m["convergence"]
     print(
-        f"done: angles converged (1 %) from t = {conv['t_angles_s']} s, distances from "
-        f"t = {conv['t_distance_s']} s; results in {run_dir}"
+        f"done: angles {_since(conv['t_angles_s'])}, distances {_since(conv['t_distance_s'])} "
+        f"(within 1 %); results in {run_dir}"
     )
     ring = m["ring"]
     if ring["winding_initial"] is not None and ring["winding_final"] != ring["winding_initial"]:
@@ -452,3 +452,10 @@ def run_up(
             f"ring can wind\")"
         )
     return m
+
+
+def _since(t: float | None) -> str:
+    """``converged from t = 20.7 s``, or that it had not by the end of the run."""
+    if t is None or not math.isfinite(t):
+        return "not converged by the end"
+    return f"converged from t = {t:.1f} s"

@@ -48,3 +48,10 @@ def test_the_progress_line_compares_poses_of_one_instant(tmp_path):
     _, beta = f.observer.snapshot(t - 0.5)
     assert max(abs(b - 0.5 * math.pi) for b in beta) < 1e-3
     assert "waiting for poses" in Fleet(load_config(None, {}), tmp_path / "r2").progress_line()
+
+
+def test_the_closing_line_says_when_the_fleet_converged_or_that_it_had_not() -> None:
+    from deploy.up import _since
+
+    assert _since(20.737337890424534) == "converged from t = 20.7 s"
+    assert _since(float("nan")) == _since(None) == "not converged by the end"
