@@ -187,14 +187,14 @@ class Repository:
         no request number to answer)."""
         try:
             asker = self._askers.get(key) or wire.agent_of_key(key, self._request_pattern)
+            if asker <= self._table.n:
+                self._askers.setdefault(key, asker)  # a fleet's keys only: N entries at most
             msg = wire.decode(payload if payload is not None else b"")
             if not isinstance(msg, wire.RowRequest | wire.RowUpload):
                 raise wire.WireError("wrong_kind", f"{type(msg).__name__} is not a request")
         except wire.WireError as exc:
             self._reject("?", None, None, exc.reason)
             return None
-        if asker <= self._table.n:
-            self._askers[key] = asker  # a fleet's keys only: N entries at most
         who = f"agent/{asker}"
         if asker > self._table.n:
             exc = wire.WireError("bad_agent", f"agent {asker} is not one of 1..{self._table.n}")

@@ -25,6 +25,7 @@ from typing import Any
 
 from agent.core.row import CloudRow
 from deploy import wire
+from deploy.bench_runtime import _pct, _start_cloud, _start_router
 from deploy.ports import free_port
 from deploy.session import client_config, cloud_link_config, direct, open_session
 from deploy.supervise import Supervisor
@@ -147,11 +148,6 @@ def _load_client(
     out.put((tally.rtts, tally.completed, tally.errors))
 
 
-def _pct_ms(xs: list[float], q: float) -> float:
-    xs = sorted(xs)
-    return 1e3 * xs[min(len(xs) - 1, int(q * len(xs)))] if xs else float("nan")
-
-
 def capacity(
     clients: int = 2,
     per_client: int = 16,
@@ -164,8 +160,6 @@ def capacity(
     at once (:func:`_load_client`): the accesses per second the cloud completes over
     ``duration`` s after ``warmup`` s, their round trips under that load, and the CPU of the
     cloud, the router and the load processes meanwhile."""
-    from deploy.bench_runtime import _start_cloud, _start_router
-
     router = f"tcp/127.0.0.1:{free_port()}"
     listen = f"tcp/127.0.0.1:{free_port()}" if direct_link else None
     fleet, n = "capacity", clients * per_client
@@ -235,8 +229,8 @@ def capacity(
         "accesses": total,
         "accesses_completed_in_all": sum(r[1] for r in results),
         "accesses_per_s": total / duration,
-        "access_rtt_p50_ms": _pct_ms(rtts, 0.5),
-        "access_rtt_p99_ms": _pct_ms(rtts, 0.99),
+        "access_rtt_p50_ms": 1e3 * _pct(rtts, 0.5),
+        "access_rtt_p99_ms": 1e3 * _pct(rtts, 0.99),
         "cpu_pct": {k: round(100.0 * v / duration, 1) for k, v in cpu.items()},
         "cloud_cpu_per_access_us": 1e6 * cpu.get("cloud", 0.0) / max(total, 1),
         "errors": errors[:20],
