@@ -14,7 +14,8 @@
    zenoh-python's and not ours.
 3. With the whole fleet running (5, 20, 50 agent processes): the access round trip seen by the
    agents, the latency from a mocap pose to the setpoint leaving for the vehicle, and CPU and
-   memory per process.
+   memory per process; before each fleet, its floor (:mod:`deploy.bench_fleet_floor`): the same
+   pose -> command chain with bare echo agents, what the transport and the machine allow.
 
 Numbers are medians/percentiles of one run on a shared machine: compare side by side.
 """
@@ -540,9 +541,15 @@ def main(out: Path, sizes: list[int], duration: float) -> dict[str, Any]:
             f"{bare['access_rtt_p99_ms']:.3f} ms; {bare['throughput_accesses_per_s']:.0f} "
             f"accesses/s; {bare['server_cpu_per_access_us']:.0f} us of server CPU per access"
         )
-    res["fleet"] = []
+    from deploy.bench_fleet_floor import describe, fleet_floor
+
+    res["fleet"], res["fleet_floor"] = [], []
     with tempfile.TemporaryDirectory() as tmp:
         for n in sizes:
+            # the same pose -> command chain with bare echo agents first: what the machine
+            # and the transport allow before any of our work
+            res["fleet_floor"].append(fleet_floor(n, min(duration, 10.0)))
+            print(describe(res["fleet_floor"][-1]))
             r = fleet_run(n, duration, Path(tmp))
             res["fleet"].append(r)
             print(

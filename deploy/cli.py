@@ -275,8 +275,10 @@ def build_parser() -> argparse.ArgumentParser:
         "router), then the cloud's capacity (load processes each playing many agents at once "
         "on the direct link: the most accesses per second it sustains), then the transport "
         "floor (the same clients against a bare Zenoh server that answers constant replies "
-        "in its callback), then one fleet per size on "
-        "loopback; prints the figures and writes JSON (docs/RUNTIME.md explains them and "
+        "in its callback), then, per fleet size, the fleet's floor (the same pose -> command "
+        "chain through the router with bare echo agents: the latency and cores the machine "
+        "needs before any of our work) and the fleet itself on loopback; prints the "
+        "figures and writes JSON (docs/RUNTIME.md explains them and "
         "the targets).",
     )
     br.add_argument("--out", default="out/bench_runtime.json",

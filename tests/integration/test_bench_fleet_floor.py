@@ -1,0 +1,32 @@
+"""The fleet floor of ``circumnav bench runtime``: real processes (a router, a mocap publisher,
+bare echo agents, a sink) on loopback carry every pose to a command and report the chain."""
+
+import psutil
+
+from deploy.bench_fleet_floor import describe, fleet_floor
+
+
+def _ours() -> set[int]:
+    """This process's descendants but multiprocessing's resource tracker (started with the
+    first spawned process, it lives as long as this one)."""
+    return {
+        p.pid for p in psutil.Process().children(recursive=True)
+        if "resource_tracker" not in " ".join(p.cmdline())
+    }
+
+
+def test_the_floor_carries_poses_to_commands_and_leaves_nothing_behind() -> None:
+    before = _ours()
+    r = fleet_floor(3, duration=1.0, hz=50.0)
+    assert r["n"] == 3 and r["undecodable"] == 0
+    # 3 agents x 50 poses/s x 1 s: every pose answered by one command (a loaded machine may
+    # coalesce a few: the echo answers only the newest waiting pose)
+    assert 0.8 * r["commands_expected"] <= r["commands"] <= r["commands_expected"] + 3 * 2
+    assert 0.0 < r["pose_to_command_p50_ms"] <= r["pose_to_command_p99_ms"]
+    assert r["pose_to_command_max_ms"] < 1000.0  # no backlog: the chain keeps up at n = 3
+    cores = r["cores"]
+    assert all(cores[k] > 0.0 for k in ("mocap", "router", "sink", "agents_total"))
+    assert cores["all"] >= cores["agents_total"] + cores["router"]
+    assert "fleet floor N=3" in describe(r)
+    left = _ours() - before
+    assert not left, f"processes left behind: {left}"
