@@ -22,6 +22,7 @@ Numbers are medians/percentiles of one run on a shared machine: compare side by 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import multiprocessing as mp
@@ -434,9 +435,16 @@ def fleet_run(
         probe = ctx.Process(target=_floor_proc, args=(duration, q), daemon=True)
         probe.start()
         t_end = time.monotonic() + duration
+        t_mark = time.monotonic() + min(5.0, duration / 4)  # the steady flight, without start-up
+        cpu0: dict[str, float] | None = None
         while time.monotonic() < t_end:
             fleet.pump(1.0)
             fleet.sample_usage()
+            if cpu0 is None and time.monotonic() >= t_mark:
+                cpu0, t0 = _cpu_s(fleet.sup), time.monotonic()
+        if cpu0 is None:
+            cpu0, t0 = _cpu_s(fleet.sup), time.monotonic()
+        cpu1, window = _cpu_s(fleet.sup), max(time.monotonic() - t0, 1e-9)
         floor = q.get(timeout=60)
         probe.join(10)
         codes = fleet.stop()
@@ -470,8 +478,31 @@ def fleet_run(
         "rss_mb": {
             k: u["rss_max_bytes"] / 2**20 for k, u in usage.items() if not k.startswith("agent-")
         },
+        "flight_cores": _cores(cpu0, cpu1, window),
         "exit_codes_nonzero": {k: v for k, v in codes.items() if v not in (0, None)},
     }
+
+
+def _cpu_s(sup: Supervisor) -> dict[str, float]:
+    """CPU time [s] so far of every live child of ``sup``."""
+    out = {}
+    for name, child in sup.children.items():
+        if child.alive():
+            with contextlib.suppress(Exception):
+                out[name] = child.resource_usage().cpu_s
+    return out
+
+
+def _cores(cpu0: dict[str, float], cpu1: dict[str, float], window: float) -> dict[str, float]:
+    """Cores used [CPU s per s] over ``window`` s between two :func:`_cpu_s` readings: each
+    role's, the agents' total and mean, and everything's."""
+    used = {k: (cpu1[k] - cpu0[k]) / window for k in cpu0.keys() & cpu1.keys()}
+    agents = [v for k, v in used.items() if k.startswith("agent-")]
+    out = {k: v for k, v in sorted(used.items()) if not k.startswith("agent-")}
+    out["agents_total"] = sum(agents)
+    out["agent_mean"] = statistics.mean(agents) if agents else math.nan
+    out["all"] = sum(used.values())
+    return out
 
 
 def _latency_ms(lat: dict[str, Any]) -> str:
@@ -561,7 +592,8 @@ def main(out: Path, sizes: list[int], duration: float) -> dict[str, Any]:
                 f"{_latency_ms(r['pose_to_setpoint'])}; agent CPU {r['agent_cpu_s_mean']} s, "
                 f"RSS {r['agent_rss_mb_mean']} MB; machine floor meanwhile: random-instant "
                 f"wait p99 {r['machine_floor']['random_wait_p99_ms']:.2f} ms, "
-                f"{r['machine_floor']['stalls_over_10ms']} stalls > 10 ms"
+                f"{r['machine_floor']['stalls_over_10ms']} stalls > 10 ms; cores in flight: "
+                + ", ".join(f"{k} {v:.2f}" for k, v in r["flight_cores"].items())
             )
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(res, indent=2, default=str))

@@ -34,3 +34,15 @@ def test_fleet_quantiles_pool_every_access():
     assert q["n"] == 200 and q["p50"] == pytest.approx(2.0)
     assert q["p99"] == pytest.approx(9.0) and q["max"] == pytest.approx(30.0)
     assert _quantiles_ms([])["n"] == 0
+
+
+def test_flight_cores_are_cpu_seconds_per_second_of_the_window():
+    from deploy.bench_runtime import _cores
+
+    cpu0 = {"world": 1.0, "radio-radio0": 2.0, "agent-1": 0.5, "agent-2": 0.7, "gone": 1.0}
+    cpu1 = {"world": 2.5, "radio-radio0": 2.6, "agent-1": 0.8, "agent-2": 1.2, "late": 3.0}
+    c = _cores(cpu0, cpu1, 2.0)  # a process seen at only one end is left out
+    assert c["world"] == pytest.approx(0.75) and c["radio-radio0"] == pytest.approx(0.3)
+    assert c["agents_total"] == pytest.approx(0.4) and c["agent_mean"] == pytest.approx(0.2)
+    assert c["all"] == pytest.approx(1.45)
+    assert "gone" not in c and "late" not in c and "agent-1" not in c

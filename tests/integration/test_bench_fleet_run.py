@@ -1,0 +1,22 @@
+"""``circumnav bench runtime``'s fleet measurement on a small real fleet on loopback: the figures
+it reports come from the fleet's own processes."""
+
+from pathlib import Path
+
+from deploy.bench_runtime import fleet_run
+
+
+def test_a_small_fleet_reports_latency_accesses_and_cores(tmp_path: Path) -> None:
+    n, duration = 3, 6.0
+    r = fleet_run(n, duration, tmp_path)
+    assert r["n"] == n and r["exit_codes_nonzero"] == {}
+    # one setpoint per pose (100 Hz) and agent from t = 0 on, some coalesced on a busy machine
+    lat = r["pose_to_setpoint"]
+    assert lat["count"] > 0.5 * n * 100 * duration
+    assert 0.0 < lat["run_p50_s"] <= lat["run_p99_s"]
+    assert r["access_rtt_fleet_ms"]["n"] >= n  # Rule B: ~1.4 accesses/s per agent
+    cores = r["flight_cores"]
+    for role in ("world", "router", "cloud", "radio-radio0"):
+        assert cores[role] > 0.0, role
+    assert cores["agents_total"] > 0.0 and cores["agent_mean"] > 0.0
+    assert cores["all"] >= cores["agents_total"] + cores["world"]
