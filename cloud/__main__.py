@@ -7,6 +7,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from cloud import service
+from deploy import zenoh_runtime
 from deploy.security import CLOUD
 from deploy.session import client_config, security_of
 
@@ -87,6 +88,14 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         "part with --recording-id) in this run folder at exit",
     )
     parser.add_argument("--recording-id", help="rerun recording id shared by the run")
+    parser.add_argument(
+        "--zenoh-runtime",
+        choices=sorted(zenoh_runtime.SHAPES),
+        default=zenoh_runtime.DEFAULT,
+        help="Zenoh's threads in this process (zenoh.runtime of the config): single = one "
+        "thread for all of Zenoh's work, pools = Zenoh's own thread pools; a ZENOH_RUNTIME "
+        "in the environment wins (default: %(default)s)",
+    )
     args = parser.parse_args(argv)
     if args.n < 1:
         parser.error(f"--n must be >= 1, got {args.n}")
@@ -98,6 +107,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 def run(argv: Sequence[str] | None = None) -> int:
     """Entry point: parse ``argv`` and serve."""
     args = parse_args(argv)
+    zenoh_runtime.select(args.zenoh_runtime)  # before the first session
     settings = service.Settings(
         fleet=args.fleet,
         n=args.n,

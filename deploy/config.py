@@ -213,6 +213,9 @@ class ZenohSection:
     tls: TlsSection = field(default_factory=TlsSection)  # security: TLS fields (docs/SECURITY.md)
     # security: user/password per process identity plus access control (docs/SECURITY.md)
     auth: Enabled = field(default_factory=Enabled)
+    # Zenoh's threads in every process: "single" = all of Zenoh's work on one thread, "pools" =
+    # Zenoh's own pools (docs/RUNTIME.md); a ZENOH_RUNTIME in the environment wins
+    runtime: Literal["single", "pools"] = "single"
 
     @property
     def router_endpoint(self) -> tuple[str, int]:

@@ -18,6 +18,8 @@ from types import FrameType
 
 import zenoh
 
+from deploy import zenoh_runtime
+
 
 def router_config(listen: Sequence[str], secrets: Path | None = None) -> zenoh.Config:
     """Zenoh router configuration listening on ``listen``, multicast scouting off; with
@@ -82,6 +84,14 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument(
         "--ready-file", type=Path, help="file written once listening, removed on a clean exit"
     )
+    parser.add_argument(
+        "--zenoh-runtime",
+        choices=sorted(zenoh_runtime.SHAPES),
+        default=zenoh_runtime.DEFAULT,
+        help="Zenoh's threads in this process (zenoh.runtime of the config): single = one "
+        "thread for all of Zenoh's work, pools = Zenoh's own thread pools; a ZENOH_RUNTIME "
+        "in the environment wins (default: %(default)s)",
+    )
     parser.add_argument(  # security: see deploy/security.py
         "--secrets",
         type=Path,
@@ -94,6 +104,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 def run(argv: Sequence[str] | None = None) -> int:
     """Entry point: parse ``argv`` and route."""
     args = parse_args(argv)
+    zenoh_runtime.select(args.zenoh_runtime)  # before the first session
     conf = router_config(args.listen or ["tcp/127.0.0.1:7447"], args.secrets)
     return main(conf, args.ready_file)
 

@@ -97,6 +97,9 @@ def open_session(conf: Any, timeout: float) -> Any:
     """Open a session, retrying for ``timeout`` [s] (a client fails at once without a router)."""
     import zenoh
 
+    from deploy import zenoh_runtime
+
+    zenoh_runtime.select()  # the default, unless the process chose (or was given) one
     deadline = time.monotonic() + timeout
     while True:
         try:
@@ -212,10 +215,14 @@ def config_from_args(args: argparse.Namespace) -> DeployConfig:
 
     try:
         overrides = dict(parse_override(s) for s in args.set)
-        return load_config(args.config, overrides)
+        cfg = load_config(args.config, overrides)
     except (ConfigError, OSError) as exc:
         print(f"config error: {exc}", file=sys.stderr)
         raise SystemExit(2) from None
+    from deploy import zenoh_runtime
+
+    zenoh_runtime.select(cfg.zenoh.runtime)  # the process's Zenoh threads, before a session
+    return cfg
 
 
 def connect_of(args: argparse.Namespace, cfg: DeployConfig) -> list[str]:

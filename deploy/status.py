@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from agent.core.row import CloudRow
-from deploy import wire
+from deploy import wire, zenoh_runtime
 from deploy.config import DeployConfig
 from deploy.session import client_config, open_session
 
@@ -21,6 +21,7 @@ def collect(cfg: DeployConfig, timeout: float = 2.0, secrets: Path | None = None
     rows: dict[int, CloudRow | None] = {}
     alive: list[str] = []
     security = None if secrets is None else (secrets, "observer")
+    zenoh_runtime.select(cfg.zenoh.runtime)
     with open_session(client_config([router_locator(cfg)], security), timeout) as s:
         for reply in s.get(wire.row_key(p, "*"), timeout=timeout):
             if reply.ok is None:

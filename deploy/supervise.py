@@ -31,6 +31,8 @@ from typing import Any
 
 import psutil
 
+from deploy import zenoh_runtime
+
 POLL_S = 0.01  # polling period of readiness probes and stop waits [s]
 
 
@@ -306,7 +308,9 @@ class Supervisor:
             raise SupervisorError(f"{name}: argv must start with a module name")
         directory = Path(log_dir) if log_dir is not None else self.log_dir
         directory.mkdir(parents=True, exist_ok=True)
-        full_env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
+        # not this process's own ZENOH_RUNTIME: each child applies its zenoh.runtime
+        inherited = zenoh_runtime.child_environ(os.environ)
+        full_env = {**inherited, "PYTHONUNBUFFERED": "1", **(env or {})}
         child = Child(
             name,
             argv,

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from deploy import wire
+from deploy import wire, zenoh_runtime
 from deploy.config import ConfigError, DeployConfig, dump_config
 from deploy.observer import Observer
 from deploy.security import OBSERVER, make_credentials, router_locator
@@ -56,6 +56,7 @@ class Fleet:
     secrets: Path | None = field(init=False, default=None)  # security: run_dir/secrets
 
     def __post_init__(self) -> None:
+        zenoh_runtime.select(self.cfg.zenoh.runtime)  # the launcher's own observer session
         self.run_dir.mkdir(parents=True, exist_ok=True)
         for sub in ("logs", "ready", "metrics"):
             (self.run_dir / sub).mkdir(exist_ok=True)
@@ -126,6 +127,8 @@ class Fleet:
                 router_locator(cfg),
                 "--ready-file",
                 str(self.ready_path("router")),
+                "--zenoh-runtime",
+                cfg.zenoh.runtime,
                 *self._secrets_args(),
             ],
         )
@@ -203,6 +206,8 @@ class Fleet:
                 router_locator(self.cfg),
                 "--durability",
                 self.cfg.cloud.durability,
+                "--zenoh-runtime",
+                self.cfg.zenoh.runtime,
                 *(["--access-listen", self.cfg.cloud_direct] if self.cfg.cloud_direct else []),
                 "--run-dir",
                 str(self.run_dir),

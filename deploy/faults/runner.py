@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from agent.core.row import CloudRow
-from deploy import wire
+from deploy import wire, zenoh_runtime
 from deploy.config import DeployConfig, load_config
 from deploy.faults.analysis import AccessInfo, parse_access
 from deploy.faults.settings import BASE_OVERRIDES, LINKS, MISSION_S, STALL_LATE_MEAN_MS, N
@@ -65,6 +65,7 @@ class Probe:
         from deploy.session import client_config, direct, open_session
 
         p = self.cfg.key_prefix
+        zenoh_runtime.select(self.cfg.zenoh.runtime)
         self._session = open_session(client_config([self.cfg.zenoh.router]), 10.0)
         box = self._inbox
 

@@ -18,6 +18,15 @@ from world.sim.scenario import Scenario
 
 pytestmark = pytest.mark.integration
 MISSION_S = 45.0
+THREADS: dict[str, list[str]] = {}  # thread names of each process, read in flight
+
+
+def _thread_names(pid: int) -> list[str]:
+    names = []
+    for t in psutil.Process(pid).threads():
+        with open(f"/proc/{pid}/task/{t.id}/comm") as fh:
+            names.append(fh.read().strip())
+    return names
 
 
 @pytest.fixture(scope="module")
@@ -32,6 +41,8 @@ def mission(tmp_path_factory):
         while fleet.mission_time() < MISSION_S:
             fleet.pump(0.5)
             fleet.sample_usage()
+            if not THREADS and fleet.mission_time() > 5.0:
+                THREADS.update({name: _thread_names(pid) for name, pid in pids.items()})
         live = collect(cfg, timeout=3.0)
         codes = fleet.stop()
         metrics = fleet.write_results(codes)
@@ -77,6 +88,17 @@ def test_every_agent_is_its_own_os_process_and_nothing_is_left(mission):
     assert (run_dir / "summary.png").read_bytes()[:4] == b"\x89PNG"
     assert (run_dir / "metrics.json").exists() and (run_dir / "config.toml").exists()
     assert (run_dir / "recording.rrd").stat().st_size > 1000
+
+
+def test_every_process_runs_zenoh_on_one_thread(mission):
+    # zenoh.runtime = "single" (the default): Zenoh's runtimes handed over to one "app"
+    # worker; Zenoh's own pools would show rx-0, rx-1, tx-0, acc-0 and net-0 threads too
+    assert set(THREADS) == set(mission[2])
+    for name, threads in THREADS.items():
+        zenoh_threads = sorted(t for t in threads if t.split("-")[0] in
+                               ("app", "acc", "tx", "rx", "net"))
+        assert zenoh_threads and all(t.startswith("app-") for t in zenoh_threads), (
+            name, threads)
 
 
 def test_every_agent_reads_the_worlds_clock(mission):
