@@ -88,14 +88,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         "part with --recording-id) in this run folder at exit",
     )
     parser.add_argument("--recording-id", help="rerun recording id shared by the run")
-    parser.add_argument(
-        "--zenoh-runtime",
-        choices=sorted(zenoh_runtime.SHAPES),
-        default=zenoh_runtime.DEFAULT,
-        help="Zenoh's threads in this process (zenoh.runtime of the config): single = one "
-        "thread for all of Zenoh's work, pools = Zenoh's own thread pools; a ZENOH_RUNTIME "
-        "in the environment wins (default: %(default)s)",
-    )
+    zenoh_runtime.add_argument(parser)
     args = parser.parse_args(argv)
     if args.n < 1:
         parser.error(f"--n must be >= 1, got {args.n}")

@@ -84,14 +84,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument(
         "--ready-file", type=Path, help="file written once listening, removed on a clean exit"
     )
-    parser.add_argument(
-        "--zenoh-runtime",
-        choices=sorted(zenoh_runtime.SHAPES),
-        default=zenoh_runtime.DEFAULT,
-        help="Zenoh's threads in this process (zenoh.runtime of the config): single = one "
-        "thread for all of Zenoh's work, pools = Zenoh's own thread pools; a ZENOH_RUNTIME "
-        "in the environment wins (default: %(default)s)",
-    )
+    zenoh_runtime.add_argument(parser)
     parser.add_argument(  # security: see deploy/security.py
         "--secrets",
         type=Path,

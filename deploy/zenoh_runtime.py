@@ -19,6 +19,7 @@ processes it starts (:func:`child_environ`), so that each child applies its own 
 
 from __future__ import annotations
 
+import argparse
 import os
 from collections.abc import Mapping
 from typing import Final
@@ -73,3 +74,15 @@ def child_environ(env: Mapping[str, str]) -> dict[str, str]:
         del out[ENV]
     return out
 
+
+
+def add_argument(parser: argparse.ArgumentParser) -> None:
+    """``--zenoh-runtime`` for the processes started without a config (router, cloud)."""
+    parser.add_argument(
+        "--zenoh-runtime",
+        choices=sorted(SHAPES),
+        default=DEFAULT,
+        help="Zenoh's threads in this process (zenoh.runtime of the config): single = one "
+        "thread for all of Zenoh's work, pools = Zenoh's own thread pools; a ZENOH_RUNTIME "
+        "in the environment wins (default: %(default)s)",
+    )
