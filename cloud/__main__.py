@@ -89,6 +89,13 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     )
     parser.add_argument("--recording-id", help="rerun recording id shared by the run")
     zenoh_runtime.add_argument(parser)
+    parser.add_argument(
+        "--epoch",
+        type=float,
+        help="wall-clock time [s since 1970] of the mission's t = 0: rows of another mission "
+        "found in --db are moved to its rows_archive table before serving (a restart within "
+        "the mission keeps its rows); default: no check",
+    )
     args = parser.parse_args(argv)
     if args.n < 1:
         parser.error(f"--n must be >= 1, got {args.n}")
@@ -112,6 +119,7 @@ def run(argv: Sequence[str] | None = None) -> int:
         run_dir=args.run_dir,
         recording_id=args.recording_id,
         access_listen=tuple(args.access_listen or ()),
+        mission=args.epoch,
     )
     conf = client_config(args.connect or ["tcp/127.0.0.1:7447"], security_of(args, CLOUD))
     return service.main(conf, settings)

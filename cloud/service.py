@@ -41,6 +41,7 @@ import json
 import os
 import queue
 import signal
+import sys
 import threading
 import time
 from collections import Counter
@@ -85,6 +86,8 @@ class Settings:
             recording part (``<run_dir>/rrd/cloud.rrd``, with ``recording_id``).
         access_listen: endpoints of the direct link for the agents' access channel (a second
             session, in router mode); empty: the channel goes through the router.
+        mission: wall-clock time [s] of the mission's t = 0: rows of another mission found in
+            ``db`` are archived before serving (:class:`~cloud.store.RowStore`); None: no check.
     """
 
     fleet: str
@@ -97,6 +100,7 @@ class Settings:
     run_dir: Path | None = None
     recording_id: str | None = None
     access_listen: tuple[str, ...] = ()
+    mission: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -403,6 +407,19 @@ def _write_ready(path: Path, info: dict[str, Any]) -> None:
     os.replace(tmp, path)
 
 
+def _archived_note(db: Path, store: RowStore) -> str:
+    when = store.archived_mission
+    if when is None:
+        was = "an earlier mission (not recorded which)"
+    else:
+        stamp = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(when))
+        was = f"the mission whose t = 0 was {stamp}"
+    return (
+        f"cloud: {db} held {store.archived} rows of {was}; they are kept in its rows_archive "
+        "table and this mission starts with no rows"
+    )
+
+
 def main(conf: zenoh.Config, settings: Settings) -> int:
     """Serve the repository until SIGINT or SIGTERM; returns the exit status."""
     zenoh.init_log_from_env_or("error")
@@ -416,7 +433,11 @@ def main(conf: zenoh.Config, settings: Settings) -> int:
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        with RowStore(settings.db, durability=settings.durability) as store:
+        with RowStore(
+            settings.db, durability=settings.durability, mission=settings.mission
+        ) as store:
+            if store.archived:
+                print(_archived_note(settings.db, store), file=sys.stderr, flush=True)
             table = RowTable(settings.n, store.load_all())
             repo = Repository(p, table, store)
             rec = Recording(settings.run_dir or Path("."), "cloud", settings.recording_id)
@@ -433,7 +454,7 @@ def main(conf: zenoh.Config, settings: Settings) -> int:
                 if settings.run_dir is not None:
                     out = settings.run_dir / "metrics"
                     out.mkdir(parents=True, exist_ok=True)
-                    final = {**repo.counters(), **service}
+                    final = {**repo.counters(), **service, "rows_archived": store.archived}
                     (out / "cloud.json").write_text(json.dumps(final, indent=1))
     finally:
         for s, handler in previous.items():

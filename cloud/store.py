@@ -15,9 +15,19 @@ Schema::
 
     rows(agent INTEGER PRIMARY KEY, tau, phi_x, phi_y, omega, tau_next, written_at)
     access_log(id INTEGER PRIMARY KEY, wall_time, who, what, agent, tau, reason)
+    meta(key TEXT PRIMARY KEY, value)            -- "mission": the rows' mission
+    rows_archive(mission, agent, tau, phi_x, phi_y, omega, tau_next, written_at)
 
 ``written_at`` and ``wall_time`` are wall-clock times [s since the Unix epoch]; the other
 columns are those of :class:`agent.core.row.CloudRow`.
+
+Missions. A row's ``tau`` is mission time, so the rows of one mission mean nothing to the next
+(and, newer than anything the next mission writes at first, they would make the cloud refuse
+its every upload as stale). Opened with ``mission`` (the wall-clock time of the mission's
+t = 0), the store keeps the rows when they are that mission's (a restarted cloud serves what
+it acknowledged) and otherwise moves them to ``rows_archive``, tagged with the mission they
+belonged to (NULL: a file from before missions were recorded), in the same transaction that
+records the new mission: nothing is deleted. ``mission=None`` checks nothing.
 """
 
 from __future__ import annotations
@@ -51,7 +61,23 @@ CREATE TABLE IF NOT EXISTS access_log (
     tau REAL,
     reason TEXT NOT NULL
 );
+CREATE TABLE IF NOT EXISTS meta (
+    key TEXT PRIMARY KEY,
+    value REAL NOT NULL
+);
+CREATE TABLE IF NOT EXISTS rows_archive (
+    mission REAL,
+    agent INTEGER NOT NULL,
+    tau REAL NOT NULL,
+    phi_x REAL NOT NULL,
+    phi_y REAL NOT NULL,
+    omega REAL NOT NULL,
+    tau_next REAL NOT NULL,
+    written_at REAL NOT NULL
+);
 """
+MISSION_TOLERANCE_S: Final = 1e-6
+"""Two mission epochs [s] closer than this are the same mission (a float through argv)."""
 
 _UPSERT: Final = """
 INSERT INTO rows (agent, tau, phi_x, phi_y, omega, tau_next, written_at)
@@ -76,11 +102,28 @@ class RowStore:
     """
 
     def __init__(
-        self, path: str | Path, log_batch: int = 8192, durability: str = "process"
+        self,
+        path: str | Path,
+        log_batch: int = 8192,
+        durability: str = "process",
+        mission: float | None = None,
     ) -> None:
         if durability not in ("process", "power"):
             raise ValueError(f"durability = {durability!r}: expected 'process' or 'power'")
         self._conn = sqlite3.connect(str(path), isolation_level=None)
+        self._log: list[_LogEntry] = []
+        self._log_batch = log_batch
+        self.archived = 0
+        """Rows moved to ``rows_archive`` on opening (another mission's)."""
+        self.archived_mission: float | None = None
+        """The mission those rows belonged to (None: not recorded)."""
+        try:
+            self._open(path, durability, mission)
+        except BaseException:
+            self._conn.close()  # and with it the file's exclusive lock
+            raise
+
+    def _open(self, path: str | Path, durability: str, mission: float | None) -> None:
         mode = self._conn.execute("PRAGMA journal_mode=WAL").fetchone()[0]
         if mode != "wal":
             raise RuntimeError(f"{path}: SQLite refused WAL mode (got {mode!r})")
@@ -90,8 +133,45 @@ class RowStore:
         # dance on every transaction (about half the cost of a commit here)
         self._conn.execute("PRAGMA locking_mode=EXCLUSIVE")
         self._conn.executescript(_SCHEMA)
-        self._log: list[_LogEntry] = []
-        self._log_batch = log_batch
+        if mission is not None:
+            self._enter_mission(mission)
+
+    def mission(self) -> float | None:
+        """The mission [wall-clock s of its t = 0] the rows belong to, if recorded."""
+        got = self._conn.execute("SELECT value FROM meta WHERE key = 'mission'").fetchone()
+        return None if got is None else float(got[0])
+
+    def _enter_mission(self, mission: float) -> None:
+        stored = self.mission()
+        if stored is not None and abs(stored - mission) < MISSION_TOLERANCE_S:
+            return  # this mission's rows: a restart serves them
+        self._conn.execute("BEGIN IMMEDIATE")  # one transaction: archive, clear, record
+        try:
+            n = self._conn.execute("SELECT COUNT(*) FROM rows").fetchone()[0]
+            if n:
+                self._conn.execute(
+                    "INSERT INTO rows_archive SELECT ?, agent, tau, phi_x, phi_y, omega, "
+                    "tau_next, written_at FROM rows",
+                    (stored,),
+                )
+                self._conn.execute("DELETE FROM rows")
+            self._conn.execute(
+                "INSERT INTO meta (key, value) VALUES ('mission', ?) "
+                "ON CONFLICT (key) DO UPDATE SET value = excluded.value",
+                (mission,),
+            )
+        except BaseException:
+            self._conn.execute("ROLLBACK")
+            raise
+        self._conn.execute("COMMIT")
+        self.archived, self.archived_mission = n, stored
+
+    def archive(self) -> list[tuple[float | None, CloudRow]]:
+        """Every archived row with the mission it belonged to."""
+        cur = self._conn.execute(
+            "SELECT mission, agent, tau, phi_x, phi_y, omega, tau_next FROM rows_archive"
+        )
+        return [(m, CloudRow(a, t, (px, py), om, tn)) for m, a, t, px, py, om, tn in cur]
 
     def __enter__(self) -> Self:
         return self

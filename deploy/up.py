@@ -208,6 +208,8 @@ class Fleet:
                 self.cfg.cloud.durability,
                 "--zenoh-runtime",
                 self.cfg.zenoh.runtime,
+                "--epoch",
+                repr(self.epoch),
                 *(["--access-listen", self.cfg.cloud_direct] if self.cfg.cloud_direct else []),
                 "--run-dir",
                 str(self.run_dir),

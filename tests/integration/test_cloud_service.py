@@ -143,9 +143,9 @@ def fleet(tmp_path: Path, children: Children, request: pytest.FixtureRequest) ->
     return Fleet(endpoint, name, wire.prefix(name), tmp_path / "cloud.db")
 
 
-def start_cloud(children: Children, f: Fleet, name: str = "cloud") -> Child:
+def start_cloud(children: Children, f: Fleet, name: str = "cloud", *extra: str) -> Child:
     args = ["--fleet", f.fleet, "--n", str(N), "--db", str(f.db), "--connect", f.endpoint]
-    return children.start(name, "cloud", *args, "--metrics-period", "0.2")
+    return children.start(name, "cloud", *args, "--metrics-period", "0.2", *extra)
 
 
 @pytest.fixture
@@ -337,6 +337,36 @@ def test_cloud_serves_durably_and_rejects_junk(
     assert ("agent/1", "reject", 1, "stale") in log
     assert ("agent/2", "read", 1, "row") in log
     assert ("agent/1", "read", 2, "no_row") in log
+
+
+def test_a_new_mission_starts_without_the_last_missions_rows(
+    children: Children, fleet: Fleet, session: zenoh.Session
+) -> None:
+    """A cloud given its mission (--epoch, as ``circumnav up`` does) on a file holding an earlier
+    mission's rows serves none of them (their τ would make every new upload stale) and keeps
+    them in the file's archive; a restart within the mission serves what it acknowledged."""
+    p, token = fleet.p, wire.alive_key(fleet.p, "cloud", "main")
+    first, second = "1797600000.25", "1797603600.5"
+    cloud = start_cloud(children, fleet, "cloud-a", "--epoch", first)
+    wait_alive(session, p, [token])
+    assert write(session, p, row(1, 40.0)) == wire.WriteAck(1, 40.0, True, "stored")
+    assert children.stop(cloud) == 0
+    wait_alive(session, p, [])
+
+    cloud = start_cloud(children, fleet, "cloud-b", "--epoch", second)
+    wait_alive(session, p, [token])
+    assert read_all(session, p) == {i: wire.NoRow(i) for i in range(1, N + 1)}
+    assert write(session, p, row(1, 0.5)) == wire.WriteAck(1, 0.5, True, "stored")
+    children.kill(cloud)  # a crash within mission B: the restart serves B's row
+    wait_alive(session, p, [])
+    cloud = start_cloud(children, fleet, "cloud-b2", "--epoch", second)
+    wait_alive(session, p, [token])
+    assert read_all(session, p)[1] == row(1, 0.5)
+    assert children.stop(cloud) == 0
+    assert "held 1 rows of the mission whose t = 0 was" in tail(children.children[-2])
+    with sqlite3.connect(fleet.db) as db:
+        archived = db.execute("SELECT mission, agent, tau FROM rows_archive").fetchall()
+    assert archived == [(float(first), 1, 40.0)]
 
 
 # --------------------------------------------------------------------------- the access channel
