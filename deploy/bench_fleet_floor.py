@@ -28,13 +28,13 @@ from __future__ import annotations
 import contextlib
 import multiprocessing as mp
 import queue
-import statistics
 import tempfile
 import time
 from pathlib import Path
 from typing import Any, Final
 
 from deploy import wire
+from deploy.bench_runtime import _cores, _pct, _start_router
 from deploy.ports import free_port
 from deploy.session import client_config, direct, open_session
 from deploy.supervise import Supervisor
@@ -136,11 +136,13 @@ def _sink(
     events.put(("done", {"ages": ages, "bad": bad[0]}))
 
 
-def _await(q: Any, count: int, procs: dict[str, Any]) -> list[Any]:
-    """``count`` items from ``q`` within :data:`READY_TIMEOUT_S`; fails as soon as one of
-    ``procs`` has died (a process that cannot start must not cost the whole timeout)."""
+def _await(
+    q: Any, count: int, procs: dict[str, Any], timeout: float = READY_TIMEOUT_S
+) -> list[Any]:
+    """``count`` items from ``q`` within ``timeout`` [s]; fails as soon as one of ``procs`` has
+    died (a process that cannot start must not cost the whole timeout)."""
     got: list[Any] = []
-    deadline = time.monotonic() + READY_TIMEOUT_S
+    deadline = time.monotonic() + timeout
     while len(got) < count:
         try:
             got.append(q.get(timeout=0.5))
@@ -149,7 +151,7 @@ def _await(q: Any, count: int, procs: dict[str, Any]) -> list[Any]:
             pass
         dead = [k for k, pr in procs.items() if pr.exitcode is not None]
         if dead or time.monotonic() > deadline:
-            why = f"{', '.join(dead)} exited" if dead else f"{READY_TIMEOUT_S:.0f} s passed"
+            why = f"{', '.join(dead)} exited" if dead else f"{timeout:.0f} s passed"
             raise RuntimeError(f"fleet floor: {len(got)} of {count} processes ready ({why})")
     return got
 
@@ -157,8 +159,6 @@ def _await(q: Any, count: int, procs: dict[str, Any]) -> list[Any]:
 def fleet_floor(n: int, duration: float = 10.0, hz: float = 100.0) -> dict[str, Any]:
     """Run the floor's chain for ``n`` agents at ``hz`` poses/s; figures over ``duration`` s."""
     import psutil
-
-    from deploy.bench_runtime import _pct, _start_router
 
     router = f"tcp/127.0.0.1:{free_port()}"
     ctx = mp.get_context("spawn")
@@ -187,9 +187,9 @@ def fleet_floor(n: int, duration: float = 10.0, hz: float = 100.0) -> dict[str, 
             watched["router"] = psutil.Process(sup.children["router"].pid)
             cpu0 = {k: sum(w.cpu_times()[:2]) for k, w in watched.items()}
             t0 = time.monotonic()
-            kind, info = events.get(timeout=duration + 60)
+            kind, info = _await(events, 1, procs, timeout=duration + 60)[0]
             window = time.monotonic() - t0
-            cores = {k: (sum(w.cpu_times()[:2]) - cpu0[k]) / window for k, w in watched.items()}
+            cores = _cores(cpu0, {k: sum(w.cpu_times()[:2]) for k, w in watched.items()}, window)
         finally:
             stop.set()
             for pr in procs.values():
@@ -198,7 +198,6 @@ def fleet_floor(n: int, duration: float = 10.0, hz: float = 100.0) -> dict[str, 
                     pr.kill()
                     pr.join(5)
     ages = info["ages"]
-    agents = [v for k, v in cores.items() if k.startswith("agent-")]
     return {
         "n": n,
         "hz": hz,
@@ -209,14 +208,7 @@ def fleet_floor(n: int, duration: float = 10.0, hz: float = 100.0) -> dict[str, 
         "pose_to_command_p50_ms": 1e3 * _pct(ages, 0.5),
         "pose_to_command_p99_ms": 1e3 * _pct(ages, 0.99),
         "pose_to_command_max_ms": 1e3 * max(ages) if ages else float("nan"),
-        "cores": {
-            "mocap": cores["mocap"],
-            "router": cores["router"],
-            "sink": cores["sink"],
-            "agents_total": sum(agents),
-            "agent_mean": statistics.mean(agents),
-            "all": sum(cores.values()),
-        },
+        "cores": cores,
     }
 
 

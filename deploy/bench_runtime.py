@@ -22,7 +22,6 @@ Numbers are medians/percentiles of one run on a shared machine: compare side by 
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
 import multiprocessing as mp
@@ -441,10 +440,11 @@ def fleet_run(
             fleet.pump(1.0)
             fleet.sample_usage()
             if cpu0 is None and time.monotonic() >= t_mark:
-                cpu0, t0 = _cpu_s(fleet.sup), time.monotonic()
+                cpu0, t0 = _cpu_s(fleet.usage), time.monotonic()
         if cpu0 is None:
-            cpu0, t0 = _cpu_s(fleet.sup), time.monotonic()
-        cpu1, window = _cpu_s(fleet.sup), max(time.monotonic() - t0, 1e-9)
+            cpu0, t0 = _cpu_s(fleet.usage), time.monotonic()
+        fleet.sample_usage()
+        cpu1, window = _cpu_s(fleet.usage), max(time.monotonic() - t0, 1e-9)
         floor = q.get(timeout=60)
         probe.join(10)
         codes = fleet.stop()
@@ -483,14 +483,9 @@ def fleet_run(
     }
 
 
-def _cpu_s(sup: Supervisor) -> dict[str, float]:
-    """CPU time [s] so far of every live child of ``sup``."""
-    out = {}
-    for name, child in sup.children.items():
-        if child.alive():
-            with contextlib.suppress(Exception):
-                out[name] = child.resource_usage().cpu_s
-    return out
+def _cpu_s(usage: dict[str, dict[str, Any]]) -> dict[str, float]:
+    """CPU time [s] of every process as of the fleet's last ``sample_usage``."""
+    return {name: u["cpu_s"] for name, u in usage.items()}
 
 
 def _cores(cpu0: dict[str, float], cpu1: dict[str, float], window: float) -> dict[str, float]:
