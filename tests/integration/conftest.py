@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from pathlib import Path
 
+import psutil
 import pytest
 
 from deploy.config import DeployConfig, load_config
@@ -21,3 +22,12 @@ def fleet_config(n: int = 5, **overrides: str) -> DeployConfig:
 @pytest.fixture
 def run_dir(tmp_path: Path) -> Iterator[Path]:
     yield tmp_path / "run"
+
+
+def thread_names(pid: int) -> list[str]:
+    """Names of process ``pid``'s threads (Zenoh's are ``app-0``, ``rx-1``, ...)."""
+    names = []
+    for t in psutil.Process(pid).threads():
+        with open(f"/proc/{pid}/task/{t.id}/comm") as fh:
+            names.append(fh.read().strip())
+    return names

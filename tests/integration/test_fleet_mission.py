@@ -11,7 +11,7 @@ from agent.core.geometry import TWO_PI
 from deploy.session import control_params, initial_positions
 from deploy.status import collect, format_status
 from deploy.up import Fleet
-from tests.integration.conftest import fleet_config
+from tests.integration.conftest import fleet_config, thread_names
 from world.sim.metrics import winding_number
 from world.sim.reference import simulate
 from world.sim.scenario import Scenario
@@ -19,14 +19,6 @@ from world.sim.scenario import Scenario
 pytestmark = pytest.mark.integration
 MISSION_S = 45.0
 THREADS: dict[str, list[str]] = {}  # thread names of each process, read in flight
-
-
-def _thread_names(pid: int) -> list[str]:
-    names = []
-    for t in psutil.Process(pid).threads():
-        with open(f"/proc/{pid}/task/{t.id}/comm") as fh:
-            names.append(fh.read().strip())
-    return names
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +34,7 @@ def mission(tmp_path_factory):
             fleet.pump(0.5)
             fleet.sample_usage()
             if not THREADS and fleet.mission_time() > 5.0:
-                THREADS.update({name: _thread_names(pid) for name, pid in pids.items()})
+                THREADS.update({name: thread_names(pid) for name, pid in pids.items()})
         live = collect(cfg, timeout=3.0)
         codes = fleet.stop()
         metrics = fleet.write_results(codes)

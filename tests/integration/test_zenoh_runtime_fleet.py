@@ -7,21 +7,12 @@ from __future__ import annotations
 
 import time
 
-import psutil
 import pytest
 
 from deploy.up import Fleet
-from tests.integration.conftest import fleet_config
+from tests.integration.conftest import fleet_config, thread_names
 
 pytestmark = pytest.mark.integration
-
-
-def _names(pid: int) -> set[str]:
-    out = set()
-    for t in psutil.Process(pid).threads():
-        with open(f"/proc/{pid}/task/{t.id}/comm") as fh:
-            out.add(fh.read().strip())
-    return out
 
 
 def test_pools_reach_every_process_of_the_fleet(run_dir):
@@ -32,7 +23,7 @@ def test_pools_reach_every_process_of_the_fleet(run_dir):
         deadline = time.monotonic() + 20.0  # Zenoh starts its runtimes' threads as needed
         while True:
             fleet.pump(0.5)
-            names = {name: _names(pid) for name, pid in pids.items()}
+            names = {name: set(thread_names(pid)) for name, pid in pids.items()}
             # an accepted link (acc) or its own rx/tx threads: a runtime not handed over
             pooled = {n for n, t in names.items() if t & {"acc-0", "rx-0", "tx-0"}}
             if pooled == set(pids) or time.monotonic() > deadline:
