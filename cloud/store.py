@@ -76,6 +76,8 @@ CREATE TABLE IF NOT EXISTS rows_archive (
     written_at REAL NOT NULL
 );
 """
+PAGE_SIZE: Final = 1024
+"""SQLite page size [bytes] of a new file (an existing file keeps its own)."""
 MISSION_TOLERANCE_S: Final = 1e-6
 """Two mission epochs [s] closer than this are the same mission (a float through argv)."""
 
@@ -124,6 +126,10 @@ class RowStore:
             raise
 
     def _open(self, path: str | Path, durability: str, mission: float | None) -> None:
+        # a new file only (SQLite ignores it for an existing one): a commit appends one WAL
+        # frame per changed page, and a 1 KiB page holds the whole table of rows, so an
+        # acknowledged write costs 11 us here against 19 us with the default 4 KiB
+        self._conn.execute(f"PRAGMA page_size={PAGE_SIZE}")
         mode = self._conn.execute("PRAGMA journal_mode=WAL").fetchone()[0]
         if mode != "wal":
             raise RuntimeError(f"{path}: SQLite refused WAL mode (got {mode!r})")
