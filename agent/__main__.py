@@ -45,7 +45,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         action="append",
         metavar="ENDPOINT",
         help="the cloud's direct link for the access channel, repeatable (default: "
-        'cloud.listen of the config; "" or a secured deployment: through the router)',
+        'cloud.listen of the config; "": through the router)',
     )
     add_common_args(ap)
     return ap.parse_args(argv)
@@ -58,8 +58,9 @@ def run(argv: Sequence[str] | None = None) -> int:
     cfg = config_from_args(args)
     if not 1 <= args.id <= cfg.fleet.n:
         raise SystemExit(f"error: --id = {args.id}: expected an agent id in 1..{cfg.fleet.n}")
-    conf = client_config(connect_of(args, cfg), security_of(args, agent_identity(args.id)))
-    return main(conf, cfg, settings_from_args(args), cloud_of(args, cfg))
+    security = security_of(args, agent_identity(args.id))
+    conf = client_config(connect_of(args, cfg), security)
+    return main(conf, cfg, settings_from_args(args), cloud_of(args, cfg), security)
 
 
 def cloud_of(args: argparse.Namespace, cfg: DeployConfig) -> list[str]:

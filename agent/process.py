@@ -209,10 +209,15 @@ def command_lead(cfg: DeployConfig) -> float:
 
 
 def main(
-    conf: Any, cfg: DeployConfig, st: AgentSettings, cloud_direct: Sequence[str] = ()
+    conf: Any,
+    cfg: DeployConfig,
+    st: AgentSettings,
+    cloud_direct: Sequence[str] = (),
+    security: tuple[Path, str] | None = None,
 ) -> int:
     """Run agent ``st.i`` until SIGINT/SIGTERM.  ``cloud_direct``: endpoints of the cloud's
-    direct link for the access channel (empty: the channel goes through the router)."""
+    direct link for the access channel (empty: the channel goes through the router);
+    ``security``: (secrets folder, identity) to log in there with, as on the router."""
     import zenoh
 
     zenoh.init_log_from_env_or("error")
@@ -236,7 +241,7 @@ def main(
         if cloud_direct:
             try:
                 channel = sessions.enter_context(
-                    open_session(cloud_link_config(cloud_direct), st.open_timeout)
+                    open_session(cloud_link_config(cloud_direct, security), st.open_timeout)
                 )
             except zenoh.ZError as exc:
                 raise SystemExit(

@@ -27,7 +27,10 @@ SIGINT or SIGTERM. On start it serves every row committed to --db by an earlier 
 The agents' access channel: a RowRequest or RowUpload published on
 circumnav/<fleet>/cloud/req/<i> is answered on circumnav/<fleet>/cloud/rep/<i> (same rules, same
 store). With --access-listen the channel is served on a direct link: the cloud also listens
-there (as a Zenoh router of its own) and the agents connect to it, one router hop less.
+there (as a Zenoh router of its own) and the agents connect to it, one router hop less. With
+--secrets as well, that link accepts only the agents' credentials (a tls/ ENDPOINT: with the
+link's own certificate) and lets agent i publish only cloud/req/<i> and hear only
+cloud/rep/<i>.
 """
 
 
@@ -79,7 +82,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         "--secrets",
         type=Path,
         metavar="DIR",
-        help="the deployment's credentials folder; log in as identity 'cloud'",
+        help="the deployment's credentials folder; log in as identity 'cloud' (and secure "
+        "the --access-listen link with it)",
     )
     parser.add_argument(
         "--run-dir",
@@ -120,6 +124,7 @@ def run(argv: Sequence[str] | None = None) -> int:
         recording_id=args.recording_id,
         access_listen=tuple(args.access_listen or ()),
         mission=args.epoch,
+        secrets=args.secrets,
     )
     conf = client_config(args.connect or ["tcp/127.0.0.1:7447"], security_of(args, CLOUD))
     return service.main(conf, settings)

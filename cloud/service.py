@@ -29,8 +29,9 @@ Key space (see :mod:`deploy.wire`, ``p = prefix(fleet)``):
   and access log as the queryables, at one Zenoh message each way.  On ``req/i`` only rows i
   and i mod N + 1 are served (``ErrorReply("forbidden")`` otherwise).  With
   ``Settings.access_listen`` the channel is served on a second session, in router mode,
-  listening there: the agents connect to it directly (no router hop; not authenticated,
-  see docs/SECURITY.md); otherwise on the main session, through the router.
+  listening there: the agents connect to it directly (no router hop; with the deployment's
+  credentials it checks theirs and enforces its own access control, docs/SECURITY.md);
+  otherwise on the main session, through the router.
 * liveliness token ``{p}/alive/cloud/main``; metrics on ``{p}/metrics/cloud/main``.
 """
 
@@ -88,6 +89,9 @@ class Settings:
             session, in router mode); empty: the channel goes through the router.
         mission: wall-clock time [s] of the mission's t = 0: rows of another mission found in
             ``db`` are archived before serving (:class:`~cloud.store.RowStore`); None: no check.
+        secrets: the deployment's credentials folder (:mod:`deploy.security`): the direct
+            link then checks the agents' credentials and enforces its access control; None:
+            it checks nothing.
     """
 
     fleet: str
@@ -101,6 +105,7 @@ class Settings:
     recording_id: str | None = None
     access_listen: tuple[str, ...] = ()
     mission: float | None = None
+    secrets: Path | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -447,7 +452,8 @@ def main(conf: zenoh.Config, settings: Settings) -> int:
                     session = sessions.enter_context(open_session(conf, settings.open_timeout))
                     channel = session
                     if settings.access_listen:
-                        channel = sessions.enter_context(_open_access(settings.access_listen))
+                        link = _open_access(settings.access_listen, settings.secrets)
+                        channel = sessions.enter_context(link)
                     service = _serve(session, channel, p, settings, repo, store, inbox, rec)
             finally:
                 rec.close()
@@ -464,12 +470,23 @@ def main(conf: zenoh.Config, settings: Settings) -> int:
     return 0
 
 
-def _open_access(listen: tuple[str, ...]) -> zenoh.Session:
+def _open_access(listen: tuple[str, ...], secrets: Path | None = None) -> zenoh.Session:
     """The direct link's session -- a router of its own listening on ``listen``, connected to
     nothing, that only the agents' access channel uses -- or a clear exit when it cannot
-    listen there."""
+    listen there.  ``secrets``: secured as :func:`deploy.security.cloud_link_extras` says
+    (the agents' passwords, the link's certificate, :func:`deploy.security.link_grants`)."""
+    conf = router_config(listen)
+    if secrets is not None:
+        from deploy.security import load_cloud_link_extras
+
+        try:
+            extras = load_cloud_link_extras(secrets)
+        except ValueError as exc:
+            raise SystemExit(f"cloud: error: --access-listen with --secrets: {exc}") from None
+        for key, value in extras.items():
+            conf.insert_json5(key, json.dumps(value))
     try:
-        return zenoh.open(router_config(listen))
+        return zenoh.open(conf)
     except zenoh.ZError as exc:
         raise SystemExit(
             f"cloud: error: cannot listen for the agents' access channel at "

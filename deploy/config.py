@@ -258,7 +258,7 @@ class CloudSection:
     access: Literal["channel", "queries"] = "channel"
     # where the cloud also listens for its access channel, and the agents connect for it: a
     # direct agent<->cloud link (no router hop, docs/RUNTIME.md). "" = through the router.
-    # Not authenticated: with zenoh.auth or zenoh.tls on, the channel goes through the router
+    # With zenoh.auth or zenoh.tls on, it is secured like the router (docs/SECURITY.md)
     listen: str = setting("tcp/127.0.0.1:7448", check=(TCP_LOCATOR_OR_NONE,))
     request_timeout_s: float = setting(0.25, check=(gt(0),))
     retry_policy: Literal["retry", "skip"] = "retry"
@@ -267,6 +267,11 @@ class CloudSection:
     # unanswered within the last loss_memory_s (1: never duplicate); the first answer counts
     request_copies: int = setting(4, check=(ge(1),))
     loss_memory_s: float = setting(10.0, check=(gt(0),))
+
+    @property
+    def listen_endpoint(self) -> tuple[str, int] | None:
+        """(host, port) of ``listen``, None without a direct link."""
+        return _endpoint(self.listen) if self.listen else None
 
     def _issues(self) -> Iterator[Issue]:
         if self.retry_policy == "retry" and not self.retry_backoff_s:
@@ -372,10 +377,12 @@ class DeployConfig:
     @property
     def cloud_direct(self) -> str:
         """The endpoint of the direct agent<->cloud link, or "" when the agents' access
-        channel goes through the router: ``cloud.listen`` unless it is "" or the deployment
-        authenticates its links (the direct link does not, docs/SECURITY.md)."""
-        secured = self.zenoh.auth.enabled or self.zenoh.tls.enabled
-        return "" if secured else self.cloud.listen
+        channel goes through the router: ``cloud.listen``, moved to ``tls/`` when
+        ``zenoh.tls.enabled`` (the link is then secured like the router, docs/SECURITY.md)."""
+        listen = self.cloud.listen
+        if self.zenoh.tls.enabled and listen.startswith("tcp/"):
+            return "tls/" + listen.removeprefix("tcp/")
+        return listen
 
     def _issues(self) -> Iterator[Issue]:
         n = self.fleet.n

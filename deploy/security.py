@@ -8,6 +8,9 @@ Identities: ``router``, ``cloud``, ``world``, ``radio-<name>``, ``agent-<i>`` an
 (the launcher's own session).  With ``zenoh.auth.enabled`` each is a Zenoh usrpwd user;
 with ``zenoh.tls.mutual`` each client also presents a certificate whose common name is its
 identity.  The router then enforces the access-control table of :func:`grants`, default deny.
+The cloud's direct link (``cloud.listen``), a second listener that carries only the agents'
+access channel, is secured the same way: it knows only the agents' passwords, shows its own
+server certificate (``cloud-link``) and enforces :func:`link_grants`, default deny.
 
 The grant table and the ACL document built from it are pure (:func:`grants`,
 :func:`access_control`); the rest writes or reads the secrets folder.
@@ -30,6 +33,8 @@ ROUTER: Final = "router"
 CLOUD: Final = "cloud"
 WORLD: Final = "world"
 OBSERVER: Final = "observer"
+CLOUD_LINK: Final = "cloud-link"
+"""The cloud's direct link as a TLS server: its certificate is ``cloud-link.pem``."""
 CERT_DAYS: Final = 30  # validity of the generated certificates [days]
 
 
@@ -155,6 +160,24 @@ def grants(cfg: DeployConfig) -> tuple[Grant, ...]:
     return tuple(out)
 
 
+def link_grants(cfg: DeployConfig) -> tuple[Grant, ...]:
+    """The access-control table of the cloud's direct link; anything not granted is denied.
+
+    Only agents connect there, and agent i only publishes its requests (``cloud/req/i``) and
+    hears its replies (``cloud/rep/i``); the cloud's own session is the link's router, which
+    no rule restricts.  Everything else (rows by query, poses, commands) is on the router."""
+    p = cfg.key_prefix
+    out: list[Grant] = []
+    for i in range(1, cfg.fleet.n + 1):
+        who = agent_identity(i)
+        out += [
+            Grant(who, "publish", (wire.request_key(p, i),)),
+            Grant(who, "subscribe", (wire.reply_key(p, i),)),
+            Grant(who, "discover", (f"{p}/**",)),
+        ]
+    return tuple(out)
+
+
 def access_control(
     table: Iterable[Grant], by_username: bool, by_cert_name: bool
 ) -> dict[str, Any]:
@@ -231,6 +254,17 @@ class Credentials:
         return self.dir / "usrpwd.txt"
 
     @property
+    def link_dictionary_file(self) -> Path:
+        """The direct link's usrpwd dictionary: the agents' lines of :attr:`dictionary_file`."""
+        return self.dir / "cloud-link-usrpwd.txt"
+
+    @property
+    def cloud_link_file(self) -> Path:
+        """The config inserts (JSON) of the cloud's direct link, see
+        :func:`load_cloud_link_extras`; written only when the deployment has the link."""
+        return self.dir / "cloud-link.json5"
+
+    @property
     def ca_file(self) -> Path:
         return self.dir / "ca.pem"
 
@@ -271,8 +305,10 @@ def make_credentials(cfg: DeployConfig, run_dir: Path) -> Credentials:
     ``zenoh.auth.enabled``); ``ca.pem``, the router's server certificate and, with
     ``zenoh.tls.mutual``, one client certificate per identity (``<identity>.pem/.key``, CN =
     identity) with ``zenoh.tls.enabled``; ``router.json5`` (the router's inserts) and
-    ``credentials.json`` (what is enabled, no secret).  Raises ``ValueError`` when neither
-    auth nor TLS is enabled.
+    ``credentials.json`` (what is enabled, no secret); and, when the deployment has the
+    cloud's direct link, its dictionary (agents only), its server certificate
+    (``cloud-link.pem/.key``, for ``cloud.listen``'s host) and ``cloud-link.json5``.
+    Raises ``ValueError`` when neither auth nor TLS is enabled.
     """
     z = cfg.zenoh
     if not (z.auth.enabled or z.tls.enabled):
@@ -284,18 +320,22 @@ def make_credentials(cfg: DeployConfig, run_dir: Path) -> Credentials:
         if old.is_file() or old.is_symlink():
             old.unlink()
     creds = Credentials(d, identities(cfg), z.auth.enabled, z.tls.enabled, z.tls.mutual)
+    link = cfg.cloud_direct
     if creds.auth:
-        lines = []
+        lines, agents = [], {agent_identity(i) for i in range(1, cfg.fleet.n + 1)}
         for who in creds.identities:
             password = _secrets.token_urlsafe(24)
             _write_secret(creds.password_file(who), password.encode())
             if who != ROUTER:
                 lines.append(f"{who}:{password}\n")
         _write_secret(creds.dictionary_file, "".join(lines).encode())
+        link_lines = [line for line in lines if line.split(":", 1)[0] in agents]
+        _write_secret(creds.link_dictionary_file, "".join(link_lines).encode())
     if creds.tls:
         host = z.router_endpoint[0]
         clients = [w for w in creds.identities if w != ROUTER] if creds.mutual else []
-        for name, data in issue_certificates(host, clients).items():
+        link_host = cfg.cloud.listen_endpoint[0] if cfg.cloud.listen_endpoint else None
+        for name, data in issue_certificates(host, clients, link_host).items():
             _write_secret(d / name, data)
     manifest = {
         "identities": list(creds.identities),
@@ -306,6 +346,9 @@ def make_credentials(cfg: DeployConfig, run_dir: Path) -> Credentials:
     _write_secret(d / MANIFEST, json.dumps(manifest, indent=2).encode())
     extras = router_config_extras(cfg, creds)
     _write_secret(creds.router_file, json.dumps(extras, indent=1).encode())
+    if link:
+        link_extras = cloud_link_extras(cfg, creds)
+        _write_secret(creds.cloud_link_file, json.dumps(link_extras, indent=1).encode())
     return creds
 
 
@@ -353,6 +396,38 @@ def router_config_extras(cfg: DeployConfig, creds: Credentials) -> dict[str, Any
     return out
 
 
+def cloud_link_extras(cfg: DeployConfig, creds: Credentials) -> dict[str, Any]:
+    """Config inserts (json5 path -> value) for the cloud's direct link, a router-mode
+    session of the cloud: the agents' usrpwd dictionary, its TLS server certificate (and
+    client-certificate checks), and the access-control rules of :func:`link_grants`."""
+    out: dict[str, Any] = {}
+    if creds.auth:
+        out["transport/auth/usrpwd/dictionary_file"] = str(creds.link_dictionary_file)
+    if creds.tls:
+        tls = "transport/link/tls/"
+        out[tls + "root_ca_certificate"] = str(creds.ca_file)
+        out[tls + "listen_certificate"] = str(creds.cert_file(CLOUD_LINK))
+        out[tls + "listen_private_key"] = str(creds.key_file(CLOUD_LINK))
+        out[tls + "enable_mtls"] = creds.mutual
+    if creds.acl:
+        table = link_grants(cfg)
+        out["access_control"] = access_control(table, creds.auth, creds.tls and creds.mutual)
+    return out
+
+
+def load_cloud_link_extras(secrets_dir: Path) -> dict[str, Any]:
+    """The direct link's inserts written by :func:`make_credentials` (``ValueError`` when
+    that deployment had no direct link)."""
+    path = load_credentials(secrets_dir).cloud_link_file
+    if not path.exists():
+        raise ValueError(
+            f"{path} is missing: the credentials in {secrets_dir} were made for a deployment "
+            "without the cloud's direct link (cloud.listen = \"\")"
+        )
+    extras: dict[str, Any] = json.loads(path.read_text())
+    return extras
+
+
 def load_router_extras(secrets_dir: Path) -> dict[str, Any]:
     """The router's inserts written by :func:`make_credentials`."""
     extras: dict[str, Any] = json.loads(load_credentials(secrets_dir).router_file.read_text())
@@ -362,10 +437,13 @@ def load_router_extras(secrets_dir: Path) -> dict[str, Any]:
 # --------------------------------------------------------------------------- certificates
 
 
-def issue_certificates(host: str, clients: Iterable[str]) -> dict[str, bytes]:
+def issue_certificates(
+    host: str, clients: Iterable[str], link_host: str | None = None
+) -> dict[str, bytes]:
     """PEM files of a fresh CA (``ca.pem``; its key is dropped), the router's server
-    certificate for ``host`` (and localhost), and one client certificate per name in
-    ``clients`` (CN = name): file name -> bytes.  EC P-256 keys, :data:`CERT_DAYS` days."""
+    certificate for ``host`` (and localhost), with ``link_host`` the cloud's direct link's
+    (``cloud-link``) for that host, and one client certificate per name in ``clients``
+    (CN = name): file name -> bytes.  EC P-256 keys, :data:`CERT_DAYS` days."""
     import datetime
     import ipaddress
 
@@ -417,9 +495,9 @@ def issue_certificates(host: str, clients: Iterable[str]) -> dict[str, bytes]:
     )
     out = {"ca.pem": ca.public_bytes(serialization.Encoding.PEM)}
 
-    def leaf(cn: str, server: bool) -> None:
+    def leaf(cn: str, server: str | None) -> None:  # server: the host it serves
         k = ec.generate_private_key(ec.SECP256R1())
-        eku = ExtendedKeyUsageOID.SERVER_AUTH if server else ExtendedKeyUsageOID.CLIENT_AUTH
+        eku = ExtendedKeyUsageOID.CLIENT_AUTH if server is None else ExtendedKeyUsageOID.SERVER_AUTH
         b = (
             x509.CertificateBuilder()
             .subject_name(name(cn))
@@ -435,9 +513,9 @@ def issue_certificates(host: str, clients: Iterable[str]) -> dict[str, bytes]:
                 x509.AuthorityKeyIdentifier.from_issuer_public_key(ca_key.public_key()), False
             )
         )
-        if server:
+        if server is not None:
             sans: list[x509.GeneralName] = []
-            for h in dict.fromkeys(["localhost", "127.0.0.1", host]):
+            for h in dict.fromkeys(["localhost", "127.0.0.1", server]):
                 try:
                     sans.append(x509.IPAddress(ipaddress.ip_address(h)))
                 except ValueError:
@@ -447,7 +525,9 @@ def issue_certificates(host: str, clients: Iterable[str]) -> dict[str, bytes]:
         out[f"{cn}.pem"] = cert.public_bytes(serialization.Encoding.PEM)
         out[f"{cn}.key"] = key_pem(k)
 
-    leaf(ROUTER, server=True)
+    leaf(ROUTER, server=host)
+    if link_host is not None:
+        leaf(CLOUD_LINK, server=link_host)
     for cn in clients:
-        leaf(cn, server=False)
+        leaf(cn, server=None)
     return out

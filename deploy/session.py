@@ -47,10 +47,13 @@ found within 0.5 s instead of Zenoh's default 1-2-4 s back-off, which kept a fle
 3.3 s after a 0.8 s cloud restart (the fault suite's cloud_kill)."""
 
 
-def cloud_link_config(endpoints: Sequence[str]) -> Any:
+def cloud_link_config(
+    endpoints: Sequence[str], security: tuple[Path, str] | None = None
+) -> Any:
     """Client configuration of an agent's session on the cloud's direct link (``cloud.listen``):
-    :func:`client_config` with a fast reconnection (:data:`CLOUD_LINK_RETRY`)."""
-    conf = client_config(endpoints)
+    :func:`client_config` (with the same ``security``) and a fast reconnection
+    (:data:`CLOUD_LINK_RETRY`)."""
+    conf = client_config(endpoints, security)
     conf.insert_json5("connect/retry", json.dumps(CLOUD_LINK_RETRY))
     return conf
 

@@ -10,6 +10,7 @@ Then a small fleet with ``zenoh.auth.enabled`` runs end to end.  Loopback, ports
 
 from __future__ import annotations
 
+import json
 import math
 import queue
 import stat
@@ -26,7 +27,7 @@ from agent.core.row import CloudRow
 from deploy import security, wire
 from deploy.config import load_config
 from deploy.security import OBSERVER, WORLD, Credentials, agent_identity
-from deploy.session import client_config, open_session
+from deploy.session import client_config, cloud_link_config, open_session
 from deploy.supervise import Supervisor, ready_file
 from deploy.up import Fleet
 from tests.integration.conftest import fleet_config
@@ -157,6 +158,43 @@ def test_acl_needs_an_identity() -> None:
         security.access_control(table(), False, False)
 
 
+def test_the_direct_links_credentials(tmp_path: Path) -> None:
+    """Its dictionary holds the agents' lines of the router's and nothing else; without a
+    direct link there is no link file, and asking for it says why."""
+    cfg = load_config(None, {"fleet.n": str(N), "fleet.name": "f", "zenoh.auth.enabled": "true"})
+    creds = security.make_credentials(cfg, tmp_path / "with")
+    users = [line.split(":")[0] for line in creds.link_dictionary_file.read_text().splitlines()]
+    assert users == [agent_identity(i) for i in range(1, N + 1)]
+    assert set(creds.link_dictionary_file.read_text().splitlines()) < set(
+        creds.dictionary_file.read_text().splitlines()
+    )
+    extras = security.load_cloud_link_extras(creds.dir)
+    subjects = [s["id"] for s in extras["access_control"]["subjects"]]
+    assert subjects == users
+    bare = load_config(None, {"fleet.n": str(N), "zenoh.auth.enabled": "true", "cloud.listen": '""'})
+    creds = security.make_credentials(bare, tmp_path / "without")
+    with pytest.raises(ValueError, match="without the cloud's direct link"):
+        security.load_cloud_link_extras(creds.dir)
+
+
+LINK_CASES = [
+    ("agent-2", "publish", f"{P}/cloud/req/2", True),
+    ("agent-2", "publish", f"{P}/cloud/req/3", False),
+    ("agent-2", "subscribe", f"{P}/cloud/rep/2", True),
+    ("agent-2", "subscribe", f"{P}/cloud/rep/3", False),
+    ("agent-2", "publish", f"{P}/cloud/row/2", False),  # rows by query: on the router only
+    ("agent-2", "query", f"{P}/cloud/row/3", False),
+    ("world", "publish", f"{P}/cloud/req/1", False),
+    ("cloud", "subscribe", f"{P}/cloud/req/1", False),  # the cloud is the link's own router
+]
+
+
+@pytest.mark.parametrize(("who", "action", "key", "expected"), LINK_CASES)
+def test_link_grant_table(who: str, action: str, key: str, expected: bool) -> None:
+    cfg = load_config(None, {"fleet.n": str(N), "fleet.name": "f"})
+    assert allowed(security.link_grants(cfg), who, action, key) is expected
+
+
 # --------------------------------------------------------------------------- a secured router
 
 
@@ -231,6 +269,61 @@ def open_as(deployment: Deployment) -> Iterator[Any]:
 
     try:
         yield open_
+    finally:
+        for s in sessions:
+            s.close()
+
+
+@dataclass
+class Linked:
+    """A secured router and a cloud that serves the access channel on its direct link."""
+
+    creds: Credentials
+    link: str
+    p: str
+
+    def open(self, identity: str | None, sessions: list[zenoh.Session]) -> zenoh.Session:
+        """A session on the link as ``identity`` (None: a rogue holding only the CA)."""
+        if identity is not None:
+            conf = cloud_link_config([self.link], (self.creds.dir, identity))
+        else:
+            conf = cloud_link_config([self.link])
+            if self.creds.tls:
+                ca = f'"{self.creds.ca_file}"'
+                conf.insert_json5("transport/link/tls/root_ca_certificate", ca)
+        s = open_session(conf, DEADLINE)
+        sessions.append(s)
+        return s
+
+
+@pytest.fixture(scope="module", params=list(VARIANTS))
+def linked(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory):
+    variant = request.param
+    cfg = fleet_config(N, **VARIANTS[variant])
+    tmp = tmp_path_factory.mktemp(f"link-{variant}")
+    creds = security.make_credentials(cfg, tmp / "run")
+    router, link = security.router_locator(cfg), cfg.cloud_direct
+    assert link.startswith("tls/" if creds.tls else "tcp/")
+    secrets = ["--secrets", str(creds.dir)]
+    with Supervisor(tmp / "logs") as sup:
+        r = sup.start("router", ["deploy.router", "--listen", router, *secrets,
+                                 "--ready-file", str(tmp / "router.ready")])
+        r.wait_ready(ready_file(tmp / "router.ready", r), DEADLINE)
+        cloud = sup.start(
+            "cloud",
+            ["cloud", "--fleet", cfg.fleet.name, "--n", str(N), "--db", str(tmp / "cloud.db"),
+             "--connect", router, "--access-listen", link, *secrets,
+             "--ready-file", str(tmp / "cloud.ready")],
+        )
+        cloud.wait_ready(ready_file(tmp / "cloud.ready", cloud), DEADLINE)
+        yield Linked(creds, link, cfg.key_prefix)
+
+
+@pytest.fixture
+def on_link(linked: Linked) -> Iterator[Any]:
+    sessions: list[zenoh.Session] = []
+    try:
+        yield lambda identity: linked.open(identity, sessions)
     finally:
         for s in sessions:
             s.close()
@@ -317,16 +410,26 @@ def test_agent_cannot_write_another_agents_row(deployment: Deployment, open_as: 
     assert replies(a2, wire.row_key(p, 3)) == [row(3, 1.0)]  # agent 2 reads its neighbour
 
 
-@pytest.mark.integration
-def test_agent_cannot_use_another_agents_access_channel(
-    deployment: Deployment, open_as: Any
-) -> None:
-    """On the access channel (through the router, since the deployment is secured) agent 2
-    reads its neighbour's row and writes its own; it cannot speak on agent 3's channel, hear
-    agent 3's replies, or read a row other than its own and its neighbour's."""
-    p = deployment.p
+def ask(session: Any, p: str, i: int, msg: Any, box: queue.SimpleQueue[wire.CloudReply]) -> Any:
+    """Publish ``msg`` on agent i's access channel until its reply arrives in ``box``
+    (until the subscriber's declaration is through), or None after 5 s."""
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline:
+        session.put(wire.request_key(p, i), wire.encode(msg))
+        try:
+            reply = box.get(timeout=0.5)
+        except queue.Empty:
+            continue
+        if reply.req == msg.req:
+            return reply.body
+    return None
+
+
+def check_access_channel(p: str, a2: zenoh.Session, a3: zenoh.Session) -> None:
+    """Agent 2 reads its neighbour's row and writes its own on its access channel; it cannot
+    speak on agent 3's channel, hear agent 3's replies, or read a row other than its own and
+    its neighbour's."""
     T = 1000.0  # newer than any row the module's other tests write to the shared deployment
-    a2, a3 = open_as("agent-2"), open_as("agent-3")
     heard: dict[int, queue.SimpleQueue[wire.CloudReply]] = {
         2: queue.SimpleQueue(),
         3: queue.SimpleQueue(),
@@ -349,32 +452,89 @@ def test_agent_cannot_use_another_agents_access_channel(
         )
     )
 
-    def ask(session: Any, i: int, msg: Any, box: queue.SimpleQueue[wire.CloudReply]) -> Any:
-        deadline = time.monotonic() + 5.0
-        while time.monotonic() < deadline:  # until the subscriber's declaration is through
-            session.put(wire.request_key(p, i), wire.encode(msg))
-            try:
-                reply = box.get(timeout=0.5)
-            except queue.Empty:
-                continue
-            if reply.req == msg.req:
-                return reply.body
-        return None
-
-    assert ask(a2, 2, wire.RowUpload(1, row(2, T + 3.0)), heard[2]) == wire.WriteAck(
+    assert ask(a2, p, 2, wire.RowUpload(1, row(2, T + 3.0)), heard[2]) == wire.WriteAck(
         2, T + 3.0, True, "stored"
     )
-    assert ask(a3, 3, wire.RowUpload(2, row(3, T + 4.0)), own3) == wire.WriteAck(
+    assert ask(a3, p, 3, wire.RowUpload(2, row(3, T + 4.0)), own3) == wire.WriteAck(
         3, T + 4.0, True, "stored"
     )
-    assert ask(a2, 2, wire.RowRequest(3, 3), heard[2]) == row(3, T + 4.0)  # its neighbour
-    refused = ask(a2, 2, wire.RowRequest(4, 1), heard[2])  # not its neighbour: the cloud says no
+    assert ask(a2, p, 2, wire.RowRequest(3, 3), heard[2]) == row(3, T + 4.0)  # its neighbour
+    refused = ask(a2, p, 2, wire.RowRequest(4, 1), heard[2])  # not its neighbour: the cloud says no
     assert isinstance(refused, wire.ErrorReply) and refused.reason == "forbidden"
     a2.put(wire.request_key(p, 3), wire.encode(wire.RowUpload(5, row(3, T + 9.0))))  # denied
     # agent 2's next request follows the forged one on the same link: had the router let the
     # forged upload through, the cloud would have stored it before answering this
-    assert ask(a2, 2, wire.RowRequest(6, 3), heard[2]) == row(3, T + 4.0)
+    assert ask(a2, p, 2, wire.RowRequest(6, 3), heard[2]) == row(3, T + 4.0)
     assert heard[3].empty()  # agent 2 never heard agent 3's replies
+    for sub in subs:
+        sub.undeclare()
+
+
+
+@pytest.mark.integration
+def test_agent_cannot_use_another_agents_access_channel(
+    deployment: Deployment, open_as: Any
+) -> None:
+    """The access channel through the router (this cloud has no direct link)."""
+    check_access_channel(deployment.p, open_as("agent-2"), open_as("agent-3"))
+
+
+@pytest.mark.integration
+def test_agent_cannot_use_another_agents_access_channel_on_the_direct_link(
+    linked: Linked, on_link: Any
+) -> None:
+    """The same rules on the cloud's direct link, which enforces its own access control."""
+    check_access_channel(linked.p, on_link("agent-2"), on_link("agent-3"))
+
+
+@pytest.mark.integration
+def test_direct_link_admits_only_the_agents(
+    linked: Linked, on_link: Any, tmp_path: Path
+) -> None:
+    """No credentials, a wrong password or a certificate of another CA: no session.  The
+    world's own credentials: no session with passwords (the link's dictionary holds only the
+    agents'); with certificates alone it connects, and the link ignores what it says."""
+    p, creds = linked.p, linked.creds
+    with pytest.raises(zenoh.ZError):
+        zenoh.open(cloud_link_config([linked.link])).close()
+    forged = cloud_link_config([linked.link], (creds.dir, agent_identity(2)))
+    if creds.auth:
+        forged.insert_json5("transport/auth/usrpwd/password", '"guessed"')
+    else:
+        other = security.issue_certificates("127.0.0.1", ["agent-2"])
+        for name, data in other.items():
+            (tmp_path / name).write_bytes(data)
+        tls = "transport/link/tls/"
+        forged.insert_json5(tls + "connect_certificate", f'"{tmp_path / "agent-2.pem"}"')
+        forged.insert_json5(tls + "connect_private_key", f'"{tmp_path / "agent-2.key"}"')
+    with pytest.raises(zenoh.ZError):
+        zenoh.open(forged).close()
+    world_conf = cloud_link_config([linked.link], (creds.dir, WORLD))
+    if creds.auth:
+        with pytest.raises(zenoh.ZError):
+            zenoh.open(world_conf).close()
+        return
+    world, a1 = on_link(WORLD), on_link(agent_identity(1))
+    heard: queue.SimpleQueue[wire.CloudReply] = queue.SimpleQueue()
+    own: queue.SimpleQueue[wire.CloudReply] = queue.SimpleQueue()
+    subs = [
+        world.declare_subscriber(
+            wire.reply_key(p, 1),
+            lambda s: heard.put(wire.decode(s.payload.to_bytes(), wire.CloudReply)),
+        ),
+        a1.declare_subscriber(
+            wire.reply_key(p, 1),
+            lambda s: own.put(wire.decode(s.payload.to_bytes(), wire.CloudReply)),
+        ),
+    ]
+    T = 2000.0
+    assert ask(a1, p, 1, wire.RowUpload(1, row(1, T)), own) == wire.WriteAck(1, T, True, "stored")
+    end = time.monotonic() + QUIET_S
+    while time.monotonic() < end:  # the world forges agent 1's upload: not let through
+        world.put(wire.request_key(p, 1), wire.encode(wire.RowUpload(7, row(1, T + 5.0))))
+        time.sleep(0.05)
+    assert ask(a1, p, 1, wire.RowRequest(2, 1), own) == row(1, T)  # unchanged
+    assert heard.empty()  # nor did it hear agent 1's replies
     for sub in subs:
         sub.undeclare()
 
@@ -449,9 +609,13 @@ def test_second_row_server_with_the_clouds_identity_is_heard(
 
 @pytest.mark.integration
 def test_fleet_with_auth_accesses_the_cloud(tmp_path: Path) -> None:
+    """A secured fleet's agents access the cloud on its direct link, the only place the
+    cloud serves their access channel when it has one."""
     cfg = fleet_config(2, zenoh__auth__enabled="true", fleet__kappa="1.0")
     with Fleet(cfg, tmp_path / "run", recording=False) as fleet:
         assert fleet.secrets == tmp_path / "run" / "secrets"
+        ready = json.loads((tmp_path / "run" / "ready" / "cloud.json").read_text())
+        assert ready["access"] == [cfg.cloud_direct] and cfg.cloud_direct
         end = time.monotonic() + 15.0
         while time.monotonic() < end and not all(
             len(fleet.observer.accesses.get(i, [])) >= 3 for i in (1, 2)

@@ -501,10 +501,12 @@ def test_fresh_bearing_takes_a_word_not_a_boolean():
         load_config(None, {"fleet.fresh_bearing": "true"})
 
 
-def test_the_direct_cloud_link_is_off_in_a_secured_deployment() -> None:
-    """cloud.listen has no authentication: with zenoh.auth or zenoh.tls on, the agents'
-    access channel goes through the router (whose access control covers it)."""
+def test_the_direct_cloud_link_is_secured_like_the_router() -> None:
+    """With zenoh.tls on, agents reach the cloud's direct link over TLS too; with auth alone
+    it stays on tcp/ (and checks their passwords, deploy.security)."""
     assert load_config(None, {}).cloud_direct == "tcp/127.0.0.1:7448"
     assert load_config(None, {"cloud.listen": '""'}).cloud_direct == ""
-    for key in ("zenoh.auth.enabled", "zenoh.tls.enabled"):
-        assert load_config(None, {key: "true"}).cloud_direct == ""
+    assert load_config(None, {"zenoh.auth.enabled": "true"}).cloud_direct == "tcp/127.0.0.1:7448"
+    tls = load_config(None, {"zenoh.tls.enabled": "true"})
+    assert tls.cloud_direct == "tls/127.0.0.1:7448"
+    assert load_config(None, {"zenoh.tls.enabled": "true", "cloud.listen": '""'}).cloud_direct == ""
