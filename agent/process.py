@@ -325,7 +325,7 @@ def main(
             if kind == "pose":
                 shell.on_pose(now, msg)
                 if rec.enabled and shell.counters.poses % 10 == 0:
-                    rec.log(now, f"agents/{i}/position", "Points3D", [[msg.x, msg.y, msg.z]])
+                    rec.point(now, f"agents/{i}/position", (msg.x, msg.y, msg.z))
             elif kind == "reply":
                 shell.on_reply(now, req_id, msg)
             elif kind == "status":
@@ -384,9 +384,11 @@ def main(
             if rec.enabled and replied and shell.accesses and shell.accesses[-1].t == now:
                 a = shell.accesses[-1]
                 if a.beta_hat is not None:
-                    rec.scalar(now, f"beta_hat/{i}", a.beta_hat)
-                rec.scalar(now, f"omega/{i}", a.omega)
-                rec.text(now, f"events/agent-{i}", "access")
+                    rec.series(now, f"beta_hat/{i}", a.beta_hat)
+                rec.series(now, f"omega/{i}", a.omega)
+                rec.note(now, f"events/agent-{i}", "access")
+            if rec.enabled and not shell.cloud_busy:  # rerun's calls wait for a quiet moment
+                rec.send_due(now)
         token.undeclare()
         for sub in subs:
             sub.undeclare()

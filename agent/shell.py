@@ -273,6 +273,11 @@ class AgentShell:
         self._control(now)
         self._telemetry(now)
 
+    @property
+    def cloud_busy(self) -> bool:
+        """Whether a cloud access (its download or its upload) waits for an answer."""
+        return self._access_busy or self._upload is not None
+
     def next_wakeup(self, now: float) -> float:
         """The next time :meth:`tick` has work (for the process loop's sleep)."""
         times = [self._next_control, self._next_telemetry]

@@ -598,11 +598,6 @@ def _serve(
                     answers.append((item, repo.write(str(item.key_expr), payload), arrived))
         finally:
             repo.commit()
-        if rec.enabled:
-            for row in repo.committed:  # rows are stamped with their writer's mission time
-                rec.scalar(row.tau, f"cloud/omega/{row.agent}", row.omega)
-                rec.text(row.tau, "cloud/writes", f"agent {row.agent}: tau_next={row.tau_next:.3f}")
-            repo.committed = []
         for query, out, arrived in answers:
             with query:
                 failed_replies += 0 if _send(query, out) else 1
@@ -613,6 +608,12 @@ def _serve(
             else:  # an id outside the fleet: no publisher declared for it
                 channel.put(wire.reply_key(p, asker), reply)
             served.record(time.perf_counter() - arrived)
+        if rec.enabled and repo.committed:  # after the replies: rerun's calls are slow
+            for row in repo.committed:  # rows are stamped with their writer's mission time
+                rec.series(row.tau, f"cloud/omega/{row.agent}", row.omega)
+                rec.note(row.tau, "cloud/writes", f"agent {row.agent}: tau_next={row.tau_next:.3f}")
+            rec.send_due(max(row.tau for row in repo.committed))
+            repo.committed = []
         if stop:
             break
     ticking.set()

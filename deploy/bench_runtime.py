@@ -413,9 +413,15 @@ def isolation(
 
 
 def fleet_run(
-    n: int, duration: float, out_dir: Path, extra: dict[str, str] | None = None
+    n: int,
+    duration: float,
+    out_dir: Path,
+    extra: dict[str, str] | None = None,
+    recording: bool = False,
 ) -> dict[str, Any]:
-    """A fleet of ``n`` flying for ``duration`` s on loopback (``extra``: more overrides)."""
+    """A fleet of ``n`` flying for ``duration`` s on loopback (``extra``: more overrides;
+    ``recording``: every process logs to the run's rerun recording, as ``circumnav up``
+    does by default)."""
     from deploy.up import Fleet
 
     overrides = {
@@ -429,7 +435,7 @@ def fleet_run(
     cfg = load_config(None, overrides)
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
-    with Fleet(cfg, out_dir / f"fleet{n}", recording=False) as fleet:
+    with Fleet(cfg, out_dir / f"fleet{n}", recording=recording) as fleet:
         # the machine's own wake-up floor while the fleet flies (one more sleeping process)
         probe = ctx.Process(target=_floor_proc, args=(duration, q), daemon=True)
         probe.start()
@@ -588,6 +594,17 @@ def main(out: Path, sizes: list[int], duration: float) -> dict[str, Any]:
                 f"RSS {r['agent_rss_mb_mean']} MB; machine floor meanwhile: random-instant "
                 f"wait p99 {r['machine_floor']['random_wait_p99_ms']:.2f} ms, "
                 f"{r['machine_floor']['stalls_over_10ms']} stalls > 10 ms; cores in flight: "
+                + ", ".join(f"{k} {v:.2f}" for k, v in r["flight_cores"].items())
+            )
+        if sizes:  # the smallest fleet again, recording as circumnav up does by default
+            n = min(sizes)
+            r = fleet_run(n, duration, Path(tmp) / "recorded", recording=True)
+            res["fleet_recorded"] = r
+            print(
+                f"fleet N={n} with the rerun recording on: all {r['access_rtt_fleet_ms']['n']} "
+                f"accesses p50 {r['access_rtt_fleet_ms']['p50']:.2f} / p99 "
+                f"{r['access_rtt_fleet_ms']['p99']:.2f} ms; pose->setpoint "
+                f"{_latency_ms(r['pose_to_setpoint'])}; cores in flight: "
                 + ", ".join(f"{k} {v:.2f}" for k, v in r["flight_cores"].items())
             )
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -242,6 +242,7 @@ class Bridge:
             if not self.ready_written and self._check_ready(now, deadline):
                 self._shutdown()
                 return 1
+            self.rec.send_due(now)  # the setpoints of this turn are out
         self._shutdown()
         return 0
 
@@ -299,8 +300,8 @@ class Bridge:
             self._event(v, now, f"stream {before.value} -> fresh (seq {cmd.seq})")
         if self.rec.enabled:
             base = f"radio/{self.s.name}/cmd/{v.agent}"
-            self.rec.scalar(now, f"{base}/vx", cmd.vx)
-            self.rec.scalar(now, f"{base}/vy", cmd.vy)
+            self.rec.series(now, f"{base}/vx", cmd.vx)  # 100 Hz per vehicle: buffered
+            self.rec.series(now, f"{base}/vy", cmd.vy)
 
     def _service(self, v: Vehicle, now: float) -> None:
         """Everything due for one vehicle at ``now``, then its next due time."""
