@@ -50,10 +50,40 @@ def _pct(xs: list[float], q: float) -> float:
     return xs[min(len(xs) - 1, int(q * len(xs)))]
 
 
+def quantile_ci(
+    xs: list[float], q: float, level: float = 0.95
+) -> tuple[float | None, float | None] | None:
+    """A distribution-free ``level`` confidence interval of the ``q``-quantile of the
+    population that ``xs`` samples, from its order statistics: the number of samples below the
+    true quantile is Binomial(n, q).  An end is None when ``xs`` is too small to bound it on
+    that side (the upper end of a p99 at 95 %: fewer than 367 samples, as 0.99^n > 2.5 %);
+    None for no samples."""
+    n = len(xs)
+    if n == 0:
+        return None
+    s, a = sorted(xs), (1.0 - level) / 2.0
+    lq, lp = math.log(q), math.log1p(-q)
+    cdf, below = 0.0, []  # below[k] = P(B <= k - 1) = P(B < k), k = 0..n
+    for k in range(n + 1):
+        below.append(cdf)
+        cdf += math.exp(
+            math.lgamma(n + 1) - math.lgamma(k + 1) - math.lgamma(n - k + 1) + k * lq
+            + (n - k) * lp
+        )
+    # x_(k) (1-based) <= Q exactly when B >= k: P(x_(lo) <= Q) = 1 - P(B < lo) >= 1 - a
+    lo = max((k for k in range(1, n + 1) if below[k] <= a), default=None)
+    hi = next((k for k in range(1, n + 1) if below[k] >= 1.0 - a), None)  # P(B < hi) >= 1 - a
+    return None if lo is None else s[lo - 1], None if hi is None else s[hi - 1]
+
+
 def _quantiles_ms(xs: list[float]) -> dict[str, Any]:
-    """p50, p99 and max [ms] of round trips [s], with their count."""
+    """p50, p99 and max [ms] of round trips [s], with their count and the p99's 95 %
+    confidence interval (``p99_ci95``: [low, high], high None when the samples cannot bound
+    it, see :func:`quantile_ci`)."""
+    ci = quantile_ci(xs, 0.99) or (None, None)
     return {"n": len(xs), "p50": 1e3 * _pct(xs, 0.5), "p99": 1e3 * _pct(xs, 0.99),
-            "max": 1e3 * max(xs) if xs else math.nan}
+            "max": 1e3 * max(xs) if xs else math.nan,
+            "p99_ci95": [None if end is None else 1e3 * end for end in ci]}
 
 
 def machine_floor(duration: float, period: float = 1e-3) -> dict[str, float]:
@@ -519,7 +549,22 @@ def _latency_ms(lat: dict[str, Any]) -> str:
             f"{lat['count']} setpoints")
 
 
-def main(out: Path, sizes: list[int], duration: float) -> dict[str, Any]:
+def _ms(x: float | None) -> str:
+    return "n/a" if x is None or math.isnan(x) else f"{x:.2f}"
+
+
+def _ci_ms(q: dict[str, Any]) -> str:
+    """A pooled p99's 95 % interval as printed: ``[low, high]`` ms, ``?`` for an open end."""
+    ends = q.get("p99_ci95") or [None, None]
+    return "[" + ", ".join("?" if e is None else f"{e:.2f}" for e in ends) + "] ms"
+
+
+def main(
+    out: Path, sizes: list[int], duration: float, access_duration: float = 90.0
+) -> dict[str, Any]:
+    """Everything ``circumnav bench runtime`` measures; fleets fly ``duration`` s, the
+    smallest (twice: without and with the recording) at least ``access_duration`` s, so that
+    its pooled accesses can bound their p99 (>= 367 of them, :func:`quantile_ci`)."""
     floor = machine_floor(10.0)
     print(
         f"machine floor (idle, 10 s of 1 ms sleeps): oversleep p99 {floor['oversleep_p99_ms']:.2f} "
@@ -582,14 +627,17 @@ def main(out: Path, sizes: list[int], duration: float) -> dict[str, Any]:
             # and the transport allow before any of our work
             res["fleet_floor"].append(fleet_floor(n, min(duration, 10.0)))
             print(describe(res["fleet_floor"][-1]))
-            r = fleet_run(n, duration, Path(tmp))
+            flight = max(duration, access_duration) if n == min(sizes) else duration
+            r = fleet_run(n, flight, Path(tmp))
             res["fleet"].append(r)
             print(
-                f"fleet N={n}: access p50 {r['access_rtt_p50_ms_median_over_agents']} ms, "
-                f"p99 {r['access_rtt_p99_ms_worst_agent']} ms (worst agent), all "
+                f"fleet N={n} ({flight:g} s): access p50 "
+                f"{_ms(r['access_rtt_p50_ms_median_over_agents'])} ms, p99 "
+                f"{_ms(r['access_rtt_p99_ms_worst_agent'])} ms (worst agent), all "
                 f"{r['access_rtt_fleet_ms']['n']} accesses p50 "
                 f"{r['access_rtt_fleet_ms']['p50']:.2f} / p99 "
-                f"{r['access_rtt_fleet_ms']['p99']:.2f} ms; pose->setpoint "
+                f"{r['access_rtt_fleet_ms']['p99']:.2f} ms (95 % interval "
+                f"{_ci_ms(r['access_rtt_fleet_ms'])}); pose->setpoint "
                 f"{_latency_ms(r['pose_to_setpoint'])}; agent CPU {r['agent_cpu_s_mean']} s, "
                 f"RSS {r['agent_rss_mb_mean']} MB; machine floor meanwhile: random-instant "
                 f"wait p99 {r['machine_floor']['random_wait_p99_ms']:.2f} ms, "
@@ -598,12 +646,15 @@ def main(out: Path, sizes: list[int], duration: float) -> dict[str, Any]:
             )
         if sizes:  # the smallest fleet again, recording as circumnav up does by default
             n = min(sizes)
-            r = fleet_run(n, duration, Path(tmp) / "recorded", recording=True)
+            flight = max(duration, access_duration)
+            r = fleet_run(n, flight, Path(tmp) / "recorded", recording=True)
             res["fleet_recorded"] = r
             print(
-                f"fleet N={n} with the rerun recording on: all {r['access_rtt_fleet_ms']['n']} "
-                f"accesses p50 {r['access_rtt_fleet_ms']['p50']:.2f} / p99 "
-                f"{r['access_rtt_fleet_ms']['p99']:.2f} ms; pose->setpoint "
+                f"fleet N={n} ({flight:g} s) with the rerun recording on: all "
+                f"{r['access_rtt_fleet_ms']['n']} accesses p50 "
+                f"{r['access_rtt_fleet_ms']['p50']:.2f} / p99 "
+                f"{r['access_rtt_fleet_ms']['p99']:.2f} ms (95 % interval "
+                f"{_ci_ms(r['access_rtt_fleet_ms'])}); pose->setpoint "
                 f"{_latency_ms(r['pose_to_setpoint'])}; cores in flight: "
                 + ", ".join(f"{k} {v:.2f}" for k, v in r["flight_cores"].items())
             )

@@ -106,7 +106,8 @@ def _role(module: str):  # type: ignore[no-untyped-def]
 def _bench_runtime(args: argparse.Namespace) -> int:
     from deploy.bench_runtime import main
 
-    main(Path(args.out), [int(n) for n in args.sizes.split(",") if n], args.duration)
+    sizes = [int(n) for n in args.sizes.split(",") if n]
+    main(Path(args.out), sizes, args.duration, args.access_duration)
     return 0
 
 
@@ -288,6 +289,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="fleet sizes, comma-separated (default: 5,20,50)")
     br.add_argument("--duration", type=float, default=20.0,
                     help="seconds of mission per size (default: 20)")
+    br.add_argument("--access-duration", type=float, default=90.0,
+                    help="seconds the smallest fleet flies at least, so that its pooled "
+                    "cloud accesses bound their p99 (>= 367 accesses; default: 90)")
     br.set_defaults(func=_bench_runtime)
     return ap
 

@@ -46,3 +46,31 @@ def test_flight_cores_are_cpu_seconds_per_second_of_the_window():
     assert c["agents_total"] == pytest.approx(0.4) and c["agent_mean"] == pytest.approx(0.2)
     assert c["all"] == pytest.approx(1.45)
     assert "gone" not in c and "late" not in c and "agent-1" not in c
+
+
+def test_quantile_interval_is_the_textbook_one_and_says_when_it_cannot_bound():
+    from deploy.bench_runtime import quantile_ci
+
+    # the median of 100 samples: order statistics 40 and 61 (coverage 96.5 %)
+    assert quantile_ci([float(k) for k in range(1, 101)], 0.5) == (40.0, 61.0)
+    # a p99 from a 20 s flight of 5 (~150 accesses) has no upper bound at 95 %; 400 do
+    assert quantile_ci([float(k) for k in range(1, 151)], 0.99)[1] is None
+    lo, hi = quantile_ci([float(k) for k in range(1, 401)], 0.99)
+    assert lo is not None and hi is not None and lo < 396 <= hi <= 400
+    assert quantile_ci([], 0.99) is None
+    assert quantile_ci([1.0], 0.5) == (None, None)
+
+
+def test_quantile_interval_covers_the_true_p99():
+    import random
+
+    from deploy.bench_runtime import quantile_ci
+
+    rng = random.Random(7)
+    trials, hits = 300, 0
+    for _ in range(trials):  # uniform samples: the true p99 is 0.99
+        lo, hi = quantile_ci([rng.random() for _ in range(500)], 0.99)
+        assert lo is not None and hi is not None
+        hits += lo <= 0.99 <= hi
+    # nominal 95 % (the order-statistic interval is conservative); 300 trials: sd 1.3 %
+    assert hits / trials >= 0.91
