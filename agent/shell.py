@@ -262,7 +262,7 @@ class AgentShell:
                 for req_id, msg in line.pop_due(now):
                     self._handle_reply(now, req_id, msg)
         self._expire(now)
-        if now < self.start_time or self._pose is None or self.core.phase is Phase.UNMEASURED:
+        if not self._flying(now):
             self._control(now, zero=True)
             return
         if not self._hello_done and not self._access_busy and self._upload is None:
@@ -278,9 +278,19 @@ class AgentShell:
         """Whether a cloud access (its download or its upload) waits for an answer."""
         return self._access_busy or self._upload is not None
 
+    def _flying(self, now: float) -> bool:
+        """Whether :meth:`tick` runs the mission: from t = 0, with a pose, once measured;
+        until then it only streams zero commands."""
+        return not (
+            now < self.start_time or self._pose is None or self.core.phase is Phase.UNMEASURED
+        )
+
     def next_wakeup(self, now: float) -> float:
-        """The next time :meth:`tick` has work (for the process loop's sleep)."""
-        times = [self._next_control, self._next_telemetry]
+        """The next time :meth:`tick` has work (for the process loop's sleep): only what it
+        serves at ``now`` counts (telemetry once flying), or the loop would spin on it."""
+        times = [self._next_control]
+        if self._flying(now):
+            times.append(self._next_telemetry)
         if now < self.start_time:
             times.append(self.start_time)
         if self._hello_done and not self._access_busy and not self._awaiting_fresh_bearing():

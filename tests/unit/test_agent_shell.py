@@ -531,3 +531,25 @@ def test_a_lost_bearing_does_not_stop_the_access():
     for sh, d0 in zip(net.shells, before):
         assert sh.counters.bearing_timeouts > 0
         assert sh.counters.downloads > d0  # it waited one request timeout, then went on
+
+
+def test_an_agent_waiting_for_t0_or_its_first_bearing_sleeps_between_control_ticks():
+    """Until it flies (before t = 0, and after it until its first bearing), the loop's next
+    wake-up is its next zero command or a request's deadline, never "now": a telemetry
+    deadline that only a flying agent serves kept every agent spinning (a fleet of 20 burnt
+    1.8 cores for the first 1.5 s of the mission, and its setpoints were 0.3-0.6 s late)."""
+    p = ControlParams(n=5)
+    asked = []
+
+    class T:
+        def __getattr__(self, name):
+            return (lambda *a: asked.append(a)) if name == "request_bearing" else (lambda *a: None)
+
+    sh = AgentShell(1, p, T(), control_period=0.02, start_time=1.0)
+    sh.on_pose(0.5, wire.Pose(1, 0.5, 1.0, 0.0, 1.0, 0))
+    sh.tick(0.5)
+    assert sh.next_wakeup(0.5) == pytest.approx(0.52)  # hovering before t = 0
+    sh.on_pose(1.0, wire.Pose(1, 1.0, 1.0, 0.0, 1.0, 1))
+    sh.tick(1.0)
+    assert asked, "the first bearing is asked for at t = 0"
+    assert sh.next_wakeup(1.0) == pytest.approx(1.02)  # no answer yet: the next zero command
