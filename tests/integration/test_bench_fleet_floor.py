@@ -25,8 +25,11 @@ def test_the_floor_carries_poses_to_commands_and_leaves_nothing_behind() -> None
     assert 0.0 < r["pose_to_command_p50_ms"] <= r["pose_to_command_p99_ms"]
     assert r["pose_to_command_max_ms"] < 1000.0  # no backlog: the chain keeps up at n = 3
     cores = r["cores"]
-    assert all(cores[k] > 0.0 for k in ("mocap", "router", "sink", "agents_total"))
-    assert cores["all"] >= cores["agents_total"] + cores["router"]
+    # CPU times come in 10 ms clock ticks: over this 1 s a lightly loaded role may show none
+    # (it did once in CI), so each role must be reported, the fleet's sum be positive
+    assert all(cores[k] >= 0.0 for k in ("mocap", "router", "sink", "agents_total"))
+    assert cores["all"] > 0.0
+    assert cores["all"] >= cores["agents_total"] + cores["router"] - 1e-9
     assert "fleet floor N=3" in describe(r)
     left = _ours() - before
     assert not left, f"processes left behind: {left}"
