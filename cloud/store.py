@@ -127,8 +127,8 @@ class RowStore:
 
     def _open(self, path: str | Path, durability: str, mission: float | None) -> None:
         # a new file only (SQLite ignores it for an existing one): a commit appends one WAL
-        # frame per changed page, and a 1 KiB page holds the whole table of rows, so an
-        # acknowledged write costs 11 us here against 19 us with the default 4 KiB
+        # frame per changed page, so with 1 KiB pages an acknowledged write of one row costs
+        # 11 us here against 19 us with the default 4 KiB
         self._conn.execute(f"PRAGMA page_size={PAGE_SIZE}")
         mode = self._conn.execute("PRAGMA journal_mode=WAL").fetchone()[0]
         if mode != "wal":

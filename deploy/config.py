@@ -223,6 +223,14 @@ class ZenohSection:
         return _endpoint(self.router)
 
 
+def secured_locator(locator: str, tls: bool) -> str:
+    """``locator`` as a deployment listens there: moved from ``tcp/`` to ``tls/`` with
+    ``tls`` (``zenoh.tls.enabled``); "" stays "" (no listener)."""
+    if tls and locator.startswith("tcp/"):
+        return "tls/" + locator.removeprefix("tcp/")
+    return locator
+
+
 def _endpoint(locator: str) -> tuple[str, int]:
     """(host, port) of a locator ``proto/HOST:PORT``."""
     host, port = locator.split("/", 1)[1].rsplit(":", 1)
@@ -379,10 +387,7 @@ class DeployConfig:
         """The endpoint of the direct agent<->cloud link, or "" when the agents' access
         channel goes through the router: ``cloud.listen``, moved to ``tls/`` when
         ``zenoh.tls.enabled`` (the link is then secured like the router, docs/SECURITY.md)."""
-        listen = self.cloud.listen
-        if self.zenoh.tls.enabled and listen.startswith("tcp/"):
-            return "tls/" + listen.removeprefix("tcp/")
-        return listen
+        return secured_locator(self.cloud.listen, self.zenoh.tls.enabled)
 
     def _issues(self) -> Iterator[Issue]:
         n = self.fleet.n

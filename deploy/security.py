@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any, Final
 
 from deploy import wire
-from deploy.config import DeployConfig
+from deploy.config import DeployConfig, secured_locator
 
 ROUTER: Final = "router"
 CLOUD: Final = "cloud"
@@ -57,10 +57,7 @@ def identities(cfg: DeployConfig) -> tuple[str, ...]:
 
 def router_locator(cfg: DeployConfig) -> str:
     """The router endpoint: ``zenoh.router``, moved to ``tls/`` when ``zenoh.tls.enabled``."""
-    r = cfg.zenoh.router
-    if cfg.zenoh.tls.enabled and r.startswith("tcp/"):
-        return "tls/" + r.removeprefix("tcp/")
-    return r
+    return secured_locator(cfg.zenoh.router, cfg.zenoh.tls.enabled)
 
 
 # --------------------------------------------------------------------------- pure: the ACL table
@@ -385,14 +382,25 @@ def router_config_extras(cfg: DeployConfig, creds: Credentials) -> dict[str, Any
         out["transport/auth/usrpwd/user"] = ROUTER
         out["transport/auth/usrpwd/password"] = creds.password_file(ROUTER).read_text()
         out["transport/auth/usrpwd/dictionary_file"] = str(creds.dictionary_file)
+    out.update(_listener_extras(creds, ROUTER, grants(cfg)))
+    return out
+
+
+def _listener_extras(
+    creds: Credentials, server: str, table: tuple[Grant, ...]
+) -> dict[str, Any]:
+    """What a listener of the deployment shares with the others: TLS with the server
+    certificate ``server`` (and client-certificate checks), and ``table`` as its access
+    control, as far as ``creds`` enables them."""
+    out: dict[str, Any] = {}
     if creds.tls:
         tls = "transport/link/tls/"
         out[tls + "root_ca_certificate"] = str(creds.ca_file)
-        out[tls + "listen_certificate"] = str(creds.cert_file(ROUTER))
-        out[tls + "listen_private_key"] = str(creds.key_file(ROUTER))
+        out[tls + "listen_certificate"] = str(creds.cert_file(server))
+        out[tls + "listen_private_key"] = str(creds.key_file(server))
         out[tls + "enable_mtls"] = creds.mutual
     if creds.acl:
-        out["access_control"] = access_control(grants(cfg), creds.auth, creds.tls and creds.mutual)
+        out["access_control"] = access_control(table, creds.auth, creds.tls and creds.mutual)
     return out
 
 
@@ -403,15 +411,7 @@ def cloud_link_extras(cfg: DeployConfig, creds: Credentials) -> dict[str, Any]:
     out: dict[str, Any] = {}
     if creds.auth:
         out["transport/auth/usrpwd/dictionary_file"] = str(creds.link_dictionary_file)
-    if creds.tls:
-        tls = "transport/link/tls/"
-        out[tls + "root_ca_certificate"] = str(creds.ca_file)
-        out[tls + "listen_certificate"] = str(creds.cert_file(CLOUD_LINK))
-        out[tls + "listen_private_key"] = str(creds.key_file(CLOUD_LINK))
-        out[tls + "enable_mtls"] = creds.mutual
-    if creds.acl:
-        table = link_grants(cfg)
-        out["access_control"] = access_control(table, creds.auth, creds.tls and creds.mutual)
+    out.update(_listener_extras(creds, CLOUD_LINK, link_grants(cfg)))
     return out
 
 

@@ -329,6 +329,20 @@ def on_link(linked: Linked) -> Iterator[Any]:
             s.close()
 
 
+def forge(conf: Any, creds: Credentials, tmp: Path) -> Any:
+    """``conf`` (agent 2's own) made a forgery: with passwords the right user name and a wrong
+    password, else the right common name on a certificate of another CA (written in ``tmp``)."""
+    if creds.auth:
+        conf.insert_json5("transport/auth/usrpwd/password", '"guessed"')
+        return conf
+    for name, data in security.issue_certificates("127.0.0.1", ["agent-2"]).items():
+        (tmp / name).write_bytes(data)
+    tls = "transport/link/tls/"
+    conf.insert_json5(tls + "connect_certificate", f'"{tmp / "agent-2.pem"}"')
+    conf.insert_json5(tls + "connect_private_key", f'"{tmp / "agent-2.key"}"')
+    return conf
+
+
 def replies(s: zenoh.Session, selector: str, payload: bytes | None = None) -> list[Any]:
     """Decoded replies of one get from every matching queryable, none merged (error replies
     as ``("err", message)``)."""
@@ -372,16 +386,7 @@ def test_secrets_are_private(deployment: Deployment) -> None:
 def test_rogue_cannot_connect(deployment: Deployment, tmp_path: Path) -> None:
     with pytest.raises(zenoh.ZError):
         zenoh.open(deployment.config(None)).close()
-    forged = deployment.config(agent_identity(2))
-    if deployment.creds.auth:  # the right user name, a wrong password
-        forged.insert_json5("transport/auth/usrpwd/password", '"guessed"')
-    else:  # the right common name, signed by another CA
-        other = security.issue_certificates("127.0.0.1", ["agent-2"])
-        for name, data in other.items():
-            (tmp_path / name).write_bytes(data)
-        tls = "transport/link/tls/"
-        forged.insert_json5(tls + "connect_certificate", f'"{tmp_path / "agent-2.pem"}"')
-        forged.insert_json5(tls + "connect_private_key", f'"{tmp_path / "agent-2.key"}"')
+    forged = forge(deployment.config(agent_identity(2)), deployment.creds, tmp_path)
     with pytest.raises(zenoh.ZError):
         zenoh.open(forged).close()
 
@@ -497,16 +502,7 @@ def test_direct_link_admits_only_the_agents(
     p, creds = linked.p, linked.creds
     with pytest.raises(zenoh.ZError):
         zenoh.open(cloud_link_config([linked.link])).close()
-    forged = cloud_link_config([linked.link], (creds.dir, agent_identity(2)))
-    if creds.auth:
-        forged.insert_json5("transport/auth/usrpwd/password", '"guessed"')
-    else:
-        other = security.issue_certificates("127.0.0.1", ["agent-2"])
-        for name, data in other.items():
-            (tmp_path / name).write_bytes(data)
-        tls = "transport/link/tls/"
-        forged.insert_json5(tls + "connect_certificate", f'"{tmp_path / "agent-2.pem"}"')
-        forged.insert_json5(tls + "connect_private_key", f'"{tmp_path / "agent-2.key"}"')
+    forged = forge(cloud_link_config([linked.link], (creds.dir, agent_identity(2))), creds, tmp_path)
     with pytest.raises(zenoh.ZError):
         zenoh.open(forged).close()
     world_conf = cloud_link_config([linked.link], (creds.dir, WORLD))
