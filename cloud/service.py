@@ -6,14 +6,12 @@ Two layers:
   rows, acknowledged writes, unacknowledged puts. It validates through :mod:`deploy.wire` and
   :class:`cloud.table.RowTable`, writes through :class:`cloud.store.RowStore` *before* it
   builds the acknowledgement, logs every access and counts every rejection.
-* :func:`main` is the Zenoh shell. ONE loop handles every request, on the thread that owns
-  the SQLite connection. The agents' access channel reaches it through Zenoh's own FIFO
-  channel (``recv`` releases the interpreter; no Python callback, no hand-off: 27-44 % less
-  CPU per access than a callback feeding a queue, docs/RUNTIME.md). The queryables' and the
-  puts' callbacks enqueue into a Python inbox and, when the loop is waiting on the channel,
-  wake it with a sample published only within the session (``wire.wake_key``); so do a
-  signal and a ticker thread, which makes the loop publish the counters every
-  ``metrics_period``.
+* :func:`main` is the Zenoh shell. The agents' access channel is served in Zenoh's own
+  callback: no hand-off to a Python thread, whose wake-ups cost two thread switches per
+  request (docs/RUNTIME.md). The queryables' and the puts' callbacks enqueue into a Python
+  inbox that one loop drains, with a group commit per batch; it also publishes the counters
+  every ``metrics_period`` and feeds the recording. One lock makes the two take turns with
+  the repository (and its SQLite connection).
 
 Key space (see :mod:`deploy.wire`, ``p = prefix(fleet)``):
 
@@ -67,8 +65,8 @@ NAME: Final = "main"
 MAX_BATCH: Final = 64
 """Requests handled per group commit at most."""
 MAX_BACKLOG: Final = 4096
-"""Requests waiting in the inbox beyond which new ones are dropped (and counted); the access
-channel's FIFO holds as many, then holds Zenoh back (nothing on it is dropped)."""
+"""Queries and puts waiting in the inbox beyond which new ones are dropped (and counted); the
+access channel has no backlog of ours: its requests are served as Zenoh delivers them."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -312,32 +310,17 @@ _STOP: Final = ("stop", None, 0.0)
 
 
 class _Inbox:
-    """The one queue that Zenoh callbacks and signal handlers feed (``put`` is reentrant);
-    each item carries the ``perf_counter`` instant it arrived."""
+    """The one queue that the queryables' and the puts' Zenoh callbacks and the signal
+    handlers feed (``put`` is reentrant); each item carries the ``perf_counter`` instant it
+    arrived."""
 
     def __init__(self) -> None:
         self.items: queue.SimpleQueue[tuple[str, Any, float]] = queue.SimpleQueue()
         self._lock = threading.Lock()
         self.dropped = 0
-        self.waiting = False  # the serving loop is (about to be) blocked on the access channel
-        self._wake: Callable[[], None] | None = None
-
-    def arm(self, wake: Callable[[], None] | None) -> None:
-        """What wakes the serving loop while it waits on the access channel (None: nothing)."""
-        self._wake = wake
-
-    def poke(self) -> None:
-        """Wake the serving loop if it waits on the access channel. The loop sets ``waiting``
-        before it looks at ``items`` one last time, so an item put before this call is seen
-        either by that look or after the wake-up."""
-        wake = self._wake
-        if self.waiting and wake is not None:
-            with contextlib.suppress(zenoh.ZError):
-                wake()
 
     def put(self, item: tuple[str, Any, float]) -> None:
         self.items.put(item)
-        self.poke()
 
     def sink(self, kind: str) -> Callable[[Any], None]:
         def enqueue(item: Any) -> None:
@@ -353,9 +336,8 @@ class _Inbox:
 
 
 class ServiceTimes:
-    """How long requests spend in the cloud: from the Zenoh callback that received one (for
-    the access channel: from the serving loop taking it off Zenoh's FIFO) to its reply handed
-    back to Zenoh (inbox, group commit, encoding) [s].  Per metrics window
+    """How long requests spend in the cloud: from the Zenoh callback that received one to its
+    reply handed back to Zenoh (inbox, group commit, encoding) [s].  Per metrics window
     (p50, p99, max, reset by :meth:`snapshot`) and over the whole run (max)."""
 
     KEEP: Final = 100_000  # samples kept per window and per run (beyond: newest dropped)
@@ -506,31 +488,49 @@ def _serve(
 ) -> dict[str, float | int]:
     row_pattern = wire.row_key(p, "*")
     write_pattern = wire.write_key(p, "*")
+    lock = threading.Lock()  # the repository, its store and the service times: one at a time
+    served = ServiceTimes()
+    failed_replies = 0
+    closed = False  # set, under the lock, once the access channel is undeclared
+    to_record: list[CloudRow] = []  # committed rows the loop has yet to hand to the recording
+    reply_to = [channel.declare_publisher(wire.reply_key(p, i)) for i in range(1, settings.n + 1)]
+
+    def on_request(sample: zenoh.Sample) -> None:
+        """The access channel, served in Zenoh's own callback: no hand-off to another thread,
+        whose wake-ups cost two thread switches per request (docs/RUNTIME.md).  The reply is
+        sent after the commit, so nothing is acknowledged (or served) before it is on disk."""
+        arrived = time.perf_counter()
+        key, payload = str(sample.key_expr), sample.payload.to_bytes()
+        with lock:
+            if closed:
+                return
+            repo.begin_batch()
+            try:
+                answer = repo.request(key, payload)
+            finally:
+                repo.commit()
+            if rec.enabled and repo.committed:
+                to_record.extend(repo.committed)
+            if answer is None:
+                return
+            asker, reply = answer
+            if asker <= settings.n:
+                reply_to[asker - 1].put(reply)
+            else:  # an id outside the fleet: no publisher declared for it
+                channel.put(wire.reply_key(p, asker), reply)
+            served.record(time.perf_counter() - arrived)
+
     entities = [
         session.declare_queryable(row_pattern, direct(inbox.sink("read")), complete=True),
         session.declare_queryable(write_pattern, direct(inbox.sink("write")), complete=True),
         session.declare_subscriber(row_pattern, direct(inbox.sink("put"))),
     ]
-    # the access channel: Zenoh's FIFO, read by this loop; a full one holds Zenoh back
-    requests = channel.declare_subscriber(
-        wire.request_key(p, "*"), zenoh.handlers.FifoChannel(MAX_BACKLOG)
-    )
-    wake_key = wire.wake_key(p)
-    waker = channel.declare_publisher(wake_key, allowed_destination=zenoh.Locality.SESSION_LOCAL)
-    inbox.arm(lambda: waker.put(b""))
-    ticking = threading.Event()
-
-    def tick() -> None:  # the counters' period (within a quarter), while the loop waits
-        while not ticking.wait(settings.metrics_period / 4):
-            inbox.poke()
-
-    ticker = threading.Thread(target=tick, name="cloud-metrics-tick", daemon=True)
-    ticker.start()
-    reply_to = [channel.declare_publisher(wire.reply_key(p, i)) for i in range(1, settings.n + 1)]
+    requests = channel.declare_subscriber(wire.request_key(p, "*"), direct(on_request))
     token = session.liveliness().declare_token(wire.alive_key(p, ROLE, NAME))
     publisher = session.declare_publisher(wire.metrics_key(p, ROLE, NAME))
     if settings.ready_file is not None:
-        rows = repo.counters()["rows"]
+        with lock:
+            rows = repo.counters()["rows"]
         info = {
             "pid": os.getpid(),
             "prefix": p,
@@ -538,89 +538,79 @@ def _serve(
             "access": list(settings.access_listen),
         }
         _write_ready(settings.ready_file, info)
-    failed_replies = 0
-    served = ServiceTimes()
+
+    def record() -> None:  # the committed rows into the recording, off the serving paths
+        with lock:
+            rows = to_record[:]
+            to_record.clear()
+        if not rows:
+            return
+        for row in rows:  # rows are stamped with their writer's mission time
+            rec.series(row.tau, f"cloud/omega/{row.agent}", row.omega)
+            rec.note(row.tau, "cloud/writes", f"agent {row.agent}: tau_next={row.tau_next:.3f}")
+        rec.send_due(max(row.tau for row in rows))
+
     next_metrics = time.monotonic()
-    while True:
+    stop = False
+    while not stop:
         now = time.monotonic()
         if now >= next_metrics:
-            values = repo.counters()
-            values.update(dropped=inbox.dropped, failed_replies=failed_replies)
-            values.update(served.snapshot())
+            with lock:
+                values = repo.counters()
+                values.update(dropped=inbox.dropped, failed_replies=failed_replies)
+                values.update(served.snapshot())
+                store.flush()
             publisher.put(wire.encode(wire.Metrics(ROLE, NAME, time.time(), values)))
-            store.flush()
+            record()
             next_metrics = max(next_metrics + settings.metrics_period, now)
             continue
-        # Wait for the first request: on the access channel, unless the inbox has one.
-        inbox.waiting = True
-        taken = [] if not inbox.items.empty() else [requests.recv()]
-        inbox.waiting = False
-        taken_at = time.perf_counter()  # a channel request's service time counts from here
-        # Group commit: take whatever else is already waiting (up to MAX_BATCH), handle it all,
-        # commit the accepted rows in one transaction, and only then send the replies, in
-        # arrival order.  Nothing is acknowledged (or served) before it is on disk.
-        while len(taken) < MAX_BATCH:
-            more = requests.try_recv()
-            if more is None:
-                break
-            taken.append(more)
-        batch: list[tuple[str, Any, float]] = []
-        for sample in taken:
-            key = str(sample.key_expr)
-            if key != wake_key:
-                batch.append(("request", (key, sample.payload.to_bytes()), taken_at))
+        # The queryables, the puts and the signals: wait for the first, take whatever else is
+        # already waiting (up to MAX_BATCH), handle it all, commit the accepted rows in one
+        # transaction, and only then reply, in arrival order (group commit).
+        try:
+            batch = [inbox.items.get(timeout=next_metrics - now)]
+        except queue.Empty:
+            continue
         with contextlib.suppress(queue.Empty):
             while len(batch) < MAX_BATCH:
                 batch.append(inbox.items.get_nowait())
-        if not batch:  # only wake-ups: the counters, or nothing
-            continue
-        repo.begin_batch()
         answers: list[tuple[zenoh.Query, list[Reply] | Reply | ErrorOut, float]] = []
-        replies: list[tuple[int, bytes, float]] = []
-        stop = False
-        try:
-            for kind, item, arrived in batch:
-                if kind == "stop":
-                    stop = True
-                elif kind == "put":
-                    sample: zenoh.Sample = item
-                    deleted = sample.kind == zenoh.SampleKind.DELETE
-                    repo.put(str(sample.key_expr), None if deleted else sample.payload.to_bytes())
-                elif kind == "request":
-                    answer = repo.request(*item)
-                    if answer is not None:
-                        replies.append((*answer, arrived))
-                elif kind == "read":
-                    reader = item.parameters.get(wire.READER_PARAM)
-                    answers.append((item, repo.read(item.key_expr.intersects, reader), arrived))
-                else:
-                    payload = item.payload.to_bytes() if item.payload is not None else None
-                    answers.append((item, repo.write(str(item.key_expr), payload), arrived))
-        finally:
-            repo.commit()
-        for query, out, arrived in answers:
+        with lock:
+            repo.begin_batch()
+            try:
+                for kind, item, arrived in batch:
+                    if kind == "stop":
+                        stop = True
+                    elif kind == "put":
+                        sample: zenoh.Sample = item
+                        deleted = sample.kind == zenoh.SampleKind.DELETE
+                        payload = None if deleted else sample.payload.to_bytes()
+                        repo.put(str(sample.key_expr), payload)
+                    elif kind == "read":
+                        reader = item.parameters.get(wire.READER_PARAM)
+                        out = repo.read(item.key_expr.intersects, reader)
+                        answers.append((item, out, arrived))
+                    else:
+                        payload = item.payload.to_bytes() if item.payload is not None else None
+                        answers.append((item, repo.write(str(item.key_expr), payload), arrived))
+            finally:
+                repo.commit()
+            if rec.enabled and repo.committed:
+                to_record.extend(repo.committed)
+        for query, out, arrived in answers:  # outside the lock: Zenoh's thread may wait on it
             with query:
                 failed_replies += 0 if _send(query, out) else 1
-            served.record(time.perf_counter() - arrived)
-        for asker, reply, arrived in replies:
-            if asker <= settings.n:
-                reply_to[asker - 1].put(reply)
-            else:  # an id outside the fleet: no publisher declared for it
-                channel.put(wire.reply_key(p, asker), reply)
-            served.record(time.perf_counter() - arrived)
-        if rec.enabled and repo.committed:  # after the replies: rerun's calls are slow
-            for row in repo.committed:  # rows are stamped with their writer's mission time
-                rec.series(row.tau, f"cloud/omega/{row.agent}", row.omega)
-                rec.note(row.tau, "cloud/writes", f"agent {row.agent}: tau_next={row.tau_next:.3f}")
-            rec.send_due(max(row.tau for row in repo.committed))
-            repo.committed = []
-        if stop:
-            break
-    ticking.set()
-    inbox.arm(None)
-    ticker.join(timeout=2.0)
+            with lock:
+                served.record(time.perf_counter() - arrived)
+        if rec.enabled:
+            record()
+    requests.undeclare()
+    with lock:  # a callback still running finishes first; none serves after this
+        closed = True
     token.undeclare()
     publisher.undeclare()
-    for entity in [*entities, *reply_to, requests, waker]:
+    for entity in [*entities, *reply_to]:
         entity.undeclare()
-    return served.summary()
+    record()
+    with lock:
+        return served.summary()

@@ -99,8 +99,8 @@ _LogEntry = tuple[float, str, str, int | None, float | None, str]
 class RowStore:
     """Rows of Table I and the access log in the SQLite file ``path`` (created if missing).
 
-    Use it from one thread (SQLite connections are thread-bound); close it, or use it as a
-    context manager, to flush the access log.
+    Use it from one thread at a time (the caller serialises; any thread may); close it, or use
+    it as a context manager, to flush the access log.
     """
 
     def __init__(
@@ -112,7 +112,9 @@ class RowStore:
     ) -> None:
         if durability not in ("process", "power"):
             raise ValueError(f"durability = {durability!r}: expected 'process' or 'power'")
-        self._conn = sqlite3.connect(str(path), isolation_level=None)
+        # one thread at a time, not always the same one (the cloud serves its access channel in
+        # Zenoh's callback thread, under a lock it shares with its loop)
+        self._conn = sqlite3.connect(str(path), isolation_level=None, check_same_thread=False)
         self._log: list[_LogEntry] = []
         self._log_batch = log_batch
         self.archived = 0
@@ -204,6 +206,9 @@ class RowStore:
         is committed.  Used by the service for the requests that arrived together."""
         now = time.time()
         values = [(r.agent, r.tau, *r.phi_hat, r.omega, r.tau_next, now) for r in rows]
+        if len(values) == 1:  # one statement outside a transaction is one (11 us, not 15-18)
+            self._conn.execute(_UPSERT, values[0])
+            return
         self._conn.execute("BEGIN IMMEDIATE")
         try:
             self._conn.executemany(_UPSERT, values)

@@ -778,12 +778,6 @@ def request_key(p: str, i: int | str) -> str:
     return f"{p}/cloud/req/{_agent_chunk(i)}"
 
 
-def wake_key(p: str) -> str:
-    """The cloud's own wake-up on its request channel (published only within its session:
-    never on the network). It matches ``request_key(p, "*")`` and names no agent."""
-    return f"{p}/cloud/req/_wake"
-
-
 def reply_key(p: str, i: int | str) -> str:
     """The cloud's replies to agent ``i`` (``CloudReply``)."""
     return f"{p}/cloud/rep/{_agent_chunk(i)}"

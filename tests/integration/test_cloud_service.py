@@ -442,12 +442,63 @@ def test_access_channel_on_the_direct_link_survives_a_kill(
         link.close()
 
 
+def test_the_channel_and_the_storage_keys_written_at_once_lose_nothing(
+    fleet: Fleet, children: Children, session: zenoh.Session
+) -> None:
+    """The access channel is served in Zenoh's callback thread and the storage keys by the
+    cloud's loop, both on one SQLite file: three agents upload on the direct link while a
+    fourth writes through the write queryable, all at once. Every upload is acknowledged as
+    stored, the counters count each once, and after a SIGKILL the restarted cloud serves
+    each agent's last acknowledged row."""
+    import threading
+
+    direct_at = f"tcp/127.0.0.1:{free_port()}"
+    args = ["--access-listen", direct_at]
+    cloud = start_cloud(children, fleet, "cloud", *args)
+    link = open_session(cloud_link_config([direct_at]), timeout=10.0)
+    per_agent = 150
+    acks: dict[int, list[Any]] = {i: [] for i in range(1, N + 1)}
+    try:
+        channels = {i: Channel(link, fleet.p, i) for i in (1, 2, 3)}
+
+        def upload(i: int) -> None:
+            for k in range(per_agent):
+                acks[i].append(channels[i].ask(lambda n, k=k: wire.RowUpload(n, row(i, 1.0 + k))))
+
+        def query_writes() -> None:
+            for k in range(per_agent):
+                acks[4].append(write(session, fleet.p, row(4, 1.0 + k)))
+
+        threads = [threading.Thread(target=upload, args=(i,)) for i in (1, 2, 3)]
+        threads.append(threading.Thread(target=query_writes))
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(timeout=120)
+        assert not any(t.is_alive() for t in threads)
+        for i in range(1, N + 1):
+            assert acks[i] == [wire.WriteAck(i, 1.0 + k, True, "stored") for k in range(per_agent)]
+        watch = MetricsWatch(session, fleet.p)
+        counters = watch.until(lambda v: v.get("acks", 0) >= N * per_agent)
+        assert counters["accepted"] == N * per_agent, counters
+        assert not {k: v for k, v in counters.items() if k.startswith("rejected.") and v}
+
+        children.kill(cloud)
+        start_cloud(children, fleet, "cloud", *args)
+        last = {i: row(i, float(per_agent)) for i in range(1, N + 1)}
+        assert read_all(session, fleet.p) == last
+        assert channels[1].ask(lambda n: wire.RowRequest(n, 2)) == last[2]
+    finally:
+        link.close()
+    assert "Traceback" not in tail(cloud), tail(cloud)
+
+
 def test_an_idle_cloud_publishes_its_counters_and_stops_at_once(
     children: Children, fleet: Fleet, session: zenoh.Session
 ) -> None:
-    """The serving loop waits in Zenoh's FIFO of the access channel; a ticker and the signal
-    handler wake it (cloud/service.py): with nothing to serve it still publishes its counters
-    every metrics period, answers a storage query, and a SIGTERM ends it promptly."""
+    """The serving loop waits on its inbox until the next metrics period, and the signal
+    handler's stop wakes it (cloud/service.py): with nothing to serve it still publishes its
+    counters every metrics period, answers a storage query, and a SIGTERM ends it promptly."""
     watch = MetricsWatch(session, fleet.p)
     cloud = start_cloud(children, fleet)  # --metrics-period 0.2
     arrivals = []
@@ -458,8 +509,7 @@ def test_an_idle_cloud_publishes_its_counters_and_stops_at_once(
             arrivals.append(time.monotonic())
     assert len(arrivals) == 6, tail(cloud)
     gaps = [b - a for a, b in itertools.pairwise(arrivals)]
-    # period 0.2 s, the ticker wakes the loop every 0.05 s: each gap 0.2-0.25 s, plus
-    # scheduling stalls on a shared machine (up to ~0.2 s)
+    # period 0.2 s: each gap 0.2 s, plus scheduling stalls on a shared machine (~0.2 s)
     assert statistics.median(gaps) < 0.35, gaps
     assert read_all(session, fleet.p) == {i: wire.NoRow(i) for i in range(1, N + 1)}
     t0 = time.monotonic()
