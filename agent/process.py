@@ -267,7 +267,7 @@ def main(
             transport,
             request_timeout=cfg.cloud.request_timeout_s,
             control_period=1.0 / cfg.rates.control_hz,
-            command_hold=1.0 / cfg.rates.mocap_hz,
+            command_hold=cfg.rates.agent_pose_period,
             telemetry_period=1.0 / cfg.rates.telemetry_hz,
             altitude=cfg.vehicles.altitude_m,
             velocity_lead=command_lead(cfg),

@@ -658,6 +658,17 @@ def main(
                 f"{_latency_ms(r['pose_to_setpoint'])}; cores in flight: "
                 + ", ".join(f"{k} {v:.2f}" for k, v in r["flight_cores"].items())
             )
+        if sizes and max(sizes) > min(sizes):  # the largest with agents at half the mocap
+            n = max(sizes)
+            thin = {"rates.agent_pose_hz": "50", "rates.control_hz": "25"}
+            r = fleet_run(n, duration, Path(tmp) / "thin", thin)
+            res["fleet_half_pose_rate"] = r
+            print(
+                f"fleet N={n} ({duration:g} s) with each agent taking every other mocap frame "
+                f"(rates.agent_pose_hz = 50): pose->setpoint {_latency_ms(r['pose_to_setpoint'])}"
+                "; cores in flight: "
+                + ", ".join(f"{k} {v:.2f}" for k, v in r["flight_cores"].items())
+            )
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(res, indent=2, default=str))
     print(f"wrote {out}")

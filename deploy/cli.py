@@ -278,10 +278,11 @@ def build_parser() -> argparse.ArgumentParser:
         "floor (the same clients against a bare Zenoh server that answers constant replies "
         "in its callback), then, per fleet size, the fleet's floor (the same pose -> command "
         "chain through the router with bare echo agents: the latency and cores the machine "
-        "needs before any of our work) and the fleet itself on loopback, and last the "
+        "needs before any of our work) and the fleet itself on loopback, then the "
         "smallest fleet again with the rerun recording on (as circumnav up runs by "
-        "default); prints the figures and writes JSON (docs/RUNTIME.md explains them and "
-        "the targets).",
+        "default), and last the largest fleet with its agents taking every other mocap "
+        "frame (rates.agent_pose_hz = 50); prints the figures and writes JSON "
+        "(docs/RUNTIME.md explains them and the targets).",
     )
     br.add_argument("--out", default="out/bench_runtime.json",
                     help="JSON output file (default: out/bench_runtime.json)")

@@ -245,6 +245,41 @@ class RatesSection:
     mocap_hz: float = setting(100.0, check=(gt(0),))
     control_hz: float = setting(50.0, check=(gt(0),))
     telemetry_hz: float = setting(10.0, check=(gt(0),))
+    agent_pose_hz: float = setting(0.0, check=(ge(0),))
+    """Poses per second each agent takes from the mocap stream: 0 = every frame
+    (``mocap_hz``); otherwise ``mocap_hz`` / k for a whole k, and the router passes each
+    vehicle's every k-th frame (Zenoh downsampling on its egress, :func:`pose_throttles`), so
+    an agent wakes, and commands, k times less often. Every subscriber through the router
+    sees the thinner stream."""
+
+    @property
+    def pose_every(self) -> int:
+        """k: the agents take every k-th mocap frame."""
+        return 1 if self.agent_pose_hz == 0 else round(self.mocap_hz / self.agent_pose_hz)
+
+    @property
+    def agent_pose_period(self) -> float:
+        """The period of the poses an agent receives [s]."""
+        return self.pose_every / self.mocap_hz
+
+    def _issues(self) -> Iterator[Issue]:
+        if self.agent_pose_hz > 0:
+            k = self.mocap_hz / self.agent_pose_hz
+            if k < 1 or abs(k - round(k)) > 1e-9:
+                yield Issue(
+                    "agent_pose_hz",
+                    self.agent_pose_hz,
+                    f"0 (every frame) or mocap_hz = {self.mocap_hz:g} divided by a whole number",
+                )
+                return
+        pose_hz = 1.0 / self.agent_pose_period
+        if self.control_hz >= pose_hz:
+            yield Issue(
+                "control_hz",
+                self.control_hz,
+                f"a rate below the agents' poses ({pose_hz:g}/s): the commands' timer covers "
+                "missing poses and would otherwise race the poses",
+            )
 
 
 @dataclass(frozen=True, slots=True)

@@ -15,20 +15,48 @@ import signal
 from collections.abc import Sequence
 from pathlib import Path
 from types import FrameType
+from typing import TYPE_CHECKING
 
 import zenoh
 
 from deploy import zenoh_runtime
 
+if TYPE_CHECKING:
+    from deploy.config import DeployConfig
 
-def router_config(listen: Sequence[str], secrets: Path | None = None) -> zenoh.Config:
+
+def pose_throttles(cfg: DeployConfig) -> list[tuple[str, float]]:
+    """(key, most messages per second) for each agent's pose key when the agents take every
+    k-th mocap frame (``rates.agent_pose_hz``); none when they take every frame.  The limit
+    sits halfway between k and k - 1 frame periods, (k - 1/2) / mocap_hz, so that a frame
+    late or early by up to half a period still leaves every k-th one passing."""
+    from deploy import wire
+
+    k = cfg.rates.pose_every
+    if k == 1:
+        return []
+    hz = cfg.rates.mocap_hz / (k - 0.5)
+    return [(wire.pose_key(cfg.key_prefix, i), hz) for i in range(1, cfg.fleet.n + 1)]
+
+
+def router_config(
+    listen: Sequence[str],
+    secrets: Path | None = None,
+    throttles: Sequence[tuple[str, float]] = (),
+) -> zenoh.Config:
     """Zenoh router configuration listening on ``listen``, multicast scouting off; with
     ``secrets`` (a credentials folder, :mod:`deploy.security`) also its usrpwd dictionary,
-    TLS certificate and access-control rules."""
+    TLS certificate and access-control rules; with ``throttles`` ((key, hz) pairs) Zenoh's
+    downsampling on the router's egress: at most hz puts per second on each key (one rule
+    per key: a rule throttles everything it matches together)."""
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps("router"))
     conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
     conf.insert_json5("scouting/multicast/enabled", json.dumps(False))
+    if throttles:
+        rules = [{"key_expr": key, "freq": hz} for key, hz in throttles]
+        downsampling = [{"flows": ["egress"], "messages": ["put"], "rules": rules}]
+        conf.insert_json5("downsampling", json.dumps(downsampling))
     if secrets is not None:  # security: the inserts deploy.security.make_credentials wrote
         from deploy.security import load_router_extras
 
@@ -69,6 +97,20 @@ def main(conf: zenoh.Config, ready_file: Path | None = None) -> int:
     return 0
 
 
+def _throttle(text: str) -> tuple[str, float]:
+    key, sep, hz = text.rpartition("=")
+    try:
+        rate = float(hz)
+    except ValueError:
+        rate = -1.0
+    if not sep or not key or not rate > 0:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected KEY=HZ with a key expression and a rate > 0, "
+            "e.g. circumnav/default/mocap/pose/1=66.7"
+        )
+    return key, rate
+
+
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     """Parse the command line of ``python -m deploy.router``."""
     parser = argparse.ArgumentParser(
@@ -84,6 +126,24 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument(
         "--ready-file", type=Path, help="file written once listening, removed on a clean exit"
     )
+    parser.add_argument(
+        "--throttle",
+        action="append",
+        type=_throttle,
+        default=[],
+        metavar="KEY=HZ",
+        help="at most HZ puts per second on KEY to each subscriber (Zenoh downsampling on the "
+        "router's egress), repeatable; circumnav up passes one per agent's pose key when "
+        "rates.agent_pose_hz asks the agents to take every k-th mocap frame",
+    )
+    parser.add_argument(
+        "--config",
+        type=Path,
+        metavar="FLEET_TOML",
+        help="the deployment's config: adds the throttles its rates.agent_pose_hz asks for "
+        "(one per agent's pose key), as circumnav up does; the router needs nothing else "
+        "from it",
+    )
     zenoh_runtime.add_argument(parser)
     parser.add_argument(  # security: see deploy/security.py
         "--secrets",
@@ -98,7 +158,18 @@ def run(argv: Sequence[str] | None = None) -> int:
     """Entry point: parse ``argv`` and route."""
     args = parse_args(argv)
     zenoh_runtime.select(args.zenoh_runtime)  # before the first session
-    conf = router_config(args.listen or ["tcp/127.0.0.1:7447"], args.secrets)
+    throttles = list(args.throttle)
+    if args.config is not None:
+        import sys
+
+        from deploy.config import ConfigError, load_config
+
+        try:
+            throttles += pose_throttles(load_config(args.config))
+        except (ConfigError, OSError) as exc:
+            print(f"config error: {exc}", file=sys.stderr)
+            return 2
+    conf = router_config(args.listen or ["tcp/127.0.0.1:7447"], args.secrets, throttles)
     return main(conf, args.ready_file)
 
 

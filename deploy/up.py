@@ -29,6 +29,7 @@ from typing import Any
 from deploy import wire, zenoh_runtime
 from deploy.config import ConfigError, DeployConfig, dump_config
 from deploy.observer import Observer
+from deploy.router import pose_throttles
 from deploy.security import OBSERVER, make_credentials, router_locator
 from deploy.session import client_config, direct, open_session
 from deploy.supervise import Child, ChildNotReady, Supervisor, ready_file
@@ -130,6 +131,7 @@ class Fleet:
                 "--zenoh-runtime",
                 cfg.zenoh.runtime,
                 *self._secrets_args(),
+                *(f"--throttle={key}={hz:.6g}" for key, hz in pose_throttles(cfg)),
             ],
         )
         self._wait("router")

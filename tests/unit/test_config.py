@@ -139,6 +139,17 @@ BAD: list[tuple[str, str, tuple[str, ...]]] = [
         ("rates.world_hz = 100: expected a number >= 200",),
     ),
     ("[rates]\nmocap_hz = 0", "rates.mocap_hz", ("expected a number > 0",)),
+    (
+        "[rates]\nagent_pose_hz = 30",
+        "rates.agent_pose_hz",
+        ("rates.agent_pose_hz = 30", "mocap_hz = 100 divided by a whole number"),
+    ),
+    (
+        "[rates]\nagent_pose_hz = 50",
+        "rates.control_hz",
+        ("rates.control_hz = 50", "a rate below the agents' poses (50/s)"),
+    ),
+    ("[rates]\nmocap_hz = 40", "rates.control_hz", ("below the agents' poses (40/s)",)),
     ("[sensors]\nmocap_dropout_p = 1.5", "sensors.mocap_dropout_p", ("a number in [0, 1]",)),
     (
         "[sensors]\nbearing_noise_std_rad = -0.1",
@@ -510,3 +521,18 @@ def test_the_direct_cloud_link_is_secured_like_the_router() -> None:
     tls = load_config(None, {"zenoh.tls.enabled": "true"})
     assert tls.cloud_direct == "tls/127.0.0.1:7448"
     assert load_config(None, {"zenoh.tls.enabled": "true", "cloud.listen": '""'}).cloud_direct == ""
+
+
+def test_agents_may_take_every_kth_mocap_frame() -> None:
+    """rates.agent_pose_hz: the router throttles each agent's pose key, halfway between k and
+    k - 1 frame periods, and the agents' command hold is their pose period."""
+    from deploy.router import pose_throttles
+
+    every = load_config(None, {"fleet.n": "3"})
+    assert (every.rates.pose_every, every.rates.agent_pose_period) == (1, 0.01)
+    assert pose_throttles(every) == []
+    half = load_config(None, {"fleet.n": "3", "rates.agent_pose_hz": "50", "rates.control_hz": "25"})
+    assert half.rates.pose_every == 2
+    assert half.rates.agent_pose_period == pytest.approx(0.02)
+    keys = [f"circumnav/{half.fleet.name}/mocap/pose/{i}" for i in (1, 2, 3)]
+    assert pose_throttles(half) == [(k, pytest.approx(100 / 1.5)) for k in keys]
