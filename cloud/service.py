@@ -23,7 +23,7 @@ Key space (see :mod:`deploy.wire`, ``p = prefix(fleet)``):
 * subscriber ``{p}/cloud/row/*``: unacknowledged writes, same rules.
 * subscriber ``{p}/cloud/req/*`` and publishers ``{p}/cloud/rep/{i}``: the agents' access
   channel.  A ``RowRequest`` or ``RowUpload`` on ``req/i`` is answered by a ``CloudReply`` on
-  ``rep/i`` with the request's number, after the same group commit: the same rules, store
+  ``rep/i`` with the request's number, once its row is committed: the same rules, store
   and access log as the queryables, at one Zenoh message each way.  On ``req/i`` only rows i
   and i mod N + 1 are served (``ErrorReply("forbidden")`` otherwise).  With
   ``Settings.access_listen`` the channel is served on a second session, in router mode,
