@@ -1,9 +1,12 @@
 """The agent process: one OS process per agent, the shell of :mod:`agent.shell` on Zenoh.
 
-Zenoh callbacks only decode and enqueue; ONE loop drains the inbox into the shell and calls
-``shell.tick`` at the shell's next wake-up.  Keys (``deploy.wire``, p = circumnav/<fleet>):
-subscribes ``{p}/mocap/pose/{i}`` (or the radio's telemetry poses), ``{p}/radio/status/{i}`` and
-its neighbour's ``{p}/radio/status/{j}``;
+Zenoh callbacks decode and enqueue; ONE loop drains the inbox into the shell and calls
+``shell.tick`` at the shell's next wake-up. The cloud's replies on the access channel are the
+exception: Zenoh's callback hands each to the shell at once (the download's reply sends the
+upload from there), under a lock the loop holds whenever it touches the shell, so an access
+does not wait for the loop to wake up twice (docs/RUNTIME.md).
+Keys (``deploy.wire``, p = circumnav/<fleet>): subscribes ``{p}/mocap/pose/{i}`` (or the
+radio's telemetry poses), ``{p}/radio/status/{i}`` and its neighbour's ``{p}/radio/status/{j}``;
 queries ``{p}/world/bearing/{i}``; accesses the cloud on ``{p}/cloud/req/{i}`` (publishes) and
 ``{p}/cloud/rep/{i}`` (subscribes), or with ``cloud.access = "queries"`` by gets on
 ``{p}/cloud/row/{j}`` and ``{p}/cloud/write/{i}``; publishes ``{p}/radio/cmd/{i}``,
@@ -18,6 +21,7 @@ import json
 import queue
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -72,6 +76,8 @@ class ZenohTransport:
         self.tel = session.declare_publisher(wire.telemetry_key(p, i))
         self.evt = session.declare_publisher(wire.event_key(p, i))
         self.bad_replies = 0
+        self.serve_reply: Callable[[int, Any], None] | None = None
+        """Where channel replies go, in Zenoh's callback (None: into the inbox)."""
         self.channel = access == "channel"
         if self.channel:  # on the direct link's session ``channel`` if there is one
             via = channel if channel is not None else session
@@ -85,7 +91,10 @@ class ZenohTransport:
             self.bad_replies += 1
             return
         body = None if isinstance(reply.body, wire.ErrorReply) else reply.body
-        self.inbox.put(("reply", reply.req, body))
+        if self.serve_reply is not None:
+            self.serve_reply(reply.req, body)
+        else:
+            self.inbox.put(("reply", reply.req, body))
 
     def _cb(self, req_id: int, expected: tuple[type, ...]) -> Any:
         def on_reply(reply: Any) -> None:
@@ -355,9 +364,19 @@ def main(
 
         superseded = 0  # poses left out: a newer one waited in the same batch
         stop = False
+        shell_lock = threading.Lock()  # the shell: the loop, or a channel reply's callback
+
+        def serve_reply(req_id: int, body: Any) -> None:
+            with shell_lock:
+                shell.on_reply(clock.now(), req_id, body)
+            inbox.put(("replied", None, None))  # the loop re-plans its next wake-up
+
+        transport.serve_reply = serve_reply
+        recorded = 0  # accesses handed to the recording so far
         while True:
-            now = clock.now()
-            wait = min(max(shell.next_wakeup(now) - now, 0.0), 0.05)
+            with shell_lock:
+                now = clock.now()
+                wait = min(max(shell.next_wakeup(now) - now, 0.0), 0.05)
             try:
                 batch = [inbox.get(timeout=wait)]
             except queue.Empty:
@@ -368,32 +387,36 @@ def main(
             with contextlib.suppress(queue.Empty):
                 while len(batch) < MAX_BATCH:
                     batch.append(inbox.get_nowait())
-            now = clock.now()
-            batch, skipped = coalesce_poses(batch, shell.takes_pose)
-            superseded += skipped
-            replied = False
-            for kind, req_id, msg in batch:
-                if kind == "stop":
-                    stop = True
+            with shell_lock:
+                now = clock.now()
+                batch, skipped = coalesce_poses(batch, shell.takes_pose)
+                superseded += skipped
+                for kind, req_id, msg in batch:
+                    if kind == "stop":
+                        stop = True
+                        break
+                    if kind != "replied":
+                        _handle(kind, req_id, msg, now)
+                if stop:
                     break
-                replied = replied or kind == "reply"
-                _handle(kind, req_id, msg, now)
-            if stop:
-                break
-            shell.tick(now)
-            if rec.enabled and replied and shell.accesses and shell.accesses[-1].t == now:
-                a = shell.accesses[-1]
-                if a.beta_hat is not None:
-                    rec.series(now, f"beta_hat/{i}", a.beta_hat)
-                rec.series(now, f"omega/{i}", a.omega)
-                rec.note(now, f"events/agent-{i}", "access")
-            if rec.enabled and not shell.cloud_busy:  # rerun's calls wait for a quiet moment
-                rec.send_due(now)
+                shell.tick(now)
+                if rec.enabled:
+                    for a in shell.accesses[recorded:]:  # each once, at its own time
+                        if a.beta_hat is not None:
+                            rec.series(a.t, f"beta_hat/{i}", a.beta_hat)
+                        rec.series(a.t, f"omega/{i}", a.omega)
+                        rec.note(a.t, f"events/agent-{i}", "access")
+                recorded = len(shell.accesses)
+                quiet = not shell.cloud_busy
+            if rec.enabled and quiet:  # rerun's calls wait for a moment with no access out
+                rec.send_due(now)  # (the recording is the loop's alone: outside the lock)
+        transport.serve_reply = None
         token.undeclare()
         for sub in subs:
             sub.undeclare()
     rec.close()
-    out = shell.metrics()
+    with shell_lock:  # a reply's callback that was running when the sessions closed is done
+        out = shell.metrics()
     out["bad_inputs"] = bad
     out["undecodable_replies"] = transport.bad_replies  # on the access channel
     out["poses_superseded"] = superseded

@@ -146,3 +146,21 @@ def test_the_access_channel_hands_replies_on_and_counts_the_undecodable():
     assert inbox.get_nowait() == ("reply", 7, row)
     assert inbox.get_nowait() == ("reply", 8, None)  # a refusal reaches the shell as None
     assert inbox.empty()
+
+
+def test_channel_replies_go_to_the_serving_hook_in_zenohs_callback():
+    """With ``serve_reply`` set (the agent's loop sets it), a channel reply is handed over in
+    Zenoh's callback itself, not queued for the loop; junk is still counted and dropped."""
+    inbox = queue.SimpleQueue()
+    session = _Session()
+    transport = ZenohTransport(session, wire.prefix("f"), 2, inbox, 0.25, "channel")
+    served = []
+    transport.serve_reply = lambda req, body: served.append((req, body))
+    handler = session.subscribers[wire.reply_key(wire.prefix("f"), 2)]
+    ack = wire.WriteAck(2, 1.0, True, "stored")
+    handler.callback(_Sample(wire.encode(wire.CloudReply(9, ack))))
+    handler.callback(_Sample(b"junk"))
+    handler.callback(_Sample(wire.encode(wire.CloudReply(10, wire.ErrorReply("stale", "old")))))
+    assert served == [(9, ack), (10, None)]
+    assert transport.bad_replies == 1
+    assert inbox.empty()
