@@ -147,7 +147,8 @@ class Repository:
         self._encoded: dict[int, bytes] = {}  # agent -> its stored row (or NoRow), encoded
         self._askers: dict[str, int] = {}  # access channel key req/i -> i, for i in 1..N
         self._batching = False
-        self.committed: list[CloudRow] = []  # the rows of the last commit
+        self.keep_committed = False  # keep the committed rows for :meth:`take_committed`
+        self._committed: list[CloudRow] = []
 
     def begin_batch(self) -> None:
         """Defer commits: rows accepted from now on are committed together by
@@ -160,10 +161,17 @@ class Repository:
         if not self._pending:
             return
         start = time.perf_counter()
-        self.committed = list(self._pending.values())
-        self._store.put_many(self.committed)
+        rows = list(self._pending.values())
+        self._store.put_many(rows)
         self._commit_max_s = max(self._commit_max_s, time.perf_counter() - start)
         self._pending.clear()
+        if self.keep_committed:
+            self._committed += rows
+
+    def take_committed(self) -> list[CloudRow]:
+        """The rows committed since the last call, in commit order (with ``keep_committed``)."""
+        rows, self._committed = self._committed, []
+        return rows
 
     def read(self, matches: Callable[[str], bool], reader: str | None) -> list[Reply] | ErrorOut:
         """Rows (or ``NoRow``) of every agent whose row key satisfies ``matches``."""
@@ -492,7 +500,7 @@ def _serve(
     served = ServiceTimes()
     failed_replies = 0
     closed = False  # set, under the lock, once the access channel is undeclared
-    to_record: list[CloudRow] = []  # committed rows the loop has yet to hand to the recording
+    repo.keep_committed = rec.enabled  # the loop hands the committed rows to the recording
     reply_to = [channel.declare_publisher(wire.reply_key(p, i)) for i in range(1, settings.n + 1)]
 
     def on_request(sample: zenoh.Sample) -> None:
@@ -504,13 +512,7 @@ def _serve(
         with lock:
             if closed:
                 return
-            repo.begin_batch()
-            try:
-                answer = repo.request(key, payload)
-            finally:
-                repo.commit()
-            if rec.enabled and repo.committed:
-                to_record.extend(repo.committed)
+            answer = repo.request(key, payload)  # not batched: an accepted row is committed
             if answer is None:
                 return
             asker, reply = answer
@@ -541,8 +543,7 @@ def _serve(
 
     def record() -> None:  # the committed rows into the recording, off the serving paths
         with lock:
-            rows = to_record[:]
-            to_record.clear()
+            rows = repo.take_committed()
         if not rows:
             return
         for row in rows:  # rows are stamped with their writer's mission time
@@ -595,8 +596,6 @@ def _serve(
                         answers.append((item, repo.write(str(item.key_expr), payload), arrived))
             finally:
                 repo.commit()
-            if rec.enabled and repo.committed:
-                to_record.extend(repo.committed)
         for query, out, arrived in answers:  # outside the lock: Zenoh's thread may wait on it
             with query:
                 failed_replies += 0 if _send(query, out) else 1
