@@ -8,7 +8,7 @@ import json
 import math
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
@@ -142,6 +142,26 @@ machine). The world and the radio, scheduled on the monotonic clock, then stampe
 statuses seconds behind every other process's clock (docs/FAULTS.md §11)."""
 
 
+CLOCK_READ_S: Final = 0.0005
+"""The longest a pair of monotonic readings may span the wall-clock reading between them for
+that reading to count [s]: a process preempted between its two clock reads (a 10 ms stall
+is common on a loaded machine) would otherwise see the wall clock "step" by the stall, follow
+it, and follow it back at the next read (a CI run on 2026-12-19 counted 4 such steps in the
+world and 6 in the radio, up to 12.6 ms, all during one starved run)."""
+
+
+def read_clocks(wall: Callable[[], float]) -> tuple[float, float] | None:
+    """(monotonic, wall) read as one instant: the wall clock between two monotonic readings,
+    paired with their midpoint, or None when the two monotonic readings are further apart
+    than :data:`CLOCK_READ_S` (the process was preempted in between: no step can be told)."""
+    before = time.monotonic()
+    wall_now = wall()
+    after = time.monotonic()
+    if after - before > CLOCK_READ_S:
+        return None
+    return 0.5 * (before + after), wall_now
+
+
 def clock_step(offset: float, mono_now: float, wall_now: float) -> float:
     """How far [s] the fleet's (wall-clock) time ``wall_now`` has moved from a process's
     time base ``mono_now + offset``, or 0 while within :data:`CLOCK_STEP_S`: the amount to
@@ -164,8 +184,11 @@ class FleetClock:
         self.step_max = 0.0
 
     def __call__(self) -> float:
-        mono = time.monotonic()
-        step = clock_step(self.offset, mono, self.mission.now())
+        pair = read_clocks(self.mission.now)
+        if pair is None:  # preempted between the reads: this reading tells no step
+            return time.monotonic() + self.offset
+        mono, wall_now = pair
+        step = clock_step(self.offset, mono, wall_now)
         if step:
             self.steps += 1
             self.step_max = max(self.step_max, abs(step))

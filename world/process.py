@@ -76,7 +76,7 @@ from deploy import wire
 from deploy.config import DeployConfig
 from deploy.linkmodel import DelayLine, LinkModel
 from deploy.recording import Recording
-from deploy.session import MissionClock, direct, open_session, write_ready
+from deploy.session import MissionClock, direct, open_session, read_clocks, write_ready
 from world.bearing_sensor import UndefinedBearing, bearing_rng, measure
 from world.mocap import MocapParams, capture, mocap_rng
 from world.parts import (
@@ -254,8 +254,11 @@ class World:
                 now = time.monotonic()
                 for key, _ in sel.select(max(0.0, deadline - now)):
                     key.data(time.monotonic() + self.offset)
+                pair = read_clocks(self.clock.now)  # None: preempted between the reads
+                step = 0.0
+                if pair is not None:
+                    t0, self.offset, step = reanchor(t0, self.offset, *pair)
                 now = time.monotonic()
-                t0, self.offset, step = reanchor(t0, self.offset, now, self.clock.now())
                 if step:  # the wall clock stepped (a suspended VM, NTP): follow it
                     self.stats.clock_step(step)
                     deadline = t0 + (k + 1) * dt

@@ -124,6 +124,7 @@ from deploy.faults.settings import (  # noqa: F401
     NOISY,
     SEED,
     STALL_LATE_MEAN_MS,
+    STALL_OVERRUN_FRACTION,
     TAIL_S,
     TOL,
     N,

@@ -18,7 +18,14 @@ from agent.core.row import CloudRow
 from deploy import wire, zenoh_runtime
 from deploy.config import DeployConfig, load_config
 from deploy.faults.analysis import AccessInfo, parse_access
-from deploy.faults.settings import BASE_OVERRIDES, LINKS, MISSION_S, STALL_LATE_MEAN_MS, N
+from deploy.faults.settings import (
+    BASE_OVERRIDES,
+    LINKS,
+    MISSION_S,
+    STALL_LATE_MEAN_MS,
+    STALL_OVERRUN_FRACTION,
+    N,
+)
 from deploy.observer import Observer
 from deploy.ports import fleet_ports, free_port
 from deploy.up import Fleet
@@ -234,8 +241,12 @@ def machine_stall(rec: RunRecord) -> str | None:
     starved), or None."""
     main = rec.processes.get("world", {}).get("main", {})
     skipped, late = main.get("tick.skipped_steps", 0), main.get("tick.late_mean_ms", 0.0)
+    overruns, ticks = main.get("tick.overruns", 0), main.get("tick.ticks", 0)
     if skipped > 0 or late > STALL_LATE_MEAN_MS:
         return f"world loop stalled ({skipped} steps skipped, ticks {late:.1f} ms late on average)"
+    if ticks and overruns > STALL_OVERRUN_FRACTION * ticks:
+        return (f"machine starved ({overruns} of the world's {ticks} ticks, "
+                f"{100 * overruns / ticks:.1f} %, started a whole tick late)")
     return None
 
 

@@ -15,6 +15,14 @@ NOISY = 0.20  # the formation tolerance under 1 cm mocap noise: each agent balan
 # neighbours' centres 0.2 m apart make up to 0.2 rad (16 % of 2pi/5) of physical gap error
 ACK_MARGIN_S = 0.1  # scheduling slack added to the request timeout when reading acks [s]
 STALL_LATE_MEAN_MS = 3.0  # a run whose world ticks are later than this on average is re-made
+STALL_OVERRUN_FRACTION = 0.02
+"""A run in which more than this fraction of the world's 200 Hz ticks started a whole tick
+late is re-made: the machine was starved throughout, not stalled once.  Measured over 60 fault
+runs on this machine (2026-12-18/19): at most 0.73 % in every run but two, which were one CI
+run's agent_netns and radio_loss (6.7 % and 5.9 %, agents' poses 6 ms old on average against
+1.4-2.7 ms); its agent_netns failed the formation by 2 cm, every orbit ~3 cm wide with the
+commands arriving late.  Their mean tick lateness, 1.7 and 0.4 ms, was under
+STALL_LATE_MEAN_MS."""
 BASE_OVERRIDES: dict[str, str] = {
     "fleet.kappa": "1.0",
     "fleet.alpha": "0.5",

@@ -57,6 +57,27 @@ def test_acked_uploads(accesses, retries, ends, rejects, expected):
         assert tuple(g) == pytest.approx(tuple(e))
 
 
+@pytest.mark.parametrize(
+    ("world", "stalled"),
+    [
+        ({"tick.ticks": 6000, "tick.overruns": 44, "tick.late_mean_ms": 0.56}, None),  # 0.73 %
+        ({"tick.ticks": 6000, "tick.overruns": 3, "tick.late_mean_ms": 0.2}, None),  # a quiet run
+        # the CI run of 2026-12-19: starved throughout, though late by 1.7 ms on average only
+        ({"tick.ticks": 6659, "tick.overruns": 443, "tick.late_mean_ms": 1.71}, "starved"),
+        ({"tick.ticks": 6000, "tick.overruns": 10, "tick.late_mean_ms": 3.5}, "stalled"),
+        ({"tick.ticks": 6000, "tick.skipped_steps": 40}, "stalled"),
+        ({}, None),  # the world left no metrics: nothing to tell a stall by
+    ],
+)
+def test_a_run_on_a_starved_machine_is_made_again(world, stalled):
+    from types import SimpleNamespace
+
+    why = faults.machine_stall(SimpleNamespace(processes={"world": {"main": world}}))
+    assert (why is None) == (stalled is None)
+    if stalled:
+        assert stalled in why
+
+
 def _row(agent: int, tau: float, omega: float = 1.7, tau_next: float = 0.0) -> CloudRow:
     return CloudRow(agent, tau, (1.0, 0.0), omega, tau_next)
 

@@ -66,3 +66,44 @@ def test_the_fleet_clock_follows_a_wall_clock_step(monkeypatch: pytest.MonkeyPat
     wall[0] += 0.5
     assert clock() == pytest.approx(18.5 + 0.5 * CLOCK_STEP_S) and clock.steps == 1
     assert clock.step_max == pytest.approx(7.0, abs=CLOCK_STEP_S)
+
+
+def test_a_process_preempted_between_its_clock_reads_sees_no_step(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A stall between the monotonic and the wall-clock reading is not a step of the wall
+    clock: the fleet clock (and the world, through the same deploy.session.read_clocks) must
+    not follow it, or it jumps ahead by the stall and back at the next read.  A CI run on
+    2026-12-19 counted 4 such "steps" in the world and 6 in the radio in one starved run."""
+    import time
+
+    from deploy.session import CLOCK_READ_S, FleetClock, MissionClock, read_clocks
+
+    true_mono = [50.0]
+    offset = 1000.0 - 50.0  # wall = monotonic + offset: the wall clock never steps here
+    reads: list[float] = []
+
+    def monotonic() -> float:
+        reads.append(true_mono[0])
+        return true_mono[0]
+
+    def wall() -> float:
+        true_mono[0] += stall[0]  # the process is preempted right after reading the wall
+        return true_mono[0] - stall[0] + offset
+
+    stall = [0.0]
+    monkeypatch.setattr(time, "monotonic", monotonic)
+    monkeypatch.setattr(time, "time", wall)
+    clock = FleetClock(MissionClock(epoch=990.0))
+    stall[0] = 0.010  # 10 ms preemption between the reads
+    assert read_clocks(time.time) is None
+    clock()
+    assert clock.steps == 0
+    stall[0] = 0.0
+    # and it reads the true time (the wall clock's), not the wall clock plus a stall
+    assert clock() == pytest.approx(true_mono[0] + offset - 990.0) and clock.steps == 0
+    # a tight pair still tells a real step
+    stall[0] = 0.2 * CLOCK_READ_S
+    offset += 0.3
+    clock()
+    assert clock.steps == 1 and clock.step_max == pytest.approx(0.3, abs=CLOCK_READ_S)
