@@ -17,10 +17,10 @@ ACK_MARGIN_S = 0.1  # scheduling slack added to the request timeout when reading
 STALL_LATE_MEAN_MS = 3.0  # a run whose world ticks are later than this on average is re-made
 STALL_OVERRUN_FRACTION = 0.02
 """A run in which more than this fraction of the world's 200 Hz ticks started a whole tick
-late is re-made: the machine was starved throughout, not stalled once.  Measured over 60 fault
-runs on this machine (2026-12-18/19): at most 0.73 % in every run but two, which were one CI
-run's agent_netns and radio_loss (6.7 % and 5.9 %, agents' poses 6 ms old on average against
-1.4-2.7 ms); its agent_netns failed the formation by 2 cm, every orbit ~3 cm wide with the
+late is re-made: the machine was starved throughout, not stalled once.  Over the 44 fault runs
+kept on this machine (2026-12-18/19): at most 0.73 % in every run but two, one CI run's
+agent_netns and radio_loss (6.7 % and 5.9 %, agents' poses 6 ms old on average against
+1.4-2.7 ms); that agent_netns failed the formation by 2 cm, every orbit ~3 cm wide with the
 commands arriving late.  Their mean tick lateness, 1.7 and 0.4 ms, was under
 STALL_LATE_MEAN_MS."""
 BASE_OVERRIDES: dict[str, str] = {
