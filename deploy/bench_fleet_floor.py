@@ -11,6 +11,8 @@ with everything else taken out:
   newest pose waiting, encodes a :class:`~deploy.wire.VelocityCommand` carrying the pose's
   stamp (``pose_t``) and publishes it on ``cmd_key(p, i)`` -- no controller, no cloud, no
   bearing, no statuses, no telemetry;
+  (with ``in_callback`` the echo answers in the callback itself: no hand-over to a loop, and
+  no coalescing either, which our agents need when the machine falls behind);
 * one **sink** (the radio's place) takes every command in its callback and records its age,
   ``now - pose_t``: the floor of the radio's pose → setpoint latency.
 
@@ -64,19 +66,31 @@ def _mocap(router: str, n: int, hz: float, epoch: float, stop: Any) -> None:
             pub.undeclare()
 
 
-def _echo(router: str, i: int, epoch: float, ready: Any, stop: Any) -> None:
-    """Agent ``i`` with nothing but the pose → command step of its process loop."""
+def _echo(router: str, i: int, epoch: float, ready: Any, stop: Any,
+          in_callback: bool = False) -> None:
+    """Agent ``i`` with nothing but the pose → command step of its process loop, or with
+    ``in_callback`` of Zenoh's callback (no hand-over to a loop thread)."""
     p = wire.prefix(FLEET)
     inbox: queue.SimpleQueue[wire.Pose] = queue.SimpleQueue()
+    seq = [0]
 
     def on_pose(sample: Any) -> None:
         inbox.put(wire.decode(sample.payload.to_bytes(), wire.Pose))
 
+    def answer(pose: wire.Pose) -> None:
+        seq[0] += 1
+        now = _clock(epoch)
+        pub.put(wire.encode(wire.VelocityCommand(i, now, 0.0, 0.0, 0.0, seq[0], pose.t)))
+
+    def on_pose_answer(sample: Any) -> None:
+        answer(wire.decode(sample.payload.to_bytes(), wire.Pose))
+
     with open_session(client_config([router]), 10.0) as s:
         pub = s.declare_publisher(wire.cmd_key(p, i))
-        sub = s.declare_subscriber(wire.pose_key(p, i), direct(on_pose))
+        sub = s.declare_subscriber(wire.pose_key(p, i),
+                                   direct(on_pose_answer if in_callback else on_pose))
         ready.put(i)
-        seq, check = 0, time.monotonic() + 0.5
+        check = time.monotonic() + 0.5
         while True:
             try:
                 pose = inbox.get(timeout=0.05)
@@ -86,9 +100,7 @@ def _echo(router: str, i: int, epoch: float, ready: Any, stop: Any) -> None:
                 while True:  # the newest of what waited, as the agent's loop does
                     pose = inbox.get_nowait()
             if pose is not None:
-                seq += 1
-                now = _clock(epoch)
-                pub.put(wire.encode(wire.VelocityCommand(i, now, 0.0, 0.0, 0.0, seq, pose.t)))
+                answer(pose)
             if time.monotonic() >= check:
                 if stop.is_set():
                     break
@@ -156,8 +168,11 @@ def _await(
     return got
 
 
-def fleet_floor(n: int, duration: float = 10.0, hz: float = 100.0) -> dict[str, Any]:
-    """Run the floor's chain for ``n`` agents at ``hz`` poses/s; figures over ``duration`` s."""
+def fleet_floor(
+    n: int, duration: float = 10.0, hz: float = 100.0, in_callback: bool = False
+) -> dict[str, Any]:
+    """Run the floor's chain for ``n`` agents at ``hz`` poses/s; figures over ``duration`` s.
+    ``in_callback``: the echo agents answer in Zenoh's callback instead of their loop."""
     import psutil
 
     router = f"tcp/127.0.0.1:{free_port()}"
@@ -173,7 +188,7 @@ def fleet_floor(n: int, duration: float = 10.0, hz: float = 100.0) -> dict[str, 
             )
             for i in range(1, n + 1):
                 procs[f"agent-{i}"] = ctx.Process(
-                    target=_echo, args=(router, i, epoch, ready, stop)
+                    target=_echo, args=(router, i, epoch, ready, stop, in_callback)
                 )
             for pr in procs.values():
                 pr.start()
@@ -201,6 +216,7 @@ def fleet_floor(n: int, duration: float = 10.0, hz: float = 100.0) -> dict[str, 
     return {
         "n": n,
         "hz": hz,
+        "in_callback": in_callback,
         "duration_s": duration,
         "commands": len(ages),
         "commands_expected": round(n * hz * duration),
@@ -216,7 +232,9 @@ def describe(r: dict[str, Any]) -> str:
     """One line of a floor's figures."""
     c = r["cores"]
     return (
-        f"fleet floor N={r['n']} (bare echo agents, {r['hz']:.0f} poses/s each): pose -> "
+        f"fleet floor N={r['n']} (bare echo agents answering in "
+        f"{'Zenoh' + chr(39) + 's callback' if r.get('in_callback') else 'their loop'}, "
+        f"{r['hz']:.0f} poses/s each): pose -> "
         f"command p50 {r['pose_to_command_p50_ms']:.2f} / p99 {r['pose_to_command_p99_ms']:.2f}"
         f" / max {r['pose_to_command_max_ms']:.1f} ms over {r['commands']} commands (of "
         f"{r['commands_expected']} poses); cores: all {c['all']:.2f}, agents "

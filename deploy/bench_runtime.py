@@ -669,6 +669,11 @@ def main(
                 "; cores in flight: "
                 + ", ".join(f"{k} {v:.2f}" for k, v in r["flight_cores"].items())
             )
+        if sizes:  # the largest fleet's floor with the echoes answering in Zenoh's callback
+            res["fleet_floor_in_callback"] = fleet_floor(
+                max(sizes), min(duration, 10.0), in_callback=True
+            )
+            print(describe(res["fleet_floor_in_callback"]))
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(res, indent=2, default=str))
     print(f"wrote {out}")

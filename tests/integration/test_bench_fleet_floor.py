@@ -2,6 +2,7 @@
 bare echo agents, a sink) on loopback carry every pose to a command and report the chain."""
 
 import psutil
+import pytest
 
 from deploy.bench_fleet_floor import describe, fleet_floor
 
@@ -15,10 +16,11 @@ def _ours() -> set[int]:
     }
 
 
-def test_the_floor_carries_poses_to_commands_and_leaves_nothing_behind() -> None:
+@pytest.mark.parametrize("in_callback", [False, True])
+def test_the_floor_carries_poses_to_commands_and_leaves_nothing_behind(in_callback: bool) -> None:
     before = _ours()
-    r = fleet_floor(3, duration=1.0, hz=50.0)
-    assert r["n"] == 3 and r["undecodable"] == 0
+    r = fleet_floor(3, duration=1.0, hz=50.0, in_callback=in_callback)
+    assert r["n"] == 3 and r["undecodable"] == 0 and r["in_callback"] is in_callback
     # 3 agents x 50 poses/s x 1 s: every pose answered by one command (a loaded machine may
     # coalesce a few: the echo answers only the newest waiting pose)
     assert 0.8 * r["commands_expected"] <= r["commands"] <= r["commands_expected"] + 3 * 2
@@ -31,5 +33,6 @@ def test_the_floor_carries_poses_to_commands_and_leaves_nothing_behind() -> None
     assert cores["all"] > 0.0
     assert cores["all"] >= cores["agents_total"] + cores["router"] - 1e-9
     assert "fleet floor N=3" in describe(r)
+    assert ("Zenoh's callback" in describe(r)) is in_callback
     left = _ours() - before
     assert not left, f"processes left behind: {left}"
