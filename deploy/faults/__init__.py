@@ -112,6 +112,7 @@ from deploy.faults.runner import (  # noqa: F401
     read_rows,
     restart,
     run_fleet,
+    wait_for_quiet,
     write_csv,
 )
 from deploy.faults.settings import (  # noqa: F401
@@ -122,6 +123,8 @@ from deploy.faults.settings import (  # noqa: F401
     LOOSE,
     MISSION_S,
     NOISY,
+    QUIET_WAIT_S,
+    RERUNS,
     SEED,
     STALL_LATE_MEAN_MS,
     STALL_OVERRUN_FRACTION,

@@ -140,9 +140,15 @@ def finish(
     all_checks = [first, *checks, data, process_check(rec)]
     # over the baseline's mission only: a scenario given longer to recover is not charged for it
     extra = rec.accesses(base.marks["stop"]) - base.accesses() if base is not None else None
-    stalls = rec.extras.get("stalls", [])
+    stalls, reruns = rec.extras.get("stalls", []), rec.extras.get("reruns", 0)
     if stalls:
-        notes = [*notes, f"re-run {len(stalls)}x: {stalls[0]}"]
+        note = f"re-run {reruns}x: {stalls[0]}"
+        waits = rec.extras.get("quiet_waits", [])
+        if waits:
+            note += f" (the last re-run waited: {waits[-1]})"
+        if rec.extras.get("kept_stalled"):
+            note += f"; the run kept was starved too: {stalls[-1]}"
+        notes = [*notes, note]
     return FaultResult(fault, parameters, outcome_of(all_checks), recovery_s, extra, lost,
                        "; ".join(notes), tuple(all_checks),
                        rec.wall_s if wall_s is None else wall_s, str(rec.run_dir))

@@ -22,6 +22,10 @@ from deploy.faults.settings import (
     BASE_OVERRIDES,
     LINKS,
     MISSION_S,
+    QUIET_OVERSLEEP_P99_MS,
+    QUIET_PROBE_S,
+    QUIET_WAIT_S,
+    RERUNS,
     STALL_LATE_MEAN_MS,
     STALL_OVERRUN_FRACTION,
     N,
@@ -211,7 +215,7 @@ def run_fleet(
     offsets: Mapping[int, float] | None = None,
     poses: bool = False,
     make_fleet: Callable[..., Fleet] = Fleet,
-    reruns: int = 1,
+    reruns: int = RERUNS,
 ) -> RunRecord:
     """Run the fleet ``cfg`` for ``mission_s`` seconds of mission time with ``actions``.
 
@@ -219,11 +223,16 @@ def run_fleet(
     ``--clock-offset`` in ``agent_args``).  Every wait is bounded: start-up by the fleet's
     readiness deadlines, the mission by ``mission_s``, actions by their own deadlines, the stop
     by the supervisor's timeouts.  A run during which the machine did not keep up
-    (:func:`machine_stall`) is made again, at most ``reruns`` times; the record says why.
+    (:func:`machine_stall`) is made again, at most ``reruns`` times, each once the machine
+    is quiet again (:func:`wait_for_quiet`); the record says why, and whether the run it
+    keeps was starved too.
     """
     why: list[str] = []
+    waits: list[str] = []
     wall = 0.0
     for attempt in range(reruns + 1):
+        if attempt:
+            waits.append(wait_for_quiet())
         rec = _run_once(name if attempt == 0 else f"{name}-rerun{attempt}", cfg, out,
                         mission_s, actions, agent_args, offsets, poses, make_fleet)
         wall += rec.wall_s
@@ -232,8 +241,35 @@ def run_fleet(
             break
         why.append(stall)
     rec.extras["stalls"] = why
+    rec.extras["reruns"] = len(waits)
+    rec.extras["quiet_waits"] = waits
+    rec.extras["kept_stalled"] = stall is not None
     rec.wall_s = wall
     return rec
+
+
+def wait_for_quiet(
+    max_wait_s: float = QUIET_WAIT_S, probe: Callable[[float], dict[str, Any]] | None = None
+) -> str:
+    """Wait until the machine is quiet (``QUIET_PROBE_S`` of 1 ms sleeps: p99 oversleep at
+    most ``QUIET_OVERSLEEP_P99_MS``, none over 10 ms), at most ``max_wait_s`` [s]; what it
+    found, for the record.  ``probe``: the sleeping loop (default
+    :func:`deploy.bench_runtime.machine_floor`)."""
+    measure = probe
+    if measure is None:
+        from deploy.bench_runtime import machine_floor
+
+        measure = machine_floor
+    start = time.monotonic()
+    while True:
+        seen = measure(QUIET_PROBE_S)
+        quiet = (seen["oversleep_p99_ms"] <= QUIET_OVERSLEEP_P99_MS
+                 and seen["stalls_over_10ms"] == 0)
+        waited = time.monotonic() - start
+        if quiet or waited >= max_wait_s:
+            return (f"{'quiet' if quiet else 'still busy'} after {waited:.0f} s (1 ms sleeps: "
+                    f"p99 oversleep {seen['oversleep_p99_ms']:.2f} ms, "
+                    f"{seen['stalls_over_10ms']} over 10 ms)")
 
 
 def machine_stall(rec: RunRecord) -> str | None:

@@ -23,6 +23,16 @@ agent_netns and radio_loss (6.7 % and 5.9 %, agents' poses 6 ms old on average a
 1.4-2.7 ms); that agent_netns failed the formation by 2 cm, every orbit ~3 cm wide with the
 commands arriving late.  Their mean tick lateness, 1.7 and 0.4 ms, was under
 STALL_LATE_MEAN_MS."""
+RERUNS = 2  # a stalled or starved run is made again at most this many times
+QUIET_WAIT_S = 60.0
+"""Before a re-run, wait up to this long [s] for the machine to be quiet again.  A CI run on
+2026-12-19 was starved for about four minutes on end (the baseline's ticks 17 ms late on
+average, then cloud_loss and cloud_burst starved twice each): a re-run made at once ran into
+the same storm.  Quiet: QUIET_PROBE_S of 1 ms sleeps oversleep by at most
+QUIET_OVERSLEEP_P99_MS at the 99th percentile, none by more than 10 ms (idle here: p99
+0.16 ms)."""
+QUIET_PROBE_S = 2.0
+QUIET_OVERSLEEP_P99_MS = 1.0
 BASE_OVERRIDES: dict[str, str] = {
     "fleet.kappa": "1.0",
     "fleet.alpha": "0.5",

@@ -78,6 +78,26 @@ def test_a_run_on_a_starved_machine_is_made_again(world, stalled):
         assert stalled in why
 
 
+def test_a_re_run_waits_for_a_quiet_machine():
+    """After a starved run the next waits until 1 ms sleeps wake on time again (a CI run on
+    2026-12-19 was starved for four minutes: a re-run made at once met the same storm)."""
+    busy = {"oversleep_p99_ms": 12.0, "stalls_over_10ms": 30}
+    stalled_once = {"oversleep_p99_ms": 0.3, "stalls_over_10ms": 1}
+    quiet = {"oversleep_p99_ms": 0.2, "stalls_over_10ms": 0}
+    seen = iter([busy, stalled_once, quiet, busy])
+    calls: list[float] = []
+
+    def probe(duration: float) -> dict:
+        calls.append(duration)
+        return next(seen)
+
+    got = faults.wait_for_quiet(60.0, probe)
+    assert len(calls) == 3 and got.startswith("quiet after")
+    # it gives up after max_wait_s and says so; the re-run is made anyway
+    got = faults.wait_for_quiet(0.0, lambda d: busy)
+    assert got.startswith("still busy") and "12.00 ms" in got
+
+
 def _row(agent: int, tau: float, omega: float = 1.7, tau_next: float = 0.0) -> CloudRow:
     return CloudRow(agent, tau, (1.0, 0.0), omega, tau_next)
 
