@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import os
 import queue
 import shutil
 import sqlite3
@@ -272,9 +273,28 @@ def wait_for_quiet(
                     f"{seen['stalls_over_10ms']} over 10 ms)")
 
 
+def steal_s() -> float | None:
+    """CPU time the hypervisor has taken from this virtual machine since boot [CPU s] (the
+    ``steal`` column of /proc/stat), or None where there is no such column."""
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
+
+
 def machine_stall(rec: RunRecord) -> str | None:
     """Why the run does not count (the world's 200 Hz loop fell behind: every process was
-    starved), or None."""
+    starved), or None.  The share of the CPUs the hypervisor took meanwhile is added."""
+    why = _stall(rec)
+    steal = rec.extras.get("steal_pct")
+    if why is not None and steal is not None:
+        why += f"; the hypervisor took {steal:.1f} % of the CPUs meanwhile"
+    return why
+
+
+def _stall(rec: RunRecord) -> str | None:
     main = rec.processes.get("world", {}).get("main", {})
     skipped, late = main.get("tick.skipped_steps", 0), main.get("tick.late_mean_ms", 0.0)
     overruns, ticks = main.get("tick.overruns", 0), main.get("tick.ticks", 0)
@@ -299,7 +319,7 @@ def _run_once(
 ) -> RunRecord:
     run_dir = out / name
     shutil.rmtree(run_dir, ignore_errors=True)
-    start = time.monotonic()
+    start, steal0 = time.monotonic(), steal_s()
     args = {i: list(v) for i, v in (agent_args or {}).items()}
     with make_fleet(cfg, run_dir, recording=False, agent_args=args) as fleet:
         probe = Probe(cfg, fleet.epoch, poses=poses)
@@ -326,6 +346,9 @@ def _run_once(
         rec.ends.setdefault(i, []).append((rec.marks["stop"] + rec.offsets.get(i, 0.0), math.inf))
     write_csv(rec)
     rec.wall_s = time.monotonic() - start
+    steal1 = steal_s()
+    if steal0 is not None and steal1 is not None:
+        rec.extras["steal_pct"] = 100.0 * (steal1 - steal0) / (rec.wall_s * (os.cpu_count() or 1))
     return rec
 
 

@@ -72,10 +72,24 @@ def test_acked_uploads(accesses, retries, ends, rejects, expected):
 def test_a_run_on_a_starved_machine_is_made_again(world, stalled):
     from types import SimpleNamespace
 
-    why = faults.machine_stall(SimpleNamespace(processes={"world": {"main": world}}))
+    why = faults.machine_stall(SimpleNamespace(processes={"world": {"main": world}},
+                                               extras={"steal_pct": 12.5}))
     assert (why is None) == (stalled is None)
     if stalled:
-        assert stalled in why
+        assert stalled in why and "hypervisor took 12.5 %" in why
+
+
+def test_the_steal_time_is_read_where_the_kernel_gives_it():
+    """/proc/stat's first line: cpu user nice system idle iowait irq softirq steal ..."""
+    fields = Path("/proc/stat").read_text().split("\n")[0].split() if Path(
+        "/proc/stat").exists() else []
+    steal = faults.steal_s()
+    if len(fields) > 8:
+        import os
+
+        assert steal == pytest.approx(int(fields[8]) / os.sysconf("SC_CLK_TCK"), abs=1.0)
+    else:
+        assert steal is None
 
 
 def test_a_re_run_waits_for_a_quiet_machine():
