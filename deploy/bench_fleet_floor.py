@@ -231,9 +231,9 @@ def fleet_floor(
 def describe(r: dict[str, Any]) -> str:
     """One line of a floor's figures."""
     c = r["cores"]
+    where = "Zenoh's callback" if r.get("in_callback") else "their loop"
     return (
-        f"fleet floor N={r['n']} (bare echo agents answering in "
-        f"{'Zenoh' + chr(39) + 's callback' if r.get('in_callback') else 'their loop'}, "
+        f"fleet floor N={r['n']} (bare echo agents answering in {where}, "
         f"{r['hz']:.0f} poses/s each): pose -> "
         f"command p50 {r['pose_to_command_p50_ms']:.2f} / p99 {r['pose_to_command_p99_ms']:.2f}"
         f" / max {r['pose_to_command_max_ms']:.1f} ms over {r['commands']} commands (of "

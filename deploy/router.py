@@ -12,6 +12,7 @@ import json
 import os
 import queue
 import signal
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from types import FrameType
@@ -160,8 +161,6 @@ def run(argv: Sequence[str] | None = None) -> int:
     zenoh_runtime.select(args.zenoh_runtime)  # before the first session
     throttles = list(args.throttle)
     if args.config is not None:
-        import sys
-
         from deploy.config import ConfigError, load_config
 
         try:

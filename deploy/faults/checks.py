@@ -140,13 +140,12 @@ def finish(
     all_checks = [first, *checks, data, process_check(rec)]
     # over the baseline's mission only: a scenario given longer to recover is not charged for it
     extra = rec.accesses(base.marks["stop"]) - base.accesses() if base is not None else None
-    stalls, reruns = rec.extras.get("stalls", []), rec.extras.get("reruns", 0)
+    stalls, waits = rec.extras.get("stalls", []), rec.extras.get("quiet_waits", [])
     if stalls:
-        note = f"re-run {reruns}x: {stalls[0]}"
-        waits = rec.extras.get("quiet_waits", [])
+        note = f"re-run {len(waits)}x: {stalls[0]}"
         if waits:
             note += f" (the last re-run waited: {waits[-1]})"
-        if rec.extras.get("kept_stalled"):
+        if len(stalls) > len(waits):  # the last attempt stalled too, and no re-run was left
             note += f"; the run kept was starved too: {stalls[-1]}"
         notes = [*notes, note]
     return FaultResult(fault, parameters, outcome_of(all_checks), recovery_s, extra, lost,

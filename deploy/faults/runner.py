@@ -241,10 +241,8 @@ def run_fleet(
         if stall is None:
             break
         why.append(stall)
-    rec.extras["stalls"] = why
-    rec.extras["reruns"] = len(waits)
-    rec.extras["quiet_waits"] = waits
-    rec.extras["kept_stalled"] = stall is not None
+    rec.extras["stalls"] = why  # one per stalled attempt: the run kept was too if more
+    rec.extras["quiet_waits"] = waits  # than the re-runs, one wait each
     rec.wall_s = wall
     return rec
 
