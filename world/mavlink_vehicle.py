@@ -48,11 +48,14 @@ from world.offboard import (
     Tick,
     guidance,
     handle,
+    tick_due,
     vehicle_setpoint,
 )
 from world.offboard import LandDetected as _LandDetected
 from world.vehicle import (
+    IdleSetpoint,
     PositionSetpoint,
+    Setpoint,
     VehicleParams,
     VehicleState,
     VelocitySetpoint,
@@ -206,6 +209,12 @@ class MavlinkVehicle:
         self._state = initial_state
         self._sm = OffboardState()
         self._latch: Latch | None = None
+        # what step() derived from the machine's state, kept while that state (immutable,
+        # compared by identity) stays: the first Tick that can change it, and the setpoint
+        self._sm_due: OffboardState | None = None
+        self._tick_due = 0.0
+        self._sm_guided: OffboardState | None = None
+        self._setpoint: Setpoint = IdleSetpoint()
         self._t_boot = t_boot
         self._position_period = 1.0 / position_rate_hz
         self._heartbeat_period = 1.0 / heartbeat_rate_hz
@@ -292,9 +301,16 @@ class MavlinkVehicle:
     def step(self, t: float, dt: float) -> None:
         """Run the watchdog at ``t`` [s] and advance the dynamics from ``t`` to ``t + dt``."""
         self._boot(t)
-        self._sm, _ = handle(self._sm, Tick(t), self._offboard_params)
-        sp, self._latch = vehicle_setpoint(guidance(self._sm), self._state, self._latch)
-        self._state = vehicle_step(self._state, sp, dt, self._params)
+        if self._sm is not self._sm_due:  # a new state: when can a Tick change it?
+            self._sm_due, self._tick_due = self._sm, tick_due(self._sm, self._offboard_params)
+        if t >= self._tick_due:
+            self._sm, _ = handle(self._sm, Tick(t), self._offboard_params)
+        if self._sm is not self._sm_guided:  # guidance and its setpoint follow the state alone
+            self._sm_guided = self._sm
+            self._setpoint, self._latch = vehicle_setpoint(
+                guidance(self._sm), self._state, self._latch
+            )
+        self._state = vehicle_step(self._state, self._setpoint, dt, self._params)
         if self._sm.phase is Phase.LANDING and is_landed(self._state):
             self._sm, _ = handle(self._sm, _LandDetected(t + dt), self._offboard_params)
 

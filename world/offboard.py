@@ -43,6 +43,7 @@ Choices, where PX4 is configurable or we simplify:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from enum import Enum, IntEnum
 
@@ -260,6 +261,26 @@ def _on_tick(state: OffboardState, t: float, params: OffboardParams) -> Offboard
         c = replace(state.counters, watchdog_lands=state.counters.watchdog_lands + 1)
         state = _enter(replace(state, counters=c), Phase.LANDING)
     return state
+
+
+def tick_due(state: OffboardState, params: OffboardParams = OffboardParams()) -> float:
+    """A time before which no :class:`Tick` changes ``state``: ``handle(state, Tick(t))``
+    returns ``state`` itself for every ``t`` below it (``math.inf``: no Tick ever does; the
+    next event will). Slightly early, never late: the watchdog's own test decides at it.
+
+    A shell that steps many vehicles at 200 Hz calls :func:`handle` with a Tick only from
+    this time on, instead of at every step.
+    """
+    if state.last_setpoint_t is None:
+        return math.inf
+    if state.phase is Phase.OFFBOARD:
+        timeout = params.hold_timeout
+    elif state.phase is Phase.HOLD:
+        timeout = params.land_timeout
+    else:
+        return math.inf
+    due = state.last_setpoint_t + timeout
+    return due - 1e-9 * max(1.0, abs(due))  # below any rounding of ``t - last >= timeout``
 
 
 def _on_command(

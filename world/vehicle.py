@@ -222,8 +222,9 @@ def _step_second_order(
     state: VehicleState, setpoint: Setpoint, dt: float, params: VehicleParams
 ) -> VehicleState:
     v_cmd = _clip_norm(command_velocity(state, setpoint, params), params.v_max)
-    v1, v_integral = _approach(state.velocity, v_cmd, params.tau_v, params.a_max, dt)
-    return VehicleState(_vec3(_axpy(1.0, v_integral, state.position)), _vec3(v1))
+    v1, v_integral = _approach3(state.velocity, _vec3(v_cmd), params.tau_v, params.a_max, dt)
+    x, y, z = state.position
+    return VehicleState((v_integral[0] + x, v_integral[1] + y, v_integral[2] + z), v1)
 
 
 def _position_loop(
@@ -266,6 +267,44 @@ def _approach(
         i + b * t_left - c * tau * (1.0 - decay) for i, b, c in zip(integral, xt, e, strict=True)
     )
     return x1, integral
+
+
+def _approach3(x0: Vec3, xt: Vec3, tau: float, rate_max: float, dt: float) -> tuple[Vec3, Vec3]:
+    """:func:`_approach` for 3-vectors, unrolled: the same operations in the same order, so
+    the same floats bit for bit (a unit test compares them); about four times cheaper, and it
+    runs for every vehicle at every tick of the world (50 vehicles at 200 Hz)."""
+    a0, a1, a2 = x0
+    b0, b1, b2 = xt
+    e0, e1, e2 = b0 - a0, b1 - a1, b2 - a2
+    n = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+    if n == 0.0:
+        return (float(a0), float(a1), float(a2)), (a0 * dt, a1 * dt, a2 * dt)
+    s0, s1, s2 = a0, a1, a2
+    i0 = i1 = i2 = 0.0
+    t_left = dt
+    if n > rate_max * tau:
+        u0, u1, u2 = e0 / n, e1 / n, e2 / n
+        t_sat = (n - rate_max * tau) / rate_max
+        t_ramp = min(t_sat, dt)
+        s0 = a0 + rate_max * t_ramp * u0
+        s1 = a1 + rate_max * t_ramp * u1
+        s2 = a2 + rate_max * t_ramp * u2
+        half = 0.5 * rate_max * t_ramp * t_ramp
+        i0, i1, i2 = a0 * t_ramp + half * u0, a1 * t_ramp + half * u1, a2 * t_ramp + half * u2
+        t_left = dt - t_ramp
+        if t_left <= 0.0:
+            return (s0, s1, s2), (i0, i1, i2)
+    decay = math.exp(-t_left / tau)
+    c0, c1, c2 = b0 - s0, b1 - s1, b2 - s2
+    om = 1.0 - decay
+    return (
+        (b0 - c0 * decay, b1 - c1 * decay, b2 - c2 * decay),
+        (
+            i0 + b0 * t_left - c0 * tau * om,
+            i1 + b1 * t_left - c1 * tau * om,
+            i2 + b2 * t_left - c2 * tau * om,
+        ),
+    )
 
 
 def _clamp_ground(state: VehicleState) -> VehicleState:

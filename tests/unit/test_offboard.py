@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
 
@@ -28,6 +29,7 @@ from world.offboard import (
     guidance,
     handle,
     is_fresh,
+    tick_due,
     vehicle_setpoint,
 )
 from world.vehicle import (
@@ -209,6 +211,30 @@ def test_watchdog_timings_within_one_step(dt):
     assert t_land is not None and 3.0 <= t_land < 3.0 + dt + 1e-9
     assert state.counters.watchdog_holds == 1
     assert state.counters.watchdog_lands == 1
+
+
+@pytest.mark.parametrize("name", sorted(PREFIX))
+@pytest.mark.parametrize("params", [OffboardParams(), OffboardParams(0.2, 1.0)])
+def test_no_tick_before_tick_due_changes_the_state(name, params):
+    """The world steps its vehicles' watchdog only from ``tick_due`` on: a Tick before it must
+    return the very same state, and a Tick at the first change must not come before it."""
+    state = OffboardState()
+    for ev in PREFIX[name]:
+        state, _ = handle(state, ev, params)
+    due = tick_due(state, params)
+    first_change = None
+    for k in range(0, 40001):  # 10 s .. 14 s in 0.1 ms
+        t = 10.0 + k * 1e-4
+        if handle(state, Tick(t), params)[0] is not state:
+            first_change = t
+            break
+    if first_change is None:
+        assert due == math.inf or due > 14.0
+    else:
+        assert due <= first_change <= due + 2e-4  # never late; early by rounding only
+    for t in (10.0, 10.1, due - 1e-6):
+        if t < due:
+            assert handle(state, Tick(t), params)[0] is state
 
 
 def test_custom_timeouts():
