@@ -28,6 +28,8 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from deploy.mavlink_fast import decode_frame
+
 Vec3 = tuple[float, float, float]
 
 HALF_PI = 0.5 * math.pi
@@ -430,10 +432,14 @@ class Decoder:
     def feed(self, datagram: bytes) -> list[Received]:
         """Decode one datagram; never raises on malformed input."""
         out: list[Received] = []
-        msgs = self._mav.parse_buffer(datagram) or []
-        if self._mav.buf_len() > 0:
-            self.bad_data += 1
-            self._mav = self._new_parser()
+        fast = decode_frame(datagram)  # one clean frame of a hot type: no per-byte parser
+        if fast is not None:
+            msgs = [fast]
+        else:
+            msgs = self._mav.parse_buffer(datagram) or []
+            if self._mav.buf_len() > 0:
+                self.bad_data += 1
+                self._mav = self._new_parser()
         for msg in msgs:
             if msg.get_msgId() == mavlink2.MAVLINK_MSG_ID_BAD_DATA:
                 self.bad_data += 1

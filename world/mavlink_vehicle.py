@@ -31,6 +31,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from deploy.mavlink_fast import decode_frame
 from world import frames
 from world.offboard import (
     Arm,
@@ -145,6 +146,9 @@ def parse_datagram(data: bytes) -> tuple[list[Any], int, int]:
     A fresh robust parser per datagram keeps one datagram's junk (say a truncated frame) from
     swallowing the next one; bytes left over at the end count as one bad-data item.
     """
+    fast = decode_frame(data)  # one clean frame of a hot type: no per-byte parser
+    if fast is not None:
+        return [fast], 0, 0
     parser = mavlink2.MAVLink(None)
     parser.robust_parsing = True
     try:
