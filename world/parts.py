@@ -151,14 +151,18 @@ class Inbox:
 class Emulated:
     """One emulated vehicle with its pose publisher, mocap delay line and counters."""
 
-    __slots__ = ("agent", "captured", "dropped", "line", "published", "publisher", "vehicle")
+    __slots__ = (
+        "agent", "captured", "dropped", "line", "next_seq", "published", "publisher", "thinned",
+        "vehicle",
+    )
 
     def __init__(self, agent: int, vehicle: MavlinkVehicle, line: DelayLine[bytes]) -> None:
         self.agent = agent
         self.vehicle = vehicle
         self.line = line
         self.publisher: Any = None
-        self.captured = self.dropped = self.published = 0
+        self.captured = self.dropped = self.published = self.thinned = 0
+        self.next_seq = 0  # the first frame that goes out (rates.agent_pose_hz: every k-th)
 
 
 class Pending:

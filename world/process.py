@@ -13,7 +13,9 @@ What it runs:
   :class:`~deploy.linkmodel.DelayLine` per agent) to ``wire.pose_key(p, i)``. ``Pose.seq`` is
   the *frame number* in the mocap schedule (frame m at tick ``round(m world_hz / mocap_hz)``),
   the same for every vehicle of a frame, so a receiver sees drops, losses and skipped stalls
-  as gaps;
+  as gaps. With ``rates.agent_pose_hz`` (the agents take every k-th frame) only the frames
+  the router's throttle passes are sent: each vehicle's every k-th, or the next one after a
+  frame dropped or lost (counted ``mocap.thinned``);
 * the bearing sensor (:mod:`world.bearing_sensor`): a queryable on ``wire.bearing_key(p, "*")``.
   A get on ``bearing_key(p, i)`` (payload a ``BearingRequest`` for agent i, or none) is
   answered with ``Bearing(i, t, phi_x, phi_y)``, eq. (6) from the vehicle's real position at
@@ -143,6 +145,11 @@ class World:
         self.real = tuple(sorted(r.agent for r in cfg.vehicles.real))
         self.by_agent = {em.agent: em for em in emulated}
         self.dt = 1.0 / cfg.rates.world_hz
+        # With rates.agent_pose_hz the router passes each vehicle's every k-th frame (and the
+        # next one after a frame it never got): the world sends only those, and spares itself
+        # and the router the puts the throttle would drop. A real mocap is thinned by the
+        # router alone.
+        self.pose_every = cfg.rates.pose_every
         self.target = (cfg.target.x, cfg.target.y)
         s = cfg.sensors
         self.mocap_params = MocapParams(s.mocap_noise_std_m, s.mocap_dropout_p, s.mocap_latency_s)
@@ -337,13 +344,19 @@ class World:
         frame = capture(t, truth, self.mocap_params, self.mocap_rng)
         self.frames += 1
         rows, kept = frame.positions.tolist(), frame.kept.tolist()
+        every = self.pose_every
         for j, em in enumerate(self.emulated):
             em.captured += 1
             if not kept[j]:
                 em.dropped += 1
                 continue
+            if seq < em.next_seq:  # a frame the router's throttle would drop: not sent at all
+                em.thinned += 1
+                continue
             x, y, z = rows[j]
-            em.line.push(frame.t_release, wire.encode(wire.Pose(em.agent, t, x, y, z, seq)))
+            pose = wire.encode(wire.Pose(em.agent, t, x, y, z, seq))
+            if em.line.push(frame.t_release, pose):  # lost on the link: the next frame goes
+                em.next_seq = seq + every
 
     def _flush_mocap(self, t: float) -> None:
         for em in self.emulated:
@@ -472,6 +485,7 @@ class World:
         values["mocap.captured"] = sum(em.captured for em in self.emulated)
         values["mocap.dropped"] = sum(em.dropped for em in self.emulated)
         values["mocap.published"] = sum(em.published for em in self.emulated)
+        values["mocap.thinned"] = sum(em.thinned for em in self.emulated)
         values["mocap.queued"] = sum(len(em.line) for em in self.emulated)
         for name in ("queries", "rejected", "failed_replies"):
             values[f"bearing.{name}"] = self.counts[f"bearing.{name}"]
@@ -500,7 +514,7 @@ class World:
             values.update(x=float(x), y=float(y), z=float(z), armed=em.vehicle.offboard.armed,
                           phase=em.vehicle.offboard.phase.value)
             values.update({"mocap.captured": em.captured, "mocap.dropped": em.dropped,
-                           "mocap.published": em.published})
+                           "mocap.published": em.published, "mocap.thinned": em.thinned})
             for name, value in em.line.model.counters.as_dict().items():
                 values[f"link.mocap.{name}"] = value
         ch = self.bearing[agent]

@@ -373,6 +373,35 @@ def test_sensor_and_link_impairments(lab: Lab) -> None:
     assert world.stop() == 0
 
 
+def test_agents_taking_every_other_frame_get_only_those_from_the_world(lab: Lab) -> None:
+    """rates.agent_pose_hz = 50: the world sends each vehicle's every other frame (what the
+    router's throttle would pass), and after a frame lost to dropout the next one; the
+    frames it leaves out are counted, never published."""
+    fleet = f"{lab.fleet}k"
+    p = wire.prefix(fleet)
+    overrides = [
+        "fleet.n=2", f"fleet.name={fleet}", f"vehicles.base_port={free_udp_block(2)}",
+        "rates.agent_pose_hz=50", "rates.control_hz=25", "sensors.mocap_dropout_p=0.2",
+    ]
+    world = start_world(lab.sup, lab.tmp, "world-thin", lab.endpoint, overrides, time.time())
+    with subscribed(lab.session, wire.pose_key(p, 1)) as inbox:
+        seqs: list[int] = []
+        end = time.monotonic() + 3.0
+        while (item := inbox.get(end)) is not None:
+            seqs.append(wire.decode(item[2], wire.Pose).seq)
+    gaps = [b - a for a, b in itertools.pairwise(seqs)]
+    assert len(seqs) > 100  # ~3 s at 50/s, less the dropouts
+    assert min(gaps) >= 2  # never two frames in a row: the throttle's minimum spacing
+    # a gap of 2 is the plain case; 3 follows a frame dropped where one was due
+    assert gaps.count(2) > 0.6 * len(gaps) and gaps.count(3) > 0
+    with subscribed(lab.session, wire.metrics_key(p, "world", "main")) as inbox:
+        m = first(inbox, lambda m: m.values["mocap.thinned"] > 0, wire.Metrics, 3.0)
+    v = m.values
+    assert v["mocap.captured"] == v["mocap.dropped"] + v["mocap.thinned"] + (
+        v["mocap.published"] + v["mocap.queued"]), v
+    assert world.stop() == 0
+
+
 def test_real_vehicle_gets_no_mocap_and_bearings_from_its_pose(lab: Lab) -> None:
     base = free_udp_block(2)
     fleet = f"{lab.fleet}r"
