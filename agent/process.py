@@ -208,6 +208,31 @@ def coalesce_poses(
     return [newest, *rest], len(usable) - 1
 
 
+class StatusFilter:
+    """Passes a vehicle's status on to the loop only when it says something new to the shell.
+
+    The radio reports each vehicle ten times a second, and each agent follows two of them (its
+    own and its neighbour's): 20 wake-ups a second of its loop, a fifth of an agent's at 50
+    poses/s. The shell acts on a status through what it decides from (``on_vehicle``: link,
+    armed, mode, stream; ``on_neighbour_vehicle``: stream and its ``since``), and a status
+    equal to the last one in those fields changes nothing there; its counters and its time
+    are for the radio's readers. Such a status is counted and left in Zenoh's callback.
+    """
+
+    def __init__(self) -> None:
+        self.last: tuple[Any, ...] | None = None
+        self.unchanged = 0
+
+    def news(self, status: wire.VehicleStatus) -> bool:
+        """True: hand ``status`` to the shell; False: it repeats the last one passed."""
+        key = (status.link_ok, status.armed, status.mode, status.stream, status.stream_since)
+        if key == self.last:
+            self.unchanged += 1
+            return False
+        self.last = key
+        return True
+
+
 def command_lead(cfg: DeployConfig) -> float:
     """How far ahead [s] a velocity command is computed: the vehicle's velocity lag
     (second-order model) plus the fixed delays of the links a command crosses on its way
@@ -297,15 +322,21 @@ def main(
             except wire.WireError:
                 inbox.put(("bad", None, None))
 
+        filters = {"status": StatusFilter(), "neighbour_status": StatusFilter()}
+
         def status_cb(kind: str, agent: int) -> Any:
+            news = filters[kind].news
+
             def on_status(sample: Any) -> None:
                 try:
                     status = wire.decode(sample.payload.to_bytes(), wire.VehicleStatus)
                 except wire.WireError:
                     inbox.put(("bad", None, None))
                     return
-                ok = status.agent == agent
-                inbox.put((kind, None, status) if ok else ("bad", None, None))
+                if status.agent != agent:
+                    inbox.put(("bad", None, None))
+                elif news(status):
+                    inbox.put((kind, None, status))
 
             return on_status
 
@@ -420,6 +451,7 @@ def main(
     out["bad_inputs"] = bad
     out["undecodable_replies"] = transport.bad_replies  # on the access channel
     out["poses_superseded"] = superseded
+    out["statuses_unchanged"] = {k: f.unchanged for k, f in filters.items()}
     out["gc"] = gc_pauses.as_dict()
     out["clock"] = {
         "synced": synced is not None,

@@ -10,6 +10,7 @@ import pytest
 from agent.core.geometry import TWO_PI, angle_ccw, bearing
 from agent.core.params import ControlParams, RuleCParams
 from agent.core.row import CloudRow
+from agent.process import StatusFilter
 from agent.shell import AgentShell
 from cloud.table import Reject, RowTable
 from deploy import wire
@@ -553,3 +554,56 @@ def test_an_agent_waiting_for_t0_or_its_first_bearing_sleeps_between_control_tic
     sh.tick(1.0)
     assert asked, "the first bearing is asked for at t = 0"
     assert sh.next_wakeup(1.0) == pytest.approx(1.02)  # no answer yet: the next zero command
+
+
+def _status_script(net, filtered):
+    """Ten statuses a second of each agent's own vehicle and its neighbour's (their counters
+    always new), with a hold of agent 3's vehicle from 12 to 13 s and agent 4's link lost
+    from 11 to 11.5 s; with ``filtered`` they reach the shells through the agent process's
+    :class:`~agent.process.StatusFilter` as in flight. Returns every shell's events."""
+    events = {sh.i: [] for sh in net.shells}
+    for sh in net.shells:
+        sh.transport.publish_event = events[sh.i].append
+    filters = {(sh.i, kind): StatusFilter() for sh in net.shells for kind in ("own", "nb")}
+
+    def status(agent, t, k):
+        held = agent == 3 and 12.0 <= t < 13.0
+        link = not (agent == 4 and 11.0 <= t < 11.5)
+        since = 12.0 if held else (13.0 if agent == 3 and t >= 13.0 else 0.0)
+        return wire.VehicleStatus(agent, t, True, "OFFBOARD", link, k, k // 3, k // 10,
+                                  "holding" if held else "fresh", since)
+
+    k = 0
+    while net.now < 15.0:
+        net.run(net.now + 0.1)
+        k += 1
+        for sh in net.shells:
+            j = sh.i % 5 + 1
+            own, nb = status(sh.i, net.now, k), status(j, net.now, k)
+            if not filtered or filters[(sh.i, "own")].news(own):
+                sh.on_vehicle(net.now, own)
+            if not filtered or filters[(sh.i, "nb")].news(nb):
+                sh.on_neighbour_vehicle(net.now, nb)
+    return events, filters
+
+
+def test_statuses_left_in_zenohs_callback_change_nothing_the_shell_does():
+    """The agent process drops, in Zenoh's callback, a status that repeats the last one in
+    what the shell decides from; a flight fed every status and one fed only the filtered ones
+    end the same, event for event and row for row."""
+    runs = []
+    for filtered in (False, True):
+        net = fleet("B", min_separation=0.2)
+        net.run(10.0)
+        events, filters = _status_script(net, filtered)
+        runs.append((net, events, filters))
+    (every, ev_all, _), (some, ev_some, filters) = runs
+    assert ev_some == ev_all
+    assert any(e.kind == "neighbour_held" for e in ev_all[2])  # the script was acted on
+    assert any(e.kind == "vehicle_held" for e in ev_all[4])
+    for a, b in zip(every.shells, some.shells, strict=True):
+        assert (a.core.tau, a.core.omega, tuple(a.core.x_hat)) == (
+            b.core.tau, b.core.omega, tuple(b.core.x_hat))
+        assert every.table.get(a.i) == some.table.get(b.i)
+    left_out = sum(f.unchanged for f in filters.values())
+    assert left_out > 0.9 * 5 * 10 * 2 * 5  # 5 s, 10/s, two streams, 5 agents: nearly all
