@@ -674,6 +674,27 @@ def main(
                 max(sizes), min(duration, 10.0), in_callback=True
             )
             print(describe(res["fleet_floor_in_callback"]))
+        if sizes and max(sizes) > min(sizes):  # the floor of the fleet at half the mocap
+            res["fleet_floor_half_pose_rate"] = fleet_floor(
+                max(sizes), min(duration, 10.0), hz=50.0
+            )
+            print(describe(res["fleet_floor_half_pose_rate"]))
+    # the same chain with no Zenoh at all, and what one wake-up of a thread costs here
+    from deploy.bench_udp_floor import udp_fleet_floor, wake_cost
+
+    res["wake_cost"] = wake_cost()
+    print(f"one timed wake-up of a sleeping thread (1 ms sleeps, 2 s): "
+          f"{res['wake_cost']['cpu_per_wake_us']:.0f} us of CPU")
+    if sizes:
+        u = udp_fleet_floor(max(sizes), min(duration, 10.0))
+        res["udp_fleet_floor"] = u
+        print(
+            f"UDP floor N={u['n']} (the chain on bare UDP sockets, {u['hz']:.0f} poses/s each): "
+            f"pose -> command p50 {u['pose_to_command_p50_ms']:.2f} / p99 "
+            f"{u['pose_to_command_p99_ms']:.2f} ms over {u['commands']} commands (of "
+            f"{u['commands_expected']}); cores: all {u['cores']['all']:.2f}, echoes "
+            f"{u['cores']['echoes_total']:.2f} ({u['echo_cpu_per_pose_us']:.0f} us per pose)"
+        )
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(res, indent=2, default=str))
     print(f"wrote {out}")

@@ -281,8 +281,10 @@ def build_parser() -> argparse.ArgumentParser:
         "needs before any of our work) and the fleet itself on loopback, then the "
         "smallest fleet again with the rerun recording on (as circumnav up runs by "
         "default), and last the largest fleet with its agents taking every other mocap "
-        "frame (rates.agent_pose_hz = 50) and its floor with the echoes answering in Zenoh's "
-        "callback; prints the figures and writes JSON "
+        "frame (rates.agent_pose_hz = 50), its floor with the echoes answering in Zenoh's "
+        "callback and its floor at 50 poses/s; then what one wake-up of a thread costs and "
+        "the largest fleet's chain on bare UDP sockets (no Zenoh); prints the figures and "
+        "writes JSON "
         "(docs/RUNTIME.md explains them and the targets).",
     )
     br.add_argument("--out", default="out/bench_runtime.json",

@@ -36,3 +36,20 @@ def test_the_floor_carries_poses_to_commands_and_leaves_nothing_behind(in_callba
     assert ("Zenoh's callback" in describe(r)) is in_callback
     left = _ours() - before
     assert not left, f"processes left behind: {left}"
+
+
+def test_the_udp_floor_carries_every_datagram_and_leaves_nothing_behind() -> None:
+    from deploy.bench_udp_floor import udp_fleet_floor, wake_cost
+
+    before = _ours()
+    r = udp_fleet_floor(3, duration=1.0, hz=50.0)
+    # 3 echoes x 50 datagrams/s x 1 s, each sent back at once (loopback UDP does not lose
+    # datagrams this slow; the window's edges may cut one of each echo)
+    assert r["commands_expected"] - 2 * 3 <= r["commands"] <= r["commands_expected"] + 3
+    assert 0.0 < r["pose_to_command_p50_ms"] <= r["pose_to_command_p99_ms"] < 1000.0
+    assert r["cores"]["all"] >= r["cores"]["echoes_total"] >= 0.0
+    assert r["echo_cpu_per_pose_us"] == pytest.approx(r["cores"]["echo_mean"] / 50.0 * 1e6)
+    w = wake_cost(duration=0.2)
+    assert w["wakes"] > 20 and w["cpu_per_wake_us"] > 0.0
+    left = _ours() - before
+    assert not left, f"processes left behind: {left}"
