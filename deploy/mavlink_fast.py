@@ -1,4 +1,4 @@
-"""One MAVLink 2 frame of a hot message decoded without pymavlink's per-byte parser (pure).
+"""One MAVLink 2 frame of a hot message, decoded and packed without pymavlink's slow paths.
 
 The radio and the world exchange, per vehicle, a SET_POSITION_TARGET_LOCAL_NED for every
 command and a LOCAL_POSITION_NED at the telemetry rate: 2,500 of each per second with 50
@@ -12,10 +12,17 @@ Anything else (another message type, a signed frame, two frames or junk in one d
 bad length or CRC) returns ``None``, and the caller hands the datagram to pymavlink's robust
 parser as before, which frames, counts and reports it: the fast path never decides that bytes
 are bad, it only recognises the good ones it knows.
+
+:func:`pack_frame` is the other way: the bytes ``cls(*values).pack(mav)`` would give (the
+same sequence number, ids, trimmed payload and CRC), without building the message object and
+its header objects first (4-7 µs a frame in pymavlink, 1-2 µs here). A test compares them
+byte for byte.
 """
 
 from __future__ import annotations
 
+import struct
+from collections.abc import Sequence
 from typing import Final
 
 from pymavlink.dialects.v20 import common as mavlink2
@@ -39,6 +46,7 @@ for _cls in HOT_TYPES:  # a pymavlink that changed these messages must fail loud
         raise ImportError(f"{_cls.msgname} has array or string fields: not a hot type")
 
 _BY_ID: Final = {cls.id: cls for cls in HOT_TYPES}
+_HEADER_V2: Final = struct.Struct("<BBBBBBBHB")
 
 
 def decode_frame(data: bytes) -> mavlink2.MAVLink_message | None:
@@ -70,3 +78,30 @@ def decode_frame(data: bytes) -> mavlink2.MAVLink_message | None:
     msg._crc = crc
     msg._header = mavlink2.MAVLink_header(msg_id, 0, data[3], mlen, data[4], data[5], data[6])
     return msg
+
+
+def pack_frame(
+    mav: mavlink2.MAVLink, cls: type[mavlink2.MAVLink_message], values: Sequence[float | int]
+) -> bytes | None:
+    """The frame ``cls(*values).pack(mav)`` gives, for a :data:`HOT_TYPES` ``cls`` and
+    ``values`` in the message's field order; ``None`` when ``mav`` signs what it sends (let
+    pymavlink pack and sign it). Like ``pack``, it leaves ``mav.seq`` alone: the sender
+    counts it."""
+    if mav.signing.sign_outgoing or cls.id not in _BY_ID:
+        return None
+    wire_values: list[float | int] = [0] * len(values)
+    for value, k in zip(values, cls.orders, strict=True):
+        wire_values[k] = value
+    payload = cls.unpacker.pack(*wire_values)
+    mlen = len(payload)
+    while mlen > 1 and payload[mlen - 1] == 0:  # MAVLink 2 trims trailing zeros
+        mlen -= 1
+    frame = bytearray(
+        _HEADER_V2.pack(_MAGIC_V2, mlen, 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
+                        cls.id & 0xFFFF, cls.id >> 16)
+    )
+    frame += payload[:mlen]
+    check = x25crc(bytes(frame[1:]))
+    check.accumulate(bytes((cls.crc_extra,)))
+    frame += check.crc.to_bytes(2, "little")
+    return bytes(frame)

@@ -28,11 +28,13 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from deploy.mavlink_fast import decode_frame
+from deploy.mavlink_fast import decode_frame, pack_frame
 
 Vec3 = tuple[float, float, float]
 
 HALF_PI = 0.5 * math.pi
+
+_SET_POSITION_TARGET = mavlink2.MAVLink_set_position_target_local_ned_message
 
 # PX4 main modes (px4_custom_mode.h).
 PX4_MAIN_MODE_MANUAL = 1
@@ -379,7 +381,7 @@ class Encoder:
         ts, tc = self.target_system, self.target_component
         msg: mavlink2.MAVLink_message
         if isinstance(item, PositionTarget):
-            msg = self._mav.set_position_target_local_ned_encode(
+            fields = (
                 0,
                 ts,
                 tc,
@@ -391,6 +393,14 @@ class Encoder:
                 item.yaw_ned,
                 item.yaw_rate_ned,
             )
+            frame = pack_frame(self._mav, _SET_POSITION_TARGET, fields)  # every setpoint
+            if frame is not None:
+                mav = self._mav  # what MAVLink.send counts
+                mav.seq = (mav.seq + 1) % 256
+                mav.total_packets_sent += 1
+                mav.total_bytes_sent += len(frame)
+                return frame
+            msg = self._mav.set_position_target_local_ned_encode(*fields)
         elif isinstance(item, AttitudeTarget):
             msg = self._mav.set_attitude_target_encode(
                 0, ts, tc, item.type_mask, list(item.q), *item.body_rates, item.thrust

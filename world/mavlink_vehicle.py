@@ -31,7 +31,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from deploy.mavlink_fast import decode_frame
+from deploy.mavlink_fast import decode_frame, pack_frame
 from world import frames
 from world.offboard import (
     Arm,
@@ -390,14 +390,19 @@ class MavlinkVehicle:
         )
 
     def _local_position(self, t: float) -> Any:
+        """LOCAL_POSITION_NED now: its frame (packed at once: 50 vehicles send 50 a second
+        each), or the message for pymavlink to pack."""
         assert self._t_boot is not None
         time_boot_ms = int(max(0.0, t - self._t_boot) * 1000.0) & 0xFFFFFFFF
         x, y, z = frames.enu_to_ned(self._state.position)
         vx, vy, vz = frames.enu_to_ned(self._state.velocity)
-        return self._encoder.local_position_ned_encode(time_boot_ms, x, y, z, vx, vy, vz)
+        fields = (time_boot_ms, x, y, z, vx, vy, vz)
+        frame = pack_frame(self._encoder, mavlink2.MAVLink_local_position_ned_message, fields)
+        return frame if frame is not None else self._encoder.local_position_ned_encode(*fields)
 
     def _send(self, msg: Any, addr: tuple[str, int]) -> bool:
-        buf = msg.pack(self._encoder)
+        """Send a message, or a frame already packed with this vehicle's next sequence."""
+        buf = msg if isinstance(msg, bytes) else msg.pack(self._encoder)
         self._encoder.seq = (self._encoder.seq + 1) % 256
         try:
             self._sock.sendto(buf, addr)

@@ -243,8 +243,16 @@ def handle(
 
 
 def _on_setpoint(state: OffboardState, event: SetpointReceived) -> OffboardState:
-    c = replace(state.counters, setpoints=state.counters.setpoints + 1)
-    new = replace(state, last_setpoint=event.setpoint, last_setpoint_t=event.t, counters=c)
+    # built field by field, not with replace(): every setpoint of every vehicle comes here
+    c = state.counters
+    counters = Counters(
+        setpoints=c.setpoints + 1, commands=c.commands, denied=c.denied,
+        watchdog_holds=c.watchdog_holds, watchdog_lands=c.watchdog_lands,
+    )
+    new = OffboardState(
+        phase=state.phase, mode=state.mode, epoch=state.epoch, last_setpoint=event.setpoint,
+        last_setpoint_t=event.t, counters=counters,
+    )
     if new.phase is Phase.HOLD:
         return _enter(new, Phase.OFFBOARD)
     return new

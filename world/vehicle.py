@@ -221,8 +221,11 @@ def _step_single_integrator(
 def _step_second_order(
     state: VehicleState, setpoint: Setpoint, dt: float, params: VehicleParams
 ) -> VehicleState:
-    v_cmd = _clip_norm(command_velocity(state, setpoint, params), params.v_max)
-    v1, v_integral = _approach3(state.velocity, _vec3(v_cmd), params.tau_v, params.a_max, dt)
+    if isinstance(setpoint, VelocitySetpoint):  # what the world steps 10,000 times a second
+        v_cmd = _clip_norm3(_vec3(setpoint.velocity), params.v_max)
+    else:
+        v_cmd = _vec3(_clip_norm(command_velocity(state, setpoint, params), params.v_max))
+    v1, v_integral = _approach3(state.velocity, v_cmd, params.tau_v, params.a_max, dt)
     x, y, z = state.position
     return VehicleState((v_integral[0] + x, v_integral[1] + y, v_integral[2] + z), v1)
 
@@ -324,6 +327,15 @@ def _clip_norm(v: tuple[float, ...], limit: float) -> tuple[float, ...]:
     if n <= limit:
         return tuple(v)
     return tuple(c * limit / n for c in v)
+
+
+def _clip_norm3(v: Vec3, limit: float) -> Vec3:
+    """:func:`_clip_norm` for 3-vectors, unrolled (the same floats: a unit test compares)."""
+    c0, c1, c2 = v
+    n = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+    if n <= limit:
+        return v
+    return (c0 * limit / n, c1 * limit / n, c2 * limit / n)
 
 
 def _axpy(a: float, x: tuple[float, ...], y: tuple[float, ...]) -> tuple[float, ...]:

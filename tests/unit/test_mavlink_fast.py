@@ -9,7 +9,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink2
 
-from deploy.mavlink_fast import HOT_TYPES, decode_frame
+from deploy.mavlink_fast import HOT_TYPES, decode_frame, pack_frame
 
 _f32 = st.floats(width=32, allow_nan=False)
 _u8 = st.integers(0, 255)
@@ -98,3 +98,35 @@ def test_everything_else_is_left_to_pymavlink():
         mavlink2.MAVLINK_MSG_ID_HEARTBEAT,
         mavlink2.MAVLINK_MSG_ID_COMMAND_ACK,
     }
+
+
+@given(sysid=_u8, compid=_u8, seq=_u8, mask=st.integers(0, 0xFFFF), frame=_u8,
+       values=st.lists(_f32, min_size=11, max_size=11), boot=st.integers(0, 2**32 - 1),
+       target=_u8)
+def test_a_setpoint_packs_byte_for_byte_as_pymavlink_packs_it(
+    sysid, compid, seq, mask, frame, values, boot, target
+):
+    mav = _sender(sysid, compid, seq)
+    fields = (boot, target, 1, frame, mask, *values)
+    ref = mavlink2.MAVLink_set_position_target_local_ned_message(*fields).pack(mav)
+    assert pack_frame(mav, mavlink2.MAVLink_set_position_target_local_ned_message, fields) == ref
+    assert mav.seq == seq  # the sender counts its sequence, as with pymavlink's pack
+
+
+@given(sysid=_u8, seq=_u8, values=st.lists(_f32, min_size=6, max_size=6),
+       boot=st.integers(0, 2**32 - 1))
+def test_telemetry_packs_byte_for_byte_as_pymavlink_packs_it(sysid, seq, values, boot):
+    mav = _sender(sysid, 1, seq)
+    fields = (boot, *values)
+    ref = mavlink2.MAVLink_local_position_ned_message(*fields).pack(mav)
+    assert pack_frame(mav, mavlink2.MAVLink_local_position_ned_message, fields) == ref
+    zeros = (0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # a payload of zeros keeps one byte
+    assert pack_frame(mav, mavlink2.MAVLink_local_position_ned_message, zeros) == (
+        mavlink2.MAVLink_local_position_ned_message(*zeros).pack(mav))
+
+
+def test_a_signing_sender_or_a_cold_type_is_left_to_pymavlink():
+    mav = _sender(1, 1, 0)
+    assert pack_frame(mav, mavlink2.MAVLink_command_long_message, (1,) * 11) is None
+    mav.signing.sign_outgoing = True
+    assert pack_frame(mav, mavlink2.MAVLink_local_position_ned_message, (0,) * 7) is None

@@ -13,6 +13,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from world import frames
 from world.offboard import (
     Arm,
+    Counters,
     Disarm,
     FlightMode,
     GuidanceKind,
@@ -435,3 +436,23 @@ def test_pure_modules_load_no_transport():
         [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60
     )
     assert out.stdout.strip() == "[]"
+
+
+@pytest.mark.parametrize("name", sorted(PREFIX))
+def test_a_setpoint_changes_only_what_it_should(name):
+    """The setpoint path builds its state field by field (it runs for every setpoint): the
+    result must be what ``replace`` gives, and a field added to the state must be added
+    there too (this test names them all)."""
+    from dataclasses import fields, replace
+
+    assert [f.name for f in fields(OffboardState)] == [
+        "phase", "mode", "epoch", "last_setpoint", "last_setpoint_t", "counters"]
+    assert [f.name for f in fields(Counters)] == [
+        "setpoints", "commands", "denied", "watchdog_holds", "watchdog_lands"]
+    state = at(name)
+    new, ack = handle(state, sp(10.25))
+    c = replace(state.counters, setpoints=state.counters.setpoints + 1)
+    expected = replace(state, last_setpoint=V, last_setpoint_t=10.25, counters=c)
+    if expected.phase is Phase.HOLD:
+        expected = replace(expected, phase=Phase.OFFBOARD, epoch=expected.epoch + 1)
+    assert ack is None and new == expected

@@ -18,6 +18,8 @@ from world.vehicle import (
     VelocitySetpoint,
     _approach,
     _approach3,
+    _clip_norm,
+    _clip_norm3,
     hold_here,
     is_landed,
     land_here,
@@ -289,3 +291,8 @@ def test_the_unrolled_approach_covers_every_leg():
         assert _approach3((0.0, 0.0, 0.0), xt, 0.15, 4.0, 0.005) == _approach(
             (0.0, 0.0, 0.0), xt, 0.15, 4.0, 0.005
         )
+
+
+@given(v=_vec, limit=st.one_of(st.floats(0.01, 30.0), st.just(math.inf)))
+def test_the_unrolled_clip_gives_the_same_floats_bit_for_bit(v, limit):
+    assert _clip_norm3(v, limit) == _clip_norm(v, limit)
