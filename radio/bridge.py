@@ -307,12 +307,11 @@ class Bridge:
         """Everything due for one vehicle at ``now``, then its next due time."""
         link, t = v.link, v.transport
         v.woken = False
-        if v.readable or v.quiet or t.input_due(now):
+        if v.readable or t.input_due(now):
             v.readable = False
             link.poll(now)
             self._observe(v, now)
         if self.stopping:
-            self._quiet(v, False)
             link.keepalive(now)
             t.flush(now)
             v.due = min(link.next_wakeup(now), t.next_due())
@@ -344,27 +343,6 @@ class Bridge:
         if link.state is LinkState.FAILED and v.watchdog.state is not Stream.STOPPED:
             due = min(due, v.retry_at)
         v.due = due
-        self._quiet(
-            v,
-            not self.telemetry_poses
-            and link.state is LinkState.READY
-            and v.watchdog.state is Stream.FRESH,
-        )
-
-    def _quiet(self, v: Vehicle, quiet: bool) -> None:
-        """While a READY vehicle's commands stream fresh, its telemetry does not wake the loop:
-        each command does (50-100 a second), and the vehicle's socket is read then; the
-        watchdog's deadline wakes the loop when the commands stop, and the socket wakes it
-        again from then on. Woken by every LOCAL_POSITION_NED too, the bridge of a fleet of
-        50 woke some 2,500 times a second more. Not with ``pose_source = "telemetry"``: then
-        the telemetry is the agents' poses, forwarded as soon as it arrives."""
-        if quiet is v.quiet:
-            return
-        v.quiet = quiet
-        if quiet:
-            self.selector.unregister(v.link.fileno())
-        else:
-            self.selector.register(v.link.fileno(), selectors.EVENT_READ, v)
 
     def _observe(self, v: Vehicle, now: float) -> None:
         link = v.link

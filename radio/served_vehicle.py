@@ -29,7 +29,6 @@ class Vehicle:
     latency_before_start: LatencyWindow
     readable: bool = False
     woken: bool = False
-    quiet: bool = False  # its socket does not wake the loop (commands do): see Bridge._quiet
     due: float = 0.0
     # start-up
     failed_noted: bool = False

@@ -169,7 +169,6 @@ class World:
         self.rejected: Counter[str] = Counter()
         self.last_reject = ""
         self.frames = 0
-        self.turns = 0  # of the loop: each wake-up (ticks, bearing queries, stops)
         self.entities: list[Any] = []
         self.metrics_pub: Any = None
         self.vehicle_pubs: dict[int, Any] = {}
@@ -241,15 +240,9 @@ class World:
         dt = self.dt
         max_steps = max(1, int(MAX_CATCHUP_S / dt))
         sel = selectors.SelectSelector()  # select(2): microsecond timeouts (epoll: ms)
-        sel.register(self.inbox.wake_r, selectors.EVENT_READ, self._on_wake)
-        # The vehicles' sockets do not wake the loop: what arrives between two ticks acts at
-        # the next one anyway (the dynamics and the watchdog run at the ticks), so each tick
-        # reads the sockets that are readable then, with one select(2) for all of them.
-        # Woken for every setpoint instead, the world of a fleet of 50 woke 2,500 times a
-        # second more than its 200 ticks.
-        vsel = selectors.SelectSelector()
         for em in self.emulated:
-            vsel.register(em.vehicle, selectors.EVENT_READ, em.vehicle.poll)
+            sel.register(em.vehicle, selectors.EVENT_READ, em.vehicle.poll)
+        sel.register(self.inbox.wake_r, selectors.EVENT_READ, self._on_wake)
         vehicles = [em.vehicle for em in self.emulated]
         every = self.cfg.rates.world_hz / self.cfg.rates.mocap_hz  # ticks per mocap frame
         gc.freeze()  # start-up objects leave the collector's generations: shorter gen-2 pauses
@@ -265,7 +258,6 @@ class World:
         deadline = t0 + dt
         try:
             while not self.inbox.stop:
-                self.turns += 1
                 now = time.monotonic()
                 for key, _ in sel.select(max(0.0, deadline - now)):
                     key.data(time.monotonic() + self.offset)
@@ -279,9 +271,6 @@ class World:
                     deadline = t0 + (k + 1) * dt
                 if now < deadline or self.inbox.stop:
                     continue
-                if self.emulated:
-                    for key, _ in vsel.select(0.0):  # what arrived since the last tick
-                        key.data(time.monotonic() + self.offset)
                 steps = max(k + 1, int((now - t0) / dt)) - k  # ticks due, >= 1
                 skipped = max(0, steps - max_steps)
                 if skipped:  # a stall: time jumps, the vehicles stand still through it
@@ -301,7 +290,6 @@ class World:
                 deadline = t0 + (k + 1) * dt
         finally:
             sel.close()
-            vsel.close()
 
     def _tick_work(self, t: float, now: float) -> None:
         """Everything but the dynamics and the captures, at the tick's mission time ``t`` [s]."""
@@ -487,7 +475,6 @@ class World:
         """The ``world/main`` metrics (at most ``wire.METRICS_MAX`` entries)."""
         values: dict[str, wire.MetricValue] = {"t": round(self.t_state, 6)}
         values.update(self.stats.snapshot(now, time.process_time()))
-        values["loop.turns"] = self.turns
         values["vehicles.emulated"] = len(self.emulated)
         values["vehicles.real"] = len(self.real)
         totals = Counter[str]()

@@ -289,49 +289,6 @@ def test_commands_fly_then_hold_stop_land_reengage_and_land_on_sigint(
     assert report["vehicles"]["1"]["link"]["acks_received"] >= 4
 
 
-def test_fresh_commands_read_the_telemetry_without_being_woken_by_it(
-    deployment: Deployment,
-) -> None:
-    """While a vehicle's commands stream fresh, its LOCAL_POSITION_NED (50/s per vehicle) is
-    read when a command wakes the loop instead of waking the loop itself: the loop turns about
-    as often as the commands come (20/s for the two vehicles together here, plus the status
-    and metrics timers), not 100 times more a second, and every datagram is still read. Once
-    the commands stop, the sockets wake the loop again."""
-    dep = deployment
-
-    def window(seconds: float, stream: bool) -> tuple[float, float]:
-        """(loop turns, telemetry datagrams read) per second over ``seconds``."""
-        first = wait_until(lambda: next(reversed(list(iter_queue(dep.metrics))), None), 3.0,
-                           "radio metrics")
-        if stream:
-            dep.stream({1: (0.1, 0.0), 2: (0.0, 0.1)}, duration=seconds)
-        else:
-            time.sleep(seconds)
-        last = wait_until(lambda: next(reversed(list(iter_queue(dep.metrics))), None), 3.0,
-                          "radio metrics")
-        dt = last.t - first.t
-        v0, v1 = first.values, last.values
-        return ((v1["loop_iterations"] - v0["loop_iterations"]) / dt,
-                (v1["mavlink.telemetry_received"] - v0["mavlink.telemetry_received"]) / dt)
-
-    with vehicles_on_consecutive_ports([(0.0, 0.0, 1.0), (2.0, 0.0, 1.0)]) as (v1, _):
-        dep.start_radio(v1.port)
-        dep.stream({1: (0.1, 0.0), 2: (0.0, 0.1)}, duration=0.5)  # both fresh
-        turns, telemetry = window(3.0, stream=True)
-        # two vehicles x 50 LOCAL_POSITION_NED a second, all read (the window's edges
-        # are the metrics' 1 s ticks: +-1 s of 100/s over ~3-4 s)
-        assert telemetry > 70, telemetry
-        # 20 command batches + 10 statuses + 1 metrics a second, and each vehicle's
-        # keep-alive; woken by every datagram too, the loop turned twice as often
-        assert turns < 80, turns  # here ~52; ~102 when the telemetry woke it
-        time.sleep(2.5)  # the commands are stale: the watchdog stops streaming
-        turns, telemetry = window(2.0, stream=False)
-        assert telemetry > 70, telemetry  # the sockets wake the loop again
-        # no commands, no streaming: only the two vehicles' telemetry (sent together, 50/s)
-        # wakes the loop this often (~70 here; status and metrics alone would be 11/s)
-        assert turns > 40, turns
-
-
 def iter_queue(q: queue.SimpleQueue[Any]) -> Iterator[Any]:
     while True:
         try:

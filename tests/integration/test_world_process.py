@@ -316,38 +316,6 @@ def test_mavlink_flight_moves_the_mocap_pose(lab: Lab) -> None:
     assert start.z == pytest.approx(lab.cfg.vehicles.altitude_m, abs=1e-6)
 
 
-def test_setpoints_act_at_the_ticks_without_waking_the_world(lab: Lab) -> None:
-    """The vehicles' sockets are read at each tick, not whenever a datagram arrives: with
-    setpoints coming at 400/s, twice the tick rate, the loop still turns about once a tick
-    (each setpoint woke it before: ~600 turns a second), and the vehicle flies them."""
-    port = lab.cfg.vehicles.port(2)
-    with subscribed(lab.session, wire.metrics_key(lab.p, "world", "main")) as metrics, \
-            mavlink2_client(port) as conn:
-        pilot = Pilot(conn, 2, (0.4, 0.0, 0.0))  # north
-        conn.mav.heartbeat_send(mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
-                                mavlink2.MAV_STATE_ACTIVE)
-        pilot.fly_for(0.2)
-        assert pilot.command(mavlink2.MAV_CMD_DO_SET_MODE,
-                             mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0) == 0
-        assert pilot.command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == 0
-        m0 = first(metrics, lambda m: True, wire.Metrics, 3.0)
-        end, sent = time.monotonic() + 2.5, 0
-        while time.monotonic() < end:
-            conn.mav.set_position_target_local_ned_send(
-                0, 2, 1, mavlink2.MAV_FRAME_LOCAL_NED, VELOCITY_MASK,
-                0, 0, 0, 0.4, 0.0, 0.0, 0, 0, 0, 0, 0)
-            sent += 1
-            time.sleep(0.0025)
-        base = m0.values["veh.setpoints"]
-        # every setpoint read (and counted) by the vehicle, none lost to the late reading
-        m1 = first(metrics, lambda m: m.values["veh.setpoints"] - base >= sent, wire.Metrics,
-                   3.0)
-    turns = (m1.values["loop.turns"] - m0.values["loop.turns"]) / (m1.t - m0.t)
-    ticks = lab.cfg.rates.world_hz
-    assert sent / 2.5 > 1.5 * ticks, sent  # the pilot outpaced the ticks
-    assert turns < 1.3 * ticks, (turns, ticks)
-
-
 def test_sensor_and_link_impairments(lab: Lab) -> None:
     """Mocap latency + link delay, dropout and noise; bearing noise, reply delay and loss."""
     fleet = f"{lab.fleet}i"
