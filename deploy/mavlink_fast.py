@@ -52,6 +52,8 @@ _HEADER_V2: Final = struct.Struct("<BBBBBBBHB")
 def decode_frame(data: bytes) -> mavlink2.MAVLink_message | None:
     """The message if ``data`` is exactly one unsigned MAVLink 2 frame of a :data:`HOT_TYPES`
     type with a good CRC; ``None`` for anything else (parse it with pymavlink then)."""
+    if not isinstance(data, bytes):
+        data = bytes(data)  # the CRC's C code takes bytes
     n = len(data)
     if n < HEADER_LEN + CRC_LEN or data[0] != _MAGIC_V2 or data[2] != 0:
         return None  # not MAVLink 2, or incompatible flags (signing) set

@@ -92,6 +92,7 @@ def test_everything_else_is_left_to_pymavlink():
     for junk in (b"", b"\xfd", good[:-1], good + good, good + b"\x00", bad_crc, signed, other, v1,
                  b"\x00" * len(good)):
         assert decode_frame(junk) is None, junk
+    assert decode_frame(bytearray(good)) is not None  # a buffer that is not bytes decodes too
     assert {cls.id for cls in HOT_TYPES} == {
         mavlink2.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
         mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
