@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import math
 import queue
 import signal
 import sys
@@ -317,50 +316,11 @@ def main(
             # world, links.command and links.mavlink by the radio bridge: each link once.
         )
 
-        shell_lock = threading.Lock()  # the shell: the loop, or one of Zenoh's callbacks
-        planned_wake = [-math.inf]  # when the loop's wait ends; -inf while it is awake
-        # a pose is fresh within one pose period of the latency configured for the mocap
-        fresh_s = (
-            cfg.rates.agent_pose_period + cfg.sensors.mocap_latency_s + cfg.links.mocap.delay_s
-        )
-        answered = [0]  # poses answered in Zenoh's callback
-
-        def answer_now(pose: wire.Pose) -> bool:
-            """Answer ``pose`` in Zenoh's callback if it is fresh and the shell is free: no
-            wake-up of the loop for it. A pose a pose period later than the mocap's latency (a
-            newer one may wait behind it: the machine is behind), or one that finds the loop
-            at work, goes to the loop, which takes only the newest of those waiting; so does a
-            pose the recording samples (the recording is the loop's alone)."""
-            if not shell_lock.acquire(blocking=False):
-                return False
-            try:
-                now = clock.now()
-                if now - pose.t > fresh_s or not shell.takes_pose(pose):
-                    return False
-                if rec.enabled and (shell.counters.poses + 1) % 10 == 0:
-                    return False
-                shell.on_pose(now, pose)
-                answered[0] += 1
-                due = shell.next_wakeup(now)
-            finally:
-                shell_lock.release()
-            if due < planned_wake[0]:
-                inbox.put(("replied", None, None))  # work due before the loop's wake-up
-            return True
-
         def on_pose(sample: Any) -> None:
             try:
-                pose = wire.decode(sample.payload.to_bytes(), wire.Pose)
+                inbox.put(("pose", None, wire.decode(sample.payload.to_bytes(), wire.Pose)))
             except wire.WireError:
                 inbox.put(("bad", None, None))
-                return
-            try:
-                if answer_now(pose):
-                    return
-            except Exception as exc:  # the loop raises it, as if it were its own
-                inbox.put(("raise", None, exc))
-                return
-            inbox.put(("pose", None, pose))
 
         filters = {"status": StatusFilter(), "neighbour_status": StatusFilter()}
 
@@ -432,11 +392,10 @@ def main(
                 )
             elif kind == "bad":
                 bad += 1
-            elif kind == "raise":  # from a pose answered in Zenoh's callback
-                raise msg
 
         superseded = 0  # poses left out: a newer one waited in the same batch
         stop = False
+        shell_lock = threading.Lock()  # the shell: the loop, or a channel reply's callback
 
         def serve_reply(req_id: int, body: Any) -> None:
             with shell_lock:
@@ -449,12 +408,10 @@ def main(
             with shell_lock:
                 now = clock.now()
                 wait = min(max(shell.next_wakeup(now) - now, 0.0), 0.05)
-                planned_wake[0] = now + wait
             try:
                 batch = [inbox.get(timeout=wait)]
             except queue.Empty:
                 batch = []
-            planned_wake[0] = -math.inf  # awake: it re-plans before it waits again
             # whatever else has arrived meanwhile, handled before one tick, with only the
             # newest pose: a loop that falls behind catches up at once instead of answering
             # stale poses one by one
@@ -494,7 +451,6 @@ def main(
     out["bad_inputs"] = bad
     out["undecodable_replies"] = transport.bad_replies  # on the access channel
     out["poses_superseded"] = superseded
-    out["poses_answered_in_callback"] = answered[0]
     out["statuses_unchanged"] = {k: f.unchanged for k, f in filters.items()}
     out["gc"] = gc_pauses.as_dict()
     out["clock"] = {

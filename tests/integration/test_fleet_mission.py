@@ -103,17 +103,6 @@ def test_every_agent_reads_the_worlds_clock(mission):
         assert abs(clock["offset_s"]) <= clock["error_bound_s"] + 1e-4 < 2e-3
 
 
-def test_fresh_poses_are_answered_in_zenohs_callback(mission):
-    """On a machine that keeps up, an agent answers most of its poses in Zenoh's callback
-    (no wake-up of its loop for them); the others reach the loop, which counts what it
-    leaves out."""
-    cfg, _, _, _, m, _, _ = mission
-    for i in range(1, cfg.fleet.n + 1):
-        agent = m["processes"][f"agent-{i}"]
-        poses = agent["shell"]["poses"]
-        assert poses > 0 and agent["poses_answered_in_callback"] > 0.5 * poses, agent
-
-
 def test_simulator_and_distributed_run_agree(mission):
     """Same core, same start: β_i(t) of the processes follows the exact simulator's."""
     cfg, _, _, _, _, obs, _ = mission
