@@ -148,6 +148,16 @@ def _sink(
     events.put(("done", {"ages": ages, "bad": bad[0]}))
 
 
+def stop_all(stop: Any, procs: dict[str, Any], grace: float) -> None:
+    """Set ``stop``, give every process ``grace`` seconds to end, kill the ones that do not."""
+    stop.set()
+    for pr in procs.values():
+        pr.join(grace)
+        if pr.is_alive():
+            pr.kill()
+            pr.join(5)
+
+
 def _await(
     q: Any, count: int, procs: dict[str, Any], timeout: float = READY_TIMEOUT_S
 ) -> list[Any]:
@@ -206,12 +216,7 @@ def fleet_floor(
             window = time.monotonic() - t0
             cores = _cores(cpu0, {k: sum(w.cpu_times()[:2]) for k, w in watched.items()}, window)
         finally:
-            stop.set()
-            for pr in procs.values():
-                pr.join(10)
-                if pr.is_alive():
-                    pr.kill()
-                    pr.join(5)
+            stop_all(stop, procs, 10.0)
     ages = info["ages"]
     return {
         "n": n,

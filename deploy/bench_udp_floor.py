@@ -23,7 +23,7 @@ import struct
 import time
 from typing import Any, Final
 
-from deploy.bench_fleet_floor import READY_TIMEOUT_S, _await
+from deploy.bench_fleet_floor import READY_TIMEOUT_S, _await, stop_all
 from deploy.bench_runtime import _pct
 from deploy.ports import free_port
 
@@ -108,12 +108,7 @@ def udp_fleet_floor(n: int, duration: float = 10.0, hz: float = 100.0) -> dict[s
         window = time.monotonic() - t0
         cpu1 = {k: sum(p.cpu_times()[:2]) for k, p in watched.items()}
     finally:
-        stop.set()
-        for pr in procs.values():
-            pr.join(5)
-            if pr.is_alive():
-                pr.kill()
-                pr.join(5)
+        stop_all(stop, procs, 5.0)
     cores = {k: (cpu1[k] - cpu0[k]) / window for k in cpu0}
     echoes = sum(v for k, v in cores.items() if k.startswith("echo-"))
     ages_ms = sorted(a * 1e3 for a in ages)
