@@ -22,6 +22,7 @@ an acknowledgement is re-sent with the same row until acknowledged or superseded
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -34,6 +35,11 @@ from deploy import wire
 from deploy.linkmodel import DelayLine, LinkModel
 
 Vec = tuple[float, float]
+Commands = list[tuple[float, Vec]]  # (time sent, u) from the one in force at a pose's time
+
+POSE_HISTORY = 128
+"""Poses kept with the commands sent after each (over 1 s at 100 poses/s): a bearing measured
+before the latest pose arrived is paired with the pose of its own instant (:meth:`_y_at`)."""
 
 
 class Transport(Protocol):
@@ -66,6 +72,7 @@ class ShellCounters:
     bad_replies: int = 0
     pose_age_sum: float = 0.0  # Σ (arrival − capture) of poses [s]
     pose_age_max: float = 0.0
+    bearings_backdated: int = 0  # measured before the latest pose: paired from the history
 
 
 @dataclass(slots=True)
@@ -146,7 +153,11 @@ class AgentShell:
     _next_telemetry: float = -math.inf
     _cmd_seq: int = 0
     _u: Vec = (0.0, 0.0)
-    _commands: list[tuple[float, Vec]] = field(default_factory=list)  # (sent, u) since the pose
+    _commands: Commands = field(default_factory=list)  # (sent, u) since the pose
+    # (t, pose, the commands since it) of the poses before the latest
+    _history: deque[tuple[float, Vec, Commands]] = field(
+        default_factory=lambda: deque(maxlen=POSE_HISTORY)
+    )
     _started: bool = False
     _fresh_for: float = math.nan  # the τ_next a bearing was asked for (params.fresh_bearing)
     _last_loss: float = -math.inf
@@ -178,6 +189,8 @@ class AgentShell:
             self.counters.stale_poses += 1
             return
         self._pose_seq = pose.seq
+        if self._pose is not None:  # its command list is not appended to from here on
+            self._history.append((self._pose_t, self._pose, self._commands))
         # the commands since this pose, from the one in force when it was taken
         keep = [k for k, (t_k, _) in enumerate(self._commands) if t_k <= pose.t]
         self._commands = self._commands[keep[-1] if keep else 0 :] or [(pose.t, self._u)]
@@ -307,6 +320,20 @@ class AgentShell:
         assert self._pose is not None
         return predict_position(self._pose, self._pose_t, self._commands, t)
 
+    def _y_at(self, t: float) -> Vec:
+        """This agent's position at the past instant t of a measurement (9a): a bearing
+        measured before the latest pose arrived (its request or reply was late, the world
+        stalled) goes with the latest pose taken at or before t, dead-reckoned to t along the
+        commands sent after it, not with a pose from after t (at 1.8 m/s, 0.1 s is 0.18 m of
+        x̂).  Older than the history: the oldest pose kept."""
+        if t >= self._pose_t or not self._history:
+            return self._y(t)
+        self.counters.bearings_backdated += 1
+        for t_a, y_a, commands in reversed(self._history):
+            if t_a <= t:
+                return predict_position(y_a, t_a, commands, t)
+        return self._history[0][1]
+
     # ---------------------------------------------------------------- requests
     def _new_request(self, now: float, kind: str, **kw: Any) -> _Pending:
         self._next_id += 1
@@ -410,9 +437,11 @@ class AgentShell:
             if not isinstance(msg, wire.Bearing) or pend.pose is None:
                 self.counters.bad_replies += 1
                 return
-            y = self._y(msg.t)  # the pose at the instant the bearing was taken
+            y = self._y_at(msg.t)  # the pose at the instant the bearing was taken
             t_next = self.core.on_measurement(now, y, (msg.phi_x, msg.phi_y))
-            self._event(now, "measurement", f"next predicted at {t_next:.3f}")
+            after = 1e3 * (msg.t - self._pose_t)
+            self._event(now, "measurement", f"next predicted at {t_next:.3f}; bearing at t = "
+                        f"{msg.t:.3f}, {after:+.0f} ms after the latest pose")
         elif pend.kind == "row":
             self._access_busy = False
             if isinstance(msg, CloudRow):

@@ -68,6 +68,7 @@ class Probe:
         self.accesses: dict[int, list[AccessInfo]] = {}
         self.status: list[wire.VehicleStatus] = []
         self.telemetry: list[tuple[wire.AgentTelemetry, float]] = []
+        self.measurements: list[tuple[float, int, str]] = []  # (t, agent, detail)
         self.poses: dict[int, list[tuple[float, float, float, float]]] = {}
         self._inbox: queue.SimpleQueue[tuple[str, bytes, float]] = queue.SimpleQueue()
         self._session: Any = None
@@ -120,6 +121,8 @@ class Probe:
             e = wire.decode(data, wire.AgentEvent)
             if e.kind == "access" and (info := parse_access(e.t, e.detail)) is not None:
                 self.accesses.setdefault(e.agent, []).append(info)
+            elif e.kind == "measurement":
+                self.measurements.append((e.t, e.agent, e.detail))
         elif kind == "status":
             self.status.append(wire.decode(data, wire.VehicleStatus))
         elif kind == "telemetry":
@@ -351,8 +354,9 @@ def _run_once(
 
 
 def write_csv(rec: RunRecord) -> None:
-    """poses.csv, events.csv (accesses with their details included) and marks.json into the
-    run folder, for a post-mortem."""
+    """poses.csv, events.csv (accesses and bearing measurements with their details included),
+    telemetry.csv (each agent's estimates as it reported them) and marks.json into the run
+    folder, for a post-mortem."""
     with (rec.run_dir / "poses.csv").open("w") as fh:
         fh.write("t,agent,x,y\n")
         for i, ps in sorted(rec.observer.poses.items()):
@@ -362,7 +366,13 @@ def write_csv(rec: RunRecord) -> None:
         rows = [(t, a, k, d) for t, a, k, d in rec.observer.events]
         rows += [(x.t, i, "access", f"beta_hat={x.beta_hat} omega={x.omega} "
                   f"tau_next={x.tau_next}") for i, xs in rec.probe.accesses.items() for x in xs]
+        rows += [(t, a, "measurement", d) for t, a, d in rec.probe.measurements]
         fh.writelines(f"{t:.4f},{a},{k},\"{d}\"\n" for t, a, k, d in sorted(rows))
+    with (rec.run_dir / "telemetry.csv").open("w") as fh:
+        fh.write("t,agent,x_hat,y_hat,beta_hat,omega\n")
+        fh.writelines(f"{m.t:.4f},{m.agent},{m.x_hat:.5f},{m.y_hat:.5f},{m.beta_hat:.5f},"
+                      f"{m.omega:.5f}\n" for m, _ in sorted(rec.probe.telemetry,
+                                                         key=lambda r: (r[0].t, r[0].agent)))
     (rec.run_dir / "marks.json").write_text(json.dumps(rec.marks, indent=1))
 
 

@@ -39,6 +39,7 @@ class FakeNet:
         self.k = 0
         self.down = False
         self.bearing_down = False  # the bearing sensor's replies are lost
+        self.bearing_latency = None  # [s] the sensor's replies' own delay (None: ``latency``)
         self.log = []  # (time, agent, "bearing" | "row") of every request
         self.shells = []
 
@@ -50,7 +51,10 @@ class FakeNet:
                 if net.down and not isinstance(msg, wire.Bearing):
                     return  # the cloud is down; the bearing sensor is not
                 net.seq += 1
-                heapq.heappush(net.queue, (net.now + net.latency, net.seq, i, req_id, msg))
+                late = net.latency
+                if isinstance(msg, wire.Bearing) and net.bearing_latency is not None:
+                    late = net.bearing_latency
+                heapq.heappush(net.queue, (net.now + late, net.seq, i, req_id, msg))
 
             def request_bearing(self, req_id, msg):
                 net.log.append((net.now, i, "bearing"))
@@ -521,6 +525,22 @@ def test_with_fresh_bearings_every_download_waits_for_a_bearing_asked_for_it():
         assert asked and t - asked[-1] <= net.latency + 2 * net.dt + 1e-9
     sh = net.shells[0]
     assert sh.counters.bearing_requests >= sh.counters.downloads - 1
+
+
+@pytest.mark.parametrize("late", [0.1, 0.2])
+def test_a_bearing_answered_after_newer_poses_goes_with_the_pose_of_its_instant(late):
+    """The sensor measures at the request and its answer comes ``late`` seconds after, ten or
+    twenty poses later (a stalled world, a slow link; within the request timeout, 0.25 s).  (9a) pairs the bearing with the
+    position at the instant it was measured: paired with the latest pose instead, x̂ was off
+    by the flight since (about 1.8 m/s x 0.1 s = 0.18 m), and the orbit with it."""
+    net = fleet("B")
+    net.bearing_latency = late
+    net.run(40.0)
+    for sh in net.shells:
+        assert sh.counters.bearings_backdated == sh.core.counters.measurements > 20
+        # on the circle (9a) is exact: x̂ is off by the distance error alone
+        assert math.hypot(*sh.core.x_hat) < 0.02
+    assert_formation(net)
 
 
 def test_a_lost_bearing_does_not_stop_the_access():
