@@ -114,7 +114,8 @@ def _bench_runtime(args: argparse.Namespace) -> int:
 def _faults(args: argparse.Namespace) -> int:
     from deploy.faults import main
 
-    return main(Path(args.out), args.seed, args.only or (), Path(args.doc) if args.doc else None)
+    return main(Path(args.out), args.seed, args.only or (), Path(args.doc) if args.doc else None,
+                args.pauses)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -254,6 +255,11 @@ def build_parser() -> argparse.ArgumentParser:
     fa.add_argument("--seed", type=int, default=18, help="seed of starts and links (18)")
     fa.add_argument("--doc", metavar="FILE", help="also write the table into FILE (between "
                     "its faults-table markers), e.g. docs/FAULTS.md")
+    fa.add_argument("--pauses", metavar="SHARE,MIN_S,MAX_S",
+                    help="emulate a starved machine: during each mission, in spells of MIN_S-"
+                    "MAX_S seconds, stop each of the fleet's processes with probability SHARE "
+                    "(SIGSTOP), then let them run as long; e.g. 0.3,0.01,0.08 (default: off; "
+                    "also the environment variable CIRCUMNAV_FAULT_PAUSES)")
     fa.set_defaults(func=_faults)
 
     bench = sub.add_parser("bench", help="benchmarks (print figures and write JSON)")

@@ -148,6 +148,8 @@ def finish(
         if len(stalls) > len(waits):  # the last attempt stalled too, and no re-run was left
             note += f"; the run kept was starved too: {stalls[-1]}"
         notes = [*notes, note]
+    if "paused" in rec.extras:  # ``--pauses``: the run met a storm made on purpose
+        notes = [*notes, rec.extras["paused"]]
     return FaultResult(fault, parameters, outcome_of(all_checks), recovery_s, extra, lost,
                        "; ".join(notes), tuple(all_checks),
                        rec.wall_s if wall_s is None else wall_s, str(rec.run_dir))

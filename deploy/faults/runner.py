@@ -18,6 +18,7 @@ from typing import Any
 from agent.core.row import CloudRow
 from deploy import wire, zenoh_runtime
 from deploy.config import DeployConfig, load_config
+from deploy.faults import pauses
 from deploy.faults.analysis import AccessInfo, parse_access
 from deploy.faults.settings import (
     BASE_OVERRIDES,
@@ -327,16 +328,22 @@ def _run_once(
         rec = RunRecord(name, cfg, run_dir, fleet.observer, probe, dict(offsets or {}))
         with probe:
             todo = sorted(actions, key=lambda a: a.t)
-            while (now := fleet.mission_time()) < mission_s:
-                if todo and now >= todo[0].t:
-                    act = todo.pop(0)
-                    rec.marks[act.label] = fleet.mission_time()
-                    act.do(fleet, rec)
-                    rec.marks[act.label + ".done"] = fleet.mission_time()
-                    continue
-                until = todo[0].t if todo else mission_s
-                fleet.pump(max(0.0, min(0.1, until - now)))
-                probe.drain()
+            model = pauses.from_env()  # a starved machine on demand (``--pauses``)
+            with (pauses.Pauses(model, lambda: [c.pid for c in fleet.sup.children.values()])
+                  if model is not None else contextlib.nullcontext()) as paused:
+                while (now := fleet.mission_time()) < mission_s:
+                    if todo and now >= todo[0].t:
+                        act = todo.pop(0)
+                        rec.marks[act.label] = fleet.mission_time()
+                        act.do(fleet, rec)
+                        rec.marks[act.label + ".done"] = fleet.mission_time()
+                        continue
+                    until = todo[0].t if todo else mission_s
+                    fleet.pump(max(0.0, min(0.1, until - now)))
+                    probe.drain()
+            if model is not None and isinstance(paused, pauses.Pauses):
+                rec.extras["paused"] = (f"{model.describe()} ({paused.spells} spells, "
+                                        f"{paused.paused_s:.1f} process-seconds)")
             rec.marks["stop"] = fleet.mission_time()
             rec.pids = {k: c.pid for k, c in fleet.sup.children.items()}
             rec.codes = fleet.stop()

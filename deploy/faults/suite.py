@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from deploy.faults import pauses
 from deploy.faults.analysis import format_table
 from deploy.faults.cloud_agents import (
     agent_netns,
@@ -96,19 +98,28 @@ def write_doc(path: Path, block: str) -> None:
     path.write_text(text)
 
 
-def main(out: Path, seed: int = SEED, only: Sequence[str] = (), doc: Path | None = None) -> int:
+def main(out: Path, seed: int = SEED, only: Sequence[str] = (), doc: Path | None = None,
+         pause: str | None = None) -> int:
     """``circumnav faults``: run, print the table, write ``out/faults.md`` and
     ``out/faults.json`` (and the table into ``doc``); exit 1 if a scenario failed, 2 for an
-    unknown scenario name."""
+    unknown scenario name or bad ``pause`` (``SHARE,MIN_S,MAX_S``: see
+    :mod:`deploy.faults.pauses`)."""
     unknown = [x for x in only if x not in SCENARIOS]
     if unknown:
         print(f"error: --only {unknown[0]}: expected one of {', '.join(SCENARIOS)}",
               file=sys.stderr)
         return 2
+    if pause is not None:
+        try:
+            pauses.PauseModel.parse(pause)
+        except ValueError as exc:
+            print(f"error: --pauses {exc}", file=sys.stderr)
+            return 2
+        os.environ[pauses.ENV] = pause  # every run of the suite reads it
     out.mkdir(parents=True, exist_ok=True)
     rows = run_suite(out, seed, only)
     command = "circumnav faults" + "".join(f" --only {x}" for x in only) + (
-        f" --seed {seed}" if seed != SEED else "")
+        f" --seed {seed}" if seed != SEED else "") + (f" --pauses {pause}" if pause else "")
     block = table_block(rows, command)
     print()
     print(format_table(rows))
