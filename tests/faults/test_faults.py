@@ -225,6 +225,31 @@ def test_a_formation_that_holds_is_reported_short():
     assert check.ok and "gaps at the end" not in check.detail
 
 
+def test_a_run_leaves_its_estimates_and_measurements_for_a_post_mortem(tmp_path: Path):
+    """A CI run's folders vanish with its machine: what the checks saw must be in the files
+    (FAULTS.md §14 could not be told from the table alone)."""
+    from types import SimpleNamespace
+
+    rec = _record(0.0)
+    rec.run_dir = tmp_path
+    rec.observer = SimpleNamespace(poses={1: [(1.0, 2.0, 0.5)]}, events=[(2.0, 1, "start", "x")])
+    rec.probe.measurements = [
+        (11.2853, 4, "next predicted at 12.167; bearing at t = 11.174, -105 ms after the latest "
+                     "pose")]
+    faults.write_csv(rec)
+    events = (tmp_path / "events.csv").read_text().splitlines()
+    assert events[0] == "t,agent,kind,detail"
+    assert ('11.2853,4,measurement,"next predicted at 12.167; bearing at t = 11.174, -105 ms '
+            'after the latest pose"') in events
+    assert sum(",access," in e for e in events) == 10  # two per agent
+    tel = (tmp_path / "telemetry.csv").read_text().splitlines()
+    assert tel[0] == "t,agent,x_hat,y_hat,beta_hat,omega"
+    assert len(tel) == 1 + 15 and tel[1] == "26.0010,1,0.50000,0.00000,1.50000,2.00000"
+    assert [float(r.split(",")[0]) for r in tel[1:]] == sorted(
+        float(r.split(",")[0]) for r in tel[1:])  # in time order
+    assert (tmp_path / "poses.csv").read_text().splitlines()[1] == "1.0000,1,2.00000,0.50000"
+
+
 @pytest.mark.parametrize("omega", [0.5, 1.757, -1.0])
 def test_angular_rate_of_a_circle(omega):
     poses = [(k * 0.05, 2.0 + math.cos(omega * k * 0.05), 1.0 + math.sin(omega * k * 0.05))
