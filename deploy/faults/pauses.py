@@ -94,6 +94,11 @@ class Pauses:
         self._thread.join(timeout=2.0 + self.model.max_s)
         self._release()  # whatever the thread did or did not get to
 
+    def summary(self) -> str:
+        """What the run met, for its row's notes."""
+        return (f"{self.model.describe()} ({self.spells} spells, "
+                f"{self.paused_s:.1f} process-seconds)")
+
     def _signal(self, pgid: int, sig: signal.Signals) -> bool:
         with contextlib.suppress(ProcessLookupError, PermissionError):
             os.killpg(pgid, sig)

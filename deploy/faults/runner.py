@@ -329,8 +329,9 @@ def _run_once(
         with probe:
             todo = sorted(actions, key=lambda a: a.t)
             model = pauses.from_env()  # a starved machine on demand (``--pauses``)
-            with (pauses.Pauses(model, lambda: [c.pid for c in fleet.sup.children.values()])
-                  if model is not None else contextlib.nullcontext()) as paused:
+            paused = None if model is None else pauses.Pauses(
+                model, lambda: [c.pid for c in fleet.sup.children.values()])
+            with paused or contextlib.nullcontext():
                 while (now := fleet.mission_time()) < mission_s:
                     if todo and now >= todo[0].t:
                         act = todo.pop(0)
@@ -341,9 +342,8 @@ def _run_once(
                     until = todo[0].t if todo else mission_s
                     fleet.pump(max(0.0, min(0.1, until - now)))
                     probe.drain()
-            if model is not None and isinstance(paused, pauses.Pauses):
-                rec.extras["paused"] = (f"{model.describe()} ({paused.spells} spells, "
-                                        f"{paused.paused_s:.1f} process-seconds)")
+            if paused is not None:
+                rec.extras["paused"] = paused.summary()
             rec.marks["stop"] = fleet.mission_time()
             rec.pids = {k: c.pid for k, c in fleet.sup.children.items()}
             rec.codes = fleet.stop()

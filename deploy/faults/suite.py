@@ -115,9 +115,17 @@ def main(out: Path, seed: int = SEED, only: Sequence[str] = (), doc: Path | None
         except ValueError as exc:
             print(f"error: --pauses {exc}", file=sys.stderr)
             return 2
-        os.environ[pauses.ENV] = pause  # every run of the suite reads it
     out.mkdir(parents=True, exist_ok=True)
-    rows = run_suite(out, seed, only)
+    before = os.environ.get(pauses.ENV)
+    if pause is not None:
+        os.environ[pauses.ENV] = pause  # every run of the suite reads it
+    try:
+        rows = run_suite(out, seed, only)
+    finally:  # the caller's environment as it was
+        if before is None:
+            os.environ.pop(pauses.ENV, None)
+        else:
+            os.environ[pauses.ENV] = before
     command = "circumnav faults" + "".join(f" --only {x}" for x in only) + (
         f" --seed {seed}" if seed != SEED else "") + (f" --pauses {pause}" if pause else "")
     block = table_block(rows, command)

@@ -530,9 +530,10 @@ def test_with_fresh_bearings_every_download_waits_for_a_bearing_asked_for_it():
 @pytest.mark.parametrize("late", [0.1, 0.2])
 def test_a_bearing_answered_after_newer_poses_goes_with_the_pose_of_its_instant(late):
     """The sensor measures at the request and its answer comes ``late`` seconds after, ten or
-    twenty poses later (a stalled world, a slow link; within the request timeout, 0.25 s).  (9a) pairs the bearing with the
-    position at the instant it was measured: paired with the latest pose instead, x̂ was off
-    by the flight since (about 1.8 m/s x 0.1 s = 0.18 m), and the orbit with it."""
+    twenty poses later (a stalled world, a slow link; within the request timeout, 0.25 s).
+    (9a) pairs the bearing with the position at the instant it was measured: paired with the
+    latest pose instead, x̂ was off by the flight since (about 1.8 m/s x 0.1 s = 0.18 m), and
+    the orbit with it."""
     net = fleet("B")
     net.bearing_latency = late
     net.run(40.0)
