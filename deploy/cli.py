@@ -247,7 +247,10 @@ def build_parser() -> argparse.ArgumentParser:
         description="Runs a baseline fleet and each fault scenario of deploy/faults/ (cloud "
         "loss and bursts, cloud and agent kills, partitions, radio loss and cuts, mocap gaps, "
         "clock offsets, bad configurations), prints the results table and writes "
-        "OUT/faults.md and OUT/faults.json. Exit status 1 if a scenario failed.",
+        "OUT/faults.md and OUT/faults.json. A scenario that failed while the machine was "
+        "starved (the world's loop late, or the hypervisor taking >= 10 % of the CPUs) is "
+        "made again once it is quiet, at most twice; the row says so. Exit status 1 if a "
+        "scenario failed.",
     )
     fa.add_argument("--only", action="append", metavar="NAME",
                     help="run only this scenario (repeatable); the baseline runs if needed")

@@ -96,6 +96,10 @@ from deploy.faults.configs import (  # noqa: F401
     missing_vehicle,
     run_up,
 )
+from deploy.faults.rerun import (  # noqa: F401
+    made_again_if_starved,
+    until_judged,
+)
 from deploy.faults.results import (  # noqa: F401
     Check,
     FaultResult,
@@ -124,11 +128,13 @@ from deploy.faults.settings import (  # noqa: F401
     LOOSE,
     MISSION_S,
     NOISY,
+    QUIET_STEAL_PCT,
     QUIET_WAIT_S,
     RERUNS,
     SEED,
     STALL_LATE_MEAN_MS,
     STALL_OVERRUN_FRACTION,
+    STALL_STEAL_PCT,
     TAIL_S,
     TOL,
     N,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 from agent.core.geometry import TWO_PI
 from deploy.faults.analysis import (
@@ -132,27 +133,25 @@ def finish(
     tol: float = TOL,
     wall_s: float | None = None,
     mission: Check | None = None,
+    also: Sequence[RunRecord] = (),
 ) -> FaultResult:
     """The row of a fleet scenario: the mission check (default: the formation at ``tol``),
-    its own checks, then data and processes."""
+    its own checks, then data and processes.  ``also``: the scenario's other fleet runs
+    (their stalls are the row's too)."""
     data, lost = data_check(rec)
     first = mission if mission is not None else formation_check(rec, tol)
     all_checks = [first, *checks, data, process_check(rec)]
     # over the baseline's mission only: a scenario given longer to recover is not charged for it
     extra = rec.accesses(base.marks["stop"]) - base.accesses() if base is not None else None
-    stalls, waits = rec.extras.get("stalls", []), rec.extras.get("quiet_waits", [])
-    if stalls:
-        note = f"re-run {len(waits)}x: {stalls[0]}"
-        if waits:
-            note += f" (the last re-run waited: {waits[-1]})"
-        if len(stalls) > len(waits):  # the last attempt stalled too, and no re-run was left
-            note += f"; the run kept was starved too: {stalls[-1]}"
-        notes = [*notes, note]
+    stalls = tuple(f"{r.name}: {r.extras['stall']}" for r in (rec, *also) if r.extras.get("stall"))
+    notes = [*notes, *(f"starved run {why}" for why in stalls)]
+    if rec.extras.get("reran"):  # the baseline's earlier attempts (deploy/faults/rerun.py)
+        notes.append(rec.extras["reran"])
     if "paused" in rec.extras:  # ``--pauses``: the run met a storm made on purpose
         notes = [*notes, rec.extras["paused"]]
     return FaultResult(fault, parameters, outcome_of(all_checks), recovery_s, extra, lost,
                        "; ".join(notes), tuple(all_checks),
-                       rec.wall_s if wall_s is None else wall_s, str(rec.run_dir))
+                       rec.wall_s if wall_s is None else wall_s, str(rec.run_dir), stalls)
 
 
 def link_totals(rec: RunRecord, link: str) -> dict[str, float]:

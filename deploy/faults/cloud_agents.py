@@ -21,6 +21,7 @@ from agent.core.geometry import TWO_PI
 from agent.core.row import CloudRow
 from deploy.faults.analysis import angular_rate, fmt, recovery_time, speeds, window_errors
 from deploy.faults.checks import acked_by_agent, converge_time, finish, link_totals, timeouts
+from deploy.faults.rerun import made_again_if_starved, until_judged
 from deploy.faults.results import Check, FaultResult
 from deploy.faults.runner import (
     Action,
@@ -39,8 +40,12 @@ from deploy.up import Fleet
 
 
 def run_baseline(seed: int, out: Path) -> RunRecord:
-    """The fleet without a fault: the reference every scenario compares with."""
-    return run_fleet("baseline", fault_config(seed), out)
+    """The fleet without a fault: the reference every scenario compares with (made again if
+    it failed on a starved machine: :mod:`deploy.faults.rerun`)."""
+    base, _, note = until_judged(lambda o: run_fleet("baseline", fault_config(seed), o),
+                                 baseline_row, out)
+    base.extras["reran"] = note
+    return base
 
 
 def baseline_row(base: RunRecord) -> FaultResult:
@@ -84,6 +89,7 @@ def _cloud_loss(
     return finish(name, text, rec, base, checks, notes)
 
 
+@made_again_if_starved
 def cloud_loss(seed: int, out: Path, base: RunRecord) -> FaultResult:
     """Agent<->cloud: 20 % independent loss, 50 ± 20 ms delay (uniform), both legs."""
     link = {"loss_p": "0.2", "delay_s": "0.05", "jitter": '"uniform"', "jitter_scale_s": "0.02"}
@@ -91,6 +97,7 @@ def cloud_loss(seed: int, out: Path, base: RunRecord) -> FaultResult:
                        "links.cloud loss_p=0.2, delay 50±20 ms (uniform)")
 
 
+@made_again_if_starved
 def cloud_burst(seed: int, out: Path, base: RunRecord) -> FaultResult:
     """Agent<->cloud: Gilbert–Elliott bursts (good->bad 0.05, bad->good 0.25: mean burst of 4
     messages, 17 % loss on average), 50 ± 20 ms delay.
@@ -150,6 +157,7 @@ def ride_out_check(rec: RunRecord, agents: Sequence[int], t0: float, t1: float) 
                  + ", ".join(parts) + f"; worst {worst:.1%} (tolerance 5 %)")
 
 
+@made_again_if_starved
 def cloud_kill(seed: int, out: Path, base: RunRecord) -> FaultResult:
     """SIGKILL the cloud at FAULT_T, restart it 3 s later (same SQLite file)."""
     t_kill, t_back = FAULT_T, FAULT_T + 3.0
@@ -194,6 +202,7 @@ def cloud_kill(seed: int, out: Path, base: RunRecord) -> FaultResult:
                   f"t={t_back:.0f} s", rec, base, checks, notes, rec_s)
 
 
+@made_again_if_starved
 def agent_restart(seed: int, out: Path, base: RunRecord) -> FaultResult:
     """SIGKILL agent 3 at FAULT_T and start it again 1 s later."""
     victim, watcher = 3, 2  # agent 2's neighbour is agent 3 (j = i mod N + 1)
@@ -253,6 +262,7 @@ def off_plan(rec: RunRecord, agents: Sequence[int], t0: float, t1: float) -> int
     return late
 
 
+@made_again_if_starved
 def agent_partition(seed: int, out: Path, base: RunRecord) -> FaultResult:
     """Agent 3 alone cut off from the cloud for 6 s: a per-agent ``--set`` of its
     ``links.cloud.partitions`` (the cloud link model lives in the agent process)."""
@@ -435,6 +445,7 @@ def still_check(rec: RunRecord, agent: int, t0: float, t1: float, name: str) -> 
                  f"{vmax:.3f} m/s (< 0.1)")
 
 
+@made_again_if_starved
 def agent_netns(seed: int, out: Path, base: RunRecord) -> FaultResult:
     """Agent 3 in its own network namespace; its veth taken down for 3 s."""
     victim, t0, t1 = 3, FAULT_T, FAULT_T + 3.0

@@ -32,6 +32,8 @@ class FaultResult:
         checks: every assertion made.
         wall_s: wall-clock duration of the scenario [s].
         run_dir: where its run folders are.
+        stalls: why each of its fleet runs made on a starved machine does not count as a
+            quiet machine's (:func:`deploy.faults.runner.machine_stall`), by run.
     """
 
     fault: str
@@ -44,6 +46,7 @@ class FaultResult:
     checks: tuple[Check, ...] = ()
     wall_s: float = 0.0
     run_dir: str = ""
+    stalls: tuple[str, ...] = ()
 
     def check(self, name: str) -> Check:
         for c in self.checks:

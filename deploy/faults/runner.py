@@ -26,10 +26,11 @@ from deploy.faults.settings import (
     MISSION_S,
     QUIET_OVERSLEEP_P99_MS,
     QUIET_PROBE_S,
+    QUIET_STEAL_PCT,
     QUIET_WAIT_S,
-    RERUNS,
     STALL_LATE_MEAN_MS,
     STALL_OVERRUN_FRACTION,
+    STALL_STEAL_PCT,
     N,
 )
 from deploy.observer import Observer
@@ -220,59 +221,56 @@ def run_fleet(
     offsets: Mapping[int, float] | None = None,
     poses: bool = False,
     make_fleet: Callable[..., Fleet] = Fleet,
-    reruns: int = RERUNS,
 ) -> RunRecord:
     """Run the fleet ``cfg`` for ``mission_s`` seconds of mission time with ``actions``.
 
     ``offsets``: agents' clock offsets [s] (only to read their stamps; pass the matching
     ``--clock-offset`` in ``agent_args``).  Every wait is bounded: start-up by the fleet's
     readiness deadlines, the mission by ``mission_s``, actions by their own deadlines, the stop
-    by the supervisor's timeouts.  A run during which the machine did not keep up
-    (:func:`machine_stall`) is made again, at most ``reruns`` times, each once the machine
-    is quiet again (:func:`wait_for_quiet`); the record says why, and whether the run it
-    keeps was starved too.
+    by the supervisor's timeouts.  Whether the machine kept up meanwhile
+    (:func:`machine_stall`) is in ``extras["stall"]`` (None: it did); a scenario that fails
+    on a starved machine is made again (:mod:`deploy.faults.rerun`).
     """
-    why: list[str] = []
-    waits: list[str] = []
-    wall = 0.0
-    for attempt in range(reruns + 1):
-        if attempt:
-            waits.append(wait_for_quiet())
-        rec = _run_once(name if attempt == 0 else f"{name}-rerun{attempt}", cfg, out,
-                        mission_s, actions, agent_args, offsets, poses, make_fleet)
-        wall += rec.wall_s
-        stall = machine_stall(rec)
-        if stall is None:
-            break
-        why.append(stall)
-    rec.extras["stalls"] = why  # one per stalled attempt: the run kept was too if more
-    rec.extras["quiet_waits"] = waits  # than the re-runs, one wait each
-    rec.wall_s = wall
+    rec = _run_once(name, cfg, out, mission_s, actions, agent_args, offsets, poses, make_fleet)
+    rec.extras["stall"] = machine_stall(rec)
+    (rec.run_dir / "machine.json").write_text(json.dumps(
+        {"steal_pct": rec.extras.get("steal_pct"), "stall": rec.extras["stall"],
+         "world": rec.processes.get("world", {}).get("main", {})}, indent=1))
     return rec
 
 
 def wait_for_quiet(
-    max_wait_s: float = QUIET_WAIT_S, probe: Callable[[float], dict[str, Any]] | None = None
+    max_wait_s: float = QUIET_WAIT_S,
+    probe: Callable[[float], dict[str, Any]] | None = None,
+    steal: Callable[[], float | None] = lambda: steal_s(),
 ) -> str:
-    """Wait until the machine is quiet (``QUIET_PROBE_S`` of 1 ms sleeps: p99 oversleep at
-    most ``QUIET_OVERSLEEP_P99_MS``, none over 10 ms), at most ``max_wait_s`` [s]; what it
-    found, for the record.  ``probe``: the sleeping loop (default
-    :func:`deploy.bench_runtime.machine_floor`)."""
+    """Wait until the machine is quiet, at most ``max_wait_s`` [s]; what it found, for the
+    record.  Quiet: over ``QUIET_PROBE_S`` of 1 ms sleeps, p99 oversleep at most
+    ``QUIET_OVERSLEEP_P99_MS``, none over 10 ms, and the hypervisor took less than
+    ``QUIET_STEAL_PCT`` of the CPUs.  ``probe``: the sleeping loop (default
+    :func:`deploy.bench_runtime.machine_floor`); ``steal``: the CPU time stolen so far
+    [CPU s] (:func:`steal_s`)."""
     measure = probe
     if measure is None:
         from deploy.bench_runtime import machine_floor
 
         measure = machine_floor
     start = time.monotonic()
+    cpus = os.cpu_count() or 1
     while True:
+        t0, s0 = time.monotonic(), steal()
         seen = measure(QUIET_PROBE_S)
+        s1, dt = steal(), max(time.monotonic() - t0, 1e-9)
+        stolen = None if s0 is None or s1 is None else 100.0 * (s1 - s0) / (dt * cpus)
         quiet = (seen["oversleep_p99_ms"] <= QUIET_OVERSLEEP_P99_MS
-                 and seen["stalls_over_10ms"] == 0)
+                 and seen["stalls_over_10ms"] == 0
+                 and (stolen is None or stolen < QUIET_STEAL_PCT))
         waited = time.monotonic() - start
         if quiet or waited >= max_wait_s:
+            took = "" if stolen is None else f", the hypervisor took {stolen:.0f} %"
             return (f"{'quiet' if quiet else 'still busy'} after {waited:.0f} s (1 ms sleeps: "
                     f"p99 oversleep {seen['oversleep_p99_ms']:.2f} ms, "
-                    f"{seen['stalls_over_10ms']} over 10 ms)")
+                    f"{seen['stalls_over_10ms']} over 10 ms{took})")
 
 
 def steal_s() -> float | None:
@@ -287,13 +285,19 @@ def steal_s() -> float | None:
 
 
 def machine_stall(rec: RunRecord) -> str | None:
-    """Why the run does not count (the world's 200 Hz loop fell behind: every process was
-    starved), or None.  The share of the CPUs the hypervisor took meanwhile is added."""
+    """Why the run does not count as a quiet machine's, or None: the world's 200 Hz loop fell
+    behind (every process was starved), or the hypervisor took at least ``STALL_STEAL_PCT``
+    of the CPUs over the run (agents and radios can be starved while the world's loop still
+    wakes on time: FAULTS.md §15).  The share the hypervisor took is added to either."""
     why = _stall(rec)
     steal = rec.extras.get("steal_pct")
-    if why is not None and steal is not None:
-        why += f"; the hypervisor took {steal:.1f} % of the CPUs meanwhile"
-    return why
+    if steal is None:
+        return why
+    if why is not None:
+        return why + f"; the hypervisor took {steal:.1f} % of the CPUs meanwhile"
+    if steal >= STALL_STEAL_PCT:
+        return f"the hypervisor took {steal:.1f} % of the CPUs"
+    return None
 
 
 def _stall(rec: RunRecord) -> str | None:

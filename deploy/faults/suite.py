@@ -7,7 +7,7 @@ import math
 import os
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +24,7 @@ from deploy.faults.cloud_agents import (
     run_baseline,
 )
 from deploy.faults.configs import bad_config, missing_vehicle
+from deploy.faults.rerun import Scenario
 from deploy.faults.results import FaultResult
 from deploy.faults.runner import RunRecord
 from deploy.faults.settings import SEED
@@ -31,8 +32,6 @@ from deploy.faults.vehicles import clock_offset, mocap, radio_cut, radio_loss
 
 # =========================================================================== the suite
 
-
-Scenario = Callable[[int, Path, RunRecord], FaultResult]
 
 SCENARIOS: dict[str, tuple[Scenario, bool]] = {
     # name: (function, needs the baseline run)

@@ -6,6 +6,7 @@ import json
 import math
 import time
 from collections.abc import Mapping
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +22,7 @@ from deploy.faults.analysis import (
     window_errors,
 )
 from deploy.faults.checks import converge_time, data_check, finish, formation_check, process_check
+from deploy.faults.rerun import made_again_if_starved
 from deploy.faults.results import Check, FaultResult
 from deploy.faults.runner import RunRecord, fault_config, run_fleet
 from deploy.faults.settings import FAULT_T, LOOSE, NOISY, TAIL_S, TOL, N
@@ -32,6 +34,7 @@ def world_vehicle(rec: RunRecord, i: int, key: str) -> Any:
     return rec.processes.get("world", {}).get("vehicles", {}).get(str(i), {}).get(key)
 
 
+@made_again_if_starved
 def radio_loss(seed: int, out: Path, base: RunRecord) -> FaultResult:
     """Radio <-> vehicle MAVLink: 30 % loss and 100 ms delay each way, the whole run."""
     cfg = fault_config(seed, {"links.mavlink.loss_p": "0.3", "links.mavlink.delay_s": "0.1"})
@@ -58,6 +61,7 @@ def radio_loss(seed: int, out: Path, base: RunRecord) -> FaultResult:
                   notes, tol=LOOSE)
 
 
+@made_again_if_starved
 def radio_cut(seed: int, out: Path, base: RunRecord) -> FaultResult:
     """Radio <-> vehicle MAVLink cut completely for 3 s (every vehicle)."""
     t0, t1 = FAULT_T, FAULT_T + 3.0
@@ -117,6 +121,7 @@ def radio_cut(seed: int, out: Path, base: RunRecord) -> FaultResult:
 # --------------------------------------------------------------------------- motion capture
 
 
+@made_again_if_starved
 def mocap(seed: int, out: Path, base: RunRecord) -> FaultResult:
     """Mocap noise 1 cm, 30 % of frames dropped, and 400 ms gaps every 2.5 s from t = 4 s."""
     gaps = [[t, t + 0.4] for t in (4.0, 6.5, 9.0, 11.5)]
@@ -206,6 +211,7 @@ def offsets_of(rec: RunRecord) -> dict[int, float]:
             for i in range(1, rec.n + 1)}
 
 
+@made_again_if_starved
 def clock_offset(seed: int, out: Path, base: RunRecord) -> FaultResult:
     """Agents' clocks skewed by tens of ms (``--clock-offset``): the bias of β̂ and of the
     formation with ``clock.sync`` off, then the mitigation: the same skew with the agents
@@ -270,7 +276,5 @@ def clock_offset(seed: int, out: Path, base: RunRecord) -> FaultResult:
     res = finish("clock_offset", "--clock-offset agent 2 +60 ms, agent 4 -40 ms; clock.sync "
                  "off, then on", rec, base, checks, notes,
                  wall_s=time.monotonic() - start,
-                 mission=formation_check(rec2, TOL, "formation_synced_run"))
-    return FaultResult(res.fault, res.parameters, res.outcome, res.recovery_s,
-                       res.extra_accesses, res.data_lost + lost2, res.notes, res.checks,
-                       res.wall_s, res.run_dir)
+                 mission=formation_check(rec2, TOL, "formation_synced_run"), also=[rec2])
+    return replace(res, data_lost=res.data_lost + lost2)

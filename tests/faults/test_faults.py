@@ -58,25 +58,81 @@ def test_acked_uploads(accesses, retries, ends, rejects, expected):
 
 
 @pytest.mark.parametrize(
-    ("world", "stalled"),
+    ("world", "steal", "stalled"),
     [
-        ({"tick.ticks": 6000, "tick.overruns": 44, "tick.late_mean_ms": 0.56}, None),  # 0.73 %
-        ({"tick.ticks": 6000, "tick.overruns": 3, "tick.late_mean_ms": 0.2}, None),  # a quiet run
+        ({"tick.ticks": 6000, "tick.overruns": 44, "tick.late_mean_ms": 0.56}, 0.4, None),  # 0.73 %
+        ({"tick.ticks": 6000, "tick.overruns": 3, "tick.late_mean_ms": 0.2}, 0.4, None),  # quiet
         # the CI run of 2026-12-19: starved throughout, though late by 1.7 ms on average only
-        ({"tick.ticks": 6659, "tick.overruns": 443, "tick.late_mean_ms": 1.71}, "starved"),
-        ({"tick.ticks": 6000, "tick.overruns": 10, "tick.late_mean_ms": 3.5}, "stalled"),
-        ({"tick.ticks": 6000, "tick.skipped_steps": 40}, "stalled"),
-        ({}, None),  # the world left no metrics: nothing to tell a stall by
+        ({"tick.ticks": 6659, "tick.overruns": 443, "tick.late_mean_ms": 1.71}, 12.5, "starved"),
+        ({"tick.ticks": 6000, "tick.overruns": 10, "tick.late_mean_ms": 3.5}, 12.5, "stalled"),
+        ({"tick.ticks": 6000, "tick.skipped_steps": 40}, 12.5, "stalled"),
+        # the world's loop on time, but the hypervisor took an eighth of the CPUs
+        ({"tick.ticks": 6000, "tick.overruns": 3, "tick.late_mean_ms": 0.2}, 12.5, "hypervisor"),
+        ({"tick.ticks": 6000, "tick.overruns": 3, "tick.late_mean_ms": 0.2}, None, None),
+        ({}, 0.4, None),  # the world left no metrics: nothing to tell a stall by
     ],
 )
-def test_a_run_on_a_starved_machine_is_made_again(world, stalled):
+def test_a_run_on_a_starved_machine_is_told_apart(world, steal, stalled):
     from types import SimpleNamespace
 
+    extras = {} if steal is None else {"steal_pct": steal}
     why = faults.machine_stall(SimpleNamespace(processes={"world": {"main": world}},
-                                               extras={"steal_pct": 12.5}))
+                                               extras=extras))
     assert (why is None) == (stalled is None)
     if stalled:
         assert stalled in why and "hypervisor took 12.5 %" in why
+
+
+def _row_of(outcome: str, stalls: tuple[str, ...] = (), wall_s: float = 10.0,
+            notes: str = "n") -> FaultResult:
+    checks = (faults.Check("formation", outcome == "pass", "0.127 m"),)
+    return FaultResult("x", "p", outcome, math.nan, 0, 0, notes, checks, wall_s, "d", stalls)
+
+
+@pytest.mark.parametrize(
+    ("rows", "made", "kept_note"),
+    [
+        # a pass stands, starved or not; a failure on a machine that kept up stands
+        ([_row_of("pass", ("x: the hypervisor took 30 %",))], 1, None),
+        ([_row_of("fail")], 1, None),
+        ([_row_of("skip", ("x: starved",))], 1, None),
+        # a failure on a starved machine is made again, until it passes ...
+        ([_row_of("fail", ("x_synced: machine starved (6.4 %)",)), _row_of("pass")], 2,
+         "made 2x: attempt 1 failed formation on a starved machine (x_synced: machine starved "
+         "(6.4 %)), the next waited: quiet after 2 s"),
+        # ... or fails on a quiet one, or no re-run is left: the last is kept
+        ([_row_of("fail", ("a",)), _row_of("fail")], 2, "made 2x"),
+        ([_row_of("fail", ("a",)), _row_of("fail", ("b",)), _row_of("fail", ("c",)),
+          _row_of("pass")], 3, "made 3x"),
+    ],
+)
+def test_a_scenario_that_failed_on_a_starved_machine_is_made_again(tmp_path, rows, made,
+                                                                  kept_note):
+    outs: list[Path] = []
+    waits: list[int] = []
+
+    def attempt(out: Path) -> FaultResult:
+        outs.append(out)
+        return rows[len(outs) - 1]
+
+    def wait() -> str:
+        waits.append(1)
+        return "quiet after 2 s"
+
+    _, row, note = faults.until_judged(attempt, lambda r: r, tmp_path, reruns=2, wait=wait)
+    assert outs == [tmp_path] + [tmp_path / f"rerun{k}" for k in range(1, made)]
+    assert len(waits) == made - 1
+    assert row.outcome == rows[made - 1].outcome
+    if kept_note is None:
+        assert note == "" and row == rows[0]
+    else:
+        assert row.notes == f"n; {note}" and note.startswith(kept_note)
+        assert row.wall_s == pytest.approx(10.0 * made)  # every attempt's time is counted
+
+
+def test_every_fleet_scenario_is_made_again_if_it_failed_on_a_starved_machine():
+    for name, (fn, fleet) in faults.SCENARIOS.items():
+        assert hasattr(fn, "__wrapped__") == fleet, name
 
 
 def test_the_steal_time_is_read_where_the_kernel_gives_it():
@@ -93,8 +149,9 @@ def test_the_steal_time_is_read_where_the_kernel_gives_it():
 
 
 def test_a_re_run_waits_for_a_quiet_machine():
-    """After a starved run the next waits until 1 ms sleeps wake on time again (a CI run on
-    2026-12-19 was starved for four minutes: a re-run made at once met the same storm)."""
+    """After a starved run the next waits until 1 ms sleeps wake on time again and the
+    hypervisor leaves the CPUs alone (a CI run on 2026-12-19 was starved for four minutes: a
+    re-run made at once met the same storm)."""
     busy = {"oversleep_p99_ms": 12.0, "stalls_over_10ms": 30}
     stalled_once = {"oversleep_p99_ms": 0.3, "stalls_over_10ms": 1}
     quiet = {"oversleep_p99_ms": 0.2, "stalls_over_10ms": 0}
@@ -105,11 +162,19 @@ def test_a_re_run_waits_for_a_quiet_machine():
         calls.append(duration)
         return next(seen)
 
-    got = faults.wait_for_quiet(60.0, probe)
+    got = faults.wait_for_quiet(60.0, probe, steal=lambda: None)
     assert len(calls) == 3 and got.startswith("quiet after")
     # it gives up after max_wait_s and says so; the re-run is made anyway
-    got = faults.wait_for_quiet(0.0, lambda d: busy)
+    got = faults.wait_for_quiet(0.0, lambda d: busy, steal=lambda: None)
     assert got.startswith("still busy") and "12.00 ms" in got
+    # sleeps on time, but the hypervisor took 40 % of the CPUs meanwhile: not quiet
+    stolen = iter([100.0, 101.0])  # 1 CPU s stolen during a probe that took microseconds
+
+    got = faults.wait_for_quiet(0.0, lambda d: quiet, steal=lambda: next(stolen))
+    assert got.startswith("still busy") and "the hypervisor took" in got
+    unstolen = iter([100.0, 100.0])
+    got = faults.wait_for_quiet(0.0, lambda d: quiet, steal=lambda: next(unstolen))
+    assert got.startswith("quiet after") and "the hypervisor took 0 %" in got
 
 
 def _row(agent: int, tau: float, omega: float = 1.7, tau_next: float = 0.0) -> CloudRow:
