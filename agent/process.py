@@ -12,6 +12,12 @@ queries ``{p}/world/bearing/{i}``; accesses the cloud on ``{p}/cloud/req/{i}`` (
 ``{p}/cloud/row/{j}`` and ``{p}/cloud/write/{i}``; publishes ``{p}/radio/cmd/{i}``,
 ``{p}/agent/telemetry/{i}``, ``{p}/agent/event/{i}``; liveliness token ``{p}/alive/agent/{i}``,
 and watches ``{p}/alive/agent/{j}`` of its neighbour.
+
+With ``fastpath.enabled`` (:mod:`deploy.fastpath`) its poses come as datagrams on a UDP port it
+advertises on ``{p}/fast/pose/{i}`` instead of ``mocap/pose/{i}`` (its loop then waits in
+``select`` on that socket and a wake-up pipe: :mod:`agent.inbox`), and its commands go as
+datagrams to the port its radio advertises on ``{p}/fast/cmd/<radio>`` (on ``radio/cmd/{i}``
+until it has heard it).
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ import contextlib
 import json
 import queue
 import signal
+import socket
 import sys
 import threading
 import time
@@ -31,9 +38,11 @@ from typing import Any
 
 from agent.clock_sync import ClockEstimate, ClockSample, estimate
 from agent.core.row import CloudRow
+from agent.inbox import FastInbox
 from agent.shell import AgentShell
-from deploy import wire
+from deploy import fastpath, wire
 from deploy.config import DeployConfig
+from deploy.fastpath import AddressBook
 from deploy.linkmodel import LinkModel
 from deploy.recording import Recording
 from deploy.session import (
@@ -69,8 +78,12 @@ class ZenohTransport:
         timeout: float,
         access: str = "channel",
         channel: Any = None,
+        fast_cmd: tuple[socket.socket, AddressBook, str] | None = None,
     ) -> None:
         self.s, self.p, self.i, self.inbox = session, p, i, inbox
+        self.fast_cmd = fast_cmd
+        """(socket, the radios' addresses, this agent's radio): commands as datagrams."""
+        self.commands_fast = self.commands_zenoh = self.fast_errors = 0
         self.timeout = timeout
         self.cmd = session.declare_publisher(wire.cmd_key(p, i))
         self.tel = session.declare_publisher(wire.telemetry_key(p, i))
@@ -136,7 +149,19 @@ class ZenohTransport:
         self._get(wire.write_key(self.p, self.i), req_id, (wire.WriteAck,), wire.encode(row))
 
     def publish_command(self, cmd: wire.VelocityCommand) -> None:
-        self.cmd.put(wire.encode(cmd))
+        payload = wire.encode(cmd)
+        if self.fast_cmd is not None:
+            sock, book, radio = self.fast_cmd
+            to = book.to.get(radio)
+            if to is not None:
+                try:
+                    sock.sendto(payload, to)
+                    self.commands_fast += 1
+                    return
+                except OSError:  # the radio gone or its buffer full: Zenoh carries this one
+                    self.fast_errors += 1
+        self.commands_zenoh += 1
+        self.cmd.put(payload)
 
     def publish_telemetry(self, msg: wire.AgentTelemetry) -> None:
         self.tel.put(wire.encode(msg))
@@ -242,6 +267,19 @@ def command_lead(cfg: DeployConfig) -> float:
     return lag + cfg.links.command.delay_s + cfg.links.mavlink.delay_s
 
 
+def radio_of(cfg: DeployConfig, i: int) -> str:
+    """The name of the radio that serves agent ``i``."""
+    return next(r.name for r in cfg.radios if i in r.agents)
+
+
+def takes_fast_poses(cfg: DeployConfig, i: int) -> bool:
+    """Whether agent ``i`` takes its poses as datagrams from the world (``fastpath``): its
+    vehicle is emulated and its poses come from the mocap (a real vehicle's come from the lab's
+    mocap bridge on Zenoh, and telemetry poses from the radio on Zenoh)."""
+    return (cfg.fastpath.enabled and cfg.vehicles.pose_source == "mocap"
+            and i not in {r.agent for r in cfg.vehicles.real})
+
+
 def main(
     conf: Any,
     cfg: DeployConfig,
@@ -260,7 +298,10 @@ def main(
     if not 1 <= i <= cfg.fleet.n:
         raise SystemExit(f"--id {i}: expected an agent id in 1..{cfg.fleet.n}")
     clock = MissionClock(st.epoch, st.clock_offset)
-    inbox: queue.SimpleQueue[Any] = queue.SimpleQueue()
+    fast_poses = takes_fast_poses(cfg, i)
+    fast_sock = fastpath.bind(cfg.fastpath.host) if cfg.fastpath.enabled else None
+    fast_inbox = FastInbox(fast_sock) if fast_poses and fast_sock is not None else None
+    inbox: Any = fast_inbox if fast_inbox is not None else queue.SimpleQueue()
     rec = Recording(st.run_dir, f"agent-{i}", st.recording_id)
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
@@ -292,8 +333,10 @@ def main(
                 f"clock.max_rtt_s = {cfg.clock.max_rtt_s} s; running on the local clock",
                 file=sys.stderr,
             )
+        radios = AddressBook(lambda key: key.rsplit("/", 1)[1])
         transport = ZenohTransport(
-            session, p, i, inbox, cfg.cloud.request_timeout_s, cfg.cloud.access, channel
+            session, p, i, inbox, cfg.cloud.request_timeout_s, cfg.cloud.access, channel,
+            fast_cmd=None if fast_sock is None else (fast_sock, radios, radio_of(cfg, i)),
         )
         shell = AgentShell(
             i,
@@ -344,7 +387,6 @@ def main(
             inbox.put(("alive", None, sample.kind == zenoh.SampleKind.PUT))
 
         subs = [
-            session.declare_subscriber(wire.pose_key(p, i), direct(on_pose)),
             session.declare_subscriber(wire.status_key(p, i), direct(status_cb("status", i))),
             session.declare_subscriber(
                 wire.status_key(p, j), direct(status_cb("neighbour_status", j))
@@ -353,6 +395,17 @@ def main(
                 wire.alive_key(p, "agent", str(j)), on_alive, history=True
             ),
         ]
+        if fast_inbox is None:  # else the world sends them to the socket (deploy.fastpath)
+            subs.append(session.declare_subscriber(wire.pose_key(p, i), direct(on_pose)))
+        advertiser = None
+        if fast_sock is not None:
+            subs.append(session.declare_subscriber(
+                wire.fast_cmd_key(p, radio_of(cfg, i)), direct(radios.on_sample)))
+        if fast_inbox is not None and fast_sock is not None:
+            pub = session.declare_publisher(wire.fast_pose_key(p, i))
+            subs.append(pub)
+            advertiser = fastpath.Advertiser(pub.put, fastpath.address_of(fast_sock))
+            advertiser.due(time.monotonic())  # before the ready file: the world sends at once
         token = session.liveliness().declare_token(wire.alive_key(p, "agent", str(i)))
         write_ready(st.ready_file, {"agent": i})
         gc_pauses = GcPauses()
@@ -408,16 +461,21 @@ def main(
             with shell_lock:
                 now = clock.now()
                 wait = min(max(shell.next_wakeup(now) - now, 0.0), 0.05)
-            try:
-                batch = [inbox.get(timeout=wait)]
-            except queue.Empty:
-                batch = []
             # whatever else has arrived meanwhile, handled before one tick, with only the
             # newest pose: a loop that falls behind catches up at once instead of answering
             # stale poses one by one
-            with contextlib.suppress(queue.Empty):
-                while len(batch) < MAX_BATCH:
-                    batch.append(inbox.get_nowait())
+            if fast_inbox is not None:
+                batch = fast_inbox.wait(wait, MAX_BATCH)
+                if advertiser is not None:
+                    advertiser.due(time.monotonic())
+            else:
+                try:
+                    batch = [inbox.get(timeout=wait)]
+                except queue.Empty:
+                    batch = []
+                with contextlib.suppress(queue.Empty):
+                    while len(batch) < MAX_BATCH:
+                        batch.append(inbox.get_nowait())
             with shell_lock:
                 now = clock.now()
                 batch, skipped = coalesce_poses(batch, shell.takes_pose)
@@ -446,6 +504,10 @@ def main(
         for sub in subs:
             sub.undeclare()
     rec.close()
+    if fast_inbox is not None:
+        fast_inbox.close()
+    if fast_sock is not None:
+        fast_sock.close()
     with shell_lock:  # a reply's callback that was running when the sessions closed is done
         out = shell.metrics()
     out["bad_inputs"] = bad
@@ -453,6 +515,16 @@ def main(
     out["poses_superseded"] = superseded
     out["statuses_unchanged"] = {k: f.unchanged for k, f in filters.items()}
     out["gc"] = gc_pauses.as_dict()
+    if fast_sock is not None:
+        out["fast"] = {
+            "poses": fast_inbox.poses if fast_inbox is not None else 0,
+            "bad_datagrams": fast_inbox.bad if fast_inbox is not None else 0,
+            "commands": transport.commands_fast,
+            "commands_on_zenoh": transport.commands_zenoh,
+            "send_errors": transport.fast_errors,
+            "radio_address": list(radios.to.get(radio_of(cfg, i), ())),
+            "advertised": advertiser.sent if advertiser is not None else 0,
+        }
     out["clock"] = {
         "synced": synced is not None,
         "offset_s": synced.offset if synced else 0.0,

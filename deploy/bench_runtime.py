@@ -16,6 +16,8 @@
    agents, the latency from a mocap pose to the setpoint leaving for the vehicle, and CPU and
    memory per process; before each fleet, its floor (:mod:`deploy.bench_fleet_floor`): the same
    pose -> command chain with bare echo agents, what the transport and the machine allow.
+   Then each fleet again on the fast path (``fastpath.enabled``, :mod:`deploy.fastpath`):
+   poses and commands as UDP datagrams, the rest on Zenoh.
 
 Numbers are medians/percentiles of one run on a shared machine: compare side by side.
 """
@@ -667,6 +669,18 @@ def main(
                 f"fleet N={n} ({duration:g} s) with each agent taking every other mocap frame "
                 f"(rates.agent_pose_hz = 50): pose->setpoint {_latency_ms(r['pose_to_setpoint'])}"
                 "; cores in flight: "
+                + ", ".join(f"{k} {v:.2f}" for k, v in r["flight_cores"].items())
+            )
+        res["fleet_fastpath"] = []
+        for n in sizes:  # the same fleets, poses and commands as datagrams (deploy.fastpath)
+            r = fleet_run(n, duration, Path(tmp) / "fast", {"fastpath.enabled": "true"})
+            res["fleet_fastpath"].append(r)
+            print(
+                f"fleet N={n} ({duration:g} s) on the fast path (fastpath.enabled: poses and "
+                f"commands as UDP datagrams): all {r['access_rtt_fleet_ms']['n']} accesses p50 "
+                f"{r['access_rtt_fleet_ms']['p50']:.2f} / p99 "
+                f"{r['access_rtt_fleet_ms']['p99']:.2f} ms; pose->setpoint "
+                f"{_latency_ms(r['pose_to_setpoint'])}; cores in flight: "
                 + ", ".join(f"{k} {v:.2f}" for k, v in r["flight_cores"].items())
             )
         if sizes:  # the largest fleet's floor with the echoes answering in Zenoh's callback

@@ -381,6 +381,22 @@ class ClockSection:
     max_rtt_s: float = setting(0.02, check=(gt(0),))  # a slower round trip is not trusted
 
 
+HOST = matches(r"[A-Za-z0-9.-]{1,253}", "naming an IPv4 address or a host")
+
+
+@dataclass(frozen=True, slots=True)
+class FastpathSection:
+    """Poses (world -> agents) and velocity commands (agents -> radios) as UDP datagrams
+    beside Zenoh, at what a socket costs (docs/RUNTIME.md): each agent and radio binds a UDP
+    port on ``host`` and advertises it on Zenoh (``wire.FastAddress``).  The world still
+    publishes ``watch_hz`` poses a second of each vehicle on Zenoh for the tools that watch a
+    run.  Datagrams are not authenticated: refused with ``zenoh.tls`` or ``zenoh.auth``."""
+
+    enabled: bool = False
+    host: str = setting("127.0.0.1", check=(HOST,))  # where this host's agents and radios bind
+    watch_hz: float = setting(20.0, check=(gt(0),))  # poses/s of a vehicle still on Zenoh
+
+
 @dataclass(frozen=True, slots=True)
 class RunSection:
     duration_s: float = setting(120.0, check=(gt(0),))
@@ -405,6 +421,7 @@ class DeployConfig:
     cloud: CloudSection = field(default_factory=CloudSection)
     links: LinksSection = field(default_factory=LinksSection)
     clock: ClockSection = field(default_factory=ClockSection)
+    fastpath: FastpathSection = field(default_factory=FastpathSection)
     run: RunSection = field(default_factory=RunSection)
 
     def __post_init__(self) -> None:
@@ -432,6 +449,26 @@ class DeployConfig:
         yield from self._radio_issues(n)
         yield from self._vehicle_issues(n)
         yield from self._port_issues(n)
+        yield from self._fastpath_issues()
+
+    def _fastpath_issues(self) -> Iterator[Issue]:
+        fp = self.fastpath
+        if not fp.enabled:
+            return
+        secured = [k for k, on in (("zenoh.tls.enabled", self.zenoh.tls.enabled),
+                                   ("zenoh.auth.enabled", self.zenoh.auth.enabled)) if on]
+        if secured:
+            yield Issue("fastpath.enabled", True,
+                        f"false with {' and '.join(secured)}: the fast path's datagrams bypass "
+                        "Zenoh's TLS and access control (docs/SECURITY.md)")
+        if fp.watch_hz > self.rates.mocap_hz:
+            yield Issue("fastpath.watch_hz", fp.watch_hz,
+                        f"a rate <= rates.mocap_hz = {self.rates.mocap_hz:g}")
+
+    @property
+    def watch_every(self) -> int:
+        """With ``fastpath``, the world publishes every k-th of a vehicle's poses on Zenoh."""
+        return max(1, round(self.rates.mocap_hz / self.fastpath.watch_hz))
 
     def _radio_issues(self, n: int) -> Iterator[Issue]:
         names: dict[str, int] = {}

@@ -34,6 +34,12 @@ Key space (``p = prefix(fleet)`` = ``circumnav/<fleet>``; ``i`` is an agent inde
 * ``{p}/world/clock/{i}``: queryable, no payload, reply ``ClockReading``: the world's mission
   time, the fleet's time reference (agent i synchronises to it, :mod:`agent.clock_sync`).
 * ``{p}/radio/cmd/{i}``: ``VelocityCommand``, agent -> radio bridge.
+* ``{p}/fast/pose/{i}`` and ``{p}/fast/cmd/{radio}``: ``FastAddress``, with
+  ``fastpath.enabled``: where agent i takes its poses, and radio ``radio`` its agents'
+  commands, as UDP datagrams (each one encoded ``Pose`` or ``VelocityCommand``, as on the
+  keys above).  The world then publishes on ``mocap/pose/{i}`` only ``fastpath.watch_hz``
+  poses a second of a vehicle whose agent has an address, and an agent sends its commands on
+  ``radio/cmd/{i}`` only until it knows its radio's address (``agent.fast``).
 * ``{p}/radio/status/{i}``: ``VehicleStatus``, radio bridge -> anyone.
 * ``{p}/agent/telemetry/{i}``: ``AgentTelemetry``; ``{p}/agent/event/{i}``: ``AgentEvent``.
 * ``{p}/alive/{role}/{name}``: liveliness tokens (no payload).
@@ -227,6 +233,17 @@ class Bearing:
 
 
 @dataclass(frozen=True, slots=True)
+class FastAddress:
+    """Where a process takes its fast-path datagrams (``fastpath.enabled``): published by
+    agent i on ``{p}/fast/pose/{i}`` (the world sends its poses there) and by a radio on
+    ``{p}/fast/cmd/{radio}`` (its agents send their commands there), at start and once a
+    second.  ``host``: an IPv4 address or a host name; ``port``: a UDP port."""
+
+    host: str
+    port: int
+
+
+@dataclass(frozen=True, slots=True)
 class ClockReading:
     """Reply on ``{p}/world/clock/{i}``: the world's mission time ``t`` [s] when it answered."""
 
@@ -384,6 +401,7 @@ Message: TypeAlias = (
     | BearingRequest
     | Bearing
     | ClockReading
+    | FastAddress
     | VelocityCommand
     | VehicleStatus
     | AgentTelemetry
@@ -417,6 +435,14 @@ def _count(name: str, v: Any) -> int:
         raise WireError("wrong_type", f"{name} must be an integer, got {type(v).__name__}")
     if not 0 <= v <= INT_MAX:
         raise WireError("out_of_range", f"{name}={v} is not in 0..2**63-1")
+    return v
+
+
+def _port(name: str, v: Any) -> int:
+    if type(v) is not int:
+        raise WireError("wrong_type", f"{name} must be an integer, got {type(v).__name__}")
+    if not 1 <= v <= 65535:
+        raise WireError("out_of_range", f"{name}={v} is not a port in 1..65535")
     return v
 
 
@@ -560,6 +586,7 @@ _SCHEMAS: Final = (
         _bearing_unit,
     ),
     _Schema("clock", ClockReading, (("t", _float),)),
+    _Schema("fast_address", FastAddress, (("host", _str), ("port", _port))),
     _Schema(
         "velocity_command",
         VelocityCommand,
@@ -796,6 +823,17 @@ def bearing_key(p: str, i: int | str) -> str:
 def clock_key(p: str, i: int | str) -> str:
     """The world's clock, as read by agent ``i`` (a queryable)."""
     return f"{p}/world/clock/{_agent_chunk(i)}"
+
+
+def fast_pose_key(p: str, i: int | str) -> str:
+    """Where agent ``i`` takes its poses as datagrams (``FastAddress``; ``fastpath``)."""
+    return f"{p}/fast/pose/{_agent_chunk(i)}"
+
+
+def fast_cmd_key(p: str, radio: str) -> str:
+    """Where radio ``radio`` takes its agents' commands as datagrams (``FastAddress``)."""
+    r = "*" if radio == "*" else _chunk("radio", radio)
+    return f"{p}/fast/cmd/{r}"
 
 
 def cmd_key(p: str, i: int | str) -> str:

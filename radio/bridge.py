@@ -1,6 +1,8 @@
 """The radio bridge process: one per radio, serving several vehicles the way one Crazyradio
-serves several Crazyflies.  Velocity commands come in over Zenoh, setpoints go out as MAVLink
-over UDP, one :class:`radio.vehicle_link.VehicleLink` per vehicle.
+serves several Crazyflies.  Velocity commands come in over Zenoh (and, with
+``fastpath.enabled``, as datagrams on a UDP port advertised on ``{p}/fast/cmd/<radio>``:
+:mod:`deploy.fastpath`), setpoints go out as MAVLink over UDP, one
+:class:`radio.vehicle_link.VehicleLink` per vehicle.
 
 Data path of vehicle i (``p`` = the fleet's key prefix, see :mod:`deploy.wire`)::
 
@@ -57,7 +59,7 @@ from pathlib import Path
 from types import FrameType
 from typing import Any, Final
 
-from deploy import wire
+from deploy import fastpath, wire
 from deploy.config import DeployConfig, RadioSection
 from deploy.recording import Recording
 from deploy.session import FleetClock, MissionClock, write_ready
@@ -85,6 +87,7 @@ _INF: Final = math.inf
 MAX_SPEED: Final = 1e3
 """Largest accepted |vx|, |vy|, |vz| of a command [m/s]: beyond it a command is junk (and from
 about 3.4e38 on it does not even fit MAVLink's float32 fields)."""
+_FAST: Final = "fast"  # the selector's mark of the fast path's socket
 MAX_TIME: Final = 1e9
 """Largest accepted |t|, |pose_t| of a command [s, mission time]: beyond it the latency samples
 overflow the metrics."""
@@ -186,6 +189,11 @@ class Bridge:
         self.by_agent: dict[int, Vehicle] = {}
         self.selector = selectors.DefaultSelector()
         self.selector.register(inbox.read_fd, selectors.EVENT_READ, None)
+        # fastpath: the agents' commands as datagrams on a port advertised on Zenoh
+        self.fast_sock = None
+        self.fast_ad: fastpath.Advertiser | None = None
+        self.fast_ready = False
+        self.fast_counts = {"commands": 0, "batches": 0}
         self.started_at = 0.0
         self.ready_written = False
         self.gave_up = False  # no vehicle came up: the ready file stays, listing the failures
@@ -201,6 +209,12 @@ class Bridge:
                 self.vehicles.append(v)
                 self.by_agent[agent] = v
                 self.selector.register(v.link.fileno(), selectors.EVENT_READ, v)
+            if settings.cfg.fastpath.enabled:
+                self.fast_sock = fastpath.bind(settings.cfg.fastpath.host)
+                self.selector.register(self.fast_sock, selectors.EVENT_READ, _FAST)
+                key = wire.fast_cmd_key(self.p, self.s.name)
+                self.fast_ad = fastpath.Advertiser(
+                    lambda b: self._publish(key, b), fastpath.address_of(self.fast_sock))
         except BaseException:
             self.close()
             raise
@@ -224,6 +238,8 @@ class Bridge:
             for key, _ in self.selector.select(max(0.0, wake - now)):
                 if key.data is None:
                     self.inbox.drain_pipe()
+                elif key.data is _FAST:
+                    self.fast_ready = True
                 else:
                     key.data.readable = True
             now = self.clock()
@@ -235,6 +251,8 @@ class Bridge:
                     self._service(v, now)
             if now >= next_status:
                 self._publish_status(now)
+                if self.fast_ad is not None:
+                    self.fast_ad.due(time.monotonic())
                 next_status = _next_tick(next_status, self.s.status_period_s, now)
             if now >= next_metrics:
                 self._publish(wire.metrics_key(self.p, ROLE, self.s.name), self._metrics_bytes())
@@ -253,6 +271,13 @@ class Bridge:
         watchdog takes as old (a duplicate, or older than the last sent) goes to it as before.
         With a command link model every command crosses the modelled link."""
         latest: dict[int, tuple[Vehicle, wire.VelocityCommand]] = {}
+        if self.fast_ready:  # the datagrams first: they are the freshest commands there are
+            self.fast_ready = False
+            got = fastpath.recv_all(self.fast_sock)  # type: ignore[arg-type]
+            self.fast_counts["batches"] += 1
+            self.fast_counts["commands"] += len(got)
+            for payload in got:
+                self._take(None, payload, now, latest)
         while True:
             try:
                 kind, agent, payload, queued_at = self.inbox.items.get_nowait()
@@ -263,32 +288,41 @@ class Bridge:
             if kind == "stop":
                 return True
             self.inbox_wait.add(time.monotonic() - queued_at)
-            v = self.by_agent[agent]
-            try:
-                cmd = wire.decode(payload, wire.VelocityCommand)
-            except wire.WireError as exc:
-                self.counts["bad_commands"] += 1
-                log.warning("agent %d: bad command dropped: %s", agent, exc)
-                continue
-            if not plausible(cmd):
-                self.counts["bad_commands"] += 1
-                log.warning("agent %d: implausible command dropped: %s", agent, cmd)
-                continue
-            if cmd.agent != agent:
-                self.counts["wrong_agent"] += 1
-                continue
-            if v.commands is None:
-                waiting = latest.get(agent)
-                if v.watchdog.is_old(cmd.seq):
-                    self._apply(v, cmd, now)  # the watchdog drops it, and counts it
-                elif waiting is not None and cmd.seq <= waiting[1].seq:
-                    self.counts["superseded"] += 1  # a newer one waits already
-                else:
-                    self.counts["superseded"] += int(waiting is not None)
-                    latest[agent] = (v, cmd)
+            self._take(agent, payload, now, latest)
+
+    def _take(
+        self, agent: int | None, payload: bytes, now: float,
+        latest: dict[int, tuple[Vehicle, wire.VelocityCommand]],
+    ) -> None:
+        """One command's payload, from agent ``agent``'s key (None: a datagram, whose command
+        names its agent): checked, then kept as the newest of its vehicle, or pushed through
+        the command link."""
+        try:
+            cmd = wire.decode(payload, wire.VelocityCommand)
+        except wire.WireError as exc:
+            self.counts["bad_commands"] += 1
+            log.warning("agent %s: bad command dropped: %s", agent or "?", exc)
+            return
+        if not plausible(cmd):
+            self.counts["bad_commands"] += 1
+            log.warning("agent %s: implausible command dropped: %s", agent or "?", cmd)
+            return
+        v = self.by_agent.get(cmd.agent if agent is None else agent)
+        if v is None or cmd.agent != v.agent:
+            self.counts["wrong_agent"] += 1
+            return
+        if v.commands is None:
+            waiting = latest.get(v.agent)
+            if v.watchdog.is_old(cmd.seq):
+                self._apply(v, cmd, now)  # the watchdog drops it, and counts it
+            elif waiting is not None and cmd.seq <= waiting[1].seq:
+                self.counts["superseded"] += 1  # a newer one waits already
             else:
-                v.commands.push(now, cmd)
-            v.woken = True
+                self.counts["superseded"] += int(waiting is not None)
+                latest[v.agent] = (v, cmd)
+        else:
+            v.commands.push(now, cmd)
+        v.woken = True
 
     def _apply(self, v: Vehicle, cmd: wire.VelocityCommand, now: float) -> None:
         before = v.watchdog.state
@@ -490,6 +524,9 @@ class Bridge:
             out[f"commands.{name}"] = sum(getattr(c, name) for c in wd)
         out.update({f"commands.{k}": n for k, n in self.counts.items() if k != "loop_iterations"})
         out["commands.inbox_dropped"] = self.inbox.dropped
+        if self.fast_sock is not None:
+            out["fast.commands"] = self.fast_counts["commands"]
+            out["fast.batches"] = self.fast_counts["batches"]
         out["startup_failures"] = sum(v.startup_failures for v in self.vehicles)
         out["engages"] = sum(v.engages for v in self.vehicles)
         out["engage_failures"] = sum(v.engage_failures for v in self.vehicles)
@@ -626,6 +663,8 @@ class Bridge:
             for key, _ in self.selector.select(max(0.0, wake - now)):
                 if key.data is None:
                     self.inbox.drain_pipe()
+                elif key.data is _FAST:
+                    self.fast_ready = True
                 else:
                     key.data.readable = True
             now = self.clock()
@@ -650,6 +689,8 @@ class Bridge:
         for v in self.vehicles:
             v.link.close()
         self.selector.close()
+        if self.fast_sock is not None:
+            self.fast_sock.close()
         self.rec.close()
 
 

@@ -152,8 +152,8 @@ class Emulated:
     """One emulated vehicle with its pose publisher, mocap delay line and counters."""
 
     __slots__ = (
-        "agent", "captured", "dropped", "line", "next_seq", "published", "publisher", "thinned",
-        "vehicle",
+        "agent", "captured", "dropped", "fast_sent", "line", "next_seq", "published",
+        "publisher", "thinned", "vehicle",
     )
 
     def __init__(self, agent: int, vehicle: MavlinkVehicle, line: DelayLine[bytes]) -> None:
@@ -162,6 +162,7 @@ class Emulated:
         self.line = line
         self.publisher: Any = None
         self.captured = self.dropped = self.published = self.thinned = 0
+        self.fast_sent = 0  # poses sent as datagrams (``fastpath``)
         self.next_seq = 0  # the first frame that goes out (rates.agent_pose_hz: every k-th)
 
 

@@ -15,7 +15,10 @@ What it runs:
   the same for every vehicle of a frame, so a receiver sees drops, losses and skipped stalls
   as gaps. With ``rates.agent_pose_hz`` (the agents take every k-th frame) only the frames
   the router's throttle passes are sent: each vehicle's every k-th, or the next one after a
-  frame dropped or lost (counted ``mocap.thinned``);
+  frame dropped or lost (counted ``mocap.thinned``). With ``fastpath.enabled`` a vehicle's
+  poses go as UDP datagrams to the port its agent advertises on ``wire.fast_pose_key(p, i)``
+  (:mod:`deploy.fastpath`; ``fast.sent``), and only every ``watch_every``-th of them is also
+  published on Zenoh, for the tools that watch (every one while the agent has no address);
 * the bearing sensor (:mod:`world.bearing_sensor`): a queryable on ``wire.bearing_key(p, "*")``.
   A get on ``bearing_key(p, i)`` (payload a ``BearingRequest`` for agent i, or none) is
   answered with ``Bearing(i, t, phi_x, phi_y)``, eq. (6) from the vehicle's real position at
@@ -62,6 +65,7 @@ import math
 import queue
 import selectors
 import signal
+import socket
 import sys
 import time
 from collections import Counter
@@ -76,6 +80,7 @@ import zenoh
 
 from deploy import wire
 from deploy.config import DeployConfig
+from deploy.fastpath import AddressBook
 from deploy.linkmodel import DelayLine, LinkModel
 from deploy.recording import Recording
 from deploy.session import MissionClock, direct, open_session, read_clocks, write_ready
@@ -172,6 +177,13 @@ class World:
         self.entities: list[Any] = []
         self.metrics_pub: Any = None
         self.vehicle_pubs: dict[int, Any] = {}
+        # fastpath: poses to the agents' advertised UDP ports (deploy.fastpath)
+        self.fast = cfg.fastpath.enabled
+        self.fast_to = AddressBook(
+            lambda key: wire.agent_of_key(key, wire.fast_pose_key(self.p, "*")))
+        self.fast_sock: socket.socket | None = None
+        self.watch_every = cfg.watch_every
+        self.fast_errors = 0
         self.clock = MissionClock(settings.epoch)  # the fleet's time: the wall clock
         self.offset = self.clock.now() - time.monotonic()  # mission time = monotonic + offset
         self.t_state = time.monotonic() + self.offset
@@ -200,6 +212,11 @@ class World:
                     wire.pose_key(p, i), direct(self.inbox.sink("pose", wake=False))
                 )
             )
+        if self.fast:
+            self.fast_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self.fast_sock.setblocking(False)
+            self.entities.append(s.declare_subscriber(
+                wire.fast_pose_key(p, "*"), direct(self.fast_to.on_sample)))
         self.metrics_pub = s.declare_publisher(wire.metrics_key(p, ROLE, NAME))
         self.entities.append(self.metrics_pub)
         for i in range(1, self.n + 1):
@@ -231,6 +248,8 @@ class World:
             with contextlib.suppress(zenoh.ZError):
                 entity.undeclare()
         self.entities.clear()
+        if self.fast_sock is not None:
+            self.fast_sock.close()
         self.recording.close()
 
     # -- the loop ---------------------------------------------------------------------------
@@ -359,12 +378,25 @@ class World:
                 em.next_seq = seq + every
 
     def _flush_mocap(self, t: float) -> None:
+        fast = self.fast_to.to if self.fast else None
         for em in self.emulated:
             due = em.line.next_due()
             if due is not None and due <= t:
+                to = fast.get(em.agent) if fast else None
                 for payload in em.line.pop_due(t):
+                    if to is not None:  # the agent's datagram; every k-th for the watchers
+                        self._send_fast(payload, to)
+                        em.fast_sent += 1
+                        if (em.fast_sent - 1) % self.watch_every:
+                            continue
                     em.publisher.put(payload)
                     em.published += 1
+
+    def _send_fast(self, payload: bytes, to: tuple[str, int]) -> None:
+        try:
+            self.fast_sock.sendto(payload, to)  # type: ignore[union-attr]
+        except OSError:  # a full buffer, an agent gone: the pose is lost, as on a real link
+            self.fast_errors += 1
 
     # -- bearing sensor ---------------------------------------------------------------------
 
@@ -487,6 +519,8 @@ class World:
         values["mocap.published"] = sum(em.published for em in self.emulated)
         values["mocap.thinned"] = sum(em.thinned for em in self.emulated)
         values["mocap.queued"] = sum(len(em.line) for em in self.emulated)
+        if self.fast:  # the rest of the fast path's counters: final_metrics (64 values here)
+            values["fast.sent"] = sum(em.fast_sent for em in self.emulated)
         for name in ("queries", "rejected", "failed_replies"):
             values[f"bearing.{name}"] = self.counts[f"bearing.{name}"]
         values["bearing.replies"] = sum(ch.replies for ch in self.bearing.values())
@@ -514,7 +548,8 @@ class World:
             values.update(x=float(x), y=float(y), z=float(z), armed=em.vehicle.offboard.armed,
                           phase=em.vehicle.offboard.phase.value)
             values.update({"mocap.captured": em.captured, "mocap.dropped": em.dropped,
-                           "mocap.published": em.published, "mocap.thinned": em.thinned})
+                           "mocap.published": em.published, "mocap.thinned": em.thinned,
+                           "fast.sent": em.fast_sent})
             for name, value in em.line.model.counters.as_dict().items():
                 values[f"link.mocap.{name}"] = value
         ch = self.bearing[agent]
@@ -538,6 +573,9 @@ class World:
             "role": ROLE, "name": NAME, "t_wall": time.time(), "main": main,
             "window_last_published": self.last_metrics,
             "bearing_rejected": dict(self.rejected),
+            "fast": {"enabled": self.fast, "sent": main.get("fast.sent", 0),
+                     "send_errors": self.fast_errors, "agents": len(self.fast_to.to),
+                     "address_updates": self.fast_to.updates, "bad_addresses": self.fast_to.bad},
             "vehicles": {str(i): self.vehicle_values(i) for i in range(1, self.n + 1)},
         }
 

@@ -32,7 +32,8 @@ SAMPLES: list[Any] = [
     wire.CloudReply(8, wire.WriteAck(2, 12.5, True, "stored")),
     wire.CloudReply(9, wire.NoRow(3)),
     wire.CloudReply(10, wire.ErrorReply("forbidden", "agent 2 reads only row 3")),
-    wire.ClockReading(12.345),  # keep new types here: the tests index the ones above
+    wire.FastAddress("127.0.0.1", 40123),  # keep new types here: the tests index the ones above
+    wire.ClockReading(12.345),
     wire.Metrics("cloud", "main", 1.7e9, {"acks": 3, "commit_ms_max": 1.5, "ok": True, "s": "x"}),
 ]
 
@@ -178,6 +179,9 @@ REJECTIONS: list[tuple[str, bytes, type | None, str]] = [
     ("seq beyond 2**63", _kind_map(SAMPLES[4], seq=_BIG), None, "out_of_range"),
     ("metric beyond 2**63", _kind_map(SAMPLES[-1], values={"a": _BIG}), None, "out_of_range"),
     ("unknown event kind", _kind_map(SAMPLES[10], kind="party"), None, "out_of_range"),
+    ("port 0", _kind_map(SAMPLES[-3], port=0), None, "out_of_range"),
+    ("port beyond 65535", _kind_map(SAMPLES[-3], port=65536), None, "out_of_range"),
+    ("port as text", _kind_map(SAMPLES[-3], port="4000"), None, "wrong_type"),
     ("agent 0", _raw(agent=0), None, "bad_agent"),
     ("agent negative", _raw(agent=-3), None, "bad_agent"),
     ("agent too big", _raw(agent=wire.AGENT_MAX + 1), None, "bad_agent"),

@@ -1,0 +1,73 @@
+"""The agent's inbox with the fast path (``fastpath.enabled``, :mod:`deploy.fastpath`).
+
+Without the fast path the agent's loop waits on a ``queue.SimpleQueue`` that Zenoh's callbacks
+fill.  With it, its poses come as datagrams on a UDP socket, and the loop must wake for
+either: it waits in ``select(2)`` on the socket and on a wake-up pipe that every ``put``
+writes a byte to (the radio bridge's pattern).  A pose then costs one wake-up of the loop and
+one ``recv``, with no Zenoh thread and no router on its way.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import queue
+import selectors
+import socket
+from typing import Any
+
+from deploy import fastpath, wire
+
+Item = tuple[str, Any, Any]
+
+
+class FastInbox:
+    """``put`` / ``get_nowait`` like the queue it replaces, and :meth:`wait` for the loop."""
+
+    def __init__(self, sock: socket.socket) -> None:
+        self.sock = sock
+        self.items: queue.SimpleQueue[Item] = queue.SimpleQueue()
+        self._read_fd, self._write_fd = os.pipe()
+        os.set_blocking(self._read_fd, False)
+        os.set_blocking(self._write_fd, False)
+        self._selector = selectors.DefaultSelector()
+        self._selector.register(self._read_fd, selectors.EVENT_READ, None)
+        self._selector.register(sock, selectors.EVENT_READ, sock)
+        self.poses = 0  # datagrams taken as poses
+        self.bad = 0  # datagrams that were not a Pose
+
+    def put(self, item: Item) -> None:
+        """Enqueue and wake the loop (Zenoh threads, signal handlers); never blocks."""
+        self.items.put(item)
+        with contextlib.suppress(OSError):  # a full pipe already wakes the loop
+            os.write(self._write_fd, b"\0")
+
+    def get_nowait(self) -> Item:
+        return self.items.get_nowait()
+
+    def wait(self, timeout: float, limit: int) -> list[Item]:
+        """What has arrived, waiting up to ``timeout`` [s] for a first input: the datagrams
+        (decoded into ``("pose", None, Pose)``, or ``("bad", None, None)``), then the queue's
+        items, at most ``limit`` in all."""
+        if self.items.empty():
+            self._selector.select(timeout)
+        batch: list[Item] = []
+        for payload in fastpath.recv_all(self.sock, limit):
+            try:
+                batch.append(("pose", None, wire.decode(payload, wire.Pose)))
+                self.poses += 1
+            except wire.WireError:
+                batch.append(("bad", None, None))
+                self.bad += 1
+        with contextlib.suppress(OSError):
+            while os.read(self._read_fd, 4096):
+                pass
+        with contextlib.suppress(queue.Empty):
+            while len(batch) < limit:
+                batch.append(self.items.get_nowait())
+        return batch
+
+    def close(self) -> None:
+        self._selector.close()
+        os.close(self._read_fd)
+        os.close(self._write_fd)

@@ -1,0 +1,81 @@
+"""The fast path (``fastpath.enabled``): a fleet of 5 as real OS processes on loopback whose
+poses (world -> agents) and velocity commands (agents -> radio) travel as UDP datagrams, the
+rest on Zenoh.  The mission flies as on Zenoh, the hot path really went by datagram, and the
+tools that watch the run still see every vehicle at ``fastpath.watch_hz``."""
+
+from __future__ import annotations
+
+import pytest
+
+from agent.core.geometry import TWO_PI
+from deploy.up import Fleet
+from tests.integration.conftest import fleet_config
+
+pytestmark = pytest.mark.integration
+MISSION_S = 30.0
+N = 5
+
+
+@pytest.fixture(scope="module")
+def fast_mission(tmp_path_factory):
+    cfg = fleet_config(
+        N, fleet__kappa="1.0", fleet__alpha="0.5", vehicles__model="single_integrator",
+        initial__radius_min="1.2", initial__radius_max="2.0", initial__seed="3",
+        fastpath__enabled="true",
+    )
+    run_dir = tmp_path_factory.mktemp("fastpath") / "run"
+    with Fleet(cfg, run_dir, recording=False) as fleet:
+        while fleet.mission_time() < MISSION_S:
+            fleet.pump(0.5)
+        t_end = fleet.mission_time()
+        codes = fleet.stop()
+        metrics = fleet.metrics(codes)
+        obs = fleet.observer
+    return cfg, metrics["processes"], obs, codes, t_end
+
+
+def test_the_mission_flies_on_the_fast_path(fast_mission):
+    cfg, _, obs, codes, _ = fast_mission
+    assert all(code == 0 for code in codes.values()), codes
+    # the tolerances of tests/integration/test_fleet_mission.py (10 % of D* and of 2π/N)
+    tail = [s for s in obs.series() if s[0] > MISSION_S - 5.0]
+    assert tail, "no poses in the last 5 s"
+    dist = max(abs(d) for _, ds, _ in tail for d in ds)
+    ang = max(abs(b - TWO_PI / N) for _, _, bs in tail for b in bs)
+    assert dist < 0.10 * cfg.fleet.d_star
+    assert ang < 0.10 * TWO_PI / N, f"gaps at the end {tail[-1][2]}"
+
+
+def test_poses_and_commands_went_by_datagram(fast_mission):
+    cfg, procs, _, _, t_end = fast_mission
+    world = procs["world"]["fast"]
+    assert world["agents"] == N and world["send_errors"] == 0 and world["bad_addresses"] == 0
+    taken = 0
+    for i in range(1, N + 1):
+        fast = procs[f"agent-{i}"]["fast"]
+        shell = procs[f"agent-{i}"]["shell"]
+        # every pose the agent used came as a datagram (it has no Zenoh pose subscription),
+        # at the mocap's 100 Hz from before the start on
+        assert fast["poses"] >= shell["poses"] >= 0.9 * cfg.rates.mocap_hz * t_end, (i, fast)
+        assert fast["bad_datagrams"] == 0
+        # only the commands sent before the radio's address came (at most a second's) went
+        # on Zenoh
+        assert fast["commands"] > 0.9 * (fast["commands"] + fast["commands_on_zenoh"]), fast
+        assert fast["radio_address"] and fast["send_errors"] == 0
+        taken += fast["poses"]
+    # loopback does not lose datagrams: what the world sent, the agents read
+    assert taken >= 0.99 * world["sent"], (taken, world["sent"])
+    radio = procs["radio-radio0"]["values"]
+    sent = sum(procs[f"agent-{i}"]["fast"]["commands"] for i in range(1, N + 1))
+    assert radio["fast.commands"] >= 0.99 * sent, (radio["fast.commands"], sent)
+    assert radio["latency.count"] > 0  # pose -> setpoint is measured as on Zenoh
+
+
+def test_the_watchers_still_see_every_vehicle_at_the_watch_rate(fast_mission):
+    """The observer (on Zenoh, like ``circumnav status`` and the recording) sees about
+    ``fastpath.watch_hz`` poses a second of each vehicle, not the agents' 100."""
+    cfg, _, obs, _, _ = fast_mission
+    for i in range(1, N + 1):
+        ts = [t for t, _, _ in obs.poses[i] if 5.0 <= t <= MISSION_S - 1.0]
+        rate = len(ts) / (MISSION_S - 6.0)
+        assert 0.8 * cfg.fastpath.watch_hz <= rate <= 1.2 * cfg.fastpath.watch_hz, (i, rate)
