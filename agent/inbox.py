@@ -49,22 +49,25 @@ class FastInbox:
         """What has arrived, waiting up to ``timeout`` [s] for a first input: the datagrams
         (decoded into ``("pose", None, Pose)``, or ``("bad", None, None)``), then the queue's
         items, at most ``limit`` in all."""
-        if self.items.empty():
-            self._selector.select(timeout)
+        ready = {key.data for key, _ in self._selector.select(0.0 if not self.items.empty()
+                                                               else timeout)}
         batch: list[Item] = []
-        for payload in fastpath.recv_all(self.sock, limit):
-            try:
-                batch.append(("pose", None, wire.decode(payload, wire.Pose)))
-                self.poses += 1
-            except wire.WireError:
-                batch.append(("bad", None, None))
-                self.bad += 1
-        with contextlib.suppress(OSError):
-            while os.read(self._read_fd, 4096):
-                pass
-        with contextlib.suppress(queue.Empty):
-            while len(batch) < limit:
-                batch.append(self.items.get_nowait())
+        if self.sock in ready:
+            for payload in fastpath.recv_all(self.sock, limit):
+                try:
+                    batch.append(("pose", None, wire.decode(payload, wire.Pose)))
+                    self.poses += 1
+                except wire.WireError:
+                    batch.append(("bad", None, None))
+                    self.bad += 1
+        if None in ready:  # the pipe: a callback's item (or a signal's) is queued
+            with contextlib.suppress(OSError):
+                while os.read(self._read_fd, 4096):
+                    pass
+        if not self.items.empty():
+            with contextlib.suppress(queue.Empty):
+                while len(batch) < limit:
+                    batch.append(self.items.get_nowait())
         return batch
 
     def close(self) -> None:
