@@ -302,8 +302,9 @@ class AgentShell:
         """The next time :meth:`tick` has work (for the process loop's sleep): only what it
         serves at ``now`` counts (telemetry once flying), or the loop would spin on it."""
         times = [self._next_control]
-        if self._flying(now):
-            times.append(self._next_telemetry)
+        if self._flying(now):  # telemetry rides on a pose's turn: its own wake-up only if
+            # no pose came within 1.5 pose periods of it (a wake-up costs ~0.3 ms of CPU)
+            times.append(self._next_telemetry + 1.5 * self.command_hold)
         if now < self.start_time:
             times.append(self.start_time)
         if self._hello_done and not self._access_busy and not self._awaiting_fresh_bearing():

@@ -111,6 +111,13 @@ def _bench_runtime(args: argparse.Namespace) -> int:
     return 0
 
 
+def _bench_fastpath(args: argparse.Namespace) -> int:
+    from deploy.bench_fastpath import main
+
+    return main(["--sizes", args.sizes, "--duration", str(args.duration),
+                 "--pose-hz", str(args.pose_hz), "--out", args.out])
+
+
 def _faults(args: argparse.Namespace) -> int:
     from deploy.faults import main
 
@@ -308,6 +315,18 @@ def build_parser() -> argparse.ArgumentParser:
                     help="seconds the smallest fleet flies at least, so that its pooled "
                     "cloud accesses bound their p99 (>= 367 accesses; default: 90)")
     br.set_defaults(func=_bench_runtime)
+    bf_help = ("the fleet on the fast path (poses and commands as UDP datagrams) and on Zenoh, "
+               "side by side per fleet size: pose-to-setpoint p50 / p99, cores")
+    bf = bsub.add_parser("fastpath", help=bf_help, description=bf_help + " (prints, writes JSON; "
+                         "docs/RUNTIME.md)")
+    bf.add_argument("--sizes", default="5,20,50", help="fleet sizes (default: 5,20,50)")
+    bf.add_argument("--duration", type=float, default=20.0,
+                    help="seconds of flight per run (default: 20)")
+    bf.add_argument("--pose-hz", type=float, default=0.0,
+                    help="rates.agent_pose_hz of both runs (default: 0 = every mocap frame)")
+    bf.add_argument("--out", default="out/bench_fastpath.json",
+                    help="JSON output file (default: out/bench_fastpath.json)")
+    bf.set_defaults(func=_bench_fastpath)
     return ap
 
 

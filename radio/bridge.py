@@ -9,7 +9,8 @@ Data path of vehicle i (``p`` = the fleet's key prefix, see :mod:`deploy.wire`):
     {p}/radio/cmd/i --> links.command DelayLine --> CommandWatchdog --> Commander
         --> links.mavlink DelayLine (out) --> UDP --> vehicle
     vehicle --> UDP --> links.mavlink DelayLine (in) --> MAVLink parser (VehicleLink)
-        --> {p}/radio/status/i (10 Hz), {p}/mocap/pose/i (pose_source = "telemetry")
+        --> {p}/radio/status/i (on a change, looked for at 10 Hz; else 1 Hz),
+        {p}/mocap/pose/i (pose_source = "telemetry")
 
 Shell discipline: Zenoh callbacks and signal handlers only enqueue (and write one byte to a
 wake-up pipe); ONE loop ``select``s over the vehicle sockets and the pipe with the timeout of
@@ -111,6 +112,10 @@ class Settings:
     startup_retry_s: float = 1.0
     engage_setpoints: int = 3
     status_period_s: float = 0.1
+    """How often each vehicle's status is looked at; it is published when what it says to
+    the agents (link, armed, mode, stream and since when) changed, else only every
+    ``status_refresh_s``."""
+    status_refresh_s: float = 1.0
     metrics_period_s: float = 1.0
     shutdown_timeout_s: float = 2.0
     open_timeout_s: float = 10.0
@@ -227,7 +232,7 @@ class Bridge:
         for v in self.vehicles:
             v.link.start_offboard(now)
             self._service(v, now)
-        next_status = now
+        next_status = next_refresh = now
         next_metrics = now + self.s.metrics_period_s
         deadline = now + self.s.startup_timeout_s
         while True:
@@ -250,7 +255,10 @@ class Bridge:
                 if v.readable or v.woken or v.due <= now:
                     self._service(v, now)
             if now >= next_status:
-                self._publish_status(now)
+                refresh = now >= next_refresh
+                self._publish_status(now, refresh)
+                if refresh:
+                    next_refresh = _next_tick(next_refresh, self.s.status_refresh_s, now)
                 if self.fast_ad is not None:
                     self.fast_ad.due(time.monotonic())
                 next_status = _next_tick(next_status, self.s.status_period_s, now)
@@ -494,10 +502,16 @@ class Bridge:
             stream_since=v.watchdog.since,
         )
 
-    def _publish_status(self, now: float) -> None:
+    def _publish_status(self, now: float, refresh: bool = True) -> None:
+        """Each vehicle's status: published if ``refresh`` or if what it tells the agents
+        changed since the last one published (the agents act on changes only, and 50
+        vehicles' statuses at 10 Hz were 1,000 Zenoh callbacks a second in the agents)."""
         for v in self.vehicles:
             status = self._status(v, now)
-            self._publish(wire.status_key(self.p, v.agent), wire.encode(status))
+            said = (status.link_ok, status.armed, status.mode, status.stream, status.stream_since)
+            if refresh or said != v.last_published:
+                v.last_published = said
+                self._publish(wire.status_key(self.p, v.agent), wire.encode(status))
             report = (status.armed, status.mode, status.link_ok, v.watchdog.state)
             if report != v.last_report:
                 v.last_report = report

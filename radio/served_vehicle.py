@@ -53,6 +53,7 @@ class Vehicle:
     land_sent: CommandOutcome | None = None
     landing: bool = False
     last_report: tuple[Any, ...] = ()
+    last_published: tuple[Any, ...] = ()  # what its last published status said to the agents
 
 
 def make_line(config: LinkModelConfig, rng: Any) -> DelayLine[Any] | None:

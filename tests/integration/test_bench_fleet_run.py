@@ -23,3 +23,21 @@ def test_a_small_fleet_reports_latency_accesses_and_cores(tmp_path: Path) -> Non
     assert cores["cloud"] >= 0.0
     assert cores["agents_total"] > 0.0 and cores["agent_mean"] > 0.0
     assert cores["all"] >= cores["agents_total"] + cores["world"]
+
+
+def test_the_fast_path_bench_flies_the_same_fleet_both_ways(tmp_path: Path, capsys) -> None:
+    """``circumnav bench fastpath``: fast path first, then Zenoh; both measured by the radio,
+    and the JSON says which was which."""
+    import json
+
+    from deploy.bench_fastpath import main
+
+    out = tmp_path / "fast.json"
+    assert main(["--sizes", "2", "--duration", "4", "--out", str(out)]) == 0
+    runs = json.loads(out.read_text())
+    assert [r["fastpath"] for r in runs] == [True, False]
+    for r in runs:
+        assert r["n"] == 2 and r["exit_codes_nonzero"] == {}
+        assert r["pose_to_setpoint"]["count"] > 0.5 * 2 * 100 * 4
+    printed = capsys.readouterr().out
+    assert "N=2 fast path: pose->setpoint p50" in printed and "N=2 Zenoh" in printed

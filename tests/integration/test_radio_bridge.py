@@ -246,12 +246,15 @@ def test_commands_fly_then_hold_stop_land_reengage_and_land_on_sigint(
         assert q2[1] - p2[1] > 0.4 and abs(q2[0] - p2[0]) < 0.1, (p2, q2)
         assert v1.state.velocity[0] > 0.4
 
-        # Status at 10 Hz: about ten reports of vehicle 1 in one second.
+        # A status once a second, and at once (the bridge looks at 10 Hz) when what it tells
+        # the agents changes: the commands stopped at t_last, the stream holds 0.3 s later.
         while not dep.statuses.empty():
             dep.statuses.get_nowait()
         time.sleep(1.0)
-        n = sum(s.agent == 1 for s in iter_queue(dep.statuses))
-        assert 7 <= n <= 13, n
+        mine = [s for s in iter_queue(dep.statuses) if s.agent == 1]
+        assert 1 <= len(mine) <= 3, mine
+        held = [s for s in mine if s.stream == "holding"]
+        assert held and held[0].t - held[0].stream_since <= 0.15, mine
 
         # Commands stopped: the bridge holds (zero velocity, vehicle still OFFBOARD) ...
         assert v1.offboard.phase is Phase.OFFBOARD
