@@ -683,6 +683,18 @@ def main(
                 f"{_latency_ms(r['pose_to_setpoint'])}; cores in flight: "
                 + ", ".join(f"{k} {v:.2f}" for k, v in r["flight_cores"].items())
             )
+        if sizes:  # the largest on the fast path with its agents at a quarter of the mocap
+            n = max(sizes)
+            quarter = {"fastpath.enabled": "true", "rates.agent_pose_hz": "25",
+                       "rates.control_hz": "20"}
+            r = fleet_run(n, duration, Path(tmp) / "fast25", quarter)
+            res["fleet_fastpath_quarter_pose_rate"] = r
+            print(
+                f"fleet N={n} ({duration:g} s) on the fast path with each agent taking every "
+                f"fourth mocap frame (rates.agent_pose_hz = 25): pose->setpoint "
+                f"{_latency_ms(r['pose_to_setpoint'])}; cores in flight: "
+                + ", ".join(f"{k} {v:.2f}" for k, v in r["flight_cores"].items())
+            )
         if sizes:  # the largest fleet's floor with the echoes answering in Zenoh's callback
             res["fleet_floor_in_callback"] = fleet_floor(
                 max(sizes), min(duration, 10.0), in_callback=True

@@ -299,6 +299,7 @@ def build_parser() -> argparse.ArgumentParser:
         "default), and last the largest fleet with its agents taking every other mocap "
         "frame (rates.agent_pose_hz = 50), every fleet again on the fast path "
         "(fastpath.enabled: poses and commands as UDP datagrams beside Zenoh), the largest "
+        "on the fast path with its agents taking every fourth frame (25 poses/s), the largest "
         "fleet's floor with the echoes answering in Zenoh's "
         "callback and its floor at 50 poses/s; then what one wake-up of a thread costs and "
         "the largest fleet's chain on bare UDP sockets (no Zenoh); prints the figures and "
