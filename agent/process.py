@@ -236,12 +236,13 @@ def coalesce_poses(
 class StatusFilter:
     """Passes a vehicle's status on to the loop only when it says something new to the shell.
 
-    The radio reports each vehicle ten times a second, and each agent follows two of them (its
-    own and its neighbour's): 20 wake-ups a second of its loop, a fifth of an agent's at 50
-    poses/s. The shell acts on a status through what it decides from (``on_vehicle``: link,
-    armed, mode, stream; ``on_neighbour_vehicle``: stream and its ``since``), and a status
-    equal to the last one in those fields changes nothing there; its counters and its time
-    are for the radio's readers. Such a status is counted and left in Zenoh's callback.
+    The radio reported each vehicle ten times a second (now: on a change, else once a second),
+    and each agent follows two of them (its own and its neighbour's): 20 wake-ups a second of
+    its loop, a fifth of an agent's at 50 poses/s. The shell acts on a status through what it
+    decides from (``on_vehicle``: link, armed, mode, stream; ``on_neighbour_vehicle``: stream
+    and its ``since``), and a status equal to the last one in those fields changes nothing
+    there; its counters and its time are for the radio's readers. Such a status is counted and
+    left in Zenoh's callback.
     """
 
     def __init__(self) -> None:
