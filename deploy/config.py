@@ -461,14 +461,17 @@ class DeployConfig:
             yield Issue("fastpath.enabled", True,
                         f"false with {' and '.join(secured)}: the fast path's datagrams bypass "
                         "Zenoh's TLS and access control (docs/SECURITY.md)")
-        if fp.watch_hz > self.rates.mocap_hz:
+        sent = 1.0 / self.rates.agent_pose_period
+        if fp.watch_hz > sent:
             yield Issue("fastpath.watch_hz", fp.watch_hz,
-                        f"a rate <= rates.mocap_hz = {self.rates.mocap_hz:g}")
+                        f"a rate <= the {sent:g} poses a second the world sends each agent "
+                        "(rates.mocap_hz, rates.agent_pose_hz)")
 
     @property
     def watch_every(self) -> int:
-        """With ``fastpath``, the world publishes every k-th of a vehicle's poses on Zenoh."""
-        return max(1, round(self.rates.mocap_hz / self.fastpath.watch_hz))
+        """With ``fastpath``, the world publishes every k-th of the poses it sends an agent
+        (``1 / rates.agent_pose_period`` a second) on Zenoh too: ``watch_hz`` of them."""
+        return max(1, round(1.0 / (self.rates.agent_pose_period * self.fastpath.watch_hz)))
 
     def _radio_issues(self, n: int) -> Iterator[Issue]:
         names: dict[str, int] = {}

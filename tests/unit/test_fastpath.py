@@ -106,7 +106,9 @@ def test_the_advertiser_publishes_at_once_then_once_a_period():
     [
         ({"zenoh.auth.enabled": "true"}, "fastpath.enabled", "bypass Zenoh's TLS and access"),
         ({"zenoh.tls.enabled": "true"}, "fastpath.enabled", "zenoh.tls.enabled"),
-        ({"fastpath.watch_hz": "150"}, "fastpath.watch_hz", "<= rates.mocap_hz = 100"),
+        ({"fastpath.watch_hz": "150"}, "fastpath.watch_hz", "<= the 100 poses a second"),
+        ({"fastpath.watch_hz": "30", "rates.agent_pose_hz": "25", "rates.control_hz": "20"},
+         "fastpath.watch_hz", "<= the 25 poses a second"),
         ({"fastpath.watch_hz": "0"}, "fastpath.watch_hz", "> 0"),
         ({"fastpath.host": '"two words"'}, "fastpath.host", "IPv4 address or a host"),
     ],
@@ -121,3 +123,7 @@ def test_the_fast_path_is_off_by_default_and_watches_at_20_hz():
     cfg = load_config(None, {})
     assert not cfg.fastpath.enabled
     assert load_config(None, {"fastpath.enabled": "true"}).watch_every == 5
+    # agents at 25 poses/s: every 5th of those sent would be 5 a second; every one (25) is nearest
+    thin = {"fastpath.enabled": "true", "rates.agent_pose_hz": "25", "rates.control_hz": "20"}
+    assert load_config(None, thin).watch_every == 1
+    assert load_config(None, {**thin, "fastpath.watch_hz": "5"}).watch_every == 5
