@@ -116,6 +116,7 @@ from deploy.faults.runner import (  # noqa: F401
     read_rows,
     restart,
     run_fleet,
+    starved,
     steal_s,
     wait_for_quiet,
     write_csv,

@@ -285,23 +285,27 @@ def steal_s() -> float | None:
 
 
 def machine_stall(rec: RunRecord) -> str | None:
-    """Why the run does not count as a quiet machine's, or None: the world's 200 Hz loop fell
-    behind (every process was starved), or the hypervisor took at least ``STALL_STEAL_PCT``
-    of the CPUs over the run (agents and radios can be starved while the world's loop still
+    """Why the run does not count as a quiet machine's, or None (:func:`starved`)."""
+    return starved(rec.processes.get("world", {}).get("main", {}), rec.extras.get("steal_pct"))
+
+
+def starved(world: Mapping[str, Any], steal_pct: float | None) -> str | None:
+    """Why a fleet run does not count as a quiet machine's, from the world's ``main``
+    metrics and the share of the CPUs the hypervisor took over the run [%], or None: the
+    world's 200 Hz loop fell behind (every process was starved), or the hypervisor took at
+    least ``STALL_STEAL_PCT`` (agents and radios can be starved while the world's loop still
     wakes on time: FAULTS.md §15).  The share the hypervisor took is added to either."""
-    why = _stall(rec)
-    steal = rec.extras.get("steal_pct")
-    if steal is None:
+    why = _stall(world)
+    if steal_pct is None:
         return why
     if why is not None:
-        return why + f"; the hypervisor took {steal:.1f} % of the CPUs meanwhile"
-    if steal >= STALL_STEAL_PCT:
-        return f"the hypervisor took {steal:.1f} % of the CPUs"
+        return why + f"; the hypervisor took {steal_pct:.1f} % of the CPUs meanwhile"
+    if steal_pct >= STALL_STEAL_PCT:
+        return f"the hypervisor took {steal_pct:.1f} % of the CPUs"
     return None
 
 
-def _stall(rec: RunRecord) -> str | None:
-    main = rec.processes.get("world", {}).get("main", {})
+def _stall(main: Mapping[str, Any]) -> str | None:
     skipped, late = main.get("tick.skipped_steps", 0), main.get("tick.late_mean_ms", 0.0)
     overruns, ticks = main.get("tick.overruns", 0), main.get("tick.ticks", 0)
     if skipped > 0 or late > STALL_LATE_MEAN_MS:

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any, TypeVar
 
 import psutil
 import pytest
 
+from agent.core.geometry import TWO_PI
 from deploy.config import DeployConfig, load_config
 from deploy.ports import free_port, free_udp_block, loopback_overrides  # noqa: F401
 
@@ -31,3 +34,48 @@ def thread_names(pid: int) -> list[str]:
         with open(f"/proc/{pid}/task/{t.id}/comm") as fh:
             names.append(fh.read().strip())
     return names
+
+
+T = TypeVar("T")
+REFLIGHTS = 2
+"""A fleet test's flight that missed its formation on a starved machine is flown again at
+most this many times (the fault suite's rule, docs/FAULTS.md §15)."""
+
+
+def formation_error(obs: Any, n: int, t_from: float) -> tuple[float, float]:
+    """Largest |distance - D*| [m, D* = 1] and |gap - 2π/n| [rad] the observer saw after
+    ``t_from``."""
+    tail = [s for s in obs.series() if s[0] > t_from]
+    if not tail:
+        return float("inf"), float("inf")
+    dist = max(abs(d) for _, ds, _ in tail for d in ds)
+    ang = max(abs(b - TWO_PI / n) for _, _, bs in tail for b in bs)
+    return dist, ang
+
+
+def fly_until_judged(
+    fly: Callable[[Path], T],
+    missed: Callable[[T], bool],
+    world_of: Callable[[T], dict[str, Any]],
+    run_dir: Path,
+) -> tuple[T, list[str]]:
+    """``fly(run_dir)``, flown again (in ``run_dir`` + "-again<k>", after a quiet wait) while
+    it ``missed`` its mission on a starved machine (:func:`deploy.faults.starved`, from the
+    world's metrics ``world_of`` and the hypervisor's share): a miss on a machine that kept up
+    stands, as does a pass.  Returns the last flight and why each earlier one was flown again
+    (for the assertion's message)."""
+    from deploy.faults import starved, steal_s, wait_for_quiet
+
+    why: list[str] = []
+    for k in range(REFLIGHTS + 1):
+        t0, s0 = time.monotonic(), steal_s()
+        made = fly(run_dir if k == 0 else run_dir.with_name(f"{run_dir.name}-again{k}"))
+        s1 = steal_s()
+        steal = (None if s0 is None or s1 is None
+                 else 100.0 * (s1 - s0) / ((time.monotonic() - t0) * (psutil.cpu_count() or 1)))
+        stall = starved(world_of(made), steal)
+        if k == REFLIGHTS or stall is None or not missed(made):
+            return made, why
+        why.append(f"flight {k + 1} missed on a starved machine ({stall}); then "
+                   f"{wait_for_quiet()}")
+    raise AssertionError("unreachable")

@@ -9,41 +9,54 @@ import pytest
 
 from agent.core.geometry import TWO_PI
 from deploy.up import Fleet
-from tests.integration.conftest import fleet_config
+from tests.integration.conftest import fleet_config, fly_until_judged, formation_error
 
 pytestmark = pytest.mark.integration
 MISSION_S = 30.0
 N = 5
+REFLOWN: list[str] = []  # why a flight was flown again (fly_until_judged)
 
 
 @pytest.fixture(scope="module")
 def fast_mission(tmp_path_factory):
-    cfg = fleet_config(
-        N, fleet__kappa="1.0", fleet__alpha="0.5", vehicles__model="single_integrator",
-        initial__radius_min="1.2", initial__radius_max="2.0", initial__seed="3",
-        fastpath__enabled="true",
-    )
+    def config():  # fresh ports for every flight
+        return fleet_config(
+            N, fleet__kappa="1.0", fleet__alpha="0.5", vehicles__model="single_integrator",
+            initial__radius_min="1.2", initial__radius_max="2.0", initial__seed="3",
+            fastpath__enabled="true",
+        )
+
+    cfg = config()
+
+    def fly(run_dir):
+        cfg = config()
+        with Fleet(cfg, run_dir, recording=False) as fleet:
+            while fleet.mission_time() < MISSION_S:
+                fleet.pump(0.5)
+            t_end = fleet.mission_time()
+            codes = fleet.stop()
+            metrics = fleet.metrics(codes)
+            obs = fleet.observer
+        return cfg, metrics["processes"], obs, codes, t_end
+
+    def missed(made):
+        dist, ang = formation_error(made[2], N, MISSION_S - 5.0)
+        return dist >= 0.10 * cfg.fleet.d_star or ang >= 0.10 * TWO_PI / N
+
     run_dir = tmp_path_factory.mktemp("fastpath") / "run"
-    with Fleet(cfg, run_dir, recording=False) as fleet:
-        while fleet.mission_time() < MISSION_S:
-            fleet.pump(0.5)
-        t_end = fleet.mission_time()
-        codes = fleet.stop()
-        metrics = fleet.metrics(codes)
-        obs = fleet.observer
-    return cfg, metrics["processes"], obs, codes, t_end
+    made, REFLOWN[:] = fly_until_judged(
+        fly, missed, lambda m: m[1].get("world", {}).get("main", {}), run_dir)
+    return made
 
 
 def test_the_mission_flies_on_the_fast_path(fast_mission):
     cfg, _, obs, codes, _ = fast_mission
     assert all(code == 0 for code in codes.values()), codes
-    # the tolerances of tests/integration/test_fleet_mission.py (10 % of D* and of 2π/N)
-    tail = [s for s in obs.series() if s[0] > MISSION_S - 5.0]
-    assert tail, "no poses in the last 5 s"
-    dist = max(abs(d) for _, ds, _ in tail for d in ds)
-    ang = max(abs(b - TWO_PI / N) for _, _, bs in tail for b in bs)
-    assert dist < 0.10 * cfg.fleet.d_star
-    assert ang < 0.10 * TWO_PI / N, f"gaps at the end {tail[-1][2]}"
+    # the tolerances of tests/integration/test_fleet_mission.py (10 % of D* and of 2π/N); a
+    # flight that missed on a starved machine was flown again (REFLOWN says why)
+    dist, ang = formation_error(obs, N, MISSION_S - 5.0)
+    assert dist < 0.10 * cfg.fleet.d_star, REFLOWN
+    assert ang < 0.10 * TWO_PI / N, REFLOWN
 
 
 def test_poses_and_commands_went_by_datagram(fast_mission):

@@ -11,7 +11,7 @@ from agent.core.geometry import TWO_PI
 from deploy.session import control_params, initial_positions
 from deploy.status import collect, format_status
 from deploy.up import Fleet
-from tests.integration.conftest import fleet_config, thread_names
+from tests.integration.conftest import fleet_config, fly_until_judged, formation_error, thread_names
 from world.sim.metrics import winding_number
 from world.sim.reference import simulate
 from world.sim.scenario import Scenario
@@ -19,27 +19,42 @@ from world.sim.scenario import Scenario
 pytestmark = pytest.mark.integration
 MISSION_S = 45.0
 THREADS: dict[str, list[str]] = {}  # thread names of each process, read in flight
+REFLOWN: list[str] = []  # why a flight was flown again (fly_until_judged)
 
 
 @pytest.fixture(scope="module")
 def mission(tmp_path_factory):
-    cfg = fleet_config(
-        5, fleet__kappa="1.0", fleet__alpha="0.5", vehicles__model="single_integrator",
-        initial__radius_min="1.2", initial__radius_max="2.0", initial__seed="3",
-    )
+    def config():  # fresh ports for every flight
+        return fleet_config(
+            5, fleet__kappa="1.0", fleet__alpha="0.5", vehicles__model="single_integrator",
+            initial__radius_min="1.2", initial__radius_max="2.0", initial__seed="3",
+        )
+
+    cfg = config()
+
+    def fly(run_dir):
+        cfg = config()
+        with Fleet(cfg, run_dir, recording=True) as fleet:
+            pids = {name: c.pid for name, c in fleet.sup.children.items()}
+            while fleet.mission_time() < MISSION_S:
+                fleet.pump(0.5)
+                fleet.sample_usage()
+                if not THREADS and fleet.mission_time() > 5.0:
+                    THREADS.update({name: thread_names(pid) for name, pid in pids.items()})
+            live = collect(cfg, timeout=3.0)
+            codes = fleet.stop()
+            metrics = fleet.write_results(codes)
+            obs = fleet.observer
+        return cfg, run_dir, pids, codes, metrics, obs, live
+
+    def missed(made):
+        dist, ang = formation_error(made[5], 5, MISSION_S - 5.0)
+        return dist >= 0.10 * cfg.fleet.d_star or ang >= 0.10 * TWO_PI / 5
+
     run_dir = tmp_path_factory.mktemp("mission") / "run"
-    with Fleet(cfg, run_dir, recording=True) as fleet:
-        pids = {name: c.pid for name, c in fleet.sup.children.items()}
-        while fleet.mission_time() < MISSION_S:
-            fleet.pump(0.5)
-            fleet.sample_usage()
-            if not THREADS and fleet.mission_time() > 5.0:
-                THREADS.update({name: thread_names(pid) for name, pid in pids.items()})
-        live = collect(cfg, timeout=3.0)
-        codes = fleet.stop()
-        metrics = fleet.write_results(codes)
-        obs = fleet.observer
-    return cfg, run_dir, pids, codes, metrics, obs, live
+    made, REFLOWN[:] = fly_until_judged(
+        fly, missed, lambda m: m[4]["processes"].get("world", {}).get("main", {}), run_dir)
+    return made
 
 
 def test_formation_distance_and_angles(mission):
@@ -49,13 +64,13 @@ def test_formation_distance_and_angles(mission):
     # processes) let a vehicle run on a stale command, ~1.8 m/s × 0.1 s × sin(ω·0.1 s) ≈ 3 cm
     # off its arc per stall, which (9a) folds into x̂ at the next measurement: 10 % of D* and
     # of 2π/N (a quiet machine stays within 2-3 %).
+    # a flight that missed on a starved machine was flown again (REFLOWN says why)
     tail = [s for s in obs.series() if s[0] > MISSION_S - 5.0]
     assert tail, "no poses in the last 5 s"
-    dist = max(abs(d) for _, ds, _ in tail for d in ds)
-    ang = max(abs(b - TWO_PI / 5) for _, _, bs in tail for b in bs)
+    dist, ang = formation_error(obs, 5, MISSION_S - 5.0)
     winding = winding_number(tail[-1][2])  # 2: the star polygon
-    assert dist < 0.10 * cfg.fleet.d_star
-    assert ang < 0.10 * TWO_PI / 5, f"gaps at the end {tail[-1][2]}, winding {winding}"
+    assert dist < 0.10 * cfg.fleet.d_star, REFLOWN
+    assert ang < 0.10 * TWO_PI / 5, f"gaps at the end {tail[-1][2]}, winding {winding}; {REFLOWN}"
 
 
 def test_access_rate_is_rule_b_steady_state(mission):
