@@ -251,7 +251,7 @@ class StatusFilter:
 
     def news(self, status: wire.VehicleStatus) -> bool:
         """True: hand ``status`` to the shell; False: it repeats the last one passed."""
-        key = (status.link_ok, status.armed, status.mode, status.stream, status.stream_since)
+        key = wire.status_says(status)
         if key == self.last:
             self.unchanged += 1
             return False
@@ -334,10 +334,11 @@ def main(
                 f"clock.max_rtt_s = {cfg.clock.max_rtt_s} s; running on the local clock",
                 file=sys.stderr,
             )
+        radio = radio_of(cfg, i)
         radios = AddressBook(lambda key: key.rsplit("/", 1)[1])
         transport = ZenohTransport(
             session, p, i, inbox, cfg.cloud.request_timeout_s, cfg.cloud.access, channel,
-            fast_cmd=None if fast_sock is None else (fast_sock, radios, radio_of(cfg, i)),
+            fast_cmd=None if fast_sock is None else (fast_sock, radios, radio),
         )
         shell = AgentShell(
             i,
@@ -401,11 +402,11 @@ def main(
         advertiser = None
         if fast_sock is not None:
             subs.append(session.declare_subscriber(
-                wire.fast_cmd_key(p, radio_of(cfg, i)), direct(radios.on_sample)))
-        if fast_inbox is not None and fast_sock is not None:
+                wire.fast_cmd_key(p, radio), direct(radios.on_sample)))
+        if fast_inbox is not None:
             pub = session.declare_publisher(wire.fast_pose_key(p, i))
             subs.append(pub)
-            advertiser = fastpath.Advertiser(pub.put, fastpath.address_of(fast_sock))
+            advertiser = fastpath.Advertiser(pub.put, fastpath.address_of(fast_inbox.sock))
             advertiser.due(time.monotonic())  # before the ready file: the world sends at once
         token = session.liveliness().declare_token(wire.alive_key(p, "agent", str(i)))
         write_ready(st.ready_file, {"agent": i})
@@ -523,7 +524,7 @@ def main(
             "commands": transport.commands_fast,
             "commands_on_zenoh": transport.commands_zenoh,
             "send_errors": transport.fast_errors,
-            "radio_address": list(radios.to.get(radio_of(cfg, i), ())),
+            "radio_address": list(radios.to.get(radio, ())),
             "advertised": advertiser.sent if advertiser is not None else 0,
         }
     out["clock"] = {

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from deploy.bench_runtime import _latency_ms, fleet_run
-from deploy.faults.runner import steal_s
+from deploy.faults.runner import steal_s, stolen_pct
 
 
 def compare(sizes: list[int], duration: float, pose_hz: float = 0.0) -> list[dict[str, Any]]:
@@ -34,8 +34,7 @@ def compare(sizes: list[int], duration: float, pose_hz: float = 0.0) -> list[dic
                 r = fleet_run(n, duration, Path(tmp) / f"{n}-{fast}", extra)
                 s1, wall = steal_s(), time.monotonic() - t0
                 r["fastpath"], r["agent_pose_hz"] = fast, pose_hz
-                r["steal_pct"] = (None if s0 is None or s1 is None
-                                  else 100.0 * (s1 - s0) / (wall * 2))
+                r["steal_pct"] = stolen_pct(s0, s1, wall)
                 out.append(r)
                 steal = "?" if r["steal_pct"] is None else f"{r['steal_pct']:.1f} %"
                 print(f"N={n} {'fast path' if fast else 'Zenoh    '}: pose->setpoint "

@@ -307,6 +307,14 @@ class VehicleStatus:
     stream_since: float
 
 
+def status_says(status: VehicleStatus) -> tuple[bool, bool, str, str, float]:
+    """What a vehicle's status tells the agents (what ``AgentShell.on_vehicle`` and
+    ``on_neighbour_vehicle`` decide from: link, armed, mode, stream and since when); its
+    counters and its time are for the radio's other readers.  The radio publishes a status
+    when this changes, and the agents pass on only those that change it."""
+    return (status.link_ok, status.armed, status.mode, status.stream, status.stream_since)
+
+
 @dataclass(frozen=True, slots=True)
 class AgentTelemetry:
     """Periodic state report of one agent's controller.

@@ -508,7 +508,7 @@ class Bridge:
         vehicles' statuses at 10 Hz were 1,000 Zenoh callbacks a second in the agents)."""
         for v in self.vehicles:
             status = self._status(v, now)
-            said = (status.link_ok, status.armed, status.mode, status.stream, status.stream_since)
+            said = wire.status_says(status)
             if refresh or said != v.last_published:
                 v.last_published = said
                 self._publish(wire.status_key(self.p, v.agent), wire.encode(status))

@@ -97,6 +97,7 @@ from deploy.faults.configs import (  # noqa: F401
     run_up,
 )
 from deploy.faults.rerun import (  # noqa: F401
+    again_while,
     made_again_if_starved,
     until_judged,
 )
@@ -118,6 +119,7 @@ from deploy.faults.runner import (  # noqa: F401
     run_fleet,
     starved,
     steal_s,
+    stolen_pct,
     wait_for_quiet,
     write_csv,
 )

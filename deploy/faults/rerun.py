@@ -27,6 +27,28 @@ T = TypeVar("T")
 Scenario = Callable[[int, Path, RunRecord], FaultResult]
 
 
+def again_while(
+    attempt: Callable[[Path], T],
+    why_again: Callable[[T], str | None],
+    where: Callable[[int], Path],
+    reruns: int = RERUNS,
+    wait: Callable[[], str] = wait_for_quiet,
+) -> tuple[T, list[tuple[str, str]]]:
+    """``attempt(where(0))``, then ``attempt(where(k))`` after ``wait()`` while
+    ``why_again`` names a reason (a failure on a starved machine), at most ``reruns`` times
+    more.  Returns what the last attempt made, and (reason, what the wait found) for each
+    earlier one."""
+    made = attempt(where(0))
+    earlier: list[tuple[str, str]] = []
+    for k in range(1, reruns + 1):
+        why = why_again(made)
+        if why is None:
+            break
+        earlier.append((why, wait()))
+        made = attempt(where(k))
+    return made, earlier
+
+
 def until_judged(
     attempt: Callable[[Path], T],
     row_of: Callable[[T], FaultResult],
@@ -38,22 +60,30 @@ def until_judged(
     did not fail on a starved machine, at most ``reruns`` times more, each after ``wait``.
     Returns what the last attempt made, its row (its notes and wall clock time covering the
     attempts), and the note on the earlier attempts ("" if there were none)."""
-    made = attempt(out)
-    row = row_of(made)
-    wall, earlier = row.wall_s, []
-    for k in range(1, reruns + 1):
+    rows: list[FaultResult] = []
+
+    def judged(o: Path) -> T:
+        made = attempt(o)
+        rows.append(row_of(made))
+        return made
+
+    def why_again(_: T) -> str | None:
+        row = rows[-1]
         if row.outcome != "fail" or not row.stalls:
-            break
-        failed = ", ".join(c.name for c in row.failed())
-        waited = wait()
-        earlier.append(f"attempt {k} failed {failed} on a starved machine "
-                       f"({'; '.join(row.stalls)}), the next waited: {waited}")
-        made = attempt(out / f"rerun{k}")
-        row = row_of(made)
-        wall += row.wall_s
-    note = f"made {len(earlier) + 1}x: " + "; ".join(earlier) if earlier else ""
-    if note:
-        row = replace(row, notes=f"{row.notes}; {note}" if row.notes else note, wall_s=wall)
+            return None
+        return (f"failed {', '.join(c.name for c in row.failed())} on a starved machine "
+                f"({'; '.join(row.stalls)})")
+
+    made, earlier = again_while(judged, why_again,
+                                lambda k: out if k == 0 else out / f"rerun{k}", reruns, wait)
+    row = rows[-1]
+    if not earlier:
+        return made, row, ""
+    note = f"made {len(earlier) + 1}x: " + "; ".join(
+        f"attempt {k} {why}, the next waited: {waited}"
+        for k, (why, waited) in enumerate(earlier, start=1))
+    row = replace(row, notes=f"{row.notes}; {note}" if row.notes else note,
+                  wall_s=sum(r.wall_s for r in rows))
     return made, row, note
 
 

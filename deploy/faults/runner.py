@@ -256,12 +256,10 @@ def wait_for_quiet(
 
         measure = machine_floor
     start = time.monotonic()
-    cpus = os.cpu_count() or 1
     while True:
         t0, s0 = time.monotonic(), steal()
         seen = measure(QUIET_PROBE_S)
-        s1, dt = steal(), max(time.monotonic() - t0, 1e-9)
-        stolen = None if s0 is None or s1 is None else 100.0 * (s1 - s0) / (dt * cpus)
+        stolen = stolen_pct(s0, steal(), time.monotonic() - t0)
         quiet = (seen["oversleep_p99_ms"] <= QUIET_OVERSLEEP_P99_MS
                  and seen["stalls_over_10ms"] == 0
                  and (stolen is None or stolen < QUIET_STEAL_PCT))
@@ -282,6 +280,14 @@ def steal_s() -> float | None:
         return int(fields[8]) / os.sysconf("SC_CLK_TCK")
     except (OSError, IndexError, ValueError):
         return None
+
+
+def stolen_pct(s0: float | None, s1: float | None, seconds: float) -> float | None:
+    """The share of the CPUs [%] the hypervisor took over ``seconds`` of wall clock time
+    between two :func:`steal_s` readings (None where there is no such reading)."""
+    if s0 is None or s1 is None:
+        return None
+    return 100.0 * (s1 - s0) / (max(seconds, 1e-9) * (os.cpu_count() or 1))
 
 
 def machine_stall(rec: RunRecord) -> str | None:
@@ -362,9 +368,8 @@ def _run_once(
         rec.ends.setdefault(i, []).append((rec.marks["stop"] + rec.offsets.get(i, 0.0), math.inf))
     write_csv(rec)
     rec.wall_s = time.monotonic() - start
-    steal1 = steal_s()
-    if steal0 is not None and steal1 is not None:
-        rec.extras["steal_pct"] = 100.0 * (steal1 - steal0) / (rec.wall_s * (os.cpu_count() or 1))
+    if (steal := stolen_pct(steal0, steal_s(), rec.wall_s)) is not None:
+        rec.extras["steal_pct"] = steal
     return rec
 
 

@@ -64,18 +64,21 @@ def fly_until_judged(
     world's metrics ``world_of`` and the hypervisor's share): a miss on a machine that kept up
     stands, as does a pass.  Returns the last flight and why each earlier one was flown again
     (for the assertion's message)."""
-    from deploy.faults import starved, steal_s, wait_for_quiet
+    from deploy import faults
 
-    why: list[str] = []
-    for k in range(REFLIGHTS + 1):
-        t0, s0 = time.monotonic(), steal_s()
-        made = fly(run_dir if k == 0 else run_dir.with_name(f"{run_dir.name}-again{k}"))
-        s1 = steal_s()
-        steal = (None if s0 is None or s1 is None
-                 else 100.0 * (s1 - s0) / ((time.monotonic() - t0) * (psutil.cpu_count() or 1)))
-        stall = starved(world_of(made), steal)
-        if k == REFLIGHTS or stall is None or not missed(made):
-            return made, why
-        why.append(f"flight {k + 1} missed on a starved machine ({stall}); then "
-                   f"{wait_for_quiet()}")
-    raise AssertionError("unreachable")
+    def flight(where: Path) -> tuple[T, float | None]:
+        t0, s0 = time.monotonic(), faults.steal_s()
+        made = fly(where)
+        return made, faults.stolen_pct(s0, faults.steal_s(), time.monotonic() - t0)
+
+    def why_again(flown: tuple[T, float | None]) -> str | None:
+        made, steal = flown
+        stall = faults.starved(world_of(made), steal)
+        return None if stall is None or not missed(made) else stall
+
+    (made, _), earlier = faults.again_while(
+        flight, why_again,
+        lambda k: run_dir if k == 0 else run_dir.with_name(f"{run_dir.name}-again{k}"),
+        REFLIGHTS, lambda: faults.wait_for_quiet())
+    return made, [f"flight {k} missed on a starved machine ({stall}); then {waited}"
+                  for k, (stall, waited) in enumerate(earlier, start=1)]
