@@ -17,7 +17,9 @@ With ``fastpath.enabled`` (:mod:`deploy.fastpath`) its poses come as datagrams o
 advertises on ``{p}/fast/pose/{i}`` instead of ``mocap/pose/{i}`` (its loop then waits in
 ``select`` on that socket and a wake-up pipe: :mod:`agent.inbox`), and its commands go as
 datagrams to the port its radio advertises on ``{p}/fast/cmd/<radio>`` (on ``radio/cmd/{i}``
-until it has heard it).
+until it has heard it).  With ``fastpath.cloud`` as well, its accesses go as ``FastRequest``
+datagrams to the port the cloud advertises on ``{p}/fast/cloud`` (on ``cloud/req/{i}`` until it
+has heard it), and the replies come back on its socket.
 """
 
 from __future__ import annotations
@@ -79,11 +81,16 @@ class ZenohTransport:
         access: str = "channel",
         channel: Any = None,
         fast_cmd: tuple[socket.socket, AddressBook, str] | None = None,
+        fast_cloud: tuple[socket.socket, AddressBook] | None = None,
     ) -> None:
         self.s, self.p, self.i, self.inbox = session, p, i, inbox
         self.fast_cmd = fast_cmd
         """(socket, the radios' addresses, this agent's radio): commands as datagrams."""
+        self.fast_cloud = fast_cloud
+        """(socket, the cloud's address under "cloud"): the access channel as datagrams; the
+        replies come back on the socket (:class:`agent.inbox.FastInbox`)."""
         self.commands_fast = self.commands_zenoh = self.fast_errors = 0
+        self.requests_fast = self.requests_zenoh = 0
         self.timeout = timeout
         self.cmd = session.declare_publisher(wire.cmd_key(p, i))
         self.tel = session.declare_publisher(wire.telemetry_key(p, i))
@@ -135,16 +142,32 @@ class ZenohTransport:
     def request_bearing(self, req_id: int, msg: wire.BearingRequest) -> None:
         self._get(wire.bearing_key(self.p, self.i), req_id, (wire.Bearing,), wire.encode(msg))
 
+    def _send_request(self, msg: wire.RowRequest | wire.RowUpload) -> None:
+        """``msg`` on the access channel: as a datagram once the cloud's address is known
+        (``fast_cloud``), else on Zenoh."""
+        if self.fast_cloud is not None:
+            sock, book = self.fast_cloud
+            to = book.to.get("cloud")
+            if to is not None:
+                try:
+                    sock.sendto(wire.encode(wire.FastRequest(self.i, msg)), to)
+                    self.requests_fast += 1
+                    return
+                except OSError:  # the socket's buffer full: Zenoh carries this one
+                    self.fast_errors += 1
+        self.requests_zenoh += 1
+        self.req.put(wire.encode(msg))
+
     def request_row(self, req_id: int, agent: int) -> None:
         if self.channel:
-            self.req.put(wire.encode(wire.RowRequest(req_id, agent)))
+            self._send_request(wire.RowRequest(req_id, agent))
             return
         key = wire.row_selector(self.p, agent, reader=self.i)
         self._get(key, req_id, (CloudRow, wire.NoRow), None)
 
     def write_row(self, req_id: int, row: CloudRow) -> None:
         if self.channel:
-            self.req.put(wire.encode(wire.RowUpload(req_id, row)))
+            self._send_request(wire.RowUpload(req_id, row))
             return
         self._get(wire.write_key(self.p, self.i), req_id, (wire.WriteAck,), wire.encode(row))
 
@@ -336,9 +359,13 @@ def main(
             )
         radio = radio_of(cfg, i)
         radios = AddressBook(lambda key: key.rsplit("/", 1)[1])
+        cloud_at = AddressBook(lambda key: "cloud")
+        fast_cloud = (fast_inbox is not None and cfg.fastpath.cloud_datagrams()
+                      and cfg.cloud.access == "channel")
         transport = ZenohTransport(
             session, p, i, inbox, cfg.cloud.request_timeout_s, cfg.cloud.access, channel,
             fast_cmd=None if fast_sock is None else (fast_sock, radios, radio),
+            fast_cloud=(fast_inbox.sock, cloud_at) if fast_cloud and fast_inbox else None,
         )
         shell = AgentShell(
             i,
@@ -403,6 +430,9 @@ def main(
         if fast_sock is not None:
             subs.append(session.declare_subscriber(
                 wire.fast_cmd_key(p, radio), direct(radios.on_sample)))
+        if transport.fast_cloud is not None:
+            subs.append(session.declare_subscriber(
+                wire.fast_cloud_key(p), direct(cloud_at.on_sample)))
         if fast_inbox is not None:
             pub = session.declare_publisher(wire.fast_pose_key(p, i))
             subs.append(pub)
@@ -523,6 +553,10 @@ def main(
             "bad_datagrams": fast_inbox.bad if fast_inbox is not None else 0,
             "commands": transport.commands_fast,
             "commands_on_zenoh": transport.commands_zenoh,
+            "cloud_requests": transport.requests_fast,
+            "cloud_requests_on_zenoh": transport.requests_zenoh,
+            "cloud_replies": fast_inbox.replies if fast_inbox is not None else 0,
+            "cloud_address": list(cloud_at.to.get("cloud", ())),
             "send_errors": transport.fast_errors,
             "radio_address": list(radios.to.get(radio, ())),
             "advertised": advertiser.sent if advertiser is not None else 0,

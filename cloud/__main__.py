@@ -31,6 +31,11 @@ there (as a Zenoh router of its own) and the agents connect to it, one router ho
 --secrets as well, that link accepts only the agents' credentials (a tls/ ENDPOINT: with the
 link's own certificate) and lets agent i publish only cloud/req/<i> and hear only
 cloud/rep/<i>.
+
+With --fast-host (the fast path, fastpath.enabled and fastpath.cloud in a deployment's TOML)
+the channel is also served as UDP datagrams on a port bound on that host and published on
+circumnav/<fleet>/fast/cloud: each datagram a FastRequest (the asker and its RowRequest or
+RowUpload), answered by a CloudReply datagram to its source. Datagrams are not authenticated.
 """
 
 
@@ -56,6 +61,12 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         metavar="ENDPOINT",
         help="serve the agents' access channel on a direct link listening here, repeatable "
         "(cloud.listen; default: through the router)",
+    )
+    parser.add_argument(
+        "--fast-host",
+        metavar="HOST",
+        help="also serve the access channel as UDP datagrams on a port bound on HOST and "
+        "advertised on circumnav/<fleet>/fast/cloud (fastpath.cloud; default: Zenoh only)",
     )
     parser.add_argument(
         "--ready-file",
@@ -103,6 +114,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     if args.n < 1:
         parser.error(f"--n must be >= 1, got {args.n}")
+    if args.fast_host is not None and args.secrets is not None:
+        parser.error("--fast-host with --secrets: the fast path's datagrams are not "
+                     "authenticated (docs/SECURITY.md)")
     if args.metrics_period <= 0:
         parser.error(f"--metrics-period must be > 0, got {args.metrics_period}")
     return args
@@ -125,6 +139,7 @@ def run(argv: Sequence[str] | None = None) -> int:
         access_listen=tuple(args.access_listen or ()),
         mission=args.epoch,
         secrets=args.secrets,
+        fast_host=args.fast_host,
     )
     conf = client_config(args.connect or ["tcp/127.0.0.1:7447"], security_of(args, CLOUD))
     return service.main(conf, settings)

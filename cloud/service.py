@@ -30,6 +30,10 @@ Key space (see :mod:`deploy.wire`, ``p = prefix(fleet)``):
   listening there: the agents connect to it directly (no router hop; with the deployment's
   credentials it checks theirs and enforces its own access control, docs/SECURITY.md);
   otherwise on the main session, through the router.
+* with ``Settings.fast_host`` (the fast path): the same channel as datagrams, each a
+  ``FastRequest`` answered by a ``CloudReply`` datagram to its source, served in a thread of
+  its own that blocks on the socket; the address is published on ``{p}/fast/cloud`` at start
+  and once a second (:mod:`deploy.fastpath`).
 * liveliness token ``{p}/alive/cloud/main``; metrics on ``{p}/metrics/cloud/main``.
 """
 
@@ -55,7 +59,7 @@ import zenoh
 from agent.core.row import CloudRow
 from cloud.store import RowStore
 from cloud.table import Reject, RowTable
-from deploy import wire
+from deploy import fastpath, wire
 from deploy.recording import Recording
 from deploy.router import router_config
 from deploy.session import direct, open_session
@@ -90,6 +94,9 @@ class Settings:
         secrets: the deployment's credentials folder (:mod:`deploy.security`): the direct
             link then checks the agents' credentials and enforces its access control; None:
             it checks nothing.
+        fast_host: with the fast path (``fastpath.enabled`` and ``fastpath.cloud``): the
+            access channel is also served as datagrams on a UDP port bound there, advertised
+            on ``{p}/fast/cloud`` (:mod:`deploy.fastpath`); None: Zenoh only.
     """
 
     fleet: str
@@ -104,6 +111,7 @@ class Settings:
     access_listen: tuple[str, ...] = ()
     mission: float | None = None
     secrets: Path | None = None
+    fast_host: str | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -210,23 +218,39 @@ class Repository:
         except wire.WireError as exc:
             self._reject("?", None, None, exc.reason)
             return None
+        return asker, self._answer(asker, msg)
+
+    def datagram(self, payload: bytes) -> bytes | None:
+        """A ``FastRequest`` datagram of the fast path (``fastpath.cloud``): the encoded
+        ``CloudReply`` to send back to its source, by the rules of :meth:`request` for agent
+        ``asker``'s channel; None for junk (counted and logged, as there)."""
+        try:
+            msg = wire.decode(payload, wire.FastRequest)
+        except wire.WireError as exc:
+            self._reject("?", None, None, exc.reason)
+            return None
+        self._counts["datagrams"] += 1
+        return self._answer(msg.asker, msg.request)
+
+    def _answer(self, asker: int, msg: wire.RowRequest | wire.RowUpload) -> bytes:
+        """The encoded ``CloudReply`` to agent ``asker``'s request ``msg``."""
         who = f"agent/{asker}"
         if asker > self._table.n:
             exc = wire.WireError("bad_agent", f"agent {asker} is not one of 1..{self._table.n}")
             self._reject(who, asker, None, exc.reason)
             refusal = wire.ErrorReply(exc.reason, exc.detail)
-            return asker, wire.encode(wire.CloudReply(msg.req, refusal))
+            return wire.encode(wire.CloudReply(msg.req, refusal))
         if isinstance(msg, wire.RowUpload):
             self._counts["acks"] += 1
             ack = wire.encode(self._store_row(asker, msg.row))
-            return asker, wire.encode_cloud_reply(msg.req, ack)
+            return wire.encode_cloud_reply(msg.req, ack)
         neighbour = asker % self._table.n + 1
         if msg.agent not in (asker, neighbour):
             self._reject(who, msg.agent, None, "forbidden")
             detail = f"agent {asker} reads only rows {asker} and {neighbour}, not {msg.agent}"
             refusal = wire.ErrorReply("forbidden", detail)
-            return asker, wire.encode(wire.CloudReply(msg.req, refusal))
-        return asker, wire.encode_cloud_reply(msg.req, self._served(msg.agent, who))
+            return wire.encode(wire.CloudReply(msg.req, refusal))
+        return wire.encode_cloud_reply(msg.req, self._served(msg.agent, who))
 
     def put(self, key: str, payload: bytes | None) -> wire.WriteAck | None:
         """Unacknowledged write (a Zenoh put on a row key); ``payload`` None for a delete.
@@ -246,9 +270,11 @@ class Repository:
         """Counters of the table (``accepted``, ``duplicates``, ``rejected.<reason>``) merged
         with this layer's: ``reads`` (rows served), ``no_rows``, ``acks`` (WriteAck replies,
         any verdict), ``puts`` (well-formed rows received by put), ``rejected.<wire reason>``,
-        ``rejected.key_mismatch``, ``rejected.delete``; plus ``rows`` stored and
+        ``rejected.key_mismatch``, ``rejected.delete``, ``datagrams`` (well-formed
+        ``FastRequest`` datagrams of the fast path); plus ``rows`` stored and
         ``commit_ms_max``, the slowest SQLite commit so far [ms]."""
-        out: dict[str, wire.MetricValue] = {"reads": 0, "no_rows": 0, "acks": 0, "puts": 0}
+        out: dict[str, wire.MetricValue] = {
+            "reads": 0, "no_rows": 0, "acks": 0, "puts": 0, "datagrams": 0}
         out.update(self._table.counters())
         for name, count in self._counts.items():
             out[name] = int(out.get(name, 0)) + count
@@ -396,6 +422,62 @@ def _send(query: zenoh.Query, out: list[Reply] | Reply | ErrorOut) -> bool:
     return True
 
 
+class _Datagrams:
+    """The access channel as datagrams (``Settings.fast_host``): a thread blocks on a UDP
+    socket and serves each ``FastRequest`` under the repository's ``lock``, replying to the
+    datagram's source once the row is committed (:meth:`Repository.datagram`)."""
+
+    POLL_S: Final = 0.2  # how soon the thread sees :meth:`close`
+
+    def __init__(self, host: str, repo: Repository, lock: threading.Lock,
+                 served: ServiceTimes) -> None:
+        try:
+            self.sock = fastpath.bind(host)
+        except OSError as exc:
+            raise SystemExit(f"cloud: error: cannot bind a UDP port on {host!r} for the fast "
+                             f"path (fastpath.host): {exc}") from None
+        self.sock.settimeout(self.POLL_S)
+        self.address = fastpath.address_of(self.sock)
+        self.advertiser: fastpath.Advertiser
+        self._repo, self._lock, self._served = repo, lock, served
+        self._done = threading.Event()
+        self.send_errors = 0
+        self._thread = threading.Thread(target=self._run, name="cloud-datagrams", daemon=True)
+        self._thread.start()
+
+    def advertise(self, put: Callable[[bytes], None]) -> None:
+        self.advertiser = fastpath.Advertiser(put, self.address)
+        self.advertiser.due(time.monotonic())
+
+    def _run(self) -> None:
+        recvfrom, sendto = self.sock.recvfrom, self.sock.sendto
+        while not self._done.is_set():
+            try:
+                payload, source = recvfrom(fastpath.MAX_DATAGRAM)
+            except TimeoutError:
+                continue
+            except OSError:  # closed
+                return
+            arrived = time.perf_counter()
+            with self._lock:
+                if self._done.is_set():
+                    return
+                reply = self._repo.datagram(payload)
+                if reply is None:
+                    continue
+                try:
+                    sendto(reply, source)
+                except OSError:  # the agent's socket gone: it retries by its own policy
+                    self.send_errors += 1
+                self._served.record(time.perf_counter() - arrived)
+
+    def close(self) -> None:
+        """Stop serving (the thread ends within ``POLL_S``) and close the socket."""
+        self._done.set()
+        self._thread.join(2 * self.POLL_S + 1.0)
+        self.sock.close()
+
+
 def _write_ready(path: Path, info: dict[str, Any]) -> None:
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(info))
@@ -530,6 +612,10 @@ def _serve(
     requests = channel.declare_subscriber(wire.request_key(p, "*"), direct(on_request))
     token = session.liveliness().declare_token(wire.alive_key(p, ROLE, NAME))
     publisher = session.declare_publisher(wire.metrics_key(p, ROLE, NAME))
+    fast = None
+    if settings.fast_host is not None:
+        fast = _Datagrams(settings.fast_host, repo, lock, served)
+        fast.advertise(session.declare_publisher(wire.fast_cloud_key(p)).put)
     if settings.ready_file is not None:
         with lock:
             rows = repo.counters()["rows"]
@@ -538,6 +624,7 @@ def _serve(
             "prefix": p,
             "rows": rows,
             "access": list(settings.access_listen),
+            "fast": None if fast is None else [fast.address.host, fast.address.port],
         }
         _write_ready(settings.ready_file, info)
 
@@ -555,10 +642,12 @@ def _serve(
     stop = False
     while not stop:
         now = time.monotonic()
+        wake = next_metrics if fast is None else min(next_metrics, fast.advertiser.due(now))
         if now >= next_metrics:
             with lock:
                 values = repo.counters()
-                values.update(dropped=inbox.dropped, failed_replies=failed_replies)
+                fast_failed = 0 if fast is None else fast.send_errors
+                values.update(dropped=inbox.dropped, failed_replies=failed_replies + fast_failed)
                 values.update(served.snapshot())
                 store.flush()
             publisher.put(wire.encode(wire.Metrics(ROLE, NAME, time.time(), values)))
@@ -569,7 +658,7 @@ def _serve(
         # already waiting (up to MAX_BATCH), handle it all, commit the accepted rows in one
         # transaction, and only then reply, in arrival order (group commit).
         try:
-            batch = [inbox.items.get(timeout=next_metrics - now)]
+            batch = [inbox.items.get(timeout=wake - now)]
         except queue.Empty:
             continue
         with contextlib.suppress(queue.Empty):
@@ -604,6 +693,8 @@ def _serve(
         if rec.enabled:
             record()
     requests.undeclare()
+    if fast is not None:
+        fast.close()
     with lock:  # a callback still running finishes first; none serves after this
         closed = True
     token.undeclare()

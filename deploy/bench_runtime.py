@@ -5,7 +5,8 @@
    the most accesses per second the cloud sustains with several concurrent client processes;
    three ways: the access channel on the cloud's direct link (what agents do by default,
    ``cloud.listen``), the same channel through the router, and Zenoh's storage semantics
-   (two gets through the router, ``cloud.access = "queries"``).  Then the cloud's capacity
+   (two gets through the router, ``cloud.access = "queries"``); and the channel as UDP
+   datagrams (``fastpath.cloud``, what agents do on the fast path).  Then the cloud's capacity
    (:mod:`deploy.bench_capacity`): load processes playing many agents at once, so that
    the figure is the cloud's and not four closed-loop clients'.
 2. The transport floor: the same clients, the same access pattern, against a bare server
@@ -151,12 +152,15 @@ def _client(
     out: Any,
     access: str = "channel",
     channel_at: str | None = None,
+    fast_at: tuple[str, int] | None = None,
 ) -> None:
     """One agent-like client: ``count`` accesses back to back (or for ``duration`` s), each a
     download of the neighbour's row then the acknowledged upload of its own, the way agents
-    do it (``access`` = ``cloud.access``: ``"channel"`` or ``"queries"``; ``channel_at``: the
-    cloud's direct link, which then carries the channel)."""
+    do it (``access`` = ``cloud.access``: ``"channel"`` or ``"queries"``, or ``"datagram"``:
+    the channel as ``FastRequest`` datagrams to the cloud's ``fast_at``, as agents on the fast
+    path do; ``channel_at``: the cloud's direct link, which then carries the channel)."""
     import contextlib
+    import socket
 
     import zenoh
 
@@ -179,12 +183,20 @@ def _client(
         )
         number = 0
 
+        udp = sessions.enter_context(socket.socket(socket.AF_INET, socket.SOCK_DGRAM))
+        udp.bind(("127.0.0.1", 0))
+        udp.settimeout(5.0)
+
         def channel(msg: wire.RowRequest | wire.RowUpload) -> Any:
-            req.put(wire.encode(msg))
+            if fast_at is not None:  # as FastInbox and ZenohTransport do it
+                udp.sendto(wire.encode(wire.FastRequest(agent, msg)), fast_at)
+            else:
+                req.put(wire.encode(msg))
             while True:  # skip a late answer to an earlier request
                 try:
-                    reply = wire.decode(replies.get(timeout=5.0), wire.CloudReply)
-                except queue.Empty:
+                    data = udp.recv(wire.MAX_PAYLOAD) if fast_at else replies.get(timeout=5.0)
+                    reply = wire.decode(data, wire.CloudReply)
+                except (queue.Empty, TimeoutError):
                     return None
                 if reply.req == msg.req:
                     return reply.body
@@ -199,7 +211,7 @@ def _client(
         while (count and k < count) or (not count and time.perf_counter() < t_end):
             t0 = time.perf_counter()
             row = CloudRow(agent, tau, (1.0, 0.0), 1.0, tau + 0.5)
-            if access == "channel":
+            if access in ("channel", "datagram"):
                 number += 2
                 ok = isinstance(channel(wire.RowRequest(number - 1, j)), CloudRow)
                 ok = isinstance(channel(wire.RowUpload(number, row)), wire.WriteAck) and ok
@@ -227,20 +239,24 @@ def _start_router(sup: Supervisor, router: str, tmp: Path) -> None:
 
 def _start_cloud(
     sup: Supervisor, tmp: Path, fleet: str, n: int, router: str, durability: str,
-    listen: str | None,
-) -> None:
+    listen: str | None, fast: bool = False,
+) -> tuple[str, int] | None:
     """The cloud of a bench (``n`` rows, its SQLite file in ``tmp``, connected to ``router``,
-    serving the access channel on ``listen`` when given); returns once it is ready."""
+    serving the access channel on ``listen`` when given, and as datagrams with ``fast``);
+    returns once it is ready, with its datagram address (None without ``fast``)."""
     sup.start(
         "cloud",
         [
             "cloud", "--fleet", fleet, "--n", str(n), "--db", str(tmp / "cloud.sqlite"),
             "--connect", router, "--durability", durability,
             *(["--access-listen", listen] if listen else []),
+            *(["--fast-host", "127.0.0.1"] if fast else []),
             "--ready-file", str(tmp / "cloud.ready"),
         ],
     )
     sup.children["cloud"].wait_ready(ready_file(tmp / "cloud.ready"), 20)
+    at = json.loads((tmp / "cloud.ready").read_text()).get("fast")
+    return None if at is None else (str(at[0]), int(at[1]))
 
 
 def _bare_cloud(router: str, fleet: str, listen: str | None, ready: Any, stop: Any) -> None:
@@ -308,6 +324,7 @@ def _accesses(
     between: Callable[[], None] = lambda: None,
     access: str = "channel",
     channel_at: str | None = None,
+    fast_at: tuple[str, int] | None = None,
 ) -> tuple[list[float], list[float], int]:
     """Run the access clients against whatever serves ``fleet`` behind ``router``: one client
     alone for ``samples`` accesses (latency), then (after calling ``between``) ``clients`` at
@@ -315,7 +332,8 @@ def _accesses(
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
     pr = ctx.Process(
-        target=_client, args=(router, fleet, 1, n, samples, 0.0, q, access, channel_at)
+        target=_client,
+        args=(router, fleet, 1, n, samples, 0.0, q, access, channel_at, fast_at),
     )
     pr.start()
     kind, _, rtts = q.get(timeout=120)
@@ -324,7 +342,8 @@ def _accesses(
         raise RuntimeError(f"latency client failed: {rtts}")
     between()
     procs = [
-        ctx.Process(target=_client, args=(router, fleet, a, n, 0, duration, q, access, channel_at))
+        ctx.Process(target=_client,
+                    args=(router, fleet, a, n, 0, duration, q, access, channel_at, fast_at))
         for a in range(1, clients + 1)
     ]
     for pr in procs:
@@ -399,15 +418,17 @@ def isolation(
 ) -> dict[str, Any]:
     """Router and cloud alone: one client's access round trips, then ``clients`` at once.
     ``direct``: the cloud serves the access channel on its direct link (``cloud.listen``, as
-    the agents use it by default), otherwise through the router."""
+    the agents use it by default), otherwise through the router.  ``access = "datagram"``:
+    the channel as UDP datagrams (the fast path, ``fastpath.cloud``)."""
     router = f"tcp/127.0.0.1:{free_port()}"
     listen = f"tcp/127.0.0.1:{free_port()}" if direct and access == "channel" else None
+    fast = access == "datagram"
     fleet = "bench"
     n = max(clients, 2)
     with tempfile.TemporaryDirectory() as tmp, Supervisor(Path(tmp) / "logs") as sup:
         t = Path(tmp)
         _start_router(sup, router, t)
-        _start_cloud(sup, t, fleet, n, router, durability, listen)
+        fast_at = _start_cloud(sup, t, fleet, n, router, durability, listen, fast)
         usage0: dict[str, float] = {}
 
         def mark() -> None:  # CPU counted over the throughput phase only
@@ -415,14 +436,14 @@ def isolation(
                 usage0[name] = sup.children[name].resource_usage().cpu_s
 
         rtts, conc, total = _accesses(
-            router, fleet, n, samples, clients, duration, mark, access, listen
+            router, fleet, n, samples, clients, duration, mark, access, listen, fast_at
         )
         cloud_usage = sup.children["cloud"].resource_usage()
         router_cpu = sup.children["router"].resource_usage().cpu_s - usage0["router"]
         cloud_cpu = cloud_usage.cpu_s - usage0["cloud"]
     return {
         "access": access,
-        "direct_link": listen is not None,
+        "direct_link": listen is not None or fast,
         "durability": durability,
         "samples": len(rtts),
         "access_rtt_p50_ms": 1e3 * _pct(rtts, 0.5),
@@ -576,12 +597,15 @@ def main(
     )
     res: dict[str, Any] = {"machine_floor_idle": floor}
     # what agents do by default (the channel on the direct link), then the same channel
-    # through the router, then Zenoh's storage semantics (two gets through the router)
-    variants = [("channel", True), ("channel", False), ("queries", False)]
+    # through the router, then Zenoh's storage semantics (two gets through the router), then
+    # the channel as datagrams (what agents do on the fast path)
+    variants = [("channel", True), ("channel", False), ("queries", False), ("datagram", True)]
     res["isolation_variants"] = [isolation(access=a, direct=d) for a, d in variants]
     res["isolation"] = res["isolation_variants"][0]
+    res["isolation_fastpath"] = res["isolation_variants"][-1]
     for iso in res["isolation_variants"]:
-        how = "direct link" if iso["direct_link"] else "via the router"
+        how = ("UDP, the fast path" if iso["access"] == "datagram"
+               else "direct link" if iso["direct_link"] else "via the router")
         print(
             f"isolation ({iso['access']}, {how}): access (download + acked upload) p50 "
             f"{iso['access_rtt_p50_ms']:.3f} ms, p99 {iso['access_rtt_p99_ms']:.3f} ms; "

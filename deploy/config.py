@@ -390,11 +390,18 @@ class FastpathSection:
     beside Zenoh, at what a socket costs (docs/RUNTIME.md): each agent and radio binds a UDP
     port on ``host`` and advertises it on Zenoh (``wire.FastAddress``).  The world still
     publishes ``watch_hz`` poses a second of each vehicle on Zenoh for the tools that watch a
-    run.  Datagrams are not authenticated: refused with ``zenoh.tls`` or ``zenoh.auth``."""
+    run.  With ``cloud`` the agents' cloud accesses go as datagrams too (the cloud binds a
+    port on ``host`` and advertises it, ``wire.fast_cloud_key``).  Datagrams are not
+    authenticated: refused with ``zenoh.tls`` or ``zenoh.auth``."""
 
     enabled: bool = False
     host: str = setting("127.0.0.1", check=(HOST,))  # where this host's agents and radios bind
     watch_hz: float = setting(20.0, check=(gt(0),))  # poses/s of a vehicle still on Zenoh
+    cloud: bool = True  # the access channel as datagrams too (with enabled)
+
+    def cloud_datagrams(self) -> bool:
+        """Whether the cloud serves, and the agents use, the access channel as datagrams."""
+        return self.enabled and self.cloud
 
 
 @dataclass(frozen=True, slots=True)

@@ -40,6 +40,11 @@ Key space (``p = prefix(fleet)`` = ``circumnav/<fleet>``; ``i`` is an agent inde
   keys above).  The world then publishes on ``mocap/pose/{i}`` only ``fastpath.watch_hz``
   poses a second of a vehicle whose agent has an address, and an agent sends its commands on
   ``radio/cmd/{i}`` only until it knows its radio's address (``agent.fast``).
+* ``{p}/fast/cloud``: ``FastAddress``, with ``fastpath.enabled`` and ``fastpath.cloud``: where
+  the cloud takes the access channel as datagrams.  Agent i sends each ``RowRequest`` or
+  ``RowUpload`` there inside a ``FastRequest`` (the datagram has no key to say who asks), and
+  the cloud answers the ``CloudReply`` to the datagram's source, under the same rules as on
+  ``cloud/req/{i}``; until an agent knows the address it uses ``cloud/req/{i}``.
 * ``{p}/radio/status/{i}``: ``VehicleStatus``, radio bridge -> anyone.
 * ``{p}/agent/telemetry/{i}``: ``AgentTelemetry``; ``{p}/agent/event/{i}``: ``AgentEvent``.
 * ``{p}/alive/{role}/{name}``: liveliness tokens (no payload).
@@ -178,6 +183,16 @@ class RowUpload:
 
     req: int
     row: CloudRow
+
+
+@dataclass(frozen=True, slots=True)
+class FastRequest:
+    """A datagram to the cloud's fast-path address (``{p}/fast/cloud``): agent ``asker``'s
+    ``request``, as it would publish it on ``{p}/cloud/req/{asker}``.  The reply is a
+    :class:`CloudReply` datagram to the sender's address."""
+
+    asker: int
+    request: RowRequest | RowUpload
 
 
 @dataclass(frozen=True, slots=True)
@@ -404,6 +419,7 @@ Message: TypeAlias = (
     | ErrorReply
     | RowRequest
     | RowUpload
+    | FastRequest
     | CloudReply
     | Pose
     | BearingRequest
@@ -569,6 +585,11 @@ _SCHEMAS: Final = (
     _Schema("error", ErrorReply, (("reason", _str), ("detail", _str))),
     _Schema("row_request", RowRequest, (("req", _count), ("agent", _agent))),
     _Schema("row_upload", RowUpload, (("req", _count), ("row", _nested(CloudRow)))),
+    _Schema(
+        "fast_request",
+        FastRequest,
+        (("asker", _agent), ("request", _nested(RowRequest, RowUpload))),
+    ),
     _Schema(
         "cloud_reply",
         CloudReply,
@@ -842,6 +863,11 @@ def fast_cmd_key(p: str, radio: str) -> str:
     """Where radio ``radio`` takes its agents' commands as datagrams (``FastAddress``)."""
     r = "*" if radio == "*" else _chunk("radio", radio)
     return f"{p}/fast/cmd/{r}"
+
+
+def fast_cloud_key(p: str) -> str:
+    """Where the cloud takes the access channel as datagrams (``FastAddress``; ``fastpath``)."""
+    return f"{p}/fast/cloud"
 
 
 def cmd_key(p: str, i: int | str) -> str:

@@ -233,7 +233,8 @@ class MetricsWatch:
 @pytest.mark.parametrize(
     ("module", "words"),
     [
-        ("cloud", ["--fleet", "--n", "--db", "--connect", "WriteAck", "--access-listen"]),
+        ("cloud", ["--fleet", "--n", "--db", "--connect", "WriteAck", "--access-listen",
+                   "--fast-host", "FastRequest"]),
         ("deploy.router", ["--listen"]),
     ],
 )
@@ -440,6 +441,90 @@ def test_access_channel_on_the_direct_link_survives_a_kill(
         assert read_all(session, fleet.p)[2] == row(2, 2.0)  # the storage keys agree
     finally:
         link.close()
+
+
+class DatagramChannel:
+    """Agent i's access channel as the fast path carries it: ``FastRequest`` datagrams to the
+    address the cloud advertises on ``fast/cloud``, ``CloudReply`` datagrams back."""
+
+    def __init__(self, s: zenoh.Session, p: str, i: int) -> None:
+        self.i, self.number = i, 0
+        self.to: queue.SimpleQueue[tuple[str, int]] = queue.SimpleQueue()
+        self.at: tuple[str, int] | None = None
+        self.sub = s.declare_subscriber(wire.fast_cloud_key(p), self._on_address)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+
+    def _on_address(self, smp: Any) -> None:
+        msg = wire.decode(smp.payload.to_bytes(), wire.FastAddress)
+        self.to.put((msg.host, msg.port))
+
+    def address(self, other_than: tuple[str, int] | None = None) -> tuple[str, int]:
+        """The advertised address (a new one after a restart: ``other_than`` the old)."""
+        deadline = time.monotonic() + READY_DEADLINE
+        while self.at is None or self.at == other_than:
+            self.at = self.to.get(timeout=max(0.0, deadline - time.monotonic()))
+        return self.at
+
+    def ask(self, make: Any) -> Any:
+        self.number += 1
+        self.sock.sendto(wire.encode(wire.FastRequest(self.i, make(self.number))), self.address())
+        self.sock.settimeout(TIMEOUT)
+        while True:
+            reply = wire.decode(self.sock.recv(wire.MAX_PAYLOAD), wire.CloudReply)
+            if reply.req == self.number:
+                return reply.body
+
+    def close(self) -> None:
+        self.sub.undeclare()
+        self.sock.close()
+
+
+def test_the_access_channel_as_datagrams_serves_the_same_rules_and_survives_a_kill(
+    fleet: Fleet, children: Children, session: zenoh.Session
+) -> None:
+    """``--fast-host`` (``fastpath.cloud``): the cloud advertises a UDP address on
+    ``fast/cloud``; requests there get the channel's answers, junk is counted and not
+    answered, and after a SIGKILL the restarted cloud advertises a new port and serves the
+    acknowledged row."""
+    cloud = start_cloud(children, fleet, "cloud", "--fast-host", "127.0.0.1")
+    a1, a2 = DatagramChannel(session, fleet.p, 1), DatagramChannel(session, fleet.p, 2)
+    try:
+        import json
+
+        ready = json.loads(cloud.ready_file.read_text())
+        assert tuple(ready["fast"]) == a1.address()  # the advertisement names the ready port
+        assert a1.ask(lambda k: wire.RowRequest(k, 2)) == wire.NoRow(2)
+        assert a2.ask(lambda k: wire.RowUpload(k, row(2, 1.0))) == wire.WriteAck(
+            2, 1.0, True, "stored")
+        assert a1.ask(lambda k: wire.RowRequest(k, 2)) == row(2, 1.0)
+        refused = a1.ask(lambda k: wire.RowRequest(k, 3))
+        assert isinstance(refused, wire.ErrorReply) and refused.reason == "forbidden"
+        a1.sock.sendto(b"\x93junk", a1.address())
+        a1.sock.sendto(wire.encode(wire.RowRequest(99, 2)), a1.address())  # no envelope
+        watch = MetricsWatch(session, fleet.p)
+        counts = watch.until(lambda v: v.get("rejected.undecodable") == 1
+                             and v.get("rejected.wrong_kind") == 1)
+        assert counts["datagrams"] == 4
+        assert read_all(session, fleet.p)[2] == row(2, 1.0)  # the storage keys agree
+
+        old = a1.address()
+        children.kill(cloud)
+        start_cloud(children, fleet, "cloud", "--fast-host", "127.0.0.1")
+        a1.address(other_than=old)
+        assert a1.ask(lambda k: wire.RowRequest(k, 2)) == row(2, 1.0)  # durable
+    finally:
+        a1.close()
+        a2.close()
+
+
+def test_fast_host_is_refused_with_credentials() -> None:
+    out = subprocess.run(
+        [sys.executable, "-m", "cloud", "--fleet", "f", "--n", "2", "--db", "x.db",
+         "--fast-host", "127.0.0.1", "--secrets", "/nonexistent"],
+        cwd=REPO, capture_output=True, text=True, timeout=60,
+    )
+    assert out.returncode == 2 and "--fast-host with --secrets" in out.stderr
 
 
 def test_the_channel_and_the_storage_keys_written_at_once_lose_nothing(

@@ -92,3 +92,25 @@ def test_the_watchers_still_see_every_vehicle_at_the_watch_rate(fast_mission):
         ts = [t for t, _, _ in obs.poses[i] if 5.0 <= t <= MISSION_S - 1.0]
         rate = len(ts) / (MISSION_S - 6.0)
         assert 0.8 * cfg.fastpath.watch_hz <= rate <= 1.2 * cfg.fastpath.watch_hz, (i, rate)
+
+
+def test_the_cloud_accesses_went_by_datagram(fast_mission):
+    """With ``fastpath.cloud`` (on with the fast path) every access after the cloud's first
+    advertisement is two ``FastRequest`` datagrams answered on the agent's socket; the cloud
+    served them under its rules (acks after the commit, counted as ``datagrams``)."""
+    _, procs, _, _, _ = fast_mission
+    asked = 0
+    for i in range(1, N + 1):
+        fast = procs[f"agent-{i}"]["fast"]
+        shell = procs[f"agent-{i}"]["shell"]
+        requests = shell["downloads"] + shell["uploads"]
+        assert shell["uploads"] >= 5 and fast["cloud_address"], (i, shell, fast)
+        # at most the requests of the first second went on Zenoh (before the address came)
+        assert fast["cloud_requests_on_zenoh"] <= 4, fast
+        # a datagram per download and per upload, each answered on loopback
+        assert fast["cloud_requests"] + fast["cloud_requests_on_zenoh"] >= requests, (fast, shell)
+        assert fast["cloud_replies"] >= 0.99 * fast["cloud_requests"], fast
+        asked += fast["cloud_requests"]
+    cloud = procs["cloud"]
+    assert cloud["datagrams"] >= 0.99 * asked, (cloud["datagrams"], asked)
+    assert not any(k.startswith("rejected.") and v for k, v in cloud.items()), cloud

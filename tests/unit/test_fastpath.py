@@ -10,6 +10,7 @@ from types import SimpleNamespace
 
 import pytest
 
+from agent.core.row import CloudRow
 from agent.inbox import FastInbox
 from deploy import fastpath, wire
 from deploy.config import load_config
@@ -45,6 +46,22 @@ def test_a_callbacks_item_wakes_the_loop_too(inbox):
     t0 = time.monotonic()
     batch = box.wait(5.0, 256)
     assert batch == [("status", None, "s")] and time.monotonic() - t0 < 4.0
+
+
+def test_the_clouds_replies_come_in_as_replies(inbox):
+    box, addr = inbox
+    row = CloudRow(2, 1.0, (0.0, 1.0), 0.5, 1.5)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+        tx.sendto(wire.encode(wire.CloudReply(7, row)), (addr.host, addr.port))
+        refusal = wire.CloudReply(8, wire.ErrorReply("forbidden", "not yours"))
+        tx.sendto(wire.encode(refusal), (addr.host, addr.port))
+        deadline = time.monotonic() + 5.0
+        got: list = []
+        while len(got) < 2 and time.monotonic() < deadline:
+            got += box.wait(0.5, 256)
+    # a refusal reaches the shell as no answer, as on Zenoh (ZenohTransport._on_reply)
+    assert got == [("reply", 7, row), ("reply", 8, None)]
+    assert box.replies == 2 and box.poses == 0 and box.bad == 0
 
 
 def test_junk_is_counted_and_the_timeout_holds(inbox):
@@ -121,7 +138,10 @@ def test_the_config_refuses_a_fast_path_it_cannot_run(values, key, expected):
 
 def test_the_fast_path_is_off_by_default_and_watches_at_20_hz():
     cfg = load_config(None, {})
-    assert not cfg.fastpath.enabled
+    assert not cfg.fastpath.enabled and not cfg.fastpath.cloud_datagrams()
+    assert load_config(None, {"fastpath.enabled": "true"}).fastpath.cloud_datagrams()
+    off = {"fastpath.enabled": "true", "fastpath.cloud": "false"}
+    assert not load_config(None, off).fastpath.cloud_datagrams()
     assert load_config(None, {"fastpath.enabled": "true"}).watch_every == 5
     # agents at 25 poses/s: every 5th of those sent would be 5 a second; every one (25) is nearest
     thin = {"fastpath.enabled": "true", "rates.agent_pose_hz": "25", "rates.control_hz": "20"}
