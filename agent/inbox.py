@@ -14,7 +14,7 @@ from __future__ import annotations
 import contextlib
 import os
 import queue
-import selectors
+import select
 import socket
 from typing import Any
 
@@ -32,9 +32,12 @@ class FastInbox:
         self._read_fd, self._write_fd = os.pipe()
         os.set_blocking(self._read_fd, False)
         os.set_blocking(self._write_fd, False)
-        self._selector = selectors.DefaultSelector()
-        self._selector.register(self._read_fd, selectors.EVENT_READ, None)
-        self._selector.register(sock, selectors.EVENT_READ, sock)
+        # epoll itself, not ``selectors``: a pose is one wake-up of the loop, and the
+        # selector's Python layer was a tenth of what the loop did per pose (docs/RUNTIME.md)
+        self._epoll = select.epoll()
+        self._epoll.register(self._read_fd, select.EPOLLIN)
+        self._epoll.register(sock.fileno(), select.EPOLLIN)
+        self._sock_fd = sock.fileno()
         self.poses = 0  # datagrams taken as poses
         self.replies = 0  # datagrams taken as the cloud's replies
         self.bad = 0  # datagrams that were neither
@@ -53,36 +56,49 @@ class FastInbox:
         (decoded into ``("pose", None, Pose)``, ``("reply", req, body)`` for a ``CloudReply``
         -- ``body`` None for an ``ErrorReply``, as on Zenoh -- or ``("bad", None, None)``),
         then the queue's items, at most ``limit`` in all."""
-        ready = {key.data for key, _ in self._selector.select(0.0 if not self.items.empty()
-                                                               else timeout)}
+        items = self.items
+        events = self._epoll.poll(0.0 if not items.empty() else timeout)
         batch: list[Item] = []
-        if self.sock in ready:
-            for payload in fastpath.recv_all(self.sock, limit):
+        piped = False
+        for fd, _ in events:
+            if fd == self._sock_fd:
+                self._take_datagrams(batch, limit)
+            else:
+                piped = True
+        if piped:  # the pipe: a callback's item (or a signal's) is queued
+            with contextlib.suppress(OSError):
+                while os.read(self._read_fd, 4096):
+                    pass
+        if not items.empty():
+            with contextlib.suppress(queue.Empty):
+                while len(batch) < limit:
+                    batch.append(items.get_nowait())
+        return batch
+
+    def _take_datagrams(self, batch: list[Item], limit: int) -> None:
+        """Every datagram waiting on the socket (up to ``limit`` in ``batch``), decoded."""
+        recv, decode = self.sock.recv, wire.decode
+        Pose, CloudReply, ErrorReply = wire.Pose, wire.CloudReply, wire.ErrorReply
+        with contextlib.suppress(BlockingIOError, InterruptedError):
+            while len(batch) < limit:
+                payload = recv(fastpath.MAX_DATAGRAM)
                 try:
-                    msg = wire.decode(payload)
+                    msg = decode(payload)
                 except wire.WireError:
                     msg = None
-                if type(msg) is wire.Pose:
+                kind = type(msg)
+                if kind is Pose:
                     batch.append(("pose", None, msg))
                     self.poses += 1
-                elif type(msg) is wire.CloudReply:
-                    body = None if type(msg.body) is wire.ErrorReply else msg.body
+                elif kind is CloudReply:
+                    body = None if type(msg.body) is ErrorReply else msg.body
                     batch.append(("reply", msg.req, body))
                     self.replies += 1
                 else:
                     batch.append(("bad", None, None))
                     self.bad += 1
-        if None in ready:  # the pipe: a callback's item (or a signal's) is queued
-            with contextlib.suppress(OSError):
-                while os.read(self._read_fd, 4096):
-                    pass
-        if not self.items.empty():
-            with contextlib.suppress(queue.Empty):
-                while len(batch) < limit:
-                    batch.append(self.items.get_nowait())
-        return batch
 
     def close(self) -> None:
-        self._selector.close()
+        self._epoll.close()
         os.close(self._read_fd)
         os.close(self._write_fd)

@@ -247,6 +247,8 @@ def coalesce_poses(
     those were left out.  Poses it does not take stay where they are (the shell drops and
     counts them); every other input keeps its order and sees the freshest pose there is (a
     left-out pose is one the mocap might as well have dropped)."""
+    if len(batch) <= 1:  # the common turn: one pose
+        return batch, 0
     usable = [item for item in batch if item[0] == "pose" and takes(item[2])]
     if len(usable) <= 1:
         return batch, 0
@@ -445,11 +447,13 @@ def main(
         bad = 0
         last_status: tuple[bool, str, bool] | None = None
 
+        recording = rec.enabled
+
         def _handle(kind: str, req_id: Any, msg: Any, now: float) -> None:
             nonlocal bad, last_status
             if kind == "pose":
                 shell.on_pose(now, msg)
-                if rec.enabled and shell.counters.poses % 10 == 0:
+                if recording and shell.counters.poses % 10 == 0:
                     rec.point(now, f"agents/{i}/position", (msg.x, msg.y, msg.z))
             elif kind == "reply":
                 shell.on_reply(now, req_id, msg)
@@ -489,6 +493,7 @@ def main(
 
         transport.serve_reply = serve_reply
         recorded = 0  # accesses handed to the recording so far
+        quiet = True  # no access out (the recording waits for such a moment)
         while True:
             with shell_lock:
                 now = clock.now()
@@ -521,15 +526,15 @@ def main(
                 if stop:
                     break
                 shell.tick(now)
-                if rec.enabled:
+                if recording:
                     for a in shell.accesses[recorded:]:  # each once, at its own time
                         if a.beta_hat is not None:
                             rec.series(a.t, f"beta_hat/{i}", a.beta_hat)
                         rec.series(a.t, f"omega/{i}", a.omega)
                         rec.note(a.t, f"events/agent-{i}", "access")
-                recorded = len(shell.accesses)
-                quiet = not shell.cloud_busy
-            if rec.enabled and quiet:  # rerun's calls wait for a moment with no access out
+                    recorded = len(shell.accesses)
+                    quiet = not shell.cloud_busy
+            if recording and quiet:  # rerun's calls wait for a moment with no access out
                 rec.send_due(now)  # (the recording is the loop's alone: outside the lock)
         transport.serve_reply = None
         token.undeclare()

@@ -153,8 +153,12 @@ class World:
         # With rates.agent_pose_hz the router passes each vehicle's every k-th frame (and the
         # next one after a frame it never got): the world sends only those, and spares itself
         # and the router the puts the throttle would drop. A real mocap is thinned by the
-        # router alone.
+        # router alone.  Vehicle i's first frame is frame (i - 1) mod k: the agents' poses
+        # are spread over the k frames, not all sent with every k-th one, so that a frame
+        # wakes N/k agents, not N at once (the last of a burst waits for the others' turns).
         self.pose_every = cfg.rates.pose_every
+        for em in emulated:
+            em.next_seq = (em.agent - 1) % self.pose_every
         self.target = (cfg.target.x, cfg.target.y)
         s = cfg.sensors
         self.mocap_params = MocapParams(s.mocap_noise_std_m, s.mocap_dropout_p, s.mocap_latency_s)

@@ -402,6 +402,29 @@ def test_agents_taking_every_other_frame_get_only_those_from_the_world(lab: Lab)
     assert world.stop() == 0
 
 
+def test_thinned_poses_are_spread_over_the_frames(lab: Lab) -> None:
+    """rates.agent_pose_hz = 25 (every 4th frame) without dropouts: vehicle i's poses are the
+    frames i - 1 mod 4, so that each frame wakes a quarter of the agents, not all of them
+    every fourth frame."""
+    fleet = f"{lab.fleet}s"
+    p = wire.prefix(fleet)
+    overrides = [
+        "fleet.n=4", f"fleet.name={fleet}", f"vehicles.base_port={free_udp_block(4)}",
+        "rates.agent_pose_hz=25", "rates.control_hz=20",
+    ]
+    world = start_world(lab.sup, lab.tmp, "world-spread", lab.endpoint, overrides, time.time())
+    with subscribed(lab.session, wire.pose_key(p, "*")) as inbox:
+        seqs: dict[int, list[int]] = {i: [] for i in range(1, 5)}
+        end = time.monotonic() + 2.0
+        while (item := inbox.get(end)) is not None:
+            pose = wire.decode(item[2], wire.Pose)
+            seqs[pose.agent].append(pose.seq)
+    for i, got in seqs.items():
+        assert len(got) > 25, (i, len(got))  # ~2 s at 25/s
+        assert {s % 4 for s in got} == {i - 1}, (i, sorted({s % 4 for s in got}))
+    assert world.stop() == 0
+
+
 def test_real_vehicle_gets_no_mocap_and_bearings_from_its_pose(lab: Lab) -> None:
     base = free_udp_block(2)
     fleet = f"{lab.fleet}r"
