@@ -696,14 +696,17 @@ def main(
                 + ", ".join(f"{k} {v:.2f}" for k, v in r["flight_cores"].items())
             )
         res["fleet_fastpath"] = []
-        for n in sizes:  # the same fleets, poses and commands as datagrams (deploy.fastpath)
-            r = fleet_run(n, duration, Path(tmp) / "fast", {"fastpath.enabled": "true"})
+        for n in sizes:  # the same fleets, poses, commands and accesses as datagrams
+            flight = max(duration, access_duration) if n == min(sizes) else duration
+            r = fleet_run(n, flight, Path(tmp) / "fast", {"fastpath.enabled": "true"})
             res["fleet_fastpath"].append(r)
             print(
-                f"fleet N={n} ({duration:g} s) on the fast path (fastpath.enabled: poses and "
-                f"commands as UDP datagrams): all {r['access_rtt_fleet_ms']['n']} accesses p50 "
+                f"fleet N={n} ({flight:g} s) on the fast path (fastpath.enabled: poses, "
+                f"commands and cloud accesses as UDP datagrams): all "
+                f"{r['access_rtt_fleet_ms']['n']} accesses p50 "
                 f"{r['access_rtt_fleet_ms']['p50']:.2f} / p99 "
-                f"{r['access_rtt_fleet_ms']['p99']:.2f} ms; pose->setpoint "
+                f"{r['access_rtt_fleet_ms']['p99']:.2f} ms (95 % interval "
+                f"{_ci_ms(r['access_rtt_fleet_ms'])}); pose->setpoint "
                 f"{_latency_ms(r['pose_to_setpoint'])}; cores in flight: "
                 + ", ".join(f"{k} {v:.2f}" for k, v in r["flight_cores"].items())
             )

@@ -42,10 +42,12 @@ REFLIGHTS = 2
 most this many times (the fault suite's rule, docs/FAULTS.md §15)."""
 
 
-def formation_error(obs: Any, n: int, t_from: float) -> tuple[float, float]:
+def formation_error(
+    obs: Any, n: int, t_from: float, t_to: float = float("inf")
+) -> tuple[float, float]:
     """Largest |distance - D*| [m, D* = 1] and |gap - 2π/n| [rad] the observer saw after
-    ``t_from``."""
-    tail = [s for s in obs.series() if s[0] > t_from]
+    ``t_from`` (and up to ``t_to``)."""
+    tail = [s for s in obs.series() if t_from < s[0] <= t_to]
     if not tail:
         return float("inf"), float("inf")
     dist = max(abs(d) for _, ds, _ in tail for d in ds)
