@@ -1,6 +1,6 @@
 """``circumnav bench runtime``'s access measurements in real processes on loopback: the agents'
 access pattern (download a row, then the acknowledged upload) against the real cloud, on the
-access channel (direct link or through the router) and with queries, and against the bare
+access channel (direct link, through the router, or as datagrams) and with queries, and against the bare
 server of the transport floor."""
 
 import pytest
@@ -9,6 +9,8 @@ from deploy.bench_runtime import isolation, transport_floor
 
 VARIANTS = [("channel", True), ("channel", False), ("queries", False)]
 IDS = ["channel-direct", "channel-router", "queries-router"]
+# the cloud also serves the channel as datagrams (fastpath.cloud); the bare server does not
+ISOLATION = [*VARIANTS, ("datagram", True)]
 
 
 @pytest.mark.parametrize(("access", "direct"), VARIANTS, ids=IDS)
@@ -23,7 +25,7 @@ def test_the_floor_serves_the_access_pattern_and_reports_it(access: str, direct:
     assert r["server_cpu_per_access_us"] > 0
 
 
-@pytest.mark.parametrize(("access", "direct"), VARIANTS, ids=IDS)
+@pytest.mark.parametrize(("access", "direct"), ISOLATION, ids=[*IDS, "datagram"])
 def test_the_cloud_serves_every_access_variant(access: str, direct: bool) -> None:
     r = isolation(samples=40, clients=2, duration=0.5, access=access, direct=direct)
     assert r["access"] == access and r["direct_link"] is direct
