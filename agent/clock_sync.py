@@ -64,3 +64,77 @@ def estimate(samples: Iterable[ClockSample], max_rtt: float) -> ClockEstimate | 
     if best is None or best.rtt > max_rtt:
         return None
     return ClockEstimate(best.offset, 0.5 * best.rtt, len(valid))
+
+
+WINDOW = 32
+"""Round trips the in-flight filter chooses from (the initial ones, then one every
+``clock.resync_s``): at 2 s a minute of them, enough to meet a quiet moment of the machine."""
+
+
+class ClockTracker:
+    """The offset θ kept up to date in flight (``clock.resync_s``): NTP's clock filter, the
+    fastest of the last :data:`WINDOW` trusted round trips, approached by a slew of at most
+    ``slew_rate`` seconds per second, so that mission time never jumps and never runs back
+    (``slew_rate`` < 1).
+
+    Why (docs/RUNTIME.md): 50 agents synchronising while the fleet starts see round trips of
+    10-20 ms; a quarter of them found none under ``clock.max_rtt_s`` and the others adopted
+    offsets up to 7 ms off on a host where every process reads the same clock.  In flight the
+    machine has quiet moments, and one short round trip is all the filter needs.
+
+    ``offset(local)`` is only called with non-decreasing ``local`` times (under the agent's
+    lock); ``add`` takes a sample measured on the same local clock.
+    """
+
+    def __init__(
+        self,
+        start: ClockEstimate | None,
+        samples: Iterable[ClockSample],
+        max_rtt: float,
+        slew_rate: float,
+    ) -> None:
+        if not 0.0 < slew_rate < 1.0:
+            raise ValueError(f"slew_rate = {slew_rate}: expected a rate in (0, 1) [s/s]")
+        self.max_rtt, self.slew_rate = max_rtt, slew_rate
+        self._recent: list[ClockSample] = []
+        self._applied = start.offset if start is not None else 0.0
+        self.start_offset = self._applied
+        self.error_bound = start.error_bound if start is not None else math.inf
+        self._target = self._applied
+        self._t: float | None = None
+        self.accepted = self.rejected = 0
+        self.slewed = 0.0  # total |change| of the applied offset [s]
+        for s in samples:
+            self._keep(s)
+
+    @property
+    def target(self) -> float:
+        """The offset of the fastest round trip in the window (what the slew approaches)."""
+        return self._target
+
+    def add(self, sample: ClockSample) -> bool:
+        """One more round trip; True if it was trusted (finite, shorter than ``max_rtt``)."""
+        ok = self._keep(sample)
+        self.accepted += int(ok)
+        self.rejected += int(not ok)
+        return ok
+
+    def _keep(self, s: ClockSample) -> bool:
+        if not (all(math.isfinite(v) for v in (s.sent, s.server, s.received))
+                and 0.0 <= s.rtt <= self.max_rtt):
+            return False
+        self._recent.append(s)
+        del self._recent[:-WINDOW]
+        best = min(self._recent, key=lambda r: r.rtt)
+        self._target, self.error_bound = best.offset, 0.5 * best.rtt
+        return True
+
+    def offset(self, local: float) -> float:
+        """θ to add to the local clock at local time ``local`` [s]."""
+        if self._t is not None and self._applied != self._target:
+            room = self.slew_rate * max(local - self._t, 0.0)
+            move = max(-room, min(room, self._target - self._applied))
+            self._applied += move
+            self.slewed += abs(move)
+        self._t = local
+        return self._applied

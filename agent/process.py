@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import queue
 import signal
 import socket
@@ -38,7 +39,7 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
-from agent.clock_sync import ClockEstimate, ClockSample, estimate
+from agent.clock_sync import ClockEstimate, ClockSample, ClockTracker, estimate
 from agent.core.row import CloudRow
 from agent.inbox import FastInbox
 from agent.shell import AgentShell
@@ -216,12 +217,14 @@ def _links(cfg: DeployConfig, name: str, i: int) -> tuple[LinkModel, LinkModel] 
 
 
 def sync_clock(
-    session: Any, p: str, i: int, clock: MissionClock, cfg: DeployConfig, budget_s: float = 3.0
+    session: Any, p: str, i: int, clock: MissionClock, cfg: DeployConfig, budget_s: float = 3.0,
+    keep: list[ClockSample] | None = None,
 ) -> ClockEstimate | None:
     """Round trips to the world's clock (``cfg.clock.samples`` of them, within ``budget_s``),
     and the offset of the fastest one (:mod:`agent.clock_sync`); None when the world did not
-    answer fast enough (the agent then runs on its own clock, with a warning)."""
-    samples: list[ClockSample] = []
+    answer fast enough (the agent then runs on its own clock, with a warning).  ``keep``:
+    where the round trips go too (the in-flight tracker starts from them)."""
+    samples: list[ClockSample] = [] if keep is None else keep
     deadline = time.monotonic() + budget_s
     key = wire.clock_key(p, i)
     while len(samples) < cfg.clock.samples and time.monotonic() < deadline:
@@ -237,6 +240,25 @@ def sync_clock(
         if not replies:
             time.sleep(0.05)  # no world yet
     return estimate(samples, cfg.clock.max_rtt_s)
+
+
+class TrackedClock:
+    """Mission time: the agent's ``local`` clock plus the offset its :class:`ClockTracker`
+    slews towards the world's clock (``clock.resync_s``).  Thread-safe: the loop and a
+    channel reply's callback both read it."""
+
+    def __init__(self, local: MissionClock, tracker: ClockTracker) -> None:
+        self.local, self.tracker = local, tracker
+        self._lock = threading.Lock()
+
+    def now(self) -> float:
+        with self._lock:
+            t = self.local.now()
+            return t + self.tracker.offset(t)
+
+    def add(self, sample: ClockSample) -> bool:
+        with self._lock:
+            return self.tracker.add(sample)
 
 
 def coalesce_poses(
@@ -350,13 +372,21 @@ def main(
                     f"{st.open_timeout:g} s (cloud.listen, or --cloud-connect; cloud.listen = "
                     f'"" sends the accesses through the router): {exc}'
                 ) from None
-        synced = sync_clock(session, p, i, clock, cfg) if cfg.clock.sync else None
-        if synced is not None:  # read the world's clock from now on
+        trips: list[ClockSample] = []
+        synced = sync_clock(session, p, i, clock, cfg, keep=trips) if cfg.clock.sync else None
+        tracked: TrackedClock | None = None
+        if cfg.clock.sync and cfg.clock.resync_s > 0:  # read the world's clock, kept up to date
+            tracker = ClockTracker(synced, trips, cfg.clock.max_rtt_s, cfg.clock.slew_rate)
+            clock = tracked = TrackedClock(clock, tracker)
+        elif synced is not None:  # read the world's clock from now on
             clock = MissionClock(st.epoch, st.clock_offset + synced.offset)
-        elif cfg.clock.sync:
+        if cfg.clock.sync and synced is None:
+            later = ("until a round trip in flight is faster (clock.resync_s)" if tracked
+                     is not None else "")
             print(
                 f"agent {i}: warning: no round trip to the world's clock within "
-                f"clock.max_rtt_s = {cfg.clock.max_rtt_s} s; running on the local clock",
+                f"clock.max_rtt_s = {cfg.clock.max_rtt_s} s; running on the local clock "
+                + later,
                 file=sys.stderr,
             )
         radio = radio_of(cfg, i)
@@ -479,6 +509,8 @@ def main(
                         i, now, "neighbour_joined" if msg else "neighbour_left", f"agent {j}"
                     )
                 )
+            elif kind == "clock" and tracked is not None:
+                tracked.add(msg)
             elif kind == "bad":
                 bad += 1
 
@@ -492,6 +524,22 @@ def main(
             inbox.put(("replied", None, None))  # the loop re-plans its next wake-up
 
         transport.serve_reply = serve_reply
+        next_resync = time.monotonic() + cfg.clock.resync_s
+
+        def ask_clock() -> None:  # one in-flight round trip to the world's clock
+            assert tracked is not None
+            sent = tracked.local.now()
+
+            def on_reading(reply: Any) -> None:
+                received = tracked.local.now()
+                try:
+                    msg = wire.decode(reply.ok.payload.to_bytes(), wire.ClockReading)
+                except (wire.WireError, AttributeError):
+                    return  # an error reply, or junk: this round trip does not count
+                inbox.put(("clock", None, ClockSample(sent, msg.t, received)))
+
+            session.get(wire.clock_key(p, i), direct(on_reading), timeout=0.5)
+
         recorded = 0  # accesses handed to the recording so far
         quiet = True  # no access out (the recording waits for such a moment)
         while True:
@@ -513,6 +561,9 @@ def main(
                 with contextlib.suppress(queue.Empty):
                     while len(batch) < MAX_BATCH:
                         batch.append(inbox.get_nowait())
+            if tracked is not None and (mono := time.monotonic()) >= next_resync:
+                next_resync = mono + cfg.clock.resync_s
+                ask_clock()
             with shell_lock:
                 now = clock.now()
                 batch, skipped = coalesce_poses(batch, shell.takes_pose)
@@ -572,6 +623,15 @@ def main(
         "error_bound_s": synced.error_bound if synced else None,
         "samples": synced.samples if synced else 0,
     }
+    if tracked is not None:  # in flight (clock.resync_s): where the offset ended
+        tr = tracked.tracker
+        out["clock"]["tracked"] = {
+            "round_trips": tr.accepted,
+            "untrusted": tr.rejected,
+            "offset_s": tr.offset(tracked.local.now()),
+            "error_bound_s": tr.error_bound if math.isfinite(tr.error_bound) else None,
+            "slewed_s": tr.slewed,
+        }
     (st.run_dir / "metrics").mkdir(parents=True, exist_ok=True)
     (st.run_dir / "metrics" / f"agent-{i}.json").write_text(json.dumps(out, indent=1))
     return 0

@@ -379,6 +379,10 @@ class ClockSection:
     sync: bool = True  # estimate the offset to the world's clock before t = 0
     samples: int = setting(16, check=(ge(1),))  # round trips; the fastest one is used
     max_rtt_s: float = setting(0.02, check=(gt(0),))  # a slower round trip is not trusted
+    # in flight (with sync): one more round trip every resync_s (0: none), the offset slewed
+    # towards the fastest of the recent ones at most slew_rate seconds per second
+    resync_s: float = setting(2.0, check=(ge(0),))
+    slew_rate: float = setting(0.002, check=(gt(0), lt(0.1)))
 
 
 HOST = matches(r"[A-Za-z0-9.-]{1,253}", "naming an IPv4 address or a host")

@@ -1,5 +1,6 @@
 """The agent process's choices from the config (no Zenoh)."""
 
+import itertools
 import queue
 
 import pytest
@@ -164,3 +165,28 @@ def test_channel_replies_go_to_the_serving_hook_in_zenohs_callback():
     assert served == [(9, ack), (10, None)]
     assert transport.bad_replies == 1
     assert inbox.empty()
+
+
+def test_the_tracked_clock_follows_the_world_without_a_jump():
+    """An agent whose start-up round trips were slow (offset 4 ms off) reads the world's
+    clock in flight; its mission time moves to the world's at the slew rate, never back."""
+    from agent.clock_sync import ClockSample, ClockTracker, estimate
+    from agent.process import TrackedClock
+
+    class Local:  # the agent's own clock, advanced by the test
+        t = 100.0
+
+        def now(self) -> float:
+            return self.t
+
+    local = Local()
+    start = estimate([ClockSample(99.0, 99.012, 99.016)], max_rtt=0.02)  # 4 ms off
+    clock = TrackedClock(local, ClockTracker(start, [], 0.02, 0.002))  # type: ignore[arg-type]
+    assert clock.now() == pytest.approx(100.004)
+    assert clock.add(ClockSample(100.0, 100.0003, 100.0006))  # the world reads the same clock
+    readings = []
+    for _ in range(300):
+        local.t += 0.01
+        readings.append(clock.now())
+    assert all(b > a for a, b in itertools.pairwise(readings))
+    assert readings[-1] == pytest.approx(local.t, abs=1e-9)  # on the world's clock after 2 s
