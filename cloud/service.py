@@ -615,7 +615,9 @@ def _serve(
     fast = None
     if settings.fast_host is not None:
         fast = _Datagrams(settings.fast_host, repo, lock, served)
-        fast.advertise(session.declare_publisher(wire.fast_cloud_key(p)).put)
+        advertised = session.declare_publisher(wire.fast_cloud_key(p))
+        entities.append(advertised)  # undeclared with the others
+        fast.advertise(advertised.put)
     if settings.ready_file is not None:
         with lock:
             rows = repo.counters()["rows"]
