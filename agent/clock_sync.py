@@ -52,14 +52,15 @@ class ClockEstimate:
     samples: int
 
 
+def _valid(s: ClockSample) -> bool:
+    """A round trip that can be used at all: finite readings, not running backwards."""
+    return all(math.isfinite(v) for v in (s.sent, s.server, s.received)) and s.rtt >= 0.0
+
+
 def estimate(samples: Iterable[ClockSample], max_rtt: float) -> ClockEstimate | None:
     """θ from the fastest valid round trip, or None if no round trip was faster than
     ``max_rtt`` [s] (then the clock is left alone: a slow path bounds nothing useful)."""
-    valid = [
-        s
-        for s in samples
-        if all(math.isfinite(v) for v in (s.sent, s.server, s.received)) and s.rtt >= 0.0
-    ]
+    valid = [s for s in samples if _valid(s)]
     best = min(valid, key=lambda s: s.rtt, default=None)
     if best is None or best.rtt > max_rtt:
         return None
@@ -98,7 +99,6 @@ class ClockTracker:
         self.max_rtt, self.slew_rate = max_rtt, slew_rate
         self._recent: list[ClockSample] = []
         self._applied = start.offset if start is not None else 0.0
-        self.start_offset = self._applied
         self.error_bound = start.error_bound if start is not None else math.inf
         self._target = self._applied
         self._t: float | None = None
@@ -120,8 +120,7 @@ class ClockTracker:
         return ok
 
     def _keep(self, s: ClockSample) -> bool:
-        if not (all(math.isfinite(v) for v in (s.sent, s.server, s.received))
-                and 0.0 <= s.rtt <= self.max_rtt):
+        if not (_valid(s) and s.rtt <= self.max_rtt):
             return False
         self._recent.append(s)
         del self._recent[:-WINDOW]

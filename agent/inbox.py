@@ -23,6 +23,12 @@ from deploy import fastpath, wire
 Item = tuple[str, Any, Any]
 
 
+def answer_of(reply: wire.CloudReply) -> Any:
+    """What the shell gets of a cloud reply, on Zenoh or as a datagram: its body, or None for
+    an ``ErrorReply`` (a refusal counts as no answer)."""
+    return None if isinstance(reply.body, wire.ErrorReply) else reply.body
+
+
 class FastInbox:
     """``put`` / ``get_nowait`` like the queue it replaces, and :meth:`wait` for the loop."""
 
@@ -77,26 +83,21 @@ class FastInbox:
 
     def _take_datagrams(self, batch: list[Item], limit: int) -> None:
         """Every datagram waiting on the socket (up to ``limit`` in ``batch``), decoded."""
-        recv, decode = self.sock.recv, wire.decode
-        Pose, CloudReply, ErrorReply = wire.Pose, wire.CloudReply, wire.ErrorReply
-        with contextlib.suppress(BlockingIOError, InterruptedError):
-            while len(batch) < limit:
-                payload = recv(fastpath.MAX_DATAGRAM)
-                try:
-                    msg = decode(payload)
-                except wire.WireError:
-                    msg = None
-                kind = type(msg)
-                if kind is Pose:
-                    batch.append(("pose", None, msg))
-                    self.poses += 1
-                elif kind is CloudReply:
-                    body = None if type(msg.body) is ErrorReply else msg.body
-                    batch.append(("reply", msg.req, body))
-                    self.replies += 1
-                else:
-                    batch.append(("bad", None, None))
-                    self.bad += 1
+        for payload in fastpath.recv_all(self.sock, limit - len(batch)):
+            try:
+                msg = wire.decode(payload)
+            except wire.WireError:
+                msg = None
+            kind = type(msg)
+            if kind is wire.Pose:
+                batch.append(("pose", None, msg))
+                self.poses += 1
+            elif kind is wire.CloudReply:
+                batch.append(("reply", msg.req, answer_of(msg)))
+                self.replies += 1
+            else:
+                batch.append(("bad", None, None))
+                self.bad += 1
 
     def close(self) -> None:
         self._epoll.close()

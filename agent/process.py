@@ -41,7 +41,7 @@ from typing import Any
 
 from agent.clock_sync import ClockEstimate, ClockSample, ClockTracker, estimate
 from agent.core.row import CloudRow
-from agent.inbox import FastInbox
+from agent.inbox import FastInbox, answer_of
 from agent.shell import AgentShell
 from deploy import fastpath, wire
 from deploy.config import DeployConfig
@@ -111,7 +111,7 @@ class ZenohTransport:
         except wire.WireError:
             self.bad_replies += 1
             return
-        body = None if isinstance(reply.body, wire.ErrorReply) else reply.body
+        body = answer_of(reply)
         if self.serve_reply is not None:
             self.serve_reply(reply.req, body)
         else:
@@ -216,6 +216,14 @@ def _links(cfg: DeployConfig, name: str, i: int) -> tuple[LinkModel, LinkModel] 
     )
 
 
+def clock_reading(reply: Any) -> float | None:
+    """The world's mission time in a reply of its clock queryable (None: an error or junk)."""
+    try:
+        return float(wire.decode(reply.ok.payload.to_bytes(), wire.ClockReading).t)
+    except (wire.WireError, AttributeError):
+        return None
+
+
 def sync_clock(
     session: Any, p: str, i: int, clock: MissionClock, cfg: DeployConfig, budget_s: float = 3.0,
     keep: list[ClockSample] | None = None,
@@ -232,11 +240,9 @@ def sync_clock(
         replies = list(session.get(key, timeout=0.5))
         received = clock.now()
         for reply in replies[:1]:
-            try:
-                msg = wire.decode(reply.ok.payload.to_bytes(), wire.ClockReading)
-            except (wire.WireError, AttributeError):
-                continue
-            samples.append(ClockSample(sent, msg.t, received))
+            server = clock_reading(reply)
+            if server is not None:
+                samples.append(ClockSample(sent, server, received))
         if not replies:
             time.sleep(0.05)  # no world yet
     return estimate(samples, cfg.clock.max_rtt_s)
@@ -532,11 +538,9 @@ def main(
 
             def on_reading(reply: Any) -> None:
                 received = tracked.local.now()
-                try:
-                    msg = wire.decode(reply.ok.payload.to_bytes(), wire.ClockReading)
-                except (wire.WireError, AttributeError):
-                    return  # an error reply, or junk: this round trip does not count
-                inbox.put(("clock", None, ClockSample(sent, msg.t, received)))
+                server = clock_reading(reply)
+                if server is not None:  # else this round trip does not count
+                    inbox.put(("clock", None, ClockSample(sent, server, received)))
 
             session.get(wire.clock_key(p, i), direct(on_reading), timeout=0.5)
 
