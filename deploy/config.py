@@ -385,6 +385,16 @@ class ClockSection:
     slew_rate: float = setting(0.002, check=(gt(0), lt(0.1)))
 
 
+@dataclass(frozen=True, slots=True)
+class SchedSection:
+    """How the relays on every pose's way to its setpoint (the world, the radio bridges) are
+    scheduled (deploy/realtime.py)."""
+
+    # SCHED_FIFO priority of the world and the radio bridges, 1..99; 0: the normal scheduler.
+    # Without the right to it (CAP_SYS_NICE) they warn and run under the normal one.
+    fifo_priority: int = setting(10, check=(between(0, 99),))
+
+
 HOST = matches(r"[A-Za-z0-9.-]{1,253}", "naming an IPv4 address or a host")
 
 
@@ -433,6 +443,7 @@ class DeployConfig:
     links: LinksSection = field(default_factory=LinksSection)
     clock: ClockSection = field(default_factory=ClockSection)
     fastpath: FastpathSection = field(default_factory=FastpathSection)
+    sched: SchedSection = field(default_factory=SchedSection)
     run: RunSection = field(default_factory=RunSection)
 
     def __post_init__(self) -> None:

@@ -60,7 +60,7 @@ from pathlib import Path
 from types import FrameType
 from typing import Any, Final
 
-from deploy import fastpath, wire
+from deploy import fastpath, realtime, wire
 from deploy.config import DeployConfig, RadioSection
 from deploy.recording import Recording
 from deploy.session import FleetClock, MissionClock, write_ready
@@ -200,6 +200,8 @@ class Bridge:
         self.fast_ready = False
         self.fast_counts = {"commands": 0, "batches": 0}
         self.started_at = 0.0
+        self._status_k = 0  # the vehicle whose status is looked at next, at _status_next
+        self._status_next = 0.0
         self.ready_written = False
         self.gave_up = False  # no vehicle came up: the ready file stays, listing the failures
         self.stopping = False
@@ -232,12 +234,13 @@ class Bridge:
         for v in self.vehicles:
             v.link.start_offboard(now)
             self._service(v, now)
-        next_status = next_refresh = now
+        next_status = self._status_next = now
         next_metrics = now + self.s.metrics_period_s
         deadline = now + self.s.startup_timeout_s
         while True:
             now = self.clock()
-            wake = min(next_status, next_metrics, min((v.due for v in self.vehicles), default=_INF))
+            wake = min(next_status, self._status_next, next_metrics,
+                       min((v.due for v in self.vehicles), default=_INF))
             if not self.ready_written:
                 wake = min(wake, deadline)
             for key, _ in self.selector.select(max(0.0, wake - now)):
@@ -254,11 +257,9 @@ class Bridge:
             for v in self.vehicles:
                 if v.readable or v.woken or v.due <= now:
                     self._service(v, now)
+            if now >= self._status_next:
+                self._publish_due_statuses(now)
             if now >= next_status:
-                refresh = now >= next_refresh
-                self._publish_status(now, refresh)
-                if refresh:
-                    next_refresh = _next_tick(next_refresh, self.s.status_refresh_s, now)
                 if self.fast_ad is not None:
                     self.fast_ad.due(time.monotonic())
                 next_status = _next_tick(next_status, self.s.status_period_s, now)
@@ -487,7 +488,7 @@ class Bridge:
     # ------------------------------------------------------------ reports
 
     def _status(self, v: Vehicle, now: float) -> wire.VehicleStatus:
-        stats = v.link.stats(now)
+        setpoints, acks, heartbeats = v.link.status_counts()
         link_ok = v.heard_at is not None and now - v.heard_at < LINK_OK_S
         return wire.VehicleStatus(
             agent=v.agent,
@@ -495,31 +496,57 @@ class Bridge:
             armed=bool(v.link.armed),
             mode=px4_mode_name(v.link.heartbeat),
             link_ok=link_ok,
-            setpoints_sent=stats["setpoints_sent"],
-            acks=stats["acks_received"],
-            heartbeats=stats["heartbeats_received"],
+            setpoints_sent=setpoints,
+            acks=acks,
+            heartbeats=heartbeats,
             stream=v.watchdog.state.value,
             stream_since=v.watchdog.since,
         )
 
-    def _publish_status(self, now: float, refresh: bool = True) -> None:
-        """Each vehicle's status: published if ``refresh`` or if what it tells the agents
-        changed since the last one published (the agents act on changes only, and 50
-        vehicles' statuses at 10 Hz were 1,000 Zenoh callbacks a second in the agents)."""
+    def _publish_due_statuses(self, now: float) -> None:
+        """The statuses due at ``now``: vehicle k of n is looked at every ``status_period_s``
+        at phase k / n of it, so that one turn of the loop never holds the setpoints of this
+        turn behind all 50 statuses.  After a stall longer than a period the round goes on
+        from now, without making up the statuses missed."""
+        n = len(self.vehicles)
+        if not n:
+            self._status_next = _INF
+            return
+        period = self.s.status_period_s
+        for _ in range(n):
+            if now < self._status_next:
+                break
+            v = self.vehicles[self._status_k]
+            self._status_k = (self._status_k + 1) % n
+            self._status_next += period / n
+            self._status_of(v, now, now >= v.refresh_at)
+        if now - self._status_next > period:
+            self._status_next = now + period / n
+
+    def _publish_status(self, now: float) -> None:
+        """Every vehicle's status, published (at the end of the run)."""
         for v in self.vehicles:
-            status = self._status(v, now)
-            said = wire.status_says(status)
-            if refresh or said != v.last_published:
-                v.last_published = said
-                self._publish(wire.status_key(self.p, v.agent), wire.encode(status))
-            report = (status.armed, status.mode, status.link_ok, v.watchdog.state)
-            if report != v.last_report:
-                v.last_report = report
-                self._event(
-                    v, now,
-                    f"status armed={status.armed} mode={status.mode} "
-                    f"link_ok={status.link_ok} stream={v.watchdog.state.value}",
-                )
+            self._status_of(v, now, refresh=True)
+
+    def _status_of(self, v: Vehicle, now: float, refresh: bool) -> None:
+        """Vehicle ``v``'s status: published if ``refresh`` or if what it tells the agents
+        changed since the last one published (the agents act on changes only, and 50
+        vehicles' statuses at 10 Hz were 1,000 Zenoh callbacks a second in the agents); every
+        ``status_refresh_s`` in any case."""
+        status = self._status(v, now)
+        said = wire.status_says(status)
+        if refresh or said != v.last_published:
+            v.last_published = said
+            v.refresh_at = now + self.s.status_refresh_s
+            self._publish(wire.status_key(self.p, v.agent), wire.encode(status))
+        report = (status.armed, status.mode, status.link_ok, v.watchdog.state)
+        if report != v.last_report:
+            v.last_report = report
+            self._event(
+                v, now,
+                f"status armed={status.armed} mode={status.mode} "
+                f"link_ok={status.link_ok} stream={v.watchdog.state.value}",
+            )
 
     def metrics(self) -> dict[str, wire.MetricValue]:
         """Aggregate counters over the vehicles (<= 64 values, wire.Metrics' cap)."""
@@ -629,6 +656,7 @@ class Bridge:
             "latency": self.latency.summary(),
             "latency_before_start": self.latency_before_start.summary(),
             "inbox_wait": self.inbox_wait.summary(),
+            "sched": realtime.policy(),
             "clock": {"steps": self.fleet_clock.steps,
                       "step_max_ms": round(1e3 * self.fleet_clock.step_max, 3)},
             "vehicles": per_vehicle,
@@ -730,6 +758,7 @@ def _asdict(status: wire.VehicleStatus) -> dict[str, Any]:
 def main(conf: Any, settings: Settings) -> int:
     """Serve the radio until SIGINT or SIGTERM; returns the exit status (0, or 1 if no vehicle
     came up before the start-up deadline)."""
+    realtime.apply(settings.cfg.sched.fifo_priority, f"radio {settings.name}")  # threads inherit
     import zenoh
 
     from deploy.session import direct, open_session

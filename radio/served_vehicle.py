@@ -3,6 +3,7 @@ about it, and opening its MAVLink link (emulated or real) with the link models o
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -54,6 +55,7 @@ class Vehicle:
     landing: bool = False
     last_report: tuple[Any, ...] = ()
     last_published: tuple[Any, ...] = ()  # what its last published status said to the agents
+    refresh_at: float = -math.inf  # its status is published at its next look from then on
 
 
 def make_line(config: LinkModelConfig, rng: Any) -> DelayLine[Any] | None:

@@ -505,6 +505,12 @@ class VehicleLink:
             wake = min(wake, deadline)
         return max(wake, now)
 
+    def status_counts(self) -> tuple[int, int, int]:
+        """Setpoints sent, COMMAND_ACKs and HEARTBEATs received: a status's counters, without
+        building :meth:`stats`."""
+        c = self._counts
+        return self._commander.setpoints_sent, c["acks_received"], c["heartbeats_received"]
+
     def stats(self, now: float) -> dict[str, Any]:
         """Link statistics (counts; latencies and ages in seconds, None if not yet known)."""
         lat = self._tracker.latency

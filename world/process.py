@@ -43,17 +43,19 @@ at ``t0``; stamps are therefore the physics time of the state they describe, unp
 scheduling lateness. A late loop catches up with extra steps (up to ``MAX_CATCHUP_S``), and
 the mocap frames due during those steps are still captured, each at its own time; a longer
 stall is skipped (the vehicles do not move through it, no frames are taken) and counted.
-Between ticks the loop waits in ``select(2)`` (microsecond timeouts) on every vehicle socket
-and on a wake-up socket the Zenoh callbacks write to; callbacks only enqueue into one inbox,
-which the loop drains. A mocap sample enters its link at its release time (physics time), a
-bearing reply when its query is handled (wall mission time); delayed ones go out on the first
-tick at or after their due time, never early.
+Between ticks the loop waits in ``select(2)`` (microsecond timeouts) on a wake-up socket the
+Zenoh callbacks write to; callbacks only enqueue into one inbox, which the loop drains. The
+vehicles' sockets are read at each tick, before its dynamics steps (:class:`VehicleSockets`).
+A mocap sample enters its link at its release time (physics time), a bearing reply when its
+query is handled (wall mission time); delayed ones go out on the first tick at or after their
+due time, never early.
 
 Metrics (``wire.Metrics``, once a second): ``metrics_key(p, "world", "main")`` carries the
 tick rate and lateness, CPU use, totals of the vehicles' counters, mocap and bearing counters
 and the totals of both links; ``metrics_key(p, "world", "vehicle-<i>")`` carries vehicle i's
-counters and its link instances' counters (one message cannot hold 50 vehicles). On shutdown
-everything is written to ``<run-dir>/metrics/world.json``.
+counters and its link instances' counters (one message cannot hold 50 vehicles); they follow
+the main message over the next ticks, a few per tick, so that no tick stalls on 50 of them.
+On shutdown everything is written to ``<run-dir>/metrics/world.json``.
 """
 
 from __future__ import annotations
@@ -63,6 +65,7 @@ import gc
 import json
 import math
 import queue
+import select
 import selectors
 import signal
 import socket
@@ -78,7 +81,7 @@ from typing import Any, Final
 import numpy as np
 import zenoh
 
-from deploy import wire
+from deploy import realtime, wire
 from deploy.config import DeployConfig
 from deploy.fastpath import AddressBook
 from deploy.linkmodel import DelayLine, LinkModel
@@ -195,6 +198,7 @@ class World:
         self.stats = TickStats(time.monotonic(), time.process_time())
         self.last_metrics: dict[str, wire.MetricValue] = {}
         self._next_metrics = self._next_record = 0.0  # set by run()
+        self._vehicle_metrics: list[int] = []  # agents whose metrics are still due this period
 
     # -- set-up and tear-down ---------------------------------------------------------------
 
@@ -263,10 +267,9 @@ class World:
         dt = self.dt
         max_steps = max(1, int(MAX_CATCHUP_S / dt))
         sel = selectors.SelectSelector()  # select(2): microsecond timeouts (epoll: ms)
-        for em in self.emulated:
-            sel.register(em.vehicle, selectors.EVENT_READ, em.vehicle.poll)
         sel.register(self.inbox.wake_r, selectors.EVENT_READ, self._on_wake)
         vehicles = [em.vehicle for em in self.emulated]
+        sockets = VehicleSockets(vehicles)
         every = self.cfg.rates.world_hz / self.cfg.rates.mocap_hz  # ticks per mocap frame
         gc.freeze()  # start-up objects leave the collector's generations: shorter gen-2 pauses
         t0 = time.monotonic()
@@ -294,6 +297,7 @@ class World:
                     deadline = t0 + (k + 1) * dt
                 if now < deadline or self.inbox.stop:
                     continue
+                sockets.read(now + self.offset)
                 steps = max(k + 1, int((now - t0) / dt)) - k  # ticks due, >= 1
                 skipped = max(0, steps - max_steps)
                 if skipped:  # a stall: time jumps, the vehicles stand still through it
@@ -328,6 +332,8 @@ class World:
         if now >= self._next_metrics:
             self._publish_metrics(time.monotonic())
             self._next_metrics = max(self._next_metrics + METRICS_PERIOD_S, now)
+        elif self._vehicle_metrics:
+            self._publish_vehicle_metrics()
 
     def _on_clock(self, query: zenoh.Query) -> None:
         """A read of the world's mission clock (agents synchronise to it before t = 0)."""
@@ -563,18 +569,33 @@ class World:
         return values
 
     def _publish_metrics(self, now: float) -> None:
-        wall = time.time()
+        """``world/main`` now; the vehicles' messages follow on the next ticks, a few per
+        tick (all 50 at once held the loop, and the poses it sends, for ~8 ms a second)."""
         self.last_metrics = self.main_values(now)
-        self.metrics_pub.put(wire.encode(wire.Metrics(ROLE, NAME, wall, self.last_metrics)))
-        for agent, pub in self.vehicle_pubs.items():
+        self.metrics_pub.put(
+            wire.encode(wire.Metrics(ROLE, NAME, time.time(), self.last_metrics))
+        )
+        self._vehicle_metrics = list(self.vehicle_pubs)[::-1]  # popped from the end: 1, 2, ...
+
+    def _publish_vehicle_metrics(self) -> None:
+        """The next vehicles' ``world/vehicle-<i>`` messages: all of them within the first
+        half of the metrics period (one per tick at 200 Hz for 50 vehicles)."""
+        ticks = max(1.0, 0.5 * METRICS_PERIOD_S * self.cfg.rates.world_hz)
+        for _ in range(math.ceil(len(self.vehicle_pubs) / ticks)):
+            if not self._vehicle_metrics:
+                return
+            agent = self._vehicle_metrics.pop()
             values = self.vehicle_values(agent)
-            pub.put(wire.encode(wire.Metrics(ROLE, f"vehicle-{agent}", wall, values)))
+            self.vehicle_pubs[agent].put(
+                wire.encode(wire.Metrics(ROLE, f"vehicle-{agent}", time.time(), values))
+            )
 
     def final_metrics(self) -> dict[str, Any]:
         """Everything, for ``<run-dir>/metrics/world.json``."""
         main = self.main_values(time.monotonic())
         return {
             "role": ROLE, "name": NAME, "t_wall": time.time(), "main": main,
+            "sched": realtime.policy(),
             "window_last_published": self.last_metrics,
             "bearing_rejected": dict(self.rejected),
             "fast": {"enabled": self.fast, "sent": main.get("fast.sent", 0),
@@ -584,11 +605,32 @@ class World:
         }
 
 
+class VehicleSockets:
+    """The emulated vehicles' sockets, read at the ticks: :meth:`read` hands every datagram
+    waiting to its vehicle at the mission time ``t`` of the tick about to step the dynamics.
+    A setpoint takes effect at the first step after its arrival, as when each was read at
+    once, but the loop wakes at its ticks only, not for each of the ~1,250 setpoints a second
+    that a fleet of 50 sends."""
+
+    def __init__(self, vehicles: list[Any]) -> None:
+        self._poll = select.poll()
+        self._by_fd: dict[int, Any] = {}
+        for v in vehicles:
+            self._by_fd[v.fileno()] = v
+            self._poll.register(v.fileno(), select.POLLIN)
+
+    def read(self, t: float) -> None:
+        if self._by_fd:
+            for fd, _ in self._poll.poll(0):
+                self._by_fd[fd].poll(t)
+
+
 # --------------------------------------------------------------------------- entry
 
 
 def main(conf: Any, cfg: DeployConfig, settings: Settings) -> int:
     """Run the world until SIGINT or SIGTERM; returns the exit status."""
+    realtime.apply(cfg.sched.fifo_priority, "world")  # first: Zenoh's threads inherit it
     zenoh.init_log_from_env_or("error")
     if cfg.rates.mocap_hz > cfg.rates.world_hz:
         print(f"config error: rates.mocap_hz = {cfg.rates.mocap_hz}: expected a number <= "

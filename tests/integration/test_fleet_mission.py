@@ -3,6 +3,8 @@ predicts, one process per agent, nothing left behind; and agreement with the sim
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import psutil
 import pytest
@@ -106,6 +108,16 @@ def test_every_process_runs_zenoh_on_one_thread(mission):
                                ("app", "acc", "tx", "rx", "net"))
         assert zenoh_threads and all(t.startswith("app-") for t in zenoh_threads), (
             name, threads)
+
+
+def test_the_relays_run_under_sched_fifo_and_the_agents_do_not(mission):
+    # sched.fifo_priority = 10 (the default): the world and the radio ask for SCHED_FIFO,
+    # which root (this test's machine, CI's) is granted; the agents never ask
+    cfg, _, _, _, m, _, _ = mission
+    expected = "fifo" if os.geteuid() == 0 else "other"
+    assert m["processes"]["world"]["sched"] == expected
+    assert m["processes"]["radio-radio0"]["sched"] == expected
+    assert all("sched" not in m["processes"][f"agent-{i}"] for i in range(1, cfg.fleet.n + 1))
 
 
 def test_every_agent_reads_the_worlds_clock(mission):

@@ -15,6 +15,7 @@ import json
 import queue
 import select
 import socket
+import statistics
 import threading
 import time
 import uuid
@@ -340,6 +341,29 @@ def test_impaired_links_telemetry_poses_and_a_real_vehicle_uri(deployment: Deplo
     assert values["linkmodel.mavlink_out.delivered"] > 0
     # Pose-to-setpoint latency includes the injected MAVLink delay.
     assert values["latency.p50_ms"] >= delay * 1e3
+
+
+def test_statuses_are_spread_over_the_status_period(deployment: Deployment) -> None:
+    """Vehicle k of n is looked at at phase k / n of each status period (0.1 s), so that one
+    refresh's statuses are not all published in one turn of the loop: with two vehicles, a
+    status of one lies ~50 ms from the nearest of the other (in one turn: 0 ms)."""
+    dep = deployment
+    with vehicles_on_consecutive_ports([(0.0, 0.0, 1.0), (2.0, 0.0, 1.0)]) as (v1, _):
+        radio = dep.start_radio(v1.port)
+        list(iter_queue(dep.statuses))  # the start-up's
+        got: list[wire.VehicleStatus] = []
+
+        def three_each() -> bool:  # status_refresh_s = 1 s: three refreshes in ~3 s
+            got.extend(iter_queue(dep.statuses))
+            return min(sum(st.agent == a for st in got) for a in (1, 2)) >= 3
+
+        wait_until(three_each, 6.0, "three statuses of each vehicle")
+        assert radio.stop() == 0
+    t1 = [st.t for st in got if st.agent == 1]
+    t2 = [st.t for st in got if st.agent == 2]
+    gaps = [min(abs(t - u) for u in t1) for t in t2]
+    # a stalled loop may look at both in one turn now and then; the median is the phase
+    assert statistics.median(gaps) > 0.02, gaps
 
 
 def test_startup_failure_is_reported_and_no_vehicle_exits_1(deployment: Deployment) -> None:

@@ -257,6 +257,25 @@ def test_metrics_and_liveliness(lab: Lab) -> None:
     assert mv.values["armed"] is False and mv.values["mocap.published"] > 0
 
 
+def test_vehicle_metrics_follow_the_main_message_on_later_ticks(lab: Lab) -> None:
+    """Each period's ``vehicle-<i>`` messages go out after ``main``, a few per tick, all within
+    half the period: no tick stalls on all of them (50 at once held a fleet's poses ~8 ms)."""
+    stamps: dict[str, float] = {}
+    with subscribed(lab.session, f"{lab.p}/metrics/world/*") as inbox:
+        first(inbox, lambda m: m.name == "main", wire.Metrics, 3.0)  # a period's beginning
+        main = first(inbox, lambda m: m.name == "main", wire.Metrics, 3.0)
+        deadline = time.monotonic() + 3.0
+        while len(stamps) < N and (item := inbox.get(deadline)) is not None:
+            m = wire.decode(item[2], wire.Metrics)
+            if m.name.startswith("vehicle-"):
+                stamps[m.name] = m.t
+    order = [stamps[f"vehicle-{i}"] for i in range(1, N + 1)]
+    assert main.t < order[0], "the vehicles follow the main message"
+    assert all(a < b for a, b in itertools.pairwise(order)), order  # one per tick
+    # all within half the period (0.5 s) of main; a loaded machine can make ticks late
+    assert order[-1] - main.t < 0.5 + 0.3
+
+
 class Pilot:
     """Streams a velocity setpoint at 20 Hz while it waits for acknowledgements."""
 
