@@ -155,6 +155,10 @@ class RealVehicle:
         return mode, host, int(port)
 
 
+WATCH_TELEMETRY_HZ = 10.0
+"""LOCAL_POSITION_NED rate a radio asks for when it only watches the link with it [Hz]."""
+
+
 @dataclass(frozen=True, slots=True)
 class VehiclesSection:
     """Vehicles: time constant tau_v_s [s], a_max [m/s^2], v_max [m/s], altitude_m [m];
@@ -168,10 +172,23 @@ class VehiclesSection:
     pose_source: Literal["mocap", "telemetry"] = "mocap"
     base_port: int = setting(14540, check=(between(1024, 65535),))
     real: tuple[RealVehicle, ...] = ()
+    # LOCAL_POSITION_NED/s the radios ask each vehicle for (MAV_CMD_SET_MESSAGE_INTERVAL);
+    # 0: 10 when the poses come from the mocap and the radio commands velocities (it then
+    # only watches the link), else the vehicle's own rate (the poses, or the position-mode
+    # goals, follow it)
+    local_position_hz: float = setting(0.0, check=(ge(0),))
 
     def port(self, agent: int) -> int:
         """UDP port of emulated vehicle ``agent`` (1-based)."""
         return self.base_port + agent - 1
+
+    def local_position_rate(self, radio_mode: str) -> float:
+        """The LOCAL_POSITION_NED rate a radio in ``radio_mode`` asks for (0: none asked)."""
+        if self.local_position_hz > 0.0:
+            return self.local_position_hz
+        if self.pose_source == "mocap" and radio_mode == "velocity":
+            return WATCH_TELEMETRY_HZ
+        return 0.0
 
 
 @dataclass(frozen=True, slots=True)

@@ -242,6 +242,16 @@ def set_mode_command(main_mode: int = PX4_MAIN_MODE_OFFBOARD, sub_mode: int = 0)
     )
 
 
+def message_interval_command(message_id: int, rate_hz: float) -> CommandLong:
+    """MAV_CMD_SET_MESSAGE_INTERVAL: stream message ``message_id`` at ``rate_hz`` (> 0)."""
+    if not (math.isfinite(rate_hz) and rate_hz > 0.0):
+        raise ValueError(f"rate_hz must be a number > 0, got {rate_hz!r}")
+    return CommandLong(
+        mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL,
+        (float(message_id), 1e6 / rate_hz, 0.0, 0.0, 0.0, 0.0, 0.0),
+    )
+
+
 def land_command() -> CommandLong:
     """MAV_CMD_NAV_LAND at the current position, keeping the current heading (yaw NaN)."""
     return CommandLong(mavlink2.MAV_CMD_NAV_LAND, (0.0, 0.0, 0.0, math.nan, 0.0, 0.0, 0.0))

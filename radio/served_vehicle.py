@@ -95,6 +95,7 @@ def open_vehicle(
         local_host=local[0],
         mode=radio.mode,
         rate_hz=radio.setpoint_rate_hz,
+        local_position_hz=cfg.vehicles.local_position_rate(radio.mode),
     )
     mav = cfg.links.mavlink.model()
     latency, before_start = LatencyWindow(), LatencyWindow()

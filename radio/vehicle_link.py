@@ -51,6 +51,7 @@ from radio.mavlink_codec import (
     Received,
     arm_command,
     land_command,
+    message_interval_command,
     set_mode_command,
 )
 
@@ -300,7 +301,9 @@ class VehicleLink:
     :meth:`keepalive`; ``setpoints_before_mode`` the N of the start-up table;
     ``command_timeout_s`` / ``command_retries`` the retry policy.  ``mode="position"`` makes
     the Commander integrate world velocities into position goals (:meth:`Commander.advance`),
-    advanced here at the stream rate.
+    advanced here at the stream rate.  ``local_position_hz`` > 0: each start-up first asks the
+    vehicle for LOCAL_POSITION_NED at that rate (MAV_CMD_SET_MESSAGE_INTERVAL; its outcome
+    lands in :attr:`outcomes`, and a refusal changes nothing else).
     """
 
     def __init__(
@@ -318,6 +321,7 @@ class VehicleLink:
         source_system: int = 255,
         source_component: int = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER,
         max_datagrams_per_poll: int = 256,
+        local_position_hz: float = 0.0,
     ) -> None:
         if not 1 <= sysid <= 255:
             raise ValueError(f"sysid must be in 1..255, got {sysid}")
@@ -326,6 +330,7 @@ class VehicleLink:
         self.sysid = sysid
         self.vehicle_addr = vehicle_addr
         self.rate_hz = rate_hz
+        self.local_position_hz = local_position_hz
         self._resend_after = _RESEND_FRACTION / rate_hz
         self._max_datagrams = max_datagrams_per_poll
         self._tracker = CommandTracker(command_timeout_s, command_retries)
@@ -436,6 +441,13 @@ class VehicleLink:
         self._stamp(now)
         self._startup.start()
         self._startup_base = self._commander.setpoints_sent
+        if self.local_position_hz > 0.0:  # the LOCAL_POSITION_NED rate this link needs
+            self.send_command(
+                message_interval_command(
+                    mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED, self.local_position_hz
+                ),
+                now,
+            )
         if self._commander.last_setpoint is None or self._commander.stop_request is not None:
             self._commander.send_stop_setpoint()
             self._note_own_send(now)

@@ -8,7 +8,8 @@ MAVLink 2 whatever ``MAVLINK20`` says); only :meth:`MavlinkVehicle._send` writes
 
 Driven by ONE loop (no threads inside), in this order each cycle: :meth:`MavlinkVehicle.poll`
 (drain datagrams into the machine, ack commands), :meth:`MavlinkVehicle.step` (watchdog and
-dynamics), :meth:`MavlinkVehicle.send_telemetry` (HEARTBEAT 1 Hz, LOCAL_POSITION_NED 50 Hz).
+dynamics), :meth:`MavlinkVehicle.send_telemetry` (HEARTBEAT 1 Hz, LOCAL_POSITION_NED 50 Hz or
+the rate a MAV_CMD_SET_MESSAGE_INTERVAL asks for).
 :func:`run_vehicles` is such a loop. Replies and telemetry go to whoever last sent a valid
 MAVLink packet (the GCS or radio bridge); junk is counted and dropped, never raised.
 
@@ -220,7 +221,7 @@ class MavlinkVehicle:
         self._sm_guided: OffboardState | None = None
         self._setpoint: Setpoint = IdleSetpoint()
         self._t_boot = t_boot
-        self._position_period = 1.0 / position_rate_hz
+        self._position_period = self._default_position_period = 1.0 / position_rate_hz
         self._heartbeat_period = 1.0 / heartbeat_rate_hz
         self._next_position: float | None = None
         self._next_heartbeat: float | None = None
@@ -354,7 +355,11 @@ class MavlinkVehicle:
             if not self._for_us(msg):
                 return
             self._counts["commands"] += 1
-            decoded = decode_command(msg, t)
+            decoded = (
+                self._set_message_interval(msg.param1, msg.param2)
+                if msg.command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL
+                else decode_command(msg, t)
+            )
             if isinstance(decoded, MavResult):
                 result = decoded
             else:
@@ -370,6 +375,24 @@ class MavlinkVehicle:
                 self._counts["acks_sent"] += 1
         else:
             self._counts["unhandled"] += 1
+
+    def _set_message_interval(self, message_id: float, interval_us: float) -> MavResult:
+        """MAV_CMD_SET_MESSAGE_INTERVAL for LOCAL_POSITION_NED (the only message streamed at a
+        rate): ``interval_us`` > 0 sets the period, 0 restores the default rate, -1 stops it
+        (as PX4 does).  Another message, or another interval: DENIED."""
+        if message_id != mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            return MavResult.DENIED
+        if interval_us == 0.0:
+            self._position_period = self._default_position_period
+        elif interval_us == -1.0:
+            self._position_period = math.inf
+        elif math.isfinite(interval_us) and interval_us >= 1.0:
+            self._position_period = interval_us * 1e-6
+        else:
+            return MavResult.DENIED
+        # the new rate from the next telemetry turn on (stopped: none)
+        self._next_position = None if math.isfinite(self._position_period) else math.inf
+        return MavResult.ACCEPTED
 
     def _for_us(self, msg: Any) -> bool:
         if msg.target_system in (0, self.sysid):

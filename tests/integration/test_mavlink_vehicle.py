@@ -8,10 +8,12 @@ Waits are bounded polls on conditions; nothing sleeps for readiness.
 from __future__ import annotations
 
 import contextlib
+import itertools
 import math
 import os
 import signal
 import socket
+import statistics
 import subprocess
 import sys
 import threading
@@ -233,6 +235,33 @@ def test_heartbeat_and_command_results(vehicle: MavlinkVehicle, client: Client) 
     assert c["commands"] == 5 and c["acks_sent"] == 5 and c["commands_denied"] == 4
     assert c["bad_data"] == 0
     assert vehicle.peer == ("127.0.0.1", client.conn.port.getsockname()[1])
+
+
+def test_set_message_interval_sets_the_local_position_rate(client: Client) -> None:
+    """MAV_CMD_SET_MESSAGE_INTERVAL, as on PX4: an interval in µs for LOCAL_POSITION_NED, 0
+    back to the default (50 Hz), -1 stops it; any other message is DENIED.  The spacing is
+    read from the messages' own time_boot_ms (the vehicle's clock, not the test's)."""
+
+    def spacing_ms(count: int = 6) -> float:
+        stamps = [client.wait_type("LOCAL_POSITION_NED", lambda m: True, 2.0).time_boot_ms
+                  for _ in range(count)]
+        return statistics.median(b - a for a, b in itertools.pairwise(stamps))
+
+    local_position = mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED
+    interval = mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL
+    assert spacing_ms() == pytest.approx(20.0, abs=1000.0 / RATE_HZ + 1)
+    assert client.command(interval, local_position, 100_000.0) == mavlink2.MAV_RESULT_ACCEPTED
+    client.wait_type("LOCAL_POSITION_NED", lambda m: True, 2.0)  # one sent before the ack
+    assert spacing_ms() == pytest.approx(100.0, abs=1000.0 / RATE_HZ + 1)
+    assert client.command(interval, local_position, 0.0) == mavlink2.MAV_RESULT_ACCEPTED
+    client.wait_type("LOCAL_POSITION_NED", lambda m: True, 2.0)
+    assert spacing_ms() == pytest.approx(20.0, abs=1000.0 / RATE_HZ + 1)
+    assert client.command(interval, local_position, -1.0) == mavlink2.MAV_RESULT_ACCEPTED
+    with pytest.raises(AssertionError, match="timed out"):  # stopped; heartbeats go on
+        client.wait_type("LOCAL_POSITION_NED", lambda m: True, 0.5)
+    client.heartbeat()
+    assert client.command(interval, 30.0, 100_000.0) == mavlink2.MAV_RESULT_DENIED  # ATTITUDE
+    assert client.command(interval, local_position, -5.0) == mavlink2.MAV_RESULT_DENIED
 
 
 def test_offboard_flight_then_watchdog_hold_land_disarm(

@@ -366,6 +366,24 @@ def test_statuses_are_spread_over_the_status_period(deployment: Deployment) -> N
     assert statistics.median(gaps) > 0.02, gaps
 
 
+def test_with_mocap_poses_the_radio_asks_for_local_position_at_10_hz(
+    deployment: Deployment,
+) -> None:
+    """vehicles.local_position_hz = 0 (the default), poses from the mocap, velocity commands:
+    the radio only watches the link with the telemetry, so it asks each vehicle for 10
+    LOCAL_POSITION_NED a second instead of the 50 it streams by default."""
+    dep = deployment
+    with vehicles_on_consecutive_ports([(0.0, 0.0, 1.0), (2.0, 0.0, 1.0)]) as (v1, v2):
+        radio = dep.start_radio(v1.port)
+        for v in (v1, v2):  # the interval, set mode and arm, each acked
+            wait_until(lambda v=v: v.counters()["acks_sent"] >= 3, 5.0, "three commands acked")
+        before, t0 = v1.counters()["positions_sent"], time.monotonic()
+        wait_until(lambda: time.monotonic() - t0 >= 1.0, 2.0, "a second of telemetry")
+        sent = (v1.counters()["positions_sent"] - before) / (time.monotonic() - t0)
+        assert radio.stop() == 0
+    assert 3.0 <= sent <= 15.0, sent  # 10 a second; 50 without the request
+
+
 def test_startup_failure_is_reported_and_no_vehicle_exits_1(deployment: Deployment) -> None:
     """Vehicle 2 does not exist: after the start-up deadline the ready file lists it; with no
     vehicle at all the bridge exits 1."""

@@ -359,6 +359,23 @@ def test_offboard_startup_order_and_stats(fake: FakePX4, make_link) -> None:  # 
     assert stats["bad_data"] == 0 and stats["send_errors"] == 0
 
 
+def test_the_local_position_rate_is_asked_for_and_a_refusal_changes_nothing(  # type: ignore[no-untyped-def]
+    fake: FakePX4, make_link
+) -> None:
+    """``local_position_hz``: each start-up asks for LOCAL_POSITION_NED at that rate
+    (MAV_CMD_SET_MESSAGE_INTERVAL, interval in µs); this fake answers UNSUPPORTED and the
+    start-up goes on as without it."""
+    link = make_link(local_position_hz=10.0)
+    start_ready(link, fake)
+    ((_, msg),) = fake.commands_of(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL)
+    assert (msg.param1, msg.param2) == (mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 100_000.0)
+    assert drive(link, fake, lambda: mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL in link.outcomes, 1.0)
+    outcome = link.outcomes[mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL]
+    assert outcome.result == mavlink2.MAV_RESULT_UNSUPPORTED and not outcome.accepted
+    assert drive(link, fake, lambda: bool(link.armed and link.offboard), 2.0)
+    assert not make_link().local_position_hz  # by default nothing is asked
+
+
 def test_keepalive_rate_stays_above_2hz(fake: FakePX4, make_link) -> None:  # type: ignore[no-untyped-def]
     link = make_link(rate_hz=20.0)
     start_ready(link, fake)
