@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from agent.core.agent import AgentCore, Phase
-from agent.core.estimates import predict_position
+from agent.core.estimates import back_reckon, predict_position
 from agent.core.params import ControlParams
 from agent.core.row import CloudRow
 from deploy import wire
@@ -324,15 +324,25 @@ class AgentShell:
     def _y_at(self, t: float) -> Vec:
         """This agent's position at the past instant t of a measurement (9a): a bearing
         measured before the latest pose arrived (its request or reply was late, the world
-        stalled) goes with the latest pose taken at or before t, dead-reckoned to t along the
-        commands sent after it, not with a pose from after t (at 1.8 m/s, 0.1 s is 0.18 m of
-        x̂).  Older than the history: the oldest pose kept."""
+        stalled) goes with the pose nearest to t of the two around it, the one before
+        dead-reckoned forward to t along the commands sent after it, the one after backward
+        (not with the latest pose as it is: at 1.8 m/s, 0.1 s is 0.18 m of x̂).  The one after
+        counts when the stream had a gap: the agent cut off for 3 s, its vehicle held by its
+        radio, and its first bearing after the cut measured before the first pose after it
+        reached it; the pose before the cut, reckoned along commands its vehicle never flew,
+        was 0.35 m off, and so was x̂ (a CI run of the ``agent_netns`` fault).  Older than the
+        history: the oldest pose kept."""
         if t >= self._pose_t or not self._history:
             return self._y(t)
         self.counters.bearings_backdated += 1
+        assert self._pose is not None
+        t_b, y_b = self._pose_t, self._pose  # the pose just after t
         for t_a, y_a, commands in reversed(self._history):
             if t_a <= t:
+                if t_b - t < t - t_a:  # (the commands sent after t_a cover t .. t_b)
+                    return back_reckon(y_b, t_b, commands, t)
                 return predict_position(y_a, t_a, commands, t)
+            t_b, y_b = t_a, y_a
         return self._history[0][1]
 
     # ---------------------------------------------------------------- requests

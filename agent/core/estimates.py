@@ -77,3 +77,25 @@ def predict_position(
     x0 += u[0] * (t_end - start)
     x1 += u[1] * (t_end - start)
     return (x0, x1)
+
+
+def back_reckon(
+    y: Vec,
+    t_y: float,
+    commands: Sequence[tuple[float, Vec]],
+    t: float,
+    max_age: float = 0.5,
+) -> Vec:
+    """The position at t <= t_y from a pose y measured at t_y, undoing the velocity commands
+    flown in between [m, m/s, s] (``commands`` as for :func:`predict_position`, starting with
+    the one in force at t or before).  For a bearing measured just before the first pose after
+    a gap in the stream: the pose before the gap, reckoned forward along commands its vehicle
+    may never have flown (its radio held it), can be far off.  Spans beyond ``max_age`` are
+    not undone further."""
+    t0 = max(t, t_y - max_age)
+    if t0 >= t_y or not commands:
+        return y
+    in_force = [k for k, (t_k, _) in enumerate(commands) if t_k <= t0]
+    flown = list(commands[in_force[-1] if in_force else 0 :])
+    dx, dy = predict_position((0.0, 0.0), t0, flown, t_y, max_age)
+    return (y[0] - dx, y[1] - dy)

@@ -176,6 +176,22 @@ def test_dead_reckoning_follows_the_commands_sent_since_the_pose():
     assert predict_position(y, t_y, cmds[:1], 12.0, max_age=0.5) == pytest.approx((1.0, 0.5))
 
 
+def test_back_reckoning_undoes_the_commands_flown_since_t():
+    from agent.core.estimates import back_reckon, predict_position
+
+    cmds = [(9.99, (0.0, 1.0)), (10.1, (-1.0, 0.0)), (10.2, (0.0, -2.0))]
+    # flown from 10.05 to 10.25: 0.05 s at (0, 1), 0.1 s at (-1, 0), 0.05 s at (0, -2)
+    y_b = (0.9, 0.0)
+    assert back_reckon(y_b, 10.25, cmds, 10.05) == pytest.approx((1.0, 0.05))
+    # the inverse of reckoning forward from a pose at 10.0
+    y_a = back_reckon(y_b, 10.25, cmds, 10.0)
+    assert predict_position(y_a, 10.0, cmds, 10.25) == pytest.approx(y_b)
+    assert back_reckon(y_b, 10.25, cmds, 10.25) == y_b
+    assert back_reckon(y_b, 10.25, [], 10.0) == y_b
+    # capped at max_age: only the last 0.1 s undone (0.05 s at (-1, 0), 0.05 s at (0, -2))
+    assert back_reckon(y_b, 10.25, cmds, 9.0, max_age=0.1) == pytest.approx((0.95, 0.1))
+
+
 def test_dead_reckoning_along_the_arc_beats_the_straight_line():
     # commands of a vehicle on the unit circle at 1.8 rad/s, one every 10 ms, through a 0.4 s gap
     from agent.core.estimates import predict_position

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from agent.core.estimates import target_estimate
 from agent.core.geometry import TWO_PI, angle_ccw, bearing
 from agent.core.params import ControlParams, RuleCParams
 from agent.core.row import CloudRow
@@ -628,3 +629,70 @@ def test_statuses_left_in_zenohs_callback_change_nothing_the_shell_does():
         assert every.table.get(a.i) == some.table.get(b.i)
     left_out = sum(f.unchanged for f in filters.values())
     assert left_out > 0.9 * 5 * 10 * 2 * 5  # 5 s, 10/s, two streams, 5 agents: nearly all
+
+
+def test_a_bearing_measured_before_the_first_pose_after_a_cut_goes_with_that_pose():
+    """Agent 3 cut off for 3 s, its vehicle held by its radio where it stood.  When its link
+    comes back, its radio's status gets through first and brings its access forward; the
+    bearing it asks for first is measured before the first pose after the cut reaches it (the
+    mocap stream resumes later: a CI run of the ``agent_netns`` fault).  Paired with the pose
+    before the cut, dead-reckoned along commands its vehicle never flew, x̂ and the row it
+    uploaded were ~0.4 m off, the row put it behind agent 2, and agent 2 overtook it (the
+    ring wound twice).  Paired with the pose just after, x̂ is (9a) from where it stands."""
+    p = ControlParams(n=5, d_star=1.0, kappa=1.0, alpha=0.5, rule="B", fresh_bearing=True)
+    pos = off_circle_positions(np.random.default_rng(1), TARGET, 5, 1.5, 3.0)
+    net = FakeNet(p, pos)
+    for i in range(1, 6):
+        net.shells.append(AgentShell(i, p, net.transport(i), request_timeout=0.25,
+                                     control_period=0.02))
+    net.run(20.0)
+    cut_off = net.shells[2]
+    assert math.hypot(*cut_off.core.x_hat) < 0.02  # formed: x̂ on the target
+
+    class Unreachable:  # nothing gets in or out
+        def on_pose(self, *a):
+            pass
+
+        def tick(self, *a):
+            pass
+
+        def on_reply(self, *a):
+            pass
+
+    class PosesLater:  # the link is back, the mocap stream from t_poses on
+        def __init__(self, t_poses):
+            self.t_poses = t_poses
+
+        def on_pose(self, now, pose):
+            if now >= self.t_poses:
+                cut_off.on_pose(now, pose)
+
+        def tick(self, now):
+            cut_off.tick(now)
+
+        def on_reply(self, now, req_id, msg):
+            cut_off.on_reply(now, req_id, msg)
+
+    net.shells[2] = Unreachable()
+    net.run(20.3)  # the radio re-streams the last command until it is 0.3 s stale
+    net.u[2] = (0.0, 0.0)
+    net.run(23.0)
+    held_at = tuple(net.y[2])
+    net.bearing_latency = 0.03  # answered after the first poses after the cut
+    net.shells[2] = PosesLater(net.now + 0.01)
+    cut_off.on_vehicle(net.now, wire.VehicleStatus(3, net.now, True, "OFFBOARD", True, 0, 0, 0,
+                                                   "holding", 20.3))
+    measured, backdated = cut_off.core.counters.measurements, cut_off.counters.bearings_backdated
+    while cut_off.core.counters.measurements == measured and net.now < 23.2:
+        net.run(net.now + net.dt)
+    assert cut_off.counters.bearings_backdated == backdated + 1  # measured before the pose
+    # (9a) from where the vehicle stands: x̂ off by its distance error alone (held 1.1 m out)
+    truth = bearing(TARGET, held_at)
+    assert math.dist(cut_off.core.x_hat, target_estimate(held_at, truth, 1.0)) < 0.005
+    row_before = net.table.get(3)
+    while net.table.get(3) == row_before and net.now < 23.3:
+        net.run(net.now + net.dt)
+    row = net.table.get(3)
+    assert row.tau > 23.0 and row.omega == 0.0  # its vehicle is held
+    now = bearing(TARGET, tuple(net.y[2]))  # (its radio follows its commands again)
+    assert math.acos(min(1.0, row.phi_hat[0] * now[0] + row.phi_hat[1] * now[1])) < 0.02
