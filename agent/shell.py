@@ -330,7 +330,8 @@ class AgentShell:
         counts when the stream had a gap: the agent cut off for 3 s, its vehicle held by its
         radio, and its first bearing after the cut measured before the first pose after it
         reached it; the pose before the cut, reckoned along commands its vehicle never flew,
-        was 0.35 m off, and so was x̂ (a CI run of the ``agent_netns`` fault).  Older than the
+        was far off, and so was x̂ (a CI run of the ``agent_netns`` fault; docs/FAULTS.md
+        §16).  Older than the
         history: the oldest pose kept."""
         if t >= self._pose_t or not self._history:
             return self._y(t)
