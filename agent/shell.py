@@ -331,8 +331,7 @@ class AgentShell:
         radio, and its first bearing after the cut measured before the first pose after it
         reached it; the pose before the cut, reckoned along commands its vehicle never flew,
         was far off, and so was x̂ (a CI run of the ``agent_netns`` fault; docs/FAULTS.md
-        §16).  Older than the
-        history: the oldest pose kept."""
+        §16).  Older than the history: the oldest pose kept."""
         if t >= self._pose_t or not self._history:
             return self._y(t)
         self.counters.bearings_backdated += 1

@@ -96,6 +96,6 @@ def back_reckon(
     if t0 >= t_y or not commands:
         return y
     in_force = [k for k, (t_k, _) in enumerate(commands) if t_k <= t0]
-    flown = list(commands[in_force[-1] if in_force else 0 :])
+    flown = commands[in_force[-1] if in_force else 0 :]
     dx, dy = predict_position((0.0, 0.0), t0, flown, t_y, max_age)
     return (y[0] - dx, y[1] - dy)

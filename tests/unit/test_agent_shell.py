@@ -116,6 +116,19 @@ class FakeNet:
         return [math.hypot(*v) for v in self.y]
 
 
+class Unreachable:
+    """An agent cut off from the fake net: nothing gets in or out."""
+
+    def on_pose(self, *a):
+        pass
+
+    def tick(self, *a):
+        pass
+
+    def on_reply(self, *a):
+        pass
+
+
 def fleet(rule="B", cloud_link=None, latency=0.002, seed=1, copies=1, min_separation=0.0):
     p = ControlParams(n=5, d_star=1.0, kappa=1.0, alpha=0.5, rule=rule,
                       min_separation=min_separation)
@@ -301,17 +314,7 @@ def _gone_neighbour_run(min_separation):
     net.run(15.0)
     alive = net.shells[2]
 
-    class Dead:  # no poses handled, no ticks: the process is gone
-        def on_pose(self, *a):
-            pass
-
-        def tick(self, *a):
-            pass
-
-        def on_reply(self, *a):
-            pass
-
-    net.shells[2] = Dead()
+    net.shells[2] = Unreachable()  # no poses handled, no ticks: the process is gone
     net.shells[1].on_neighbour(net.now, alive=False)
     net.run(net.now + 0.3)  # its radio re-streams the last command until it is 0.3 s stale
     net.u[2] = (0.0, 0.0)
@@ -357,16 +360,6 @@ def _cut_off_neighbour_run(min_separation):
         net.shells.append(AgentShell(i, p, net.transport(i), control_period=0.02))
     net.run(15.0)
     cut_off = net.shells[2]
-
-    class Unreachable:  # nothing gets in or out
-        def on_pose(self, *a):
-            pass
-
-        def tick(self, *a):
-            pass
-
-        def on_reply(self, *a):
-            pass
 
     def status(stream, since):
         return wire.VehicleStatus(3, net.now, True, "OFFBOARD", True, 0, 0, 0, stream, since)
@@ -648,16 +641,6 @@ def test_a_bearing_measured_before_the_first_pose_after_a_cut_goes_with_that_pos
     net.run(20.0)
     cut_off = net.shells[2]
     assert math.hypot(*cut_off.core.x_hat) < 0.02  # formed: x̂ on the target
-
-    class Unreachable:  # nothing gets in or out
-        def on_pose(self, *a):
-            pass
-
-        def tick(self, *a):
-            pass
-
-        def on_reply(self, *a):
-            pass
 
     class PosesLater:  # the link is back, the mocap stream from t_poses on
         def __init__(self, t_poses):
