@@ -5,9 +5,9 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 
-from deploy.config import DeployConfig
-from deploy.security import agent_identity
-from deploy.session import (
+from deploy.base.config import DeployConfig
+from deploy.base.security import agent_identity
+from deploy.base.session import (
     add_common_args,
     client_config,
     config_from_args,

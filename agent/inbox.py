@@ -1,4 +1,4 @@
-"""The agent's inbox with the fast path (``fastpath.enabled``, :mod:`deploy.fastpath`).
+"""The agent's inbox with the fast path (``fastpath.enabled``, :mod:`deploy.base.fastpath`).
 
 Without the fast path the agent's loop waits on a ``queue.SimpleQueue`` that Zenoh's callbacks
 fill.  With it, its poses come as datagrams on a UDP socket, and the loop must wake for
@@ -18,7 +18,7 @@ import select
 import socket
 from typing import Any
 
-from deploy import fastpath, wire
+from deploy.base import fastpath, wire
 
 Item = tuple[str, Any, Any]
 

@@ -5,7 +5,7 @@ Zenoh callbacks decode and enqueue; ONE loop drains the inbox into the shell and
 exception: Zenoh's callback hands each to the shell at once (the download's reply sends the
 upload from there), under a lock the loop holds whenever it touches the shell, so an access
 does not wait for the loop to wake up twice (docs/RUNTIME.md).
-Keys (``deploy.wire``, p = circumnav/<fleet>): subscribes ``{p}/mocap/pose/{i}`` (or the
+Keys (``deploy.base.wire``, p = circumnav/<fleet>): subscribes ``{p}/mocap/pose/{i}`` (or the
 radio's telemetry poses), ``{p}/radio/status/{i}`` and its neighbour's ``{p}/radio/status/{j}``;
 queries ``{p}/world/bearing/{i}``; accesses the cloud on ``{p}/cloud/req/{i}`` (publishes) and
 ``{p}/cloud/rep/{i}`` (subscribes), or with ``cloud.access = "queries"`` by gets on
@@ -13,7 +13,7 @@ queries ``{p}/world/bearing/{i}``; accesses the cloud on ``{p}/cloud/req/{i}`` (
 ``{p}/agent/telemetry/{i}``, ``{p}/agent/event/{i}``; liveliness token ``{p}/alive/agent/{i}``,
 and watches ``{p}/alive/agent/{j}`` of its neighbour.
 
-With ``fastpath.enabled`` (:mod:`deploy.fastpath`) its poses come as datagrams on a UDP port it
+With ``fastpath.enabled`` (:mod:`deploy.base.fastpath`) its poses come as datagrams on a UDP port it
 advertises on ``{p}/fast/pose/{i}`` instead of ``mocap/pose/{i}`` (its loop then waits in
 ``select`` on that socket and a wake-up pipe: :mod:`agent.inbox`), and its commands go as
 datagrams to the port its radio advertises on ``{p}/fast/cmd/<radio>`` (on ``radio/cmd/{i}``
@@ -43,12 +43,12 @@ from agent.clock_sync import ClockEstimate, ClockSample, ClockTracker, estimate
 from agent.core.row import CloudRow
 from agent.inbox import FastInbox, answer_of
 from agent.shell import AgentShell
-from deploy import fastpath, wire
-from deploy.config import DeployConfig
-from deploy.fastpath import AddressBook
-from deploy.linkmodel import LinkModel
-from deploy.recording import Recording
-from deploy.session import (
+from deploy.base import fastpath, wire
+from deploy.base.config import DeployConfig
+from deploy.base.fastpath import AddressBook
+from deploy.base.linkmodel import LinkModel
+from deploy.base.recording import Recording
+from deploy.base.session import (
     GcPauses,
     MissionClock,
     cloud_link_config,
@@ -462,7 +462,7 @@ def main(
                 wire.alive_key(p, "agent", str(j)), on_alive, history=True
             ),
         ]
-        if fast_inbox is None:  # else the world sends them to the socket (deploy.fastpath)
+        if fast_inbox is None:  # else the world sends them to the socket (deploy.base.fastpath)
             subs.append(session.declare_subscriber(wire.pose_key(p, i), direct(on_pose)))
         advertiser = None
         if fast_sock is not None:

@@ -9,7 +9,7 @@ The shell is driven by three inputs, all stamped with mission time ``now`` [s]:
 * :meth:`AgentShell.tick`        time passes: release delayed messages, fire due actions.
 
 and talks to the outside only through a :class:`Transport` (Zenoh in production, an
-in-memory fake in tests).  Injected link impairments (``deploy.linkmodel``) sit between the
+in-memory fake in tests).  Injected link impairments (``deploy.base.linkmodel``) sit between the
 shell and the transport, in both directions, so the core sees exactly what a faulty network
 would deliver.
 
@@ -31,8 +31,8 @@ from agent.core.agent import AgentCore, Phase
 from agent.core.estimates import back_reckon, predict_position
 from agent.core.params import ControlParams
 from agent.core.row import CloudRow
-from deploy import wire
-from deploy.linkmodel import DelayLine, LinkModel
+from deploy.base import wire
+from deploy.base.linkmodel import DelayLine, LinkModel
 
 Vec = tuple[float, float]
 Commands = list[tuple[float, Vec]]  # (time sent, u) from the one in force at a pose's time
@@ -555,7 +555,7 @@ class AgentShell:
             "pose_noise_std_m": self.core.pose_noise.std,  # learnt from the poses (C5')
             "access_times": [a.t for a in self.accesses],
             # each access's round trip (download + acknowledged upload) [s], None when its
-            # upload was not acknowledged: a fleet's p99 pools these (deploy.bench_runtime)
+            # upload was not acknowledged: a fleet's p99 pools these (deploy.bench.runtime)
             "access_rtts_s": [
                 round(a.rtt_download + a.rtt_upload, 7) if math.isfinite(a.rtt_upload) else None
                 for a in self.accesses

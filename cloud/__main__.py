@@ -7,9 +7,9 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from cloud import service
-from deploy import zenoh_runtime
-from deploy.security import CLOUD
-from deploy.session import client_config, security_of
+from deploy.base import zenoh_runtime
+from deploy.base.security import CLOUD
+from deploy.base.session import client_config, security_of
 
 DESCRIPTION = """\
 Serve Table I of the paper (one row per agent: tau, phi_hat, omega, tau_next) as a Zenoh
@@ -89,7 +89,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         help="process: an acknowledged row survives a SIGKILL of the cloud (WAL, "
         "synchronous=NORMAL; default); power: also a power cut (fsync per write)",
     )
-    parser.add_argument(  # security: see deploy/security.py
+    parser.add_argument(  # security: see deploy/base/security.py
         "--secrets",
         type=Path,
         metavar="DIR",

@@ -3,7 +3,7 @@
 Two layers:
 
 * :class:`Repository` answers requests given as plain strings and bytes (no Zenoh): reads of
-  rows, acknowledged writes, unacknowledged puts. It validates through :mod:`deploy.wire` and
+  rows, acknowledged writes, unacknowledged puts. It validates through :mod:`deploy.base.wire` and
   :class:`cloud.table.RowTable`, writes through :class:`cloud.store.RowStore` *before* it
   builds the acknowledgement, logs every access and counts every rejection.
 * :func:`main` is the Zenoh shell. The agents' access channel is served in Zenoh's own
@@ -13,7 +13,7 @@ Two layers:
   every ``metrics_period`` and feeds the recording. One lock makes the two take turns with
   the repository (and its SQLite connection).
 
-Key space (see :mod:`deploy.wire`, ``p = prefix(fleet)``):
+Key space (see :mod:`deploy.base.wire`, ``p = prefix(fleet)``):
 
 * queryable ``{p}/cloud/row/*``: one reply per agent of the fleet whose row key intersects the
   query: the stored ``CloudRow``, or ``NoRow(i)``. A query that names no agent of the fleet
@@ -33,7 +33,7 @@ Key space (see :mod:`deploy.wire`, ``p = prefix(fleet)``):
 * with ``Settings.fast_host`` (the fast path): the same channel as datagrams, each a
   ``FastRequest`` answered by a ``CloudReply`` datagram to its source, served in a thread of
   its own that blocks on the socket; the address is published on ``{p}/fast/cloud`` at start
-  and once a second (:mod:`deploy.fastpath`).
+  and once a second (:mod:`deploy.base.fastpath`).
 * liveliness token ``{p}/alive/cloud/main``; metrics on ``{p}/metrics/cloud/main``.
 """
 
@@ -59,10 +59,10 @@ import zenoh
 from agent.core.row import CloudRow
 from cloud.store import RowStore
 from cloud.table import Reject, RowTable
-from deploy import fastpath, wire
-from deploy.recording import Recording
-from deploy.router import router_config
-from deploy.session import direct, open_session
+from deploy.base import fastpath, wire
+from deploy.base.recording import Recording
+from deploy.base.session import direct, open_session
+from deploy.launch.router import router_config
 
 ROLE: Final = "cloud"
 NAME: Final = "main"
@@ -91,12 +91,12 @@ class Settings:
             session, in router mode); empty: the channel goes through the router.
         mission: wall-clock time [s] of the mission's t = 0: rows of another mission found in
             ``db`` are archived before serving (:class:`~cloud.store.RowStore`); None: no check.
-        secrets: the deployment's credentials folder (:mod:`deploy.security`): the direct
+        secrets: the deployment's credentials folder (:mod:`deploy.base.security`): the direct
             link then checks the agents' credentials and enforces its access control; None:
             it checks nothing.
         fast_host: with the fast path (``fastpath.enabled`` and ``fastpath.cloud``): the
             access channel is also served as datagrams on a UDP port bound there, advertised
-            on ``{p}/fast/cloud`` (:mod:`deploy.fastpath`); None: Zenoh only.
+            on ``{p}/fast/cloud`` (:mod:`deploy.base.fastpath`); None: Zenoh only.
     """
 
     fleet: str
@@ -137,7 +137,7 @@ class Repository:
     """Request handling of the cloud on top of a :class:`RowTable` mirrored in a :class:`RowStore`.
 
     Args:
-        p: key prefix of the fleet (:func:`deploy.wire.prefix`).
+        p: key prefix of the fleet (:func:`deploy.base.wire.prefix`).
         table: the rows in memory; must hold what ``store`` holds.
         store: the durable copy; every accepted change is committed before the reply.
     """
@@ -545,11 +545,11 @@ def main(conf: zenoh.Config, settings: Settings) -> int:
 def _open_access(listen: tuple[str, ...], secrets: Path | None = None) -> zenoh.Session:
     """The direct link's session -- a router of its own listening on ``listen``, connected to
     nothing, that only the agents' access channel uses -- or a clear exit when it cannot
-    listen there.  ``secrets``: secured as :func:`deploy.security.cloud_link_extras` says
-    (the agents' passwords, the link's certificate, :func:`deploy.security.link_grants`)."""
+    listen there.  ``secrets``: secured as :func:`deploy.base.security.cloud_link_extras` says
+    (the agents' passwords, the link's certificate, :func:`deploy.base.security.link_grants`)."""
     conf = router_config(listen)
     if secrets is not None:
-        from deploy.security import load_cloud_link_extras
+        from deploy.base.security import load_cloud_link_extras
 
         try:
             extras = load_cloud_link_extras(secrets)

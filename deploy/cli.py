@@ -68,9 +68,9 @@ def _bench_sim(args: argparse.Namespace) -> int:
 
 
 def _up(args: argparse.Namespace) -> int:
-    from deploy.config import ConfigError
-    from deploy.session import config_from_args
-    from deploy.up import run_up
+    from deploy.base.config import ConfigError
+    from deploy.base.session import config_from_args
+    from deploy.launch.up import run_up
 
     cfg = config_from_args(args)  # a bad config exits with status 2, naming the key
     out = Path(args.out) if args.out else Path(cfg.run.out_dir)
@@ -83,8 +83,8 @@ def _up(args: argparse.Namespace) -> int:
 
 
 def _status(args: argparse.Namespace) -> int:
-    from deploy.session import config_from_args
-    from deploy.status import collect, format_status
+    from deploy.base.session import config_from_args
+    from deploy.launch.status import collect, format_status
 
     cfg = config_from_args(args)
     secrets = Path(args.secrets) if args.secrets else None
@@ -104,7 +104,7 @@ def _role(module: str):  # type: ignore[no-untyped-def]
 
 
 def _bench_runtime(args: argparse.Namespace) -> int:
-    from deploy.bench_runtime import main
+    from deploy.bench.runtime import main
 
     sizes = [int(n) for n in args.sizes.split(",") if n]
     main(Path(args.out), sizes, args.duration, args.access_duration)
@@ -112,7 +112,7 @@ def _bench_runtime(args: argparse.Namespace) -> int:
 
 
 def _bench_fastpath(args: argparse.Namespace) -> int:
-    from deploy.bench_fastpath import main
+    from deploy.bench.fastpath import main
 
     return main(["--sizes", args.sizes, "--duration", str(args.duration),
                  "--pose-hz", str(args.pose_hz), "--out", args.out])
@@ -242,7 +242,7 @@ def build_parser() -> argparse.ArgumentParser:
         ("world", "world", "run the world / mocap emulator alone"),
         ("radio", "radio", "run one radio bridge alone"),
         ("agent", "agent", "run one agent alone"),
-        ("router", "deploy.router", "run the Zenoh router alone"),
+        ("router", "deploy.launch.router", "run the Zenoh router alone"),
     ):
         rp = sub.add_parser(role, help=text, add_help=False)
         rp.add_argument("rest", nargs=argparse.REMAINDER, help="options of python -m " + module)
@@ -337,7 +337,7 @@ ROLES = {
     "world": "world",
     "radio": "radio",
     "agent": "agent",
-    "router": "deploy.router",
+    "router": "deploy.launch.router",
 }
 
 

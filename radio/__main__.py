@@ -8,8 +8,8 @@ import sys
 import time
 from collections.abc import Sequence
 
-from deploy.security import radio_identity
-from deploy.session import (
+from deploy.base.security import radio_identity
+from deploy.base.session import (
     add_common_args,
     client_config,
     config_from_args,

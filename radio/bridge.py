@@ -1,10 +1,10 @@
 """The radio bridge process: one per radio, serving several vehicles the way one Crazyradio
 serves several Crazyflies.  Velocity commands come in over Zenoh (and, with
 ``fastpath.enabled``, as datagrams on a UDP port advertised on ``{p}/fast/cmd/<radio>``:
-:mod:`deploy.fastpath`), setpoints go out as MAVLink over UDP, one
+:mod:`deploy.base.fastpath`), setpoints go out as MAVLink over UDP, one
 :class:`radio.vehicle_link.VehicleLink` per vehicle.
 
-Data path of vehicle i (``p`` = the fleet's key prefix, see :mod:`deploy.wire`)::
+Data path of vehicle i (``p`` = the fleet's key prefix, see :mod:`deploy.base.wire`)::
 
     {p}/radio/cmd/i --> links.command DelayLine --> CommandWatchdog --> Commander
         --> links.mavlink DelayLine (out) --> UDP --> vehicle
@@ -60,10 +60,10 @@ from pathlib import Path
 from types import FrameType
 from typing import Any, Final
 
-from deploy import fastpath, realtime, wire
-from deploy.config import DeployConfig, RadioSection
-from deploy.recording import Recording
-from deploy.session import FleetClock, MissionClock, write_ready
+from deploy.base import fastpath, realtime, wire
+from deploy.base.config import DeployConfig, RadioSection
+from deploy.base.recording import Recording
+from deploy.base.session import FleetClock, MissionClock, write_ready
 from radio.served_vehicle import Vehicle, open_vehicle
 from radio.vehicle_link import LinkState, OffboardStartup
 from radio.watchdog import (
@@ -176,7 +176,7 @@ class Bridge:
         self.p = settings.cfg.key_prefix
         self._publish = publish
         self.inbox = inbox
-        # the fleet's time, following the wall clock's steps (deploy.session.FleetClock)
+        # the fleet's time, following the wall clock's steps (deploy.base.session.FleetClock)
         self.fleet_clock = FleetClock(MissionClock(settings.epoch))
         self.clock: Callable[[], float] = self.fleet_clock
         self.latency = LatencyWindow()
@@ -761,7 +761,7 @@ def main(conf: Any, settings: Settings) -> int:
     realtime.apply(settings.cfg.sched.fifo_priority, f"radio {settings.name}")  # threads inherit
     import zenoh
 
-    from deploy.session import direct, open_session
+    from deploy.base.session import direct, open_session
 
     zenoh.init_log_from_env_or("error")
     radio = settings.radio

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from deploy.mavlink_fast import decode_frame, pack_frame
+from deploy.base.mavlink_fast import decode_frame, pack_frame
 
 Vec3 = tuple[float, float, float]
 

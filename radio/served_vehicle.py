@@ -8,9 +8,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from deploy import wire
-from deploy.config import DeployConfig, RadioSection
-from deploy.linkmodel import DelayLine, LinkModel, LinkModelConfig
+from deploy.base import wire
+from deploy.base.config import DeployConfig, RadioSection
+from deploy.base.linkmodel import DelayLine, LinkModel, LinkModelConfig
 from radio.mavlink_codec import Heartbeat, LocalPosition
 from radio.transport import Transport
 from radio.vehicle_link import CommandOutcome, OffboardStartup, VehicleLink

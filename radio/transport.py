@@ -10,7 +10,7 @@ from collections import deque
 from collections.abc import Callable
 from typing import Any, Final
 
-from deploy.linkmodel import DelayLine
+from deploy.base.linkmodel import DelayLine
 
 _SETPOINT_IDS: Final = frozenset({82, 84})  # SET_ATTITUDE_TARGET, SET_POSITION_TARGET_LOCAL_NED
 _INF: Final = math.inf

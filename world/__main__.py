@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 
-from deploy.security import WORLD
-from deploy.session import (
+from deploy.base.security import WORLD
+from deploy.base.session import (
     add_common_args,
     client_config,
     config_from_args,

@@ -17,7 +17,7 @@ import math
 import numpy as np
 
 from agent.core.geometry import Vec, rot
-from deploy.linkmodel import link_rng
+from deploy.base.linkmodel import link_rng
 
 RNG_STREAM = 1001
 """Stream tag of the bearing generators; distinct from the mocap and link streams."""

@@ -32,7 +32,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from deploy.mavlink_fast import decode_frame, pack_frame
+from deploy.base.mavlink_fast import decode_frame, pack_frame
 from world import frames
 from world.offboard import (
     Arm,

@@ -14,7 +14,7 @@ order (so that a run is a function of the seed and the sequence of frames):
 
 A zero parameter draws nothing, so the default :class:`MocapParams` is an ideal mocap that
 touches no random numbers. The network link the released samples then cross is modelled
-separately (:mod:`deploy.linkmodel`).
+separately (:mod:`deploy.base.linkmodel`).
 """
 
 from __future__ import annotations
@@ -24,10 +24,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from deploy.linkmodel import link_rng
+from deploy.base.linkmodel import link_rng
 
 RNG_STREAM = 1000
-"""Stream tag of the mocap generator; distinct from the link indices of ``deploy.config``."""
+"""Stream tag of the mocap generator; distinct from the link indices of ``deploy.base.config``."""
 
 
 @dataclass(frozen=True, slots=True)

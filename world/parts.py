@@ -14,10 +14,10 @@ from typing import Any, Final
 import numpy as np
 import zenoh
 
-from deploy import wire
-from deploy.config import DeployConfig
-from deploy.linkmodel import DelayLine, LinkCounters, LinkModel
-from deploy.session import clock_step, initial_positions
+from deploy.base import wire
+from deploy.base.config import DeployConfig
+from deploy.base.linkmodel import DelayLine, LinkCounters, LinkModel
+from deploy.base.session import clock_step, initial_positions
 from world.mavlink_vehicle import MavlinkVehicle
 from world.vehicle import VehicleParams, VehicleState
 

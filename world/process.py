@@ -5,19 +5,19 @@ What it runs:
 * one emulated PX4-like :class:`~world.mavlink_vehicle.MavlinkVehicle` per agent i in 1..n
   that is not listed in ``vehicles.real``: system id i, UDP ``127.0.0.1:vehicles.port(i)``,
   starting at rest at ``(x_i, y_i, vehicles.altitude_m)`` from
-  :func:`deploy.session.initial_positions`, i.e. already airborne and *disarmed* (an emulated
+  :func:`deploy.base.session.initial_positions`, i.e. already airborne and *disarmed* (an emulated
   disarmed vehicle stays where it is: falling is not modelled);
 * the motion-capture system (:mod:`world.mocap`): at ``rates.mocap_hz`` every emulated vehicle's
   true position, stamped with its mission time, noisy, sometimes dropped, released after
   ``sensors.mocap_latency_s``, then through the link model ``links.mocap`` (one
-  :class:`~deploy.linkmodel.DelayLine` per agent) to ``wire.pose_key(p, i)``. ``Pose.seq`` is
+  :class:`~deploy.base.linkmodel.DelayLine` per agent) to ``wire.pose_key(p, i)``. ``Pose.seq`` is
   the *frame number* in the mocap schedule (frame m at tick ``round(m world_hz / mocap_hz)``),
   the same for every vehicle of a frame, so a receiver sees drops, losses and skipped stalls
   as gaps. With ``rates.agent_pose_hz`` (the agents take every k-th frame) only the frames
   the router's throttle passes are sent: each vehicle's every k-th, or the next one after a
   frame dropped or lost (counted ``mocap.thinned``). With ``fastpath.enabled`` a vehicle's
   poses go as UDP datagrams to the port its agent advertises on ``wire.fast_pose_key(p, i)``
-  (:mod:`deploy.fastpath`; ``fast.sent``), and only every ``watch_every``-th of them is also
+  (:mod:`deploy.base.fastpath`; ``fast.sent``), and only every ``watch_every``-th of them is also
   published on Zenoh, for the tools that watch (every one while the agent has no address);
 * the bearing sensor (:mod:`world.bearing_sensor`): a queryable on ``wire.bearing_key(p, "*")``.
   A get on ``bearing_key(p, i)`` (payload a ``BearingRequest`` for agent i, or none) is
@@ -38,7 +38,7 @@ time is the wall clock (every other process reads it), so when the wall clock st
 the monotonic one by more than ``parts.CLOCK_STEP_S`` (a suspended virtual machine, an NTP
 step) the schedule follows it (``parts.reanchor``): forward like a stall, backward by holding
 the next tick; counted as ``clock.steps``. Mission time
-of tick k is ``T0 + k dt``, where ``T0`` is the :class:`~deploy.session.MissionClock` reading
+of tick k is ``T0 + k dt``, where ``T0`` is the :class:`~deploy.base.session.MissionClock` reading
 at ``t0``; stamps are therefore the physics time of the state they describe, unperturbed by
 scheduling lateness. A late loop catches up with extra steps (up to ``MAX_CATCHUP_S``), and
 the mocap frames due during those steps are still captured, each at its own time; a longer
@@ -81,12 +81,12 @@ from typing import Any, Final
 import numpy as np
 import zenoh
 
-from deploy import realtime, wire
-from deploy.config import DeployConfig
-from deploy.fastpath import AddressBook
-from deploy.linkmodel import DelayLine, LinkModel
-from deploy.recording import Recording
-from deploy.session import MissionClock, direct, open_session, read_clocks, write_ready
+from deploy.base import realtime, wire
+from deploy.base.config import DeployConfig
+from deploy.base.fastpath import AddressBook
+from deploy.base.linkmodel import DelayLine, LinkModel
+from deploy.base.recording import Recording
+from deploy.base.session import MissionClock, direct, open_session, read_clocks, write_ready
 from world.bearing_sensor import UndefinedBearing, bearing_rng, measure
 from world.mocap import MocapParams, capture, mocap_rng
 from world.parts import (
@@ -184,7 +184,7 @@ class World:
         self.entities: list[Any] = []
         self.metrics_pub: Any = None
         self.vehicle_pubs: dict[int, Any] = {}
-        # fastpath: poses to the agents' advertised UDP ports (deploy.fastpath)
+        # fastpath: poses to the agents' advertised UDP ports (deploy.base.fastpath)
         self.fast = cfg.fastpath.enabled
         self.fast_to = AddressBook(
             lambda key: wire.agent_of_key(key, wire.fast_pose_key(self.p, "*")))

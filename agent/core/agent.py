@@ -36,6 +36,7 @@ import math
 from dataclasses import dataclass, field
 from enum import Enum
 
+from agent.core.access import AccessContext, AccessRule
 from agent.core.estimates import (
     angle_estimate,
     angular_speed,
@@ -47,7 +48,7 @@ from agent.core.geometry import Vec, heading, rot, wrap_pi
 from agent.core.noise import PoseNoise
 from agent.core.params import ControlParams
 from agent.core.row import CloudRow
-from agent.core.rules import AccessContext, AccessRule, make_rule
+from agent.core.rules import make_rule
 
 HALF_PI = 0.5 * math.pi
 TWO_PI = 2.0 * math.pi

@@ -28,9 +28,9 @@ from __future__ import annotations
 
 import math
 
+from agent.core.access import AccessContext
 from agent.core.graph import ring_constants
 from agent.core.params import ControlParams
-from agent.core.rules import AccessContext
 
 
 def lookahead_gain(n: int, ell: float) -> float:

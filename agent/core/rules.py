@@ -1,63 +1,15 @@
-"""Cloud-access rules: given what agent i knows at its access τ_{i,k}, when is τ_{i,k+1}?
-
-A rule sees only what the paper allows: the agent's own state at the access and the
-neighbour's row it just downloaded.  Rules are small objects, one per agent, so a rule may keep
-memory of the agent's own past accesses (the new rule of docs/RULES.md does).
-"""
+"""The paper's cloud-access rules A (21)-(27) and B (28), and the factory that picks a rule
+(A, B or Rule C of :mod:`agent.core.rule_c`) by ``params.rule``."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Protocol
-
 from agent.core import rule_a
+from agent.core.access import AccessContext, AccessRule, HoldsBetaHat
 from agent.core.params import ControlParams
-from agent.core.row import CloudRow
+from agent.core.rule_c import RuleC
 
 
-@dataclass(frozen=True, slots=True)
-class AccessContext:
-    """What agent ``i`` knows when it schedules its next access.
-
-    Attributes:
-        i: the agent (1-based); ``j`` its neighbour i % N + 1.
-        tau: τ_{i,k}, the time of this access [s].
-        omega: ω_{i,k} just computed by (8a), of β̂ (Rules A, B) or of (C0)'s b_i (Rule C) [rad/s].
-        beta_hat: β̂_{i,k} from (12) [rad].
-        row: the neighbour's row used for β̂ (its τ_{j,h}, φ̂_j, ω_{j,h}, τ_{j,h+1}).
-        beta_noise: the std of β̂'s white noise [rad] the agent infers from its own poses
-            (``agent.core.noise``); 0 on ideal poses (the simulator).
-    """
-
-    i: int
-    j: int
-    tau: float
-    omega: float
-    beta_hat: float
-    row: CloudRow
-    beta_noise: float = 0.0
-
-
-class AccessRule(Protocol):
-    """τ_{i,k+1} as an absolute time ≥ ``ctx.tau`` (the caller applies the minimum dwell), and
-    the gap value the agent holds until then (β̂ itself under the paper's (8a))."""
-
-    name: str
-
-    def held_gap(self, beta_hat: float, omega_j: float) -> float: ...
-
-    def next_access(self, ctx: AccessContext) -> float: ...
-
-
-class _HoldsBetaHat:
-    """The paper's (8a): the agent holds β̂_{i,k} until its next access."""
-
-    @staticmethod
-    def held_gap(beta_hat: float, omega_j: float) -> float:
-        return beta_hat
-
-
-class RuleA(_HoldsBetaHat):
+class RuleA(HoldsBetaHat):
     """Eqs. (21)-(27): access when the bound σ_{i,k}(t) reaches the threshold ς_i(t)."""
 
     name = "A"
@@ -71,7 +23,7 @@ class RuleA(_HoldsBetaHat):
         )
 
 
-class RuleB(_HoldsBetaHat):
+class RuleB(HoldsBetaHat):
     """Eq. (28): access after sweeping β̂_{i,k} at ω_{i,k}: τ_{i,k+1} = τ_{i,k} + β̂_{i,k}/ω_{i,k}."""
 
     name = "B"
@@ -86,6 +38,4 @@ def make_rule(params: ControlParams) -> AccessRule:
         return RuleA(params)
     if params.rule == "B":
         return RuleB()
-    from agent.core.rule_c import RuleC  # the new rule lives in its own module
-
     return RuleC(params)

@@ -5,12 +5,13 @@ The package: :mod:`.settings` (constants), :mod:`.results` (checks and rows), :m
 the scenarios in :mod:`.cloud_agents`, :mod:`.vehicles` and :mod:`.configs`, and :mod:`.suite`.
 Every public name is re-exported here.
 
-Each scenario runs the whole fleet as real OS processes on loopback (:class:`deploy.up.Fleet`)
-with one fault injected, and returns one :class:`FaultResult` row: the fault, its parameters,
-pass/fail, the recovery time, the extra cloud accesses against a baseline run without the fault
-(same seed, same initial positions), the acknowledged rows lost (must be 0) and notes.  A
-scenario is a function ``f(seed, out, base) -> FaultResult``; ``base`` is the baseline
-:class:`RunRecord` (run once, shared), ``out`` the folder that receives the run folders.
+Each scenario runs the whole fleet as real OS processes on loopback
+(:class:`deploy.launch.up.Fleet`) with one fault injected, and returns one :class:`FaultResult`
+row: the fault, its parameters, pass/fail, the recovery time, the extra cloud accesses against a
+baseline run without the fault (same seed, same initial positions), the acknowledged rows lost
+(must be 0) and notes. A scenario is a function ``f(seed, out, base) -> FaultResult``; ``base``
+is the baseline :class:`RunRecord` (run once, shared), ``out`` the folder that receives the run
+folders.
 
 Definitions (N = 5, κ = 1, α = 0.5, single-integrator vehicles, start radius 1.2-2.0 m):
 

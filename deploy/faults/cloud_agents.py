@@ -34,7 +34,7 @@ from deploy.faults.runner import (
     run_fleet,
 )
 from deploy.faults.settings import FAULT_T, MISSION_S, RECOVERY_MISSION_S, TOL
-from deploy.up import Fleet
+from deploy.launch.up import Fleet
 
 # =========================================================================== scenarios
 
@@ -119,7 +119,7 @@ def cloud_burst(seed: int, out: Path, base: RunRecord) -> FaultResult:
 
 def _collect_rows(key: str) -> Callable[[Fleet, RunRecord], None]:
     def do(fleet: Fleet, rec: RunRecord) -> None:
-        from deploy.status import collect
+        from deploy.launch.status import collect
 
         rows = collect(fleet.cfg, timeout=1.0)["rows"]
         rec.extras[key] = {i: r for i, r in rows.items() if isinstance(r, CloudRow)}

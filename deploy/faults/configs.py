@@ -14,9 +14,9 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from deploy.base.ports import fleet_ports, free_port
 from deploy.faults.results import Check, FaultResult, outcome_of
 from deploy.faults.runner import RunRecord
-from deploy.ports import fleet_ports, free_port
 
 # --------------------------------------------------------------------------- bad configuration
 

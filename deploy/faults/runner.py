@@ -16,8 +16,9 @@ from pathlib import Path
 from typing import Any
 
 from agent.core.row import CloudRow
-from deploy import wire, zenoh_runtime
-from deploy.config import DeployConfig, load_config
+from deploy.base import wire, zenoh_runtime
+from deploy.base.config import DeployConfig, load_config
+from deploy.base.ports import fleet_ports, free_port
 from deploy.faults import pauses
 from deploy.faults.analysis import AccessInfo, parse_access
 from deploy.faults.settings import (
@@ -33,14 +34,13 @@ from deploy.faults.settings import (
     STALL_STEAL_PCT,
     N,
 )
-from deploy.observer import Observer
-from deploy.ports import fleet_ports, free_port
-from deploy.up import Fleet
+from deploy.launch.observer import Observer
+from deploy.launch.up import Fleet
 
 # =========================================================================== configuration
 
 
-# free_port and fleet_ports: deploy.ports (shared with the tests and benchmarks)
+# free_port and fleet_ports: deploy.base.ports (shared with the tests and benchmarks)
 
 
 def fault_config(seed: int, overrides: Mapping[str, str] | None = None, n: int = N) -> DeployConfig:
@@ -77,7 +77,7 @@ class Probe:
         self._subs: list[Any] = []
 
     def __enter__(self) -> Probe:
-        from deploy.session import client_config, direct, open_session
+        from deploy.base.session import client_config, direct, open_session
 
         p = self.cfg.key_prefix
         zenoh_runtime.select(self.cfg.zenoh.runtime)
@@ -248,11 +248,11 @@ def wait_for_quiet(
     record.  Quiet: over ``QUIET_PROBE_S`` of 1 ms sleeps, p99 oversleep at most
     ``QUIET_OVERSLEEP_P99_MS``, none over 10 ms, and the hypervisor took less than
     ``QUIET_STEAL_PCT`` of the CPUs.  ``probe``: the sleeping loop (default
-    :func:`deploy.bench_runtime.machine_floor`); ``steal``: the CPU time stolen so far
+    :func:`deploy.bench.runtime.machine_floor`); ``steal``: the CPU time stolen so far
     [CPU s] (:func:`steal_s`)."""
     measure = probe
     if measure is None:
-        from deploy.bench_runtime import machine_floor
+        from deploy.bench.runtime import machine_floor
 
         measure = machine_floor
     start = time.monotonic()

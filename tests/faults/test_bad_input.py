@@ -67,10 +67,11 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from agent.core.geometry import TWO_PI
 from agent.core.row import CloudRow
-from deploy import status, wire
-from deploy.config import DeployConfig
-from deploy.session import client_config, direct, open_session
-from deploy.up import Fleet
+from deploy.base import wire
+from deploy.base.config import DeployConfig
+from deploy.base.session import client_config, direct, open_session
+from deploy.launch import status
+from deploy.launch.up import Fleet
 from radio import bridge
 from radio.mavlink_codec import Decoder
 from tests.integration.conftest import fleet_config

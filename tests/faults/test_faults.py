@@ -240,7 +240,7 @@ def _record(clock_of_3: float) -> faults.RunRecord:
     (its telemetry stamps against their arrival), the world having followed two steps."""
     from types import SimpleNamespace
 
-    from deploy import wire
+    from deploy.base import wire
 
     gaps = [1.0, 1.0, 2.287, 1.0, 1.0]  # agent 3's gap 1.03 rad too wide
     series = [(t * 0.1, [0.0] * 5, gaps) for t in range(300)]

@@ -1,6 +1,6 @@
 """Security of the Zenoh deployment (docs/SECURITY.md): authentication, TLS, access control.
 
-A real router (``python -m deploy.router --secrets``) and the real cloud run with generated
+A real router (``python -m deploy.launch.router --secrets``) and the real cloud run with generated
 credentials, in three variants: usrpwd + ACL by user name; server-side TLS + usrpwd + ACL by
 user name; mutual TLS with ACL by certificate common name.  A rogue holding only public
 material (the CA certificate) cannot open a session; agent 2's own credentials do not let it
@@ -24,12 +24,12 @@ import pytest
 import zenoh
 
 from agent.core.row import CloudRow
-from deploy import security, wire
-from deploy.config import load_config
-from deploy.security import OBSERVER, WORLD, Credentials, agent_identity
-from deploy.session import client_config, cloud_link_config, open_session
-from deploy.supervise import Supervisor, ready_file
-from deploy.up import Fleet
+from deploy.base import security, wire
+from deploy.base.config import load_config
+from deploy.base.security import OBSERVER, WORLD, Credentials, agent_identity
+from deploy.base.session import client_config, cloud_link_config, open_session
+from deploy.launch.supervise import Supervisor, ready_file
+from deploy.launch.up import Fleet
 from tests.integration.conftest import fleet_config
 
 N = 3
@@ -226,7 +226,7 @@ def deployment(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPath
         router = sup.start(
             "router",
             [
-                "deploy.router",
+                "deploy.launch.router",
                 "--listen",
                 locator,
                 "--secrets",
@@ -306,7 +306,7 @@ def linked(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFact
     assert link.startswith("tls/" if creds.tls else "tcp/")
     secrets = ["--secrets", str(creds.dir)]
     with Supervisor(tmp / "logs") as sup:
-        r = sup.start("router", ["deploy.router", "--listen", router, *secrets,
+        r = sup.start("router", ["deploy.launch.router", "--listen", router, *secrets,
                                  "--ready-file", str(tmp / "router.ready")])
         r.wait_ready(ready_file(tmp / "router.ready", r), DEADLINE)
         cloud = sup.start(

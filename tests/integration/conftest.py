@@ -11,8 +11,8 @@ import psutil
 import pytest
 
 from agent.core.geometry import TWO_PI
-from deploy.config import DeployConfig, load_config
-from deploy.ports import free_port, free_udp_block, loopback_overrides  # noqa: F401
+from deploy.base.config import DeployConfig, load_config
+from deploy.base.ports import free_port, free_udp_block, loopback_overrides  # noqa: F401
 
 
 def fleet_config(n: int = 5, **overrides: str) -> DeployConfig:

@@ -4,7 +4,7 @@ bare echo agents, a sink) on loopback carry every pose to a command and report t
 import psutil
 import pytest
 
-from deploy.bench_fleet_floor import describe, fleet_floor
+from deploy.bench.fleet_floor import describe, fleet_floor
 
 
 def _ours() -> set[int]:
@@ -39,7 +39,7 @@ def test_the_floor_carries_poses_to_commands_and_leaves_nothing_behind(in_callba
 
 
 def test_the_udp_floor_carries_every_datagram_and_leaves_nothing_behind() -> None:
-    from deploy.bench_udp_floor import udp_fleet_floor, wake_cost
+    from deploy.bench.udp_floor import udp_fleet_floor, wake_cost
 
     before = _ours()
     r = udp_fleet_floor(3, duration=1.0, hz=50.0)

@@ -3,7 +3,7 @@ it reports come from the fleet's own processes."""
 
 from pathlib import Path
 
-from deploy.bench_runtime import fleet_run
+from deploy.bench.runtime import fleet_run
 
 
 def test_a_small_fleet_reports_latency_accesses_and_cores(tmp_path: Path) -> None:
@@ -30,7 +30,7 @@ def test_the_fast_path_bench_flies_the_same_fleet_both_ways(tmp_path: Path, caps
     and the JSON says which was which."""
     import json
 
-    from deploy.bench_fastpath import main
+    from deploy.bench.fastpath import main
 
     out = tmp_path / "fast.json"
     assert main(["--sizes", "2", "--duration", "4", "--out", str(out)]) == 0

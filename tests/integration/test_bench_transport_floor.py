@@ -5,7 +5,7 @@ server of the transport floor."""
 
 import pytest
 
-from deploy.bench_runtime import isolation, transport_floor
+from deploy.bench.runtime import isolation, transport_floor
 
 VARIANTS = [("channel", True), ("channel", False), ("queries", False)]
 IDS = ["channel-direct", "channel-router", "queries-router"]
@@ -35,7 +35,7 @@ def test_the_cloud_serves_every_access_variant(access: str, direct: bool) -> Non
 
 
 def test_the_capacity_load_completes_checked_accesses_against_the_cloud() -> None:
-    from deploy.bench_capacity import capacity
+    from deploy.bench.capacity import capacity
 
     r = capacity(clients=2, per_client=3, warmup=0.2, duration=0.5)
     # every reply was the right kind (a row or NoRow, then an accepted WriteAck) and none

@@ -28,8 +28,8 @@ import pytest
 import zenoh
 
 from agent.core.row import CloudRow
-from deploy import wire
-from deploy.session import client_config, cloud_link_config, open_session
+from deploy.base import wire
+from deploy.base.session import client_config, cloud_link_config, open_session
 
 pytestmark = pytest.mark.integration
 
@@ -138,7 +138,7 @@ class Fleet:
 @pytest.fixture
 def fleet(tmp_path: Path, children: Children, request: pytest.FixtureRequest) -> Fleet:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    children.start("router", "deploy.router", "--listen", endpoint)
+    children.start("router", "deploy.launch.router", "--listen", endpoint)
     name = f"t{os.getpid()}-{request.node.name[:20]}".replace("_", "-")
     return Fleet(endpoint, name, wire.prefix(name), tmp_path / "cloud.db")
 
@@ -235,7 +235,7 @@ class MetricsWatch:
     [
         ("cloud", ["--fleet", "--n", "--db", "--connect", "WriteAck", "--access-listen",
                    "--fast-host", "FastRequest"]),
-        ("deploy.router", ["--listen"]),
+        ("deploy.launch.router", ["--listen"]),
     ],
 )
 def test_help_explains_the_command_line(module: str, words: list[str]) -> None:

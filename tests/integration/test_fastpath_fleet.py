@@ -13,7 +13,7 @@ import signal
 import pytest
 
 from agent.core.geometry import TWO_PI
-from deploy.up import Fleet
+from deploy.launch.up import Fleet
 from tests.integration.conftest import fleet_config, fly_until_judged, formation_error
 
 pytestmark = pytest.mark.integration

@@ -10,9 +10,9 @@ import psutil
 import pytest
 
 from agent.core.geometry import TWO_PI
-from deploy.session import control_params, initial_positions
-from deploy.status import collect, format_status
-from deploy.up import Fleet
+from deploy.base.session import control_params, initial_positions
+from deploy.launch.status import collect, format_status
+from deploy.launch.up import Fleet
 from tests.integration.conftest import fleet_config, fly_until_judged, formation_error, thread_names
 from world.sim.metrics import winding_number
 from world.sim.reference import simulate

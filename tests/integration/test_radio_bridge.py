@@ -3,7 +3,7 @@ emulated PX4-like vehicles (``world.mavlink_vehicle.MavlinkVehicle`` driven by a
 test, so the test can read their state).  A Zenoh client session of the test publishes the
 agents' VelocityCommands and listens to the bridge's VehicleStatus, poses and metrics.
 
-Every child runs under :class:`deploy.supervise.Supervisor` (teardown always stops it), readiness
+Every child runs under :class:`deploy.launch.supervise.Supervisor` (teardown always stops it), readiness
 is the child's ready file polled with a deadline, ports are free ports picked per test and the
 key prefix is unique per test.
 """
@@ -27,10 +27,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from deploy import wire
-from deploy.linkmodel import DelayLine, LinkModel, LinkModelConfig
-from deploy.session import client_config, open_session
-from deploy.supervise import Child, Supervisor, ready_file
+from deploy.base import wire
+from deploy.base.linkmodel import DelayLine, LinkModel, LinkModelConfig
+from deploy.base.session import client_config, open_session
+from deploy.launch.supervise import Child, Supervisor, ready_file
 from radio import mavlink_codec as codec
 from radio.transport import Transport
 from world.mavlink_vehicle import MavlinkVehicle, run_vehicles
@@ -182,7 +182,7 @@ def deployment(tmp_path: Path) -> Iterator[Deployment]:
     with Supervisor(tmp_path / "logs") as sup:
         port = free_tcp_port()
         ready = tmp_path / "router.ready"
-        router = sup.start("router", ["deploy.router", "--listen", f"tcp/127.0.0.1:{port}",
+        router = sup.start("router", ["deploy.launch.router", "--listen", f"tcp/127.0.0.1:{port}",
                                       "--ready-file", str(ready)])
         router.wait_ready(ready_file(ready), READY_S)
         dep = Deployment(sup, tmp_path, port, f"t{uuid.uuid4().hex[:8]}", time.time())

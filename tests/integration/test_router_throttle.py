@@ -12,11 +12,11 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from deploy.config import load_config
-from deploy.ports import free_port
-from deploy.router import pose_throttles
-from deploy.session import client_config, direct, open_session
-from deploy.supervise import Supervisor, ready_file
+from deploy.base.config import load_config
+from deploy.base.ports import free_port
+from deploy.base.session import client_config, direct, open_session
+from deploy.launch.router import pose_throttles
+from deploy.launch.supervise import Supervisor, ready_file
 
 READY_S = 20.0
 FRAMES = 200
@@ -33,7 +33,7 @@ def test_the_router_passes_every_other_pose_of_a_throttled_key(tmp_path: Path) -
     with Supervisor(tmp_path / "logs") as sup:
         # only agent 1's key is throttled here: agent 2's stream is the control
         args = ["--listen", endpoint, "--ready-file", str(ready), f"--throttle={key1}={hz}"]
-        sup.start("router", ["deploy.router", *args]).wait_ready(ready_file(ready), READY_S)
+        sup.start("router", ["deploy.launch.router", *args]).wait_ready(ready_file(ready), READY_S)
         got: queue.SimpleQueue[tuple[str, int]] = queue.SimpleQueue()
         with (
             open_session(client_config([endpoint]), 10.0) as mocap,
@@ -77,8 +77,8 @@ def test_the_router_passes_every_other_pose_of_a_throttled_key(tmp_path: Path) -
 def test_circumnav_up_hands_its_router_the_pose_throttles(tmp_path: Path) -> None:
     """With rates.agent_pose_hz = 50, the router ``circumnav up`` starts passes about 50 of
     each vehicle's 100 mocap poses per second to a subscriber (the agents among them)."""
-    from deploy.security import router_locator
-    from deploy.up import Fleet
+    from deploy.base.security import router_locator
+    from deploy.launch.up import Fleet
     from tests.integration.conftest import fleet_config
 
     cfg = fleet_config(2, rates__agent_pose_hz="50", rates__control_hz="25")
@@ -107,7 +107,7 @@ def test_circumnav_up_hands_its_router_the_pose_throttles(tmp_path: Path) -> Non
 def test_a_router_given_a_bad_config_says_so(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from deploy.router import run
+    from deploy.launch.router import run
 
     bad = tmp_path / "fleet.toml"
     bad.write_text("[rates]\nagent_pose_hz = 30\n")

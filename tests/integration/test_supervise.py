@@ -1,4 +1,4 @@
-"""Integration tests of deploy.supervise with tiny real child processes.
+"""Integration tests of deploy.launch.supervise with tiny real child processes.
 
 The children are modes of a helper module written to the test's tmp dir and run as
 ``python -m sv_child <mode> ...``, exactly as the launcher runs our services. "Gone" means no
@@ -19,7 +19,7 @@ import psutil
 import pytest
 
 import deploy
-from deploy.supervise import (
+from deploy.launch.supervise import (
     Child,
     ChildNotReady,
     StopTimeouts,
@@ -35,7 +35,7 @@ CHILD = """
 import os, signal, socket, subprocess, sys, time
 from pathlib import Path
 
-from deploy.supervise import StopTimeouts, Supervisor, ready_file, write_ready_file
+from deploy.launch.supervise import StopTimeouts, Supervisor, ready_file, write_ready_file
 
 
 def idle():

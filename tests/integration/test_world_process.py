@@ -1,6 +1,6 @@
 """Real processes on loopback: a Zenoh router, ``python -m world`` and a Zenoh client.
 
-The router and the world run as children of a :class:`deploy.supervise.Supervisor` (own
+The router and the world run as children of a :class:`deploy.launch.supervise.Supervisor` (own
 process groups, logs in the test's tmp dir, always stopped at the end); readiness is their
 ready file, polled with a deadline. Ports are chosen per run (bind port 0, read it, close).
 A pymavlink client flies vehicle 1 over real MAVLink 2 UDP. World frame ENU (x east, y north,
@@ -28,11 +28,11 @@ import psutil
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from deploy import wire
-from deploy.config import DeployConfig, load_config
-from deploy.ports import free_port, free_udp_block
-from deploy.session import client_config, initial_positions, open_session
-from deploy.supervise import Child, Supervisor, ready_file
+from deploy.base import wire
+from deploy.base.config import DeployConfig, load_config
+from deploy.base.ports import free_port, free_udp_block
+from deploy.base.session import client_config, initial_positions, open_session
+from deploy.launch.supervise import Child, Supervisor, ready_file
 from tests.integration.mavlink_client import mavlink2_client
 
 pytestmark = pytest.mark.integration
@@ -89,7 +89,7 @@ def lab(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Lab]:
     overrides = [f"fleet.n={N}", f"fleet.name={fleet}", f"vehicles.base_port={free_udp_block(N)}"]
     with Supervisor(tmp / "logs") as sup:
         router_ready = tmp / "router.ready"
-        router = sup.start("router", ["deploy.router", "--listen", endpoint,
+        router = sup.start("router", ["deploy.launch.router", "--listen", endpoint,
                                       "--ready-file", str(router_ready)])
         router.wait_ready(ready_file(router_ready), READY_S)
         epoch = time.time()

@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from deploy.up import Fleet
+from deploy.launch.up import Fleet
 from tests.integration.conftest import fleet_config, thread_names
 
 pytestmark = pytest.mark.integration

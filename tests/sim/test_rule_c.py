@@ -10,13 +10,13 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from agent.core.access import AccessContext
 from agent.core.agent import AgentCore
 from agent.core.geometry import angle_ccw, bearing
 from agent.core.graph import ring_constants
 from agent.core.params import ControlParams, RuleCParams
 from agent.core.row import CloudRow
 from agent.core.rule_c import RuleC, anticipated_gap, lookahead_gain
-from agent.core.rules import AccessContext
 from world.sim.compare import params_for
 from world.sim.experiment import Batch, run_batch, scenario_for, summarise
 from world.sim.metrics import CONVERGENCE_TOL

@@ -7,8 +7,8 @@ import pytest
 
 from agent.core.row import CloudRow
 from agent.process import ZenohTransport, coalesce_poses, command_lead
-from deploy import wire
-from deploy.config import load_config
+from deploy.base import wire
+from deploy.base.config import load_config
 
 
 @pytest.mark.parametrize(

@@ -14,8 +14,8 @@ from agent.core.row import CloudRow
 from agent.process import StatusFilter
 from agent.shell import AgentShell
 from cloud.table import Reject, RowTable
-from deploy import wire
-from deploy.linkmodel import LinkModel, LinkModelConfig
+from deploy.base import wire
+from deploy.base.linkmodel import LinkModel, LinkModelConfig
 from world.sim.scenario import off_circle_positions
 
 TARGET = (0.0, 0.0)

@@ -2,7 +2,7 @@
 
 import pytest
 
-from deploy.bench_runtime import machine_floor, residual_wait_quantile
+from deploy.bench.runtime import machine_floor, residual_wait_quantile
 
 
 def test_one_stall_of_100_ms_a_second_puts_the_random_instant_p99_at_90_ms():
@@ -27,7 +27,7 @@ def test_probe_reports_its_figures():
 
 
 def test_fleet_quantiles_pool_every_access():
-    from deploy.bench_runtime import _quantiles_ms
+    from deploy.bench.runtime import _quantiles_ms
 
     # 200 accesses of a fleet: 198 at 2 ms, one at 9 ms, one at 30 ms -> p99 is the 2nd slowest
     q = _quantiles_ms([0.002] * 198 + [0.009, 0.030])
@@ -37,7 +37,7 @@ def test_fleet_quantiles_pool_every_access():
 
 
 def test_flight_cores_are_cpu_seconds_per_second_of_the_window():
-    from deploy.bench_runtime import _cores
+    from deploy.bench.runtime import _cores
 
     cpu0 = {"world": 1.0, "radio-radio0": 2.0, "agent-1": 0.5, "agent-2": 0.7, "gone": 1.0}
     cpu1 = {"world": 2.5, "radio-radio0": 2.6, "agent-1": 0.8, "agent-2": 1.2, "late": 3.0}
@@ -49,7 +49,7 @@ def test_flight_cores_are_cpu_seconds_per_second_of_the_window():
 
 
 def test_quantile_interval_is_the_textbook_one_and_says_when_it_cannot_bound():
-    from deploy.bench_runtime import quantile_ci
+    from deploy.bench.runtime import quantile_ci
 
     # the median of 100 samples: order statistics 40 and 61 (coverage 96.5 %)
     assert quantile_ci([float(k) for k in range(1, 101)], 0.5) == (40.0, 61.0)
@@ -64,7 +64,7 @@ def test_quantile_interval_is_the_textbook_one_and_says_when_it_cannot_bound():
 def test_quantile_interval_covers_the_true_p99():
     import random
 
-    from deploy.bench_runtime import quantile_ci
+    from deploy.bench.runtime import quantile_ci
 
     rng = random.Random(7)
     trials, hits = 300, 0

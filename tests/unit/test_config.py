@@ -1,4 +1,4 @@
-"""Unit tests of deploy.config: strict typed TOML configuration."""
+"""Unit tests of deploy.base.config: strict typed TOML configuration."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from deploy.config import (
+from deploy.base.config import (
     LINK_NAMES,
     ConfigError,
     DeployConfig,
@@ -18,7 +18,7 @@ from deploy.config import (
     parse_config,
     parse_override,
 )
-from deploy.linkmodel import LinkModelConfig
+from deploy.base.linkmodel import LinkModelConfig
 
 REAL_1 = '[[vehicles.real]]\nagent = 1\nuri = "udpout:10.0.0.1:14550"\n'
 RADIOS_OK = (
@@ -492,7 +492,7 @@ def test_rule_c_table_is_checked_against_the_core(override, message):
 )
 def test_fresh_bearing_auto_is_on_for_an_even_fleet(value, n, on):
     # an even ring that winds up puts two vehicles on one point (docs/REPRODUCTION.md)
-    from deploy.session import control_params
+    from deploy.base.session import control_params
 
     cfg = load_config(None, {"fleet.fresh_bearing": value, "fleet.n": str(n)})
     assert cfg.fleet.fresh_bearing_on is on and control_params(cfg).fresh_bearing is on
@@ -501,7 +501,7 @@ def test_fresh_bearing_auto_is_on_for_an_even_fleet(value, n, on):
 @pytest.mark.parametrize("n", [5, 6])
 def test_fresh_bearing_is_on_by_default_for_every_fleet(n):
     # a wound ring of odd N is a star polygon, not the mission's (docs/FAULTS.md §12)
-    from deploy.session import control_params
+    from deploy.base.session import control_params
 
     cfg = load_config(None, {"fleet.n": str(n)})
     assert cfg.fleet.fresh_bearing == "on" and control_params(cfg).fresh_bearing
@@ -514,7 +514,7 @@ def test_fresh_bearing_takes_a_word_not_a_boolean():
 
 def test_the_direct_cloud_link_is_secured_like_the_router() -> None:
     """With zenoh.tls on, agents reach the cloud's direct link over TLS too; with auth alone
-    it stays on tcp/ (and checks their passwords, deploy.security)."""
+    it stays on tcp/ (and checks their passwords, deploy.base.security)."""
     assert load_config(None, {}).cloud_direct == "tcp/127.0.0.1:7448"
     assert load_config(None, {"cloud.listen": '""'}).cloud_direct == ""
     assert load_config(None, {"zenoh.auth.enabled": "true"}).cloud_direct == "tcp/127.0.0.1:7448"
@@ -526,7 +526,7 @@ def test_the_direct_cloud_link_is_secured_like_the_router() -> None:
 def test_agents_may_take_every_kth_mocap_frame() -> None:
     """rates.agent_pose_hz: the router throttles each agent's pose key, halfway between k and
     k - 1 frame periods, and the agents' command hold is their pose period."""
-    from deploy.router import pose_throttles
+    from deploy.launch.router import pose_throttles
 
     every = load_config(None, {"fleet.n": "3"})
     assert (every.rates.pose_every, every.rates.agent_pose_period) == (1, 0.01)

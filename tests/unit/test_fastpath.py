@@ -12,9 +12,9 @@ import pytest
 
 from agent.core.row import CloudRow
 from agent.inbox import FastInbox
-from deploy import fastpath, wire
-from deploy.config import load_config
-from deploy.typed_config import ConfigError
+from deploy.base import fastpath, wire
+from deploy.base.config import load_config
+from deploy.base.typed_config import ConfigError
 
 
 @pytest.fixture

@@ -4,9 +4,9 @@ import json
 
 import pytest
 
-from deploy.config import ConfigError, load_config
-from deploy.supervise import ChildNotReady
-from deploy.up import Fleet
+from deploy.base.config import ConfigError, load_config
+from deploy.launch.supervise import ChildNotReady
+from deploy.launch.up import Fleet
 
 REAL = '[{agent = 2, uri = "udpout:10.0.0.7:14550"}]'
 

@@ -1,4 +1,4 @@
-"""Unit tests of deploy.linkmodel (pure, seeded).
+"""Unit tests of deploy.base.linkmodel (pure, seeded).
 
 Statistical checks use a fixed seed, so they are deterministic; the tolerances are still chosen
 so that the checks would pass for almost every seed: each is 5 standard deviations of the
@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from deploy.linkmodel import DelayLine, LinkCounters, LinkModel, LinkModelConfig, link_rng
+from deploy.base.linkmodel import DelayLine, LinkCounters, LinkModel, LinkModelConfig, link_rng
 
 N_SIGMA = 5.0
 

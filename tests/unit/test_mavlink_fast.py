@@ -1,4 +1,4 @@
-"""Unit tests of deploy.mavlink_fast: the fast path decodes exactly what pymavlink decodes, and
+"""Unit tests of deploy.base.mavlink_fast: the fast path decodes exactly what pymavlink decodes, and
 leaves everything else to pymavlink's robust parser."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink2
 
-from deploy.mavlink_fast import HOT_TYPES, decode_frame, pack_frame
+from deploy.base.mavlink_fast import HOT_TYPES, decode_frame, pack_frame
 
 _f32 = st.floats(width=32, allow_nan=False)
 _u8 = st.integers(0, 255)

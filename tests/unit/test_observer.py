@@ -4,8 +4,8 @@ import math
 
 import pytest
 
-from deploy import wire
-from deploy.observer import Observer
+from deploy.base import wire
+from deploy.launch.observer import Observer
 
 
 def ring_poses(obs, t, angles, r=1.0):

@@ -1,9 +1,9 @@
-"""deploy.ports: the loopback ports a test or the fault suite gives a fleet never collide."""
+"""deploy.base.ports: the loopback ports a test or the fault suite gives a fleet never collide."""
 
 import socket
 
-import deploy.ports as ports
-from deploy.config import load_config
+import deploy.base.ports as ports
+from deploy.base.config import load_config
 
 
 def _scripted(monkeypatch, firsts):

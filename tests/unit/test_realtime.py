@@ -1,4 +1,4 @@
-"""deploy.realtime: the world and the radios ask for SCHED_FIFO, and run on without it."""
+"""deploy.base.realtime: the world and the radios ask for SCHED_FIFO, and run on without it."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ from typing import TypeVar
 
 import pytest
 
-from deploy import realtime
-from deploy.config import load_config
-from deploy.typed_config import ConfigError
+from deploy.base import realtime
+from deploy.base.config import load_config
+from deploy.base.typed_config import ConfigError
 
 T = TypeVar("T")
 

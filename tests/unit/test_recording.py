@@ -7,7 +7,7 @@ from typing import Any
 
 from rerun.chunk import RrdReader
 
-from deploy.recording import SERIES_BATCH, SERIES_LIMIT, SERIES_MAX_AGE_S, Recording
+from deploy.base.recording import SERIES_BATCH, SERIES_LIMIT, SERIES_MAX_AGE_S, Recording
 
 
 def _rows(rrd: Path, path: str, column: str = "Scalars:scalars") -> list[tuple[float, Any]]:

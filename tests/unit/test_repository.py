@@ -8,7 +8,7 @@ from agent.core.row import CloudRow
 from cloud.service import Repository
 from cloud.store import RowStore
 from cloud.table import RowTable
-from deploy import wire
+from deploy.base import wire
 
 
 def test_each_committed_row_is_handed_over_once(tmp_path: Path) -> None:

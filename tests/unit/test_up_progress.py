@@ -4,9 +4,9 @@ poses directly)."""
 import math
 import time
 
-from deploy import wire
-from deploy.config import load_config
-from deploy.up import Fleet
+from deploy.base import wire
+from deploy.base.config import load_config
+from deploy.launch.up import Fleet
 
 
 def fleet_at(tmp_path, t, angles):
@@ -51,7 +51,7 @@ def test_the_progress_line_compares_poses_of_one_instant(tmp_path):
 
 
 def test_the_closing_line_says_when_the_fleet_converged_or_that_it_had_not() -> None:
-    from deploy.up import _since
+    from deploy.launch.up import _since
 
     assert _since(20.737337890424534) == "converged from t = 20.7 s"
     assert _since(float("nan")) == _since(None) == "not converged by the end"

@@ -1,4 +1,4 @@
-"""Unit tests of deploy.wire: round trips, every rejection reason, fuzzed junk, key space."""
+"""Unit tests of deploy.base.wire: round trips, every rejection reason, fuzzed junk, key space."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from agent.core.row import CloudRow
-from deploy import wire
-from deploy.wire import WireError
+from deploy.base import wire
+from deploy.base.wire import WireError
 
 SAMPLES: list[Any] = [
     CloudRow(3, 12.5, (0.6, -0.8), 0.45, 13.25),
@@ -363,7 +363,7 @@ def test_wire_imports_no_transport() -> None:
     import subprocess
     import sys
 
-    code = "import sys, deploy.wire; print(sorted({'zenoh', 'socket'} & set(sys.modules)))"
+    code = "import sys, deploy.base.wire; print(sorted({'zenoh', 'socket'} & set(sys.modules)))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
 

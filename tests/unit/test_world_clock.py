@@ -6,7 +6,7 @@ behind every other process, and the agents flew their dead reckoning off the cir
 
 import pytest
 
-from deploy.session import CLOCK_STEP_S
+from deploy.base.session import CLOCK_STEP_S
 from world.parts import reanchor
 
 DT = 0.005
@@ -46,11 +46,11 @@ def test_a_step_moves_the_schedule_not_the_ticks_mission_times(step: float) -> N
 
 
 def test_the_fleet_clock_follows_a_wall_clock_step(monkeypatch: pytest.MonkeyPatch) -> None:
-    """The radio's clock (deploy.session.FleetClock): smooth on the monotonic clock, and on
+    """The radio's clock (deploy.base.session.FleetClock): smooth on the monotonic clock, and on
     the wall clock again as soon as the two part by more than CLOCK_STEP_S."""
     import time
 
-    from deploy.session import FleetClock, MissionClock
+    from deploy.base.session import FleetClock, MissionClock
 
     wall, mono = [1000.0], [50.0]
     monkeypatch.setattr(time, "time", lambda: wall[0])
@@ -72,12 +72,12 @@ def test_a_process_preempted_between_its_clock_reads_sees_no_step(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     """A stall between the monotonic and the wall-clock reading is not a step of the wall
-    clock: the fleet clock (and the world, through the same deploy.session.read_clocks) must
+    clock: the fleet clock (and the world, through the same deploy.base.session.read_clocks) must
     not follow it, or it jumps ahead by the stall and back at the next read.  A CI run on
     2026-12-19 counted 4 such "steps" in the world and 6 in the radio in one starved run."""
     import time
 
-    from deploy.session import CLOCK_READ_S, FleetClock, MissionClock, read_clocks
+    from deploy.base.session import CLOCK_READ_S, FleetClock, MissionClock, read_clocks
 
     true_mono = [50.0]
     offset = 1000.0 - 50.0  # wall = monotonic + offset: the wall clock never steps here

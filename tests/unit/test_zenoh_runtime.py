@@ -8,13 +8,13 @@ import sys
 
 import pytest
 
-from deploy import zenoh_runtime
-from deploy.config import ConfigError, load_config
+from deploy.base import zenoh_runtime
+from deploy.base.config import ConfigError, load_config
 
 PROBE = """
 import json, os, queue, socket, sys
-from deploy import zenoh_runtime
-from deploy.session import client_config, direct, open_session
+from deploy.base import zenoh_runtime
+from deploy.base.session import client_config, direct, open_session
 import zenoh
 shape = sys.argv[1]
 got = [zenoh_runtime.select(shape), zenoh_runtime.select("pools")]  # the second is ignored

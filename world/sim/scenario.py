@@ -10,10 +10,13 @@ import math
 from dataclasses import dataclass, field
 from typing import Literal
 
-import numpy as np
-
-from agent.core.geometry import TWO_PI, Vec
+from agent.core.geometry import Vec
 from agent.core.params import ControlParams
+from deploy.base.starts import (  # noqa: F401  (re-exported for the simulator)
+    off_circle_positions,
+    on_circle_angles,
+    positions_from_angles,
+)
 
 T0Policy = Literal["snapshot", "sequential"]
 
@@ -58,32 +61,3 @@ class Scenario:
             raise ValueError(f"download_age = {self.download_age!r}: expected a number >= 0")
         if self.t0 not in ("snapshot", "sequential"):
             raise ValueError(f"t0 = {self.t0!r}: expected 'snapshot' or 'sequential'")
-
-
-def on_circle_angles(rng: np.random.Generator, n: int, sort: bool = True) -> np.ndarray:
-    """Section VII-A initial conditions: N i.i.d. uniform angles on the circle [rad].
-
-    ``sort=True`` numbers the agents counterclockwise (Σβ_i = 2π, the paper's Figs. 2-3);
-    ``sort=False`` keeps the draw order (Σβ_i = 2πm, m ≥ 1).
-    """
-    theta = rng.uniform(0.0, TWO_PI, size=n)
-    return np.sort(theta) if sort else theta
-
-
-def positions_from_angles(target: Vec, radius: float, theta: np.ndarray) -> tuple[Vec, ...]:
-    return tuple(
-        (target[0] + radius * math.cos(a), target[1] + radius * math.sin(a)) for a in theta
-    )
-
-
-def off_circle_positions(
-    rng: np.random.Generator, target: Vec, n: int, r_min: float, r_max: float
-) -> tuple[Vec, ...]:
-    """Section VII-B: agents start away from the circle, at radii in [r_min, r_max] and
-    uniform angles (numbered counterclockwise)."""
-    theta = np.sort(rng.uniform(0.0, TWO_PI, size=n))
-    r = rng.uniform(r_min, r_max, size=n)
-    return tuple(
-        (target[0] + ri * math.cos(a), target[1] + ri * math.sin(a))
-        for ri, a in zip(r, theta, strict=True)
-    )

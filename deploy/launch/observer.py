@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from agent.core.geometry import TWO_PI, angle_ccw, bearing
-from deploy import wire
+from deploy.base import wire
 from world.sim.metrics import closest_pair, winding_number
 
 

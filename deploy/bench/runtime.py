@@ -7,7 +7,7 @@
    ``cloud.listen``), the same channel through the router, and Zenoh's storage semantics
    (two gets through the router, ``cloud.access = "queries"``); and the channel as UDP
    datagrams (``fastpath.cloud``, what agents do on the fast path).  Then the cloud's capacity
-   (:mod:`deploy.bench_capacity`): load processes playing many agents at once, so that
+   (:mod:`deploy.bench.capacity`): load processes playing many agents at once, so that
    the figure is the cloud's and not four closed-loop clients'.
 2. The transport floor: the same clients, the same access pattern, against a bare server
    that answers constant replies in Zenoh's callback thread (no validation, no store), on
@@ -15,9 +15,9 @@
    zenoh-python's and not ours.
 3. With the whole fleet running (5, 20, 50 agent processes): the access round trip seen by the
    agents, the latency from a mocap pose to the setpoint leaving for the vehicle, and CPU and
-   memory per process; before each fleet, its floor (:mod:`deploy.bench_fleet_floor`): the same
+   memory per process; before each fleet, its floor (:mod:`deploy.bench.fleet_floor`): the same
    pose -> command chain with bare echo agents, what the transport and the machine allow.
-   Then each fleet again on the fast path (``fastpath.enabled``, :mod:`deploy.fastpath`):
+   Then each fleet again on the fast path (``fastpath.enabled``, :mod:`deploy.base.fastpath`):
    poses and commands as UDP datagrams, the rest on Zenoh.
 
 Numbers are medians/percentiles of one run on a shared machine: compare side by side.
@@ -39,11 +39,11 @@ from typing import Any
 import msgpack
 
 from agent.core.row import CloudRow
-from deploy import wire
-from deploy.config import load_config
-from deploy.ports import free_port, loopback_overrides
-from deploy.session import client_config, cloud_link_config, open_session
-from deploy.supervise import Supervisor, ready_file
+from deploy.base import wire
+from deploy.base.config import load_config
+from deploy.base.ports import free_port, loopback_overrides
+from deploy.base.session import client_config, cloud_link_config, open_session
+from deploy.launch.supervise import Supervisor, ready_file
 
 
 def _pct(xs: list[float], q: float) -> float:
@@ -232,7 +232,8 @@ def _client(
 def _start_router(sup: Supervisor, router: str, tmp: Path) -> None:
     """The Zenoh router of a bench, listening on ``router``; returns once it is ready."""
     sup.start(
-        "router", ["deploy.router", "--listen", router, "--ready-file", str(tmp / "router.ready")]
+        "router",
+        ["deploy.launch.router", "--listen", router, "--ready-file", str(tmp / "router.ready")],
     )
     sup.children["router"].wait_ready(ready_file(tmp / "router.ready"), 20)
 
@@ -475,7 +476,7 @@ def fleet_run(
     """A fleet of ``n`` flying for ``duration`` s on loopback (``extra``: more overrides;
     ``recording``: every process logs to the run's rerun recording, as ``circumnav up``
     does by default)."""
-    from deploy.up import Fleet
+    from deploy.launch.up import Fleet
 
     overrides = {
         **loopback_overrides(n, f"bench{n}"),
@@ -616,7 +617,7 @@ def main(
             f"{iso['cloud_cpu_per_access_us']:.0f} us of cloud CPU per access: "
             f"{iso['cloud_capacity_per_core_accesses_per_s'] or 0:.0f} accesses/s per core)"
         )
-    from deploy.bench_capacity import sweep
+    from deploy.bench.capacity import sweep
 
     res["capacity"] = sweep()
     for run in res["capacity"]["runs"]:
@@ -644,7 +645,7 @@ def main(
             f"{bare['access_rtt_p99_ms']:.3f} ms; {bare['throughput_accesses_per_s']:.0f} "
             f"accesses/s; {bare['server_cpu_per_access_us']:.0f} us of server CPU per access"
         )
-    from deploy.bench_fleet_floor import describe, fleet_floor
+    from deploy.bench.fleet_floor import describe, fleet_floor
 
     res["fleet"], res["fleet_floor"] = [], []
     with tempfile.TemporaryDirectory() as tmp:
@@ -733,7 +734,7 @@ def main(
             )
             print(describe(res["fleet_floor_half_pose_rate"]))
     # the same chain with no Zenoh at all, and what one wake-up of a thread costs here
-    from deploy.bench_udp_floor import udp_fleet_floor, wake_cost
+    from deploy.bench.udp_floor import udp_fleet_floor, wake_cost
 
     res["wake_cost"] = wake_cost()
     print(f"one timed wake-up of a sleeping thread (1 ms sleeps, 2 s): "

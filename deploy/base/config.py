@@ -1,7 +1,7 @@
 """One typed configuration for a deployment, read from TOML by every process.
 
 The schema is a tree of frozen dataclasses checked by the generic loader of
-:mod:`deploy.typed_config`: unknown keys, wrong types and failed checks raise
+:mod:`deploy.base.typed_config`: unknown keys, wrong types and failed checks raise
 :class:`ConfigError` naming the dotted key, the value and what was expected, e.g.
 ``fleet.kappa = -1.0: expected a number > 0``. Checks that span several fields live in a
 class's ``_issues`` method and are reported the same way.
@@ -25,8 +25,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from deploy.linkmodel import LinkModelConfig, link_rng
-from deploy.typed_config import (
+from deploy.base.linkmodel import LinkModelConfig, link_rng
+from deploy.base.typed_config import (
     NAME,
     PROBABILITY,
     Check,
@@ -344,7 +344,7 @@ class CloudSection:
 
 @dataclass(frozen=True, slots=True)
 class LinkSection:
-    """A link's impairments (see :class:`deploy.linkmodel.LinkModelConfig`) and its seed."""
+    """A link's impairments (see :class:`deploy.base.linkmodel.LinkModelConfig`) and its seed."""
 
     seed: int = 0
     delay_s: float = setting(0.0, check=(ge(0),))
@@ -405,7 +405,7 @@ class ClockSection:
 @dataclass(frozen=True, slots=True)
 class SchedSection:
     """How the relays on every pose's way to its setpoint (the world, the radio bridges) are
-    scheduled (deploy/realtime.py)."""
+    scheduled (deploy/base/realtime.py)."""
 
     # SCHED_FIFO priority of the world and the radio bridges, 1..99; 0: the normal scheduler.
     # Without the right to it (CAP_SYS_NICE) they warn and run under the normal one.
@@ -687,6 +687,6 @@ def load_config(
 
 def dump_config(cfg: DeployConfig) -> str:
     """``cfg`` as TOML that :func:`parse_config` reads back to an equal configuration."""
-    out = ["# circumnav deployment configuration (written by deploy.config.dump_config)"]
+    out = ["# circumnav deployment configuration (written by deploy.base.config.dump_config)"]
     dump_table(cfg, "", out)
     return "\n".join(out) + "\n"

@@ -14,14 +14,14 @@ from pathlib import Path
 from typing import Any, Final
 
 from agent.core.params import ControlParams, RuleAParams, RuleCParams
-from deploy.config import ConfigError, DeployConfig, load_config, parse_override
+from deploy.base.config import ConfigError, DeployConfig, load_config, parse_override
 
 
 def client_config(connect: Sequence[str], security: tuple[Path, str] | None = None) -> Any:
     """Zenoh client configuration: connect to ``connect``, multicast scouting off.
 
     ``security``: (secrets folder, identity) -- log in as that identity with the deployment's
-    credentials (:mod:`deploy.security`); None: no credentials."""
+    credentials (:mod:`deploy.base.security`); None: no credentials."""
     import zenoh
 
     conf = zenoh.Config()
@@ -29,7 +29,7 @@ def client_config(connect: Sequence[str], security: tuple[Path, str] | None = No
     conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
     conf.insert_json5("scouting/multicast/enabled", json.dumps(False))
     if security is not None:  # security: user/password and/or TLS files of one identity
-        from deploy.security import client_extras, load_credentials
+        from deploy.base.security import client_extras, load_credentials
 
         secrets_dir, identity = security
         for key, value in client_extras(load_credentials(secrets_dir), identity).items():
@@ -100,7 +100,7 @@ def open_session(conf: Any, timeout: float) -> Any:
     """Open a session, retrying for ``timeout`` [s] (a client fails at once without a router)."""
     import zenoh
 
-    from deploy import zenoh_runtime
+    from deploy.base import zenoh_runtime
 
     zenoh_runtime.select()  # the default, unless the process chose (or was given) one
     deadline = time.monotonic() + timeout
@@ -227,7 +227,7 @@ def add_common_args(ap: argparse.ArgumentParser) -> None:
         "--recording-id",
         help="rerun recording id shared by the run's processes (default: no recording)",
     )
-    ap.add_argument(  # security: see deploy/security.py
+    ap.add_argument(  # security: see deploy/base/security.py
         "--secrets",
         type=Path,
         metavar="DIR",
@@ -245,14 +245,14 @@ def config_from_args(args: argparse.Namespace) -> DeployConfig:
     except (ConfigError, OSError) as exc:
         print(f"config error: {exc}", file=sys.stderr)
         raise SystemExit(2) from None
-    from deploy import zenoh_runtime
+    from deploy.base import zenoh_runtime
 
     zenoh_runtime.select(cfg.zenoh.runtime)  # the process's Zenoh threads, before a session
     return cfg
 
 
 def connect_of(args: argparse.Namespace, cfg: DeployConfig) -> list[str]:
-    from deploy.security import router_locator  # security: tls/ when zenoh.tls.enabled
+    from deploy.base.security import router_locator  # security: tls/ when zenoh.tls.enabled
 
     return list(args.connect) if args.connect else [router_locator(cfg)]
 
@@ -290,7 +290,7 @@ def initial_positions(cfg: DeployConfig) -> tuple[tuple[float, float], ...]:
     numbered counterclockwise), so the simulator and the distributed run start alike."""
     import numpy as np
 
-    from world.sim.scenario import off_circle_positions
+    from deploy.base.starts import off_circle_positions
 
     ini = cfg.initial
     if ini.positions is not None:

@@ -7,7 +7,7 @@ agents' commands to the radio.  Real labs stream mocap the same way (NatNet, Vic
 So with the fast path:
 
 * each agent binds a UDP socket on ``fastpath.host`` and advertises it on
-  ``wire.fast_pose_key(p, i)`` (a :class:`~deploy.wire.FastAddress`); the world sends that
+  ``wire.fast_pose_key(p, i)`` (a :class:`~deploy.base.wire.FastAddress`); the world sends that
   agent's poses there, and publishes only ``fastpath.watch_hz`` of them a second on Zenoh
   (for the observers, ``circumnav status``, recordings; every pose while it has no address);
 * each radio binds one and advertises it on ``wire.fast_cmd_key(p, radio)``; its agents send
@@ -27,7 +27,7 @@ import socket
 from collections.abc import Callable
 from typing import Any
 
-from deploy import wire
+from deploy.base import wire
 
 ADVERTISE_PERIOD_S = 1.0
 """How often a process publishes its address again [s]."""

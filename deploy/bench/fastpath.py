@@ -1,8 +1,8 @@
 """``circumnav bench fastpath``: the fleet on the fast path and on Zenoh, side by side.
 
-For each fleet size, the same fleet (:func:`deploy.bench_runtime.fleet_run`: loopback, the
+For each fleet size, the same fleet (:func:`deploy.bench.runtime.fleet_run`: loopback, the
 bench's gains and start) flies twice in a row, first with ``fastpath.enabled`` (poses and
-commands as UDP datagrams, :mod:`deploy.fastpath`), then on Zenoh, optionally with the agents
+commands as UDP datagrams, :mod:`deploy.base.fastpath`), then on Zenoh, optionally with the agents
 taking fewer poses (``--pose-hz``).  Prints pose -> setpoint p50 / p99, the setpoints sent,
 the cores in flight and the share of the CPUs the hypervisor took meanwhile, and writes JSON.
 """
@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from deploy.bench_runtime import _latency_ms, fleet_run
+from deploy.bench.runtime import _latency_ms, fleet_run
 from deploy.faults.runner import steal_s, stolen_pct
 
 

@@ -31,7 +31,7 @@ from typing import Any
 
 import psutil
 
-from deploy import zenoh_runtime
+from deploy.base import zenoh_runtime
 
 POLL_S = 0.01  # polling period of readiness probes and stop waits [s]
 
@@ -382,7 +382,7 @@ def _raise_system_exit(signum: int, _frame: FrameType | None) -> None:
 def ready_file(path: str | os.PathLike[str], child: Child | None = None) -> Callable[[], bool]:
     """Probe: the file exists (and, with ``child``, names the child's current PID: either the
     bare PID of :func:`write_ready_file` or JSON with a ``pid`` field, as
-    ``deploy.session.write_ready`` writes it).
+    ``deploy.base.session.write_ready`` writes it).
 
     Checking the PID makes the probe safe across :meth:`Child.restart`, where a stale file of
     the previous run is left behind.

@@ -10,7 +10,7 @@ failed checks raise :class:`ConfigError` naming the dotted key, the value and wh
 e.g. ``fleet.kappa = -1.0: expected a number > 0``. Checks that span several fields live in a
 class's ``_issues`` method (a list of :class:`Issue`) and are reported the same way.
 
-Nothing here knows the deployment's schema; that is :mod:`deploy.config`.
+Nothing here knows the deployment's schema; that is :mod:`deploy.base.config`.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """The fleet's pose → command chain on bare UDP sockets: what the transport itself costs.
 
-:mod:`deploy.bench_fleet_floor` measures the chain world → router → agent → router → radio on
+:mod:`deploy.bench.fleet_floor` measures the chain world → router → agent → router → radio on
 Zenoh with nothing of ours in it. This runs the same shape with no Zenoh at all: a **mocap**
 process sends each of n **echo** processes a 48-byte datagram (its send time first) at
 ``hz``; each echo sends the datagram back to one **sink** at once, which records its age.
@@ -23,9 +23,9 @@ import struct
 import time
 from typing import Any, Final
 
-from deploy.bench_fleet_floor import READY_TIMEOUT_S, _await, stop_all
-from deploy.bench_runtime import _pct
-from deploy.ports import free_port
+from deploy.base.ports import free_port
+from deploy.bench.fleet_floor import READY_TIMEOUT_S, _await, stop_all
+from deploy.bench.runtime import _pct
 
 DATAGRAM: Final = 48
 _STAMP = struct.Struct("<d")

@@ -41,7 +41,7 @@ _ours: str | None = None  # the value this module put in the environment, if any
 def select(shape: str = DEFAULT) -> str:
     """Apply ``shape`` to this process unless a runtime is already chosen; returns the one in
     force: ``shape``, an earlier choice (Zenoh reads the variable once), or ``"environment"``.
-    Call it before the process's first Zenoh session (:func:`deploy.session.open_session`
+    Call it before the process's first Zenoh session (:func:`deploy.base.session.open_session`
     calls it with the default)."""
     global _chosen, _ours
     if shape not in SHAPES:

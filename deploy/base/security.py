@@ -26,8 +26,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
 
-from deploy import wire
-from deploy.config import DeployConfig, secured_locator
+from deploy.base import wire
+from deploy.base.config import DeployConfig, secured_locator
 
 ROUTER: Final = "router"
 CLOUD: Final = "cloud"

@@ -26,13 +26,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from deploy import wire, zenoh_runtime
-from deploy.config import ConfigError, DeployConfig, dump_config
-from deploy.observer import Observer
-from deploy.router import pose_throttles
-from deploy.security import OBSERVER, make_credentials, router_locator
-from deploy.session import client_config, direct, open_session
-from deploy.supervise import Child, ChildNotReady, Supervisor, ready_file
+from deploy.base import wire, zenoh_runtime
+from deploy.base.config import ConfigError, DeployConfig, dump_config
+from deploy.base.security import OBSERVER, make_credentials, router_locator
+from deploy.base.session import client_config, direct, open_session
+from deploy.launch.observer import Observer
+from deploy.launch.router import pose_throttles
+from deploy.launch.supervise import Child, ChildNotReady, Supervisor, ready_file
 
 READY_TIMEOUT_S = 30.0
 
@@ -123,7 +123,7 @@ class Fleet:
         self._start(
             "router",
             [
-                "deploy.router",
+                "deploy.launch.router",
                 "--listen",
                 router_locator(cfg),
                 "--ready-file",
@@ -391,7 +391,7 @@ class Fleet:
                 for t in ts:
                     fh.write(f"{t:.4f},{i}\n")
         (self.run_dir / "metrics.json").write_text(json.dumps(m, indent=2, default=_jsonable))
-        from deploy.summary import plot_summary
+        from deploy.launch.summary import plot_summary
 
         plot_summary(self.observer, self.run_dir / "summary.png", self.cfg)
         self._merge_recording()

@@ -11,8 +11,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-from deploy.config import DeployConfig
-from deploy.observer import Observer
+from deploy.base.config import DeployConfig
+from deploy.launch.observer import Observer
 
 
 def plot_summary(obs: Observer, path: Path, cfg: DeployConfig) -> None:

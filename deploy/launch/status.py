@@ -7,15 +7,15 @@ from pathlib import Path
 from typing import Any
 
 from agent.core.row import CloudRow
-from deploy import wire, zenoh_runtime
-from deploy.config import DeployConfig
-from deploy.session import client_config, open_session
+from deploy.base import wire, zenoh_runtime
+from deploy.base.config import DeployConfig
+from deploy.base.session import client_config, open_session
 
 
 def collect(cfg: DeployConfig, timeout: float = 2.0, secrets: Path | None = None) -> dict[str, Any]:
     """Ask the cloud for every row and Zenoh liveliness for every process.  A secured fleet
     needs its run's ``secrets`` folder (the launcher's read-only ``observer`` identity)."""
-    from deploy.security import router_locator
+    from deploy.base.security import router_locator
 
     p = cfg.key_prefix
     rows: dict[int, CloudRow | None] = {}

@@ -1,6 +1,6 @@
 """The cloud's capacity: the most accesses per second it sustains under an offered load.
 
-The closed-loop clients of :func:`deploy.bench_runtime.isolation` (one agent per client
+The closed-loop clients of :func:`deploy.bench.runtime.isolation` (one agent per client
 process, one access at a time) measure what four agent processes get out of the cloud on
 two cores, and on this machine they are the limit: each spends as much CPU per access as the
 cloud.  Here each load process plays ``per_client`` agents at once on one Zenoh session (one
@@ -24,11 +24,11 @@ from pathlib import Path
 from typing import Any
 
 from agent.core.row import CloudRow
-from deploy import wire
-from deploy.bench_runtime import _pct, _start_cloud, _start_router
-from deploy.ports import free_port
-from deploy.session import client_config, cloud_link_config, direct, open_session
-from deploy.supervise import Supervisor
+from deploy.base import wire
+from deploy.base.ports import free_port
+from deploy.base.session import client_config, cloud_link_config, direct, open_session
+from deploy.bench.runtime import _pct, _start_cloud, _start_router
+from deploy.launch.supervise import Supervisor
 
 
 @dataclass

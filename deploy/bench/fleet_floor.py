@@ -4,11 +4,11 @@ What ``circumnav bench runtime`` measures as pose → setpoint in a fleet of n a
 goes world → router → agent → router → radio. This runs the same chain on the same transport
 with everything else taken out:
 
-* a **mocap** process publishes a :class:`~deploy.wire.Pose` for each of n vehicles on
+* a **mocap** process publishes a :class:`~deploy.base.wire.Pose` for each of n vehicles on
   ``pose_key(p, i)`` at ``hz`` (an absolute schedule, stamped with the fleet clock);
 * n **echo agent** processes each do what an agent's process does with a pose and nothing
   more: a direct Zenoh callback decodes it and enqueues it, the process's loop takes the
-  newest pose waiting, encodes a :class:`~deploy.wire.VelocityCommand` carrying the pose's
+  newest pose waiting, encodes a :class:`~deploy.base.wire.VelocityCommand` carrying the pose's
   stamp (``pose_t``) and publishes it on ``cmd_key(p, i)`` -- no controller, no cloud, no
   bearing, no statuses, no telemetry;
   (with ``in_callback`` the echo answers in the callback itself: no hand-over to a loop, and
@@ -16,8 +16,8 @@ with everything else taken out:
 * one **sink** (the radio's place) takes every command in its callback and records its age,
   ``now - pose_t``: the floor of the radio's pose → setpoint latency.
 
-All of them are client sessions of one router (:mod:`deploy.router`), configured as the
-fleet's processes are (:func:`deploy.session.client_config`), on loopback. The sink counts
+All of them are client sessions of one router (:mod:`deploy.launch.router`), configured as the
+fleet's processes are (:func:`deploy.base.session.client_config`), on loopback. The sink counts
 only once every agent's commands have arrived; then it records for ``duration`` seconds, and
 the CPU of every process over that window is read from ``/proc`` (psutil).
 
@@ -35,11 +35,11 @@ import time
 from pathlib import Path
 from typing import Any, Final
 
-from deploy import wire
-from deploy.bench_runtime import _cores, _pct, _start_router
-from deploy.ports import free_port
-from deploy.session import client_config, direct, open_session
-from deploy.supervise import Supervisor
+from deploy.base import wire
+from deploy.base.ports import free_port
+from deploy.base.session import client_config, direct, open_session
+from deploy.bench.runtime import _cores, _pct, _start_router
+from deploy.launch.supervise import Supervisor
 
 FLEET: Final = "floor"
 READY_TIMEOUT_S: Final = 120.0

@@ -1,4 +1,4 @@
-"""``python -m deploy.router``: the Zenoh router every circumnav process connects to.
+"""``python -m deploy.launch.router``: the Zenoh router every circumnav process connects to.
 
 A zenoh-python session in router mode listening on the given endpoints, with multicast
 scouting off (processes find it through their ``--connect`` endpoint only). It writes the
@@ -20,10 +20,10 @@ from typing import TYPE_CHECKING
 
 import zenoh
 
-from deploy import zenoh_runtime
+from deploy.base import zenoh_runtime
 
 if TYPE_CHECKING:
-    from deploy.config import DeployConfig
+    from deploy.base.config import DeployConfig
 
 
 def pose_throttles(cfg: DeployConfig) -> list[tuple[str, float]]:
@@ -31,7 +31,7 @@ def pose_throttles(cfg: DeployConfig) -> list[tuple[str, float]]:
     k-th mocap frame (``rates.agent_pose_hz``); none when they take every frame.  The limit
     sits halfway between k and k - 1 frame periods, (k - 1/2) / mocap_hz, so that a frame
     late or early by up to half a period still leaves every k-th one passing."""
-    from deploy import wire
+    from deploy.base import wire
 
     k = cfg.rates.pose_every
     if k == 1:
@@ -46,7 +46,7 @@ def router_config(
     throttles: Sequence[tuple[str, float]] = (),
 ) -> zenoh.Config:
     """Zenoh router configuration listening on ``listen``, multicast scouting off; with
-    ``secrets`` (a credentials folder, :mod:`deploy.security`) also its usrpwd dictionary,
+    ``secrets`` (a credentials folder, :mod:`deploy.base.security`) also its usrpwd dictionary,
     TLS certificate and access-control rules; with ``throttles`` ((key, hz) pairs) Zenoh's
     downsampling on the router's egress: at most hz puts per second on each key (one rule
     per key: a rule throttles everything it matches together)."""
@@ -58,8 +58,8 @@ def router_config(
         rules = [{"key_expr": key, "freq": hz} for key, hz in throttles]
         downsampling = [{"flows": ["egress"], "messages": ["put"], "rules": rules}]
         conf.insert_json5("downsampling", json.dumps(downsampling))
-    if secrets is not None:  # security: the inserts deploy.security.make_credentials wrote
-        from deploy.security import load_router_extras
+    if secrets is not None:  # security: the inserts deploy.base.security.make_credentials wrote
+        from deploy.base.security import load_router_extras
 
         for key, value in load_router_extras(secrets).items():
             conf.insert_json5(key, json.dumps(value))
@@ -113,9 +113,9 @@ def _throttle(text: str) -> tuple[str, float]:
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
-    """Parse the command line of ``python -m deploy.router``."""
+    """Parse the command line of ``python -m deploy.launch.router``."""
     parser = argparse.ArgumentParser(
-        prog="python -m deploy.router",
+        prog="python -m deploy.launch.router",
         description="Run the Zenoh router of a circumnav deployment (multicast scouting off).",
     )
     parser.add_argument(
@@ -146,7 +146,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         "from it",
     )
     zenoh_runtime.add_argument(parser)
-    parser.add_argument(  # security: see deploy/security.py
+    parser.add_argument(  # security: see deploy/base/security.py
         "--secrets",
         type=Path,
         metavar="DIR",
@@ -161,7 +161,7 @@ def run(argv: Sequence[str] | None = None) -> int:
     zenoh_runtime.select(args.zenoh_runtime)  # before the first session
     throttles = list(args.throttle)
     if args.config is not None:
-        from deploy.config import ConfigError, load_config
+        from deploy.base.config import ConfigError, load_config
 
         try:
             throttles += pose_throttles(load_config(args.config))

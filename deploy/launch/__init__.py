@@ -1,0 +1,1 @@
+"""The launcher: supervision, the router, the fleet's observer and its reports."""
