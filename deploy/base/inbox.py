@@ -1,0 +1,104 @@
+"""The one inbox type of every process shell: what Zenoh's callbacks and signal handlers hand
+to the process's single loop.
+
+Callbacks only enqueue (they never block and never call Zenoh): :meth:`Inbox.sink` makes one
+for a kind of input.  Each item is ``(kind, item, arrived)``, ``arrived`` the
+``time.perf_counter()`` instant it was enqueued [s].  The loop waits for items or for its next
+deadline with :meth:`Inbox.wait`, or in its own ``select`` beside other sockets (the vehicles'
+MAVLink sockets) on :meth:`Inbox.fileno`, then takes them with :meth:`Inbox.drain`.  Past
+``max_backlog`` waiting items, new ones are dropped and counted (``dropped``); a dropped Zenoh
+query is finalised at once so that its asker is not left waiting for a timeout.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import queue
+import select
+import socket
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+Item = tuple[str, Any, float]
+
+
+class Inbox:
+    """A thread-safe FIFO with a wake-up socket; ``stop`` is set by :meth:`request_stop`."""
+
+    def __init__(self, max_backlog: int = 4096) -> None:
+        self.items: queue.SimpleQueue[Item] = queue.SimpleQueue()
+        self.max_backlog = max_backlog
+        self._wake_r, self._wake_w = socket.socketpair()
+        self._wake_r.setblocking(False)
+        self._wake_w.setblocking(False)
+        self._lock = threading.Lock()
+        self.dropped = 0
+        self.stop = False
+
+    def put(self, kind: str, item: Any = None, wake: bool = True) -> bool:
+        """Enqueue ``item`` as ``kind``; False (and counted) when the backlog is full.
+        ``wake=False`` leaves a loop that waits undisturbed: it finds the item at its next
+        turn (an input that is only acted on at the loop's next deadline anyway)."""
+        if self.items.qsize() >= self.max_backlog:
+            with self._lock:
+                self.dropped += 1
+            _finalise(item)
+            return False
+        self.items.put((kind, item, time.perf_counter()))
+        if wake:
+            self.wake()
+        return True
+
+    def sink(self, kind: str, wake: bool = True) -> Callable[[Any], None]:
+        """A callback for Zenoh (or anyone) that enqueues what it is given as ``kind``."""
+
+        def enqueue(item: Any) -> None:
+            self.put(kind, item, wake)
+
+        return enqueue
+
+    def wake(self) -> None:
+        with contextlib.suppress(OSError):  # a full socket buffer already means "wake up"
+            self._wake_w.send(b"\0")
+
+    def request_stop(self) -> None:
+        """Ask the loop to stop (safe from a signal handler)."""
+        self.stop = True
+        self.wake()
+
+    def fileno(self) -> int:
+        """The wake-up socket, readable when something was enqueued (for ``select``)."""
+        return self._wake_r.fileno()
+
+    def wait(self, timeout: float) -> None:
+        """Block until something is enqueued, a stop is requested or ``timeout`` [s] passes."""
+        if self.items.empty() and not self.stop:
+            select.select([self._wake_r], [], [], max(0.0, timeout))
+        self.clear_wake()
+
+    def clear_wake(self) -> None:
+        with contextlib.suppress(OSError):
+            while self._wake_r.recv(4096):
+                pass
+
+    def drain(self, limit: int = 256) -> list[Item]:
+        """Up to ``limit`` items, oldest first, without blocking."""
+        out: list[Item] = []
+        with contextlib.suppress(queue.Empty):
+            while len(out) < limit:
+                out.append(self.items.get_nowait())
+        return out
+
+    def close(self) -> None:
+        self._wake_r.close()
+        self._wake_w.close()
+
+
+def _finalise(item: Any) -> None:
+    """A Zenoh query that will not be answered is dropped now (its asker sees the end)."""
+    drop = getattr(item, "drop", None)
+    if callable(drop) and hasattr(item, "reply"):
+        with contextlib.suppress(Exception):
+            drop()
