@@ -22,7 +22,7 @@ measurement when trigger (13) fires, accesses the cloud when its rule says so (d
 neighbour's row, compute, upload its own, acknowledged), and streams velocity commands (8b) to
 its radio bridge. It stops cleanly on SIGINT/SIGTERM and writes <run-dir>/metrics/agent-I.json.
 
-Its cloud accesses go on the access channel (cloud.access = "channel"): over a direct link to
+Its cloud accesses go on the access channel (cloud/req/I, cloud/rep/I): over a direct link to
 the cloud at cloud.listen (or --cloud-connect) when there is one, else through the router.
 """
 
@@ -67,7 +67,7 @@ def cloud_of(args: argparse.Namespace, cfg: DeployConfig) -> list[str]:
     """Endpoints of the direct link to the cloud ([] for none: through the router)."""
     if args.cloud_connect:
         return [e for e in args.cloud_connect if e]
-    return [cfg.cloud_direct] if cfg.cloud_direct and cfg.cloud.access == "channel" else []
+    return [cfg.cloud_direct] if cfg.cloud_direct else []
 
 
 if __name__ == "__main__":

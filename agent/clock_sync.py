@@ -1,11 +1,10 @@
 """An agent's clock synchronised to the world's: Cristian's algorithm with NTP's minimum-delay
 filter.  Pure: the samples are given; :func:`agent.process.sync_clock` takes them.
 
-Why it matters (docs/FAULTS.md, clock offsets): the world stamps mocap poses and answers the
-bearing sensor with its mission clock, and every agent's row carries the agent's own clock.
-An agent whose clock runs δ ahead dead-reckons its own pose δ too far, turns its tangential
-command by ω·δ and orbits at another radius, and its neighbours' (12) mixes clocks: at δ = 60
-ms the formation was biased by up to 0.36 rad.
+Why it matters: the world stamps mocap poses and answers the bearing sensor with its mission
+clock, and every agent's row carries the agent's own clock.  An agent whose clock runs δ ahead
+dead-reckons its own pose δ too far, turns its tangential command by ω·δ and orbits at another
+radius, and its neighbours' (12) mixes clocks.
 
 One sample is a round trip to the world's clock queryable: the request leaves at local time
 ``sent``, the world reads its clock (``server``) and the reply arrives at ``received``.  If
@@ -14,7 +13,7 @@ the two legs take equally long, the world's clock minus the local one is
     θ = server − (sent + received) / 2,         |error| ≤ (received − sent) / 2,
 
 so the sample with the shortest round trip bounds the error best (NTP's clock filter keeps
-the same one).  On loopback a round trip takes ~0.3-1 ms: θ within ~0.5 ms.
+the same one).
 """
 
 from __future__ import annotations
@@ -69,7 +68,7 @@ def estimate(samples: Iterable[ClockSample], max_rtt: float) -> ClockEstimate | 
 
 WINDOW = 32
 """Round trips the in-flight filter chooses from (the initial ones, then one every
-``clock.resync_s``): at 2 s a minute of them, enough to meet a quiet moment of the machine."""
+``clock.resync_s``): at 2 s, a minute of them."""
 
 
 class ClockTracker:
@@ -78,13 +77,12 @@ class ClockTracker:
     ``slew_rate`` seconds per second, so that mission time never jumps and never runs back
     (``slew_rate`` < 1).
 
-    Why (docs/RUNTIME.md): 50 agents synchronising while the fleet starts see round trips of
-    10-20 ms; a quarter of them found none under ``clock.max_rtt_s`` and the others adopted
-    offsets up to 7 ms off on a host where every process reads the same clock.  In flight the
-    machine has quiet moments, and one short round trip is all the filter needs.
+    Why: while a whole fleet starts, its agents' round trips are slow, and an offset chosen
+    then may be off by several of them or not found at all; in flight the machine has quiet
+    moments, and one short round trip is all the filter needs.
 
-    ``offset(local)`` is only called with non-decreasing ``local`` times (under the agent's
-    lock); ``add`` takes a sample measured on the same local clock.
+    ``offset(local)`` is only called with non-decreasing ``local`` times (by the agent's
+    loop); ``add`` takes a sample measured on the same local clock.
     """
 
     def __init__(

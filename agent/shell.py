@@ -303,7 +303,7 @@ class AgentShell:
         serves at ``now`` counts (telemetry once flying), or the loop would spin on it."""
         times = [self._next_control]
         if self._flying(now):  # telemetry rides on a pose's turn: its own wake-up only if
-            # no pose came within 1.5 pose periods of it (a wake-up costs ~0.3 ms of CPU)
+            # no pose came within 1.5 pose periods of it
             times.append(self._next_telemetry + 1.5 * self.command_hold)
         if now < self.start_time:
             times.append(self.start_time)
@@ -327,11 +327,9 @@ class AgentShell:
         stalled) goes with the pose nearest to t of the two around it, the one before
         dead-reckoned forward to t along the commands sent after it, the one after backward
         (not with the latest pose as it is: at 1.8 m/s, 0.1 s is 0.18 m of x̂).  The one after
-        counts when the stream had a gap: the agent cut off for 3 s, its vehicle held by its
-        radio, and its first bearing after the cut measured before the first pose after it
-        reached it; the pose before the cut, reckoned along commands its vehicle never flew,
-        was far off, and so was x̂ (a CI run of the ``agent_netns`` fault; docs/FAULTS.md
-        §16).  Older than the history: the oldest pose kept."""
+        counts when the stream had a gap (the agent cut off, its vehicle held by its radio):
+        the pose before the gap, reckoned along commands its vehicle never flew, is far off.
+        Older than the history: the oldest pose kept."""
         if t >= self._pose_t or not self._history:
             return self._y(t)
         self.counters.bearings_backdated += 1
@@ -382,8 +380,7 @@ class AgentShell:
     def _access(self, now: float) -> None:
         """The access due at τ_next: its download, after a bearing measured at or after τ_next
         when ``params.fresh_bearing`` (a retry after a timeout measures again; a lost bearing
-        does not stop the access: it goes on with x̂).  A bearing taken even 0.25 s before
-        τ_next was measured to be too old: off the circle the ring then still wound up."""
+        does not stop the access: it goes on with x̂)."""
         tau = self.core.tau_next
         if self.core.bearing_due_before_access(tau):
             if self._fresh_for != tau:
@@ -445,49 +442,66 @@ class AgentShell:
         if len(self._answered) > 64:
             del self._answered[next(iter(self._answered))]
         if pend.kind == "bearing":
-            if not isinstance(msg, wire.Bearing) or pend.pose is None:
-                self.counters.bad_replies += 1
-                return
-            y = self._y_at(msg.t)  # the pose at the instant the bearing was taken
-            t_next = self.core.on_measurement(now, y, (msg.phi_x, msg.phi_y))
-            after = 1e3 * (msg.t - self._pose_t)
-            self._event(now, "measurement", f"next predicted at {t_next:.3f}; bearing at t = "
-                        f"{msg.t:.3f}, {after:+.0f} ms after the latest pose")
+            self._on_bearing(now, pend, msg)
         elif pend.kind == "row":
-            self._access_busy = False
-            if isinstance(msg, CloudRow):
-                row: CloudRow | None = msg
-            elif isinstance(msg, wire.NoRow):
-                row = None
-            else:
-                self.counters.bad_replies += 1
-                self.core.on_access_timeout(now)
-                return
-            assert self._pose is not None
-            out = self.core.on_access(now, self._y(now), row)
-            rec = AccessRecord(now, now - pend.sent, out.beta_hat, out.omega, out.tau_next)
-            self.accesses.append(rec)
-            self._write(now, out.upload)
-            bh = "none" if out.beta_hat is None else f"{out.beta_hat:.4f}"
-            detail = f"beta_hat={bh} omega={out.omega:.4f} tau_next={out.tau_next:.3f}"
-            if out.overtaken:  # past its neighbour (β̂ < 0): held until it has passed again
-                detail += " overtaken"
-            self._event(now, "access", detail)
-            if self.on_access_hook is not None:
-                self.on_access_hook(now, rec)
+            self._on_row(now, pend, msg)
         else:
-            if not isinstance(msg, wire.WriteAck):
-                self.counters.bad_replies += 1
-                if self._upload is pend and pend.row is not None:
-                    self._write(now, pend.row, retry=True)
-                return
-            if self._upload is pend:
-                self._upload = None
-            if not msg.accepted:
-                self.counters.upload_rejects += 1
-                self._event(now, "write_rejected", msg.reason)
-            elif self.accesses and math.isnan(self.accesses[-1].rtt_upload):
-                self.accesses[-1].rtt_upload = now - pend.sent
+            self._on_ack(now, pend, msg)
+
+    def _on_bearing(self, now: float, pend: _Pending, msg: Any) -> None:
+        """A bearing: x̂ by (9a) with the pose of the instant it was measured."""
+        if not isinstance(msg, wire.Bearing) or pend.pose is None:
+            self.counters.bad_replies += 1
+            return
+        y = self._y_at(msg.t)
+        t_next = self.core.on_measurement(now, y, (msg.phi_x, msg.phi_y))
+        after = 1e3 * (msg.t - self._pose_t)
+        self._event(
+            now,
+            "measurement",
+            f"next predicted at {t_next:.3f}; bearing at t = "
+            f"{msg.t:.3f}, {after:+.0f} ms after the latest pose",
+        )
+
+    def _on_row(self, now: float, pend: _Pending, msg: Any) -> None:
+        """The neighbour's row (or none yet): the access (12), (8a) and the rule, then the
+        upload of this agent's new row."""
+        self._access_busy = False
+        if isinstance(msg, CloudRow):
+            row: CloudRow | None = msg
+        elif isinstance(msg, wire.NoRow):
+            row = None
+        else:
+            self.counters.bad_replies += 1
+            self.core.on_access_timeout(now)
+            return
+        assert self._pose is not None
+        out = self.core.on_access(now, self._y(now), row)
+        rec = AccessRecord(now, now - pend.sent, out.beta_hat, out.omega, out.tau_next)
+        self.accesses.append(rec)
+        self._write(now, out.upload)
+        bh = "none" if out.beta_hat is None else f"{out.beta_hat:.4f}"
+        detail = f"beta_hat={bh} omega={out.omega:.4f} tau_next={out.tau_next:.3f}"
+        if out.overtaken:  # past its neighbour (β̂ < 0): held until it has passed again
+            detail += " overtaken"
+        self._event(now, "access", detail)
+        if self.on_access_hook is not None:
+            self.on_access_hook(now, rec)
+
+    def _on_ack(self, now: float, pend: _Pending, msg: Any) -> None:
+        """The cloud's answer to an upload: done, refused (counted), or junk (re-sent)."""
+        if not isinstance(msg, wire.WriteAck):
+            self.counters.bad_replies += 1
+            if self._upload is pend and pend.row is not None:
+                self._write(now, pend.row, retry=True)
+            return
+        if self._upload is pend:
+            self._upload = None
+        if not msg.accepted:
+            self.counters.upload_rejects += 1
+            self._event(now, "write_rejected", msg.reason)
+        elif self.accesses and math.isnan(self.accesses[-1].rtt_upload):
+            self.accesses[-1].rtt_upload = now - pend.sent
 
     # ---------------------------------------------------------------- outputs
     def _control(self, now: float, zero: bool = False, fresh_pose: bool = False) -> None:

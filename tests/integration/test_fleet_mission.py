@@ -28,8 +28,13 @@ REFLOWN: list[str] = []  # why a flight was flown again (fly_until_judged)
 def mission(tmp_path_factory):
     def config():  # fresh ports for every flight
         return fleet_config(
-            5, fleet__kappa="1.0", fleet__alpha="0.5", vehicles__model="single_integrator",
-            initial__radius_min="1.2", initial__radius_max="2.0", initial__seed="3",
+            5,
+            fleet__kappa="1.0",
+            fleet__alpha="0.5",
+            vehicles__model="single_integrator",
+            initial__radius_min="1.2",
+            initial__radius_max="2.0",
+            initial__seed="3",
         )
 
     cfg = config()
@@ -55,7 +60,8 @@ def mission(tmp_path_factory):
 
     run_dir = tmp_path_factory.mktemp("mission") / "run"
     made, REFLOWN[:] = fly_until_judged(
-        fly, missed, lambda m: m[4]["processes"].get("world", {}).get("main", {}), run_dir)
+        fly, missed, lambda m: m[4]["processes"].get("world", {}).get("main", {}), run_dir
+    )
     return made
 
 
@@ -91,7 +97,9 @@ def test_every_agent_is_its_own_os_process_and_nothing_is_left(mission):
     assert len(set(agent_pids)) == cfg.fleet.n
     assert all(code == 0 for code in codes.values()), codes
     for name, pid in pids.items():
-        assert not psutil.pid_exists(pid) or psutil.Process(pid).status() == psutil.STATUS_ZOMBIE, name
+        assert not psutil.pid_exists(pid) or psutil.Process(pid).status() == psutil.STATUS_ZOMBIE, (
+            name
+        )
     for i in range(1, cfg.fleet.n + 1):
         assert m["processes"][f"agent-{i}"]["agent"] == i
     assert (run_dir / "summary.png").read_bytes()[:4] == b"\x89PNG"
@@ -104,10 +112,10 @@ def test_every_process_runs_zenoh_on_one_thread(mission):
     # worker; Zenoh's own pools would show rx-0, rx-1, tx-0, acc-0 and net-0 threads too
     assert set(THREADS) == set(mission[2])
     for name, threads in THREADS.items():
-        zenoh_threads = sorted(t for t in threads if t.split("-")[0] in
-                               ("app", "acc", "tx", "rx", "net"))
-        assert zenoh_threads and all(t.startswith("app-") for t in zenoh_threads), (
-            name, threads)
+        zenoh_threads = sorted(
+            t for t in threads if t.split("-")[0] in ("app", "acc", "tx", "rx", "net")
+        )
+        assert zenoh_threads and all(t.startswith("app-") for t in zenoh_threads), (name, threads)
 
 
 def test_the_relays_run_under_sched_fifo_and_the_agents_do_not(mission):
@@ -133,8 +141,9 @@ def test_every_agent_reads_the_worlds_clock(mission):
 def test_simulator_and_distributed_run_agree(mission):
     """Same core, same start: β_i(t) of the processes follows the exact simulator's."""
     cfg, _, _, _, _, obs, _ = mission
-    scn = Scenario(control_params(cfg), (cfg.target.x, cfg.target.y), initial_positions(cfg),
-                   horizon=MISSION_S)
+    scn = Scenario(
+        control_params(cfg), (cfg.target.x, cfg.target.y), initial_positions(cfg), horizon=MISSION_S
+    )
     sim = simulate(scn, 0, trace=True).trace
     ts = np.array(sim.t)
     errs = []

@@ -1,5 +1,5 @@
 """``fly_until_judged``, the fleet tests' rule for a flight that missed on a starved machine
-(the fault suite's, docs/FAULTS.md §15): flown again after a quiet wait; a pass stands, and
+(the fault suite's): flown again after a quiet wait; a pass stands, and
 so does a miss on a machine that kept up."""
 
 from __future__ import annotations
@@ -22,8 +22,9 @@ STARVED = {"tick.ticks": 6000, "tick.overruns": 900, "tick.late_mean_ms": 2.2}  
         ([("miss", STARVED)] * 5, REFLIGHTS + 1),  # no flight left: the last is kept
     ],
 )
-def test_a_flight_that_missed_on_a_starved_machine_is_flown_again(tmp_path, monkeypatch,
-                                                                  flights, flown):
+def test_a_flight_that_missed_on_a_starved_machine_is_flown_again(
+    tmp_path, monkeypatch, flights, flown
+):
     monkeypatch.setattr(faults, "wait_for_quiet", lambda: "quiet after 2 s")
     dirs = []
 
@@ -35,5 +36,8 @@ def test_a_flight_that_missed_on_a_starved_machine_is_flown_again(tmp_path, monk
     assert len(dirs) == flown and made is flights[flown - 1]
     assert dirs == [tmp_path / "run"] + [tmp_path / f"run-again{k}" for k in range(1, flown)]
     assert len(why) == flown - 1
-    assert all("missed on a starved machine (machine starved (900 of" in w
-               and w.endswith("then quiet after 2 s") for w in why)
+    assert all(
+        "missed on a starved machine (machine starved (900 of" in w
+        and w.endswith("then quiet after 2 s")
+        for w in why
+    )

@@ -1,14 +1,23 @@
-"""The agent process's choices from the config (no Zenoh)."""
+"""The agent process without a network: its choices from the config, its transport on a fake
+session, and its handlers fed through the inbox as Zenoh's callbacks feed it."""
 
 import itertools
-import queue
+from pathlib import Path
 
 import pytest
 
 from agent.core.row import CloudRow
-from agent.process import ZenohTransport, coalesce_poses, command_lead
+from agent.process import (
+    AgentProcess,
+    TrackedClock,
+    ZenohTransport,
+    coalesce_poses,
+    command_lead,
+)
 from deploy.base import wire
 from deploy.base.config import load_config
+from deploy.base.inbox import Inbox
+from deploy.base.recording import Recording
 
 
 @pytest.mark.parametrize(
@@ -85,7 +94,7 @@ def test_sync_clock_without_a_world_gives_up_within_its_budget():
 
 
 def _pose(seq, agent=1):
-    return ("pose", None, wire.Pose(agent, 0.01 * seq, 1.0, 0.0, 0.5, seq))
+    return ("pose", wire.Pose(agent, 0.01 * seq, 1.0, 0.0, 0.5, seq), 0.0)
 
 
 def _takes(last_seq):  # the shell's rule: agent 1's own poses, newer than the last one used
@@ -93,7 +102,7 @@ def _takes(last_seq):  # the shell's rule: agent 1's own poses, newer than the l
 
 
 def test_only_the_newest_pose_of_a_batch_is_handled_and_first():
-    reply, status = ("reply", 7, None), ("status", None, None)
+    reply, status = ("reply", _Sample(b""), 0.0), ("status", _Sample(b""), 0.0)
     batch = [_pose(1), _pose(2), reply, _pose(4), status, _pose(3)]
     kept, skipped = coalesce_poses(batch, _takes(0))
     # the reply and the status keep their order and both see pose 4, the newest there is
@@ -108,70 +117,249 @@ def test_poses_the_shell_would_drop_stay_for_it_to_count_and_never_displace_the_
 
 
 def test_a_batch_with_one_usable_pose_or_none_is_left_as_it_is():
-    reply = ("reply", 7, None)
+    reply = ("reply", None, 0.0)
     assert coalesce_poses([], _takes(0)) == ([], 0)
     assert coalesce_poses([reply, _pose(1)], _takes(0)) == ([reply, _pose(1)], 0)
     assert coalesce_poses([_pose(3), _pose(2)], _takes(2)) == ([_pose(3), _pose(2)], 0)
 
 
+class _Publisher:
+    def __init__(self, key, options):
+        self.key, self.options, self.sent, self.undeclared = key, options, [], False
+
+    def put(self, payload):
+        self.sent.append(wire.decode(payload))
+
+    def undeclare(self):
+        self.undeclared = True
+
+
 class _Session:
-    """Just enough of a Zenoh session for ZenohTransport: it keeps what is declared."""
+    """Just enough of a Zenoh session for ZenohTransport: what is declared and asked."""
 
     def __init__(self):
-        self.subscribers = {}
+        self.publishers, self.gets = {}, []
 
-    def declare_publisher(self, key):
-        return key
+    def declare_publisher(self, key, **options):
+        self.publishers[key] = _Publisher(key, options)
+        return self.publishers[key]
 
-    def declare_subscriber(self, key, handler):
-        self.subscribers[key] = handler
-        return key
+    def get(self, key, handler, **kw):
+        self.gets.append((key, handler, kw))
 
 
 class _Sample:
-    def __init__(self, data):
+    def __init__(self, data, kind=None):
         self.payload = _Payload(data)
+        self.kind = kind
 
 
-def test_the_access_channel_hands_replies_on_and_counts_the_undecodable():
-    inbox = queue.SimpleQueue()
-    session = _Session()
-    transport = ZenohTransport(session, wire.prefix("f"), 2, inbox, 0.25, "channel")
-    handler = session.subscribers[wire.reply_key(wire.prefix("f"), 2)]
+P = wire.prefix("f")
+
+
+def _transport(inbox=None, **overrides):
+    router, direct_link = _Session(), _Session()
+    cfg = load_config(None, {"fleet.name": '"f"', **overrides})
+    inbox = inbox if inbox is not None else Inbox()
+    return ZenohTransport(router, direct_link, cfg, 2, inbox), router, direct_link, inbox
+
+
+def test_accesses_go_on_the_access_channel_and_commands_to_the_radio_with_the_hot_qos():
+    import zenoh
+
+    qos = {"zenoh.runtime": '"pools"', "zenoh.qos.express": "true"}
+    transport, router, direct_link, _ = _transport(**qos, **{"zenoh.qos.priority": '"real_time"'})
+    row = CloudRow(2, 1.0, (1.0, 0.0), 0.5, 1.5)
+    transport.request_row(7, 3)
+    transport.write_row(8, row)
+    cmd = wire.VelocityCommand(2, 1.0, 0.1, 0.2, 0.0, 5, 0.99)
+    transport.publish_command(cmd)
+    req = direct_link.publishers[wire.request_key(P, 2)]  # on the cloud's direct link
+    assert req.sent == [wire.RowRequest(7, 3), wire.RowUpload(8, row)]
+    assert router.publishers[wire.cmd_key(P, 2)].sent == [cmd]
+    assert set(direct_link.publishers) == {wire.request_key(P, 2)}
+    for pub in (req, router.publishers[wire.cmd_key(P, 2)]):  # the fleet's zenoh.qos
+        assert pub.options["express"] is True
+        assert pub.options["congestion_control"] == zenoh.CongestionControl.BLOCK
+        assert pub.options["priority"] == zenoh.Priority.REAL_TIME
+    assert router.publishers[wire.telemetry_key(P, 2)].options == {}  # not a hot stream
+    transport.undeclare()
+    assert all(p.undeclared for s in (router, direct_link) for p in s.publishers.values())
+
+
+def test_a_bearing_and_a_clock_reply_are_only_enqueued_by_zenohs_callback():
+    transport, router, _, inbox = _transport()
+    transport.request_bearing(11, wire.BearingRequest(2, 3.0))
+    transport.request_clock(4.0)
+    (bearing_key, on_bearing, kw), (clock_key, on_clock, _) = router.gets
+    assert bearing_key == wire.bearing_key(P, 2) and clock_key == wire.clock_key(P, 2)
+    assert wire.decode(kw["payload"]) == wire.BearingRequest(2, 3.0)
+    on_bearing.callback("the bearing's reply")
+    on_clock.callback("the clock's reply")
+    got = [(kind, item) for kind, item, _ in inbox.drain()]
+    assert got == [("bearing", (11, "the bearing's reply")), ("clock", (4.0, "the clock's reply"))]
+
+
+class _Shell:
+    """Records what the process hands it, in the shell's interface."""
+
+    def __init__(self, i=2, on_pose=None):
+        self.i, self.calls, self.accesses, self.cloud_busy = i, [], [], False
+        self.counters = type("C", (), {"poses": 0})()
+        self._on_pose = on_pose
+        self.last_seq = -1
+
+    def takes_pose(self, pose):
+        return pose.agent == self.i and pose.seq > self.last_seq
+
+    def on_pose(self, now, pose):
+        self.calls.append(("pose", pose.seq))
+        if self._on_pose is not None:
+            self._on_pose()
+
+    def on_reply(self, now, req_id, msg):
+        self.calls.append(("reply", req_id, msg))
+
+    def on_vehicle(self, now, status):
+        self.calls.append(("vehicle", status.agent))
+
+    def on_neighbour_vehicle(self, now, status):
+        self.calls.append(("neighbour_vehicle", status.agent))
+
+    def on_neighbour(self, now, alive):
+        self.calls.append(("neighbour", alive))
+
+    def next_wakeup(self, now):
+        return now + 1.0
+
+    def tick(self, now):
+        self.calls.append(("tick",))
+
+    def metrics(self):
+        return {}
+
+
+class _Transport:
+    def __init__(self):
+        self.events, self.clock_asks = [], []
+
+    def publish_event(self, msg):
+        self.events.append((msg.kind, msg.detail))
+
+    def request_clock(self, sent):
+        self.clock_asks.append(sent)
+
+
+def _process(shell=None, tracked=None):
+    cfg = load_config(None, {"fleet.name": '"f"'})
+    inbox, transport = Inbox(), _Transport()
+    shell = shell or _Shell()
+    proc = AgentProcess(
+        cfg, shell, transport, inbox, _Clock(), Recording(Path("."), "a", None), tracked
+    )
+    return proc, shell, transport, inbox
+
+
+def test_cloud_replies_reach_the_shell_through_the_inbox_and_junk_is_counted():
+    proc, shell, _, inbox = _process()
     row = CloudRow(3, 1.0, (1.0, 0.0), 0.5, 1.5)
-    for data in (b"junk", wire.encode(wire.CloudReply(7, row)), wire.encode(row)):
-        handler.callback(_Sample(data))
-    refusal = wire.CloudReply(8, wire.ErrorReply("forbidden", "not yours"))
-    handler.callback(_Sample(wire.encode(refusal)))
-    assert transport.bad_replies == 2  # the junk, and a row that is not a CloudReply
-    assert inbox.get_nowait() == ("reply", 7, row)
-    assert inbox.get_nowait() == ("reply", 8, None)  # a refusal reaches the shell as None
-    assert inbox.empty()
+    on_reply = inbox.sink("reply")
+    for data in (
+        b"junk",
+        wire.encode(wire.CloudReply(7, row)),
+        wire.encode(row),
+        wire.encode(wire.CloudReply(8, wire.ErrorReply("forbidden", "not yours"))),
+    ):
+        on_reply(_Sample(data))
+    assert shell.calls == []  # nothing reaches the shell in Zenoh's callback
+    proc.serve(inbox.drain(), 1.0)
+    assert shell.calls == [("reply", 7, row), ("reply", 8, None)]  # a refusal is no answer
+    assert proc.bad_replies == 2  # the junk, and a row that is not a CloudReply
+    waits = proc.metrics(None)["reply_wait_ms"]  # from Zenoh's callback to the shell
+    assert len(proc.reply_waits) == 2 and 0.0 < waits["p50"] <= waits["max"] < 1e3
 
 
-def test_channel_replies_go_to_the_serving_hook_in_zenohs_callback():
-    """With ``serve_reply`` set (the agent's loop sets it), a channel reply is handed over in
-    Zenoh's callback itself, not queued for the loop; junk is still counted and dropped."""
-    inbox = queue.SimpleQueue()
-    session = _Session()
-    transport = ZenohTransport(session, wire.prefix("f"), 2, inbox, 0.25, "channel")
-    served = []
-    transport.serve_reply = lambda req, body: served.append((req, body))
-    handler = session.subscribers[wire.reply_key(wire.prefix("f"), 2)]
-    ack = wire.WriteAck(2, 1.0, True, "stored")
-    handler.callback(_Sample(wire.encode(wire.CloudReply(9, ack))))
-    handler.callback(_Sample(b"junk"))
-    handler.callback(_Sample(wire.encode(wire.CloudReply(10, wire.ErrorReply("stale", "old")))))
-    assert served == [(9, ack), (10, None)]
-    assert transport.bad_replies == 1
-    assert inbox.empty()
+def test_of_the_poses_waiting_together_the_newest_is_handled_and_junk_is_counted():
+    proc, shell, _, inbox = _process()
+    on_pose = inbox.sink("pose")
+    for seq in (1, 3, 2):
+        on_pose(_Sample(wire.encode(wire.Pose(2, 0.01 * seq, 1.0, 0.0, 0.5, seq))))
+    on_pose(_Sample(b"junk"))
+    proc.serve(inbox.drain(), 1.0)
+    assert shell.calls == [("pose", 3)]
+    assert proc.superseded == 2 and proc.bad_inputs == 1
+
+
+def _status(agent, mode="OFFBOARD", t=1.0):
+    return wire.encode(wire.VehicleStatus(agent, t, True, mode, True, 0, 0, 0, "fresh", 0.0))
+
+
+def test_statuses_reach_the_shell_only_when_they_say_something_new():
+    proc, shell, transport, inbox = _process()  # agent 2, its neighbour 3
+    own, nb = inbox.sink("status", wake=False), inbox.sink("neighbour_status", wake=False)
+    for data in (_status(2), _status(2, t=2.0), _status(2, mode="POSCTL"), _status(3)):
+        own(_Sample(data))
+    nb(_Sample(_status(3)))
+    nb(_Sample(_status(3, t=2.0)))
+    proc.serve(inbox.drain(), 1.0)
+    assert shell.calls == [("vehicle", 2), ("vehicle", 2), ("neighbour_vehicle", 3)]
+    assert proc.bad_inputs == 1  # agent 3's status on agent 2's key
+    assert {k: f.unchanged for k, f in proc.filters.items()} == {"status": 1, "neighbour_status": 1}
+    assert [kind for kind, _ in transport.events] == ["vehicle", "vehicle"]  # mode changed
+
+
+def test_the_neighbours_liveliness_reaches_the_shell_with_an_event():
+    import zenoh
+
+    proc, shell, transport, inbox = _process()
+    alive = inbox.sink("alive")
+    alive(_Sample(b"", zenoh.SampleKind.PUT))
+    alive(_Sample(b"", zenoh.SampleKind.DELETE))
+    proc.serve(inbox.drain(), 1.0)
+    assert shell.calls == [("neighbour", True), ("neighbour", False)]
+    assert transport.events == [("neighbour_joined", "agent 3"), ("neighbour_left", "agent 3")]
+
+
+def test_a_bearing_reply_reaches_the_shell_as_the_bearing_or_none():
+    proc, shell, _, inbox = _process()
+    bearing = wire.Bearing(2, 1.0, 0.6, 0.8)
+    inbox.put("bearing", (5, _Reply(wire.encode(bearing))))
+    inbox.put("bearing", (6, _Reply(b"junk")))
+    inbox.put("bearing", (7, type("Err", (), {"ok": None})()))
+    proc.serve(inbox.drain(), 1.0)
+    assert shell.calls == [("reply", 5, bearing), ("reply", 6, None), ("reply", 7, None)]
+
+
+def test_the_loop_serves_an_input_ticks_once_and_stops_when_asked():
+    inbox_of = {}
+    shell = _Shell(on_pose=lambda: inbox_of["box"].request_stop())
+    proc, _, _, inbox = _process(shell)
+    inbox_of["box"] = inbox
+    inbox.sink("pose")(_Sample(wire.encode(wire.Pose(2, 0.5, 1.0, 0.0, 0.5, 1))))
+    proc.run()  # returns: the pose asked for the stop
+    assert shell.calls == [("pose", 1), ("tick",)]
+
+
+def test_a_round_trip_in_flight_reaches_the_tracked_clock():
+    from agent.clock_sync import ClockTracker
+
+    local = _Clock()
+    tracked = TrackedClock(local, ClockTracker(None, [], 0.02, 0.002))
+    proc, _, transport, inbox = _process(tracked=tracked)
+    proc._next_resync = 0.0  # due
+    proc._resync()
+    assert transport.clock_asks == [100.0]
+    inbox.put("clock", (100.0, _Reply(wire.encode(wire.ClockReading(100.0025)))))
+    local.t = 100.001  # received at once: a round trip of 1 ms, the world 2 ms ahead
+    proc.serve(inbox.drain(), 1.0)
+    tr = tracked.tracker
+    assert tr.accepted == 1 and tr.target == pytest.approx(0.002, abs=1e-4)
 
 
 def test_the_tracked_clock_follows_the_world_without_a_jump():
     """An agent whose start-up round trips were slow (offset 4 ms off) reads the world's
     clock in flight; its mission time moves to the world's at the slew rate, never back."""
     from agent.clock_sync import ClockSample, ClockTracker, estimate
-    from agent.process import TrackedClock
 
     class Local:  # the agent's own clock, advanced by the test
         t = 100.0

@@ -130,18 +130,29 @@ class Unreachable:
 
 
 def fleet(rule="B", cloud_link=None, latency=0.002, seed=1, copies=1, min_separation=0.0):
-    p = ControlParams(n=5, d_star=1.0, kappa=1.0, alpha=0.5, rule=rule,
-                      min_separation=min_separation)
+    p = ControlParams(
+        n=5, d_star=1.0, kappa=1.0, alpha=0.5, rule=rule, min_separation=min_separation
+    )
     pos = off_circle_positions(np.random.default_rng(seed), TARGET, 5, 1.5, 3.0)
     net = FakeNet(p, pos, latency)
     for i in range(1, 6):
         links = None
         if cloud_link is not None:
-            links = (LinkModel(cloud_link, np.random.default_rng([seed, i, 0])),
-                     LinkModel(cloud_link, np.random.default_rng([seed, i, 1])))
-        net.shells.append(AgentShell(i, p, net.transport(i), request_timeout=0.25,
-                                     control_period=0.02, cloud_link=links,
-                                     request_copies=copies))
+            links = (
+                LinkModel(cloud_link, np.random.default_rng([seed, i, 0])),
+                LinkModel(cloud_link, np.random.default_rng([seed, i, 1])),
+            )
+        net.shells.append(
+            AgentShell(
+                i,
+                p,
+                net.transport(i),
+                request_timeout=0.25,
+                control_period=0.02,
+                cloud_link=links,
+                request_copies=copies,
+            )
+        )
     return net
 
 
@@ -212,14 +223,12 @@ def test_requests_are_duplicated_only_after_a_loss_and_the_first_answer_counts()
 
 
 def test_duplicated_requests_keep_the_ring_from_winding_up_under_loss_and_delay():
-    """20 % loss on each leg and 50 +- 20 ms (the fault suite's cloud_loss): with single requests
-    most seeds wind up (docs/FAULTS.md, section 1); with two copies after a loss and the
-    separation guard every seed forms with winding 1 (8 of 8 on this harness when written)."""
+    """20 % loss on each leg and 50 +- 20 ms (the fault suite's cloud_loss): with two copies
+    after a loss and the separation guard every seed forms with winding 1."""
     lossy = LinkModelConfig(delay_s=0.05, jitter="uniform", jitter_scale_s=0.02, loss_p=0.2)
     formed = []
     for seed in (1, 2, 3, 4):
-        net = fleet("B", cloud_link=lossy, seed=seed, copies=2,
-                    min_separation=0.15 * TWO_PI / 5)
+        net = fleet("B", cloud_link=lossy, seed=seed, copies=2, min_separation=0.15 * TWO_PI / 5)
         net.run(30.0)
         tail = []
         for k in range(10):
@@ -235,14 +244,18 @@ def test_bursts_of_lost_requests_do_not_wind_the_ring_up():
     bad->good 0.25 per message, ~17 % loss in bursts of 4) and 50 +- 20 ms.  Copies of a request
     fall in the same burst, so an agent can be blind for seconds and fly past its neighbour.
     With four copies and the guard's unwrapping of beta_hat (an agent found past its neighbour
-    holds until it has passed again) these seeds form with winding 1; with four copies and no
-    unwrapping each of them winds up, and with two copies 14 of seeds 1-24 did (when written)."""
-    bursts = LinkModelConfig(delay_s=0.05, jitter="uniform", jitter_scale_s=0.02,
-                             p_good_to_bad=0.05, p_bad_to_good=0.25, loss_in_good=0.0,
-                             loss_in_bad=1.0)
+    holds until it has passed again) these seeds form with winding 1."""
+    bursts = LinkModelConfig(
+        delay_s=0.05,
+        jitter="uniform",
+        jitter_scale_s=0.02,
+        p_good_to_bad=0.05,
+        p_bad_to_good=0.25,
+        loss_in_good=0.0,
+        loss_in_bad=1.0,
+    )
     for seed in (6, 16, 23):
-        net = fleet("B", cloud_link=bursts, seed=seed, copies=4,
-                    min_separation=0.15 * TWO_PI / 5)
+        net = fleet("B", cloud_link=bursts, seed=seed, copies=4, min_separation=0.15 * TWO_PI / 5)
         net.run(30.0)
         tail = []
         for k in range(10):
@@ -255,13 +268,15 @@ def test_bursts_of_lost_requests_do_not_wind_the_ring_up():
 
 def _noisy_rate(rule, noise_band):
     """Fleet access rate over 40-60 s with 1 cm of white noise on every pose (seed 1)."""
-    p = ControlParams(n=5, d_star=1.0, kappa=1.0, alpha=0.5, rule=rule,
-                      rule_c=RuleCParams(noise_band=noise_band))
+    p = ControlParams(
+        n=5, d_star=1.0, kappa=1.0, alpha=0.5, rule=rule, rule_c=RuleCParams(noise_band=noise_band)
+    )
     pos = off_circle_positions(np.random.default_rng(1), TARGET, 5, 1.5, 3.0)
     net = FakeNet(p, pos, pose_noise=0.01, seed=1)
     for i in range(1, 6):
-        net.shells.append(AgentShell(i, p, net.transport(i), request_timeout=0.25,
-                                     control_period=0.02))
+        net.shells.append(
+            AgentShell(i, p, net.transport(i), request_timeout=0.25, control_period=0.02)
+        )
     net.run(60.0)
     assert round(sum(net.angles()) / TWO_PI) == 1
     assert max(abs(b - TWO_PI / 5) for b in net.angles()) < 0.1 * TWO_PI / 5
@@ -272,8 +287,7 @@ def _noisy_rate(rule, noise_band):
 
 def test_rule_c_raises_its_dead_band_above_the_pose_noise():
     """With 1 cm of pose noise β̂ is noisy by ~0.014 rad, above Rule C's fixed dead band: the
-    rule would never enter it and access faster than Rule B (12 Hz against 6.8 when written).
-    The dead band raised to noise_band stds (C5') brings it below Rule B's rate (5.1 Hz)."""
+    rule would never enter it and access faster than Rule B.  The dead band raised to noise_band stds (C5') brings it below Rule B's rate (5.1 Hz)."""
     rate_b = _noisy_rate("B", 0.0)
     assert rate_b == pytest.approx(1.0 * (0.5 + TWO_PI / 5) / (TWO_PI / 5) * 5, rel=0.05)
     assert _noisy_rate("C", 0.0) > 1.5 * rate_b
@@ -478,20 +492,28 @@ def test_a_restarted_agent_numbers_its_commands_above_its_predecessor():
 
 def _off_circle_six(fresh_bearing, seed=1):
     """N = 6 from seed 1 of the simulator's off-circle draw, the paper's VII-B gains, the
-    separation guard on: the exact simulator winds this ring up (docs/REPRODUCTION.md)."""
+    separation guard on: the exact simulator winds this ring up."""
     n = 6
-    p = ControlParams(n=n, d_star=1.0, kappa=0.2, alpha=0.4, rule="B",
-                      min_separation=0.15 * 2 * math.pi / n, fresh_bearing=fresh_bearing)
+    p = ControlParams(
+        n=n,
+        d_star=1.0,
+        kappa=0.2,
+        alpha=0.4,
+        rule="B",
+        min_separation=0.15 * 2 * math.pi / n,
+        fresh_bearing=fresh_bearing,
+    )
     pos = off_circle_positions(np.random.default_rng(seed), TARGET, n, 1.5, 3.0)
     net = FakeNet(p, pos)
     for i in range(1, n + 1):
-        net.shells.append(AgentShell(i, p, net.transport(i), request_timeout=0.25,
-                                     control_period=0.02))
+        net.shells.append(
+            AgentShell(i, p, net.transport(i), request_timeout=0.25, control_period=0.02)
+        )
     return net
 
 
 def closest(net):
-    return min(math.dist(a, b) for k, a in enumerate(net.y) for b in net.y[k + 1:])
+    return min(math.dist(a, b) for k, a in enumerate(net.y) for b in net.y[k + 1 :])
 
 
 def test_off_the_circle_a_bearing_measured_at_each_access_keeps_the_ring_in_order():
@@ -585,8 +607,18 @@ def _status_script(net, filtered):
         held = agent == 3 and 12.0 <= t < 13.0
         link = not (agent == 4 and 11.0 <= t < 11.5)
         since = 12.0 if held else (13.0 if agent == 3 and t >= 13.0 else 0.0)
-        return wire.VehicleStatus(agent, t, True, "OFFBOARD", link, k, k // 3, k // 10,
-                                  "holding" if held else "fresh", since)
+        return wire.VehicleStatus(
+            agent,
+            t,
+            True,
+            "OFFBOARD",
+            link,
+            k,
+            k // 3,
+            k // 10,
+            "holding" if held else "fresh",
+            since,
+        )
 
     k = 0
     while net.now < 15.0:
@@ -602,8 +634,8 @@ def _status_script(net, filtered):
     return events, filters
 
 
-def test_statuses_left_in_zenohs_callback_change_nothing_the_shell_does():
-    """The agent process drops, in Zenoh's callback, a status that repeats the last one in
+def test_statuses_the_filter_drops_change_nothing_the_shell_does():
+    """The agent process drops, before its shell, a status that repeats the last one in
     what the shell decides from; a flight fed every status and one fed only the filtered ones
     end the same, event for event and row for row."""
     runs = []
@@ -618,7 +650,10 @@ def test_statuses_left_in_zenohs_callback_change_nothing_the_shell_does():
     assert any(e.kind == "vehicle_held" for e in ev_all[4])
     for a, b in zip(every.shells, some.shells, strict=True):
         assert (a.core.tau, a.core.omega, tuple(a.core.x_hat)) == (
-            b.core.tau, b.core.omega, tuple(b.core.x_hat))
+            b.core.tau,
+            b.core.omega,
+            tuple(b.core.x_hat),
+        )
         assert every.table.get(a.i) == some.table.get(b.i)
     left_out = sum(f.unchanged for f in filters.values())
     assert left_out > 0.9 * 5 * 10 * 2 * 5  # 5 s, 10/s, two streams, 5 agents: nearly all
@@ -628,16 +663,16 @@ def test_a_bearing_measured_before_the_first_pose_after_a_cut_goes_with_that_pos
     """Agent 3 cut off for 3 s, its vehicle held by its radio where it stood.  When its link
     comes back, its radio's status gets through first and brings its access forward; the
     bearing it asks for first is measured before the first pose after the cut reaches it (the
-    mocap stream resumes later: a CI run of the ``agent_netns`` fault).  Paired with the pose
-    before the cut, dead-reckoned along commands its vehicle never flew, x̂ and the row it
-    uploaded were ~0.4 m off, the row put it behind agent 2, and agent 2 overtook it (the
-    ring wound twice).  Paired with the pose just after, x̂ is (9a) from where it stands."""
+    mocap stream resumes later).  Paired with the pose before the cut, dead-reckoned along
+    commands its vehicle never flew, x̂ and the row it uploads would be far off; paired with
+    the pose just after, x̂ is (9a) from where it stands."""
     p = ControlParams(n=5, d_star=1.0, kappa=1.0, alpha=0.5, rule="B", fresh_bearing=True)
     pos = off_circle_positions(np.random.default_rng(1), TARGET, 5, 1.5, 3.0)
     net = FakeNet(p, pos)
     for i in range(1, 6):
-        net.shells.append(AgentShell(i, p, net.transport(i), request_timeout=0.25,
-                                     control_period=0.02))
+        net.shells.append(
+            AgentShell(i, p, net.transport(i), request_timeout=0.25, control_period=0.02)
+        )
     net.run(20.0)
     cut_off = net.shells[2]
     assert math.hypot(*cut_off.core.x_hat) < 0.02  # formed: x̂ on the target
@@ -663,8 +698,9 @@ def test_a_bearing_measured_before_the_first_pose_after_a_cut_goes_with_that_pos
     held_at = tuple(net.y[2])
     net.bearing_latency = 0.03  # answered after the first poses after the cut
     net.shells[2] = PosesLater(net.now + 0.01)
-    cut_off.on_vehicle(net.now, wire.VehicleStatus(3, net.now, True, "OFFBOARD", True, 0, 0, 0,
-                                                   "holding", 20.3))
+    cut_off.on_vehicle(
+        net.now, wire.VehicleStatus(3, net.now, True, "OFFBOARD", True, 0, 0, 0, "holding", 20.3)
+    )
     measured, backdated = cut_off.core.counters.measurements, cut_off.counters.bearings_backdated
     while cut_off.core.counters.measurements == measured and net.now < 23.2:
         net.run(net.now + net.dt)

@@ -21,8 +21,12 @@ def agent(min_separation=BETA_MIN, guard_lead=0.0, **kw):
     a = AgentCore(
         1,
         ControlParams(
-            n=5, kappa=KAPPA, alpha=ALPHA, min_separation=min_separation,
-            guard_lead=guard_lead, **kw,
+            n=5,
+            kappa=KAPPA,
+            alpha=ALPHA,
+            min_separation=min_separation,
+            guard_lead=guard_lead,
+            **kw,
         ),
     )
     y = on_circle(0.0)
