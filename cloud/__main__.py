@@ -5,38 +5,39 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Final, get_args, get_type_hints
 
 from cloud import service
 from deploy.base import zenoh_runtime
+from deploy.base.config import QosSection
 from deploy.base.security import CLOUD
 from deploy.base.session import client_config, security_of
 
 DESCRIPTION = """\
-Serve Table I of the paper (one row per agent: tau, phi_hat, omega, tau_next) as a Zenoh
-storage under circumnav/<fleet>, persisted in a SQLite file (WAL; see --durability).
+Serve Table I of the paper (one row per agent: tau, phi_hat, omega, tau_next) for the fleet
+under circumnav/<fleet>, persisted in a SQLite file (WAL; see --durability).
 
-Keys: get circumnav/<fleet>/cloud/row/<i> (or row/*) returns the stored rows, or NoRow for an
-agent that has not written yet; get circumnav/<fleet>/cloud/write/<i> with an encoded row as
-payload stores it ("the newest tau wins") and replies a WriteAck once the row is on disk; a
-put on cloud/row/<i> is an unacknowledged write. The process runs as a Zenoh client of the
-router at --connect (multicast scouting off), declares the liveliness token
-circumnav/<fleet>/alive/cloud/main, publishes its counters on
+The agents' access channel, their one protocol with the cloud: a RowRequest (read a row) or a
+RowUpload (write the own row) published on circumnav/<fleet>/cloud/req/<i> is answered on
+circumnav/<fleet>/cloud/rep/<i> by a CloudReply with the request's number: the row or NoRow,
+or the WriteAck ("the newest tau wins") once the row is on disk. Agent i reads only its own
+row and its neighbour's (i mod N + 1) and writes only its own. With --access-listen the
+channel is served on a direct link: the cloud also listens there (as a Zenoh router of its
+own) and the agents connect to it, one router hop less. With --secrets as well, that link
+accepts only the agents' credentials (a tls/ ENDPOINT: with the link's own certificate) and
+lets agent i publish only cloud/req/<i> and hear only cloud/rep/<i>. The reply publishers use
+Zenoh's express flag and --qos-priority (zenoh.qos in a deployment's TOML).
+
+For observers (circumnav status, tools): get circumnav/<fleet>/cloud/row/<i> (or row/*)
+returns the stored rows, or NoRow for an agent that has not written yet; nothing writes there.
+
+The process runs as a Zenoh client of the router at --connect (multicast scouting off),
+declares the liveliness token circumnav/<fleet>/alive/cloud/main, publishes its counters on
 circumnav/<fleet>/metrics/cloud/main every --metrics-period seconds, and stops cleanly on
 SIGINT or SIGTERM. On start it serves every row committed to --db by an earlier run.
-
-The agents' access channel: a RowRequest or RowUpload published on
-circumnav/<fleet>/cloud/req/<i> is answered on circumnav/<fleet>/cloud/rep/<i> (same rules, same
-store). With --access-listen the channel is served on a direct link: the cloud also listens
-there (as a Zenoh router of its own) and the agents connect to it, one router hop less. With
---secrets as well, that link accepts only the agents' credentials (a tls/ ENDPOINT: with the
-link's own certificate) and lets agent i publish only cloud/req/<i> and hear only
-cloud/rep/<i>.
-
-With --fast-host (the fast path, fastpath.enabled and fastpath.cloud in a deployment's TOML)
-the channel is also served as UDP datagrams on a port bound on that host and published on
-circumnav/<fleet>/fast/cloud: each datagram a FastRequest (the asker and its RowRequest or
-RowUpload), answered by a CloudReply datagram to its source. Datagrams are not authenticated.
 """
+
+PRIORITIES: Final = get_args(get_type_hints(QosSection)["priority"])
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
@@ -62,11 +63,18 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         help="serve the agents' access channel on a direct link listening here, repeatable "
         "(cloud.listen; default: through the router)",
     )
+    default = QosSection()
     parser.add_argument(
-        "--fast-host",
-        metavar="HOST",
-        help="also serve the access channel as UDP datagrams on a port bound on HOST and "
-        "advertised on circumnav/<fleet>/fast/cloud (fastpath.cloud; default: Zenoh only)",
+        "--qos-express",
+        action=argparse.BooleanOptionalAction,
+        default=default.express,
+        help="send each reply at once, unbatched (zenoh.qos.express; default on)",
+    )
+    parser.add_argument(
+        "--qos-priority",
+        choices=PRIORITIES,
+        default=default.priority,
+        help=f"Zenoh priority of the replies (zenoh.qos.priority; default {default.priority})",
     )
     parser.add_argument(
         "--ready-file",
@@ -114,9 +122,6 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     if args.n < 1:
         parser.error(f"--n must be >= 1, got {args.n}")
-    if args.fast_host is not None and args.secrets is not None:
-        parser.error("--fast-host with --secrets: the fast path's datagrams are not "
-                     "authenticated (docs/SECURITY.md)")
     if args.metrics_period <= 0:
         parser.error(f"--metrics-period must be > 0, got {args.metrics_period}")
     return args
@@ -139,7 +144,7 @@ def run(argv: Sequence[str] | None = None) -> int:
         access_listen=tuple(args.access_listen or ()),
         mission=args.epoch,
         secrets=args.secrets,
-        fast_host=args.fast_host,
+        qos=QosSection(express=args.qos_express, priority=args.qos_priority),
     )
     conf = client_config(args.connect or ["tcp/127.0.0.1:7447"], security_of(args, CLOUD))
     return service.main(conf, settings)

@@ -1,39 +1,33 @@
-"""The cloud repository process: a Zenoh storage of Table I backed by SQLite.
+"""The cloud repository process: Table I behind Zenoh, backed by SQLite.
 
 Two layers:
 
-* :class:`Repository` answers requests given as plain strings and bytes (no Zenoh): reads of
-  rows, acknowledged writes, unacknowledged puts. It validates through :mod:`deploy.base.wire` and
-  :class:`cloud.table.RowTable`, writes through :class:`cloud.store.RowStore` *before* it
-  builds the acknowledgement, logs every access and counts every rejection.
-* :func:`main` is the Zenoh shell. The agents' access channel is served in Zenoh's own
-  callback: no hand-off to a Python thread, whose wake-ups cost two thread switches per
-  request (docs/RUNTIME.md). The queryables' and the puts' callbacks enqueue into a Python
-  inbox that one loop drains, with a group commit per batch; it also publishes the counters
-  every ``metrics_period`` and feeds the recording. One lock makes the two take turns with
-  the repository (and its SQLite connection).
+* :class:`Repository` answers requests given as plain strings and bytes (no Zenoh): the
+  agents' access requests and the observers' row reads.  It validates through
+  :mod:`deploy.base.wire` and :class:`cloud.table.RowTable`, writes through
+  :class:`cloud.store.RowStore`, logs every access and counts every rejection.
+* :class:`Cloud` is the process's shell, one handler per input (an access request, a row
+  query, the metrics tick); :func:`main` opens the sessions around it.  Zenoh's callbacks only
+  enqueue into one :class:`deploy.base.inbox.Inbox`; one loop drains it, hands each input to
+  its handler, commits the rows the batch accepted in one transaction (group commit) and only
+  then sends the batch's replies, in arrival order: nothing is acknowledged, or served,
+  before it is on disk.
 
 Key space (see :mod:`deploy.base.wire`, ``p = prefix(fleet)``):
 
-* queryable ``{p}/cloud/row/*``: one reply per agent of the fleet whose row key intersects the
-  query: the stored ``CloudRow``, or ``NoRow(i)``. A query that names no agent of the fleet
-  gets an ``ErrorReply("bad_agent")``.
-* queryable ``{p}/cloud/write/*``: the query payload is a ``CloudRow``; the reply is a
-  ``WriteAck`` sent after the commit, or an ``ErrorReply`` (reply_err) for junk.
-* subscriber ``{p}/cloud/row/*``: unacknowledged writes, same rules.
 * subscriber ``{p}/cloud/req/*`` and publishers ``{p}/cloud/rep/{i}``: the agents' access
-  channel.  A ``RowRequest`` or ``RowUpload`` on ``req/i`` is answered by a ``CloudReply`` on
-  ``rep/i`` with the request's number, once its row is committed: the same rules, store
-  and access log as the queryables, at one Zenoh message each way.  On ``req/i`` only rows i
-  and i mod N + 1 are served (``ErrorReply("forbidden")`` otherwise).  With
-  ``Settings.access_listen`` the channel is served on a second session, in router mode,
-  listening there: the agents connect to it directly (no router hop; with the deployment's
-  credentials it checks theirs and enforces its own access control, docs/SECURITY.md);
-  otherwise on the main session, through the router.
-* with ``Settings.fast_host`` (the fast path): the same channel as datagrams, each a
-  ``FastRequest`` answered by a ``CloudReply`` datagram to its source, served in a thread of
-  its own that blocks on the socket; the address is published on ``{p}/fast/cloud`` at start
-  and once a second (:mod:`deploy.base.fastpath`).
+  channel, their one protocol with the cloud.  A ``RowRequest`` or ``RowUpload`` on ``req/i``
+  is answered by a ``CloudReply`` on ``rep/i`` with the request's number, once its row is
+  committed.  On ``req/i`` only rows i and i mod N + 1 are served (``ErrorReply("forbidden")``
+  otherwise) and only row i is stored (``WriteAck(..., "key_mismatch")`` otherwise); junk
+  (no request number to answer) is counted and logged.  With ``Settings.access_listen`` the
+  channel is served on a second session, in router mode, listening there: the agents connect
+  to it directly (with the deployment's credentials it checks theirs and enforces its own
+  access control, docs/SECURITY.md); otherwise on the main session, through the router.  The
+  reply publishers are declared with the fleet's ``zenoh.qos`` (:mod:`deploy.base.qos`).
+* queryable ``{p}/cloud/row/*``, read-only, for observers: one reply per agent of the fleet
+  whose row key intersects the query: the stored ``CloudRow``, or ``NoRow(i)``.  A query that
+  names no agent of the fleet gets an ``ErrorReply("bad_agent")`` (reply_err).
 * liveliness token ``{p}/alive/cloud/main``; metrics on ``{p}/metrics/cloud/main``.
 """
 
@@ -42,14 +36,13 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import queue
 import signal
 import sys
-import threading
 import time
 from collections import Counter
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from types import FrameType
 from typing import Any, Final
@@ -59,7 +52,10 @@ import zenoh
 from agent.core.row import CloudRow
 from cloud.store import RowStore
 from cloud.table import Reject, RowTable
-from deploy.base import fastpath, wire
+from deploy.base import wire
+from deploy.base.config import QosSection
+from deploy.base.inbox import Inbox, Item
+from deploy.base.qos import declare_publisher
 from deploy.base.recording import Recording
 from deploy.base.session import direct, open_session
 from deploy.launch.router import router_config
@@ -67,10 +63,9 @@ from deploy.launch.router import router_config
 ROLE: Final = "cloud"
 NAME: Final = "main"
 MAX_BATCH: Final = 64
-"""Requests handled per group commit at most."""
+"""Inputs handled per group commit at most."""
 MAX_BACKLOG: Final = 4096
-"""Queries and puts waiting in the inbox beyond which new ones are dropped (and counted); the
-access channel has no backlog of ours: its requests are served as Zenoh delivers them."""
+"""Inputs waiting in the inbox beyond which new ones are dropped (and counted)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -94,9 +89,7 @@ class Settings:
         secrets: the deployment's credentials folder (:mod:`deploy.base.security`): the direct
             link then checks the agents' credentials and enforces its access control; None:
             it checks nothing.
-        fast_host: with the fast path (``fastpath.enabled`` and ``fastpath.cloud``): the
-            access channel is also served as datagrams on a UDP port bound there, advertised
-            on ``{p}/fast/cloud`` (:mod:`deploy.base.fastpath`); None: Zenoh only.
+        qos: Zenoh's express / priority of the reply publishers (``zenoh.qos``).
     """
 
     fleet: str
@@ -111,7 +104,7 @@ class Settings:
     access_listen: tuple[str, ...] = ()
     mission: float | None = None
     secrets: Path | None = None
-    fast_host: str | None = None
+    qos: QosSection = field(default_factory=QosSection)
 
 
 @dataclass(frozen=True, slots=True)
@@ -146,8 +139,6 @@ class Repository:
         self._p = p
         self._table = table
         self._store = store
-        self._row_pattern = wire.row_key(p, "*")
-        self._write_pattern = wire.write_key(p, "*")
         self._request_pattern = wire.request_key(p, "*")
         self._counts: Counter[str] = Counter()
         self._commit_max_s = 0.0
@@ -195,15 +186,6 @@ class Repository:
             return _error(exc)
         return replies
 
-    def write(self, key: str, payload: bytes | None) -> Reply | ErrorOut:
-        """Acknowledged write of the row in ``payload`` on the concrete key ``key``."""
-        decoded = self._decode(key, self._write_pattern, payload)
-        if isinstance(decoded, wire.WireError):
-            return _error(decoded)
-        ack = self._store_row(*decoded)
-        self._counts["acks"] += 1
-        return Reply(key, wire.encode(ack))
-
     def request(self, key: str, payload: bytes | None) -> tuple[int, bytes] | None:
         """A request on agent i's access channel (``key`` = ``req/i``): (i, the encoded
         ``CloudReply`` to publish on ``rep/i``), or None for junk (counted and logged; there is
@@ -219,18 +201,6 @@ class Repository:
             self._reject("?", None, None, exc.reason)
             return None
         return asker, self._answer(asker, msg)
-
-    def datagram(self, payload: bytes) -> bytes | None:
-        """A ``FastRequest`` datagram of the fast path (``fastpath.cloud``): the encoded
-        ``CloudReply`` to send back to its source, by the rules of :meth:`request` for agent
-        ``asker``'s channel; None for junk (counted and logged, as there)."""
-        try:
-            msg = wire.decode(payload, wire.FastRequest)
-        except wire.WireError as exc:
-            self._reject("?", None, None, exc.reason)
-            return None
-        self._counts["datagrams"] += 1
-        return self._answer(msg.asker, msg.request)
 
     def _answer(self, asker: int, msg: wire.RowRequest | wire.RowUpload) -> bytes:
         """The encoded ``CloudReply`` to agent ``asker``'s request ``msg``."""
@@ -252,29 +222,13 @@ class Repository:
             return wire.encode(wire.CloudReply(msg.req, refusal))
         return wire.encode_cloud_reply(msg.req, self._served(msg.agent, who))
 
-    def put(self, key: str, payload: bytes | None) -> wire.WriteAck | None:
-        """Unacknowledged write (a Zenoh put on a row key); ``payload`` None for a delete.
-
-        Returns the verdict that an acknowledged write would have carried, or None for junk.
-        """
-        if payload is None:
-            self._reject("?", None, None, "delete")
-            return None
-        decoded = self._decode(key, self._row_pattern, payload)
-        if isinstance(decoded, wire.WireError):
-            return None
-        self._counts["puts"] += 1
-        return self._store_row(*decoded)
-
     def counters(self) -> dict[str, wire.MetricValue]:
         """Counters of the table (``accepted``, ``duplicates``, ``rejected.<reason>``) merged
-        with this layer's: ``reads`` (rows served), ``no_rows``, ``acks`` (WriteAck replies,
-        any verdict), ``puts`` (well-formed rows received by put), ``rejected.<wire reason>``,
-        ``rejected.key_mismatch``, ``rejected.delete``, ``datagrams`` (well-formed
-        ``FastRequest`` datagrams of the fast path); plus ``rows`` stored and
-        ``commit_ms_max``, the slowest SQLite commit so far [ms]."""
-        out: dict[str, wire.MetricValue] = {
-            "reads": 0, "no_rows": 0, "acks": 0, "puts": 0, "datagrams": 0}
+        with this layer's: ``reads`` (rows served), ``no_rows``, ``acks`` (``WriteAck``
+        replies to uploads, any verdict), ``rejected.<wire reason>``, ``rejected.forbidden``,
+        ``rejected.key_mismatch``; plus ``rows`` stored and ``commit_ms_max``, the slowest
+        SQLite commit so far [ms]."""
+        out: dict[str, wire.MetricValue] = {"reads": 0, "no_rows": 0, "acks": 0}
         out.update(self._table.counters())
         for name, count in self._counts.items():
             out[name] = int(out.get(name, 0)) + count
@@ -315,19 +269,6 @@ class Repository:
         self._store.log_access(who, "write", agent, row.tau, reason)
         return wire.WriteAck(agent, row.tau, True, reason)
 
-    def _decode(
-        self, key: str, pattern: str, payload: bytes | None
-    ) -> tuple[int, CloudRow] | wire.WireError:
-        """(agent of ``key``, row in ``payload``), or the WireError, counted and logged."""
-        agent: int | None = None
-        try:
-            agent = wire.agent_of_key(key, pattern)
-            return agent, wire.decode(payload if payload is not None else b"", CloudRow)
-        except wire.WireError as exc:
-            who = "?" if agent is None else f"agent/{agent}"
-            self._reject(who, agent, None, exc.reason)
-            return exc
-
     def _reject(self, who: str, agent: int | None, tau: float | None, reason: str) -> None:
         self._counts[f"rejected.{reason}"] += 1
         self._store.log_access(who, "reject", agent, tau, reason)
@@ -338,35 +279,7 @@ class Repository:
         return "?"
 
 
-# --------------------------------------------------------------------------- Zenoh shell
-
-_STOP: Final = ("stop", None, 0.0)
-
-
-class _Inbox:
-    """The one queue that the queryables' and the puts' Zenoh callbacks and the signal
-    handlers feed (``put`` is reentrant); each item carries the ``perf_counter`` instant it
-    arrived."""
-
-    def __init__(self) -> None:
-        self.items: queue.SimpleQueue[tuple[str, Any, float]] = queue.SimpleQueue()
-        self._lock = threading.Lock()
-        self.dropped = 0
-
-    def put(self, item: tuple[str, Any, float]) -> None:
-        self.items.put(item)
-
-    def sink(self, kind: str) -> Callable[[Any], None]:
-        def enqueue(item: Any) -> None:
-            if self.items.qsize() < MAX_BACKLOG:
-                self.put((kind, item, time.perf_counter()))
-                return
-            with self._lock:
-                self.dropped += 1
-            if isinstance(item, zenoh.Query):
-                item.drop()
-
-        return enqueue
+# --------------------------------------------------------------------------- the shell
 
 
 class ServiceTimes:
@@ -410,72 +323,118 @@ def _quantiles_ms(samples: list[float]) -> dict[str, float]:
     return {"serve_p50_ms": ms(0.5), "serve_p99_ms": ms(0.99), "serve_max_ms": ms(1.0)}
 
 
-def _send(query: zenoh.Query, out: list[Reply] | Reply | ErrorOut) -> bool:
-    try:
-        if isinstance(out, ErrorOut):
-            query.reply_err(out.payload)
-        else:
-            for reply in out if isinstance(out, list) else [out]:
-                query.reply(reply.key, reply.payload)
-    except zenoh.ZError:
-        return False
-    return True
+@dataclass(frozen=True, slots=True)
+class Outputs:
+    """Where the shell's messages go: ``reply(i, payload)`` publishes an encoded
+    ``CloudReply`` on ``rep/i`` (False: Zenoh refused it); ``metrics(payload)`` publishes the
+    encoded ``Metrics``."""
+
+    reply: Callable[[int, bytes], bool]
+    metrics: Callable[[bytes], None]
 
 
-class _Datagrams:
-    """The access channel as datagrams (``Settings.fast_host``): a thread blocks on a UDP
-    socket and serves each ``FastRequest`` under the repository's ``lock``, replying to the
-    datagram's source once the row is committed (:meth:`Repository.datagram`)."""
+class Cloud:
+    """The cloud's shell: the inbox's inputs into the :class:`Repository`, one handler each.
 
-    POLL_S: Final = 0.2  # how soon the thread sees :meth:`close`
+    Inputs are :class:`~deploy.base.inbox.Inbox` items of kind ``"request"`` (a Zenoh sample
+    on ``cloud/req/i``, :meth:`on_request`) and ``"read"`` (a Zenoh query on ``cloud/row/*``,
+    :meth:`on_read`); :meth:`on_tick` publishes the counters every ``metrics_period``; the
+    inbox's stop request ends :meth:`run`.  Each turn serves one batch (:meth:`serve`).
+    """
 
-    def __init__(self, host: str, repo: Repository, lock: threading.Lock,
-                 served: ServiceTimes) -> None:
-        try:
-            self.sock = fastpath.bind(host)
-        except OSError as exc:
-            raise SystemExit(f"cloud: error: cannot bind a UDP port on {host!r} for the fast "
-                             f"path (fastpath.host): {exc}") from None
-        self.sock.settimeout(self.POLL_S)
-        self.address = fastpath.address_of(self.sock)
-        self.advertiser: fastpath.Advertiser
-        self._repo, self._lock, self._served = repo, lock, served
-        self._done = threading.Event()
-        self.send_errors = 0
-        self._thread = threading.Thread(target=self._run, name="cloud-datagrams", daemon=True)
-        self._thread.start()
+    def __init__(
+        self,
+        settings: Settings,
+        repo: Repository,
+        store: RowStore,
+        inbox: Inbox,
+        out: Outputs,
+        rec: Recording | None = None,
+    ) -> None:
+        self._period = settings.metrics_period
+        self._repo, self._store, self._inbox, self._out, self._rec = repo, store, inbox, out, rec
+        self._handlers: dict[str, Callable[[Any, float], None]] = {
+            "request": self.on_request,
+            "read": self.on_read,
+        }
+        self._outbox: list[tuple[Callable[[], bool], float]] = []  # the batch's replies
+        self._next_tick = time.monotonic()
+        self.served = ServiceTimes()
+        self.failed_replies = 0
+        repo.keep_committed = rec is not None and rec.enabled
 
-    def advertise(self, put: Callable[[bytes], None]) -> None:
-        self.advertiser = fastpath.Advertiser(put, self.address)
-        self.advertiser.due(time.monotonic())
-
-    def _run(self) -> None:
-        recvfrom, sendto = self.sock.recvfrom, self.sock.sendto
-        while not self._done.is_set():
-            try:
-                payload, source = recvfrom(fastpath.MAX_DATAGRAM)
-            except TimeoutError:
+    def run(self) -> None:
+        """Serve until the inbox's stop is requested."""
+        while not self._inbox.stop:
+            now = time.monotonic()
+            if now >= self._next_tick:
+                self.on_tick(now)
                 continue
-            except OSError:  # closed
-                return
-            arrived = time.perf_counter()
-            with self._lock:
-                if self._done.is_set():
-                    return
-                reply = self._repo.datagram(payload)
-                if reply is None:
-                    continue
-                try:
-                    sendto(reply, source)
-                except OSError:  # the agent's socket gone: it retries by its own policy
-                    self.send_errors += 1
-                self._served.record(time.perf_counter() - arrived)
+            self._inbox.wait(self._next_tick - now)
+            self.serve(self._inbox.drain(MAX_BATCH))
 
-    def close(self) -> None:
-        """Stop serving (the thread ends within ``POLL_S``) and close the socket."""
-        self._done.set()
-        self._thread.join(2 * self.POLL_S + 1.0)
-        self.sock.close()
+    def serve(self, batch: list[Item]) -> None:
+        """Hand each input of ``batch`` to its handler, commit the rows they accepted in one
+        transaction, then send their replies in arrival order."""
+        if not batch:
+            return
+        self._repo.begin_batch()
+        for kind, item, arrived in batch:
+            self._handlers[kind](item, arrived)
+        self._repo.commit()  # before any reply: nothing is acknowledged before it is on disk
+        outbox, self._outbox = self._outbox, []
+        for send, arrived in outbox:
+            if not send():
+                self.failed_replies += 1
+            self.served.record(time.perf_counter() - arrived)
+        self.record()
+
+    def on_request(self, sample: Any, arrived: float) -> None:
+        """A ``RowRequest`` or ``RowUpload`` on agent i's access channel."""
+        answer = self._repo.request(str(sample.key_expr), sample.payload.to_bytes())
+        if answer is not None:  # junk has no request number to answer
+            self._outbox.append((partial(self._out.reply, *answer), arrived))
+
+    def on_read(self, query: Any, arrived: float) -> None:
+        """A get on ``cloud/row/*`` (``reader=i`` names the reader in the access log)."""
+        reader = query.parameters.get(wire.READER_PARAM)
+        out = self._repo.read(query.key_expr.intersects, reader)
+        self._outbox.append((partial(_answer_query, query, out), arrived))
+
+    def on_tick(self, now: float) -> None:
+        """Publish the counters, flush the access log, hand the committed rows over."""
+        values = self._repo.counters()
+        values.update(dropped=self._inbox.dropped, failed_replies=self.failed_replies)
+        values.update(self.served.snapshot())
+        self._store.flush()
+        self._out.metrics(wire.encode(wire.Metrics(ROLE, NAME, time.time(), values)))
+        self.record()
+        self._next_tick = max(self._next_tick + self._period, now)
+
+    def record(self) -> None:
+        """The committed rows into the recording, stamped with their writer's mission time."""
+        rows = self._repo.take_committed()
+        if not rows or self._rec is None:
+            return
+        for row in rows:
+            self._rec.series(row.tau, f"cloud/omega/{row.agent}", row.omega)
+            note = f"agent {row.agent}: tau_next={row.tau_next:.3f}"
+            self._rec.note(row.tau, "cloud/writes", note)
+        self._rec.send_due(max(row.tau for row in rows))
+
+
+def _answer_query(query: Any, out: list[Reply] | ErrorOut) -> bool:
+    """Send ``out`` to ``query`` and finalise it; False when Zenoh refused."""
+    with query:
+        try:
+            if isinstance(out, ErrorOut):
+                query.reply_err(out.payload)
+            else:
+                for reply in out:
+                    query.reply(reply.key, reply.payload)
+        except zenoh.ZError:
+            return False
+    return True
 
 
 def _write_ready(path: Path, info: dict[str, Any]) -> None:
@@ -503,10 +462,10 @@ def main(conf: zenoh.Config, settings: Settings) -> int:
     p = wire.prefix(settings.fleet)
     if settings.ready_file is not None:
         settings.ready_file.unlink(missing_ok=True)
-    inbox = _Inbox()
+    inbox = Inbox(MAX_BACKLOG)
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
-        inbox.put(_STOP)
+        inbox.request_stop()
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
@@ -515,8 +474,7 @@ def main(conf: zenoh.Config, settings: Settings) -> int:
         ) as store:
             if store.archived:
                 print(_archived_note(settings.db, store), file=sys.stderr, flush=True)
-            table = RowTable(settings.n, store.load_all())
-            repo = Repository(p, table, store)
+            repo = Repository(p, RowTable(settings.n, store.load_all()), store)
             rec = Recording(settings.run_dir or Path("."), "cloud", settings.recording_id)
             service: dict[str, float | int] = {}  # the requests' service times, once served
             try:
@@ -526,20 +484,25 @@ def main(conf: zenoh.Config, settings: Settings) -> int:
                     if settings.access_listen:
                         link = _open_access(settings.access_listen, settings.secrets)
                         channel = sessions.enter_context(link)
-                    service = _serve(session, channel, p, settings, repo, store, inbox, rec)
+                    service = _serve(session, channel, settings, repo, store, inbox, rec)
             finally:
                 rec.close()
-                if settings.run_dir is not None:
-                    out = settings.run_dir / "metrics"
-                    out.mkdir(parents=True, exist_ok=True)
-                    final = {**repo.counters(), **service, "rows_archived": store.archived}
-                    (out / "cloud.json").write_text(json.dumps(final, indent=1))
+                _write_final(settings, {**repo.counters(), **service,
+                                        "rows_archived": store.archived})
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
         if settings.ready_file is not None:
             settings.ready_file.unlink(missing_ok=True)
+        inbox.close()
     return 0
+
+
+def _write_final(settings: Settings, final: dict[str, Any]) -> None:
+    if settings.run_dir is not None:
+        out = settings.run_dir / "metrics"
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "cloud.json").write_text(json.dumps(final, indent=1))
 
 
 def _open_access(listen: tuple[str, ...], secrets: Path | None = None) -> zenoh.Session:
@@ -569,140 +532,48 @@ def _open_access(listen: tuple[str, ...], secrets: Path | None = None) -> zenoh.
 def _serve(
     session: zenoh.Session,
     channel: zenoh.Session,
-    p: str,
     settings: Settings,
     repo: Repository,
     store: RowStore,
-    inbox: _Inbox,
+    inbox: Inbox,
     rec: Recording,
 ) -> dict[str, float | int]:
-    row_pattern = wire.row_key(p, "*")
-    write_pattern = wire.write_key(p, "*")
-    lock = threading.Lock()  # the repository, its store and the service times: one at a time
-    served = ServiceTimes()
-    failed_replies = 0
-    closed = False  # set, under the lock, once the access channel is undeclared
-    repo.keep_committed = rec.enabled  # the loop hands the committed rows to the recording
-    reply_to = [channel.declare_publisher(wire.reply_key(p, i)) for i in range(1, settings.n + 1)]
-
-    def on_request(sample: zenoh.Sample) -> None:
-        """The access channel, served in Zenoh's own callback: no hand-off to another thread,
-        whose wake-ups cost two thread switches per request (docs/RUNTIME.md).  The reply is
-        sent after the commit, so nothing is acknowledged (or served) before it is on disk."""
-        arrived = time.perf_counter()
-        key, payload = str(sample.key_expr), sample.payload.to_bytes()
-        with lock:
-            if closed:
-                return
-            answer = repo.request(key, payload)  # not batched: an accepted row is committed
-            if answer is None:
-                return
-            asker, reply = answer
-            if asker <= settings.n:
-                reply_to[asker - 1].put(reply)
-            else:  # an id outside the fleet: no publisher declared for it
-                channel.put(wire.reply_key(p, asker), reply)
-            served.record(time.perf_counter() - arrived)
-
-    entities = [
-        session.declare_queryable(row_pattern, direct(inbox.sink("read")), complete=True),
-        session.declare_queryable(write_pattern, direct(inbox.sink("write")), complete=True),
-        session.declare_subscriber(row_pattern, direct(inbox.sink("put"))),
+    """Declare the cloud's Zenoh entities around a :class:`Cloud`, run it, undeclare them;
+    the run's service times."""
+    p, n = wire.prefix(settings.fleet), settings.n
+    replies = [
+        declare_publisher(channel, wire.reply_key(p, i), "access", settings.qos)
+        for i in range(1, n + 1)
     ]
-    requests = channel.declare_subscriber(wire.request_key(p, "*"), direct(on_request))
-    token = session.liveliness().declare_token(wire.alive_key(p, ROLE, NAME))
-    publisher = session.declare_publisher(wire.metrics_key(p, ROLE, NAME))
-    fast = None
-    if settings.fast_host is not None:
-        fast = _Datagrams(settings.fast_host, repo, lock, served)
-        advertised = session.declare_publisher(wire.fast_cloud_key(p))
-        entities.append(advertised)  # undeclared with the others
-        fast.advertise(advertised.put)
-    if settings.ready_file is not None:
-        with lock:
-            rows = repo.counters()["rows"]
-        info = {
-            "pid": os.getpid(),
-            "prefix": p,
-            "rows": rows,
-            "access": list(settings.access_listen),
-            "fast": None if fast is None else [fast.address.host, fast.address.port],
-        }
-        _write_ready(settings.ready_file, info)
 
-    def record() -> None:  # the committed rows into the recording, off the serving paths
-        with lock:
-            rows = repo.take_committed()
-        if not rows:
-            return
-        for row in rows:  # rows are stamped with their writer's mission time
-            rec.series(row.tau, f"cloud/omega/{row.agent}", row.omega)
-            rec.note(row.tau, "cloud/writes", f"agent {row.agent}: tau_next={row.tau_next:.3f}")
-        rec.send_due(max(row.tau for row in rows))
-
-    next_metrics = time.monotonic()
-    stop = False
-    while not stop:
-        now = time.monotonic()
-        wake = next_metrics if fast is None else min(next_metrics, fast.advertiser.due(now))
-        if now >= next_metrics:
-            with lock:
-                values = repo.counters()
-                fast_failed = 0 if fast is None else fast.send_errors
-                values.update(dropped=inbox.dropped, failed_replies=failed_replies + fast_failed)
-                values.update(served.snapshot())
-                store.flush()
-            publisher.put(wire.encode(wire.Metrics(ROLE, NAME, time.time(), values)))
-            record()
-            next_metrics = max(next_metrics + settings.metrics_period, now)
-            continue
-        # The queryables, the puts and the signals: wait for the first, take whatever else is
-        # already waiting (up to MAX_BATCH), handle it all, commit the accepted rows in one
-        # transaction, and only then reply, in arrival order (group commit).
+    def reply(asker: int, payload: bytes) -> bool:
         try:
-            batch = [inbox.items.get(timeout=wake - now)]
-        except queue.Empty:
-            continue
-        with contextlib.suppress(queue.Empty):
-            while len(batch) < MAX_BATCH:
-                batch.append(inbox.items.get_nowait())
-        answers: list[tuple[zenoh.Query, list[Reply] | Reply | ErrorOut, float]] = []
-        with lock:
-            repo.begin_batch()
-            try:
-                for kind, item, arrived in batch:
-                    if kind == "stop":
-                        stop = True
-                    elif kind == "put":
-                        sample: zenoh.Sample = item
-                        deleted = sample.kind == zenoh.SampleKind.DELETE
-                        payload = None if deleted else sample.payload.to_bytes()
-                        repo.put(str(sample.key_expr), payload)
-                    elif kind == "read":
-                        reader = item.parameters.get(wire.READER_PARAM)
-                        out = repo.read(item.key_expr.intersects, reader)
-                        answers.append((item, out, arrived))
-                    else:
-                        payload = item.payload.to_bytes() if item.payload is not None else None
-                        answers.append((item, repo.write(str(item.key_expr), payload), arrived))
-            finally:
-                repo.commit()
-        for query, out, arrived in answers:  # outside the lock: Zenoh's thread may wait on it
-            with query:
-                failed_replies += 0 if _send(query, out) else 1
-            with lock:
-                served.record(time.perf_counter() - arrived)
-        if rec.enabled:
-            record()
-    requests.undeclare()
-    if fast is not None:
-        fast.close()
-    with lock:  # a callback still running finishes first; none serves after this
-        closed = True
-    token.undeclare()
-    publisher.undeclare()
-    for entity in [*entities, *reply_to]:
+            if asker <= n:
+                replies[asker - 1].put(payload)
+            else:  # an id outside the fleet (refused): no publisher declared for it
+                channel.put(wire.reply_key(p, asker), payload)
+        except zenoh.ZError:
+            return False
+        return True
+
+    metrics = session.declare_publisher(wire.metrics_key(p, ROLE, NAME))
+    cloud = Cloud(settings, repo, store, inbox, Outputs(reply, metrics.put), rec)
+    inputs = [
+        channel.declare_subscriber(wire.request_key(p, "*"), direct(inbox.sink("request"))),
+        session.declare_queryable(wire.row_key(p, "*"), direct(inbox.sink("read")), complete=True),
+    ]
+    token = session.liveliness().declare_token(wire.alive_key(p, ROLE, NAME))
+    if settings.ready_file is not None:
+        info = {"pid": os.getpid(), "prefix": p, "rows": repo.counters()["rows"],
+                "access": list(settings.access_listen)}
+        _write_ready(settings.ready_file, info)
+    cloud.run()
+    _undeclare(inputs)
+    cloud.serve(inbox.drain(MAX_BACKLOG))  # what arrived before the inputs were undeclared
+    _undeclare([token, metrics, *replies])
+    return cloud.served.summary()
+
+
+def _undeclare(entities: Iterable[Any]) -> None:
+    for entity in entities:
         entity.undeclare()
-    record()
-    with lock:
-        return served.summary()

@@ -5,11 +5,11 @@ in ``journal_mode=WAL``.  ``durability="process"`` (``synchronous=NORMAL``, the 
 commit has been written to the WAL file, so an acknowledged row survives a SIGKILL of the cloud
 process (the kernel holds the data) but not a power cut.  ``durability="power"``
 (``synchronous=FULL``): the WAL is also fsync'ed before the acknowledgement, so it survives a
-power cut too, at the price of an fsync per write (milliseconds, with stalls of 100 ms and more
-on shared disks). Row writes are never deferred.  Access-log entries are buffered and written
-by :meth:`RowStore.flush` (the service flushes once a second and on exit) or once ``log_batch``
-of them wait, in a transaction of their own and never on the way to an acknowledgement, so a
-crash may lose the last second of the log, never an acknowledged row.
+power cut too, at the price of an fsync per write. Row writes are never deferred.  Access-log
+entries are buffered and written by :meth:`RowStore.flush` (the service flushes every metrics
+period and on exit) or once ``log_batch`` of them wait, in a transaction of their own and never
+on the way to an acknowledgement, so a crash may lose the last period of the log, never an
+acknowledged row.
 
 Schema::
 
@@ -112,8 +112,6 @@ class RowStore:
     ) -> None:
         if durability not in ("process", "power"):
             raise ValueError(f"durability = {durability!r}: expected 'process' or 'power'")
-        # one thread at a time, not always the same one (the cloud serves its access channel in
-        # Zenoh's callback thread, under a lock it shares with its loop)
         self._conn = sqlite3.connect(str(path), isolation_level=None, check_same_thread=False)
         self._log: list[_LogEntry] = []
         self._log_batch = log_batch
@@ -129,8 +127,7 @@ class RowStore:
 
     def _open(self, path: str | Path, durability: str, mission: float | None) -> None:
         # a new file only (SQLite ignores it for an existing one): a commit appends one WAL
-        # frame per changed page, so with 1 KiB pages an acknowledged write of one row costs
-        # 11 us here against 19 us with the default 4 KiB
+        # frame per changed page, so small pages make a one-row commit small
         self._conn.execute(f"PRAGMA page_size={PAGE_SIZE}")
         mode = self._conn.execute("PRAGMA journal_mode=WAL").fetchone()[0]
         if mode != "wal":
@@ -138,7 +135,7 @@ class RowStore:
         sync = "NORMAL" if durability == "process" else "FULL"
         self._conn.execute(f"PRAGMA synchronous={sync}")
         # the cloud is the file's only user: exclusive locking skips the shared-memory lock
-        # dance on every transaction (about half the cost of a commit here)
+        # dance on every transaction
         self._conn.execute("PRAGMA locking_mode=EXCLUSIVE")
         self._conn.executescript(_SCHEMA)
         if mission is not None:
@@ -206,7 +203,7 @@ class RowStore:
         is committed.  Used by the service for the requests that arrived together."""
         now = time.time()
         values = [(r.agent, r.tau, *r.phi_hat, r.omega, r.tau_next, now) for r in rows]
-        if len(values) == 1:  # one statement outside a transaction is one (11 us, not 15-18)
+        if len(values) == 1:  # one statement outside a transaction is a transaction
             self._conn.execute(_UPSERT, values[0])
             return
         self._conn.execute("BEGIN IMMEDIATE")

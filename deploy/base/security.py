@@ -93,19 +93,18 @@ class Grant:
 def grants(cfg: DeployConfig) -> tuple[Grant, ...]:
     """The access-control table of a deployment; anything not granted is denied.
 
-    Agent i (neighbour j = i mod N + 1) writes only its own row (put on ``cloud/row/i``, get
-    on ``cloud/write/i``), reads only row j, talks to the cloud on its own access channel only
+    Agent i (neighbour j = i mod N + 1) talks to the cloud on its own access channel only
     (publishes ``cloud/req/i``, hears ``cloud/rep/i``; the cloud serves there rows i and j
-    only), measures only its own bearing, publishes only its
-    own command, telemetry and events, and hears its own vehicle's status and its neighbour's.
-    Only the world publishes poses and answers bearing queries; only the cloud answers row and
-    write queries; radios publish only their agents' status (and poses when
+    only, and stores only row i), may query row j, measures only its own bearing, publishes
+    only its own command, telemetry and events, and hears its own vehicle's status and its
+    neighbour's.  Only the world publishes poses and answers bearing queries; only the cloud
+    answers row queries; radios publish only their agents' status (and poses when
     ``vehicles.pose_source = "telemetry"``); the observer reads.
     """
     p, n = cfg.key_prefix, cfg.fleet.n
     out = [
-        Grant(CLOUD, "serve", (wire.row_key(p, "*"), wire.write_key(p, "*"))),
-        Grant(CLOUD, "subscribe", (wire.row_key(p, "*"), wire.request_key(p, "*"))),
+        Grant(CLOUD, "serve", (wire.row_key(p, "*"),)),
+        Grant(CLOUD, "subscribe", (wire.request_key(p, "*"),)),
         Grant(CLOUD, "publish", (wire.metrics_key(p, "cloud", "main"), wire.reply_key(p, "*"))),
         Grant(CLOUD, "token", (wire.alive_key(p, "cloud", "main"),)),
         Grant(WORLD, "publish", (wire.pose_key(p, "*"), f"{p}/metrics/world/*")),
@@ -127,12 +126,9 @@ def grants(cfg: DeployConfig) -> tuple[Grant, ...]:
         who, j = agent_identity(i), i % n + 1
         own = (wire.cmd_key(p, i), wire.telemetry_key(p, i), wire.event_key(p, i))
         out += [
-            Grant(who, "publish", (*own, wire.row_key(p, i), wire.request_key(p, i))),
+            Grant(who, "publish", (*own, wire.request_key(p, i))),
             Grant(
-                who,
-                "query",
-                (wire.write_key(p, i), wire.row_key(p, j), wire.bearing_key(p, i),
-                 wire.clock_key(p, i)),
+                who, "query", (wire.row_key(p, j), wire.bearing_key(p, i), wire.clock_key(p, i))
             ),
             Grant(
                 who,

@@ -1,9 +1,9 @@
 """The one wire schema of circumnav: every byte that crosses a process boundary.
 
-This module owns the Zenoh key expressions (as string functions), the message types, their
-msgpack encoding, the schema version and the single :class:`WireError`. It imports neither
-zenoh nor any socket library, so it is testable on its own and every process folder can
-import it.
+This module owns the Zenoh key expressions (as string functions), the message types (defined
+in :mod:`deploy.base.messages` and re-exported here), their msgpack encoding, the schema
+version and the single :class:`WireError`. It imports neither zenoh nor any socket library,
+so it is testable on its own and every process folder can import it.
 
 Encoding. A message is a msgpack map ``{"v": SCHEMA_VERSION, "k": kind, <field>: <value>,
 ...}`` with exactly the fields of its dataclass. Floats are float64; ``CloudRow.phi_hat`` is a
@@ -16,47 +16,30 @@ checks, so a process never sends what its peers would reject; a :class:`WireErro
 
 Key space (``p = prefix(fleet)`` = ``circumnav/<fleet>``; ``i`` is an agent index, 1-based):
 
-* ``{p}/cloud/row/{i}``: storage. A get returns the stored ``CloudRow``, or ``NoRow(i)`` for
-  an agent without a row (never a block); a put is an unacknowledged ``CloudRow`` write.
-* ``{p}/cloud/write/{i}``: acknowledged write, a get whose payload is a ``CloudRow``; the reply
-  is a ``WriteAck`` sent once the row is durable, or an ``ErrorReply`` (reply_err) for junk.
-* ``{p}/cloud/req/{i}`` and ``{p}/cloud/rep/{i}``: agent i's access channel, what agents use.
-  Agent i publishes a ``RowRequest`` (read its neighbour's row) or a ``RowUpload`` (the
-  acknowledged write of its own row) on ``req/{i}``; the cloud publishes the ``CloudReply``
-  carrying the same ``req`` number on ``rep/{i}``: the row or ``NoRow``, the ``WriteAck`` once
-  the row is durable, or an ``ErrorReply``.  Same rules and the same store as the two keys
-  above, at one Zenoh message each way instead of a query, its reply and its final message
-  (docs/RUNTIME.md).  The cloud serves on ``req/{i}`` only agent i's own row and its
-  neighbour's (i mod N + 1): the key says who asks, and the access control lets only agent i
-  publish there.
+* ``{p}/cloud/req/{i}`` and ``{p}/cloud/rep/{i}``: agent i's access channel, the one protocol
+  between the agents and the cloud.  Agent i publishes a ``RowRequest`` (read a row) or a
+  ``RowUpload`` (the acknowledged write of its own row) on ``req/{i}``; the cloud publishes
+  the ``CloudReply`` carrying the same ``req`` number on ``rep/{i}``: the row or ``NoRow``, the
+  ``WriteAck`` once the row is durable, or an ``ErrorReply``.  The cloud serves on ``req/{i}``
+  only agent i's own row and its neighbour's (i mod N + 1): the key says who asks, and the
+  access control lets only agent i publish there.
+* ``{p}/cloud/row/{i}``: the cloud's read-only queryable, for observers (status, tools): a get
+  returns the stored ``CloudRow``, or ``NoRow(i)`` for an agent without a row (never a block).
 * ``{p}/mocap/pose/{i}``: ``Pose``, published by the world at 100 Hz.
 * ``{p}/world/bearing/{i}``: queryable, query payload ``BearingRequest``, reply ``Bearing``.
 * ``{p}/world/clock/{i}``: queryable, no payload, reply ``ClockReading``: the world's mission
   time, the fleet's time reference (agent i synchronises to it, :mod:`agent.clock_sync`).
 * ``{p}/radio/cmd/{i}``: ``VelocityCommand``, agent -> radio bridge.
-* ``{p}/fast/pose/{i}`` and ``{p}/fast/cmd/{radio}``: ``FastAddress``, with
-  ``fastpath.enabled``: where agent i takes its poses, and radio ``radio`` its agents'
-  commands, as UDP datagrams (each one encoded ``Pose`` or ``VelocityCommand``, as on the
-  keys above).  The world then publishes on ``mocap/pose/{i}`` only ``fastpath.watch_hz``
-  poses a second of a vehicle whose agent has an address, and an agent sends its commands on
-  ``radio/cmd/{i}`` only until it knows its radio's address (``agent.fast``).
-* ``{p}/fast/cloud``: ``FastAddress``, with ``fastpath.enabled`` and ``fastpath.cloud``: where
-  the cloud takes the access channel as datagrams.  Agent i sends each ``RowRequest`` or
-  ``RowUpload`` there inside a ``FastRequest`` (the datagram has no key to say who asks), and
-  the cloud answers the ``CloudReply`` to the datagram's source, under the same rules as on
-  ``cloud/req/{i}``; until an agent knows the address it uses ``cloud/req/{i}``.
 * ``{p}/radio/status/{i}``: ``VehicleStatus``, radio bridge -> anyone.
 * ``{p}/agent/telemetry/{i}``: ``AgentTelemetry``; ``{p}/agent/event/{i}``: ``AgentEvent``.
 * ``{p}/alive/{role}/{name}``: liveliness tokens (no payload).
 * ``{p}/metrics/{role}/{name}``: ``Metrics``, about once a second.
 
-A cloud access of agent i (Section III of the paper) is two round trips: download the
-neighbour's row, then upload the own row, acknowledged.  The agents do it on their access
-channel (``RowRequest`` for row i % N + 1, then ``RowUpload``); with Zenoh's storage
-semantics the same access is a get on ``row_key(p, i % N + 1)`` (optionally with the selector
-parameter ``reader=i`` for the cloud's access log, see :func:`row_selector`), then a get on
-``write_key(p, i)``, which is what other Zenoh tools use. A get on ``row_key(p, "*")`` returns
-one reply per agent of the fleet: its row, or ``NoRow``.
+A cloud access of agent i (Section III of the paper) is two round trips on its access channel:
+download the neighbour's row (``RowRequest`` for row i % N + 1), then upload the own row
+(``RowUpload``), acknowledged.  A get on ``row_key(p, "*")`` returns one reply per agent of the
+fleet: its row, or ``NoRow``; the selector parameter ``reader=i`` (:func:`row_selector`) names
+the reader in the cloud's access log.
 """
 
 from __future__ import annotations
@@ -71,6 +54,28 @@ from typing import Any, Final, TypeAlias
 import msgpack
 
 from agent.core.row import CloudRow
+
+# the messages (deploy/base/messages.py), re-exported: every process uses them as wire.<Name>
+from deploy.base.messages import EVENT_KINDS as EVENT_KINDS
+from deploy.base.messages import STREAM_STATES as STREAM_STATES
+from deploy.base.messages import AgentEvent as AgentEvent
+from deploy.base.messages import AgentTelemetry as AgentTelemetry
+from deploy.base.messages import Bearing as Bearing
+from deploy.base.messages import BearingRequest as BearingRequest
+from deploy.base.messages import ClockReading as ClockReading
+from deploy.base.messages import CloudReply as CloudReply
+from deploy.base.messages import ErrorReply as ErrorReply
+from deploy.base.messages import Message as Message
+from deploy.base.messages import Metrics as Metrics
+from deploy.base.messages import MetricValue as MetricValue
+from deploy.base.messages import NoRow as NoRow
+from deploy.base.messages import Pose as Pose
+from deploy.base.messages import RowRequest as RowRequest
+from deploy.base.messages import RowUpload as RowUpload
+from deploy.base.messages import VehicleStatus as VehicleStatus
+from deploy.base.messages import VelocityCommand as VelocityCommand
+from deploy.base.messages import WriteAck as WriteAck
+from deploy.base.messages import status_says as status_says
 
 SCHEMA_VERSION: Final = 2
 MAX_PAYLOAD: Final = 4096
@@ -123,316 +128,6 @@ class WireError(Exception):
         self.detail = detail
 
 
-# --------------------------------------------------------------------------- messages
-
-
-@dataclass(frozen=True, slots=True)
-class NoRow:
-    """Reply on ``{p}/cloud/row/{agent}``: agent ``agent`` has not written a row yet."""
-
-    agent: int
-
-
-@dataclass(frozen=True, slots=True)
-class WriteAck:
-    """Reply to an acknowledged write, sent only after the row is committed to disk.
-
-    Attributes:
-        agent: writer of the row.
-        tau: ``tau`` of the row that was written [s].
-        accepted: True if the row is (now) the stored row of ``agent``.
-        reason: ``"stored"``, ``"duplicate"`` (identical row already stored), or the rejection
-            reason (``"stale"``, ``"conflict"``, ``"bad_agent"``, ``"key_mismatch"``, ...).
-    """
-
-    agent: int
-    tau: float
-    accepted: bool
-    reason: str
-
-
-@dataclass(frozen=True, slots=True)
-class ErrorReply:
-    """Error reply (Zenoh ``reply_err``) to a request that could not be understood.
-
-    Attributes:
-        reason: a :data:`REASONS` code, or a service-specific code.
-        detail: human-readable description.
-    """
-
-    reason: str
-    detail: str
-
-
-@dataclass(frozen=True, slots=True)
-class RowRequest:
-    """On ``{p}/cloud/req/{i}``: agent i asks for the row of agent ``agent``.
-
-    Attributes:
-        req: the asker's request number, echoed in the :class:`CloudReply`.
-        agent: whose row (the neighbour's, i mod N + 1; or i's own).
-    """
-
-    req: int
-    agent: int
-
-
-@dataclass(frozen=True, slots=True)
-class RowUpload:
-    """On ``{p}/cloud/req/{i}``: agent i's acknowledged write of its own ``row``."""
-
-    req: int
-    row: CloudRow
-
-
-@dataclass(frozen=True, slots=True)
-class FastRequest:
-    """A datagram to the cloud's fast-path address (``{p}/fast/cloud``): agent ``asker``'s
-    ``request``, as it would publish it on ``{p}/cloud/req/{asker}``.  The reply is a
-    :class:`CloudReply` datagram to the sender's address."""
-
-    asker: int
-    request: RowRequest | RowUpload
-
-
-@dataclass(frozen=True, slots=True)
-class CloudReply:
-    """On ``{p}/cloud/rep/{i}``: the cloud's answer to agent i's request ``req``.
-
-    ``body``: the row or ``NoRow`` for a ``RowRequest``; the ``WriteAck`` (sent once the row is
-    committed) for a ``RowUpload``; an ``ErrorReply`` for a request the cloud refuses.
-    """
-
-    req: int
-    body: CloudRow | NoRow | WriteAck | ErrorReply
-
-
-@dataclass(frozen=True, slots=True)
-class Pose:
-    """Motion-capture pose of one vehicle.
-
-    Attributes:
-        agent: vehicle index.
-        t: capture time [s, fleet clock].
-        x, y, z: position [m; world frame ENU].
-        seq: sample counter of this vehicle's pose stream.
-    """
-
-    agent: int
-    t: float
-    x: float
-    y: float
-    z: float
-    seq: int
-
-
-@dataclass(frozen=True, slots=True)
-class BearingRequest:
-    """Query on ``{p}/world/bearing/{agent}``: agent ``agent`` measures at time ``t`` [s]."""
-
-    agent: int
-    t: float
-
-
-@dataclass(frozen=True, slots=True)
-class Bearing:
-    """Bearing of the target seen from agent ``agent`` at time ``t`` [s].
-
-    ``(phi_x, phi_y)`` is a unit vector [world frame ENU] from the agent to the target.
-    """
-
-    agent: int
-    t: float
-    phi_x: float
-    phi_y: float
-
-
-@dataclass(frozen=True, slots=True)
-class FastAddress:
-    """Where a process takes its fast-path datagrams (``fastpath.enabled``): published by
-    agent i on ``{p}/fast/pose/{i}`` (the world sends its poses there) and by a radio on
-    ``{p}/fast/cmd/{radio}`` (its agents send their commands there), at start and once a
-    second.  ``host``: an IPv4 address or a host name; ``port``: a UDP port."""
-
-    host: str
-    port: int
-
-
-@dataclass(frozen=True, slots=True)
-class ClockReading:
-    """Reply on ``{p}/world/clock/{i}``: the world's mission time ``t`` [s] when it answered."""
-
-    t: float
-
-
-@dataclass(frozen=True, slots=True)
-class VelocityCommand:
-    """Velocity set-point from agent ``agent`` to its radio bridge.
-
-    Attributes:
-        agent: vehicle index.
-        t: time the command was computed [s, fleet clock].
-        vx, vy, vz: velocity [m/s; world frame ENU].
-        seq: command counter.
-        pose_t: time stamp of the pose the command was computed from [s]; ``t - pose_t`` is
-            the agent's processing latency.
-    """
-
-    agent: int
-    t: float
-    vx: float
-    vy: float
-    vz: float
-    seq: int
-    pose_t: float
-
-
-@dataclass(frozen=True, slots=True)
-class VehicleStatus:
-    """Status of one vehicle as seen by its radio bridge.
-
-    Attributes:
-        agent: vehicle index.
-        t: time of the report [s, fleet clock].
-        armed: vehicle armed.
-        mode: flight mode name as reported by the vehicle (e.g. ``"OFFBOARD"``).
-        link_ok: the vehicle was heard (heartbeat or telemetry) within the last 1.5 s.
-        setpoints_sent: set-points sent since start.
-        acks: acknowledgements (COMMAND_ACK or equivalent) received since start.
-        heartbeats: heartbeats received since start.
-        stream: what the radio streams to the vehicle (``STREAM_STATES``): ``"fresh"`` while
-            the agent's commands arrive, ``"holding"`` once they are 0.3 s stale (zero-velocity
-            hold), ``"stopped"`` from 2 s (the vehicle's failsafe acts), ``"waiting"`` before
-            the first command.  Not ``"fresh"``: the vehicle does not follow its agent, which
-            may not be able to tell the cloud (agent/shell.py, ``on_neighbour_vehicle``).
-        stream_since: when the stream entered that state [s, the radio's fleet clock]; for
-            ``"holding"`` the instant the last command went stale, i.e. when the vehicle was
-            told to stand still.
-    """
-
-    agent: int
-    t: float
-    armed: bool
-    mode: str
-    link_ok: bool
-    setpoints_sent: int
-    acks: int
-    heartbeats: int
-    stream: str
-    stream_since: float
-
-
-def status_says(status: VehicleStatus) -> tuple[bool, bool, str, str, float]:
-    """What a vehicle's status tells the agents (what ``AgentShell.on_vehicle`` and
-    ``on_neighbour_vehicle`` decide from: link, armed, mode, stream and since when); its
-    counters and its time are for the radio's other readers.  The radio publishes a status
-    when this changes, and the agents pass on only those that change it."""
-    return (status.link_ok, status.armed, status.mode, status.stream, status.stream_since)
-
-
-@dataclass(frozen=True, slots=True)
-class AgentTelemetry:
-    """Periodic state report of one agent's controller.
-
-    Attributes:
-        agent: agent index i.
-        t: time of the report [s, fleet clock].
-        x_hat, y_hat: target position estimate [m; world frame ENU], eq. (9).
-        beta_hat: estimated counterclockwise angle to the neighbour [rad], eq. (12).
-        omega: angular speed in use [rad/s], eq. (8a).
-        tau_next: next scheduled cloud access [s].
-        t_next_meas: next scheduled bearing measurement [s], eq. (13); -1 for none (the
-            agent holds still, so (13) never fires).
-        accesses: cloud accesses since start.
-        measurements: bearing measurements since start.
-    """
-
-    agent: int
-    t: float
-    x_hat: float
-    y_hat: float
-    beta_hat: float
-    omega: float
-    tau_next: float
-    t_next_meas: float
-    accesses: int
-    measurements: int
-
-
-STREAM_STATES: Final = frozenset({"waiting", "fresh", "holding", "stopped"})
-"""``VehicleStatus.stream``: the radio's command watchdog (radio/watchdog.py, ``Stream``)."""
-
-EVENT_KINDS: Final = frozenset(
-    {
-        "start",
-        "stop",
-        "access",
-        "measurement",
-        "timeout",
-        "write_rejected",
-        "error",
-        "neighbour_left",
-        "neighbour_joined",
-        "neighbour_held",  # the neighbour's radio holds its vehicle: its commands are stale
-        "neighbour_follows",  # its commands reach its radio again
-        "vehicle",
-        "vehicle_held",  # the vehicle stopped following the commands: rows say omega = 0
-        "vehicle_follows",  # it follows them again
-    }
-)
-
-
-@dataclass(frozen=True, slots=True)
-class AgentEvent:
-    """A discrete event of one agent at time ``t`` [s]; ``kind`` is one of :data:`EVENT_KINDS`."""
-
-    agent: int
-    t: float
-    kind: str
-    detail: str
-
-
-MetricValue: TypeAlias = bool | int | float | str
-
-
-@dataclass(frozen=True, slots=True)
-class Metrics:
-    """Counters and gauges of one process, published on ``{p}/metrics/{role}/{name}``.
-
-    Attributes:
-        role: process role (``"cloud"``, ``"agent"``, ...).
-        name: process name within the role.
-        t: time of the snapshot [s, wall clock].
-        values: metric name -> value (finite numbers, booleans or short strings).
-    """
-
-    role: str
-    name: str
-    t: float
-    values: Mapping[str, MetricValue]
-
-
-Message: TypeAlias = (
-    CloudRow
-    | NoRow
-    | WriteAck
-    | ErrorReply
-    | RowRequest
-    | RowUpload
-    | FastRequest
-    | CloudReply
-    | Pose
-    | BearingRequest
-    | Bearing
-    | ClockReading
-    | FastAddress
-    | VelocityCommand
-    | VehicleStatus
-    | AgentTelemetry
-    | AgentEvent
-    | Metrics
-)
-
 # --------------------------------------------------------------------------- field checks
 # A check takes (field name, value) and returns the normalized value or raises WireError.
 
@@ -459,14 +154,6 @@ def _count(name: str, v: Any) -> int:
         raise WireError("wrong_type", f"{name} must be an integer, got {type(v).__name__}")
     if not 0 <= v <= INT_MAX:
         raise WireError("out_of_range", f"{name}={v} is not in 0..2**63-1")
-    return v
-
-
-def _port(name: str, v: Any) -> int:
-    if type(v) is not int:
-        raise WireError("wrong_type", f"{name} must be an integer, got {type(v).__name__}")
-    if not 1 <= v <= 65535:
-        raise WireError("out_of_range", f"{name}={v} is not a port in 1..65535")
     return v
 
 
@@ -586,11 +273,6 @@ _SCHEMAS: Final = (
     _Schema("row_request", RowRequest, (("req", _count), ("agent", _agent))),
     _Schema("row_upload", RowUpload, (("req", _count), ("row", _nested(CloudRow)))),
     _Schema(
-        "fast_request",
-        FastRequest,
-        (("asker", _agent), ("request", _nested(RowRequest, RowUpload))),
-    ),
-    _Schema(
         "cloud_reply",
         CloudReply,
         (("req", _count), ("body", _nested(CloudRow, NoRow, WriteAck, ErrorReply))),
@@ -615,7 +297,6 @@ _SCHEMAS: Final = (
         _bearing_unit,
     ),
     _Schema("clock", ClockReading, (("t", _float),)),
-    _Schema("fast_address", FastAddress, (("host", _str), ("port", _port))),
     _Schema(
         "velocity_command",
         VelocityCommand,
@@ -773,8 +454,8 @@ def _from_obj(obj: dict[Any, Any], expected: type | None = None) -> Any:
         raise WireError("unknown_kind", f"k={kind!r}")
     if expected is not None and schema.cls is not expected:
         raise WireError("wrong_kind", f"got {kind!r}, expected {_BY_CLASS[expected].kind!r}")
-    if len(obj) != len(schema.fields) + 2 or not obj.keys() <= _KEYS[kind]:
-        extra = sorted(str(k) for k in obj.keys() - _KEYS[kind])
+    if len(obj) != len(schema.fields) + 2 or not obj.keys() <= _KEYS[schema.kind]:
+        extra = sorted(str(k) for k in obj.keys() - _KEYS[schema.kind])
         if extra:
             raise WireError("unknown_field", f"{kind}: {', '.join(extra)}")
     values = []
@@ -823,12 +504,6 @@ def row_selector(p: str, i: int | str, reader: int | None = None) -> str:
     return key if reader is None else f"{key}?{READER_PARAM}={_agent_chunk(reader)}"
 
 
-def write_key(p: str, i: int | str) -> str:
-    """Key of agent ``i``'s acknowledged write (a get whose payload is the row; ``"*"`` for
-    the cloud's queryable)."""
-    return f"{p}/cloud/write/{_agent_chunk(i)}"
-
-
 def request_key(p: str, i: int | str) -> str:
     """Agent ``i``'s access requests to the cloud (``RowRequest``, ``RowUpload``)."""
     return f"{p}/cloud/req/{_agent_chunk(i)}"
@@ -852,22 +527,6 @@ def bearing_key(p: str, i: int | str) -> str:
 def clock_key(p: str, i: int | str) -> str:
     """The world's clock, as read by agent ``i`` (a queryable)."""
     return f"{p}/world/clock/{_agent_chunk(i)}"
-
-
-def fast_pose_key(p: str, i: int | str) -> str:
-    """Where agent ``i`` takes its poses as datagrams (``FastAddress``; ``fastpath``)."""
-    return f"{p}/fast/pose/{_agent_chunk(i)}"
-
-
-def fast_cmd_key(p: str, radio: str) -> str:
-    """Where radio ``radio`` takes its agents' commands as datagrams (``FastAddress``)."""
-    r = "*" if radio == "*" else _chunk("radio", radio)
-    return f"{p}/fast/cmd/{r}"
-
-
-def fast_cloud_key(p: str) -> str:
-    """Where the cloud takes the access channel as datagrams (``FastAddress``; ``fastpath``)."""
-    return f"{p}/fast/cloud"
 
 
 def cmd_key(p: str, i: int | str) -> str:

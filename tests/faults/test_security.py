@@ -79,10 +79,8 @@ def table(**overrides: str) -> tuple[security.Grant, ...]:
 
 GRANT_CASES = [
     # (identity, action, key, allowed) for N = 3, one radio serving every agent
-    ("agent-2", "publish", f"{P}/cloud/row/2", True),
+    ("agent-2", "publish", f"{P}/cloud/row/2", False),  # rows are written on the channel only
     ("agent-2", "publish", f"{P}/cloud/row/3", False),
-    ("agent-2", "query", f"{P}/cloud/write/2", True),
-    ("agent-2", "query", f"{P}/cloud/write/3", False),
     ("agent-2", "query", f"{P}/cloud/row/3", True),  # its neighbour j = 3
     ("agent-2", "query", f"{P}/cloud/row/1", False),
     ("agent-3", "query", f"{P}/cloud/row/1", True),  # j = 3 mod 3 + 1
@@ -104,14 +102,13 @@ GRANT_CASES = [
     ("world", "serve", f"{P}/world/bearing/3", True),
     ("world", "serve", f"{P}/cloud/row/1", False),
     ("cloud", "serve", f"{P}/cloud/row/1", True),
-    ("cloud", "serve", f"{P}/cloud/write/3", True),
+    ("cloud", "subscribe", f"{P}/cloud/row/3", False),  # the row queryable is read-only
     ("cloud", "publish", f"{P}/mocap/pose/1", False),
     ("radio-radio0", "publish", f"{P}/radio/status/3", True),
     ("radio-radio0", "publish", f"{P}/mocap/pose/3", False),  # pose_source = "mocap"
     ("radio-radio0", "subscribe", f"{P}/radio/cmd/1", True),
     ("observer", "subscribe", f"{P}/mocap/pose/1", True),
     ("observer", "query", f"{P}/cloud/row/2", True),
-    ("observer", "query", f"{P}/cloud/write/2", False),
     ("observer", "publish", f"{P}/cloud/row/2", False),
     ("router", "publish", f"{P}/cloud/row/2", False),
     # the access channel: each agent on its own, the cloud on all
@@ -393,26 +390,38 @@ def test_rogue_cannot_connect(deployment: Deployment, tmp_path: Path) -> None:
 
 @pytest.mark.integration
 def test_agent_cannot_write_another_agents_row(deployment: Deployment, open_as: Any) -> None:
+    """Agent 2 cannot write row 3: not on its own channel (the cloud refuses a row that is not
+    its own), not on agent 3's (the router drops it), not by a put on the row key (denied, and
+    the cloud writes nothing from there); it reads only its neighbour's row by query."""
     p = deployment.p
     a2, a3, obs = open_as("agent-2"), open_as("agent-3"), open_as(OBSERVER)
-    ack = replies(a3, wire.write_key(p, 3), wire.encode(row(3, 1.0)))  # legit: acknowledged
-    assert ack == [wire.WriteAck(3, 1.0, True, "stored")]
-
-    a2.put(wire.row_key(p, 3), wire.encode(row(3, 5.0, omega=9.0)))  # denied: nothing raised
+    boxes: dict[int, queue.SimpleQueue[wire.CloudReply]] = {2: queue.SimpleQueue(),
+                                                            3: queue.SimpleQueue()}
+    subs = [
+        s.declare_subscriber(
+            wire.reply_key(p, i),
+            lambda smp, i=i: boxes[i].put(wire.decode(smp.payload.to_bytes(), wire.CloudReply)),
+        )
+        for s, i in ((a2, 2), (a3, 3))
+    ]
+    for who, i in ((a2, 2), (a3, 3)):  # the subscribers are through: uploads are not retried
+        assert ask(who, p, i, wire.RowRequest(0, i), boxes[i]) is not None
+    legit = ask(a3, p, 3, wire.RowUpload(1, row(3, 1.0)), boxes[3])
+    assert legit == wire.WriteAck(3, 1.0, True, "stored")
+    forged = ask(a2, p, 2, wire.RowUpload(2, row(3, 5.0, omega=9.0)), boxes[2])
+    assert forged == wire.WriteAck(3, 5.0, False, "key_mismatch")
+    a2.put(wire.request_key(p, 3), wire.encode(wire.RowUpload(3, row(3, 6.0, omega=9.0))))
+    a2.put(wire.row_key(p, 3), wire.encode(row(3, 7.0, omega=9.0)))  # denied: nothing raised
     t0 = time.monotonic()
-    assert replies(a2, wire.write_key(p, 3), wire.encode(row(3, 6.0, omega=9.0))) == []
+    assert replies(a2, wire.row_key(p, 1)) == []  # not its neighbour's row: denied
     assert time.monotonic() - t0 < TIMEOUT / 2  # the denied get ends at once, no reply
-    assert replies(a2, wire.row_key(p, 1)) == []  # not its neighbour's row: denied too
-    a2.put(wire.row_key(p, 2), wire.encode(row(2, 7.0)))  # its own row: allowed
-
-    def rows() -> dict[int, Any]:
-        return {m.agent: m for m in replies(obs, wire.row_key(p, "*"))}
-
-    # agent 2's own put went out after the forged one on the same link: once it is stored,
-    # the forged one would have been too
-    assert poll(lambda: rows()[2] == row(2, 7.0))
-    assert rows()[3] == row(3, 1.0)
+    # agent 2's next request follows the denied ones on the same link: had the router let
+    # the upload on agent 3's channel through, the cloud would have stored it before this
+    assert ask(a2, p, 2, wire.RowRequest(4, 3), boxes[2]) == row(3, 1.0)
     assert replies(a2, wire.row_key(p, 3)) == [row(3, 1.0)]  # agent 2 reads its neighbour
+    assert {m.agent: m for m in replies(obs, wire.row_key(p, "*"))}[3] == row(3, 1.0)
+    for sub in subs:
+        sub.undeclare()
 
 
 def ask(session: Any, p: str, i: int, msg: Any, box: queue.SimpleQueue[wire.CloudReply]) -> Any:

@@ -171,11 +171,46 @@ def ask(s: zenoh.Session, selector: str, payload: bytes | None = None) -> list[t
     return out
 
 
+class Channel:
+    """Agent i's access channel on a session (the direct link or the router): requests on
+    ``cloud/req/i``, replies on ``cloud/rep/i`` matched by their number."""
+
+    def __init__(self, s: zenoh.Session, p: str, i: int) -> None:
+        self.s, self.p, self.i, self.number = s, p, i, 0
+        self.inbox: queue.SimpleQueue[wire.CloudReply] = queue.SimpleQueue()
+        self.sub = s.declare_subscriber(
+            wire.reply_key(p, i),
+            lambda smp: self.inbox.put(wire.decode(smp.payload.to_bytes(), wire.CloudReply)),
+        )
+
+    def ask(self, make: Any, deadline_s: float = READY_DEADLINE) -> Any:
+        """Send ``make(number)`` until it is answered (the link may be coming up)."""
+        deadline = time.monotonic() + deadline_s
+        while time.monotonic() < deadline:
+            self.number += 1
+            self.s.put(wire.request_key(self.p, self.i), wire.encode(make(self.number)))
+            end = time.monotonic() + TIMEOUT
+            while (left := end - time.monotonic()) > 0:
+                try:
+                    reply = self.inbox.get(timeout=left)
+                except queue.Empty:
+                    break
+                if reply.req == self.number:
+                    return reply.body
+        pytest.fail(f"agent {self.i}'s channel got no answer in {deadline_s} s")
+
+    def close(self) -> None:
+        self.sub.undeclare()
+
+
 def write(s: zenoh.Session, p: str, row: CloudRow) -> wire.WriteAck:
-    replies = ask(s, wire.write_key(p, row.agent), wire.encode(row))
-    assert len(replies) == 1 and replies[0][0], replies
-    ack = replies[0][1]
-    assert isinstance(ack, wire.WriteAck)
+    """Agent ``row.agent``'s upload of ``row`` on its access channel through ``s``."""
+    channel = Channel(s, p, row.agent)
+    try:
+        ack = channel.ask(lambda k: wire.RowUpload(k, row))
+    finally:
+        channel.close()
+    assert isinstance(ack, wire.WriteAck), ack
     return ack
 
 
@@ -233,8 +268,8 @@ class MetricsWatch:
 @pytest.mark.parametrize(
     ("module", "words"),
     [
-        ("cloud", ["--fleet", "--n", "--db", "--connect", "WriteAck", "--access-listen",
-                   "--fast-host", "FastRequest"]),
+        ("cloud", ["--fleet", "--n", "--db", "--connect", "RowUpload", "WriteAck",
+                   "--access-listen", "--qos-priority", "cloud/row/"]),
         ("deploy.launch.router", ["--listen"]),
     ],
 )
@@ -248,6 +283,9 @@ def test_help_explains_the_command_line(module: str, words: list[str]) -> None:
 def test_cloud_serves_durably_and_rejects_junk(
     children: Children, fleet: Fleet, session: zenoh.Session, record_property: Any
 ) -> None:
+    """The access channel through the router and the read-only row queryable: the table's
+    rules, junk counted without an answer, nothing written by a put on a row key, every
+    acknowledged row served again after a SIGKILL, and an access log naming who did what."""
     p = fleet.p
     cloud = start_cloud(children, fleet)
     metrics = MetricsWatch(session, p)
@@ -255,68 +293,71 @@ def test_cloud_serves_durably_and_rejects_junk(
     # The token becomes visible once the cloud's declarations have reached the router.
     token = wire.alive_key(p, "cloud", "main")
     wait_alive(session, p, [token])
+    a = {i: Channel(session, p, i) for i in range(1, N + 2)}  # N + 1: outside the fleet
 
     # Before any write: NoRow for every agent, never a block.
     assert read_all(session, p) == {i: wire.NoRow(i) for i in range(1, N + 1)}
     assert ask(session, wire.row_selector(p, 2, reader=1)) == [(True, wire.NoRow(2))]
+    assert a[1].ask(lambda k: wire.RowRequest(k, 2)) == wire.NoRow(2)
 
-    # Acknowledged writes, read back exactly.
-    assert write(session, p, row(1, 2.0)) == wire.WriteAck(1, 2.0, True, "stored")
-    assert write(session, p, row(2, 1.5)) == wire.WriteAck(2, 1.5, True, "stored")
+    # Acknowledged uploads, read back exactly, on the channel and by query.
+    def upload(r: CloudRow, asker: int | None = None) -> Any:
+        return a[asker or r.agent].ask(lambda k: wire.RowUpload(k, r))
+
+    assert upload(row(1, 2.0)) == wire.WriteAck(1, 2.0, True, "stored")
+    assert upload(row(2, 1.5)) == wire.WriteAck(2, 1.5, True, "stored")
+    assert a[N].ask(lambda k: wire.RowRequest(k, 1)) == row(1, 2.0)  # N's neighbour is 1
     assert ask(session, wire.row_selector(p, 1, reader=2)) == [(True, row(1, 2.0))]
 
-    # Stale, conflicting and out-of-fleet rows are refused; the store is unchanged.
-    assert write(session, p, row(1, 1.0)) == wire.WriteAck(1, 1.0, False, "stale")
-    assert write(session, p, row(1, 2.0, omega=0.9)) == wire.WriteAck(1, 2.0, False, "conflict")
-    assert write(session, p, row(N + 1, 1.0)) == wire.WriteAck(N + 1, 1.0, False, "bad_agent")
-    assert write(session, p, row(1, 2.0)) == wire.WriteAck(1, 2.0, True, "duplicate")
+    # Stale, conflicting, foreign and out-of-fleet rows are refused; the store is unchanged.
+    assert upload(row(1, 1.0)) == wire.WriteAck(1, 1.0, False, "stale")
+    assert upload(row(1, 2.0, omega=0.9)) == wire.WriteAck(1, 2.0, False, "conflict")
+    assert upload(row(1, 2.0)) == wire.WriteAck(1, 2.0, True, "duplicate")
+    assert upload(row(2, 9.0), asker=3) == wire.WriteAck(2, 9.0, False, "key_mismatch")
+    forbidden = a[1].ask(lambda k: wire.RowRequest(k, 3))
+    assert isinstance(forbidden, wire.ErrorReply) and forbidden.reason == "forbidden"
+    outside = upload(row(N + 1, 1.0))
+    assert isinstance(outside, wire.ErrorReply) and outside.reason == "bad_agent"
     assert read_all(session, p)[1] == row(1, 2.0)
 
-    # Junk: reply_err on acknowledged writes, counted; puts are dropped and counted.
-    junk = ask(session, wire.write_key(p, 3), b"\xc1\x00junk")
-    assert junk == [(False, wire.ErrorReply("undecodable", junk[0][1].detail))]
-    big = ask(session, wire.write_key(p, 3), b"\x00" * (wire.MAX_PAYLOAD + 1))
-    assert [(ok, m.reason) for ok, m in big] == [(False, "too_large")]
-    assert [(ok, m.reason) for ok, m in ask(session, wire.write_key(p, 3), None)] == [
-        (False, "undecodable")
-    ]
-    wrong_key = ask(session, wire.write_key(p, 3), wire.encode(row(2, 9.0)))
-    assert wrong_key == [(True, wire.WriteAck(2, 9.0, False, "key_mismatch"))]
-    session.put(wire.row_key(p, 3), b"\xff\xfe")
-    session.put(wire.row_key(p, 3), wire.encode(wire.NoRow(3)))
-    session.put(wire.row_key(p, 3), wire.encode(row(4, 1.0)))
-    session.delete(wire.row_key(p, 1))
-    session.put(wire.row_key(p, 4), wire.encode(row(4, 3.0)))  # a valid unacknowledged write
-    snapshot = metrics.until(lambda m: m["puts"] >= 2)
-    assert snapshot["rejected.undecodable"] == 3
+    # Junk on the channel: no request number to answer, so counted only.  A put on a row key
+    # writes nothing: the queryable is read-only.
+    session.put(wire.request_key(p, 3), b"\xc1\x00junk")
+    session.put(wire.request_key(p, 3), b"\x00" * (wire.MAX_PAYLOAD + 1))
+    session.put(wire.request_key(p, 3), wire.encode(wire.NoRow(3)))
+    session.put(f"{p}/cloud/req/x", wire.encode(wire.RowRequest(1, 4)))
+    session.delete(wire.request_key(p, 3))
+    session.put(wire.row_key(p, 4), wire.encode(row(4, 3.0)))
+    snapshot = metrics.until(lambda m: m.get("rejected.bad_key") == 1
+                             and m.get("rejected.undecodable") == 2)
     assert snapshot["rejected.too_large"] == 1
     assert snapshot["rejected.wrong_kind"] == 1
-    assert snapshot["rejected.key_mismatch"] == 2
+    assert snapshot["rejected.key_mismatch"] == 1
     assert snapshot["rejected.stale"] == 1
     assert snapshot["rejected.conflict"] == 1
     assert snapshot["rejected.bad_agent"] == 1
-    assert snapshot["rejected.delete"] == 1
-    assert (snapshot["acks"], snapshot["accepted"], snapshot["duplicates"]) == (7, 3, 1)
-    assert (snapshot["puts"], snapshot["rows"], snapshot["dropped"]) == (2, 3, 0)
-    acked = {1: row(1, 2.0), 2: row(2, 1.5), 4: row(4, 3.0)}
-    assert read_all(session, p) == {**acked, 3: wire.NoRow(3)}
+    assert snapshot["rejected.forbidden"] == 1
+    assert (snapshot["acks"], snapshot["accepted"], snapshot["duplicates"]) == (6, 2, 1)
+    assert (snapshot["rows"], snapshot["dropped"], snapshot["failed_replies"]) == (2, 0, 0)
+    acked: dict[int, Any] = {1: row(1, 2.0), 2: row(2, 1.5)}
+    assert read_all(session, p) == {**acked, 3: wire.NoRow(3), 4: wire.NoRow(4)}
 
-    # Round-trip times of reads and acknowledged (durable) writes.
+    # Round-trip times of acknowledged (durable) uploads and of reads on the channel.
     reads, writes = [], []
     for k in range(40):
         t0 = time.perf_counter()
-        assert write(session, p, row(3, 10.0 + k)).accepted
+        assert upload(row(3, 10.0 + k)).accepted
         t1 = time.perf_counter()
-        assert ask(session, wire.row_key(p, 3)) == [(True, row(3, 10.0 + k))]
+        assert a[2].ask(lambda n: wire.RowRequest(n, 3)) == row(3, 10.0 + k)
         writes.append(t1 - t0)
         reads.append(time.perf_counter() - t1)
     acked[3] = row(3, 49.0)
-    for name, xs in (("get", reads), ("write", writes)):
+    for name, xs in (("read", reads), ("upload", writes)):
         stats = f"median {statistics.median(xs) * 1e3:.2f} ms, max {max(xs) * 1e3:.2f} ms"
         record_property(f"{name}_rtt", stats)
         print(f"{name} round trip: {stats}")
 
-    # SIGKILL the cloud: gets find no storage; restart on the same file serves every acked row.
+    # SIGKILL the cloud: gets find no queryable; restart on the same file serves every acked row.
     children.kill(cloud)
     wait_alive(session, p, [])
     t0 = time.monotonic()
@@ -324,10 +365,12 @@ def test_cloud_serves_durably_and_rejects_junk(
     assert time.monotonic() - t0 < TIMEOUT / 2
     cloud = start_cloud(children, fleet, name="cloud-restarted")
     wait_alive(session, p, [token])
-    assert read_all(session, p) == acked
-    assert write(session, p, row(1, 1.9)) == wire.WriteAck(1, 1.9, False, "stale")
+    assert read_all(session, p) == {**acked, 4: wire.NoRow(4)}
+    assert upload(row(1, 1.9)) == wire.WriteAck(1, 1.9, False, "stale")
 
     # SIGTERM stops both processes cleanly; the access log names writers and readers.
+    for channel in a.values():
+        channel.close()
     assert children.stop(cloud) == 0
     assert not cloud.ready_file.exists()
     router = children.children[0]
@@ -336,8 +379,9 @@ def test_cloud_serves_durably_and_rejects_junk(
         log = set(db.execute("SELECT who, what, agent, reason FROM access_log"))
     assert ("agent/1", "write", 1, "stored") in log
     assert ("agent/1", "reject", 1, "stale") in log
-    assert ("agent/2", "read", 1, "row") in log
+    assert ("agent/2", "read", 1, "row") in log  # the query with reader=2
     assert ("agent/1", "read", 2, "no_row") in log
+    assert ("agent/1", "reject", 3, "forbidden") in log
 
 
 def test_a_new_mission_starts_without_the_last_missions_rows(
@@ -370,44 +414,12 @@ def test_a_new_mission_starts_without_the_last_missions_rows(
     assert archived == [(float(first), 1, 40.0)]
 
 
-# --------------------------------------------------------------------------- the access channel
-
-
-class Channel:
-    """Agent i's access channel on a session (the direct link or the router): requests on
-    ``cloud/req/i``, replies on ``cloud/rep/i`` matched by their number."""
-
-    def __init__(self, s: zenoh.Session, p: str, i: int) -> None:
-        self.s, self.p, self.i, self.number = s, p, i, 0
-        self.inbox: queue.SimpleQueue[wire.CloudReply] = queue.SimpleQueue()
-        self.sub = s.declare_subscriber(
-            wire.reply_key(p, i),
-            lambda smp: self.inbox.put(wire.decode(smp.payload.to_bytes(), wire.CloudReply)),
-        )
-
-    def ask(self, make: Any, deadline_s: float = READY_DEADLINE) -> Any:
-        """Send ``make(number)`` until it is answered (the link may be coming up)."""
-        deadline = time.monotonic() + deadline_s
-        while time.monotonic() < deadline:
-            self.number += 1
-            self.s.put(wire.request_key(self.p, self.i), wire.encode(make(self.number)))
-            end = time.monotonic() + TIMEOUT
-            while (left := end - time.monotonic()) > 0:
-                try:
-                    reply = self.inbox.get(timeout=left)
-                except queue.Empty:
-                    break
-                if reply.req == self.number:
-                    return reply.body
-        pytest.fail(f"agent {self.i}'s channel got no answer in {deadline_s} s")
-
-
 def test_access_channel_on_the_direct_link_survives_a_kill(
     fleet: Fleet, children: Children, session: zenoh.Session
 ) -> None:
     """The cloud's direct link: agents read and write on their channel without the router;
     an acknowledged upload survives a SIGKILL of the cloud, the agents' sessions reconnect
-    by themselves to the restarted cloud, and the same rows come back on the storage keys."""
+    by themselves to the restarted cloud, and the same rows come back on the row queryable."""
     direct_at = f"tcp/127.0.0.1:{free_port()}"
     args = [
         "--fleet",
@@ -435,106 +447,21 @@ def test_access_channel_on_the_direct_link_survives_a_kill(
         assert not stale.accepted and stale.reason == "stale"
 
         children.kill(cloud)
-        children.start("cloud", "cloud", *args)  # the same direct link, the same file
+        # the same direct link, the same file (and Zenoh's other QoS for the replies)
+        children.start("cloud", "cloud", *args, "--no-qos-express", "--qos-priority", "data")
         assert a1.ask(lambda k: wire.RowRequest(k, 2)) == row(2, 1.0)  # reconnected, durable
         assert a2.ask(lambda k: wire.RowUpload(k, row(2, 2.0))).accepted
-        assert read_all(session, fleet.p)[2] == row(2, 2.0)  # the storage keys agree
+        assert read_all(session, fleet.p)[2] == row(2, 2.0)  # the row queryable agrees
     finally:
         link.close()
 
 
-class DatagramChannel:
-    """Agent i's access channel as the fast path carries it: ``FastRequest`` datagrams to the
-    address the cloud advertises on ``fast/cloud``, ``CloudReply`` datagrams back."""
-
-    def __init__(self, s: zenoh.Session, p: str, i: int) -> None:
-        self.i, self.number = i, 0
-        self.to: queue.SimpleQueue[tuple[str, int]] = queue.SimpleQueue()
-        self.at: tuple[str, int] | None = None
-        self.sub = s.declare_subscriber(wire.fast_cloud_key(p), self._on_address)
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-
-    def _on_address(self, smp: Any) -> None:
-        msg = wire.decode(smp.payload.to_bytes(), wire.FastAddress)
-        self.to.put((msg.host, msg.port))
-
-    def address(self, other_than: tuple[str, int] | None = None) -> tuple[str, int]:
-        """The advertised address (a new one after a restart: ``other_than`` the old)."""
-        deadline = time.monotonic() + READY_DEADLINE
-        while self.at is None or self.at == other_than:
-            self.at = self.to.get(timeout=max(0.0, deadline - time.monotonic()))
-        return self.at
-
-    def ask(self, make: Any) -> Any:
-        self.number += 1
-        self.sock.sendto(wire.encode(wire.FastRequest(self.i, make(self.number))), self.address())
-        self.sock.settimeout(TIMEOUT)
-        while True:
-            reply = wire.decode(self.sock.recv(wire.MAX_PAYLOAD), wire.CloudReply)
-            if reply.req == self.number:
-                return reply.body
-
-    def close(self) -> None:
-        self.sub.undeclare()
-        self.sock.close()
-
-
-def test_the_access_channel_as_datagrams_serves_the_same_rules_and_survives_a_kill(
+def test_both_links_and_the_row_queries_at_once_lose_nothing(
     fleet: Fleet, children: Children, session: zenoh.Session
 ) -> None:
-    """``--fast-host`` (``fastpath.cloud``): the cloud advertises a UDP address on
-    ``fast/cloud``; requests there get the channel's answers, junk is counted and not
-    answered, and after a SIGKILL the restarted cloud advertises a new port and serves the
-    acknowledged row."""
-    cloud = start_cloud(children, fleet, "cloud", "--fast-host", "127.0.0.1")
-    a1, a2 = DatagramChannel(session, fleet.p, 1), DatagramChannel(session, fleet.p, 2)
-    try:
-        import json
-
-        ready = json.loads(cloud.ready_file.read_text())
-        assert tuple(ready["fast"]) == a1.address()  # the advertisement names the ready port
-        assert a1.ask(lambda k: wire.RowRequest(k, 2)) == wire.NoRow(2)
-        assert a2.ask(lambda k: wire.RowUpload(k, row(2, 1.0))) == wire.WriteAck(
-            2, 1.0, True, "stored")
-        assert a1.ask(lambda k: wire.RowRequest(k, 2)) == row(2, 1.0)
-        refused = a1.ask(lambda k: wire.RowRequest(k, 3))
-        assert isinstance(refused, wire.ErrorReply) and refused.reason == "forbidden"
-        a1.sock.sendto(b"\x93junk", a1.address())
-        a1.sock.sendto(wire.encode(wire.RowRequest(99, 2)), a1.address())  # no envelope
-        watch = MetricsWatch(session, fleet.p)
-        counts = watch.until(lambda v: v.get("rejected.undecodable") == 1
-                             and v.get("rejected.wrong_kind") == 1)
-        assert counts["datagrams"] == 4
-        assert read_all(session, fleet.p)[2] == row(2, 1.0)  # the storage keys agree
-
-        old = a1.address()
-        children.kill(cloud)
-        start_cloud(children, fleet, "cloud", "--fast-host", "127.0.0.1")
-        a1.address(other_than=old)
-        assert a1.ask(lambda k: wire.RowRequest(k, 2)) == row(2, 1.0)  # durable
-    finally:
-        a1.close()
-        a2.close()
-
-
-def test_fast_host_is_refused_with_credentials() -> None:
-    out = subprocess.run(
-        [sys.executable, "-m", "cloud", "--fleet", "f", "--n", "2", "--db", "x.db",
-         "--fast-host", "127.0.0.1", "--secrets", "/nonexistent"],
-        cwd=REPO, capture_output=True, text=True, timeout=60,
-    )
-    assert out.returncode == 2 and "--fast-host with --secrets" in out.stderr
-
-
-def test_the_channel_and_the_storage_keys_written_at_once_lose_nothing(
-    fleet: Fleet, children: Children, session: zenoh.Session
-) -> None:
-    """The access channel is served in Zenoh's callback thread and the storage keys by the
-    cloud's loop, both on one SQLite file: three agents upload on the direct link while a
-    fourth writes through the write queryable, all at once. Every upload is acknowledged as
-    stored, the counters count each once, and after a SIGKILL the restarted cloud serves
-    each agent's last acknowledged row."""
+    """Two sessions, one inbox, one SQLite file: the agents upload on the direct link while
+    an observer reads every row by query through the router, all at once.  Every upload is acknowledged as stored, the counters count each once, and after a
+    SIGKILL the restarted cloud serves each agent's last acknowledged row."""
     import threading
 
     direct_at = f"tcp/127.0.0.1:{free_port()}"
@@ -543,19 +470,20 @@ def test_the_channel_and_the_storage_keys_written_at_once_lose_nothing(
     link = open_session(cloud_link_config([direct_at]), timeout=10.0)
     per_agent = 150
     acks: dict[int, list[Any]] = {i: [] for i in range(1, N + 1)}
+    observed: list[dict[int, Any]] = []
     try:
-        channels = {i: Channel(link, fleet.p, i) for i in (1, 2, 3)}
+        channels = {i: Channel(link, fleet.p, i) for i in range(1, N + 1)}
 
         def upload(i: int) -> None:
             for k in range(per_agent):
                 acks[i].append(channels[i].ask(lambda n, k=k: wire.RowUpload(n, row(i, 1.0 + k))))
 
-        def query_writes() -> None:
-            for k in range(per_agent):
-                acks[4].append(write(session, fleet.p, row(4, 1.0 + k)))
+        def observe() -> None:
+            while any(len(acks[i]) < per_agent for i in acks):
+                observed.append(read_all(session, fleet.p))
 
-        threads = [threading.Thread(target=upload, args=(i,)) for i in (1, 2, 3)]
-        threads.append(threading.Thread(target=query_writes))
+        threads = [threading.Thread(target=upload, args=(i,)) for i in range(1, N + 1)]
+        threads.append(threading.Thread(target=observe))
         for t in threads:
             t.start()
         for t in threads:
@@ -563,6 +491,7 @@ def test_the_channel_and_the_storage_keys_written_at_once_lose_nothing(
         assert not any(t.is_alive() for t in threads)
         for i in range(1, N + 1):
             assert acks[i] == [wire.WriteAck(i, 1.0 + k, True, "stored") for k in range(per_agent)]
+        assert observed and all(len(rows) == N for rows in observed)
         watch = MetricsWatch(session, fleet.p)
         counters = watch.until(lambda v: v.get("acks", 0) >= N * per_agent)
         assert counters["accepted"] == N * per_agent, counters
@@ -583,7 +512,7 @@ def test_an_idle_cloud_publishes_its_counters_and_stops_at_once(
 ) -> None:
     """The serving loop waits on its inbox until the next metrics period, and the signal
     handler's stop wakes it (cloud/service.py): with nothing to serve it still publishes its
-    counters every metrics period, answers a storage query, and a SIGTERM ends it promptly."""
+    counters every metrics period, answers a row query, and a SIGTERM ends it promptly."""
     watch = MetricsWatch(session, fleet.p)
     cloud = start_cloud(children, fleet)  # --metrics-period 0.2
     arrivals = []
@@ -600,3 +529,23 @@ def test_an_idle_cloud_publishes_its_counters_and_stops_at_once(
     t0 = time.monotonic()
     assert children.stop(cloud, timeout=5.0) == 0, tail(cloud)
     assert time.monotonic() - t0 < 2.0, tail(cloud)
+
+
+def test_circumnav_status_reads_the_table_from_the_row_queryable(
+    children: Children, fleet: Fleet, session: zenoh.Session
+) -> None:
+    """``circumnav status`` (deploy/launch/status.py): the rows the agents uploaded, "no row
+    yet" for the others, and the live processes, all read through the router."""
+    from deploy.base.config import load_config
+    from deploy.launch.status import collect, format_status
+
+    start_cloud(children, fleet)
+    wait_alive(session, fleet.p, [wire.alive_key(fleet.p, "cloud", "main")])
+    assert write(session, fleet.p, row(2, 3.0)) == wire.WriteAck(2, 3.0, True, "stored")
+    cfg = load_config(None, {"fleet.name": f'"{fleet.fleet}"', "fleet.n": str(N),
+                             "zenoh.router": f'"{fleet.endpoint}"'})
+    st = collect(cfg, timeout=TIMEOUT)
+    assert st["rows"] == {1: None, 2: row(2, 3.0), 3: None, 4: None}
+    assert st["alive"] == ["cloud/main"]
+    text = format_status(cfg, st)
+    assert "    2      3.000" in text and text.count("no row yet") == N - 1

@@ -32,9 +32,7 @@ SAMPLES: list[Any] = [
     wire.CloudReply(8, wire.WriteAck(2, 12.5, True, "stored")),
     wire.CloudReply(9, wire.NoRow(3)),
     wire.CloudReply(10, wire.ErrorReply("forbidden", "agent 2 reads only row 3")),
-    wire.FastRequest(2, wire.RowRequest(7, 3)),
-    wire.FastRequest(2, wire.RowUpload(8, CloudRow(2, 12.5, (0.6, -0.8), 0.45, 13.25))),
-    wire.FastAddress("127.0.0.1", 40123),  # keep new types here: the tests index the ones above
+    # keep new types here: the tests index the ones above
     wire.ClockReading(12.345),
     wire.Metrics("cloud", "main", 1.7e9, {"acks": 3, "commit_ms_max": 1.5, "ok": True, "s": "x"}),
 ]
@@ -152,11 +150,9 @@ REJECTIONS: list[tuple[str, bytes, type | None, str]] = [
     ("kind missing", _raw(k=_DROP), None, "unknown_kind"),
     ("kind not text", _raw(k=1), None, "unknown_kind"),
     ("pose where a row is expected", wire.encode(SAMPLES[4]), CloudRow, "wrong_kind"),
-    ("fast request carrying a pose",
-     _kind_map(wire.FastRequest(2, wire.RowRequest(7, 3)),
-               request=msgpack.unpackb(wire.encode(SAMPLES[4]))), None, "wrong_kind"),
-    ("fast request from agent 0",
-     _kind_map(wire.FastRequest(2, wire.RowRequest(7, 3)), asker=0), None, "bad_agent"),
+    ("upload carrying a pose",
+     _kind_map(SAMPLES[12], row=msgpack.unpackb(wire.encode(SAMPLES[4]))), None, "wrong_kind"),
+    ("request for agent 0", _kind_map(SAMPLES[11], agent=0), None, "bad_agent"),
     ("row where an ack is expected", _VALID_ROW, wire.WriteAck, "wrong_kind"),
     ("omega missing", _raw(omega=_DROP), None, "missing_field"),
     ("tau missing", _raw(tau=_DROP), CloudRow, "missing_field"),
@@ -186,9 +182,6 @@ REJECTIONS: list[tuple[str, bytes, type | None, str]] = [
     ("seq beyond 2**63", _kind_map(SAMPLES[4], seq=_BIG), None, "out_of_range"),
     ("metric beyond 2**63", _kind_map(SAMPLES[-1], values={"a": _BIG}), None, "out_of_range"),
     ("unknown event kind", _kind_map(SAMPLES[10], kind="party"), None, "out_of_range"),
-    ("port 0", _kind_map(SAMPLES[-3], port=0), None, "out_of_range"),
-    ("port beyond 65535", _kind_map(SAMPLES[-3], port=65536), None, "out_of_range"),
-    ("port as text", _kind_map(SAMPLES[-3], port="4000"), None, "wrong_type"),
     ("agent 0", _raw(agent=0), None, "bad_agent"),
     ("agent negative", _raw(agent=-3), None, "bad_agent"),
     ("agent too big", _raw(agent=wire.AGENT_MAX + 1), None, "bad_agent"),
@@ -307,7 +300,9 @@ def test_keys() -> None:
     assert wire.row_key(p, "*") == "circumnav/lab-1/cloud/row/*"
     assert wire.row_selector(p, 4, reader=3) == "circumnav/lab-1/cloud/row/4?reader=3"
     assert wire.row_selector(p, 4) == "circumnav/lab-1/cloud/row/4"
-    assert wire.write_key(p, 3) == "circumnav/lab-1/cloud/write/3"
+    assert wire.request_key(p, 3) == "circumnav/lab-1/cloud/req/3"
+    assert wire.reply_key(p, 3) == "circumnav/lab-1/cloud/rep/3"
+    assert wire.clock_key(p, 2) == "circumnav/lab-1/world/clock/2"
     assert wire.pose_key(p, 2) == "circumnav/lab-1/mocap/pose/2"
     assert wire.bearing_key(p, 2) == "circumnav/lab-1/world/bearing/2"
     assert wire.cmd_key(p, 2) == "circumnav/lab-1/radio/cmd/2"
@@ -341,7 +336,7 @@ def test_bad_agent_in_key_builders_is_refused(agent: Any) -> None:
         ("circumnav/f/cloud/row/", "bad_key"),
         ("circumnav/f/cloud/row/3/x", "bad_key"),
         ("circumnav/g/cloud/row/3", "bad_key"),
-        ("circumnav/f/cloud/write/3", "bad_key"),
+        ("circumnav/f/cloud/rep/3", "bad_key"),
         ("circumnav/f/cloud/row/-3", "bad_key"),
         ("circumnav/f/cloud/row/٣", "bad_key"),
         ("circumnav/f/cloud/row/0", "bad_agent"),
