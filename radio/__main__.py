@@ -27,9 +27,10 @@ on UDP 127.0.0.1:(vehicles.base_port + i - 1), system id i, or the vehicles.real
 Every vehicle is put in OFFBOARD and armed at start.  Commands on circumnav/<fleet>/radio/cmd/<i>
 become velocity setpoints streamed at setpoint_rate_hz; a command older than --stale-after
 seconds is replaced by a zero-velocity hold, and after --stop-after seconds the stream stops so
-that the vehicle's own failsafe holds and lands it.  VehicleStatus goes out at 10 Hz on
-circumnav/<fleet>/radio/status/<i> (and poses on mocap/pose/<i> when vehicles.pose_source is
-"telemetry"), metrics once a second.  SIGINT / SIGTERM land every vehicle and exit 0.
+that the vehicle's own failsafe holds and lands it.  VehicleStatus goes out on
+circumnav/<fleet>/radio/status/<i> when it changes (looked at 10 Hz) and at least once a second
+(and poses on mocap/pose/<i> when vehicles.pose_source is "telemetry"), metrics once a second.
+SIGINT / SIGTERM land every vehicle and exit 0.
 """
 
 

@@ -1,8 +1,6 @@
 """The radio bridge process: one per radio, serving several vehicles the way one Crazyradio
-serves several Crazyflies.  Velocity commands come in over Zenoh (and, with
-``fastpath.enabled``, as datagrams on a UDP port advertised on ``{p}/fast/cmd/<radio>``:
-:mod:`deploy.base.fastpath`), setpoints go out as MAVLink over UDP, one
-:class:`radio.vehicle_link.VehicleLink` per vehicle.
+serves several Crazyflies.  Velocity commands come in over Zenoh, setpoints go out as MAVLink
+over UDP, one :class:`radio.vehicle_link.VehicleLink` per vehicle.
 
 Data path of vehicle i (``p`` = the fleet's key prefix, see :mod:`deploy.base.wire`)::
 
@@ -12,11 +10,13 @@ Data path of vehicle i (``p`` = the fleet's key prefix, see :mod:`deploy.base.wi
         --> {p}/radio/status/i (on a change, looked for at 10 Hz; else 1 Hz),
         {p}/mocap/pose/i (pose_source = "telemetry")
 
-Shell discipline: Zenoh callbacks and signal handlers only enqueue (and write one byte to a
-wake-up pipe); ONE loop ``select``s over the vehicle sockets and the pipe with the timeout of
-the next due time (keep-alive, command retry, watchdog deadline, DelayLine delivery, status or
-metrics tick) and does everything else.  A perfect link model (the default) puts no DelayLine
-on the path at all.
+Shell discipline: Zenoh callbacks and signal handlers only enqueue into the bridge's
+:class:`~deploy.base.inbox.Inbox`; ONE loop ``select``s over the vehicle sockets and the
+inbox's ``fileno()`` with the timeout of the next due time (keep-alive, command retry, watchdog
+deadline, DelayLine delivery, status or metrics tick) and does everything else: the inbox's
+commands go to :meth:`Bridge.on_command`, a readable or due vehicle to :meth:`Bridge.service`.
+A perfect link model (the default) puts no DelayLine on the path at all.  Reports are
+:mod:`radio.reports`; the OFFBOARD start-up and re-engagement, :mod:`radio.supervision`.
 
 Policies (pure parts in :mod:`radio.watchdog`):
 
@@ -44,51 +44,38 @@ Policies (pure parts in :mod:`radio.watchdog`):
 from __future__ import annotations
 
 import contextlib
-import dataclasses
-import json
 import logging
 import math
-import os
-import queue
 import selectors
 import signal
-import threading
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
-from typing import Any, Final
+from typing import Any, ClassVar, Final
 
-from deploy.base import fastpath, realtime, wire
+from deploy.base import realtime, wire
 from deploy.base.config import DeployConfig, RadioSection
+from deploy.base.inbox import Inbox
 from deploy.base.recording import Recording
 from deploy.base.session import FleetClock, MissionClock, write_ready
+from radio import reports
 from radio.served_vehicle import Vehicle, open_vehicle
-from radio.vehicle_link import LinkState, OffboardStartup
-from radio.watchdog import (
-    Action,
-    LatencyWindow,
-    Stream,
-    WatchdogParams,
-    needs_engage,
-    px4_mode_name,
-)
+from radio.startup import LinkState
+from radio.supervision import supervise_engage, supervise_startup
+from radio.watchdog import Action, LatencyWindow, Stream, WatchdogParams
 
 log = logging.getLogger("radio")
 
 ROLE: Final = "radio"
 MAX_BACKLOG: Final = 8192
 """Inbox entries beyond which new commands are dropped (and counted)."""
-LINK_OK_S: Final = 1.5
-"""A link is OK while the vehicle was heard (heartbeat or telemetry) this recently [s]."""
-_ENGAGE_IDS: Final = (176, 400)  # MAV_CMD_DO_SET_MODE, MAV_CMD_COMPONENT_ARM_DISARM
 _LAND_ID: Final = 21  # MAV_CMD_NAV_LAND
 _INF: Final = math.inf
 MAX_SPEED: Final = 1e3
 """Largest accepted |vx|, |vy|, |vz| of a command [m/s]: beyond it a command is junk (and from
 about 3.4e38 on it does not even fit MAVLink's float32 fields)."""
-_FAST: Final = "fast"  # the selector's mark of the fast path's socket
 MAX_TIME: Final = 1e9
 """Largest accepted |t|, |pose_t| of a command [s, mission time]: beyond it the latency samples
 overflow the metrics."""
@@ -132,45 +119,18 @@ class Settings:
 # ================================================================ the bridge
 
 
-class _Inbox:
-    """What callbacks and signal handlers hand to the loop, plus a wake-up pipe."""
-
-    def __init__(self) -> None:
-        self.items: queue.SimpleQueue[tuple[str, int, bytes, float]] = queue.SimpleQueue()
-        self.read_fd, self.write_fd = os.pipe()
-        os.set_blocking(self.read_fd, False)
-        os.set_blocking(self.write_fd, False)
-        self._lock = threading.Lock()
-        self.dropped = 0
-
-    def put(self, kind: str, agent: int = 0, payload: bytes = b"") -> None:
-        """Enqueue (Zenoh threads, signal handlers); never blocks, never calls Zenoh."""
-        if kind == "cmd" and self.items.qsize() >= MAX_BACKLOG:
-            with self._lock:
-                self.dropped += 1
-            return
-        self.items.put((kind, agent, payload, time.monotonic()))
-        with contextlib.suppress(OSError):  # a full pipe already wakes the loop
-            os.write(self.write_fd, b"\0")
-
-    def drain_pipe(self) -> None:
-        with contextlib.suppress(OSError):
-            while os.read(self.read_fd, 4096):
-                pass
-
-    def close(self) -> None:
-        os.close(self.read_fd)
-        os.close(self.write_fd)
-
-
 Publish = Callable[[str, bytes], None]
+Latest = dict[int, tuple[Vehicle, wire.VelocityCommand]]
 
 
 class Bridge:
     """The loop of one radio over its vehicles; Zenoh is reached only through ``publish``
-    (key, payload) and the inbox, so the loop itself is transport-agnostic."""
+    (key, payload) and the inbox (``("cmd", (agent, sample))`` items), so the loop itself is
+    transport-agnostic."""
 
-    def __init__(self, settings: Settings, publish: Publish, inbox: _Inbox) -> None:
+    ROLE: ClassVar[str] = ROLE
+
+    def __init__(self, settings: Settings, publish: Publish, inbox: Inbox) -> None:
         self.s = settings
         self.radio = settings.radio
         self.p = settings.cfg.key_prefix
@@ -193,12 +153,7 @@ class Bridge:
         self.vehicles: list[Vehicle] = []
         self.by_agent: dict[int, Vehicle] = {}
         self.selector = selectors.DefaultSelector()
-        self.selector.register(inbox.read_fd, selectors.EVENT_READ, None)
-        # fastpath: the agents' commands as datagrams on a port advertised on Zenoh
-        self.fast_sock = None
-        self.fast_ad: fastpath.Advertiser | None = None
-        self.fast_ready = False
-        self.fast_counts = {"commands": 0, "batches": 0}
+        self.selector.register(inbox.fileno(), selectors.EVENT_READ, None)
         self.started_at = 0.0
         self._status_k = 0  # the vehicle whose status is looked at next, at _status_next
         self._status_next = 0.0
@@ -216,12 +171,6 @@ class Bridge:
                 self.vehicles.append(v)
                 self.by_agent[agent] = v
                 self.selector.register(v.link.fileno(), selectors.EVENT_READ, v)
-            if settings.cfg.fastpath.enabled:
-                self.fast_sock = fastpath.bind(settings.cfg.fastpath.host)
-                self.selector.register(self.fast_sock, selectors.EVENT_READ, _FAST)
-                key = wire.fast_cmd_key(self.p, self.s.name)
-                self.fast_ad = fastpath.Advertiser(
-                    lambda b: self._publish(key, b), fastpath.address_of(self.fast_sock))
         except BaseException:
             self.close()
             raise
@@ -229,42 +178,32 @@ class Bridge:
     # ------------------------------------------------------------ loop
 
     def run(self) -> int:
-        """Serve until a stop arrives in the inbox; returns the exit status."""
+        """Serve until a stop is requested; returns the exit status."""
         now = self.started_at = self.clock()
         for v in self.vehicles:
             v.link.start_offboard(now)
-            self._service(v, now)
-        next_status = self._status_next = now
+            self.service(v, now)
+        self._status_next = now
         next_metrics = now + self.s.metrics_period_s
         deadline = now + self.s.startup_timeout_s
         while True:
-            now = self.clock()
-            wake = min(next_status, self._status_next, next_metrics,
+            wake = min(self._status_next, next_metrics,
                        min((v.due for v in self.vehicles), default=_INF))
             if not self.ready_written:
                 wake = min(wake, deadline)
-            for key, _ in self.selector.select(max(0.0, wake - now)):
-                if key.data is None:
-                    self.inbox.drain_pipe()
-                elif key.data is _FAST:
-                    self.fast_ready = True
-                else:
-                    key.data.readable = True
+            self._select(wake)
             now = self.clock()
             self.counts["loop_iterations"] += 1
             if self._drain_inbox(now):
                 break
             for v in self.vehicles:
                 if v.readable or v.woken or v.due <= now:
-                    self._service(v, now)
+                    self.service(v, now)
             if now >= self._status_next:
                 self._publish_due_statuses(now)
-            if now >= next_status:
-                if self.fast_ad is not None:
-                    self.fast_ad.due(time.monotonic())
-                next_status = _next_tick(next_status, self.s.status_period_s, now)
             if now >= next_metrics:
-                self._publish(wire.metrics_key(self.p, ROLE, self.s.name), self._metrics_bytes())
+                self._publish(wire.metrics_key(self.p, ROLE, self.s.name),
+                              reports.metrics_bytes(self))
                 next_metrics = _next_tick(next_metrics, self.s.metrics_period_s, now)
             if not self.ready_written and self._check_ready(now, deadline):
                 self._shutdown()
@@ -273,50 +212,44 @@ class Bridge:
         self._shutdown()
         return 0
 
-    def _drain_inbox(self, now: float) -> bool:
-        """Handle queued commands; True if a stop was requested.  Of several new commands for
-        one vehicle waiting together only the newest (highest ``seq``) is sent, as a radio that
-        streams the latest setpoint would; the others are counted as ``superseded``.  One the
-        watchdog takes as old (a duplicate, or older than the last sent) goes to it as before.
-        With a command link model every command crosses the modelled link."""
-        latest: dict[int, tuple[Vehicle, wire.VelocityCommand]] = {}
-        if self.fast_ready:  # the datagrams first: they are the freshest commands there are
-            self.fast_ready = False
-            got = fastpath.recv_all(self.fast_sock)  # type: ignore[arg-type]
-            self.fast_counts["batches"] += 1
-            self.fast_counts["commands"] += len(got)
-            for payload in got:
-                self._take(None, payload, now, latest)
-        while True:
-            try:
-                kind, agent, payload, queued_at = self.inbox.items.get_nowait()
-            except queue.Empty:
-                for v, cmd in latest.values():
-                    self._apply(v, cmd, now)
-                return False
-            if kind == "stop":
-                return True
-            self.inbox_wait.add(time.monotonic() - queued_at)
-            self._take(agent, payload, now, latest)
+    def _select(self, wake: float) -> None:
+        """Wait until ``wake`` [s, mission time] for the inbox or a vehicle's socket; marks the
+        readable vehicles."""
+        for key, _ in self.selector.select(max(0.0, wake - self.clock())):
+            if key.data is None:
+                self.inbox.clear_wake()
+            else:
+                key.data.readable = True
 
-    def _take(
-        self, agent: int | None, payload: bytes, now: float,
-        latest: dict[int, tuple[Vehicle, wire.VelocityCommand]],
-    ) -> None:
-        """One command's payload, from agent ``agent``'s key (None: a datagram, whose command
-        names its agent): checked, then kept as the newest of its vehicle, or pushed through
-        the command link."""
+    def _drain_inbox(self, now: float) -> bool:
+        """Handle the queued commands; True if a stop was requested.  Of several new commands
+        for one vehicle waiting together only the newest (highest ``seq``) is sent, as a radio
+        that streams the latest setpoint would; the others are counted as ``superseded``.  One
+        the watchdog takes as old (a duplicate, or older than the last sent) goes to it as
+        before.  With a command link model every command crosses the modelled link."""
+        latest: Latest = {}
+        while items := self.inbox.drain():
+            for _kind, (agent, sample), arrived in items:
+                self.inbox_wait.add(time.perf_counter() - arrived)
+                self.on_command(agent, sample.payload.to_bytes(), now, latest)
+        for v, cmd in latest.values():
+            self._apply(v, cmd, now)
+        return self.inbox.stop
+
+    def on_command(self, agent: int, payload: bytes, now: float, latest: Latest) -> None:
+        """One command's payload from agent ``agent``'s key: checked, then kept as the newest
+        of its vehicle in ``latest``, or pushed through the command link."""
         try:
             cmd = wire.decode(payload, wire.VelocityCommand)
         except wire.WireError as exc:
             self.counts["bad_commands"] += 1
-            log.warning("agent %s: bad command dropped: %s", agent or "?", exc)
+            log.warning("agent %s: bad command dropped: %s", agent, exc)
             return
         if not plausible(cmd):
             self.counts["bad_commands"] += 1
-            log.warning("agent %s: implausible command dropped: %s", agent or "?", cmd)
+            log.warning("agent %s: implausible command dropped: %s", agent, cmd)
             return
-        v = self.by_agent.get(cmd.agent if agent is None else agent)
+        v = self.by_agent.get(agent)
         if v is None or cmd.agent != v.agent:
             self.counts["wrong_agent"] += 1
             return
@@ -343,10 +276,10 @@ class Bridge:
             self._event(v, now, f"stream {before.value} -> fresh (seq {cmd.seq})")
         if self.rec.enabled:
             base = f"radio/{self.s.name}/cmd/{v.agent}"
-            self.rec.series(now, f"{base}/vx", cmd.vx)  # 100 Hz per vehicle: buffered
+            self.rec.series(now, f"{base}/vx", cmd.vx)  # one sample per command: buffered
             self.rec.series(now, f"{base}/vy", cmd.vy)
 
-    def _service(self, v: Vehicle, now: float) -> None:
+    def service(self, v: Vehicle, now: float) -> None:
         """Everything due for one vehicle at ``now``, then its next due time."""
         link, t = v.link, v.transport
         v.woken = False
@@ -362,20 +295,28 @@ class Bridge:
         if v.commands is not None:
             for cmd in v.commands.pop_due(now):
                 self._apply(v, cmd, now)
+        self._watchdog(v, now)
+        link.keepalive(now)
+        supervise_startup(v, now, self.s.startup_retry_s, self._event)
+        supervise_engage(v, now, self.s.engage_setpoints, self.s.startup_retry_s, self._event)
+        t.flush(now)
+        v.due = self._next_due(v, now)
+
+    def _watchdog(self, v: Vehicle, now: float) -> None:
+        """The watchdog's verdict on the age of the vehicle's last command."""
         action = v.watchdog.tick(now)
         if action is Action.HOLD:
-            t.tag = None
-            link.commander.send_stop_setpoint()
+            v.transport.tag = None
+            v.link.commander.send_stop_setpoint()
             self._event(v, now, "stream fresh -> holding (command stale)")
         elif action is Action.STOP:
-            t.tag = None
-            link.commander.send_notify_setpoint_stop()
+            v.transport.tag = None
+            v.link.commander.send_notify_setpoint_stop()
             self._event(v, now, "stream -> stopped (no command: vehicle failsafe takes over)")
-        link.keepalive(now)
-        self._supervise_startup(v, now)
-        self._supervise_engage(v, now)
-        t.flush(now)
-        due = min(link.next_wakeup(now), t.next_due())
+
+    @staticmethod
+    def _next_due(v: Vehicle, now: float) -> float:
+        due = min(v.link.next_wakeup(now), v.transport.next_due())
         deadline = v.watchdog.next_deadline()
         if deadline is not None:
             due = min(due, deadline)
@@ -383,9 +324,9 @@ class Bridge:
             nxt = v.commands.next_due()
             if nxt is not None:
                 due = min(due, nxt)
-        if link.state is LinkState.FAILED and v.watchdog.state is not Stream.STOPPED:
+        if v.link.state is LinkState.FAILED and v.watchdog.state is not Stream.STOPPED:
             due = min(due, v.retry_at)
-        v.due = due
+        return due
 
     def _observe(self, v: Vehicle, now: float) -> None:
         link = v.link
@@ -401,64 +342,6 @@ class Bridge:
                 msg = wire.Pose(v.agent, now, x, y, z, v.pose_seq)
                 v.pose_seq += 1
                 self._publish(wire.pose_key(self.p, v.agent), wire.encode(msg))
-
-    def _supervise_startup(self, v: Vehicle, now: float) -> None:
-        state = v.link.state
-        if state is LinkState.FAILED:
-            if not v.failed_noted:
-                v.failed_noted = True
-                v.startup_failures += 1
-                v.failure = v.link.failure_reason
-                v.retry_at = now + self.s.startup_retry_s
-                self._event(v, now, f"offboard start-up failed: {v.failure}; retrying", True)
-            if now >= v.retry_at and v.watchdog.state is not Stream.STOPPED:
-                v.failed_noted = False
-                v.link.start_offboard(now)
-        elif state is LinkState.READY and not v.ready_once:
-            v.ready_once = True
-            v.engage_hb = v.link.heartbeat
-            self._event(v, now, "offboard start-up done: armed in OFFBOARD")
-
-    def _supervise_engage(self, v: Vehicle, now: float) -> None:
-        link = v.link
-        e = v.engage
-        if e is None:
-            if now < v.engage_retry_at or not needs_engage(
-                link.state is LinkState.READY,
-                v.watchdog.state,
-                link.heartbeat,
-                link.heartbeat is not v.engage_hb,
-                False,
-            ):
-                return
-            mode = px4_mode_name(link.heartbeat)
-            self._event(v, now, f"re-engaging OFFBOARD (vehicle {mode}, armed={link.armed})")
-            e = v.engage = OffboardStartup(self.s.engage_setpoints)
-            e.start()
-            v.engage_base = link.commander.setpoints_sent
-            v.engage_seen = {cid: link.outcomes.get(cid) for cid in _ENGAGE_IDS}
-        if v.watchdog.state is not Stream.FRESH:
-            v.engage = None
-            return
-        command = e.on_setpoints(link.commander.setpoints_sent - v.engage_base)
-        if command is not None:
-            link.send_command(command, now)
-        for cid in _ENGAGE_IDS:
-            outcome = link.outcomes.get(cid)
-            if outcome is not None and outcome is not v.engage_seen.get(cid):
-                v.engage_seen[cid] = outcome
-                command = e.on_outcome(outcome)
-                if command is not None:
-                    link.send_command(command, now)
-        if e.state is LinkState.READY:
-            v.engage, v.engage_hb = None, link.heartbeat
-            v.engages += 1
-            self._event(v, now, "re-engaged: OFFBOARD and armed")
-        elif e.state is LinkState.FAILED:
-            v.engage = None
-            v.engage_failures += 1
-            v.engage_retry_at = now + self.s.startup_retry_s
-            self._event(v, now, f"re-engagement failed: {e.reason}", True)
 
     def _check_ready(self, now: float, deadline: float) -> bool:
         """Write the ready file when due; True if the bridge must give up (none came up)."""
@@ -485,29 +368,13 @@ class Bridge:
         self.gave_up = give_up
         return give_up
 
-    # ------------------------------------------------------------ reports
-
-    def _status(self, v: Vehicle, now: float) -> wire.VehicleStatus:
-        setpoints, acks, heartbeats = v.link.status_counts()
-        link_ok = v.heard_at is not None and now - v.heard_at < LINK_OK_S
-        return wire.VehicleStatus(
-            agent=v.agent,
-            t=now,
-            armed=bool(v.link.armed),
-            mode=px4_mode_name(v.link.heartbeat),
-            link_ok=link_ok,
-            setpoints_sent=setpoints,
-            acks=acks,
-            heartbeats=heartbeats,
-            stream=v.watchdog.state.value,
-            stream_since=v.watchdog.since,
-        )
+    # ------------------------------------------------------------ statuses
 
     def _publish_due_statuses(self, now: float) -> None:
         """The statuses due at ``now``: vehicle k of n is looked at every ``status_period_s``
         at phase k / n of it, so that one turn of the loop never holds the setpoints of this
-        turn behind all 50 statuses.  After a stall longer than a period the round goes on
-        from now, without making up the statuses missed."""
+        turn behind every vehicle's status.  After a stall longer than a period the round goes
+        on from now, without making up the statuses missed."""
         n = len(self.vehicles)
         if not n:
             self._status_next = _INF
@@ -523,17 +390,11 @@ class Bridge:
         if now - self._status_next > period:
             self._status_next = now + period / n
 
-    def _publish_status(self, now: float) -> None:
-        """Every vehicle's status, published (at the end of the run)."""
-        for v in self.vehicles:
-            self._status_of(v, now, refresh=True)
-
     def _status_of(self, v: Vehicle, now: float, refresh: bool) -> None:
         """Vehicle ``v``'s status: published if ``refresh`` or if what it tells the agents
-        changed since the last one published (the agents act on changes only, and 50
-        vehicles' statuses at 10 Hz were 1,000 Zenoh callbacks a second in the agents); every
+        changed since the last one published (the agents act on changes only); every
         ``status_refresh_s`` in any case."""
-        status = self._status(v, now)
+        status = reports.vehicle_status(v, now)
         said = wire.status_says(status)
         if refresh or said != v.last_published:
             v.last_published = said
@@ -548,126 +409,19 @@ class Bridge:
                 f"link_ok={status.link_ok} stream={v.watchdog.state.value}",
             )
 
-    def metrics(self) -> dict[str, wire.MetricValue]:
-        """Aggregate counters over the vehicles (<= 64 values, wire.Metrics' cap)."""
-        now = self.clock()
-        out: dict[str, wire.MetricValue] = {"vehicles": len(self.vehicles)}
-        for state in LinkState:
-            out[f"link.{state.value}"] = sum(v.link.state is state for v in self.vehicles)
-        out["link_ok"] = sum(
-            v.heard_at is not None and now - v.heard_at < LINK_OK_S
-            for v in self.vehicles
-        )
-        for stream in Stream:
-            out[f"stream.{stream.value}"] = sum(v.watchdog.state is stream for v in self.vehicles)
-        wd = [v.watchdog.counts for v in self.vehicles]
-        for name in ("accepted", "dropped_old", "holds", "stops", "resumes"):
-            out[f"commands.{name}"] = sum(getattr(c, name) for c in wd)
-        out.update({f"commands.{k}": n for k, n in self.counts.items() if k != "loop_iterations"})
-        out["commands.inbox_dropped"] = self.inbox.dropped
-        if self.fast_sock is not None:
-            out["fast.commands"] = self.fast_counts["commands"]
-            out["fast.batches"] = self.fast_counts["batches"]
-        out["startup_failures"] = sum(v.startup_failures for v in self.vehicles)
-        out["engages"] = sum(v.engages for v in self.vehicles)
-        out["engage_failures"] = sum(v.engage_failures for v in self.vehicles)
-        stats = [v.link.stats(now) for v in self.vehicles]
-        for name in (
-            "setpoints_sent", "commands_sent", "command_retries", "datagrams_received",
-            "heartbeats_received", "acks_received", "telemetry_received", "bad_data",
-            "send_errors", "recv_errors",
-        ):
-            out[f"mavlink.{name}"] = sum(int(s[name]) for s in stats)
-        out["mavlink.no_peer"] = sum(v.transport.no_peer for v in self.vehicles)
-        out["mavlink.delayed_send_errors"] = sum(v.transport.send_errors for v in self.vehicles)
-        for name, lines in (
-            ("command", [v.commands for v in self.vehicles]),
-            ("mavlink_out", [v.transport.out_line for v in self.vehicles]),
-            ("mavlink_in", [v.transport.in_line for v in self.vehicles]),
-        ):
-            counters = [ln.model.counters for ln in lines if ln is not None]
-            out[f"linkmodel.{name}.sent"] = sum(c.sent for c in counters)
-            out[f"linkmodel.{name}.delivered"] = sum(c.delivered for c in counters)
-            out[f"linkmodel.{name}.dropped"] = sum(
-                c.dropped_loss + c.dropped_burst + c.dropped_partition for c in counters
-            )
-        for key, value in self.latency.summary().items():
-            if value is not None:
-                name = key.replace("_s", "_ms")
-                out[f"latency.{name}"] = value if key == "count" else round(value * 1e3, 3)
-        early = self.latency_before_start
-        if early.count:
-            out["latency_before_start.count"] = early.count
-            out["latency_before_start.max_ms"] = round(1e3 * (early.max or 0.0), 3)
-        wait = self.inbox_wait
-        if wait.count:
-            out["inbox_wait.p99_ms"] = round(1e3 * (wait.percentile(99.0) or 0.0), 3)
-            out["inbox_wait.max_ms"] = round(1e3 * (wait.max or 0.0), 3)
-        out["loop_iterations"] = self.counts["loop_iterations"]
-        out["cpu_percent"] = round(self._cpu_percent(), 1)
-        return out
+    # ------------------------------------------------------------ reports
 
     def _record_latency(self, value: float, flying: bool) -> None:
         (self.latency if flying else self.latency_before_start).add(value)
 
-    def _metrics_bytes(self) -> bytes:
-        msg = wire.Metrics(ROLE, self.s.name, time.time(), self.metrics())
-        return wire.encode(msg)
-
-    def _cpu_percent(self) -> float:
+    def cpu_percent_now(self) -> float:
+        """CPU use [% of one core] since the last call."""
         cpu, wall = time.process_time(), time.monotonic()
         cpu0, wall0 = self._cpu
         if wall - wall0 > 0.0:
             self.cpu_percent = 100.0 * (cpu - cpu0) / (wall - wall0)
         self._cpu = (cpu, wall)
         return self.cpu_percent
-
-    def final_report(self) -> dict[str, Any]:
-        """Aggregates plus per-vehicle detail, for ``<run-dir>/metrics/radio-<name>.json``."""
-        now = self.clock()
-        per_vehicle = {}
-        for v in self.vehicles:
-            c = v.watchdog.counts
-            per_vehicle[str(v.agent)] = {
-                "link": v.link.stats(now),
-                "stream": v.watchdog.state.value,
-                "watchdog": {"accepted": c.accepted, "dropped_old": c.dropped_old,
-                             "holds": c.holds, "stops": c.stops, "resumes": c.resumes},
-                "startup_failures": v.startup_failures,
-                "last_failure": v.failure,
-                "engages": v.engages,
-                "engage_failures": v.engage_failures,
-                "latency": v.latency.summary(),
-                "latency_before_start": v.latency_before_start.summary(),
-                "linkmodel": {
-                    name: line.model.counters.as_dict()
-                    for name, line in (("command", v.commands),
-                                       ("mavlink_out", v.transport.out_line),
-                                       ("mavlink_in", v.transport.in_line))
-                    if line is not None
-                },
-                "status": _asdict(self._status(v, now)),
-            }
-        return {
-            "role": ROLE,
-            "name": self.s.name,
-            "t": now,
-            "values": self.metrics(),
-            "latency": self.latency.summary(),
-            "latency_before_start": self.latency_before_start.summary(),
-            "inbox_wait": self.inbox_wait.summary(),
-            "sched": realtime.policy(),
-            "clock": {"steps": self.fleet_clock.steps,
-                      "step_max_ms": round(1e3 * self.fleet_clock.step_max, 3)},
-            "vehicles": per_vehicle,
-        }
-
-    def _write_final(self) -> None:
-        path = self.s.run_dir / "metrics" / f"radio-{self.s.name}.json"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(json.dumps(self.final_report(), indent=1, default=str))
-        os.replace(tmp, path)
 
     def _event(self, v: Vehicle, now: float, text: str, warn: bool = False) -> None:
         (log.warning if warn else log.info)("t=%.3f agent %d: %s", now, v.agent, text)
@@ -676,8 +430,10 @@ class Bridge:
     # ------------------------------------------------------------ stop
 
     def _shutdown(self) -> None:
-        """LAND every vehicle that has been heard from, stop streaming, wait for the ACKs."""
+        """LAND every vehicle that has been heard from, stop streaming, wait for the ACKs; a
+        stop requested from now on cuts the wait short."""
         self.stopping = True
+        self.inbox.stop = False
         now = self.clock()
         for v in self.vehicles:
             v.link.commander.send_notify_setpoint_stop()
@@ -686,53 +442,40 @@ class Bridge:
                 v.landing = True
                 v.link.land(now)
                 self._event(v, now, "shutdown: LAND sent, streaming stopped")
-            self._service(v, now)
+            self.service(v, now)
         deadline = now + self.s.shutdown_timeout_s
-        while now < deadline:
-            pending = [v for v in self.vehicles if v.landing]
-            for v in pending:
-                outcome = v.link.outcomes.get(_LAND_ID)
-                if outcome is not v.land_sent:
-                    v.landing = False
-                    self._event(v, now, f"shutdown: {outcome.describe() if outcome else 'LAND'}")
-            busy = any(
-                v.landing or (v.transport.out_line is not None and len(v.transport.out_line))
-                for v in self.vehicles
-            )
-            if not busy:
-                break
-            wake = min(deadline, min((v.due for v in self.vehicles), default=_INF))
-            for key, _ in self.selector.select(max(0.0, wake - now)):
-                if key.data is None:
-                    self.inbox.drain_pipe()
-                elif key.data is _FAST:
-                    self.fast_ready = True
-                else:
-                    key.data.readable = True
+        while now < deadline and self._landing(now):
+            self._select(min(deadline, min((v.due for v in self.vehicles), default=_INF)))
             now = self.clock()
-            if self._second_stop():
+            while self.inbox.drain():  # commands are not acted on while landing
+                pass
+            if self.inbox.stop:
                 break
             for v in self.vehicles:
                 if v.readable or v.due <= now:
-                    self._service(v, now)
-        self._publish_status(now)
-        self._write_final()
+                    self.service(v, now)
+        for v in self.vehicles:
+            self._status_of(v, now, refresh=True)
+        reports.write_final(self.s.run_dir, self.s.name, reports.final_report(self))
 
-    def _second_stop(self) -> bool:
-        while True:
-            try:
-                kind, *_ = self.inbox.items.get_nowait()
-            except queue.Empty:
-                return False
-            if kind == "stop":
-                return True
+    def _landing(self, now: float) -> bool:
+        """Notes the LANDs answered; True while one is not, or a delayed frame is still due."""
+        for v in self.vehicles:
+            if not v.landing:
+                continue
+            outcome = v.link.outcomes.get(_LAND_ID)
+            if outcome is not v.land_sent:
+                v.landing = False
+                self._event(v, now, f"shutdown: {outcome.describe() if outcome else 'LAND'}")
+        return any(
+            v.landing or (v.transport.out_line is not None and len(v.transport.out_line))
+            for v in self.vehicles
+        )
 
     def close(self) -> None:
         for v in self.vehicles:
             v.link.close()
         self.selector.close()
-        if self.fast_sock is not None:
-            self.fast_sock.close()
         self.rec.close()
 
 
@@ -748,10 +491,6 @@ def _next_tick(previous: float, period: float, now: float) -> float:
     return nxt if nxt > now else now + period
 
 
-def _asdict(status: wire.VehicleStatus) -> dict[str, Any]:
-    return dataclasses.asdict(status)
-
-
 # ================================================================ Zenoh shell
 
 
@@ -761,34 +500,39 @@ def main(conf: Any, settings: Settings) -> int:
     realtime.apply(settings.cfg.sched.fifo_priority, f"radio {settings.name}")  # threads inherit
     import zenoh
 
+    from deploy.base.qos import declare_publisher
     from deploy.base.session import direct, open_session
 
     zenoh.init_log_from_env_or("error")
     radio = settings.radio
     if settings.ready_file is not None:
         settings.ready_file.unlink(missing_ok=True)
-    inbox = _Inbox()
+    inbox = Inbox(MAX_BACKLOG)
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
-        inbox.put("stop")
+        inbox.request_stop()
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     entities: list[Any] = []
     keep_ready_file = False
     try:
         with open_session(conf, settings.open_timeout_s) as session:
-            p = settings.cfg.key_prefix
+            p, qos = settings.cfg.key_prefix, settings.cfg.zenoh.qos
+            poses = {wire.pose_key(p, i) for i in radio.agents}
             publishers: dict[str, Any] = {}
 
             def publish(key: str, payload: bytes) -> None:
                 pub = publishers.get(key)
                 if pub is None:
-                    pub = publishers[key] = session.declare_publisher(key)
+                    pub = publishers[key] = (
+                        declare_publisher(session, key, "pose", qos) if key in poses
+                        else session.declare_publisher(key)
+                    )
                 pub.put(payload)
 
             def sink(agent: int) -> Callable[[Any], None]:
                 def on_sample(sample: Any) -> None:
-                    inbox.put("cmd", agent, sample.payload.to_bytes())
+                    inbox.put("cmd", (agent, sample))
 
                 return on_sample
 
@@ -797,7 +541,7 @@ def main(conf: Any, settings: Settings) -> int:
                 entities.append(
                     session.liveliness().declare_token(wire.alive_key(p, ROLE, settings.name))
                 )
-                entities.extend(  # direct: the hand-off to a Python thread costs 0.3-1 ms
+                entities.extend(  # direct: called on Zenoh's thread, no hand-off to Python's
                     session.declare_subscriber(wire.cmd_key(p, i), direct(sink(i)))
                     for i in radio.agents
                 )

@@ -1,10 +1,14 @@
 """MAVLink 2 bytes for the radio side: setpoints and commands out, vehicle state in (pure).
 
-No sockets, no clocks: :class:`Encoder` turns plain records into MAVLink 2 frames with
-pymavlink's ``MAVLink`` object writing into an in-memory buffer, and :class:`Decoder` turns
-received datagrams back into plain records with pymavlink's robust parser, so junk becomes a
-counted bad-data event instead of an exception.  The v2.0 dialect is imported directly, so the
-``MAVLINK20`` environment variable does not matter.
+No sockets, no clocks, and every byte made and parsed by pymavlink's public API:
+:class:`Encoder` turns plain records into MAVLink 2 frames (the radio's side) and
+:class:`VehicleEncoder` a vehicle's telemetry and acknowledgements (the emulated vehicles of
+:mod:`world.mavlink_vehicle`), each with one ``MAVLink`` object per link (``send`` into an
+in-memory buffer: sequence numbers and ids) and one message object per message sent at a rate,
+refilled and packed again (``pack``).  :class:`DatagramParser` frames received datagrams with
+pymavlink's robust parser (``parse_buffer``), so junk becomes a counted bad-data item instead of
+an exception, and :class:`Decoder` turns what it frames into plain records.  The v2.0 dialect is
+imported directly, so the ``MAVLINK20`` environment variable does not matter.
 
 Frames.  The world frame is ENU (x east, y north, z up [m]; yaw counter-clockwise from east
 [rad]).  MAVLink LOCAL_NED is x north, y east, z down, yaw clockwise from north; body rates are
@@ -28,13 +32,9 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from deploy.base.mavlink_fast import decode_frame, pack_frame
-
 Vec3 = tuple[float, float, float]
 
 HALF_PI = 0.5 * math.pi
-
-_SET_POSITION_TARGET = mavlink2.MAVLink_set_position_target_local_ned_message
 
 # PX4 main modes (px4_custom_mode.h).
 PX4_MAIN_MODE_MANUAL = 1
@@ -342,17 +342,34 @@ Received = Heartbeat | CommandAck | LocalPosition | Attitude
 
 
 class _Buffer:
-    """A write-only in-memory "file" for ``MAVLink.send``."""
+    """A write-only in-memory "file" for ``MAVLink.send``: the frame of the last send."""
+
+    __slots__ = ("frame",)
 
     def __init__(self) -> None:
-        self._chunks: list[bytes] = []
+        self.frame = b""
 
     def write(self, data: bytes) -> None:
-        self._chunks.append(bytes(data))
+        self.frame = bytes(data)
 
-    def take(self) -> bytes:
-        data, self._chunks = b"".join(self._chunks), []
-        return data
+
+def _checked_ids(**ids: int) -> None:
+    for name, value in ids.items():
+        if not 0 <= value <= 255:
+            raise ValueError(f"{name} must be in 0..255, got {value}")
+
+
+class _Sender:
+    """One link's ``MAVLink`` object sending into a buffer: ``frame(msg)`` is the frame
+    ``MAVLink.send`` writes (this link's next sequence number and ids)."""
+
+    def __init__(self, system: int, component: int) -> None:
+        self._buffer = _Buffer()
+        self.mav = mavlink2.MAVLink(self._buffer, srcSystem=system, srcComponent=component)
+
+    def frame(self, msg: mavlink2.MAVLink_message) -> bytes:
+        self.mav.send(msg)
+        return self._buffer.frame
 
 
 class Encoder:
@@ -360,7 +377,8 @@ class Encoder:
 
     ``source_*`` identify us (default 255 / MAV_COMP_ID_ONBOARD_COMPUTER), ``target_*`` the
     vehicle (default system 1, MAV_COMP_ID_AUTOPILOT1).  ``time_boot_ms`` of setpoints is 0:
-    PX4 stamps setpoints on arrival.
+    PX4 stamps setpoints on arrival.  The SET_POSITION_TARGET_LOCAL_NED of every setpoint is
+    one message object, refilled and packed again.
     """
 
     def __init__(
@@ -371,19 +389,15 @@ class Encoder:
         source_system: int = 255,
         source_component: int = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER,
     ) -> None:
-        for name, value in (
-            ("target_system", target_system),
-            ("target_component", target_component),
-            ("source_system", source_system),
-            ("source_component", source_component),
-        ):
-            if not 0 <= value <= 255:
-                raise ValueError(f"{name} must be in 0..255, got {value}")
+        _checked_ids(target_system=target_system, target_component=target_component,
+                     source_system=source_system, source_component=source_component)
         self.target_system = target_system
         self.target_component = target_component
-        self._buffer = _Buffer()
-        self._mav = mavlink2.MAVLink(
-            self._buffer, srcSystem=source_system, srcComponent=source_component
+        self._sender = _Sender(source_system, source_component)
+        self._mav = self._sender.mav
+        self._position_target = self._mav.set_position_target_local_ned_encode(
+            0, target_system, target_component, mavlink2.MAV_FRAME_LOCAL_NED, 0,
+            0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
         )
 
     def encode(self, item: PositionTarget | AttitudeTarget | CommandLong) -> bytes:
@@ -391,26 +405,13 @@ class Encoder:
         ts, tc = self.target_system, self.target_component
         msg: mavlink2.MAVLink_message
         if isinstance(item, PositionTarget):
-            fields = (
-                0,
-                ts,
-                tc,
-                mavlink2.MAV_FRAME_LOCAL_NED,
-                item.type_mask,
-                *item.position_ned,
-                *item.velocity_ned,
-                *item.accel_ned,
-                item.yaw_ned,
-                item.yaw_rate_ned,
-            )
-            frame = pack_frame(self._mav, _SET_POSITION_TARGET, fields)  # every setpoint
-            if frame is not None:
-                mav = self._mav  # what MAVLink.send counts
-                mav.seq = (mav.seq + 1) % 256
-                mav.total_packets_sent += 1
-                mav.total_bytes_sent += len(frame)
-                return frame
-            msg = self._mav.set_position_target_local_ned_encode(*fields)
+            msg = self._position_target
+            msg.target_system, msg.target_component = ts, tc
+            msg.type_mask = item.type_mask
+            msg.x, msg.y, msg.z = item.position_ned
+            msg.vx, msg.vy, msg.vz = item.velocity_ned
+            msg.afx, msg.afy, msg.afz = item.accel_ned
+            msg.yaw, msg.yaw_rate = item.yaw_ned, item.yaw_rate_ned
         elif isinstance(item, AttitudeTarget):
             msg = self._mav.set_attitude_target_encode(
                 0, ts, tc, item.type_mask, list(item.q), *item.body_rates, item.thrust
@@ -421,18 +422,90 @@ class Encoder:
             )
         else:
             raise TypeError(f"cannot encode {type(item).__name__}")
-        self._mav.send(msg)
-        return self._buffer.take()
+        return self._sender.frame(msg)
+
+
+class VehicleEncoder:
+    """A PX4 quadrotor's frames (system ``system``, component ``component``): HEARTBEAT,
+    LOCAL_POSITION_NED (one message object, refilled: it is sent at 50 Hz) and COMMAND_ACK."""
+
+    def __init__(self, system: int, component: int = mavlink2.MAV_COMP_ID_AUTOPILOT1) -> None:
+        _checked_ids(system=system, component=component)
+        self._sender = _Sender(system, component)
+        self._mav = self._sender.mav
+        self._position = self._mav.local_position_ned_encode(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+    def heartbeat(self, base_mode: int, custom_mode: int, system_status: int) -> bytes:
+        """HEARTBEAT of a PX4 quadrotor in ``base_mode`` / ``custom_mode`` (PX4's encoding)."""
+        return self._sender.frame(self._mav.heartbeat_encode(
+            mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4, base_mode, custom_mode,
+            system_status, 3,
+        ))
+
+    def local_position(self, time_boot_ms: int, position_ned: Vec3, velocity_ned: Vec3) -> bytes:
+        """LOCAL_POSITION_NED [ms since boot; m, m/s; LOCAL_NED]."""
+        msg = self._position
+        msg.time_boot_ms = time_boot_ms
+        msg.x, msg.y, msg.z = position_ned
+        msg.vx, msg.vy, msg.vz = velocity_ned
+        return self._sender.frame(msg)
+
+    def command_ack(
+        self, command: int, result: int, target_system: int, target_component: int
+    ) -> bytes:
+        """COMMAND_ACK of ``command`` with MAV_RESULT ``result`` to its sender."""
+        return self._sender.frame(self._mav.command_ack_encode(
+            command, result, 0, 0, target_system, target_component
+        ))
+
+
+class DatagramParser:
+    """Frames whole datagrams (MAVLink over UDP) with one pymavlink parser in robust mode.
+
+    :meth:`parse` returns ``(messages, bad, unknown)``: the well-formed messages of the
+    common dialect, the count of bad-data items (bad prefix, bad CRC, bad length) and of
+    well-framed messages of unknown ids.  Bytes left over at the end of a datagram (a truncated
+    frame) count as one bad-data item and the parser starts afresh, so they cannot swallow the
+    next datagram: every datagram is parsed as a fresh parser would parse it.
+    """
+
+    def __init__(self) -> None:
+        self._mav = self._new()
+
+    @staticmethod
+    def _new() -> mavlink2.MAVLink:
+        mav = mavlink2.MAVLink(None)
+        mav.robust_parsing = True
+        return mav
+
+    def parse(self, datagram: bytes) -> tuple[list[mavlink2.MAVLink_message], int, int]:
+        try:
+            parsed = self._mav.parse_buffer(datagram) or []
+        except Exception:  # junk from the wire must never crash a service: count it instead
+            self._mav = self._new()
+            return [], 1, 0
+        good: list[mavlink2.MAVLink_message] = []
+        bad = unknown = 0
+        for msg in parsed:
+            if isinstance(msg, mavlink2.MAVLink_bad_data):
+                bad += 1
+            elif isinstance(msg, mavlink2.MAVLink_unknown):
+                unknown += 1
+            else:
+                good.append(msg)
+        if self._mav.buf_len() > 0:
+            bad += 1
+            self._mav = self._new()
+        return good, bad, unknown
 
 
 class Decoder:
     """Turns received datagrams into :data:`Received` records; counts what it drops.
 
-    One datagram carries whole frames (MAVLink over UDP): bytes left over at the end of a
-    datagram are counted as bad data and discarded, so a truncated frame cannot swallow the next
-    datagram.  With ``system`` set, frames from other systems are counted in ``foreign`` and
-    dropped.  Well-formed messages of other types are counted in ``ignored``.  Telemetry with
-    non-finite numbers counts as bad data.
+    One datagram carries whole frames (MAVLink over UDP, :class:`DatagramParser`).  With
+    ``system`` set, frames from other systems are counted in ``foreign`` and dropped.
+    Well-formed messages of other types (unknown ids included) are counted in ``ignored``.
+    Telemetry with non-finite numbers counts as bad data.
     """
 
     def __init__(self, system: int | None = None) -> None:
@@ -441,29 +514,15 @@ class Decoder:
         self.bad_data = 0
         self.foreign = 0
         self.ignored = 0
-        self._mav = self._new_parser()
-
-    @staticmethod
-    def _new_parser() -> mavlink2.MAVLink:
-        mav = mavlink2.MAVLink(None)
-        mav.robust_parsing = True
-        return mav
+        self._parser = DatagramParser()
 
     def feed(self, datagram: bytes) -> list[Received]:
         """Decode one datagram; never raises on malformed input."""
         out: list[Received] = []
-        fast = decode_frame(datagram)  # one clean frame of a hot type: no per-byte parser
-        if fast is not None:
-            msgs = [fast]
-        else:
-            msgs = self._mav.parse_buffer(datagram) or []
-            if self._mav.buf_len() > 0:
-                self.bad_data += 1
-                self._mav = self._new_parser()
+        msgs, bad, unknown = self._parser.parse(datagram)
+        self.bad_data += bad
+        self.ignored += unknown
         for msg in msgs:
-            if msg.get_msgId() == mavlink2.MAVLINK_MSG_ID_BAD_DATA:
-                self.bad_data += 1
-                continue
             if self.system is not None and msg.get_srcSystem() != self.system:
                 self.foreign += 1
                 continue

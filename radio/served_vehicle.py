@@ -12,8 +12,9 @@ from deploy.base import wire
 from deploy.base.config import DeployConfig, RadioSection
 from deploy.base.linkmodel import DelayLine, LinkModel, LinkModelConfig
 from radio.mavlink_codec import Heartbeat, LocalPosition
+from radio.startup import CommandOutcome, OffboardStartup
 from radio.transport import Transport
-from radio.vehicle_link import CommandOutcome, OffboardStartup, VehicleLink
+from radio.vehicle_link import VehicleLink
 from radio.watchdog import CommandWatchdog, LatencyWindow, WatchdogParams
 
 

@@ -10,15 +10,21 @@ from collections import deque
 from collections.abc import Callable
 from typing import Any, Final
 
+from pymavlink.dialects.v20 import common as mavlink2
+
 from deploy.base.linkmodel import DelayLine
 
-_SETPOINT_IDS: Final = frozenset({82, 84})  # SET_ATTITUDE_TARGET, SET_POSITION_TARGET_LOCAL_NED
+_SETPOINT_IDS: Final = frozenset({
+    mavlink2.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET,
+    mavlink2.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
+})
 _INF: Final = math.inf
 
 
 def _is_setpoint(frame: bytes) -> bool:
-    """A MAVLink 2 frame (0xFD, msgid in bytes 7..9) carrying a setpoint."""
-    return len(frame) > 9 and frame[0] == 0xFD and (
+    """A frame of this process's own :class:`radio.mavlink_codec.Encoder` that carries a
+    setpoint (the message id of the MAVLink 2 header, bytes 7..9)."""
+    return len(frame) > 9 and frame[0] == mavlink2.PROTOCOL_MARKER_V2 and (
         frame[7] | frame[8] << 8 | frame[9] << 16
     ) in _SETPOINT_IDS
 

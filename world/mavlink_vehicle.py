@@ -2,9 +2,10 @@
 
 The shell owns one non-blocking UDP socket; the logic lives in :mod:`world.offboard` (modes,
 watchdog) and :mod:`world.vehicle` (dynamics). Frames: the world is ENU (x east, y north, z up);
-the wire is ``MAV_FRAME_LOCAL_NED``; :mod:`world.frames` converts. Encoding and parsing use
-pymavlink's ``pack()`` / ``parse_buffer()`` (``pymavlink.dialects.v20.common``, so the wire is
-MAVLink 2 whatever ``MAVLINK20`` says); only :meth:`MavlinkVehicle._send` writes.
+the wire is ``MAV_FRAME_LOCAL_NED``; :mod:`world.frames` converts. Frames are made and parsed by
+the radio's codec (:class:`radio.mavlink_codec.VehicleEncoder`,
+:class:`radio.mavlink_codec.DatagramParser`: pymavlink's public API, MAVLink 2 whatever
+``MAVLINK20`` says); only :meth:`MavlinkVehicle._send` writes.
 
 Driven by ONE loop (no threads inside), in this order each cycle: :meth:`MavlinkVehicle.poll`
 (drain datagrams into the machine, ack commands), :meth:`MavlinkVehicle.step` (watchdog and
@@ -32,7 +33,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from deploy.base.mavlink_fast import decode_frame, pack_frame
+from radio.mavlink_codec import DatagramParser, VehicleEncoder
 from world import frames
 from world.offboard import (
     Arm,
@@ -87,8 +88,6 @@ _PVA = _POS_IGNORE | _VEL_IGNORE | _ACC_IGNORE
 VELOCITY_ONLY_MASK = _POS_IGNORE | _ACC_IGNORE  # plus yaw bits, which are not looked at
 POSITION_ONLY_MASK = _VEL_IGNORE | _ACC_IGNORE
 
-_UNKNOWN = mavlink2.MAVLink_unknown
-
 
 # --- boundary decoding (pure) -------------------------------------------------------------
 
@@ -141,27 +140,16 @@ def decode_command(msg: Any, t: float) -> Command | MavResult:
     return MavResult.UNSUPPORTED
 
 
-def parse_datagram(data: bytes) -> tuple[list[Any], int, int]:
+def parse_datagram(
+    data: bytes, parser: DatagramParser | None = None
+) -> tuple[list[Any], int, int]:
     """Parse one UDP datagram: ``(messages, bad_data_count, unknown_count)``.
 
-    A fresh robust parser per datagram keeps one datagram's junk (say a truncated frame) from
-    swallowing the next one; bytes left over at the end count as one bad-data item.
+    One datagram's junk (say a truncated frame) never swallows the next one; bytes left over at
+    the end count as one bad-data item (:class:`~radio.mavlink_codec.DatagramParser`; a vehicle
+    keeps one, ``None`` parses with a new one).
     """
-    fast = decode_frame(data)  # one clean frame of a hot type: no per-byte parser
-    if fast is not None:
-        return [fast], 0, 0
-    parser = mavlink2.MAVLink(None)
-    parser.robust_parsing = True
-    try:
-        parsed = parser.parse_buffer(data) or []
-    except Exception:  # junk from the wire must never crash the vehicle; count it instead
-        return [], 1, 0
-    good = [m for m in parsed if not isinstance(m, mavlink2.MAVLink_bad_data | _UNKNOWN)]
-    bad = sum(isinstance(m, mavlink2.MAVLink_bad_data) for m in parsed)
-    unknown = sum(isinstance(m, _UNKNOWN) for m in parsed)
-    if parser.buf_len() > 0:
-        bad += 1
-    return good, bad, unknown
+    return (parser or DatagramParser()).parse(data)
 
 
 _COUNTER_NAMES = (
@@ -227,7 +215,8 @@ class MavlinkVehicle:
         self._next_heartbeat: float | None = None
         self._peer: tuple[str, int] | None = None
         self._counts = dict.fromkeys(_COUNTER_NAMES, 0)
-        self._encoder = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=1)
+        self._encoder = VehicleEncoder(sysid)
+        self._parser = DatagramParser()
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self._sock.setblocking(False)
@@ -293,7 +282,7 @@ class MavlinkVehicle:
                 break
             n += 1
             self._counts["rx_datagrams"] += 1
-            messages, bad, unknown = parse_datagram(data)
+            messages, bad, unknown = self._parser.parse(data)
             self._counts["bad_data"] += bad
             self._counts["unknown_packets"] += unknown
             if messages:
@@ -368,10 +357,10 @@ class MavlinkVehicle:
                 result = ack
             if result is not MavResult.ACCEPTED:
                 self._counts["commands_denied"] += 1
-            ack_msg = self._encoder.command_ack_encode(
-                msg.command, int(result), 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+            reply = self._encoder.command_ack(
+                msg.command, int(result), msg.get_srcSystem(), msg.get_srcComponent()
             )
-            if self._send(ack_msg, addr):
+            if self._send(reply, addr):
                 self._counts["acks_sent"] += 1
         else:
             self._counts["unhandled"] += 1
@@ -400,35 +389,29 @@ class MavlinkVehicle:
         self._counts["other_sysid"] += 1
         return False
 
-    def _heartbeat(self) -> Any:
+    def _heartbeat(self) -> bytes:
         main_mode, sub_mode = self._sm.reported_mode.value
         armed = self._sm.armed
-        return self._encoder.heartbeat_encode(
-            mavlink2.MAV_TYPE_QUADROTOR,
-            mavlink2.MAV_AUTOPILOT_PX4,
+        return self._encoder.heartbeat(
             frames.encode_base_mode(armed, main_mode),
             frames.encode_custom_mode(main_mode, sub_mode),
             mavlink2.MAV_STATE_ACTIVE if armed else mavlink2.MAV_STATE_STANDBY,
-            3,
         )
 
-    def _local_position(self, t: float) -> Any:
-        """LOCAL_POSITION_NED now: its frame (packed at once: 50 vehicles send 50 a second
-        each), or the message for pymavlink to pack."""
+    def _local_position(self, t: float) -> bytes:
+        """LOCAL_POSITION_NED of the state now."""
         assert self._t_boot is not None
         time_boot_ms = int(max(0.0, t - self._t_boot) * 1000.0) & 0xFFFFFFFF
-        x, y, z = frames.enu_to_ned(self._state.position)
-        vx, vy, vz = frames.enu_to_ned(self._state.velocity)
-        fields = (time_boot_ms, x, y, z, vx, vy, vz)
-        frame = pack_frame(self._encoder, mavlink2.MAVLink_local_position_ned_message, fields)
-        return frame if frame is not None else self._encoder.local_position_ned_encode(*fields)
+        return self._encoder.local_position(
+            time_boot_ms,
+            frames.enu_to_ned(self._state.position),
+            frames.enu_to_ned(self._state.velocity),
+        )
 
-    def _send(self, msg: Any, addr: tuple[str, int]) -> bool:
-        """Send a message, or a frame already packed with this vehicle's next sequence."""
-        buf = msg if isinstance(msg, bytes) else msg.pack(self._encoder)
-        self._encoder.seq = (self._encoder.seq + 1) % 256
+    def _send(self, frame: bytes, addr: tuple[str, int]) -> bool:
+        """Send one frame (made with this vehicle's next sequence number)."""
         try:
-            self._sock.sendto(buf, addr)
+            self._sock.sendto(frame, addr)
         except OSError:
             self._counts["tx_errors"] += 1
             return False

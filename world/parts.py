@@ -1,18 +1,13 @@
-"""The world process's parts (:mod:`world.process`): the inbox its Zenoh callbacks feed, its
-loop's tick statistics, the records of an emulated vehicle and of a bearing channel, and the
-emulated vehicles bound from the config."""
+"""The world process's parts (:mod:`world.process`): its loop's tick statistics and clock
+following, the records of an emulated vehicle and of a bearing channel, the emulated vehicles
+bound from the config and their sockets, read at the ticks."""
 
 from __future__ import annotations
 
-import contextlib
-import queue
-import socket
-import threading
-from collections.abc import Callable
+import select
 from typing import Any, Final
 
 import numpy as np
-import zenoh
 
 from deploy.base import wire
 from deploy.base.config import DeployConfig
@@ -21,8 +16,6 @@ from deploy.base.session import clock_step, initial_positions
 from world.mavlink_vehicle import MavlinkVehicle
 from world.vehicle import VehicleParams, VehicleState
 
-MAX_BACKLOG: Final = 4096
-"""Inbox items beyond which new ones are dropped (and counted; queries are finalized)."""
 LINK_FIELDS: Final = tuple(LinkCounters().as_dict())
 
 
@@ -44,7 +37,7 @@ def reanchor(
     time of tick k (``t0 + offset + k dt``) is unchanged and the schedule absorbs the step.
     A step forward makes the ticks of the gap due at once (the loop's catch-up, and past
     ``MAX_CATCHUP_S`` its skip, like any stall); a step back makes the next tick wait for the
-    wall clock to come back: the vehicles hold.  No step within ``CLOCK_STEP_S``."""
+    wall clock to come back: the vehicles hold.  No step within ``session.CLOCK_STEP_S``."""
     step = clock_step(offset, mono_now, wall_now)
     return t0 - step, offset + step, step
 
@@ -104,56 +97,12 @@ class TickStats:
         return out
 
 
-class Inbox:
-    """The one queue Zenoh callbacks feed; queries also write to the wake-up socket."""
-
-    def __init__(self) -> None:
-        self.items: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
-        self.wake_r, self._wake_w = socket.socketpair()
-        self.wake_r.setblocking(False)
-        self._wake_w.setblocking(False)
-        self._lock = threading.Lock()
-        self.dropped = 0
-        self.stop = False
-
-    def sink(self, kind: str, wake: bool) -> Callable[[Any], None]:
-        def enqueue(item: Any) -> None:
-            if self.items.qsize() < MAX_BACKLOG:
-                self.items.put((kind, item))
-                if wake:
-                    self.wake()
-                return
-            with self._lock:
-                self.dropped += 1
-            if isinstance(item, zenoh.Query):
-                item.drop()
-
-        return enqueue
-
-    def wake(self) -> None:
-        with contextlib.suppress(OSError):  # a full buffer already means "wake up"
-            self._wake_w.send(b"\0")
-
-    def request_stop(self) -> None:
-        self.stop = True
-        self.wake()
-
-    def clear_wake(self) -> None:
-        with contextlib.suppress(OSError):
-            while self.wake_r.recv(4096):
-                pass
-
-    def close(self) -> None:
-        self.wake_r.close()
-        self._wake_w.close()
-
-
 class Emulated:
     """One emulated vehicle with its pose publisher, mocap delay line and counters."""
 
     __slots__ = (
-        "agent", "captured", "dropped", "fast_sent", "line", "next_seq", "published",
-        "publisher", "thinned", "vehicle",
+        "agent", "captured", "dropped", "line", "next_seq", "published", "publisher", "thinned",
+        "vehicle",
     )
 
     def __init__(self, agent: int, vehicle: MavlinkVehicle, line: DelayLine[bytes]) -> None:
@@ -162,7 +111,6 @@ class Emulated:
         self.line = line
         self.publisher: Any = None
         self.captured = self.dropped = self.published = self.thinned = 0
-        self.fast_sent = 0  # poses sent as datagrams (``fastpath``)
         self.next_seq = 0  # the first frame that goes out (rates.agent_pose_hz: every k-th)
 
 
@@ -225,3 +173,22 @@ def link_totals(counters: list[LinkCounters]) -> dict[str, float]:
             total[name] += value
     total["total_delay_s"] = round(float(total["total_delay_s"]), 6)
     return total
+
+
+class VehicleSockets:
+    """The emulated vehicles' sockets, read at the ticks: :meth:`read` hands every datagram
+    waiting to its vehicle at the mission time ``t`` of the tick about to step the dynamics.
+    A setpoint takes effect at the first step after its arrival, as when each was read at
+    once, but the loop wakes at its ticks only, not for every setpoint of the fleet."""
+
+    def __init__(self, vehicles: list[Any]) -> None:
+        self._poll = select.poll()
+        self._by_fd: dict[int, Any] = {}
+        for v in vehicles:
+            self._by_fd[v.fileno()] = v
+            self._poll.register(v.fileno(), select.POLLIN)
+
+    def read(self, t: float) -> None:
+        if self._by_fd:
+            for fd, _ in self._poll.poll(0):
+                self._by_fd[fd].poll(t)

@@ -15,10 +15,10 @@ What it runs:
   the same for every vehicle of a frame, so a receiver sees drops, losses and skipped stalls
   as gaps. With ``rates.agent_pose_hz`` (the agents take every k-th frame) only the frames
   the router's throttle passes are sent: each vehicle's every k-th, or the next one after a
-  frame dropped or lost (counted ``mocap.thinned``). With ``fastpath.enabled`` a vehicle's
-  poses go as UDP datagrams to the port its agent advertises on ``wire.fast_pose_key(p, i)``
-  (:mod:`deploy.base.fastpath`; ``fast.sent``), and only every ``watch_every``-th of them is also
-  published on Zenoh, for the tools that watch (every one while the agent has no address);
+  frame dropped or lost (counted ``mocap.thinned``). The pose publishers are declared with the
+  fleet's Zenoh QoS for poses (:func:`deploy.base.qos.declare_publisher`);
+* the fleet's clock: a queryable on ``wire.clock_key(p, "*")`` answered with the world's
+  mission time (``wire.ClockReading``) when the loop handles the query;
 * the bearing sensor (:mod:`world.bearing_sensor`): a queryable on ``wire.bearing_key(p, "*")``.
   A get on ``bearing_key(p, i)`` (payload a ``BearingRequest`` for agent i, or none) is
   answered with ``Bearing(i, t, phi_x, phi_y)``, eq. (6) from the vehicle's real position at
@@ -35,7 +35,7 @@ latest pose (``t`` is that pose's stamp); before the first pose it replies ``no_
 Time. ONE loop runs at ``rates.world_hz``: tick k is due at ``t0 + k dt`` on the monotonic
 clock (no drift), and the dynamics advance with the fixed ``dt = 1 / world_hz``. The fleet's
 time is the wall clock (every other process reads it), so when the wall clock steps away from
-the monotonic one by more than ``parts.CLOCK_STEP_S`` (a suspended virtual machine, an NTP
+the monotonic one by more than ``session.CLOCK_STEP_S`` (a suspended virtual machine, an NTP
 step) the schedule follows it (``parts.reanchor``): forward like a stall, backward by holding
 the next tick; counted as ``clock.steps``. Mission time
 of tick k is ``T0 + k dt``, where ``T0`` is the :class:`~deploy.base.session.MissionClock` reading
@@ -43,9 +43,11 @@ at ``t0``; stamps are therefore the physics time of the state they describe, unp
 scheduling lateness. A late loop catches up with extra steps (up to ``MAX_CATCHUP_S``), and
 the mocap frames due during those steps are still captured, each at its own time; a longer
 stall is skipped (the vehicles do not move through it, no frames are taken) and counted.
-Between ticks the loop waits in ``select(2)`` (microsecond timeouts) on a wake-up socket the
-Zenoh callbacks write to; callbacks only enqueue into one inbox, which the loop drains. The
-vehicles' sockets are read at each tick, before its dynamics steps (:class:`VehicleSockets`).
+Between ticks the loop waits on its :class:`~deploy.base.inbox.Inbox` (``select(2)``,
+microsecond timeouts); the Zenoh callbacks only enqueue there (bearing queries, real poses and
+reads of the clock), and the loop hands each item to its handler. The vehicles' sockets are
+read at each tick, with one poll, before its dynamics steps
+(:class:`~world.parts.VehicleSockets`).
 A mocap sample enters its link at its release time (physics time), a bearing reply when its
 query is handled (wall mission time); delayed ones go out on the first tick at or after their
 due time, never early.
@@ -53,51 +55,47 @@ due time, never early.
 Metrics (``wire.Metrics``, once a second): ``metrics_key(p, "world", "main")`` carries the
 tick rate and lateness, CPU use, totals of the vehicles' counters, mocap and bearing counters
 and the totals of both links; ``metrics_key(p, "world", "vehicle-<i>")`` carries vehicle i's
-counters and its link instances' counters (one message cannot hold 50 vehicles); they follow
-the main message over the next ticks, a few per tick, so that no tick stalls on 50 of them.
-On shutdown everything is written to ``<run-dir>/metrics/world.json``.
+counters and its link instances' counters (one message cannot hold a fleet's); they follow
+the main message over the next ticks, a few per tick, so that no tick stalls on all of them.
+On shutdown everything is written to ``<run-dir>/metrics/world.json`` (:mod:`world.reports`).
 """
 
 from __future__ import annotations
 
 import contextlib
 import gc
-import json
 import math
-import queue
-import select
-import selectors
 import signal
-import socket
 import sys
 import time
 from collections import Counter
-from collections.abc import Mapping
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
-from typing import Any, Final
+from typing import Any, ClassVar, Final
 
 import numpy as np
 import zenoh
 
 from deploy.base import realtime, wire
 from deploy.base.config import DeployConfig
-from deploy.base.fastpath import AddressBook
+from deploy.base.inbox import Inbox
 from deploy.base.linkmodel import DelayLine, LinkModel
+from deploy.base.qos import declare_publisher
 from deploy.base.recording import Recording
 from deploy.base.session import MissionClock, direct, open_session, read_clocks, write_ready
+from world import reports
 from world.bearing_sensor import UndefinedBearing, bearing_rng, measure
 from world.mocap import MocapParams, capture, mocap_rng
 from world.parts import (
     BearingChannel,
     Emulated,
-    Inbox,
     Pending,
     Reject,
     TickStats,
+    VehicleSockets,
     bind_vehicles,
-    link_totals,
     reanchor,
 )
 
@@ -107,10 +105,6 @@ MAX_CATCHUP_S: Final = 0.25
 """Longest lateness [s] made up with extra dynamics steps; beyond it the stall is skipped."""
 METRICS_PERIOD_S: Final = 1.0
 RECORD_HZ: Final = 10.0
-VEHICLE_TOTALS: Final = (
-    "rx_packets", "bad_data", "rx_errors", "setpoints", "setpoints_rejected", "commands",
-    "commands_denied", "telemetry_sent", "tx_errors", "watchdog_holds", "watchdog_lands",
-)
 
 
 @dataclass(frozen=True, slots=True)
@@ -137,7 +131,11 @@ def settings_from_args(args: Any) -> Settings:
 
 
 class World:
-    """Everything the loop owns; built once the vehicles are bound and the session is open."""
+    """Everything the loop owns; built once the vehicles are bound and the session is open.
+    One handler per input of the inbox (:attr:`handlers`)."""
+
+    ROLE: ClassVar[str] = ROLE
+    NAME: ClassVar[str] = NAME
 
     def __init__(
         self, cfg: DeployConfig, settings: Settings, session: Any, emulated: list[Emulated],
@@ -184,13 +182,9 @@ class World:
         self.entities: list[Any] = []
         self.metrics_pub: Any = None
         self.vehicle_pubs: dict[int, Any] = {}
-        # fastpath: poses to the agents' advertised UDP ports (deploy.base.fastpath)
-        self.fast = cfg.fastpath.enabled
-        self.fast_to = AddressBook(
-            lambda key: wire.agent_of_key(key, wire.fast_pose_key(self.p, "*")))
-        self.fast_sock: socket.socket | None = None
-        self.watch_every = cfg.watch_every
-        self.fast_errors = 0
+        self.handlers: dict[str, Callable[[Any], None]] = {
+            "query": self._on_query, "pose": self._on_real_pose, "clock": self._on_clock,
+        }
         self.clock = MissionClock(settings.epoch)  # the fleet's time: the wall clock
         self.offset = self.clock.now() - time.monotonic()  # mission time = monotonic + offset
         self.t_state = time.monotonic() + self.offset
@@ -205,26 +199,19 @@ class World:
     def declare(self) -> None:
         s, p = self.session, self.p
         for em in self.emulated:
-            em.publisher = s.declare_publisher(wire.pose_key(p, em.agent))
+            em.publisher = declare_publisher(s, wire.pose_key(p, em.agent), "pose",
+                                             self.cfg.zenoh.qos)
             self.entities.append(em.publisher)
         self.entities.append(
-            s.declare_queryable(self.bearing_pattern, direct(self.inbox.sink("query", wake=True)))
+            s.declare_queryable(self.bearing_pattern, direct(self.inbox.sink("query")))
         )
-        # the fleet's time reference, answered in the callback (no loop hop in the round trip)
-        self.entities.append(
-            s.declare_queryable(wire.clock_key(p, "*"), direct(self._on_clock), complete=True)
-        )
-        for i in self.real:
-            self.entities.append(
-                s.declare_subscriber(
-                    wire.pose_key(p, i), direct(self.inbox.sink("pose", wake=False))
-                )
-            )
-        if self.fast:
-            self.fast_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            self.fast_sock.setblocking(False)
+        self.entities.append(s.declare_queryable(
+            wire.clock_key(p, "*"), direct(self.inbox.sink("clock")), complete=True
+        ))
+        for i in self.real:  # a real pose is looked at by the next bearing query: no wake-up
             self.entities.append(s.declare_subscriber(
-                wire.fast_pose_key(p, "*"), direct(self.fast_to.on_sample)))
+                wire.pose_key(p, i), direct(self.inbox.sink("pose", wake=False))
+            ))
         self.metrics_pub = s.declare_publisher(wire.metrics_key(p, ROLE, NAME))
         self.entities.append(self.metrics_pub)
         for i in range(1, self.n + 1):
@@ -247,17 +234,14 @@ class World:
                 pending.copies -= 1
                 if pending.copies == 0:
                     pending.query.drop()
-        with contextlib.suppress(queue.Empty):
-            while True:
-                kind, item = self.inbox.items.get_nowait()
-                if kind == "query":
+        while items := self.inbox.drain():
+            for kind, item, _ in items:
+                if kind != "pose":
                     item.drop()
         for entity in reversed(self.entities):
             with contextlib.suppress(zenoh.ZError):
                 entity.undeclare()
         self.entities.clear()
-        if self.fast_sock is not None:
-            self.fast_sock.close()
         self.recording.close()
 
     # -- the loop ---------------------------------------------------------------------------
@@ -266,8 +250,6 @@ class World:
         """Tick at ``world_hz`` until a stop is requested."""
         dt = self.dt
         max_steps = max(1, int(MAX_CATCHUP_S / dt))
-        sel = selectors.SelectSelector()  # select(2): microsecond timeouts (epoll: ms)
-        sel.register(self.inbox.wake_r, selectors.EVENT_READ, self._on_wake)
         vehicles = [em.vehicle for em in self.emulated]
         sockets = VehicleSockets(vehicles)
         every = self.cfg.rates.world_hz / self.cfg.rates.mocap_hz  # ticks per mocap frame
@@ -282,41 +264,38 @@ class World:
         self._capture(mission0, 0)
         self._tick_work(mission0, t0)
         deadline = t0 + dt
-        try:
-            while not self.inbox.stop:
-                now = time.monotonic()
-                for key, _ in sel.select(max(0.0, deadline - now)):
-                    key.data(time.monotonic() + self.offset)
-                pair = read_clocks(self.clock.now)  # None: preempted between the reads
-                step = 0.0
-                if pair is not None:
-                    t0, self.offset, step = reanchor(t0, self.offset, *pair)
-                now = time.monotonic()
-                if step:  # the wall clock stepped (a suspended VM, NTP): follow it
-                    self.stats.clock_step(step)
-                    deadline = t0 + (k + 1) * dt
-                if now < deadline or self.inbox.stop:
-                    continue
-                sockets.read(now + self.offset)
-                steps = max(k + 1, int((now - t0) / dt)) - k  # ticks due, >= 1
-                skipped = max(0, steps - max_steps)
-                if skipped:  # a stall: time jumps, the vehicles stand still through it
-                    k += skipped
-                    next_frame = (math.floor(k / every + 1e-6) + 1) * every
-                for _ in range(steps - skipped):
-                    t_step = mission0 + k * dt
-                    for v in vehicles:
-                        v.step(t_step, dt)  # the state of tick k -> that of tick k + 1
-                    k += 1
-                    if k + 1e-6 >= next_frame:  # frames of catch-up steps are not lost
-                        seq = math.floor(k / every + 1e-6)
-                        self._capture(mission0 + k * dt, seq)
-                        next_frame = (seq + 1) * every
-                self.stats.record(now - deadline, steps - skipped, skipped, dt)
-                self._tick_work(mission0 + k * dt, now)
+        while not self.inbox.stop:
+            self.inbox.wait(deadline - time.monotonic())  # select(2): microsecond timeouts
+            if self._drain():
+                self._flush_bearings(self._mission_now())
+            pair = read_clocks(self.clock.now)  # None: preempted between the reads
+            step = 0.0
+            if pair is not None:
+                t0, self.offset, step = reanchor(t0, self.offset, *pair)
+            now = time.monotonic()
+            if step:  # the wall clock stepped (a suspended VM, NTP): follow it
+                self.stats.clock_step(step)
                 deadline = t0 + (k + 1) * dt
-        finally:
-            sel.close()
+            if now < deadline or self.inbox.stop:
+                continue
+            sockets.read(now + self.offset)
+            steps = max(k + 1, int((now - t0) / dt)) - k  # ticks due, >= 1
+            skipped = max(0, steps - max_steps)
+            if skipped:  # a stall: time jumps, the vehicles stand still through it
+                k += skipped
+                next_frame = (math.floor(k / every + 1e-6) + 1) * every
+            for _ in range(steps - skipped):
+                t_step = mission0 + k * dt
+                for v in vehicles:
+                    v.step(t_step, dt)  # the state of tick k -> that of tick k + 1
+                k += 1
+                if k + 1e-6 >= next_frame:  # frames of catch-up steps are not lost
+                    seq = math.floor(k / every + 1e-6)
+                    self._capture(mission0 + k * dt, seq)
+                    next_frame = (seq + 1) * every
+            self.stats.record(now - deadline, steps - skipped, skipped, dt)
+            self._tick_work(mission0 + k * dt, now)
+            deadline = t0 + (k + 1) * dt
 
     def _tick_work(self, t: float, now: float) -> None:
         """Everything but the dynamics and the captures, at the tick's mission time ``t`` [s]."""
@@ -340,26 +319,18 @@ class World:
         with query, contextlib.suppress(zenoh.ZError):
             query.reply(query.key_expr, wire.encode(wire.ClockReading(self._mission_now())))
 
-    def _on_wake(self, _t: float) -> None:
-        self.inbox.clear_wake()
-        self._drain()
-        self._flush_bearings(self._mission_now())
-
     def _mission_now(self) -> float:
         """Mission time [s] now (wall clock): the link time of the bearing replies."""
         return time.monotonic() + self.offset
 
-    def _drain(self) -> None:
-        items = self.inbox.items
-        while True:
-            try:
-                kind, item = items.get_nowait()
-            except queue.Empty:
-                return
-            if kind == "query":
-                self._on_query(item)
-            else:
-                self._on_real_pose(item)
+    def _drain(self) -> int:
+        """Hand every waiting input to its handler; returns how many there were."""
+        n = 0
+        while items := self.inbox.drain():
+            n += len(items)
+            for kind, item, _ in items:
+                self.handlers[kind](item)
+        return n
 
     # -- mocap ------------------------------------------------------------------------------
 
@@ -388,25 +359,13 @@ class World:
                 em.next_seq = seq + every
 
     def _flush_mocap(self, t: float) -> None:
-        fast = self.fast_to.to if self.fast else None
+        """Publish the poses whose link delivers them by mission time ``t`` [s]."""
         for em in self.emulated:
             due = em.line.next_due()
             if due is not None and due <= t:
-                to = fast.get(em.agent) if fast else None
                 for payload in em.line.pop_due(t):
-                    if to is not None:  # the agent's datagram; every k-th for the watchers
-                        self._send_fast(payload, to)
-                        em.fast_sent += 1
-                        if (em.fast_sent - 1) % self.watch_every:
-                            continue
                     em.publisher.put(payload)
                     em.published += 1
-
-    def _send_fast(self, payload: bytes, to: tuple[str, int]) -> None:
-        try:
-            self.fast_sock.sendto(payload, to)  # type: ignore[union-attr]
-        except OSError:  # a full buffer, an agent gone: the pose is lost, as on a real link
-            self.fast_errors += 1
 
     # -- bearing sensor ---------------------------------------------------------------------
 
@@ -513,65 +472,10 @@ class World:
     def truth_now(self) -> list[list[float]]:
         return [list(em.vehicle.state.position) for em in self.emulated]
 
-    def main_values(self, now: float) -> dict[str, wire.MetricValue]:
-        """The ``world/main`` metrics (at most ``wire.METRICS_MAX`` entries)."""
-        values: dict[str, wire.MetricValue] = {"t": round(self.t_state, 6)}
-        values.update(self.stats.snapshot(now, time.process_time()))
-        values["vehicles.emulated"] = len(self.emulated)
-        values["vehicles.real"] = len(self.real)
-        totals = Counter[str]()
-        for em in self.emulated:
-            totals.update(em.vehicle.counters())
-        values.update({f"veh.{name}": totals[name] for name in VEHICLE_TOTALS})
-        values["mocap.frames"] = self.frames
-        values["mocap.captured"] = sum(em.captured for em in self.emulated)
-        values["mocap.dropped"] = sum(em.dropped for em in self.emulated)
-        values["mocap.published"] = sum(em.published for em in self.emulated)
-        values["mocap.thinned"] = sum(em.thinned for em in self.emulated)
-        values["mocap.queued"] = sum(len(em.line) for em in self.emulated)
-        if self.fast:  # the rest of the fast path's counters: final_metrics (64 values here)
-            values["fast.sent"] = sum(em.fast_sent for em in self.emulated)
-        for name in ("queries", "rejected", "failed_replies"):
-            values[f"bearing.{name}"] = self.counts[f"bearing.{name}"]
-        values["bearing.replies"] = sum(ch.replies for ch in self.bearing.values())
-        values["bearing.lost"] = sum(ch.lost for ch in self.bearing.values())
-        values["bearing.queued"] = sum(len(ch.line) for ch in self.bearing.values())
-        values["bearing.last_reject"] = self.last_reject
-        values["real.poses"] = self.counts["real.poses"]
-        values["real.poses_rejected"] = self.counts["real.poses_rejected"]
-        values["inbox.dropped"] = self.inbox.dropped
-        for link, counters in (
-            ("mocap", [em.line.model.counters for em in self.emulated]),
-            ("bearing", [ch.line.model.counters for ch in self.bearing.values()]),
-        ):
-            for name, value in link_totals(counters).items():
-                values[f"link.{link}.{name}"] = value
-        return values
-
-    def vehicle_values(self, agent: int) -> dict[str, wire.MetricValue]:
-        """The ``world/vehicle-<agent>`` metrics."""
-        values: dict[str, wire.MetricValue] = {"real": agent in self.real}
-        em = self.by_agent.get(agent)
-        if em is not None:
-            values.update(em.vehicle.counters())
-            x, y, z = em.vehicle.state.position
-            values.update(x=float(x), y=float(y), z=float(z), armed=em.vehicle.offboard.armed,
-                          phase=em.vehicle.offboard.phase.value)
-            values.update({"mocap.captured": em.captured, "mocap.dropped": em.dropped,
-                           "mocap.published": em.published, "mocap.thinned": em.thinned,
-                           "fast.sent": em.fast_sent})
-            for name, value in em.line.model.counters.as_dict().items():
-                values[f"link.mocap.{name}"] = value
-        ch = self.bearing[agent]
-        values.update({"bearing.replies": ch.replies, "bearing.lost": ch.lost})
-        for name, value in ch.line.model.counters.as_dict().items():
-            values[f"link.bearing.{name}"] = value
-        return values
-
     def _publish_metrics(self, now: float) -> None:
         """``world/main`` now; the vehicles' messages follow on the next ticks, a few per
-        tick (all 50 at once held the loop, and the poses it sends, for ~8 ms a second)."""
-        self.last_metrics = self.main_values(now)
+        tick, so that the loop, and the poses it sends, never wait for all of them."""
+        self.last_metrics = reports.main_values(self, now)
         self.metrics_pub.put(
             wire.encode(wire.Metrics(ROLE, NAME, time.time(), self.last_metrics))
         )
@@ -579,50 +483,16 @@ class World:
 
     def _publish_vehicle_metrics(self) -> None:
         """The next vehicles' ``world/vehicle-<i>`` messages: all of them within the first
-        half of the metrics period (one per tick at 200 Hz for 50 vehicles)."""
+        half of the metrics period."""
         ticks = max(1.0, 0.5 * METRICS_PERIOD_S * self.cfg.rates.world_hz)
         for _ in range(math.ceil(len(self.vehicle_pubs) / ticks)):
             if not self._vehicle_metrics:
                 return
             agent = self._vehicle_metrics.pop()
-            values = self.vehicle_values(agent)
+            values = reports.vehicle_values(self, agent)
             self.vehicle_pubs[agent].put(
                 wire.encode(wire.Metrics(ROLE, f"vehicle-{agent}", time.time(), values))
             )
-
-    def final_metrics(self) -> dict[str, Any]:
-        """Everything, for ``<run-dir>/metrics/world.json``."""
-        main = self.main_values(time.monotonic())
-        return {
-            "role": ROLE, "name": NAME, "t_wall": time.time(), "main": main,
-            "sched": realtime.policy(),
-            "window_last_published": self.last_metrics,
-            "bearing_rejected": dict(self.rejected),
-            "fast": {"enabled": self.fast, "sent": main.get("fast.sent", 0),
-                     "send_errors": self.fast_errors, "agents": len(self.fast_to.to),
-                     "address_updates": self.fast_to.updates, "bad_addresses": self.fast_to.bad},
-            "vehicles": {str(i): self.vehicle_values(i) for i in range(1, self.n + 1)},
-        }
-
-
-class VehicleSockets:
-    """The emulated vehicles' sockets, read at the ticks: :meth:`read` hands every datagram
-    waiting to its vehicle at the mission time ``t`` of the tick about to step the dynamics.
-    A setpoint takes effect at the first step after its arrival, as when each was read at
-    once, but the loop wakes at its ticks only, not for each of the ~1,250 setpoints a second
-    that a fleet of 50 sends."""
-
-    def __init__(self, vehicles: list[Any]) -> None:
-        self._poll = select.poll()
-        self._by_fd: dict[int, Any] = {}
-        for v in vehicles:
-            self._by_fd[v.fileno()] = v
-            self._poll.register(v.fileno(), select.POLLIN)
-
-    def read(self, t: float) -> None:
-        if self._by_fd:
-            for fd, _ in self._poll.poll(0):
-                self._by_fd[fd].poll(t)
 
 
 # --------------------------------------------------------------------------- entry
@@ -665,18 +535,10 @@ def main(conf: Any, cfg: DeployConfig, settings: Settings) -> int:
             world.declare()
             write_ready(ready, world.ready_info())
             world.run()
-            write_metrics(settings.run_dir, world.final_metrics())
+            reports.write_metrics(settings.run_dir, reports.final_metrics(world))
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
         if ready is not None:
             ready.unlink(missing_ok=True)
     return 0
-
-
-def write_metrics(run_dir: Path, data: Mapping[str, Any]) -> None:
-    out = run_dir / "metrics"
-    out.mkdir(parents=True, exist_ok=True)
-    tmp = out / "world.json.tmp"
-    tmp.write_text(json.dumps(data, indent=1, sort_keys=True))
-    tmp.replace(out / "world.json")

@@ -1,11 +1,10 @@
 """Real-time scheduling for the processes on every pose's way to its setpoint.
 
 The world (mocap frames out, setpoints in) and the radio bridges (commands in, setpoints
-out) relay the poses and commands of every agent.  Under the normal scheduler each datagram
-they send wakes an agent that preempts them, so the rest of a mocap frame, or of a turn's
-setpoints, waits behind the agents it has woken: at N = 50 on two cores the world sent a
-frame's poses a median 5.8 ms after the frame's time.  Under ``SCHED_FIFO`` they are never
-preempted by an ordinary process, and the agents fill the time they leave (docs/RUNTIME.md).
+out) relay the poses and commands of every agent.  Under the normal scheduler each message
+they send wakes an agent that may preempt them, so the rest of a mocap frame, or of a turn's
+setpoints, waits behind the agents it has woken.  Under ``SCHED_FIFO`` they are never
+preempted by an ordinary process, and the agents fill the time they leave.
 
 :func:`apply` is called first thing in a process: the threads started afterwards (Zenoh's)
 inherit the policy.  Without the right (``CAP_SYS_NICE`` or an ``RLIMIT_RTPRIO``) the process

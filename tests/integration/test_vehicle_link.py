@@ -1,5 +1,6 @@
-"""radio.vehicle_link: the pure retry / start-up machines, then real UDP on loopback against a
-minimal test-local fake PX4 (a plain socket and pymavlink, defined in this file).
+"""radio.startup and radio.vehicle_link: the pure retry / start-up machines, then real UDP
+on loopback against a minimal test-local fake PX4 (a plain socket and pymavlink, defined in
+this file).
 
 One loop drives both ends (``select`` on both sockets, then poll / keepalive / service), so no
 threads and no sleeps; every wait is a condition with a deadline.
@@ -18,13 +19,8 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from radio import mavlink_codec as codec
-from radio.vehicle_link import (
-    CommandOutcome,
-    CommandTracker,
-    LinkState,
-    OffboardStartup,
-    VehicleLink,
-)
+from radio.startup import CommandOutcome, CommandTracker, LinkState, OffboardStartup
+from radio.vehicle_link import VehicleLink
 
 ACCEPTED = mavlink2.MAV_RESULT_ACCEPTED
 DENIED = mavlink2.MAV_RESULT_DENIED

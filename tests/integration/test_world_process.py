@@ -229,6 +229,18 @@ def test_junk_requests_get_error_replies(lab: Lab, selector: str, payload: bytes
     assert ok.ok is not None
 
 
+def test_clock_reads_the_mission_time_between_the_ask_and_the_answer(lab: Lab) -> None:
+    """The clock queryable, answered by the world's loop, reads the fleet's mission time (the
+    wall clock from ``--epoch``): within the round trip of each get, on this one machine's
+    clock (1 ms for the world's following of wall-clock steps)."""
+    for _ in range(5):
+        sent = time.time() - lab.epoch
+        reply = get_one(lab.session, wire.clock_key(lab.p, 2))
+        received = time.time() - lab.epoch
+        t = wire.decode(reply.ok.payload.to_bytes(), wire.ClockReading).t
+        assert sent - 1e-3 <= t <= received + 1e-3, (sent, t, received)
+
+
 def test_metrics_and_liveliness(lab: Lab) -> None:
     tokens = list(lab.session.liveliness().get(wire.alive_key(lab.p, "world", "*"),
                                                timeout=GET_TIMEOUT_S))
@@ -259,7 +271,7 @@ def test_metrics_and_liveliness(lab: Lab) -> None:
 
 def test_vehicle_metrics_follow_the_main_message_on_later_ticks(lab: Lab) -> None:
     """Each period's ``vehicle-<i>`` messages go out after ``main``, a few per tick, all within
-    half the period: no tick stalls on all of them (50 at once held a fleet's poses ~8 ms)."""
+    half the period: no tick stalls on all of them."""
     stamps: dict[str, float] = {}
     with subscribed(lab.session, f"{lab.p}/metrics/world/*") as inbox:
         first(inbox, lambda m: m.name == "main", wire.Metrics, 3.0)  # a period's beginning

@@ -1,5 +1,7 @@
-"""radio.mavlink_codec: what we encode, pymavlink decodes to the expected fields; what the
-vehicle sends decodes to ENU records; junk becomes counted bad data."""
+"""radio.mavlink_codec: what we encode, pymavlink decodes to the expected fields, and the
+reused message objects give the bytes pymavlink's own ``*_encode(...).pack`` gives; what the
+vehicle sends decodes to ENU records; junk becomes counted bad data, and one parser kept over
+many datagrams parses each as a fresh one would."""
 
 from __future__ import annotations
 
@@ -7,6 +9,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink2
 
 from radio import mavlink_codec as codec
@@ -196,6 +200,58 @@ def test_encoder_sequence_numbers_advance() -> None:
     assert seqs == [0, 1, 2]
 
 
+_f32 = st.floats(width=32, allow_nan=False)
+
+
+@given(st.lists(st.tuples(_f32, _f32, _f32, st.sampled_from([1479, 2503, 2552])), min_size=1,
+                max_size=6))
+def test_reused_setpoint_message_packs_what_pymavlink_packs(
+    targets: list[tuple[float, float, float, int]],
+) -> None:
+    """Every setpoint refills one message object: byte for byte the frame of a fresh
+    ``set_position_target_local_ned_encode(...)`` sent by a second, independent sender, for
+    a run of setpoints (sequence numbers, trimmed zeros, CRC); a command in between too."""
+    enc = codec.Encoder(target_system=4, source_system=250)
+    ref = mavlink2.MAVLink(_Sink(), srcSystem=250,
+                          srcComponent=mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER)
+    for vx, vy, vz, mask in targets:
+        target = codec.PositionTarget(mask, velocity_ned=(vx, vy, vz), yaw_rate_ned=vz)
+        sink = ref.file
+        sink.data = b""
+        ref.send(ref.set_position_target_local_ned_encode(
+            0, 4, mavlink2.MAV_COMP_ID_AUTOPILOT1, mavlink2.MAV_FRAME_LOCAL_NED, mask,
+            0.0, 0.0, 0.0, vx, vy, vz, 0.0, 0.0, 0.0, 0.0, vz))
+        assert enc.encode(target) == sink.data
+        sink.data = b""
+        ref.send(ref.command_long_encode(4, 1, mavlink2.MAV_CMD_NAV_LAND, 0,
+                                         0.0, 0.0, 0.0, math.nan, 0.0, 0.0, 0.0))
+        assert enc.encode(codec.land_command()) == sink.data
+
+
+def test_vehicle_encoder_packs_what_pymavlink_packs() -> None:
+    """The vehicle's frames, the reused LOCAL_POSITION_NED among them, are pymavlink's own."""
+    enc = codec.VehicleEncoder(7)
+    sink = _Sink()
+    ref = mavlink2.MAVLink(sink, srcSystem=7, srcComponent=1)
+
+    def sent(msg: mavlink2.MAVLink_message) -> bytes:
+        sink.data = b""
+        ref.send(msg)
+        return sink.data
+
+    for k in range(3):
+        pos, vel = (1.0 + k, -2.5, -1.0), (0.125 * k, 0.0, 0.5)
+        assert enc.local_position(10 * k, pos, vel) == sent(
+            ref.local_position_ned_encode(10 * k, *pos, *vel))
+    hb = enc.heartbeat(CUSTOM | ARMED, 6 << 16, mavlink2.MAV_STATE_ACTIVE)
+    assert hb == sent(ref.heartbeat_encode(mavlink2.MAV_TYPE_QUADROTOR,
+                                           mavlink2.MAV_AUTOPILOT_PX4, CUSTOM | ARMED, 6 << 16,
+                                           mavlink2.MAV_STATE_ACTIVE, 3))
+    assert enc.command_ack(176, 0, 255, 191) == sent(ref.command_ack_encode(176, 0, 0, 0, 255, 191))
+    (dec,) = codec.Decoder(system=7).feed(enc.local_position(1500, (1.0, 2.0, -3.0), (0, 0, 0)))
+    assert isinstance(dec, codec.LocalPosition) and dec.position_enu == (2.0, 1.0, 3.0)
+
+
 @pytest.mark.parametrize("kw", [{"target_system": 256}, {"source_component": -1}])
 def test_encoder_rejects_bad_ids(kw: dict[str, int]) -> None:
     with pytest.raises(ValueError, match=next(iter(kw))):
@@ -300,6 +356,32 @@ def test_foreign_and_ignored_messages_are_counted() -> None:
     assert dec.feed(vehicle_frame("command_ack", 400, 0, 0, 0, 0, 0, sysid=2)) == []
     assert dec.feed(vehicle_frame("system_time", 1, 2)) == []
     assert (dec.foreign, dec.ignored, dec.bad_data, dec.messages) == (1, 1, 0, 0)
+
+
+_PIECES = (GOOD, GOOD[:7], GOOD[:-3], _bad_crc(GOOD), b"junk", b"\xfd\x05",
+           vehicle_frame("system_time", 1, 2), b"")
+
+
+def _fresh(datagram: bytes) -> tuple[list[bytes], int, int]:
+    msgs, bad, unknown = codec.DatagramParser().parse(datagram)
+    return [bytes(m.get_msgbuf()) for m in msgs], bad, unknown
+
+
+@given(st.lists(st.lists(st.sampled_from(_PIECES), max_size=4).map(b"".join), max_size=12))
+def test_one_parser_parses_each_datagram_as_a_fresh_one(datagrams: list[bytes]) -> None:
+    """The parser a link keeps carries nothing from one datagram to the next: a truncated
+    frame at the end of one never swallows the next one's frames."""
+    kept = codec.DatagramParser()
+    for datagram in datagrams:
+        msgs, bad, unknown = kept.parse(datagram)
+        assert ([bytes(m.get_msgbuf()) for m in msgs], bad, unknown) == _fresh(datagram)
+
+
+def test_unknown_message_ids_are_counted_apart() -> None:
+    unknown = bytearray(GOOD)
+    unknown[7:10] = (0xFF, 0xFF, 0x00)  # message id 65535: not in the common dialect
+    msgs, bad, n_unknown = codec.DatagramParser().parse(bytes(unknown) + GOOD)
+    assert (len(msgs), bad, n_unknown) == (1, 0, 1)  # framed by its length; no CRC extra known
 
 
 def test_random_bytes_never_raise() -> None:

@@ -1,0 +1,242 @@
+"""The pure parts of a vehicle link (:mod:`radio.vehicle_link`): COMMAND_LONG retries and ACK
+matching (:class:`CommandTracker`) and the PX4 OFFBOARD start-up sequence as a transition table
+(:class:`OffboardStartup`).  Neither reads a clock or touches a socket; time ``now`` [s, any
+monotonic clock] is an argument.
+
+OFFBOARD start-up (PX4 grants OFFBOARD only while setpoints stream, and leaves it after ~1 s
+without them):
+
+=============  ==========================  =============  =====================
+state          event                       next state     action
+=============  ==========================  =============  =====================
+IDLE/FAILED    ``start_offboard``          STREAMING      stream setpoints
+STREAMING      >= N setpoints streamed     SETTING_MODE   send DO_SET_MODE(6)
+SETTING_MODE   ACK accepted                ARMING         send ARM
+ARMING         ACK accepted                READY          --
+SETTING_MODE   ACK refused / no ACK        FAILED         reason
+ARMING         ACK refused / no ACK        FAILED         reason
+=============  ==========================  =============  =====================
+
+A command is retransmitted (``confirmation`` + 1) after ``timeout_s`` without a final ACK, up
+to ``max_retries`` times; IN_PROGRESS restarts the timer, TEMPORARILY_REJECTED waits for the
+next retry, any other refusal is final.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from radio.mavlink_codec import CommandAck, CommandLong, arm_command, set_mode_command
+
+
+def command_name(command: int) -> str:
+    entry = mavlink2.enums["MAV_CMD"].get(command)
+    return entry.name.removeprefix("MAV_CMD_") if entry else f"command {command}"
+
+
+def result_name(result: int | None) -> str:
+    if result is None:
+        return "no ACK"
+    entry = mavlink2.enums["MAV_RESULT"].get(result)
+    return entry.name.removeprefix("MAV_RESULT_") if entry else f"result {result}"
+
+
+# ================================================================ pure: commands
+
+
+@dataclass(frozen=True, slots=True)
+class CommandOutcome:
+    """The final word on one command: ``result`` is a MAV_RESULT, or None if never ACKed."""
+
+    command: int
+    result: int | None
+    attempts: int
+
+    @property
+    def accepted(self) -> bool:
+        return self.result == mavlink2.MAV_RESULT_ACCEPTED
+
+    def describe(self) -> str:
+        tries = f"{self.attempts} attempt{'s' if self.attempts != 1 else ''}"
+        return f"{command_name(self.command)}: {result_name(self.result)} after {tries}"
+
+
+@dataclass(slots=True)
+class _Pending:
+    command: CommandLong
+    sent_at: float
+    attempts: int
+    last_result: int | None = None
+
+
+@dataclass(slots=True)
+class LatencyStats:
+    """ACK latency [s]: from the latest transmission of a command to its ACK."""
+
+    count: int = 0
+    total: float = 0.0
+    last: float | None = None
+    max: float | None = None
+
+    def add(self, latency: float) -> None:
+        self.count += 1
+        self.total += latency
+        self.last = latency
+        self.max = latency if self.max is None else max(self.max, latency)
+
+    @property
+    def mean(self) -> float | None:
+        return self.total / self.count if self.count else None
+
+
+_FINAL_REFUSALS = frozenset(
+    {
+        mavlink2.MAV_RESULT_DENIED,
+        mavlink2.MAV_RESULT_UNSUPPORTED,
+        mavlink2.MAV_RESULT_FAILED,
+        mavlink2.MAV_RESULT_COMMAND_LONG_ONLY,
+        mavlink2.MAV_RESULT_COMMAND_INT_ONLY,
+    }
+)
+
+
+class CommandTracker:
+    """Outstanding COMMAND_LONGs, at most one per command id (a new one replaces the old)."""
+
+    def __init__(self, timeout_s: float = 0.3, max_retries: int = 5) -> None:
+        if not timeout_s > 0.0:
+            raise ValueError(f"timeout_s must be > 0, got {timeout_s!r}")
+        if max_retries < 0:
+            raise ValueError(f"max_retries must be >= 0, got {max_retries!r}")
+        self.timeout_s = timeout_s
+        self.max_retries = max_retries
+        self._pending: dict[int, _Pending] = {}
+        self.sent = 0
+        self.retries = 0
+        self.unmatched_acks = 0
+        self.latency = LatencyStats()
+
+    def is_pending(self, command: int) -> bool:
+        return command in self._pending
+
+    def submit(self, command: CommandLong, now: float) -> CommandLong:
+        """Track ``command`` (first transmission at ``now``); returns the frame to send."""
+        self._pending[command.command] = _Pending(command, now, 1)
+        self.sent += 1
+        return command
+
+    def on_ack(self, ack: CommandAck, now: float) -> CommandOutcome | None:
+        """Match an ACK; returns the outcome if it is final for its command."""
+        pending = self._pending.get(ack.command)
+        if pending is None:
+            self.unmatched_acks += 1
+            return None
+        self.latency.add(now - pending.sent_at)
+        if ack.result == mavlink2.MAV_RESULT_IN_PROGRESS:
+            pending.sent_at = now
+            return None
+        if ack.result == mavlink2.MAV_RESULT_TEMPORARILY_REJECTED:
+            pending.last_result = ack.result
+            return None
+        del self._pending[ack.command]
+        return CommandOutcome(ack.command, ack.result, pending.attempts)
+
+    def expire(self, now: float) -> tuple[list[CommandLong], list[CommandOutcome]]:
+        """Commands to retransmit now, and commands given up on (no final ACK)."""
+        resend: list[CommandLong] = []
+        gave_up: list[CommandOutcome] = []
+        for cid, pending in list(self._pending.items()):
+            if now - pending.sent_at < self.timeout_s:
+                continue
+            if pending.attempts > self.max_retries:
+                del self._pending[cid]
+                gave_up.append(CommandOutcome(cid, pending.last_result, pending.attempts))
+                continue
+            pending.command = pending.command.retry()
+            pending.sent_at = now
+            pending.attempts += 1
+            self.sent += 1
+            self.retries += 1
+            resend.append(pending.command)
+        return resend, gave_up
+
+    def next_deadline(self) -> float | None:
+        """When :meth:`expire` next has work [s], or None."""
+        if not self._pending:
+            return None
+        return min(p.sent_at for p in self._pending.values()) + self.timeout_s
+
+
+# ================================================================ pure: start-up
+
+
+class LinkState(Enum):
+    IDLE = "idle"
+    STREAMING = "streaming"
+    SETTING_MODE = "setting_mode"
+    ARMING = "arming"
+    READY = "ready"
+    FAILED = "failed"
+
+
+_TRANSITIONS: dict[tuple[LinkState, str], LinkState] = {
+    (LinkState.IDLE, "start"): LinkState.STREAMING,
+    (LinkState.FAILED, "start"): LinkState.STREAMING,
+    (LinkState.STREAMING, "streamed"): LinkState.SETTING_MODE,
+    (LinkState.SETTING_MODE, "accepted"): LinkState.ARMING,
+    (LinkState.ARMING, "accepted"): LinkState.READY,
+    (LinkState.SETTING_MODE, "refused"): LinkState.FAILED,
+    (LinkState.ARMING, "refused"): LinkState.FAILED,
+}
+"""(state, event) -> next state; any other pair is a bug in the caller."""
+
+_COMMAND_ON_ENTRY: dict[LinkState, CommandLong] = {
+    LinkState.SETTING_MODE: set_mode_command(),
+    LinkState.ARMING: arm_command(True),
+}
+"""The command sent on entering a state (and whose ACK that state awaits)."""
+
+
+class OffboardStartup:
+    """The OFFBOARD start-up sequence (module docstring table); returns commands to send."""
+
+    def __init__(self, setpoints_before_mode: int = 10) -> None:
+        if setpoints_before_mode < 1:
+            raise ValueError(f"setpoints_before_mode must be >= 1, got {setpoints_before_mode}")
+        self.setpoints_before_mode = setpoints_before_mode
+        self.state = LinkState.IDLE
+        self.reason = ""
+
+    def _fire(self, event: str) -> CommandLong | None:
+        key = (self.state, event)
+        if key not in _TRANSITIONS:
+            raise RuntimeError(f"offboard start-up: no transition for {event!r} in {self.state}")
+        self.state = _TRANSITIONS[key]
+        return _COMMAND_ON_ENTRY.get(self.state)
+
+    @property
+    def awaited_command(self) -> int | None:
+        cmd = _COMMAND_ON_ENTRY.get(self.state)
+        return cmd.command if cmd is not None else None
+
+    def start(self) -> None:
+        self.reason = ""
+        self._fire("start")
+
+    def on_setpoints(self, streamed: int) -> CommandLong | None:
+        """``streamed`` setpoints have been sent since :meth:`start`."""
+        if self.state is LinkState.STREAMING and streamed >= self.setpoints_before_mode:
+            return self._fire("streamed")
+        return None
+
+    def on_outcome(self, outcome: CommandOutcome) -> CommandLong | None:
+        """A final command outcome; ignored unless it is the one this state awaits."""
+        if outcome.command != self.awaited_command:
+            return None
+        if outcome.accepted:
+            return self._fire("accepted")
+        self.reason = outcome.describe()
+        return self._fire("refused")

@@ -1,0 +1,100 @@
+"""What the world process reports (:mod:`world.process`): its ``wire.Metrics`` values, the
+``world/main`` message and one ``world/vehicle-<i>`` message per vehicle, and the final
+``<run-dir>/metrics/world.json``."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections import Counter
+from collections.abc import Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Final
+
+from deploy.base import realtime, wire
+from world.parts import link_totals
+
+if TYPE_CHECKING:
+    from world.process import World
+
+VEHICLE_TOTALS: Final = (
+    "rx_packets", "bad_data", "rx_errors", "setpoints", "setpoints_rejected", "commands",
+    "commands_denied", "telemetry_sent", "tx_errors", "watchdog_holds", "watchdog_lands",
+)
+"""The vehicles' counters whose totals ``world/main`` carries (``veh.<name>``)."""
+
+
+def main_values(w: World, now: float) -> dict[str, wire.MetricValue]:
+    """The ``world/main`` metrics (at most ``wire.METRICS_MAX`` entries); ``now`` [s,
+    monotonic] closes the loop's statistics window."""
+    values: dict[str, wire.MetricValue] = {"t": round(w.t_state, 6)}
+    values.update(w.stats.snapshot(now, time.process_time()))
+    values["vehicles.emulated"] = len(w.emulated)
+    values["vehicles.real"] = len(w.real)
+    totals = Counter[str]()
+    for em in w.emulated:
+        totals.update(em.vehicle.counters())
+    values.update({f"veh.{name}": totals[name] for name in VEHICLE_TOTALS})
+    values["mocap.frames"] = w.frames
+    values["mocap.captured"] = sum(em.captured for em in w.emulated)
+    values["mocap.dropped"] = sum(em.dropped for em in w.emulated)
+    values["mocap.published"] = sum(em.published for em in w.emulated)
+    values["mocap.thinned"] = sum(em.thinned for em in w.emulated)
+    values["mocap.queued"] = sum(len(em.line) for em in w.emulated)
+    for name in ("queries", "rejected", "failed_replies"):
+        values[f"bearing.{name}"] = w.counts[f"bearing.{name}"]
+    values["bearing.replies"] = sum(ch.replies for ch in w.bearing.values())
+    values["bearing.lost"] = sum(ch.lost for ch in w.bearing.values())
+    values["bearing.queued"] = sum(len(ch.line) for ch in w.bearing.values())
+    values["bearing.last_reject"] = w.last_reject
+    values["real.poses"] = w.counts["real.poses"]
+    values["real.poses_rejected"] = w.counts["real.poses_rejected"]
+    values["inbox.dropped"] = w.inbox.dropped
+    for link, counters in (
+        ("mocap", [em.line.model.counters for em in w.emulated]),
+        ("bearing", [ch.line.model.counters for ch in w.bearing.values()]),
+    ):
+        for name, value in link_totals(counters).items():
+            values[f"link.{link}.{name}"] = value
+    return values
+
+
+def vehicle_values(w: World, agent: int) -> dict[str, wire.MetricValue]:
+    """The ``world/vehicle-<agent>`` metrics."""
+    values: dict[str, wire.MetricValue] = {"real": agent in w.real}
+    em = w.by_agent.get(agent)
+    if em is not None:
+        values.update(em.vehicle.counters())
+        x, y, z = em.vehicle.state.position
+        values.update(x=float(x), y=float(y), z=float(z), armed=em.vehicle.offboard.armed,
+                      phase=em.vehicle.offboard.phase.value)
+        values.update({"mocap.captured": em.captured, "mocap.dropped": em.dropped,
+                       "mocap.published": em.published, "mocap.thinned": em.thinned})
+        for name, value in em.line.model.counters.as_dict().items():
+            values[f"link.mocap.{name}"] = value
+    ch = w.bearing[agent]
+    values.update({"bearing.replies": ch.replies, "bearing.lost": ch.lost})
+    for name, value in ch.line.model.counters.as_dict().items():
+        values[f"link.bearing.{name}"] = value
+    return values
+
+
+def final_metrics(w: World) -> dict[str, Any]:
+    """Everything, for ``<run-dir>/metrics/world.json``."""
+    return {
+        "role": w.ROLE, "name": w.NAME, "t_wall": time.time(),
+        "main": main_values(w, time.monotonic()),
+        "sched": realtime.policy(),
+        "window_last_published": w.last_metrics,
+        "bearing_rejected": dict(w.rejected),
+        "vehicles": {str(i): vehicle_values(w, i) for i in range(1, w.n + 1)},
+    }
+
+
+def write_metrics(run_dir: Path, data: Mapping[str, Any]) -> None:
+    """``data`` to ``<run_dir>/metrics/world.json`` (written whole, then renamed)."""
+    out = run_dir / "metrics"
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / "world.json.tmp"
+    tmp.write_text(json.dumps(data, indent=1, sort_keys=True))
+    tmp.replace(out / "world.json")
