@@ -12,10 +12,7 @@ angles [rad].
 
 from __future__ import annotations
 
-import dataclasses
 import importlib.resources
-import itertools
-import re
 import tomllib
 import types
 from collections.abc import Iterator, Mapping
@@ -23,29 +20,24 @@ from dataclasses import dataclass, field
 from os import PathLike
 from typing import Any, Literal
 
-import numpy as np
-
-from deploy.base.linkmodel import LinkModelConfig, link_rng
+from deploy.base.link_config import LINK_NAMES, LinkSection, LinksSection
+from deploy.base.overrides import apply_override, parse_override
 from deploy.base.typed_config import (
     NAME,
     PROBABILITY,
-    Check,
     ConfigError,
     Issue,
     between,
     build,
     dump_table,
-    fail,
     ge,
     gt,
-    join_key,
     lt,
     matches,
     setting,
 )
 
-LINK_NAMES: tuple[str, ...] = ("cloud", "mocap", "bearing", "command", "mavlink")
-
+__all__ = ["LINK_NAMES", "ConfigError", "LinkSection", "LinksSection", "parse_override"]
 
 # --------------------------------------------------------------------------- schema
 
@@ -70,15 +62,18 @@ class FleetSection:
     kappa: float = setting(0.2, check=(gt(0),))
     alpha: float = setting(0.4, check=(gt(0),))
     rule: Literal["A", "B", "C"] = "B"
-    min_dwell_s: float = setting(0.001, check=(gt(0),))  # shortest access interval [s]
+    # shortest interval between two accesses of one agent [s]; it binds where a rule asks
+    # for less: Rule B at β̂ = 0, and Rule A at larger N (at N = 20 its shortest interval is
+    # 0.28 ms, so the default 1 ms changes Rule A there; `circumnav sim compare --suite`)
+    min_dwell_s: float = setting(0.001, check=(gt(0),))
     # safety layer (not the paper; 0 turns it off): hold while closer to the neighbour than
     # this fraction of the formation's spacing 2pi/n, and stop behind a gone neighbour
     min_separation: float = setting(0.15, check=(ge(0), lt(1)))
     # not the paper: measure the bearing at every cloud access, so that the rows carry measured
     # bearings and an agent cannot pass its neighbour on the way in (docs/REPRODUCTION.md).
-    # "on" (default): every n; a ring that winds up forms the star polygon 2πm/N, not the
-    # mission's polygon (two CI runs of N = 5 ended so, docs/FAULTS.md §12); "auto": on for
-    # an even n only, where a wound ring puts two vehicles on one point; "off": the paper
+    # "on" (default): every n (without it a ring that winds up forms the star polygon
+    # 2πm/N, not the mission's polygon); "auto": on for an even n only, where a wound ring
+    # puts two vehicles on one point; "off": the paper
     fresh_bearing: Literal["auto", "on", "off"] = "on"
 
     @property
@@ -225,19 +220,49 @@ class TlsSection:
 
 
 @dataclass(frozen=True, slots=True)
+class QosSection:
+    """Zenoh's own latency controls on the hot paths (poses world -> agents, velocity commands
+    agents -> radios, the agents' access channel): :mod:`deploy.base.qos` declares those
+    publishers with them.  ``express``: a message leaves at once instead of waiting to be
+    batched with others; ``priority``: Zenoh's priority of those publishers
+    (``real_time`` .. ``background``); ``drop_poses``: a pose that meets a congested link is
+    dropped (congestion control DROP: the next pose supersedes it) instead of blocking the
+    world; commands and accesses always block (BLOCK) rather than be lost.  Express needs
+    Zenoh's own thread pools (``zenoh.runtime = "pools"``): with every runtime handed over to
+    one thread (``"single"``), Zenoh 1.10 loses express messages that go through a router."""
+
+    express: bool = False
+    priority: Literal[
+        "real_time", "interactive_high", "interactive_low", "data_high", "data", "data_low",
+        "background",
+    ] = "interactive_high"
+    drop_poses: bool = True
+
+
+@dataclass(frozen=True, slots=True)
 class ZenohSection:
     router: str = setting("tcp/127.0.0.1:7447", check=(LOCATOR,))
     tls: TlsSection = field(default_factory=TlsSection)  # security: TLS fields (docs/SECURITY.md)
     # security: user/password per process identity plus access control (docs/SECURITY.md)
     auth: Enabled = field(default_factory=Enabled)
     # Zenoh's threads in every process: "single" = all of Zenoh's work on one thread, "pools" =
-    # Zenoh's own pools (docs/RUNTIME.md); a ZENOH_RUNTIME in the environment wins
+    # Zenoh's own pools; a ZENOH_RUNTIME in the environment wins
     runtime: Literal["single", "pools"] = "single"
+    qos: QosSection = field(default_factory=QosSection)
 
     @property
     def router_endpoint(self) -> tuple[str, int]:
         """(host, port) of ``router``."""
         return _endpoint(self.router)
+
+    def _issues(self) -> Iterator[Issue]:
+        if self.qos.express and self.runtime == "single":
+            yield Issue(
+                "qos.express",
+                True,
+                'false with zenoh.runtime = "single" (Zenoh loses express messages through a '
+                'router when its runtimes share one thread); or set zenoh.runtime = "pools"',
+            )
 
 
 def secured_locator(locator: str, tls: bool) -> str:
@@ -313,11 +338,8 @@ class CloudSection:
 
     db: str = "cloud.sqlite"
     durability: Literal["process", "power"] = "process"  # survive a SIGKILL / a power cut
-    # how agents access it: "channel" (a message each way on cloud/req/i and cloud/rep/i) or
-    # "queries" (Zenoh gets on cloud/row/j and cloud/write/i, the storage semantics)
-    access: Literal["channel", "queries"] = "channel"
     # where the cloud also listens for its access channel, and the agents connect for it: a
-    # direct agent<->cloud link (no router hop, docs/RUNTIME.md). "" = through the router.
+    # direct agent<->cloud link (no router hop). "" = through the router.
     # With zenoh.auth or zenoh.tls on, it is secured like the router (docs/SECURITY.md)
     listen: str = setting("tcp/127.0.0.1:7448", check=(TCP_LOCATOR_OR_NONE,))
     request_timeout_s: float = setting(0.25, check=(gt(0),))
@@ -343,53 +365,6 @@ class CloudSection:
 
 
 @dataclass(frozen=True, slots=True)
-class LinkSection:
-    """A link's impairments (see :class:`deploy.base.linkmodel.LinkModelConfig`) and its seed."""
-
-    seed: int = 0
-    delay_s: float = setting(0.0, check=(ge(0),))
-    jitter: Literal["none", "uniform", "normal", "exponential"] = "none"
-    jitter_scale_s: float = setting(0.0, check=(ge(0),))
-    loss_p: float = setting(0.0, check=(PROBABILITY,))
-    p_good_to_bad: float = setting(0.0, check=(PROBABILITY,))
-    p_bad_to_good: float = setting(1.0, check=(PROBABILITY,))
-    loss_in_good: float = setting(0.0, check=(PROBABILITY,))
-    loss_in_bad: float = setting(1.0, check=(PROBABILITY,))
-    duplicate_p: float = setting(0.0, check=(PROBABILITY,))
-    reorder_p: float = setting(0.0, check=(PROBABILITY,))
-    reorder_delay_s: float = setting(0.0, check=(ge(0),))
-    partitions: tuple[tuple[float, float], ...] = setting(
-        (), each=(Check(lambda p: p[1] > p[0], " [t1, t2] with t2 > t1"),)
-    )
-
-    def model(self) -> LinkModelConfig:
-        """The link model configuration (everything but ``seed``)."""
-        return LinkModelConfig(
-            **{f.name: getattr(self, f.name) for f in dataclasses.fields(LinkModelConfig)}
-        )
-
-
-@dataclass(frozen=True, slots=True)
-class LinksSection:
-    """Per-link impairments; one :class:`LinkSection` per name in ``LINK_NAMES``."""
-
-    cloud: LinkSection = field(default_factory=LinkSection)
-    mocap: LinkSection = field(default_factory=LinkSection)
-    bearing: LinkSection = field(default_factory=LinkSection)
-    command: LinkSection = field(default_factory=LinkSection)
-    mavlink: LinkSection = field(default_factory=LinkSection)
-
-    def rng(self, name: str, *stream: int) -> np.random.Generator:
-        """Generator of one instance of link ``name`` (e.g. ``stream = (agent,)``).
-
-        Derived from the link's seed, the link's index in ``LINK_NAMES`` and ``stream``, so
-        links and instances sharing a seed still draw independent numbers.
-        """
-        section: LinkSection = getattr(self, name)
-        return link_rng(section.seed, LINK_NAMES.index(name), *stream)
-
-
-@dataclass(frozen=True, slots=True)
 class ClockSection:
     """Each agent synchronises its mission clock to the world's (agent/clock_sync.py)."""
 
@@ -412,27 +387,27 @@ class SchedSection:
     fifo_priority: int = setting(10, check=(between(0, 99),))
 
 
-HOST = matches(r"[A-Za-z0-9.-]{1,253}", "naming an IPv4 address or a host")
-
-
 @dataclass(frozen=True, slots=True)
-class FastpathSection:
-    """Poses (world -> agents) and velocity commands (agents -> radios) as UDP datagrams
-    beside Zenoh, at what a socket costs (docs/RUNTIME.md): each agent and radio binds a UDP
-    port on ``host`` and advertises it on Zenoh (``wire.FastAddress``).  The world still
-    publishes ``watch_hz`` poses a second of each vehicle on Zenoh for the tools that watch a
-    run.  With ``cloud`` the agents' cloud accesses go as datagrams too (the cloud binds a
-    port on ``host`` and advertises it, ``wire.fast_cloud_key``).  Datagrams are not
-    authenticated: refused with ``zenoh.tls`` or ``zenoh.auth``."""
+class SimSection:
+    """What ``circumnav sim run`` simulates of this fleet (the processes of ``circumnav up``
+    ignore it); the fleet, its gains and rule, the target and the starts are the sections
+    ``up`` flies.  ``mode``: "planar" starts where ``[initial]`` puts the vehicles (as ``up``
+    does), "circle" on the circle of radius D* with angles drawn from ``initial.seed``
+    (Section VII-A), numbered counterclockwise unless ``unsorted``.  ``horizon_s``: T [s]
+    (absent: ``run.duration_s``).  ``download_age_s``: every download returns the row the
+    cloud held that long before [s].  The start-up convention (docs/REPRODUCTION.md): ``t0``
+    "snapshot" (every agent writes its row before any reads) or "sequential" (the cloud starts
+    empty); ``first_accesses`` at t = 0 "in_turn" (index order, each reading the uploads
+    before it) or "at_once" (all reading the cloud as it was); ``t0_omega``: the ω of the
+    snapshot rows, "alpha" (κα) or "alpha_beta" (κ(α + β_j(0)))."""
 
-    enabled: bool = False
-    host: str = setting("127.0.0.1", check=(HOST,))  # where this host's agents and radios bind
-    watch_hz: float = setting(20.0, check=(gt(0),))  # poses/s of a vehicle still on Zenoh
-    cloud: bool = True  # the access channel as datagrams too (with enabled)
-
-    def cloud_datagrams(self) -> bool:
-        """Whether the cloud serves, and the agents use, the access channel as datagrams."""
-        return self.enabled and self.cloud
+    mode: Literal["planar", "circle"] = "planar"
+    unsorted: bool = False
+    horizon_s: float | None = setting(None, check=(gt(0),))
+    download_age_s: float = setting(0.0, check=(ge(0),))
+    t0: Literal["snapshot", "sequential"] = "snapshot"
+    first_accesses: Literal["in_turn", "at_once"] = "in_turn"
+    t0_omega: Literal["alpha", "alpha_beta"] = "alpha"
 
 
 @dataclass(frozen=True, slots=True)
@@ -459,9 +434,9 @@ class DeployConfig:
     cloud: CloudSection = field(default_factory=CloudSection)
     links: LinksSection = field(default_factory=LinksSection)
     clock: ClockSection = field(default_factory=ClockSection)
-    fastpath: FastpathSection = field(default_factory=FastpathSection)
     sched: SchedSection = field(default_factory=SchedSection)
     run: RunSection = field(default_factory=RunSection)
+    sim: SimSection = field(default_factory=SimSection)
 
     def __post_init__(self) -> None:
         if not self.radios:
@@ -488,29 +463,6 @@ class DeployConfig:
         yield from self._radio_issues(n)
         yield from self._vehicle_issues(n)
         yield from self._port_issues(n)
-        yield from self._fastpath_issues()
-
-    def _fastpath_issues(self) -> Iterator[Issue]:
-        fp = self.fastpath
-        if not fp.enabled:
-            return
-        secured = [k for k, on in (("zenoh.tls.enabled", self.zenoh.tls.enabled),
-                                   ("zenoh.auth.enabled", self.zenoh.auth.enabled)) if on]
-        if secured:
-            yield Issue("fastpath.enabled", True,
-                        f"false with {' and '.join(secured)}: the fast path's datagrams bypass "
-                        "Zenoh's TLS and access control (docs/SECURITY.md)")
-        sent = 1.0 / self.rates.agent_pose_period
-        if fp.watch_hz > sent:
-            yield Issue("fastpath.watch_hz", fp.watch_hz,
-                        f"a rate <= the {sent:g} poses a second the world sends each agent "
-                        "(rates.mocap_hz, rates.agent_pose_hz)")
-
-    @property
-    def watch_every(self) -> int:
-        """With ``fastpath``, the world publishes every k-th of the poses it sends an agent
-        (``1 / rates.agent_pose_period`` a second) on Zenoh too: ``watch_hz`` of them."""
-        return max(1, round(1.0 / (self.rates.agent_pose_period * self.fastpath.watch_hz)))
 
     def _radio_issues(self, n: int) -> Iterator[Issue]:
         names: dict[str, int] = {}
@@ -604,59 +556,6 @@ class DeployConfig:
 # --------------------------------------------------------------------------- loading
 
 
-def parse_override(text: str) -> tuple[str, str]:
-    """``"fleet.kappa=0.3"`` -> ``("fleet.kappa", "0.3")``, for command-line ``--set``."""
-    key, sep, value = text.partition("=")
-    if not sep or not key.strip():
-        raise ConfigError(f"override {text!r}: expected KEY=VALUE, e.g. fleet.kappa=0.3")
-    return key.strip(), value.strip()
-
-
-def _override_value(text: str) -> Any:
-    """TOML value syntax; text that is not a TOML value is taken as a bare string."""
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text
-
-
-_SEGMENT = re.compile(r"([A-Za-z0-9_-]+)((?:\[\d+\])*)")
-
-
-def _apply_override(raw: dict[str, Any], dotted: str, text: str) -> None:
-    path: list[str | int] = []
-    for part in dotted.split("."):
-        m = _SEGMENT.fullmatch(part)
-        if m is None:
-            raise ConfigError(
-                f"override {dotted!r}: expected a dotted key like fleet.kappa", dotted
-            )
-        path.append(m.group(1))
-        path.extend(int(i) for i in re.findall(r"\[(\d+)\]", m.group(2)))
-    node: Any = raw
-    where = ""
-    for seg, nxt in itertools.pairwise(path):
-        if isinstance(seg, str):
-            if not isinstance(node, dict):
-                raise fail(where, node, f"a table (override {dotted})")
-            node = node.setdefault(seg, {} if isinstance(nxt, str) else [])
-            where = join_key(where, seg)
-        else:
-            if not isinstance(node, list) or seg >= len(node):
-                size = len(node) if isinstance(node, list) else 0
-                raise ConfigError(
-                    f"override {dotted}: expected an index into {where}, which has {size} "
-                    "entries in the file",
-                    dotted,
-                )
-            node = node[seg]
-            where = f"{where}[{seg}]"
-    last = path[-1]
-    if isinstance(last, int) or not isinstance(node, dict):
-        raise fail(where, node, f"a table (override {dotted})")
-    node[last] = _override_value(text)
-
-
 def parse_config(
     text: str, overrides: Mapping[str, str] | None = None, source: str = "<string>"
 ) -> DeployConfig:
@@ -666,7 +565,7 @@ def parse_config(
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{source}: not valid TOML: {exc}") from None
     for key, value in (overrides or {}).items():
-        _apply_override(raw, key, value)
+        apply_override(raw, key, value)
     return build(DeployConfig, raw)
 
 

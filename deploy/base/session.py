@@ -1,5 +1,7 @@
 """What every process of a deployment shares: Zenoh session set-up, the common command-line
-options, the mission clock, and the step from the typed config to the core's parameters."""
+options, the mission clock, and the step from the typed config to the core's parameters and
+starts (``control_params``, ``initial_positions``: the one mapping, used by every process and
+by the simulator's ``circumnav sim run``)."""
 
 from __future__ import annotations
 
@@ -43,8 +45,7 @@ CLOUD_LINK_RETRY: Final = {
     "period_increase_factor": 1.5,
 }
 """How fast a session of the cloud's direct link retries after losing it: a restarted cloud is
-found within 0.5 s instead of Zenoh's default 1-2-4 s back-off, which kept a fleet blind for
-3.3 s after a 0.8 s cloud restart (the fault suite's cloud_kill)."""
+found within 0.5 s instead of after Zenoh's default 1-2-4 s back-off."""
 
 
 def cloud_link_config(
@@ -60,7 +61,7 @@ def cloud_link_config(
 
 class GcPauses:
     """How long this process's garbage collector stops it: a pass of generation 2 walks every
-    tracked object (6 ms for an agent's start-up heap here), and the process's Zenoh
+    tracked object (milliseconds for an agent's start-up heap), and the process's Zenoh
     callbacks and loop wait meanwhile.  :meth:`start` collects and freezes the start-up heap
     (as the world does; a frozen object is never walked again) and times every later pass
     with ``gc.callbacks``."""
@@ -136,18 +137,16 @@ class MissionClock:
 CLOCK_STEP_S: Final = 0.002
 """How far the wall clock may move from a process's monotonic time base before the process
 follows it [s]: far above the drift of an NTP slew (at most 0.5 ms/s, so a re-anchoring
-every few seconds at worst), far below what breaks a fleet. A CI run on 2026-12-18 had the
-wall clock come back seconds ahead of the monotonic one (most likely a suspended virtual
-machine). The world and the radio, scheduled on the monotonic clock, then stamped poses and
-statuses seconds behind every other process's clock (docs/FAULTS.md §11)."""
+every few seconds at worst), far below what breaks a fleet.  The wall clock can jump by
+seconds (a suspended virtual machine); a process scheduled on the monotonic clock that did
+not follow would stamp its messages seconds behind every other process's clock."""
 
 
 CLOCK_READ_S: Final = 0.0005
 """The longest a pair of monotonic readings may span the wall-clock reading between them for
 that reading to count [s]: a process preempted between its two clock reads (a 10 ms stall
 is common on a loaded machine) would otherwise see the wall clock "step" by the stall, follow
-it, and follow it back at the next read (a CI run on 2026-12-19 counted 4 such steps in the
-world and 6 in the radio, up to 12.6 ms, all during one starved run)."""
+it, and follow it back at the next read."""
 
 
 def read_clocks(wall: Callable[[], float]) -> tuple[float, float] | None:
@@ -263,7 +262,8 @@ def security_of(args: argparse.Namespace, identity: str) -> tuple[Path, str] | N
 
 
 def control_params(cfg: DeployConfig) -> ControlParams:
-    """The core's parameters from the typed config (one mapping, used by every process)."""
+    """The core's parameters from the typed config (the one mapping, used by every process
+    and by the simulator)."""
     f = cfg.fleet
     ra = f.rule_a
     return ControlParams(
@@ -307,8 +307,7 @@ def initial_positions(cfg: DeployConfig) -> tuple[tuple[float, float], ...]:
 def direct(fn: Any) -> Any:
     """Wrap a non-blocking callback (it only decodes and enqueues) so that Zenoh calls it on
     its own thread directly.  zenoh-python's default ``indirect=True`` hands every callback to
-    a Python thread first, which measured here costs ~0.3-1 ms per reply (p50) and several ms
-    at p99; a direct callback costs ~0.05 ms."""
+    a Python thread first, a thread switch per message."""
     import zenoh
 
     return zenoh.handlers.Callback(fn, indirect=False)

@@ -8,6 +8,10 @@ import pytest
 
 from deploy.cli import main
 
+# Section VII-A's scenario (the paper's law on the circle): `sim run` defaults to the fleet's
+VII_A = ["--kappa", "1", "--alpha", "0.5", "--mode", "circle", "--min-separation", "0",
+         "--fresh-bearing", "off", "--horizon", "25"]
+
 
 def test_sim_paper_writes_summary_records_and_figures(tmp_path, capsys):
     assert main(["sim", "paper", "--runs", "8", "--out", str(tmp_path), "--no-progress"]) == 0
@@ -27,12 +31,10 @@ def test_sim_paper_writes_summary_records_and_figures(tmp_path, capsys):
 
 
 def test_sim_run_from_flags_and_toml(tmp_path, capsys):
-    assert main(["sim", "run", "--rule", "A", "--seed", "3", "--horizon", "10"]) == 0
+    assert main(["sim", "run", *VII_A, "--rule", "A", "--seed", "3", "--horizon", "10"]) == 0
     assert "converged: t_c" in capsys.readouterr().out
     cfg = tmp_path / "s.toml"
-    cfg.write_text(
-        '[sim]\nrule = "B"\nmode = "planar"\nkappa = 0.2\nalpha = 0.4\nhorizon = 150.0\n'
-    )
+    cfg.write_text('[fleet]\nrule = "B"\n\n[sim]\nmode = "planar"\nhorizon_s = 150.0\n')
     assert main(["sim", "run", str(cfg), "--out", str(tmp_path / "o")]) == 0
     rec = json.loads((tmp_path / "o" / "record.json").read_text())
     assert rec["converged"] and rec["rule"] == "B"
@@ -45,7 +47,8 @@ def test_sim_run_says_when_the_ring_wound_up_off_the_circle(capsys):
     # then drives agents 1 and 4 onto one point.  The report must say so, not just "not
     # converged" (docs/REPRODUCTION.md, "Off the circle the ring can wind").
     argv = ["sim", "run", "--n", "6", "--kappa", "0.2", "--alpha", "0.4", "--mode", "planar",
-            "--seed", "1", "--horizon", "200", "--min-separation", "0.15"]
+            "--seed", "1", "--r-min", "1.5", "--r-max", "3", "--horizon", "200",
+            "--min-separation", "0.15", "--fresh-bearing", "off"]
     assert main(argv) == 0
     out = capsys.readouterr().out
     assert "final winding m=2 (initially 1)" in out and "vehicles share positions" in out
@@ -55,7 +58,8 @@ def test_sim_run_says_when_the_ring_wound_up_off_the_circle(capsys):
 
 def test_a_bearing_measured_at_every_access_keeps_that_ring_in_order(capsys):
     argv = ["sim", "run", "--n", "6", "--kappa", "0.2", "--alpha", "0.4", "--mode", "planar",
-            "--seed", "1", "--horizon", "200", "--min-separation", "0.15", "--fresh-bearing"]
+            "--seed", "1", "--r-min", "1.5", "--r-max", "3", "--horizon", "200",
+            "--min-separation", "0.15", "--fresh-bearing"]
     assert main(argv) == 0
     out = capsys.readouterr().out
     assert "order changed" not in out and "converged: t_c" in out
@@ -64,7 +68,7 @@ def test_a_bearing_measured_at_every_access_keeps_that_ring_in_order(capsys):
 
 
 def test_sim_run_reports_the_closest_pair_of_a_formation_that_kept_its_order(capsys):
-    assert main(["sim", "run", "--seed", "3"]) == 0  # on the circle, N = 5: 2 sin(π/5) apart
+    assert main(["sim", "run", *VII_A, "--seed", "3"]) == 0  # N = 5: 2 sin(π/5) apart
     out = capsys.readouterr().out
     assert "order changed" not in out
     line = next(x for x in out.splitlines() if "closest two vehicles" in x)
@@ -74,11 +78,13 @@ def test_sim_run_reports_the_closest_pair_of_a_formation_that_kept_its_order(cap
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (["--kappa", "-1"], "kappa = -1.0: expected a finite number > 0"),
-        (["--n", "1"], "n = 1: expected an integer >= 2"),
-        (["--d-star", "0"], "d_star = 0.0: expected a finite number > 0"),
+        (["--kappa", "-1"], "fleet.kappa = -1.0: expected a number > 0"),
+        (["--n", "1"], "fleet.n = 1: expected an integer >= 2"),
+        (["--d-star", "0"], "fleet.d_star = 0.0: expected a number > 0"),
         (["--target", "1;2"], "--target = '1;2': expected 'x,y'"),
-        (["--rule", "C", "--lookahead", "-1"], "rule_c.lookahead = -1.0: expected a finite number >= 0"),
+        (["--horizon", "0"], "sim.horizon_s = 0.0: expected a number > 0"),
+        (["--set", "sim.t0=now"], 'sim.t0 = "now": expected one of "snapshot", "sequential"'),
+        (["--rule", "C", "--lookahead", "-1"], "fleet.rule_c.lookahead = -1.0: expected"),
     ],
 )
 def test_sim_run_bad_input_names_key_value_and_expectation(argv, message):
@@ -91,11 +97,11 @@ def test_sim_run_bad_input_names_key_value_and_expectation(argv, message):
 
 def test_unknown_toml_key_is_named(tmp_path):
     cfg = tmp_path / "bad.toml"
-    cfg.write_text("kapa = 1.0\n")
+    cfg.write_text("[sim]\nhorizon = 25.0\n")  # the key is horizon_s
     p = subprocess.run(
         [sys.executable, "-m", "deploy.cli", "sim", "run", str(cfg)], capture_output=True, text=True
     )
-    assert p.returncode != 0 and "unknown key 'kapa'" in p.stderr
+    assert p.returncode == 2 and "sim.horizon = 25.0: expected a key known in sim" in p.stderr
 
 
 def _t_c_and_accesses(out: str) -> tuple[float, int]:
@@ -107,9 +113,9 @@ def _t_c_and_accesses(out: str) -> tuple[float, int]:
 def test_sim_run_lookahead_selects_rule_cs_held_value(capsys):
     """--lookahead 0 is Rule C holding β̂ as (8a) does; the default (C0) converges sooner with
     fewer accesses (docs/RULES.md §5: 6.0 s and 73 against 7.8 s and 100 on 100 seeds)."""
-    assert main(["sim", "run", "--rule", "C", "--seed", "3"]) == 0
+    assert main(["sim", "run", *VII_A, "--rule", "C", "--seed", "3"]) == 0
     ahead = _t_c_and_accesses(capsys.readouterr().out)
-    assert main(["sim", "run", "--rule", "C", "--seed", "3", "--lookahead", "0"]) == 0
+    assert main(["sim", "run", *VII_A, "--rule", "C", "--seed", "3", "--lookahead", "0"]) == 0
     plain = _t_c_and_accesses(capsys.readouterr().out)
     assert ahead[0] < 0.9 * plain[0] and ahead[1] < 0.9 * plain[1]
 

@@ -17,8 +17,10 @@ def test_access_times_agree_to_round_off(rule, code, seed):
     ref = simulate(scenario_for(b, seed), seed, trace=True)
     log_ref = np.array([(t, i, bh, tn) for t, i, bh, _, tn in ref.trace.access_log])
     ka, gamma = fast_args(p)
+    om0 = np.full(5, p.kappa * p.alpha)
     st, log = run_circle(
-        initial_angles(seed, 5), 1.0, 0.5, code, 25.0, p.min_dwell, ka, gamma, len(log_ref)
+        initial_angles(seed, 5), om0, 1.0, 0.5, code, 25.0, p.min_dwell, False, ka, gamma,
+        len(log_ref),
     )
     # same agents in the same order, every access time within 1e-9 s (round-off of the
     # angle arithmetic vs the unit-vector arithmetic, accumulated over thousands of events)

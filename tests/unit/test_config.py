@@ -500,7 +500,7 @@ def test_fresh_bearing_auto_is_on_for_an_even_fleet(value, n, on):
 
 @pytest.mark.parametrize("n", [5, 6])
 def test_fresh_bearing_is_on_by_default_for_every_fleet(n):
-    # a wound ring of odd N is a star polygon, not the mission's (docs/FAULTS.md §12)
+    # a wound ring of odd N is a star polygon, not the mission's
     from deploy.base.session import control_params
 
     cfg = load_config(None, {"fleet.n": str(n)})
@@ -536,3 +536,41 @@ def test_agents_may_take_every_kth_mocap_frame() -> None:
     assert half.rates.agent_pose_period == pytest.approx(0.02)
     keys = [f"circumnav/{half.fleet.name}/mocap/pose/{i}" for i in (1, 2, 3)]
     assert pose_throttles(half) == [(k, pytest.approx(100 / 1.5)) for k in keys]
+
+
+def test_sim_section_defaults_and_errors_name_the_key() -> None:
+    """[sim]: what `circumnav sim run` simulates; same loader, unknown keys and bad values
+    are errors naming the key; the horizon defaults to the mission's duration."""
+    cfg = load_config(None, {})
+    assert (cfg.sim.mode, cfg.sim.horizon_s, cfg.sim.t0) == ("planar", None, "snapshot")
+    assert (cfg.sim.first_accesses, cfg.sim.t0_omega) == ("in_turn", "alpha")
+    with pytest.raises(ConfigError, match=r"sim\.horizon = 3: expected a key known in sim"):
+        load_config(None, {"sim.horizon": "3"})
+    with pytest.raises(ConfigError, match=r"sim\.download_age_s = -0.1: expected a number >= 0"):
+        load_config(None, {"sim.download_age_s": "-0.1"})
+    with pytest.raises(ConfigError, match=r'sim\.first_accesses = "all": expected one of'):
+        load_config(None, {"sim.first_accesses": "all"})
+    set_ = load_config(None, {"sim.horizon_s": "40", "sim.mode": "circle"})
+    assert parse_config(dump_config(set_)) == set_
+
+
+def test_sim_run_takes_the_fleets_gains_rule_and_starts() -> None:
+    """One set of defaults: the scenario of `sim run` with no arguments is the default fleet
+    `circumnav up` flies, its parameters built by the same control_params."""
+    import argparse
+
+    from deploy.base.session import control_params, initial_positions
+    from world.sim.run import add_run_arguments, build, load
+
+    ap = argparse.ArgumentParser()
+    add_run_arguments(ap)
+    cfg = load_config(None, {})
+    scn = build(load(ap.parse_args([])))
+    assert scn.params == control_params(cfg)
+    assert (scn.params.kappa, scn.params.alpha, scn.params.rule) == (0.2, 0.4, "B")
+    assert scn.initial == initial_positions(cfg) and scn.horizon == cfg.run.duration_s
+    flags = build(load(ap.parse_args(["--kappa", "1", "--set", "fleet.alpha=0.5", "--t0",
+                                      "sequential", "--horizon", "9"])))
+    assert (flags.params.kappa, flags.params.alpha, flags.t0, flags.horizon) == (
+        1.0, 0.5, "sequential", 9.0
+    )

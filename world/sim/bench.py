@@ -1,13 +1,21 @@
-"""``circumnav bench sim``: events per second, the Section VII-A table time, scaling in N, T.
+"""``circumnav bench sim``: the whole ``circumnav sim paper`` process (cold and warm), events
+per second, the Section VII-A table time, scaling in N, T.
 
-Timings are medians of repeated runs in one process (the machine is shared and noisy); the
-first call compiles the numba kernel and is reported apart as ``compile_s``.
+Timings are medians of repeated runs (the machine is shared and noisy); the first call in this
+process compiles or loads the numba kernel and is reported apart as ``compile_s``.  The whole
+process is run as a subprocess: "cold" with an empty numba cache (a fresh install: every
+kernel compiled), "warm" with that cache filled; wall time and the CPU time it used.
 """
 
 from __future__ import annotations
 
 import json
+import os
+import resource
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -32,6 +40,48 @@ def _median_time(fn, repeats: int) -> tuple[float, object]:  # type: ignore[no-u
     return statistics.median(times), out
 
 
+PAPER_TARGETS_S = {"cold": 4.0, "warm": 1.5}
+
+
+def _timed_process(argv: list[str], env: dict[str, str], cwd: str) -> tuple[float, float]:
+    """(wall, CPU) seconds of one child process (and its children)."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    subprocess.run(argv, env=env, cwd=cwd, check=True, stdout=subprocess.DEVNULL)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
+def whole_process(repeats: int = 3, pythonpath: str | None = None) -> dict[str, object]:
+    """``circumnav sim paper`` as a whole process: medians of ``repeats`` cold runs (each with
+    a new, empty numba cache) and of ``repeats`` warm runs (on the last cache).  The child runs
+    in a scratch folder, so ``pythonpath`` can put another copy of the code first."""
+    out: dict[str, object] = {"command": "python -m deploy.cli sim paper --no-progress"}
+    with tempfile.TemporaryDirectory(prefix="circumnav-bench-") as tmp:
+        env = dict(os.environ)
+        if pythonpath:
+            env["PYTHONPATH"] = pythonpath
+        argv = [sys.executable, "-m", "deploy.cli", "sim", "paper", "--no-progress"]
+        argv += ["--out", os.path.join(tmp, "paper")]
+        for kind in ("cold", "warm"):
+            walls, cpus = [], []
+            for k in range(repeats):
+                if kind == "cold":
+                    env["NUMBA_CACHE_DIR"] = os.path.join(tmp, f"numba{k}")
+                wall, cpu = _timed_process(argv, env, tmp)
+                walls.append(wall)
+                cpus.append(cpu)
+            out[kind] = {
+                "wall_s_median": statistics.median(walls),
+                "cpu_s_median": statistics.median(cpus),
+                "wall_s": walls,
+                "target_s": PAPER_TARGETS_S[kind],
+                "meets_target": statistics.median(walls) <= PAPER_TARGETS_S[kind],
+            }
+    return out
+
+
 def params_for(n: int, rule: str) -> ControlParams:
     """The VII-A gains at any N; Rule A's λ_ς is kept below κλ(N) (0.98 κλ for N > 5)."""
     p = replace(BASE, n=n, rule=rule)  # type: ignore[arg-type]
@@ -42,6 +92,7 @@ def params_for(n: int, rule: str) -> ControlParams:
 
 
 def bench(repeats: int = 5, quick: bool = False) -> dict[str, object]:
+    paper = whole_process(2 if quick else 3)
     seeds = tuple(range(100))
     t0 = time.perf_counter()
     run_batch(Batch(replace(BASE, rule="A"), (0,), 1.0))
@@ -98,6 +149,7 @@ def bench(repeats: int = 5, quick: bool = False) -> dict[str, object]:
                 }
             )
     return {
+        "sim_paper_process": paper,
         "table_vii_a": {
             "runs": 200,
             "wall_s_median": table_s,
@@ -125,6 +177,14 @@ def bench(repeats: int = 5, quick: bool = False) -> dict[str, object]:
 
 
 def print_bench(res: dict[str, object]) -> None:
+    pp = res["sim_paper_process"]
+    for kind in ("cold", "warm"):
+        k = pp[kind]  # type: ignore[index]
+        print(
+            f"circumnav sim paper, whole process, {kind}: median {k['wall_s_median']:.2f} s "
+            f"wall, {k['cpu_s_median']:.2f} s CPU (target <= {k['target_s']:g} s: "
+            f"{'met' if k['meets_target'] else 'MISSED'})"
+        )
     t = res["table_vii_a"]
     r = res["reference_core"]
     print(

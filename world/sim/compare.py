@@ -4,7 +4,9 @@ conditions, with paired tests and a Pareto plot (t_c against accesses, one point
 Settings (Section VII-A unless changed): N = 5, κ = 1, α = 0.5, T = 25 s, 100 seeds.  For N > 5
 Rule A's λ_ς is kept below κλ(N) (0.98 κλ; the paper's 0.68 is for N = 5).  ``--suite`` runs
 the robustness table of docs/RULES.md: the base setting, every download 50 ms old, N = 10 and
-N = 20 (with horizons long enough for every rule to converge).
+N = 20 (with horizons long enough for every rule to converge).  Each row says how often the
+minimum dwell bound an interval: at N = 20 Rule A asks for intervals below 1 ms, so there the
+default dwell changes Rule A.
 """
 
 from __future__ import annotations
@@ -70,6 +72,7 @@ def run_setting(
         "wall_s": wall,
         "records": recs,
         "summary": {r: summarise(v) for r, v in recs.items()},
+        "dwell": {r: dwell_binds(v) for r, v in recs.items()},
         "tests": {},
     }
     for a in rules:
@@ -79,6 +82,18 @@ def run_setting(
     return out
 
 
+def dwell_binds(recs: list[RunRecord]) -> dict[str, float]:
+    """How often the minimum dwell (``min_dwell``, 1 ms) changed an interval the rule asked
+    for: the share of all accesses, the runs where it did at all, the total."""
+    binds = sum(r.dwell_binds for r in recs)
+    accesses = sum(r.accesses_total for r in recs)
+    return {
+        "binds": binds,
+        "share": binds / accesses if accesses else 0.0,
+        "runs": sum(1 for r in recs if r.dwell_binds > 0),
+    }
+
+
 def format_setting(res: dict[str, Any]) -> str:
     st = res["setting"]
     lines = [
@@ -86,15 +101,18 @@ def format_setting(res: dict[str, Any]) -> str:
         f"{st['download_age'] * 1e3:.0f} ms, {st['runs']} paired runs, Rule C lookahead "
         f"{st['lookahead']:g}",
         f"  {'rule':4s} {'converged':>9s} {'t_c mean ± std (worst)':>26s} "
-        f"{'accesses before (worst)':>24s} {'rate after [Hz] (worst)':>24s}",
+        f"{'accesses before (worst)':>24s} {'rate after [Hz] (worst)':>24s} "
+        f"{'min-dwell binds':>22s}",
     ]
     for rule, s in res["summary"].items():
         tc, ab, fa = s["t_c"], s["accesses_before"], s["freq_after_hz"]
+        d = res["dwell"][rule]
         lines.append(
             f"  {rule:4s} {s['runs']['converged']:4d}/{s['runs']['n']:<4d} "
             f"{tc['mean']:8.2f} ± {tc['std']:5.2f} ({tc['worst']:6.2f}) "
             f"{ab['mean']:10.1f} ({ab['worst']:6.0f})      "
-            f"{fa['mean']:9.2f} ({fa['worst']:7.2f})"
+            f"{fa['mean']:9.2f} ({fa['worst']:7.2f}) "
+            f"{d['share']:8.2%} of accesses, {d['runs']:3d} runs"
         )
     for name, t in res["tests"].items():
         parts = [f"{m}: Δ={v['mean_diff']:+.2f} p={v['p_t']:.1e}" for m, v in t.items()]

@@ -16,8 +16,15 @@ import numpy as np
 from agent.core.params import ControlParams
 from agent.core.rule_a import RuleAConstants
 from world.sim.metrics import RunRecord
-from world.sim.reference import simulate
-from world.sim.scenario import Scenario, on_circle_angles, positions_from_angles
+from world.sim.reference import Trace, simulate
+from world.sim.scenario import (
+    FirstAccesses,
+    Scenario,
+    T0Omega,
+    T0Policy,
+    on_circle_angles,
+    positions_from_angles,
+)
 
 Engine = Literal["auto", "fast", "reference"]
 TARGET = (0.0, 0.0)
@@ -33,6 +40,9 @@ class Batch:
     sort: bool = True
     download_age: float = 0.0
     engine: Engine = "auto"
+    t0: T0Policy = "snapshot"
+    first_accesses: FirstAccesses = "in_turn"
+    t0_omega: T0Omega = "alpha"
 
     def fast_applies(self) -> bool:
         p = self.params
@@ -40,6 +50,7 @@ class Batch:
             p.rule in ("A", "B")
             and p.rule_a.reading == "bound"
             and self.download_age == 0.0
+            and self.t0 == "snapshot"
             and p.min_dwell > 0.0
             and p.min_separation == 0.0  # the paper's law only: no safety layer on that path
             and not p.fresh_bearing
@@ -51,8 +62,8 @@ class Batch:
         if self.engine == "fast" and not self.fast_applies():
             raise ValueError(
                 "engine = 'fast': only Rules A ('bound' reading) and B with download_age = 0, "
-                "min_dwell > 0, no separation guard and no fresh_bearing have a fast path; use "
-                "engine = 'reference'"
+                "t0 = 'snapshot', min_dwell > 0, no separation guard and no fresh_bearing have "
+                "a fast path; use engine = 'reference'"
             )
         return self.engine
 
@@ -69,7 +80,19 @@ def scenario_for(batch: Batch, seed: int) -> Scenario:
         positions_from_angles(TARGET, batch.params.d_star, theta),
         horizon=batch.horizon,
         download_age=batch.download_age,
+        t0=batch.t0,
+        first_accesses=batch.first_accesses,
+        t0_omega=batch.t0_omega,
     )
+
+
+def snapshot_omegas(batch: Batch, thetas: np.ndarray) -> np.ndarray:
+    """ω of the t = 0 snapshot rows, one row of N per run (``batch.t0_omega``)."""
+    p = batch.params
+    if batch.t0_omega == "alpha":
+        return np.full(thetas.shape, p.kappa * p.alpha)
+    beta0 = np.mod(np.roll(thetas, -1, axis=1) - thetas, 2.0 * math.pi)
+    return p.kappa * (p.alpha + beta0)
 
 
 def fast_args(p: ControlParams) -> tuple[np.ndarray, np.ndarray]:
@@ -99,6 +122,8 @@ def _record_from_stats(batch: Batch, seed: int, theta: np.ndarray, st: np.ndarra
         min_interval=float(st[5]),
         events=int(st[6]),
         final_angle_error=float(st[7]),
+        winding_initial=int(st[9]),
+        waves=int(st[10]),
     )
 
 
@@ -123,12 +148,52 @@ def run_batch(
     for start in range(0, len(seeds), chunk):
         part = seeds[start : start + chunk]
         thetas = np.array([initial_angles(s, p.n, batch.sort) for s in part])
-        stats = run_many(thetas, p.kappa, p.alpha, rule, batch.horizon, p.min_dwell, ka, gamma)
+        om0s = snapshot_omegas(batch, thetas)
+        at_once = batch.first_accesses == "at_once"
+        stats = run_many(
+            thetas, om0s, p.kappa, p.alpha, rule, batch.horizon, p.min_dwell, at_once, ka, gamma
+        )
         for s, th, st in zip(part, thetas, stats, strict=True):
             records.append(_record_from_stats(batch, s, th, st))
         if progress:
             progress(len(part))
     return records
+
+
+def circle_trace(batch: Batch, seed: int, log_cap: int = 1_000_000) -> Trace:
+    """β_i(t) at every access of run ``seed`` (the fast engine's log, for figures): on the
+    circle θ_i(t) is piecewise linear, its speed set to κ(α + β̂) at each access."""
+    from world.sim.fast import RULE_A, RULE_B, run_circle
+
+    p = batch.params
+    ka, gamma = fast_args(p)
+    th0 = initial_angles(seed, p.n, batch.sort)
+    om0 = snapshot_omegas(batch, th0[None, :])[0]
+    rule = RULE_A if p.rule == "A" else RULE_B
+    _, log = run_circle(
+        th0,
+        om0,
+        p.kappa,
+        p.alpha,
+        rule,
+        batch.horizon,
+        p.min_dwell,
+        batch.first_accesses == "at_once",
+        ka,
+        gamma,
+        log_cap,
+    )
+    log = log[~np.isnan(log[:, 0])]
+    th, ti, om = th0.copy(), np.zeros(p.n), np.full(p.n, p.kappa * p.alpha)
+    tr = Trace()
+    for t, agent, beta_hat, _ in log:
+        k = int(agent) - 1
+        th[k] += om[k] * (t - ti[k])
+        ti[k], om[k] = t, p.kappa * (p.alpha + beta_hat)
+        now = th + om * (t - ti)
+        tr.t.append(float(t))
+        tr.beta.append(list(np.mod(np.roll(now, -1) - now, 2.0 * math.pi)))
+    return tr
 
 
 METRICS = ("t_c", "accesses_before", "freq_total_hz", "freq_after_hz", "freq_overall_hz")
@@ -170,7 +235,7 @@ def summarise(records: Sequence[RunRecord]) -> dict[str, dict[str, float]]:
 
 def paired_tests(a: Sequence[RunRecord], b: Sequence[RunRecord]) -> dict[str, dict[str, float]]:
     """Paired t-test and Wilcoxon signed-rank test of A vs B on the runs where both converged."""
-    from scipy import stats
+    from world.sim.stats import ttest_rel, wilcoxon
 
     by_seed = {r.seed: r for r in b if r.converged}
     pairs = [(r, by_seed[r.seed]) for r in a if r.converged and r.seed in by_seed]
@@ -182,13 +247,12 @@ def paired_tests(a: Sequence[RunRecord], b: Sequence[RunRecord]) -> dict[str, di
         x, y = x[ok], y[ok]
         if x.size < 3:
             continue
-        t = stats.ttest_rel(x, y)
-        w = stats.wilcoxon(x, y)
+        t, p_t = ttest_rel(x, y)
         out[name] = {
             "n": int(x.size),
             "mean_diff": float(np.mean(x - y)),
-            "t": float(t.statistic),
-            "p_t": float(t.pvalue),
-            "p_wilcoxon": float(w.pvalue),
+            "t": t,
+            "p_t": p_t,
+            "p_wilcoxon": wilcoxon(x, y),
         }
     return out

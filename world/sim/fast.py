@@ -1,4 +1,4 @@
-"""The compiled fast path for Section VII-A (agents on the circle), vectorised across runs.
+"""The compiled fast path for Section VII-A (agents on the circle), a batch of runs at a time.
 
 On the circle x̂_i = x exactly, so an agent is its polar angle θ_i(t) = θ_i + ω_i (t - t_i),
 piecewise linear; the only events that change anything are cloud accesses (measurements are
@@ -8,10 +8,14 @@ re-implements, in numba, exactly the arithmetic of the plain core on that specia
 * β̂_{i,k} of (12) from the neighbour's row, in angles instead of unit vectors;
 * ω of (8a), Rule B (28), Rule A (21)-(27) with the same bracket and safeguarded Newton as
   ``agent.core.rule_a`` (the "bound" reading; the literal reading runs on the reference path);
-* the minimum dwell, the t = 0 snapshot, ties broken by scheduling order like the heap.
+* the minimum dwell, the t = 0 snapshot (its rows' ω given, and the first accesses in index
+  order or all at once), ties broken by scheduling order like the heap;
+* t_c judged against the winding the ring ends in, and the number of access waves.
 
 ``tests/sim/test_fast_vs_reference.py`` checks access times and metrics against the reference
-simulator to round-off.  Runs are distributed over the cores with ``prange``.
+simulator to round-off.  The kernels are compiled once per machine (``cache=True``) for one
+signature each, and run serially (the 200 runs of the VII-A table take a fraction of a second;
+a parallel loop would cost more to compile than it saves).
 """
 
 from __future__ import annotations
@@ -23,15 +27,16 @@ import numpy as np
 
 TWO_PI = 2.0 * math.pi
 RULE_A, RULE_B, RULE_C = 0, 1, 2
+STATS = 11
+"""Entries of a run's stats: t_c, accesses before t_c, after, measurements, dwell binds,
+shortest interval, events, final max |β_i - 2πm/N|, final winding m, initial winding, waves."""
 _NEWTON_ITERS = 100
 _NEWTON_TOL = 1e-15
 
 
 @nb.njit(cache=True, inline="always")
 def _wrap(x: float) -> float:
-    w = np.fmod(x, TWO_PI)
-    if w < 0.0:
-        w += TWO_PI
+    w = x % TWO_PI  # fmod, then + 2π below 0: exactly the core's wrap_2pi
     if w >= TWO_PI:
         w = 0.0
     return w
@@ -149,35 +154,55 @@ def rule_a_next(ka, gamma_j, tau, om_i, om_j, tau_j_next):  # type: ignore[no-un
 
 
 @nb.njit(cache=True)
-def run_circle(theta0, kappa, alpha, rule, horizon, min_dwell, ka, gamma, log_cap):  # type: ignore[no-untyped-def]
-    """One run on the circle.  Returns (stats[9], log[log_cap, 4]) with stats =
-    (t_c, before, after, measurements, dwell_binds, min_interval, events, final_err, m)
-    and the first ``log_cap`` accesses as (t, agent, beta_hat, tau_next)."""
-    n = theta0.shape[0]
-    th = theta0.copy()  # θ_i at t_i (unwrapped)
-    ti = np.zeros(n)
-    om = np.full(n, kappa * alpha)
-    nxt = np.zeros(n)
-    seq = np.arange(n).astype(np.int64)
-    counter = n
-    # the t = 0 snapshot rows: (τ, θ, ω, τ_next)
-    r_tau = np.zeros(n)
-    r_th = th.copy()
-    r_om = om.copy()
-    r_tn = np.zeros(n)
-    log = np.full((log_cap, 4), np.nan)
-    # winding number and target angle
+def _is_formed(th, om, ti, t, n, m):  # type: ignore[no-untyped-def]
+    """Whether every β_i(t) is within 1 % of 2πm/N (the paper's test of t_c)."""
+    target = TWO_PI * m / n
+    for i in range(n):
+        ii = (i + 1) % n
+        bi = _wrap((th[ii] + om[ii] * (t - ti[ii])) - (th[i] + om[i] * (t - ti[i])))
+        if abs(bi - target) > 0.01 * target:
+            return False
+    return True
+
+
+@nb.njit(cache=True)
+def _winding(th, om, ti, t, n):  # type: ignore[no-untyped-def]
+    """m with Σ β_i(t) = 2πm."""
     s = 0.0
     for i in range(n):
-        s += _wrap(th[(i + 1) % n] - th[i])
-    m = int(np.round(s / TWO_PI))
-    target = TWO_PI * m / n
-    t_c = math.nan
-    before = 0
-    after = 0
+        ii = (i + 1) % n
+        s += _wrap((th[ii] + om[ii] * (t - ti[ii])) - (th[i] + om[i] * (t - ti[i])))
+    return math.floor(s / TWO_PI + 0.5)
+
+
+@nb.njit(cache=True)
+def run_circle(theta0, om0, kappa, alpha, rule, horizon, min_dwell, at_once, ka, gamma, log_cap):  # type: ignore[no-untyped-def]
+    """One run on the circle from the t = 0 snapshot whose rows carry ω = ``om0``; with
+    ``at_once`` every first access reads the snapshot, else each reads the uploads of the
+    agents before it.  Returns (stats[STATS], log[log_cap, 4]), stats as in ``STATS`` and the
+    first ``log_cap`` accesses as (t, agent, beta_hat, tau_next)."""
+    n = theta0.shape[0]
+    # per agent: θ_i at t_i (unwrapped), t_i, ω_i, τ_next, scheduling order, and its row
+    # (τ, θ, ω, τ_next), the t = 0 snapshot first
+    th, ti, om, nxt, seq = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    r_tau, r_th, r_om, r_tn = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    last = np.empty(n)  # the number of each agent's latest access
+    for i in range(n):
+        th[i], ti[i], om[i], nxt[i], seq[i] = theta0[i], 0.0, kappa * alpha, 0.0, i
+        r_tau[i], r_th[i], r_om[i], r_tn[i], last[i] = 0.0, theta0[i], om0[i], 0.0, 0.0
+    log = np.empty((log_cap, 4))
+    for e in range(log_cap):
+        log[e, 0] = log[e, 1] = log[e, 2] = log[e, 3] = math.nan
+    first_t = np.empty(n + 1)  # first time the ring formed with winding m, m = 0..N
+    first_k = np.empty(n + 1)  # accesses up to then
+    hist = np.empty(n + 1)  # ascents of ``last`` around the ring, since t_c
+    for m in range(n + 1):
+        first_t[m], first_k[m], hist[m] = math.nan, 0.0, 0.0
+    ascents = 0
     binds = 0
     min_int = math.inf
     events = 0
+    m0 = _winding(th, om, ti, 0.0, n)
     while True:
         # next access: earliest time, then earliest scheduling
         k = 0
@@ -189,60 +214,92 @@ def run_circle(theta0, kappa, alpha, rule, horizon, min_dwell, ka, gamma, log_ca
             break
         j = (k + 1) % n
         th_i = th[k] + om[k] * (t - ti[k])
-        beta_hat = _wrap((r_th[j] + r_om[j] * (t - r_tau[j])) - th_i)
+        if at_once and events < n:
+            beta_hat = _wrap(theta0[j] - th_i)
+            om_j, tn_j = om0[j], 0.0
+        else:
+            beta_hat = _wrap((r_th[j] + r_om[j] * (t - r_tau[j])) - th_i)
+            om_j, tn_j = r_om[j], r_tn[j]
         omega = kappa * (alpha + beta_hat)
         if rule == RULE_B:
             tn = t + beta_hat / omega
         else:
-            tn = rule_a_next(ka, gamma[j], t, omega, r_om[j], r_tn[j])
+            tn = rule_a_next(ka, gamma[j], t, omega, om_j, tn_j)
         if tn - t < min_dwell:
             tn = t + min_dwell
             binds += 1
         th[k], ti[k], om[k], nxt[k] = th_i, t, omega, tn
-        seq[k] = counter
-        counter += 1
+        seq[k] = n + events
         r_tau[k], r_th[k], r_om[k], r_tn[k] = t, th_i, omega, tn
-        if tn - t < min_int:
-            min_int = tn - t
+        min_int = min(min_int, tn - t)
         if events < log_cap:
             log[events, 0] = t
             log[events, 1] = k + 1
             log[events, 2] = beta_hat
             log[events, 3] = tn
         events += 1
-        if math.isnan(t_c):
-            before += 1
-            ok = True
-            for i in range(n):
-                ii = (i + 1) % n
-                bi = _wrap((th[ii] + om[ii] * (t - ti[ii])) - (th[i] + om[i] * (t - ti[i])))
-                if abs(bi - target) > 0.01 * target:
-                    ok = False
-                    break
-            if ok:
-                t_c = t
-        else:
-            after += 1
+        # waves: the ascents of the agents' latest accesses going up the ring (eq. (12) makes
+        # agent k react to k + 1, so a wave runs down the ring and has one ascent at its front)
+        ascents += 1 - (last[k] > last[(k - 1) % n]) - (last[(k + 1) % n] > last[k])
+        last[k] = events
+        hist[ascents] += 1
+        mc = math.floor(_wrap(th[j] + om[j] * (t - ti[j]) - th_i) * n / TWO_PI + 0.5)
+        if 0 < mc <= n and math.isnan(first_t[mc]) and _is_formed(th, om, ti, t, n, mc):
+            first_t[mc] = t
+            first_k[mc] = events
+            for w in range(n + 1):
+                hist[w] = 0.0
+    counts = (float(binds), min_int, float(events))  # floats: one signature of _stats
+    return _stats(th, om, ti, theta0, horizon, first_t, first_k, hist, m0, counts), log
+
+
+@nb.njit(cache=True)
+def _stats(th, om, ti, theta0, horizon, first_t, first_k, hist, m0, counts):  # type: ignore[no-untyped-def]
+    """The run's stats (``STATS``) at T; ``counts`` = (dwell binds, shortest interval,
+    accesses)."""
+    binds, min_int, events = counts
+    n = th.shape[0]
     meas = 0
+    m = _winding(th, om, ti, horizon, n)
+    target = TWO_PI * m / n
     err = 0.0
     for i in range(n):
         swept = (th[i] + om[i] * (horizon - ti[i])) - theta0[i]
-        meas += int(np.floor(swept / (0.5 * math.pi))) + 1
+        meas += math.floor(swept / (0.5 * math.pi)) + 1
         ii = (i + 1) % n
         bi = _wrap((th[ii] + om[ii] * (horizon - ti[ii])) - (th[i] + om[i] * (horizon - ti[i])))
         err = max(err, abs(bi - target))
-    stats = np.array(
-        [t_c, before, after, meas, binds, min_int, events + meas, err, m], dtype=np.float64
-    )
-    return stats, log
+    st = np.empty(STATS)
+    before = first_k[m] if 0 < m <= n and not math.isnan(first_t[m]) else events
+    st[0] = first_t[m] if 0 < m <= n else math.nan
+    st[1] = before
+    st[2] = events - before
+    st[3] = meas
+    st[4] = binds
+    st[5] = min_int
+    st[6] = events + meas
+    st[7] = err
+    st[8] = m
+    st[9] = m0
+    waves = 0
+    for w in range(n + 1):
+        if hist[w] > hist[waves]:
+            waves = w
+    st[10] = waves if not math.isnan(st[0]) else 0
+    return st
 
 
-@nb.njit(cache=True, parallel=True)
-def run_many(thetas, kappa, alpha, rule, horizon, min_dwell, ka, gamma):  # type: ignore[no-untyped-def]
-    """``thetas[r]`` = initial angles of run r; returns stats[r, 9] (see ``run_circle``)."""
+@nb.njit(cache=True)
+def run_many(thetas, om0s, kappa, alpha, rule, horizon, min_dwell, at_once, ka, gamma):  # type: ignore[no-untyped-def]
+    """``thetas[r]`` = initial angles of run r, ``om0s[r]`` its snapshot rows' ω; returns
+    stats[r, STATS] (see ``run_circle``)."""
     runs = thetas.shape[0]
-    out = np.empty((runs, 9))
-    for r in nb.prange(runs):
-        st, _ = run_circle(thetas[r], kappa, alpha, rule, horizon, min_dwell, ka, gamma, 0)
-        out[r] = st
+    out = np.empty((runs, STATS))
+    for r in range(runs):
+        st, _ = run_circle(  # np.int64(0): the signature Python calls, not a literal 0
+            thetas[r], om0s[r], kappa, alpha, rule, horizon, min_dwell, at_once, ka, gamma,
+            np.int64(0),
+        )
+        for c in range(STATS):
+            out[r, c] = st[c]
     return out

@@ -1,25 +1,39 @@
-"""PNG figures: β_i(t) (the paper's Figs. 2-3), the planar run (Fig. 4), a Pareto plot."""
+"""PNG figures: β_i(t) (the paper's Figs. 2-3), the planar run (Fig. 4), a Pareto plot.
+
+Drawn on matplotlib's Agg canvas directly (no pyplot, no GUI backend), with fixed margins
+instead of a layout pass, which would draw every figure twice.
+"""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 
 from world.sim.metrics import RunRecord
 from world.sim.reference import Trace
+
+
+def _figure(size: tuple[float, float], cols: int = 1, **margins: float) -> tuple[Figure, Any]:
+    fig = Figure(figsize=size)
+    FigureCanvasAgg(fig)
+    fig.subplots_adjust(**({"left": 0.11, "right": 0.97, "bottom": 0.14, "top": 0.9} | margins))
+    return fig, fig.subplots(1, cols)
+
+
+def _save(fig: Figure, path: Path) -> None:
+    fig.savefig(path, dpi=120)
 
 
 def plot_angles(
     trace: Trace, n: int, title: str, path: Path, beta_target: float | None = None
 ) -> None:
     """β_i(t), i = 1..N, with the target 2π/N dashed (Figs. 2 and 3)."""
-    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    fig, ax = _figure((6.4, 3.6))
     for i in range(n):
         ax.plot(trace.t, [b[i] for b in trace.beta], lw=1.2, label=f"β{i + 1}")
     ax.axhline(beta_target if beta_target else 2 * math.pi / n, color="k", ls="--", lw=1)
@@ -27,14 +41,12 @@ def plot_angles(
     ax.set_ylabel("β_i [rad]")
     ax.set_title(title)
     ax.legend(ncol=min(n, 5), fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def plot_planar(trace: Trace, n: int, target: tuple[float, float], path: Path, title: str) -> None:
     """Fig. 4: trajectories, angles β_i(t), cloud access times per agent."""
-    fig, axes = plt.subplots(1, 3, figsize=(13, 4))
+    fig, axes = _figure((13, 4), 3, left=0.05, right=0.99, bottom=0.12, top=0.86, wspace=0.25)
     ax = axes[0]
     for i in range(n):
         xs = [p[i][0] for p in trace.pos]
@@ -61,14 +73,12 @@ def plot_planar(trace: Trace, n: int, target: tuple[float, float], path: Path, t
     ax.set_xlabel("t [s]")
     ax.set_ylabel("agent")
     fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def plot_pareto(groups: dict[str, Sequence[RunRecord]], path: Path, title: str) -> None:
     """Convergence time against accesses before convergence, one point per run and rule."""
-    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    fig, ax = _figure((6.4, 4.4))
     for name, recs in groups.items():
         conv = [r for r in recs if r.converged]
         ax.scatter([r.accesses_before for r in conv], [r.t_c for r in conv], s=10, label=name)
@@ -77,6 +87,4 @@ def plot_pareto(groups: dict[str, Sequence[RunRecord]], path: Path, title: str) 
     ax.set_ylabel("t_c [s]")
     ax.set_title(title)
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path)

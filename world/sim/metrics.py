@@ -4,6 +4,12 @@ t_c is "the first time instant such that an agent accesses the cloud and
 |β_i(t) - 2π/N| ≤ 0.01 (2π/N)" for every i.  With agents not numbered counterclockwise the
 angles sum to 2πm and the balanced formation has β_i = 2πm/N: the target angle is 2πm/N
 (for m > 1 with gcd(m, N) > 1 agents would coincide; such runs are flagged ``degenerate``).
+m is the winding the ring ends in: an agent that passes its neighbour on the way changes it,
+and the record keeps the initial one beside it.
+
+``waves`` counts the waves of accesses that run around the ring after t_c (Rule A's accesses
+travel down the ring, agent k + 1 -> k, the way eq. (12) couples them): the most frequent
+number of places where an agent's latest access is older than its successor's.
 """
 
 from __future__ import annotations
@@ -36,6 +42,14 @@ class RunRecord:
     min_interval: float
     events: int
     final_angle_error: float
+    winding_initial: int = 1
+    waves: int = 0
+
+    @property
+    def order_changed(self) -> bool:
+        """Whether the ring's winding changed on the way (an agent passed its neighbour);
+        ``winding`` is the final one, which t_c and the final error are judged against."""
+        return self.winding != self.winding_initial
 
     @property
     def accesses_total(self) -> int:

@@ -12,10 +12,9 @@ from pathlib import Path
 import numpy as np
 
 from agent.core.params import ControlParams
-from world.sim.experiment import Batch, paired_tests, run_batch, scenario_for, summarise
-from world.sim.figures import plot_angles, plot_planar
+from world.sim.experiment import Batch, circle_trace, paired_tests, run_batch, summarise
 from world.sim.metrics import RunRecord
-from world.sim.reference import simulate
+from world.sim.reference import Trace, simulate
 from world.sim.scenario import Scenario, off_circle_positions
 
 # Section VII-A as printed: means over 100 runs.
@@ -78,6 +77,16 @@ def write_runs_csv(path: Path, records: list[RunRecord]) -> None:
             w.writerow(row)
 
 
+def steady_rates(accesses: list[tuple[float, int]], n: int, t_c: float) -> list[float]:
+    """Each agent's access rate after t_c measured from its intervals: (k - 1) over the time
+    from its first to its k-th access at or after t_c, i.e. 1 / the mean interval [Hz]."""
+    out = []
+    for i in range(1, n + 1):
+        ts = [t for t, a in accesses if a == i and t >= t_c]
+        out.append((len(ts) - 1) / (ts[-1] - ts[0]) if len(ts) > 1 else math.nan)
+    return out
+
+
 def run_planar(st: PaperSettings, out: Path | None) -> dict[str, object]:
     """Section VII-B: Rule B, agents starting away from the circle, exact planar motion."""
     p = st.planar
@@ -130,11 +139,14 @@ def run_planar(st: PaperSettings, out: Path | None) -> dict[str, object]:
         "beta_target": 2 * math.pi / p.n,
         "freq_per_agent_hz": per_agent,
         "freq_per_agent_after_hz": after,
+        "freq_per_agent_steady_hz": steady_rates(tr.accesses, p.n, rec.t_c),
         "freq_predicted_hz": p.kappa * (p.alpha + p.beta_star) / p.beta_star,
         "paper_freq_per_agent_hz": PAPER_VII_B_FREQ_HZ,
         "measurements": rec.measurements,
     }
     if out is not None:
+        from world.sim.figures import plot_planar
+
         plot_planar(
             tr,
             p.n,
@@ -145,30 +157,79 @@ def run_planar(st: PaperSettings, out: Path | None) -> dict[str, object]:
     return out_d
 
 
-def run_paper(st: PaperSettings, out: Path | None, progress: bool = True) -> dict[str, object]:
-    from tqdm import tqdm
+class FigureWriter:
+    """Draws the figures in a child process while this one runs the table: matplotlib's
+    import and drawing take as long as the rest of ``sim paper``, and the two need nothing of
+    each other but the traces of Figs. 2-3, sent over a pipe when they are ready.  The child
+    is forked before the numba kernel is loaded, so it starts at once."""
 
+    def __init__(self, st: PaperSettings, out: Path) -> None:
+        import multiprocessing as mp
+
+        ctx = mp.get_context("fork")
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(target=self._draw, args=(child, st, out), daemon=True)
+        self._proc.start()
+
+    @staticmethod
+    def _draw(conn, st: PaperSettings, out: Path) -> None:  # type: ignore[no-untyped-def]
+        from world.sim.figures import plot_angles
+
+        run_planar(st, out)  # Fig. 4
+        for trace, title, name in conn.recv():
+            plot_angles(trace, st.base.n, title, out / name)
+
+    def finish(self, angles: list[tuple[Trace, str, str]]) -> None:
+        """Send Figs. 2-3's (trace, title, file name) and wait for every figure."""
+        self._conn.send(angles)
+        self._proc.join()
+        if self._proc.exitcode != 0:
+            raise RuntimeError(f"the figure writer failed (exit status {self._proc.exitcode})")
+
+
+def run_paper(st: PaperSettings, out: Path | None, progress: bool = True) -> dict[str, object]:
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    writer = FigureWriter(st, out) if out is not None else None
     seeds = tuple(range(st.seed0, st.seed0 + st.runs))
     records: dict[str, list[RunRecord]] = {}
     timings: dict[str, float] = {}
-    bar = tqdm(total=2 * st.runs, desc="VII-A runs", unit="run", disable=not progress)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=2 * st.runs, desc="VII-A runs", unit="run")
     for rule in ("A", "B"):
         batch = Batch(replace(st.base, rule=rule), seeds, st.horizon)
         t0 = time.perf_counter()
-        records[rule] = run_batch(batch, progress=bar.update)
+        records[rule] = run_batch(batch, progress=bar.update if bar is not None else None)
         timings[rule] = time.perf_counter() - t0
-    bar.close()
+    if bar is not None:
+        bar.close()
+    if writer is not None:
+        writer.finish(
+            [
+                (
+                    circle_trace(
+                        Batch(replace(st.base, rule=r), (st.figure_seed,), st.horizon),
+                        st.figure_seed,
+                    ),
+                    f"{name}: β_i(t), Rule {r}, seed {st.figure_seed}",
+                    fig,
+                )
+                for r, fig, name in (
+                    ("A", "fig2_beta_rule_a.png", "Fig. 2"),
+                    ("B", "fig3_beta_rule_b.png", "Fig. 3"),
+                )
+            ]
+        )
     summary = {rule: summarise(recs) for rule, recs in records.items()}
-    tests = paired_tests(records["A"], records["B"])
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-    planar = run_planar(st, out)
     result: dict[str, object] = {
         "A": summary["A"],
         "B": summary["B"],
-        "paired_tests_A_vs_B": tests,
+        "paired_tests_A_vs_B": paired_tests(records["A"], records["B"]),
         "paper": PAPER_VII_A,
-        "planar_VII_B": planar,
+        "planar_VII_B": run_planar(st, None),
         "settings": {
             "runs": st.runs,
             "seed0": st.seed0,
@@ -181,22 +242,8 @@ def run_paper(st: PaperSettings, out: Path | None, progress: bool = True) -> dic
         "wall_time_s": timings,
     }
     if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
         (out / "summary.json").write_text(json.dumps(result, indent=2, default=float))
         write_runs_csv(out / "runs.csv", records["A"] + records["B"])
-        for rule, fig, name in (
-            ("A", "fig2_beta_rule_a.png", "Fig. 2"),
-            ("B", "fig3_beta_rule_b.png", "Fig. 3"),
-        ):
-            batch = Batch(replace(st.base, rule=rule), (st.figure_seed,), st.horizon)
-            res = simulate(scenario_for(batch, st.figure_seed), st.figure_seed, trace=True)
-            assert res.trace is not None
-            plot_angles(
-                res.trace,
-                st.base.n,
-                f"{name}: β_i(t), Rule {rule}, seed {st.figure_seed}",
-                out / fig,
-            )
     return result
 
 
@@ -226,3 +273,9 @@ def print_report(result: dict[str, object]) -> None:
         f"  per-agent access frequency: {min(fa):.3f}..{max(fa):.3f} Hz over [0, T]; "
         f"steady state κ(α+β*)/β* = {pl['freq_predicted_hz']:.3f} Hz (paper: about 0.3 Hz)"
     )  # type: ignore[index]
+    fs = pl["freq_per_agent_steady_hz"]  # type: ignore[index]
+    fc = pl["freq_per_agent_after_hz"]  # type: ignore[index]
+    print(
+        f"  after t_c, measured from the intervals: {min(fs):.4f}..{max(fs):.4f} Hz per agent "
+        f"(accesses counted over [t_c, T]: {min(fc):.3f}..{max(fc):.3f} Hz)"
+    )

@@ -48,8 +48,10 @@ def study(
 ) -> dict[str, object]:
     p = replace(BASE, min_dwell=min_dwell)
     ka, gamma = fast_args(p)
+    th = initial_angles(seed, 5)
+    om0 = np.full(5, p.kappa * p.alpha)
     st, log = run_circle(
-        initial_angles(seed, 5), 1.0, 0.5, RULE_A, bound_horizon, min_dwell, ka, gamma, 2_000_000
+        th, om0, 1.0, 0.5, RULE_A, bound_horizon, min_dwell, False, ka, gamma, 2_000_000
     )
     log = log[~np.isnan(log[:, 0])]
     bound = {

@@ -7,19 +7,20 @@ its target estimate x̂_i at radius ‖y_i - x̂_i‖ = D* with the piecewise-co
 first-crossing search.  This holds on and off the circle: Section VII-B needs no integrator.
 
 Events are kept in a heap keyed by (time, priority, sequence): measurements before accesses at
-equal times, then the order of scheduling, so a run is a function of (scenario, seed).
+equal times, then the order of scheduling, so a run is a function of (scenario, seed).  t_c is
+judged against the winding the ring ends in (an agent that passes its neighbour changes it).
 """
 
 from __future__ import annotations
 
 import heapq
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from agent.core.agent import AgentCore
 from agent.core.geometry import Vec, angle_ccw, bearing, heading, rot, sub, wrap_2pi
 from agent.core.row import CloudRow
-from world.sim.metrics import CONVERGENCE_TOL, RunRecord, is_converged, winding_number
+from world.sim.metrics import RunRecord, is_converged, winding_number
 from world.sim.scenario import Scenario
 
 MEASURE, ACCESS = 0, 1
@@ -73,142 +74,194 @@ def true_angles(target: Vec, ys: list[Vec]) -> list[float]:
     return [angle_ccw(phis[i], phis[(i + 1) % n]) for i in range(n)]
 
 
-def simulate(
-    scn: Scenario, seed: int = 0, trace: bool = False, max_events: int = 50_000_000
-) -> ReferenceResult:
-    """Run ``scn`` to its horizon with the plain core; ``seed`` is recorded (the scenario
-    already holds the drawn initial conditions)."""
-    p = scn.params
-    n = p.n
-    agents = [AgentCore(i + 1, p) for i in range(n)]
-    bodies = [Body(y, 0.0) for y in scn.initial]
-    cloud: dict[int, CloudRow] = {}
-    history: dict[int, list[CloudRow]] = {i + 1: [] for i in range(n)}  # for download_age
-    heap: list[tuple[float, int, int, int, int]] = []
-    seq = 0
-    meas_gen = [0] * n
-    tr = Trace() if trace else None
+class _Run:
+    """One run in progress: the agents, their bodies, the cloud and the event heap."""
 
-    def push(t: float, kind: int, i: int, gen: int = 0) -> None:
-        nonlocal seq
-        heapq.heappush(heap, (t, kind, seq, i, gen))
-        seq += 1
+    def __init__(self, scn: Scenario, trace: bool) -> None:
+        p = scn.params
+        self.scn = scn
+        self.n = p.n
+        self.agents = [AgentCore(i + 1, p) for i in range(p.n)]
+        self.bodies = [Body(y, 0.0) for y in scn.initial]
+        self.cloud: dict[int, CloudRow] = {}
+        self.cloud0: dict[int, CloudRow] = {}  # the cloud before the t = 0 accesses
+        self.history: dict[int, list[CloudRow]] = {i + 1: [] for i in range(p.n)}
+        self.heap: list[tuple[float, int, int, int, int]] = []
+        self.seq = 0
+        self.meas_gen = [0] * p.n
+        self.tr = Trace() if trace else None
+        self.accesses = 0
+        self.first: dict[int, tuple[float, int]] = {}  # winding m -> (t, accesses) first formed
+        self.last = [0] * p.n  # each agent's latest access, numbered
+        self.ascents = 0
+        self.hist = [0] * (p.n + 1)  # ascents of ``last`` around the ring since t_c
+        self.min_interval = math.inf
 
-    def positions(t: float) -> list[Vec]:
-        return [b.at(t) for b in bodies]
+    def push(self, t: float, kind: int, i: int, gen: int = 0) -> None:
+        heapq.heappush(self.heap, (t, kind, self.seq, i, gen))
+        self.seq += 1
 
-    def sample(t: float) -> list[float]:
-        ys = positions(t)
-        betas = true_angles(scn.target, ys)
-        if tr is not None:
-            tr.t.append(t)
-            tr.beta.append(betas)
-            tr.pos.append(ys)
+    def positions(self, t: float) -> list[Vec]:
+        return [b.at(t) for b in self.bodies]
+
+    def sample(self, t: float) -> list[float]:
+        ys = self.positions(t)
+        betas = true_angles(self.scn.target, ys)
+        if self.tr is not None:
+            self.tr.t.append(t)
+            self.tr.beta.append(betas)
+            self.tr.pos.append(ys)
         return betas
 
-    def reschedule_measurement(i: int) -> None:
-        meas_gen[i] += 1
-        push(agents[i].next_measurement_time(), MEASURE, i, meas_gen[i])
-
-    def sync_body(i: int, t: float) -> None:
-        b = bodies[i]
+    def sync_body(self, i: int, t: float) -> None:
+        b = self.bodies[i]
         b.rebase(t)
-        b.center, b.omega = agents[i].x_hat, agents[i].omega
+        b.center, b.omega = self.agents[i].x_hat, self.agents[i].omega
 
-    def measure(i: int, t: float) -> None:
-        y = bodies[i].at(t)
-        agents[i].on_measurement(t, y, bearing(scn.target, y))
-        sync_body(i, t)
-        reschedule_measurement(i)
-        if tr is not None:
-            tr.measurements.append((t, i + 1))
+    def measure(self, i: int, t: float) -> None:
+        y = self.bodies[i].at(t)
+        self.agents[i].on_measurement(t, y, bearing(self.scn.target, y))
+        self.sync_body(i, t)
+        self.meas_gen[i] += 1
+        self.push(self.agents[i].next_measurement_time(), MEASURE, i, self.meas_gen[i])
+        if self.tr is not None:
+            self.tr.measurements.append((t, i + 1))
 
-    # t = 0: every agent measures first (it needs x̂ to move and to write φ̂).
-    for i in range(n):
-        measure(i, 0.0)
-    if scn.t0 == "snapshot":
-        for i in range(n):
-            cloud[i + 1] = agents[i].initial_row(0.0, bodies[i].at(0.0))
-            history[i + 1].append(cloud[i + 1])
-    for i in range(n):
-        push(0.0, ACCESS, i)
+    def start(self) -> None:
+        """t = 0: every agent measures first (it needs x̂ to move and to write φ̂), then the
+        snapshot rows (``scn.t0``), then the first accesses are scheduled in index order."""
+        scn = self.scn
+        for i in range(self.n):
+            self.measure(i, 0.0)
+        if scn.t0 == "snapshot":
+            beta0 = true_angles(scn.target, self.positions(0.0))
+            p = scn.params
+            for i, a in enumerate(self.agents):
+                row = a.initial_row(0.0, self.bodies[i].at(0.0))
+                if scn.t0_omega == "alpha_beta":
+                    row = replace(row, omega=p.kappa * (p.alpha + beta0[i]))
+                self.cloud[i + 1] = row
+                self.history[i + 1].append(row)
+        self.cloud0 = dict(self.cloud)
+        for i in range(self.n):
+            self.push(0.0, ACCESS, i)
+        if self.tr is not None:
+            self.sample(0.0)
 
-    age = scn.download_age
-
-    def download(j: int, t: float) -> CloudRow | None:
-        """The neighbour's row as the cloud held it at t - download_age."""
+    def download(self, a: AgentCore, t: float) -> CloudRow | None:
+        """The neighbour's row as the cloud held it at t - download_age (before the t = 0
+        accesses, for a first access at t = 0 with ``first_accesses = "at_once"``)."""
+        scn, j = self.scn, a.j
+        if scn.first_accesses == "at_once" and t == 0.0 and a.counters.accesses == 0:
+            return self.cloud0.get(j)
+        age = scn.download_age
         if age == 0.0:
-            return cloud.get(j)
-        rows = history[j]
+            return self.cloud.get(j)
+        rows = self.history[j]
         for row in reversed(rows):
             if row.tau <= t - age:
                 return row
         return rows[0] if rows and rows[0].tau == 0.0 and scn.t0 == "snapshot" else None
 
-    beta0 = true_angles(scn.target, positions(0.0))
-    m = winding_number(beta0)
-    beta_target = 2.0 * math.pi * m / n
-    t_c = math.nan
-    before = after = 0
-    min_interval = math.inf
-    events = 0
-    if tr is not None:
-        sample(0.0)
-    while heap:
-        t, kind, _, i, gen = heapq.heappop(heap)
-        if t > scn.horizon:
-            break
-        if kind == MEASURE:
-            if gen != meas_gen[i]:
-                continue
-            measure(i, t)
-            events += 1
-            if tr is not None:
-                sample(t)
-            continue
-        events += 1
-        if events > max_events:
-            raise RuntimeError(f"more than {max_events} events before t = {scn.horizon}")
-        a = agents[i]
+    def access(self, i: int, t: float) -> None:
+        a = self.agents[i]
         if a.bearing_due_before_access(t):
-            measure(i, t)  # the bearing first, then the access (ControlParams.fresh_bearing)
-        out = a.on_access(t, bodies[i].at(t), download(a.j, t))
-        cloud[a.i] = out.upload
-        if age > 0.0:
-            history[a.i].append(out.upload)
-        sync_body(i, t)
-        reschedule_measurement(i)
-        min_interval = min(min_interval, out.tau_next - t)
-        push(out.tau_next, ACCESS, i)
-        betas = sample(t) if tr is not None else true_angles(scn.target, positions(t))
-        if math.isnan(t_c):
-            before += 1
-            if is_converged(betas, beta_target, CONVERGENCE_TOL):
-                t_c = t
-        else:
-            after += 1
-        if tr is not None:
-            tr.accesses.append((t, i + 1))
-            tr.access_log.append((t, i + 1, out.beta_hat or math.nan, out.omega, out.tau_next))
-    final = true_angles(scn.target, positions(scn.horizon))
-    if tr is not None:
-        sample(scn.horizon)
-    rec = RunRecord(
-        seed=seed,
-        rule=p.rule,
-        n=n,
-        horizon=scn.horizon,
-        initial_angles=tuple(wrap_2pi(heading(sub(y, scn.target))) for y in scn.initial),
-        winding=m,
-        degenerate=math.gcd(m, n) > 1,
-        converged=not math.isnan(t_c),
-        t_c=t_c,
-        accesses_before=before,
-        accesses_after=after,
-        measurements=sum(a.counters.measurements for a in agents),
-        dwell_binds=sum(a.counters.dwell_binds for a in agents),
-        min_interval=min_interval,
-        events=before + after + sum(a.counters.measurements for a in agents),
-        final_angle_error=max(abs(b - beta_target) for b in final),
-    )
-    return ReferenceResult(rec, agents, tr, positions(scn.horizon))
+            self.measure(i, t)  # the bearing first, then the access (ControlParams.fresh_bearing)
+        out = a.on_access(t, self.bodies[i].at(t), self.download(a, t))
+        self.cloud[a.i] = out.upload
+        if self.scn.download_age > 0.0:
+            self.history[a.i].append(out.upload)
+        self.sync_body(i, t)
+        self.meas_gen[i] += 1
+        self.push(a.next_measurement_time(), MEASURE, i, self.meas_gen[i])
+        self.min_interval = min(self.min_interval, out.tau_next - t)
+        self.push(out.tau_next, ACCESS, i)
+        self.accesses += 1
+        self.count_waves(i)
+        betas = (
+            self.sample(t)
+            if self.tr is not None
+            else true_angles(self.scn.target, self.positions(t))
+        )
+        self.judge(t, i, betas)
+        if self.tr is not None:
+            self.tr.accesses.append((t, i + 1))
+            beta_hat = out.beta_hat if out.beta_hat is not None else math.nan
+            self.tr.access_log.append((t, i + 1, beta_hat, out.omega, out.tau_next))
+
+    def count_waves(self, k: int) -> None:
+        """The ascents of the agents' latest accesses going up the ring: one at the front of
+        each wave of accesses (agent k reacts to k + 1, so waves run down the ring)."""
+        n, last = self.n, self.last
+        self.ascents += 1 - (last[k] > last[(k - 1) % n]) - (last[(k + 1) % n] > last[k])
+        last[k] = self.accesses
+        self.hist[self.ascents] += 1
+
+    def judge(self, t: float, i: int, betas: list[float]) -> None:
+        """The paper's test of t_c for the winding m the ring has now (read from β_i): the
+        first access with every |β_i - 2πm/N| <= 1 % of 2πm/N, kept per m."""
+        m = round(betas[i] * self.n / (2.0 * math.pi))
+        target = 2.0 * math.pi * m / self.n
+        if 0 < m <= self.n and m not in self.first and is_converged(betas, target):
+            self.first[m] = (t, self.accesses)
+            self.hist = [0] * (self.n + 1)
+
+    def run(self, max_events: int) -> None:
+        events = 0
+        horizon = self.scn.horizon
+        while self.heap:
+            t, kind, _, i, gen = heapq.heappop(self.heap)
+            if t > horizon:
+                break
+            if kind == MEASURE:
+                if gen == self.meas_gen[i]:
+                    self.measure(i, t)
+                    events += 1
+                    if self.tr is not None:
+                        self.sample(t)
+                continue
+            events += 1
+            if events > max_events:
+                raise RuntimeError(f"more than {max_events} events before t = {horizon}")
+            self.access(i, t)
+
+    def record(self, seed: int) -> RunRecord:
+        scn, n = self.scn, self.n
+        final = true_angles(scn.target, self.positions(scn.horizon))
+        if self.tr is not None:
+            self.sample(scn.horizon)
+        m = winding_number(final)
+        t_c, before = self.first.get(m, (math.nan, self.accesses))
+        measurements = sum(a.counters.measurements for a in self.agents)
+        return RunRecord(
+            seed=seed,
+            rule=scn.params.rule,
+            n=n,
+            horizon=scn.horizon,
+            initial_angles=tuple(wrap_2pi(heading(sub(y, scn.target))) for y in scn.initial),
+            winding=m,
+            degenerate=math.gcd(m, n) > 1,
+            converged=not math.isnan(t_c),
+            t_c=t_c,
+            accesses_before=before,
+            accesses_after=self.accesses - before,
+            measurements=measurements,
+            dwell_binds=sum(a.counters.dwell_binds for a in self.agents),
+            min_interval=self.min_interval,
+            events=self.accesses + measurements,
+            final_angle_error=max(abs(b - 2.0 * math.pi * m / n) for b in final),
+            winding_initial=winding_number(true_angles(scn.target, list(scn.initial))),
+            waves=self.hist.index(max(self.hist)) if not math.isnan(t_c) else 0,
+        )
+
+
+def simulate(
+    scn: Scenario, seed: int = 0, trace: bool = False, max_events: int = 50_000_000
+) -> ReferenceResult:
+    """Run ``scn`` to its horizon with the plain core; ``seed`` is recorded (the scenario
+    already holds the drawn initial conditions)."""
+    run = _Run(scn, trace)
+    run.start()
+    run.run(max_events)
+    rec = run.record(seed)
+    return ReferenceResult(rec, run.agents, run.tr, run.positions(scn.horizon))

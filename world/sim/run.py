@@ -1,10 +1,10 @@
-"""``circumnav sim run``: one scenario from flags or a TOML file, its metrics printed.
+"""``circumnav sim run``: one scenario of a fleet config, simulated exactly, its metrics printed.
 
-TOML keys are the long flags with ``_`` for ``-`` (``n``, ``kappa``, ``alpha``, ``rule``,
-``d_star``, ``reading``, ``min_dwell``, ``target = [x, y]``, ``positions = [[x, y], ...]``,
-``seed``, ``mode``, ``r_min``, ``r_max``, ``unsorted``, ``horizon``, ``download_age``, ``t0``,
-``min_separation``, ``fresh_bearing``),
-at the top level or under ``[sim]``.  Unknown keys are errors naming the key.
+The scenario is the deployment config that ``circumnav up`` reads (:mod:`deploy.base.config`,
+the same typed loader, defaults and errors): ``[fleet]`` (N, gains, rule, D*, minimum dwell,
+separation guard, fresh bearing, Rule A and C constants), ``[target]``, ``[initial]`` (seed,
+annulus, explicit positions) and ``[sim]`` (mode, horizon, download age, start-up convention).
+Every flag is an override of one of those keys, applied after ``--set KEY=VALUE``.
 """
 
 from __future__ import annotations
@@ -13,168 +13,185 @@ import argparse
 import json
 import math
 import sys
-import tomllib
 from collections.abc import Sequence
-from dataclasses import replace
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from agent.core.geometry import Vec
-from agent.core.params import ControlParams, RuleAParams, RuleCParams
 from world.sim.metrics import closest_pair, winding_number
-from world.sim.scenario import (
-    Scenario,
-    off_circle_positions,
-    on_circle_angles,
-    positions_from_angles,
+from world.sim.scenario import Scenario, on_circle_angles, positions_from_angles
+
+DESCRIPTION = (
+    "Simulate one scenario of a fleet config exactly and print its metrics. The scenario is "
+    "the config `circumnav up` reads (default: the embedded default fleet): [fleet], "
+    "[target], [initial] and [sim]; every flag overrides one key, after --set. Defaults "
+    "are the fleet's since the config was unified: kappa 0.2 and alpha 0.4 (before: 1 and "
+    "0.5), the separation guard fleet.min_separation = 0.15 and fleet.fresh_bearing = on "
+    "(before: off), starts drawn off the circle from [initial] (seed 1, radii 2-3 m; "
+    "before: on the circle, seed 0) and T = run.duration_s = 120 s (before: 25 s). "
+    "`--kappa 1 --alpha 0.5 --min-separation 0 --fresh-bearing off --mode circle --seed 0 "
+    "--horizon 25` is the old default run."
 )
 
-DEFAULTS: dict[str, Any] = {
-    "n": 5,
-    "kappa": 1.0,
-    "alpha": 0.5,
-    "rule": "B",
-    "d_star": 1.0,
-    "reading": "bound",
-    "min_dwell": 1e-3,
-    "target": [0.0, 0.0],
-    "positions": None,
-    "seed": 0,
-    "mode": "circle",
-    "r_min": 1.5,
-    "r_max": 3.0,
-    "unsorted": False,
-    "horizon": 25.0,
-    "download_age": 0.0,
-    "t0": "snapshot",
-    "min_separation": 0.0,
-    "fresh_bearing": False,
-    "lookahead": 1.0,
+# flag -> the config key it overrides
+KEYS = {
+    "n": "fleet.n",
+    "kappa": "fleet.kappa",
+    "alpha": "fleet.alpha",
+    "rule": "fleet.rule",
+    "d_star": "fleet.d_star",
+    "reading": "fleet.rule_a.reading",
+    "min_dwell": "fleet.min_dwell_s",
+    "min_separation": "fleet.min_separation",
+    "fresh_bearing": "fleet.fresh_bearing",
+    "lookahead": "fleet.rule_c.lookahead",
+    "seed": "initial.seed",
+    "r_min": "initial.radius_min",
+    "r_max": "initial.radius_max",
+    "mode": "sim.mode",
+    "unsorted": "sim.unsorted",
+    "horizon": "sim.horizon_s",
+    "download_age": "sim.download_age_s",
+    "t0": "sim.t0",
+    "first_accesses": "sim.first_accesses",
+    "t0_omega": "sim.t0_omega",
 }
 
 
 def add_run_arguments(ap: argparse.ArgumentParser) -> None:
-    ap.add_argument("config", nargs="?", help="TOML file with the keys below (optional)")
-    ap.add_argument("--n", type=int, help="number of agents N (5)")
-    ap.add_argument("--kappa", type=float, help="gain κ [1/s] (1.0)")
-    ap.add_argument("--alpha", type=float, help="offset α [rad] (0.5)")
-    ap.add_argument("--rule", choices=["A", "B", "C"], help="cloud-access rule (B)")
-    ap.add_argument("--d-star", type=float, help="desired distance D* [m] (1.0)")
-    ap.add_argument("--reading", choices=["bound", "literal"], help="Rule A eq. (22) reading")
-    ap.add_argument("--min-dwell", type=float, help="minimum interval between accesses [s]")
-    ap.add_argument("--target", help="target position 'x,y' [m] (0,0)")
-    ap.add_argument("--positions", help="initial positions 'x1,y1 x2,y2 ...' [m]")
-    ap.add_argument("--seed", type=int, help="seed of the random initial positions (0)")
+    ap.add_argument("config", nargs="?", help="fleet TOML (default: the embedded default fleet)")
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a config key, e.g. --set fleet.kappa=1 (repeatable)",
+    )
+    ap.add_argument("--n", type=int, help="fleet.n: number of agents N")
+    ap.add_argument("--kappa", type=float, help="fleet.kappa: gain κ [1/s]")
+    ap.add_argument("--alpha", type=float, help="fleet.alpha: offset α")
+    ap.add_argument("--rule", choices=["A", "B", "C"], help="fleet.rule: cloud-access rule")
+    ap.add_argument("--d-star", type=float, help="fleet.d_star: desired distance D* [m]")
+    ap.add_argument("--reading", choices=["bound", "literal"], help="fleet.rule_a.reading")
+    ap.add_argument(
+        "--min-dwell",
+        type=float,
+        help="fleet.min_dwell_s: shortest interval between two accesses [s] (1 ms; it binds "
+        "for Rule A at larger N, whose shortest interval is 0.28 ms at N = 20)",
+    )
+    ap.add_argument("--target", help="target.x, target.y: 'x,y' [m]")
+    ap.add_argument("--positions", help="initial.positions (and fleet.n): 'x1,y1 x2,y2 ...' [m]")
+    ap.add_argument("--seed", type=int, help="initial.seed: seed of the random starts")
     ap.add_argument(
         "--mode",
         choices=["circle", "planar"],
-        help="random start on the circle (VII-A) or off it (VII-B)",
+        help="sim.mode: starts on the circle (VII-A) or off it, where [initial] puts them",
     )
-    ap.add_argument("--r-min", type=float, help="planar mode: min start radius / D* (1.5)")
-    ap.add_argument("--r-max", type=float, help="planar mode: max start radius / D* (3.0)")
+    ap.add_argument("--r-min", type=float, help="initial.radius_min: planar starts [m]")
+    ap.add_argument("--r-max", type=float, help="initial.radius_max: planar starts [m]")
     ap.add_argument(
         "--unsorted",
         action="store_true",
         default=None,
-        help="circle mode: do not number agents counterclockwise",
+        help="sim.unsorted: circle mode, do not number agents counterclockwise",
     )
-    ap.add_argument("--horizon", type=float, help="T [s] (25)")
-    ap.add_argument("--download-age", type=float, help="age of every download [s] (0)")
-    ap.add_argument("--t0", choices=["snapshot", "sequential"], help="cloud at t = 0")
+    ap.add_argument("--horizon", type=float, help="sim.horizon_s: T [s] (run.duration_s)")
+    ap.add_argument("--download-age", type=float, help="sim.download_age_s [s]")
+    ap.add_argument("--t0", choices=["snapshot", "sequential"], help="sim.t0: cloud at t = 0")
+    ap.add_argument(
+        "--first-accesses",
+        choices=["in_turn", "at_once"],
+        help="sim.first_accesses: the t = 0 accesses in index order, or all reading the cloud "
+        "as it was before them",
+    )
+    ap.add_argument(
+        "--t0-omega",
+        choices=["alpha", "alpha_beta"],
+        help="sim.t0_omega: ω of the t = 0 snapshot rows, κα or κ(α + β_j(0))",
+    )
     ap.add_argument(
         "--min-separation",
         type=float,
-        help="the separation guard (not the paper), as a fraction of 2π/N like the fleet "
-        "config's fleet.min_separation (0: off, the paper's law; deployments use 0.15)",
+        help="fleet.min_separation: the separation guard (not the paper), a fraction of 2π/N "
+        "(0: off, the paper's law)",
     )
     ap.add_argument(
         "--fresh-bearing",
-        action="store_true",
-        default=None,
-        help="measure the bearing at every cloud access (not the paper; deployments do): "
-        "keeps the ring's order off the circle",
+        nargs="?",
+        const="on",
+        choices=["auto", "on", "off"],
+        help="fleet.fresh_bearing: measure the bearing at every cloud access (not the paper; "
+        "'off' is the paper)",
     )
     ap.add_argument(
         "--lookahead",
         type=float,
-        help="Rule C's lookahead ℓ (C0) in units of η*(N): the hold is computed from where the "
-        "gap will stand after η/κ s, (β̂ + η b_j)/(1 + η); 0 is the paper's (8a) (1)",
+        help="fleet.rule_c.lookahead: Rule C's ℓ (C0) in units of η*(N); 0 is the paper's (8a)",
     )
     ap.add_argument("--out", help="folder for record.json and figures (optional)")
 
 
-def _vec(text: str, key: str) -> list[float]:
+def _pair(text: str, flag: str) -> str:
     try:
         x, y = (float(v) for v in text.split(","))
     except ValueError:
-        raise SystemExit(f"error: {key} = {text!r}: expected 'x,y'") from None
-    return [x, y]
+        raise SystemExit(f"error: {flag} = {text!r}: expected 'x,y'") from None
+    return f"[{x!r}, {y!r}]"
 
 
-def resolve(args: argparse.Namespace) -> dict[str, Any]:
-    cfg = dict(DEFAULTS)
-    if args.config:
-        with open(args.config, "rb") as fh:
-            data = tomllib.load(fh)
-        data = data.get("sim", data)
-        for k, v in data.items():
-            if k not in DEFAULTS:
-                raise SystemExit(
-                    f"error: {args.config}: unknown key {k!r}; expected one of {sorted(DEFAULTS)}"
-                )
-            cfg[k] = v
-    for k in DEFAULTS:
-        v = getattr(args, k, None)
-        if v is None:
-            continue
-        if k == "target":
-            v = _vec(v, "--target")
-        elif k == "positions":
-            v = [_vec(p, "--positions") for p in v.split()]
-        cfg[k] = v
-    return cfg
+def overrides(args: argparse.Namespace) -> dict[str, str]:
+    """The dotted-key overrides of ``--set`` and then of the flags (TOML value text)."""
+    from deploy.base.config import parse_override
+
+    out = dict(parse_override(s) for s in args.set)
+    for flag, key in KEYS.items():
+        v = getattr(args, flag, None)
+        if v is not None:
+            out[key] = json.dumps(v) if isinstance(v, str | bool) else repr(v)
+    if args.target is not None:
+        x, y = json.loads(_pair(args.target, "--target"))
+        out["target.x"], out["target.y"] = repr(x), repr(y)
+    if args.positions is not None:
+        pairs = [_pair(p, "--positions") for p in args.positions.split()]
+        out["initial.positions"] = "[" + ", ".join(pairs) + "]"
+        out["fleet.n"] = str(len(pairs))
+    return out
 
 
-def build(cfg: dict[str, Any]) -> Scenario:
+def load(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+    """The typed config of the command line; a bad key or value exits with status 2."""
+    from deploy.base.config import ConfigError, load_config
+
     try:
-        params = ControlParams(
-            n=int(cfg["n"]),
-            d_star=float(cfg["d_star"]),
-            kappa=float(cfg["kappa"]),
-            alpha=float(cfg["alpha"]),
-            rule=cfg["rule"],
-            min_dwell=float(cfg["min_dwell"]),
-            rule_a=RuleAParams(reading=cfg["reading"]),
-            min_separation=float(cfg["min_separation"]) * 2.0 * math.pi / int(cfg["n"]),
-            fresh_bearing=bool(cfg["fresh_bearing"]),
-            rule_c=RuleCParams(lookahead=float(cfg["lookahead"])),
-        )
-        target = (float(cfg["target"][0]), float(cfg["target"][1]))
-        rng = np.random.default_rng(int(cfg["seed"]))
-        if cfg["positions"] is not None:
-            pos = tuple((float(p[0]), float(p[1])) for p in cfg["positions"])
-            params = replace(params, n=len(pos)) if len(pos) != params.n else params
-        elif cfg["mode"] == "circle":
-            th = on_circle_angles(rng, params.n, sort=not cfg["unsorted"])
-            pos = positions_from_angles(target, params.d_star, th)
-        elif cfg["mode"] == "planar":
-            pos = off_circle_positions(
-                rng, target, params.n, cfg["r_min"] * params.d_star, cfg["r_max"] * params.d_star
-            )
-        else:
-            raise ValueError(f"mode = {cfg['mode']!r}: expected 'circle' or 'planar'")
-        return Scenario(
-            params,
-            target,
-            pos,
-            horizon=float(cfg["horizon"]),
-            t0=cfg["t0"],
-            download_age=float(cfg["download_age"]),
-        )
-    except ValueError as exc:
-        raise SystemExit(f"error: {exc}") from None
+        return load_config(args.config, overrides(args))
+    except (ConfigError, OSError) as exc:
+        print(f"config error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+def build(cfg) -> Scenario:  # type: ignore[no-untyped-def]
+    """The scenario of a :class:`deploy.base.config.DeployConfig`."""
+    from deploy.base.session import control_params, initial_positions
+
+    p = control_params(cfg)
+    target = (cfg.target.x, cfg.target.y)
+    sim = cfg.sim
+    if sim.mode == "circle" and cfg.initial.positions is None:
+        th = on_circle_angles(np.random.default_rng(cfg.initial.seed), p.n, not sim.unsorted)
+        pos = positions_from_angles(target, p.d_star, th)
+    else:
+        pos = initial_positions(cfg)
+    return Scenario(
+        p,
+        target,
+        tuple((float(x), float(y)) for x, y in pos),
+        horizon=sim.horizon_s if sim.horizon_s is not None else cfg.run.duration_s,
+        t0=sim.t0,
+        download_age=sim.download_age_s,
+        first_accesses=sim.first_accesses,
+        t0_omega=sim.t0_omega,
+    )
 
 
 def order_report(scn: Scenario, final: Sequence[Vec], m0: int) -> list[str]:
@@ -193,7 +210,7 @@ def order_report(scn: Scenario, final: Sequence[Vec], m0: int) -> list[str]:
         shared = math.gcd(m, scn.params.n) > 1
         out.append(
             f"the ring's order changed on the way: final winding m={m} (initially {m0}); the "
-            f"angles go to 2π·{m}/N"
+            f"angles go to 2π·{m}/N, and t_c is judged against them"
             + (", where vehicles share positions" if shared else "")
         )
     out.append(f"closest two vehicles at the end: {i} and {k}, {d:.3f} m apart")
@@ -201,12 +218,21 @@ def order_report(scn: Scenario, final: Sequence[Vec], m0: int) -> list[str]:
 
 
 def run_from_args(args: argparse.Namespace) -> int:
-    from world.sim.figures import plot_angles, plot_planar
     from world.sim.reference import simulate
 
-    cfg = resolve(args)
-    scn = build(cfg)
-    res = simulate(scn, int(cfg["seed"]), trace=bool(args.out))
+    cfg = load(args)
+    try:
+        scn = build(cfg)
+    except ValueError as exc:
+        raise SystemExit(f"error: {exc}") from None
+    res = simulate(scn, cfg.initial.seed, trace=bool(args.out))
+    print_run(scn, res)
+    if args.out:
+        write_outputs(Path(args.out), scn, res)
+    return 0
+
+
+def print_run(scn: Scenario, res) -> None:  # type: ignore[no-untyped-def]
     r = res.record
     p = scn.params
     dist = [
@@ -234,20 +260,18 @@ def run_from_args(args: argparse.Namespace) -> int:
         f"  final max |β_i − 2πm/N| = {r.final_angle_error:.3e} rad; "
         f"max |‖y_i − x‖ − D*| = {max(abs(d) for d in dist):.3e} m"
     )
-    for line in order_report(scn, res.final_positions, r.winding):
+    for line in order_report(scn, res.final_positions, r.winding_initial):
         print("  " + line)
-    if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "record.json").write_text(json.dumps(r.as_dict(), indent=2))
-        assert res.trace is not None
-        plot_angles(
-            res.trace,
-            p.n,
-            f"β_i(t), rule {p.rule}",
-            out / "beta.png",
-            2 * math.pi * r.winding / p.n,
-        )
-        plot_planar(res.trace, p.n, scn.target, out / "planar.png", f"rule {p.rule}")
-        print(f"wrote {out}/record.json, beta.png, planar.png", file=sys.stderr)
-    return 0
+
+
+def write_outputs(out: Path, scn: Scenario, res) -> None:  # type: ignore[no-untyped-def]
+    from world.sim.figures import plot_angles, plot_planar
+
+    r, p = res.record, scn.params
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "record.json").write_text(json.dumps(r.as_dict(), indent=2))
+    assert res.trace is not None
+    beta = 2 * math.pi * r.winding / p.n
+    plot_angles(res.trace, p.n, f"β_i(t), rule {p.rule}", out / "beta.png", beta)
+    plot_planar(res.trace, p.n, scn.target, out / "planar.png", f"rule {p.rule}")
+    print(f"wrote {out}/record.json, beta.png, planar.png", file=sys.stderr)

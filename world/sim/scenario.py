@@ -19,6 +19,8 @@ from deploy.base.starts import (  # noqa: F401  (re-exported for the simulator)
 )
 
 T0Policy = Literal["snapshot", "sequential"]
+FirstAccesses = Literal["in_turn", "at_once"]
+T0Omega = Literal["alpha", "alpha_beta"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -35,6 +37,12 @@ class Scenario:
             access at t = 0 in index order, so every first β̂ is exact.  ``"sequential"``: the cloud
             starts empty and the t = 0 accesses run in index order; an agent whose neighbour has
             not written yet gets "no row" and retries after ``params.no_row_retry``.
+        first_accesses: how the N accesses at t = 0 see each other.  ``"in_turn"`` (default):
+            in index order, each reading the uploads of the agents before it; ``"at_once"``:
+            every one reads the cloud as it was before any of them.
+        t0_omega: the ω the snapshot rows carry.  ``"alpha"`` (default): κα, what an agent
+            that has not accessed yet flies; ``"alpha_beta"``: κ(α + β_j(0)), the speed (8a)
+            would give it with the exact angle.
         download_age: every download returns the neighbour's row as the cloud held it this
             long before the access [s] (a link delay: the row may miss the latest upload).
     """
@@ -45,6 +53,8 @@ class Scenario:
     horizon: float = 25.0
     t0: T0Policy = "snapshot"
     download_age: float = 0.0
+    first_accesses: FirstAccesses = "in_turn"
+    t0_omega: T0Omega = "alpha"
     label: str = field(default="")
 
     def __post_init__(self) -> None:
@@ -61,3 +71,9 @@ class Scenario:
             raise ValueError(f"download_age = {self.download_age!r}: expected a number >= 0")
         if self.t0 not in ("snapshot", "sequential"):
             raise ValueError(f"t0 = {self.t0!r}: expected 'snapshot' or 'sequential'")
+        if self.first_accesses not in ("in_turn", "at_once"):
+            raise ValueError(
+                f"first_accesses = {self.first_accesses!r}: expected 'in_turn' or 'at_once'"
+            )
+        if self.t0_omega not in ("alpha", "alpha_beta"):
+            raise ValueError(f"t0_omega = {self.t0_omega!r}: expected 'alpha' or 'alpha_beta'")

@@ -40,7 +40,8 @@ def main() -> None:
         f"{p['freq_total_hz']:8.1f} {p['freq_after_hz']:8.1f}"
     )
     for name, ka, g in variants():
-        st = run_many(th, 1.0, 0.5, RULE_A, 25.0, BASE.min_dwell, ka, g)
+        om0 = np.full(th.shape, BASE.kappa * BASE.alpha)
+        st = run_many(th, om0, 1.0, 0.5, RULE_A, 25.0, BASE.min_dwell, False, ka, g)
         tc, bef, aft = st[:, 0], st[:, 1], st[:, 2]
         print(
             f"{name:36s} {np.mean(tc):6.2f} {np.mean(bef):10.0f} {np.mean(bef / tc):8.1f} "
