@@ -60,6 +60,13 @@ def _sim_variants(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sim_startup(args: argparse.Namespace) -> int:
+    from world.sim.startup import main
+
+    main(args.runs)
+    return 0
+
+
 def _bench_sim(args: argparse.Namespace) -> int:
     from world.sim.bench import main
 
@@ -104,18 +111,17 @@ def _role(module: str):  # type: ignore[no-untyped-def]
 
 
 def _bench_runtime(args: argparse.Namespace) -> int:
-    from deploy.bench.runtime import main
+    from dataclasses import replace
 
-    sizes = [int(n) for n in args.sizes.split(",") if n]
-    main(Path(args.out), sizes, args.duration, args.access_duration)
+    from deploy.bench.runtime import Plan, main
+
+    sizes = None if args.sizes is None else tuple(int(n) for n in args.sizes.split(",") if n)
+    sides = None if args.sides is None else tuple(v for v in args.sides.split(",") if v)
+    plan = Plan.quick() if args.quick else Plan()
+    given = {"sizes": sizes, "duration": args.duration, "pairs": args.pairs,
+             "access_duration": args.access_duration, "variants": sides}
+    main(Path(args.out), replace(plan, **{k: v for k, v in given.items() if v is not None}))
     return 0
-
-
-def _bench_fastpath(args: argparse.Namespace) -> int:
-    from deploy.bench.fastpath import main
-
-    return main(["--sizes", args.sizes, "--duration", str(args.duration),
-                 "--pose-hz", str(args.pose_hz), "--out", args.out])
 
 
 def _faults(args: argparse.Namespace) -> int:
@@ -150,12 +156,10 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--no-progress", action="store_true", help="no progress bar")
     sp.set_defaults(func=_sim_paper)
 
-    from world.sim.run import add_run_arguments
+    from world.sim.run import DESCRIPTION, add_run_arguments
 
     sr = simsub.add_parser(
-        "run",
-        help="run one scenario from flags or a TOML file",
-        description="Run one scenario and print its metrics. Flags override the TOML file.",
+        "run", help="simulate one scenario of a fleet config", description=DESCRIPTION
     )
     add_run_arguments(sr)
     sr.set_defaults(func=_sim_run)
@@ -198,6 +202,19 @@ def build_parser() -> argparse.ArgumentParser:
         "variants", help="Rule A's table under the readings of (25) the paper leaves open"
     )
     va.set_defaults(func=_sim_variants)
+
+    su = simsub.add_parser(
+        "startup",
+        help="Rule A's VII-A table under each start-up convention (the cloud at t = 0)",
+        description="Runs Rule A (Section VII-A: N=5, kappa=1, alpha=0.5, T=25 s) on the same "
+        "starts under each start-up convention (sim.t0 snapshot or sequential, "
+        "sim.first_accesses in_turn or at_once, sim.t0_omega alpha or alpha_beta) and prints "
+        "a Markdown table of t_c, accesses before t_c, the rate after t_c and how many runs "
+        "end with 1, 2, 3 or 4 waves of accesses around the ring (docs/REPRODUCTION.md). "
+        "The sequential conventions run on the reference simulator (about a minute).",
+    )
+    su.add_argument("--runs", type=int, default=100, help="starts, seeds 0.. (100)")
+    su.set_defaults(func=_sim_startup)
 
     up = sub.add_parser(
         "up",
@@ -283,52 +300,46 @@ def build_parser() -> argparse.ArgumentParser:
     bs.add_argument("--quick", action="store_true", help="fewer repeats and sizes")
     bs.set_defaults(func=_bench_sim)
     br_help = ("distributed runtime: cloud access round trip and throughput, pose-to-setpoint "
-               "latency, CPU and memory per process with 5, 20 and 50 agent processes")
+               "latency, CPU and memory per process with 5, 20 and 50 agent processes, each "
+               "with zenoh.qos as configured, with Zenoh's defaults and with express on")
     br = bsub.add_parser(
         "runtime", help=br_help,
         description=br_help + ". First the machine's own wake-up latency, then the cloud in "
-        "isolation (the agents' access channel on the cloud's direct link, as agents use it "
-        "by default; the same channel through the router; the storage queries through the "
-        "router; the channel as UDP datagrams, as agents on the fast path use it), then the "
-        "cloud's capacity (load processes each playing many agents at once "
-        "on the direct link: the most accesses per second it sustains), then the transport "
-        "floor (the same clients against a bare Zenoh server that answers constant replies "
-        "in its callback), then, per fleet size, the fleet's floor (the same pose -> command "
-        "chain through the router with bare echo agents: the latency and cores the machine "
-        "needs before any of our work) and the fleet itself on loopback, then the "
-        "smallest fleet again with the rerun recording on (as circumnav up runs by "
-        "default), and last the largest fleet with its agents taking every other mocap "
-        "frame (rates.agent_pose_hz = 50), every fleet again on the fast path "
-        "(fastpath.enabled: poses and commands as UDP datagrams beside Zenoh), the largest "
-        "on the fast path with its agents taking every fourth frame (25 poses/s), the largest "
-        "fleet's floor with the echoes answering in Zenoh's "
-        "callback and its floor at 50 poses/s; then what one wake-up of a thread costs and "
-        "the largest fleet's chain on bare UDP sockets (no Zenoh); prints the figures and "
-        "writes JSON "
-        "(docs/RUNTIME.md explains them and the targets).",
+        "isolation (the agents' access channel on the cloud's direct link and through the "
+        "router), its capacity (load processes each playing many agents at once) and the "
+        "transport floor (the same clients against a bare Zenoh server answering constant "
+        "replies in its callback); then, per fleet size, the fleet's floor (the pose -> "
+        "command chain with bare echo agents) and the fleet itself on loopback, on each side "
+        "of the A/B in turn: zenoh.qos as configured (priority interactive_high, poses "
+        "dropped under congestion), Zenoh's defaults, and express on (with Zenoh's own "
+        "thread pools, zenoh.runtime = pools); then the smallest fleet "
+        "with the rerun recording on, the largest with its agents taking every other mocap "
+        "frame, and the largest fleet's floor answering in Zenoh's callback and at 50 "
+        "poses/s. Prints the figures and a table, writes JSON.",
     )
     br.add_argument("--out", default="out/bench_runtime.json",
                     help="JSON output file (default: out/bench_runtime.json)")
-    br.add_argument("--sizes", default="5,20,50",
-                    help="fleet sizes, comma-separated (default: 5,20,50)")
-    br.add_argument("--duration", type=float, default=20.0,
-                    help="seconds of mission per size (default: 20)")
-    br.add_argument("--access-duration", type=float, default=90.0,
+    br.add_argument("--sizes", default=None,
+                    help="fleet sizes, comma-separated (default: 5,20,50; 3 with --quick)")
+    br.add_argument("--duration", type=float, default=None,
+                    help="seconds of flight of every fleet run (default: 20; 3 with --quick)")
+    br.add_argument("--access-duration", type=float, default=None,
                     help="seconds the smallest fleet flies at least, so that its pooled "
-                    "cloud accesses bound their p99 (>= 367 accesses; default: 90)")
+                    "cloud accesses bound their p99 (>= 367 accesses; default: 90; 0 with "
+                    "--quick)")
+    br.add_argument("--pairs", type=int, default=None,
+                    help="A/B rounds per fleet size, the sides alternated in each "
+                    "(default: 2; 1 with --quick)")
+    br.add_argument("--sides", default=None,
+                    help="the sides of the A/B, comma-separated, the reference first: qos "
+                    "(zenoh.qos as configured), zenoh_default (Zenoh's defaults), express "
+                    "(as configured with express on, zenoh.runtime = pools), qos_pools (as "
+                    "configured, zenoh.runtime = pools) (default: qos,zenoh_default,express; "
+                    "qos,zenoh_default with --quick)")
+    br.add_argument("--quick", action="store_true",
+                    help="every section once, small and short (an end-to-end check, not a "
+                    "measurement: well under a minute)")
     br.set_defaults(func=_bench_runtime)
-    bf_help = ("the fleet on the fast path (poses and commands as UDP datagrams) and on Zenoh, "
-               "side by side per fleet size: pose-to-setpoint p50 / p99, cores")
-    bf = bsub.add_parser("fastpath", help=bf_help, description=bf_help + " (prints, writes JSON; "
-                         "docs/RUNTIME.md)")
-    bf.add_argument("--sizes", default="5,20,50", help="fleet sizes (default: 5,20,50)")
-    bf.add_argument("--duration", type=float, default=20.0,
-                    help="seconds of flight per run (default: 20)")
-    bf.add_argument("--pose-hz", type=float, default=0.0,
-                    help="rates.agent_pose_hz of both runs (default: 0 = every mocap frame)")
-    bf.add_argument("--out", default="out/bench_fastpath.json",
-                    help="JSON output file (default: out/bench_fastpath.json)")
-    bf.set_defaults(func=_bench_fastpath)
     return ap
 
 

@@ -1,15 +1,15 @@
 """The cloud's capacity: the most accesses per second it sustains under an offered load.
 
-The closed-loop clients of :func:`deploy.bench.runtime.isolation` (one agent per client
-process, one access at a time) measure what four agent processes get out of the cloud on
-two cores, and on this machine they are the limit: each spends as much CPU per access as the
-cloud.  Here each load process plays ``per_client`` agents at once on one Zenoh session (one
-direct link), every agent doing what an agent does -- download the neighbour's row, then the
-acknowledged upload of its own, then the next access -- with the next request sent from the
-reply's callback.  So up to ``clients * per_client`` accesses are in flight, the cloud's
-group commit and Zenoh's batching see a queue, and the figure is the cloud's, not the
-clients'.  Every reply is decoded and checked like an agent's (a row or ``NoRow`` for the
-download, an accepted ``WriteAck`` for the upload); a wrong or missing one is an error.
+The closed-loop clients of :func:`deploy.bench.access.isolation` (one agent per client process,
+one access at a time) are themselves the limit on a small machine: each spends about as much
+CPU per access as the cloud. Here each load process plays ``per_client`` agents at once on one
+Zenoh session (one direct link), every agent doing what an agent does -- download the
+neighbour's row, then the acknowledged upload of its own, then the next access -- with the next
+request sent from the reply's callback. So up to ``clients * per_client`` accesses are in
+flight, the cloud's group commit and Zenoh's batching see a queue, and the figure is the
+cloud's, not the clients'. Every reply is decoded and checked like an agent's (a row or
+``NoRow`` for the download, an accepted ``WriteAck`` for the upload); a wrong or missing one is
+an error.
 """
 
 from __future__ import annotations
@@ -19,16 +19,21 @@ import multiprocessing as mp
 import tempfile
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 from agent.core.row import CloudRow
 from deploy.base import wire
+from deploy.base.config import QosSection
 from deploy.base.ports import free_port
+from deploy.base.qos import declare_publisher
 from deploy.base.session import client_config, cloud_link_config, direct, open_session
-from deploy.bench.runtime import _pct, _start_cloud, _start_router
+from deploy.bench.common import pct, start_cloud, start_router
 from deploy.launch.supervise import Supervisor
+
+CONFIGURED = QosSection()
+"""The load processes' request publishers by default: the config's controls, as agents'."""
 
 
 @dataclass
@@ -46,13 +51,69 @@ class _Agent:
 
 
 @dataclass
-class _Tally:
-    """What a load process saw: accesses completed inside the window, their round trips,
-    every access completed at all, and the errors."""
+class _Load:
+    """What a load process plays and saw: accesses completed inside the window
+    [``t_open``, ``t_close``) (wall time [s]), their round trips [s], every access completed
+    at all, and the errors."""
 
+    remaining: int
+    t_open: float = 0.0
+    t_close: float = 0.0
     rtts: list[float] = field(default_factory=list)
     completed: int = 0
     errors: list[str] = field(default_factory=list)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+    finished: threading.Event = field(default_factory=threading.Event)
+
+    def next_access(self, a: _Agent, now: float) -> None:
+        """Start ``a``'s next access (its download), or retire it once the window closed."""
+        if time.time() >= self.t_close:
+            a.done = True
+            with self.lock:
+                self.remaining -= 1
+                if self.remaining == 0:
+                    self.finished.set()
+            return
+        a.started, a.reading = now, True
+        a.number += 1
+        a.pub.put(wire.encode(wire.RowRequest(a.number, a.j)))
+
+    def on_reply(self, a: _Agent) -> Any:
+        """The callback of ``a``'s replies: the next request leaves from it."""
+
+        def handle(sample: Any) -> None:
+            try:
+                reply = wire.decode(sample.payload.to_bytes(), wire.CloudReply)
+            except wire.WireError as exc:
+                self.errors.append(f"agent {a.i}: undecodable reply: {exc}")
+                return
+            if a.done or reply.req != a.number:
+                return  # not the answer to the request in flight
+            if a.reading:
+                self._upload(a, reply.body)
+            else:
+                self._completed(a, reply.body)
+
+        return handle
+
+    def _upload(self, a: _Agent, body: Any) -> None:
+        if not isinstance(body, CloudRow | wire.NoRow):
+            self.errors.append(f"agent {a.i}: download got {body!r}")
+        a.reading = False
+        a.number += 1
+        a.tau += 1e-3
+        row = CloudRow(a.i, a.tau, (1.0, 0.0), 1.0, a.tau + 0.5)
+        a.pub.put(wire.encode(wire.RowUpload(a.number, row)))
+
+    def _completed(self, a: _Agent, body: Any) -> None:
+        if not (isinstance(body, wire.WriteAck) and body.accepted):
+            self.errors.append(f"agent {a.i}: upload got {body!r}")
+        now, wall = time.perf_counter(), time.time()
+        with self.lock:
+            self.completed += 1
+            if self.t_open <= wall < self.t_close:
+                self.rtts.append(now - a.started)
+        self.next_access(a, now)
 
 
 def _load_client(
@@ -66,86 +127,40 @@ def _load_client(
     duration: float,
     out: Any,
     via_router: bool = False,
+    qos: QosSection = CONFIGURED,
 ) -> None:
     """Play ``agents`` (ids in 1..n) against the cloud at ``endpoint``: report ("ready",)
     once declared on ``out``, wait for ``go``, then run from wall time ``start.value`` for
     ``warmup + duration`` s and report the accesses completed in the last ``duration`` s.
     ``via_router``: ``endpoint`` is the router (the channel goes through it), otherwise it is
-    the cloud's direct link."""
-    import zenoh
-
+    the cloud's direct link; ``qos``: the controls of the request publishers (by default the
+    config's, as agents declare theirs)."""
     p = wire.prefix(fleet)
-    tally = _Tally()
-    lock = threading.Lock()
-    finished = threading.Event()
-    remaining = [len(agents)]
+    load = _Load(len(agents))
     conf = client_config([endpoint]) if via_router else cloud_link_config([endpoint])
     with open_session(conf, 10.0) as s:
-        played = {
-            i: _Agent(i, i % n + 1, s.declare_publisher(wire.request_key(p, i))) for i in agents
-        }
-
-        def next_access(a: _Agent, now: float) -> None:
-            if time.time() >= t_close:
-                a.done = True
-                with lock:
-                    remaining[0] -= 1
-                    if remaining[0] == 0:
-                        finished.set()
-                return
-            a.started, a.reading = now, True
-            a.number += 1
-            a.pub.put(wire.encode(wire.RowRequest(a.number, a.j)))
-
-        def on_reply(a: _Agent) -> Any:
-            def handle(sample: zenoh.Sample) -> None:
-                try:
-                    reply = wire.decode(sample.payload.to_bytes(), wire.CloudReply)
-                except wire.WireError as exc:
-                    tally.errors.append(f"agent {a.i}: undecodable reply: {exc}")
-                    return
-                if a.done or reply.req != a.number:
-                    return  # not the answer to the request in flight
-                if a.reading:
-                    if not isinstance(reply.body, CloudRow | wire.NoRow):
-                        tally.errors.append(f"agent {a.i}: download got {reply.body!r}")
-                    a.reading = False
-                    a.number += 1
-                    a.tau += 1e-3
-                    row = CloudRow(a.i, a.tau, (1.0, 0.0), 1.0, a.tau + 0.5)
-                    a.pub.put(wire.encode(wire.RowUpload(a.number, row)))
-                    return
-                body = reply.body
-                if not (isinstance(body, wire.WriteAck) and body.accepted):
-                    tally.errors.append(f"agent {a.i}: upload got {body!r}")
-                now = time.perf_counter()
-                wall = time.time()
-                with lock:
-                    tally.completed += 1
-                    if t_open <= wall < t_close:
-                        tally.rtts.append(now - a.started)
-                next_access(a, now)
-
-            return handle
-
+        played = [
+            _Agent(i, i % n + 1, declare_publisher(s, wire.request_key(p, i), "access", qos))
+            for i in agents
+        ]
         subs = [
-            s.declare_subscriber(wire.reply_key(p, a.i), direct(on_reply(a)))
-            for a in played.values()
+            s.declare_subscriber(wire.reply_key(p, a.i), direct(load.on_reply(a)))
+            for a in played
         ]
         out.put(("ready",))
         if not go.wait(60.0):
             out.put(([], 0, ["never told to start"]))
             return
-        t_open, t_close = start.value + warmup, start.value + warmup + duration
+        load.t_open, load.t_close = start.value + warmup, start.value + warmup + duration
         time.sleep(max(0.0, start.value - time.time()))  # the processes start together
-        for a in played.values():
-            next_access(a, time.perf_counter())
-        if not finished.wait(t_close - time.time() + 10.0):
-            missing = [a.i for a in played.values() if not a.done]
-            tally.errors.append(f"agents {missing}: a request got no reply")
+        for a in played:
+            load.next_access(a, time.perf_counter())
+        if not load.finished.wait(load.t_close - time.time() + 10.0):
+            missing = [a.i for a in played if not a.done]
+            load.errors.append(f"agents {missing}: a request got no reply")
         for sub in subs:
             sub.undeclare()
-    out.put((tally.rtts, tally.completed, tally.errors))
+    out.put((load.rtts, load.completed, load.errors))
 
 
 def capacity(
@@ -155,6 +170,7 @@ def capacity(
     duration: float = 3.0,
     durability: str = "process",
     direct_link: bool = True,
+    qos: QosSection = CONFIGURED,
 ) -> dict[str, Any]:
     """Router and cloud alone, ``clients`` load processes each playing ``per_client`` agents
     at once (:func:`_load_client`): the accesses per second the cloud completes over
@@ -166,8 +182,8 @@ def capacity(
     ctx = mp.get_context("spawn")
     with tempfile.TemporaryDirectory() as tmp, Supervisor(Path(tmp) / "logs") as sup:
         t = Path(tmp)
-        _start_router(sup, router, t)
-        _start_cloud(sup, t, fleet, n, router, durability, listen)
+        start_router(sup, router, t)
+        start_cloud(sup, t, fleet, n, router, durability, listen)
         q = ctx.Queue()
         go, start = ctx.Event(), ctx.Value("d", 0.0)
         procs = [
@@ -184,6 +200,7 @@ def capacity(
                     duration,
                     q,
                     listen is None,
+                    qos,
                 ),
             )
             for c in range(clients)
@@ -222,6 +239,7 @@ def capacity(
     total = len(rtts)
     return {
         "direct_link": listen is not None,
+        "load_qos": asdict(qos),
         "durability": durability,
         "load_processes": clients,
         "agents_in_flight": n,
@@ -229,8 +247,8 @@ def capacity(
         "accesses": total,
         "accesses_completed_in_all": sum(r[1] for r in results),
         "accesses_per_s": total / duration,
-        "access_rtt_p50_ms": 1e3 * _pct(rtts, 0.5),
-        "access_rtt_p99_ms": 1e3 * _pct(rtts, 0.99),
+        "access_rtt_p50_ms": 1e3 * pct(rtts, 0.5),
+        "access_rtt_p99_ms": 1e3 * pct(rtts, 0.99),
         "cpu_pct": {k: round(100.0 * v / duration, 1) for k, v in cpu.items()},
         "cloud_cpu_per_access_us": 1e6 * cpu.get("cloud", 0.0) / max(total, 1),
         "errors": errors[:20],

@@ -213,8 +213,6 @@ class Fleet:
                 "--epoch",
                 repr(self.epoch),
                 *(["--access-listen", self.cfg.cloud_direct] if self.cfg.cloud_direct else []),
-                *(["--fast-host", self.cfg.fastpath.host]
-                  if self.cfg.fastpath.cloud_datagrams() else []),
                 "--run-dir",
                 str(self.run_dir),
                 *(["--recording-id", self.recording_id] if self.recording_id else []),

@@ -8,8 +8,8 @@ from deploy.bench.runtime import fleet_run
 
 def test_a_small_fleet_reports_latency_accesses_and_cores(tmp_path: Path) -> None:
     n, duration = 3, 6.0
-    r = fleet_run(n, duration, tmp_path)
-    assert r["n"] == n and r["exit_codes_nonzero"] == {}
+    r = fleet_run(n, duration, tmp_path, {"zenoh.qos.priority": "data"})
+    assert r["n"] == n and r["exit_codes_nonzero"] == {} and r["qos"]["priority"] == "data"
     # one setpoint per pose (100 Hz) and agent from t = 0 on, some coalesced on a busy machine
     lat = r["pose_to_setpoint"]
     assert lat["count"] > 0.5 * n * 100 * duration
@@ -19,25 +19,49 @@ def test_a_small_fleet_reports_latency_accesses_and_cores(tmp_path: Path) -> Non
     for role in ("world", "router", "radio-radio0"):  # ~0.05-0.15 cores: hundreds of ticks
         assert cores[role] > 0.0, role
     # the cloud serves 3 agents' ~4 accesses/s on ~0.004 cores: over the 4.5 s window that
-    # is one or two 10 ms CPU ticks, and 0 ticks happened once in CI
+    # is at most a few 10 ms CPU ticks, possibly none
     assert cores["cloud"] >= 0.0
     assert cores["agents_total"] > 0.0 and cores["agent_mean"] > 0.0
     assert cores["all"] >= cores["agents_total"] + cores["world"]
 
 
-def test_the_fast_path_bench_flies_the_same_fleet_both_ways(tmp_path: Path, capsys) -> None:
-    """``circumnav bench fastpath``: fast path first, then Zenoh; both measured by the radio,
-    and the JSON says which was which."""
+def test_the_quick_bench_runs_end_to_end_on_every_side(tmp_path: Path, capsys) -> None:
+    """``circumnav bench runtime --quick``: every section once; the JSON carries the A/B of
+    Zenoh's latency controls (the three default sides) for the fleet and its floor, and the
+    console prints the table."""
     import json
 
-    from deploy.bench.fastpath import main
+    from deploy.cli import main
 
-    out = tmp_path / "fast.json"
-    assert main(["--sizes", "2", "--duration", "4", "--out", str(out)]) == 0
-    runs = json.loads(out.read_text())
-    assert [r["fastpath"] for r in runs] == [True, False]
-    for r in runs:
-        assert r["n"] == 2 and r["exit_codes_nonzero"] == {}
-        assert r["pose_to_setpoint"]["count"] > 0.5 * 2 * 100 * 4
+    out = tmp_path / "bench.json"
+    sides = ["qos", "zenoh_default", "express"]
+    assert main(["bench", "runtime", "--quick", "--sizes", "2", "--duration", "4",
+                 "--sides", ",".join(sides), "--out", str(out)]) == 0
+    res = json.loads(out.read_text())
+    assert list(res["sides"]) == sides
+    assert res["sides"]["zenoh_default"]["qos"] == {"express": False, "priority": "data",
+                                                    "drop_poses": False}
+    assert res["sides"]["express"] == {"qos": {**res["sides"]["qos"]["qos"], "express": True},
+                                       "zenoh_runtime": "pools"}
+    assert [i["direct_link"] for i in res["isolation_variants"]] == [True]
+    assert res["capacity"]["best"]["error_count"] == 0
+    for key in ("qos_ab", "fleet_floor_ab"):
+        (ab,) = res[key]
+        assert ab["n"] == 2 and [r["variant"] for r in ab["runs"]] == sides
+        for side in sides:  # every figure measured on every side
+            assert 0.0 < ab[side]["p50_ms"] <= ab[side]["p99_ms"] and ab[side]["cores"] > 0.0
+        for side in sides[1:]:
+            ratio = ab["ratio_over_qos"][side]["p99_ms"]
+            assert ratio == ab[side]["p99_ms"] / ab["qos"]["p99_ms"]
+    # each run carried the poses: one setpoint (command) per pose (100 Hz) and agent, some
+    # coalesced on a busy machine; a side that loses messages fails here
+    assert all(r["samples"] > 0.5 * 2 * 100 * 4 for r in res["qos_ab"][0]["runs"])
+    floor_s = res["plan"]["floor_s"]
+    assert all(r["samples"] > 0.5 * 2 * 100 * floor_s for r in res["fleet_floor_ab"][0]["runs"])
+    assert all(r["exit_codes_nonzero"] == {} for r in res["qos_ab"][0]["runs"])
+    assert res["fleet"][0]["qos"] == res["sides"]["qos"]["qos"]
     printed = capsys.readouterr().out
-    assert "N=2 fast path: pose->setpoint p50" in printed and "N=2 Zenoh" in printed
+    assert "pose -> setpoint [ms] on each side of the A/B" in printed
+    rows = [line.split()[:3] for line in printed.splitlines()]
+    for chain in ("floor", "fleet"):
+        assert all(["2", chain, side] in rows for side in sides)

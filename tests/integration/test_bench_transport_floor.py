@@ -1,22 +1,17 @@
 """``circumnav bench runtime``'s access measurements in real processes on loopback: the agents'
-access pattern (download a row, then the acknowledged upload) against the real cloud, on the
-access channel (direct link, through the router, or as datagrams) and with queries, and against the bare
-server of the transport floor."""
+access pattern (download a row, then the acknowledged upload) on the access channel, over the
+cloud's direct link or through the router, against the real cloud and against the bare server
+of the transport floor."""
 
 import pytest
 
-from deploy.bench.runtime import isolation, transport_floor
-
-VARIANTS = [("channel", True), ("channel", False), ("queries", False)]
-IDS = ["channel-direct", "channel-router", "queries-router"]
-# the cloud also serves the channel as datagrams (fastpath.cloud); the bare server does not
-ISOLATION = [*VARIANTS, ("datagram", True)]
+from deploy.bench.access import isolation, transport_floor
 
 
-@pytest.mark.parametrize(("access", "direct"), VARIANTS, ids=IDS)
-def test_the_floor_serves_the_access_pattern_and_reports_it(access: str, direct: bool) -> None:
-    r = transport_floor(samples=40, clients=2, duration=0.5, direct=direct, access=access)
-    assert r["direct"] is direct and r["access"] == access
+@pytest.mark.parametrize("direct", [True, False], ids=["direct", "router"])
+def test_the_floor_serves_the_access_pattern_and_reports_it(direct: bool) -> None:
+    r = transport_floor(samples=40, clients=2, duration=0.5, direct=direct)
+    assert r["direct"] is direct
     # every latency sample is a completed download + acknowledged upload (the client raises
     # on a missing reply or one that answers another request), and the concurrent clients
     # completed some too
@@ -25,11 +20,11 @@ def test_the_floor_serves_the_access_pattern_and_reports_it(access: str, direct:
     assert r["server_cpu_per_access_us"] > 0
 
 
-@pytest.mark.parametrize(("access", "direct"), ISOLATION, ids=[*IDS, "datagram"])
-def test_the_cloud_serves_every_access_variant(access: str, direct: bool) -> None:
-    r = isolation(samples=40, clients=2, duration=0.5, access=access, direct=direct)
-    assert r["access"] == access and r["direct_link"] is direct
-    assert r["samples"] == 40  # each one a row read and an acknowledged, stored upload
+@pytest.mark.parametrize("direct", [True, False], ids=["direct", "router"])
+def test_the_cloud_serves_the_access_channel_both_ways(direct: bool) -> None:
+    r = isolation(samples=40, clients=2, duration=0.5, direct=direct)
+    assert r["direct_link"] is direct
+    assert r["samples"] == 40  # each one a row read and an acknowledged upload
     assert 0.0 < r["access_rtt_p50_ms"] <= r["access_rtt_p99_ms"]
     assert r["throughput_accesses_per_s"] > 0 and r["cloud_cpu_per_access_us"] > 0
 

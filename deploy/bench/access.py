@@ -1,0 +1,263 @@
+"""The cloud access round trip in isolation: router and cloud alone, or a bare server.
+
+An agent's access is a download of its neighbour's row (``RowRequest``) then the acknowledged
+upload of its own (``RowUpload``), on the access channel: requests on ``cloud/req/{i}``,
+``CloudReply`` on ``cloud/rep/{i}``, over the cloud's direct link (``cloud.listen``, what
+agents use by default) or through the router.  :func:`isolation` runs agent-like client
+processes against the real cloud: one alone (latency), then several at once (throughput and
+the cloud's CPU per access).  :func:`transport_floor` runs the same clients against a bare
+server that answers constant replies in Zenoh's callback thread (no validation, no store):
+what of the round trip and of the CPU is zenoh-python's and the router's.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import queue
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import msgpack
+
+from agent.core.row import CloudRow
+from deploy.base import wire
+from deploy.base.config import QosSection
+from deploy.base.ports import free_port
+from deploy.base.qos import declare_publisher
+from deploy.base.session import client_config, cloud_link_config, open_session
+from deploy.bench.common import pct, start_cloud, start_router
+from deploy.launch.supervise import Supervisor
+
+REPLY_TIMEOUT_S = 5.0
+
+
+class _Channel:
+    """One client's access channel as agent ``agent``: a request publisher and the replies."""
+
+    def __init__(self, session: Any, p: str, agent: int) -> None:
+        import zenoh
+
+        self.replies: queue.SimpleQueue[bytes] = queue.SimpleQueue()
+        self.pub = declare_publisher(session, wire.request_key(p, agent), "access", QosSection())
+        self.sub = session.declare_subscriber(
+            wire.reply_key(p, agent),
+            zenoh.handlers.Callback(lambda s: self.replies.put(s.payload.to_bytes()),
+                                    indirect=False),
+        )
+
+    def ask(self, msg: wire.RowRequest | wire.RowUpload) -> Any:
+        """The body of the reply to ``msg``; None if none came in time."""
+        self.pub.put(wire.encode(msg))
+        while True:  # skip a late answer to an earlier request
+            try:
+                reply = wire.decode(self.replies.get(timeout=REPLY_TIMEOUT_S), wire.CloudReply)
+            except queue.Empty:
+                return None
+            if reply.req == msg.req:
+                return reply.body
+
+    def close(self) -> None:
+        self.sub.undeclare()
+        self.pub.undeclare()
+
+
+def _client(
+    endpoint: str, fleet: str, agent: int, n: int, count: int, duration: float, out: Any,
+    direct_link: bool,
+) -> None:
+    """One agent-like client: ``count`` accesses back to back (or for ``duration`` s if
+    ``count`` is 0), the way agents do them; ``endpoint`` is the cloud's direct link with
+    ``direct_link``, otherwise the router.  Reports ("ok", agent, round trips [s]) or
+    ("error", agent, why) on ``out``."""
+    p = wire.prefix(fleet)
+    j = agent % n + 1
+    conf = cloud_link_config([endpoint]) if direct_link else client_config([endpoint])
+    with open_session(conf, 10.0) as s:
+        for a in (agent, j):  # both rows exist, so the downloads return rows
+            seed = _Channel(s, p, a)
+            seed.ask(wire.RowUpload(0, CloudRow(a, 0.0, (1.0, 0.0), 1.0, 0.0)))
+            seed.close()
+        channel = _Channel(s, p, agent)
+        rtts: list[float] = []
+        number, tau = 0, 1.0
+        t_end = time.perf_counter() + duration
+        while (count and len(rtts) < count) or (not count and time.perf_counter() < t_end):
+            t0 = time.perf_counter()
+            row = CloudRow(agent, tau, (1.0, 0.0), 1.0, tau + 0.5)
+            got = channel.ask(wire.RowRequest(number + 1, j))
+            ack = channel.ask(wire.RowUpload(number + 2, row))
+            rtts.append(time.perf_counter() - t0)
+            if not (isinstance(got, CloudRow) and isinstance(ack, wire.WriteAck)):
+                out.put(("error", agent, f"download {got!r}, upload {ack!r}"))
+                return
+            number, tau = number + 2, tau + 1e-3
+        channel.close()
+    out.put(("ok", agent, rtts))
+
+
+def _bare_cloud(router: str, fleet: str, listen: str | None, ready: Any, stop: Any) -> None:
+    """The transport floor's server: a subscriber on the cloud's access channel that answers
+    in Zenoh's own callback thread with constant replies (a stored row, an ack) -- no
+    validation, no store, no hand-off.  With ``listen`` it is itself a router listening there
+    (clients connect to it directly, as to the cloud's direct link)."""
+    import zenoh
+
+    p = wire.prefix(fleet)
+    row = CloudRow(1, 1.0, (1.0, 0.0), 1.0, 1.5)
+    replies = {
+        "row_request": msgpack.unpackb(wire.encode(wire.CloudReply(1, row))),
+        "row_upload": msgpack.unpackb(
+            wire.encode(wire.CloudReply(1, wire.WriteAck(1, 1.0, True, "")))
+        ),
+    }
+    conf = client_config([router])
+    if listen is not None:
+        conf.insert_json5("mode", json.dumps("router"))
+        conf.insert_json5("listen/endpoints", json.dumps([listen]))
+    with open_session(conf, 10.0) as s:
+        publishers: dict[str, Any] = {}
+
+        def on_request(sample: Any) -> None:
+            msg = msgpack.unpackb(sample.payload.to_bytes())  # only the number is read
+            key = str(sample.key_expr).replace("/cloud/req/", "/cloud/rep/")
+            pub = publishers.get(key)
+            if pub is None:
+                pub = publishers[key] = declare_publisher(s, key, "access", QosSection())
+            pub.put(msgpack.packb({**replies[msg["k"]], "req": msg["req"]}))
+
+        sub = s.declare_subscriber(
+            wire.request_key(p, "*"), zenoh.handlers.Callback(on_request, indirect=False)
+        )
+        ready.set()
+        stop.wait(300)
+        sub.undeclare()
+
+
+def _accesses(
+    endpoint: str, direct_link: bool, fleet: str, n: int, samples: int, clients: int,
+    duration: float, between: Callable[[], None] = lambda: None,
+) -> tuple[list[float], list[float]]:
+    """Run the access clients against whatever serves ``fleet`` at ``endpoint``: one client
+    alone for ``samples`` accesses (latency), then (after calling ``between``) ``clients`` at
+    once for ``duration`` s.  Returns (latency round trips, concurrent round trips) [s]."""
+    ctx = mp.get_context("spawn")
+    q = ctx.Queue()
+
+    def run(agent: int, count: int, seconds: float) -> Any:
+        pr = ctx.Process(
+            target=_client, args=(endpoint, fleet, agent, n, count, seconds, q, direct_link)
+        )
+        pr.start()
+        return pr
+
+    lone = run(1, samples, 0.0)
+    kind, _, rtts = q.get(timeout=120)
+    lone.join(10)
+    if kind != "ok":
+        raise RuntimeError(f"latency client failed: {rtts}")
+    between()
+    procs = [run(a, 0, duration) for a in range(1, clients + 1)]
+    results = [q.get(timeout=120) for _ in procs]
+    for pr in procs:
+        pr.join(10)
+    failed = [r for r in results if r[0] != "ok"]
+    if failed:
+        raise RuntimeError(f"throughput clients failed: {failed}")
+    return rtts, [x for r in results for x in r[2]]
+
+
+def transport_floor(
+    samples: int = 3000, clients: int = 4, duration: float = 3.0, direct: bool = False
+) -> dict[str, Any]:
+    """The same accesses, router and clients, against :func:`_bare_cloud`: the part of the
+    access round trip and of the cloud's CPU that is Zenoh's and not ours.  ``direct``: the
+    clients connect to the server itself (in router mode), not through the router."""
+    import psutil
+
+    router = f"tcp/127.0.0.1:{free_port()}"
+    listen = f"tcp/127.0.0.1:{free_port()}" if direct else None
+    fleet, n = "bench", max(clients, 2)
+    ctx = mp.get_context("spawn")
+    with tempfile.TemporaryDirectory() as tmp, Supervisor(Path(tmp) / "logs") as sup:
+        start_router(sup, router, Path(tmp))
+        ready, stop = ctx.Event(), ctx.Event()
+        server = ctx.Process(target=_bare_cloud, args=(router, fleet, listen, ready, stop))
+        server.start()
+        try:
+            deadline = time.monotonic() + 30
+            while not ready.wait(0.1):
+                if not server.is_alive() or time.monotonic() > deadline:
+                    raise RuntimeError("transport floor: the bare server did not start")
+            proc = psutil.Process(server.pid)
+            cpu0 = [0.0]
+
+            def mark() -> None:
+                cpu0[0] = sum(proc.cpu_times()[:2])
+
+            rtts, conc = _accesses(
+                listen or router, False, fleet, n, samples, clients, duration, mark
+            )
+            cpu = sum(proc.cpu_times()[:2]) - cpu0[0]
+        finally:
+            stop.set()
+            server.join(10)
+            if server.is_alive():
+                server.kill()
+    return {
+        "direct": direct,
+        "access_rtt_p50_ms": 1e3 * pct(rtts, 0.5),
+        "access_rtt_p99_ms": 1e3 * pct(rtts, 0.99),
+        "throughput_clients": clients,
+        "throughput_accesses_per_s": len(conc) / duration,
+        "throughput_rtt_p99_ms": 1e3 * pct(conc, 0.99),
+        "server_cpu_per_access_us": 1e6 * cpu / max(len(conc), 1),
+    }
+
+
+def isolation(
+    samples: int = 3000, clients: int = 4, duration: float = 3.0, durability: str = "process",
+    direct: bool = True,
+) -> dict[str, Any]:
+    """Router and cloud alone: one client's access round trips, then ``clients`` at once.
+    ``direct``: the clients use the cloud's direct link (``cloud.listen``, as agents do by
+    default), otherwise the router."""
+    router = f"tcp/127.0.0.1:{free_port()}"
+    listen = f"tcp/127.0.0.1:{free_port()}" if direct else None
+    fleet, n = "bench", max(clients, 2)
+    with tempfile.TemporaryDirectory() as tmp, Supervisor(Path(tmp) / "logs") as sup:
+        start_router(sup, router, Path(tmp))
+        start_cloud(sup, Path(tmp), fleet, n, router, durability, listen)
+        usage0: dict[str, float] = {}
+
+        def mark() -> None:  # CPU counted over the throughput phase only
+            for name in ("cloud", "router"):
+                usage0[name] = sup.children[name].resource_usage().cpu_s
+
+        rtts, conc = _accesses(
+            listen or router, direct, fleet, n, samples, clients, duration, mark
+        )
+        used = {k: sup.children[k].resource_usage().cpu_s - usage0[k] for k in usage0}
+    total, cloud_cpu = len(conc), used["cloud"]
+    return {
+        "direct_link": direct,
+        "durability": durability,
+        "samples": len(rtts),
+        "access_rtt_p50_ms": 1e3 * pct(rtts, 0.5),
+        "access_rtt_p99_ms": 1e3 * pct(rtts, 0.99),
+        "access_rtt_max_ms": 1e3 * max(rtts),
+        "throughput_clients": clients,
+        "throughput_accesses_per_s": total / duration,
+        "throughput_rtt_p50_ms": 1e3 * pct(conc, 0.5),
+        "throughput_rtt_p99_ms": 1e3 * pct(conc, 0.99),
+        # the cloud's own cost while the clients hammer it (they and the router share the
+        # machine's cores), and what one core given to the cloud alone would sustain at it
+        "throughput_cloud_cpu_pct": 100.0 * cloud_cpu / duration,
+        "throughput_router_cpu_pct": 100.0 * used["router"] / duration,
+        "cloud_cpu_per_access_us": 1e6 * cloud_cpu / max(total, 1),
+        "cloud_capacity_per_core_accesses_per_s": total / cloud_cpu if cloud_cpu > 0 else None,
+        "targets": {"p50_ms": 0.5, "p99_ms": 2.0, "accesses_per_s": 5000},
+    }
