@@ -1,17 +1,22 @@
 """The network-fault suite: scenarios, their runner and the results table (``circumnav faults``).
 
 The package: :mod:`.settings` (constants), :mod:`.results` (checks and rows), :mod:`.analysis`
-(pure, unit-tested), :mod:`.runner` (side session, fleet runner), :mod:`.checks` (shared checks),
-the scenarios in :mod:`.cloud_agents`, :mod:`.vehicles` and :mod:`.configs`, and :mod:`.suite`.
-Every public name is re-exported here.
+(pure, unit-tested), :mod:`.runner` (side session, fleet runner), :mod:`.virtual` (the fleet
+on a virtual clock), :mod:`.checks` (shared checks), the scenarios in :mod:`.cloud_agents`,
+:mod:`.vehicles` and :mod:`.configs`, and :mod:`.suite`.  Every public name is re-exported here.
 
-Each scenario runs the whole fleet as real OS processes on loopback
-(:class:`deploy.launch.up.Fleet`) with one fault injected, and returns one :class:`FaultResult`
-row: the fault, its parameters, pass/fail, the recovery time, the extra cloud accesses against a
-baseline run without the fault (same seed, same initial positions), the acknowledged rows lost
-(must be 0) and notes. A scenario is a function ``f(seed, out, base) -> FaultResult``; ``base``
-is the baseline :class:`RunRecord` (run once, shared), ``out`` the folder that receives the run
-folders.
+Each scenario injects one fault and returns one :class:`FaultResult` row: the fault, how its
+fleet flew, its parameters, pass/fail, the recovery time, the extra cloud accesses against a
+baseline flown the same way without the fault (same seed, same initial positions), the
+acknowledged rows lost (must be 0) and notes.  The faults that only need link models (cloud
+loss and bursts, radio loss, mocap noise and gaps, clock offsets) fly the real agent shells,
+Table I, vehicle, mocap, sensor and link models in one process on a virtual clock
+(:mod:`deploy.faults.virtual`: seconds of CPU, a function of the config and the seed); the
+ones that need real processes (kills and restarts, network namespaces, the radio cut, bad
+configurations, a missing vehicle) fly the whole fleet as OS processes on loopback
+(:class:`deploy.launch.up.Fleet`), with one fault-free process flight as their baseline.  A
+scenario is a function ``f(seed, out, base) -> FaultResult``; ``base`` is the baseline
+:class:`RunRecord` (run once, shared), ``out`` the folder that receives the run folders.
 
 Definitions (N = 5, κ = 1, α = 0.5, single-integrator vehicles, start radius 1.2-2.0 m):
 
@@ -29,14 +34,15 @@ Definitions (N = 5, κ = 1, α = 0.5, single-integrator vehicles, start radius 1
   "cloud upload; re-sending" for each unacknowledged attempt; an attempt that was neither
   timed out nor cut short (by the next access, a kill or the stop) before its deadline
   ``request_timeout_s`` (+ ``ACK_MARGIN_S`` of scheduling slack) was acknowledged
-  (:func:`acked_uploads`).  *Data lost* counts agents whose final row in the cloud's SQLite
-  file is older than their last acknowledged upload, or differs from what the agent
-  announced for that τ (:func:`row_problems`).
+  (:func:`acked_uploads`).  *Data lost* counts agents whose final row in the cloud (its
+  SQLite file; Table I itself in a virtual run) is older than their last acknowledged
+  upload, or differs from what the agent announced for that τ (:func:`row_problems`).
 
 Pure helpers (no clock, socket or process) come first and are unit-tested; then the run
-machinery (a side Zenoh session, the fleet runner, network namespaces), the scenarios, and the
-suite with its command line.  ``python -m deploy.faults netns-exec NS MODULE ARGS...`` is the
-small exec wrapper that starts a process inside network namespace ``NS``.
+machinery (a side Zenoh session, the fleet runner, the virtual fleet, network namespaces),
+the scenarios, and the suite with its command line.  ``python -m deploy.faults netns-exec NS
+MODULE ARGS...`` is the small exec wrapper that starts a process inside network namespace
+``NS``.
 """
 
 from __future__ import annotations
@@ -67,6 +73,7 @@ from deploy.faults.checks import (  # noqa: F401
     formation_diagnosis,
     link_totals,
     process_check,
+    run_kind,
     timeouts,
 )
 from deploy.faults.cloud_agents import (  # noqa: F401
@@ -87,6 +94,7 @@ from deploy.faults.cloud_agents import (  # noqa: F401
     ride_out,
     ride_out_check,
     run_baseline,
+    run_virtual_baseline,
     set_link,
     still_check,
     veth_namespace,
@@ -98,6 +106,7 @@ from deploy.faults.configs import (  # noqa: F401
     run_up,
 )
 from deploy.faults.rerun import (  # noqa: F401
+    Scenario,
     again_while,
     made_again_if_starved,
     until_judged,
@@ -144,10 +153,10 @@ from deploy.faults.settings import (  # noqa: F401
     N,
 )
 from deploy.faults.suite import (  # noqa: F401
+    BASELINES,
     BEGIN,
     END,
     SCENARIOS,
-    Scenario,
     main,
     run_suite,
     table_block,
@@ -163,4 +172,12 @@ from deploy.faults.vehicles import (  # noqa: F401
     radio_cut,
     radio_loss,
     world_vehicle,
+)
+from deploy.faults.virtual import (  # noqa: F401
+    HOP_S,
+    EventHeap,
+    Seen,
+    VirtualFleet,
+    make_shell,
+    run_virtual,
 )

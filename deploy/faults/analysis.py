@@ -218,13 +218,13 @@ def fmt(x: float | None, spec: str = ".2f") -> str:
 def format_table(rows: Sequence[FaultResult]) -> str:
     """The results as a Markdown table."""
     head = (
-        "| fault | parameters | outcome | recovery [s] | extra accesses | data lost | notes |\n"
-        "|---|---|---|---|---|---|---|"
+        "| fault | run | parameters | outcome | recovery [s] | extra accesses | data lost "
+        "| notes |\n|---|---|---|---|---|---|---|---|"
     )
     lines = [head]
     for r in rows:
         extra = "-" if r.extra_accesses is None else f"{r.extra_accesses:+d}"
-        cells = [r.fault, r.parameters, r.outcome, fmt(r.recovery_s), extra, str(r.data_lost),
-                 r.notes]
+        cells = [r.fault, r.run, r.parameters, r.outcome, fmt(r.recovery_s), extra,
+                 str(r.data_lost), r.notes]
         lines.append("| " + " | ".join(c.replace("|", "/") for c in cells) + " |")
     return "\n".join(lines)

@@ -52,6 +52,10 @@ def data_check(rec: RunRecord) -> tuple[Check, int]:
 
 
 def process_check(rec: RunRecord) -> Check:
+    """Every process of a process run exited 0 and none was left running; a virtual run
+    (:mod:`deploy.faults.virtual`) has none, and says so."""
+    if rec.extras.get("virtual"):
+        return Check("processes", True, "flown on the virtual clock: no processes")
     import psutil
 
     def running(pid: int) -> bool:
@@ -138,6 +142,9 @@ def finish(
     """The row of a fleet scenario: the mission check (default: the formation at ``tol``),
     its own checks, then data and processes.  ``also``: the scenario's other fleet runs
     (their stalls are the row's too)."""
+    if base is not None and run_kind(base) != run_kind(rec):
+        raise ValueError(f"{fault}: a {run_kind(rec)} run compared with a {run_kind(base)} "
+                         "baseline: the extra accesses would compare two ways of flying")
     data, lost = data_check(rec)
     first = mission if mission is not None else formation_check(rec, tol)
     all_checks = [first, *checks, data, process_check(rec)]
@@ -151,7 +158,13 @@ def finish(
         notes = [*notes, rec.extras["paused"]]
     return FaultResult(fault, parameters, outcome_of(all_checks), recovery_s, extra, lost,
                        "; ".join(notes), tuple(all_checks),
-                       rec.wall_s if wall_s is None else wall_s, str(rec.run_dir), stalls)
+                       rec.wall_s if wall_s is None else wall_s, str(rec.run_dir), stalls,
+                       run_kind(rec))
+
+
+def run_kind(rec: RunRecord) -> str:
+    """How ``rec`` was flown: ``"virtual"`` or ``"processes"``."""
+    return "virtual" if rec.extras.get("virtual") else "processes"
 
 
 def link_totals(rec: RunRecord, link: str) -> dict[str, float]:

@@ -34,6 +34,7 @@ from deploy.faults.runner import (
     run_fleet,
 )
 from deploy.faults.settings import FAULT_T, MISSION_S, RECOVERY_MISSION_S, TOL
+from deploy.faults.virtual import run_virtual
 from deploy.launch.up import Fleet
 
 # =========================================================================== scenarios
@@ -46,6 +47,12 @@ def run_baseline(seed: int, out: Path) -> RunRecord:
                                  baseline_row, out)
     base.extras["reran"] = note
     return base
+
+
+def run_virtual_baseline(seed: int, out: Path) -> RunRecord:
+    """The fleet without a fault on the virtual clock: the reference of the virtual scenarios
+    (:mod:`deploy.faults.virtual`)."""
+    return run_virtual("baseline_virtual", fault_config(seed), out)
 
 
 def baseline_row(base: RunRecord) -> FaultResult:
@@ -66,12 +73,25 @@ def longest_blind(rec: RunRecord) -> tuple[int, float, float]:
     return best
 
 
+CLOUD_LOSS = {"loss_p": "0.2", "delay_s": "0.05", "jitter": '"uniform"', "jitter_scale_s": "0.02"}
+"""``links.cloud`` of the cloud_loss scenario."""
+CLOUD_BURST = {"p_good_to_bad": "0.05", "p_bad_to_good": "0.25", "loss_in_good": "0.0",
+               "loss_in_bad": "1.0", "delay_s": "0.05", "jitter": '"uniform"',
+               "jitter_scale_s": "0.02"}
+"""``links.cloud`` of the cloud_burst scenario."""
+
+
+def cloud_link(link: Mapping[str, str]) -> dict[str, str]:
+    """Overrides that put ``link`` on every agent's cloud link."""
+    return {f"links.cloud.{k}": v for k, v in link.items()}
+
+
 def _cloud_loss(
     name: str, seed: int, out: Path, base: RunRecord, link: Mapping[str, str], text: str,
     mission_s: float = MISSION_S,
 ) -> FaultResult:
-    cfg = fault_config(seed, {f"links.cloud.{k}": v for k, v in link.items()})
-    rec = run_fleet(name, cfg, out, mission_s=mission_s)
+    cfg = fault_config(seed, cloud_link(link))
+    rec = run_virtual(name, cfg, out, mission_s=mission_s)
     tot = link_totals(rec, "cloud")
     dropped = tot.get("dropped_loss", 0) + tot.get("dropped_burst", 0)
     sent = tot.get("sent", 0)
@@ -89,30 +109,21 @@ def _cloud_loss(
     return finish(name, text, rec, base, checks, notes)
 
 
-@made_again_if_starved
 def cloud_loss(seed: int, out: Path, base: RunRecord) -> FaultResult:
     """Agent<->cloud: 20 % independent loss, 50 ± 20 ms delay (uniform), both legs."""
-    link = {"loss_p": "0.2", "delay_s": "0.05", "jitter": '"uniform"', "jitter_scale_s": "0.02"}
-    return _cloud_loss("cloud_loss", seed, out, base, link,
+    return _cloud_loss("cloud_loss", seed, out, base, CLOUD_LOSS,
                        "links.cloud loss_p=0.2, delay 50±20 ms (uniform)")
 
 
-@made_again_if_starved
 def cloud_burst(seed: int, out: Path, base: RunRecord) -> FaultResult:
     """Agent<->cloud: Gilbert–Elliott bursts (good->bad 0.05, bad->good 0.25: mean burst of 4
     messages, 17 % loss on average), 50 ± 20 ms delay.
 
-    The chains are seeded and move per message, so every run meets the same bursts at about
-    the same message.  With seed 18 the reply leg of agent 3 holds a burst of 31 messages
-    (its messages 163-193), about once in 30 such legs of 400 messages.  How long it blinds
-    the agent depends on how fast it sends: ~6.7 s from t ≈ 15 s without fresh bearings,
-    under 1.5 s with them (one run).  The blind agent flies on at its last ω (the policy).
-    The mission is RECOVERY_MISSION_S long, so the formation is judged over 25-30 s, after
-    the fleet has re-formed from such a spell, not over its end (docs/FAULTS.md §12)."""
-    link = {"p_good_to_bad": "0.05", "p_bad_to_good": "0.25", "loss_in_good": "0.0",
-            "loss_in_bad": "1.0", "delay_s": "0.05", "jitter": '"uniform"',
-            "jitter_scale_s": "0.02"}
-    return _cloud_loss("cloud_burst", seed, out, base, link,
+    The chains are seeded and move per message, so a run meets the same bursts at the same
+    message.  A long burst on one agent's reply leg blinds it for seconds; it flies on at its
+    last ω (the policy).  The mission is RECOVERY_MISSION_S long, so the formation is judged
+    after the fleet has re-formed from such a spell."""
+    return _cloud_loss("cloud_burst", seed, out, base, CLOUD_BURST,
                        "links.cloud Gilbert-Elliott g->b 0.05, b->g 0.25, loss 0/1, 50±20 ms, "
                        f"{RECOVERY_MISSION_S:.0f} s", RECOVERY_MISSION_S)
 

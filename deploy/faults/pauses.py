@@ -1,12 +1,13 @@
 """A starved machine on demand: the fleet's processes paused at random while a run flies.
 
-The project's CI machines are virtual and shared; at times the hypervisor takes a quarter to
-half of their CPUs for minutes (FAULTS.md §13, §14), every process of the fleet then stops for
-some milliseconds at a time, and a fault found that way used to be gone with the CI machine.
+CI machines are virtual and shared; at times the hypervisor takes a quarter to half of their
+CPUs for minutes, and every process of the fleet then stops for some milliseconds at a time.
 :class:`Pauses` makes such a storm here, repeatably: in spells of ``min_s``-``max_s`` seconds
 it stops each of the fleet's process groups with probability ``share`` (SIGSTOP), lets them
 go (SIGCONT), and waits as long again before the next spell. The suite's own process is not
-paused: it is the observer. Every group it stopped is let go when it ends, also on an error.
+paused: it is the observer.  Only process-flown scenarios meet it (a virtual run,
+:mod:`deploy.faults.virtual`, does not depend on the machine's load).  Every group it stopped
+is let go when it ends, also on an error.
 
 ``circumnav faults --pauses SHARE,MIN_S,MAX_S`` runs the suite so; a run's notes say it.
 """

@@ -2,9 +2,11 @@
 
 The fault suite's tolerances are physical: a vehicle whose radio or agent is not scheduled
 flies straight on its last command and leaves the circle.  On a machine whose hypervisor takes
-a quarter of the CPUs (CI storms, FAULTS.md §15) that can fail a run whose fault the fleet
-handled.  Such a failure proves nothing either way, so the scenario is made again once the
-machine is quiet (:func:`deploy.faults.runner.wait_for_quiet`), at most ``RERUNS`` times:
+a quarter of the CPUs that can fail a run whose fault the fleet handled.  This applies to the
+process-flown scenarios only: a virtual run (:mod:`deploy.faults.virtual`) is a function of
+its config and seed.  Such a failure proves nothing either way, so the scenario is made
+again once the machine is quiet (:func:`deploy.faults.runner.wait_for_quiet`), at most
+``RERUNS`` times:
 
 - a pass stands, starved or not (the run met the tolerance under the worse conditions);
 - a failure on a machine that kept up stands at once;

@@ -34,6 +34,9 @@ class FaultResult:
         run_dir: where its run folders are.
         stalls: why each of its fleet runs made on a starved machine does not count as a
             quiet machine's (:func:`deploy.faults.runner.machine_stall`), by run.
+        run: how its fleet flew: ``"processes"`` (one OS process per part, on loopback),
+            ``"virtual"`` (the same parts in one process on a virtual clock:
+            :mod:`deploy.faults.virtual`) or ``"-"`` (no fleet).
     """
 
     fault: str
@@ -47,6 +50,7 @@ class FaultResult:
     wall_s: float = 0.0
     run_dir: str = ""
     stalls: tuple[str, ...] = ()
+    run: str = "processes"
 
     def check(self, name: str) -> Check:
         for c in self.checks:

@@ -300,7 +300,7 @@ def starved(world: Mapping[str, Any], steal_pct: float | None) -> str | None:
     metrics and the share of the CPUs the hypervisor took over the run [%], or None: the
     world's 200 Hz loop fell behind (every process was starved), or the hypervisor took at
     least ``STALL_STEAL_PCT`` (agents and radios can be starved while the world's loop still
-    wakes on time: FAULTS.md §15).  The share the hypervisor took is added to either."""
+    wakes on time).  The share the hypervisor took is added to either."""
     why = _stall(world)
     if steal_pct is None:
         return why

@@ -17,29 +17,20 @@ ACK_MARGIN_S = 0.1  # scheduling slack added to the request timeout when reading
 STALL_LATE_MEAN_MS = 3.0  # a run whose world ticks are later than this on average: starved
 STALL_OVERRUN_FRACTION = 0.02
 """A run in which more than this fraction of the world's 200 Hz ticks started a whole tick
-late was made on a starved machine (throughout, not stalled once).  Over the 44 fault runs
-kept on this machine (2026-12-18/19): at most 0.73 % in every run but two, one CI run's
-agent_netns and radio_loss (6.7 % and 5.9 %, agents' poses 6 ms old on average against
-1.4-2.7 ms); that agent_netns failed the formation by 2 cm, every orbit ~3 cm wide with the
-commands arriving late.  Their mean tick lateness, 1.7 and 0.4 ms, was under
-STALL_LATE_MEAN_MS."""
+late was made on a starved machine (throughout, not stalled once); quiet runs stay under 1 %,
+with a mean lateness under STALL_LATE_MEAN_MS even when starved."""
 STALL_STEAL_PCT = 10.0
 """A run during which the hypervisor took at least this share of the CPUs [%] was made on a
-starved machine, whatever the world's loop saw.  Quiet runs here lose 0.02-1.2 % (four
-runs, 2026-12-20); the CI storms met on 2026-12-19/20 took 15-58 %."""
+starved machine, whatever the world's loop saw (quiet runs lose about 1 % or less)."""
 RERUNS = 2
-"""A scenario that failed on a starved machine is made again at most this many times
-(deploy/faults/rerun.py); a pass stands, starved or not.  (Until 2026-12-20 every starved
-run was made again, passing or not: the official CI run of that day replaced a synchronised
-clock_offset run that flew its orbit within 7 mm with two re-runs made in the same storm, and
-kept the last, 0.13 m wide.)"""
+"""A process-flown scenario that failed on a starved machine is made again at most this many
+times (deploy/faults/rerun.py); a pass stands, starved or not (a re-run of a pass could only
+replace a result made under worse conditions with another made in the same storm)."""
 QUIET_WAIT_S = 60.0
-"""Before a re-run, wait up to this long [s] for the machine to be quiet again.  A CI run on
-2026-12-19 was starved for about four minutes on end (the baseline's ticks 17 ms late on
-average, then cloud_loss and cloud_burst starved twice each): a re-run made at once ran into
-the same storm.  Quiet: QUIET_PROBE_S of 1 ms sleeps oversleep by at most
-QUIET_OVERSLEEP_P99_MS at the 99th percentile, none by more than 10 ms (idle here: p99
-0.16 ms), and the hypervisor takes less than QUIET_STEAL_PCT of the CPUs meanwhile."""
+"""Before a re-run, wait up to this long [s] for the machine to be quiet again (a storm can
+last minutes: a re-run made at once would meet the same one).  Quiet: QUIET_PROBE_S of 1 ms
+sleeps oversleep by at most QUIET_OVERSLEEP_P99_MS at the 99th percentile, none by more than
+10 ms, and the hypervisor takes less than QUIET_STEAL_PCT of the CPUs meanwhile."""
 QUIET_PROBE_S = 2.0
 QUIET_OVERSLEEP_P99_MS = 1.0
 QUIET_STEAL_PCT = 5.0

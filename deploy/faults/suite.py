@@ -7,7 +7,7 @@ import math
 import os
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +22,7 @@ from deploy.faults.cloud_agents import (
     cloud_kill,
     cloud_loss,
     run_baseline,
+    run_virtual_baseline,
 )
 from deploy.faults.configs import bad_config, missing_vehicle
 from deploy.faults.rerun import Scenario
@@ -33,45 +34,55 @@ from deploy.faults.vehicles import clock_offset, mocap, radio_cut, radio_loss
 # =========================================================================== the suite
 
 
-SCENARIOS: dict[str, tuple[Scenario, bool]] = {
-    # name: (function, needs the baseline run)
-    "cloud_loss": (cloud_loss, True),
-    "cloud_burst": (cloud_burst, True),
-    "cloud_kill": (cloud_kill, True),
-    "agent_restart": (agent_restart, True),
-    "agent_partition": (agent_partition, True),
-    "agent_netns": (agent_netns, True),
-    "radio_loss": (radio_loss, True),
-    "radio_cut": (radio_cut, True),
-    "mocap": (mocap, True),
-    "clock_offset": (clock_offset, True),
-    "bad_config": (bad_config, False),  # type: ignore[dict-item]
-    "missing_vehicle": (missing_vehicle, False),  # type: ignore[dict-item]
+SCENARIOS: dict[str, tuple[Scenario, str | None]] = {
+    # name: (function, the baseline it compares with: flown "virtual"ly, as "processes", none)
+    "cloud_loss": (cloud_loss, "virtual"),
+    "cloud_burst": (cloud_burst, "virtual"),
+    "cloud_kill": (cloud_kill, "processes"),
+    "agent_restart": (agent_restart, "processes"),
+    "agent_partition": (agent_partition, "processes"),
+    "agent_netns": (agent_netns, "processes"),
+    "radio_loss": (radio_loss, "virtual"),
+    "radio_cut": (radio_cut, "processes"),
+    "mocap": (mocap, "virtual"),
+    "clock_offset": (clock_offset, "virtual"),
+    "bad_config": (bad_config, None),
+    "missing_vehicle": (missing_vehicle, None),
+}
+"""The scenarios that need only link models fly on the virtual clock
+(:mod:`deploy.faults.virtual`); kills, restarts, network namespaces, the radio cut and the
+start-up failures need real processes.  The process baseline is the suite's end-to-end flight."""
+
+BASELINES: dict[str, Callable[[int, Path], RunRecord]] = {
+    "virtual": run_virtual_baseline,
+    "processes": run_baseline,
 }
 
 
 def run_suite(
     out: Path, seed: int = SEED, only: Sequence[str] = (), progress: bool = True
 ) -> list[FaultResult]:
-    """Run the scenarios (``only``: a subset, by name) after one baseline run if any needs
-    it; returns the rows, the baseline's first."""
+    """Run the scenarios (``only``: a subset, by name) after the baseline runs they need
+    (virtual, processes); returns the rows, the baselines' first."""
     names = list(only) or list(SCENARIOS)
     unknown = [x for x in names if x not in SCENARIOS]
     if unknown:
         raise ValueError(f"unknown scenarios {unknown}: expected some of {list(SCENARIOS)}")
     rows: list[FaultResult] = []
-    base: RunRecord | None = None
-    if any(SCENARIOS[x][1] for x in names):
-        base = run_baseline(seed, out)
-        rows.append(baseline_row(base))
-        if progress:
-            print(f"baseline: {rows[-1].outcome} ({base.wall_s:.0f} s)", flush=True)
+    bases: dict[str, RunRecord] = {}
+    for way, fly in BASELINES.items():
+        if any(SCENARIOS[x][1] == way for x in names):
+            bases[way] = fly(seed, out)
+            rows.append(baseline_row(bases[way]))
+            if progress:
+                print(f"baseline ({way}): {rows[-1].outcome} ({bases[way].wall_s:.0f} s)",
+                      flush=True)
     for name in names:
-        fn, _ = SCENARIOS[name]
-        row = fn(seed, out, base)  # type: ignore[arg-type]
+        fn, kind = SCENARIOS[name]
+        row = fn(seed, out, bases[kind] if kind else None)  # type: ignore[arg-type]
         rows.append(row)
         if progress:
-            print(f"{name}: {row.outcome} ({row.wall_s:.0f} s)", flush=True)
+            print(f"{name} ({row.run}): {row.outcome} ({row.wall_s:.0f} s)", flush=True)
             for c in row.failed():
                 print(f"  FAILED {c.name}: {c.detail}", flush=True)
     return rows
@@ -139,7 +150,7 @@ def main(out: Path, seed: int = SEED, only: Sequence[str] = (), doc: Path | None
 
 def _row_json(r: FaultResult) -> dict[str, Any]:
     return {
-        "fault": r.fault, "parameters": r.parameters, "outcome": r.outcome,
+        "fault": r.fault, "run": r.run, "parameters": r.parameters, "outcome": r.outcome,
         "recovery_s": r.recovery_s if math.isfinite(r.recovery_s) else None,
         "extra_accesses": r.extra_accesses, "data_lost": r.data_lost, "notes": r.notes,
         "wall_s": round(r.wall_s, 1), "run_dir": r.run_dir,

@@ -26,19 +26,29 @@ from deploy.faults.rerun import made_again_if_starved
 from deploy.faults.results import Check, FaultResult
 from deploy.faults.runner import RunRecord, fault_config, run_fleet
 from deploy.faults.settings import FAULT_T, LOOSE, NOISY, TAIL_S, TOL, N
+from deploy.faults.virtual import run_virtual
 
 # --------------------------------------------------------------------------- radio link
+
+
+RADIO_LOSS = {"links.mavlink.loss_p": "0.3", "links.mavlink.delay_s": "0.1"}
+"""Overrides of the radio_loss scenario."""
+MOCAP_GAPS = [[t, t + 0.4] for t in (4.0, 6.5, 9.0, 11.5)]
+"""The mocap scenario's gaps [s]: every pose captured in them is lost."""
+MOCAP = {"sensors.mocap_noise_std_m": "0.01", "sensors.mocap_dropout_p": "0.3",
+         "links.mocap.partitions": json.dumps(MOCAP_GAPS)}
+"""Overrides of the mocap scenario."""
 
 
 def world_vehicle(rec: RunRecord, i: int, key: str) -> Any:
     return rec.processes.get("world", {}).get("vehicles", {}).get(str(i), {}).get(key)
 
 
-@made_again_if_starved
 def radio_loss(seed: int, out: Path, base: RunRecord) -> FaultResult:
-    """Radio <-> vehicle MAVLink: 30 % loss and 100 ms delay each way, the whole run."""
-    cfg = fault_config(seed, {"links.mavlink.loss_p": "0.3", "links.mavlink.delay_s": "0.1"})
-    rec = run_fleet("radio_loss", cfg, out)
+    """Radio -> vehicle MAVLink: 30 % of the setpoints lost and 100 ms delay, the whole run
+    (the virtual fleet carries no telemetry back: :mod:`deploy.faults.virtual`)."""
+    cfg = fault_config(seed, RADIO_LOSS)
+    rec = run_virtual("radio_loss", cfg, out)
     holds = {i: (world_vehicle(rec, i, "watchdog_holds"), world_vehicle(rec, i, "watchdog_lands"))
              for i in range(1, rec.n + 1)}
     vals = rec.processes.get("radio-radio0", {}).get("values", {})
@@ -121,14 +131,11 @@ def radio_cut(seed: int, out: Path, base: RunRecord) -> FaultResult:
 # --------------------------------------------------------------------------- motion capture
 
 
-@made_again_if_starved
 def mocap(seed: int, out: Path, base: RunRecord) -> FaultResult:
     """Mocap noise 1 cm, 30 % of frames dropped, and 400 ms gaps every 2.5 s from t = 4 s."""
-    gaps = [[t, t + 0.4] for t in (4.0, 6.5, 9.0, 11.5)]
-    cfg = fault_config(seed, {"sensors.mocap_noise_std_m": "0.01",
-                              "sensors.mocap_dropout_p": "0.3",
-                              "links.mocap.partitions": json.dumps(gaps)})
-    rec = run_fleet("mocap", cfg, out)
+    gaps = MOCAP_GAPS
+    cfg = fault_config(seed, MOCAP)
+    rec = run_virtual("mocap", cfg, out)
     t_end = rec.marks["stop"]
 
     def x_err(t0: float, t1: float) -> float:
@@ -145,8 +152,7 @@ def mocap(seed: int, out: Path, base: RunRecord) -> FaultResult:
         Check("estimates_bounded", run_err < 0.15 and tail_err < TOL * cfg.fleet.d_star
               and in_range,
               f"max |x_hat - x| from t = 3 s {run_err:.3f} m (< 0.15: a 0.4 s gap is "
-              "dead-reckoned along the commands sent; along the last one's straight line it "
-              "was 0.20-0.24 m off), in the last "
+              "dead-reckoned along the commands sent), in the last "
               f"{TAIL_S:.0f} s {tail_err:.3f} m (< {TOL * cfg.fleet.d_star:.2f}, the formation's"
               f" distance tolerance); beta_hat in [-2pi/N, 2pi): {in_range}"),
         Check("gaps_seen", dropped > 0 and cut > 0,
@@ -211,7 +217,6 @@ def offsets_of(rec: RunRecord) -> dict[int, float]:
             for i in range(1, rec.n + 1)}
 
 
-@made_again_if_starved
 def clock_offset(seed: int, out: Path, base: RunRecord) -> FaultResult:
     """Agents' clocks skewed by tens of ms (``--clock-offset``): the bias of β̂ and of the
     formation with ``clock.sync`` off, then the mitigation: the same skew with the agents
@@ -219,15 +224,14 @@ def clock_offset(seed: int, out: Path, base: RunRecord) -> FaultResult:
     start = time.monotonic()
     n = N
     delta = {i: OFFSETS.get(i, 0.0) for i in range(1, n + 1)}
-    args = {i: ["--clock-offset", repr(d)] for i, d in OFFSETS.items()}
-    rec = run_fleet("clock_offset", fault_config(seed, {"clock.sync": "false"}), out,
-                    agent_args=args, offsets=OFFSETS)
+    rec = run_virtual("clock_offset", fault_config(seed, {"clock.sync": "false"}), out,
+                      offsets=OFFSETS)
     t_from = rec.marks["stop"] - 2 * TAIL_S
     est, true, omega = beta_bias(rec, t_from)
     b_est, b_true, _ = beta_bias(base, t_from)
     pred = {i: omega * (delta[i] - delta[i % n + 1]) for i in range(1, n + 1)}
     seen = offsets_of(rec)  # the launcher's view of the skew, from the telemetry stamps
-    rec2 = run_fleet("clock_offset_synced", fault_config(seed), out, agent_args=args)
+    rec2 = run_virtual("clock_offset_synced", fault_config(seed), out, offsets=OFFSETS)
     clocks = {i: rec2.agent_metrics(i).get("clock", {}) for i in range(1, n + 1)}
     theta = {i: float(c.get("offset_s", math.nan)) for i, c in clocks.items()}
     residual = {i: delta[i] + theta[i] for i in range(1, n + 1)}  # what sync left over

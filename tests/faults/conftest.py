@@ -1,7 +1,7 @@
 """Fixtures of the network-fault suite (tests/faults/test_faults.py).
 
-The baseline fleet run (no fault) is made once per module and shared: every scenario compares
-with it.  Every row a test produces is collected and printed as the fault table at the end of
+The baseline runs (no fault) are made once per module and shared: one on the virtual clock for
+the virtual scenarios, one of real processes for the others.  Every row a test produces is collected and printed as the fault table at the end of
 the session (and written to ``<tmp>/faults.md``).  Fixture names start with ``fault_`` so they
 do not collide with other suites in this folder.
 """
@@ -42,6 +42,19 @@ def fault_baseline(
     """The fleet without a fault (seed faults.SEED), run once for the module; its row is
     the table's first, and it must pass (else every comparison is void)."""
     base = faults.run_baseline(faults.SEED, fault_out)
+    row = faults.baseline_row(base)
+    fault_table.append(row)
+    assert row.outcome == "pass", "\n".join(f"{c.name}: {c.detail}" for c in row.failed())
+    return base
+
+
+@pytest.fixture(scope="module")
+def fault_virtual_baseline(
+    fault_out: Path, fault_table: list[faults.FaultResult]
+) -> faults.RunRecord:
+    """The fleet without a fault on the virtual clock (seed faults.SEED): the reference of
+    the virtual scenarios; it must pass too."""
+    base = faults.run_virtual_baseline(faults.SEED, fault_out)
     row = faults.baseline_row(base)
     fault_table.append(row)
     assert row.outcome == "pass", "\n".join(f"{c.name}: {c.detail}" for c in row.failed())

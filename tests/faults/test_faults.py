@@ -1,12 +1,12 @@
-"""The network-fault suite: each scenario of deploy/faults/ on a real fleet (processes on
-loopback), checked for the mission and for the data, and compared with one baseline run.
+"""The network-fault suite: each scenario of deploy/faults/, checked for the mission and for
+the data, and compared with a baseline flown the same way.
 
-First the pure helpers the checks rest on (table-driven, fast); then one slow test per
-scenario.  A scenario test asserts every check of its row except the *known gaps* listed with
-it: those are behaviours the system does not have yet (docs/FAULTS.md explains each and the
-proposed change); when one fails the test is reported as xfail with the numbers, when it holds
-the test passes.  The data check (no acknowledged row lost) and the fault's mechanics are
-never known gaps.
+First the pure helpers the checks rest on (table-driven, fast); then one test per scenario:
+the faults that need only link models on the virtual clock (seconds each), the others on a
+real fleet of processes on loopback (slow).  A scenario test asserts every check of its row
+except the *known gaps* listed with it (behaviours the system does not have yet): when one
+fails the test is reported as xfail with the numbers, when it holds the test passes.  The
+data check (no acknowledged row lost) and the fault's mechanics are never known gaps.
 """
 
 from __future__ import annotations
@@ -62,7 +62,7 @@ def test_acked_uploads(accesses, retries, ends, rejects, expected):
     [
         ({"tick.ticks": 6000, "tick.overruns": 44, "tick.late_mean_ms": 0.56}, 0.4, None),  # 0.73 %
         ({"tick.ticks": 6000, "tick.overruns": 3, "tick.late_mean_ms": 0.2}, 0.4, None),  # quiet
-        # the CI run of 2026-12-19: starved throughout, though late by 1.7 ms on average only
+        # starved throughout, though late by 1.7 ms on average only
         ({"tick.ticks": 6659, "tick.overruns": 443, "tick.late_mean_ms": 1.71}, 12.5, "starved"),
         ({"tick.ticks": 6000, "tick.overruns": 10, "tick.late_mean_ms": 3.5}, 12.5, "stalled"),
         ({"tick.ticks": 6000, "tick.skipped_steps": 40}, 12.5, "stalled"),
@@ -130,9 +130,11 @@ def test_a_scenario_that_failed_on_a_starved_machine_is_made_again(tmp_path, row
         assert row.wall_s == pytest.approx(10.0 * made)  # every attempt's time is counted
 
 
-def test_every_fleet_scenario_is_made_again_if_it_failed_on_a_starved_machine():
-    for name, (fn, fleet) in faults.SCENARIOS.items():
-        assert hasattr(fn, "__wrapped__") == fleet, name
+def test_only_process_flown_scenarios_are_made_again_if_they_failed_on_a_starved_machine():
+    """A virtual run does not depend on the machine's load: nothing to make again."""
+    for name, (fn, kind) in faults.SCENARIOS.items():
+        assert hasattr(fn, "__wrapped__") == (kind == "processes"), name
+    assert {k for _, k in faults.SCENARIOS.values()} == {"virtual", "processes", None}
 
 
 def test_the_steal_time_is_read_where_the_kernel_gives_it():
@@ -150,8 +152,8 @@ def test_the_steal_time_is_read_where_the_kernel_gives_it():
 
 def test_a_re_run_waits_for_a_quiet_machine():
     """After a starved run the next waits until 1 ms sleeps wake on time again and the
-    hypervisor leaves the CPUs alone (a CI run on 2026-12-19 was starved for four minutes: a
-    re-run made at once met the same storm)."""
+    hypervisor leaves the CPUs alone (a storm can last minutes: a re-run made at once would
+    meet the same one)."""
     busy = {"oversleep_p99_ms": 12.0, "stalls_over_10ms": 30}
     stalled_once = {"oversleep_p99_ms": 0.3, "stalls_over_10ms": 1}
     quiet = {"oversleep_p99_ms": 0.2, "stalls_over_10ms": 0}
@@ -291,8 +293,8 @@ def test_a_formation_that_holds_is_reported_short():
 
 
 def test_a_run_leaves_its_estimates_and_measurements_for_a_post_mortem(tmp_path: Path):
-    """A CI run's folders vanish with its machine: what the checks saw must be in the files
-    (FAULTS.md §14 could not be told from the table alone)."""
+    """A CI run's folders vanish with its machine: what the checks saw must be in the files,
+    not only in the table."""
     from types import SimpleNamespace
 
     rec = _record(0.0)
@@ -381,12 +383,13 @@ def test_off_plan_counts_accesses_that_did_not_come_when_planned():
 
 def test_table_and_doc_block(tmp_path: Path):
     rows = [
-        FaultResult("a", "p|q", "pass", 1.234, -3, 0, "n", (Check("x", True, ""),)),
+        FaultResult("a", "p|q", "pass", 1.234, -3, 0, "n", (Check("x", True, ""),),
+                    run="virtual"),
         FaultResult("b", "r", "fail", math.nan, None, 1, "m"),
     ]
     table = faults.format_table(rows)
-    assert "| a | p/q | pass | 1.23 | -3 | 0 | n |" in table
-    assert "| b | r | fail | - | - | 1 | m |" in table
+    assert "| a | virtual | p/q | pass | 1.23 | -3 | 0 | n |" in table
+    assert "| b | processes | r | fail | - | - | 1 | m |" in table
     doc = tmp_path / "FAULTS.md"
     doc.write_text(f"# head\n{faults.BEGIN}\nold\n{faults.END}\ntail\n")
     faults.write_doc(doc, faults.table_block(rows, "circumnav faults"))
@@ -422,17 +425,15 @@ def judge(row: FaultResult, table: list[FaultResult], *mission: str,
         pytest.xfail("; ".join(f"known gap {c.name} ({gaps[c.name]}): {c.detail}" for c in soft))
 
 
-@pytest.mark.slow
-@pytest.mark.integration
-def test_cloud_loss(fault_baseline, fault_out, fault_table):
-    row = faults.cloud_loss(faults.SEED, fault_out, fault_baseline)
+def test_cloud_loss(fault_virtual_baseline, fault_out, fault_table):
+    row = faults.cloud_loss(faults.SEED, fault_out, fault_virtual_baseline)
+    assert row.run == "virtual"
     judge(row, fault_table, "formation", "drops_counted")
 
 
-@pytest.mark.slow
-@pytest.mark.integration
-def test_cloud_burst(fault_baseline, fault_out, fault_table):
-    row = faults.cloud_burst(faults.SEED, fault_out, fault_baseline)
+def test_cloud_burst(fault_virtual_baseline, fault_out, fault_table):
+    row = faults.cloud_burst(faults.SEED, fault_out, fault_virtual_baseline)
+    assert row.run == "virtual"
     judge(row, fault_table, "formation", "drops_counted")
 
 
@@ -469,10 +470,9 @@ def test_agent_netns(fault_baseline, fault_out, fault_table):
           "recovered")
 
 
-@pytest.mark.slow
-@pytest.mark.integration
-def test_radio_loss(fault_baseline, fault_out, fault_table):
-    row = faults.radio_loss(faults.SEED, fault_out, fault_baseline)
+def test_radio_loss(fault_virtual_baseline, fault_out, fault_table):
+    row = faults.radio_loss(faults.SEED, fault_out, fault_virtual_baseline)
+    assert row.run == "virtual"
     judge(row, fault_table, "formation", "kept_flying", "spacing_kept")
 
 
@@ -484,19 +484,46 @@ def test_radio_cut(fault_baseline, fault_out, fault_table):
           "link_loss_reported", "agent_knows", "vehicles_back", "formation_back")
 
 
-@pytest.mark.slow
-@pytest.mark.integration
-def test_mocap(fault_baseline, fault_out, fault_table):
-    row = faults.mocap(faults.SEED, fault_out, fault_baseline)
+def test_mocap(fault_virtual_baseline, fault_out, fault_table):
+    row = faults.mocap(faults.SEED, fault_out, fault_virtual_baseline)
+    assert row.run == "virtual"
     judge(row, fault_table, "formation", "estimates_bounded", "gaps_seen")
 
 
-@pytest.mark.slow
-@pytest.mark.integration
-def test_clock_offset(fault_baseline, fault_out, fault_table):
-    row = faults.clock_offset(faults.SEED, fault_out, fault_baseline)
+def test_clock_offset(fault_virtual_baseline, fault_out, fault_table):
+    row = faults.clock_offset(faults.SEED, fault_out, fault_virtual_baseline)
+    assert row.run == "virtual"
     judge(row, fault_table, "formation_synced_run", "beta_hat_bias", "formation_bias",
           "offsets_estimated", "mitigated")
+
+
+@pytest.mark.slow
+@pytest.mark.integration
+def test_the_virtual_fleet_flies_as_the_processes_do(fault_baseline, fault_virtual_baseline):
+    """Same config and seed, no fault: the process flight and the virtual one end on the
+    circle (p90 errors over the last TAIL_S within half the suite's tolerance) and access the
+    cloud at the same steady rate (the fleet's mean over t >= 12 s within 10 %: one agent
+    phase-locked by the separation guard, cloud_agents.PHASE_LOCK, moves it by 6 %).  Their
+    starts differ: the processes' first queries wait 0.1-0.6 s for Zenoh's routes, so those
+    agents start staggered and form 0-2.5 s earlier than the virtual ones, which start
+    together."""
+    proc, virt = fault_baseline, fault_virtual_baseline
+    assert faults.run_kind(proc) == "processes" and faults.run_kind(virt) == "virtual"
+
+    def steady_rate(rec: faults.RunRecord) -> float:
+        rates = []
+        for i in range(1, rec.n + 1):
+            ts = [t for t in rec.observer.accesses[i] if t >= 12.0]
+            rates.append((len(ts) - 1) / (ts[-1] - ts[0]))
+        return sum(rates) / len(rates)
+
+    for rec in (proc, virt):
+        t1 = rec.marks["stop"]
+        err = faults.window_errors(rec.series(), t1 - faults.TAIL_S, t1, rec.n, 0.9)
+        assert err is not None, rec.name
+        assert err[0] < 0.5 * faults.TOL * rec.cfg.fleet.d_star, rec.name
+        assert err[1] < 0.5 * faults.TOL * TWO_PI / rec.n, rec.name
+    assert steady_rate(proc) == pytest.approx(steady_rate(virt), rel=0.10)
 
 
 @pytest.mark.integration
