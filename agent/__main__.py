@@ -16,14 +16,10 @@ from deploy.base.session import (
 )
 
 DESCRIPTION = """\
-Run one agent of the fleet: the paper's controller (agent/core) in a thin Zenoh shell. It follows
-its vehicle's pose from the motion-capture stream, asks the world's bearing sensor for a
-measurement when trigger (13) fires, accesses the cloud when its rule says so (download the
-neighbour's row, compute, upload its own, acknowledged), and streams velocity commands (8b) to
-its radio bridge. It stops cleanly on SIGINT/SIGTERM and writes <run-dir>/metrics/agent-I.json.
-
-Its cloud accesses go on the access channel (cloud/req/I, cloud/rep/I): over a direct link to
-the cloud at cloud.listen (or --cloud-connect) when there is one, else through the router.
+Run one agent of the fleet: the paper's controller (agent/core) in a thin Zenoh shell. It
+measures bearings when trigger (13) fires, accesses the cloud when its rule says so (over a
+direct link at cloud.listen or --cloud-connect, else through the router) and streams velocity
+commands (8b) to its radio bridge. On SIGINT/SIGTERM it writes <run-dir>/metrics/agent-I.json.
 """
 
 

@@ -1,19 +1,8 @@
-"""An agent's clock synchronised to the world's: Cristian's algorithm with NTP's minimum-delay
-filter.  Pure: the samples are given; :func:`agent.process.sync_clock` takes them.
-
-Why it matters: the world stamps mocap poses and answers the bearing sensor with its mission
-clock, and every agent's row carries the agent's own clock.  An agent whose clock runs δ ahead
-dead-reckons its own pose δ too far, turns its tangential command by ω·δ and orbits at another
-radius, and its neighbours' (12) mixes clocks.
-
-One sample is a round trip to the world's clock queryable: the request leaves at local time
-``sent``, the world reads its clock (``server``) and the reply arrives at ``received``.  If
-the two legs take equally long, the world's clock minus the local one is
-
-    θ = server − (sent + received) / 2,         |error| ≤ (received − sent) / 2,
-
-so the sample with the shortest round trip bounds the error best (NTP's clock filter keeps
-the same one).
+"""An agent's clock synchronised to the world's (which stamps poses and bearings): Cristian's
+algorithm with NTP's minimum-delay filter.  Pure: :func:`agent.process.sync_clock` takes the
+samples.  A round trip sent at local ``sent``, read by the world at ``server`` and received at
+``received`` gives θ = server − (sent + received)/2 with |error| ≤ (received − sent)/2, so the
+shortest round trip bounds the error best.
 """
 
 from __future__ import annotations
@@ -43,8 +32,8 @@ class ClockSample:
 
 @dataclass(frozen=True, slots=True)
 class ClockEstimate:
-    """The offset θ [s] to add to the local clock, its error bound (half the round trip)
-    [s], and how many samples it was chosen from."""
+    """The offset θ [s] to add to the local clock, its error bound [s], and how many samples it
+    was chosen from."""
 
     offset: float
     error_bound: float
@@ -52,13 +41,11 @@ class ClockEstimate:
 
 
 def _valid(s: ClockSample) -> bool:
-    """A round trip that can be used at all: finite readings, not running backwards."""
     return all(math.isfinite(v) for v in (s.sent, s.server, s.received)) and s.rtt >= 0.0
 
 
 def estimate(samples: Iterable[ClockSample], max_rtt: float) -> ClockEstimate | None:
-    """θ from the fastest valid round trip, or None if no round trip was faster than
-    ``max_rtt`` [s] (then the clock is left alone: a slow path bounds nothing useful)."""
+    """θ from the fastest valid round trip, or None if none was faster than ``max_rtt`` [s]."""
     valid = [s for s in samples if _valid(s)]
     best = min(valid, key=lambda s: s.rtt, default=None)
     if best is None or best.rtt > max_rtt:
@@ -66,24 +53,14 @@ def estimate(samples: Iterable[ClockSample], max_rtt: float) -> ClockEstimate | 
     return ClockEstimate(best.offset, 0.5 * best.rtt, len(valid))
 
 
-WINDOW = 32
-"""Round trips the in-flight filter chooses from (the initial ones, then one every
-``clock.resync_s``): at 2 s, a minute of them."""
+WINDOW = 32  # round trips the in-flight filter chooses from
 
 
 class ClockTracker:
-    """The offset θ kept up to date in flight (``clock.resync_s``): NTP's clock filter, the
-    fastest of the last :data:`WINDOW` trusted round trips, approached by a slew of at most
-    ``slew_rate`` seconds per second, so that mission time never jumps and never runs back
-    (``slew_rate`` < 1).
-
-    Why: while a whole fleet starts, its agents' round trips are slow, and an offset chosen
-    then may be off by several of them or not found at all; in flight the machine has quiet
-    moments, and one short round trip is all the filter needs.
-
-    ``offset(local)`` is only called with non-decreasing ``local`` times (by the agent's
-    loop); ``add`` takes a sample measured on the same local clock.
-    """
+    """θ kept up to date in flight (``clock.resync_s``; start-up round trips are slow while a
+    fleet starts): the fastest of the last :data:`WINDOW` trusted round trips, approached at
+    most ``slew_rate`` < 1 s/s, so that mission time never jumps nor runs back.  ``offset`` is
+    called with non-decreasing local times."""
 
     def __init__(
         self,
@@ -107,11 +84,11 @@ class ClockTracker:
 
     @property
     def target(self) -> float:
-        """The offset of the fastest round trip in the window (what the slew approaches)."""
+        """The offset the slew approaches."""
         return self._target
 
     def add(self, sample: ClockSample) -> bool:
-        """One more round trip; True if it was trusted (finite, shorter than ``max_rtt``)."""
+        """One more round trip; True if it was trusted (valid, within ``max_rtt``)."""
         ok = self._keep(sample)
         self.accepted += int(ok)
         self.rejected += int(not ok)

@@ -1,17 +1,10 @@
 """The agent process: one OS process per agent, :class:`agent.shell.AgentShell` on Zenoh.
 
-:class:`AgentProcess` is the shell object: Zenoh's callbacks only enqueue into its
-:class:`deploy.base.inbox.Inbox`; :meth:`AgentProcess.run` waits for an input or the shell's
-next wake-up, hands every input waiting to its handler (newest pose first) and ticks the shell
-once.  :func:`main` opens the sessions, declares the agent's keys and writes its metrics.
-
-Keys (:mod:`deploy.base.wire`) of agent i, neighbour j: subscribes ``mocap/pose/{i}``,
-``radio/status/{i}`` and ``/{j}``, the liveliness ``alive/agent/{j}``; declares
-``alive/agent/{i}``; queries ``world/clock/{i}``, ``world/bearing/{i}``; publishes
-``radio/cmd/{i}``, ``agent/telemetry/{i}``, ``agent/event/{i}``.  The cloud only on the access
-channel: ``RowRequest`` / ``RowUpload`` on ``cloud/req/{i}``, ``CloudReply`` on
-``cloud/rep/{i}``, over the cloud's direct link (``cloud.listen``) if there is one, else through
-the router.  Commands and access requests are hot streams (:mod:`deploy.base.qos`).
+Zenoh's callbacks only enqueue into an :class:`deploy.base.inbox.Inbox`;
+:meth:`AgentProcess.run` waits for an input or the shell's next wake-up, hands every input
+waiting to its handler (newest pose first) and ticks the shell once.  :func:`main` opens the
+sessions (the access channel over the cloud's direct link when there is one), declares the
+agent's keys (:mod:`deploy.base.wire`) and writes its metrics.
 """
 
 from __future__ import annotations
@@ -46,21 +39,17 @@ from deploy.base.session import (
     write_ready,
 )
 
-MAX_BATCH = 256
-"""Inputs taken off the inbox per turn of the loop at most."""
-MAX_WAIT_S = 0.05
-"""Longest wait of the loop [s]: inputs enqueued without a wake-up are served by then."""
+MAX_BATCH = 256  # inputs taken off the inbox per turn of the loop at most
+MAX_WAIT_S = 0.05  # longest wait of the loop [s]: inputs enqueued without a wake-up wait no longer
+# the kinds of input in the agent's inbox ("bad": a pose that did not decode)
 INPUTS = ("pose", "status", "neighbour_status", "alive", "reply", "bearing", "clock", "bad")
-"""The kinds of input in the agent's inbox ("bad": a pose that did not decode)."""
-CLOCK_QUERY_S = 0.5
-"""Timeout of one round trip to the world's clock [s]."""
+CLOCK_QUERY_S = 0.5  # timeout of one round trip to the world's clock [s]
 
 
 class ZenohTransport:
-    """:class:`agent.shell.Transport` on Zenoh.  Requests leave here; their answers come back
-    through ``inbox`` as ``("bearing", (req_id, reply))`` and ``("clock", (sent, reply))``
-    (the cloud's replies arrive on the reply subscriber :func:`main` declares).  ``channel``:
-    the session of the access channel (the cloud's direct link, or ``session`` itself)."""
+    """:class:`agent.shell.Transport` on Zenoh; answers to queries come back through ``inbox``
+    as ``("bearing", (req_id, reply))`` and ``("clock", (sent, reply))``.  ``channel``: the
+    session of the access channel (the cloud's direct link, or ``session`` itself)."""
 
     def __init__(self, session: Any, channel: Any, cfg: DeployConfig, i: int, inbox: Inbox) -> None:
         p, qos = cfg.key_prefix, cfg.zenoh.qos
@@ -81,7 +70,6 @@ class ZenohTransport:
         self._ask(key, "bearing", req_id, payload=wire.encode(msg), timeout=timeout)
 
     def request_clock(self, sent: float) -> None:
-        """One round trip to the world's clock, ``sent`` at local time [s]."""
         key = wire.clock_key(self.p, self.i)
         self._ask(key, "clock", sent, wake=False, timeout=CLOCK_QUERY_S)
 
@@ -128,17 +116,15 @@ def _links(cfg: DeployConfig, name: str, i: int) -> tuple[LinkModel, LinkModel] 
 
 
 def command_lead(cfg: DeployConfig) -> float:
-    """How far ahead [s] a velocity command is computed: the vehicle's velocity lag (second-order
-    model) plus the fixed delays of the links a command crosses (agent -> radio -> vehicle), so
-    that it points where the agent will be when it acts."""
+    """How far ahead [s] a velocity command is computed: the vehicle's velocity lag plus the
+    fixed delays of the links a command crosses (agent -> radio -> vehicle)."""
     lag = cfg.vehicles.tau_v_s if cfg.vehicles.model == "second_order" else 0.0
     return lag + cfg.links.command.delay_s + cfg.links.mavlink.delay_s
 
 
-def new_shell(cfg: DeployConfig, i: int, transport: Any) -> AgentShell:
-    """Agent ``i``'s shell as the config describes it.  The links it models itself are the
-    cloud's; the bearing's and the mocap's are the world's, the command's and MAVLink's the
-    radio bridge's: each link once."""
+def new_shell(cfg: DeployConfig, i: int, transport: Any, cmd_seq_start: int = 0) -> AgentShell:
+    """Agent ``i``'s shell as the config describes it (of the link models, the cloud's only:
+    the others are the world's and the radio's)."""
     return AgentShell(
         i,
         control_params(cfg),
@@ -151,14 +137,10 @@ def new_shell(cfg: DeployConfig, i: int, transport: Any) -> AgentShell:
         velocity_lead=command_lead(cfg),
         start_time=0.0,
         cloud_link=_links(cfg, "cloud", i),
-        # µs of the wall clock: a restarted process's commands continue above its predecessor's
-        cmd_seq_start=time.time_ns() // 1000,
+        cmd_seq_start=cmd_seq_start,
         request_copies=cfg.cloud.request_copies,
         loss_memory=cfg.cloud.loss_memory_s,
     )
-
-
-# ---------------------------------------------------------------- the clock
 
 
 def clock_reading(reply: Any) -> float | None:
@@ -176,10 +158,8 @@ def sync_clock(
     budget_s: float = 3.0,
     keep: list[ClockSample] | None = None,
 ) -> ClockEstimate | None:
-    """Round trips to the world's clock on ``session`` (``cfg.clock.samples`` of them, within
-    ``budget_s`` [s]), and the offset of the fastest one (:mod:`agent.clock_sync`); None when the
-    world did not answer fast enough (the agent then runs on its own clock, with a warning).
-    ``keep``: where the round trips go too (the in-flight tracker starts from them)."""
+    """The offset of the fastest of ``cfg.clock.samples`` round trips to the world's clock
+    within ``budget_s`` [s] (None: none fast enough); ``keep`` collects the round trips."""
     samples: list[ClockSample] = [] if keep is None else keep
     deadline = time.monotonic() + budget_s
     key = wire.clock_key(p, i)
@@ -197,8 +177,7 @@ def sync_clock(
 
 
 class TrackedClock:
-    """Mission time: the agent's ``local`` clock plus the offset its :class:`ClockTracker`
-    slews towards the world's clock (``clock.resync_s``).  Read by the loop only."""
+    """Mission time: the ``local`` clock plus the offset its :class:`ClockTracker` slews."""
 
     def __init__(self, local: Any, tracker: ClockTracker) -> None:
         self.local, self.tracker = local, tracker
@@ -207,15 +186,11 @@ class TrackedClock:
         t = self.local.now()
         return t + self.tracker.offset(t)
 
-    def add(self, sample: ClockSample) -> bool:
-        return self.tracker.add(sample)
-
 
 def synced_clock(
     session: Any, cfg: DeployConfig, st: AgentSettings
 ) -> tuple[Any, ClockEstimate | None, TrackedClock | None]:
-    """The agent's mission clock (``clock.sync``: the world's), the start-up estimate and,
-    with ``clock.resync_s``, the tracked clock the loop keeps up to date."""
+    """The mission clock, the start-up estimate and (``clock.resync_s``) the tracked clock."""
     clock = MissionClock(st.epoch, st.clock_offset)
     if not cfg.clock.sync:
         return clock, None, None
@@ -239,16 +214,9 @@ def synced_clock(
     return clock, synced, None
 
 
-# ---------------------------------------------------------------- inputs
-
-
 def coalesce_poses(batch: list[Item], takes: Callable[[wire.Pose], bool]) -> tuple[list[Item], int]:
-    """``batch`` (``(kind, msg, arrived)`` in arrival order, poses decoded) with only the newest
-    (highest ``seq``) of the poses the shell ``takes``, put first, and how many were left out.
-    Poses it does not take stay (the shell drops and counts them); every other input keeps its
-    order and sees the freshest pose there is."""
-    if len(batch) <= 1:  # the common turn: one pose
-        return batch, 0
+    """``batch`` (``(kind, msg, arrived)``, poses decoded) with only the newest of the poses
+    the shell ``takes``, put first, and how many were left out; the rest keeps its order."""
     usable = [item for item in batch if item[0] == "pose" and takes(item[1])]
     if len(usable) <= 1:
         return batch, 0
@@ -259,15 +227,14 @@ def coalesce_poses(batch: list[Item], takes: Callable[[wire.Pose], bool]) -> tup
 
 
 class StatusFilter:
-    """Passes a vehicle's status on to the shell only when it says something new to it
-    (:func:`deploy.base.wire.status_says`: what the shell decides from); a repeat is counted."""
+    """Passes a vehicle's status on only when :func:`deploy.base.wire.status_says` something
+    new; a repeat is counted."""
 
     def __init__(self) -> None:
         self.last: tuple[Any, ...] | None = None
         self.unchanged = 0
 
     def news(self, status: wire.VehicleStatus) -> bool:
-        """True: hand ``status`` to the shell; False: it repeats the last one passed."""
         key = wire.status_says(status)
         if key == self.last:
             self.unchanged += 1
@@ -290,14 +257,10 @@ def _answer(reply: Any, cls: type) -> Any:
     return None if ok is None else _decode(ok, cls)
 
 
-# ---------------------------------------------------------------- the process
-
-
 class AgentProcess:
-    """Agent ``i``'s process around its :class:`AgentShell`: a handler ``on_<kind>(now, item,
-    arrived)`` per kind of input (:data:`INPUTS`) and one loop, :meth:`run`, until
-    :meth:`Inbox.request_stop`.  ``clock``: mission time [s] (``now()``); ``tracked``: the
-    same clock when it is kept up to date in flight."""
+    """Agent ``i``'s process around its shell: a handler ``on_<kind>(now, item, arrived)`` per
+    kind of input (:data:`INPUTS`) and one loop, :meth:`run`, until the inbox is stopped.
+    ``clock``: mission time [s]; ``tracked``: the same clock when it is kept up to date."""
 
     def __init__(
         self,
@@ -363,7 +326,6 @@ class AgentProcess:
             self.rec.point(now, f"agents/{self.i}/position", (pose.x, pose.y, pose.z))
 
     def _status(self, kind: str, agent: int, sample: Any) -> wire.VehicleStatus | None:
-        """The status in ``sample`` if it is ``agent``'s and news (junk counted)."""
         status = _decode(sample, wire.VehicleStatus)
         if status is None or status.agent != agent:
             self.bad_inputs += 1
@@ -379,14 +341,7 @@ class AgentProcess:
         key = (status.armed, status.mode, status.link_ok)
         if key != self._last_status:
             self._last_status = key
-            self.transport.publish_event(
-                wire.AgentEvent(
-                    self.i,
-                    now,
-                    "vehicle",
-                    f"armed={status.armed} mode={status.mode} link={status.link_ok}",
-                )
-            )
+            self._event(now, "vehicle", "armed={} mode={} link={}".format(*key))
 
     def on_neighbour_status(self, now: float, sample: Any, arrived: float) -> None:
         status = self._status("neighbour_status", self.j, sample)
@@ -397,11 +352,7 @@ class AgentProcess:
         """The neighbour's liveliness token appeared or went."""
         alive = sample.kind == self._put_kind
         self.shell.on_neighbour(now, alive)
-        self.transport.publish_event(
-            wire.AgentEvent(
-                self.i, now, "neighbour_joined" if alive else "neighbour_left", f"agent {self.j}"
-            )
-        )
+        self._event(now, "neighbour_joined" if alive else "neighbour_left", f"agent {self.j}")
 
     def on_reply(self, now: float, sample: Any, arrived: float) -> None:
         """A ``CloudReply`` on the access channel; a refusal reaches the shell as None."""
@@ -424,12 +375,14 @@ class AgentProcess:
         if self.tracked is None or server is None:  # this round trip does not count
             return
         received = self.tracked.local.now() - (time.perf_counter() - arrived)
-        self.tracked.add(ClockSample(sent, server, received))
+        self.tracked.tracker.add(ClockSample(sent, server, received))
 
     def on_bad(self, now: float, item: Any, arrived: float) -> None:
         self.bad_inputs += 1
 
-    # ------------------------------------------------------------ timers and outputs
+    def _event(self, now: float, kind: str, detail: str) -> None:
+        self.transport.publish_event(wire.AgentEvent(self.i, now, kind, detail))
+
     def _resync(self) -> None:
         """One round trip in flight to the world's clock every ``clock.resync_s``."""
         if self.tracked is None or (mono := time.monotonic()) < self._next_resync:
@@ -438,8 +391,7 @@ class AgentProcess:
         self.transport.request_clock(self.tracked.local.now())
 
     def _record(self, now: float) -> None:
-        """Each new access to the recording once, at its own time; what the recording
-        buffered goes out at a moment with no access on its way."""
+        """Each new access to the recording once; the buffer goes out with no access on its way."""
         rec, i = self.rec, self.i
         accesses = self.shell.accesses
         for a in accesses[self._recorded :]:
@@ -488,35 +440,25 @@ def _summary_ms(values: list[float]) -> dict[str, float | None]:
     return {k: round(1e3 * at[k], 3) if v else None for k in ("p50", "p99", "max")}
 
 
-# ---------------------------------------------------------------- set-up
-
-
 def _access_session(
-    stack: contextlib.ExitStack,
-    st: AgentSettings,
-    at: Sequence[str],
-    security: tuple[Path, str] | None,
+    stack: contextlib.ExitStack, st: AgentSettings, at: Sequence[str], sec: tuple[Path, str] | None
 ) -> Any:
     """A session on the cloud's direct link ``at`` (None without one: through the router)."""
     import zenoh
 
-    i, timeout, cloud_direct = st.i, st.open_timeout, at
-    if not cloud_direct:
-        return None
     try:
-        return stack.enter_context(open_session(cloud_link_config(cloud_direct, security), timeout))
+        return stack.enter_context(open_session(cloud_link_config(at, sec), st.open_timeout))
     except zenoh.ZError as exc:
         raise SystemExit(
-            f"agent {i}: error: no cloud listening at {', '.join(cloud_direct)} within "
-            f'{timeout:g} s (cloud.listen, or --cloud-connect; cloud.listen = "" sends the '
-            f"accesses through the router): {exc}"
+            f"agent {st.i}: error: no cloud listening at {', '.join(at)} within "
+            f'{st.open_timeout:g} s (cloud.listen, or --cloud-connect; cloud.listen = "" sends '
+            f"the accesses through the router): {exc}"
         ) from None
 
 
 def _declare(stack: contextlib.ExitStack, session: Any, channel: Any, agent: AgentProcess) -> None:
-    """The subscribers that feed ``agent``'s inbox and its liveliness token, undeclared when
-    ``stack`` closes.  Statuses need no wake-up of their own: the loop takes them at its next
-    turn."""
+    """The subscribers that feed ``agent``'s inbox (statuses wait for the loop's next turn)
+    and its liveliness token, undeclared when ``stack`` closes."""
     p, i, j, sink = agent.p, agent.i, agent.j, agent.inbox.sink
     subs = [
         session.declare_subscriber(wire.pose_key(p, i), direct(sink("pose"))),
@@ -542,14 +484,12 @@ def main(
     security: tuple[Path, str] | None = None,
 ) -> int:
     """Run agent ``st.i`` until SIGINT/SIGTERM, then write ``<run-dir>/metrics/agent-i.json``.
-    ``cloud_direct``: endpoints of the cloud's direct link for the access channel (empty:
-    through the router); ``security``: (secrets folder, identity) to log in there with."""
+    ``cloud_direct``: the cloud's direct link (empty: through the router); ``security``:
+    (secrets folder, identity) to log in there with."""
     import zenoh
 
     zenoh.init_log_from_env_or("error")
     i = st.i
-    if not 1 <= i <= cfg.fleet.n:
-        raise SystemExit(f"--id {i}: expected an agent id in 1..{cfg.fleet.n}")
     inbox = Inbox()
     previous = {
         s: signal.signal(s, lambda *_: inbox.request_stop())
@@ -560,13 +500,13 @@ def main(
     try:
         with contextlib.ExitStack() as stack:
             session = stack.enter_context(open_session(conf, st.open_timeout))
-            channel = _access_session(stack, st, cloud_direct, security)
+            channel = _access_session(stack, st, cloud_direct, security) if cloud_direct else None
             clock, synced, tracked = synced_clock(session, cfg, st)
             transport = ZenohTransport(session, channel or session, cfg, i, inbox)
             stack.callback(transport.undeclare)
-            agent = AgentProcess(
-                cfg, new_shell(cfg, i, transport), transport, inbox, clock, rec, tracked
-            )
+            # µs of the wall clock: a restarted process continues above its predecessor
+            shell = new_shell(cfg, i, transport, cmd_seq_start=time.time_ns() // 1000)
+            agent = AgentProcess(cfg, shell, transport, inbox, clock, rec, tracked)
             _declare(stack, session, channel or session, agent)
             write_ready(st.ready_file, {"agent": i})
             gc_pauses.start()  # the start-up heap frozen: shorter collector pauses in flight

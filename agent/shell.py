@@ -1,29 +1,14 @@
-"""The agent's I/O shell, transport-agnostic: it sequences the pure core's decisions over a
-network that may be late, lossy or absent.  No control logic lives here: every number that
-steers the vehicle comes from :class:`agent.core.agent.AgentCore`.
-
-The shell is driven by three inputs, all stamped with mission time ``now`` [s]:
-
-* :meth:`AgentShell.on_pose`     a motion-capture pose of this agent's vehicle;
-* :meth:`AgentShell.on_reply`    an answer to a request it made (bearing, row, write ack);
-* :meth:`AgentShell.tick`        time passes: release delayed messages, fire due actions.
-
-and talks to the outside only through a :class:`Transport` (Zenoh in production, an
-in-memory fake in tests).  Injected link impairments (``deploy.base.linkmodel``) sit between the
-shell and the transport, in both directions, so the core sees exactly what a faulty network
-would deliver.
-
-Access sequence (Table I): at τ_next download the neighbour's row -> ``core.on_access`` (ω
-changes at once) -> acknowledged upload of the new row.  A download without an answer within
-``request_timeout`` is ``core.on_access_timeout`` (retry or skip, by policy); an upload without
-an acknowledgement is re-sent with the same row until acknowledged or superseded.
+"""The agent's I/O shell: it sequences the pure core's decisions over a network that may be
+late, lossy or absent, through a :class:`Transport` (Zenoh, or a fake in tests) and an optional
+cloud link model.  Inputs carry mission time ``now`` [s]: a pose, a reply, a tick.  An access
+(Table I) downloads the neighbour's row, runs ``core.on_access`` and uploads the new row until
+it is acknowledged or superseded.
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -37,14 +22,12 @@ from deploy.base.linkmodel import DelayLine, LinkModel
 Vec = tuple[float, float]
 Commands = list[tuple[float, Vec]]  # (time sent, u) from the one in force at a pose's time
 
-POSE_HISTORY = 128
-"""Poses kept with the commands sent after each (over 1 s at 100 poses/s): a bearing measured
-before the latest pose arrived is paired with the pose of its own instant (:meth:`_y_at`)."""
+POSE_HISTORY = 128  # poses kept with the commands sent after each, for :meth:`_y_at`
+_SEND = {"bearing": "request_bearing", "row": "request_row", "write": "write_row"}
 
 
 class Transport(Protocol):
-    """What the shell needs from the network.  Requests carry an id; answers come back
-    through :meth:`AgentShell.on_reply` with the same id (or never)."""
+    """What the shell needs from the network; answers come to :meth:`AgentShell.on_reply`."""
 
     def request_bearing(self, req_id: int, msg: wire.BearingRequest) -> None: ...
     def request_row(self, req_id: int, agent: int) -> None: ...
@@ -82,12 +65,11 @@ class _Pending:
     sent: float
     deadline: float
     row: CloudRow | None = None
-    pose: Vec | None = None
 
 
 @dataclass(slots=True)
 class AccessRecord:
-    """One completed access, for metrics: when, the round trip, what was decided."""
+    """One completed access, for metrics: when, the round trips [s], what was decided."""
 
     t: float
     rtt_download: float
@@ -103,12 +85,15 @@ class AgentShell:
 
     Attributes:
         request_timeout: seconds before an unanswered request counts as lost.
-        altitude: the altitude [m] held by the vertical velocity command (planar controller).
-        control_period: longest gap between two velocity commands [s]; commands are sent on
-            every new pose (so a command is never older than the transport from the mocap),
-            and on this timer when poses stop coming (dead-reckoned meanwhile).
+        control_period: longest gap between two velocity commands [s]; commands go on every
+            new pose, and on this timer when poses stop coming (dead-reckoned meanwhile).
         command_hold: how long a command is expected to stay in force (the pose period) [s].
-        telemetry_period: [s].
+        velocity_lead: the vehicle's velocity-loop time constant [s], if any.
+        start_time: mission time [s] before which the agent only hovers.
+        cmd_seq_start: the first command's and request's number - 1: a restarted process must
+            continue above its predecessor's (the radio drops a command not above the last).
+        request_copies: while a cloud request went unanswered within ``loss_memory`` [s],
+            each download and upload is sent this many times (same id; the first answer counts).
     """
 
     i: int
@@ -118,24 +103,17 @@ class AgentShell:
     control_period: float = 0.02
     command_hold: float = 0.01
     telemetry_period: float = 0.1
-    altitude: float = 1.0
+    altitude: float = 1.0  # [m], held by the vertical velocity command
     altitude_gain: float = 1.0
-    velocity_lead: float = 0.0  # [s] the vehicle's velocity-loop time constant, if any
-    start_time: float = -math.inf  # mission time before which the agent only hovers
+    velocity_lead: float = 0.0
+    start_time: float = -math.inf
     cloud_link: tuple[LinkModel, LinkModel] | None = None  # (request leg, reply leg)
-    # the first command's sequence number - 1: the radio drops a command whose seq is not above
-    # the last it took, so a restarted process must continue above its predecessor's
     cmd_seq_start: int = 0
-    # redundancy against loss: while a cloud request went unanswered within ``loss_memory``
-    # [s], each download and upload is sent ``request_copies`` times (same id; the first
-    # answer counts, the cloud stores an identical row once)
     request_copies: int = 1
     loss_memory: float = 10.0
-    bearing_link: tuple[LinkModel, LinkModel] | None = None
     core: AgentCore = field(init=False)
     counters: ShellCounters = field(default_factory=ShellCounters)
     accesses: list[AccessRecord] = field(default_factory=list)
-    on_access_hook: Callable[[float, AccessRecord], None] | None = None
     _pose: Vec | None = None
     _pose_z: float = 0.0
     _pose_t: float = -math.inf
@@ -144,8 +122,6 @@ class AgentShell:
     _pending: dict[int, _Pending] = field(default_factory=dict)
     _out: DelayLine[tuple[str, int, Any]] | None = None
     _in: DelayLine[tuple[int, Any]] | None = None
-    _bearing_out: DelayLine[tuple[str, int, Any]] | None = None
-    _bearing_in: DelayLine[tuple[int, Any]] | None = None
     _hello_done: bool = False
     _access_busy: bool = False
     _upload: _Pending | None = None
@@ -167,16 +143,12 @@ class AgentShell:
 
     def __post_init__(self) -> None:
         self.core = AgentCore(self.i, self.params)
-        self._cmd_seq = self.cmd_seq_start
-        # request numbers too: a late reply to a predecessor's request (cloud/rep/i carries
-        # only the number) cannot be taken for an answer to this process's
-        self._next_id = self.cmd_seq_start
+        # requests too: cloud/rep/i carries only the number, so a predecessor's late reply
+        # cannot be taken for an answer to this process's
+        self._cmd_seq = self._next_id = self.cmd_seq_start
         if self.cloud_link is not None:
             self._out = DelayLine(self.cloud_link[0])
             self._in = DelayLine(self.cloud_link[1])
-        if self.bearing_link is not None:
-            self._bearing_out = DelayLine(self.bearing_link[0])
-            self._bearing_in = DelayLine(self.bearing_link[1])
 
     # ---------------------------------------------------------------- inputs
     def takes_pose(self, pose: wire.Pose) -> bool:
@@ -213,24 +185,21 @@ class AgentShell:
             self._control(now, fresh_pose=True)
 
     def on_reply(self, now: float, req_id: int, msg: Any) -> None:
-        """An answer to request ``req_id``: a decoded wire message, or ``None`` for an error
-        reply.  It passes the reply leg of the link model before it is handled."""
+        """An answer to request ``req_id`` (``None``: an error reply), a cloud reply through the
+        reply leg of the link model."""
         pend = self._pending.get(req_id)
-        line = self._bearing_in if pend is not None and pend.kind == "bearing" else self._in
-        if line is None:
+        if self._in is None or (pend is not None and pend.kind == "bearing"):
             self._handle_reply(now, req_id, msg)
         else:
-            line.push(now, (req_id, msg))
+            self._in.push(now, (req_id, msg))
 
     def on_neighbour(self, now: float, alive: bool) -> None:
         """The neighbour's process left or came back (liveliness); the core re-plans."""
         self._neighbour_present(now, alive=alive, commanded=self._neighbour_commanded)
 
     def on_neighbour_vehicle(self, now: float, status: wire.VehicleStatus) -> None:
-        """A status of the neighbour's vehicle from its radio.  When its commands stop
-        arriving there (the radio holds it: ``stream`` not ``"fresh"``) the neighbour's process
-        may be alive but cut off from the network, cloud included, so its row cannot say that
-        its vehicle stands still: the core takes it as gone until it writes a newer row."""
+        """A status of the neighbour's vehicle: while its commands do not reach its radio it is
+        taken as gone (alive but cut off, its row cannot say that it stands still)."""
         if status.stream == "waiting":
             return  # its radio has had no command since it started: nothing to go by
         commanded = status.stream == "fresh"
@@ -250,15 +219,9 @@ class AgentShell:
             self.core.on_neighbour(now, alive and commanded, stopped_at)
 
     def on_vehicle(self, now: float, status: wire.VehicleStatus) -> None:
-        """A status of this agent's vehicle from its radio: does it follow the commands?  Not
-        when the link is down, it is not armed in OFFBOARD, or this agent's commands do not
-        reach the radio (``stream`` holding or stopped)."""
-        following = (
-            status.link_ok
-            and status.armed
-            and status.mode == "OFFBOARD"
-            and status.stream in ("fresh", "waiting")
-        )
+        """A status of this agent's vehicle: does it follow the commands?"""
+        commanded = status.stream in ("fresh", "waiting")
+        following = status.link_ok and status.armed and status.mode == "OFFBOARD" and commanded
         was_held = self.core.vehicle_held
         self.core.on_vehicle(now, following)
         if self.core.vehicle_held != was_held:
@@ -266,14 +229,12 @@ class AgentShell:
 
     def tick(self, now: float) -> None:
         """Release due messages, time out lost requests, run due accesses and outputs."""
-        for line in (self._out, self._bearing_out):
-            if line is not None:
-                for kind, req_id, payload in line.pop_due(now):
-                    self._send(kind, req_id, payload)
-        for line in (self._in, self._bearing_in):
-            if line is not None:
-                for req_id, msg in line.pop_due(now):
-                    self._handle_reply(now, req_id, msg)
+        if self._out is not None:
+            for kind, req_id, payload in self._out.pop_due(now):
+                self._send(kind, req_id, payload)
+        if self._in is not None:
+            for req_id, msg in self._in.pop_due(now):
+                self._handle_reply(now, req_id, msg)
         self._expire(now)
         if not self._flying(now):
             self._control(now, zero=True)
@@ -292,44 +253,36 @@ class AgentShell:
         return self._access_busy or self._upload is not None
 
     def _flying(self, now: float) -> bool:
-        """Whether :meth:`tick` runs the mission: from t = 0, with a pose, once measured;
-        until then it only streams zero commands."""
+        """From t = 0, with a pose, once measured; until then only zero commands go out."""
         return not (
             now < self.start_time or self._pose is None or self.core.phase is Phase.UNMEASURED
         )
 
     def next_wakeup(self, now: float) -> float:
-        """The next time :meth:`tick` has work (for the process loop's sleep): only what it
-        serves at ``now`` counts (telemetry once flying), or the loop would spin on it."""
+        """The next time :meth:`tick` has work (of what it serves at ``now`` only)."""
         times = [self._next_control]
-        if self._flying(now):  # telemetry rides on a pose's turn: its own wake-up only if
-            # no pose came within 1.5 pose periods of it
+        if self._flying(now):  # telemetry rides on a pose's turn unless none came in time
             times.append(self._next_telemetry + 1.5 * self.command_hold)
         if now < self.start_time:
             times.append(self.start_time)
         if self._hello_done and not self._access_busy and not self._awaiting_fresh_bearing():
             times.append(self.core.tau_next)
         times.extend(p.deadline for p in self._pending.values())
-        for line in (self._out, self._in, self._bearing_out, self._bearing_in):
+        for line in (self._out, self._in):
             if line is not None and (d := line.next_due()) is not None:
                 times.append(d)
         return max(now, min(times))
 
     def _y(self, t: float) -> Vec:
-        """This agent's position at mission time t, dead-reckoned from the latest pose along
-        the commands sent since."""
+        """The position [m] at mission time t, dead-reckoned from the latest pose."""
         assert self._pose is not None
         return predict_position(self._pose, self._pose_t, self._commands, t)
 
     def _y_at(self, t: float) -> Vec:
-        """This agent's position at the past instant t of a measurement (9a): a bearing
-        measured before the latest pose arrived (its request or reply was late, the world
-        stalled) goes with the pose nearest to t of the two around it, the one before
-        dead-reckoned forward to t along the commands sent after it, the one after backward
-        (not with the latest pose as it is: at 1.8 m/s, 0.1 s is 0.18 m of x̂).  The one after
-        counts when the stream had a gap (the agent cut off, its vehicle held by its radio):
-        the pose before the gap, reckoned along commands its vehicle never flew, is far off.
-        Older than the history: the oldest pose kept."""
+        """The position at the past instant t of a bearing (9a) measured before the latest
+        pose: reckoned from the nearer of the two poses around t (forward from the one before,
+        backward from the one after, which counts after a gap in the stream); older than the
+        history, the oldest pose kept."""
         if t >= self._pose_t or not self._history:
             return self._y(t)
         self.counters.bearings_backdated += 1
@@ -351,7 +304,7 @@ class AgentShell:
         return pend
 
     def _queue(self, now: float, kind: str, req_id: int, payload: Any) -> None:
-        line = self._bearing_out if kind == "bearing" else self._out
+        line = None if kind == "bearing" else self._out
         copies = 1
         if kind != "bearing" and now - self._last_loss < self.loss_memory:
             copies = self.request_copies
@@ -363,24 +316,17 @@ class AgentShell:
                 line.push(now, (kind, req_id, payload))
 
     def _send(self, kind: str, req_id: int, payload: Any) -> None:
-        if kind == "bearing":
-            self.transport.request_bearing(req_id, payload)
-        elif kind == "row":
-            self.transport.request_row(req_id, payload)
-        else:
-            self.transport.write_row(req_id, payload)
+        getattr(self.transport, _SEND[kind])(req_id, payload)
 
     def _request_bearing(self, now: float) -> None:
-        if any(p.kind == "bearing" for p in self._pending.values()):
+        if self._bearing_pending():
             return
-        pend = self._new_request(now, "bearing", pose=self._pose)
+        pend = self._new_request(now, "bearing")
         self.counters.bearing_requests += 1
         self._queue(now, "bearing", pend.req_id, wire.BearingRequest(self.i, now))
 
     def _access(self, now: float) -> None:
-        """The access due at τ_next: its download, after a bearing measured at or after τ_next
-        when ``params.fresh_bearing`` (a retry after a timeout measures again; a lost bearing
-        does not stop the access: it goes on with x̂)."""
+        """The download due at τ_next, after a fresh bearing with ``params.fresh_bearing``."""
         tau = self.core.tau_next
         if self.core.bearing_due_before_access(tau):
             if self._fresh_for != tau:
@@ -392,9 +338,10 @@ class AgentShell:
         self._download(now)
 
     def _awaiting_fresh_bearing(self) -> bool:
-        return self._fresh_for == self.core.tau_next and any(
-            p.kind == "bearing" for p in self._pending.values()
-        )
+        return self._fresh_for == self.core.tau_next and self._bearing_pending()
+
+    def _bearing_pending(self) -> bool:
+        return any(p.kind == "bearing" for p in self._pending.values())
 
     def _download(self, now: float) -> None:
         pend = self._new_request(now, "row")
@@ -408,8 +355,7 @@ class AgentShell:
         pend = self._new_request(now, "write", row=row)
         self._upload = pend
         self.counters.uploads += 1
-        if retry:
-            self.counters.upload_retries += 1
+        self.counters.upload_retries += retry
         self._queue(now, "write", pend.req_id, row)
 
     def _expire(self, now: float) -> None:
@@ -441,31 +387,21 @@ class AgentShell:
         self._answered[req_id] = None
         if len(self._answered) > 64:
             del self._answered[next(iter(self._answered))]
-        if pend.kind == "bearing":
-            self._on_bearing(now, pend, msg)
-        elif pend.kind == "row":
-            self._on_row(now, pend, msg)
-        else:
-            self._on_ack(now, pend, msg)
+        handlers = {"bearing": self._on_bearing, "row": self._on_row, "write": self._on_ack}
+        handlers[pend.kind](now, pend, msg)
 
     def _on_bearing(self, now: float, pend: _Pending, msg: Any) -> None:
         """A bearing: x̂ by (9a) with the pose of the instant it was measured."""
-        if not isinstance(msg, wire.Bearing) or pend.pose is None:
+        if not isinstance(msg, wire.Bearing):
             self.counters.bad_replies += 1
             return
-        y = self._y_at(msg.t)
-        t_next = self.core.on_measurement(now, y, (msg.phi_x, msg.phi_y))
+        t_next = self.core.on_measurement(now, self._y_at(msg.t), (msg.phi_x, msg.phi_y))
         after = 1e3 * (msg.t - self._pose_t)
-        self._event(
-            now,
-            "measurement",
-            f"next predicted at {t_next:.3f}; bearing at t = "
-            f"{msg.t:.3f}, {after:+.0f} ms after the latest pose",
-        )
+        detail = f"bearing at t = {msg.t:.3f}, {after:+.0f} ms after the latest pose"
+        self._event(now, "measurement", f"next predicted at {t_next:.3f}; {detail}")
 
     def _on_row(self, now: float, pend: _Pending, msg: Any) -> None:
-        """The neighbour's row (or none yet): the access (12), (8a) and the rule, then the
-        upload of this agent's new row."""
+        """The neighbour's row (or none yet): the access (12), (8a), then the upload."""
         self._access_busy = False
         if isinstance(msg, CloudRow):
             row: CloudRow | None = msg
@@ -477,16 +413,13 @@ class AgentShell:
             return
         assert self._pose is not None
         out = self.core.on_access(now, self._y(now), row)
-        rec = AccessRecord(now, now - pend.sent, out.beta_hat, out.omega, out.tau_next)
-        self.accesses.append(rec)
+        self.accesses.append(
+            AccessRecord(now, now - pend.sent, out.beta_hat, out.omega, out.tau_next)
+        )
         self._write(now, out.upload)
         bh = "none" if out.beta_hat is None else f"{out.beta_hat:.4f}"
         detail = f"beta_hat={bh} omega={out.omega:.4f} tau_next={out.tau_next:.3f}"
-        if out.overtaken:  # past its neighbour (β̂ < 0): held until it has passed again
-            detail += " overtaken"
-        self._event(now, "access", detail)
-        if self.on_access_hook is not None:
-            self.on_access_hook(now, rec)
+        self._event(now, "access", detail + (" overtaken" if out.overtaken else ""))
 
     def _on_ack(self, now: float, pend: _Pending, msg: Any) -> None:
         """The cloud's answer to an upload: done, refused (counted), or junk (re-sent)."""
@@ -533,29 +466,18 @@ class AgentShell:
         c = self.core
         beta = c.beta_hat if math.isfinite(c.beta_hat) else 0.0
         t_meas = c.next_measurement_time()
-        self.transport.publish_telemetry(
-            wire.AgentTelemetry(
-                self.i,
-                now,
-                c.x_hat[0],
-                c.x_hat[1],
-                beta,
-                c.omega,
-                c.tau_next,
-                t_meas if math.isfinite(t_meas) else -1.0,
-                c.counters.accesses,
-                c.counters.measurements,
-            )
-        )
+        t_meas = t_meas if math.isfinite(t_meas) else -1.0
+        counts = (c.counters.accesses, c.counters.measurements)
+        msg = wire.AgentTelemetry(self.i, now, *c.x_hat, beta, c.omega, c.tau_next, t_meas, *counts)
+        self.transport.publish_telemetry(msg)
 
     def _event(self, now: float, kind: str, detail: str) -> None:
         self.transport.publish_event(wire.AgentEvent(self.i, now, kind, detail[:200]))
 
     def metrics(self) -> dict[str, Any]:
         c = self.core.counters
-        rtt = sorted(
-            a.rtt_download + a.rtt_upload for a in self.accesses if math.isfinite(a.rtt_upload)
-        )
+        rtts = [a.rtt_download + a.rtt_upload for a in self.accesses]
+        rtt = sorted(r for r in rtts if math.isfinite(r))
 
         def pct(q: float) -> float:
             return rtt[min(len(rtt) - 1, int(q * len(rtt)))] if rtt else math.nan
@@ -568,17 +490,12 @@ class AgentShell:
             "access_rtt_p99_s": pct(0.99),
             "pose_noise_std_m": self.core.pose_noise.std,  # learnt from the poses (C5')
             "access_times": [a.t for a in self.accesses],
-            # each access's round trip (download + acknowledged upload) [s], None when its
-            # upload was not acknowledged: a fleet's p99 pools these (deploy.bench.runtime)
-            "access_rtts_s": [
-                round(a.rtt_download + a.rtt_upload, 7) if math.isfinite(a.rtt_upload) else None
-                for a in self.accesses
-            ],
+            # download + acknowledged upload [s] (None: not acknowledged), pooled by the bench
+            "access_rtts_s": [round(r, 7) if math.isfinite(r) else None for r in rtts],
         }
-        for name, link in (("cloud", self.cloud_link), ("bearing", self.bearing_link)):
-            if link is not None:
-                out[f"link_{name}"] = {
-                    "request": link[0].counters.as_dict(),
-                    "reply": link[1].counters.as_dict(),
-                }
+        if self.cloud_link is not None:
+            out["link_cloud"] = {
+                "request": self.cloud_link[0].counters.as_dict(),
+                "reply": self.cloud_link[1].counters.as_dict(),
+            }
         return out

@@ -1,8 +1,6 @@
-"""What an access rule sees and what it answers: the interface every cloud-access rule implements.
-
-A rule sees only what the paper allows: the agent's own state at the access and the
-neighbour's row it just downloaded.  Rules are small objects, one per agent, so a rule may keep
-memory of the agent's own past accesses (Rule C of docs/RULES.md does).
+"""The interface every cloud-access rule implements: what it sees (the agent's own state at
+the access and the neighbour's row) and what it answers.  One object per agent, so a rule may
+remember the agent's past accesses (Rule C does).
 """
 
 from __future__ import annotations

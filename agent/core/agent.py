@@ -17,15 +17,12 @@ input                  meaning                                      output
 ``on_vehicle``         the vehicle stopped / resumed following      the time of the next access
 =====================  ===========================================  ==========================
 
-Network effects are expressible without the core knowing networks: a late answer is an input
-with a later ``t``; an out-of-order (older) row is detected by its ``tau`` and the newest row seen
-is used instead; a lost answer is ``on_access_timeout``; a missing row is ``row=None``.
-Meanwhile the agent keeps its last angular speed.
+A late answer is an input with a later ``t``; an older row than one seen (by ``tau``) is
+replaced by the newest; a lost answer is ``on_access_timeout``.  The agent keeps its last ω.
 
 Outside the paper, a safety layer (``params.min_separation`` > 0, off by default): the agent
-holds while it is closer than β_min to its neighbour, and a neighbour whose process is gone is
-taken to stand still where its radio holds it (its row frozen with ω_j = 0), so that the
-follower stops behind it instead of flying into it.
+holds while closer than β_min to its neighbour, and a gone neighbour is taken to stand where
+its radio holds it (its row frozen with ω_j = 0).
 
 Phases: ``UNMEASURED`` (no target estimate yet: no velocity, no access) -> ``RUNNING``.
 """
@@ -163,21 +160,18 @@ class AgentCore:
 
     # -- poses -------------------------------------------------------------------------
     def on_pose(self, t: float, y: Vec) -> None:
-        """A raw pose y_i(t) as measured (not dead-reckoned): only its noise is learnt here
-        (``agent.core.noise``), for Rule C's dead band (C5').  Optional: a shell with ideal
-        poses (the simulator) need not call it."""
+        """A raw pose y_i(t) [m]: only its noise is learnt, for Rule C's dead band (C5')."""
         self.pose_noise.add(t, y)
 
     @property
     def beta_noise(self) -> float:
-        """σ_β ≈ √2 σ_y / D* [rad]: the white noise of β̂ from this agent's pose noise and its
-        neighbour's, taken to be alike."""
+        """σ_β ≈ √2 σ_y / D* [rad]: β̂'s white noise, the neighbour's pose noise taken alike."""
         return math.sqrt(2.0) * self.pose_noise.std / self.params.d_star
 
     # -- measurements: (9) and (13) -----------------------------------------------------
     def on_measurement(self, t: float, y: Vec, phi: Vec) -> float:
-        """A bearing measurement φ_i(t_{i,k}) at pose y_i(t_{i,k}); returns the next
-        measurement time predicted by (13) under the ideal kinematics (4)."""
+        """A bearing φ_i(t_{i,k}) at pose y_i(t_{i,k}); returns the next measurement time by
+        (13) under the ideal kinematics (4)."""
         self._advance(t)
         self._track(y)
         self.x_hat = target_estimate(y, phi, self.params.d_star)  # (9a)
@@ -190,15 +184,14 @@ class AgentCore:
         return self.next_measurement_time()
 
     def next_measurement_time(self) -> float:
-        """t_{i,k+1} of (13) if the agent moves exactly by (4), (8): φ̂ turns at ω about x̂
-        (never, while the separation guard holds it with ω = 0)."""
+        """t_{i,k+1} of (13) if the agent moves exactly by (4), (8) (never while ω = 0)."""
         if self.omega == 0.0:
             return math.inf
         return self._t_change + (HALF_PI - self._swept) / self.omega
 
     def bearing_due_before_access(self, tau: float) -> bool:
-        """Whether the access at τ = ``tau`` waits for a bearing measured at or after τ first
-        (``params.fresh_bearing``, not the paper; an agent measured at τ already needs none)."""
+        """Whether the access at ``tau`` first waits for a bearing measured at or after it
+        (``params.fresh_bearing``, not the paper)."""
         return self.params.fresh_bearing and not self.t_meas >= tau
 
     def phi_hat(self, y: Vec) -> Vec:
@@ -209,15 +202,10 @@ class AgentCore:
     def velocity(self, y: Vec, hold: float = 0.0, lead: float = 0.0) -> Vec:
         """u_i(t) for the current pose, eq. (8b) [m/s, world frame].
 
-        ``hold`` > 0 [s]: the command will be held that long (a sampled shell).  Then the result
-        is the constant velocity that moves a single integrator exactly where (4) under (8b)
-        would in that time: along the chord of the arc about x̂, instead of the tangent, which
-        would spiral outwards by a factor √(1 + (ωT)²) per hold.  As hold → 0 it is (8b).
-
-        ``lead`` > 0 [s]: the vehicle tracks velocity through a first-order lag of that time
-        constant (a quadrotor's velocity loop) instead of (4).  A lag turns a command rotating
-        at rate ω into a response (1 + iωτ)⁻¹ times it (shrunk and lagging, so the orbit drifts
-        outwards); commanding u + τ du/dt, with du/dt = ω rot(u, π/2) from (10), cancels it.
+        ``hold`` > 0 [s]: the command is held that long; then the velocity along the chord of
+        the arc about x̂ that (4) under (8b) flies in that time (the tangent would spiral out
+        by √(1 + (ωT)²) per hold).  ``lead`` > 0 [s]: the vehicle's first-order velocity lag τ;
+        commanding u + τ du/dt, du/dt = ω rot(u, π/2) from (10), cancels its (1 + iωτ)⁻¹.
         """
         self._track(y)
         u = velocity(self.params.d_star, self.omega, self.phi_hat(y))
@@ -232,22 +220,15 @@ class AgentCore:
         return u
 
     def measurement_due(self, y: Vec) -> bool:
-        """Trigger (13) on the actual pose: φ̂_i has turned by π/2 since the last measurement.
-
-        The angle is the one swept counterclockwise from φ_i(t_{i,k}) to φ̂_i(t), signed in
-        (-π, π] so that a vehicle pushed slightly backwards does not read as 2π - ε.
-        """
+        """Trigger (13) on the actual pose: φ̂_i has turned by π/2 counterclockwise since the
+        last measurement (signed in (-π, π], so a step backwards is not 2π - ε)."""
         self._track(y)
         swept = wrap_pi(heading(self.phi_hat(y)) - heading(self.phi_meas))
         return swept >= HALF_PI
 
     # -- cloud: (8a), (12), rules -------------------------------------------------------
     def initial_row(self, t: float, y: Vec) -> CloudRow:
-        """The row the agent leaves before its first access (the t = 0 snapshot).
-
-        τ_next = t says "my speed may change from now on", so a Rule A neighbour bounds the
-        change from the start.
-        """
+        """The t = 0 row, before the first access; τ_next = t: "my speed may change now"."""
         self._advance(t)
         return CloudRow(self.i, t, self.phi_hat(y), self.omega, t)
 
@@ -292,8 +273,7 @@ class AgentCore:
             omega = angular_speed(p.kappa, p.alpha, held_gap)  # (8a)
             if p.min_separation > 0.0:
                 horizon = self._safe_horizon(t, beta_hat, omega, row)
-            # hold below β_min, or when the gap could close to it within two guard leads (an
-            # access planned one lead early would then be due at once)
+            # hold below β_min, or when the gap could close to it within two guard leads
             guard = beta_hat < p.min_separation or horizon < 2.0 * p.guard_lead
             held = guard or self.vehicle_held
             if held:
@@ -317,8 +297,9 @@ class AgentCore:
         self.tau, self.tau_next = t, tau_next
         upload = CloudRow(self.i, t, phi_hat, self.omega, tau_next)
         held = row is not None and self.omega == 0.0
-        return AccessOutcome(t, beta_hat, self.omega, tau_next, upload, bound, stale, held,
-                             overtaken)
+        return AccessOutcome(
+            t, beta_hat, self.omega, tau_next, upload, bound, stale, held, overtaken
+        )
 
     def on_access_timeout(self, t: float) -> float:
         """The cloud did not answer the access started before ``t``: keep ω, pick a new time."""
@@ -335,17 +316,10 @@ class AgentCore:
         return self.tau_next
 
     def on_neighbour(self, t: float, alive: bool, stopped_at: float | None = None) -> float:
-        """The neighbour left (``alive`` False: its process is gone, or its vehicle no longer
-        gets its commands) or came back; returns τ_next.
-
-        With the separation guard on, a departure freezes the neighbour's row where its vehicle
-        stands (its last row extrapolated to ``stopped_at`` when its radio said when it held
-        the vehicle, else to ``t + neighbour_hold_delay``: the radio holds a vehicle that long
-        after its last command, sent just before the process went; then ω_j = 0) and
-        brings the next access forward to now, so the agent re-plans against a vehicle that
-        stands still.  Only a row the neighbour writes after it left replaces the frozen one:
-        its return alone does not (its vehicle starts from where it was held, not from where
-        its old row extrapolates to).  Without the guard (the paper) nothing changes.
+        """The neighbour left (its process is gone or its vehicle gets no commands) or came
+        back; returns τ_next.  With the separation guard, a departure freezes its row where its
+        vehicle stands (extrapolated to ``stopped_at``, else ``t + neighbour_hold_delay``) and
+        brings the access forward to now; only a row written after it left replaces that row.
         """
         self._advance(t)
         if alive:
@@ -358,12 +332,8 @@ class AgentCore:
         return self.tau_next
 
     def on_vehicle(self, t: float, following: bool) -> float:
-        """The vehicle stopped following the commands (its link is down, its watchdog holds
-        or lands it: ``following`` False) or follows them again; returns τ_next.
-
-        While it does not follow, the agent's rows say ω = 0 (the truth: it stands still), so
-        the neighbour behind does not extrapolate it forward; both changes are uploaded at
-        once (the next access is brought forward to now)."""
+        """The vehicle stopped following the commands or follows them again; returns τ_next.
+        While it does not follow, the rows say ω = 0; either change is uploaded at once."""
         self._advance(t)
         if following == (not self.vehicle_held):
             return self.tau_next
@@ -373,10 +343,8 @@ class AgentCore:
         return self.tau_next
 
     def _safe_horizon(self, t: float, beta_hat: float, omega: float, row: CloudRow) -> float:
-        """How long [s] the agent may fly at ``omega`` before the gap could close to β_min
-        (0 if it is below already): the neighbour keeps ω_j until its announced τ_next_j
-        (Table I; a row only changes at an access) and may stand still from then on (its own
-        guard, or its vehicle held), or from now if τ_next_j has passed."""
+        """How long [s] the agent may fly at ``omega`` before the gap could close to β_min, if
+        the neighbour keeps ω_j until its τ_next_j (Table I) and stands still from then on."""
         room = beta_hat - self.params.min_separation
         if room <= 0.0:
             return 0.0
@@ -387,9 +355,8 @@ class AgentCore:
         return until + (room - closing * until) / omega  # then as if it stood still
 
     def _track(self, y: Vec) -> None:
-        """Add the angle the pose ``y`` swept about x̂ since the last pose tracked (the safety
-        layer only): the shorter way round, since a vehicle moves far less than π between two
-        poses its agent is given (it holds 0.3 s after its last command)."""
+        """Add the angle [rad] the pose ``y`` swept about x̂ since the last one, the shorter way
+        round (the safety layer only)."""
         if self.params.min_separation <= 0.0 or self.phase is not Phase.RUNNING:
             return
         h = heading(self.phi_hat(y))
@@ -412,22 +379,12 @@ class AgentCore:
     ) -> float:
         """β̂ unwrapped across an overtaking (the safety layer, not the paper).
 
-        (12) gives β̂ in [0, 2π).  If the agent flew past its neighbour while it could not reach
-        the cloud (its guard's access was lost), the gap reads 2π − ε and (8a) would speed it
-        on: the ring winds up (docs/FAULTS.md, section 1).  From the last access the gap is
-        known to be about g = β̂_prev + ω_j (t − τ_prev) − Δθ_i, and at least
-        g_lb = β̂_prev + ω_j (min(t, τ_next_j) − τ_prev)⁺ − Δθ_i (the neighbour keeps ω_j until
-        its τ_next_j and may stand from then on; ω_j ≥ 0 always), where Δθ_i is the angle the
-        agent's own poses swept about x̂ since (:meth:`_track`; not ω_i (t − τ_prev): a vehicle
-        its radio held while the agent was cut off did not move).  The reading is
-        taken as the negative gap raw − 2π when the agent could have reached the guard
-        (g_lb < β_min), raw − 2π is nearer g than raw is, and the agent is less than one slot
-        2π/N (at most π/2) past.  The guard then holds the agent (β̂ < 0 < β_min) until its
-        neighbour has passed it again, and the ring keeps its order.
-
-        A running neighbour flies at ω_j ≥ κα, so it passes within (slot + β_min)/(κα); if the
-        reading still says "past" after that, it is not an overtaking (or the neighbour stands
-        for good) and the reading is taken as it is, so that an agent can never wait for ever.
+        Past its neighbour, (12) reads 2π − ε and (8a) would speed the agent on.  From the last
+        access the gap is about g = β̂_prev + ω_j (t − τ_prev) − Δθ_i and at least
+        g_lb = β̂_prev + ω_j (min(t, τ_next_j) − τ_prev)⁺ − Δθ_i, Δθ_i the angle its own poses
+        swept (:meth:`_track`).  The reading is taken as raw − 2π when g_lb < β_min, raw − 2π is
+        nearer g, and the agent is less than a slot 2π/N (≤ π/2) past; the guard then holds it.
+        After (slot + β_min)/(κα), within which a running neighbour passes, raw is taken again.
         """
         if before is None:
             return raw
@@ -447,8 +404,7 @@ class AgentCore:
         return raw
 
     def _held_view(self, row: CloudRow) -> CloudRow:
-        """The row of a gone neighbour as its vehicle stands: extrapolated until its radio
-        held it (:meth:`on_neighbour`), then still."""
+        """A gone neighbour's row extrapolated until its radio held it, then still."""
         if row.omega == 0.0:
             return row
         t_held = max(row.tau, self._t_stopped)

@@ -19,11 +19,8 @@ def bearing_estimate(x_hat: Vec, y: Vec) -> Vec:
 
 
 def angle_estimate(phi_hat_i: Vec, row_j: CloudRow, t: float) -> float:
-    """β̂_{i,k} = ∠(φ̂_i(τ_{i,k}), rot(φ̂_j(τ_{j,h}), ω_{j,h}(τ_{i,k} - τ_{j,h}))), eq. (12).
-
-    ``row_j`` is the neighbour's row (Table I) and ``t`` = τ_{i,k}.  The bearing in the row is
-    the estimate φ̂_j the neighbour uploaded (the cloud holds no true bearings).
-    """
+    """β̂_{i,k} = ∠(φ̂_i(τ_{i,k}), rot(φ̂_j(τ_{j,h}), ω_{j,h}(τ_{i,k} - τ_{j,h}))), eq. (12);
+    ``row_j`` the neighbour's row (Table I), ``t`` = τ_{i,k}."""
     phi_j_now = rot(row_j.phi_hat, row_j.omega * (t - row_j.tau))
     return angle_ccw(phi_hat_i, phi_j_now)
 
@@ -34,12 +31,8 @@ def angular_speed(kappa: float, alpha: float, beta_hat: float) -> float:
 
 
 def velocity(d_star: float, omega: float, phi_hat: Vec) -> Vec:
-    """u_i(t) = D* ω_{i,k} φ̂_i(t)^⊥, eq. (8b) [m/s].
-
-    With φ̂ pointing from the agent to the target, φ̂^⊥ = rot(φ̂, -π/2) is the counterclockwise
-    tangent of the circle about x̂, so agents circle counterclockwise as Section V states (and
-    φ̂ itself turns counterclockwise at ω: the sign of (10) as printed is a slip).
-    """
+    """u_i(t) = D* ω_{i,k} φ̂_i(t)^⊥, eq. (8b) [m/s]: counterclockwise about x̂ (Section V;
+    φ̂ turns counterclockwise at ω, the sign of (10) as printed is a slip)."""
     return scale(d_star * omega, perp(phi_hat))
 
 
@@ -51,15 +44,9 @@ def predict_position(
     max_age: float = 0.5,
 ) -> Vec:
     """Dead-reckon a pose y measured at t_y to time t along the velocity commands sent since
-    [m, m/s, s].  (9a) needs y and φ at the same instant, and (12) needs φ̂ at the access: a
-    mocap pose is some milliseconds old (at 1.8 m/s, 10 ms is 1.8 % of D* = 1 m), and in a
-    gap of the stream several hundred.
-
-    ``commands``: (time sent, u) in time order, starting with the one in force at t_y; each
-    holds until the next.  Integrating them, rather than extrapolating the last one along a
-    straight line, follows the arc the chord-corrected commands (8b) fly: after a 0.4 s gap at
-    1.8 rad/s a straight line ends ~0.25 m outside the circle.  Ages beyond ``max_age`` are not
-    extrapolated further (a stale stream is not trusted)."""
+    [m, m/s, s] ((9a) and (12) need the pose of their instant).  ``commands``: (time sent, u)
+    in time order from the one in force at t_y, each held until the next; ages beyond
+    ``max_age`` are not extrapolated further."""
     t_end = min(t, t_y + max_age)
     if t_end <= t_y or not commands:
         return y
@@ -87,11 +74,8 @@ def back_reckon(
     max_age: float = 0.5,
 ) -> Vec:
     """The position at t <= t_y from a pose y measured at t_y, undoing the velocity commands
-    flown in between [m, m/s, s] (``commands`` as for :func:`predict_position`, starting with
-    the one in force at t or before).  For a bearing measured just before the first pose after
-    a gap in the stream: the pose before the gap, reckoned forward along commands its vehicle
-    may never have flown (its radio held it), can be far off.  Spans beyond ``max_age`` are
-    not undone further."""
+    flown in between [m, m/s, s] (``commands`` from the one in force at t or before); spans
+    beyond ``max_age`` are not undone further."""
     t0 = max(t, t_y - max_age)
     if t0 >= t_y or not commands:
         return y

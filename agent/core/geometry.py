@@ -49,11 +49,6 @@ def perp(u: Vec) -> Vec:
     return (u[1], -u[0])
 
 
-def unit(theta: float) -> Vec:
-    """The unit vector at direction angle θ."""
-    return (math.cos(theta), math.sin(theta))
-
-
 def norm(u: Vec) -> float:
     return math.hypot(u[0], u[1])
 

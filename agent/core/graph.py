@@ -1,9 +1,7 @@
 """Graph quantities of the directed ring, eqs. (1)-(3) and (27), computed, not typed in.
 
-Agent i downloads the row of agent j = i % N + 1, so information flows along the edge (j, i):
-the edge set of the ring is {(i % N + 1, i)}.  The spanning tree takes the edges
-(2, 1), (3, 2), ..., (N, N-1) (root N, a directed path N -> N-1 -> ... -> 1) and leaves the
-cotree edge (1, N).
+Agent i downloads the row of agent j = i % N + 1: the edges are {(i % N + 1, i)}.  The
+spanning tree takes (2, 1), (3, 2), ..., (N, N-1) and leaves the cotree edge (1, N).
 """
 
 from __future__ import annotations

@@ -1,14 +1,8 @@
-"""How noisy an agent's own poses are, from the poses alone (pure: no clock, no I/O).
-
-Rule C's dead band (C5) must sit above the noise of β̂, or the rule never enters it and keeps
-its intervals short (docs/RULES.md, §3 and "Flown").  β̂ (12) is the angle between two
-bearings taken from noisy poses (the agent's now, its neighbour's at its access), so its white
-noise is about √2 σ_y / D* for a pose noise σ_y [m] (the neighbour's taken to be the same).
+"""How noisy an agent's own poses are, from the poses alone, for Rule C's dead band (C5').
 
 σ_y is estimated from the residual of each pose against the straight line through its two
-neighbours in time: for white noise of std σ on each axis the residual has variance
-σ² (1 + a² + b²), a and b the interpolation weights (3/2 σ² at a uniform rate), while the
-motion on the circle adds only its curvature, ω² D* Δt² / 2 ≈ 0.15 mm at 100 Hz and 1.8 rad/s.
+neighbours in time: for white noise of std σ per axis it has variance σ² (1 + a² + b²), a and
+b the interpolation weights; the circle's curvature adds only ω² D* Δt² / 2.
 """
 
 from __future__ import annotations

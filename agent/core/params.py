@@ -1,8 +1,6 @@
-"""Parameters of the controller: gains of (8), Rule A's constants, and the policies the paper
-leaves open (minimum dwell, what to do with no row or no answer).
-
-Every field is plain data; validation of untrusted input happens in the config loader, but the
-constructors check the invariants the core relies on and raise ``ValueError`` naming the field.
+"""Parameters of the controller: gains of (8), the rules' constants, and the policies the paper
+leaves open.  The constructors check the invariants the core relies on (``ValueError`` naming
+the field); untrusted input is validated by the config loader.
 """
 
 from __future__ import annotations
@@ -35,11 +33,9 @@ class RuleAParams:
         sigma0: ς_{i,0}, the same for every agent (23).
         eta0: η_0 ≥ ‖B_T^T β(0)‖ (26); the paper fixes 2.12 for all its runs.
         reading: how eq. (22) is read.  ``"bound"`` (default): the first term is
-            |ω_{i,k} − ω_{j,h}|(t − τ_{i,k}), the error bound the text describes (agent j's speed
-            is ω_{j,h} until τ_{j,h+1}, after which its deviation is covered by the ∫μ_j term).
-            ``"literal"``: the first term is |ω_{i,k}(t − τ_{i,k}) − ω_{j,h}(min{t, τ_{j,h+1}} −
-            τ_{i,k})| exactly as printed, which grows like ω_{i,k}(t − τ_{j,h+1}) after agent j's
-            access and makes the interval shrink with the threshold (see docs/REPRODUCTION.md).
+            |ω_{i,k} − ω_{j,h}|(t − τ_{i,k}), the error bound the text describes.  ``"literal"``:
+            |ω_{i,k}(t − τ_{i,k}) − ω_{j,h}(min{t, τ_{j,h+1}} − τ_{i,k})| as printed, which grows
+            after agent j's access and makes the interval shrink with the threshold.
     """
 
     lambda_sigma: float = 0.68
@@ -57,41 +53,22 @@ class RuleAParams:
 
 @dataclass(frozen=True, slots=True)
 class RuleCParams:
-    """Rule C, eqs. (C1)-(C8) of docs/RULES.md (``agent.core.rule_c``).
-
-    Defaults were chosen on the Section VII-A setting (N = 5, κ = 1, α = 0.5; seeds 0..99) and
-    checked for N = 10, 20 and a 50 ms download age; docs/RULES.md gives the measurements.
+    """Rule C, eqs. (C0)-(C8) of docs/RULES.md (``agent.core.rule_c``).
 
     Attributes:
-        sigma: σ, the relative threshold (C5).  The threshold is σ_N M with
-            σ_N = σ √(κ h_B*), κ h_B* = β*/(α + β*) Rule B's interval at the balanced formation
-            (times κ): an agent at the crest of the disagreement accesses about every σ_N/κ
-            seconds, agents near a node of it less often.  0.59 (σ_N = 0.50 for N = 5).
+        sigma: σ, the relative threshold (C5): the threshold is σ_N M, σ_N = σ √(β*/(α + β*))
+            (the square root of Rule B's balanced interval times κ).
         envelope_decay: c_λ, the forgetting rate of the envelope M (C4) in units of κλ,
-            λ = 1 - cos(2π/N) (the continuous-time decay rate of the slowest mode).  1.8: M
-            forgets faster than the disagreement decays under sampling (≈ 0.6-0.8 κλ), yet
-            slowly enough to bridge the nodes of the disagreement wave.
-        jump: ρ, how far the neighbour's sample is assumed to move at its next access
-            τ_{j,h+1}, in relative thresholds σ_N M (C6).  1.3.
-        jump_floor: ρ_0, the same in the dead band, in units of ς_0 (C6).  1.0: a dead-band hold
-            ends at most 1/(κ ρ_0) after τ_{j,h+1}, so the agent matches the neighbour's new
-            speed at most once it has fully shown in its gap (κ·1/κ = 1).
-        deadband: ε, the dead band ς_0 = ε g β* (C5), as a fraction of the local disagreement
-            scale g β*, g = 2 sin(π/N).  0.0065: the formation settles within ~0.3 % of 2π/N,
-            well inside the 1 % of Section VII-A.  0 disables the dead band (every interval then
-            stays ≤ hold_cap/κ: the convergence theorem of docs/RULES.md applies as stated).
-        min_interval: h_min, the guaranteed lower bound on τ_{i,k+1} - τ_{i,k} [s] (C8).  0.28.
-        hold_cap: h_cap, the longest hold while converging, κ h ≤ h_cap (C8); must be < 1.  0.9.
-        max_interval: h_max, the longest hold in the dead band [s] (C8): the worst-case delay
-            before an agent sees a disturbance of its neighbour.  5.0.
-        noise_band: ν, the dead band is raised to ν σ_N g σ_β when β̂ has a white noise of std
-            σ_β (C5'), which the agent infers from its own poses: the rule then enters its dead
-            band once the formation error is within about ν noise stds, instead of never.
-            8.0.  0 keeps the dead band fixed; on ideal poses (σ_β = 0) it changes nothing.
-        lookahead: ℓ of (C0): the agent holds b_i = (β̂ + η b_j)/(1 + η), η = ℓ η*(N), the gap
-            its hold reaches after η/κ s at the neighbour's held speed (from the row), instead
-            of β̂; η*(N) = ½(√((2 - λ)/λ) - 1) maximises the slowest ring mode's decay rate.
-            1.0.  0 holds β̂, the paper's (8a).
+            λ = 1 - cos(2π/N).
+        jump: ρ, the neighbour's assumed sample change at τ_{j,h+1}, in units of σ_N M (C6).
+        jump_floor: ρ_0, the same in the dead band, in units of ς_0 (C6).
+        deadband: ε, the dead band ς_0 = ε g β*, g = 2 sin(π/N) (C5); 0 disables it.
+        min_interval: h_min, the lower bound on τ_{i,k+1} - τ_{i,k} [s] (C8).
+        hold_cap: h_cap < 1, the longest hold while converging, κ h ≤ h_cap (C8).
+        max_interval: h_max, the longest hold in the dead band [s] (C8).
+        noise_band: ν, the dead band is raised to ν σ_N g σ_β for β̂'s noise std σ_β (C5');
+            0 keeps it fixed.
+        lookahead: ℓ of (C0), η = ℓ η*(N); 0 holds β̂, the paper's (8a).
     """
 
     sigma: float = 0.59
@@ -134,33 +111,24 @@ class ControlParams:
         d_star: desired distance D* [m].
         kappa, alpha: gains κ, α of (8a) [1/s], [rad].
         rule: which cloud-access rule schedules τ_{i,k+1}.
-        min_dwell: the shortest interval between two accesses of one agent [s].  Rule B with
-            β̂ = 0 asks for a zero interval (and the literal inf of (28) is +∞); Rule A under the
-            literal reading of (22) asks for vanishing intervals.  The interval is raised to
-            ``min_dwell`` and the core counts how often that binds.
-        no_row_retry: with no row of the neighbour in the cloud yet (its first access has not
-            happened), the agent keeps its speed and accesses again after this long [s].
-        timeout_policy: a cloud request that got no answer: ``"retry"`` after
-            ``retry_backoff[k]`` (k = consecutive failures, last value repeated), or
-            ``"skip"`` the access and try again one previous interval later.
+        min_dwell: the shortest interval between two accesses of one agent [s]; a shorter one
+            (Rule B at β̂ = 0, Rule A's literal reading) is raised to it, counted.  At N = 20
+            Rule A's shortest interval (about 0.28 ms) is below the 1 ms default, so the
+            default changes Rule A there.
+        no_row_retry: with no row of the neighbour yet, access again after this long [s].
+        timeout_policy: an unanswered cloud request: ``"retry"`` after ``retry_backoff[k]``
+            (k = consecutive failures, last value repeated), or ``"skip"`` to one previous
+            interval later.
         retry_backoff: back-off delays for ``"retry"`` [s].
-        min_separation: β_min [rad], a safety layer outside the paper (0: off, the paper's
-            law): while β̂ < β_min the agent holds (ω = 0), and it accesses again before it
-            could close to β_min if its neighbour stopped at its own next access (the row's
-            τ_next_j; at once if that has passed, or if it is held or gone).  It keeps a
-            follower from flying into a stopped vehicle.
-        guard_lead: the separation guard plans that access this long [s] early: the access
-            itself is late by the agent's scheduling and the download's round trip.
-        neighbour_hold_delay: when the neighbour's process is gone, its vehicle is taken to
-            stand still from this long [s] after the agent learnt it (its radio's watchdog
-            holds a vehicle 0.3 s after its last command).
+        min_separation: β_min [rad], a safety layer outside the paper (0: off): while
+            β̂ < β_min the agent holds (ω = 0), and it accesses again before it could close to
+            β_min if its neighbour stopped at its τ_next_j.
+        guard_lead: the separation guard plans that access this long [s] early.
+        neighbour_hold_delay: a gone neighbour's vehicle stands still from this long [s] after
+            the agent learnt it (its radio's watchdog).
         hold_poll: while holding for ``min_separation``, access again after this long [s].
-        fresh_bearing: measure the bearing at every cloud access, before it (not the paper,
-            which measures only when (13) fires).  Then x̂ (9a) is re-anchored and the row's φ̂
-            is the measured bearing φ_i(τ_{i,k}) itself, not an estimate about a still-wrong
-            x̂: (12) then compares true bearings.  Off the circle this keeps agents from
-            passing their neighbours on the way in (docs/REPRODUCTION.md, "Off the circle the
-            ring can wind"); on the circle it changes nothing but the count of measurements.
+        fresh_bearing: measure the bearing before every cloud access (not the paper), so that
+            x̂ (9a) is re-anchored and the row's φ̂ is a measured bearing.
     """
 
     n: int = 5
@@ -209,10 +177,6 @@ class ControlParams:
         _non_negative("guard_lead", self.guard_lead)
         if not isinstance(self.fresh_bearing, bool):
             raise ValueError(f"fresh_bearing = {self.fresh_bearing!r}: expected true or false")
-
-    @property
-    def neighbour_offset(self) -> int:
-        return 1
 
     def neighbour(self, i: int) -> int:
         """j = i % N + 1: the agent whose row agent i downloads (Remark 1)."""

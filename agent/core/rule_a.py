@@ -194,9 +194,8 @@ def monotone_bracket(  # type: ignore[no-untyped-def]
     """(lo, hi, t0) with f(lo) < 0 ≤ f(hi) for the increasing f of the "bound" reading, and a
     starting point t0 in the bracket for Newton.
 
-    σ's first term alone reaches ς(τ) ≥ ς(t) at τ + ς(τ)/(κ|Δω|), so that is a valid hi.  f is
-    smooth except at τ_{j,h+1}, where the ∫μ term starts: the bracket is cut there, then the
-    crossing after it is probed at τ_{j,h+1} + h with h doubling from ς(τ)/(κ μ_j(τ_{j,h+1})).
+    σ's first term alone reaches ς(τ) at τ + ς(τ)/(κ|Δω|), a valid hi.  The bracket is cut at
+    τ_{j,h+1} (where ∫μ starts), then probed at τ_{j,h+1} + h, h doubling.
     """
     s0 = threshold(k, tau)
     d = abs(omega_i - omega_j)
@@ -231,12 +230,8 @@ def monotone_bracket(  # type: ignore[no-untyped-def]
 
 
 def safeguarded_newton(f, df, lo: float, hi: float, t0: float) -> float:  # type: ignore[no-untyped-def]
-    """Root of an increasing f bracketed by f(lo) < 0 ≤ f(hi).
-
-    Newton steps that leave the bracket become bisections; once Newton's step falls below the
-    tolerance the next probe is placed just across the root so the bracket collapses.  Returns
-    ``hi`` with hi - lo ≤ 2e-15 |hi|: the first t with f(t) ≥ 0 to round-off.
-    """
+    """Root of an increasing f bracketed by f(lo) < 0 ≤ f(hi): Newton steps, bisections when
+    they leave the bracket; returns ``hi``, the first t with f(t) ≥ 0 to round-off."""
     t = t0
     for _ in range(_NEWTON_ITERS):
         tol = _NEWTON_TOL * abs(hi)
@@ -262,8 +257,7 @@ def _lipschitz_bracket(f, tau: float, lip: float) -> tuple[float, float]:  # typ
     ft = f(t)
     while True:
         step = -ft / lip
-        # Accelerate safely: try a doubled step only if f stays negative on the way is not
-        # known, so keep the certified step; guard the floating-point stall near the root.
+        # the certified step, kept above round-off so that it cannot stall near the root
         nxt = t + max(step, 4.0 * abs(t) * _REL_TOL + 1e-300)
         fn = f(nxt)
         if fn >= 0.0:

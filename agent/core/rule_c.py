@@ -34,25 +34,17 @@ from agent.core.params import ControlParams
 
 
 def lookahead_gain(n: int, ell: float) -> float:
-    """η = ℓ η*(N), η*(N) = ½(√((2 - λ)/λ) - 1), λ = 1 - cos(2π/N)  (C0).
-
-    η* maximises the decay rate of the slowest ring mode when every agent holds (C0) and
-    accesses often: that rate is κλ(1 + 2η)/(1 + 2ηλ + 2η²λ) (docs/RULES.md, §3).
-    """
+    """η = ℓ η*(N), η*(N) = ½(√((2 - λ)/λ) - 1), λ = 1 - cos(2π/N)  (C0): η* maximises the
+    slowest ring mode's decay rate κλ(1 + 2η)/(1 + 2ηλ + 2η²λ)."""
     lam = ring_constants(n).lam
     return ell * 0.5 * (math.sqrt((2.0 - lam) / lam) - 1.0)
 
 
-def anticipated_gap(beta_hat: float, omega_j: float, kappa: float, alpha: float,
-                    eta: float) -> float:
-    """(C0): the gap agent i's hold is computed from, b_i = (β̂ + η b_j)/(1 + η) [rad].
-
-    With b_j = ω_{j,h}/κ - α the neighbour's held value (C1), this is where the gap β_i stands
-    after η/κ seconds of the coming hold if both keep their speeds: β_i(τ + s) = β̂ + κ(b_j -
-    b_i)s at s = η/κ.  η = 0 gives b_i = β̂, the paper's (8a).  A neighbour that stands still
-    (ω_{j,h} ≤ 0: held by the separation guard, or stopped) carries no consensus value, and
-    then b_i = β̂ as well.
-    """
+def anticipated_gap(
+    beta_hat: float, omega_j: float, kappa: float, alpha: float, eta: float
+) -> float:
+    """(C0): b_i = (β̂ + η b_j)/(1 + η) [rad], b_j = ω_{j,h}/κ - α (C1): the gap after η/κ s
+    of the coming hold if both keep their speeds; β̂ for η = 0 or a neighbour standing still."""
     if eta <= 0.0 or omega_j <= 0.0:
         return beta_hat
     b_j = omega_j / kappa - alpha  # (C1)
