@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Sequence
+from dataclasses import fields
 from pathlib import Path
 from typing import Final, get_args, get_type_hints
 
@@ -17,27 +18,32 @@ DESCRIPTION = """\
 Serve Table I of the paper (one row per agent: tau, phi_hat, omega, tau_next) for the fleet
 under circumnav/<fleet>, persisted in a SQLite file (WAL; see --durability).
 
-The agents' access channel, their one protocol with the cloud: a RowRequest (read a row) or a
-RowUpload (write the own row) published on circumnav/<fleet>/cloud/req/<i> is answered on
-circumnav/<fleet>/cloud/rep/<i> by a CloudReply with the request's number: the row or NoRow,
-or the WriteAck ("the newest tau wins") once the row is on disk. Agent i reads only its own
-row and its neighbour's (i mod N + 1) and writes only its own. With --access-listen the
-channel is served on a direct link: the cloud also listens there (as a Zenoh router of its
-own) and the agents connect to it, one router hop less. With --secrets as well, that link
-accepts only the agents' credentials (a tls/ ENDPOINT: with the link's own certificate) and
-lets agent i publish only cloud/req/<i> and hear only cloud/rep/<i>. The reply publishers use
-Zenoh's express flag and --qos-priority (zenoh.qos in a deployment's TOML).
-
-For observers (circumnav status, tools): get circumnav/<fleet>/cloud/row/<i> (or row/*)
-returns the stored rows, or NoRow for an agent that has not written yet; nothing writes there.
-
-The process runs as a Zenoh client of the router at --connect (multicast scouting off),
-declares the liveliness token circumnav/<fleet>/alive/cloud/main, publishes its counters on
-circumnav/<fleet>/metrics/cloud/main every --metrics-period seconds, and stops cleanly on
-SIGINT or SIGTERM. On start it serves every row committed to --db by an earlier run.
+Agents: a RowRequest or RowUpload on circumnav/<fleet>/cloud/req/<i> is answered on
+cloud/rep/<i> by a CloudReply (the row or NoRow, or the WriteAck once the row is on disk);
+agent i reads rows i and i mod N + 1 and writes only row i. Observers: get cloud/row/<i>.
+The process publishes its counters on metrics/cloud/main and stops cleanly on SIGINT or
+SIGTERM; on start it serves every row committed to --db by an earlier run.
 """
 
 PRIORITIES: Final = get_args(get_type_hints(QosSection)["priority"])
+ACCESS_HELP: Final = (
+    "serve the agents' access channel on a direct link listening here, repeatable "
+    "(cloud.listen; default: through the router)"
+)
+EXPRESS_HELP: Final = "send each reply at once, unbatched (zenoh.qos.express)"
+PRIORITY_HELP: Final = "Zenoh priority of the replies (zenoh.qos.priority)"
+DURABILITY_HELP: Final = (
+    "process: an acknowledged row survives a SIGKILL of the cloud (WAL, synchronous=NORMAL; "
+    "default); power: also a power cut (fsync per write)"
+)
+SECRETS_HELP: Final = (
+    "the deployment's credentials folder; log in as identity 'cloud' (and secure the "
+    "--access-listen link with it)"
+)
+EPOCH_HELP: Final = (
+    "wall-clock time [s since 1970] of the mission's t = 0: rows of another mission found in "
+    "--db are moved to its rows_archive table before serving; default: no check"
+)
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
@@ -47,78 +53,28 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         description=DESCRIPTION,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("--fleet", required=True, help="fleet name (key prefix circumnav/NAME)")
-    parser.add_argument("--n", type=int, required=True, help="number of agents N (rows 1..N)")
-    parser.add_argument("--db", type=Path, required=True, help="SQLite file of the repository")
-    parser.add_argument(
-        "--connect",
-        action="append",
-        metavar="ENDPOINT",
-        help="Zenoh router endpoint, repeatable (default tcp/127.0.0.1:7447)",
-    )
-    parser.add_argument(
-        "--access-listen",
-        action="append",
-        metavar="ENDPOINT",
-        help="serve the agents' access channel on a direct link listening here, repeatable "
-        "(cloud.listen; default: through the router)",
-    )
+    add = parser.add_argument
+    add("--fleet", required=True, help="fleet name (key prefix circumnav/NAME)")
+    add("--n", type=int, required=True, help="number of agents N (rows 1..N)")
+    add("--db", type=Path, required=True, help="SQLite file of the repository")
+    router = "Zenoh router, repeatable (default tcp/127.0.0.1:7447)"
+    add("--connect", action="append", metavar="ENDPOINT", help=router)
+    add("--access-listen", action="append", metavar="ENDPOINT", help=ACCESS_HELP)
     default = QosSection()
-    parser.add_argument(
-        "--qos-express",
-        action=argparse.BooleanOptionalAction,
-        default=default.express,
-        help="send each reply at once, unbatched (zenoh.qos.express; default on)",
+    express = argparse.BooleanOptionalAction
+    add("--qos-express", action=express, default=default.express, help=EXPRESS_HELP)
+    add("--qos-priority", choices=PRIORITIES, default=default.priority, help=PRIORITY_HELP)
+    add(
+        "--ready-file", type=Path, help="file written once serving (JSON with pid), removed at exit"
     )
-    parser.add_argument(
-        "--qos-priority",
-        choices=PRIORITIES,
-        default=default.priority,
-        help=f"Zenoh priority of the replies (zenoh.qos.priority; default {default.priority})",
-    )
-    parser.add_argument(
-        "--ready-file",
-        type=Path,
-        help="file written once serving (JSON with pid), removed on a clean exit",
-    )
-    parser.add_argument(
-        "--metrics-period", type=float, default=1.0, help="seconds between metrics (default 1)"
-    )
-    parser.add_argument(
-        "--open-timeout",
-        type=float,
-        default=10.0,
-        help="seconds to keep retrying to reach the router (default 10)",
-    )
-    parser.add_argument(
-        "--durability",
-        choices=["process", "power"],
-        default="process",
-        help="process: an acknowledged row survives a SIGKILL of the cloud (WAL, "
-        "synchronous=NORMAL; default); power: also a power cut (fsync per write)",
-    )
-    parser.add_argument(  # security: see deploy/base/security.py
-        "--secrets",
-        type=Path,
-        metavar="DIR",
-        help="the deployment's credentials folder; log in as identity 'cloud' (and secure "
-        "the --access-listen link with it)",
-    )
-    parser.add_argument(
-        "--run-dir",
-        type=Path,
-        help="write metrics/cloud.json (and the rerun "
-        "part with --recording-id) in this run folder at exit",
-    )
-    parser.add_argument("--recording-id", help="rerun recording id shared by the run")
+    add("--metrics-period", type=float, default=1.0, help="seconds between metrics (default 1)")
+    add("--open-timeout", type=float, default=10.0, help="seconds to reach the router (default 10)")
+    add("--durability", choices=["process", "power"], default="process", help=DURABILITY_HELP)
+    add("--secrets", type=Path, metavar="DIR", help=SECRETS_HELP)  # deploy/base/security.py
+    add("--run-dir", type=Path, help="write metrics/cloud.json (and the rerun part) here at exit")
+    add("--recording-id", help="rerun recording id shared by the run")
     zenoh_runtime.add_argument(parser)
-    parser.add_argument(
-        "--epoch",
-        type=float,
-        help="wall-clock time [s since 1970] of the mission's t = 0: rows of another mission "
-        "found in --db are moved to its rows_archive table before serving (a restart within "
-        "the mission keeps its rows); default: no check",
-    )
+    add("--epoch", type=float, help=EPOCH_HELP)
     args = parser.parse_args(argv)
     if args.n < 1:
         parser.error(f"--n must be >= 1, got {args.n}")
@@ -131,19 +87,11 @@ def run(argv: Sequence[str] | None = None) -> int:
     """Entry point: parse ``argv`` and serve."""
     args = parse_args(argv)
     zenoh_runtime.select(args.zenoh_runtime)  # before the first session
+    known = vars(args)  # the options named like a setting, then the others
+    same = {f.name: known[f.name] for f in fields(service.Settings) if f.name in known}
     settings = service.Settings(
-        fleet=args.fleet,
-        n=args.n,
-        db=args.db,
-        ready_file=args.ready_file,
-        metrics_period=args.metrics_period,
-        open_timeout=args.open_timeout,
-        durability=args.durability,
-        run_dir=args.run_dir,
-        recording_id=args.recording_id,
-        access_listen=tuple(args.access_listen or ()),
+        **{**same, "access_listen": tuple(args.access_listen or ())},
         mission=args.epoch,
-        secrets=args.secrets,
         qos=QosSection(express=args.qos_express, priority=args.qos_priority),
     )
     conf = client_config(args.connect or ["tcp/127.0.0.1:7447"], security_of(args, CLOUD))

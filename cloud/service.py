@@ -1,41 +1,15 @@
 """The cloud repository process: Table I behind Zenoh, backed by SQLite.
 
-Two layers:
-
-* :class:`Repository` answers requests given as plain strings and bytes (no Zenoh): the
-  agents' access requests and the observers' row reads.  It validates through
-  :mod:`deploy.base.wire` and :class:`cloud.table.RowTable`, writes through
-  :class:`cloud.store.RowStore`, logs every access and counts every rejection.
-* :class:`Cloud` is the process's shell, one handler per input (an access request, a row
-  query, the metrics tick); :func:`main` opens the sessions around it.  Zenoh's callbacks only
-  enqueue into one :class:`deploy.base.inbox.Inbox`; one loop drains it, hands each input to
-  its handler, commits the rows the batch accepted in one transaction (group commit) and only
-  then sends the batch's replies, in arrival order: nothing is acknowledged, or served,
-  before it is on disk.
-
-Key space (see :mod:`deploy.base.wire`, ``p = prefix(fleet)``):
-
-* subscriber ``{p}/cloud/req/*`` and publishers ``{p}/cloud/rep/{i}``: the agents' access
-  channel, their one protocol with the cloud.  A ``RowRequest`` or ``RowUpload`` on ``req/i``
-  is answered by a ``CloudReply`` on ``rep/i`` with the request's number, once its row is
-  committed.  On ``req/i`` only rows i and i mod N + 1 are served (``ErrorReply("forbidden")``
-  otherwise) and only row i is stored (``WriteAck(..., "key_mismatch")`` otherwise); junk
-  (no request number to answer) is counted and logged.  With ``Settings.access_listen`` the
-  channel is served on a second session, in router mode, listening there: the agents connect
-  to it directly (with the deployment's credentials it checks theirs and enforces its own
-  access control, docs/SECURITY.md); otherwise on the main session, through the router.  The
-  reply publishers are declared with the fleet's ``zenoh.qos`` (:mod:`deploy.base.qos`).
-* queryable ``{p}/cloud/row/*``, read-only, for observers: one reply per agent of the fleet
-  whose row key intersects the query: the stored ``CloudRow``, or ``NoRow(i)``.  A query that
-  names no agent of the fleet gets an ``ErrorReply("bad_agent")`` (reply_err).
-* liveliness token ``{p}/alive/cloud/main``; metrics on ``{p}/metrics/cloud/main``.
+:class:`Repository` answers access requests and row reads given as strings and bytes (no
+Zenoh); :class:`Cloud` is the shell.  Zenoh callbacks only enqueue; one loop drains the inbox,
+commits the batch's accepted rows in one transaction (group commit) and only then sends the
+batch's replies: nothing is acknowledged, or served, before it is on disk.
 """
 
 from __future__ import annotations
 
 import contextlib
 import json
-import os
 import signal
 import sys
 import time
@@ -44,7 +18,6 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
-from types import FrameType
 from typing import Any, Final
 
 import zenoh
@@ -57,40 +30,20 @@ from deploy.base.config import QosSection
 from deploy.base.inbox import Inbox, Item
 from deploy.base.qos import declare_publisher
 from deploy.base.recording import Recording
-from deploy.base.session import direct, open_session
+from deploy.base.session import direct, open_session, write_ready
 from deploy.launch.router import router_config
 
 ROLE: Final = "cloud"
 NAME: Final = "main"
-MAX_BATCH: Final = 64
-"""Inputs handled per group commit at most."""
-MAX_BACKLOG: Final = 4096
-"""Inputs waiting in the inbox beyond which new ones are dropped (and counted)."""
+STOP_SIGNALS: Final = (signal.SIGINT, signal.SIGTERM)
+MAX_BATCH: Final = 64  # inputs per group commit at most
+MAX_BACKLOG: Final = 4096  # inputs waiting beyond which new ones are dropped (and counted)
 
 
 @dataclass(frozen=True, slots=True)
 class Settings:
-    """What one cloud process serves.
-
-    Attributes:
-        fleet: fleet name; keys live under ``circumnav/<fleet>``.
-        n: number of agents N (rows 1..N).
-        db: SQLite file of the repository.
-        ready_file: written (atomically) once serving, removed on a clean exit.
-        metrics_period: interval between metrics publications [s].
-        open_timeout: how long to retry opening the Zenoh session [s].
-        durability: ``"process"`` (survive a SIGKILL) or ``"power"`` (fsync every write).
-        run_dir: where the final counters go (``<run_dir>/metrics/cloud.json``) and the rerun
-            recording part (``<run_dir>/rrd/cloud.rrd``, with ``recording_id``).
-        access_listen: endpoints of the direct link for the agents' access channel (a second
-            session, in router mode); empty: the channel goes through the router.
-        mission: wall-clock time [s] of the mission's t = 0: rows of another mission found in
-            ``db`` are archived before serving (:class:`~cloud.store.RowStore`); None: no check.
-        secrets: the deployment's credentials folder (:mod:`deploy.base.security`): the direct
-            link then checks the agents' credentials and enforces its access control; None:
-            it checks nothing.
-        qos: Zenoh's express / priority of the reply publishers (``zenoh.qos``).
-    """
+    """What one cloud process serves: the options of ``python -m cloud`` (``mission`` is
+    ``--epoch``)."""
 
     fleet: str
     n: int
@@ -107,33 +60,13 @@ class Settings:
     qos: QosSection = field(default_factory=QosSection)
 
 
-@dataclass(frozen=True, slots=True)
-class Reply:
-    """A successful reply ``payload`` on key ``key``."""
-
-    key: str
-    payload: bytes
-
-
-@dataclass(frozen=True, slots=True)
-class ErrorOut:
-    """An error reply (Zenoh ``reply_err``) whose payload is an encoded ``ErrorReply``."""
-
-    payload: bytes
-
-
-def _error(exc: wire.WireError) -> ErrorOut:
-    return ErrorOut(wire.encode(wire.ErrorReply(exc.reason, exc.detail[: wire.STR_MAX])))
+Replies = list[tuple[str, bytes]] | bytes
+"""(key, payload) of each reply to a query, or the payload of one ``reply_err``."""
 
 
 class Repository:
-    """Request handling of the cloud on top of a :class:`RowTable` mirrored in a :class:`RowStore`.
-
-    Args:
-        p: key prefix of the fleet (:func:`deploy.base.wire.prefix`).
-        table: the rows in memory; must hold what ``store`` holds.
-        store: the durable copy; every accepted change is committed before the reply.
-    """
+    """Request handling on a :class:`RowTable` (``p``: key prefix) mirrored in ``store``, where
+    every accepted change is committed before the reply."""
 
     def __init__(self, p: str, table: RowTable, store: RowStore) -> None:
         self._p = p
@@ -143,8 +76,8 @@ class Repository:
         self._counts: Counter[str] = Counter()
         self._commit_max_s = 0.0
         self._pending: dict[int, CloudRow] = {}  # accepted, not yet committed (group commit)
-        self._encoded: dict[int, bytes] = {}  # agent -> its stored row (or NoRow), encoded
-        self._askers: dict[str, int] = {}  # access channel key req/i -> i, for i in 1..N
+        self._encoded: dict[int, bytes] = {}  # agent -> its row (or NoRow), encoded
+        self._askers: dict[str, int] = {}  # key req/i -> i, for i in 1..N
         self._batching = False
         self.keep_committed = False  # keep the committed rows for :meth:`take_committed`
         self._committed: list[CloudRow] = []
@@ -172,24 +105,20 @@ class Repository:
         rows, self._committed = self._committed, []
         return rows
 
-    def read(self, matches: Callable[[str], bool], reader: str | None) -> list[Reply] | ErrorOut:
+    def read(self, matches: Callable[[str], bool], reader: str | None) -> Replies:
         """Rows (or ``NoRow``) of every agent whose row key satisfies ``matches``."""
         who = self._who(reader)
-        replies = []
-        for agent in range(1, self._table.n + 1):
-            key = wire.row_key(self._p, agent)
-            if matches(key):
-                replies.append(Reply(key, self._served(agent, who)))
+        keys = {agent: wire.row_key(self._p, agent) for agent in range(1, self._table.n + 1)}
+        replies = [(key, self._served(a, who)) for a, key in keys.items() if matches(key)]
         if not replies:
-            exc = wire.WireError("bad_agent", f"no agent of 1..{self._table.n} matches")
-            self._reject(who, None, None, exc.reason)
-            return _error(exc)
+            self._reject(who, None, None, "bad_agent")
+            detail = f"no agent of 1..{self._table.n} matches"
+            return wire.encode(wire.ErrorReply("bad_agent", detail))
         return replies
 
     def request(self, key: str, payload: bytes | None) -> tuple[int, bytes] | None:
-        """A request on agent i's access channel (``key`` = ``req/i``): (i, the encoded
-        ``CloudReply`` to publish on ``rep/i``), or None for junk (counted and logged; there is
-        no request number to answer)."""
+        """A request on ``key`` = ``req/i``: (i, the encoded ``CloudReply`` for ``rep/i``), or
+        None for junk (counted and logged)."""
         try:
             asker = self._askers.get(key) or wire.agent_of_key(key, self._request_pattern)
             if asker <= self._table.n:
@@ -204,30 +133,25 @@ class Repository:
 
     def _answer(self, asker: int, msg: wire.RowRequest | wire.RowUpload) -> bytes:
         """The encoded ``CloudReply`` to agent ``asker``'s request ``msg``."""
-        who = f"agent/{asker}"
-        if asker > self._table.n:
-            exc = wire.WireError("bad_agent", f"agent {asker} is not one of 1..{self._table.n}")
-            self._reject(who, asker, None, exc.reason)
-            refusal = wire.ErrorReply(exc.reason, exc.detail)
-            return wire.encode(wire.CloudReply(msg.req, refusal))
-        if isinstance(msg, wire.RowUpload):
+        who, n = f"agent/{asker}", self._table.n
+        if asker > n:
+            refusal = ("bad_agent", asker, f"agent {asker} is not one of 1..{n}")
+        elif isinstance(msg, wire.RowUpload):
             self._counts["acks"] += 1
             ack = wire.encode(self._store_row(asker, msg.row))
             return wire.encode_cloud_reply(msg.req, ack)
-        neighbour = asker % self._table.n + 1
-        if msg.agent not in (asker, neighbour):
-            self._reject(who, msg.agent, None, "forbidden")
-            detail = f"agent {asker} reads only rows {asker} and {neighbour}, not {msg.agent}"
-            refusal = wire.ErrorReply("forbidden", detail)
-            return wire.encode(wire.CloudReply(msg.req, refusal))
-        return wire.encode_cloud_reply(msg.req, self._served(msg.agent, who))
+        elif msg.agent in (asker, asker % n + 1):
+            return wire.encode_cloud_reply(msg.req, self._served(msg.agent, who))
+        else:
+            detail = f"agent {asker} reads only rows {asker} and {asker % n + 1}, not {msg.agent}"
+            refusal = ("forbidden", msg.agent, detail)
+        reason, agent, detail = refusal
+        self._reject(who, agent, None, reason)
+        return wire.encode(wire.CloudReply(msg.req, wire.ErrorReply(reason, detail)))
 
     def counters(self) -> dict[str, wire.MetricValue]:
-        """Counters of the table (``accepted``, ``duplicates``, ``rejected.<reason>``) merged
-        with this layer's: ``reads`` (rows served), ``no_rows``, ``acks`` (``WriteAck``
-        replies to uploads, any verdict), ``rejected.<wire reason>``, ``rejected.forbidden``,
-        ``rejected.key_mismatch``; plus ``rows`` stored and ``commit_ms_max``, the slowest
-        SQLite commit so far [ms]."""
+        """The table's counters merged with this layer's, ``rows`` stored and
+        ``commit_ms_max``, the slowest SQLite commit so far [ms]."""
         out: dict[str, wire.MetricValue] = {"reads": 0, "no_rows": 0, "acks": 0}
         out.update(self._table.counters())
         for name, count in self._counts.items():
@@ -237,8 +161,8 @@ class Repository:
         return out
 
     def _served(self, agent: int, who: str) -> bytes:
-        """The stored row of ``agent`` (1..N) or ``NoRow``, encoded, counted and logged as
-        read by ``who``.  Each row is encoded once, when first served after it was stored."""
+        """The stored row of ``agent`` or ``NoRow``, encoded (once per stored row), counted and
+        logged as read by ``who``."""
         row = self._table.get(agent)
         if row is None:
             self._counts["no_rows"] += 1
@@ -283,9 +207,8 @@ class Repository:
 
 
 class ServiceTimes:
-    """How long requests spend in the cloud: from the Zenoh callback that received one to its
-    reply handed back to Zenoh (inbox, group commit, encoding) [s].  Per metrics window
-    (p50, p99, max, reset by :meth:`snapshot`) and over the whole run (max)."""
+    """Time from a request's Zenoh callback to its reply handed to Zenoh [s], per metrics
+    window (reset by :meth:`snapshot`) and over the whole run."""
 
     KEEP: Final = 100_000  # samples kept per window and per run (beyond: newest dropped)
 
@@ -304,43 +227,34 @@ class ServiceTimes:
 
     def snapshot(self) -> dict[str, wire.MetricValue]:
         """The window's p50, p99 and max [ms], the run's max and count; resets the window."""
-        out = {**_quantiles_ms(self._window), "serve_max_total_ms": 1e3 * self.max_total}
-        self._window = []
-        return {**{k: round(v, 3) for k, v in out.items()}, "served": self.count}
+        out, self._window = _quantiles_ms(self._window), []
+        return {**out, "serve_max_total_ms": round(1e3 * self.max_total, 3), "served": self.count}
 
     def summary(self) -> dict[str, float | int]:
         """The whole run's p50, p99 and max [ms] and count (for ``metrics/cloud.json``)."""
-        out = {k: round(v, 3) for k, v in _quantiles_ms(self._run).items()}
-        return {**out, "served": self.count}
+        return {**_quantiles_ms(self._run), "served": self.count}
 
 
 def _quantiles_ms(samples: list[float]) -> dict[str, float]:
-    w = sorted(samples)
-
-    def ms(q: float) -> float:
-        return 1e3 * w[min(len(w) - 1, int(q * len(w)))] if w else 0.0
-
-    return {"serve_p50_ms": ms(0.5), "serve_p99_ms": ms(0.99), "serve_max_ms": ms(1.0)}
+    """p50, p99 and max of ``samples`` [s], in ms (0 without samples)."""
+    w = sorted(samples) or [0.0]
+    at = {"serve_p50_ms": 0.5, "serve_p99_ms": 0.99, "serve_max_ms": 1.0}
+    return {k: round(1e3 * w[min(len(w) - 1, int(q * len(w)))], 3) for k, q in at.items()}
 
 
 @dataclass(frozen=True, slots=True)
 class Outputs:
-    """Where the shell's messages go: ``reply(i, payload)`` publishes an encoded
-    ``CloudReply`` on ``rep/i`` (False: Zenoh refused it); ``metrics(payload)`` publishes the
-    encoded ``Metrics``."""
+    """``reply(i, payload)`` publishes a ``CloudReply`` on ``rep/i`` (False: Zenoh refused);
+    ``metrics(payload)`` publishes ``Metrics``."""
 
     reply: Callable[[int, bytes], bool]
     metrics: Callable[[bytes], None]
 
 
 class Cloud:
-    """The cloud's shell: the inbox's inputs into the :class:`Repository`, one handler each.
-
-    Inputs are :class:`~deploy.base.inbox.Inbox` items of kind ``"request"`` (a Zenoh sample
-    on ``cloud/req/i``, :meth:`on_request`) and ``"read"`` (a Zenoh query on ``cloud/row/*``,
-    :meth:`on_read`); :meth:`on_tick` publishes the counters every ``metrics_period``; the
-    inbox's stop request ends :meth:`run`.  Each turn serves one batch (:meth:`serve`).
-    """
+    """The cloud's shell: inbox items ``"request"`` (a sample on ``req/i``) and ``"read"`` (a
+    query on ``row/*``) into the :class:`Repository`, one batch per turn; counters every
+    ``metrics_period``."""
 
     def __init__(
         self,
@@ -353,10 +267,7 @@ class Cloud:
     ) -> None:
         self._period = settings.metrics_period
         self._repo, self._store, self._inbox, self._out, self._rec = repo, store, inbox, out, rec
-        self._handlers: dict[str, Callable[[Any, float], None]] = {
-            "request": self.on_request,
-            "read": self.on_read,
-        }
+        self._handlers = {"request": self.on_request, "read": self.on_read}
         self._outbox: list[tuple[Callable[[], bool], float]] = []  # the batch's replies
         self._next_tick = time.monotonic()
         self.served = ServiceTimes()
@@ -374,14 +285,13 @@ class Cloud:
             self.serve(self._inbox.drain(MAX_BATCH))
 
     def serve(self, batch: list[Item]) -> None:
-        """Hand each input of ``batch`` to its handler, commit the rows they accepted in one
-        transaction, then send their replies in arrival order."""
+        """Handle ``batch``, commit its rows in one transaction, then send its replies."""
         if not batch:
             return
         self._repo.begin_batch()
         for kind, item, arrived in batch:
             self._handlers[kind](item, arrived)
-        self._repo.commit()  # before any reply: nothing is acknowledged before it is on disk
+        self._repo.commit()  # before any reply
         outbox, self._outbox = self._outbox, []
         for send, arrived in outbox:
             if not send():
@@ -423,31 +333,23 @@ class Cloud:
         self._rec.send_due(max(row.tau for row in rows))
 
 
-def _answer_query(query: Any, out: list[Reply] | ErrorOut) -> bool:
+def _answer_query(query: Any, out: Replies) -> bool:
     """Send ``out`` to ``query`` and finalise it; False when Zenoh refused."""
     with query:
         try:
-            if isinstance(out, ErrorOut):
-                query.reply_err(out.payload)
+            if isinstance(out, bytes):
+                query.reply_err(out)
             else:
-                for reply in out:
-                    query.reply(reply.key, reply.payload)
+                for key, payload in out:
+                    query.reply(key, payload)
         except zenoh.ZError:
             return False
     return True
 
 
-def _write_ready(path: Path, info: dict[str, Any]) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(info))
-    os.replace(tmp, path)
-
-
 def _archived_note(db: Path, store: RowStore) -> str:
-    when = store.archived_mission
-    if when is None:
-        was = "an earlier mission (not recorded which)"
-    else:
+    when, was = store.archived_mission, "an earlier mission (not recorded which)"
+    if when is not None:
         stamp = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(when))
         was = f"the mission whose t = 0 was {stamp}"
     return (
@@ -464,10 +366,7 @@ def main(conf: zenoh.Config, settings: Settings) -> int:
         settings.ready_file.unlink(missing_ok=True)
     inbox = Inbox(MAX_BACKLOG)
 
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        inbox.request_stop()
-
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    previous = {s: signal.signal(s, lambda *_: inbox.request_stop()) for s in STOP_SIGNALS}
     try:
         with RowStore(
             settings.db, durability=settings.durability, mission=settings.mission
@@ -487,8 +386,9 @@ def main(conf: zenoh.Config, settings: Settings) -> int:
                     service = _serve(session, channel, settings, repo, store, inbox, rec)
             finally:
                 rec.close()
-                _write_final(settings, {**repo.counters(), **service,
-                                        "rows_archived": store.archived})
+                _write_final(
+                    settings, {**repo.counters(), **service, "rows_archived": store.archived}
+                )
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
@@ -506,10 +406,8 @@ def _write_final(settings: Settings, final: dict[str, Any]) -> None:
 
 
 def _open_access(listen: tuple[str, ...], secrets: Path | None = None) -> zenoh.Session:
-    """The direct link's session -- a router of its own listening on ``listen``, connected to
-    nothing, that only the agents' access channel uses -- or a clear exit when it cannot
-    listen there.  ``secrets``: secured as :func:`deploy.base.security.cloud_link_extras` says
-    (the agents' passwords, the link's certificate, :func:`deploy.base.security.link_grants`)."""
+    """The direct link's session: a router of its own listening on ``listen`` for the access
+    channel, secured with ``secrets`` (:mod:`deploy.base.security`); a clear exit on failure."""
     conf = router_config(listen)
     if secrets is not None:
         from deploy.base.security import load_cloud_link_extras
@@ -538,8 +436,7 @@ def _serve(
     inbox: Inbox,
     rec: Recording,
 ) -> dict[str, float | int]:
-    """Declare the cloud's Zenoh entities around a :class:`Cloud`, run it, undeclare them;
-    the run's service times."""
+    """Run a :class:`Cloud` inside its Zenoh entities; the run's service times."""
     p, n = wire.prefix(settings.fleet), settings.n
     replies = [
         declare_publisher(channel, wire.reply_key(p, i), "access", settings.qos)
@@ -563,10 +460,8 @@ def _serve(
         session.declare_queryable(wire.row_key(p, "*"), direct(inbox.sink("read")), complete=True),
     ]
     token = session.liveliness().declare_token(wire.alive_key(p, ROLE, NAME))
-    if settings.ready_file is not None:
-        info = {"pid": os.getpid(), "prefix": p, "rows": repo.counters()["rows"],
-                "access": list(settings.access_listen)}
-        _write_ready(settings.ready_file, info)
+    rows, access = repo.counters()["rows"], list(settings.access_listen)
+    write_ready(settings.ready_file, {"prefix": p, "rows": rows, "access": access})
     cloud.run()
     _undeclare(inputs)
     cloud.serve(inbox.drain(MAX_BACKLOG))  # what arrived before the inputs were undeclared

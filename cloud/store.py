@@ -1,41 +1,24 @@
-"""Durable backend of the cloud repository: one SQLite file.
+"""Durable backend of the cloud repository: one SQLite file in WAL mode.
 
-Durability contract: :meth:`RowStore.put` returns only after its transaction is committed
-in ``journal_mode=WAL``.  ``durability="process"`` (``synchronous=NORMAL``, the default): the
-commit has been written to the WAL file, so an acknowledged row survives a SIGKILL of the cloud
-process (the kernel holds the data) but not a power cut.  ``durability="power"``
-(``synchronous=FULL``): the WAL is also fsync'ed before the acknowledgement, so it survives a
-power cut too, at the price of an fsync per write. Row writes are never deferred.  Access-log
-entries are buffered and written by :meth:`RowStore.flush` (the service flushes every metrics
-period and on exit) or once ``log_batch`` of them wait, in a transaction of their own and never
-on the way to an acknowledgement, so a crash may lose the last period of the log, never an
-acknowledged row.
+A row write returns only once committed: ``durability="process"`` (``synchronous=NORMAL``)
+survives a SIGKILL of the cloud, ``"power"`` (``synchronous=FULL``, an fsync per write) also a
+power cut.  Access-log entries are buffered and written by :meth:`RowStore.flush`, never on the
+way to an acknowledgement: a crash may lose the last period of the log, never an acked row.
 
-Schema::
-
-    rows(agent INTEGER PRIMARY KEY, tau, phi_x, phi_y, omega, tau_next, written_at)
-    access_log(id INTEGER PRIMARY KEY, wall_time, who, what, agent, tau, reason)
-    meta(key TEXT PRIMARY KEY, value)            -- "mission": the rows' mission
-    rows_archive(mission, agent, tau, phi_x, phi_y, omega, tau_next, written_at)
-
-``written_at`` and ``wall_time`` are wall-clock times [s since the Unix epoch]; the other
-columns are those of :class:`agent.core.row.CloudRow`.
-
-Missions. A row's ``tau`` is mission time, so the rows of one mission mean nothing to the next
-(and, newer than anything the next mission writes at first, they would make the cloud refuse
-its every upload as stale). Opened with ``mission`` (the wall-clock time of the mission's
-t = 0), the store keeps the rows when they are that mission's (a restarted cloud serves what
-it acknowledged) and otherwise moves them to ``rows_archive``, tagged with the mission they
-belonged to (NULL: a file from before missions were recorded), in the same transaction that
-records the new mission: nothing is deleted. ``mission=None`` checks nothing.
+Missions: ``tau`` is mission time, so an earlier mission's rows would make every upload of a
+new one stale.  Opened with ``mission`` (wall-clock time of t = 0), the store keeps that
+mission's rows (a restarted cloud serves what it acked) and moves any other to
+``rows_archive`` in the transaction that records the new mission; nothing is deleted.
+Wall-clock columns (``written_at``, ``wall_time``) are in s since the Unix epoch.
 """
 
 from __future__ import annotations
 
 import sqlite3
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
-from types import TracebackType
 from typing import Final, Self
 
 from agent.core.row import CloudRow
@@ -44,36 +27,18 @@ ACCESS_KINDS: Final = frozenset({"read", "write", "reject"})
 
 _SCHEMA: Final = """
 CREATE TABLE IF NOT EXISTS rows (
-    agent INTEGER PRIMARY KEY,
-    tau REAL NOT NULL,
-    phi_x REAL NOT NULL,
-    phi_y REAL NOT NULL,
-    omega REAL NOT NULL,
-    tau_next REAL NOT NULL,
-    written_at REAL NOT NULL
+    agent INTEGER PRIMARY KEY, tau REAL NOT NULL, phi_x REAL NOT NULL, phi_y REAL NOT NULL,
+    omega REAL NOT NULL, tau_next REAL NOT NULL, written_at REAL NOT NULL
 );
 CREATE TABLE IF NOT EXISTS access_log (
-    id INTEGER PRIMARY KEY,
-    wall_time REAL NOT NULL,
-    who TEXT NOT NULL,
+    id INTEGER PRIMARY KEY, wall_time REAL NOT NULL, who TEXT NOT NULL,
     what TEXT NOT NULL CHECK (what IN ('read', 'write', 'reject')),
-    agent INTEGER,
-    tau REAL,
-    reason TEXT NOT NULL
+    agent INTEGER, tau REAL, reason TEXT NOT NULL
 );
-CREATE TABLE IF NOT EXISTS meta (
-    key TEXT PRIMARY KEY,
-    value REAL NOT NULL
-);
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value REAL NOT NULL);
 CREATE TABLE IF NOT EXISTS rows_archive (
-    mission REAL,
-    agent INTEGER NOT NULL,
-    tau REAL NOT NULL,
-    phi_x REAL NOT NULL,
-    phi_y REAL NOT NULL,
-    omega REAL NOT NULL,
-    tau_next REAL NOT NULL,
-    written_at REAL NOT NULL
+    mission REAL, agent INTEGER NOT NULL, tau REAL NOT NULL, phi_x REAL NOT NULL,
+    phi_y REAL NOT NULL, omega REAL NOT NULL, tau_next REAL NOT NULL, written_at REAL NOT NULL
 );
 """
 PAGE_SIZE: Final = 1024
@@ -99,9 +64,7 @@ _LogEntry = tuple[float, str, str, int | None, float | None, str]
 class RowStore:
     """Rows of Table I and the access log in the SQLite file ``path`` (created if missing).
 
-    Use it from one thread at a time (the caller serialises; any thread may); close it, or use
-    it as a context manager, to flush the access log.
-    """
+    Use it from one thread at a time (any thread may); close it to flush the access log."""
 
     def __init__(
         self,
@@ -126,16 +89,14 @@ class RowStore:
             raise
 
     def _open(self, path: str | Path, durability: str, mission: float | None) -> None:
-        # a new file only (SQLite ignores it for an existing one): a commit appends one WAL
-        # frame per changed page, so small pages make a one-row commit small
+        # small pages make a one-row commit small (a new file only)
         self._conn.execute(f"PRAGMA page_size={PAGE_SIZE}")
         mode = self._conn.execute("PRAGMA journal_mode=WAL").fetchone()[0]
         if mode != "wal":
             raise RuntimeError(f"{path}: SQLite refused WAL mode (got {mode!r})")
         sync = "NORMAL" if durability == "process" else "FULL"
         self._conn.execute(f"PRAGMA synchronous={sync}")
-        # the cloud is the file's only user: exclusive locking skips the shared-memory lock
-        # dance on every transaction
+        # the cloud is the file's only user: no shared-memory locking per transaction
         self._conn.execute("PRAGMA locking_mode=EXCLUSIVE")
         self._conn.executescript(_SCHEMA)
         if mission is not None:
@@ -150,8 +111,7 @@ class RowStore:
         stored = self.mission()
         if stored is not None and abs(stored - mission) < MISSION_TOLERANCE_S:
             return  # this mission's rows: a restart serves them
-        self._conn.execute("BEGIN IMMEDIATE")  # one transaction: archive, clear, record
-        try:
+        with self._transaction():  # archive, clear, record
             n = self._conn.execute("SELECT COUNT(*) FROM rows").fetchone()[0]
             if n:
                 self._conn.execute(
@@ -165,11 +125,17 @@ class RowStore:
                 "ON CONFLICT (key) DO UPDATE SET value = excluded.value",
                 (mission,),
             )
+        self.archived, self.archived_mission = n, stored
+
+    @contextmanager
+    def _transaction(self) -> Iterator[None]:
+        self._conn.execute("BEGIN IMMEDIATE")
+        try:
+            yield
         except BaseException:
             self._conn.execute("ROLLBACK")
             raise
         self._conn.execute("COMMIT")
-        self.archived, self.archived_mission = n, stored
 
     def archive(self) -> list[tuple[float | None, CloudRow]]:
         """Every archived row with the mission it belonged to."""
@@ -181,12 +147,7 @@ class RowStore:
     def __enter__(self) -> Self:
         return self
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     def load_all(self) -> dict[int, CloudRow]:
@@ -199,20 +160,15 @@ class RowStore:
         self.put_many([row])
 
     def put_many(self, rows: list[CloudRow]) -> None:
-        """Insert or overwrite several rows in ONE transaction (group commit); returns once it
-        is committed.  Used by the service for the requests that arrived together."""
+        """Insert or overwrite several rows in one transaction (group commit); returns once it
+        is committed."""
         now = time.time()
         values = [(r.agent, r.tau, *r.phi_hat, r.omega, r.tau_next, now) for r in rows]
         if len(values) == 1:  # one statement outside a transaction is a transaction
             self._conn.execute(_UPSERT, values[0])
             return
-        self._conn.execute("BEGIN IMMEDIATE")
-        try:
+        with self._transaction():
             self._conn.executemany(_UPSERT, values)
-        except BaseException:
-            self._conn.execute("ROLLBACK")
-            raise
-        self._conn.execute("COMMIT")
 
     def log_access(
         self, who: str, what: str, agent: int | None, tau: float | None, reason: str
@@ -228,16 +184,11 @@ class RowStore:
         """Write the buffered access log entries."""
         if not self._log:
             return
-        self._conn.execute("BEGIN IMMEDIATE")
-        try:
-            self._write_log()
-        except BaseException:
-            self._conn.execute("ROLLBACK")
-            raise
-        self._conn.execute("COMMIT")
+        with self._transaction():
+            self._conn.executemany(_LOG, self._log)
         self._log.clear()
 
-    def access_log(self) -> list[tuple[float, str, str, int | None, float | None, str]]:
+    def access_log(self) -> list[_LogEntry]:
         """Every flushed access log entry ``(wall_time, who, what, agent, tau, reason)``."""
         cur = self._conn.execute(
             "SELECT wall_time, who, what, agent, tau, reason FROM access_log ORDER BY id"
@@ -250,7 +201,3 @@ class RowStore:
             self.flush()
         finally:
             self._conn.close()
-
-    def _write_log(self) -> None:
-        if self._log:
-            self._conn.executemany(_LOG, self._log)

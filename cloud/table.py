@@ -1,24 +1,11 @@
 """Table I of the paper: the cloud repository, one row per agent (pure: no I/O, no clock).
 
-Whenever agent i accesses the cloud at ``tau_{i,k}`` it uploads the quadruple
-``(tau_{i,k}, phi_hat_i(tau_{i,k}), omega_i(tau_{i,k}), tau_{i,k+1})``, which overwrites row i
-(Section III). Over an unreliable network a row can arrive late, twice or out of order, so
-the table applies these rules, in this order:
-
-=================================================  ======================================
-incoming row                                       verdict
-=================================================  ======================================
-``agent`` not in 1..n                              ``Reject("bad_agent")``
-a non-finite ``tau``, ``phi_hat``, ``omega``,      ``Reject("non_finite")``
-``tau_next``
-no row stored for ``agent``                        ``Accept(changed=True)``
-``tau`` > stored ``tau`` (the newest wins)         ``Accept(changed=True)``
-identical to the stored row (a retried write)      ``Accept(changed=False)``
-``tau`` == stored ``tau`` but different content    ``Reject("conflict")``
-``tau`` < stored ``tau``                           ``Reject("stale")``
-=================================================  ======================================
-
-The shape of ``phi_hat`` (a unit 2-vector) is checked by the wire schema, not here.
+At each access ``tau_{i,k}`` agent i uploads ``(tau_{i,k}, phi_hat_i, omega_i, tau_{i,k+1})``,
+overwriting row i (Section III).  A row can arrive late, twice or out of order, so
+:func:`judge` applies, in order: ``agent`` not in 1..n -> ``bad_agent``; a non-finite value
+-> ``non_finite``; no stored row or a newer ``tau`` -> stored; identical to the stored row ->
+a duplicate (accepted, unchanged); same ``tau``, other content -> ``conflict``; older ``tau``
+-> ``stale``.  The shape of ``phi_hat`` is checked by the wire schema.
 """
 
 from __future__ import annotations
@@ -51,16 +38,11 @@ class Reject:
 Verdict: TypeAlias = Accept | Reject
 
 
-def _finite(row: CloudRow) -> bool:
-    values = (row.tau, *row.phi_hat, row.omega, row.tau_next)
-    return all(math.isfinite(v) for v in values)
-
-
 def judge(n: int, stored: CloudRow | None, row: CloudRow) -> Verdict:
     """Verdict on ``row`` for a fleet of ``n`` agents whose row ``row.agent`` is ``stored``."""
     if type(row.agent) is not int or not 1 <= row.agent <= n:
         return Reject("bad_agent")
-    if not _finite(row):
+    if not all(map(math.isfinite, (row.tau, *row.phi_hat, row.omega, row.tau_next))):
         return Reject("non_finite")
     if stored is None or row.tau > stored.tau:
         return Accept(changed=True)
@@ -72,16 +54,9 @@ def judge(n: int, stored: CloudRow | None, row: CloudRow) -> Verdict:
 
 
 class RowTable:
-    """The repository of a fleet of ``n`` agents, with counters of what it accepted.
-
-    Args:
-        n: number of agents N; rows are indexed 1..n.
-        rows: rows to start from (e.g. loaded from disk), keyed by agent.
-
-    Raises:
-        ValueError: ``n`` < 1, or a starting row that the table would reject or whose key is
-            not its agent (the stored data belong to a different fleet).
-    """
+    """The rows 1..n of a fleet of ``n`` agents, starting from ``rows`` (keyed by agent), with
+    counters of the verdicts.  Raises ValueError for ``n`` < 1 or a starting row that does not
+    fit (another fleet's data)."""
 
     def __init__(self, n: int, rows: Mapping[int, CloudRow] | None = None) -> None:
         if type(n) is not int or n < 1:

@@ -1,13 +1,9 @@
 """One typed configuration for a deployment, read from TOML by every process.
 
-The schema is a tree of frozen dataclasses checked by the generic loader of
-:mod:`deploy.base.typed_config`: unknown keys, wrong types and failed checks raise
-:class:`ConfigError` naming the dotted key, the value and what was expected, e.g.
-``fleet.kappa = -1.0: expected a number > 0``. Checks that span several fields live in a
-class's ``_issues`` method and are reported the same way.
-
-Units: lengths [m] in the world frame (ENU-planar, see the README), times [s], rates [Hz],
-angles [rad].
+A tree of frozen dataclasses checked by :mod:`deploy.base.typed_config`: unknown keys, wrong
+types and failed checks raise :class:`ConfigError` naming the dotted key, the value and what
+was expected; checks spanning several fields are a class's ``_issues``.  Units: lengths [m]
+(world frame), times [s], rates [Hz], angles [rad].
 """
 
 from __future__ import annotations
@@ -62,18 +58,14 @@ class FleetSection:
     kappa: float = setting(0.2, check=(gt(0),))
     alpha: float = setting(0.4, check=(gt(0),))
     rule: Literal["A", "B", "C"] = "B"
-    # shortest interval between two accesses of one agent [s]; it binds where a rule asks
-    # for less: Rule B at β̂ = 0, and Rule A at larger N (at N = 20 its shortest interval is
-    # 0.28 ms, so the default 1 ms changes Rule A there; `circumnav sim compare --suite`)
+    # shortest interval between two accesses of one agent [s] (binds for Rule B at β̂ = 0 and
+    # for Rule A at large N)
     min_dwell_s: float = setting(0.001, check=(gt(0),))
-    # safety layer (not the paper; 0 turns it off): hold while closer to the neighbour than
-    # this fraction of the formation's spacing 2pi/n, and stop behind a gone neighbour
+    # safety layer (not the paper; 0: off): hold while closer to the neighbour than this
+    # fraction of the spacing 2pi/n, and stop behind a gone neighbour
     min_separation: float = setting(0.15, check=(ge(0), lt(1)))
-    # not the paper: measure the bearing at every cloud access, so that the rows carry measured
-    # bearings and an agent cannot pass its neighbour on the way in (docs/REPRODUCTION.md).
-    # "on" (default): every n (without it a ring that winds up forms the star polygon
-    # 2πm/N, not the mission's polygon); "auto": on for an even n only, where a wound ring
-    # puts two vehicles on one point; "off": the paper
+    # not the paper: measure the bearing at every cloud access, so that the rows carry
+    # measured bearings (else a wound ring forms a star polygon); "auto": for an even n only
     fresh_bearing: Literal["auto", "on", "off"] = "on"
 
     @property
@@ -85,8 +77,7 @@ class FleetSection:
     rule_c: Mapping[str, float] = setting(factory=lambda: types.MappingProxyType({}))
 
     def _issues(self) -> Iterator[Issue]:
-        """Rule C's table holds the fields of ``agent.core.params.RuleCParams`` (docs/RULES.md),
-        and the core's own checks apply to the values."""
+        """Rule C's table holds fields of ``agent.core.params.RuleCParams``, checked by it."""
         import dataclasses as dc
 
         from agent.core.params import RuleCParams
@@ -100,11 +91,8 @@ class FleetSection:
                 RuleCParams(**dict(self.rule_c))
             except (TypeError, ValueError) as exc:
                 key = str(exc).split(" ", 1)[0]
-                yield Issue(
-                    key,
-                    self.rule_c.get(key.removeprefix("rule_c."), "?"),
-                    str(exc).split(": ", 1)[-1].removeprefix("expected "),
-                )
+                bad: Any = self.rule_c.get(key.removeprefix("rule_c."), "?")
+                yield Issue(key, bad, str(exc).split(": ", 1)[-1].removeprefix("expected "))
 
 
 @dataclass(frozen=True, slots=True)
@@ -128,9 +116,8 @@ class InitialSection:
 
     def _issues(self) -> Iterator[Issue]:
         if self.radius_max < self.radius_min:
-            yield Issue(
-                "radius_max", self.radius_max, f"a number >= initial.radius_min ({self.radius_min})"
-            )
+            at_least = f"a number >= initial.radius_min ({self.radius_min})"
+            yield Issue("radius_max", self.radius_max, at_least)
 
 
 URI = matches(r"(udpout|udpin):[^:\s]+:\d{1,5}", 'like "udpout:HOST:PORT" or "udpin:HOST:PORT"')
@@ -167,10 +154,7 @@ class VehiclesSection:
     pose_source: Literal["mocap", "telemetry"] = "mocap"
     base_port: int = setting(14540, check=(between(1024, 65535),))
     real: tuple[RealVehicle, ...] = ()
-    # LOCAL_POSITION_NED/s the radios ask each vehicle for (MAV_CMD_SET_MESSAGE_INTERVAL);
-    # 0: 10 when the poses come from the mocap and the radio commands velocities (it then
-    # only watches the link), else the vehicle's own rate (the poses, or the position-mode
-    # goals, follow it)
+    # LOCAL_POSITION_NED/s the radios ask each vehicle for; 0: see local_position_rate
     local_position_hz: float = setting(0.0, check=(ge(0),))
 
     def port(self, agent: int) -> int:
@@ -178,7 +162,9 @@ class VehiclesSection:
         return self.base_port + agent - 1
 
     def local_position_rate(self, radio_mode: str) -> float:
-        """The LOCAL_POSITION_NED rate a radio in ``radio_mode`` asks for (0: none asked)."""
+        """The LOCAL_POSITION_NED rate a radio in ``radio_mode`` asks for: ``local_position_hz``,
+        or by default 10 when it only watches the link (mocap poses, velocity commands), else
+        0 (none asked: the vehicle's own rate)."""
         if self.local_position_hz > 0.0:
             return self.local_position_hz
         if self.pose_source == "mocap" and radio_mode == "velocity":
@@ -211,9 +197,8 @@ TCP_LOCATOR_OR_NONE = matches(
 
 @dataclass(frozen=True, slots=True)
 class TlsSection:
-    """TLS on every Zenoh link (see docs/SECURITY.md): the router then listens on ``tls/`` at
-    the host and port of ``zenoh.router``.  ``mutual``: every client also presents a
-    certificate whose common name is its identity, and the access-control rules check it."""
+    """TLS on every Zenoh link (the router listens on ``tls/`` at ``zenoh.router``'s address);
+    ``mutual``: each client presents a certificate named after its identity."""
 
     enabled: bool = False
     mutual: bool = True
@@ -221,19 +206,19 @@ class TlsSection:
 
 @dataclass(frozen=True, slots=True)
 class QosSection:
-    """Zenoh's own latency controls on the hot paths (poses world -> agents, velocity commands
-    agents -> radios, the agents' access channel): :mod:`deploy.base.qos` declares those
-    publishers with them.  ``express``: a message leaves at once instead of waiting to be
-    batched with others; ``priority``: Zenoh's priority of those publishers
-    (``real_time`` .. ``background``); ``drop_poses``: a pose that meets a congested link is
-    dropped (congestion control DROP: the next pose supersedes it) instead of blocking the
-    world; commands and accesses always block (BLOCK) rather than be lost.  Express needs
-    Zenoh's own thread pools (``zenoh.runtime = "pools"``): with every runtime handed over to
-    one thread (``"single"``), Zenoh 1.10 loses express messages that go through a router."""
+    """Zenoh's latency controls of the hot publishers (poses, commands, the access channel;
+    :mod:`deploy.base.qos`).  ``express``: send at once, unbatched (needs ``zenoh.runtime =
+    "pools"``); ``drop_poses``: a pose meeting a congested link is dropped rather than block
+    the world (commands and accesses always block)."""
 
     express: bool = False
     priority: Literal[
-        "real_time", "interactive_high", "interactive_low", "data_high", "data", "data_low",
+        "real_time",
+        "interactive_high",
+        "interactive_low",
+        "data_high",
+        "data",
+        "data_low",
         "background",
     ] = "interactive_high"
     drop_poses: bool = True
@@ -242,11 +227,9 @@ class QosSection:
 @dataclass(frozen=True, slots=True)
 class ZenohSection:
     router: str = setting("tcp/127.0.0.1:7447", check=(LOCATOR,))
-    tls: TlsSection = field(default_factory=TlsSection)  # security: TLS fields (docs/SECURITY.md)
-    # security: user/password per process identity plus access control (docs/SECURITY.md)
-    auth: Enabled = field(default_factory=Enabled)
-    # Zenoh's threads in every process: "single" = all of Zenoh's work on one thread, "pools" =
-    # Zenoh's own pools; a ZENOH_RUNTIME in the environment wins
+    tls: TlsSection = field(default_factory=TlsSection)
+    auth: Enabled = field(default_factory=Enabled)  # a password per identity, access control
+    # Zenoh's threads: "single" = one thread, "pools" = its own (ZENOH_RUNTIME wins)
     runtime: Literal["single", "pools"] = "single"
     qos: QosSection = field(default_factory=QosSection)
 
@@ -266,8 +249,7 @@ class ZenohSection:
 
 
 def secured_locator(locator: str, tls: bool) -> str:
-    """``locator`` as a deployment listens there: moved from ``tcp/`` to ``tls/`` with
-    ``tls`` (``zenoh.tls.enabled``); "" stays "" (no listener)."""
+    """``locator`` moved from ``tcp/`` to ``tls/`` when ``tls``; "" stays "" (no listener)."""
     if tls and locator.startswith("tcp/"):
         return "tls/" + locator.removeprefix("tcp/")
     return locator
@@ -288,11 +270,8 @@ class RatesSection:
     control_hz: float = setting(50.0, check=(gt(0),))
     telemetry_hz: float = setting(10.0, check=(gt(0),))
     agent_pose_hz: float = setting(0.0, check=(ge(0),))
-    """Poses per second each agent takes from the mocap stream: 0 = every frame
-    (``mocap_hz``); otherwise ``mocap_hz`` / k for a whole k, and the router passes each
-    vehicle's every k-th frame (Zenoh downsampling on its egress, :func:`pose_throttles`), so
-    an agent wakes, and commands, k times less often. Every subscriber through the router
-    sees the thinner stream."""
+    """Poses per second each agent takes: 0 = every frame, else ``mocap_hz`` / k for a whole
+    k (the router's downsampling passes every k-th frame to every subscriber)."""
 
     @property
     def pose_every(self) -> int:
@@ -308,20 +287,16 @@ class RatesSection:
         if self.agent_pose_hz > 0:
             k = self.mocap_hz / self.agent_pose_hz
             if k < 1 or abs(k - round(k)) > 1e-9:
-                yield Issue(
-                    "agent_pose_hz",
-                    self.agent_pose_hz,
-                    f"0 (every frame) or mocap_hz = {self.mocap_hz:g} divided by a whole number",
-                )
+                whole = f"0 (every frame) or mocap_hz = {self.mocap_hz:g} divided by a whole number"
+                yield Issue("agent_pose_hz", self.agent_pose_hz, whole)
                 return
         pose_hz = 1.0 / self.agent_pose_period
         if self.control_hz >= pose_hz:
-            yield Issue(
-                "control_hz",
-                self.control_hz,
+            below = (
                 f"a rate below the agents' poses ({pose_hz:g}/s): the commands' timer covers "
-                "missing poses and would otherwise race the poses",
+                "missing poses and would otherwise race the poses"
             )
+            yield Issue("control_hz", self.control_hz, below)
 
 
 @dataclass(frozen=True, slots=True)
@@ -338,15 +313,12 @@ class CloudSection:
 
     db: str = "cloud.sqlite"
     durability: Literal["process", "power"] = "process"  # survive a SIGKILL / a power cut
-    # where the cloud also listens for its access channel, and the agents connect for it: a
-    # direct agent<->cloud link (no router hop). "" = through the router.
-    # With zenoh.auth or zenoh.tls on, it is secured like the router (docs/SECURITY.md)
+    # the direct agent<->cloud link of the access channel ("": through the router)
     listen: str = setting("tcp/127.0.0.1:7448", check=(TCP_LOCATOR_OR_NONE,))
     request_timeout_s: float = setting(0.25, check=(gt(0),))
     retry_policy: Literal["retry", "skip"] = "retry"
     retry_backoff_s: tuple[float, ...] = setting((0.05, 0.1, 0.2, 0.4, 0.8), each=(gt(0),))
-    # copies of each download and upload sent at once while a cloud request has gone
-    # unanswered within the last loss_memory_s (1: never duplicate); the first answer counts
+    # copies of each request sent at once after one went unanswered within loss_memory_s
     request_copies: int = setting(4, check=(ge(1),))
     loss_memory_s: float = setting(10.0, check=(gt(0),))
 
@@ -357,11 +329,8 @@ class CloudSection:
 
     def _issues(self) -> Iterator[Issue]:
         if self.retry_policy == "retry" and not self.retry_backoff_s:
-            yield Issue(
-                "retry_backoff_s",
-                self.retry_backoff_s,
-                'a non-empty array of numbers > 0 when retry_policy = "retry"',
-            )
+            non_empty = 'a non-empty array of numbers > 0 when retry_policy = "retry"'
+            yield Issue("retry_backoff_s", self.retry_backoff_s, non_empty)
 
 
 @dataclass(frozen=True, slots=True)
@@ -371,35 +340,27 @@ class ClockSection:
     sync: bool = True  # estimate the offset to the world's clock before t = 0
     samples: int = setting(16, check=(ge(1),))  # round trips; the fastest one is used
     max_rtt_s: float = setting(0.02, check=(gt(0),))  # a slower round trip is not trusted
-    # in flight (with sync): one more round trip every resync_s (0: none), the offset slewed
-    # towards the fastest of the recent ones at most slew_rate seconds per second
+    # in flight: a round trip every resync_s (0: none), slewed at most slew_rate s/s
     resync_s: float = setting(2.0, check=(ge(0),))
     slew_rate: float = setting(0.002, check=(gt(0), lt(0.1)))
 
 
 @dataclass(frozen=True, slots=True)
 class SchedSection:
-    """How the relays on every pose's way to its setpoint (the world, the radio bridges) are
-    scheduled (deploy/base/realtime.py)."""
+    """SCHED_FIFO priority of the world and the radio bridges (0: the normal scheduler;
+    :mod:`deploy.base.realtime`)."""
 
-    # SCHED_FIFO priority of the world and the radio bridges, 1..99; 0: the normal scheduler.
-    # Without the right to it (CAP_SYS_NICE) they warn and run under the normal one.
     fifo_priority: int = setting(10, check=(between(0, 99),))
 
 
 @dataclass(frozen=True, slots=True)
 class SimSection:
-    """What ``circumnav sim run`` simulates of this fleet (the processes of ``circumnav up``
-    ignore it); the fleet, its gains and rule, the target and the starts are the sections
-    ``up`` flies.  ``mode``: "planar" starts where ``[initial]`` puts the vehicles (as ``up``
-    does), "circle" on the circle of radius D* with angles drawn from ``initial.seed``
-    (Section VII-A), numbered counterclockwise unless ``unsorted``.  ``horizon_s``: T [s]
-    (absent: ``run.duration_s``).  ``download_age_s``: every download returns the row the
-    cloud held that long before [s].  The start-up convention (docs/REPRODUCTION.md): ``t0``
-    "snapshot" (every agent writes its row before any reads) or "sequential" (the cloud starts
-    empty); ``first_accesses`` at t = 0 "in_turn" (index order, each reading the uploads
-    before it) or "at_once" (all reading the cloud as it was); ``t0_omega``: the ω of the
-    snapshot rows, "alpha" (κα) or "alpha_beta" (κ(α + β_j(0)))."""
+    """What ``circumnav sim run`` simulates (``up`` ignores it).  ``mode``: "planar" starts at
+    ``[initial]``, "circle" on the circle of radius D* (Section VII-A), numbered
+    counterclockwise unless ``unsorted``; ``horizon_s``: T (absent: ``run.duration_s``);
+    ``download_age_s``: downloads return the row held that long before.  Start-up: ``t0``
+    "snapshot" (all rows written before any read) or "sequential"; ``first_accesses`` "in_turn"
+    or "at_once"; ``t0_omega``: the snapshot rows' ω, κα or κ(α + β_j(0))."""
 
     mode: Literal["planar", "circle"] = "planar"
     unsorted: bool = False
@@ -450,9 +411,7 @@ class DeployConfig:
 
     @property
     def cloud_direct(self) -> str:
-        """The endpoint of the direct agent<->cloud link, or "" when the agents' access
-        channel goes through the router: ``cloud.listen``, moved to ``tls/`` when
-        ``zenoh.tls.enabled`` (the link is then secured like the router, docs/SECURITY.md)."""
+        """The direct agent<->cloud link's endpoint (``tls/`` with TLS), "" without one."""
         return secured_locator(self.cloud.listen, self.zenoh.tls.enabled)
 
     def _issues(self) -> Iterator[Issue]:
@@ -468,88 +427,62 @@ class DeployConfig:
         names: dict[str, int] = {}
         owner: dict[int, int] = {}
         for k, radio in enumerate(self.radios):
+            key, agents = f"radios[{k}]", radio.agents
             if radio.name in names:
-                yield Issue(
-                    f"radios[{k}].name",
-                    radio.name,
-                    f"a name not already used by radios[{names[radio.name]}]",
-                )
+                used = f"a name not already used by radios[{names[radio.name]}]"
+                yield Issue(f"{key}.name", radio.name, used)
             names[radio.name] = k
-            for a in radio.agents:
+            for a in agents:
                 if not 1 <= a <= n:
-                    yield Issue(
-                        f"radios[{k}].agents",
-                        radio.agents,
-                        f"agent ids in 1..fleet.n = {n} (got {a})",
-                    )
+                    yield Issue(f"{key}.agents", agents, f"agent ids in 1..fleet.n = {n} (got {a})")
                 if a in owner:
-                    yield Issue(
-                        f"radios[{k}].agents",
-                        radio.agents,
-                        f"agents not already served by radios[{owner[a]}] (agent {a})",
-                    )
+                    served = f"agents not already served by radios[{owner[a]}] (agent {a})"
+                    yield Issue(f"{key}.agents", agents, served)
                 owner[a] = k
         missing = [a for a in range(1, n + 1) if a not in owner]
         if missing:
-            yield Issue(
-                "radios",
-                [r.agents for r in self.radios],
-                f"agent lists that partition 1..{n} (no radio serves {missing})",
-            )
+            partition = f"agent lists that partition 1..{n} (no radio serves {missing})"
+            yield Issue("radios", [r.agents for r in self.radios], partition)
 
     def _vehicle_issues(self, n: int) -> Iterator[Issue]:
         seen: dict[int, int] = {}
         for k, real in enumerate(self.vehicles.real):
+            key = f"vehicles.real[{k}].agent"
             if real.agent > n:
-                yield Issue(
-                    f"vehicles.real[{k}].agent", real.agent, f"an agent id in 1..fleet.n = {n}"
-                )
+                yield Issue(key, real.agent, f"an agent id in 1..fleet.n = {n}")
             if real.agent in seen:
-                yield Issue(
-                    f"vehicles.real[{k}].agent",
-                    real.agent,
-                    f"an agent not already given by vehicles.real[{seen[real.agent]}]",
-                )
+                given = f"an agent not already given by vehicles.real[{seen[real.agent]}]"
+                yield Issue(key, real.agent, given)
             seen[real.agent] = k
 
     def _port_issues(self, n: int) -> Iterator[Issue]:
         """Local UDP/TCP ports (and real-vehicle endpoints) must not collide."""
         base = self.vehicles.base_port
         if base + n - 1 > 65535:
-            yield Issue(
-                "vehicles.base_port",
-                base,
-                f"an integer <= {65536 - n} so that vehicle {n} gets a port <= 65535",
-            )
+            fits = f"an integer <= {65536 - n} so that vehicle {n} gets a port <= 65535"
+            yield Issue("vehicles.base_port", base, fits)
         used: dict[tuple[str, int], str] = {}
 
-        def claim(host: str, port: int, key: str, value: Any, what: str) -> Iterator[Issue]:
-            where = ("local", port) if host in _LOCAL_HOSTS else (host, port)
+        def claim(host: str, port: int, key: str, value: Any, who: str) -> Iterator[Issue]:
+            where, what = ("local" if host in _LOCAL_HOSTS else host, port), f"{who} port {port}"
             if where in used:
                 yield Issue(key, value, f"a port not already used by {used[where]} ({what})")
             used.setdefault(where, what)
 
-        host, port = self.zenoh.router_endpoint
-        yield from claim(host, port, "zenoh.router", self.zenoh.router, f"zenoh.router port {port}")
+        yield from claim(
+            *self.zenoh.router_endpoint, "zenoh.router", self.zenoh.router, "zenoh.router"
+        )
         if self.cloud.listen:
             host, port = _endpoint(self.cloud.listen)
-            yield from claim(
-                host, port, "cloud.listen", self.cloud.listen, f"cloud.listen port {port}"
-            )
+            yield from claim(host, port, "cloud.listen", self.cloud.listen, "cloud.listen")
         real = {r.agent for r in self.vehicles.real}
         for k, r in enumerate(self.vehicles.real):
-            _, rhost, rport = r.endpoint
-            yield from claim(
-                rhost, rport, f"vehicles.real[{k}].uri", r.uri, f"vehicles.real[{k}] port {rport}"
-            )
+            key = f"vehicles.real[{k}]"
+            yield from claim(*r.endpoint[1:], f"{key}.uri", r.uri, key)
         for i in range(1, n + 1):
             if i not in real:
                 yield from claim(
-                    "127.0.0.1",
-                    base + i - 1,
-                    "vehicles.base_port",
-                    base,
-                    f"vehicle {i} port {base + i - 1}",
+                    "127.0.0.1", base + i - 1, "vehicles.base_port", base, f"vehicle {i}"
                 )
 
 

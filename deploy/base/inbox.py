@@ -1,13 +1,10 @@
 """The one inbox type of every process shell: what Zenoh's callbacks and signal handlers hand
 to the process's single loop.
 
-Callbacks only enqueue (they never block and never call Zenoh): :meth:`Inbox.sink` makes one
-for a kind of input.  Each item is ``(kind, item, arrived)``, ``arrived`` the
-``time.perf_counter()`` instant it was enqueued [s].  The loop waits for items or for its next
-deadline with :meth:`Inbox.wait`, or in its own ``select`` beside other sockets (the vehicles'
-MAVLink sockets) on :meth:`Inbox.fileno`, then takes them with :meth:`Inbox.drain`.  Past
-``max_backlog`` waiting items, new ones are dropped and counted (``dropped``); a dropped Zenoh
-query is finalised at once so that its asker is not left waiting for a timeout.
+Callbacks only enqueue ``(kind, item, arrived)`` items (``arrived``: ``time.perf_counter()``
+[s]); the loop waits with :meth:`Inbox.wait` or its own ``select`` on :meth:`Inbox.fileno` and
+takes them with :meth:`Inbox.drain`.  Past ``max_backlog`` items new ones are dropped and
+counted; a dropped Zenoh query is finalised at once so its asker does not wait for a timeout.
 """
 
 from __future__ import annotations
@@ -39,8 +36,7 @@ class Inbox:
 
     def put(self, kind: str, item: Any = None, wake: bool = True) -> bool:
         """Enqueue ``item`` as ``kind``; False (and counted) when the backlog is full.
-        ``wake=False`` leaves a loop that waits undisturbed: it finds the item at its next
-        turn (an input that is only acted on at the loop's next deadline anyway)."""
+        ``wake=False``: the loop finds it at its next turn, undisturbed."""
         if self.items.qsize() >= self.max_backlog:
             with self._lock:
                 self.dropped += 1
@@ -52,7 +48,7 @@ class Inbox:
         return True
 
     def sink(self, kind: str, wake: bool = True) -> Callable[[Any], None]:
-        """A callback for Zenoh (or anyone) that enqueues what it is given as ``kind``."""
+        """A callback that enqueues what it is given as ``kind``."""
 
         def enqueue(item: Any) -> None:
             self.put(kind, item, wake)
@@ -97,7 +93,7 @@ class Inbox:
 
 
 def _finalise(item: Any) -> None:
-    """A Zenoh query that will not be answered is dropped now (its asker sees the end)."""
+    """Drop a Zenoh query that will not be answered now (its asker sees the end)."""
     drop = getattr(item, "drop", None)
     if callable(drop) and hasattr(item, "reply"):
         with contextlib.suppress(Exception):

@@ -53,10 +53,7 @@ class LinksSection:
     mavlink: LinkSection = field(default_factory=LinkSection)
 
     def rng(self, name: str, *stream: int) -> np.random.Generator:
-        """Generator of one instance of link ``name`` (e.g. ``stream = (agent,)``).
-
-        Derived from the link's seed, the link's index in ``LINK_NAMES`` and ``stream``, so
-        links and instances sharing a seed still draw independent numbers.
-        """
+        """Generator of one instance of link ``name`` (e.g. ``stream = (agent,)``), independent
+        of every other link and instance."""
         section: LinkSection = getattr(self, name)
         return link_rng(section.seed, LINK_NAMES.index(name), *stream)

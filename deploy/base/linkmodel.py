@@ -1,32 +1,25 @@
 """Network link model: what our own link layer does to every message on a link.
 
-Pure and seeded: no clocks, sockets or threads. Time is an input (``t_send``, ``now``) in *link
-time* [s], i.e. whatever clock the shell that owns the link uses (virtual in the simulator, wall
-clock in the processes). Every random draw comes from the ``numpy.random.Generator`` passed in,
-so a link's behaviour is a function of ``(config, seed, sequence of send times)``.
+Pure and seeded: time is an input in *link time* [s] (the owning shell's clock) and every draw
+comes from the ``numpy.random.Generator`` passed in.  Per message, in this fixed order:
 
-Per message, in this order (a fixed order keeps runs reproducible):
-
-1. the Gilbert–Elliott chain takes one step (always, even when the message is then dropped
-   by a partition), then
+1. the Gilbert–Elliott chain takes one step (even when a partition then drops the message),
 2. a message sent inside a partition ``t_start <= t_send < t_end`` is dropped,
-3. a message is dropped by the burst channel with the loss probability of the chain's new state,
-4. a message is dropped independently with probability ``loss_p``,
-5. a surviving message gets a delay ``delay_s + jitter``, clipped at 0 (a message is never
-   delivered before it was sent; clipped draws are counted in ``clipped``), and with probability
-   ``reorder_p`` an extra ``reorder_delay_s`` so that later messages overtake it,
-6. with probability ``duplicate_p`` a copy is delivered too, with its own delay draw
-   (``delay_s + jitter``, clipped, no reorder hold-back).
+3. the burst channel drops it with the loss probability of the chain's new state,
+4. it is dropped independently with probability ``loss_p``,
+5. a survivor gets a delay ``delay_s + jitter`` clipped at 0 (counted in ``clipped``), and with
+   probability ``reorder_p`` an extra ``reorder_delay_s`` so that later messages overtake it,
+6. with probability ``duplicate_p`` a copy is delivered too, with its own delay draw.
 
-A feature whose probability (or scale) is zero draws no random numbers; the default
-``LinkModelConfig()`` is a perfect link (zero delay, nothing lost) that draws nothing at all.
+A feature whose probability (or scale) is zero draws nothing; ``LinkModelConfig()`` is a
+perfect link.
 """
 
 from __future__ import annotations
 
 import heapq
 from dataclasses import dataclass, fields
-from typing import Generic, Literal, TypeVar
+from typing import Any, Generic, Literal, TypeVar
 
 import numpy as np
 
@@ -34,31 +27,19 @@ JitterKind = Literal["none", "uniform", "normal", "exponential"]
 JITTER_KINDS: tuple[str, ...] = ("none", "uniform", "normal", "exponential")
 
 T = TypeVar("T")
+_PROBABILITIES = ("loss_p", "duplicate_p", "reorder_p")
+_GE_PROBABILITIES = ("p_good_to_bad", "p_bad_to_good", "loss_in_good", "loss_in_bad")
 
 
 @dataclass(frozen=True, slots=True)
 class LinkModelConfig:
-    """Parameters of one link direction. Defaults give a perfect link.
+    """Parameters of one link direction (times [s]); the defaults give a perfect link.
 
-    Attributes:
-        delay_s: fixed one-way delay [s], >= 0.
-        jitter: distribution of the random delay added to ``delay_s``:
-            ``"none"``; ``"uniform"`` on [-jitter_scale_s, +jitter_scale_s] (zero mean);
-            ``"normal"`` with zero mean and std ``jitter_scale_s``; ``"exponential"`` with mean
-            ``jitter_scale_s`` (one-sided, queueing-like). The sum is clipped at 0.
-        jitter_scale_s: scale of the jitter distribution [s], >= 0.
-        loss_p: independent loss probability per message, in [0, 1].
-        p_good_to_bad: Gilbert–Elliott transition probability good -> bad per message.
-        p_bad_to_good: Gilbert–Elliott transition probability bad -> good per message; with
-            ``loss_in_good = 0`` and ``loss_in_bad = 1`` the mean burst length is
-            ``1 / p_bad_to_good`` messages.
-        loss_in_good: loss probability while the chain is in the good state.
-        loss_in_bad: loss probability while the chain is in the bad state.
-        duplicate_p: probability that a delivered message is delivered twice.
-        reorder_p: probability that a delivered message is held back by ``reorder_delay_s``.
-        reorder_delay_s: extra hold-back of a reordered message [s], >= 0.
-        partitions: intervals ``(t_start, t_end)`` of link time [s], ``t_end > t_start``, during
-            which every message sent is dropped (half-open: ``t_start <= t_send < t_end``).
+    ``jitter`` is added to ``delay_s``: ``"uniform"`` on ±``jitter_scale_s``, ``"normal"`` with
+    std ``jitter_scale_s``, ``"exponential"`` with mean ``jitter_scale_s``.  ``p_good_to_bad``,
+    ``p_bad_to_good``: Gilbert–Elliott transitions per message (mean burst ``1 / p_bad_to_good``
+    messages with the default ``loss_in_*``).  ``partitions``: half-open intervals of link time
+    in which every message sent is dropped.
     """
 
     delay_s: float = 0.0
@@ -81,48 +62,28 @@ class LinkModelConfig:
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} = {value!r}: expected a finite number >= 0")
-        for name in (
-            "loss_p",
-            "p_good_to_bad",
-            "p_bad_to_good",
-            "loss_in_good",
-            "loss_in_bad",
-            "duplicate_p",
-            "reorder_p",
-        ):
+        for name in (*_PROBABILITIES, *_GE_PROBABILITIES):
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"{name} = {value!r}: expected a probability in [0, 1]")
         for t_start, t_end in self.partitions:
             if not t_end > t_start:
-                raise ValueError(
-                    f"partitions entry ({t_start!r}, {t_end!r}): expected t_end > t_start"
-                )
+                entry = f"partitions entry ({t_start!r}, {t_end!r})"
+                raise ValueError(f"{entry}: expected t_end > t_start")
 
     @property
     def is_perfect(self) -> bool:
         """True if the link delivers every message once, immediately, in order."""
-        return (
-            self.delay_s == 0.0
-            and (self.jitter == "none" or self.jitter_scale_s == 0.0)
-            and self.loss_p == 0.0
-            and self.p_good_to_bad == 0.0
-            and self.loss_in_good == 0.0
-            and self.duplicate_p == 0.0
-            and self.reorder_p == 0.0
-            and not self.partitions
-        )
+        no_jitter = self.jitter == "none" or self.jitter_scale_s == 0.0
+        no_loss = not any((self.loss_p, self.p_good_to_bad, self.loss_in_good))
+        no_extras = not any((self.duplicate_p, self.reorder_p, self.partitions))
+        return self.delay_s == 0.0 and no_jitter and no_loss and no_extras
 
 
 @dataclass(frozen=True, slots=True)
 class LinkCounters:
-    """Snapshot of a link's counters.
-
-    ``delivered`` counts delivery times returned, duplicates included, so
-    ``delivered == sent - dropped_loss - dropped_burst - dropped_partition + duplicated``.
-    ``delayed`` counts deliveries with a delay > 0; ``total_delay_s`` [s] sums the delays of all
-    deliveries; ``clipped`` counts delay draws that were negative and clipped to 0.
-    """
+    """Snapshot of a link's counters: ``delivered`` includes duplicates, so it equals
+    ``sent - dropped_* + duplicated``; ``total_delay_s`` [s] sums the delays of deliveries."""
 
     sent: int = 0
     delivered: int = 0
@@ -143,23 +104,7 @@ class LinkCounters:
 class LinkModel:
     """One link direction: decides, per message, if and when it is delivered."""
 
-    __slots__ = (
-        "_bad",
-        "_cfg",
-        "_clipped",
-        "_delayed",
-        "_delivered",
-        "_dropped_burst",
-        "_dropped_loss",
-        "_dropped_partition",
-        "_duplicated",
-        "_ge",
-        "_perfect",
-        "_reordered",
-        "_rng",
-        "_sent",
-        "_total_delay",
-    )
+    __slots__ = ("_bad", "_cfg", "_ge", "_n", "_perfect", "_rng")
 
     def __init__(self, config: LinkModelConfig, rng: np.random.Generator) -> None:
         self._cfg = config
@@ -167,67 +112,49 @@ class LinkModel:
         self._perfect = config.is_perfect
         self._ge = config.p_good_to_bad > 0.0 or config.loss_in_good > 0.0
         self._bad = False  # Gilbert–Elliott state; the chain starts in the good state
-        self._sent = self._delivered = self._duplicated = self._reordered = 0
-        self._dropped_loss = self._dropped_burst = self._dropped_partition = 0
-        self._delayed = self._clipped = 0
-        self._total_delay = 0.0
+        self._n: dict[str, Any] = LinkCounters().as_dict()  # the counters, by name
 
     @property
     def config(self) -> LinkModelConfig:
         return self._cfg
 
     @property
-    def in_bad_state(self) -> bool:
-        """Current Gilbert–Elliott state (True = bad)."""
-        return self._bad
-
-    @property
     def counters(self) -> LinkCounters:
         """A frozen snapshot of the counters."""
-        return LinkCounters(
-            sent=self._sent,
-            delivered=self._delivered,
-            dropped_loss=self._dropped_loss,
-            dropped_burst=self._dropped_burst,
-            dropped_partition=self._dropped_partition,
-            duplicated=self._duplicated,
-            reordered=self._reordered,
-            delayed=self._delayed,
-            clipped=self._clipped,
-            total_delay_s=self._total_delay,
-        )
+        return LinkCounters(**self._n)
 
     def transmit(self, t_send: float) -> list[float]:
         """Delivery times [s, link time] of a message sent at ``t_send``, ascending; [] if lost."""
-        self._sent += 1
+        n = self._n
+        n["sent"] += 1
         if self._perfect:
-            self._delivered += 1
+            n["delivered"] += 1
             return [t_send]
         cfg, rng = self._cfg, self._rng
         burst_lost = self._ge_step()
         if any(t0 <= t_send < t1 for t0, t1 in cfg.partitions):
-            self._dropped_partition += 1
+            n["dropped_partition"] += 1
             return []
         if burst_lost:
-            self._dropped_burst += 1
+            n["dropped_burst"] += 1
             return []
         if cfg.loss_p > 0.0 and rng.random() < cfg.loss_p:
-            self._dropped_loss += 1
+            n["dropped_loss"] += 1
             return []
         delay = self._draw_delay()
         if cfg.reorder_p > 0.0 and rng.random() < cfg.reorder_p:
-            self._reordered += 1
+            n["reordered"] += 1
             delay += cfg.reorder_delay_s
         delays = [delay]
         if cfg.duplicate_p > 0.0 and rng.random() < cfg.duplicate_p:
-            self._duplicated += 1
+            n["duplicated"] += 1
             delays.append(self._draw_delay())
             delays.sort()
         for d in delays:
-            self._delivered += 1
-            self._total_delay += d
+            n["delivered"] += 1
+            n["total_delay_s"] += d
             if d > 0.0:
-                self._delayed += 1
+                n["delayed"] += 1
         return [t_send + d for d in delays]
 
     def _ge_step(self) -> bool:
@@ -257,17 +184,14 @@ class LinkModel:
             jitter = float(self._rng.exponential(scale))
         delay = cfg.delay_s + jitter
         if delay < 0.0:
-            self._clipped += 1
+            self._n["clipped"] += 1
             return 0.0
         return delay
 
 
 class DelayLine(Generic[T]):
-    """A link with its queue: items pushed at a send time come out when they are due.
-
-    Deliveries sit in a heap keyed by ``(delivery time, sequence)``; the sequence number grows
-    with every queued copy, so items due at the same time come out in push order.
-    """
+    """A link with its queue: items pushed at a send time come out when they are due, those
+    due at the same time in push order (a heap keyed by ``(time, sequence)``)."""
 
     __slots__ = ("_heap", "_model", "_seq")
 
@@ -305,8 +229,5 @@ class DelayLine(Generic[T]):
 
 
 def link_rng(seed: int, *stream: int) -> np.random.Generator:
-    """Independent generator for one link instance, e.g. ``link_rng(seed, link_index, agent)``.
-
-    Links that share a configured seed still get independent streams.
-    """
+    """Independent generator for one link instance, e.g. ``link_rng(seed, link_index, agent)``."""
     return np.random.default_rng(np.random.SeedSequence((seed, *stream)))

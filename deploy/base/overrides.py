@@ -38,9 +38,8 @@ def apply_override(raw: dict[str, Any], dotted: str, text: str) -> None:
     for part in dotted.split("."):
         m = _SEGMENT.fullmatch(part)
         if m is None:
-            raise ConfigError(
-                f"override {dotted!r}: expected a dotted key like fleet.kappa", dotted
-            )
+            message = f"override {dotted!r}: expected a dotted key like fleet.kappa"
+            raise ConfigError(message, dotted)
         path.append(m.group(1))
         path.extend(int(i) for i in re.findall(r"\[(\d+)\]", m.group(2)))
     node: Any = raw
@@ -54,11 +53,8 @@ def apply_override(raw: dict[str, Any], dotted: str, text: str) -> None:
         else:
             if not isinstance(node, list) or seg >= len(node):
                 size = len(node) if isinstance(node, list) else 0
-                raise ConfigError(
-                    f"override {dotted}: expected an index into {where}, which has {size} "
-                    "entries in the file",
-                    dotted,
-                )
+                index = f"an index into {where}, which has {size} entries in the file"
+                raise ConfigError(f"override {dotted}: expected {index}", dotted)
             node = node[seg]
             where = f"{where}[{seg}]"
     last = path[-1]

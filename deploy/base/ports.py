@@ -15,10 +15,8 @@ def free_port(kind: int = socket.SOCK_STREAM) -> int:
 
 
 def free_udp_block(n: int, avoid: Iterable[int] = ()) -> int:
-    """A base port with n consecutive free UDP ports (vehicle i uses base + i - 1), none of
-    them in ``avoid`` nor bound by a TCP socket: the config refuses a port number used twice
-    on one host, whatever the protocol (a router's TCP port inside the block was a random
-    start-up failure of the fault suite)."""
+    """A base port with n consecutive free UDP ports (vehicle i uses base + i - 1), none in
+    ``avoid`` nor bound by TCP (the config refuses a port number used twice on one host)."""
     avoid = set(avoid)
     for _ in range(200):
         base = free_port(socket.SOCK_DGRAM)
@@ -41,8 +39,7 @@ def free_udp_block(n: int, avoid: Iterable[int] = ()) -> int:
 
 
 class FleetPorts(NamedTuple):
-    """The loopback ports of one fleet: the router's and the cloud's direct link (TCP), and
-    the base of the vehicles' UDP block."""
+    """The router's and the cloud link's TCP ports and the vehicles' UDP base of one fleet."""
 
     router: int
     cloud: int

@@ -1,14 +1,9 @@
-"""Zenoh's own latency controls on the fleet's hot paths, chosen once (``zenoh.qos``).
+"""Zenoh's latency controls on the fleet's hot paths, chosen once (``zenoh.qos``).
 
-Three streams are on every pose's way to its setpoint or on every cloud access: poses (world
--> agents), velocity commands (agents -> radios) and the access channel (agent <-> cloud, both
-directions).  Their publishers are declared here, so every process sets them alike:
-
-* ``express``: each message is sent at once rather than held to be batched with others;
-* ``priority``: Zenoh's priority of those publishers (its queues serve higher ones first, so
-  telemetry, events and metrics, left at Zenoh's default ``data``, never delay them);
-* congestion control: poses ``DROP`` with ``drop_poses`` (a pose superseded by the next one is
-  not worth blocking the world for), commands and accesses ``BLOCK`` (never lost in a queue).
+The publishers of poses, velocity commands and the access channel are declared here, so every
+process sets them alike: ``express``, ``priority`` (above the default ``data`` of telemetry,
+events and metrics), and congestion control ``DROP`` for poses with ``drop_poses`` (the next
+pose supersedes one), ``BLOCK`` for commands and accesses.
 """
 
 from __future__ import annotations

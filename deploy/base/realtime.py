@@ -1,14 +1,8 @@
-"""Real-time scheduling for the processes on every pose's way to its setpoint.
+"""Real-time scheduling for the relays on every pose's way to its setpoint (the world, the
+radio bridges): under ``SCHED_FIFO`` the agents they wake never preempt them mid-frame.
 
-The world (mocap frames out, setpoints in) and the radio bridges (commands in, setpoints
-out) relay the poses and commands of every agent.  Under the normal scheduler each message
-they send wakes an agent that may preempt them, so the rest of a mocap frame, or of a turn's
-setpoints, waits behind the agents it has woken.  Under ``SCHED_FIFO`` they are never
-preempted by an ordinary process, and the agents fill the time they leave.
-
-:func:`apply` is called first thing in a process: the threads started afterwards (Zenoh's)
-inherit the policy.  Without the right (``CAP_SYS_NICE`` or an ``RLIMIT_RTPRIO``) the process
-says so on stderr and runs on under the normal scheduler.
+:func:`apply` is called first thing in a process, so that Zenoh's threads inherit the policy;
+without the right (``CAP_SYS_NICE`` or an ``RLIMIT_RTPRIO``) the process warns and runs on.
 """
 
 from __future__ import annotations
@@ -22,9 +16,8 @@ OTHER: Final = "other"
 
 
 def apply(priority: int, who: str) -> str:
-    """Run the calling thread, and every thread it starts from now on, under ``SCHED_FIFO``
-    at ``priority`` (1..99; 0: leave the scheduler alone).  Returns the policy in effect,
-    :data:`FIFO` or :data:`OTHER`; a refusal is a warning on stderr naming ``who``."""
+    """Run the calling thread and the threads it starts under ``SCHED_FIFO`` at ``priority``
+    (1..99; 0: leave the scheduler alone); the policy in effect.  A refusal is a warning."""
     if priority == 0:
         return OTHER
     try:

@@ -1,29 +1,20 @@
 """One rerun recording per run: every process logs into it under the same recording id and
-saves its own ``<run-dir>/rrd/<name>.rrd`` headless; the launcher merges the files
-(``rerun rrd merge``) into ``recording.rrd``.  Time is the ``mission`` timeline [s].
+saves its own ``<run-dir>/rrd/<name>.rrd`` headless; the launcher merges the files into
+``recording.rrd``.  Time is the ``mission`` timeline [s].
 
-A call into rerun is not cheap where it matters: in a flying fleet of 5 here one ``log`` of a
-point took 0.2-0.4 ms (p50), 2 ms (p99) and up to 42 ms, on the loops that answer the cloud
-and stream setpoints.  So the streams (:meth:`Recording.series`, :meth:`~Recording.point`,
-:meth:`~Recording.note`) are only buffered where they happen; :meth:`Recording.send_due`,
-called by the process when nothing waits on it, sends each buffer in one ``send_columns``
-once it holds :data:`SERIES_BATCH` samples or its oldest is :data:`SERIES_MAX_AGE_S` old
-(~7 us per sample, against ~57 us for ``log`` of one scalar).  The recording holds the same
-rows either way."""
+A rerun ``log`` costs up to milliseconds on loops that answer the cloud and stream setpoints,
+so the streams (:meth:`Recording.series`, ``point``, ``note``) are only buffered where they
+happen and :meth:`Recording.send_due` sends each in one ``send_columns`` once due.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any, Final
 
-SERIES_BATCH: Final = 50
-"""Samples of one stream sent to rerun together (one ``send_columns``)."""
-SERIES_MAX_AGE_S: Final = 1.0
-"""A stream's buffered samples are due once the oldest is this old [s of mission time], even
-short of :data:`SERIES_BATCH`."""
-SERIES_LIMIT: Final = 8 * SERIES_BATCH
-"""A stream this long is sent at once, due or not (a process that never calls
-:meth:`Recording.send_due` stays bounded)."""
+SERIES_BATCH: Final = 50  # samples of one stream sent together (one send_columns)
+SERIES_MAX_AGE_S: Final = 1.0  # ... or once the oldest is this old [s, mission time]
+SERIES_LIMIT: Final = 8 * SERIES_BATCH  # a stream this long is sent at once, due or not
 
 _COLUMNS: Final = {  # stream kind -> the archetype's columns of its values
     "scalar": lambda rr, values: rr.Scalars.columns(scalars=values),
@@ -52,8 +43,8 @@ class Recording:
         return self._rec is not None
 
     def log(self, t: float, path: str, archetype_factory: Any, *args: Any, **kw: Any) -> None:
-        """``log(t, "agents/1", "Points3D", [[x, y, z]])`` at once: archetype named by string so
-        callers never import rerun when recording is off."""
+        """``log(t, "agents/1", "Points3D", [[x, y, z]])`` at once (the archetype by name: callers
+        never import rerun)."""
         if self._rec is None:
             return
         self._rec.set_time("mission", duration=t)
@@ -89,8 +80,7 @@ class Recording:
             self._send(path)
 
     def send_due(self, t: float) -> None:
-        """Send every buffered stream that is due at mission time ``t`` (call it when nothing
-        waits on the process)."""
+        """Send every buffered stream due at mission time ``t`` (when nothing waits)."""
         for path, (_, times, _) in self._streams.items():
             if times and (len(times) >= SERIES_BATCH or t - times[0] >= SERIES_MAX_AGE_S):
                 self._send(path)

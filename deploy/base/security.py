@@ -1,19 +1,11 @@
-"""Per-deployment Zenoh credentials and access control (docs/SECURITY.md).
+"""Per-deployment Zenoh credentials and access control.
 
-Nothing secret is committed: :func:`make_credentials` draws a fresh password for every process
-identity and, with ``zenoh.tls.enabled``, a fresh certificate authority whose private key is
-never written, and leaves them in ``run_dir/secrets/`` (folder 0700, files 0600).
-
-Identities: ``router``, ``cloud``, ``world``, ``radio-<name>``, ``agent-<i>`` and ``observer``
-(the launcher's own session).  With ``zenoh.auth.enabled`` each is a Zenoh usrpwd user;
-with ``zenoh.tls.mutual`` each client also presents a certificate whose common name is its
-identity.  The router then enforces the access-control table of :func:`grants`, default deny.
-The cloud's direct link (``cloud.listen``), a second listener that carries only the agents'
-access channel, is secured the same way: it knows only the agents' passwords, shows its own
-server certificate (``cloud-link``) and enforces :func:`link_grants`, default deny.
-
-The grant table and the ACL document built from it are pure (:func:`grants`,
-:func:`access_control`); the rest writes or reads the secrets folder.
+:func:`make_credentials` draws a fresh password per process identity and, with TLS, a fresh
+certificate authority whose key is never written, into ``run_dir/secrets/`` (0700, files
+0600); nothing secret is committed.  Identities: ``router``, ``cloud``, ``world``,
+``radio-<name>``, ``agent-<i>``, ``observer``.  The router enforces :func:`grants`, the cloud's
+direct link :func:`link_grants` (it knows only the agents), both default deny.  The grant
+tables and the ACL document (:func:`access_control`) are pure.
 """
 
 from __future__ import annotations
@@ -33,8 +25,7 @@ ROUTER: Final = "router"
 CLOUD: Final = "cloud"
 WORLD: Final = "world"
 OBSERVER: Final = "observer"
-CLOUD_LINK: Final = "cloud-link"
-"""The cloud's direct link as a TLS server: its certificate is ``cloud-link.pem``."""
+CLOUD_LINK: Final = "cloud-link"  # the direct link's server certificate: cloud-link.pem
 CERT_DAYS: Final = 30  # validity of the generated certificates [days]
 
 
@@ -62,9 +53,8 @@ def router_locator(cfg: DeployConfig) -> str:
 
 # --------------------------------------------------------------------------- pure: the ACL table
 
-# What each action lets a client do, as Zenoh ACL (message, flow) pairs seen at the router.
-# "discover": learn which subscribers exist, which a declared publisher needs before it sends
-# anything (zenoh 1.x write-side matching); it carries no data.
+# What each action lets a client do, as Zenoh ACL (message, flow) pairs seen at the router;
+# "discover" (no data) lets a declared publisher learn its subscribers before it sends.
 ACTIONS: Final[Mapping[str, tuple[tuple[str, str], ...]]] = {
     "publish": (("put", "ingress"),),
     "subscribe": (("declare_subscriber", "ingress"), ("put", "egress")),
@@ -93,13 +83,10 @@ class Grant:
 def grants(cfg: DeployConfig) -> tuple[Grant, ...]:
     """The access-control table of a deployment; anything not granted is denied.
 
-    Agent i (neighbour j = i mod N + 1) talks to the cloud on its own access channel only
-    (publishes ``cloud/req/i``, hears ``cloud/rep/i``; the cloud serves there rows i and j
-    only, and stores only row i), may query row j, measures only its own bearing, publishes
-    only its own command, telemetry and events, and hears its own vehicle's status and its
-    neighbour's.  Only the world publishes poses and answers bearing queries; only the cloud
-    answers row queries; radios publish only their agents' status (and poses when
-    ``vehicles.pose_source = "telemetry"``); the observer reads.
+    Agent i (neighbour j = i mod N + 1) uses only its own access channel, bearing, clock,
+    command, telemetry and events, and hears its own and j's vehicle status.  Only the world
+    publishes poses (radios too with ``pose_source = "telemetry"``) and answers bearings; only
+    the cloud answers row queries; the observer reads.
     """
     p, n = cfg.key_prefix, cfg.fleet.n
     out = [
@@ -127,9 +114,7 @@ def grants(cfg: DeployConfig) -> tuple[Grant, ...]:
         own = (wire.cmd_key(p, i), wire.telemetry_key(p, i), wire.event_key(p, i))
         out += [
             Grant(who, "publish", (*own, wire.request_key(p, i))),
-            Grant(
-                who, "query", (wire.row_key(p, j), wire.bearing_key(p, i), wire.clock_key(p, i))
-            ),
+            Grant(who, "query", (wire.bearing_key(p, i), wire.clock_key(p, i))),
             Grant(
                 who,
                 "subscribe",
@@ -154,11 +139,8 @@ def grants(cfg: DeployConfig) -> tuple[Grant, ...]:
 
 
 def link_grants(cfg: DeployConfig) -> tuple[Grant, ...]:
-    """The access-control table of the cloud's direct link; anything not granted is denied.
-
-    Only agents connect there, and agent i only publishes its requests (``cloud/req/i``) and
-    hears its replies (``cloud/rep/i``); the cloud's own session is the link's router, which
-    no rule restricts.  Everything else (rows by query, poses, commands) is on the router."""
+    """The access-control table of the cloud's direct link: agent i only publishes its
+    requests and hears its replies (the cloud's session is the link's router)."""
     p = cfg.key_prefix
     out: list[Grant] = []
     for i in range(1, cfg.fleet.n + 1):
@@ -171,15 +153,9 @@ def link_grants(cfg: DeployConfig) -> tuple[Grant, ...]:
     return tuple(out)
 
 
-def access_control(
-    table: Iterable[Grant], by_username: bool, by_cert_name: bool
-) -> dict[str, Any]:
-    """The router's ``access_control`` document for ``table``, default deny.
-
-    Each identity is one subject, matched by its usrpwd user name and/or its certificate
-    common name (both must match when both are on).  Raises ``ValueError`` when neither is on:
-    without client identities there is nothing to check.
-    """
+def access_control(table: Iterable[Grant], by_username: bool, by_cert_name: bool) -> dict[str, Any]:
+    """The router's ``access_control`` document for ``table``, default deny: one subject per
+    identity, matched by user name and/or certificate common name (``ValueError`` if neither)."""
     if not (by_username or by_cert_name):
         raise ValueError("access control needs usernames (zenoh.auth) or client certificates")
     merged: dict[tuple[str, str], list[str]] = {}
@@ -195,24 +171,11 @@ def access_control(
             if not messages:
                 continue
             rule_id = f"{who} {action} {flow}"
-            rules.append(
-                {
-                    "id": rule_id,
-                    "permission": "allow",
-                    "flows": [flow],
-                    "messages": messages,
-                    "key_exprs": list(dict.fromkeys(keys)),
-                }
-            )
+            rule = {"id": rule_id, "permission": "allow", "flows": [flow], "messages": messages}
+            rules.append({**rule, "key_exprs": list(dict.fromkeys(keys))})
             policy.setdefault(who, []).append(rule_id)
-    subjects = []
-    for who in policy:
-        subject: dict[str, Any] = {"id": who}
-        if by_username:
-            subject["usernames"] = [who]
-        if by_cert_name:
-            subject["cert_common_names"] = [who]
-        subjects.append(subject)
+    by = {"usernames": by_username, "cert_common_names": by_cert_name}
+    subjects = [{"id": who, **{k: [who] for k, on in by.items() if on}} for who in policy]
     return {
         "enabled": True,
         "default_permission": "deny",
@@ -253,8 +216,7 @@ class Credentials:
 
     @property
     def cloud_link_file(self) -> Path:
-        """The config inserts (JSON) of the cloud's direct link, see
-        :func:`load_cloud_link_extras`; written only when the deployment has the link."""
+        """The direct link's config inserts (JSON), written only when there is one."""
         return self.dir / "cloud-link.json5"
 
     @property
@@ -292,17 +254,10 @@ def _write_secret(path: Path, data: bytes) -> None:
 
 
 def make_credentials(cfg: DeployConfig, run_dir: Path) -> Credentials:
-    """Generate fresh credentials for every identity of ``cfg`` in ``run_dir/secrets``.
-
-    Writes ``<identity>.password`` per identity and the router's ``usrpwd.txt`` (with
-    ``zenoh.auth.enabled``); ``ca.pem``, the router's server certificate and, with
-    ``zenoh.tls.mutual``, one client certificate per identity (``<identity>.pem/.key``, CN =
-    identity) with ``zenoh.tls.enabled``; ``router.json5`` (the router's inserts) and
-    ``credentials.json`` (what is enabled, no secret); and, when the deployment has the
-    cloud's direct link, its dictionary (agents only), its server certificate
-    (``cloud-link.pem/.key``, for ``cloud.listen``'s host) and ``cloud-link.json5``.
-    Raises ``ValueError`` when neither auth nor TLS is enabled.
-    """
+    """Fresh credentials for every identity of ``cfg`` in ``run_dir/secrets``: passwords and
+    usrpwd dictionaries (auth), the CA and certificates (TLS), the router's and the direct
+    link's config inserts, and ``credentials.json`` (no secret).  ``ValueError`` when neither
+    auth nor TLS is enabled."""
     z = cfg.zenoh
     if not (z.auth.enabled or z.tls.enabled):
         raise ValueError("make_credentials: neither zenoh.auth nor zenoh.tls is enabled")
@@ -330,12 +285,8 @@ def make_credentials(cfg: DeployConfig, run_dir: Path) -> Credentials:
         link_host = cfg.cloud.listen_endpoint[0] if cfg.cloud.listen_endpoint else None
         for name, data in issue_certificates(host, clients, link_host).items():
             _write_secret(d / name, data)
-    manifest = {
-        "identities": list(creds.identities),
-        "auth": creds.auth,
-        "tls": creds.tls,
-        "mutual": creds.mutual,
-    }
+    flags = {"auth": creds.auth, "tls": creds.tls, "mutual": creds.mutual}
+    manifest = {"identities": list(creds.identities), **flags}
     _write_secret(d / MANIFEST, json.dumps(manifest, indent=2).encode())
     extras = router_config_extras(cfg, creds)
     _write_secret(creds.router_file, json.dumps(extras, indent=1).encode())
@@ -371,8 +322,7 @@ def client_extras(creds: Credentials, identity: str) -> dict[str, Any]:
 
 
 def router_config_extras(cfg: DeployConfig, creds: Credentials) -> dict[str, Any]:
-    """Config inserts (json5 path -> value) for the router: the usrpwd dictionary, the TLS
-    server certificate (and client-certificate checks), and the access-control rules."""
+    """Config inserts (json5 path -> value) for the router: usrpwd, TLS and access control."""
     out: dict[str, Any] = {}
     if creds.auth:
         out["transport/auth/usrpwd/user"] = ROUTER
@@ -382,12 +332,9 @@ def router_config_extras(cfg: DeployConfig, creds: Credentials) -> dict[str, Any
     return out
 
 
-def _listener_extras(
-    creds: Credentials, server: str, table: tuple[Grant, ...]
-) -> dict[str, Any]:
-    """What a listener of the deployment shares with the others: TLS with the server
-    certificate ``server`` (and client-certificate checks), and ``table`` as its access
-    control, as far as ``creds`` enables them."""
+def _listener_extras(creds: Credentials, server: str, table: tuple[Grant, ...]) -> dict[str, Any]:
+    """A listener's TLS (server certificate ``server``) and access control (``table``), as far
+    as ``creds`` enables them."""
     out: dict[str, Any] = {}
     if creds.tls:
         tls = "transport/link/tls/"
@@ -401,9 +348,8 @@ def _listener_extras(
 
 
 def cloud_link_extras(cfg: DeployConfig, creds: Credentials) -> dict[str, Any]:
-    """Config inserts (json5 path -> value) for the cloud's direct link, a router-mode
-    session of the cloud: the agents' usrpwd dictionary, its TLS server certificate (and
-    client-certificate checks), and the access-control rules of :func:`link_grants`."""
+    """Config inserts for the cloud's direct link: the agents' usrpwd dictionary, TLS and
+    :func:`link_grants`."""
     out: dict[str, Any] = {}
     if creds.auth:
         out["transport/auth/usrpwd/dictionary_file"] = str(creds.link_dictionary_file)
@@ -418,7 +364,7 @@ def load_cloud_link_extras(secrets_dir: Path) -> dict[str, Any]:
     if not path.exists():
         raise ValueError(
             f"{path} is missing: the credentials in {secrets_dir} were made for a deployment "
-            "without the cloud's direct link (cloud.listen = \"\")"
+            'without the cloud\'s direct link (cloud.listen = "")'
         )
     extras: dict[str, Any] = json.loads(path.read_text())
     return extras
@@ -436,10 +382,9 @@ def load_router_extras(secrets_dir: Path) -> dict[str, Any]:
 def issue_certificates(
     host: str, clients: Iterable[str], link_host: str | None = None
 ) -> dict[str, bytes]:
-    """PEM files of a fresh CA (``ca.pem``; its key is dropped), the router's server
-    certificate for ``host`` (and localhost), with ``link_host`` the cloud's direct link's
-    (``cloud-link``) for that host, and one client certificate per name in ``clients``
-    (CN = name): file name -> bytes.  EC P-256 keys, :data:`CERT_DAYS` days."""
+    """PEM files (name -> bytes) of a fresh CA (its key dropped), the router's server
+    certificate for ``host`` (and localhost), the direct link's for ``link_host``, and a
+    client certificate per name in ``clients`` (CN = name); EC P-256, :data:`CERT_DAYS` days."""
     import datetime
     import ipaddress
 
@@ -454,36 +399,25 @@ def issue_certificates(
     def name(cn: str) -> x509.Name:
         return x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, cn)])
 
-    def key_pem(k: ec.EllipticCurvePrivateKey) -> bytes:
-        return k.private_bytes(
-            serialization.Encoding.PEM,
-            serialization.PrivateFormat.PKCS8,
-            serialization.NoEncryption(),
-        )
+    unused = ("content_commitment", "key_encipherment", "data_encipherment", "key_agreement")
+    off = dict.fromkeys((*unused, "encipher_only", "decipher_only"), False)
 
     def usage(ca: bool) -> x509.KeyUsage:
-        return x509.KeyUsage(
-            digital_signature=True,
-            content_commitment=False,
-            key_encipherment=False,
-            data_encipherment=False,
-            key_agreement=False,
-            key_cert_sign=ca,
-            crl_sign=ca,
-            encipher_only=False,
-            decipher_only=False,
-        )
+        return x509.KeyUsage(digital_signature=True, key_cert_sign=ca, crl_sign=ca, **off)
 
     ca_key = ec.generate_private_key(ec.SECP256R1())
     ca_name = name("circumnav deployment CA")
+
+    def builder(subject: x509.Name, key: ec.EllipticCurvePublicKey) -> x509.CertificateBuilder:
+        b = x509.CertificateBuilder().subject_name(subject).issuer_name(ca_name).public_key(key)
+        return (
+            b.serial_number(x509.random_serial_number())
+            .not_valid_before(start)
+            .not_valid_after(end)
+        )
+
     ca = (
-        x509.CertificateBuilder()
-        .subject_name(ca_name)
-        .issuer_name(ca_name)
-        .public_key(ca_key.public_key())
-        .serial_number(x509.random_serial_number())
-        .not_valid_before(start)
-        .not_valid_after(end)
+        builder(ca_name, ca_key.public_key())
         .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
         .add_extension(usage(True), critical=True)
         .add_extension(x509.SubjectKeyIdentifier.from_public_key(ca_key.public_key()), False)
@@ -495,13 +429,7 @@ def issue_certificates(
         k = ec.generate_private_key(ec.SECP256R1())
         eku = ExtendedKeyUsageOID.CLIENT_AUTH if server is None else ExtendedKeyUsageOID.SERVER_AUTH
         b = (
-            x509.CertificateBuilder()
-            .subject_name(name(cn))
-            .issuer_name(ca_name)
-            .public_key(k.public_key())
-            .serial_number(x509.random_serial_number())
-            .not_valid_before(start)
-            .not_valid_after(end)
+            builder(name(cn), k.public_key())
             .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
             .add_extension(usage(False), critical=True)
             .add_extension(x509.ExtendedKeyUsage([eku]), critical=False)
@@ -519,7 +447,10 @@ def issue_certificates(
             b = b.add_extension(x509.SubjectAlternativeName(sans), critical=False)
         cert = b.sign(ca_key, hashes.SHA256())
         out[f"{cn}.pem"] = cert.public_bytes(serialization.Encoding.PEM)
-        out[f"{cn}.key"] = key_pem(k)
+        pkcs8 = serialization.PrivateFormat.PKCS8
+        out[f"{cn}.key"] = k.private_bytes(
+            serialization.Encoding.PEM, pkcs8, serialization.NoEncryption()
+        )
 
     leaf(ROUTER, server=host)
     if link_host is not None:

@@ -1,7 +1,6 @@
 """What every process of a deployment shares: Zenoh session set-up, the common command-line
-options, the mission clock, and the step from the typed config to the core's parameters and
-starts (``control_params``, ``initial_positions``: the one mapping, used by every process and
-by the simulator's ``circumnav sim run``)."""
+options, the mission clock, and the one mapping from the typed config to the core's
+parameters and starts (also used by the simulator)."""
 
 from __future__ import annotations
 
@@ -11,7 +10,7 @@ import math
 import os
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Final
 
@@ -20,17 +19,15 @@ from deploy.base.config import ConfigError, DeployConfig, load_config, parse_ove
 
 
 def client_config(connect: Sequence[str], security: tuple[Path, str] | None = None) -> Any:
-    """Zenoh client configuration: connect to ``connect``, multicast scouting off.
-
-    ``security``: (secrets folder, identity) -- log in as that identity with the deployment's
-    credentials (:mod:`deploy.base.security`); None: no credentials."""
+    """Zenoh client configuration: connect to ``connect``, multicast scouting off; with
+    ``security`` = (secrets folder, identity), log in as that identity."""
     import zenoh
 
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps("client"))
     conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
     conf.insert_json5("scouting/multicast/enabled", json.dumps(False))
-    if security is not None:  # security: user/password and/or TLS files of one identity
+    if security is not None:
         from deploy.base.security import client_extras, load_credentials
 
         secrets_dir, identity = security
@@ -44,27 +41,19 @@ CLOUD_LINK_RETRY: Final = {
     "period_max_ms": 500,
     "period_increase_factor": 1.5,
 }
-"""How fast a session of the cloud's direct link retries after losing it: a restarted cloud is
-found within 0.5 s instead of after Zenoh's default 1-2-4 s back-off."""
+"""Reconnection of the cloud's direct link: a restarted cloud is found within 0.5 s."""
 
 
-def cloud_link_config(
-    endpoints: Sequence[str], security: tuple[Path, str] | None = None
-) -> Any:
-    """Client configuration of an agent's session on the cloud's direct link (``cloud.listen``):
-    :func:`client_config` (with the same ``security``) and a fast reconnection
-    (:data:`CLOUD_LINK_RETRY`)."""
+def cloud_link_config(endpoints: Sequence[str], security: tuple[Path, str] | None = None) -> Any:
+    """:func:`client_config` for the cloud's direct link, with :data:`CLOUD_LINK_RETRY`."""
     conf = client_config(endpoints, security)
     conf.insert_json5("connect/retry", json.dumps(CLOUD_LINK_RETRY))
     return conf
 
 
 class GcPauses:
-    """How long this process's garbage collector stops it: a pass of generation 2 walks every
-    tracked object (milliseconds for an agent's start-up heap), and the process's Zenoh
-    callbacks and loop wait meanwhile.  :meth:`start` collects and freezes the start-up heap
-    (as the world does; a frozen object is never walked again) and times every later pass
-    with ``gc.callbacks``."""
+    """How long the garbage collector stops this process: :meth:`start` freezes the start-up
+    heap (never walked again) and times every later pass."""
 
     def __init__(self) -> None:
         self.count = [0, 0, 0]
@@ -136,23 +125,17 @@ class MissionClock:
 
 CLOCK_STEP_S: Final = 0.002
 """How far the wall clock may move from a process's monotonic time base before the process
-follows it [s]: far above the drift of an NTP slew (at most 0.5 ms/s, so a re-anchoring
-every few seconds at worst), far below what breaks a fleet.  The wall clock can jump by
-seconds (a suspended virtual machine); a process scheduled on the monotonic clock that did
-not follow would stamp its messages seconds behind every other process's clock."""
+follows it [s]: above an NTP slew's drift, far below what breaks a fleet."""
 
 
 CLOCK_READ_S: Final = 0.0005
-"""The longest a pair of monotonic readings may span the wall-clock reading between them for
-that reading to count [s]: a process preempted between its two clock reads (a 10 ms stall
-is common on a loaded machine) would otherwise see the wall clock "step" by the stall, follow
-it, and follow it back at the next read."""
+"""The longest two monotonic readings may span the wall-clock reading between them for it to
+count [s]: a preemption in between would look like a step."""
 
 
 def read_clocks(wall: Callable[[], float]) -> tuple[float, float] | None:
-    """(monotonic, wall) read as one instant: the wall clock between two monotonic readings,
-    paired with their midpoint, or None when the two monotonic readings are further apart
-    than :data:`CLOCK_READ_S` (the process was preempted in between: no step can be told)."""
+    """(monotonic, wall) read as one instant: the wall clock paired with the midpoint of two
+    monotonic readings, or None when those are over :data:`CLOCK_READ_S` apart."""
     before = time.monotonic()
     wall_now = wall()
     after = time.monotonic()
@@ -162,19 +145,15 @@ def read_clocks(wall: Callable[[], float]) -> tuple[float, float] | None:
 
 
 def clock_step(offset: float, mono_now: float, wall_now: float) -> float:
-    """How far [s] the fleet's (wall-clock) time ``wall_now`` has moved from a process's
-    time base ``mono_now + offset``, or 0 while within :data:`CLOCK_STEP_S`: the amount to
-    add to ``offset`` to follow it."""
+    """How far [s] ``wall_now`` has moved from the time base ``mono_now + offset`` (0 within
+    :data:`CLOCK_STEP_S`): what to add to ``offset`` to follow it."""
     step = wall_now - (mono_now + offset)
     return step if abs(step) > CLOCK_STEP_S else 0.0
 
 
 class FleetClock:
-    """The fleet's mission time (:class:`MissionClock`, the wall clock) read through the
-    monotonic clock, which does not jitter with the wall clock's corrections, re-anchored
-    whenever the two part by more than :data:`CLOCK_STEP_S`. Forward steps are followed at
-    once; after a backward step the time reads earlier (deadlines in it wait).
-    ``steps`` and ``step_max`` count what was followed."""
+    """The mission time read through the monotonic clock (no jitter from wall-clock
+    corrections), re-anchored when the two part by more than :data:`CLOCK_STEP_S`."""
 
     def __init__(self, mission: MissionClock) -> None:
         self.mission = mission
@@ -184,7 +163,7 @@ class FleetClock:
 
     def __call__(self) -> float:
         pair = read_clocks(self.mission.now)
-        if pair is None:  # preempted between the reads: this reading tells no step
+        if pair is None:  # preempted between the reads
             return time.monotonic() + self.offset
         mono, wall_now = pair
         step = clock_step(self.offset, mono, wall_now)
@@ -196,42 +175,19 @@ class FleetClock:
 
 
 def add_common_args(ap: argparse.ArgumentParser) -> None:
-    """--config, --set, --connect, --ready-file, --epoch, --run-dir, --recording-id,
-    --secrets: the same for every role."""
-    ap.add_argument("--config", type=Path, help="deployment TOML (default: embedded default)")
-    ap.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a config key, e.g. --set fleet.kappa=0.3 (repeatable)",
-    )
-    ap.add_argument(
-        "--connect",
-        action="append",
-        metavar="ENDPOINT",
-        help="Zenoh router endpoint (default: zenoh.router of the config)",
-    )
-    ap.add_argument("--ready-file", type=Path, help="written once the process is serving")
-    ap.add_argument(
-        "--epoch", type=float, help="wall-clock time [s since 1970] of mission t = 0 (default: now)"
-    )
-    ap.add_argument(
-        "--run-dir",
-        type=Path,
-        default=Path("."),
-        help="folder for this run's files (logs, recording)",
-    )
-    ap.add_argument(
-        "--recording-id",
-        help="rerun recording id shared by the run's processes (default: no recording)",
-    )
-    ap.add_argument(  # security: see deploy/base/security.py
-        "--secrets",
-        type=Path,
-        metavar="DIR",
-        help="the deployment's credentials folder (run-dir/secrets); default: no credentials",
-    )
+    """The options every role shares."""
+    add = ap.add_argument
+    add("--config", type=Path, help="deployment TOML (default: embedded default)")
+    set_help = "override a config key, e.g. --set fleet.kappa=0.3 (repeatable)"
+    add("--set", action="append", default=[], metavar="KEY=VALUE", help=set_help)
+    connect_help = "Zenoh router endpoint (default: zenoh.router of the config)"
+    add("--connect", action="append", metavar="ENDPOINT", help=connect_help)
+    add("--ready-file", type=Path, help="written once the process is serving")
+    add("--epoch", type=float, help="wall-clock time [s since 1970] of t = 0 (default: now)")
+    add("--run-dir", type=Path, default=Path("."), help="folder for the run's logs and recording")
+    add("--recording-id", help="rerun recording id shared by the run's processes (default: none)")
+    secrets_help = "the deployment's credentials folder (run-dir/secrets); default: none"
+    add("--secrets", type=Path, metavar="DIR", help=secrets_help)
 
 
 def config_from_args(args: argparse.Namespace) -> DeployConfig:
@@ -251,7 +207,7 @@ def config_from_args(args: argparse.Namespace) -> DeployConfig:
 
 
 def connect_of(args: argparse.Namespace, cfg: DeployConfig) -> list[str]:
-    from deploy.base.security import router_locator  # security: tls/ when zenoh.tls.enabled
+    from deploy.base.security import router_locator
 
     return list(args.connect) if args.connect else [router_locator(cfg)]
 
@@ -262,19 +218,15 @@ def security_of(args: argparse.Namespace, identity: str) -> tuple[Path, str] | N
 
 
 def control_params(cfg: DeployConfig) -> ControlParams:
-    """The core's parameters from the typed config (the one mapping, used by every process
-    and by the simulator)."""
+    """The core's parameters from the typed config."""
     f = cfg.fleet
-    ra = f.rule_a
     return ControlParams(
         n=f.n,
         d_star=f.d_star,
         kappa=f.kappa,
         alpha=f.alpha,
         rule=f.rule,
-        rule_a=RuleAParams(
-            lambda_sigma=ra.lambda_sigma, sigma0=ra.sigma0, eta0=ra.eta0, reading=ra.reading
-        ),
+        rule_a=RuleAParams(**asdict(f.rule_a)),
         rule_c=RuleCParams(**dict(f.rule_c)),
         min_dwell=f.min_dwell_s,
         min_separation=f.min_separation * 2.0 * math.pi / f.n,
@@ -285,9 +237,8 @@ def control_params(cfg: DeployConfig) -> ControlParams:
 
 
 def initial_positions(cfg: DeployConfig) -> tuple[tuple[float, float], ...]:
-    """y_i(0) [m; world frame]: explicit ``initial.positions`` or, from ``initial.seed``, the
-    simulator's off-circle draw (radii uniform in [radius_min, radius_max], angles uniform and
-    numbered counterclockwise), so the simulator and the distributed run start alike."""
+    """y_i(0) [m; world frame]: ``initial.positions``, or the simulator's seeded off-circle
+    draw (:func:`~deploy.base.starts.off_circle_positions`)."""
     import numpy as np
 
     from deploy.base.starts import off_circle_positions
@@ -295,19 +246,13 @@ def initial_positions(cfg: DeployConfig) -> tuple[tuple[float, float], ...]:
     ini = cfg.initial
     if ini.positions is not None:
         return tuple((float(x), float(y)) for x, y in ini.positions)
-    return off_circle_positions(
-        np.random.default_rng(ini.seed),
-        (cfg.target.x, cfg.target.y),
-        cfg.fleet.n,
-        ini.radius_min,
-        ini.radius_max,
-    )
+    rng, target = np.random.default_rng(ini.seed), (cfg.target.x, cfg.target.y)
+    return off_circle_positions(rng, target, cfg.fleet.n, ini.radius_min, ini.radius_max)
 
 
 def direct(fn: Any) -> Any:
-    """Wrap a non-blocking callback (it only decodes and enqueues) so that Zenoh calls it on
-    its own thread directly.  zenoh-python's default ``indirect=True`` hands every callback to
-    a Python thread first, a thread switch per message."""
+    """A non-blocking callback that Zenoh calls on its own thread (the default hands every
+    message to a Python thread first)."""
     import zenoh
 
     return zenoh.handlers.Callback(fn, indirect=False)

@@ -1,22 +1,19 @@
 """A typed TOML schema: frozen dataclasses whose fields say what they take, one generic loader
 that checks them, and a writer that turns a loaded tree back into TOML.
 
-A field's Python type says what TOML value it takes (``int``, ``float``, ``str``, ``bool``,
-``Literal[...]``, ``tuple[X, ...]`` arrays, fixed-length ``tuple[float, float]`` pairs, a nested
-dataclass for a table, ``tuple[Dataclass, ...]`` for an array of tables, ``Mapping[str, float]``
-for a free table, ``X | None`` for an optional key), and its metadata (made with
-:func:`setting`) adds value checks. :func:`build` walks the tree: unknown keys, wrong types and
-failed checks raise :class:`ConfigError` naming the dotted key, the value and what was expected,
-e.g. ``fleet.kappa = -1.0: expected a number > 0``. Checks that span several fields live in a
-class's ``_issues`` method (a list of :class:`Issue`) and are reported the same way.
-
-Nothing here knows the deployment's schema; that is :mod:`deploy.base.config`.
+A field's type says what TOML value it takes (scalars, ``Literal``, arrays ``tuple[X, ...]``,
+fixed-length tuples, a nested dataclass for a table, ``tuple[Dataclass, ...]`` for an array of
+tables, ``Mapping[str, float]``, ``X | None``); :func:`setting` adds value checks.  Failures
+raise :class:`ConfigError` naming the dotted key, the value and what was expected, e.g.
+``fleet.kappa = -1.0: expected a number > 0``; a class's ``_issues`` yields cross-field ones.
+The deployment's own schema is :mod:`deploy.base.config`.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 import math
 import re
 import types
@@ -97,9 +94,7 @@ def setting(
 # --------------------------------------------------------------------------- generic loader
 
 
-@functools.cache
-def _hints(cls: type) -> dict[str, Any]:
-    return get_type_hints(cls)
+_hints: Callable[[Any], dict[str, Any]] = functools.cache(get_type_hints)
 
 
 def _strip_optional(tp: Any) -> Any:
@@ -111,12 +106,8 @@ def _strip_optional(tp: Any) -> Any:
 
 def _is_table_array(tp: Any) -> bool:
     args = get_args(tp)
-    return (
-        get_origin(tp) is tuple
-        and len(args) == 2
-        and args[1] is ...
-        and (dataclasses.is_dataclass(args[0]))
-    )
+    is_array = get_origin(tp) is tuple and len(args) == 2 and args[1] is ...
+    return is_array and dataclasses.is_dataclass(args[0])
 
 
 def _noun(tp: Any, plural: bool = False) -> str:
@@ -204,11 +195,8 @@ def build(cls: type[C], raw: Mapping[str, Any], prefix: str = "") -> C:
     fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
     for name, value in raw.items():
         if name not in fields:
-            raise fail(
-                join_key(prefix, name),
-                value,
-                f"a key known in {prefix or 'the top level'}: {', '.join(fields)}",
-            )
+            known = f"a key known in {prefix or 'the top level'}: {', '.join(fields)}"
+            raise fail(join_key(prefix, name), value, known)
     kwargs = {}
     for name, f in fields.items():
         key = join_key(prefix, name)
@@ -226,17 +214,8 @@ def build(cls: type[C], raw: Mapping[str, Any], prefix: str = "") -> C:
 
 
 def _toml_str(s: str) -> str:
-    out = []
-    for ch in s:
-        if ch in '"\\':
-            out.append("\\" + ch)
-        elif ch in "\b\t\n\f\r":
-            out.append({"\b": "\\b", "\t": "\\t", "\n": "\\n", "\f": "\\f", "\r": "\\r"}[ch])
-        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
-            out.append(f"\\u{ord(ch):04X}")
-        else:
-            out.append(ch)
-    return '"' + "".join(out) + '"'
+    """A TOML basic string: JSON's escapes are TOML's, and DEL must be escaped too."""
+    return json.dumps(s, ensure_ascii=False).replace("\x7f", "\\u007F")
 
 
 def _toml_value(v: Any) -> str:

@@ -1,45 +1,31 @@
 """The one wire schema of circumnav: every byte that crosses a process boundary.
 
-This module owns the Zenoh key expressions (as string functions), the message types (defined
-in :mod:`deploy.base.messages` and re-exported here), their msgpack encoding, the schema
-version and the single :class:`WireError`. It imports neither zenoh nor any socket library,
-so it is testable on its own and every process folder can import it.
+This module owns the Zenoh key expressions (as functions), the message types (defined in
+:mod:`deploy.base.messages`, re-exported here), their msgpack encoding, the schema version and
+the single :class:`WireError`.  It imports no zenoh or socket library.
 
-Encoding. A message is a msgpack map ``{"v": SCHEMA_VERSION, "k": kind, <field>: <value>,
-...}`` with exactly the fields of its dataclass. Floats are float64; ``CloudRow.phi_hat`` is a
-2-list. Decoding is strict: unknown or missing fields, wrong types, non-finite floats,
-out-of-range integers, bearings that are not unit vectors and payloads larger than
-:data:`MAX_PAYLOAD` raise :class:`WireError` with a reason code from :data:`REASONS`. What
-:func:`decode` returns is valid, and the core trusts it. :func:`encode` applies the same
-checks, so a process never sends what its peers would reject; a :class:`WireError` from
-:func:`encode` is a bug in the caller.
+A message is a msgpack map ``{"v": SCHEMA_VERSION, "k": kind, <field>: <value>, ...}`` with
+exactly the fields of its dataclass, in their order; floats are float64.  Decoding is strict
+(unknown or missing fields, wrong types, non-finite floats, out-of-range integers, bearings
+that are not unit vectors, payloads over :data:`MAX_PAYLOAD` raise :class:`WireError` with a
+reason from :data:`REASONS`), so the core trusts what :func:`decode` returns.  :func:`encode`
+applies the same checks: a :class:`WireError` from it is a bug in the caller.
 
-Key space (``p = prefix(fleet)`` = ``circumnav/<fleet>``; ``i`` is an agent index, 1-based):
+Key space (``p = prefix(fleet)`` = ``circumnav/<fleet>``, ``i`` an agent index, 1-based):
 
-* ``{p}/cloud/req/{i}`` and ``{p}/cloud/rep/{i}``: agent i's access channel, the one protocol
-  between the agents and the cloud.  Agent i publishes a ``RowRequest`` (read a row) or a
-  ``RowUpload`` (the acknowledged write of its own row) on ``req/{i}``; the cloud publishes
-  the ``CloudReply`` carrying the same ``req`` number on ``rep/{i}``: the row or ``NoRow``, the
-  ``WriteAck`` once the row is durable, or an ``ErrorReply``.  The cloud serves on ``req/{i}``
-  only agent i's own row and its neighbour's (i mod N + 1): the key says who asks, and the
-  access control lets only agent i publish there.
-* ``{p}/cloud/row/{i}``: the cloud's read-only queryable, for observers (status, tools): a get
-  returns the stored ``CloudRow``, or ``NoRow(i)`` for an agent without a row (never a block).
-* ``{p}/mocap/pose/{i}``: ``Pose``, published by the world at 100 Hz.
-* ``{p}/world/bearing/{i}``: queryable, query payload ``BearingRequest``, reply ``Bearing``.
-* ``{p}/world/clock/{i}``: queryable, no payload, reply ``ClockReading``: the world's mission
-  time, the fleet's time reference (agent i synchronises to it, :mod:`agent.clock_sync`).
-* ``{p}/radio/cmd/{i}``: ``VelocityCommand``, agent -> radio bridge.
-* ``{p}/radio/status/{i}``: ``VehicleStatus``, radio bridge -> anyone.
-* ``{p}/agent/telemetry/{i}``: ``AgentTelemetry``; ``{p}/agent/event/{i}``: ``AgentEvent``.
-* ``{p}/alive/{role}/{name}``: liveliness tokens (no payload).
-* ``{p}/metrics/{role}/{name}``: ``Metrics``, about once a second.
-
-A cloud access of agent i (Section III of the paper) is two round trips on its access channel:
-download the neighbour's row (``RowRequest`` for row i % N + 1), then upload the own row
-(``RowUpload``), acknowledged.  A get on ``row_key(p, "*")`` returns one reply per agent of the
-fleet: its row, or ``NoRow``; the selector parameter ``reader=i`` (:func:`row_selector`) names
-the reader in the cloud's access log.
+* ``cloud/req/{i}``, ``cloud/rep/{i}``: agent i's access channel.  A ``RowRequest`` or
+  ``RowUpload`` on ``req/{i}`` is answered by the ``CloudReply`` with the same ``req`` on
+  ``rep/{i}`` (the row or ``NoRow``, the ``WriteAck`` once durable, or an ``ErrorReply``);
+  agent i may read rows i and i mod N + 1 and write row i.  A cloud access (Section III) is a
+  download of the neighbour's row, then the acknowledged upload of the own row.
+* ``cloud/row/{i}``: the cloud's read-only queryable for observers: ``CloudRow`` or ``NoRow``
+  (``?reader=i`` names the reader in the access log, :func:`row_selector`).
+* ``mocap/pose/{i}``: ``Pose`` (the world, 100 Hz); ``world/bearing/{i}``: queryable,
+  ``BearingRequest`` -> ``Bearing``; ``world/clock/{i}``: queryable -> ``ClockReading``, the
+  fleet's time reference.
+* ``radio/cmd/{i}``: ``VelocityCommand``; ``radio/status/{i}``: ``VehicleStatus``;
+  ``agent/telemetry/{i}``: ``AgentTelemetry``; ``agent/event/{i}``: ``AgentEvent``.
+* ``alive/{role}/{name}``: liveliness tokens; ``metrics/{role}/{name}``: ``Metrics``.
 """
 
 from __future__ import annotations
@@ -47,7 +33,7 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from types import MappingProxyType
 from typing import Any, Final, TypeAlias
 
@@ -78,19 +64,13 @@ from deploy.base.messages import WriteAck as WriteAck
 from deploy.base.messages import status_says as status_says
 
 SCHEMA_VERSION: Final = 2
-MAX_PAYLOAD: Final = 4096
-"""Largest accepted encoded message [bytes]."""
-AGENT_MAX: Final = 9999
-"""Largest agent index the wire accepts; a fleet of N agents uses 1..N."""
-UNIT_TOL: Final = 1e-6
-"""Tolerance on | |phi| - 1 | for bearing vectors."""
-STR_MAX: Final = 256
-"""Longest accepted text field [characters]."""
-METRICS_MAX: Final = 64
-"""Most entries in one ``Metrics.values``."""
+MAX_PAYLOAD: Final = 4096  # largest accepted encoded message [bytes]
+AGENT_MAX: Final = 9999  # largest agent index; a fleet of N agents uses 1..N
+UNIT_TOL: Final = 1e-6  # tolerance on | |phi| - 1 | for bearing vectors
+STR_MAX: Final = 256  # longest text field [characters]
+METRICS_MAX: Final = 64  # most entries in one Metrics.values
 INT_MAX: Final = 2**63 - 1
-READER_PARAM: Final = "reader"
-"""Selector parameter naming the agent that reads a row (for the cloud's access log)."""
+READER_PARAM: Final = "reader"  # selector parameter naming who reads a row
 
 REASONS: Final = frozenset(
     {
@@ -113,12 +93,8 @@ REASONS: Final = frozenset(
 
 
 class WireError(Exception):
-    """Bytes or a key that do not follow this schema.
-
-    Attributes:
-        reason: a code from :data:`REASONS`, suitable as a counter name.
-        detail: human-readable description naming the offending field.
-    """
+    """Bytes or a key that do not follow this schema: ``reason`` (from :data:`REASONS`, a
+    counter name) and ``detail`` (names the offending field)."""
 
     def __init__(self, reason: str, detail: str = "") -> None:
         if reason not in REASONS:
@@ -129,7 +105,7 @@ class WireError(Exception):
 
 
 # --------------------------------------------------------------------------- field checks
-# A check takes (field name, value) and returns the normalized value or raises WireError.
+# A check takes (field name, value) and returns the normalised value or raises WireError.
 
 _Check: TypeAlias = Callable[[str, Any], Any]
 
@@ -171,18 +147,14 @@ def _str(name: str, v: Any) -> str:
     return v
 
 
-def _stream_state(name: str, v: Any) -> str:
-    s = _str(name, v)
-    if s not in STREAM_STATES:
-        raise WireError("out_of_range", f"{name}={s!r} is not one of {sorted(STREAM_STATES)}")
-    return s
+def _one_of(values: frozenset[str]) -> _Check:
+    def check(name: str, v: Any) -> str:
+        s = _str(name, v)
+        if s not in values:
+            raise WireError("out_of_range", f"{name}={s!r} is not one of {sorted(values)}")
+        return s
 
-
-def _event_kind(name: str, v: Any) -> str:
-    s = _str(name, v)
-    if s not in EVENT_KINDS:
-        raise WireError("out_of_range", f"{name}={s!r} is not one of {sorted(EVENT_KINDS)}")
-    return s
+    return check
 
 
 def _unit(name: str, x: float, y: float) -> None:
@@ -251,107 +223,44 @@ class _Schema:
     post: Callable[[Any], None] | None = None
 
 
+def _schema(
+    kind: str, cls: type, checks: tuple[_Check, ...], post: Callable[[Any], None] | None = None
+) -> _Schema:
+    """The schema of ``cls``: one check per dataclass field, in field order."""
+    names = [f.name for f in fields(cls)]
+    return _Schema(kind, cls, tuple(zip(names, checks, strict=True)), post)
+
+
+_stream_state = _one_of(STREAM_STATES)
 _SCHEMAS: Final = (
-    _Schema(
-        "row",
-        CloudRow,
-        (
-            ("agent", _agent),
-            ("tau", _float),
-            ("phi_hat", _unit2),
-            ("omega", _float),
-            ("tau_next", _float),
-        ),
-    ),
-    _Schema("no_row", NoRow, (("agent", _agent),)),
-    _Schema(
-        "write_ack",
-        WriteAck,
-        (("agent", _agent), ("tau", _float), ("accepted", _bool), ("reason", _str)),
-    ),
-    _Schema("error", ErrorReply, (("reason", _str), ("detail", _str))),
-    _Schema("row_request", RowRequest, (("req", _count), ("agent", _agent))),
-    _Schema("row_upload", RowUpload, (("req", _count), ("row", _nested(CloudRow)))),
-    _Schema(
-        "cloud_reply",
-        CloudReply,
-        (("req", _count), ("body", _nested(CloudRow, NoRow, WriteAck, ErrorReply))),
-    ),
-    _Schema(
-        "pose",
-        Pose,
-        (
-            ("agent", _agent),
-            ("t", _float),
-            ("x", _float),
-            ("y", _float),
-            ("z", _float),
-            ("seq", _count),
-        ),
-    ),
-    _Schema("bearing_request", BearingRequest, (("agent", _agent), ("t", _float))),
-    _Schema(
-        "bearing",
-        Bearing,
-        (("agent", _agent), ("t", _float), ("phi_x", _float), ("phi_y", _float)),
-        _bearing_unit,
-    ),
-    _Schema("clock", ClockReading, (("t", _float),)),
-    _Schema(
+    _schema("row", CloudRow, (_agent, _float, _unit2, _float, _float)),
+    _schema("no_row", NoRow, (_agent,)),
+    _schema("write_ack", WriteAck, (_agent, _float, _bool, _str)),
+    _schema("error", ErrorReply, (_str, _str)),
+    _schema("row_request", RowRequest, (_count, _agent)),
+    _schema("row_upload", RowUpload, (_count, _nested(CloudRow))),
+    _schema("cloud_reply", CloudReply, (_count, _nested(CloudRow, NoRow, WriteAck, ErrorReply))),
+    _schema("pose", Pose, (_agent, _float, _float, _float, _float, _count)),
+    _schema("bearing_request", BearingRequest, (_agent, _float)),
+    _schema("bearing", Bearing, (_agent, _float, _float, _float), _bearing_unit),
+    _schema("clock", ClockReading, (_float,)),
+    _schema(
         "velocity_command",
         VelocityCommand,
-        (
-            ("agent", _agent),
-            ("t", _float),
-            ("vx", _float),
-            ("vy", _float),
-            ("vz", _float),
-            ("seq", _count),
-            ("pose_t", _float),
-        ),
+        (_agent, _float, _float, _float, _float, _count, _float),
     ),
-    _Schema(
+    _schema(
         "vehicle_status",
         VehicleStatus,
-        (
-            ("agent", _agent),
-            ("t", _float),
-            ("armed", _bool),
-            ("mode", _str),
-            ("link_ok", _bool),
-            ("setpoints_sent", _count),
-            ("acks", _count),
-            ("heartbeats", _count),
-            ("stream", _stream_state),
-            ("stream_since", _float),
-        ),
+        (_agent, _float, _bool, _str, _bool, _count, _count, _count, _stream_state, _float),
     ),
-    _Schema(
+    _schema(
         "agent_telemetry",
         AgentTelemetry,
-        (
-            ("agent", _agent),
-            ("t", _float),
-            ("x_hat", _float),
-            ("y_hat", _float),
-            ("beta_hat", _float),
-            ("omega", _float),
-            ("tau_next", _float),
-            ("t_next_meas", _float),
-            ("accesses", _count),
-            ("measurements", _count),
-        ),
+        (_agent, _float, _float, _float, _float, _float, _float, _float, _count, _count),
     ),
-    _Schema(
-        "agent_event",
-        AgentEvent,
-        (("agent", _agent), ("t", _float), ("kind", _event_kind), ("detail", _str)),
-    ),
-    _Schema(
-        "metrics",
-        Metrics,
-        (("role", _str), ("name", _str), ("t", _float), ("values", _metric_values)),
-    ),
+    _schema("agent_event", AgentEvent, (_agent, _float, _one_of(EVENT_KINDS), _str)),
+    _schema("metrics", Metrics, (_str, _str, _float, _metric_values)),
 )
 _BY_CLASS: Final[dict[type, _Schema]] = {s.cls: s for s in _SCHEMAS}
 _BY_KIND: Final[dict[str, _Schema]] = {s.kind: s for s in _SCHEMAS}
@@ -418,18 +327,8 @@ def encode_cloud_reply(req: int, body: bytes) -> bytes:
 
 
 def decode(data: bytes | bytearray | memoryview, expected: type | None = None) -> Any:
-    """Decode and validate one message.
-
-    Args:
-        data: the received payload.
-        expected: the message class the caller expects, or None to accept any kind.
-
-    Returns:
-        an instance of ``expected`` (or of any message class if ``expected`` is None).
-
-    Raises:
-        WireError: the bytes do not follow the schema; ``reason`` says why.
-    """
+    """Decode and validate one message (of class ``expected``, if given); raises
+    :class:`WireError` when the bytes do not follow the schema."""
     if expected is not None and expected not in _BY_CLASS:
         raise TypeError(f"{expected!r} is not a wire message class")
     if len(data) > MAX_PAYLOAD:
@@ -493,60 +392,32 @@ def prefix(fleet_name: str) -> str:
     return f"circumnav/{_chunk('fleet name', fleet_name)}"
 
 
-def row_key(p: str, i: int | str) -> str:
-    """Storage key of agent ``i``'s row (``i="*"`` for every row)."""
-    return f"{p}/cloud/row/{_agent_chunk(i)}"
+def _per_agent(path: str, doc: str) -> Callable[[str, int | str], str]:
+    """The key function ``f(p, i)`` = ``{p}/{path}/{i}`` (``i = "*"``: every agent)."""
+
+    def key(p: str, i: int | str) -> str:
+        return f"{p}/{path}/{_agent_chunk(i)}"
+
+    key.__doc__ = doc
+    return key
+
+
+row_key: Final = _per_agent("cloud/row", "Agent i's row in the cloud (a queryable).")
+request_key: Final = _per_agent("cloud/req", "Agent i's requests to the cloud.")
+reply_key: Final = _per_agent("cloud/rep", "The cloud's replies to agent i.")
+pose_key: Final = _per_agent("mocap/pose", "Motion-capture pose stream of vehicle i.")
+bearing_key: Final = _per_agent("world/bearing", "Bearing sensor of agent i (a queryable).")
+clock_key: Final = _per_agent("world/clock", "The world's clock as read by agent i (a queryable).")
+cmd_key: Final = _per_agent("radio/cmd", "Velocity commands of agent i to its radio bridge.")
+status_key: Final = _per_agent("radio/status", "Status of vehicle i from its radio bridge.")
+telemetry_key: Final = _per_agent("agent/telemetry", "Telemetry of agent i.")
+event_key: Final = _per_agent("agent/event", "Events of agent i.")
 
 
 def row_selector(p: str, i: int | str, reader: int | None = None) -> str:
     """Selector for a get on row ``i``, telling the cloud's access log who reads."""
     key = row_key(p, i)
     return key if reader is None else f"{key}?{READER_PARAM}={_agent_chunk(reader)}"
-
-
-def request_key(p: str, i: int | str) -> str:
-    """Agent ``i``'s access requests to the cloud (``RowRequest``, ``RowUpload``)."""
-    return f"{p}/cloud/req/{_agent_chunk(i)}"
-
-
-def reply_key(p: str, i: int | str) -> str:
-    """The cloud's replies to agent ``i`` (``CloudReply``)."""
-    return f"{p}/cloud/rep/{_agent_chunk(i)}"
-
-
-def pose_key(p: str, i: int | str) -> str:
-    """Motion-capture pose stream of vehicle ``i``."""
-    return f"{p}/mocap/pose/{_agent_chunk(i)}"
-
-
-def bearing_key(p: str, i: int | str) -> str:
-    """Bearing sensor of agent ``i`` (a queryable)."""
-    return f"{p}/world/bearing/{_agent_chunk(i)}"
-
-
-def clock_key(p: str, i: int | str) -> str:
-    """The world's clock, as read by agent ``i`` (a queryable)."""
-    return f"{p}/world/clock/{_agent_chunk(i)}"
-
-
-def cmd_key(p: str, i: int | str) -> str:
-    """Velocity commands from agent ``i`` to its radio bridge."""
-    return f"{p}/radio/cmd/{_agent_chunk(i)}"
-
-
-def status_key(p: str, i: int | str) -> str:
-    """Vehicle status from the radio bridge of vehicle ``i``."""
-    return f"{p}/radio/status/{_agent_chunk(i)}"
-
-
-def telemetry_key(p: str, i: int | str) -> str:
-    """Telemetry of agent ``i``."""
-    return f"{p}/agent/telemetry/{_agent_chunk(i)}"
-
-
-def event_key(p: str, i: int | str) -> str:
-    """Events of agent ``i``."""
-    return f"{p}/agent/event/{_agent_chunk(i)}"
 
 
 def alive_key(p: str, role: str, name: str) -> str:
@@ -562,14 +433,10 @@ def metrics_key(p: str, role: str, name: str) -> str:
 
 
 def agent_of_key(key: str, pattern: str) -> int:
-    """Agent index of a concrete ``key`` matching ``pattern`` = ``<base>/*``.
-
-    Example: ``agent_of_key("circumnav/f/cloud/row/3", row_key(p, "*")) == 3``.
-
-    Raises:
-        WireError("bad_key"): ``key`` is not ``<base>/`` followed by a decimal index.
-        WireError("bad_agent"): the index is outside 1..AGENT_MAX.
-    """
+    """Agent index of a concrete ``key`` matching ``pattern`` = ``<base>/*``, e.g.
+    ``agent_of_key("circumnav/f/cloud/row/3", row_key(p, "*")) == 3``.  Raises
+    ``WireError("bad_key")`` unless ``key`` is ``<base>/<decimal>``, ``"bad_agent"`` outside
+    1..AGENT_MAX."""
     if not pattern.endswith("/*"):
         raise ValueError(f"pattern {pattern!r} must end with '/*'")
     head, _, tail = key.rpartition("/")

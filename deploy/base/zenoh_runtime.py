@@ -1,20 +1,10 @@
 """How many threads Zenoh runs in each process (``zenoh.runtime``), chosen before its first
-session.
+session through the ``ZENOH_RUNTIME`` variable that Zenoh reads once.
 
-Zenoh runs its work on five tokio runtimes (``app``, ``acc``, ``tx``, ``rx`` with two workers,
-``net``), sized by the ``ZENOH_RUNTIME`` environment variable, which it reads once, when the
-first of them starts (zenoh-runtime, ``ZENOH_RUNTIME_ENV``). A message through a process then
-crosses several threads: an ``rx`` worker reads it and runs the callback, the ``tx`` worker
-writes what the callback published. On two shared cores every such hand-over is a wake-up, and
-measured here they cost more than the work (docs/RUNTIME.md, "One Zenoh thread per process"):
-
-* ``"single"`` (the default): every runtime handed over to ``app`` with one worker -- one
-  Zenoh thread per process;
-* ``"pools"``: Zenoh's own sizes.
-
-A ``ZENOH_RUNTIME`` set in the environment by the user wins over both (and is reported as
-``"environment"``). The variable this module sets for its own process is not passed on to the
-processes it starts (:func:`child_environ`), so that each child applies its own choice.
+``"single"`` (the default) hands all five of Zenoh's tokio runtimes to one worker: on two
+shared cores the thread hand-overs of a message cost more than its work.  ``"pools"``: Zenoh's
+own sizes.  A ``ZENOH_RUNTIME`` set by the user wins (reported as ``"environment"``); the one
+this module sets is not passed on to children (:func:`child_environ`).
 """
 
 from __future__ import annotations
@@ -39,15 +29,12 @@ _ours: str | None = None  # the value this module put in the environment, if any
 
 
 def select(shape: str = DEFAULT) -> str:
-    """Apply ``shape`` to this process unless a runtime is already chosen; returns the one in
-    force: ``shape``, an earlier choice (Zenoh reads the variable once), or ``"environment"``.
-    Call it before the process's first Zenoh session (:func:`deploy.base.session.open_session`
-    calls it with the default)."""
+    """Apply ``shape`` unless a runtime is already chosen (Zenoh reads the variable once);
+    returns the one in force, or ``"environment"``.  Call it before the first session."""
     global _chosen, _ours
     if shape not in SHAPES:
-        raise ValueError(
-            f"zenoh.runtime = {shape!r}: expected one of {', '.join(map(repr, SHAPES))}"
-        )
+        choices = ", ".join(map(repr, SHAPES))
+        raise ValueError(f"zenoh.runtime = {shape!r}: expected one of {choices}")
     if _chosen is not None:
         return _chosen
     if ENV in os.environ:
@@ -67,13 +54,11 @@ def chosen() -> str | None:
 
 
 def child_environ(env: Mapping[str, str]) -> dict[str, str]:
-    """``env`` for a child process, without the ``ZENOH_RUNTIME`` this module set (a user's
-    own setting is passed on)."""
+    """``env`` for a child process, without the ``ZENOH_RUNTIME`` this module set."""
     out = dict(env)
     if _ours is not None and out.get(ENV) == _ours:
         del out[ENV]
     return out
-
 
 
 def add_argument(parser: argparse.ArgumentParser) -> None:

@@ -13,10 +13,9 @@ every emulated vehicle and to every socket of the radio bridge.
 =============================  =================  ============================================
 key / port (p = key prefix)    listener           rejections counted in
 =============================  =================  ============================================
-put ``{p}/cloud/row/<k>``      cloud subscriber   cloud metrics ``rejected.<reason>``
-get ``{p}/cloud/write/<k>``    cloud queryable    the same; the reply (error or refusing ack)
 get ``{p}/cloud/row/<k>``      cloud queryable    ``rejected.bad_agent``; an error reply
-put ``{p}/cloud/req/<k>``      cloud channel      ``rejected.<reason>`` (on the direct link)
+put ``{p}/cloud/req/<k>``      cloud channel      ``rejected.<reason>`` (on the direct link);
+                                                  replays: a refusing ``WriteAck``
 get ``{p}/world/bearing/<k>``  world queryable    world.json ``bearing_rejected``; the reply
 put ``{p}/radio/cmd/<i>``      radio bridge       ``commands.bad_commands`` / ``wrong_agent`` /
                                                   ``dropped_old``
@@ -89,6 +88,7 @@ SETTLE_S = 15.0  # deadline for counters and rows to get where they must [s]
 AFTER_S = 8.0  # the fleet runs on at least this long after the barrage [s, mission time]
 END_S = 20.0  # ... and at least until then (it has converged by ~15 s without junk) [s]
 ROGUE_SYSID, ROGUE_COMP = 200, 250  # MAVLink ids of the rogue (no vehicle has them)
+REPLAY_REQ = 10**12  # request numbers of replayed uploads (no agent gets that far)
 PROBE_COMMAND = 31010  # MAV_CMD_USER_1: an emulated vehicle answers it UNSUPPORTED
 F32_MAX = 3.4028234663852886e38
 
@@ -97,9 +97,13 @@ def run_examples(strategy: st.SearchStrategy[Any], send: Callable[[Any], None]) 
     """Feed ``EXAMPLES`` deterministic hypothesis examples of ``strategy`` to ``send``."""
 
     @settings(
-        max_examples=EXAMPLES, deadline=None, derandomize=True, database=None,
+        max_examples=EXAMPLES,
+        deadline=None,
+        derandomize=True,
+        database=None,
         phases=(Phase.explicit, Phase.generate, Phase.shrink),
-        suppress_health_check=list(HealthCheck), print_blob=False,
+        suppress_health_check=list(HealthCheck),
+        print_blob=False,
     )
     @given(strategy)
     def run(case: Any) -> None:
@@ -117,18 +121,37 @@ BEYOND_F32 = st.floats(min_value=F32_MAX * 1.01, max_value=1.7e308) | st.floats(
 )
 BAD_AGENTS = [0, -1, N + 1, N + 7, 10**9, 2**63 - 1, -(2**63), 2**64 - 1, True]
 NOT_A_NUMBER = st.one_of(
-    st.none(), st.booleans(), st.text(max_size=6), st.binary(max_size=6),
-    st.lists(st.integers(-3, 3), max_size=3), st.dictionaries(st.text(max_size=3), INTS),
+    st.none(),
+    st.booleans(),
+    st.text(max_size=6),
+    st.binary(max_size=6),
+    st.lists(st.integers(-3, 3), max_size=3),
+    st.dictionaries(st.text(max_size=3), INTS),
 )
 NOT_A_STRING = st.one_of(st.none(), INTS, st.floats(), st.binary(max_size=4))
 NOT_A_BOOL = st.one_of(st.none(), st.integers(0, 1), st.text(max_size=3), st.floats())
 NON_MAPS = st.one_of(
-    st.none(), st.booleans(), INTS, st.floats(), st.text(max_size=20), st.binary(max_size=20),
+    st.none(),
+    st.booleans(),
+    INTS,
+    st.floats(),
+    st.text(max_size=20),
+    st.binary(max_size=20),
     st.lists(INTS, max_size=5),
 )
 PAYLOAD_CLASSES = (
-    "random", "not_a_map", "version", "kind", "missing", "extra", "type", "non_finite",
-    "beyond_f32", "agent", "int_range", "oversize",
+    "random",
+    "not_a_map",
+    "version",
+    "kind",
+    "missing",
+    "extra",
+    "type",
+    "non_finite",
+    "beyond_f32",
+    "agent",
+    "int_range",
+    "oversize",
 )
 KEY_ALPHABET = string.ascii_letters + string.digits + "_.-"
 AGENT_CHUNKS = {str(i) for i in range(1, N + 1)}
@@ -217,22 +240,6 @@ def per_agent(how: str, make: Callable[[int], wire.Message]) -> st.SearchStrateg
 # =============================================================================== oracles (pure)
 
 
-def cloud_verdict(chunk: str, payload: bytes, pattern: str) -> tuple[str, bool]:
-    """(reason, refused by a ``WriteAck`` rather than an error reply) for ``payload`` on
-    ``<pattern base>/<chunk>``: the wire schema, then Table I (template rows are older than any
-    row the agents have stored)."""
-    try:
-        agent = wire.agent_of_key(f"{pattern[:-2]}/{chunk}", pattern)
-        row = wire.decode(payload, CloudRow)
-    except wire.WireError as exc:
-        return exc.reason, False
-    if row.agent != agent:
-        return "key_mismatch", True
-    if not 1 <= agent <= N:
-        return "bad_agent", True
-    return ("stale" if row.tau < 0 else "accepted"), True
-
-
 def channel_verdict(chunk: str, payload: bytes, pattern: str) -> str:
     """The cloud's counter for ``payload`` on the access channel ``<pattern base>/<chunk>``:
     the wire schema, then who may read which row, then Table I (the template row is older
@@ -302,8 +309,10 @@ def vehicle_effect(i: int, data: bytes) -> Counter[str]:
     c = Counter(rx_datagrams=1, rx_packets=len(msgs), bad_data=bad, unknown_packets=unknown)
     for m in msgs:
         mid = m.get_msgId()
-        targeted = mid in (mavlink2.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
-                           mavlink2.MAVLINK_MSG_ID_COMMAND_LONG)
+        targeted = mid in (
+            mavlink2.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
+            mavlink2.MAVLINK_MSG_ID_COMMAND_LONG,
+        )
         if targeted and m.target_system not in (0, i):
             c["other_sysid"] += 1
         elif mid == mavlink2.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
@@ -358,9 +367,11 @@ def bad_setpoint(draw: st.DrawFn, target: int) -> bytes:
         mask = draw(st.sampled_from([0, 0xFFF, 0b0000_0011_1111]))
     else:
         tgt = draw(st.sampled_from([t for t in OTHER_SYSIDS if t != target]))
-    return _pack(_ENC.set_position_target_local_ned_encode(
-        0, tgt, 1, frame, mask, *vals, 0.0, 0.0, 0.0, 0.0, 0.0
-    ))
+    return _pack(
+        _ENC.set_position_target_local_ned_encode(
+            0, tgt, 1, frame, mask, *vals, 0.0, 0.0, 0.0, 0.0, 0.0
+        )
+    )
 
 
 @st.composite
@@ -401,9 +412,14 @@ def bad_telemetry(draw: st.DrawFn) -> bytes:
 
 
 UNKNOWN_ID = st.builds(
-    lambda msgid, body: bytes([0xFD, len(body), 0, 0, 0, ROGUE_SYSID, ROGUE_COMP])
-    + msgid.to_bytes(3, "little") + body + b"\0\0",
-    st.integers(20_000, 2**24 - 1), st.binary(max_size=40),
+    lambda msgid, body: (
+        bytes([0xFD, len(body), 0, 0, 0, ROGUE_SYSID, ROGUE_COMP])
+        + msgid.to_bytes(3, "little")
+        + body
+        + b"\0\0"
+    ),
+    st.integers(20_000, 2**24 - 1),
+    st.binary(max_size=40),
 )
 
 
@@ -416,7 +432,7 @@ def mutated(draw: st.DrawFn, frames: st.SearchStrategy[bytes]) -> bytes:
         if how == "flip" and f:
             f[draw(st.integers(0, len(f) - 1))] ^= draw(st.integers(1, 255))
         elif how == "truncate":
-            del f[draw(st.integers(0, len(f))):]
+            del f[draw(st.integers(0, len(f))) :]
         elif how == "insert":
             k = draw(st.integers(0, len(f)))
             f[k:k] = draw(st.binary(min_size=1, max_size=16))
@@ -427,7 +443,9 @@ def mutated(draw: st.DrawFn, frames: st.SearchStrategy[bytes]) -> bytes:
 
 def vehicle_datagrams(how: str, i: int) -> st.SearchStrategy[bytes]:
     frames = {
-        "setpoint": bad_setpoint(i), "command": bad_command(i), "unknown_id": UNKNOWN_ID,
+        "setpoint": bad_setpoint(i),
+        "command": bad_command(i),
+        "unknown_id": UNKNOWN_ID,
         "heartbeat": st.sampled_from([heartbeat(), heartbeat(v1=True)]),
         "random": st.binary(min_size=1, max_size=300),
     }
@@ -440,11 +458,21 @@ def vehicle_datagrams(how: str, i: int) -> st.SearchStrategy[bytes]:
     return frames[how]
 
 
-VEHICLE_CLASSES = ("setpoint", "command", "unknown_id", "heartbeat", "random", "big", "mutated",
-                   "several")
+VEHICLE_CLASSES = (
+    "setpoint",
+    "command",
+    "unknown_id",
+    "heartbeat",
+    "random",
+    "big",
+    "mutated",
+    "several",
+)
 RADIO_FRAMES = {
-    "telemetry": bad_telemetry(), "foreign": bad_setpoint(1) | st.just(heartbeat()),
-    "unknown_id": UNKNOWN_ID, "random": st.binary(min_size=1, max_size=300),
+    "telemetry": bad_telemetry(),
+    "foreign": bad_setpoint(1) | st.just(heartbeat()),
+    "unknown_id": UNKNOWN_ID,
+    "random": st.binary(min_size=1, max_size=300),
 }
 RADIO_FRAMES["mutated"] = mutated(st.one_of(*RADIO_FRAMES.values()))
 RADIO_FRAMES["several"] = st.lists(st.one_of(*RADIO_FRAMES.values()), min_size=2, max_size=4).map(
@@ -594,9 +622,12 @@ class Rogue:
                 except TimeoutError:
                     continue
                 for m in parser.parse_buffer(data) or []:
-                    if (m.get_msgId() == mavlink2.MAVLINK_MSG_ID_COMMAND_ACK
-                            and m.command == PROBE_COMMAND and m.target_component == self._tag
-                            and m.get_srcSystem() == i):
+                    if (
+                        m.get_msgId() == mavlink2.MAVLINK_MSG_ID_COMMAND_ACK
+                        and m.command == PROBE_COMMAND
+                        and m.target_component == self._tag
+                        and m.get_srcSystem() == i
+                    ):
                         return
         raise AssertionError(f"vehicle {i} does not answer MAVLink any more")
 
@@ -605,7 +636,6 @@ class Rogue:
 # One function per boundary; each checks the replies there and then and books what the
 # counters must show at the end.
 
-ROW = template(CloudRow(1, -5.0, (0.6, 0.8), 0.5, -4.0))
 UPLOAD = template(wire.RowUpload(7, CloudRow(1, -5.0, (0.6, 0.8), 0.5, -4.0)))
 READ = template(wire.RowRequest(8, 2))
 BEARING_REQUEST = template(wire.BearingRequest(1, 1.0))
@@ -618,21 +648,11 @@ def _error_reason(reply: Any) -> str | None:
     return str(wire.decode(reply.err.payload.to_bytes(), wire.ErrorReply).reason)
 
 
-def _check_cloud_reply(replies: list[Any], reason: str, acked: bool) -> None:
-    """One reply: a refusing ``WriteAck`` or an ``ErrorReply``, with the expected reason."""
-    assert len(replies) == 1, f"{len(replies)} replies, expected 1 ({reason})"
-    if acked:
-        assert replies[0].ok is not None, _error_reason(replies[0])
-        ack = wire.decode(replies[0].ok.payload.to_bytes(), wire.WriteAck)
-        assert not ack.accepted and ack.reason == reason, ack
-    else:
-        assert _error_reason(replies[0]) == reason
-
-
-def _cloud_cases(how: str) -> st.SearchStrategy[tuple[str, bytes]]:
-    if how == "key":
-        return st.tuples(JUNK_CHUNKS, payloads("random", ROW) | st.just(pack(ROW)))
-    return st.tuples(st.integers(1, N).map(str), payloads(how, ROW))
+def _check_ack(reply: wire.CloudReply, reason: str) -> None:
+    """A refusing ``WriteAck`` with the expected reason."""
+    ack = reply.body
+    assert isinstance(ack, wire.WriteAck), ack
+    assert not ack.accepted and ack.reason == reason, ack
 
 
 NESTED = ("non_finite", "beyond_f32", "agent")
@@ -653,22 +673,7 @@ def _channel_cases(how: str, base: dict[str, Any]) -> st.SearchStrategy[tuple[st
 
 
 def attack_cloud(rogue: Rogue) -> None:
-    writes, rows = wire.write_key(rogue.p, "*"), wire.row_key(rogue.p, "*")
-
-    def write(case: tuple[str, bytes]) -> None:
-        chunk, payload = case
-        reason, acked = cloud_verdict(chunk, payload, writes)
-        assume(reason != "accepted")
-        replies = rogue.get(f"{writes[:-2]}/{chunk}", payload)
-        rogue.ledger.cloud[reason] += 1
-        _check_cloud_reply(replies, reason, acked)
-
-    def put(case: tuple[str, bytes]) -> None:
-        chunk, payload = case
-        reason, _ = cloud_verdict(chunk, payload, rows)
-        assume(reason != "accepted")
-        rogue.put(f"{rows[:-2]}/{chunk}", payload)
-        rogue.ledger.cloud[reason] += 1
+    rows = wire.row_key(rogue.p, "*")
 
     def read(case: tuple[str, str]) -> None:  # rows that do not exist; junk reader parameters
         chunk, reader = case
@@ -689,24 +694,44 @@ def attack_cloud(rogue: Rogue) -> None:
         rogue.ledger.cloud[reason] += 1
 
     for how in (*PAYLOAD_CLASSES, "key"):
-        run_examples(_cloud_cases(how), write)
-        run_examples(_cloud_cases(how), put)
         run_examples(_channel_cases(how, UPLOAD), request)
     run_examples(_channel_cases("agent", READ), request)
+    others = [pack(BEARING_REQUEST), wire.encode(CloudRow(1, -5.0, (0.6, 0.8), 0.5, -4.0))]
+    run_examples(st.tuples(st.integers(1, N).map(str), st.sampled_from(others)), request)
     run_examples(st.tuples(JUNK_CHUNKS, st.text(KEY_ALPHABET + "=;&%", max_size=12)), read)
 
 
 def replay_rows(rogue: Rogue, old: dict[int, CloudRow]) -> None:
-    """Rows the agents wrote earlier, sent again (acknowledged, by put, on another agent's key),
-    and deletes of the rows."""
-    for i, row in old.items():
-        payload = wire.encode(row)
-        _check_cloud_reply(rogue.get(wire.write_key(rogue.p, i), payload), "stale", True)
-        other = wire.write_key(rogue.p, i % N + 1)
-        _check_cloud_reply(rogue.get(other, payload), "key_mismatch", True)
-        rogue.put(wire.row_key(rogue.p, i), payload)
-        rogue.session.delete(wire.row_key(rogue.p, i))
-        rogue.ledger.cloud.update(stale=2, key_mismatch=1, delete=1)
+    """Rows the agents wrote earlier, uploaded again on the access channel: on their own
+    agent's key (stale) and on another agent's (key_mismatch)."""
+    replies: dict[int, wire.CloudReply] = {}
+    done = threading.Condition()
+
+    def on_reply(sample: Any) -> None:
+        try:
+            reply = wire.decode(sample.payload.to_bytes(), wire.CloudReply)
+        except wire.WireError:
+            return
+        with done:
+            replies[reply.req] = reply
+            done.notify_all()
+
+    sub = rogue.channel.declare_subscriber(wire.reply_key(rogue.p, "*"), direct(on_reply))
+    try:
+        sent: dict[int, str] = {}
+        for i, row in old.items():
+            for asker, reason in ((i, "stale"), (i % N + 1, "key_mismatch")):
+                req = REPLAY_REQ + len(sent)
+                upload = wire.encode(wire.RowUpload(req, row))
+                rogue.channel_put(wire.request_key(rogue.p, asker), upload)
+                sent[req] = reason
+                rogue.ledger.cloud[reason] += 1
+        with done:
+            assert done.wait_for(lambda: sent.keys() <= replies.keys(), SETTLE_S), replies
+        for req, reason in sent.items():
+            _check_ack(replies[req], reason)
+    finally:
+        sub.undeclare()
 
 
 def attack_bearing(rogue: Rogue) -> None:
@@ -738,29 +763,47 @@ def attack_clock(rogue: Rogue) -> None:
         reading = wire.decode(replies[0].ok.payload.to_bytes(), wire.ClockReading)
         assert math.isfinite(reading.t)
 
-    run_examples(st.tuples(st.integers(1, N).map(str) | JUNK_CHUNKS,
-                           st.just(b"") | payloads("random", BEARING_REQUEST)), query)
+    run_examples(
+        st.tuples(
+            st.integers(1, N).map(str) | JUNK_CHUNKS,
+            st.just(b"") | payloads("random", BEARING_REQUEST),
+        ),
+        query,
+    )
 
 
 def attack_subscribers(rogue: Rogue) -> None:
     """Junk on the keys the radio bridge and the agents subscribe to."""
+
     def behind(i: int) -> int:  # the agent whose neighbour is i
         return (i - 2) % N + 1
 
     boundaries = (
-        (wire.cmd_key, lambda i: wire.VelocityCommand(i, 1.0, 0.1, 0.2, 0.0, 2**62, 0.9),
-         command_verdict, lambda i: [rogue.ledger.radio]),
-        (wire.pose_key, lambda i: wire.Pose(i, 1.0, 1.0, 0.0, 1.0, 0),
-         pose_verdict, lambda i: [rogue.ledger.agents[i]]),
+        (
+            wire.cmd_key,
+            lambda i: wire.VelocityCommand(i, 1.0, 0.1, 0.2, 0.0, 2**62, 0.9),
+            command_verdict,
+            lambda i: [rogue.ledger.radio],
+        ),
+        (
+            wire.pose_key,
+            lambda i: wire.Pose(i, 1.0, 1.0, 0.0, 1.0, 0),
+            pose_verdict,
+            lambda i: [rogue.ledger.agents[i]],
+        ),
         # vehicle i's status is heard by agent i and by the agent behind it
-        (wire.status_key,
-         lambda i: wire.VehicleStatus(i, 1.0, True, "OFFBOARD", True, 1, 1, 1, "fresh", 0.0),
-         status_verdict, lambda i: [rogue.ledger.agents[i], rogue.ledger.agents[behind(i)]]),
+        (
+            wire.status_key,
+            lambda i: wire.VehicleStatus(i, 1.0, True, "OFFBOARD", True, 1, 1, 1, "fresh", 0.0),
+            status_verdict,
+            lambda i: [rogue.ledger.agents[i], rogue.ledger.agents[behind(i)]],
+        ),
     )
     for key, make, verdict, books in boundaries:
 
-        def put(case: tuple[int, bytes], key: Any = key, verdict: Any = verdict,
-                books: Any = books) -> None:
+        def put(
+            case: tuple[int, bytes], key: Any = key, verdict: Any = verdict, books: Any = books
+        ) -> None:
             i, payload = case
             counter = verdict(i, payload)
             assume(counter != "accepted")
@@ -847,8 +890,10 @@ def _wait_rows(cfg: DeployConfig, ok: Callable[[dict[int, Any]], bool]) -> dict[
 
 def _settle_cloud(rogue: Rogue, before: dict[str, Any]) -> None:
     """Wait until the cloud has counted (at least) what was sent: puts have no reply."""
-    want = {f"rejected.{r}": n + int(before.get(f"rejected.{r}", 0))
-            for r, n in rogue.ledger.cloud.items()}
+    want = {
+        f"rejected.{r}": n + int(before.get(f"rejected.{r}", 0))
+        for r, n in rogue.ledger.cloud.items()
+    }
     deadline = time.monotonic() + SETTLE_S
     while not all(int((rogue.metric("cloud/main") or {}).get(k, 0)) >= n for k, n in want.items()):
         assert time.monotonic() < deadline, f"cloud counters never reached {want}"
@@ -863,9 +908,11 @@ def _read_files(run_dir: Path) -> dict[str, Any]:
     try:
         cur = db.execute("SELECT agent, tau, phi_x, phi_y, omega, tau_next FROM rows")
         out["db_rows"] = {a: CloudRow(a, t, (x, y), om, tn) for a, t, x, y, om, tn in cur}
-        out["db_rejects"] = dict(db.execute(
-            "SELECT reason, COUNT(*) FROM access_log WHERE what = 'reject' GROUP BY reason"
-        ).fetchall())
+        out["db_rejects"] = dict(
+            db.execute(
+                "SELECT reason, COUNT(*) FROM access_log WHERE what = 'reject' GROUP BY reason"
+            ).fetchall()
+        )
     finally:
         db.close()
     return out
@@ -873,8 +920,9 @@ def _read_files(run_dir: Path) -> dict[str, Any]:
 
 @pytest.fixture(scope="module")
 def outcome(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Outcome]:
-    cfg = fleet_config(N, fleet__kappa="1.0", fleet__alpha="0.5",
-                       vehicles__model="single_integrator")
+    cfg = fleet_config(
+        N, fleet__kappa="1.0", fleet__alpha="0.5", vehicles__model="single_integrator"
+    )
     run_dir = tmp_path_factory.mktemp("bad_input") / "run"
     with Fleet(cfg, run_dir, recording=False) as fleet:
         rogue = Rogue(cfg)
@@ -888,16 +936,22 @@ def outcome(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Outcome]:
             names = ["cloud/main", f"radio/{RADIO}", *(f"world/vehicle-{i}" for i in AGENTS)]
             before = {name: rogue.wait_metric(name) for name in names}
             radio_pid = fleet.sup.children[f"radio-{RADIO}"].pid
-            ports = sorted(c.laddr.port for c in psutil.Process(radio_pid).net_connections("udp4")
-                           if c.laddr.ip == "127.0.0.1")
+            ports = sorted(
+                c.laddr.port
+                for c in psutil.Process(radio_pid).net_connections("udp4")
+                if c.laddr.ip == "127.0.0.1"
+            )
             assert len(ports) == N, ports
             rows_before = status.collect(cfg)["rows"]
             t0 = fleet.mission_time()
             for attack in (
-                lambda: attack_cloud(rogue), lambda: replay_rows(rogue, old),
-                lambda: attack_bearing(rogue), lambda: attack_clock(rogue),
+                lambda: attack_cloud(rogue),
+                lambda: replay_rows(rogue, old),
+                lambda: attack_bearing(rogue),
+                lambda: attack_clock(rogue),
                 lambda: attack_subscribers(rogue),
-                lambda: replay_streams(rogue), lambda: attack_vehicles(rogue),
+                lambda: replay_streams(rogue),
+                lambda: attack_vehicles(rogue),
                 lambda: attack_radio_mavlink(rogue, ports),
             ):
                 attack()
@@ -917,10 +971,16 @@ def outcome(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Outcome]:
             rogue.close()
         codes.update(fleet.stop())
         yield Outcome(
-            cfg=cfg, run_dir=run_dir, ledger=rogue.ledger, alive_after=alive_after,
+            cfg=cfg,
+            run_dir=run_dir,
+            ledger=rogue.ledger,
+            alive_after=alive_after,
             barrage=(t0, t1),
             rows={"before": rows_before, "after": rows_after, "final": rows_final},
-            accesses=rogue.accesses, before=before, cloud_final=cloud_final, codes=codes,
+            accesses=rogue.accesses,
+            before=before,
+            cloud_final=cloud_final,
+            codes=codes,
             observer_accesses=dict(fleet.observer.accesses),
             tail=[s for s in fleet.observer.series() if t_end - 3.0 < s[0] < t_end],
             files=_read_files(run_dir),
@@ -940,16 +1000,23 @@ def test_nothing_crashed(outcome: Outcome) -> None:
 def test_every_class_of_junk_reached_its_boundary(outcome: Outcome) -> None:
     led = outcome.ledger
     schema = wire.REASONS - {"out_of_range", "not_unit"}  # rows and requests have no counts
-    assert schema | {"not_unit", "key_mismatch", "stale", "delete"} <= set(led.cloud), led.cloud
+    assert schema | {"not_unit", "key_mismatch", "stale"} <= set(led.cloud), led.cloud
     assert schema <= set(led.bearing), led.bearing
     assert {"bad_commands", "wrong_agent", "dropped_old"} <= set(led.radio), led.radio
     assert led.cloud["too_large"] >= EXAMPLES and led.bearing["too_large"] >= EXAMPLES // 2
     for i in range(1, N + 1):
         assert led.agents[i]["bad_inputs"] > 0 and led.agents[i]["stale_poses"] > 0, i
-        assert all(led.vehicles[i][c] > 0 for c in (
-            "bad_data", "unknown_packets", "other_sysid", "setpoints_rejected", "commands_denied",
-            "unhandled",
-        )), (i, led.vehicles[i])
+        assert all(
+            led.vehicles[i][c] > 0
+            for c in (
+                "bad_data",
+                "unknown_packets",
+                "other_sysid",
+                "setpoints_rejected",
+                "commands_denied",
+                "unhandled",
+            )
+        ), (i, led.vehicles[i])
     assert led.radio_mavlink["bad_data"] > 0 and led.radio_mavlink["foreign_messages"] > 0
 
 
@@ -969,8 +1036,12 @@ def test_cloud_counted_every_rejection(outcome: Outcome) -> None:
 
 def _written_at(row: CloudRow, accesses: list[Access]) -> bool:
     """``row`` is what its agent uploaded at one of ``accesses`` (events print 4 and 3 decimals)."""
-    return any(a.t == row.tau and abs(a.omega - row.omega) <= 6e-5
-               and abs(a.tau_next - row.tau_next) <= 6e-4 for a in accesses)
+    return any(
+        a.t == row.tau
+        and abs(a.omega - row.omega) <= 6e-5
+        and abs(a.tau_next - row.tau_next) <= 6e-4
+        for a in accesses
+    )
 
 
 def test_store_holds_only_what_the_agents_wrote(outcome: Outcome) -> None:

@@ -81,9 +81,8 @@ GRANT_CASES = [
     # (identity, action, key, allowed) for N = 3, one radio serving every agent
     ("agent-2", "publish", f"{P}/cloud/row/2", False),  # rows are written on the channel only
     ("agent-2", "publish", f"{P}/cloud/row/3", False),
-    ("agent-2", "query", f"{P}/cloud/row/3", True),  # its neighbour j = 3
+    ("agent-2", "query", f"{P}/cloud/row/3", False),  # rows are read on the channel only
     ("agent-2", "query", f"{P}/cloud/row/1", False),
-    ("agent-3", "query", f"{P}/cloud/row/1", True),  # j = 3 mod 3 + 1
     ("agent-2", "query", f"{P}/world/bearing/2", True),
     ("agent-2", "query", f"{P}/world/bearing/3", False),
     ("agent-2", "publish", f"{P}/radio/cmd/2", True),
@@ -168,7 +167,9 @@ def test_the_direct_links_credentials(tmp_path: Path) -> None:
     extras = security.load_cloud_link_extras(creds.dir)
     subjects = [s["id"] for s in extras["access_control"]["subjects"]]
     assert subjects == users
-    bare = load_config(None, {"fleet.n": str(N), "zenoh.auth.enabled": "true", "cloud.listen": '""'})
+    bare = load_config(
+        None, {"fleet.n": str(N), "zenoh.auth.enabled": "true", "cloud.listen": '""'}
+    )
     creds = security.make_credentials(bare, tmp_path / "without")
     with pytest.raises(ValueError, match="without the cloud's direct link"):
         security.load_cloud_link_extras(creds.dir)
@@ -179,7 +180,7 @@ LINK_CASES = [
     ("agent-2", "publish", f"{P}/cloud/req/3", False),
     ("agent-2", "subscribe", f"{P}/cloud/rep/2", True),
     ("agent-2", "subscribe", f"{P}/cloud/rep/3", False),
-    ("agent-2", "publish", f"{P}/cloud/row/2", False),  # rows by query: on the router only
+    ("agent-2", "publish", f"{P}/cloud/row/2", False),  # rows are not on the link
     ("agent-2", "query", f"{P}/cloud/row/3", False),
     ("world", "publish", f"{P}/cloud/req/1", False),
     ("cloud", "subscribe", f"{P}/cloud/req/1", False),  # the cloud is the link's own router
@@ -303,14 +304,36 @@ def linked(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFact
     assert link.startswith("tls/" if creds.tls else "tcp/")
     secrets = ["--secrets", str(creds.dir)]
     with Supervisor(tmp / "logs") as sup:
-        r = sup.start("router", ["deploy.launch.router", "--listen", router, *secrets,
-                                 "--ready-file", str(tmp / "router.ready")])
+        r = sup.start(
+            "router",
+            [
+                "deploy.launch.router",
+                "--listen",
+                router,
+                *secrets,
+                "--ready-file",
+                str(tmp / "router.ready"),
+            ],
+        )
         r.wait_ready(ready_file(tmp / "router.ready", r), DEADLINE)
         cloud = sup.start(
             "cloud",
-            ["cloud", "--fleet", cfg.fleet.name, "--n", str(N), "--db", str(tmp / "cloud.db"),
-             "--connect", router, "--access-listen", link, *secrets,
-             "--ready-file", str(tmp / "cloud.ready")],
+            [
+                "cloud",
+                "--fleet",
+                cfg.fleet.name,
+                "--n",
+                str(N),
+                "--db",
+                str(tmp / "cloud.db"),
+                "--connect",
+                router,
+                "--access-listen",
+                link,
+                *secrets,
+                "--ready-file",
+                str(tmp / "cloud.ready"),
+            ],
         )
         cloud.wait_ready(ready_file(tmp / "cloud.ready", cloud), DEADLINE)
         yield Linked(creds, link, cfg.key_prefix)
@@ -392,11 +415,13 @@ def test_rogue_cannot_connect(deployment: Deployment, tmp_path: Path) -> None:
 def test_agent_cannot_write_another_agents_row(deployment: Deployment, open_as: Any) -> None:
     """Agent 2 cannot write row 3: not on its own channel (the cloud refuses a row that is not
     its own), not on agent 3's (the router drops it), not by a put on the row key (denied, and
-    the cloud writes nothing from there); it reads only its neighbour's row by query."""
+    the cloud writes nothing from there); it reads rows on its channel only, not by query."""
     p = deployment.p
     a2, a3, obs = open_as("agent-2"), open_as("agent-3"), open_as(OBSERVER)
-    boxes: dict[int, queue.SimpleQueue[wire.CloudReply]] = {2: queue.SimpleQueue(),
-                                                            3: queue.SimpleQueue()}
+    boxes: dict[int, queue.SimpleQueue[wire.CloudReply]] = {
+        2: queue.SimpleQueue(),
+        3: queue.SimpleQueue(),
+    }
     subs = [
         s.declare_subscriber(
             wire.reply_key(p, i),
@@ -413,12 +438,11 @@ def test_agent_cannot_write_another_agents_row(deployment: Deployment, open_as: 
     a2.put(wire.request_key(p, 3), wire.encode(wire.RowUpload(3, row(3, 6.0, omega=9.0))))
     a2.put(wire.row_key(p, 3), wire.encode(row(3, 7.0, omega=9.0)))  # denied: nothing raised
     t0 = time.monotonic()
-    assert replies(a2, wire.row_key(p, 1)) == []  # not its neighbour's row: denied
+    assert replies(a2, wire.row_key(p, 3)) == []  # rows by query: denied
     assert time.monotonic() - t0 < TIMEOUT / 2  # the denied get ends at once, no reply
     # agent 2's next request follows the denied ones on the same link: had the router let
     # the upload on agent 3's channel through, the cloud would have stored it before this
     assert ask(a2, p, 2, wire.RowRequest(4, 3), boxes[2]) == row(3, 1.0)
-    assert replies(a2, wire.row_key(p, 3)) == [row(3, 1.0)]  # agent 2 reads its neighbour
     assert {m.agent: m for m in replies(obs, wire.row_key(p, "*"))}[3] == row(3, 1.0)
     for sub in subs:
         sub.undeclare()
@@ -484,7 +508,6 @@ def check_access_channel(p: str, a2: zenoh.Session, a3: zenoh.Session) -> None:
         sub.undeclare()
 
 
-
 @pytest.mark.integration
 def test_agent_cannot_use_another_agents_access_channel(
     deployment: Deployment, open_as: Any
@@ -502,16 +525,16 @@ def test_agent_cannot_use_another_agents_access_channel_on_the_direct_link(
 
 
 @pytest.mark.integration
-def test_direct_link_admits_only_the_agents(
-    linked: Linked, on_link: Any, tmp_path: Path
-) -> None:
+def test_direct_link_admits_only_the_agents(linked: Linked, on_link: Any, tmp_path: Path) -> None:
     """No credentials, a wrong password or a certificate of another CA: no session.  The
     world's own credentials: no session with passwords (the link's dictionary holds only the
     agents'); with certificates alone it connects, and the link ignores what it says."""
     p, creds = linked.p, linked.creds
     with pytest.raises(zenoh.ZError):
         zenoh.open(cloud_link_config([linked.link])).close()
-    forged = forge(cloud_link_config([linked.link], (creds.dir, agent_identity(2))), creds, tmp_path)
+    forged = forge(
+        cloud_link_config([linked.link], (creds.dir, agent_identity(2))), creds, tmp_path
+    )
     with pytest.raises(zenoh.ZError):
         zenoh.open(forged).close()
     world_conf = cloud_link_config([linked.link], (creds.dir, WORLD))
@@ -576,7 +599,7 @@ def test_agent_cannot_publish_poses(deployment: Deployment, open_as: Any) -> Non
 @pytest.mark.integration
 def test_agent_cannot_answer_row_queries(deployment: Deployment, open_as: Any) -> None:
     p = deployment.p
-    a2, a3, obs = open_as("agent-2"), open_as("agent-3"), open_as(OBSERVER)
+    a2, obs = open_as("agent-2"), open_as(OBSERVER)
     forged = wire.encode(row(1, 99.0, omega=9.0))
 
     def answer(query: zenoh.Query) -> None:
@@ -588,7 +611,7 @@ def test_agent_cannot_answer_row_queries(deployment: Deployment, open_as: Any) -
         everyone = replies(obs, wire.row_key(p, "*"))
         assert sorted(m.agent for m in everyone) == [1, 2, 3], everyone
         assert row(1, 99.0, omega=9.0) not in everyone
-        assert all(isinstance(m, CloudRow | wire.NoRow) for m in replies(a3, wire.row_key(p, 1)))
+        assert all(isinstance(m, CloudRow | wire.NoRow) for m in replies(obs, wire.row_key(p, 1)))
         time.sleep(0.05)
     for q in rogue:
         q.undeclare()
