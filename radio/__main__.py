@@ -21,17 +21,26 @@ from radio.watchdog import WatchdogParams
 
 DESCRIPTION = """\
 Bridge the velocity commands of the agents served by radio NAME ([[radios]] of the config;
-default: one radio "radio0" serving every agent) to their MAVLink vehicles: emulated vehicle i
-on UDP 127.0.0.1:(vehicles.base_port + i - 1), system id i, or the vehicles.real URI.
-
-Every vehicle is put in OFFBOARD and armed at start.  Commands on circumnav/<fleet>/radio/cmd/<i>
-become velocity setpoints streamed at setpoint_rate_hz; a command older than --stale-after
-seconds is replaced by a zero-velocity hold, and after --stop-after seconds the stream stops so
-that the vehicle's own failsafe holds and lands it.  VehicleStatus goes out on
-circumnav/<fleet>/radio/status/<i> when it changes (looked at 10 Hz) and at least once a second
-(and poses on mocap/pose/<i> when vehicles.pose_source is "telemetry"), metrics once a second.
-SIGINT / SIGTERM land every vehicle and exit 0.
+default: one radio "radio0" serving every agent) to their MAVLink vehicles (emulated vehicle i
+on UDP 127.0.0.1:vehicles.port(i), system id i, or the vehicles.real URI), put in OFFBOARD and
+armed at start.  A command older than --stale-after seconds becomes a zero-velocity hold; after
+--stop-after seconds the stream stops and the vehicle's own failsafe lands it.  Publishes each
+vehicle's status and the bridge's metrics; SIGINT / SIGTERM land every vehicle and exit 0.
 """
+
+
+_SECONDS_OPTIONS = (
+    ("--stale-after", 0.3, "command age [s] at which the bridge holds (default 0.3)"),
+    ("--stop-after", 2.0, "command age [s] at which the bridge stops streaming (default 2.0)"),
+    (
+        "--startup-timeout",
+        10.0,
+        "seconds for the vehicles' OFFBOARD start-up before the ready file is written with the "
+        "failures listed, or the bridge exits 1 if none came up (default 10)",
+    ),
+    ("--open-timeout", 10.0, "seconds to keep retrying to reach the Zenoh router (default 10)"),
+)
+"""Options in seconds, each > 0: (flag, default, help)."""
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
@@ -43,27 +52,12 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     )
     parser.add_argument("--name", required=True, help="radio name ([[radios]] entry)")
     add_common_args(parser)
-    parser.add_argument(
-        "--stale-after", type=float, default=0.3, metavar="S",
-        help="command age [s] at which the bridge holds (default 0.3)",
-    )
-    parser.add_argument(
-        "--stop-after", type=float, default=2.0, metavar="S",
-        help="command age [s] at which the bridge stops streaming (default 2.0)",
-    )
-    parser.add_argument(
-        "--startup-timeout", type=float, default=10.0, metavar="S",
-        help="seconds for the vehicles' OFFBOARD start-up before the ready file is written "
-        "with the failures listed, or the bridge exits 1 if none came up (default 10)",
-    )
-    parser.add_argument(
-        "--open-timeout", type=float, default=10.0, metavar="S",
-        help="seconds to keep retrying to reach the Zenoh router (default 10)",
-    )
+    for flag, default, text in _SECONDS_OPTIONS:
+        parser.add_argument(flag, type=float, default=default, metavar="S", help=text)
     args = parser.parse_args(argv)
-    for name in ("stale_after", "stop_after", "startup_timeout", "open_timeout"):
-        if not getattr(args, name) > 0:
-            parser.error(f"--{name.replace('_', '-')} must be > 0")
+    for flag, _, _ in _SECONDS_OPTIONS:
+        if not getattr(args, flag[2:].replace("-", "_")) > 0:
+            parser.error(f"{flag} must be > 0")
     if args.stop_after < args.stale_after:
         parser.error("--stop-after must be >= --stale-after")
     return args

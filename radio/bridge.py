@@ -1,45 +1,11 @@
-"""The radio bridge process: one per radio, serving several vehicles the way one Crazyradio
-serves several Crazyflies.  Velocity commands come in over Zenoh, setpoints go out as MAVLink
-over UDP, one :class:`radio.vehicle_link.VehicleLink` per vehicle.
+"""The radio bridge process: one per radio, serving several vehicles as one Crazyradio serves
+several Crazyflies (velocity commands in over Zenoh, MAVLink setpoints out over UDP).
 
-Data path of vehicle i (``p`` = the fleet's key prefix, see :mod:`deploy.base.wire`)::
-
-    {p}/radio/cmd/i --> links.command DelayLine --> CommandWatchdog --> Commander
-        --> links.mavlink DelayLine (out) --> UDP --> vehicle
-    vehicle --> UDP --> links.mavlink DelayLine (in) --> MAVLink parser (VehicleLink)
-        --> {p}/radio/status/i (on a change, looked for at 10 Hz; else 1 Hz),
-        {p}/mocap/pose/i (pose_source = "telemetry")
-
-Shell discipline: Zenoh callbacks and signal handlers only enqueue into the bridge's
-:class:`~deploy.base.inbox.Inbox`; ONE loop ``select``s over the vehicle sockets and the
-inbox's ``fileno()`` with the timeout of the next due time (keep-alive, command retry, watchdog
-deadline, DelayLine delivery, status or metrics tick) and does everything else: the inbox's
-commands go to :meth:`Bridge.on_command`, a readable or due vehicle to :meth:`Bridge.service`.
-A perfect link model (the default) puts no DelayLine on the path at all.  Reports are
-:mod:`radio.reports`; the OFFBOARD start-up and re-engagement, :mod:`radio.supervision`.
-
-Policies (pure parts in :mod:`radio.watchdog`):
-
-* start-up: every vehicle runs the OFFBOARD start-up at once (setpoints, then DO_SET_MODE, then
-  ARM); a failed start-up is retried every ``startup_retry_s`` and reported (log, metrics, ready
-  file).  The ready file is written once every link is READY, or at ``startup_timeout_s`` with
-  the failures listed if at least one is; if none is, the process exits with status 1.
-* commands: the watchdog table (fresh -> re-stream, stale 0.3 s -> hold, 2 s -> stop streaming
-  so the vehicle's own failsafe holds and lands).  A fresh command after the vehicle left
-  OFFBOARD or disarmed re-runs the start-up (mode, then arm).  Caveat for real vehicles: this
-  also re-takes OFFBOARD after a pilot's mode switch while the agent keeps commanding.
-* shutdown (SIGINT / SIGTERM): every vehicle that ever sent a heartbeat gets MAV_CMD_NAV_LAND
-  and the setpoint stream stops (``send_notify_setpoint_stop``); the loop keeps running until
-  every LAND is answered or ``shutdown_timeout_s`` passes (a second signal cuts it short), then
-  the final metrics go to ``<run-dir>/metrics/radio-<name>.json`` and the exit status is 0.
-  Landing is chosen over "stop streaming only" because the latter leaves each vehicle hovering
-  for the 2 s of its failsafe before it lands anyway.
-* latency: for every command, mission time when its first setpoint leaves for the vehicle
-  (after any injected MAVLink delay) minus ``VelocityCommand.pose_t``.  Keep-alive re-sends of
-  the same command are not samples (their age is the keep-alive policy, not latency).  Samples
-  of setpoints sent before the mission's start (mission time 0, while the fleet's processes
-  are still starting) are kept apart (``latency_before_start``).
-"""
+Zenoh callbacks and signal handlers only enqueue into the inbox; one loop ``select``s over the
+vehicle sockets and the inbox until the next due time.  A failed OFFBOARD start-up is retried;
+on SIGINT/SIGTERM every vehicle heard from gets MAV_CMD_NAV_LAND (rather than hovering through
+its 2 s failsafe first).  Latency: mission time when a command's first setpoint leaves minus
+its ``pose_t``."""
 
 from __future__ import annotations
 
@@ -69,24 +35,17 @@ from radio.watchdog import Action, LatencyWindow, Stream, WatchdogParams
 log = logging.getLogger("radio")
 
 ROLE: Final = "radio"
-MAX_BACKLOG: Final = 8192
-"""Inbox entries beyond which new commands are dropped (and counted)."""
+MAX_BACKLOG: Final = 8192  # Inbox entries beyond which new commands are dropped (and counted).
 _LAND_ID: Final = 21  # MAV_CMD_NAV_LAND
 _INF: Final = math.inf
 MAX_SPEED: Final = 1e3
-"""Largest accepted |vx|, |vy|, |vz| of a command [m/s]: beyond it a command is junk (and from
-about 3.4e38 on it does not even fit MAVLink's float32 fields)."""
-MAX_TIME: Final = 1e9
-"""Largest accepted |t|, |pose_t| of a command [s, mission time]: beyond it the latency samples
-overflow the metrics."""
+"""Largest accepted |vx|, |vy|, |vz| of a command [m/s]: beyond it a command is junk."""
+MAX_TIME: Final = 1e9  # Largest accepted |t|, |pose_t| of a command [s, mission time].
 
 
 @dataclass(frozen=True, slots=True)
 class Settings:
-    """What one bridge serves and how.
-
-    Times [s]; ``epoch`` is the wall-clock time [s since 1970] of mission t = 0.
-    """
+    """What one bridge serves and how; times [s], ``epoch`` the wall time of mission t = 0."""
 
     cfg: DeployConfig
     name: str
@@ -99,8 +58,7 @@ class Settings:
     startup_retry_s: float = 1.0
     engage_setpoints: int = 3
     status_period_s: float = 0.1
-    """How often each vehicle's status is looked at; it is published when what it says to
-    the agents (link, armed, mode, stream and since when) changed, else only every
+    """How often each vehicle's status is looked at; published on a change, else every
     ``status_refresh_s``."""
     status_refresh_s: float = 1.0
     metrics_period_s: float = 1.0
@@ -116,17 +74,13 @@ class Settings:
         raise KeyError(f"no radio named {self.name!r} in the config (radios: {names})")
 
 
-# ================================================================ the bridge
-
-
 Publish = Callable[[str, bytes], None]
 Latest = dict[int, tuple[Vehicle, wire.VelocityCommand]]
 
 
 class Bridge:
-    """The loop of one radio over its vehicles; Zenoh is reached only through ``publish``
-    (key, payload) and the inbox (``("cmd", (agent, sample))`` items), so the loop itself is
-    transport-agnostic."""
+    """The loop of one radio over its vehicles; Zenoh only through ``publish(key, payload)``
+    and the inbox's ``("cmd", (agent, sample))`` items."""
 
     ROLE: ClassVar[str] = ROLE
 
@@ -136,7 +90,6 @@ class Bridge:
         self.p = settings.cfg.key_prefix
         self._publish = publish
         self.inbox = inbox
-        # the fleet's time, following the wall clock's steps (deploy.base.session.FleetClock)
         self.fleet_clock = FleetClock(MissionClock(settings.epoch))
         self.clock: Callable[[], float] = self.fleet_clock
         self.latency = LatencyWindow()
@@ -144,7 +97,7 @@ class Bridge:
         self.latency_before_start = LatencyWindow()
         """The same, before the start: while the fleet's processes are still starting."""
         self.inbox_wait = LatencyWindow()
-        """From a Zenoh callback's enqueue to the loop's handling [s] (the bridge's own share)."""
+        """From a Zenoh callback's enqueue to the loop's handling [s]."""
         self.rec = Recording(settings.run_dir, f"radio-{settings.name}", settings.recording_id)
         self.telemetry_poses = settings.cfg.vehicles.pose_source == "telemetry"
         self.counts = dict.fromkeys(
@@ -165,7 +118,11 @@ class Bridge:
         try:
             for agent in self.radio.agents:
                 v = open_vehicle(
-                    settings.cfg, self.radio, settings.watchdog, agent, self.clock,
+                    settings.cfg,
+                    self.radio,
+                    settings.watchdog,
+                    agent,
+                    self.clock,
                     self._record_latency,
                 )
                 self.vehicles.append(v)
@@ -174,8 +131,6 @@ class Bridge:
         except BaseException:
             self.close()
             raise
-
-    # ------------------------------------------------------------ loop
 
     def run(self) -> int:
         """Serve until a stop is requested; returns the exit status."""
@@ -187,8 +142,9 @@ class Bridge:
         next_metrics = now + self.s.metrics_period_s
         deadline = now + self.s.startup_timeout_s
         while True:
-            wake = min(self._status_next, next_metrics,
-                       min((v.due for v in self.vehicles), default=_INF))
+            wake = min(
+                self._status_next, next_metrics, min((v.due for v in self.vehicles), default=_INF)
+            )
             if not self.ready_written:
                 wake = min(wake, deadline)
             self._select(wake)
@@ -202,8 +158,9 @@ class Bridge:
             if now >= self._status_next:
                 self._publish_due_statuses(now)
             if now >= next_metrics:
-                self._publish(wire.metrics_key(self.p, ROLE, self.s.name),
-                              reports.metrics_bytes(self))
+                self._publish(
+                    wire.metrics_key(self.p, ROLE, self.s.name), reports.metrics_bytes(self)
+                )
                 next_metrics = _next_tick(next_metrics, self.s.metrics_period_s, now)
             if not self.ready_written and self._check_ready(now, deadline):
                 self._shutdown()
@@ -213,8 +170,7 @@ class Bridge:
         return 0
 
     def _select(self, wake: float) -> None:
-        """Wait until ``wake`` [s, mission time] for the inbox or a vehicle's socket; marks the
-        readable vehicles."""
+        """Wait until ``wake`` [s, mission time] for the inbox or a socket; mark the readable."""
         for key, _ in self.selector.select(max(0.0, wake - self.clock())):
             if key.data is None:
                 self.inbox.clear_wake()
@@ -223,10 +179,7 @@ class Bridge:
 
     def _drain_inbox(self, now: float) -> bool:
         """Handle the queued commands; True if a stop was requested.  Of several new commands
-        for one vehicle waiting together only the newest (highest ``seq``) is sent, as a radio
-        that streams the latest setpoint would; the others are counted as ``superseded``.  One
-        the watchdog takes as old (a duplicate, or older than the last sent) goes to it as
-        before.  With a command link model every command crosses the modelled link."""
+        waiting for one vehicle only the newest is sent (the others are ``superseded``)."""
         latest: Latest = {}
         while items := self.inbox.drain():
             for _kind, (agent, sample), arrived in items:
@@ -361,20 +314,21 @@ class Bridge:
         # also when giving up: the launcher reads the failures from it and names the key
         write_ready(
             self.s.ready_file,
-            {"role": ROLE, "name": self.s.name, "ready": ready, "failures": failures,
-             "startup_s": round(now - self.started_at, 3)},
+            {
+                "role": ROLE,
+                "name": self.s.name,
+                "ready": ready,
+                "failures": failures,
+                "startup_s": round(now - self.started_at, 3),
+            },
         )
         self.ready_written = not give_up
         self.gave_up = give_up
         return give_up
 
-    # ------------------------------------------------------------ statuses
-
     def _publish_due_statuses(self, now: float) -> None:
-        """The statuses due at ``now``: vehicle k of n is looked at every ``status_period_s``
-        at phase k / n of it, so that one turn of the loop never holds the setpoints of this
-        turn behind every vehicle's status.  After a stall longer than a period the round goes
-        on from now, without making up the statuses missed."""
+        """The statuses due at ``now``: vehicle k of n at phase k / n of ``status_period_s``, so
+        no turn of the loop holds its setpoints behind every status; a stall is not made up."""
         n = len(self.vehicles)
         if not n:
             self._status_next = _INF
@@ -392,8 +346,7 @@ class Bridge:
 
     def _status_of(self, v: Vehicle, now: float, refresh: bool) -> None:
         """Vehicle ``v``'s status: published if ``refresh`` or if what it tells the agents
-        changed since the last one published (the agents act on changes only); every
-        ``status_refresh_s`` in any case."""
+        changed since the last one published."""
         status = reports.vehicle_status(v, now)
         said = wire.status_says(status)
         if refresh or said != v.last_published:
@@ -404,12 +357,11 @@ class Bridge:
         if report != v.last_report:
             v.last_report = report
             self._event(
-                v, now,
+                v,
+                now,
                 f"status armed={status.armed} mode={status.mode} "
                 f"link_ok={status.link_ok} stream={v.watchdog.state.value}",
             )
-
-    # ------------------------------------------------------------ reports
 
     def _record_latency(self, value: float, flying: bool) -> None:
         (self.latency if flying else self.latency_before_start).add(value)
@@ -426,8 +378,6 @@ class Bridge:
     def _event(self, v: Vehicle, now: float, text: str, warn: bool = False) -> None:
         (log.warning if warn else log.info)("t=%.3f agent %d: %s", now, v.agent, text)
         self.rec.text(now, f"radio/{self.s.name}/vehicle/{v.agent}", text)
-
-    # ------------------------------------------------------------ stop
 
     def _shutdown(self) -> None:
         """LAND every vehicle that has been heard from, stop streaming, wait for the ACKs; a
@@ -491,9 +441,6 @@ def _next_tick(previous: float, period: float, now: float) -> float:
     return nxt if nxt > now else now + period
 
 
-# ================================================================ Zenoh shell
-
-
 def main(conf: Any, settings: Settings) -> int:
     """Serve the radio until SIGINT or SIGTERM; returns the exit status (0, or 1 if no vehicle
     came up before the start-up deadline)."""
@@ -525,7 +472,8 @@ def main(conf: Any, settings: Settings) -> int:
                 pub = publishers.get(key)
                 if pub is None:
                     pub = publishers[key] = (
-                        declare_publisher(session, key, "pose", qos) if key in poses
+                        declare_publisher(session, key, "pose", qos)
+                        if key in poses
                         else session.declare_publisher(key)
                     )
                 pub.put(payload)
@@ -547,7 +495,10 @@ def main(conf: Any, settings: Settings) -> int:
                 )
                 log.info(
                     "radio %s: serving agents %s (%s mode, %.0f Hz)",
-                    settings.name, list(radio.agents), radio.mode, radio.setpoint_rate_hz,
+                    settings.name,
+                    list(radio.agents),
+                    radio.mode,
+                    radio.setpoint_rate_hz,
                 )
                 status = bridge.run()
                 keep_ready_file = bridge.gave_up

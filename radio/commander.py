@@ -1,30 +1,11 @@
-"""cflib's ``Commander`` API, speaking MAVLink to a PX4-like vehicle in OFFBOARD mode.
+"""cflib's ``Commander`` API (0.1.34: names, defaults, units), speaking MAVLink to a PX4-like
+vehicle in OFFBOARD mode through one ``send_packet(bytes)`` seam (cflib takes a ``Crazyflie``).
 
-Method names, parameter names, defaults and units are cflib 0.1.34's
-(``cflib.crazyflie.commander.Commander``); a test checks them with ``inspect.signature``.  As in
-cflib, everything goes through one narrow seam, the ``send_packet(bytes)`` callable given at
-construction (cflib: ``self._cf.send_packet``); here a packet is one MAVLink 2 frame.  The
-class reads no clock and opens no socket.  The only constructor difference: cflib takes a
-``Crazyflie``, this takes ``send_packet``.
-
-Conventions (cflib's units; world frame ENU, x east, y north, z up [m]):
-
-* world velocities/positions [m/s, m]; ``yaw`` [deg] counter-clockwise from east;
-* ``yawrate`` [deg/s]: counter-clockwise positive for the generic setpoints (velocity world,
-  hover, z-distance, full state), and clockwise positive for the legacy ``send_setpoint`` (cflib
-  sends that one unchanged to the RPYT decoder, which inverts it);
-* ``roll`` [deg] positive right side down, ``pitch`` [deg] positive nose down (moves forward,
-  cflib's client convention: cflib negates it for the firmware);
-* thrust: cflib's 16-bit value, 10001 ≈ no power ... 60000 = full, mapped linearly to PX4's
-  normalised thrust 0..1 (``send_setpoint_manual``'s percentage uses the same line).
-
-The Commander records the last setpoint (:attr:`last_setpoint`) so a link can re-stream it
-(:meth:`resend`), and whether streaming should stop (:attr:`stop_request`).  With
-``mode="position"`` (the paper's Section VII-B experiment), ``send_velocity_world_setpoint``
-does not send velocities: the link calls :meth:`advance` at its stream rate, which integrates
-the commanded velocity into an intermediate goal position fed to the vehicle's own position
-controller.
-"""
+World frame ENU [m, m/s]; ``yaw`` [deg] ccw from east; ``yawrate`` [deg/s] ccw positive except
+in the legacy ``send_setpoint`` (clockwise, as cflib's RPYT decoder); ``roll`` positive right
+side down, ``pitch`` positive nose down [deg]; thrust 10001 (idle) .. 60000 (full) maps linearly
+to 0..1.  With ``mode="position"`` (Section VII-B), world velocities are integrated by
+:meth:`Commander.advance` into goal positions for the vehicle's position controller."""
 
 from __future__ import annotations
 
@@ -54,8 +35,7 @@ from radio.mavlink_codec import (
 
 CommanderMode = Literal["velocity", "position"]
 
-GRAVITY = 9.81
-"""[m/s^2], for the z-distance tilt-to-acceleration map."""
+GRAVITY = 9.81  # [m/s^2], for the z-distance tilt-to-acceleration map.
 
 THRUST_MIN = 10001
 THRUST_MAX = 60000
@@ -116,52 +96,24 @@ class Commander:
             raise ValueError(f"mode must be 'velocity' or 'position', got {mode!r}")
         self._send_packet = send_packet
         self._encoder = encoder if encoder is not None else Encoder()
-        self._mode: CommanderMode = mode
+        self.mode: CommanderMode = mode
         self._x_mode = False
-        self._last: Setpoint | None = None
-        self._stop: StreamStop | None = None
-        self.setpoints_sent = 0
-        """Setpoint frames handed to ``send_packet`` (including re-streams)."""
-        # Telemetry fed by the link, ENU.
+        self.last_setpoint: Setpoint | None = None
+        """The last setpoint sent (what :meth:`resend` sends again)."""
+        self.stop_request: StreamStop | None = None
+        """Set by ``send_notify_setpoint_stop``; cleared by the next setpoint."""
+        self.setpoints_sent = 0  # Setpoint frames handed to ``send_packet`` (including re-streams).
         self._position: Vec3 | None = None
-        self._yaw = 0.0
-        # Position mode: the integrated goal and the velocity being integrated.
-        self._goal: Vec3 | None = None
+        self.known_yaw = 0.0
+        """Last known yaw [rad, ccw from east]: telemetry, else the last commanded one, else 0."""
+        # Position mode: the goal and the velocity being integrated.
+        self.goal_enu: Vec3 | None = None
+        """Position mode: the current goal position [m; ENU], if any."""
         self._goal_yaw = 0.0
-        self._integrating = False
+        self.integrating = False
+        """Position mode is integrating a world velocity (the link must call :meth:`advance`)."""
         self._velocity: Vec3 = (0.0, 0.0, 0.0)
         self._yaw_rate = 0.0
-
-    # ------------------------------------------------------------ state for the link
-
-    @property
-    def mode(self) -> CommanderMode:
-        return self._mode
-
-    @property
-    def last_setpoint(self) -> Setpoint | None:
-        """The last setpoint sent (what :meth:`resend` sends again)."""
-        return self._last
-
-    @property
-    def stop_request(self) -> StreamStop | None:
-        """Set by ``send_notify_setpoint_stop``; cleared by the next setpoint."""
-        return self._stop
-
-    @property
-    def integrating(self) -> bool:
-        """Position mode is integrating a world velocity (the link must call :meth:`advance`)."""
-        return self._integrating
-
-    @property
-    def goal_enu(self) -> Vec3 | None:
-        """Position mode: the current goal position [m; ENU], if any."""
-        return self._goal
-
-    @property
-    def known_yaw(self) -> float:
-        """Last known yaw [rad, ccw from east]: telemetry, else the last commanded yaw, else 0."""
-        return self._yaw
 
     def observe_position(self, position_enu: Sequence[float]) -> None:
         """Telemetry: the vehicle's position [m; ENU] (anchors the position-mode goal)."""
@@ -169,34 +121,28 @@ class Commander:
 
     def observe_yaw(self, yaw_enu: float) -> None:
         """Telemetry: the vehicle's yaw [rad, ccw from east] (used by the body-frame setpoints)."""
-        self._yaw = float(yaw_enu)
+        self.known_yaw = float(yaw_enu)
 
     def resend(self) -> bool:
         """Send the last setpoint again (keep-alive); False if there is none."""
-        if self._last is None:
+        if self.last_setpoint is None:
             return False
-        self._transmit(self._last)
+        self._transmit(self.last_setpoint)
         return True
 
     def advance(self, dt: float) -> bool:
-        """Position mode: move the goal by the commanded velocity over ``dt`` [s] and send it.
-
-        goal += v dt, goal_yaw += yawrate dt; sends a position-only setpoint with absolute yaw.
-        Returns False (and sends nothing) when not integrating.
-        """
-        if not self._integrating or self._goal is None:
+        """Position mode: move the goal by the commanded velocity over ``dt`` [s] and send it."""
+        if not self.integrating or self.goal_enu is None:
             return False
         if not (math.isfinite(dt) and dt >= 0.0):
             raise ValueError(f"dt must be finite and >= 0, got {dt!r}")
-        gx, gy, gz = self._goal
+        gx, gy, gz = self.goal_enu
         vx, vy, vz = self._velocity
-        self._goal = (gx + vx * dt, gy + vy * dt, gz + vz * dt)
+        self.goal_enu = (gx + vx * dt, gy + vy * dt, gz + vz * dt)
         self._goal_yaw += self._yaw_rate * dt
-        self._last = position_target(self._goal, yaw_enu=self._goal_yaw)
-        self._transmit(self._last)
+        self.last_setpoint = position_target(self.goal_enu, yaw_enu=self._goal_yaw)
+        self._transmit(self.last_setpoint)
         return True
-
-    # ------------------------------------------------------------ cflib API
 
     def set_client_xmode(self, enabled: bool) -> None:
         """Enable/disable client-side X-mode: ``send_setpoint`` rotates roll/pitch by 45°
@@ -204,13 +150,8 @@ class Commander:
         self._x_mode = bool(enabled)
 
     def send_setpoint(self, roll: float, pitch: float, yawrate: float, thrust: int) -> None:
-        """Attitude setpoint -> SET_ATTITUDE_TARGET (quaternion + body yaw rate + thrust).
-
-        roll, pitch [deg] (roll positive right side down, pitch positive nose down); yawrate
-        [deg/s, clockwise positive, the legacy RPYT sign]; thrust 0..0xFFFF (10001 ≈ idle,
-        60000 = full) -> normalised thrust.  The quaternion's yaw is :attr:`known_yaw`; the
-        yaw rate is a body-rate feed-forward.  ValueError if thrust is out of range.
-        """
+        """Attitude setpoint -> SET_ATTITUDE_TARGET: roll, pitch [deg], yawrate [deg/s,
+        clockwise], thrust 0..0xFFFF; the quaternion's yaw is :attr:`known_yaw`."""
         if thrust > 0xFFFF or thrust < 0:
             raise ValueError("Thrust must be between 0 and 0xFFFF")
         _finite("thrust", thrust)
@@ -225,60 +166,51 @@ class Commander:
         ``remain_valid_milliseconds`` [ms] (0..2^32-1), then stops (no MAVLink frame is sent)."""
         if not 0 <= remain_valid_milliseconds <= _UINT32_MAX:
             raise ValueError("remain_valid_milliseconds must be between 0 and 0xFFFFFFFF")
-        self._stop = StreamStop(remain_valid_milliseconds / 1000.0)
+        self.stop_request = StreamStop(remain_valid_milliseconds / 1000.0)
 
     def send_stop_setpoint(self) -> None:
         """Hold still (not cflib's motor stop): a zero-velocity, zero-yaw-rate
         SET_POSITION_TARGET_LOCAL_NED; in position mode with a goal, a position setpoint at the
         goal instead."""
-        if self._mode == "position" and self._goal is not None:
-            self._emit(position_target(self._goal, yaw_enu=self._goal_yaw), goal=self._goal)
+        if self.mode == "position" and self.goal_enu is not None:
+            self._emit(position_target(self.goal_enu, yaw_enu=self._goal_yaw), goal=self.goal_enu)
         else:
             self._emit(velocity_target((0.0, 0.0, 0.0)))
 
     def send_velocity_world_setpoint(self, vx: float, vy: float, vz: float, yawrate: float) -> None:
         """World velocity [m/s; ENU] and yaw rate [deg/s, ccw] -> velocity-only
-        SET_POSITION_TARGET_LOCAL_NED (yaw-rate mask).
-
-        Position mode: the velocity is integrated by :meth:`advance` into position setpoints;
-        the first call (and the first after ``send_notify_setpoint_stop``) sends a position
-        setpoint at the goal (anchored at the last observed position), later calls only change
-        the velocity being integrated.  Until a position has been observed, velocity setpoints
-        are sent instead.
-        """
+        SET_POSITION_TARGET_LOCAL_NED; in position mode, integrated by :meth:`advance` from the
+        last observed position (velocity setpoints until one is observed)."""
         v = (_finite("vx", vx), _finite("vy", vy), _finite("vz", vz))
         yaw_rate = math.radians(_finite("yawrate", yawrate))
-        if self._mode == "velocity":
+        if self.mode == "velocity":
             self._emit(velocity_target(v, yaw_rate_enu=yaw_rate))
             return
         self._velocity, self._yaw_rate = v, yaw_rate
-        if self._integrating and self._stop is None:
+        if self.integrating and self.stop_request is None:
             return
-        if self._goal is None:
+        if self.goal_enu is None:
             if self._position is None:
                 self._emit(velocity_target(v, yaw_rate_enu=yaw_rate))
                 return
-            self._goal, self._goal_yaw = self._position, self._yaw
+            self.goal_enu, self._goal_yaw = self._position, self.known_yaw
         self._emit(
-            position_target(self._goal, yaw_enu=self._goal_yaw), goal=self._goal, integrating=True
+            position_target(self.goal_enu, yaw_enu=self._goal_yaw),
+            goal=self.goal_enu,
+            integrating=True,
         )
 
     def send_zdistance_setpoint(
         self, roll: float, pitch: float, yawrate: float, zdistance: float
     ) -> None:
-        """Roll/pitch [deg] with absolute height ``zdistance`` [m] and yaw rate [deg/s, ccw].
-
-        PX4 has no attitude-plus-height offboard setpoint, so the tilt becomes a horizontal
-        acceleration (hover-thrust model: a = g tan(angle); pitch nose down accelerates forward,
-        roll right side down accelerates right, rotated by :attr:`known_yaw`) in a
-        SET_POSITION_TARGET_LOCAL_NED with z position and yaw rate.
-        """
+        """Roll/pitch [deg] with absolute height ``zdistance`` [m] and yaw rate [deg/s, ccw]: the
+        tilt becomes a horizontal acceleration g tan(angle) (PX4 has no attitude + height)."""
         roll, pitch = _tilt("roll", roll), _tilt("pitch", pitch)
         yaw_rate = math.radians(_finite("yawrate", yawrate))
         z = _finite("zdistance", zdistance)
         a_forward = GRAVITY * math.tan(math.radians(pitch))
         a_left = -GRAVITY * math.tan(math.radians(roll))
-        a_e, a_n = body_to_world(a_forward, a_left, self._yaw)
+        a_e, a_n = body_to_world(a_forward, a_left, self.known_yaw)
         self._emit(
             PositionTarget(
                 MASK_ZDISTANCE,
@@ -295,7 +227,7 @@ class Commander:
         vx, vy = _finite("vx", vx), _finite("vy", vy)
         yaw_rate = math.radians(_finite("yawrate", yawrate))
         z = _finite("zdistance", zdistance)
-        v_e, v_n = body_to_world(vx, vy, self._yaw)
+        v_e, v_n = body_to_world(vx, vy, self.known_yaw)
         self._emit(
             PositionTarget(
                 MASK_HOVER,
@@ -327,7 +259,7 @@ class Commander:
         _finite("pitchrate", pitchrate)
         yaw_rate = math.radians(_finite("yawrate", yawrate))
         yaw = yaw_from_quaternion(qw, qx, qy, qz)
-        self._yaw = yaw
+        self.known_yaw = yaw
         self._emit(
             PositionTarget(
                 MASK_FULL_STATE,
@@ -346,7 +278,7 @@ class Commander:
         SET_POSITION_TARGET_LOCAL_NED (absolute-yaw mask).  Also the position-mode goal."""
         p = (_finite("x", x), _finite("y", y), _finite("z", z))
         yaw_rad = math.radians(_finite("yaw", yaw))
-        self._yaw = yaw_rad
+        self.known_yaw = yaw_rad
         self._emit(position_target(p, yaw_enu=yaw_rad), goal=p, goal_yaw=yaw_rad)
 
     def send_setpoint_manual(
@@ -366,11 +298,9 @@ class Commander:
         else:
             self._emit(self._attitude(roll, pitch, yawrate, thrust))
 
-    # ------------------------------------------------------------ internals
-
     def _attitude(self, roll: float, pitch: float, yawrate: float, thrust: float) -> AttitudeTarget:
         q = quaternion_from_euler(
-            math.radians(roll), math.radians(-pitch), yaw_enu_to_ned(self._yaw)
+            math.radians(roll), math.radians(-pitch), yaw_enu_to_ned(self.known_yaw)
         )
         return AttitudeTarget(
             ATT_MASK_ANGLES_YAW_RATE,
@@ -388,10 +318,10 @@ class Commander:
         integrating: bool = False,
     ) -> None:
         """A new setpoint from the API: record it, resume streaming, send it."""
-        self._last = target
-        self._stop = None
-        self._integrating = integrating
-        self._goal = goal
+        self.last_setpoint = target
+        self.stop_request = None
+        self.integrating = integrating
+        self.goal_enu = goal
         if goal_yaw is not None:
             self._goal_yaw = goal_yaw
         self._transmit(target)

@@ -1,28 +1,11 @@
-"""MAVLink 2 bytes for the radio side: setpoints and commands out, vehicle state in (pure).
+"""MAVLink 2 bytes for the radio and the emulated vehicles (pure: pymavlink's public API only).
 
-No sockets, no clocks, and every byte made and parsed by pymavlink's public API:
-:class:`Encoder` turns plain records into MAVLink 2 frames (the radio's side) and
-:class:`VehicleEncoder` a vehicle's telemetry and acknowledgements (the emulated vehicles of
-:mod:`world.mavlink_vehicle`), each with one ``MAVLink`` object per link (``send`` into an
-in-memory buffer: sequence numbers and ids) and one message object per message sent at a rate,
-refilled and packed again (``pack``).  :class:`DatagramParser` frames received datagrams with
-pymavlink's robust parser (``parse_buffer``), so junk becomes a counted bad-data item instead of
-an exception, and :class:`Decoder` turns what it frames into plain records.  The v2.0 dialect is
-imported directly, so the ``MAVLINK20`` environment variable does not matter.
-
-Frames.  The world frame is ENU (x east, y north, z up [m]; yaw counter-clockwise from east
-[rad]).  MAVLink LOCAL_NED is x north, y east, z down, yaw clockwise from north; body rates are
-FRD (forward, right, down).  Only this module (and the Commander, through it) converts:
-
-    x_ned = y_enu,  y_ned = x_enu,  z_ned = -z_enu,  yaw_ned = pi/2 - yaw_enu,
-    yaw_rate_ned = -yaw_rate_enu.
-
-Every ``*_ned`` field of the records below is in LOCAL_NED, every ``*_enu`` one in ENU; angles in
-radians, rates in rad/s.
-
-PX4 conventions used here: ``custom_mode = main_mode << 16 | sub_mode << 24``; OFFBOARD is main
-mode 6; a custom mode is valid only with ``MAV_MODE_FLAG_CUSTOM_MODE_ENABLED`` in ``base_mode``.
-"""
+:class:`Encoder` / :class:`VehicleEncoder` keep one ``MAVLink`` object per link (sequence
+numbers) and refill the messages sent at a rate; :class:`DatagramParser` uses pymavlink's
+robust parser so junk is a counted bad-data item, never an exception.  Frames: the world is
+ENU, MAVLink LOCAL_NED; only this module converts (x_ned = y_enu, y_ned = x_enu,
+z_ned = -z_enu, yaw_ned = pi/2 - yaw_enu).  PX4: ``custom_mode = main << 16 | sub << 24``,
+valid only with ``MAV_MODE_FLAG_CUSTOM_MODE_ENABLED``."""
 
 from __future__ import annotations
 
@@ -32,31 +15,24 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from radio.px4 import Px4MainMode
+
 Vec3 = tuple[float, float, float]
 
 HALF_PI = 0.5 * math.pi
 
-# PX4 main modes (px4_custom_mode.h).
-PX4_MAIN_MODE_MANUAL = 1
-PX4_MAIN_MODE_ALTCTL = 2
-PX4_MAIN_MODE_POSCTL = 3
-PX4_MAIN_MODE_AUTO = 4
-PX4_MAIN_MODE_ACRO = 5
-PX4_MAIN_MODE_OFFBOARD = 6
-PX4_MAIN_MODE_STABILIZED = 7
-
 # SET_POSITION_TARGET_LOCAL_NED type_mask: a set bit means "ignore this field".
-_IGNORE_POS = (
+IGNORE_POS = (
     mavlink2.POSITION_TARGET_TYPEMASK_X_IGNORE
     | mavlink2.POSITION_TARGET_TYPEMASK_Y_IGNORE
     | mavlink2.POSITION_TARGET_TYPEMASK_Z_IGNORE
 )
-_IGNORE_VEL = (
+IGNORE_VEL = (
     mavlink2.POSITION_TARGET_TYPEMASK_VX_IGNORE
     | mavlink2.POSITION_TARGET_TYPEMASK_VY_IGNORE
     | mavlink2.POSITION_TARGET_TYPEMASK_VZ_IGNORE
 )
-_IGNORE_ACC = (
+IGNORE_ACC = (
     mavlink2.POSITION_TARGET_TYPEMASK_AX_IGNORE
     | mavlink2.POSITION_TARGET_TYPEMASK_AY_IGNORE
     | mavlink2.POSITION_TARGET_TYPEMASK_AZ_IGNORE
@@ -64,32 +40,31 @@ _IGNORE_ACC = (
 _IGNORE_YAW = mavlink2.POSITION_TARGET_TYPEMASK_YAW_IGNORE
 _IGNORE_YAW_RATE = mavlink2.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
 
-MASK_VELOCITY_YAW_RATE = _IGNORE_POS | _IGNORE_ACC | _IGNORE_YAW
+MASK_VELOCITY_YAW_RATE = IGNORE_POS | IGNORE_ACC | _IGNORE_YAW
 """Velocity-only target steering the yaw rate (1479)."""
-MASK_VELOCITY_YAW = _IGNORE_POS | _IGNORE_ACC | _IGNORE_YAW_RATE
+MASK_VELOCITY_YAW = IGNORE_POS | IGNORE_ACC | _IGNORE_YAW_RATE
 """Velocity-only target holding an absolute yaw (2503)."""
-MASK_POSITION_YAW = _IGNORE_VEL | _IGNORE_ACC | _IGNORE_YAW_RATE
+MASK_POSITION_YAW = IGNORE_VEL | IGNORE_ACC | _IGNORE_YAW_RATE
 """Position-only target with an absolute yaw (2552)."""
-MASK_POSITION_YAW_RATE = _IGNORE_VEL | _IGNORE_ACC | _IGNORE_YAW
+MASK_POSITION_YAW_RATE = IGNORE_VEL | IGNORE_ACC | _IGNORE_YAW
 """Position-only target steering the yaw rate (1528)."""
 MASK_HOVER = (
     mavlink2.POSITION_TARGET_TYPEMASK_X_IGNORE
     | mavlink2.POSITION_TARGET_TYPEMASK_Y_IGNORE
     | mavlink2.POSITION_TARGET_TYPEMASK_VZ_IGNORE
-    | _IGNORE_ACC
+    | IGNORE_ACC
     | _IGNORE_YAW
 )
 """Horizontal velocity, absolute height (z position), yaw rate (1507)."""
 MASK_ZDISTANCE = (
     mavlink2.POSITION_TARGET_TYPEMASK_X_IGNORE
     | mavlink2.POSITION_TARGET_TYPEMASK_Y_IGNORE
-    | _IGNORE_VEL
+    | IGNORE_VEL
     | mavlink2.POSITION_TARGET_TYPEMASK_AZ_IGNORE
     | _IGNORE_YAW
 )
 """Horizontal acceleration, absolute height (z position), yaw rate (1339)."""
-MASK_FULL_STATE = 0
-"""Position, velocity, acceleration, yaw and yaw rate all used."""
+MASK_FULL_STATE = 0  # Position, velocity, acceleration, yaw and yaw rate all used.
 
 # SET_ATTITUDE_TARGET type_mask.
 ATT_MASK_ANGLES_YAW_RATE = (
@@ -97,13 +72,9 @@ ATT_MASK_ANGLES_YAW_RATE = (
     | mavlink2.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
 )
 """Attitude quaternion plus body yaw-rate feed-forward, thrust."""
-ATT_MASK_RATES = mavlink2.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
-"""Body rates and thrust only."""
+ATT_MASK_RATES = mavlink2.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE  # Body rates and thrust only.
 
 _FORCE_ARM_MAGIC = 21196.0
-
-
-# ---------------------------------------------------------------- frames
 
 
 def wrap_pi(angle: float) -> float:
@@ -116,9 +87,7 @@ def enu_to_ned(v: Sequence[float]) -> Vec3:
     return (float(v[1]), float(v[0]), -float(v[2]))
 
 
-def ned_to_enu(v: Sequence[float]) -> Vec3:
-    """A position/velocity/acceleration from NED to ENU (the same swap: it is an involution)."""
-    return (float(v[1]), float(v[0]), -float(v[2]))
+ned_to_enu = enu_to_ned  # A vector from NED to ENU: the same swap (an involution).
 
 
 def yaw_enu_to_ned(yaw_enu: float) -> float:
@@ -126,9 +95,8 @@ def yaw_enu_to_ned(yaw_enu: float) -> float:
     return wrap_pi(HALF_PI - yaw_enu)
 
 
-def yaw_ned_to_enu(yaw_ned: float) -> float:
-    """NED yaw [rad, cw from north] to ENU yaw [rad, ccw from east], wrapped to [-pi, pi)."""
-    return wrap_pi(HALF_PI - yaw_ned)
+yaw_ned_to_enu = yaw_enu_to_ned
+"""NED yaw [rad, cw from north] to ENU yaw: the same map (an involution)."""
 
 
 def quaternion_from_euler(roll: float, pitch: float, yaw: float) -> tuple[float, ...]:
@@ -149,15 +117,9 @@ def yaw_from_quaternion(w: float, x: float, y: float, z: float) -> float:
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
-# ---------------------------------------------------------------- outgoing records
-
-
 @dataclass(frozen=True, slots=True)
 class PositionTarget:
-    """SET_POSITION_TARGET_LOCAL_NED contents [m, m/s, m/s^2, rad, rad/s; LOCAL_NED].
-
-    Fields masked out by ``type_mask`` are sent as 0.
-    """
+    """SET_POSITION_TARGET_LOCAL_NED contents [m, m/s, m/s^2, rad, rad/s; LOCAL_NED]."""
 
     type_mask: int
     position_ned: Vec3 = (0.0, 0.0, 0.0)
@@ -233,7 +195,7 @@ def arm_command(arm: bool, *, force: bool = False) -> CommandLong:
     )
 
 
-def set_mode_command(main_mode: int = PX4_MAIN_MODE_OFFBOARD, sub_mode: int = 0) -> CommandLong:
+def set_mode_command(main_mode: int = Px4MainMode.OFFBOARD, sub_mode: int = 0) -> CommandLong:
     """MAV_CMD_DO_SET_MODE with a PX4 custom main/sub mode (default OFFBOARD = 6)."""
     base = float(mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
     return CommandLong(
@@ -255,9 +217,6 @@ def message_interval_command(message_id: int, rate_hz: float) -> CommandLong:
 def land_command() -> CommandLong:
     """MAV_CMD_NAV_LAND at the current position, keeping the current heading (yaw NaN)."""
     return CommandLong(mavlink2.MAV_CMD_NAV_LAND, (0.0, 0.0, 0.0, math.nan, 0.0, 0.0, 0.0))
-
-
-# ---------------------------------------------------------------- incoming records
 
 
 @dataclass(frozen=True, slots=True)
@@ -292,7 +251,7 @@ class Heartbeat:
 
     @property
     def offboard(self) -> bool:
-        return self.main_mode == PX4_MAIN_MODE_OFFBOARD
+        return self.main_mode == Px4MainMode.OFFBOARD
 
     @property
     def is_autopilot(self) -> bool:
@@ -338,21 +297,6 @@ class Attitude:
 Received = Heartbeat | CommandAck | LocalPosition | Attitude
 
 
-# ---------------------------------------------------------------- encoder / decoder
-
-
-class _Buffer:
-    """A write-only in-memory "file" for ``MAVLink.send``: the frame of the last send."""
-
-    __slots__ = ("frame",)
-
-    def __init__(self) -> None:
-        self.frame = b""
-
-    def write(self, data: bytes) -> None:
-        self.frame = bytes(data)
-
-
 def _checked_ids(**ids: int) -> None:
     for name, value in ids.items():
         if not 0 <= value <= 255:
@@ -360,26 +304,23 @@ def _checked_ids(**ids: int) -> None:
 
 
 class _Sender:
-    """One link's ``MAVLink`` object sending into a buffer: ``frame(msg)`` is the frame
-    ``MAVLink.send`` writes (this link's next sequence number and ids)."""
+    """One link's ``MAVLink`` object, writing into this in-memory "file": ``frame(msg)`` is the
+    frame ``MAVLink.send`` writes (this link's next sequence number and ids)."""
 
     def __init__(self, system: int, component: int) -> None:
-        self._buffer = _Buffer()
-        self.mav = mavlink2.MAVLink(self._buffer, srcSystem=system, srcComponent=component)
+        self._frame = b""
+        self.mav = mavlink2.MAVLink(self, srcSystem=system, srcComponent=component)
+
+    def write(self, data: bytes) -> None:
+        self._frame = bytes(data)
 
     def frame(self, msg: mavlink2.MAVLink_message) -> bytes:
         self.mav.send(msg)
-        return self._buffer.frame
+        return self._frame
 
 
 class Encoder:
-    """Turns records into MAVLink 2 frames; owns the outgoing sequence number.
-
-    ``source_*`` identify us (default 255 / MAV_COMP_ID_ONBOARD_COMPUTER), ``target_*`` the
-    vehicle (default system 1, MAV_COMP_ID_AUTOPILOT1).  ``time_boot_ms`` of setpoints is 0:
-    PX4 stamps setpoints on arrival.  The SET_POSITION_TARGET_LOCAL_NED of every setpoint is
-    one message object, refilled and packed again.
-    """
+    """Turns records into MAVLink 2 frames; owns the outgoing sequence number."""
 
     def __init__(
         self,
@@ -389,15 +330,33 @@ class Encoder:
         source_system: int = 255,
         source_component: int = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER,
     ) -> None:
-        _checked_ids(target_system=target_system, target_component=target_component,
-                     source_system=source_system, source_component=source_component)
+        _checked_ids(
+            target_system=target_system,
+            target_component=target_component,
+            source_system=source_system,
+            source_component=source_component,
+        )
         self.target_system = target_system
         self.target_component = target_component
         self._sender = _Sender(source_system, source_component)
         self._mav = self._sender.mav
         self._position_target = self._mav.set_position_target_local_ned_encode(
-            0, target_system, target_component, mavlink2.MAV_FRAME_LOCAL_NED, 0,
-            0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+            0,
+            target_system,
+            target_component,
+            mavlink2.MAV_FRAME_LOCAL_NED,
+            0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
         )
 
     def encode(self, item: PositionTarget | AttitudeTarget | CommandLong) -> bytes:
@@ -437,10 +396,16 @@ class VehicleEncoder:
 
     def heartbeat(self, base_mode: int, custom_mode: int, system_status: int) -> bytes:
         """HEARTBEAT of a PX4 quadrotor in ``base_mode`` / ``custom_mode`` (PX4's encoding)."""
-        return self._sender.frame(self._mav.heartbeat_encode(
-            mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4, base_mode, custom_mode,
-            system_status, 3,
-        ))
+        return self._sender.frame(
+            self._mav.heartbeat_encode(
+                mavlink2.MAV_TYPE_QUADROTOR,
+                mavlink2.MAV_AUTOPILOT_PX4,
+                base_mode,
+                custom_mode,
+                system_status,
+                3,
+            )
+        )
 
     def local_position(self, time_boot_ms: int, position_ned: Vec3, velocity_ned: Vec3) -> bytes:
         """LOCAL_POSITION_NED [ms since boot; m, m/s; LOCAL_NED]."""
@@ -454,20 +419,15 @@ class VehicleEncoder:
         self, command: int, result: int, target_system: int, target_component: int
     ) -> bytes:
         """COMMAND_ACK of ``command`` with MAV_RESULT ``result`` to its sender."""
-        return self._sender.frame(self._mav.command_ack_encode(
-            command, result, 0, 0, target_system, target_component
-        ))
+        return self._sender.frame(
+            self._mav.command_ack_encode(command, result, 0, 0, target_system, target_component)
+        )
 
 
 class DatagramParser:
-    """Frames whole datagrams (MAVLink over UDP) with one pymavlink parser in robust mode.
-
-    :meth:`parse` returns ``(messages, bad, unknown)``: the well-formed messages of the
-    common dialect, the count of bad-data items (bad prefix, bad CRC, bad length) and of
-    well-framed messages of unknown ids.  Bytes left over at the end of a datagram (a truncated
-    frame) count as one bad-data item and the parser starts afresh, so they cannot swallow the
-    next datagram: every datagram is parsed as a fresh parser would parse it.
-    """
+    """Frames whole datagrams (MAVLink over UDP) with one pymavlink parser in robust mode:
+    ``parse`` gives ``(messages, bad, unknown)``; a truncated tail is one bad item, never
+    swallowing the next datagram."""
 
     def __init__(self) -> None:
         self._mav = self._new()
@@ -500,13 +460,7 @@ class DatagramParser:
 
 
 class Decoder:
-    """Turns received datagrams into :data:`Received` records; counts what it drops.
-
-    One datagram carries whole frames (MAVLink over UDP, :class:`DatagramParser`).  With
-    ``system`` set, frames from other systems are counted in ``foreign`` and dropped.
-    Well-formed messages of other types (unknown ids included) are counted in ``ignored``.
-    Telemetry with non-finite numbers counts as bad data.
-    """
+    """Turns received datagrams into :data:`Received` records; counts what it drops."""
 
     def __init__(self, system: int | None = None) -> None:
         self.system = system

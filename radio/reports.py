@@ -1,6 +1,5 @@
-"""What a radio bridge (:mod:`radio.bridge`) reports: each vehicle's ``wire.VehicleStatus``,
-the bridge's ``wire.Metrics`` values (aggregates over its vehicles) and the final
-``<run-dir>/metrics/radio-<name>.json``."""
+"""What a radio bridge reports: each vehicle's ``wire.VehicleStatus``, its ``wire.Metrics``
+values and the final ``<run-dir>/metrics/radio-<name>.json``."""
 
 from __future__ import annotations
 
@@ -22,8 +21,15 @@ if TYPE_CHECKING:
 LINK_OK_S: Final = 1.5
 """A link is OK while the vehicle was heard (heartbeat or telemetry) this recently [s]."""
 _LINK_STATS: Final = (
-    "setpoints_sent", "commands_sent", "command_retries", "datagrams_received",
-    "heartbeats_received", "acks_received", "telemetry_received", "bad_data", "send_errors",
+    "setpoints_sent",
+    "commands_sent",
+    "command_retries",
+    "datagrams_received",
+    "heartbeats_received",
+    "acks_received",
+    "telemetry_received",
+    "bad_data",
+    "send_errors",
     "recv_errors",
 )
 
@@ -52,8 +58,11 @@ def vehicle_status(v: Vehicle, now: float) -> wire.VehicleStatus:
 
 def _lines(v: Vehicle) -> dict[str, Any]:
     """Vehicle ``v``'s modelled links (None: a perfect one), by name."""
-    return {"command": v.commands, "mavlink_out": v.transport.out_line,
-            "mavlink_in": v.transport.in_line}
+    return {
+        "command": v.commands,
+        "mavlink_out": v.transport.out_line,
+        "mavlink_in": v.transport.in_line,
+    }
 
 
 def _vehicle_totals(vehicles: list[Vehicle], now: float) -> dict[str, wire.MetricValue]:
@@ -127,12 +136,10 @@ def metrics_bytes(b: Bridge) -> bytes:
 
 
 def _vehicle_report(v: Vehicle, now: float) -> dict[str, Any]:
-    c = v.watchdog.counts
     return {
         "link": v.link.stats(now),
         "stream": v.watchdog.state.value,
-        "watchdog": {"accepted": c.accepted, "dropped_old": c.dropped_old,
-                     "holds": c.holds, "stops": c.stops, "resumes": c.resumes},
+        "watchdog": dataclasses.asdict(v.watchdog.counts),
         "startup_failures": v.startup_failures,
         "last_failure": v.failure,
         "engages": v.engages,
@@ -141,7 +148,8 @@ def _vehicle_report(v: Vehicle, now: float) -> dict[str, Any]:
         "latency_before_start": v.latency_before_start.summary(),
         "linkmodel": {
             name: line.model.counters.as_dict()
-            for name, line in _lines(v).items() if line is not None
+            for name, line in _lines(v).items()
+            if line is not None
         },
         "status": dataclasses.asdict(vehicle_status(v, now)),
     }
@@ -159,8 +167,10 @@ def final_report(b: Bridge) -> dict[str, Any]:
         "latency_before_start": b.latency_before_start.summary(),
         "inbox_wait": b.inbox_wait.summary(),
         "sched": realtime.policy(),
-        "clock": {"steps": b.fleet_clock.steps,
-                  "step_max_ms": round(1e3 * b.fleet_clock.step_max, 3)},
+        "clock": {
+            "steps": b.fleet_clock.steps,
+            "step_max_ms": round(1e3 * b.fleet_clock.step_max, 3),
+        },
         "vehicles": {str(v.agent): _vehicle_report(v, now) for v in b.vehicles},
     }
 

@@ -1,5 +1,5 @@
-"""One vehicle as a radio bridge (:mod:`radio.bridge`) serves it: everything the bridge keeps
-about it, and opening its MAVLink link (emulated or real) with the link models of the config."""
+"""One vehicle as a radio bridge serves it: what the bridge keeps about it, and opening its
+MAVLink link (emulated or real) with the config's link models."""
 
 from __future__ import annotations
 
@@ -32,13 +32,11 @@ class Vehicle:
     readable: bool = False
     woken: bool = False
     due: float = 0.0
-    # start-up
     failed_noted: bool = False
     startup_failures: int = 0
     failure: str = ""
     retry_at: float = 0.0
     ready_once: bool = False
-    # re-engagement (a second OffboardStartup run on a READY link)
     engage: OffboardStartup | None = None
     engage_base: int = 0
     engage_seen: dict[int, CommandOutcome | None] = field(default_factory=dict)
@@ -46,7 +44,6 @@ class Vehicle:
     engage_retry_at: float = 0.0
     engages: int = 0
     engage_failures: int = 0
-    # telemetry seen
     heartbeat: Heartbeat | None = None
     heartbeat_at: float | None = None
     heard_at: float | None = None  # the last heartbeat or telemetry from the vehicle
@@ -72,12 +69,9 @@ def open_vehicle(
     clock: Callable[[], float],
     on_latency: Callable[[float, bool], None],
 ) -> Vehicle:
-    """The VehicleLink of agent ``agent`` on ``radio``: emulated (127.0.0.1:vehicles.port(agent))
-    or the ``vehicles.real`` URI (``udpout``: send there; ``udpin``: bind there, answer the
-    talker).  The vehicle's MAVLink system id is ``agent`` in both cases (set MAV_SYS_ID on a
-    real one).  ``on_latency`` gets every pose-to-setpoint latency sample [s], and whether its
-    setpoint left after the mission's start (mission time 0; before it the fleet is still
-    starting its processes, and those samples are kept apart)."""
+    """The link of agent ``agent`` (MAVLink system id ``agent``): emulated
+    (127.0.0.1:vehicles.port(agent)) or the ``vehicles.real`` URI (``udpout``: send there;
+    ``udpin``: bind there, answer the talker).  ``on_latency(sample [s], after_start)``."""
     real = {r.agent: r for r in cfg.vehicles.real}.get(agent)
     learn = False
     if real is None:

@@ -1,26 +1,8 @@
-"""The pure parts of a vehicle link (:mod:`radio.vehicle_link`): COMMAND_LONG retries and ACK
-matching (:class:`CommandTracker`) and the PX4 OFFBOARD start-up sequence as a transition table
-(:class:`OffboardStartup`).  Neither reads a clock or touches a socket; time ``now`` [s, any
-monotonic clock] is an argument.
-
-OFFBOARD start-up (PX4 grants OFFBOARD only while setpoints stream, and leaves it after ~1 s
-without them):
-
-=============  ==========================  =============  =====================
-state          event                       next state     action
-=============  ==========================  =============  =====================
-IDLE/FAILED    ``start_offboard``          STREAMING      stream setpoints
-STREAMING      >= N setpoints streamed     SETTING_MODE   send DO_SET_MODE(6)
-SETTING_MODE   ACK accepted                ARMING         send ARM
-ARMING         ACK accepted                READY          --
-SETTING_MODE   ACK refused / no ACK        FAILED         reason
-ARMING         ACK refused / no ACK        FAILED         reason
-=============  ==========================  =============  =====================
-
-A command is retransmitted (``confirmation`` + 1) after ``timeout_s`` without a final ACK, up
-to ``max_retries`` times; IN_PROGRESS restarts the timer, TEMPORARILY_REJECTED waits for the
-next retry, any other refusal is final.
-"""
+"""The pure parts of a vehicle link: COMMAND_LONG retries and ACK matching
+(:class:`CommandTracker`) and the PX4 OFFBOARD start-up (:class:`OffboardStartup`: stream N
+setpoints, DO_SET_MODE(6), ARM; PX4 grants OFFBOARD only while setpoints stream).  A command is
+retransmitted after ``timeout_s`` without a final ACK, up to ``max_retries`` times;
+IN_PROGRESS restarts the timer, TEMPORARILY_REJECTED waits for the next retry."""
 
 from __future__ import annotations
 
@@ -30,6 +12,7 @@ from enum import Enum
 from pymavlink.dialects.v20 import common as mavlink2
 
 from radio.mavlink_codec import CommandAck, CommandLong, arm_command, set_mode_command
+from radio.watchdog import LatencyWindow
 
 
 def command_name(command: int) -> str:
@@ -42,9 +25,6 @@ def result_name(result: int | None) -> str:
         return "no ACK"
     entry = mavlink2.enums["MAV_RESULT"].get(result)
     return entry.name.removeprefix("MAV_RESULT_") if entry else f"result {result}"
-
-
-# ================================================================ pure: commands
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,37 +52,6 @@ class _Pending:
     last_result: int | None = None
 
 
-@dataclass(slots=True)
-class LatencyStats:
-    """ACK latency [s]: from the latest transmission of a command to its ACK."""
-
-    count: int = 0
-    total: float = 0.0
-    last: float | None = None
-    max: float | None = None
-
-    def add(self, latency: float) -> None:
-        self.count += 1
-        self.total += latency
-        self.last = latency
-        self.max = latency if self.max is None else max(self.max, latency)
-
-    @property
-    def mean(self) -> float | None:
-        return self.total / self.count if self.count else None
-
-
-_FINAL_REFUSALS = frozenset(
-    {
-        mavlink2.MAV_RESULT_DENIED,
-        mavlink2.MAV_RESULT_UNSUPPORTED,
-        mavlink2.MAV_RESULT_FAILED,
-        mavlink2.MAV_RESULT_COMMAND_LONG_ONLY,
-        mavlink2.MAV_RESULT_COMMAND_INT_ONLY,
-    }
-)
-
-
 class CommandTracker:
     """Outstanding COMMAND_LONGs, at most one per command id (a new one replaces the old)."""
 
@@ -117,7 +66,8 @@ class CommandTracker:
         self.sent = 0
         self.retries = 0
         self.unmatched_acks = 0
-        self.latency = LatencyStats()
+        self.latency = LatencyWindow()
+        """ACK latency [s]: from the latest transmission of a command to its ACK."""
 
     def is_pending(self, command: int) -> bool:
         return command in self._pending
@@ -168,9 +118,6 @@ class CommandTracker:
         if not self._pending:
             return None
         return min(p.sent_at for p in self._pending.values()) + self.timeout_s
-
-
-# ================================================================ pure: start-up
 
 
 class LinkState(Enum):

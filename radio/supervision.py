@@ -1,10 +1,6 @@
-"""How a radio bridge (:mod:`radio.bridge`) keeps its vehicles in OFFBOARD: the start-up of
-each link, retried while it fails, and the re-engagement of a READY link whose vehicle left
-OFFBOARD or disarmed while its agent still commands it (the decision is
-:func:`radio.watchdog.needs_engage`; the sequence, a second :class:`OffboardStartup`).
-
-Both act on one :class:`~radio.served_vehicle.Vehicle` at ``now`` [s, mission time] and report
-what happens through ``event(v, now, text, warn)``."""
+"""How a radio bridge keeps its vehicles in OFFBOARD: each link's start-up, retried while it
+fails, and the re-engagement (a second :class:`OffboardStartup`) of a READY link whose vehicle
+left OFFBOARD or disarmed while its agent still commands it."""
 
 from __future__ import annotations
 
@@ -75,9 +71,7 @@ def _advance_engage(v: Vehicle, e: OffboardStartup, now: float) -> None:
                 link.send_command(command, now)
 
 
-def supervise_engage(
-    v: Vehicle, now: float, setpoints: int, retry_s: float, event: Event
-) -> None:
+def supervise_engage(v: Vehicle, now: float, setpoints: int, retry_s: float, event: Event) -> None:
     """Re-engage OFFBOARD (``setpoints`` streamed, then mode, then arm) when needed; a failed
     re-engagement is tried again after ``retry_s`` [s]; a stream no longer fresh ends it."""
     e = v.engage or _begin_engage(v, now, setpoints, event)

@@ -1,6 +1,5 @@
-"""The socket seam of the radio bridge: a :class:`radio.vehicle_link.VehicleLink`'s socket with
-the MAVLink link model (``links.mavlink``) in both directions, and the latency of each command's
-first setpoint measured where it leaves for the vehicle."""
+"""A vehicle link's socket with the MAVLink link model both ways, measuring the latency of each
+command's first setpoint where it leaves for the vehicle."""
 
 from __future__ import annotations
 
@@ -14,33 +13,41 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from deploy.base.linkmodel import DelayLine
 
-_SETPOINT_IDS: Final = frozenset({
-    mavlink2.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET,
-    mavlink2.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
-})
+_SETPOINT_IDS: Final = frozenset(
+    {
+        mavlink2.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET,
+        mavlink2.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
+    }
+)
 _INF: Final = math.inf
+
+
+def bind_udp(host: str, port: int) -> socket.socket:
+    """A non-blocking UDP socket bound to ``(host, port)`` (port 0: any free one)."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.setblocking(False)
+        sock.bind((host, port))
+    except OSError:
+        sock.close()
+        raise
+    return sock
 
 
 def _is_setpoint(frame: bytes) -> bool:
     """A frame of this process's own :class:`radio.mavlink_codec.Encoder` that carries a
     setpoint (the message id of the MAVLink 2 header, bytes 7..9)."""
-    return len(frame) > 9 and frame[0] == mavlink2.PROTOCOL_MARKER_V2 and (
-        frame[7] | frame[8] << 8 | frame[9] << 16
-    ) in _SETPOINT_IDS
+    return (
+        len(frame) > 9
+        and frame[0] == mavlink2.PROTOCOL_MARKER_V2
+        and (frame[7] | frame[8] << 8 | frame[9] << 16) in _SETPOINT_IDS
+    )
 
 
 class Transport:
-    """The socket of one :class:`VehicleLink`, with the MAVLink link model in both directions.
-
-    Socket-shaped (``sendto``, ``recv``, ``fileno``, ``getsockname``, ``close``), it replaces
-    the link's own socket: frames the Commander hands to ``send_packet`` go through the
-    ``out`` DelayLine before the socket, datagrams read from the socket through the ``in``
-    DelayLine before the parser.  ``None`` lines (perfect links) pass straight through.
-    Frames go to ``peer``; with ``learn_peer`` (``udpin``) the peer is whoever talks last, and
-    frames are dropped (``no_peer``) until someone has.  ``tag``, set by the bridge before it
-    commands a setpoint, is the command's pose stamp [s]: the first setpoint frame written
-    after that carries it, and ``on_latency(clock() - tag)`` is called when that frame leaves.
-    """
+    """The socket of one :class:`VehicleLink`, with the MAVLink link model in both directions
+    (``None`` lines pass straight through).  With ``learn_peer`` (``udpin``) the peer is whoever
+    talked last; ``tag``, set before a command's setpoint, is its pose stamp [s]."""
 
     def __init__(
         self,
@@ -65,7 +72,6 @@ class Transport:
         self.no_peer = 0
         self.send_errors = 0
 
-    # socket-like surface used by VehicleLink
     def fileno(self) -> int:
         return self._sock.fileno()
 
@@ -98,7 +104,6 @@ class Transport:
             return self._ready.popleft()
         raise BlockingIOError
 
-    # bridge side
     def input_due(self, now: float) -> bool:
         """Delayed datagrams are waiting for the parser at ``now``."""
         if self._ready:

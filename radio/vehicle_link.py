@@ -1,11 +1,5 @@
-"""One MAVLink vehicle over UDP, as one Crazyradio link serves one Crazyflie (thin I/O).
-
-:class:`VehicleLink` owns one non-blocking UDP socket and has no thread.  The bridge's single
-loop drives it: ``select`` on :meth:`VehicleLink.fileno` with a timeout up to
-:meth:`VehicleLink.next_wakeup`, then :meth:`VehicleLink.poll` and
-:meth:`VehicleLink.keepalive`.  Its commands' retries and the OFFBOARD start-up are the pure
-machines of :mod:`radio.startup`.
-"""
+"""One MAVLink vehicle over one non-blocking UDP socket, no thread: the bridge's loop selects on
+:meth:`VehicleLink.fileno`, then calls ``poll`` and ``keepalive``."""
 
 from __future__ import annotations
 
@@ -29,9 +23,7 @@ from radio.mavlink_codec import (
     message_interval_command,
 )
 from radio.startup import CommandOutcome, CommandTracker, LinkState, OffboardStartup
-
-PX4_SITL_BASE_PORT = 14540
-"""PX4 SITL convention: instance i is reached on UDP port 14540 + i."""
+from radio.transport import bind_udp
 
 _RESEND_FRACTION = 0.95
 """Re-send once 95 % of the stream period has passed, so loop latency cannot push the stream
@@ -53,20 +45,7 @@ class Datagrams(Protocol):
 
 
 class VehicleLink:
-    """One vehicle: a UDP socket, a :class:`Commander`, telemetry, the OFFBOARD start-up.
-
-    ``sysid`` is the vehicle's MAVLink system id (1..255) and the target of everything sent;
-    ``vehicle_addr`` its UDP address (PX4 SITL: ``("127.0.0.1", PX4_SITL_BASE_PORT + i)``);
-    the socket binds ``(local_host, local_port)``, port 0 = any free port.
-
-    ``rate_hz`` (> 2, default 20) is the minimum setpoint stream rate kept up by
-    :meth:`keepalive`; ``setpoints_before_mode`` the N of the start-up table;
-    ``command_timeout_s`` / ``command_retries`` the retry policy.  ``mode="position"`` makes
-    the Commander integrate world velocities into position goals (:meth:`Commander.advance`),
-    advanced here at the stream rate.  ``local_position_hz`` > 0: each start-up first asks the
-    vehicle for LOCAL_POSITION_NED at that rate (MAV_CMD_SET_MESSAGE_INTERVAL; its outcome
-    lands in :attr:`outcomes`, and a refusal changes nothing else).
-    """
+    """One vehicle: a UDP socket, a :class:`Commander`, telemetry, the OFFBOARD start-up."""
 
     def __init__(
         self,
@@ -102,15 +81,9 @@ class VehicleLink:
         )
         self._source_system = source_system
         self._decoder = Decoder(system=sysid)
-        self._commander = Commander(self._write, encoder=self._encoder, mode=mode)
-        self._sock: Datagrams = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            self._sock.setblocking(False)
-            self._sock.bind((local_host, local_port))
-        except OSError:
-            self._sock.close()
-            raise
-        # Time bookkeeping [s, the caller's clock].
+        self.commander = Commander(self._write, encoder=self._encoder, mode=mode)
+        """cflib-style Commander whose ``send_packet`` writes to this link's socket."""
+        self._sock: Datagrams = bind_udp(local_host, local_port)
         self._prev_now: float | None = None
         self._seen_setpoints = 0
         self._last_setpoint_at: float | None = None
@@ -118,13 +91,11 @@ class VehicleLink:
         self._seen_stop: StreamStop | None = None
         self._stop_at: float | None = None
         self._startup_base = 0
-        # Vehicle state.
-        self._heartbeat: Heartbeat | None = None
+        self.heartbeat: Heartbeat | None = None
         self._heartbeat_at: float | None = None
-        self._pose: LocalPosition | None = None
+        self.pose: LocalPosition | None = None  # Latest LOCAL_POSITION_NED, in ENU.
         self._pose_at: float | None = None
-        self.outcomes: dict[int, CommandOutcome] = {}
-        """The latest final outcome per command id."""
+        self.outcomes: dict[int, CommandOutcome] = {}  # The latest final outcome per command id.
         self._counts = dict.fromkeys(
             (
                 "datagrams_received",
@@ -139,18 +110,6 @@ class VehicleLink:
             0,
         )
 
-    # ------------------------------------------------------------ properties
-
-    @property
-    def commander(self) -> Commander:
-        """cflib-style Commander whose ``send_packet`` writes to this link's socket."""
-        return self._commander
-
-    @property
-    def local_address(self) -> tuple[str, int]:
-        host, port = self._sock.getsockname()[:2]
-        return host, port
-
     @property
     def state(self) -> LinkState:
         return self._startup.state
@@ -160,22 +119,13 @@ class VehicleLink:
         return self._startup.reason
 
     @property
-    def heartbeat(self) -> Heartbeat | None:
-        return self._heartbeat
-
-    @property
     def armed(self) -> bool | None:
         """From the last autopilot HEARTBEAT; None before the first."""
-        return None if self._heartbeat is None else self._heartbeat.armed
+        return None if self.heartbeat is None else self.heartbeat.armed
 
     @property
     def offboard(self) -> bool | None:
-        return None if self._heartbeat is None else self._heartbeat.offboard
-
-    @property
-    def pose(self) -> LocalPosition | None:
-        """Latest LOCAL_POSITION_NED, in ENU."""
-        return self._pose
+        return None if self.heartbeat is None else self.heartbeat.offboard
 
     def fileno(self) -> int:
         return self._sock.fileno()
@@ -194,15 +144,13 @@ class VehicleLink:
         and closes it with :meth:`close`."""
         self._sock = transport
 
-    # ------------------------------------------------------------ actions
-
     def start_offboard(self, now: float) -> None:
         """Begin the start-up sequence; streams a zero-velocity hold if nothing was commanded."""
         if self.state not in (LinkState.IDLE, LinkState.FAILED):
             raise RuntimeError(f"start_offboard in state {self.state.value}")
         self._stamp(now)
         self._startup.start()
-        self._startup_base = self._commander.setpoints_sent
+        self._startup_base = self.commander.setpoints_sent
         if self.local_position_hz > 0.0:  # the LOCAL_POSITION_NED rate this link needs
             self.send_command(
                 message_interval_command(
@@ -210,8 +158,8 @@ class VehicleLink:
                 ),
                 now,
             )
-        if self._commander.last_setpoint is None or self._commander.stop_request is not None:
-            self._commander.send_stop_setpoint()
+        if self.commander.last_setpoint is None or self.commander.stop_request is not None:
+            self.commander.send_stop_setpoint()
             self._note_own_send(now)
         self._service(now)
 
@@ -246,7 +194,7 @@ class VehicleLink:
     def keepalive(self, now: float) -> None:
         """Keep the setpoint stream at >= ``rate_hz`` (and advance position-mode goals)."""
         self._stamp(now)
-        c = self._commander
+        c = self.commander
         if c.last_setpoint is not None and self._last_setpoint_at is not None:
             if self._stop_at is not None and now >= self._stop_at:
                 self._advance_at = None
@@ -267,7 +215,7 @@ class VehicleLink:
     def next_wakeup(self, now: float) -> float:
         """Absolute time [s] by which :meth:`keepalive` / :meth:`poll` should run again."""
         wake = now + 1.0
-        c = self._commander
+        c = self.commander
         last = self._last_setpoint_at
         stopped = self._stop_at is not None and now >= self._stop_at
         if c.last_setpoint is not None and last is not None and not stopped:
@@ -283,14 +231,14 @@ class VehicleLink:
         """Setpoints sent, COMMAND_ACKs and HEARTBEATs received: a status's counters, without
         building :meth:`stats`."""
         c = self._counts
-        return self._commander.setpoints_sent, c["acks_received"], c["heartbeats_received"]
+        return self.commander.setpoints_sent, c["acks_received"], c["heartbeats_received"]
 
     def stats(self, now: float) -> dict[str, Any]:
         """Link statistics (counts; latencies and ages in seconds, None if not yet known)."""
         lat = self._tracker.latency
         return {
             "state": self.state.value,
-            "setpoints_sent": self._commander.setpoints_sent,
+            "setpoints_sent": self.commander.setpoints_sent,
             "commands_sent": self._tracker.sent,
             "command_retries": self._tracker.retries,
             **self._counts,
@@ -310,14 +258,6 @@ class VehicleLink:
     def close(self) -> None:
         self._sock.close()
 
-    def __enter__(self) -> VehicleLink:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    # ------------------------------------------------------------ internals
-
     def _write(self, frame: bytes) -> None:
         try:
             self._sock.sendto(frame, self.vehicle_addr)
@@ -328,26 +268,26 @@ class VehicleLink:
         """Date what the Commander did since the last call, conservatively at the previous
         call's time (so the stream is re-sent early rather than late, and stops early)."""
         then = self._prev_now if self._prev_now is not None else now
-        sent = self._commander.setpoints_sent
+        sent = self.commander.setpoints_sent
         if sent != self._seen_setpoints:
             # A frame from the API (re)starts or ends position-mode integration.
             self._seen_setpoints = sent
             self._last_setpoint_at = then
             self._advance_at = None
-        stop = self._commander.stop_request
+        stop = self.commander.stop_request
         if stop is not self._seen_stop:
             self._seen_stop = stop
             self._stop_at = None if stop is None else then + stop.remain_valid_s
         self._prev_now = now
 
     def _note_own_send(self, now: float) -> None:
-        self._seen_setpoints = self._commander.setpoints_sent
+        self._seen_setpoints = self.commander.setpoints_sent
         self._last_setpoint_at = now
 
     def _handle(self, record: Received, now: float) -> None:
         if isinstance(record, Heartbeat):
             if record.is_autopilot:
-                self._heartbeat, self._heartbeat_at = record, now
+                self.heartbeat, self._heartbeat_at = record, now
                 self._counts["heartbeats_received"] += 1
         elif isinstance(record, CommandAck):
             self._counts["acks_received"] += 1
@@ -358,11 +298,11 @@ class VehicleLink:
             if outcome is not None:
                 self._on_outcome(outcome, now)
         elif isinstance(record, LocalPosition):
-            self._pose, self._pose_at = record, now
-            self._commander.observe_position(record.position_enu)
+            self.pose, self._pose_at = record, now
+            self.commander.observe_position(record.position_enu)
             self._counts["telemetry_received"] += 1
         elif isinstance(record, Attitude):
-            self._commander.observe_yaw(record.yaw_enu)
+            self.commander.observe_yaw(record.yaw_enu)
             self._counts["attitude_received"] += 1
 
     def _on_outcome(self, outcome: CommandOutcome, now: float) -> None:
@@ -377,7 +317,7 @@ class VehicleLink:
             self._write(self._encoder.encode(command))
         for outcome in gave_up:
             self._on_outcome(outcome, now)
-        streamed = self._commander.setpoints_sent - self._startup_base
+        streamed = self.commander.setpoints_sent - self._startup_base
         command = self._startup.on_setpoints(streamed)
         if command is not None:
             self.send_command(command, now)

@@ -15,16 +15,11 @@ from deploy.base.session import (
 )
 
 DESCRIPTION = """\
-Emulate the lab of a deployment: one PX4-like MAVLink 2 vehicle per agent (UDP
-127.0.0.1:vehicles.base_port + i - 1, system id i; agents in vehicles.real are not emulated),
-their dynamics stepped at rates.world_hz, the motion-capture system publishing every emulated
-vehicle's pose at rates.mocap_hz on circumnav/<fleet>/mocap/pose/<i>, and the bearing sensor
-answering gets on circumnav/<fleet>/world/bearing/<i> (eq. (6) of the paper, from the
-vehicle's real position). Sensor noise, dropout and latency come from [sensors], network
-impairments from [links.mocap] and [links.bearing]. The process is a Zenoh client of the
-router (multicast scouting off), declares circumnav/<fleet>/alive/world/main, publishes its
-metrics on circumnav/<fleet>/metrics/world/main once a second, stops cleanly on SIGINT or
-SIGTERM and then writes <run-dir>/metrics/world.json.
+Emulate the lab of a deployment: one PX4-like MAVLink 2 vehicle per agent not in
+vehicles.real (UDP 127.0.0.1:vehicles.port(i), system id i) stepped at rates.world_hz, the
+motion-capture system publishing their poses at rates.mocap_hz, and the bearing sensor (eq. (6)
+of the paper), with [sensors] noise and [links.mocap] / [links.bearing] impairments.  Stops
+cleanly on SIGINT or SIGTERM and then writes <run-dir>/metrics/world.json.
 """
 
 

@@ -1,14 +1,6 @@
-"""The emulated bearing sensor (pure): what agent i measures of the target.
-
-The true bearing is eq. (6) of the paper, ``phi_i = (x - y_i) / ||x - y_i||``, planar, from the
-vehicle's real position ``y_i`` [m; world frame ENU, z ignored] to the static target ``x`` [m].
-The sensor rotates it by an angle drawn from N(0, noise_std_rad^2) [rad]; the result is still a
-unit vector (up to round-off). With ``noise_std_rad = 0`` nothing is drawn.
-
-No clocks, sockets or threads; each agent's sensor has its own generator
-(:func:`bearing_rng`), so agent i's noise depends only on the seed and on how many bearings i
-has measured, not on the order in which the agents ask.
-"""
+"""The emulated bearing sensor (pure): eq. (6), ``phi_i = (x - y_i) / ||x - y_i||`` (planar,
+world ENU), rotated by an angle from N(0, noise_std_rad^2) [rad].  Each agent has its own
+generator (:func:`bearing_rng`), so its noise does not depend on the order agents ask in."""
 
 from __future__ import annotations
 
@@ -19,11 +11,9 @@ import numpy as np
 from agent.core.geometry import Vec, rot
 from deploy.base.linkmodel import link_rng
 
-RNG_STREAM = 1001
-"""Stream tag of the bearing generators; distinct from the mocap and link streams."""
+RNG_STREAM = 1001  # Stream tag of the bearing generators; distinct from the mocap and link streams.
 
-MIN_RANGE_M = 1e-9
-"""Below this distance [m] to the target the bearing is undefined."""
+MIN_RANGE_M = 1e-9  # Below this distance [m] to the target the bearing is undefined.
 
 
 class UndefinedBearing(ValueError):

@@ -1,21 +1,11 @@
 """One emulated PX4-like vehicle behind a real MAVLink 2 UDP endpoint (thin I/O shell).
 
-The shell owns one non-blocking UDP socket; the logic lives in :mod:`world.offboard` (modes,
-watchdog) and :mod:`world.vehicle` (dynamics). Frames: the world is ENU (x east, y north, z up);
-the wire is ``MAV_FRAME_LOCAL_NED``; :mod:`world.frames` converts. Frames are made and parsed by
-the radio's codec (:class:`radio.mavlink_codec.VehicleEncoder`,
-:class:`radio.mavlink_codec.DatagramParser`: pymavlink's public API, MAVLink 2 whatever
-``MAVLINK20`` says); only :meth:`MavlinkVehicle._send` writes.
-
-Driven by ONE loop (no threads inside), in this order each cycle: :meth:`MavlinkVehicle.poll`
-(drain datagrams into the machine, ack commands), :meth:`MavlinkVehicle.step` (watchdog and
-dynamics), :meth:`MavlinkVehicle.send_telemetry` (HEARTBEAT 1 Hz, LOCAL_POSITION_NED 50 Hz or
-the rate a MAV_CMD_SET_MESSAGE_INTERVAL asks for).
-:func:`run_vehicles` is such a loop. Replies and telemetry go to whoever last sent a valid
-MAVLink packet (the GCS or radio bridge); junk is counted and dropped, never raised.
-
-Run one by hand: ``python -m world.mavlink_vehicle --port 14540 --sysid 1``.
-"""
+The logic lives in :mod:`world.offboard` and :mod:`world.vehicle`; frames are made and parsed
+by :mod:`radio.mavlink_codec`.  One loop drives it each cycle: :meth:`MavlinkVehicle.poll`,
+:meth:`MavlinkVehicle.step`, :meth:`MavlinkVehicle.send_telemetry` (HEARTBEAT 1 Hz,
+LOCAL_POSITION_NED 50 Hz or as MAV_CMD_SET_MESSAGE_INTERVAL asks).  Replies go to whoever last
+sent a valid packet; junk is counted and dropped.  By hand:
+``python -m world.mavlink_vehicle --port 14540 --sysid 1``."""
 
 from __future__ import annotations
 
@@ -23,7 +13,6 @@ import argparse
 import math
 import select
 import signal
-import socket
 import sys
 import threading
 import time
@@ -33,7 +22,16 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from radio.mavlink_codec import DatagramParser, VehicleEncoder
+from radio.mavlink_codec import (
+    IGNORE_ACC,
+    IGNORE_POS,
+    IGNORE_VEL,
+    DatagramParser,
+    VehicleEncoder,
+    enu_to_ned,
+    ned_to_enu,
+)
+from radio.transport import bind_udp
 from world import frames
 from world.offboard import (
     Arm,
@@ -69,36 +67,13 @@ from world.vehicle import step as vehicle_step
 UDP_MAX_DATAGRAM = 65535
 MAX_DATAGRAMS_PER_POLL = 256
 
-_POS_IGNORE = (
-    mavlink2.POSITION_TARGET_TYPEMASK_X_IGNORE
-    | mavlink2.POSITION_TARGET_TYPEMASK_Y_IGNORE
-    | mavlink2.POSITION_TARGET_TYPEMASK_Z_IGNORE
-)
-_VEL_IGNORE = (
-    mavlink2.POSITION_TARGET_TYPEMASK_VX_IGNORE
-    | mavlink2.POSITION_TARGET_TYPEMASK_VY_IGNORE
-    | mavlink2.POSITION_TARGET_TYPEMASK_VZ_IGNORE
-)
-_ACC_IGNORE = (
-    mavlink2.POSITION_TARGET_TYPEMASK_AX_IGNORE
-    | mavlink2.POSITION_TARGET_TYPEMASK_AY_IGNORE
-    | mavlink2.POSITION_TARGET_TYPEMASK_AZ_IGNORE
-)
-_PVA = _POS_IGNORE | _VEL_IGNORE | _ACC_IGNORE
-VELOCITY_ONLY_MASK = _POS_IGNORE | _ACC_IGNORE  # plus yaw bits, which are not looked at
-POSITION_ONLY_MASK = _VEL_IGNORE | _ACC_IGNORE
-
-
-# --- boundary decoding (pure) -------------------------------------------------------------
+_PVA = IGNORE_POS | IGNORE_VEL | IGNORE_ACC
+VELOCITY_ONLY_MASK = IGNORE_POS | IGNORE_ACC  # plus yaw bits, which are not looked at
+POSITION_ONLY_MASK = IGNORE_VEL | IGNORE_ACC
 
 
 def decode_setpoint(msg: Any) -> OffboardSetpoint | None:
-    """SET_POSITION_TARGET_LOCAL_NED -> world ENU setpoint, or None if we do not support it.
-
-    Supported: ``coordinate_frame == MAV_FRAME_LOCAL_NED`` and a type_mask that is
-    velocity-only (x, y, z and accelerations ignored) or position-only (velocities and
-    accelerations ignored); the yaw bits are not looked at. Non-finite values are rejected.
-    """
+    """SET_POSITION_TARGET_LOCAL_NED -> world ENU setpoint, or None if we do not support it."""
     if msg.coordinate_frame != mavlink2.MAV_FRAME_LOCAL_NED:
         return None
     pva = msg.type_mask & _PVA
@@ -110,17 +85,13 @@ def decode_setpoint(msg: Any) -> OffboardSetpoint | None:
         return None
     if not all(math.isfinite(c) for c in ned):
         return None
-    enu = frames.ned_to_enu(ned)
+    enu = ned_to_enu(ned)
     return VelocitySetpoint(enu) if pva == VELOCITY_ONLY_MASK else PositionSetpoint(enu)
 
 
 def decode_command(msg: Any, t: float) -> Command | MavResult:
-    """COMMAND_LONG -> machine command, or the MAV_RESULT to answer at the boundary.
-
-    ARM_DISARM: param1 1 = arm, 0 = disarm (anything else DENIED). DO_SET_MODE: param1 is a
-    base_mode with MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2 / param3 the PX4 main / sub mode
-    (the standard-mode path is DENIED). NAV_LAND: land here. Anything else: UNSUPPORTED.
-    """
+    """COMMAND_LONG -> machine command, or the MAV_RESULT to answer at the boundary (DO_SET_MODE
+    needs the custom-mode flag; unknown commands are UNSUPPORTED)."""
     params = (msg.param1, msg.param2, msg.param3)
     if msg.command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
         if msg.param1 == 1.0:
@@ -140,15 +111,8 @@ def decode_command(msg: Any, t: float) -> Command | MavResult:
     return MavResult.UNSUPPORTED
 
 
-def parse_datagram(
-    data: bytes, parser: DatagramParser | None = None
-) -> tuple[list[Any], int, int]:
-    """Parse one UDP datagram: ``(messages, bad_data_count, unknown_count)``.
-
-    One datagram's junk (say a truncated frame) never swallows the next one; bytes left over at
-    the end count as one bad-data item (:class:`~radio.mavlink_codec.DatagramParser`; a vehicle
-    keeps one, ``None`` parses with a new one).
-    """
+def parse_datagram(data: bytes, parser: DatagramParser | None = None) -> tuple[list[Any], int, int]:
+    """Parse one UDP datagram: ``(messages, bad_data_count, unknown_count)``."""
     return (parser or DatagramParser()).parse(data)
 
 
@@ -172,12 +136,8 @@ _COUNTER_NAMES = (
 
 
 class MavlinkVehicle:
-    """An emulated PX4 vehicle with system id ``sysid`` on UDP ``host:port``.
-
-    ``port=0`` binds an ephemeral port; :attr:`port` tells which. Times ``t`` passed to the
-    methods are seconds on the caller's clock; ``time_boot_ms`` counts from ``t_boot`` (default:
-    the first ``t`` seen).
-    """
+    """An emulated PX4 vehicle with system id ``sysid`` on UDP ``host:port`` (0: ephemeral);
+    times ``t`` [s] on the caller's clock, ``time_boot_ms`` from ``t_boot`` (default: first)."""
 
     def __init__(
         self,
@@ -199,8 +159,8 @@ class MavlinkVehicle:
         self.sysid = sysid
         self._params = model_params
         self._offboard_params = offboard_params or OffboardParams()
-        self._state = initial_state
-        self._sm = OffboardState()
+        self.state = initial_state  # Current kinematic state [world ENU].
+        self.offboard = OffboardState()  # Current state of the mode / watchdog machine.
         self._latch: Latch | None = None
         # what step() derived from the machine's state, kept while that state (immutable,
         # compared by identity) stays: the first Tick that can change it, and the setpoint
@@ -213,20 +173,13 @@ class MavlinkVehicle:
         self._heartbeat_period = 1.0 / heartbeat_rate_hz
         self._next_position: float | None = None
         self._next_heartbeat: float | None = None
-        self._peer: tuple[str, int] | None = None
+        self.peer: tuple[str, int] | None = None
+        """Where telemetry goes: the last sender of a valid MAVLink packet."""
         self._counts = dict.fromkeys(_COUNTER_NAMES, 0)
         self._encoder = VehicleEncoder(sysid)
         self._parser = DatagramParser()
-        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            self._sock.setblocking(False)
-            self._sock.bind((host, port))
-        except OSError:
-            self._sock.close()
-            raise
+        self._sock = bind_udp(host, port)
         self.host, self.port = self._sock.getsockname()[:2]
-
-    # -- plumbing -----------------------------------------------------------------------
 
     def fileno(self) -> int:
         """The socket's descriptor, for ``select()`` over many vehicles."""
@@ -241,32 +194,15 @@ class MavlinkVehicle:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    @property
-    def state(self) -> VehicleState:
-        """Current kinematic state [world ENU]."""
-        return self._state
-
-    @property
-    def offboard(self) -> OffboardState:
-        """Current state of the mode / watchdog machine."""
-        return self._sm
-
-    @property
-    def peer(self) -> tuple[str, int] | None:
-        """Address telemetry goes to: the last sender of a valid MAVLink packet."""
-        return self._peer
-
     def counters(self) -> dict[str, int]:
         """Shell counters plus the machine's (setpoints, watchdog_holds, watchdog_lands)."""
-        c = self._sm.counters
+        c = self.offboard.counters
         return {
             **self._counts,
             "setpoints": c.setpoints,
             "watchdog_holds": c.watchdog_holds,
             "watchdog_lands": c.watchdog_lands,
         }
-
-    # -- the three loop calls -----------------------------------------------------------
 
     def poll(self, t: float) -> int:
         """Read and handle every pending datagram at time ``t`` [s]; returns how many."""
@@ -286,7 +222,7 @@ class MavlinkVehicle:
             self._counts["bad_data"] += bad
             self._counts["unknown_packets"] += unknown
             if messages:
-                self._peer = (addr[0], addr[1])
+                self.peer = (addr[0], addr[1])
             for msg in messages:
                 self._counts["rx_packets"] += 1
                 self._on_message(msg, t, addr)
@@ -295,36 +231,37 @@ class MavlinkVehicle:
     def step(self, t: float, dt: float) -> None:
         """Run the watchdog at ``t`` [s] and advance the dynamics from ``t`` to ``t + dt``."""
         self._boot(t)
-        if self._sm is not self._sm_due:  # a new state: when can a Tick change it?
-            self._sm_due, self._tick_due = self._sm, tick_due(self._sm, self._offboard_params)
-        if t >= self._tick_due:
-            self._sm, _ = handle(self._sm, Tick(t), self._offboard_params)
-        if self._sm is not self._sm_guided:  # guidance and its setpoint follow the state alone
-            self._sm_guided = self._sm
-            self._setpoint, self._latch = vehicle_setpoint(
-                guidance(self._sm), self._state, self._latch
+        if self.offboard is not self._sm_due:  # a new state: when can a Tick change it?
+            self._sm_due, self._tick_due = (
+                self.offboard,
+                tick_due(self.offboard, self._offboard_params),
             )
-        self._state = vehicle_step(self._state, self._setpoint, dt, self._params)
-        if self._sm.phase is Phase.LANDING and is_landed(self._state):
-            self._sm, _ = handle(self._sm, _LandDetected(t + dt), self._offboard_params)
+        if t >= self._tick_due:
+            self.offboard, _ = handle(self.offboard, Tick(t), self._offboard_params)
+        if self.offboard is not self._sm_guided:  # guidance and its setpoint follow the state alone
+            self._sm_guided = self.offboard
+            self._setpoint, self._latch = vehicle_setpoint(
+                guidance(self.offboard), self.state, self._latch
+            )
+        self.state = vehicle_step(self.state, self._setpoint, dt, self._params)
+        if self.offboard.phase is Phase.LANDING and is_landed(self.state):
+            self.offboard, _ = handle(self.offboard, _LandDetected(t + dt), self._offboard_params)
 
     def send_telemetry(self, t: float) -> None:
         """Send HEARTBEAT and LOCAL_POSITION_NED to the peer when due at ``t`` [s]."""
         self._boot(t)
-        if self._peer is None:
+        if self.peer is None:
             return
         if self._next_heartbeat is None or t >= self._next_heartbeat:
             self._next_heartbeat = _next_due(self._next_heartbeat, self._heartbeat_period, t)
-            if self._send(self._heartbeat(), self._peer):
+            if self._send(self._heartbeat(), self.peer):
                 self._counts["heartbeats_sent"] += 1
                 self._counts["telemetry_sent"] += 1
         if self._next_position is None or t >= self._next_position:
             self._next_position = _next_due(self._next_position, self._position_period, t)
-            if self._send(self._local_position(t), self._peer):
+            if self._send(self._local_position(t), self.peer):
                 self._counts["positions_sent"] += 1
                 self._counts["telemetry_sent"] += 1
-
-    # -- internals ----------------------------------------------------------------------
 
     def _boot(self, t: float) -> None:
         if self._t_boot is None:
@@ -339,7 +276,7 @@ class MavlinkVehicle:
             if sp is None:
                 self._counts["setpoints_rejected"] += 1
                 return
-            self._sm, _ = handle(self._sm, SetpointReceived(t, sp), self._offboard_params)
+            self.offboard, _ = handle(self.offboard, SetpointReceived(t, sp), self._offboard_params)
         elif msg_id == mavlink2.MAVLINK_MSG_ID_COMMAND_LONG:
             if not self._for_us(msg):
                 return
@@ -352,7 +289,7 @@ class MavlinkVehicle:
             if isinstance(decoded, MavResult):
                 result = decoded
             else:
-                self._sm, ack = handle(self._sm, decoded, self._offboard_params)
+                self.offboard, ack = handle(self.offboard, decoded, self._offboard_params)
                 assert ack is not None
                 result = ack
             if result is not MavResult.ACCEPTED:
@@ -390,8 +327,8 @@ class MavlinkVehicle:
         return False
 
     def _heartbeat(self) -> bytes:
-        main_mode, sub_mode = self._sm.reported_mode.value
-        armed = self._sm.armed
+        main_mode, sub_mode = self.offboard.reported_mode.value
+        armed = self.offboard.armed
         return self._encoder.heartbeat(
             frames.encode_base_mode(armed, main_mode),
             frames.encode_custom_mode(main_mode, sub_mode),
@@ -404,8 +341,8 @@ class MavlinkVehicle:
         time_boot_ms = int(max(0.0, t - self._t_boot) * 1000.0) & 0xFFFFFFFF
         return self._encoder.local_position(
             time_boot_ms,
-            frames.enu_to_ned(self._state.position),
-            frames.enu_to_ned(self._state.velocity),
+            enu_to_ned(self.state.position),
+            enu_to_ned(self.state.velocity),
         )
 
     def _send(self, frame: bytes, addr: tuple[str, int]) -> bool:
@@ -424,8 +361,6 @@ def _next_due(previous: float | None, period: float, t: float) -> float:
     return nxt if nxt > t else t + period
 
 
-# --- the loop -----------------------------------------------------------------------------
-
 MAX_CATCHUP_STEPS = 50
 
 
@@ -435,12 +370,8 @@ def run_vehicles(
     stop_event: threading.Event,
     clock: Callable[[], float] = time.monotonic,
 ) -> None:
-    """Drive ``vehicles`` on the wall clock until ``stop_event`` is set.
-
-    Dynamics advance in fixed steps ``dt = 1 / rate_hz`` (>= 200 Hz recommended); datagrams are
-    handled as they arrive (``select``), stamped with ``clock()``. After a stall of more than
-    ``MAX_CATCHUP_STEPS`` steps the backlog is dropped rather than replayed.
-    """
+    """Drive ``vehicles`` at ``rate_hz`` on the wall clock until ``stop_event`` is set; a stall
+    beyond ``MAX_CATCHUP_STEPS`` steps is dropped, not replayed."""
     if not rate_hz > 0:
         raise ValueError(f"rate_hz must be > 0, got {rate_hz!r}")
     dt = 1.0 / rate_hz
@@ -465,9 +396,6 @@ def run_vehicles(
             t_step = now + dt
         for v in vehicles:
             v.send_telemetry(now)
-
-
-# --- entry point --------------------------------------------------------------------------
 
 
 def build_parser() -> argparse.ArgumentParser:

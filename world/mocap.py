@@ -1,21 +1,9 @@
-"""Motion-capture sample model (pure): what the lab's mocap system does to true positions.
+"""Motion-capture sample model (pure): what the lab's mocap does to true positions [m; ENU].
 
-No clocks, sockets or threads: the capture time ``t`` [s, mission clock] and the generator are
-inputs. Positions are [m; world frame ENU: x east, y north, z up].
-
-One *frame* captures every tracked vehicle at the same instant ``t``. Per frame, in this fixed
-order (so that a run is a function of the seed and the sequence of frames):
-
-1. if ``noise_std_m > 0``: one draw of shape ``(n, 3)`` from N(0, noise_std_m^2) is added to the
-   true positions (isotropic: independent per axis, vehicle and frame);
-2. if ``dropout_p > 0``: one draw of ``n`` uniforms on [0, 1); vehicle j's sample is lost when
-   its uniform is ``< dropout_p`` (independent per vehicle and frame);
-3. the kept samples are released at ``t + latency_s`` (the system's fixed processing latency).
-
-A zero parameter draws nothing, so the default :class:`MocapParams` is an ideal mocap that
-touches no random numbers. The network link the released samples then cross is modelled
-separately (:mod:`deploy.base.linkmodel`).
-"""
+Per frame (every vehicle at one instant ``t``), in this fixed order so a run is a function of
+the seed: noise N(0, noise_std_m^2) of shape ``(n, 3)``, then ``n`` uniforms for the dropouts
+(a sample is lost when its uniform is ``< dropout_p``), then release at ``t + latency_s``.  A
+zero parameter draws nothing, so the default is an ideal mocap."""
 
 from __future__ import annotations
 
@@ -32,17 +20,11 @@ RNG_STREAM = 1000
 
 @dataclass(frozen=True, slots=True)
 class MocapParams:
-    """Impairments of the mocap system.
+    """Impairments of the mocap system."""
 
-    Attributes:
-        noise_std_m: standard deviation of the position noise per axis [m], >= 0.
-        dropout_p: probability that one vehicle's sample of a frame is lost, in [0, 1].
-        latency_s: delay from capture to release [s], >= 0.
-    """
-
-    noise_std_m: float = 0.0
-    dropout_p: float = 0.0
-    latency_s: float = 0.0
+    noise_std_m: float = 0.0  # position noise per axis [m], >= 0
+    dropout_p: float = 0.0  # probability that a vehicle's sample of a frame is lost
+    latency_s: float = 0.0  # capture to release [s], >= 0
 
     def __post_init__(self) -> None:
         for name in ("noise_std_m", "latency_s"):
@@ -55,20 +37,12 @@ class MocapParams:
 
 @dataclass(frozen=True, slots=True)
 class MocapFrame:
-    """The outcome of one capture.
+    """The outcome of one capture."""
 
-    Attributes:
-        t: capture time [s].
-        t_release: when the kept samples leave the mocap system [s] (``t + latency_s``).
-        kept: ``(n,)`` booleans, False where the sample was dropped.
-        positions: ``(n, 3)`` measured positions [m; world ENU] (rows of dropped samples hold
-            the noisy value too and are to be ignored).
-    """
-
-    t: float
-    t_release: float
-    kept: np.ndarray
-    positions: np.ndarray
+    t: float  # capture time [s]
+    t_release: float  # when the kept samples leave the mocap system [s]
+    kept: np.ndarray  # (n,) booleans, False where the sample was dropped
+    positions: np.ndarray  # (n, 3) measured positions [m; world ENU] (ignore dropped rows)
 
 
 def mocap_rng(seed: int) -> np.random.Generator:

@@ -1,15 +1,9 @@
-"""PX4-like arming / flight-mode / offboard-watchdog state machine (pure).
+"""PX4-like arming / flight-mode / offboard-watchdog state machine (pure; every input carries
+its time ``t`` [s]).  :func:`handle` maps ``(state, event) -> (state, ack)`` (a MAV_RESULT for
+commands); :func:`guidance` and :func:`vehicle_setpoint` say what the dynamics track.
 
-Every input carries its time ``t`` [s] (any monotonic clock the shell owns); nothing here reads
-a clock. :func:`handle` maps ``(state, event) -> (state, ack)``; ``ack`` is a MAV_RESULT for
-commands and ``None`` otherwise. :func:`guidance` says what the dynamics should track and
-:func:`vehicle_setpoint` turns it into a :mod:`world.vehicle` setpoint, latching the hold/land
-position when a hold or landing begins.
-
-Phases and rules (``fresh`` = a setpoint arrived less than ``setpoint_timeout`` = 0.5 s ago;
-``age`` = time since the last setpoint; ``armed`` = any phase but DISARMED; ``phase(m)`` is the
-armed phase of mode m: OFFBOARD -> OFFBOARD, AUTO_LAND -> LANDING, POSCTL / AUTO_LOITER ->
-ARMED)::
+``fresh`` = a setpoint less than ``setpoint_timeout`` (0.5 s) old; ``phase(m)``: OFFBOARD ->
+OFFBOARD, AUTO_LAND -> LANDING, POSCTL / AUTO_LOITER -> ARMED::
 
     phase      input              guard                      -> phase          ack
     ---------  -----------------  -------------------------  ----------------  --------------------
@@ -28,18 +22,8 @@ ARMED)::
     LANDING    LandDetected                                     DISARMED       mode := AUTO_LAND
     other      SetpointReceived                                 (unchanged)    (stored, counted)
 
-Choices, where PX4 is configurable or we simplify:
-
-* HOLD is the offboard-loss failsafe; the user's mode stays OFFBOARD, so a fresh setpoint
-  resumes OFFBOARD (like PX4's failsafe clearing when the offboard signal returns). LANDING is
-  sticky: setpoints do not resume it; an explicit SetMode (OFFBOARD with a fresh setpoint, or
-  another mode) or a Disarm ends it. The 2 s land timeout is counted from the last setpoint.
-* After a landing the mode is AUTO_LAND, so OFFBOARD has to be requested again before flying.
-* Supported modes: POSCTL and AUTO_LOITER (both hold position: no RC is modelled), OFFBOARD,
-  AUTO_LAND. Other PX4 modes are DENIED.
-* Disarm is always accepted (PX4 refuses an in-air disarm unless forced); the emulator does not
-  model falling.
-"""
+HOLD keeps the mode OFFBOARD, so a fresh setpoint resumes; LANDING is sticky (only SetMode or
+Disarm ends it).  Disarm is always accepted (falling is not modelled)."""
 
 from __future__ import annotations
 
@@ -47,7 +31,7 @@ import math
 from dataclasses import dataclass, field, replace
 from enum import Enum, IntEnum
 
-from world.frames import Px4AutoSubMode, Px4MainMode
+from radio.px4 import Px4AutoSubMode, Px4MainMode
 from world.vehicle import (
     IdleSetpoint,
     PositionSetpoint,
@@ -118,9 +102,6 @@ class OffboardParams:
             )
 
 
-# --- inputs -------------------------------------------------------------------------------
-
-
 @dataclass(frozen=True, slots=True)
 class SetpointReceived:
     """An offboard setpoint (world ENU) arrived at ``t`` [s]."""
@@ -171,9 +152,6 @@ Command = Arm | Disarm | SetMode | Land
 Event = SetpointReceived | Command | Tick | LandDetected
 
 
-# --- state --------------------------------------------------------------------------------
-
-
 @dataclass(frozen=True, slots=True)
 class Counters:
     setpoints: int = 0
@@ -185,20 +163,11 @@ class Counters:
 
 @dataclass(frozen=True, slots=True)
 class OffboardState:
-    """State of the machine.
-
-    Attributes:
-        phase: current phase.
-        mode: the flight mode last accepted (the user's intention).
-        epoch: incremented at every phase change (identifies one hold / landing episode).
-        last_setpoint: last offboard setpoint received (world ENU), or None.
-        last_setpoint_t: its arrival time [s], or None.
-        counters: event counters.
-    """
+    """State of the machine."""
 
     phase: Phase = Phase.DISARMED
-    mode: FlightMode = FlightMode.POSCTL
-    epoch: int = 0
+    mode: FlightMode = FlightMode.POSCTL  # the mode last accepted (the user's intention)
+    epoch: int = 0  # incremented at every phase change: one hold / landing episode
     last_setpoint: OffboardSetpoint | None = None
     last_setpoint_t: float | None = None
     counters: Counters = field(default_factory=Counters)
@@ -243,19 +212,9 @@ def handle(
 
 
 def _on_setpoint(state: OffboardState, event: SetpointReceived) -> OffboardState:
-    # built field by field, not with replace(): every setpoint of every vehicle comes here
-    c = state.counters
-    counters = Counters(
-        setpoints=c.setpoints + 1, commands=c.commands, denied=c.denied,
-        watchdog_holds=c.watchdog_holds, watchdog_lands=c.watchdog_lands,
-    )
-    new = OffboardState(
-        phase=state.phase, mode=state.mode, epoch=state.epoch, last_setpoint=event.setpoint,
-        last_setpoint_t=event.t, counters=counters,
-    )
-    if new.phase is Phase.HOLD:
-        return _enter(new, Phase.OFFBOARD)
-    return new
+    counters = replace(state.counters, setpoints=state.counters.setpoints + 1)
+    new = replace(state, last_setpoint=event.setpoint, last_setpoint_t=event.t, counters=counters)
+    return _enter(new, Phase.OFFBOARD) if new.phase is Phase.HOLD else new
 
 
 def _on_tick(state: OffboardState, t: float, params: OffboardParams) -> OffboardState:
@@ -272,13 +231,8 @@ def _on_tick(state: OffboardState, t: float, params: OffboardParams) -> Offboard
 
 
 def tick_due(state: OffboardState, params: OffboardParams = OffboardParams()) -> float:
-    """A time before which no :class:`Tick` changes ``state``: ``handle(state, Tick(t))``
-    returns ``state`` itself for every ``t`` below it (``math.inf``: no Tick ever does; the
-    next event will). Slightly early, never late: the watchdog's own test decides at it.
-
-    A shell that steps many vehicles at 200 Hz calls :func:`handle` with a Tick only from
-    this time on, instead of at every step.
-    """
+    """A time before which no :class:`Tick` changes ``state`` (``math.inf``: none does);
+    slightly early, never late: the watchdog's own test decides at it."""
     if state.last_setpoint_t is None:
         return math.inf
     if state.phase is Phase.OFFBOARD:
@@ -320,9 +274,6 @@ def _enter(state: OffboardState, phase: Phase) -> OffboardState:
     if phase is state.phase:
         return state
     return replace(state, phase=phase, epoch=state.epoch + 1)
-
-
-# --- outputs ------------------------------------------------------------------------------
 
 
 class GuidanceKind(Enum):
@@ -373,11 +324,7 @@ def guidance(state: OffboardState) -> Guidance:
 def vehicle_setpoint(
     g: Guidance, vstate: VehicleState, latch: Latch | None
 ) -> tuple[Setpoint, Latch | None]:
-    """The :mod:`world.vehicle` setpoint for guidance ``g`` at vehicle state ``vstate``.
-
-    HOLD and LAND latch the vehicle position when their episode begins (a new ``epoch`` or
-    kind); ``latch`` is the previous result, returned unchanged while the episode lasts.
-    """
+    """The :mod:`world.vehicle` setpoint for guidance ``g`` at vehicle state ``vstate``."""
     if g.kind is GuidanceKind.TRACK:
         assert g.setpoint is not None
         return g.setpoint, None

@@ -1,10 +1,10 @@
-"""The world process's parts (:mod:`world.process`): its loop's tick statistics and clock
-following, the records of an emulated vehicle and of a bearing channel, the emulated vehicles
-bound from the config and their sockets, read at the ticks."""
+"""The world process's parts: tick statistics and clock following, the records of an emulated
+vehicle and of a bearing channel, and the emulated vehicles bound from the config."""
 
 from __future__ import annotations
 
 import select
+from dataclasses import dataclass
 from typing import Any, Final
 
 import numpy as np
@@ -31,25 +31,17 @@ class Reject(Exception):
 def reanchor(
     t0: float, offset: float, mono_now: float, wall_now: float
 ) -> tuple[float, float, float]:
-    """Keep the world's mission time (monotonic + ``offset``) on the fleet's wall-clock mission
-    time ``wall_now``: returns (t0, offset, step).  ``t0`` is the monotonic instant of tick 0
-    of the schedule ``t0 + k dt``; both move by the opposite of each other, so the mission
-    time of tick k (``t0 + offset + k dt``) is unchanged and the schedule absorbs the step.
-    A step forward makes the ticks of the gap due at once (the loop's catch-up, and past
-    ``MAX_CATCHUP_S`` its skip, like any stall); a step back makes the next tick wait for the
-    wall clock to come back: the vehicles hold.  No step within ``session.CLOCK_STEP_S``."""
+    """Keep the world's mission time (monotonic + ``offset``) on the fleet's wall-clock one
+    ``wall_now``: returns (t0, offset, step).  ``t0`` (tick 0 of ``t0 + k dt``) and ``offset``
+    move oppositely, so tick k's mission time is unchanged: a step forward is a stall, a step
+    back holds the next tick."""
     step = clock_step(offset, mono_now, wall_now)
     return t0 - step, offset + step, step
 
 
 class TickStats:
-    """Loop timing per window: tick handler runs and dynamics steps (a late tick makes up
-    with extra steps), lateness [s] of each tick's start past its deadline, skipped steps,
-    and the steps of the wall clock the world followed (:func:`reanchor`)."""
-
-    __slots__ = ("_cpu0", "_late_max", "_late_max_total", "_late_sum", "_start", "_steps",
-                 "_ticks", "catchup", "clock_step_max", "clock_steps", "overruns", "skipped",
-                 "ticks_total")
+    """Loop timing per window: ticks, dynamics steps, lateness [s] past each deadline, skipped
+    steps and the wall-clock steps followed (:func:`reanchor`)."""
 
     def __init__(self, now: float, cpu: float) -> None:
         self.ticks_total = self.catchup = self.skipped = self.overruns = self.clock_steps = 0
@@ -97,21 +89,19 @@ class TickStats:
         return out
 
 
+@dataclass(eq=False, slots=True)
 class Emulated:
     """One emulated vehicle with its pose publisher, mocap delay line and counters."""
 
-    __slots__ = (
-        "agent", "captured", "dropped", "line", "next_seq", "published", "publisher", "thinned",
-        "vehicle",
-    )
-
-    def __init__(self, agent: int, vehicle: MavlinkVehicle, line: DelayLine[bytes]) -> None:
-        self.agent = agent
-        self.vehicle = vehicle
-        self.line = line
-        self.publisher: Any = None
-        self.captured = self.dropped = self.published = self.thinned = 0
-        self.next_seq = 0  # the first frame that goes out (rates.agent_pose_hz: every k-th)
+    agent: int
+    vehicle: MavlinkVehicle
+    line: DelayLine[bytes]
+    publisher: Any = None
+    captured: int = 0
+    dropped: int = 0
+    published: int = 0
+    thinned: int = 0
+    next_seq: int = 0  # the first frame that goes out (rates.agent_pose_hz: every k-th)
 
 
 class Pending:
@@ -123,15 +113,21 @@ class Pending:
         self.query, self.key, self.payload = query, key, payload
         self.copies = 0
 
+    def release(self) -> None:
+        """One copy is done with; the last one finalizes the held query."""
+        self.copies -= 1
+        if self.copies == 0:
+            self.query.drop()
 
+
+@dataclass(eq=False, slots=True)
 class BearingChannel:
     """Agent i's bearing sensor generator and reply link."""
 
-    __slots__ = ("line", "lost", "replies", "rng")
-
-    def __init__(self, rng: np.random.Generator, line: DelayLine[Pending]) -> None:
-        self.rng, self.line = rng, line
-        self.lost = self.replies = 0
+    rng: np.random.Generator
+    line: DelayLine[Pending]
+    lost: int = 0
+    replies: int = 0
 
 
 def vehicle_params(cfg: DeployConfig) -> VehicleParams:
@@ -176,10 +172,8 @@ def link_totals(counters: list[LinkCounters]) -> dict[str, float]:
 
 
 class VehicleSockets:
-    """The emulated vehicles' sockets, read at the ticks: :meth:`read` hands every datagram
-    waiting to its vehicle at the mission time ``t`` of the tick about to step the dynamics.
-    A setpoint takes effect at the first step after its arrival, as when each was read at
-    once, but the loop wakes at its ticks only, not for every setpoint of the fleet."""
+    """The emulated vehicles' sockets, read at the ticks (mission time ``t`` of the tick about
+    to step), so the loop wakes at its ticks, not for every setpoint of the fleet."""
 
     def __init__(self, vehicles: list[Any]) -> None:
         self._poll = select.poll()

@@ -1,64 +1,16 @@
 """The ``world`` process: the physical world and the lab around it, over Zenoh (thin shell).
 
-What it runs:
+One emulated PX4-like :class:`~world.mavlink_vehicle.MavlinkVehicle` per agent not in
+``vehicles.real`` (airborne and disarmed at start), the mocap (``Pose.seq`` is the frame
+number, so receivers see drops as gaps; with ``rates.agent_pose_hz`` only the frames the
+router's throttle passes are sent), the fleet's clock and the bearing sensor (eq. (6); a lost
+reply drops the query; real vehicles are measured from their latest real pose).
 
-* one emulated PX4-like :class:`~world.mavlink_vehicle.MavlinkVehicle` per agent i in 1..n
-  that is not listed in ``vehicles.real``: system id i, UDP ``127.0.0.1:vehicles.port(i)``,
-  starting at rest at ``(x_i, y_i, vehicles.altitude_m)`` from
-  :func:`deploy.base.session.initial_positions`, i.e. already airborne and *disarmed* (an emulated
-  disarmed vehicle stays where it is: falling is not modelled);
-* the motion-capture system (:mod:`world.mocap`): at ``rates.mocap_hz`` every emulated vehicle's
-  true position, stamped with its mission time, noisy, sometimes dropped, released after
-  ``sensors.mocap_latency_s``, then through the link model ``links.mocap`` (one
-  :class:`~deploy.base.linkmodel.DelayLine` per agent) to ``wire.pose_key(p, i)``. ``Pose.seq`` is
-  the *frame number* in the mocap schedule (frame m at tick ``round(m world_hz / mocap_hz)``),
-  the same for every vehicle of a frame, so a receiver sees drops, losses and skipped stalls
-  as gaps. With ``rates.agent_pose_hz`` (the agents take every k-th frame) only the frames
-  the router's throttle passes are sent: each vehicle's every k-th, or the next one after a
-  frame dropped or lost (counted ``mocap.thinned``). The pose publishers are declared with the
-  fleet's Zenoh QoS for poses (:func:`deploy.base.qos.declare_publisher`);
-* the fleet's clock: a queryable on ``wire.clock_key(p, "*")`` answered with the world's
-  mission time (``wire.ClockReading``) when the loop handles the query;
-* the bearing sensor (:mod:`world.bearing_sensor`): a queryable on ``wire.bearing_key(p, "*")``.
-  A get on ``bearing_key(p, i)`` (payload a ``BearingRequest`` for agent i, or none) is
-  answered with ``Bearing(i, t, phi_x, phi_y)``, eq. (6) from the vehicle's real position at
-  mission time ``t`` plus rotation noise, through the link model ``links.bearing`` (a lost
-  reply is never sent: the query is dropped, so the querier's get ends empty; a delayed one is
-  sent from the loop when due, holding the query until then). Junk is answered with
-  ``reply_err(ErrorReply)``, counted and never raised.
-
-Real vehicles (``vehicles.real``) are not emulated, and the world publishes no mocap for them:
-their poses come from the lab's real mocap bridge on the same ``pose_key(p, i)``. The world
-subscribes to those keys (only those) and answers bearing queries of a real agent from its
-latest pose (``t`` is that pose's stamp); before the first pose it replies ``no_pose``.
-
-Time. ONE loop runs at ``rates.world_hz``: tick k is due at ``t0 + k dt`` on the monotonic
-clock (no drift), and the dynamics advance with the fixed ``dt = 1 / world_hz``. The fleet's
-time is the wall clock (every other process reads it), so when the wall clock steps away from
-the monotonic one by more than ``session.CLOCK_STEP_S`` (a suspended virtual machine, an NTP
-step) the schedule follows it (``parts.reanchor``): forward like a stall, backward by holding
-the next tick; counted as ``clock.steps``. Mission time
-of tick k is ``T0 + k dt``, where ``T0`` is the :class:`~deploy.base.session.MissionClock` reading
-at ``t0``; stamps are therefore the physics time of the state they describe, unperturbed by
-scheduling lateness. A late loop catches up with extra steps (up to ``MAX_CATCHUP_S``), and
-the mocap frames due during those steps are still captured, each at its own time; a longer
-stall is skipped (the vehicles do not move through it, no frames are taken) and counted.
-Between ticks the loop waits on its :class:`~deploy.base.inbox.Inbox` (``select(2)``,
-microsecond timeouts); the Zenoh callbacks only enqueue there (bearing queries, real poses and
-reads of the clock), and the loop hands each item to its handler. The vehicles' sockets are
-read at each tick, with one poll, before its dynamics steps
-(:class:`~world.parts.VehicleSockets`).
-A mocap sample enters its link at its release time (physics time), a bearing reply when its
-query is handled (wall mission time); delayed ones go out on the first tick at or after their
-due time, never early.
-
-Metrics (``wire.Metrics``, once a second): ``metrics_key(p, "world", "main")`` carries the
-tick rate and lateness, CPU use, totals of the vehicles' counters, mocap and bearing counters
-and the totals of both links; ``metrics_key(p, "world", "vehicle-<i>")`` carries vehicle i's
-counters and its link instances' counters (one message cannot hold a fleet's); they follow
-the main message over the next ticks, a few per tick, so that no tick stalls on all of them.
-On shutdown everything is written to ``<run-dir>/metrics/world.json`` (:mod:`world.reports`).
-"""
+ONE loop ticks at ``rates.world_hz`` with a fixed ``dt``; tick k's mission time is
+``T0 + k dt``, so stamps are the physics time of the state they describe.  The schedule
+follows wall-clock steps (``parts.reanchor``); a late loop catches up to ``MAX_CATCHUP_S``
+(taking its mocap frames), a longer stall is skipped.  Zenoh callbacks only enqueue; delayed
+replies go out on the first tick at or after their due time, never early."""
 
 from __future__ import annotations
 
@@ -127,18 +79,18 @@ def settings_from_args(args: Any) -> Settings:
     )
 
 
-# --------------------------------------------------------------------------- the world
-
-
 class World:
-    """Everything the loop owns; built once the vehicles are bound and the session is open.
-    One handler per input of the inbox (:attr:`handlers`)."""
+    """Everything the loop owns; one handler per input of the inbox (:attr:`handlers`)."""
 
     ROLE: ClassVar[str] = ROLE
     NAME: ClassVar[str] = NAME
 
     def __init__(
-        self, cfg: DeployConfig, settings: Settings, session: Any, emulated: list[Emulated],
+        self,
+        cfg: DeployConfig,
+        settings: Settings,
+        session: Any,
+        emulated: list[Emulated],
         inbox: Inbox,
     ) -> None:
         self.cfg = cfg
@@ -151,12 +103,8 @@ class World:
         self.real = tuple(sorted(r.agent for r in cfg.vehicles.real))
         self.by_agent = {em.agent: em for em in emulated}
         self.dt = 1.0 / cfg.rates.world_hz
-        # With rates.agent_pose_hz the router passes each vehicle's every k-th frame (and the
-        # next one after a frame it never got): the world sends only those, and spares itself
-        # and the router the puts the throttle would drop. A real mocap is thinned by the
-        # router alone.  Vehicle i's first frame is frame (i - 1) mod k: the agents' poses
-        # are spread over the k frames, not all sent with every k-th one, so that a frame
-        # wakes N/k agents, not N at once (the last of a burst waits for the others' turns).
+        # Send only the frames the router's pose throttle passes; vehicle i starts at frame
+        # (i - 1) mod k so a frame wakes N/k agents, not N at once.
         self.pose_every = cfg.rates.pose_every
         for em in emulated:
             em.next_seq = (em.agent - 1) % self.pose_every
@@ -183,7 +131,9 @@ class World:
         self.metrics_pub: Any = None
         self.vehicle_pubs: dict[int, Any] = {}
         self.handlers: dict[str, Callable[[Any], None]] = {
-            "query": self._on_query, "pose": self._on_real_pose, "clock": self._on_clock,
+            "query": self._on_query,
+            "pose": self._on_real_pose,
+            "clock": self._on_clock,
         }
         self.clock = MissionClock(settings.epoch)  # the fleet's time: the wall clock
         self.offset = self.clock.now() - time.monotonic()  # mission time = monotonic + offset
@@ -194,36 +144,35 @@ class World:
         self._next_metrics = self._next_record = 0.0  # set by run()
         self._vehicle_metrics: list[int] = []  # agents whose metrics are still due this period
 
-    # -- set-up and tear-down ---------------------------------------------------------------
-
     def declare(self) -> None:
-        s, p = self.session, self.p
+        s, p, sink = self.session, self.p, self.inbox.sink
         for em in self.emulated:
-            em.publisher = declare_publisher(s, wire.pose_key(p, em.agent), "pose",
-                                             self.cfg.zenoh.qos)
-            self.entities.append(em.publisher)
-        self.entities.append(
-            s.declare_queryable(self.bearing_pattern, direct(self.inbox.sink("query")))
-        )
-        self.entities.append(s.declare_queryable(
-            wire.clock_key(p, "*"), direct(self.inbox.sink("clock")), complete=True
-        ))
-        for i in self.real:  # a real pose is looked at by the next bearing query: no wake-up
-            self.entities.append(s.declare_subscriber(
-                wire.pose_key(p, i), direct(self.inbox.sink("pose", wake=False))
-            ))
+            em.publisher = declare_publisher(
+                s, wire.pose_key(p, em.agent), "pose", self.cfg.zenoh.qos
+            )
         self.metrics_pub = s.declare_publisher(wire.metrics_key(p, ROLE, NAME))
-        self.entities.append(self.metrics_pub)
         for i in range(1, self.n + 1):
             self.vehicle_pubs[i] = s.declare_publisher(wire.metrics_key(p, ROLE, f"vehicle-{i}"))
-            self.entities.append(self.vehicle_pubs[i])
+        self.entities += [em.publisher for em in self.emulated]
+        self.entities += [
+            s.declare_queryable(self.bearing_pattern, direct(sink("query"))),
+            s.declare_queryable(wire.clock_key(p, "*"), direct(sink("clock")), complete=True),
+        ]
+        # a real pose is looked at by the next bearing query: no wake-up
+        self.entities += [
+            s.declare_subscriber(wire.pose_key(p, i), direct(sink("pose", wake=False)))
+            for i in self.real
+        ]
+        self.entities += [self.metrics_pub, *self.vehicle_pubs.values()]
         self.entities.append(s.liveliness().declare_token(wire.alive_key(p, ROLE, NAME)))
 
     def ready_info(self) -> dict[str, Any]:
         return {
-            "role": ROLE, "prefix": self.p,
+            "role": ROLE,
+            "prefix": self.p,
             "vehicles": {str(em.agent): em.vehicle.port for em in self.emulated},
-            "real": list(self.real), "world_hz": self.cfg.rates.world_hz,
+            "real": list(self.real),
+            "world_hz": self.cfg.rates.world_hz,
             "mocap_hz": self.cfg.rates.mocap_hz,
         }
 
@@ -231,9 +180,7 @@ class World:
         """Finalize held queries, undeclare every entity, close the sockets and the recording."""
         for ch in self.bearing.values():
             for pending in ch.line.pop_due(math.inf):
-                pending.copies -= 1
-                if pending.copies == 0:
-                    pending.query.drop()
+                pending.release()
         while items := self.inbox.drain():
             for kind, item, _ in items:
                 if kind != "pose":
@@ -243,8 +190,6 @@ class World:
                 entity.undeclare()
         self.entities.clear()
         self.recording.close()
-
-    # -- the loop ---------------------------------------------------------------------------
 
     def run(self) -> None:
         """Tick at ``world_hz`` until a stop is requested."""
@@ -332,8 +277,6 @@ class World:
                 self.handlers[kind](item)
         return n
 
-    # -- mocap ------------------------------------------------------------------------------
-
     def _capture(self, t: float, seq: int) -> None:
         """Mocap frame ``seq`` (the frame's index in the mocap schedule) at mission time ``t``."""
         if not self.emulated:
@@ -367,8 +310,6 @@ class World:
                     em.publisher.put(payload)
                     em.published += 1
 
-    # -- bearing sensor ---------------------------------------------------------------------
-
     def _on_query(self, query: Any) -> None:
         """Measure for the query's agent now; the reply enters the link at the handling time
         (wall mission time, so a delayed reply is never early)."""
@@ -377,8 +318,9 @@ class World:
             agent = self._request_agent(query)
             t_pos, y = self._position_of(agent, self.t_state)
             try:
-                phi = measure(self.target, y, self.cfg.sensors.bearing_noise_std_rad,
-                              self.bearing[agent].rng)
+                phi = measure(
+                    self.target, y, self.cfg.sensors.bearing_noise_std_rad, self.bearing[agent].rng
+                )
             except UndefinedBearing as exc:
                 raise Reject("at_target", str(exc)) from None
         except Reject as exc:
@@ -442,9 +384,7 @@ class World:
                     ch.replies += 1
                 except zenoh.ZError:
                     self.counts["bearing.failed_replies"] += 1
-                pending.copies -= 1
-                if pending.copies == 0:
-                    pending.query.drop()
+                pending.release()
 
     def _on_real_pose(self, sample: Any) -> None:
         try:
@@ -460,30 +400,22 @@ class World:
         self.counts["real.poses"] += 1
         self.real_pose[agent] = pose
 
-    # -- recording and metrics --------------------------------------------------------------
-
     def _record(self, t: float) -> None:
         if self.emulated:
             labels = [str(em.agent) for em in self.emulated]
-            self.recording.log(t, "world/vehicles", "Points3D", self.truth_now(), labels=labels)
+            truth = [list(em.vehicle.state.position) for em in self.emulated]
+            self.recording.log(t, "world/vehicles", "Points3D", truth, labels=labels)
         tg = self.cfg.target
         self.recording.log(t, "world/target", "Points3D", [[tg.x, tg.y, tg.z]])
 
-    def truth_now(self) -> list[list[float]]:
-        return [list(em.vehicle.state.position) for em in self.emulated]
-
     def _publish_metrics(self, now: float) -> None:
-        """``world/main`` now; the vehicles' messages follow on the next ticks, a few per
-        tick, so that the loop, and the poses it sends, never wait for all of them."""
+        """``world/main`` now; the vehicles' messages follow a few per tick."""
         self.last_metrics = reports.main_values(self, now)
-        self.metrics_pub.put(
-            wire.encode(wire.Metrics(ROLE, NAME, time.time(), self.last_metrics))
-        )
+        self.metrics_pub.put(wire.encode(wire.Metrics(ROLE, NAME, time.time(), self.last_metrics)))
         self._vehicle_metrics = list(self.vehicle_pubs)[::-1]  # popped from the end: 1, 2, ...
 
     def _publish_vehicle_metrics(self) -> None:
-        """The next vehicles' ``world/vehicle-<i>`` messages: all of them within the first
-        half of the metrics period."""
+        """The next ``world/vehicle-<i>`` messages, all within half the metrics period."""
         ticks = max(1.0, 0.5 * METRICS_PERIOD_S * self.cfg.rates.world_hz)
         for _ in range(math.ceil(len(self.vehicle_pubs) / ticks)):
             if not self._vehicle_metrics:
@@ -495,16 +427,16 @@ class World:
             )
 
 
-# --------------------------------------------------------------------------- entry
-
-
 def main(conf: Any, cfg: DeployConfig, settings: Settings) -> int:
     """Run the world until SIGINT or SIGTERM; returns the exit status."""
     realtime.apply(cfg.sched.fifo_priority, "world")  # first: Zenoh's threads inherit it
     zenoh.init_log_from_env_or("error")
     if cfg.rates.mocap_hz > cfg.rates.world_hz:
-        print(f"config error: rates.mocap_hz = {cfg.rates.mocap_hz}: expected a number <= "
-              f"rates.world_hz ({cfg.rates.world_hz})", file=sys.stderr)
+        print(
+            f"config error: rates.mocap_hz = {cfg.rates.mocap_hz}: expected a number <= "
+            f"rates.world_hz ({cfg.rates.world_hz})",
+            file=sys.stderr,
+        )
         return 2
     ready = settings.ready_file
     if ready is not None:

@@ -1,6 +1,5 @@
-"""What the world process reports (:mod:`world.process`): its ``wire.Metrics`` values, the
-``world/main`` message and one ``world/vehicle-<i>`` message per vehicle, and the final
-``<run-dir>/metrics/world.json``."""
+"""What the world process reports: its ``wire.Metrics`` values (``world/main`` and one
+``world/vehicle-<i>`` per vehicle) and the final ``<run-dir>/metrics/world.json``."""
 
 from __future__ import annotations
 
@@ -18,10 +17,20 @@ if TYPE_CHECKING:
     from world.process import World
 
 VEHICLE_TOTALS: Final = (
-    "rx_packets", "bad_data", "rx_errors", "setpoints", "setpoints_rejected", "commands",
-    "commands_denied", "telemetry_sent", "tx_errors", "watchdog_holds", "watchdog_lands",
+    "rx_packets",
+    "bad_data",
+    "rx_errors",
+    "setpoints",
+    "setpoints_rejected",
+    "commands",
+    "commands_denied",
+    "telemetry_sent",
+    "tx_errors",
+    "watchdog_holds",
+    "watchdog_lands",
 )
 """The vehicles' counters whose totals ``world/main`` carries (``veh.<name>``)."""
+MOCAP_COUNTS: Final = ("captured", "dropped", "published", "thinned")
 
 
 def main_values(w: World, now: float) -> dict[str, wire.MetricValue]:
@@ -36,10 +45,8 @@ def main_values(w: World, now: float) -> dict[str, wire.MetricValue]:
         totals.update(em.vehicle.counters())
     values.update({f"veh.{name}": totals[name] for name in VEHICLE_TOTALS})
     values["mocap.frames"] = w.frames
-    values["mocap.captured"] = sum(em.captured for em in w.emulated)
-    values["mocap.dropped"] = sum(em.dropped for em in w.emulated)
-    values["mocap.published"] = sum(em.published for em in w.emulated)
-    values["mocap.thinned"] = sum(em.thinned for em in w.emulated)
+    for name in MOCAP_COUNTS:
+        values[f"mocap.{name}"] = sum(getattr(em, name) for em in w.emulated)
     values["mocap.queued"] = sum(len(em.line) for em in w.emulated)
     for name in ("queries", "rejected", "failed_replies"):
         values[f"bearing.{name}"] = w.counts[f"bearing.{name}"]
@@ -66,10 +73,14 @@ def vehicle_values(w: World, agent: int) -> dict[str, wire.MetricValue]:
     if em is not None:
         values.update(em.vehicle.counters())
         x, y, z = em.vehicle.state.position
-        values.update(x=float(x), y=float(y), z=float(z), armed=em.vehicle.offboard.armed,
-                      phase=em.vehicle.offboard.phase.value)
-        values.update({"mocap.captured": em.captured, "mocap.dropped": em.dropped,
-                       "mocap.published": em.published, "mocap.thinned": em.thinned})
+        values.update(
+            x=float(x),
+            y=float(y),
+            z=float(z),
+            armed=em.vehicle.offboard.armed,
+            phase=em.vehicle.offboard.phase.value,
+        )
+        values.update({f"mocap.{name}": getattr(em, name) for name in MOCAP_COUNTS})
         for name, value in em.line.model.counters.as_dict().items():
             values[f"link.mocap.{name}"] = value
     ch = w.bearing[agent]
@@ -82,7 +93,9 @@ def vehicle_values(w: World, agent: int) -> dict[str, wire.MetricValue]:
 def final_metrics(w: World) -> dict[str, Any]:
     """Everything, for ``<run-dir>/metrics/world.json``."""
     return {
-        "role": w.ROLE, "name": w.NAME, "t_wall": time.time(),
+        "role": w.ROLE,
+        "name": w.NAME,
+        "t_wall": time.time(),
         "main": main_values(w, time.monotonic()),
         "sched": realtime.policy(),
         "window_last_published": w.last_metrics,

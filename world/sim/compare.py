@@ -1,25 +1,19 @@
-"""``circumnav sim compare``: Rules A, B and C side by side on the same seeded initial
-conditions, with paired tests and a Pareto plot (t_c against accesses, one point per run).
+"""``circumnav sim compare``: Rules A, B and C on the same seeded initial conditions, with
+paired tests and a Pareto plot (t_c against accesses, one point per run).
 
-Settings (Section VII-A unless changed): N = 5, κ = 1, α = 0.5, T = 25 s, 100 seeds.  For N > 5
-Rule A's λ_ς is kept below κλ(N) (0.98 κλ; the paper's 0.68 is for N = 5).  ``--suite`` runs
-the robustness table of docs/RULES.md: the base setting, every download 50 ms old, N = 10 and
-N = 20 (with horizons long enough for every rule to converge).  Each row says how often the
-minimum dwell bound an interval: at N = 20 Rule A asks for intervals below 1 ms, so there the
-default dwell changes Rule A.
+Section VII-A's setting unless changed (``params_for``).  ``--suite`` is the robustness table
+of docs/RULES.md: the base, 50 ms-old downloads, N = 10 and N = 20; each row says how often the
+minimum dwell bound an interval (at N = 20 Rule A asks for intervals below 1 ms).
 """
 
-from __future__ import annotations
-
+import itertools
 import json
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from agent.core.graph import ring_constants
-from agent.core.params import ControlParams, RuleAParams, RuleCParams
-from world.sim.experiment import Batch, paired_tests, run_batch, summarise
+from world.sim.experiment import Batch, paired_tests, params_for, run_batch, summarise
 from world.sim.figures import plot_pareto
 from world.sim.metrics import RunRecord
 
@@ -44,17 +38,6 @@ SUITE = (
 )
 
 
-def params_for(rule: str, n: int, lookahead: float = 1.0) -> ControlParams:
-    p = ControlParams(
-        n=n, d_star=1.0, kappa=1.0, alpha=0.5, rule=rule,  # type: ignore[arg-type]
-        rule_c=RuleCParams(lookahead=lookahead),
-    )
-    if rule == "A" and n != 5:
-        lam = ring_constants(n, p.kappa).lam
-        p = replace(p, rule_a=RuleAParams(lambda_sigma=0.98 * p.kappa * lam))
-    return p
-
-
 def run_setting(
     st: Setting, rules: tuple[str, ...] = RULES, seed0: int = 0, progress: Any = None
 ) -> dict[str, Any]:
@@ -67,24 +50,21 @@ def run_setting(
         t0 = time.perf_counter()
         recs[rule] = run_batch(b, progress=progress)
         wall[rule] = time.perf_counter() - t0
-    out: dict[str, Any] = {
+    return {
         "setting": asdict(st),
         "wall_s": wall,
         "records": recs,
         "summary": {r: summarise(v) for r, v in recs.items()},
         "dwell": {r: dwell_binds(v) for r, v in recs.items()},
-        "tests": {},
+        "tests": {
+            f"{a}_vs_{b}": paired_tests(recs[a], recs[b])
+            for a, b in itertools.combinations(sorted(rules), 2)
+        },
     }
-    for a in rules:
-        for b in rules:
-            if a < b:
-                out["tests"][f"{a}_vs_{b}"] = paired_tests(recs[a], recs[b])
-    return out
 
 
 def dwell_binds(recs: list[RunRecord]) -> dict[str, float]:
-    """How often the minimum dwell (``min_dwell``, 1 ms) changed an interval the rule asked
-    for: the share of all accesses, the runs where it did at all, the total."""
+    """How often the minimum dwell changed an interval: in total, per access, in how many runs."""
     binds = sum(r.dwell_binds for r in recs)
     accesses = sum(r.accesses_total for r in recs)
     return {
@@ -136,19 +116,15 @@ def main(out: Path, suite: bool, st: Setting, progress: bool = True) -> dict[str
         )
     bar.close()
     for res in results:
-        print(format_setting(res))
-        print()
+        print(format_setting(res) + "\n")
     blob = [{k: v for k, v in r.items() if k != "records"} for r in results]
     (out / "compare.json").write_text(json.dumps(blob, indent=2, default=float))
-    with (out / "runs.jsonl").open("w") as fh:
-        for r in results:
-            for recs in r["records"].values():
-                for rec in recs:
-                    fh.write(
-                        json.dumps(
-                            {"setting": r["setting"]["label"], **rec.as_dict()}, default=float
-                        )
-                        + "\n"
-                    )
+    rows = [
+        {"setting": r["setting"]["label"], **rec.as_dict()}
+        for r in results
+        for recs in r["records"].values()
+        for rec in recs
+    ]
+    (out / "runs.jsonl").write_text("".join(json.dumps(row, default=float) + "\n" for row in rows))
     print(f"wrote {out}/compare.json, runs.jsonl, pareto_*.png")
     return {"results": blob}

@@ -4,30 +4,34 @@ A batch is a function of (parameters, seeds, horizon, options): the initial angl
 ``on_circle_angles(default_rng(s), N, sort)``, identical for every rule, so runs pair up.
 """
 
-from __future__ import annotations
-
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
-from agent.core.params import ControlParams
+from agent.core.graph import ring_constants
+from agent.core.params import ControlParams, RuleAParams, RuleCParams
 from agent.core.rule_a import RuleAConstants
+from deploy.base.starts import on_circle_angles, positions_from_angles
 from world.sim.metrics import RunRecord
 from world.sim.reference import Trace, simulate
-from world.sim.scenario import (
-    FirstAccesses,
-    Scenario,
-    T0Omega,
-    T0Policy,
-    on_circle_angles,
-    positions_from_angles,
-)
+from world.sim.scenario import FirstAccesses, Scenario, T0Omega, T0Policy
 
 Engine = Literal["auto", "fast", "reference"]
 TARGET = (0.0, 0.0)
+
+
+def params_for(rule: str, n: int, lookahead: float = 1.0) -> ControlParams:
+    """The VII-A gains (D* = 1, κ = 1, α = 0.5: the defaults) at any N; Rule A's λ_ς is kept
+    below κλ(N) (0.98 κλ for N > 5)."""
+    rule_c = RuleCParams(lookahead=lookahead)
+    p = ControlParams(n=n, d_star=1.0, kappa=1.0, alpha=0.5, rule=rule, rule_c=rule_c)  # type: ignore[arg-type]
+    if rule == "A" and n != 5:
+        lam = ring_constants(n, p.kappa).lam
+        p = replace(p, rule_a=RuleAParams(lambda_sigma=0.98 * p.kappa * lam))
+    return p
 
 
 @dataclass(frozen=True, slots=True)
@@ -74,25 +78,9 @@ def initial_angles(seed: int, n: int, sort: bool = True) -> np.ndarray:
 
 def scenario_for(batch: Batch, seed: int) -> Scenario:
     theta = initial_angles(seed, batch.params.n, batch.sort)
-    return Scenario(
-        batch.params,
-        TARGET,
-        positions_from_angles(TARGET, batch.params.d_star, theta),
-        horizon=batch.horizon,
-        download_age=batch.download_age,
-        t0=batch.t0,
-        first_accesses=batch.first_accesses,
-        t0_omega=batch.t0_omega,
-    )
-
-
-def snapshot_omegas(batch: Batch, thetas: np.ndarray) -> np.ndarray:
-    """ω of the t = 0 snapshot rows, one row of N per run (``batch.t0_omega``)."""
-    p = batch.params
-    if batch.t0_omega == "alpha":
-        return np.full(thetas.shape, p.kappa * p.alpha)
-    beta0 = np.mod(np.roll(thetas, -1, axis=1) - thetas, 2.0 * math.pi)
-    return p.kappa * (p.alpha + beta0)
+    shared = ("horizon", "download_age", "t0", "first_accesses", "t0_omega")
+    start = positions_from_angles(TARGET, batch.params.d_star, theta)
+    return Scenario(batch.params, TARGET, start, **{k: getattr(batch, k) for k in shared})
 
 
 def fast_args(p: ControlParams) -> tuple[np.ndarray, np.ndarray]:
@@ -102,89 +90,62 @@ def fast_args(p: ControlParams) -> tuple[np.ndarray, np.ndarray]:
     return ka, np.array(k.gamma)
 
 
-def _record_from_stats(batch: Batch, seed: int, theta: np.ndarray, st: np.ndarray) -> RunRecord:
-    t_c = float(st[0])
-    m = int(st[8])
-    return RunRecord(
-        seed=seed,
-        rule=batch.params.rule,
-        n=batch.params.n,
-        horizon=batch.horizon,
-        initial_angles=tuple(float(a) for a in theta),
-        winding=m,
-        degenerate=math.gcd(m, batch.params.n) > 1,
-        converged=not math.isnan(t_c),
-        t_c=t_c,
-        accesses_before=int(st[1]),
-        accesses_after=int(st[2]),
-        measurements=int(st[3]),
-        dwell_binds=int(st[4]),
-        min_interval=float(st[5]),
-        events=int(st[6]),
-        final_angle_error=float(st[7]),
-        winding_initial=int(st[9]),
-        waves=int(st[10]),
-    )
+def kernel_args(batch: Batch, thetas: np.ndarray) -> tuple[Any, ...]:
+    """The arguments of ``fast.run_many`` (``thetas[r]``: run r) or, for one run's angles,
+    of ``fast.run_circle`` before ``log_cap``; ω of the t = 0 rows per ``batch.t0_omega``."""
+    from world.sim.fast import RULE_A, RULE_B
+
+    p = batch.params
+    if batch.t0_omega == "alpha":
+        om0 = np.full(thetas.shape, p.kappa * p.alpha)
+    else:
+        om0 = p.kappa * (p.alpha + np.mod(np.roll(thetas, -1, axis=-1) - thetas, 2.0 * math.pi))
+    rule = RULE_A if p.rule == "A" else RULE_B
+    at_once = batch.first_accesses == "at_once"
+    return thetas, om0, p.kappa, p.alpha, rule, batch.horizon, p.min_dwell, at_once, *fast_args(p)
 
 
 def run_batch(
     batch: Batch, progress: Callable[[int], None] | None = None, chunk: int = 25
 ) -> list[RunRecord]:
     """All runs of ``batch``; ``progress(k)`` is called after each k runs complete."""
-    engine = batch.resolved_engine()
-    p = batch.params
     records: list[RunRecord] = []
-    if engine == "reference":
+    if batch.resolved_engine() == "reference":
         for s in batch.seeds:
             records.append(simulate(scenario_for(batch, s), s).record)
             if progress:
                 progress(1)
         return records
-    from world.sim.fast import RULE_A, RULE_B, run_many
+    from world.sim.fast import run_many
 
-    ka, gamma = fast_args(p)
-    rule = RULE_A if p.rule == "A" else RULE_B
     seeds = list(batch.seeds)
     for start in range(0, len(seeds), chunk):
         part = seeds[start : start + chunk]
-        thetas = np.array([initial_angles(s, p.n, batch.sort) for s in part])
-        om0s = snapshot_omegas(batch, thetas)
-        at_once = batch.first_accesses == "at_once"
-        stats = run_many(
-            thetas, om0s, p.kappa, p.alpha, rule, batch.horizon, p.min_dwell, at_once, ka, gamma
-        )
+        thetas = np.array([initial_angles(s, batch.params.n, batch.sort) for s in part])
+        stats = run_many(*kernel_args(batch, thetas))
         for s, th, st in zip(part, thetas, stats, strict=True):
-            records.append(_record_from_stats(batch, s, th, st))
+            records.append(RunRecord.from_stats(s, batch.params.rule, batch.horizon, th, st))
         if progress:
             progress(len(part))
     return records
 
 
-def circle_trace(batch: Batch, seed: int, log_cap: int = 1_000_000) -> Trace:
-    """β_i(t) at every access of run ``seed`` (the fast engine's log, for figures): on the
-    circle θ_i(t) is piecewise linear, its speed set to κ(α + β̂) at each access."""
-    from world.sim.fast import RULE_A, RULE_B, run_circle
+def circle_log(batch: Batch, seed: int, log_cap: int = 1_000_000) -> tuple[np.ndarray, np.ndarray]:
+    """Run ``seed`` on the fast engine: its stats and its accesses (t, agent, β̂, τ_next)."""
+    from world.sim.fast import run_circle
 
+    th0 = initial_angles(seed, batch.params.n, batch.sort)
+    st, log = run_circle(*kernel_args(batch, th0), log_cap)
+    return st, log[~np.isnan(log[:, 0])]
+
+
+def circle_trace(batch: Batch, seed: int, log_cap: int = 1_000_000) -> Trace:
+    """β_i(t) at every access of run ``seed`` (for figures): on the circle θ_i(t) is piecewise
+    linear, its speed set to κ(α + β̂) at each access."""
     p = batch.params
-    ka, gamma = fast_args(p)
-    th0 = initial_angles(seed, p.n, batch.sort)
-    om0 = snapshot_omegas(batch, th0[None, :])[0]
-    rule = RULE_A if p.rule == "A" else RULE_B
-    _, log = run_circle(
-        th0,
-        om0,
-        p.kappa,
-        p.alpha,
-        rule,
-        batch.horizon,
-        p.min_dwell,
-        batch.first_accesses == "at_once",
-        ka,
-        gamma,
-        log_cap,
-    )
-    log = log[~np.isnan(log[:, 0])]
-    th, ti, om = th0.copy(), np.zeros(p.n), np.full(p.n, p.kappa * p.alpha)
+    _, log = circle_log(batch, seed, log_cap)
+    th = initial_angles(seed, p.n, batch.sort)
+    ti, om = np.zeros(p.n), np.full(p.n, p.kappa * p.alpha)
     tr = Trace()
     for t, agent, beta_hat, _ in log:
         k = int(agent) - 1
@@ -197,23 +158,16 @@ def circle_trace(batch: Batch, seed: int, log_cap: int = 1_000_000) -> Trace:
 
 
 METRICS = ("t_c", "accesses_before", "freq_total_hz", "freq_after_hz", "freq_overall_hz")
+# the RunRecord attributes of the other names: "freq_total_hz" is the paper's "total
+# frequency", accesses before t_c over t_c (316/6.32 = 50 Hz); "freq_overall_hz" counts [0, T]
+_RENAMED = {"freq_total_hz": "freq_before_hz", "freq_overall_hz": "freq_total_hz"}
 
 
 def metric(r: RunRecord, name: str) -> float:
-    """Per-run metric by summary name.  ``freq_total_hz`` is the paper's "total frequency":
-    accesses before t_c over t_c (316/6.32 = 50 Hz, 103/14.98 = 6.9 Hz in the paper);
-    ``freq_overall_hz`` counts every access over [0, T]."""
-    if name == "t_c":
-        return r.t_c
-    if name == "accesses_before":
-        return float(r.accesses_before)
-    if name == "freq_total_hz":
-        return r.freq_before_hz
-    if name == "freq_after_hz":
-        return r.freq_after_hz
-    if name == "freq_overall_hz":
-        return r.freq_total_hz
-    raise KeyError(name)
+    """Per-run metric by summary name (``METRICS``)."""
+    if name not in METRICS:
+        raise KeyError(name)
+    return float(getattr(r, _RENAMED.get(name, name)))
 
 
 def summarise(records: Sequence[RunRecord]) -> dict[str, dict[str, float]]:
@@ -241,10 +195,8 @@ def paired_tests(a: Sequence[RunRecord], b: Sequence[RunRecord]) -> dict[str, di
     pairs = [(r, by_seed[r.seed]) for r in a if r.converged and r.seed in by_seed]
     out: dict[str, dict[str, float]] = {}
     for name in ("t_c", "accesses_before", "freq_after_hz"):
-        x = np.array([metric(p, name) for p, _ in pairs])
-        y = np.array([metric(q, name) for _, q in pairs])
-        ok = np.isfinite(x) & np.isfinite(y)
-        x, y = x[ok], y[ok]
+        xy = np.array([(metric(p, name), metric(q, name)) for p, q in pairs]).reshape(-1, 2)
+        x, y = xy[np.isfinite(xy).all(axis=1)].T
         if x.size < 3:
             continue
         t, p_t = ttest_rel(x, y)

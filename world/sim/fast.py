@@ -1,24 +1,9 @@
-"""The compiled fast path for Section VII-A (agents on the circle), a batch of runs at a time.
-
-On the circle x̂_i = x exactly, so an agent is its polar angle θ_i(t) = θ_i + ω_i (t - t_i),
-piecewise linear; the only events that change anything are cloud accesses (measurements are
-counted in closed form: one each time the swept angle passes a multiple of π/2).  This module
-re-implements, in numba, exactly the arithmetic of the plain core on that special case:
-
-* β̂_{i,k} of (12) from the neighbour's row, in angles instead of unit vectors;
-* ω of (8a), Rule B (28), Rule A (21)-(27) with the same bracket and safeguarded Newton as
-  ``agent.core.rule_a`` (the "bound" reading; the literal reading runs on the reference path);
-* the minimum dwell, the t = 0 snapshot (its rows' ω given, and the first accesses in index
-  order or all at once), ties broken by scheduling order like the heap;
-* t_c judged against the winding the ring ends in, and the number of access waves.
-
-``tests/sim/test_fast_vs_reference.py`` checks access times and metrics against the reference
-simulator to round-off.  The kernels are compiled once per machine (``cache=True``) for one
-signature each, and run serially (the 200 runs of the VII-A table take a fraction of a second;
-a parallel loop would cost more to compile than it saves).
+"""The compiled engine for Section VII-A: on the circle x̂_i = x, so an agent is its angle
+θ_i(t) = θ_i + ω_i (t - t_i) and only accesses are events (a measurement each time the swept
+angle passes a multiple of π/2).  The plain core's arithmetic in angles: β̂ (12), ω (8a), Rule B
+(28), Rule A (21)-(27) ("bound" reading, ``agent.core.rule_a``'s bracket and Newton), the dwell,
+ties broken like the reference heap; one cached signature per kernel.
 """
-
-from __future__ import annotations
 
 import math
 
@@ -62,9 +47,9 @@ def _int_eta(ka: np.ndarray, p: float, q: float) -> float:
         return 0.0
     d = a - b
     if abs(d) < 1e-9:
-        gq = -(q / a + 1.0 / (a * a)) * math.exp(-a * q)
-        gp = -(p / a + 1.0 / (a * a)) * math.exp(-a * p)
-        conv = gq - gp
+        conv = -(q / a + 1.0 / (a * a)) * math.exp(-a * q) + (p / a + 1.0 / (a * a)) * math.exp(
+            -a * p
+        )
     else:
         conv = (_int_exp(b, p, q) - _int_exp(a, p, q)) / d
     return delta * (eta0 * _int_exp(a, p, q) + c * conv)
@@ -105,17 +90,13 @@ def rule_a_next(ka, gamma_j, tau, om_i, om_j, tau_j_next):  # type: ignore[no-un
     thr0 = s0 * math.exp(-b * tau)
     d = abs(om_i - om_j)
     hi = tau + thr0 / (kappa * d) if d > 0.0 else math.inf
-    lo = tau
-    flo = -thr0
-    fhi = math.nan
+    lo, flo, fhi = tau, -thr0, math.nan
     if tau < tj < hi:
         ftj = _f(ka, gamma_j, tau, om_i, om_j, tj, tj)
         if ftj >= 0.0:
-            hi = tj
-            fhi = ftj
+            hi, fhi = tj, ftj
         else:
-            lo = tj
-            flo = ftj
+            lo, flo = tj, ftj
     if lo >= tj and tj < hi:
         h = thr0 / (kappa * _mu(ka, gamma_j, tj))
         while True:
@@ -124,11 +105,9 @@ def rule_a_next(ka, gamma_j, tau, om_i, om_j, tau_j_next):  # type: ignore[no-un
                 break
             ft = _f(ka, gamma_j, tau, om_i, om_j, tj, t)
             if ft >= 0.0:
-                hi = t
-                fhi = ft
+                hi, fhi = t, ft
                 break
-            lo = t
-            flo = ft
+            lo, flo = t, ft
             h *= 2.0
     t = 0.5 * (lo + hi)
     if not math.isnan(fhi):
@@ -153,14 +132,19 @@ def rule_a_next(ka, gamma_j, tau, om_i, om_j, tau_j_next):  # type: ignore[no-un
     return hi
 
 
+@nb.njit(cache=True, inline="always")
+def _beta(th, om, ti, t, i, n):  # type: ignore[no-untyped-def]
+    """β_i(t), eqs. (5)-(6)."""
+    ii = (i + 1) % n
+    return _wrap((th[ii] + om[ii] * (t - ti[ii])) - (th[i] + om[i] * (t - ti[i])))
+
+
 @nb.njit(cache=True)
 def _is_formed(th, om, ti, t, n, m):  # type: ignore[no-untyped-def]
     """Whether every β_i(t) is within 1 % of 2πm/N (the paper's test of t_c)."""
     target = TWO_PI * m / n
-    for i in range(n):
-        ii = (i + 1) % n
-        bi = _wrap((th[ii] + om[ii] * (t - ti[ii])) - (th[i] + om[i] * (t - ti[i])))
-        if abs(bi - target) > 0.01 * target:
+    for i in range(n):  # noqa: SIM110  (numba compiles no generator in all())
+        if abs(_beta(th, om, ti, t, i, n) - target) > 0.01 * target:
             return False
     return True
 
@@ -170,38 +154,27 @@ def _winding(th, om, ti, t, n):  # type: ignore[no-untyped-def]
     """m with Σ β_i(t) = 2πm."""
     s = 0.0
     for i in range(n):
-        ii = (i + 1) % n
-        s += _wrap((th[ii] + om[ii] * (t - ti[ii])) - (th[i] + om[i] * (t - ti[i])))
+        s += _beta(th, om, ti, t, i, n)
     return math.floor(s / TWO_PI + 0.5)
 
 
 @nb.njit(cache=True)
 def run_circle(theta0, om0, kappa, alpha, rule, horizon, min_dwell, at_once, ka, gamma, log_cap):  # type: ignore[no-untyped-def]
-    """One run on the circle from the t = 0 snapshot whose rows carry ω = ``om0``; with
-    ``at_once`` every first access reads the snapshot, else each reads the uploads of the
-    agents before it.  Returns (stats[STATS], log[log_cap, 4]), stats as in ``STATS`` and the
-    first ``log_cap`` accesses as (t, agent, beta_hat, tau_next)."""
+    """One run from the t = 0 snapshot whose rows carry ω = ``om0`` (``at_once``: every first
+    access reads it, else each reads the uploads before it).  Returns stats[STATS] and the first
+    ``log_cap`` accesses as (t, agent, beta_hat, tau_next)."""
     n = theta0.shape[0]
     # per agent: θ_i at t_i (unwrapped), t_i, ω_i, τ_next, scheduling order, and its row
-    # (τ, θ, ω, τ_next), the t = 0 snapshot first
-    th, ti, om, nxt, seq = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-    r_tau, r_th, r_om, r_tn = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-    last = np.empty(n)  # the number of each agent's latest access
-    for i in range(n):
-        th[i], ti[i], om[i], nxt[i], seq[i] = theta0[i], 0.0, kappa * alpha, 0.0, i
-        r_tau[i], r_th[i], r_om[i], r_tn[i], last[i] = 0.0, theta0[i], om0[i], 0.0, 0.0
-    log = np.empty((log_cap, 4))
-    for e in range(log_cap):
-        log[e, 0] = log[e, 1] = log[e, 2] = log[e, 3] = math.nan
-    first_t = np.empty(n + 1)  # first time the ring formed with winding m, m = 0..N
-    first_k = np.empty(n + 1)  # accesses up to then
-    hist = np.empty(n + 1)  # ascents of ``last`` around the ring, since t_c
-    for m in range(n + 1):
-        first_t[m], first_k[m], hist[m] = math.nan, 0.0, 0.0
-    ascents = 0
-    binds = 0
-    min_int = math.inf
-    events = 0
+    # (τ, θ, ω, τ_next), the t = 0 snapshot first; the number of its latest access
+    th, ti, om, nxt = theta0.copy(), np.zeros(n), np.full(n, kappa * alpha), np.zeros(n)
+    seq = np.arange(n)
+    r_tau, r_th, r_om, r_tn = np.zeros(n), theta0.copy(), om0.copy(), np.zeros(n)
+    last = np.zeros(n)
+    log = np.full((log_cap, 4), math.nan)
+    # for each winding m = 0..N: the first time the ring formed and the accesses up to then;
+    # the histogram of ascents of ``last`` around the ring since t_c
+    first_t, first_k, hist = np.full(n + 1, math.nan), np.zeros(n + 1), np.zeros(n + 1)
+    ascents, binds, min_int, events = 0, 0, math.inf, 0
     m0 = _winding(th, om, ti, 0.0, n)
     while True:
         # next access: earliest time, then earliest scheduling
@@ -233,73 +206,35 @@ def run_circle(theta0, om0, kappa, alpha, rule, horizon, min_dwell, at_once, ka,
         r_tau[k], r_th[k], r_om[k], r_tn[k] = t, th_i, omega, tn
         min_int = min(min_int, tn - t)
         if events < log_cap:
-            log[events, 0] = t
-            log[events, 1] = k + 1
-            log[events, 2] = beta_hat
-            log[events, 3] = tn
+            log[events] = (t, float(k + 1), beta_hat, tn)
         events += 1
         # waves: the ascents of the agents' latest accesses going up the ring (eq. (12) makes
         # agent k react to k + 1, so a wave runs down the ring and has one ascent at its front)
         ascents += 1 - (last[k] > last[(k - 1) % n]) - (last[(k + 1) % n] > last[k])
         last[k] = events
         hist[ascents] += 1
-        mc = math.floor(_wrap(th[j] + om[j] * (t - ti[j]) - th_i) * n / TWO_PI + 0.5)
+        mc = math.floor(_beta(th, om, ti, t, k, n) * n / TWO_PI + 0.5)
         if 0 < mc <= n and math.isnan(first_t[mc]) and _is_formed(th, om, ti, t, n, mc):
             first_t[mc] = t
             first_k[mc] = events
-            for w in range(n + 1):
-                hist[w] = 0.0
-    counts = (float(binds), min_int, float(events))  # floats: one signature of _stats
-    return _stats(th, om, ti, theta0, horizon, first_t, first_k, hist, m0, counts), log
-
-
-@nb.njit(cache=True)
-def _stats(th, om, ti, theta0, horizon, first_t, first_k, hist, m0, counts):  # type: ignore[no-untyped-def]
-    """The run's stats (``STATS``) at T; ``counts`` = (dwell binds, shortest interval,
-    accesses)."""
-    binds, min_int, events = counts
-    n = th.shape[0]
-    meas = 0
-    m = _winding(th, om, ti, horizon, n)
+            hist[:] = 0.0
+    m = _winding(th, om, ti, horizon, n)  # the run's stats (``STATS``) at T
     target = TWO_PI * m / n
+    meas = 0
     err = 0.0
     for i in range(n):
         swept = (th[i] + om[i] * (horizon - ti[i])) - theta0[i]
         meas += math.floor(swept / (0.5 * math.pi)) + 1
-        ii = (i + 1) % n
-        bi = _wrap((th[ii] + om[ii] * (horizon - ti[ii])) - (th[i] + om[i] * (horizon - ti[i])))
-        err = max(err, abs(bi - target))
-    st = np.empty(STATS)
-    before = first_k[m] if 0 < m <= n and not math.isnan(first_t[m]) else events
-    st[0] = first_t[m] if 0 < m <= n else math.nan
-    st[1] = before
-    st[2] = events - before
-    st[3] = meas
-    st[4] = binds
-    st[5] = min_int
-    st[6] = events + meas
-    st[7] = err
-    st[8] = m
-    st[9] = m0
-    waves = 0
-    for w in range(n + 1):
-        if hist[w] > hist[waves]:
-            waves = w
-    st[10] = waves if not math.isnan(st[0]) else 0
-    return st
+        err = max(err, abs(_beta(th, om, ti, horizon, i, n) - target))
+    formed = 0 < m <= n and not math.isnan(first_t[m])
+    t_c = first_t[m] if formed else math.nan
+    before = first_k[m] if formed else float(events)
+    waves = float(np.argmax(hist)) if formed else 0.0
+    stats = (t_c, before, events - before, float(meas), float(binds), min_int)
+    return np.array((*stats, float(events + meas), err, float(m), float(m0), waves)), log
 
 
-@nb.njit(cache=True)
-def run_many(thetas, om0s, kappa, alpha, rule, horizon, min_dwell, at_once, ka, gamma):  # type: ignore[no-untyped-def]
-    """``thetas[r]`` = initial angles of run r, ``om0s[r]`` its snapshot rows' ω; returns
-    stats[r, STATS] (see ``run_circle``)."""
-    runs = thetas.shape[0]
-    out = np.empty((runs, STATS))
-    for r in range(runs):
-        st, _ = run_circle(  # np.int64(0): the signature Python calls, not a literal 0
-            thetas[r], om0s[r], kappa, alpha, rule, horizon, min_dwell, at_once, ka, gamma,
-            np.int64(0),
-        )
-        for c in range(STATS):
-            out[r, c] = st[c]
-    return out
+def run_many(thetas, om0s, *args):  # type: ignore[no-untyped-def]
+    """stats[r, STATS] of the runs from ``thetas[r]`` with snapshot ω ``om0s[r]``; ``args``
+    as for ``run_circle``, without ``log_cap``."""
+    return np.array([run_circle(th, om, *args, 0)[0] for th, om in zip(thetas, om0s, strict=True)])

@@ -4,8 +4,6 @@ Drawn on matplotlib's Agg canvas directly (no pyplot, no GUI backend), with fixe
 instead of a layout pass, which would draw every figure twice.
 """
 
-from __future__ import annotations
-
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -25,8 +23,11 @@ def _figure(size: tuple[float, float], cols: int = 1, **margins: float) -> tuple
     return fig, fig.subplots(1, cols)
 
 
-def _save(fig: Figure, path: Path) -> None:
-    fig.savefig(path, dpi=120)
+def _angles(ax: Any, trace: Trace, n: int, beta_target: float, lw: float) -> None:
+    for i in range(n):
+        ax.plot(trace.t, [b[i] for b in trace.beta], lw=lw, label=f"β{i + 1}")
+    ax.axhline(beta_target, color="k", ls="--", lw=1)
+    ax.set(xlabel="t [s]")
 
 
 def plot_angles(
@@ -34,14 +35,10 @@ def plot_angles(
 ) -> None:
     """β_i(t), i = 1..N, with the target 2π/N dashed (Figs. 2 and 3)."""
     fig, ax = _figure((6.4, 3.6))
-    for i in range(n):
-        ax.plot(trace.t, [b[i] for b in trace.beta], lw=1.2, label=f"β{i + 1}")
-    ax.axhline(beta_target if beta_target else 2 * math.pi / n, color="k", ls="--", lw=1)
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("β_i [rad]")
-    ax.set_title(title)
+    _angles(ax, trace, n, beta_target if beta_target else 2 * math.pi / n, 1.2)
+    ax.set(ylabel="β_i [rad]", title=title)
     ax.legend(ncol=min(n, 5), fontsize=8)
-    _save(fig, path)
+    fig.savefig(path, dpi=120)
 
 
 def plot_planar(trace: Trace, n: int, target: tuple[float, float], path: Path, title: str) -> None:
@@ -49,31 +46,20 @@ def plot_planar(trace: Trace, n: int, target: tuple[float, float], path: Path, t
     fig, axes = _figure((13, 4), 3, left=0.05, right=0.99, bottom=0.12, top=0.86, wspace=0.25)
     ax = axes[0]
     for i in range(n):
-        xs = [p[i][0] for p in trace.pos]
-        ys = [p[i][1] for p in trace.pos]
+        xs, ys = [p[i][0] for p in trace.pos], [p[i][1] for p in trace.pos]
         ax.plot(xs, ys, lw=0.8)
         ax.plot(xs[0], ys[0], "o", ms=4)
     ax.plot(*target, "k*", ms=10)
-    ax.set_aspect("equal")
-    ax.set_title("trajectories")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax = axes[1]
-    for i in range(n):
-        ax.plot(trace.t, [b[i] for b in trace.beta], lw=1)
-    ax.axhline(2 * math.pi / n, color="k", ls="--", lw=1)
-    ax.set_title("β_i(t)")
-    ax.set_xlabel("t [s]")
+    ax.set(aspect="equal", title="trajectories", xlabel="x [m]", ylabel="y [m]")
+    _angles(axes[1], trace, n, 2 * math.pi / n, 1.0)
+    axes[1].set_title("β_i(t)")
     ax = axes[2]
     for i in range(n):
         ts = [t for t, a in trace.accesses if a == i + 1]
         ax.plot(ts, [i + 1] * len(ts), "|", ms=8)
-    ax.set_yticks(range(1, n + 1))
-    ax.set_title("cloud accesses")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("agent")
+    ax.set(yticks=range(1, n + 1), title="cloud accesses", xlabel="t [s]", ylabel="agent")
     fig.suptitle(title)
-    _save(fig, path)
+    fig.savefig(path, dpi=120)
 
 
 def plot_pareto(groups: dict[str, Sequence[RunRecord]], path: Path, title: str) -> None:
@@ -82,9 +68,7 @@ def plot_pareto(groups: dict[str, Sequence[RunRecord]], path: Path, title: str) 
     for name, recs in groups.items():
         conv = [r for r in recs if r.converged]
         ax.scatter([r.accesses_before for r in conv], [r.t_c for r in conv], s=10, label=name)
-    ax.set_xscale("log")
-    ax.set_xlabel("cloud accesses before convergence (fleet)")
-    ax.set_ylabel("t_c [s]")
+    ax.set(xscale="log", xlabel="cloud accesses before convergence (fleet)", ylabel="t_c [s]")
     ax.set_title(title)
     ax.legend()
-    _save(fig, path)
+    fig.savefig(path, dpi=120)

@@ -1,23 +1,15 @@
 """Run records and the paper's metrics (Section VII-A).
 
-t_c is "the first time instant such that an agent accesses the cloud and
-|β_i(t) - 2π/N| ≤ 0.01 (2π/N)" for every i.  With agents not numbered counterclockwise the
-angles sum to 2πm and the balanced formation has β_i = 2πm/N: the target angle is 2πm/N
-(for m > 1 with gcd(m, N) > 1 agents would coincide; such runs are flagged ``degenerate``).
-m is the winding the ring ends in: an agent that passes its neighbour on the way changes it,
-and the record keeps the initial one beside it.
-
-``waves`` counts the waves of accesses that run around the ring after t_c (Rule A's accesses
-travel down the ring, agent k + 1 -> k, the way eq. (12) couples them): the most frequent
-number of places where an agent's latest access is older than its successor's.
+t_c: the first access with every |β_i - 2πm/N| ≤ 1 % of 2πm/N, m the final winding (Σβ_i = 2πm;
+gcd(m, N) > 1 makes agents coincide: ``degenerate``).  ``waves``: the usual number of access
+waves running down the ring after t_c (eq. (12) couples k to k + 1).
 """
-
-from __future__ import annotations
 
 import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
+from typing import Self
 
 CONVERGENCE_TOL = 0.01
 
@@ -47,8 +39,7 @@ class RunRecord:
 
     @property
     def order_changed(self) -> bool:
-        """Whether the ring's winding changed on the way (an agent passed its neighbour);
-        ``winding`` is the final one, which t_c and the final error are judged against."""
+        """Whether an agent passed its neighbour (``winding`` is the final winding)."""
         return self.winding != self.winding_initial
 
     @property
@@ -72,16 +63,37 @@ class RunRecord:
             return math.nan
         return self.accesses_after / (self.horizon - self.t_c)
 
-    def as_dict(self) -> dict[str, object]:
-        d = asdict(self)
-        d["initial_angles"] = list(self.initial_angles)
-        d.update(
-            accesses_total=self.accesses_total,
-            freq_total_hz=self.freq_total_hz,
-            freq_before_hz=self.freq_before_hz,
-            freq_after_hz=self.freq_after_hz,
+    @classmethod
+    def from_stats(
+        cls, seed: int, rule: str, horizon: float, angles: Sequence[float], st: Sequence[float]
+    ) -> Self:
+        """The record of a run from its initial angles and its stats (``fast.STATS``)."""
+        t_c, m, n = float(st[0]), int(st[8]), len(angles)
+        return cls(
+            seed=seed,
+            rule=rule,
+            n=n,
+            horizon=horizon,
+            initial_angles=tuple(float(a) for a in angles),
+            winding=m,
+            degenerate=math.gcd(m, n) > 1,
+            converged=not math.isnan(t_c),
+            t_c=t_c,
+            accesses_before=int(st[1]),
+            accesses_after=int(st[2]),
+            measurements=int(st[3]),
+            dwell_binds=int(st[4]),
+            min_interval=float(st[5]),
+            events=int(st[6]),
+            final_angle_error=float(st[7]),
+            winding_initial=int(st[9]),
+            waves=int(st[10]),
         )
-        return d
+
+    def as_dict(self) -> dict[str, object]:
+        derived = ("accesses_total", "freq_total_hz", "freq_before_hz", "freq_after_hz")
+        d = asdict(self) | {k: getattr(self, k) for k in derived}
+        return d | {"initial_angles": list(self.initial_angles)}
 
 
 def closest_pair(ys: Sequence[tuple[float, float]]) -> tuple[int, int, float]:

@@ -1,13 +1,12 @@
 """``circumnav sim paper``: reproduce Section VII (Table of VII-A, Figs. 2-4)."""
 
-from __future__ import annotations
-
 import csv
 import json
 import math
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -29,6 +28,8 @@ ROWS = (
     ("freq_total_hz", "total frequency [Hz] (before t_c / t_c)"),
     ("freq_after_hz", "frequency after t_c [Hz]"),
 )
+VII_A = ControlParams(n=5, d_star=1.0, kappa=1.0, alpha=0.5)
+VII_B = ControlParams(n=5, d_star=1.0, kappa=0.2, alpha=0.4, rule="B")
 
 
 @dataclass(frozen=True, slots=True)
@@ -41,16 +42,8 @@ class PaperSettings:
     planar_horizon: float = 200.0
     planar_r_min: float = 1.5
     planar_r_max: float = 3.0
-    base: ControlParams = field(
-        default_factory=lambda: ControlParams(n=5, d_star=1.0, kappa=1.0, alpha=0.5)
-    )
-    planar: ControlParams = field(
-        default_factory=lambda: ControlParams(n=5, d_star=1.0, kappa=0.2, alpha=0.4, rule="B")
-    )
-
-
-def _fmt(s: dict[str, float]) -> str:
-    return f"{s['mean']:8.2f} ± {s['std']:6.2f}"
+    base: ControlParams = VII_A
+    planar: ControlParams = VII_B
 
 
 def format_table(summary: dict[str, dict[str, dict[str, float]]]) -> str:
@@ -59,109 +52,77 @@ def format_table(summary: dict[str, dict[str, dict[str, float]]]) -> str:
     ]
     for key, label in ROWS:
         for rule in ("A", "B"):
-            s = summary[rule][key]
-            paper = PAPER_VII_A[rule][key]
+            s, paper = summary[rule][key], PAPER_VII_A[rule][key]
+            ours = f"{s['mean']:8.2f} ± {s['std']:6.2f}"
             lines.append(
-                f"{label:42s} {rule:4s} {_fmt(s):>19s} {paper:8.2f} {s['mean'] / paper:10.2f}"
+                f"{label:42s} {rule:4s} {ours:>19s} {paper:8.2f} {s['mean'] / paper:10.2f}"
             )
     return "\n".join(lines)
 
 
 def write_runs_csv(path: Path, records: list[RunRecord]) -> None:
-    rows = [r.as_dict() for r in records]
+    angles = [{"initial_angles": " ".join(f"{a:.17g}" for a in r.initial_angles)} for r in records]
+    rows = [r.as_dict() | a for r, a in zip(records, angles, strict=True)]
     with path.open("w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
-        for row in rows:
-            row["initial_angles"] = " ".join(f"{a:.17g}" for a in row["initial_angles"])  # type: ignore[union-attr]
-            w.writerow(row)
+        w.writerows(rows)
 
 
-def steady_rates(accesses: list[tuple[float, int]], n: int, t_c: float) -> list[float]:
-    """Each agent's access rate after t_c measured from its intervals: (k - 1) over the time
-    from its first to its k-th access at or after t_c, i.e. 1 / the mean interval [Hz]."""
-    out = []
+def rates_after(
+    accesses: list[tuple[float, int]], n: int, t_c: float, horizon: float
+) -> tuple[list[float], list[float]]:
+    """Each agent's access rate after t_c [Hz]: its accesses counted over [t_c, T], and
+    measured from its intervals ((k - 1) over the time from its first to its k-th access)."""
+    counted, steady = [], []
     for i in range(1, n + 1):
         ts = [t for t, a in accesses if a == i and t >= t_c]
-        out.append((len(ts) - 1) / (ts[-1] - ts[0]) if len(ts) > 1 else math.nan)
-    return out
+        counted.append(len(ts) / (horizon - t_c))
+        steady.append((len(ts) - 1) / (ts[-1] - ts[0]) if len(ts) > 1 else math.nan)
+    return counted, steady
 
 
 def run_planar(st: PaperSettings, out: Path | None) -> dict[str, object]:
     """Section VII-B: Rule B, agents starting away from the circle, exact planar motion."""
-    p = st.planar
-    target = (0.0, 0.0)
+    p, target, horizon = st.planar, (0.0, 0.0), st.planar_horizon
+    rng = np.random.default_rng(st.planar_seed)
     pos = off_circle_positions(
-        np.random.default_rng(st.planar_seed),
-        target,
-        p.n,
-        st.planar_r_min * p.d_star,
-        st.planar_r_max * p.d_star,
+        rng, target, p.n, st.planar_r_min * p.d_star, st.planar_r_max * p.d_star
     )
-    res = simulate(Scenario(p, target, pos, horizon=st.planar_horizon), st.planar_seed, trace=True)
-    tr = res.trace
+    res = simulate(Scenario(p, target, pos, horizon=horizon), st.planar_seed, trace=True)
+    tr, rec = res.trace, res.record
     assert tr is not None
-    t_dist = math.nan
-    for t, ps in zip(tr.t, tr.pos, strict=True):
-        if all(
-            abs(math.hypot(y[0] - target[0], y[1] - target[1]) - p.d_star) <= 0.01 * p.d_star
-            for y in ps
-        ):
-            t_dist = t
-            break
-    per_agent = [a.counters.accesses / st.planar_horizon for a in res.agents]
-    final_beta = tr.beta[-1]
-    rec = res.record
-    after = (
-        [
-            sum(1 for t, a in tr.accesses if a == i + 1 and t >= rec.t_c)
-            / (st.planar_horizon - rec.t_c)
-            for i in range(p.n)
-        ]
-        if rec.converged
-        else [math.nan] * p.n
+    on_circle = (
+        t
+        for t, ps in zip(tr.t, tr.pos, strict=True)
+        if all(abs(math.dist(y, target) - p.d_star) <= 0.01 * p.d_star for y in ps)
     )
-    out_d: dict[str, object] = {
-        "settings": {
-            "n": p.n,
-            "kappa": p.kappa,
-            "alpha": p.alpha,
-            "d_star": p.d_star,
-            "rule": p.rule,
-            "seed": st.planar_seed,
-            "horizon": st.planar_horizon,
-            "initial_positions": [list(y) for y in pos],
-        },
+    after, steady = rates_after(tr.accesses, p.n, rec.t_c, horizon)
+    if out is not None:
+        from world.sim.figures import plot_planar
+
+        title = f"Section VII-B: N={p.n}, κ={p.kappa}, α={p.alpha}, Rule B"
+        plot_planar(tr, p.n, target, out / "fig4_planar_rule_b.png", title)
+    return {
+        "settings": {k: getattr(p, k) for k in ("n", "kappa", "alpha", "d_star", "rule")}
+        | {"seed": st.planar_seed, "horizon": horizon, "initial_positions": [list(y) for y in pos]},
         "distance_error_final": [abs(math.hypot(*y) - p.d_star) for y in res.final_positions],
-        "t_distance_1pct": t_dist,
+        "t_distance_1pct": next(on_circle, math.nan),
         "t_c": rec.t_c,
-        "beta_final": final_beta,
+        "beta_final": tr.beta[-1],
         "beta_target": 2 * math.pi / p.n,
-        "freq_per_agent_hz": per_agent,
-        "freq_per_agent_after_hz": after,
-        "freq_per_agent_steady_hz": steady_rates(tr.accesses, p.n, rec.t_c),
+        "freq_per_agent_hz": [a.counters.accesses / horizon for a in res.agents],
+        "freq_per_agent_after_hz": after if rec.converged else [math.nan] * p.n,
+        "freq_per_agent_steady_hz": steady,
         "freq_predicted_hz": p.kappa * (p.alpha + p.beta_star) / p.beta_star,
         "paper_freq_per_agent_hz": PAPER_VII_B_FREQ_HZ,
         "measurements": rec.measurements,
     }
-    if out is not None:
-        from world.sim.figures import plot_planar
-
-        plot_planar(
-            tr,
-            p.n,
-            target,
-            out / "fig4_planar_rule_b.png",
-            f"Section VII-B: N={p.n}, κ={p.kappa}, α={p.alpha}, Rule B",
-        )
-    return out_d
 
 
 class FigureWriter:
-    """Draws the figures in a child process while this one runs the table: matplotlib's
-    import and drawing take as long as the rest of ``sim paper``, and the two need nothing of
-    each other but the traces of Figs. 2-3, sent over a pipe when they are ready.  The child
-    is forked before the numba kernel is loaded, so it starts at once."""
+    """Draws the figures in a child forked before numba loads, while this process runs the
+    table (matplotlib takes as long as the rest); Figs. 2-3's traces come over a pipe."""
 
     def __init__(self, st: PaperSettings, out: Path) -> None:
         import multiprocessing as mp
@@ -192,6 +153,7 @@ def run_paper(st: PaperSettings, out: Path | None, progress: bool = True) -> dic
         out.mkdir(parents=True, exist_ok=True)
     writer = FigureWriter(st, out) if out is not None else None
     seeds = tuple(range(st.seed0, st.seed0 + st.runs))
+    batches = {r: Batch(replace(st.base, rule=r), seeds, st.horizon) for r in "AB"}
     records: dict[str, list[RunRecord]] = {}
     timings: dict[str, float] = {}
     bar = None
@@ -199,34 +161,23 @@ def run_paper(st: PaperSettings, out: Path | None, progress: bool = True) -> dic
         from tqdm import tqdm
 
         bar = tqdm(total=2 * st.runs, desc="VII-A runs", unit="run")
-    for rule in ("A", "B"):
-        batch = Batch(replace(st.base, rule=rule), seeds, st.horizon)
+    for rule, batch in batches.items():
         t0 = time.perf_counter()
         records[rule] = run_batch(batch, progress=bar.update if bar is not None else None)
         timings[rule] = time.perf_counter() - t0
     if bar is not None:
         bar.close()
     if writer is not None:
+        figs = (("A", "fig2_beta_rule_a.png", "Fig. 2"), ("B", "fig3_beta_rule_b.png", "Fig. 3"))
+        title = "{}: β_i(t), Rule {}, seed " + str(st.figure_seed)
         writer.finish(
             [
-                (
-                    circle_trace(
-                        Batch(replace(st.base, rule=r), (st.figure_seed,), st.horizon),
-                        st.figure_seed,
-                    ),
-                    f"{name}: β_i(t), Rule {r}, seed {st.figure_seed}",
-                    fig,
-                )
-                for r, fig, name in (
-                    ("A", "fig2_beta_rule_a.png", "Fig. 2"),
-                    ("B", "fig3_beta_rule_b.png", "Fig. 3"),
-                )
+                (circle_trace(batches[r], st.figure_seed), title.format(name, r), fig)
+                for r, fig, name in figs
             ]
         )
-    summary = {rule: summarise(recs) for rule, recs in records.items()}
     result: dict[str, object] = {
-        "A": summary["A"],
-        "B": summary["B"],
+        **{rule: summarise(recs) for rule, recs in records.items()},
         "paired_tests_A_vs_B": paired_tests(records["A"], records["B"]),
         "paper": PAPER_VII_A,
         "planar_VII_B": run_planar(st, None),
@@ -237,7 +188,7 @@ def run_paper(st: PaperSettings, out: Path | None, progress: bool = True) -> dic
             "params": asdict(st.base),
             "initial_conditions": "seed s: N i.i.d. uniform angles on the circle, sorted ccw",
             "t0": "snapshot",
-            "engine": {r: Batch(replace(st.base, rule=r), seeds).resolved_engine() for r in "AB"},
+            "engine": {r: b.resolved_engine() for r, b in batches.items()},
         },
         "wall_time_s": timings,
     }
@@ -247,35 +198,26 @@ def run_paper(st: PaperSettings, out: Path | None, progress: bool = True) -> dic
     return result
 
 
-def print_report(result: dict[str, object]) -> None:
-    s = {r: result[r] for r in ("A", "B")}
+def print_report(result: dict[str, Any]) -> None:
     print("\nSection VII-A: N = 5, T = 25 s, κ = 1, α = 0.5, 100 paired initial conditions\n")
-    print(format_table(s))  # type: ignore[arg-type]
+    print(format_table({r: result[r] for r in ("A", "B")}))
     print("\npaired tests, Rule A vs Rule B (t-test p, Wilcoxon p):")
-    for name, t in result["paired_tests_A_vs_B"].items():  # type: ignore[union-attr]
+    for name, t in result["paired_tests_A_vs_B"].items():
         print(
             f"  {name:16s} mean diff {t['mean_diff']:9.2f}   p_t = {t['p_t']:.2e}"
             f"   p_w = {t['p_wilcoxon']:.2e}"
         )
     pl = result["planar_VII_B"]
-    print("\nSection VII-B: N = 5, κ = 0.2, α = 0.4, Rule B, agents start off the circle")
+    fa, fs, fc = (pl[f"freq_per_agent_{k}hz"] for k in ("", "steady_", "after_"))
     print(
-        f"  max final |‖y_i − x‖ − D*| = {max(pl['distance_error_final']):.2e} m;"  # type: ignore[index]
-        f" within 1% of D* from t = {pl['t_distance_1pct']:.1f} s"
-    )  # type: ignore[index]
-    print(
-        f"  angles converged (1%) at t_c = {pl['t_c']:.1f} s; final β = "  # type: ignore[index]
+        "\nSection VII-B: N = 5, κ = 0.2, α = 0.4, Rule B, agents start off the circle\n"
+        f"  max final |‖y_i − x‖ − D*| = {max(pl['distance_error_final']):.2e} m;"
+        f" within 1% of D* from t = {pl['t_distance_1pct']:.1f} s\n"
+        f"  angles converged (1%) at t_c = {pl['t_c']:.1f} s; final β = "
         + ", ".join(f"{b:.4f}" for b in pl["beta_final"])
-        + f" (2π/5 = {2 * math.pi / 5:.4f})"
-    )  # type: ignore[index]
-    fa = pl["freq_per_agent_hz"]  # type: ignore[index]
-    print(
+        + f" (2π/5 = {2 * math.pi / 5:.4f})\n"
         f"  per-agent access frequency: {min(fa):.3f}..{max(fa):.3f} Hz over [0, T]; "
-        f"steady state κ(α+β*)/β* = {pl['freq_predicted_hz']:.3f} Hz (paper: about 0.3 Hz)"
-    )  # type: ignore[index]
-    fs = pl["freq_per_agent_steady_hz"]  # type: ignore[index]
-    fc = pl["freq_per_agent_after_hz"]  # type: ignore[index]
-    print(
+        f"steady state κ(α+β*)/β* = {pl['freq_predicted_hz']:.3f} Hz (paper: about 0.3 Hz)\n"
         f"  after t_c, measured from the intervals: {min(fs):.4f}..{max(fs):.4f} Hz per agent "
         f"(accesses counted over [t_c, T]: {min(fc):.3f}..{max(fc):.3f} Hz)"
     )

@@ -1,17 +1,9 @@
 """The reference event-driven simulator: the plain core, exact motion, no time step.
 
-Between events each agent moves exactly by (4) under (8): once it has measured, it turns about
-its target estimate x̂_i at radius ‖y_i - x̂_i‖ = D* with the piecewise-constant angular speed
-ω_{i,k} (eq. (9b) makes ‖u_i‖ = D* ω and u_i ⟂ (x̂_i - y_i)).  So positions, measurement times
-(13) and Rule B times (28) have closed forms and Rule A's crossing is found by the core's
-first-crossing search.  This holds on and off the circle: Section VII-B needs no integrator.
-
-Events are kept in a heap keyed by (time, priority, sequence): measurements before accesses at
-equal times, then the order of scheduling, so a run is a function of (scenario, seed).  t_c is
-judged against the winding the ring ends in (an agent that passes its neighbour changes it).
+Between events an agent turns about its estimate x̂_i at the constant ω_{i,k} ((4) under (8),
+(9b)), on and off the circle.  The heap is keyed by (time, kind, sequence): measurements before
+accesses at equal times, then scheduling order, so a run is a function of (scenario, seed).
 """
-
-from __future__ import annotations
 
 import heapq
 import math
@@ -38,24 +30,18 @@ class Body:
     def at(self, t: float) -> Vec:
         if self.center is None:
             return self.y0
-        r = sub(self.y0, self.center)
-        d = rot(r, self.omega * (t - self.t0))
+        d = rot(sub(self.y0, self.center), self.omega * (t - self.t0))
         return (self.center[0] + d[0], self.center[1] + d[1])
-
-    def rebase(self, t: float) -> None:
-        self.y0 = self.at(t)
-        self.t0 = t
 
 
 @dataclass(slots=True)
 class Trace:
-    """Optional time series for figures: one sample of every agent at each event."""
+    """Optional time series: every agent at each event; access_log rows (t, i, β̂, ω, τ_next)."""
 
     t: list[float] = field(default_factory=list)
     beta: list[list[float]] = field(default_factory=list)
     pos: list[list[Vec]] = field(default_factory=list)
     accesses: list[tuple[float, int]] = field(default_factory=list)
-    measurements: list[tuple[float, int]] = field(default_factory=list)
     access_log: list[tuple[float, int, float, float, float]] = field(default_factory=list)
 
 
@@ -79,23 +65,18 @@ class _Run:
 
     def __init__(self, scn: Scenario, trace: bool) -> None:
         p = scn.params
-        self.scn = scn
-        self.n = p.n
+        self.scn, self.n, self.seq, self.tr = scn, p.n, 0, Trace() if trace else None
         self.agents = [AgentCore(i + 1, p) for i in range(p.n)]
         self.bodies = [Body(y, 0.0) for y in scn.initial]
         self.cloud: dict[int, CloudRow] = {}
         self.cloud0: dict[int, CloudRow] = {}  # the cloud before the t = 0 accesses
         self.history: dict[int, list[CloudRow]] = {i + 1: [] for i in range(p.n)}
         self.heap: list[tuple[float, int, int, int, int]] = []
-        self.seq = 0
         self.meas_gen = [0] * p.n
-        self.tr = Trace() if trace else None
-        self.accesses = 0
         self.first: dict[int, tuple[float, int]] = {}  # winding m -> (t, accesses) first formed
         self.last = [0] * p.n  # each agent's latest access, numbered
-        self.ascents = 0
         self.hist = [0] * (p.n + 1)  # ascents of ``last`` around the ring since t_c
-        self.min_interval = math.inf
+        self.accesses, self.ascents, self.min_interval = 0, 0, math.inf
 
     def push(self, t: float, kind: int, i: int, gen: int = 0) -> None:
         heapq.heappush(self.heap, (t, kind, self.seq, i, gen))
@@ -113,19 +94,18 @@ class _Run:
             self.tr.pos.append(ys)
         return betas
 
-    def sync_body(self, i: int, t: float) -> None:
-        b = self.bodies[i]
-        b.rebase(t)
-        b.center, b.omega = self.agents[i].x_hat, self.agents[i].omega
+    def moved(self, i: int, t: float) -> None:
+        """Agent i's core changed at t: its body turns about the new x̂ at the new ω, and a
+        new measurement replaces the one scheduled."""
+        b, a = self.bodies[i], self.agents[i]
+        b.y0, b.t0, b.center, b.omega = b.at(t), t, a.x_hat, a.omega
+        self.meas_gen[i] += 1
+        self.push(a.next_measurement_time(), MEASURE, i, self.meas_gen[i])
 
     def measure(self, i: int, t: float) -> None:
         y = self.bodies[i].at(t)
         self.agents[i].on_measurement(t, y, bearing(self.scn.target, y))
-        self.sync_body(i, t)
-        self.meas_gen[i] += 1
-        self.push(self.agents[i].next_measurement_time(), MEASURE, i, self.meas_gen[i])
-        if self.tr is not None:
-            self.tr.measurements.append((t, i + 1))
+        self.moved(i, t)
 
     def start(self) -> None:
         """t = 0: every agent measures first (it needs x̂ to move and to write φ̂), then the
@@ -145,8 +125,7 @@ class _Run:
         self.cloud0 = dict(self.cloud)
         for i in range(self.n):
             self.push(0.0, ACCESS, i)
-        if self.tr is not None:
-            self.sample(0.0)
+        self.sample(0.0)
 
     def download(self, a: AgentCore, t: float) -> CloudRow | None:
         """The neighbour's row as the cloud held it at t - download_age (before the t = 0
@@ -158,10 +137,8 @@ class _Run:
         if age == 0.0:
             return self.cloud.get(j)
         rows = self.history[j]
-        for row in reversed(rows):
-            if row.tau <= t - age:
-                return row
-        return rows[0] if rows and rows[0].tau == 0.0 and scn.t0 == "snapshot" else None
+        first = rows[0] if rows and rows[0].tau == 0.0 and scn.t0 == "snapshot" else None
+        return next((row for row in reversed(rows) if row.tau <= t - age), first)
 
     def access(self, i: int, t: float) -> None:
         a = self.agents[i]
@@ -171,19 +148,12 @@ class _Run:
         self.cloud[a.i] = out.upload
         if self.scn.download_age > 0.0:
             self.history[a.i].append(out.upload)
-        self.sync_body(i, t)
-        self.meas_gen[i] += 1
-        self.push(a.next_measurement_time(), MEASURE, i, self.meas_gen[i])
+        self.moved(i, t)
         self.min_interval = min(self.min_interval, out.tau_next - t)
         self.push(out.tau_next, ACCESS, i)
         self.accesses += 1
         self.count_waves(i)
-        betas = (
-            self.sample(t)
-            if self.tr is not None
-            else true_angles(self.scn.target, self.positions(t))
-        )
-        self.judge(t, i, betas)
+        self.judge(t, i, self.sample(t))
         if self.tr is not None:
             self.tr.accesses.append((t, i + 1))
             beta_hat = out.beta_hat if out.beta_hat is not None else math.nan
@@ -207,52 +177,35 @@ class _Run:
             self.hist = [0] * (self.n + 1)
 
     def run(self, max_events: int) -> None:
-        events = 0
-        horizon = self.scn.horizon
-        while self.heap:
+        events, horizon = 0, self.scn.horizon
+        while self.heap and self.heap[0][0] <= horizon:
             t, kind, _, i, gen = heapq.heappop(self.heap)
-            if t > horizon:
-                break
-            if kind == MEASURE:
-                if gen == self.meas_gen[i]:
-                    self.measure(i, t)
-                    events += 1
-                    if self.tr is not None:
-                        self.sample(t)
+            if kind == ACCESS:
+                self.access(i, t)
+            elif gen == self.meas_gen[i]:  # else a measurement an access has replaced
+                self.measure(i, t)
+                if self.tr is not None:
+                    self.sample(t)
+            else:
                 continue
             events += 1
             if events > max_events:
                 raise RuntimeError(f"more than {max_events} events before t = {horizon}")
-            self.access(i, t)
 
     def record(self, seed: int) -> RunRecord:
         scn, n = self.scn, self.n
-        final = true_angles(scn.target, self.positions(scn.horizon))
-        if self.tr is not None:
-            self.sample(scn.horizon)
+        final = self.sample(scn.horizon)
         m = winding_number(final)
         t_c, before = self.first.get(m, (math.nan, self.accesses))
-        measurements = sum(a.counters.measurements for a in self.agents)
-        return RunRecord(
-            seed=seed,
-            rule=scn.params.rule,
-            n=n,
-            horizon=scn.horizon,
-            initial_angles=tuple(wrap_2pi(heading(sub(y, scn.target))) for y in scn.initial),
-            winding=m,
-            degenerate=math.gcd(m, n) > 1,
-            converged=not math.isnan(t_c),
-            t_c=t_c,
-            accesses_before=before,
-            accesses_after=self.accesses - before,
-            measurements=measurements,
-            dwell_binds=sum(a.counters.dwell_binds for a in self.agents),
-            min_interval=self.min_interval,
-            events=self.accesses + measurements,
-            final_angle_error=max(abs(b - 2.0 * math.pi * m / n) for b in final),
-            winding_initial=winding_number(true_angles(scn.target, list(scn.initial))),
-            waves=self.hist.index(max(self.hist)) if not math.isnan(t_c) else 0,
-        )
+        meas = sum(a.counters.measurements for a in self.agents)
+        binds = sum(a.counters.dwell_binds for a in self.agents)
+        counts = (before, self.accesses - before, meas, binds, self.min_interval)
+        err = max(abs(b - 2.0 * math.pi * m / n) for b in final)
+        m0 = winding_number(true_angles(scn.target, list(scn.initial)))
+        waves = self.hist.index(max(self.hist)) if not math.isnan(t_c) else 0
+        st = (t_c, *counts, self.accesses + meas, err, m, m0, waves)
+        angles = [wrap_2pi(heading(sub(y, scn.target))) for y in scn.initial]
+        return RunRecord.from_stats(seed, scn.params.rule, scn.horizon, angles, st)
 
 
 def simulate(

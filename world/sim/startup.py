@@ -1,59 +1,43 @@
 """``circumnav sim startup``: Rule A's Section VII-A table under each start-up convention.
 
-The paper does not say what the cloud holds at t = 0 nor how the N first accesses see each
-other; the conventions (``Scenario.t0``, ``first_accesses``, ``t0_omega``) move Rule A's access
-counts by a third, through the number of waves of accesses that run around the ring after t_c
-(each wave adds about 150 Hz).  Every convention runs on the same 100 starts; the snapshot
-ones on the fast engine, the sequential ones on the reference simulator (slower).
+The paper does not fix them (``Scenario.t0``, ``first_accesses``, ``t0_omega``); they move Rule
+A's access counts by a third, through the number of access waves after t_c (about 150 Hz each).
 """
 
-from __future__ import annotations
-
 from collections import Counter
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 
 from agent.core.params import ControlParams
 from world.sim.experiment import Batch, run_batch
 from world.sim.metrics import RunRecord
+from world.sim.scenario import FirstAccesses, T0Omega, T0Policy
 
+Convention = tuple[T0Policy, FirstAccesses, T0Omega]
 BASE = ControlParams(n=5, d_star=1.0, kappa=1.0, alpha=0.5, rule="A")
-
-
-@dataclass(frozen=True, slots=True)
-class Convention:
-    t0: str
-    first_accesses: str
-    t0_omega: str
-
-    @property
-    def label(self) -> str:
-        if self.t0 == "sequential":
-            return f"sequential, {self.first_accesses}"
-        return f"snapshot, {self.first_accesses}, ω(0) = {self.t0_omega}"
-
-
-CONVENTIONS = (
-    Convention("snapshot", "in_turn", "alpha"),
-    Convention("snapshot", "in_turn", "alpha_beta"),
-    Convention("snapshot", "at_once", "alpha"),
-    Convention("snapshot", "at_once", "alpha_beta"),
-    Convention("sequential", "in_turn", "alpha"),
-    Convention("sequential", "at_once", "alpha"),
+# (t0, first_accesses, t0_omega); the sequential ones run on the reference simulator
+CONVENTIONS: tuple[Convention, ...] = (
+    ("snapshot", "in_turn", "alpha"),
+    ("snapshot", "in_turn", "alpha_beta"),
+    ("snapshot", "at_once", "alpha"),
+    ("snapshot", "at_once", "alpha_beta"),
+    ("sequential", "in_turn", "alpha"),
+    ("sequential", "at_once", "alpha"),
 )
 
 
+def label(c: Convention) -> str:
+    t0, first, omega = c
+    return f"{t0}, {first}" if t0 == "sequential" else f"{t0}, {first}, ω(0) = {omega}"
+
+
 def run_convention(c: Convention, runs: int = 100, rule: str = "A") -> list[RunRecord]:
-    batch = Batch(
-        replace(BASE, rule=rule),  # type: ignore[arg-type]
-        tuple(range(runs)),
-        25.0,
-        t0=c.t0,  # type: ignore[arg-type]
-        first_accesses=c.first_accesses,  # type: ignore[arg-type]
-        t0_omega=c.t0_omega,  # type: ignore[arg-type]
+    t0, first, omega = c
+    p = replace(BASE, rule=rule)  # type: ignore[arg-type]
+    return run_batch(
+        Batch(p, tuple(range(runs)), 25.0, t0=t0, first_accesses=first, t0_omega=omega)
     )
-    return run_batch(batch)
 
 
 def row(c: Convention, recs: list[RunRecord]) -> dict[str, object]:
@@ -61,7 +45,7 @@ def row(c: Convention, recs: list[RunRecord]) -> dict[str, object]:
     f = np.array([r.freq_after_hz for r in conv])
     waves = Counter(r.waves for r in conv)
     return {
-        "convention": c.label,
+        "convention": label(c),
         "runs": len(recs),
         "converged": len(conv),
         "t_c": float(np.mean([r.t_c for r in conv])),

@@ -1,10 +1,6 @@
-"""The two paired tests of the tables, without SciPy (importing ``scipy.stats`` costs a
-process about a second): Student's paired t-test and Wilcoxon's signed-rank test, two-sided,
-computed as ``scipy.stats.ttest_rel`` and ``scipy.stats.wilcoxon`` (defaults) compute them;
-``tests/sim/test_stats.py`` checks them against SciPy.
+"""The paired t-test and Wilcoxon's signed-rank test, two-sided, as ``scipy.stats.ttest_rel``
+and ``wilcoxon`` (defaults) compute them, without SciPy (its import costs about a second).
 """
-
-from __future__ import annotations
 
 import math
 from collections.abc import Sequence
@@ -40,8 +36,7 @@ def betainc(a: float, b: float, x: float) -> float:
     if x >= 1.0:
         return 1.0
     ln_front = (
-        math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b)
-        + a * math.log(x) + b * math.log1p(-x)
+        math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b) + a * math.log(x) + b * math.log1p(-x)
     )
     if x < (a + 1.0) / (a + b + 2.0):
         return math.exp(ln_front) * _betacf(a, b, x) / a
@@ -59,21 +54,10 @@ def ttest_rel(x: Sequence[float], y: Sequence[float]) -> tuple[float, float]:
     return t, min(1.0, p)
 
 
-def _ranks(a: np.ndarray) -> tuple[np.ndarray, list[int]]:
+def _ranks(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Average ranks (1-based) of ``a`` and the sizes of its groups of ties."""
-    order = np.argsort(a, kind="mergesort")
-    s = a[order]
-    ranks = np.empty(a.size)
-    ties = []
-    i = 0
-    while i < s.size:
-        k = i
-        while k + 1 < s.size and s[k + 1] == s[i]:
-            k += 1
-        ranks[order[i : k + 1]] = 0.5 * (i + k) + 1.0
-        ties.append(k - i + 1)
-        i = k + 1
-    return ranks, ties
+    _, inverse, ties = np.unique(a, return_inverse=True, return_counts=True)
+    return (np.cumsum(ties) - 0.5 * (ties - 1))[inverse], ties
 
 
 def _exact_counts(n: int) -> np.ndarray:
@@ -104,6 +88,6 @@ def wilcoxon(x: Sequence[float], y: Sequence[float]) -> float:
         cdf = float(pmf[: math.ceil(r_plus) + 1].sum())
         return min(1.0, 2.0 * min(sf, cdf))
     mean = n * (n + 1) / 4.0
-    se = math.sqrt((n * (n + 1) * (2 * n + 1) - sum(t**3 - t for t in ties) / 2.0) / 24.0)
+    se = math.sqrt((n * (n + 1) * (2 * n + 1) - float(np.sum(ties**3 - ties)) / 2.0) / 24.0)
     z = (r_plus - mean) / se
     return math.erfc(abs(z) / math.sqrt(2.0))

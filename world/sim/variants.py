@@ -1,8 +1,6 @@
 """``circumnav sim variants``: how Rule A's table moves with the constants the paper leaves
 open (its initial-condition distribution and the norms in (25) are not printed)."""
 
-from __future__ import annotations
-
 import math
 
 import numpy as np
@@ -17,30 +15,31 @@ BASE = ControlParams(n=5, kappa=1.0, alpha=0.5, rule="A")
 
 def variants() -> list[tuple[str, np.ndarray, np.ndarray]]:
     ka, g = fast_args(BASE)
-    out = [("as printed (default)", ka, g)]
-    k = ka.copy()
-    k[6] /= math.sqrt(5)
-    out.append(("‖ς(τ)‖ read as ς_i(τ) (no √N)", k, g))
-    k = ka.copy()
-    k[6] = BASE.rule_a.sigma0 * math.sqrt(5)
-    out.append(("‖B_T‖ = 1", k, g))
-    k = ka.copy()
-    k[5] = 1.0
-    out.append(("δ = 1 (normal L_r)", k, g))
-    out.append(("γ_i = 1 for all i", ka, np.ones(5)))
-    return out
+
+    def with_(k: int, value: float) -> np.ndarray:
+        out = ka.copy()
+        out[k] = value
+        return out
+
+    return [  # ka = (κ, a, b, ς_0, η_0, δ, c)
+        ("as printed (default)", ka, g),
+        ("‖ς(τ)‖ read as ς_i(τ) (no √N)", with_(6, ka[6] / math.sqrt(5)), g),
+        ("‖B_T‖ = 1", with_(6, BASE.rule_a.sigma0 * math.sqrt(5)), g),
+        ("δ = 1 (normal L_r)", with_(5, 1.0), g),
+        ("γ_i = 1 for all i", ka, np.ones(5)),
+    ]
 
 
 def main() -> None:
     th = np.array([initial_angles(s, 5) for s in range(100)])
     p = PAPER_VII_A["A"]
-    print(f"{'Rule A variant':36s} {'t_c':>6s} {'acc.before':>10s} {'f_total':>8s} {'f_after':>8s}")
     print(
+        f"{'Rule A variant':36s} {'t_c':>6s} {'acc.before':>10s} {'f_total':>8s} {'f_after':>8s}\n"
         f"{'paper':36s} {p['t_c']:6.2f} {p['accesses_before']:10.0f} "
         f"{p['freq_total_hz']:8.1f} {p['freq_after_hz']:8.1f}"
     )
+    om0 = np.full(th.shape, BASE.kappa * BASE.alpha)
     for name, ka, g in variants():
-        om0 = np.full(th.shape, BASE.kappa * BASE.alpha)
         st = run_many(th, om0, 1.0, 0.5, RULE_A, 25.0, BASE.min_dwell, False, ka, g)
         tc, bef, aft = st[:, 0], st[:, 1], st[:, 2]
         print(
