@@ -1,13 +1,10 @@
 """The cloud access round trip in isolation: router and cloud alone, or a bare server.
 
-An agent's access is a download of its neighbour's row (``RowRequest``) then the acknowledged
-upload of its own (``RowUpload``), on the access channel: requests on ``cloud/req/{i}``,
-``CloudReply`` on ``cloud/rep/{i}``, over the cloud's direct link (``cloud.listen``, what
-agents use by default) or through the router.  :func:`isolation` runs agent-like client
-processes against the real cloud: one alone (latency), then several at once (throughput and
-the cloud's CPU per access).  :func:`transport_floor` runs the same clients against a bare
-server that answers constant replies in Zenoh's callback thread (no validation, no store):
-what of the round trip and of the CPU is zenoh-python's and the router's.
+An access is a ``RowRequest`` for the neighbour's row then the acknowledged ``RowUpload`` of
+the agent's own, on its access channel (:func:`deploy.base.wire.request_key`), over the cloud's
+direct link or through the router.  :func:`isolation` runs agent-like clients against the real
+cloud; :func:`transport_floor` against a bare server answering constant replies in Zenoh's
+callback (no validation, no store): what of the round trip and the CPU is Zenoh's.
 """
 
 from __future__ import annotations
@@ -18,6 +15,7 @@ import queue
 import tempfile
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -28,26 +26,32 @@ from deploy.base import wire
 from deploy.base.config import QosSection
 from deploy.base.ports import free_port
 from deploy.base.qos import declare_publisher
-from deploy.base.session import client_config, cloud_link_config, open_session
+from deploy.base.session import client_config, cloud_link_config, direct, open_session
 from deploy.bench.common import pct, start_cloud, start_router
 from deploy.launch.supervise import Supervisor
 
 REPLY_TIMEOUT_S = 5.0
 
 
+@dataclass(frozen=True, slots=True)
+class _Server:
+    """What serves the accesses: ``endpoint`` (the cloud's direct link with ``direct_link``,
+    else the router) for fleet ``fleet`` of ``n`` rows."""
+
+    endpoint: str
+    direct_link: bool
+    fleet: str
+    n: int
+
+
 class _Channel:
-    """One client's access channel as agent ``agent``: a request publisher and the replies."""
+    """A client's access channel as agent ``agent``: a request publisher and the replies."""
 
     def __init__(self, session: Any, p: str, agent: int) -> None:
-        import zenoh
-
         self.replies: queue.SimpleQueue[bytes] = queue.SimpleQueue()
         self.pub = declare_publisher(session, wire.request_key(p, agent), "access", QosSection())
-        self.sub = session.declare_subscriber(
-            wire.reply_key(p, agent),
-            zenoh.handlers.Callback(lambda s: self.replies.put(s.payload.to_bytes()),
-                                    indirect=False),
-        )
+        on_reply = direct(lambda s: self.replies.put(s.payload.to_bytes()))
+        self.sub = session.declare_subscriber(wire.reply_key(p, agent), on_reply)
 
     def ask(self, msg: wire.RowRequest | wire.RowUpload) -> Any:
         """The body of the reply to ``msg``; None if none came in time."""
@@ -65,18 +69,12 @@ class _Channel:
         self.pub.undeclare()
 
 
-def _client(
-    endpoint: str, fleet: str, agent: int, n: int, count: int, duration: float, out: Any,
-    direct_link: bool,
-) -> None:
-    """One agent-like client: ``count`` accesses back to back (or for ``duration`` s if
-    ``count`` is 0), the way agents do them; ``endpoint`` is the cloud's direct link with
-    ``direct_link``, otherwise the router.  Reports ("ok", agent, round trips [s]) or
-    ("error", agent, why) on ``out``."""
-    p = wire.prefix(fleet)
-    j = agent % n + 1
-    conf = cloud_link_config([endpoint]) if direct_link else client_config([endpoint])
-    with open_session(conf, 10.0) as s:
+def _client(server: _Server, agent: int, count: int, duration: float, out: Any) -> None:
+    """``count`` accesses back to back (or for ``duration`` s if 0); puts ("ok", agent, round
+    trips [s]) or ("error", agent, why) on ``out``."""
+    p, j = wire.prefix(server.fleet), agent % server.n + 1
+    link = cloud_link_config if server.direct_link else client_config
+    with open_session(link([server.endpoint]), 10.0) as s:
         for a in (agent, j):  # both rows exist, so the downloads return rows
             seed = _Channel(s, p, a)
             seed.ask(wire.RowUpload(0, CloudRow(a, 0.0, (1.0, 0.0), 1.0, 0.0)))
@@ -100,19 +98,15 @@ def _client(
 
 
 def _bare_cloud(router: str, fleet: str, listen: str | None, ready: Any, stop: Any) -> None:
-    """The transport floor's server: a subscriber on the cloud's access channel that answers
-    in Zenoh's own callback thread with constant replies (a stored row, an ack) -- no
-    validation, no store, no hand-off.  With ``listen`` it is itself a router listening there
-    (clients connect to it directly, as to the cloud's direct link)."""
-    import zenoh
-
+    """The transport floor's server: constant replies (a row, an ack) from Zenoh's callback;
+    with ``listen`` itself a router listening there, as the cloud's direct link."""
     p = wire.prefix(fleet)
-    row = CloudRow(1, 1.0, (1.0, 0.0), 1.0, 1.5)
+    ack = wire.WriteAck(1, 1.0, True, "")
     replies = {
-        "row_request": msgpack.unpackb(wire.encode(wire.CloudReply(1, row))),
-        "row_upload": msgpack.unpackb(
-            wire.encode(wire.CloudReply(1, wire.WriteAck(1, 1.0, True, "")))
+        "row_request": msgpack.unpackb(
+            wire.encode(wire.CloudReply(1, CloudRow(1, 1.0, (1.0, 0.0), 1.0, 1.5)))
         ),
+        "row_upload": msgpack.unpackb(wire.encode(wire.CloudReply(1, ack))),
     }
     conf = client_config([router])
     if listen is not None:
@@ -129,28 +123,22 @@ def _bare_cloud(router: str, fleet: str, listen: str | None, ready: Any, stop: A
                 pub = publishers[key] = declare_publisher(s, key, "access", QosSection())
             pub.put(msgpack.packb({**replies[msg["k"]], "req": msg["req"]}))
 
-        sub = s.declare_subscriber(
-            wire.request_key(p, "*"), zenoh.handlers.Callback(on_request, indirect=False)
-        )
+        sub = s.declare_subscriber(wire.request_key(p, "*"), direct(on_request))
         ready.set()
         stop.wait(300)
         sub.undeclare()
 
 
 def _accesses(
-    endpoint: str, direct_link: bool, fleet: str, n: int, samples: int, clients: int,
-    duration: float, between: Callable[[], None] = lambda: None,
+    server: _Server, samples: int, clients: int, duration: float, between: Callable[[], None]
 ) -> tuple[list[float], list[float]]:
-    """Run the access clients against whatever serves ``fleet`` at ``endpoint``: one client
-    alone for ``samples`` accesses (latency), then (after calling ``between``) ``clients`` at
-    once for ``duration`` s.  Returns (latency round trips, concurrent round trips) [s]."""
+    """One client alone for ``samples`` accesses, then (after ``between()``) ``clients`` at
+    once for ``duration`` s: (lone round trips, concurrent round trips) [s]."""
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
 
     def run(agent: int, count: int, seconds: float) -> Any:
-        pr = ctx.Process(
-            target=_client, args=(endpoint, fleet, agent, n, count, seconds, q, direct_link)
-        )
+        pr = ctx.Process(target=_client, args=(server, agent, count, seconds, q))
         pr.start()
         return pr
 
@@ -173,9 +161,8 @@ def _accesses(
 def transport_floor(
     samples: int = 3000, clients: int = 4, duration: float = 3.0, direct: bool = False
 ) -> dict[str, Any]:
-    """The same accesses, router and clients, against :func:`_bare_cloud`: the part of the
-    access round trip and of the cloud's CPU that is Zenoh's and not ours.  ``direct``: the
-    clients connect to the server itself (in router mode), not through the router."""
+    """The accesses of :func:`isolation` against :func:`_bare_cloud`; ``direct``: the clients
+    connect to the server itself (in router mode), not through the router."""
     import psutil
 
     router = f"tcp/127.0.0.1:{free_port()}"
@@ -198,9 +185,8 @@ def transport_floor(
             def mark() -> None:
                 cpu0[0] = sum(proc.cpu_times()[:2])
 
-            rtts, conc = _accesses(
-                listen or router, False, fleet, n, samples, clients, duration, mark
-            )
+            server_at = _Server(listen or router, False, fleet, n)
+            rtts, conc = _accesses(server_at, samples, clients, duration, mark)
             cpu = sum(proc.cpu_times()[:2]) - cpu0[0]
         finally:
             stop.set()
@@ -219,12 +205,14 @@ def transport_floor(
 
 
 def isolation(
-    samples: int = 3000, clients: int = 4, duration: float = 3.0, durability: str = "process",
+    samples: int = 3000,
+    clients: int = 4,
+    duration: float = 3.0,
+    durability: str = "process",
     direct: bool = True,
 ) -> dict[str, Any]:
-    """Router and cloud alone: one client's access round trips, then ``clients`` at once.
-    ``direct``: the clients use the cloud's direct link (``cloud.listen``, as agents do by
-    default), otherwise the router."""
+    """Router and cloud alone: one client's access round trips, then ``clients`` at once;
+    ``direct``: on the cloud's direct link (``cloud.listen``), otherwise through the router."""
     router = f"tcp/127.0.0.1:{free_port()}"
     listen = f"tcp/127.0.0.1:{free_port()}" if direct else None
     fleet, n = "bench", max(clients, 2)
@@ -237,9 +225,8 @@ def isolation(
             for name in ("cloud", "router"):
                 usage0[name] = sup.children[name].resource_usage().cpu_s
 
-        rtts, conc = _accesses(
-            listen or router, direct, fleet, n, samples, clients, duration, mark
-        )
+        at = _Server(listen or router, direct, fleet, n)
+        rtts, conc = _accesses(at, samples, clients, duration, mark)
         used = {k: sup.children[k].resource_usage().cpu_s - usage0[k] for k in usage0}
     total, cloud_cpu = len(conc), used["cloud"]
     return {
@@ -253,8 +240,6 @@ def isolation(
         "throughput_accesses_per_s": total / duration,
         "throughput_rtt_p50_ms": 1e3 * pct(conc, 0.5),
         "throughput_rtt_p99_ms": 1e3 * pct(conc, 0.99),
-        # the cloud's own cost while the clients hammer it (they and the router share the
-        # machine's cores), and what one core given to the cloud alone would sustain at it
         "throughput_cloud_cpu_pct": 100.0 * cloud_cpu / duration,
         "throughput_router_cpu_pct": 100.0 * used["router"] / duration,
         "cloud_cpu_per_access_us": 1e6 * cloud_cpu / max(total, 1),

@@ -1,15 +1,10 @@
 """The cloud's capacity: the most accesses per second it sustains under an offered load.
 
-The closed-loop clients of :func:`deploy.bench.access.isolation` (one agent per client process,
-one access at a time) are themselves the limit on a small machine: each spends about as much
-CPU per access as the cloud. Here each load process plays ``per_client`` agents at once on one
-Zenoh session (one direct link), every agent doing what an agent does -- download the
-neighbour's row, then the acknowledged upload of its own, then the next access -- with the next
-request sent from the reply's callback. So up to ``clients * per_client`` accesses are in
-flight, the cloud's group commit and Zenoh's batching see a queue, and the figure is the
-cloud's, not the clients'. Every reply is decoded and checked like an agent's (a row or
-``NoRow`` for the download, an accepted ``WriteAck`` for the upload); a wrong or missing one is
-an error.
+The closed-loop clients of :func:`deploy.bench.access.isolation` spend about as much CPU per
+access as the cloud, so on a small machine they are the limit.  Here each load process plays
+``per_client`` agents at once on one session, each sending its next request from the reply's
+callback: the cloud's group commit sees a queue and the figure is the cloud's.  Every reply is
+checked like an agent's; a wrong or missing one is an error.
 """
 
 from __future__ import annotations
@@ -33,7 +28,7 @@ from deploy.bench.common import pct, start_cloud, start_router
 from deploy.launch.supervise import Supervisor
 
 CONFIGURED = QosSection()
-"""The load processes' request publishers by default: the config's controls, as agents'."""
+"""The load's request publishers by default: the config's controls, as agents'."""
 
 
 @dataclass
@@ -52,9 +47,8 @@ class _Agent:
 
 @dataclass
 class _Load:
-    """What a load process plays and saw: accesses completed inside the window
-    [``t_open``, ``t_close``) (wall time [s]), their round trips [s], every access completed
-    at all, and the errors."""
+    """A load process's round trips [s] completed in the window [``t_open``, ``t_close``)
+    (wall time [s]), every access completed at all, and the errors."""
 
     remaining: int
     t_open: float = 0.0
@@ -116,36 +110,34 @@ class _Load:
         self.next_access(a, now)
 
 
-def _load_client(
-    endpoint: str,
-    fleet: str,
-    agents: list[int],
-    n: int,
-    go: Any,
-    start: Any,
-    warmup: float,
-    duration: float,
-    out: Any,
-    via_router: bool = False,
-    qos: QosSection = CONFIGURED,
-) -> None:
-    """Play ``agents`` (ids in 1..n) against the cloud at ``endpoint``: report ("ready",)
-    once declared on ``out``, wait for ``go``, then run from wall time ``start.value`` for
-    ``warmup + duration`` s and report the accesses completed in the last ``duration`` s.
-    ``via_router``: ``endpoint`` is the router (the channel goes through it), otherwise it is
-    the cloud's direct link; ``qos``: the controls of the request publishers (by default the
-    config's, as agents declare theirs)."""
-    p = wire.prefix(fleet)
+@dataclass(frozen=True, slots=True)
+class _Offer:
+    """What every load process plays: against ``endpoint`` (the router with ``via_router``,
+    else the cloud's direct link) for ``warmup`` + ``duration`` s, requests with ``qos``."""
+
+    endpoint: str
+    fleet: str
+    n: int
+    warmup: float
+    duration: float
+    via_router: bool
+    qos: QosSection
+
+
+def _load_client(offer: _Offer, agents: list[int], go: Any, start: Any, out: Any) -> None:
+    """Play ``agents``: put ("ready",) once declared, wait for ``go``, run from wall time
+    ``start.value`` and put the accesses completed in the last ``duration`` s."""
+    p, n, warmup, duration = wire.prefix(offer.fleet), offer.n, offer.warmup, offer.duration
     load = _Load(len(agents))
-    conf = client_config([endpoint]) if via_router else cloud_link_config([endpoint])
+    endpoint, qos = offer.endpoint, offer.qos
+    conf = client_config([endpoint]) if offer.via_router else cloud_link_config([endpoint])
     with open_session(conf, 10.0) as s:
         played = [
             _Agent(i, i % n + 1, declare_publisher(s, wire.request_key(p, i), "access", qos))
             for i in agents
         ]
         subs = [
-            s.declare_subscriber(wire.reply_key(p, a.i), direct(load.on_reply(a)))
-            for a in played
+            s.declare_subscriber(wire.reply_key(p, a.i), direct(load.on_reply(a))) for a in played
         ]
         out.put(("ready",))
         if not go.wait(60.0):
@@ -172,10 +164,9 @@ def capacity(
     direct_link: bool = True,
     qos: QosSection = CONFIGURED,
 ) -> dict[str, Any]:
-    """Router and cloud alone, ``clients`` load processes each playing ``per_client`` agents
-    at once (:func:`_load_client`): the accesses per second the cloud completes over
-    ``duration`` s after ``warmup`` s, their round trips under that load, and the CPU of the
-    cloud, the router and the load processes meanwhile."""
+    """Router and cloud alone under ``clients`` load processes of ``per_client`` agents: the
+    accesses per second completed over ``duration`` s after ``warmup`` s, their round trips,
+    and the CPU of the cloud, the router and the load meanwhile."""
     router = f"tcp/127.0.0.1:{free_port()}"
     listen = f"tcp/127.0.0.1:{free_port()}" if direct_link else None
     fleet, n = "capacity", clients * per_client
@@ -186,25 +177,10 @@ def capacity(
         start_cloud(sup, t, fleet, n, router, durability, listen)
         q = ctx.Queue()
         go, start = ctx.Event(), ctx.Value("d", 0.0)
-        procs = [
-            ctx.Process(
-                target=_load_client,
-                args=(
-                    listen or router,
-                    fleet,
-                    list(range(c * per_client + 1, (c + 1) * per_client + 1)),
-                    n,
-                    go,
-                    start,
-                    warmup,
-                    duration,
-                    q,
-                    listen is None,
-                    qos,
-                ),
-            )
-            for c in range(clients)
-        ]
+        offer = _Offer(listen or router, fleet, n, warmup, duration, listen is None, qos)
+        k = per_client
+        blocks = [list(range(c * k + 1, (c + 1) * k + 1)) for c in range(clients)]
+        procs = [ctx.Process(target=_load_client, args=(offer, b, go, start, q)) for b in blocks]
         for pr in procs:
             pr.start()
         try:
@@ -213,9 +189,7 @@ def capacity(
             def cpu_s() -> dict[str, float]:
                 out = {k: sup.children[k].resource_usage().cpu_s for k in ("cloud", "router")}
                 with contextlib.suppress(psutil.Error):
-                    out["load"] = sum(
-                        sum(psutil.Process(pr.pid).cpu_times()[:2]) for pr in procs
-                    )
+                    out["load"] = sum(sum(psutil.Process(pr.pid).cpu_times()[:2]) for pr in procs)
                 return out
 
             for _ in procs:  # every load process connected and declared
@@ -258,13 +232,11 @@ def capacity(
 
 
 SHAPES: tuple[tuple[int, int], ...] = ((2, 16), (3, 12), (4, 8))
-"""(load processes, agents each) tried by :func:`sweep`: on two cores the load processes
-compete with the cloud, so the best shape depends on the machine."""
+"""(load processes, agents each) tried by :func:`sweep`: the best depends on the machine."""
 
 
 def sweep(shapes: tuple[tuple[int, int], ...] = SHAPES, **kw: Any) -> dict[str, Any]:
-    """:func:`capacity` for each of ``shapes``: the most accesses per second the cloud
-    sustained (``best``) and every run."""
+    """:func:`capacity` for each of ``shapes``: every run and the ``best``."""
     runs = [capacity(clients=c, per_client=k, **kw) for c, k in shapes]
     best = max(runs, key=lambda r: r["accesses_per_s"])
     return {"best": best, "runs": runs}

@@ -1,8 +1,7 @@
 """What every benchmark of :mod:`deploy.bench` shares: quantiles, CPU accounting, the
-machine's wake-up floor, and the start and stop of the processes a bench runs.
+machine's wake-up floor, and the start and stop of a bench's processes.
 
-Quantiles are nearest-rank (numpy's ``inverted_cdf``: the smallest sample with at least a
-fraction ``q`` of the samples at or below it), as the radio's latency windows report them.
+Quantiles are nearest-rank (numpy's ``inverted_cdf``), as the radio's latency windows report them.
 """
 
 from __future__ import annotations
@@ -12,6 +11,7 @@ import queue
 import select
 import statistics
 import time
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any, Final
 
@@ -21,17 +21,13 @@ from deploy.base.config import QosSection
 from deploy.launch.supervise import Supervisor, ready_file
 
 READY_TIMEOUT_S: Final = 120.0
-"""Bound on every start-up wait of a bench's own processes (50 processes importing Zenoh on
-two cores take tens of seconds)."""
+"""Bound on every start-up wait of a bench's own processes [s] (50 processes on two cores)."""
 
 ZENOH_DEFAULTS: Final = QosSection(express=False, priority="data", drop_poses=False)
-"""Zenoh's own publisher defaults as a ``zenoh.qos`` section (no express, priority ``data``,
-congestion control BLOCK for poses too)."""
+"""Zenoh's own publisher defaults as a ``zenoh.qos`` section."""
 
 ZENOH_DEFAULT_QOS: Final = {
-    "zenoh.qos.express": "false",
-    "zenoh.qos.priority": "data",
-    "zenoh.qos.drop_poses": "false",
+    f"zenoh.qos.{k}": str(v).lower() for k, v in asdict(ZENOH_DEFAULTS).items()
 }
 """The overrides that give a fleet's hot-path publishers :data:`ZENOH_DEFAULTS`."""
 
@@ -46,11 +42,9 @@ def pct(xs: list[float], q: float) -> float:
 def quantile_ci(
     xs: list[float], q: float, level: float = 0.95
 ) -> tuple[float | None, float | None] | None:
-    """A distribution-free ``level`` confidence interval of the ``q``-quantile of the
-    population that ``xs`` samples, from its order statistics: the number of samples below the
-    true quantile is Binomial(n, q).  An end is None when ``xs`` is too small to bound it on
-    that side (the upper end of a p99 at 95 %: fewer than 367 samples, as 0.99^n > 2.5 %);
-    None for no samples."""
+    """A distribution-free ``level`` confidence interval of the ``q``-quantile from the order
+    statistics (the count below the true quantile is Binomial(n, q)); an end is None when
+    ``xs`` is too small to bound that side; None for no samples."""
     n = len(xs)
     if n == 0:
         return None
@@ -65,19 +59,20 @@ def quantile_ci(
 
 
 def quantiles_ms(xs: list[float]) -> dict[str, Any]:
-    """p50, p99 and max [ms] of round trips [s], with their count and the p99's 95 %
-    confidence interval (``p99_ci95``: [low, high], an end None when the samples cannot bound
-    it, see :func:`quantile_ci`)."""
+    """Count, p50, p99, max [ms] of round trips [s] and the p99's 95 % interval ``p99_ci95``."""
     ci = quantile_ci(xs, 0.99) or (None, None)
-    return {"n": len(xs), "p50": 1e3 * pct(xs, 0.5), "p99": 1e3 * pct(xs, 0.99),
-            "max": 1e3 * max(xs) if xs else math.nan,
-            "p99_ci95": [None if end is None else 1e3 * end for end in ci]}
+    return {
+        "n": len(xs),
+        "p50": 1e3 * pct(xs, 0.5),
+        "p99": 1e3 * pct(xs, 0.99),
+        "max": 1e3 * max(xs) if xs else math.nan,
+        "p99_ci95": [None if end is None else 1e3 * end for end in ci],
+    }
 
 
 def cores(cpu0: dict[str, float], cpu1: dict[str, float], window: float) -> dict[str, float]:
-    """Cores used [CPU s per s] over ``window`` s between two readings of every process's CPU
-    time [s] (``agent-*`` processes summed and averaged, the others each): a process seen at
-    only one end is left out; ``all`` is everything's."""
+    """Cores used [CPU s / s] over ``window`` s between two readings of CPU time [s] by process
+    (``agent-*`` summed and averaged, the others each, ``all``); one seen at one end is left out."""
     used = {k: (cpu1[k] - cpu0[k]) / window for k in cpu0.keys() & cpu1.keys()}
     agents = [v for k, v in used.items() if k.startswith("agent-")]
     out = {k: v for k, v in sorted(used.items()) if not k.startswith("agent-")}
@@ -88,21 +83,15 @@ def cores(cpu0: dict[str, float], cpu1: dict[str, float], window: float) -> dict
 
 
 def machine_floor(duration: float, period: float = 1e-3) -> dict[str, float]:
-    """How late this machine wakes a sleeping thread: a loop that sleeps ``period`` [s] in
-    ``select`` for ``duration`` [s] and records every oversleep.
-
-    ``random_wait_p99_ms`` is the 99th percentile of the wait an event arriving at a random
-    instant would see before a process that is ready for it runs (the residual of the
-    stall it lands in): no latency sampled on this machine can have a p99 below it.
-    """
+    """How late this machine wakes a thread sleeping ``period`` [s] in ``select``, over
+    ``duration`` [s]; ``random_wait_p99_ms`` bounds from below every p99 latency sampled here."""
     stalls: list[float] = []
     t0 = last = time.monotonic()
     wakeups = 0
     while last - t0 < duration:
         select.select([], [], [], period)
         now = time.monotonic()
-        late = now - last - period
-        if late > 0.0:
+        if (late := now - last - period) > 0.0:
             stalls.append(late)
         last = now
         wakeups += 1
@@ -121,57 +110,50 @@ def machine_floor(duration: float, period: float = 1e-3) -> dict[str, float]:
 
 
 def residual_wait_quantile(stalls: list[float], total: float, q: float) -> float:
-    """The ``q`` quantile of the wait [s] of an event arriving at a uniformly random instant
-    of a ``total`` [s] timeline with these stalls: landing in a stall of length L it waits
-    the rest of it, so P(wait > x) = Σ max(L - x, 0) / total."""
+    """The ``q`` quantile of the wait [s] of an event at a uniformly random instant of ``total``
+    [s] with these stalls: P(wait > x) = Σ max(L - x, 0) / total (bisection)."""
     s = np.asarray(stalls, dtype=float)
-
-    def exceed(x: float) -> float:
-        return float(np.clip(s - x, 0.0, None).sum()) / total
-
     lo, hi = 0.0, float(s.max()) if s.size else 0.0
-    for _ in range(60):  # bisection: exceed is continuous and decreasing
+    for _ in range(60):
         mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if exceed(mid) > 1.0 - q else (lo, mid)
+        exceed = float(np.clip(s - mid, 0.0, None).sum()) / total
+        lo, hi = (mid, hi) if exceed > 1.0 - q else (lo, mid)
     return hi
 
 
 def start_router(sup: Supervisor, router: str, tmp: Path, runtime: str = "single") -> None:
-    """The Zenoh router of a bench, listening on ``router``, its Zenoh threads shaped by
-    ``runtime`` (``zenoh.runtime``); returns once it is ready."""
-    sup.start(
-        "router",
-        ["deploy.launch.router", "--listen", router, "--ready-file", str(tmp / "router.ready"),
-         "--zenoh-runtime", runtime],
-    )
-    sup.children["router"].wait_ready(ready_file(tmp / "router.ready"), 20)
+    """A bench's Zenoh router listening on ``router`` (``zenoh.runtime`` ``runtime``), ready."""
+    ready = tmp / "router.ready"
+    argv = ["--listen", router, "--ready-file", str(ready), "--zenoh-runtime", runtime]
+    sup.start("router", ["deploy.launch.router", *argv]).wait_ready(ready_file(ready), 20)
 
 
 def start_cloud(
-    sup: Supervisor, tmp: Path, fleet: str, n: int, router: str, durability: str,
+    sup: Supervisor,
+    tmp: Path,
+    fleet: str,
+    n: int,
+    router: str,
+    durability: str,
     listen: str | None,
+    qos: QosSection | None = None,
 ) -> None:
-    """The cloud of a bench (``n`` rows, its SQLite file in ``tmp``, connected to ``router``,
-    serving the access channel on its direct link ``listen`` too when given); returns once it
-    is ready."""
-    sup.start(
-        "cloud",
-        [
-            "cloud", "--fleet", fleet, "--n", str(n), "--db", str(tmp / "cloud.sqlite"),
-            "--connect", router, "--durability", durability,
-            *(["--access-listen", listen] if listen else []),
-            "--ready-file", str(tmp / "cloud.ready"),
-        ],
-    )
-    sup.children["cloud"].wait_ready(ready_file(tmp / "cloud.ready"), 20)
+    """A bench's cloud of ``n`` rows connected to ``router`` (and serving its direct link on
+    ``listen``), its replies with ``qos`` (default: the config's), ready."""
+    qos = qos or QosSection()
+    ready = tmp / "cloud.ready"
+    argv = ["--fleet", fleet, "--n", str(n), "--db", str(tmp / "cloud.sqlite")]
+    argv += ["--connect", router, "--durability", durability, "--ready-file", str(ready)]
+    argv += ["--qos-priority", qos.priority, "--qos-express" if qos.express else "--no-qos-express"]
+    argv += ["--access-listen", listen] if listen else []
+    sup.start("cloud", ["cloud", *argv]).wait_ready(ready_file(ready), 20)
 
 
 def await_items(
     q: Any, count: int, procs: dict[str, Any], timeout: float = READY_TIMEOUT_S
 ) -> list[Any]:
     """``count`` items from ``q`` within ``timeout`` [s]; fails as soon as one of ``procs``
-    (multiprocessing processes by name) has died: a process that cannot start must not cost
-    the whole timeout."""
+    (multiprocessing processes by name) has died."""
     got: list[Any] = []
     deadline = time.monotonic() + timeout
     while len(got) < count:

@@ -1,28 +1,14 @@
 """``circumnav bench runtime``: latency and throughput of the distributed runtime on Zenoh.
 
-1. The machine's own wake-up floor (:func:`~deploy.bench.common.machine_floor`).
-2. The cloud in isolation (router + cloud only, :mod:`deploy.bench.access`): the access round
-   trip as an agent does it (download the neighbour's row, then the acknowledged upload of its
-   own), p50 and p99, and the accesses per second several client processes get, on the
-   cloud's direct link (``cloud.listen``, what agents use by default) and through the router;
-   then its capacity (:mod:`deploy.bench.capacity`: load processes playing many agents at
-   once); then the transport floor: the same clients against a bare server that answers
-   constant replies in Zenoh's callback thread.
-3. Per fleet size (5, 20, 50 agent processes), Zenoh's own latency controls side by side:
-   the fleet's floor (:mod:`deploy.bench.fleet_floor`: the pose -> command chain with bare
-   echo agents) and then the whole fleet on loopback, on each side of the A/B
-   (:data:`VARIANTS`): ``zenoh.qos`` as configured (priority ``interactive_high``, poses
-   dropped under congestion), Zenoh's defaults, and ``express`` on (which needs Zenoh's own
-   thread pools, ``zenoh.runtime = "pools"``), the sides alternated in each round so that
-   they share the machine's state: pose -> setpoint (the radio's latency, from a mocap pose to
-   the setpoint leaving for the vehicle) p50 / p99, cores, and their ratios to the first
-   side.  The fleet runs also give the access round trip the agents see, and CPU and memory
-   per process.
-4. Unless ``quick``: the smallest fleet again with the rerun recording on (as ``circumnav up``
-   runs by default), the largest with its agents taking every other mocap frame, and the
-   largest fleet's floor with the echoes answering in Zenoh's callback and at 50 poses/s.
-
-Every figure is in the JSON; the console prints a line per measurement and a short table.
+1. The machine's wake-up floor (:func:`~deploy.bench.common.machine_floor`).
+2. The cloud in isolation (:mod:`deploy.bench.access`) on its direct link and through the
+   router, its capacity (:mod:`deploy.bench.capacity`) and the transport floor.
+3. Per fleet size, Zenoh's latency controls side by side (:data:`VARIANTS`), the sides
+   alternated in each round so that they share the machine's state: the fleet's floor
+   (:mod:`deploy.bench.fleet_floor`) and the fleet itself, pose -> setpoint p50 / p99, cores
+   and their ratios to the first side.
+4. Unless ``quick``: the smallest fleet with the rerun recording on, the largest with its
+   agents taking every other mocap frame, the largest floor in Zenoh's callback and at 50 Hz.
 """
 
 from __future__ import annotations
@@ -33,6 +19,7 @@ import multiprocessing as mp
 import statistics
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Final
@@ -53,10 +40,8 @@ VARIANTS: Final[dict[str, dict[str, str]]] = {
     "express": {"zenoh.qos.express": "true", "zenoh.runtime": "pools"},
     "qos_pools": {"zenoh.runtime": "pools"},
 }
-"""The sides of the A/B, as config overrides: ``zenoh.qos`` as configured; Zenoh's defaults;
-the configured controls with ``express`` on, which needs Zenoh's own thread pools in every
-process (``zenoh.runtime = "pools"``); and the configured controls with those pools (what
-of ``express``'s figures is the pools')."""
+"""The sides of the A/B as config overrides: ``zenoh.qos`` as configured, Zenoh's defaults,
+express on (it needs ``zenoh.runtime = "pools"``), and as configured on those pools."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -81,10 +66,11 @@ class Plan:
     @classmethod
     def quick(cls, sizes: tuple[int, ...] = (3,), duration: float = 3.0) -> Plan:
         """Every section once, small and short: an end-to-end check, not a measurement."""
-        return cls(sizes, duration, access_duration=0.0, pairs=1,
-                   variants=("qos", "zenoh_default"), floor_s=min(duration, 2.0), machine_s=1.0,
-                   samples=100, links=(True,), clients=2, access_s=0.5, shapes=((1, 4),),
-                   capacity_s=(0.2, 0.5), extras=False)
+        short = dict(floor_s=min(duration, 2.0), machine_s=1.0, access_s=0.5, samples=100)
+        small = dict(links=(True,), clients=2, shapes=((1, 4),), capacity_s=(0.2, 0.5))
+        return cls(
+            sizes, duration, 0.0, 1, ("qos", "zenoh_default"), extras=False, **short, **small
+        )
 
     def flight(self, n: int) -> float:
         return max(self.duration, self.access_duration) if n == min(self.sizes) else self.duration
@@ -101,9 +87,8 @@ def fleet_run(
     extra: dict[str, str] | None = None,
     recording: bool = False,
 ) -> dict[str, Any]:
-    """A fleet of ``n`` flying for ``duration`` s on loopback (``extra``: more overrides;
-    ``recording``: every process logs to the run's rerun recording, as ``circumnav up``
-    does by default); its run folder is ``out_dir/fleet<n>``."""
+    """A fleet of ``n`` flying ``duration`` s on loopback in ``out_dir/fleet<n>`` (``extra``:
+    more overrides; ``recording``: the rerun recording on, as ``circumnav up`` has it)."""
     from deploy.launch.up import Fleet
 
     overrides = {
@@ -137,11 +122,16 @@ def fleet_run(
         probe.join(10)
         codes = fleet.stop()
         m = fleet.metrics(codes)
-    return {"n": n, "duration_s": duration, "qos": asdict(cfg.zenoh.qos),
-            "zenoh_runtime": cfg.zenoh.runtime,
-            **_fleet_figures(m), "machine_floor": floor,
-            "flight_cores": cores(cpu0, cpu1, window),
-            "exit_codes_nonzero": {k: v for k, v in codes.items() if v not in (0, None)}}
+    return {
+        "n": n,
+        "duration_s": duration,
+        "qos": asdict(cfg.zenoh.qos),
+        "zenoh_runtime": cfg.zenoh.runtime,
+        **_fleet_figures(m),
+        "machine_floor": floor,
+        "flight_cores": cores(cpu0, cpu1, window),
+        "exit_codes_nonzero": {k: v for k, v in codes.items() if v not in (0, None)},
+    }
 
 
 def _fleet_figures(m: dict[str, Any]) -> dict[str, Any]:
@@ -156,22 +146,21 @@ def _fleet_figures(m: dict[str, Any]) -> dict[str, Any]:
             lat = pm.get("latency", {})  # from the start (t = 0)
             early = pm.get("latency_before_start", {})
     usage = m["resources"]
-    agents_cpu = [u["cpu_s"] for k, u in usage.items() if k.startswith("agent-")]
-    agents_rss = [u["rss_max_bytes"] for k, u in usage.items() if k.startswith("agent-")]
+    agents = [u for k, u in usage.items() if k.startswith("agent-")]
+    others = {k: u for k, u in usage.items() if not k.startswith("agent-")}
     return {
         "access_rtt_p50_ms_median_over_agents": 1e3 * statistics.median(rtt50) if rtt50 else None,
         "access_rtt_p99_ms_worst_agent": 1e3 * max(rtt99) if rtt99 else None,
-        # every access of the fleet together: an agent makes ~1.4 accesses/s, so one agent's
-        # p99 over a short flight is its single slowest access
+        # every access of the fleet pooled: over a short flight one agent's p99 is its slowest
         "access_rtt_fleet_ms": quantiles_ms(pooled),
         "pose_to_setpoint": lat,
         "pose_to_setpoint_before_start": early,
-        "cpu_s": {k: u["cpu_s"] for k, u in usage.items() if not k.startswith("agent-")},
-        "agent_cpu_s_mean": statistics.mean(agents_cpu) if agents_cpu else None,
-        "agent_rss_mb_mean": statistics.mean(agents_rss) / 2**20 if agents_rss else None,
-        "rss_mb": {
-            k: u["rss_max_bytes"] / 2**20 for k, u in usage.items() if not k.startswith("agent-")
-        },
+        "cpu_s": {k: u["cpu_s"] for k, u in others.items()},
+        "agent_cpu_s_mean": statistics.mean(u["cpu_s"] for u in agents) if agents else None,
+        "agent_rss_mb_mean": (
+            statistics.mean(u["rss_max_bytes"] for u in agents) / 2**20 if agents else None
+        ),
+        "rss_mb": {k: u["rss_max_bytes"] / 2**20 for k, u in others.items()},
     }
 
 
@@ -180,20 +169,24 @@ def _cpu_s(usage: dict[str, dict[str, Any]]) -> dict[str, float]:
     return {name: u["cpu_s"] for name, u in usage.items()}
 
 
+def _point(p50: Any, p99: Any, samples: int, c: dict[str, float], **more: Any) -> dict[str, Any]:
+    """One A/B sample: p50 / p99 [ms], their sample count, cores (all, agents) and ``more``."""
+    sample = {"p50_ms": p50, "p99_ms": p99, "samples": samples, "cores": c["all"]}
+    return {**sample, "agent_cores": c["agents_total"], **more}
+
+
 def _fleet_point(r: dict[str, Any]) -> dict[str, Any]:
-    """A fleet run as one A/B sample: pose -> setpoint p50 / p99 [ms] and cores."""
+    """A fleet run as one A/B sample: pose -> setpoint."""
     lat = r["pose_to_setpoint"]
-    ms = {k: None if lat.get(k) is None else 1e3 * lat[k] for k in ("run_p50_s", "run_p99_s")}
-    return {"p50_ms": ms["run_p50_s"], "p99_ms": ms["run_p99_s"], "samples": lat.get("count", 0),
-            "cores": r["flight_cores"]["all"], "agent_cores": r["flight_cores"]["agents_total"],
-            "exit_codes_nonzero": r["exit_codes_nonzero"]}
+    p50, p99 = (None if lat.get(k) is None else 1e3 * lat[k] for k in ("run_p50_s", "run_p99_s"))
+    codes = r["exit_codes_nonzero"]
+    return _point(p50, p99, lat.get("count", 0), r["flight_cores"], exit_codes_nonzero=codes)
 
 
 def _floor_point(r: dict[str, Any]) -> dict[str, Any]:
-    """A fleet floor as one A/B sample: pose -> command p50 / p99 [ms] and cores."""
-    return {"p50_ms": r["pose_to_command_p50_ms"], "p99_ms": r["pose_to_command_p99_ms"],
-            "samples": r["commands"], "cores": r["cores"]["all"],
-            "agent_cores": r["cores"]["agents_total"]}
+    """A fleet floor as one A/B sample: pose -> command."""
+    p50, p99 = r["pose_to_command_p50_ms"], r["pose_to_command_p99_ms"]
+    return _point(p50, p99, r["commands"], r["cores"])
 
 
 def _median(xs: list[float | None]) -> float | None:
@@ -202,9 +195,8 @@ def _median(xs: list[float | None]) -> float | None:
 
 
 def compare(n: int, points: list[dict[str, Any]], variants: tuple[str, ...]) -> dict[str, Any]:
-    """The A/B summary of one fleet size from its alternated samples (each with ``variant``):
-    the median over the rounds of each figure per variant, and each other variant's ratio to
-    the first (``ratio_over_<first>``; > 1: the first is faster, or cheaper for ``cores``)."""
+    """The A/B of one fleet size: per side the medians over the rounds, and each other side's
+    ratio to the first (``ratio_over_<first>``; > 1: the first is faster or cheaper)."""
     out: dict[str, Any] = {"n": n, "target_p99_ms": TARGET_P99_MS.get(n), "runs": points}
     for v in variants:
         mine = [p for p in points if p["variant"] == v]
@@ -223,63 +215,62 @@ def _side(variant: str) -> tuple[QosSection, str]:
     return z.qos, z.runtime
 
 
+Run = Callable[[str, int], dict[str, Any]]
+
+
+def _ab(
+    n: int, pairs: int, variants: tuple[str, ...], run: Run, point: Callable[..., dict[str, Any]]
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``run(side, round)`` on each side, alternated ``pairs`` times: (the A/B, the first run)."""
+    points, runs = [], []
+    for k in range(pairs):
+        for v in variants:
+            runs.append(run(v, k))
+            points.append({"variant": v, "pair": k, **point(runs[-1])})
+    return compare(n, points, variants), runs[0]
+
+
 def floor_ab(
     n: int, duration: float, pairs: int, variants: tuple[str, ...]
 ) -> tuple[dict[str, Any], dict[str, Any]]:
-    """The fleet floor of ``n`` on each side of the A/B, alternated ``pairs`` times:
-    (the A/B summary, the first side's first floor)."""
-    points, first = [], None
-    for k in range(pairs):
-        for v in variants:
-            qos, runtime = _side(v)
-            r = fleet_floor(n, duration, qos=qos, runtime=runtime)
-            first = first or r
-            print(describe(r), flush=True)
-            points.append({"variant": v, "pair": k, **_floor_point(r)})
-    assert first is not None
-    return compare(n, points, variants), first
+    """The fleet floor of ``n`` on each side of the A/B: (the A/B, the first floor)."""
+
+    def run(v: str, k: int) -> dict[str, Any]:
+        qos, runtime = _side(v)
+        r = fleet_floor(n, duration, qos=qos, runtime=runtime)
+        print(describe(r), flush=True)
+        return r
+
+    return _ab(n, pairs, variants, run, _floor_point)
 
 
 def fleet_ab(
     n: int, flight: float, pairs: int, variants: tuple[str, ...], tmp: Path
 ) -> tuple[dict[str, Any], dict[str, Any]]:
-    """The fleet of ``n`` on each side of the A/B, alternated ``pairs`` times, ``flight`` s
-    each: (the A/B summary, the first side's first run)."""
-    points, first = [], None
-    for k in range(pairs):
-        for v in variants:
-            r = fleet_run(n, flight, tmp / f"{v}-{n}-{k}", VARIANTS[v])
-            first = first or r
-            print(f"fleet N={n} ({flight:g} s, {v}): pose->setpoint "
-                  f"{_latency_ms(r['pose_to_setpoint'])}; cores {r['flight_cores']['all']:.2f}",
-                  flush=True)
-            points.append({"variant": v, "pair": k, **_fleet_point(r)})
-    assert first is not None
-    return compare(n, points, variants), first
+    """The fleet of ``n`` on each side of the A/B, ``flight`` s each: (the A/B, the first run)."""
+
+    def run(v: str, k: int) -> dict[str, Any]:
+        r = fleet_run(n, flight, tmp / f"{v}-{n}-{k}", VARIANTS[v])
+        latency, all_cores = _latency_ms(r["pose_to_setpoint"]), r["flight_cores"]["all"]
+        print(f"fleet N={n} ({flight:g} s, {v}): pose->setpoint {latency}; cores {all_cores:.2f}")
+        return r
+
+    return _ab(n, pairs, variants, run, _fleet_point)
 
 
-# ---------------------------------------------------------------------------- printing
 def _latency_ms(lat: dict[str, Any]) -> str:
     """A radio's latency summary [s] as one line [ms]: the whole flight's p50 / p99 / max."""
     if not lat.get("count"):
         return "no samples"
+    p50, p99, top = (_ms(None if lat.get(k) is None else 1e3 * lat[k]) for k in LATENCY_KEYS)
+    return f"p50 {p50} / p99 {p99} / max {top} ms over {lat['count']} setpoints"
 
-    def ms(key: str) -> str:
-        v = lat.get(key)
-        return "-" if v is None else f"{1e3 * v:.2f}"
 
-    return (f"p50 {ms('run_p50_s')} / p99 {ms('run_p99_s')} / max {ms('max_s')} ms over "
-            f"{lat['count']} setpoints")
+LATENCY_KEYS: Final = ("run_p50_s", "run_p99_s", "max_s")
 
 
 def _ms(x: float | None) -> str:
     return "n/a" if x is None or math.isnan(x) else f"{x:.2f}"
-
-
-def _ci_ms(q: dict[str, Any]) -> str:
-    """A pooled p99's 95 % interval as printed: ``[low, high]`` ms, ``?`` for an open end."""
-    ends = q.get("p99_ci95") or [None, None]
-    return "[" + ", ".join("?" if e is None else f"{e:.2f}" for e in ends) + "] ms"
 
 
 def _cores_line(r: dict[str, Any]) -> str:
@@ -287,78 +278,72 @@ def _cores_line(r: dict[str, Any]) -> str:
 
 
 def _describe_fleet(r: dict[str, Any], what: str) -> str:
-    acc = r["access_rtt_fleet_ms"]
+    acc, floor = r["access_rtt_fleet_ms"], r["machine_floor"]
+    ci = "[" + ", ".join("?" if e is None else f"{e:.2f}" for e in acc["p99_ci95"]) + "] ms"
     return (
         f"fleet N={r['n']} ({r['duration_s']:g} s{what}): access p50 "
         f"{_ms(r['access_rtt_p50_ms_median_over_agents'])} ms, p99 "
         f"{_ms(r['access_rtt_p99_ms_worst_agent'])} ms (worst agent), all {acc['n']} accesses "
-        f"p50 {_ms(acc['p50'])} / p99 {_ms(acc['p99'])} ms (95 % interval {_ci_ms(acc)}); "
+        f"p50 {_ms(acc['p50'])} / p99 {_ms(acc['p99'])} ms (95 % interval {ci}); "
         f"pose->setpoint {_latency_ms(r['pose_to_setpoint'])}; agent CPU "
         f"{_ms(r['agent_cpu_s_mean'])} s, RSS {_ms(r['agent_rss_mb_mean'])} MB; machine floor "
-        f"meanwhile: random-instant wait p99 {r['machine_floor']['random_wait_p99_ms']:.2f} ms, "
-        f"{r['machine_floor']['stalls_over_10ms']} stalls > 10 ms; cores in flight: "
-        + _cores_line(r)
+        f"meanwhile: random-instant wait p99 {floor['random_wait_p99_ms']:.2f} ms, "
+        f"{floor['stalls_over_10ms']} stalls > 10 ms; cores in flight: {_cores_line(r)}"
     )
 
 
 def table(res: dict[str, Any]) -> str:
-    """The A/B of every fleet size as a short table: per chain and side, pose -> setpoint
-    p50 / p99 [ms] (medians over the rounds), cores, and the p99's ratio to the first side."""
+    """The A/B of every fleet size: per chain and side, pose -> setpoint p50 / p99 [ms]
+    (medians over the rounds), cores, and the p99's ratio to the first side."""
     variants = res["plan"]["variants"]
-    head = (f"{'N':>3} {'chain':<6} {'side':<14} {'p50':>8} {'p99':>8} {'target':>7} "
-            f"{'cores':>6} {'p99 / ' + variants[0]:>14}")
-    lines = ["pose -> setpoint [ms] on each side of the A/B (medians over the rounds)", head,
-             "-" * len(head)]
+    head = (
+        f"{'N':>3} {'chain':<6} {'side':<14} {'p50':>8} {'p99':>8} {'target':>7} "
+        f"{'cores':>6} {'p99 / ' + variants[0]:>14}"
+    )
+    lines = ["pose -> setpoint [ms] on each side of the A/B (medians over the rounds)", head]
+    lines.append("-" * len(head))
     rows = [("floor", r) for r in res.get("fleet_floor_ab", [])]
     rows += [("fleet", r) for r in res.get("qos_ab", [])]
     for chain, r in sorted(rows, key=lambda cr: (cr[1]["n"], cr[0])):
         ratios = r[f"ratio_over_{variants[0]}"]
         for v in variants:
-            f = r[v]
-            ratio = ratios[v]["p99_ms"] if v in ratios else 1.0
-            lines.append(f"{r['n']:>3} {chain:<6} {v:<14} {_ms(f['p50_ms']):>8} "
-                         f"{_ms(f['p99_ms']):>8} {_ms(r['target_p99_ms']):>7} "
-                         f"{_ms(f['cores']):>6} {_ms(ratio):>14}")
+            f, ratio = r[v], ratios[v]["p99_ms"] if v in ratios else 1.0
+            lines.append(
+                f"{r['n']:>3} {chain:<6} {v:<14} {_ms(f['p50_ms']):>8} {_ms(f['p99_ms']):>8} "
+                f"{_ms(r['target_p99_ms']):>7} {_ms(f['cores']):>6} {_ms(ratio):>14}"
+            )
     return "\n".join(lines)
 
 
-# ---------------------------------------------------------------------------- sections
 def _isolation_section(res: dict[str, Any], plan: Plan) -> None:
     load = (plan.samples, plan.clients, plan.access_s)
     res["isolation_variants"] = [isolation(*load, direct=d) for d in plan.links]
     res["isolation"] = res["isolation_variants"][0]
-    for iso in res["isolation_variants"]:
+    for i in res["isolation_variants"]:
         print(
-            f"isolation ({'direct link' if iso['direct_link'] else 'via the router'}): access "
-            f"(download + acked upload) p50 {iso['access_rtt_p50_ms']:.3f} ms, p99 "
-            f"{iso['access_rtt_p99_ms']:.3f} ms; {iso['throughput_accesses_per_s']:.0f} "
-            f"accesses/s with {iso['throughput_clients']} clients (cloud CPU "
-            f"{iso['throughput_cloud_cpu_pct']:.0f} %, router "
-            f"{iso['throughput_router_cpu_pct']:.0f} %; {iso['cloud_cpu_per_access_us']:.0f} us "
-            f"of cloud CPU per access: "
-            f"{iso['cloud_capacity_per_core_accesses_per_s'] or 0:.0f} accesses/s per core)"
+            f"isolation ({'direct link' if i['direct_link'] else 'via the router'}): access p50 "
+            f"{i['access_rtt_p50_ms']:.3f} / p99 {i['access_rtt_p99_ms']:.3f} ms; "
+            f"{i['throughput_accesses_per_s']:.0f} accesses/s with {i['throughput_clients']} "
+            f"clients (cloud CPU {i['throughput_cloud_cpu_pct']:.0f} %, router "
+            f"{i['throughput_router_cpu_pct']:.0f} %, {i['cloud_cpu_per_access_us']:.0f} us of "
+            f"cloud CPU per access)"
         )
     warmup, window = plan.capacity_s
     res["capacity"] = sweep(plan.shapes, warmup=warmup, duration=window)
-    for run in res["capacity"]["runs"]:
+    for c in res["capacity"]["runs"]:
         print(
-            f"capacity ({run['load_processes']} load processes x "
-            f"{run['agents_in_flight'] // run['load_processes']} agents in flight on the direct "
-            f"link): {run['accesses_per_s']:.0f} accesses/s, access p50 "
-            f"{run['access_rtt_p50_ms']:.2f} ms, p99 {run['access_rtt_p99_ms']:.1f} ms under "
-            f"that load; {run['cloud_cpu_per_access_us']:.0f} us of cloud CPU per access; CPU % "
-            f"{run['cpu_pct']}; {run['error_count']} errors"
+            f"capacity ({c['load_processes']} load processes, {c['agents_in_flight']} agents in "
+            f"flight): {c['accesses_per_s']:.0f} accesses/s, p50 {c['access_rtt_p50_ms']:.2f} / "
+            f"p99 {c['access_rtt_p99_ms']:.1f} ms, {c['cloud_cpu_per_access_us']:.0f} us of "
+            f"cloud CPU per access; CPU % {c['cpu_pct']}; {c['error_count']} errors"
         )
-    print(f"capacity: the cloud sustained {res['capacity']['best']['accesses_per_s']:.0f} "
-          f"accesses/s at most (target 5,000)")
     res["transport_floor"] = [transport_floor(*load, direct=d) for d in plan.links]
-    for bare in res["transport_floor"]:
+    for b in res["transport_floor"]:
         print(
-            f"transport floor ({'straight to the server' if bare['direct'] else 'via the router'}"
-            f"; the same clients against a server answering constant replies in Zenoh's "
-            f"callback): access p50 {bare['access_rtt_p50_ms']:.3f} ms, p99 "
-            f"{bare['access_rtt_p99_ms']:.3f} ms; {bare['throughput_accesses_per_s']:.0f} "
-            f"accesses/s; {bare['server_cpu_per_access_us']:.0f} us of server CPU per access"
+            f"transport floor ({'straight to the server' if b['direct'] else 'via the router'}):"
+            f" access p50 {b['access_rtt_p50_ms']:.3f} / p99 {b['access_rtt_p99_ms']:.3f} ms; "
+            f"{b['throughput_accesses_per_s']:.0f} accesses/s; "
+            f"{b['server_cpu_per_access_us']:.0f} us of server CPU per access"
         )
 
 
@@ -377,16 +362,17 @@ def _fleet_section(res: dict[str, Any], plan: Plan, tmp: Path) -> None:
 
 def _extras_section(res: dict[str, Any], plan: Plan, tmp: Path) -> None:
     small, large = min(plan.sizes), max(plan.sizes)
-    r = fleet_run(small, plan.flight(small), tmp / "recorded", recording=True)
-    res["fleet_recorded"] = r
+    r = res["fleet_recorded"] = fleet_run(
+        small, plan.flight(small), tmp / "recorded", recording=True
+    )
     print(_describe_fleet(r, " with the rerun recording on"))
     if large > small:  # the largest with agents at half the mocap
         thin = {"rates.agent_pose_hz": "50", "rates.control_hz": "25"}
-        r = fleet_run(large, plan.duration, tmp / "thin", thin)
-        res["fleet_half_pose_rate"] = r
-        print(f"fleet N={large} ({plan.duration:g} s) with each agent taking every other mocap "
-              f"frame (rates.agent_pose_hz = 50): pose->setpoint "
-              f"{_latency_ms(r['pose_to_setpoint'])}; cores in flight: {_cores_line(r)}")
+        r = res["fleet_half_pose_rate"] = fleet_run(large, plan.duration, tmp / "thin", thin)
+        print(
+            f"fleet N={large} ({plan.duration:g} s) taking every other mocap frame: "
+            f"pose->setpoint {_latency_ms(r['pose_to_setpoint'])}; cores {_cores_line(r)}"
+        )
     res["fleet_floor_in_callback"] = fleet_floor(large, plan.floor_s, in_callback=True)
     print(describe(res["fleet_floor_in_callback"]))
     if large > small:  # the floor of the fleet at half the mocap
@@ -399,19 +385,22 @@ def main(out: Path, plan: Plan | None = None) -> dict[str, Any]:
     bench); writes the JSON to ``out`` and returns it."""
     plan = plan or Plan()
     if not plan.sizes or plan.pairs < 1 or not set(plan.variants) <= VARIANTS.keys():
-        raise ValueError(f"expected fleet sizes, a round and sides among {list(VARIANTS)}: "
-                         f"{plan!r}")
+        raise ValueError(
+            f"expected fleet sizes, a round and sides among {list(VARIANTS)}: {plan!r}"
+        )
     floor = machine_floor(plan.machine_s)
     print(
         f"machine floor (idle, {plan.machine_s:g} s of 1 ms sleeps): oversleep p99 "
         f"{floor['oversleep_p99_ms']:.2f} ms, max {floor['oversleep_max_ms']:.1f} ms, "
-        f"{floor['stalls_over_10ms']} stalls > 10 ms "
-        f"({floor['time_in_stalls_over_10ms_pct']:.2f} % of the time); an event at a random "
-        f"instant waits up to {floor['random_wait_p99_ms']:.2f} ms (p99)"
+        f"{floor['stalls_over_10ms']} stalls > 10 ms; random-instant wait p99 "
+        f"{floor['random_wait_p99_ms']:.2f} ms"
     )
-    res: dict[str, Any] = {"plan": asdict(plan), "machine_floor_idle": floor,
-                           "sides": {v: {"qos": asdict(_side(v)[0]), "zenoh_runtime": _side(v)[1]}
-                                     for v in plan.variants}}
+    sides = {v: _side(v) for v in plan.variants}
+    res: dict[str, Any] = {
+        "plan": asdict(plan),
+        "machine_floor_idle": floor,
+        "sides": {v: {"qos": asdict(q), "zenoh_runtime": rt} for v, (q, rt) in sides.items()},
+    }
     _isolation_section(res, plan)
     with tempfile.TemporaryDirectory() as tmp:
         _fleet_section(res, plan, Path(tmp))
@@ -422,4 +411,3 @@ def main(out: Path, plan: Plan | None = None) -> dict[str, Any]:
     out.write_text(json.dumps(res, indent=2, default=str))
     print(f"wrote {out}")
     return res
-

@@ -3,10 +3,10 @@ namespace ``NS`` (the suite itself is ``circumnav faults``)."""
 
 import sys
 
-from deploy.faults.cloud_agents import _netns_exec
+from deploy.faults.netns import netns_exec
 
 if sys.argv[1:2] == ["netns-exec"]:
-    raise SystemExit(_netns_exec(sys.argv[2:]))
+    raise SystemExit(netns_exec(sys.argv[2:]))
 print(
     "usage: python -m deploy.faults netns-exec NS MODULE [ARGS...]  "
     "(the suite itself: circumnav faults)",

@@ -16,8 +16,6 @@ from agent.core.row import CloudRow
 from deploy.faults.results import FaultResult
 from deploy.faults.settings import ACK_MARGIN_S
 
-# =========================================================================== pure analysis
-
 
 @dataclass(frozen=True, slots=True)
 class AccessInfo:
@@ -53,18 +51,9 @@ def acked_uploads(
     rejects: Sequence[float] = (),
     margin: float = ACK_MARGIN_S,
 ) -> list[tuple[float, float]]:
-    """``(tau, acked_by)`` of every upload the agent provably saw acknowledged.
-
-    ``accesses``: τ of each row the agent produced; ``retries``: times of its "cloud upload;
-    re-sending" timeouts (each starts a new attempt); ``ends``: intervals ``(lo, hi)`` within
-    which its process ended (a kill, the final stop: ``(t, inf)``); ``rejects``: times of
-    ``write_rejected`` events; all on the agent's clock [s].  The upload of row k is retried
-    until acknowledged or superseded by the next access; its last attempt started at ``s``
-    (the access, or the last retry before the window closes), so if the window stayed open for
-    ``timeout + margin`` after ``s`` without a retry, that attempt was acknowledged, by
-    ``s + timeout`` at the latest.  Rows made while the process may already have been ending
-    (``lo < tau <= hi``, or after every known end) are never counted.
-    """
+    """``(tau, acked_by)`` of every upload the agent provably saw acknowledged: its last
+    attempt (the access or a retry) stayed open ``timeout + margin`` before the next access, a
+    process end ``(lo, hi)`` or a reject.  All times on the agent's clock [s]."""
     acc, ret = sorted(accesses), sorted(retries)
     out = []
     for k, a in enumerate(acc):
@@ -87,12 +76,8 @@ def row_problems(
     acked: Mapping[int, Sequence[float]],
     announced: Mapping[int, Sequence[AccessInfo]],
 ) -> list[tuple[int, str]]:
-    """``(agent, why)`` for every agent whose row in the cloud does not hold what it saw
-    acknowledged (empty: all good).
-
-    Agent i's row must be at least as new as its last acknowledged τ, and a row whose τ the
-    agent announced must carry the announced ω and τ_next (to the event's printed precision:
-    4 and 3 decimals)."""
+    """``(agent, why)`` for every row older than its agent's last acknowledged τ, or not
+    carrying the announced ω and τ_next (to the printed 4 and 3 decimals)."""
     problems = []
     for i, taus in sorted(acked.items()):
         if not taus:
@@ -108,13 +93,15 @@ def row_problems(
         if info is None:
             continue
         if abs(row.omega - info.omega) > 6e-5 or abs(row.tau_next - info.tau_next) > 6e-4:
-            problems.append((i, f"agent {i}: row (omega {row.omega:.4f}, tau_next "
-                             f"{row.tau_next:.3f}) differs from the announced "
-                             f"({info.omega:.4f}, {info.tau_next:.3f})"))
+            why = f"agent {i}: row (omega {row.omega:.4f}, tau_next {row.tau_next:.3f}) differs "
+            problems.append(
+                (i, why + f"from the announced ({info.omega:.4f}, {info.tau_next:.3f})")
+            )
     return problems
 
 
 Series = Sequence[tuple[float, Sequence[float], Sequence[float]]]
+Track = Sequence[tuple[float, float, float, float]]  # (t, x, y, z) [s, m]
 
 
 def window_errors(
@@ -122,29 +109,30 @@ def window_errors(
 ) -> tuple[float, float] | None:
     """The ``q``-quantile over samples with t0 <= t <= t1 of each sample's max |dist − D*|
     [m] and max |β − 2π/N| [rad] (``q = 1``: the worst sample)."""
-    rows = [(max(abs(x) for x in d), max(abs(x - TWO_PI / n) for x in b))
-            for t, d, b in series if t0 <= t <= t1]
+    rows = [(d, b) for t, d, b in worst_errors(series, n) if t0 <= t <= t1]
     if not rows:
         return None
-    return (float(np.quantile([r[0] for r in rows], q)),
-            float(np.quantile([r[1] for r in rows], q)))
+    d, b = np.quantile(np.array(rows), q, axis=0)
+    return float(d), float(b)
 
 
 def in_tolerance(series: Series, n: int, d_star: float, tol: float) -> list[tuple[float, bool]]:
     """(t, formation within ``tol``) per sample."""
-    return [(t, max(abs(x) for x in d) <= tol * d_star
-             and max(abs(x - TWO_PI / n) for x in b) <= tol * TWO_PI / n) for t, d, b in series]
+    slot = TWO_PI / n
+    return [(t, d <= tol * d_star and b <= tol * slot) for t, d, b in worst_errors(series, n)]
+
+
+def worst_errors(series: Series, n: int) -> list[tuple[float, float, float]]:
+    """(t, max |dist − D*| [m], max |β − 2π/N| [rad]) per sample."""
+    return [(t, max(map(abs, d)), max(abs(x - TWO_PI / n) for x in b)) for t, d, b in series]
 
 
 def recovery_time(
-    series: Series, t_start: float, t_end: float, n: int, d_star: float, tol: float,
-    window_s: float = 1.0,
+    series: Series, t_start: float, t_end: float, n: int, d_star: float, tol: float, window_s=1.0
 ) -> float:
-    """Seconds from ``t_end`` (the fault's end) to the first in-tolerance sample at or after
-    ``t_start`` from which every ``window_s`` window to the end has at least 80 % of its
-    samples within ``tol`` (0 if it never left; NaN if it is not back by the end).  The 80 %
-    lets a stall of the shared machine, which moves every vehicle off the circle together for
-    0.1-0.2 s, pass."""
+    """Seconds from ``t_end`` to the first in-tolerance sample after ``t_start`` from which
+    every ``window_s`` window has >= 80 % of its samples within ``tol`` (0: never left; NaN:
+    not back).  The 80 % lets a 0.1-0.2 s stall of a shared machine pass."""
     flags = [(t, ok) for t, ok in in_tolerance(series, n, d_star, tol) if t >= t_start]
     if not flags:
         return math.nan
@@ -176,37 +164,30 @@ def angular_rate(
     return float(np.polyfit(ts, th, 1)[0])
 
 
-def speeds(track: Sequence[tuple[float, float, float, float]]) -> list[tuple[float, float]]:
+def speeds(track: Track) -> list[tuple[float, float]]:
     """(t, horizontal speed [m/s]) between consecutive samples (t, x, y, z)."""
-    out = []
-    for (t0, x0, y0, _), (t1, x1, y1, _) in itertools.pairwise(track):
-        if t1 > t0:
-            out.append((t1, math.hypot(x1 - x0, y1 - y0) / (t1 - t0)))
-    return out
+    pairs = itertools.pairwise(track)
+    return [
+        (t1, math.hypot(x1 - x0, y1 - y0) / (t1 - t0))
+        for (t0, x0, y0, _), (t1, x1, y1, _) in pairs
+        if t1 > t0
+    ]
 
 
-def first_still(
-    track: Sequence[tuple[float, float, float, float]], t_from: float, v_tol: float = 0.1
-) -> float:
+def first_still(track: Track, t_from: float, v_tol: float = 0.1) -> float:
     """First time >= t_from at which the horizontal speed is below ``v_tol`` (NaN: never)."""
     return next((t for t, v in speeds(track) if t >= t_from and v < v_tol), math.nan)
 
 
-def first_below(
-    track: Sequence[tuple[float, float, float, float]], t_from: float, z: float
-) -> float:
+def first_below(track: Track, t_from: float, z: float) -> float:
     """First time >= t_from at which the altitude is below ``z`` [m] (NaN: never)."""
     return next((t for t, _, _, zz in track if t >= t_from and zz < z), math.nan)
 
 
 def estimate_offset(samples: Sequence[tuple[float, float]]) -> float:
-    """Clock offset [s] of a sender from ``(stamp, arrival)`` pairs, the stamp on the sender's
-    clock and the arrival on ours: ``stamp − arrival = offset − latency``, so the largest
-    difference (the least-delayed message) estimates the offset, biased low by the minimum
-    one-way latency (~0.1-0.5 ms on loopback)."""
-    if not samples:
-        return math.nan
-    return max(s - a for s, a in samples)
+    """A sender's clock offset [s] from ``(stamp, arrival)`` pairs: ``stamp − arrival = offset
+    − latency``, so the largest difference estimates it, low by the least latency."""
+    return max((s - a for s, a in samples), default=math.nan)
 
 
 def fmt(x: float | None, spec: str = ".2f") -> str:
@@ -224,7 +205,7 @@ def format_table(rows: Sequence[FaultResult]) -> str:
     lines = [head]
     for r in rows:
         extra = "-" if r.extra_accesses is None else f"{r.extra_accesses:+d}"
-        cells = [r.fault, r.run, r.parameters, r.outcome, fmt(r.recovery_s), extra,
-                 str(r.data_lost), r.notes]
+        cells = [r.fault, r.run, r.parameters, r.outcome, fmt(r.recovery_s), extra]
+        cells += [str(r.data_lost), r.notes]
         lines.append("| " + " | ".join(c.replace("|", "/") for c in cells) + " |")
     return "\n".join(lines)

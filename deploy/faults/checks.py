@@ -18,42 +18,42 @@ from deploy.faults.runner import RunRecord
 from deploy.faults.settings import TAIL_S, TOL
 from world.sim.metrics import winding_number
 
-# =========================================================================== common checks
-
 
 def acked_by_agent(rec: RunRecord) -> dict[int, list[tuple[float, float]]]:
     """Each agent's acknowledged uploads ``(tau, acked_by)`` from its events (agent clock)."""
-    out = {}
-    for i in range(1, rec.n + 1):
-        out[i] = acked_uploads(
+    timeout = rec.cfg.cloud.request_timeout_s
+    return {
+        i: acked_uploads(
             rec.observer.accesses.get(i, []),
             rec.events(i, "timeout", "cloud upload"),
             rec.ends.get(i, []),
-            rec.cfg.cloud.request_timeout_s,
+            timeout,
             rejects=rec.events(i, "write_rejected"),
         )
-    return out
+        for i in range(1, rec.n + 1)
+    }
 
 
 def data_check(rec: RunRecord) -> tuple[Check, int]:
-    """No acknowledged row lost: the final SQLite rows against each agent's acknowledged
-    uploads (:func:`acked_uploads`, :func:`row_problems`).  Returns the check and the number
-    of agents whose acknowledged data is not in the cloud."""
+    """No acknowledged row lost (:func:`row_problems`); the check and the number of agents whose
+    acknowledged data is not in the cloud."""
     acked = acked_by_agent(rec)
-    problems = row_problems(rec.rows, {i: [a for a, _ in v] for i, v in acked.items()},
-                            rec.probe.accesses)
+    problems = row_problems(
+        rec.rows, {i: [a for a, _ in v] for i, v in acked.items()}, rec.probe.accesses
+    )
     n_acked = sum(len(v) for v in acked.values())
     lost = len({i for i, _ in problems})
-    detail = (f"{n_acked} of {rec.accesses()} uploads provably acknowledged; final SQLite "
-              f"rows {len(rec.rows)}/{rec.n}")
+    detail = (
+        f"{n_acked} of {rec.accesses()} uploads provably acknowledged; final SQLite "
+        f"rows {len(rec.rows)}/{rec.n}"
+    )
     if problems:
         detail += "; " + "; ".join(why for _, why in problems)
     return Check("data", lost == 0 and n_acked > 0 and len(rec.rows) == rec.n, detail), lost
 
 
 def process_check(rec: RunRecord) -> Check:
-    """Every process of a process run exited 0 and none was left running; a virtual run
-    (:mod:`deploy.faults.virtual`) has none, and says so."""
+    """Every process of a process run exited 0 and none was left running."""
     if rec.extras.get("virtual"):
         return Check("processes", True, "flown on the virtual clock: no processes")
     import psutil
@@ -66,8 +66,11 @@ def process_check(rec: RunRecord) -> Check:
 
     bad = {k: c for k, c in rec.codes.items() if c != 0}
     alive = [k for k, pid in rec.pids.items() if running(pid)]
-    return Check("processes", not bad and not alive,
-                 f"exit codes not 0: {bad or 'none'}; left running: {alive or 'none'}")
+    return Check(
+        "processes",
+        not bad and not alive,
+        f"exit codes not 0: {bad or 'none'}; left running: {alive or 'none'}",
+    )
 
 
 def formation_check(rec: RunRecord, tol: float = TOL, name: str = "formation") -> Check:
@@ -80,20 +83,19 @@ def formation_check(rec: RunRecord, tol: float = TOL, name: str = "formation") -
         return Check(name, False, "no poses in the tail window")
     d_star = rec.cfg.fleet.d_star
     ok = q90[0] < tol * d_star and q90[1] < tol * TWO_PI / rec.n
-    detail = (f"last {TAIL_S:.0f} s, p90 (max): |dist-D*| {q90[0]:.3f} "
-              f"({worst[0]:.3f}) m, |beta-2pi/N| {q90[1]:.3f} ({worst[1]:.3f}) rad; "
-              f"tolerance {tol:.0%} = {tol * d_star:.3f} m, {tol * TWO_PI / rec.n:.3f} rad")
+    detail = (
+        f"last {TAIL_S:.0f} s, p90 (max): |dist-D*| {q90[0]:.3f} "
+        f"({worst[0]:.3f}) m, |beta-2pi/N| {q90[1]:.3f} ({worst[1]:.3f}) rad; "
+        f"tolerance {tol:.0%} = {tol * d_star:.3f} m, {tol * TWO_PI / rec.n:.3f} rad"
+    )
     if not ok:  # what a failure on a machine we cannot look at needs said
         detail += "; " + formation_diagnosis(rec)
     return Check(name, ok, detail)
 
 
 def formation_diagnosis(rec: RunRecord) -> str:
-    """Why a formation may be off, in one line: the true gaps β_i at the end and their
-    winding number, each agent's last access (β̂, ω) and target estimate x̂, each agent's
-    clock against this process's over the tail (its telemetry stamps against their arrival,
-    :func:`estimate_offset`) and its own clock synchronisation, and the wall-clock steps the
-    world and radios followed."""
+    """Why a formation may be off, in one line: the final gaps and winding, each agent's last
+    (β̂, ω), |x̂ − x|, clock (telemetry stamps vs arrival; its own sync) and clock steps."""
     series = rec.series()
     gaps = " ".join(f"{b:.2f}" for b in series[-1][2]) if series else "-"
     if series:  # Σβ_i = 2πm: m = 2 is the star polygon a ring that wound up forms
@@ -104,26 +106,30 @@ def formation_diagnosis(rec: RunRecord) -> str:
     for i in range(1, rec.n + 1):
         acc = [a for a in rec.probe.accesses.get(i, []) if a.beta_hat is not None]
         last.append(f"{i}: {acc[-1].beta_hat:.2f}/{acc[-1].omega:.2f}" if acc else f"{i}: -")
-        tail = [(m.t, arr) for m, arr in rec.probe.telemetry
-                if m.agent == i and t1 - TAIL_S <= arr <= t1]
+        tail = [
+            (m.t, arr)
+            for m, arr in rec.probe.telemetry
+            if m.agent == i and t1 - TAIL_S <= arr <= t1
+        ]
         stamp = estimate_offset(tail) - rec.offsets.get(i, 0.0)
         sync = rec.agent_metrics(i).get("clock", {}).get("offset_s", math.nan)
         clocks.append(f"{i}: {1e3 * stamp:+.1f}/{1e3 * sync:+.2f}")
         mine = [m for m, _ in rec.probe.telemetry if m.agent == i]
-        x_err.append(f"{math.hypot(mine[-1].x_hat - tx, mine[-1].y_hat - ty):.3f}"
-                     if mine else "-")
+        x_err.append(f"{math.hypot(mine[-1].x_hat - tx, mine[-1].y_hat - ty):.3f}" if mine else "-")
     steps = []
     for name, m in sorted(rec.processes.items()):
         clock = m.get("clock") or {}
         if name == "world":
-            clock = {"steps": m.get("main", {}).get("clock.steps"),
-                     "step_max_ms": m.get("main", {}).get("clock.step_max_ms")}
+            main = m.get("main", {})
+            clock = {"steps": main.get("clock.steps"), "step_max_ms": main.get("clock.step_max_ms")}
         if clock.get("steps"):
             steps.append(f"{name} {clock['steps']}x up to {clock.get('step_max_ms')} ms")
-    return (f"gaps at the end [rad] {gaps}; last beta_hat/omega {', '.join(last)}; "
-            f"|x_hat - target| [m] {' '.join(x_err)}; "
-            f"clocks [ms] (telemetry stamp - arrival over the tail / own sync) "
-            f"{', '.join(clocks)}; wall-clock steps followed: {', '.join(steps) or 'none'}")
+    return (
+        f"gaps at the end [rad] {gaps}; last beta_hat/omega {', '.join(last)}; "
+        f"|x_hat - target| [m] {' '.join(x_err)}; "
+        f"clocks [ms] (telemetry stamp - arrival over the tail / own sync) "
+        f"{', '.join(clocks)}; wall-clock steps followed: {', '.join(steps) or 'none'}"
+    )
 
 
 def finish(
@@ -139,12 +145,13 @@ def finish(
     mission: Check | None = None,
     also: Sequence[RunRecord] = (),
 ) -> FaultResult:
-    """The row of a fleet scenario: the mission check (default: the formation at ``tol``),
-    its own checks, then data and processes.  ``also``: the scenario's other fleet runs
-    (their stalls are the row's too)."""
+    """The row of a fleet scenario: the mission check (default: the formation at ``tol``), its
+    ``checks``, data and processes; ``also``: its other fleet runs (their stalls count too)."""
     if base is not None and run_kind(base) != run_kind(rec):
-        raise ValueError(f"{fault}: a {run_kind(rec)} run compared with a {run_kind(base)} "
-                         "baseline: the extra accesses would compare two ways of flying")
+        raise ValueError(
+            f"{fault}: a {run_kind(rec)} run compared with a {run_kind(base)} "
+            "baseline: the extra accesses would compare two ways of flying"
+        )
     data, lost = data_check(rec)
     first = mission if mission is not None else formation_check(rec, tol)
     all_checks = [first, *checks, data, process_check(rec)]
@@ -152,14 +159,12 @@ def finish(
     extra = rec.accesses(base.marks["stop"]) - base.accesses() if base is not None else None
     stalls = tuple(f"{r.name}: {r.extras['stall']}" for r in (rec, *also) if r.extras.get("stall"))
     notes = [*notes, *(f"starved run {why}" for why in stalls)]
-    if rec.extras.get("reran"):  # the baseline's earlier attempts (deploy/faults/rerun.py)
-        notes.append(rec.extras["reran"])
-    if "paused" in rec.extras:  # ``--pauses``: the run met a storm made on purpose
-        notes = [*notes, rec.extras["paused"]]
-    return FaultResult(fault, parameters, outcome_of(all_checks), recovery_s, extra, lost,
-                       "; ".join(notes), tuple(all_checks),
-                       rec.wall_s if wall_s is None else wall_s, str(rec.run_dir), stalls,
-                       run_kind(rec))
+    # the baseline's earlier attempts (rerun.py); a storm made on purpose (``--pauses``)
+    notes += [x for x in (rec.extras.get("reran"), rec.extras.get("paused")) if x]
+    wall = rec.wall_s if wall_s is None else wall_s
+    outcome, text = outcome_of(all_checks), "; ".join(notes)
+    row = (fault, parameters, outcome, recovery_s, extra, lost, text, tuple(all_checks), wall)
+    return FaultResult(*row, str(rec.run_dir), stalls, run_kind(rec))
 
 
 def run_kind(rec: RunRecord) -> str:
@@ -183,5 +188,4 @@ def timeouts(rec: RunRecord) -> int:
 
 def converge_time(rec: RunRecord, tol: float = TOL) -> float:
     """First time from which the formation stays within ``tol`` (NaN: never)."""
-    t = recovery_time(rec.series(), 0.0, 0.0, rec.n, rec.cfg.fleet.d_star, tol)
-    return t
+    return recovery_time(rec.series(), 0.0, 0.0, rec.n, rec.cfg.fleet.d_star, tol)

@@ -1,19 +1,13 @@
-"""Scenarios of the cloud link, the cloud process and the agent processes (with a real
-partition in a network namespace)."""
+"""Scenarios of the cloud link, the cloud process and the agent processes."""
 
 from __future__ import annotations
 
-import contextlib
+import functools
 import itertools
 import math
-import os
-import shutil
 import socket
-import subprocess
-import sys
 import time
-from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +15,7 @@ from agent.core.geometry import TWO_PI
 from agent.core.row import CloudRow
 from deploy.faults.analysis import angular_rate, fmt, recovery_time, speeds, window_errors
 from deploy.faults.checks import acked_by_agent, converge_time, finish, link_totals, timeouts
+from deploy.faults.netns import NetnsFleet, netns_capability, set_link, veth_namespace
 from deploy.faults.rerun import made_again_if_starved, until_judged
 from deploy.faults.results import Check, FaultResult
 from deploy.faults.runner import (
@@ -33,31 +28,28 @@ from deploy.faults.runner import (
     restart,
     run_fleet,
 )
-from deploy.faults.settings import FAULT_T, MISSION_S, RECOVERY_MISSION_S, TOL
+from deploy.faults.settings import FAULT_T, RECOVERY_MISSION_S, TOL
 from deploy.faults.virtual import run_virtual
 from deploy.launch.up import Fleet
 
-# =========================================================================== scenarios
-
 
 def run_baseline(seed: int, out: Path) -> RunRecord:
-    """The fleet without a fault: the reference every scenario compares with (made again if
-    it failed on a starved machine: :mod:`deploy.faults.rerun`)."""
-    base, _, note = until_judged(lambda o: run_fleet("baseline", fault_config(seed), o),
-                                 baseline_row, out)
+    """The fleet without a fault, flown as processes (made again if starved)."""
+    base, _, note = until_judged(
+        lambda o: run_fleet("baseline", fault_config(seed), o), baseline_row, out
+    )
     base.extras["reran"] = note
     return base
 
 
 def run_virtual_baseline(seed: int, out: Path) -> RunRecord:
-    """The fleet without a fault on the virtual clock: the reference of the virtual scenarios
-    (:mod:`deploy.faults.virtual`)."""
+    """The fleet without a fault on the virtual clock."""
     return run_virtual("baseline_virtual", fault_config(seed), out)
 
 
 def baseline_row(base: RunRecord) -> FaultResult:
-    notes = [f"formed (10 %) from t = {fmt(converge_time(base), '.1f')} s",
-             f"{base.accesses()} accesses", f"{timeouts(base)} timeouts"]
+    formed = f"formed (10 %) from t = {fmt(converge_time(base), '.1f')} s"
+    notes = [formed, f"{base.accesses()} accesses", f"{timeouts(base)} timeouts"]
     return finish("baseline", "no fault", base, None, [], notes)
 
 
@@ -74,11 +66,8 @@ def longest_blind(rec: RunRecord) -> tuple[int, float, float]:
 
 
 CLOUD_LOSS = {"loss_p": "0.2", "delay_s": "0.05", "jitter": '"uniform"', "jitter_scale_s": "0.02"}
-"""``links.cloud`` of the cloud_loss scenario."""
-CLOUD_BURST = {"p_good_to_bad": "0.05", "p_bad_to_good": "0.25", "loss_in_good": "0.0",
-               "loss_in_bad": "1.0", "delay_s": "0.05", "jitter": '"uniform"',
-               "jitter_scale_s": "0.02"}
-"""``links.cloud`` of the cloud_burst scenario."""
+CLOUD_BURST = {"p_good_to_bad": "0.05", "p_bad_to_good": "0.25", "loss_in_good": "0.0"}
+CLOUD_BURST.update(loss_in_bad="1.0", delay_s="0.05", jitter='"uniform"', jitter_scale_s="0.02")
 
 
 def cloud_link(link: Mapping[str, str]) -> dict[str, str]:
@@ -87,45 +76,40 @@ def cloud_link(link: Mapping[str, str]) -> dict[str, str]:
 
 
 def _cloud_loss(
-    name: str, seed: int, out: Path, base: RunRecord, link: Mapping[str, str], text: str,
-    mission_s: float = MISSION_S,
+    name: str, seed: int, out: Path, base: RunRecord, link: Mapping[str, str], text: str, **kw: Any
 ) -> FaultResult:
-    cfg = fault_config(seed, cloud_link(link))
-    rec = run_virtual(name, cfg, out, mission_s=mission_s)
+    rec = run_virtual(name, fault_config(seed, cloud_link(link)), out, **kw)
     tot = link_totals(rec, "cloud")
     dropped = tot.get("dropped_loss", 0) + tot.get("dropped_burst", 0)
     sent = tot.get("sent", 0)
-    checks = [
-        Check("drops_counted", dropped > 0 and timeouts(rec) > 0,
-              f"link model dropped {dropped:.0f} of {sent:.0f} messages "
-              f"({dropped / max(sent, 1):.1%}); {timeouts(rec)} timeouts"),
-    ]
+    detail = f"link model dropped {dropped:.0f} of {sent:.0f} messages "
+    detail += f"({dropped / max(sent, 1):.1%}); {timeouts(rec)} timeouts"
+    checks = [Check("drops_counted", dropped > 0 and timeouts(rec) > 0, detail)]
     who, since, blind = longest_blind(rec)
-    notes = [f"dropped {dropped / max(sent, 1):.0%} of {sent:.0f} msgs",
-             f"{timeouts(rec)} timeouts",
-             f"longest blind spell agent {who}, {blind:.1f} s from t = {fmt(since, '.1f')} s",
-             f"formed (10 %) from t = {fmt(converge_time(rec), '.1f')} s "
-             f"(baseline {fmt(converge_time(base), '.1f')})"]
+    notes = [
+        f"dropped {dropped / max(sent, 1):.0%} of {sent:.0f} msgs",
+        f"{timeouts(rec)} timeouts",
+        f"longest blind spell agent {who}, {blind:.1f} s from t = {fmt(since, '.1f')} s",
+        f"formed (10 %) from t = {fmt(converge_time(rec), '.1f')} s "
+        f"(baseline {fmt(converge_time(base), '.1f')})",
+    ]
     return finish(name, text, rec, base, checks, notes)
 
 
 def cloud_loss(seed: int, out: Path, base: RunRecord) -> FaultResult:
     """Agent<->cloud: 20 % independent loss, 50 ± 20 ms delay (uniform), both legs."""
-    return _cloud_loss("cloud_loss", seed, out, base, CLOUD_LOSS,
-                       "links.cloud loss_p=0.2, delay 50±20 ms (uniform)")
+    text = "links.cloud loss_p=0.2, delay 50±20 ms (uniform)"
+    return _cloud_loss("cloud_loss", seed, out, base, CLOUD_LOSS, text)
 
 
 def cloud_burst(seed: int, out: Path, base: RunRecord) -> FaultResult:
-    """Agent<->cloud: Gilbert–Elliott bursts (good->bad 0.05, bad->good 0.25: mean burst of 4
-    messages, 17 % loss on average), 50 ± 20 ms delay.
-
-    The chains are seeded and move per message, so a run meets the same bursts at the same
-    message.  A long burst on one agent's reply leg blinds it for seconds; it flies on at its
-    last ω (the policy).  The mission is RECOVERY_MISSION_S long, so the formation is judged
-    after the fleet has re-formed from such a spell."""
-    return _cloud_loss("cloud_burst", seed, out, base, CLOUD_BURST,
-                       "links.cloud Gilbert-Elliott g->b 0.05, b->g 0.25, loss 0/1, 50±20 ms, "
-                       f"{RECOVERY_MISSION_S:.0f} s", RECOVERY_MISSION_S)
+    """Agent<->cloud: Gilbert–Elliott bursts (mean burst of 4 messages, 17 % loss on average),
+    50 ± 20 ms delay; RECOVERY_MISSION_S long, to judge the fleet re-formed after a long burst."""
+    text = "links.cloud Gilbert-Elliott g->b 0.05, b->g 0.25, loss 0/1, 50±20 ms, "
+    text += f"{RECOVERY_MISSION_S:.0f} s"
+    return _cloud_loss(
+        "cloud_burst", seed, out, base, CLOUD_BURST, text, mission_s=RECOVERY_MISSION_S
+    )
 
 
 def _collect_rows(key: str) -> Callable[[Fleet, RunRecord], None]:
@@ -163,9 +147,10 @@ def ride_out_check(rec: RunRecord, agents: Sequence[int], t0: float, t1: float) 
         err = abs(rate - omega) / omega if math.isfinite(rate) and omega > 0 else math.inf
         worst = max(worst, err)
         parts.append(f"{i}: {rate:.3f} vs {omega:.3f}")
-    return Check("ride_out", worst <= 0.05,
-                 f"angular speed over [{t0:.1f}, {t1:.1f}] s vs last omega (rad/s) "
-                 + ", ".join(parts) + f"; worst {worst:.1%} (tolerance 5 %)")
+    detail = f"angular speed over [{t0:.1f}, {t1:.1f}] s vs last omega (rad/s) "
+    return Check(
+        "ride_out", worst <= 0.05, detail + f"{', '.join(parts)}; worst {worst:.1%} (tolerance 5 %)"
+    )
 
 
 @made_again_if_starved
@@ -173,11 +158,11 @@ def cloud_kill(seed: int, out: Path, base: RunRecord) -> FaultResult:
     """SIGKILL the cloud at FAULT_T, restart it 3 s later (same SQLite file)."""
     t_kill, t_back = FAULT_T, FAULT_T + 3.0
     cfg = fault_config(seed)
-    rec = run_fleet("cloud_kill", cfg, out, actions=[
-        Action(t_kill - 0.5, "pre", _collect_rows("pre")),
-        Action(t_kill, "kill", kill("cloud", _read_disk)),
-        Action(t_back, "restart", _after_restart),
-    ])
+    acts = [Action(t_kill - 0.5, "pre", _collect_rows("pre"))]
+    acts += [Action(t_kill, "kill", kill("cloud", _read_disk))]
+    rec = run_fleet(
+        "cloud_kill", cfg, out, actions=[*acts, Action(t_back, "restart", _after_restart)]
+    )
     kill_t, ready_t = rec.marks["kill"], rec.marks["restart.done"]
     pre, disk, post = (rec.extras.get(k, {}) for k in ("pre", "disk", "post"))
     acked = acked_by_agent(rec)
@@ -188,29 +173,40 @@ def cloud_kill(seed: int, out: Path, base: RunRecord) -> FaultResult:
         got = post[i].tau if i in post else -math.inf
         on_disk = disk[i].tau if i in disk else -math.inf
         if got < need or on_disk < need:
-            missing.append(f"agent {i}: needed tau >= {need:.3f}, disk {on_disk:.3f}, "
-                           f"served {got:.3f}")
+            why = f"needed tau >= {need:.3f}, disk {on_disk:.3f}, served {got:.3f}"
+            missing.append(f"agent {i}: {why}")
     n_pre = sum(1 for i in range(1, rec.n + 1) if acked[i] and acked[i][0][1] <= kill_t)
-    outage = [t for i in range(1, rec.n + 1) for t in rec.events(i, "timeout", "cloud download")
-              if kill_t <= t <= ready_t + 0.5]
+    outage = [
+        t
+        for i in range(1, rec.n + 1)
+        for t in rec.events(i, "timeout", "cloud download")
+        if kill_t <= t <= ready_t + 0.5
+    ]
     series = rec.series()
     rec_s = recovery_time(series, kill_t, ready_t, rec.n, cfg.fleet.d_star, TOL)
     checks = [
-        Check("acked_rows_survive", len(post) == rec.n and not missing and n_pre == rec.n,
-              f"rows served before the kill {len(pre)}, on disk after it {len(disk)}, served "
-              f"after the restart {len(post)}; " + ("; ".join(missing) or "none missing")),
-        Check("timeouts_counted", len(outage) >= rec.n,
-              f"{len(outage)} download timeouts during the outage "
-              f"[{kill_t:.1f}, {ready_t:.1f}] s"),
+        Check(
+            "acked_rows_survive",
+            len(post) == rec.n and not missing and n_pre == rec.n,
+            f"rows served before the kill {len(pre)}, on disk after it {len(disk)}, served "
+            f"after the restart {len(post)}; " + ("; ".join(missing) or "none missing"),
+        ),
+        Check(
+            "timeouts_counted",
+            len(outage) >= rec.n,
+            f"{len(outage)} download timeouts during the outage [{kill_t:.1f}, {ready_t:.1f}] s",
+        ),
         ride_out_check(rec, range(1, rec.n + 1), kill_t + 0.5, t_back),
         Check("recovered", math.isfinite(rec_s), f"recovery {fmt(rec_s)} s after the restart"),
     ]
     took = ready_t - rec.marks["restart"]
-    notes = [f"outage {ready_t - kill_t:.1f} s (restart ready in {took:.1f} s)",
-             f"{len(outage)} download timeouts", "every acked row served after restart"
-             if not missing else "ROWS MISSING"]
-    return finish("cloud_kill", f"SIGKILL cloud at t={t_kill:.0f} s, restart at "
-                  f"t={t_back:.0f} s", rec, base, checks, notes, rec_s)
+    notes = [
+        f"outage {ready_t - kill_t:.1f} s (restart ready in {took:.1f} s)",
+        f"{len(outage)} download timeouts",
+        "every acked row served after restart" if not missing else "ROWS MISSING",
+    ]
+    params = f"SIGKILL cloud at t={t_kill:.0f} s, restart at t={t_back:.0f} s"
+    return finish("cloud_kill", params, rec, base, checks, notes, rec_s)
 
 
 @made_again_if_starved
@@ -219,10 +215,9 @@ def agent_restart(seed: int, out: Path, base: RunRecord) -> FaultResult:
     victim, watcher = 3, 2  # agent 2's neighbour is agent 3 (j = i mod N + 1)
     t_kill, t_back = FAULT_T, FAULT_T + 1.0
     cfg = fault_config(seed)
-    rec = run_fleet("agent_restart", cfg, out, mission_s=RECOVERY_MISSION_S, actions=[
-        Action(t_kill, "kill", kill(f"agent-{victim}")),
-        Action(t_back, "restart", restart(f"agent-{victim}")),
-    ])
+    acts = [Action(t_kill, "kill", kill(f"agent-{victim}"))]
+    acts += [Action(t_back, "restart", restart(f"agent-{victim}"))]
+    rec = run_fleet("agent_restart", cfg, out, mission_s=RECOVERY_MISSION_S, actions=acts)
     kill_t, back_t = rec.marks["kill"], rec.marks["restart.done"]
     left = [t for t in rec.events(watcher, "neighbour_left") if t >= kill_t]
     joined = [t for t in rec.events(watcher, "neighbour_joined") if t >= kill_t]
@@ -230,33 +225,37 @@ def agent_restart(seed: int, out: Path, base: RunRecord) -> FaultResult:
     first = again[0] if again else None
     rec_s = recovery_time(rec.series(), kill_t, back_t, rec.n, cfg.fleet.d_star, TOL)
     checks = [
-        Check("neighbour_left_joined", bool(left) and bool(joined) and left[0] < joined[0],
-              f"agent {watcher}: neighbour_left at {fmt(left[0] if left else None)} s, "
-              f"neighbour_joined at {fmt(joined[0] if joined else None)} s "
-              f"(kill {kill_t:.2f}, ready again {back_t:.2f})"),
-        Check("rejoined_from_cloud", first is not None and first.beta_hat is not None,
-              "first access after the restart: "
-              + (f"t = {first.t:.2f} s, beta_hat = {first.beta_hat}" if first else "none")),
+        Check(
+            "neighbour_left_joined",
+            bool(left) and bool(joined) and left[0] < joined[0],
+            f"agent {watcher}: neighbour_left at {fmt(left[0] if left else None)} s, "
+            f"neighbour_joined at {fmt(joined[0] if joined else None)} s "
+            f"(kill {kill_t:.2f}, ready again {back_t:.2f})",
+        ),
+        Check(
+            "rejoined_from_cloud",
+            first is not None and first.beta_hat is not None,
+            "first access after the restart: "
+            + (f"t = {first.t:.2f} s, beta_hat = {first.beta_hat}" if first else "none"),
+        ),
         Check("recovered", math.isfinite(rec_s), f"recovery {fmt(rec_s)} s after the restart"),
     ]
-    notes = [f"left seen {fmt(left[0] - kill_t if left else None)} s after the kill",
-             f"joined {fmt(joined[0] - back_t if joined else None)} s after ready",
-             f"first access {fmt(first.t - back_t if first else None)} s after ready"]
-    return finish("agent_restart", f"SIGKILL agent {victim} at t={t_kill:.0f} s, restart at "
-                  f"t={t_back:.0f} s", rec, base, checks, notes, rec_s)
+    notes = [
+        f"left seen {fmt(left[0] - kill_t if left else None)} s after the kill",
+        f"joined {fmt(joined[0] - back_t if joined else None)} s after ready",
+        f"first access {fmt(first.t - back_t if first else None)} s after ready",
+    ]
+    params = f"SIGKILL agent {victim} at t={t_kill:.0f} s, restart at t={t_back:.0f} s"
+    return finish("agent_restart", params, rec, base, checks, notes, rec_s)
 
 
 def access_window(rec: RunRecord, agents: Sequence[int], t0: float, t1: float) -> int:
     return sum(1 for i in agents for t in rec.observer.accesses.get(i, []) if t0 <= t < t1)
 
 
-# The separation guard plans an access before the gap could close to β_min if the neighbour
-# stood still from its announced τ_next on.  An agent that happens to access just before its
-# neighbour's next access therefore plans ((β̂ - β_min)/ω - guard_lead) ahead instead of Rule
-# B's β̂/ω, lands just before the neighbour's following access again, and stays phase-locked:
-# up to 0.715/0.544 = 1.31 x Rule B's accesses at N = 5 with the suite's guard.  Whether two
-# agents lock is a matter of phase, in the baseline as in a fault run, so access counts of two
-# runs can differ by that much with nothing disturbed.  ON_PLAN_SLACK_S: scheduling slack.
+# An agent that accesses just before its neighbour's next access can stay phase-locked by the
+# separation guard, at up to 1.31 x Rule B's accesses (N = 5): two fault-free runs can differ
+# by that much.  ON_PLAN_SLACK_S: scheduling slack.
 PHASE_LOCK = 1.35
 ON_PLAN_SLACK_S = 0.15
 
@@ -275,8 +274,7 @@ def off_plan(rec: RunRecord, agents: Sequence[int], t0: float, t1: float) -> int
 
 @made_again_if_starved
 def agent_partition(seed: int, out: Path, base: RunRecord) -> FaultResult:
-    """Agent 3 alone cut off from the cloud for 6 s: a per-agent ``--set`` of its
-    ``links.cloud.partitions`` (the cloud link model lives in the agent process)."""
+    """Agent 3 alone cut off from the cloud for 6 s (its own ``links.cloud.partitions``)."""
     victim, t0, t1 = 3, FAULT_T, FAULT_T + 6.0
     cfg = fault_config(seed)
     args = {victim: ["--set", f"links.cloud.partitions=[[{t0}, {t1}]]"]}
@@ -302,158 +300,51 @@ def agent_partition(seed: int, out: Path, base: RunRecord) -> FaultResult:
     rec_s = back[0] - t1 if back else math.nan
     recover_bound = max(cfg.cloud.retry_backoff_s) + cfg.cloud.request_timeout_s + 0.25
     checks = [
-        Check("cut_counted", cut > 0 and len(rec.events(victim, "timeout")) > 0,
-              f"agent {victim}: {cut} messages dropped by the partition, "
-              f"{len(rec.events(victim, 'timeout'))} timeouts"),
+        Check(
+            "cut_counted",
+            cut > 0 and len(rec.events(victim, "timeout")) > 0,
+            f"agent {victim}: {cut} messages dropped by the partition, "
+            f"{len(rec.events(victim, 'timeout'))} timeouts",
+        ),
         ride_out_check(rec, [victim], t0 + 0.5, t1),
-        Check("others_undisturbed",
-              undisturbed and moved == 0 and cut_t == 0
-              and n_b / PHASE_LOCK - 3 <= n_f <= PHASE_LOCK * n_b + 3,
-              f"during the cut (p90): |dist-D*| {fmt(err[0] if err else None, '.3f')} m, "
-              f"|beta_i-2pi/N| for i in {pairs} {fmt(err[1] if err else None, '.3f')} rad; "
-              f"agents {rest}: {moved} accesses off their plan, {cut_t} timeouts, {n_f} "
-              f"accesses (baseline {n_b}, within the guard's phase lock x{PHASE_LOCK} ± 3); "
-              f"agent {follower}'s {f_f} (baseline {f_b})"),
+        Check(
+            "others_undisturbed",
+            undisturbed
+            and moved == 0
+            and cut_t == 0
+            and n_b / PHASE_LOCK - 3 <= n_f <= PHASE_LOCK * n_b + 3,
+            f"during the cut (p90): |dist-D*| {fmt(err[0] if err else None, '.3f')} m, "
+            f"|beta_i-2pi/N| for i in {pairs} {fmt(err[1] if err else None, '.3f')} rad; "
+            f"agents {rest}: {moved} accesses off their plan, {cut_t} timeouts, {n_f} "
+            f"accesses (baseline {n_b}, within the guard's phase lock x{PHASE_LOCK} ± 3); "
+            f"agent {follower}'s {f_f} (baseline {f_b})",
+        ),
         # after a long cut the agent is at its last back-off step: its first attempt after the
         # cut comes within that step plus one request timeout (plus scheduling slack)
-        Check("recovered", bool(back) and rec_s < recover_bound,
-              f"agent {victim}'s first access after the cut {fmt(rec_s)} s after its end "
-              f"(bound {recover_bound:.2f} s)"),
+        Check(
+            "recovered",
+            bool(back) and rec_s < recover_bound,
+            f"agent {victim}'s first access after the cut {fmt(rec_s)} s after its end "
+            f"(bound {recover_bound:.2f} s)",
+        ),
     ]
-    notes = [f"{cut} msgs cut", f"accesses of agents {rest} {n_f} vs {n_b} in baseline, "
-             f"agent {follower}'s {f_f} vs {f_b}",
-             f"first access {fmt(rec_s)} s after the cut"]
-    return finish("agent_partition", f"agent {victim}: links.cloud partitions "
-                  f"[[{t0:.0f}, {t1:.0f}]] (per-agent --set)", rec, base, checks, notes, rec_s)
-
-
-# --------------------------------------------------------------------------- a real partition
-
-
-class NetnsError(RuntimeError):
-    """A network-namespace step failed (the message names the command and its stderr)."""
-
-
-@dataclass(frozen=True, slots=True)
-class Netns:
-    """A network namespace joined to the host by a veth pair: ``host_ip`` on ``host_dev`` in
-    the host, ``ns_ip`` on ``ns_dev`` inside ``name`` (a /30)."""
-
-    name: str
-    host_dev: str
-    ns_dev: str
-    host_ip: str
-    ns_ip: str
-
-
-def _ip(*args: str) -> None:
-    try:
-        r = subprocess.run(["ip", *args], capture_output=True, text=True, timeout=10)
-    except (OSError, subprocess.TimeoutExpired) as exc:
-        raise NetnsError(f"ip {' '.join(args)}: {exc}") from None
-    if r.returncode != 0:
-        raise NetnsError(f"ip {' '.join(args)}: {r.stderr.strip() or r.returncode}")
-
-
-def _free_subnet() -> int:
-    """c of a 10.213.c.0/30 no interface of the host uses."""
-    used = subprocess.run(["ip", "-o", "-4", "addr"], capture_output=True, text=True,
-                          timeout=10).stdout
-    for c in range(os.getpid() % 200, os.getpid() % 200 + 256):
-        if f"10.213.{c % 256}." not in used:
-            return c % 256
-    raise NetnsError("no free 10.213.c.0/30 subnet")
-
-
-@contextlib.contextmanager
-def veth_namespace() -> Iterator[Netns]:
-    """Create a namespace and a veth pair with addresses; always delete both on the way out."""
-    c = _free_subnet()
-    tag = f"{os.getpid() % 100000}{c % 10}"
-    ns = Netns(f"cnv{tag}", f"cnvh{tag}", f"cnvn{tag}", f"10.213.{c}.1", f"10.213.{c}.2")
-    with contextlib.ExitStack() as stack:
-        _ip("netns", "add", ns.name)
-        stack.callback(_ip, "netns", "del", ns.name)
-        _ip("link", "add", ns.host_dev, "type", "veth", "peer", "name", ns.ns_dev,
-            "netns", ns.name)
-        stack.callback(_ip, "link", "del", ns.host_dev)
-        _ip("addr", "add", f"{ns.host_ip}/30", "dev", ns.host_dev)
-        _ip("link", "set", ns.host_dev, "up")
-        _ip("-n", ns.name, "addr", "add", f"{ns.ns_ip}/30", "dev", ns.ns_dev)
-        _ip("-n", ns.name, "link", "set", ns.ns_dev, "up")
-        _ip("-n", ns.name, "link", "set", "lo", "up")
-        yield ns
-
-
-def set_link(ns: Netns, up: bool) -> None:
-    """Take the namespace's end of the veth down (a cable pulled) or up again."""
-    _ip("-n", ns.name, "link", "set", ns.ns_dev, "up" if up else "down")
-
-
-def netns_capability() -> str | None:
-    """None if this machine can run a process in its own namespace and reach a TCP server of
-    the host through a veth (tried for real); otherwise why not."""
-    if not sys.platform.startswith("linux") or shutil.which("ip") is None:
-        return "needs Linux with iproute2 (`ip`)"
-    probe = ("import socket,sys; socket.create_connection((sys.argv[1], int(sys.argv[2])), "
-             "timeout=3).close()")
-    try:
-        with veth_namespace() as ns, socket.socket() as srv:
-            srv.bind((ns.host_ip, 0))
-            srv.listen()
-            r = subprocess.run(["ip", "netns", "exec", ns.name, sys.executable, "-c", probe,
-                                ns.host_ip, str(srv.getsockname()[1])],
-                               capture_output=True, text=True, timeout=20)
-            if r.returncode != 0:
-                return f"no TCP through the veth: {r.stderr.strip()[-200:]}"
-    except (NetnsError, OSError, subprocess.TimeoutExpired) as exc:
-        return f"cannot create a network namespace with a veth pair: {exc}"
-    return None
-
-
-class NetnsFleet(Fleet):
-    """A fleet whose router also listens on ``endpoint`` (the veth's host address), whose
-    cloud's direct link (if any) also listens on ``cloud_endpoint``, and whose agent ``agent``
-    runs inside namespace ``ns``, connected to both through the veth.  Everything else stays
-    on 127.0.0.1."""
-
-    def __init__(
-        self, *args: Any, ns: Netns, agent: int, endpoint: str, cloud_endpoint: str, **kw: Any
-    ) -> None:
-        super().__init__(*args, **kw)
-        self.ns, self.agent, self.endpoint = ns, agent, endpoint
-        self.cloud_endpoint = cloud_endpoint
-
-    def _start(self, name: str, argv: list[str]) -> Any:
-        direct = bool(self.cfg.cloud_direct)
-        if name == "router":
-            argv = [*argv, "--listen", self.endpoint]
-        elif name == "cloud" and direct:
-            argv = [*argv, "--access-listen", self.cloud_endpoint]
-        elif name == f"agent-{self.agent}":
-            via = ["--cloud-connect", self.cloud_endpoint] if direct else []
-            argv = ["deploy.faults", "netns-exec", self.ns.name, *argv, "--connect",
-                    self.endpoint, *via]
-        return super()._start(name, argv)
-
-
-def _netns_exec(argv: Sequence[str]) -> int:
-    """``netns-exec NS MODULE ARGS...``: become ``python -m MODULE ARGS...`` inside ``NS``
-    (same PID, so the launcher's readiness probe and signals still reach it)."""
-    if len(argv) < 2:
-        print("usage: python -m deploy.faults netns-exec NS MODULE [ARGS...]", file=sys.stderr)
-        return 2
-    ns, *cmd = argv
-    os.execvp("ip", ["ip", "netns", "exec", ns, sys.executable, "-m", *cmd])
-    return 1  # not reached
+    notes = [
+        f"{cut} msgs cut",
+        f"accesses of agents {rest} {n_f} vs {n_b} in baseline, agent {follower}'s {f_f} vs {f_b}",
+        f"first access {fmt(rec_s)} s after the cut",
+    ]
+    params = f"agent {victim}: links.cloud partitions [[{t0:.0f}, {t1:.0f}]] (per-agent --set)"
+    return finish("agent_partition", params, rec, base, checks, notes, rec_s)
 
 
 def still_check(rec: RunRecord, agent: int, t0: float, t1: float, name: str) -> Check:
     track = [(t, x, y, 0.0) for t, x, y in rec.observer.poses.get(agent, []) if t0 <= t <= t1]
     vmax = max((v for _, v in speeds(track)), default=math.nan)
-    return Check(name, math.isfinite(vmax) and vmax < 0.1,
-                 f"vehicle {agent}: max horizontal speed over [{t0:.1f}, {t1:.1f}] s "
-                 f"{vmax:.3f} m/s (< 0.1)")
+    return Check(
+        name,
+        math.isfinite(vmax) and vmax < 0.1,
+        f"vehicle {agent}: max horizontal speed over [{t0:.1f}, {t1:.1f}] s {vmax:.3f} m/s (< 0.1)",
+    )
 
 
 @made_again_if_starved
@@ -464,9 +355,7 @@ def agent_netns(seed: int, out: Path, base: RunRecord) -> FaultResult:
     start = time.monotonic()
     reason = netns_capability()
     if reason is not None:
-        return FaultResult("agent_netns", params, "skip", math.nan, None, 0,
-                           f"skipped: {reason}", (), time.monotonic() - start)
-    import functools
+        return FaultResult.plain("agent_netns", params, f"skipped: {reason}", start)
 
     with veth_namespace() as ns:
         with socket.socket() as s, socket.socket() as c:
@@ -474,13 +363,20 @@ def agent_netns(seed: int, out: Path, base: RunRecord) -> FaultResult:
             c.bind((ns.host_ip, 0))
             endpoint = f"tcp/{ns.host_ip}:{s.getsockname()[1]}"
             cloud_endpoint = f"tcp/{ns.host_ip}:{c.getsockname()[1]}"
-        make = functools.partial(NetnsFleet, ns=ns, agent=victim, endpoint=endpoint,
-                                 cloud_endpoint=cloud_endpoint)
-        rec = run_fleet("agent_netns", fault_config(seed), out, make_fleet=make,
-                        mission_s=RECOVERY_MISSION_S, actions=[
-            Action(t0, "down", lambda f, r: set_link(ns, False)),
-            Action(t1, "up", lambda f, r: set_link(ns, True)),
-        ])
+        make = functools.partial(
+            NetnsFleet, ns=ns, agent=victim, endpoint=endpoint, cloud_endpoint=cloud_endpoint
+        )
+        rec = run_fleet(
+            "agent_netns",
+            fault_config(seed),
+            out,
+            make_fleet=make,
+            mission_s=RECOVERY_MISSION_S,
+            actions=[
+                Action(t0, "down", lambda f, r: set_link(ns, False)),
+                Action(t1, "up", lambda f, r: set_link(ns, True)),
+            ],
+        )
     follower = (victim - 2) % rec.n + 1
     others = [i for i in range(1, rec.n + 1) if i not in (victim, follower)]
     rates = {i: ride_out(rec, i, t0 + 0.5, t1) for i in others}
@@ -497,22 +393,33 @@ def agent_netns(seed: int, out: Path, base: RunRecord) -> FaultResult:
         # its commands cannot reach its radio either, so its vehicle stands: the others cannot
         # be undisturbed.  Its follower is told by the radio and stops behind it, the agents
         # behind the follower slow in turn, and no two vehicles come closer than beta_min / 2
-        Check("follower_told", bool(told) and told[0] - t0 < 1.0,
-              f"agent {follower} told {fmt(told[0] - t0 if told else None)} s after the cut "
-              f"(< 1 s: the radio's 0.3 s staleness + its 10 Hz status + slack)"),
-        Check("no_collision", gap > 0.5 * beta_min and wound == 0,
-              f"smallest gap in the ring from the cut on {gap:.3f} rad (> beta_min/2 = "
-              f"{0.5 * beta_min:.3f}); ring order kept ({wound} samples with winding != 1); "
-              "others' angular speed vs last omega over the cut: " + ", ".join(
-                  f"{i}: {r:.2f}/{w:.2f}" for i, (r, w) in rates.items())),
-        Check("recovered", bool(back) and math.isfinite(rec_s),
-              f"agent {victim}'s first access after the cut at {fmt(back[0] if back else None)}"
-              f" s; formation back {fmt(rec_s)} s after the link came up"),
+        Check(
+            "follower_told",
+            bool(told) and told[0] - t0 < 1.0,
+            f"agent {follower} told {fmt(told[0] - t0 if told else None)} s after the cut "
+            f"(< 1 s: the radio's 0.3 s staleness + its 10 Hz status + slack)",
+        ),
+        Check(
+            "no_collision",
+            gap > 0.5 * beta_min and wound == 0,
+            f"smallest gap in the ring from the cut on {gap:.3f} rad (> beta_min/2 = "
+            f"{0.5 * beta_min:.3f}); ring order kept ({wound} samples with winding != 1); "
+            "others' angular speed vs last omega over the cut: "
+            + ", ".join(f"{i}: {r:.2f}/{w:.2f}" for i, (r, w) in rates.items()),
+        ),
+        Check(
+            "recovered",
+            bool(back) and math.isfinite(rec_s),
+            f"agent {victim}'s first access after the cut at {fmt(back[0] if back else None)}"
+            f" s; formation back {fmt(rec_s)} s after the link came up",
+        ),
     ]
-    notes = [f"first access {fmt(back[0] - t1 if back else None)} s after link up",
-             f"vehicle held by the radio watchdog; agent {follower} told "
-             f"{fmt(told[0] - t0 if told else None)} s after the cut by the radio's status; "
-             f"smallest gap {gap:.2f} rad", "liveliness "
-             + ("lost" if left else "kept (Zenoh lease 10 s > cut)")]
-    return finish("agent_netns", params, rec, base, checks, notes, rec_s,
-                  wall_s=time.monotonic() - start)
+    notes = [
+        f"first access {fmt(back[0] - t1 if back else None)} s after link up",
+        f"vehicle held by the radio watchdog; agent {follower} told "
+        f"{fmt(told[0] - t0 if told else None)} s after the cut by the radio's status; "
+        f"smallest gap {gap:.2f} rad",
+        "liveliness " + ("lost" if left else "kept (Zenoh lease 10 s > cut)"),
+    ]
+    wall = time.monotonic() - start
+    return finish("agent_netns", params, rec, base, checks, notes, rec_s, wall_s=wall)

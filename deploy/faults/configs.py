@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import math
 import os
 import re
 import shutil
@@ -15,10 +14,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from deploy.base.ports import fleet_ports, free_port
-from deploy.faults.results import Check, FaultResult, outcome_of
+from deploy.faults.results import Check, FaultResult
 from deploy.faults.runner import RunRecord
-
-# --------------------------------------------------------------------------- bad configuration
 
 
 def _procs_mentioning(text: str) -> list[int]:
@@ -35,14 +32,15 @@ def _procs_mentioning(text: str) -> list[int]:
 
 
 def run_up(args: Sequence[str], out: Path, timeout: float) -> tuple[int | None, str, list[int]]:
-    """``circumnav up ARGS --out OUT`` as a child: (exit status, stderr, PIDs of processes
-    still running that belong to it).  On a timeout it gets SIGINT, then SIGKILL."""
+    """``circumnav up ARGS --out OUT`` as a child (SIGINT, then SIGKILL on a timeout): exit
+    status, stderr and the PIDs of its processes still running."""
     import signal
 
     out.mkdir(parents=True, exist_ok=True)
     cmd = [sys.executable, "-m", "deploy.cli", "up", *args, "--out", str(out)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
     try:
         _, err = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
@@ -60,6 +58,7 @@ def run_up(args: Sequence[str], out: Path, timeout: float) -> tuple[int | None, 
     return proc.returncode, err, left
 
 
+QUICK_UP = ("--duration", "1", "--quiet", "--no-recording")
 BAD_CONFIGS: tuple[tuple[str, str, str], ...] = (
     # (case, TOML text or "--set K=V" overrides, the key the message must name)
     ("unknown key", "[fleet]\nkapa = 1.0\n", "fleet.kapa"),
@@ -67,19 +66,25 @@ BAD_CONFIGS: tuple[tuple[str, str, str], ...] = (
     ("zero gain", "--set fleet.alpha=0", "fleet.alpha"),
     ("N < 2", "--set fleet.n=1", "fleet.n"),
     ("D* <= 0", "--set fleet.d_star=0.0", "fleet.d_star"),
-    ("duplicate ports", "--set zenoh.router=tcp/127.0.0.1:{p} --set vehicles.base_port={p}",
-     "vehicles.base_port"),
+    (
+        "duplicate ports",
+        "--set zenoh.router=tcp/127.0.0.1:{p} --set vehicles.base_port={p}",
+        "vehicles.base_port",
+    ),
 )
 
 
-def _case_check(case: str, key: str, rc: int | None, err: str, left: list[int],
-                out: Path) -> Check:
+def _case_check(case: str, key: str, rc: int | None, err: str, left: list[int], out: Path) -> Check:
     named = re.search(rf"{re.escape(key)} = .+: expected .+", err) is not None
     started = [p.name for p in out.iterdir()] if out.exists() else []
     ok = rc == 2 and named and not left and not started
     line = err.strip().splitlines()[-1] if err.strip() else "(no message)"
-    return Check(case, ok, f"exit {rc}; {line[:160]!r}; run folders {started or 'none'}; "
-                 f"processes left {left or 'none'}")
+    return Check(
+        case,
+        ok,
+        f"exit {rc}; {line[:160]!r}; run folders {started or 'none'}; "
+        f"processes left {left or 'none'}",
+    )
 
 
 def bad_config(seed: int, out: Path, base: RunRecord | None = None) -> FaultResult:
@@ -98,14 +103,13 @@ def bad_config(seed: int, out: Path, base: RunRecord | None = None) -> FaultResu
             path = case_out.parent / f"case{k}.toml"
             path.write_text(spec)
             args = [str(path)]
-        rc, err, left = run_up([*args, "--duration", "1", "--quiet", "--no-recording"],
-                               case_out, timeout=60)
+        rc, err, left = run_up([*args, *QUICK_UP], case_out, timeout=60)
         checks.append(_case_check(case, key, rc, err, left, case_out))
-    ok = sum(c.ok for c in checks)
-    return FaultResult("bad_config", "unknown key, kappa<0, alpha=0, n=1, D*=0, duplicate port",
-                       outcome_of(checks), math.nan, None, 0,
-                       f"{ok}/{len(checks)} cases: exit 2, key named, nothing started",
-                       tuple(checks), time.monotonic() - start, str(root))
+    params = "unknown key, kappa<0, alpha=0, n=1, D*=0, duplicate port"
+    notes = f"{sum(c.ok for c in checks)}/{len(checks)} cases: exit 2, key named, nothing started"
+    return FaultResult.plain(
+        "bad_config", params, notes, start, checks=tuple(checks), run_dir=str(root)
+    )
 
 
 def missing_vehicle(seed: int, out: Path, base: RunRecord | None = None) -> FaultResult:
@@ -118,26 +122,33 @@ def missing_vehicle(seed: int, out: Path, base: RunRecord | None = None) -> Faul
         silent.bind(("127.0.0.1", 0))  # nothing is ever answered from here
         uri = f"udpout:127.0.0.1:{silent.getsockname()[1]}"
         ports = fleet_ports(2)
-        args = ["--set", "fleet.n=2", "--set", f"fleet.name=miss{free_port()}",
-                "--set", f"zenoh.router=tcp/127.0.0.1:{ports.router}",
-                "--set", f"cloud.listen=tcp/127.0.0.1:{ports.cloud}",
-                "--set", f"vehicles.base_port={ports.base}",
-                "--set", f'vehicles.real=[{{agent = 1, uri = "{uri}"}}]',
-                "--duration", "1", "--quiet", "--no-recording"]
-        rc, err, left = run_up(args, root, timeout=90)
+        sets = [
+            "fleet.n=2",
+            f"fleet.name=miss{free_port()}",
+            f"zenoh.router=tcp/127.0.0.1:{ports.router}",
+            f"cloud.listen=tcp/127.0.0.1:{ports.cloud}",
+            f"vehicles.base_port={ports.base}",
+            f'vehicles.real=[{{agent = 1, uri = "{uri}"}}]',
+        ]
+        args = [arg for kv in sets for arg in ("--set", kv)]
+        rc, err, left = run_up([*args, *QUICK_UP], root, timeout=90)
     logs = list(root.glob("*/logs/radio-*.log"))
     radio_log = logs[0].read_text(errors="replace") if logs else ""
     failed = re.search(r"agent 1: offboard start-up failed: .*", radio_log)
     key = "vehicles.real[0].uri"
     named = re.search(rf"{re.escape(key)} = .+: expected .+", err) is not None
     checks = [
-        Check("radio_reports", failed is not None,
-              f"radio log: {failed.group(0)[:120] if failed else 'no start-up failure logged'}"),
+        Check(
+            "radio_reports",
+            failed is not None,
+            f"radio log: {failed.group(0)[:120] if failed else 'no start-up failure logged'}",
+        ),
         Check("up_exit_2", rc == 2, f"circumnav up exited {rc}"),
         Check("key_named", named, f"a line '{key} = ...: expected ...' on stderr: {named}"),
         Check("nothing_left", not left, f"processes left {left or 'none'}"),
     ]
-    return FaultResult("missing_vehicle", f"vehicles.real[0].uri = {uri} (silent)",
-                       outcome_of(checks), math.nan, None, 0,
-                       "radio logs the failure" if failed else "radio silent",
-                       tuple(checks), time.monotonic() - start, str(root))
+    params = f"vehicles.real[0].uri = {uri} (silent)"
+    notes = "radio logs the failure" if failed else "radio silent"
+    return FaultResult.plain(
+        "missing_vehicle", params, notes, start, checks=tuple(checks), run_dir=str(root)
+    )

@@ -1,15 +1,7 @@
-"""A starved machine on demand: the fleet's processes paused at random while a run flies.
-
-CI machines are virtual and shared; at times the hypervisor takes a quarter to half of their
-CPUs for minutes, and every process of the fleet then stops for some milliseconds at a time.
-:class:`Pauses` makes such a storm here, repeatably: in spells of ``min_s``-``max_s`` seconds
-it stops each of the fleet's process groups with probability ``share`` (SIGSTOP), lets them
-go (SIGCONT), and waits as long again before the next spell. The suite's own process is not
-paused: it is the observer.  Only process-flown scenarios meet it (a virtual run,
-:mod:`deploy.faults.virtual`, does not depend on the machine's load).  Every group it stopped
-is let go when it ends, also on an error.
-
-``circumnav faults --pauses SHARE,MIN_S,MAX_S`` runs the suite so; a run's notes say it.
+"""A starved machine on demand (``circumnav faults --pauses SHARE,MIN_S,MAX_S``): in spells of
+``min_s``-``max_s`` s, each of the fleet's process groups is stopped (SIGSTOP) with probability
+``share``, then let go (SIGCONT) for as long again, as a shared CI machine's hypervisor does.
+Every group stopped is let go at the end, also on an error; the suite's own process is spared.
 """
 
 from __future__ import annotations
@@ -39,11 +31,14 @@ class PauseModel:
         if not 0.0 < self.share <= 1.0:
             raise ValueError(f"share = {self.share!r}: expected a number in (0, 1]")
         if not 0.0 < self.min_s <= self.max_s:
-            raise ValueError(f"min_s = {self.min_s!r}, max_s = {self.max_s!r}: "
-                             "expected 0 < min_s <= max_s [s]")
+            raise ValueError(
+                f"min_s = {self.min_s!r}, max_s = {self.max_s!r}: expected 0 < min_s <= max_s [s]"
+            )
         if self.max_s > 1.0:
-            raise ValueError(f"max_s = {self.max_s!r}: expected at most 1 s (longer "
-                             "pauses trip the readiness and stop deadlines, not the mission)")
+            raise ValueError(
+                f"max_s = {self.max_s!r}: expected at most 1 s (longer "
+                "pauses trip the readiness and stop deadlines, not the mission)"
+            )
 
     @classmethod
     def parse(cls, text: str, seed: int = 0) -> PauseModel:
@@ -52,13 +47,16 @@ class PauseModel:
         try:
             share, lo, hi = (float(p) for p in parts)
         except ValueError:
-            raise ValueError(f"{text!r}: expected SHARE,MIN_S,MAX_S, three numbers "
-                             "such as 0.3,0.01,0.08") from None
+            raise ValueError(
+                f"{text!r}: expected SHARE,MIN_S,MAX_S, three numbers such as 0.3,0.01,0.08"
+            ) from None
         return cls(share, lo, hi, seed)
 
     def describe(self) -> str:
-        return (f"paused: each process with p = {self.share:g} in spells of "
-                f"{1e3 * self.min_s:.0f}-{1e3 * self.max_s:.0f} ms")
+        return (
+            f"paused: each process with p = {self.share:g} in spells of "
+            f"{1e3 * self.min_s:.0f}-{1e3 * self.max_s:.0f} ms"
+        )
 
 
 def from_env() -> PauseModel | None:
@@ -73,8 +71,7 @@ def from_env() -> PauseModel | None:
 
 
 class Pauses:
-    """Pause the process groups ``groups()`` returns (read again at every spell: a restarted
-    child is paused too), per ``model``, from ``__enter__`` to ``__exit__``."""
+    """Pause the process groups ``groups()`` returns (read at every spell) per ``model``."""
 
     def __init__(self, model: PauseModel, groups: Callable[[], list[int]]) -> None:
         self.model, self.groups = model, groups
@@ -97,8 +94,9 @@ class Pauses:
 
     def summary(self) -> str:
         """What the run met, for its row's notes."""
-        return (f"{self.model.describe()} ({self.spells} spells, "
-                f"{self.paused_s:.1f} process-seconds)")
+        return (
+            f"{self.model.describe()} ({self.spells} spells, {self.paused_s:.1f} process-seconds)"
+        )
 
     def _signal(self, pgid: int, sig: signal.Signals) -> bool:
         with contextlib.suppress(ProcessLookupError, PermissionError):

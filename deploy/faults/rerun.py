@@ -1,17 +1,7 @@
-"""A scenario that failed on a starved machine is made again.
-
-The fault suite's tolerances are physical: a vehicle whose radio or agent is not scheduled
-flies straight on its last command and leaves the circle.  On a machine whose hypervisor takes
-a quarter of the CPUs that can fail a run whose fault the fleet handled.  This applies to the
-process-flown scenarios only: a virtual run (:mod:`deploy.faults.virtual`) is a function of
-its config and seed.  Such a failure proves nothing either way, so the scenario is made
-again once the machine is quiet (:func:`deploy.faults.runner.wait_for_quiet`), at most
-``RERUNS`` times:
-
-- a pass stands, starved or not (the run met the tolerance under the worse conditions);
-- a failure on a machine that kept up stands at once;
-- the row kept says how many attempts were made and why, and which of its runs were starved.
-"""
+"""A process-flown scenario that failed on a starved machine is made again, once the machine is
+quiet, at most ``RERUNS`` times: an unscheduled vehicle flies straight on and leaves the circle,
+so such a failure proves nothing.  A pass stands, starved or not; the row says why it was made
+again."""
 
 from __future__ import annotations
 
@@ -36,10 +26,8 @@ def again_while(
     reruns: int = RERUNS,
     wait: Callable[[], str] = wait_for_quiet,
 ) -> tuple[T, list[tuple[str, str]]]:
-    """``attempt(where(0))``, then ``attempt(where(k))`` after ``wait()`` while
-    ``why_again`` names a reason (a failure on a starved machine), at most ``reruns`` times
-    more.  Returns what the last attempt made, and (reason, what the wait found) for each
-    earlier one."""
+    """``attempt(where(k))``, after ``wait()`` for k > 0, while ``why_again`` names a reason, at
+    most ``reruns`` times more; the last result and (reason, what the wait found) per earlier."""
     made = attempt(where(0))
     earlier: list[tuple[str, str]] = []
     for k in range(1, reruns + 1):
@@ -58,10 +46,9 @@ def until_judged(
     reruns: int = RERUNS,
     wait: Callable[[], str] = wait_for_quiet,
 ) -> tuple[T, FaultResult, str]:
-    """Make ``attempt(out)`` (then ``attempt(out / "rerunK")``) until its row (``row_of``)
-    did not fail on a starved machine, at most ``reruns`` times more, each after ``wait``.
-    Returns what the last attempt made, its row (its notes and wall clock time covering the
-    attempts), and the note on the earlier attempts ("" if there were none)."""
+    """``attempt(out)``, then ``attempt(out / "rerunK")``, until its row (``row_of``) did not fail
+    on a starved machine; the last result, its row (covering every attempt) and the note on the
+    earlier attempts ("" if none)."""
     rows: list[FaultResult] = []
 
     def judged(o: Path) -> T:
@@ -73,25 +60,29 @@ def until_judged(
         row = rows[-1]
         if row.outcome != "fail" or not row.stalls:
             return None
-        return (f"failed {', '.join(c.name for c in row.failed())} on a starved machine "
-                f"({'; '.join(row.stalls)})")
+        return (
+            f"failed {', '.join(c.name for c in row.failed())} on a starved machine "
+            f"({'; '.join(row.stalls)})"
+        )
 
-    made, earlier = again_while(judged, why_again,
-                                lambda k: out if k == 0 else out / f"rerun{k}", reruns, wait)
+    made, earlier = again_while(
+        judged, why_again, lambda k: out if k == 0 else out / f"rerun{k}", reruns, wait
+    )
     row = rows[-1]
     if not earlier:
         return made, row, ""
     note = f"made {len(earlier) + 1}x: " + "; ".join(
         f"attempt {k} {why}, the next waited: {waited}"
-        for k, (why, waited) in enumerate(earlier, start=1))
-    row = replace(row, notes=f"{row.notes}; {note}" if row.notes else note,
-                  wall_s=sum(r.wall_s for r in rows))
+        for k, (why, waited) in enumerate(earlier, start=1)
+    )
+    row = replace(
+        row, notes=f"{row.notes}; {note}" if row.notes else note, wall_s=sum(r.wall_s for r in rows)
+    )
     return made, row, note
 
 
 def made_again_if_starved(scenario: Scenario) -> Scenario:
-    """``scenario`` under :func:`until_judged`: a failure on a starved machine is made again
-    (in ``out/rerunK``)."""
+    """``scenario`` under :func:`until_judged`."""
 
     @functools.wraps(scenario)
     def judged(seed: int, out: Path, base: RunRecord) -> FaultResult:

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import math
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-
-# =========================================================================== results
+from typing import Any
 
 
 @dataclass(frozen=True, slots=True)
@@ -19,25 +20,11 @@ class Check:
 
 @dataclass(frozen=True, slots=True)
 class FaultResult:
-    """One row of the fault table.
-
-    Attributes:
-        fault: scenario name.
-        parameters: the injected fault, in config terms.
-        outcome: ``"pass"`` (every check held), ``"fail"`` or ``"skip"`` (not possible here).
-        recovery_s: recovery time [s] (see the module docstring); NaN if not applicable.
-        extra_accesses: cloud accesses of the fleet minus the baseline's (None: no fleet run).
-        data_lost: acknowledged rows lost or corrupted (must be 0).
-        notes: the key numbers, short.
-        checks: every assertion made.
-        wall_s: wall-clock duration of the scenario [s].
-        run_dir: where its run folders are.
-        stalls: why each of its fleet runs made on a starved machine does not count as a
-            quiet machine's (:func:`deploy.faults.runner.machine_stall`), by run.
-        run: how its fleet flew: ``"processes"`` (one OS process per part, on loopback),
-            ``"virtual"`` (the same parts in one process on a virtual clock:
-            :mod:`deploy.faults.virtual`) or ``"-"`` (no fleet).
-    """
+    """One row of the fault table: ``outcome`` is "pass" (every check held), "fail" or "skip";
+    ``recovery_s`` [s] is NaN where it does not apply; ``extra_accesses`` is the fleet's cloud
+    accesses minus the baseline's (None: no fleet run); ``data_lost`` counts acknowledged rows
+    lost (must be 0); ``stalls`` why each run on a starved machine does not count; ``run`` how
+    the fleet flew ("processes" or "virtual")."""
 
     fault: str
     parameters: str
@@ -51,6 +38,13 @@ class FaultResult:
     run_dir: str = ""
     stalls: tuple[str, ...] = ()
     run: str = "processes"
+
+    @classmethod
+    def plain(cls, fault: str, params: str, notes: str, start: float, **kw: Any) -> FaultResult:
+        """A row without a fleet run begun at ``start`` [monotonic s]; skipped if no checks."""
+        outcome = outcome_of(kw["checks"]) if kw.get("checks") else "skip"
+        wall = time.monotonic() - start
+        return cls(fault, params, outcome, math.nan, None, 0, notes, wall_s=wall, **kw)
 
     def check(self, name: str) -> Check:
         for c in self.checks:

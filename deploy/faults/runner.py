@@ -19,59 +19,53 @@ from agent.core.row import CloudRow
 from deploy.base import wire, zenoh_runtime
 from deploy.base.config import DeployConfig, load_config
 from deploy.base.ports import fleet_ports, free_port
-from deploy.faults import pauses
+from deploy.faults import pauses, settings
 from deploy.faults.analysis import AccessInfo, parse_access
-from deploy.faults.settings import (
-    BASE_OVERRIDES,
-    LINKS,
-    MISSION_S,
-    QUIET_OVERSLEEP_P99_MS,
-    QUIET_PROBE_S,
-    QUIET_STEAL_PCT,
-    QUIET_WAIT_S,
-    STALL_LATE_MEAN_MS,
-    STALL_OVERRUN_FRACTION,
-    STALL_STEAL_PCT,
-    N,
-)
 from deploy.launch.observer import Observer
 from deploy.launch.up import Fleet
 
-# =========================================================================== configuration
 
-
-# free_port and fleet_ports: deploy.base.ports (shared with the tests and benchmarks)
-
-
-def fault_config(seed: int, overrides: Mapping[str, str] | None = None, n: int = N) -> DeployConfig:
+def fault_config(seed: int, overrides: Mapping[str, str] | None = None) -> DeployConfig:
     """The suite's fleet on fresh loopback ports; ``seed`` seeds the start and every link."""
+    n = settings.N
     values = {
         "fleet.n": str(n),
         "fleet.name": f"faults{free_port()}",
         **fleet_ports(n).overrides(),
         "initial.seed": str(seed),
-        **{f"links.{name}.seed": str(seed) for name in LINKS},
-        **BASE_OVERRIDES,
+        **{f"links.{name}.seed": str(seed) for name in settings.LINKS},
+        **settings.BASE_OVERRIDES,
     }
     values.update(overrides or {})
     return load_config(None, values)
 
 
-# =========================================================================== the side session
+@dataclass(slots=True)
+class Seen:
+    """What the observer does not keep: access details, vehicle status, agent telemetry with
+    arrival times [s], measurements ``(t, agent, detail)``, poses with z."""
+
+    accesses: dict[int, list[AccessInfo]] = field(default_factory=dict)
+    status: list[wire.VehicleStatus] = field(default_factory=list)
+    telemetry: list[tuple[wire.AgentTelemetry, float]] = field(default_factory=list)
+    measurements: list[tuple[float, int, str]] = field(default_factory=list)
+    poses: dict[int, list[tuple[float, float, float, float]]] = field(default_factory=dict)
+    taken: dict[int, list[float]] = field(default_factory=dict)  # pose stamps each agent got
+
+    def on_event(self, e: wire.AgentEvent) -> None:
+        if e.kind == "access" and (info := parse_access(e.t, e.detail)) is not None:
+            self.accesses.setdefault(e.agent, []).append(info)
+        elif e.kind == "measurement":
+            self.measurements.append((e.t, e.agent, e.detail))
 
 
-class Probe:
-    """A second Zenoh session recording what the observer does not keep: access details,
-    vehicle status, agent telemetry (with arrival times), and optionally full poses with z.
-    Callbacks only enqueue the raw sample and its arrival time; :meth:`drain` decodes."""
+class Probe(Seen):
+    """A second Zenoh session filling :class:`Seen` (full poses only if ``poses``); callbacks
+    only enqueue the raw sample and its arrival time, :meth:`drain` decodes."""
 
     def __init__(self, cfg: DeployConfig, epoch: float, poses: bool = False) -> None:
+        super().__init__()
         self.cfg, self.epoch, self.want_poses = cfg, epoch, poses
-        self.accesses: dict[int, list[AccessInfo]] = {}
-        self.status: list[wire.VehicleStatus] = []
-        self.telemetry: list[tuple[wire.AgentTelemetry, float]] = []
-        self.measurements: list[tuple[float, int, str]] = []  # (t, agent, detail)
-        self.poses: dict[int, list[tuple[float, float, float, float]]] = {}
         self._inbox: queue.SimpleQueue[tuple[str, bytes, float]] = queue.SimpleQueue()
         self._session: Any = None
         self._subs: list[Any] = []
@@ -90,11 +84,11 @@ class Probe:
 
             return direct(cb)
 
-        keys = [("event", wire.event_key(p, "*")), ("status", wire.status_key(p, "*")),
-                ("telemetry", wire.telemetry_key(p, "*"))]
+        keys = {"event": wire.event_key, "status": wire.status_key, "telemetry": wire.telemetry_key}
         if self.want_poses:
-            keys.append(("pose", wire.pose_key(p, "*")))
-        self._subs = [self._session.declare_subscriber(k, sink(kind)) for kind, k in keys]
+            keys["pose"] = wire.pose_key
+        declare = self._session.declare_subscriber
+        self._subs = [declare(key(p, "*"), sink(kind)) for kind, key in keys.items()]
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -113,18 +107,12 @@ class Probe:
                 kind, data, arrival = self._inbox.get_nowait()
             except queue.Empty:
                 return
-            try:
+            with contextlib.suppress(wire.WireError):
                 self._on(kind, data, arrival - self.epoch)
-            except wire.WireError:
-                continue
 
     def _on(self, kind: str, data: bytes, arrival: float) -> None:
         if kind == "event":
-            e = wire.decode(data, wire.AgentEvent)
-            if e.kind == "access" and (info := parse_access(e.t, e.detail)) is not None:
-                self.accesses.setdefault(e.agent, []).append(info)
-            elif e.kind == "measurement":
-                self.measurements.append((e.t, e.agent, e.detail))
+            self.on_event(wire.decode(data, wire.AgentEvent))
         elif kind == "status":
             self.status.append(wire.decode(data, wire.VehicleStatus))
         elif kind == "telemetry":
@@ -134,9 +122,6 @@ class Probe:
             track = self.poses.setdefault(pose.agent, [])
             if not track or pose.t - track[-1][0] >= 0.02:
                 track.append((pose.t, pose.x, pose.y, pose.z))
-
-
-# =========================================================================== the runner
 
 
 @dataclass(frozen=True, slots=True)
@@ -157,7 +142,7 @@ class RunRecord:
     cfg: DeployConfig
     run_dir: Path
     observer: Observer
-    probe: Probe
+    probe: Seen  # a Probe in a process run
     offsets: dict[int, float] = field(default_factory=dict)
     marks: dict[str, float] = field(default_factory=dict)
     extras: dict[str, Any] = field(default_factory=dict)
@@ -189,8 +174,11 @@ class RunRecord:
         return self.processes.get(f"agent-{i}", {})  # type: ignore[no-any-return]
 
     def events(self, agent: int, kind: str, prefix: str = "") -> list[float]:
-        return [t for t, a, k, d in self.observer.events
-                if a == agent and k == kind and d.startswith(prefix)]
+        return [
+            t
+            for t, a, k, d in self.observer.events
+            if a == agent and k == kind and d.startswith(prefix)
+        ]
 
 
 def read_rows(db: Path) -> dict[int, CloudRow]:
@@ -215,124 +203,16 @@ def run_fleet(
     cfg: DeployConfig,
     out: Path,
     *,
-    mission_s: float = MISSION_S,
+    mission_s: float = settings.MISSION_S,
     actions: Sequence[Action] = (),
     agent_args: Mapping[int, list[str]] | None = None,
     offsets: Mapping[int, float] | None = None,
     poses: bool = False,
     make_fleet: Callable[..., Fleet] = Fleet,
 ) -> RunRecord:
-    """Run the fleet ``cfg`` for ``mission_s`` seconds of mission time with ``actions``.
-
-    ``offsets``: agents' clock offsets [s] (only to read their stamps; pass the matching
-    ``--clock-offset`` in ``agent_args``).  Every wait is bounded: start-up by the fleet's
-    readiness deadlines, the mission by ``mission_s``, actions by their own deadlines, the stop
-    by the supervisor's timeouts.  Whether the machine kept up meanwhile
-    (:func:`machine_stall`) is in ``extras["stall"]`` (None: it did); a scenario that fails
-    on a starved machine is made again (:mod:`deploy.faults.rerun`).
-    """
-    rec = _run_once(name, cfg, out, mission_s, actions, agent_args, offsets, poses, make_fleet)
-    rec.extras["stall"] = machine_stall(rec)
-    (rec.run_dir / "machine.json").write_text(json.dumps(
-        {"steal_pct": rec.extras.get("steal_pct"), "stall": rec.extras["stall"],
-         "world": rec.processes.get("world", {}).get("main", {})}, indent=1))
-    return rec
-
-
-def wait_for_quiet(
-    max_wait_s: float = QUIET_WAIT_S,
-    probe: Callable[[float], dict[str, Any]] | None = None,
-    steal: Callable[[], float | None] = lambda: steal_s(),
-) -> str:
-    """Wait until the machine is quiet, at most ``max_wait_s`` [s]; what it found, for the
-    record.  Quiet: over ``QUIET_PROBE_S`` of 1 ms sleeps, p99 oversleep at most
-    ``QUIET_OVERSLEEP_P99_MS``, none over 10 ms, and the hypervisor took less than
-    ``QUIET_STEAL_PCT`` of the CPUs.  ``probe``: the sleeping loop (default
-    :func:`deploy.bench.runtime.machine_floor`); ``steal``: the CPU time stolen so far
-    [CPU s] (:func:`steal_s`)."""
-    measure = probe
-    if measure is None:
-        from deploy.bench.runtime import machine_floor
-
-        measure = machine_floor
-    start = time.monotonic()
-    while True:
-        t0, s0 = time.monotonic(), steal()
-        seen = measure(QUIET_PROBE_S)
-        stolen = stolen_pct(s0, steal(), time.monotonic() - t0)
-        quiet = (seen["oversleep_p99_ms"] <= QUIET_OVERSLEEP_P99_MS
-                 and seen["stalls_over_10ms"] == 0
-                 and (stolen is None or stolen < QUIET_STEAL_PCT))
-        waited = time.monotonic() - start
-        if quiet or waited >= max_wait_s:
-            took = "" if stolen is None else f", the hypervisor took {stolen:.0f} %"
-            return (f"{'quiet' if quiet else 'still busy'} after {waited:.0f} s (1 ms sleeps: "
-                    f"p99 oversleep {seen['oversleep_p99_ms']:.2f} ms, "
-                    f"{seen['stalls_over_10ms']} over 10 ms{took})")
-
-
-def steal_s() -> float | None:
-    """CPU time the hypervisor has taken from this virtual machine since boot [CPU s] (the
-    ``steal`` column of /proc/stat), or None where there is no such column."""
-    try:
-        with open("/proc/stat") as f:
-            fields = f.readline().split()
-        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
-    except (OSError, IndexError, ValueError):
-        return None
-
-
-def stolen_pct(s0: float | None, s1: float | None, seconds: float) -> float | None:
-    """The share of the CPUs [%] the hypervisor took over ``seconds`` of wall clock time
-    between two :func:`steal_s` readings (None where there is no such reading)."""
-    if s0 is None or s1 is None:
-        return None
-    return 100.0 * (s1 - s0) / (max(seconds, 1e-9) * (os.cpu_count() or 1))
-
-
-def machine_stall(rec: RunRecord) -> str | None:
-    """Why the run does not count as a quiet machine's, or None (:func:`starved`)."""
-    return starved(rec.processes.get("world", {}).get("main", {}), rec.extras.get("steal_pct"))
-
-
-def starved(world: Mapping[str, Any], steal_pct: float | None) -> str | None:
-    """Why a fleet run does not count as a quiet machine's, from the world's ``main``
-    metrics and the share of the CPUs the hypervisor took over the run [%], or None: the
-    world's 200 Hz loop fell behind (every process was starved), or the hypervisor took at
-    least ``STALL_STEAL_PCT`` (agents and radios can be starved while the world's loop still
-    wakes on time).  The share the hypervisor took is added to either."""
-    why = _stall(world)
-    if steal_pct is None:
-        return why
-    if why is not None:
-        return why + f"; the hypervisor took {steal_pct:.1f} % of the CPUs meanwhile"
-    if steal_pct >= STALL_STEAL_PCT:
-        return f"the hypervisor took {steal_pct:.1f} % of the CPUs"
-    return None
-
-
-def _stall(main: Mapping[str, Any]) -> str | None:
-    skipped, late = main.get("tick.skipped_steps", 0), main.get("tick.late_mean_ms", 0.0)
-    overruns, ticks = main.get("tick.overruns", 0), main.get("tick.ticks", 0)
-    if skipped > 0 or late > STALL_LATE_MEAN_MS:
-        return f"world loop stalled ({skipped} steps skipped, ticks {late:.1f} ms late on average)"
-    if ticks and overruns > STALL_OVERRUN_FRACTION * ticks:
-        return (f"machine starved ({overruns} of the world's {ticks} ticks, "
-                f"{100 * overruns / ticks:.1f} %, started a whole tick late)")
-    return None
-
-
-def _run_once(
-    name: str,
-    cfg: DeployConfig,
-    out: Path,
-    mission_s: float,
-    actions: Sequence[Action],
-    agent_args: Mapping[int, list[str]] | None,
-    offsets: Mapping[int, float] | None,
-    poses: bool,
-    make_fleet: Callable[..., Fleet],
-) -> RunRecord:
+    """Run the fleet ``cfg`` to mission time ``mission_s`` [s] with ``actions``; ``offsets``:
+    the agents' clock offsets [s] (pass the matching ``--clock-offset`` in ``agent_args``).
+    Why the machine did not keep up, if it did not, is in ``extras["stall"]``."""
     run_dir = out / name
     shutil.rmtree(run_dir, ignore_errors=True)
     start, steal0 = time.monotonic(), steal_s()
@@ -341,23 +221,7 @@ def _run_once(
         probe = Probe(cfg, fleet.epoch, poses=poses)
         rec = RunRecord(name, cfg, run_dir, fleet.observer, probe, dict(offsets or {}))
         with probe:
-            todo = sorted(actions, key=lambda a: a.t)
-            model = pauses.from_env()  # a starved machine on demand (``--pauses``)
-            paused = None if model is None else pauses.Pauses(
-                model, lambda: [c.pid for c in fleet.sup.children.values()])
-            with paused or contextlib.nullcontext():
-                while (now := fleet.mission_time()) < mission_s:
-                    if todo and now >= todo[0].t:
-                        act = todo.pop(0)
-                        rec.marks[act.label] = fleet.mission_time()
-                        act.do(fleet, rec)
-                        rec.marks[act.label + ".done"] = fleet.mission_time()
-                        continue
-                    until = todo[0].t if todo else mission_s
-                    fleet.pump(max(0.0, min(0.1, until - now)))
-                    probe.drain()
-            if paused is not None:
-                rec.extras["paused"] = paused.summary()
+            _fly(fleet, rec, mission_s, sorted(actions, key=lambda a: a.t))
             rec.marks["stop"] = fleet.mission_time()
             rec.pids = {k: c.pid for k, c in fleet.sup.children.items()}
             rec.codes = fleet.stop()
@@ -370,13 +234,119 @@ def _run_once(
     rec.wall_s = time.monotonic() - start
     if (steal := stolen_pct(steal0, steal_s(), rec.wall_s)) is not None:
         rec.extras["steal_pct"] = steal
+    rec.extras["stall"] = machine_stall(rec)
+    world = rec.processes.get("world", {}).get("main", {})
+    facts = {"steal_pct": rec.extras.get("steal_pct"), "stall": rec.extras["stall"], "world": world}
+    (rec.run_dir / "machine.json").write_text(json.dumps(facts, indent=1))
     return rec
 
 
+def _fly(fleet: Fleet, rec: RunRecord, mission_s: float, todo: list[Action]) -> None:
+    """Pump the fleet to ``mission_s``, doing each action at its time."""
+    model = pauses.from_env()  # a starved machine on demand (``--pauses``)
+
+    def pids() -> list[int]:
+        return [c.pid for c in fleet.sup.children.values()]
+
+    paused = None if model is None else pauses.Pauses(model, pids)
+    with paused or contextlib.nullcontext():
+        while (now := fleet.mission_time()) < mission_s:
+            if todo and now >= todo[0].t:
+                act = todo.pop(0)
+                rec.marks[act.label] = fleet.mission_time()
+                act.do(fleet, rec)
+                rec.marks[act.label + ".done"] = fleet.mission_time()
+                continue
+            until = todo[0].t if todo else mission_s
+            fleet.pump(max(0.0, min(0.1, until - now)))
+            rec.probe.drain()
+    if paused is not None:
+        rec.extras["paused"] = paused.summary()
+
+
+def wait_for_quiet(
+    max_wait_s: float = settings.QUIET_WAIT_S,
+    probe: Callable[[float], dict[str, Any]] | None = None,
+    steal: Callable[[], float | None] = lambda: steal_s(),
+) -> str:
+    """Wait at most ``max_wait_s`` [s] until the machine is quiet (settings.QUIET_*); what it
+    found.  ``probe``: the sleeping loop (default :func:`deploy.bench.common.machine_floor`);
+    ``steal``: the CPU time stolen so far [CPU s]."""
+    measure = probe
+    if measure is None:
+        from deploy.bench.common import machine_floor
+
+        measure = machine_floor
+    start = time.monotonic()
+    while True:
+        t0, s0 = time.monotonic(), steal()
+        seen = measure(settings.QUIET_PROBE_S)
+        stolen = stolen_pct(s0, steal(), time.monotonic() - t0)
+        quiet = (
+            seen["oversleep_p99_ms"] <= settings.QUIET_OVERSLEEP_P99_MS
+            and seen["stalls_over_10ms"] == 0
+            and (stolen is None or stolen < settings.QUIET_STEAL_PCT)
+        )
+        waited = time.monotonic() - start
+        if quiet or waited >= max_wait_s:
+            took = "" if stolen is None else f", the hypervisor took {stolen:.0f} %"
+            return (
+                f"{'quiet' if quiet else 'still busy'} after {waited:.0f} s (1 ms sleeps: "
+                f"p99 oversleep {seen['oversleep_p99_ms']:.2f} ms, "
+                f"{seen['stalls_over_10ms']} over 10 ms{took})"
+            )
+
+
+def steal_s() -> float | None:
+    """CPU time the hypervisor has taken since boot [CPU s] (/proc/stat ``steal``), or None."""
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+def stolen_pct(s0: float | None, s1: float | None, seconds: float) -> float | None:
+    """The share of the CPUs [%] taken between two :func:`steal_s` readings ``seconds`` apart."""
+    if s0 is None or s1 is None:
+        return None
+    return 100.0 * (s1 - s0) / (max(seconds, 1e-9) * (os.cpu_count() or 1))
+
+
+def machine_stall(rec: RunRecord) -> str | None:
+    """Why the run does not count as a quiet machine's, or None (:func:`starved`)."""
+    return starved(rec.processes.get("world", {}).get("main", {}), rec.extras.get("steal_pct"))
+
+
+def starved(world: Mapping[str, Any], steal_pct: float | None) -> str | None:
+    """Why a run does not count as a quiet machine's, or None: the world's loop (its ``main``
+    metrics) fell behind, or the hypervisor took at least ``STALL_STEAL_PCT`` [%]."""
+    why = _stall(world)
+    if steal_pct is None:
+        return why
+    if why is not None:
+        return why + f"; the hypervisor took {steal_pct:.1f} % of the CPUs meanwhile"
+    if steal_pct >= settings.STALL_STEAL_PCT:
+        return f"the hypervisor took {steal_pct:.1f} % of the CPUs"
+    return None
+
+
+def _stall(main: Mapping[str, Any]) -> str | None:
+    skipped, late = main.get("tick.skipped_steps", 0), main.get("tick.late_mean_ms", 0.0)
+    overruns, ticks = main.get("tick.overruns", 0), main.get("tick.ticks", 0)
+    if skipped > 0 or late > settings.STALL_LATE_MEAN_MS:
+        return f"world loop stalled ({skipped} steps skipped, ticks {late:.1f} ms late on average)"
+    if ticks and overruns > settings.STALL_OVERRUN_FRACTION * ticks:
+        return (
+            f"machine starved ({overruns} of the world's {ticks} ticks, "
+            f"{100 * overruns / ticks:.1f} %, started a whole tick late)"
+        )
+    return None
+
+
 def write_csv(rec: RunRecord) -> None:
-    """poses.csv, events.csv (accesses and bearing measurements with their details included),
-    telemetry.csv (each agent's estimates as it reported them) and marks.json into the run
-    folder, for a post-mortem."""
+    """poses.csv, events.csv, telemetry.csv and marks.json into the run folder (post-mortem)."""
     with (rec.run_dir / "poses.csv").open("w") as fh:
         fh.write("t,agent,x,y\n")
         for i, ps in sorted(rec.observer.poses.items()):
@@ -384,15 +354,19 @@ def write_csv(rec: RunRecord) -> None:
     with (rec.run_dir / "events.csv").open("w") as fh:
         fh.write("t,agent,kind,detail\n")
         rows = [(t, a, k, d) for t, a, k, d in rec.observer.events]
-        rows += [(x.t, i, "access", f"beta_hat={x.beta_hat} omega={x.omega} "
-                  f"tau_next={x.tau_next}") for i, xs in rec.probe.accesses.items() for x in xs]
+        rows += [
+            (x.t, i, "access", f"beta_hat={x.beta_hat} omega={x.omega} tau_next={x.tau_next}")
+            for i, xs in rec.probe.accesses.items()
+            for x in xs
+        ]
         rows += [(t, a, "measurement", d) for t, a, d in rec.probe.measurements]
-        fh.writelines(f"{t:.4f},{a},{k},\"{d}\"\n" for t, a, k, d in sorted(rows))
+        fh.writelines(f'{t:.4f},{a},{k},"{d}"\n' for t, a, k, d in sorted(rows))
     with (rec.run_dir / "telemetry.csv").open("w") as fh:
         fh.write("t,agent,x_hat,y_hat,beta_hat,omega\n")
-        fh.writelines(f"{m.t:.4f},{m.agent},{m.x_hat:.5f},{m.y_hat:.5f},{m.beta_hat:.5f},"
-                      f"{m.omega:.5f}\n" for m, _ in sorted(rec.probe.telemetry,
-                                                         key=lambda r: (r[0].t, r[0].agent)))
+        fh.writelines(
+            f"{m.t:.4f},{m.agent},{m.x_hat:.5f},{m.y_hat:.5f},{m.beta_hat:.5f},{m.omega:.5f}\n"
+            for m, _ in sorted(rec.probe.telemetry, key=lambda r: (r[0].t, r[0].agent))
+        )
     (rec.run_dir / "marks.json").write_text(json.dumps(rec.marks, indent=1))
 
 
@@ -416,7 +390,5 @@ def kill(name: str, then: Callable[[Fleet, RunRecord], None] | None = None) -> C
 
 
 def restart(name: str) -> Callable[..., None]:
-    def do(fleet: Fleet, rec: RunRecord) -> None:
-        fleet.restart(name)
-
-    return do
+    """An action: restart child ``name``."""
+    return lambda fleet, rec: fleet.restart(name)

@@ -31,9 +31,6 @@ from deploy.faults.runner import RunRecord
 from deploy.faults.settings import SEED
 from deploy.faults.vehicles import clock_offset, mocap, radio_cut, radio_loss
 
-# =========================================================================== the suite
-
-
 SCENARIOS: dict[str, tuple[Scenario, str | None]] = {
     # name: (function, the baseline it compares with: flown "virtual"ly, as "processes", none)
     "cloud_loss": (cloud_loss, "virtual"),
@@ -49,9 +46,6 @@ SCENARIOS: dict[str, tuple[Scenario, str | None]] = {
     "bad_config": (bad_config, None),
     "missing_vehicle": (missing_vehicle, None),
 }
-"""The scenarios that need only link models fly on the virtual clock
-(:mod:`deploy.faults.virtual`); kills, restarts, network namespaces, the radio cut and the
-start-up failures need real processes.  The process baseline is the suite's end-to-end flight."""
 
 BASELINES: dict[str, Callable[[int, Path], RunRecord]] = {
     "virtual": run_virtual_baseline,
@@ -75,8 +69,9 @@ def run_suite(
             bases[way] = fly(seed, out)
             rows.append(baseline_row(bases[way]))
             if progress:
-                print(f"baseline ({way}): {rows[-1].outcome} ({bases[way].wall_s:.0f} s)",
-                      flush=True)
+                print(
+                    f"baseline ({way}): {rows[-1].outcome} ({bases[way].wall_s:.0f} s)", flush=True
+                )
     for name in names:
         fn, kind = SCENARIOS[name]
         row = fn(seed, out, bases[kind] if kind else None)  # type: ignore[arg-type]
@@ -93,8 +88,10 @@ BEGIN, END = "<!-- faults-table:begin -->", "<!-- faults-table:end -->"
 
 def table_block(rows: Sequence[FaultResult], command: str) -> str:
     wall = sum(r.wall_s for r in rows)
-    return (f"{BEGIN}\nProduced by `{command}` ({time.strftime('%Y-%m-%d')}, "
-            f"{wall:.0f} s wall clock):\n\n{format_table(rows)}\n{END}")
+    return (
+        f"{BEGIN}\nProduced by `{command}` ({time.strftime('%Y-%m-%d')}, "
+        f"{wall:.0f} s wall clock):\n\n{format_table(rows)}\n{END}"
+    )
 
 
 def write_doc(path: Path, block: str) -> None:
@@ -108,16 +105,20 @@ def write_doc(path: Path, block: str) -> None:
     path.write_text(text)
 
 
-def main(out: Path, seed: int = SEED, only: Sequence[str] = (), doc: Path | None = None,
-         pause: str | None = None) -> int:
-    """``circumnav faults``: run, print the table, write ``out/faults.md`` and
-    ``out/faults.json`` (and the table into ``doc``); exit 1 if a scenario failed, 2 for an
-    unknown scenario name or bad ``pause`` (``SHARE,MIN_S,MAX_S``: see
-    :mod:`deploy.faults.pauses`)."""
+def main(
+    out: Path,
+    seed: int = SEED,
+    only: Sequence[str] = (),
+    doc: Path | None = None,
+    pause: str | None = None,
+) -> int:
+    """``circumnav faults``: run, print the table, write ``out/faults.md``, ``out/faults.json``
+    (and the table into ``doc``); exit 1 if a scenario failed, 2 for a bad name or ``pause``."""
     unknown = [x for x in only if x not in SCENARIOS]
     if unknown:
-        print(f"error: --only {unknown[0]}: expected one of {', '.join(SCENARIOS)}",
-              file=sys.stderr)
+        print(
+            f"error: --only {unknown[0]}: expected one of {', '.join(SCENARIOS)}", file=sys.stderr
+        )
         return 2
     if pause is not None:
         try:
@@ -136,8 +137,12 @@ def main(out: Path, seed: int = SEED, only: Sequence[str] = (), doc: Path | None
             os.environ.pop(pauses.ENV, None)
         else:
             os.environ[pauses.ENV] = before
-    command = "circumnav faults" + "".join(f" --only {x}" for x in only) + (
-        f" --seed {seed}" if seed != SEED else "") + (f" --pauses {pause}" if pause else "")
+    command = (
+        "circumnav faults"
+        + "".join(f" --only {x}" for x in only)
+        + (f" --seed {seed}" if seed != SEED else "")
+        + (f" --pauses {pause}" if pause else "")
+    )
     block = table_block(rows, command)
     print()
     print(format_table(rows))
@@ -149,10 +154,9 @@ def main(out: Path, seed: int = SEED, only: Sequence[str] = (), doc: Path | None
 
 
 def _row_json(r: FaultResult) -> dict[str, Any]:
-    return {
-        "fault": r.fault, "run": r.run, "parameters": r.parameters, "outcome": r.outcome,
-        "recovery_s": r.recovery_s if math.isfinite(r.recovery_s) else None,
-        "extra_accesses": r.extra_accesses, "data_lost": r.data_lost, "notes": r.notes,
-        "wall_s": round(r.wall_s, 1), "run_dir": r.run_dir,
-        "checks": [{"name": c.name, "ok": c.ok, "detail": c.detail} for c in r.checks],
-    }
+    out = {k: getattr(r, k) for k in ("fault", "run", "parameters", "outcome", "recovery_s")}
+    out["recovery_s"] = r.recovery_s if math.isfinite(r.recovery_s) else None
+    out.update(extra_accesses=r.extra_accesses, data_lost=r.data_lost, notes=r.notes)
+    out.update(wall_s=round(r.wall_s, 1), run_dir=r.run_dir)
+    out["checks"] = [{"name": c.name, "ok": c.ok, "detail": c.detail} for c in r.checks]
+    return out

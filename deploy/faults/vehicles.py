@@ -28,20 +28,23 @@ from deploy.faults.runner import RunRecord, fault_config, run_fleet
 from deploy.faults.settings import FAULT_T, LOOSE, NOISY, TAIL_S, TOL, N
 from deploy.faults.virtual import run_virtual
 
-# --------------------------------------------------------------------------- radio link
-
-
 RADIO_LOSS = {"links.mavlink.loss_p": "0.3", "links.mavlink.delay_s": "0.1"}
-"""Overrides of the radio_loss scenario."""
-MOCAP_GAPS = [[t, t + 0.4] for t in (4.0, 6.5, 9.0, 11.5)]
-"""The mocap scenario's gaps [s]: every pose captured in them is lost."""
-MOCAP = {"sensors.mocap_noise_std_m": "0.01", "sensors.mocap_dropout_p": "0.3",
-         "links.mocap.partitions": json.dumps(MOCAP_GAPS)}
-"""Overrides of the mocap scenario."""
+MOCAP_GAPS = [[t, t + 0.4] for t in (4.0, 6.5, 9.0, 11.5)]  # [s]: every pose in them is lost
+MOCAP = {  # the overrides of radio_loss and mocap
+    "sensors.mocap_noise_std_m": "0.01",
+    "sensors.mocap_dropout_p": "0.3",
+    "links.mocap.partitions": json.dumps(MOCAP_GAPS),
+}
 
 
 def world_vehicle(rec: RunRecord, i: int, key: str) -> Any:
     return rec.processes.get("world", {}).get("vehicles", {}).get(str(i), {}).get(key)
+
+
+def watchdog_counts(rec: RunRecord) -> dict[int, tuple[Any, ...]]:
+    """(holds, lands) of each vehicle's offboard watchdog."""
+    keys = ("watchdog_holds", "watchdog_lands")
+    return {i: tuple(world_vehicle(rec, i, k) for k in keys) for i in range(1, rec.n + 1)}
 
 
 def radio_loss(seed: int, out: Path, base: RunRecord) -> FaultResult:
@@ -49,26 +52,33 @@ def radio_loss(seed: int, out: Path, base: RunRecord) -> FaultResult:
     (the virtual fleet carries no telemetry back: :mod:`deploy.faults.virtual`)."""
     cfg = fault_config(seed, RADIO_LOSS)
     rec = run_virtual("radio_loss", cfg, out)
-    holds = {i: (world_vehicle(rec, i, "watchdog_holds"), world_vehicle(rec, i, "watchdog_lands"))
-             for i in range(1, rec.n + 1)}
+    holds = watchdog_counts(rec)
     vals = rec.processes.get("radio-radio0", {}).get("values", {})
     sent = sum(vals.get(f"linkmodel.{k}.sent", 0) for k in ("mavlink_out", "mavlink_in"))
     dropped = sum(vals.get(f"linkmodel.{k}.dropped", 0) for k in ("mavlink_out", "mavlink_in"))
     t1 = rec.marks["stop"]
     ang = window_errors(rec.series(), t1 - TAIL_S, t1, rec.n, 0.9)
     checks = [
-        Check("kept_flying", all(la == 0 for _, la in holds.values()),
-              f"vehicle watchdog (holds, lands) per vehicle {holds}: no landing"),
+        Check(
+            "kept_flying",
+            all(la == 0 for _, la in holds.values()),
+            f"vehicle watchdog (holds, lands) per vehicle {holds}: no landing",
+        ),
         Check("drops_counted", dropped > 0, f"MAVLink link model dropped {dropped} of {sent}"),
-        Check("spacing_kept", ang is not None and ang[1] < LOOSE * TWO_PI / rec.n,
-              f"last {TAIL_S:.0f} s p90 |beta-2pi/N| {fmt(ang[1] if ang else None, '.3f')} rad "
-              f"(< {LOOSE:.0%}); p90 |dist-D*| {fmt(ang[0] if ang else None, '.3f')} m"),
+        Check(
+            "spacing_kept",
+            ang is not None and ang[1] < LOOSE * TWO_PI / rec.n,
+            f"last {TAIL_S:.0f} s p90 |beta-2pi/N| {fmt(ang[1] if ang else None, '.3f')} rad "
+            f"(< {LOOSE:.0%}); p90 |dist-D*| {fmt(ang[0] if ang else None, '.3f')} m",
+        ),
     ]
-    notes = [f"dropped {dropped / max(sent, 1):.0%} of {sent} MAVLink frames",
-             f"{sum(h for h, _ in holds.values())} watchdog holds, no landing",
-             f"formed ({LOOSE:.0%}) from t = {fmt(converge_time(rec, LOOSE), '.1f')} s"]
-    return finish("radio_loss", "links.mavlink loss_p=0.3, delay 100 ms", rec, base, checks,
-                  notes, tol=LOOSE)
+    notes = [
+        f"dropped {dropped / max(sent, 1):.0%} of {sent} MAVLink frames",
+        f"{sum(h for h, _ in holds.values())} watchdog holds, no landing",
+        f"formed ({LOOSE:.0%}) from t = {fmt(converge_time(rec, LOOSE), '.1f')} s",
+    ]
+    params = "links.mavlink loss_p=0.3, delay 100 ms"
+    return finish("radio_loss", params, rec, base, checks, notes, tol=LOOSE)
 
 
 @made_again_if_starved
@@ -85,50 +95,72 @@ def radio_cut(seed: int, out: Path, base: RunRecord) -> FaultResult:
         land[i] = first_below(track, t0, alt - 0.05) - t0
         st = [s for s in rec.probe.status if s.agent == i]
         lost[i] = any(not s.link_ok for s in st if t0 <= s.t <= t1 + 0.5)
-        ev = [t for t, a, k, d in rec.observer.events if a == i and t >= t0 and (
-              k == "vehicle_held" or (k == "vehicle" and "mode=OFFBOARD" not in d))]
+        ev = [
+            t
+            for t, a, k, d in rec.observer.events
+            if a == i
+            and t >= t0
+            and (k == "vehicle_held" or (k == "vehicle" and "mode=OFFBOARD" not in d))
+        ]
         knows[i] = ev[0] - t0 if ev else math.nan
         back = [s.t for s in st if s.t > t1 and s.mode == "OFFBOARD" and s.armed]
         again[i] = back[0] - t1 if back else math.nan
         high = [t for t, _, _, z in track if t > t1 + 0.5 and z > alt - 0.05]
         up[i] = high[0] - t1 if high else math.nan
-    counters = {i: (world_vehicle(rec, i, "watchdog_holds"),
-                    world_vehicle(rec, i, "watchdog_lands")) for i in range(1, rec.n + 1)}
+    counters = watchdog_counts(rec)
     rec_s = recovery_time(rec.series(), t0, t1, rec.n, cfg.fleet.d_star, TOL)
 
     def show(d: Mapping[int, float]) -> str:
         return ", ".join(f"{i}: {fmt(v)}" for i, v in d.items())
 
     checks = [
-        Check("hold_after_0.5s", all(0.4 <= v <= 0.75 for v in hold.values()),
-              f"vehicle stops [s after the cut] {show(hold)} (expected 0.5, +<=0.25)"),
-        Check("land_after_2s", all(1.9 <= v <= 2.4 for v in land.values()),
-              f"descent below {alt - 0.05:.2f} m [s after the cut] {show(land)} "
-              "(expected 2.0 + 0.1 for 5 cm at 0.5 m/s)"),
-        Check("watchdog_counted", all((h or 0) >= 1 and (la or 0) >= 1
-                                      for h, la in counters.values()),
-              f"world (holds, lands) per vehicle {counters}"),
-        Check("link_loss_reported", all(lost.values()),
-              f"VehicleStatus link_ok=False seen during the cut: {lost}"),
-        Check("agent_knows", all(math.isfinite(v) for v in knows.values()),
-              f"first 'vehicle_held' or non-OFFBOARD 'vehicle' event [s after the cut] "
-              f"{show(knows)}"),
-        Check("vehicles_back", all(math.isfinite(v) for v in again.values())
-              and all(math.isfinite(v) for v in up.values()),
-              f"OFFBOARD again [s after the link returned] {show(again)}; back at altitude "
-              f"{show(up)}"),
-        Check("formation_back", math.isfinite(rec_s),
-              f"formation back {fmt(rec_s)} s after the link returned"),
+        Check(
+            "hold_after_0.5s",
+            all(0.4 <= v <= 0.75 for v in hold.values()),
+            f"vehicle stops [s after the cut] {show(hold)} (expected 0.5, +<=0.25)",
+        ),
+        Check(
+            "land_after_2s",
+            all(1.9 <= v <= 2.4 for v in land.values()),
+            f"descent below {alt - 0.05:.2f} m [s after the cut] {show(land)} "
+            "(expected 2.0 + 0.1 for 5 cm at 0.5 m/s)",
+        ),
+        Check(
+            "watchdog_counted",
+            all((h or 0) >= 1 and (la or 0) >= 1 for h, la in counters.values()),
+            f"world (holds, lands) per vehicle {counters}",
+        ),
+        Check(
+            "link_loss_reported",
+            all(lost.values()),
+            f"VehicleStatus link_ok=False seen during the cut: {lost}",
+        ),
+        Check(
+            "agent_knows",
+            all(math.isfinite(v) for v in knows.values()),
+            f"first 'vehicle_held' or non-OFFBOARD 'vehicle' event [s after the cut] {show(knows)}",
+        ),
+        Check(
+            "vehicles_back",
+            all(math.isfinite(v) for v in again.values())
+            and all(math.isfinite(v) for v in up.values()),
+            f"OFFBOARD again [s after the link returned] {show(again)}; back at altitude "
+            f"{show(up)}",
+        ),
+        Check(
+            "formation_back",
+            math.isfinite(rec_s),
+            f"formation back {fmt(rec_s)} s after the link returned",
+        ),
     ]
-    notes = [f"stop {fmt(min(hold.values()))}-{fmt(max(hold.values()))} s, descent "
-             f"{fmt(min(land.values()))}-{fmt(max(land.values()))} s after cut",
-             f"agents told {fmt(max(knows.values()))} s after cut",
-             f"OFFBOARD again {fmt(max(again.values()))} s after link return"]
-    return finish("radio_cut", f"links.mavlink partitions [[{t0:.0f}, {t1:.0f}]] (all vehicles)",
-                  rec, base, checks, notes, rec_s)
-
-
-# --------------------------------------------------------------------------- motion capture
+    notes = [
+        f"stop {fmt(min(hold.values()))}-{fmt(max(hold.values()))} s, descent "
+        f"{fmt(min(land.values()))}-{fmt(max(land.values()))} s after cut",
+        f"agents told {fmt(max(knows.values()))} s after cut",
+        f"OFFBOARD again {fmt(max(again.values()))} s after link return",
+    ]
+    params = f"links.mavlink partitions [[{t0:.0f}, {t1:.0f}]] (all vehicles)"
+    return finish("radio_cut", params, rec, base, checks, notes, rec_s)
 
 
 def mocap(seed: int, out: Path, base: RunRecord) -> FaultResult:
@@ -138,9 +170,15 @@ def mocap(seed: int, out: Path, base: RunRecord) -> FaultResult:
     rec = run_virtual("mocap", cfg, out)
     t_end = rec.marks["stop"]
 
+    tx, ty = rec.target
+
     def x_err(t0: float, t1: float) -> float:
-        return max((math.hypot(m.x_hat - cfg.target.x, m.y_hat - cfg.target.y)
-                    for m, _ in rec.probe.telemetry if t0 <= m.t <= t1), default=math.nan)
+        errs = [
+            math.hypot(m.x_hat - tx, m.y_hat - ty)
+            for m, _ in rec.probe.telemetry
+            if t0 <= m.t <= t1
+        ]
+        return max(errs, default=math.nan)
 
     run_err, tail_err = x_err(3.0, t_end), x_err(t_end - TAIL_S, t_end)
     betas = [m.beta_hat for m, _ in rec.probe.telemetry if m.t >= 3.0]
@@ -149,26 +187,29 @@ def mocap(seed: int, out: Path, base: RunRecord) -> FaultResult:
     main = rec.processes.get("world", {}).get("main", {})
     dropped, cut = main.get("mocap.dropped", 0), main.get("link.mocap.dropped_partition", 0)
     checks = [
-        Check("estimates_bounded", run_err < 0.15 and tail_err < TOL * cfg.fleet.d_star
-              and in_range,
-              f"max |x_hat - x| from t = 3 s {run_err:.3f} m (< 0.15: a 0.4 s gap is "
-              "dead-reckoned along the commands sent), in the last "
-              f"{TAIL_S:.0f} s {tail_err:.3f} m (< {TOL * cfg.fleet.d_star:.2f}, the formation's"
-              f" distance tolerance); beta_hat in [-2pi/N, 2pi): {in_range}"),
-        Check("gaps_seen", dropped > 0 and cut > 0,
-              f"world dropped {dropped} frames at random and {cut} in the gaps"),
+        Check(
+            "estimates_bounded",
+            run_err < 0.15 and tail_err < TOL * cfg.fleet.d_star and in_range,
+            f"max |x_hat - x| from t = 3 s {run_err:.3f} m (< 0.15: a 0.4 s gap is "
+            "dead-reckoned along the commands sent), in the last "
+            f"{TAIL_S:.0f} s {tail_err:.3f} m (< {TOL * cfg.fleet.d_star:.2f}, the formation's"
+            f" distance tolerance); beta_hat in [-2pi/N, 2pi): {in_range}",
+        ),
+        Check(
+            "gaps_seen",
+            dropped > 0 and cut > 0,
+            f"world dropped {dropped} frames at random and {cut} in the gaps",
+        ),
     ]
-    rec_s = recovery_time(rec.series(), gaps[0][0], gaps[-1][1], rec.n, cfg.fleet.d_star,
-                          NOISY)
-    notes = [f"x_hat off by up to {run_err:.2f} m in the gaps, {tail_err:.3f} m at the end",
-             f"formed (10 %) from t = {fmt(converge_time(rec), '.1f')} s",
-             f"({NOISY:.0%}) from t = {fmt(converge_time(rec, NOISY), '.1f')} s"]
-    return finish("mocap", "sensors.mocap_noise_std_m=0.01, mocap_dropout_p=0.3, "
-                  "links.mocap gaps 0.4 s at t=4, 6.5, 9, 11.5 s", rec, base, checks, notes,
-                  rec_s, tol=NOISY)
-
-
-# --------------------------------------------------------------------------- clocks
+    rec_s = recovery_time(rec.series(), gaps[0][0], gaps[-1][1], rec.n, cfg.fleet.d_star, NOISY)
+    notes = [
+        f"x_hat off by up to {run_err:.2f} m in the gaps, {tail_err:.3f} m at the end",
+        f"formed (10 %) from t = {fmt(converge_time(rec), '.1f')} s",
+        f"({NOISY:.0%}) from t = {fmt(converge_time(rec, NOISY), '.1f')} s",
+    ]
+    params = "sensors.mocap_noise_std_m=0.01, mocap_dropout_p=0.3, "
+    params += "links.mocap gaps 0.4 s at t=4, 6.5, 9, 11.5 s"
+    return finish("mocap", params, rec, base, checks, notes, rec_s, tol=NOISY)
 
 
 OFFSETS: dict[int, float] = {2: 0.06, 4: -0.04}
@@ -178,14 +219,10 @@ class Angles:
     """Interpolated true angles θ_i(t) [rad, unwrapped] about the target from the poses."""
 
     def __init__(self, rec: RunRecord) -> None:
-        self.n = rec.n
-        self.ts: dict[int, np.ndarray] = {}
-        self.th: dict[int, np.ndarray] = {}
-        tx, ty = rec.target
-        for i, ps in rec.observer.poses.items():
-            arr = np.array(ps)
-            self.ts[i] = arr[:, 0]
-            self.th[i] = np.unwrap(np.arctan2(arr[:, 2] - ty, arr[:, 1] - tx))
+        self.n, (tx, ty) = rec.n, rec.target
+        tracks = {i: np.array(ps) for i, ps in rec.observer.poses.items()}
+        self.ts = {i: a[:, 0] for i, a in tracks.items()}
+        self.th = {i: np.unwrap(np.arctan2(a[:, 2] - ty, a[:, 1] - tx)) for i, a in tracks.items()}
 
     def beta(self, i: int, t: float) -> float:
         """β_i(t): the counterclockwise angle from agent i to agent i + 1, in [0, 2π)."""
@@ -213,19 +250,21 @@ def beta_bias(rec: RunRecord, t0: float) -> tuple[dict[int, float], dict[int, fl
 
 def offsets_of(rec: RunRecord) -> dict[int, float]:
     """Each agent's clock offset estimated from its telemetry stamps vs their arrival here."""
-    return {i: estimate_offset([(m.t, arr) for m, arr in rec.probe.telemetry if m.agent == i])
-            for i in range(1, rec.n + 1)}
+    return {
+        i: estimate_offset([(m.t, arr) for m, arr in rec.probe.telemetry if m.agent == i])
+        for i in range(1, rec.n + 1)
+    }
 
 
 def clock_offset(seed: int, out: Path, base: RunRecord) -> FaultResult:
-    """Agents' clocks skewed by tens of ms (``--clock-offset``): the bias of β̂ and of the
-    formation with ``clock.sync`` off, then the mitigation: the same skew with the agents
-    synchronising to the world's clock before t = 0 (agent/clock_sync.py)."""
+    """Agents' clocks skewed by tens of ms: the bias of β̂ and of the formation with
+    ``clock.sync`` off, then the same skew with the agents synchronised before t = 0."""
     start = time.monotonic()
     n = N
     delta = {i: OFFSETS.get(i, 0.0) for i in range(1, n + 1)}
-    rec = run_virtual("clock_offset", fault_config(seed, {"clock.sync": "false"}), out,
-                      offsets=OFFSETS)
+    rec = run_virtual(
+        "clock_offset", fault_config(seed, {"clock.sync": "false"}), out, offsets=OFFSETS
+    )
     t_from = rec.marks["stop"] - 2 * TAIL_S
     est, true, omega = beta_bias(rec, t_from)
     b_est, b_true, _ = beta_bias(base, t_from)
@@ -237,6 +276,7 @@ def clock_offset(seed: int, out: Path, base: RunRecord) -> FaultResult:
     residual = {i: delta[i] + theta[i] for i in range(1, n + 1)}  # what sync left over
     rec2.offsets = {i: r for i, r in residual.items() if math.isfinite(r)}
     est2, true2, _ = beta_bias(rec2, t_from)
+
     def worst(d: Mapping[int, float]) -> float:
         return max(abs(v) for v in d.values())
 
@@ -247,38 +287,54 @@ def clock_offset(seed: int, out: Path, base: RunRecord) -> FaultResult:
         return ", ".join(f"{i}: {v:{spec}}" for i, v in d.items())
 
     checks = [
-        Check("beta_hat_bias", worst(est) > worst(b_est) + 0.05,
-              f"mean beta_hat - beta [rad] per agent {show(est)}; baseline {show(b_est)}; "
-              f"naive omega*(d_i - d_j) {show(pred)} (omega {omega:.3f})"),
-        Check("formation_bias", worst(true) > worst(b_true) + 0.05,
-              f"mean beta - 2pi/N [rad] {show(true)}; baseline {show(b_true)}; skewed run "
-              + formation_check(rec, TOL).detail),
-        Check("offsets_estimated",
-              all(c.get("synced") for c in clocks.values())
-              and all(abs(r) < 0.002 for r in residual.values()),
-              f"agents' own offsets to the world's clock [s] {show(theta, '+.4f')} (true skew "
-              f"{show(delta, '+.3f')}; left over {show(residual, '+.4f')}, < 2 ms); the "
-              f"launcher saw {show(seen, '+.4f')} in the unsynchronised run"),
+        Check(
+            "beta_hat_bias",
+            worst(est) > worst(b_est) + 0.05,
+            f"mean beta_hat - beta [rad] per agent {show(est)}; baseline {show(b_est)}; "
+            f"naive omega*(d_i - d_j) {show(pred)} (omega {omega:.3f})",
+        ),
+        Check(
+            "formation_bias",
+            worst(true) > worst(b_true) + 0.05,
+            f"mean beta - 2pi/N [rad] {show(true)}; baseline {show(b_true)}; skewed run "
+            + formation_check(rec, TOL).detail,
+        ),
+        Check(
+            "offsets_estimated",
+            all(c.get("synced") for c in clocks.values())
+            and all(abs(r) < 0.002 for r in residual.values()),
+            f"agents' own offsets to the world's clock [s] {show(theta, '+.4f')} (true skew "
+            f"{show(delta, '+.3f')}; left over {show(residual, '+.4f')}, < 2 ms); the "
+            f"launcher saw {show(seen, '+.4f')} in the unsynchronised run",
+        ),
         # the skew's share of the bias is what lies above the unskewed baseline's
-        Check("mitigated", excess(est2, b_est) <= 0.25 * excess(est, b_est)
-              and excess(true2, b_true) <= 0.25 * excess(true, b_true)
-              and worst(est2) <= worst(b_est) + 0.05,
-              f"synchronised (the bias above the baseline's at least 4x smaller, and within "
-              f"0.05 rad of the baseline): beta_hat - beta {show(est2)}, beta - 2pi/N "
-              f"{show(true2)}; above the baseline: beta_hat {excess(est2, b_est):.3f} rad "
-              f"(unsynchronised {excess(est, b_est):.3f}), beta {excess(true2, b_true):.3f} rad "
-              f"(unsynchronised {excess(true, b_true):.3f})"),
+        Check(
+            "mitigated",
+            excess(est2, b_est) <= 0.25 * excess(est, b_est)
+            and excess(true2, b_true) <= 0.25 * excess(true, b_true)
+            and worst(est2) <= worst(b_est) + 0.05,
+            f"synchronised (the bias above the baseline's at least 4x smaller, and within "
+            f"0.05 rad of the baseline): beta_hat - beta {show(est2)}, beta - 2pi/N "
+            f"{show(true2)}; above the baseline: beta_hat {excess(est2, b_est):.3f} rad "
+            f"(unsynchronised {excess(est, b_est):.3f}), beta {excess(true2, b_true):.3f} rad "
+            f"(unsynchronised {excess(true, b_true):.3f})",
+        ),
     ]
     data2, lost2 = data_check(rec2)
     proc2 = process_check(rec2)
-    checks += [Check("data_synced_run", data2.ok, data2.detail),
-               Check("processes_synced_run", proc2.ok, proc2.detail)]
-    notes = [f"beta_hat bias up to {worst(est):.3f} rad unsynchronised (baseline "
-             f"{worst(b_est):.3f}; naive omega*delta {worst(pred):.3f})",
-             f"agents synchronised within {worst(residual) * 1e3:.2f} ms",
-             f"then: {worst(est2):.3f} rad"]
-    res = finish("clock_offset", "--clock-offset agent 2 +60 ms, agent 4 -40 ms; clock.sync "
-                 "off, then on", rec, base, checks, notes,
-                 wall_s=time.monotonic() - start,
-                 mission=formation_check(rec2, TOL, "formation_synced_run"), also=[rec2])
+    checks += [
+        Check("data_synced_run", data2.ok, data2.detail),
+        Check("processes_synced_run", proc2.ok, proc2.detail),
+    ]
+    notes = [
+        f"beta_hat bias up to {worst(est):.3f} rad unsynchronised (baseline "
+        f"{worst(b_est):.3f}; naive omega*delta {worst(pred):.3f})",
+        f"agents synchronised within {worst(residual) * 1e3:.2f} ms",
+        f"then: {worst(est2):.3f} rad",
+    ]
+    params = "--clock-offset agent 2 +60 ms, agent 4 -40 ms; clock.sync off, then on"
+    wall, mission = time.monotonic() - start, formation_check(rec2, TOL, "formation_synced_run")
+    res = finish(
+        "clock_offset", params, rec, base, checks, notes, wall_s=wall, mission=mission, also=[rec2]
+    )
     return replace(res, data_lost=res.data_lost + lost2)

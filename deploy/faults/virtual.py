@@ -1,28 +1,13 @@
 """A virtual-clock fleet: the fault scenarios that need only link models, flown in one process.
 
-What runs is the real software of every part but the transport: N :class:`agent.shell.AgentShell`
-built from the :class:`DeployConfig` as the agent process builds them, Table I
-(:class:`cloud.table.RowTable`), the vehicles (:mod:`world.vehicle`, stepped at
-``rates.world_hz``) behind their offboard watchdog (:mod:`world.offboard`), the mocap model
-(:mod:`world.mocap`, at ``rates.mocap_hz``), the bearing sensor (:mod:`world.bearing_sensor`),
-the radio's command watchdog (:mod:`radio.watchdog`, keep-alive at the radio's
-``setpoint_rate_hz``), and one seeded link model (:mod:`deploy.base.linkmodel`) per link and
-instance, seeded as the processes seed them: ``links.cloud`` inside each shell (both legs),
-``links.mocap`` and ``links.bearing`` on the world's side, ``links.command`` and
-``links.mavlink`` on the radio's.  Each agent reads its own clock, ``offsets[i]`` [s] ahead of
-the world's; with ``clock.sync`` it first estimates that offset from round trips to the world's
-clock (:func:`agent.clock_sync.estimate`) as the process does before t = 0.
-
-Time is virtual: every delivery, tick and wake-up is an event on a heap keyed by
-``(time, sequence)``, so ties resolve in the order they were scheduled and a run is a function
-of ``(config, seed)``.  Every hop between two processes costs :data:`HOP_S` on top of its link
-model (Zenoh on loopback).  The result is the same :class:`deploy.faults.runner.RunRecord` a
-process run leaves: the observer's poses and events (:class:`deploy.launch.observer.Observer`),
-what a probe session would have recorded (:class:`Seen`), every process's metrics in the shape
-the processes write them, and the final rows; ``extras["virtual"]`` is True.
-
-Not modelled: the radio's vehicle status stream and MAVLink telemetry (the radio -> vehicle leg
-of ``links.mavlink`` only), process start-up, scheduling and CPU contention.
+The real software of every part but the transport: the agents' shells (built by
+:func:`agent.process.new_shell`), Table I, the vehicles behind their offboard watchdog, the
+mocap model, the bearing sensor, the radio's command watchdog, and one seeded link model per
+link and instance, seeded as the processes seed them.  Every delivery, tick and wake-up is an
+event on a heap keyed by ``(time, sequence)``, so a run is a function of ``(config, seed)``;
+each hop between processes costs :data:`HOP_S`.  The result is the
+:class:`deploy.faults.runner.RunRecord` a process run leaves, with ``extras["virtual"]`` True.
+Not modelled: the radio's status stream and MAVLink telemetry, start-up and CPU contention.
 """
 
 from __future__ import annotations
@@ -40,30 +25,20 @@ import numpy as np
 
 from agent.clock_sync import ClockSample, estimate
 from agent.core.row import CloudRow
-from agent.shell import AgentShell
+from agent.process import new_shell
 from cloud.table import Reject, RowTable
 from deploy.base import wire
 from deploy.base.config import DeployConfig
 from deploy.base.linkmodel import LinkCounters, LinkModel
-from deploy.base.session import control_params, initial_positions
-from deploy.faults.analysis import AccessInfo, parse_access
-from deploy.faults.runner import RunRecord, write_csv
+from deploy.base.session import initial_positions
+from deploy.faults.runner import RunRecord, Seen, write_csv
 from deploy.faults.settings import MISSION_S
 from deploy.launch.observer import Observer
 from radio.watchdog import Action, CommandWatchdog, Stream
-from world import offboard
+from world import offboard, vehicle
 from world.bearing_sensor import bearing_rng, measure
 from world.mocap import MocapParams, capture, mocap_rng
-from world.vehicle import (
-    IdleSetpoint,
-    Setpoint,
-    VehicleParams,
-    VehicleState,
-    VelocitySetpoint,
-    hold_here,
-    land_here,
-    step,
-)
+from world.parts import vehicle_params
 
 HOP_S = 0.0005
 """One hop between two processes [s] (a Zenoh put on loopback), added to every link model."""
@@ -93,56 +68,9 @@ class EventHeap:
         self.now = t_end
 
 
-@dataclass(slots=True)
-class Seen:
-    """What a probe session records in a process run (:class:`deploy.faults.runner.Probe`),
-    here fed directly: arrivals are world time [s]."""
-
-    accesses: dict[int, list[AccessInfo]] = field(default_factory=dict)
-    status: list[wire.VehicleStatus] = field(default_factory=list)
-    telemetry: list[tuple[wire.AgentTelemetry, float]] = field(default_factory=list)
-    measurements: list[tuple[float, int, str]] = field(default_factory=list)
-    poses: dict[int, list[tuple[float, float, float, float]]] = field(default_factory=dict)
-    taken: dict[int, list[float]] = field(default_factory=dict)  # pose stamps each agent got
-
-
 def links(cfg: DeployConfig, name: str, *stream: int) -> LinkModel:
     """One instance of link ``name``, seeded as the process that owns it seeds it."""
     return LinkModel(getattr(cfg.links, name).model(), cfg.links.rng(name, *stream))
-
-
-def cloud_links(cfg: DeployConfig, i: int) -> tuple[LinkModel, LinkModel] | None:
-    """Agent ``i``'s cloud link (request leg, reply leg), None when it is perfect."""
-    if cfg.links.cloud.model().is_perfect:
-        return None
-    return links(cfg, "cloud", i, 0), links(cfg, "cloud", i, 1)
-
-
-def command_lead(cfg: DeployConfig) -> float:
-    """The agent's command lead [s]: the vehicle's velocity lag plus the fixed delays a command
-    crosses (agent -> radio -> vehicle), as the agent process computes it."""
-    lag = cfg.vehicles.tau_v_s if cfg.vehicles.model == "second_order" else 0.0
-    return lag + cfg.links.command.delay_s + cfg.links.mavlink.delay_s
-
-
-def make_shell(cfg: DeployConfig, i: int, transport: Any) -> AgentShell:
-    """Agent ``i``'s shell with the settings the agent process gives it."""
-    return AgentShell(
-        i, control_params(cfg), transport,
-        request_timeout=cfg.cloud.request_timeout_s,
-        control_period=1.0 / cfg.rates.control_hz,
-        command_hold=cfg.rates.agent_pose_period,
-        telemetry_period=1.0 / cfg.rates.telemetry_hz,
-        altitude=cfg.vehicles.altitude_m,
-        velocity_lead=command_lead(cfg),
-        start_time=0.0,
-        cloud_link=cloud_links(cfg, i),
-        request_copies=cfg.cloud.request_copies,
-        loss_memory=cfg.cloud.loss_memory_s,
-    )
-
-
-# =========================================================================== the parts
 
 
 class Agent:
@@ -151,7 +79,7 @@ class Agent:
 
     def __init__(self, fleet: VirtualFleet, i: int, offset: float) -> None:
         self.fleet, self.i, self.offset = fleet, i, offset
-        self.shell = make_shell(fleet.cfg, i, Transport(fleet, i))
+        self.shell = new_shell(fleet.cfg, i, Transport(fleet, i))
         self.wake_at = math.inf
         self.clock: dict[str, Any] = {"synced": False, "offset_s": 0.0}
 
@@ -160,13 +88,13 @@ class Agent:
 
     def sync(self, samples: int, max_rtt: float, t0: float) -> None:
         """Round trips to the world's clock before the mission; the offset of the fastest."""
-        trips = [ClockSample(self.local(t0 + k * 0.01), t0 + k * 0.01 + HOP_S,
-                             self.local(t0 + k * 0.01 + 2 * HOP_S)) for k in range(samples)]
+        sent = [t0 + k * 0.01 for k in range(samples)]
+        trips = [ClockSample(self.local(t), t + HOP_S, self.local(t + 2 * HOP_S)) for t in sent]
         est = estimate(trips, max_rtt)
         if est is not None:
             self.offset += est.offset
-            self.clock = {"synced": True, "offset_s": est.offset,
-                          "error_bound_s": est.error_bound, "samples": est.samples}
+            self.clock = {"synced": True, "offset_s": est.offset}
+            self.clock.update(error_bound_s=est.error_bound, samples=est.samples)
 
     def pose(self, pose: wire.Pose) -> None:
         now = self.local(self.fleet.heap.now)
@@ -251,11 +179,11 @@ class Craft:
     """One emulated vehicle: its state, its offboard watchdog and the setpoint it follows."""
 
     agent: int
-    state: VehicleState
+    state: vehicle.VehicleState
     offboard: offboard.OffboardState
-    latched: Setpoint = field(default_factory=IdleSetpoint)
+    latched: vehicle.Setpoint = field(default_factory=vehicle.IdleSetpoint)
 
-    def setpoint(self) -> Setpoint:
+    def setpoint(self) -> vehicle.Setpoint:
         phase = self.offboard.phase
         if phase is offboard.Phase.OFFBOARD and self.offboard.last_setpoint is not None:
             return self.offboard.last_setpoint
@@ -269,7 +197,7 @@ class Craft:
         self.offboard, _ = offboard.handle(self.offboard, offboard.Tick(t))
         if self.offboard.phase is not before:
             held = self.offboard.phase is offboard.Phase.HOLD
-            self.latched = hold_here(self.state) if held else land_here(self.state)
+            self.latched = vehicle.hold_here(self.state) if held else vehicle.land_here(self.state)
 
 
 class World:
@@ -281,24 +209,29 @@ class World:
         self.fleet = fleet
         self.dt = 1.0 / cfg.rates.world_hz
         self.every = max(1, round(cfg.rates.world_hz / cfg.rates.mocap_hz))
-        v = cfg.vehicles
-        self.params = VehicleParams(model=v.model, tau_v=v.tau_v_s, a_max=v.a_max, v_max=v.v_max)
+        self.params = vehicle_params(cfg)
         s = cfg.sensors
         self.mocap = MocapParams(s.mocap_noise_std_m, s.mocap_dropout_p, s.mocap_latency_s)
         self.mocap_rng = mocap_rng(cfg.initial.seed)
         self.target = (cfg.target.x, cfg.target.y)
         ready = offboard.OffboardState(
-            offboard.Phase.OFFBOARD, offboard.FlightMode.OFFBOARD,
-            last_setpoint=VelocitySetpoint((0.0, 0.0, 0.0)), last_setpoint_t=START_S)
-        self.crafts = {i: Craft(i, VehicleState((x, y, v.altitude_m)), ready)
-                       for i, (x, y) in enumerate(initial_positions(cfg), start=1)}
+            offboard.Phase.OFFBOARD,
+            offboard.FlightMode.OFFBOARD,
+            last_setpoint=vehicle.VelocitySetpoint((0.0, 0.0, 0.0)),
+            last_setpoint_t=START_S,
+        )
+        self.crafts = {
+            i: Craft(i, vehicle.VehicleState((x, y, cfg.vehicles.altitude_m)), ready)
+            for i, (x, y) in enumerate(initial_positions(cfg), start=1)
+        }
         self.mocap_links = {i: links(cfg, "mocap", i) for i in self.crafts}
         self.bearing_links = {i: links(cfg, "bearing", i) for i in self.crafts}
         self.bearing_rngs = {i: bearing_rng(cfg.initial.seed, i) for i in self.crafts}
         self.k = 0
         self.frame = 0
-        self.counts = {"mocap.frames": 0, "mocap.dropped": 0, "bearing.replies": 0,
-                       "bearing.lost": 0}
+        self.counts = dict.fromkeys(
+            ("mocap.frames", "mocap.dropped", "bearing.replies", "bearing.lost"), 0
+        )
 
     def tick(self) -> None:
         heap = self.fleet.heap
@@ -309,7 +242,7 @@ class World:
         if self.k % self.every == 0:
             self._capture(t)
         for c in self.crafts.values():
-            c.state = step(c.state, c.setpoint(), self.dt, self.params)
+            c.state = vehicle.step(c.state, c.setpoint(), self.dt, self.params)
         self.k += 1
         heap.at(START_S + self.k * self.dt, self.tick)
 
@@ -330,15 +263,16 @@ class World:
 
     def setpoint(self, i: int, v: tuple[float, float, float]) -> None:
         c = self.crafts[i]
-        event = offboard.SetpointReceived(self.fleet.heap.now, VelocitySetpoint(v))
+        event = offboard.SetpointReceived(self.fleet.heap.now, vehicle.VelocitySetpoint(v))
         c.offboard, _ = offboard.handle(c.offboard, event)
 
     def bearing(self, i: int, req_id: int) -> None:
         """A bearing query: measured now from the vehicle's true position (eq. (6))."""
         t = self.fleet.heap.now
         x, y, _ = self.crafts[i].state.position
-        phi = measure(self.target, (x, y), self.fleet.cfg.sensors.bearing_noise_std_rad,
-                      self.bearing_rngs[i])
+        phi = measure(
+            self.target, (x, y), self.fleet.cfg.sensors.bearing_noise_std_rad, self.bearing_rngs[i]
+        )
         msg = wire.Bearing(i, t, phi[0], phi[1])
         times = self.bearing_links[i].transmit(t)
         self.counts["bearing.replies" if times else "bearing.lost"] += 1
@@ -388,9 +322,6 @@ class Radio:
             self.fleet.heap.at(d + HOP_S, self.fleet.world.setpoint, i, v)
 
 
-# =========================================================================== the fleet
-
-
 def _dropped(c: LinkCounters) -> int:
     return c.dropped_loss + c.dropped_burst + c.dropped_partition
 
@@ -406,8 +337,7 @@ class VirtualFleet:
         self.cloud = Cloud(self)
         self.world = World(self)
         self.radio = Radio(self)
-        self.agents = {i: Agent(self, i, (offsets or {}).get(i, 0.0))
-                       for i in range(1, self.n + 1)}
+        self.agents = {i: Agent(self, i, (offsets or {}).get(i, 0.0)) for i in range(1, self.n + 1)}
         for a in self.agents.values():
             if cfg.clock.sync:
                 a.sync(cfg.clock.samples, cfg.clock.max_rtt_s, START_S - 1.0)
@@ -420,10 +350,7 @@ class VirtualFleet:
 
     def on_event(self, e: wire.AgentEvent) -> None:
         self.observer.on_event(e)
-        if e.kind == "access" and (info := parse_access(e.t, e.detail)) is not None:
-            self.seen.accesses.setdefault(e.agent, []).append(info)
-        elif e.kind == "measurement":
-            self.seen.measurements.append((e.t, e.agent, e.detail))
+        self.seen.on_event(e)
 
     def on_telemetry(self, msg: wire.AgentTelemetry) -> None:
         self.seen.telemetry.append((msg, self.heap.now))
@@ -433,9 +360,10 @@ class VirtualFleet:
 
     def metrics(self) -> dict[str, Any]:
         """Every process's metrics, in the shape the processes write them."""
-        out: dict[str, Any] = {}
-        for i, a in self.agents.items():
-            out[f"agent-{i}"] = {**a.shell.metrics(), "clock": dict(a.clock)}
+        out: dict[str, Any] = {
+            f"agent-{i}": {**a.shell.metrics(), "clock": dict(a.clock)}
+            for i, a in self.agents.items()
+        }
         w = self.world
         main: dict[str, Any] = dict(w.counts)
         for name, models in (("mocap", w.mocap_links), ("bearing", w.bearing_links)):
@@ -443,15 +371,15 @@ class VirtualFleet:
             main[f"link.{name}.sent"] = sum(c.sent for c in cs)
             main[f"link.{name}.dropped_partition"] = sum(c.dropped_partition for c in cs)
             main[f"link.{name}.dropped"] = sum(_dropped(c) for c in cs)
-        vehicles = {str(i): {"watchdog_holds": c.offboard.counters.watchdog_holds,
-                             "watchdog_lands": c.offboard.counters.watchdog_lands,
-                             "setpoints": c.offboard.counters.setpoints}
-                    for i, c in w.crafts.items()}
+        keys = ("watchdog_holds", "watchdog_lands", "setpoints")
+        vehicles = {
+            str(i): {k: getattr(c.offboard.counters, k) for k in keys} for i, c in w.crafts.items()
+        }
         out["world"] = {"main": main, "vehicles": vehicles}
+        legs = {"mavlink_out": self.radio.mavlink_links, "command": self.radio.command_links}
         for radio in self.cfg.radios:
             values: dict[str, Any] = {}
-            for leg, models in (("mavlink_out", self.radio.mavlink_links),
-                                ("command", self.radio.command_links)):
+            for leg, models in legs.items():
                 cs = [models[i].counters for i in radio.agents]
                 values[f"linkmodel.{leg}.sent"] = sum(c.sent for c in cs)
                 values[f"linkmodel.{leg}.dropped"] = sum(_dropped(c) for c in cs)
@@ -468,10 +396,8 @@ def run_virtual(
     offsets: Mapping[int, float] | None = None,
 ) -> RunRecord:
     """Fly ``cfg`` on the virtual clock to mission time ``mission_s`` [s]; ``offsets``: each
-    agent's clock ahead of the world's [s] (as ``--clock-offset``).  The record is the one a
-    process run leaves (:func:`deploy.faults.runner.run_fleet`), its files in ``out/name``;
-    its ``offsets`` are the agents' clocks against the world's as they flew (what
-    synchronisation left of ``offsets``)."""
+    agent's clock ahead of the world's [s] (``--clock-offset``).  The record's ``offsets`` are
+    what synchronisation left of them."""
     start, cpu = time.monotonic(), time.process_time()
     fleet = VirtualFleet(cfg, offsets)
     fleet.run(mission_s)
@@ -479,9 +405,8 @@ def run_virtual(
     run_dir.mkdir(parents=True, exist_ok=True)
     # each agent's clock against the world's as it ran (after its synchronisation, if any)
     offs = {i: a.offset for i, a in fleet.agents.items() if a.offset != 0.0}
-    rec = RunRecord(name, cfg, run_dir, fleet.observer, fleet.seen, offs,  # type: ignore[arg-type]
-                    marks={"stop": mission_s}, processes=fleet.metrics(),
-                    rows=fleet.cloud.table.rows())
+    rec = RunRecord(name, cfg, run_dir, fleet.observer, fleet.seen, offs, {"stop": mission_s})
+    rec.processes, rec.rows = fleet.metrics(), fleet.cloud.table.rows()
     rec.extras.update(virtual=True, stall=None, fleet=fleet)
     for i in range(1, fleet.n + 1):
         rec.ends[i] = [(mission_s + offs.get(i, 0.0), math.inf)]

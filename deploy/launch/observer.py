@@ -1,8 +1,7 @@
 """What a run looked like from outside: poses and agent events in, mission metrics out.
 
-Pure (no Zenoh): the launcher feeds it decoded messages; tests feed it directly.  Angles and
-distances are computed from the motion-capture poses, i.e. the world's truth plus whatever
-noise the mocap adds, against the configured target.
+Pure (no Zenoh).  Angles and distances come from the mocap poses (truth plus the mocap's noise)
+against the configured target.
 """
 
 from __future__ import annotations
@@ -32,8 +31,8 @@ class Observer:
     _last_pose_seq: dict[int, int] = field(default_factory=dict)
 
     def on_pose(self, p: wire.Pose) -> None:
-        """Keep one pose per agent every ``sample_period`` (enough for metrics and plots); a
-        pose whose ``seq`` is not newer than the last one kept is old (a replay) and dropped."""
+        """Keep one pose per agent every ``sample_period`` [s]; one whose ``seq`` is not newer
+        than the last kept (a replay) is dropped."""
         last = self._last_pose_t.get(p.agent, -math.inf)
         if p.seq <= self._last_pose_seq.get(p.agent, -1) or p.t - last < 0.999 * self.sample_period:
             return
@@ -53,11 +52,8 @@ class Observer:
 
     # ------------------------------------------------------------------ derived
     def _at(self, agent: int, t: float) -> tuple[float, float] | None:
-        """The agent's position at t, interpolated between the two kept poses around t (held
-        at the first or last one outside them).  The kept poses of different agents need not
-        share instants (one per ``sample_period``, counted from each agent's own first pose or
-        from its last gap), and at 1.8 rad/s a 25 ms offset is 0.044 rad, 3.5 % of 2π/5:
-        comparing the nearest poses instead made angle errors out of sampling phase."""
+        """The agent's position at t, interpolated between the kept poses around t (held
+        outside them): agents' kept poses need not share instants."""
         ps = self.poses.get(agent)
         if not ps:
             return None
@@ -71,8 +67,7 @@ class Observer:
         return x0 + w * (x1 - x0), y0 + w * (y1 - y0)
 
     def common_time(self) -> float | None:
-        """The latest time every vehicle has a pose for (None until all have one): the live
-        snapshot is taken there, where no vehicle's position has to be extrapolated."""
+        """The latest time every vehicle has a pose for (None until all have one)."""
         if len(self._last_pose_t) < self.n:
             return None
         return min(self._last_pose_t.values())
@@ -97,8 +92,7 @@ class Observer:
             return []
         t0 = max(ps[0][0] for ps in self.poses.values())
         t1 = min(ps[-1][0] for ps in self.poses.values())
-        out = []
-        k = 0
+        out, k = [], 0
         while (t := t0 + k * self.sample_period) <= t1:
             s = self.snapshot(t)
             if s is not None:
@@ -111,10 +105,9 @@ class Observer:
         ser = self.series()
         t_dist = t_angle = math.nan
         for t, dist, beta in ser:
-            m = round(sum(beta) / TWO_PI) or 1
-            target = TWO_PI * m / self.n
+            m, errors = angle_errors(beta)
             ok_d = max(abs(d) for d in dist) <= tol * self.d_star
-            ok_a = max(abs(b - target) for b in beta) <= tol * target
+            ok_a = max(abs(e) for e in errors) <= tol * TWO_PI * m / self.n
             t_dist = (t if math.isnan(t_dist) else t_dist) if ok_d else math.nan
             t_angle = (t if math.isnan(t_angle) else t_angle) if ok_a else math.nan
         return {"t_distance_s": t_dist, "t_angles_s": t_angle}
@@ -127,19 +120,11 @@ class Observer:
         }
 
     def ring_order(self) -> dict[str, Any]:
-        """What became of the ring's order (docs/REPRODUCTION.md, "Off the circle the ring can
-        wind"):
-        the winding number m (Σβ_i = 2πm) at the first and the last sample, and the closest two
-        vehicles over the run and at its end: ``{"winding_initial", "winding_final",
-        "closest_m", "closest_pair", "closest_t_s", "closest_final_m"}`` (None without poses).
-
-        An agent that passes its neighbour raises m by one; consensus then drives the angles to
-        2πm/N, which :meth:`convergence` and :meth:`final_errors` measure against, so a wound
-        ring still "converges" there -- with two vehicles on one point when gcd(m, N) > 1."""
-        out: dict[str, Any] = dict.fromkeys(
-            ("winding_initial", "winding_final", "closest_m", "closest_pair", "closest_t_s",
-             "closest_final_m")
-        )
+        """The winding number m (Σβ_i = 2πm) at the first and last sample and the closest two
+        vehicles over the run and at its end (None without poses).  A wound ring converges to
+        2πm/N, against which :meth:`convergence` measures."""
+        keys = "winding_initial winding_final closest_m closest_pair closest_t_s closest_final_m"
+        out: dict[str, Any] = dict.fromkeys(keys.split())
         ser = self.series()
         if not ser:
             return out
@@ -157,8 +142,11 @@ class Observer:
 
     def final_errors(self) -> dict[str, list[float]]:
         ser = self.series()
-        if not ser:
-            return {"distance_m": [], "angle_rad": []}
-        _, dist, beta = ser[-1]
-        m = round(sum(beta) / TWO_PI) or 1
-        return {"distance_m": dist, "angle_rad": [b - TWO_PI * m / self.n for b in beta]}
+        dist, beta = ser[-1][1:] if ser else ([], [])
+        return {"distance_m": dist, "angle_rad": angle_errors(beta)[1] if beta else []}
+
+
+def angle_errors(beta: list[float]) -> tuple[int, list[float]]:
+    """The ring's winding m (Σβ_i = 2πm, at least 1) and each β_i − 2πm/N [rad]."""
+    m = round(sum(beta) / TWO_PI) or 1
+    return m, [b - TWO_PI * m / len(beta) for b in beta]

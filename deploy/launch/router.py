@@ -1,26 +1,21 @@
-"""``python -m deploy.launch.router``: the Zenoh router every circumnav process connects to.
-
-A zenoh-python session in router mode listening on the given endpoints, with multicast
-scouting off (processes find it through their ``--connect`` endpoint only). It writes the
-ready file once listening and runs until SIGINT or SIGTERM.
-"""
+"""``python -m deploy.launch.router``: the Zenoh router every circumnav process connects to,
+in router mode with multicast scouting off (processes find it through ``--connect`` only)."""
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
-import queue
 import signal
 import sys
+import threading
 from collections.abc import Sequence
 from pathlib import Path
-from types import FrameType
 from typing import TYPE_CHECKING
 
 import zenoh
 
 from deploy.base import zenoh_runtime
+from deploy.base.session import write_ready
 
 if TYPE_CHECKING:
     from deploy.base.config import DeployConfig
@@ -28,9 +23,8 @@ if TYPE_CHECKING:
 
 def pose_throttles(cfg: DeployConfig) -> list[tuple[str, float]]:
     """(key, most messages per second) for each agent's pose key when the agents take every
-    k-th mocap frame (``rates.agent_pose_hz``); none when they take every frame.  The limit
-    sits halfway between k and k - 1 frame periods, (k - 1/2) / mocap_hz, so that a frame
-    late or early by up to half a period still leaves every k-th one passing."""
+    k-th mocap frame (``rates.agent_pose_hz``): mocap_hz / (k - 1/2), so that a frame up to
+    half a period late or early still leaves every k-th one passing; none for k = 1."""
     from deploy.base import wire
 
     k = cfg.rates.pose_every
@@ -45,11 +39,9 @@ def router_config(
     secrets: Path | None = None,
     throttles: Sequence[tuple[str, float]] = (),
 ) -> zenoh.Config:
-    """Zenoh router configuration listening on ``listen``, multicast scouting off; with
-    ``secrets`` (a credentials folder, :mod:`deploy.base.security`) also its usrpwd dictionary,
-    TLS certificate and access-control rules; with ``throttles`` ((key, hz) pairs) Zenoh's
-    downsampling on the router's egress: at most hz puts per second on each key (one rule
-    per key: a rule throttles everything it matches together)."""
+    """Router configuration listening on ``listen``; with ``secrets`` (:mod:`deploy.base.security`)
+    its credentials, TLS and access control; with ``throttles`` Zenoh's egress downsampling, one
+    rule per key (a rule throttles everything it matches together)."""
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps("router"))
     conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
@@ -71,25 +63,13 @@ def main(conf: zenoh.Config, ready_file: Path | None = None) -> int:
     zenoh.init_log_from_env_or("error")
     if ready_file is not None:
         ready_file.unlink(missing_ok=True)
-    stop: queue.SimpleQueue[int] = queue.SimpleQueue()
-
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        stop.put(signum)
-
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    stop = threading.Event()
+    previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         with zenoh.open(conf) as session:
-            if ready_file is not None:
-                info = {"pid": os.getpid(), "zid": str(session.zid())}
-                tmp = ready_file.with_name(ready_file.name + ".tmp")
-                tmp.write_text(json.dumps(info))
-                os.replace(tmp, ready_file)
-            while True:
-                try:
-                    stop.get(timeout=1.0)
-                    break
-                except queue.Empty:
-                    continue
+            write_ready(ready_file, {"zid": str(session.zid())})
+            while not stop.wait(1.0):
+                pass
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
@@ -118,40 +98,25 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         prog="python -m deploy.launch.router",
         description="Run the Zenoh router of a circumnav deployment (multicast scouting off).",
     )
-    parser.add_argument(
+    add = parser.add_argument
+    add(
         "--listen",
         action="append",
         metavar="ENDPOINT",
-        help="endpoint to listen on, repeatable (default tcp/127.0.0.1:7447)",
+        help="repeatable (default tcp/127.0.0.1:7447)",
     )
-    parser.add_argument(
-        "--ready-file", type=Path, help="file written once listening, removed on a clean exit"
-    )
-    parser.add_argument(
+    add("--ready-file", type=Path, help="written once listening, removed on a clean exit")
+    add(
         "--throttle",
         action="append",
         type=_throttle,
         default=[],
         metavar="KEY=HZ",
-        help="at most HZ puts per second on KEY to each subscriber (Zenoh downsampling on the "
-        "router's egress), repeatable; circumnav up passes one per agent's pose key when "
-        "rates.agent_pose_hz asks the agents to take every k-th mocap frame",
+        help="at most HZ puts per second on KEY to each subscriber (repeatable)",
     )
-    parser.add_argument(
-        "--config",
-        type=Path,
-        metavar="FLEET_TOML",
-        help="the deployment's config: adds the throttles its rates.agent_pose_hz asks for "
-        "(one per agent's pose key), as circumnav up does; the router needs nothing else "
-        "from it",
-    )
+    add("--config", type=Path, metavar="FLEET_TOML", help="add its rates.agent_pose_hz throttles")
     zenoh_runtime.add_argument(parser)
-    parser.add_argument(  # security: see deploy/base/security.py
-        "--secrets",
-        type=Path,
-        metavar="DIR",
-        help="the deployment's credentials folder: authentication, TLS and access control",
-    )
+    add("--secrets", type=Path, metavar="DIR", help="credentials folder (auth, TLS, ACL)")
     return parser.parse_args(argv)
 
 

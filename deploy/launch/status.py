@@ -13,8 +13,8 @@ from deploy.base.session import client_config, open_session
 
 
 def collect(cfg: DeployConfig, timeout: float = 2.0, secrets: Path | None = None) -> dict[str, Any]:
-    """Ask the cloud for every row and Zenoh liveliness for every process.  A secured fleet
-    needs its run's ``secrets`` folder (the launcher's read-only ``observer`` identity)."""
+    """Every row from the cloud and every process from Zenoh liveliness; a secured fleet needs
+    its run's ``secrets`` (the read-only ``observer`` identity)."""
     from deploy.base.security import router_locator
 
     p = cfg.key_prefix
@@ -52,15 +52,14 @@ def format_status(cfg: DeployConfig, st: dict[str, Any]) -> str:
         lines.append("  (no answer from the cloud)")
     for i in range(1, cfg.fleet.n + 1):
         r = st["rows"].get(i, "missing")
-        if r == "missing":
-            lines.append(f"  {i:3d} (no reply)")
-        elif r is None:
-            lines.append(f"  {i:3d} no row yet")
-        else:
-            ang = math.degrees(math.atan2(r.phi_hat[1], r.phi_hat[0]))
-            lines.append(
-                f"  {i:3d} {r.tau:10.3f} {f'({r.phi_hat[0]:+.3f}, {r.phi_hat[1]:+.3f})':>18s}"
-                f" {r.omega:14.4f} {r.tau_next:12.3f}   ∠φ̂ = {ang:7.2f}°"
-            )
+        if not isinstance(r, CloudRow):
+            lines.append(f"  {i:3d} " + ("(no reply)" if r == "missing" else "no row yet"))
+            continue
+        ang = math.degrees(math.atan2(r.phi_hat[1], r.phi_hat[0]))
+        phi = f"({r.phi_hat[0]:+.3f}, {r.phi_hat[1]:+.3f})"
+        lines.append(
+            f"  {i:3d} {r.tau:10.3f} {phi:>18s} {r.omega:14.4f} {r.tau_next:12.3f}"
+            f"   ∠φ̂ = {ang:7.2f}°"
+        )
     lines += ["", "alive (Zenoh liveliness): " + (", ".join(st["alive"]) or "nothing")]
     return "\n".join(lines)

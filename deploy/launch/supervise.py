@@ -1,15 +1,10 @@
 """Process supervision shared by the launcher and the tests (STYLE.md practice 12).
 
-A :class:`Supervisor` owns every child it starts through an ``ExitStack``; leaving its ``with``
-block, for any reason, stops them all. Each child runs ``sys.executable -m <module> ...`` in a
-new session (its own process group, so a terminal's Ctrl-C reaches only the supervisor, which
-then stops the children in order), with stdout and stderr appended to ``<log_dir>/<name>.log``.
-Readiness is a probe polled with a deadline, never a fixed sleep. Stopping a child sends SIGINT
-to its process group, waits a bounded time, then SIGTERM, then SIGKILL, until the whole group
-(grandchildren included) is gone.
-
-Zombies count as gone: an orphaned grandchild is reparented to PID 1, which in some containers
-never reaps it; it holds no resources but a process-table entry.
+A :class:`Supervisor` owns every child it starts through an ``ExitStack``.  Each child runs
+``sys.executable -m <module> ...`` in a new session (so a terminal's Ctrl-C reaches only the
+supervisor, which stops the children in order), logging to ``<log_dir>/<name>.log``.  Stopping
+is SIGINT, SIGTERM, then SIGKILL to the process group, each with a bounded wait, until the group
+is gone; zombies count as gone (a container's PID 1 may never reap an orphan).
 """
 
 from __future__ import annotations
@@ -24,9 +19,9 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from types import FrameType, TracebackType
+from types import FrameType
 from typing import Any
 
 import psutil
@@ -42,13 +37,9 @@ class SupervisorError(RuntimeError):
 
 @contextlib.contextmanager
 def _sigint_reaches_children() -> Iterator[None]:
-    """Start children with SIGINT at its default, even if this process ignores it.
-
-    A shell starts a background job (``circumnav up &`` in a script) with SIGINT ignored, an
-    ignored signal stays ignored across exec, and Python then installs no KeyboardInterrupt
-    handler: the children would shrug off the SIGINT that asks them to stop cleanly, and be
-    terminated after the grace period instead.  A handled signal is reset to its default at
-    exec, so a no-op handler is installed around the fork (main thread only)."""
+    """Start children with SIGINT at its default even if this process ignores it (a shell's
+    background job): an ignored signal stays ignored across exec, a handled one is reset, so a
+    no-op handler is installed around the fork (main thread only)."""
     ignored = (
         threading.current_thread() is threading.main_thread()
         and signal.getsignal(signal.SIGINT) == signal.SIG_IGN
@@ -100,25 +91,19 @@ def _group_alive(pgid: int) -> bool:
     return False
 
 
+@dataclass(eq=False)
 class Child:
     """One supervised process (and its process group)."""
 
-    def __init__(
-        self,
-        name: str,
-        argv: Sequence[str],
-        env: Mapping[str, str],
-        log_path: Path,
-        cwd: Path | None,
-        timeouts: StopTimeouts,
-    ) -> None:
-        self.name = name
-        self.argv = tuple(argv)
-        self.log_path = log_path
-        self._env = dict(env)
-        self._cwd = cwd
-        self._timeouts = timeouts
-        self._popen: subprocess.Popen[bytes] | None = None
+    name: str
+    argv: Sequence[str]
+    _env: Mapping[str, str]
+    log_path: Path
+    _timeouts: StopTimeouts
+    _popen: subprocess.Popen[bytes] | None = field(default=None, init=False)
+
+    def __post_init__(self) -> None:
+        self.argv = tuple(self.argv)
         self._spawn()
 
     def _spawn(self) -> None:
@@ -134,7 +119,6 @@ class Child:
                         stdout=log,
                         stderr=subprocess.STDOUT,
                         env=self._env,
-                        cwd=self._cwd,
                         start_new_session=True,
                     )
             except OSError as exc:
@@ -147,7 +131,7 @@ class Child:
 
     @property
     def pid(self) -> int:
-        """PID of the child, which is also its process-group and session id."""
+        """PID of the child, also its process-group and session id."""
         return self.popen.pid
 
     @property
@@ -174,42 +158,31 @@ class Child:
         return "\n".join(data.decode("utf-8", "replace").splitlines()[-max_lines:])
 
     def wait_ready(self, probe: Callable[[], bool], timeout: float, poll_s: float = POLL_S) -> None:
-        """Poll ``probe`` until it returns True; raise :class:`ChildNotReady` if the child
-        exits first or ``timeout`` [s] passes, with the tail of the child's log."""
+        """Poll ``probe`` until True; :class:`ChildNotReady` (with the log's tail) if the child
+        exits first or ``timeout`` [s] passes."""
         deadline = time.monotonic() + timeout
-        while True:
-            if probe():
-                return
+        while not probe():
             rc = self.popen.poll()
             if rc is not None:
-                raise ChildNotReady(
-                    f"{self.name} exited with code {rc} before it was ready; "
-                    f"tail of {self.log_path}:\n{self.log_tail()}"
-                )
-            if time.monotonic() >= deadline:
-                raise ChildNotReady(
-                    f"{self.name} (pid {self.pid}) not ready within {timeout} s; "
-                    f"tail of {self.log_path}:\n{self.log_tail()}"
-                )
-            time.sleep(poll_s)
+                why = f"{self.name} exited with code {rc} before it was ready"
+            elif time.monotonic() >= deadline:
+                why = f"{self.name} (pid {self.pid}) not ready within {timeout} s"
+            else:
+                time.sleep(poll_s)
+                continue
+            raise ChildNotReady(f"{why}; tail of {self.log_path}:\n{self.log_tail()}")
 
     def kill(self, sig: int = signal.SIGKILL) -> None:
-        """Send ``sig`` to the child's process group (fault injection); does not wait.
-
-        Nothing is sent once the group is gone, so a reused PID is never signalled.
-        """
+        """Send ``sig`` to the child's process group unless it is gone (a reused PID is never
+        signalled); does not wait."""
         if self._gone():
             return
         with contextlib.suppress(ProcessLookupError):
             os.killpg(self.pid, sig)
 
     def stop(self) -> int | None:
-        """SIGINT, bounded wait, SIGTERM, bounded wait, SIGKILL, until the group is gone.
-
-        Returns the child's exit code (``-signal`` if a signal ended it). A stopped (SIGSTOP)
-        group is continued after SIGINT and SIGTERM so it can handle them. Raises
-        :class:`SupervisorError` if processes survive SIGKILL.
-        """
+        """SIGINT, SIGTERM, SIGKILL, each with a bounded wait, until the group is gone (a
+        SIGSTOPped group is continued to handle them); the exit code (``-signal`` if killed)."""
         t = self._timeouts
         for sig, wait_s in (
             (signal.SIGINT, t.sigint_s),
@@ -235,10 +208,7 @@ class Child:
         return self.popen.poll() is not None and not _group_alive(self.pid)
 
     def restart(self) -> None:
-        """Stop the child (as :meth:`stop`) and start it again with the same command.
-
-        The PID changes; readiness must be probed again (see :func:`ready_file`).
-        """
+        """Stop the child and start the same command again (a new PID: probe readiness again)."""
         self.stop()
         self._spawn()
 
@@ -256,79 +226,48 @@ class Child:
 class Supervisor:
     """Owns children; ``with Supervisor(log_dir) as sup:`` stops them all on the way out.
 
-    While the block runs, SIGTERM to the supervisor raises ``SystemExit(143)`` so that teardown
-    runs (only when used from the main thread; the previous handler is restored after).
-    During teardown SIGINT and SIGTERM are deferred: the teardown itself is bounded.
+    In the block SIGTERM raises ``SystemExit(143)`` so teardown runs (main thread only); during
+    the (bounded) teardown SIGINT and SIGTERM are deferred.
     """
 
     def __init__(
-        self,
-        log_dir: str | os.PathLike[str],
-        timeouts: StopTimeouts | None = None,
-        handle_sigterm: bool = True,
+        self, log_dir: str | os.PathLike[str], timeouts: StopTimeouts | None = None
     ) -> None:
         self.log_dir = Path(log_dir)
         self.timeouts = timeouts or StopTimeouts()
         self.children: dict[str, Child] = {}
         self._stack = contextlib.ExitStack()
-        self._handle_sigterm = handle_sigterm
         self._previous: Any = None  # SIGTERM handler before __enter__
         self._installed = False
 
     def __enter__(self) -> Supervisor:
-        if self._handle_sigterm and threading.current_thread() is threading.main_thread():
+        if threading.current_thread() is threading.main_thread():
             self._previous = signal.signal(signal.SIGTERM, _raise_system_exit)
             self._installed = True
         return self
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def start(
-        self,
-        name: str,
-        argv: Sequence[str],
-        env: Mapping[str, str] | None = None,
-        log_dir: str | os.PathLike[str] | None = None,
-        cwd: str | os.PathLike[str] | None = None,
-    ) -> Child:
-        """Run ``sys.executable -m argv[0] argv[1:]`` as child ``name``.
-
-        ``env`` adds to (and overrides) the supervisor's environment; PYTHONUNBUFFERED=1 is set
-        so that the log is current. Output goes to ``<log_dir>/<name>.log`` (appended).
-        """
+    def start(self, name: str, argv: Sequence[str], env: Mapping[str, str] | None = None) -> Child:
+        """Run ``sys.executable -m argv[0] argv[1:]`` as child ``name``; ``env`` adds to this
+        environment (with PYTHONUNBUFFERED=1, so the log is current)."""
         if name in self.children and self.children[name].alive():
             raise SupervisorError(f"a child named {name!r} is already running")
         if not argv:
             raise SupervisorError(f"{name}: argv must start with a module name")
-        directory = Path(log_dir) if log_dir is not None else self.log_dir
-        directory.mkdir(parents=True, exist_ok=True)
+        self.log_dir.mkdir(parents=True, exist_ok=True)
         # not this process's own ZENOH_RUNTIME: each child applies its zenoh.runtime
         inherited = zenoh_runtime.child_environ(os.environ)
         full_env = {**inherited, "PYTHONUNBUFFERED": "1", **(env or {})}
-        child = Child(
-            name,
-            argv,
-            full_env,
-            directory / f"{name}.log",
-            Path(cwd) if cwd is not None else None,
-            self.timeouts,
-        )
+        child = Child(name, argv, full_env, self.log_dir / f"{name}.log", self.timeouts)
         self.children[name] = child
         self._stack.callback(self._stop_if_running, child)
         return child
 
     def stop_all(self, order: Sequence[str] = ()) -> dict[str, int | None]:
-        """Stop the children named in ``order`` one by one, then the others, last started first.
-
-        Returns exit codes by name. Every child is stopped even if stopping one fails; the
-        first failure is raised afterwards.
-        """
+        """Stop the children in ``order``, then the others, last started first; exit codes by
+        name.  Every child is stopped even if one fails; the first failure is raised after."""
         unknown = [n for n in order if n not in self.children]
         if unknown:
             raise SupervisorError(f"stop_all: no children named {unknown}")
@@ -345,11 +284,8 @@ class Supervisor:
         return codes
 
     def close(self) -> None:
-        """Stop every child (last started first), deferring SIGINT/SIGTERM meanwhile.
-
-        A signal deferred during teardown is delivered once teardown is done (SIGTERM as
-        ``SystemExit(143)`` if the supervisor handled SIGTERM).
-        """
+        """Stop every child (last started first); a SIGINT or SIGTERM meanwhile is delivered
+        after (SIGTERM as ``SystemExit(143)`` if the supervisor handled it)."""
         deferred: list[int] = []
         saved: dict[int, Any] = {}
         if threading.current_thread() is threading.main_thread():
@@ -380,38 +316,18 @@ def _raise_system_exit(signum: int, _frame: FrameType | None) -> None:
 
 
 def ready_file(path: str | os.PathLike[str], child: Child | None = None) -> Callable[[], bool]:
-    """Probe: the file exists (and, with ``child``, names the child's current PID: either the
-    bare PID of :func:`write_ready_file` or JSON with a ``pid`` field, as
-    ``deploy.base.session.write_ready`` writes it).
-
-    Checking the PID makes the probe safe across :meth:`Child.restart`, where a stale file of
-    the previous run is left behind.
-    """
+    """Probe: the file exists and, with ``child``, its JSON ``pid`` is the child's current PID
+    (so a stale file left by the run before a restart does not pass)."""
     p = Path(path)
 
     def probe() -> bool:
         try:
-            text = p.read_text(encoding="utf-8").strip()
-        except OSError:
+            text = p.read_text(encoding="utf-8")
+            return child is None or int(json.loads(text).get("pid", -1)) == child.pid
+        except (OSError, ValueError, AttributeError):
             return False
-        if child is None:
-            return True
-        if text.startswith("{"):
-            try:
-                return int(json.loads(text).get("pid", -1)) == child.pid
-            except (ValueError, AttributeError):
-                return False
-        return text == str(child.pid)
 
     return probe
-
-
-def write_ready_file(path: str | os.PathLike[str]) -> None:
-    """Child side of :func:`ready_file`: atomically write this process's PID to ``path``."""
-    p = Path(path)
-    tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
-    tmp.write_text(f"{os.getpid()}\n", encoding="utf-8")
-    os.replace(tmp, p)
 
 
 def tcp_port(port: int, host: str = "127.0.0.1", timeout_s: float = 0.2) -> Callable[[], bool]:

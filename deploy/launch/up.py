@@ -1,14 +1,11 @@
 """``circumnav up``: start a whole deployment as real OS processes, watch it, stop it in order,
 and leave a run folder.
 
-Start order, each waited for by a readiness probe (a ready file, never a sleep): router ->
-cloud -> world -> radio bridges -> agents.  Stop order: agents -> radios (they land the
-vehicles) -> world -> cloud -> router.  The :class:`Fleet` handle is shared by the command, the
-integration tests, the fault suite and the runtime benchmark.
-
-Run folder: ``config.toml`` (the exact config used), ``logs/<process>.log``, ``ready/``,
-``metrics/<process>.json`` (each process's own counters), ``metrics.json`` (the mission),
-``summary.png`` (trajectories, angles, access raster), ``recording.rrd`` (rerun).
+Start order, each waited for by a readiness probe: router -> cloud -> world -> radio bridges ->
+agents; stop order the reverse but radios before the world (they land the vehicles).  The
+:class:`Fleet` handle is shared by the command, the integration tests, the fault suite and the
+runtime benchmark.  Run folder: ``config.toml``, ``logs/``, ``ready/``, ``metrics/<process>.json``,
+``metrics.json``, ``poses.csv``, ``accesses.csv``, ``summary.png``, ``recording.rrd``.
 """
 
 from __future__ import annotations
@@ -30,11 +27,20 @@ from deploy.base import wire, zenoh_runtime
 from deploy.base.config import ConfigError, DeployConfig, dump_config
 from deploy.base.security import OBSERVER, make_credentials, router_locator
 from deploy.base.session import client_config, direct, open_session
-from deploy.launch.observer import Observer
+from deploy.launch.observer import Observer, angle_errors
 from deploy.launch.router import pose_throttles
 from deploy.launch.supervise import Child, ChildNotReady, Supervisor, ready_file
 
 READY_TIMEOUT_S = 30.0
+
+
+def _flags(**options: object) -> list[str]:
+    """``--name value`` for each option that is not None (underscores become dashes)."""
+    out: list[str] = []
+    for name, value in options.items():
+        if value is not None:
+            out += [f"--{name.replace('_', '-')}", str(value)]
+    return out
 
 
 @dataclass(slots=True)
@@ -58,16 +64,14 @@ class Fleet:
 
     def __post_init__(self) -> None:
         zenoh_runtime.select(self.cfg.zenoh.runtime)  # the launcher's own observer session
-        self.run_dir.mkdir(parents=True, exist_ok=True)
         for sub in ("logs", "ready", "metrics"):
-            (self.run_dir / sub).mkdir(exist_ok=True)
+            (self.run_dir / sub).mkdir(parents=True, exist_ok=True)
         (self.run_dir / "config.toml").write_text(dump_config(self.cfg))
         self.sup = Supervisor(self.run_dir / "logs")
         self.observer = Observer(
             self.cfg.fleet.n, (self.cfg.target.x, self.cfg.target.y), self.cfg.fleet.d_star
         )
 
-    # ------------------------------------------------------------------ start
     def __enter__(self) -> Fleet:
         self.sup.__enter__()
         try:
@@ -81,31 +85,21 @@ class Fleet:
         self.close()
 
     def _common(self, name: str) -> list[str]:
-        args = [
-            "--config",
-            str(self.run_dir / "config.toml"),
-            "--ready-file",
-            str(self.ready_path(name)),
-            "--epoch",
-            repr(self.epoch),
-            "--run-dir",
-            str(self.run_dir),
-        ]
-        if self.recording_id is not None:
-            args += ["--recording-id", self.recording_id]
-        return args + self._secrets_args()
-
-    def _secrets_args(self) -> list[str]:
-        """security: every process finds its identity's credentials in --secrets."""
-        return [] if self.secrets is None else ["--secrets", str(self.secrets)]
+        return _flags(
+            config=self.run_dir / "config.toml",
+            ready_file=self.ready_path(name),
+            epoch=repr(self.epoch),
+            run_dir=self.run_dir,
+            recording_id=self.recording_id,
+            secrets=self.secrets,
+        )
 
     def ready_path(self, name: str) -> Path:
         return self.run_dir / "ready" / f"{name}.json"
 
     def _start(self, name: str, argv: list[str]) -> Child:
         self.ready_path(name).unlink(missing_ok=True)
-        child = self.sup.start(name, argv, env=self.extra_env)
-        return child
+        return self.sup.start(name, argv, env=self.extra_env)
 
     def _wait(self, name: str) -> None:
         child = self.sup.children[name]
@@ -120,20 +114,14 @@ class Fleet:
         self.recording_id = str(uuid.uuid4()) if self.recording else None
         if cfg.zenoh.auth.enabled or cfg.zenoh.tls.enabled:  # security: fresh credentials
             self.secrets = make_credentials(cfg, self.run_dir).dir
-        self._start(
-            "router",
-            [
-                "deploy.launch.router",
-                "--listen",
-                router_locator(cfg),
-                "--ready-file",
-                str(self.ready_path("router")),
-                "--zenoh-runtime",
-                cfg.zenoh.runtime,
-                *self._secrets_args(),
-                *(f"--throttle={key}={hz:.6g}" for key, hz in pose_throttles(cfg)),
-            ],
+        throttles = [f"--throttle={key}={hz:.6g}" for key, hz in pose_throttles(cfg)]
+        flags = _flags(
+            listen=router_locator(cfg),
+            ready_file=self.ready_path("router"),
+            zenoh_runtime=cfg.zenoh.runtime,
+            secrets=self.secrets,
         )
+        self._start("router", ["deploy.launch.router", *flags, *throttles])
         self._wait("router")
         self.start_cloud()
         self._start("world", ["world", *self._common("world")])
@@ -156,9 +144,8 @@ class Fleet:
             self.pump(min(0.1, -self.mission_time()))
 
     def _wait_radio(self, name: str) -> None:
-        """Wait for radio ``name``; a vehicle it could not bring up is a configuration error
-        naming the vehicle's key (the radio lists its failures in its ready file, also when
-        it gives up because none came up)."""
+        """Wait for radio ``name``; a vehicle it could not bring up (listed in its ready file,
+        also when it gave up) is a configuration error naming the vehicle's key."""
         try:
             self._wait(f"radio-{name}")
             failures = self._vehicle_failures(name)
@@ -186,48 +173,40 @@ class Fleet:
         return {int(a): str(why) for a, why in dict(info.get("failures", {})).items()}
 
     def startup_margin(self) -> float:
-        """Seconds from launch to t = 0: measured here, each infrastructure process (started
-        one after the other) is ready in ~0.7 s and agents started together in ~0.15 s each;
-        3 s of slack on top.  A late fleet only warns (its agents start late)."""
+        """Seconds from launch to t = 0: about 0.8 s per infrastructure process (started one
+        after the other), 0.3 s per agent and 3 s of slack.  A late fleet only warns."""
         return 3.0 + 0.8 * (3 + len(self.cfg.radios)) + 0.3 * self.cfg.fleet.n
 
     def start_cloud(self) -> None:
-        db = Path(self.cfg.cloud.db)
-        db = db if db.is_absolute() else self.run_dir / db
-        self._start(
+        cfg = self.cfg
+        db = Path(cfg.cloud.db)
+        qos = cfg.zenoh.qos
+        argv = [
             "cloud",
-            [
-                "cloud",
-                "--fleet",
-                self.cfg.fleet.name,
-                "--n",
-                str(self.cfg.fleet.n),
-                "--db",
-                str(db),
-                "--connect",
-                router_locator(self.cfg),
-                "--durability",
-                self.cfg.cloud.durability,
-                "--zenoh-runtime",
-                self.cfg.zenoh.runtime,
-                "--epoch",
-                repr(self.epoch),
-                *(["--access-listen", self.cfg.cloud_direct] if self.cfg.cloud_direct else []),
-                "--run-dir",
-                str(self.run_dir),
-                *(["--recording-id", self.recording_id] if self.recording_id else []),
-                "--ready-file",
-                str(self.ready_path("cloud")),
-                *self._secrets_args(),
-            ],
-        )
+            *_flags(
+                fleet=cfg.fleet.name,
+                n=cfg.fleet.n,
+                db=db if db.is_absolute() else self.run_dir / db,
+                connect=router_locator(cfg),
+                durability=cfg.cloud.durability,
+                zenoh_runtime=cfg.zenoh.runtime,
+                epoch=repr(self.epoch),
+                access_listen=cfg.cloud_direct or None,
+                qos_priority=qos.priority,
+                run_dir=self.run_dir,
+                recording_id=self.recording_id,
+                ready_file=self.ready_path("cloud"),
+                secrets=self.secrets,
+            ),
+            "--qos-express" if qos.express else "--no-qos-express",
+        ]
+        self._start("cloud", argv)
         self._wait("cloud")
 
     def start_agent(self, i: int, wait: bool = True) -> None:
         name = f"agent-{i}"
-        self._start(
-            name, ["agent", "--id", str(i), *self._common(name), *self.agent_args.get(i, [])]
-        )
+        argv = ["agent", "--id", str(i), *self._common(name), *self.agent_args.get(i, [])]
+        self._start(name, argv)
         if wait:
             self._wait(name)
 
@@ -237,15 +216,11 @@ class Fleet:
         self.sup.children[name].restart()
         self._wait(name)
 
-    # ------------------------------------------------------------------ observe
     def _open_observer(self) -> None:
-        import zenoh
-
         p = self.cfg.key_prefix
         security = None if self.secrets is None else (self.secrets, OBSERVER)
         self._session = open_session(client_config([router_locator(self.cfg)], security), 10.0)
-        box = self._inbox
-        n = self.cfg.fleet.n
+        box, n = self._inbox, self.cfg.fleet.n
 
         def sink(kind: str, cls: type, pattern: str) -> Any:
             def cb(sample: Any) -> None:
@@ -262,15 +237,11 @@ class Fleet:
             s.declare_subscriber(poses, direct(sink("pose", wire.Pose, poses))),
             s.declare_subscriber(events, direct(sink("event", wire.AgentEvent, events))),
         ]
-        del zenoh
 
     def pump(self, duration: float) -> None:
         """Feed what arrived to the observer for ``duration`` seconds."""
         end = time.monotonic() + duration
-        while True:
-            left = end - time.monotonic()
-            if left <= 0:
-                return
+        while (left := end - time.monotonic()) > 0:
             try:
                 kind, msg = self._inbox.get(timeout=min(left, 0.1))
             except queue.Empty:
@@ -299,31 +270,26 @@ class Fleet:
         common = self.observer.common_time()
         snap = None if common is None else self.observer.snapshot(min(t, common))
         acc = sum(len(v) for v in self.observer.accesses.values())
-        window = self.observer.access_rates(t - 5.0, t)
-        rate = sum(window.values())
+        rate = sum(self.observer.access_rates(t - 5.0, t).values())
         if snap is None:
             return f"t = {t:6.1f} s  waiting for poses  accesses {acc}"
         dist, beta = snap
-        m = round(sum(beta) / (2 * math.pi)) or 1
-        target = 2 * math.pi * m / self.cfg.fleet.n
+        m, errors = angle_errors(beta)
         wound = f"  RING WOUND (m = {m}: angles to 2pi*{m}/N)" if m != 1 else ""
         return (
             f"t = {t:6.1f} s  max|dist-D*| = {max(abs(d) for d in dist):.3f} m  "
-            f"max|beta-2pi*m/N| = {max(abs(b - target) for b in beta):.3f} rad  "
+            f"max|beta-2pi*m/N| = {max(abs(e) for e in errors):.3f} rad  "
             f"access rate {rate:5.2f} Hz (fleet, last 5 s)  accesses {acc}{wound}"
         )
 
-    # ------------------------------------------------------------------ stop
     def stop(self) -> dict[str, int | None]:
-        """Stop in order: agents, radios, world, cloud, router."""
+        """Stop in order: agents, radios, world, cloud, router; their exit codes."""
         self.sample_usage()
-        n = self.cfg.fleet.n
-        order = [f"agent-{i}" for i in range(1, n + 1)]
+        order = [f"agent-{i}" for i in range(1, self.cfg.fleet.n + 1)]
         order += [f"radio-{r.name}" for r in self.cfg.radios] + ["world", "cloud", "router"]
-        order = [o for o in order if o in self.sup.children]
         if self._session is not None:
             self.pump(0.2)
-        return self.sup.stop_all(order)
+        return self.sup.stop_all([o for o in order if o in self.sup.children])
 
     def close(self) -> None:
         try:
@@ -335,13 +301,10 @@ class Fleet:
         finally:
             self.sup.close()
 
-    # ------------------------------------------------------------------ results
     def metrics(self, exit_codes: dict[str, int | None] | None = None) -> dict[str, Any]:
-        obs = self.observer
+        obs, f = self.observer, self.cfg.fleet
         conv = obs.convergence()
-        t_end = self.mission_time()
-        t_c = conv["t_angles_s"]
-        f = self.cfg.fleet
+        t_end, t_c = self.mission_time(), conv["t_angles_s"]
         beta_star = 2 * math.pi / f.n
         per_process: dict[str, Any] = {}
         for path in sorted((self.run_dir / "metrics").glob("*.json")):
@@ -350,20 +313,15 @@ class Fleet:
             except (OSError, json.JSONDecodeError):
                 per_process[path.stem] = {"error": "unreadable"}
         t0 = min((v[0] for v in obs.accesses.values() if v), default=0.0)
-        out: dict[str, Any] = {
-            "fleet": {
-                "n": f.n,
-                "rule": f.rule,
-                "kappa": f.kappa,
-                "alpha": f.alpha,
-                "d_star": f.d_star,
-            },
+        agents = range(1, f.n + 1)
+        return {
+            "fleet": {k: getattr(f, k) for k in ("n", "rule", "kappa", "alpha", "d_star")},
             "duration_s": t_end,
             "convergence": conv,
             "final_errors": obs.final_errors(),
             "ring": obs.ring_order(),
-            "accesses": {i: len(obs.accesses.get(i, [])) for i in range(1, f.n + 1)},
-            "measurements": {i: len(obs.measurements.get(i, [])) for i in range(1, f.n + 1)},
+            "accesses": {i: len(obs.accesses.get(i, [])) for i in agents},
+            "measurements": {i: len(obs.measurements.get(i, [])) for i in agents},
             "access_rate_hz": obs.access_rates(t0, t_end),
             "access_rate_after_convergence_hz": (
                 obs.access_rates(t_c, t_end) if not math.isnan(t_c) else None
@@ -374,20 +332,18 @@ class Fleet:
             "resources": self.usage,
             "exit_codes": exit_codes or {},
         }
-        return out
 
     def write_results(self, exit_codes: dict[str, int | None] | None = None) -> dict[str, Any]:
+        """metrics.json, poses.csv, accesses.csv, summary.png and the merged recording."""
         m = self.metrics(exit_codes)
-        with (self.run_dir / "poses.csv").open("w") as fh:
-            fh.write("t,agent,x,y\n")
-            for i, ps in sorted(self.observer.poses.items()):
-                for t, x, y in ps:
-                    fh.write(f"{t:.4f},{i},{x:.5f},{y:.5f}\n")
-        with (self.run_dir / "accesses.csv").open("w") as fh:
-            fh.write("t,agent\n")
-            for i, ts in sorted(self.observer.accesses.items()):
-                for t in ts:
-                    fh.write(f"{t:.4f},{i}\n")
+        poses = (
+            f"{t:.4f},{i},{x:.5f},{y:.5f}\n"
+            for i, ps in sorted(self.observer.poses.items())
+            for t, x, y in ps
+        )
+        (self.run_dir / "poses.csv").write_text("t,agent,x,y\n" + "".join(poses))
+        events = (f"{t:.4f},{i}\n" for i, ts in sorted(self.observer.accesses.items()) for t in ts)
+        (self.run_dir / "accesses.csv").write_text("t,agent\n" + "".join(events))
         (self.run_dir / "metrics.json").write_text(json.dumps(m, indent=2, default=_jsonable))
         from deploy.launch.summary import plot_summary
 
@@ -401,19 +357,12 @@ class Fleet:
         if not parts or not Path(exe).exists():
             return
         with (self.run_dir / "recording.rrd").open("wb") as out:
-            subprocess.run(
-                [exe, "rrd", "merge", *map(str, parts)],
-                stdout=out,
-                stderr=subprocess.DEVNULL,
-                check=False,
-                timeout=60,
-            )
+            cmd = [exe, "rrd", "merge", *map(str, parts)]
+            subprocess.run(cmd, stdout=out, stderr=subprocess.DEVNULL, check=False, timeout=60)
 
 
 def _jsonable(x: Any) -> Any:
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return str(x)
+    return None if isinstance(x, float) and not math.isfinite(x) else str(x)
 
 
 def run_up(
@@ -424,8 +373,7 @@ def run_up(
     recording: bool = True,
 ) -> dict[str, Any]:
     """The body of ``circumnav up``: returns the mission metrics."""
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    run_dir = out_dir / f"{stamp}-{cfg.fleet.name}"
+    run_dir = out_dir / f"{time.strftime('%Y%m%d-%H%M%S')}-{cfg.fleet.name}"
     dur = duration if duration is not None else cfg.run.duration_s
     print(f"run folder: {run_dir}")
     with Fleet(cfg, run_dir, recording=recording) as fleet:
@@ -433,7 +381,6 @@ def run_up(
             f"all processes ready ({len(fleet.sup.children)}); running for {dur:.0f} s "
             "(Ctrl-C stops early)"
         )
-        codes: dict[str, int | None] = {}
         try:
             end = time.monotonic() + dur
             while time.monotonic() < end:
@@ -453,12 +400,11 @@ def run_up(
     )
     ring = m["ring"]
     if ring["winding_initial"] is not None and ring["winding_final"] != ring["winding_initial"]:
+        i, k = ring["closest_pair"]
         print(
-            f"warning: the ring's order changed during the run (winding {ring['winding_initial']}"
-            f" -> {ring['winding_final']}): the angles went to 2π·{ring['winding_final']}/N, and "
-            f"vehicles {ring['closest_pair'][0]} and {ring['closest_pair'][1]} came within "
-            f"{ring['closest_m']:.3f} m of each other (docs/REPRODUCTION.md, \"Off the circle the "
-            f"ring can wind\")"
+            f"warning: the ring's winding went {ring['winding_initial']} -> {ring['winding_final']}"
+            f" (angles to 2π·{ring['winding_final']}/N); vehicles {i} and {k} came within "
+            f"{ring['closest_m']:.3f} m of each other (docs/REPRODUCTION.md)"
         )
     return m
 

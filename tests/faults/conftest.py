@@ -14,9 +14,9 @@ from typing import Any
 
 import pytest
 
-from deploy import faults
+from deploy.faults import analysis, cloud_agents, results, runner, settings, suite
 
-ROWS: list[faults.FaultResult] = []
+ROWS: list[results.FaultResult] = []
 
 
 @pytest.fixture(scope="module")
@@ -26,23 +26,21 @@ def fault_out(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def fault_table(fault_out: Path) -> Iterator[list[faults.FaultResult]]:
+def fault_table(fault_out: Path) -> Iterator[list[results.FaultResult]]:
     """Rows of the module's scenarios; written to ``faults.md`` when the module is done."""
-    rows: list[faults.FaultResult] = []
+    rows: list[results.FaultResult] = []
     yield rows
     ROWS.extend(rows)
     if rows:
-        (fault_out / "faults.md").write_text(faults.table_block(rows, "pytest tests/faults") + "\n")
+        (fault_out / "faults.md").write_text(suite.table_block(rows, "pytest tests/faults") + "\n")
 
 
 @pytest.fixture(scope="module")
-def fault_baseline(
-    fault_out: Path, fault_table: list[faults.FaultResult]
-) -> faults.RunRecord:
-    """The fleet without a fault (seed faults.SEED), run once for the module; its row is
+def fault_baseline(fault_out: Path, fault_table: list[results.FaultResult]) -> runner.RunRecord:
+    """The fleet without a fault (seed settings.SEED), run once for the module; its row is
     the table's first, and it must pass (else every comparison is void)."""
-    base = faults.run_baseline(faults.SEED, fault_out)
-    row = faults.baseline_row(base)
+    base = cloud_agents.run_baseline(settings.SEED, fault_out)
+    row = cloud_agents.baseline_row(base)
     fault_table.append(row)
     assert row.outcome == "pass", "\n".join(f"{c.name}: {c.detail}" for c in row.failed())
     return base
@@ -50,12 +48,12 @@ def fault_baseline(
 
 @pytest.fixture(scope="module")
 def fault_virtual_baseline(
-    fault_out: Path, fault_table: list[faults.FaultResult]
-) -> faults.RunRecord:
-    """The fleet without a fault on the virtual clock (seed faults.SEED): the reference of
+    fault_out: Path, fault_table: list[results.FaultResult]
+) -> runner.RunRecord:
+    """The fleet without a fault on the virtual clock (seed settings.SEED): the reference of
     the virtual scenarios; it must pass too."""
-    base = faults.run_virtual_baseline(faults.SEED, fault_out)
-    row = faults.baseline_row(base)
+    base = cloud_agents.run_virtual_baseline(settings.SEED, fault_out)
+    row = cloud_agents.baseline_row(base)
     fault_table.append(row)
     assert row.outcome == "pass", "\n".join(f"{c.name}: {c.detail}" for c in row.failed())
     return base
@@ -64,4 +62,4 @@ def fault_virtual_baseline(
 def pytest_terminal_summary(terminalreporter: Any) -> None:
     if ROWS:
         terminalreporter.section("network-fault table")
-        terminalreporter.write_line(faults.format_table(ROWS))
+        terminalreporter.write_line(analysis.format_table(ROWS))

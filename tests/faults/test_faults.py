@@ -19,8 +19,20 @@ import pytest
 
 from agent.core.geometry import TWO_PI
 from agent.core.row import CloudRow
-from deploy import faults
-from deploy.faults import AccessInfo, Check, FaultResult
+from deploy.faults import (
+    analysis,
+    checks,
+    cloud_agents,
+    configs,
+    rerun,
+    results,
+    runner,
+    settings,
+    suite,
+    vehicles,
+)
+from deploy.faults.analysis import AccessInfo
+from deploy.faults.results import Check, FaultResult
 
 INF = math.inf
 T = 0.25  # request timeout [s] of the cases below
@@ -51,7 +63,7 @@ T = 0.25  # request timeout [s] of the cases below
     ],
 )
 def test_acked_uploads(accesses, retries, ends, rejects, expected):
-    got = faults.acked_uploads(accesses, retries, ends, T, rejects, margin=0.1)
+    got = analysis.acked_uploads(accesses, retries, ends, T, rejects, margin=0.1)
     assert len(got) == len(expected)
     for g, e in zip(got, expected, strict=True):  # pytest >= 9.2: approx takes flat sequences
         assert tuple(g) == pytest.approx(tuple(e))
@@ -76,16 +88,16 @@ def test_a_run_on_a_starved_machine_is_told_apart(world, steal, stalled):
     from types import SimpleNamespace
 
     extras = {} if steal is None else {"steal_pct": steal}
-    why = faults.machine_stall(SimpleNamespace(processes={"world": {"main": world}},
-                                               extras=extras))
+    why = runner.machine_stall(SimpleNamespace(processes={"world": {"main": world}}, extras=extras))
     assert (why is None) == (stalled is None)
     if stalled:
         assert stalled in why and "hypervisor took 12.5 %" in why
 
 
-def _row_of(outcome: str, stalls: tuple[str, ...] = (), wall_s: float = 10.0,
-            notes: str = "n") -> FaultResult:
-    checks = (faults.Check("formation", outcome == "pass", "0.127 m"),)
+def _row_of(
+    outcome: str, stalls: tuple[str, ...] = (), wall_s: float = 10.0, notes: str = "n"
+) -> FaultResult:
+    checks = (results.Check("formation", outcome == "pass", "0.127 m"),)
     return FaultResult("x", "p", outcome, math.nan, 0, 0, notes, checks, wall_s, "d", stalls)
 
 
@@ -97,17 +109,27 @@ def _row_of(outcome: str, stalls: tuple[str, ...] = (), wall_s: float = 10.0,
         ([_row_of("fail")], 1, None),
         ([_row_of("skip", ("x: starved",))], 1, None),
         # a failure on a starved machine is made again, until it passes ...
-        ([_row_of("fail", ("x_synced: machine starved (6.4 %)",)), _row_of("pass")], 2,
-         "made 2x: attempt 1 failed formation on a starved machine (x_synced: machine starved "
-         "(6.4 %)), the next waited: quiet after 2 s"),
+        (
+            [_row_of("fail", ("x_synced: machine starved (6.4 %)",)), _row_of("pass")],
+            2,
+            "made 2x: attempt 1 failed formation on a starved machine (x_synced: machine starved "
+            "(6.4 %)), the next waited: quiet after 2 s",
+        ),
         # ... or fails on a quiet one, or no re-run is left: the last is kept
         ([_row_of("fail", ("a",)), _row_of("fail")], 2, "made 2x"),
-        ([_row_of("fail", ("a",)), _row_of("fail", ("b",)), _row_of("fail", ("c",)),
-          _row_of("pass")], 3, "made 3x"),
+        (
+            [
+                _row_of("fail", ("a",)),
+                _row_of("fail", ("b",)),
+                _row_of("fail", ("c",)),
+                _row_of("pass"),
+            ],
+            3,
+            "made 3x",
+        ),
     ],
 )
-def test_a_scenario_that_failed_on_a_starved_machine_is_made_again(tmp_path, rows, made,
-                                                                  kept_note):
+def test_a_scenario_that_failed_on_a_starved_machine_is_made_again(tmp_path, rows, made, kept_note):
     outs: list[Path] = []
     waits: list[int] = []
 
@@ -119,7 +141,7 @@ def test_a_scenario_that_failed_on_a_starved_machine_is_made_again(tmp_path, row
         waits.append(1)
         return "quiet after 2 s"
 
-    _, row, note = faults.until_judged(attempt, lambda r: r, tmp_path, reruns=2, wait=wait)
+    _, row, note = rerun.until_judged(attempt, lambda r: r, tmp_path, reruns=2, wait=wait)
     assert outs == [tmp_path] + [tmp_path / f"rerun{k}" for k in range(1, made)]
     assert len(waits) == made - 1
     assert row.outcome == rows[made - 1].outcome
@@ -132,16 +154,17 @@ def test_a_scenario_that_failed_on_a_starved_machine_is_made_again(tmp_path, row
 
 def test_only_process_flown_scenarios_are_made_again_if_they_failed_on_a_starved_machine():
     """A virtual run does not depend on the machine's load: nothing to make again."""
-    for name, (fn, kind) in faults.SCENARIOS.items():
+    for name, (fn, kind) in suite.SCENARIOS.items():
         assert hasattr(fn, "__wrapped__") == (kind == "processes"), name
-    assert {k for _, k in faults.SCENARIOS.values()} == {"virtual", "processes", None}
+    assert {k for _, k in suite.SCENARIOS.values()} == {"virtual", "processes", None}
 
 
 def test_the_steal_time_is_read_where_the_kernel_gives_it():
     """/proc/stat's first line: cpu user nice system idle iowait irq softirq steal ..."""
-    fields = Path("/proc/stat").read_text().split("\n")[0].split() if Path(
-        "/proc/stat").exists() else []
-    steal = faults.steal_s()
+    fields = (
+        Path("/proc/stat").read_text().split("\n")[0].split() if Path("/proc/stat").exists() else []
+    )
+    steal = runner.steal_s()
     if len(fields) > 8:
         import os
 
@@ -164,18 +187,18 @@ def test_a_re_run_waits_for_a_quiet_machine():
         calls.append(duration)
         return next(seen)
 
-    got = faults.wait_for_quiet(60.0, probe, steal=lambda: None)
+    got = runner.wait_for_quiet(60.0, probe, steal=lambda: None)
     assert len(calls) == 3 and got.startswith("quiet after")
     # it gives up after max_wait_s and says so; the re-run is made anyway
-    got = faults.wait_for_quiet(0.0, lambda d: busy, steal=lambda: None)
+    got = runner.wait_for_quiet(0.0, lambda d: busy, steal=lambda: None)
     assert got.startswith("still busy") and "12.00 ms" in got
     # sleeps on time, but the hypervisor took 40 % of the CPUs meanwhile: not quiet
     stolen = iter([100.0, 101.0])  # 1 CPU s stolen during a probe that took microseconds
 
-    got = faults.wait_for_quiet(0.0, lambda d: quiet, steal=lambda: next(stolen))
+    got = runner.wait_for_quiet(0.0, lambda d: quiet, steal=lambda: next(stolen))
     assert got.startswith("still busy") and "the hypervisor took" in got
     unstolen = iter([100.0, 100.0])
-    got = faults.wait_for_quiet(0.0, lambda d: quiet, steal=lambda: next(unstolen))
+    got = runner.wait_for_quiet(0.0, lambda d: quiet, steal=lambda: next(unstolen))
     assert got.startswith("quiet after") and "the hypervisor took 0 %" in got
 
 
@@ -193,12 +216,16 @@ def _row(agent: int, tau: float, omega: float = 1.7, tau_next: float = 0.0) -> C
         ({}, {1: []}, {}, 0),  # nothing acknowledged, nothing owed
         ({1: _row(1, 5.0, 1.7, 5.7)}, {1: [5.0]}, {1: [AccessInfo(5.0, 1.2, 1.7, 5.7)]}, 0),
         ({1: _row(1, 5.0, 1.8, 5.7)}, {1: [5.0]}, {1: [AccessInfo(5.0, 1.2, 1.7, 5.7)]}, 1),
-        ({1: _row(1, 5.0, 1.70004, 5.7003)}, {1: [5.0]},
-         {1: [AccessInfo(5.0, 1.2, 1.7, 5.7)]}, 0),  # within the printed precision
+        (
+            {1: _row(1, 5.0, 1.70004, 5.7003)},
+            {1: [5.0]},
+            {1: [AccessInfo(5.0, 1.2, 1.7, 5.7)]},
+            0,
+        ),  # within the printed precision
     ],
 )
 def test_row_problems(rows, acked, announced, problems):
-    assert len(faults.row_problems(rows, acked, announced)) == problems
+    assert len(analysis.row_problems(rows, acked, announced)) == problems
 
 
 def _series(errors: Mapping[float, float], t1: float = 20.0, dt: float = 0.05):
@@ -223,7 +250,7 @@ def _series(errors: Mapping[float, float], t1: float = 20.0, dt: float = 0.05):
     ],
 )
 def test_recovery_time(errors, t_start, t_end, expected):
-    got = faults.recovery_time(_series(errors), t_start, t_end, 5, 1.0, 0.1)
+    got = analysis.recovery_time(_series(errors), t_start, t_end, 5, 1.0, 0.1)
     if math.isnan(expected):
         assert math.isnan(got)
     else:
@@ -232,12 +259,12 @@ def test_recovery_time(errors, t_start, t_end, expected):
 
 def test_window_errors_quantile_ignores_a_short_excursion():
     ser = _series({0.0: 0.01, 10.0: 0.5, 10.2: 0.01})
-    assert faults.window_errors(ser, 8.0, 13.0, 5)[1] == pytest.approx(0.5)
-    assert faults.window_errors(ser, 8.0, 13.0, 5, 0.9)[1] == pytest.approx(0.01)
-    assert faults.window_errors(ser, 30.0, 31.0, 5) is None
+    assert analysis.window_errors(ser, 8.0, 13.0, 5)[1] == pytest.approx(0.5)
+    assert analysis.window_errors(ser, 8.0, 13.0, 5, 0.9)[1] == pytest.approx(0.01)
+    assert analysis.window_errors(ser, 30.0, 31.0, 5) is None
 
 
-def _record(clock_of_3: float) -> faults.RunRecord:
+def _record(clock_of_3: float) -> runner.RunRecord:
     """A finished run of 5 in memory: a biased ring, agent 3's clock ``clock_of_3`` s ahead
     (its telemetry stamps against their arrival), the world having followed two steps."""
     from types import SimpleNamespace
@@ -246,26 +273,39 @@ def _record(clock_of_3: float) -> faults.RunRecord:
 
     gaps = [1.0, 1.0, 2.287, 1.0, 1.0]  # agent 3's gap 1.03 rad too wide
     series = [(t * 0.1, [0.0] * 5, gaps) for t in range(300)]
-    acc = {i: [AccessInfo(29.0, 1.5, 2.0, 29.7), AccessInfo(29.8, None, 0.5, 30.0)]
-           for i in range(1, 6)}
-    telemetry = [(wire.AgentTelemetry(i, t + 0.001 + (clock_of_3 if i == 3 else 0.0), 0.5,
-                                      0.0, 1.5, 2.0, 30.0, -1.0, 9, 9), t + 0.001)
-                 for t in (26.0, 27.0, 28.0) for i in range(1, 6)]
+    acc = {
+        i: [AccessInfo(29.0, 1.5, 2.0, 29.7), AccessInfo(29.8, None, 0.5, 30.0)]
+        for i in range(1, 6)
+    }
+    telemetry = [
+        (
+            wire.AgentTelemetry(
+                i, t + 0.001 + (clock_of_3 if i == 3 else 0.0), 0.5, 0.0, 1.5, 2.0, 30.0, -1.0, 9, 9
+            ),
+            t + 0.001,
+        )
+        for t in (26.0, 27.0, 28.0)
+        for i in range(1, 6)
+    ]
     accesses = {i: [0.5 * k for k in range(60)] for i in range(1, 6)}
     accesses[2] = [0.5, 1.0, 8.0, 8.5]  # blind from 1.0 s to 8.0 s
-    return faults.RunRecord(
-        "x", faults.fault_config(faults.SEED), Path("/nonexistent"),
+    return runner.RunRecord(
+        "x",
+        runner.fault_config(settings.SEED),
+        Path("/nonexistent"),
         observer=SimpleNamespace(series=lambda: series, accesses=accesses),
         probe=SimpleNamespace(accesses=acc, telemetry=telemetry),
         marks={"stop": 30.0},
-        processes={"world": {"main": {"clock.steps": 2, "clock.step_max_ms": 812.5}},
-                   **{f"agent-{i}": {"clock": {"offset_s": 1e-4}} for i in range(1, 6)}},
+        processes={
+            "world": {"main": {"clock.steps": 2, "clock.step_max_ms": 812.5}},
+            **{f"agent-{i}": {"clock": {"offset_s": 1e-4}} for i in range(1, 6)},
+        },
     )
 
 
 def test_a_failed_formation_says_what_each_agent_saw_and_its_clock():
     rec = _record(clock_of_3=0.8)
-    check = faults.formation_check(rec)
+    check = checks.formation_check(rec)
     assert not check.ok
     assert "gaps at the end [rad] 1.00 1.00 2.29 1.00 1.00 (winding 1)" in check.detail
     assert "last beta_hat/omega 1: 1.50/2.00" in check.detail  # the last access with a row
@@ -273,14 +313,14 @@ def test_a_failed_formation_says_what_each_agent_saw_and_its_clock():
     assert "1: +0.0/+0.10" in check.detail
     assert "|x_hat - target| [m] 0.500" in check.detail
     assert "world 2x up to 812.5 ms" in check.detail
-    assert faults.longest_blind(rec) == (2, 1.0, 7.0)
+    assert cloud_agents.longest_blind(rec) == (2, 1.0, 7.0)
 
 
 def test_a_ring_that_wound_up_is_named():
     rec = _record(0.0)
     star = [2 * TWO_PI / 5] * 5  # m = 2: every gap 4π/5, the error 2π/5 = 1.257 rad
     rec.observer.series = lambda: [(t * 0.1, [0.0] * 5, star) for t in range(300)]
-    check = faults.formation_check(rec)
+    check = checks.formation_check(rec)
     assert not check.ok and "(winding 2)" in check.detail and "(1.257) rad" in check.detail
 
 
@@ -288,7 +328,7 @@ def test_a_formation_that_holds_is_reported_short():
     rec = _record(0.0)
     rec.observer.series = lambda: [(t * 0.1, [0.0] * 5, [TWO_PI / 5] * 5) for t in range(300)]
     rec.extras.clear()
-    check = faults.formation_check(rec)
+    check = checks.formation_check(rec)
     assert check.ok and "gaps at the end" not in check.detail
 
 
@@ -301,28 +341,37 @@ def test_a_run_leaves_its_estimates_and_measurements_for_a_post_mortem(tmp_path:
     rec.run_dir = tmp_path
     rec.observer = SimpleNamespace(poses={1: [(1.0, 2.0, 0.5)]}, events=[(2.0, 1, "start", "x")])
     rec.probe.measurements = [
-        (11.2853, 4, "next predicted at 12.167; bearing at t = 11.174, -105 ms after the latest "
-                     "pose")]
-    faults.write_csv(rec)
+        (
+            11.2853,
+            4,
+            "next predicted at 12.167; bearing at t = 11.174, -105 ms after the latest pose",
+        )
+    ]
+    runner.write_csv(rec)
     events = (tmp_path / "events.csv").read_text().splitlines()
     assert events[0] == "t,agent,kind,detail"
-    assert ('11.2853,4,measurement,"next predicted at 12.167; bearing at t = 11.174, -105 ms '
-            'after the latest pose"') in events
+    assert (
+        '11.2853,4,measurement,"next predicted at 12.167; bearing at t = 11.174, -105 ms '
+        'after the latest pose"'
+    ) in events
     assert sum(",access," in e for e in events) == 10  # two per agent
     tel = (tmp_path / "telemetry.csv").read_text().splitlines()
     assert tel[0] == "t,agent,x_hat,y_hat,beta_hat,omega"
     assert len(tel) == 1 + 15 and tel[1] == "26.0010,1,0.50000,0.00000,1.50000,2.00000"
     assert [float(r.split(",")[0]) for r in tel[1:]] == sorted(
-        float(r.split(",")[0]) for r in tel[1:])  # in time order
+        float(r.split(",")[0]) for r in tel[1:]
+    )  # in time order
     assert (tmp_path / "poses.csv").read_text().splitlines()[1] == "1.0000,1,2.00000,0.50000"
 
 
 @pytest.mark.parametrize("omega", [0.5, 1.757, -1.0])
 def test_angular_rate_of_a_circle(omega):
-    poses = [(k * 0.05, 2.0 + math.cos(omega * k * 0.05), 1.0 + math.sin(omega * k * 0.05))
-             for k in range(200)]
-    assert faults.angular_rate(poses, (2.0, 1.0), 1.0, 9.0) == pytest.approx(omega, rel=1e-6)
-    assert math.isnan(faults.angular_rate(poses, (2.0, 1.0), 20.0, 30.0))
+    poses = [
+        (k * 0.05, 2.0 + math.cos(omega * k * 0.05), 1.0 + math.sin(omega * k * 0.05))
+        for k in range(200)
+    ]
+    assert analysis.angular_rate(poses, (2.0, 1.0), 1.0, 9.0) == pytest.approx(omega, rel=1e-6)
+    assert math.isnan(analysis.angular_rate(poses, (2.0, 1.0), 20.0, 30.0))
 
 
 def test_stop_and_descent_times():
@@ -333,9 +382,9 @@ def test_stop_and_descent_times():
         x = min(t, 3.0)
         z = 1.0 - max(0.0, t - 5.0) * 0.5
         track.append((t, x, 0.0, z))
-    assert faults.first_still(track, 1.0) == pytest.approx(3.05)
-    assert faults.first_below(track, 1.0, 0.94) == pytest.approx(5.15)
-    assert math.isnan(faults.first_below(track, 1.0, -1.0))
+    assert analysis.first_still(track, 1.0) == pytest.approx(3.05)
+    assert analysis.first_below(track, 1.0, 0.94) == pytest.approx(5.15)
+    assert math.isnan(analysis.first_below(track, 1.0, -1.0))
 
 
 @pytest.mark.parametrize(
@@ -346,8 +395,8 @@ def test_estimate_offset_takes_the_least_delayed_message(offset, latencies):
     arrivals = [10.0 + k for k in range(len(latencies))]
     samples = [(a - lat + offset, a) for a, lat in zip(arrivals, latencies)]
     # stamp = sender clock at sending = (arrival - latency) + offset
-    assert faults.estimate_offset(samples) == pytest.approx(offset - min(latencies))
-    assert math.isnan(faults.estimate_offset([]))
+    assert analysis.estimate_offset(samples) == pytest.approx(offset - min(latencies))
+    assert math.isnan(analysis.estimate_offset([]))
 
 
 @pytest.mark.parametrize(
@@ -355,44 +404,47 @@ def test_estimate_offset_takes_the_least_delayed_message(offset, latencies):
     [
         ("beta_hat=1.2566 omega=1.7566 tau_next=3.142", AccessInfo(2.0, 1.2566, 1.7566, 3.142)),
         ("beta_hat=none omega=0.5000 tau_next=2.100", AccessInfo(2.0, None, 0.5, 2.1)),
-        ("beta_hat=-0.2500 omega=0.0000 tau_next=2.100 overtaken",
-         AccessInfo(2.0, -0.25, 0.0, 2.1)),
+        (
+            "beta_hat=-0.2500 omega=0.0000 tau_next=2.100 overtaken",
+            AccessInfo(2.0, -0.25, 0.0, 2.1),
+        ),
         ("beta_hat=x omega=1 tau_next=2", None),
         ("first pose at (1, 2)", None),
     ],
 )
 def test_parse_access(detail, expected):
-    assert faults.parse_access(2.0, detail) == expected
+    assert analysis.parse_access(2.0, detail) == expected
 
 
 def test_off_plan_counts_accesses_that_did_not_come_when_planned():
     """The guard's phase lock shortens intervals but keeps every access on its plan; a retry
     or a re-plan does not."""
+
     def run(times_plans):
-        probe = type("P", (), {"accesses": {1: [AccessInfo(t, 1.2, 1.7, tn)
-                                                for t, tn in times_plans]}})()
+        probe = type(
+            "P", (), {"accesses": {1: [AccessInfo(t, 1.2, 1.7, tn) for t, tn in times_plans]}}
+        )()
         return type("R", (), {"probe": probe})()
 
     locked = [(7.5, 8.05), (8.06, 8.6), (8.61, 9.15), (9.16, 9.7)]  # 0.54 s, on plan
-    assert faults.off_plan(run(locked), [1], 8.0, 10.0) == 0
+    assert cloud_agents.off_plan(run(locked), [1], 8.0, 10.0) == 0
     retried = [(7.5, 8.2), (8.2, 8.9), (8.5, 9.2), (9.2, 9.9)]  # one came 0.4 s early
-    assert faults.off_plan(run(retried), [1], 8.0, 10.0) == 1
-    assert faults.off_plan(run(retried), [1], 9.0, 10.0) == 0  # outside the window
-    assert faults.off_plan(run(retried), [2], 8.0, 10.0) == 0  # no accesses of agent 2
+    assert cloud_agents.off_plan(run(retried), [1], 8.0, 10.0) == 1
+    assert cloud_agents.off_plan(run(retried), [1], 9.0, 10.0) == 0  # outside the window
+    assert cloud_agents.off_plan(run(retried), [2], 8.0, 10.0) == 0  # no accesses of agent 2
 
 
 def test_table_and_doc_block(tmp_path: Path):
     rows = [
-        FaultResult("a", "p|q", "pass", 1.234, -3, 0, "n", (Check("x", True, ""),),
-                    run="virtual"),
+        FaultResult("a", "p|q", "pass", 1.234, -3, 0, "n", (Check("x", True, ""),), run="virtual"),
         FaultResult("b", "r", "fail", math.nan, None, 1, "m"),
     ]
-    table = faults.format_table(rows)
+    table = analysis.format_table(rows)
     assert "| a | virtual | p/q | pass | 1.23 | -3 | 0 | n |" in table
     assert "| b | processes | r | fail | - | - | 1 | m |" in table
     doc = tmp_path / "FAULTS.md"
-    doc.write_text(f"# head\n{faults.BEGIN}\nold\n{faults.END}\ntail\n")
-    faults.write_doc(doc, faults.table_block(rows, "circumnav faults"))
+    doc.write_text(f"# head\n{suite.BEGIN}\nold\n{suite.END}\ntail\n")
+    suite.write_doc(doc, suite.table_block(rows, "circumnav faults"))
     text = doc.read_text()
     assert text.startswith("# head\n") and text.endswith("\ntail\n")
     assert "old" not in text and "`circumnav faults`" in text and table in text
@@ -404,15 +456,21 @@ def test_table_and_doc_block(tmp_path: Path):
 # =========================================================================== scenarios
 
 
-def judge(row: FaultResult, table: list[FaultResult], *mission: str,
-          known: Mapping[str, str] | None = None) -> None:
+def judge(
+    row: FaultResult,
+    table: list[FaultResult],
+    *mission: str,
+    known: Mapping[str, str] | None = None,
+) -> None:
     """Record the row; assert the mission checks exist, every non-gap check holds and no
     acknowledged row was lost; report failed known gaps as xfail."""
     table.append(row)
     if row.outcome == "skip":  # only the real partition: no network namespace on this machine
         # a scenario that could not run proves nothing: a failure, here as in CI
-        pytest.fail(f"{row.fault} could not run: {row.notes} (it creates network namespaces "
-                    "and a veth pair: root or CAP_NET_ADMIN; deselect it with -k 'not netns')")
+        pytest.fail(
+            f"{row.fault} could not run: {row.notes} (it creates network namespaces "
+            "and a veth pair: root or CAP_NET_ADMIN; deselect it with -k 'not netns')"
+        )
     for name in (*mission, "data", "processes"):
         row.check(name)  # KeyError if the scenario lost one of its assertions
     gaps = known or {}
@@ -426,13 +484,13 @@ def judge(row: FaultResult, table: list[FaultResult], *mission: str,
 
 
 def test_cloud_loss(fault_virtual_baseline, fault_out, fault_table):
-    row = faults.cloud_loss(faults.SEED, fault_out, fault_virtual_baseline)
+    row = cloud_agents.cloud_loss(settings.SEED, fault_out, fault_virtual_baseline)
     assert row.run == "virtual"
     judge(row, fault_table, "formation", "drops_counted")
 
 
 def test_cloud_burst(fault_virtual_baseline, fault_out, fault_table):
-    row = faults.cloud_burst(faults.SEED, fault_out, fault_virtual_baseline)
+    row = cloud_agents.cloud_burst(settings.SEED, fault_out, fault_virtual_baseline)
     assert row.run == "virtual"
     judge(row, fault_table, "formation", "drops_counted")
 
@@ -440,38 +498,48 @@ def test_cloud_burst(fault_virtual_baseline, fault_out, fault_table):
 @pytest.mark.slow
 @pytest.mark.integration
 def test_cloud_kill(fault_baseline, fault_out, fault_table):
-    row = faults.cloud_kill(faults.SEED, fault_out, fault_baseline)
-    judge(row, fault_table, "formation", "acked_rows_survive", "timeouts_counted", "ride_out",
-          "recovered")
+    row = cloud_agents.cloud_kill(settings.SEED, fault_out, fault_baseline)
+    judge(
+        row,
+        fault_table,
+        "formation",
+        "acked_rows_survive",
+        "timeouts_counted",
+        "ride_out",
+        "recovered",
+    )
     assert math.isfinite(row.recovery_s)
 
 
 @pytest.mark.slow
 @pytest.mark.integration
 def test_agent_restart(fault_baseline, fault_out, fault_table):
-    row = faults.agent_restart(faults.SEED, fault_out, fault_baseline)
-    judge(row, fault_table, "formation", "neighbour_left_joined", "rejoined_from_cloud",
-          "recovered")
+    row = cloud_agents.agent_restart(settings.SEED, fault_out, fault_baseline)
+    judge(
+        row, fault_table, "formation", "neighbour_left_joined", "rejoined_from_cloud", "recovered"
+    )
 
 
 @pytest.mark.slow
 @pytest.mark.integration
 def test_agent_partition(fault_baseline, fault_out, fault_table):
-    row = faults.agent_partition(faults.SEED, fault_out, fault_baseline)
-    judge(row, fault_table, "formation", "cut_counted", "ride_out", "others_undisturbed",
-          "recovered")
+    row = cloud_agents.agent_partition(settings.SEED, fault_out, fault_baseline)
+    judge(
+        row, fault_table, "formation", "cut_counted", "ride_out", "others_undisturbed", "recovered"
+    )
 
 
 @pytest.mark.slow
 @pytest.mark.integration
 def test_agent_netns(fault_baseline, fault_out, fault_table):
-    row = faults.agent_netns(faults.SEED, fault_out, fault_baseline)
-    judge(row, fault_table, "formation", "vehicle_held", "follower_told", "no_collision",
-          "recovered")
+    row = cloud_agents.agent_netns(settings.SEED, fault_out, fault_baseline)
+    judge(
+        row, fault_table, "formation", "vehicle_held", "follower_told", "no_collision", "recovered"
+    )
 
 
 def test_radio_loss(fault_virtual_baseline, fault_out, fault_table):
-    row = faults.radio_loss(faults.SEED, fault_out, fault_virtual_baseline)
+    row = vehicles.radio_loss(settings.SEED, fault_out, fault_virtual_baseline)
     assert row.run == "virtual"
     judge(row, fault_table, "formation", "kept_flying", "spacing_kept")
 
@@ -479,22 +547,39 @@ def test_radio_loss(fault_virtual_baseline, fault_out, fault_table):
 @pytest.mark.slow
 @pytest.mark.integration
 def test_radio_cut(fault_baseline, fault_out, fault_table):
-    row = faults.radio_cut(faults.SEED, fault_out, fault_baseline)
-    judge(row, fault_table, "formation", "hold_after_0.5s", "land_after_2s", "watchdog_counted",
-          "link_loss_reported", "agent_knows", "vehicles_back", "formation_back")
+    row = vehicles.radio_cut(settings.SEED, fault_out, fault_baseline)
+    judge(
+        row,
+        fault_table,
+        "formation",
+        "hold_after_0.5s",
+        "land_after_2s",
+        "watchdog_counted",
+        "link_loss_reported",
+        "agent_knows",
+        "vehicles_back",
+        "formation_back",
+    )
 
 
 def test_mocap(fault_virtual_baseline, fault_out, fault_table):
-    row = faults.mocap(faults.SEED, fault_out, fault_virtual_baseline)
+    row = vehicles.mocap(settings.SEED, fault_out, fault_virtual_baseline)
     assert row.run == "virtual"
     judge(row, fault_table, "formation", "estimates_bounded", "gaps_seen")
 
 
 def test_clock_offset(fault_virtual_baseline, fault_out, fault_table):
-    row = faults.clock_offset(faults.SEED, fault_out, fault_virtual_baseline)
+    row = vehicles.clock_offset(settings.SEED, fault_out, fault_virtual_baseline)
     assert row.run == "virtual"
-    judge(row, fault_table, "formation_synced_run", "beta_hat_bias", "formation_bias",
-          "offsets_estimated", "mitigated")
+    judge(
+        row,
+        fault_table,
+        "formation_synced_run",
+        "beta_hat_bias",
+        "formation_bias",
+        "offsets_estimated",
+        "mitigated",
+    )
 
 
 @pytest.mark.slow
@@ -508,9 +593,9 @@ def test_the_virtual_fleet_flies_as_the_processes_do(fault_baseline, fault_virtu
     agents start staggered and form 0-2.5 s earlier than the virtual ones, which start
     together."""
     proc, virt = fault_baseline, fault_virtual_baseline
-    assert faults.run_kind(proc) == "processes" and faults.run_kind(virt) == "virtual"
+    assert checks.run_kind(proc) == "processes" and checks.run_kind(virt) == "virtual"
 
-    def steady_rate(rec: faults.RunRecord) -> float:
+    def steady_rate(rec: runner.RunRecord) -> float:
         rates = []
         for i in range(1, rec.n + 1):
             ts = [t for t in rec.observer.accesses[i] if t >= 12.0]
@@ -519,29 +604,30 @@ def test_the_virtual_fleet_flies_as_the_processes_do(fault_baseline, fault_virtu
 
     for rec in (proc, virt):
         t1 = rec.marks["stop"]
-        err = faults.window_errors(rec.series(), t1 - faults.TAIL_S, t1, rec.n, 0.9)
+        err = analysis.window_errors(rec.series(), t1 - settings.TAIL_S, t1, rec.n, 0.9)
         assert err is not None, rec.name
-        assert err[0] < 0.5 * faults.TOL * rec.cfg.fleet.d_star, rec.name
-        assert err[1] < 0.5 * faults.TOL * TWO_PI / rec.n, rec.name
+        assert err[0] < 0.5 * settings.TOL * rec.cfg.fleet.d_star, rec.name
+        assert err[1] < 0.5 * settings.TOL * TWO_PI / rec.n, rec.name
     assert steady_rate(proc) == pytest.approx(steady_rate(virt), rel=0.10)
 
 
 @pytest.mark.integration
 def test_bad_config(fault_out, fault_table):
-    row = faults.bad_config(faults.SEED, fault_out)
-    assert [c.name for c in row.checks] == [case for case, _, _ in faults.BAD_CONFIGS]
+    row = configs.bad_config(settings.SEED, fault_out)
+    assert [c.name for c in row.checks] == [case for case, _, _ in configs.BAD_CONFIGS]
     judge_config(row, fault_table)
 
 
 @pytest.mark.slow
 @pytest.mark.integration
 def test_missing_vehicle(fault_out, fault_table):
-    row = faults.missing_vehicle(faults.SEED, fault_out)
+    row = configs.missing_vehicle(settings.SEED, fault_out)
     judge_config(row, fault_table)
 
 
-def judge_config(row: FaultResult, table: list[FaultResult],
-                 known: Mapping[str, str] | None = None) -> None:
+def judge_config(
+    row: FaultResult, table: list[FaultResult], known: Mapping[str, str] | None = None
+) -> None:
     table.append(row)
     gaps = known or {}
     hard = [c for c in row.failed() if c.name not in gaps]

@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 
 from agent.core.geometry import TWO_PI
-from deploy import faults
+from deploy.faults import checks, runner, settings, suite, vehicles, virtual
 from deploy.faults.cloud_agents import CLOUD_BURST, CLOUD_LOSS, cloud_link
 from deploy.faults.vehicles import MOCAP, MOCAP_GAPS, RADIO_LOSS
 
-SEED = faults.SEED
+SEED = settings.SEED
 
 
 @pytest.fixture(scope="module")
@@ -25,12 +25,12 @@ def out(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def base(out: Path) -> faults.RunRecord:
-    return faults.run_virtual("base", faults.fault_config(SEED), out)
+def base(out: Path) -> runner.RunRecord:
+    return virtual.run_virtual("base", runner.fault_config(SEED), out)
 
 
 def test_the_heap_breaks_ties_in_the_order_events_were_scheduled():
-    heap = faults.EventHeap(0.0)
+    heap = virtual.EventHeap(0.0)
     seen: list[str] = []
     for name in "cab":
         heap.at(1.0, seen.append, name)
@@ -72,19 +72,20 @@ def test_the_steady_access_rate_is_rule_b_prediction(base):
 
 
 def test_a_run_is_a_function_of_config_and_seed(base, out):
-    again = faults.run_virtual("again", faults.fault_config(SEED), out)
+    again = virtual.run_virtual("again", runner.fault_config(SEED), out)
     assert again.series() == base.series()
     assert again.observer.accesses == base.observer.accesses
     assert again.rows == base.rows
-    other = faults.run_virtual("other", faults.fault_config(SEED + 1), out, mission_s=5.0)
+    other = virtual.run_virtual("other", runner.fault_config(SEED + 1), out, mission_s=5.0)
     assert other.observer.poses[1][0] != base.observer.poses[1][0]  # another start
 
 
 def test_cloud_loss_reaches_the_agents(base, out):
     """20 % loss each way: the agents' own link models drop about a fifth of their messages,
     and their shells time out and retry (the baseline's never do)."""
-    rec = faults.run_virtual("loss", faults.fault_config(SEED, cloud_link(CLOUD_LOSS)), out,
-                             mission_s=15.0)
+    rec = virtual.run_virtual(
+        "loss", runner.fault_config(SEED, cloud_link(CLOUD_LOSS)), out, mission_s=15.0
+    )
     for i in range(1, rec.n + 1):
         m, b = rec.agent_metrics(i), base.agent_metrics(i)
         legs = m["link_cloud"].values()
@@ -94,13 +95,14 @@ def test_cloud_loss_reaches_the_agents(base, out):
         assert m["shell"]["download_timeouts"] + m["shell"]["upload_retries"] > 0, i
         assert b["shell"]["download_timeouts"] == b["shell"]["upload_retries"] == 0
         assert "link_cloud" not in b
-    assert faults.timeouts(rec) > 0 and faults.timeouts(base) == 0
+    assert checks.timeouts(rec) > 0 and checks.timeouts(base) == 0
 
 
 def test_cloud_bursts_reach_the_agents(out):
-    rec = faults.run_virtual("burst", faults.fault_config(SEED, cloud_link(CLOUD_BURST)), out,
-                             mission_s=15.0)
-    tot = faults.link_totals(rec, "cloud")
+    rec = virtual.run_virtual(
+        "burst", runner.fault_config(SEED, cloud_link(CLOUD_BURST)), out, mission_s=15.0
+    )
+    tot = checks.link_totals(rec, "cloud")
     assert tot["dropped_burst"] > 0.1 * tot["sent"] and tot["dropped_loss"] == 0
 
 
@@ -108,7 +110,7 @@ def test_mocap_gaps_and_drops_reach_the_agents(base, out):
     """Every pose captured in a gap is lost: each agent's poses have a hole of >= 0.4 s in
     each gap; elsewhere about 30 % of the frames are dropped; the noise shows in the pose
     noise each agent learns."""
-    rec = faults.run_virtual("mocap", faults.fault_config(SEED, MOCAP), out, mission_s=14.0)
+    rec = virtual.run_virtual("mocap", runner.fault_config(SEED, MOCAP), out, mission_s=14.0)
     frames = rec.processes["world"]["main"]["mocap.frames"]
     for i in range(1, rec.n + 1):
         taken = rec.probe.taken[i]
@@ -127,14 +129,14 @@ def test_mocap_gaps_and_drops_reach_the_agents(base, out):
 
 def test_radio_loss_reaches_the_vehicles(base, out):
     """30 % of the setpoints from the radio are lost and the rest arrive 0.1 s late."""
-    rec = faults.run_virtual("radio", faults.fault_config(SEED, RADIO_LOSS), out,
-                             mission_s=10.0)
+    rec = virtual.run_virtual("radio", runner.fault_config(SEED, RADIO_LOSS), out, mission_s=10.0)
     sent = rec.processes["radio-radio0"]["values"]["linkmodel.mavlink_out.sent"]
     got = sum(v["setpoints"] for v in rec.processes["world"]["vehicles"].values())
     assert got / sent == pytest.approx(0.7, abs=0.03)
     fleet = rec.extras["fleet"]
-    delays = [m.counters.total_delay_s / m.counters.delivered
-              for m in fleet.radio.mavlink_links.values()]
+    delays = [
+        m.counters.total_delay_s / m.counters.delivered for m in fleet.radio.mavlink_links.values()
+    ]
     assert delays == pytest.approx([0.1] * rec.n)
     base_got = sum(v["setpoints"] for v in base.processes["world"]["vehicles"].values())
     assert base_got == base.processes["radio-radio0"]["values"]["linkmodel.mavlink_out.sent"]
@@ -143,16 +145,22 @@ def test_radio_loss_reaches_the_vehicles(base, out):
 def test_clock_offsets_reach_the_agents_and_sync_removes_them(out):
     """Agents 2 and 4 run 60 ms ahead and 40 ms behind: their telemetry stamps say so (the
     least-delayed message, one hop late); with clock.sync they read the world's clock."""
-    skew = faults.run_virtual("skew", faults.fault_config(SEED, {"clock.sync": "false"}), out,
-                              mission_s=5.0, offsets=faults.OFFSETS)
-    seen = faults.offsets_of(skew)
+    skew = virtual.run_virtual(
+        "skew",
+        runner.fault_config(SEED, {"clock.sync": "false"}),
+        out,
+        mission_s=5.0,
+        offsets=vehicles.OFFSETS,
+    )
+    seen = vehicles.offsets_of(skew)
     for i in range(1, skew.n + 1):
-        want = faults.OFFSETS.get(i, 0.0) - faults.HOP_S
+        want = vehicles.OFFSETS.get(i, 0.0) - virtual.HOP_S
         assert seen[i] == pytest.approx(want, abs=1e-9), i
-    synced = faults.run_virtual("synced", faults.fault_config(SEED), out, mission_s=5.0,
-                                offsets=faults.OFFSETS)
-    seen = faults.offsets_of(synced)
-    assert all(abs(v + faults.HOP_S) < 1e-9 for v in seen.values())
+    synced = virtual.run_virtual(
+        "synced", runner.fault_config(SEED), out, mission_s=5.0, offsets=vehicles.OFFSETS
+    )
+    seen = vehicles.offsets_of(synced)
+    assert all(abs(v + virtual.HOP_S) < 1e-9 for v in seen.values())
     assert all(synced.agent_metrics(i)["clock"]["synced"] for i in range(1, synced.n + 1))
     assert math.isclose(synced.agent_metrics(2)["clock"]["offset_s"], -0.06, abs_tol=1e-9)
 
@@ -169,9 +177,11 @@ def test_circumnav_faults_flies_the_virtual_scenarios_without_processes(tmp_path
     the table and faults.json say how each row flew."""
     import json
 
-    assert faults.main(tmp_path, only=["mocap"]) == 0
+    assert suite.main(tmp_path, only=["mocap"]) == 0
     rows = json.loads((tmp_path / "faults.json").read_text())
     assert [(r["fault"], r["run"], r["outcome"]) for r in rows] == [
-        ("baseline", "virtual", "pass"), ("mocap", "virtual", "pass")]
+        ("baseline", "virtual", "pass"),
+        ("mocap", "virtual", "pass"),
+    ]
     assert "| mocap | virtual |" in (tmp_path / "faults.md").read_text()
     assert not (tmp_path / "baseline").exists()  # no process flight was made

@@ -79,8 +79,13 @@ def fly_until_judged(
         return None if stall is None or not missed(made) else stall
 
     (made, _), earlier = faults.again_while(
-        flight, why_again,
+        flight,
+        why_again,
         lambda k: run_dir if k == 0 else run_dir.with_name(f"{run_dir.name}-again{k}"),
-        REFLIGHTS, lambda: faults.wait_for_quiet())
-    return made, [f"flight {k} missed on a starved machine ({stall}); then {waited}"
-                  for k, (stall, waited) in enumerate(earlier, start=1)]
+        REFLIGHTS,
+        lambda: faults.wait_for_quiet(),
+    )
+    return made, [
+        f"flight {k} missed on a starved machine ({stall}); then {waited}"
+        for k, (stall, waited) in enumerate(earlier, start=1)
+    ]

@@ -14,7 +14,8 @@ def _ours() -> set[int]:
     """This process's descendants but multiprocessing's resource tracker (started with the
     first spawned process, it lives as long as this one)."""
     return {
-        p.pid for p in psutil.Process().children(recursive=True)
+        p.pid
+        for p in psutil.Process().children(recursive=True)
         if "resource_tracker" not in " ".join(p.cmdline())
     }
 
@@ -36,8 +37,11 @@ def test_the_floor_carries_poses_to_commands_and_leaves_nothing_behind(
     r = fleet_floor(3, duration=1.0, hz=50.0, in_callback=in_callback, qos=qos, runtime=runtime)
     assert r["n"] == 3 and r["undecodable"] == 0 and r["in_callback"] is in_callback
     assert r["zenoh_runtime"] == runtime
-    assert r["qos"] == {"express": qos.express, "priority": qos.priority,
-                        "drop_poses": qos.drop_poses}
+    assert r["qos"] == {
+        "express": qos.express,
+        "priority": qos.priority,
+        "drop_poses": qos.drop_poses,
+    }
     # 3 agents x 50 poses/s x 1 s: every pose answered by one command (a loaded machine may
     # coalesce a few: the echo answers only the newest waiting pose)
     assert 0.8 * r["commands_expected"] <= r["commands"] <= r["commands_expected"] + 3 * 2

@@ -35,14 +35,35 @@ def test_the_quick_bench_runs_end_to_end_on_every_side(tmp_path: Path, capsys) -
 
     out = tmp_path / "bench.json"
     sides = ["qos", "zenoh_default", "express"]
-    assert main(["bench", "runtime", "--quick", "--sizes", "2", "--duration", "4",
-                 "--sides", ",".join(sides), "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "bench",
+                "runtime",
+                "--quick",
+                "--sizes",
+                "2",
+                "--duration",
+                "4",
+                "--sides",
+                ",".join(sides),
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     res = json.loads(out.read_text())
     assert list(res["sides"]) == sides
-    assert res["sides"]["zenoh_default"]["qos"] == {"express": False, "priority": "data",
-                                                    "drop_poses": False}
-    assert res["sides"]["express"] == {"qos": {**res["sides"]["qos"]["qos"], "express": True},
-                                       "zenoh_runtime": "pools"}
+    assert res["sides"]["zenoh_default"]["qos"] == {
+        "express": False,
+        "priority": "data",
+        "drop_poses": False,
+    }
+    assert res["sides"]["express"] == {
+        "qos": {**res["sides"]["qos"]["qos"], "express": True},
+        "zenoh_runtime": "pools",
+    }
     assert [i["direct_link"] for i in res["isolation_variants"]] == [True]
     assert res["capacity"]["best"]["error_count"] == 0
     for key in ("qos_ab", "fleet_floor_ab"):

@@ -268,8 +268,20 @@ class MetricsWatch:
 @pytest.mark.parametrize(
     ("module", "words"),
     [
-        ("cloud", ["--fleet", "--n", "--db", "--connect", "RowUpload", "WriteAck",
-                   "--access-listen", "--qos-priority", "cloud/row/"]),
+        (
+            "cloud",
+            [
+                "--fleet",
+                "--n",
+                "--db",
+                "--connect",
+                "RowUpload",
+                "WriteAck",
+                "--access-listen",
+                "--qos-priority",
+                "cloud/row/",
+            ],
+        ),
         ("deploy.launch.router", ["--listen"]),
     ],
 )
@@ -328,8 +340,9 @@ def test_cloud_serves_durably_and_rejects_junk(
     session.put(f"{p}/cloud/req/x", wire.encode(wire.RowRequest(1, 4)))
     session.delete(wire.request_key(p, 3))
     session.put(wire.row_key(p, 4), wire.encode(row(4, 3.0)))
-    snapshot = metrics.until(lambda m: m.get("rejected.bad_key") == 1
-                             and m.get("rejected.undecodable") == 2)
+    snapshot = metrics.until(
+        lambda m: m.get("rejected.bad_key") == 1 and m.get("rejected.undecodable") == 2
+    )
     assert snapshot["rejected.too_large"] == 1
     assert snapshot["rejected.wrong_kind"] == 1
     assert snapshot["rejected.key_mismatch"] == 1
@@ -542,8 +555,14 @@ def test_circumnav_status_reads_the_table_from_the_row_queryable(
     start_cloud(children, fleet)
     wait_alive(session, fleet.p, [wire.alive_key(fleet.p, "cloud", "main")])
     assert write(session, fleet.p, row(2, 3.0)) == wire.WriteAck(2, 3.0, True, "stored")
-    cfg = load_config(None, {"fleet.name": f'"{fleet.fleet}"', "fleet.n": str(N),
-                             "zenoh.router": f'"{fleet.endpoint}"'})
+    cfg = load_config(
+        None,
+        {
+            "fleet.name": f'"{fleet.fleet}"',
+            "fleet.n": str(N),
+            "zenoh.router": f'"{fleet.endpoint}"',
+        },
+    )
     st = collect(cfg, timeout=TIMEOUT)
     assert st["rows"] == {1: None, 2: row(2, 3.0), 3: None, 4: None}
     assert st["alive"] == ["cloud/main"]

@@ -243,8 +243,10 @@ def test_set_message_interval_sets_the_local_position_rate(client: Client) -> No
     read from the messages' own time_boot_ms (the vehicle's clock, not the test's)."""
 
     def spacing_ms(count: int = 6) -> float:
-        stamps = [client.wait_type("LOCAL_POSITION_NED", lambda m: True, 2.0).time_boot_ms
-                  for _ in range(count)]
+        stamps = [
+            client.wait_type("LOCAL_POSITION_NED", lambda m: True, 2.0).time_boot_ms
+            for _ in range(count)
+        ]
         return statistics.median(b - a for a, b in itertools.pairwise(stamps))
 
     local_position = mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED

@@ -77,8 +77,9 @@ def vehicles_on_consecutive_ports(
         try:
             for k, start in enumerate(starts):
                 port = made[0].port + k if made else 0
-                made.append(MavlinkVehicle(first_sysid + k, port, VehicleParams(),
-                                           VehicleState(start)))
+                made.append(
+                    MavlinkVehicle(first_sysid + k, port, VehicleParams(), VehicleState(start))
+                )
             break
         except OSError:
             continue
@@ -121,14 +122,34 @@ class Deployment:
     def mission_now(self) -> float:
         return time.time() - self.epoch
 
-    def start_radio(self, base_port: int, *overrides: str, expect_ready: list[int] | None = None,
-                    extra: tuple[str, ...] = ()) -> Child:
+    def start_radio(
+        self,
+        base_port: int,
+        *overrides: str,
+        expect_ready: list[int] | None = None,
+        extra: tuple[str, ...] = (),
+    ) -> Child:
         ready = self.tmp / "radio0.ready"
-        sets = [f"fleet.name={self.fleet}", "fleet.n=2", f"vehicles.base_port={base_port}",
-                *overrides]
-        argv = ["radio", "--name", "radio0", "--connect", f"tcp/127.0.0.1:{self.router_port}",
-                "--ready-file", str(ready), "--epoch", repr(self.epoch),
-                "--run-dir", str(self.tmp), *extra]
+        sets = [
+            f"fleet.name={self.fleet}",
+            "fleet.n=2",
+            f"vehicles.base_port={base_port}",
+            *overrides,
+        ]
+        argv = [
+            "radio",
+            "--name",
+            "radio0",
+            "--connect",
+            f"tcp/127.0.0.1:{self.router_port}",
+            "--ready-file",
+            str(ready),
+            "--epoch",
+            repr(self.epoch),
+            "--run-dir",
+            str(self.tmp),
+            *extra,
+        ]
         for s in sets:
             argv += ["--set", s]
         child = self.sup.start("radio0", argv)
@@ -139,8 +160,9 @@ class Deployment:
             assert info["failures"] == {}, info
         return child
 
-    def command(self, agent: int, vx: float, vy: float, *, seq: int | None = None,
-                pose_age: float = 0.0) -> None:
+    def command(
+        self, agent: int, vx: float, vy: float, *, seq: int | None = None, pose_age: float = 0.0
+    ) -> None:
         if seq is None:
             seq = self.seq.get(agent, 0) + 1
             self.seq[agent] = seq
@@ -148,8 +170,9 @@ class Deployment:
         msg = wire.VelocityCommand(agent, now, vx, vy, 0.0, seq, now - pose_age)
         self.session.put(wire.cmd_key(self.p, agent), wire.encode(msg))
 
-    def stream(self, commands: dict[int, tuple[float, float]], duration: float,
-               rate_hz: float = 20.0) -> float:
+    def stream(
+        self, commands: dict[int, tuple[float, float]], duration: float, rate_hz: float = 20.0
+    ) -> float:
         """Publish ``commands`` (agent -> (vx, vy)) at ``rate_hz`` for ``duration`` [s];
         returns the mission time of the last command."""
         period = 1.0 / rate_hz
@@ -164,8 +187,9 @@ class Deployment:
             time.sleep(max(0.0, next_t - time.monotonic()))
         return last
 
-    def wait_status(self, agent: int, pred: Callable[[wire.VehicleStatus], bool],
-                      timeout: float, what: str) -> wire.VehicleStatus:
+    def wait_status(
+        self, agent: int, pred: Callable[[wire.VehicleStatus], bool], timeout: float, what: str
+    ) -> wire.VehicleStatus:
         def find() -> wire.VehicleStatus | None:
             while True:
                 try:
@@ -174,6 +198,7 @@ class Deployment:
                     return None
                 if st.agent == agent and pred(st):
                     return st
+
         return wait_until(find, timeout, what)
 
 
@@ -182,8 +207,16 @@ def deployment(tmp_path: Path) -> Iterator[Deployment]:
     with Supervisor(tmp_path / "logs") as sup:
         port = free_tcp_port()
         ready = tmp_path / "router.ready"
-        router = sup.start("router", ["deploy.launch.router", "--listen", f"tcp/127.0.0.1:{port}",
-                                      "--ready-file", str(ready)])
+        router = sup.start(
+            "router",
+            [
+                "deploy.launch.router",
+                "--listen",
+                f"tcp/127.0.0.1:{port}",
+                "--ready-file",
+                str(ready),
+            ],
+        )
         router.wait_ready(ready_file(ready), READY_S)
         dep = Deployment(sup, tmp_path, port, f"t{uuid.uuid4().hex[:8]}", time.time())
         with open_session(client_config([f"tcp/127.0.0.1:{port}"]), 10.0) as session:
@@ -232,8 +265,12 @@ def test_commands_fly_then_hold_stop_land_reengage_and_land_on_sigint(
         radio = dep.start_radio(v1.port)
         # The start-up armed both vehicles in OFFBOARD before the ready file was written.
         assert {v1.offboard.phase, v2.offboard.phase} == {Phase.OFFBOARD}
-        dep.wait_status(1, lambda s: s.armed and s.mode == "OFFBOARD" and s.link_ok, 3.0,
-                          "status of vehicle 1: armed, OFFBOARD, link ok")
+        dep.wait_status(
+            1,
+            lambda s: s.armed and s.mode == "OFFBOARD" and s.link_ok,
+            3.0,
+            "status of vehicle 1: armed, OFFBOARD, link ok",
+        )
 
         # Commands move each vehicle its way: 1 east, 2 north.
         p1, p2 = v1.state.position, v2.state.position
@@ -261,10 +298,14 @@ def test_commands_fly_then_hold_stop_land_reengage_and_land_on_sigint(
         assert v1.offboard.phase is Phase.OFFBOARD
         assert max(abs(c) for c in v1.state.velocity) < 0.05
         # ... stops streaming at 2 s; the vehicle holds 0.5 s later and lands 2 s later.
-        t_hold = wait_until(lambda: v1.offboard.phase is Phase.HOLD and dep.mission_now(),
-                            4.0, "vehicle 1 in HOLD")
-        t_land = wait_until(lambda: v1.offboard.phase is Phase.LANDING and dep.mission_now(),
-                            3.0, "vehicle 1 LANDING")
+        t_hold = wait_until(
+            lambda: v1.offboard.phase is Phase.HOLD and dep.mission_now(), 4.0, "vehicle 1 in HOLD"
+        )
+        t_land = wait_until(
+            lambda: v1.offboard.phase is Phase.LANDING and dep.mission_now(),
+            3.0,
+            "vehicle 1 LANDING",
+        )
         assert t_hold - t_last == pytest.approx(2.5, abs=0.3)
         assert t_land - t_last == pytest.approx(4.0, abs=0.3)
         dep.wait_status(1, lambda s: s.mode == "AUTO_LAND", 2.0, "status AUTO_LAND")
@@ -306,8 +347,10 @@ def test_impaired_links_telemetry_poses_and_a_real_vehicle_uri(deployment: Deplo
     vehicle 2 is reached through a vehicles.real "udpout" URI instead of vehicles.port(2)."""
     dep = deployment
     delay = 0.03
-    with vehicles_on_consecutive_ports([(1.0, 1.0, 1.0)]) as (v1,), \
-            vehicles_on_consecutive_ports([(-1.0, 0.0, 1.0)], first_sysid=2) as (v2,):
+    with (
+        vehicles_on_consecutive_ports([(1.0, 1.0, 1.0)]) as (v1,),
+        vehicles_on_consecutive_ports([(-1.0, 0.0, 1.0)], first_sysid=2) as (v2,),
+    ):
         radio = dep.start_radio(
             v1.port,
             f"links.mavlink.delay_s={delay}",
@@ -398,8 +441,17 @@ def test_startup_failure_is_reported_and_no_vehicle_exits_1(deployment: Deployme
     assert values["link.ready"] == 1 and values["mavlink.setpoints_sent"] > 0
 
     sets = [f"fleet.name={dep.fleet}", "fleet.n=2", f"vehicles.base_port={v1.port}"]
-    argv = ["radio", "--name", "radio0", "--connect", f"tcp/127.0.0.1:{dep.router_port}",
-            "--startup-timeout", "0.5", "--run-dir", str(dep.tmp / "none")]
+    argv = [
+        "radio",
+        "--name",
+        "radio0",
+        "--connect",
+        f"tcp/127.0.0.1:{dep.router_port}",
+        "--startup-timeout",
+        "0.5",
+        "--run-dir",
+        str(dep.tmp / "none"),
+    ]
     for s in sets:
         argv += ["--set", s]
     child = dep.sup.start("radio-none", argv)
@@ -420,8 +472,10 @@ class FakeClock:
 
 @pytest.fixture
 def udp_pair() -> Iterator[tuple[socket.socket, socket.socket]]:
-    a, b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM), socket.socket(
-        socket.AF_INET, socket.SOCK_DGRAM)
+    a, b = (
+        socket.socket(socket.AF_INET, socket.SOCK_DGRAM),
+        socket.socket(socket.AF_INET, socket.SOCK_DGRAM),
+    )
     try:
         for s in (a, b):
             s.bind(("127.0.0.1", 0))
@@ -460,8 +514,12 @@ def test_transport_delay_lines_both_ways(udp_pair: tuple[socket.socket, socket.s
     model = LinkModelConfig(delay_s=0.05)
     rng = np.random.default_rng(0)
     t = Transport(
-        bridge_sock, vehicle.getsockname(), clock, latencies.append,
-        out_line=DelayLine(LinkModel(model, rng)), in_line=DelayLine(LinkModel(model, rng)),
+        bridge_sock,
+        vehicle.getsockname(),
+        clock,
+        latencies.append,
+        out_line=DelayLine(LinkModel(model, rng)),
+        in_line=DelayLine(LinkModel(model, rng)),
     )
     frame = setpoint_frame()
     t.tag = 99.9
@@ -497,8 +555,9 @@ def test_transport_duplicated_frame_is_one_latency_sample(
     bridge_sock, vehicle = udp_pair
     clock = FakeClock()
     latencies: list[float] = []
-    line = DelayLine(LinkModel(LinkModelConfig(delay_s=0.01, duplicate_p=1.0),
-                               np.random.default_rng(1)))
+    line = DelayLine(
+        LinkModel(LinkModelConfig(delay_s=0.01, duplicate_p=1.0), np.random.default_rng(1))
+    )
     t = Transport(bridge_sock, vehicle.getsockname(), clock, latencies.append, out_line=line)
     frame = setpoint_frame()
     t.tag = 99.0
@@ -526,8 +585,11 @@ def test_a_burst_of_commands_is_sent_newest_first_and_every_one_accounted_for(
         dep.command(1, 0.5, 0.0, seq=1)  # and one old one
         published = dep.seq[1] + 1
         wait_until(
-            lambda: any(m.values.get("commands.dropped_old", 0) >= 1 for m in iter_queue(dep.metrics)),
-            5.0, "the old command dropped by the watchdog",
+            lambda: any(
+                m.values.get("commands.dropped_old", 0) >= 1 for m in iter_queue(dep.metrics)
+            ),
+            5.0,
+            "the old command dropped by the watchdog",
         )
         assert radio.stop() == 0
 

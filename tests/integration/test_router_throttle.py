@@ -24,9 +24,7 @@ MOCAP_HZ = 100.0
 
 
 def test_the_router_passes_every_other_pose_of_a_throttled_key(tmp_path: Path) -> None:
-    cfg = load_config(
-        None, {"fleet.n": "2", "rates.agent_pose_hz": "50", "rates.control_hz": "25"}
-    )
+    cfg = load_config(None, {"fleet.n": "2", "rates.agent_pose_hz": "50", "rates.control_hz": "25"})
     (key1, hz), (key2, _) = pose_throttles(cfg)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     ready = tmp_path / "router.ready"
@@ -39,6 +37,7 @@ def test_the_router_passes_every_other_pose_of_a_throttled_key(tmp_path: Path) -
             open_session(client_config([endpoint]), 10.0) as mocap,
             open_session(client_config([endpoint]), 10.0) as agent,
         ):
+
             def on_pose(sample: zenoh.Sample) -> None:
                 got.put((str(sample.key_expr), int(sample.payload.to_bytes())))
 

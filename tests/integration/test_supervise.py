@@ -8,6 +8,7 @@ containers never reaps them (``os.kill(pid, 0)`` still succeeds on a zombie).
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import socket
@@ -35,7 +36,12 @@ CHILD = """
 import os, signal, socket, subprocess, sys, time
 from pathlib import Path
 
-from deploy.launch.supervise import StopTimeouts, Supervisor, ready_file, write_ready_file
+from deploy.base.session import write_ready
+from deploy.launch.supervise import StopTimeouts, Supervisor, ready_file
+
+
+def write_ready_file(path):
+    write_ready(Path(path), {})
 
 
 def idle():
@@ -143,7 +149,7 @@ def test_ready_file_probe_and_clean_stop(
     child = start(sup, env, "a", "ready", str(ready))
     assert not ready_file(ready, child)()
     child.wait_ready(ready_file(ready, child), timeout=10.0)
-    assert child.alive() and ready.read_text().strip() == str(child.pid)
+    assert child.alive() and json.loads(ready.read_text())["pid"] == child.pid
     assert os.getpgid(child.pid) == child.pid  # its own process group (new session)
     assert sup.stop_all() == {"a": 0}
     assert gone(child.pid)

@@ -70,13 +70,27 @@ class Lab:
     epoch: float
 
 
-def start_world(sup: Supervisor, tmp: Path, name: str, endpoint: str, overrides: list[str],
-                epoch: float) -> Child:
+def start_world(
+    sup: Supervisor, tmp: Path, name: str, endpoint: str, overrides: list[str], epoch: float
+) -> Child:
     ready = tmp / f"{name}.ready"
     ready.unlink(missing_ok=True)
     sets = [a for o in overrides for a in ("--set", o)]
-    child = sup.start(name, ["world", *sets, "--connect", endpoint, "--ready-file", str(ready),
-                             "--epoch", repr(epoch), "--run-dir", str(tmp / name)])
+    child = sup.start(
+        name,
+        [
+            "world",
+            *sets,
+            "--connect",
+            endpoint,
+            "--ready-file",
+            str(ready),
+            "--epoch",
+            repr(epoch),
+            "--run-dir",
+            str(tmp / name),
+        ],
+    )
     child.wait_ready(ready_file(ready), READY_S)
     return child
 
@@ -89,8 +103,10 @@ def lab(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Lab]:
     overrides = [f"fleet.n={N}", f"fleet.name={fleet}", f"vehicles.base_port={free_udp_block(N)}"]
     with Supervisor(tmp / "logs") as sup:
         router_ready = tmp / "router.ready"
-        router = sup.start("router", ["deploy.launch.router", "--listen", endpoint,
-                                      "--ready-file", str(router_ready)])
+        router = sup.start(
+            "router",
+            ["deploy.launch.router", "--listen", endpoint, "--ready-file", str(router_ready)],
+        )
         router.wait_ready(ready_file(router_ready), READY_S)
         epoch = time.time()
         world = start_world(sup, tmp, "world", endpoint, overrides, epoch)
@@ -108,8 +124,8 @@ class Inbox:
     def __init__(self, session: Any, key: str) -> None:
         self.items: queue.SimpleQueue[tuple[float, str, bytes]] = queue.SimpleQueue()
         self.sub = session.declare_subscriber(
-            key, lambda s: self.items.put((time.monotonic(), str(s.key_expr),
-                                           s.payload.to_bytes())))
+            key, lambda s: self.items.put((time.monotonic(), str(s.key_expr), s.payload.to_bytes()))
+        )
 
     def get(self, deadline: float) -> tuple[float, str, bytes] | None:
         try:
@@ -189,7 +205,8 @@ def test_poses_at_100_hz_with_increasing_stamps(lab: Lab) -> None:
             x, y = initial_positions(lab.cfg)[agent - 1]
             last = got[-1]
             assert (last.x, last.y, last.z) == pytest.approx(
-                (x, y, lab.cfg.vehicles.altitude_m), abs=1e-9)
+                (x, y, lab.cfg.vehicles.altitude_m), abs=1e-9
+            )
 
 
 @pytest.mark.parametrize("with_payload", [True, False])
@@ -216,8 +233,9 @@ def test_bearing_is_the_unit_vector_to_the_target(lab: Lab, with_payload: bool) 
         ("bearing/01", None, "bad_key"),
     ],
 )
-def test_junk_requests_get_error_replies(lab: Lab, selector: str, payload: bytes | None,
-                                         reason: str) -> None:
+def test_junk_requests_get_error_replies(
+    lab: Lab, selector: str, payload: bytes | None, reason: str
+) -> None:
     key = f"{lab.p}/world/{selector}"
     reply = get_one(lab.session, key, payload)
     assert reply.err is not None
@@ -242,8 +260,9 @@ def test_clock_reads_the_mission_time_between_the_ask_and_the_answer(lab: Lab) -
 
 
 def test_metrics_and_liveliness(lab: Lab) -> None:
-    tokens = list(lab.session.liveliness().get(wire.alive_key(lab.p, "world", "*"),
-                                               timeout=GET_TIMEOUT_S))
+    tokens = list(
+        lab.session.liveliness().get(wire.alive_key(lab.p, "world", "*"), timeout=GET_TIMEOUT_S)
+    )
     assert [str(t.ok.key_expr) for t in tokens] == [wire.alive_key(lab.p, "world", "main")]
     get_one(lab.session, f"{lab.p}/world/bearing/0")  # one rejection, counted below
     with subscribed(lab.session, wire.metrics_key(lab.p, "world", "main")) as inbox:
@@ -298,8 +317,21 @@ class Pilot:
     def pump(self) -> Any:
         if time.monotonic() >= self.next_setpoint:
             self.conn.mav.set_position_target_local_ned_send(
-                0, self.sysid, 1, mavlink2.MAV_FRAME_LOCAL_NED, VELOCITY_MASK,
-                0, 0, 0, *self.v_ned, 0, 0, 0, 0, 0)
+                0,
+                self.sysid,
+                1,
+                mavlink2.MAV_FRAME_LOCAL_NED,
+                VELOCITY_MASK,
+                0,
+                0,
+                0,
+                *self.v_ned,
+                0,
+                0,
+                0,
+                0,
+                0,
+            )
             self.next_setpoint = time.monotonic() + 0.05
         return self.conn.recv_match(blocking=True, timeout=0.01)
 
@@ -322,18 +354,21 @@ class Pilot:
 def test_mavlink_flight_moves_the_mocap_pose(lab: Lab) -> None:
     v_enu = (0.5, -0.3)  # [m/s] east, south
     port = lab.cfg.vehicles.port(1)
-    with subscribed(lab.session, wire.pose_key(lab.p, 1)) as inbox, \
-            mavlink2_client(port) as conn:
+    with subscribed(lab.session, wire.pose_key(lab.p, 1)) as inbox, mavlink2_client(port) as conn:
         before = first(inbox, lambda m: True, wire.Pose, 3.0)
         pilot = Pilot(conn, 1, (v_enu[1], v_enu[0], 0.0))  # NED: north, east, down
-        conn.mav.heartbeat_send(mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
-                                mavlink2.MAV_STATE_ACTIVE)
+        conn.mav.heartbeat_send(
+            mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, mavlink2.MAV_STATE_ACTIVE
+        )
         pilot.fly_for(0.2)  # a fresh setpoint stream before OFFBOARD, like PX4 wants
-        offboard = pilot.command(mavlink2.MAV_CMD_DO_SET_MODE,
-                                 mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0)
+        offboard = pilot.command(
+            mavlink2.MAV_CMD_DO_SET_MODE, mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0
+        )
         assert offboard == mavlink2.MAV_RESULT_ACCEPTED
-        assert pilot.command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == \
-            mavlink2.MAV_RESULT_ACCEPTED
+        assert (
+            pilot.command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+            == mavlink2.MAV_RESULT_ACCEPTED
+        )
         pilot.fly_for(1.5)
         start = first(inbox, lambda m: m.t >= before.t, wire.Pose, 1.0)
         while (item := inbox.get(time.monotonic())) is not None:  # the newest pose
@@ -353,10 +388,16 @@ def test_sensor_and_link_impairments(lab: Lab) -> None:
     p = wire.prefix(fleet)
     epoch = time.time()
     overrides = [
-        "fleet.n=2", f"fleet.name={fleet}", f"vehicles.base_port={free_udp_block(2)}",
-        "sensors.mocap_latency_s=0.04", "links.mocap.delay_s=0.05", "sensors.mocap_dropout_p=0.3",
-        "sensors.mocap_noise_std_m=0.01", "sensors.bearing_noise_std_rad=0.05",
-        "links.bearing.delay_s=0.2", "links.bearing.loss_p=0.5",
+        "fleet.n=2",
+        f"fleet.name={fleet}",
+        f"vehicles.base_port={free_udp_block(2)}",
+        "sensors.mocap_latency_s=0.04",
+        "links.mocap.delay_s=0.05",
+        "sensors.mocap_dropout_p=0.3",
+        "sensors.mocap_noise_std_m=0.01",
+        "sensors.bearing_noise_std_rad=0.05",
+        "links.bearing.delay_s=0.2",
+        "links.bearing.loss_p=0.5",
     ]
     world = start_world(lab.sup, lab.tmp, "world-imp", lab.endpoint, overrides, epoch)
     cfg = load_config(None, dict(o.split("=", 1) for o in overrides))
@@ -382,8 +423,7 @@ def test_sensor_and_link_impairments(lab: Lab) -> None:
     # 20 concurrent gets: each reply is lost with p = 0.5 (the query ends without a reply)
     # or arrives after the 0.2 s link delay, rotated by the sensor noise
     t_ask = time.monotonic()
-    handlers = [lab.session.get(wire.bearing_key(p, 1), timeout=GET_TIMEOUT_S)
-                for _ in range(20)]
+    handlers = [lab.session.get(wire.bearing_key(p, 1), timeout=GET_TIMEOUT_S) for _ in range(20)]
     results = [list(h) for h in handlers]
     answered = [r for r in results if r]
     assert 0 < len(answered) < 20  # deterministic for the seed; P(0 or 20) = 2e-6 anyway
@@ -391,8 +431,7 @@ def test_sensor_and_link_impairments(lab: Lab) -> None:
     phi = expected_bearing(cfg, 1)
     for (reply,) in answered:
         b = wire.decode(reply.ok.payload.to_bytes(), wire.Bearing)
-        angle = math.atan2(phi[0] * b.phi_y - phi[1] * b.phi_x,
-                           phi[0] * b.phi_x + phi[1] * b.phi_y)
+        angle = math.atan2(phi[0] * b.phi_y - phi[1] * b.phi_x, phi[0] * b.phi_x + phi[1] * b.phi_y)
         assert 0.0 < abs(angle) < 5 * 0.05
     with subscribed(lab.session, wire.metrics_key(p, "world", "main")) as inbox:
         m = first(inbox, lambda m: m.values["bearing.queries"] >= 20, wire.Metrics, 3.0)
@@ -411,8 +450,12 @@ def test_agents_taking_every_other_frame_get_only_those_from_the_world(lab: Lab)
     fleet = f"{lab.fleet}k"
     p = wire.prefix(fleet)
     overrides = [
-        "fleet.n=2", f"fleet.name={fleet}", f"vehicles.base_port={free_udp_block(2)}",
-        "rates.agent_pose_hz=50", "rates.control_hz=25", "sensors.mocap_dropout_p=0.2",
+        "fleet.n=2",
+        f"fleet.name={fleet}",
+        f"vehicles.base_port={free_udp_block(2)}",
+        "rates.agent_pose_hz=50",
+        "rates.control_hz=25",
+        "sensors.mocap_dropout_p=0.2",
     ]
     world = start_world(lab.sup, lab.tmp, "world-thin", lab.endpoint, overrides, time.time())
     with subscribed(lab.session, wire.pose_key(p, 1)) as inbox:
@@ -429,7 +472,8 @@ def test_agents_taking_every_other_frame_get_only_those_from_the_world(lab: Lab)
         m = first(inbox, lambda m: m.values["mocap.thinned"] > 0, wire.Metrics, 3.0)
     v = m.values
     assert v["mocap.captured"] == v["mocap.dropped"] + v["mocap.thinned"] + (
-        v["mocap.published"] + v["mocap.queued"]), v
+        v["mocap.published"] + v["mocap.queued"]
+    ), v
     assert world.stop() == 0
 
 
@@ -440,8 +484,11 @@ def test_thinned_poses_are_spread_over_the_frames(lab: Lab) -> None:
     fleet = f"{lab.fleet}s"
     p = wire.prefix(fleet)
     overrides = [
-        "fleet.n=4", f"fleet.name={fleet}", f"vehicles.base_port={free_udp_block(4)}",
-        "rates.agent_pose_hz=25", "rates.control_hz=20",
+        "fleet.n=4",
+        f"fleet.name={fleet}",
+        f"vehicles.base_port={free_udp_block(4)}",
+        "rates.agent_pose_hz=25",
+        "rates.control_hz=20",
     ]
     world = start_world(lab.sup, lab.tmp, "world-spread", lab.endpoint, overrides, time.time())
     with subscribed(lab.session, wire.pose_key(p, "*")) as inbox:
@@ -461,8 +508,12 @@ def test_real_vehicle_gets_no_mocap_and_bearings_from_its_pose(lab: Lab) -> None
     fleet = f"{lab.fleet}r"
     p = wire.prefix(fleet)
     real = f'[{{agent = 1, uri = "udpout:127.0.0.1:{base + 2}"}}]'  # never bound by the world
-    overrides = ["fleet.n=2", f"fleet.name={fleet}", f"vehicles.base_port={base}",
-                 f"vehicles.real={real}"]
+    overrides = [
+        "fleet.n=2",
+        f"fleet.name={fleet}",
+        f"vehicles.base_port={base}",
+        f"vehicles.real={real}",
+    ]
     world = start_world(lab.sup, lab.tmp, "world-real", lab.endpoint, overrides, time.time())
     info = json.loads((lab.tmp / "world-real.ready").read_text())
     assert info["vehicles"] == {"2": base + 1} and info["real"] == [1]

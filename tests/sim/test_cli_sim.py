@@ -9,8 +9,20 @@ import pytest
 from deploy.cli import main
 
 # Section VII-A's scenario (the paper's law on the circle): `sim run` defaults to the fleet's
-VII_A = ["--kappa", "1", "--alpha", "0.5", "--mode", "circle", "--min-separation", "0",
-         "--fresh-bearing", "off", "--horizon", "25"]
+VII_A = [
+    "--kappa",
+    "1",
+    "--alpha",
+    "0.5",
+    "--mode",
+    "circle",
+    "--min-separation",
+    "0",
+    "--fresh-bearing",
+    "off",
+    "--horizon",
+    "25",
+]
 
 
 def test_sim_paper_writes_summary_records_and_figures(tmp_path, capsys):
@@ -46,9 +58,30 @@ def test_sim_run_says_when_the_ring_wound_up_off_the_circle(capsys):
     # different, still wrong target estimates), the ring's winding goes 1 -> 2, and consensus
     # then drives agents 1 and 4 onto one point.  The report must say so, not just "not
     # converged" (docs/REPRODUCTION.md, "Off the circle the ring can wind").
-    argv = ["sim", "run", "--n", "6", "--kappa", "0.2", "--alpha", "0.4", "--mode", "planar",
-            "--seed", "1", "--r-min", "1.5", "--r-max", "3", "--horizon", "200",
-            "--min-separation", "0.15", "--fresh-bearing", "off"]
+    argv = [
+        "sim",
+        "run",
+        "--n",
+        "6",
+        "--kappa",
+        "0.2",
+        "--alpha",
+        "0.4",
+        "--mode",
+        "planar",
+        "--seed",
+        "1",
+        "--r-min",
+        "1.5",
+        "--r-max",
+        "3",
+        "--horizon",
+        "200",
+        "--min-separation",
+        "0.15",
+        "--fresh-bearing",
+        "off",
+    ]
     assert main(argv) == 0
     out = capsys.readouterr().out
     assert "final winding m=2 (initially 1)" in out and "vehicles share positions" in out
@@ -57,9 +90,29 @@ def test_sim_run_says_when_the_ring_wound_up_off_the_circle(capsys):
 
 
 def test_a_bearing_measured_at_every_access_keeps_that_ring_in_order(capsys):
-    argv = ["sim", "run", "--n", "6", "--kappa", "0.2", "--alpha", "0.4", "--mode", "planar",
-            "--seed", "1", "--r-min", "1.5", "--r-max", "3", "--horizon", "200",
-            "--min-separation", "0.15", "--fresh-bearing"]
+    argv = [
+        "sim",
+        "run",
+        "--n",
+        "6",
+        "--kappa",
+        "0.2",
+        "--alpha",
+        "0.4",
+        "--mode",
+        "planar",
+        "--seed",
+        "1",
+        "--r-min",
+        "1.5",
+        "--r-max",
+        "3",
+        "--horizon",
+        "200",
+        "--min-separation",
+        "0.15",
+        "--fresh-bearing",
+    ]
     assert main(argv) == 0
     out = capsys.readouterr().out
     assert "order changed" not in out and "converged: t_c" in out
@@ -123,14 +176,17 @@ def test_sim_run_lookahead_selects_rule_cs_held_value(capsys):
 def test_sim_compare_rejects_a_negative_lookahead():
     p = subprocess.run(
         [sys.executable, "-m", "deploy.cli", "sim", "compare", "--lookahead", "-0.5"],
-        capture_output=True, text=True,
+        capture_output=True,
+        text=True,
     )
     assert p.returncode != 0 and "--lookahead = -0.5: expected a number >= 0" in p.stderr
 
 
 def test_a_closed_pipe_is_not_an_error():
     p = subprocess.run(
-        f"{sys.executable} -m deploy.cli sim run --seed 3 | head -c 10", shell=True,
-        capture_output=True, text=True,
+        f"{sys.executable} -m deploy.cli sim run --seed 3 | head -c 10",
+        shell=True,
+        capture_output=True,
+        text=True,
     )
     assert p.returncode == 0 and "Traceback" not in p.stderr and "BrokenPipe" not in p.stderr

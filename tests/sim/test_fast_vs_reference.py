@@ -19,7 +19,16 @@ def test_access_times_agree_to_round_off(rule, code, seed):
     ka, gamma = fast_args(p)
     om0 = np.full(5, p.kappa * p.alpha)
     st, log = run_circle(
-        initial_angles(seed, 5), om0, 1.0, 0.5, code, 25.0, p.min_dwell, False, ka, gamma,
+        initial_angles(seed, 5),
+        om0,
+        1.0,
+        0.5,
+        code,
+        25.0,
+        p.min_dwell,
+        False,
+        ka,
+        gamma,
         len(log_ref),
     )
     # same agents in the same order, every access time within 1e-9 s (round-off of the

@@ -20,7 +20,9 @@ VII_B = ControlParams(n=5, d_star=1.0, kappa=0.2, alpha=0.4, rule="B")
 
 def box_start(seed: int) -> tuple[tuple[float, float], ...]:
     """Five starts uniform in a 4 m box around the target, numbered as drawn."""
-    return tuple((float(x), float(y)) for x, y in np.random.default_rng(seed).uniform(-2, 2, (5, 2)))
+    return tuple(
+        (float(x), float(y)) for x, y in np.random.default_rng(seed).uniform(-2, 2, (5, 2))
+    )
 
 
 def test_a_ring_whose_order_changes_is_judged_against_the_winding_it_ends_in():
@@ -38,8 +40,22 @@ def test_sim_run_says_the_order_changed_and_still_reports_t_c(capsys):
     from deploy.cli import main
 
     pos = " ".join(f"{x!r},{y!r}" for x, y in box_start(34))
-    argv = ["sim", "run", "--positions", pos, "--kappa", "0.2", "--alpha", "0.4",
-            "--min-separation", "0", "--fresh-bearing", "off", "--horizon", "400"]
+    argv = [
+        "sim",
+        "run",
+        "--positions",
+        pos,
+        "--kappa",
+        "0.2",
+        "--alpha",
+        "0.4",
+        "--min-separation",
+        "0",
+        "--fresh-bearing",
+        "off",
+        "--horizon",
+        "400",
+    ]
     assert main(argv) == 0
     out = capsys.readouterr().out
     assert "converged: t_c" in out and "final winding m=1 (initially 2)" in out
@@ -72,7 +88,10 @@ def test_start_up_conventions_agree_between_engines(first, omega):
     for f, r in zip(fast, ref, strict=True):
         assert f.t_c == pytest.approx(r.t_c, abs=1e-9)
         assert (f.accesses_before, f.accesses_after, f.waves, f.winding) == (
-            r.accesses_before, r.accesses_after, r.waves, r.winding
+            r.accesses_before,
+            r.accesses_after,
+            r.waves,
+            r.winding,
         )
 
 
@@ -83,7 +102,9 @@ def test_unsorted_starts_agree_between_engines():
     ref = run_batch(Batch(p, seeds, 25.0, sort=False, engine="reference"))
     for f, r in zip(fast, ref, strict=True):
         assert (f.winding_initial, f.winding, f.converged) == (
-            r.winding_initial, r.winding, r.converged
+            r.winding_initial,
+            r.winding,
+            r.converged,
         )
         assert f.t_c == pytest.approx(r.t_c, abs=1e-9, nan_ok=True)
         assert f.accesses_before == r.accesses_before

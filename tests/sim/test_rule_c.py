@@ -264,8 +264,9 @@ def test_robust_settings_on_thirty_seeds() -> None:
     assert c["freq_after_hz"]["mean"] <= 0.6 * b["freq_after_hz"]["mean"]
 
 
-def _large_n(n: int, seeds: tuple[int, ...], horizon: float, rule: str,
-             lookahead: float = 1.0) -> dict[str, dict[str, float]]:
+def _large_n(
+    n: int, seeds: tuple[int, ...], horizon: float, rule: str, lookahead: float = 1.0
+) -> dict[str, dict[str, float]]:
     return summarise(run_batch(Batch(params_for(rule, n, lookahead), seeds, horizon)))
 
 

@@ -371,7 +371,9 @@ def test_the_tracked_clock_follows_the_world_without_a_jump():
     start = estimate([ClockSample(99.0, 99.012, 99.016)], max_rtt=0.02)  # 4 ms off
     clock = TrackedClock(local, ClockTracker(start, [], 0.02, 0.002))  # type: ignore[arg-type]
     assert clock.now() == pytest.approx(100.004)
-    assert clock.add(ClockSample(100.0, 100.0003, 100.0006))  # the world reads the same clock
+    assert clock.tracker.add(
+        ClockSample(100.0, 100.0003, 100.0006)
+    )  # the world reads the same clock
     readings = []
     for _ in range(300):
         local.t += 0.01

@@ -531,7 +531,9 @@ def test_agents_may_take_every_kth_mocap_frame() -> None:
     every = load_config(None, {"fleet.n": "3"})
     assert (every.rates.pose_every, every.rates.agent_pose_period) == (1, 0.01)
     assert pose_throttles(every) == []
-    half = load_config(None, {"fleet.n": "3", "rates.agent_pose_hz": "50", "rates.control_hz": "25"})
+    half = load_config(
+        None, {"fleet.n": "3", "rates.agent_pose_hz": "50", "rates.control_hz": "25"}
+    )
     assert half.rates.pose_every == 2
     assert half.rates.agent_pose_period == pytest.approx(0.02)
     keys = [f"circumnav/{half.fleet.name}/mocap/pose/{i}" for i in (1, 2, 3)]
@@ -569,8 +571,16 @@ def test_sim_run_takes_the_fleets_gains_rule_and_starts() -> None:
     assert scn.params == control_params(cfg)
     assert (scn.params.kappa, scn.params.alpha, scn.params.rule) == (0.2, 0.4, "B")
     assert scn.initial == initial_positions(cfg) and scn.horizon == cfg.run.duration_s
-    flags = build(load(ap.parse_args(["--kappa", "1", "--set", "fleet.alpha=0.5", "--t0",
-                                      "sequential", "--horizon", "9"])))
+    flags = build(
+        load(
+            ap.parse_args(
+                ["--kappa", "1", "--set", "fleet.alpha=0.5", "--t0", "sequential", "--horizon", "9"]
+            )
+        )
+    )
     assert (flags.params.kappa, flags.params.alpha, flags.t0, flags.horizon) == (
-        1.0, 0.5, "sequential", 9.0
+        1.0,
+        0.5,
+        "sequential",
+        9.0,
     )

@@ -16,8 +16,9 @@ SLEEPER = "import time\nwhile True:\n    time.sleep(0.001)\n"
 
 @pytest.fixture
 def groups():
-    procs = [subprocess.Popen([sys.executable, "-c", SLEEPER], start_new_session=True)
-             for _ in range(2)]
+    procs = [
+        subprocess.Popen([sys.executable, "-c", SLEEPER], start_new_session=True) for _ in range(2)
+    ]
     try:
         yield procs
     finally:
@@ -69,12 +70,15 @@ def test_a_group_gone_meanwhile_is_skipped(groups):
     assert psutil.Process(groups[0].pid).status() != psutil.STATUS_STOPPED
 
 
-@pytest.mark.parametrize(("text", "named"), [
-    ("0.3,0.01", "SHARE,MIN_S,MAX_S"),
-    ("0,0.01,0.1", "share = 0.0"),
-    ("0.3,0.2,0.1", "min_s = 0.2, max_s = 0.1"),
-    ("0.3,0.01,5", "max_s = 5.0"),
-])
+@pytest.mark.parametrize(
+    ("text", "named"),
+    [
+        ("0.3,0.01", "SHARE,MIN_S,MAX_S"),
+        ("0,0.01,0.1", "share = 0.0"),
+        ("0.3,0.2,0.1", "min_s = 0.2, max_s = 0.1"),
+        ("0.3,0.01,5", "max_s = 5.0"),
+    ],
+)
 def test_bad_pauses_name_the_value_and_what_was_expected(text, named):
     with pytest.raises(ValueError, match="expected") as exc:
         PauseModel.parse(text)

@@ -203,8 +203,11 @@ def test_encoder_sequence_numbers_advance() -> None:
 _f32 = st.floats(width=32, allow_nan=False)
 
 
-@given(st.lists(st.tuples(_f32, _f32, _f32, st.sampled_from([1479, 2503, 2552])), min_size=1,
-                max_size=6))
+@given(
+    st.lists(
+        st.tuples(_f32, _f32, _f32, st.sampled_from([1479, 2503, 2552])), min_size=1, max_size=6
+    )
+)
 def test_reused_setpoint_message_packs_what_pymavlink_packs(
     targets: list[tuple[float, float, float, int]],
 ) -> None:
@@ -212,19 +215,40 @@ def test_reused_setpoint_message_packs_what_pymavlink_packs(
     ``set_position_target_local_ned_encode(...)`` sent by a second, independent sender, for
     a run of setpoints (sequence numbers, trimmed zeros, CRC); a command in between too."""
     enc = codec.Encoder(target_system=4, source_system=250)
-    ref = mavlink2.MAVLink(_Sink(), srcSystem=250,
-                          srcComponent=mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER)
+    ref = mavlink2.MAVLink(
+        _Sink(), srcSystem=250, srcComponent=mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER
+    )
     for vx, vy, vz, mask in targets:
         target = codec.PositionTarget(mask, velocity_ned=(vx, vy, vz), yaw_rate_ned=vz)
         sink = ref.file
         sink.data = b""
-        ref.send(ref.set_position_target_local_ned_encode(
-            0, 4, mavlink2.MAV_COMP_ID_AUTOPILOT1, mavlink2.MAV_FRAME_LOCAL_NED, mask,
-            0.0, 0.0, 0.0, vx, vy, vz, 0.0, 0.0, 0.0, 0.0, vz))
+        ref.send(
+            ref.set_position_target_local_ned_encode(
+                0,
+                4,
+                mavlink2.MAV_COMP_ID_AUTOPILOT1,
+                mavlink2.MAV_FRAME_LOCAL_NED,
+                mask,
+                0.0,
+                0.0,
+                0.0,
+                vx,
+                vy,
+                vz,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                vz,
+            )
+        )
         assert enc.encode(target) == sink.data
         sink.data = b""
-        ref.send(ref.command_long_encode(4, 1, mavlink2.MAV_CMD_NAV_LAND, 0,
-                                         0.0, 0.0, 0.0, math.nan, 0.0, 0.0, 0.0))
+        ref.send(
+            ref.command_long_encode(
+                4, 1, mavlink2.MAV_CMD_NAV_LAND, 0, 0.0, 0.0, 0.0, math.nan, 0.0, 0.0, 0.0
+            )
+        )
         assert enc.encode(codec.land_command()) == sink.data
 
 
@@ -242,11 +266,19 @@ def test_vehicle_encoder_packs_what_pymavlink_packs() -> None:
     for k in range(3):
         pos, vel = (1.0 + k, -2.5, -1.0), (0.125 * k, 0.0, 0.5)
         assert enc.local_position(10 * k, pos, vel) == sent(
-            ref.local_position_ned_encode(10 * k, *pos, *vel))
+            ref.local_position_ned_encode(10 * k, *pos, *vel)
+        )
     hb = enc.heartbeat(CUSTOM | ARMED, 6 << 16, mavlink2.MAV_STATE_ACTIVE)
-    assert hb == sent(ref.heartbeat_encode(mavlink2.MAV_TYPE_QUADROTOR,
-                                           mavlink2.MAV_AUTOPILOT_PX4, CUSTOM | ARMED, 6 << 16,
-                                           mavlink2.MAV_STATE_ACTIVE, 3))
+    assert hb == sent(
+        ref.heartbeat_encode(
+            mavlink2.MAV_TYPE_QUADROTOR,
+            mavlink2.MAV_AUTOPILOT_PX4,
+            CUSTOM | ARMED,
+            6 << 16,
+            mavlink2.MAV_STATE_ACTIVE,
+            3,
+        )
+    )
     assert enc.command_ack(176, 0, 255, 191) == sent(ref.command_ack_encode(176, 0, 0, 0, 255, 191))
     (dec,) = codec.Decoder(system=7).feed(enc.local_position(1500, (1.0, 2.0, -3.0), (0, 0, 0)))
     assert isinstance(dec, codec.LocalPosition) and dec.position_enu == (2.0, 1.0, 3.0)
@@ -358,8 +390,16 @@ def test_foreign_and_ignored_messages_are_counted() -> None:
     assert (dec.foreign, dec.ignored, dec.bad_data, dec.messages) == (1, 1, 0, 0)
 
 
-_PIECES = (GOOD, GOOD[:7], GOOD[:-3], _bad_crc(GOOD), b"junk", b"\xfd\x05",
-           vehicle_frame("system_time", 1, 2), b"")
+_PIECES = (
+    GOOD,
+    GOOD[:7],
+    GOOD[:-3],
+    _bad_crc(GOOD),
+    b"junk",
+    b"\xfd\x05",
+    vehicle_frame("system_time", 1, 2),
+    b"",
+)
 
 
 def _fresh(datagram: bytes) -> tuple[list[bytes], int, int]:

@@ -103,8 +103,9 @@ def test_noise_is_zero_mean_gaussian_with_the_configured_std(std: float) -> None
 def test_noise_is_independent_between_frames() -> None:
     n, count = 10, 2000
     pos = truth(n)
-    err = np.stack([f.positions[:, 0] - pos[:, 0] for f in
-                    frames(MocapParams(noise_std_m=0.1), n, count)])
+    err = np.stack(
+        [f.positions[:, 0] - pos[:, 0] for f in frames(MocapParams(noise_std_m=0.1), n, count)]
+    )
     lag1 = np.corrcoef(err[:-1].ravel(), err[1:].ravel())[0, 1]
     assert abs(lag1) < N_SIGMA / math.sqrt(err[:-1].size)
 
@@ -160,8 +161,11 @@ def test_latency_draws_nothing() -> None:
 
 def test_same_seed_same_frames_and_other_seed_other_frames() -> None:
     params = MocapParams(noise_std_m=0.01, dropout_p=0.2, latency_s=0.01)
-    a, b, c = frames(params, 8, 30, seed=11), frames(params, 8, 30, seed=11), \
-        frames(params, 8, 30, seed=12)
+    a, b, c = (
+        frames(params, 8, 30, seed=11),
+        frames(params, 8, 30, seed=11),
+        frames(params, 8, 30, seed=12),
+    )
     for fa, fb in zip(a, b):
         np.testing.assert_array_equal(fa.positions, fb.positions)
         np.testing.assert_array_equal(fa.kept, fb.kept)
@@ -193,8 +197,9 @@ def test_draw_order_is_noise_then_dropout() -> None:
         ((-5.0, 1.0), (-5.0, 1.5), (0.0, -1.0)),
     ],
 )
-def test_true_bearing_is_eq_6(target: tuple[float, float], y: tuple[float, float],
-                              phi: tuple[float, float]) -> None:
+def test_true_bearing_is_eq_6(
+    target: tuple[float, float], y: tuple[float, float], phi: tuple[float, float]
+) -> None:
     got = true_bearing(target, y)
     assert got == pytest.approx(phi, abs=1e-15)
     assert math.hypot(*got) == pytest.approx(1.0, abs=1e-15)
@@ -249,10 +254,11 @@ def test_bearing_generators_are_per_agent_and_seeded() -> None:
 
 
 def test_sensor_models_load_no_transport() -> None:
-    code = ("import sys, json, world.mocap, world.bearing_sensor\n"
-            "print(json.dumps(sorted(sys.modules)))")
-    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
-                         text=True)
+    code = (
+        "import sys, json, world.mocap, world.bearing_sensor\n"
+        "print(json.dumps(sorted(sys.modules)))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
     mods = set(json.loads(out.stdout))
     forbidden = ("zenoh", "pymavlink", "socket", "selectors", "msgpack", "rerun")
     bad = {m for m in mods if m.split(".")[0] in forbidden}

@@ -13,7 +13,6 @@ from pymavlink.dialects.v20 import common as mavlink2
 from world import frames
 from world.offboard import (
     Arm,
-    Counters,
     Disarm,
     FlightMode,
     GuidanceKind,
@@ -371,21 +370,6 @@ def test_position_setpoints_are_tracked():
 # --- frames -------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize(
-    ("enu", "ned"),
-    [
-        ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0)),  # east
-        ((0.0, 1.0, 0.0), (1.0, 0.0, 0.0)),  # north
-        ((0.0, 0.0, 1.0), (0.0, 0.0, -1.0)),  # up
-        ((1.5, -2.0, 3.0), (-2.0, 1.5, -3.0)),
-    ],
-)
-def test_enu_ned(enu, ned):
-    assert frames.enu_to_ned(enu) == ned
-    assert frames.ned_to_enu(ned) == enu
-    assert frames.ned_to_enu(frames.enu_to_ned(enu)) == enu
-
-
 def test_mav_result_values_match_mavlink():
     for r in MavResult:
         assert int(r) == getattr(mavlink2, f"MAV_RESULT_{r.name}")
@@ -412,9 +396,8 @@ def test_px4_mode_encoding_matches_pymavlink(mode, name, armed):
     custom = frames.encode_custom_mode(main, sub)
     base = frames.encode_base_mode(armed, main)
     assert custom == (main << 16) | (sub << 24)
-    assert frames.decode_custom_mode(custom) == (main, sub)
     assert mavutil.interpret_px4_mode(base, custom) == name
-    assert frames.is_armed(base) is armed
+    assert bool(base & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED) is armed
     assert base & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     # base_mode flags as in pymavlink's PX4 mode table
     assert base & ~mavlink2.MAV_MODE_FLAG_SAFETY_ARMED == mavutil.px4_map[name][0] | (
@@ -440,15 +423,10 @@ def test_pure_modules_load_no_transport():
 
 @pytest.mark.parametrize("name", sorted(PREFIX))
 def test_a_setpoint_changes_only_what_it_should(name):
-    """The setpoint path builds its state field by field (it runs for every setpoint): the
-    result must be what ``replace`` gives, and a field added to the state must be added
-    there too (this test names them all)."""
-    from dataclasses import fields, replace
+    """A setpoint changes the last setpoint, its time and the setpoint count (and resumes a
+    HOLD), nothing else."""
+    from dataclasses import replace
 
-    assert [f.name for f in fields(OffboardState)] == [
-        "phase", "mode", "epoch", "last_setpoint", "last_setpoint_t", "counters"]
-    assert [f.name for f in fields(Counters)] == [
-        "setpoints", "commands", "denied", "watchdog_holds", "watchdog_lands"]
     state = at(name)
     new, ack = handle(state, sp(10.25))
     c = replace(state.counters, setpoints=state.counters.setpoints + 1)

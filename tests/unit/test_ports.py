@@ -10,8 +10,9 @@ def _scripted(monkeypatch, firsts):
     """free_port returns the given ports first (as a kernel might), then real free ones."""
     real = ports.free_port
     queue = list(firsts)
-    monkeypatch.setattr(ports, "free_port", lambda kind=socket.SOCK_STREAM: (
-        queue.pop(0) if queue else real(kind)))
+    monkeypatch.setattr(
+        ports, "free_port", lambda kind=socket.SOCK_STREAM: queue.pop(0) if queue else real(kind)
+    )
 
 
 def test_a_udp_block_skips_a_port_a_tcp_socket_holds(monkeypatch):

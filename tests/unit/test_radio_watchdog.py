@@ -45,11 +45,10 @@ def run(events: list[tuple[str, float, int]]) -> list[tuple[Action, Stream]]:
             [(NONE, WAITING), (NONE, WAITING)],
             id="waiting-tick",
         ),
+        pytest.param([("cmd", 1.0, 1)], [(SEND, FRESH)], id="waiting-command"),
         pytest.param(
-            [("cmd", 1.0, 1)], [(SEND, FRESH)], id="waiting-command"
-        ),
-        pytest.param(
-            [("cmd", 1.0, 1), ("cmd", 1.05, 2)], [(SEND, FRESH), (SEND, FRESH)],
+            [("cmd", 1.0, 1), ("cmd", 1.05, 2)],
+            [(SEND, FRESH), (SEND, FRESH)],
             id="fresh-command",
         ),
         pytest.param(
@@ -58,14 +57,19 @@ def run(events: list[tuple[str, float, int]]) -> list[tuple[Action, Stream]]:
             id="fresh-stale-at-0.3s",
         ),
         pytest.param(
-            [("cmd", 1.0, 1), ("tick", 1.3, 0), ("tick", 2.0, 0), ("tick", 3.0 - EPS, 0),
-             ("tick", 3.0, 0)],
-            [(SEND, FRESH), (HOLD, HOLDING), (NONE, HOLDING), (NONE, HOLDING),
-             (STOP, STOPPED)],
+            [
+                ("cmd", 1.0, 1),
+                ("tick", 1.3, 0),
+                ("tick", 2.0, 0),
+                ("tick", 3.0 - EPS, 0),
+                ("tick", 3.0, 0),
+            ],
+            [(SEND, FRESH), (HOLD, HOLDING), (NONE, HOLDING), (NONE, HOLDING), (STOP, STOPPED)],
             id="holding-stop-at-2s",
         ),
         pytest.param(  # a late tick goes straight to STOPPED, no hold first
-            [("cmd", 1.0, 1), ("tick", 3.5, 0)], [(SEND, FRESH), (STOP, STOPPED)],
+            [("cmd", 1.0, 1), ("tick", 3.5, 0)],
+            [(SEND, FRESH), (STOP, STOPPED)],
             id="fresh-late-tick-stops",
         ),
         pytest.param(
@@ -195,7 +199,11 @@ LANDED = hb(False, 4, 6)
     ],
 )
 def test_needs_engage(
-    ready: bool, stream: Stream, heartbeat: Heartbeat | None, new: bool, engaging: bool,
+    ready: bool,
+    stream: Stream,
+    heartbeat: Heartbeat | None,
+    new: bool,
+    engaging: bool,
     expected: bool,
 ) -> None:
     assert needs_engage(ready, stream, heartbeat, new, engaging) is expected
@@ -224,12 +232,22 @@ def test_px4_mode_name(heartbeat: Heartbeat | None, name: str) -> None:
 
 def test_latency_window_percentiles_and_ring() -> None:
     w = LatencyWindow(size=4)
-    assert w.summary() == {"count": 0, "mean_s": None, "p50_s": None, "p99_s": None,
-                           "run_p50_s": None, "run_p99_s": None, "max_s": None}
+    assert w.summary() == {
+        "count": 0,
+        "mean_s": None,
+        "p50_s": None,
+        "p99_s": None,
+        "run_p50_s": None,
+        "run_p99_s": None,
+        "max_s": None,
+    }
     for x in (0.4, 0.1, 0.3, 0.2):
         w.add(x)
     assert (w.percentile(50), w.percentile(99), w.percentile(0), w.percentile(100)) == (
-        0.2, 0.4, 0.1, 0.4
+        0.2,
+        0.4,
+        0.1,
+        0.4,
     )
     w.add(0.05)  # overwrites the oldest (0.4); max and mean keep the whole run
     assert w.percentile(100) == 0.3 and w.max == 0.4 and w.count == 5

@@ -26,8 +26,7 @@ def in_thread(fn: Callable[[], T]) -> T:
 
 
 def test_priority_zero_asks_for_nothing() -> None:
-    assert in_thread(lambda: (realtime.apply(0, "world"), realtime.policy())) == ("other",
-                                                                                   "other")
+    assert in_thread(lambda: (realtime.apply(0, "world"), realtime.policy())) == ("other", "other")
 
 
 @pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs CAP_SYS_NICE")
@@ -44,8 +43,9 @@ def test_fifo_is_applied_and_inherited_by_threads_started_later() -> None:
     assert realtime.policy() == "other"  # the test's own thread is untouched
 
 
-def test_a_refusal_warns_and_runs_on(monkeypatch: pytest.MonkeyPatch,
-                                     capsys: pytest.CaptureFixture[str]) -> None:
+def test_a_refusal_warns_and_runs_on(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
     def refuse(*_: object) -> None:
         raise PermissionError(1, "Operation not permitted")
 

@@ -41,7 +41,9 @@ def test_each_committed_row_is_handed_over_once(tmp_path: Path) -> None:
         repo.commit()
         assert repo.take_committed() == [r2]
         quiet = Repository(P, RowTable(3), store)  # keep_committed off: nothing is kept
-        quiet.request(channel, wire.encode(wire.RowUpload(5, CloudRow(1, 2.0, (1.0, 0.0), 0.5, 2.5))))
+        quiet.request(
+            channel, wire.encode(wire.RowUpload(5, CloudRow(1, 2.0, (1.0, 0.0), 0.5, 2.5)))
+        )
         assert quiet.take_committed() == []
 
 
@@ -67,7 +69,8 @@ def test_the_access_channel_rules(tmp_path: Path) -> None:
         forbidden = ask(1, wire.RowRequest(5, 3))
         assert isinstance(forbidden, wire.ErrorReply) and forbidden.reason == "forbidden"
         assert ask(1, wire.RowUpload(6, row(2, 5.0))) == wire.WriteAck(
-            2, 5.0, False, "key_mismatch")
+            2, 5.0, False, "key_mismatch"
+        )
         assert ask(2, wire.RowUpload(7, row(2, 0.5))) == wire.WriteAck(2, 0.5, False, "stale")
         outside = ask(7, wire.RowRequest(8, 1))
         assert isinstance(outside, wire.ErrorReply) and outside.reason == "bad_agent"
@@ -147,8 +150,13 @@ def test_a_batch_is_committed_before_any_of_its_replies(tmp_path: Path) -> None:
             return True
 
         metrics: list[bytes] = []
-        cloud = Cloud(Settings("t", 3, tmp_path / "c.sqlite"), repo, store, inbox,
-                      Outputs(reply, metrics.append))
+        cloud = Cloud(
+            Settings("t", 3, tmp_path / "c.sqlite"),
+            repo,
+            store,
+            inbox,
+            Outputs(reply, metrics.append),
+        )
         query = Query(wire.row_key(P, "*"), {wire.READER_PARAM: "3"})
         for asker, payload in [
             (1, wire.encode(wire.RowUpload(1, row(1, 1.0)))),
@@ -167,8 +175,10 @@ def test_a_batch_is_committed_before_any_of_its_replies(tmp_path: Path) -> None:
         ]
         assert all(on_disk == committed for _, _, on_disk in sent)
         assert query.finalised and not query.errors
-        assert [wire.decode(data) for _, data in query.replies] == [*committed.values(),
-                                                                     wire.NoRow(3)]
+        assert [wire.decode(data) for _, data in query.replies] == [
+            *committed.values(),
+            wire.NoRow(3),
+        ]
         bad = Query(wire.row_key(P, 7))  # no agent of the fleet: an error reply
         cloud.serve([("read", bad, 0.0)])
         assert wire.decode(bad.errors[0], wire.ErrorReply).reason == "bad_agent"

@@ -34,7 +34,9 @@ def test_a_new_mission_starts_empty_and_archives_the_old_rows(tmp_path: Path) ->
         assert store.load_all() == {}
         store.put(_row(1, 0.5))  # τ from 0 again: accepted by the table, stored
         assert sorted(store.archive(), key=lambda x: x[1].agent) == [
-            (A, _row(1, 40.0)), (A, _row(2, 39.5))]
+            (A, _row(1, 40.0)),
+            (A, _row(2, 39.5)),
+        ]
     with RowStore(db, mission=B) as store:  # and B's own restart keeps B's row
         assert store.archived == 0 and store.load_all() == {1: _row(1, 0.5)}
         assert len(store.archive()) == 2

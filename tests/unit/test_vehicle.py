@@ -5,8 +5,6 @@ from __future__ import annotations
 import math
 
 import pytest
-from hypothesis import given
-from hypothesis import strategies as st
 
 from world.vehicle import (
     HoldSetpoint,
@@ -16,10 +14,6 @@ from world.vehicle import (
     VehicleParams,
     VehicleState,
     VelocitySetpoint,
-    _approach,
-    _approach3,
-    _clip_norm,
-    _clip_norm3,
     hold_here,
     is_landed,
     land_here,
@@ -263,36 +257,3 @@ def test_params_from_mapping_rejects_unknown_keys():
 def test_non_positive_dt_is_a_bug():
     with pytest.raises(ValueError, match="dt"):
         step(VehicleState((0.0, 0.0, 0.0)), IdleSetpoint(), 0.0, SI)
-
-
-_finite = st.floats(-20.0, 20.0, allow_nan=False, allow_infinity=False)
-_vec = st.tuples(_finite, _finite, _finite)
-
-
-@given(
-    x0=_vec,
-    xt=_vec,
-    tau=st.floats(0.01, 2.0),
-    rate_max=st.one_of(st.floats(0.05, 50.0), st.just(math.inf)),
-    dt=st.floats(1e-4, 0.5),
-)
-def test_the_unrolled_approach_gives_the_same_floats_bit_for_bit(x0, xt, tau, rate_max, dt):
-    """The world's per-tick step uses the 3-vector unrolling; it must be the reference's
-    arithmetic exactly (same operations, same order), ramp and exponential legs alike."""
-    assert _approach3(x0, xt, tau, rate_max, dt) == _approach(x0, xt, tau, rate_max, dt)
-
-
-def test_the_unrolled_approach_covers_every_leg():
-    # at rest; a ramp that lasts the whole step; a ramp, then the exponential
-    assert _approach3((1.0, 2.0, 3.0), (1.0, 2.0, 3.0), 0.1, 1.0, 0.01) == _approach(
-        (1.0, 2.0, 3.0), (1.0, 2.0, 3.0), 0.1, 1.0, 0.01
-    )
-    for xt in ((10.0, 0.0, 0.0), (0.3, -0.2, 0.1)):
-        assert _approach3((0.0, 0.0, 0.0), xt, 0.15, 4.0, 0.005) == _approach(
-            (0.0, 0.0, 0.0), xt, 0.15, 4.0, 0.005
-        )
-
-
-@given(v=_vec, limit=st.one_of(st.floats(0.01, 30.0), st.just(math.inf)))
-def test_the_unrolled_clip_gives_the_same_floats_bit_for_bit(v, limit):
-    assert _clip_norm3(v, limit) == _clip_norm(v, limit)

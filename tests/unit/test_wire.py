@@ -150,8 +150,12 @@ REJECTIONS: list[tuple[str, bytes, type | None, str]] = [
     ("kind missing", _raw(k=_DROP), None, "unknown_kind"),
     ("kind not text", _raw(k=1), None, "unknown_kind"),
     ("pose where a row is expected", wire.encode(SAMPLES[4]), CloudRow, "wrong_kind"),
-    ("upload carrying a pose",
-     _kind_map(SAMPLES[12], row=msgpack.unpackb(wire.encode(SAMPLES[4]))), None, "wrong_kind"),
+    (
+        "upload carrying a pose",
+        _kind_map(SAMPLES[12], row=msgpack.unpackb(wire.encode(SAMPLES[4]))),
+        None,
+        "wrong_kind",
+    ),
     ("request for agent 0", _kind_map(SAMPLES[11], agent=0), None, "bad_agent"),
     ("row where an ack is expected", _VALID_ROW, wire.WriteAck, "wrong_kind"),
     ("omega missing", _raw(omega=_DROP), None, "missing_field"),
@@ -413,8 +417,9 @@ def test_decode_builds_each_message_in_its_class_field_order() -> None:
 
 
 @pytest.mark.parametrize("req", [0, 1, 127, 128, 2**16, 2**32, 2**63 - 1])
-@pytest.mark.parametrize("body", [SAMPLES[0], wire.NoRow(2), SAMPLES[2], SAMPLES[3]],
-                         ids=lambda m: type(m).__name__)
+@pytest.mark.parametrize(
+    "body", [SAMPLES[0], wire.NoRow(2), SAMPLES[2], SAMPLES[3]], ids=lambda m: type(m).__name__
+)
 def test_a_spliced_cloud_reply_is_the_encoded_reply_byte_for_byte(req: int, body: Any) -> None:
     assert wire.encode_cloud_reply(req, wire.encode(body)) == wire.encode(
         wire.CloudReply(req, body)

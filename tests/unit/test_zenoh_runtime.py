@@ -47,8 +47,14 @@ def _probe(shape: str, env_value: str | None = None) -> dict:
     env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
     if env_value is not None:
         env["ZENOH_RUNTIME"] = env_value
-    out = subprocess.run([sys.executable, "-c", PROBE, shape], env=env, capture_output=True,
-                         text=True, timeout=60, check=True)
+    out = subprocess.run(
+        [sys.executable, "-c", PROBE, shape],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
+    )
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -61,8 +67,9 @@ def test_single_puts_all_of_zenoh_on_one_thread_and_is_not_inherited():
     assert r["got"] == ["single", "single"]  # chosen once: a later choice cannot apply
     # all on "app": its worker, plus the threads tokio adds while a call blocks in place
     zenoh_threads = _zenoh_threads(r["threads"])
-    assert "app-0" in zenoh_threads and all(n.startswith("app-") for n in zenoh_threads), (
-        r["threads"])
+    assert "app-0" in zenoh_threads and all(n.startswith("app-") for n in zenoh_threads), r[
+        "threads"
+    ]
     assert r["child"] is None  # children apply their own zenoh.runtime
 
 
