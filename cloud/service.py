@@ -30,8 +30,7 @@ from deploy.base.config import QosSection
 from deploy.base.inbox import Inbox, Item
 from deploy.base.qos import declare_publisher
 from deploy.base.recording import Recording
-from deploy.base.session import direct, open_session, write_ready
-from deploy.launch.router import router_config
+from deploy.base.session import direct, open_session, router_config, write_ready
 
 ROLE: Final = "cloud"
 NAME: Final = "main"

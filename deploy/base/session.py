@@ -256,3 +256,29 @@ def direct(fn: Any) -> Any:
     import zenoh
 
     return zenoh.handlers.Callback(fn, indirect=False)
+
+
+def router_config(
+    listen: Sequence[str],
+    secrets: Path | None = None,
+    throttles: Sequence[tuple[str, float]] = (),
+) -> Any:
+    """Router configuration listening on ``listen``; with ``secrets`` (:mod:`deploy.base.security`)
+    its credentials, TLS and access control; with ``throttles`` Zenoh's egress downsampling, one
+    rule per key (a rule throttles everything it matches together)."""
+    import zenoh
+
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps("router"))
+    conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    conf.insert_json5("scouting/multicast/enabled", json.dumps(False))
+    if throttles:
+        rules = [{"key_expr": key, "freq": hz} for key, hz in throttles]
+        downsampling = [{"flows": ["egress"], "messages": ["put"], "rules": rules}]
+        conf.insert_json5("downsampling", json.dumps(downsampling))
+    if secrets is not None:  # security: the inserts deploy.base.security.make_credentials wrote
+        from deploy.base.security import load_router_extras
+
+        for key, value in load_router_extras(secrets).items():
+            conf.insert_json5(key, json.dumps(value))
+    return conf

@@ -6,7 +6,6 @@ import json
 import math
 import os
 import sys
-import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -89,7 +88,7 @@ BEGIN, END = "<!-- faults-table:begin -->", "<!-- faults-table:end -->"
 def table_block(rows: Sequence[FaultResult], command: str) -> str:
     wall = sum(r.wall_s for r in rows)
     return (
-        f"{BEGIN}\nProduced by `{command}` ({time.strftime('%Y-%m-%d')}, "
+        f"{BEGIN}\nProduced by `{command}` ("
         f"{wall:.0f} s wall clock):\n\n{format_table(rows)}\n{END}"
     )
 

@@ -4,7 +4,6 @@ in router mode with multicast scouting off (processes find it through ``--connec
 from __future__ import annotations
 
 import argparse
-import json
 import signal
 import sys
 import threading
@@ -15,7 +14,7 @@ from typing import TYPE_CHECKING
 import zenoh
 
 from deploy.base import zenoh_runtime
-from deploy.base.session import write_ready
+from deploy.base.session import router_config, write_ready
 
 if TYPE_CHECKING:
     from deploy.base.config import DeployConfig
@@ -32,30 +31,6 @@ def pose_throttles(cfg: DeployConfig) -> list[tuple[str, float]]:
         return []
     hz = cfg.rates.mocap_hz / (k - 0.5)
     return [(wire.pose_key(cfg.key_prefix, i), hz) for i in range(1, cfg.fleet.n + 1)]
-
-
-def router_config(
-    listen: Sequence[str],
-    secrets: Path | None = None,
-    throttles: Sequence[tuple[str, float]] = (),
-) -> zenoh.Config:
-    """Router configuration listening on ``listen``; with ``secrets`` (:mod:`deploy.base.security`)
-    its credentials, TLS and access control; with ``throttles`` Zenoh's egress downsampling, one
-    rule per key (a rule throttles everything it matches together)."""
-    conf = zenoh.Config()
-    conf.insert_json5("mode", json.dumps("router"))
-    conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
-    conf.insert_json5("scouting/multicast/enabled", json.dumps(False))
-    if throttles:
-        rules = [{"key_expr": key, "freq": hz} for key, hz in throttles]
-        downsampling = [{"flows": ["egress"], "messages": ["put"], "rules": rules}]
-        conf.insert_json5("downsampling", json.dumps(downsampling))
-    if secrets is not None:  # security: the inserts deploy.base.security.make_credentials wrote
-        from deploy.base.security import load_router_extras
-
-        for key, value in load_router_extras(secrets).items():
-            conf.insert_json5(key, json.dumps(value))
-    return conf
 
 
 def main(conf: zenoh.Config, ready_file: Path | None = None) -> int:

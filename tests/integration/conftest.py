@@ -39,7 +39,7 @@ def thread_names(pid: int) -> list[str]:
 T = TypeVar("T")
 REFLIGHTS = 2
 """A fleet test's flight that missed its formation on a starved machine is flown again at
-most this many times (the fault suite's rule, docs/FAULTS.md §15)."""
+most this many times (the fault suite's rule for a flight on a starved machine)."""
 
 
 def formation_error(
