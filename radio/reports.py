@@ -1,5 +1,6 @@
 """What a radio bridge reports: each vehicle's ``wire.VehicleStatus``, its ``wire.Metrics``
-values and the final ``<run-dir>/metrics/radio-<name>.json``."""
+values and the final ``<run-dir>/metrics/radio-<name>.json``.  Each function reads the
+``radio.bridge.Bridge`` it is given (typed ``Any``: this module is below the bridge)."""
 
 from __future__ import annotations
 
@@ -8,15 +9,12 @@ import json
 import os
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Final
+from typing import Any, Final
 
 from deploy.base import realtime, wire
 from radio.served_vehicle import Vehicle
 from radio.startup import LinkState
 from radio.watchdog import Stream, px4_mode_name
-
-if TYPE_CHECKING:
-    from radio.bridge import Bridge
 
 LINK_OK_S: Final = 1.5
 """A link is OK while the vehicle was heard (heartbeat or telemetry) this recently [s]."""
@@ -96,7 +94,7 @@ def _link_totals(vehicles: list[Vehicle], now: float) -> dict[str, wire.MetricVa
     return out
 
 
-def _latency_values(b: Bridge) -> dict[str, wire.MetricValue]:
+def _latency_values(b: Any) -> dict[str, wire.MetricValue]:
     out: dict[str, wire.MetricValue] = {}
     for key, value in b.latency.summary().items():
         if value is not None:
@@ -113,7 +111,7 @@ def _latency_values(b: Bridge) -> dict[str, wire.MetricValue]:
     return out
 
 
-def metrics(b: Bridge) -> dict[str, wire.MetricValue]:
+def metrics(b: Any) -> dict[str, wire.MetricValue]:
     """Aggregate counters over the bridge's vehicles (<= 64 values, wire.Metrics' cap)."""
     now = b.clock()
     vehicles = b.vehicles
@@ -130,7 +128,7 @@ def metrics(b: Bridge) -> dict[str, wire.MetricValue]:
     return out
 
 
-def metrics_bytes(b: Bridge) -> bytes:
+def metrics_bytes(b: Any) -> bytes:
     """The bridge's ``wire.Metrics`` message, encoded."""
     return wire.encode(wire.Metrics(b.ROLE, b.s.name, time.time(), metrics(b)))
 
@@ -155,7 +153,7 @@ def _vehicle_report(v: Vehicle, now: float) -> dict[str, Any]:
     }
 
 
-def final_report(b: Bridge) -> dict[str, Any]:
+def final_report(b: Any) -> dict[str, Any]:
     """Aggregates plus per-vehicle detail, for ``<run-dir>/metrics/radio-<name>.json``."""
     now = b.clock()
     return {

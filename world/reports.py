@@ -8,13 +8,10 @@ import time
 from collections import Counter
 from collections.abc import Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Final
+from typing import Any, Final
 
 from deploy.base import realtime, wire
 from world.parts import link_totals
-
-if TYPE_CHECKING:
-    from world.process import World
 
 VEHICLE_TOTALS: Final = (
     "rx_packets",
@@ -33,7 +30,7 @@ VEHICLE_TOTALS: Final = (
 MOCAP_COUNTS: Final = ("captured", "dropped", "published", "thinned")
 
 
-def main_values(w: World, now: float) -> dict[str, wire.MetricValue]:
+def main_values(w: Any, now: float) -> dict[str, wire.MetricValue]:
     """The ``world/main`` metrics (at most ``wire.METRICS_MAX`` entries); ``now`` [s,
     monotonic] closes the loop's statistics window."""
     values: dict[str, wire.MetricValue] = {"t": round(w.t_state, 6)}
@@ -66,7 +63,7 @@ def main_values(w: World, now: float) -> dict[str, wire.MetricValue]:
     return values
 
 
-def vehicle_values(w: World, agent: int) -> dict[str, wire.MetricValue]:
+def vehicle_values(w: Any, agent: int) -> dict[str, wire.MetricValue]:
     """The ``world/vehicle-<agent>`` metrics."""
     values: dict[str, wire.MetricValue] = {"real": agent in w.real}
     em = w.by_agent.get(agent)
@@ -90,7 +87,7 @@ def vehicle_values(w: World, agent: int) -> dict[str, wire.MetricValue]:
     return values
 
 
-def final_metrics(w: World) -> dict[str, Any]:
+def final_metrics(w: Any) -> dict[str, Any]:
     """Everything, for ``<run-dir>/metrics/world.json``."""
     return {
         "role": w.ROLE,
