@@ -209,7 +209,9 @@ class QosSection:
     """Zenoh's latency controls of the hot publishers (poses, commands, the access channel;
     :mod:`deploy.base.qos`).  ``express``: send at once, unbatched (needs ``zenoh.runtime =
     "pools"``); ``drop_poses``: a pose meeting a congested link is dropped rather than block
-    the world (commands and accesses always block)."""
+    the world (commands and accesses always block).  The defaults are Zenoh's own (priority
+    ``data``, poses DROP as Zenoh's puts are): ``circumnav bench runtime`` measures the
+    others against them, and a higher priority, or express, made the fleet slower."""
 
     express: bool = False
     priority: Literal[
@@ -220,7 +222,7 @@ class QosSection:
         "data",
         "data_low",
         "background",
-    ] = "interactive_high"
+    ] = "data"
     drop_poses: bool = True
 
 

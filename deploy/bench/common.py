@@ -24,7 +24,8 @@ READY_TIMEOUT_S: Final = 120.0
 """Bound on every start-up wait of a bench's own processes [s] (50 processes on two cores)."""
 
 ZENOH_DEFAULTS: Final = QosSection(express=False, priority="data", drop_poses=False)
-"""Zenoh's own publisher defaults as a ``zenoh.qos`` section."""
+"""Zenoh's default priority, no express, and every hot publisher BLOCK (the bench's
+``zenoh_default`` side)."""
 
 ZENOH_DEFAULT_QOS: Final = {
     f"zenoh.qos.{k}": str(v).lower() for k, v in asdict(ZENOH_DEFAULTS).items()

@@ -584,3 +584,22 @@ def test_sim_run_takes_the_fleets_gains_rule_and_starts() -> None:
         "sequential",
         9.0,
     )
+
+
+def test_express_is_refused_with_one_zenoh_thread_and_named() -> None:
+    with pytest.raises(ConfigError, match=r"zenoh\.qos\.express = true: expected false with"):
+        load_config(None, {"zenoh.qos.express": "true"})
+    cfg = load_config(None, {"zenoh.qos.express": "true", "zenoh.runtime": '"pools"'})
+    assert cfg.zenoh.qos.express and cfg.zenoh.runtime == "pools"
+
+
+def test_the_hot_publishers_default_to_zenohs_priority_and_poses_drop() -> None:
+    import zenoh
+
+    from deploy.base.qos import publisher_options
+
+    qos = load_config(None).zenoh.qos
+    pose, cmd = publisher_options("pose", qos), publisher_options("command", qos)
+    assert pose["priority"] == zenoh.Priority.DEFAULT and not pose["express"]
+    assert pose["congestion_control"] == zenoh.CongestionControl.DROP
+    assert cmd["congestion_control"] == zenoh.CongestionControl.BLOCK
