@@ -30,6 +30,7 @@ from deploy.bench.access import isolation, transport_floor
 from deploy.bench.capacity import SHAPES, sweep
 from deploy.bench.common import ZENOH_DEFAULT_QOS, cores, machine_floor, quantiles_ms
 from deploy.bench.fleet_floor import describe, fleet_floor
+from deploy.launch.supervise import ChildNotReady
 
 TARGET_P99_MS: Final = {5: 5.0, 20: 10.0, 50: 26.0}
 """Pose -> setpoint p99 targets [ms] by fleet size."""
@@ -221,12 +222,33 @@ Run = Callable[[str, int], dict[str, Any]]
 def _ab(
     n: int, pairs: int, variants: tuple[str, ...], run: Run, point: Callable[..., dict[str, Any]]
 ) -> tuple[dict[str, Any], dict[str, Any]]:
-    """``run(side, round)`` on each side, alternated ``pairs`` times: (the A/B, the first run)."""
+    """``run(side, round)`` on each side, alternated ``pairs`` times: (the A/B, the first run).
+    A flight that fails (a process that did not start, on an overloaded machine) is a point
+    with its ``error`` and no figures; the bench goes on, unless every flight failed."""
     points, runs = [], []
+    failure: Exception | None = None
     for k in range(pairs):
         for v in variants:
-            runs.append(run(v, k))
+            try:
+                runs.append(run(v, k))
+            except (ChildNotReady, RuntimeError, TimeoutError) as exc:
+                failure = exc
+                first_line = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+                print(f"N={n} ({v}, round {k + 1}): failed: {first_line}", flush=True)
+                points.append(
+                    {
+                        "variant": v,
+                        "pair": k,
+                        "error": first_line,
+                        "p50_ms": None,
+                        "p99_ms": None,
+                        "cores": None,
+                    }
+                )
+                continue
             points.append({"variant": v, "pair": k, **point(runs[-1])})
+    if not runs and failure is not None:
+        raise failure
     return compare(n, points, variants), runs[0]
 
 
