@@ -12,7 +12,6 @@ from __future__ import annotations
 import contextlib
 import json
 import math
-import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -35,6 +34,7 @@ from deploy.base.session import (
     cloud_link_config,
     control_params,
     direct,
+    on_stop_signals,
     open_session,
     write_ready,
 )
@@ -491,10 +491,7 @@ def main(
     zenoh.init_log_from_env_or("error")
     i = st.i
     inbox = Inbox()
-    previous = {
-        s: signal.signal(s, lambda *_: inbox.request_stop())
-        for s in (signal.SIGINT, signal.SIGTERM)
-    }
+    restore_signals = on_stop_signals(inbox.request_stop)
     rec = Recording(st.run_dir, f"agent-{i}", st.recording_id)
     gc_pauses = GcPauses()
     try:
@@ -512,8 +509,7 @@ def main(
             gc_pauses.start()  # the start-up heap frozen: shorter collector pauses in flight
             agent.run()
     finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+        restore_signals()
         rec.close()
         inbox.close()
     out = agent.metrics(synced)

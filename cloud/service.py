@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import signal
 import sys
 import time
 from collections import Counter
@@ -30,11 +29,10 @@ from deploy.base.config import QosSection
 from deploy.base.inbox import Inbox, Item
 from deploy.base.qos import declare_publisher
 from deploy.base.recording import Recording
-from deploy.base.session import direct, open_session, router_config, write_ready
+from deploy.base.session import direct, on_stop_signals, open_session, router_config, write_ready
 
 ROLE: Final = "cloud"
 NAME: Final = "main"
-STOP_SIGNALS: Final = (signal.SIGINT, signal.SIGTERM)
 MAX_BATCH: Final = 64  # inputs per group commit at most
 MAX_BACKLOG: Final = 4096  # inputs waiting beyond which new ones are dropped (and counted)
 
@@ -365,7 +363,7 @@ def main(conf: zenoh.Config, settings: Settings) -> int:
         settings.ready_file.unlink(missing_ok=True)
     inbox = Inbox(MAX_BACKLOG)
 
-    previous = {s: signal.signal(s, lambda *_: inbox.request_stop()) for s in STOP_SIGNALS}
+    restore_signals = on_stop_signals(inbox.request_stop)
     try:
         with RowStore(
             settings.db, durability=settings.durability, mission=settings.mission
@@ -389,8 +387,7 @@ def main(conf: zenoh.Config, settings: Settings) -> int:
                     settings, {**repo.counters(), **service, "rows_archived": store.archived}
                 )
     finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+        restore_signals()
         if settings.ready_file is not None:
             settings.ready_file.unlink(missing_ok=True)
         inbox.close()

@@ -13,12 +13,10 @@ import contextlib
 import logging
 import math
 import selectors
-import signal
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import FrameType
 from typing import Any, ClassVar, Final
 
 from deploy.base import realtime, wire
@@ -448,7 +446,7 @@ def main(conf: Any, settings: Settings) -> int:
     import zenoh
 
     from deploy.base.qos import declare_publisher
-    from deploy.base.session import direct, open_session
+    from deploy.base.session import direct, on_stop_signals, open_session
 
     zenoh.init_log_from_env_or("error")
     radio = settings.radio
@@ -456,10 +454,7 @@ def main(conf: Any, settings: Settings) -> int:
         settings.ready_file.unlink(missing_ok=True)
     inbox = Inbox(MAX_BACKLOG)
 
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        inbox.request_stop()
-
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    restore_signals = on_stop_signals(inbox.request_stop)
     entities: list[Any] = []
     keep_ready_file = False
     try:
@@ -507,8 +502,7 @@ def main(conf: Any, settings: Settings) -> int:
                 _undeclare(publishers.values())
                 bridge.close()
     finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+        restore_signals()
         inbox.close()
         if settings.ready_file is not None and not keep_ready_file:
             settings.ready_file.unlink(missing_ok=True)

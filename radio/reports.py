@@ -5,13 +5,12 @@ values and the final ``<run-dir>/metrics/radio-<name>.json``.  Each function rea
 from __future__ import annotations
 
 import dataclasses
-import json
-import os
 import time
 from pathlib import Path
 from typing import Any, Final
 
 from deploy.base import realtime, wire
+from deploy.base.session import write_json
 from radio.served_vehicle import Vehicle
 from radio.startup import LinkState
 from radio.watchdog import Stream, px4_mode_name
@@ -177,6 +176,4 @@ def write_final(run_dir: Path, name: str, report: dict[str, Any]) -> None:
     """``report`` to ``<run_dir>/metrics/radio-<name>.json`` (written whole, then renamed)."""
     path = run_dir / "metrics" / f"radio-{name}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(report, indent=1, default=str))
-    os.replace(tmp, path)
+    write_json(path, report, indent=1, default=str)

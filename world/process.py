@@ -17,14 +17,12 @@ from __future__ import annotations
 import contextlib
 import gc
 import math
-import signal
 import sys
 import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from types import FrameType
 from typing import Any, ClassVar, Final
 
 import numpy as np
@@ -36,7 +34,14 @@ from deploy.base.inbox import Inbox
 from deploy.base.linkmodel import DelayLine, LinkModel
 from deploy.base.qos import declare_publisher
 from deploy.base.recording import Recording
-from deploy.base.session import MissionClock, direct, open_session, read_clocks, write_ready
+from deploy.base.session import (
+    MissionClock,
+    direct,
+    on_stop_signals,
+    open_session,
+    read_clocks,
+    write_ready,
+)
 from world import reports
 from world.bearing_sensor import UndefinedBearing, bearing_rng, measure
 from world.mocap import MocapParams, capture, mocap_rng
@@ -443,10 +448,7 @@ def main(conf: Any, cfg: DeployConfig, settings: Settings) -> int:
         ready.unlink(missing_ok=True)
     inbox = Inbox()
 
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        inbox.request_stop()
-
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    restore_signals = on_stop_signals(inbox.request_stop)
     try:
         with contextlib.ExitStack() as stack:
             stack.callback(inbox.close)
@@ -469,8 +471,7 @@ def main(conf: Any, cfg: DeployConfig, settings: Settings) -> int:
             world.run()
             reports.write_metrics(settings.run_dir, reports.final_metrics(world))
     finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+        restore_signals()
         if ready is not None:
             ready.unlink(missing_ok=True)
     return 0

@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import json
 import time
 from collections import Counter
 from collections.abc import Mapping
@@ -11,6 +10,7 @@ from pathlib import Path
 from typing import Any, Final
 
 from deploy.base import realtime, wire
+from deploy.base.session import write_json
 from world.parts import link_totals
 
 VEHICLE_TOTALS: Final = (
@@ -105,6 +105,4 @@ def write_metrics(run_dir: Path, data: Mapping[str, Any]) -> None:
     """``data`` to ``<run_dir>/metrics/world.json`` (written whole, then renamed)."""
     out = run_dir / "metrics"
     out.mkdir(parents=True, exist_ok=True)
-    tmp = out / "world.json.tmp"
-    tmp.write_text(json.dumps(data, indent=1, sort_keys=True))
-    tmp.replace(out / "world.json")
+    write_json(out / "world.json", data, indent=1, sort_keys=True)

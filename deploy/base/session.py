@@ -8,6 +8,7 @@ import argparse
 import json
 import math
 import os
+import signal
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
@@ -103,13 +104,30 @@ def open_session(conf: Any, timeout: float) -> Any:
             time.sleep(0.1)
 
 
+def write_json(path: Path, data: Any, **dumps: Any) -> None:
+    """``data`` as JSON to ``path``, written whole to a neighbour file, then renamed (a reader
+    never sees half a file); ``dumps``: ``json.dumps``'s options."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, **dumps))
+    os.replace(tmp, path)
+
+
 def write_ready(path: Path | None, info: dict[str, Any]) -> None:
     """Atomically write the readiness file the launcher probes."""
-    if path is None:
-        return
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps({"pid": os.getpid(), **info}))
-    os.replace(tmp, path)
+    if path is not None:
+        write_json(path, {"pid": os.getpid(), **info})
+
+
+def on_stop_signals(stop: Callable[[], None]) -> Callable[[], None]:
+    """SIGINT and SIGTERM call ``stop`` (which must only set a flag: it runs in a signal
+    handler) until the returned function restores the handlers there were before."""
+    previous = {s: signal.signal(s, lambda *_: stop()) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def restore() -> None:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+    return restore
 
 
 @dataclass(frozen=True, slots=True)

@@ -4,7 +4,6 @@ in router mode with multicast scouting off (processes find it through ``--connec
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import threading
 from collections.abc import Sequence
@@ -14,7 +13,7 @@ from typing import TYPE_CHECKING
 import zenoh
 
 from deploy.base import zenoh_runtime
-from deploy.base.session import router_config, write_ready
+from deploy.base.session import on_stop_signals, router_config, write_ready
 
 if TYPE_CHECKING:
     from deploy.base.config import DeployConfig
@@ -39,15 +38,14 @@ def main(conf: zenoh.Config, ready_file: Path | None = None) -> int:
     if ready_file is not None:
         ready_file.unlink(missing_ok=True)
     stop = threading.Event()
-    previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    restore_signals = on_stop_signals(stop.set)
     try:
         with zenoh.open(conf) as session:
             write_ready(ready_file, {"zid": str(session.zid())})
             while not stop.wait(1.0):
                 pass
     finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+        restore_signals()
         if ready_file is not None:
             ready_file.unlink(missing_ok=True)
     return 0
