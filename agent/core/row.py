@@ -19,6 +19,8 @@ class CloudRow:
         phi_hat: estimated bearing of the target at ``tau``, unit vector (world frame).
         omega: angular speed applied from ``tau`` on [rad/s], eq. (8a).
         tau_next: scheduled time of the writer's next access [s].
+        ring: version of the ring membership the row was written under
+            (:class:`agent.core.membership.Ring`; 0: the paper's fixed ring of N).
     """
 
     agent: int
@@ -26,3 +28,4 @@ class CloudRow:
     phi_hat: tuple[float, float]
     omega: float
     tau_next: float
+    ring: int = 0

@@ -374,6 +374,39 @@ class SimSection:
 
 
 @dataclass(frozen=True, slots=True)
+class SupervisionSection:
+    """How ``circumnav up`` watches its processes: one that dies is started again after
+    ``backoff_s`` [s], doubled at each restart of it within a minute up to ``backoff_max_s``;
+    one that dies more than ``max_restarts_per_min`` times within 60 s, or cannot be made
+    ready again, ends the run with a non-zero exit code naming it (``restart = false``: the
+    first death of a role is reported and the run goes on without it)."""
+
+    restart: bool = True
+    backoff_s: float = setting(0.5, check=(gt(0),))
+    backoff_max_s: float = setting(8.0, check=(gt(0),))
+    max_restarts_per_min: int = setting(5, check=(ge(1),))
+
+
+@dataclass(frozen=True, slots=True)
+class MembershipSection:
+    """Which agents form the ring (:mod:`agent.core.membership`, not the paper): the cloud takes
+    an agent whose liveliness is gone longer than ``grace_s`` [s] off the ring, and lets one
+    that comes back in again; ``enabled = false`` keeps the paper's ring of all fleet.n."""
+
+    enabled: bool = True
+    grace_s: float = setting(3.0, check=(gt(0),))
+
+
+@dataclass(frozen=True, slots=True)
+class PlausibilitySection:
+    """Checks at every boundary (a refusal is counted, never silent): a timestamp ahead of the
+    receiver's clock by more than ``max_skew_s`` [s] is refused, and so is a row, pose or
+    command beyond what the gains and the vehicles allow."""
+
+    max_skew_s: float = setting(0.5, check=(gt(0),))
+
+
+@dataclass(frozen=True, slots=True)
 class RunSection:
     duration_s: float = setting(120.0, check=(gt(0),))
     out_dir: str = "runs"
@@ -400,6 +433,9 @@ class DeployConfig:
     sched: SchedSection = field(default_factory=SchedSection)
     run: RunSection = field(default_factory=RunSection)
     sim: SimSection = field(default_factory=SimSection)
+    supervision: SupervisionSection = field(default_factory=SupervisionSection)
+    membership: MembershipSection = field(default_factory=MembershipSection)
+    plausibility: PlausibilitySection = field(default_factory=PlausibilitySection)
 
     def __post_init__(self) -> None:
         if not self.radios:

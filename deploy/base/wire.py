@@ -63,7 +63,7 @@ from deploy.base.messages import VelocityCommand as VelocityCommand
 from deploy.base.messages import WriteAck as WriteAck
 from deploy.base.messages import status_says as status_says
 
-SCHEMA_VERSION: Final = 2
+SCHEMA_VERSION: Final = 3
 MAX_PAYLOAD: Final = 4096  # largest accepted encoded message [bytes]
 AGENT_MAX: Final = 9999  # largest agent index; a fleet of N agents uses 1..N
 UNIT_TOL: Final = 1e-6  # tolerance on | |phi| - 1 | for bearing vectors
@@ -233,7 +233,7 @@ def _schema(
 
 _stream_state = _one_of(STREAM_STATES)
 _SCHEMAS: Final = (
-    _schema("row", CloudRow, (_agent, _float, _unit2, _float, _float)),
+    _schema("row", CloudRow, (_agent, _float, _unit2, _float, _float, _count)),
     _schema("no_row", NoRow, (_agent,)),
     _schema("write_ack", WriteAck, (_agent, _float, _bool, _str)),
     _schema("error", ErrorReply, (_str, _str)),

@@ -54,13 +54,14 @@ def test_round_trip(msg: Any) -> None:
 
 def test_row_layout_on_the_wire() -> None:
     assert msgpack.unpackb(wire.encode(SAMPLES[0])) == {
-        "v": 2,
+        "v": 3,
         "k": "row",
         "agent": 3,
         "tau": 12.5,
         "phi_hat": [0.6, -0.8],
         "omega": 0.45,
         "tau_next": 13.25,
+        "ring": 0,
     }
 
 
@@ -396,14 +397,14 @@ def test_nested_row_is_checked_like_a_row() -> None:
 def test_nested_message_of_the_wrong_kind_is_refused() -> None:
     inner = msgpack.unpackb(wire.encode(wire.Pose(1, 1.0, 0.0, 0.0, 0.0, 1)))
     for outer in (
-        {"v": 2, "k": "row_upload", "req": 1, "row": inner},
-        {"v": 2, "k": "cloud_reply", "req": 1, "body": inner},
+        {"v": wire.SCHEMA_VERSION, "k": "row_upload", "req": 1, "row": inner},
+        {"v": wire.SCHEMA_VERSION, "k": "cloud_reply", "req": 1, "body": inner},
     ):
         with pytest.raises(WireError) as info:
             wire.decode(msgpack.packb(outer))
         assert info.value.reason == "wrong_kind"
     with pytest.raises(WireError) as info:
-        wire.decode(msgpack.packb({"v": 2, "k": "cloud_reply", "req": 1, "body": [1, 2]}))
+        wire.decode(msgpack.packb({"v": wire.SCHEMA_VERSION, "k": "cloud_reply", "req": 1, "body": [1, 2]}))
     assert info.value.reason == "wrong_type"
 
 
