@@ -404,7 +404,9 @@ def test_nested_message_of_the_wrong_kind_is_refused() -> None:
             wire.decode(msgpack.packb(outer))
         assert info.value.reason == "wrong_kind"
     with pytest.raises(WireError) as info:
-        wire.decode(msgpack.packb({"v": wire.SCHEMA_VERSION, "k": "cloud_reply", "req": 1, "body": [1, 2]}))
+        wire.decode(
+            msgpack.packb({"v": wire.SCHEMA_VERSION, "k": "cloud_reply", "req": 1, "body": [1, 2]})
+        )
     assert info.value.reason == "wrong_type"
 
 
