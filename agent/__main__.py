@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 
+from deploy.base import orphan
 from deploy.base.config import DeployConfig
 from deploy.base.security import agent_identity
 from deploy.base.session import (
@@ -67,4 +68,5 @@ def cloud_of(args: argparse.Namespace, cfg: DeployConfig) -> list[str]:
 
 
 if __name__ == "__main__":
+    orphan.die_with_launcher()  # first: a launcher that dies takes this process along
     raise SystemExit(run())

@@ -42,8 +42,9 @@ from deploy.base.session import (
 MAX_BATCH = 256  # inputs taken off the inbox per turn of the loop at most
 MAX_WAIT_S = 0.05  # longest wait of the loop [s]: inputs enqueued without a wake-up wait no longer
 # the kinds of input in the agent's inbox ("bad": a pose that did not decode)
-INPUTS = ("pose", "status", "neighbour_status", "alive", "reply", "bearing", "clock", "bad")
+INPUTS = ("pose", "status", "neighbour_status", "alive", "reply", "bearing", "clock", "ring", "bad")
 CLOCK_QUERY_S = 0.5  # timeout of one round trip to the world's clock [s]
+RING_QUERY_S = 2.0  # timeout of the get of the cloud's ring at start [s]
 
 
 class ZenohTransport:
@@ -140,6 +141,7 @@ def new_shell(cfg: DeployConfig, i: int, transport: Any, cmd_seq_start: int = 0)
         cmd_seq_start=cmd_seq_start,
         request_copies=cfg.cloud.request_copies,
         loss_memory=cfg.cloud.loss_memory_s,
+        max_skew=cfg.plausibility.max_skew_s,
     )
 
 
@@ -274,7 +276,8 @@ class AgentProcess:
     ) -> None:
         import zenoh
 
-        self.p, self.i, self.j = cfg.key_prefix, shell.i, shell.i % cfg.fleet.n + 1
+        self.p, self.i, self.j = cfg.key_prefix, shell.i, shell.j
+        self.watch: NeighbourWatch | None = None  # the subscriptions on j (follows the ring)
         self.shell, self.transport, self.inbox = shell, transport, inbox
         self.clock, self.rec, self.tracked = clock, rec, tracked
         self.resync_s = cfg.clock.resync_s
@@ -302,6 +305,8 @@ class AgentProcess:
             now = self.clock.now()
             self.serve(batch, now)
             shell.tick(now)
+            if shell.j != self.j:
+                self.follow(shell.j)
             if self.rec.enabled:
                 self._record(now)
 
@@ -312,7 +317,7 @@ class AgentProcess:
                 pose = _decode(item, wire.Pose)
                 batch[k] = ("pose", pose, arrived) if pose is not None else ("bad", None, arrived)
         if len(batch) > 1:
-            batch, skipped = coalesce_poses(batch, self.shell.takes_pose)
+            batch, skipped = coalesce_poses(batch, lambda pose: self.shell.takes_pose(pose, now))
             self.superseded += skipped
         handlers = self.handlers
         for kind, item, arrived in batch:
@@ -348,8 +353,27 @@ class AgentProcess:
         if status is not None:
             self.shell.on_neighbour_vehicle(now, status)
 
+    def follow(self, j: int) -> None:
+        """Agent ``j`` is the neighbour now (the ring changed): watch its liveliness and its
+        vehicle's status instead of the old one's."""
+        self.j = j
+        self.filters["neighbour_status"] = StatusFilter()
+        if self.watch is not None:
+            self.watch.follow(j)
+
+    def on_ring(self, now: float, sample: Any, arrived: float) -> None:
+        """The cloud's ring, pushed on ``ring`` or the answer to the get at start."""
+        msg = _decode(sample, wire.RingState)
+        if msg is None:
+            self.bad_inputs += 1
+            return
+        self.shell.on_ring(now, wire.ring_of(msg))
+
     def on_alive(self, now: float, sample: Any, arrived: float) -> None:
-        """The neighbour's liveliness token appeared or went."""
+        """The neighbour's liveliness token appeared or went (a token of the neighbour before
+        the ring changed, still in the inbox, is ignored)."""
+        if str(sample.key_expr) != wire.alive_key(self.p, "agent", str(self.j)):
+            return
         alive = sample.kind == self._put_kind
         self.shell.on_neighbour(now, alive)
         self._event(now, "neighbour_joined" if alive else "neighbour_left", f"agent {self.j}")
@@ -360,6 +384,8 @@ class AgentProcess:
         if reply is None:
             self.bad_replies += 1
             return
+        if reply.ring is not None:  # the ring the cloud answered under, first
+            self.shell.on_ring(now, wire.ring_of(reply.ring))
         body = None if isinstance(reply.body, wire.ErrorReply) else reply.body
         self.shell.on_reply(now, reply.req, body)
         self.reply_waits.append(time.perf_counter() - arrived)
@@ -456,21 +482,54 @@ def _access_session(
         ) from None
 
 
+class NeighbourWatch:
+    """The subscriptions on neighbour j's liveliness token and vehicle status, feeding the
+    inbox as ``"alive"`` and ``"neighbour_status"``; :meth:`follow` moves them to another
+    neighbour (from the process's loop, never from a callback)."""
+
+    def __init__(self, session: Any, p: str, inbox: Inbox, j: int) -> None:
+        self.session, self.p, self.inbox = session, p, inbox
+        self.subs: list[Any] = []
+        self.follow(j)
+
+    def follow(self, j: int) -> None:
+        self.close()
+        sink, p = self.inbox.sink, self.p
+        self.subs = [
+            self.session.declare_subscriber(
+                wire.status_key(p, j), direct(sink("neighbour_status", wake=False))
+            ),
+            self.session.liveliness().declare_subscriber(
+                wire.alive_key(p, "agent", str(j)), direct(sink("alive")), history=True
+            ),
+        ]
+
+    def close(self) -> None:
+        for sub in self.subs:
+            with contextlib.suppress(Exception):
+                sub.undeclare()
+        self.subs = []
+
+
 def _declare(stack: contextlib.ExitStack, session: Any, channel: Any, agent: AgentProcess) -> None:
-    """The subscribers that feed ``agent``'s inbox (statuses wait for the loop's next turn)
-    and its liveliness token, undeclared when ``stack`` closes."""
-    p, i, j, sink = agent.p, agent.i, agent.j, agent.inbox.sink
+    """The subscribers that feed ``agent``'s inbox (statuses wait for the loop's next turn),
+    the get of the cloud's ring and the liveliness token, undeclared when ``stack`` closes."""
+    p, i, inbox = agent.p, agent.i, agent.inbox
+    sink = inbox.sink
     subs = [
         session.declare_subscriber(wire.pose_key(p, i), direct(sink("pose"))),
         session.declare_subscriber(wire.status_key(p, i), direct(sink("status", wake=False))),
-        session.declare_subscriber(
-            wire.status_key(p, j), direct(sink("neighbour_status", wake=False))
-        ),
-        session.liveliness().declare_subscriber(
-            wire.alive_key(p, "agent", str(j)), direct(sink("alive")), history=True
-        ),
+        session.declare_subscriber(wire.ring_key(p), direct(sink("ring"))),
         channel.declare_subscriber(wire.reply_key(p, i), direct(sink("reply"))),
     ]
+    agent.watch = NeighbourWatch(session, p, inbox, agent.j)
+    stack.callback(agent.watch.close)
+
+    def ring_reply(reply: Any) -> None:
+        if getattr(reply, "ok", None) is not None:
+            inbox.put("ring", reply.ok)
+
+    session.get(wire.ring_key(p), direct(ring_reply), timeout=RING_QUERY_S)
     subs.append(session.liveliness().declare_token(wire.alive_key(p, "agent", str(i))))
     for sub in subs:
         stack.callback(sub.undeclare)

@@ -14,10 +14,12 @@ from typing import Any, Protocol
 
 from agent.core.agent import AgentCore, Phase
 from agent.core.estimates import back_reckon, predict_position
+from agent.core.membership import Ring
 from agent.core.params import ControlParams
 from agent.core.row import CloudRow
 from deploy.base import wire
 from deploy.base.linkmodel import DelayLine, LinkModel
+from deploy.base.plausibility import Refusals, pose_refusal
 
 Vec = tuple[float, float]
 Commands = list[tuple[float, Vec]]  # (time sent, u) from the one in force at a pose's time
@@ -94,6 +96,8 @@ class AgentShell:
             continue above its predecessor's (the radio drops a command not above the last).
         request_copies: while a cloud request went unanswered within ``loss_memory`` [s],
             each download and upload is sent this many times (same id; the first answer counts).
+        max_skew: a pose stamped more than this [s] ahead of ``now`` is refused
+            (``plausibility.max_skew_s``); ``refusals`` counts them by reason.
     """
 
     i: int
@@ -111,7 +115,10 @@ class AgentShell:
     cmd_seq_start: int = 0
     request_copies: int = 1
     loss_memory: float = 10.0
+    max_skew: float = math.inf
     core: AgentCore = field(init=False)
+    refusals: Refusals = field(default_factory=Refusals)
+    upload_rejects_by: dict[str, int] = field(default_factory=dict)  # the cloud's reasons
     counters: ShellCounters = field(default_factory=ShellCounters)
     accesses: list[AccessRecord] = field(default_factory=list)
     _pose: Vec | None = None
@@ -151,14 +158,23 @@ class AgentShell:
             self._in = DelayLine(self.cloud_link[1])
 
     # ---------------------------------------------------------------- inputs
-    def takes_pose(self, pose: wire.Pose) -> bool:
-        """Would :meth:`on_pose` use ``pose`` (this agent's, newer than the last one used)?"""
-        return pose.agent == self.i and pose.seq > self._pose_seq
+    def takes_pose(self, pose: wire.Pose, now: float = math.inf) -> bool:
+        """Would :meth:`on_pose` use ``pose`` (this agent's, newer than the last one used, at
+        ``now`` not from the future)?"""
+        fresh = pose.agent == self.i and pose.seq > self._pose_seq
+        return fresh and pose.t - now <= self.max_skew
 
     def on_pose(self, now: float, pose: wire.Pose) -> None:
-        """A mocap pose of this agent's vehicle (older or duplicate samples are dropped)."""
+        """A mocap pose of this agent's vehicle: older or duplicate ones are dropped; a newer one
+        stamped in the future is refused (counted, never taken, so it cannot make later poses
+        stale)."""
         if not self.takes_pose(pose):
             self.counters.stale_poses += 1
+            return
+        refusal = pose_refusal(pose, now, self.max_skew)
+        if refusal is not None:
+            if (line := self.refusals.add(now, refusal)) is not None:
+                self._event(now, "refused", line)
             return
         self._pose_seq = pose.seq
         if self._pose is not None:  # its command list is not appended to from here on
@@ -196,6 +212,18 @@ class AgentShell:
     def on_neighbour(self, now: float, alive: bool) -> None:
         """The neighbour's process left or came back (liveliness); the core re-plans."""
         self._neighbour_present(now, alive=alive, commanded=self._neighbour_commanded)
+
+    def on_ring(self, now: float, ring: Ring) -> None:
+        """The cloud's ring (pushed, asked for, or carried by a reply): a newer one goes to the
+        core (``on_membership``); with a new neighbour, nothing heard of the old one counts."""
+        if ring.version <= self.core.ring.version:
+            return
+        j = self.core.j
+        self.core.on_membership(now, ring)
+        if self.core.j != j:
+            self._neighbour_alive = self._neighbour_commanded = True
+        where = f"neighbour {self.core.j}" if self.i in ring else "off the ring"
+        self._event(now, "ring", f"version {ring.version}: members {list(ring.members)}; {where}")
 
     def on_neighbour_vehicle(self, now: float, status: wire.VehicleStatus) -> None:
         """A status of the neighbour's vehicle: while its commands do not reach its radio it is
@@ -246,6 +274,11 @@ class AgentShell:
             self._access(now)
         self._control(now)
         self._telemetry(now)
+
+    @property
+    def j(self) -> int:
+        """The neighbour whose row the agent downloads (it follows the ring)."""
+        return self.core.j
 
     @property
     def cloud_busy(self) -> bool:
@@ -432,6 +465,7 @@ class AgentShell:
             self._upload = None
         if not msg.accepted:
             self.counters.upload_rejects += 1
+            self.upload_rejects_by[msg.reason] = self.upload_rejects_by.get(msg.reason, 0) + 1
             self._event(now, "write_rejected", msg.reason)
         elif self.accesses and math.isnan(self.accesses[-1].rtt_upload):
             self.accesses[-1].rtt_upload = now - pend.sent
@@ -489,6 +523,8 @@ class AgentShell:
             "access_rtt_p50_s": pct(0.5),
             "access_rtt_p99_s": pct(0.99),
             "pose_noise_std_m": self.core.pose_noise.std,  # learnt from the poses (C5')
+            "refused": self.refusals.as_dict(),  # inputs refused as implausible, by reason
+            "upload_rejects_by": dict(self.upload_rejects_by),  # uploads the cloud refused
             "access_times": [a.t for a in self.accesses],
             # download + acknowledged upload [s] (None: not acknowledged), pooled by the bench
             "access_rtts_s": [round(r, 7) if math.isfinite(r) else None for r in rtts],

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import math
 from collections.abc import Sequence
 from dataclasses import fields
 from pathlib import Path
 from typing import Final, get_args, get_type_hints
 
 from cloud import service
-from deploy.base import zenoh_runtime
+from deploy.base import orphan, zenoh_runtime
 from deploy.base.config import QosSection
 from deploy.base.security import CLOUD
 from deploy.base.session import client_config, security_of
@@ -45,6 +46,12 @@ EPOCH_HELP: Final = (
     "--db are moved to its rows_archive table before serving; default: no check"
 )
 
+MEMBERSHIP_HELP: Final = (
+    "take an agent whose liveliness token is gone this long [s] off the ring, and let it in "
+    "again when it is back (membership.grace_s); the ring is published on circumnav/<fleet>/ring "
+    "and carried in every reply; default: the paper's fixed ring of all N"
+)
+
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     """Parse the command line of ``python -m cloud``."""
@@ -75,7 +82,14 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     add("--recording-id", help="rerun recording id shared by the run")
     zenoh_runtime.add_argument(parser)
     add("--epoch", type=float, help=EPOCH_HELP)
+    skew = "refuse rows whose tau is this far [s] ahead of the mission clock (needs --epoch)"
+    add("--max-skew-s", type=float, default=math.inf, help=skew)
+    omega = "refuse rows whose omega is outside [0, this] [rad/s]: kappa (alpha + 2 pi)"
+    add("--omega-max", type=float, default=math.inf, help=omega)
+    add("--membership-grace-s", type=float, metavar="S", help=MEMBERSHIP_HELP)
     args = parser.parse_args(argv)
+    if args.membership_grace_s is not None and not args.membership_grace_s > 0:
+        parser.error(f"--membership-grace-s must be > 0, got {args.membership_grace_s}")
     if args.n < 1:
         parser.error(f"--n must be >= 1, got {args.n}")
     if args.metrics_period <= 0:
@@ -99,4 +113,5 @@ def run(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    orphan.die_with_launcher()  # first: a launcher that dies takes this process along
     raise SystemExit(run())

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import sys
 import time
 from collections import Counter
@@ -21,10 +22,12 @@ from typing import Any, Final
 
 import zenoh
 
+from agent.core.membership import Ring
 from agent.core.row import CloudRow
+from cloud.membership import Change, Membership, RingBook
 from cloud.store import RowStore
 from cloud.table import Reject, RowTable
-from deploy.base import wire
+from deploy.base import plausibility, wire
 from deploy.base.config import QosSection
 from deploy.base.inbox import Inbox, Item
 from deploy.base.qos import declare_publisher
@@ -55,20 +58,42 @@ class Settings:
     mission: float | None = None
     secrets: Path | None = None
     qos: QosSection = field(default_factory=QosSection)
+    membership_grace_s: float | None = None  # membership.grace_s (None: the paper's fixed ring)
+    max_skew_s: float = math.inf  # plausibility.max_skew_s: a row's τ ahead of the clock [s]
+    omega_max: float = math.inf  # plausibility.omega_max(κ, α) [rad/s]
 
 
 Replies = list[tuple[str, bytes]] | bytes
 """(key, payload) of each reply to a query, or the payload of one ``reply_err``."""
+
+RowCheck = Callable[[CloudRow], plausibility.Refusal | None]
+
+
+def row_check(settings: Settings) -> RowCheck:
+    """The plausibility of an uploaded row (:func:`deploy.base.plausibility.row_refusal`)
+    against the cloud's mission clock, wall clock − ``mission`` (no ``mission``: τ unchecked)."""
+    epoch = settings.mission
+
+    def check(row: CloudRow) -> plausibility.Refusal | None:
+        now = None if epoch is None else time.time() - epoch
+        return plausibility.row_refusal(row, now, settings.max_skew_s, settings.omega_max)
+
+    return check
 
 
 class Repository:
     """Request handling on a :class:`RowTable` (``p``: key prefix) mirrored in ``store``, where
     every accepted change is committed before the reply."""
 
-    def __init__(self, p: str, table: RowTable, store: RowStore) -> None:
+    def __init__(
+        self, p: str, table: RowTable, store: RowStore, check: RowCheck | None = None
+    ) -> None:
         self._p = p
+        self._check = check  # plausibility of an upload (None: none)
+        self.refusals = plausibility.Refusals()
         self._table = table
         self._store = store
+        self.rings = RingBook(table.n)  # the ring served beside the rows (set_ring)
         self._request_pattern = wire.request_key(p, "*")
         self._counts: Counter[str] = Counter()
         self._commit_max_s = 0.0
@@ -136,15 +161,23 @@ class Repository:
         elif isinstance(msg, wire.RowUpload):
             self._counts["acks"] += 1
             ack = wire.encode(self._store_row(asker, msg.row))
-            return wire.encode_cloud_reply(msg.req, ack)
-        elif msg.agent in (asker, asker % n + 1):
-            return wire.encode_cloud_reply(msg.req, self._served(msg.agent, who))
+            return wire.encode_cloud_reply(msg.req, ack, self.rings.encoded)
+        elif self.rings.readable(asker, msg.agent):
+            row = self._served(msg.agent, who)
+            return wire.encode_cloud_reply(msg.req, row, self.rings.encoded)
         else:
-            detail = f"agent {asker} reads only rows {asker} and {asker % n + 1}, not {msg.agent}"
+            detail = f"agent {asker} reads only its own row and its neighbour's, not {msg.agent}"
             refusal = ("forbidden", msg.agent, detail)
         reason, agent, detail = refusal
         self._reject(who, agent, None, reason)
-        return wire.encode(wire.CloudReply(msg.req, wire.ErrorReply(reason, detail)))
+        error = wire.ErrorReply(reason, detail)
+        return wire.encode(wire.CloudReply(msg.req, error, self.rings.state))
+
+    def set_ring(self, ring: Ring) -> None:
+        """Record ``ring`` in the store (committed) and serve it from now on."""
+        self._store.put_ring(ring)
+        self.rings.set(ring)
+        self._counts["ring_changes"] += 1
 
     def counters(self) -> dict[str, wire.MetricValue]:
         """The table's counters merged with this layer's, ``rows`` stored and
@@ -154,6 +187,7 @@ class Repository:
         for name, count in self._counts.items():
             out[name] = int(out.get(name, 0)) + count
         out["rows"] = len(self._table.rows())
+        out["ring_version"], out["ring_live"] = self.rings.ring.version, self.rings.ring.n
         out["commit_ms_max"] = round(self._commit_max_s * 1e3, 3)
         return out
 
@@ -177,6 +211,12 @@ class Repository:
         if row.agent != agent:
             self._reject(who, row.agent, row.tau, "key_mismatch")
             return wire.WriteAck(row.agent, row.tau, False, "key_mismatch")
+        refusal = None if self._check is None else self._check(row)
+        if refusal is not None:  # never stored: a row from the future cannot make later ones stale
+            self._reject(who, agent, row.tau, refusal.reason)
+            if (line := self.refusals.add(time.monotonic(), refusal)) is not None:
+                print(f"cloud: {line}", file=sys.stderr, flush=True)
+            return wire.WriteAck(agent, row.tau, False, refusal.reason)
         verdict = self._table.apply(row)
         if isinstance(verdict, Reject):
             self._store.log_access(who, "reject", agent, row.tau, verdict.reason)
@@ -246,12 +286,15 @@ class Outputs:
 
     reply: Callable[[int, bytes], bool]
     metrics: Callable[[bytes], None]
+    ring: Callable[[bytes], None] = lambda payload: None
+    """Publishes the ``RingState`` after a change of the ring."""
 
 
 class Cloud:
     """The cloud's shell: inbox items ``"request"`` (a sample on ``req/i``) and ``"read"`` (a
-    query on ``row/*``) into the :class:`Repository`, one batch per turn; counters every
-    ``metrics_period``."""
+    query on ``row/*``) into the :class:`Repository`, ``"alive"`` (an agent's liveliness
+    token) into the :class:`Membership` and ``"ring"`` (a get on the ring), one batch per turn;
+    counters every ``metrics_period``."""
 
     def __init__(
         self,
@@ -261,10 +304,16 @@ class Cloud:
         inbox: Inbox,
         out: Outputs,
         rec: Recording | None = None,
+        membership: Membership | None = None,
     ) -> None:
         self._period = settings.metrics_period
         self._repo, self._store, self._inbox, self._out, self._rec = repo, store, inbox, out, rec
         self._handlers = {"request": self.on_request, "read": self.on_read}
+        self._handlers.update(alive=self.on_alive, ring=self.on_ring_query)
+        self._p, self._epoch = wire.prefix(settings.fleet), settings.mission or 0.0
+        self.membership = membership or Membership(settings.n, 1.0, enabled=False)
+        repo.rings.set(self.membership.current)
+        self.ring_history = [self._ring_entry(time.time())]
         self._outbox: list[tuple[Callable[[], bool], float]] = []  # the batch's replies
         self._next_tick = time.monotonic()
         self.served = ServiceTimes()
@@ -278,8 +327,11 @@ class Cloud:
             if now >= self._next_tick:
                 self.on_tick(now)
                 continue
-            self._inbox.wait(self._next_tick - now)
+            ring_due = self.membership.due() - time.time()
+            self._inbox.wait(max(0.0, min(self._next_tick - now, ring_due)))
             self.serve(self._inbox.drain(MAX_BATCH))
+            if self.membership.due() <= time.time():
+                self.tick_ring(time.time())
 
     def serve(self, batch: list[Item]) -> None:
         """Handle ``batch``, commit its rows in one transaction, then send its replies."""
@@ -307,6 +359,44 @@ class Cloud:
         reader = query.parameters.get(wire.READER_PARAM)
         out = self._repo.read(query.key_expr.intersects, reader)
         self._outbox.append((partial(_answer_query, query, out), arrived))
+
+    def on_alive(self, sample: Any, arrived: float) -> None:
+        """An agent's liveliness token (``alive/agent/<i>``) appeared or went."""
+        try:
+            i = wire.agent_of_key(str(sample.key_expr), wire.alive_key(self._p, "agent", "*"))
+        except wire.WireError:
+            return
+        alive = sample.kind == zenoh.SampleKind.PUT
+        self._ring_changed(self.membership.on_token(time.time(), i, alive))
+
+    def on_ring_query(self, query: Any, arrived: float) -> None:
+        """A get on the ring: the ``RingState`` served."""
+        out = [(wire.ring_key(self._p), self._repo.rings.encoded)]
+        self._outbox.append((partial(_answer_query, query, out), arrived))
+
+    def tick_ring(self, wall: float) -> None:
+        """The members whose absence reached the grace by ``wall`` [s, wall clock] leave."""
+        self._ring_changed(self.membership.tick(wall))
+
+    def _ring_changed(self, change: Change | None) -> None:
+        """A new ring: stored, served in every reply from now on, published."""
+        if change is None:
+            return
+        self._repo.set_ring(change.ring)
+        self._out.ring(self._repo.rings.encoded)
+        entry = self._ring_entry(change.t)
+        self.ring_history.append(entry)
+        print(
+            f"cloud: ring version {entry['version']}: members {entry['members']} "
+            f"(left {list(change.gone)}, let in {list(change.back)}) at t = {entry['t']:.2f} s",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    def _ring_entry(self, wall: float) -> dict[str, Any]:
+        """The ring served, with the mission time [s] (wall clock − ``mission``) it began."""
+        ring = self._repo.rings.ring
+        return {"version": ring.version, "members": list(ring.members), "t": wall - self._epoch}
 
     def on_tick(self, now: float) -> None:
         """Publish the counters, flush the access log, hand the committed rows over."""
@@ -370,9 +460,10 @@ def main(conf: zenoh.Config, settings: Settings) -> int:
         ) as store:
             if store.archived:
                 print(_archived_note(settings.db, store), file=sys.stderr, flush=True)
-            repo = Repository(p, RowTable(settings.n, store.load_all()), store)
+            table = RowTable(settings.n, store.load_all())
+            repo = Repository(p, table, store, row_check(settings))
             rec = Recording(settings.run_dir or Path("."), "cloud", settings.recording_id)
-            service: dict[str, float | int] = {}  # the requests' service times, once served
+            service: dict[str, Any] = {}  # the requests' service times and rings, once served
             try:
                 with contextlib.ExitStack() as sessions:
                     session = sessions.enter_context(open_session(conf, settings.open_timeout))
@@ -431,8 +522,8 @@ def _serve(
     store: RowStore,
     inbox: Inbox,
     rec: Recording,
-) -> dict[str, float | int]:
-    """Run a :class:`Cloud` inside its Zenoh entities; the run's service times."""
+) -> dict[str, Any]:
+    """Run a :class:`Cloud` inside its Zenoh entities; the run's service times and ring."""
     p, n = wire.prefix(settings.fleet), settings.n
     replies = [
         declare_publisher(channel, wire.reply_key(p, i), "access", settings.qos)
@@ -450,10 +541,16 @@ def _serve(
         return True
 
     metrics = session.declare_publisher(wire.metrics_key(p, ROLE, NAME))
-    cloud = Cloud(settings, repo, store, inbox, Outputs(reply, metrics.put), rec)
+    ring = session.declare_publisher(wire.ring_key(p))
+    out = Outputs(reply, metrics.put, ring.put)
+    cloud = Cloud(settings, repo, store, inbox, out, rec, membership_of(settings, store))
     inputs = [
         channel.declare_subscriber(wire.request_key(p, "*"), direct(inbox.sink("request"))),
         session.declare_queryable(wire.row_key(p, "*"), direct(inbox.sink("read")), complete=True),
+        session.declare_queryable(wire.ring_key(p), direct(inbox.sink("ring")), complete=True),
+        session.liveliness().declare_subscriber(
+            wire.alive_key(p, "agent", "*"), direct(inbox.sink("alive")), history=True
+        ),
     ]
     token = session.liveliness().declare_token(wire.alive_key(p, ROLE, NAME))
     rows, access = repo.counters()["rows"], list(settings.access_listen)
@@ -461,8 +558,20 @@ def _serve(
     cloud.run()
     _undeclare(inputs)
     cloud.serve(inbox.drain(MAX_BACKLOG))  # what arrived before the inputs were undeclared
-    _undeclare([token, metrics, *replies])
-    return cloud.served.summary()
+    _undeclare([token, metrics, ring, *replies])
+    return {**cloud.served.summary(), "ring_history": cloud.ring_history}
+
+
+def membership_of(settings: Settings, store: RowStore) -> Membership:
+    """The membership watch of ``settings`` from the ring in ``store`` (recorded there if it
+    is a new one): off without ``membership_grace_s``, absences counted from t = 0."""
+    grace = settings.membership_grace_s
+    start = -math.inf if settings.mission is None else settings.mission
+    stored = store.load_ring()
+    m = Membership(settings.n, grace or 1.0, grace is not None, stored, time.time(), start)
+    if stored != m.current:
+        store.put_ring(m.current)
+    return m
 
 
 def _undeclare(entities: Iterable[Any]) -> None:

@@ -10,6 +10,10 @@ new one stale.  Opened with ``mission`` (wall-clock time of t = 0), the store ke
 mission's rows (a restarted cloud serves what it acked) and moves any other to
 ``rows_archive`` in the transaction that records the new mission; nothing is deleted.
 Wall-clock columns (``written_at``, ``wall_time``) are in s since the Unix epoch.
+
+The ring's membership (:class:`agent.core.membership.Ring`) is kept beside the rows: every
+version in ``rings`` with the mission it belongs to, written (:meth:`RowStore.put_ring`) before
+anyone is told of it; each row keeps the ring version it was written under (``ring``).
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Final, Self
 
+from agent.core.membership import Ring
 from agent.core.row import CloudRow
 
 ACCESS_KINDS: Final = frozenset({"read", "write", "reject"})
@@ -28,7 +33,8 @@ ACCESS_KINDS: Final = frozenset({"read", "write", "reject"})
 _SCHEMA: Final = """
 CREATE TABLE IF NOT EXISTS rows (
     agent INTEGER PRIMARY KEY, tau REAL NOT NULL, phi_x REAL NOT NULL, phi_y REAL NOT NULL,
-    omega REAL NOT NULL, tau_next REAL NOT NULL, written_at REAL NOT NULL
+    omega REAL NOT NULL, tau_next REAL NOT NULL, written_at REAL NOT NULL,
+    ring INTEGER NOT NULL DEFAULT 0
 );
 CREATE TABLE IF NOT EXISTS access_log (
     id INTEGER PRIMARY KEY, wall_time REAL NOT NULL, who TEXT NOT NULL,
@@ -38,7 +44,11 @@ CREATE TABLE IF NOT EXISTS access_log (
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value REAL NOT NULL);
 CREATE TABLE IF NOT EXISTS rows_archive (
     mission REAL, agent INTEGER NOT NULL, tau REAL NOT NULL, phi_x REAL NOT NULL,
-    phi_y REAL NOT NULL, omega REAL NOT NULL, tau_next REAL NOT NULL, written_at REAL NOT NULL
+    phi_y REAL NOT NULL, omega REAL NOT NULL, tau_next REAL NOT NULL, written_at REAL NOT NULL,
+    ring INTEGER NOT NULL DEFAULT 0
+);
+CREATE TABLE IF NOT EXISTS rings (
+    mission REAL, version INTEGER NOT NULL, members TEXT NOT NULL, written_at REAL NOT NULL
 );
 """
 PAGE_SIZE: Final = 1024
@@ -47,12 +57,14 @@ MISSION_TOLERANCE_S: Final = 1e-6
 """Two mission epochs [s] closer than this are the same mission (a float through argv)."""
 
 _UPSERT: Final = """
-INSERT INTO rows (agent, tau, phi_x, phi_y, omega, tau_next, written_at)
-VALUES (?, ?, ?, ?, ?, ?, ?)
+INSERT INTO rows (agent, tau, phi_x, phi_y, omega, tau_next, written_at, ring)
+VALUES (?, ?, ?, ?, ?, ?, ?, ?)
 ON CONFLICT (agent) DO UPDATE SET
     tau = excluded.tau, phi_x = excluded.phi_x, phi_y = excluded.phi_y,
-    omega = excluded.omega, tau_next = excluded.tau_next, written_at = excluded.written_at
+    omega = excluded.omega, tau_next = excluded.tau_next, written_at = excluded.written_at,
+    ring = excluded.ring
 """
+_ROW_COLUMNS: Final = "agent, tau, phi_x, phi_y, omega, tau_next, ring"
 
 _LOG: Final = (
     "INSERT INTO access_log (wall_time, who, what, agent, tau, reason) VALUES (?, ?, ?, ?, ?, ?)"
@@ -99,6 +111,12 @@ class RowStore:
         # the cloud is the file's only user: no shared-memory locking per transaction
         self._conn.execute("PRAGMA locking_mode=EXCLUSIVE")
         self._conn.executescript(_SCHEMA)
+        for table in ("rows", "rows_archive"):  # a file from before rows carried their ring
+            columns = {c[1] for c in self._conn.execute(f"PRAGMA table_info({table})")}
+            if "ring" not in columns:
+                self._conn.execute(
+                    f"ALTER TABLE {table} ADD COLUMN ring INTEGER NOT NULL DEFAULT 0"
+                )
         if mission is not None:
             self._enter_mission(mission)
 
@@ -115,8 +133,9 @@ class RowStore:
             n = self._conn.execute("SELECT COUNT(*) FROM rows").fetchone()[0]
             if n:
                 self._conn.execute(
-                    "INSERT INTO rows_archive SELECT ?, agent, tau, phi_x, phi_y, omega, "
-                    "tau_next, written_at FROM rows",
+                    "INSERT INTO rows_archive (mission, agent, tau, phi_x, phi_y, omega, "
+                    "tau_next, written_at, ring) SELECT ?, agent, tau, phi_x, phi_y, omega, "
+                    "tau_next, written_at, ring FROM rows",
                     (stored,),
                 )
                 self._conn.execute("DELETE FROM rows")
@@ -139,10 +158,8 @@ class RowStore:
 
     def archive(self) -> list[tuple[float | None, CloudRow]]:
         """Every archived row with the mission it belonged to."""
-        cur = self._conn.execute(
-            "SELECT mission, agent, tau, phi_x, phi_y, omega, tau_next FROM rows_archive"
-        )
-        return [(m, CloudRow(a, t, (px, py), om, tn)) for m, a, t, px, py, om, tn in cur]
+        cur = self._conn.execute(f"SELECT mission, {_ROW_COLUMNS} FROM rows_archive")
+        return [(m, _row(values)) for m, *values in cur]
 
     def __enter__(self) -> Self:
         return self
@@ -152,8 +169,8 @@ class RowStore:
 
     def load_all(self) -> dict[int, CloudRow]:
         """Every stored row, keyed by agent."""
-        cur = self._conn.execute("SELECT agent, tau, phi_x, phi_y, omega, tau_next FROM rows")
-        return {a: CloudRow(a, tau, (px, py), om, tn) for a, tau, px, py, om, tn in cur}
+        cur = self._conn.execute(f"SELECT {_ROW_COLUMNS} FROM rows")
+        return {values[0]: _row(values) for values in cur}
 
     def put(self, row: CloudRow) -> None:
         """Insert or overwrite the row of ``row.agent``; returns once it is committed."""
@@ -163,12 +180,39 @@ class RowStore:
         """Insert or overwrite several rows in one transaction (group commit); returns once it
         is committed."""
         now = time.time()
-        values = [(r.agent, r.tau, *r.phi_hat, r.omega, r.tau_next, now) for r in rows]
+        values = [(r.agent, r.tau, *r.phi_hat, r.omega, r.tau_next, now, r.ring) for r in rows]
         if len(values) == 1:  # one statement outside a transaction is a transaction
             self._conn.execute(_UPSERT, values[0])
             return
         with self._transaction():
             self._conn.executemany(_UPSERT, values)
+
+    def load_ring(self) -> Ring | None:
+        """The latest ring of this file's mission (None: none recorded)."""
+        got = self._conn.execute(
+            "SELECT version, members FROM rings WHERE mission IS ? ORDER BY version DESC LIMIT 1",
+            (self.mission(),),
+        ).fetchone()
+        if got is None:
+            return None
+        version, members = got
+        return Ring(int(version), tuple(int(a) for a in members.split(",") if a))
+
+    def rings(self) -> list[Ring]:
+        """Every ring of this file's mission, oldest first."""
+        cur = self._conn.execute(
+            "SELECT version, members FROM rings WHERE mission IS ? ORDER BY version",
+            (self.mission(),),
+        )
+        return [Ring(int(v), tuple(int(a) for a in m.split(",") if a)) for v, m in cur]
+
+    def put_ring(self, ring: Ring) -> None:
+        """Record ``ring`` for this file's mission; returns once it is committed."""
+        members = ",".join(map(str, ring.members))
+        self._conn.execute(
+            "INSERT INTO rings (mission, version, members, written_at) VALUES (?, ?, ?, ?)",
+            (self.mission(), ring.version, members, time.time()),
+        )
 
     def log_access(
         self, who: str, what: str, agent: int | None, tau: float | None, reason: str
@@ -201,3 +245,8 @@ class RowStore:
             self.flush()
         finally:
             self._conn.close()
+
+
+def _row(values: tuple[int, float, float, float, float, float, int]) -> CloudRow:
+    agent, tau, px, py, omega, tau_next, ring = values
+    return CloudRow(agent, tau, (px, py), omega, tau_next, ring)

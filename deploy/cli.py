@@ -52,26 +52,34 @@ def _sim_compare(args: argparse.Namespace) -> int:
 
 def _up(args: argparse.Namespace) -> int:
     from deploy.base.config import ConfigError
+    from deploy.base.ports import busy_port
     from deploy.base.session import config_from_args
     from deploy.launch.up import run_up
 
     cfg = config_from_args(args)  # a bad config exits with status 2, naming the key
+    if (busy := busy_port(cfg)) is not None:  # before anything starts
+        print(f"error: {busy}", file=sys.stderr)
+        return 2
     out = Path(args.out) if args.out else Path(cfg.run.out_dir)
     try:
-        run_up(cfg, out, args.duration, progress=not args.quiet, recording=not args.no_recording)
+        m = run_up(cfg, out, args.duration, not args.quiet, recording=not args.no_recording)
     except ConfigError as exc:  # found at start-up (a vehicle that never answered)
         print(f"config error: {exc}", file=sys.stderr)
         return 2
-    return 0
+    return 1 if m.get("supervision", {}).get("failed") else 0  # a role that could not be kept
 
 
 def _status(args: argparse.Namespace) -> int:
     from deploy.base.session import config_from_args
-    from deploy.launch.status import collect, format_status
+    from deploy.launch.status import StatusError, collect, format_status, resolve
 
-    cfg = config_from_args(args)
-    secrets = Path(args.secrets) if args.secrets else None
-    print(format_status(cfg, collect(cfg, args.timeout, secrets)))
+    try:
+        args.config, secrets = resolve(args.config, args.secrets)  # a run folder: its secrets
+        cfg = config_from_args(args)
+        print(format_status(cfg, collect(cfg, args.timeout, secrets)))
+    except StatusError as exc:
+        print(exc, file=sys.stderr)
+        return 1
     return 0
 
 
@@ -185,6 +193,28 @@ def _sim_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
     su.add_argument("--runs", type=int, default=100, help="starts, seeds 0.. (100)")
     su.set_defaults(func=_lazy("world.sim.startup", lambda m, a: m.main(a.runs)))
 
+    mb = simsub.add_parser(
+        "membership",
+        help="an agent leaves the ring and comes back: the formation re-forms (a figure)",
+        description="N = 5 (the default fleet's gains, Rule B); agent 3 leaves at 60 s, the "
+        "ring drops it a grace later, it comes back at 140 s; writes membership.png and "
+        "summary.json and prints the spacing error before the leave, the join and at the end.",
+    )
+    mb.add_argument("--out", default="out/membership", help="output folder (out/membership)")
+    for flag, kind, default, what in (
+        ("--n", int, 5, "agents"),
+        ("--agent", int, 3, "the agent that leaves and comes back"),
+        ("--leave", float, 60.0, "when it leaves [s]"),
+        ("--join", float, 140.0, "when it comes back [s]; < 0: never"),
+        ("--horizon", float, 240.0, "T [s]"),
+        ("--grace", float, 3.0, "from the leave to the ring's change [s]"),
+        ("--seed", int, 1, "seed of the starts"),
+    ):
+        mb.add_argument(flag, type=kind, default=default, help=f"{what} ({default})")
+    mb.add_argument("--rule", choices=("A", "B", "C"), default="B", help="access rule (B)")
+    mb.add_argument("--join-position", help="X,Y [m] or gap (default: where it left)")
+    mb.set_defaults(func=_lazy("world.sim.membership", lambda m, a: m.main(a)))
+
 
 def _fleet_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     up = sub.add_parser(
@@ -200,12 +230,16 @@ def _fleet_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[typ
     up.add_argument("--no-recording", action="store_true", help="do not write a rerun recording")
     up.set_defaults(func=_up)
 
-    st = sub.add_parser("status", help="the live cloud table (Table I) and the live processes")
+    st = sub.add_parser(
+        "status",
+        help="the live cloud table (Table I) and the live processes",
+        description="CONFIG may be a run folder: its config.toml and secrets/ are used.",
+    )
     _config_args(st, "zenoh.router=tcp/127.0.0.1:7450")
     st.add_argument("--timeout", type=float, default=2.0, help="seconds to wait for answers")
     st.add_argument(
         "--secrets",
-        help="the run's secrets folder, for a fleet with zenoh.auth/tls enabled (RUN_DIR/secrets)",
+        help="the run's secrets folder (RUN_DIR/secrets; found by itself given RUN_DIR)",
     )
     st.set_defaults(func=_status)
 
@@ -271,7 +305,8 @@ def _bench_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[typ
     br.add_argument(
         "--sides",
         help="the A/B's sides, comma-separated, the reference first, among qos, "
-        "zenoh_default, express, qos_pools (qos,zenoh_default,express; two with --quick)",
+        "zenoh_default, express, qos_pools, insecure (auth off) (qos,zenoh_default,express; "
+        "two with --quick)",
     )
     br.add_argument("--quick", action="store_true", help="every section once, small and short")
     br.set_defaults(func=_bench_runtime)
@@ -321,6 +356,7 @@ ROLES = {
     "world": ("world", "run the world / mocap emulator alone"),
     "radio": ("radio", "run one radio bridge alone"),
     "agent": ("agent", "run one agent alone"),
+    "vehicle": ("world.vehicle_main", "emulated PX4-like vehicle(s) alone, PX4 SITL style"),
     "router": ("deploy.launch.router", "run the Zenoh router alone"),
 }
 

@@ -8,6 +8,7 @@ import sys
 import time
 from collections.abc import Sequence
 
+from deploy.base import orphan
 from deploy.base.security import radio_identity
 from deploy.base.session import (
     add_common_args,
@@ -96,4 +97,5 @@ def run(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    orphan.die_with_launcher()  # first: a launcher that dies takes this process along
     raise SystemExit(run())

@@ -22,6 +22,7 @@ from typing import Any, ClassVar, Final
 from deploy.base import realtime, wire
 from deploy.base.config import DeployConfig, RadioSection
 from deploy.base.inbox import Inbox
+from deploy.base.plausibility import Refusals, command_refusal, omega_max, speed_limit
 from deploy.base.recording import Recording
 from deploy.base.session import FleetClock, MissionClock, write_ready
 from radio import reports
@@ -99,8 +100,14 @@ class Bridge:
         self.rec = Recording(settings.run_dir, f"radio-{settings.name}", settings.recording_id)
         self.telemetry_poses = settings.cfg.vehicles.pose_source == "telemetry"
         self.counts = dict.fromkeys(
-            ("bad_commands", "wrong_agent", "superseded", "loop_iterations"), 0
+            ("bad_commands", "wrong_agent", "superseded", "loop_iterations", "off_ring"), 0
         )
+        self.ring_version = 0  # of the cloud's ring (membership): 0, all agents on it
+        cfg = settings.cfg
+        self.max_skew = cfg.plausibility.max_skew_s
+        u_max = cfg.fleet.d_star * omega_max(cfg.fleet.kappa, cfg.fleet.alpha)  # (8b)
+        self.v_limit = speed_limit(cfg.vehicles.v_max, cfg.plausibility.speed_margin, u_max)
+        self.refusals = Refusals()  # implausible commands, by reason (counts["refused.<reason>"])
         self.vehicles: list[Vehicle] = []
         self.by_agent: dict[int, Vehicle] = {}
         self.selector = selectors.DefaultSelector()
@@ -180,7 +187,11 @@ class Bridge:
         waiting for one vehicle only the newest is sent (the others are ``superseded``)."""
         latest: Latest = {}
         while items := self.inbox.drain():
-            for _kind, (agent, sample), arrived in items:
+            for kind, item, arrived in items:
+                if kind == "ring":
+                    self.on_ring(item.payload.to_bytes(), now)
+                    continue
+                agent, sample = item
                 self.inbox_wait.add(time.perf_counter() - arrived)
                 self.on_command(agent, sample.payload.to_bytes(), now, latest)
         for v, cmd in latest.values():
@@ -204,6 +215,16 @@ class Bridge:
         if v is None or cmd.agent != v.agent:
             self.counts["wrong_agent"] += 1
             return
+        refusal = command_refusal(cmd, now, self.max_skew, self.v_limit)
+        if refusal is not None:  # never reaches the watchdog: cannot make later commands old
+            key = f"refused.{refusal.reason}"
+            self.counts[key] = self.counts.get(key, 0) + 1
+            if (line := self.refusals.add(now, refusal)) is not None:
+                log.warning("agent %s: %s", agent, line)
+            return
+        if v.off_ring:  # its vehicle lands; commands count again once the agent is let in
+            self.counts["off_ring"] += 1
+            return
         if v.commands is None:
             waiting = latest.get(v.agent)
             if v.watchdog.is_old(cmd.seq):
@@ -216,6 +237,35 @@ class Bridge:
         else:
             v.commands.push(now, cmd)
         v.woken = True
+
+    def on_ring(self, payload: bytes, now: float) -> None:
+        """The cloud's ring (membership): the vehicle of an agent taken off it is landed (a
+        vehicle out of the formation must not stand on the circle) and its commands are
+        dropped; once the agent is let in again, its commands re-engage OFFBOARD
+        (:func:`radio.supervision.supervise_engage`) and it climbs back."""
+        try:
+            ring = wire.decode(payload, wire.RingState)
+        except wire.WireError as exc:
+            self.counts["bad_commands"] += 1
+            log.warning("bad ring dropped: %s", exc)
+            return
+        if ring.version <= self.ring_version:
+            return
+        self.ring_version = ring.version
+        for v in self.vehicles:
+            off = v.agent not in ring.members
+            if off == v.off_ring:
+                continue
+            v.off_ring = off
+            if off and v.ready_once:  # (one still starting up is only held on the ground)
+                v.link.commander.send_notify_setpoint_stop()
+                v.link.land(now)
+                self._event(v, now, f"off the ring (version {ring.version}): LAND sent")
+            elif off:
+                self._event(v, now, f"off the ring (version {ring.version}): commands dropped")
+            else:
+                self._event(v, now, f"on the ring again (version {ring.version}): commands taken")
+            v.woken = True
 
     def _apply(self, v: Vehicle, cmd: wire.VelocityCommand, now: float) -> None:
         before = v.watchdog.state
@@ -487,6 +537,11 @@ def main(conf: Any, settings: Settings) -> int:
                 entities.extend(  # direct: called on Zenoh's thread, no hand-off to Python's
                     session.declare_subscriber(wire.cmd_key(p, i), direct(sink(i)))
                     for i in radio.agents
+                )
+                ring = inbox.sink("ring")  # the ring's membership: off it, land
+                entities.append(session.declare_subscriber(wire.ring_key(p), direct(ring)))
+                session.get(
+                    wire.ring_key(p), direct(lambda r: r.ok is not None and ring(r.ok)), timeout=2.0
                 )
                 log.info(
                     "radio %s: serving agents %s (%s mode, %.0f Hz)",

@@ -51,6 +51,7 @@ class Vehicle:
     pose_seq: int = 0
     land_sent: CommandOutcome | None = None
     landing: bool = False
+    off_ring: bool = False  # its agent is off the cloud's ring: landed, commands dropped
     last_report: tuple[Any, ...] = ()
     last_published: tuple[Any, ...] = ()  # what its last published status said to the agents
     refresh_at: float = -math.inf  # its status is published at its next look from then on

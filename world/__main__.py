@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 
+from deploy.base import orphan
 from deploy.base.security import WORLD
 from deploy.base.session import (
     add_common_args,
@@ -45,4 +46,5 @@ def run(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    orphan.die_with_launcher()  # first: a launcher that dies takes this process along
     raise SystemExit(run())

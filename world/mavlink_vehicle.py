@@ -1,23 +1,24 @@
 """One emulated PX4-like vehicle behind a real MAVLink 2 UDP endpoint (thin I/O shell).
 
-The logic lives in :mod:`world.offboard` and :mod:`world.vehicle`; frames are made and parsed
-by :mod:`radio.mavlink_codec`.  One loop drives it each cycle: :meth:`MavlinkVehicle.poll`,
-:meth:`MavlinkVehicle.step`, :meth:`MavlinkVehicle.send_telemetry` (HEARTBEAT 1 Hz,
-LOCAL_POSITION_NED 50 Hz or as MAV_CMD_SET_MESSAGE_INTERVAL asks).  Replies go to whoever last
-sent a valid packet; junk is counted and dropped.  By hand:
-``python -m world.mavlink_vehicle --port 14540 --sysid 1``."""
+The logic lives in :mod:`world.offboard` and :mod:`world.vehicle` (and the wind in
+:mod:`world.wind`); frames are made and parsed by :mod:`radio.mavlink_codec` and
+:mod:`world.px4_telemetry`.  One loop drives it each cycle: :meth:`MavlinkVehicle.poll`,
+:meth:`MavlinkVehicle.step`, :meth:`MavlinkVehicle.send_telemetry`, which streams a table of
+messages at their rates (the world's vehicles: HEARTBEAT 1 Hz and LOCAL_POSITION_NED 50 Hz;
+``circumnav vehicle``: PX4's onboard set), each changed by MAV_CMD_SET_MESSAGE_INTERVAL and
+sent once by MAV_CMD_REQUEST_MESSAGE.  Telemetry goes to ``peer``: given (a vehicle that
+sends first, as PX4 SITL does to its ground station), else whoever last sent a valid packet,
+who also gets the replies; junk is counted and dropped.  By hand: ``circumnav vehicle``
+(:mod:`world.vehicle_main`)."""
 
 from __future__ import annotations
 
-import argparse
 import math
 import select
-import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
-from types import FrameType
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
@@ -27,12 +28,12 @@ from radio.mavlink_codec import (
     IGNORE_POS,
     IGNORE_VEL,
     DatagramParser,
-    VehicleEncoder,
     enu_to_ned,
     ned_to_enu,
 )
 from radio.transport import bind_udp
 from world import frames
+from world import px4_telemetry as px4
 from world.offboard import (
     Arm,
     Command,
@@ -63,6 +64,7 @@ from world.vehicle import (
     is_landed,
 )
 from world.vehicle import step as vehicle_step
+from world.wind import Wind
 
 UDP_MAX_DATAGRAM = 65535
 MAX_DATAGRAMS_PER_POLL = 256
@@ -129,15 +131,20 @@ _COUNTER_NAMES = (
     "commands_denied",  # of which acked with a result other than ACCEPTED
     "acks_sent",
     "heartbeats_sent",
-    "positions_sent",
-    "telemetry_sent",  # heartbeats_sent + positions_sent
+    "positions_sent",  # LOCAL_POSITION_NED
+    "status_sent",  # every other streamed or requested message
+    "telemetry_sent",  # heartbeats_sent + positions_sent + status_sent
     "tx_errors",  # socket errors while sending
 )
 
 
 class MavlinkVehicle:
     """An emulated PX4 vehicle with system id ``sysid`` on UDP ``host:port`` (0: ephemeral);
-    times ``t`` [s] on the caller's clock, ``time_boot_ms`` from ``t_boot`` (default: first)."""
+    times ``t`` [s] on the caller's clock, ``time_boot_ms`` from ``t_boot`` (default: first).
+    ``streams``: ``{message id: rate [Hz]}`` (:func:`world.px4_telemetry.stream_rates`;
+    default HEARTBEAT at ``heartbeat_rate_hz`` and LOCAL_POSITION_NED at ``position_rate_hz``);
+    ``peer``: where to send before anyone has sent to us; ``wind``: the multicopter's;
+    ``home``: where the local origin is on Earth (GLOBAL_POSITION_INT, HOME_POSITION)."""
 
     def __init__(
         self,
@@ -151,11 +158,23 @@ class MavlinkVehicle:
         heartbeat_rate_hz: float = 1.0,
         offboard_params: OffboardParams | None = None,
         t_boot: float | None = None,
+        streams: Mapping[int, float] | None = None,
+        peer: tuple[str, int] | None = None,
+        wind: Wind | None = None,
+        home: px4.Home | None = None,
     ) -> None:
         if not 1 <= sysid <= 255:
             raise ValueError(f"sysid must be in 1..255, got {sysid!r}")
-        if not (position_rate_hz > 0 and heartbeat_rate_hz > 0):
-            raise ValueError("telemetry rates must be > 0 Hz")
+        if streams is None:
+            streams = {
+                mavlink2.MAVLINK_MSG_ID_HEARTBEAT: heartbeat_rate_hz,
+                mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED: position_rate_hz,
+            }
+        if not all(hz > 0 for hz in streams.values()):
+            raise ValueError(f"telemetry rates must be > 0 Hz, got {dict(streams)}")
+        unknown = set(streams) - set(px4.MESSAGE_IDS.values())
+        if unknown:
+            raise ValueError(f"streams {sorted(unknown)}: not among {dict(px4.MESSAGE_IDS)}")
         self.sysid = sysid
         self._params = model_params
         self._offboard_params = offboard_params or OffboardParams()
@@ -169,14 +188,17 @@ class MavlinkVehicle:
         self._sm_guided: OffboardState | None = None
         self._setpoint: Setpoint = IdleSetpoint()
         self._t_boot = t_boot
-        self._position_period = self._default_position_period = 1.0 / position_rate_hz
-        self._heartbeat_period = 1.0 / heartbeat_rate_hz
-        self._next_position: float | None = None
-        self._next_heartbeat: float | None = None
-        self.peer: tuple[str, int] | None = None
-        """Where telemetry goes: the last sender of a valid MAVLink packet."""
+        # per streamed message id: its default period, its period now and when it is next due
+        self._default_period = {m: 1.0 / hz for m, hz in streams.items()}
+        self._period = dict(self._default_period)
+        self._next_due: dict[int, float | None] = dict.fromkeys(self._period)
+        self._requested: list[int] = []  # MAV_CMD_REQUEST_MESSAGE, sent after the ack
+        self._wind = wind
+        self.home = home or px4.Home()
+        self.peer: tuple[str, int] | None = peer
+        """Where telemetry goes: ``peer`` as given, then the last sender of a valid packet."""
         self._counts = dict.fromkeys(_COUNTER_NAMES, 0)
-        self._encoder = VehicleEncoder(sysid)
+        self._encoder = px4.Px4Encoder(sysid)
         self._parser = DatagramParser()
         self._sock = bind_udp(host, port)
         self.host, self.port = self._sock.getsockname()[:2]
@@ -243,25 +265,31 @@ class MavlinkVehicle:
             self._setpoint, self._latch = vehicle_setpoint(
                 guidance(self.offboard), self.state, self._latch
             )
-        self.state = vehicle_step(self.state, self._setpoint, dt, self._params)
+        wind = self._wind.step(dt) if self._wind is not None else (0.0, 0.0, 0.0)
+        self.state = vehicle_step(self.state, self._setpoint, dt, self._params, wind)
         if self.offboard.phase is Phase.LANDING and is_landed(self.state):
             self.offboard, _ = handle(self.offboard, _LandDetected(t + dt), self._offboard_params)
 
     def send_telemetry(self, t: float) -> None:
-        """Send HEARTBEAT and LOCAL_POSITION_NED to the peer when due at ``t`` [s]."""
+        """Send each streamed message that is due at ``t`` [s] to the peer."""
         self._boot(t)
         if self.peer is None:
             return
-        if self._next_heartbeat is None or t >= self._next_heartbeat:
-            self._next_heartbeat = _next_due(self._next_heartbeat, self._heartbeat_period, t)
-            if self._send(self._heartbeat(), self.peer):
-                self._counts["heartbeats_sent"] += 1
-                self._counts["telemetry_sent"] += 1
-        if self._next_position is None or t >= self._next_position:
-            self._next_position = _next_due(self._next_position, self._position_period, t)
-            if self._send(self._local_position(t), self.peer):
-                self._counts["positions_sent"] += 1
-                self._counts["telemetry_sent"] += 1
+        for msg_id, due in self._next_due.items():
+            if due is None or t >= due:
+                self._next_due[msg_id] = _next_due(due, self._period[msg_id], t)
+                self._send_message(msg_id, t, self.peer)
+
+    def _send_message(self, msg_id: int, t: float, addr: tuple[str, int]) -> None:
+        if not self._send(self._frame(msg_id, t), addr):
+            return
+        if msg_id == mavlink2.MAVLINK_MSG_ID_HEARTBEAT:
+            self._counts["heartbeats_sent"] += 1
+        elif msg_id == mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            self._counts["positions_sent"] += 1
+        else:
+            self._counts["status_sent"] += 1
+        self._counts["telemetry_sent"] += 1
 
     def _boot(self, t: float) -> None:
         if self._t_boot is None:
@@ -281,11 +309,12 @@ class MavlinkVehicle:
             if not self._for_us(msg):
                 return
             self._counts["commands"] += 1
-            decoded = (
-                self._set_message_interval(msg.param1, msg.param2)
-                if msg.command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL
-                else decode_command(msg, t)
-            )
+            if msg.command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL:
+                decoded: Command | MavResult = self._set_message_interval(msg.param1, msg.param2)
+            elif msg.command == mavlink2.MAV_CMD_REQUEST_MESSAGE:
+                decoded = self._request_message(msg.param1)
+            else:
+                decoded = decode_command(msg, t)
             if isinstance(decoded, MavResult):
                 result = decoded
             else:
@@ -299,25 +328,39 @@ class MavlinkVehicle:
             )
             if self._send(reply, addr):
                 self._counts["acks_sent"] += 1
+            while self._requested:  # MAV_CMD_REQUEST_MESSAGE: the message follows its ack
+                self._send_message(self._requested.pop(0), t, addr)
         else:
             self._counts["unhandled"] += 1
 
     def _set_message_interval(self, message_id: float, interval_us: float) -> MavResult:
-        """MAV_CMD_SET_MESSAGE_INTERVAL for LOCAL_POSITION_NED (the only message streamed at a
-        rate): ``interval_us`` > 0 sets the period, 0 restores the default rate, -1 stops it
-        (as PX4 does).  Another message, or another interval: DENIED."""
-        if message_id != mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+        """MAV_CMD_SET_MESSAGE_INTERVAL for a message the vehicle can make
+        (:data:`world.px4_telemetry.MESSAGE_IDS`): ``interval_us`` > 0 sets the period, 0
+        restores the default rate (not streamed if it has none), -1 stops it (as PX4 does).
+        Another message, or another interval: DENIED."""
+        msg_id = round(message_id) if math.isfinite(message_id) else -1
+        if msg_id not in px4.MESSAGE_IDS.values():
             return MavResult.DENIED
         if interval_us == 0.0:
-            self._position_period = self._default_position_period
+            period = self._default_period.get(msg_id, math.inf)
         elif interval_us == -1.0:
-            self._position_period = math.inf
+            period = math.inf
         elif math.isfinite(interval_us) and interval_us >= 1.0:
-            self._position_period = interval_us * 1e-6
+            period = interval_us * 1e-6
         else:
             return MavResult.DENIED
+        self._period[msg_id] = period
         # the new rate from the next telemetry turn on (stopped: none)
-        self._next_position = None if math.isfinite(self._position_period) else math.inf
+        self._next_due[msg_id] = None if math.isfinite(period) else math.inf
+        return MavResult.ACCEPTED
+
+    def _request_message(self, message_id: float) -> MavResult:
+        """MAV_CMD_REQUEST_MESSAGE: one of :data:`~world.px4_telemetry.MESSAGE_IDS` is sent
+        once right after the ACCEPTED ack; another message is DENIED."""
+        msg_id = round(message_id) if math.isfinite(message_id) else -1
+        if msg_id not in px4.MESSAGE_IDS.values():
+            return MavResult.DENIED
+        self._requested.append(msg_id)
         return MavResult.ACCEPTED
 
     def _for_us(self, msg: Any) -> bool:
@@ -335,15 +378,49 @@ class MavlinkVehicle:
             mavlink2.MAV_STATE_ACTIVE if armed else mavlink2.MAV_STATE_STANDBY,
         )
 
-    def _local_position(self, t: float) -> bytes:
-        """LOCAL_POSITION_NED of the state now."""
+    def _time_boot_ms(self, t: float) -> int:
         assert self._t_boot is not None
-        time_boot_ms = int(max(0.0, t - self._t_boot) * 1000.0) & 0xFFFFFFFF
-        return self._encoder.local_position(
-            time_boot_ms,
-            enu_to_ned(self.state.position),
-            enu_to_ned(self.state.velocity),
-        )
+        return int(max(0.0, t - self._t_boot) * 1000.0) & 0xFFFFFFFF
+
+    def _frame(self, msg_id: int, t: float) -> bytes:
+        """The frame of message ``msg_id`` for the state at ``t`` [s]."""
+        enc, ms = self._encoder, self._time_boot_ms(t)
+        if msg_id == mavlink2.MAVLINK_MSG_ID_HEARTBEAT:
+            return self._heartbeat()
+        if msg_id == mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            return enc.local_position(
+                ms, enu_to_ned(self.state.position), enu_to_ned(self.state.velocity)
+            )
+        if msg_id == mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            ned_p, ned_v = enu_to_ned(self.state.position), enu_to_ned(self.state.velocity)
+            return enc.global_position(ms, self.home, ned_p, ned_v)
+        if msg_id == mavlink2.MAVLINK_MSG_ID_SYS_STATUS:
+            return enc.sys_status()
+        if msg_id == mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+            return enc.extended_sys_state(self._landed_state())
+        if msg_id == mavlink2.MAVLINK_MSG_ID_HOME_POSITION:
+            return enc.home_position(self.home, ms * 1000)
+        roll, pitch = px4.tilt_from_acceleration(self.acceleration)
+        if msg_id == mavlink2.MAVLINK_MSG_ID_ATTITUDE:
+            return enc.attitude(ms, roll, pitch, 0.0)
+        if msg_id == mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
+            return enc.attitude_quaternion(ms, roll, pitch, 0.0)
+        raise ValueError(f"message id {msg_id} is not one the vehicle makes")
+
+    @property
+    def acceleration(self) -> tuple[float, float, float]:
+        """The thrust acceleration [m/s^2; world ENU] the vehicle flies at (the multicopter's;
+        the point models report a level vehicle)."""
+        loop = self.state.loop
+        return loop.a_cmd if loop is not None else (0.0, 0.0, 0.0)
+
+    def _landed_state(self) -> int:
+        """MAV_LANDED_STATE: landing, on the ground (landed or disarmed), else in the air."""
+        if self.offboard.phase is Phase.LANDING:
+            return int(mavlink2.MAV_LANDED_STATE_LANDING)
+        if not self.offboard.armed or is_landed(self.state):
+            return int(mavlink2.MAV_LANDED_STATE_ON_GROUND)
+        return int(mavlink2.MAV_LANDED_STATE_IN_AIR)
 
     def _send(self, frame: bytes, addr: tuple[str, int]) -> bool:
         """Send one frame (made with this vehicle's next sequence number)."""
@@ -398,59 +475,7 @@ def run_vehicles(
             v.send_telemetry(now)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="python -m world.mavlink_vehicle",
-        description="Run one emulated PX4-like vehicle on a MAVLink 2 UDP port (for manual "
-        "testing, e.g. with mavproxy.py --master=udpout:127.0.0.1:PORT).",
-    )
-    p.add_argument("--port", type=int, required=True, help="UDP port to bind")
-    p.add_argument("--sysid", type=int, required=True, help="MAVLink system id (1..255)")
-    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
-    p.add_argument(
-        "--model",
-        default="single_integrator",
-        choices=("single_integrator", "second_order"),
-        help="vehicle dynamics model",
-    )
-    p.add_argument("--rate", type=float, default=250.0, help="dynamics rate [Hz] (default 250)")
-    p.add_argument("--position-rate", type=float, default=50.0, help="LOCAL_POSITION_NED rate [Hz]")
-    p.add_argument(
-        "--start",
-        type=float,
-        nargs=3,
-        default=(0.0, 0.0, 1.0),
-        metavar=("X", "Y", "Z"),
-        help="initial position [m; world ENU: x east, y north, z up] (default 0 0 1)",
-    )
-    return p
+if __name__ == "__main__":  # the command line lives in world.vehicle_main
+    from world.vehicle_main import run
 
-
-def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    x, y, z = args.start
-    stop = threading.Event()
-
-    def _stop(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGINT, _stop)
-    signal.signal(signal.SIGTERM, _stop)
-    with MavlinkVehicle(
-        args.sysid,
-        args.port,
-        VehicleParams(model=args.model),
-        VehicleState((x, y, z)),
-        args.host,
-        position_rate_hz=args.position_rate,
-    ) as vehicle:
-        print(
-            f"vehicle sysid={vehicle.sysid} on udp {vehicle.host}:{vehicle.port}", file=sys.stderr
-        )
-        run_vehicles([vehicle], args.rate, stop)
-        print(f"vehicle sysid={vehicle.sysid} stopped: {vehicle.counters()}", file=sys.stderr)
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run(sys.argv[1:]))

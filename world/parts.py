@@ -1,10 +1,15 @@
 """The world process's parts: tick statistics and clock following, the records of an emulated
-vehicle and of a bearing channel, and the emulated vehicles bound from the config."""
+vehicle and of a bearing channel, the emulated vehicles bound from the config, and the snapshot
+of their states a restarted world resumes from."""
 
 from __future__ import annotations
 
+import json
+import math
 import select
+from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Final
 
 import numpy as np
@@ -12,9 +17,11 @@ import numpy as np
 from deploy.base import wire
 from deploy.base.config import DeployConfig
 from deploy.base.linkmodel import DelayLine, LinkCounters, LinkModel
-from deploy.base.session import clock_step, initial_positions
+from deploy.base.session import clock_step, initial_positions, write_json
 from world.mavlink_vehicle import MavlinkVehicle
+from world.multicopter import MulticopterParams
 from world.vehicle import VehicleParams, VehicleState
+from world.wind import Wind, WindParams
 
 LINK_FIELDS: Final = tuple(LinkCounters().as_dict())
 
@@ -130,15 +137,38 @@ class BearingChannel:
     replies: int = 0
 
 
-def vehicle_params(cfg: DeployConfig) -> VehicleParams:
+def vehicle_params(cfg: DeployConfig, agent: int | None = None) -> VehicleParams:
+    """The dynamics of ``agent``'s emulated vehicle (``vehicles.models``; None: the fleet's)."""
     v = cfg.vehicles
-    return VehicleParams(model=v.model, tau_v=v.tau_v_s, a_max=v.a_max, v_max=v.v_max)
+    model = v.model if agent is None else v.model_of(agent)
+    mc = v.multicopter
+    multicopter = MulticopterParams(
+        mc.tau_xy_s, mc.tau_z_s, mc.ki_xy, mc.ki_z, mc.acc_hor, mc.acc_up, mc.acc_down,
+        mc.jerk, mc.v_max_xy, mc.v_max_up, mc.v_max_down, mc.tilt_max_deg, mc.drag,
+    )  # fmt: skip
+    return VehicleParams(
+        model=model, tau_v=v.tau_v_s, a_max=v.a_max, v_max=v.v_max, multicopter=multicopter
+    )
 
 
-def bind_vehicles(cfg: DeployConfig) -> list[Emulated]:
-    """Bind every emulated vehicle's UDP port; on failure close those bound and raise OSError."""
+def vehicle_wind(cfg: DeployConfig, agent: int) -> Wind | None:
+    """``agent``'s wind (``vehicles.wind``, gusts seeded by ``[seed, agent]``), None if calm
+    or if its vehicle is not a multicopter (the only model that feels it)."""
+    w = cfg.vehicles.wind
+    params = WindParams(
+        w.speed_m_s, math.radians(w.direction_deg), w.gust_std_m_s, w.gust_tau_s, w.seed
+    )
+    if not params.enabled or cfg.vehicles.model_of(agent) != "multicopter":
+        return None
+    return Wind.seeded(params, agent)
+
+
+def bind_vehicles(
+    cfg: DeployConfig, resume: Mapping[int, VehicleState] | None = None
+) -> list[Emulated]:
+    """Bind every emulated vehicle's UDP port, each at its start or its state in ``resume``;
+    on failure close those bound and raise OSError."""
     real = {r.agent for r in cfg.vehicles.real}
-    params = vehicle_params(cfg)
     z = cfg.vehicles.altitude_m
     out: list[Emulated] = []
     try:
@@ -148,7 +178,9 @@ def bind_vehicles(cfg: DeployConfig) -> list[Emulated]:
             port = cfg.vehicles.port(i)
             try:
                 start = (float(x), float(y), float(z))  # initial_positions may give numpy floats
-                vehicle = MavlinkVehicle(i, port, params, VehicleState(start))
+                state = (resume or {}).get(i) or VehicleState(start)
+                params, wind = vehicle_params(cfg, i), vehicle_wind(cfg, i)
+                vehicle = MavlinkVehicle(i, port, params, state, wind=wind)
             except OSError as exc:
                 raise OSError(f"vehicle {i}: cannot bind UDP 127.0.0.1:{port}: {exc}") from exc
             line: DelayLine[bytes] = DelayLine(
@@ -186,3 +218,50 @@ class VehicleSockets:
         if self._by_fd:
             for fd, _ in self._poll.poll(0):
                 self._by_fd[fd].poll(t)
+
+
+SNAPSHOT_FILE: Final = "world_state.json"
+"""In the run folder: the emulated vehicles' states, rewritten whole a few times a second."""
+SNAPSHOT_HZ: Final = 5.0
+
+
+@dataclass(frozen=True, slots=True)
+class Snapshot:
+    """The vehicles' states [m, m/s; world ENU] at mission time ``t`` [s] and the mocap frame
+    ``seq`` taken last, as a world of the same run (``epoch``) wrote them."""
+
+    t: float
+    seq: int
+    states: dict[int, VehicleState]
+
+    def first_seq(self, t_now: float, mocap_hz: float) -> int:
+        """A frame number above every one the writer can have sent by ``t_now`` [s] (frames
+        come at ``mocap_hz``): agents drop a pose whose number is not above the last."""
+        return self.seq + 2 + math.ceil(max(0.0, t_now - self.t) * mocap_hz)
+
+
+def write_snapshot(path: Path, epoch: float, t: float, seq: int, emulated: list[Emulated]) -> None:
+    """The states of ``emulated`` at mission time ``t`` [s], atomically (a reader never sees
+    half a file)."""
+    vehicles = {
+        str(em.agent): [list(em.vehicle.state.position), list(em.vehicle.state.velocity)]
+        for em in emulated
+    }
+    write_json(path, {"epoch": epoch, "t": t, "seq": seq, "vehicles": vehicles})
+
+
+def read_snapshot(path: Path, epoch: float) -> Snapshot | None:
+    """The snapshot at ``path`` if a world of this run (the same ``epoch``) wrote it, else None
+    (no file, another run's, unreadable): a restarted world resumes from it, so the vehicles do
+    not jump back to their starts (a real vehicle does not move because mocap restarted)."""
+    try:
+        data = json.loads(path.read_text())
+        if data["epoch"] != epoch:
+            return None
+        states = {
+            int(a): VehicleState(tuple(map(float, p)), tuple(map(float, v)))  # type: ignore[arg-type]
+            for a, (p, v) in data["vehicles"].items()
+        }
+        return Snapshot(float(data["t"]), int(data["seq"]), states)
+    except (OSError, ValueError, KeyError, TypeError):
+        return None

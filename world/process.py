@@ -10,7 +10,9 @@ ONE loop ticks at ``rates.world_hz`` with a fixed ``dt``; tick k's mission time 
 ``T0 + k dt``, so stamps are the physics time of the state they describe.  The schedule
 follows wall-clock steps (``parts.reanchor``); a late loop catches up to ``MAX_CATCHUP_S``
 (taking its mocap frames), a longer stall is skipped.  Zenoh callbacks only enqueue; delayed
-replies go out on the first tick at or after their due time, never early."""
+replies go out on the first tick at or after their due time, never early.  A few times a
+second the vehicles' states go to the run folder (``parts.SNAPSHOT_FILE``); a world restarted
+in the same run resumes from them, its frame numbers above the last it sent."""
 
 from __future__ import annotations
 
@@ -32,6 +34,7 @@ from deploy.base import realtime, wire
 from deploy.base.config import DeployConfig
 from deploy.base.inbox import Inbox
 from deploy.base.linkmodel import DelayLine, LinkModel
+from deploy.base.plausibility import Refusals, pose_refusal
 from deploy.base.qos import declare_publisher
 from deploy.base.recording import Recording
 from deploy.base.session import (
@@ -46,14 +49,19 @@ from world import reports
 from world.bearing_sensor import UndefinedBearing, bearing_rng, measure
 from world.mocap import MocapParams, capture, mocap_rng
 from world.parts import (
+    SNAPSHOT_FILE,
+    SNAPSHOT_HZ,
     BearingChannel,
     Emulated,
     Pending,
     Reject,
+    Snapshot,
     TickStats,
     VehicleSockets,
     bind_vehicles,
+    read_snapshot,
     reanchor,
+    write_snapshot,
 )
 
 ROLE: Final = "world"
@@ -97,6 +105,7 @@ class World:
         session: Any,
         emulated: list[Emulated],
         inbox: Inbox,
+        resume: Snapshot | None = None,
     ) -> None:
         self.cfg = cfg
         self.settings = settings
@@ -111,8 +120,15 @@ class World:
         # Send only the frames the router's pose throttle passes; vehicle i starts at frame
         # (i - 1) mod k so a frame wakes N/k agents, not N at once.
         self.pose_every = cfg.rates.pose_every
+        self.clock = MissionClock(settings.epoch)  # the fleet's time: the wall clock
+        t_now = self.clock.now()
+        self.seq0 = 0 if resume is None else resume.first_seq(t_now, cfg.rates.mocap_hz)
+        self.last_seq = self.seq0
+        self.snapshot_path = settings.run_dir / SNAPSHOT_FILE
+        settings.run_dir.mkdir(parents=True, exist_ok=True)
+        self._next_snapshot = -math.inf
         for em in emulated:
-            em.next_seq = (em.agent - 1) % self.pose_every
+            em.next_seq = self.seq0 + (em.agent - 1) % self.pose_every
         self.target = (cfg.target.x, cfg.target.y)
         s = cfg.sensors
         self.mocap_params = MocapParams(s.mocap_noise_std_m, s.mocap_dropout_p, s.mocap_latency_s)
@@ -129,6 +145,7 @@ class World:
         self.pose_pattern = wire.pose_key(self.p, "*")
         self.real_pose: dict[int, wire.Pose] = {}
         self.counts: Counter[str] = Counter()
+        self.pose_refusals = Refusals()  # lab poses refused as implausible
         self.rejected: Counter[str] = Counter()
         self.last_reject = ""
         self.frames = 0
@@ -140,7 +157,6 @@ class World:
             "pose": self._on_real_pose,
             "clock": self._on_clock,
         }
-        self.clock = MissionClock(settings.epoch)  # the fleet's time: the wall clock
         self.offset = self.clock.now() - time.monotonic()  # mission time = monotonic + offset
         self.t_state = time.monotonic() + self.offset
         self.recording = Recording(settings.run_dir, "world", settings.recording_id)
@@ -258,6 +274,9 @@ class World:
         if self.recording.enabled and t >= self._next_record:
             self._record(t)
             self._next_record = t + 1.0 / RECORD_HZ
+        if t >= self._next_snapshot:
+            write_snapshot(self.snapshot_path, self.settings.epoch, t, self.last_seq, self.emulated)
+            self._next_snapshot = t + 1.0 / SNAPSHOT_HZ
         if now >= self._next_metrics:
             self._publish_metrics(time.monotonic())
             self._next_metrics = max(self._next_metrics + METRICS_PERIOD_S, now)
@@ -283,9 +302,11 @@ class World:
         return n
 
     def _capture(self, t: float, seq: int) -> None:
-        """Mocap frame ``seq`` (the frame's index in the mocap schedule) at mission time ``t``."""
+        """Mocap frame ``seq`` (the frame's index in the mocap schedule) at mission time ``t``,
+        numbered from ``seq0``."""
         if not self.emulated:
             return
+        seq = self.last_seq = self.seq0 + seq
         truth = self.truth
         for j, em in enumerate(self.emulated):
             truth[j] = em.vehicle.state.position
@@ -402,6 +423,13 @@ class World:
         except wire.WireError:
             self.counts["real.poses_rejected"] += 1
             return
+        now = self._mission_now()
+        refusal = pose_refusal(pose, now, self.cfg.plausibility.max_skew_s)
+        if refusal is not None:  # a lab pose from the future: never taken
+            self.counts[f"real.poses_refused.{refusal.reason}"] += 1
+            if (line := self.pose_refusals.add(now, refusal)) is not None:
+                print(f"world: {line}", file=sys.stderr, flush=True)
+            return
         self.counts["real.poses"] += 1
         self.real_pose[agent] = pose
 
@@ -452,8 +480,9 @@ def main(conf: Any, cfg: DeployConfig, settings: Settings) -> int:
     try:
         with contextlib.ExitStack() as stack:
             stack.callback(inbox.close)
+            resume = read_snapshot(settings.run_dir / SNAPSHOT_FILE, settings.epoch)
             try:
-                emulated = bind_vehicles(cfg)
+                emulated = bind_vehicles(cfg, resume.states if resume else None)
             except OSError as exc:
                 print(f"world: {exc}", file=sys.stderr)
                 return 1
@@ -464,7 +493,7 @@ def main(conf: Any, cfg: DeployConfig, settings: Settings) -> int:
             except zenoh.ZError as exc:
                 print(f"world: cannot open the Zenoh session: {exc}", file=sys.stderr)
                 return 1
-            world = World(cfg, settings, session, emulated, inbox)
+            world = World(cfg, settings, session, emulated, inbox, resume)
             stack.callback(world.close)
             world.declare()
             write_ready(ready, world.ready_info())

@@ -3,21 +3,29 @@
 World frame ENU [m, m/s]; ``step(state, setpoint, dt, params) -> state``.  Models:
 ``"single_integrator"`` is eq. (4), ``y_dot = u`` (no speed limit on a velocity setpoint);
 ``"second_order"`` is a velocity loop ``v_dot = sat_{a_max}((v_cmd - v) / tau_v)`` with the
-command limited to ``v_max``.  Position, hold and land setpoints go through a P position loop
-``sat_{v_max_pos}(kp_pos (p_sp - p))`` like PX4's; idle (disarmed) stays put (falling is not
-modelled); z never goes below the ground.  Both integrations are exact for a command held over
-the step (a saturated ramp, then the exponential); the outer position loop is sampled once per
-step."""
+command limited to ``v_max``; ``"multicopter"`` is PX4's velocity loop with its lag, limits and
+an optional wind (:mod:`world.multicopter`, its parameters ``VehicleParams.multicopter``; the
+wind [m/s] is an argument of :func:`step`, the other models ignore it).  Position, hold and
+land setpoints go through a P position loop ``sat_{v_max_pos}(kp_pos (p_sp - p))`` like
+PX4's; idle (disarmed) stays put (falling is not modelled); z never goes below the ground.  The
+point models' integrations are exact for a command held over the step (a saturated ramp, then
+the exponential; the multicopter's is a fixed-step integration); the outer position loop is
+sampled once per step."""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
+
+from world import multicopter
+from world.multicopter import LoopState, MulticopterParams
 
 Vec3 = tuple[float, float, float]
 
-MODELS = ("single_integrator", "second_order")
+MODELS = ("single_integrator", "second_order", "multicopter")
+
+_CALM: Vec3 = (0.0, 0.0, 0.0)
 
 _MAY_BE_INFINITE = frozenset({"a_max", "v_max", "v_max_pos"})
 
@@ -26,10 +34,12 @@ GROUND_Z = 0.0  # Height of the ground [m; world frame, z up].
 
 @dataclass(frozen=True, slots=True)
 class VehicleState:
-    """Kinematic state of one vehicle: position [m], velocity [m/s] (world ENU)."""
+    """Kinematic state of one vehicle: position [m], velocity [m/s] (world ENU); ``loop``: the
+    multicopter's velocity-loop memory (None: settled, or another model)."""
 
     position: Vec3
     velocity: Vec3 = (0.0, 0.0, 0.0)
+    loop: LoopState | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -43,6 +53,7 @@ class VehicleParams:
     kp_pos: float = 1.0  # position-loop gain [1/s]
     v_max_pos: float = 2.0  # speed limit of the position loop [m/s] (inf = none)
     land_speed: float = 0.5  # descent speed while landing [m/s]
+    multicopter: MulticopterParams = field(default_factory=MulticopterParams)  # (multicopter)
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:
@@ -66,7 +77,16 @@ def params_from_mapping(values: Mapping[str, object]) -> VehicleParams:
     for key in values:
         if key not in known:
             raise ValueError(f"vehicle parameter {key!r} is unknown (known: {sorted(known)})")
-    return VehicleParams(**values)  # type: ignore[arg-type]
+    given = dict(values)
+    mc = given.get("multicopter")
+    if isinstance(mc, Mapping):
+        mc_known = {f.name for f in fields(MulticopterParams)}
+        for key in mc:
+            if key not in mc_known:
+                known_mc = sorted(mc_known)
+                raise ValueError(f"multicopter parameter {key!r} is unknown (known: {known_mc})")
+        given["multicopter"] = MulticopterParams(**mc)
+    return VehicleParams(**given)  # type: ignore[arg-type]
 
 
 @dataclass(frozen=True, slots=True)
@@ -120,14 +140,23 @@ def is_landed(state: VehicleState, z_tol: float = 0.01, v_tol: float = 0.1) -> b
     return state.position[2] - GROUND_Z <= z_tol and _norm(state.velocity) <= v_tol
 
 
-def step(state: VehicleState, setpoint: Setpoint, dt: float, params: VehicleParams) -> VehicleState:
-    """Advance ``state`` by ``dt`` [s] while tracking ``setpoint`` (held over the step)."""
+def step(
+    state: VehicleState,
+    setpoint: Setpoint,
+    dt: float,
+    params: VehicleParams,
+    wind: Vec3 = _CALM,
+) -> VehicleState:
+    """Advance ``state`` by ``dt`` [s] while tracking ``setpoint`` in ``wind`` [m/s; world
+    ENU] (both held over the step; only the multicopter feels the wind)."""
     if not dt > 0:
         raise ValueError(f"dt must be > 0, got {dt!r}")
     if isinstance(setpoint, IdleSetpoint):
         return VehicleState(state.position, (0.0, 0.0, 0.0))
     if params.model == "single_integrator":
         new = _step_single_integrator(state, setpoint, dt, params)
+    elif params.model == "multicopter":
+        return _step_multicopter(state, setpoint, dt, params, wind)
     else:
         new = _step_second_order(state, setpoint, dt, params)
     return _clamp_ground(new)
@@ -177,6 +206,21 @@ def _step_second_order(
     v1, v_integral = _approach3(state.velocity, v_cmd, params.tau_v, params.a_max, dt)
     x, y, z = state.position
     return VehicleState((v_integral[0] + x, v_integral[1] + y, v_integral[2] + z), v1)
+
+
+def _step_multicopter(
+    state: VehicleState, setpoint: Setpoint, dt: float, params: VehicleParams, wind: Vec3
+) -> VehicleState:
+    """The multicopter's step; on the ground with no climb asked it sits still (no drift in
+    the wind, a fresh loop), as a landed vehicle does."""
+    v_sp = command_velocity(state, setpoint, params)
+    loop = state.loop if state.loop is not None else multicopter.at_rest(state.velocity)
+    p1, v1, loop1 = multicopter.advance(
+        state.position, state.velocity, loop, v_sp, wind, dt, params.multicopter
+    )
+    if p1[2] <= GROUND_Z and v_sp[2] <= 0.0:
+        return VehicleState((p1[0], p1[1], GROUND_Z))
+    return VehicleState(p1, v1, loop1)
 
 
 def _position_loop(p: Vec3, p_sp: Vec3, params: VehicleParams) -> Vec3:

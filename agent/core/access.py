@@ -16,7 +16,8 @@ class AccessContext:
     """What agent ``i`` knows when it schedules its next access.
 
     Attributes:
-        i: the agent (1-based); ``j`` its neighbour i % N + 1.
+        i: the agent (1-based); ``j`` its neighbour on the live ring (``Ring.neighbour(i)``;
+            i % N + 1 on the paper's full ring).
         tau: τ_{i,k}, the time of this access [s].
         omega: ω_{i,k} just computed by (8a), of β̂ (Rules A, B) or of (C0)'s b_i (Rule C) [rad/s].
         beta_hat: β̂_{i,k} from (12) [rad].

@@ -15,10 +15,28 @@ input                  meaning                                      output
 ``on_access_timeout``  the cloud did not answer in time             the time to try again
 ``on_neighbour``       the neighbour left / came back               the time of the next access
 ``on_vehicle``         the vehicle stopped / resumed following      the time of the next access
+``on_membership``      the cloud's ring (:class:`Ring`) changed     the time of the next access
 =====================  ===========================================  ==========================
 
 A late answer is an input with a later ``t``; an older row than one seen (by ``tau``) is
 replaced by the newest; a lost answer is ``on_access_timeout``.  The agent keeps its last ω.
+
+Membership (not the paper; docs/MEMBERSHIP.md).  The agent follows ``ring.neighbour(i)``, and
+the rule's constants are those of the live ring (N_live agents, agent i at its place on it);
+a newer ring rebuilds them, and a RUNNING agent accesses at once.  Every row it uploads
+carries ``ring.version``.  A row written under another version, or by an agent that is not
+the current neighbour (requested under the old ring), is never paired with this ring's
+constants: it counts as ``ring_mismatch`` and the access is one without a row.
+
+=====================  ===========================================  ==========================
+where agent i stands   what it does at an access                    next access
+=====================  ===========================================  ==========================
+on a ring of ≥ 2       (12), (8a) and the rule with the ring's      the rule's τ_{i,k+1}
+                       constants
+off the ring           holds (ω = 0), still uploads its row         t + ``hold_poll``, to
+                       (``off_ring``)                               learn when it is let in
+alone on the ring      (8a) with nothing to space against: ω = κα   t + ``hold_poll``
+=====================  ===========================================  ==========================
 
 Outside the paper, a safety layer (``params.min_separation`` > 0, off by default): the agent
 holds while closer than β_min to its neighbour, and a gone neighbour is taken to stand where
@@ -42,6 +60,7 @@ from agent.core.estimates import (
     velocity,
 )
 from agent.core.geometry import Vec, heading, rot, wrap_pi
+from agent.core.membership import Ring, full_ring
 from agent.core.noise import PoseNoise
 from agent.core.params import ControlParams
 from agent.core.row import CloudRow
@@ -49,6 +68,7 @@ from agent.core.rules import make_rule
 
 HALF_PI = 0.5 * math.pi
 TWO_PI = 2.0 * math.pi
+_NO_RING = Ring(0, ())  # AgentCore.ring's default: replaced by full_ring(params.n)
 
 
 class Phase(Enum):
@@ -72,7 +92,7 @@ class AccessOutcome:
         upload: the quadruple to write to the cloud (Table I).
         dwell_bound: the rule asked for an interval shorter than ``min_dwell``.
         stale_row: the downloaded row was older than one seen before; the newer one was used.
-        held: the separation guard holds the agent (β̂ < β_min, ω = 0).
+        held: the separation guard holds the agent (β̂ < β_min, ω = 0), or it is off the ring.
         overtaken: the agent found itself past its neighbour (β̂ < 0, :meth:`_unwrap`).
     """
 
@@ -98,11 +118,15 @@ class AgentCounters:
     separation_holds: int = 0
     neighbour_left: int = 0
     overtaken: int = 0
+    ring_mismatch: int = 0  # rows refused: another ring's version, or not the neighbour's
+    ring_changes: int = 0
+    off_ring: int = 0  # accesses made while off the ring
 
 
 @dataclass(slots=True)
 class AgentCore:
-    """The controller of agent ``i`` (1-based)."""
+    """The controller of agent ``i`` (1-based) on ``ring`` (default: all ``params.n`` agents,
+    version 0, the paper's fixed ring)."""
 
     i: int
     params: ControlParams
@@ -131,16 +155,40 @@ class AgentCore:
     _heading: float = math.nan  # heading of φ̂ at the last pose tracked
     _base: tuple[float, float, float] | None = None  # (τ, β̂, travel) of the last access with a row
     _past_since: float = math.inf  # since when β̂ has been unwrapped below 0
+    ring: Ring = _NO_RING  # by default the full ring of params.n, set in __post_init__
+    _j: int = 0  # the neighbour on ``ring`` (see :attr:`j`)
 
     def __post_init__(self) -> None:
         if not 1 <= self.i <= self.params.n:
             raise ValueError(f"agent = {self.i}: expected 1..{self.params.n}")
-        self.rule = make_rule(self.params)
+        if not self.ring.members:
+            self.ring = full_ring(self.params.n)
+        self._check_ring(self.ring)
+        self._j = self._neighbour_on(self.ring)
+        self.rule = make_rule(self.params, self.ring if self._spaced else None)
         self.omega = angular_speed(self.params.kappa, self.params.alpha, 0.0)
 
     @property
     def j(self) -> int:
-        return self.params.neighbour(self.i)
+        """The agent whose row agent i downloads: ``ring.neighbour(i)``; off the ring, the one
+        it would follow if let in."""
+        return self._j
+
+    def _neighbour_on(self, ring: Ring) -> int:
+        return ring.with_member(self.i).neighbour(self.i)
+
+    @property
+    def on_ring(self) -> bool:
+        return self.i in self.ring
+
+    @property
+    def _spaced(self) -> bool:
+        """On a ring of at least 2: there is a neighbour to space against."""
+        return self.i in self.ring and self.ring.n >= 2
+
+    def _check_ring(self, ring: Ring) -> None:
+        if ring.members and ring.members[-1] > self.params.n:
+            raise ValueError(f"ring.members = {ring.members}: expected ids in 1..{self.params.n}")
 
     # -- time ----------------------------------------------------------------------------
     def _advance(self, t: float) -> None:
@@ -230,7 +278,7 @@ class AgentCore:
     def initial_row(self, t: float, y: Vec) -> CloudRow:
         """The t = 0 row, before the first access; τ_next = t: "my speed may change now"."""
         self._advance(t)
-        return CloudRow(self.i, t, self.phi_hat(y), self.omega, t)
+        return CloudRow(self.i, t, self.phi_hat(y), self.omega, t, self.ring.version)
 
     def on_access(self, t: float, y: Vec, row: CloudRow | None) -> AccessOutcome:
         """An access at τ_{i,k} = t with the downloaded neighbour row (``None``: no row yet)."""
@@ -240,11 +288,14 @@ class AgentCore:
         phi_hat = self.phi_hat(y)
         self.failures = 0
         self.counters.accesses += 1
+        if not self._spaced:
+            return self._access_unspaced(t, phi_hat)
         stale = False
         before = self._prediction_base()
+        if row is not None and (row.ring != self.ring.version or row.agent != self.j):
+            self.counters.ring_mismatch += 1  # another ring's row: as if there were none
+            row = None
         if row is not None:
-            if row.agent != self.j:
-                raise CoreError(f"agent {self.i} was given the row of agent {row.agent}")
             known = self.neighbour_row
             if known is not None and row.tau < known.tau:
                 stale = True
@@ -295,11 +346,46 @@ class AgentCore:
             raise CoreError(f"agent {self.i}: zero access interval at t = {t} (min_dwell = 0)")
         self.last_interval = tau_next - t
         self.tau, self.tau_next = t, tau_next
-        upload = CloudRow(self.i, t, phi_hat, self.omega, tau_next)
+        upload = CloudRow(self.i, t, phi_hat, self.omega, tau_next, self.ring.version)
         held = row is not None and self.omega == 0.0
         return AccessOutcome(
             t, beta_hat, self.omega, tau_next, upload, bound, stale, held, overtaken
         )
+
+    def _access_unspaced(self, t: float, phi_hat: Vec) -> AccessOutcome:
+        """An access off the ring (hold, ω = 0) or alone on it (ω = κα): no row is read; the
+        agent comes back every ``hold_poll`` to learn of the next ring."""
+        p = self.params
+        off = not self.on_ring
+        self.counters.off_ring += off
+        self._set_omega(t, 0.0 if off else angular_speed(p.kappa, p.alpha, 0.0))
+        tau_next = t + p.hold_poll
+        self.last_interval = p.hold_poll
+        self.tau, self.tau_next = t, tau_next
+        upload = CloudRow(self.i, t, phi_hat, self.omega, tau_next, self.ring.version)
+        return AccessOutcome(t, None, self.omega, tau_next, upload, held=off)
+
+    def on_membership(self, t: float, ring: Ring) -> float:
+        """The cloud's ring at ``t``; returns τ_next.  A ring not newer than the one held is
+        ignored.  A newer one rebuilds the rule for the live ring; if the neighbour changed,
+        what was known of the old one is dropped; a RUNNING agent accesses at once (τ_next = t)
+        so that rows of the new version appear quickly."""
+        self._advance(t)
+        if ring.version <= self.ring.version:
+            return self.tau_next
+        self._check_ring(ring)
+        j_old = self.j
+        self.ring, self._j = ring, self._neighbour_on(ring)
+        self.counters.ring_changes += 1
+        if self._spaced:
+            self.rule = make_rule(self.params, ring)
+        if self.j != j_old:
+            self.neighbour_row, self._base = None, None
+            self.neighbour_gone, self._t_left, self._t_stopped = False, math.inf, math.inf
+            self._past_since = math.inf
+        if self.phase is Phase.RUNNING:
+            self.tau_next = t
+        return self.tau_next
 
     def on_access_timeout(self, t: float) -> float:
         """The cloud did not answer the access started before ``t``: keep ω, pick a new time."""
@@ -383,7 +469,7 @@ class AgentCore:
         access the gap is about g = β̂_prev + ω_j (t − τ_prev) − Δθ_i and at least
         g_lb = β̂_prev + ω_j (min(t, τ_next_j) − τ_prev)⁺ − Δθ_i, Δθ_i the angle its own poses
         swept (:meth:`_track`).  The reading is taken as raw − 2π when g_lb < β_min, raw − 2π is
-        nearer g, and the agent is less than a slot 2π/N (≤ π/2) past; the guard then holds it.
+        nearer g, and the agent is less than a slot 2π/N_live (≤ π/2) past; the guard then holds it.
         After (slot + β_min)/(κα), within which a running neighbour passes, raw is taken again.
         """
         if before is None:
@@ -393,7 +479,7 @@ class AgentCore:
         g_nom = beta_prev + row.omega * dt - own
         g_lb = beta_prev + row.omega * max(min(t, row.tau_next) - tau_prev, 0.0) - own
         past = raw - TWO_PI
-        slot = min(TWO_PI / self.params.n, HALF_PI)
+        slot = min(TWO_PI / self.ring.n, HALF_PI)
         p = self.params
         if g_lb < p.min_separation and past >= -slot and g_nom - past < raw - g_nom:
             self._past_since = min(self._past_since, t)

@@ -1,7 +1,8 @@
 """Graph quantities of the directed ring, eqs. (1)-(3) and (27), computed, not typed in.
 
 Agent i downloads the row of agent j = i % N + 1: the edges are {(i % N + 1, i)}.  The
-spanning tree takes (2, 1), (3, 2), ..., (N, N-1) and leaves the cotree edge (1, N).
+spanning tree takes (2, 1), (3, 2), ..., (N, N-1) and leaves the cotree edge (1, N).  On a
+live ring (:mod:`agent.core.membership`) N is N_live and the vertices are the members' places.
 """
 
 from __future__ import annotations

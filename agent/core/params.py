@@ -107,7 +107,8 @@ class ControlParams:
     """Everything one agent's core needs.
 
     Attributes:
-        n: number of agents N on the ring.
+        n: the fleet size N, the largest agent id; the live ring (``AgentCore.ring``,
+            :mod:`agent.core.membership`) may hold fewer.
         d_star: desired distance D* [m].
         kappa, alpha: gains κ, α of (8a) [1/s], [rad].
         rule: which cloud-access rule schedules τ_{i,k+1}.
@@ -179,10 +180,12 @@ class ControlParams:
             raise ValueError(f"fresh_bearing = {self.fresh_bearing!r}: expected true or false")
 
     def neighbour(self, i: int) -> int:
-        """j = i % N + 1: the agent whose row agent i downloads (Remark 1)."""
+        """j = i % N + 1 on the full ring of N (Remark 1); the core follows
+        ``AgentCore.ring.neighbour(i)``."""
         return i % self.n + 1
 
     @property
     def beta_star(self) -> float:
-        """2π/N, the angle of the regular polygon."""
+        """2π/N, the angle of the regular polygon of the full ring (``Ring.beta_star``: the
+        live ring's)."""
         return 2.0 * math.pi / self.n

@@ -35,7 +35,8 @@ _REL_TOL = 4e-16
 
 @dataclass(frozen=True, slots=True)
 class RuleAConstants:
-    """Everything Rule A needs, derived once per fleet."""
+    """Everything Rule A needs, derived once per ring: N is the ring's N_live (``n``, default
+    ``p.n``), so that λ, δ, ‖B_T‖, √N and γ are those of the live ring (eq. (27))."""
 
     kappa: float
     a: float  # κλ
@@ -48,9 +49,10 @@ class RuleAConstants:
     literal: bool
 
     @staticmethod
-    def from_params(p: ControlParams) -> RuleAConstants:
+    def from_params(p: ControlParams, n: int | None = None) -> RuleAConstants:
         ra: RuleAParams = p.rule_a
-        rc = ring_constants(p.n, p.kappa)
+        n = p.n if n is None else n
+        rc = ring_constants(n, p.kappa)
         return RuleAConstants(
             kappa=p.kappa,
             a=p.kappa * rc.lam,
@@ -58,7 +60,7 @@ class RuleAConstants:
             sigma0=ra.sigma0,
             eta0=ra.eta0,
             delta=rc.delta,
-            c=rc.norm_bt * math.sqrt(p.n) * ra.sigma0,
+            c=rc.norm_bt * math.sqrt(n) * ra.sigma0,
             gamma=rc.gamma,
             literal=ra.reading == "literal",
         )

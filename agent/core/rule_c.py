@@ -56,9 +56,10 @@ class RuleC:
 
     name = "C"
 
-    def __init__(self, params: ControlParams) -> None:
+    def __init__(self, params: ControlParams, n: int | None = None) -> None:
+        """``n``: the ring's N_live (default ``params.n``): β*, g, λ and η are of that ring."""
         rc = params.rule_c
-        n, kappa = params.n, params.kappa
+        n, kappa = params.n if n is None else n, params.kappa
         if kappa * rc.min_interval >= rc.hold_cap:
             raise ValueError(
                 f"rule_c.min_interval = {rc.min_interval!r}: kappa * min_interval must be "

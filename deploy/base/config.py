@@ -32,6 +32,7 @@ from deploy.base.typed_config import (
     matches,
     setting,
 )
+from deploy.base.vehicle_config import MulticopterSection, WindSection, start_issues
 
 __all__ = ["LINK_NAMES", "ConfigError", "LinkSection", "LinksSection", "parse_override"]
 
@@ -125,10 +126,12 @@ URI = matches(r"(udpout|udpin):[^:\s]+:\d{1,5}", 'like "udpout:HOST:PORT" or "ud
 
 @dataclass(frozen=True, slots=True)
 class RealVehicle:
-    """A real MAVLink vehicle that replaces the emulated one of agent ``agent``."""
+    """A real MAVLink vehicle that replaces the emulated one of agent ``agent``; ``start``
+    [m; world frame]: where it stands at t = 0, checked against the other agents' starts."""
 
     agent: int = setting(check=(ge(1),))
     uri: str = setting(check=(URI,))
+    start: tuple[float, float] | None = None
 
     @property
     def endpoint(self) -> tuple[str, str, int]:
@@ -144,9 +147,10 @@ WATCH_TELEMETRY_HZ = 10.0
 @dataclass(frozen=True, slots=True)
 class VehiclesSection:
     """Vehicles: time constant tau_v_s [s], a_max [m/s^2], v_max [m/s], altitude_m [m];
-    emulated vehicle i listens on UDP port base_port + i - 1 on 127.0.0.1."""
+    emulated vehicle i listens on UDP port base_port + i - 1 on 127.0.0.1.  ``models``: a model
+    per agent id overriding ``model``; ``multicopter``, ``wind``: that model's tables."""
 
-    model: Literal["single_integrator", "second_order"] = "second_order"
+    model: Literal["single_integrator", "second_order", "multicopter"] = "second_order"
     tau_v_s: float = setting(0.15, check=(gt(0),))
     a_max: float = setting(4.0, check=(gt(0),))
     v_max: float = setting(2.0, check=(gt(0),))
@@ -156,10 +160,21 @@ class VehiclesSection:
     real: tuple[RealVehicle, ...] = ()
     # LOCAL_POSITION_NED/s the radios ask each vehicle for; 0: see local_position_rate
     local_position_hz: float = setting(0.0, check=(ge(0),))
+    models: Mapping[str, Literal["single_integrator", "second_order", "multicopter"]] = setting(
+        factory=lambda: types.MappingProxyType({})
+    )
+    multicopter: MulticopterSection = field(default_factory=MulticopterSection)
+    wind: WindSection = field(default_factory=WindSection)
+    # a real vehicle's start closer than this [m] to another agent's start is an error
+    start_separation_m: float = setting(0.5, check=(ge(0),))
 
     def port(self, agent: int) -> int:
         """UDP port of emulated vehicle ``agent`` (1-based)."""
         return self.base_port + agent - 1
+
+    def model_of(self, agent: int) -> str:
+        """The dynamics model of emulated vehicle ``agent``: ``models`` or ``model``."""
+        return self.models.get(str(agent), self.model)
 
     def local_position_rate(self, radio_mode: str) -> float:
         """The LOCAL_POSITION_NED rate a radio in ``radio_mode`` asks for: ``local_position_hz``,
@@ -230,7 +245,8 @@ class QosSection:
 class ZenohSection:
     router: str = setting("tcp/127.0.0.1:7447", check=(LOCATOR,))
     tls: TlsSection = field(default_factory=TlsSection)
-    auth: Enabled = field(default_factory=Enabled)  # a password per identity, access control
+    # a password per identity and access control, on by default (off: docs/SECURITY.md)
+    auth: Enabled = field(default_factory=lambda: Enabled(True))
     # Zenoh's threads: "single" = one thread, "pools" = its own (ZENOH_RUNTIME wins)
     runtime: Literal["single", "pools"] = "single"
     qos: QosSection = field(default_factory=QosSection)
@@ -399,11 +415,14 @@ class MembershipSection:
 
 @dataclass(frozen=True, slots=True)
 class PlausibilitySection:
-    """Checks at every boundary (a refusal is counted, never silent): a timestamp ahead of the
-    receiver's clock by more than ``max_skew_s`` [s] is refused, and so is a row, pose or
-    command beyond what the gains and the vehicles allow."""
+    """Checks at every boundary (:mod:`deploy.base.plausibility`; a refusal is counted, never
+    silent): a timestamp ahead of the receiver's clock by more than ``max_skew_s`` [s] is
+    refused, and so is a row whose ω the gains (8a) do not allow or whose τ_next is before its
+    τ, and a velocity command faster than (1 + ``speed_margin``) times ``vehicles.v_max`` or
+    the fastest (8b) asks for, D* κ(α + 2π), whichever is larger."""
 
     max_skew_s: float = setting(0.5, check=(gt(0),))
+    speed_margin: float = setting(0.5, check=(ge(0),))
 
 
 @dataclass(frozen=True, slots=True)
@@ -492,6 +511,11 @@ class DeployConfig:
                 given = f"an agent not already given by vehicles.real[{seen[real.agent]}]"
                 yield Issue(key, real.agent, given)
             seen[real.agent] = k
+        for agent, model in self.vehicles.models.items():
+            if not agent.isdigit() or not 1 <= int(agent) <= n or int(agent) in seen:
+                ids = f"a key that is the id of an emulated vehicle's agent in 1..fleet.n = {n}"
+                yield Issue(f"vehicles.models.{agent}", model, ids)
+        yield from start_issues(self, n)  # real vehicles' starts apart from the others'
 
     def _port_issues(self, n: int) -> Iterator[Issue]:
         """Local UDP/TCP ports (and real-vehicle endpoints) must not collide."""

@@ -59,12 +59,24 @@ class RowUpload:
 
 
 @dataclass(frozen=True, slots=True)
+class RingState:
+    """The ring's membership as the cloud keeps it (:class:`agent.core.membership.Ring`): the
+    agents on the ring, in increasing order, under ``version`` (one more at every change)."""
+
+    version: int
+    members: tuple[int, ...]
+
+
+@dataclass(frozen=True, slots=True)
 class CloudReply:
     """The cloud's answer to request ``req``: the row or ``NoRow`` (``RowRequest``), the
-    ``WriteAck`` (``RowUpload``) or an ``ErrorReply``."""
+    ``WriteAck`` (``RowUpload``) or an ``ErrorReply``; ``ring``: the cloud's ring when it
+    answered, so that an agent that missed its push learns it at its next access (None: not
+    said)."""
 
     req: int
     body: CloudRow | NoRow | WriteAck | ErrorReply
+    ring: RingState | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -173,7 +185,9 @@ STREAM_STATES: Final = frozenset({"waiting", "fresh", "holding", "stopped"})
 _LIFECYCLE: Final = ("start", "stop", "access", "measurement", "timeout", "write_rejected", "error")
 _NEIGHBOUR: Final = ("neighbour_left", "neighbour_joined", "neighbour_held", "neighbour_follows")
 _VEHICLE: Final = ("vehicle", "vehicle_held", "vehicle_follows")
-EVENT_KINDS: Final = frozenset((*_LIFECYCLE, *_NEIGHBOUR, *_VEHICLE))
+_RING: Final = ("ring",)  # the agent took a new ring of the cloud's (docs/MEMBERSHIP.md)
+_REFUSED: Final = ("refused",)  # an input failed a plausibility check (deploy.base.plausibility)
+EVENT_KINDS: Final = frozenset((*_LIFECYCLE, *_NEIGHBOUR, *_VEHICLE, *_RING, *_REFUSED))
 
 
 @dataclass(frozen=True, slots=True)
@@ -200,7 +214,7 @@ class Metrics:
 
 
 _CloudMessage: TypeAlias = CloudRow | NoRow | WriteAck | ErrorReply
-_AccessMessage: TypeAlias = RowRequest | RowUpload | CloudReply
+_AccessMessage: TypeAlias = RowRequest | RowUpload | CloudReply | RingState
 _WorldMessage: TypeAlias = Pose | BearingRequest | Bearing | ClockReading
 _FleetMessage: TypeAlias = VelocityCommand | VehicleStatus | AgentTelemetry | AgentEvent | Metrics
 Message: TypeAlias = _CloudMessage | _AccessMessage | _WorldMessage | _FleetMessage

@@ -1,10 +1,15 @@
-"""Free loopback ports for tests and benchmarks (one fleet per test, no collisions)."""
+"""Free loopback ports for tests and benchmarks (one fleet per test, no collisions), and the
+check that the ports a config will bind on this host are free before anything starts."""
 
 from __future__ import annotations
 
+import errno
 import socket
-from collections.abc import Iterable
-from typing import NamedTuple
+from collections.abc import Callable, Iterable
+from typing import TYPE_CHECKING, NamedTuple
+
+if TYPE_CHECKING:
+    from deploy.base.config import DeployConfig
 
 
 def free_port(kind: int = socket.SOCK_STREAM) -> int:
@@ -70,3 +75,71 @@ def loopback_overrides(n: int, name: str | None = None) -> dict[str, str]:
         "fleet.name": name or f"t{free_port()}",
         **fleet_ports(n).overrides(),
     }
+
+
+class Binding(NamedTuple):
+    """A local port a fleet's process will bind: the config key and value that give it."""
+
+    key: str
+    value: object
+    proto: str  # "tcp" or "udp"
+    host: str
+    port: int
+
+
+def _host_port(locator: str) -> tuple[str, int]:
+    host, port = locator.split("/", 1)[1].rsplit(":", 1)
+    return host.strip("[]"), int(port)
+
+
+def config_bindings(cfg: DeployConfig) -> list[Binding]:
+    """Every port ``circumnav up`` of ``cfg`` binds on this host (pure): the router's
+    ``zenoh.router`` (TCP; UDP for ``udp/``, ``quic/``), the cloud's ``cloud.listen`` (TCP),
+    each emulated vehicle's UDP ``vehicles.base_port + i - 1`` and each ``udpin:`` real
+    vehicle's UDP port (the radio listens there)."""
+    router = cfg.zenoh.router
+    proto = "udp" if router.startswith(("udp/", "quic/")) else "tcp"
+    out = [Binding("zenoh.router", router, proto, *_host_port(router))]
+    if cfg.cloud.listen:
+        out.append(Binding("cloud.listen", cfg.cloud.listen, "tcp", *_host_port(cfg.cloud.listen)))
+    real = {r.agent for r in cfg.vehicles.real}
+    base = cfg.vehicles.base_port
+    out += [
+        Binding("vehicles.base_port", base, "udp", "127.0.0.1", cfg.vehicles.port(i))
+        for i in range(1, cfg.fleet.n + 1)
+        if i not in real
+    ]
+    for k, r in enumerate(cfg.vehicles.real):
+        mode, host, port = r.endpoint
+        if mode == "udpin":
+            out.append(Binding(f"vehicles.real[{k}].uri", r.uri, "udp", host, port))
+    return out
+
+
+def in_use(proto: str, host: str, port: int) -> bool:
+    """True if binding ``proto`` ``host:port`` fails because the address is in use (TCP with
+    SO_REUSEADDR, as listeners bind, so connections in TIME_WAIT do not count); a host that is
+    not this machine's is not ours to check (False)."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    kind = socket.SOCK_STREAM if proto == "tcp" else socket.SOCK_DGRAM
+    with socket.socket(family, kind) as s:
+        if proto == "tcp":
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((host, port))
+        except OSError as exc:
+            return exc.errno == errno.EADDRINUSE
+    return False
+
+
+def busy_port(cfg: DeployConfig, check: Callable[[str, str, int], bool] = in_use) -> str | None:
+    """The first binding of :func:`config_bindings` that ``check`` finds taken, as one line
+    naming the key and the port, or None when every one is free."""
+    for b in config_bindings(cfg):
+        if check(b.proto, b.host, b.port):
+            value = f'"{b.value}"' if isinstance(b.value, str) else b.value
+            return (
+                f"{b.key} = {value}: {b.proto.upper()} port {b.port} is in use "
+                "(expected a free port)"
+            )
+    return None

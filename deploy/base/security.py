@@ -1,11 +1,12 @@
-"""Per-deployment Zenoh credentials and access control.
+"""Per-deployment Zenoh credentials and access control, on by default (``zenoh.auth``).
 
 :func:`make_credentials` draws a fresh password per process identity and, with TLS, a fresh
 certificate authority whose key is never written, into ``run_dir/secrets/`` (0700, files
 0600); nothing secret is committed.  Identities: ``router``, ``cloud``, ``world``,
-``radio-<name>``, ``agent-<i>``, ``observer``.  The router enforces :func:`grants`, the cloud's
-direct link :func:`link_grants` (it knows only the agents), both default deny.  The grant
-tables and the ACL document (:func:`access_control`) are pure.
+``radio-<name>``, ``agent-<i>``, ``observer`` (and ``mocap`` with real vehicles).  The router
+enforces :func:`grants`, the cloud's direct link :func:`link_grants` (it knows only the
+agents), both default deny.  The grant tables and the ACL document (:func:`access_control`)
+are pure.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ ROUTER: Final = "router"
 CLOUD: Final = "cloud"
 WORLD: Final = "world"
 OBSERVER: Final = "observer"
+MOCAP: Final = "mocap"  # the lab's motion capture, publishing the real vehicles' poses
 CLOUD_LINK: Final = "cloud-link"  # the direct link's server certificate: cloud-link.pem
 CERT_DAYS: Final = 30  # validity of the generated certificates [days]
 
@@ -40,10 +42,32 @@ def radio_identity(name: str) -> str:
 
 
 def identities(cfg: DeployConfig) -> tuple[str, ...]:
-    """Every process identity of the deployment ``cfg``, the router first."""
+    """Every process identity of the deployment ``cfg``, the router first (``mocap`` only
+    with real vehicles located by the lab's motion capture)."""
     radios = tuple(radio_identity(r.name) for r in cfg.radios)
     agents = tuple(agent_identity(i) for i in range(1, cfg.fleet.n + 1))
-    return (ROUTER, CLOUD, WORLD, *radios, *agents, OBSERVER)
+    lab = (MOCAP,) if cfg.vehicles.real and cfg.vehicles.pose_source == "mocap" else ()
+    return (ROUTER, CLOUD, WORLD, *lab, *radios, *agents, OBSERVER)
+
+
+def secured(cfg: DeployConfig) -> bool:
+    """Whether the fleet's processes have identities the router checks: ``zenoh.auth``, or
+    ``zenoh.tls`` with ``mutual`` (both default on)."""
+    z = cfg.zenoh
+    return z.auth.enabled or (z.tls.enabled and z.tls.mutual)
+
+
+def insecure_warning(cfg: DeployConfig) -> str | None:
+    """The line ``circumnav up`` prints when ``cfg`` runs without access control, else None."""
+    if secured(cfg):
+        return None
+    how = "TLS without client identities" if cfg.zenoh.tls.enabled else "no authentication"
+    where = " or ".join(e for e in (router_locator(cfg), cfg.cloud_direct) if e)
+    return (
+        f"warning: security is off (zenoh.auth.enabled = false, {how}): any process that "
+        f"reaches {where} can read every key and forge rows, poses and commands "
+        "(docs/SECURITY.md)"
+    )
 
 
 def router_locator(cfg: DeployConfig) -> str:
@@ -83,22 +107,68 @@ class Grant:
 def grants(cfg: DeployConfig) -> tuple[Grant, ...]:
     """The access-control table of a deployment; anything not granted is denied.
 
-    Agent i (neighbour j = i mod N + 1) uses only its own access channel, bearing, clock,
-    command, telemetry and events, and hears its own and j's vehicle status.  Only the world
-    publishes poses (radios too with ``pose_source = "telemetry"``) and answers bearings; only
-    the cloud answers row queries; the observer reads.
+    Every key has one writer: agent i its access channel (``cloud/req/i``, the only way to
+    store row i), command, telemetry and events; the radio serving agent a its status (and
+    its poses with ``pose_source = "telemetry"``); the world the poses of the emulated vehicles
+    and ``mocap`` those of the real ones; the cloud the replies, the rows' queryable and the
+    ring; each process its metrics and its liveliness token.  Agent i queries only its own
+    bearing and clock; it hears its own poses and replies, and every vehicle's status and agent's
+    liveliness (its neighbour follows the ring).  The observer reads everything.
     """
     p, n = cfg.key_prefix, cfg.fleet.n
-    out = [
-        Grant(CLOUD, "serve", (wire.row_key(p, "*"),)),
+    ring = wire.ring_key(p)
+    out = [*_cloud_grants(p), *_world_grants(cfg), *_radio_grants(cfg)]
+    for i in range(1, n + 1):
+        out += _agent_grants(cfg, i)
+    out += [
+        Grant(OBSERVER, "subscribe", (f"{p}/**",)),
+        Grant(OBSERVER, "query", (wire.row_key(p, "*"), ring)),
+        Grant(OBSERVER, "watch", (f"{p}/alive/**",)),
+    ]
+    clients = dict.fromkeys(g.identity for g in out)
+    readers = [who for who in clients if who not in (CLOUD, OBSERVER)]  # everyone reads the ring
+    out += [Grant(who, a, (ring,)) for who in readers for a in ("subscribe", "query")]
+    out += [Grant(who, "discover", (f"{p}/**",)) for who in clients]
+    return tuple(out)
+
+
+def _cloud_grants(p: str) -> list[Grant]:
+    """The cloud: the access channel's server, the rows' and the ring's only source."""
+    ring = wire.ring_key(p)
+    return [
+        Grant(CLOUD, "serve", (wire.row_key(p, "*"), ring)),
         Grant(CLOUD, "subscribe", (wire.request_key(p, "*"),)),
-        Grant(CLOUD, "publish", (wire.metrics_key(p, "cloud", "main"), wire.reply_key(p, "*"))),
+        Grant(
+            CLOUD,
+            "publish",
+            (wire.metrics_key(p, "cloud", "main"), wire.reply_key(p, "*"), ring),
+        ),
         Grant(CLOUD, "token", (wire.alive_key(p, "cloud", "main"),)),
-        Grant(WORLD, "publish", (wire.pose_key(p, "*"), f"{p}/metrics/world/*")),
+        Grant(CLOUD, "watch", (wire.alive_key(p, "agent", "*"),)),  # the ring's membership
+    ]
+
+
+def _world_grants(cfg: DeployConfig) -> list[Grant]:
+    """The world publishes the emulated vehicles' poses and hears the real ones' (from
+    ``mocap``, or their radio); ``mocap`` publishes the real vehicles' lab poses."""
+    p = cfg.key_prefix
+    real = sorted(v.agent for v in cfg.vehicles.real)
+    emulated = [i for i in range(1, cfg.fleet.n + 1) if i not in real]
+    out = [
+        Grant(WORLD, "publish", (*(wire.pose_key(p, i) for i in emulated), f"{p}/metrics/world/*")),
         Grant(WORLD, "serve", (wire.bearing_key(p, "*"), wire.clock_key(p, "*"))),
-        Grant(WORLD, "subscribe", (wire.pose_key(p, "*"),)),  # real vehicles' lab poses
         Grant(WORLD, "token", (wire.alive_key(p, "world", "main"),)),
     ]
+    if real:
+        out.append(Grant(WORLD, "subscribe", tuple(wire.pose_key(p, i) for i in real)))
+    if real and cfg.vehicles.pose_source == "mocap":
+        out.append(Grant(MOCAP, "publish", tuple(wire.pose_key(p, i) for i in real)))
+    return out
+
+
+def _radio_grants(cfg: DeployConfig) -> list[Grant]:
+    """Radio R hears only the commands of the agents it serves and speaks for their vehicles."""
+    p, out = cfg.key_prefix, []
     for r in cfg.radios:
         who = radio_identity(r.name)
         pub = [wire.status_key(p, a) for a in r.agents]
@@ -108,46 +178,37 @@ def grants(cfg: DeployConfig) -> tuple[Grant, ...]:
             Grant(who, "subscribe", tuple(wire.cmd_key(p, a) for a in r.agents)),
             Grant(who, "publish", (*pub, wire.metrics_key(p, "radio", r.name))),
             Grant(who, "token", (wire.alive_key(p, "radio", r.name),)),
+            Grant(who, "watch", tuple(wire.alive_key(p, "agent", str(a)) for a in r.agents)),
         ]
-    for i in range(1, n + 1):
-        who, j = agent_identity(i), i % n + 1
-        own = (wire.cmd_key(p, i), wire.telemetry_key(p, i), wire.event_key(p, i))
-        out += [
-            Grant(who, "publish", (*own, wire.request_key(p, i))),
-            Grant(who, "query", (wire.bearing_key(p, i), wire.clock_key(p, i))),
-            Grant(
-                who,
-                "subscribe",
-                (
-                    wire.pose_key(p, i),
-                    wire.status_key(p, i),
-                    wire.status_key(p, j),
-                    wire.reply_key(p, i),
-                ),
-            ),
-            Grant(who, "token", (wire.alive_key(p, "agent", str(i)),)),
-            Grant(who, "watch", (wire.alive_key(p, "agent", str(j)),)),
-        ]
-    out += [
-        Grant(OBSERVER, "subscribe", (f"{p}/**",)),
-        Grant(OBSERVER, "query", (wire.row_key(p, "*"),)),
-        Grant(OBSERVER, "watch", (f"{p}/alive/**",)),
+    return out
+
+
+def _agent_grants(cfg: DeployConfig, i: int) -> list[Grant]:
+    """Agent i writes only its own keys and asks only its own bearing and clock."""
+    p = cfg.key_prefix
+    own = (wire.cmd_key(p, i), wire.telemetry_key(p, i), wire.event_key(p, i))
+    hears = (wire.pose_key(p, i), wire.status_key(p, "*"), wire.reply_key(p, i))
+    who = agent_identity(i)
+    return [
+        Grant(who, "publish", (*own, wire.request_key(p, i))),
+        Grant(who, "query", (wire.bearing_key(p, i), wire.clock_key(p, i))),
+        Grant(who, "subscribe", hears),
+        Grant(who, "token", (wire.alive_key(p, "agent", str(i)),)),
+        Grant(who, "watch", (wire.alive_key(p, "agent", "*"),)),
     ]
-    clients = dict.fromkeys(g.identity for g in out)
-    out += [Grant(who, "discover", (f"{p}/**",)) for who in clients]
-    return tuple(out)
 
 
 def link_grants(cfg: DeployConfig) -> tuple[Grant, ...]:
     """The access-control table of the cloud's direct link: agent i only publishes its
-    requests and hears its replies (the cloud's session is the link's router)."""
+    requests and hears its replies and the ring (the cloud's session is the link's router)."""
     p = cfg.key_prefix
     out: list[Grant] = []
     for i in range(1, cfg.fleet.n + 1):
         who = agent_identity(i)
         out += [
             Grant(who, "publish", (wire.request_key(p, i),)),
-            Grant(who, "subscribe", (wire.reply_key(p, i),)),
+            Grant(who, "subscribe", (wire.reply_key(p, i), wire.ring_key(p))),
+            Grant(who, "query", (wire.ring_key(p),)),
             Grant(who, "discover", (f"{p}/**",)),
         ]
     return tuple(out)

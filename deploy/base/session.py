@@ -5,6 +5,7 @@ parameters and starts (also used by the simulator)."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -19,19 +20,20 @@ from agent.core.params import ControlParams, RuleAParams, RuleCParams
 from deploy.base.config import ConfigError, DeployConfig, load_config, parse_override
 
 
-def client_config(connect: Sequence[str], security: tuple[Path, str] | None = None) -> Any:
+def client_config(connect: Sequence[str], security: tuple[Path | None, str] | None = None) -> Any:
     """Zenoh client configuration: connect to ``connect``, multicast scouting off; with
-    ``security`` = (secrets folder, identity), log in as that identity."""
+    ``security`` = (secrets folder, identity), log in as that identity (a folder of None,
+    as ``Fleet.secrets`` of an unsecured fleet: no credentials)."""
     import zenoh
 
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps("client"))
     conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
     conf.insert_json5("scouting/multicast/enabled", json.dumps(False))
-    if security is not None:
+    secrets_dir, identity = security or (None, "")
+    if secrets_dir is not None:
         from deploy.base.security import client_extras, load_credentials
 
-        secrets_dir, identity = security
         for key, value in client_extras(load_credentials(secrets_dir), identity).items():
             conf.insert_json5(key, json.dumps(value))
     return conf
@@ -45,7 +47,9 @@ CLOUD_LINK_RETRY: Final = {
 """Reconnection of the cloud's direct link: a restarted cloud is found within 0.5 s."""
 
 
-def cloud_link_config(endpoints: Sequence[str], security: tuple[Path, str] | None = None) -> Any:
+def cloud_link_config(
+    endpoints: Sequence[str], security: tuple[Path | None, str] | None = None
+) -> Any:
     """:func:`client_config` for the cloud's direct link, with :data:`CLOUD_LINK_RETRY`."""
     conf = client_config(endpoints, security)
     conf.insert_json5("connect/retry", json.dumps(CLOUD_LINK_RETRY))
@@ -113,9 +117,26 @@ def write_json(path: Path, data: Any, **dumps: Any) -> None:
 
 
 def write_ready(path: Path | None, info: dict[str, Any]) -> None:
-    """Atomically write the readiness file the launcher probes."""
+    """Atomically write the readiness file the launcher probes (if ``path``), and print the
+    role's one ready line, e.g. ``agent ready: {"pid": 4711, "agent": 3}`` (``not ready``
+    when ``info["ready"]`` is False: a radio that gave up)."""
+    data = {"pid": os.getpid(), **info}
     if path is not None:
-        write_json(path, {"pid": os.getpid(), **info})
+        write_json(path, data)
+    state = "not ready" if info.get("ready", True) is False else "ready"
+    with contextlib.suppress(OSError, ValueError):  # no stdout (closed, a terminal gone)
+        print(f"{_role_name()} {state}: {json.dumps(data, default=str)}", flush=True)
+
+
+def _role_name() -> str:
+    """``agent`` for ``python -m agent``, ``router`` for ``python -m deploy.launch.router``,
+    ``circumnav agent`` for ``circumnav agent``."""
+    import sys
+
+    spec = getattr(sys.modules.get("__main__"), "__spec__", None)
+    if spec is not None:
+        return str(spec.name).removesuffix(".__main__").rpartition(".")[2]
+    return " ".join([Path(sys.argv[0]).name, *sys.argv[1:2]])
 
 
 def on_stop_signals(stop: Callable[[], None]) -> Callable[[], None]:

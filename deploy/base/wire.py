@@ -26,10 +26,13 @@ Key space (``p = prefix(fleet)`` = ``circumnav/<fleet>``, ``i`` an agent index, 
 * ``radio/cmd/{i}``: ``VelocityCommand``; ``radio/status/{i}``: ``VehicleStatus``;
   ``agent/telemetry/{i}``: ``AgentTelemetry``; ``agent/event/{i}``: ``AgentEvent``.
 * ``alive/{role}/{name}``: liveliness tokens; ``metrics/{role}/{name}``: ``Metrics``.
+* ``ring``: ``RingState``, the ring's membership: put by the cloud at every change, and a
+  queryable of the cloud for a process that starts (:func:`ring_key`).
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 import re
 from collections.abc import Callable, Mapping
@@ -39,6 +42,7 @@ from typing import Any, Final, TypeAlias
 
 import msgpack
 
+from agent.core.membership import Ring
 from agent.core.row import CloudRow
 
 # the messages (deploy/base/messages.py), re-exported: every process uses them as wire.<Name>
@@ -56,6 +60,7 @@ from deploy.base.messages import Metrics as Metrics
 from deploy.base.messages import MetricValue as MetricValue
 from deploy.base.messages import NoRow as NoRow
 from deploy.base.messages import Pose as Pose
+from deploy.base.messages import RingState as RingState
 from deploy.base.messages import RowRequest as RowRequest
 from deploy.base.messages import RowUpload as RowUpload
 from deploy.base.messages import VehicleStatus as VehicleStatus
@@ -211,6 +216,22 @@ def _nested(*classes: type) -> _Check:
     return check
 
 
+def _members(name: str, v: Any) -> tuple[int, ...]:
+    if type(v) not in (list, tuple):
+        raise WireError("wrong_type", f"{name} must be a list of agent indices")
+    out = tuple(_agent(f"{name}[{k}]", a) for k, a in enumerate(v))
+    if any(a >= b for a, b in itertools.pairwise(out)):
+        raise WireError("out_of_range", f"{name}={list(out)} is not strictly increasing")
+    return out
+
+
+def _optional(check: _Check) -> _Check:
+    def optional(name: str, v: Any) -> Any:
+        return None if v is None else check(name, v)
+
+    return optional
+
+
 def _bearing_unit(msg: Bearing) -> None:
     _unit("phi", msg.phi_x, msg.phi_y)
 
@@ -239,7 +260,12 @@ _SCHEMAS: Final = (
     _schema("error", ErrorReply, (_str, _str)),
     _schema("row_request", RowRequest, (_count, _agent)),
     _schema("row_upload", RowUpload, (_count, _nested(CloudRow))),
-    _schema("cloud_reply", CloudReply, (_count, _nested(CloudRow, NoRow, WriteAck, ErrorReply))),
+    _schema(
+        "cloud_reply",
+        CloudReply,
+        (_count, _nested(CloudRow, NoRow, WriteAck, ErrorReply), _optional(_nested(RingState))),
+    ),
+    _schema("ring", RingState, (_count, _members)),
     _schema("pose", Pose, (_agent, _float, _float, _float, _float, _count)),
     _schema("bearing_request", BearingRequest, (_agent, _float)),
     _schema("bearing", Bearing, (_agent, _float, _float, _float), _bearing_unit),
@@ -292,7 +318,7 @@ def _to_obj(msg: Message) -> dict[str, Any]:
     for name, check in schema.fields:
         value = check(name, getattr(msg, name))
         t = type(value)
-        if t in _SCALARS:
+        if t in _SCALARS or value is None:
             pass
         elif t is tuple:
             value = list(value)
@@ -314,16 +340,30 @@ def encode(msg: Message) -> bytes:
     return data
 
 
-_REPLY_HEAD: Final = b"\x84" + b"".join(
+_REPLY_HEAD: Final = b"\x85" + b"".join(
     msgpack.packb(x) for x in ("v", SCHEMA_VERSION, "k", "cloud_reply", "req")
 )
 _REPLY_BODY: Final = msgpack.packb("body")
+_REPLY_RING: Final = msgpack.packb("ring")
+_NIL: Final = msgpack.packb(None)
 
 
-def encode_cloud_reply(req: int, body: bytes) -> bytes:
-    """``encode(CloudReply(req, b))`` given ``body = encode(b)``, byte for byte: the cloud
-    keeps each stored row encoded once and splices it into every reply that serves it."""
-    return b"".join((_REPLY_HEAD, msgpack.packb(_count("req", req)), _REPLY_BODY, body))
+def encode_cloud_reply(req: int, body: bytes, ring: bytes | None = None) -> bytes:
+    """``encode(CloudReply(req, b, r))`` given ``body = encode(b)`` and ``ring = encode(r)``
+    (None: ``r`` is None), byte for byte: the cloud keeps each stored row and its ring encoded
+    once and splices them into every reply that serves them."""
+    parts = (_REPLY_HEAD, msgpack.packb(_count("req", req)), _REPLY_BODY, body, _REPLY_RING)
+    return b"".join((*parts, _NIL if ring is None else ring))
+
+
+def ring_state(ring: Ring) -> RingState:
+    """The wire message of ``ring``."""
+    return RingState(ring.version, ring.members)
+
+
+def ring_of(msg: RingState) -> Ring:
+    """The core's :class:`Ring` of a decoded ``RingState`` (valid: checked by :func:`decode`)."""
+    return Ring(msg.version, msg.members)
 
 
 def decode(data: bytes | bytearray | memoryview, expected: type | None = None) -> Any:
@@ -412,6 +452,11 @@ cmd_key: Final = _per_agent("radio/cmd", "Velocity commands of agent i to its ra
 status_key: Final = _per_agent("radio/status", "Status of vehicle i from its radio bridge.")
 telemetry_key: Final = _per_agent("agent/telemetry", "Telemetry of agent i.")
 event_key: Final = _per_agent("agent/event", "Events of agent i.")
+
+
+def ring_key(p: str) -> str:
+    """The ring's membership (``RingState``): the cloud puts it and answers gets on it."""
+    return f"{p}/ring"
 
 
 def row_selector(p: str, i: int | str, reader: int | None = None) -> str:

@@ -40,9 +40,11 @@ VARIANTS: Final[dict[str, dict[str, str]]] = {
     "zenoh_default": dict(ZENOH_DEFAULT_QOS),
     "express": {"zenoh.qos.express": "true", "zenoh.runtime": "pools"},
     "qos_pools": {"zenoh.runtime": "pools"},
+    "insecure": {"zenoh.auth.enabled": "false"},
 }
 """The sides of the A/B as config overrides: ``zenoh.qos`` as configured, Zenoh's defaults,
-express on (it needs ``zenoh.runtime = "pools"``), and as configured on those pools."""
+express on (it needs ``zenoh.runtime = "pools"``), as configured on those pools, and without
+the default authentication and access control (the fleet floor has none on any side)."""
 
 
 @dataclass(frozen=True, slots=True)

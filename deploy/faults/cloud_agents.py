@@ -116,7 +116,7 @@ def _collect_rows(key: str) -> Callable[[Fleet, RunRecord], None]:
     def do(fleet: Fleet, rec: RunRecord) -> None:
         from deploy.launch.status import collect
 
-        rows = collect(fleet.cfg, timeout=1.0)["rows"]
+        rows = collect(fleet.cfg, timeout=1.0, secrets=fleet.secrets)["rows"]
         rec.extras[key] = {i: r for i, r in rows.items() if isinstance(r, CloudRow)}
 
     return do
@@ -153,11 +153,15 @@ def ride_out_check(rec: RunRecord, agents: Sequence[int], t0: float, t1: float) 
     )
 
 
+BY_HAND = {"supervision.restart": "false"}
+"""The scenarios that kill and restart a process themselves: the launcher restarts nothing."""
+
+
 @made_again_if_starved
 def cloud_kill(seed: int, out: Path, base: RunRecord) -> FaultResult:
     """SIGKILL the cloud at FAULT_T, restart it 3 s later (same SQLite file)."""
     t_kill, t_back = FAULT_T, FAULT_T + 3.0
-    cfg = fault_config(seed)
+    cfg = fault_config(seed, BY_HAND)
     acts = [Action(t_kill - 0.5, "pre", _collect_rows("pre"))]
     acts += [Action(t_kill, "kill", kill("cloud", _read_disk))]
     rec = run_fleet(
@@ -214,7 +218,7 @@ def agent_restart(seed: int, out: Path, base: RunRecord) -> FaultResult:
     """SIGKILL agent 3 at FAULT_T and start it again 1 s later."""
     victim, watcher = 3, 2  # agent 2's neighbour is agent 3 (j = i mod N + 1)
     t_kill, t_back = FAULT_T, FAULT_T + 1.0
-    cfg = fault_config(seed)
+    cfg = fault_config(seed, BY_HAND)
     acts = [Action(t_kill, "kill", kill(f"agent-{victim}"))]
     acts += [Action(t_back, "restart", restart(f"agent-{victim}"))]
     rec = run_fleet("agent_restart", cfg, out, mission_s=RECOVERY_MISSION_S, actions=acts)

@@ -8,6 +8,7 @@ import math
 import os
 import queue
 import shutil
+import signal
 import sqlite3
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -63,19 +64,24 @@ class Probe(Seen):
     """A second Zenoh session filling :class:`Seen` (full poses only if ``poses``); callbacks
     only enqueue the raw sample and its arrival time, :meth:`drain` decodes."""
 
-    def __init__(self, cfg: DeployConfig, epoch: float, poses: bool = False) -> None:
+    def __init__(
+        self, cfg: DeployConfig, epoch: float, poses: bool = False, secrets: Path | None = None
+    ) -> None:
         super().__init__()
         self.cfg, self.epoch, self.want_poses = cfg, epoch, poses
+        self.secrets = secrets  # the fleet's (deploy.base.security): logs in as the observer
         self._inbox: queue.SimpleQueue[tuple[str, bytes, float]] = queue.SimpleQueue()
         self._session: Any = None
         self._subs: list[Any] = []
 
     def __enter__(self) -> Probe:
+        from deploy.base.security import OBSERVER, router_locator
         from deploy.base.session import client_config, direct, open_session
 
         p = self.cfg.key_prefix
         zenoh_runtime.select(self.cfg.zenoh.runtime)
-        self._session = open_session(client_config([self.cfg.zenoh.router]), 10.0)
+        conf = client_config([router_locator(self.cfg)], (self.secrets, OBSERVER))
+        self._session = open_session(conf, 10.0)
         box = self._inbox
 
         def sink(kind: str) -> Any:
@@ -209,16 +215,19 @@ def run_fleet(
     offsets: Mapping[int, float] | None = None,
     poses: bool = False,
     make_fleet: Callable[..., Fleet] = Fleet,
+    deaths_expected: bool = False,
 ) -> RunRecord:
     """Run the fleet ``cfg`` to mission time ``mission_s`` [s] with ``actions``; ``offsets``:
     the agents' clock offsets [s] (pass the matching ``--clock-offset`` in ``agent_args``).
-    Why the machine did not keep up, if it did not, is in ``extras["stall"]``."""
+    Why the machine did not keep up, if it did not, is in ``extras["stall"]``; what the
+    launcher's supervision saw in ``extras["supervision"]`` (a death is an exit code in
+    ``codes`` unless ``deaths_expected``: the supervisor's restart must not hide a crash)."""
     run_dir = out / name
     shutil.rmtree(run_dir, ignore_errors=True)
     start, steal0 = time.monotonic(), steal_s()
     args = {i: list(v) for i, v in (agent_args or {}).items()}
     with make_fleet(cfg, run_dir, recording=False, agent_args=args) as fleet:
-        probe = Probe(cfg, fleet.epoch, poses=poses)
+        probe = Probe(cfg, fleet.epoch, poses=poses, secrets=fleet.secrets)
         rec = RunRecord(name, cfg, run_dir, fleet.observer, probe, dict(offsets or {}))
         with probe:
             _fly(fleet, rec, mission_s, sorted(actions, key=lambda a: a.t))
@@ -227,6 +236,9 @@ def run_fleet(
             rec.codes = fleet.stop()
             probe.drain()
         rec.processes = fleet.metrics(rec.codes)["processes"]
+        rec.extras["supervision"] = fleet.watch.as_dict()
+    for d in [] if deaths_expected else rec.extras["supervision"]["deaths"]:
+        rec.codes[f"{d['role']} (died at t = {d['t']:.1f} s)"] = d["code"]
     rec.rows = read_rows(cloud_db(rec))
     for i in range(1, cfg.fleet.n + 1):
         rec.ends.setdefault(i, []).append((rec.marks["stop"] + rec.offsets.get(i, 0.0), math.inf))
@@ -370,13 +382,22 @@ def write_csv(rec: RunRecord) -> None:
     (rec.run_dir / "marks.json").write_text(json.dumps(rec.marks, indent=1))
 
 
-def kill(name: str, then: Callable[[Fleet, RunRecord], None] | None = None) -> Callable[..., None]:
-    """An action: SIGKILL child ``name`` and wait (bounded) until it is gone."""
+def kill(
+    name: str,
+    then: Callable[[Fleet, RunRecord], None] | None = None,
+    supervised: bool = False,
+) -> Callable[..., None]:
+    """An action: SIGKILL child ``name`` and wait (bounded) until it is gone.  The launcher's
+    supervision leaves it dead (the scenario restarts it, :func:`restart`); ``supervised``:
+    the kill comes from outside, a crash to the supervisor, which restarts it."""
 
     def do(fleet: Fleet, rec: RunRecord) -> None:
         child = fleet.sup.children[name]
         before = fleet.mission_time()
-        child.kill()
+        if supervised:
+            os.kill(child.pid, signal.SIGKILL)
+        else:
+            child.kill()
         if child.wait(5.0) is None:
             raise RuntimeError(f"{name} did not die within 5 s of SIGKILL")
         if name.startswith("agent-"):

@@ -24,10 +24,13 @@ from deploy.faults.cloud_agents import (
     run_virtual_baseline,
 )
 from deploy.faults.configs import bad_config, missing_vehicle
+from deploy.faults.membership import agent_leave
 from deploy.faults.rerun import Scenario
 from deploy.faults.results import FaultResult
+from deploy.faults.rogue import rogue_client
 from deploy.faults.runner import RunRecord
 from deploy.faults.settings import SEED
+from deploy.faults.supervised import supervised_agent, supervised_cloud, supervised_world
 from deploy.faults.vehicles import clock_offset, mocap, radio_cut, radio_loss
 
 SCENARIOS: dict[str, tuple[Scenario, str | None]] = {
@@ -38,12 +41,17 @@ SCENARIOS: dict[str, tuple[Scenario, str | None]] = {
     "agent_restart": (agent_restart, "processes"),
     "agent_partition": (agent_partition, "processes"),
     "agent_netns": (agent_netns, "processes"),
+    "supervised_agent": (supervised_agent, "processes"),
+    "supervised_cloud": (supervised_cloud, "processes"),
+    "supervised_world": (supervised_world, "processes"),
+    "agent_leave": (agent_leave, "processes"),
     "radio_loss": (radio_loss, "virtual"),
     "radio_cut": (radio_cut, "processes"),
     "mocap": (mocap, "virtual"),
     "clock_offset": (clock_offset, "virtual"),
     "bad_config": (bad_config, None),
     "missing_vehicle": (missing_vehicle, None),
+    "rogue_client": (rogue_client, "processes"),
 }
 
 BASELINES: dict[str, Callable[[int, Path], RunRecord]] = {

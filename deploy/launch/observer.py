@@ -1,17 +1,20 @@
 """What a run looked like from outside: poses and agent events in, mission metrics out.
 
 Pure (no Zenoh).  Angles and distances come from the mocap poses (truth plus the mocap's noise)
-against the configured target.
+against the configured target.  The formation is judged against the ring in force at each
+instant (the cloud's ``RingState``, :meth:`Observer.on_ring`): only its members' vehicles, each
+angle to the next member, the target spacing 2π/N_live.
 """
 
 from __future__ import annotations
 
 import math
-from bisect import bisect_left
+from bisect import bisect_left, bisect_right
 from dataclasses import dataclass, field
 from typing import Any
 
 from agent.core.geometry import TWO_PI, angle_ccw, bearing
+from agent.core.membership import Ring, full_ring
 from deploy.base import wire
 from world.sim.metrics import closest_pair, winding_number
 
@@ -27,8 +30,33 @@ class Observer:
     measurements: dict[int, list[float]] = field(default_factory=dict)
     timeouts: dict[int, int] = field(default_factory=dict)
     events: list[tuple[float, int, str, str]] = field(default_factory=list)
+    rings: list[tuple[float, Ring]] = field(default_factory=list)  # (from t [s], ring)
     _last_pose_t: dict[int, float] = field(default_factory=dict)
     _last_pose_seq: dict[int, int] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not self.rings:
+            self.rings.append((-math.inf, full_ring(self.n)))
+
+    def on_ring(self, t: float, msg: wire.RingState) -> None:
+        """The cloud's ring, seen at mission time ``t``: a newer version is in force from
+        ``t`` on (an older or repeated one is ignored; members outside 1..n too)."""
+        if msg.version <= self.rings[-1][1].version:
+            return
+        members = tuple(a for a in msg.members if a <= self.n)
+        self.rings.append((max(t, self.rings[-1][0]), Ring(msg.version, members)))
+
+    def ring_at(self, t: float) -> Ring:
+        """The ring in force at ``t``."""
+        return self.rings[max(bisect_right(self.rings, t, key=lambda r: r[0]) - 1, 0)][1]
+
+    def ring_history(self) -> list[dict[str, Any]]:
+        """Every ring seen: version, members and the mission time [s] it came in force (None:
+        from the start)."""
+        return [
+            {"version": r.version, "members": list(r.members), "t": t if math.isfinite(t) else None}
+            for t, r in self.rings
+        ]
 
     def on_pose(self, p: wire.Pose) -> None:
         """Keep one pose per agent every ``sample_period`` [s]; one whose ``seq`` is not newer
@@ -67,15 +95,19 @@ class Observer:
         return x0 + w * (x1 - x0), y0 + w * (y1 - y0)
 
     def common_time(self) -> float | None:
-        """The latest time every vehicle has a pose for (None until all have one)."""
-        if len(self._last_pose_t) < self.n:
+        """The latest time every vehicle of the current ring has a pose for (None until all
+        have one, or with nobody on the ring)."""
+        members = self.rings[-1][1].members
+        if not members or any(a not in self._last_pose_t for a in members):
             return None
-        return min(self._last_pose_t.values())
+        return min(self._last_pose_t[a] for a in members)
 
     def snapshot(self, t: float) -> tuple[list[float], list[float]] | None:
-        """(distance errors ‖y_i − x‖ − D*, angles β_i) at time t, or None without poses."""
-        ys = [self._at(i, t) for i in range(1, self.n + 1)]
-        if any(y is None for y in ys):
+        """(distance errors ‖y_i − x‖ − D*, angles β_i to the next member) of the members of
+        the ring in force at t, or None without their poses."""
+        members = self.ring_at(t).members
+        ys = [self._at(i, t) for i in members]
+        if not ys or any(y is None for y in ys):
             return None
         pts = [y for y in ys if y is not None]
         dist = [math.hypot(y[0] - self.target[0], y[1] - self.target[1]) - self.d_star for y in pts]
@@ -83,15 +115,18 @@ class Observer:
             phis = [bearing(self.target, y) for y in pts]
         except ValueError:
             return None
-        beta = [angle_ccw(phis[k], phis[(k + 1) % self.n]) for k in range(self.n)]
+        n = len(phis)
+        beta = [angle_ccw(phis[k], phis[(k + 1) % n]) for k in range(n)]
         return dist, beta
 
     def series(self) -> list[tuple[float, list[float], list[float]]]:
-        """(t, distance errors, angles) every ``sample_period`` over the common pose span."""
-        if len(self.poses) < self.n:
+        """(t, distance errors, angles) every ``sample_period`` over the span where the
+        members of the first and of the last ring have poses."""
+        first, last = self.rings[0][1].members, self.rings[-1][1].members
+        if not last or any(a not in self.poses for a in {*first, *last}):
             return []
-        t0 = max(ps[0][0] for ps in self.poses.values())
-        t1 = min(ps[-1][0] for ps in self.poses.values())
+        t0 = max(self.poses[a][0][0] for a in first)
+        t1 = min(self.poses[a][-1][0] for a in last)
         out, k = [], 0
         while (t := t0 + k * self.sample_period) <= t1:
             s = self.snapshot(t)
@@ -101,7 +136,8 @@ class Observer:
         return out
 
     def convergence(self, tol: float = 0.01) -> dict[str, float]:
-        """First times from which distances stay within tol·D* and angles within tol·2πm/N."""
+        """First times from which distances stay within tol·D* and angles within tol·2πm/N
+        (N: the members of the ring in force)."""
         ser = self.series()
         t_dist = t_angle = math.nan
         for t, dist, beta in ser:
@@ -132,8 +168,12 @@ class Observer:
         out["winding_final"] = winding_number(ser[-1][2])
         best = (math.inf, (0, 0), math.nan)
         final = math.inf
-        for t, _, _ in ser:  # every agent has a pose at each sample of the series
-            i, k, final = closest_pair([p for a in range(1, self.n + 1) if (p := self._at(a, t))])
+        for t, _, _ in ser:  # every member has a pose at each sample of the series
+            members = self.ring_at(t).members
+            if len(members) < 2:
+                continue
+            i, k, final = closest_pair([p for a in members if (p := self._at(a, t))])
+            i, k = members[i - 1], members[k - 1]
             if final < best[0]:
                 best = (final, (i, k), t)
         out["closest_m"], out["closest_pair"], out["closest_t_s"] = best[0], list(best[1]), best[2]

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 
 import zenoh
 
-from deploy.base import zenoh_runtime
+from deploy.base import orphan, zenoh_runtime
 from deploy.base.session import on_stop_signals, router_config, write_ready
 
 if TYPE_CHECKING:
@@ -111,4 +111,5 @@ def run(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    orphan.die_with_launcher()  # first: a launcher that dies takes this process along
     raise SystemExit(run())

@@ -1,4 +1,8 @@
-"""``circumnav status``: the live cloud table (Table I) and which processes are alive."""
+"""``circumnav status``: the live cloud table (Table I) and which processes are alive.
+
+A fleet is secured by default, so ``status`` logs in as the run's read-only ``observer``: given
+a run folder (or its ``config.toml``) it takes the run's config and ``secrets/`` from there.
+"""
 
 from __future__ import annotations
 
@@ -12,17 +16,47 @@ from deploy.base.config import DeployConfig
 from deploy.base.session import client_config, open_session
 
 
+class StatusError(Exception):
+    """No answer could be asked for: one line saying why and what to give."""
+
+
+def resolve(target: str | None, secrets: str | None) -> tuple[str | None, Path | None]:
+    """(config file, secrets folder) of ``circumnav status TARGET [--secrets DIR]``: a run
+    folder means its ``config.toml`` and ``secrets/``, a ``config.toml`` beside a
+    ``secrets/`` that folder; ``--secrets`` always wins."""
+    given = Path(secrets) if secrets else None
+    if target is None:
+        return None, given
+    path = Path(target)
+    if path.is_dir():
+        if not (path / "config.toml").is_file():
+            raise StatusError(f"status: {path} is not a run folder (it has no config.toml)")
+        path = path / "config.toml"
+    found = path.parent / "secrets"
+    return str(path), given or (found if (found / "credentials.json").is_file() else None)
+
+
 def collect(cfg: DeployConfig, timeout: float = 2.0, secrets: Path | None = None) -> dict[str, Any]:
     """Every row from the cloud and every process from Zenoh liveliness; a secured fleet needs
-    its run's ``secrets`` (the read-only ``observer`` identity)."""
-    from deploy.base.security import router_locator
+    its run's ``secrets`` (the read-only ``observer`` identity).  :class:`StatusError` when no
+    session opens."""
+    import zenoh
 
-    p = cfg.key_prefix
+    from deploy.base.security import OBSERVER, router_locator
+
+    p, at = cfg.key_prefix, router_locator(cfg)
     rows: dict[int, CloudRow | None] = {}
     alive: list[str] = []
-    security = None if secrets is None else (secrets, "observer")
     zenoh_runtime.select(cfg.zenoh.runtime)
-    with open_session(client_config([router_locator(cfg)], security), timeout) as s:
+    try:
+        conf = client_config([at], (secrets, OBSERVER))
+    except (OSError, ValueError, KeyError) as exc:
+        raise StatusError(f"status: --secrets {secrets}: no usable credentials ({exc})") from None
+    try:
+        session = open_session(conf, timeout)
+    except zenoh.ZError:
+        raise StatusError(_no_session(at, secrets)) from None
+    with session as s:
         for reply in s.get(wire.row_key(p, "*"), timeout=timeout):
             if reply.ok is None:
                 continue
@@ -38,6 +72,19 @@ def collect(cfg: DeployConfig, timeout: float = 2.0, secrets: Path | None = None
             if reply.ok is not None:
                 alive.append(str(reply.ok.key_expr).removeprefix(f"{p}/alive/"))
     return {"rows": rows, "alive": sorted(alive)}
+
+
+def _no_session(at: str, secrets: Path | None) -> str:
+    if secrets is None:
+        return (
+            f"status: no session with the router at {at} without credentials: a fleet is "
+            "secured by default, give its run folder (circumnav status RUN) or --secrets "
+            "RUN/secrets; or no fleet runs there"
+        )
+    return (
+        f"status: no session with the router at {at} as the observer of {secrets}: is that "
+        "run's fleet still running (each run has its own credentials)?"
+    )
 
 
 def format_status(cfg: DeployConfig, st: dict[str, Any]) -> str:

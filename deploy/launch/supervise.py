@@ -4,7 +4,8 @@ A :class:`Supervisor` owns every child it starts through an ``ExitStack``.  Each
 ``sys.executable -m <module> ...`` in a new session (so a terminal's Ctrl-C reaches only the
 supervisor, which stops the children in order), logging to ``<log_dir>/<name>.log``.  Stopping
 is SIGINT, SIGTERM, then SIGKILL to the process group, each with a bounded wait, until the group
-is gone; zombies count as gone (a container's PID 1 may never reap an orphan).
+is gone; zombies count as gone (a container's PID 1 may never reap an orphan).  No child
+outlives the supervisor's process, even a SIGKILLed one (:mod:`deploy.launch.lifeline`).
 """
 
 from __future__ import annotations
@@ -26,7 +27,8 @@ from typing import Any
 
 import psutil
 
-from deploy.base import zenoh_runtime
+from deploy.base import orphan, zenoh_runtime
+from deploy.launch.lifeline import Lifeline
 
 POLL_S = 0.01  # polling period of readiness probes and stop waits [s]
 
@@ -93,14 +95,17 @@ def _group_alive(pgid: int) -> bool:
 
 @dataclass(eq=False)
 class Child:
-    """One supervised process (and its process group)."""
+    """One supervised process (and its process group).  ``deliberate``: the supervisor itself
+    signalled it since it was started (:meth:`kill`, :meth:`stop`), so an exit is no crash."""
 
     name: str
     argv: Sequence[str]
     _env: Mapping[str, str]
     log_path: Path
     _timeouts: StopTimeouts
+    lifeline: Lifeline | None = None
     _popen: subprocess.Popen[bytes] | None = field(default=None, init=False)
+    deliberate: bool = field(default=False, init=False)
 
     def __post_init__(self) -> None:
         self.argv = tuple(self.argv)
@@ -123,6 +128,14 @@ class Child:
                     )
             except OSError as exc:
                 raise SupervisorError(f"{self.name}: cannot start {cmd}: {exc}") from exc
+        self.deliberate = False
+        if self.lifeline is not None:
+            self.lifeline.hold(self._popen.pid)
+
+    def note(self, text: str) -> None:
+        """Append a supervisor's line to the child's log."""
+        with contextlib.suppress(OSError), open(self.log_path, "ab") as log:
+            log.write(f"\n--- circumnav supervisor: {text}\n".encode())
 
     @property
     def popen(self) -> subprocess.Popen[bytes]:
@@ -174,9 +187,10 @@ class Child:
 
     def kill(self, sig: int = signal.SIGKILL) -> None:
         """Send ``sig`` to the child's process group unless it is gone (a reused PID is never
-        signalled); does not wait."""
+        signalled); does not wait.  The child's exit is then :attr:`deliberate`."""
         if self._gone():
             return
+        self.deliberate = True
         with contextlib.suppress(ProcessLookupError):
             os.killpg(self.pid, sig)
 
@@ -200,8 +214,10 @@ class Child:
         if not self._gone():
             raise SupervisorError(f"{self.name} (pgid {self.pid}) survived SIGKILL")
         rc = self.popen.returncode
-        with contextlib.suppress(OSError), open(self.log_path, "ab") as log:
-            log.write(f"\n--- circumnav supervisor: {self.name} exited with {rc}\n".encode())
+        self.deliberate = True
+        if self.lifeline is not None:
+            self.lifeline.release(self.pid)
+        self.note(f"{self.name} exited with {rc}")
         return rc
 
     def _gone(self) -> bool:
@@ -223,27 +239,37 @@ class Child:
             raise SupervisorError(f"{self.name}: no resource usage: {exc}") from exc
 
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+"""What stops a supervisor: Ctrl-C, a ``kill``, a closed terminal."""
+
+
 class Supervisor:
     """Owns children; ``with Supervisor(log_dir) as sup:`` stops them all on the way out.
 
-    In the block SIGTERM raises ``SystemExit(143)`` so teardown runs (main thread only); during
-    the (bounded) teardown SIGINT and SIGTERM are deferred.
+    In the block SIGTERM and SIGHUP raise ``SystemExit(128 + signal)`` so teardown runs (main
+    thread only); during the (bounded) teardown SIGINT, SIGTERM and SIGHUP are deferred.  With
+    ``lifeline`` (the default) a reaper kills every child's process group if this process dies
+    without a teardown (:mod:`deploy.launch.lifeline`).
     """
 
     def __init__(
-        self, log_dir: str | os.PathLike[str], timeouts: StopTimeouts | None = None
+        self,
+        log_dir: str | os.PathLike[str],
+        timeouts: StopTimeouts | None = None,
+        lifeline: bool = True,
     ) -> None:
         self.log_dir = Path(log_dir)
         self.timeouts = timeouts or StopTimeouts()
         self.children: dict[str, Child] = {}
         self._stack = contextlib.ExitStack()
-        self._previous: Any = None  # SIGTERM handler before __enter__
-        self._installed = False
+        self._previous: dict[int, Any] = {}  # SIGTERM and SIGHUP handlers before __enter__
+        self._want_lifeline = lifeline
+        self.lifeline: Lifeline | None = None
 
     def __enter__(self) -> Supervisor:
         if threading.current_thread() is threading.main_thread():
-            self._previous = signal.signal(signal.SIGTERM, _raise_system_exit)
-            self._installed = True
+            for sig in STOP_SIGNALS[1:]:
+                self._previous[sig] = signal.signal(sig, _raise_system_exit)
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -257,10 +283,15 @@ class Supervisor:
         if not argv:
             raise SupervisorError(f"{name}: argv must start with a module name")
         self.log_dir.mkdir(parents=True, exist_ok=True)
+        if self._want_lifeline and self.lifeline is None:  # closed after every child stopped
+            self.lifeline = Lifeline(self.log_dir / "lifeline.log")
+            self._stack.callback(self.lifeline.close)
         # not this process's own ZENOH_RUNTIME: each child applies its zenoh.runtime
         inherited = zenoh_runtime.child_environ(os.environ)
         full_env = {**inherited, "PYTHONUNBUFFERED": "1", **(env or {})}
-        child = Child(name, argv, full_env, self.log_dir / f"{name}.log", self.timeouts)
+        full_env[orphan.LAUNCHER_PID_ENV] = str(os.getpid())  # the child dies with this process
+        log = self.log_dir / f"{name}.log"
+        child = Child(name, argv, full_env, log, self.timeouts, self.lifeline)
         self.children[name] = child
         self._stack.callback(self._stop_if_running, child)
         return child
@@ -284,26 +315,24 @@ class Supervisor:
         return codes
 
     def close(self) -> None:
-        """Stop every child (last started first); a SIGINT or SIGTERM meanwhile is delivered
-        after (SIGTERM as ``SystemExit(143)`` if the supervisor handled it)."""
+        """Stop every child (last started first); a stop signal meanwhile is delivered after
+        (SIGTERM or SIGHUP as ``SystemExit(128 + signal)`` if the supervisor handled it)."""
         deferred: list[int] = []
         saved: dict[int, Any] = {}
         if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                saved[sig] = signal.signal(sig, lambda s, _f: deferred.append(s))
-        handled_sigterm = self._installed
+            for stop in STOP_SIGNALS:
+                saved[stop] = signal.signal(stop, lambda s, _f: deferred.append(s))
+        handled = dict(self._previous)
         try:
             self._stack.close()
         finally:
-            for sig, handler in saved.items():
-                signal.signal(sig, handler)
-            if self._installed:
-                signal.signal(signal.SIGTERM, self._previous)
-                self._installed = False
-        if signal.SIGTERM in deferred and handled_sigterm:
-            raise SystemExit(128 + signal.SIGTERM)
-        for sig in dict.fromkeys(deferred):
-            signal.raise_signal(sig)
+            for num, handler in [*saved.items(), *self._previous.items()]:
+                signal.signal(num, handler)
+            self._previous.clear()
+        for num in dict.fromkeys(deferred):
+            if num in handled:
+                raise SystemExit(128 + num)
+            signal.raise_signal(num)
 
     @staticmethod
     def _stop_if_running(child: Child) -> None:

@@ -15,23 +15,29 @@ import json
 import math
 import queue
 import shutil
+import signal
 import subprocess
 import sys
+import threading
 import time
 import uuid
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from deploy.base import wire, zenoh_runtime
 from deploy.base.config import ConfigError, DeployConfig, dump_config
-from deploy.base.security import OBSERVER, make_credentials, router_locator
+from deploy.base.plausibility import omega_max
+from deploy.base.security import OBSERVER, insecure_warning, make_credentials, router_locator
 from deploy.base.session import client_config, direct, open_session
 from deploy.launch.observer import Observer, angle_errors
 from deploy.launch.router import pose_throttles
-from deploy.launch.supervise import Child, ChildNotReady, Supervisor, ready_file
+from deploy.launch.supervise import STOP_SIGNALS, Child, ChildNotReady, Supervisor, ready_file
+from deploy.launch.watch import Watch
 
 READY_TIMEOUT_S = 30.0
+WATCH_S = 0.05  # how often pump() looks at the children [s]
 
 
 def _flags(**options: object) -> list[str]:
@@ -61,6 +67,8 @@ class Fleet:
     _subs: list[Any] = field(default_factory=list)
     usage: dict[str, dict[str, float]] = field(default_factory=dict)
     secrets: Path | None = field(init=False, default=None)  # security: run_dir/secrets
+    watch: Watch = field(init=False)  # supervision: restarts, deaths (deploy.launch.watch)
+    _next_watch: float = field(init=False, default=0.0)
 
     def __post_init__(self) -> None:
         zenoh_runtime.select(self.cfg.zenoh.runtime)  # the launcher's own observer session
@@ -68,6 +76,14 @@ class Fleet:
             (self.run_dir / sub).mkdir(parents=True, exist_ok=True)
         (self.run_dir / "config.toml").write_text(dump_config(self.cfg))
         self.sup = Supervisor(self.run_dir / "logs")
+        self.watch = Watch(
+            self.cfg.supervision,
+            self.sup.children,
+            lambda name, child: ready_file(self.ready_path(name), child),
+            self.mission_time,
+            self.run_dir / "logs" / "launcher.log",
+            READY_TIMEOUT_S,
+        )
         self.observer = Observer(
             self.cfg.fleet.n, (self.cfg.target.x, self.cfg.target.y), self.cfg.fleet.d_star
         )
@@ -114,6 +130,8 @@ class Fleet:
         self.recording_id = str(uuid.uuid4()) if self.recording else None
         if cfg.zenoh.auth.enabled or cfg.zenoh.tls.enabled:  # security: fresh credentials
             self.secrets = make_credentials(cfg, self.run_dir).dir
+        if (warning := insecure_warning(cfg)) is not None:  # off only by an explicit setting
+            print(warning, file=sys.stderr, flush=True)
         throttles = [f"--throttle={key}={hz:.6g}" for key, hz in pose_throttles(cfg)]
         flags = _flags(
             listen=router_locator(cfg),
@@ -197,6 +215,11 @@ class Fleet:
                 recording_id=self.recording_id,
                 ready_file=self.ready_path("cloud"),
                 secrets=self.secrets,
+                max_skew_s=repr(cfg.plausibility.max_skew_s),
+                omega_max=repr(omega_max(cfg.fleet.kappa, cfg.fleet.alpha)),
+                membership_grace_s=(
+                    repr(cfg.membership.grace_s) if cfg.membership.enabled else None
+                ),
             ),
             "--qos-express" if qos.express else "--no-qos-express",
         ]
@@ -212,6 +235,7 @@ class Fleet:
 
     def restart(self, name: str) -> None:
         """Start a stopped or killed child again and wait until it is ready."""
+        self.watch.forget(name)
         self.ready_path(name).unlink(missing_ok=True)
         self.sup.children[name].restart()
         self._wait(name)
@@ -233,21 +257,35 @@ class Fleet:
 
         s = self._session
         poses, events = wire.pose_key(p, "*"), wire.event_key(p, "*")
+
+        def ring(sample: Any) -> None:  # stamped on arrival with the mission time
+            with contextlib.suppress(wire.WireError):
+                msg = wire.decode(sample.payload.to_bytes(), wire.RingState)
+                box.put(("ring", (time.time() - self.epoch, msg)))
+
         self._subs = [
             s.declare_subscriber(poses, direct(sink("pose", wire.Pose, poses))),
             s.declare_subscriber(events, direct(sink("event", wire.AgentEvent, events))),
+            s.declare_subscriber(wire.ring_key(p), direct(ring)),
         ]
+        s.get(wire.ring_key(p), direct(lambda r: r.ok is not None and ring(r.ok)), timeout=2.0)
 
     def pump(self, duration: float) -> None:
-        """Feed what arrived to the observer for ``duration`` seconds."""
+        """Feed what arrived to the observer for ``duration`` seconds; every ``WATCH_S`` the
+        children are looked at (:meth:`Watch.poll`: restarts are scheduled, never waited for)."""
         end = time.monotonic() + duration
-        while (left := end - time.monotonic()) > 0:
+        while (now := time.monotonic()) < end:
+            if now >= self._next_watch:
+                self._next_watch = now + WATCH_S
+                self.watch.poll()
             try:
-                kind, msg = self._inbox.get(timeout=min(left, 0.1))
+                kind, msg = self._inbox.get(timeout=min(end - now, WATCH_S))
             except queue.Empty:
                 continue
             if kind == "pose":
                 self.observer.on_pose(msg)
+            elif kind == "ring":
+                self.observer.on_ring(*msg)
             else:
                 self.observer.on_event(msg)
 
@@ -272,18 +310,23 @@ class Fleet:
         acc = sum(len(v) for v in self.observer.accesses.values())
         rate = sum(self.observer.access_rates(t - 5.0, t).values())
         if snap is None:
-            return f"t = {t:6.1f} s  waiting for poses  accesses {acc}"
+            return f"t = {t:6.1f} s  waiting for poses  accesses {acc}" + self.watch.summary()
         dist, beta = snap
         m, errors = angle_errors(beta)
         wound = f"  RING WOUND (m = {m}: angles to 2pi*{m}/N)" if m != 1 else ""
+        ring = self.observer.rings[-1][1]
+        if ring.version > 0:  # the live ring: N = its members
+            wound += f"  ring v{ring.version}: {list(ring.members)} of {self.cfg.fleet.n}"
         return (
             f"t = {t:6.1f} s  max|dist-D*| = {max(abs(d) for d in dist):.3f} m  "
             f"max|beta-2pi*m/N| = {max(abs(e) for e in errors):.3f} rad  "
             f"access rate {rate:5.2f} Hz (fleet, last 5 s)  accesses {acc}{wound}"
+            + self.watch.summary()
         )
 
     def stop(self) -> dict[str, int | None]:
         """Stop in order: agents, radios, world, cloud, router; their exit codes."""
+        self.watch.stopping = True
         self.sample_usage()
         order = [f"agent-{i}" for i in range(1, self.cfg.fleet.n + 1)]
         order += [f"radio-{r.name}" for r in self.cfg.radios] + ["world", "cloud", "router"]
@@ -320,6 +363,7 @@ class Fleet:
             "convergence": conv,
             "final_errors": obs.final_errors(),
             "ring": obs.ring_order(),
+            "ring_history": obs.ring_history(),
             "accesses": {i: len(obs.accesses.get(i, [])) for i in agents},
             "measurements": {i: len(obs.measurements.get(i, [])) for i in agents},
             "access_rate_hz": obs.access_rates(t0, t_end),
@@ -331,6 +375,7 @@ class Fleet:
             "processes": per_process,
             "resources": self.usage,
             "exit_codes": exit_codes or {},
+            "supervision": self.watch.as_dict(),
         }
 
     def write_results(self, exit_codes: dict[str, int | None] | None = None) -> dict[str, Any]:
@@ -365,6 +410,46 @@ def _jsonable(x: Any) -> Any:
     return None if isinstance(x, float) and not math.isfinite(x) else str(x)
 
 
+def _say(text: str, err: bool = False) -> None:
+    """Print, unless the terminal is gone (a SIGHUP's closed terminal: the run still ends and
+    writes its folder)."""
+    with contextlib.suppress(OSError, ValueError):
+        print(text, file=sys.stderr if err else sys.stdout, flush=True)
+
+
+@contextlib.contextmanager
+def _stop_requests() -> Iterator[list[int]]:
+    """SIGINT, SIGTERM and SIGHUP append to the yielded list instead of acting (main thread
+    only), so the flight ends at its next look and the run folder is written whole."""
+    got: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield got
+        return
+    saved = {sig: signal.signal(sig, lambda s, _f: got.append(s)) for sig in STOP_SIGNALS}
+    try:
+        yield got
+    finally:
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)
+
+
+def _fly(fleet: Fleet, dur: float, progress: bool, stop: list[int]) -> None:
+    """Pump the fleet for ``dur`` seconds, a progress line a second, until a stop signal or
+    a role that could not be brought back."""
+    fleet.watch.echo = _say
+    end = time.monotonic() + dur
+    next_line = time.monotonic() + 1.0
+    while (now := time.monotonic()) < end and not stop and fleet.watch.failed is None:
+        fleet.pump(min(0.25, end - now))
+        if time.monotonic() >= next_line:
+            next_line += 1.0
+            fleet.sample_usage()
+            if progress:
+                _say(fleet.progress_line())
+    if stop:
+        _say(f"{signal.Signals(stop[0]).name}: stopping the fleet")
+
+
 def run_up(
     cfg: DeployConfig,
     out_dir: Path,
@@ -372,40 +457,36 @@ def run_up(
     progress: bool = True,
     recording: bool = True,
 ) -> dict[str, Any]:
-    """The body of ``circumnav up``: returns the mission metrics."""
+    """The body of ``circumnav up``: returns the mission metrics (``supervision.failed``:
+    why a role could not be kept running, which ends the run early)."""
     run_dir = out_dir / f"{time.strftime('%Y%m%d-%H%M%S')}-{cfg.fleet.name}"
     dur = duration if duration is not None else cfg.run.duration_s
     print(f"run folder: {run_dir}")
-    with Fleet(cfg, run_dir, recording=recording) as fleet:
-        print(
+    with Fleet(cfg, run_dir, recording=recording) as fleet, _stop_requests() as stop:
+        _say(
             f"all processes ready ({len(fleet.sup.children)}); running for {dur:.0f} s "
             "(Ctrl-C stops early)"
         )
         try:
-            end = time.monotonic() + dur
-            while time.monotonic() < end:
-                fleet.pump(min(1.0, end - time.monotonic()))
-                fleet.sample_usage()
-                if progress:
-                    print(fleet.progress_line(), flush=True)
-        except KeyboardInterrupt:
-            print("interrupted: stopping the fleet")
+            _fly(fleet, dur, progress, stop)
         finally:
             codes = fleet.stop()
         m = fleet.write_results(codes)
     conv = m["convergence"]
-    print(
+    _say(
         f"done: angles {_since(conv['t_angles_s'])}, distances {_since(conv['t_distance_s'])} "
         f"(within 1 %); results in {run_dir}"
     )
     ring = m["ring"]
     if ring["winding_initial"] is not None and ring["winding_final"] != ring["winding_initial"]:
         i, k = ring["closest_pair"]
-        print(
+        _say(
             f"warning: the ring's winding went {ring['winding_initial']} -> {ring['winding_final']}"
             f" (angles to 2π·{ring['winding_final']}/N); vehicles {i} and {k} came within "
             f"{ring['closest_m']:.3f} m of each other (docs/REPRODUCTION.md)"
         )
+    if m["supervision"]["failed"]:
+        _say(f"error: {m['supervision']['failed']}", err=True)
     return m
 
 

@@ -920,8 +920,14 @@ def _read_files(run_dir: Path) -> dict[str, Any]:
 
 @pytest.fixture(scope="module")
 def outcome(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Outcome]:
+    # input validation, not authentication (tests/faults/test_security.py): the rogue may
+    # write every key, so the fleet runs with its access control off
     cfg = fleet_config(
-        N, fleet__kappa="1.0", fleet__alpha="0.5", vehicles__model="single_integrator"
+        N,
+        fleet__kappa="1.0",
+        fleet__alpha="0.5",
+        vehicles__model="single_integrator",
+        zenoh__auth__enabled="false",
     )
     run_dir = tmp_path_factory.mktemp("bad_input") / "run"
     with Fleet(cfg, run_dir, recording=False) as fleet:

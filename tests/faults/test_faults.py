@@ -522,6 +522,15 @@ def test_agent_restart(fault_baseline, fault_out, fault_table):
 
 @pytest.mark.slow
 @pytest.mark.integration
+def test_agent_leave(fault_baseline, fault_out, fault_table):
+    from deploy.faults import membership
+
+    row = membership.agent_leave(settings.SEED, fault_out, fault_baseline)
+    judge(row, fault_table, "square", "ring_without_victim", "access_rate", "victim_landed")
+
+
+@pytest.mark.slow
+@pytest.mark.integration
 def test_agent_partition(fault_baseline, fault_out, fault_table):
     row = cloud_agents.agent_partition(settings.SEED, fault_out, fault_baseline)
     judge(

@@ -1,13 +1,15 @@
 """The fleet floor of ``circumnav bench runtime``: real processes (a router, a mocap publisher,
 bare echo agents, a sink) on loopback carry every pose to a command and report the chain, with
-Zenoh's latency controls as configured or at Zenoh's defaults."""
+Zenoh's latency controls as configured or express on Zenoh's pools (at Zenoh's defaults, the
+floor is checked inside the quick bench of test_bench_fleet_run.py)."""
 
 import psutil
 import pytest
 
 from deploy.base.config import QosSection
-from deploy.bench.common import ZENOH_DEFAULTS
 from deploy.bench.fleet_floor import describe, fleet_floor
+
+pytestmark = pytest.mark.integration
 
 
 def _ours() -> set[int]:
@@ -25,10 +27,9 @@ def _ours() -> set[int]:
     [
         (False, QosSection(), "single"),
         (True, QosSection(), "single"),
-        (False, ZENOH_DEFAULTS, "single"),
         (False, QosSection(express=True), "pools"),
     ],
-    ids=["loop", "callback", "loop-zenoh-defaults", "loop-express-pools"],
+    ids=["loop", "callback", "loop-express-pools"],
 )
 def test_the_floor_carries_poses_to_commands_and_leaves_nothing_behind(
     in_callback: bool, qos: QosSection, runtime: str

@@ -19,7 +19,11 @@ from world.sim.reference import simulate
 from world.sim.scenario import Scenario
 
 pytestmark = pytest.mark.integration
-MISSION_S = 45.0
+MISSION_S = 30.0
+"""The flight [mission s]: the exact simulator of this start (seed 3) has the angles within
+10 % of 2π/N from 5.9 s, 3 % from 10.0 s and 1 % from 13.6 s, so the last 5 s (formation) and
+the last 15 s (access rate) lie well inside the steady state, and the simulator comparison
+(from 2 s) spends most of its samples there too."""
 THREADS: dict[str, list[str]] = {}  # thread names of each process, read in flight
 REFLOWN: list[str] = []  # why a flight was flown again (fly_until_judged)
 
@@ -48,7 +52,7 @@ def mission(tmp_path_factory):
                 fleet.sample_usage()
                 if not THREADS and fleet.mission_time() > 5.0:
                     THREADS.update({name: thread_names(pid) for name, pid in pids.items()})
-            live = collect(cfg, timeout=3.0)
+            live = collect(cfg, timeout=3.0, secrets=fleet.secrets)
             codes = fleet.stop()
             metrics = fleet.write_results(codes)
             obs = fleet.observer

@@ -239,7 +239,8 @@ def test_heartbeat_and_command_results(vehicle: MavlinkVehicle, client: Client) 
 
 def test_set_message_interval_sets_the_local_position_rate(client: Client) -> None:
     """MAV_CMD_SET_MESSAGE_INTERVAL, as on PX4: an interval in µs for LOCAL_POSITION_NED, 0
-    back to the default (50 Hz), -1 stops it; any other message is DENIED.  The spacing is
+    back to the default (50 Hz), -1 stops it; a message the vehicle makes but does not stream
+    (ATTITUDE) starts at the interval given; one it cannot make is DENIED.  The spacing is
     read from the messages' own time_boot_ms (the vehicle's clock, not the test's)."""
 
     def spacing_ms(count: int = 6) -> float:
@@ -262,8 +263,38 @@ def test_set_message_interval_sets_the_local_position_rate(client: Client) -> No
     with pytest.raises(AssertionError, match="timed out"):  # stopped; heartbeats go on
         client.wait_type("LOCAL_POSITION_NED", lambda m: True, 0.5)
     client.heartbeat()
-    assert client.command(interval, 30.0, 100_000.0) == mavlink2.MAV_RESULT_DENIED  # ATTITUDE
+    attitude = mavlink2.MAVLINK_MSG_ID_ATTITUDE
+    with pytest.raises(AssertionError, match="timed out"):  # not streamed by default
+        client.wait_type("ATTITUDE", lambda m: True, 0.3)
+    assert client.command(interval, attitude, 100_000.0) == mavlink2.MAV_RESULT_ACCEPTED
+    att = client.wait_type("ATTITUDE", lambda m: True, 1.0)
+    assert (att.roll, att.pitch, att.yaw) == (0.0, 0.0, 0.0)  # a point model flies level
+    highres_imu = mavlink2.MAVLINK_MSG_ID_HIGHRES_IMU
+    assert client.command(interval, highres_imu, 100_000.0) == mavlink2.MAV_RESULT_DENIED
     assert client.command(interval, local_position, -5.0) == mavlink2.MAV_RESULT_DENIED
+
+
+def test_request_message_answers_once_after_the_ack(client: Client) -> None:
+    """MAV_CMD_REQUEST_MESSAGE (how MAVSDK asks for HOME_POSITION): ACCEPTED, then the message
+    once, at the vehicle's home; a message it cannot make (AUTOPILOT_VERSION) is DENIED."""
+    client.heartbeat()
+    request = mavlink2.MAV_CMD_REQUEST_MESSAGE
+    assert client.command(request, mavlink2.MAVLINK_MSG_ID_HOME_POSITION) == (
+        mavlink2.MAV_RESULT_ACCEPTED
+    )
+    home = client.wait_type("HOME_POSITION", lambda m: True, 1.0)
+    assert (home.latitude, home.longitude) == (473977420, 85455940)  # PX4 SITL's home
+    assert home.altitude == 488000
+    status = mavlink2.MAVLINK_MSG_ID_SYS_STATUS
+    assert client.command(request, status) == mavlink2.MAV_RESULT_ACCEPTED
+    sys_status = client.wait_type("SYS_STATUS", lambda m: True, 1.0)
+    gps = mavlink2.MAV_SYS_STATUS_SENSOR_GPS
+    assert sys_status.onboard_control_sensors_present & gps
+    assert sys_status.onboard_control_sensors_enabled & gps
+    assert sys_status.onboard_control_sensors_health & gps
+    assert sys_status.onboard_control_sensors_health & mavlink2.MAV_SYS_STATUS_PREARM_CHECK
+    version = mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+    assert client.command(request, version) == mavlink2.MAV_RESULT_DENIED
 
 
 def test_offboard_flight_then_watchdog_hold_land_disarm(
@@ -396,7 +427,8 @@ def test_messages_for_other_systems_are_ignored(vehicle: MavlinkVehicle, client:
 
 
 def test_entry_point_process(tmp_path: Any) -> None:
-    """``python -m world.mavlink_vehicle`` serves MAVLink and stops cleanly on SIGINT."""
+    """``python -m world.mavlink_vehicle --url udpin:...`` (the ``circumnav vehicle`` command
+    line) waits for a ground station, serves MAVLink and stops cleanly on SIGINT."""
     help_run = subprocess.run(
         [sys.executable, "-m", "world.mavlink_vehicle", "--help"],
         capture_output=True,
@@ -404,14 +436,22 @@ def test_entry_point_process(tmp_path: Any) -> None:
         timeout=30,
         check=False,
     )
-    assert help_run.returncode == 0 and "--sysid" in help_run.stdout
+    assert help_run.returncode == 0 and "--sysid" in help_run.stdout and "udpin" in help_run.stdout
 
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]
     log = (tmp_path / "vehicle.log").open("w")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "world.mavlink_vehicle", "--port", str(port), "--sysid", "9"],
+        [
+            sys.executable,
+            "-m",
+            "world.mavlink_vehicle",
+            "--url",
+            f"udpin:127.0.0.1:{port}",
+            "--sysid",
+            "9",
+        ],
         stdout=log,
         stderr=subprocess.STDOUT,
         start_new_session=True,

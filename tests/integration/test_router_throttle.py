@@ -76,7 +76,7 @@ def test_the_router_passes_every_other_pose_of_a_throttled_key(tmp_path: Path) -
 def test_circumnav_up_hands_its_router_the_pose_throttles(tmp_path: Path) -> None:
     """With rates.agent_pose_hz = 50, the router ``circumnav up`` starts passes about 50 of
     each vehicle's 100 mocap poses per second to a subscriber (the agents among them)."""
-    from deploy.base.security import router_locator
+    from deploy.base.security import OBSERVER, router_locator
     from deploy.launch.up import Fleet
     from tests.integration.conftest import fleet_config
 
@@ -84,7 +84,7 @@ def test_circumnav_up_hands_its_router_the_pose_throttles(tmp_path: Path) -> Non
     got: queue.SimpleQueue[int] = queue.SimpleQueue()
     with (
         Fleet(cfg, tmp_path / "run", recording=False) as fleet,
-        open_session(client_config([router_locator(cfg)]), 10.0) as s,
+        open_session(client_config([router_locator(cfg)], (fleet.secrets, OBSERVER)), 10.0) as s,
     ):
         fleet.pump(1.0)
         key = pose_throttles(cfg)[0][0]

@@ -36,6 +36,7 @@ CHILD = """
 import os, signal, socket, subprocess, sys, time
 from pathlib import Path
 
+from deploy.base.orphan import die_with_launcher
 from deploy.base.session import write_ready
 from deploy.launch.supervise import StopTimeouts, Supervisor, ready_file
 
@@ -50,6 +51,7 @@ def idle():
 
 
 def main():
+    die_with_launcher()  # as every role's entry point does
     mode, *args = sys.argv[1:]
     print(f"child {mode} pid {os.getpid()}", flush=True)
     if mode == "ready":  # start-up work, then ready; exits 0 on SIGINT
@@ -93,10 +95,13 @@ def main():
         write_ready_file(args[0])
         idle()
         print(len(blob))
-    elif mode == "supervisor":  # a supervisor of its own, to be sent SIGTERM
-        log_dir, ready, pid_file = args
-        with Supervisor(log_dir, StopTimeouts(2.0, 1.0, 1.0)) as sup:
-            inner = sup.start("inner", ["sv_child", "ready", ready + ".inner"])
+    elif mode == "supervisor":  # a supervisor of its own, to be sent SIGTERM or SIGKILL
+        log_dir, ready, pid_file, *how = args  # how: [inner mode, "no-lifeline"]
+        inner_mode = how[0] if how else "ready"
+        lifeline = "no-lifeline" not in how
+        with Supervisor(log_dir, StopTimeouts(2.0, 1.0, 1.0), lifeline=lifeline) as sup:
+            extra = [pid_file + ".grandchild"] if inner_mode == "spawner" else []
+            inner = sup.start("inner", ["sv_child", inner_mode, ready + ".inner", *extra])
             inner.wait_ready(ready_file(ready + ".inner", inner), 10.0)
             Path(pid_file).write_text(str(inner.pid))
             write_ready_file(ready)
@@ -290,3 +295,27 @@ def test_children_stop_cleanly_on_sigint_even_when_the_launcher_ignores_it(
     child.wait_ready(ready_file(ready, child), timeout=10.0)
     assert sup.stop_all() == {"a": 0}
     assert "clean shutdown" in (tmp_path / "logs" / "a.log").read_text()
+
+
+@pytest.mark.parametrize("lifeline", [True, False])
+def test_a_sigkilled_supervisors_children_die_with_it(
+    sup: Supervisor, env: dict[str, str], tmp_path: Path, lifeline: bool
+) -> None:
+    """PR_SET_PDEATHSIG (asked for by the child, deploy.base.orphan) kills the child; with the
+    lifeline's reaper its own children (its process group) go too."""
+    ready, pid_file = tmp_path / "outer.ready", tmp_path / "inner.pid"
+    how = ["spawner"] if lifeline else ["ready", "no-lifeline"]
+    outer = start(
+        sup, env, "outer", "supervisor", str(tmp_path / "in"), str(ready), str(pid_file), *how
+    )
+    outer.wait_ready(ready_file(ready, outer), timeout=10.0)
+    inner = int(pid_file.read_text())
+    family = [inner]
+    if lifeline:
+        family.append(int((tmp_path / "inner.pid.grandchild").read_text()))
+    assert not any(gone(p) for p in family) and os.getpgid(inner) != outer.pid
+    os.kill(outer.pid, signal.SIGKILL)
+    deadline = time.monotonic() + 5.0
+    while not all(gone(p) for p in family) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert all(gone(p) for p in family), [p for p in family if not gone(p)]

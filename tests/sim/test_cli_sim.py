@@ -190,3 +190,18 @@ def test_a_closed_pipe_is_not_an_error():
         text=True,
     )
     assert p.returncode == 0 and "Traceback" not in p.stderr and "BrokenPipe" not in p.stderr
+
+
+def test_bench_fresh_install_is_the_packages_without_bytecode(tmp_path):
+    # `bench sim` times a fresh install on such a copy: Python compiles every module, numba
+    # the kernel (its object would sit in the copy's __pycache__)
+    from world.sim.bench import PACKAGES, ROOT, fresh_copy
+
+    dest = fresh_copy(ROOT, tmp_path / "copy")
+    assert sorted(p.name for p in dest.iterdir()) == sorted(PACKAGES)
+    assert (dest / "world" / "sim" / "kernel.py").read_bytes() == (
+        ROOT / "world" / "sim" / "kernel.py"
+    ).read_bytes()
+    assert not list(dest.rglob("__pycache__"))
+    with pytest.raises(ValueError, match="no package folder 'agent'"):
+        fresh_copy(dest / "world", tmp_path / "other")

@@ -1,7 +1,8 @@
 """What the simulator reports: t_c against the winding the ring ends in, the measured steady
-rate of Section VII-B, the start-up conventions on both engines, the waves of Rule A, and how
-often the minimum dwell binds."""
+rate of Section VII-B, the start-up conventions on both engines, the waves of Rule A, how
+often the minimum dwell binds, and the figures' trace of β_i(t)."""
 
+import math
 from collections import Counter
 from dataclasses import replace
 
@@ -10,7 +11,7 @@ import pytest
 
 from agent.core.params import ControlParams
 from world.sim.compare import dwell_binds, params_for
-from world.sim.experiment import Batch, run_batch
+from world.sim.experiment import Batch, circle_log, circle_trace, initial_angles, run_batch
 from world.sim.paper import PaperSettings, run_planar
 from world.sim.reference import simulate
 from world.sim.scenario import Scenario
@@ -143,3 +144,21 @@ def test_the_minimum_dwell_binds_for_rule_a_at_n_20_only():
     assert all(r.dwell_binds > 0 and r.min_interval == pytest.approx(1e-3) for r in b20)
     assert dwell_binds(b20)["share"] > 0.0 and dwell_binds(b20)["runs"] == 2
     assert dwell_binds(b5) == {"binds": 0, "share": 0.0, "runs": 0}
+
+
+def test_the_figures_trace_is_the_float64_array_arithmetic():
+    # circle_trace in Python floats equals the same steps on float64 arrays, bit for bit
+    p = params_for("A", 5)
+    b = Batch(p, (0,), 10.0)
+    tr = circle_trace(b, 0)
+    _, log = circle_log(b, 0)
+    th, ti, om = initial_angles(0, 5), np.zeros(5), np.full(5, p.kappa * p.alpha)
+    rows = []
+    for t, agent, beta_hat, _ in log:
+        k = int(agent) - 1
+        th[k] += om[k] * (t - ti[k])
+        ti[k], om[k] = t, p.kappa * (p.alpha + beta_hat)
+        now = th + om * (t - ti)
+        rows.append(np.mod(np.roll(now, -1) - now, 2.0 * math.pi))
+    assert len(rows) > 100 and tr.t == log[:, 0].tolist()
+    assert np.array_equal(np.array(tr.beta), np.array(rows))

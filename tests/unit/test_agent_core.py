@@ -73,10 +73,11 @@ def test_an_older_row_than_one_already_seen_is_ignored():
     assert a.neighbour_row == new
 
 
-def test_the_row_must_be_the_neighbours():
+def test_a_row_not_the_neighbours_is_refused_as_no_row():
     a, y = running_agent(i=2)
-    with pytest.raises(CoreError, match="row of agent 5"):
-        a.on_access(0.0, y, row_of(5, 0.0, 1.0, 1.0, 0.0))
+    out = a.on_access(0.0, y, row_of(5, 0.0, 1.0, 1.0, 0.0))
+    assert out.beta_hat is None and a.counters.ring_mismatch == 1 and a.counters.no_row == 1
+    assert out.tau_next == pytest.approx(a.params.no_row_retry)
 
 
 def test_timeout_retry_backs_off_and_keeps_speed():

@@ -149,9 +149,10 @@ class _Session:
 
 
 class _Sample:
-    def __init__(self, data, kind=None):
+    def __init__(self, data, kind=None, key=""):
         self.payload = _Payload(data)
         self.kind = kind
+        self.key_expr = key
 
 
 P = wire.prefix("f")
@@ -205,11 +206,12 @@ class _Shell:
 
     def __init__(self, i=2, on_pose=None):
         self.i, self.calls, self.accesses, self.cloud_busy = i, [], [], False
+        self.j = i % 5 + 1  # the default fleet's ring
         self.counters = type("C", (), {"poses": 0})()
         self._on_pose = on_pose
         self.last_seq = -1
 
-    def takes_pose(self, pose):
+    def takes_pose(self, pose, now=float("inf")):
         return pose.agent == self.i and pose.seq > self.last_seq
 
     def on_pose(self, now, pose):
@@ -228,6 +230,9 @@ class _Shell:
 
     def on_neighbour(self, now, alive):
         self.calls.append(("neighbour", alive))
+
+    def on_ring(self, now, ring):
+        self.calls.append(("ring", ring))
 
     def next_wakeup(self, now):
         return now + 1.0
@@ -312,9 +317,9 @@ def test_the_neighbours_liveliness_reaches_the_shell_with_an_event():
     import zenoh
 
     proc, shell, transport, inbox = _process()
-    alive = inbox.sink("alive")
-    alive(_Sample(b"", zenoh.SampleKind.PUT))
-    alive(_Sample(b"", zenoh.SampleKind.DELETE))
+    alive, key = inbox.sink("alive"), wire.alive_key(P, "agent", "3")
+    alive(_Sample(b"", zenoh.SampleKind.PUT, key))
+    alive(_Sample(b"", zenoh.SampleKind.DELETE, key))
     proc.serve(inbox.drain(), 1.0)
     assert shell.calls == [("neighbour", True), ("neighbour", False)]
     assert transport.events == [("neighbour_joined", "agent 3"), ("neighbour_left", "agent 3")]
@@ -380,3 +385,31 @@ def test_the_tracked_clock_follows_the_world_without_a_jump():
         readings.append(clock.now())
     assert all(b > a for a, b in itertools.pairwise(readings))
     assert readings[-1] == pytest.approx(local.t, abs=1e-9)  # on the world's clock after 2 s
+
+
+def test_the_ring_reaches_the_shell_pushed_or_in_a_reply_and_the_neighbour_is_followed():
+    """A pushed ring and the ring a reply carries go to the shell (the reply's first); junk
+    on the ring key is counted; once the shell follows a new neighbour, the old one's
+    liveliness is ignored."""
+    import zenoh
+
+    from agent.core.membership import Ring
+
+    proc, shell, transport, inbox = _process()
+    ring = wire.RingState(1, (1, 2, 4, 5))
+    inbox.sink("ring")(_Sample(wire.encode(ring)))
+    inbox.sink("ring")(_Sample(b"junk"))
+    inbox.sink("reply")(_Sample(wire.encode(wire.CloudReply(4, wire.NoRow(4), ring))))
+    proc.serve(inbox.drain(), 1.0)
+    want = Ring(1, (1, 2, 4, 5))
+    assert shell.calls == [("ring", want), ("ring", want), ("reply", 4, wire.NoRow(4))]
+    assert proc.bad_inputs == 1
+    shell.calls.clear()
+    shell.j = 4
+    proc.follow(shell.j)
+    alive = inbox.sink("alive")
+    alive(_Sample(b"", zenoh.SampleKind.DELETE, wire.alive_key(P, "agent", "3")))  # the old one
+    alive(_Sample(b"", zenoh.SampleKind.PUT, wire.alive_key(P, "agent", "4")))
+    proc.serve(inbox.drain(), 1.0)
+    assert shell.calls == [("neighbour", True)]
+    assert transport.events == [("neighbour_joined", "agent 4")]

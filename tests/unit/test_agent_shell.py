@@ -715,3 +715,24 @@ def test_a_bearing_measured_before_the_first_pose_after_a_cut_goes_with_that_pos
     assert row.tau > 23.0 and row.omega == 0.0  # its vehicle is held
     now = bearing(TARGET, tuple(net.y[2]))  # (its radio follows its commands again)
     assert math.acos(min(1.0, row.phi_hat[0] * now[0] + row.phi_hat[1] * now[1])) < 0.02
+
+
+def test_the_live_ring_re_forms_a_square_when_an_agent_leaves():
+    """Agent 3 goes silent at 20 s; the cloud's ring without it reaches the others through
+    ``on_ring``: agent 2 follows agent 4 and the four spread to 2π/4 (within 2 %)."""
+    from agent.core.membership import Ring
+
+    net = fleet("B")
+    net.run(20.0)
+    net.shells[2], net.u[2] = Unreachable(), (0.0, 0.0)  # its vehicle stands still
+    ring = Ring(1, (1, 2, 4, 5))
+    for i in ring.members:
+        net.shells[i - 1].on_ring(net.now, ring)
+        net.shells[i - 1].on_ring(net.now, Ring(1, (1, 2, 3, 4, 5)))  # same version: ignored
+    assert net.shells[1].j == 4 and net.shells[0].core.ring == ring
+    net.run(60.0)
+    live = [net.y[i - 1] for i in ring.members]
+    phis = [bearing(TARGET, tuple(v)) for v in live]
+    angles = [angle_ccw(phis[a], phis[(a + 1) % 4]) for a in range(4)]
+    assert max(abs(b - TWO_PI / 4) for b in angles) < 0.02 * TWO_PI / 4
+    assert max(abs(math.hypot(*v) - 1.0) for v in live) < 0.02

@@ -81,3 +81,31 @@ def test_a_ring_that_keeps_its_order_reports_its_spacing():
     assert ring["winding_initial"] == ring["winding_final"] == 1
     assert ring["closest_m"] == pytest.approx(math.sqrt(2), abs=1e-9)
     assert Observer(n=4, target=(0.0, 0.0), d_star=1.0).ring_order()["winding_final"] is None
+
+
+def test_the_formation_is_judged_against_the_live_ring():
+    """Five vehicles on a regular pentagon until agent 3 leaves the ring at t = 5 s; from then
+    the four others stand on a square while vehicle 3 stays where it was: the error is measured
+    against 2π/4 among the members, and the ring's history is reported."""
+    obs = Observer(n=5, target=(0.0, 0.0), d_star=1.0, sample_period=0.1)
+    pentagon = [2 * math.pi * k / 5 for k in range(5)]
+    square = [0.0, math.pi / 2, pentagon[2], math.pi, 3 * math.pi / 2]
+    for k in range(100):
+        t = k * 0.1
+        if t >= 5.0:
+            obs.on_ring(t, wire.RingState(1, (1, 2, 4, 5)))
+        ring_poses(obs, t, pentagon if t < 5.0 else square)
+    obs.on_ring(9.9, wire.RingState(1, (1, 2, 3, 4, 5)))  # the same version again: ignored
+    assert obs.ring_at(4.9).n == 5 and obs.ring_at(5.0).members == (1, 2, 4, 5)
+    assert obs.ring_history() == [
+        {"version": 0, "members": [1, 2, 3, 4, 5], "t": None},
+        {"version": 1, "members": [1, 2, 4, 5], "t": 5.0},
+    ]
+    fe = obs.final_errors()
+    assert len(fe["angle_rad"]) == 4 and max(abs(e) for e in fe["angle_rad"]) < 1e-9
+    assert obs.convergence()["t_angles_s"] == 0.0  # formed on either ring, never off it
+    assert obs.common_time() == pytest.approx(9.9)
+    order = obs.ring_order()
+    assert 3 not in order["closest_pair"] and order["closest_final_m"] == pytest.approx(
+        math.sqrt(2)
+    )

@@ -33,6 +33,8 @@ SAMPLES: list[Any] = [
     wire.CloudReply(9, wire.NoRow(3)),
     wire.CloudReply(10, wire.ErrorReply("forbidden", "agent 2 reads only row 3")),
     # keep new types here: the tests index the ones above
+    wire.RingState(4, (1, 2, 4, 5)),
+    wire.CloudReply(11, wire.NoRow(4), wire.RingState(4, (1, 2, 4, 5))),
     wire.ClockReading(12.345),
     wire.Metrics("cloud", "main", 1.7e9, {"acks": 3, "commit_ms_max": 1.5, "ok": True, "s": "x"}),
 ]
@@ -433,3 +435,19 @@ def test_a_spliced_cloud_reply_refuses_a_bad_request_number() -> None:
     with pytest.raises(WireError) as err:
         wire.encode_cloud_reply(-1, wire.encode(wire.NoRow(2)))
     assert err.value.reason == "out_of_range"
+
+
+def test_every_event_kind_the_agent_sends_is_in_the_schema() -> None:
+    """An event the schema refuses is lost at encode time: every literal kind the agent's shell
+    and process emit must be one of EVENT_KINDS."""
+    import re
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2] / "agent"
+    kinds = {
+        m.group(1)
+        for path in root.glob("*.py")
+        for m in re.finditer(r"_event\(\s*\w+,\s*\"(\w+)\"", path.read_text(encoding="utf-8"))
+    }
+    assert kinds, "no event literals found: the pattern no longer matches the shell's calls"
+    assert kinds <= wire.EVENT_KINDS, sorted(kinds - wire.EVENT_KINDS)

@@ -2,7 +2,9 @@
 
 t_c: the first access with every |β_i - 2πm/N| ≤ 1 % of 2πm/N, m the final winding (Σβ_i = 2πm;
 gcd(m, N) > 1 makes agents coincide: ``degenerate``).  ``waves``: the usual number of access
-waves running down the ring after t_c (eq. (12) couples k to k + 1).
+waves running down the ring after t_c (eq. (12) couples k to k + 1).  With agents leaving and
+joining (``Scenario.membership``), N is N_live, the agents in the plane at the end, and angles
+of agents out of the plane are NaN (``live``, ``spacing_error``).
 """
 
 import itertools
@@ -109,3 +111,18 @@ def winding_number(betas: list[float] | tuple[float, ...]) -> int:
 
 def is_converged(betas: list[float], beta_target: float, tol: float = CONVERGENCE_TOL) -> bool:
     return all(abs(b - beta_target) <= tol * beta_target for b in betas)
+
+
+def live(betas: Sequence[float]) -> list[float]:
+    """The angles of the agents in the plane: ``betas`` without its NaNs (agents that left)."""
+    return [b for b in betas if not math.isnan(b)]
+
+
+def spacing_error(betas: Sequence[float]) -> tuple[float, float]:
+    """(max_i |β_i - 2πm/N_live| [rad], the same relative to 2πm/N_live) over the agents in the
+    plane, m their winding (Σβ_i = 2πm): how far they are from the regular polygon of N_live."""
+    b = live(betas)
+    m = winding_number(b)
+    target = 2.0 * math.pi * m / len(b)
+    err = max(abs(x - target) for x in b)
+    return err, err / target if target > 0.0 else math.inf

@@ -2,7 +2,16 @@
 
 Between events an agent turns about its estimate x̂_i at the constant ω_{i,k} ((4) under (8),
 (9b)), on and off the circle.  The heap is keyed by (time, kind, sequence): measurements before
-accesses at equal times, then scheduling order, so a run is a function of (scenario, seed).
+accesses before membership events at equal times, then scheduling order, so a run is a function
+of (scenario, seed).
+
+Membership (``Scenario.membership``): a leaving agent is no longer simulated (its vehicle is
+out of the plane, its last row stays in the cloud) and the cloud's ring drops it ``grace``
+later, delivered to every agent in the plane (``AgentCore.on_membership``); a joining agent is
+a fresh core that measures at its position and is let in at once.  The angles β_i are those
+between consecutive agents in the plane (NaN for the others), judged against 2πm/N_live; t_c
+is then the first convergence after the last ring change, and waves are counted only in runs
+without membership events.
 """
 
 import heapq
@@ -11,11 +20,13 @@ from dataclasses import dataclass, field, replace
 
 from agent.core.agent import AgentCore
 from agent.core.geometry import Vec, angle_ccw, bearing, heading, rot, sub, wrap_2pi
+from agent.core.membership import Ring, full_ring
 from agent.core.row import CloudRow
-from world.sim.metrics import RunRecord, is_converged, winding_number
-from world.sim.scenario import Scenario
+from world.sim.metrics import RunRecord, is_converged, live, winding_number
+from world.sim.scenario import Join, Leave, Scenario
 
-MEASURE, ACCESS = 0, 1
+MEASURE, ACCESS, MEMBER, RING = 0, 1, 2, 3
+NAN_Y = (math.nan, math.nan)
 
 
 @dataclass(slots=True)
@@ -36,21 +47,28 @@ class Body:
 
 @dataclass(slots=True)
 class Trace:
-    """Optional time series: every agent at each event; access_log rows (t, i, β̂, ω, τ_next)."""
+    """Optional time series: every agent at each event (NaN while out of the plane), N_live
+    of the cloud's ring then; access_log rows (t, i, β̂, ω, τ_next)."""
 
     t: list[float] = field(default_factory=list)
     beta: list[list[float]] = field(default_factory=list)
     pos: list[list[Vec]] = field(default_factory=list)
     accesses: list[tuple[float, int]] = field(default_factory=list)
     access_log: list[tuple[float, int, float, float, float]] = field(default_factory=list)
+    n_live: list[int] = field(default_factory=list)
 
 
 @dataclass(slots=True)
 class ReferenceResult:
+    """``agents``: the cores at the end (an agent that left and came back: its new core),
+    ``retired``: the cores of agents that left; ``ring``: the cloud's ring at the end."""
+
     record: RunRecord
     agents: list[AgentCore]
     trace: Trace | None
     final_positions: list[Vec]
+    retired: list[AgentCore] = field(default_factory=list)
+    ring: Ring | None = None
 
 
 def true_angles(target: Vec, ys: list[Vec]) -> list[float]:
@@ -58,6 +76,18 @@ def true_angles(target: Vec, ys: list[Vec]) -> list[float]:
     phis = [bearing(target, y) for y in ys]
     n = len(ys)
     return [angle_ccw(phis[i], phis[(i + 1) % n]) for i in range(n)]
+
+
+def plane_angles(target: Vec, ys: list[Vec], present: list[bool]) -> list[float]:
+    """β_i from agent i to the next agent in the plane (by index, wrapping), NaN for an agent
+    out of the plane; (5) when all are in it."""
+    if all(present):
+        return true_angles(target, ys)
+    idx = [k for k, p in enumerate(present) if p]
+    out = [math.nan] * len(ys)
+    for a, b in zip(idx, idx[1:] + idx[:1], strict=True):
+        out[a] = angle_ccw(bearing(target, ys[a]), bearing(target, ys[b]))
+    return out
 
 
 class _Run:
@@ -77,6 +107,10 @@ class _Run:
         self.last = [0] * p.n  # each agent's latest access, numbered
         self.hist = [0] * (p.n + 1)  # ascents of ``last`` around the ring since t_c
         self.accesses, self.ascents, self.min_interval = 0, 0, math.inf
+        self.ring, self.present, self.full = full_ring(p.n), [True] * p.n, True
+        self.acc_gen = [0] * p.n
+        self.left_at: dict[int, Vec] = {}  # where each agent out of the plane left it
+        self.retired: list[AgentCore] = []
 
     def push(self, t: float, kind: int, i: int, gen: int = 0) -> None:
         heapq.heappush(self.heap, (t, kind, self.seq, i, gen))
@@ -87,11 +121,16 @@ class _Run:
 
     def sample(self, t: float) -> list[float]:
         ys = self.positions(t)
-        betas = true_angles(self.scn.target, ys)
+        if self.full:
+            betas = true_angles(self.scn.target, ys)
+        else:
+            betas = plane_angles(self.scn.target, ys, self.present)
+            ys = [y if p else NAN_Y for y, p in zip(ys, self.present, strict=True)]
         if self.tr is not None:
             self.tr.t.append(t)
             self.tr.beta.append(betas)
             self.tr.pos.append(ys)
+            self.tr.n_live.append(self.ring.n)
         return betas
 
     def moved(self, i: int, t: float) -> None:
@@ -125,6 +164,8 @@ class _Run:
         self.cloud0 = dict(self.cloud)
         for i in range(self.n):
             self.push(0.0, ACCESS, i)
+        for k, ev in enumerate(scn.membership):
+            self.push(ev.t, MEMBER, ev.agent - 1, k)
         self.sample(0.0)
 
     def download(self, a: AgentCore, t: float) -> CloudRow | None:
@@ -150,9 +191,10 @@ class _Run:
             self.history[a.i].append(out.upload)
         self.moved(i, t)
         self.min_interval = min(self.min_interval, out.tau_next - t)
-        self.push(out.tau_next, ACCESS, i)
+        self.push(out.tau_next, ACCESS, i, self.acc_gen[i])
         self.accesses += 1
-        self.count_waves(i)
+        if not self.scn.membership:
+            self.count_waves(i)
         self.judge(t, i, self.sample(t))
         if self.tr is not None:
             self.tr.accesses.append((t, i + 1))
@@ -169,36 +211,114 @@ class _Run:
 
     def judge(self, t: float, i: int, betas: list[float]) -> None:
         """The paper's test of t_c for the winding m the ring has now (read from β_i): the
-        first access with every |β_i - 2πm/N| <= 1 % of 2πm/N, kept per m."""
-        m = round(betas[i] * self.n / (2.0 * math.pi))
-        target = 2.0 * math.pi * m / self.n
-        if 0 < m <= self.n and m not in self.first and is_converged(betas, target):
+        first access with every |β_i - 2πm/N| <= 1 % of 2πm/N, kept per m (N: the agents in
+        the plane)."""
+        b_i = betas[i]
+        if not self.full:
+            betas = live(betas)
+        n = len(betas)
+        m = round(b_i * n / (2.0 * math.pi))
+        target = 2.0 * math.pi * m / n
+        if 0 < m <= n and m not in self.first and is_converged(betas, target):
             self.first[m] = (t, self.accesses)
             self.hist = [0] * (self.n + 1)
+
+    # -- membership ----------------------------------------------------------------------
+    def member(self, t: float, k: int) -> None:
+        """The scenario's k-th leave or join at t."""
+        ev = self.scn.membership[k]
+        i = ev.agent - 1
+        if isinstance(ev, Leave):
+            y = self.bodies[i].at(t)
+            self.left_at[i], self.bodies[i] = y, Body(y, t)
+            self.present[i], self.full = False, False
+            self.meas_gen[i] += 1  # its pending measurement and access are dropped
+            self.acc_gen[i] += 1
+            self.retired.append(self.agents[i])
+            self.push(t + self.scn.grace, RING, i)
+        elif isinstance(ev, Join):
+            y = self.join_position(t, i, ev)
+            self.bodies[i], self.present[i] = Body(y, t), True
+            self.full = all(self.present)
+            self.agents[i] = AgentCore(ev.agent, self.scn.params)  # a restarted agent
+            self.measure(i, t)
+            self.set_ring(t, self.ring.with_member(ev.agent))
+            self.agents[i].on_membership(t, self.ring)
+            self.acc_gen[i] += 1
+            self.push(t, ACCESS, i, self.acc_gen[i])
+            self.sample(t)
+
+    def join_position(self, t: float, i: int, ev: Join) -> Vec:
+        """Where agent i + 1 comes back: ``ev.position``, where it left, or mid-gap."""
+        if ev.position is None:
+            return self.left_at[i]
+        if ev.position != "gap":
+            return ev.position
+        idx = [k for k, p in enumerate(self.present) if p]
+        before = max((k for k in idx if k < i), default=idx[-1])
+        after = min((k for k in idx if k > i), default=idx[0])
+        x, d = self.scn.target, self.scn.params.d_star
+        th0 = heading(sub(self.bodies[before].at(t), x))
+        gap = wrap_2pi(heading(sub(self.bodies[after].at(t), x)) - th0)
+        th = th0 + 0.5 * gap
+        return (x[0] + d * math.cos(th), x[1] + d * math.sin(th))
+
+    def drop(self, t: float, i: int) -> None:
+        """The grace after agent i + 1 left is over: the ring drops it, unless it is back."""
+        if not self.present[i]:
+            self.set_ring(t, self.ring.without(i + 1))
+            self.sample(t)
+
+    def set_ring(self, t: float, ring: Ring) -> None:
+        """The cloud's ring becomes ``ring``: delivered to every agent in the plane, each
+        access rescheduled to the τ_next it returns; t_c is looked for afresh."""
+        if ring.version == self.ring.version:
+            return
+        self.ring, self.first = ring, {}
+        for k, a in enumerate(self.agents):
+            if self.present[k] and a.ring.version < ring.version:
+                self.acc_gen[k] += 1
+                self.push(a.on_membership(t, ring), ACCESS, k, self.acc_gen[k])
+
+    def event(self, t: float, kind: int, i: int, gen: int) -> bool:
+        """Handle one event; False if it was dropped (replaced or of an agent that left)."""
+        if kind == ACCESS:
+            if gen != self.acc_gen[i]:
+                return False
+            self.access(i, t)
+        elif kind == MEASURE:
+            if gen != self.meas_gen[i]:  # a measurement an access has replaced
+                return False
+            self.measure(i, t)
+            if self.tr is not None:
+                self.sample(t)
+        elif kind == MEMBER:
+            self.member(t, gen)
+        else:
+            self.drop(t, i)
+        return True
 
     def run(self, max_events: int) -> None:
         events, horizon = 0, self.scn.horizon
         while self.heap and self.heap[0][0] <= horizon:
             t, kind, _, i, gen = heapq.heappop(self.heap)
-            if kind == ACCESS:
-                self.access(i, t)
-            elif gen == self.meas_gen[i]:  # else a measurement an access has replaced
-                self.measure(i, t)
-                if self.tr is not None:
-                    self.sample(t)
-            else:
+            if not self.event(t, kind, i, gen):
                 continue
             events += 1
             if events > max_events:
                 raise RuntimeError(f"more than {max_events} events before t = {horizon}")
 
     def record(self, seed: int) -> RunRecord:
-        scn, n = self.scn, self.n
+        scn = self.scn
         final = self.sample(scn.horizon)
+        if not self.full:
+            final = live(final)
+        n = len(final)
         m = winding_number(final)
         t_c, before = self.first.get(m, (math.nan, self.accesses))
-        meas = sum(a.counters.measurements for a in self.agents)
-        binds = sum(a.counters.dwell_binds for a in self.agents)
+        cores = self.agents + self.retired
+        meas = sum(a.counters.measurements for a in cores)
+        binds = sum(a.counters.dwell_binds for a in cores)
         counts = (before, self.accesses - before, meas, binds, self.min_interval)
         err = max(abs(b - 2.0 * math.pi * m / n) for b in final)
         m0 = winding_number(true_angles(scn.target, list(scn.initial)))
@@ -217,4 +337,5 @@ def simulate(
     run.start()
     run.run(max_events)
     rec = run.record(seed)
-    return ReferenceResult(rec, run.agents, run.tr, run.positions(scn.horizon))
+    final = run.positions(scn.horizon)
+    return ReferenceResult(rec, run.agents, run.tr, final, run.retired, run.ring)

@@ -1,0 +1,103 @@
+"""The vehicle models' tables of the configuration: ``[vehicles.multicopter]`` and
+``[vehicles.wind]`` (read by :mod:`deploy.base.config`'s ``VehiclesSection``), and the check
+that a real vehicle's start keeps its distance from the other agents' starts.
+
+The multicopter's defaults are PX4's (:mod:`world.multicopter` cites each parameter); the
+wind is :mod:`world.wind`'s (steady plus first-order Gauss-Markov gusts, seeded per agent).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from deploy.base.typed_config import Issue, between, ge, gt, lt, setting
+
+
+@dataclass(frozen=True, slots=True)
+class MulticopterSection:
+    """The "multicopter" model's velocity loop: time constants [s], integral gains [1/s^2],
+    acceleration [m/s^2] and jerk [m/s^3] limits, speed limits [m/s], tilt limit [deg],
+    linear rotor drag [1/s]; PX4's defaults (MPC_XY_VEL_P_ACC, MPC_Z_VEL_P_ACC,
+    MPC_XY_VEL_I_ACC, MPC_Z_VEL_I_ACC, MPC_ACC_HOR, MPC_ACC_UP_MAX, MPC_ACC_DOWN_MAX,
+    MPC_JERK_AUTO, MPC_XY_VEL_MAX, MPC_Z_VEL_MAX_UP, MPC_Z_VEL_MAX_DN, MPC_TILTMAX_AIR,
+    EKF2_MCOEF)."""
+
+    tau_xy_s: float = setting(1.0 / 1.8, check=(gt(0),))
+    tau_z_s: float = setting(0.25, check=(gt(0),))
+    ki_xy: float = setting(0.4, check=(ge(0),))
+    ki_z: float = setting(2.0, check=(ge(0),))
+    acc_hor: float = setting(3.0, check=(gt(0),))
+    acc_up: float = setting(4.0, check=(gt(0),))
+    acc_down: float = setting(3.0, check=(gt(0),))
+    jerk: float = setting(4.0, check=(gt(0),))
+    v_max_xy: float = setting(12.0, check=(gt(0),))
+    v_max_up: float = setting(3.0, check=(gt(0),))
+    v_max_down: float = setting(1.5, check=(gt(0),))
+    tilt_max_deg: float = setting(45.0, check=(gt(0), lt(90)))
+    drag: float = setting(0.15, check=(ge(0),))
+
+
+@dataclass(frozen=True, slots=True)
+class WindSection:
+    """Wind on the multicopters: steady ``speed_m_s`` toward ``direction_deg`` (counter-
+    clockwise from east, world frame), gusts of ``gust_std_m_s`` per horizontal component
+    with correlation time ``gust_tau_s``; agent i's gusts are seeded by ``[seed, i]``."""
+
+    speed_m_s: float = setting(0.0, check=(ge(0),))
+    direction_deg: float = setting(0.0, check=(between(-360, 360),))
+    gust_std_m_s: float = setting(0.0, check=(ge(0),))
+    gust_tau_s: float = setting(2.0, check=(gt(0),))
+    seed: int = 0
+
+
+def start_issues(cfg: Any, n: int) -> Iterator[Issue]:
+    """A real vehicle's start closer than ``vehicles.start_separation_m`` [m] to another
+    agent's start, for a ``DeployConfig`` ``cfg`` of ``n`` agents.  A real vehicle's start is
+    its ``start``, else its entry of ``initial.positions``, else unknown (not checked); the
+    others' are ``initial.positions`` or the seeded draw every process makes."""
+    pos, known = cfg.initial.positions, []
+    for k, r in enumerate(cfg.vehicles.real):
+        if not 1 <= r.agent <= n:
+            continue
+        if r.start is not None:
+            known.append((f"vehicles.real[{k}].start", r.agent, r.start))
+        elif pos is not None and len(pos) == n:
+            known.append((f"initial.positions[{r.agent - 1}]", r.agent, pos[r.agent - 1]))
+    if not known:
+        return
+    if pos is None or len(pos) != n:
+        import numpy as np
+
+        from deploy.base.starts import off_circle_positions
+
+        ini, target = cfg.initial, (cfg.target.x, cfg.target.y)
+        rng = np.random.default_rng(ini.seed)
+        pos = off_circle_positions(rng, target, n, ini.radius_min, ini.radius_max)
+    starts = list(pos)
+    for _, agent, start in known:
+        starts[agent - 1] = start
+    yield from _too_close(known, starts, cfg.vehicles.start_separation_m)
+
+
+def _too_close(
+    real_starts: Sequence[tuple[str, int, tuple[float, float]]],
+    starts: Sequence[tuple[float, float]],
+    separation: float,
+) -> Iterator[Issue]:
+    """``(key, agent, start)`` of real vehicles closer than ``separation`` [m] to another of
+    ``starts`` (agent i's at ``i - 1``)."""
+    for key, agent, start in real_starts:
+        for j, other in enumerate(starts, start=1):
+            if j == agent:
+                continue
+            d = math.dist(start, other)
+            if d < separation:
+                yield Issue(
+                    key,
+                    [float(start[0]), float(start[1])],
+                    f"a start at least vehicles.start_separation_m = {separation} m from "
+                    f"agent {j}'s start [{other[0]:.3f}, {other[1]:.3f}] (it is {d:.3f} m away)",
+                )

@@ -1,0 +1,108 @@
+"""Scenarios where only the launcher's supervision brings a process back (``[supervision]``,
+:mod:`deploy.launch.watch`): SIGKILL from outside of an agent, of the cloud, of the world in
+flight, and nothing else done.  Each asserts the death and the one restart in what the
+supervisor recorded (``metrics.json``'s ``supervision``), the formation at the end, the data
+and that every process, the restarted one too, exited 0 at the stop."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+from deploy.faults.analysis import fmt, recovery_time
+from deploy.faults.checks import finish
+from deploy.faults.rerun import made_again_if_starved
+from deploy.faults.results import Check, FaultResult
+from deploy.faults.runner import Action, RunRecord, fault_config, kill, run_fleet
+from deploy.faults.settings import FAULT_T, MISSION_S, RECOVERY_MISSION_S, TOL
+
+
+def _records(rec: RunRecord, role: str) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    sup = rec.extras["supervision"]
+    return sup["deaths"], [r for r in sup["restarts"] if r["role"] == role]
+
+
+def supervision_checks(rec: RunRecord, role: str) -> list[Check]:
+    """The one death of ``role`` (SIGKILL) and its one restart, and no role given up."""
+    deaths, restarts = _records(rec, role)
+    sup = rec.extras["supervision"]
+    seen = [(d["role"], d["code"]) for d in deaths]
+    return [
+        Check("death_seen", seen == [(role, -9)], f"deaths recorded: {seen or 'none'}"),
+        Check(
+            "restarted",
+            len(restarts) == 1 and sup["failed"] is None,
+            f"restarts of {role}: "
+            + (", ".join(f"ready at t = {r['t']:.2f} s ({r['ready_s']:.2f} s)" for r in restarts))
+            + f"; given up: {sup['failed'] or 'none'}",
+        ),
+    ]
+
+
+JUMP_M = 0.25
+"""The farthest a vehicle may be found from its last pose once a restarted world sends again
+[m]: its snapshot is at most 1 / SNAPSHOT_HZ old; its start is metres away."""
+
+
+def no_jump_check(rec: RunRecord, kill_t: float) -> Check:
+    """Every vehicle's first pose from the restarted world is near its last one before."""
+    jumps = {}
+    for i, track in sorted(rec.observer.poses.items()):
+        before = [p for p in track if p[0] <= kill_t]
+        after = [p for p in track if p[0] > kill_t]
+        if before and after:
+            (_, x0, y0), (_, x1, y1) = before[-1], after[0]
+            jumps[i] = math.hypot(x1 - x0, y1 - y0)
+    worst = max(jumps.values(), default=math.inf)
+    return Check(
+        "no_jump",
+        len(jumps) == rec.n and worst < JUMP_M,
+        "distance [m] between each vehicle's last pose before the kill and its first after: "
+        + ", ".join(f"{i}: {d:.3f}" for i, d in jumps.items())
+        + f" (< {JUMP_M})",
+    )
+
+
+def _supervised(
+    name: str, role: str, seed: int, out: Path, base: RunRecord, mission_s: float
+) -> FaultResult:
+    acts = [Action(FAULT_T, "kill", kill(role, supervised=True))]
+    cfg = fault_config(seed)
+    rec = run_fleet(name, cfg, out, mission_s=mission_s, actions=acts, deaths_expected=True)
+    kill_t = rec.marks["kill"]
+    _, restarts = _records(rec, role)
+    back_t = restarts[0]["t"] if restarts else math.nan
+    rec_s = recovery_time(rec.series(), kill_t, back_t, rec.n, cfg.fleet.d_star, TOL)
+    checks = supervision_checks(rec, role)
+    if role == "world":
+        checks.append(no_jump_check(rec, kill_t))
+    checks.append(
+        Check("recovered", math.isfinite(rec_s), f"recovery {fmt(rec_s)} s after it was ready")
+    )
+    notes = [
+        f"{role} ready again {fmt(back_t - kill_t)} s after the kill "
+        f"(back-off {cfg.supervision.backoff_s:.1f} s)",
+        f"{rec.accesses()} accesses",
+    ]
+    params = f"SIGKILL {role} at t={FAULT_T:.0f} s from outside; the launcher restarts it"
+    return finish(name, params, rec, base, checks, notes, rec_s)
+
+
+@made_again_if_starved
+def supervised_agent(seed: int, out: Path, base: RunRecord) -> FaultResult:
+    """SIGKILL agent 3 at FAULT_T; only the supervisor starts it again (30 s to re-spread)."""
+    return _supervised("supervised_agent", "agent-3", seed, out, base, RECOVERY_MISSION_S)
+
+
+@made_again_if_starved
+def supervised_cloud(seed: int, out: Path, base: RunRecord) -> FaultResult:
+    """SIGKILL the cloud at FAULT_T; only the supervisor starts it again (same SQLite file)."""
+    return _supervised("supervised_cloud", "cloud", seed, out, base, MISSION_S)
+
+
+@made_again_if_starved
+def supervised_world(seed: int, out: Path, base: RunRecord) -> FaultResult:
+    """SIGKILL the world at FAULT_T; only the supervisor starts it again, its vehicles where
+    the last snapshot left them."""
+    return _supervised("supervised_world", "world", seed, out, base, MISSION_S)

@@ -1,0 +1,112 @@
+"""The lifeline: no process of a fleet outlives its launcher, even a SIGKILLed one.
+
+Two guards.  Each child asks for ``PR_SET_PDEATHSIG`` = SIGKILL itself, first thing after exec
+(:func:`deploy.base.orphan.die_with_launcher`), so the kernel kills it when the launcher ends.
+And a small reaper process, ``python -m deploy.launch.lifeline``, in a session of its own (a closed
+terminal's SIGHUP does not reach it), reads the launcher's end of a pipe on its stdin: a line
+``+PGID`` when a child's process group starts, ``-PGID`` when it is gone.  When the pipe closes
+(the launcher exited, however it died) it sends SIGKILL to every group still listed, so a
+child's own children (its process group) go too, and exits.  None of the fleet's roles starts
+processes of its own today; the reaper is what would stop them if one did.
+
+A listed group is killed only if its leader is the process that was listed (its start time in
+``/proc/PID/stat`` unchanged) or is gone: the kernel gives no new process a PID that is still a
+live group's id, so a reused PID never has an old group's members behind it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+from typing import IO
+
+
+def start_time(pid: int) -> str | None:
+    """The start time of process ``pid`` (``/proc/PID/stat`` field 22), None if it is gone."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    return stat.rsplit(")", 1)[1].split()[19]
+
+
+class Lifeline:
+    """The launcher's end: starts the reaper, lists and unlists process groups."""
+
+    def __init__(self, log_path: Path) -> None:
+        with open(log_path, "ab") as log:
+            self._proc = subprocess.Popen(
+                [sys.executable, "-m", "deploy.launch.lifeline"],
+                stdin=subprocess.PIPE,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
+            )
+        assert self._proc.stdin is not None
+        self._pipe: IO[bytes] | None = self._proc.stdin
+        self.pid = self._proc.pid
+
+    def _send(self, line: str) -> None:
+        if self._pipe is not None:
+            with contextlib.suppress(OSError):  # the reaper gone: PDEATHSIG still guards
+                self._pipe.write(line.encode() + b"\n")
+                self._pipe.flush()
+
+    def hold(self, pgid: int) -> None:
+        self._send(f"+{pgid}")
+
+    def release(self, pgid: int) -> None:
+        self._send(f"-{pgid}")
+
+    def close(self, timeout: float = 2.0) -> None:
+        """Close the pipe (the reaper kills what is still listed) and wait for it."""
+        if self._pipe is None:
+            return
+        with contextlib.suppress(OSError):
+            self._pipe.close()
+        self._pipe = None
+        try:
+            self._proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            self._proc.wait()
+
+
+def reap(lines: IO[str]) -> list[int]:
+    """Read ``+PGID`` / ``-PGID`` lines until EOF, then SIGKILL the groups still listed (whose
+    leader is unchanged or gone); returns the groups signalled."""
+    held: dict[int, str | None] = {}
+    for line in lines:
+        text = line.strip()
+        with contextlib.suppress(ValueError):
+            op, pgid = text[:1], int(text[1:])
+            if op == "+":
+                held[pgid] = start_time(pgid)
+            elif op == "-":
+                held.pop(pgid, None)
+    killed = []
+    for pgid, started in held.items():
+        now = start_time(pgid)
+        if now is not None and now != started:
+            continue  # the PID belongs to a new process: the old group is gone
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(pgid, signal.SIGKILL)
+            killed.append(pgid)
+    return killed
+
+
+def main() -> int:
+    for sig in (signal.SIGINT, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_IGN)
+    killed = reap(sys.stdin)
+    if killed:
+        print(f"lifeline: the launcher is gone; SIGKILL to process groups {killed}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
