@@ -281,8 +281,14 @@ def _bench_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[typ
     bs.add_argument("--out", default="out/bench_sim.json", help="JSON output file")
     bs.add_argument("--repeats", type=int, default=5, help="repeats of the table (median; 5)")
     bs.add_argument("--quick", action="store_true", help="fewer repeats and sizes")
+    bs.add_argument(
+        "--baseline", metavar="CHECKOUT", help="also time `sim paper` of another checkout, in turn"
+    )
     bs.set_defaults(
-        func=_lazy("world.sim.bench", lambda m, a: m.main(Path(a.out), a.repeats, a.quick))
+        func=_lazy(
+            "world.sim.bench",
+            lambda m, a: m.main(Path(a.out), a.repeats, a.quick, a.baseline and Path(a.baseline)),
+        )
     )
     br = bsub.add_parser(
         "runtime",

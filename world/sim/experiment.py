@@ -132,28 +132,29 @@ def run_batch(
 
 def circle_log(batch: Batch, seed: int, log_cap: int = 1_000_000) -> tuple[np.ndarray, np.ndarray]:
     """Run ``seed`` on the fast engine: its stats and its accesses (t, agent, β̂, τ_next)."""
-    from world.sim.fast import run_circle
+    from world.sim.fast import accesses
 
     th0 = initial_angles(seed, batch.params.n, batch.sort)
-    st, log = run_circle(*kernel_args(batch, th0), log_cap)
-    return st, log[~np.isnan(log[:, 0])]
+    return accesses(*kernel_args(batch, th0), log_cap)  # type: ignore[no-any-return]
 
 
 def circle_trace(batch: Batch, seed: int, log_cap: int = 1_000_000) -> Trace:
     """β_i(t) at every access of run ``seed`` (for figures): on the circle θ_i(t) is piecewise
-    linear, its speed set to κ(α + β̂) at each access."""
+    linear, its speed set to κ(α + β̂) at each access.  In Python floats: the arithmetic of
+    float64 arrays, without their cost per element."""
     p = batch.params
+    n, two_pi = p.n, 2.0 * math.pi
     _, log = circle_log(batch, seed, log_cap)
-    th = initial_angles(seed, p.n, batch.sort)
-    ti, om = np.zeros(p.n), np.full(p.n, p.kappa * p.alpha)
+    th = [float(x) for x in initial_angles(seed, n, batch.sort)]
+    ti, om = [0.0] * n, [p.kappa * p.alpha] * n
     tr = Trace()
-    for t, agent, beta_hat, _ in log:
+    for t, agent, beta_hat, _ in log.tolist():
         k = int(agent) - 1
         th[k] += om[k] * (t - ti[k])
         ti[k], om[k] = t, p.kappa * (p.alpha + beta_hat)
-        now = th + om * (t - ti)
-        tr.t.append(float(t))
-        tr.beta.append(list(np.mod(np.roll(now, -1) - now, 2.0 * math.pi)))
+        now = [th[i] + om[i] * (t - ti[i]) for i in range(n)]
+        tr.t.append(t)
+        tr.beta.append([(now[(i + 1) % n] - now[i]) % two_pi for i in range(n)])
     return tr
 
 

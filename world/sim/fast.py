@@ -1,13 +1,28 @@
-"""The compiled engine for Section VII-A: on the circle x̂_i = x, so an agent is its angle
-θ_i(t) = θ_i + ω_i (t - t_i) and only accesses are events (a measurement each time the swept
-angle passes a multiple of π/2).  The plain core's arithmetic in angles: β̂ (12), ω (8a), Rule B
-(28), Rule A (21)-(27) ("bound" reading, ``agent.core.rule_a``'s bracket and Newton), the dwell,
-ties broken like the reference heap; one cached signature per kernel.
+"""The compiled engine for Section VII-A: ``run_circle``, ``accesses`` and ``run_many`` call one
+native kernel (its source and what it models: ``world.sim.kernel``).
+
+numba compiles the kernel once per machine into object code, kept in a cache folder
+(``NUMBA_CACHE_DIR``, else ``__pycache__`` beside this file, else ``~/.cache/circumnav``) under
+a key of the kernel's source, numba's and llvmlite's versions, Python and the CPU.  Every
+process, the compiling one included, loads that object with llvmlite's MCJIT and calls it
+through ctypes, so a process that finds it never imports numba (importing numba and readying
+its compiler costs more than the 200-run table).  The object calls libm and the Python C API,
+resolved in this process, and numba's runtime only on paths the kernel never takes
+(``_RUNTIME``), defined here as traps.  A kernel that needed more would run as numba's own
+compiled function, keeping nothing.  With ``NUMBA_DISABLE_JIT=1`` the kernel's Python source
+runs instead.
 """
 
+import ctypes
+import hashlib
+import json
 import math
+import os
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
 
-import numba as nb
 import numpy as np
 
 TWO_PI = 2.0 * math.pi
@@ -15,226 +30,256 @@ RULE_A, RULE_B, RULE_C = 0, 1, 2
 STATS = 11
 """Entries of a run's stats: t_c, accesses before t_c, after, measurements, dwell binds,
 shortest interval, events, final max |β_i - 2πm/N|, final winding m, initial winding, waves."""
-_NEWTON_ITERS = 100
-_NEWTON_TOL = 1e-15
+LOG_COLUMNS = 4
+"""An access in the log: t, agent (1-based), β̂, τ_next."""
+WORK_PER_AGENT, WORK_EXTRA = 13, 3
+"""Float64 scratch of a run of N agents: WORK_PER_AGENT N + WORK_EXTRA."""
+
+# numba's runtime helpers appear only on paths the kernel never takes: the C wrapper's report of
+# an exception (nothing in the kernel raises) and an array's destructor (no array of the kernel
+# owns memory); the object gets them as traps
+_RUNTIME = ("numba_", "NRT_")
+_RUNTIME_CALLERS = ("cfunc.", "NRT_decref")
+_i64, _f64, _ptr = ctypes.c_int64, ctypes.c_double, ctypes.c_void_p
+_ARGTYPES = (_i64, _i64, _ptr, _ptr, _f64, _f64, _i64, _f64, _f64, _i64, _ptr, _ptr, _i64)
+_PROTOTYPE = ctypes.CFUNCTYPE(_i64, *_ARGTYPES, _ptr, _ptr, _ptr)
+
+_kernel: Callable[..., int] | None = None
+_keep: list[Any] = []  # the MCJIT engine that owns the kernel's code
 
 
-@nb.njit(cache=True, inline="always")
-def _wrap(x: float) -> float:
-    w = x % TWO_PI  # fmod, then + 2π below 0: exactly the core's wrap_2pi
-    if w >= TWO_PI:
-        w = 0.0
-    return w
+def cache_dirs() -> list[Path]:
+    """Where the kernel's object may be kept, in order of preference."""
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return [Path(os.environ["NUMBA_CACHE_DIR"])]
+    home = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return [Path(__file__).parent / "__pycache__", home / "circumnav"]
 
 
-@nb.njit(cache=True, inline="always")
-def _e(a: float, b: float, t: float) -> float:
-    d = a - b
-    if abs(d * t) < 1e-8:
-        return t * math.exp(-0.5 * (a + b) * t)
-    return -math.exp(-b * t) * math.expm1(-d * t) / d
+def _host(llvm: Any) -> tuple[str, str, str]:
+    """The process's target triple, CPU name and CPU features."""
+    features = llvm.get_host_cpu_features().flatten()
+    return llvm.get_process_triple(), llvm.get_host_cpu_name(), features
 
 
-@nb.njit(cache=True, inline="always")
-def _int_exp(r: float, p: float, q: float) -> float:
-    return math.exp(-r * p) * -math.expm1(-r * (q - p)) / r
+def _target_machine(llvm: Any, features: str) -> Any:
+    llvm.initialize_native_target()
+    llvm.initialize_native_asmprinter()
+    triple, cpu, _ = _host(llvm)
+    reloc = "static" if triple.startswith(("x86", "i686")) else "default"  # as numba's JIT
+    target = llvm.Target.from_triple(triple)
+    return target.create_target_machine(
+        cpu=cpu, features=features, opt=3, reloc=reloc, codemodel="jitdefault", jit=True
+    )
 
 
-@nb.njit(cache=True)
-def _int_eta(ka: np.ndarray, p: float, q: float) -> float:
-    a, b, eta0, delta, c = ka[1], ka[2], ka[4], ka[5], ka[6]
-    if q <= p:
-        return 0.0
-    d = a - b
-    if abs(d) < 1e-9:
-        conv = -(q / a + 1.0 / (a * a)) * math.exp(-a * q) + (p / a + 1.0 / (a * a)) * math.exp(
-            -a * p
-        )
-    else:
-        conv = (_int_exp(b, p, q) - _int_exp(a, p, q)) / d
-    return delta * (eta0 * _int_exp(a, p, q) + c * conv)
+def cache_key(llvm: Any) -> str:
+    """The kernel's source, numba's and llvmlite's versions, Python and the CPU, hashed."""
+    import importlib.util
+
+    h = hashlib.sha256()
+    here = Path(__file__).parent
+    for path in (here / "kernel.py", here / "fast.py"):
+        h.update(path.read_bytes())
+    spec = importlib.util.find_spec("numba")
+    if spec is not None and spec.origin is not None:
+        version = Path(spec.origin).with_name("_version.py")
+        h.update(version.read_bytes() if version.exists() else spec.origin.encode())
+    import llvmlite
+
+    triple, cpu, features = _host(llvm)
+    h.update(f"{llvmlite.__version__}|{sys.version}|{triple}|{cpu}|{features}".encode())
+    return h.hexdigest()[:24]
 
 
-@nb.njit(cache=True)
-def _mu(ka: np.ndarray, gamma_j: float, t: float) -> float:
-    a, b, s0, eta0, delta, c = ka[1], ka[2], ka[3], ka[4], ka[5], ka[6]
-    eta = delta * (eta0 * math.exp(-a * t) + c * _e(a, b, t))
-    return gamma_j * eta + s0 * math.exp(-b * t)
+def _externals(ir: str) -> list[str]:
+    """The functions the module declares but does not define (LLVM intrinsics left out)."""
+    names = []
+    for line in ir.splitlines():
+        if line.startswith("declare "):
+            name = line.split("@", 1)[1].split("(", 1)[0].strip('"')
+            if not name.startswith("llvm."):
+                names.append(name)
+    return names
 
 
-@nb.njit(cache=True)
-def _f(ka, gamma_j, tau, om_i, om_j, tj, t):  # type: ignore[no-untyped-def]
-    kappa, b, s0 = ka[0], ka[2], ka[3]
-    first = abs(om_i - om_j) * (t - tau)
-    q = t if t > tj else tj
-    integ = 0.0
-    if q > tj:
-        integ = gamma_j * _int_eta(ka, tj, q) + s0 * _int_exp(b, tj, q)
-    return kappa * (first + integ) - s0 * math.exp(-b * t)
-
-
-@nb.njit(cache=True)
-def _df(ka, gamma_j, tau, om_i, om_j, tj, t):  # type: ignore[no-untyped-def]
-    kappa, b, s0 = ka[0], ka[2], ka[3]
-    d = abs(om_i - om_j)
-    if t > tj:
-        d += _mu(ka, gamma_j, t)
-    return kappa * d + b * s0 * math.exp(-b * t)
-
-
-@nb.njit(cache=True)
-def rule_a_next(ka, gamma_j, tau, om_i, om_j, tau_j_next):  # type: ignore[no-untyped-def]
-    """Port of agent.core.rule_a.next_access for the "bound" reading."""
-    kappa, b, s0 = ka[0], ka[2], ka[3]
-    tj = tau_j_next if tau_j_next > tau else tau
-    thr0 = s0 * math.exp(-b * tau)
-    d = abs(om_i - om_j)
-    hi = tau + thr0 / (kappa * d) if d > 0.0 else math.inf
-    lo, flo, fhi = tau, -thr0, math.nan
-    if tau < tj < hi:
-        ftj = _f(ka, gamma_j, tau, om_i, om_j, tj, tj)
-        if ftj >= 0.0:
-            hi, fhi = tj, ftj
-        else:
-            lo, flo = tj, ftj
-    if lo >= tj and tj < hi:
-        h = thr0 / (kappa * _mu(ka, gamma_j, tj))
-        while True:
-            t = tj + h
-            if t >= hi:
-                break
-            ft = _f(ka, gamma_j, tau, om_i, om_j, tj, t)
-            if ft >= 0.0:
-                hi, fhi = t, ft
-                break
-            lo, flo = t, ft
-            h *= 2.0
-    t = 0.5 * (lo + hi)
-    if not math.isnan(fhi):
-        t0 = lo + (hi - lo) * (-flo) / (fhi - flo)
-        if lo < t0 < hi:
-            t = t0
-    for _ in range(_NEWTON_ITERS):
-        tol = _NEWTON_TOL * abs(hi)
-        if hi - lo <= 2.0 * tol:
-            break
-        ft = _f(ka, gamma_j, tau, om_i, om_j, tj, t)
-        if ft >= 0.0:
-            hi = t
-        else:
-            lo = t
-        tn = t - ft / _df(ka, gamma_j, tau, om_i, om_j, tj, t)
-        if abs(tn - t) < tol:
-            tn = t - tol if ft >= 0.0 else t + tol
-        if not (lo < tn < hi):
-            tn = 0.5 * (lo + hi)
-        t = tn
-    return hi
-
-
-@nb.njit(cache=True, inline="always")
-def _beta(th, om, ti, t, i, n):  # type: ignore[no-untyped-def]
-    """β_i(t), eqs. (5)-(6)."""
-    ii = (i + 1) % n
-    return _wrap((th[ii] + om[ii] * (t - ti[ii])) - (th[i] + om[i] * (t - ti[i])))
-
-
-@nb.njit(cache=True)
-def _is_formed(th, om, ti, t, n, m):  # type: ignore[no-untyped-def]
-    """Whether every β_i(t) is within 1 % of 2πm/N (the paper's test of t_c)."""
-    target = TWO_PI * m / n
-    for i in range(n):  # noqa: SIM110  (numba compiles no generator in all())
-        if abs(_beta(th, om, ti, t, i, n) - target) > 0.01 * target:
-            return False
+def _runtime_unreached(ir: str) -> bool:
+    """Whether every call of a numba runtime helper is on the wrapper's exception path or in
+    the reference counting (see ``_RUNTIME``)."""
+    caller = ""
+    for line in ir.splitlines():
+        if line.startswith("define "):
+            caller = line.split("@", 1)[1].lstrip('"')
+        elif " call " in line and "@" in line:
+            callee = line.split("@", 1)[1].split("(", 1)[0].strip('"')
+            helper = callee.startswith(_RUNTIME) and callee not in ("NRT_incref", "NRT_decref")
+            if helper and not caller.startswith(_RUNTIME_CALLERS):
+                return False
     return True
 
 
-@nb.njit(cache=True)
-def _winding(th, om, ti, t, n):  # type: ignore[no-untyped-def]
-    """m with Σ β_i(t) = 2πm."""
-    s = 0.0
-    for i in range(n):
-        s += _beta(th, om, ti, t, i, n)
-    return math.floor(s / TWO_PI + 0.5)
+def _stubs(externals: list[str]) -> str:
+    """LLVM IR defining the runtime helpers among ``externals`` as traps."""
+    out = ["declare void @llvm.trap()"]
+    for name in externals:
+        if name.startswith(_RUNTIME):
+            out.append(f'define void @"{name}"() {{\n  call void @llvm.trap()\n  unreachable\n}}')
+    return "\n".join(out)
 
 
-@nb.njit(cache=True)
+def _resolvable(name: str) -> bool:
+    """A runtime helper (a trap), or a symbol of the process: the Python C API and libm."""
+    return name.startswith(_RUNTIME) or hasattr(ctypes.pythonapi, name)
+
+
+def _build(llvm: Any) -> tuple[dict[str, Any], bytes] | Callable[..., int]:
+    """Compile the kernel with numba: its object and header, or numba's callable when the
+    object would need a function this module cannot provide."""
+    from numba.core.codegen import get_host_cpu_features
+
+    from world.sim.kernel import KERNEL
+
+    ir = KERNEL.inspect_llvm()
+    externals = _externals(ir)
+    if not (_runtime_unreached(ir) and all(_resolvable(n) for n in externals)):
+        return KERNEL.ctypes  # type: ignore[no-any-return]
+    tm = _target_machine(llvm, get_host_cpu_features())
+    obj = tm.emit_object(llvm.parse_assembly(ir))
+    header = {"symbol": KERNEL.native_name, "externals": externals, "sha256": _digest(obj)}
+    return header, obj
+
+
+def _load(llvm: Any, header: dict[str, Any], obj: bytes) -> Callable[..., int]:
+    externals = header["externals"]
+    missing = [n for n in externals if not _resolvable(n)]
+    if missing:
+        raise RuntimeError(f"kernel object: unresolvable functions {missing}")
+    for name in externals:
+        if not name.startswith(_RUNTIME):
+            llvm.add_symbol(name, ctypes.cast(getattr(ctypes.pythonapi, name), _ptr).value)
+    tm = _target_machine(llvm, _host(llvm)[2])
+    engine = llvm.create_mcjit_compiler(llvm.parse_assembly(_stubs(externals)), tm)
+    engine.add_object_file(llvm.ObjectFileRef.from_data(obj))
+    engine.finalize_object()
+    address = engine.get_function_address(header["symbol"])
+    if not address:
+        raise RuntimeError(f"kernel object: no symbol {header['symbol']!r}")
+    _keep.append(engine)
+    return _PROTOTYPE(address)  # type: ignore[no-any-return]
+
+
+def _digest(obj: bytes) -> str:
+    return hashlib.sha256(obj).hexdigest()
+
+
+def _read(path: Path) -> tuple[dict[str, Any], bytes] | None:
+    """A kept object and its header; None when missing, unreadable or not what was written."""
+    try:
+        head, _, obj = path.read_bytes().partition(b"\n")
+        header = json.loads(head)
+    except (OSError, ValueError):
+        return None
+    if not isinstance(header, dict) or header.get("sha256") != _digest(obj):
+        return None
+    if not isinstance(header.get("symbol"), str) or not isinstance(header.get("externals"), list):
+        return None
+    return header, obj
+
+
+def _write(dirs: list[Path], name: str, header: dict[str, Any], obj: bytes) -> None:
+    """Keep the object in the first folder that takes it (atomically: write, then rename)."""
+    for folder in dirs:
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            tmp = folder / f"{name}.{os.getpid()}.tmp"
+            tmp.write_bytes(json.dumps(header).encode() + b"\n" + obj)
+            os.replace(tmp, folder / name)
+            return
+        except OSError:
+            continue
+
+
+def _interpreted() -> Callable[..., int]:
+    """The kernel's Python source, run by the interpreter (``NUMBA_DISABLE_JIT=1``)."""
+    from world.sim.kernel import KERNEL
+
+    pointers = (2, 3, 10, 11, 13, 14, 15)  # the float64 * arguments of SIGNATURE
+    as_array = ctypes.POINTER(ctypes.c_double)
+
+    def call(*args: Any) -> int:
+        a = [ctypes.cast(v, as_array) if i in pointers else v for i, v in enumerate(args)]
+        return int(KERNEL(*a))
+
+    return call
+
+
+def kernel() -> Callable[..., int]:
+    """The native kernel (``world.sim.kernel.SIGNATURE``), loaded or compiled once."""
+    global _kernel
+    if _kernel is None and os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0"):
+        _kernel = _interpreted()
+    if _kernel is None:
+        import llvmlite.binding as llvm
+
+        dirs, name = cache_dirs(), f"kernel-{cache_key(llvm)}.o"
+        kept = next((k for k in (_read(d / name) for d in dirs) if k is not None), None)
+        if kept is not None:
+            try:
+                _kernel = _load(llvm, *kept)
+            except RuntimeError:
+                kept = None
+        if kept is None:
+            built = _build(llvm)
+            if callable(built):
+                _kernel = built
+            else:
+                _write(dirs, name, *built)
+                _kernel = _load(llvm, *built)
+    return _kernel
+
+
+def _c(a: Any) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def _call(thetas, om0s, kappa, alpha, rule, horizon, min_dwell, at_once, ka, gamma, log):  # type: ignore[no-untyped-def]
+    th, om = _c(thetas), _c(om0s)
+    runs, n = th.shape if th.ndim == 2 else (1, th.shape[0])
+    if om.shape != th.shape:
+        raise ValueError(f"om0s: shape {om.shape}, expected the shape of thetas {th.shape}")
+    ka, gamma = _c(ka), _c(gamma)
+    if ka.shape != (7,) or gamma.shape != (n,):
+        raise ValueError(f"ka, gamma: shapes {ka.shape}, {gamma.shape}, expected (7,), ({n},)")
+    work, stats = np.empty(WORK_PER_AGENT * n + WORK_EXTRA), np.empty((runs, STATS))
+    scalars = (float(kappa), float(alpha), int(rule), float(horizon), float(min_dwell))
+    logged = kernel()(
+        runs, n, th.ctypes.data, om.ctypes.data, *scalars, int(bool(at_once)),
+        ka.ctypes.data, gamma.ctypes.data, log.shape[0], log.ctypes.data,
+        work.ctypes.data, stats.ctypes.data,
+    )  # fmt: skip
+    return stats, logged
+
+
 def run_circle(theta0, om0, kappa, alpha, rule, horizon, min_dwell, at_once, ka, gamma, log_cap):  # type: ignore[no-untyped-def]
     """One run from the t = 0 snapshot whose rows carry ω = ``om0`` (``at_once``: every first
     access reads it, else each reads the uploads before it).  Returns stats[STATS] and the first
-    ``log_cap`` accesses as (t, agent, beta_hat, tau_next)."""
-    n = theta0.shape[0]
-    # per agent: θ_i at t_i (unwrapped), t_i, ω_i, τ_next, scheduling order, and its row
-    # (τ, θ, ω, τ_next), the t = 0 snapshot first; the number of its latest access
-    th, ti, om, nxt = theta0.copy(), np.zeros(n), np.full(n, kappa * alpha), np.zeros(n)
-    seq = np.arange(n)
-    r_tau, r_th, r_om, r_tn = np.zeros(n), theta0.copy(), om0.copy(), np.zeros(n)
-    last = np.zeros(n)
-    log = np.full((log_cap, 4), math.nan)
-    # for each winding m = 0..N: the first time the ring formed and the accesses up to then;
-    # the histogram of ascents of ``last`` around the ring since t_c
-    first_t, first_k, hist = np.full(n + 1, math.nan), np.zeros(n + 1), np.zeros(n + 1)
-    ascents, binds, min_int, events = 0, 0, math.inf, 0
-    m0 = _winding(th, om, ti, 0.0, n)
-    while True:
-        # next access: earliest time, then earliest scheduling
-        k = 0
-        for i in range(1, n):
-            if nxt[i] < nxt[k] or (nxt[i] == nxt[k] and seq[i] < seq[k]):
-                k = i
-        t = nxt[k]
-        if t > horizon:
-            break
-        j = (k + 1) % n
-        th_i = th[k] + om[k] * (t - ti[k])
-        if at_once and events < n:
-            beta_hat = _wrap(theta0[j] - th_i)
-            om_j, tn_j = om0[j], 0.0
-        else:
-            beta_hat = _wrap((r_th[j] + r_om[j] * (t - r_tau[j])) - th_i)
-            om_j, tn_j = r_om[j], r_tn[j]
-        omega = kappa * (alpha + beta_hat)
-        if rule == RULE_B:
-            tn = t + beta_hat / omega
-        else:
-            tn = rule_a_next(ka, gamma[j], t, omega, om_j, tn_j)
-        if tn - t < min_dwell:
-            tn = t + min_dwell
-            binds += 1
-        th[k], ti[k], om[k], nxt[k] = th_i, t, omega, tn
-        seq[k] = n + events
-        r_tau[k], r_th[k], r_om[k], r_tn[k] = t, th_i, omega, tn
-        min_int = min(min_int, tn - t)
-        if events < log_cap:
-            log[events] = (t, float(k + 1), beta_hat, tn)
-        events += 1
-        # waves: the ascents of the agents' latest accesses going up the ring (eq. (12) makes
-        # agent k react to k + 1, so a wave runs down the ring and has one ascent at its front)
-        ascents += 1 - (last[k] > last[(k - 1) % n]) - (last[(k + 1) % n] > last[k])
-        last[k] = events
-        hist[ascents] += 1
-        mc = math.floor(_beta(th, om, ti, t, k, n) * n / TWO_PI + 0.5)
-        if 0 < mc <= n and math.isnan(first_t[mc]) and _is_formed(th, om, ti, t, n, mc):
-            first_t[mc] = t
-            first_k[mc] = events
-            hist[:] = 0.0
-    m = _winding(th, om, ti, horizon, n)  # the run's stats (``STATS``) at T
-    target = TWO_PI * m / n
-    meas = 0
-    err = 0.0
-    for i in range(n):
-        swept = (th[i] + om[i] * (horizon - ti[i])) - theta0[i]
-        meas += math.floor(swept / (0.5 * math.pi)) + 1
-        err = max(err, abs(_beta(th, om, ti, horizon, i, n) - target))
-    formed = 0 < m <= n and not math.isnan(first_t[m])
-    t_c = first_t[m] if formed else math.nan
-    before = first_k[m] if formed else float(events)
-    waves = float(np.argmax(hist)) if formed else 0.0
-    stats = (t_c, before, events - before, float(meas), float(binds), min_int)
-    return np.array((*stats, float(events + meas), err, float(m), float(m0), waves)), log
+    ``log_cap`` accesses as (t, agent, beta_hat, tau_next), NaN past the last."""
+    log = np.full((log_cap, LOG_COLUMNS), math.nan)
+    stats, _ = _call(theta0, om0, kappa, alpha, rule, horizon, min_dwell, at_once, ka, gamma, log)
+    return stats[0], log
+
+
+def accesses(theta0, om0, kappa, alpha, rule, horizon, min_dwell, at_once, ka, gamma, log_cap):  # type: ignore[no-untyped-def]
+    """As ``run_circle``, with only the logged accesses (at most ``log_cap``)."""
+    log = np.empty((log_cap, LOG_COLUMNS))
+    stats, k = _call(theta0, om0, kappa, alpha, rule, horizon, min_dwell, at_once, ka, gamma, log)
+    return stats[0], log[: min(k, log_cap)]
 
 
 def run_many(thetas, om0s, *args):  # type: ignore[no-untyped-def]
     """stats[r, STATS] of the runs from ``thetas[r]`` with snapshot ω ``om0s[r]``; ``args``
     as for ``run_circle``, without ``log_cap``."""
-    return np.array([run_circle(th, om, *args, 0)[0] for th, om in zip(thetas, om0s, strict=True)])
+    th = _c(thetas)
+    if th.ndim != 2:
+        raise ValueError(f"thetas: {th.ndim} dimensions, expected 2 (runs x N)")
+    return _call(th, om0s, *args, np.empty((0, LOG_COLUMNS)))[0]

@@ -121,8 +121,9 @@ def run_planar(st: PaperSettings, out: Path | None) -> dict[str, object]:
 
 
 class FigureWriter:
-    """Draws the figures in a child forked before numba loads, while this process runs the
-    table (matplotlib takes as long as the rest); Figs. 2-3's traces come over a pipe."""
+    """Draws the figures in a child forked at the start, while this process runs the table
+    (importing matplotlib and drawing take longer than the rest); Figs. 2-3's traces come over
+    a pipe once this process has written its files."""
 
     def __init__(self, st: PaperSettings, out: Path) -> None:
         import multiprocessing as mp
@@ -148,34 +149,33 @@ class FigureWriter:
             raise RuntimeError(f"the figure writer failed (exit status {self._proc.exitcode})")
 
 
-def run_paper(st: PaperSettings, out: Path | None, progress: bool = True) -> dict[str, object]:
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-    writer = FigureWriter(st, out) if out is not None else None
-    seeds = tuple(range(st.seed0, st.seed0 + st.runs))
-    batches = {r: Batch(replace(st.base, rule=r), seeds, st.horizon) for r in "AB"}
+def _run_table(
+    batches: dict[str, Batch], progress: bool
+) -> tuple[dict[str, list[RunRecord]], dict[str, float]]:
+    """Section VII-A's runs of each rule, and the seconds each rule took."""
     records: dict[str, list[RunRecord]] = {}
     timings: dict[str, float] = {}
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=2 * st.runs, desc="VII-A runs", unit="run")
+        bar = tqdm(total=sum(len(b.seeds) for b in batches.values()), desc="VII-A runs", unit="run")
     for rule, batch in batches.items():
         t0 = time.perf_counter()
         records[rule] = run_batch(batch, progress=bar.update if bar is not None else None)
         timings[rule] = time.perf_counter() - t0
     if bar is not None:
         bar.close()
-    if writer is not None:
-        figs = (("A", "fig2_beta_rule_a.png", "Fig. 2"), ("B", "fig3_beta_rule_b.png", "Fig. 3"))
-        title = "{}: β_i(t), Rule {}, seed " + str(st.figure_seed)
-        writer.finish(
-            [
-                (circle_trace(batches[r], st.figure_seed), title.format(name, r), fig)
-                for r, fig, name in figs
-            ]
-        )
+    return records, timings
+
+
+def run_paper(st: PaperSettings, out: Path | None, progress: bool = True) -> dict[str, object]:
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    writer = FigureWriter(st, out) if out is not None else None
+    seeds = tuple(range(st.seed0, st.seed0 + st.runs))
+    batches = {r: Batch(replace(st.base, rule=r), seeds, st.horizon) for r in "AB"}
+    records, timings = _run_table(batches, progress)
     result: dict[str, object] = {
         **{rule: summarise(recs) for rule, recs in records.items()},
         "paired_tests_A_vs_B": paired_tests(records["A"], records["B"]),
@@ -195,6 +195,13 @@ def run_paper(st: PaperSettings, out: Path | None, progress: bool = True) -> dic
     if out is not None:
         (out / "summary.json").write_text(json.dumps(result, indent=2, default=float))
         write_runs_csv(out / "runs.csv", records["A"] + records["B"])
+    if writer is not None:
+        figs = (("A", "fig2_beta_rule_a.png", "Fig. 2"), ("B", "fig3_beta_rule_b.png", "Fig. 3"))
+        title = "{}: β_i(t), Rule {}, seed " + str(st.figure_seed)
+        seed = st.figure_seed
+        writer.finish(
+            [(circle_trace(batches[r], seed), title.format(name, r), f) for r, f, name in figs]
+        )
     return result
 
 

@@ -4,17 +4,17 @@ The scenario is the config ``circumnav up`` reads (:mod:`deploy.base.config`: th
 defaults and errors); every flag overrides one key of it, after ``--set KEY=VALUE``.
 """
 
+from __future__ import annotations
+
 import argparse
 import json
 import math
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
-from world.sim.metrics import closest_pair
-from world.sim.scenario import Scenario, on_circle_angles, positions_from_angles
+if TYPE_CHECKING:  # the command line is built from this module: it imports nothing heavy
+    from world.sim.scenario import Scenario
 
 DESCRIPTION = (
     "Simulate one scenario of a fleet config exactly and print its metrics. The scenario is the "
@@ -109,7 +109,10 @@ def load(args: argparse.Namespace):  # type: ignore[no-untyped-def]
 
 def build(cfg) -> Scenario:  # type: ignore[no-untyped-def]
     """The scenario of a :class:`deploy.base.config.DeployConfig`."""
+    import numpy as np
+
     from deploy.base.session import control_params, initial_positions
+    from world.sim.scenario import Scenario, on_circle_angles, positions_from_angles
 
     p = control_params(cfg)
     target = (cfg.target.x, cfg.target.y)
@@ -143,6 +146,8 @@ def run_from_args(args: argparse.Namespace) -> int:
 
 
 def print_run(scn: Scenario, res) -> None:  # type: ignore[no-untyped-def]
+    from world.sim.metrics import closest_pair
+
     r, p = res.record, scn.params
     dist = max(abs(math.dist(y, scn.target) - p.d_star) for y in res.final_positions)
     i, k, d = closest_pair(res.final_positions)
