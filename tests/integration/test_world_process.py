@@ -514,7 +514,8 @@ def test_real_vehicle_gets_no_mocap_and_bearings_from_its_pose(lab: Lab) -> None
         f"vehicles.base_port={base}",
         f"vehicles.real={real}",
     ]
-    world = start_world(lab.sup, lab.tmp, "world-real", lab.endpoint, overrides, time.time())
+    epoch = time.time()
+    world = start_world(lab.sup, lab.tmp, "world-real", lab.endpoint, overrides, epoch)
     info = json.loads((lab.tmp / "world-real.ready").read_text())
     assert info["vehicles"] == {"2": base + 1} and info["real"] == [1]
     with subscribed(lab.session, wire.pose_key(p, "*")) as inbox:
@@ -529,7 +530,7 @@ def test_real_vehicle_gets_no_mocap_and_bearings_from_its_pose(lab: Lab) -> None
     assert wire.decode(err.payload.to_bytes(), wire.ErrorReply).reason == "no_pose"
 
     lab.session.put(wire.pose_key(p, 1), b"junk")  # counted, ignored
-    pose = wire.Pose(1, time.time() - lab.epoch, 3.0, 4.0, 1.0, 0)  # as the real mocap would
+    pose = wire.Pose(1, time.time() - epoch, 3.0, 4.0, 1.0, 0)  # on this world's clock, as mocap
     lab.session.put(wire.pose_key(p, 1), wire.encode(pose))
     deadline = time.monotonic() + 3.0
     while (reply := get_one(lab.session, wire.bearing_key(p, 1))).ok is None:
