@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from agent import lead
 from agent.clock_sync import ClockEstimate, ClockSample, ClockTracker, estimate
 from agent.core.row import CloudRow
 from agent.shell import AgentShell
@@ -27,7 +28,7 @@ from deploy.base.config import DeployConfig
 from deploy.base.inbox import Inbox, Item
 from deploy.base.linkmodel import LinkModel
 from deploy.base.qos import declare_publisher
-from deploy.base.recording import Recording
+from deploy.base.recording import Recording, record_access, record_measurement
 from deploy.base.session import (
     GcPauses,
     MissionClock,
@@ -116,11 +117,11 @@ def _links(cfg: DeployConfig, name: str, i: int) -> tuple[LinkModel, LinkModel] 
     return LinkModel(model, rng(name, i, 0)), LinkModel(model, rng(name, i, 1))
 
 
-def command_lead(cfg: DeployConfig) -> float:
-    """How far ahead [s] a velocity command is computed: the vehicle's velocity lag plus the
-    fixed delays of the links a command crosses (agent -> radio -> vehicle)."""
-    lag = cfg.vehicles.tau_v_s if cfg.vehicles.model == "second_order" else 0.0
-    return lag + cfg.links.command.delay_s + cfg.links.mavlink.delay_s
+def command_lead(cfg: DeployConfig, agent: int = 1) -> float:
+    """How far ahead [s] agent ``agent``'s velocity commands are computed: its vehicle's lag
+    under its setpoints plus the fixed delays of the links a command crosses (agent -> radio ->
+    vehicle); :mod:`agent.lead`."""
+    return lead.command_lead(cfg, agent)
 
 
 def new_shell(cfg: DeployConfig, i: int, transport: Any, cmd_seq_start: int = 0) -> AgentShell:
@@ -135,7 +136,7 @@ def new_shell(cfg: DeployConfig, i: int, transport: Any, cmd_seq_start: int = 0)
         command_hold=cfg.rates.agent_pose_period,
         telemetry_period=1.0 / cfg.rates.telemetry_hz,
         altitude=cfg.vehicles.altitude_m,
-        velocity_lead=command_lead(cfg),
+        velocity_lead=command_lead(cfg, i),
         start_time=0.0,
         cloud_link=_links(cfg, "cloud", i),
         cmd_seq_start=cmd_seq_start,
@@ -287,7 +288,8 @@ class AgentProcess:
         self.bad_inputs = self.bad_replies = self.superseded = 0
         self.reply_waits: list[float] = []  # enqueue -> handled of each cloud reply [s]
         self._last_status: tuple[bool, str, bool] | None = None
-        self._recorded = 0  # accesses handed to the recording so far
+        self._recorded = self._measured = 0  # accesses, measurements handed to the recording
+        self.d_star, self.z_x = cfg.fleet.d_star, cfg.target.z  # [m]; x̂ at the target's altitude
         self.handlers: dict[str, Callable[[float, Any, float], None]] = {
             kind: getattr(self, f"on_{kind}") for kind in INPUTS
         }
@@ -417,17 +419,19 @@ class AgentProcess:
         self.transport.request_clock(self.tracked.local.now())
 
     def _record(self, now: float) -> None:
-        """Each new access to the recording once; the buffer goes out with no access on its way."""
+        """Each new access and measurement to the recording once (entity paths:
+        :mod:`deploy.base.recording`); the buffer goes out with no access on its way."""
         rec, i = self.rec, self.i
         accesses = self.shell.accesses
         for a in accesses[self._recorded :]:
-            if a.beta_hat is not None:
-                rec.series(a.t, f"beta_hat/{i}", a.beta_hat)
-            rec.series(a.t, f"omega/{i}", a.omega)
-            rec.note(a.t, f"events/agent-{i}", "access")
+            record_access(rec, i, a.t, a.omega, a.beta_hat, a.tau_next)
         self._recorded = len(accesses)
+        measurements = self.shell.measurements
+        for m in measurements[self._measured :]:
+            record_measurement(rec, i, m.t, (*m.y, m.z), m.phi, m.x_hat, self.d_star, self.z_x)
+        self._measured = len(measurements)
         if not self.shell.cloud_busy:
-            rec.send_due(now)
+            rec.send_due(now, at_most=1)  # one stream a turn, after the turn's command
 
     def metrics(self, synced: ClockEstimate | None) -> dict[str, Any]:
         """The shell's metrics and the process's counters and clock."""

@@ -81,6 +81,19 @@ class AccessRecord:
     rtt_upload: float = math.nan
 
 
+@dataclass(frozen=True, slots=True)
+class MeasurementRecord:
+    """One bearing taken, for the recording: measured at ``t`` [s] at the pose ``y`` [m] it
+    was paired with, the bearing ``phi`` (unit), the estimate ``x_hat`` (9a) [m] it gave;
+    ``z`` the altitude of the latest pose [m]."""
+
+    t: float
+    y: Vec
+    phi: Vec
+    x_hat: Vec
+    z: float
+
+
 @dataclass(slots=True)
 class AgentShell:
     """Agent ``i``'s shell around its core.
@@ -121,6 +134,7 @@ class AgentShell:
     upload_rejects_by: dict[str, int] = field(default_factory=dict)  # the cloud's reasons
     counters: ShellCounters = field(default_factory=ShellCounters)
     accesses: list[AccessRecord] = field(default_factory=list)
+    measurements: list[MeasurementRecord] = field(default_factory=list)
     _pose: Vec | None = None
     _pose_z: float = 0.0
     _pose_t: float = -math.inf
@@ -428,7 +442,10 @@ class AgentShell:
         if not isinstance(msg, wire.Bearing):
             self.counters.bad_replies += 1
             return
-        t_next = self.core.on_measurement(now, self._y_at(msg.t), (msg.phi_x, msg.phi_y))
+        y, phi = self._y_at(msg.t), (msg.phi_x, msg.phi_y)
+        t_next = self.core.on_measurement(now, y, phi)
+        record = MeasurementRecord(msg.t, y, phi, self.core.x_hat, self._pose_z)
+        self.measurements.append(record)
         after = 1e3 * (msg.t - self._pose_t)
         detail = f"bearing at t = {msg.t:.3f}, {after:+.0f} ms after the latest pose"
         self._event(now, "measurement", f"next predicted at {t_next:.3f}; {detail}")

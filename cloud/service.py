@@ -31,7 +31,7 @@ from deploy.base import plausibility, wire
 from deploy.base.config import QosSection
 from deploy.base.inbox import Inbox, Item
 from deploy.base.qos import declare_publisher
-from deploy.base.recording import Recording
+from deploy.base.recording import Recording, record_ring
 from deploy.base.session import direct, on_stop_signals, open_session, router_config, write_ready
 
 ROLE: Final = "cloud"
@@ -313,7 +313,9 @@ class Cloud:
         self._p, self._epoch = wire.prefix(settings.fleet), settings.mission or 0.0
         self.membership = membership or Membership(settings.n, 1.0, enabled=False)
         repo.rings.set(self.membership.current)
-        self.ring_history = [self._ring_entry(time.time())]
+        self.ring_history = [start := self._ring_entry(time.time())]
+        if rec is not None:  # the ring served from the start, for the later changes' steps
+            record_ring(rec, start["t"], start["version"], start["members"], [], [])
         self._outbox: list[tuple[Callable[[], bool], float]] = []  # the batch's replies
         self._next_tick = time.monotonic()
         self.served = ServiceTimes()
@@ -386,6 +388,9 @@ class Cloud:
         self._out.ring(self._repo.rings.encoded)
         entry = self._ring_entry(change.t)
         self.ring_history.append(entry)
+        if self._rec is not None:
+            gone, back = list(change.gone), list(change.back)
+            record_ring(self._rec, entry["t"], entry["version"], entry["members"], gone, back)
         print(
             f"cloud: ring version {entry['version']}: members {entry['members']} "
             f"(left {list(change.gone)}, let in {list(change.back)}) at t = {entry['t']:.2f} s",

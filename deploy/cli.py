@@ -243,6 +243,16 @@ def _fleet_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[typ
     )
     st.set_defaults(func=_status)
 
+    vw = sub.add_parser(
+        "view",
+        help="open a run's rerun recording (RUN/recording.rrd) in the rerun viewer",
+        description="Without a display (DISPLAY, WAYLAND_DISPLAY), or with --print, lists the "
+        "recording's entity paths instead (docs/VEHICLES.md, Debugging a run).",
+    )
+    vw.add_argument("run", type=Path, help="a run folder of `circumnav up` (runs/<time>-<fleet>)")
+    vw.add_argument("--print", action="store_true", help="list the entities, open no viewer")
+    vw.set_defaults(func=_lazy("deploy.launch.view", lambda m, a: m.view(a.run, a.print)))
+
     for role, (module, text) in ROLES.items():
         rp = sub.add_parser(role, help=text, add_help=False)
         rp.add_argument("rest", nargs=argparse.REMAINDER, help="options of python -m " + module)
@@ -316,6 +326,21 @@ def _bench_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[typ
     )
     br.add_argument("--quick", action="store_true", help="every section once, small and short")
     br.set_defaults(func=_bench_runtime)
+    bv = bsub.add_parser(
+        "vehicles",
+        help="D* held per vehicle model and setpoint mode: each vehicle's mean radius over the "
+        "last 30 s and the convergence times, one fleet per row (docs/VEHICLES.md)",
+    )
+    bv.add_argument("--duration", type=float, default=150.0, help="each flight [s] (150)")
+    bv.add_argument("--window", type=float, default=30.0, help="radius averaged over [s] (30)")
+    bv.add_argument("--only", action="append", default=[], help="a row: MODEL[/MODE] or served")
+    bv.add_argument("--out", default="out/bench_vehicles.json", help="JSON output file")
+    bv.set_defaults(
+        func=_lazy(
+            "deploy.bench.vehicles",
+            lambda m, a: m.main(Path(a.out), a.duration, a.window, a.only),
+        )
+    )
     bb = bsub.add_parser(
         "baseline",
         help="this checkout's fleet against another checkout's (e.g. the previous main), "

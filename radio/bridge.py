@@ -23,7 +23,7 @@ from deploy.base import realtime, wire
 from deploy.base.config import DeployConfig, RadioSection
 from deploy.base.inbox import Inbox
 from deploy.base.plausibility import Refusals, command_refusal, omega_max, speed_limit
-from deploy.base.recording import Recording
+from deploy.base.recording import Recording, record_vehicle
 from deploy.base.session import FleetClock, MissionClock, write_ready
 from radio import reports
 from radio.served_vehicle import Vehicle, open_vehicle
@@ -404,6 +404,8 @@ class Bridge:
         report = (status.armed, status.mode, status.link_ok, v.watchdog.state)
         if report != v.last_report:
             v.last_report = report
+            state = (status.armed, status.mode, status.link_ok, status.stream, v.link.state.value)
+            record_vehicle(self.rec, now, v.agent, *state)  # buffered: out after the setpoints
             self._event(
                 v,
                 now,

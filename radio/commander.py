@@ -5,7 +5,12 @@ World frame ENU [m, m/s]; ``yaw`` [deg] ccw from east; ``yawrate`` [deg/s] ccw p
 in the legacy ``send_setpoint`` (clockwise, as cflib's RPYT decoder); ``roll`` positive right
 side down, ``pitch`` positive nose down [deg]; thrust 10001 (idle) .. 60000 (full) maps linearly
 to 0..1.  With ``mode="position"`` (Section VII-B), world velocities are integrated by
-:meth:`Commander.advance` into goal positions for the vehicle's position controller."""
+:meth:`Commander.advance` into goal positions for the vehicle's position controller.  With
+``mode="position_velocity"`` each world velocity is integrated from the time of the previous one
+(the Commander's ``clock``) into a goal sent with the velocity as feed-forward, both in one
+SET_POSITION_TARGET_LOCAL_NED (PX4's offboard: ``v_sp = v_ff + K_p (p_goal - p)``): the vehicle
+then flies the integral of the commands, as the law's integrator (4) would, up to its position
+loop's small tracking error, instead of its velocity loop's lag (docs/VEHICLES.md)."""
 
 from __future__ import annotations
 
@@ -17,8 +22,10 @@ from typing import Literal
 from radio.mavlink_codec import (
     ATT_MASK_ANGLES_YAW_RATE,
     ATT_MASK_RATES,
+    IGNORE_POS,
     MASK_FULL_STATE,
     MASK_HOVER,
+    MASK_VELOCITY_YAW_RATE,
     MASK_ZDISTANCE,
     AttitudeTarget,
     Encoder,
@@ -33,7 +40,11 @@ from radio.mavlink_codec import (
     yaw_from_quaternion,
 )
 
-CommanderMode = Literal["velocity", "position"]
+CommanderMode = Literal["velocity", "position", "position_velocity"]
+COMMANDER_MODES: tuple[CommanderMode, ...] = ("velocity", "position", "position_velocity")
+
+MASK_POSITION_VELOCITY_YAW_RATE = MASK_VELOCITY_YAW_RATE & ~IGNORE_POS
+"""Position with velocity feed-forward, steering the yaw rate (1472)."""
 
 GRAVITY = 9.81  # [m/s^2], for the z-distance tilt-to-acceleration map.
 
@@ -91,10 +102,14 @@ class Commander:
         *,
         encoder: Encoder | None = None,
         mode: CommanderMode = "velocity",
+        clock: Callable[[], float] | None = None,
     ) -> None:
-        if mode not in ("velocity", "position"):
-            raise ValueError(f"mode must be 'velocity' or 'position', got {mode!r}")
+        if mode not in COMMANDER_MODES:
+            raise ValueError(f"mode must be one of {COMMANDER_MODES}, got {mode!r}")
         self._send_packet = send_packet
+        self.clock = clock
+        """Mission time [s] (``position_velocity`` integrates with it; :meth:`use_clock`)."""
+        self._goal_at = math.nan
         self._encoder = encoder if encoder is not None else Encoder()
         self.mode: CommanderMode = mode
         self._x_mode = False
@@ -115,6 +130,10 @@ class Commander:
         self._velocity: Vec3 = (0.0, 0.0, 0.0)
         self._yaw_rate = 0.0
 
+    def use_clock(self, clock: Callable[[], float]) -> None:
+        """The time source [s] of ``position_velocity``'s integration (the link's clock)."""
+        self.clock = clock
+
     def observe_position(self, position_enu: Sequence[float]) -> None:
         """Telemetry: the vehicle's position [m; ENU] (anchors the position-mode goal)."""
         self._position = (float(position_enu[0]), float(position_enu[1]), float(position_enu[2]))
@@ -124,9 +143,12 @@ class Commander:
         self.known_yaw = float(yaw_enu)
 
     def resend(self) -> bool:
-        """Send the last setpoint again (keep-alive); False if there is none."""
+        """Send the last setpoint again (keep-alive); False if there is none.  A
+        ``position_velocity`` goal is first moved on to now by the velocity in force."""
         if self.last_setpoint is None:
             return False
+        if self._feeding_forward():
+            self.last_setpoint = self._goal_target(self._velocity, self._yaw_rate)
         self._transmit(self.last_setpoint)
         return True
 
@@ -172,7 +194,11 @@ class Commander:
         """Hold still (not cflib's motor stop): a zero-velocity, zero-yaw-rate
         SET_POSITION_TARGET_LOCAL_NED; in position mode with a goal, a position setpoint at the
         goal instead."""
-        if self.mode == "position" and self.goal_enu is not None:
+        if self._feeding_forward():
+            self._goal_target(self._velocity, self._yaw_rate)  # the goal up to now, then held
+            self._velocity, self._yaw_rate = (0.0, 0.0, 0.0), 0.0
+            self._emit(self._goal_target(self._velocity, 0.0), goal=self.goal_enu)
+        elif self.mode != "velocity" and self.goal_enu is not None:
             self._emit(position_target(self.goal_enu, yaw_enu=self._goal_yaw), goal=self.goal_enu)
         else:
             self._emit(velocity_target((0.0, 0.0, 0.0)))
@@ -186,6 +212,9 @@ class Commander:
         if self.mode == "velocity":
             self._emit(velocity_target(v, yaw_rate_enu=yaw_rate))
             return
+        if self.mode == "position_velocity":
+            self._send_position_velocity(v, yaw_rate)
+            return
         self._velocity, self._yaw_rate = v, yaw_rate
         if self.integrating and self.stop_request is None:
             return
@@ -198,6 +227,41 @@ class Commander:
             position_target(self.goal_enu, yaw_enu=self._goal_yaw),
             goal=self.goal_enu,
             integrating=True,
+        )
+
+    def _send_position_velocity(self, v: Vec3, yaw_rate: float) -> None:
+        """``position_velocity``: the goal moved on to now by the previous velocity, sent with
+        ``v`` [m/s; ENU] fed forward; anchored at the observed position (velocity-only
+        setpoints until one is observed)."""
+        if self.clock is None:
+            raise ValueError("mode 'position_velocity' needs a clock (Commander.use_clock)")
+        if not self._feeding_forward():
+            if self._position is None:
+                self._emit(velocity_target(v, yaw_rate_enu=yaw_rate))
+                return
+            self.goal_enu, self._goal_at = self._position, self.clock()
+        self._goal_target(self._velocity, self._yaw_rate)  # the goal up to now
+        self._velocity, self._yaw_rate = v, yaw_rate
+        self._emit(self._goal_target(v, yaw_rate), goal=self.goal_enu)
+
+    def _feeding_forward(self) -> bool:
+        """A ``position_velocity`` goal is being integrated."""
+        return self.mode == "position_velocity" and self.goal_enu is not None
+
+    def _goal_target(self, v: Vec3, yaw_rate: float) -> PositionTarget:
+        """Move the goal by ``v`` [m/s] from its time to now; the goal with ``v`` fed forward."""
+        assert self.goal_enu is not None and self.clock is not None
+        now = self.clock()
+        dt = now - self._goal_at if math.isfinite(self._goal_at) else 0.0
+        if dt > 0.0:
+            gx, gy, gz = self.goal_enu
+            self.goal_enu = (gx + v[0] * dt, gy + v[1] * dt, gz + v[2] * dt)
+        self._goal_at = max(now, self._goal_at) if math.isfinite(self._goal_at) else now
+        return PositionTarget(
+            MASK_POSITION_VELOCITY_YAW_RATE,
+            enu_to_ned(self.goal_enu),
+            enu_to_ned(v),
+            yaw_rate_ned=-yaw_rate,
         )
 
     def send_zdistance_setpoint(
@@ -321,6 +385,8 @@ class Commander:
         self.last_setpoint = target
         self.stop_request = None
         self.integrating = integrating
+        if goal != self.goal_enu:  # a goal from elsewhere: integration restarts at its time
+            self._goal_at = math.nan
         self.goal_enu = goal
         if goal_yaw is not None:
             self._goal_yaw = goal_yaw

@@ -6,11 +6,12 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 from deploy.base import wire
 from deploy.base.config import DeployConfig, RadioSection
 from deploy.base.linkmodel import DelayLine, LinkModel, LinkModelConfig
+from radio.commander import CommanderMode
 from radio.mavlink_codec import Heartbeat, LocalPosition
 from radio.startup import CommandOutcome, OffboardStartup
 from radio.transport import Transport
@@ -72,7 +73,8 @@ def open_vehicle(
 ) -> Vehicle:
     """The link of agent ``agent`` (MAVLink system id ``agent``): emulated
     (127.0.0.1:vehicles.port(agent)) or the ``vehicles.real`` URI (``udpout``: send there;
-    ``udpin``: bind there, answer the talker).  ``on_latency(sample [s], after_start)``."""
+    ``udpin``: bind there, answer the talker), sending ``cfg.setpoint_mode(agent)``'s setpoints.
+    ``on_latency(sample [s], after_start)``."""
     real = {r.agent: r for r in cfg.vehicles.real}.get(agent)
     learn = False
     if real is None:
@@ -84,15 +86,17 @@ def open_vehicle(
             peer, local = (host, port), ("0.0.0.0", 0)
         else:
             peer, local, learn = None, (host, port), True
+    mode = cast(CommanderMode, cfg.setpoint_mode(agent))  # "auto" resolved per vehicle
     link = VehicleLink(
         agent,
         peer or ("0.0.0.0", 0),
         local[1],
         local_host=local[0],
-        mode=radio.mode,
+        mode=mode,
         rate_hz=radio.setpoint_rate_hz,
-        local_position_hz=cfg.vehicles.local_position_rate(radio.mode),
+        local_position_hz=cfg.vehicles.local_position_rate(mode),
     )
+    link.commander.use_clock(clock)  # position_velocity integrates on the radio's clock
     mav = cfg.links.mavlink.model()
     latency, before_start = LatencyWindow(), LatencyWindow()
 

@@ -72,6 +72,7 @@ MAX_DATAGRAMS_PER_POLL = 256
 _PVA = IGNORE_POS | IGNORE_VEL | IGNORE_ACC
 VELOCITY_ONLY_MASK = IGNORE_POS | IGNORE_ACC  # plus yaw bits, which are not looked at
 POSITION_ONLY_MASK = IGNORE_VEL | IGNORE_ACC
+POSITION_VELOCITY_MASK = IGNORE_ACC
 
 
 def decode_setpoint(msg: Any) -> OffboardSetpoint | None:
@@ -83,11 +84,15 @@ def decode_setpoint(msg: Any) -> OffboardSetpoint | None:
         ned = (msg.vx, msg.vy, msg.vz)
     elif pva == POSITION_ONLY_MASK:
         ned = (msg.x, msg.y, msg.z)
+    elif pva == POSITION_VELOCITY_MASK:  # position with velocity feed-forward
+        ned = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
     else:
         return None
     if not all(math.isfinite(c) for c in ned):
         return None
     enu = ned_to_enu(ned)
+    if pva == POSITION_VELOCITY_MASK:
+        return PositionSetpoint(enu, ned_to_enu(ned[3:]))
     return VelocitySetpoint(enu) if pva == VELOCITY_ONLY_MASK else PositionSetpoint(enu)
 
 

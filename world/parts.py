@@ -221,8 +221,9 @@ class VehicleSockets:
 
 
 SNAPSHOT_FILE: Final = "world_state.json"
-"""In the run folder: the emulated vehicles' states, rewritten whole a few times a second."""
-SNAPSHOT_HZ: Final = 5.0
+"""In the run folder: the emulated vehicles' states, rewritten whole 20 times a second (a
+restarted world resumes them at most 50 ms back)."""
+SNAPSHOT_HZ: Final = 20.0
 
 
 @dataclass(frozen=True, slots=True)

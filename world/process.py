@@ -36,7 +36,7 @@ from deploy.base.inbox import Inbox
 from deploy.base.linkmodel import DelayLine, LinkModel
 from deploy.base.plausibility import Refusals, pose_refusal
 from deploy.base.qos import declare_publisher
-from deploy.base.recording import Recording
+from deploy.base.recording import Recording, circle
 from deploy.base.session import (
     MissionClock,
     direct,
@@ -160,6 +160,10 @@ class World:
         self.offset = self.clock.now() - time.monotonic()  # mission time = monotonic + offset
         self.t_state = time.monotonic() + self.offset
         self.recording = Recording(settings.run_dir, "world", settings.recording_id)
+        tg = cfg.target  # the true D* circle, for the agents' circles about x̂ to be read against
+        self.recording.static(
+            "world/target/circle", "LineStrips3D", [circle((tg.x, tg.y), cfg.fleet.d_star, tg.z)]
+        )
         self.stats = TickStats(time.monotonic(), time.process_time())
         self.last_metrics: dict[str, wire.MetricValue] = {}
         self._next_metrics = self._next_record = 0.0  # set by run()

@@ -7,10 +7,11 @@ command limited to ``v_max``; ``"multicopter"`` is PX4's velocity loop with its 
 an optional wind (:mod:`world.multicopter`, its parameters ``VehicleParams.multicopter``; the
 wind [m/s] is an argument of :func:`step`, the other models ignore it).  Position, hold and
 land setpoints go through a P position loop ``sat_{v_max_pos}(kp_pos (p_sp - p))`` like
-PX4's; idle (disarmed) stays put (falling is not modelled); z never goes below the ground.  The
-point models' integrations are exact for a command held over the step (a saturated ramp, then
-the exponential; the multicopter's is a fixed-step integration); the outer position loop is
-sampled once per step."""
+PX4's (a position setpoint's velocity is fed forward, inside the saturation); idle (disarmed)
+stays put (falling is not modelled); z never goes below the ground.  The point models'
+integrations are exact for a command held over the step (a saturated ramp, then the
+exponential; the multicopter's is a fixed-step integration); the outer position loop is sampled
+once per step."""
 
 from __future__ import annotations
 
@@ -98,9 +99,11 @@ class VelocitySetpoint:
 
 @dataclass(frozen=True, slots=True)
 class PositionSetpoint:
-    """Fly to this position [m; world ENU] through the P position loop."""
+    """Fly to this position [m; world ENU] through the P position loop, with ``velocity``
+    [m/s; world ENU] fed forward: ``sat_{v_max_pos}(velocity + kp_pos (position - p))``."""
 
     position: Vec3
+    velocity: Vec3 = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -167,7 +170,9 @@ def command_velocity(state: VehicleState, setpoint: Setpoint, params: VehiclePar
     p = state.position
     if isinstance(setpoint, VelocitySetpoint):
         return _vec3(setpoint.velocity)
-    if isinstance(setpoint, PositionSetpoint | HoldSetpoint):
+    if isinstance(setpoint, PositionSetpoint):
+        return _position_loop(p, _led(setpoint, params), params)
+    if isinstance(setpoint, HoldSetpoint):
         return _position_loop(p, setpoint.position, params)
     if isinstance(setpoint, LandSetpoint):
         x, y = setpoint.position_xy
@@ -187,7 +192,9 @@ def _step_single_integrator(
     if isinstance(setpoint, VelocitySetpoint):
         v = _vec3(setpoint.velocity)
         return VehicleState((p[0] + dt * v[0], p[1] + dt * v[1], p[2] + dt * v[2]), v)
-    if isinstance(setpoint, PositionSetpoint | HoldSetpoint):
+    if isinstance(setpoint, PositionSetpoint):
+        p1, _ = _approach3(p, _led(setpoint, params), tau, params.v_max_pos, dt)
+    elif isinstance(setpoint, HoldSetpoint):
         p1, _ = _approach3(p, _vec3(setpoint.position), tau, params.v_max_pos, dt)
     elif isinstance(setpoint, LandSetpoint):
         x, y = setpoint.position_xy
@@ -221,6 +228,16 @@ def _step_multicopter(
     if p1[2] <= GROUND_Z and v_sp[2] <= 0.0:
         return VehicleState((p1[0], p1[1], GROUND_Z))
     return VehicleState(p1, v1, loop1)
+
+
+def _led(setpoint: PositionSetpoint, params: VehicleParams) -> Vec3:
+    """The position the P loop aims at so that its output carries the feed-forward:
+    ``kp (p_sp + v_ff / kp - p) = v_ff + kp (p_sp - p)`` [m]."""
+    (x, y, z), (vx, vy, vz) = setpoint.position, setpoint.velocity
+    if vx == 0.0 and vy == 0.0 and vz == 0.0:
+        return _vec3(setpoint.position)
+    tau = 1.0 / params.kp_pos
+    return (x + tau * vx, y + tau * vy, z + tau * vz)
 
 
 def _position_loop(p: Vec3, p_sp: Vec3, params: VehicleParams) -> Vec3:

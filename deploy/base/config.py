@@ -167,6 +167,8 @@ class VehiclesSection:
     wind: WindSection = field(default_factory=WindSection)
     # a real vehicle's start closer than this [m] to another agent's start is an error
     start_separation_m: float = setting(0.5, check=(ge(0),))
+    # the agents' lead on (8b) for their vehicle's lag (agent/lead.py); "off": links' delays only
+    lag_compensation: Literal["model", "off"] = "model"
 
     def port(self, agent: int) -> int:
         """UDP port of emulated vehicle ``agent`` (1-based)."""
@@ -189,12 +191,14 @@ class VehiclesSection:
 
 @dataclass(frozen=True, slots=True)
 class RadioSection:
-    """A radio bridge serving ``agents`` (1-based ids), sending setpoints at setpoint_rate_hz."""
+    """A radio bridge serving ``agents`` (1-based ids), sending setpoints at setpoint_rate_hz.
+    ``mode``: the setpoints (docs/VEHICLES.md); "auto": "position_velocity" for a vehicle whose
+    model (``vehicles.model_of``) is "multicopter", else "velocity"."""
 
     name: str = setting(check=(NAME,))
     agents: tuple[int, ...] = setting()
     setpoint_rate_hz: float = setting(20.0, check=(gt(2),))
-    mode: Literal["velocity", "position"] = "velocity"
+    mode: Literal["auto", "velocity", "position", "position_velocity"] = "auto"
 
 
 @dataclass(frozen=True, slots=True)
@@ -460,6 +464,14 @@ class DeployConfig:
         if not self.radios:
             agents = tuple(range(1, self.fleet.n + 1))
             object.__setattr__(self, "radios", (RadioSection(name="radio0", agents=agents),))
+
+    def setpoint_mode(self, agent: int) -> str:
+        """The setpoints agent ``agent``'s radio sends ("auto" resolved; see RadioSection)."""
+        mode = next((r.mode for r in self.radios if agent in r.agents), "auto")
+        if mode != "auto":
+            return mode
+        multicopter = self.vehicles.model_of(agent) == "multicopter"
+        return "position_velocity" if multicopter else "velocity"
 
     @property
     def key_prefix(self) -> str:

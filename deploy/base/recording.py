@@ -1,26 +1,97 @@
 """One rerun recording per run: every process logs into it under the same recording id and
-saves its own ``<run-dir>/rrd/<name>.rrd`` headless; the launcher merges the files into
-``recording.rrd``.  Time is the ``mission`` timeline [s].
+saves its own part ``<run-dir>/rrd/<name>.rrd`` headless (:func:`part_path`); the launcher
+merges the parts into ``recording.rrd`` (``circumnav view RUN`` opens it).  Time is the
+``mission`` timeline [s].
 
 A rerun ``log`` costs up to milliseconds on loops that answer the cloud and stream setpoints,
-so the streams (:meth:`Recording.series`, ``point``, ``note``) are only buffered where they
-happen and :meth:`Recording.send_due` sends each in one ``send_columns`` once due.
+so the streams (:meth:`Recording.series`, ``level``, ``point``, ``arrow``, ``strip``, ``note``)
+are only buffered where they happen and :meth:`Recording.send_due` sends each in one
+``send_columns`` once due.
+
+Entity paths (``<i>`` the agent, ``<r>`` the radio's name; positions ENU [m], world frame):
+
+=================================  ========  ==============  =====================================
+path                               kind      from            what
+=================================  ========  ==============  =====================================
+``agents/<i>/position``            point     agent i         every 10th pose used
+``agents/<i>/x_hat``               point     agent i         x̂ (9a) at each measurement, drawn
+                                                             at the target's altitude
+``agents/<i>/sight``               strip     agent i         x̂ -> the pose of that measurement
+``agents/<i>/bearing``             arrow     agent i         φ from that pose (1 m long)
+``agents/<i>/circle``              strip     agent i         the D* circle about x̂
+``omega/<i>``, ``beta_hat/<i>``    scalar    agent i         ω (8a), β̂ (12) at each access
+``tau_next/<i>``                   scalar    agent i         τ_next decided at the access [s]
+``interval/<i>``                   scalar    agent i         τ_next − t of that access [s]
+``events/agent-<i>``               text      agent i         accesses and measurements
+``world/vehicles``                 points    world           true positions, labelled by agent
+``world/target``                   point     world           the true target
+``world/target/circle``            strip     world           the true D* circle (static)
+``vehicles/<i>/armed``             level     radio           1 armed, 0 not
+``vehicles/<i>/offboard``          level     radio           1 in OFFBOARD, 0 any other mode
+``vehicles/<i>/link_ok``           level     radio           1 heard within 1.5 s, 0 not
+``vehicles/<i>/stream``            level     radio           :data:`STREAM_LEVELS`
+``vehicles/<i>/status``            text      radio           armed, mode, link, stream, start-up
+``radio/<r>/cmd/<i>/vx``, ``vy``   scalar    radio           each velocity command sent [m/s]
+``radio/<r>/vehicle/<i>``          text      radio           the bridge's events for vehicle i
+``cloud/omega/<i>``                scalar    cloud           ω of each committed row
+``cloud/writes``                   text      cloud           each committed row
+``cloud/ring/version``             level     cloud           the ring's version (membership)
+``cloud/ring/members``             level     cloud           how many agents are on it
+``cloud/ring/changes``             text      cloud           who left, who was let in
+``launcher/supervision``           text      launcher        each death and restart of a process
+``launcher/deaths``, ``restarts``  level     launcher        how many so far
+=================================  ========  ==============  =====================================
+
+A *level* is a piecewise-constant scalar: at a change both the old and the new value are
+logged at the same instant, so the plot is a step, not a ramp between changes.
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any, Final
 
 SERIES_BATCH: Final = 50  # samples of one stream sent together (one send_columns)
 SERIES_MAX_AGE_S: Final = 1.0  # ... or once the oldest is this old [s, mission time]
 SERIES_LIMIT: Final = 8 * SERIES_BATCH  # a stream this long is sent at once, due or not
+CIRCLE_SEGMENTS: Final = 64  # straight pieces of a drawn circle
+STREAM_LEVELS: Final = {"waiting": 0.0, "fresh": 1.0, "holding": 2.0, "stopped": 3.0}
+"""``vehicles/<i>/stream``: the radio's command stream to the vehicle as a number."""
+
+Vec3 = tuple[float, float, float]
 
 _COLUMNS: Final = {  # stream kind -> the archetype's columns of its values
     "scalar": lambda rr, values: rr.Scalars.columns(scalars=values),
     "point": lambda rr, values: rr.Points3D.columns(positions=values),
     "text": lambda rr, values: rr.TextLog.columns(text=values),
+    "strip": lambda rr, values: rr.LineStrips3D.columns(strips=values),
+    "arrow": lambda rr, values: rr.Arrows3D.columns(
+        origins=[o for o, _ in values], vectors=[v for _, v in values]
+    ),
 }
+
+
+def circle(center: tuple[float, float], radius: float, z: float) -> list[Vec3]:
+    """The circle of ``radius`` [m] about ``center`` in the plane at altitude ``z``, closed."""
+    cx, cy = center
+    step = 2.0 * math.pi / CIRCLE_SEGMENTS
+    return [
+        (cx + radius * math.cos(k * step), cy + radius * math.sin(k * step), z)
+        for k in range(CIRCLE_SEGMENTS + 1)
+    ]
+
+
+def part_path(run_dir: Path, name: str) -> Path:
+    """Where process ``name`` saves its part: ``rrd/<name>.rrd``, or for a process restarted
+    in the same run ``rrd/<name>.<k>.rrd`` (k = 1, 2, ...), its predecessor's part kept."""
+    folder = run_dir / "rrd"
+    folder.mkdir(parents=True, exist_ok=True)
+    path, k = folder / f"{name}.rrd", 0
+    while path.exists():
+        k += 1
+        path = folder / f"{name}.{k}.rrd"
+    return path
 
 
 class Recording:
@@ -29,14 +100,15 @@ class Recording:
     def __init__(self, run_dir: Path, name: str, recording_id: str | None) -> None:
         self._rec: Any = None
         self._streams: dict[str, tuple[str, list[float], list[Any]]] = {}
+        self._levels: dict[str, float] = {}  # the last value of each level stream
         if recording_id is None:
             return
         import rerun as rr
 
         self.rr = rr
-        (run_dir / "rrd").mkdir(parents=True, exist_ok=True)
+        self.path = part_path(run_dir, name)
         self._rec = rr.RecordingStream("circumnav", recording_id=recording_id)
-        self._rec.save(str(run_dir / "rrd" / f"{name}.rrd"))
+        self._rec.save(str(self.path))
 
     @property
     def enabled(self) -> bool:
@@ -50,6 +122,11 @@ class Recording:
         self._rec.set_time("mission", duration=t)
         self._rec.log(path, getattr(self.rr, archetype_factory)(*args, **kw))
 
+    def static(self, path: str, archetype_factory: Any, *args: Any, **kw: Any) -> None:
+        """Like :meth:`log`, but on no timeline: what holds for the whole run."""
+        if self._rec is not None:
+            self._rec.log(path, getattr(self.rr, archetype_factory)(*args, **kw), static=True)
+
     def scalar(self, t: float, path: str, value: float) -> None:
         self.log(t, path, "Scalars", value)
 
@@ -60,9 +137,30 @@ class Recording:
         """One sample of the scalar stream ``path`` at mission time ``t``, buffered."""
         self._buffer("scalar", t, path, value)
 
-    def point(self, t: float, path: str, xyz: tuple[float, float, float]) -> None:
+    def level(self, t: float, path: str, value: float) -> None:
+        """The piecewise-constant scalar ``path`` is ``value`` from ``t`` on, buffered: nothing
+        when it is unchanged; at a change the old value too, at ``t``, so it plots as a step."""
+        if self._rec is None:
+            return
+        old = self._levels.get(path)
+        if old == value:
+            return
+        self._levels[path] = value
+        if old is not None:
+            self._buffer("scalar", t, path, old)
+        self._buffer("scalar", t, path, value)
+
+    def point(self, t: float, path: str, xyz: Vec3) -> None:
         """One position of the point stream ``path`` at mission time ``t``, buffered."""
         self._buffer("point", t, path, xyz)
+
+    def arrow(self, t: float, path: str, origin: Vec3, vector: Vec3) -> None:
+        """One arrow of the arrow stream ``path`` at mission time ``t``, buffered."""
+        self._buffer("arrow", t, path, (origin, vector))
+
+    def strip(self, t: float, path: str, points: list[Vec3]) -> None:
+        """One polyline of the line-strip stream ``path`` at mission time ``t``, buffered."""
+        self._buffer("strip", t, path, points)
 
     def note(self, t: float, path: str, text: str) -> None:
         """One line of the text stream ``path`` at mission time ``t``, buffered."""
@@ -79,11 +177,19 @@ class Recording:
         if len(stream[1]) >= SERIES_LIMIT:
             self._send(path)
 
-    def send_due(self, t: float) -> None:
-        """Send every buffered stream due at mission time ``t`` (when nothing waits)."""
-        for path, (_, times, _) in self._streams.items():
-            if times and (len(times) >= SERIES_BATCH or t - times[0] >= SERIES_MAX_AGE_S):
-                self._send(path)
+    def send_due(self, t: float, at_most: int | None = None) -> None:
+        """Send the buffered streams due at mission time ``t`` (when nothing waits): every one,
+        or the ``at_most`` oldest (one send costs a few hundred µs: a loop that must answer
+        soon spreads them over its turns)."""
+        due = [
+            (times[0], path)
+            for path, (_, times, _) in self._streams.items()
+            if times and (len(times) >= SERIES_BATCH or t - times[0] >= SERIES_MAX_AGE_S)
+        ]
+        if at_most is not None and len(due) > at_most:
+            due = sorted(due)[:at_most]
+        for _, path in due:
+            self._send(path)
 
     def _send(self, path: str) -> None:
         kind, times, values = self._streams[path]
@@ -101,3 +207,86 @@ class Recording:
                     self._send(path)
             self._rec.flush()
             self._rec = None
+
+
+# ---------------------------------------------------------------- what each process logs
+def record_access(
+    rec: Recording, i: int, t: float, omega: float, beta_hat: float | None, tau_next: float
+) -> None:
+    """Agent ``i``'s access at ``t`` [s]: ω (8a), β̂ (12) (None: no neighbour row), τ_next."""
+    if not rec.enabled:
+        return
+    if beta_hat is not None:
+        rec.series(t, f"beta_hat/{i}", beta_hat)
+    rec.series(t, f"omega/{i}", omega)
+    rec.series(t, f"tau_next/{i}", tau_next)
+    rec.series(t, f"interval/{i}", tau_next - t)
+    rec.note(t, f"events/agent-{i}", f"access: omega={omega:.4f} tau_next={tau_next:.3f}")
+
+
+def record_measurement(
+    rec: Recording,
+    i: int,
+    t: float,
+    pose: Vec3,
+    phi: tuple[float, float],
+    x_hat: tuple[float, float],
+    d_star: float,
+    z_x: float,
+) -> None:
+    """Agent ``i``'s bearing ``phi`` taken at ``t`` [s] at ``pose`` [m] and its x̂ (9a) [m],
+    drawn at altitude ``z_x`` [m] with its D* circle."""
+    if not rec.enabled:
+        return
+    base = f"agents/{i}"
+    x3 = (x_hat[0], x_hat[1], z_x)
+    rec.point(t, f"{base}/x_hat", x3)
+    rec.strip(t, f"{base}/sight", [x3, pose])
+    rec.arrow(t, f"{base}/bearing", pose, (phi[0], phi[1], 0.0))
+    rec.strip(t, f"{base}/circle", circle(x_hat, d_star, z_x))
+    rec.note(t, f"events/agent-{i}", f"measurement: x_hat=({x_hat[0]:.3f}, {x_hat[1]:.3f})")
+
+
+def record_vehicle(
+    rec: Recording, t: float, i: int, armed: bool, mode: str, link_ok: bool, stream: str, link: str
+) -> None:
+    """What vehicle ``i``'s radio knows of it from ``t`` [s] on (called when it changes):
+    levels, and a line of text (``link``: the OFFBOARD start-up's state)."""
+    if not rec.enabled:
+        return
+    base = f"vehicles/{i}"
+    rec.level(t, f"{base}/armed", float(armed))
+    rec.level(t, f"{base}/offboard", float(mode == "OFFBOARD"))
+    rec.level(t, f"{base}/link_ok", float(link_ok))
+    rec.level(t, f"{base}/stream", STREAM_LEVELS[stream])
+    text = f"armed={armed} mode={mode} link_ok={link_ok} stream={stream} startup={link}"
+    rec.note(t, f"{base}/status", text)
+
+
+def record_ring(
+    rec: Recording, t: float, version: int, members: list[int], gone: list[int], back: list[int]
+) -> None:
+    """The cloud's ring from ``t`` [s]: its version, its size, who left and who came back."""
+    if not rec.enabled:
+        return
+    rec.level(t, "cloud/ring/version", float(version))
+    rec.level(t, "cloud/ring/members", float(len(members)))
+    text = f"version {version}: members {members} (left {gone}, let in {back})"
+    rec.note(t, "cloud/ring/changes", text)
+
+
+def record_supervision(
+    rec: Recording, deaths: list[dict[str, Any]], restarts: list[dict[str, Any]]
+) -> None:
+    """The launcher's supervision (``metrics.json``'s ``supervision``): each death (``t``,
+    ``role``, ``code``) and restart (``t``, ``role``, ``pid``, ``ready_s``) in time order."""
+    events = [(d["t"], 0, d) for d in deaths] + [(r["t"], 1, r) for r in restarts]
+    counts = [0, 0]
+    for t, kind, e in sorted(events, key=lambda ev: (ev[0], ev[1])):
+        counts[kind] += 1
+        if kind == 0:
+            text = f"{e['role']} died with exit code {e['code']}"
+        else:
+            text = f"{e['role']} restarted (pid {e['pid']}), ready in {e['ready_s']} s"
+        rec.note(t, "launcher/supervision", text)
+        rec.level(t, ("launcher/deaths", "launcher/restarts")[kind], float(counts[kind]))

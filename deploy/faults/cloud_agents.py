@@ -25,10 +25,11 @@ from deploy.faults.runner import (
     fault_config,
     kill,
     read_rows,
-    restart,
     run_fleet,
+    when_restarted,
 )
 from deploy.faults.settings import FAULT_T, RECOVERY_MISSION_S, TOL
+from deploy.faults.supervised import ready_again_t, supervision_checks
 from deploy.faults.virtual import run_virtual
 from deploy.launch.up import Fleet
 
@@ -126,11 +127,6 @@ def _read_disk(fleet: Fleet, rec: RunRecord) -> None:
     rec.extras["disk"] = read_rows(cloud_db(fleet))
 
 
-def _after_restart(fleet: Fleet, rec: RunRecord) -> None:
-    fleet.restart("cloud")
-    _collect_rows("post")(fleet, rec)
-
-
 def ride_out(rec: RunRecord, agent: int, t0: float, t1: float) -> tuple[float, float]:
     """(measured angular speed over [t0, t1], the agent's last ω announced before t0)."""
     rate = angular_rate(rec.observer.poses.get(agent, []), rec.target, t0, t1)
@@ -153,21 +149,10 @@ def ride_out_check(rec: RunRecord, agents: Sequence[int], t0: float, t1: float) 
     )
 
 
-BY_HAND = {"supervision.restart": "false"}
-"""The scenarios that kill and restart a process themselves: the launcher restarts nothing."""
-
-
-@made_again_if_starved
-def cloud_kill(seed: int, out: Path, base: RunRecord) -> FaultResult:
-    """SIGKILL the cloud at FAULT_T, restart it 3 s later (same SQLite file)."""
-    t_kill, t_back = FAULT_T, FAULT_T + 3.0
-    cfg = fault_config(seed, BY_HAND)
-    acts = [Action(t_kill - 0.5, "pre", _collect_rows("pre"))]
-    acts += [Action(t_kill, "kill", kill("cloud", _read_disk))]
-    rec = run_fleet(
-        "cloud_kill", cfg, out, actions=[*acts, Action(t_back, "restart", _after_restart)]
-    )
-    kill_t, ready_t = rec.marks["kill"], rec.marks["restart.done"]
+def rows_survive_check(rec: RunRecord, kill_t: float) -> Check:
+    """Every row the cloud acknowledged before ``kill_t`` (or served 0.5 s before it) is in its
+    SQLite file after the kill (``extras["disk"]``) and served once it is back
+    (``extras["post"]``)."""
     pre, disk, post = (rec.extras.get(k, {}) for k in ("pre", "disk", "post"))
     acked = acked_by_agent(rec)
     missing = []
@@ -180,52 +165,75 @@ def cloud_kill(seed: int, out: Path, base: RunRecord) -> FaultResult:
             why = f"needed tau >= {need:.3f}, disk {on_disk:.3f}, served {got:.3f}"
             missing.append(f"agent {i}: {why}")
     n_pre = sum(1 for i in range(1, rec.n + 1) if acked[i] and acked[i][0][1] <= kill_t)
+    return Check(
+        "acked_rows_survive",
+        len(post) == rec.n and not missing and n_pre == rec.n,
+        f"rows served before the kill {len(pre)}, on disk after it {len(disk)}, served "
+        f"after the restart {len(post)}; " + ("; ".join(missing) or "none missing"),
+    )
+
+
+@made_again_if_starved
+def cloud_kill(seed: int, out: Path, base: RunRecord) -> FaultResult:
+    """SIGKILL the cloud from outside at FAULT_T; the launcher's supervisor starts it again
+    after ``supervision.backoff_s`` on the same SQLite file.  Its rows are read 0.5 s before
+    the kill (served), right after it (the file) and once the supervisor found it ready."""
+    cfg = fault_config(seed)
+    acts = [
+        Action(FAULT_T - 0.5, "pre", _collect_rows("pre")),
+        Action(FAULT_T, "kill", kill("cloud", _read_disk, supervised=True)),
+        Action(FAULT_T, "post", when_restarted("cloud", _collect_rows("post"))),
+    ]
+    rec = run_fleet("cloud_kill", cfg, out, actions=acts, deaths_expected=True)
+    kill_t, ready_t = rec.marks["kill"], ready_again_t(rec, "cloud")
     outage = [
         t
         for i in range(1, rec.n + 1)
         for t in rec.events(i, "timeout", "cloud download")
         if kill_t <= t <= ready_t + 0.5
     ]
-    series = rec.series()
-    rec_s = recovery_time(series, kill_t, ready_t, rec.n, cfg.fleet.d_star, TOL)
+    rec_s = recovery_time(rec.series(), kill_t, ready_t, rec.n, cfg.fleet.d_star, TOL)
     checks = [
-        Check(
-            "acked_rows_survive",
-            len(post) == rec.n and not missing and n_pre == rec.n,
-            f"rows served before the kill {len(pre)}, on disk after it {len(disk)}, served "
-            f"after the restart {len(post)}; " + ("; ".join(missing) or "none missing"),
-        ),
+        rows_survive_check(rec, kill_t),
         Check(
             "timeouts_counted",
             len(outage) >= rec.n,
             f"{len(outage)} download timeouts during the outage [{kill_t:.1f}, {ready_t:.1f}] s",
         ),
-        ride_out_check(rec, range(1, rec.n + 1), kill_t + 0.5, t_back),
+        # from 0.2 s after the kill (a command in flight) until the supervisor found it ready
+        ride_out_check(rec, range(1, rec.n + 1), kill_t + 0.2, ready_t),
+        *supervision_checks(rec, "cloud"),
         Check("recovered", math.isfinite(rec_s), f"recovery {fmt(rec_s)} s after the restart"),
     ]
-    took = ready_t - rec.marks["restart"]
     notes = [
-        f"outage {ready_t - kill_t:.1f} s (restart ready in {took:.1f} s)",
+        f"outage {ready_t - kill_t:.1f} s (back-off {cfg.supervision.backoff_s:.1f} s)",
         f"{len(outage)} download timeouts",
-        "every acked row served after restart" if not missing else "ROWS MISSING",
+        "every acked row served after restart" if checks[0].ok else "ROWS MISSING",
     ]
-    params = f"SIGKILL cloud at t={t_kill:.0f} s, restart at t={t_back:.0f} s"
+    params = f"SIGKILL cloud at t={FAULT_T:.0f} s from outside; the launcher restarts it"
     return finish("cloud_kill", params, rec, base, checks, notes, rec_s)
 
 
 @made_again_if_starved
 def agent_restart(seed: int, out: Path, base: RunRecord) -> FaultResult:
-    """SIGKILL agent 3 at FAULT_T and start it again 1 s later."""
+    """SIGKILL agent 3 from outside at FAULT_T; the launcher's supervisor starts it again after
+    ``supervision.backoff_s`` (RECOVERY_MISSION_S long: time to re-spread)."""
     victim, watcher = 3, 2  # agent 2's neighbour is agent 3 (j = i mod N + 1)
-    t_kill, t_back = FAULT_T, FAULT_T + 1.0
-    cfg = fault_config(seed, BY_HAND)
-    acts = [Action(t_kill, "kill", kill(f"agent-{victim}"))]
-    acts += [Action(t_back, "restart", restart(f"agent-{victim}"))]
-    rec = run_fleet("agent_restart", cfg, out, mission_s=RECOVERY_MISSION_S, actions=acts)
-    kill_t, back_t = rec.marks["kill"], rec.marks["restart.done"]
+    role = f"agent-{victim}"
+    cfg = fault_config(seed)
+    acts = [Action(FAULT_T, "kill", kill(role, supervised=True))]
+    rec = run_fleet(
+        "agent_restart",
+        cfg,
+        out,
+        mission_s=RECOVERY_MISSION_S,
+        actions=acts,
+        deaths_expected=True,
+    )
+    kill_t, gone_t, back_t = rec.marks["kill"], rec.marks["kill.done"], ready_again_t(rec, role)
     left = [t for t in rec.events(watcher, "neighbour_left") if t >= kill_t]
     joined = [t for t in rec.events(watcher, "neighbour_joined") if t >= kill_t]
-    again = [a for a in rec.probe.accesses.get(victim, []) if a.t > back_t - 1.0]
+    again = [a for a in rec.probe.accesses.get(victim, []) if a.t > gone_t]  # the new process
     first = again[0] if again else None
     rec_s = recovery_time(rec.series(), kill_t, back_t, rec.n, cfg.fleet.d_star, TOL)
     checks = [
@@ -242,14 +250,17 @@ def agent_restart(seed: int, out: Path, base: RunRecord) -> FaultResult:
             "first access after the restart: "
             + (f"t = {first.t:.2f} s, beta_hat = {first.beta_hat}" if first else "none"),
         ),
+        *supervision_checks(rec, role),
         Check("recovered", math.isfinite(rec_s), f"recovery {fmt(rec_s)} s after the restart"),
     ]
     notes = [
+        f"ready again {fmt(back_t - kill_t)} s after the kill "
+        f"(back-off {cfg.supervision.backoff_s:.1f} s)",
         f"left seen {fmt(left[0] - kill_t if left else None)} s after the kill",
         f"joined {fmt(joined[0] - back_t if joined else None)} s after ready",
         f"first access {fmt(first.t - back_t if first else None)} s after ready",
     ]
-    params = f"SIGKILL agent {victim} at t={t_kill:.0f} s, restart at t={t_back:.0f} s"
+    params = f"SIGKILL agent {victim} at t={FAULT_T:.0f} s from outside; the launcher restarts it"
     return finish("agent_restart", params, rec, base, checks, notes, rec_s)
 
 

@@ -387,9 +387,10 @@ def kill(
     then: Callable[[Fleet, RunRecord], None] | None = None,
     supervised: bool = False,
 ) -> Callable[..., None]:
-    """An action: SIGKILL child ``name`` and wait (bounded) until it is gone.  The launcher's
-    supervision leaves it dead (the scenario restarts it, :func:`restart`); ``supervised``:
-    the kill comes from outside, a crash to the supervisor, which restarts it."""
+    """An action: SIGKILL child ``name`` and wait (bounded) until it is gone, then ``then``.
+    The launcher's supervision takes it as stopped on purpose (with ``supervision.restart =
+    false``, a role left out); ``supervised``: the kill comes from outside, a crash to the
+    supervisor, which restarts it (:func:`when_restarted`)."""
 
     def do(fleet: Fleet, rec: RunRecord) -> None:
         child = fleet.sup.children[name]
@@ -410,6 +411,19 @@ def kill(
     return do
 
 
-def restart(name: str) -> Callable[..., None]:
-    """An action: restart child ``name``."""
-    return lambda fleet, rec: fleet.restart(name)
+def when_restarted(role: str, then: Callable[[Fleet, RunRecord], None]) -> Callable[..., None]:
+    """An action: pump the fleet until the supervisor has recorded ``role`` restarted and ready
+    (``fleet.watch.restarts``), at most its back-off plus its readiness timeout, then ``then``
+    (not if it was not restarted: the scenario's checks say so)."""
+
+    def do(fleet: Fleet, rec: RunRecord) -> None:
+        watch = fleet.watch
+        deadline = time.monotonic() + fleet.cfg.supervision.backoff_s + watch.ready_timeout_s
+        while not any(r["role"] == role for r in watch.restarts):
+            if watch.failed is not None or time.monotonic() > deadline:
+                return
+            fleet.pump(0.05)
+            rec.probe.drain()
+        then(fleet, rec)
+
+    return do

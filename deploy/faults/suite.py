@@ -30,7 +30,7 @@ from deploy.faults.results import FaultResult
 from deploy.faults.rogue import rogue_client
 from deploy.faults.runner import RunRecord
 from deploy.faults.settings import SEED
-from deploy.faults.supervised import supervised_agent, supervised_cloud, supervised_world
+from deploy.faults.supervised import supervised_world
 from deploy.faults.vehicles import clock_offset, mocap, radio_cut, radio_loss
 
 SCENARIOS: dict[str, tuple[Scenario, str | None]] = {
@@ -41,8 +41,6 @@ SCENARIOS: dict[str, tuple[Scenario, str | None]] = {
     "agent_restart": (agent_restart, "processes"),
     "agent_partition": (agent_partition, "processes"),
     "agent_netns": (agent_netns, "processes"),
-    "supervised_agent": (supervised_agent, "processes"),
-    "supervised_cloud": (supervised_cloud, "processes"),
     "supervised_world": (supervised_world, "processes"),
     "agent_leave": (agent_leave, "processes"),
     "radio_loss": (radio_loss, "virtual"),

@@ -1,8 +1,8 @@
-"""Scenarios where only the launcher's supervision brings a process back (``[supervision]``,
-:mod:`deploy.launch.watch`): SIGKILL from outside of an agent, of the cloud, of the world in
-flight, and nothing else done.  Each asserts the death and the one restart in what the
-supervisor recorded (``metrics.json``'s ``supervision``), the formation at the end, the data
-and that every process, the restarted one too, exited 0 at the stop."""
+"""What the launcher's supervision recorded when a process was killed from outside
+(``[supervision]``, :mod:`deploy.launch.watch`; ``metrics.json``'s ``supervision``): the checks
+``cloud_kill`` and ``agent_restart`` (deploy/faults/cloud_agents.py) share, and
+``supervised_world``: SIGKILL of the world in flight, nothing else done, the supervisor starts
+it again with its vehicles where its last snapshot left them."""
 
 from __future__ import annotations
 
@@ -15,12 +15,19 @@ from deploy.faults.checks import finish
 from deploy.faults.rerun import made_again_if_starved
 from deploy.faults.results import Check, FaultResult
 from deploy.faults.runner import Action, RunRecord, fault_config, kill, run_fleet
-from deploy.faults.settings import FAULT_T, MISSION_S, RECOVERY_MISSION_S, TOL
+from deploy.faults.settings import FAULT_T, MISSION_S, TOL
 
 
 def _records(rec: RunRecord, role: str) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     sup = rec.extras["supervision"]
     return sup["deaths"], [r for r in sup["restarts"] if r["role"] == role]
+
+
+def ready_again_t(rec: RunRecord, role: str) -> float:
+    """Mission time [s] at which the supervisor found ``role`` ready after its first restart
+    (NaN: never restarted)."""
+    _, restarts = _records(rec, role)
+    return float(restarts[0]["t"]) if restarts else math.nan
 
 
 def supervision_checks(rec: RunRecord, role: str) -> list[Check]:
@@ -64,22 +71,21 @@ def no_jump_check(rec: RunRecord, kill_t: float) -> Check:
     )
 
 
-def _supervised(
-    name: str, role: str, seed: int, out: Path, base: RunRecord, mission_s: float
-) -> FaultResult:
-    acts = [Action(FAULT_T, "kill", kill(role, supervised=True))]
+@made_again_if_starved
+def supervised_world(seed: int, out: Path, base: RunRecord) -> FaultResult:
+    """SIGKILL the world at FAULT_T; only the supervisor starts it again, its vehicles where
+    the last snapshot left them."""
+    name, role = "supervised_world", "world"
     cfg = fault_config(seed)
-    rec = run_fleet(name, cfg, out, mission_s=mission_s, actions=acts, deaths_expected=True)
-    kill_t = rec.marks["kill"]
-    _, restarts = _records(rec, role)
-    back_t = restarts[0]["t"] if restarts else math.nan
+    acts = [Action(FAULT_T, "kill", kill(role, supervised=True))]
+    rec = run_fleet(name, cfg, out, mission_s=MISSION_S, actions=acts, deaths_expected=True)
+    kill_t, back_t = rec.marks["kill"], ready_again_t(rec, role)
     rec_s = recovery_time(rec.series(), kill_t, back_t, rec.n, cfg.fleet.d_star, TOL)
-    checks = supervision_checks(rec, role)
-    if role == "world":
-        checks.append(no_jump_check(rec, kill_t))
-    checks.append(
-        Check("recovered", math.isfinite(rec_s), f"recovery {fmt(rec_s)} s after it was ready")
-    )
+    checks = [
+        *supervision_checks(rec, role),
+        no_jump_check(rec, kill_t),
+        Check("recovered", math.isfinite(rec_s), f"recovery {fmt(rec_s)} s after it was ready"),
+    ]
     notes = [
         f"{role} ready again {fmt(back_t - kill_t)} s after the kill "
         f"(back-off {cfg.supervision.backoff_s:.1f} s)",
@@ -87,22 +93,3 @@ def _supervised(
     ]
     params = f"SIGKILL {role} at t={FAULT_T:.0f} s from outside; the launcher restarts it"
     return finish(name, params, rec, base, checks, notes, rec_s)
-
-
-@made_again_if_starved
-def supervised_agent(seed: int, out: Path, base: RunRecord) -> FaultResult:
-    """SIGKILL agent 3 at FAULT_T; only the supervisor starts it again (30 s to re-spread)."""
-    return _supervised("supervised_agent", "agent-3", seed, out, base, RECOVERY_MISSION_S)
-
-
-@made_again_if_starved
-def supervised_cloud(seed: int, out: Path, base: RunRecord) -> FaultResult:
-    """SIGKILL the cloud at FAULT_T; only the supervisor starts it again (same SQLite file)."""
-    return _supervised("supervised_cloud", "cloud", seed, out, base, MISSION_S)
-
-
-@made_again_if_starved
-def supervised_world(seed: int, out: Path, base: RunRecord) -> FaultResult:
-    """SIGKILL the world at FAULT_T; only the supervisor starts it again, its vehicles where
-    the last snapshot left them."""
-    return _supervised("supervised_world", "world", seed, out, base, MISSION_S)

@@ -14,9 +14,7 @@ import contextlib
 import json
 import math
 import queue
-import shutil
 import signal
-import subprocess
 import sys
 import threading
 import time
@@ -34,6 +32,7 @@ from deploy.base.session import client_config, direct, open_session
 from deploy.launch.observer import Observer, angle_errors
 from deploy.launch.router import pose_throttles
 from deploy.launch.supervise import STOP_SIGNALS, Child, ChildNotReady, Supervisor, ready_file
+from deploy.launch.view import merge_parts, write_supervision
 from deploy.launch.watch import Watch
 
 READY_TIMEOUT_S = 30.0
@@ -233,13 +232,6 @@ class Fleet:
         if wait:
             self._wait(name)
 
-    def restart(self, name: str) -> None:
-        """Start a stopped or killed child again and wait until it is ready."""
-        self.watch.forget(name)
-        self.ready_path(name).unlink(missing_ok=True)
-        self.sup.children[name].restart()
-        self._wait(name)
-
     def _open_observer(self) -> None:
         p = self.cfg.key_prefix
         security = None if self.secrets is None else (self.secrets, OBSERVER)
@@ -397,13 +389,11 @@ class Fleet:
         return m
 
     def _merge_recording(self) -> None:
-        parts = sorted((self.run_dir / "rrd").glob("*.rrd")) if self.recording else []
-        exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
-        if not parts or not Path(exe).exists():
-            return
-        with (self.run_dir / "recording.rrd").open("wb") as out:
-            cmd = [exe, "rrd", "merge", *map(str, parts)]
-            subprocess.run(cmd, stdout=out, stderr=subprocess.DEVNULL, check=False, timeout=60)
+        """The launcher's part (supervision), then every part into ``recording.rrd``."""
+        if self.recording_id is not None:
+            w = self.watch
+            write_supervision(self.run_dir, self.recording_id, w.deaths, w.restarts)
+            merge_parts(self.run_dir)
 
 
 def _jsonable(x: Any) -> Any:

@@ -111,12 +111,6 @@ class Watch:
             if self.failed is not None:
                 return
 
-    def forget(self, name: str) -> None:
-        """``name`` is restarted by hand: drop a restart scheduled or under way."""
-        self._due.pop(name, None)
-        self._starting.pop(name, None)
-        self.left_out.discard(name)
-
     def pending(self) -> list[str]:
         """Roles dead or starting again now."""
         return sorted({*self._due, *self._starting})

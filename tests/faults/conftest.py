@@ -1,7 +1,9 @@
 """Fixtures of the network-fault suite (tests/faults/test_faults.py).
 
-The baseline runs (no fault) are made once per module and shared: one on the virtual clock for
-the virtual scenarios, one of real processes for the others.  Every row a test produces is collected and printed as the fault table at the end of
+The baseline runs (no fault) are shared: one of real processes per module for the process
+scenarios, and one on the virtual clock for the whole session (a virtual run is a function of
+(config, seed): the virtual scenarios here and tests/faults/test_virtual_faults.py read the same
+flight).  Every row a test produces is collected and printed as the fault table at the end of
 the session (and written to ``<tmp>/faults.md``).  Fixture names start with ``fault_`` so they
 do not collide with other suites in this folder.
 """
@@ -46,17 +48,24 @@ def fault_baseline(fault_out: Path, fault_table: list[results.FaultResult]) -> r
     return base
 
 
+@pytest.fixture(scope="session")
+def fault_virtual_flight(tmp_path_factory: pytest.TempPathFactory) -> runner.RunRecord:
+    """The fleet without a fault on the virtual clock (seed settings.SEED), flown once for the
+    session (read it, never change it)."""
+    out = tmp_path_factory.mktemp("virtual_baseline")
+    return cloud_agents.run_virtual_baseline(settings.SEED, out)
+
+
 @pytest.fixture(scope="module")
 def fault_virtual_baseline(
-    fault_out: Path, fault_table: list[results.FaultResult]
+    fault_virtual_flight: runner.RunRecord, fault_table: list[results.FaultResult]
 ) -> runner.RunRecord:
-    """The fleet without a fault on the virtual clock (seed settings.SEED): the reference of
-    the virtual scenarios; it must pass too."""
-    base = cloud_agents.run_virtual_baseline(settings.SEED, fault_out)
-    row = cloud_agents.baseline_row(base)
+    """:func:`fault_virtual_flight` as the reference of the module's virtual scenarios: its row
+    joins the module's table, and it must pass too."""
+    row = cloud_agents.baseline_row(fault_virtual_flight)
     fault_table.append(row)
     assert row.outcome == "pass", "\n".join(f"{c.name}: {c.detail}" for c in row.failed())
-    return base
+    return fault_virtual_flight
 
 
 def pytest_terminal_summary(terminalreporter: Any) -> None:

@@ -25,8 +25,10 @@ def out(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def base(out: Path) -> runner.RunRecord:
-    return virtual.run_virtual("base", runner.fault_config(SEED), out)
+def base(fault_virtual_flight: runner.RunRecord) -> runner.RunRecord:
+    """The fault-free virtual flight of seed SEED, the one the suite's virtual scenarios
+    compare with (conftest.py)."""
+    return fault_virtual_flight
 
 
 def test_the_heap_breaks_ties_in_the_order_events_were_scheduled():

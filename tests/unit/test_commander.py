@@ -371,3 +371,70 @@ def test_position_mode_resume_after_stop_request_sends_the_goal(wire: Wire) -> N
     assert len(wire.frames) == n + 1 and cmd.stop_request is None and cmd.integrating
     msg = wire.last()
     assert (msg.x, msg.y) == pytest.approx((0.0, 2.0))  # the goal, not the observed pose
+
+
+# ---------------------------------------------------------------- position + velocity feed-forward
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_position_velocity_mode_sends_the_integrated_goal_with_the_velocity(wire: Wire) -> None:
+    clock = FakeClock()
+    cmd = Commander(wire, mode="position_velocity", clock=clock)
+    cmd.send_velocity_world_setpoint(1.0, 0.0, 0.0, 0.0)  # no position yet: velocity only
+    assert wire.last().type_mask == codec.MASK_VELOCITY_YAW_RATE
+    cmd.observe_position((2.0, 3.0, 1.0))
+    cmd.send_velocity_world_setpoint(1.0, 0.0, 0.5, 0.0)
+    msg = wire.last()
+    assert msg.type_mask == 1472  # position and velocity used, acceleration and yaw ignored
+    assert (msg.x, msg.y, msg.z) == pytest.approx((3.0, 2.0, -1.0))  # anchored at the pose
+    assert (msg.vx, msg.vy, msg.vz) == pytest.approx((0.0, 1.0, -0.5))  # ENU -> NED
+    clock.t = 0.5  # the next command: the goal moved by the previous velocity over 0.5 s
+    cmd.send_velocity_world_setpoint(0.0, -2.0, 0.0, 0.0)
+    msg = wire.last()
+    assert (msg.x, msg.y, msg.z) == pytest.approx((3.0, 2.5, -1.25))
+    assert (msg.vx, msg.vy) == pytest.approx((-2.0, 0.0))
+    assert not cmd.integrating  # the link re-streams it as it is: resend moves it on
+    clock.t = 0.75
+    assert cmd.resend()
+    msg = wire.last()
+    assert (msg.x, msg.y) == pytest.approx((2.5, 2.5)) and msg.vx == pytest.approx(-2.0)
+
+
+def test_position_velocity_stop_holds_the_goal_reached(wire: Wire) -> None:
+    clock = FakeClock()
+    cmd = Commander(wire, mode="position_velocity", clock=clock)
+    cmd.observe_position((0.0, 0.0, 1.0))
+    cmd.send_velocity_world_setpoint(1.0, 0.0, 0.0, 0.0)
+    clock.t = 1.0
+    cmd.send_stop_setpoint()
+    msg = wire.last()
+    assert (msg.x, msg.y, msg.vx, msg.vy) == pytest.approx((0.0, 1.0, 0.0, 0.0))
+    clock.t = 3.0
+    cmd.resend()
+    assert (wire.last().x, wire.last().y) == pytest.approx((0.0, 1.0))  # held, not integrated
+
+
+def test_position_velocity_goal_restarts_at_a_position_setpoint(wire: Wire) -> None:
+    clock = FakeClock()
+    cmd = Commander(wire, mode="position_velocity", clock=clock)
+    cmd.observe_position((0.0, 0.0, 1.0))
+    cmd.send_velocity_world_setpoint(1.0, 0.0, 0.0, 0.0)
+    clock.t = 10.0
+    cmd.send_position_setpoint(5.0, 5.0, 1.0, 0.0)
+    clock.t = 11.0
+    cmd.send_velocity_world_setpoint(0.0, 1.0, 0.0, 0.0)  # from the new goal, no 10 s jump
+    assert (wire.last().x, wire.last().y) == pytest.approx((5.0, 5.0))
+
+
+def test_position_velocity_needs_a_clock(wire: Wire) -> None:
+    cmd = Commander(wire, mode="position_velocity")
+    cmd.observe_position((0.0, 0.0, 1.0))
+    with pytest.raises(ValueError, match="needs a clock"):
+        cmd.send_velocity_world_setpoint(1.0, 0.0, 0.0, 0.0)

@@ -446,7 +446,7 @@ def test_dump_writes_every_section_and_the_resolved_radios() -> None:
     raw = tomllib.loads(dump_config(load_config()))
     assert set(raw) == {f.name for f in dataclasses.fields(DeployConfig)}
     assert raw["radios"] == [
-        {"name": "radio0", "agents": [1, 2, 3, 4, 5], "setpoint_rate_hz": 20.0, "mode": "velocity"}
+        {"name": "radio0", "agents": [1, 2, 3, 4, 5], "setpoint_rate_hz": 20.0, "mode": "auto"}
     ]
     assert "positions" not in raw["initial"]  # optional and unset: omitted
 

@@ -166,12 +166,11 @@ def test_without_restarts_an_agent_is_left_out_and_anything_else_ends_the_run(tm
     assert "supervision.restart = false" in w.failed
 
 
-def test_nothing_is_watched_while_the_fleet_stops_or_after_a_hand_restart(tmp_path, now):
+def test_nothing_is_watched_while_the_fleet_stops(tmp_path, now):
     w, kids, _, _ = make(tmp_path, ["cloud", "agent-1"])
     kids["agent-1"].returncode = -9
     w.poll()
-    w.forget("agent-1")  # restarted by hand (Fleet.restart)
-    assert w.pending() == []
+    assert w.pending() == ["agent-1"]
     w.stopping = True
     kids["cloud"].returncode = 0
     w.poll()

@@ -1,0 +1,193 @@
+"""``circumnav bench vehicles``: how well the fleet holds D* per vehicle model and setpoint mode.
+
+Each row is one loopback fleet (``deploy.launch.up.Fleet``, the default fleet on fresh ports)
+flown for ``duration`` s: the emulated vehicles' model (single_integrator, second_order,
+multicopter, multicopter in wind) under velocity setpoints and under position setpoints with
+velocity feed-forward (``radios.mode``, docs/VEHICLES.md), and a mixed fleet whose last vehicle
+is a separate ``circumnav vehicle`` process reached through ``[[vehicles.real]]`` with the poses
+from its telemetry.  Per row: each vehicle's mean distance to the target over the last
+``window`` s, the worst one's error against D* [%], the observer's convergence times (distances
+within 1 % of D*, angles within 1 % of 2π/N; NaN: not within the flight) and the agents' lead.
+Prints a table and writes JSON.  Flights run one after the other (the machine is shared).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import subprocess
+import sys
+import time
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from agent.lead import command_lead
+from deploy.base.config import DeployConfig, RealVehicle, load_config
+from deploy.base.ports import free_udp_block, loopback_overrides
+from deploy.base.session import initial_positions
+from deploy.launch.up import Fleet
+
+WIND = {
+    "vehicles.wind.speed_m_s": "1.0",
+    "vehicles.wind.direction_deg": "30",
+    "vehicles.wind.gust_std_m_s": "0.3",
+    "vehicles.wind.seed": "7",
+}
+"""The windy rows: 1 m/s steady toward 30° plus gusts of 0.3 m/s per axis (τ = 2 s)."""
+
+MODELS: dict[str, dict[str, str]] = {
+    "single_integrator": {"vehicles.model": "single_integrator"},
+    "second_order": {"vehicles.model": "second_order"},
+    "multicopter": {"vehicles.model": "multicopter"},
+    "multicopter+wind": {"vehicles.model": "multicopter", **WIND},
+}
+MODES = ("velocity", "position_velocity")
+SERVED = "multicopter+wind, agent 5 served (telemetry)"
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class Row:
+    """One flight: a label, its model's overrides, the setpoint mode, a served vehicle?"""
+
+    model: str
+    mode: str
+    overrides: dict[str, str]
+    served: bool = False
+
+
+def plan(only: Sequence[str] = ()) -> list[Row]:
+    """Every (model, mode) row, then the mixed fleet; ``only``: labels to keep (model or
+    ``model/mode``, or "served")."""
+    rows = [Row(m, mode, o) for m, o in MODELS.items() for mode in MODES]
+    rows.append(Row(SERVED, "position_velocity", {**MODELS["multicopter+wind"]}, served=True))
+    if not only:
+        return rows
+    keep = set(only)
+    return [
+        r
+        for r in rows
+        if r.model in keep or f"{r.model}/{r.mode}" in keep or (r.served and "served" in keep)
+    ]
+
+
+def config(row: Row) -> DeployConfig:
+    """The row's fleet on fresh loopback ports, every radio in the row's mode."""
+    sets = {**loopback_overrides(5), **row.overrides}
+    if row.served:
+        sets["vehicles.pose_source"] = "telemetry"
+    cfg = load_config(None, sets)
+    radios = tuple(dataclasses.replace(r, mode=row.mode) for r in cfg.radios)  # type: ignore[arg-type]
+    cfg = dataclasses.replace(cfg, radios=radios)
+    if row.served:
+        port = free_udp_block(1, avoid=[cfg.vehicles.port(i) for i in range(1, 6)])
+        x, y = initial_positions(cfg)[4]
+        start = (float(x), float(y))
+        real = RealVehicle(agent=5, uri=f"udpout:127.0.0.1:{port}", start=start)
+        cfg = dataclasses.replace(cfg, vehicles=dataclasses.replace(cfg.vehicles, real=(real,)))
+    return cfg
+
+
+@contextmanager
+def served_vehicle(cfg: DeployConfig, log: Path) -> Iterator[None]:
+    """``circumnav vehicle`` for each of ``cfg.vehicles.real`` (udpin on its port, its model and
+    wind, at its start), stopped (SIGINT, then SIGKILL) on leaving."""
+    procs = []
+    w = cfg.vehicles.wind
+    try:
+        for r in cfg.vehicles.real:
+            _, host, port = r.endpoint
+            x, y = r.start or (0.0, 0.0)
+            argv = [sys.executable, "-m", "deploy.cli", "vehicle", f"--url=udpin:{host}:{port}"]
+            argv += [f"--sysid={r.agent}", f"--model={cfg.vehicles.model_of(r.agent)}"]
+            argv += ["--streams=onboard", "--start", str(x), str(y), "0"]
+            argv += [f"--wind={w.speed_m_s}", f"--wind-dir={w.direction_deg}"]
+            argv += [f"--gust={w.gust_std_m_s}", f"--gust-tau={w.gust_tau_s}", f"--seed={w.seed}"]
+            with open(log, "ab") as out:
+                procs.append(subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT))
+        yield
+    finally:
+        for p in procs:
+            p.send_signal(2)
+        for p in procs:
+            try:
+                p.wait(5.0)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+
+
+def radii(poses: dict[int, list[tuple[float, float, float]]], target: tuple[float, float],
+          t_from: float) -> dict[int, float]:  # fmt: skip
+    """Each vehicle's mean distance [m] to ``target`` over its poses from ``t_from`` [s]."""
+    out = {}
+    for i, ps in sorted(poses.items()):
+        r = [math.hypot(x - target[0], y - target[1]) for t, x, y in ps if t >= t_from]
+        out[i] = sum(r) / len(r) if r else math.nan
+    return out
+
+
+def fly(row: Row, duration: float, window: float, out: Path) -> dict[str, Any]:
+    """One row's flight and its figures."""
+    cfg = config(row)
+    run_dir = out / f"{row.model}-{row.mode}".replace("+", "_").replace(" ", "_")[:60]
+    run_dir.mkdir(parents=True, exist_ok=True)
+    started = time.monotonic()
+    with served_vehicle(cfg, run_dir / "vehicle.log"), Fleet(cfg, run_dir, False) as fleet:
+        while fleet.mission_time() < duration:
+            fleet.pump(0.5)
+        fleet.write_results(fleet.stop())
+        obs = fleet.observer
+    d_star, target = cfg.fleet.d_star, (cfg.target.x, cfg.target.y)
+    r = radii(obs.poses, target, duration - window)
+    worst = max((abs(v - d_star) for v in r.values()), default=math.nan)
+    return {
+        "model": row.model,
+        "mode": row.mode,
+        "overrides": row.overrides,
+        "mean_radius_m": {str(i): round(v, 5) for i, v in r.items()},
+        "radius_error_pct": 100.0 * worst / d_star,
+        "convergence": obs.convergence(),
+        "lead_s": {str(i): round(command_lead(cfg, i), 5) for i in range(1, cfg.fleet.n + 1)},
+        "wall_s": time.monotonic() - started,
+        "run_dir": str(run_dir),
+    }
+
+
+def print_table(results: list[dict[str, Any]], window: float) -> None:
+    head = f"{'model':<44} {'setpoints':<18} {'radius [m] (last ' + str(int(window)) + ' s)':<28}"
+    print(head + f" {'err %':>6} {'t_dist s':>8} {'t_ang s':>8} {'lead s':>7}")
+    for r in results:
+        rs = r["mean_radius_m"].values()
+        span = f"{min(rs):.4f}-{max(rs):.4f}" if rs else "-"
+        c, lead = r["convergence"], max(r["lead_s"].values())
+        print(
+            f"{r['model']:<44} {r['mode']:<18} {span:<28} {r['radius_error_pct']:>6.2f} "
+            f"{c['t_distance_s']:>8.1f} {c['t_angles_s']:>8.1f} {lead:>7.3f}"
+        )
+
+
+def main(out: Path, duration: float, window: float, only: Sequence[str] = ()) -> int:
+    """Fly every row of :func:`plan`, print the table, write ``out`` (JSON)."""
+    if not 0 < window < duration:
+        raise SystemExit(f"--window = {window}: expected a number in (0, --duration = {duration})")
+    rows = plan(only)
+    if not rows:
+        raise SystemExit(
+            f"--only = {list(only)}: expected labels among {[r.model for r in plan()]}"
+        )
+    results = []
+    runs = out.parent / (out.stem + "_runs")
+    for row in rows:
+        print(f"flying {row.model} / {row.mode} for {duration:g} s ...", flush=True)
+        results.append(fly(row, duration, window, runs))
+        print_table(results[-1:], window)
+    print()
+    print_table(results, window)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    doc = {"duration_s": duration, "window_s": window, "rows": results}
+    out.write_text(json.dumps(doc, indent=2, default=str))
+    print(f"wrote {out}")
+    return 0

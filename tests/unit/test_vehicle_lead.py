@@ -1,0 +1,122 @@
+"""agent.lead (the lead matched to the vehicle's loop), the position setpoint's velocity
+feed-forward (world.vehicle) and its MAVLink decoding (world.mavlink_vehicle)."""
+
+from __future__ import annotations
+
+import cmath
+import dataclasses
+import math
+from types import SimpleNamespace
+
+import pytest
+
+from agent import lead
+from deploy.base.config import load_config
+from world import multicopter, vehicle
+from world.mavlink_vehicle import decode_setpoint
+
+
+def with_mode(cfg, mode):  # type: ignore[no-untyped-def]
+    radios = tuple(dataclasses.replace(r, mode=mode) for r in cfg.radios)
+    return dataclasses.replace(cfg, radios=radios)
+
+
+@pytest.mark.parametrize(
+    ("model", "expected"),
+    [("single_integrator", "velocity"), ("second_order", "velocity"),
+     ("multicopter", "position_velocity")],
+)  # fmt: skip
+def test_auto_mode_feeds_forward_on_multicopters_only(model: str, expected: str) -> None:
+    cfg = load_config(None, {"vehicles.model": model})
+    assert cfg.radios[0].mode == "auto" and cfg.setpoint_mode(1) == expected
+    assert with_mode(cfg, "velocity").setpoint_mode(1) == "velocity"
+    mixed = load_config(None, {"vehicles.models.3": "multicopter"})
+    assert [mixed.setpoint_mode(i) for i in (2, 3)] == ["velocity", "position_velocity"]
+
+
+def test_point_models_under_velocity_setpoints_keep_the_first_order_lead() -> None:
+    cfg = load_config(None, {"links.mavlink.delay_s": "0.03"})
+    assert lead.command_lead(cfg, 1) == 0.15 + 0.03  # tau_v + delays, as before
+    si = load_config(None, {"vehicles.model": "single_integrator"})
+    assert lead.command_lead(si, 1) == 0.0
+    off = load_config(None, {"vehicles.model": "multicopter", "vehicles.lag_compensation": "off"})
+    assert lead.command_lead(off, 1) == 0.0
+
+
+def test_matched_lead_of_a_first_order_lag_is_its_time_constant() -> None:
+    assert lead.matched_lead(lambda s: 1 / (1 + 0.3 * s), 0.4) == pytest.approx(0.3, rel=1e-12)
+    assert lead.matched_lead(lambda s: 1 + 0j, 0.4) == 0.0
+    assert lead.matched_lead(lambda s: 1 / (1 + s), 0.0) == 0.0
+
+
+def test_position_gain_is_the_emulated_vehicles() -> None:
+    assert vehicle.VehicleParams().kp_pos == lead.POSITION_GAIN
+
+
+def steady_phase(params: multicopter.MulticopterParams, w: float) -> float:
+    """The model's velocity lag [rad] behind a setpoint of 0.33 m/s turning at w [rad/s]."""
+    dt, v_set = 0.005, 0.33
+    p, v = (0.0, 0.0, 0.0), (v_set, 0.0, 0.0)
+    loop, lags = multicopter.at_rest(v), []
+    for k in range(int(60 / dt)):
+        t = k * dt
+        sp = (v_set * math.cos(w * t), v_set * math.sin(w * t), 0.0)
+        p, v, loop = multicopter.advance(p, v, loop, sp, (0.0, 0.0, 0.0), dt, params)
+        if t > 40:
+            lags.append(cmath.phase(complex(*sp[:2]) / complex(*v[:2])))
+    return sum(lags) / len(lags)
+
+
+def test_multicopter_response_matches_the_model_it_stands_for() -> None:
+    # The PI loop's phase at the formation's rate, against world.multicopter stepped at 200 Hz
+    # without its shaping stage (which adds its own small lag): within 0.15 deg.
+    cfg = load_config(None, {"vehicles.model": "multicopter"})
+    w = lead.steady_rate(cfg)
+    h = lead.velocity_loop(cfg, 1)
+    unshaped = multicopter.MulticopterParams(acc_hor=math.inf, jerk=math.inf)
+    assert -cmath.phase(h(1j * w)) == pytest.approx(
+        steady_phase(unshaped, w), abs=math.radians(0.15)
+    )
+
+
+def test_feed_forward_shrinks_the_lag_the_lead_has_to_cancel() -> None:
+    cfg = load_config(None, {"vehicles.model": "multicopter"})
+    v_lead = lead.command_lead(with_mode(cfg, "velocity"), 1)
+    pv_lead = lead.command_lead(cfg, 1)
+    assert 0.45 < v_lead < 0.6  # PX4's PI loop lags ~10 deg at 0.33 rad/s
+    assert 0.0 < pv_lead < 0.1 * v_lead
+    g = lead.flown(cfg, 1)
+    w = lead.steady_rate(cfg)
+    assert abs(cmath.phase(g(1j * w))) < math.radians(1.0)
+
+
+def test_position_setpoint_feeds_its_velocity_forward() -> None:
+    params = vehicle.VehicleParams(model="second_order")
+    state = vehicle.VehicleState((1.0, 2.0, 1.0))
+    sp = vehicle.PositionSetpoint((1.0, 2.0, 1.0), (0.3, -0.2, 0.0))
+    assert vehicle.command_velocity(state, sp, params) == pytest.approx((0.3, -0.2, 0.0))
+    behind = vehicle.VehicleState((0.9, 2.0, 1.0))  # 0.1 m behind: the P loop adds 0.1 m/s
+    assert vehicle.command_velocity(behind, sp, params) == pytest.approx((0.4, -0.2, 0.0))
+    plain = vehicle.PositionSetpoint((1.0, 2.0, 1.0))
+    assert vehicle.command_velocity(state, plain, params) == (0.0, 0.0, 0.0)
+
+
+def test_single_integrator_tracks_a_moving_goal_without_lag_with_feed_forward() -> None:
+    params = vehicle.VehicleParams(model="single_integrator")
+    s_ff = s_p = vehicle.VehicleState((0.0, 0.0, 1.0))
+    dt, v = 0.005, (0.5, 0.0, 0.0)
+    for k in range(1, 401):
+        goal = (0.5 * k * dt, 0.0, 1.0)
+        s_ff = vehicle.step(s_ff, vehicle.PositionSetpoint(goal, v), dt, params)
+        s_p = vehicle.step(s_p, vehicle.PositionSetpoint(goal), dt, params)
+    assert s_ff.position[0] == pytest.approx(1.0 - 0.5 * dt, abs=0.01)  # within a step
+    assert s_p.position[0] < 1.0 - 0.4  # the P loop alone lags v / kp = 0.5 m
+
+
+def test_decode_position_with_velocity_feed_forward() -> None:
+    msg = SimpleNamespace(
+        coordinate_frame=1, type_mask=1472, x=1.0, y=2.0, z=-1.0, vx=0.1, vy=0.2, vz=0.0
+    )
+    sp = decode_setpoint(msg)
+    assert sp == vehicle.PositionSetpoint((2.0, 1.0, 1.0), (0.2, 0.1, -0.0))
+    assert decode_setpoint(SimpleNamespace(**{**vars(msg), "vx": math.nan})) is None
