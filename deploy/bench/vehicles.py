@@ -45,7 +45,8 @@ MODELS: dict[str, dict[str, str]] = {
     "multicopter+wind": {"vehicles.model": "multicopter", **WIND},
 }
 MODES = ("velocity", "position_velocity")
-SERVED = "multicopter+wind, agent 5 served (telemetry)"
+SERVED = ("multicopter", "multicopter+wind")
+"""The mixed fleets: agent 5's vehicle a separate ``circumnav vehicle`` of this model."""
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -62,7 +63,10 @@ def plan(only: Sequence[str] = ()) -> list[Row]:
     """Every (model, mode) row, then the mixed fleet; ``only``: labels to keep (model or
     ``model/mode``, or "served")."""
     rows = [Row(m, mode, o) for m, o in MODELS.items() for mode in MODES]
-    rows.append(Row(SERVED, "position_velocity", {**MODELS["multicopter+wind"]}, served=True))
+    rows += [
+        Row(f"{m}, agent 5 served (telemetry)", "position_velocity", {**MODELS[m]}, served=True)
+        for m in SERVED
+    ]
     if not only:
         return rows
     keep = set(only)
