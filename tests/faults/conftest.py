@@ -19,6 +19,7 @@ import pytest
 from deploy.faults import analysis, cloud_agents, results, runner, settings, suite
 
 ROWS: list[results.FaultResult] = []
+WORKER_LINES: list[str] = []  # the rows of pytest-xdist workers, as table lines
 
 
 @pytest.fixture(scope="module")
@@ -68,7 +69,21 @@ def fault_virtual_baseline(
     return fault_virtual_flight
 
 
+def pytest_sessionfinish(session: pytest.Session) -> None:
+    """On a pytest-xdist worker: hand this worker's rows to the controller."""
+    out = getattr(session.config, "workeroutput", None)
+    if out is not None:
+        out["fault_rows"] = analysis.format_table(ROWS).splitlines()[2:]
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_testnodedown(node: Any, error: Any) -> None:
+    """On the controller: the rows of a worker that finished."""
+    WORKER_LINES.extend(getattr(node, "workeroutput", {}).get("fault_rows", []))
+
+
 def pytest_terminal_summary(terminalreporter: Any) -> None:
-    if ROWS:
+    table = analysis.format_table(ROWS).splitlines()  # a header of two lines, then the rows
+    if len(table) > 2 or WORKER_LINES:
         terminalreporter.section("network-fault table")
-        terminalreporter.write_line(analysis.format_table(ROWS))
+        terminalreporter.write_line("\n".join([*table, *WORKER_LINES]))

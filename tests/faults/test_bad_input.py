@@ -77,7 +77,7 @@ from tests.integration.conftest import fleet_config
 from world.mavlink_vehicle import decode_command, decode_setpoint, parse_datagram
 from world.offboard import MavResult
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.fleet]
 
 N = 3
 AGENTS = range(1, N + 1)

@@ -71,6 +71,7 @@ def test_cloud_burst(fault_virtual_baseline, fault_out, fault_table):
 
 
 @pytest.mark.slow
+@pytest.mark.fleet
 @pytest.mark.integration
 def test_cloud_kill(fault_baseline, fault_out, fault_table):
     row = cloud_agents.cloud_kill(settings.SEED, fault_out, fault_baseline)
@@ -89,6 +90,7 @@ def test_cloud_kill(fault_baseline, fault_out, fault_table):
 
 
 @pytest.mark.slow
+@pytest.mark.fleet
 @pytest.mark.integration
 def test_agent_restart(fault_baseline, fault_out, fault_table):
     row = cloud_agents.agent_restart(settings.SEED, fault_out, fault_baseline)
@@ -105,6 +107,7 @@ def test_agent_restart(fault_baseline, fault_out, fault_table):
 
 
 @pytest.mark.slow
+@pytest.mark.fleet
 @pytest.mark.integration
 def test_supervised_world(fault_baseline, fault_out, fault_table):
     from deploy.faults import supervised
@@ -114,6 +117,7 @@ def test_supervised_world(fault_baseline, fault_out, fault_table):
 
 
 @pytest.mark.slow
+@pytest.mark.fleet
 @pytest.mark.integration
 def test_agent_leave(fault_baseline, fault_out, fault_table):
     from deploy.faults import membership
@@ -123,6 +127,7 @@ def test_agent_leave(fault_baseline, fault_out, fault_table):
 
 
 @pytest.mark.slow
+@pytest.mark.fleet
 @pytest.mark.integration
 def test_agent_partition(fault_baseline, fault_out, fault_table):
     row = cloud_agents.agent_partition(settings.SEED, fault_out, fault_baseline)
@@ -132,6 +137,7 @@ def test_agent_partition(fault_baseline, fault_out, fault_table):
 
 
 @pytest.mark.slow
+@pytest.mark.fleet
 @pytest.mark.integration
 def test_agent_netns(fault_baseline, fault_out, fault_table):
     row = cloud_agents.agent_netns(settings.SEED, fault_out, fault_baseline)
@@ -147,6 +153,7 @@ def test_radio_loss(fault_virtual_baseline, fault_out, fault_table):
 
 
 @pytest.mark.slow
+@pytest.mark.fleet
 @pytest.mark.integration
 def test_radio_cut(fault_baseline, fault_out, fault_table):
     row = vehicles.radio_cut(settings.SEED, fault_out, fault_baseline)
@@ -185,6 +192,7 @@ def test_clock_offset(fault_virtual_baseline, fault_out, fault_table):
 
 
 @pytest.mark.slow
+@pytest.mark.fleet
 @pytest.mark.integration
 def test_the_virtual_fleet_flies_as_the_processes_do(fault_baseline, fault_virtual_baseline):
     """Same config and seed, no fault: the process flight and the virtual one end on the
@@ -221,6 +229,7 @@ def test_bad_config(fault_out, fault_table):
 
 
 @pytest.mark.slow
+@pytest.mark.fleet
 @pytest.mark.integration
 def test_missing_vehicle(fault_out, fault_table):
     row = configs.missing_vehicle(settings.SEED, fault_out)

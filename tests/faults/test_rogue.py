@@ -21,6 +21,7 @@ def test_the_rogue_scenario_is_registered_against_the_process_baseline() -> None
 
 
 @pytest.mark.slow
+@pytest.mark.fleet
 @pytest.mark.integration
 def test_rogue_client(tmp_path: Path) -> None:
     row = rogue.rogue_client(settings.SEED, tmp_path, None)  # type: ignore[arg-type]

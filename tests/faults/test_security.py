@@ -34,6 +34,8 @@ from deploy.launch import status
 from deploy.launch.up import Fleet
 from tests.integration.conftest import fleet_config
 
+pytestmark = pytest.mark.fleet
+
 N = 3
 TIMEOUT = 2.0  # Zenoh get timeout [s]
 DEADLINE = 10.0  # [s]

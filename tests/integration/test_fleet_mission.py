@@ -18,7 +18,7 @@ from world.sim.metrics import winding_number
 from world.sim.reference import simulate
 from world.sim.scenario import Scenario
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.fleet]
 MISSION_S = 30.0
 """The flight [mission s]: the exact simulator of this start (seed 3) has the angles within
 10 % of 2π/N from 5.9 s, 3 % from 10.0 s and 1 % from 13.6 s, so the last 5 s (formation) and
