@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import math
 import select
-import sys
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -478,9 +477,3 @@ def run_vehicles(
             t_step = now + dt
         for v in vehicles:
             v.send_telemetry(now)
-
-
-if __name__ == "__main__":  # the command line lives in world.vehicle_main
-    from world.vehicle_main import run
-
-    sys.exit(run(sys.argv[1:]))

@@ -427,10 +427,10 @@ def test_messages_for_other_systems_are_ignored(vehicle: MavlinkVehicle, client:
 
 
 def test_entry_point_process(tmp_path: Any) -> None:
-    """``python -m world.mavlink_vehicle --url udpin:...`` (the ``circumnav vehicle`` command
+    """``python -m world.vehicle_main --url udpin:...`` (the ``circumnav vehicle`` command
     line) waits for a ground station, serves MAVLink and stops cleanly on SIGINT."""
     help_run = subprocess.run(
-        [sys.executable, "-m", "world.mavlink_vehicle", "--help"],
+        [sys.executable, "-m", "world.vehicle_main", "--help"],
         capture_output=True,
         text=True,
         timeout=30,
@@ -446,7 +446,7 @@ def test_entry_point_process(tmp_path: Any) -> None:
         [
             sys.executable,
             "-m",
-            "world.mavlink_vehicle",
+            "world.vehicle_main",
             "--url",
             f"udpin:127.0.0.1:{port}",
             "--sysid",
