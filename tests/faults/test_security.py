@@ -34,7 +34,7 @@ from deploy.launch import status
 from deploy.launch.up import Fleet
 from tests.integration.conftest import fleet_config
 
-pytestmark = pytest.mark.fleet
+pytestmark = pytest.mark.small_fleet
 
 N = 3
 TIMEOUT = 2.0  # Zenoh get timeout [s]

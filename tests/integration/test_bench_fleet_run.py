@@ -16,7 +16,7 @@ from typing import Any
 import psutil
 import pytest
 
-pytestmark = [pytest.mark.integration, pytest.mark.fleet]
+pytestmark = [pytest.mark.integration, pytest.mark.small_fleet]
 N, DURATION = 3, 3.0  # the quick plan's fleet size and flight [s]
 SIDE = "zenoh_default"
 ZENOH_DEFAULTS = {"express": False, "priority": "data", "drop_poses": False}

@@ -19,7 +19,7 @@ from tests.integration.conftest import fleet_config
 
 pytestmark = [
     pytest.mark.integration,
-    pytest.mark.fleet,
+    pytest.mark.small_fleet,
     pytest.mark.skipif(view.rerun_exe() is None, reason="no rerun executable"),
 ]
 N = 3

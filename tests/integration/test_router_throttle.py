@@ -73,7 +73,7 @@ def test_the_router_passes_every_other_pose_of_a_throttled_key(tmp_path: Path) -
     assert sum(g == 2 for g in gaps) >= 0.9 * len(gaps), gaps
 
 
-@pytest.mark.fleet
+@pytest.mark.small_fleet
 def test_circumnav_up_hands_its_router_the_pose_throttles(tmp_path: Path) -> None:
     """With rates.agent_pose_hz = 50, the router ``circumnav up`` starts passes about 50 of
     each vehicle's 100 mocap poses per second to a subscriber (the agents among them)."""

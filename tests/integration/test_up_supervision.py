@@ -22,7 +22,7 @@ import pytest
 from deploy.base.config import DeployConfig, load_config
 from deploy.base.ports import config_bindings, in_use, loopback_overrides
 
-pytestmark = [pytest.mark.integration, pytest.mark.fleet]
+pytestmark = [pytest.mark.integration, pytest.mark.small_fleet]
 SMALL = {
     "fleet.kappa": "1.0",
     "fleet.alpha": "0.5",

@@ -12,7 +12,7 @@ import pytest
 from deploy.launch.up import Fleet
 from tests.integration.conftest import fleet_config, thread_names
 
-pytestmark = [pytest.mark.integration, pytest.mark.fleet]
+pytestmark = [pytest.mark.integration, pytest.mark.small_fleet]
 
 
 def test_pools_reach_every_process_of_the_fleet(run_dir):
