@@ -262,10 +262,10 @@ def _fleet_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[typ
         "faults",
         help="the network-fault suite: each fault against a baseline, pass/fail, recovery, cost",
         description="Flies a baseline and each fault scenario of deploy/faults/ and writes "
-        "OUT/faults.md and OUT/faults.json. cloud_loss, cloud_burst, radio_loss, mocap and "
-        "clock_offset fly in-process on a virtual clock, the rest as real processes; only a "
-        "process-flown scenario that failed on a starved machine is made again. Exit status 1 "
-        "if a scenario failed.",
+        "OUT/faults.md and OUT/faults.json. cloud_loss, cloud_burst, agent_partition, radio_loss, "
+        "mocap and clock_offset fly in-process on a virtual clock, the rest as real processes; "
+        "only a process-flown scenario that failed on a starved machine is made again. Exit "
+        "status 1 if a scenario failed.",
     )
     fa.add_argument("--only", action="append", metavar="NAME", help="only this (repeatable)")
     fa.add_argument("--out", default="out/faults", help="output folder (default: out/faults)")

@@ -289,11 +289,12 @@ def off_plan(rec: RunRecord, agents: Sequence[int], t0: float, t1: float) -> int
 
 @made_again_if_starved
 def agent_partition(seed: int, out: Path, base: RunRecord) -> FaultResult:
-    """Agent 3 alone cut off from the cloud for 6 s (its own ``links.cloud.partitions``)."""
+    """Agent 3 alone cut off from the cloud for 6 s (its own ``links.cloud.partitions``), on the
+    virtual clock: the cut is the agent's link model, as in its process."""
     victim, t0, t1 = 3, FAULT_T, FAULT_T + 6.0
     cfg = fault_config(seed)
-    args = {victim: ["--set", f"links.cloud.partitions=[[{t0}, {t1}]]"]}
-    rec = run_fleet("agent_partition", cfg, out, agent_args=args, mission_s=RECOVERY_MISSION_S)
+    sets = {victim: {"links.cloud.partitions": f"[[{t0}, {t1}]]"}}
+    rec = run_virtual("agent_partition", cfg, out, agent_sets=sets, mission_s=RECOVERY_MISSION_S)
     tot = rec.agent_metrics(victim).get("link_cloud", {})
     cut = sum(leg.get("dropped_partition", 0) for leg in tot.values())
     others = [i for i in range(1, rec.n + 1) if i != victim]

@@ -39,7 +39,7 @@ SCENARIOS: dict[str, tuple[Scenario, str | None]] = {
     "cloud_burst": (cloud_burst, "virtual"),
     "cloud_kill": (cloud_kill, "processes"),
     "agent_restart": (agent_restart, "processes"),
-    "agent_partition": (agent_partition, "processes"),
+    "agent_partition": (agent_partition, "virtual"),
     "agent_netns": (agent_netns, "processes"),
     "supervised_world": (supervised_world, "processes"),
     "agent_leave": (agent_leave, "processes"),

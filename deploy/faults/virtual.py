@@ -28,7 +28,7 @@ from agent.core.row import CloudRow
 from agent.process import new_shell
 from cloud.table import Reject, RowTable
 from deploy.base import wire
-from deploy.base.config import DeployConfig
+from deploy.base.config import DeployConfig, dump_config, parse_config
 from deploy.base.linkmodel import LinkCounters, LinkModel
 from deploy.base.session import initial_positions
 from deploy.faults.runner import RunRecord, Seen, write_csv
@@ -73,13 +73,18 @@ def links(cfg: DeployConfig, name: str, *stream: int) -> LinkModel:
     return LinkModel(getattr(cfg.links, name).model(), cfg.links.rng(name, *stream))
 
 
+def agent_config(cfg: DeployConfig, sets: Mapping[str, str]) -> DeployConfig:
+    """The config an agent process started with ``--set KEY=VALUE`` for each of ``sets`` reads."""
+    return parse_config(dump_config(cfg), dict(sets)) if sets else cfg
+
+
 class Agent:
     """One agent process: its shell, its clock (``offset`` [s] ahead of the world's) and its
     next wake-up; every input is followed by a tick, as in the process's loop."""
 
-    def __init__(self, fleet: VirtualFleet, i: int, offset: float) -> None:
+    def __init__(self, fleet: VirtualFleet, i: int, offset: float, cfg: DeployConfig) -> None:
         self.fleet, self.i, self.offset = fleet, i, offset
-        self.shell = new_shell(fleet.cfg, i, Transport(fleet, i))
+        self.shell = new_shell(cfg, i, Transport(fleet, i))  # cfg: the process's, with its --set
         self.wake_at = math.inf
         self.clock: dict[str, Any] = {"synced": False, "offset_s": 0.0}
 
@@ -329,7 +334,12 @@ def _dropped(c: LinkCounters) -> int:
 class VirtualFleet:
     """The whole fleet on one event heap (module docstring)."""
 
-    def __init__(self, cfg: DeployConfig, offsets: Mapping[int, float] | None = None) -> None:
+    def __init__(
+        self,
+        cfg: DeployConfig,
+        offsets: Mapping[int, float] | None = None,
+        agent_sets: Mapping[int, Mapping[str, str]] | None = None,
+    ) -> None:
         self.cfg, self.n = cfg, cfg.fleet.n
         self.heap = EventHeap(START_S)
         self.observer = Observer(self.n, (cfg.target.x, cfg.target.y), cfg.fleet.d_star)
@@ -337,7 +347,11 @@ class VirtualFleet:
         self.cloud = Cloud(self)
         self.world = World(self)
         self.radio = Radio(self)
-        self.agents = {i: Agent(self, i, (offsets or {}).get(i, 0.0)) for i in range(1, self.n + 1)}
+        sets, offs = agent_sets or {}, offsets or {}
+        self.agents = {
+            i: Agent(self, i, offs.get(i, 0.0), agent_config(cfg, sets.get(i, {})))
+            for i in range(1, self.n + 1)
+        }
         for a in self.agents.values():
             if cfg.clock.sync:
                 a.sync(cfg.clock.samples, cfg.clock.max_rtt_s, START_S - 1.0)
@@ -394,12 +408,14 @@ def run_virtual(
     *,
     mission_s: float = MISSION_S,
     offsets: Mapping[int, float] | None = None,
+    agent_sets: Mapping[int, Mapping[str, str]] | None = None,
 ) -> RunRecord:
     """Fly ``cfg`` on the virtual clock to mission time ``mission_s`` [s]; ``offsets``: each
-    agent's clock ahead of the world's [s] (``--clock-offset``).  The record's ``offsets`` are
-    what synchronisation left of them."""
+    agent's clock ahead of the world's [s] (``--clock-offset``); ``agent_sets``: an agent's own
+    config overrides (its process's ``--set KEY=VALUE``).  The record's ``offsets`` are what
+    synchronisation left of them."""
     start, cpu = time.monotonic(), time.process_time()
-    fleet = VirtualFleet(cfg, offsets)
+    fleet = VirtualFleet(cfg, offsets, agent_sets)
     fleet.run(mission_s)
     run_dir = out / name
     run_dir.mkdir(parents=True, exist_ok=True)

@@ -126,11 +126,9 @@ def test_agent_leave(fault_baseline, fault_out, fault_table):
     judge(row, fault_table, "square", "ring_without_victim", "access_rate", "victim_landed")
 
 
-@pytest.mark.slow
-@pytest.mark.fleet
-@pytest.mark.integration
-def test_agent_partition(fault_baseline, fault_out, fault_table):
-    row = cloud_agents.agent_partition(settings.SEED, fault_out, fault_baseline)
+def test_agent_partition(fault_virtual_baseline, fault_out, fault_table):
+    row = cloud_agents.agent_partition(settings.SEED, fault_out, fault_virtual_baseline)
+    assert row.run == "virtual"
     judge(
         row, fault_table, "formation", "cut_counted", "ride_out", "others_undisturbed", "recovered"
     )
