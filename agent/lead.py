@@ -1,5 +1,6 @@
-"""The lead ``τ`` [s] an agent's shell passes to ``AgentCore.velocity(y, hold, lead)``: what its
-vehicle's loop lags behind a command that turns at the formation's rate (pure; not the paper).
+"""The lead ``τ`` [s] an agent's shell passes to ``AgentCore.velocity(y, hold, lead)`` and the
+gain it scales the command by: what its vehicle's loop does to a command that turns at the
+formation's rate, undone (pure; not the paper).
 
 The law (8b) has no radial feedback: x̂ (9a) is re-anchored at each bearing assuming distance
 D*, so a vehicle whose velocity lags the command's direction by a phase ψ drifts outward and the
@@ -19,10 +20,15 @@ vehicle turns at once the formation has converged (``ω* = κ (α + 2π/N)``, (8
   ``Δ = 0.95 / setpoint_rate_hz``) flies ``K_p H e^{-sΔ/2} / (s + K_p H)``;
 * the links' fixed delays (``links.command.delay_s + links.mavlink.delay_s``), added as a lead.
 
-A first-order lag is cancelled at every rate, so the point models under velocity setpoints get
-exactly ``τ_v`` (second order) or 0; the others are matched at ``ω*``, where the vehicle really
-turns at ``ω* |G| √(1 + (τ ω*)²)`` (the gain of the loop and of the lead speed it up), solved by
-fixed-point iteration.  ``vehicles.lag_compensation = "off"`` keeps the links' delays only.
+The phase sets the radius; the gain sets the rate.  (12) extrapolates the neighbour's bearing by
+the ω_j it published, so a vehicle that turns at ``c ω`` instead of ω biases every β̂ by
+``(c - 1) ω_j (τ_i - τ_j)``, an error that follows the accesses' timing and keeps the angles
+rippling (``c = |G| √(1 + (τ ω*)²)``: 1.06 for a multicopter under position + feed-forward).
+So the command is also scaled by ``1 / c`` (:func:`command_gain`): the vehicle then turns at ω*
+on the circle of D*.  A first-order lag is cancelled in phase and gain at every rate by its
+time constant, so the point models under velocity setpoints get exactly ``τ_v`` (second order)
+or 0 and gain 1; the others are matched at ``ω*``.  ``vehicles.lag_compensation = "off"``
+keeps the links' delays only, and gain 1.
 """
 
 from __future__ import annotations
@@ -34,8 +40,8 @@ from collections.abc import Callable
 from deploy.base.config import DeployConfig
 
 POSITION_GAIN = 1.0
-"""The vehicle's position-loop gain K_p [1/s] (world.vehicle.VehicleParams.kp_pos; PX4's
-MPC_XY_P is 0.95)."""
+"""The point models' position-loop gain K_p [1/s] (world.vehicle.VehicleParams.kp_pos); a
+multicopter's is ``vehicles.multicopter.kp_xy`` (PX4's MPC_XY_P)."""
 
 Response = Callable[[complex], complex]
 
@@ -53,9 +59,15 @@ def velocity_loop(cfg: DeployConfig, agent: int) -> Response:
     return lambda s: 1.0 + 0j
 
 
+def position_gain(cfg: DeployConfig, agent: int) -> float:
+    """K_p [1/s]: the horizontal position-loop gain of the vehicle's model."""
+    multicopter = cfg.vehicles.model_of(agent) == "multicopter"
+    return cfg.vehicles.multicopter.kp_xy if multicopter else POSITION_GAIN
+
+
 def flown(cfg: DeployConfig, agent: int) -> Response:
     """G(s): the vehicle's motion over the commanded velocity u, for its setpoint mode."""
-    h, kp, mode = velocity_loop(cfg, agent), POSITION_GAIN, cfg.setpoint_mode(agent)
+    h, kp, mode = velocity_loop(cfg, agent), position_gain(cfg, agent), cfg.setpoint_mode(agent)
     if mode == "position_velocity":
         return lambda s: (s + kp) * h(s) / (s + kp * h(s))
     if mode == "position":
@@ -71,17 +83,24 @@ def steady_rate(cfg: DeployConfig) -> float:
     return f.kappa * (f.alpha + 2.0 * math.pi / f.n)
 
 
-def matched_lead(g: Response, omega: float, iterations: int = 30) -> float:
-    """τ [s] with ``atan(τ ω) = -arg G(i w)`` at the rate ``w = ω |G(i w)| √(1 + (τ ω)²)`` the
-    vehicle then turns at (0 for ω <= 0)."""
+def matched_lead(g: Response, omega: float) -> float:
+    """τ [s] with ``atan(τ ω) = -arg G(i ω)`` (0 for ω <= 0): the lead's turn cancels the phase."""
     if not omega > 0.0:
         return 0.0
-    tau, w = 0.0, omega
-    for _ in range(iterations):
-        gw = g(1j * w)
-        tau = math.tan(-cmath.phase(gw)) / omega
-        w = omega * abs(gw) * math.hypot(1.0, tau * omega)
-    return tau
+    return math.tan(-cmath.phase(g(1j * omega))) / omega
+
+
+def matched_gain(g: Response, omega: float, lead: float) -> float:
+    """``1 / (|G(i ω)| √(1 + (lead ω)²))``: what undoes the speed-up of the loop's gain and of
+    the lead ``lead`` [s], so that the vehicle turns at ω [rad/s] (1 for ω <= 0)."""
+    if not omega > 0.0:
+        return 1.0
+    return 1.0 / (abs(g(1j * omega)) * math.hypot(1.0, lead * omega))
+
+
+def _first_order(cfg: DeployConfig, agent: int) -> bool:
+    """A point model under velocity setpoints: its lag is cancelled exactly by ``τ_v`` (or 0)."""
+    return cfg.setpoint_mode(agent) == "velocity" and cfg.vehicles.model_of(agent) != "multicopter"
 
 
 def command_lead(cfg: DeployConfig, agent: int) -> float:
@@ -89,8 +108,15 @@ def command_lead(cfg: DeployConfig, agent: int) -> float:
     delays = cfg.links.command.delay_s + cfg.links.mavlink.delay_s
     if cfg.vehicles.lag_compensation == "off":
         return delays
-    model, mode = cfg.vehicles.model_of(agent), cfg.setpoint_mode(agent)
-    if mode == "velocity" and model != "multicopter":  # first order: exact at every rate
-        lag = cfg.vehicles.tau_v_s if model == "second_order" else 0.0
+    if _first_order(cfg, agent):  # exact at every rate
+        lag = cfg.vehicles.tau_v_s if cfg.vehicles.model_of(agent) == "second_order" else 0.0
         return lag + delays
     return matched_lead(flown(cfg, agent), steady_rate(cfg)) + delays
+
+
+def command_gain(cfg: DeployConfig, agent: int) -> float:
+    """The factor on agent ``agent``'s velocity commands (module docstring): 1 for
+    ``lag_compensation = "off"`` and for the point models under velocity setpoints."""
+    if cfg.vehicles.lag_compensation == "off" or _first_order(cfg, agent):
+        return 1.0
+    return matched_gain(flown(cfg, agent), steady_rate(cfg), command_lead(cfg, agent))

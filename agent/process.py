@@ -137,6 +137,7 @@ def new_shell(cfg: DeployConfig, i: int, transport: Any, cmd_seq_start: int = 0)
         telemetry_period=1.0 / cfg.rates.telemetry_hz,
         altitude=cfg.vehicles.altitude_m,
         velocity_lead=command_lead(cfg, i),
+        velocity_gain=lead.command_gain(cfg, i),
         start_time=0.0,
         cloud_link=_links(cfg, "cloud", i),
         cmd_seq_start=cmd_seq_start,

@@ -104,6 +104,7 @@ class AgentShell:
             new pose, and on this timer when poses stop coming (dead-reckoned meanwhile).
         command_hold: how long a command is expected to stay in force (the pose period) [s].
         velocity_lead: the vehicle's velocity-loop time constant [s], if any.
+        velocity_gain: the factor on each velocity command (the vehicle loop's gain undone).
         start_time: mission time [s] before which the agent only hovers.
         cmd_seq_start: the first command's and request's number - 1: a restarted process must
             continue above its predecessor's (the radio drops a command not above the last).
@@ -123,6 +124,7 @@ class AgentShell:
     altitude: float = 1.0  # [m], held by the vertical velocity command
     altitude_gain: float = 1.0
     velocity_lead: float = 0.0
+    velocity_gain: float = 1.0
     start_time: float = -math.inf
     cloud_link: tuple[LinkModel, LinkModel] | None = None  # (request leg, reply leg)
     cmd_seq_start: int = 0
@@ -497,6 +499,7 @@ class AgentShell:
         else:
             y = self._y(now)
             vx, vy = self.core.velocity(y, self.command_hold, self.velocity_lead)  # (8b)
+            vx, vy = self.velocity_gain * vx, self.velocity_gain * vy
         vz = self.altitude_gain * (self.altitude - self._pose_z) if self._pose else 0.0
         self._u = (vx, vy)
         if len(self._commands) < 64:  # ≥ 0.64 s of commands: more than dead reckoning uses

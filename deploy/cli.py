@@ -332,11 +332,12 @@ def _bench_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[typ
         "last 30 s and the convergence times, one fleet per row (docs/VEHICLES.md)",
         description="Flies one loopback fleet of 5 per row, one after the other: "
         "single_integrator, "
-        "second_order, multicopter and multicopter in wind, each under velocity setpoints and "
-        "under position setpoints with velocity feed-forward, and `served` (the last vehicle a "
-        "separate `circumnav vehicle` process, poses from its telemetry). Prints the table and "
-        "writes JSON. Rows: --only multicopter/position_velocity, --only served, ... (all: about "
-        "25 min).",
+        "second_order, multicopter, multicopter+steady_wind and multicopter+wind (gusts), each "
+        "under velocity setpoints and under position setpoints with velocity feed-forward, and "
+        "`served` (the last vehicle a separate `circumnav vehicle` process, poses from its "
+        "telemetry). Prints the table (with the gusts' floor: what the vehicles' own loop "
+        "leaves) and writes JSON. Rows: --only multicopter/position_velocity, --only served, "
+        "... (all: about 35 min).",
     )
     bv.add_argument("--duration", type=float, default=150.0, help="each flight [s] (150)")
     bv.add_argument("--window", type=float, default=30.0, help="radius averaged over [s] (30)")

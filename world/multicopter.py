@@ -9,7 +9,10 @@ What the vehicle does with a velocity setpoint ``v_sp`` [m/s; world ENU], in thr
    acceleration ``a`` whose jerk-limited stop ``a^2 / (2 jerk)`` still fits in what is left of
    ``|v_sp - v_ref|``.  This is the shape PX4's trajectory generator gives its auto modes
    (MPC_ACC_HOR, MPC_JERK_AUTO); PX4's offboard mode passes the setpoint on unshaped, so the
-   model is the slower of the two (``acc_hor = jerk = inf`` removes the stage).
+   model is the slower of the two (``acc_hor = jerk = inf`` removes the stage).  Under a
+   position setpoint ``v_sp`` is PX4's P position loop ``v_ff + kp_xy (p_sp - p)``
+   horizontally (:mod:`world.vehicle`; MPC_XY_P).
+
 2. **The velocity loop**, PI without acceleration feed-forward as in PX4's offboard velocity
    control: ``a_cmd = (v_ref - v) / tau + I``, ``I_dot = ki (v_ref - v)`` (integration stops
    while ``a_cmd`` is clipped: anti-windup); horizontally ``|a_cmd| <= g tan(tilt_max)``
@@ -17,10 +20,10 @@ What the vehicle does with a velocity setpoint ``v_sp`` [m/s; world ENU], in thr
 3. **The body**: ``v_dot = a_cmd + drag (w - v)`` with linear rotor drag toward the wind ``w``
    [m/s] (EKF2_MCOEF), so a steady wind is rejected by the integrator and gusts are not.
 
-Defaults are PX4's (src/modules/mc_pos_control/*_params.yaml: MPC_XY_VEL_P_ACC = 1.8,
-MPC_Z_VEL_P_ACC = 4.0, MPC_XY_VEL_I_ACC = 0.4, MPC_Z_VEL_I_ACC = 2.0, MPC_ACC_HOR = 3.0,
-MPC_ACC_UP_MAX = 4.0, MPC_ACC_DOWN_MAX = 3.0, MPC_JERK_AUTO = 4.0, MPC_XY_VEL_MAX = 12.0,
-MPC_Z_VEL_MAX_UP = 3.0, MPC_Z_VEL_MAX_DN = 1.5, MPC_TILTMAX_AIR = 45 deg;
+Defaults are PX4's (src/modules/mc_pos_control/*_params.yaml: MPC_XY_P = 0.95,
+MPC_XY_VEL_P_ACC = 1.8, MPC_Z_VEL_P_ACC = 4.0, MPC_XY_VEL_I_ACC = 0.4, MPC_Z_VEL_I_ACC = 2.0,
+MPC_ACC_HOR = 3.0, MPC_ACC_UP_MAX = 4.0, MPC_ACC_DOWN_MAX = 3.0, MPC_JERK_AUTO = 4.0,
+MPC_XY_VEL_MAX = 12.0, MPC_Z_VEL_MAX_UP = 3.0, MPC_Z_VEL_MAX_DN = 1.5, MPC_TILTMAX_AIR = 45 deg;
 src/modules/ekf2/params_drag.yaml: EKF2_MCOEF = 0.15 1/s).  PX4's derivative term
 (MPC_XY_VEL_D_ACC) and the attitude loop's own lag are not modelled.  Stepped with a fixed
 ``dt`` (semi-implicit Euler, the world's 200 Hz or finer).
@@ -58,6 +61,7 @@ class MulticopterParams:
     v_max_down: float = 1.5  # descent rate limit [m/s] (MPC_Z_VEL_MAX_DN)
     tilt_max_deg: float = 45.0  # tilt limit [deg] (MPC_TILTMAX_AIR)
     drag: float = 0.15  # linear rotor drag [1/s] (EKF2_MCOEF)
+    kp_xy: float = 0.95  # horizontal position-loop gain [1/s] (MPC_XY_P)
 
     def __post_init__(self) -> None:
         for f in fields(self):

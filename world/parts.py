@@ -144,7 +144,7 @@ def vehicle_params(cfg: DeployConfig, agent: int | None = None) -> VehicleParams
     mc = v.multicopter
     multicopter = MulticopterParams(
         mc.tau_xy_s, mc.tau_z_s, mc.ki_xy, mc.ki_z, mc.acc_hor, mc.acc_up, mc.acc_down,
-        mc.jerk, mc.v_max_xy, mc.v_max_up, mc.v_max_down, mc.tilt_max_deg, mc.drag,
+        mc.jerk, mc.v_max_xy, mc.v_max_up, mc.v_max_down, mc.tilt_max_deg, mc.drag, mc.kp_xy,
     )  # fmt: skip
     return VehicleParams(
         model=model, tau_v=v.tau_v_s, a_max=v.a_max, v_max=v.v_max, multicopter=multicopter

@@ -6,8 +6,9 @@ World frame ENU [m, m/s]; ``step(state, setpoint, dt, params) -> state``.  Model
 command limited to ``v_max``; ``"multicopter"`` is PX4's velocity loop with its lag, limits and
 an optional wind (:mod:`world.multicopter`, its parameters ``VehicleParams.multicopter``; the
 wind [m/s] is an argument of :func:`step`, the other models ignore it).  Position, hold and
-land setpoints go through a P position loop ``sat_{v_max_pos}(kp_pos (p_sp - p))`` like
-PX4's (a position setpoint's velocity is fed forward, inside the saturation); idle (disarmed)
+land setpoints go through a P position loop ``sat_{v_max_pos}(kp (p_sp - p))`` like PX4's
+(``kp_pos``; a multicopter's ``multicopter.kp_xy`` horizontally; a position setpoint's velocity
+is fed forward, inside the saturation); idle (disarmed)
 stays put (falling is not modelled); z never goes below the ground.  The point models'
 integrations are exact for a command held over the step (a saturated ramp, then the
 exponential; the multicopter's is a fixed-step integration); the outer position loop is sampled
@@ -230,20 +231,26 @@ def _step_multicopter(
     return VehicleState(p1, v1, loop1)
 
 
+def _gains(params: VehicleParams) -> tuple[float, float]:
+    """The position loop's horizontal and vertical gains [1/s]."""
+    kp = params.kp_pos
+    return (params.multicopter.kp_xy, kp) if params.model == "multicopter" else (kp, kp)
+
+
 def _led(setpoint: PositionSetpoint, params: VehicleParams) -> Vec3:
     """The position the P loop aims at so that its output carries the feed-forward:
     ``kp (p_sp + v_ff / kp - p) = v_ff + kp (p_sp - p)`` [m]."""
     (x, y, z), (vx, vy, vz) = setpoint.position, setpoint.velocity
     if vx == 0.0 and vy == 0.0 and vz == 0.0:
         return _vec3(setpoint.position)
-    tau = 1.0 / params.kp_pos
-    return (x + tau * vx, y + tau * vy, z + tau * vz)
+    k_xy, k_z = _gains(params)
+    return (x + vx / k_xy, y + vy / k_xy, z + vz / k_z)
 
 
 def _position_loop(p: Vec3, p_sp: Vec3, params: VehicleParams) -> Vec3:
-    """P position loop: ``sat_{v_max_pos}(kp_pos (p_sp - p))`` [m/s]."""
-    kp = params.kp_pos
-    u = (kp * (p_sp[0] - p[0]), kp * (p_sp[1] - p[1]), kp * (p_sp[2] - p[2]))
+    """P position loop: ``sat_{v_max_pos}(kp (p_sp - p))`` [m/s]."""
+    k_xy, k_z = _gains(params)
+    u = (k_xy * (p_sp[0] - p[0]), k_xy * (p_sp[1] - p[1]), k_z * (p_sp[2] - p[2]))
     return _clip_norm3(u, params.v_max_pos)
 
 

@@ -20,10 +20,10 @@ from deploy.base.typed_config import Issue, between, ge, gt, lt, setting
 class MulticopterSection:
     """The "multicopter" model's velocity loop: time constants [s], integral gains [1/s^2],
     acceleration [m/s^2] and jerk [m/s^3] limits, speed limits [m/s], tilt limit [deg],
-    linear rotor drag [1/s]; PX4's defaults (MPC_XY_VEL_P_ACC, MPC_Z_VEL_P_ACC,
-    MPC_XY_VEL_I_ACC, MPC_Z_VEL_I_ACC, MPC_ACC_HOR, MPC_ACC_UP_MAX, MPC_ACC_DOWN_MAX,
-    MPC_JERK_AUTO, MPC_XY_VEL_MAX, MPC_Z_VEL_MAX_UP, MPC_Z_VEL_MAX_DN, MPC_TILTMAX_AIR,
-    EKF2_MCOEF)."""
+    linear rotor drag [1/s], and its horizontal position-loop gain [1/s]; PX4's defaults
+    (MPC_XY_VEL_P_ACC, MPC_Z_VEL_P_ACC, MPC_XY_VEL_I_ACC, MPC_Z_VEL_I_ACC, MPC_ACC_HOR,
+    MPC_ACC_UP_MAX, MPC_ACC_DOWN_MAX, MPC_JERK_AUTO, MPC_XY_VEL_MAX, MPC_Z_VEL_MAX_UP,
+    MPC_Z_VEL_MAX_DN, MPC_TILTMAX_AIR, EKF2_MCOEF, MPC_XY_P)."""
 
     tau_xy_s: float = setting(1.0 / 1.8, check=(gt(0),))
     tau_z_s: float = setting(0.25, check=(gt(0),))
@@ -38,6 +38,7 @@ class MulticopterSection:
     v_max_down: float = setting(1.5, check=(gt(0),))
     tilt_max_deg: float = setting(45.0, check=(gt(0), lt(90)))
     drag: float = setting(0.15, check=(ge(0),))
+    kp_xy: float = setting(0.95, check=(gt(0),))
 
 
 @dataclass(frozen=True, slots=True)

@@ -2,13 +2,16 @@
 
 Each row is one loopback fleet (``deploy.launch.up.Fleet``, the default fleet on fresh ports)
 flown for ``duration`` s: the emulated vehicles' model (single_integrator, second_order,
-multicopter, multicopter in wind) under velocity setpoints and under position setpoints with
-velocity feed-forward (``radios.mode``, docs/VEHICLES.md), and a mixed fleet whose last vehicle
-is a separate ``circumnav vehicle`` process reached through ``[[vehicles.real]]`` with the poses
-from its telemetry.  Per row: each vehicle's mean distance to the target over the last
-``window`` s, the worst one's error against D* [%], the observer's convergence times (distances
-within 1 % of D*, angles within 1 % of 2π/N; NaN: not within the flight) and the agents' lead.
-Prints a table and writes JSON.  Flights run one after the other (the machine is shared).
+multicopter, multicopter in a steady wind, multicopter in a steady wind with gusts) under
+velocity setpoints and under position setpoints with velocity feed-forward (``radios.mode``,
+docs/VEHICLES.md), and a mixed fleet whose last vehicle is a separate ``circumnav vehicle``
+process reached through ``[[vehicles.real]]`` with the poses from its telemetry.  Per row: each
+vehicle's mean distance to the target over the last ``window`` s, the worst one's error against
+D* [%], the observer's convergence times (distances within 1 % of D*, angles within 1 % of
+2π/N; NaN: not within the flight), the agents' lead and command gain (agent/lead.py), and in
+gusts the floor: the worst error the vehicles' own loop leaves when it follows the ideal circle
+in the same gust process (:func:`gust_floor`).  Prints a table and writes JSON.  Flights run one
+after the other (the machine is shared).
 """
 
 from __future__ import annotations
@@ -24,24 +27,24 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from agent.lead import command_lead
+from agent.lead import command_gain, command_lead, steady_rate
 from deploy.base.config import DeployConfig, RealVehicle, load_config
 from deploy.base.ports import free_udp_block, loopback_overrides
 from deploy.base.session import initial_positions
 from deploy.launch.up import Fleet
+from world import vehicle
+from world.parts import vehicle_params, vehicle_wind
 
-WIND = {
-    "vehicles.wind.speed_m_s": "1.0",
-    "vehicles.wind.direction_deg": "30",
-    "vehicles.wind.gust_std_m_s": "0.3",
-    "vehicles.wind.seed": "7",
-}
-"""The windy rows: 1 m/s steady toward 30° plus gusts of 0.3 m/s per axis (τ = 2 s)."""
+STEADY_WIND = {"vehicles.wind.speed_m_s": "1.0", "vehicles.wind.direction_deg": "30"}
+"""The steady wind: 1 m/s toward 30°."""
+WIND = {**STEADY_WIND, "vehicles.wind.gust_std_m_s": "0.3", "vehicles.wind.seed": "7"}
+"""The gusty rows: the steady wind plus gusts of 0.3 m/s per axis (τ = 2 s)."""
 
 MODELS: dict[str, dict[str, str]] = {
     "single_integrator": {"vehicles.model": "single_integrator"},
     "second_order": {"vehicles.model": "second_order"},
     "multicopter": {"vehicles.model": "multicopter"},
+    "multicopter+steady_wind": {"vehicles.model": "multicopter", **STEADY_WIND},
     "multicopter+wind": {"vehicles.model": "multicopter", **WIND},
 }
 MODES = ("velocity", "position_velocity")
@@ -133,6 +136,33 @@ def radii(poses: dict[int, list[tuple[float, float, float]]], target: tuple[floa
     return out
 
 
+def gust_floor(cfg: DeployConfig, duration: float, window: float) -> dict[int, float]:
+    """Per vehicle in gusts, what its own loop leaves [m]: its model (world.vehicle at
+    ``rates.world_hz``) following a goal on the circle of D* at ω* with the velocity fed
+    forward, in its wind (``vehicles.wind``, seeds ``[seed, i]``), its mean radius over the last
+    ``window`` of ``duration`` s minus the same without wind (empty without gusts)."""
+    out: dict[int, float] = {}
+    w, d_star, dt = steady_rate(cfg), cfg.fleet.d_star, 1.0 / cfg.rates.world_hz
+    for i in range(1, cfg.fleet.n + 1):
+        wind = vehicle_wind(cfg, i)
+        if wind is None or wind.params.gust_std == 0.0:
+            continue
+        params, means = vehicle_params(cfg, i), []
+        for gusts in (None, wind):
+            state, radii = vehicle.VehicleState((d_star, 0.0, 1.0), (0.0, d_star * w, 0.0)), []
+            for k in range(round(duration / dt)):
+                c, s = math.cos(w * k * dt), math.sin(w * k * dt)
+                goal = vehicle.PositionSetpoint((d_star * c, d_star * s, 1.0), (-d_star * w * s,
+                                                d_star * w * c, 0.0))  # fmt: skip
+                air = gusts.step(dt) if gusts is not None else (0.0, 0.0, 0.0)
+                state = vehicle.step(state, goal, dt, params, air)
+                if k * dt >= duration - window:
+                    radii.append(math.hypot(state.position[0], state.position[1]))
+            means.append(sum(radii) / len(radii))
+        out[i] = means[1] - means[0]
+    return out
+
+
 def fly(row: Row, duration: float, window: float, out: Path) -> dict[str, Any]:
     """One row's flight and its figures."""
     cfg = config(row)
@@ -147,6 +177,7 @@ def fly(row: Row, duration: float, window: float, out: Path) -> dict[str, Any]:
     d_star, target = cfg.fleet.d_star, (cfg.target.x, cfg.target.y)
     r = radii(obs.poses, target, duration - window)
     worst = max((abs(v - d_star) for v in r.values()), default=math.nan)
+    floor = gust_floor(cfg, duration, window)
     return {
         "model": row.model,
         "mode": row.mode,
@@ -155,6 +186,9 @@ def fly(row: Row, duration: float, window: float, out: Path) -> dict[str, Any]:
         "radius_error_pct": 100.0 * worst / d_star,
         "convergence": obs.convergence(),
         "lead_s": {str(i): round(command_lead(cfg, i), 5) for i in range(1, cfg.fleet.n + 1)},
+        "gain": {str(i): round(command_gain(cfg, i), 5) for i in range(1, cfg.fleet.n + 1)},
+        "gust_floor_m": {str(i): round(v, 5) for i, v in floor.items()},
+        "gust_floor_pct": 100.0 * max(map(abs, floor.values())) / d_star if floor else math.nan,
         "wall_s": time.monotonic() - started,
         "run_dir": str(run_dir),
     }
@@ -162,14 +196,15 @@ def fly(row: Row, duration: float, window: float, out: Path) -> dict[str, Any]:
 
 def print_table(results: list[dict[str, Any]], window: float) -> None:
     head = f"{'model':<44} {'setpoints':<18} {'radius [m] (last ' + str(int(window)) + ' s)':<28}"
-    print(head + f" {'err %':>6} {'t_dist s':>8} {'t_ang s':>8} {'lead s':>7}")
+    print(head + f" {'err %':>6} {'t_dist s':>8} {'t_ang s':>8} {'lead s':>7} {'gain':>6} floor %")
     for r in results:
         rs = r["mean_radius_m"].values()
         span = f"{min(rs):.4f}-{max(rs):.4f}" if rs else "-"
-        c, lead = r["convergence"], max(r["lead_s"].values())
+        c, lead, gain = r["convergence"], max(r["lead_s"].values()), min(r["gain"].values())
         print(
             f"{r['model']:<44} {r['mode']:<18} {span:<28} {r['radius_error_pct']:>6.2f} "
-            f"{c['t_distance_s']:>8.1f} {c['t_angles_s']:>8.1f} {lead:>7.3f}"
+            f"{c['t_distance_s']:>8.1f} {c['t_angles_s']:>8.1f} {lead:>7.3f} {gain:>6.3f} "
+            f"{r['gust_floor_pct']:>7.2f}"
         )
 
 

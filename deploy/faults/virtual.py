@@ -2,12 +2,16 @@
 
 The real software of every part but the transport: the agents' shells (built by
 :func:`agent.process.new_shell`), Table I, the vehicles behind their offboard watchdog, the
-mocap model, the bearing sensor, the radio's command watchdog, and one seeded link model per
-link and instance, seeded as the processes seed them.  Every delivery, tick and wake-up is an
+mocap model, the bearing sensor, the radio's command watchdog and, for a radio not in velocity
+mode, its :class:`radio.commander.Commander` (MAVLink frames decoded by the vehicle's own
+``decode_setpoint``, anchored at the vehicle's LOCAL_POSITION_NED), each vehicle's model
+(``vehicles.models``) and wind (``vehicles.wind``), and one seeded link model per link and
+instance, seeded as the processes seed them.  Every delivery, tick and wake-up is an
 event on a heap keyed by ``(time, sequence)``, so a run is a function of ``(config, seed)``;
 each hop between processes costs :data:`HOP_S`.  The result is the
 :class:`deploy.faults.runner.RunRecord` a process run leaves, with ``extras["virtual"]`` True.
-Not modelled: the radio's status stream and MAVLink telemetry, start-up and CPU contention.
+Not modelled: the radio's status stream, MAVLink telemetry but LOCAL_POSITION_NED, start-up
+and CPU contention.
 """
 
 from __future__ import annotations
@@ -34,11 +38,15 @@ from deploy.base.session import initial_positions
 from deploy.faults.runner import RunRecord, Seen, write_csv
 from deploy.faults.settings import MISSION_S
 from deploy.launch.observer import Observer
+from radio.commander import Commander, CommanderMode
+from radio.mavlink_codec import DatagramParser, Encoder
 from radio.watchdog import Action, CommandWatchdog, Stream
 from world import offboard, vehicle
 from world.bearing_sensor import bearing_rng, measure
+from world.mavlink_vehicle import decode_setpoint
 from world.mocap import MocapParams, capture, mocap_rng
-from world.parts import vehicle_params
+from world.parts import vehicle_params, vehicle_wind
+from world.wind import Wind
 
 HOP_S = 0.0005
 """One hop between two processes [s] (a Zenoh put on loopback), added to every link model."""
@@ -46,6 +54,9 @@ START_S = -0.5
 """The fleet runs from this mission time [s]: poses flow and the agents hover until t = 0."""
 MIN_WAKE_S = 1e-4
 """Shortest interval between two wake-ups of one agent [s] (a loop never spins)."""
+LOCAL_POSITION_HZ = 50.0
+"""The world's vehicles' LOCAL_POSITION_NED rate [Hz] (``world.px4_telemetry``'s "fleet")."""
+_CALM = (0.0, 0.0, 0.0)
 
 
 class EventHeap:
@@ -186,6 +197,8 @@ class Craft:
     agent: int
     state: vehicle.VehicleState
     offboard: offboard.OffboardState
+    params: vehicle.VehicleParams
+    wind: Wind | None = None
     latched: vehicle.Setpoint = field(default_factory=vehicle.IdleSetpoint)
 
     def setpoint(self) -> vehicle.Setpoint:
@@ -204,17 +217,23 @@ class Craft:
             held = self.offboard.phase is offboard.Phase.HOLD
             self.latched = vehicle.hold_here(self.state) if held else vehicle.land_here(self.state)
 
+    def step(self, dt: float) -> None:
+        """The dynamics over ``dt`` [s], in the vehicle's wind."""
+        wind = self.wind.step(dt) if self.wind is not None else _CALM
+        self.state = vehicle.step(self.state, self.setpoint(), dt, self.params, wind)
+
 
 class World:
     """The world process: vehicles stepped at ``world_hz``, mocap frames at ``mocap_hz``
-    through ``links.mocap``, the bearing sensor answering through ``links.bearing``."""
+    through ``links.mocap``, the bearing sensor answering through ``links.bearing``,
+    LOCAL_POSITION_NED at :data:`LOCAL_POSITION_HZ` to the radio's Commanders."""
 
     def __init__(self, fleet: VirtualFleet) -> None:
         cfg = fleet.cfg
         self.fleet = fleet
         self.dt = 1.0 / cfg.rates.world_hz
         self.every = max(1, round(cfg.rates.world_hz / cfg.rates.mocap_hz))
-        self.params = vehicle_params(cfg)
+        self.every_local = max(1, round(cfg.rates.world_hz / LOCAL_POSITION_HZ))
         s = cfg.sensors
         self.mocap = MocapParams(s.mocap_noise_std_m, s.mocap_dropout_p, s.mocap_latency_s)
         self.mocap_rng = mocap_rng(cfg.initial.seed)
@@ -226,9 +245,16 @@ class World:
             last_setpoint_t=START_S,
         )
         self.crafts = {
-            i: Craft(i, vehicle.VehicleState((x, y, cfg.vehicles.altitude_m)), ready)
+            i: Craft(
+                i,
+                vehicle.VehicleState((x, y, cfg.vehicles.altitude_m)),
+                ready,
+                vehicle_params(cfg, i),
+                vehicle_wind(cfg, i),
+            )
             for i, (x, y) in enumerate(initial_positions(cfg), start=1)
         }
+        self.parser = DatagramParser()
         self.mocap_links = {i: links(cfg, "mocap", i) for i in self.crafts}
         self.bearing_links = {i: links(cfg, "bearing", i) for i in self.crafts}
         self.bearing_rngs = {i: bearing_rng(cfg.initial.seed, i) for i in self.crafts}
@@ -246,8 +272,11 @@ class World:
         self.fleet.radio.tick(t)
         if self.k % self.every == 0:
             self._capture(t)
+        if self.k % self.every_local == 0:
+            for c in self.crafts.values():
+                self.fleet.radio.telemetry(c.agent, c.state.position)
         for c in self.crafts.values():
-            c.state = vehicle.step(c.state, c.setpoint(), self.dt, self.params)
+            c.step(self.dt)
         self.k += 1
         heap.at(START_S + self.k * self.dt, self.tick)
 
@@ -267,8 +296,19 @@ class World:
         self.frame += 1
 
     def setpoint(self, i: int, v: tuple[float, float, float]) -> None:
+        self._received(i, vehicle.VelocitySetpoint(v))
+
+    def setpoint_frame(self, i: int, frame: bytes) -> None:
+        """A SET_POSITION_TARGET_LOCAL_NED frame, decoded as the world's vehicles decode it."""
+        messages, _, _ = self.parser.parse(frame)
+        for msg in messages:
+            sp = decode_setpoint(msg)
+            if sp is not None:
+                self._received(i, sp)
+
+    def _received(self, i: int, sp: offboard.OffboardSetpoint) -> None:
         c = self.crafts[i]
-        event = offboard.SetpointReceived(self.fleet.heap.now, vehicle.VelocitySetpoint(v))
+        event = offboard.SetpointReceived(self.fleet.heap.now, sp)
         c.offboard, _ = offboard.handle(c.offboard, event)
 
     def bearing(self, i: int, req_id: int) -> None:
@@ -287,7 +327,10 @@ class World:
 
 class Radio:
     """The radio bridge: ``links.command`` in, the command watchdog, setpoints re-streamed at
-    ``setpoint_rate_hz`` while fresh, out through ``links.mavlink``."""
+    ``setpoint_rate_hz`` while fresh, out through ``links.mavlink``, LOCAL_POSITION_NED back
+    through its other leg.  A vehicle in velocity mode gets the velocity itself; in another
+    mode (``DeployConfig.setpoint_mode``) the radio's :class:`Commander` makes the MAVLink
+    frames, on the radio's clock."""
 
     def __init__(self, fleet: VirtualFleet) -> None:
         cfg = fleet.cfg
@@ -300,6 +343,21 @@ class Radio:
         self.last_sent = dict.fromkeys(agents, -math.inf)
         self.command_links = {i: links(cfg, "command", i) for i in agents}
         self.mavlink_links = {i: links(cfg, "mavlink", i, 0) for i in agents}
+        self.telemetry_links = {i: links(cfg, "mavlink", i, 1) for i in agents}
+        self.commanders: dict[int, Commander] = {}
+        for i in agents:
+            mode = cfg.setpoint_mode(i)
+            if mode != "velocity":
+                self.commanders[i] = self._commander(i, mode)  # type: ignore[arg-type]
+
+    def _commander(self, i: int, mode: CommanderMode) -> Commander:
+        def send(frame: bytes) -> None:
+            self.last_sent[i] = self.fleet.heap.now
+            for d in self.mavlink_links[i].transmit(self.fleet.heap.now):
+                self.fleet.heap.at(d + HOP_S, self.fleet.world.setpoint_frame, i, frame)
+
+        encoder = Encoder(target_system=i, source_system=255)
+        return Commander(send, encoder=encoder, mode=mode, clock=lambda: self.fleet.heap.now)
 
     def command(self, cmd: wire.VelocityCommand) -> None:
         for d in self.command_links[cmd.agent].transmit(self.fleet.heap.now):
@@ -308,17 +366,38 @@ class Radio:
     def arrived(self, cmd: wire.VelocityCommand) -> None:
         t = self.fleet.heap.now
         if self.watchdogs[cmd.agent].on_command(cmd.seq, t) is Action.SEND:
+            c = self.commanders.get(cmd.agent)
+            if c is not None:
+                c.send_velocity_world_setpoint(cmd.vx, cmd.vy, cmd.vz, 0.0)
+                return
             self.velocity[cmd.agent] = (cmd.vx, cmd.vy, cmd.vz)
             self._send(cmd.agent, t)
+
+    def telemetry(self, i: int, position: tuple[float, float, float]) -> None:
+        """The vehicle's LOCAL_POSITION_NED, sent now; it anchors a Commander's goal."""
+        c = self.commanders.get(i)
+        if c is None:
+            return
+        for d in self.telemetry_links[i].transmit(self.fleet.heap.now):
+            self.fleet.heap.at(d + HOP_S, c.observe_position, position)
 
     def tick(self, t: float) -> None:
         for i, dog in self.watchdogs.items():
             act = dog.tick(t)
+            c = self.commanders.get(i)
             if act is Action.HOLD:
                 self.velocity[i] = (0.0, 0.0, 0.0)
-                self._send(i, t)
+                if c is not None:
+                    c.send_stop_setpoint()
+                else:
+                    self._send(i, t)
             elif dog.state is not Stream.STOPPED and t - self.last_sent[i] >= self.period[i]:
-                self._send(i, t)
+                if c is None:
+                    self._send(i, t)
+                elif c.integrating:
+                    c.advance(t - self.last_sent[i])
+                else:
+                    c.resend()
 
     def _send(self, i: int, t: float) -> None:
         self.last_sent[i] = t

@@ -22,9 +22,11 @@ from world.px4_telemetry import (
 )
 from world.vehicle import (
     LandSetpoint,
+    PositionSetpoint,
     VehicleParams,
     VehicleState,
     VelocitySetpoint,
+    command_velocity,
     is_landed,
     params_from_mapping,
     step,
@@ -167,6 +169,18 @@ def test_landing_in_gusts_touches_down_and_stays():
     assert math.hypot(*state.position[:2]) < 0.5 and p.model == "multicopter"
 
 
+def test_position_setpoints_use_px4s_horizontal_position_gain():
+    # MPC_XY_P = 0.95 horizontally, the vehicle's kp_pos (1) vertically; the feed-forward adds
+    # on top of both
+    assert MC.kp_xy == 0.95
+    state = VehicleState((0.9, 2.0, 0.8))
+    sp = PositionSetpoint((1.0, 2.0, 1.0), (0.3, -0.2, 0.0))
+    v = command_velocity(state, sp, params())
+    assert v == pytest.approx((0.3 + 0.095, -0.2, 0.2))
+    stiff = command_velocity(state, sp, params(kp_xy=2.0))
+    assert stiff == pytest.approx((0.3 + 0.2, -0.2, 0.2))
+
+
 # --- parameters --------------------------------------------------------------------------------
 
 
@@ -178,6 +192,7 @@ def test_landing_in_gusts_touches_down_and_stays():
         ({"drag": -0.1}, "drag"),
         ({"tau_z": math.inf}, "tau_z"),
         ({"tilt_max_deg": 90.0}, "tilt_max_deg"),
+        ({"kp_xy": 0.0}, "kp_xy"),
     ],
 )
 def test_bad_multicopter_parameters_raise_naming_the_field(kwargs, name):

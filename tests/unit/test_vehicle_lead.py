@@ -1,4 +1,4 @@
-"""agent.lead (the lead matched to the vehicle's loop), the position setpoint's velocity
+"""agent.lead (the lead and gain matched to the vehicle's loop), the position setpoint's velocity
 feed-forward (world.vehicle) and its MAVLink decoding (world.mavlink_vehicle)."""
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ from agent import lead
 from deploy.base.config import load_config
 from world import multicopter, vehicle
 from world.mavlink_vehicle import decode_setpoint
+from world.parts import vehicle_params
 
 
 def with_mode(cfg, mode):  # type: ignore[no-untyped-def]
@@ -41,6 +42,8 @@ def test_point_models_under_velocity_setpoints_keep_the_first_order_lead() -> No
     assert lead.command_lead(si, 1) == 0.0
     off = load_config(None, {"vehicles.model": "multicopter", "vehicles.lag_compensation": "off"})
     assert lead.command_lead(off, 1) == 0.0
+    for c in (cfg, si, off):  # a first-order lead cancels the lag's gain too; "off" is off
+        assert lead.command_gain(c, 1) == 1.0
 
 
 def test_matched_lead_of_a_first_order_lag_is_its_time_constant() -> None:
@@ -49,8 +52,19 @@ def test_matched_lead_of_a_first_order_lag_is_its_time_constant() -> None:
     assert lead.matched_lead(lambda s: 1 / (1 + s), 0.0) == 0.0
 
 
+def test_matched_gain_undoes_the_loop_and_the_lead() -> None:
+    def g(s: complex) -> complex:  # a first-order lag with a gain of 1.2
+        return 1.2 / (1 + 0.3 * s)
+
+    tau = lead.matched_lead(g, 0.4)
+    assert lead.matched_gain(g, 0.4, tau) == pytest.approx(1 / 1.2, rel=1e-12)
+    assert lead.matched_gain(g, 0.0, tau) == 1.0
+
+
 def test_position_gain_is_the_emulated_vehicles() -> None:
     assert vehicle.VehicleParams().kp_pos == lead.POSITION_GAIN
+    cfg = load_config(None, {"vehicles.model": "multicopter", "vehicles.multicopter.kp_xy": "1.5"})
+    assert lead.position_gain(cfg, 1) == 1.5 == vehicle_params(cfg, 1).multicopter.kp_xy
 
 
 def steady_phase(params: multicopter.MulticopterParams, w: float) -> float:
@@ -120,3 +134,45 @@ def test_decode_position_with_velocity_feed_forward() -> None:
     sp = decode_setpoint(msg)
     assert sp == vehicle.PositionSetpoint((2.0, 1.0, 1.0), (0.2, 0.1, -0.0))
     assert decode_setpoint(SimpleNamespace(**{**vars(msg), "vx": math.nan})) is None
+
+
+def flown_circle(cfg, mode: str) -> tuple[float, float]:  # type: ignore[no-untyped-def]
+    """The emulated multicopter (world.vehicle at 200 Hz, shaping included) commanded as the
+    agent commands it at ω*: u of speed D* ω* turning at ω*, led by atan(τ ω*) and scaled by
+    the gain; under position_velocity integrated into the goal it is fed forward with.  Its
+    mean speed over D* ω* and its velocity's phase against the unled u [rad], after 40 s."""
+    cfg = with_mode(cfg, mode)
+    w, params = lead.steady_rate(cfg), vehicle_params(cfg, 1)
+    tau, gain = lead.command_lead(cfg, 1), lead.command_gain(cfg, 1)
+    led = gain * complex(1.0, tau * w)
+    dt, goal = 0.005, complex(1.0, 0.0)
+    state = vehicle.VehicleState((1.0, 0.0, 1.0), (0.0, w, 0.0))
+    speeds, phases = [], []
+    for k in range(int(60 / dt)):
+        u = 1j * w * complex(math.cos(w * k * dt), math.sin(w * k * dt)) * led
+        if mode == "position_velocity":
+            sp: vehicle.Setpoint = vehicle.PositionSetpoint((goal.real, goal.imag, 1.0),
+                                                            (u.real, u.imag, 0.0))  # fmt: skip
+            goal += u * dt
+        else:
+            sp = vehicle.VelocitySetpoint((u.real, u.imag, 0.0))
+        state = vehicle.step(state, sp, dt, params)
+        if k * dt > 40.0:
+            v = complex(state.velocity[0], state.velocity[1])
+            speeds.append(abs(v) / w)
+            phases.append(cmath.phase(v / (u / led)))
+    return sum(speeds) / len(speeds), sum(phases) / len(phases)
+
+
+@pytest.mark.parametrize("mode", ["velocity", "position_velocity"])
+def test_the_led_and_scaled_command_flies_the_integrator_at_the_formations_rate(mode) -> None:
+    # (12) takes the neighbour to turn at the ω it published: the multicopter flies D* ω*
+    # (within 0.5 %; the shaping stage, not in the model, and the 200 Hz steps make the rest)
+    # along the tangent (within 0.3 deg) of the command the law gives for an integrator.
+    cfg = load_config(None, {"vehicles.model": "multicopter"})
+    speed, phase = flown_circle(cfg, mode)
+    assert speed == pytest.approx(1.0, abs=0.005)
+    assert abs(phase) < math.radians(0.3)
+    off = load_config(None, {"vehicles.model": "multicopter", "vehicles.lag_compensation": "off"})
+    speed_off, _ = flown_circle(off, "position_velocity")
+    assert speed_off > 1.04  # uncompensated, the loop's gain makes it turn ~5 % faster
