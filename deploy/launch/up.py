@@ -191,8 +191,12 @@ class Fleet:
 
     def startup_margin(self) -> float:
         """Seconds from launch to t = 0: about 0.8 s per infrastructure process (started one
-        after the other), 0.3 s per agent and 3 s of slack.  A late fleet only warns."""
-        return 3.0 + 0.8 * (3 + len(self.cfg.radios)) + 0.3 * self.cfg.fleet.n
+        after the other), 0.3 s per agent and 3 s of slack, plus, with the recording on, 0.5 s
+        per process that opens one (importing rerun takes about a second of CPU each, the
+        processes sharing the cores).  A late fleet only warns."""
+        infra, agents = 3 + len(self.cfg.radios), self.cfg.fleet.n
+        recording = 0.5 * (infra - 1 + agents) if self.recording else 0.0  # all but the router
+        return 3.0 + 0.8 * infra + 0.3 * agents + recording
 
     def start_cloud(self) -> None:
         cfg = self.cfg

@@ -19,7 +19,7 @@ from tests.integration.conftest import fleet_config
 
 pytestmark = [
     pytest.mark.integration,
-    pytest.mark.small_fleet,
+    pytest.mark.fleet,  # agent 3 is killed at t = 3 s: the fleet must be up by t = 0
     pytest.mark.skipif(view.rerun_exe() is None, reason="no rerun executable"),
 ]
 N = 3
