@@ -287,7 +287,6 @@ def off_plan(rec: RunRecord, agents: Sequence[int], t0: float, t1: float) -> int
     return late
 
 
-@made_again_if_starved
 def agent_partition(seed: int, out: Path, base: RunRecord) -> FaultResult:
     """Agent 3 alone cut off from the cloud for 6 s (its own ``links.cloud.partitions``), on the
     virtual clock: the cut is the agent's link model, as in its process."""
