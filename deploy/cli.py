@@ -30,6 +30,9 @@ def _lazy(module: str, run: Callable[[Any, argparse.Namespace], Any]) -> Command
 
 
 def _sim_paper(args: argparse.Namespace) -> int:
+    from world.sim.native import start
+
+    start()  # first: on a fresh install the kernel compiles in a child while the rest imports
     from world.sim.paper import PaperSettings, print_report, run_paper
 
     st = PaperSettings(runs=args.runs, seed0=args.seed0, figure_seed=args.figure_seed)

@@ -1,6 +1,7 @@
-"""The native kernel: its kept object loads without numba and gives the compiled results bit
-for bit; the interpreted source gives them too; a kept object that is not what was written is
-not loaded; the checks on the compiled module's external functions."""
+"""The native kernel: a fresh install compiles it in a child process and keeps it; its kept
+object loads without numba and gives the compiled results bit for bit; the interpreted source
+gives them too; a kept object that is not what was written is not loaded; the checks on the
+compiled module's external functions."""
 
 import json
 import os
@@ -10,12 +11,19 @@ import sys
 import numpy as np
 import pytest
 
-from world.sim import fast
+from world.sim import fast, native
 from world.sim.experiment import Batch, circle_log, initial_angles, kernel_args, params_for
 
-# a child process: the table's stats and a log of both rules, and whether numba was imported
+# a child process: whether ``start`` started the compile child and what it had imported, the
+# table's stats and a log of both rules, whether numba was imported, how the kernel was had;
+# argv[1], when given, replaces the compile child's code
 _CHILD = """
 import json, sys
+from world.sim import native
+if len(sys.argv) > 1:
+    native._CHILD = sys.argv[1]
+native.start()
+early = [native._child is not None] + [m for m in ("numpy", "llvmlite") if m in sys.modules]
 import numpy as np
 from world.sim.experiment import Batch, circle_log, initial_angles, kernel_args, params_for
 from world.sim import fast
@@ -25,7 +33,9 @@ for rule in "AB":
     th = np.array([initial_angles(s, 5) for s in b.seeds])
     out[rule] = fast.run_many(*kernel_args(b, th)).tolist()
     out[rule + "log"] = circle_log(b, 3)[1].tolist()
-print(json.dumps({"runs": out, "numba": "numba" in sys.modules}))
+print(json.dumps({
+    "early": early, "runs": out, "numba": "numba" in sys.modules, "origin": native.origin
+}))
 """
 
 
@@ -39,9 +49,9 @@ def _here() -> dict[str, list]:
     return out
 
 
-def _child(**env: str) -> dict:
+def _child(*argv: str, **env: str) -> dict:
     done = subprocess.run(
-        [sys.executable, "-c", _CHILD],
+        [sys.executable, "-c", _CHILD, *argv],
         env={**os.environ, **env},
         check=True,
         capture_output=True,
@@ -58,12 +68,21 @@ def _same(a: dict[str, list], b: dict[str, list]) -> bool:
 
 def test_a_fresh_cache_is_filled_once_then_loaded_without_numba(tmp_path):
     here = _here()
-    first = _child(NUMBA_CACHE_DIR=str(tmp_path))  # a fresh install: numba compiles
-    assert first["numba"] is True
+    first = _child(NUMBA_CACHE_DIR=str(tmp_path))  # a fresh install: numba compiles, in a child
+    assert first["early"] == [True]  # started at once, importing neither NumPy nor llvmlite
+    assert (first["origin"], first["numba"]) == ("compiled", False)
     assert [p.suffix for p in tmp_path.iterdir()] == [".o"]
     again = _child(NUMBA_CACHE_DIR=str(tmp_path))
-    assert again["numba"] is False
+    assert again["early"] == [False]
+    assert (again["origin"], again["numba"]) == ("kept", False)
     assert _same(first["runs"], here) and _same(again["runs"], here)
+
+
+def test_a_compile_child_that_fails_leaves_the_compilation_to_this_process(tmp_path):
+    done = _child("raise SystemExit(1)", NUMBA_CACHE_DIR=str(tmp_path))
+    assert (done["origin"], done["numba"]) == ("compiled", True)
+    assert [p.suffix for p in tmp_path.iterdir()] == [".o"]
+    assert _same(done["runs"], _here())
 
 
 def test_the_interpreted_source_gives_the_compiled_results():
@@ -73,16 +92,16 @@ def test_the_interpreted_source_gives_the_compiled_results():
 
 def test_a_kept_object_that_is_not_what_was_written_is_not_loaded(tmp_path):
     obj = b"\x7fELF not really"
-    header = {"symbol": "k", "externals": ["exp"], "sha256": fast._digest(obj)}
+    header = {"symbol": "k", "externals": ["exp"], "sha256": native._digest(obj)}
     good = tmp_path / "good.o"
     good.write_bytes(json.dumps(header).encode() + b"\n" + obj)
-    assert fast._read(good) == (header, obj)
+    assert native._read(good) == (header, obj)
     bad = tmp_path / "bad.o"
     bad.write_bytes(json.dumps(header).encode() + b"\n" + obj[:-1])  # cut short
-    assert fast._read(bad) is None
+    assert native._read(bad) is None
     (tmp_path / "junk.o").write_bytes(b"not json\n")
-    assert fast._read(tmp_path / "junk.o") is None
-    assert fast._read(tmp_path / "missing.o") is None
+    assert native._read(tmp_path / "junk.o") is None
+    assert native._read(tmp_path / "missing.o") is None
 
 
 _WRAPPER = 'define i64 @"cfunc.k"(i64 %a) {\n  call void @numba_gil_ensure(ptr %p)\n}\n'
@@ -103,14 +122,14 @@ _DECLS = "declare void @numba_gil_ensure(ptr)\ndeclare double @llvm.exp.f64(doub
     ],
 )
 def test_numba_runtime_only_on_paths_the_kernel_never_takes(ir, unreached):
-    assert fast._runtime_unreached(ir) is unreached
+    assert native._runtime_unreached(ir) is unreached
 
 
 def test_external_functions_leave_out_intrinsics_and_resolve_in_this_process():
-    names = fast._externals(_DECLS + "declare double @expm1(double) local_unnamed_addr #1\n")
+    names = native._externals(_DECLS + "declare double @expm1(double) local_unnamed_addr #1\n")
     assert names == ["numba_gil_ensure", "expm1"]
-    assert all(fast._resolvable(n) for n in [*names, "PyErr_Clear", "exp"])
-    assert not fast._resolvable("no_such_function_anywhere")
+    assert all(native._resolvable(n) for n in [*names, "PyErr_Clear", "exp"])
+    assert not native._resolvable("no_such_function_anywhere")
 
 
 def test_bad_shapes_are_named():
@@ -123,3 +142,12 @@ def test_bad_shapes_are_named():
         fast.run_many(th[0], *args[1:])
     with pytest.raises(ValueError, match=r"ka, gamma: shapes"):
         fast.run_many(*args[:8], args[8][:6], args[9])
+
+
+def test_an_object_made_from_the_ir_when_numba_keeps_none_loads():
+    import llvmlite.binding as llvm
+
+    ir = 'define i64 @"k"(i64 %a) {\n  ret i64 %a\n}\n'
+    obj = native._object(llvm, object(), ir)  # no library to take numba's object from
+    header = {"symbol": "k", "externals": [], "sha256": native._digest(obj)}
+    assert callable(native._load(llvm, header, obj))

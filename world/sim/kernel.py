@@ -5,12 +5,12 @@ are events (a measurement each time the swept angle passes a multiple of π/2). 
 arithmetic in angles: β̂ (12), ω (8a), Rule B (28), Rule A (21)-(27) ("bound" reading,
 ``agent.core.rule_a``'s bracket and Newton), the dwell, ties broken like the reference heap.
 
-``world.sim.fast`` compiles ``KERNEL`` once per machine and keeps its object code, so only a
-fresh install imports this module (and numba).  The kernel allocates nothing and cannot raise
-(``error_model="numpy"``, no bounds checks): every array comes from the caller, which keeps
-the compiled code free of numba's runtime.  The helpers are called only from ``KERNEL``, so
-they are compiled without Python or C entry points and without reference counting, which
-shortens that one compile.
+``world.sim.native`` compiles ``KERNEL`` once per machine and keeps its object code, so only a
+fresh install imports this module (and numba), in a child process.  The kernel allocates
+nothing and cannot raise (``error_model="numpy"``, no bounds checks): every array comes from
+the caller, which keeps the compiled code free of numba's runtime.  The helpers are called only
+from ``KERNEL``, so they are compiled without Python or C entry points and without reference
+counting, which shortens that one compile.
 """
 
 import math
@@ -19,7 +19,7 @@ import numba as nb
 import numpy as np
 from numba import types
 
-from world.sim.fast import LOG_COLUMNS, RULE_B, STATS, TWO_PI, WORK_EXTRA, WORK_PER_AGENT
+from world.sim.layout import LOG_COLUMNS, RULE_B, STATS, TWO_PI, WORK_EXTRA, WORK_PER_AGENT
 
 _NEWTON_ITERS = 100
 _NEWTON_TOL = 1e-15
@@ -198,14 +198,17 @@ def _final(th, om, ti, theta0, first_t, first_k, hist, events, horizon, n, out):
 @_jit
 def _start(theta0, om0, omega0, w, n):  # type: ignore[no-untyped-def]
     """The scratch ``w`` at t = 0 (its layout: ``KERNEL``)."""
-    for i in range(n):
-        w[i], w[n + i], w[2 * n + i], w[3 * n + i], w[4 * n + i] = theta0[i], 0.0, omega0, 0.0, i
-        w[5 * n + i], w[6 * n + i], w[7 * n + i], w[8 * n + i] = 0.0, theta0[i], om0[i], 0.0
-        w[9 * n + i] = 0.0
-    for i in range(10 * n, 11 * n + 1):  # loops, not slice assignments: a shorter compile
-        w[i] = math.nan
-    for i in range(11 * n + 1, w.shape[0]):
+    # loops of single stores, not slice or tuple assignments: a shorter compile
+    for i in range(w.shape[0]):
         w[i] = 0.0
+    for i in range(10 * n, 11 * n + 1):
+        w[i] = math.nan
+    for i in range(n):
+        w[i] = theta0[i]
+        w[2 * n + i] = omega0
+        w[4 * n + i] = i
+        w[6 * n + i] = theta0[i]
+        w[7 * n + i] = om0[i]
 
 
 @_jit
@@ -239,7 +242,7 @@ SIGNATURE = types.int64(
 )
 
 
-# NUMBA_DISABLE_JIT=1: the kernel stays the Python it is written in (``fast`` calls it with
+# NUMBA_DISABLE_JIT=1: the kernel stays the Python it is written in (``native`` calls it with
 # ctypes pointers), to debug it or to time the interpreter against the compiled code
 _cfunc = (lambda f: f) if nb.config.DISABLE_JIT else nb.cfunc(SIGNATURE, error_model="numpy")
 

@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from agent.core.params import ControlParams
+from world.sim import native
 from world.sim.experiment import Batch, circle_trace, paired_tests, run_batch, summarise
 from world.sim.metrics import RunRecord
 from world.sim.reference import Trace, simulate
@@ -123,7 +124,7 @@ def run_planar(st: PaperSettings, out: Path | None) -> dict[str, object]:
 class FigureWriter:
     """Draws the figures in a child forked at the start, while this process runs the table
     (importing matplotlib and drawing take longer than the rest); Figs. 2-3's traces come over
-    a pipe once this process has written its files."""
+    a pipe, and the child draws them while this process runs the table."""
 
     def __init__(self, st: PaperSettings, out: Path) -> None:
         import multiprocessing as mp
@@ -141,9 +142,12 @@ class FigureWriter:
         for trace, title, name in conn.recv():
             plot_angles(trace, st.base.n, title, out / name)
 
-    def finish(self, angles: list[tuple[Trace, str, str]]) -> None:
-        """Send Figs. 2-3's (trace, title, file name) and wait for every figure."""
+    def send(self, angles: list[tuple[Trace, str, str]]) -> None:
+        """Figs. 2-3's (trace, title, file name)."""
         self._conn.send(angles)
+
+    def finish(self) -> None:
+        """Wait for every figure."""
         self._proc.join()
         if self._proc.exitcode != 0:
             raise RuntimeError(f"the figure writer failed (exit status {self._proc.exitcode})")
@@ -170,17 +174,28 @@ def _run_table(
 
 
 def run_paper(st: PaperSettings, out: Path | None, progress: bool = True) -> dict[str, object]:
+    """Section VII.  On a fresh install the kernel compiles in a child process (``native.prepare``)
+    while this one runs Section VII-B and the figure writer imports matplotlib."""
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
     writer = FigureWriter(st, out) if out is not None else None
+    native.prepare()
+    planar = run_planar(st, None)
     seeds = tuple(range(st.seed0, st.seed0 + st.runs))
     batches = {r: Batch(replace(st.base, rule=r), seeds, st.horizon) for r in "AB"}
+    if writer is not None:
+        figs = (("A", "fig2_beta_rule_a.png", "Fig. 2"), ("B", "fig3_beta_rule_b.png", "Fig. 3"))
+        title = "{}: β_i(t), Rule {}, seed " + str(st.figure_seed)
+        seed = st.figure_seed
+        writer.send(
+            [(circle_trace(batches[r], seed), title.format(name, r), f) for r, f, name in figs]
+        )
     records, timings = _run_table(batches, progress)
     result: dict[str, object] = {
         **{rule: summarise(recs) for rule, recs in records.items()},
         "paired_tests_A_vs_B": paired_tests(records["A"], records["B"]),
         "paper": PAPER_VII_A,
-        "planar_VII_B": run_planar(st, None),
+        "planar_VII_B": planar,
         "settings": {
             "runs": st.runs,
             "seed0": st.seed0,
@@ -196,12 +211,7 @@ def run_paper(st: PaperSettings, out: Path | None, progress: bool = True) -> dic
         (out / "summary.json").write_text(json.dumps(result, indent=2, default=float))
         write_runs_csv(out / "runs.csv", records["A"] + records["B"])
     if writer is not None:
-        figs = (("A", "fig2_beta_rule_a.png", "Fig. 2"), ("B", "fig3_beta_rule_b.png", "Fig. 3"))
-        title = "{}: β_i(t), Rule {}, seed " + str(st.figure_seed)
-        seed = st.figure_seed
-        writer.finish(
-            [(circle_trace(batches[r], seed), title.format(name, r), f) for r, f, name in figs]
-        )
+        writer.finish()
     return result
 
 
