@@ -117,13 +117,6 @@ def _links(cfg: DeployConfig, name: str, i: int) -> tuple[LinkModel, LinkModel] 
     return LinkModel(model, rng(name, i, 0)), LinkModel(model, rng(name, i, 1))
 
 
-def command_lead(cfg: DeployConfig, agent: int = 1) -> float:
-    """How far ahead [s] agent ``agent``'s velocity commands are computed: its vehicle's lag
-    under its setpoints plus the fixed delays of the links a command crosses (agent -> radio ->
-    vehicle); :mod:`agent.lead`."""
-    return lead.command_lead(cfg, agent)
-
-
 def new_shell(cfg: DeployConfig, i: int, transport: Any, cmd_seq_start: int = 0) -> AgentShell:
     """Agent ``i``'s shell as the config describes it (of the link models, the cloud's only:
     the others are the world's and the radio's)."""
@@ -136,7 +129,7 @@ def new_shell(cfg: DeployConfig, i: int, transport: Any, cmd_seq_start: int = 0)
         command_hold=cfg.rates.agent_pose_period,
         telemetry_period=1.0 / cfg.rates.telemetry_hz,
         altitude=cfg.vehicles.altitude_m,
-        velocity_lead=command_lead(cfg, i),
+        velocity_lead=lead.command_lead(cfg, i),
         velocity_gain=lead.command_gain(cfg, i),
         start_time=0.0,
         cloud_link=_links(cfg, "cloud", i),

@@ -8,11 +8,10 @@ an optional wind (:mod:`world.multicopter`, its parameters ``VehicleParams.multi
 wind [m/s] is an argument of :func:`step`, the other models ignore it).  Position, hold and
 land setpoints go through a P position loop ``sat_{v_max_pos}(kp (p_sp - p))`` like PX4's
 (``kp_pos``; a multicopter's ``multicopter.kp_xy`` horizontally; a position setpoint's velocity
-is fed forward, inside the saturation); idle (disarmed)
-stays put (falling is not modelled); z never goes below the ground.  The point models'
-integrations are exact for a command held over the step (a saturated ramp, then the
-exponential; the multicopter's is a fixed-step integration); the outer position loop is sampled
-once per step."""
+is fed forward, inside the saturation); idle (disarmed) stays put (falling is not modelled); z
+never goes below the ground.  The point models' integrations are exact for a command held over
+the step (a saturated ramp, then the exponential; the multicopter's is a fixed-step
+integration); the outer position loop is sampled once per step."""
 
 from __future__ import annotations
 

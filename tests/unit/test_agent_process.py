@@ -7,12 +7,12 @@ from pathlib import Path
 import pytest
 
 from agent.core.row import CloudRow
+from agent.lead import command_lead
 from agent.process import (
     AgentProcess,
     TrackedClock,
     ZenohTransport,
     coalesce_poses,
-    command_lead,
 )
 from deploy.base import wire
 from deploy.base.config import load_config
@@ -31,7 +31,7 @@ from deploy.base.recording import Recording
     ],
 )
 def test_command_lead_covers_the_lag_and_the_delays_a_command_crosses(overrides, lead):
-    assert command_lead(load_config(None, overrides)) == pytest.approx(lead, abs=1e-12)
+    assert command_lead(load_config(None, overrides), 1) == pytest.approx(lead, abs=1e-12)
 
 
 class _Payload:
