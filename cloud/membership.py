@@ -1,17 +1,9 @@
-"""The ring's membership as the cloud decides it (pure: no I/O, no clock).
-
-Outside the paper, which takes a fixed ring of N agents.  The cloud watches the agents'
-liveliness tokens (``alive/agent/<i>``): an agent on the ring whose token is gone for
-``grace_s`` [s] is taken off it, and an agent off the ring whose token is back is let in again
-(a restarted process or a new one: it holds and polls until it is on the ring, so its token is
-what says it is there).  All the changes due at one instant make one new version of the ring.
-With ``enabled = False`` the ring is :func:`agent.core.membership.full_ring` forever.
-
-Times are seconds on any one clock the caller keeps (the cloud uses the wall clock, in which
-the mission's t = 0 is given).  A member whose token was never seen counts as gone only from
-the first token of any agent (the fleet's agents start together; a cloud restarted mid-mission
-hears the live ones at once), and not before the watch began nor before ``start`` (the
-mission's t = 0): a fleet whose agents are late, or still starting, is not taken apart.
+"""The ring's membership as the cloud decides it (pure: no I/O, no clock; not the paper, whose
+ring is fixed; docs/MEMBERSHIP.md, "Runtime").  A member whose liveliness token is gone for
+``grace_s`` [s] leaves the ring; an agent off it whose token is back is let in; the changes due at
+one instant make one version.  A member never seen counts as gone only from the first token of
+any agent, and not before the watch began nor before ``start`` (the mission's t = 0).  Times are
+s on any one clock of the caller's (the cloud's wall clock).
 """
 
 from __future__ import annotations
@@ -70,10 +62,6 @@ class Membership:
         """The ring as it stands."""
         assert self.ring is not None
         return self.ring
-
-    def present(self, i: int) -> bool:
-        """Whether agent i's token is there."""
-        return i in self._present
 
     def on_token(self, t: float, i: int, alive: bool) -> Change | None:
         """Agent i's token appeared (``alive``) or went at ``t``; the change it makes at once

@@ -1,19 +1,13 @@
-"""Durable backend of the cloud repository: one SQLite file in WAL mode.
+"""Durable backend of the cloud repository: one SQLite file in WAL mode (docs/RUNTIME.md).
 
 A row write returns only once committed: ``durability="process"`` (``synchronous=NORMAL``)
-survives a SIGKILL of the cloud, ``"power"`` (``synchronous=FULL``, an fsync per write) also a
-power cut.  Access-log entries are buffered and written by :meth:`RowStore.flush`, never on the
-way to an acknowledgement: a crash may lose the last period of the log, never an acked row.
+survives a SIGKILL of the cloud, ``"power"`` (``synchronous=FULL``) also a power cut.  The access
+log is buffered and written by :meth:`RowStore.flush`, never on the way to an acknowledgement.
 
-Missions: ``tau`` is mission time, so an earlier mission's rows would make every upload of a
-new one stale.  Opened with ``mission`` (wall-clock time of t = 0), the store keeps that
-mission's rows (a restarted cloud serves what it acked) and moves any other to
-``rows_archive`` in the transaction that records the new mission; nothing is deleted.
+``tau`` is mission time, so opened with ``mission`` (wall-clock s of t = 0) the store keeps that
+mission's rows and moves any other's to ``rows_archive``; nothing is deleted.  Every version of
+the ring is kept in ``rings`` with its mission, and each row the ring it was written under.
 Wall-clock columns (``written_at``, ``wall_time``) are in s since the Unix epoch.
-
-The ring's membership (:class:`agent.core.membership.Ring`) is kept beside the rows: every
-version in ``rings`` with the mission it belongs to, written (:meth:`RowStore.put_ring`) before
-anyone is told of it; each row keeps the ring version it was written under (``ring``).
 """
 
 from __future__ import annotations
@@ -27,8 +21,6 @@ from typing import Final, Self
 
 from agent.core.membership import Ring
 from agent.core.row import CloudRow
-
-ACCESS_KINDS: Final = frozenset({"read", "write", "reject"})
 
 _SCHEMA: Final = """
 CREATE TABLE IF NOT EXISTS rows (
@@ -56,19 +48,11 @@ PAGE_SIZE: Final = 1024
 MISSION_TOLERANCE_S: Final = 1e-6
 """Two mission epochs [s] closer than this are the same mission (a float through argv)."""
 
-_UPSERT: Final = """
-INSERT INTO rows (agent, tau, phi_x, phi_y, omega, tau_next, written_at, ring)
-VALUES (?, ?, ?, ?, ?, ?, ?, ?)
-ON CONFLICT (agent) DO UPDATE SET
-    tau = excluded.tau, phi_x = excluded.phi_x, phi_y = excluded.phi_y,
-    omega = excluded.omega, tau_next = excluded.tau_next, written_at = excluded.written_at,
-    ring = excluded.ring
-"""
 _ROW_COLUMNS: Final = "agent, tau, phi_x, phi_y, omega, tau_next, ring"
+_STORED_COLUMNS: Final = "agent, tau, phi_x, phi_y, omega, tau_next, written_at, ring"
+_UPSERT: Final = f"INSERT OR REPLACE INTO rows ({_STORED_COLUMNS}) VALUES (?, ?, ?, ?, ?, ?, ?, ?)"
 
-_LOG: Final = (
-    "INSERT INTO access_log (wall_time, who, what, agent, tau, reason) VALUES (?, ?, ?, ?, ?, ?)"
-)
+_LOG_COLUMNS: Final = "wall_time, who, what, agent, tau, reason"
 
 _LogEntry = tuple[float, str, str, int | None, float | None, str]
 
@@ -133,17 +117,12 @@ class RowStore:
             n = self._conn.execute("SELECT COUNT(*) FROM rows").fetchone()[0]
             if n:
                 self._conn.execute(
-                    "INSERT INTO rows_archive (mission, agent, tau, phi_x, phi_y, omega, "
-                    "tau_next, written_at, ring) SELECT ?, agent, tau, phi_x, phi_y, omega, "
-                    "tau_next, written_at, ring FROM rows",
+                    f"INSERT INTO rows_archive (mission, {_STORED_COLUMNS}) "
+                    f"SELECT ?, {_STORED_COLUMNS} FROM rows",
                     (stored,),
                 )
                 self._conn.execute("DELETE FROM rows")
-            self._conn.execute(
-                "INSERT INTO meta (key, value) VALUES ('mission', ?) "
-                "ON CONFLICT (key) DO UPDATE SET value = excluded.value",
-                (mission,),
-            )
+            self._conn.execute("INSERT OR REPLACE INTO meta VALUES ('mission', ?)", (mission,))
         self.archived, self.archived_mission = n, stored
 
     @contextmanager
@@ -177,8 +156,7 @@ class RowStore:
         self.put_many([row])
 
     def put_many(self, rows: list[CloudRow]) -> None:
-        """Insert or overwrite several rows in one transaction (group commit); returns once it
-        is committed."""
+        """Insert or overwrite several rows in one transaction (group commit), committed."""
         now = time.time()
         values = [(r.agent, r.tau, *r.phi_hat, r.omega, r.tau_next, now, r.ring) for r in rows]
         if len(values) == 1:  # one statement outside a transaction is a transaction
@@ -189,14 +167,8 @@ class RowStore:
 
     def load_ring(self) -> Ring | None:
         """The latest ring of this file's mission (None: none recorded)."""
-        got = self._conn.execute(
-            "SELECT version, members FROM rings WHERE mission IS ? ORDER BY version DESC LIMIT 1",
-            (self.mission(),),
-        ).fetchone()
-        if got is None:
-            return None
-        version, members = got
-        return Ring(int(version), tuple(int(a) for a in members.split(",") if a))
+        rings = self.rings()
+        return rings[-1] if rings else None
 
     def rings(self) -> list[Ring]:
         """Every ring of this file's mission, oldest first."""
@@ -217,9 +189,7 @@ class RowStore:
     def log_access(
         self, who: str, what: str, agent: int | None, tau: float | None, reason: str
     ) -> None:
-        """Record one access (``what`` in :data:`ACCESS_KINDS`) at the current wall time."""
-        if what not in ACCESS_KINDS:
-            raise ValueError(f"access kind {what!r} not in {sorted(ACCESS_KINDS)}")
+        """Record one access (``what``: read, write or reject) at the current wall time."""
         self._log.append((time.time(), who, what, agent, tau, reason))
         if len(self._log) >= self._log_batch:
             self.flush()
@@ -229,15 +199,14 @@ class RowStore:
         if not self._log:
             return
         with self._transaction():
-            self._conn.executemany(_LOG, self._log)
+            self._conn.executemany(
+                f"INSERT INTO access_log ({_LOG_COLUMNS}) VALUES (?, ?, ?, ?, ?, ?)", self._log
+            )
         self._log.clear()
 
     def access_log(self) -> list[_LogEntry]:
         """Every flushed access log entry ``(wall_time, who, what, agent, tau, reason)``."""
-        cur = self._conn.execute(
-            "SELECT wall_time, who, what, agent, tau, reason FROM access_log ORDER BY id"
-        )
-        return list(cur)
+        return list(self._conn.execute(f"SELECT {_LOG_COLUMNS} FROM access_log ORDER BY id"))
 
     def close(self) -> None:
         """Flush the access log and close the file."""

@@ -61,7 +61,7 @@ class RowTable:
     def __init__(self, n: int, rows: Mapping[int, CloudRow] | None = None) -> None:
         if type(n) is not int or n < 1:
             raise ValueError(f"fleet size n={n!r} must be an int >= 1")
-        self._n = n
+        self.n = n  # number of agents N
         self._rows: dict[int, CloudRow] = {}
         self._counts: Counter[str] = Counter()
         for agent, row in (rows or {}).items():
@@ -69,11 +69,6 @@ class RowTable:
             if agent != row.agent or isinstance(verdict, Reject):
                 raise ValueError(f"starting row {agent}: {row!r} does not fit a fleet of {n}")
             self._rows[agent] = row
-
-    @property
-    def n(self) -> int:
-        """Number of agents N."""
-        return self._n
 
     def get(self, agent: int) -> CloudRow | None:
         """The stored row of ``agent``, or None if it has not written one yet."""
@@ -85,7 +80,7 @@ class RowTable:
 
     def apply(self, row: CloudRow) -> Verdict:
         """Store ``row`` if the rules above accept it, and count the verdict."""
-        verdict = judge(self._n, self._rows.get(row.agent), row)
+        verdict = judge(self.n, self._rows.get(row.agent), row)
         if isinstance(verdict, Reject):
             self._counts[f"rejected.{verdict.reason}"] += 1
         elif verdict.changed:
