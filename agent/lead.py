@@ -1,34 +1,12 @@
-"""The lead ``τ`` [s] an agent's shell passes to ``AgentCore.velocity(y, hold, lead)`` and the
-gain it scales the command by: what its vehicle's loop does to a command that turns at the
-formation's rate, undone (pure; not the paper).
+"""The lead ``τ`` [s] and the gain an agent's shell applies to its velocity commands (8b): what
+its vehicle's loop does to a command turning at the formation's rate ``ω* = κ (α + 2π/N)`` is
+undone (pure; not the paper).  Why and how: docs/VEHICLES.md, "Holding D* on real dynamics".
 
-The law (8b) has no radial feedback: x̂ (9a) is re-anchored at each bearing assuming distance
-D*, so a vehicle whose velocity lags the command's direction by a phase ψ drifts outward and the
-orbit settles about 1.5 ψ D* too wide (docs/VEHICLES.md, "Holding D* on real dynamics").  The
-core cancels a first-order lag τ by commanding ``u + τ du/dt`` (``du/dt = ω u⊥`` on the
-circle), i.e. it turns u ahead by ``atan(τ ω)``.  This module picks τ so that the turn cancels
-the phase of what lies between the command and the vehicle's motion, at the rate ``ω*`` the
-vehicle turns at once the formation has converged (``ω* = κ (α + 2π/N)``, (8a) at
-β = 2π/N):
-
-* the vehicle's velocity loop ``H(s)``: 1 (single integrator), ``1 / (1 + τ_v s)`` (second
-  order), PX4's PI loop with drag ``(s/τ + k_i) / (s² + (1/τ + drag) s + k_i)`` (multicopter;
-  :mod:`world.multicopter`);
-* the setpoints (``DeployConfig.setpoint_mode``): "velocity" flies ``H``; "position_velocity"
-  (the radio integrates u into a goal sent with u fed forward, PX4's ``v_sp = v_ff + K_p (p_goal
-  - p)``) flies ``(s + K_p) H / (s + K_p H)``; "position" (the goal alone, moved every
-  ``Δ = 0.95 / setpoint_rate_hz``) flies ``K_p H e^{-sΔ/2} / (s + K_p H)``;
-* the links' fixed delays (``links.command.delay_s + links.mavlink.delay_s``), added as a lead.
-
-The phase sets the radius; the gain sets the rate.  (12) extrapolates the neighbour's bearing by
-the ω_j it published, so a vehicle that turns at ``c ω`` instead of ω biases every β̂ by
-``(c - 1) ω_j (τ_i - τ_j)``, an error that follows the accesses' timing and keeps the angles
-rippling (``c = |G| √(1 + (τ ω*)²)``: 1.06 for a multicopter under position + feed-forward).
-So the command is also scaled by ``1 / c`` (:func:`command_gain`): the vehicle then turns at ω*
-on the circle of D*.  A first-order lag is cancelled in phase and gain at every rate by its
-time constant, so the point models under velocity setpoints get exactly ``τ_v`` (second order)
-or 0 and gain 1; the others are matched at ``ω*``.  ``vehicles.lag_compensation = "off"``
-keeps the links' delays only, and gain 1.
+τ cancels the phase of ``G(i ω*)``, the vehicle's motion over the command for its model's loop
+``H(s)`` and setpoint mode, plus the links' fixed delays; the gain ``1 / (|G| √(1 + (τ ω*)²))``
+makes it turn at ω*.  A first-order lag (the point models under velocity setpoints) is cancelled
+exactly by its time constant, with gain 1.  ``vehicles.lag_compensation = "off"``: the delays
+only, gain 1.
 """
 
 from __future__ import annotations
@@ -66,7 +44,9 @@ def position_gain(cfg: DeployConfig, agent: int) -> float:
 
 
 def flown(cfg: DeployConfig, agent: int) -> Response:
-    """G(s): the vehicle's motion over the commanded velocity u, for its setpoint mode."""
+    """G(s): the vehicle's motion over the commanded velocity u: ``H`` under "velocity",
+    ``(s + K_p) H / (s + K_p H)`` under "position_velocity" (PX4's ``v_sp = v_ff + K_p (p_goal
+    - p)``), ``K_p H e^{-sΔ/2} / (s + K_p H)`` under "position" (the goal moved every Δ)."""
     h, kp, mode = velocity_loop(cfg, agent), position_gain(cfg, agent), cfg.setpoint_mode(agent)
     if mode == "position_velocity":
         return lambda s: (s + kp) * h(s) / (s + kp * h(s))

@@ -1,10 +1,8 @@
 """The agent process: one OS process per agent, :class:`agent.shell.AgentShell` on Zenoh.
 
-Zenoh's callbacks only enqueue into an :class:`deploy.base.inbox.Inbox`;
-:meth:`AgentProcess.run` waits for an input or the shell's next wake-up, hands every input
-waiting to its handler (newest pose first) and ticks the shell once.  :func:`main` opens the
-sessions (the access channel over the cloud's direct link when there is one), declares the
-agent's keys (:mod:`deploy.base.wire`) and writes its metrics.
+Zenoh's callbacks only enqueue into an :class:`deploy.base.inbox.Inbox`; :meth:`AgentProcess.run`
+waits for an input or the shell's next wake-up, hands every input waiting to its handler (newest
+pose first) and ticks the shell once.
 """
 
 from __future__ import annotations
@@ -51,7 +49,7 @@ RING_QUERY_S = 2.0  # timeout of the get of the cloud's ring at start [s]
 class ZenohTransport:
     """:class:`agent.shell.Transport` on Zenoh; answers to queries come back through ``inbox``
     as ``("bearing", (req_id, reply))`` and ``("clock", (sent, reply))``.  ``channel``: the
-    session of the access channel (the cloud's direct link, or ``session`` itself)."""
+    access channel's session (the cloud's direct link, or ``session``)."""
 
     def __init__(self, session: Any, channel: Any, cfg: DeployConfig, i: int, inbox: Inbox) -> None:
         p, qos = cfg.key_prefix, cfg.zenoh.qos
@@ -63,7 +61,6 @@ class ZenohTransport:
         self.evt = session.declare_publisher(wire.event_key(p, i))
 
     def _ask(self, key: str, kind: str, tag: Any, wake: bool = True, **kw: Any) -> None:
-        """A query whose replies go into the inbox as ``(kind, (tag, reply))``."""
         put = self.inbox.put
         self.s.get(key, direct(lambda reply: put(kind, (tag, reply), wake)), **kw)
 
@@ -98,8 +95,8 @@ class ZenohTransport:
 
 @dataclass(frozen=True, slots=True)
 class AgentSettings:
-    """What one agent process runs: its id, where it writes, the mission's epoch [s since
-    1970] and an offset [s] added to its clock (fault tests)."""
+    """Agent ``i``'s process: the mission's epoch [s since 1970], an offset [s] added to its
+    clock (fault tests)."""
 
     i: int
     run_dir: Path
@@ -118,8 +115,7 @@ def _links(cfg: DeployConfig, name: str, i: int) -> tuple[LinkModel, LinkModel] 
 
 
 def new_shell(cfg: DeployConfig, i: int, transport: Any, cmd_seq_start: int = 0) -> AgentShell:
-    """Agent ``i``'s shell as the config describes it (of the link models, the cloud's only:
-    the others are the world's and the radio's)."""
+    """Agent ``i``'s shell as the config describes it (of the link models the cloud's only)."""
     return AgentShell(
         i,
         control_params(cfg),
@@ -141,7 +137,7 @@ def new_shell(cfg: DeployConfig, i: int, transport: Any, cmd_seq_start: int = 0)
 
 
 def clock_reading(reply: Any) -> float | None:
-    """The world's mission time in a reply of its clock queryable (None: an error or junk)."""
+    """The world's mission time in a reply of its clock (None: an error or junk)."""
     msg = _answer(reply, wire.ClockReading)
     return None if msg is None else float(msg.t)
 
@@ -204,11 +200,9 @@ def synced_clock(
             f"clock.max_rtt_s = {cfg.clock.max_rtt_s} s; running on the local clock{later}",
             file=sys.stderr,
         )
-    if tracked is not None:
-        return tracked, synced, tracked
-    if synced is not None:
+    elif tracked is None:
         clock = MissionClock(st.epoch, st.clock_offset + synced.offset)
-    return clock, synced, None
+    return tracked or clock, synced, tracked
 
 
 def coalesce_poses(batch: list[Item], takes: Callable[[wire.Pose], bool]) -> tuple[list[Item], int]:
@@ -241,7 +235,7 @@ class StatusFilter:
 
 
 def _decode(sample: Any, cls: type) -> Any:
-    """The message of type ``cls`` in a Zenoh sample or a query's reply (None: junk)."""
+    """The message of type ``cls`` in a Zenoh sample (None: junk)."""
     try:
         return wire.decode(sample.payload.to_bytes(), cls)
     except wire.WireError:

@@ -25,7 +25,7 @@ Vec = tuple[float, float]
 Commands = list[tuple[float, Vec]]  # (time sent, u) from the one in force at a pose's time
 
 POSE_HISTORY = 128  # poses kept with the commands sent after each, for :meth:`_y_at`
-_SEND = {"bearing": "request_bearing", "row": "request_row", "write": "write_row"}
+_SEND = {"row": "request_row", "write": "write_row"}  # the cloud's requests, by kind
 
 
 class Transport(Protocol):
@@ -96,22 +96,16 @@ class MeasurementRecord:
 
 @dataclass(slots=True)
 class AgentShell:
-    """Agent ``i``'s shell around its core.
+    """Agent ``i``'s shell around its core.  Times in s.
 
-    Attributes:
-        request_timeout: seconds before an unanswered request counts as lost.
-        control_period: longest gap between two velocity commands [s]; commands go on every
-            new pose, and on this timer when poses stop coming (dead-reckoned meanwhile).
-        command_hold: how long a command is expected to stay in force (the pose period) [s].
-        velocity_lead: the vehicle's velocity-loop time constant [s], if any.
-        velocity_gain: the factor on each velocity command (the vehicle loop's gain undone).
-        start_time: mission time [s] before which the agent only hovers.
-        cmd_seq_start: the first command's and request's number - 1: a restarted process must
-            continue above its predecessor's (the radio drops a command not above the last).
-        request_copies: while a cloud request went unanswered within ``loss_memory`` [s],
-            each download and upload is sent this many times (same id; the first answer counts).
-        max_skew: a pose stamped more than this [s] ahead of ``now`` is refused
-            (``plausibility.max_skew_s``); ``refusals`` counts them by reason.
+    Commands go on every new pose, and every ``control_period`` when poses stop coming
+    (dead-reckoned meanwhile); ``command_hold`` is how long one stays in force (the pose
+    period); ``velocity_lead`` and ``velocity_gain``: :mod:`agent.lead`.  Before ``start_time``
+    the agent only hovers.  ``cmd_seq_start``: the first command's and request's number - 1, so
+    that a restarted process continues above its predecessor's (the radio drops a command not
+    above the last).  While a cloud request went unanswered within ``loss_memory``, each download
+    and upload is sent ``request_copies`` times (same id; the first answer counts).  A pose
+    stamped more than ``max_skew`` ahead of ``now`` is refused, counted in ``refusals``.
     """
 
     i: int
@@ -353,16 +347,15 @@ class AgentShell:
         return pend
 
     def _queue(self, now: float, kind: str, req_id: int, payload: Any) -> None:
-        line = None if kind == "bearing" else self._out
-        copies = 1
-        if kind != "bearing" and now - self._last_loss < self.loss_memory:
-            copies = self.request_copies
-            self.counters.copies_sent += copies - 1
+        """A cloud request, through the request leg of the link model if any, in
+        ``request_copies`` copies while a loss is recent."""
+        copies = self.request_copies if now - self._last_loss < self.loss_memory else 1
+        self.counters.copies_sent += copies - 1
         for _ in range(copies):
-            if line is None:
+            if self._out is None:
                 self._send(kind, req_id, payload)
             else:
-                line.push(now, (kind, req_id, payload))
+                self._out.push(now, (kind, req_id, payload))
 
     def _send(self, kind: str, req_id: int, payload: Any) -> None:
         getattr(self.transport, _SEND[kind])(req_id, payload)
@@ -372,7 +365,7 @@ class AgentShell:
             return
         pend = self._new_request(now, "bearing")
         self.counters.bearing_requests += 1
-        self._queue(now, "bearing", pend.req_id, wire.BearingRequest(self.i, now))
+        self.transport.request_bearing(pend.req_id, wire.BearingRequest(self.i, now))
 
     def _access(self, now: float) -> None:
         """The download due at τ_next, after a fresh bearing with ``params.fresh_bearing``."""

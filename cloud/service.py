@@ -88,11 +88,9 @@ class Repository:
     def __init__(
         self, p: str, table: RowTable, store: RowStore, check: RowCheck | None = None
     ) -> None:
-        self._p = p
+        self._p, self._table, self._store = p, table, store
         self._check = check  # plausibility of an upload (None: none)
         self.refusals = plausibility.Refusals()
-        self._table = table
-        self._store = store
         self.rings = RingBook(table.n)  # the ring served beside the rows (set_ring)
         self._request_pattern = wire.request_key(p, "*")
         self._counts: Counter[str] = Counter()
@@ -155,23 +153,20 @@ class Repository:
 
     def _answer(self, asker: int, msg: wire.RowRequest | wire.RowUpload) -> bytes:
         """The encoded ``CloudReply`` to agent ``asker``'s request ``msg``."""
-        who, n = f"agent/{asker}", self._table.n
+        who, n, rings = f"agent/{asker}", self._table.n, self.rings
         if asker > n:
-            refusal = ("bad_agent", asker, f"agent {asker} is not one of 1..{n}")
+            reason, agent, detail = "bad_agent", asker, f"agent {asker} is not one of 1..{n}"
         elif isinstance(msg, wire.RowUpload):
             self._counts["acks"] += 1
             ack = wire.encode(self._store_row(asker, msg.row))
-            return wire.encode_cloud_reply(msg.req, ack, self.rings.encoded)
-        elif self.rings.readable(asker, msg.agent):
-            row = self._served(msg.agent, who)
-            return wire.encode_cloud_reply(msg.req, row, self.rings.encoded)
+            return wire.encode_cloud_reply(msg.req, ack, rings.encoded)
+        elif rings.readable(asker, msg.agent):
+            return wire.encode_cloud_reply(msg.req, self._served(msg.agent, who), rings.encoded)
         else:
+            reason, agent = "forbidden", msg.agent
             detail = f"agent {asker} reads only its own row and its neighbour's, not {msg.agent}"
-            refusal = ("forbidden", msg.agent, detail)
-        reason, agent, detail = refusal
         self._reject(who, agent, None, reason)
-        error = wire.ErrorReply(reason, detail)
-        return wire.encode(wire.CloudReply(msg.req, error, self.rings.state))
+        return wire.encode(wire.CloudReply(msg.req, wire.ErrorReply(reason, detail), rings.state))
 
     def set_ring(self, ring: Ring) -> None:
         """Record ``ring`` in the store (committed) and serve it from now on."""
@@ -195,16 +190,12 @@ class Repository:
         """The stored row of ``agent`` or ``NoRow``, encoded (once per stored row), counted and
         logged as read by ``who``."""
         row = self._table.get(agent)
-        if row is None:
-            self._counts["no_rows"] += 1
-            self._store.log_access(who, "read", agent, None, "no_row")
-        else:
-            self._counts["reads"] += 1
-            self._store.log_access(who, "read", agent, row.tau, "row")
-        data = self._encoded.get(agent)
-        if data is None:
-            data = self._encoded[agent] = wire.encode(wire.NoRow(agent) if row is None else row)
-        return data
+        self._counts["no_rows" if row is None else "reads"] += 1
+        tau, what = (None, "no_row") if row is None else (row.tau, "row")
+        self._store.log_access(who, "read", agent, tau, what)
+        if agent not in self._encoded:
+            self._encoded[agent] = wire.encode(wire.NoRow(agent) if row is None else row)
+        return self._encoded[agent]
 
     def _store_row(self, agent: int, row: CloudRow) -> wire.WriteAck:
         who = f"agent/{agent}"
@@ -218,7 +209,7 @@ class Repository:
                 print(f"cloud: {line}", file=sys.stderr, flush=True)
             return wire.WriteAck(agent, row.tau, False, refusal.reason)
         verdict = self._table.apply(row)
-        if isinstance(verdict, Reject):
+        if isinstance(verdict, Reject):  # counted by the table
             self._store.log_access(who, "reject", agent, row.tau, verdict.reason)
             return wire.WriteAck(agent, row.tau, False, verdict.reason)
         if verdict.changed:
@@ -313,9 +304,8 @@ class Cloud:
         self._p, self._epoch = wire.prefix(settings.fleet), settings.mission or 0.0
         self.membership = membership or Membership(settings.n, 1.0, enabled=False)
         repo.rings.set(self.membership.current)
-        self.ring_history = [start := self._ring_entry(time.time())]
-        if rec is not None:  # the ring served from the start, for the later changes' steps
-            record_ring(rec, start["t"], start["version"], start["members"], [], [])
+        self.ring_history: list[dict[str, Any]] = []
+        self._note_ring(time.time(), (), ())  # the ring served from the start
         self._outbox: list[tuple[Callable[[], bool], float]] = []  # the batch's replies
         self._next_tick = time.monotonic()
         self.served = ServiceTimes()
@@ -386,11 +376,7 @@ class Cloud:
             return
         self._repo.set_ring(change.ring)
         self._out.ring(self._repo.rings.encoded)
-        entry = self._ring_entry(change.t)
-        self.ring_history.append(entry)
-        if self._rec is not None:
-            gone, back = list(change.gone), list(change.back)
-            record_ring(self._rec, entry["t"], entry["version"], entry["members"], gone, back)
+        entry = self._note_ring(change.t, change.gone, change.back)
         print(
             f"cloud: ring version {entry['version']}: members {entry['members']} "
             f"(left {list(change.gone)}, let in {list(change.back)}) at t = {entry['t']:.2f} s",
@@ -398,10 +384,15 @@ class Cloud:
             flush=True,
         )
 
-    def _ring_entry(self, wall: float) -> dict[str, Any]:
-        """The ring served, with the mission time [s] (wall clock − ``mission``) it began."""
+    def _note_ring(self, wall: float, gone: Iterable[int], back: Iterable[int]) -> dict[str, Any]:
+        """The ring served into the history and the recording, with the mission time [s]
+        (wall clock − ``mission``) it began."""
         ring = self._repo.rings.ring
-        return {"version": ring.version, "members": list(ring.members), "t": wall - self._epoch}
+        entry = {"version": ring.version, "members": list(ring.members), "t": wall - self._epoch}
+        self.ring_history.append(entry)
+        if self._rec is not None:
+            record_ring(self._rec, entry["t"], ring.version, entry["members"], [*gone], [*back])
+        return entry
 
     def on_tick(self, now: float) -> None:
         """Publish the counters, flush the access log, hand the committed rows over."""
