@@ -30,20 +30,13 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         description=DESCRIPTION,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    ap.add_argument("--id", type=int, required=True, help="agent index i (1..N)")
-    ap.add_argument(
-        "--clock-offset",
-        type=float,
-        default=0.0,
-        help="add this many seconds to this agent's clock (fault tests)",
-    )
-    ap.add_argument(
-        "--cloud-connect",
-        action="append",
-        metavar="ENDPOINT",
-        help="the cloud's direct link for the access channel, repeatable (default: "
-        'cloud.listen of the config; "": through the router)',
-    )
+    add = ap.add_argument
+    add("--id", type=int, required=True, help="agent index i (1..N)")
+    offset = "add this many seconds to this agent's clock (fault tests)"
+    add("--clock-offset", type=float, default=0.0, help=offset)
+    cloud = "the cloud's direct link for the access channel, repeatable (default: cloud.listen "
+    cloud += 'of the config; "": through the router)'
+    add("--cloud-connect", action="append", metavar="ENDPOINT", help=cloud)
     add_common_args(ap)
     return ap.parse_args(argv)
 

@@ -32,8 +32,7 @@ class ClockSample:
 
 @dataclass(frozen=True, slots=True)
 class ClockEstimate:
-    """The offset θ [s] to add to the local clock, its error bound [s], and how many samples it
-    was chosen from."""
+    """The offset θ [s] to add to the local clock, its error bound [s], of how many samples."""
 
     offset: float
     error_bound: float
@@ -75,17 +74,12 @@ class ClockTracker:
         self._recent: list[ClockSample] = []
         self._applied = start.offset if start is not None else 0.0
         self.error_bound = start.error_bound if start is not None else math.inf
-        self._target = self._applied
+        self.target = self._applied  # the offset the slew approaches
         self._t: float | None = None
         self.accepted = self.rejected = 0
         self.slewed = 0.0  # total |change| of the applied offset [s]
         for s in samples:
             self._keep(s)
-
-    @property
-    def target(self) -> float:
-        """The offset the slew approaches."""
-        return self._target
 
     def add(self, sample: ClockSample) -> bool:
         """One more round trip; True if it was trusted (valid, within ``max_rtt``)."""
@@ -100,14 +94,14 @@ class ClockTracker:
         self._recent.append(s)
         del self._recent[:-WINDOW]
         best = min(self._recent, key=lambda r: r.rtt)
-        self._target, self.error_bound = best.offset, 0.5 * best.rtt
+        self.target, self.error_bound = best.offset, 0.5 * best.rtt
         return True
 
     def offset(self, local: float) -> float:
         """θ to add to the local clock at local time ``local`` [s]."""
-        if self._t is not None and self._applied != self._target:
+        if self._t is not None and self._applied != self.target:
             room = self.slew_rate * max(local - self._t, 0.0)
-            move = max(-room, min(room, self._target - self._applied))
+            move = max(-room, min(room, self.target - self._applied))
             self._applied += move
             self.slewed += abs(move)
         self._t = local

@@ -8,7 +8,6 @@ pose first) and ticks the shell once.
 from __future__ import annotations
 
 import contextlib
-import json
 import math
 import sys
 import time
@@ -35,6 +34,7 @@ from deploy.base.session import (
     direct,
     on_stop_signals,
     open_session,
+    write_json,
     write_ready,
 )
 
@@ -566,7 +566,7 @@ def main(
     out = agent.metrics(synced)
     out["gc"] = gc_pauses.as_dict()
     (st.run_dir / "metrics").mkdir(parents=True, exist_ok=True)
-    (st.run_dir / "metrics" / f"agent-{i}.json").write_text(json.dumps(out, indent=1))
+    write_json(st.run_dir / "metrics" / f"agent-{i}.json", out, indent=1)
     return 0
 
 

@@ -27,30 +27,6 @@ SIGTERM; on start it serves every row committed to --db by an earlier run.
 """
 
 PRIORITIES: Final = get_args(get_type_hints(QosSection)["priority"])
-ACCESS_HELP: Final = (
-    "serve the agents' access channel on a direct link listening here, repeatable "
-    "(cloud.listen; default: through the router)"
-)
-EXPRESS_HELP: Final = "send each reply at once, unbatched (zenoh.qos.express)"
-PRIORITY_HELP: Final = "Zenoh priority of the replies (zenoh.qos.priority)"
-DURABILITY_HELP: Final = (
-    "process: an acknowledged row survives a SIGKILL of the cloud (WAL, synchronous=NORMAL; "
-    "default); power: also a power cut (fsync per write)"
-)
-SECRETS_HELP: Final = (
-    "the deployment's credentials folder; log in as identity 'cloud' (and secure the "
-    "--access-listen link with it)"
-)
-EPOCH_HELP: Final = (
-    "wall-clock time [s since 1970] of the mission's t = 0: rows of another mission found in "
-    "--db are moved to its rows_archive table before serving; default: no check"
-)
-
-MEMBERSHIP_HELP: Final = (
-    "take an agent whose liveliness token is gone this long [s] off the ring, and let it in "
-    "again when it is back (membership.grace_s); the ring is published on circumnav/<fleet>/ring "
-    "and carried in every reply; default: the paper's fixed ring of all N"
-)
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
@@ -60,33 +36,43 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         description=DESCRIPTION,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    add = parser.add_argument
+    add, qos = parser.add_argument, QosSection()
     add("--fleet", required=True, help="fleet name (key prefix circumnav/NAME)")
     add("--n", type=int, required=True, help="number of agents N (rows 1..N)")
     add("--db", type=Path, required=True, help="SQLite file of the repository")
     router = "Zenoh router, repeatable (default tcp/127.0.0.1:7447)"
     add("--connect", action="append", metavar="ENDPOINT", help=router)
-    add("--access-listen", action="append", metavar="ENDPOINT", help=ACCESS_HELP)
-    default = QosSection()
-    express = argparse.BooleanOptionalAction
-    add("--qos-express", action=express, default=default.express, help=EXPRESS_HELP)
-    add("--qos-priority", choices=PRIORITIES, default=default.priority, help=PRIORITY_HELP)
-    add(
-        "--ready-file", type=Path, help="file written once serving (JSON with pid), removed at exit"
-    )
+    access = "serve the agents' access channel on a direct link listening here, repeatable "
+    access += "(cloud.listen; default: through the router)"
+    add("--access-listen", action="append", metavar="ENDPOINT", help=access)
+    express = "send each reply at once, unbatched (zenoh.qos.express)"
+    add("--qos-express", action=argparse.BooleanOptionalAction, default=qos.express, help=express)
+    priority = "Zenoh priority of the replies (zenoh.qos.priority)"
+    add("--qos-priority", choices=PRIORITIES, default=qos.priority, help=priority)
+    ready = "file written once serving (JSON with pid), removed at exit"
+    add("--ready-file", type=Path, help=ready)
     add("--metrics-period", type=float, default=1.0, help="seconds between metrics (default 1)")
     add("--open-timeout", type=float, default=10.0, help="seconds to reach the router (default 10)")
-    add("--durability", choices=["process", "power"], default="process", help=DURABILITY_HELP)
-    add("--secrets", type=Path, metavar="DIR", help=SECRETS_HELP)  # deploy/base/security.py
+    durability = "process: an acknowledged row survives a SIGKILL of the cloud (WAL, "
+    durability += "synchronous=NORMAL; default); power: also a power cut (fsync per write)"
+    add("--durability", choices=["process", "power"], default="process", help=durability)
+    secrets = "the deployment's credentials folder; log in as identity 'cloud' (and secure the "
+    secrets += "--access-listen link with it)"
+    add("--secrets", type=Path, metavar="DIR", help=secrets)  # deploy/base/security.py
     add("--run-dir", type=Path, help="write metrics/cloud.json (and the rerun part) here at exit")
     add("--recording-id", help="rerun recording id shared by the run")
     zenoh_runtime.add_argument(parser)
-    add("--epoch", type=float, help=EPOCH_HELP)
+    epoch = "wall-clock time [s since 1970] of the mission's t = 0: rows of another mission "
+    epoch += "found in --db are moved to its rows_archive table before serving; default: no check"
+    add("--epoch", type=float, help=epoch)
     skew = "refuse rows whose tau is this far [s] ahead of the mission clock (needs --epoch)"
     add("--max-skew-s", type=float, default=math.inf, help=skew)
     omega = "refuse rows whose omega is outside [0, this] [rad/s]: kappa (alpha + 2 pi)"
     add("--omega-max", type=float, default=math.inf, help=omega)
-    add("--membership-grace-s", type=float, metavar="S", help=MEMBERSHIP_HELP)
+    grace = "take an agent whose liveliness token is gone this long [s] off the ring, and let it "
+    grace += "in again when it is back (membership.grace_s); the ring is published on circumnav/"
+    grace += "<fleet>/ring and carried in every reply; default: the paper's fixed ring of all N"
+    add("--membership-grace-s", type=float, metavar="S", help=grace)
     args = parser.parse_args(argv)
     if args.membership_grace_s is not None and not args.membership_grace_s > 0:
         parser.error(f"--membership-grace-s must be > 0, got {args.membership_grace_s}")

@@ -32,7 +32,14 @@ from deploy.base.config import QosSection
 from deploy.base.inbox import Inbox, Item
 from deploy.base.qos import declare_publisher
 from deploy.base.recording import Recording, record_ring
-from deploy.base.session import direct, on_stop_signals, open_session, router_config, write_ready
+from deploy.base.session import (
+    direct,
+    on_stop_signals,
+    open_session,
+    router_config,
+    write_json,
+    write_ready,
+)
 
 ROLE: Final = "cloud"
 NAME: Final = "main"
@@ -470,22 +477,16 @@ def main(conf: zenoh.Config, settings: Settings) -> int:
                     service = _serve(session, channel, settings, repo, store, inbox, rec)
             finally:
                 rec.close()
-                _write_final(
-                    settings, {**repo.counters(), **service, "rows_archived": store.archived}
-                )
+                if settings.run_dir is not None:
+                    (settings.run_dir / "metrics").mkdir(parents=True, exist_ok=True)
+                    final = {**repo.counters(), **service, "rows_archived": store.archived}
+                    write_json(settings.run_dir / "metrics" / "cloud.json", final, indent=1)
     finally:
         restore_signals()
         if settings.ready_file is not None:
             settings.ready_file.unlink(missing_ok=True)
         inbox.close()
     return 0
-
-
-def _write_final(settings: Settings, final: dict[str, Any]) -> None:
-    if settings.run_dir is not None:
-        out = settings.run_dir / "metrics"
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "cloud.json").write_text(json.dumps(final, indent=1))
 
 
 def _open_access(listen: tuple[str, ...], secrets: Path | None = None) -> zenoh.Session:
