@@ -202,7 +202,7 @@ def synced_clock(
         )
     elif tracked is None:
         clock = MissionClock(st.epoch, st.clock_offset + synced.offset)
-    return tracked or clock, synced, tracked
+    return (clock if tracked is None else tracked), synced, tracked
 
 
 def coalesce_poses(batch: list[Item], takes: Callable[[wire.Pose], bool]) -> tuple[list[Item], int]:

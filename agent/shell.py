@@ -8,7 +8,7 @@ it is acknowledged or superseded.
 from __future__ import annotations
 
 import math
-from collections import deque
+from collections import Counter, deque
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -127,7 +127,7 @@ class AgentShell:
     max_skew: float = math.inf
     core: AgentCore = field(init=False)
     refusals: Refusals = field(default_factory=Refusals)
-    upload_rejects_by: dict[str, int] = field(default_factory=dict)  # the cloud's reasons
+    upload_rejects_by: Counter[str] = field(default_factory=Counter)  # the cloud's reasons
     counters: ShellCounters = field(default_factory=ShellCounters)
     accesses: list[AccessRecord] = field(default_factory=list)
     measurements: list[MeasurementRecord] = field(default_factory=list)
@@ -477,7 +477,7 @@ class AgentShell:
             self._upload = None
         if not msg.accepted:
             self.counters.upload_rejects += 1
-            self.upload_rejects_by[msg.reason] = self.upload_rejects_by.get(msg.reason, 0) + 1
+            self.upload_rejects_by[msg.reason] += 1
             self._event(now, "write_rejected", msg.reason)
         elif self.accesses and math.isnan(self.accesses[-1].rtt_upload):
             self.accesses[-1].rtt_upload = now - pend.sent
