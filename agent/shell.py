@@ -277,7 +277,7 @@ class AgentShell:
         if not self._flying(now):
             self._control(now, zero=True)
             return
-        if not self._hello_done and not self._access_busy and self._upload is None:
+        if not self._hello_done:  # nothing was asked of the cloud before this first row
             self._write(now, self.core.initial_row(now, self._y(now)))
             self._hello_done = True
         if self._hello_done and not self._access_busy and now >= self.core.tau_next:
