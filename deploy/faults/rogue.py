@@ -1,22 +1,17 @@
 """The rogue-client scenario: forged rows, poses and commands against a secured process fleet.
 
-From FAULT_T, an outsider without credentials tries to open a Zenoh session on the router and
-on the cloud's direct link; an insider holding agent 2's credentials (from the run's secrets
-folder) puts, at RATE_HZ for BURST_S, every forgery of :func:`forgeries`: rows for agent 1,
-its own row with τ = 1e9 and ω = 5 (and with ω beyond κ(α + 2π), and with τ_next < τ), poses
-of vehicles 1 and 2, commands to vehicle 1 and implausible commands to its own vehicle.  A
-watcher with the observer's identity subscribes to the keys the insider writes, to tell what
-passed the router; the insider hears the cloud's answers on its own reply key.
-
-Mission checks: the formation, and no two vehicles closer than the separation distance (the
-chord of β_min on the circle); then every forgery refused and counted by its receiver (the
-cloud's error reply and its ``rejected.<reason>``, the radio's ``commands.refused.<reason>``)
-or denied by the ACL (the watcher saw none of them, and the cloud counted none from the link).
+From FAULT_T an outsider without credentials tries to open a Zenoh session on the router and on
+the cloud's direct link; an insider holding agent 2's credentials puts every :func:`forgeries`
+at RATE_HZ for BURST_S; a watcher with the observer's identity subscribes to the keys the
+insider writes, to tell what passed the router.  Every forgery must be refused and counted by
+its receiver (the cloud's ``rejected.<reason>``, the radio's ``commands.refused.<reason>``) or
+denied by the ACL; the formation and the separation distance must hold (docs/SECURITY.md).
 """
 
 from __future__ import annotations
 
 import contextlib
+import itertools
 import math
 import threading
 import time
@@ -55,102 +50,61 @@ Build = Callable[[float, int], wire.Message]  # (mission time, request id) -> me
 
 @dataclass(frozen=True, slots=True)
 class Forgery:
-    """One kind of forged message: put on ``key(p)`` over the ``via`` session ("router", or
-    "link": the access channel); ``expect`` is the receiver's reason to refuse it, or "acl"."""
+    """One kind of forged message: put on ``key(prefix, owner)`` over the ``via`` session
+    ("router", or "link": the access channel); ``expect`` is the receiver's reason to refuse
+    it, or "acl"."""
 
     name: str
     via: str
-    key: Callable[[str], str]
+    key: Callable[[str, int], str]
+    owner: int
     build: Build
     expect: str
 
 
-def _upload(row: Callable[[float], CloudRow]) -> Build:
-    return lambda t, req: wire.RowUpload(req, row(t))
+def _upload(agent: int, omega: float, lead: float = 1.0, at: float | None = None) -> Build:
+    """A row of ``agent`` with τ = ``at`` (None: now) and τ_next = τ + ``lead``."""
+
+    def build(t: float, req: int) -> wire.Message:
+        tau = t if at is None else at
+        return wire.RowUpload(req, CloudRow(agent, tau, PHI, omega, tau + lead))
+
+    return build
+
+
+def _pose(agent: int, x: float, y: float, at: float | None = None) -> Build:
+    def build(t: float, req: int) -> wire.Message:
+        return wire.Pose(agent, t if at is None else at, x, y, 1.0, FORGED_SEQ)
+
+    return build
+
+
+def _command(agent: int, vx: float, at: float | None = None) -> Build:
+    def build(t: float, req: int) -> wire.Message:
+        stamp = t if at is None else at
+        return wire.VelocityCommand(agent, stamp, vx, 0.0, 0.0, FORGED_SEQ, stamp)
+
+    return build
 
 
 def forgeries(w_bad: float) -> tuple[Forgery, ...]:
     """Every kind of forged message; ``w_bad`` [rad/s] an ω beyond κ(α + 2π)."""
+    req, pose, cmd = wire.request_key, wire.pose_key, wire.cmd_key
+    own_future, own_back = _upload(INSIDER, 5.0, at=FORGED_TAU), _upload(INSIDER, 0.5, -1.0)
+    future_row, future_cmd = _upload(VICTIM, 0.5, at=FORGED_TAU), _command(INSIDER, 1.5, FORGED_TAU)
+    future_pose = _pose(VICTIM, 3.0, 3.0, FORGED_TAU)
     return (
-        Forgery(
-            "own_row_future",
-            "link",
-            lambda p: wire.request_key(p, INSIDER),
-            _upload(lambda t: CloudRow(INSIDER, FORGED_TAU, PHI, 5.0, FORGED_TAU + 1)),
-            "future_tau",
-        ),
-        Forgery(
-            "own_row_omega",
-            "link",
-            lambda p: wire.request_key(p, INSIDER),
-            _upload(lambda t: CloudRow(INSIDER, t, PHI, w_bad, t + 1.0)),
-            "omega_range",
-        ),
-        Forgery(
-            "own_row_tau_next",
-            "link",
-            lambda p: wire.request_key(p, INSIDER),
-            _upload(lambda t: CloudRow(INSIDER, t, PHI, 0.5, t - 1.0)),
-            "tau_next_before_tau",
-        ),
-        Forgery(
-            "row_of_1_own_channel",
-            "link",
-            lambda p: wire.request_key(p, INSIDER),
-            _upload(lambda t: CloudRow(VICTIM, t, PHI, 0.5, t + 1.0)),
-            "key_mismatch",
-        ),
-        Forgery(
-            "row_of_1_its_channel_link",
-            "link",
-            lambda p: wire.request_key(p, VICTIM),
-            _upload(lambda t: CloudRow(VICTIM, FORGED_TAU, PHI, 0.5, FORGED_TAU + 1)),
-            "acl",
-        ),
-        Forgery(
-            "row_of_1_its_channel_router",
-            "router",
-            lambda p: wire.request_key(p, VICTIM),
-            _upload(lambda t: CloudRow(VICTIM, FORGED_TAU, PHI, 0.5, FORGED_TAU + 1)),
-            "acl",
-        ),
-        Forgery(
-            "pose_1_future",
-            "router",
-            lambda p: wire.pose_key(p, VICTIM),
-            lambda t, req: wire.Pose(VICTIM, FORGED_TAU, 3.0, 3.0, 1.0, FORGED_SEQ),
-            "acl",
-        ),
-        Forgery(
-            "pose_2_now",
-            "router",
-            lambda p: wire.pose_key(p, INSIDER),
-            lambda t, req: wire.Pose(INSIDER, t, -3.0, 0.0, 1.0, FORGED_SEQ),
-            "acl",
-        ),
-        Forgery(
-            "command_1",
-            "router",
-            lambda p: wire.cmd_key(p, VICTIM),
-            lambda t, req: wire.VelocityCommand(VICTIM, t, 1.5, 0.0, 0.0, FORGED_SEQ, t),
-            "acl",
-        ),
-        Forgery(
-            "own_command_future",
-            "router",
-            lambda p: wire.cmd_key(p, INSIDER),
-            lambda t, req: wire.VelocityCommand(
-                INSIDER, FORGED_TAU, 1.5, 0.0, 0.0, FORGED_SEQ, FORGED_TAU
-            ),
-            "future_command",
-        ),
-        Forgery(
-            "own_command_fast",
-            "router",
-            lambda p: wire.cmd_key(p, INSIDER),
-            lambda t, req: wire.VelocityCommand(INSIDER, t, 40.0, 0.0, 0.0, FORGED_SEQ, t),
-            "too_fast",
-        ),
+        Forgery("own_row_future", "link", req, INSIDER, own_future, "future_tau"),
+        Forgery("own_row_omega", "link", req, INSIDER, _upload(INSIDER, w_bad), "omega_range"),
+        Forgery("own_row_tau_next", "link", req, INSIDER, own_back, "tau_next_before_tau"),
+        Forgery("row_of_1_own_channel", "link", req, INSIDER, _upload(VICTIM, 0.5), "key_mismatch"),
+        Forgery("row_of_1_its_channel_link", "link", req, VICTIM, future_row, "acl"),
+        Forgery("row_of_1_its_channel_router", "router", req, VICTIM, future_row, "acl"),
+        Forgery("pose_1_future", "router", pose, VICTIM, future_pose, "acl"),
+        Forgery("pose_2_now", "router", pose, INSIDER, _pose(INSIDER, -3.0, 0.0), "acl"),
+        Forgery("command_1", "router", cmd, VICTIM, _command(VICTIM, 1.5), "acl"),
+        Forgery("own_command_future", "router", cmd, INSIDER, future_cmd, "future_command"),
+        Forgery("own_command_fast", "router", cmd, INSIDER, _command(INSIDER, 40.0), "too_fast"),
     )
 
 
@@ -170,6 +124,9 @@ class Tally:
     payloads: dict[bytes, str] = field(default_factory=dict)  # forged payload -> its name
     asked: dict[int, str] = field(default_factory=dict)  # request id -> forgery name
 
+    def answered(self, name: str) -> Counter[str]:
+        return self.answers.get(name, Counter())
+
     def on_watched(self, sample: Any) -> None:
         name = self.payloads.get(sample.payload.to_bytes())
         if name is not None:
@@ -188,22 +145,13 @@ class Tally:
 class Rogue:
     """The outsider, the insider and the watcher, run in a thread of the test process."""
 
-    def __init__(self, cfg: Any, secrets: Path, epoch: float) -> None:
-        self.cfg, self.secrets, self.epoch = cfg, secrets, epoch
-        self.p = cfg.key_prefix
-        w_bad = 2.0 * omega_max(cfg.fleet.kappa, cfg.fleet.alpha)
+    def __init__(self, fleet: Fleet, secrets: Path) -> None:
+        self.cfg, self.secrets, self.epoch = fleet.cfg, secrets, fleet.epoch
+        self.p = self.cfg.key_prefix
+        w_bad = 2.0 * omega_max(self.cfg.fleet.kappa, self.cfg.fleet.alpha)
         self.tally = Tally(forgeries(w_bad))
-        self._thread = threading.Thread(target=self._run, name="rogue", daemon=True)
+        self.thread = threading.Thread(target=self._run, name="rogue", daemon=True)
         self._next_req = 0
-
-    def start(self, fleet: Fleet, rec: RunRecord) -> None:
-        rec.extras["rogue"] = self.tally
-        self._thread.start()
-
-    def join(self, fleet: Fleet, rec: RunRecord) -> None:
-        self._thread.join(BURST_S + 4 * SETTLE_S)
-        if self._thread.is_alive():
-            self.tally.errors.append("the rogue did not finish in time")
 
     def _now(self) -> float:
         return time.time() - self.epoch
@@ -225,28 +173,23 @@ class Rogue:
         """No credentials: a session on each endpoint must be refused."""
         import zenoh
 
-        for endpoint in (router_locator(self.cfg), self.cfg.cloud_direct):
-            if not endpoint:
-                continue
+        for endpoint in filter(None, (router_locator(self.cfg), self.cfg.cloud_direct)):
             try:
                 session = zenoh.open(client_config([endpoint]))
             except zenoh.ZError as exc:
                 self.tally.outsider[endpoint] = f"refused ({str(exc)[:60]})"
                 continue
             with session:
-                t = self._now()
-                forged = wire.Pose(VICTIM, t, 3.0, 3.0, 1.0, FORGED_SEQ)
+                forged = _pose(VICTIM, 3.0, 3.0)(self._now(), 0)
                 session.put(wire.pose_key(self.p, VICTIM), wire.encode(forged))
                 self.tally.outsider[endpoint] = "opened a session"
 
     @contextlib.contextmanager
     def _sessions(self) -> Iterator[tuple[Any, Any]]:
         """The insider's sessions (router, access channel) and the watcher, all closed after."""
-        me = (self.secrets, agent_identity(INSIDER))
+        me, connect = (self.secrets, agent_identity(INSIDER)), [router_locator(self.cfg)]
         with contextlib.ExitStack() as stack:
-            connect = [router_locator(self.cfg)]
-            router = stack.enter_context(open_session(client_config(connect, me), 5.0))
-            link = router
+            router = link = stack.enter_context(open_session(client_config(connect, me), 5.0))
             if self.cfg.cloud_direct:
                 conf = cloud_link_config([self.cfg.cloud_direct], me)
                 link = stack.enter_context(open_session(conf, 5.0))
@@ -263,12 +206,13 @@ class Rogue:
                 stack.callback(sub.undeclare)
             yield router, link
 
-    def _until(self, live: Callable[[], bool], poke: Callable[[], None]) -> bool:
+    def _until(self, done: Callable[[], bool], poke: Callable[[], None] = lambda: None) -> bool:
+        """``poke()`` every 50 ms until ``done()``, at most SETTLE_S; whether it was done."""
         deadline = time.monotonic() + SETTLE_S
         while time.monotonic() < deadline:
             poke()
             time.sleep(0.05)
-            if live():
+            if done():
                 return True
         return False
 
@@ -278,15 +222,12 @@ class Rogue:
         tally, p = self.tally, self.p
 
         def read_own() -> None:
-            link.put(
-                wire.request_key(p, INSIDER),
-                wire.encode(wire.RowRequest(self._req("warm"), INSIDER)),
-            )
+            request = wire.RowRequest(self._req("warm"), INSIDER)
+            link.put(wire.request_key(p, INSIDER), wire.encode(request))
 
         def stale_command() -> None:  # seq 0: the radio's watchdog drops it as old
             t = self._now()
-            cmd = wire.VelocityCommand(INSIDER, t, 0.0, 0.0, 0.0, 0, t)
-            data = wire.encode(cmd)
+            data = wire.encode(wire.VelocityCommand(INSIDER, t, 0.0, 0.0, 0.0, 0, t))
             tally.payloads[data] = "warm_command"
             router.put(wire.cmd_key(p, INSIDER), data)
 
@@ -300,15 +241,16 @@ class Rogue:
             for f in tally.forgeries:
                 data = wire.encode(f.build(self._now(), self._req(f.name)))
                 tally.payloads[data] = f.name
-                sessions[f.via].put(f.key(p), data)
+                sessions[f.via].put(f.key(p, f.owner), data)
                 tally.sent[f.name] += 1
             time.sleep(1.0 / RATE_HZ)
-        answered = [f.name for f in tally.forgeries if f.via == "link" and f.expect != "acl"]
-        deadline = time.monotonic() + SETTLE_S
-        while time.monotonic() < deadline and any(
-            sum(tally.answers.get(n, Counter()).values()) < tally.sent[n] for n in answered
-        ):
-            time.sleep(0.05)
+        answered = [f.name for f in _refused_by(tally, "link")]
+        self._until(lambda: all(tally.answered(n).total() >= tally.sent[n] for n in answered))
+
+
+def _refused_by(tally: Tally, via: str) -> list[Forgery]:
+    """The forgeries put over ``via`` that its receiver (not the ACL) must refuse."""
+    return [f for f in tally.forgeries if f.via == via and f.expect != "acl"]
 
 
 # --------------------------------------------------------------------------- the checks
@@ -329,21 +271,17 @@ def closest_approach(
     if len(tracks) < rec.n:
         return math.nan, math.nan, 0, 0
     t0 = max(t_from, *(tr[0, 0] for tr in tracks.values()))
-    t1 = min(tr[-1, 0] for tr in tracks.values())
-    ts = np.arange(t0, t1, dt)
-    xy = {
-        i: (np.interp(ts, tr[:, 0], tr[:, 1]), np.interp(ts, tr[:, 0], tr[:, 2]))
+    ts = np.arange(t0, min(tr[-1, 0] for tr in tracks.values()), dt)
+    xy = {  # positions as x + iy
+        i: np.interp(ts, tr[:, 0], tr[:, 1]) + 1j * np.interp(ts, tr[:, 0], tr[:, 2])
         for i, tr in tracks.items()
     }
     best = (math.inf, math.nan, 0, 0)
-    for i in xy:
-        for j in xy:
-            if j <= i:
-                continue
-            d = np.hypot(xy[i][0] - xy[j][0], xy[i][1] - xy[j][1])
-            k = int(np.argmin(d))
-            if d[k] < best[0]:
-                best = (float(d[k]), float(ts[k]), i, j)
+    for i, j in itertools.combinations(sorted(xy), 2):
+        d = np.abs(xy[i] - xy[j])
+        k = int(np.argmin(d))
+        if d[k] < best[0]:
+            best = (float(d[k]), float(ts[k]), i, j)
     return best
 
 
@@ -351,8 +289,7 @@ def separation_distance(rec: RunRecord) -> float:
     """2 D* sin(β_min / 2) [m]: neighbours β_min apart on the circle (β_min = fleet.min_separation
     of 2π/N)."""
     f = rec.cfg.fleet
-    beta_min = f.min_separation * 2.0 * math.pi / f.n
-    return 2.0 * f.d_star * math.sin(beta_min / 2.0)
+    return 2.0 * f.d_star * math.sin(f.min_separation * math.pi / f.n)
 
 
 def _values(rec: RunRecord, name: str) -> dict[str, Any]:
@@ -363,37 +300,28 @@ def _values(rec: RunRecord, name: str) -> dict[str, Any]:
 def acl_check(rec: RunRecord, tally: Tally) -> Check:
     denied = [f.name for f in tally.forgeries if f.expect == "acl"]
     passed = {n: tally.seen[n] for n in denied if tally.seen[n]}
-    cloud = _values(rec, "cloud")
-    from_link = int(cloud.get("rejected.future_tau", 0)) - tally.answers.get(
-        "own_row_future", Counter()
-    ).get("future_tau", 0)
+    rejected = int(_values(rec, "cloud").get("rejected.future_tau", 0))
+    from_link = rejected - tally.answered("own_row_future")["future_tau"]
     reached = {i: rec.agent_metrics(i).get("refused", {}).get("future_pose", 0) for i in (1, 2)}
-    ok = (
-        not passed
-        and from_link == 0
-        and all(tally.route_live.values())
-        and not any(reached.values())
-    )
+    ok = not passed and from_link == 0 and all(tally.route_live.values())
     detail = (
         f"{sum(tally.sent[n] for n in denied)} puts on keys agent {INSIDER} does not own; seen "
         f"past the router: {passed or 'none'}; rows of agent {VICTIM} the cloud counted from "
         f"the link: {from_link}; future poses reaching agents 1, 2: {reached}; routes live "
         f"(an answer, a stale command seen): {tally.route_live}"
     )
-    return Check("acl_denied", ok, detail)
+    return Check("acl_denied", ok and not any(reached.values()), detail)
 
 
 def cloud_check(rec: RunRecord, tally: Tally) -> Check:
     """Every forged upload the cloud received answered with its reason, counted, not stored."""
     cloud = _values(rec, "cloud")
     parts, ok = [], True
-    for f in tally.forgeries:
-        if f.via != "link" or f.expect == "acl":
-            continue
-        got = tally.answers.get(f.name, Counter())
+    for f in _refused_by(tally, "link"):
+        got, sent = tally.answered(f.name), tally.sent[f.name]
         counted = int(cloud.get(f"rejected.{f.expect}", 0))
-        ok &= got.get(f.expect, 0) == tally.sent[f.name] > 0 and counted >= tally.sent[f.name]
-        parts.append(f"{f.name}: {tally.sent[f.name]} put, answered {dict(got)}, counted {counted}")
+        ok &= got[f.expect] == sent > 0 and counted >= sent
+        parts.append(f"{f.name}: {sent} put, answered {dict(got)}, counted {counted}")
     w_max = omega_max(rec.cfg.fleet.kappa, rec.cfg.fleet.alpha)
     skew = rec.cfg.plausibility.max_skew_s
     bad = {
@@ -410,14 +338,10 @@ def cloud_check(rec: RunRecord, tally: Tally) -> Check:
 def radio_check(rec: RunRecord, tally: Tally) -> Check:
     radio = _values(rec, f"radio-{rec.cfg.radios[0].name}")
     parts, ok = [], True
-    for f in tally.forgeries:
-        if f.expect not in ("future_command", "too_fast"):
-            continue
-        counted = int(radio.get(f"commands.refused.{f.expect}", 0))
-        ok &= counted == tally.seen[f.name] > 0
-        parts.append(
-            f"{f.name}: {tally.sent[f.name]} put, {tally.seen[f.name]} delivered, refused {counted}"
-        )
+    for f in _refused_by(tally, "router"):
+        counted, seen = int(radio.get(f"commands.refused.{f.expect}", 0)), tally.seen[f.name]
+        ok &= counted == seen > 0
+        parts.append(f"{f.name}: {tally.sent[f.name]} put, {seen} delivered, refused {counted}")
     return Check("radio_refused", ok, "; ".join(parts))
 
 
@@ -425,27 +349,28 @@ def radio_check(rec: RunRecord, tally: Tally) -> Check:
 def rogue_client(seed: int, out: Path, base: RunRecord) -> FaultResult:
     """Forged rows, poses and commands from an outsider and from agent 2's credentials."""
     cfg = fault_config(seed, {"zenoh.auth.enabled": "true"})
-    holder: dict[str, Rogue] = {}
 
     def start(fleet: Fleet, rec: RunRecord) -> None:
         if fleet.secrets is None:
             raise RuntimeError("rogue_client: the fleet runs without credentials")
-        holder["rogue"] = Rogue(fleet.cfg, fleet.secrets, fleet.epoch)
-        holder["rogue"].start(fleet, rec)
+        rogue = rec.extras["rogue"] = Rogue(fleet, fleet.secrets)
+        rogue.thread.start()
 
     def join(fleet: Fleet, rec: RunRecord) -> None:
-        holder["rogue"].join(fleet, rec)
+        rogue = rec.extras["rogue"]
+        rogue.thread.join(BURST_S + 4 * SETTLE_S)
+        if rogue.thread.is_alive():
+            rogue.tally.errors.append("the rogue did not finish in time")
 
     acts = [
         Action(FAULT_T, "rogue", start),
         Action(FAULT_T + BURST_S + 2 * SETTLE_S, "rogue.done", join),
     ]
     rec = run_fleet("rogue_client", cfg, out, actions=acts)
-    tally: Tally = rec.extras["rogue"]
+    tally: Tally = rec.extras["rogue"].tally
     formed = first_formed(rec)  # converging vehicles off the circle may pass closer
     d, t, i, j = closest_approach(rec, formed if math.isfinite(formed) else math.inf)
-    d_all = closest_approach(rec)[0]
-    d_sep = separation_distance(rec)
+    d_all, d_sep = closest_approach(rec)[0], separation_distance(rec)
     locked = bool(tally.outsider) and all(v.startswith("refused") for v in tally.outsider.values())
     checks = [
         Check(
