@@ -23,13 +23,12 @@ from deploy.faults.runner import (
     RunRecord,
     cloud_db,
     fault_config,
-    kill,
     read_rows,
     run_fleet,
     when_restarted,
 )
 from deploy.faults.settings import FAULT_T, RECOVERY_MISSION_S, TOL
-from deploy.faults.supervised import ready_again_t, supervision_checks
+from deploy.faults.supervised import fly_killed, restart_checks
 from deploy.faults.virtual import run_virtual
 from deploy.launch.up import Fleet
 
@@ -178,21 +177,16 @@ def cloud_kill(seed: int, out: Path, base: RunRecord) -> FaultResult:
     """SIGKILL the cloud from outside at FAULT_T; the launcher's supervisor starts it again
     after ``supervision.backoff_s`` on the same SQLite file.  Its rows are read 0.5 s before
     the kill (served), right after it (the file) and once the supervisor found it ready."""
-    cfg = fault_config(seed)
-    acts = [
-        Action(FAULT_T - 0.5, "pre", _collect_rows("pre")),
-        Action(FAULT_T, "kill", kill("cloud", _read_disk, supervised=True)),
-        Action(FAULT_T, "post", when_restarted("cloud", _collect_rows("post"))),
-    ]
-    rec = run_fleet("cloud_kill", cfg, out, actions=acts, deaths_expected=True)
-    kill_t, ready_t = rec.marks["kill"], ready_again_t(rec, "cloud")
+    pre = Action(FAULT_T - 0.5, "pre", _collect_rows("pre"))
+    disk = Action(FAULT_T, "disk", _read_disk)  # right after the kill
+    post = Action(FAULT_T, "post", when_restarted("cloud", _collect_rows("post")))
+    rec, kill_t, ready_t, rec_s = fly_killed("cloud_kill", seed, out, "cloud", pre, disk, post)
     outage = [
         t
         for i in range(1, rec.n + 1)
         for t in rec.events(i, "timeout", "cloud download")
         if kill_t <= t <= ready_t + 0.5
     ]
-    rec_s = recovery_time(rec.series(), kill_t, ready_t, rec.n, cfg.fleet.d_star, TOL)
     checks = [
         rows_survive_check(rec, kill_t),
         Check(
@@ -202,11 +196,10 @@ def cloud_kill(seed: int, out: Path, base: RunRecord) -> FaultResult:
         ),
         # from 0.2 s after the kill (a command in flight) until the supervisor found it ready
         ride_out_check(rec, range(1, rec.n + 1), kill_t + 0.2, ready_t),
-        *supervision_checks(rec, "cloud"),
-        Check("recovered", math.isfinite(rec_s), f"recovery {fmt(rec_s)} s after the restart"),
+        *restart_checks(rec, "cloud", rec_s, "the restart"),
     ]
     notes = [
-        f"outage {ready_t - kill_t:.1f} s (back-off {cfg.supervision.backoff_s:.1f} s)",
+        f"outage {ready_t - kill_t:.1f} s (back-off {rec.cfg.supervision.backoff_s:.1f} s)",
         f"{len(outage)} download timeouts",
         "every acked row served after restart" if checks[0].ok else "ROWS MISSING",
     ]
@@ -220,22 +213,14 @@ def agent_restart(seed: int, out: Path, base: RunRecord) -> FaultResult:
     ``supervision.backoff_s`` (RECOVERY_MISSION_S long: time to re-spread)."""
     victim, watcher = 3, 2  # agent 2's neighbour is agent 3 (j = i mod N + 1)
     role = f"agent-{victim}"
-    cfg = fault_config(seed)
-    acts = [Action(FAULT_T, "kill", kill(role, supervised=True))]
-    rec = run_fleet(
-        "agent_restart",
-        cfg,
-        out,
-        mission_s=RECOVERY_MISSION_S,
-        actions=acts,
-        deaths_expected=True,
+    rec, kill_t, back_t, rec_s = fly_killed(
+        "agent_restart", seed, out, role, mission_s=RECOVERY_MISSION_S
     )
-    kill_t, gone_t, back_t = rec.marks["kill"], rec.marks["kill.done"], ready_again_t(rec, role)
     left = [t for t in rec.events(watcher, "neighbour_left") if t >= kill_t]
     joined = [t for t in rec.events(watcher, "neighbour_joined") if t >= kill_t]
+    gone_t = rec.marks["kill.done"]
     again = [a for a in rec.probe.accesses.get(victim, []) if a.t > gone_t]  # the new process
     first = again[0] if again else None
-    rec_s = recovery_time(rec.series(), kill_t, back_t, rec.n, cfg.fleet.d_star, TOL)
     checks = [
         Check(
             "neighbour_left_joined",
@@ -250,12 +235,11 @@ def agent_restart(seed: int, out: Path, base: RunRecord) -> FaultResult:
             "first access after the restart: "
             + (f"t = {first.t:.2f} s, beta_hat = {first.beta_hat}" if first else "none"),
         ),
-        *supervision_checks(rec, role),
-        Check("recovered", math.isfinite(rec_s), f"recovery {fmt(rec_s)} s after the restart"),
+        *restart_checks(rec, role, rec_s, "the restart"),
     ]
     notes = [
         f"ready again {fmt(back_t - kill_t)} s after the kill "
-        f"(back-off {cfg.supervision.backoff_s:.1f} s)",
+        f"(back-off {rec.cfg.supervision.backoff_s:.1f} s)",
         f"left seen {fmt(left[0] - kill_t if left else None)} s after the kill",
         f"joined {fmt(joined[0] - back_t if joined else None)} s after ready",
         f"first access {fmt(first.t - back_t if first else None)} s after ready",

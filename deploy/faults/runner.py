@@ -334,27 +334,22 @@ def machine_stall(rec: RunRecord) -> str | None:
 def starved(world: Mapping[str, Any], steal_pct: float | None) -> str | None:
     """Why a run does not count as a quiet machine's, or None: the world's loop (its ``main``
     metrics) fell behind, or the hypervisor took at least ``STALL_STEAL_PCT`` [%]."""
-    why = _stall(world)
-    if steal_pct is None:
-        return why
-    if why is not None:
-        return why + f"; the hypervisor took {steal_pct:.1f} % of the CPUs meanwhile"
-    if steal_pct >= settings.STALL_STEAL_PCT:
-        return f"the hypervisor took {steal_pct:.1f} % of the CPUs"
-    return None
-
-
-def _stall(main: Mapping[str, Any]) -> str | None:
-    skipped, late = main.get("tick.skipped_steps", 0), main.get("tick.late_mean_ms", 0.0)
-    overruns, ticks = main.get("tick.overruns", 0), main.get("tick.ticks", 0)
+    skipped, late = world.get("tick.skipped_steps", 0), world.get("tick.late_mean_ms", 0.0)
+    overruns, ticks = world.get("tick.overruns", 0), world.get("tick.ticks", 0)
+    why = []
     if skipped > 0 or late > settings.STALL_LATE_MEAN_MS:
-        return f"world loop stalled ({skipped} steps skipped, ticks {late:.1f} ms late on average)"
-    if ticks and overruns > settings.STALL_OVERRUN_FRACTION * ticks:
-        return (
+        why.append(
+            f"world loop stalled ({skipped} steps skipped, ticks {late:.1f} ms late on average)"
+        )
+    elif ticks and overruns > settings.STALL_OVERRUN_FRACTION * ticks:
+        why.append(
             f"machine starved ({overruns} of the world's {ticks} ticks, "
             f"{100 * overruns / ticks:.1f} %, started a whole tick late)"
         )
-    return None
+    if steal_pct is not None and (why or steal_pct >= settings.STALL_STEAL_PCT):
+        meanwhile = " meanwhile" if why else ""
+        why.append(f"the hypervisor took {steal_pct:.1f} % of the CPUs{meanwhile}")
+    return "; ".join(why) or None
 
 
 def write_csv(rec: RunRecord) -> None:

@@ -1,8 +1,7 @@
-"""What the launcher's supervision recorded when a process was killed from outside
-(``[supervision]``, :mod:`deploy.launch.watch`; ``metrics.json``'s ``supervision``): the checks
-``cloud_kill`` and ``agent_restart`` (deploy/faults/cloud_agents.py) share, and
-``supervised_world``: SIGKILL of the world in flight, nothing else done, the supervisor starts
-it again with its vehicles where its last snapshot left them."""
+"""A process killed from outside and started again by the launcher's supervision
+(:mod:`deploy.launch.watch`): the flight and checks ``cloud_kill`` and ``agent_restart``
+(deploy/faults/cloud_agents.py) share, and ``supervised_world``: SIGKILL of the world in
+flight, its vehicles resumed where its last snapshot left them."""
 
 from __future__ import annotations
 
@@ -71,24 +70,36 @@ def no_jump_check(rec: RunRecord, kill_t: float) -> Check:
     )
 
 
+def fly_killed(
+    name: str, seed: int, out: Path, role: str, *also: Action, mission_s: float = MISSION_S
+) -> tuple[RunRecord, float, float, float]:
+    """Fly ``name`` with SIGKILL of ``role`` from outside at FAULT_T and the actions ``also``;
+    the record, the kill's time and when the supervisor found ``role`` ready again [s], and the
+    formation's recovery time from then [s]."""
+    acts = [Action(FAULT_T, "kill", kill(role, supervised=True)), *also]
+    cfg = fault_config(seed)
+    rec = run_fleet(name, cfg, out, mission_s=mission_s, actions=acts, deaths_expected=True)
+    kill_t, back_t = rec.marks["kill"], ready_again_t(rec, role)
+    rec_s = recovery_time(rec.series(), kill_t, back_t, rec.n, cfg.fleet.d_star, TOL)
+    return rec, kill_t, back_t, rec_s
+
+
+def restart_checks(rec: RunRecord, role: str, rec_s: float, since: str) -> list[Check]:
+    """:func:`supervision_checks` and the formation recovered ``since`` the restart."""
+    recovered = Check("recovered", math.isfinite(rec_s), f"recovery {fmt(rec_s)} s after {since}")
+    return [*supervision_checks(rec, role), recovered]
+
+
 @made_again_if_starved
 def supervised_world(seed: int, out: Path, base: RunRecord) -> FaultResult:
     """SIGKILL the world at FAULT_T; only the supervisor starts it again, its vehicles where
     the last snapshot left them."""
     name, role = "supervised_world", "world"
-    cfg = fault_config(seed)
-    acts = [Action(FAULT_T, "kill", kill(role, supervised=True))]
-    rec = run_fleet(name, cfg, out, mission_s=MISSION_S, actions=acts, deaths_expected=True)
-    kill_t, back_t = rec.marks["kill"], ready_again_t(rec, role)
-    rec_s = recovery_time(rec.series(), kill_t, back_t, rec.n, cfg.fleet.d_star, TOL)
-    checks = [
-        *supervision_checks(rec, role),
-        no_jump_check(rec, kill_t),
-        Check("recovered", math.isfinite(rec_s), f"recovery {fmt(rec_s)} s after it was ready"),
-    ]
+    rec, kill_t, back_t, rec_s = fly_killed(name, seed, out, role)
+    checks = [no_jump_check(rec, kill_t), *restart_checks(rec, role, rec_s, "it was ready")]
     notes = [
         f"{role} ready again {fmt(back_t - kill_t)} s after the kill "
-        f"(back-off {cfg.supervision.backoff_s:.1f} s)",
+        f"(back-off {rec.cfg.supervision.backoff_s:.1f} s)",
         f"{rec.accesses()} accesses",
     ]
     params = f"SIGKILL {role} at t={FAULT_T:.0f} s from outside; the launcher restarts it"

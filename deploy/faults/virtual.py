@@ -1,17 +1,12 @@
 """A virtual-clock fleet: the fault scenarios that need only link models, flown in one process.
 
-The real software of every part but the transport: the agents' shells (built by
-:func:`agent.process.new_shell`), Table I, the vehicles behind their offboard watchdog, the
-mocap model, the bearing sensor, the radio's command watchdog and, for a radio not in velocity
-mode, its :class:`radio.commander.Commander` (MAVLink frames decoded by the vehicle's own
-``decode_setpoint``, anchored at the vehicle's LOCAL_POSITION_NED), each vehicle's model
-(``vehicles.models``) and wind (``vehicles.wind``), and one seeded link model per link and
-instance, seeded as the processes seed them.  Every delivery, tick and wake-up is an
-event on a heap keyed by ``(time, sequence)``, so a run is a function of ``(config, seed)``;
-each hop between processes costs :data:`HOP_S`.  The result is the
-:class:`deploy.faults.runner.RunRecord` a process run leaves, with ``extras["virtual"]`` True.
-Not modelled: the radio's status stream, MAVLink telemetry but LOCAL_POSITION_NED, start-up
-and CPU contention.
+The real software of every part but the transport (the agents' shells, Table I, the vehicles
+behind their offboard watchdog and models, mocap, bearing sensor, the radio's command watchdog
+and Commander) and one seeded link model per link and instance, seeded as the processes seed
+them.  Every delivery, tick and wake-up is an event on a ``(time, sequence)`` heap, so a run is
+a function of ``(config, seed)``; its :class:`deploy.faults.runner.RunRecord` has
+``extras["virtual"]`` True.  Not modelled: the radio's status stream, MAVLink telemetry but
+LOCAL_POSITION_NED, start-up and CPU contention.
 """
 
 from __future__ import annotations
@@ -48,14 +43,10 @@ from world.mocap import MocapParams, capture, mocap_rng
 from world.parts import vehicle_params, vehicle_wind
 from world.wind import Wind
 
-HOP_S = 0.0005
-"""One hop between two processes [s] (a Zenoh put on loopback), added to every link model."""
-START_S = -0.5
-"""The fleet runs from this mission time [s]: poses flow and the agents hover until t = 0."""
-MIN_WAKE_S = 1e-4
-"""Shortest interval between two wake-ups of one agent [s] (a loop never spins)."""
-LOCAL_POSITION_HZ = 50.0
-"""The world's vehicles' LOCAL_POSITION_NED rate [Hz] (``world.px4_telemetry``'s "fleet")."""
+HOP_S = 0.0005  # one hop between two processes [s] (a Zenoh put on loopback), on every link
+START_S = -0.5  # the fleet runs from this mission time [s]: the agents hover until t = 0
+MIN_WAKE_S = 1e-4  # shortest interval between two wake-ups of one agent [s] (never spins)
+LOCAL_POSITION_HZ = 50.0  # the world's LOCAL_POSITION_NED rate [Hz] (world.px4_telemetry)
 _CALM = (0.0, 0.0, 0.0)
 
 
