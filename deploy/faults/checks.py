@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections import Counter
 from collections.abc import Sequence
 
 from agent.core.geometry import TWO_PI
@@ -153,8 +154,7 @@ def finish(
             "baseline: the extra accesses would compare two ways of flying"
         )
     data, lost = data_check(rec)
-    first = mission if mission is not None else formation_check(rec, tol)
-    all_checks = [first, *checks, data, process_check(rec)]
+    all_checks = [mission or formation_check(rec, tol), *checks, data, process_check(rec)]
     # over the baseline's mission only: a scenario given longer to recover is not charged for it
     extra = rec.accesses(base.marks["stop"]) - base.accesses() if base is not None else None
     stalls = tuple(f"{r.name}: {r.extras['stall']}" for r in (rec, *also) if r.extras.get("stall"))
@@ -174,12 +174,11 @@ def run_kind(rec: RunRecord) -> str:
 
 def link_totals(rec: RunRecord, link: str) -> dict[str, float]:
     """Sum of every agent's counters of its own ``link`` model (both legs)."""
-    tot: dict[str, float] = {}
+    tot: Counter[str] = Counter()
     for i in range(1, rec.n + 1):
         for leg in rec.agent_metrics(i).get(f"link_{link}", {}).values():
-            for k, v in leg.items():
-                tot[k] = tot.get(k, 0) + v
-    return tot
+            tot.update(leg)
+    return dict(tot)
 
 
 def timeouts(rec: RunRecord) -> int:

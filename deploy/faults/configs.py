@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import contextlib
-import os
 import re
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -18,23 +18,10 @@ from deploy.faults.results import Check, FaultResult
 from deploy.faults.runner import RunRecord
 
 
-def _procs_mentioning(text: str) -> list[int]:
-    import psutil
-
-    out = []
-    for p in psutil.process_iter(["cmdline", "status"]):
-        with contextlib.suppress(psutil.Error):
-            if p.info["status"] != psutil.STATUS_ZOMBIE and any(
-                text in part for part in (p.info["cmdline"] or [])
-            ):
-                out.append(p.pid)
-    return out
-
-
 def run_up(args: Sequence[str], out: Path, timeout: float) -> tuple[int | None, str, list[int]]:
     """``circumnav up ARGS --out OUT`` as a child (SIGINT, then SIGKILL on a timeout): exit
-    status, stderr and the PIDs of its processes still running."""
-    import signal
+    status, stderr and the PIDs of its processes still running (killed, not leaked)."""
+    import psutil
 
     out.mkdir(parents=True, exist_ok=True)
     cmd = [sys.executable, "-m", "deploy.cli", "up", *args, "--out", str(out)]
@@ -51,10 +38,14 @@ def run_up(args: Sequence[str], out: Path, timeout: float) -> tuple[int | None, 
             proc.kill()
             _, err = proc.communicate()
         err = f"(timed out after {timeout:.0f} s) " + err
-    left = _procs_mentioning(str(out))
-    for pid in left:  # ours (their command line names our run folder): do not leak them
-        with contextlib.suppress(ProcessLookupError):
-            os.kill(pid, signal.SIGKILL)
+    left = []
+    for p in psutil.process_iter(["cmdline", "status"]):  # ours name our run folder
+        with contextlib.suppress(psutil.Error):
+            if p.info["status"] != psutil.STATUS_ZOMBIE and any(
+                str(out) in part for part in (p.info["cmdline"] or [])
+            ):
+                left.append(p.pid)
+                p.kill()
     return proc.returncode, err, left
 
 

@@ -1,10 +1,7 @@
-"""The membership scenario: an agent dies for good and the ring goes on without it.
-
-``agent_leave``: real processes, ``supervision.restart = false``, SIGKILL of agent 3 at
-FAULT_T.  Its liveliness token goes with it; ``membership.grace_s`` later the cloud takes it
-off the ring (version 1, members 1, 2, 4, 5), its radio lands its vehicle, agent 2 follows
-agent 4, and the four spread to a regular square (2π/4).  The formation is judged against the
-live ring (:class:`deploy.launch.observer.Observer`).
+"""The membership scenario ``agent_leave``: agent 3 dies for good (SIGKILL at FAULT_T,
+``supervision.restart = false``); ``membership.grace_s`` later the cloud takes it off the ring
+(version 1, members 1, 2, 4, 5), its radio lands its vehicle and the four spread to a regular
+square, judged against the live ring (:class:`deploy.launch.observer.Observer`).
 """
 
 from __future__ import annotations
@@ -23,20 +20,16 @@ VICTIM = 3
 SPACING_TOL = 0.02  # the square's final spacing error, fraction of π/2
 RATE_WINDOW_S = 3.0  # the fleet's access rate before the kill: over [FAULT_T - this, FAULT_T]
 # The access rate per live agent after re-forming against before the kill: Rule B predicts
-# κ(α + 2π/N)/(2π/N), 1.32 Hz at N = 4 against 1.40 Hz at N = 5 (κ = 1, α = 0.5), a ratio of
-# 0.94; two fault-free runs differ by up to PHASE_LOCK (1.35) when an agent stays phase-locked
-# just before its neighbour (deploy/faults/cloud_agents.py), so that is the band allowed.  A
-# ring that kept the dead agent's row would hold its follower at ω = 0 and poll at 5 Hz.
+# κ(α + 2π/N)/(2π/N), a ratio of 0.94 (N = 4 against 5, κ = 1, α = 0.5); the band is two
+# fault-free runs' spread (PHASE_LOCK, cloud_agents.py).  A ring that kept the dead agent's
+# row would hold its follower at ω = 0 and poll at 5 Hz.
 RATE_BAND = 1.35
 LANDED_Z_M = 0.15  # the dead agent's vehicle counts as landed below this height [m]
 
 
 def live_spacing_errors(rec: RunRecord) -> list[float]:
     """|β − 2π/N_live| [rad] of each angle of the last sample (the live ring's members)."""
-    series = rec.series()
-    if not series:
-        return []
-    beta = series[-1][2]
+    beta = rec.series()[-1][2] if rec.series() else []
     return [abs(b - 2 * math.pi / len(beta)) for b in beta]
 
 

@@ -98,16 +98,11 @@ class Pauses:
             f"{self.model.describe()} ({self.spells} spells, {self.paused_s:.1f} process-seconds)"
         )
 
-    def _signal(self, pgid: int, sig: signal.Signals) -> bool:
-        with contextlib.suppress(ProcessLookupError, PermissionError):
-            os.killpg(pgid, sig)
-            return True
-        return False
-
     def _release(self) -> None:
         with self._lock:
             for pgid in self._stopped:
-                self._signal(pgid, signal.SIGCONT)
+                with contextlib.suppress(ProcessLookupError, PermissionError):
+                    os.killpg(pgid, signal.SIGCONT)
             self._stopped.clear()
 
     def _run(self) -> None:
@@ -118,7 +113,8 @@ class Pauses:
                 spell = rng.uniform(m.min_s, m.max_s)
                 with self._lock:
                     for g in chosen:
-                        if self._signal(g, signal.SIGSTOP):
+                        with contextlib.suppress(ProcessLookupError, PermissionError):
+                            os.killpg(g, signal.SIGSTOP)
                             self._stopped.add(g)
                     n = len(self._stopped)
                 self._stop.wait(spell)

@@ -78,34 +78,32 @@ class Probe(Seen):
         from deploy.base.security import OBSERVER, router_locator
         from deploy.base.session import client_config, direct, open_session
 
-        p = self.cfg.key_prefix
         zenoh_runtime.select(self.cfg.zenoh.runtime)
         conf = client_config([router_locator(self.cfg)], (self.secrets, OBSERVER))
         self._session = open_session(conf, 10.0)
-        box = self._inbox
 
         def sink(kind: str) -> Any:
             def cb(sample: Any) -> None:
-                box.put((kind, sample.payload.to_bytes(), time.time()))
+                self._inbox.put((kind, sample.payload.to_bytes(), time.time()))
 
             return direct(cb)
 
         keys = {"event": wire.event_key, "status": wire.status_key, "telemetry": wire.telemetry_key}
         if self.want_poses:
             keys["pose"] = wire.pose_key
-        declare = self._session.declare_subscriber
-        self._subs = [declare(key(p, "*"), sink(kind)) for kind, key in keys.items()]
+        p = self.cfg.key_prefix
+        self._subs = [
+            self._session.declare_subscriber(key(p, "*"), sink(kind)) for kind, key in keys.items()
+        ]
         return self
 
     def __exit__(self, *exc: object) -> None:
-        try:
-            for s in self._subs:
-                with contextlib.suppress(Exception):
-                    s.undeclare()
-        finally:
-            if self._session is not None:
-                self._session.close()
-                self._session = None
+        for s in self._subs:
+            with contextlib.suppress(Exception):
+                s.undeclare()
+        if self._session is not None:
+            self._session.close()
+            self._session = None
 
     def drain(self) -> None:
         while True:

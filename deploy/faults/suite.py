@@ -10,51 +10,35 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from deploy.faults import pauses
+from deploy.faults import cloud_agents, configs, membership, pauses, rogue, supervised, vehicles
 from deploy.faults.analysis import format_table
-from deploy.faults.cloud_agents import (
-    agent_netns,
-    agent_partition,
-    agent_restart,
-    baseline_row,
-    cloud_burst,
-    cloud_kill,
-    cloud_loss,
-    run_baseline,
-    run_virtual_baseline,
-)
-from deploy.faults.configs import bad_config, missing_vehicle
-from deploy.faults.membership import agent_leave
 from deploy.faults.rerun import Scenario
 from deploy.faults.results import FaultResult
-from deploy.faults.rogue import rogue_client
 from deploy.faults.runner import RunRecord
 from deploy.faults.settings import SEED
-from deploy.faults.supervised import supervised_world
-from deploy.faults.vehicles import clock_offset, mocap, radio_cut, radio_loss
 
 SCENARIOS: dict[str, tuple[Scenario, str | None]] = {
     # name: (function, the baseline it compares with: flown "virtual"ly, as "processes", none)
-    "cloud_loss": (cloud_loss, "virtual"),
-    "cloud_burst": (cloud_burst, "virtual"),
-    "cloud_kill": (cloud_kill, "processes"),
-    "agent_restart": (agent_restart, "processes"),
-    "agent_partition": (agent_partition, "virtual"),
-    "agent_netns": (agent_netns, "processes"),
-    "supervised_world": (supervised_world, "processes"),
-    "agent_leave": (agent_leave, "processes"),
-    "radio_loss": (radio_loss, "virtual"),
-    "radio_cut": (radio_cut, "processes"),
-    "mocap": (mocap, "virtual"),
-    "clock_offset": (clock_offset, "virtual"),
-    "bad_config": (bad_config, None),
-    "missing_vehicle": (missing_vehicle, None),
-    "rogue_client": (rogue_client, "processes"),
+    "cloud_loss": (cloud_agents.cloud_loss, "virtual"),
+    "cloud_burst": (cloud_agents.cloud_burst, "virtual"),
+    "cloud_kill": (cloud_agents.cloud_kill, "processes"),
+    "agent_restart": (cloud_agents.agent_restart, "processes"),
+    "agent_partition": (cloud_agents.agent_partition, "virtual"),
+    "agent_netns": (cloud_agents.agent_netns, "processes"),
+    "supervised_world": (supervised.supervised_world, "processes"),
+    "agent_leave": (membership.agent_leave, "processes"),
+    "radio_loss": (vehicles.radio_loss, "virtual"),
+    "radio_cut": (vehicles.radio_cut, "processes"),
+    "mocap": (vehicles.mocap, "virtual"),
+    "clock_offset": (vehicles.clock_offset, "virtual"),
+    "bad_config": (configs.bad_config, None),
+    "missing_vehicle": (configs.missing_vehicle, None),
+    "rogue_client": (rogue.rogue_client, "processes"),
 }
 
 BASELINES: dict[str, Callable[[int, Path], RunRecord]] = {
-    "virtual": run_virtual_baseline,
-    "processes": run_baseline,
+    "virtual": cloud_agents.run_virtual_baseline,
+    "processes": cloud_agents.run_baseline,
 }
 
 
@@ -72,7 +56,7 @@ def run_suite(
     for way, fly in BASELINES.items():
         if any(SCENARIOS[x][1] == way for x in names):
             bases[way] = fly(seed, out)
-            rows.append(baseline_row(bases[way]))
+            rows.append(cloud_agents.baseline_row(bases[way]))
             if progress:
                 print(
                     f"baseline ({way}): {rows[-1].outcome} ({bases[way].wall_s:.0f} s)", flush=True
@@ -125,17 +109,16 @@ def main(
             f"error: --only {unknown[0]}: expected one of {', '.join(SCENARIOS)}", file=sys.stderr
         )
         return 2
+    before = os.environ.get(pauses.ENV)
     if pause is not None:
         try:
             pauses.PauseModel.parse(pause)
         except ValueError as exc:
             print(f"error: --pauses {exc}", file=sys.stderr)
             return 2
-    out.mkdir(parents=True, exist_ok=True)
-    before = os.environ.get(pauses.ENV)
-    if pause is not None:
         os.environ[pauses.ENV] = pause  # every run of the suite reads it
     try:
+        out.mkdir(parents=True, exist_ok=True)
         rows = run_suite(out, seed, only)
     finally:  # the caller's environment as it was
         if before is None:

@@ -37,14 +37,11 @@ MOCAP = {  # the overrides of radio_loss and mocap
 }
 
 
-def world_vehicle(rec: RunRecord, i: int, key: str) -> Any:
-    return rec.processes.get("world", {}).get("vehicles", {}).get(str(i), {}).get(key)
-
-
 def watchdog_counts(rec: RunRecord) -> dict[int, tuple[Any, ...]]:
     """(holds, lands) of each vehicle's offboard watchdog."""
+    counts = rec.processes.get("world", {}).get("vehicles", {})
     keys = ("watchdog_holds", "watchdog_lands")
-    return {i: tuple(world_vehicle(rec, i, k) for k in keys) for i in range(1, rec.n + 1)}
+    return {i: tuple(counts.get(str(i), {}).get(k) for k in keys) for i in range(1, rec.n + 1)}
 
 
 def radio_loss(seed: int, out: Path, base: RunRecord) -> FaultResult:
@@ -165,12 +162,9 @@ def radio_cut(seed: int, out: Path, base: RunRecord) -> FaultResult:
 
 def mocap(seed: int, out: Path, base: RunRecord) -> FaultResult:
     """Mocap noise 1 cm, 30 % of frames dropped, and 400 ms gaps every 2.5 s from t = 4 s."""
-    gaps = MOCAP_GAPS
-    cfg = fault_config(seed, MOCAP)
+    gaps, cfg = MOCAP_GAPS, fault_config(seed, MOCAP)
     rec = run_virtual("mocap", cfg, out)
-    t_end = rec.marks["stop"]
-
-    tx, ty = rec.target
+    t_end, (tx, ty) = rec.marks["stop"], rec.target
 
     def x_err(t0: float, t1: float) -> float:
         errs = [
@@ -259,8 +253,7 @@ def offsets_of(rec: RunRecord) -> dict[int, float]:
 def clock_offset(seed: int, out: Path, base: RunRecord) -> FaultResult:
     """Agents' clocks skewed by tens of ms: the bias of β̂ and of the formation with
     ``clock.sync`` off, then the same skew with the agents synchronised before t = 0."""
-    start = time.monotonic()
-    n = N
+    start, n = time.monotonic(), N
     delta = {i: OFFSETS.get(i, 0.0) for i in range(1, n + 1)}
     rec = run_virtual(
         "clock_offset", fault_config(seed, {"clock.sync": "false"}), out, offsets=OFFSETS
@@ -321,11 +314,7 @@ def clock_offset(seed: int, out: Path, base: RunRecord) -> FaultResult:
         ),
     ]
     data2, lost2 = data_check(rec2)
-    proc2 = process_check(rec2)
-    checks += [
-        Check("data_synced_run", data2.ok, data2.detail),
-        Check("processes_synced_run", proc2.ok, proc2.detail),
-    ]
+    checks += [replace(c, name=f"{c.name}_synced_run") for c in (data2, process_check(rec2))]
     notes = [
         f"beta_hat bias up to {worst(est):.3f} rad unsynchronised (baseline "
         f"{worst(b_est):.3f}; naive omega*delta {worst(pred):.3f})",

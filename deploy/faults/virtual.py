@@ -16,7 +16,7 @@ import itertools
 import math
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -60,6 +60,10 @@ class EventHeap:
 
     def at(self, t: float, fn: Callable[..., None], *args: Any) -> None:
         heapq.heappush(self._heap, (max(t, self.now), next(self._seq), fn, args))
+
+    def hop(self, fn: Callable[..., None], *args: Any) -> None:
+        """``fn(*args)`` one hop (:data:`HOP_S`) from now."""
+        self.at(self.now + HOP_S, fn, *args)
 
     def run_until(self, t_end: float) -> None:
         heap = self._heap
@@ -134,28 +138,25 @@ class Transport:
     arrives one hop later at the part that serves it."""
 
     def __init__(self, fleet: VirtualFleet, i: int) -> None:
-        self.fleet, self.i = fleet, i
-
-    def _later(self, fn: Callable[..., None], *args: Any) -> None:
-        self.fleet.heap.at(self.fleet.heap.now + HOP_S, fn, *args)
+        self.fleet, self.i, self.hop = fleet, i, fleet.heap.hop
 
     def request_bearing(self, req_id: int, msg: wire.BearingRequest) -> None:
-        self._later(self.fleet.world.bearing, self.i, req_id)
+        self.hop(self.fleet.world.bearing, self.i, req_id)
 
     def request_row(self, req_id: int, agent: int) -> None:
-        self._later(self.fleet.cloud.read, self.i, req_id, agent)
+        self.hop(self.fleet.cloud.read, self.i, req_id, agent)
 
     def write_row(self, req_id: int, row: CloudRow) -> None:
-        self._later(self.fleet.cloud.write, self.i, req_id, row)
+        self.hop(self.fleet.cloud.write, self.i, req_id, row)
 
     def publish_command(self, cmd: wire.VelocityCommand) -> None:
-        self._later(self.fleet.radio.command, cmd)
+        self.hop(self.fleet.radio.command, cmd)
 
     def publish_telemetry(self, msg: wire.AgentTelemetry) -> None:
-        self._later(self.fleet.on_telemetry, msg)
+        self.hop(self.fleet.on_telemetry, msg)
 
     def publish_event(self, msg: wire.AgentEvent) -> None:
-        self._later(self.fleet.on_event, msg)
+        self.hop(self.fleet.on_event, msg)
 
 
 class Cloud:
@@ -165,12 +166,10 @@ class Cloud:
         self.fleet = fleet
         self.table = RowTable(fleet.n)
 
-    def _answer(self, i: int, req_id: int, msg: Any) -> None:
-        self.fleet.heap.at(self.fleet.heap.now + HOP_S, self.fleet.agents[i].reply, req_id, msg)
-
     def read(self, i: int, req_id: int, agent: int) -> None:
         row = self.table.get(agent)
-        self._answer(i, req_id, row if row is not None else wire.NoRow(agent))
+        answer = row if row is not None else wire.NoRow(agent)
+        self.fleet.heap.hop(self.fleet.agents[i].reply, req_id, answer)
 
     def write(self, i: int, req_id: int, row: CloudRow) -> None:
         verdict = self.table.apply(row)
@@ -178,40 +177,32 @@ class Cloud:
             ack = wire.WriteAck(i, row.tau, False, verdict.reason)
         else:
             ack = wire.WriteAck(i, row.tau, True, "stored" if verdict.changed else "duplicate")
-        self._answer(i, req_id, ack)
+        self.fleet.heap.hop(self.fleet.agents[i].reply, req_id, ack)
 
 
 @dataclass(slots=True)
 class Craft:
-    """One emulated vehicle: its state, its offboard watchdog and the setpoint it follows."""
+    """One emulated vehicle: its state, its offboard watchdog and the hold or landing setpoint
+    latched for the watchdog's episode (the world's :func:`world.offboard.vehicle_setpoint`)."""
 
     agent: int
     state: vehicle.VehicleState
     offboard: offboard.OffboardState
     params: vehicle.VehicleParams
     wind: Wind | None = None
-    latched: vehicle.Setpoint = field(default_factory=vehicle.IdleSetpoint)
-
-    def setpoint(self) -> vehicle.Setpoint:
-        phase = self.offboard.phase
-        if phase is offboard.Phase.OFFBOARD and self.offboard.last_setpoint is not None:
-            return self.offboard.last_setpoint
-        return self.latched
+    latch: offboard.Latch | None = None
 
     def watch(self, t: float) -> None:
         """The vehicle's own failsafe: hold, then land, without setpoints."""
-        if t < offboard.tick_due(self.offboard):
-            return
-        before = self.offboard.phase
-        self.offboard, _ = offboard.handle(self.offboard, offboard.Tick(t))
-        if self.offboard.phase is not before:
-            held = self.offboard.phase is offboard.Phase.HOLD
-            self.latched = vehicle.hold_here(self.state) if held else vehicle.land_here(self.state)
+        if t >= offboard.tick_due(self.offboard):
+            self.offboard, _ = offboard.handle(self.offboard, offboard.Tick(t))
 
     def step(self, dt: float) -> None:
         """The dynamics over ``dt`` [s], in the vehicle's wind."""
+        guided = offboard.guidance(self.offboard)
+        sp, self.latch = offboard.vehicle_setpoint(guided, self.state, self.latch)
         wind = self.wind.step(dt) if self.wind is not None else _CALM
-        self.state = vehicle.step(self.state, self.setpoint(), dt, self.params, wind)
+        self.state = vehicle.step(self.state, sp, dt, self.params, wind)
 
 
 class World:
