@@ -209,24 +209,20 @@ def run_fleet(
     *,
     mission_s: float = settings.MISSION_S,
     actions: Sequence[Action] = (),
-    agent_args: Mapping[int, list[str]] | None = None,
-    offsets: Mapping[int, float] | None = None,
     poses: bool = False,
     make_fleet: Callable[..., Fleet] = Fleet,
     deaths_expected: bool = False,
 ) -> RunRecord:
-    """Run the fleet ``cfg`` to mission time ``mission_s`` [s] with ``actions``; ``offsets``:
-    the agents' clock offsets [s] (pass the matching ``--clock-offset`` in ``agent_args``).
-    Why the machine did not keep up, if it did not, is in ``extras["stall"]``; what the
-    launcher's supervision saw in ``extras["supervision"]`` (a death is an exit code in
-    ``codes`` unless ``deaths_expected``: the supervisor's restart must not hide a crash)."""
+    """Run the fleet ``cfg`` to mission time ``mission_s`` [s] with ``actions``.  Why the
+    machine did not keep up, if it did not, is in ``extras["stall"]``; what the launcher's
+    supervision saw in ``extras["supervision"]`` (a death is an exit code in ``codes`` unless
+    ``deaths_expected``: the supervisor's restart must not hide a crash)."""
     run_dir = out / name
     shutil.rmtree(run_dir, ignore_errors=True)
     start, steal0 = time.monotonic(), steal_s()
-    args = {i: list(v) for i, v in (agent_args or {}).items()}
-    with make_fleet(cfg, run_dir, recording=False, agent_args=args) as fleet:
+    with make_fleet(cfg, run_dir, recording=False) as fleet:
         probe = Probe(cfg, fleet.epoch, poses=poses, secrets=fleet.secrets)
-        rec = RunRecord(name, cfg, run_dir, fleet.observer, probe, dict(offsets or {}))
+        rec = RunRecord(name, cfg, run_dir, fleet.observer, probe)
         with probe:
             _fly(fleet, rec, mission_s, sorted(actions, key=lambda a: a.t))
             rec.marks["stop"] = fleet.mission_time()
@@ -238,8 +234,8 @@ def run_fleet(
     for d in [] if deaths_expected else rec.extras["supervision"]["deaths"]:
         rec.codes[f"{d['role']} (died at t = {d['t']:.1f} s)"] = d["code"]
     rec.rows = read_rows(cloud_db(rec))
-    for i in range(1, cfg.fleet.n + 1):
-        rec.ends.setdefault(i, []).append((rec.marks["stop"] + rec.offsets.get(i, 0.0), math.inf))
+    for i in range(1, cfg.fleet.n + 1):  # the processes' clocks are the launcher's
+        rec.ends.setdefault(i, []).append((rec.marks["stop"], math.inf))
     write_csv(rec)
     rec.wall_s = time.monotonic() - start
     if (steal := stolen_pct(steal0, steal_s(), rec.wall_s)) is not None:
@@ -395,9 +391,8 @@ def kill(
         if child.wait(5.0) is None:
             raise RuntimeError(f"{name} did not die within 5 s of SIGKILL")
         if name.startswith("agent-"):
-            i = int(name.removeprefix("agent-"))
-            d = rec.offsets.get(i, 0.0)
-            rec.ends.setdefault(i, []).append((before + d, fleet.mission_time() + d))
+            ends = rec.ends.setdefault(int(name.removeprefix("agent-")), [])
+            ends.append((before, fleet.mission_time()))
         if then is not None:
             then(fleet, rec)
 
