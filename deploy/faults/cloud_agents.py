@@ -5,7 +5,6 @@ from __future__ import annotations
 import functools
 import itertools
 import math
-import socket
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -357,14 +356,7 @@ def agent_netns(seed: int, out: Path, base: RunRecord) -> FaultResult:
         return FaultResult.plain("agent_netns", params, f"skipped: {reason}", start)
 
     with veth_namespace() as ns:
-        with socket.socket() as s, socket.socket() as c:
-            s.bind((ns.host_ip, 0))
-            c.bind((ns.host_ip, 0))
-            endpoint = f"tcp/{ns.host_ip}:{s.getsockname()[1]}"
-            cloud_endpoint = f"tcp/{ns.host_ip}:{c.getsockname()[1]}"
-        make = functools.partial(
-            NetnsFleet, ns=ns, agent=victim, endpoint=endpoint, cloud_endpoint=cloud_endpoint
-        )
+        make = functools.partial(NetnsFleet, ns=ns, agent=victim)
         rec = run_fleet(
             "agent_netns",
             fault_config(seed),

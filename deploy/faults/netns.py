@@ -97,14 +97,17 @@ def netns_capability() -> str | None:
 
 class NetnsFleet(Fleet):
     """A fleet whose router (and the cloud's direct link, if any) also listens on the veth's
-    host address, and whose agent ``agent`` runs inside ``ns``, connected through the veth."""
+    host address, on ports free now, and whose agent ``agent`` runs inside ``ns``, connected
+    through the veth."""
 
-    def __init__(
-        self, *args: Any, ns: Netns, agent: int, endpoint: str, cloud_endpoint: str, **kw: Any
-    ) -> None:
+    def __init__(self, *args: Any, ns: Netns, agent: int, **kw: Any) -> None:
         super().__init__(*args, **kw)
-        self.ns, self.agent, self.endpoint = ns, agent, endpoint
-        self.cloud_endpoint = cloud_endpoint
+        self.ns, self.agent = ns, agent
+        with socket.socket() as router, socket.socket() as cloud:  # two distinct ports
+            router.bind((ns.host_ip, 0))
+            cloud.bind((ns.host_ip, 0))
+            self.endpoint = f"tcp/{ns.host_ip}:{router.getsockname()[1]}"
+            self.cloud_endpoint = f"tcp/{ns.host_ip}:{cloud.getsockname()[1]}"
 
     def _start(self, name: str, argv: list[str]) -> Any:
         direct = bool(self.cfg.cloud_direct)
