@@ -5,7 +5,7 @@ the cloud's direct link; an insider holding agent 2's credentials puts every :fu
 at RATE_HZ for BURST_S; a watcher with the observer's identity subscribes to the keys the
 insider writes, to tell what passed the router.  Every forgery must be refused and counted by
 its receiver (the cloud's ``rejected.<reason>``, the radio's ``commands.refused.<reason>``) or
-denied by the ACL; the formation and the separation distance must hold (docs/SECURITY.md).
+denied by the ACL; the formation and the separation distance must hold (docs/FAULTS.md).
 """
 
 from __future__ import annotations
