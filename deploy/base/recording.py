@@ -1,49 +1,13 @@
 """One rerun recording per run: every process logs into it under the same recording id and
-saves its own part ``<run-dir>/rrd/<name>.rrd`` headless (:func:`part_path`); the launcher
-merges the parts into ``recording.rrd`` (``circumnav view RUN`` opens it).  Time is the
-``mission`` timeline [s].
+saves its own part ``<run-dir>/rrd/<name>.rrd`` (:func:`part_path`); the launcher merges the
+parts into ``recording.rrd``.  Time is the ``mission`` timeline [s].  The entity paths and what
+each holds: docs/VEHICLES.md, "Debugging a run".
 
-A rerun ``log`` costs up to milliseconds on loops that answer the cloud and stream setpoints,
-so the streams (:meth:`Recording.series`, ``level``, ``point``, ``arrow``, ``strip``, ``note``)
-are only buffered where they happen and :meth:`Recording.send_due` sends each in one
-``send_columns`` once due.
-
-Entity paths (``<i>`` the agent, ``<r>`` the radio's name; positions ENU [m], world frame):
-
-=================================  ========  ==============  =====================================
-path                               kind      from            what
-=================================  ========  ==============  =====================================
-``agents/<i>/position``            point     agent i         every 10th pose used
-``agents/<i>/x_hat``               point     agent i         x̂ (9a) at each measurement, drawn
-                                                             at the target's altitude
-``agents/<i>/sight``               strip     agent i         x̂ -> the pose of that measurement
-``agents/<i>/bearing``             arrow     agent i         φ from that pose (1 m long)
-``agents/<i>/circle``              strip     agent i         the D* circle about x̂
-``omega/<i>``, ``beta_hat/<i>``    scalar    agent i         ω (8a), β̂ (12) at each access
-``tau_next/<i>``                   scalar    agent i         τ_next decided at the access [s]
-``interval/<i>``                   scalar    agent i         τ_next − t of that access [s]
-``events/agent-<i>``               text      agent i         accesses and measurements
-``world/vehicles``                 points    world           true positions, labelled by agent
-``world/target``                   point     world           the true target
-``world/target/circle``            strip     world           the true D* circle (static)
-``vehicles/<i>/armed``             level     radio           1 armed, 0 not
-``vehicles/<i>/offboard``          level     radio           1 in OFFBOARD, 0 any other mode
-``vehicles/<i>/link_ok``           level     radio           1 heard within 1.5 s, 0 not
-``vehicles/<i>/stream``            level     radio           :data:`STREAM_LEVELS`
-``vehicles/<i>/status``            text      radio           armed, mode, link, stream, start-up
-``radio/<r>/cmd/<i>/vx``, ``vy``   scalar    radio           each velocity command sent [m/s]
-``radio/<r>/vehicle/<i>``          text      radio           the bridge's events for vehicle i
-``cloud/omega/<i>``                scalar    cloud           ω of each committed row
-``cloud/writes``                   text      cloud           each committed row
-``cloud/ring/version``             level     cloud           the ring's version (membership)
-``cloud/ring/members``             level     cloud           how many agents are on it
-``cloud/ring/changes``             text      cloud           who left, who was let in
-``launcher/supervision``           text      launcher        each death and restart of a process
-``launcher/deaths``, ``restarts``  level     launcher        how many so far
-=================================  ========  ==============  =====================================
-
-A *level* is a piecewise-constant scalar: at a change both the old and the new value are
-logged at the same instant, so the plot is a step, not a ramp between changes.
+A rerun ``log`` costs up to milliseconds on the hot loops, so the streams (``series``, ``level``,
+``point``, ``arrow``, ``strip``, ``note``) are buffered where they happen and
+:meth:`Recording.send_due` sends each in one ``send_columns`` once due.  A *level* is a
+piecewise-constant scalar, logged at a change with both its old and new value so it plots as a
+step.
 """
 
 from __future__ import annotations
@@ -95,7 +59,11 @@ def part_path(run_dir: Path, name: str) -> Path:
 
 
 class Recording:
-    """A thin handle on a rerun RecordingStream (or a no-op when ``recording_id`` is None)."""
+    """A thin handle on a rerun RecordingStream (or a no-op when ``recording_id`` is None).
+
+    ``log``, ``static``, ``scalar`` and ``text`` log at once; ``series`` (scalars), ``level``,
+    ``point``, ``arrow``, ``strip`` and ``note`` (text) buffer one sample of the stream ``path``
+    at mission time ``t`` [s] for :meth:`send_due`."""
 
     def __init__(self, run_dir: Path, name: str, recording_id: str | None) -> None:
         self._rec: Any = None
@@ -115,12 +83,11 @@ class Recording:
         return self._rec is not None
 
     def log(self, t: float, path: str, archetype_factory: Any, *args: Any, **kw: Any) -> None:
-        """``log(t, "agents/1", "Points3D", [[x, y, z]])`` at once (the archetype by name: callers
-        never import rerun)."""
-        if self._rec is None:
-            return
-        self._rec.set_time("mission", duration=t)
-        self._rec.log(path, getattr(self.rr, archetype_factory)(*args, **kw))
+        """``log(t, "agents/1", "Points3D", [[x, y, z]])`` (the archetype by name: callers never
+        import rerun)."""
+        if self._rec is not None:
+            self._rec.set_time("mission", duration=t)
+            self._rec.log(path, getattr(self.rr, archetype_factory)(*args, **kw))
 
     def static(self, path: str, archetype_factory: Any, *args: Any, **kw: Any) -> None:
         """Like :meth:`log`, but on no timeline: what holds for the whole run."""
@@ -134,16 +101,13 @@ class Recording:
         self.log(t, path, "TextLog", text)
 
     def series(self, t: float, path: str, value: float) -> None:
-        """One sample of the scalar stream ``path`` at mission time ``t``, buffered."""
         self._buffer("scalar", t, path, value)
 
     def level(self, t: float, path: str, value: float) -> None:
-        """The piecewise-constant scalar ``path`` is ``value`` from ``t`` on, buffered: nothing
-        when it is unchanged; at a change the old value too, at ``t``, so it plots as a step."""
-        if self._rec is None:
-            return
+        """``path`` is ``value`` from ``t`` on: nothing when unchanged, else the old value and
+        the new one, both at ``t``."""
         old = self._levels.get(path)
-        if old == value:
+        if self._rec is None or old == value:
             return
         self._levels[path] = value
         if old is not None:
@@ -151,19 +115,15 @@ class Recording:
         self._buffer("scalar", t, path, value)
 
     def point(self, t: float, path: str, xyz: Vec3) -> None:
-        """One position of the point stream ``path`` at mission time ``t``, buffered."""
         self._buffer("point", t, path, xyz)
 
     def arrow(self, t: float, path: str, origin: Vec3, vector: Vec3) -> None:
-        """One arrow of the arrow stream ``path`` at mission time ``t``, buffered."""
         self._buffer("arrow", t, path, (origin, vector))
 
     def strip(self, t: float, path: str, points: list[Vec3]) -> None:
-        """One polyline of the line-strip stream ``path`` at mission time ``t``, buffered."""
         self._buffer("strip", t, path, points)
 
     def note(self, t: float, path: str, text: str) -> None:
-        """One line of the text stream ``path`` at mission time ``t``, buffered."""
         self._buffer("text", t, path, text)
 
     def _buffer(self, kind: str, t: float, path: str, value: Any) -> None:
@@ -193,18 +153,15 @@ class Recording:
 
     def _send(self, path: str) -> None:
         kind, times, values = self._streams[path]
-        rr = self.rr
-        index = rr.TimeColumn("mission", duration=times)
-        self._rec.send_columns(path, indexes=[index], columns=_COLUMNS[kind](rr, values))
+        index = self.rr.TimeColumn("mission", duration=times)
+        self._rec.send_columns(path, indexes=[index], columns=_COLUMNS[kind](self.rr, values))
         times.clear()
         values.clear()
 
     def close(self) -> None:
         """Send every buffered stream and flush the file."""
         if self._rec is not None:
-            for path, (_, times, _) in self._streams.items():
-                if times:
-                    self._send(path)
+            self.send_due(math.inf)
             self._rec.flush()
             self._rec = None
 

@@ -1,33 +1,16 @@
 """The one wire schema of circumnav: every byte that crosses a process boundary.
 
-This module owns the Zenoh key expressions (as functions), the message types (defined in
-:mod:`deploy.base.messages`, re-exported here), their msgpack encoding, the schema version and
-the single :class:`WireError`.  It imports no zenoh or socket library.
+It owns the Zenoh key expressions (as functions; the key space is tabled in the README, "Key
+space"), the message types (defined in :mod:`deploy.base.messages`, re-exported here), their
+msgpack encoding, the schema version and the single :class:`WireError`; no zenoh or socket.
 
 A message is a msgpack map ``{"v": SCHEMA_VERSION, "k": kind, <field>: <value>, ...}`` with
 exactly the fields of its dataclass, in their order; floats are float64.  Decoding is strict
 (unknown or missing fields, wrong types, non-finite floats, out-of-range integers, bearings
 that are not unit vectors, payloads over :data:`MAX_PAYLOAD` raise :class:`WireError` with a
 reason from :data:`REASONS`), so the core trusts what :func:`decode` returns.  :func:`encode`
-applies the same checks: a :class:`WireError` from it is a bug in the caller.
-
-Key space (``p = prefix(fleet)`` = ``circumnav/<fleet>``, ``i`` an agent index, 1-based):
-
-* ``cloud/req/{i}``, ``cloud/rep/{i}``: agent i's access channel.  A ``RowRequest`` or
-  ``RowUpload`` on ``req/{i}`` is answered by the ``CloudReply`` with the same ``req`` on
-  ``rep/{i}`` (the row or ``NoRow``, the ``WriteAck`` once durable, or an ``ErrorReply``);
-  agent i may read rows i and i mod N + 1 and write row i.  A cloud access (Section III) is a
-  download of the neighbour's row, then the acknowledged upload of the own row.
-* ``cloud/row/{i}``: the cloud's read-only queryable for observers: ``CloudRow`` or ``NoRow``
-  (``?reader=i`` names the reader in the access log, :func:`row_selector`).
-* ``mocap/pose/{i}``: ``Pose`` (the world, 100 Hz); ``world/bearing/{i}``: queryable,
-  ``BearingRequest`` -> ``Bearing``; ``world/clock/{i}``: queryable -> ``ClockReading``, the
-  fleet's time reference.
-* ``radio/cmd/{i}``: ``VelocityCommand``; ``radio/status/{i}``: ``VehicleStatus``;
-  ``agent/telemetry/{i}``: ``AgentTelemetry``; ``agent/event/{i}``: ``AgentEvent``.
-* ``alive/{role}/{name}``: liveliness tokens; ``metrics/{role}/{name}``: ``Metrics``.
-* ``ring``: ``RingState``, the ring's membership: put by the cloud at every change, and a
-  queryable of the cloud for a process that starts (:func:`ring_key`).
+applies the same checks: a :class:`WireError` from it is a bug in the caller.  On the access
+channel agent i may read rows i and i mod N + 1 and write row i.
 """
 
 from __future__ import annotations
