@@ -12,10 +12,11 @@ import importlib.resources
 import tomllib
 import types
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from os import PathLike
 from typing import Any, Literal
 
+from agent.core.params import RuleCParams
 from deploy.base.link_config import LINK_NAMES, LinkSection, LinksSection
 from deploy.base.overrides import apply_override, parse_override
 from deploy.base.typed_config import (
@@ -79,11 +80,7 @@ class FleetSection:
 
     def _issues(self) -> Iterator[Issue]:
         """Rule C's table holds fields of ``agent.core.params.RuleCParams``, checked by it."""
-        import dataclasses as dc
-
-        from agent.core.params import RuleCParams
-
-        names = [f.name for f in dc.fields(RuleCParams)]
+        names = [f.name for f in fields(RuleCParams)]
         for key, value in self.rule_c.items():
             if key not in names:
                 yield Issue(f"rule_c.{key}", value, f"one of the keys {', '.join(names)}")
@@ -228,9 +225,7 @@ class QosSection:
     """Zenoh's latency controls of the hot publishers (poses, commands, the access channel;
     :mod:`deploy.base.qos`).  ``express``: send at once, unbatched (needs ``zenoh.runtime =
     "pools"``); ``drop_poses``: a pose meeting a congested link is dropped rather than block
-    the world (commands and accesses always block).  The defaults are Zenoh's own (priority
-    ``data``, poses DROP as Zenoh's puts are): ``circumnav bench runtime`` measures the
-    others against them, and a higher priority, or express, made the fleet slower."""
+    the world (commands and accesses always block).  The defaults are Zenoh's own."""
 
     express: bool = False
     priority: Literal[
@@ -258,7 +253,7 @@ class ZenohSection:
     @property
     def router_endpoint(self) -> tuple[str, int]:
         """(host, port) of ``router``."""
-        return _endpoint(self.router)
+        return host_port(self.router)
 
     def _issues(self) -> Iterator[Issue]:
         if self.qos.express and self.runtime == "single":
@@ -277,7 +272,7 @@ def secured_locator(locator: str, tls: bool) -> str:
     return locator
 
 
-def _endpoint(locator: str) -> tuple[str, int]:
+def host_port(locator: str) -> tuple[str, int]:
     """(host, port) of a locator ``proto/HOST:PORT``."""
     host, port = locator.split("/", 1)[1].rsplit(":", 1)
     return host.strip("[]"), int(port)
@@ -347,7 +342,7 @@ class CloudSection:
     @property
     def listen_endpoint(self) -> tuple[str, int] | None:
         """(host, port) of ``listen``, None without a direct link."""
-        return _endpoint(self.listen) if self.listen else None
+        return host_port(self.listen) if self.listen else None
 
     def _issues(self) -> Iterator[Issue]:
         if self.retry_policy == "retry" and not self.retry_backoff_s:
@@ -547,7 +542,7 @@ class DeployConfig:
             *self.zenoh.router_endpoint, "zenoh.router", self.zenoh.router, "zenoh.router"
         )
         if self.cloud.listen:
-            host, port = _endpoint(self.cloud.listen)
+            host, port = host_port(self.cloud.listen)
             yield from claim(host, port, "cloud.listen", self.cloud.listen, "cloud.listen")
         real = {r.agent for r in self.vehicles.real}
         for k, r in enumerate(self.vehicles.real):

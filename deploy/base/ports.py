@@ -6,10 +6,9 @@ from __future__ import annotations
 import errno
 import socket
 from collections.abc import Callable, Iterable
-from typing import TYPE_CHECKING, NamedTuple
+from typing import NamedTuple
 
-if TYPE_CHECKING:
-    from deploy.base.config import DeployConfig
+from deploy.base.config import DeployConfig, host_port
 
 
 def free_port(kind: int = socket.SOCK_STREAM) -> int:
@@ -87,11 +86,6 @@ class Binding(NamedTuple):
     port: int
 
 
-def _host_port(locator: str) -> tuple[str, int]:
-    host, port = locator.split("/", 1)[1].rsplit(":", 1)
-    return host.strip("[]"), int(port)
-
-
 def config_bindings(cfg: DeployConfig) -> list[Binding]:
     """Every port ``circumnav up`` of ``cfg`` binds on this host (pure): the router's
     ``zenoh.router`` (TCP; UDP for ``udp/``, ``quic/``), the cloud's ``cloud.listen`` (TCP),
@@ -99,9 +93,9 @@ def config_bindings(cfg: DeployConfig) -> list[Binding]:
     vehicle's UDP port (the radio listens there)."""
     router = cfg.zenoh.router
     proto = "udp" if router.startswith(("udp/", "quic/")) else "tcp"
-    out = [Binding("zenoh.router", router, proto, *_host_port(router))]
+    out = [Binding("zenoh.router", router, proto, *host_port(router))]
     if cfg.cloud.listen:
-        out.append(Binding("cloud.listen", cfg.cloud.listen, "tcp", *_host_port(cfg.cloud.listen)))
+        out.append(Binding("cloud.listen", cfg.cloud.listen, "tcp", *host_port(cfg.cloud.listen)))
     real = {r.agent for r in cfg.vehicles.real}
     base = cfg.vehicles.base_port
     out += [

@@ -9,7 +9,7 @@ wind is :mod:`world.wind`'s (steady plus first-order Gauss-Markov gusts, seeded 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -58,44 +58,29 @@ def start_issues(cfg: Any, n: int) -> Iterator[Issue]:
     """A real vehicle's start closer than ``vehicles.start_separation_m`` [m] to another
     agent's start, for a ``DeployConfig`` ``cfg`` of ``n`` agents.  A real vehicle's start is
     its ``start``, else its entry of ``initial.positions``, else unknown (not checked); the
-    others' are ``initial.positions`` or the seeded draw every process makes."""
+    others' are those of :func:`deploy.base.session.initial_positions`."""
     pos, known = cfg.initial.positions, []
+    if pos is not None and len(pos) != n:
+        return  # DeployConfig._issues reports the positions first
     for k, r in enumerate(cfg.vehicles.real):
         if not 1 <= r.agent <= n:
             continue
         if r.start is not None:
             known.append((f"vehicles.real[{k}].start", r.agent, r.start))
-        elif pos is not None and len(pos) == n:
+        elif pos is not None:
             known.append((f"initial.positions[{r.agent - 1}]", r.agent, pos[r.agent - 1]))
     if not known:
         return
-    if pos is None or len(pos) != n:
-        import numpy as np
+    from deploy.base.session import initial_positions
 
-        from deploy.base.starts import off_circle_positions
-
-        ini, target = cfg.initial, (cfg.target.x, cfg.target.y)
-        rng = np.random.default_rng(ini.seed)
-        pos = off_circle_positions(rng, target, n, ini.radius_min, ini.radius_max)
-    starts = list(pos)
+    starts = list(initial_positions(cfg))
     for _, agent, start in known:
         starts[agent - 1] = start
-    yield from _too_close(known, starts, cfg.vehicles.start_separation_m)
-
-
-def _too_close(
-    real_starts: Sequence[tuple[str, int, tuple[float, float]]],
-    starts: Sequence[tuple[float, float]],
-    separation: float,
-) -> Iterator[Issue]:
-    """``(key, agent, start)`` of real vehicles closer than ``separation`` [m] to another of
-    ``starts`` (agent i's at ``i - 1``)."""
-    for key, agent, start in real_starts:
+    separation = cfg.vehicles.start_separation_m
+    for key, agent, start in known:
         for j, other in enumerate(starts, start=1):
-            if j == agent:
-                continue
             d = math.dist(start, other)
-            if d < separation:
+            if j != agent and d < separation:
                 yield Issue(
                     key,
                     [float(start[0]), float(start[1])],

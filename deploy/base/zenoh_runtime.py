@@ -48,11 +48,6 @@ def select(shape: str = DEFAULT) -> str:
     return _chosen
 
 
-def chosen() -> str | None:
-    """The runtime in force in this process (None before :func:`select`)."""
-    return _chosen
-
-
 def child_environ(env: Mapping[str, str]) -> dict[str, str]:
     """``env`` for a child process, without the ``ZENOH_RUNTIME`` this module set."""
     out = dict(env)
