@@ -29,6 +29,7 @@ OBSERVER: Final = "observer"
 MOCAP: Final = "mocap"  # the lab's motion capture, publishing the real vehicles' poses
 CLOUD_LINK: Final = "cloud-link"  # the direct link's server certificate: cloud-link.pem
 CERT_DAYS: Final = 30  # validity of the generated certificates [days]
+CA_NAME: Final = "circumnav deployment CA"
 
 
 def agent_identity(i: int) -> str:
@@ -105,16 +106,9 @@ class Grant:
 
 
 def grants(cfg: DeployConfig) -> tuple[Grant, ...]:
-    """The access-control table of a deployment; anything not granted is denied.
-
-    Every key has one writer: agent i its access channel (``cloud/req/i``, the only way to
-    store row i), command, telemetry and events; the radio serving agent a its status (and
-    its poses with ``pose_source = "telemetry"``); the world the poses of the emulated vehicles
-    and ``mocap`` those of the real ones; the cloud the replies, the rows' queryable and the
-    ring; each process its metrics and its liveliness token.  Agent i queries only its own
-    bearing and clock; it hears its own poses and replies, and every vehicle's status and agent's
-    liveliness (its neighbour follows the ring).  The observer reads everything.
-    """
+    """The access-control table of a deployment (tabled in docs/SECURITY.md: every key has one
+    writer, agent i asks only its own bearing and clock, the observer reads everything);
+    anything not granted is denied."""
     p, n = cfg.key_prefix, cfg.fleet.n
     ring = wire.ring_key(p)
     out = [*_cloud_grants(p), *_world_grants(cfg), *_radio_grants(cfg)]
@@ -365,32 +359,39 @@ def load_credentials(secrets_dir: Path) -> Credentials:
     )
 
 
+USRPWD: Final = "transport/auth/usrpwd/"
+TLS: Final = "transport/link/tls/"
+
+
+def _login(creds: Credentials, identity: str) -> dict[str, Any]:
+    """The usrpwd user and password of ``identity`` (none without auth)."""
+    if not creds.auth:
+        return {}
+    return {
+        USRPWD + "user": identity,
+        USRPWD + "password": creds.password_file(identity).read_text(),
+    }
+
+
 def client_extras(creds: Credentials, identity: str) -> dict[str, Any]:
     """Config inserts (json5 path -> value) for a client session of ``identity``."""
     creds.check(identity)
-    out: dict[str, Any] = {}
-    if creds.auth:
-        out["transport/auth/usrpwd/user"] = identity
-        out["transport/auth/usrpwd/password"] = creds.password_file(identity).read_text()
+    out = _login(creds, identity)
     if creds.tls:
-        tls = "transport/link/tls/"
-        out[tls + "root_ca_certificate"] = str(creds.ca_file)
+        out[TLS + "root_ca_certificate"] = str(creds.ca_file)
         if creds.mutual:
-            out[tls + "enable_mtls"] = True
-            out[tls + "connect_certificate"] = str(creds.cert_file(identity))
-            out[tls + "connect_private_key"] = str(creds.key_file(identity))
+            out[TLS + "enable_mtls"] = True
+            out[TLS + "connect_certificate"] = str(creds.cert_file(identity))
+            out[TLS + "connect_private_key"] = str(creds.key_file(identity))
     return out
 
 
 def router_config_extras(cfg: DeployConfig, creds: Credentials) -> dict[str, Any]:
     """Config inserts (json5 path -> value) for the router: usrpwd, TLS and access control."""
-    out: dict[str, Any] = {}
+    out = _login(creds, ROUTER)
     if creds.auth:
-        out["transport/auth/usrpwd/user"] = ROUTER
-        out["transport/auth/usrpwd/password"] = creds.password_file(ROUTER).read_text()
-        out["transport/auth/usrpwd/dictionary_file"] = str(creds.dictionary_file)
-    out.update(_listener_extras(creds, ROUTER, grants(cfg)))
-    return out
+        out[USRPWD + "dictionary_file"] = str(creds.dictionary_file)
+    return out | _listener_extras(creds, ROUTER, grants(cfg))
 
 
 def _listener_extras(creds: Credentials, server: str, table: tuple[Grant, ...]) -> dict[str, Any]:
@@ -398,11 +399,10 @@ def _listener_extras(creds: Credentials, server: str, table: tuple[Grant, ...]) 
     as ``creds`` enables them."""
     out: dict[str, Any] = {}
     if creds.tls:
-        tls = "transport/link/tls/"
-        out[tls + "root_ca_certificate"] = str(creds.ca_file)
-        out[tls + "listen_certificate"] = str(creds.cert_file(server))
-        out[tls + "listen_private_key"] = str(creds.key_file(server))
-        out[tls + "enable_mtls"] = creds.mutual
+        out[TLS + "root_ca_certificate"] = str(creds.ca_file)
+        out[TLS + "listen_certificate"] = str(creds.cert_file(server))
+        out[TLS + "listen_private_key"] = str(creds.key_file(server))
+        out[TLS + "enable_mtls"] = creds.mutual
     if creds.acl:
         out["access_control"] = access_control(table, creds.auth, creds.tls and creds.mutual)
     return out
@@ -411,11 +411,8 @@ def _listener_extras(creds: Credentials, server: str, table: tuple[Grant, ...]) 
 def cloud_link_extras(cfg: DeployConfig, creds: Credentials) -> dict[str, Any]:
     """Config inserts for the cloud's direct link: the agents' usrpwd dictionary, TLS and
     :func:`link_grants`."""
-    out: dict[str, Any] = {}
-    if creds.auth:
-        out["transport/auth/usrpwd/dictionary_file"] = str(creds.link_dictionary_file)
-    out.update(_listener_extras(creds, CLOUD_LINK, link_grants(cfg)))
-    return out
+    out = {USRPWD + "dictionary_file": str(creds.link_dictionary_file)} if creds.auth else {}
+    return out | _listener_extras(creds, CLOUD_LINK, link_grants(cfg))
 
 
 def load_cloud_link_extras(secrets_dir: Path) -> dict[str, Any]:
@@ -455,63 +452,59 @@ def issue_certificates(
     from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
     now = datetime.datetime.now(datetime.UTC)
-    start, end = now - datetime.timedelta(minutes=5), now + datetime.timedelta(days=CERT_DAYS)
+    ca_key = ec.generate_private_key(ec.SECP256R1())
+    unused = ("content_commitment", "key_encipherment", "data_encipherment", "key_agreement")
+    off = dict.fromkeys((*unused, "encipher_only", "decipher_only"), False)
 
     def name(cn: str) -> x509.Name:
         return x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, cn)])
 
-    unused = ("content_commitment", "key_encipherment", "data_encipherment", "key_agreement")
-    off = dict.fromkeys((*unused, "encipher_only", "decipher_only"), False)
-
-    def usage(ca: bool) -> x509.KeyUsage:
-        return x509.KeyUsage(digital_signature=True, key_cert_sign=ca, crl_sign=ca, **off)
-
-    ca_key = ec.generate_private_key(ec.SECP256R1())
-    ca_name = name("circumnav deployment CA")
-
-    def builder(subject: x509.Name, key: ec.EllipticCurvePublicKey) -> x509.CertificateBuilder:
-        b = x509.CertificateBuilder().subject_name(subject).issuer_name(ca_name).public_key(key)
-        return (
-            b.serial_number(x509.random_serial_number())
-            .not_valid_before(start)
-            .not_valid_after(end)
-        )
-
-    ca = (
-        builder(ca_name, ca_key.public_key())
-        .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
-        .add_extension(usage(True), critical=True)
-        .add_extension(x509.SubjectKeyIdentifier.from_public_key(ca_key.public_key()), False)
-        .sign(ca_key, hashes.SHA256())
-    )
-    out = {"ca.pem": ca.public_bytes(serialization.Encoding.PEM)}
-
-    def leaf(cn: str, server: str | None) -> None:  # server: the host it serves
-        k = ec.generate_private_key(ec.SECP256R1())
-        eku = ExtendedKeyUsageOID.CLIENT_AUTH if server is None else ExtendedKeyUsageOID.SERVER_AUTH
+    def sign(cn: str, key: Any, ca: bool, *extensions: x509.ExtensionType) -> bytes:
+        """A certificate for ``cn`` signed by the CA; ``extensions`` non-critical."""
         b = (
-            builder(name(cn), k.public_key())
-            .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
-            .add_extension(usage(False), critical=True)
-            .add_extension(x509.ExtendedKeyUsage([eku]), critical=False)
+            x509.CertificateBuilder()
+            .subject_name(name(cn))
+            .issuer_name(name(CA_NAME))
+            .public_key(key.public_key())
+            .serial_number(x509.random_serial_number())
+            .not_valid_before(now - datetime.timedelta(minutes=5))
+            .not_valid_after(now + datetime.timedelta(days=CERT_DAYS))
+            .add_extension(x509.BasicConstraints(ca=ca, path_length=0 if ca else None), True)
             .add_extension(
-                x509.AuthorityKeyIdentifier.from_issuer_public_key(ca_key.public_key()), False
+                x509.KeyUsage(digital_signature=True, key_cert_sign=ca, crl_sign=ca, **off), True
             )
         )
-        if server is not None:
-            sans: list[x509.GeneralName] = []
-            for h in dict.fromkeys(["localhost", "127.0.0.1", server]):
-                try:
-                    sans.append(x509.IPAddress(ipaddress.ip_address(h)))
-                except ValueError:
-                    sans.append(x509.DNSName(h))
-            b = b.add_extension(x509.SubjectAlternativeName(sans), critical=False)
-        cert = b.sign(ca_key, hashes.SHA256())
-        out[f"{cn}.pem"] = cert.public_bytes(serialization.Encoding.PEM)
-        pkcs8 = serialization.PrivateFormat.PKCS8
-        out[f"{cn}.key"] = k.private_bytes(
-            serialization.Encoding.PEM, pkcs8, serialization.NoEncryption()
+        for extension in extensions:
+            b = b.add_extension(extension, critical=False)
+        return b.sign(ca_key, hashes.SHA256()).public_bytes(serialization.Encoding.PEM)
+
+    def san(h: str) -> x509.GeneralName:
+        try:
+            return x509.IPAddress(ipaddress.ip_address(h))
+        except ValueError:
+            return x509.DNSName(h)
+
+    out = {
+        "ca.pem": sign(
+            CA_NAME, ca_key, True, x509.SubjectKeyIdentifier.from_public_key(ca_key.public_key())
         )
+    }
+
+    def leaf(cn: str, server: str | None) -> None:  # server: the host it serves
+        key = ec.generate_private_key(ec.SECP256R1())
+        usage = (
+            ExtendedKeyUsageOID.CLIENT_AUTH if server is None else ExtendedKeyUsageOID.SERVER_AUTH
+        )
+        extensions: list[x509.ExtensionType] = [
+            x509.ExtendedKeyUsage([usage]),
+            x509.AuthorityKeyIdentifier.from_issuer_public_key(ca_key.public_key()),
+        ]
+        if server is not None:
+            hosts = dict.fromkeys(["localhost", "127.0.0.1", server])
+            extensions.append(x509.SubjectAlternativeName([san(h) for h in hosts]))
+        out[f"{cn}.pem"] = sign(cn, key, False, *extensions)
+        pkcs8, plain = serialization.PrivateFormat.PKCS8, serialization.NoEncryption()
+        out[f"{cn}.key"] = key.private_bytes(serialization.Encoding.PEM, pkcs8, plain)
 
     leaf(ROUTER, server=host)
     if link_host is not None:
