@@ -3,7 +3,8 @@
 A tree of frozen dataclasses checked by :mod:`deploy.base.typed_config`: unknown keys, wrong
 types and failed checks raise :class:`ConfigError` naming the dotted key, the value and what
 was expected; checks spanning several fields are a class's ``_issues``.  Units: lengths [m]
-(world frame), times [s], rates [Hz], angles [rad].
+(world frame), times [s], rates [Hz], angles [rad].  Every key, its default and what it does:
+the commented ``deploy/fleets/default.toml``.
 """
 
 from __future__ import annotations
@@ -60,15 +61,9 @@ class FleetSection:
     kappa: float = setting(0.2, check=(gt(0),))
     alpha: float = setting(0.4, check=(gt(0),))
     rule: Literal["A", "B", "C"] = "B"
-    # shortest interval between two accesses of one agent [s] (binds for Rule B at β̂ = 0 and
-    # for Rule A at large N)
-    min_dwell_s: float = setting(0.001, check=(gt(0),))
-    # safety layer (not the paper; 0: off): hold while closer to the neighbour than this
-    # fraction of the spacing 2pi/n, and stop behind a gone neighbour
-    min_separation: float = setting(0.15, check=(ge(0), lt(1)))
-    # not the paper: measure the bearing at every cloud access, so that the rows carry
-    # measured bearings (else a wound ring forms a star polygon); "auto": for an even n only
-    fresh_bearing: Literal["auto", "on", "off"] = "on"
+    min_dwell_s: float = setting(0.001, check=(gt(0),))  # between two accesses of one agent
+    min_separation: float = setting(0.15, check=(ge(0), lt(1)))  # of 2pi/n; not the paper
+    fresh_bearing: Literal["auto", "on", "off"] = "on"  # a bearing per access; not the paper
 
     @property
     def fresh_bearing_on(self) -> bool:
@@ -155,17 +150,14 @@ class VehiclesSection:
     pose_source: Literal["mocap", "telemetry"] = "mocap"
     base_port: int = setting(14540, check=(between(1024, 65535),))
     real: tuple[RealVehicle, ...] = ()
-    # LOCAL_POSITION_NED/s the radios ask each vehicle for; 0: see local_position_rate
-    local_position_hz: float = setting(0.0, check=(ge(0),))
+    local_position_hz: float = setting(0.0, check=(ge(0),))  # 0: see local_position_rate
     models: Mapping[str, Literal["single_integrator", "second_order", "multicopter"]] = setting(
         factory=lambda: types.MappingProxyType({})
     )
     multicopter: MulticopterSection = field(default_factory=MulticopterSection)
     wind: WindSection = field(default_factory=WindSection)
-    # a real vehicle's start closer than this [m] to another agent's start is an error
     start_separation_m: float = setting(0.5, check=(ge(0),))
-    # the agents' lead on (8b) for their vehicle's lag (agent/lead.py); "off": links' delays only
-    lag_compensation: Literal["model", "off"] = "model"
+    lag_compensation: Literal["model", "off"] = "model"  # agent/lead.py
 
     def port(self, agent: int) -> int:
         """UDP port of emulated vehicle ``agent`` (1-based)."""
@@ -244,10 +236,8 @@ class QosSection:
 class ZenohSection:
     router: str = setting("tcp/127.0.0.1:7447", check=(LOCATOR,))
     tls: TlsSection = field(default_factory=TlsSection)
-    # a password per identity and access control, on by default (off: docs/SECURITY.md)
-    auth: Enabled = field(default_factory=lambda: Enabled(True))
-    # Zenoh's threads: "single" = one thread, "pools" = its own (ZENOH_RUNTIME wins)
-    runtime: Literal["single", "pools"] = "single"
+    auth: Enabled = field(default_factory=lambda: Enabled(True))  # docs/SECURITY.md
+    runtime: Literal["single", "pools"] = "single"  # deploy.base.zenoh_runtime
     qos: QosSection = field(default_factory=QosSection)
 
     @property
@@ -330,13 +320,11 @@ class CloudSection:
 
     db: str = "cloud.sqlite"
     durability: Literal["process", "power"] = "process"  # survive a SIGKILL / a power cut
-    # the direct agent<->cloud link of the access channel ("": through the router)
-    listen: str = setting("tcp/127.0.0.1:7448", check=(TCP_LOCATOR_OR_NONE,))
+    listen: str = setting("tcp/127.0.0.1:7448", check=(TCP_LOCATOR_OR_NONE,))  # "": via router
     request_timeout_s: float = setting(0.25, check=(gt(0),))
     retry_policy: Literal["retry", "skip"] = "retry"
     retry_backoff_s: tuple[float, ...] = setting((0.05, 0.1, 0.2, 0.4, 0.8), each=(gt(0),))
-    # copies of each request sent at once after one went unanswered within loss_memory_s
-    request_copies: int = setting(4, check=(ge(1),))
+    request_copies: int = setting(4, check=(ge(1),))  # while one went unanswered lately
     loss_memory_s: float = setting(10.0, check=(gt(0),))
 
     @property
@@ -354,10 +342,9 @@ class CloudSection:
 class ClockSection:
     """Each agent synchronises its mission clock to the world's (agent/clock_sync.py)."""
 
-    sync: bool = True  # estimate the offset to the world's clock before t = 0
-    samples: int = setting(16, check=(ge(1),))  # round trips; the fastest one is used
-    max_rtt_s: float = setting(0.02, check=(gt(0),))  # a slower round trip is not trusted
-    # in flight: a round trip every resync_s (0: none), slewed at most slew_rate s/s
+    sync: bool = True
+    samples: int = setting(16, check=(ge(1),))
+    max_rtt_s: float = setting(0.02, check=(gt(0),))
     resync_s: float = setting(2.0, check=(ge(0),))
     slew_rate: float = setting(0.002, check=(gt(0), lt(0.1)))
 
@@ -390,11 +377,8 @@ class SimSection:
 
 @dataclass(frozen=True, slots=True)
 class SupervisionSection:
-    """How ``circumnav up`` watches its processes: one that dies is started again after
-    ``backoff_s`` [s], doubled at each restart of it within a minute up to ``backoff_max_s``;
-    one that dies more than ``max_restarts_per_min`` times within 60 s, or cannot be made
-    ready again, ends the run with a non-zero exit code naming it (``restart = false``: the
-    first death of a role is reported and the run goes on without it)."""
+    """How ``circumnav up`` restarts a process that dies (``restart = false``: the first
+    death of a role is reported and the run goes on without it)."""
 
     restart: bool = True
     backoff_s: float = setting(0.5, check=(gt(0),))
@@ -415,10 +399,7 @@ class MembershipSection:
 @dataclass(frozen=True, slots=True)
 class PlausibilitySection:
     """Checks at every boundary (:mod:`deploy.base.plausibility`; a refusal is counted, never
-    silent): a timestamp ahead of the receiver's clock by more than ``max_skew_s`` [s] is
-    refused, and so is a row whose ω the gains (8a) do not allow or whose τ_next is before its
-    τ, and a velocity command faster than (1 + ``speed_margin``) times ``vehicles.v_max`` or
-    the fastest (8b) asks for, D* κ(α + 2π), whichever is larger."""
+    silent)."""
 
     max_skew_s: float = setting(0.5, check=(gt(0),))
     speed_margin: float = setting(0.5, check=(ge(0),))

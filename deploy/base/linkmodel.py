@@ -19,14 +19,13 @@ from __future__ import annotations
 
 import heapq
 from dataclasses import dataclass, fields
-from typing import Any, Generic, Literal, TypeVar
+from typing import Any, Generic, Literal, TypeVar, get_args
 
 import numpy as np
 
 JitterKind = Literal["none", "uniform", "normal", "exponential"]
-JITTER_KINDS: tuple[str, ...] = ("none", "uniform", "normal", "exponential")
-
 T = TypeVar("T")
+_DELAYS = ("delay_s", "jitter_scale_s", "reorder_delay_s")
 _PROBABILITIES = ("loss_p", "duplicate_p", "reorder_p")
 _GE_PROBABILITIES = ("p_good_to_bad", "p_bad_to_good", "loss_in_good", "loss_in_bad")
 
@@ -56,9 +55,9 @@ class LinkModelConfig:
     partitions: tuple[tuple[float, float], ...] = ()
 
     def __post_init__(self) -> None:
-        if self.jitter not in JITTER_KINDS:
-            raise ValueError(f"jitter = {self.jitter!r}: expected one of {JITTER_KINDS}")
-        for name in ("delay_s", "jitter_scale_s", "reorder_delay_s"):
+        if self.jitter not in get_args(JitterKind):
+            raise ValueError(f"jitter = {self.jitter!r}: expected one of {get_args(JitterKind)}")
+        for name in _DELAYS:
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} = {value!r}: expected a finite number >= 0")
@@ -113,10 +112,6 @@ class LinkModel:
         self._ge = config.p_good_to_bad > 0.0 or config.loss_in_good > 0.0
         self._bad = False  # Gilbert–Elliott state; the chain starts in the good state
         self._n: dict[str, Any] = LinkCounters().as_dict()  # the counters, by name
-
-    @property
-    def config(self) -> LinkModelConfig:
-        return self._cfg
 
     @property
     def counters(self) -> LinkCounters:

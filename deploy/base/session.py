@@ -10,6 +10,7 @@ import json
 import math
 import os
 import signal
+import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
@@ -131,8 +132,6 @@ def write_ready(path: Path | None, info: dict[str, Any]) -> None:
 def _role_name() -> str:
     """``agent`` for ``python -m agent``, ``router`` for ``python -m deploy.launch.router``,
     ``circumnav agent`` for ``circumnav agent``."""
-    import sys
-
     spec = getattr(sys.modules.get("__main__"), "__spec__", None)
     if spec is not None:
         return str(spec.name).removesuffix(".__main__").rpartition(".")[2]
@@ -231,8 +230,6 @@ def add_common_args(ap: argparse.ArgumentParser) -> None:
 
 def config_from_args(args: argparse.Namespace) -> DeployConfig:
     """Load the config named by the common options; a bad config exits with status 2."""
-    import sys
-
     try:
         overrides = dict(parse_override(s) for s in args.set)
         cfg = load_config(args.config, overrides)

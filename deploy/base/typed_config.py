@@ -104,10 +104,10 @@ def _strip_optional(tp: Any) -> Any:
     return tp
 
 
-def _is_table_array(tp: Any) -> bool:
+def _array_item(tp: Any) -> Any:
+    """X of an array type ``tuple[X, ...]``, else None."""
     args = get_args(tp)
-    is_array = get_origin(tp) is tuple and len(args) == 2 and args[1] is ...
-    return is_array and dataclasses.is_dataclass(args[0])
+    return args[0] if get_origin(tp) is tuple and len(args) == 2 and args[1] is ... else None
 
 
 def _noun(tp: Any, plural: bool = False) -> str:
@@ -126,7 +126,7 @@ def _noun(tp: Any, plural: bool = False) -> str:
         return "one of " + ", ".join(_toml_value(a) for a in args)
     if dataclasses.is_dataclass(tp):
         return "tables" if plural else "a table"
-    if origin is tuple and len(args) == 2 and args[1] is ...:
+    if _array_item(tp) is not None:
         return ("arrays of " if plural else "an array of ") + _noun(args[0], plural=True)
     if origin is tuple:
         kind = "arrays" if plural else "an array"
@@ -163,7 +163,7 @@ def _convert(raw: Any, tp: Any, key: str) -> Any:
     if dataclasses.is_dataclass(tp) and isinstance(raw, dict):
         return build(tp, raw, key)  # type: ignore[arg-type]
     if origin is tuple and isinstance(raw, list):
-        if len(args) == 2 and args[1] is ...:
+        if _array_item(tp) is not None:
             return tuple(_convert(x, args[0], f"{key}[{i}]") for i, x in enumerate(raw))
         if len(raw) == len(args):
             pairs = enumerate(zip(raw, args, strict=True))
@@ -248,7 +248,7 @@ def dump_table(obj: Any, prefix: str, out: list[str]) -> None:
             continue
         if dataclasses.is_dataclass(tp) or get_origin(tp) is Mapping:
             subtables.append((f.name, value))
-        elif _is_table_array(tp):
+        elif dataclasses.is_dataclass(_array_item(tp)):
             arrays.append((f.name, value))
         else:
             out.append(f"{join_key('', f.name)} = {_toml_value(value)}")
