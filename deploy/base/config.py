@@ -19,12 +19,12 @@ from typing import Any, Literal
 
 from agent.core.params import RuleCParams
 from deploy.base.link_config import LINK_NAMES, LinkSection, LinksSection
-from deploy.base.overrides import apply_override, parse_override
 from deploy.base.typed_config import (
     NAME,
     PROBABILITY,
     ConfigError,
     Issue,
+    apply_override,
     between,
     build,
     dump_table,
@@ -32,6 +32,7 @@ from deploy.base.typed_config import (
     gt,
     lt,
     matches,
+    parse_override,
     setting,
 )
 from deploy.base.vehicle_config import MulticopterSection, WindSection, start_issues

@@ -1,12 +1,10 @@
 """A child of ``circumnav up`` dies with it: ``PR_SET_PDEATHSIG`` set by the child itself.
 
 The launcher puts its PID in :data:`LAUNCHER_PID_ENV` of every child's environment; each
-role's entry point calls :func:`die_with_launcher` first thing.  The kernel then sends the
-child SIGKILL when the launcher ends, however it ends.  Set after ``exec`` (not in a
-``preexec_fn``, which may deadlock in a parent that runs threads, as the launcher's Zenoh
-session does).  The parent-death signal follows the thread that forked the child: the launcher
-starts its children from its main thread, whose end is the process's; the lifeline's reaper
-(:mod:`deploy.launch.lifeline`) covers the rest.
+role's entry point calls :func:`die_with_launcher` first thing (after ``exec``: a
+``preexec_fn`` may deadlock in a parent that runs threads, as the launcher's Zenoh session
+does).  The signal follows the thread that forked the child, so the launcher forks from its
+main thread; the lifeline's reaper (:mod:`deploy.launch.lifeline`) covers the rest.
 """
 
 from __future__ import annotations

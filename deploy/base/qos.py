@@ -1,10 +1,7 @@
-"""Zenoh's latency controls on the fleet's hot paths, chosen once (``zenoh.qos``).
-
-The publishers of poses, velocity commands and the access channel are declared here, so every
-process sets them alike: ``express``, ``priority`` (above the default ``data`` of telemetry,
-events and metrics), and congestion control ``DROP`` for poses with ``drop_poses`` (the next
-pose supersedes one), ``BLOCK`` for commands and accesses.
-"""
+"""The publishers of the fleet's hot paths (poses, velocity commands, the access channel),
+declared here so that every process sets Zenoh's latency controls alike (``zenoh.qos``,
+:class:`deploy.base.config.QosSection`): a pose may be dropped (the next supersedes it), a
+command or an access blocks."""
 
 from __future__ import annotations
 

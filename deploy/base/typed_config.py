@@ -1,5 +1,7 @@
 """A typed TOML schema: frozen dataclasses whose fields say what they take, one generic loader
-that checks them, and a writer that turns a loaded tree back into TOML.
+that checks them, command-line overrides of a raw TOML tree (``--set fleet.kappa=0.3``, applied
+before the loader checks it, so a bad value is reported like one in the file), and a writer that
+turns a loaded tree back into TOML.
 
 A field's type says what TOML value it takes (scalars, ``Literal``, arrays ``tuple[X, ...]``,
 fixed-length tuples, a nested dataclass for a table, ``tuple[Dataclass, ...]`` for an array of
@@ -13,9 +15,11 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import itertools
 import json
 import math
 import re
+import tomllib
 import types
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -208,6 +212,60 @@ def build(cls: type[C], raw: Mapping[str, Any], prefix: str = "") -> C:
     for issue in getattr(obj, "_issues", lambda: ())():
         raise fail(f"{prefix}.{issue.key}" if prefix else issue.key, issue.value, issue.expected)
     return obj
+
+
+# --------------------------------------------------------------------------- overrides
+
+
+def parse_override(text: str) -> tuple[str, str]:
+    """``"fleet.kappa=0.3"`` -> ``("fleet.kappa", "0.3")``, for command-line ``--set``."""
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise ConfigError(f"override {text!r}: expected KEY=VALUE, e.g. fleet.kappa=0.3")
+    return key.strip(), value.strip()
+
+
+def _override_value(text: str) -> Any:
+    """TOML value syntax; text that is not a TOML value is taken as a bare string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+_SEGMENT = re.compile(r"([A-Za-z0-9_-]+)((?:\[\d+\])*)")
+
+
+def apply_override(raw: dict[str, Any], dotted: str, text: str) -> None:
+    """Set the dotted key ``dotted`` (``fleet.kappa``, ``radios[0].agents``) of the raw TOML
+    tree ``raw`` to the TOML value ``text`` (text that is no TOML value: a bare string)."""
+    path: list[str | int] = []
+    for part in dotted.split("."):
+        m = _SEGMENT.fullmatch(part)
+        if m is None:
+            message = f"override {dotted!r}: expected a dotted key like fleet.kappa"
+            raise ConfigError(message, dotted)
+        path.append(m.group(1))
+        path.extend(int(i) for i in re.findall(r"\[(\d+)\]", m.group(2)))
+    node: Any = raw
+    where = ""
+    for seg, nxt in itertools.pairwise(path):
+        if isinstance(seg, str):
+            if not isinstance(node, dict):
+                raise fail(where, node, f"a table (override {dotted})")
+            node = node.setdefault(seg, {} if isinstance(nxt, str) else [])
+            where = join_key(where, seg)
+        else:
+            if not isinstance(node, list) or seg >= len(node):
+                size = len(node) if isinstance(node, list) else 0
+                index = f"an index into {where}, which has {size} entries in the file"
+                raise ConfigError(f"override {dotted}: expected {index}", dotted)
+            node = node[seg]
+            where = f"{where}[{seg}]"
+    last = path[-1]
+    if isinstance(last, int) or not isinstance(node, dict):
+        raise fail(where, node, f"a table (override {dotted})")
+    node[last] = _override_value(text)
 
 
 # --------------------------------------------------------------------------- TOML writer
