@@ -20,10 +20,7 @@ from deploy.base.typed_config import Issue, between, ge, gt, lt, setting
 class MulticopterSection:
     """The "multicopter" model's velocity loop: time constants [s], integral gains [1/s^2],
     acceleration [m/s^2] and jerk [m/s^3] limits, speed limits [m/s], tilt limit [deg],
-    linear rotor drag [1/s], and its horizontal position-loop gain [1/s]; PX4's defaults
-    (MPC_XY_VEL_P_ACC, MPC_Z_VEL_P_ACC, MPC_XY_VEL_I_ACC, MPC_Z_VEL_I_ACC, MPC_ACC_HOR,
-    MPC_ACC_UP_MAX, MPC_ACC_DOWN_MAX, MPC_JERK_AUTO, MPC_XY_VEL_MAX, MPC_Z_VEL_MAX_UP,
-    MPC_Z_VEL_MAX_DN, MPC_TILTMAX_AIR, EKF2_MCOEF, MPC_XY_P)."""
+    linear rotor drag [1/s], and its horizontal position-loop gain [1/s]; PX4's defaults."""
 
     tau_xy_s: float = setting(1.0 / 1.8, check=(gt(0),))
     tau_z_s: float = setting(0.25, check=(gt(0),))
