@@ -300,12 +300,12 @@ class Credentials:
 MANIFEST: Final = "credentials.json"
 
 
-def _write_secret(path: Path, data: bytes) -> None:
+def _write_secret(path: Path, data: str | bytes) -> None:
     """Write ``data`` to ``path``, readable by the owner only (0600) from the start."""
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
     os.fchmod(fd, 0o600)  # an existing file keeps its mode under O_CREAT
     with os.fdopen(fd, "wb") as fh:
-        fh.write(data)
+        fh.write(data.encode() if isinstance(data, str) else data)
 
 
 def make_credentials(cfg: DeployConfig, run_dir: Path) -> Credentials:
@@ -323,17 +323,16 @@ def make_credentials(cfg: DeployConfig, run_dir: Path) -> Credentials:
         if old.is_file() or old.is_symlink():
             old.unlink()
     creds = Credentials(d, identities(cfg), z.auth.enabled, z.tls.enabled, z.tls.mutual)
-    link = cfg.cloud_direct
     if creds.auth:
         lines, agents = [], {agent_identity(i) for i in range(1, cfg.fleet.n + 1)}
         for who in creds.identities:
             password = _secrets.token_urlsafe(24)
-            _write_secret(creds.password_file(who), password.encode())
+            _write_secret(creds.password_file(who), password)
             if who != ROUTER:
                 lines.append(f"{who}:{password}\n")
-        _write_secret(creds.dictionary_file, "".join(lines).encode())
+        _write_secret(creds.dictionary_file, "".join(lines))
         link_lines = [line for line in lines if line.split(":", 1)[0] in agents]
-        _write_secret(creds.link_dictionary_file, "".join(link_lines).encode())
+        _write_secret(creds.link_dictionary_file, "".join(link_lines))
     if creds.tls:
         host = z.router_endpoint[0]
         clients = [w for w in creds.identities if w != ROUTER] if creds.mutual else []
@@ -342,12 +341,10 @@ def make_credentials(cfg: DeployConfig, run_dir: Path) -> Credentials:
             _write_secret(d / name, data)
     flags = {"auth": creds.auth, "tls": creds.tls, "mutual": creds.mutual}
     manifest = {"identities": list(creds.identities), **flags}
-    _write_secret(d / MANIFEST, json.dumps(manifest, indent=2).encode())
-    extras = router_config_extras(cfg, creds)
-    _write_secret(creds.router_file, json.dumps(extras, indent=1).encode())
-    if link:
-        link_extras = cloud_link_extras(cfg, creds)
-        _write_secret(creds.cloud_link_file, json.dumps(link_extras, indent=1).encode())
+    _write_secret(d / MANIFEST, json.dumps(manifest, indent=2))
+    _write_secret(creds.router_file, json.dumps(router_config_extras(cfg, creds), indent=1))
+    if cfg.cloud_direct:
+        _write_secret(creds.cloud_link_file, json.dumps(cloud_link_extras(cfg, creds), indent=1))
     return creds
 
 
