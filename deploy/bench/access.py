@@ -24,10 +24,9 @@ import msgpack
 from agent.core.row import CloudRow
 from deploy.base import wire
 from deploy.base.config import QosSection
-from deploy.base.ports import free_port
 from deploy.base.qos import declare_publisher
 from deploy.base.session import client_config, cloud_link_config, direct, open_session
-from deploy.bench.common import pct, start_cloud, start_router
+from deploy.bench.common import loopback, pct, start_cloud, start_router, stop_all
 from deploy.launch.supervise import Supervisor
 
 REPLY_TIMEOUT_S = 5.0
@@ -165,8 +164,7 @@ def transport_floor(
     connect to the server itself (in router mode), not through the router."""
     import psutil
 
-    router = f"tcp/127.0.0.1:{free_port()}"
-    listen = f"tcp/127.0.0.1:{free_port()}" if direct else None
+    router, listen = loopback(), loopback() if direct else None
     fleet, n = "bench", max(clients, 2)
     ctx = mp.get_context("spawn")
     with tempfile.TemporaryDirectory() as tmp, Supervisor(Path(tmp) / "logs") as sup:
@@ -189,10 +187,7 @@ def transport_floor(
             rtts, conc = _accesses(server_at, samples, clients, duration, mark)
             cpu = sum(proc.cpu_times()[:2]) - cpu0[0]
         finally:
-            stop.set()
-            server.join(10)
-            if server.is_alive():
-                server.kill()
+            stop_all(stop, {"server": server}, 10.0)
     return {
         "direct": direct,
         "access_rtt_p50_ms": 1e3 * pct(rtts, 0.5),
@@ -213,8 +208,7 @@ def isolation(
 ) -> dict[str, Any]:
     """Router and cloud alone: one client's access round trips, then ``clients`` at once;
     ``direct``: on the cloud's direct link (``cloud.listen``), otherwise through the router."""
-    router = f"tcp/127.0.0.1:{free_port()}"
-    listen = f"tcp/127.0.0.1:{free_port()}" if direct else None
+    router, listen = loopback(), loopback() if direct else None
     fleet, n = "bench", max(clients, 2)
     with tempfile.TemporaryDirectory() as tmp, Supervisor(Path(tmp) / "logs") as sup:
         start_router(sup, router, Path(tmp))

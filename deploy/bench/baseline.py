@@ -1,24 +1,23 @@
 """``circumnav bench baseline``: this checkout's fleet against another checkout's, side by side.
 
 Per fleet size, the same loopback fleet flies from this checkout ("now") and from ``checkout``
-("baseline", e.g. a worktree of the previous main: ``git worktree add ../main-before REV``),
-alternated in rounds (baseline, now, baseline, now, ...) so that each pair shares the machine's
-state.  Each flight runs in a child interpreter whose ``PYTHONPATH`` is that checkout, through its
-own ``fleet_run`` (``deploy.bench.runtime``, or ``deploy.bench_runtime`` in older layouts), with
-its own default config; the figures are those its radio reports: pose -> setpoint p50 / p99 over
-the flight, and the cores the fleet used.  Prints a table and writes JSON.
+("baseline", e.g. ``git worktree add ../main-before REV``), alternated in rounds so that each
+pair shares the machine's state.  Each flight runs in a child interpreter on that checkout's
+own ``fleet_run`` (``deploy.bench.runtime``, or ``deploy.bench_runtime`` in older layouts) and
+default config: pose -> setpoint p50 / p99 and the cores the fleet used.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import statistics
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
 from typing import Any
+
+from deploy.bench.common import median, ms
 
 CHILD = """
 import json, sys
@@ -56,20 +55,12 @@ def flight(
         raise RuntimeError(f"{checkout}: fleet of {n} failed:\n{done.stderr[-2000:]}")
     r = json.loads((out / "result.json").read_text())
     lat = r.get("pose_to_setpoint") or {}
-    ms = {
-        k: None if lat.get(k) is None else 1e3 * float(lat[k]) for k in ("run_p50_s", "run_p99_s")
-    }
     return {
-        "p50_ms": ms["run_p50_s"],
-        "p99_ms": ms["run_p99_s"],
+        "p50_ms": ms(lat, "run_p50_s"),
+        "p99_ms": ms(lat, "run_p99_s"),
         "samples": lat.get("count"),
         "cores": r.get("flight_cores", {}).get("all"),
     }
-
-
-def _median(xs: list[Any]) -> float | None:
-    ok = [float(x) for x in xs if x is not None]
-    return statistics.median(ok) if ok else None
 
 
 def compare(
@@ -100,7 +91,7 @@ def compare(
                     flush=True,
                 )
         summary = {
-            side: {key: _median([r[key] for r in rs]) for key in ("p50_ms", "p99_ms", "cores")}
+            side: {key: median([r[key] for r in rs]) for key in ("p50_ms", "p99_ms", "cores")}
             for side, rs in runs.items()
         }
         out["sizes"][str(n)] = {"runs": runs, "median": summary}
@@ -132,15 +123,9 @@ def main(
             file=sys.stderr,
         )
         return 2
+    sides = {"baseline": checkout.resolve(), "now": here}
     with tempfile.TemporaryDirectory(prefix="bench-baseline-") as tmp:
-        result = compare(
-            {"baseline": checkout.resolve(), "now": here},
-            sizes,
-            duration,
-            pairs,
-            Path(tmp),
-            pose_hz,
-        )
+        result = compare(sides, sizes, duration, pairs, Path(tmp), pose_hz)
     print_table(result)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2))

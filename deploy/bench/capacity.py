@@ -21,10 +21,9 @@ from typing import Any
 from agent.core.row import CloudRow
 from deploy.base import wire
 from deploy.base.config import QosSection
-from deploy.base.ports import free_port
 from deploy.base.qos import declare_publisher
 from deploy.base.session import client_config, cloud_link_config, direct, open_session
-from deploy.bench.common import pct, start_cloud, start_router
+from deploy.bench.common import loopback, pct, start_cloud, start_router, stop_all
 from deploy.launch.supervise import Supervisor
 
 CONFIGURED = QosSection()
@@ -127,23 +126,20 @@ class _Offer:
 def _load_client(offer: _Offer, agents: list[int], go: Any, start: Any, out: Any) -> None:
     """Play ``agents``: put ("ready",) once declared, wait for ``go``, run from wall time
     ``start.value`` and put the accesses completed in the last ``duration`` s."""
-    p, n, warmup, duration = wire.prefix(offer.fleet), offer.n, offer.warmup, offer.duration
-    load = _Load(len(agents))
-    endpoint, qos = offer.endpoint, offer.qos
-    conf = client_config([endpoint]) if offer.via_router else cloud_link_config([endpoint])
-    with open_session(conf, 10.0) as s:
-        played = [
-            _Agent(i, i % n + 1, declare_publisher(s, wire.request_key(p, i), "access", qos))
-            for i in agents
-        ]
-        subs = [
-            s.declare_subscriber(wire.reply_key(p, a.i), direct(load.on_reply(a))) for a in played
-        ]
+    p, load = wire.prefix(offer.fleet), _Load(len(agents))
+    link = client_config if offer.via_router else cloud_link_config
+    with open_session(link([offer.endpoint]), 10.0) as s:
+        played, subs = [], []
+        for i in agents:
+            pub = declare_publisher(s, wire.request_key(p, i), "access", offer.qos)
+            played.append(a := _Agent(i, i % offer.n + 1, pub))
+            subs.append(s.declare_subscriber(wire.reply_key(p, i), direct(load.on_reply(a))))
         out.put(("ready",))
         if not go.wait(60.0):
             out.put(([], 0, ["never told to start"]))
             return
-        load.t_open, load.t_close = start.value + warmup, start.value + warmup + duration
+        load.t_open = start.value + offer.warmup
+        load.t_close = load.t_open + offer.duration
         time.sleep(max(0.0, start.value - time.time()))  # the processes start together
         for a in played:
             load.next_access(a, time.perf_counter())
@@ -167,8 +163,7 @@ def capacity(
     """Router and cloud alone under ``clients`` load processes of ``per_client`` agents: the
     accesses per second completed over ``duration`` s after ``warmup`` s, their round trips,
     and the CPU of the cloud, the router and the load meanwhile."""
-    router = f"tcp/127.0.0.1:{free_port()}"
-    listen = f"tcp/127.0.0.1:{free_port()}" if direct_link else None
+    router, listen = loopback(), loopback() if direct_link else None
     fleet, n = "capacity", clients * per_client
     ctx = mp.get_context("spawn")
     with tempfile.TemporaryDirectory() as tmp, Supervisor(Path(tmp) / "logs") as sup:
@@ -180,8 +175,11 @@ def capacity(
         offer = _Offer(listen or router, fleet, n, warmup, duration, listen is None, qos)
         k = per_client
         blocks = [list(range(c * k + 1, (c + 1) * k + 1)) for c in range(clients)]
-        procs = [ctx.Process(target=_load_client, args=(offer, b, go, start, q)) for b in blocks]
-        for pr in procs:
+        procs = {
+            f"load-{c}": ctx.Process(target=_load_client, args=(offer, b, go, start, q))
+            for c, b in enumerate(blocks)
+        }
+        for pr in procs.values():
             pr.start()
         try:
             import psutil
@@ -189,7 +187,8 @@ def capacity(
             def cpu_s() -> dict[str, float]:
                 out = {k: sup.children[k].resource_usage().cpu_s for k in ("cloud", "router")}
                 with contextlib.suppress(psutil.Error):
-                    out["load"] = sum(sum(psutil.Process(pr.pid).cpu_times()[:2]) for pr in procs)
+                    load = (psutil.Process(pr.pid).cpu_times() for pr in procs.values())
+                    out["load"] = sum(c.user + c.system for c in load)
                 return out
 
             for _ in procs:  # every load process connected and declared
@@ -203,10 +202,7 @@ def capacity(
             cpu1 = cpu_s()
             results = [q.get(timeout=60) for _ in procs]
         finally:
-            for pr in procs:
-                pr.join(10)
-                if pr.is_alive():
-                    pr.kill()
+            stop_all(None, procs, 10.0)
     rtts = [x for r in results for x in r[0]]
     errors = [e for r in results for e in r[2]]
     cpu = {k: cpu1[k] - cpu0[k] for k in cpu1 if k in cpu0}

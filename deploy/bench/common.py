@@ -1,8 +1,6 @@
-"""What every benchmark of :mod:`deploy.bench` shares: quantiles, CPU accounting, the
-machine's wake-up floor, and the start and stop of a bench's processes.
-
-Quantiles are nearest-rank (numpy's ``inverted_cdf``), as the radio's latency windows report them.
-"""
+"""What every benchmark of :mod:`deploy.bench` shares: quantiles (nearest-rank, as the radio's
+latency windows report them), CPU accounting, the machine's wake-up floor, and the start and
+stop of a bench's processes (docs/RUNTIME.md)."""
 
 from __future__ import annotations
 
@@ -18,6 +16,7 @@ from typing import Any, Final
 import numpy as np
 
 from deploy.base.config import QosSection
+from deploy.base.ports import free_port
 from deploy.launch.supervise import Supervisor, ready_file
 
 READY_TIMEOUT_S: Final = 120.0
@@ -31,6 +30,22 @@ ZENOH_DEFAULT_QOS: Final = {
     f"zenoh.qos.{k}": str(v).lower() for k, v in asdict(ZENOH_DEFAULTS).items()
 }
 """The overrides that give a fleet's hot-path publishers :data:`ZENOH_DEFAULTS`."""
+
+
+def loopback() -> str:
+    """A fresh TCP endpoint on loopback."""
+    return f"tcp/127.0.0.1:{free_port()}"
+
+
+def median(xs: list[Any]) -> float | None:
+    """The median of the figures that are there (not None, not NaN); None if none is."""
+    ok = [float(x) for x in xs if x is not None and not math.isnan(x)]
+    return statistics.median(ok) if ok else None
+
+
+def ms(summary: dict[str, Any], key: str) -> float | None:
+    """``summary[key]`` [s] in ms; None if absent."""
+    return None if summary.get(key) is None else 1e3 * summary[key]
 
 
 def pct(xs: list[float], q: float) -> float:
@@ -171,8 +186,10 @@ def await_items(
 
 
 def stop_all(stop: Any, procs: dict[str, Any], grace: float) -> None:
-    """Set ``stop``, give every process ``grace`` seconds to end, kill the ones that do not."""
-    stop.set()
+    """Set ``stop`` (if any), give every process ``grace`` seconds to end, kill the ones that
+    do not."""
+    if stop is not None:
+        stop.set()
     for pr in procs.values():
         pr.join(grace)
         if pr.is_alive():

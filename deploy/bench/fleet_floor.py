@@ -1,12 +1,10 @@
 """The fleet's transport floor: a fleet's pose → command chain with none of our work in it.
 
-The same chain as a fleet's world → router → agent → router → radio, on the same transport:
-a **mocap** process publishes n poses at ``hz``; n **echo agents** each do only what an
-agent's loop does with a pose (a direct callback into its :class:`~deploy.base.inbox.Inbox`,
-the newest pose answered by a :class:`~deploy.base.wire.VelocityCommand` carrying its
-``pose_t``; with ``in_callback`` answered in the callback itself, without coalescing); a
-**sink** in the radio's place records each command's age ``now - pose_t``.  Publishers are
-declared with ``qos`` as the fleet's are.  A latency target the floor misses cannot be met by
+The chain world → router → agent → router → radio on the same transport: a **mocap** process
+publishes n poses at ``hz``; n **echo agents** answer the newest pose in their
+:class:`~deploy.base.inbox.Inbox` (with ``in_callback``: in Zenoh's callback, not coalesced)
+with a :class:`~deploy.base.wire.VelocityCommand` carrying its ``pose_t``; a **sink** in the
+radio's place records each command's age.  A latency target the floor misses cannot be met by
 any change to our processes.
 """
 
@@ -23,10 +21,17 @@ from typing import Any, Final
 from deploy.base import wire, zenoh_runtime
 from deploy.base.config import QosSection
 from deploy.base.inbox import Inbox
-from deploy.base.ports import free_port
 from deploy.base.qos import declare_publisher
 from deploy.base.session import client_config, direct, open_session
-from deploy.bench.common import READY_TIMEOUT_S, await_items, cores, pct, start_router, stop_all
+from deploy.bench.common import (
+    READY_TIMEOUT_S,
+    await_items,
+    cores,
+    loopback,
+    pct,
+    start_router,
+    stop_all,
+)
 from deploy.launch.supervise import Supervisor
 
 FLEET: Final = "floor"
@@ -156,7 +161,7 @@ def fleet_floor(
             'express needs runtime = "pools": Zenoh loses express messages '
             "through a router when its runtimes share one thread"
         )
-    router = f"tcp/127.0.0.1:{free_port()}"
+    router = loopback()
     ctx = mp.get_context("spawn")
     stop, ready, events = ctx.Event(), ctx.Queue(), ctx.Queue()
     chain = _Chain(router, time.time(), stop, qos, runtime)

@@ -1,14 +1,10 @@
 """``circumnav bench runtime``: latency and throughput of the distributed runtime on Zenoh.
 
-1. The machine's wake-up floor (:func:`~deploy.bench.common.machine_floor`).
-2. The cloud in isolation (:mod:`deploy.bench.access`) on its direct link and through the
-   router, its capacity (:mod:`deploy.bench.capacity`) and the transport floor.
-3. Per fleet size, Zenoh's latency controls side by side (:data:`VARIANTS`), the sides
-   alternated in each round so that they share the machine's state: the fleet's floor
-   (:mod:`deploy.bench.fleet_floor`) and the fleet itself, pose -> setpoint p50 / p99, cores
-   and their ratios to the first side.
-4. Unless ``quick``: the smallest fleet with the rerun recording on, the largest with its
-   agents taking every other mocap frame, the largest floor in Zenoh's callback and at 50 Hz.
+The machine's wake-up floor; the cloud in isolation (:mod:`deploy.bench.access`), its capacity
+(:mod:`deploy.bench.capacity`) and the transport floor; per fleet size, the fleet's floor
+(:mod:`deploy.bench.fleet_floor`) and the fleet itself on each side of the A/B
+(:data:`VARIANTS`, alternated in each round); unless ``quick``, the extras.  docs/RUNTIME.md
+describes each figure.
 """
 
 from __future__ import annotations
@@ -28,7 +24,14 @@ from deploy.base.config import QosSection, load_config
 from deploy.base.ports import loopback_overrides
 from deploy.bench.access import isolation, transport_floor
 from deploy.bench.capacity import SHAPES, sweep
-from deploy.bench.common import ZENOH_DEFAULT_QOS, cores, machine_floor, quantiles_ms
+from deploy.bench.common import (
+    ZENOH_DEFAULT_QOS,
+    cores,
+    machine_floor,
+    median,
+    ms,
+    quantiles_ms,
+)
 from deploy.bench.fleet_floor import describe, fleet_floor
 from deploy.launch.supervise import ChildNotReady
 
@@ -109,17 +112,10 @@ def fleet_run(
         # the machine's own wake-up floor while the fleet flies (one more sleeping process)
         probe = ctx.Process(target=_floor_proc, args=(duration, q), daemon=True)
         probe.start()
-        t_end = time.monotonic() + duration
-        t_mark = time.monotonic() + min(5.0, duration / 4)  # the steady flight, without start-up
-        cpu0: dict[str, float] | None = None
-        while time.monotonic() < t_end:
-            fleet.pump(1.0)
-            fleet.sample_usage()
-            if cpu0 is None and time.monotonic() >= t_mark:
-                cpu0, t0 = _cpu_s(fleet.usage), time.monotonic()
-        if cpu0 is None:
-            cpu0, t0 = _cpu_s(fleet.usage), time.monotonic()
-        fleet.sample_usage()
+        start = time.monotonic()
+        _pump_until(fleet, start + min(5.0, duration / 4))  # the steady flight, not start-up
+        cpu0, t0 = _cpu_s(fleet.usage), time.monotonic()
+        _pump_until(fleet, start + duration)
         cpu1, window = _cpu_s(fleet.usage), max(time.monotonic() - t0, 1e-9)
         floor = q.get(timeout=60)
         probe.join(10)
@@ -135,6 +131,13 @@ def fleet_run(
         "flight_cores": cores(cpu0, cpu1, window),
         "exit_codes_nonzero": {k: v for k, v in codes.items() if v not in (0, None)},
     }
+
+
+def _pump_until(fleet: Any, until: float) -> None:
+    """Pump ``fleet`` until monotonic time ``until``, sampling its processes' usage."""
+    while (left := until - time.monotonic()) > 0:
+        fleet.pump(min(1.0, left))
+        fleet.sample_usage()
 
 
 def _fleet_figures(m: dict[str, Any]) -> dict[str, Any]:
@@ -180,9 +183,8 @@ def _point(p50: Any, p99: Any, samples: int, c: dict[str, float], **more: Any) -
 
 def _fleet_point(r: dict[str, Any]) -> dict[str, Any]:
     """A fleet run as one A/B sample: pose -> setpoint."""
-    lat = r["pose_to_setpoint"]
-    p50, p99 = (None if lat.get(k) is None else 1e3 * lat[k] for k in ("run_p50_s", "run_p99_s"))
-    codes = r["exit_codes_nonzero"]
+    lat, codes = r["pose_to_setpoint"], r["exit_codes_nonzero"]
+    p50, p99 = ms(lat, "run_p50_s"), ms(lat, "run_p99_s")
     return _point(p50, p99, lat.get("count", 0), r["flight_cores"], exit_codes_nonzero=codes)
 
 
@@ -192,18 +194,13 @@ def _floor_point(r: dict[str, Any]) -> dict[str, Any]:
     return _point(p50, p99, r["commands"], r["cores"])
 
 
-def _median(xs: list[float | None]) -> float | None:
-    ok = [x for x in xs if x is not None and not math.isnan(x)]
-    return statistics.median(ok) if ok else None
-
-
 def compare(n: int, points: list[dict[str, Any]], variants: tuple[str, ...]) -> dict[str, Any]:
     """The A/B of one fleet size: per side the medians over the rounds, and each other side's
     ratio to the first (``ratio_over_<first>``; > 1: the first is faster or cheaper)."""
     out: dict[str, Any] = {"n": n, "target_p99_ms": TARGET_P99_MS.get(n), "runs": points}
     for v in variants:
         mine = [p for p in points if p["variant"] == v]
-        out[v] = {k: _median([p[k] for p in mine]) for k in ("p50_ms", "p99_ms", "cores")}
+        out[v] = {k: median([p[k] for p in mine]) for k in ("p50_ms", "p99_ms", "cores")}
     a = out[variants[0]]
     out[f"ratio_over_{variants[0]}"] = {
         v: {k: None if not a[k] or out[v][k] is None else out[v][k] / a[k] for k in a}
@@ -237,16 +234,8 @@ def _ab(
                 failure = exc
                 first_line = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
                 print(f"N={n} ({v}, round {k + 1}): failed: {first_line}", flush=True)
-                points.append(
-                    {
-                        "variant": v,
-                        "pair": k,
-                        "error": first_line,
-                        "p50_ms": None,
-                        "p99_ms": None,
-                        "cores": None,
-                    }
-                )
+                figures = dict.fromkeys(("p50_ms", "p99_ms", "cores"))
+                points.append({"variant": v, "pair": k, "error": first_line, **figures})
                 continue
             points.append({"variant": v, "pair": k, **point(runs[-1])})
     if not runs and failure is not None:
@@ -286,11 +275,8 @@ def _latency_ms(lat: dict[str, Any]) -> str:
     """A radio's latency summary [s] as one line [ms]: the whole flight's p50 / p99 / max."""
     if not lat.get("count"):
         return "no samples"
-    p50, p99, top = (_ms(None if lat.get(k) is None else 1e3 * lat[k]) for k in LATENCY_KEYS)
+    p50, p99, top = (_ms(ms(lat, k)) for k in ("run_p50_s", "run_p99_s", "max_s"))
     return f"p50 {p50} / p99 {p99} / max {top} ms over {lat['count']} setpoints"
-
-
-LATENCY_KEYS: Final = ("run_p50_s", "run_p99_s", "max_s")
 
 
 def _ms(x: float | None) -> str:

@@ -1,17 +1,11 @@
 """``circumnav bench vehicles``: how well the fleet holds D* per vehicle model and setpoint mode.
 
-Each row is one loopback fleet (``deploy.launch.up.Fleet``, the default fleet on fresh ports)
-flown for ``duration`` s: the emulated vehicles' model (single_integrator, second_order,
-multicopter, multicopter in a steady wind, multicopter in a steady wind with gusts) under
-velocity setpoints and under position setpoints with velocity feed-forward (``radios.mode``,
-docs/VEHICLES.md), and a mixed fleet whose last vehicle is a separate ``circumnav vehicle``
-process reached through ``[[vehicles.real]]`` with the poses from its telemetry.  Per row: each
-vehicle's mean distance to the target over the last ``window`` s, the worst one's error against
-D* [%], the observer's convergence times (distances within 1 % of D*, angles within 1 % of
-2π/N; NaN: not within the flight), the agents' lead and command gain (agent/lead.py), and in
-gusts the floor: the worst error the vehicles' own loop leaves when it follows the ideal circle
-in the same gust process (:func:`gust_floor`).  Prints a table and writes JSON.  Flights run one
-after the other (the machine is shared).
+Each row is one loopback fleet of 5 (:class:`deploy.launch.up.Fleet`) flown for ``duration`` s:
+a vehicle model (:data:`MODELS`) under each setpoint mode (``radios.mode``), and mixed fleets
+whose agent 5 flies a separate ``circumnav vehicle`` with poses from its telemetry.  Per row:
+each vehicle's mean distance to the target over the last ``window`` s, the worst error against
+D* [%], the observer's convergence times, the agents' lead and command gain (agent/lead.py) and
+in gusts the floor (:func:`gust_floor`).  Flights run one after the other (docs/VEHICLES.md).
 """
 
 from __future__ import annotations
@@ -19,8 +13,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import subprocess
-import sys
 import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -31,6 +23,7 @@ from agent.lead import command_gain, command_lead, steady_rate
 from deploy.base.config import DeployConfig, RealVehicle, load_config
 from deploy.base.ports import free_udp_block, loopback_overrides
 from deploy.base.session import initial_positions
+from deploy.launch.supervise import Supervisor
 from deploy.launch.up import Fleet
 from world import vehicle
 from world.parts import vehicle_params, vehicle_wind
@@ -98,32 +91,21 @@ def config(row: Row) -> DeployConfig:
 
 
 @contextmanager
-def served_vehicle(cfg: DeployConfig, log: Path) -> Iterator[None]:
+def served_vehicle(cfg: DeployConfig, log_dir: Path) -> Iterator[None]:
     """``circumnav vehicle`` for each of ``cfg.vehicles.real`` (udpin on its port, its model and
-    wind, at its start), stopped (SIGINT, then SIGKILL) on leaving."""
-    procs = []
+    wind, at its start), supervised (logs in ``log_dir``) and stopped on leaving."""
     w = cfg.vehicles.wind
-    try:
+    with Supervisor(log_dir) as sup:
         for r in cfg.vehicles.real:
             _, host, port = r.endpoint
             x, y = r.start or (0.0, 0.0)
-            argv = [sys.executable, "-m", "deploy.cli", "vehicle", f"--url=udpin:{host}:{port}"]
+            argv = ["deploy.cli", "vehicle", f"--url=udpin:{host}:{port}"]
             argv += [f"--sysid={r.agent}", f"--model={cfg.vehicles.model_of(r.agent)}"]
             argv += ["--streams=onboard", "--start", str(x), str(y), "0"]
             argv += [f"--wind={w.speed_m_s}", f"--wind-dir={w.direction_deg}"]
             argv += [f"--gust={w.gust_std_m_s}", f"--gust-tau={w.gust_tau_s}", f"--seed={w.seed}"]
-            with open(log, "ab") as out:
-                procs.append(subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT))
+            sup.start(f"vehicle-{r.agent}", argv)
         yield
-    finally:
-        for p in procs:
-            p.send_signal(2)
-        for p in procs:
-            try:
-                p.wait(5.0)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
 
 
 def radii(poses: dict[int, list[tuple[float, float, float]]], target: tuple[float, float],
@@ -169,7 +151,7 @@ def fly(row: Row, duration: float, window: float, out: Path) -> dict[str, Any]:
     run_dir = out / f"{row.model}-{row.mode}".replace("+", "_").replace(" ", "_")[:60]
     run_dir.mkdir(parents=True, exist_ok=True)
     started = time.monotonic()
-    with served_vehicle(cfg, run_dir / "vehicle.log"), Fleet(cfg, run_dir, False) as fleet:
+    with served_vehicle(cfg, run_dir / "vehicles"), Fleet(cfg, run_dir, False) as fleet:
         while fleet.mission_time() < duration:
             fleet.pump(0.5)
         fleet.write_results(fleet.stop())

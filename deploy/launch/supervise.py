@@ -1,11 +1,10 @@
 """Process supervision shared by the launcher and the tests (STYLE.md practice 12).
 
-A :class:`Supervisor` owns every child it starts through an ``ExitStack``.  Each child runs
-``sys.executable -m <module> ...`` in a new session (so a terminal's Ctrl-C reaches only the
-supervisor, which stops the children in order), logging to ``<log_dir>/<name>.log``.  Stopping
-is SIGINT, SIGTERM, then SIGKILL to the process group, each with a bounded wait, until the group
-is gone; zombies count as gone (a container's PID 1 may never reap an orphan).  No child
-outlives the supervisor's process, even a SIGKILLed one (:mod:`deploy.launch.lifeline`).
+Each child runs ``sys.executable -m <module> ...`` in a new session (a terminal's Ctrl-C reaches
+only the supervisor, which stops the children in order), logging to ``<log_dir>/<name>.log``.
+Stopping is SIGINT, SIGTERM, then SIGKILL to the process group, each with a bounded wait, until
+the group is gone; zombies count as gone (a container's PID 1 may never reap an orphan).  No
+child outlives the supervisor's process, even a SIGKILLed one (:mod:`deploy.launch.lifeline`).
 """
 
 from __future__ import annotations
@@ -33,8 +32,28 @@ from deploy.launch.lifeline import Lifeline
 POLL_S = 0.01  # polling period of readiness probes and stop waits [s]
 
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+"""What stops a supervisor: Ctrl-C, a ``kill``, a closed terminal."""
+
+
 class SupervisorError(RuntimeError):
     """A child could not be started, made ready or stopped."""
+
+
+@contextlib.contextmanager
+def deferred_signals() -> Iterator[list[int]]:
+    """The :data:`STOP_SIGNALS` append to the yielded list instead of acting (main thread
+    only; elsewhere the list stays empty)."""
+    got: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield got
+        return
+    saved = {sig: signal.signal(sig, lambda s, _f: got.append(s)) for sig in STOP_SIGNALS}
+    try:
+        yield got
+    finally:
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)
 
 
 @contextlib.contextmanager
@@ -239,10 +258,6 @@ class Child:
             raise SupervisorError(f"{self.name}: no resource usage: {exc}") from exc
 
 
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-"""What stops a supervisor: Ctrl-C, a ``kill``, a closed terminal."""
-
-
 class Supervisor:
     """Owns children; ``with Supervisor(log_dir) as sup:`` stops them all on the way out.
 
@@ -293,7 +308,7 @@ class Supervisor:
         log = self.log_dir / f"{name}.log"
         child = Child(name, argv, full_env, log, self.timeouts, self.lifeline)
         self.children[name] = child
-        self._stack.callback(self._stop_if_running, child)
+        self._stack.callback(_stop_if_running, child)
         return child
 
     def stop_all(self, order: Sequence[str] = ()) -> dict[str, int | None]:
@@ -317,16 +332,12 @@ class Supervisor:
     def close(self) -> None:
         """Stop every child (last started first); a stop signal meanwhile is delivered after
         (SIGTERM or SIGHUP as ``SystemExit(128 + signal)`` if the supervisor handled it)."""
-        deferred: list[int] = []
-        saved: dict[int, Any] = {}
-        if threading.current_thread() is threading.main_thread():
-            for stop in STOP_SIGNALS:
-                saved[stop] = signal.signal(stop, lambda s, _f: deferred.append(s))
         handled = dict(self._previous)
         try:
-            self._stack.close()
+            with deferred_signals() as deferred:
+                self._stack.close()
         finally:
-            for num, handler in [*saved.items(), *self._previous.items()]:
+            for num, handler in self._previous.items():
                 signal.signal(num, handler)
             self._previous.clear()
         for num in dict.fromkeys(deferred):
@@ -334,10 +345,10 @@ class Supervisor:
                 raise SystemExit(128 + num)
             signal.raise_signal(num)
 
-    @staticmethod
-    def _stop_if_running(child: Child) -> None:
-        if not child._gone():
-            child.stop()
+
+def _stop_if_running(child: Child) -> None:
+    if not child._gone():
+        child.stop()
 
 
 def _raise_system_exit(signum: int, _frame: FrameType | None) -> None:

@@ -2,10 +2,9 @@
 and leave a run folder.
 
 Start order, each waited for by a readiness probe: router -> cloud -> world -> radio bridges ->
-agents; stop order the reverse but radios before the world (they land the vehicles).  The
-:class:`Fleet` handle is shared by the command, the integration tests, the fault suite and the
-runtime benchmark.  Run folder: ``config.toml``, ``logs/``, ``ready/``, ``metrics/<process>.json``,
-``metrics.json``, ``poses.csv``, ``accesses.csv``, ``summary.png``, ``recording.rrd``.
+agents; stop order the reverse but radios before the world (they land the vehicles).  Run
+folder: ``config.toml``, ``logs/``, ``ready/``, ``metrics/<process>.json``, ``metrics.json``,
+``poses.csv``, ``accesses.csv``, ``summary.png``, ``recording.rrd``.
 """
 
 from __future__ import annotations
@@ -16,10 +15,8 @@ import math
 import queue
 import signal
 import sys
-import threading
 import time
 import uuid
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,7 +28,13 @@ from deploy.base.security import OBSERVER, insecure_warning, make_credentials, r
 from deploy.base.session import client_config, direct, open_session
 from deploy.launch.observer import Observer, angle_errors
 from deploy.launch.router import pose_throttles
-from deploy.launch.supervise import STOP_SIGNALS, Child, ChildNotReady, Supervisor, ready_file
+from deploy.launch.supervise import (
+    Child,
+    ChildNotReady,
+    Supervisor,
+    deferred_signals,
+    ready_file,
+)
 from deploy.launch.view import merge_parts, write_supervision
 from deploy.launch.watch import Watch
 
@@ -144,9 +147,8 @@ class Fleet:
         self._start("world", ["world", *self._common("world")])
         self._wait("world")
         for r in cfg.radios:
-            self._start(
-                f"radio-{r.name}", ["radio", "--name", r.name, *self._common(f"radio-{r.name}")]
-            )
+            name = f"radio-{r.name}"
+            self._start(name, ["radio", "--name", r.name, *self._common(name)])
         for r in cfg.radios:
             self._wait_radio(r.name)
         self._open_observer()
@@ -170,12 +172,13 @@ class Fleet:
             failures = self._vehicle_failures(name)
             if not failures:
                 raise
+        vs = self.cfg.vehicles
         for agent, why in failures.items():
-            real = [k for k, v in enumerate(self.cfg.vehicles.real) if v.agent == agent]
-            if real:
-                key, value = f"vehicles.real[{real[0]}].uri", self.cfg.vehicles.real[real[0]].uri
-            else:
-                key, value = "vehicles.base_port", self.cfg.vehicles.base_port + agent - 1
+            key, value = "vehicles.base_port", vs.base_port + agent - 1
+            for k, v in enumerate(vs.real):
+                if v.agent == agent:
+                    key, value = f"vehicles.real[{k}].uri", v.uri
+                    break
             raise ConfigError(
                 f"{key} = {value!r}: expected a vehicle that answers MAVLink "
                 f"(radio {name}, agent {agent}: {why})",
@@ -190,10 +193,9 @@ class Fleet:
         return {int(a): str(why) for a, why in dict(info.get("failures", {})).items()}
 
     def startup_margin(self) -> float:
-        """Seconds from launch to t = 0: about 0.8 s per infrastructure process (started one
-        after the other), 0.3 s per agent and 3 s of slack, plus, with the recording on, 0.5 s
-        per process that opens one (importing rerun takes about a second of CPU each, the
-        processes sharing the cores).  A late fleet only warns."""
+        """Seconds from launch to t = 0: 0.8 s per infrastructure process (started one after the
+        other), 0.3 s per agent, 3 s of slack and, with the recording on, 0.5 s per process that
+        imports rerun.  A late fleet only warns."""
         infra, agents = 3 + len(self.cfg.radios), self.cfg.fleet.n
         recording = 0.5 * (infra - 1 + agents) if self.recording else 0.0  # all but the router
         return 3.0 + 0.8 * infra + 0.3 * agents + recording
@@ -237,31 +239,29 @@ class Fleet:
             self._wait(name)
 
     def _open_observer(self) -> None:
-        p = self.cfg.key_prefix
+        """The launcher's own session: poses, events and the ring, queued for :meth:`pump`."""
+        p, n, box, obs = self.cfg.key_prefix, self.cfg.fleet.n, self._inbox, self.observer
         security = None if self.secrets is None else (self.secrets, OBSERVER)
-        self._session = open_session(client_config([router_locator(self.cfg)], security), 10.0)
-        box, n = self._inbox, self.cfg.fleet.n
+        self._session = s = open_session(client_config([router_locator(self.cfg)], security), 10.0)
 
-        def sink(kind: str, cls: type, pattern: str) -> Any:
+        def sink(handler: Any, cls: type, pattern: str) -> Any:
             def cb(sample: Any) -> None:
                 with contextlib.suppress(wire.WireError):  # junk: dropped
                     msg = wire.decode(sample.payload.to_bytes(), cls)
                     if wire.agent_of_key(str(sample.key_expr), pattern) == msg.agent <= n:
-                        box.put((kind, msg))
+                        box.put((handler, (msg,)))
 
             return cb
-
-        s = self._session
-        poses, events = wire.pose_key(p, "*"), wire.event_key(p, "*")
 
         def ring(sample: Any) -> None:  # stamped on arrival with the mission time
             with contextlib.suppress(wire.WireError):
                 msg = wire.decode(sample.payload.to_bytes(), wire.RingState)
-                box.put(("ring", (time.time() - self.epoch, msg)))
+                box.put((obs.on_ring, (time.time() - self.epoch, msg)))
 
+        poses, events = wire.pose_key(p, "*"), wire.event_key(p, "*")
         self._subs = [
-            s.declare_subscriber(poses, direct(sink("pose", wire.Pose, poses))),
-            s.declare_subscriber(events, direct(sink("event", wire.AgentEvent, events))),
+            s.declare_subscriber(poses, direct(sink(obs.on_pose, wire.Pose, poses))),
+            s.declare_subscriber(events, direct(sink(obs.on_event, wire.AgentEvent, events))),
             s.declare_subscriber(wire.ring_key(p), direct(ring)),
         ]
         s.get(wire.ring_key(p), direct(lambda r: r.ok is not None and ring(r.ok)), timeout=2.0)
@@ -274,16 +274,9 @@ class Fleet:
             if now >= self._next_watch:
                 self._next_watch = now + WATCH_S
                 self.watch.poll()
-            try:
-                kind, msg = self._inbox.get(timeout=min(end - now, WATCH_S))
-            except queue.Empty:
-                continue
-            if kind == "pose":
-                self.observer.on_pose(msg)
-            elif kind == "ring":
-                self.observer.on_ring(*msg)
-            else:
-                self.observer.on_event(msg)
+            with contextlib.suppress(queue.Empty):
+                handler, args = self._inbox.get(timeout=min(end - now, WATCH_S))
+                handler(*args)
 
     def mission_time(self) -> float:
         return time.time() - self.epoch
@@ -389,15 +382,10 @@ class Fleet:
         from deploy.launch.summary import plot_summary
 
         plot_summary(self.observer, self.run_dir / "summary.png", self.cfg)
-        self._merge_recording()
-        return m
-
-    def _merge_recording(self) -> None:
-        """The launcher's part (supervision), then every part into ``recording.rrd``."""
-        if self.recording_id is not None:
-            w = self.watch
-            write_supervision(self.run_dir, self.recording_id, w.deaths, w.restarts)
+        if (rid := self.recording_id) is not None:  # the launcher's part, then all merged
+            write_supervision(self.run_dir, rid, self.watch.deaths, self.watch.restarts)
             merge_parts(self.run_dir)
+        return m
 
 
 def _jsonable(x: Any) -> Any:
@@ -409,22 +397,6 @@ def _say(text: str, err: bool = False) -> None:
     writes its folder)."""
     with contextlib.suppress(OSError, ValueError):
         print(text, file=sys.stderr if err else sys.stdout, flush=True)
-
-
-@contextlib.contextmanager
-def _stop_requests() -> Iterator[list[int]]:
-    """SIGINT, SIGTERM and SIGHUP append to the yielded list instead of acting (main thread
-    only), so the flight ends at its next look and the run folder is written whole."""
-    got: list[int] = []
-    if threading.current_thread() is not threading.main_thread():
-        yield got
-        return
-    saved = {sig: signal.signal(sig, lambda s, _f: got.append(s)) for sig in STOP_SIGNALS}
-    try:
-        yield got
-    finally:
-        for sig, handler in saved.items():
-            signal.signal(sig, handler)
 
 
 def _fly(fleet: Fleet, dur: float, progress: bool, stop: list[int]) -> None:
@@ -456,7 +428,8 @@ def run_up(
     run_dir = out_dir / f"{time.strftime('%Y%m%d-%H%M%S')}-{cfg.fleet.name}"
     dur = duration if duration is not None else cfg.run.duration_s
     print(f"run folder: {run_dir}")
-    with Fleet(cfg, run_dir, recording=recording) as fleet, _stop_requests() as stop:
+    # a stop signal ends the flight at its next look, so the run folder is written whole
+    with Fleet(cfg, run_dir, recording=recording) as fleet, deferred_signals() as stop:
         _say(
             f"all processes ready ({len(fleet.sup.children)}); running for {dur:.0f} s "
             "(Ctrl-C stops early)"

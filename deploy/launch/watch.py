@@ -1,14 +1,12 @@
 """Supervision of a running fleet, as systemd or supervisord would do it (``[supervision]``).
 
 :class:`RestartBudget` is the pure rule for one role: the back-off before a restart and the
-limit of restarts per minute.  :class:`Watch` applies it to a fleet's children without blocking
-its caller: :meth:`Watch.poll` (called by ``Fleet.pump``) notices a child that exited on its own
-(not one the supervisor stopped or killed, :attr:`Child.deliberate`), schedules its restart,
-starts it when due and probes its readiness on later polls.  A role that cannot be brought back
-(over its budget, not ready again in time; with ``restart = false`` any role but an agent) sets
-:attr:`Watch.failed`, which ends the run.  Each death and restart goes to the child's log, the
-launcher's log (``logs/launcher.log``), ``echo`` (the launcher's stdout) and :meth:`as_dict`
-(``metrics.json``'s ``supervision``).
+limit of restarts per minute.  :class:`Watch` applies it without blocking its caller
+(``Fleet.pump``): a child that exited on its own (not :attr:`Child.deliberate`) is restarted
+when due and probed on later polls.  A role that cannot be brought back (over its budget, not
+ready again in time; with ``restart = false`` any role but an agent) sets :attr:`Watch.failed`,
+which ends the run.  Each death and restart goes to the child's log, ``logs/launcher.log``,
+``echo`` (the launcher's stdout) and ``metrics.json``'s ``supervision``.
 """
 
 from __future__ import annotations
@@ -60,38 +58,33 @@ class _Starting:
     deadline: float
 
 
+def _not_an_agent(name: str) -> bool:
+    return not name.startswith("agent-")
+
+
+@dataclass(eq=False)
 class Watch:
     """Watches ``children`` (a live mapping: children added later are watched too).
 
     ``ready(name, child)`` makes the readiness probe of a (re)started child; ``mission_time()``
     stamps the records; ``essential(name)``: the run cannot go on without this role."""
 
-    def __init__(
-        self,
-        policy: SupervisionSection,
-        children: Mapping[str, Child],
-        ready: Callable[[str, Child], Callable[[], bool]],
-        mission_time: Callable[[], float],
-        log_path: Path,
-        ready_timeout_s: float,
-        essential: Callable[[str], bool] = lambda name: not name.startswith("agent-"),
-    ) -> None:
-        self.policy = policy
-        self.children = children
-        self._ready = ready
-        self._mission_time = mission_time
-        self.log_path = log_path
-        self.ready_timeout_s = ready_timeout_s
-        self._essential = essential
-        self.echo: Callable[[str], None] = lambda _line: None
-        self.deaths: list[dict[str, Any]] = []
-        self.restarts: list[dict[str, Any]] = []
-        self.failed: str | None = None
-        self.stopping = False
-        self.left_out: set[str] = set()  # agents dead for good (restart = false)
-        self._budgets: dict[str, RestartBudget] = {}
-        self._due: dict[str, float] = {}  # name -> monotonic time of its restart
-        self._starting: dict[str, _Starting] = {}
+    policy: SupervisionSection
+    children: Mapping[str, Child]
+    ready: Callable[[str, Child], Callable[[], bool]]
+    mission_time: Callable[[], float]
+    log_path: Path
+    ready_timeout_s: float
+    essential: Callable[[str], bool] = _not_an_agent
+    echo: Callable[[str], None] = field(default=lambda _line: None)
+    deaths: list[dict[str, Any]] = field(default_factory=list)
+    restarts: list[dict[str, Any]] = field(default_factory=list)
+    failed: str | None = None
+    stopping: bool = False
+    left_out: set[str] = field(default_factory=set)  # agents dead for good (restart = false)
+    _budgets: dict[str, RestartBudget] = field(default_factory=dict)
+    _due: dict[str, float] = field(default_factory=dict)  # name -> monotonic restart time
+    _starting: dict[str, _Starting] = field(default_factory=dict)
 
     def poll(self) -> None:
         """Look at every child once; start a restart that is due; never waits."""
@@ -121,7 +114,7 @@ class Watch:
         self.deaths.append({"t": self._t(), "role": name, "code": code})
         what = f"{name} (pid {child.pid}) died with exit code {code}"
         if not self.policy.restart:
-            if self._essential(name):
+            if self.essential(name):
                 self._fail(child, f"{what}; supervision.restart = false: the run cannot go on")
             else:
                 self.left_out.add(name)
@@ -143,7 +136,7 @@ class Watch:
         except SupervisorError as exc:
             self._fail(child, f"{name} could not be restarted: {exc}")
             return
-        probe = self._ready(name, child)
+        probe = self.ready(name, child)
         self._starting[name] = _Starting(probe, now, now + self.ready_timeout_s)
 
     def _check_ready(self, name: str, child: Child, now: float) -> None:
@@ -164,10 +157,10 @@ class Watch:
         self._say(child, f"{text}; ending the run")
 
     def _t(self) -> float:
-        return round(self._mission_time(), 3)
+        return round(self.mission_time(), 3)
 
     def _say(self, child: Child, text: str) -> None:
-        stamped = f"t = {self._mission_time():.1f} s: {text}"
+        stamped = f"t = {self.mission_time():.1f} s: {text}"
         child.note(stamped)
         line = f"supervisor: {stamped}"
         with contextlib.suppress(OSError), self.log_path.open("a") as log:
