@@ -112,6 +112,19 @@ def _bench_runtime(args: argparse.Namespace) -> int:
     return 0
 
 
+def _bench_sim(bench: Any, a: argparse.Namespace) -> Any:
+    return bench.main(Path(a.out), a.repeats, a.quick, a.baseline and Path(a.baseline))
+
+
+def _bench_vehicles(vehicles: Any, a: argparse.Namespace) -> Any:
+    return vehicles.main(Path(a.out), a.duration, a.window, a.only)
+
+
+def _bench_baseline(baseline: Any, a: argparse.Namespace) -> Any:
+    sizes = [int(n) for n in a.sizes.split(",")]
+    return baseline.main(Path(a.checkout), sizes, a.duration, a.pairs, Path(a.out), a.pose_hz)
+
+
 def _faults(faults: Any, args: argparse.Namespace) -> int:
     doc = Path(args.doc) if args.doc else None
     return int(faults.main(Path(args.out), args.seed, args.only or (), doc, args.pauses))
@@ -297,12 +310,7 @@ def _bench_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[typ
     bs.add_argument(
         "--baseline", metavar="CHECKOUT", help="also time `sim paper` of another checkout, in turn"
     )
-    bs.set_defaults(
-        func=_lazy(
-            "world.sim.bench",
-            lambda m, a: m.main(Path(a.out), a.repeats, a.quick, a.baseline and Path(a.baseline)),
-        )
-    )
+    bs.set_defaults(func=_lazy("world.sim.bench", _bench_sim))
     br = bsub.add_parser(
         "runtime",
         help="distributed runtime: cloud access, pose-to-setpoint latency, CPU and memory of "
@@ -346,12 +354,7 @@ def _bench_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[typ
     bv.add_argument("--window", type=float, default=30.0, help="radius averaged over [s] (30)")
     bv.add_argument("--only", action="append", default=[], help="a row: MODEL[/MODE] or served")
     bv.add_argument("--out", default="out/bench_vehicles.json", help="JSON output file")
-    bv.set_defaults(
-        func=_lazy(
-            "deploy.bench.vehicles",
-            lambda m, a: m.main(Path(a.out), a.duration, a.window, a.only),
-        )
-    )
+    bv.set_defaults(func=_lazy("deploy.bench.vehicles", _bench_vehicles))
     bb = bsub.add_parser(
         "baseline",
         help="this checkout's fleet against another checkout's (e.g. the previous main), "
@@ -365,19 +368,7 @@ def _bench_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[typ
         "--pose-hz", type=float, default=0.0, help="poses/s each agent takes (0: every frame)"
     )
     bb.add_argument("--out", default="out/bench_baseline.json", help="JSON output file")
-    bb.set_defaults(
-        func=_lazy(
-            "deploy.bench.baseline",
-            lambda m, a: m.main(
-                Path(a.checkout),
-                [int(n) for n in a.sizes.split(",")],
-                a.duration,
-                a.pairs,
-                Path(a.out),
-                a.pose_hz,
-            ),
-        )
-    )
+    bb.set_defaults(func=_lazy("deploy.bench.baseline", _bench_baseline))
 
 
 def build_parser() -> argparse.ArgumentParser:

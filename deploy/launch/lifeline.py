@@ -1,17 +1,12 @@
 """The lifeline: no process of a fleet outlives its launcher, even a SIGKILLed one.
 
-Two guards.  Each child asks for ``PR_SET_PDEATHSIG`` = SIGKILL itself, first thing after exec
-(:func:`deploy.base.orphan.die_with_launcher`), so the kernel kills it when the launcher ends.
-And a small reaper process, ``python -m deploy.launch.lifeline``, in a session of its own (a closed
-terminal's SIGHUP does not reach it), reads the launcher's end of a pipe on its stdin: a line
-``+PGID`` when a child's process group starts, ``-PGID`` when it is gone.  When the pipe closes
-(the launcher exited, however it died) it sends SIGKILL to every group still listed, so a
-child's own children (its process group) go too, and exits.  None of the fleet's roles starts
-processes of its own today; the reaper is what would stop them if one did.
-
-A listed group is killed only if its leader is the process that was listed (its start time in
-``/proc/PID/stat`` unchanged) or is gone: the kernel gives no new process a PID that is still a
-live group's id, so a reused PID never has an old group's members behind it.
+Each child asks for ``PR_SET_PDEATHSIG`` = SIGKILL first thing after exec
+(:func:`deploy.base.orphan.die_with_launcher`).  And a reaper, ``python -m
+deploy.launch.lifeline`` in a session of its own, reads ``+PGID`` / ``-PGID`` lines (a child's
+process group started / gone) on a pipe from the launcher; when the pipe closes (the launcher
+died, however) it SIGKILLs every group still listed, so a child's own children go too.  A group
+is killed only if its leader is unchanged (its start time in ``/proc/PID/stat``) or gone: the
+kernel gives no new process a PID that is still a live group's id.
 """
 
 from __future__ import annotations
@@ -81,9 +76,8 @@ def reap(lines: IO[str]) -> list[int]:
     leader is unchanged or gone); returns the groups signalled."""
     held: dict[int, str | None] = {}
     for line in lines:
-        text = line.strip()
         with contextlib.suppress(ValueError):
-            op, pgid = text[:1], int(text[1:])
+            op, pgid = line[:1], int(line[1:])
             if op == "+":
                 held[pgid] = start_time(pgid)
             elif op == "-":

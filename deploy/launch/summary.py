@@ -1,11 +1,9 @@
 """The run's PNG summary for people without the rerun viewer: trajectories, angles β_i(t)
-and the cloud-access raster, as in the paper's Fig. 4.
+(eqs. (5)-(6)) and the cloud-access raster, as in the paper's Fig. 4.
 
-Agent i has one colour (:func:`agent_colours`) in every panel: its trajectory, start dot and
-end marker, its angle β_i(t) = ∠(φ_i, φ_{i+1}) (eqs. (5)-(6)) and its accesses.  Each of those
-artists carries the id ``agent-<i>`` (matplotlib's ``gid``); one figure legend names every
-agent.  The target (``gid`` ``target``) and the circle of radius D* about it (``d_star``) are
-drawn in the trajectory panel.
+Agent i has one colour (:func:`agent_colours`) in every panel, its artists the ``gid``
+``agent-<i>``; one figure legend names every agent.  The target (``gid`` ``target``) and the
+circle of radius D* about it (``d_star``) are in the trajectory panel.
 """
 
 from __future__ import annotations
@@ -60,14 +58,8 @@ def _trajectories(ax: Axes, obs: Observer, cfg: DeployConfig, colours: dict[int,
             ax.plot(ps[-1][1], ps[-1][2], "s", color=c, ms=5, mec="k", mew=0.5, gid=gid, zorder=3)
     ax.plot(x, y, "k*", ms=10, gid="target", label="target", zorder=3)
     a = np.linspace(0.0, 2 * np.pi, 121)
-    ax.plot(
-        x + d_star * np.cos(a),
-        y + d_star * np.sin(a),
-        "k--",
-        lw=0.6,
-        gid="d_star",
-        label=f"D* = {d_star:g} m",
-    )
+    circle = (x + d_star * np.cos(a), y + d_star * np.sin(a))
+    ax.plot(*circle, "k--", lw=0.6, gid="d_star", label=f"D* = {d_star:g} m")
     grey = {"color": "0.4", "ls": "none"}
     markers = [
         Line2D([], [], marker="o", ms=4, label="start", **grey),  # type: ignore[arg-type]

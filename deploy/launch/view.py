@@ -1,12 +1,9 @@
 """``circumnav view RUN``: a run's rerun recording, in the viewer or as a listing.
 
-``RUN/recording.rrd`` is the merge of the processes' ``RUN/rrd/*.rrd`` (:func:`merge_parts`,
-which ``circumnav up`` calls at the end of a run, after :func:`write_supervision` added the
-launcher's part); a run folder without it (a launcher that was killed) is merged here first.
-With a display (``DISPLAY`` or ``WAYLAND_DISPLAY``) the ``rerun`` viewer of the rerun-sdk wheel
-opens it; with ``--print``, or without a display, :func:`summarize` lists what it holds: each
-entity path, its archetypes, rows and mission-time span (the paths are documented in
-:mod:`deploy.base.recording`).
+``RUN/recording.rrd`` merges the processes' ``RUN/rrd/*.rrd`` (:func:`merge_parts`, at the end
+of ``circumnav up``; here first if a killed launcher left only the parts).  With a display the
+rerun-sdk wheel's ``rerun`` viewer opens it; with ``--print``, or without one, :func:`summarize`
+lists each entity path (:mod:`deploy.base.recording`), its archetypes, rows and time span.
 """
 
 from __future__ import annotations
@@ -60,11 +57,9 @@ def merge_parts(run_dir: Path) -> Path | None:
     if not found or exe is None:
         return None
     out = run_dir / MERGED
+    cmd = [exe, "rrd", "merge", *map(str, found)]
     with out.open("wb") as f:
-        cmd = [exe, "rrd", "merge", *map(str, found)]
-        subprocess.run(
-            cmd, stdout=f, stderr=subprocess.DEVNULL, check=False, timeout=MERGE_TIMEOUT_S
-        )
+        subprocess.run(cmd, stdout=f, stderr=subprocess.DEVNULL, timeout=MERGE_TIMEOUT_S)
     return out if out.stat().st_size > 0 else None
 
 
