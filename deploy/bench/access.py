@@ -12,9 +12,10 @@ from __future__ import annotations
 import json
 import multiprocessing as mp
 import queue
+import sys
 import tempfile
+import threading
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -22,12 +23,19 @@ from typing import Any
 import msgpack
 
 from agent.core.row import CloudRow
-from deploy.base import wire
+from deploy.base import orphan, wire
 from deploy.base.config import QosSection
 from deploy.base.qos import declare_publisher
-from deploy.base.session import client_config, cloud_link_config, direct, open_session
-from deploy.bench.common import loopback, pct, start_cloud, start_router, stop_all
-from deploy.launch.supervise import Supervisor
+from deploy.base.session import (
+    client_config,
+    cloud_link_config,
+    direct,
+    on_stop_signals,
+    open_session,
+    write_ready,
+)
+from deploy.bench.common import loopback, pct, start_cloud, start_router
+from deploy.launch.supervise import Supervisor, ready_file
 
 REPLY_TIMEOUT_S = 5.0
 
@@ -96,9 +104,10 @@ def _client(server: _Server, agent: int, count: int, duration: float, out: Any) 
     out.put(("ok", agent, rtts))
 
 
-def _bare_cloud(router: str, fleet: str, listen: str | None, ready: Any, stop: Any) -> None:
-    """The transport floor's server: constant replies (a row, an ack) from Zenoh's callback;
-    with ``listen`` itself a router listening there, as the cloud's direct link."""
+def _bare_cloud(router: str, fleet: str, listen: str | None, ready: Path) -> None:
+    """The transport floor's server (``python -m deploy.bench.access``): constant replies (a
+    row, an ack) from Zenoh's callback until SIGINT or SIGTERM; with ``listen`` itself a router
+    listening there, as the cloud's direct link."""
     p = wire.prefix(fleet)
     ack = wire.WriteAck(1, 1.0, True, "")
     replies = {
@@ -111,6 +120,8 @@ def _bare_cloud(router: str, fleet: str, listen: str | None, ready: Any, stop: A
     if listen is not None:
         conf.insert_json5("mode", json.dumps("router"))
         conf.insert_json5("listen/endpoints", json.dumps([listen]))
+    stop = threading.Event()
+    restore_signals = on_stop_signals(stop.set)
     with open_session(conf, 10.0) as s:
         publishers: dict[str, Any] = {}
 
@@ -123,16 +134,23 @@ def _bare_cloud(router: str, fleet: str, listen: str | None, ready: Any, stop: A
             pub.put(msgpack.packb({**replies[msg["k"]], "req": msg["req"]}))
 
         sub = s.declare_subscriber(wire.request_key(p, "*"), direct(on_request))
-        ready.set()
+        write_ready(ready, {})
         stop.wait(300)
         sub.undeclare()
+    restore_signals()
 
 
 def _accesses(
-    server: _Server, samples: int, clients: int, duration: float, between: Callable[[], None]
-) -> tuple[list[float], list[float]]:
-    """One client alone for ``samples`` accesses, then (after ``between()``) ``clients`` at
-    once for ``duration`` s: (lone round trips, concurrent round trips) [s]."""
+    server: _Server,
+    samples: int,
+    clients: int,
+    duration: float,
+    sup: Supervisor,
+    cpu_of: tuple[str, ...],
+) -> tuple[list[float], list[float], dict[str, float]]:
+    """One client alone for ``samples`` accesses, then ``clients`` at once for ``duration`` s:
+    (lone round trips, concurrent round trips) [s] and the CPU [s] that the children
+    ``cpu_of`` of ``sup`` used over the concurrent phase."""
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
 
@@ -141,12 +159,15 @@ def _accesses(
         pr.start()
         return pr
 
+    def cpu_s() -> dict[str, float]:
+        return {k: sup.children[k].resource_usage().cpu_s for k in cpu_of}
+
     lone = run(1, samples, 0.0)
     kind, _, rtts = q.get(timeout=120)
     lone.join(10)
     if kind != "ok":
         raise RuntimeError(f"latency client failed: {rtts}")
-    between()
+    cpu0 = cpu_s()
     procs = [run(a, 0, duration) for a in range(1, clients + 1)]
     results = [q.get(timeout=120) for _ in procs]
     for pr in procs:
@@ -154,7 +175,8 @@ def _accesses(
     failed = [r for r in results if r[0] != "ok"]
     if failed:
         raise RuntimeError(f"throughput clients failed: {failed}")
-    return rtts, [x for r in results for x in r[2]]
+    used = {k: v - cpu0[k] for k, v in cpu_s().items()}
+    return rtts, [x for r in results for x in r[2]], used
 
 
 def transport_floor(
@@ -162,32 +184,15 @@ def transport_floor(
 ) -> dict[str, Any]:
     """The accesses of :func:`isolation` against :func:`_bare_cloud`; ``direct``: the clients
     connect to the server itself (in router mode), not through the router."""
-    import psutil
-
     router, listen = loopback(), loopback() if direct else None
     fleet, n = "bench", max(clients, 2)
-    ctx = mp.get_context("spawn")
     with tempfile.TemporaryDirectory() as tmp, Supervisor(Path(tmp) / "logs") as sup:
         start_router(sup, router, Path(tmp))
-        ready, stop = ctx.Event(), ctx.Event()
-        server = ctx.Process(target=_bare_cloud, args=(router, fleet, listen, ready, stop))
-        server.start()
-        try:
-            deadline = time.monotonic() + 30
-            while not ready.wait(0.1):
-                if not server.is_alive() or time.monotonic() > deadline:
-                    raise RuntimeError("transport floor: the bare server did not start")
-            proc = psutil.Process(server.pid)
-            cpu0 = [0.0]
-
-            def mark() -> None:
-                cpu0[0] = sum(proc.cpu_times()[:2])
-
-            server_at = _Server(listen or router, False, fleet, n)
-            rtts, conc = _accesses(server_at, samples, clients, duration, mark)
-            cpu = sum(proc.cpu_times()[:2]) - cpu0[0]
-        finally:
-            stop_all(stop, {"server": server}, 10.0)
+        ready = Path(tmp) / "server.ready"
+        argv = ["deploy.bench.access", router, fleet, listen or "-", str(ready)]
+        sup.start("server", argv).wait_ready(ready_file(ready), 30)
+        at = _Server(listen or router, False, fleet, n)
+        rtts, conc, used = _accesses(at, samples, clients, duration, sup, ("server",))
     return {
         "direct": direct,
         "access_rtt_p50_ms": 1e3 * pct(rtts, 0.5),
@@ -195,7 +200,7 @@ def transport_floor(
         "throughput_clients": clients,
         "throughput_accesses_per_s": len(conc) / duration,
         "throughput_rtt_p99_ms": 1e3 * pct(conc, 0.99),
-        "server_cpu_per_access_us": 1e6 * cpu / max(len(conc), 1),
+        "server_cpu_per_access_us": 1e6 * used["server"] / max(len(conc), 1),
     }
 
 
@@ -213,15 +218,8 @@ def isolation(
     with tempfile.TemporaryDirectory() as tmp, Supervisor(Path(tmp) / "logs") as sup:
         start_router(sup, router, Path(tmp))
         start_cloud(sup, Path(tmp), fleet, n, router, durability, listen)
-        usage0: dict[str, float] = {}
-
-        def mark() -> None:  # CPU counted over the throughput phase only
-            for name in ("cloud", "router"):
-                usage0[name] = sup.children[name].resource_usage().cpu_s
-
         at = _Server(listen or router, direct, fleet, n)
-        rtts, conc = _accesses(at, samples, clients, duration, mark)
-        used = {k: sup.children[k].resource_usage().cpu_s - usage0[k] for k in usage0}
+        rtts, conc, used = _accesses(at, samples, clients, duration, sup, ("cloud", "router"))
     total, cloud_cpu = len(conc), used["cloud"]
     return {
         "direct_link": direct,
@@ -240,3 +238,9 @@ def isolation(
         "cloud_capacity_per_core_accesses_per_s": total / cloud_cpu if cloud_cpu > 0 else None,
         "targets": {"p50_ms": 0.5, "p99_ms": 2.0, "accesses_per_s": 5000},
     }
+
+
+if __name__ == "__main__":  # the bare server: ROUTER FLEET LISTEN|- READY_FILE
+    orphan.die_with_launcher()
+    router, fleet, listen, ready = sys.argv[1:5]
+    _bare_cloud(router, fleet, None if listen == "-" else listen, Path(ready))
