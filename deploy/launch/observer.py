@@ -31,7 +31,6 @@ class Observer:
     timeouts: dict[int, int] = field(default_factory=dict)
     events: list[tuple[float, int, str, str]] = field(default_factory=list)
     rings: list[tuple[float, Ring]] = field(default_factory=list)  # (from t [s], ring)
-    _last_pose_t: dict[int, float] = field(default_factory=dict)
     _last_pose_seq: dict[int, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -61,10 +60,11 @@ class Observer:
     def on_pose(self, p: wire.Pose) -> None:
         """Keep one pose per agent every ``sample_period`` [s]; one whose ``seq`` is not newer
         than the last kept (a replay) is dropped."""
-        last = self._last_pose_t.get(p.agent, -math.inf)
-        if p.seq <= self._last_pose_seq.get(p.agent, -1) or p.t - last < 0.999 * self.sample_period:
+        ps = self.poses.get(p.agent)
+        if p.seq <= self._last_pose_seq.get(p.agent, -1) or (
+            ps and p.t - ps[-1][0] < 0.999 * self.sample_period
+        ):
             return
-        self._last_pose_t[p.agent] = p.t
         self._last_pose_seq[p.agent] = p.seq
         self.poses.setdefault(p.agent, []).append((p.t, p.x, p.y))
 
@@ -78,7 +78,6 @@ class Observer:
         if e.kind not in ("access", "measurement"):
             self.events.append((e.t, e.agent, e.kind, e.detail))
 
-    # ------------------------------------------------------------------ derived
     def _at(self, agent: int, t: float) -> tuple[float, float] | None:
         """The agent's position at t, interpolated between the kept poses around t (held
         outside them): agents' kept poses need not share instants."""
@@ -98,9 +97,9 @@ class Observer:
         """The latest time every vehicle of the current ring has a pose for (None until all
         have one, or with nobody on the ring)."""
         members = self.rings[-1][1].members
-        if not members or any(a not in self._last_pose_t for a in members):
+        if not members or any(a not in self.poses for a in members):
             return None
-        return min(self._last_pose_t[a] for a in members)
+        return min(self.poses[a][-1][0] for a in members)
 
     def snapshot(self, t: float) -> tuple[list[float], list[float]] | None:
         """(distance errors ‖y_i − x‖ − D*, angles β_i to the next member) of the members of

@@ -6,6 +6,7 @@ a run folder (or its ``config.toml``) it takes the run's config and ``secrets/``
 
 from __future__ import annotations
 
+import contextlib
 import math
 from pathlib import Path
 from typing import Any
@@ -60,14 +61,10 @@ def collect(cfg: DeployConfig, timeout: float = 2.0, secrets: Path | None = None
         for reply in s.get(wire.row_key(p, "*"), timeout=timeout):
             if reply.ok is None:
                 continue
-            try:
+            with contextlib.suppress(wire.WireError):  # junk: skipped
                 msg = wire.decode(reply.ok.payload.to_bytes())
-            except wire.WireError:
-                continue
-            if isinstance(msg, CloudRow):
-                rows[msg.agent] = msg
-            elif isinstance(msg, wire.NoRow):
-                rows[msg.agent] = None
+                if isinstance(msg, CloudRow | wire.NoRow):
+                    rows[msg.agent] = msg if isinstance(msg, CloudRow) else None
         for reply in s.liveliness().get(wire.alive_key(p, "*", "*"), timeout=timeout):
             if reply.ok is not None:
                 alive.append(str(reply.ok.key_expr).removeprefix(f"{p}/alive/"))

@@ -123,7 +123,7 @@ class Child:
     log_path: Path
     _timeouts: StopTimeouts
     lifeline: Lifeline | None = None
-    _popen: subprocess.Popen[bytes] | None = field(default=None, init=False)
+    popen: subprocess.Popen[bytes] = field(init=False)
     deliberate: bool = field(default=False, init=False)
 
     def __post_init__(self) -> None:
@@ -137,7 +137,7 @@ class Child:
             log.flush()
             try:
                 with _sigint_reaches_children():
-                    self._popen = subprocess.Popen(
+                    self.popen = subprocess.Popen(
                         cmd,
                         stdin=subprocess.DEVNULL,
                         stdout=log,
@@ -149,17 +149,12 @@ class Child:
                 raise SupervisorError(f"{self.name}: cannot start {cmd}: {exc}") from exc
         self.deliberate = False
         if self.lifeline is not None:
-            self.lifeline.hold(self._popen.pid)
+            self.lifeline.hold(self.popen.pid)
 
     def note(self, text: str) -> None:
         """Append a supervisor's line to the child's log."""
         with contextlib.suppress(OSError), open(self.log_path, "ab") as log:
             log.write(f"\n--- circumnav supervisor: {text}\n".encode())
-
-    @property
-    def popen(self) -> subprocess.Popen[bytes]:
-        assert self._popen is not None
-        return self._popen
 
     @property
     def pid(self) -> int:
@@ -217,11 +212,8 @@ class Child:
         """SIGINT, SIGTERM, SIGKILL, each with a bounded wait, until the group is gone (a
         SIGSTOPped group is continued to handle them); the exit code (``-signal`` if killed)."""
         t = self._timeouts
-        for sig, wait_s in (
-            (signal.SIGINT, t.sigint_s),
-            (signal.SIGTERM, t.sigterm_s),
-            (signal.SIGKILL, t.sigkill_s),
-        ):
+        waits = (t.sigint_s, t.sigterm_s, t.sigkill_s)
+        for sig, wait_s in zip((signal.SIGINT, signal.SIGTERM, signal.SIGKILL), waits, strict=True):
             if self._gone():
                 break
             self.kill(sig)
