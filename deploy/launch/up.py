@@ -152,10 +152,12 @@ class Fleet:
         for r in cfg.radios:
             self._wait_radio(r.name)
         self._open_observer()
-        for i in range(1, cfg.fleet.n + 1):
-            self.start_agent(i, wait=False)
-        for i in range(1, cfg.fleet.n + 1):
-            self._wait(f"agent-{i}")
+        agents = [f"agent-{i}" for i in range(1, cfg.fleet.n + 1)]
+        for i, name in enumerate(agents, start=1):
+            extra = self.agent_args.get(i, [])
+            self._start(name, ["agent", "--id", str(i), *self._common(name), *extra])
+        for name in agents:
+            self._wait(name)
         late = self.mission_time()
         if late > 0:
             print(f"warning: the fleet was ready {late:.1f} s after t = 0", file=sys.stderr)
@@ -230,13 +232,6 @@ class Fleet:
         ]
         self._start("cloud", argv)
         self._wait("cloud")
-
-    def start_agent(self, i: int, wait: bool = True) -> None:
-        name = f"agent-{i}"
-        argv = ["agent", "--id", str(i), *self._common(name), *self.agent_args.get(i, [])]
-        self._start(name, argv)
-        if wait:
-            self._wait(name)
 
     def _open_observer(self) -> None:
         """The launcher's own session: poses, events and the ring, queued for :meth:`pump`."""
