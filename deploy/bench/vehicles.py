@@ -108,8 +108,9 @@ def served_vehicle(cfg: DeployConfig, log_dir: Path) -> Iterator[None]:
         yield
 
 
-def radii(poses: dict[int, list[tuple[float, float, float]]], target: tuple[float, float],
-          t_from: float) -> dict[int, float]:  # fmt: skip
+def radii(
+    poses: dict[int, list[tuple[float, float, float]]], target: tuple[float, float], t_from: float
+) -> dict[int, float]:
     """Each vehicle's mean distance [m] to ``target`` over its poses from ``t_from`` [s]."""
     out = {}
     for i, ps in sorted(poses.items()):
@@ -134,8 +135,8 @@ def gust_floor(cfg: DeployConfig, duration: float, window: float) -> dict[int, f
             state, radii = vehicle.VehicleState((d_star, 0.0, 1.0), (0.0, d_star * w, 0.0)), []
             for k in range(round(duration / dt)):
                 c, s = math.cos(w * k * dt), math.sin(w * k * dt)
-                goal = vehicle.PositionSetpoint((d_star * c, d_star * s, 1.0), (-d_star * w * s,
-                                                d_star * w * c, 0.0))  # fmt: skip
+                on_circle = (d_star * c, d_star * s, 1.0), (-d_star * w * s, d_star * w * c, 0.0)
+                goal = vehicle.PositionSetpoint(*on_circle)
                 air = gusts.step(dt) if gusts is not None else (0.0, 0.0, 0.0)
                 state = vehicle.step(state, goal, dt, params, air)
                 if k * dt >= duration - window:
