@@ -4,13 +4,9 @@ On the circle x̂_i = x, so an agent is its angle θ_i(t) = θ_i + ω_i (t - t_i
 are events (a measurement each time the swept angle passes a multiple of π/2).  The plain core's
 arithmetic in angles: β̂ (12), ω (8a), Rule B (28), Rule A (21)-(27) ("bound" reading,
 ``agent.core.rule_a``'s bracket and Newton), the dwell, ties broken like the reference heap.
-
-``world.sim.native`` compiles ``KERNEL`` once per machine and keeps its object code, so only a
-fresh install imports this module (and numba), in a child process.  The kernel allocates
-nothing and cannot raise (``error_model="numpy"``, no bounds checks): every array comes from
-the caller, which keeps the compiled code free of numba's runtime.  The helpers are called only
-from ``KERNEL``, so they are compiled without Python or C entry points and without reference
-counting, which shortens that one compile.
+``world.sim.native`` compiles and keeps it (docs/REPRODUCTION.md); it allocates nothing and
+cannot raise (every array comes from the caller), and its helpers are compiled without Python
+or C entry points and without reference counting, which shortens the one compile.
 """
 
 import math
@@ -221,26 +217,13 @@ def _next_agent(nxt, seq, n):  # type: ignore[no-untyped-def]
     return k
 
 
-_f64p = types.CPointer(types.float64)
-SIGNATURE = types.int64(
-    types.int64,  # runs R
-    types.int64,  # N
-    _f64p,  # θ_i(0) [rad], R x N
-    _f64p,  # ω of the t = 0 rows [rad/s], R x N
-    types.float64,  # κ
-    types.float64,  # α
-    types.int64,  # rule (RULE_A, RULE_B)
-    types.float64,  # T [s]
-    types.float64,  # minimum dwell [s]
-    types.int64,  # first accesses at once (1) or in turn (0)
-    _f64p,  # Rule A's constants (``experiment.fast_args``), 7
-    _f64p,  # γ_j, N
-    types.int64,  # log_cap: accesses kept of run 0
-    _f64p,  # log, log_cap x LOG_COLUMNS
-    _f64p,  # scratch, WORK_PER_AGENT N + WORK_EXTRA
-    _f64p,  # stats, R x STATS
-)
-
+_I, _F, _P = types.int64, types.float64, types.CPointer(types.float64)
+SIGNATURE = _I(_I, _I, _P, _P, _F, _F, _I, _F, _F, _I, _P, _P, _I, _P, _P, _P)
+"""The arguments of ``KERNEL``: runs R, N, θ_i(0) [rad] (R x N), ω of the t = 0 rows [rad/s]
+(R x N), κ, α, the rule (RULE_A, RULE_B), T [s], the minimum dwell [s], the first accesses at
+once (1) or in turn (0), Rule A's 7 constants (``experiment.fast_args``), γ_j (N), log_cap
+(accesses kept of run 0), the log (log_cap x LOG_COLUMNS), the scratch (WORK_PER_AGENT N +
+WORK_EXTRA), the stats (R x STATS)."""
 
 # NUMBA_DISABLE_JIT=1: the kernel stays the Python it is written in (``native`` calls it with
 # ctypes pointers), to debug it or to time the interpreter against the compiled code

@@ -1,18 +1,13 @@
 """The Section VII-A kernel's native code (``world.sim.kernel``): compiled by numba once per
-machine, kept, and loaded into every process without numba.
+machine, kept, and loaded into every process without numba (how and why: docs/REPRODUCTION.md).
 
-The object code is kept in a cache folder (``NUMBA_CACHE_DIR``, else ``__pycache__`` beside
-this file, else ``~/.cache/circumnav``) under a key of the kernel's source, numba's and
-llvmlite's versions, Python and the CPU.  Every process loads it with llvmlite's MCJIT and
-calls it through ctypes, so it never imports numba (importing numba and readying its compiler
-costs more than the 200-run table).  When no object is kept, a child process compiles it and
-hands it over on a pipe: ``start`` (on a fresh install, importing nothing) or ``prepare``
-(after looking for a kept object) starts that child, so the caller works while it compiles,
-and ``kernel`` waits for it.  The object calls libm and the Python C API, resolved in this process,
-and numba's runtime only on paths the kernel never takes (``_RUNTIME``), defined here as
-traps.  A kernel that needed more would run as numba's own compiled function in this
-process, keeping nothing.  With ``NUMBA_DISABLE_JIT=1`` the kernel's Python source runs
-instead.
+The object is kept in a cache folder (``cache_dirs``) under a key of the kernel's source, numba,
+llvmlite, Python and the CPU, loaded with llvmlite's MCJIT and called through ctypes.  When none
+is kept, a child process compiles it and hands it over on a pipe (``start``, ``prepare``;
+``kernel`` waits for it).  The object calls libm and the Python C API, resolved in this process,
+and numba's runtime only on paths the kernel never takes (``_RUNTIME``), defined here as traps;
+a kernel that needed more runs as numba's own function.  ``NUMBA_DISABLE_JIT=1``: the kernel's
+Python source runs instead.
 """
 
 import atexit
@@ -26,18 +21,16 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-# numba's runtime helpers appear only on paths the kernel never takes: the C wrapper's report of
-# an exception (nothing in the kernel raises) and an array's destructor (no array of the kernel
-# owns memory); the object gets them as traps
+# numba's runtime helpers, called only from the C wrapper's report of an exception (nothing in
+# the kernel raises) and an array's destructor (no array of the kernel owns memory)
 _RUNTIME = ("numba_", "NRT_")
 _RUNTIME_CALLERS = ("cfunc.", "NRT_decref")
 _i64, _f64, _ptr = ctypes.c_int64, ctypes.c_double, ctypes.c_void_p
 _ARGTYPES = (_i64, _i64, _ptr, _ptr, _f64, _f64, _i64, _f64, _f64, _i64, _ptr, _ptr, _i64)
 _PROTOTYPE = ctypes.CFUNCTYPE(_i64, *_ARGTYPES, _ptr, _ptr, _ptr)
 
-# the compile child prints the object; it blocks the imports numba makes only to probe for
-# optional features the kernel does not use (BLAS through SciPy for np.dot, and cffi), which
-# are much of the time numba takes to ready its compiler
+# the compile child prints the object; it blocks numba's probes for optional features (BLAS
+# through SciPy for np.dot, and cffi), much of the time numba takes to ready its compiler
 _CHILD = "from world.sim.native import compile_child; compile_child()"
 _PROBES = ("scipy.linalg.cython_blas", "cffi")
 _UNKEPT = 3  # the child's exit status when the object would need more than this module has
@@ -47,9 +40,8 @@ _kernel: Callable[..., int] | None = None
 _keep: list[Any] = []  # the MCJIT engine that owns the kernel's code
 _child: subprocess.Popen[bytes] | None = None  # compiling the kernel
 origin = ""
-"""How this process got the kernel: "kept" (loaded), "compiled" (by the child, or here if it
-had none, then kept and loaded), "numba" (numba's own function), "interpreted"
-(``NUMBA_DISABLE_JIT=1``); "" before."""
+"""How this process got the kernel: "kept", "compiled" (by the child or here, then kept),
+"numba" (numba's own function), "interpreted" (``NUMBA_DISABLE_JIT=1``); "" before."""
 
 
 def cache_dirs() -> list[Path]:
@@ -71,8 +63,7 @@ def _target_machine(llvm: Any, features: str) -> Any:
     llvm.initialize_native_asmprinter()
     triple, cpu, _ = _host(llvm)
     reloc = "static" if triple.startswith(("x86", "i686")) else "default"  # as numba's JIT
-    target = llvm.Target.from_triple(triple)
-    return target.create_target_machine(
+    return llvm.Target.from_triple(triple).create_target_machine(
         cpu=cpu, features=features, opt=3, reloc=reloc, codemodel="jitdefault", jit=True
     )
 
@@ -81,30 +72,29 @@ def cache_key(llvm: Any) -> str:
     """The kernel's source, numba's and llvmlite's versions, Python and the CPU, hashed."""
     import importlib.util
 
+    import llvmlite
+
     h = hashlib.sha256()
-    here = Path(__file__).parent
-    for path in (here / "kernel.py", here / "layout.py", here / "fast.py", here / "native.py"):
-        h.update(path.read_bytes())
+    for name in ("kernel.py", "layout.py", "fast.py", "native.py"):
+        h.update((Path(__file__).parent / name).read_bytes())
     spec = importlib.util.find_spec("numba")
     if spec is not None and spec.origin is not None:
         version = Path(spec.origin).with_name("_version.py")
         h.update(version.read_bytes() if version.exists() else spec.origin.encode())
-    import llvmlite
-
     triple, cpu, features = _host(llvm)
     h.update(f"{llvmlite.__version__}|{sys.version}|{triple}|{cpu}|{features}".encode())
     return h.hexdigest()[:24]
 
 
+def _callee(line: str) -> str:
+    """The function a ``declare`` or ``call`` line of LLVM IR names."""
+    return line.split("@", 1)[1].split("(", 1)[0].strip('"')
+
+
 def _externals(ir: str) -> list[str]:
     """The functions the module declares but does not define (LLVM intrinsics left out)."""
-    names = []
-    for line in ir.splitlines():
-        if line.startswith("declare "):
-            name = line.split("@", 1)[1].split("(", 1)[0].strip('"')
-            if not name.startswith("llvm."):
-                names.append(name)
-    return names
+    declared = (_callee(line) for line in ir.splitlines() if line.startswith("declare "))
+    return [name for name in declared if not name.startswith("llvm.")]
 
 
 def _runtime_unreached(ir: str) -> bool:
@@ -115,7 +105,7 @@ def _runtime_unreached(ir: str) -> bool:
         if line.startswith("define "):
             caller = line.split("@", 1)[1].lstrip('"')
         elif " call " in line and "@" in line:
-            callee = line.split("@", 1)[1].split("(", 1)[0].strip('"')
+            callee = _callee(line)
             helper = callee.startswith(_RUNTIME) and callee not in ("NRT_incref", "NRT_decref")
             if helper and not caller.startswith(_RUNTIME_CALLERS):
                 return False
@@ -192,10 +182,9 @@ def _pack(header: dict[str, Any], obj: bytes) -> bytes:
 def _read(path: Path) -> tuple[dict[str, Any], bytes] | None:
     """A kept object and its header; None when missing, unreadable or not what was written."""
     try:
-        data = path.read_bytes()
+        return _unpack(path.read_bytes())
     except OSError:
         return None
-    return _unpack(data)
 
 
 def _unpack(data: bytes) -> tuple[dict[str, Any], bytes] | None:
@@ -207,9 +196,8 @@ def _unpack(data: bytes) -> tuple[dict[str, Any], bytes] | None:
         return None
     if not isinstance(header, dict) or header.get("sha256") != _digest(obj):
         return None
-    if not isinstance(header.get("symbol"), str) or not isinstance(header.get("externals"), list):
-        return None
-    return header, obj
+    typed = isinstance(header.get("symbol"), str) and isinstance(header.get("externals"), list)
+    return (header, obj) if typed else None
 
 
 def _write(dirs: list[Path], name: str, header: dict[str, Any], obj: bytes) -> None:
@@ -279,8 +267,7 @@ def prepare() -> None:
 
 
 def _spawn() -> subprocess.Popen[bytes] | None:
-    """The compile child, importing the ``world`` package this module belongs to; stopped at
-    exit if nothing waited for it."""
+    """The compile child, importing this ``world`` package; stopped at exit if not waited for."""
     path = os.pathsep.join([str(_ROOT), os.environ.get("PYTHONPATH", "")])
     env = dict(os.environ, PYTHONPATH=path)
     argv = [sys.executable, "-c", _CHILD]
@@ -313,9 +300,8 @@ def compile_child() -> None:
 
 
 def _compiled() -> Callable[..., int]:
-    """The child's object, kept and loaded; numba in this process when there is no child or it
-    has no object (its object would need more than this module has, or it failed: the error
-    shows here)."""
+    """The child's object, kept and loaded; numba in this process when the child is missing or
+    gave no object (it would need more than this module has, or it failed: the error shows here)."""
     global _child, origin
     import llvmlite.binding as llvm  # while the child compiles
 
