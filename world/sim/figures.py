@@ -16,11 +16,17 @@ from world.sim.metrics import RunRecord
 from world.sim.reference import Trace
 
 
-def _figure(size: tuple[float, float], cols: int = 1, **margins: float) -> tuple[Figure, Any]:
+def new_figure(
+    size: tuple[float, float],
+    cols: int = 1,
+    gridspec: dict[str, Any] | None = None,
+    **margins: float,
+) -> tuple[Figure, Any]:
+    """A figure on the Agg canvas, with ``cols`` axes side by side and fixed margins."""
     fig = Figure(figsize=size)
     FigureCanvasAgg(fig)
     fig.subplots_adjust(**({"left": 0.11, "right": 0.97, "bottom": 0.14, "top": 0.9} | margins))
-    return fig, fig.subplots(1, cols)
+    return fig, fig.subplots(1, cols, gridspec_kw=gridspec)
 
 
 def _angles(ax: Any, trace: Trace, n: int, beta_target: float, lw: float) -> None:
@@ -34,7 +40,7 @@ def plot_angles(
     trace: Trace, n: int, title: str, path: Path, beta_target: float | None = None
 ) -> None:
     """β_i(t), i = 1..N, with the target 2π/N dashed (Figs. 2 and 3)."""
-    fig, ax = _figure((6.4, 3.6))
+    fig, ax = new_figure((6.4, 3.6))
     _angles(ax, trace, n, beta_target if beta_target else 2 * math.pi / n, 1.2)
     ax.set(ylabel="β_i [rad]", title=title)
     ax.legend(ncol=min(n, 5), fontsize=8)
@@ -43,7 +49,7 @@ def plot_angles(
 
 def plot_planar(trace: Trace, n: int, target: tuple[float, float], path: Path, title: str) -> None:
     """Fig. 4: trajectories, angles β_i(t), cloud access times per agent."""
-    fig, axes = _figure((13, 4), 3, left=0.05, right=0.99, bottom=0.12, top=0.86, wspace=0.25)
+    fig, axes = new_figure((13, 4), 3, left=0.05, right=0.99, bottom=0.12, top=0.86, wspace=0.25)
     ax = axes[0]
     for i in range(n):
         xs, ys = [p[i][0] for p in trace.pos], [p[i][1] for p in trace.pos]
@@ -64,7 +70,7 @@ def plot_planar(trace: Trace, n: int, target: tuple[float, float], path: Path, t
 
 def plot_pareto(groups: dict[str, Sequence[RunRecord]], path: Path, title: str) -> None:
     """Convergence time against accesses before convergence, one point per run and rule."""
-    fig, ax = _figure((6.4, 4.4))
+    fig, ax = new_figure((6.4, 4.4))
     for name, recs in groups.items():
         conv = [r for r in recs if r.converged]
         ax.scatter([r.accesses_before for r in conv], [r.t_c for r in conv], s=10, label=name)

@@ -1,15 +1,9 @@
 """``circumnav sim membership``: an agent leaves the ring and comes back (docs/MEMBERSHIP.md).
 
-The default scenario is the default fleet's (N = 5, κ = 0.2, α = 0.4, Rule B, D* = 1 m, starts
-off the circle at radii in [1.5, 3] m): agent 3 leaves at t = 60 s (its vehicle is out of the
-plane; the cloud's ring drops it ``grace`` later), comes back where it left at t = 140 s, and
-the run ends at 240 s.  Where it left lies in its gap between agents 2 and 4 again at 140 s
-(the square has turned about a whole number of slots); at other times it does not, and the
-ring's order changes (winding 2): ``--join-position gap`` brings it back mid-gap instead.
-
-Writes ``membership.png`` (trajectories; β_i - 2π/N_live against time) and ``summary.json``;
-prints the spacing error max_i |β_i - 2πm/N_live| before the leave, before the join and at the
-end.
+By default the default fleet's N = 5 (κ = 0.2, α = 0.4, Rule B, starts off the circle): agent 3
+leaves at 60 s, comes back where it left at 140 s, T = 240 s.  Writes ``membership.png`` and
+``summary.json``; prints the spacing error max_i |β_i - 2πm/N_live| before the leave, before
+the join and at the end.
 """
 
 from __future__ import annotations
@@ -22,12 +16,11 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
 from agent.core.geometry import Vec
 from agent.core.params import ControlParams, RuleName
 from deploy.base.starts import off_circle_positions
+from world.sim.figures import new_figure
 from world.sim.metrics import spacing_error
 from world.sim.reference import ReferenceResult, Trace, simulate
 from world.sim.scenario import Join, Leave, MembershipEvent, Scenario
@@ -72,10 +65,8 @@ class MembershipSettings:
 
     def marks(self) -> dict[str, float]:
         """The instants the spacing error is reported just before [s]."""
-        marks = {"before_leave": self.leave}
-        if self.join is not None:
-            marks["before_join"] = self.join
-        return marks | {"end": self.horizon}
+        join = {"before_join": self.join} if self.join is not None else {}
+        return {"before_leave": self.leave, **join, "end": self.horizon}
 
 
 def scenario(st: MembershipSettings) -> Scenario:
@@ -115,7 +106,6 @@ def access_rate(trace: Trace, t0: float, t1: float) -> float:
 def summarise(st: MembershipSettings, res: ReferenceResult) -> dict[str, Any]:
     tr = res.trace
     assert tr is not None
-    marks = st.marks()
     ring_change = st.leave + st.grace
     windows = {"before_leave": (max(0.0, st.leave - 30.0), st.leave)}
     reformed = {"after_leave": reformed_at(tr, ring_change, st.join or math.inf)}
@@ -128,10 +118,9 @@ def summarise(st: MembershipSettings, res: ReferenceResult) -> dict[str, Any]:
         k: sum(getattr(a.counters, k) for a in cores)
         for k in ("accesses", "measurements", "ring_mismatch", "ring_changes", "no_row")
     }
-    settings = asdict(st)
     return {
-        "settings": settings,
-        "spacing_error": {name: error_before(tr, t) for name, t in marks.items()},
+        "settings": asdict(st),
+        "spacing_error": {name: error_before(tr, t) for name, t in st.marks().items()},
         "reformed_at": reformed,
         "reformed_tol": REFORMED_TOL,
         "access_rate_hz": {k: access_rate(tr, *w) for k, w in windows.items()},
@@ -147,29 +136,22 @@ def summarise(st: MembershipSettings, res: ReferenceResult) -> dict[str, Any]:
 def plot(st: MembershipSettings, trace: Trace, path: Path) -> None:
     """Trajectories (left) and β_i - 2π/N_live against time (right), the leave, the ring
     change and the join marked."""
-    fig = Figure(figsize=(12, 4.6))
-    FigureCanvasAgg(fig)
-    fig.subplots_adjust(left=0.06, right=0.99, bottom=0.12, top=0.88, wspace=0.18)
-    ax_xy, ax_b = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1, 1.9]})
+    margins = {"left": 0.06, "right": 0.99, "bottom": 0.12, "top": 0.88, "wspace": 0.18}
+    fig, (ax_xy, ax_b) = new_figure((12, 4.6), 2, {"width_ratios": [1, 1.9]}, **margins)
     for i in range(st.n):
         colour = f"C{i}"
-        xs = [p[i][0] for p in trace.pos]
-        ys = [p[i][1] for p in trace.pos]
+        xs, ys = [p[i][0] for p in trace.pos], [p[i][1] for p in trace.pos]
         ax_xy.plot(xs, ys, lw=0.5, color=colour, label=f"agent {i + 1}")
         ax_xy.plot(xs[0], ys[0], "o", ms=4, color=colour)
-        ax_b.plot(
-            trace.t,
-            [b[i] - 2.0 * math.pi / n for b, n in zip(trace.beta, trace.n_live, strict=True)],
-            lw=0.9,
-            color=colour,
-            label=f"β{i + 1}",
-        )
+        spacing = [b[i] - 2.0 * math.pi / n for b, n in zip(trace.beta, trace.n_live, strict=True)]
+        ax_b.plot(trace.t, spacing, lw=0.9, color=colour, label=f"β{i + 1}")
     _mark_agent(ax_xy, st, trace)
     ax_xy.plot(*TARGET, "k*", ms=10)
     title = "trajectories (o: start, x: left, s: joined)"
     ax_xy.set(aspect="equal", title=title, xlabel="x [m]", ylabel="y [m]")
     ax_xy.legend(fontsize=7, loc="upper right")
-    for k, (t, what) in enumerate(_event_marks(st)):
+    events = [(st.leave, "leave"), (st.leave + st.grace, "ring")]
+    for k, (t, what) in enumerate(events + ([(st.join, "join")] if st.join is not None else [])):
         ax_b.axvline(t, color="0.4", ls=":", lw=1)
         y = 1.01 + 0.04 * (k % 2)
         ax_b.text(t, y, what, transform=ax_b.get_xaxis_transform(), fontsize=7, ha="center")
@@ -191,11 +173,6 @@ def _mark_agent(ax: Any, st: MembershipSettings, trace: Trace) -> None:
         if math.isnan(b[0]) != math.isnan(a[0]):
             y, marker = (a, "x") if math.isnan(b[0]) else (b, "s")
             ax.plot(*y, marker, ms=8, mew=2, color=colour, mfc="none")
-
-
-def _event_marks(st: MembershipSettings) -> list[tuple[float, str]]:
-    marks = [(st.leave, "leave"), (st.leave + st.grace, "ring")]
-    return marks + ([(st.join, "join")] if st.join is not None else [])
 
 
 def run(st: MembershipSettings, out: Path) -> dict[str, Any]:
@@ -239,20 +216,12 @@ def _position(text: str | None) -> Vec | Literal["gap"] | None:
 
 def main(args: Any) -> int:
     """The command: settings from ``args`` (see deploy/cli.py), the run, the report."""
-    position = _position(args.join_position)
+    given = {
+        k: getattr(args, k) for k in ("n", "agent", "leave", "horizon", "grace", "rule", "seed")
+    }
     join = None if args.join < 0 else args.join
     try:
-        st = MembershipSettings(
-            n=args.n,
-            agent=args.agent,
-            leave=args.leave,
-            join=join,
-            horizon=args.horizon,
-            grace=args.grace,
-            join_position=position,
-            rule=args.rule,
-            seed=args.seed,
-        )
+        st = MembershipSettings(**given, join=join, join_position=_position(args.join_position))
         scenario(st)  # the scenario's own checks (grace, positions)
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None
