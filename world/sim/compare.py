@@ -8,12 +8,11 @@ minimum dwell bound an interval (at N = 20 Rule A asks for intervals below 1 ms)
 
 import itertools
 import json
-import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from world.sim.experiment import Batch, paired_tests, params_for, run_batch, summarise
+from world.sim.experiment import Batch, paired_tests, params_for, run_rules, summarise
 from world.sim.figures import plot_pareto
 from world.sim.metrics import RunRecord
 
@@ -42,14 +41,11 @@ def run_setting(
     st: Setting, rules: tuple[str, ...] = RULES, seed0: int = 0, progress: Any = None
 ) -> dict[str, Any]:
     seeds = tuple(range(seed0, seed0 + st.runs))
-    recs: dict[str, list[RunRecord]] = {}
-    wall: dict[str, float] = {}
-    for rule in rules:
-        p = params_for(rule, st.n, st.lookahead)
-        b = Batch(p, seeds, st.horizon, download_age=st.download_age)
-        t0 = time.perf_counter()
-        recs[rule] = run_batch(b, progress=progress)
-        wall[rule] = time.perf_counter() - t0
+    batches = {
+        r: Batch(params_for(r, st.n, st.lookahead), seeds, st.horizon, download_age=st.download_age)
+        for r in rules
+    }
+    recs, wall = run_rules(batches, progress)
     return {
         "setting": asdict(st),
         "wall_s": wall,

@@ -5,6 +5,7 @@ A batch is a function of (parameters, seeds, horizon, options): the initial angl
 """
 
 import math
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any, Literal
@@ -15,6 +16,7 @@ from agent.core.graph import ring_constants
 from agent.core.params import ControlParams, RuleAParams, RuleCParams
 from agent.core.rule_a import RuleAConstants
 from deploy.base.starts import on_circle_angles, positions_from_angles
+from world.sim.layout import RULE_A, RULE_B
 from world.sim.metrics import RunRecord
 from world.sim.reference import Trace, simulate
 from world.sim.scenario import FirstAccesses, Scenario, T0Omega, T0Policy
@@ -93,8 +95,6 @@ def fast_args(p: ControlParams) -> tuple[np.ndarray, np.ndarray]:
 def kernel_args(batch: Batch, thetas: np.ndarray) -> tuple[Any, ...]:
     """The arguments of ``fast.run_many`` (``thetas[r]``: run r) or, for one run's angles,
     of ``fast.run_circle`` before ``log_cap``; ω of the t = 0 rows per ``batch.t0_omega``."""
-    from world.sim.fast import RULE_A, RULE_B
-
     p = batch.params
     if batch.t0_omega == "alpha":
         om0 = np.full(thetas.shape, p.kappa * p.alpha)
@@ -118,9 +118,8 @@ def run_batch(
         return records
     from world.sim.fast import run_many
 
-    seeds = list(batch.seeds)
-    for start in range(0, len(seeds), chunk):
-        part = seeds[start : start + chunk]
+    for start in range(0, len(batch.seeds), chunk):
+        part = batch.seeds[start : start + chunk]
         thetas = np.array([initial_angles(s, batch.params.n, batch.sort) for s in part])
         stats = run_many(*kernel_args(batch, thetas))
         for s, th, st in zip(part, thetas, stats, strict=True):
@@ -128,6 +127,19 @@ def run_batch(
         if progress:
             progress(len(part))
     return records
+
+
+def run_rules(
+    batches: dict[str, Batch], progress: Callable[[int], None] | None = None
+) -> tuple[dict[str, list[RunRecord]], dict[str, float]]:
+    """``run_batch`` of each rule's batch, and the seconds each took."""
+    records: dict[str, list[RunRecord]] = {}
+    wall: dict[str, float] = {}
+    for rule, batch in batches.items():
+        t0 = time.perf_counter()
+        records[rule] = run_batch(batch, progress)
+        wall[rule] = time.perf_counter() - t0
+    return records, wall
 
 
 def circle_log(batch: Batch, seed: int, log_cap: int = 1_000_000) -> tuple[np.ndarray, np.ndarray]:

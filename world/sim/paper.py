@@ -3,7 +3,6 @@
 import csv
 import json
 import math
-import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -12,7 +11,7 @@ import numpy as np
 
 from agent.core.params import ControlParams
 from world.sim import native
-from world.sim.experiment import Batch, circle_trace, paired_tests, run_batch, summarise
+from world.sim.experiment import Batch, circle_trace, paired_tests, run_rules, summarise
 from world.sim.metrics import RunRecord
 from world.sim.reference import Trace, simulate
 from world.sim.scenario import Scenario, off_circle_positions
@@ -122,9 +121,8 @@ def run_planar(st: PaperSettings, out: Path | None) -> dict[str, object]:
 
 
 class FigureWriter:
-    """Draws the figures in a child forked at the start, while this process runs the table
-    (importing matplotlib and drawing take longer than the rest); Figs. 2-3's traces come over
-    a pipe, and the child draws them while this process runs the table."""
+    """Draws the figures in a child forked at the start (importing matplotlib and drawing take
+    longer than the rest): Fig. 4 at once, Figs. 2-3 from the traces sent over a pipe."""
 
     def __init__(self, st: PaperSettings, out: Path) -> None:
         import multiprocessing as mp
@@ -147,30 +145,9 @@ class FigureWriter:
         self._conn.send(angles)
 
     def finish(self) -> None:
-        """Wait for every figure."""
         self._proc.join()
         if self._proc.exitcode != 0:
             raise RuntimeError(f"the figure writer failed (exit status {self._proc.exitcode})")
-
-
-def _run_table(
-    batches: dict[str, Batch], progress: bool
-) -> tuple[dict[str, list[RunRecord]], dict[str, float]]:
-    """Section VII-A's runs of each rule, and the seconds each rule took."""
-    records: dict[str, list[RunRecord]] = {}
-    timings: dict[str, float] = {}
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=sum(len(b.seeds) for b in batches.values()), desc="VII-A runs", unit="run")
-    for rule, batch in batches.items():
-        t0 = time.perf_counter()
-        records[rule] = run_batch(batch, progress=bar.update if bar is not None else None)
-        timings[rule] = time.perf_counter() - t0
-    if bar is not None:
-        bar.close()
-    return records, timings
 
 
 def run_paper(st: PaperSettings, out: Path | None, progress: bool = True) -> dict[str, object]:
@@ -185,12 +162,19 @@ def run_paper(st: PaperSettings, out: Path | None, progress: bool = True) -> dic
     batches = {r: Batch(replace(st.base, rule=r), seeds, st.horizon) for r in "AB"}
     if writer is not None:
         figs = (("A", "fig2_beta_rule_a.png", "Fig. 2"), ("B", "fig3_beta_rule_b.png", "Fig. 3"))
-        title = "{}: β_i(t), Rule {}, seed " + str(st.figure_seed)
         seed = st.figure_seed
+        title = "{}: β_i(t), Rule {}, seed " + str(seed)
         writer.send(
-            [(circle_trace(batches[r], seed), title.format(name, r), f) for r, f, name in figs]
+            [(circle_trace(batches[r], seed), title.format(fig, r), f) for r, f, fig in figs]
         )
-    records, timings = _run_table(batches, progress)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=2 * len(seeds), desc="VII-A runs", unit="run")
+    records, timings = run_rules(batches, bar.update if bar is not None else None)
+    if bar is not None:
+        bar.close()
     result: dict[str, object] = {
         **{rule: summarise(recs) for rule, recs in records.items()},
         "paired_tests_A_vs_B": paired_tests(records["A"], records["B"]),

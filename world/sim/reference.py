@@ -1,17 +1,11 @@
 """The reference event-driven simulator: the plain core, exact motion, no time step.
 
 Between events an agent turns about its estimate x̂_i at the constant ω_{i,k} ((4) under (8),
-(9b)), on and off the circle.  The heap is keyed by (time, kind, sequence): measurements before
-accesses before membership events at equal times, then scheduling order, so a run is a function
-of (scenario, seed).
-
-Membership (``Scenario.membership``): a leaving agent is no longer simulated (its vehicle is
-out of the plane, its last row stays in the cloud) and the cloud's ring drops it ``grace``
-later, delivered to every agent in the plane (``AgentCore.on_membership``); a joining agent is
-a fresh core that measures at its position and is let in at once.  The angles β_i are those
-between consecutive agents in the plane (NaN for the others), judged against 2πm/N_live; t_c
-is then the first convergence after the last ring change, and waves are counted only in runs
-without membership events.
+(9b)), on and off the circle.  Events at equal times: measurements, accesses, membership, then
+scheduling order, so a run is a function of (scenario, seed).  A leaving agent is no longer
+simulated and the cloud's ring drops it ``grace`` later; a joining agent is a fresh core let in
+at once (docs/MEMBERSHIP.md).  β_i is then taken between consecutive agents in the plane and
+judged against 2πm/N_live; waves are counted only in runs without membership events.
 """
 
 import heapq
@@ -71,22 +65,14 @@ class ReferenceResult:
     ring: Ring | None = None
 
 
-def true_angles(target: Vec, ys: list[Vec]) -> list[float]:
-    """β_i(t) = ∠(φ_i, φ_{i%N+1}), eqs. (5)-(6)."""
-    phis = [bearing(target, y) for y in ys]
-    n = len(ys)
-    return [angle_ccw(phis[i], phis[(i + 1) % n]) for i in range(n)]
-
-
-def plane_angles(target: Vec, ys: list[Vec], present: list[bool]) -> list[float]:
-    """β_i from agent i to the next agent in the plane (by index, wrapping), NaN for an agent
-    out of the plane; (5) when all are in it."""
-    if all(present):
-        return true_angles(target, ys)
-    idx = [k for k, p in enumerate(present) if p]
+def true_angles(target: Vec, ys: list[Vec], present: list[bool] | None = None) -> list[float]:
+    """β_i(t) = ∠(φ_i, φ_{i%N+1}), eqs. (5)-(6); with ``present``, from agent i to the next
+    agent in the plane (by index, wrapping), NaN for an agent out of it."""
+    idx = [k for k in range(len(ys)) if present is None or present[k]]
+    phis = {k: bearing(target, ys[k]) for k in idx}
     out = [math.nan] * len(ys)
     for a, b in zip(idx, idx[1:] + idx[:1], strict=True):
-        out[a] = angle_ccw(bearing(target, ys[a]), bearing(target, ys[b]))
+        out[a] = angle_ccw(phis[a], phis[b])
     return out
 
 
@@ -121,10 +107,8 @@ class _Run:
 
     def sample(self, t: float) -> list[float]:
         ys = self.positions(t)
-        if self.full:
-            betas = true_angles(self.scn.target, ys)
-        else:
-            betas = plane_angles(self.scn.target, ys, self.present)
+        betas = true_angles(self.scn.target, ys, None if self.full else self.present)
+        if not self.full:
             ys = [y if p else NAN_Y for y, p in zip(ys, self.present, strict=True)]
         if self.tr is not None:
             self.tr.t.append(t)
