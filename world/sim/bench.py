@@ -1,10 +1,8 @@
-"""``circumnav bench sim``: the whole ``circumnav sim paper`` process (cold and warm, optionally
-against another checkout), events per second, the Section VII-A table time, the kernel run by
-the interpreter, scaling in N, T.
-
-Timings are medians of repeats.  "Cold" is a fresh install: the packages copied without
-``__pycache__``, so Python compiles every module and numba the kernel; "warm" runs that copy
-again, its bytecode and kernel object in place.
+"""``circumnav bench sim``: the whole ``circumnav sim paper`` process cold and warm (optionally
+against another checkout), the Section VII-A table time, events per second, the kernel run by
+the interpreter, scaling in N and T.  Timings are medians of repeats; "cold" runs a copy of the
+packages without ``__pycache__`` (Python compiles every module, numba the kernel), "warm" runs
+that copy again.
 """
 
 import json

@@ -69,12 +69,12 @@ def add_run_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--out", help="folder for record.json and figures (optional)")
 
 
-def _pair(text: str, flag: str) -> str:
+def _pair(text: str, flag: str) -> tuple[float, float]:
     try:
         x, y = (float(v) for v in text.split(","))
     except ValueError:
         raise SystemExit(f"error: {flag} = {text!r}: expected 'x,y'") from None
-    return f"[{x!r}, {y!r}]"
+    return x, y
 
 
 def overrides(args: argparse.Namespace) -> dict[str, str]:
@@ -87,11 +87,11 @@ def overrides(args: argparse.Namespace) -> dict[str, str]:
         if v is not None:
             out[key] = json.dumps(v) if isinstance(v, str | bool) else repr(v)
     if args.target is not None:
-        x, y = json.loads(_pair(args.target, "--target"))
+        x, y = _pair(args.target, "--target")
         out["target.x"], out["target.y"] = repr(x), repr(y)
     if args.positions is not None:
         pairs = [_pair(p, "--positions") for p in args.positions.split()]
-        out["initial.positions"] = "[" + ", ".join(pairs) + "]"
+        out["initial.positions"] = "[" + ", ".join(f"[{x!r}, {y!r}]" for x, y in pairs) + "]"
         out["fleet.n"] = str(len(pairs))
     return out
 

@@ -54,12 +54,6 @@ def ttest_rel(x: Sequence[float], y: Sequence[float]) -> tuple[float, float]:
     return t, min(1.0, p)
 
 
-def _ranks(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Average ranks (1-based) of ``a`` and the sizes of its groups of ties."""
-    _, inverse, ties = np.unique(a, return_inverse=True, return_counts=True)
-    return (np.cumsum(ties) - 0.5 * (ties - 1))[inverse], ties
-
-
 def _exact_counts(n: int) -> np.ndarray:
     """How many subsets of {1..n} have each sum 0..n(n+1)/2 (the null law of R+)."""
     counts = np.zeros(n * (n + 1) // 2 + 1)
@@ -80,8 +74,9 @@ def wilcoxon(x: Sequence[float], y: Sequence[float]) -> float:
     n = d.size
     if n == 0:
         return math.nan
-    r, ties = _ranks(np.abs(d))
-    r_plus = float(r[d > 0].sum())
+    _, inverse, ties = np.unique(np.abs(d), return_inverse=True, return_counts=True)
+    ranks = (np.cumsum(ties) - 0.5 * (ties - 1))[inverse]  # 1-based, ties averaged
+    r_plus = float(ranks[d > 0].sum())
     if pairs <= 50 and zeros == 0 and max(ties) == 1:
         pmf = _exact_counts(n) / 2.0**n
         sf = float(pmf[math.floor(r_plus) :].sum())
