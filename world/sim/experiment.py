@@ -170,17 +170,20 @@ def circle_trace(batch: Batch, seed: int, log_cap: int = 1_000_000) -> Trace:
     return tr
 
 
-METRICS = ("t_c", "accesses_before", "freq_total_hz", "freq_after_hz", "freq_overall_hz")
-# the RunRecord attributes of the other names: "freq_total_hz" is the paper's "total
-# frequency", accesses before t_c over t_c (316/6.32 = 50 Hz); "freq_overall_hz" counts [0, T]
-_RENAMED = {"freq_total_hz": "freq_before_hz", "freq_overall_hz": "freq_total_hz"}
+# summary name -> RunRecord attribute: "freq_total_hz" is the paper's "total frequency",
+# accesses before t_c over t_c (316/6.32 = 50 Hz); "freq_overall_hz" counts [0, T]
+METRICS = {
+    "t_c": "t_c",
+    "accesses_before": "accesses_before",
+    "freq_total_hz": "freq_before_hz",
+    "freq_after_hz": "freq_after_hz",
+    "freq_overall_hz": "freq_total_hz",
+}
 
 
 def metric(r: RunRecord, name: str) -> float:
-    """Per-run metric by summary name (``METRICS``)."""
-    if name not in METRICS:
-        raise KeyError(name)
-    return float(getattr(r, _RENAMED.get(name, name)))
+    """Per-run metric by summary name (``METRICS``; KeyError for another)."""
+    return float(getattr(r, METRICS[name]))
 
 
 def summarise(records: Sequence[RunRecord]) -> dict[str, dict[str, float]]:

@@ -232,23 +232,9 @@ _cfunc = (lambda f: f) if nb.config.DISABLE_JIT else nb.cfunc(SIGNATURE, error_m
 
 @_cfunc
 def KERNEL(
-    runs,
-    n,
-    thetas,
-    om0s,
-    kappa,
-    alpha,
-    rule,
-    horizon,
-    dwell,
-    at_once,
-    ka,
-    gamma,
-    log_cap,
-    log,
-    work,
-    stats,
-):  # type: ignore[no-untyped-def]
+    runs, n, thetas, om0s, kappa, alpha, rule, horizon, dwell, at_once, ka, gamma, log_cap, log,
+    work, stats,
+):  # type: ignore[no-untyped-def]  # fmt: skip
     """R runs from the t = 0 snapshot whose rows carry ω = ``om0s[r]`` (``at_once``: every first
     access reads it, else each reads the uploads before it); their stats into ``stats``, the
     first ``log_cap`` accesses of run 0 into ``log``.  Returns run 0's number of accesses."""
