@@ -16,7 +16,7 @@ from agent.core.agent import AgentCore
 from agent.core.geometry import Vec, angle_ccw, bearing, heading, rot, sub, wrap_2pi
 from agent.core.membership import Ring, full_ring
 from agent.core.row import CloudRow
-from world.sim.metrics import RunRecord, is_converged, live, winding_number
+from world.sim.metrics import RunRecord, is_converged, live, spacing_error, winding_number
 from world.sim.scenario import Join, Leave, Scenario
 
 MEASURE, ACCESS, MEMBER, RING = 0, 1, 2, 3
@@ -294,17 +294,14 @@ class _Run:
 
     def record(self, seed: int) -> RunRecord:
         scn = self.scn
-        final = self.sample(scn.horizon)
-        if not self.full:
-            final = live(final)
-        n = len(final)
+        final = live(self.sample(scn.horizon))
         m = winding_number(final)
         t_c, before = self.first.get(m, (math.nan, self.accesses))
         cores = self.agents + self.retired
         meas = sum(a.counters.measurements for a in cores)
         binds = sum(a.counters.dwell_binds for a in cores)
         counts = (before, self.accesses - before, meas, binds, self.min_interval)
-        err = max(abs(b - 2.0 * math.pi * m / n) for b in final)
+        err, _ = spacing_error(final)
         m0 = winding_number(true_angles(scn.target, list(scn.initial)))
         waves = self.hist.index(max(self.hist)) if not math.isnan(t_c) else 0
         st = (t_c, *counts, self.accesses + meas, err, m, m0, waves)
