@@ -78,9 +78,8 @@ def scenario(st: MembershipSettings) -> Scenario:
 
 def error_before(trace: Trace, t: float) -> dict[str, float]:
     """The spacing error at the last sample before ``t`` (at ``t`` itself if it is the last)."""
-    k = max(0, int(np.searchsorted(trace.t, t, side="left")) - 1)
-    if trace.t[-1] <= t:
-        k = len(trace.t) - 1
+    last = trace.t[-1] <= t
+    k = len(trace.t) - 1 if last else max(0, int(np.searchsorted(trace.t, t, side="left")) - 1)
     err, rel = spacing_error(trace.beta[k])
     return {"t": trace.t[k], "error_rad": err, "error_rel": rel, "n_live": trace.n_live[k]}
 
