@@ -47,9 +47,9 @@ def fresh_copy(checkout: Path, dest: Path) -> Path:
 
 def _timed_process(src: Path, out: Path) -> tuple[float, float]:
     """(wall, CPU) seconds of ``sim paper`` importing the packages in ``src`` (and children)."""
-    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "PYTHONPATH")}
+    unset = ("NUMBA_CACHE_DIR", "PYTHONPATH", "PYTHONDONTWRITEBYTECODE")
+    env = {k: v for k, v in os.environ.items() if k not in unset}
     env["PYTHONPATH"] = str(src)  # ahead of the installed (editable) packages
-    env.pop("PYTHONDONTWRITEBYTECODE", None)
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     argv = [sys.executable, *PAPER_ARGV, "--out", str(out)]

@@ -217,7 +217,7 @@ def _interpreted() -> Callable[..., int]:
     """The kernel's Python source, run by the interpreter (``NUMBA_DISABLE_JIT=1``)."""
     from world.sim.kernel import KERNEL
 
-    pointers = (2, 3, 10, 11, 13, 14, 15)  # the float64 * arguments of SIGNATURE
+    pointers = [i for i, kind in enumerate(_PROTOTYPE._argtypes_) if kind is _ptr]
     as_array = ctypes.POINTER(ctypes.c_double)
 
     def call(*args: Any) -> int:
