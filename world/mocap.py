@@ -7,12 +7,12 @@ zero parameter draws nothing, so the default is an ideal mocap."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from deploy.base.linkmodel import link_rng
+from world.numbers import check_number
 
 RNG_STREAM = 1000
 """Stream tag of the mocap generator; distinct from the link indices of ``deploy.base.config``."""
@@ -27,10 +27,8 @@ class MocapParams:
     latency_s: float = 0.0  # capture to release [s], >= 0
 
     def __post_init__(self) -> None:
-        for name in ("noise_std_m", "latency_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0.0):
-                raise ValueError(f"MocapParams.{name} = {value!r}: expected a finite number >= 0")
+        check_number("MocapParams", "noise_std_m", self.noise_std_m, zero=True)
+        check_number("MocapParams", "latency_s", self.latency_s, zero=True)
         if not 0.0 <= self.dropout_p <= 1.0:
             raise ValueError(f"MocapParams.dropout_p = {self.dropout_p!r}: expected [0, 1]")
 

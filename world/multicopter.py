@@ -1,38 +1,25 @@
-"""A multicopter's velocity loop with the lag and limits of PX4's (pure).
+"""A multicopter's velocity loop with the lag and limits of PX4's (pure; docs/VEHICLES.md).
 
-What the vehicle does with a velocity setpoint ``v_sp`` [m/s; world ENU], in three stages:
+1. **Limits and shaping.**  ``v_sp`` [m/s; world ENU] is clipped to the speed limits, then a
+   reference ``v_ref`` follows it with acceleration at most ``acc_hor`` (``acc_up`` /
+   ``acc_down`` vertically) and jerk at most ``jerk``, braking so as not to overshoot: the
+   largest ``a`` whose jerk-limited stop ``a^2 / (2 jerk)`` fits in what is left of
+   ``|v_sp - v_ref|`` (PX4's auto-mode shape; ``acc_hor = jerk = inf`` removes the stage).
+2. **The velocity loop**, PI without feed-forward: ``a_cmd = (v_ref - v) / tau + I``,
+   ``I_dot = ki (v_ref - v)``, no integration while ``a_cmd`` is clipped (anti-windup);
+   ``|a_cmd_xy| <= g tan(tilt_max)``, ``|a_cmd_z| <= g``.
+3. **The body**: ``v_dot = a_cmd + drag (w - v)``, linear rotor drag toward the wind ``w``.
 
-1. **Limits and shaping.**  ``v_sp`` is clipped to the speed limits (horizontal norm
-   ``v_max_xy``, climb ``v_max_up``, descent ``v_max_down``), then a reference ``v_ref`` follows
-   it with acceleration at most ``acc_hor`` (horizontal norm; ``acc_up`` / ``acc_down``
-   vertically) and jerk at most ``jerk``, braking so that it does not overshoot: the largest
-   acceleration ``a`` whose jerk-limited stop ``a^2 / (2 jerk)`` still fits in what is left of
-   ``|v_sp - v_ref|``.  This is the shape PX4's trajectory generator gives its auto modes
-   (MPC_ACC_HOR, MPC_JERK_AUTO); PX4's offboard mode passes the setpoint on unshaped, so the
-   model is the slower of the two (``acc_hor = jerk = inf`` removes the stage).  Under a
-   position setpoint ``v_sp`` is PX4's P position loop ``v_ff + kp_xy (p_sp - p)``
-   horizontally (:mod:`world.vehicle`; MPC_XY_P).
-
-2. **The velocity loop**, PI without acceleration feed-forward as in PX4's offboard velocity
-   control: ``a_cmd = (v_ref - v) / tau + I``, ``I_dot = ki (v_ref - v)`` (integration stops
-   while ``a_cmd`` is clipped: anti-windup); horizontally ``|a_cmd| <= g tan(tilt_max)``
-   (MPC_TILTMAX_AIR), vertically ``|a_cmd_z| <= g``.  ``tau`` is ``1 / MPC_*_VEL_P_ACC``.
-3. **The body**: ``v_dot = a_cmd + drag (w - v)`` with linear rotor drag toward the wind ``w``
-   [m/s] (EKF2_MCOEF), so a steady wind is rejected by the integrator and gusts are not.
-
-Defaults are PX4's (src/modules/mc_pos_control/*_params.yaml: MPC_XY_P = 0.95,
-MPC_XY_VEL_P_ACC = 1.8, MPC_Z_VEL_P_ACC = 4.0, MPC_XY_VEL_I_ACC = 0.4, MPC_Z_VEL_I_ACC = 2.0,
-MPC_ACC_HOR = 3.0, MPC_ACC_UP_MAX = 4.0, MPC_ACC_DOWN_MAX = 3.0, MPC_JERK_AUTO = 4.0,
-MPC_XY_VEL_MAX = 12.0, MPC_Z_VEL_MAX_UP = 3.0, MPC_Z_VEL_MAX_DN = 1.5, MPC_TILTMAX_AIR = 45 deg;
-src/modules/ekf2/params_drag.yaml: EKF2_MCOEF = 0.15 1/s).  PX4's derivative term
-(MPC_XY_VEL_D_ACC) and the attitude loop's own lag are not modelled.  Stepped with a fixed
-``dt`` (semi-implicit Euler, the world's 200 Hz or finer).
+Defaults are PX4's (the table in docs/VEHICLES.md).  Not modelled: the derivative term, the
+attitude loop's lag.  Fixed-step semi-implicit Euler at the world's rate or finer.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
+
+from world.numbers import check_number
 
 Vec3 = tuple[float, float, float]
 
@@ -66,15 +53,8 @@ class MulticopterParams:
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            ok = isinstance(value, int | float) and not isinstance(value, bool)
-            ok = ok and (value >= 0.0 if f.name in _MAY_BE_ZERO else value > 0.0)
-            ok = ok and (math.isfinite(value) or (f.name in _MAY_BE_INFINITE and value > 0))
-            if not ok:
-                what = ">= 0" if f.name in _MAY_BE_ZERO else "> 0"
-                inf = " (inf allowed)" if f.name in _MAY_BE_INFINITE else " and finite"
-                raise ValueError(
-                    f"MulticopterParams.{f.name}: expected a number {what}{inf}, got {value!r}"
-                )
+            zero, inf = f.name in _MAY_BE_ZERO, f.name in _MAY_BE_INFINITE
+            check_number("MulticopterParams", f.name, value, zero=zero, inf=inf)
         if not self.tilt_max_deg < 90.0:
             raise ValueError(
                 f"MulticopterParams.tilt_max_deg: expected a number < 90, got {self.tilt_max_deg}"
@@ -105,7 +85,7 @@ def at_rest(velocity: Vec3) -> LoopState:
 
 def clip_setpoint(v_sp: Vec3, params: MulticopterParams) -> Vec3:
     """``v_sp`` [m/s] within the horizontal and vertical speed limits."""
-    x, y = _clip_norm((v_sp[0], v_sp[1]), params.v_max_xy)
+    x, y = clip_norm((v_sp[0], v_sp[1]), params.v_max_xy)
     z = min(max(v_sp[2], -params.v_max_down), params.v_max_up)
     return (x, y, z)
 
@@ -133,7 +113,7 @@ def advance(
     e = (v_ref[0] - velocity[0], v_ref[1] - velocity[1], v_ref[2] - velocity[2])
     i = loop.integral
     want_xy = (e[0] / params.tau_xy + i[0], e[1] / params.tau_xy + i[1])
-    cmd_xy = _clip_norm(want_xy, params.acc_tilt)
+    cmd_xy = clip_norm(want_xy, params.acc_tilt)
     want_z = e[2] / params.tau_z + i[2]
     cmd_z = min(max(want_z, -G), G)
     ix, iy, iz = i
@@ -169,8 +149,8 @@ def _shape(
     a_par = sum(ac * uc for ac, uc in zip(a, u, strict=True))
     a_goal = min(acc, _braking_bound(n, a_par, jerk, dt))
     goal = tuple(a_goal * uc for uc in u)
-    step = _clip_norm(tuple(g - ac for g, ac in zip(goal, a, strict=True)), jerk * dt)
-    a1 = _clip_norm(tuple(ac + s for ac, s in zip(a, step, strict=True)), acc)
+    step = clip_norm(tuple(g - ac for g, ac in zip(goal, a, strict=True)), jerk * dt)
+    a1 = clip_norm(tuple(ac + s for ac, s in zip(a, step, strict=True)), acc)
     dv_step = tuple(0.5 * (a0 + a1c) * dt for a0, a1c in zip(a, a1, strict=True))
     along = sum(d * uc for d, uc in zip(dv_step, u, strict=True))
     if n > 0.0 and along >= n:  # arrives within this step: land on the target
@@ -191,7 +171,8 @@ def _braking_bound(n: float, a_par: float, jerk: float, dt: float) -> float:
     return max(0.0, jerk * (math.sqrt(disc) - 0.5 * dt))
 
 
-def _clip_norm(v: tuple[float, ...], limit: float) -> tuple[float, ...]:
+def clip_norm(v: tuple[float, ...], limit: float) -> tuple[float, ...]:
+    """``v`` scaled down to norm ``limit`` if longer."""
     n = math.sqrt(sum(c * c for c in v))
     if n <= limit:
         return v

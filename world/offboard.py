@@ -201,19 +201,19 @@ def handle(
         return state, None
     if isinstance(event, Arm | Disarm | SetMode | Land):
         new, result = _on_command(state, event, params)
-        c = new.counters
-        c = replace(
-            c,
-            commands=c.commands + 1,
-            denied=c.denied + (result is not MavResult.ACCEPTED),
-        )
-        return replace(new, counters=c), result
+        new = _count(new, "commands")
+        return (new if result is MavResult.ACCEPTED else _count(new, "denied")), result
     raise TypeError(f"unknown event {event!r}")
 
 
+def _count(state: OffboardState, name: str) -> OffboardState:
+    """``state`` with its counter ``name`` one up."""
+    c = state.counters
+    return replace(state, counters=replace(c, **{name: getattr(c, name) + 1}))
+
+
 def _on_setpoint(state: OffboardState, event: SetpointReceived) -> OffboardState:
-    counters = replace(state.counters, setpoints=state.counters.setpoints + 1)
-    new = replace(state, last_setpoint=event.setpoint, last_setpoint_t=event.t, counters=counters)
+    new = replace(_count(state, "setpoints"), last_setpoint=event.setpoint, last_setpoint_t=event.t)
     return _enter(new, Phase.OFFBOARD) if new.phase is Phase.HOLD else new
 
 
@@ -222,24 +222,18 @@ def _on_tick(state: OffboardState, t: float, params: OffboardParams) -> Offboard
         return state
     age = t - state.last_setpoint_t
     if state.phase is Phase.OFFBOARD and age >= params.hold_timeout:
-        c = replace(state.counters, watchdog_holds=state.counters.watchdog_holds + 1)
-        state = _enter(replace(state, counters=c), Phase.HOLD)
+        state = _enter(_count(state, "watchdog_holds"), Phase.HOLD)
     if state.phase is Phase.HOLD and age >= params.land_timeout:
-        c = replace(state.counters, watchdog_lands=state.counters.watchdog_lands + 1)
-        state = _enter(replace(state, counters=c), Phase.LANDING)
+        state = _enter(_count(state, "watchdog_lands"), Phase.LANDING)
     return state
 
 
 def tick_due(state: OffboardState, params: OffboardParams = OffboardParams()) -> float:
     """A time before which no :class:`Tick` changes ``state`` (``math.inf``: none does);
     slightly early, never late: the watchdog's own test decides at it."""
-    if state.last_setpoint_t is None:
-        return math.inf
-    if state.phase is Phase.OFFBOARD:
-        timeout = params.hold_timeout
-    elif state.phase is Phase.HOLD:
-        timeout = params.land_timeout
-    else:
+    timeouts = {Phase.OFFBOARD: params.hold_timeout, Phase.HOLD: params.land_timeout}
+    timeout = timeouts.get(state.phase)
+    if state.last_setpoint_t is None or timeout is None:
         return math.inf
     due = state.last_setpoint_t + timeout
     return due - 1e-9 * max(1.0, abs(due))  # below any rounding of ``t - last >= timeout``

@@ -1,17 +1,13 @@
 """Emulated vehicle dynamics: planar + altitude point models stepped at a fixed ``dt`` (pure).
 
-World frame ENU [m, m/s]; ``step(state, setpoint, dt, params) -> state``.  Models:
-``"single_integrator"`` is eq. (4), ``y_dot = u`` (no speed limit on a velocity setpoint);
-``"second_order"`` is a velocity loop ``v_dot = sat_{a_max}((v_cmd - v) / tau_v)`` with the
-command limited to ``v_max``; ``"multicopter"`` is PX4's velocity loop with its lag, limits and
-an optional wind (:mod:`world.multicopter`, its parameters ``VehicleParams.multicopter``; the
-wind [m/s] is an argument of :func:`step`, the other models ignore it).  Position, hold and
-land setpoints go through a P position loop ``sat_{v_max_pos}(kp (p_sp - p))`` like PX4's
-(``kp_pos``; a multicopter's ``multicopter.kp_xy`` horizontally; a position setpoint's velocity
-is fed forward, inside the saturation); idle (disarmed) stays put (falling is not modelled); z
-never goes below the ground.  The point models' integrations are exact for a command held over
-the step (a saturated ramp, then the exponential; the multicopter's is a fixed-step
-integration); the outer position loop is sampled once per step."""
+World frame ENU [m, m/s]; ``step(state, setpoint, dt, params, wind) -> state``.  Models
+(docs/VEHICLES.md): ``"single_integrator"``, eq. (4) ``y_dot = u``; ``"second_order"``,
+``v_dot = sat_{a_max}((v_cmd - v) / tau_v)`` with ``|v_cmd| <= v_max``; ``"multicopter"``,
+PX4's velocity loop in a wind (:mod:`world.multicopter`; the other models ignore the wind).
+Position, hold and land setpoints go through a P loop ``sat_{v_max_pos}(v_ff + kp (p_sp - p))``
+like PX4's (a multicopter's horizontal gain is ``multicopter.kp_xy``), sampled once per step.
+Idle (disarmed) stays put (falling is not modelled); z never goes below the ground.  The point
+models integrate a command held over the step exactly (a saturated ramp, then the exponential)."""
 
 from __future__ import annotations
 
@@ -20,7 +16,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 
 from world import multicopter
-from world.multicopter import LoopState, MulticopterParams
+from world.multicopter import LoopState, MulticopterParams, clip_norm
+from world.numbers import check_number
 
 Vec3 = tuple[float, float, float]
 
@@ -35,8 +32,8 @@ GROUND_Z = 0.0  # Height of the ground [m; world frame, z up].
 
 @dataclass(frozen=True, slots=True)
 class VehicleState:
-    """Kinematic state of one vehicle: position [m], velocity [m/s] (world ENU); ``loop``: the
-    multicopter's velocity-loop memory (None: settled, or another model)."""
+    """Position [m], velocity [m/s] (world ENU); ``loop``: the multicopter's velocity-loop
+    memory (None: settled, or another model)."""
 
     position: Vec3
     velocity: Vec3 = (0.0, 0.0, 0.0)
@@ -60,34 +57,25 @@ class VehicleParams:
         if self.model not in MODELS:
             raise ValueError(f"VehicleParams.model: {self.model!r} is not one of {MODELS}")
         for name in ("tau_v", "a_max", "v_max", "kp_pos", "v_max_pos", "land_speed"):
-            value = getattr(self, name)
-            may_be_inf = name in _MAY_BE_INFINITE
-            if not (
-                isinstance(value, int | float)
-                and not isinstance(value, bool)
-                and value > 0
-                and (math.isfinite(value) or (may_be_inf and value == math.inf))
-            ):
-                limit = "> 0 (inf allowed)" if may_be_inf else "> 0 and finite"
-                raise ValueError(f"VehicleParams.{name}: must be a number {limit}, got {value!r}")
+            check_number("VehicleParams", name, getattr(self, name), inf=name in _MAY_BE_INFINITE)
 
 
 def params_from_mapping(values: Mapping[str, object]) -> VehicleParams:
     """Build :class:`VehicleParams` from a config table; an unknown key is an error naming it."""
-    known = {f.name for f in fields(VehicleParams)}
-    for key in values:
-        if key not in known:
-            raise ValueError(f"vehicle parameter {key!r} is unknown (known: {sorted(known)})")
     given = dict(values)
+    _check_keys("vehicle", given, VehicleParams)
     mc = given.get("multicopter")
     if isinstance(mc, Mapping):
-        mc_known = {f.name for f in fields(MulticopterParams)}
-        for key in mc:
-            if key not in mc_known:
-                known_mc = sorted(mc_known)
-                raise ValueError(f"multicopter parameter {key!r} is unknown (known: {known_mc})")
+        _check_keys("multicopter", mc, MulticopterParams)
         given["multicopter"] = MulticopterParams(**mc)
     return VehicleParams(**given)  # type: ignore[arg-type]
+
+
+def _check_keys(what: str, values: Mapping[str, object], cls: type) -> None:
+    known = sorted(f.name for f in fields(cls))
+    for key in values:
+        if key not in known:
+            raise ValueError(f"{what} parameter {key!r} is unknown (known: {known})")
 
 
 @dataclass(frozen=True, slots=True)
@@ -140,7 +128,7 @@ def land_here(state: VehicleState) -> LandSetpoint:
 
 def is_landed(state: VehicleState, z_tol: float = 0.01, v_tol: float = 0.1) -> bool:
     """Land detector: on the ground (z <= ``z_tol`` [m]) and slower than ``v_tol`` [m/s]."""
-    return state.position[2] - GROUND_Z <= z_tol and _norm(state.velocity) <= v_tol
+    return state.position[2] - GROUND_Z <= z_tol and math.hypot(*state.velocity) <= v_tol
 
 
 def step(
@@ -156,10 +144,10 @@ def step(
         raise ValueError(f"dt must be > 0, got {dt!r}")
     if isinstance(setpoint, IdleSetpoint):
         return VehicleState(state.position, (0.0, 0.0, 0.0))
+    if params.model == "multicopter":
+        return _step_multicopter(state, setpoint, dt, params, wind)
     if params.model == "single_integrator":
         new = _step_single_integrator(state, setpoint, dt, params)
-    elif params.model == "multicopter":
-        return _step_multicopter(state, setpoint, dt, params, wind)
     else:
         new = _step_second_order(state, setpoint, dt, params)
     return _clamp_ground(new)
@@ -170,15 +158,12 @@ def command_velocity(state: VehicleState, setpoint: Setpoint, params: VehiclePar
     p = state.position
     if isinstance(setpoint, VelocitySetpoint):
         return _vec3(setpoint.velocity)
-    if isinstance(setpoint, PositionSetpoint):
-        return _position_loop(p, _led(setpoint, params), params)
-    if isinstance(setpoint, HoldSetpoint):
-        return _position_loop(p, setpoint.position, params)
+    if isinstance(setpoint, PositionSetpoint | HoldSetpoint):
+        return _position_loop(p, _aim(setpoint, params), params)
     if isinstance(setpoint, LandSetpoint):
         x, y = setpoint.position_xy
         vx, vy, _ = _position_loop((p[0], p[1], 0.0), (x, y, 0.0), params)
-        vz = -params.land_speed if p[2] > GROUND_Z else 0.0
-        return (vx, vy, vz)
+        return (vx, vy, -params.land_speed if p[2] > GROUND_Z else 0.0)
     if isinstance(setpoint, IdleSetpoint):
         return (0.0, 0.0, 0.0)
     raise TypeError(f"unknown setpoint {setpoint!r}")
@@ -192,10 +177,8 @@ def _step_single_integrator(
     if isinstance(setpoint, VelocitySetpoint):
         v = _vec3(setpoint.velocity)
         return VehicleState((p[0] + dt * v[0], p[1] + dt * v[1], p[2] + dt * v[2]), v)
-    if isinstance(setpoint, PositionSetpoint):
-        p1, _ = _approach3(p, _led(setpoint, params), tau, params.v_max_pos, dt)
-    elif isinstance(setpoint, HoldSetpoint):
-        p1, _ = _approach3(p, _vec3(setpoint.position), tau, params.v_max_pos, dt)
+    if isinstance(setpoint, PositionSetpoint | HoldSetpoint):
+        p1, _ = _approach3(p, _aim(setpoint, params), tau, params.v_max_pos, dt)
     elif isinstance(setpoint, LandSetpoint):
         x, y = setpoint.position_xy
         (x1, y1, _), _ = _approach3((p[0], p[1], 0.0), (x, y, 0.0), tau, params.v_max_pos, dt)
@@ -209,17 +192,16 @@ def _step_single_integrator(
 def _step_second_order(
     state: VehicleState, setpoint: Setpoint, dt: float, params: VehicleParams
 ) -> VehicleState:
-    v_cmd = _clip_norm3(command_velocity(state, setpoint, params), params.v_max)
-    v1, v_integral = _approach3(state.velocity, v_cmd, params.tau_v, params.a_max, dt)
+    v_cmd = _vec3(clip_norm(command_velocity(state, setpoint, params), params.v_max))
+    v1, moved = _approach3(state.velocity, v_cmd, params.tau_v, params.a_max, dt)
     x, y, z = state.position
-    return VehicleState((v_integral[0] + x, v_integral[1] + y, v_integral[2] + z), v1)
+    return VehicleState((moved[0] + x, moved[1] + y, moved[2] + z), v1)
 
 
 def _step_multicopter(
     state: VehicleState, setpoint: Setpoint, dt: float, params: VehicleParams, wind: Vec3
 ) -> VehicleState:
-    """The multicopter's step; on the ground with no climb asked it sits still (no drift in
-    the wind, a fresh loop), as a landed vehicle does."""
+    """On the ground with no climb asked it sits still (no drift in the wind, a fresh loop)."""
     v_sp = command_velocity(state, setpoint, params)
     loop = state.loop if state.loop is not None else multicopter.at_rest(state.velocity)
     p1, v1, loop1 = multicopter.advance(
@@ -236,12 +218,13 @@ def _gains(params: VehicleParams) -> tuple[float, float]:
     return (params.multicopter.kp_xy, kp) if params.model == "multicopter" else (kp, kp)
 
 
-def _led(setpoint: PositionSetpoint, params: VehicleParams) -> Vec3:
-    """The position the P loop aims at so that its output carries the feed-forward:
-    ``kp (p_sp + v_ff / kp - p) = v_ff + kp (p_sp - p)`` [m]."""
-    (x, y, z), (vx, vy, vz) = setpoint.position, setpoint.velocity
-    if vx == 0.0 and vy == 0.0 and vz == 0.0:
+def _aim(setpoint: PositionSetpoint | HoldSetpoint, params: VehicleParams) -> Vec3:
+    """The position the P loop aims at so that its output carries a position setpoint's
+    feed-forward: ``kp (p_sp + v_ff / kp - p) = v_ff + kp (p_sp - p)`` [m]."""
+    (x, y, z) = setpoint.position
+    if isinstance(setpoint, HoldSetpoint) or setpoint.velocity == (0.0, 0.0, 0.0):
         return _vec3(setpoint.position)
+    vx, vy, vz = setpoint.velocity
     k_xy, k_z = _gains(params)
     return (x + vx / k_xy, y + vy / k_xy, z + vz / k_z)
 
@@ -250,44 +233,33 @@ def _position_loop(p: Vec3, p_sp: Vec3, params: VehicleParams) -> Vec3:
     """P position loop: ``sat_{v_max_pos}(kp (p_sp - p))`` [m/s]."""
     k_xy, k_z = _gains(params)
     u = (k_xy * (p_sp[0] - p[0]), k_xy * (p_sp[1] - p[1]), k_z * (p_sp[2] - p[2]))
-    return _clip_norm3(u, params.v_max_pos)
+    return _vec3(clip_norm(u, params.v_max_pos))
 
 
 def _approach3(x0: Vec3, xt: Vec3, tau: float, rate_max: float, dt: float) -> tuple[Vec3, Vec3]:
     """Exact ``(x, integral of x)`` of ``x_dot = sat_{rate_max}((xt - x) / tau)`` over ``dt``,
     ``xt`` fixed: a saturated ramp, then the exponential."""
-    a0, a1, a2 = x0
-    b0, b1, b2 = xt
-    e0, e1, e2 = b0 - a0, b1 - a1, b2 - a2
-    n = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+    e = [b - a for a, b in zip(x0, xt, strict=True)]
+    n = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
     if n == 0.0:
-        return (float(a0), float(a1), float(a2)), (a0 * dt, a1 * dt, a2 * dt)
-    s0, s1, s2 = a0, a1, a2
-    i0 = i1 = i2 = 0.0
-    t_left = dt
+        return _vec3(x0), _vec3([a * dt for a in x0])
+    s, integral, t_left = x0, (0.0, 0.0, 0.0), dt
     if n > rate_max * tau:
-        u0, u1, u2 = e0 / n, e1 / n, e2 / n
-        t_sat = (n - rate_max * tau) / rate_max
-        t_ramp = min(t_sat, dt)
-        s0 = a0 + rate_max * t_ramp * u0
-        s1 = a1 + rate_max * t_ramp * u1
-        s2 = a2 + rate_max * t_ramp * u2
+        t_ramp = min((n - rate_max * tau) / rate_max, dt)
         half = 0.5 * rate_max * t_ramp * t_ramp
-        i0, i1, i2 = a0 * t_ramp + half * u0, a1 * t_ramp + half * u1, a2 * t_ramp + half * u2
+        u = [c / n for c in e]
+        s = _vec3([a + rate_max * t_ramp * uc for a, uc in zip(x0, u, strict=True)])
+        integral = _vec3([a * t_ramp + half * uc for a, uc in zip(x0, u, strict=True)])
         t_left = dt - t_ramp
         if t_left <= 0.0:
-            return (s0, s1, s2), (i0, i1, i2)
+            return s, integral
     decay = math.exp(-t_left / tau)
-    c0, c1, c2 = b0 - s0, b1 - s1, b2 - s2
-    om = 1.0 - decay
-    return (
-        (b0 - c0 * decay, b1 - c1 * decay, b2 - c2 * decay),
-        (
-            i0 + b0 * t_left - c0 * tau * om,
-            i1 + b1 * t_left - c1 * tau * om,
-            i2 + b2 * t_left - c2 * tau * om,
-        ),
-    )
+    c = [b - a for a, b in zip(s, xt, strict=True)]
+    x = [b - ci * decay for b, ci in zip(xt, c, strict=True)]
+    moved = [
+        i + b * t_left - ci * tau * (1.0 - decay) for i, b, ci in zip(integral, xt, c, strict=True)
+    ]
+    return _vec3(x), _vec3(moved)
 
 
 def _clamp_ground(state: VehicleState) -> VehicleState:
@@ -298,18 +270,5 @@ def _clamp_ground(state: VehicleState) -> VehicleState:
     return VehicleState((x, y, GROUND_Z), (vx, vy, max(vz, 0.0)))
 
 
-def _norm(v: Vec3) -> float:
-    return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-
-
-def _clip_norm3(v: Vec3, limit: float) -> Vec3:
-    """``v`` scaled down to norm ``limit`` if longer."""
-    c0, c1, c2 = v
-    n = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
-    if n <= limit:
-        return v
-    return (c0 * limit / n, c1 * limit / n, c2 * limit / n)
-
-
-def _vec3(v: tuple[float, ...]) -> Vec3:
+def _vec3(v: tuple[float, ...] | list[float]) -> Vec3:
     return (float(v[0]), float(v[1]), float(v[2]))

@@ -1,15 +1,11 @@
-"""Wind at a vehicle: a steady wind plus seeded gusts (pure but for the generator it is handed).
+"""Wind at a vehicle: a steady wind plus seeded gusts (docs/VEHICLES.md, "Wind").
 
-The gust of each horizontal component is a first-order Gauss-Markov process, exactly
-discretised over a step ``dt``::
+Each horizontal gust component is a first-order Gauss-Markov process (the longitudinal Dryden
+component, ``tau = L / V``), exactly discretised over a step ``dt``::
 
     g_{k+1} = phi g_k + sigma sqrt(1 - phi^2) n_k,   phi = exp(-dt / tau),   n_k ~ N(0, 1)
 
-so its stationary standard deviation is ``sigma`` and its autocorrelation ``exp(-|s| / tau)``.
-This is the longitudinal component of the Dryden turbulence model (MIL-HDBK-1797, MIL-F-8785C):
-a first-order shaping filter with ``tau = L / V`` (scale length over airspeed).  The wind is
-horizontal (no vertical gust); velocities [m/s] in the world frame (ENU).  Every draw comes
-from the ``numpy.random.Generator`` passed in, so a wind is a function of its seed.
+Velocities [m/s] in the world frame (ENU); every draw comes from the generator handed in.
 """
 
 from __future__ import annotations
@@ -18,6 +14,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from world.numbers import check_number
 
 Vec3 = tuple[float, float, float]
 
@@ -37,12 +35,9 @@ class WindParams:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("speed", "gust_std"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0.0):
-                raise ValueError(f"WindParams.{name}: expected a number >= 0, got {value!r}")
-        if not (math.isfinite(self.gust_tau) and self.gust_tau > 0.0):
-            raise ValueError(f"WindParams.gust_tau: expected a number > 0, got {self.gust_tau!r}")
+        check_number("WindParams", "speed", self.speed, zero=True)
+        check_number("WindParams", "gust_std", self.gust_std, zero=True)
+        check_number("WindParams", "gust_tau", self.gust_tau)
         if not math.isfinite(self.direction):
             got = self.direction
             raise ValueError(f"WindParams.direction: expected a finite number, got {got!r}")
