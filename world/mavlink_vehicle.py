@@ -1,15 +1,12 @@
 """One emulated PX4-like vehicle behind a real MAVLink 2 UDP endpoint (thin I/O shell).
 
-The logic lives in :mod:`world.offboard` and :mod:`world.vehicle` (and the wind in
-:mod:`world.wind`); frames are made and parsed by :mod:`radio.mavlink_codec` and
-:mod:`world.px4_telemetry`.  One loop drives it each cycle: :meth:`MavlinkVehicle.poll`,
-:meth:`MavlinkVehicle.step`, :meth:`MavlinkVehicle.send_telemetry`, which streams a table of
-messages at their rates (the world's vehicles: HEARTBEAT 1 Hz and LOCAL_POSITION_NED 50 Hz;
-``circumnav vehicle``: PX4's onboard set), each changed by MAV_CMD_SET_MESSAGE_INTERVAL and
-sent once by MAV_CMD_REQUEST_MESSAGE.  Telemetry goes to ``peer``: given (a vehicle that
-sends first, as PX4 SITL does to its ground station), else whoever last sent a valid packet,
-who also gets the replies; junk is counted and dropped.  By hand: ``circumnav vehicle``
-(:mod:`world.vehicle_main`)."""
+The logic is :mod:`world.offboard` and :mod:`world.vehicle`; frames come from
+:mod:`radio.mavlink_codec` and :mod:`world.px4_telemetry`.  Each loop cycle calls
+:meth:`MavlinkVehicle.poll`, :meth:`~MavlinkVehicle.step` and
+:meth:`~MavlinkVehicle.send_telemetry`, which streams a table of messages at their rates
+(MAV_CMD_SET_MESSAGE_INTERVAL changes one, MAV_CMD_REQUEST_MESSAGE sends one once).  Telemetry
+goes to ``peer``: given (a vehicle that sends first, as PX4 SITL does), else whoever last sent
+a valid packet, who also gets the replies; junk is counted and dropped."""
 
 from __future__ import annotations
 
@@ -38,6 +35,7 @@ from world.offboard import (
     Command,
     Disarm,
     Land,
+    LandDetected,
     Latch,
     MavResult,
     OffboardParams,
@@ -52,7 +50,6 @@ from world.offboard import (
     tick_due,
     vehicle_setpoint,
 )
-from world.offboard import LandDetected as _LandDetected
 from world.vehicle import (
     IdleSetpoint,
     PositionSetpoint,
@@ -72,44 +69,41 @@ _PVA = IGNORE_POS | IGNORE_VEL | IGNORE_ACC
 VELOCITY_ONLY_MASK = IGNORE_POS | IGNORE_ACC  # plus yaw bits, which are not looked at
 POSITION_ONLY_MASK = IGNORE_VEL | IGNORE_ACC
 POSITION_VELOCITY_MASK = IGNORE_ACC
+_SETPOINT_FIELDS = {  # the fields each supported type mask carries
+    VELOCITY_ONLY_MASK: ("vx", "vy", "vz"),
+    POSITION_ONLY_MASK: ("x", "y", "z"),
+    POSITION_VELOCITY_MASK: ("x", "y", "z", "vx", "vy", "vz"),  # velocity fed forward
+}
+
+_HEARTBEAT = mavlink2.MAVLINK_MSG_ID_HEARTBEAT
+_LOCAL_POSITION = mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED
 
 
 def decode_setpoint(msg: Any) -> OffboardSetpoint | None:
     """SET_POSITION_TARGET_LOCAL_NED -> world ENU setpoint, or None if we do not support it."""
-    if msg.coordinate_frame != mavlink2.MAV_FRAME_LOCAL_NED:
-        return None
     pva = msg.type_mask & _PVA
-    if pva == VELOCITY_ONLY_MASK:
-        ned = (msg.vx, msg.vy, msg.vz)
-    elif pva == POSITION_ONLY_MASK:
-        ned = (msg.x, msg.y, msg.z)
-    elif pva == POSITION_VELOCITY_MASK:  # position with velocity feed-forward
-        ned = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
-    else:
+    names = _SETPOINT_FIELDS.get(pva)
+    if msg.coordinate_frame != mavlink2.MAV_FRAME_LOCAL_NED or names is None:
         return None
+    ned = [getattr(msg, name) for name in names]
     if not all(math.isfinite(c) for c in ned):
         return None
-    enu = ned_to_enu(ned)
+    if pva == VELOCITY_ONLY_MASK:
+        return VelocitySetpoint(ned_to_enu(ned))
     if pva == POSITION_VELOCITY_MASK:
-        return PositionSetpoint(enu, ned_to_enu(ned[3:]))
-    return VelocitySetpoint(enu) if pva == VELOCITY_ONLY_MASK else PositionSetpoint(enu)
+        return PositionSetpoint(ned_to_enu(ned), ned_to_enu(ned[3:]))
+    return PositionSetpoint(ned_to_enu(ned))
 
 
 def decode_command(msg: Any, t: float) -> Command | MavResult:
     """COMMAND_LONG -> machine command, or the MAV_RESULT to answer at the boundary (DO_SET_MODE
     needs the custom-mode flag; unknown commands are UNSUPPORTED)."""
-    params = (msg.param1, msg.param2, msg.param3)
     if msg.command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
-        if msg.param1 == 1.0:
-            return Arm(t)
-        if msg.param1 == 0.0:
-            return Disarm(t)
-        return MavResult.DENIED
+        return {1.0: Arm(t), 0.0: Disarm(t)}.get(msg.param1, MavResult.DENIED)
     if msg.command == mavlink2.MAV_CMD_DO_SET_MODE:
-        if not all(math.isfinite(p) for p in params):
+        if not all(math.isfinite(p) for p in (msg.param1, msg.param2, msg.param3)):
             return MavResult.DENIED
-        base_mode = int(msg.param1)
-        if not base_mode & frames.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        if not int(msg.param1) & frames.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return MavResult.DENIED
         return SetMode(t, round(msg.param2), round(msg.param3))
     if msg.command == mavlink2.MAV_CMD_NAV_LAND:
@@ -140,15 +134,15 @@ _COUNTER_NAMES = (
     "telemetry_sent",  # heartbeats_sent + positions_sent + status_sent
     "tx_errors",  # socket errors while sending
 )
+_SENT_COUNTER = {_HEARTBEAT: "heartbeats_sent", _LOCAL_POSITION: "positions_sent"}
 
 
 class MavlinkVehicle:
     """An emulated PX4 vehicle with system id ``sysid`` on UDP ``host:port`` (0: ephemeral);
     times ``t`` [s] on the caller's clock, ``time_boot_ms`` from ``t_boot`` (default: first).
     ``streams``: ``{message id: rate [Hz]}`` (:func:`world.px4_telemetry.stream_rates`;
-    default HEARTBEAT at ``heartbeat_rate_hz`` and LOCAL_POSITION_NED at ``position_rate_hz``);
-    ``peer``: where to send before anyone has sent to us; ``wind``: the multicopter's;
-    ``home``: where the local origin is on Earth (GLOBAL_POSITION_INT, HOME_POSITION)."""
+    default: the "fleet" table); ``peer``: where to send before anyone has sent to us;
+    ``wind``: the multicopter's; ``home``: the local origin on Earth."""
 
     def __init__(
         self,
@@ -158,8 +152,6 @@ class MavlinkVehicle:
         initial_state: VehicleState,
         host: str = "127.0.0.1",
         *,
-        position_rate_hz: float = 50.0,
-        heartbeat_rate_hz: float = 1.0,
         offboard_params: OffboardParams | None = None,
         t_boot: float | None = None,
         streams: Mapping[int, float] | None = None,
@@ -169,11 +161,7 @@ class MavlinkVehicle:
     ) -> None:
         if not 1 <= sysid <= 255:
             raise ValueError(f"sysid must be in 1..255, got {sysid!r}")
-        if streams is None:
-            streams = {
-                mavlink2.MAVLINK_MSG_ID_HEARTBEAT: heartbeat_rate_hz,
-                mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED: position_rate_hz,
-            }
+        streams = px4.stream_rates("fleet") if streams is None else streams
         if not all(hz > 0 for hz in streams.values()):
             raise ValueError(f"telemetry rates must be > 0 Hz, got {dict(streams)}")
         unknown = set(streams) - set(px4.MESSAGE_IDS.values())
@@ -258,12 +246,10 @@ class MavlinkVehicle:
         """Run the watchdog at ``t`` [s] and advance the dynamics from ``t`` to ``t + dt``."""
         self._boot(t)
         if self.offboard is not self._sm_due:  # a new state: when can a Tick change it?
-            self._sm_due, self._tick_due = (
-                self.offboard,
-                tick_due(self.offboard, self._offboard_params),
-            )
+            self._sm_due = self.offboard
+            self._tick_due = tick_due(self.offboard, self._offboard_params)
         if t >= self._tick_due:
-            self.offboard, _ = handle(self.offboard, Tick(t), self._offboard_params)
+            self._handle(Tick(t))
         if self.offboard is not self._sm_guided:  # guidance and its setpoint follow the state alone
             self._sm_guided = self.offboard
             self._setpoint, self._latch = vehicle_setpoint(
@@ -272,7 +258,7 @@ class MavlinkVehicle:
         wind = self._wind.step(dt) if self._wind is not None else (0.0, 0.0, 0.0)
         self.state = vehicle_step(self.state, self._setpoint, dt, self._params, wind)
         if self.offboard.phase is Phase.LANDING and is_landed(self.state):
-            self.offboard, _ = handle(self.offboard, _LandDetected(t + dt), self._offboard_params)
+            self._handle(LandDetected(t + dt))
 
     def send_telemetry(self, t: float) -> None:
         """Send each streamed message that is due at ``t`` [s] to the peer."""
@@ -284,16 +270,16 @@ class MavlinkVehicle:
                 self._next_due[msg_id] = _next_due(due, self._period[msg_id], t)
                 self._send_message(msg_id, t, self.peer)
 
-    def _send_message(self, msg_id: int, t: float, addr: tuple[str, int]) -> None:
-        if not self._send(self._frame(msg_id, t), addr):
-            return
-        if msg_id == mavlink2.MAVLINK_MSG_ID_HEARTBEAT:
-            self._counts["heartbeats_sent"] += 1
-        elif msg_id == mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
-            self._counts["positions_sent"] += 1
-        else:
-            self._counts["status_sent"] += 1
-        self._counts["telemetry_sent"] += 1
+    @property
+    def acceleration(self) -> tuple[float, float, float]:
+        """The thrust acceleration [m/s^2; world ENU] the vehicle flies at (the multicopter's;
+        the point models report a level vehicle)."""
+        loop = self.state.loop
+        return loop.a_cmd if loop is not None else (0.0, 0.0, 0.0)
+
+    def _handle(self, event: Any) -> MavResult | None:
+        self.offboard, ack = handle(self.offboard, event, self._offboard_params)
+        return ack
 
     def _boot(self, t: float) -> None:
         if self._t_boot is None:
@@ -302,48 +288,44 @@ class MavlinkVehicle:
     def _on_message(self, msg: Any, t: float, addr: tuple[str, int]) -> None:
         msg_id = msg.get_msgId()
         if msg_id == mavlink2.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
-            if not self._for_us(msg):
-                return
-            sp = decode_setpoint(msg)
-            if sp is None:
-                self._counts["setpoints_rejected"] += 1
-                return
-            self.offboard, _ = handle(self.offboard, SetpointReceived(t, sp), self._offboard_params)
+            if self._for_us(msg):
+                sp = decode_setpoint(msg)
+                if sp is None:
+                    self._counts["setpoints_rejected"] += 1
+                else:
+                    self._handle(SetpointReceived(t, sp))
         elif msg_id == mavlink2.MAVLINK_MSG_ID_COMMAND_LONG:
-            if not self._for_us(msg):
-                return
-            self._counts["commands"] += 1
-            if msg.command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL:
-                decoded: Command | MavResult = self._set_message_interval(msg.param1, msg.param2)
-            elif msg.command == mavlink2.MAV_CMD_REQUEST_MESSAGE:
-                decoded = self._request_message(msg.param1)
-            else:
-                decoded = decode_command(msg, t)
-            if isinstance(decoded, MavResult):
-                result = decoded
-            else:
-                self.offboard, ack = handle(self.offboard, decoded, self._offboard_params)
-                assert ack is not None
-                result = ack
-            if result is not MavResult.ACCEPTED:
-                self._counts["commands_denied"] += 1
-            reply = self._encoder.command_ack(
-                msg.command, int(result), msg.get_srcSystem(), msg.get_srcComponent()
-            )
-            if self._send(reply, addr):
-                self._counts["acks_sent"] += 1
-            while self._requested:  # MAV_CMD_REQUEST_MESSAGE: the message follows its ack
-                self._send_message(self._requested.pop(0), t, addr)
+            if self._for_us(msg):
+                self._on_command(msg, t, addr)
         else:
             self._counts["unhandled"] += 1
 
+    def _on_command(self, msg: Any, t: float, addr: tuple[str, int]) -> None:
+        """Answer a COMMAND_LONG with its COMMAND_ACK (then any message it requested)."""
+        self._counts["commands"] += 1
+        if msg.command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL:
+            decoded: Command | MavResult = self._set_message_interval(msg.param1, msg.param2)
+        elif msg.command == mavlink2.MAV_CMD_REQUEST_MESSAGE:
+            decoded = self._request_message(msg.param1)
+        else:
+            decoded = decode_command(msg, t)
+        result = decoded if isinstance(decoded, MavResult) else self._handle(decoded)
+        if result is not MavResult.ACCEPTED:
+            self._counts["commands_denied"] += 1
+        reply = self._encoder.command_ack(
+            msg.command, int(result), msg.get_srcSystem(), msg.get_srcComponent()
+        )
+        if self._send(reply, addr):
+            self._counts["acks_sent"] += 1
+        while self._requested:  # MAV_CMD_REQUEST_MESSAGE: the message follows its ack
+            self._send_message(self._requested.pop(0), t, addr)
+
     def _set_message_interval(self, message_id: float, interval_us: float) -> MavResult:
-        """MAV_CMD_SET_MESSAGE_INTERVAL for a message the vehicle can make
-        (:data:`world.px4_telemetry.MESSAGE_IDS`): ``interval_us`` > 0 sets the period, 0
-        restores the default rate (not streamed if it has none), -1 stops it (as PX4 does).
-        Another message, or another interval: DENIED."""
-        msg_id = round(message_id) if math.isfinite(message_id) else -1
-        if msg_id not in px4.MESSAGE_IDS.values():
+        """MAV_CMD_SET_MESSAGE_INTERVAL for a message of :data:`world.px4_telemetry.MESSAGE_IDS`:
+        ``interval_us`` > 0 sets the period, 0 restores the default rate (not streamed if it has
+        none), -1 stops it (as PX4 does).  Another message, or another interval: DENIED."""
+        msg_id = _known_message(message_id)
+        if msg_id is None:
             return MavResult.DENIED
         if interval_us == 0.0:
             period = self._default_period.get(msg_id, math.inf)
@@ -359,10 +341,10 @@ class MavlinkVehicle:
         return MavResult.ACCEPTED
 
     def _request_message(self, message_id: float) -> MavResult:
-        """MAV_CMD_REQUEST_MESSAGE: one of :data:`~world.px4_telemetry.MESSAGE_IDS` is sent
-        once right after the ACCEPTED ack; another message is DENIED."""
-        msg_id = round(message_id) if math.isfinite(message_id) else -1
-        if msg_id not in px4.MESSAGE_IDS.values():
+        """MAV_CMD_REQUEST_MESSAGE: a known message is sent once right after the ACCEPTED ack;
+        another one is DENIED."""
+        msg_id = _known_message(message_id)
+        if msg_id is None:
             return MavResult.DENIED
         self._requested.append(msg_id)
         return MavResult.ACCEPTED
@@ -373,31 +355,27 @@ class MavlinkVehicle:
         self._counts["other_sysid"] += 1
         return False
 
-    def _heartbeat(self) -> bytes:
-        main_mode, sub_mode = self.offboard.reported_mode.value
-        armed = self.offboard.armed
-        return self._encoder.heartbeat(
-            frames.encode_base_mode(armed, main_mode),
-            frames.encode_custom_mode(main_mode, sub_mode),
-            mavlink2.MAV_STATE_ACTIVE if armed else mavlink2.MAV_STATE_STANDBY,
-        )
-
-    def _time_boot_ms(self, t: float) -> int:
-        assert self._t_boot is not None
-        return int(max(0.0, t - self._t_boot) * 1000.0) & 0xFFFFFFFF
+    def _send_message(self, msg_id: int, t: float, addr: tuple[str, int]) -> None:
+        if self._send(self._frame(msg_id, t), addr):
+            self._counts[_SENT_COUNTER.get(msg_id, "status_sent")] += 1
+            self._counts["telemetry_sent"] += 1
 
     def _frame(self, msg_id: int, t: float) -> bytes:
         """The frame of message ``msg_id`` for the state at ``t`` [s]."""
         enc, ms = self._encoder, self._time_boot_ms(t)
-        if msg_id == mavlink2.MAVLINK_MSG_ID_HEARTBEAT:
-            return self._heartbeat()
-        if msg_id == mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
-            return enc.local_position(
-                ms, enu_to_ned(self.state.position), enu_to_ned(self.state.velocity)
+        position, velocity = enu_to_ned(self.state.position), enu_to_ned(self.state.velocity)
+        if msg_id == _HEARTBEAT:
+            main_mode, sub_mode = self.offboard.reported_mode.value
+            armed = self.offboard.armed
+            return enc.heartbeat(
+                frames.encode_base_mode(armed, main_mode),
+                frames.encode_custom_mode(main_mode, sub_mode),
+                mavlink2.MAV_STATE_ACTIVE if armed else mavlink2.MAV_STATE_STANDBY,
             )
+        if msg_id == _LOCAL_POSITION:
+            return enc.local_position(ms, position, velocity)
         if msg_id == mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-            ned_p, ned_v = enu_to_ned(self.state.position), enu_to_ned(self.state.velocity)
-            return enc.global_position(ms, self.home, ned_p, ned_v)
+            return enc.global_position(ms, self.home, position, velocity)
         if msg_id == mavlink2.MAVLINK_MSG_ID_SYS_STATUS:
             return enc.sys_status()
         if msg_id == mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
@@ -411,12 +389,9 @@ class MavlinkVehicle:
             return enc.attitude_quaternion(ms, roll, pitch, 0.0)
         raise ValueError(f"message id {msg_id} is not one the vehicle makes")
 
-    @property
-    def acceleration(self) -> tuple[float, float, float]:
-        """The thrust acceleration [m/s^2; world ENU] the vehicle flies at (the multicopter's;
-        the point models report a level vehicle)."""
-        loop = self.state.loop
-        return loop.a_cmd if loop is not None else (0.0, 0.0, 0.0)
+    def _time_boot_ms(self, t: float) -> int:
+        assert self._t_boot is not None
+        return int(max(0.0, t - self._t_boot) * 1000.0) & 0xFFFFFFFF
 
     def _landed_state(self) -> int:
         """MAV_LANDED_STATE: landing, on the ground (landed or disarmed), else in the air."""
@@ -434,6 +409,13 @@ class MavlinkVehicle:
             self._counts["tx_errors"] += 1
             return False
         return True
+
+
+def _known_message(message_id: float) -> int | None:
+    """The id of a message the vehicle makes (:data:`world.px4_telemetry.MESSAGE_IDS`), else
+    None."""
+    msg_id = round(message_id) if math.isfinite(message_id) else -1
+    return msg_id if msg_id in px4.MESSAGE_IDS.values() else None
 
 
 def _next_due(previous: float | None, period: float, t: float) -> float:
