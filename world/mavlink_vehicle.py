@@ -28,7 +28,7 @@ from radio.mavlink_codec import (
     ned_to_enu,
 )
 from radio.transport import bind_udp
-from world import frames
+from world import frames, vehicle
 from world import px4_telemetry as px4
 from world.offboard import (
     Arm,
@@ -50,16 +50,6 @@ from world.offboard import (
     tick_due,
     vehicle_setpoint,
 )
-from world.vehicle import (
-    IdleSetpoint,
-    PositionSetpoint,
-    Setpoint,
-    VehicleParams,
-    VehicleState,
-    VelocitySetpoint,
-    is_landed,
-)
-from world.vehicle import step as vehicle_step
 from world.wind import Wind
 
 UDP_MAX_DATAGRAM = 65535
@@ -89,10 +79,10 @@ def decode_setpoint(msg: Any) -> OffboardSetpoint | None:
     if not all(math.isfinite(c) for c in ned):
         return None
     if pva == VELOCITY_ONLY_MASK:
-        return VelocitySetpoint(ned_to_enu(ned))
+        return vehicle.VelocitySetpoint(ned_to_enu(ned))
     if pva == POSITION_VELOCITY_MASK:
-        return PositionSetpoint(ned_to_enu(ned), ned_to_enu(ned[3:]))
-    return PositionSetpoint(ned_to_enu(ned))
+        return vehicle.PositionSetpoint(ned_to_enu(ned), ned_to_enu(ned[3:]))
+    return vehicle.PositionSetpoint(ned_to_enu(ned))
 
 
 def decode_command(msg: Any, t: float) -> Command | MavResult:
@@ -148,8 +138,8 @@ class MavlinkVehicle:
         self,
         sysid: int,
         port: int,
-        model_params: VehicleParams,
-        initial_state: VehicleState,
+        model_params: vehicle.VehicleParams,
+        initial_state: vehicle.VehicleState,
         host: str = "127.0.0.1",
         *,
         offboard_params: OffboardParams | None = None,
@@ -178,7 +168,7 @@ class MavlinkVehicle:
         self._sm_due: OffboardState | None = None
         self._tick_due = 0.0
         self._sm_guided: OffboardState | None = None
-        self._setpoint: Setpoint = IdleSetpoint()
+        self._setpoint: vehicle.Setpoint = vehicle.IdleSetpoint()
         self._t_boot = t_boot
         # per streamed message id: its default period, its period now and when it is next due
         self._default_period = {m: 1.0 / hz for m, hz in streams.items()}
@@ -256,8 +246,8 @@ class MavlinkVehicle:
                 guidance(self.offboard), self.state, self._latch
             )
         wind = self._wind.step(dt) if self._wind is not None else (0.0, 0.0, 0.0)
-        self.state = vehicle_step(self.state, self._setpoint, dt, self._params, wind)
-        if self.offboard.phase is Phase.LANDING and is_landed(self.state):
+        self.state = vehicle.step(self.state, self._setpoint, dt, self._params, wind)
+        if self.offboard.phase is Phase.LANDING and vehicle.is_landed(self.state):
             self._handle(LandDetected(t + dt))
 
     def send_telemetry(self, t: float) -> None:
@@ -397,7 +387,7 @@ class MavlinkVehicle:
         """MAV_LANDED_STATE: landing, on the ground (landed or disarmed), else in the air."""
         if self.offboard.phase is Phase.LANDING:
             return int(mavlink2.MAV_LANDED_STATE_LANDING)
-        if not self.offboard.armed or is_landed(self.state):
+        if not self.offboard.armed or vehicle.is_landed(self.state):
             return int(mavlink2.MAV_LANDED_STATE_ON_GROUND)
         return int(mavlink2.MAV_LANDED_STATE_IN_AIR)
 

@@ -288,21 +288,16 @@ _KIND_BY_PHASE = {
 
 @dataclass(frozen=True, slots=True)
 class Guidance:
-    """What the dynamics should track: ``kind``, the episode ``epoch``, and for TRACK the
-    offboard ``setpoint`` (world ENU)."""
+    """What the dynamics should track: ``kind``, the episode ``epoch`` and, for TRACK, the
+    offboard ``setpoint`` (world ENU).  As a :data:`Latch`: the vehicle setpoint chosen for
+    that episode."""
 
     kind: GuidanceKind
     epoch: int
-    setpoint: OffboardSetpoint | None = None
+    setpoint: Setpoint | None = None
 
 
-@dataclass(frozen=True, slots=True)
-class Latch:
-    """The vehicle setpoint chosen for one guidance episode."""
-
-    kind: GuidanceKind
-    epoch: int
-    setpoint: Setpoint
+Latch = Guidance
 
 
 def guidance(state: OffboardState) -> Guidance:
@@ -325,6 +320,7 @@ def vehicle_setpoint(
     if g.kind is GuidanceKind.IDLE:
         return IdleSetpoint(), None
     if latch is not None and latch.kind is g.kind and latch.epoch == g.epoch:
+        assert latch.setpoint is not None
         return latch.setpoint, latch
     sp: Setpoint = hold_here(vstate) if g.kind is GuidanceKind.HOLD else land_here(vstate)
     return sp, Latch(g.kind, g.epoch, sp)

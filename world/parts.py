@@ -111,14 +111,14 @@ class Emulated:
     next_seq: int = 0  # the first frame that goes out (rates.agent_pose_hz: every k-th)
 
 
+@dataclass(eq=False, slots=True)
 class Pending:
     """A bearing reply waiting in the link: the held query and how many copies are still due."""
 
-    __slots__ = ("copies", "key", "payload", "query")
-
-    def __init__(self, query: Any, key: str, payload: bytes) -> None:
-        self.query, self.key, self.payload = query, key, payload
-        self.copies = 0
+    query: Any
+    key: str
+    payload: bytes
+    copies: int = 0
 
     def release(self) -> None:
         """One copy is done with; the last one finalizes the held query."""

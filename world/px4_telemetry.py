@@ -1,16 +1,11 @@
 """What an emulated vehicle streams, as PX4 does: stream tables, the extra frames, the map
 projection of the local frame around a home, and the attitude a multicopter flies at.
 
-**Stream tables** [Hz] by message name.  ``"onboard"`` and ``"normal"`` are PX4's defaults for
-its MAVLink modes of the same names (``src/modules/mavlink/mavlink_main.cpp``,
-``streams_mode_onboard`` / ``streams_mode_normal``; HEARTBEAT is sent at 1 Hz in every mode):
-SITL's offboard API link on UDP 14540 runs in onboard mode, the ground station's on 14550 in
-normal mode.  ``"fleet"`` is what the world's emulated vehicles send: HEARTBEAT and
-LOCAL_POSITION_NED only (the radio reads nothing else, and a fleet of 50 stays cheap).
-
-**Frames.**  LOCAL_POSITION_NED is the world frame (ENU) written in NED; GLOBAL_POSITION_INT
-and HOME_POSITION place its origin at the ``Home`` (PX4 SITL's default home unless given),
-projected as PX4's ``MapProjection`` does (azimuthal equidistant, Earth radius 6371 km).
+**Stream tables** [Hz] by message name: ``"onboard"`` and ``"normal"`` are PX4's defaults for
+those MAVLink modes (``src/modules/mavlink/mavlink_main.cpp``; docs/VEHICLES.md); ``"fleet"`` is
+what the world's vehicles send: HEARTBEAT and LOCAL_POSITION_NED only (all the radio reads).
+GLOBAL_POSITION_INT and HOME_POSITION place the local origin at the ``Home``, projected as PX4's
+``MapProjection`` does (azimuthal equidistant, Earth radius 6371 km).
 """
 
 from __future__ import annotations
@@ -23,49 +18,30 @@ from types import MappingProxyType
 from pymavlink.dialects.v20 import common as mavlink2
 
 from radio.mavlink_codec import VehicleEncoder, quaternion_from_euler
+from world.multicopter import G
 
 Vec3 = tuple[float, float, float]
 
+_PX4_RATES = {  # message: (onboard, normal) [Hz]
+    "HEARTBEAT": (1.0, 1.0),
+    "SYS_STATUS": (5.0, 1.0),
+    "EXTENDED_SYS_STATE": (5.0, 1.0),
+    "HOME_POSITION": (0.5, 0.5),
+    "ATTITUDE": (100.0, 15.0),
+    "ATTITUDE_QUATERNION": (50.0, 10.0),
+    "GLOBAL_POSITION_INT": (50.0, 5.0),
+    "LOCAL_POSITION_NED": (30.0, 1.0),
+}
+
 MESSAGE_IDS: Mapping[str, int] = MappingProxyType(
-    {
-        "HEARTBEAT": mavlink2.MAVLINK_MSG_ID_HEARTBEAT,
-        "SYS_STATUS": mavlink2.MAVLINK_MSG_ID_SYS_STATUS,
-        "EXTENDED_SYS_STATE": mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
-        "HOME_POSITION": mavlink2.MAVLINK_MSG_ID_HOME_POSITION,
-        "ATTITUDE": mavlink2.MAVLINK_MSG_ID_ATTITUDE,
-        "ATTITUDE_QUATERNION": mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
-        "GLOBAL_POSITION_INT": mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
-        "LOCAL_POSITION_NED": mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
-    }
+    {name: getattr(mavlink2, f"MAVLINK_MSG_ID_{name}") for name in _PX4_RATES}
 )
 """Every message the emulated vehicle can stream (and answer MAV_CMD_REQUEST_MESSAGE with)."""
 
 STREAMS: Mapping[str, Mapping[str, float]] = MappingProxyType(
     {
-        "onboard": MappingProxyType(
-            {
-                "HEARTBEAT": 1.0,
-                "SYS_STATUS": 5.0,
-                "EXTENDED_SYS_STATE": 5.0,
-                "HOME_POSITION": 0.5,
-                "ATTITUDE": 100.0,
-                "ATTITUDE_QUATERNION": 50.0,
-                "GLOBAL_POSITION_INT": 50.0,
-                "LOCAL_POSITION_NED": 30.0,
-            }
-        ),
-        "normal": MappingProxyType(
-            {
-                "HEARTBEAT": 1.0,
-                "SYS_STATUS": 1.0,
-                "EXTENDED_SYS_STATE": 1.0,
-                "HOME_POSITION": 0.5,
-                "ATTITUDE": 15.0,
-                "ATTITUDE_QUATERNION": 10.0,
-                "GLOBAL_POSITION_INT": 5.0,
-                "LOCAL_POSITION_NED": 1.0,
-            }
-        ),
+        "onboard": MappingProxyType({m: hz for m, (hz, _) in _PX4_RATES.items()}),
+        "normal": MappingProxyType({m: hz for m, (_, hz) in _PX4_RATES.items()}),
         "fleet": MappingProxyType({"HEARTBEAT": 1.0, "LOCAL_POSITION_NED": 50.0}),
     }
 )
@@ -144,9 +120,8 @@ def tilt_from_acceleration(a_enu: Vec3) -> tuple[float, float]:
     """Roll, pitch [rad] of a multicopter heading north (yaw 0) whose thrust gives the
     acceleration ``a_enu`` [m/s^2]: thrust = a - g, along the body's -z axis."""
     a_n, a_e, a_d = a_enu[1], a_enu[0], -a_enu[2]
-    g = 9.80665
-    pitch = math.atan2(-a_n, g - a_d)
-    roll = math.atan2(a_e, math.hypot(a_n, g - a_d))
+    pitch = math.atan2(-a_n, G - a_d)
+    roll = math.atan2(a_e, math.hypot(a_n, G - a_d))
     return roll, pitch
 
 
@@ -169,19 +144,10 @@ class Px4Encoder(VehicleEncoder):
 
     def home_position(self, home: Home, time_usec: int) -> bytes:
         """HOME_POSITION: ``home`` at the local origin."""
-        msg = self._mav.home_position_encode(
-            round(home.lat_deg * 1e7),
-            round(home.lon_deg * 1e7),
-            round(home.alt_m * 1e3),
-            0.0,
-            0.0,
-            0.0,
-            [1.0, 0.0, 0.0, 0.0],
-            0.0,
-            0.0,
-            0.0,
-            time_usec,
-        )
+        lat, lon = round(home.lat_deg * 1e7), round(home.lon_deg * 1e7)
+        alt, q = round(home.alt_m * 1e3), [1.0, 0.0, 0.0, 0.0]
+        # the local position (0, 0, 0) [m], level, no approach vector
+        msg = self._mav.home_position_encode(lat, lon, alt, 0, 0, 0, q, 0, 0, 0, time_usec)
         return self._sender.frame(msg)
 
     def attitude(self, time_boot_ms: int, roll: float, pitch: float, yaw: float) -> bytes:

@@ -1,13 +1,9 @@
 """``circumnav vehicle``: emulated PX4-like vehicles as their own process, PX4 SITL style.
 
-Each is a :class:`~world.mavlink_vehicle.MavlinkVehicle`, the class the world process hosts
-for the fleet's emulated vehicles, here streaming PX4's onboard message set (or ``--streams
-normal`` / ``fleet``).  ``--url udpout:HOST:PORT`` (the default, ``udpout:127.0.0.1:14540``):
-the vehicle binds a free local port and sends HEARTBEAT first to a ground station listening
-on HOST:PORT, as PX4 SITL sends to 14540; ``--url udpin:HOST:PORT``: it binds HOST:PORT and
-waits to be spoken to.  ``--count K`` runs K vehicles in one loop, vehicle k (0-based) with
-system id ``sysid + k`` on PORT + k (PX4 SITL's multi-vehicle numbering), ``spacing`` metres
-east of the previous one.  SIGINT/SIGTERM stop it cleanly; each vehicle's counters are printed.
+Each is a :class:`~world.mavlink_vehicle.MavlinkVehicle`, the class the world process hosts,
+streaming PX4's onboard message set (or ``--streams normal`` / ``fleet``); ``--url`` and
+``--count`` as in docs/VEHICLES.md (vehicle k on PORT + k with system id ``sysid + k``,
+``spacing`` metres east of the previous one).  SIGINT/SIGTERM stop it; its counters are printed.
 """
 
 from __future__ import annotations
@@ -41,13 +37,10 @@ def build_parser(prog: str = "circumnav vehicle") -> argparse.ArgumentParser:
         help="udpout:HOST:PORT (send first to a ground station there; default "
         "udpout:127.0.0.1:14540) or udpin:HOST:PORT (bind there and wait)",
     )
-    p.add_argument("--count", type=int, default=1, help="vehicles on consecutive ports (1)")
-    p.add_argument("--sysid", type=int, default=1, help="first MAVLink system id (1)")
     p.add_argument("--model", default="multicopter", choices=MODELS, help="dynamics (multicopter)")
     p.add_argument(
         "--streams", default="onboard", choices=sorted(STREAMS), help="PX4 MAVLink mode (onboard)"
     )
-    p.add_argument("--rate", type=float, default=250.0, help="dynamics rate [Hz] (250)")
     p.add_argument(
         "--start",
         type=float,
@@ -56,18 +49,22 @@ def build_parser(prog: str = "circumnav vehicle") -> argparse.ArgumentParser:
         metavar=("X", "Y", "Z"),
         help="first vehicle's position [m; world ENU: x east, y north, z up] (0 0 1)",
     )
-    p.add_argument("--spacing", type=float, default=1.0, help="east offset per vehicle [m] (1)")
     home = Home()
-    p.add_argument("--lat", type=float, default=home.lat_deg, help="home latitude [deg]")
-    p.add_argument("--lon", type=float, default=home.lon_deg, help="home longitude [deg]")
-    p.add_argument("--alt", type=float, default=home.alt_m, help="home altitude [m AMSL]")
-    p.add_argument("--wind", type=float, default=0.0, help="steady wind [m/s] (multicopter; 0)")
-    p.add_argument(
-        "--wind-dir", type=float, default=0.0, help="wind toward [deg ccw from east] (0)"
-    )
-    p.add_argument("--gust", type=float, default=0.0, help="gust std per axis [m/s] (0)")
-    p.add_argument("--gust-tau", type=float, default=2.0, help="gust correlation time [s] (2)")
-    p.add_argument("--seed", type=int, default=0, help="gust seed; vehicle k uses [seed, sysid]")
+    for flag, kind, default, text in (
+        ("--count", int, 1, "vehicles on consecutive ports (1)"),
+        ("--sysid", int, 1, "first MAVLink system id (1)"),
+        ("--rate", float, 250.0, "dynamics rate [Hz] (250)"),
+        ("--spacing", float, 1.0, "east offset per vehicle [m] (1)"),
+        ("--lat", float, home.lat_deg, "home latitude [deg]"),
+        ("--lon", float, home.lon_deg, "home longitude [deg]"),
+        ("--alt", float, home.alt_m, "home altitude [m AMSL]"),
+        ("--wind", float, 0.0, "steady wind [m/s] (multicopter; 0)"),
+        ("--wind-dir", float, 0.0, "wind toward [deg ccw from east] (0)"),
+        ("--gust", float, 0.0, "gust std per axis [m/s] (0)"),
+        ("--gust-tau", float, 2.0, "gust correlation time [s] (2)"),
+        ("--seed", int, 0, "gust seed; vehicle k uses [seed, sysid]"),
+    ):
+        p.add_argument(flag, type=kind, default=default, help=text)
     return p
 
 
