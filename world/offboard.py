@@ -32,15 +32,7 @@ from dataclasses import dataclass, field, replace
 from enum import Enum, IntEnum
 
 from radio.px4 import Px4AutoSubMode, Px4MainMode
-from world.vehicle import (
-    IdleSetpoint,
-    PositionSetpoint,
-    Setpoint,
-    VehicleState,
-    VelocitySetpoint,
-    hold_here,
-    land_here,
-)
+from world import vehicle
 
 
 class MavResult(IntEnum):
@@ -84,7 +76,7 @@ _ARMED_PHASE = {
 # Mode reported in HEARTBEAT while a failsafe overrides the user's mode.
 _FAILSAFE_MODE = {Phase.HOLD: FlightMode.AUTO_LOITER, Phase.LANDING: FlightMode.AUTO_LAND}
 
-OffboardSetpoint = VelocitySetpoint | PositionSetpoint
+OffboardSetpoint = vehicle.VelocitySetpoint | vehicle.PositionSetpoint
 
 
 @dataclass(frozen=True, slots=True)
@@ -294,7 +286,7 @@ class Guidance:
 
     kind: GuidanceKind
     epoch: int
-    setpoint: Setpoint | None = None
+    setpoint: vehicle.Setpoint | None = None
 
 
 Latch = Guidance
@@ -311,16 +303,17 @@ def guidance(state: OffboardState) -> Guidance:
 
 
 def vehicle_setpoint(
-    g: Guidance, vstate: VehicleState, latch: Latch | None
-) -> tuple[Setpoint, Latch | None]:
+    g: Guidance, vstate: vehicle.VehicleState, latch: Latch | None
+) -> tuple[vehicle.Setpoint, Latch | None]:
     """The :mod:`world.vehicle` setpoint for guidance ``g`` at vehicle state ``vstate``."""
     if g.kind is GuidanceKind.TRACK:
         assert g.setpoint is not None
         return g.setpoint, None
     if g.kind is GuidanceKind.IDLE:
-        return IdleSetpoint(), None
+        return vehicle.IdleSetpoint(), None
     if latch is not None and latch.kind is g.kind and latch.epoch == g.epoch:
         assert latch.setpoint is not None
         return latch.setpoint, latch
-    sp: Setpoint = hold_here(vstate) if g.kind is GuidanceKind.HOLD else land_here(vstate)
+    latch_here = vehicle.hold_here if g.kind is GuidanceKind.HOLD else vehicle.land_here
+    sp = latch_here(vstate)
     return sp, Latch(g.kind, g.epoch, sp)

@@ -1,18 +1,14 @@
 """The ``world`` process: the physical world and the lab around it, over Zenoh (thin shell).
 
-One emulated PX4-like :class:`~world.mavlink_vehicle.MavlinkVehicle` per agent not in
-``vehicles.real`` (airborne and disarmed at start), the mocap (``Pose.seq`` is the frame
-number, so receivers see drops as gaps; with ``rates.agent_pose_hz`` only the frames the
-router's throttle passes are sent), the fleet's clock and the bearing sensor (eq. (6); a lost
-reply drops the query; real vehicles are measured from their latest real pose).
-
-ONE loop ticks at ``rates.world_hz`` with a fixed ``dt``; tick k's mission time is
-``T0 + k dt``, so stamps are the physics time of the state they describe.  The schedule
-follows wall-clock steps (``parts.reanchor``); a late loop catches up to ``MAX_CATCHUP_S``
-(taking its mocap frames), a longer stall is skipped.  Zenoh callbacks only enqueue; delayed
-replies go out on the first tick at or after their due time, never early.  A few times a
-second the vehicles' states go to the run folder (``parts.SNAPSHOT_FILE``); a world restarted
-in the same run resumes from them, its frame numbers above the last it sent."""
+One emulated :class:`~world.mavlink_vehicle.MavlinkVehicle` per agent not in ``vehicles.real``,
+the mocap (``Pose.seq`` is the frame number, so receivers see drops as gaps; with
+``rates.agent_pose_hz`` only the frames the router's throttle passes are sent), the fleet's
+clock and the bearing sensor (eq. (6); real vehicles are measured from their latest pose).
+One loop ticks at ``rates.world_hz``: tick k's mission time is ``T0 + k dt``, the stamp of the
+state it describes; the schedule follows wall-clock steps (:func:`world.parts.reanchor`), a late
+loop catches up to ``MAX_CATCHUP_S``, a longer stall is skipped.  Zenoh callbacks only enqueue;
+delayed replies go out on the first tick at or after their due time.  A world restarted in the
+same run resumes from the snapshot (``parts.SNAPSHOT_FILE``), its frame numbers above the last."""
 
 from __future__ import annotations
 
@@ -45,24 +41,10 @@ from deploy.base.session import (
     read_clocks,
     write_ready,
 )
-from world import reports
+from world import parts, reports
 from world.bearing_sensor import UndefinedBearing, bearing_rng, measure
 from world.mocap import MocapParams, capture, mocap_rng
-from world.parts import (
-    SNAPSHOT_FILE,
-    SNAPSHOT_HZ,
-    BearingChannel,
-    Emulated,
-    Pending,
-    Reject,
-    Snapshot,
-    TickStats,
-    VehicleSockets,
-    bind_vehicles,
-    read_snapshot,
-    reanchor,
-    write_snapshot,
-)
+from world.parts import BearingChannel, Emulated, Pending, Reject, Snapshot
 
 ROLE: Final = "world"
 NAME: Final = "main"
@@ -121,10 +103,9 @@ class World:
         # (i - 1) mod k so a frame wakes N/k agents, not N at once.
         self.pose_every = cfg.rates.pose_every
         self.clock = MissionClock(settings.epoch)  # the fleet's time: the wall clock
-        t_now = self.clock.now()
-        self.seq0 = 0 if resume is None else resume.first_seq(t_now, cfg.rates.mocap_hz)
+        self.seq0 = 0 if resume is None else resume.first_seq(self.clock.now(), cfg.rates.mocap_hz)
         self.last_seq = self.seq0
-        self.snapshot_path = settings.run_dir / SNAPSHOT_FILE
+        self.snapshot_path = settings.run_dir / parts.SNAPSHOT_FILE
         settings.run_dir.mkdir(parents=True, exist_ok=True)
         self._next_snapshot = -math.inf
         for em in emulated:
@@ -164,7 +145,7 @@ class World:
         self.recording.static(
             "world/target/circle", "LineStrips3D", [circle((tg.x, tg.y), cfg.fleet.d_star, tg.z)]
         )
-        self.stats = TickStats(time.monotonic(), time.process_time())
+        self.stats = parts.TickStats(time.monotonic(), time.process_time())
         self.last_metrics: dict[str, wire.MetricValue] = {}
         self._next_metrics = self._next_record = 0.0  # set by run()
         self._vehicle_metrics: list[int] = []  # agents whose metrics are still due this period
@@ -178,18 +159,19 @@ class World:
         self.metrics_pub = s.declare_publisher(wire.metrics_key(p, ROLE, NAME))
         for i in range(1, self.n + 1):
             self.vehicle_pubs[i] = s.declare_publisher(wire.metrics_key(p, ROLE, f"vehicle-{i}"))
-        self.entities += [em.publisher for em in self.emulated]
         self.entities += [
+            *(em.publisher for em in self.emulated),
             s.declare_queryable(self.bearing_pattern, direct(sink("query"))),
             s.declare_queryable(wire.clock_key(p, "*"), direct(sink("clock")), complete=True),
+            # a real pose is looked at by the next bearing query: no wake-up
+            *(
+                s.declare_subscriber(wire.pose_key(p, i), direct(sink("pose", wake=False)))
+                for i in self.real
+            ),
+            self.metrics_pub,
+            *self.vehicle_pubs.values(),
+            s.liveliness().declare_token(wire.alive_key(p, ROLE, NAME)),
         ]
-        # a real pose is looked at by the next bearing query: no wake-up
-        self.entities += [
-            s.declare_subscriber(wire.pose_key(p, i), direct(sink("pose", wake=False)))
-            for i in self.real
-        ]
-        self.entities += [self.metrics_pub, *self.vehicle_pubs.values()]
-        self.entities.append(s.liveliness().declare_token(wire.alive_key(p, ROLE, NAME)))
 
     def ready_info(self) -> dict[str, Any]:
         return {
@@ -221,12 +203,12 @@ class World:
         dt = self.dt
         max_steps = max(1, int(MAX_CATCHUP_S / dt))
         vehicles = [em.vehicle for em in self.emulated]
-        sockets = VehicleSockets(vehicles)
+        sockets = parts.VehicleSockets(vehicles)
         every = self.cfg.rates.world_hz / self.cfg.rates.mocap_hz  # ticks per mocap frame
         gc.freeze()  # start-up objects leave the collector's generations: shorter gen-2 pauses
         t0 = time.monotonic()
         mission0 = t0 + self.offset
-        self.stats = TickStats(t0, time.process_time())
+        self.stats = parts.TickStats(t0, time.process_time())
         self._next_metrics = t0
         self._next_record = mission0
         k = 0  # the vehicles' state is that of tick k: mission time mission0 + k dt
@@ -241,7 +223,7 @@ class World:
             pair = read_clocks(self.clock.now)  # None: preempted between the reads
             step = 0.0
             if pair is not None:
-                t0, self.offset, step = reanchor(t0, self.offset, *pair)
+                t0, self.offset, step = parts.reanchor(t0, self.offset, *pair)
             now = time.monotonic()
             if step:  # the wall clock stepped (a suspended VM, NTP): follow it
                 self.stats.clock_step(step)
@@ -279,8 +261,10 @@ class World:
             self._record(t)
             self._next_record = t + 1.0 / RECORD_HZ
         if t >= self._next_snapshot:
-            write_snapshot(self.snapshot_path, self.settings.epoch, t, self.last_seq, self.emulated)
-            self._next_snapshot = t + 1.0 / SNAPSHOT_HZ
+            parts.write_snapshot(
+                self.snapshot_path, self.settings.epoch, t, self.last_seq, self.emulated
+            )
+            self._next_snapshot = t + 1.0 / parts.SNAPSHOT_HZ
         if now >= self._next_metrics:
             self._publish_metrics(time.monotonic())
             self._next_metrics = max(self._next_metrics + METRICS_PERIOD_S, now)
@@ -484,9 +468,9 @@ def main(conf: Any, cfg: DeployConfig, settings: Settings) -> int:
     try:
         with contextlib.ExitStack() as stack:
             stack.callback(inbox.close)
-            resume = read_snapshot(settings.run_dir / SNAPSHOT_FILE, settings.epoch)
+            resume = parts.read_snapshot(settings.run_dir / parts.SNAPSHOT_FILE, settings.epoch)
             try:
-                emulated = bind_vehicles(cfg, resume.states if resume else None)
+                emulated = parts.bind_vehicles(cfg, resume.states if resume else None)
             except OSError as exc:
                 print(f"world: {exc}", file=sys.stderr)
                 return 1

@@ -47,19 +47,19 @@ def main_values(w: Any, now: float) -> dict[str, wire.MetricValue]:
     values["mocap.queued"] = sum(len(em.line) for em in w.emulated)
     for name in ("queries", "rejected", "failed_replies"):
         values[f"bearing.{name}"] = w.counts[f"bearing.{name}"]
-    values["bearing.replies"] = sum(ch.replies for ch in w.bearing.values())
-    values["bearing.lost"] = sum(ch.lost for ch in w.bearing.values())
-    values["bearing.queued"] = sum(len(ch.line) for ch in w.bearing.values())
+    channels = w.bearing.values()
+    values["bearing.replies"] = sum(ch.replies for ch in channels)
+    values["bearing.lost"] = sum(ch.lost for ch in channels)
+    values["bearing.queued"] = sum(len(ch.line) for ch in channels)
     values["bearing.last_reject"] = w.last_reject
-    values["real.poses"] = w.counts["real.poses"]
-    values["real.poses_rejected"] = w.counts["real.poses_rejected"]
+    for name in ("real.poses", "real.poses_rejected"):
+        values[name] = w.counts[name]
     values["inbox.dropped"] = w.inbox.dropped
-    for link, counters in (
-        ("mocap", [em.line.model.counters for em in w.emulated]),
-        ("bearing", [ch.line.model.counters for ch in w.bearing.values()]),
+    for link, lines in (
+        ("mocap", [em.line for em in w.emulated]),
+        ("bearing", [ch.line for ch in channels]),
     ):
-        for name, value in link_totals(counters).items():
-            values[f"link.{link}.{name}"] = value
+        values.update(_prefixed(f"link.{link}", link_totals([ln.model.counters for ln in lines])))
     return values
 
 
@@ -70,21 +70,19 @@ def vehicle_values(w: Any, agent: int) -> dict[str, wire.MetricValue]:
     if em is not None:
         values.update(em.vehicle.counters())
         x, y, z = em.vehicle.state.position
-        values.update(
-            x=float(x),
-            y=float(y),
-            z=float(z),
-            armed=em.vehicle.offboard.armed,
-            phase=em.vehicle.offboard.phase.value,
-        )
+        machine = em.vehicle.offboard
+        values.update(x=float(x), y=float(y), z=float(z), armed=machine.armed)
+        values["phase"] = machine.phase.value
         values.update({f"mocap.{name}": getattr(em, name) for name in MOCAP_COUNTS})
-        for name, value in em.line.model.counters.as_dict().items():
-            values[f"link.mocap.{name}"] = value
+        values.update(_prefixed("link.mocap", em.line.model.counters.as_dict()))
     ch = w.bearing[agent]
     values.update({"bearing.replies": ch.replies, "bearing.lost": ch.lost})
-    for name, value in ch.line.model.counters.as_dict().items():
-        values[f"link.bearing.{name}"] = value
+    values.update(_prefixed("link.bearing", ch.line.model.counters.as_dict()))
     return values
+
+
+def _prefixed(prefix: str, values: Mapping[str, Any]) -> dict[str, Any]:
+    return {f"{prefix}.{name}": value for name, value in values.items()}
 
 
 def final_metrics(w: Any) -> dict[str, Any]:
