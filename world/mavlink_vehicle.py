@@ -192,12 +192,6 @@ class MavlinkVehicle:
     def close(self) -> None:
         self._sock.close()
 
-    def __enter__(self) -> MavlinkVehicle:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
     def counters(self) -> dict[str, int]:
         """Shell counters plus the machine's (setpoints, watchdog_holds, watchdog_lands)."""
         c = self.offboard.counters

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import math
 import select
+from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -195,12 +196,11 @@ def bind_vehicles(
 
 
 def link_totals(counters: list[LinkCounters]) -> dict[str, float]:
-    total = dict.fromkeys(LINK_FIELDS, 0)
+    """The sums of ``counters``, field by field."""
+    total = Counter(dict.fromkeys(LINK_FIELDS, 0))
     for c in counters:
-        for name, value in c.as_dict().items():
-            total[name] += value
-    total["total_delay_s"] = round(float(total["total_delay_s"]), 6)
-    return total
+        total.update(c.as_dict())
+    return {**total, "total_delay_s": round(float(total["total_delay_s"]), 6)}
 
 
 class VehicleSockets:

@@ -132,11 +132,7 @@ def is_landed(state: VehicleState, z_tol: float = 0.01, v_tol: float = 0.1) -> b
 
 
 def step(
-    state: VehicleState,
-    setpoint: Setpoint,
-    dt: float,
-    params: VehicleParams,
-    wind: Vec3 = _CALM,
+    state: VehicleState, setpoint: Setpoint, dt: float, params: VehicleParams, wind: Vec3 = _CALM
 ) -> VehicleState:
     """Advance ``state`` by ``dt`` [s] while tracking ``setpoint`` in ``wind`` [m/s; world
     ENU] (both held over the step; only the multicopter feels the wind)."""
