@@ -22,6 +22,7 @@ from dataclasses import dataclass, fields
 from world.numbers import check_number
 
 Vec3 = tuple[float, float, float]
+Vec = tuple[float, ...]  # a vector of any dimension
 
 G = 9.80665  # standard gravity [m/s^2]
 
@@ -129,14 +130,7 @@ def advance(
     return _v3(p1), _v3(v1), LoopState(v_ref, a_ref, (ix, iy, iz), a_cmd)
 
 
-def _shape(
-    v: tuple[float, ...],
-    a: tuple[float, ...],
-    target: tuple[float, ...],
-    acc: float,
-    jerk: float,
-    dt: float,
-) -> tuple[tuple[float, ...], tuple[float, ...]]:
+def _shape(v: Vec, a: Vec, target: Vec, acc: float, jerk: float, dt: float) -> tuple[Vec, Vec]:
     """``(v, a)`` one step on toward ``target`` with ``|a| <= acc`` and ``|a_dot| <= jerk``,
     braking so as not to overshoot (see the module's stage 1)."""
     dv = tuple(t - x for t, x in zip(target, v, strict=True))
@@ -171,7 +165,7 @@ def _braking_bound(n: float, a_par: float, jerk: float, dt: float) -> float:
     return max(0.0, jerk * (math.sqrt(disc) - 0.5 * dt))
 
 
-def clip_norm(v: tuple[float, ...], limit: float) -> tuple[float, ...]:
+def clip_norm(v: Vec, limit: float) -> Vec:
     """``v`` scaled down to norm ``limit`` if longer."""
     n = math.sqrt(sum(c * c for c in v))
     if n <= limit:
@@ -179,5 +173,5 @@ def clip_norm(v: tuple[float, ...], limit: float) -> tuple[float, ...]:
     return tuple(c * limit / n for c in v)
 
 
-def _v3(v: tuple[float, ...]) -> Vec3:
+def _v3(v: Vec) -> Vec3:
     return (v[0], v[1], v[2])

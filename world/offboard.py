@@ -2,7 +2,7 @@
 its time ``t`` [s]).  :func:`handle` maps ``(state, event) -> (state, ack)`` (a MAV_RESULT for
 commands); :func:`guidance` and :func:`vehicle_setpoint` say what the dynamics track.
 
-``fresh`` = a setpoint less than ``setpoint_timeout`` (0.5 s) old; ``phase(m)``: OFFBOARD ->
+``fresh`` = a setpoint less than ``hold_timeout`` (0.5 s) old; ``phase(m)``: OFFBOARD ->
 OFFBOARD, AUTO_LAND -> LANDING, POSCTL / AUTO_LOITER -> ARMED::
 
     phase      input              guard                      -> phase          ack
