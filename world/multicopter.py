@@ -1,17 +1,10 @@
-"""A multicopter's velocity loop with the lag and limits of PX4's (pure; docs/VEHICLES.md).
+"""A multicopter's velocity loop with the lag and limits of PX4's (pure).
 
-1. **Limits and shaping.**  ``v_sp`` [m/s; world ENU] is clipped to the speed limits, then a
-   reference ``v_ref`` follows it with acceleration at most ``acc_hor`` (``acc_up`` /
-   ``acc_down`` vertically) and jerk at most ``jerk``, braking so as not to overshoot: the
-   largest ``a`` whose jerk-limited stop ``a^2 / (2 jerk)`` fits in what is left of
-   ``|v_sp - v_ref|`` (PX4's auto-mode shape; ``acc_hor = jerk = inf`` removes the stage).
-2. **The velocity loop**, PI without feed-forward: ``a_cmd = (v_ref - v) / tau + I``,
-   ``I_dot = ki (v_ref - v)``, no integration while ``a_cmd`` is clipped (anti-windup);
-   ``|a_cmd_xy| <= g tan(tilt_max)``, ``|a_cmd_z| <= g``.
-3. **The body**: ``v_dot = a_cmd + drag (w - v)``, linear rotor drag toward the wind ``w``.
-
-Defaults are PX4's (the table in docs/VEHICLES.md).  Not modelled: the derivative term, the
-attitude loop's lag.  Fixed-step semi-implicit Euler at the world's rate or finer.
+Three stages, as docs/VEHICLES.md describes them (with PX4's defaults): the setpoint ``v_sp``
+[m/s; world ENU] clipped and shaped into a reference ``v_ref`` of limited acceleration and jerk
+that brakes so as not to overshoot; a PI velocity loop ``a_cmd = (v_ref - v) / tau + I``
+(anti-windup, tilt-limited); the body ``v_dot = a_cmd + drag (w - v)`` in the wind ``w``.
+Fixed-step semi-implicit Euler at the world's rate or finer.
 """
 
 from __future__ import annotations

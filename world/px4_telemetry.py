@@ -169,17 +169,10 @@ class Px4Encoder(VehicleEncoder):
         """GLOBAL_POSITION_INT of the local ``position_ned`` [m] around ``home`` (heading 0)."""
         north, east, down = position_ned
         lat, lon = local_to_global(home, north, east)
-        vn, ve, vd = velocity_ned
+        alt_mm, relative_alt_mm = round((home.alt_m - down) * 1e3), round(-down * 1e3)
+        vn, ve, vd = (_cm_s(v) for v in velocity_ned)
         msg = self._mav.global_position_int_encode(
-            time_boot_ms,
-            round(lat * 1e7),
-            round(lon * 1e7),
-            round((home.alt_m - down) * 1e3),
-            round(-down * 1e3),
-            _cm_s(vn),
-            _cm_s(ve),
-            _cm_s(vd),
-            0,
+            time_boot_ms, round(lat * 1e7), round(lon * 1e7), alt_mm, relative_alt_mm, vn, ve, vd, 0
         )
         return self._sender.frame(msg)
 
