@@ -190,6 +190,8 @@ class RowStore:
         self, who: str, what: str, agent: int | None, tau: float | None, reason: str
     ) -> None:
         """Record one access (``what``: read, write or reject) at the current wall time."""
+        if what not in ("read", "write", "reject"):  # the CHECK would refuse the whole batch
+            raise ValueError(f"access kind {what!r}: expected read, write or reject")
         self._log.append((time.time(), who, what, agent, tau, reason))
         if len(self._log) >= self._log_batch:
             self.flush()
