@@ -187,3 +187,23 @@ class OffboardStartup:
             return self._fire("accepted")
         self.reason = outcome.describe()
         return self._fire("refused")
+
+
+class KeepAlive(Enum):
+    """What a setpoint stream's keep-alive does at one look (:func:`keepalive_action`)."""
+
+    WAIT = "wait"  # not due yet, nothing sent yet, or the stream has stopped
+    ADVANCE = "advance"  # move the integrating goal on by ``now - last_sent`` and send it
+    RESEND = "resend"  # send the last setpoint again
+
+
+def keepalive_action(
+    now: float, last_sent: float | None, period: float, *, stopped: bool, integrating: bool
+) -> KeepAlive:
+    """The keep-alive of a setpoint stream last sent at ``last_sent`` [s] (None: never): after
+    ``period`` [s] an integrating goal (position mode) is advanced, any other setpoint re-sent;
+    a stopped stream (watchdog or ``send_notify_setpoint_stop``) is left to the vehicle's
+    failsafe."""
+    if stopped or last_sent is None or now - last_sent < period:
+        return KeepAlive.WAIT
+    return KeepAlive.ADVANCE if integrating else KeepAlive.RESEND

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 import socket
-from typing import Any, Protocol
+from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -22,26 +22,29 @@ from radio.mavlink_codec import (
     land_command,
     message_interval_command,
 )
-from radio.startup import CommandOutcome, CommandTracker, LinkState, OffboardStartup
-from radio.transport import bind_udp
+from radio.startup import (
+    CommandOutcome,
+    CommandTracker,
+    KeepAlive,
+    LinkState,
+    OffboardStartup,
+    keepalive_action,
+)
+from radio.transport import Transport, bind_udp
 
 _RESEND_FRACTION = 0.95
 """Re-send once 95 % of the stream period has passed, so loop latency cannot push the stream
 below the configured rate."""
-
-
-class Datagrams(Protocol):
-    """What a :class:`VehicleLink` needs of its socket: a UDP socket, or a transport around one."""
-
-    def fileno(self) -> int: ...
-
-    def getsockname(self) -> Any: ...
-
-    def recv(self, bufsize: int) -> bytes: ...
-
-    def sendto(self, frame: bytes, addr: Any) -> int: ...
-
-    def close(self) -> None: ...
+_COUNTS = (
+    "datagrams_received",
+    "heartbeats_received",
+    "acks_received",
+    "acks_foreign",
+    "telemetry_received",
+    "attitude_received",
+    "send_errors",
+    "recv_errors",
+)
 
 
 class VehicleLink:
@@ -83,11 +86,10 @@ class VehicleLink:
         self._decoder = Decoder(system=sysid)
         self.commander = Commander(self._write, encoder=self._encoder, mode=mode)
         """cflib-style Commander whose ``send_packet`` writes to this link's socket."""
-        self._sock: Datagrams = bind_udp(local_host, local_port)
+        self._sock: socket.socket | Transport = bind_udp(local_host, local_port)
         self._prev_now: float | None = None
         self._seen_setpoints = 0
         self._last_setpoint_at: float | None = None
-        self._advance_at: float | None = None
         self._seen_stop: StreamStop | None = None
         self._stop_at: float | None = None
         self._startup_base = 0
@@ -96,19 +98,7 @@ class VehicleLink:
         self.pose: LocalPosition | None = None  # Latest LOCAL_POSITION_NED, in ENU.
         self._pose_at: float | None = None
         self.outcomes: dict[int, CommandOutcome] = {}  # The latest final outcome per command id.
-        self._counts = dict.fromkeys(
-            (
-                "datagrams_received",
-                "heartbeats_received",
-                "acks_received",
-                "acks_foreign",
-                "telemetry_received",
-                "attitude_received",
-                "send_errors",
-                "recv_errors",
-            ),
-            0,
-        )
+        self._counts = dict.fromkeys(_COUNTS, 0)
 
     @property
     def state(self) -> LinkState:
@@ -138,7 +128,7 @@ class VehicleLink:
             raise RuntimeError("the link's datagrams go through a transport; its socket is inside")
         return sock
 
-    def use_transport(self, transport: Datagrams) -> None:
+    def use_transport(self, transport: Transport) -> None:
         """Send and receive through ``transport`` instead of the socket (the radio bridge puts
         its link model and latency stamping there); the transport owns the socket from now on
         and closes it with :meth:`close`."""
@@ -194,38 +184,31 @@ class VehicleLink:
     def keepalive(self, now: float) -> None:
         """Keep the setpoint stream at >= ``rate_hz`` (and advance position-mode goals)."""
         self._stamp(now)
-        c = self.commander
-        if c.last_setpoint is not None and self._last_setpoint_at is not None:
-            if self._stop_at is not None and now >= self._stop_at:
-                self._advance_at = None
-            elif c.integrating:
-                if self._advance_at is None:
-                    self._advance_at = self._last_setpoint_at
-                if now - self._advance_at >= self._resend_after:
-                    c.advance(now - self._advance_at)
-                    self._advance_at = now
-                    self._note_own_send(now)
-            else:
-                self._advance_at = None
-                if now - self._last_setpoint_at >= self._resend_after:
-                    c.resend()
-                    self._note_own_send(now)
+        c, last = self.commander, self._last_setpoint_at
+        keep = keepalive_action(
+            now, last, self._resend_after, stopped=self._stopped(now), integrating=c.integrating
+        )
+        if keep is KeepAlive.ADVANCE and last is not None:
+            c.advance(now - last)
+        elif keep is KeepAlive.RESEND:
+            c.resend()
+        if keep is not KeepAlive.WAIT:
+            self._note_own_send(now)
         self._service(now)
 
     def next_wakeup(self, now: float) -> float:
         """Absolute time [s] by which :meth:`keepalive` / :meth:`poll` should run again."""
         wake = now + 1.0
-        c = self.commander
-        last = self._last_setpoint_at
-        stopped = self._stop_at is not None and now >= self._stop_at
-        if c.last_setpoint is not None and last is not None and not stopped:
-            if c.integrating and self._advance_at is not None:
-                last = self._advance_at
-            wake = min(wake, last + self._resend_after)
+        if self._last_setpoint_at is not None and not self._stopped(now):
+            wake = min(wake, self._last_setpoint_at + self._resend_after)
         deadline = self._tracker.next_deadline()
         if deadline is not None:
             wake = min(wake, deadline)
         return max(wake, now)
+
+    def _stopped(self, now: float) -> bool:
+        """The stream ended: ``send_notify_setpoint_stop``'s ``remain_valid`` has run out."""
+        return self._stop_at is not None and now >= self._stop_at
 
     def status_counts(self) -> tuple[int, int, int]:
         """Setpoints sent, COMMAND_ACKs and HEARTBEATs received: a status's counters, without
@@ -273,7 +256,6 @@ class VehicleLink:
             # A frame from the API (re)starts or ends position-mode integration.
             self._seen_setpoints = sent
             self._last_setpoint_at = then
-            self._advance_at = None
         stop = self.commander.stop_request
         if stop is not self._seen_stop:
             self._seen_stop = stop
