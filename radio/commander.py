@@ -1,16 +1,14 @@
-"""cflib's ``Commander`` API (0.1.34: names, defaults, units), speaking MAVLink to a PX4-like
+"""cflib's ``Commander`` API (0.1.34: names, defaults, units) speaking MAVLink to a PX4-like
 vehicle in OFFBOARD mode through one ``send_packet(bytes)`` seam (cflib takes a ``Crazyflie``).
 
-World frame ENU [m, m/s]; ``yaw`` [deg] ccw from east; ``yawrate`` [deg/s] ccw positive except
-in the legacy ``send_setpoint`` (clockwise, as cflib's RPYT decoder); ``roll`` positive right
-side down, ``pitch`` positive nose down [deg]; thrust 10001 (idle) .. 60000 (full) maps linearly
-to 0..1.  With ``mode="position"`` (Section VII-B), world velocities are integrated by
-:meth:`Commander.advance` into goal positions for the vehicle's position controller.  With
-``mode="position_velocity"`` each world velocity is integrated from the time of the previous one
-(the Commander's ``clock``) into a goal sent with the velocity as feed-forward, both in one
-SET_POSITION_TARGET_LOCAL_NED (PX4's offboard: ``v_sp = v_ff + K_p (p_goal - p)``): the vehicle
-then flies the integral of the commands, as the law's integrator (4) would, up to its position
-loop's small tracking error, instead of its velocity loop's lag (docs/VEHICLES.md)."""
+World frame ENU [m, m/s]; ``yaw`` [deg] ccw from east; ``yawrate`` [deg/s] ccw except in the
+legacy ``send_setpoint`` (clockwise, as cflib's RPYT decoder); ``roll`` positive right side
+down, ``pitch`` positive nose down [deg]; thrust 10001 (idle) .. 60000 (full) maps linearly to
+0..1.  ``mode="position"`` (Section VII-B) integrates world velocities into goal positions
+(:meth:`Commander.advance`); ``mode="position_velocity"`` integrates each velocity on the
+Commander's ``clock`` into a goal sent with the velocity fed forward (PX4: ``v_sp = v_ff + K_p
+(p_goal - p)``), so the vehicle flies the integral of the commands as the law's integrator (4)
+would (docs/VEHICLES.md)."""
 
 from __future__ import annotations
 
@@ -86,11 +84,26 @@ def thrust_fraction(thrust: float) -> float:
     return min(1.0, max(0.0, (thrust - THRUST_MIN) / (THRUST_MAX - THRUST_MIN)))
 
 
+def _moved(goal: Vec3, v: Sequence[float], dt: float) -> Vec3:
+    """``goal`` [m] moved by velocity ``v`` [m/s] over ``dt`` [s]."""
+    return (goal[0] + v[0] * dt, goal[1] + v[1] * dt, goal[2] + v[2] * dt)
+
+
 def body_to_world(forward: float, left: float, yaw_enu: float) -> tuple[float, float]:
     """A horizontal body vector (forward, left) to ENU (east, north) for heading ``yaw_enu``
     [rad, ccw from east]."""
     c, s = math.cos(yaw_enu), math.sin(yaw_enu)
     return (forward * c - left * s, forward * s + left * c)
+
+
+def _height_target(
+    mask: int, zdistance: float, yawrate: float, **horizontal: Vec3
+) -> PositionTarget:
+    """A target at absolute height ``zdistance`` [m] turning at ``yawrate`` [deg/s, ccw], with
+    the ``horizontal`` velocity or acceleration fields [NED]."""
+    yaw_rate = math.radians(_finite("yawrate", yawrate))
+    z = enu_to_ned((0.0, 0.0, _finite("zdistance", zdistance)))
+    return PositionTarget(mask, position_ned=z, yaw_rate_ned=-yaw_rate, **horizontal)
 
 
 class Commander:
@@ -158,9 +171,7 @@ class Commander:
             return False
         if not (math.isfinite(dt) and dt >= 0.0):
             raise ValueError(f"dt must be finite and >= 0, got {dt!r}")
-        gx, gy, gz = self.goal_enu
-        vx, vy, vz = self._velocity
-        self.goal_enu = (gx + vx * dt, gy + vy * dt, gz + vz * dt)
+        self.goal_enu = _moved(self.goal_enu, self._velocity, dt)
         self._goal_yaw += self._yaw_rate * dt
         self.last_setpoint = position_target(self.goal_enu, yaw_enu=self._goal_yaw)
         self._transmit(self.last_setpoint)
@@ -254,8 +265,7 @@ class Commander:
         now = self.clock()
         dt = now - self._goal_at if math.isfinite(self._goal_at) else 0.0
         if dt > 0.0:
-            gx, gy, gz = self.goal_enu
-            self.goal_enu = (gx + v[0] * dt, gy + v[1] * dt, gz + v[2] * dt)
+            self.goal_enu = _moved(self.goal_enu, v, dt)
         self._goal_at = max(now, self._goal_at) if math.isfinite(self._goal_at) else now
         return PositionTarget(
             MASK_POSITION_VELOCITY_YAW_RATE,
@@ -270,36 +280,18 @@ class Commander:
         """Roll/pitch [deg] with absolute height ``zdistance`` [m] and yaw rate [deg/s, ccw]: the
         tilt becomes a horizontal acceleration g tan(angle) (PX4 has no attitude + height)."""
         roll, pitch = _tilt("roll", roll), _tilt("pitch", pitch)
-        yaw_rate = math.radians(_finite("yawrate", yawrate))
-        z = _finite("zdistance", zdistance)
         a_forward = GRAVITY * math.tan(math.radians(pitch))
         a_left = -GRAVITY * math.tan(math.radians(roll))
-        a_e, a_n = body_to_world(a_forward, a_left, self.known_yaw)
-        self._emit(
-            PositionTarget(
-                MASK_ZDISTANCE,
-                position_ned=enu_to_ned((0.0, 0.0, z)),
-                accel_ned=enu_to_ned((a_e, a_n, 0.0)),
-                yaw_rate_ned=-yaw_rate,
-            )
-        )
+        a_enu = (*body_to_world(a_forward, a_left, self.known_yaw), 0.0)
+        self._emit(_height_target(MASK_ZDISTANCE, zdistance, yawrate, accel_ned=enu_to_ned(a_enu)))
 
     def send_hover_setpoint(self, vx: float, vy: float, yawrate: float, zdistance: float) -> None:
         """Body-frame velocity (vx forward, vy left [m/s]), yaw rate [deg/s, ccw], absolute
         height ``zdistance`` [m] -> SET_POSITION_TARGET_LOCAL_NED with world velocity (rotated by
         :attr:`known_yaw`, default 0), z position and yaw rate."""
         vx, vy = _finite("vx", vx), _finite("vy", vy)
-        yaw_rate = math.radians(_finite("yawrate", yawrate))
-        z = _finite("zdistance", zdistance)
-        v_e, v_n = body_to_world(vx, vy, self.known_yaw)
-        self._emit(
-            PositionTarget(
-                MASK_HOVER,
-                position_ned=enu_to_ned((0.0, 0.0, z)),
-                velocity_ned=enu_to_ned((v_e, v_n, 0.0)),
-                yaw_rate_ned=-yaw_rate,
-            )
-        )
+        v_enu = (*body_to_world(vx, vy, self.known_yaw), 0.0)
+        self._emit(_height_target(MASK_HOVER, zdistance, yawrate, velocity_ned=enu_to_ned(v_enu)))
 
     def send_full_state_setpoint(
         self,

@@ -21,48 +21,26 @@ Vec3 = tuple[float, float, float]
 
 HALF_PI = 0.5 * math.pi
 
-# SET_POSITION_TARGET_LOCAL_NED type_mask: a set bit means "ignore this field".
-IGNORE_POS = (
-    mavlink2.POSITION_TARGET_TYPEMASK_X_IGNORE
-    | mavlink2.POSITION_TARGET_TYPEMASK_Y_IGNORE
-    | mavlink2.POSITION_TARGET_TYPEMASK_Z_IGNORE
-)
-IGNORE_VEL = (
-    mavlink2.POSITION_TARGET_TYPEMASK_VX_IGNORE
-    | mavlink2.POSITION_TARGET_TYPEMASK_VY_IGNORE
-    | mavlink2.POSITION_TARGET_TYPEMASK_VZ_IGNORE
-)
-IGNORE_ACC = (
-    mavlink2.POSITION_TARGET_TYPEMASK_AX_IGNORE
-    | mavlink2.POSITION_TARGET_TYPEMASK_AY_IGNORE
-    | mavlink2.POSITION_TARGET_TYPEMASK_AZ_IGNORE
-)
-_IGNORE_YAW = mavlink2.POSITION_TARGET_TYPEMASK_YAW_IGNORE
-_IGNORE_YAW_RATE = mavlink2.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
 
-MASK_VELOCITY_YAW_RATE = IGNORE_POS | IGNORE_ACC | _IGNORE_YAW
+def _ignore(*fields: str) -> int:
+    """SET_POSITION_TARGET_LOCAL_NED type_mask ignoring ``fields`` (a set bit: "ignore")."""
+    return sum(getattr(mavlink2, f"POSITION_TARGET_TYPEMASK_{f}_IGNORE") for f in fields)
+
+
+IGNORE_POS = _ignore("X", "Y", "Z")
+IGNORE_VEL = _ignore("VX", "VY", "VZ")
+IGNORE_ACC = _ignore("AX", "AY", "AZ")
+MASK_VELOCITY_YAW_RATE = IGNORE_POS | IGNORE_ACC | _ignore("YAW")
 """Velocity-only target steering the yaw rate (1479)."""
-MASK_VELOCITY_YAW = IGNORE_POS | IGNORE_ACC | _IGNORE_YAW_RATE
+MASK_VELOCITY_YAW = IGNORE_POS | IGNORE_ACC | _ignore("YAW_RATE")
 """Velocity-only target holding an absolute yaw (2503)."""
-MASK_POSITION_YAW = IGNORE_VEL | IGNORE_ACC | _IGNORE_YAW_RATE
+MASK_POSITION_YAW = IGNORE_VEL | IGNORE_ACC | _ignore("YAW_RATE")
 """Position-only target with an absolute yaw (2552)."""
-MASK_POSITION_YAW_RATE = IGNORE_VEL | IGNORE_ACC | _IGNORE_YAW
+MASK_POSITION_YAW_RATE = IGNORE_VEL | IGNORE_ACC | _ignore("YAW")
 """Position-only target steering the yaw rate (1528)."""
-MASK_HOVER = (
-    mavlink2.POSITION_TARGET_TYPEMASK_X_IGNORE
-    | mavlink2.POSITION_TARGET_TYPEMASK_Y_IGNORE
-    | mavlink2.POSITION_TARGET_TYPEMASK_VZ_IGNORE
-    | IGNORE_ACC
-    | _IGNORE_YAW
-)
+MASK_HOVER = IGNORE_ACC | _ignore("X", "Y", "VZ", "YAW")
 """Horizontal velocity, absolute height (z position), yaw rate (1507)."""
-MASK_ZDISTANCE = (
-    mavlink2.POSITION_TARGET_TYPEMASK_X_IGNORE
-    | mavlink2.POSITION_TARGET_TYPEMASK_Y_IGNORE
-    | IGNORE_VEL
-    | mavlink2.POSITION_TARGET_TYPEMASK_AZ_IGNORE
-    | _IGNORE_YAW
-)
+MASK_ZDISTANCE = IGNORE_VEL | _ignore("X", "Y", "AZ", "YAW")
 """Horizontal acceleration, absolute height (z position), yaw rate (1339)."""
 MASK_FULL_STATE = 0  # Position, velocity, acceleration, yaw and yaw rate all used.
 
@@ -160,15 +138,10 @@ def velocity_target(
     velocity_enu: Sequence[float], *, yaw_rate_enu: float = 0.0, yaw_enu: float | None = None
 ) -> PositionTarget:
     """Velocity-only target [m/s; ENU in]; yaw rate [rad/s, ccw] or, if given, absolute yaw."""
+    v = enu_to_ned(velocity_enu)
     if yaw_enu is None:
-        return PositionTarget(
-            MASK_VELOCITY_YAW_RATE,
-            velocity_ned=enu_to_ned(velocity_enu),
-            yaw_rate_ned=-yaw_rate_enu,
-        )
-    return PositionTarget(
-        MASK_VELOCITY_YAW, velocity_ned=enu_to_ned(velocity_enu), yaw_ned=yaw_enu_to_ned(yaw_enu)
-    )
+        return PositionTarget(MASK_VELOCITY_YAW_RATE, velocity_ned=v, yaw_rate_ned=-yaw_rate_enu)
+    return PositionTarget(MASK_VELOCITY_YAW, velocity_ned=v, yaw_ned=yaw_enu_to_ned(yaw_enu))
 
 
 def position_target(
@@ -176,15 +149,10 @@ def position_target(
 ) -> PositionTarget:
     """Position-only target [m; ENU in] with absolute yaw [rad, ccw from east] or, if given, a
     yaw rate [rad/s, ccw] instead."""
+    p = enu_to_ned(position_enu)
     if yaw_rate_enu is None:
-        return PositionTarget(
-            MASK_POSITION_YAW,
-            position_ned=enu_to_ned(position_enu),
-            yaw_ned=yaw_enu_to_ned(yaw_enu),
-        )
-    return PositionTarget(
-        MASK_POSITION_YAW_RATE, position_ned=enu_to_ned(position_enu), yaw_rate_ned=-yaw_rate_enu
-    )
+        return PositionTarget(MASK_POSITION_YAW, position_ned=p, yaw_ned=yaw_enu_to_ned(yaw_enu))
+    return PositionTarget(MASK_POSITION_YAW_RATE, position_ned=p, yaw_rate_ned=-yaw_rate_enu)
 
 
 def arm_command(arm: bool, *, force: bool = False) -> CommandLong:
@@ -341,22 +309,7 @@ class Encoder:
         self._sender = _Sender(source_system, source_component)
         self._mav = self._sender.mav
         self._position_target = self._mav.set_position_target_local_ned_encode(
-            0,
-            target_system,
-            target_component,
-            mavlink2.MAV_FRAME_LOCAL_NED,
-            0,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
+            0, target_system, target_component, mavlink2.MAV_FRAME_LOCAL_NED, 0, *[0.0] * 11
         )
 
     def encode(self, item: PositionTarget | AttitudeTarget | CommandLong) -> bytes:
