@@ -257,14 +257,13 @@ class Bridge:
             if off == v.off_ring:
                 continue
             v.off_ring = off
+            done = "commands dropped" if off else "commands taken"
             if off and v.ready_once:  # (one still starting up is only held on the ground)
                 v.link.commander.send_notify_setpoint_stop()
                 v.link.land(now)
-                self._event(v, now, f"off the ring (version {ring.version}): LAND sent")
-            elif off:
-                self._event(v, now, f"off the ring (version {ring.version}): commands dropped")
-            else:
-                self._event(v, now, f"on the ring again (version {ring.version}): commands taken")
+                done = "LAND sent"
+            where = "off the ring" if off else "on the ring again"
+            self._event(v, now, f"{where} (version {ring.version}): {done}")
             v.woken = True
 
     def _apply(self, v: Vehicle, cmd: wire.VelocityCommand, now: float) -> None:
@@ -317,17 +316,12 @@ class Bridge:
 
     @staticmethod
     def _next_due(v: Vehicle, now: float) -> float:
-        due = min(v.link.next_wakeup(now), v.transport.next_due())
-        deadline = v.watchdog.next_deadline()
-        if deadline is not None:
-            due = min(due, deadline)
+        dues = [v.link.next_wakeup(now), v.transport.next_due(), v.watchdog.next_deadline()]
         if v.commands is not None:
-            nxt = v.commands.next_due()
-            if nxt is not None:
-                due = min(due, nxt)
+            dues.append(v.commands.next_due())
         if v.link.state is LinkState.FAILED and v.watchdog.state is not Stream.STOPPED:
-            due = min(due, v.retry_at)
-        return due
+            dues.append(v.retry_at)
+        return min(due for due in dues if due is not None)
 
     def _observe(self, v: Vehicle, now: float) -> None:
         link = v.link

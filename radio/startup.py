@@ -2,7 +2,8 @@
 (:class:`CommandTracker`) and the PX4 OFFBOARD start-up (:class:`OffboardStartup`: stream N
 setpoints, DO_SET_MODE(6), ARM; PX4 grants OFFBOARD only while setpoints stream).  A command is
 retransmitted after ``timeout_s`` without a final ACK, up to ``max_retries`` times;
-IN_PROGRESS restarts the timer, TEMPORARILY_REJECTED waits for the next retry."""
+IN_PROGRESS restarts the timer, TEMPORARILY_REJECTED waits for the next retry.  And the
+keep-alive of a setpoint stream (:func:`keepalive_action`)."""
 
 from __future__ import annotations
 
@@ -129,26 +130,16 @@ class LinkState(Enum):
     FAILED = "failed"
 
 
-_TRANSITIONS: dict[tuple[LinkState, str], LinkState] = {
-    (LinkState.IDLE, "start"): LinkState.STREAMING,
-    (LinkState.FAILED, "start"): LinkState.STREAMING,
-    (LinkState.STREAMING, "streamed"): LinkState.SETTING_MODE,
-    (LinkState.SETTING_MODE, "accepted"): LinkState.ARMING,
-    (LinkState.ARMING, "accepted"): LinkState.READY,
-    (LinkState.SETTING_MODE, "refused"): LinkState.FAILED,
-    (LinkState.ARMING, "refused"): LinkState.FAILED,
+_AWAITS: dict[LinkState, tuple[CommandLong, LinkState]] = {
+    LinkState.SETTING_MODE: (set_mode_command(), LinkState.ARMING),
+    LinkState.ARMING: (arm_command(True), LinkState.READY),
 }
-"""(state, event) -> next state; any other pair is a bug in the caller."""
-
-_COMMAND_ON_ENTRY: dict[LinkState, CommandLong] = {
-    LinkState.SETTING_MODE: set_mode_command(),
-    LinkState.ARMING: arm_command(True),
-}
-"""The command sent on entering a state (and whose ACK that state awaits)."""
+"""A state awaiting a command's ACK: that command (sent on entering the state) and the state
+its acceptance leads to (a refusal, or no ACK, leads to FAILED)."""
 
 
 class OffboardStartup:
-    """The OFFBOARD start-up sequence (module docstring table); returns commands to send."""
+    """The OFFBOARD start-up sequence (module docstring); each step returns the command to send."""
 
     def __init__(self, setpoints_before_mode: int = 10) -> None:
         if setpoints_before_mode < 1:
@@ -157,36 +148,31 @@ class OffboardStartup:
         self.state = LinkState.IDLE
         self.reason = ""
 
-    def _fire(self, event: str) -> CommandLong | None:
-        key = (self.state, event)
-        if key not in _TRANSITIONS:
-            raise RuntimeError(f"offboard start-up: no transition for {event!r} in {self.state}")
-        self.state = _TRANSITIONS[key]
-        return _COMMAND_ON_ENTRY.get(self.state)
-
-    @property
-    def awaited_command(self) -> int | None:
-        cmd = _COMMAND_ON_ENTRY.get(self.state)
-        return cmd.command if cmd is not None else None
-
     def start(self) -> None:
-        self.reason = ""
-        self._fire("start")
+        if self.state not in (LinkState.IDLE, LinkState.FAILED):
+            raise RuntimeError(f"offboard start-up: no transition for 'start' in {self.state}")
+        self.state, self.reason = LinkState.STREAMING, ""
 
     def on_setpoints(self, streamed: int) -> CommandLong | None:
         """``streamed`` setpoints have been sent since :meth:`start`."""
         if self.state is LinkState.STREAMING and streamed >= self.setpoints_before_mode:
-            return self._fire("streamed")
+            return self._enter(LinkState.SETTING_MODE)
         return None
 
     def on_outcome(self, outcome: CommandOutcome) -> CommandLong | None:
         """A final command outcome; ignored unless it is the one this state awaits."""
-        if outcome.command != self.awaited_command:
+        awaited = _AWAITS.get(self.state)
+        if awaited is None or outcome.command != awaited[0].command:
             return None
         if outcome.accepted:
-            return self._fire("accepted")
+            return self._enter(awaited[1])
         self.reason = outcome.describe()
-        return self._fire("refused")
+        return self._enter(LinkState.FAILED)
+
+    def _enter(self, state: LinkState) -> CommandLong | None:
+        self.state = state
+        awaited = _AWAITS.get(state)
+        return awaited[0] if awaited is not None else None
 
 
 class KeepAlive(Enum):

@@ -93,16 +93,23 @@ class Transport:
 
     def recv(self, bufsize: int) -> bytes:
         if self.in_line is None:
-            data, addr = self._sock.recvfrom(bufsize)
-            if self._learn:
-                self.peer = (addr[0], addr[1])
-            return data
-        self._drain_socket(bufsize)
+            return self._recv(bufsize)
+        for _ in range(256):  # the waiting datagrams into the delay line
+            try:
+                self.in_line.push(self._clock(), self._recv(bufsize))
+            except BlockingIOError:
+                break
         if not self._ready:
             self._ready.extend(self.in_line.pop_due(self._clock()))
         if self._ready:
             return self._ready.popleft()
         raise BlockingIOError
+
+    def _recv(self, bufsize: int) -> bytes:
+        data, addr = self._sock.recvfrom(bufsize)
+        if self._learn:
+            self.peer = (addr[0], addr[1])
+        return data
 
     def input_due(self, now: float) -> bool:
         """Delayed datagrams are waiting for the parser at ``now``."""
@@ -119,23 +126,8 @@ class Transport:
 
     def next_due(self) -> float:
         """The next DelayLine delivery [s], or inf."""
-        due = _INF
-        for line in (self.out_line, self.in_line):
-            t = line.next_due() if line is not None else None
-            if t is not None and t < due:
-                due = t
-        return due
-
-    def _drain_socket(self, bufsize: int) -> None:
-        assert self.in_line is not None
-        for _ in range(256):
-            try:
-                data, addr = self._sock.recvfrom(bufsize)
-            except BlockingIOError:
-                return
-            if self._learn:
-                self.peer = (addr[0], addr[1])
-            self.in_line.push(self._clock(), data)
+        dues = (line.next_due() for line in (self.out_line, self.in_line) if line is not None)
+        return min((t for t in dues if t is not None), default=_INF)
 
     def _emit(self, frame: bytes, tag: list[float | None], *, raise_errors: bool) -> None:
         """Send ``frame``; ``tag`` is shared by a frame's duplicates, so only the first copy

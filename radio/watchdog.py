@@ -38,18 +38,6 @@ class Action(Enum):
     STOP = "stop"  # send_notify_setpoint_stop()
 
 
-_TRANSITIONS: dict[tuple[Stream, str], tuple[Stream, Action]] = {
-    (Stream.WAITING, "command"): (Stream.FRESH, Action.SEND),
-    (Stream.FRESH, "command"): (Stream.FRESH, Action.SEND),
-    (Stream.HOLDING, "command"): (Stream.FRESH, Action.SEND),
-    (Stream.STOPPED, "command"): (Stream.FRESH, Action.SEND),
-    (Stream.FRESH, "stale"): (Stream.HOLDING, Action.HOLD),
-    (Stream.FRESH, "expired"): (Stream.STOPPED, Action.STOP),
-    (Stream.HOLDING, "expired"): (Stream.STOPPED, Action.STOP),
-}
-"""(state, event) -> (next state, action): the table of the module docstring."""
-
-
 @dataclass(frozen=True, slots=True)
 class WatchdogParams:
     """``stale_after_s`` [s]: age at which the bridge holds; ``stop_after_s`` [s]: age at which
@@ -79,7 +67,8 @@ class WatchdogCounts:
 
 
 class CommandWatchdog:
-    """The staleness policy of one vehicle (the table ``_TRANSITIONS``)."""
+    """The staleness policy of one vehicle: a command makes the stream FRESH (SEND); it goes
+    HOLDING (HOLD) at ``stale_after_s``, STOPPED (STOP) at ``stop_after_s``."""
 
     __slots__ = ("counts", "last_command_at", "last_seq", "params", "since", "state")
 
@@ -111,7 +100,8 @@ class CommandWatchdog:
             self.counts.resumes += 1
         self.last_seq, self.last_command_at = seq, now
         self.counts.accepted += 1
-        return self._fire("command", now)
+        self._enter(Stream.FRESH, now)
+        return Action.SEND
 
     def tick(self, now: float) -> Action:
         """Time passes: HOLD / STOP when the last command has grown stale, else NONE."""
@@ -119,10 +109,16 @@ class CommandWatchdog:
             return Action.NONE
         # Compared as absolute times, exactly as next_deadline() computes them, so that a
         # wake-up at the deadline always fires (now - last >= d can fail by round-off).
-        if now >= self.last_command_at + self.params.stop_after_s:
-            return self._fire("expired", self.last_command_at + self.params.stop_after_s)
-        if self.state is Stream.FRESH and now >= self.last_command_at + self.params.stale_after_s:
-            return self._fire("stale", self.last_command_at + self.params.stale_after_s)
+        stop_at = self.last_command_at + self.params.stop_after_s
+        stale_at = self.last_command_at + self.params.stale_after_s
+        if now >= stop_at:
+            self._enter(Stream.STOPPED, stop_at)
+            self.counts.stops += 1
+            return Action.STOP
+        if self.state is Stream.FRESH and now >= stale_at:
+            self._enter(Stream.HOLDING, stale_at)
+            self.counts.holds += 1
+            return Action.HOLD
         return Action.NONE
 
     def next_deadline(self) -> float | None:
@@ -135,19 +131,9 @@ class CommandWatchdog:
             return self.last_command_at + self.params.stop_after_s
         return None
 
-    def _fire(self, event: str, at: float) -> Action:
-        key = (self.state, event)
-        if key not in _TRANSITIONS:
-            raise RuntimeError(f"command watchdog: no transition for {event!r} in {self.state}")
-        before = self.state
-        self.state, action = _TRANSITIONS[key]
-        if self.state is not before:
-            self.since = at
-        if action is Action.HOLD:
-            self.counts.holds += 1
-        elif action is Action.STOP:
-            self.counts.stops += 1
-        return action
+    def _enter(self, state: Stream, at: float) -> None:
+        if state is not self.state:
+            self.state, self.since = state, at
 
 
 def needs_engage(
