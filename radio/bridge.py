@@ -147,9 +147,7 @@ class Bridge:
         next_metrics = now + self.s.metrics_period_s
         deadline = now + self.s.startup_timeout_s
         while True:
-            wake = min(
-                self._status_next, next_metrics, min((v.due for v in self.vehicles), default=_INF)
-            )
+            wake = min(self._status_next, next_metrics, self._next_vehicle_due())
             if not self.ready_written:
                 wake = min(wake, deadline)
             self._select(wake)
@@ -157,9 +155,7 @@ class Bridge:
             self.counts["loop_iterations"] += 1
             if self._drain_inbox(now):
                 break
-            for v in self.vehicles:
-                if v.readable or v.woken or v.due <= now:
-                    self.service(v, now)
+            self._service_due(now)
             if now >= self._status_next:
                 self._publish_due_statuses(now)
             if now >= next_metrics:
@@ -173,6 +169,15 @@ class Bridge:
             self.rec.send_due(now)  # the setpoints of this turn are out
         self._shutdown()
         return 0
+
+    def _next_vehicle_due(self) -> float:
+        return min((v.due for v in self.vehicles), default=_INF)
+
+    def _service_due(self, now: float) -> None:
+        """Serve each vehicle that is readable, woken by a command or the ring, or due."""
+        for v in self.vehicles:
+            if v.readable or v.woken or v.due <= now:
+                self.service(v, now)
 
     def _select(self, wake: float) -> None:
         """Wait until ``wake`` [s, mission time] for the inbox or a socket; mark the readable."""
@@ -439,18 +444,16 @@ class Bridge:
             self.service(v, now)
         deadline = now + self.s.shutdown_timeout_s
         while now < deadline and self._landing(now):
-            self._select(min(deadline, min((v.due for v in self.vehicles), default=_INF)))
+            self._select(min(deadline, self._next_vehicle_due()))
             now = self.clock()
             while self.inbox.drain():  # commands are not acted on while landing
                 pass
             if self.inbox.stop:
                 break
-            for v in self.vehicles:
-                if v.readable or v.due <= now:
-                    self.service(v, now)
+            self._service_due(now)
         for v in self.vehicles:
             self._status_of(v, now, refresh=True)
-        reports.write_final(self.s.run_dir, self.s.name, reports.final_report(self))
+        reports.write_final(self)
 
     def _landing(self, now: float) -> bool:
         """Notes the LANDs answered; True while one is not, or a delayed frame is still due."""

@@ -121,7 +121,7 @@ class Commander:
             raise ValueError(f"mode must be one of {COMMANDER_MODES}, got {mode!r}")
         self._send_packet = send_packet
         self.clock = clock
-        """Mission time [s] (``position_velocity`` integrates with it; :meth:`use_clock`)."""
+        """Mission time [s], which ``position_velocity`` integrates on (the link's clock)."""
         self._goal_at = math.nan
         self._encoder = encoder if encoder is not None else Encoder()
         self.mode: CommanderMode = mode
@@ -142,10 +142,6 @@ class Commander:
         """Position mode is integrating a world velocity (the link must call :meth:`advance`)."""
         self._velocity: Vec3 = (0.0, 0.0, 0.0)
         self._yaw_rate = 0.0
-
-    def use_clock(self, clock: Callable[[], float]) -> None:
-        """The time source [s] of ``position_velocity``'s integration (the link's clock)."""
-        self.clock = clock
 
     def observe_position(self, position_enu: Sequence[float]) -> None:
         """Telemetry: the vehicle's position [m; ENU] (anchors the position-mode goal)."""
@@ -245,7 +241,7 @@ class Commander:
         ``v`` [m/s; ENU] fed forward; anchored at the observed position (velocity-only
         setpoints until one is observed)."""
         if self.clock is None:
-            raise ValueError("mode 'position_velocity' needs a clock (Commander.use_clock)")
+            raise ValueError("mode 'position_velocity' needs a clock (Commander.clock)")
         if not self._feeding_forward():
             if self._position is None:
                 self._emit(velocity_target(v, yaw_rate_enu=yaw_rate))

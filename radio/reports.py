@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from pathlib import Path
 from typing import Any, Final
 
 from deploy.base import realtime, wire
@@ -172,8 +171,9 @@ def final_report(b: Any) -> dict[str, Any]:
     }
 
 
-def write_final(run_dir: Path, name: str, report: dict[str, Any]) -> None:
-    """``report`` to ``<run_dir>/metrics/radio-<name>.json`` (written whole, then renamed)."""
-    path = run_dir / "metrics" / f"radio-{name}.json"
+def write_final(b: Any) -> None:
+    """:func:`final_report` to ``<run_dir>/metrics/radio-<name>.json`` (written whole, then
+    renamed)."""
+    path = b.s.run_dir / "metrics" / f"radio-{b.s.name}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
-    write_json(path, report, indent=1, default=str)
+    write_json(path, final_report(b), indent=1, default=str)

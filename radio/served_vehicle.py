@@ -76,16 +76,11 @@ def open_vehicle(
     ``udpin``: bind there, answer the talker), sending ``cfg.setpoint_mode(agent)``'s setpoints.
     ``on_latency(sample [s], after_start)``."""
     real = {r.agent: r for r in cfg.vehicles.real}.get(agent)
-    learn = False
-    if real is None:
-        peer: tuple[str, int] | None = ("127.0.0.1", cfg.vehicles.port(agent))
-        local: tuple[str, int] = ("127.0.0.1", 0)
-    else:
+    peer: tuple[str, int] | None = ("127.0.0.1", cfg.vehicles.port(agent))
+    local = ("127.0.0.1", 0)
+    if real is not None:
         kind, host, port = real.endpoint
-        if kind == "udpout":
-            peer, local = (host, port), ("0.0.0.0", 0)
-        else:
-            peer, local, learn = None, (host, port), True
+        peer, local = ((host, port), ("0.0.0.0", 0)) if kind == "udpout" else (None, (host, port))
     mode = cast(CommanderMode, cfg.setpoint_mode(agent))  # "auto" resolved per vehicle
     link = VehicleLink(
         agent,
@@ -96,7 +91,7 @@ def open_vehicle(
         rate_hz=radio.setpoint_rate_hz,
         local_position_hz=cfg.vehicles.local_position_rate(mode),
     )
-    link.commander.use_clock(clock)  # position_velocity integrates on the radio's clock
+    link.commander.clock = clock  # position_velocity integrates on the radio's clock
     mav = cfg.links.mavlink.model()
     latency, before_start = LatencyWindow(), LatencyWindow()
 
@@ -112,7 +107,7 @@ def open_vehicle(
         record,
         out_line=make_line(mav, cfg.links.rng("mavlink", agent, 0)),
         in_line=make_line(mav, cfg.links.rng("mavlink", agent, 1)),
-        learn_peer=learn,
+        learn_peer=peer is None,  # udpin: answer whoever talks
     )
     link.use_transport(transport)
     return Vehicle(
