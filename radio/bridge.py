@@ -331,7 +331,7 @@ class Bridge:
     def _observe(self, v: Vehicle, now: float) -> None:
         link = v.link
         if link.heartbeat is not v.heartbeat:
-            v.heartbeat, v.heartbeat_at = link.heartbeat, now
+            v.heartbeat = link.heartbeat
             v.heard_at = now
         pose = link.pose
         if pose is not v.pose and pose is not None:

@@ -432,14 +432,10 @@ class Decoder:
         for msg in msgs:
             if self.system is not None and msg.get_srcSystem() != self.system:
                 self.foreign += 1
-                continue
-            try:
-                record = self._convert(msg)
-            except _NonFinite:
-                self.bad_data += 1
-                continue
-            if record is None:
+            elif (record := self._convert(msg)) is None:
                 self.ignored += 1
+            elif not _finite(record):
+                self.bad_data += 1
             else:
                 self.messages += 1
                 out.append(record)
@@ -463,21 +459,19 @@ class Decoder:
                 sysid, msg.command, msg.result, msg.target_system, msg.target_component
             )
         if mid == mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
-            values = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
-            _require_finite(values)
+            position, velocity = (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz)
             return LocalPosition(
-                sysid, msg.time_boot_ms / 1000.0, ned_to_enu(values[:3]), ned_to_enu(values[3:])
+                sysid, msg.time_boot_ms / 1000.0, ned_to_enu(position), ned_to_enu(velocity)
             )
         if mid == mavlink2.MAVLINK_MSG_ID_ATTITUDE:
-            _require_finite((msg.roll, msg.pitch, msg.yaw))
             return Attitude(sysid, msg.roll, msg.pitch, yaw_ned_to_enu(msg.yaw))
         return None
 
 
-class _NonFinite(ValueError):
-    """A telemetry field is NaN or infinite (dropped as bad data)."""
-
-
-def _require_finite(values: Sequence[float]) -> None:
-    if not all(math.isfinite(v) for v in values):
-        raise _NonFinite(values)
+def _finite(record: Received) -> bool:
+    """No telemetry field is NaN or infinite (else the record is dropped as bad data)."""
+    if isinstance(record, LocalPosition):
+        return all(map(math.isfinite, (*record.position_enu, *record.velocity_enu)))
+    if isinstance(record, Attitude):
+        return all(map(math.isfinite, (record.roll, record.pitch, record.yaw_enu)))
+    return True

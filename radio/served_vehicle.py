@@ -46,7 +46,6 @@ class Vehicle:
     engages: int = 0
     engage_failures: int = 0
     heartbeat: Heartbeat | None = None
-    heartbeat_at: float | None = None
     heard_at: float | None = None  # the last heartbeat or telemetry from the vehicle
     pose: LocalPosition | None = None
     pose_seq: int = 0

@@ -67,8 +67,7 @@ class WatchdogCounts:
 
 
 class CommandWatchdog:
-    """The staleness policy of one vehicle: a command makes the stream FRESH (SEND); it goes
-    HOLDING (HOLD) at ``stale_after_s``, STOPPED (STOP) at ``stop_after_s``."""
+    """The staleness policy of one vehicle (module docstring)."""
 
     __slots__ = ("counts", "last_command_at", "last_seq", "params", "since", "state")
 
