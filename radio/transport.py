@@ -7,7 +7,7 @@ import math
 import socket
 from collections import deque
 from collections.abc import Callable
-from typing import Any, Final
+from typing import Final
 
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -74,9 +74,6 @@ class Transport:
 
     def fileno(self) -> int:
         return self._sock.fileno()
-
-    def getsockname(self) -> Any:
-        return self._sock.getsockname()
 
     def close(self) -> None:
         self._sock.close()

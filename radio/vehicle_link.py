@@ -113,10 +113,6 @@ class VehicleLink:
         """From the last autopilot HEARTBEAT; None before the first."""
         return None if self.heartbeat is None else self.heartbeat.armed
 
-    @property
-    def offboard(self) -> bool | None:
-        return None if self.heartbeat is None else self.heartbeat.offboard
-
     def fileno(self) -> int:
         return self._sock.fileno()
 
@@ -142,12 +138,8 @@ class VehicleLink:
         self._startup.start()
         self._startup_base = self.commander.setpoints_sent
         if self.local_position_hz > 0.0:  # the LOCAL_POSITION_NED rate this link needs
-            self.send_command(
-                message_interval_command(
-                    mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED, self.local_position_hz
-                ),
-                now,
-            )
+            telemetry = mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED
+            self.send_command(message_interval_command(telemetry, self.local_position_hz), now)
         if self.commander.last_setpoint is None or self.commander.stop_request is not None:
             self.commander.send_stop_setpoint()
             self._note_own_send(now)
