@@ -113,6 +113,10 @@ class VehicleLink:
         """From the last autopilot HEARTBEAT; None before the first."""
         return None if self.heartbeat is None else self.heartbeat.armed
 
+    @property
+    def offboard(self) -> bool | None:
+        return None if self.heartbeat is None else self.heartbeat.offboard
+
     def fileno(self) -> int:
         return self._sock.fileno()
 
