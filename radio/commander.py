@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, get_args
 
 from radio.mavlink_codec import (
     ATT_MASK_ANGLES_YAW_RATE,
@@ -39,7 +39,7 @@ from radio.mavlink_codec import (
 )
 
 CommanderMode = Literal["velocity", "position", "position_velocity"]
-COMMANDER_MODES: tuple[CommanderMode, ...] = ("velocity", "position", "position_velocity")
+COMMANDER_MODES: tuple[CommanderMode, ...] = get_args(CommanderMode)
 
 MASK_POSITION_VELOCITY_YAW_RATE = MASK_VELOCITY_YAW_RATE & ~IGNORE_POS
 """Position with velocity feed-forward, steering the yaw rate (1472)."""
