@@ -4,11 +4,9 @@ vehicle in OFFBOARD mode through one ``send_packet(bytes)`` seam (cflib takes a 
 World frame ENU [m, m/s]; ``yaw`` [deg] ccw from east; ``yawrate`` [deg/s] ccw except in the
 legacy ``send_setpoint`` (clockwise, as cflib's RPYT decoder); ``roll`` positive right side
 down, ``pitch`` positive nose down [deg]; thrust 10001 (idle) .. 60000 (full) maps linearly to
-0..1.  ``mode="position"`` (Section VII-B) integrates world velocities into goal positions
-(:meth:`Commander.advance`); ``mode="position_velocity"`` integrates each velocity on the
-Commander's ``clock`` into a goal sent with the velocity fed forward (PX4: ``v_sp = v_ff + K_p
-(p_goal - p)``), so the vehicle flies the integral of the commands as the law's integrator (4)
-would (docs/VEHICLES.md)."""
+0..1.  ``mode="position"`` (Section VII-B) integrates world velocities into goals
+(:meth:`Commander.advance`); ``mode="position_velocity"`` sends each goal, integrated on
+:attr:`Commander.clock`, with the velocity fed forward (docs/VEHICLES.md, "Setpoints")."""
 
 from __future__ import annotations
 

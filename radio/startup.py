@@ -1,9 +1,6 @@
-"""The pure parts of a vehicle link: COMMAND_LONG retries and ACK matching
-(:class:`CommandTracker`) and the PX4 OFFBOARD start-up (:class:`OffboardStartup`: stream N
-setpoints, DO_SET_MODE(6), ARM; PX4 grants OFFBOARD only while setpoints stream).  A command is
-retransmitted after ``timeout_s`` without a final ACK, up to ``max_retries`` times;
-IN_PROGRESS restarts the timer, TEMPORARILY_REJECTED waits for the next retry.  And the
-keep-alive of a setpoint stream (:func:`keepalive_action`)."""
+"""The pure parts of a vehicle link (docs/VEHICLES.md, "Modes"): COMMAND_LONG retries and ACK
+matching (:class:`CommandTracker`), PX4's OFFBOARD start-up (:class:`OffboardStartup`: stream N
+setpoints, DO_SET_MODE(6), ARM) and a setpoint stream's keep-alive (:func:`keepalive_action`)."""
 
 from __future__ import annotations
 
@@ -54,7 +51,9 @@ class _Pending:
 
 
 class CommandTracker:
-    """Outstanding COMMAND_LONGs, at most one per command id (a new one replaces the old)."""
+    """Outstanding COMMAND_LONGs, at most one per command id (a new one replaces the old); each
+    is resent after ``timeout_s`` without a final ACK, up to ``max_retries`` times; IN_PROGRESS
+    restarts the wait, TEMPORARILY_REJECTED waits for the next resend."""
 
     def __init__(self, timeout_s: float = 0.3, max_retries: int = 5) -> None:
         if not timeout_s > 0.0:
