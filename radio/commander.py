@@ -216,38 +216,34 @@ class Commander:
         yaw_rate = math.radians(_finite("yawrate", yawrate))
         if self.mode == "velocity":
             self._emit(velocity_target(v, yaw_rate_enu=yaw_rate))
-            return
-        if self.mode == "position_velocity":
+        elif self.mode == "position_velocity":
             self._send_position_velocity(v, yaw_rate)
-            return
-        self._velocity, self._yaw_rate = v, yaw_rate
-        if self.integrating and self.stop_request is None:
-            return
-        if self.goal_enu is None:
-            if self._position is None:
-                self._emit(velocity_target(v, yaw_rate_enu=yaw_rate))
-                return
-            self.goal_enu, self._goal_yaw = self._position, self.known_yaw
-        self._emit(
-            position_target(self.goal_enu, yaw_enu=self._goal_yaw),
-            goal=self.goal_enu,
-            integrating=True,
-        )
+        else:
+            self._velocity, self._yaw_rate = v, yaw_rate
+            resume = not self.integrating or self.stop_request is not None
+            if resume and self._anchored(v, yaw_rate):
+                target = position_target(self.goal_enu, yaw_enu=self._goal_yaw)
+                self._emit(target, goal=self.goal_enu, integrating=True)
 
     def _send_position_velocity(self, v: Vec3, yaw_rate: float) -> None:
         """``position_velocity``: the goal moved on to now by the previous velocity, sent with
-        ``v`` [m/s; ENU] fed forward; anchored at the observed position (velocity-only
-        setpoints until one is observed)."""
+        ``v`` [m/s; ENU] fed forward."""
         if self.clock is None:
             raise ValueError("mode 'position_velocity' needs a clock (Commander.clock)")
-        if not self._feeding_forward():
+        if self._anchored(v, yaw_rate):
+            self._goal_target(self._velocity, self._yaw_rate)  # the goal up to now
+            self._velocity, self._yaw_rate = v, yaw_rate
+            self._emit(self._goal_target(v, yaw_rate), goal=self.goal_enu)
+
+    def _anchored(self, v: Vec3, yaw_rate: float) -> bool:
+        """There is a goal to integrate, anchored at the observed position if there was none;
+        False (a velocity-only setpoint sent instead) until a position is observed."""
+        if self.goal_enu is None:
             if self._position is None:
                 self._emit(velocity_target(v, yaw_rate_enu=yaw_rate))
-                return
-            self.goal_enu, self._goal_at = self._position, self.clock()
-        self._goal_target(self._velocity, self._yaw_rate)  # the goal up to now
-        self._velocity, self._yaw_rate = v, yaw_rate
-        self._emit(self._goal_target(v, yaw_rate), goal=self.goal_enu)
+                return False
+            self.goal_enu, self._goal_yaw = self._position, self.known_yaw
+        return True
 
     def _feeding_forward(self) -> bool:
         """A ``position_velocity`` goal is being integrated."""
