@@ -200,9 +200,7 @@ class Commander:
         SET_POSITION_TARGET_LOCAL_NED; in position mode with a goal, a position setpoint at the
         goal instead."""
         if self._feeding_forward():
-            self._goal_target(self._velocity, self._yaw_rate)  # the goal up to now, then held
-            self._velocity, self._yaw_rate = (0.0, 0.0, 0.0), 0.0
-            self._emit(self._goal_target(self._velocity, 0.0), goal=self.goal_enu)
+            self._send_position_velocity((0.0, 0.0, 0.0), 0.0)  # the goal up to now, then held
         elif self.mode != "velocity" and self.goal_enu is not None:
             self._emit(position_target(self.goal_enu, yaw_enu=self._goal_yaw), goal=self.goal_enu)
         else:
