@@ -349,16 +349,9 @@ class VehicleEncoder:
 
     def heartbeat(self, base_mode: int, custom_mode: int, system_status: int) -> bytes:
         """HEARTBEAT of a PX4 quadrotor in ``base_mode`` / ``custom_mode`` (PX4's encoding)."""
-        return self._sender.frame(
-            self._mav.heartbeat_encode(
-                mavlink2.MAV_TYPE_QUADROTOR,
-                mavlink2.MAV_AUTOPILOT_PX4,
-                base_mode,
-                custom_mode,
-                system_status,
-                3,
-            )
-        )
+        quadrotor, px4 = mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4
+        msg = self._mav.heartbeat_encode(quadrotor, px4, base_mode, custom_mode, system_status, 3)
+        return self._sender.frame(msg)
 
     def local_position(self, time_boot_ms: int, position_ned: Vec3, velocity_ned: Vec3) -> bytes:
         """LOCAL_POSITION_NED [ms since boot; m, m/s; LOCAL_NED]."""

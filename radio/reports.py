@@ -12,7 +12,7 @@ from deploy.base import realtime, wire
 from deploy.base.session import write_json
 from radio.served_vehicle import Vehicle
 from radio.startup import LinkState
-from radio.watchdog import Stream, px4_mode_name
+from radio.watchdog import Stream, WatchdogCounts, px4_mode_name
 
 LINK_OK_S: Final = 1.5
 """A link is OK while the vehicle was heard (heartbeat or telemetry) this recently [s]."""
@@ -68,9 +68,8 @@ def _vehicle_totals(vehicles: list[Vehicle], now: float) -> dict[str, wire.Metri
     out["link_ok"] = sum(link_ok(v, now) for v in vehicles)
     for stream in Stream:
         out[f"stream.{stream.value}"] = sum(v.watchdog.state is stream for v in vehicles)
-    wd = [v.watchdog.counts for v in vehicles]
-    for name in ("accepted", "dropped_old", "holds", "stops", "resumes"):
-        out[f"commands.{name}"] = sum(getattr(c, name) for c in wd)
+    for f in dataclasses.fields(WatchdogCounts):
+        out[f"commands.{f.name}"] = sum(getattr(v.watchdog.counts, f.name) for v in vehicles)
     return out
 
 
