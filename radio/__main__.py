@@ -68,19 +68,6 @@ def run(argv: Sequence[str] | None = None) -> int:
     """Entry point: parse ``argv``, pick the radio, serve."""
     args = parse_args(argv)
     cfg = config_from_args(args)
-    names = [r.name for r in cfg.radios]
-    if args.name not in names:
-        print(
-            f"python -m radio: no radio named {args.name!r} in the config; radios: "
-            + ", ".join(names),
-            file=sys.stderr,
-        )
-        return 2
-    logging.basicConfig(
-        level=logging.INFO,
-        format=f"%(asctime)s radio-{args.name} %(levelname)s %(message)s",
-        stream=sys.stderr,
-    )
     settings = Settings(
         cfg=cfg,
         name=args.name,
@@ -91,6 +78,16 @@ def run(argv: Sequence[str] | None = None) -> int:
         watchdog=WatchdogParams(args.stale_after, args.stop_after),
         startup_timeout_s=args.startup_timeout,
         open_timeout_s=args.open_timeout,
+    )
+    try:
+        radio = settings.radio
+    except KeyError as exc:  # it names the radio and lists the config's
+        print(f"python -m radio: {exc.args[0]}", file=sys.stderr)
+        return 2
+    logging.basicConfig(
+        level=logging.INFO,
+        format=f"%(asctime)s radio-{radio.name} %(levelname)s %(message)s",
+        stream=sys.stderr,
     )
     conf = client_config(connect_of(args, cfg), security_of(args, radio_identity(args.name)))
     return main(conf, settings)
