@@ -120,16 +120,10 @@ class Bridge:
         self.stopping = False
         self._cpu = (time.process_time(), time.monotonic())
         self.cpu_percent = 0.0
+        watchdog = settings.watchdog
         try:
             for agent in self.radio.agents:
-                v = open_vehicle(
-                    settings.cfg,
-                    self.radio,
-                    settings.watchdog,
-                    agent,
-                    self.clock,
-                    self._record_latency,
-                )
+                v = open_vehicle(cfg, self.radio, watchdog, agent, self.clock, self._record_latency)
                 self.vehicles.append(v)
                 self.by_agent[agent] = v
                 self.selector.register(v.link.fileno(), selectors.EVENT_READ, v)
@@ -405,12 +399,8 @@ class Bridge:
             v.last_report = report
             state = (status.armed, status.mode, status.link_ok, status.stream, v.link.state.value)
             record_vehicle(self.rec, now, v.agent, *state)  # buffered: out after the setpoints
-            self._event(
-                v,
-                now,
-                f"status armed={status.armed} mode={status.mode} "
-                f"link_ok={status.link_ok} stream={v.watchdog.state.value}",
-            )
+            text = f"armed={status.armed} mode={status.mode} link_ok={status.link_ok}"
+            self._event(v, now, f"status {text} stream={status.stream}")
 
     def _record_latency(self, value: float, flying: bool) -> None:
         (self.latency if flying else self.latency_before_start).add(value)
