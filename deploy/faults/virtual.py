@@ -35,6 +35,7 @@ from deploy.faults.settings import MISSION_S
 from deploy.launch.observer import Observer
 from radio.commander import Commander, CommanderMode
 from radio.mavlink_codec import DatagramParser, Encoder
+from radio.startup import KeepAlive, keepalive_action
 from radio.watchdog import Action, CommandWatchdog, Stream
 from world import offboard, vehicle
 from world.bearing_sensor import bearing_rng, measure
@@ -373,11 +374,16 @@ class Radio:
                     c.send_stop_setpoint()
                 else:
                     self._send(i, t)
-            elif dog.state is not Stream.STOPPED and t - self.last_sent[i] >= self.period[i]:
+                continue
+            stopped, integrating = dog.state is Stream.STOPPED, c is not None and c.integrating
+            keep = keepalive_action(
+                t, self.last_sent[i], self.period[i], stopped=stopped, integrating=integrating
+            )
+            if keep is KeepAlive.ADVANCE and c is not None:
+                c.advance(t - self.last_sent[i])
+            elif keep is KeepAlive.RESEND:
                 if c is None:
                     self._send(i, t)
-                elif c.integrating:
-                    c.advance(t - self.last_sent[i])
                 else:
                     c.resend()
 
