@@ -117,7 +117,10 @@ def _bench_sim(bench: Any, a: argparse.Namespace) -> Any:
 
 
 def _bench_vehicles(vehicles: Any, a: argparse.Namespace) -> Any:
-    return vehicles.main(Path(a.out), a.duration, a.window, a.only)
+    virtual = None
+    if a.virtual:
+        from deploy.faults.virtual import VirtualFleet as virtual
+    return vehicles.main(Path(a.out), a.duration, a.window, a.only, virtual, a.set)
 
 
 def _bench_baseline(baseline: Any, a: argparse.Namespace) -> Any:
@@ -354,6 +357,19 @@ def _bench_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[typ
     bv.add_argument("--window", type=float, default=30.0, help="radius averaged over [s] (30)")
     bv.add_argument("--only", action="append", default=[], help="a row: MODEL[/MODE] or served")
     bv.add_argument("--out", default="out/bench_vehicles.json", help="JSON output file")
+    bv.add_argument(
+        "--virtual",
+        action="store_true",
+        help="fly on the virtual clock in this process (deploy/faults/virtual.py): a function of "
+        "the config and its seeds, whatever the machine's load; no served rows",
+    )
+    bv.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a config key on every row, e.g. --set vehicles.wind.seed=11 (repeatable)",
+    )
     bv.set_defaults(func=_lazy("deploy.bench.vehicles", _bench_vehicles))
     bb = bsub.add_parser(
         "baseline",

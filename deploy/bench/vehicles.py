@@ -14,15 +14,17 @@ import dataclasses
 import json
 import math
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from agent.lead import command_gain, command_lead, steady_rate
 from deploy.base.config import DeployConfig, RealVehicle, load_config
 from deploy.base.ports import free_udp_block, loopback_overrides
 from deploy.base.session import initial_positions
+from deploy.base.typed_config import ConfigError, parse_override
+from deploy.launch.observer import Observer
 from deploy.launch.supervise import Supervisor
 from deploy.launch.up import Fleet
 from world import vehicle
@@ -146,17 +148,36 @@ def gust_floor(cfg: DeployConfig, duration: float, window: float) -> dict[int, f
     return out
 
 
-def fly(row: Row, duration: float, window: float, out: Path) -> dict[str, Any]:
-    """One row's flight and its figures."""
+class Flight(Protocol):
+    """A fleet flown on the virtual clock (``deploy.faults.virtual.VirtualFleet``, handed in by
+    the command line: the benches sit below the fault suite)."""
+
+    observer: Observer
+
+    def run(self, until: float) -> None: ...
+
+
+Virtual = Callable[[DeployConfig], Flight]
+
+
+def fly(
+    row: Row, duration: float, window: float, out: Path, virtual: Virtual | None = None
+) -> dict[str, Any]:
+    """One row's flight and its figures (``virtual``: flown by it, on the virtual clock)."""
     cfg = config(row)
     run_dir = out / f"{row.model}-{row.mode}".replace("+", "_").replace(" ", "_")[:60]
     run_dir.mkdir(parents=True, exist_ok=True)
     started = time.monotonic()
-    with served_vehicle(cfg, run_dir / "vehicles"), Fleet(cfg, run_dir, False) as fleet:
-        while fleet.mission_time() < duration:
-            fleet.pump(0.5)
-        fleet.write_results(fleet.stop())
-        obs = fleet.observer
+    if virtual is not None:
+        flight = virtual(cfg)
+        flight.run(duration)
+        obs = flight.observer
+    else:
+        with served_vehicle(cfg, run_dir / "vehicles"), Fleet(cfg, run_dir, False) as fleet:
+            while fleet.mission_time() < duration:
+                fleet.pump(0.5)
+            fleet.write_results(fleet.stop())
+            obs = fleet.observer
     d_star, target = cfg.fleet.d_star, (cfg.target.x, cfg.target.y)
     r = radii(obs.poses, target, duration - window)
     worst = max((abs(v - d_star) for v in r.values()), default=math.nan)
@@ -164,6 +185,7 @@ def fly(row: Row, duration: float, window: float, out: Path) -> dict[str, Any]:
     return {
         "model": row.model,
         "mode": row.mode,
+        "clock": "wall" if virtual is None else "virtual",
         "overrides": row.overrides,
         "mean_radius_m": {str(i): round(v, 5) for i, v in r.items()},
         "radius_error_pct": 100.0 * worst / d_star,
@@ -191,20 +213,34 @@ def print_table(results: list[dict[str, Any]], window: float) -> None:
         )
 
 
-def main(out: Path, duration: float, window: float, only: Sequence[str] = ()) -> int:
-    """Fly every row of :func:`plan`, print the table, write ``out`` (JSON)."""
+def main(
+    out: Path,
+    duration: float,
+    window: float,
+    only: Sequence[str] = (),
+    virtual: Virtual | None = None,
+    sets: Sequence[str] = (),
+) -> int:
+    """Fly every row of :func:`plan` (``virtual``: on the virtual clock, the served rows left
+    out; ``sets``: ``KEY=VALUE`` overrides on every row), print the table, write ``out``."""
     if not 0 < window < duration:
         raise SystemExit(f"--window = {window}: expected a number in (0, --duration = {duration})")
-    rows = plan(only)
+    try:
+        extra = dict(parse_override(kv) for kv in sets)
+    except ConfigError as exc:
+        raise SystemExit(f"--set: {exc}") from exc
+    rows = [dataclasses.replace(r, overrides={**r.overrides, **extra}) for r in plan(only)]
+    rows = [r for r in rows if not (virtual is not None and r.served)]
     if not rows:
-        raise SystemExit(
-            f"--only = {list(only)}: expected labels among {[r.model for r in plan()]}"
-        )
+        served = "" if virtual is None else " (--virtual flies no served row)"
+        labels = [r.model for r in plan()]
+        raise SystemExit(f"--only = {list(only)}: expected labels among {labels}{served}")
     results = []
     runs = out.parent / (out.stem + "_runs")
     for row in rows:
-        print(f"flying {row.model} / {row.mode} for {duration:g} s ...", flush=True)
-        results.append(fly(row, duration, window, runs))
+        clock = "the wall clock" if virtual is None else "the virtual clock"
+        print(f"flying {row.model} / {row.mode} for {duration:g} s on {clock} ...", flush=True)
+        results.append(fly(row, duration, window, runs, virtual))
         print_table(results[-1:], window)
     print()
     print_table(results, window)

@@ -3,7 +3,10 @@ vehicles' own loop leaves of the gusts when it follows the ideal circle)."""
 
 from __future__ import annotations
 
+import json
 import math
+
+import pytest
 
 from deploy.base.config import load_config
 from deploy.bench import vehicles as bv
@@ -34,3 +37,26 @@ def test_the_gust_floor_is_the_vehicles_own_loop_in_the_gusts() -> None:
     assert rms(bv.gust_floor(stiff, 40.0, 20.0)) < 0.75 * rms(floor)  # the same gusts
     points = load_config(None, {**bv.WIND, "vehicles.model": "second_order"})
     assert bv.gust_floor(points, 10.0, 5.0) == {}  # only multicopters feel the wind
+
+
+def test_virtual_rows_fly_on_the_virtual_clock_with_the_overrides(tmp_path, capsys) -> None:
+    from deploy.faults.virtual import VirtualFleet
+
+    out = tmp_path / "bench.json"
+    only = ["multicopter/position_velocity", "served"]
+    sets = ["vehicles.integrated_pose_s=0"]
+    assert bv.main(out, 8.0, 2.0, only, VirtualFleet, sets) == 0
+    (row,) = json.loads(out.read_text())["rows"]  # no served row on the virtual clock
+    assert row["clock"] == "virtual" and row["mode"] == "position_velocity"
+    assert row["overrides"]["vehicles.integrated_pose_s"] == "0"
+    assert sorted(row["mean_radius_m"]) == ["1", "2", "3", "4", "5"]
+    assert "on the virtual clock" in capsys.readouterr().out
+
+
+def test_bad_bench_arguments_name_what_was_expected(tmp_path) -> None:
+    from deploy.faults.virtual import VirtualFleet
+
+    with pytest.raises(SystemExit, match="--set: override 'kappa': expected KEY=VALUE"):
+        bv.main(tmp_path / "b.json", 8.0, 2.0, ["multicopter"], None, ["kappa"])
+    with pytest.raises(SystemExit, match=r"no served row"):
+        bv.main(tmp_path / "b.json", 8.0, 2.0, ["served"], VirtualFleet, [])
