@@ -20,6 +20,7 @@ from agent import lead
 from agent.clock_sync import ClockEstimate, ClockSample, ClockTracker, estimate
 from agent.core.row import CloudRow
 from agent.shell import AgentShell
+from agent.tracking import IntegratedPose
 from deploy.base import wire
 from deploy.base.config import DeployConfig
 from deploy.base.inbox import Inbox, Item
@@ -133,7 +134,17 @@ def new_shell(cfg: DeployConfig, i: int, transport: Any, cmd_seq_start: int = 0)
         request_copies=cfg.cloud.request_copies,
         loss_memory=cfg.cloud.loss_memory_s,
         max_skew=cfg.plausibility.max_skew_s,
+        integrated_pose=integrated_pose(cfg, i),
     )
+
+
+def integrated_pose(cfg: DeployConfig, i: int) -> IntegratedPose | None:
+    """Agent ``i``'s :class:`agent.tracking.IntegratedPose`: under position + feed-forward
+    setpoints with ``vehicles.integrated_pose_s`` > 0, else None (the measured pose)."""
+    v = cfg.vehicles
+    if cfg.setpoint_mode(i) != "position_velocity" or v.integrated_pose_s == 0.0:
+        return None
+    return IntegratedPose(v.integrated_pose_s, v.integrated_pose_max_m)
 
 
 def clock_reading(reply: Any) -> float | None:

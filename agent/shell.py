@@ -17,6 +17,7 @@ from agent.core.estimates import back_reckon, predict_position
 from agent.core.membership import Ring
 from agent.core.params import ControlParams
 from agent.core.row import CloudRow
+from agent.tracking import IntegratedPose
 from deploy.base import wire
 from deploy.base.linkmodel import DelayLine, LinkModel
 from deploy.base.plausibility import Refusals, pose_refusal
@@ -100,12 +101,14 @@ class AgentShell:
 
     Commands go on every new pose, and every ``control_period`` when poses stop coming
     (dead-reckoned meanwhile); ``command_hold`` is how long one stays in force (the pose
-    period); ``velocity_lead`` and ``velocity_gain``: :mod:`agent.lead`.  Before ``start_time``
-    the agent only hovers.  ``cmd_seq_start``: the first command's and request's number - 1, so
-    that a restarted process continues above its predecessor's (the radio drops a command not
-    above the last).  While a cloud request went unanswered within ``loss_memory``, each download
-    and upload is sent ``request_copies`` times (same id; the first answer counts).  A pose
-    stamped more than ``max_skew`` ahead of ``now`` is refused, counted in ``refusals``.
+    period); ``velocity_lead`` and ``velocity_gain``: :mod:`agent.lead`; ``integrated_pose``:
+    the pose (8b) runs on under position + feed-forward (:mod:`agent.tracking`; None: the
+    measured pose).  Before ``start_time`` the agent only hovers.  ``cmd_seq_start``: the first
+    command's and request's number - 1, so that a restarted process continues above its
+    predecessor's (the radio drops a command not above the last).  While a cloud request went
+    unanswered within ``loss_memory``, each download and upload is sent ``request_copies``
+    times (same id; the first answer counts).  A pose stamped more than ``max_skew`` ahead of
+    ``now`` is refused, counted in ``refusals``.
     """
 
     i: int
@@ -125,6 +128,7 @@ class AgentShell:
     request_copies: int = 1
     loss_memory: float = 10.0
     max_skew: float = math.inf
+    integrated_pose: IntegratedPose | None = None
     core: AgentCore = field(init=False)
     refusals: Refusals = field(default_factory=Refusals)
     upload_rejects_by: Counter[str] = field(default_factory=Counter)  # the cloud's reasons
@@ -487,10 +491,16 @@ class AgentShell:
         if now < self._next_control and not fresh_pose:
             return
         self._next_control = now + self.control_period
+        track = self.integrated_pose
         if zero or self._pose is None:
             vx = vy = 0.0
+            if track is not None:
+                track.reset()
         else:
             y = self._y(now)
+            if track is not None:
+                y = track.at(now, y)
+                track.hold(self.core.velocity(y, self.command_hold))
             vx, vy = self.core.velocity(y, self.command_hold, self.velocity_lead)  # (8b)
             vx, vy = self.velocity_gain * vx, self.velocity_gain * vy
         vz = self.altitude_gain * (self.altitude - self._pose_z) if self._pose else 0.0

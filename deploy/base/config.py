@@ -159,6 +159,8 @@ class VehiclesSection:
     wind: WindSection = field(default_factory=WindSection)
     start_separation_m: float = setting(0.5, check=(ge(0),))
     lag_compensation: Literal["model", "off"] = "model"  # agent/lead.py
+    integrated_pose_s: float = setting(10.0, check=(ge(0),))  # agent/tracking.py; 0: off
+    integrated_pose_max_m: float = setting(0.25, check=(gt(0),))
 
     def port(self, agent: int) -> int:
         """UDP port of emulated vehicle ``agent`` (1-based)."""

@@ -1,0 +1,65 @@
+"""The pose the law runs on under position setpoints with velocity feed-forward (pure; not the
+paper).
+
+With ``radios.mode = "position_velocity"`` the vehicle's own position loop holds the integral of
+the commands, and the measured pose is that plus the loop's tracking error (gusts).  Fed to (8b)
+and (9b) as it is, the raw pose makes the law answer an error the vehicle is already correcting:
+each gust leaks into the commanded path and stays there as a slow radial wander, since the
+re-anchoring of (9a) takes it back only slowly (docs/VEHICLES.md, "Wind").  So the shell runs
+the law on :class:`IntegratedPose`: the integral of the law's own velocity (4), pulled toward the
+measured pose with a time constant (a complementary filter: the measured pose below 1/T, the
+law's integrator above) and never farther from it than a bound.  Bearings (9a) keep the measured
+pose of their instant.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from agent.core.geometry import Vec
+
+
+@dataclass(slots=True)
+class IntegratedPose:
+    """``time_constant`` T [s] of the pull toward the measured pose; ``max_offset`` [m]: the
+    farthest the integrated pose may be from the measured one (what a held or lost command
+    stream can make of it)."""
+
+    time_constant: float
+    max_offset: float
+    _t: float = math.nan
+    _y: Vec = (0.0, 0.0)
+    _u: Vec = (0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        if not (self.time_constant > 0.0 and self.max_offset > 0.0):
+            got = (self.time_constant, self.max_offset)
+            raise ValueError(f"IntegratedPose(time_constant, max_offset) = {got}: expected > 0")
+
+    def at(self, t: float, measured: Vec) -> Vec:
+        """The pose [m] at ``t`` [s]: the law's velocity held since the last call integrated,
+        then pulled toward ``measured`` (the first call, or after :meth:`reset`: ``measured``)."""
+        dt = t - self._t
+        if not dt >= 0.0:  # first call, after a reset, or time went back
+            self._t, self._y, self._u = t, measured, (0.0, 0.0)
+            return measured
+        k = min(1.0, dt / self.time_constant)
+        x = self._y[0] + self._u[0] * dt
+        y = self._y[1] + self._u[1] * dt
+        x, y = x + k * (measured[0] - x), y + k * (measured[1] - y)
+        off = math.hypot(x - measured[0], y - measured[1])
+        if off > self.max_offset:
+            s = self.max_offset / off
+            x, y = measured[0] + s * (x - measured[0]), measured[1] + s * (y - measured[1])
+        self._t, self._y = t, (x, y)
+        return self._y
+
+    def hold(self, u: Vec) -> None:
+        """The law's velocity (8b) [m/s] from now until the next :meth:`at` (without the
+        vehicle's lead and gain: what the compensated vehicle flies)."""
+        self._u = u
+
+    def reset(self) -> None:
+        """Forget the integral: the next :meth:`at` starts again at the measured pose."""
+        self._t = math.nan
