@@ -281,15 +281,20 @@ _KIND_BY_PHASE = {
 @dataclass(frozen=True, slots=True)
 class Guidance:
     """What the dynamics should track: ``kind``, the episode ``epoch`` and, for TRACK, the
-    offboard ``setpoint`` (world ENU).  As a :data:`Latch`: the vehicle setpoint chosen for
-    that episode."""
+    offboard ``setpoint`` (world ENU)."""
 
     kind: GuidanceKind
     epoch: int
-    setpoint: vehicle.Setpoint | None = None
+    setpoint: OffboardSetpoint | None = None
 
 
-Latch = Guidance
+@dataclass(frozen=True, slots=True)
+class Latch:
+    """The vehicle setpoint chosen for one HOLD or LANDING episode."""
+
+    kind: GuidanceKind
+    epoch: int
+    setpoint: vehicle.Setpoint
 
 
 def guidance(state: OffboardState) -> Guidance:
@@ -312,7 +317,6 @@ def vehicle_setpoint(
     if g.kind is GuidanceKind.IDLE:
         return vehicle.IdleSetpoint(), None
     if latch is not None and latch.kind is g.kind and latch.epoch == g.epoch:
-        assert latch.setpoint is not None
         return latch.setpoint, latch
     latch_here = vehicle.hold_here if g.kind is GuidanceKind.HOLD else vehicle.land_here
     sp = latch_here(vstate)
