@@ -16,9 +16,9 @@ from typing import Any, Final
 import numpy as np
 
 from deploy.base import wire
-from deploy.base.config import DeployConfig
+from deploy.base.config import DeployConfig, initial_positions
 from deploy.base.linkmodel import DelayLine, LinkCounters, LinkModel
-from deploy.base.session import clock_step, initial_positions, write_json
+from deploy.base.session import clock_step, write_json
 from world.mavlink_vehicle import MavlinkVehicle
 from world.multicopter import MulticopterParams
 from world.vehicle import VehicleParams, VehicleState

@@ -17,8 +17,11 @@ from dataclasses import dataclass, field, fields
 from os import PathLike
 from typing import Any, Literal
 
+import numpy as np
+
 from agent.core.params import RuleCParams
 from deploy.base.link_config import LINK_NAMES, LinkSection, LinksSection
+from deploy.base.starts import off_circle_positions
 from deploy.base.typed_config import (
     NAME,
     PROBABILITY,
@@ -112,6 +115,14 @@ class InitialSection:
         if self.radius_max < self.radius_min:
             at_least = f"a number >= initial.radius_min ({self.radius_min})"
             yield Issue("radius_max", self.radius_max, at_least)
+
+    def starts(self, n: int, target: tuple[float, float]) -> tuple[tuple[float, float], ...]:
+        """y_i(0) of ``n`` agents [m; world frame]: ``positions``, or the simulator's seeded
+        off-circle draw about ``target`` (:func:`~deploy.base.starts.off_circle_positions`)."""
+        if self.positions is not None:
+            return tuple((float(x), float(y)) for x, y in self.positions)
+        rng = np.random.default_rng(self.seed)
+        return off_circle_positions(rng, target, n, self.radius_min, self.radius_max)
 
 
 URI = matches(r"(udpout|udpin):[^:\s]+:\d{1,5}", 'like "udpout:HOST:PORT" or "udpin:HOST:PORT"')
@@ -575,3 +586,8 @@ def dump_config(cfg: DeployConfig) -> str:
     out = ["# circumnav deployment configuration (written by deploy.base.config.dump_config)"]
     dump_table(cfg, "", out)
     return "\n".join(out) + "\n"
+
+
+def initial_positions(cfg: DeployConfig) -> tuple[tuple[float, float], ...]:
+    """y_i(0) [m; world frame] of the fleet ``cfg`` (:meth:`InitialSection.starts`)."""
+    return cfg.initial.starts(cfg.fleet.n, (cfg.target.x, cfg.target.y))

@@ -272,20 +272,6 @@ def control_params(cfg: DeployConfig) -> ControlParams:
     )
 
 
-def initial_positions(cfg: DeployConfig) -> tuple[tuple[float, float], ...]:
-    """y_i(0) [m; world frame]: ``initial.positions``, or the simulator's seeded off-circle
-    draw (:func:`~deploy.base.starts.off_circle_positions`)."""
-    import numpy as np
-
-    from deploy.base.starts import off_circle_positions
-
-    ini = cfg.initial
-    if ini.positions is not None:
-        return tuple((float(x), float(y)) for x, y in ini.positions)
-    rng, target = np.random.default_rng(ini.seed), (cfg.target.x, cfg.target.y)
-    return off_circle_positions(rng, target, cfg.fleet.n, ini.radius_min, ini.radius_max)
-
-
 def direct(fn: Any) -> Any:
     """A non-blocking callback that Zenoh calls on its own thread (the default hands every
     message to a Python thread first)."""

@@ -55,7 +55,7 @@ def start_issues(cfg: Any, n: int) -> Iterator[Issue]:
     """A real vehicle's start closer than ``vehicles.start_separation_m`` [m] to another
     agent's start, for a ``DeployConfig`` ``cfg`` of ``n`` agents.  A real vehicle's start is
     its ``start``, else its entry of ``initial.positions``, else unknown (not checked); the
-    others' are those of :func:`deploy.base.session.initial_positions`."""
+    others' are those of ``InitialSection.starts``."""
     pos, known = cfg.initial.positions, []
     if pos is not None and len(pos) != n:
         return  # DeployConfig._issues reports the positions first
@@ -68,9 +68,7 @@ def start_issues(cfg: Any, n: int) -> Iterator[Issue]:
             known.append((f"initial.positions[{r.agent - 1}]", r.agent, pos[r.agent - 1]))
     if not known:
         return
-    from deploy.base.session import initial_positions
-
-    starts = list(initial_positions(cfg))
+    starts = list(cfg.initial.starts(n, (cfg.target.x, cfg.target.y)))
     for _, agent, start in known:
         starts[agent - 1] = start
     separation = cfg.vehicles.start_separation_m

@@ -20,9 +20,8 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from agent.lead import command_gain, command_lead, steady_rate
-from deploy.base.config import DeployConfig, RealVehicle, load_config
+from deploy.base.config import DeployConfig, RealVehicle, initial_positions, load_config
 from deploy.base.ports import free_udp_block, loopback_overrides
-from deploy.base.session import initial_positions
 from deploy.base.typed_config import ConfigError, parse_override
 from deploy.launch.observer import Observer
 from deploy.launch.supervise import Supervisor

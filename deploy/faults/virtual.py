@@ -27,9 +27,8 @@ from agent.core.row import CloudRow
 from agent.process import new_shell
 from cloud.table import Reject, RowTable
 from deploy.base import wire
-from deploy.base.config import DeployConfig, dump_config, parse_config
+from deploy.base.config import DeployConfig, dump_config, initial_positions, parse_config
 from deploy.base.linkmodel import LinkCounters, LinkModel
-from deploy.base.session import initial_positions
 from deploy.faults.runner import RunRecord, Seen, write_csv
 from deploy.faults.settings import MISSION_S
 from deploy.launch.observer import Observer

@@ -10,7 +10,8 @@ import psutil
 import pytest
 
 from agent.core.geometry import TWO_PI
-from deploy.base.session import control_params, initial_positions
+from deploy.base.config import initial_positions
+from deploy.base.session import control_params
 from deploy.launch.status import collect, format_status
 from deploy.launch.up import Fleet
 from tests.integration.conftest import fleet_config, fly_until_judged, formation_error, thread_names

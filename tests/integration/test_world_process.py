@@ -29,9 +29,9 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from deploy.base import wire
-from deploy.base.config import DeployConfig, load_config
+from deploy.base.config import DeployConfig, initial_positions, load_config
 from deploy.base.ports import free_port, free_udp_block
-from deploy.base.session import client_config, initial_positions, open_session
+from deploy.base.session import client_config, open_session
 from deploy.launch.supervise import Child, Supervisor, ready_file
 from tests.integration.mavlink_client import mavlink2_client
 

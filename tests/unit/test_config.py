@@ -561,7 +561,8 @@ def test_sim_run_takes_the_fleets_gains_rule_and_starts() -> None:
     `circumnav up` flies, its parameters built by the same control_params."""
     import argparse
 
-    from deploy.base.session import control_params, initial_positions
+    from deploy.base.config import initial_positions
+    from deploy.base.session import control_params
     from world.sim.run import add_run_arguments, build, load
 
     ap = argparse.ArgumentParser()

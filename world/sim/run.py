@@ -111,7 +111,8 @@ def build(cfg) -> Scenario:  # type: ignore[no-untyped-def]
     """The scenario of a :class:`deploy.base.config.DeployConfig`."""
     import numpy as np
 
-    from deploy.base.session import control_params, initial_positions
+    from deploy.base.config import initial_positions
+    from deploy.base.session import control_params
     from world.sim.scenario import Scenario, on_circle_angles, positions_from_angles
 
     p = control_params(cfg)
