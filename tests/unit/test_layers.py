@@ -1,4 +1,5 @@
-"""The layout's imports run one way: every module imports only its own layer or layers below.
+"""The layout's imports run one way: every module imports only its own layer or layers below,
+and no files import each other round a circle.
 
 Bottom to top: the pure core (agent/core), the shared base (deploy/base), the simulator
 (world/sim) and the radio, the process shells (agent, cloud, world), the launcher
@@ -64,3 +65,63 @@ def test_a_module_imports_only_its_layer_and_those_below(path: Path) -> None:
 def test_the_rule_sees_an_upward_import() -> None:
     assert LEVEL[layer("deploy.launch.up")] > LEVEL[layer("deploy.base.wire")]
     assert layer("agent.core.rules") == "core" and layer("world.sim.fast") == "sim"
+
+
+def module_of(path: Path) -> str:
+    return ".".join(path.relative_to(ROOT).with_suffix("").parts).removesuffix(".__init__")
+
+
+def circles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The import circles of ``graph`` (Tarjan's strongly connected components of > 1 file)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    found: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in graph.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while (w := stack.pop()) != v:
+                component.append(w)
+            if component:
+                found.append(sorted([v, *component]))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return found
+
+
+def imported_modules(path: Path, ours: set[str]) -> set[str]:
+    """The project's modules ``path`` imports: ``from a import b`` is ``a.b`` if that is a
+    module, else ``a``; a name that is not a module stands for the nearest package above."""
+    names: list[str] = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names += [f"{node.module}.{a.name}" for a in node.names]
+        elif isinstance(node, ast.Import):
+            names += [a.name for a in node.names]
+    found = set()
+    for name in names:
+        while name and name not in ours:
+            name = name.rpartition(".")[0]
+        if name:
+            found.add(name)
+    return found - {module_of(path)}
+
+
+def test_no_two_files_import_each_other_round_a_circle() -> None:
+    ours = {module_of(p) for p in FILES}
+    assert circles({module_of(p): imported_modules(p, ours) for p in FILES}) == []
+
+
+def test_the_circle_finder_finds_a_circle() -> None:
+    assert circles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
