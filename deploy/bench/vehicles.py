@@ -189,6 +189,7 @@ def fly(
         "mean_radius_m": {str(i): round(v, 5) for i, v in r.items()},
         "radius_error_pct": 100.0 * worst / d_star,
         "convergence": obs.convergence(),
+        "ring": obs.ring_order(),  # winding and the closest two vehicles
         "lead_s": {str(i): round(command_lead(cfg, i), 5) for i in range(1, cfg.fleet.n + 1)},
         "gain": {str(i): round(command_gain(cfg, i), 5) for i in range(1, cfg.fleet.n + 1)},
         "gust_floor_m": {str(i): round(v, 5) for i, v in floor.items()},
@@ -200,15 +201,19 @@ def fly(
 
 def print_table(results: list[dict[str, Any]], window: float) -> None:
     head = f"{'model':<44} {'setpoints':<18} {'radius [m] (last ' + str(int(window)) + ' s)':<28}"
-    print(head + f" {'err %':>6} {'t_dist s':>8} {'t_ang s':>8} {'lead s':>7} {'gain':>6} floor %")
+    print(
+        head + f" {'err %':>6} {'t_dist s':>8} {'t_ang s':>8} {'lead s':>7} {'gain':>6} floor %"
+        "  m  closest m"
+    )
     for r in results:
         rs = r["mean_radius_m"].values()
         span = f"{min(rs):.4f}-{max(rs):.4f}" if rs else "-"
         c, lead, gain = r["convergence"], max(r["lead_s"].values()), min(r["gain"].values())
+        ring = r["ring"]
         print(
             f"{r['model']:<44} {r['mode']:<18} {span:<28} {r['radius_error_pct']:>6.2f} "
             f"{c['t_distance_s']:>8.1f} {c['t_angles_s']:>8.1f} {lead:>7.3f} {gain:>6.3f} "
-            f"{r['gust_floor_pct']:>7.2f}"
+            f"{r['gust_floor_pct']:>7.2f} {ring['winding_final']!s:>2} {ring['closest_m']:>10.3f}"
         )
 
 

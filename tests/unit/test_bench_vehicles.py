@@ -50,6 +50,9 @@ def test_virtual_rows_fly_on_the_virtual_clock_with_the_overrides(tmp_path, caps
     assert row["clock"] == "virtual" and row["mode"] == "position_velocity"
     assert row["overrides"]["vehicles.integrated_pose_s"] == "0"
     assert sorted(row["mean_radius_m"]) == ["1", "2", "3", "4", "5"]
+    ring = row["ring"]  # the default start (seed 1) keeps its winding, no two vehicles touch
+    assert ring["winding_initial"] == ring["winding_final"] == 1
+    assert 0.05 < ring["closest_m"] < 2.0 and len(ring["closest_pair"]) == 2
     assert "on the virtual clock" in capsys.readouterr().out
 
 
