@@ -140,11 +140,12 @@ def new_shell(cfg: DeployConfig, i: int, transport: Any, cmd_seq_start: int = 0)
 
 def integrated_pose(cfg: DeployConfig, i: int) -> IntegratedPose | None:
     """Agent ``i``'s :class:`agent.tracking.IntegratedPose`: under position + feed-forward
-    setpoints with ``vehicles.integrated_pose_s`` > 0, else None (the measured pose)."""
+    setpoints with ``vehicles.integrated_pose_s`` > 0 (its correction's time:
+    ``vehicles.tracking_integral_s``), else None (the measured pose)."""
     v = cfg.vehicles
     if cfg.setpoint_mode(i) != "position_velocity" or v.integrated_pose_s == 0.0:
         return None
-    return IntegratedPose(v.integrated_pose_s, v.integrated_pose_max_m)
+    return IntegratedPose(v.integrated_pose_s, v.integrated_pose_max_m, v.tracking_integral_s)
 
 
 def clock_reading(reply: Any) -> float | None:

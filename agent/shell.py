@@ -102,10 +102,11 @@ class AgentShell:
     Commands go on every new pose, and every ``control_period`` when poses stop coming
     (dead-reckoned meanwhile); ``command_hold`` is how long one stays in force (the pose
     period); ``velocity_lead`` and ``velocity_gain``: :mod:`agent.lead`; ``integrated_pose``:
-    the pose (8b) runs on under position + feed-forward (:mod:`agent.tracking`; None: the
-    measured pose).  Before ``start_time`` the agent only hovers.  ``cmd_seq_start``: the first
-    command's and request's number - 1, so that a restarted process continues above its
-    predecessor's (the radio drops a command not above the last).  While a cloud request went
+    the pose (8b) runs on under position + feed-forward and its correction added to each
+    command (:mod:`agent.tracking`; None: the measured pose, no correction).  Before
+    ``start_time`` the agent only hovers.  ``cmd_seq_start``: the first command's and request's
+    number - 1, so that a restarted process continues above its predecessor's (the radio drops
+    a command not above the last).  While a cloud request went
     unanswered within ``loss_memory``, each download and upload is sent ``request_copies``
     times (same id; the first answer counts).  A pose stamped more than ``max_skew`` ahead of
     ``now`` is refused, counted in ``refusals``.
@@ -497,12 +498,13 @@ class AgentShell:
             if track is not None:
                 track.reset()
         else:
-            y = self._y(now)
+            y, (cx, cy) = self._y(now), (0.0, 0.0)
             if track is not None:
                 y = track.at(now, y)
                 track.hold(self.core.velocity(y, self.command_hold))
+                cx, cy = track.correction()  # outside (8b): the vehicle's tracking error
             vx, vy = self.core.velocity(y, self.command_hold, self.velocity_lead)  # (8b)
-            vx, vy = self.velocity_gain * vx, self.velocity_gain * vy
+            vx, vy = self.velocity_gain * vx + cx, self.velocity_gain * vy + cy
         vz = self.altitude_gain * (self.altitude - self._pose_z) if self._pose else 0.0
         self._u = (vx, vy)
         if len(self._commands) < 64:  # ≥ 0.64 s of commands: more than dead reckoning uses

@@ -172,6 +172,7 @@ class VehiclesSection:
     lag_compensation: Literal["model", "off"] = "model"  # agent/lead.py
     integrated_pose_s: float = setting(10.0, check=(ge(0),))  # agent/tracking.py; 0: off
     integrated_pose_max_m: float = setting(0.25, check=(gt(0),))
+    tracking_integral_s: float = setting(1.0, check=(ge(0),))  # agent/tracking.py; 0: off
 
     def port(self, agent: int) -> int:
         """UDP port of emulated vehicle ``agent`` (1-based)."""

@@ -52,3 +52,53 @@ def test_a_held_vehicle_leaves_the_pose_no_farther_than_the_bound() -> None:
 def test_bad_parameters_are_refused(args: tuple[float, float]) -> None:
     with pytest.raises(ValueError, match="expected > 0"):
         IntegratedPose(*args)
+
+
+def test_the_correction_is_the_pose_error_over_its_time() -> None:
+    p = IntegratedPose(10.0, 0.25, integral_time=2.0)
+    assert p.correction() == (0.0, 0.0)  # nothing measured yet
+    p.at(0.0, (0.0, 0.0))
+    p.hold((0.1, 0.0))
+    y = p.at(1.0, (0.04, 0.02))  # the vehicle 6 cm short of the integral, 2 cm to its left
+    assert p.correction() == pytest.approx(((y[0] - 0.04) / 2.0, (y[1] - 0.02) / 2.0))
+    assert p.correction()[0] > 0.0 > p.correction()[1]  # back toward the integral
+    off = IntegratedPose(10.0, 0.25)
+    off.at(0.0, (0.0, 0.0))
+    off.hold((0.1, 0.0))
+    off.at(1.0, (0.04, 0.02))
+    assert off.correction() == (0.0, 0.0)
+
+
+def _tracking_error_amplitude(integral_time: float, omega: float) -> float:
+    """A vehicle that holds its goal (the integral of the commands) exactly, displaced by a
+    disturbance ``0.05 sin(ω t)`` [m]: the amplitude of its error from the integral of the law's
+    velocity, the correction added to the commands as the shell adds it."""
+    p, dt, u = IntegratedPose(10.0, 0.25, integral_time), 0.01, (0.3, 0.0)
+    goal = (0.0, 0.0)
+    p.at(0.0, goal)
+    peak = 0.0
+    for k in range(1, 12001):  # 120 s: the last 30 s after the transients died out
+        c = p.correction()
+        p.hold(u)
+        goal = (goal[0] + (u[0] + c[0]) * dt, goal[1] + (u[1] + c[1]) * dt)
+        t = k * dt
+        measured = (goal[0] + 0.05 * math.sin(omega * t), goal[1])
+        p.at(t, measured)
+        if t > 90.0:
+            peak = max(peak, abs(measured[0] - u[0] * t))
+    return peak
+
+
+@pytest.mark.parametrize("integral_time", [1.0, 2.0])
+def test_the_correction_attenuates_the_error_as_its_loop_says(integral_time: float) -> None:
+    # the error from the integral is the disturbance over 1 + T / ((1 + s T) T_c) at ω*
+    omega, tc = 0.33, 10.0
+    loop = tc / ((1.0 + 1j * omega * tc) * integral_time)
+    want = 0.05 / abs(1.0 + loop)
+    assert _tracking_error_amplitude(integral_time, omega) == pytest.approx(want, rel=0.02)
+    assert _tracking_error_amplitude(0.0, omega) == pytest.approx(0.05, rel=0.01)
+
+
+def test_a_negative_integral_time_is_refused() -> None:
+    with pytest.raises(ValueError, match="integral_time"):
+        IntegratedPose(10.0, 0.25, -1.0)

@@ -94,12 +94,13 @@ def test_the_virtual_radio_follows_the_radios_mode() -> None:
 
 def test_multicopters_in_gusts_hold_the_circle_on_the_integrated_pose() -> None:
     # 0.3 m/s gusts per axis (τ = 2 s) on top of the steady wind: the law runs on the integral
-    # of its own velocity pulled toward the measured pose (agent/tracking.py), so the gusts'
-    # tracking error is left to the vehicles' position loop; each vehicle's mean radius over
-    # the last 30 s stays within 1 % of D* (on the measured pose, this flight: 1.9 %).  The
+    # of its own velocity pulled toward the measured pose, and each command gets the pose error
+    # over vehicles.tracking_integral_s (agent/tracking.py), which attenuates the gusts'
+    # tracking error at ω*; each vehicle's mean radius over the last 30 s stays within 0.6 % of
+    # D* (this flight without the correction: 0.74 %; on the measured pose: 1.9 %).  The
     # virtual clock makes the flight a function of (config, seed).
     gusts = {**MULTICOPTER, **STEADY_WIND, "vehicles.wind.gust_std_m_s": "0.3"}
     cfg = load_config(None, {**gusts, "vehicles.wind.seed": "7"})
-    assert cfg.vehicles.integrated_pose_s > 0.0
+    assert cfg.vehicles.integrated_pose_s > 0.0 and cfg.vehicles.tracking_integral_s > 0.0
     _, radii = converged(cfg, 150.0)
-    assert max(abs(r - cfg.fleet.d_star) for r in radii) < 0.01 * cfg.fleet.d_star
+    assert max(abs(r - cfg.fleet.d_star) for r in radii) < 0.006 * cfg.fleet.d_star
