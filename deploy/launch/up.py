@@ -143,19 +143,21 @@ class Fleet:
         )
         self._start("router", ["deploy.launch.router", *flags, *throttles])
         self._wait("router")
-        self.start_cloud()
+        # in three stages, each started at once: what the next stage connects to is up
+        self.start_cloud()  # the cloud and the world need only the router
         self._start("world", ["world", *self._common("world")])
+        self._wait("cloud")
         self._wait("world")
-        for r in cfg.radios:
+        for r in cfg.radios:  # the radios need the world's vehicles, the agents its poses
             name = f"radio-{r.name}"
             self._start(name, ["radio", "--name", r.name, *self._common(name)])
-        for r in cfg.radios:
-            self._wait_radio(r.name)
         self._open_observer()
         agents = [f"agent-{i}" for i in range(1, cfg.fleet.n + 1)]
         for i, name in enumerate(agents, start=1):
             extra = self.agent_args.get(i, [])
             self._start(name, ["agent", "--id", str(i), *self._common(name), *extra])
+        for r in cfg.radios:
+            self._wait_radio(r.name)
         for name in agents:
             self._wait(name)
         late = self.mission_time()
@@ -195,12 +197,13 @@ class Fleet:
         return {int(a): str(why) for a, why in dict(info.get("failures", {})).items()}
 
     def startup_margin(self) -> float:
-        """Seconds from launch to t = 0: 0.8 s per infrastructure process (started one after the
-        other), 0.3 s per agent, 3 s of slack and, with the recording on, 0.5 s per process that
+        """Seconds from launch to t = 0, for the three stages of :meth:`start`: 0.8 s for the
+        router, 1.2 s for the cloud and the world, 0.25 s per radio and agent (started at once,
+        they share the CPUs), 1.5 s of slack and, with the recording on, 0.3 s per process that
         imports rerun.  A late fleet only warns."""
-        infra, agents = 3 + len(self.cfg.radios), self.cfg.fleet.n
-        recording = 0.5 * (infra - 1 + agents) if self.recording else 0.0  # all but the router
-        return 3.0 + 0.8 * infra + 0.3 * agents + recording
+        procs = len(self.cfg.radios) + self.cfg.fleet.n
+        recording = 0.3 * (2 + procs) if self.recording else 0.0  # all but the router
+        return 1.5 + 0.8 + 1.2 + 0.25 * procs + recording
 
     def start_cloud(self) -> None:
         cfg = self.cfg
@@ -231,7 +234,6 @@ class Fleet:
             "--qos-express" if qos.express else "--no-qos-express",
         ]
         self._start("cloud", argv)
-        self._wait("cloud")
 
     def _open_observer(self) -> None:
         """The launcher's own session: poses, events and the ring, queued for :meth:`pump`."""
