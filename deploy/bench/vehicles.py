@@ -23,7 +23,7 @@ from agent.lead import command_gain, command_lead, steady_rate
 from deploy.base.config import DeployConfig, RealVehicle, initial_positions, load_config
 from deploy.base.ports import free_udp_block, loopback_overrides
 from deploy.base.typed_config import ConfigError, parse_override
-from deploy.launch.observer import Observer
+from deploy.launch.observer import Observer, angle_errors
 from deploy.launch.supervise import Supervisor
 from deploy.launch.up import Fleet
 from world import vehicle
@@ -189,6 +189,7 @@ def fly(
         "mean_radius_m": {str(i): round(v, 5) for i, v in r.items()},
         "radius_error_pct": 100.0 * worst / d_star,
         "convergence": obs.convergence(),
+        **angle_figures(obs, duration - window),
         "ring": obs.ring_order(),  # winding and the closest two vehicles
         "lead_s": {str(i): round(command_lead(cfg, i), 5) for i in range(1, cfg.fleet.n + 1)},
         "gain": {str(i): round(command_gain(cfg, i), 5) for i in range(1, cfg.fleet.n + 1)},
@@ -199,11 +200,26 @@ def fly(
     }
 
 
+def angle_figures(obs: Observer, t_from: float) -> dict[str, float]:
+    """Over the series from ``t_from`` [s]: the worst agent's mean of β_i − 2πm/N in % of 2π/N
+    (the angles' bias) and the worst RMS of it [rad] (their spread)."""
+    errors = [angle_errors(beta)[1] for t, _, beta in obs.series() if t >= t_from]
+    errors = [e for e in errors if errors and len(e) == len(errors[-1])]  # the last ring's
+    if not errors:
+        return {"angle_error_pct": math.nan, "angle_rms_rad": math.nan}
+    per_agent = list(zip(*errors, strict=True))
+    slot = 2.0 * math.pi / len(per_agent)
+    mean = max(abs(sum(e) / len(e)) for e in per_agent)
+    rms = max(math.sqrt(sum(x * x for x in e) / len(e)) for e in per_agent)
+    return {"angle_error_pct": 100.0 * mean / slot, "angle_rms_rad": rms}
+
+
 def print_table(results: list[dict[str, Any]], window: float) -> None:
     head = f"{'model':<44} {'setpoints':<18} {'radius [m] (last ' + str(int(window)) + ' s)':<28}"
     print(
-        head + f" {'err %':>6} {'t_dist s':>8} {'t_ang s':>8} {'lead s':>7} {'gain':>6} floor %"
-        "  m  closest m"
+        head
+        + f" {'err %':>6} {'ang %':>6} {'t_dist s':>8} {'t_ang s':>8} {'lead s':>7} {'gain':>6}"
+        " floor %  m  closest m"
     )
     for r in results:
         rs = r["mean_radius_m"].values()
@@ -212,6 +228,7 @@ def print_table(results: list[dict[str, Any]], window: float) -> None:
         ring = r["ring"]
         print(
             f"{r['model']:<44} {r['mode']:<18} {span:<28} {r['radius_error_pct']:>6.2f} "
+            f"{r['angle_error_pct']:>6.2f} "
             f"{c['t_distance_s']:>8.1f} {c['t_angles_s']:>8.1f} {lead:>7.3f} {gain:>6.3f} "
             f"{r['gust_floor_pct']:>7.2f} {ring['winding_final']!s:>2} {ring['closest_m']:>10.3f}"
         )

@@ -50,6 +50,7 @@ def test_virtual_rows_fly_on_the_virtual_clock_with_the_overrides(tmp_path, caps
     assert row["clock"] == "virtual" and row["mode"] == "position_velocity"
     assert row["overrides"]["vehicles.integrated_pose_s"] == "0"
     assert sorted(row["mean_radius_m"]) == ["1", "2", "3", "4", "5"]
+    assert 0.0 <= row["angle_error_pct"] < 100.0 and row["angle_rms_rad"] >= 0.0
     ring = row["ring"]  # the default start (seed 1) keeps its winding, no two vehicles touch
     assert ring["winding_initial"] == ring["winding_final"] == 1
     assert 0.05 < ring["closest_m"] < 2.0 and len(ring["closest_pair"]) == 2
@@ -63,3 +64,21 @@ def test_bad_bench_arguments_name_what_was_expected(tmp_path) -> None:
         bv.main(tmp_path / "b.json", 8.0, 2.0, ["multicopter"], None, ["kappa"])
     with pytest.raises(SystemExit, match=r"no served row"):
         bv.main(tmp_path / "b.json", 8.0, 2.0, ["served"], VirtualFleet, [])
+
+
+def test_the_angle_figures_are_the_worst_agents_bias_and_spread() -> None:
+    slot = 2.0 * math.pi / 5
+
+    class Series:  # angles of a ring of 5: agent 1 ahead by 0.01 rad, agent 2 behind, ±0.02
+        def series(self):
+            out = []
+            for k in range(100):
+                wobble = 0.02 if k % 2 else -0.02
+                beta = [slot + 0.01, slot - 0.01 + wobble, slot, slot, slot - wobble]
+                out.append((float(k), [0.0] * 5, beta))
+            return out
+
+    got = bv.angle_figures(Series(), t_from=50.0)  # type: ignore[arg-type]
+    assert got["angle_error_pct"] == pytest.approx(100.0 * 0.01 / slot)
+    assert got["angle_rms_rad"] == pytest.approx(math.hypot(0.01, 0.02))
+    assert math.isnan(bv.angle_figures(Series(), t_from=1e3)["angle_error_pct"])  # type: ignore[arg-type]
