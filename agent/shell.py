@@ -26,6 +26,7 @@ Vec = tuple[float, float]
 Commands = list[tuple[float, Vec]]  # (time sent, u) from the one in force at a pose's time
 
 POSE_HISTORY = 128  # poses kept with the commands sent after each, for :meth:`_y_at`
+POSE_INTERVAL_GAIN = 0.05  # the EWMA gain of the poses' interval (about 20 poses of memory)
 _SEND = {"row": "request_row", "write": "write_row"}  # the cloud's requests, by kind
 
 
@@ -100,16 +101,17 @@ class AgentShell:
     """Agent ``i``'s shell around its core.  Times in s.
 
     Commands go on every new pose, and every ``control_period`` when poses stop coming
-    (dead-reckoned meanwhile); ``command_hold`` is how long one stays in force (the pose
-    period); ``velocity_lead`` and ``velocity_gain``: :mod:`agent.lead`; ``integrated_pose``:
-    the pose (8b) runs on under position + feed-forward and its correction added to each
-    command (:mod:`agent.tracking`; None: the measured pose, no correction).  Before
-    ``start_time`` the agent only hovers.  ``cmd_seq_start``: the first command's and request's
-    number - 1, so that a restarted process continues above its predecessor's (the radio drops
-    a command not above the last).  While a cloud request went
-    unanswered within ``loss_memory``, each download and upload is sent ``request_copies``
-    times (same id; the first answer counts).  A pose stamped more than ``max_skew`` ahead of
-    ``now`` is refused, counted in ``refusals``.
+    (dead-reckoned meanwhile); ``command_hold``: how long one stays in force (the pose period)
+    until the poses' own interval is measured, then that interval, at most ``control_period`` (a
+    vehicle's telemetry comes at its rate, not the mocap's); ``velocity_lead`` and
+    ``velocity_gain``: :mod:`agent.lead`; ``integrated_pose``: the pose (8b) runs on under
+    position + feed-forward and its correction added to each command (:mod:`agent.tracking`;
+    None: the measured pose, no correction). Before ``start_time`` the agent only hovers.
+    ``cmd_seq_start``: the first command's and request's number - 1, so that a restarted process
+    continues above its predecessor's (the radio drops a command not above the last). While a
+    cloud request went unanswered within ``loss_memory``, each download and upload is sent
+    ``request_copies`` times (same id; the first answer counts). A pose stamped more than
+    ``max_skew`` ahead of ``now`` is refused, counted in ``refusals``.
     """
 
     i: int
@@ -139,6 +141,7 @@ class AgentShell:
     _pose: Vec | None = None
     _pose_z: float = 0.0
     _pose_t: float = -math.inf
+    _pose_interval: float = math.nan  # the poses' mean interval [s] (an EWMA)
     _pose_seq: int = -1
     _next_id: int = 0
     _pending: dict[int, _Pending] = field(default_factory=dict)
@@ -200,6 +203,7 @@ class AgentShell:
         self._pose = (pose.x, pose.y)
         self.core.on_pose(pose.t, self._pose)
         self._pose_z = pose.z
+        self._measure_interval(pose.t - self._pose_t)
         self._pose_t = pose.t
         self.counters.poses += 1
         age = now - pose.t
@@ -487,6 +491,21 @@ class AgentShell:
         elif self.accesses and math.isnan(self.accesses[-1].rtt_upload):
             self.accesses[-1].rtt_upload = now - pend.sent
 
+    def _measure_interval(self, dt: float) -> None:
+        """One more interval [s] between two poses taken, into their mean (a gap longer than
+        four control periods is an outage, not the rate)."""
+        if not 0.0 < dt <= 4.0 * self.control_period:
+            return
+        mean = self._pose_interval
+        self._pose_interval = dt if math.isnan(mean) else mean + POSE_INTERVAL_GAIN * (dt - mean)
+
+    def _hold(self) -> float:
+        """How long the next command stays in force [s]: until the next pose or the control
+        timer, whichever comes first."""
+        if math.isnan(self._pose_interval):
+            return self.command_hold
+        return min(self._pose_interval, self.control_period)
+
     # ---------------------------------------------------------------- outputs
     def _control(self, now: float, zero: bool = False, fresh_pose: bool = False) -> None:
         if now < self._next_control and not fresh_pose:
@@ -501,9 +520,9 @@ class AgentShell:
             y, (cx, cy) = self._y(now), (0.0, 0.0)
             if track is not None:
                 y = track.at(now, y)
-                track.hold(self.core.velocity(y, self.command_hold))
+                track.hold(self.core.velocity(y, self._hold()))
                 cx, cy = track.correction()  # outside (8b): the vehicle's tracking error
-            vx, vy = self.core.velocity(y, self.command_hold, self.velocity_lead)  # (8b)
+            vx, vy = self.core.velocity(y, self._hold(), self.velocity_lead)  # (8b)
             vx, vy = self.velocity_gain * vx + cx, self.velocity_gain * vy + cy
         vz = self.altitude_gain * (self.altitude - self._pose_z) if self._pose else 0.0
         self._u = (vx, vy)

@@ -25,8 +25,11 @@ class FakeNet:
     """World (single integrators, 100 Hz poses), cloud and bearing sensor; every request is
     answered after ``latency`` seconds unless the cloud is ``down``."""
 
-    def __init__(self, params, positions, latency=0.002, dt=0.005, pose_noise=0.0, seed=0):
+    def __init__(
+        self, params, positions, latency=0.002, dt=0.005, pose_noise=0.0, seed=0, pose_every=2
+    ):
         self.p = params
+        self.pose_every = pose_every  # world steps per pose (2: 100 Hz, the mocap's)
         self.pose_noise = pose_noise  # std of white noise on each pose axis [m]
         self.rng = np.random.default_rng(seed)
         self.dt = dt
@@ -92,7 +95,7 @@ class FakeNet:
             while self.queue and self.queue[0][0] <= self.now:
                 _, _, i, req_id, msg = heapq.heappop(self.queue)
                 self.shells[i - 1].on_reply(self.now, req_id, msg)
-            if k % 2 == 0:  # 100 Hz mocap
+            if k % self.pose_every == 0:  # 100 Hz mocap by default
                 for i, sh in enumerate(self.shells, start=1):
                     x, y = self.y[i - 1]
                     if self.pose_noise > 0.0:
@@ -154,6 +157,18 @@ def fleet(rule="B", cloud_link=None, latency=0.002, seed=1, copies=1, min_separa
             )
         )
     return net
+
+
+@pytest.mark.parametrize("pose_every", [2, 6, 8])  # 100 Hz mocap; 33 and 25 Hz telemetry
+def test_poses_at_a_vehicles_telemetry_rate_hold_the_circle_as_the_mocaps(pose_every):
+    """Each command is held until the next pose or the control timer (20 ms), whichever comes
+    first, and (8b)'s chord is taken over that hold, measured from the poses: so poses slower
+    than the mocap's (a vehicle's own LOCAL_POSITION_NED) leave the radius where it is."""
+    net = fleet()
+    net.pose_every = pose_every
+    net.run(40.0)
+    radii = net.distances()
+    assert max(abs(r - 1.0) for r in radii) < 0.004, radii
 
 
 def assert_formation(net, dist_tol=0.02, angle_tol=0.02):
