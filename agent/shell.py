@@ -517,12 +517,12 @@ class AgentShell:
             if track is not None:
                 track.reset()
         else:
-            y, (cx, cy) = self._y(now), (0.0, 0.0)
+            y, hold, (cx, cy) = self._y(now), self._hold(), (0.0, 0.0)
             if track is not None:
                 y = track.at(now, y)
-                track.hold(self.core.velocity(y, self._hold()))
+                track.hold(self.core.velocity(y, hold))
                 cx, cy = track.correction()  # outside (8b): the vehicle's tracking error
-            vx, vy = self.core.velocity(y, self._hold(), self.velocity_lead)  # (8b)
+            vx, vy = self.core.velocity(y, hold, self.velocity_lead)  # (8b)
             vx, vy = self.velocity_gain * vx + cx, self.velocity_gain * vy + cy
         vz = self.altitude_gain * (self.altitude - self._pose_z) if self._pose else 0.0
         self._u = (vx, vy)

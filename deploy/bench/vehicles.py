@@ -204,7 +204,7 @@ def angle_figures(obs: Observer, t_from: float) -> dict[str, float]:
     """Over the series from ``t_from`` [s]: the worst agent's mean of β_i − 2πm/N in % of 2π/N
     (the angles' bias) and the worst RMS of it [rad] (their spread)."""
     errors = [angle_errors(beta)[1] for t, _, beta in obs.series() if t >= t_from]
-    errors = [e for e in errors if errors and len(e) == len(errors[-1])]  # the last ring's
+    errors = [e for e in errors if len(e) == len(errors[-1])]  # the last ring's
     if not errors:
         return {"angle_error_pct": math.nan, "angle_rms_rad": math.nan}
     per_agent = list(zip(*errors, strict=True))
