@@ -55,14 +55,10 @@ from world.wind import Wind
 UDP_MAX_DATAGRAM = 65535
 MAX_DATAGRAMS_PER_POLL = 256
 
-_PVA = IGNORE_POS | IGNORE_VEL | IGNORE_ACC
-VELOCITY_ONLY_MASK = IGNORE_POS | IGNORE_ACC  # plus yaw bits, which are not looked at
-POSITION_ONLY_MASK = IGNORE_VEL | IGNORE_ACC
-POSITION_VELOCITY_MASK = IGNORE_ACC
-_SETPOINT_FIELDS = {  # the fields each supported type mask carries
-    VELOCITY_ONLY_MASK: ("vx", "vy", "vz"),
-    POSITION_ONLY_MASK: ("x", "y", "z"),
-    POSITION_VELOCITY_MASK: ("x", "y", "z", "vx", "vy", "vz"),  # velocity fed forward
+_SETPOINT_FIELDS = {  # the fields each supported type mask carries (yaw bits are not looked at)
+    IGNORE_POS | IGNORE_ACC: ("vx", "vy", "vz"),
+    IGNORE_VEL | IGNORE_ACC: ("x", "y", "z"),
+    IGNORE_ACC: ("x", "y", "z", "vx", "vy", "vz"),  # velocity fed forward
 }
 
 _HEARTBEAT = mavlink2.MAVLINK_MSG_ID_HEARTBEAT
@@ -71,16 +67,15 @@ _LOCAL_POSITION = mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED
 
 def decode_setpoint(msg: Any) -> OffboardSetpoint | None:
     """SET_POSITION_TARGET_LOCAL_NED -> world ENU setpoint, or None if we do not support it."""
-    pva = msg.type_mask & _PVA
-    names = _SETPOINT_FIELDS.get(pva)
+    names = _SETPOINT_FIELDS.get(msg.type_mask & (IGNORE_POS | IGNORE_VEL | IGNORE_ACC))
     if msg.coordinate_frame != mavlink2.MAV_FRAME_LOCAL_NED or names is None:
         return None
     ned = [getattr(msg, name) for name in names]
     if not all(math.isfinite(c) for c in ned):
         return None
-    if pva == VELOCITY_ONLY_MASK:
+    if names[0] == "vx":
         return vehicle.VelocitySetpoint(ned_to_enu(ned))
-    if pva == POSITION_VELOCITY_MASK:
+    if len(ned) == 6:
         return vehicle.PositionSetpoint(ned_to_enu(ned), ned_to_enu(ned[3:]))
     return vehicle.PositionSetpoint(ned_to_enu(ned))
 

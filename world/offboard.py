@@ -46,8 +46,6 @@ class MavResult(IntEnum):
 
 
 class Phase(Enum):
-    """What the vehicle is doing."""
-
     DISARMED = "disarmed"
     ARMED = "armed"  # armed, not offboard: holding position
     OFFBOARD = "offboard"  # tracking the offboard setpoint
@@ -155,8 +153,6 @@ class Counters:
 
 @dataclass(frozen=True, slots=True)
 class OffboardState:
-    """State of the machine."""
-
     phase: Phase = Phase.DISARMED
     mode: FlightMode = FlightMode.POSCTL  # the mode last accepted (the user's intention)
     epoch: int = 0  # incremented at every phase change: one hold / landing episode
@@ -199,7 +195,6 @@ def handle(
 
 
 def _count(state: OffboardState, name: str) -> OffboardState:
-    """``state`` with its counter ``name`` one up."""
     c = state.counters
     return replace(state, counters=replace(c, **{name: getattr(c, name) + 1}))
 
@@ -236,14 +231,12 @@ def _on_command(
 ) -> tuple[OffboardState, MavResult]:
     if isinstance(cmd, Disarm):
         return _enter(state, Phase.DISARMED), MavResult.ACCEPTED
-    if isinstance(cmd, Arm):
+    if isinstance(cmd, Arm):  # arming enters the phase of the mode already set
         if state.armed:
             return state, MavResult.ACCEPTED
-        if state.mode is FlightMode.OFFBOARD and not is_fresh(state, cmd.t, params):
-            return state, MavResult.TEMPORARILY_REJECTED
-        return _enter(state, _ARMED_PHASE[state.mode]), MavResult.ACCEPTED
-    if isinstance(cmd, Land):
-        mode: FlightMode | None = FlightMode.AUTO_LAND
+        mode: FlightMode | None = state.mode
+    elif isinstance(cmd, Land):
+        mode = FlightMode.AUTO_LAND
     else:
         mode = _MODE_BY_CODE.get((cmd.main_mode, cmd.sub_mode))
     if mode is None:
@@ -251,7 +244,7 @@ def _on_command(
     if mode is FlightMode.OFFBOARD and not is_fresh(state, cmd.t, params):
         return state, MavResult.TEMPORARILY_REJECTED
     new = replace(state, mode=mode)
-    if new.armed:
+    if new.armed or isinstance(cmd, Arm):
         new = _enter(new, _ARMED_PHASE[mode])
     return new, MavResult.ACCEPTED
 

@@ -21,7 +21,7 @@ from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar, Final
+from typing import Any, Final
 
 import numpy as np
 import zenoh
@@ -45,9 +45,8 @@ from world import parts, reports
 from world.bearing_sensor import UndefinedBearing, bearing_rng, measure
 from world.mocap import MocapParams, capture, mocap_rng
 from world.parts import BearingChannel, Emulated, Pending, Reject, Snapshot
+from world.reports import NAME, ROLE
 
-ROLE: Final = "world"
-NAME: Final = "main"
 MAX_CATCHUP_S: Final = 0.25
 """Longest lateness [s] made up with extra dynamics steps; beyond it the stall is skipped."""
 METRICS_PERIOD_S: Final = 1.0
@@ -77,9 +76,6 @@ def settings_from_args(args: Any) -> Settings:
 class World:
     """Everything the loop owns; one handler per input of the inbox (:attr:`handlers`)."""
 
-    ROLE: ClassVar[str] = ROLE
-    NAME: ClassVar[str] = NAME
-
     def __init__(
         self,
         cfg: DeployConfig,
@@ -98,7 +94,6 @@ class World:
         self.n = cfg.fleet.n
         self.real = tuple(sorted(r.agent for r in cfg.vehicles.real))
         self.by_agent = {em.agent: em for em in emulated}
-        self.dt = 1.0 / cfg.rates.world_hz
         # Send only the frames the router's pose throttle passes; vehicle i starts at frame
         # (i - 1) mod k so a frame wakes N/k agents, not N at once.
         self.pose_every = cfg.rates.pose_every
@@ -114,7 +109,6 @@ class World:
         s = cfg.sensors
         self.mocap_params = MocapParams(s.mocap_noise_std_m, s.mocap_dropout_p, s.mocap_latency_s)
         self.mocap_rng = mocap_rng(cfg.initial.seed)
-        self.truth = np.zeros((len(emulated), 3))
         self.bearing = {
             i: BearingChannel(
                 bearing_rng(cfg.initial.seed, i),
@@ -200,7 +194,7 @@ class World:
 
     def run(self) -> None:
         """Tick at ``world_hz`` until a stop is requested."""
-        dt = self.dt
+        dt = 1.0 / self.cfg.rates.world_hz
         max_steps = max(1, int(MAX_CATCHUP_S / dt))
         vehicles = [em.vehicle for em in self.emulated]
         sockets = parts.VehicleSockets(vehicles)
@@ -295,9 +289,7 @@ class World:
         if not self.emulated:
             return
         seq = self.last_seq = self.seq0 + seq
-        truth = self.truth
-        for j, em in enumerate(self.emulated):
-            truth[j] = em.vehicle.state.position
+        truth = np.array([em.vehicle.state.position for em in self.emulated])
         frame = capture(t, truth, self.mocap_params, self.mocap_rng)
         self.frames += 1
         rows, kept = frame.positions.tolist(), frame.kept.tolist()
@@ -318,11 +310,9 @@ class World:
     def _flush_mocap(self, t: float) -> None:
         """Publish the poses whose link delivers them by mission time ``t`` [s]."""
         for em in self.emulated:
-            due = em.line.next_due()
-            if due is not None and due <= t:
-                for payload in em.line.pop_due(t):
-                    em.publisher.put(payload)
-                    em.published += 1
+            for payload in em.line.pop_due(t):
+                em.publisher.put(payload)
+                em.published += 1
 
     def _on_query(self, query: Any) -> None:
         """Measure for the query's agent now; the reply enters the link at the handling time
@@ -331,12 +321,11 @@ class World:
         try:
             agent = self._request_agent(query)
             t_pos, y = self._position_of(agent, self.t_state)
-            try:
-                phi = measure(
-                    self.target, y, self.cfg.sensors.bearing_noise_std_rad, self.bearing[agent].rng
-                )
-            except UndefinedBearing as exc:
-                raise Reject("at_target", str(exc)) from None
+            noise = self.cfg.sensors.bearing_noise_std_rad
+            phi = measure(self.target, y, noise, self.bearing[agent].rng)
+        except UndefinedBearing as exc:
+            self._reject(query, Reject("at_target", str(exc)))
+            return
         except Reject as exc:
             self._reject(query, exc)
             return
@@ -389,9 +378,6 @@ class World:
 
     def _flush_bearings(self, t: float) -> None:
         for ch in self.bearing.values():
-            due = ch.line.next_due()
-            if due is None or due > t:
-                continue
             for pending in ch.line.pop_due(t):
                 try:
                     pending.query.reply(pending.key, pending.payload)

@@ -28,6 +28,8 @@ VEHICLE_TOTALS: Final = (
 )
 """The vehicles' counters whose totals ``world/main`` carries (``veh.<name>``)."""
 MOCAP_COUNTS: Final = ("captured", "dropped", "published", "thinned")
+ROLE: Final = "world"
+NAME: Final = "main"
 
 
 def main_values(w: Any, now: float) -> dict[str, wire.MetricValue]:
@@ -88,8 +90,8 @@ def _prefixed(prefix: str, values: Mapping[str, Any]) -> dict[str, Any]:
 def final_metrics(w: Any) -> dict[str, Any]:
     """Everything, for ``<run-dir>/metrics/world.json``."""
     return {
-        "role": w.ROLE,
-        "name": w.NAME,
+        "role": ROLE,
+        "name": NAME,
         "t_wall": time.time(),
         "main": main_values(w, time.monotonic()),
         "sched": realtime.policy(),
