@@ -9,7 +9,7 @@ import math
 import select
 from collections import Counter
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Final
 
@@ -142,11 +142,10 @@ def vehicle_params(cfg: DeployConfig, agent: int | None = None) -> VehicleParams
     """The dynamics of ``agent``'s emulated vehicle (``vehicles.models``; None: the fleet's)."""
     v = cfg.vehicles
     model = v.model if agent is None else v.model_of(agent)
-    mc = v.multicopter
+    # the config's names are the parameters' with the unit of a time constant: tau_xy_s
     multicopter = MulticopterParams(
-        mc.tau_xy_s, mc.tau_z_s, mc.ki_xy, mc.ki_z, mc.acc_hor, mc.acc_up, mc.acc_down,
-        mc.jerk, mc.v_max_xy, mc.v_max_up, mc.v_max_down, mc.tilt_max_deg, mc.drag, mc.kp_xy,
-    )  # fmt: skip
+        **{key.removesuffix("_s"): value for key, value in asdict(v.multicopter).items()}
+    )
     return VehicleParams(
         model=model, tau_v=v.tau_v_s, a_max=v.a_max, v_max=v.v_max, multicopter=multicopter
     )

@@ -12,8 +12,7 @@ models integrate a command held over the step exactly (a saturated ramp, then th
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
 from world import multicopter
 from world.multicopter import LoopState, MulticopterParams, clip_norm
@@ -58,24 +57,6 @@ class VehicleParams:
             raise ValueError(f"VehicleParams.model: {self.model!r} is not one of {MODELS}")
         for name in ("tau_v", "a_max", "v_max", "kp_pos", "v_max_pos", "land_speed"):
             check_number("VehicleParams", name, getattr(self, name), inf=name in _MAY_BE_INFINITE)
-
-
-def params_from_mapping(values: Mapping[str, object]) -> VehicleParams:
-    """Build :class:`VehicleParams` from a config table; an unknown key is an error naming it."""
-    given = dict(values)
-    _check_keys("vehicle", given, VehicleParams)
-    mc = given.get("multicopter")
-    if isinstance(mc, Mapping):
-        _check_keys("multicopter", mc, MulticopterParams)
-        given["multicopter"] = MulticopterParams(**mc)
-    return VehicleParams(**given)  # type: ignore[arg-type]
-
-
-def _check_keys(what: str, values: Mapping[str, object], cls: type) -> None:
-    known = sorted(f.name for f in fields(cls))
-    for key in values:
-        if key not in known:
-            raise ValueError(f"{what} parameter {key!r} is unknown (known: {known})")
 
 
 @dataclass(frozen=True, slots=True)

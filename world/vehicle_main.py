@@ -16,7 +16,6 @@ from collections.abc import Sequence
 
 from deploy.base.session import on_stop_signals
 from world.mavlink_vehicle import MavlinkVehicle, run_vehicles
-from world.multicopter import MulticopterParams
 from world.px4_telemetry import STREAMS, Home, stream_rates
 from world.vehicle import MODELS, VehicleParams, VehicleState
 from world.wind import Wind, WindParams
@@ -86,7 +85,7 @@ def make_vehicles(args: argparse.Namespace) -> list[MavlinkVehicle]:
         raise ValueError(f"--count {args.count} from --sysid {args.sysid}: ids must be 1..255")
     if port + args.count - 1 > 65535:
         raise ValueError(f"--count {args.count} from port {port}: ports must be <= 65535")
-    params = VehicleParams(model=args.model, multicopter=MulticopterParams())
+    params = VehicleParams(model=args.model)
     wind = WindParams(args.wind, math.radians(args.wind_dir), args.gust, args.gust_tau, args.seed)
     streams, home = stream_rates(args.streams), Home(args.lat, args.lon, args.alt)
     local_host = "127.0.0.1" if host in ("127.0.0.1", "localhost") else "0.0.0.0"

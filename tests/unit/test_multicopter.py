@@ -28,7 +28,6 @@ from world.vehicle import (
     VelocitySetpoint,
     command_velocity,
     is_landed,
-    params_from_mapping,
     step,
 )
 from world.wind import Wind, WindParams
@@ -207,13 +206,6 @@ def test_bad_multicopter_parameters_raise_naming_the_field(kwargs, name):
 def test_bad_wind_parameters_raise_naming_the_field(kwargs, name):
     with pytest.raises(ValueError, match=name):
         WindParams(**kwargs)
-
-
-def test_params_from_mapping_takes_a_multicopter_table():
-    p = params_from_mapping({"model": "multicopter", "multicopter": {"jerk": 8.0}})
-    assert p.multicopter == replace(MC, jerk=8.0)
-    with pytest.raises(ValueError, match="'jerk_max'"):
-        params_from_mapping({"multicopter": {"jerk_max": 8.0}})
 
 
 # --- PX4 telemetry helpers -----------------------------------------------------------------------

@@ -17,7 +17,6 @@ from world.vehicle import (
     hold_here,
     is_landed,
     land_here,
-    params_from_mapping,
     step,
 )
 
@@ -244,14 +243,6 @@ def test_infinite_limits_are_allowed():
     p = VehicleParams(model="second_order", a_max=math.inf, v_max=math.inf)
     s = step(VehicleState((0.0, 0.0, 1.0)), VelocitySetpoint((1.0, 0.0, 0.0)), 0.15, p)
     assert s.velocity[0] == pytest.approx(1.0 - math.exp(-1.0), abs=1e-12)
-
-
-def test_params_from_mapping_rejects_unknown_keys():
-    assert params_from_mapping({"model": "second_order", "tau_v": 0.2}) == VehicleParams(
-        model="second_order", tau_v=0.2
-    )
-    with pytest.raises(ValueError, match="tau"):
-        params_from_mapping({"tau": 0.2})
 
 
 def test_non_positive_dt_is_a_bug():
