@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import math
 import select
-from collections import Counter
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -17,14 +16,12 @@ import numpy as np
 
 from deploy.base import wire
 from deploy.base.config import DeployConfig, initial_positions
-from deploy.base.linkmodel import DelayLine, LinkCounters, LinkModel
+from deploy.base.linkmodel import DelayLine, LinkModel
 from deploy.base.session import clock_step, write_json
 from world.mavlink_vehicle import MavlinkVehicle
 from world.multicopter import MulticopterParams
 from world.vehicle import VehicleParams, VehicleState
 from world.wind import Wind, WindParams
-
-LINK_FIELDS: Final = tuple(LinkCounters().as_dict())
 
 
 class Reject(Exception):
@@ -192,14 +189,6 @@ def bind_vehicles(
             em.vehicle.close()
         raise
     return out
-
-
-def link_totals(counters: list[LinkCounters]) -> dict[str, float]:
-    """The sums of ``counters``, field by field."""
-    total = Counter(dict.fromkeys(LINK_FIELDS, 0))
-    for c in counters:
-        total.update(c.as_dict())
-    return {**total, "total_delay_s": round(float(total["total_delay_s"]), 6)}
 
 
 class VehicleSockets:

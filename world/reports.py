@@ -10,8 +10,8 @@ from pathlib import Path
 from typing import Any, Final
 
 from deploy.base import realtime, wire
+from deploy.base.linkmodel import LinkCounters
 from deploy.base.session import write_json
-from world.parts import link_totals
 
 VEHICLE_TOTALS: Final = (
     "rx_packets",
@@ -57,11 +57,13 @@ def main_values(w: Any, now: float) -> dict[str, wire.MetricValue]:
     for name in ("real.poses", "real.poses_rejected"):
         values[name] = w.counts[name]
     values["inbox.dropped"] = w.inbox.dropped
-    for link, lines in (
-        ("mocap", [em.line for em in w.emulated]),
-        ("bearing", [ch.line for ch in channels]),
-    ):
-        values.update(_prefixed(f"link.{link}", link_totals([ln.model.counters for ln in lines])))
+    links = {"mocap": [em.line for em in w.emulated], "bearing": [ch.line for ch in channels]}
+    for link, lines in links.items():
+        total = Counter(LinkCounters().as_dict())  # every field, from 0
+        for line in lines:
+            total.update(line.model.counters.as_dict())
+        total["total_delay_s"] = round(float(total["total_delay_s"]), 6)
+        values.update(_prefixed(f"link.{link}", total))
     return values
 
 
