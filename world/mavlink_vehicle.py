@@ -38,7 +38,6 @@ from world.offboard import (
     LandDetected,
     Latch,
     MavResult,
-    OffboardParams,
     OffboardSetpoint,
     OffboardState,
     Phase,
@@ -124,7 +123,7 @@ _SENT_COUNTER = {_HEARTBEAT: "heartbeats_sent", _LOCAL_POSITION: "positions_sent
 
 class MavlinkVehicle:
     """An emulated PX4 vehicle with system id ``sysid`` on UDP ``host:port`` (0: ephemeral);
-    times ``t`` [s] on the caller's clock, ``time_boot_ms`` from ``t_boot`` (default: first).
+    times ``t`` [s] on the caller's clock, ``time_boot_ms`` from the first one.
     ``streams``: ``{message id: rate [Hz]}`` (:func:`world.px4_telemetry.stream_rates`;
     default: the "fleet" table); ``peer``: where to send before anyone has sent to us;
     ``wind``: the multicopter's; ``home``: the local origin on Earth."""
@@ -137,8 +136,6 @@ class MavlinkVehicle:
         initial_state: vehicle.VehicleState,
         host: str = "127.0.0.1",
         *,
-        offboard_params: OffboardParams | None = None,
-        t_boot: float | None = None,
         streams: Mapping[int, float] | None = None,
         peer: tuple[str, int] | None = None,
         wind: Wind | None = None,
@@ -154,22 +151,17 @@ class MavlinkVehicle:
             raise ValueError(f"streams {sorted(unknown)}: not among {dict(px4.MESSAGE_IDS)}")
         self.sysid = sysid
         self._params = model_params
-        self._offboard_params = offboard_params or OffboardParams()
         self.state = initial_state  # Current kinematic state [world ENU].
         self.offboard = OffboardState()  # Current state of the mode / watchdog machine.
         self._latch: Latch | None = None
-        # what step() derived from the machine's state, kept while that state (immutable,
-        # compared by identity) stays: the first Tick that can change it, and the setpoint
-        self._sm_due: OffboardState | None = None
+        self._derived_from: OffboardState | None = None  # see _follow_machine
         self._tick_due = 0.0
-        self._sm_guided: OffboardState | None = None
         self._setpoint: vehicle.Setpoint = vehicle.IdleSetpoint()
-        self._t_boot = t_boot
+        self._t_boot: float | None = None
         # per streamed message id: its default period, its period now and when it is next due
         self._default_period = {m: 1.0 / hz for m, hz in streams.items()}
         self._period = dict(self._default_period)
         self._next_due: dict[int, float | None] = dict.fromkeys(self._period)
-        self._requested: list[int] = []  # MAV_CMD_REQUEST_MESSAGE, sent after the ack
         self._wind = wind
         self.home = home or px4.Home()
         self.peer: tuple[str, int] | None = peer
@@ -224,16 +216,10 @@ class MavlinkVehicle:
     def step(self, t: float, dt: float) -> None:
         """Run the watchdog at ``t`` [s] and advance the dynamics from ``t`` to ``t + dt``."""
         self._boot(t)
-        if self.offboard is not self._sm_due:  # a new state: when can a Tick change it?
-            self._sm_due = self.offboard
-            self._tick_due = tick_due(self.offboard, self._offboard_params)
+        self._follow_machine()
         if t >= self._tick_due:
             self._handle(Tick(t))
-        if self.offboard is not self._sm_guided:  # guidance and its setpoint follow the state alone
-            self._sm_guided = self.offboard
-            self._setpoint, self._latch = vehicle_setpoint(
-                guidance(self.offboard), self.state, self._latch
-            )
+            self._follow_machine()
         wind = self._wind.step(dt) if self._wind is not None else (0.0, 0.0, 0.0)
         self.state = vehicle.step(self.state, self._setpoint, dt, self._params, wind)
         if self.offboard.phase is Phase.LANDING and vehicle.is_landed(self.state):
@@ -249,15 +235,16 @@ class MavlinkVehicle:
                 self._next_due[msg_id] = _next_due(due, self._period[msg_id], t)
                 self._send_message(msg_id, t, self.peer)
 
-    @property
-    def acceleration(self) -> tuple[float, float, float]:
-        """The thrust acceleration [m/s^2; world ENU] the vehicle flies at (the multicopter's;
-        the point models report a level vehicle)."""
-        loop = self.state.loop
-        return loop.a_cmd if loop is not None else (0.0, 0.0, 0.0)
+    def _follow_machine(self) -> None:
+        """The first time a Tick can change the machine's state, and the setpoint that state
+        asks for: derived once per state (immutable, compared by identity)."""
+        if self.offboard is not self._derived_from:
+            self._derived_from = sm = self.offboard
+            self._tick_due = tick_due(sm)
+            self._setpoint, self._latch = vehicle_setpoint(guidance(sm), self.state, self._latch)
 
     def _handle(self, event: Any) -> MavResult | None:
-        self.offboard, ack = handle(self.offboard, event, self._offboard_params)
+        self.offboard, ack = handle(self.offboard, event)
         return ack
 
     def _boot(self, t: float) -> None:
@@ -282,10 +269,12 @@ class MavlinkVehicle:
     def _on_command(self, msg: Any, t: float, addr: tuple[str, int]) -> None:
         """Answer a COMMAND_LONG with its COMMAND_ACK (then any message it requested)."""
         self._counts["commands"] += 1
+        requested = None  # MAV_CMD_REQUEST_MESSAGE: a message we make, sent once after the ack
         if msg.command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL:
             decoded: Command | MavResult = self._set_message_interval(msg.param1, msg.param2)
         elif msg.command == mavlink2.MAV_CMD_REQUEST_MESSAGE:
-            decoded = self._request_message(msg.param1)
+            requested = _known_message(msg.param1)
+            decoded = MavResult.DENIED if requested is None else MavResult.ACCEPTED
         else:
             decoded = decode_command(msg, t)
         result = decoded if isinstance(decoded, MavResult) else self._handle(decoded)
@@ -296,8 +285,8 @@ class MavlinkVehicle:
         )
         if self._send(reply, addr):
             self._counts["acks_sent"] += 1
-        while self._requested:  # MAV_CMD_REQUEST_MESSAGE: the message follows its ack
-            self._send_message(self._requested.pop(0), t, addr)
+        if requested is not None:
+            self._send_message(requested, t, addr)
 
     def _set_message_interval(self, message_id: float, interval_us: float) -> MavResult:
         """MAV_CMD_SET_MESSAGE_INTERVAL for a message of :data:`world.px4_telemetry.MESSAGE_IDS`:
@@ -317,15 +306,6 @@ class MavlinkVehicle:
         self._period[msg_id] = period
         # the new rate from the next telemetry turn on (stopped: none)
         self._next_due[msg_id] = None if math.isfinite(period) else math.inf
-        return MavResult.ACCEPTED
-
-    def _request_message(self, message_id: float) -> MavResult:
-        """MAV_CMD_REQUEST_MESSAGE: a known message is sent once right after the ACCEPTED ack;
-        another one is DENIED."""
-        msg_id = _known_message(message_id)
-        if msg_id is None:
-            return MavResult.DENIED
-        self._requested.append(msg_id)
         return MavResult.ACCEPTED
 
     def _for_us(self, msg: Any) -> bool:
@@ -361,7 +341,9 @@ class MavlinkVehicle:
             return enc.extended_sys_state(self._landed_state())
         if msg_id == mavlink2.MAVLINK_MSG_ID_HOME_POSITION:
             return enc.home_position(self.home, ms * 1000)
-        roll, pitch = px4.tilt_from_acceleration(self.acceleration)
+        loop = self.state.loop  # the multicopter's thrust; the point models fly level
+        thrust = loop.a_cmd if loop is not None else (0.0, 0.0, 0.0)
+        roll, pitch = px4.tilt_from_acceleration(thrust)
         if msg_id == mavlink2.MAVLINK_MSG_ID_ATTITUDE:
             return enc.attitude(ms, roll, pitch, 0.0)
         if msg_id == mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
