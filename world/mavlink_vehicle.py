@@ -345,9 +345,9 @@ class MavlinkVehicle:
         thrust = loop.a_cmd if loop is not None else (0.0, 0.0, 0.0)
         roll, pitch = px4.tilt_from_acceleration(thrust)
         if msg_id == mavlink2.MAVLINK_MSG_ID_ATTITUDE:
-            return enc.attitude(ms, roll, pitch, 0.0)
+            return enc.attitude(ms, roll, pitch)
         if msg_id == mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
-            return enc.attitude_quaternion(ms, roll, pitch, 0.0)
+            return enc.attitude_quaternion(ms, roll, pitch)
         raise ValueError(f"message id {msg_id} is not one the vehicle makes")
 
     def _time_boot_ms(self, t: float) -> int:

@@ -70,18 +70,11 @@ SENSORS = (
 BATTERY_MV = 16200  # no battery is modelled: a full 4S pack, 100 %
 
 
-def stream_rates(profile: str, overrides: Mapping[str, float] | None = None) -> dict[int, float]:
-    """``{message id: rate [Hz]}`` of stream table ``profile`` with ``overrides`` by name."""
+def stream_rates(profile: str) -> dict[int, float]:
+    """``{message id: rate [Hz]}`` of stream table ``profile``."""
     if profile not in STREAMS:
         raise ValueError(f"stream profile {profile!r}: expected one of {sorted(STREAMS)}")
-    rates = dict(STREAMS[profile])
-    for name, hz in (overrides or {}).items():
-        if name not in MESSAGE_IDS:
-            raise ValueError(f"stream {name!r}: expected one of {sorted(MESSAGE_IDS)}")
-        if not (math.isfinite(hz) and hz > 0):
-            raise ValueError(f"stream {name} rate {hz!r}: expected a number > 0 [Hz]")
-        rates[name] = hz
-    return {MESSAGE_IDS[name]: hz for name, hz in rates.items()}
+    return {MESSAGE_IDS[name]: hz for name, hz in STREAMS[profile].items()}
 
 
 @dataclass(frozen=True, slots=True)
@@ -150,16 +143,14 @@ class Px4Encoder(VehicleEncoder):
         msg = self._mav.home_position_encode(lat, lon, alt, 0, 0, 0, q, 0, 0, 0, time_usec)
         return self._sender.frame(msg)
 
-    def attitude(self, time_boot_ms: int, roll: float, pitch: float, yaw: float) -> bytes:
-        """ATTITUDE [rad] (body rates not modelled: 0)."""
-        msg = self._mav.attitude_encode(time_boot_ms, roll, pitch, yaw, 0.0, 0.0, 0.0)
+    def attitude(self, time_boot_ms: int, roll: float, pitch: float) -> bytes:
+        """ATTITUDE [rad] heading north (yaw 0; body rates not modelled: 0)."""
+        msg = self._mav.attitude_encode(time_boot_ms, roll, pitch, 0.0, 0.0, 0.0, 0.0)
         return self._sender.frame(msg)
 
-    def attitude_quaternion(
-        self, time_boot_ms: int, roll: float, pitch: float, yaw: float
-    ) -> bytes:
+    def attitude_quaternion(self, time_boot_ms: int, roll: float, pitch: float) -> bytes:
         """ATTITUDE_QUATERNION of the same attitude (w, x, y, z)."""
-        w, x, y, z = quaternion_from_euler(roll, pitch, yaw)
+        w, x, y, z = quaternion_from_euler(roll, pitch, 0.0)
         msg = self._mav.attitude_quaternion_encode(time_boot_ms, w, x, y, z, 0.0, 0.0, 0.0)
         return self._sender.frame(msg)
 

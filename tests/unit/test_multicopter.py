@@ -236,8 +236,6 @@ def test_stream_tables_are_pxs_and_checked():
     onboard = stream_rates("onboard")
     assert onboard[MESSAGE_IDS["ATTITUDE"]] == 100.0
     assert onboard[MESSAGE_IDS["LOCAL_POSITION_NED"]] == 30.0
-    assert stream_rates("fleet", {"LOCAL_POSITION_NED": 20.0}) == {0: 1.0, 32: 20.0}
+    assert stream_rates("fleet") == {0: 1.0, 32: 50.0}
     with pytest.raises(ValueError, match="'sitl'"):
         stream_rates("sitl")
-    with pytest.raises(ValueError, match="'HIGHRES_IMU'"):
-        stream_rates("onboard", {"HIGHRES_IMU": 50.0})
