@@ -1,11 +1,7 @@
-"""A multicopter's velocity loop with the lag and limits of PX4's (pure).
-
-Three stages, as docs/VEHICLES.md describes them (with PX4's defaults): the setpoint ``v_sp``
-[m/s; world ENU] clipped and shaped into a reference ``v_ref`` of limited acceleration and jerk
-that brakes so as not to overshoot; a PI velocity loop ``a_cmd = (v_ref - v) / tau + I``
-(anti-windup, tilt-limited); the body ``v_dot = a_cmd + drag (w - v)`` in the wind ``w``.
-Fixed-step semi-implicit Euler at the world's rate or finer.
-"""
+"""A multicopter's velocity loop with the lag and limits of PX4's (pure), in the three stages
+of docs/VEHICLES.md: ``v_sp`` [m/s; world ENU] shaped into ``v_ref``; the PI loop ``a_cmd =
+(v_ref - v) / tau + I``; the body ``v_dot = a_cmd + drag (w - v)`` in the wind ``w``.
+Fixed-step semi-implicit Euler at the world's rate or finer."""
 
 from __future__ import annotations
 
