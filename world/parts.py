@@ -29,8 +29,7 @@ class Reject(Exception):
 
     def __init__(self, reason: str, detail: str) -> None:
         super().__init__(f"{reason}: {detail}")
-        self.reason = reason
-        self.detail = detail[: wire.STR_MAX]
+        self.reason, self.detail = reason, detail
 
 
 def reanchor(

@@ -324,10 +324,10 @@ class World:
             noise = self.cfg.sensors.bearing_noise_std_rad
             phi = measure(self.target, y, noise, self.bearing[agent].rng)
         except UndefinedBearing as exc:
-            self._reject(query, Reject("at_target", str(exc)))
+            self._reject(query, "at_target", str(exc))
             return
-        except Reject as exc:
-            self._reject(query, exc)
+        except (Reject, wire.WireError) as exc:
+            self._reject(query, exc.reason, exc.detail)
             return
         key = wire.bearing_key(self.p, agent)
         pending = Pending(query, key, wire.encode(wire.Bearing(agent, t_pos, phi[0], phi[1])))
@@ -338,20 +338,17 @@ class World:
             query.drop()
 
     def _request_agent(self, query: Any) -> int:
-        try:
-            agent = wire.agent_of_key(str(query.key_expr), self.bearing_pattern)
-            if agent > self.n:
-                raise wire.WireError("bad_agent", f"agent {agent} is not in 1..{self.n}")
-            payload = query.payload
-            data = payload.to_bytes() if payload is not None else b""
-            if data:
-                req = wire.decode(data, wire.BearingRequest)
-                if req.agent != agent:
-                    raise wire.WireError(
-                        "bad_agent", f"request for agent {req.agent} on the key of agent {agent}"
-                    )
-        except wire.WireError as exc:
-            raise Reject(exc.reason, exc.detail) from None
+        agent = wire.agent_of_key(str(query.key_expr), self.bearing_pattern)
+        if agent > self.n:
+            raise wire.WireError("bad_agent", f"agent {agent} is not in 1..{self.n}")
+        payload = query.payload
+        data = payload.to_bytes() if payload is not None else b""
+        if data:
+            req = wire.decode(data, wire.BearingRequest)
+            if req.agent != agent:
+                raise wire.WireError(
+                    "bad_agent", f"request for agent {req.agent} on the key of agent {agent}"
+                )
         return agent
 
     def _position_of(self, agent: int, t: float) -> tuple[float, tuple[float, float]]:
@@ -365,12 +362,13 @@ class World:
             raise Reject("no_pose", f"no mocap pose of real vehicle {agent} received yet")
         return pose.t, (pose.x, pose.y)
 
-    def _reject(self, query: Any, exc: Reject) -> None:
+    def _reject(self, query: Any, reason: str, detail: str) -> None:
+        detail = detail[: wire.STR_MAX]
         self.counts["bearing.rejected"] += 1
-        self.rejected[exc.reason] += 1
-        self.last_reject = f"{exc.reason}: {exc.detail}"[: wire.STR_MAX]
+        self.rejected[reason] += 1
+        self.last_reject = f"{reason}: {detail}"[: wire.STR_MAX]
         try:
-            query.reply_err(wire.encode(wire.ErrorReply(exc.reason, exc.detail)))
+            query.reply_err(wire.encode(wire.ErrorReply(reason, detail)))
         except zenoh.ZError:
             self.counts["bearing.failed_replies"] += 1
         finally:
