@@ -118,6 +118,7 @@ _COUNTER_NAMES = (
     "telemetry_sent",  # heartbeats_sent + positions_sent + status_sent
     "tx_errors",  # socket errors while sending
 )
+_MACHINE_COUNTERS = ("setpoints", "watchdog_holds", "watchdog_lands")
 _SENT_COUNTER = {_HEARTBEAT: "heartbeats_sent", _LOCAL_POSITION: "positions_sent"}
 
 
@@ -182,12 +183,7 @@ class MavlinkVehicle:
     def counters(self) -> dict[str, int]:
         """Shell counters plus the machine's (setpoints, watchdog_holds, watchdog_lands)."""
         c = self.offboard.counters
-        return {
-            **self._counts,
-            "setpoints": c.setpoints,
-            "watchdog_holds": c.watchdog_holds,
-            "watchdog_lands": c.watchdog_lands,
-        }
+        return {**self._counts, **{name: getattr(c, name) for name in _MACHINE_COUNTERS}}
 
     def poll(self, t: float) -> int:
         """Read and handle every pending datagram at time ``t`` [s]; returns how many."""
