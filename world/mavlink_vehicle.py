@@ -369,8 +369,7 @@ class MavlinkVehicle:
 
 
 def _known_message(message_id: float) -> int | None:
-    """The id of a message the vehicle makes (:data:`world.px4_telemetry.MESSAGE_IDS`), else
-    None."""
+    """The id of a message the vehicle makes (``px4.MESSAGE_IDS``), else None."""
     msg_id = round(message_id) if math.isfinite(message_id) else -1
     return msg_id if msg_id in px4.MESSAGE_IDS.values() else None
 
