@@ -138,7 +138,7 @@ def vehicle_params(cfg: DeployConfig, agent: int | None = None) -> VehicleParams
     """The dynamics of ``agent``'s emulated vehicle (``vehicles.models``; None: the fleet's)."""
     v = cfg.vehicles
     model = v.model if agent is None else v.model_of(agent)
-    # the config's names are the parameters' with the unit of a time constant: tau_xy_s
+    # the config names the parameters, its time constants with their unit (tau_xy_s)
     multicopter = MulticopterParams(
         **{key.removesuffix("_s"): value for key, value in asdict(v.multicopter).items()}
     )

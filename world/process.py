@@ -145,11 +145,9 @@ class World:
         self._vehicle_metrics: list[int] = []  # agents whose metrics are still due this period
 
     def declare(self) -> None:
-        s, p, sink = self.session, self.p, self.inbox.sink
+        s, p, sink, qos = self.session, self.p, self.inbox.sink, self.cfg.zenoh.qos
         for em in self.emulated:
-            em.publisher = declare_publisher(
-                s, wire.pose_key(p, em.agent), "pose", self.cfg.zenoh.qos
-            )
+            em.publisher = declare_publisher(s, wire.pose_key(p, em.agent), "pose", qos)
         self.metrics_pub = s.declare_publisher(wire.metrics_key(p, ROLE, NAME))
         for i in range(1, self.n + 1):
             self.vehicle_pubs[i] = s.declare_publisher(wire.metrics_key(p, ROLE, f"vehicle-{i}"))
