@@ -36,9 +36,7 @@ log = logging.getLogger("radio")
 ROLE: Final = "radio"
 MAX_BACKLOG: Final = 8192  # Inbox entries beyond which new commands are dropped (and counted).
 _LAND_ID: Final = 21  # MAV_CMD_NAV_LAND
-_INF: Final = math.inf
-MAX_SPEED: Final = 1e3
-"""Largest accepted |vx|, |vy|, |vz| of a command [m/s]: beyond it a command is junk."""
+MAX_SPEED: Final = 1e3  # Largest accepted |vx|, |vy|, |vz| of a command [m/s]; beyond: junk.
 MAX_TIME: Final = 1e9  # Largest accepted |t|, |pose_t| of a command [s, mission time].
 
 
@@ -156,7 +154,9 @@ class Bridge:
                 self._publish(
                     wire.metrics_key(self.p, ROLE, self.s.name), reports.metrics_bytes(self)
                 )
-                next_metrics = _next_tick(next_metrics, self.s.metrics_period_s, now)
+                next_metrics += self.s.metrics_period_s
+                if next_metrics <= now:  # a stall is not made up
+                    next_metrics = now + self.s.metrics_period_s
             if not self.ready_written and self._check_ready(now, deadline):
                 self._shutdown()
                 return 1
@@ -165,7 +165,7 @@ class Bridge:
         return 0
 
     def _next_vehicle_due(self) -> float:
-        return min((v.due for v in self.vehicles), default=_INF)
+        return min((v.due for v in self.vehicles), default=math.inf)
 
     def _service_due(self, now: float) -> None:
         """Serve each vehicle that is readable, woken by a command or the ring, or due."""
@@ -372,7 +372,7 @@ class Bridge:
         no turn of the loop holds its setpoints behind every status; a stall is not made up."""
         n = len(self.vehicles)
         if not n:
-            self._status_next = _INF
+            self._status_next = math.inf
             return
         period = self.s.status_period_s
         for _ in range(n):
@@ -473,11 +473,6 @@ def plausible(cmd: wire.VelocityCommand) -> bool:
     return all(abs(v) <= MAX_SPEED for v in speeds) and all(abs(t) <= MAX_TIME for t in times)
 
 
-def _next_tick(previous: float, period: float, now: float) -> float:
-    nxt = previous + period
-    return nxt if nxt > now else now + period
-
-
 def main(conf: Any, settings: Settings) -> int:
     """Serve the radio until SIGINT or SIGTERM; returns the exit status (0, or 1 if no vehicle
     came up before the start-up deadline)."""
@@ -512,19 +507,15 @@ def main(conf: Any, settings: Settings) -> int:
                     )
                 pub.put(payload)
 
-            def sink(agent: int) -> Callable[[Any], None]:
-                def on_sample(sample: Any) -> None:
-                    inbox.put("cmd", (agent, sample))
-
-                return on_sample
-
             bridge = Bridge(settings, publish, inbox)
             try:
                 entities.append(
                     session.liveliness().declare_token(wire.alive_key(p, ROLE, settings.name))
                 )
                 entities.extend(  # direct: called on Zenoh's thread, no hand-off to Python's
-                    session.declare_subscriber(wire.cmd_key(p, i), direct(sink(i)))
+                    session.declare_subscriber(
+                        wire.cmd_key(p, i), direct(lambda s, i=i: inbox.put("cmd", (i, s)))
+                    )
                     for i in radio.agents
                 )
                 ring = inbox.sink("ring")  # the ring's membership: off it, land
@@ -542,8 +533,7 @@ def main(conf: Any, settings: Settings) -> int:
                 status = bridge.run()
                 keep_ready_file = bridge.gave_up
             finally:
-                _undeclare(entities)
-                _undeclare(publishers.values())
+                _undeclare([*entities, *publishers.values()])
                 bridge.close()
     finally:
         restore_signals()

@@ -77,11 +77,6 @@ def _tilt(name: str, angle_deg: float) -> float:
     return a
 
 
-def thrust_fraction(thrust: float) -> float:
-    """cflib thrust (10001 ≈ idle .. 60000 = full) -> PX4 normalised thrust, clipped to 0..1."""
-    return min(1.0, max(0.0, (thrust - THRUST_MIN) / (THRUST_MAX - THRUST_MIN)))
-
-
 def _moved(goal: Vec3, v: Sequence[float], dt: float) -> Vec3:
     """``goal`` [m] moved by velocity ``v`` [m/s] over ``dt`` [s]."""
     return (goal[0] + v[0] * dt, goal[1] + v[1] * dt, goal[2] + v[2] * dt)
@@ -132,7 +127,6 @@ class Commander:
         self._position: Vec3 | None = None
         self.known_yaw = 0.0
         """Last known yaw [rad, ccw from east]: telemetry, else the last commanded one, else 0."""
-        # Position mode: the goal and the velocity being integrated.
         self.goal_enu: Vec3 | None = None
         """Position mode: the current goal position [m; ENU], if any."""
         self._goal_yaw = 0.0
@@ -186,7 +180,8 @@ class Commander:
         yawrate = _finite("yawrate", yawrate)
         if self._x_mode:
             roll, pitch = 0.707 * (roll - pitch), 0.707 * (roll + pitch)
-        self._emit(self._attitude(roll, pitch, yawrate, thrust_fraction(thrust)))
+        fraction = min(1.0, max(0.0, (thrust - THRUST_MIN) / (THRUST_MAX - THRUST_MIN)))
+        self._emit(self._attitude(roll, pitch, yawrate, fraction))
 
     def send_notify_setpoint_stop(self, remain_valid_milliseconds: int = 0) -> None:
         """Stop streaming: the link keeps re-sending the last setpoint for
@@ -251,10 +246,9 @@ class Commander:
         """Move the goal by ``v`` [m/s] from its time to now; the goal with ``v`` fed forward."""
         assert self.goal_enu is not None and self.clock is not None
         now = self.clock()
-        dt = now - self._goal_at if math.isfinite(self._goal_at) else 0.0
-        if dt > 0.0:
-            self.goal_enu = _moved(self.goal_enu, v, dt)
-        self._goal_at = max(now, self._goal_at) if math.isfinite(self._goal_at) else now
+        if now > self._goal_at:  # (False while the goal has no time: NaN)
+            self.goal_enu = _moved(self.goal_enu, v, now - self._goal_at)
+        self._goal_at = max(now, self._goal_at)  # now if NaN
         return PositionTarget(
             MASK_POSITION_VELOCITY_YAW_RATE,
             enu_to_ned(self.goal_enu),

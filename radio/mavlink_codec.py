@@ -19,8 +19,6 @@ from radio.px4 import Px4MainMode
 
 Vec3 = tuple[float, float, float]
 
-HALF_PI = 0.5 * math.pi
-
 
 def _ignore(*fields: str) -> int:
     """SET_POSITION_TARGET_LOCAL_NED type_mask ignoring ``fields`` (a set bit: "ignore")."""
@@ -52,8 +50,6 @@ ATT_MASK_ANGLES_YAW_RATE = (
 """Attitude quaternion plus body yaw-rate feed-forward, thrust."""
 ATT_MASK_RATES = mavlink2.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE  # Body rates and thrust only.
 
-_FORCE_ARM_MAGIC = 21196.0
-
 
 def wrap_pi(angle: float) -> float:
     """Angle [rad] wrapped to [-pi, pi)."""
@@ -70,7 +66,7 @@ ned_to_enu = enu_to_ned  # A vector from NED to ENU: the same swap (an involutio
 
 def yaw_enu_to_ned(yaw_enu: float) -> float:
     """Yaw [rad, ccw from east] to NED yaw [rad, cw from north], wrapped to [-pi, pi)."""
-    return wrap_pi(HALF_PI - yaw_enu)
+    return wrap_pi(0.5 * math.pi - yaw_enu)
 
 
 yaw_ned_to_enu = yaw_enu_to_ned
@@ -120,10 +116,11 @@ class AttitudeTarget:
 
 @dataclass(frozen=True, slots=True)
 class CommandLong:
-    """COMMAND_LONG contents; ``confirmation`` counts retransmissions (0 = first)."""
+    """COMMAND_LONG contents: ``params`` are param1.. (those left out are 0);
+    ``confirmation`` counts retransmissions (0 = first)."""
 
     command: int
-    params: tuple[float, float, float, float, float, float, float]
+    params: tuple[float, ...]
     confirmation: int = 0
 
     def retry(self) -> CommandLong:
@@ -157,34 +154,26 @@ def position_target(
 
 def arm_command(arm: bool, *, force: bool = False) -> CommandLong:
     """MAV_CMD_COMPONENT_ARM_DISARM; ``force`` skips PX4's checks (magic 21196)."""
-    p2 = _FORCE_ARM_MAGIC if force else 0.0
-    return CommandLong(
-        mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (1.0 if arm else 0.0, p2, 0.0, 0.0, 0.0, 0.0, 0.0)
-    )
+    p2 = 21196.0 if force else 0.0
+    return CommandLong(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (1.0 if arm else 0.0, p2))
 
 
 def set_mode_command(main_mode: int = Px4MainMode.OFFBOARD, sub_mode: int = 0) -> CommandLong:
     """MAV_CMD_DO_SET_MODE with a PX4 custom main/sub mode (default OFFBOARD = 6)."""
     base = float(mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
-    return CommandLong(
-        mavlink2.MAV_CMD_DO_SET_MODE,
-        (base, float(main_mode), float(sub_mode), 0.0, 0.0, 0.0, 0.0),
-    )
+    return CommandLong(mavlink2.MAV_CMD_DO_SET_MODE, (base, float(main_mode), float(sub_mode)))
 
 
 def message_interval_command(message_id: int, rate_hz: float) -> CommandLong:
     """MAV_CMD_SET_MESSAGE_INTERVAL: stream message ``message_id`` at ``rate_hz`` (> 0)."""
     if not (math.isfinite(rate_hz) and rate_hz > 0.0):
         raise ValueError(f"rate_hz must be a number > 0, got {rate_hz!r}")
-    return CommandLong(
-        mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL,
-        (float(message_id), 1e6 / rate_hz, 0.0, 0.0, 0.0, 0.0, 0.0),
-    )
+    return CommandLong(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, (float(message_id), 1e6 / rate_hz))
 
 
 def land_command() -> CommandLong:
     """MAV_CMD_NAV_LAND at the current position, keeping the current heading (yaw NaN)."""
-    return CommandLong(mavlink2.MAV_CMD_NAV_LAND, (0.0, 0.0, 0.0, math.nan, 0.0, 0.0, 0.0))
+    return CommandLong(mavlink2.MAV_CMD_NAV_LAND, (0.0, 0.0, 0.0, math.nan))
 
 
 @dataclass(frozen=True, slots=True)
@@ -329,9 +318,8 @@ class Encoder:
                 0, ts, tc, item.type_mask, list(item.q), *item.body_rates, item.thrust
             )
         elif isinstance(item, CommandLong):
-            msg = self._mav.command_long_encode(
-                ts, tc, item.command, item.confirmation, *item.params
-            )
+            params = (*item.params, *(0.0,) * (7 - len(item.params)))
+            msg = self._mav.command_long_encode(ts, tc, item.command, item.confirmation, *params)
         else:
             raise TypeError(f"cannot encode {type(item).__name__}")
         return self._sender.frame(msg)

@@ -13,16 +13,9 @@ from radio.mavlink_codec import CommandAck, CommandLong, arm_command, set_mode_c
 from radio.watchdog import LatencyWindow
 
 
-def command_name(command: int) -> str:
-    entry = mavlink2.enums["MAV_CMD"].get(command)
-    return entry.name.removeprefix("MAV_CMD_") if entry else f"command {command}"
-
-
-def result_name(result: int | None) -> str:
-    if result is None:
-        return "no ACK"
-    entry = mavlink2.enums["MAV_RESULT"].get(result)
-    return entry.name.removeprefix("MAV_RESULT_") if entry else f"result {result}"
+def _name(enum: str, value: int, unknown: str) -> str:
+    entry = mavlink2.enums[enum].get(value)
+    return entry.name.removeprefix(f"{enum}_") if entry else f"{unknown} {value}"
 
 
 @dataclass(frozen=True, slots=True)
@@ -39,7 +32,9 @@ class CommandOutcome:
 
     def describe(self) -> str:
         tries = f"{self.attempts} attempt{'s' if self.attempts != 1 else ''}"
-        return f"{command_name(self.command)}: {result_name(self.result)} after {tries}"
+        command = _name("MAV_CMD", self.command, "command")
+        result = "no ACK" if self.result is None else _name("MAV_RESULT", self.result, "result")
+        return f"{command}: {result} after {tries}"
 
 
 @dataclass(slots=True)

@@ -35,6 +35,8 @@ from radio.transport import Transport, bind_udp
 _RESEND_FRACTION = 0.95
 """Re-send once 95 % of the stream period has passed, so loop latency cannot push the stream
 below the configured rate."""
+_SOURCE_SYSTEM = 255  # this link's MAVLink system id (a ground station's)
+_MAX_DATAGRAMS_PER_POLL = 256
 _COUNTS = (
     "datagrams_received",
     "heartbeats_received",
@@ -62,9 +64,6 @@ class VehicleLink:
         setpoints_before_mode: int = 10,
         command_timeout_s: float = 0.3,
         command_retries: int = 5,
-        source_system: int = 255,
-        source_component: int = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER,
-        max_datagrams_per_poll: int = 256,
         local_position_hz: float = 0.0,
     ) -> None:
         if not 1 <= sysid <= 255:
@@ -76,13 +75,9 @@ class VehicleLink:
         self.rate_hz = rate_hz
         self.local_position_hz = local_position_hz
         self._resend_after = _RESEND_FRACTION / rate_hz
-        self._max_datagrams = max_datagrams_per_poll
         self._tracker = CommandTracker(command_timeout_s, command_retries)
         self._startup = OffboardStartup(setpoints_before_mode)
-        self._encoder = Encoder(
-            target_system=sysid, source_system=source_system, source_component=source_component
-        )
-        self._source_system = source_system
+        self._encoder = Encoder(target_system=sysid, source_system=_SOURCE_SYSTEM)
         self._decoder = Decoder(system=sysid)
         self.commander = Commander(self._write, encoder=self._encoder, mode=mode)
         """cflib-style Commander whose ``send_packet`` writes to this link's socket."""
@@ -162,7 +157,7 @@ class VehicleLink:
         """Read every waiting datagram and act on it; returns the number of records handled."""
         self._stamp(now)
         handled = 0
-        for _ in range(self._max_datagrams):
+        for _ in range(_MAX_DATAGRAMS_PER_POLL):
             try:
                 data = self._sock.recv(65535)
             except BlockingIOError:
@@ -269,7 +264,7 @@ class VehicleLink:
                 self._counts["heartbeats_received"] += 1
         elif isinstance(record, CommandAck):
             self._counts["acks_received"] += 1
-            if record.target_system not in (0, self._source_system):
+            if record.target_system not in (0, _SOURCE_SYSTEM):
                 self._counts["acks_foreign"] += 1
                 return
             outcome = self._tracker.on_ack(record, now)
