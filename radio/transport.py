@@ -19,7 +19,6 @@ _SETPOINT_IDS: Final = frozenset(
         mavlink2.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
     }
 )
-_INF: Final = math.inf
 
 
 def bind_udp(host: str, port: int) -> socket.socket:
@@ -124,7 +123,7 @@ class Transport:
     def next_due(self) -> float:
         """The next DelayLine delivery [s], or inf."""
         dues = (line.next_due() for line in (self.out_line, self.in_line) if line is not None)
-        return min((t for t in dues if t is not None), default=_INF)
+        return min((t for t in dues if t is not None), default=math.inf)
 
     def _emit(self, frame: bytes, tag: list[float | None], *, raise_errors: bool) -> None:
         """Send ``frame``; ``tag`` is shared by a frame's duplicates, so only the first copy

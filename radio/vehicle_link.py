@@ -89,7 +89,7 @@ class VehicleLink:
         self._stop_at: float | None = None
         self._startup_base = 0
         self.heartbeat: Heartbeat | None = None
-        self._heartbeat_at: float | None = None
+        self._hb_at: float | None = None
         self.pose: LocalPosition | None = None  # Latest LOCAL_POSITION_NED, in ENU.
         self._pose_at: float | None = None
         self.outcomes: dict[int, CommandOutcome] = {}  # The latest final outcome per command id.
@@ -153,10 +153,9 @@ class VehicleLink:
         self._stamp(now)
         self._write(self._encoder.encode(self._tracker.submit(command, now)))
 
-    def poll(self, now: float) -> int:
-        """Read every waiting datagram and act on it; returns the number of records handled."""
+    def poll(self, now: float) -> None:
+        """Read every waiting datagram and act on it."""
         self._stamp(now)
-        handled = 0
         for _ in range(_MAX_DATAGRAMS_PER_POLL):
             try:
                 data = self._sock.recv(65535)
@@ -168,9 +167,7 @@ class VehicleLink:
             self._counts["datagrams_received"] += 1
             for record in self._decoder.feed(data):
                 self._handle(record, now)
-                handled += 1
         self._service(now)
-        return handled
 
     def keepalive(self, now: float) -> None:
         """Keep the setpoint stream at >= ``rate_hz`` (and advance position-mode goals)."""
@@ -223,9 +220,7 @@ class VehicleLink:
             "bad_data": self._decoder.bad_data,
             "foreign_messages": self._decoder.foreign,
             "ignored_messages": self._decoder.ignored,
-            "last_heartbeat_age_s": None
-            if self._heartbeat_at is None
-            else now - self._heartbeat_at,
+            "last_heartbeat_age_s": None if self._hb_at is None else now - self._hb_at,
             "last_telemetry_age_s": None if self._pose_at is None else now - self._pose_at,
         }
 
@@ -260,7 +255,7 @@ class VehicleLink:
     def _handle(self, record: Received, now: float) -> None:
         if isinstance(record, Heartbeat):
             if record.is_autopilot:
-                self.heartbeat, self._heartbeat_at = record, now
+                self.heartbeat, self._hb_at = record, now
                 self._counts["heartbeats_received"] += 1
         elif isinstance(record, CommandAck):
             self._counts["acks_received"] += 1
