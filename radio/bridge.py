@@ -151,9 +151,8 @@ class Bridge:
             if now >= self._status_next:
                 self._publish_due_statuses(now)
             if now >= next_metrics:
-                self._publish(
-                    wire.metrics_key(self.p, ROLE, self.s.name), reports.metrics_bytes(self)
-                )
+                msg = wire.Metrics(ROLE, self.s.name, time.time(), reports.metrics(self))
+                self._publish(wire.metrics_key(self.p, ROLE, self.s.name), wire.encode(msg))
                 next_metrics += self.s.metrics_period_s
                 if next_metrics <= now:  # a stall is not made up
                     next_metrics = now + self.s.metrics_period_s

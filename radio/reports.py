@@ -5,7 +5,6 @@ values and the final ``<run-dir>/metrics/radio-<name>.json``.  Each function rea
 from __future__ import annotations
 
 import dataclasses
-import time
 from typing import Any, Final
 
 from deploy.base import realtime, wire
@@ -125,11 +124,6 @@ def metrics(b: Any) -> dict[str, wire.MetricValue]:
     return out
 
 
-def metrics_bytes(b: Any) -> bytes:
-    """The bridge's ``wire.Metrics`` message, encoded."""
-    return wire.encode(wire.Metrics(b.ROLE, b.s.name, time.time(), metrics(b)))
-
-
 def _vehicle_report(v: Vehicle, now: float) -> dict[str, Any]:
     return {
         "link": v.link.stats(now),
@@ -150,10 +144,11 @@ def _vehicle_report(v: Vehicle, now: float) -> dict[str, Any]:
     }
 
 
-def final_report(b: Any) -> dict[str, Any]:
-    """Aggregates plus per-vehicle detail, for ``<run-dir>/metrics/radio-<name>.json``."""
+def write_final(b: Any) -> None:
+    """Aggregates plus per-vehicle detail to ``<run_dir>/metrics/radio-<name>.json`` (written
+    whole, then renamed)."""
     now = b.clock()
-    return {
+    report = {
         "role": b.ROLE,
         "name": b.s.name,
         "t": now,
@@ -168,11 +163,6 @@ def final_report(b: Any) -> dict[str, Any]:
         },
         "vehicles": {str(v.agent): _vehicle_report(v, now) for v in b.vehicles},
     }
-
-
-def write_final(b: Any) -> None:
-    """:func:`final_report` to ``<run_dir>/metrics/radio-<name>.json`` (written whole, then
-    renamed)."""
     path = b.s.run_dir / "metrics" / f"radio-{b.s.name}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
-    write_json(path, final_report(b), indent=1, default=str)
+    write_json(path, report, indent=1, default=str)
