@@ -131,10 +131,8 @@ class VehicleLink:
 
     def start_offboard(self, now: float) -> None:
         """Begin the start-up sequence; streams a zero-velocity hold if nothing was commanded."""
-        if self.state not in (LinkState.IDLE, LinkState.FAILED):
-            raise RuntimeError(f"start_offboard in state {self.state.value}")
+        self._startup.start()  # (raises unless IDLE or FAILED)
         self._stamp(now)
-        self._startup.start()
         self._startup_base = self.commander.setpoints_sent
         if self.local_position_hz > 0.0:  # the LOCAL_POSITION_NED rate this link needs
             telemetry = mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED
