@@ -70,9 +70,7 @@ class VehicleLink:
             raise ValueError(f"sysid must be in 1..255, got {sysid}")
         if not (math.isfinite(rate_hz) and rate_hz > 2.0):
             raise ValueError(f"rate_hz must be > 2 (PX4 needs more than 2 Hz), got {rate_hz!r}")
-        self.sysid = sysid
         self.vehicle_addr = vehicle_addr
-        self.rate_hz = rate_hz
         self.local_position_hz = local_position_hz
         self._resend_after = _RESEND_FRACTION / rate_hz
         self._tracker = CommandTracker(command_timeout_s, command_retries)
