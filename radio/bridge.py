@@ -167,7 +167,6 @@ class Bridge:
         return min((v.due for v in self.vehicles), default=math.inf)
 
     def _service_due(self, now: float) -> None:
-        """Serve each vehicle that is readable, woken by a command or the ring, or due."""
         for v in self.vehicles:
             if v.readable or v.woken or v.due <= now:
                 self.service(v, now)

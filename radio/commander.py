@@ -239,7 +239,6 @@ class Commander:
         return True
 
     def _feeding_forward(self) -> bool:
-        """A ``position_velocity`` goal is being integrated."""
         return self.mode == "position_velocity" and self.goal_enu is not None
 
     def _goal_target(self, v: Vec3, yaw_rate: float) -> PositionTarget:
