@@ -528,27 +528,22 @@ class DeployConfig:
             yield Issue("vehicles.base_port", base, fits)
         used: dict[tuple[str, int], str] = {}
 
-        def claim(host: str, port: int, key: str, value: Any, who: str) -> Iterator[Issue]:
-            where, what = ("local" if host in _LOCAL_HOSTS else host, port), f"{who} port {port}"
+        def claim(key: str, value: Any, host: str, port: int, who: str = "") -> Iterator[Issue]:
+            where = ("local" if host in _LOCAL_HOSTS else host, port)
+            what = f"{who or key} port {port}"
             if where in used:
                 yield Issue(key, value, f"a port not already used by {used[where]} ({what})")
             used.setdefault(where, what)
 
-        yield from claim(
-            *self.zenoh.router_endpoint, "zenoh.router", self.zenoh.router, "zenoh.router"
-        )
+        yield from claim("zenoh.router", self.zenoh.router, *self.zenoh.router_endpoint)
         if self.cloud.listen:
-            host, port = host_port(self.cloud.listen)
-            yield from claim(host, port, "cloud.listen", self.cloud.listen, "cloud.listen")
-        real = {r.agent for r in self.vehicles.real}
+            yield from claim("cloud.listen", self.cloud.listen, *host_port(self.cloud.listen))
         for k, r in enumerate(self.vehicles.real):
-            key = f"vehicles.real[{k}]"
-            yield from claim(*r.endpoint[1:], f"{key}.uri", r.uri, key)
-        for i in range(1, n + 1):
-            if i not in real:
-                yield from claim(
-                    "127.0.0.1", base + i - 1, "vehicles.base_port", base, f"vehicle {i}"
-                )
+            _, host, port = r.endpoint
+            yield from claim(f"vehicles.real[{k}].uri", r.uri, host, port, f"vehicles.real[{k}]")
+        real = {r.agent for r in self.vehicles.real}
+        for i in (i for i in range(1, n + 1) if i not in real):
+            yield from claim("vehicles.base_port", base, "127.0.0.1", base + i - 1, f"vehicle {i}")
 
 
 # --------------------------------------------------------------------------- loading

@@ -385,16 +385,22 @@ def client_extras(creds: Credentials, identity: str) -> dict[str, Any]:
 
 def router_config_extras(cfg: DeployConfig, creds: Credentials) -> dict[str, Any]:
     """Config inserts (json5 path -> value) for the router: usrpwd, TLS and access control."""
-    out = _login(creds, ROUTER)
-    if creds.auth:
-        out[USRPWD + "dictionary_file"] = str(creds.dictionary_file)
-    return out | _listener_extras(creds, ROUTER, grants(cfg))
+    table = grants(cfg)
+    return _login(creds, ROUTER) | _listener_extras(creds, ROUTER, creds.dictionary_file, table)
 
 
-def _listener_extras(creds: Credentials, server: str, table: tuple[Grant, ...]) -> dict[str, Any]:
-    """A listener's TLS (server certificate ``server``) and access control (``table``), as far
-    as ``creds`` enables them."""
-    out: dict[str, Any] = {}
+def cloud_link_extras(cfg: DeployConfig, creds: Credentials) -> dict[str, Any]:
+    """Config inserts for the cloud's direct link: the agents' usrpwd dictionary, TLS and
+    :func:`link_grants`."""
+    return _listener_extras(creds, CLOUD_LINK, creds.link_dictionary_file, link_grants(cfg))
+
+
+def _listener_extras(
+    creds: Credentials, server: str, dictionary: Path, table: tuple[Grant, ...]
+) -> dict[str, Any]:
+    """A listener's usrpwd ``dictionary``, TLS (server certificate ``server``) and access
+    control (``table``), as far as ``creds`` enables them."""
+    out: dict[str, Any] = {USRPWD + "dictionary_file": str(dictionary)} if creds.auth else {}
     if creds.tls:
         out[TLS + "root_ca_certificate"] = str(creds.ca_file)
         out[TLS + "listen_certificate"] = str(creds.cert_file(server))
@@ -403,13 +409,6 @@ def _listener_extras(creds: Credentials, server: str, table: tuple[Grant, ...]) 
     if creds.acl:
         out["access_control"] = access_control(table, creds.auth, creds.tls and creds.mutual)
     return out
-
-
-def cloud_link_extras(cfg: DeployConfig, creds: Credentials) -> dict[str, Any]:
-    """Config inserts for the cloud's direct link: the agents' usrpwd dictionary, TLS and
-    :func:`link_grants`."""
-    out = {USRPWD + "dictionary_file": str(creds.link_dictionary_file)} if creds.auth else {}
-    return out | _listener_extras(creds, CLOUD_LINK, link_grants(cfg))
 
 
 def load_cloud_link_extras(secrets_dir: Path) -> dict[str, Any]:

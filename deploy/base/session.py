@@ -21,23 +21,26 @@ from agent.core.params import ControlParams, RuleAParams, RuleCParams
 from deploy.base.config import ConfigError, DeployConfig, load_config, parse_override
 
 
+def _zenoh_config(mode: str, inserts: dict[str, Any]) -> Any:
+    import zenoh
+
+    conf = zenoh.Config()
+    for key, value in {"mode": mode, "scouting/multicast/enabled": False, **inserts}.items():
+        conf.insert_json5(key, json.dumps(value))
+    return conf
+
+
 def client_config(connect: Sequence[str], security: tuple[Path | None, str] | None = None) -> Any:
     """Zenoh client configuration: connect to ``connect``, multicast scouting off; with
     ``security`` = (secrets folder, identity), log in as that identity (a folder of None,
     as ``Fleet.secrets`` of an unsecured fleet: no credentials)."""
-    import zenoh
-
-    conf = zenoh.Config()
-    conf.insert_json5("mode", json.dumps("client"))
-    conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
-    conf.insert_json5("scouting/multicast/enabled", json.dumps(False))
+    inserts: dict[str, Any] = {"connect/endpoints": list(connect)}
     secrets_dir, identity = security or (None, "")
     if secrets_dir is not None:
         from deploy.base.security import client_extras, load_credentials
 
-        for key, value in client_extras(load_credentials(secrets_dir), identity).items():
-            conf.insert_json5(key, json.dumps(value))
-    return conf
+        inserts |= client_extras(load_credentials(secrets_dir), identity)
+    return _zenoh_config("client", inserts)
 
 
 CLOUD_LINK_RETRY: Final = {
@@ -288,19 +291,12 @@ def router_config(
     """Router configuration listening on ``listen``; with ``secrets`` (:mod:`deploy.base.security`)
     its credentials, TLS and access control; with ``throttles`` Zenoh's egress downsampling, one
     rule per key (a rule throttles everything it matches together)."""
-    import zenoh
-
-    conf = zenoh.Config()
-    conf.insert_json5("mode", json.dumps("router"))
-    conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
-    conf.insert_json5("scouting/multicast/enabled", json.dumps(False))
+    inserts: dict[str, Any] = {"listen/endpoints": list(listen)}
     if throttles:
         rules = [{"key_expr": key, "freq": hz} for key, hz in throttles]
-        downsampling = [{"flows": ["egress"], "messages": ["put"], "rules": rules}]
-        conf.insert_json5("downsampling", json.dumps(downsampling))
+        inserts["downsampling"] = [{"flows": ["egress"], "messages": ["put"], "rules": rules}]
     if secrets is not None:  # security: the inserts deploy.base.security.make_credentials wrote
         from deploy.base.security import load_router_extras
 
-        for key, value in load_router_extras(secrets).items():
-            conf.insert_json5(key, json.dumps(value))
-    return conf
+        inserts |= load_router_extras(secrets)
+    return _zenoh_config("router", inserts)

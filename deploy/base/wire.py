@@ -215,24 +215,17 @@ def _optional(check: _Check) -> _Check:
     return optional
 
 
-def _bearing_unit(msg: Bearing) -> None:
-    _unit("phi", msg.phi_x, msg.phi_y)
-
-
 @dataclass(frozen=True, slots=True)
 class _Schema:
     kind: str
     cls: type
     fields: tuple[tuple[str, _Check], ...]
-    post: Callable[[Any], None] | None = None
 
 
-def _schema(
-    kind: str, cls: type, checks: tuple[_Check, ...], post: Callable[[Any], None] | None = None
-) -> _Schema:
+def _schema(kind: str, cls: type, checks: tuple[_Check, ...]) -> _Schema:
     """The schema of ``cls``: one check per dataclass field, in field order."""
     names = [f.name for f in fields(cls)]
-    return _Schema(kind, cls, tuple(zip(names, checks, strict=True)), post)
+    return _Schema(kind, cls, tuple(zip(names, checks, strict=True)))
 
 
 _stream_state = _one_of(STREAM_STATES)
@@ -251,7 +244,7 @@ _SCHEMAS: Final = (
     _schema("ring", RingState, (_count, _members)),
     _schema("pose", Pose, (_agent, _float, _float, _float, _float, _count)),
     _schema("bearing_request", BearingRequest, (_agent, _float)),
-    _schema("bearing", Bearing, (_agent, _float, _float, _float), _bearing_unit),
+    _schema("bearing", Bearing, (_agent, _float, _float, _float)),
     _schema("clock", ClockReading, (_float,)),
     _schema(
         "velocity_command",
@@ -303,15 +296,13 @@ def _to_obj(msg: Message) -> dict[str, Any]:
         t = type(value)
         if t in _SCALARS or value is None:
             pass
-        elif t is tuple:
-            value = list(value)
         elif t in _BY_CLASS:  # a nested message (_nested)
             value = _to_obj(value)
         elif isinstance(value, Mapping):
             value = dict(value)
         out[name] = value
-    if schema.post is not None:
-        schema.post(msg)
+    if type(msg) is Bearing:
+        _unit("phi", msg.phi_x, msg.phi_y)
     return out
 
 
@@ -386,8 +377,8 @@ def _from_obj(obj: dict[Any, Any], expected: type | None = None) -> Any:
             raise WireError("missing_field", f"{kind}.{name}")
         values.append(check(name, obj[name]))
     msg = schema.cls(*values)
-    if schema.post is not None:
-        schema.post(msg)
+    if type(msg) is Bearing:
+        _unit("phi", msg.phi_x, msg.phi_y)
     return msg
 
 
