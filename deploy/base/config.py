@@ -342,11 +342,6 @@ class CloudSection:
     request_copies: int = setting(4, check=(ge(1),))  # while one went unanswered lately
     loss_memory_s: float = setting(10.0, check=(gt(0),))
 
-    @property
-    def listen_endpoint(self) -> tuple[str, int] | None:
-        """(host, port) of ``listen``, None without a direct link."""
-        return host_port(self.listen) if self.listen else None
-
     def _issues(self) -> Iterator[Issue]:
         if self.retry_policy == "retry" and not self.retry_backoff_s:
             non_empty = 'a non-empty array of numbers > 0 when retry_policy = "retry"'
@@ -562,17 +557,13 @@ def parse_config(
     return build(DeployConfig, raw)
 
 
-def default_config_text() -> str:
-    """The embedded ``deploy/fleets/default.toml``."""
-    return importlib.resources.files("deploy").joinpath("fleets/default.toml").read_text("utf-8")
-
-
 def load_config(
     path: str | PathLike[str] | None = None, overrides: Mapping[str, str] | None = None
 ) -> DeployConfig:
     """Load ``path`` (None: the embedded default fleet) and apply ``overrides``."""
     if path is None:
-        return parse_config(default_config_text(), overrides, "deploy/fleets/default.toml")
+        default = importlib.resources.files("deploy") / "fleets/default.toml"
+        return parse_config(default.read_text("utf-8"), overrides, "deploy/fleets/default.toml")
     with open(path, encoding="utf-8") as fh:
         return parse_config(fh.read(), overrides, str(path))
 

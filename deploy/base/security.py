@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any, Final
 
 from deploy.base import wire
-from deploy.base.config import DeployConfig, secured_locator
+from deploy.base.config import DeployConfig, host_port, secured_locator
 
 ROUTER: Final = "router"
 CLOUD: Final = "cloud"
@@ -128,15 +128,11 @@ def grants(cfg: DeployConfig) -> tuple[Grant, ...]:
 
 def _cloud_grants(p: str) -> list[Grant]:
     """The cloud: the access channel's server, the rows' and the ring's only source."""
-    ring = wire.ring_key(p)
+    ring, metrics = wire.ring_key(p), wire.metrics_key(p, "cloud", "main")
     return [
         Grant(CLOUD, "serve", (wire.row_key(p, "*"), ring)),
         Grant(CLOUD, "subscribe", (wire.request_key(p, "*"),)),
-        Grant(
-            CLOUD,
-            "publish",
-            (wire.metrics_key(p, "cloud", "main"), wire.reply_key(p, "*"), ring),
-        ),
+        Grant(CLOUD, "publish", (metrics, wire.reply_key(p, "*"), ring)),
         Grant(CLOUD, "token", (wire.alive_key(p, "cloud", "main"),)),
         Grant(CLOUD, "watch", (wire.alive_key(p, "agent", "*"),)),  # the ring's membership
     ]
@@ -292,10 +288,6 @@ class Credentials:
     def key_file(self, identity: str) -> Path:
         return self.dir / f"{identity}.key"
 
-    def check(self, identity: str) -> None:
-        if identity not in self.identities:
-            raise ValueError(f"no credentials for identity {identity!r} in {self.dir}")
-
 
 MANIFEST: Final = "credentials.json"
 
@@ -336,7 +328,7 @@ def make_credentials(cfg: DeployConfig, run_dir: Path) -> Credentials:
     if creds.tls:
         host = z.router_endpoint[0]
         clients = [w for w in creds.identities if w != ROUTER] if creds.mutual else []
-        link_host = cfg.cloud.listen_endpoint[0] if cfg.cloud.listen_endpoint else None
+        link_host = host_port(cfg.cloud.listen)[0] if cfg.cloud.listen else None
         for name, data in issue_certificates(host, clients, link_host).items():
             _write_secret(d / name, data)
     flags = {"auth": creds.auth, "tls": creds.tls, "mutual": creds.mutual}
@@ -372,7 +364,8 @@ def _login(creds: Credentials, identity: str) -> dict[str, Any]:
 
 def client_extras(creds: Credentials, identity: str) -> dict[str, Any]:
     """Config inserts (json5 path -> value) for a client session of ``identity``."""
-    creds.check(identity)
+    if identity not in creds.identities:
+        raise ValueError(f"no credentials for identity {identity!r} in {creds.dir}")
     out = _login(creds, identity)
     if creds.tls:
         out[TLS + "root_ca_certificate"] = str(creds.ca_file)
@@ -445,7 +438,8 @@ def issue_certificates(
     from cryptography import x509
     from cryptography.hazmat.primitives import hashes, serialization
     from cryptography.hazmat.primitives.asymmetric import ec
-    from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
+    from cryptography.x509.oid import ExtendedKeyUsageOID as EKU
+    from cryptography.x509.oid import NameOID
 
     now = datetime.datetime.now(datetime.UTC)
     ca_key = ec.generate_private_key(ec.SECP256R1())
@@ -480,17 +474,12 @@ def issue_certificates(
         except ValueError:
             return x509.DNSName(h)
 
-    out = {
-        "ca.pem": sign(
-            CA_NAME, ca_key, True, x509.SubjectKeyIdentifier.from_public_key(ca_key.public_key())
-        )
-    }
+    ca_id = x509.SubjectKeyIdentifier.from_public_key(ca_key.public_key())
+    out = {"ca.pem": sign(CA_NAME, ca_key, True, ca_id)}
 
     def leaf(cn: str, server: str | None) -> None:  # server: the host it serves
         key = ec.generate_private_key(ec.SECP256R1())
-        usage = (
-            ExtendedKeyUsageOID.CLIENT_AUTH if server is None else ExtendedKeyUsageOID.SERVER_AUTH
-        )
+        usage = EKU.CLIENT_AUTH if server is None else EKU.SERVER_AUTH
         extensions: list[x509.ExtensionType] = [
             x509.ExtendedKeyUsage([usage]),
             x509.AuthorityKeyIdentifier.from_issuer_public_key(ca_key.public_key()),

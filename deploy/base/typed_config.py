@@ -225,14 +225,6 @@ def parse_override(text: str) -> tuple[str, str]:
     return key.strip(), value.strip()
 
 
-def _override_value(text: str) -> Any:
-    """TOML value syntax; text that is not a TOML value is taken as a bare string."""
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text
-
-
 _SEGMENT = re.compile(r"([A-Za-z0-9_-]+)((?:\[\d+\])*)")
 
 
@@ -265,7 +257,10 @@ def apply_override(raw: dict[str, Any], dotted: str, text: str) -> None:
     last = path[-1]
     if isinstance(last, int) or not isinstance(node, dict):
         raise fail(where, node, f"a table (override {dotted})")
-    node[last] = _override_value(text)
+    try:
+        node[last] = tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        node[last] = text
 
 
 # --------------------------------------------------------------------------- TOML writer
