@@ -284,9 +284,7 @@ def direct(fn: Any) -> Any:
 
 
 def router_config(
-    listen: Sequence[str],
-    secrets: Path | None = None,
-    throttles: Sequence[tuple[str, float]] = (),
+    listen: Sequence[str], secrets: Path | None = None, throttles: Sequence[tuple[str, float]] = ()
 ) -> Any:
     """Router configuration listening on ``listen``; with ``secrets`` (:mod:`deploy.base.security`)
     its credentials, TLS and access control; with ``throttles`` Zenoh's egress downsampling, one
