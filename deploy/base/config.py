@@ -210,12 +210,9 @@ class Enabled:
     enabled: bool = False
 
 
-LOCATOR = matches(
-    r"(tcp|udp|tls|quic)/(\[[0-9A-Fa-f:.]+\]|[^:/\[\]\s]+):\d{1,5}", 'like "tcp/HOST:PORT"'
-)
-TCP_LOCATOR_OR_NONE = matches(
-    r"|tcp/(\[[0-9A-Fa-f:.]+\]|[^:/\[\]\s]+):\d{1,5}", 'like "tcp/HOST:PORT", or "" for none'
-)
+_HOST_PORT = r"(\[[0-9A-Fa-f:.]+\]|[^:/\[\]\s]+):\d{1,5}"  # a bracketed IPv6 address or a name
+LOCATOR = matches(rf"(tcp|udp|tls|quic)/{_HOST_PORT}", 'like "tcp/HOST:PORT"')
+TCP_LOCATOR_OR_NONE = matches(rf"|tcp/{_HOST_PORT}", 'like "tcp/HOST:PORT", or "" for none')
 
 
 @dataclass(frozen=True, slots=True)

@@ -181,12 +181,12 @@ def _metric_values(name: str, v: Any) -> Mapping[str, MetricValue]:
     return MappingProxyType(out)
 
 
-def _nested(*classes: type) -> _Check:
-    """Check of a field holding a message of one of ``classes``: an instance when encoding,
-    its map (with its own ``"v"`` and ``"k"``) when decoding."""
+def _nested(*classes: type, optional: bool = False) -> _Check:
+    """Check of a field holding a message of one of ``classes`` (or None if ``optional``): an
+    instance when encoding, its map (with its own ``"v"`` and ``"k"``) when decoding."""
 
     def check(name: str, v: Any) -> Any:
-        if isinstance(v, classes):
+        if isinstance(v, classes) or (optional and v is None):
             return v
         if type(v) is not dict:
             raise WireError("wrong_type", f"{name} must be a message map")
@@ -206,13 +206,6 @@ def _members(name: str, v: Any) -> tuple[int, ...]:
     if any(a >= b for a, b in itertools.pairwise(out)):
         raise WireError("out_of_range", f"{name}={list(out)} is not strictly increasing")
     return out
-
-
-def _optional(check: _Check) -> _Check:
-    def optional(name: str, v: Any) -> Any:
-        return None if v is None else check(name, v)
-
-    return optional
 
 
 @dataclass(frozen=True, slots=True)
@@ -239,7 +232,7 @@ _SCHEMAS: Final = (
     _schema(
         "cloud_reply",
         CloudReply,
-        (_count, _nested(CloudRow, NoRow, WriteAck, ErrorReply), _optional(_nested(RingState))),
+        (_count, _nested(CloudRow, NoRow, WriteAck, ErrorReply), _nested(RingState, optional=True)),
     ),
     _schema("ring", RingState, (_count, _members)),
     _schema("pose", Pose, (_agent, _float, _float, _float, _float, _count)),
