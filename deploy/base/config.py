@@ -458,7 +458,6 @@ class DeployConfig:
 
     @property
     def key_prefix(self) -> str:
-        """Zenoh key prefix of this deployment."""
         return f"circumnav/{self.fleet.name}"
 
     @property

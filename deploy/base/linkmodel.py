@@ -200,7 +200,6 @@ class DelayLine(Generic[T]):
         return self._model
 
     def __len__(self) -> int:
-        """Number of deliveries queued."""
         return len(self._heap)
 
     def push(self, t_send: float, item: T) -> int:

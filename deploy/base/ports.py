@@ -3,6 +3,7 @@ check that the ports a config will bind on this host are free before anything st
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import socket
 from collections.abc import Callable, Iterable
@@ -26,19 +27,15 @@ def free_udp_block(n: int, avoid: Iterable[int] = ()) -> int:
         base = free_port(socket.SOCK_DGRAM)
         if base + n > 65535 or avoid.intersection(range(base, base + n)):
             continue
-        socks = []
-        try:
-            for k in range(n):
-                for kind in (socket.SOCK_DGRAM, socket.SOCK_STREAM):
-                    s = socket.socket(socket.AF_INET, kind)
-                    socks.append(s)
-                    s.bind(("127.0.0.1", base + k))
+        with contextlib.ExitStack() as probes:
+            try:
+                for k in range(n):
+                    for kind in (socket.SOCK_DGRAM, socket.SOCK_STREAM):
+                        s = probes.enter_context(socket.socket(socket.AF_INET, kind))
+                        s.bind(("127.0.0.1", base + k))
+            except OSError:
+                continue
             return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
     raise RuntimeError(f"no block of {n} free UDP ports on 127.0.0.1")
 
 
@@ -50,7 +47,6 @@ class FleetPorts(NamedTuple):
     base: int
 
     def overrides(self) -> dict[str, str]:
-        """The config overrides that put a fleet on these ports."""
         return {
             "zenoh.router": f'"tcp/127.0.0.1:{self.router}"',
             "cloud.listen": f'"tcp/127.0.0.1:{self.cloud}"',

@@ -33,12 +33,10 @@ CA_NAME: Final = "circumnav deployment CA"
 
 
 def agent_identity(i: int) -> str:
-    """Identity of agent ``i`` (1-based)."""
     return f"agent-{i}"
 
 
 def radio_identity(name: str) -> str:
-    """Identity of radio bridge ``name``."""
     return f"radio-{name}"
 
 

@@ -43,20 +43,14 @@ def client_config(connect: Sequence[str], security: tuple[Path | None, str] | No
     return _zenoh_config("client", inserts)
 
 
-CLOUD_LINK_RETRY: Final = {
-    "period_init_ms": 100,
-    "period_max_ms": 500,
-    "period_increase_factor": 1.5,
-}
-"""Reconnection of the cloud's direct link: a restarted cloud is found within 0.5 s."""
-
-
 def cloud_link_config(
     endpoints: Sequence[str], security: tuple[Path | None, str] | None = None
 ) -> Any:
-    """:func:`client_config` for the cloud's direct link, with :data:`CLOUD_LINK_RETRY`."""
+    """:func:`client_config` for the cloud's direct link, reconnecting quickly: a restarted
+    cloud is found within 0.5 s."""
     conf = client_config(endpoints, security)
-    conf.insert_json5("connect/retry", json.dumps(CLOUD_LINK_RETRY))
+    retry = {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 1.5}
+    conf.insert_json5("connect/retry", json.dumps(retry))
     return conf
 
 
@@ -216,7 +210,6 @@ class FleetClock:
 
 
 def add_common_args(ap: argparse.ArgumentParser) -> None:
-    """The options every role shares."""
     add = ap.add_argument
     add("--config", type=Path, help="deployment TOML (default: embedded default)")
     set_help = "override a config key, e.g. --set fleet.kappa=0.3 (repeatable)"
@@ -257,7 +250,6 @@ def security_of(args: argparse.Namespace, identity: str) -> tuple[Path, str] | N
 
 
 def control_params(cfg: DeployConfig) -> ControlParams:
-    """The core's parameters from the typed config."""
     f = cfg.fleet
     return ControlParams(
         n=f.n,

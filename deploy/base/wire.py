@@ -324,7 +324,6 @@ def encode_cloud_reply(req: int, body: bytes, ring: bytes | None = None) -> byte
 
 
 def ring_state(ring: Ring) -> RingState:
-    """The wire message of ``ring``."""
     return RingState(ring.version, ring.members)
 
 
