@@ -144,6 +144,7 @@ class RealVehicle:
         return mode, host, int(port)
 
 
+VehicleModel = Literal["single_integrator", "second_order", "multicopter"]
 WATCH_TELEMETRY_HZ = 10.0
 """LOCAL_POSITION_NED rate a radio asks for when it only watches the link with it [Hz]."""
 
@@ -154,7 +155,7 @@ class VehiclesSection:
     emulated vehicle i listens on UDP port base_port + i - 1 on 127.0.0.1.  ``models``: a model
     per agent id overriding ``model``; ``multicopter``, ``wind``: that model's tables."""
 
-    model: Literal["single_integrator", "second_order", "multicopter"] = "second_order"
+    model: VehicleModel = "second_order"
     tau_v_s: float = setting(0.15, check=(gt(0),))
     a_max: float = setting(4.0, check=(gt(0),))
     v_max: float = setting(2.0, check=(gt(0),))
@@ -163,9 +164,7 @@ class VehiclesSection:
     base_port: int = setting(14540, check=(between(1024, 65535),))
     real: tuple[RealVehicle, ...] = ()
     local_position_hz: float = setting(0.0, check=(ge(0),))  # 0: see local_position_rate
-    models: Mapping[str, Literal["single_integrator", "second_order", "multicopter"]] = setting(
-        factory=lambda: types.MappingProxyType({})
-    )
+    models: Mapping[str, VehicleModel] = setting(factory=lambda: types.MappingProxyType({}))
     multicopter: MulticopterSection = field(default_factory=MulticopterSection)
     wind: WindSection = field(default_factory=WindSection)
     start_separation_m: float = setting(0.5, check=(ge(0),))
