@@ -10,6 +10,7 @@ counted; a dropped Zenoh query is finalised at once so its asker does not wait f
 from __future__ import annotations
 
 import contextlib
+import functools
 import queue
 import select
 import socket
@@ -47,13 +48,9 @@ class Inbox:
             self.wake()
         return True
 
-    def sink(self, kind: str, wake: bool = True) -> Callable[[Any], None]:
+    def sink(self, kind: str, wake: bool = True) -> Callable[[Any], bool]:
         """A callback that enqueues what it is given as ``kind``."""
-
-        def enqueue(item: Any) -> None:
-            self.put(kind, item, wake)
-
-        return enqueue
+        return functools.partial(self.put, kind, wake=wake)
 
     def wake(self) -> None:
         with contextlib.suppress(OSError):  # a full socket buffer already means "wake up"
