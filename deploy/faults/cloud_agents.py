@@ -31,6 +31,8 @@ from deploy.faults.supervised import fly_killed, restart_checks
 from deploy.faults.virtual import run_virtual
 from deploy.launch.up import Fleet
 
+VICTIM, FOLLOWER = 3, 2  # of the agent scenarios: agent 2's neighbour is 3 (j = i mod N + 1)
+
 
 def run_baseline(seed: int, out: Path) -> RunRecord:
     """The fleet without a fault, flown as processes (made again if starved)."""
@@ -121,10 +123,6 @@ def _collect_rows(key: str) -> Callable[[Fleet, RunRecord], None]:
     return do
 
 
-def _read_disk(fleet: Fleet, rec: RunRecord) -> None:
-    rec.extras["disk"] = read_rows(cloud_db(fleet))
-
-
 def ride_out(rec: RunRecord, agent: int, t0: float, t1: float) -> tuple[float, float]:
     """(measured angular speed over [t0, t1], the agent's last ω announced before t0)."""
     rate = angular_rate(rec.observer.poses.get(agent, []), rec.target, t0, t1)
@@ -177,7 +175,7 @@ def cloud_kill(seed: int, out: Path, base: RunRecord) -> FaultResult:
     after ``supervision.backoff_s`` on the same SQLite file.  Its rows are read 0.5 s before
     the kill (served), right after it (the file) and once the supervisor found it ready."""
     pre = Action(FAULT_T - 0.5, "pre", _collect_rows("pre"))
-    disk = Action(FAULT_T, "disk", _read_disk)  # right after the kill
+    disk = Action(FAULT_T, "disk", lambda f, r: r.extras.update(disk=read_rows(cloud_db(f))))
     post = Action(FAULT_T, "post", when_restarted("cloud", _collect_rows("post")))
     rec, kill_t, ready_t, rec_s = fly_killed("cloud_kill", seed, out, "cloud", pre, disk, post)
     outage = [
@@ -210,21 +208,20 @@ def cloud_kill(seed: int, out: Path, base: RunRecord) -> FaultResult:
 def agent_restart(seed: int, out: Path, base: RunRecord) -> FaultResult:
     """SIGKILL agent 3 from outside at FAULT_T; the launcher's supervisor starts it again after
     ``supervision.backoff_s`` (RECOVERY_MISSION_S long: time to re-spread)."""
-    victim, watcher = 3, 2  # agent 2's neighbour is agent 3 (j = i mod N + 1)
-    role = f"agent-{victim}"
+    role = f"agent-{VICTIM}"
     rec, kill_t, back_t, rec_s = fly_killed(
         "agent_restart", seed, out, role, mission_s=RECOVERY_MISSION_S
     )
-    left = [t for t in rec.events(watcher, "neighbour_left") if t >= kill_t]
-    joined = [t for t in rec.events(watcher, "neighbour_joined") if t >= kill_t]
+    left = [t for t in rec.events(FOLLOWER, "neighbour_left") if t >= kill_t]
+    joined = [t for t in rec.events(FOLLOWER, "neighbour_joined") if t >= kill_t]
     gone_t = rec.marks["kill.done"]
-    again = [a for a in rec.probe.accesses.get(victim, []) if a.t > gone_t]  # the new process
+    again = [a for a in rec.probe.accesses.get(VICTIM, []) if a.t > gone_t]  # the new process
     first = again[0] if again else None
     checks = [
         Check(
             "neighbour_left_joined",
             bool(left) and bool(joined) and left[0] < joined[0],
-            f"agent {watcher}: neighbour_left at {fmt(left[0] if left else None)} s, "
+            f"agent {FOLLOWER}: neighbour_left at {fmt(left[0] if left else None)} s, "
             f"neighbour_joined at {fmt(joined[0] if joined else None)} s "
             f"(kill {kill_t:.2f}, ready again {back_t:.2f})",
         ),
@@ -243,7 +240,7 @@ def agent_restart(seed: int, out: Path, base: RunRecord) -> FaultResult:
         f"joined {fmt(joined[0] - back_t if joined else None)} s after ready",
         f"first access {fmt(first.t - back_t if first else None)} s after ready",
     ]
-    params = f"SIGKILL agent {victim} at t={FAULT_T:.0f} s from outside; the launcher restarts it"
+    params = f"SIGKILL agent {VICTIM} at t={FAULT_T:.0f} s from outside; the launcher restarts it"
     return finish("agent_restart", params, rec, base, checks, notes, rec_s)
 
 
@@ -273,38 +270,36 @@ def off_plan(rec: RunRecord, agents: Sequence[int], t0: float, t1: float) -> int
 def agent_partition(seed: int, out: Path, base: RunRecord) -> FaultResult:
     """Agent 3 alone cut off from the cloud for 6 s (its own ``links.cloud.partitions``), on the
     virtual clock: the cut is the agent's link model, as in its process."""
-    victim, t0, t1 = 3, FAULT_T, FAULT_T + 6.0
+    t0, t1 = FAULT_T, FAULT_T + 6.0
     cfg = fault_config(seed)
-    sets = {victim: {"links.cloud.partitions": f"[[{t0}, {t1}]]"}}
+    sets = {VICTIM: {"links.cloud.partitions": f"[[{t0}, {t1}]]"}}
     rec = run_virtual("agent_partition", cfg, out, agent_sets=sets, mission_s=RECOVERY_MISSION_S)
-    tot = rec.agent_metrics(victim).get("link_cloud", {})
+    tot = rec.agent_metrics(VICTIM).get("link_cloud", {})
     cut = sum(leg.get("dropped_partition", 0) for leg in tot.values())
-    others = [i for i in range(1, rec.n + 1) if i != victim]
     # the victim's follower accesses more often (the separation guard: a neighbour whose row is
     # overdue may have stopped); the others' accesses are compared with the baseline
-    follower = (victim - 2) % rec.n + 1
-    rest = [i for i in others if i != follower]
+    rest = [i for i in range(1, rec.n + 1) if i not in (VICTIM, FOLLOWER)]
     n_f, n_b = access_window(rec, rest, t0, t1), access_window(base, rest, t0, t1)
     moved = off_plan(rec, rest, t0, t1)
     cut_t = sum(1 for i in rest for t in rec.events(i, "timeout") if t0 <= t < t1)
-    f_f, f_b = (access_window(r, [follower], t0, t1) for r in (rec, base))
+    f_f, f_b = (access_window(r, [FOLLOWER], t0, t1) for r in (rec, base))
     # the angles that do not involve the victim: beta_i for i, i + 1 != victim
-    pairs = [i for i in range(1, rec.n + 1) if victim not in (i, i % rec.n + 1)]
+    pairs = [i for i in range(1, rec.n + 1) if VICTIM not in (i, i % rec.n + 1)]
     sub = [(t, d, [b[i - 1] for i in pairs]) for t, d, b in rec.series()]
     err = window_errors(sub, t0, t1, rec.n, 0.9)
     d_star = cfg.fleet.d_star
     undisturbed = err is not None and err[0] < TOL * d_star and err[1] < TOL * TWO_PI / rec.n
-    back = [t for t in rec.observer.accesses.get(victim, []) if t >= t1]
+    back = [t for t in rec.observer.accesses.get(VICTIM, []) if t >= t1]
     rec_s = back[0] - t1 if back else math.nan
     recover_bound = max(cfg.cloud.retry_backoff_s) + cfg.cloud.request_timeout_s + 0.25
     checks = [
         Check(
             "cut_counted",
-            cut > 0 and len(rec.events(victim, "timeout")) > 0,
-            f"agent {victim}: {cut} messages dropped by the partition, "
-            f"{len(rec.events(victim, 'timeout'))} timeouts",
+            cut > 0 and len(rec.events(VICTIM, "timeout")) > 0,
+            f"agent {VICTIM}: {cut} messages dropped by the partition, "
+            f"{len(rec.events(VICTIM, 'timeout'))} timeouts",
         ),
-        ride_out_check(rec, [victim], t0 + 0.5, t1),
+        ride_out_check(rec, [VICTIM], t0 + 0.5, t1),
         Check(
             "others_undisturbed",
             undisturbed
@@ -315,23 +310,23 @@ def agent_partition(seed: int, out: Path, base: RunRecord) -> FaultResult:
             f"|beta_i-2pi/N| for i in {pairs} {fmt(err[1] if err else None, '.3f')} rad; "
             f"agents {rest}: {moved} accesses off their plan, {cut_t} timeouts, {n_f} "
             f"accesses (baseline {n_b}, within the guard's phase lock x{PHASE_LOCK} ± 3); "
-            f"agent {follower}'s {f_f} (baseline {f_b})",
+            f"agent {FOLLOWER}'s {f_f} (baseline {f_b})",
         ),
         # after a long cut the agent is at its last back-off step: its first attempt after the
         # cut comes within that step plus one request timeout (plus scheduling slack)
         Check(
             "recovered",
             bool(back) and rec_s < recover_bound,
-            f"agent {victim}'s first access after the cut {fmt(rec_s)} s after its end "
+            f"agent {VICTIM}'s first access after the cut {fmt(rec_s)} s after its end "
             f"(bound {recover_bound:.2f} s)",
         ),
     ]
     notes = [
         f"{cut} msgs cut",
-        f"accesses of agents {rest} {n_f} vs {n_b} in baseline, agent {follower}'s {f_f} vs {f_b}",
+        f"accesses of agents {rest} {n_f} vs {n_b} in baseline, agent {FOLLOWER}'s {f_f} vs {f_b}",
         f"first access {fmt(rec_s)} s after the cut",
     ]
-    params = f"agent {victim}: links.cloud partitions [[{t0:.0f}, {t1:.0f}]] (per-agent --set)"
+    params = f"agent {VICTIM}: links.cloud partitions [[{t0:.0f}, {t1:.0f}]] (per-agent --set)"
     return finish("agent_partition", params, rec, base, checks, notes, rec_s)
 
 
@@ -348,46 +343,38 @@ def still_check(rec: RunRecord, agent: int, t0: float, t1: float, name: str) -> 
 @made_again_if_starved
 def agent_netns(seed: int, out: Path, base: RunRecord) -> FaultResult:
     """Agent 3 in its own network namespace; its veth taken down for 3 s."""
-    victim, t0, t1 = 3, FAULT_T, FAULT_T + 3.0
-    params = f"agent {victim} in its own netns, veth down [{t0:.0f}, {t1:.0f}) s"
+    t0, t1 = FAULT_T, FAULT_T + 3.0
+    params = f"agent {VICTIM} in its own netns, veth down [{t0:.0f}, {t1:.0f}) s"
     start = time.monotonic()
     reason = netns_capability()
     if reason is not None:
         return FaultResult.plain("agent_netns", params, f"skipped: {reason}", start)
 
     with veth_namespace() as ns:
-        make = functools.partial(NetnsFleet, ns=ns, agent=victim)
-        rec = run_fleet(
-            "agent_netns",
-            fault_config(seed),
-            out,
-            make_fleet=make,
-            mission_s=RECOVERY_MISSION_S,
-            actions=[
-                Action(t0, "down", lambda f, r: set_link(ns, False)),
-                Action(t1, "up", lambda f, r: set_link(ns, True)),
-            ],
-        )
-    follower = (victim - 2) % rec.n + 1
-    others = [i for i in range(1, rec.n + 1) if i not in (victim, follower)]
+        make = functools.partial(NetnsFleet, ns=ns, agent=VICTIM)
+        cut = [Action(t0, "down", lambda f, r: set_link(ns, False))]
+        cut.append(Action(t1, "up", lambda f, r: set_link(ns, True)))
+        cfg, mission = fault_config(seed), RECOVERY_MISSION_S
+        rec = run_fleet("agent_netns", cfg, out, make_fleet=make, mission_s=mission, actions=cut)
+    others = [i for i in range(1, rec.n + 1) if i not in (VICTIM, FOLLOWER)]
     rates = {i: ride_out(rec, i, t0 + 0.5, t1) for i in others}
-    back = [t for t in rec.observer.accesses.get(victim, []) if t >= t1]
+    back = [t for t in rec.observer.accesses.get(VICTIM, []) if t >= t1]
     rec_s = recovery_time(rec.series(), t0, t1, rec.n, rec.cfg.fleet.d_star, TOL)
-    left = [t for t in rec.events(follower, "neighbour_left") if t >= t0]
-    told = [t for t in rec.events(follower, "neighbour_held") if t >= t0]
+    left = [t for t in rec.events(FOLLOWER, "neighbour_left") if t >= t0]
+    told = [t for t in rec.events(FOLLOWER, "neighbour_held") if t >= t0]
     beta_min = rec.cfg.fleet.min_separation * TWO_PI / rec.n
     after = [beta for t, _, beta in rec.series() if t >= t0]
     gap = min((min(beta) for beta in after), default=math.nan)
     wound = sum(abs(sum(beta) - TWO_PI) > 1.0 for beta in after)  # samples of winding != 1
     checks = [
-        still_check(rec, victim, t0 + 0.6, t1, "vehicle_held"),
+        still_check(rec, VICTIM, t0 + 0.6, t1, "vehicle_held"),
         # its commands cannot reach its radio either, so its vehicle stands: the others cannot
         # be undisturbed.  Its follower is told by the radio and stops behind it, the agents
         # behind the follower slow in turn, and no two vehicles come closer than beta_min / 2
         Check(
             "follower_told",
             bool(told) and told[0] - t0 < 1.0,
-            f"agent {follower} told {fmt(told[0] - t0 if told else None)} s after the cut "
+            f"agent {FOLLOWER} told {fmt(told[0] - t0 if told else None)} s after the cut "
             f"(< 1 s: the radio's 0.3 s staleness + its 10 Hz status + slack)",
         ),
         Check(
@@ -401,13 +388,13 @@ def agent_netns(seed: int, out: Path, base: RunRecord) -> FaultResult:
         Check(
             "recovered",
             bool(back) and math.isfinite(rec_s),
-            f"agent {victim}'s first access after the cut at {fmt(back[0] if back else None)}"
+            f"agent {VICTIM}'s first access after the cut at {fmt(back[0] if back else None)}"
             f" s; formation back {fmt(rec_s)} s after the link came up",
         ),
     ]
     notes = [
         f"first access {fmt(back[0] - t1 if back else None)} s after link up",
-        f"vehicle held by the radio watchdog; agent {follower} told "
+        f"vehicle held by the radio watchdog; agent {FOLLOWER} told "
         f"{fmt(told[0] - t0 if told else None)} s after the cut by the radio's status; "
         f"smallest gap {gap:.2f} rad",
         "liveliness " + ("lost" if left else "kept (Zenoh lease 10 s > cut)"),

@@ -278,11 +278,9 @@ def wait_for_quiet(
     """Wait at most ``max_wait_s`` [s] until the machine is quiet (settings.QUIET_*); what it
     found.  ``probe``: the sleeping loop (default :func:`deploy.bench.common.machine_floor`);
     ``steal``: the CPU time stolen so far [CPU s]."""
-    measure = probe
-    if measure is None:
-        from deploy.bench.common import machine_floor
+    from deploy.bench.common import machine_floor
 
-        measure = machine_floor
+    measure = probe or machine_floor
     start = time.monotonic()
     while True:
         t0, s0 = time.monotonic(), steal()
@@ -371,15 +369,11 @@ def write_csv(rec: RunRecord) -> None:
     (rec.run_dir / "marks.json").write_text(json.dumps(rec.marks, indent=1))
 
 
-def kill(
-    name: str,
-    then: Callable[[Fleet, RunRecord], None] | None = None,
-    supervised: bool = False,
-) -> Callable[..., None]:
-    """An action: SIGKILL child ``name`` and wait (bounded) until it is gone, then ``then``.
-    The launcher's supervision takes it as stopped on purpose (with ``supervision.restart =
-    false``, a role left out); ``supervised``: the kill comes from outside, a crash to the
-    supervisor, which restarts it (:func:`when_restarted`)."""
+def kill(name: str, supervised: bool = False) -> Callable[..., None]:
+    """An action: SIGKILL child ``name`` and wait (bounded) until it is gone.  The launcher's
+    supervision takes it as stopped on purpose (with ``supervision.restart = false``, a role
+    left out); ``supervised``: the kill comes from outside, a crash to the supervisor, which
+    restarts it (:func:`when_restarted`)."""
 
     def do(fleet: Fleet, rec: RunRecord) -> None:
         child = fleet.sup.children[name]
@@ -393,8 +387,6 @@ def kill(
         if name.startswith("agent-"):
             ends = rec.ends.setdefault(int(name.removeprefix("agent-")), [])
             ends.append((before, fleet.mission_time()))
-        if then is not None:
-            then(fleet, rec)
 
     return do
 

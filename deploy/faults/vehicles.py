@@ -28,6 +28,7 @@ from deploy.faults.runner import RunRecord, fault_config, run_fleet
 from deploy.faults.settings import FAULT_T, LOOSE, NOISY, TAIL_S, TOL, N
 from deploy.faults.virtual import run_virtual
 
+NAN = math.nan
 RADIO_LOSS = {"links.mavlink.loss_p": "0.3", "links.mavlink.delay_s": "0.1"}
 MOCAP_GAPS = [[t, t + 0.4] for t in (4.0, 6.5, 9.0, 11.5)]  # [s]: every pose in them is lost
 MOCAP = {  # the overrides of radio_loss and mocap
@@ -100,10 +101,10 @@ def radio_cut(seed: int, out: Path, base: RunRecord) -> FaultResult:
             and (k == "vehicle_held" or (k == "vehicle" and "mode=OFFBOARD" not in d))
         ]
         knows[i] = ev[0] - t0 if ev else math.nan
-        back = [s.t for s in st if s.t > t1 and s.mode == "OFFBOARD" and s.armed]
-        again[i] = back[0] - t1 if back else math.nan
-        high = [t for t, _, _, z in track if t > t1 + 0.5 and z > alt - 0.05]
-        up[i] = high[0] - t1 if high else math.nan
+        again[i] = (
+            next((s.t for s in st if s.t > t1 and s.mode == "OFFBOARD" and s.armed), NAN) - t1
+        )
+        up[i] = next((t for t, _, _, z in track if t > t1 + 0.5 and z > alt - 0.05), NAN) - t1
     counters = watchdog_counts(rec)
     rec_s = recovery_time(rec.series(), t0, t1, rec.n, cfg.fleet.d_star, TOL)
 
@@ -209,33 +210,24 @@ def mocap(seed: int, out: Path, base: RunRecord) -> FaultResult:
 OFFSETS: dict[int, float] = {2: 0.06, 4: -0.04}
 
 
-class Angles:
-    """Interpolated true angles θ_i(t) [rad, unwrapped] about the target from the poses."""
-
-    def __init__(self, rec: RunRecord) -> None:
-        self.n, (tx, ty) = rec.n, rec.target
-        tracks = {i: np.array(ps) for i, ps in rec.observer.poses.items()}
-        self.ts = {i: a[:, 0] for i, a in tracks.items()}
-        self.th = {i: np.unwrap(np.arctan2(a[:, 2] - ty, a[:, 1] - tx)) for i, a in tracks.items()}
-
-    def beta(self, i: int, t: float) -> float:
-        """β_i(t): the counterclockwise angle from agent i to agent i + 1, in [0, 2π)."""
-        j = i % self.n + 1
-        a = np.interp(t, self.ts[i], self.th[i])
-        b = np.interp(t, self.ts[j], self.th[j])
-        return float((b - a) % TWO_PI)
-
-
 def beta_bias(rec: RunRecord, t0: float) -> tuple[dict[int, float], dict[int, float], float]:
     """Over accesses after t0 (true time): per agent, mean (β̂_i − β_i) and mean
-    (β_i − 2π/N); and the mean ω announced."""
-    ang = Angles(rec)
+    (β_i − 2π/N), β_i the true angle interpolated from the poses; and the mean ω announced."""
+    tx, ty = rec.target
+    tracks = {i: np.array(ps) for i, ps in rec.observer.poses.items()}
+    theta = {
+        i: (a[:, 0], np.unwrap(np.arctan2(a[:, 2] - ty, a[:, 1] - tx))) for i, a in tracks.items()
+    }
+
+    def beta(i: int, t: float) -> float:  # counterclockwise from agent i to i + 1, in [0, 2π)
+        return float((np.interp(t, *theta[i % rec.n + 1]) - np.interp(t, *theta[i])) % TWO_PI)
+
     est, true, omegas = {}, {}, []
     for i in range(1, rec.n + 1):
         d = rec.offsets.get(i, 0.0)
         acc = [a for a in rec.probe.accesses.get(i, []) if a.t - d >= t0 and a.beta_hat is not None]
-        errs = [a.beta_hat - ang.beta(i, a.t - d) for a in acc if a.beta_hat is not None]
-        devs = [ang.beta(i, a.t - d) - TWO_PI / rec.n for a in acc]
+        errs = [a.beta_hat - beta(i, a.t - d) for a in acc if a.beta_hat is not None]
+        devs = [beta(i, a.t - d) - TWO_PI / rec.n for a in acc]
         omegas += [a.omega for a in acc]
         est[i] = float(np.mean(errs)) if errs else math.nan
         true[i] = float(np.mean(devs)) if devs else math.nan

@@ -79,18 +79,13 @@ def links(cfg: DeployConfig, name: str, *stream: int) -> LinkModel:
     return LinkModel(getattr(cfg.links, name).model(), cfg.links.rng(name, *stream))
 
 
-def agent_config(cfg: DeployConfig, sets: Mapping[str, str]) -> DeployConfig:
-    """The config an agent process started with ``--set KEY=VALUE`` for each of ``sets`` reads."""
-    return parse_config(dump_config(cfg), dict(sets)) if sets else cfg
-
-
 class Agent:
     """One agent process: its shell, its clock (``offset`` [s] ahead of the world's) and its
     next wake-up; every input is followed by a tick, as in the process's loop."""
 
     def __init__(self, fleet: VirtualFleet, i: int, offset: float, cfg: DeployConfig) -> None:
         self.fleet, self.i, self.offset = fleet, i, offset
-        self.shell = new_shell(cfg, i, Transport(fleet, i))  # cfg: the process's, with its --set
+        self.shell = new_shell(cfg, i, Transport(fleet, i))
         self.wake_at = math.inf
         self.clock: dict[str, Any] = {"synced": False, "offset_s": 0.0}
 
@@ -167,8 +162,7 @@ class Cloud:
         self.table = RowTable(fleet.n)
 
     def read(self, i: int, req_id: int, agent: int) -> None:
-        row = self.table.get(agent)
-        answer = row if row is not None else wire.NoRow(agent)
+        answer = self.table.get(agent) or wire.NoRow(agent)
         self.fleet.heap.hop(self.fleet.agents[i].reply, req_id, answer)
 
     def write(self, i: int, req_id: int, row: CloudRow) -> None:
@@ -414,10 +408,10 @@ class VirtualFleet:
         self.world = World(self)
         self.radio = Radio(self)
         sets, offs = agent_sets or {}, offsets or {}
-        self.agents = {
-            i: Agent(self, i, offs.get(i, 0.0), agent_config(cfg, sets.get(i, {})))
-            for i in range(1, self.n + 1)
-        }
+        self.agents = {}
+        for i in range(1, self.n + 1):  # an agent's config: the process's, with its --set
+            own = parse_config(dump_config(cfg), dict(sets[i])) if sets.get(i) else cfg
+            self.agents[i] = Agent(self, i, offs.get(i, 0.0), own)
         for a in self.agents.values():
             if cfg.clock.sync:
                 a.sync(cfg.clock.samples, cfg.clock.max_rtt_s, START_S - 1.0)
