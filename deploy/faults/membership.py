@@ -27,12 +27,6 @@ RATE_BAND = 1.35
 LANDED_Z_M = 0.15  # the dead agent's vehicle counts as landed below this height [m]
 
 
-def live_spacing_errors(rec: RunRecord) -> list[float]:
-    """|β − 2π/N_live| [rad] of each angle of the last sample (the live ring's members)."""
-    beta = rec.series()[-1][2] if rec.series() else []
-    return [abs(b - 2 * math.pi / len(beta)) for b in beta]
-
-
 def rate_per_agent(rec: RunRecord, agents: tuple[int, ...], t0: float, t1: float) -> float:
     """Cloud accesses per second per agent of ``agents`` over [t0, t1) [Hz]."""
     rates = rec.observer.access_rates(t0, t1)
@@ -71,7 +65,8 @@ def agent_leave(seed: int, out: Path, base: RunRecord) -> FaultResult:
     victim_code = rec.codes.pop(f"agent-{VICTIM}", None)  # killed on purpose: not a failure
     rec.pids.pop(f"agent-{VICTIM}", None)
     ring_check, left_t = _ring_check(rec, kill_t)
-    errors = live_spacing_errors(rec)
+    beta = rec.series()[-1][2] if rec.series() else []  # the live ring's angles at the end
+    errors = [abs(b - 2 * math.pi / len(beta)) for b in beta]
     worst = max(errors, default=math.nan)
     slot = math.pi / 2
     square = Check(

@@ -60,25 +60,20 @@ def until_judged(
         row = rows[-1]
         if row.outcome != "fail" or not row.stalls:
             return None
-        return (
-            f"failed {', '.join(c.name for c in row.failed())} on a starved machine "
-            f"({'; '.join(row.stalls)})"
-        )
+        failed = ", ".join(c.name for c in row.failed())
+        return f"failed {failed} on a starved machine ({'; '.join(row.stalls)})"
 
     made, earlier = again_while(
-        judged, why_again, lambda k: out if k == 0 else out / f"rerun{k}", reruns, wait
+        judged, why_again, lambda k: out / f"rerun{k}" if k else out, reruns, wait
     )
-    row = rows[-1]
     if not earlier:
-        return made, row, ""
+        return made, rows[-1], ""
     note = f"made {len(earlier) + 1}x: " + "; ".join(
         f"attempt {k} {why}, the next waited: {waited}"
         for k, (why, waited) in enumerate(earlier, start=1)
     )
-    row = replace(
-        row, notes=f"{row.notes}; {note}" if row.notes else note, wall_s=sum(r.wall_s for r in rows)
-    )
-    return made, row, note
+    notes = f"{rows[-1].notes}; {note}" if rows[-1].notes else note
+    return made, replace(rows[-1], notes=notes, wall_s=sum(r.wall_s for r in rows)), note
 
 
 def made_again_if_starved(scenario: Scenario) -> Scenario:

@@ -15,7 +15,7 @@ import itertools
 import math
 import threading
 import time
-from collections import Counter
+from collections import Counter, defaultdict
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -117,15 +117,12 @@ class Tally:
     forgeries: tuple[Forgery, ...] = ()
     sent: Counter[str] = field(default_factory=Counter)
     seen: Counter[str] = field(default_factory=Counter)
-    answers: dict[str, Counter[str]] = field(default_factory=dict)
+    answers: defaultdict[str, Counter[str]] = field(default_factory=lambda: defaultdict(Counter))
     outsider: dict[str, str] = field(default_factory=dict)
     route_live: dict[str, bool] = field(default_factory=dict)
     errors: list[str] = field(default_factory=list)
     payloads: dict[bytes, str] = field(default_factory=dict)  # forged payload -> its name
     asked: dict[int, str] = field(default_factory=dict)  # request id -> forgery name
-
-    def answered(self, name: str) -> Counter[str]:
-        return self.answers.get(name, Counter())
 
     def on_watched(self, sample: Any) -> None:
         name = self.payloads.get(sample.payload.to_bytes())
@@ -139,7 +136,7 @@ class Tally:
             if name is not None:
                 body = reply.body
                 reason = body.reason if isinstance(body, wire.WriteAck | wire.ErrorReply) else "row"
-                self.answers.setdefault(name, Counter())[reason] += 1
+                self.answers[name][reason] += 1
 
 
 class Rogue:
@@ -245,7 +242,7 @@ class Rogue:
                 tally.sent[f.name] += 1
             time.sleep(1.0 / RATE_HZ)
         answered = [f.name for f in _refused_by(tally, "link")]
-        self._until(lambda: all(tally.answered(n).total() >= tally.sent[n] for n in answered))
+        self._until(lambda: all(tally.answers[n].total() >= tally.sent[n] for n in answered))
 
 
 def _refused_by(tally: Tally, via: str) -> list[Forgery]:
@@ -254,12 +251,6 @@ def _refused_by(tally: Tally, via: str) -> list[Forgery]:
 
 
 # --------------------------------------------------------------------------- the checks
-
-
-def first_formed(rec: RunRecord) -> float:
-    """The first time [s] the formation was within TOL (NaN: never)."""
-    samples = in_tolerance(rec.series(), rec.n, rec.cfg.fleet.d_star, TOL)
-    return next((t for t, ok in samples if ok), math.nan)
 
 
 def closest_approach(
@@ -285,13 +276,6 @@ def closest_approach(
     return best
 
 
-def separation_distance(rec: RunRecord) -> float:
-    """2 D* sin(β_min / 2) [m]: neighbours β_min apart on the circle (β_min = fleet.min_separation
-    of 2π/N)."""
-    f = rec.cfg.fleet
-    return 2.0 * f.d_star * math.sin(f.min_separation * math.pi / f.n)
-
-
 def _values(rec: RunRecord, name: str) -> dict[str, Any]:
     m = rec.processes.get(name, {})
     return dict(m.get("values", m))
@@ -301,7 +285,7 @@ def acl_check(rec: RunRecord, tally: Tally) -> Check:
     denied = [f.name for f in tally.forgeries if f.expect == "acl"]
     passed = {n: tally.seen[n] for n in denied if tally.seen[n]}
     rejected = int(_values(rec, "cloud").get("rejected.future_tau", 0))
-    from_link = rejected - tally.answered("own_row_future")["future_tau"]
+    from_link = rejected - tally.answers["own_row_future"]["future_tau"]
     reached = {i: rec.agent_metrics(i).get("refused", {}).get("future_pose", 0) for i in (1, 2)}
     ok = not passed and from_link == 0 and all(tally.route_live.values())
     detail = (
@@ -318,7 +302,7 @@ def cloud_check(rec: RunRecord, tally: Tally) -> Check:
     cloud = _values(rec, "cloud")
     parts, ok = [], True
     for f in _refused_by(tally, "link"):
-        got, sent = tally.answered(f.name), tally.sent[f.name]
+        got, sent = tally.answers[f.name], tally.sent[f.name]
         counted = int(cloud.get(f"rejected.{f.expect}", 0))
         ok &= got[f.expect] == sent > 0 and counted >= sent
         parts.append(f"{f.name}: {sent} put, answered {dict(got)}, counted {counted}")
@@ -368,9 +352,13 @@ def rogue_client(seed: int, out: Path, base: RunRecord) -> FaultResult:
     ]
     rec = run_fleet("rogue_client", cfg, out, actions=acts)
     tally: Tally = rec.extras["rogue"].tally
-    formed = first_formed(rec)  # converging vehicles off the circle may pass closer
+    # from the first formation within TOL: converging vehicles off the circle may pass closer
+    samples = in_tolerance(rec.series(), rec.n, cfg.fleet.d_star, TOL)
+    formed = next((t for t, ok in samples if ok), math.nan)
     d, t, i, j = closest_approach(rec, formed if math.isfinite(formed) else math.inf)
-    d_all, d_sep = closest_approach(rec)[0], separation_distance(rec)
+    # neighbours β_min = fleet.min_separation of 2π/N apart on the circle: 2 D* sin(β_min / 2)
+    f, d_all = cfg.fleet, closest_approach(rec)[0]
+    d_sep = 2.0 * f.d_star * math.sin(f.min_separation * math.pi / f.n)
     locked = bool(tally.outsider) and all(v.startswith("refused") for v in tally.outsider.values())
     checks = [
         Check(

@@ -61,15 +61,13 @@ class Seen:
 
 
 class Probe(Seen):
-    """A second Zenoh session filling :class:`Seen` (full poses only if ``poses``); callbacks
-    only enqueue the raw sample and its arrival time, :meth:`drain` decodes."""
+    """A second Zenoh session on ``fleet``, logged in as the observer, filling :class:`Seen`
+    (full poses only if ``poses``); callbacks only enqueue the raw sample and its arrival time,
+    :meth:`drain` decodes."""
 
-    def __init__(
-        self, cfg: DeployConfig, epoch: float, poses: bool = False, secrets: Path | None = None
-    ) -> None:
+    def __init__(self, fleet: Fleet, poses: bool = False) -> None:
         super().__init__()
-        self.cfg, self.epoch, self.want_poses = cfg, epoch, poses
-        self.secrets = secrets  # the fleet's (deploy.base.security): logs in as the observer
+        self.fleet, self.want_poses = fleet, poses
         self._inbox: queue.SimpleQueue[tuple[str, bytes, float]] = queue.SimpleQueue()
         self._session: Any = None
         self._subs: list[Any] = []
@@ -78,8 +76,9 @@ class Probe(Seen):
         from deploy.base.security import OBSERVER, router_locator
         from deploy.base.session import client_config, direct, open_session
 
-        zenoh_runtime.select(self.cfg.zenoh.runtime)
-        conf = client_config([router_locator(self.cfg)], (self.secrets, OBSERVER))
+        cfg = self.fleet.cfg
+        zenoh_runtime.select(cfg.zenoh.runtime)
+        conf = client_config([router_locator(cfg)], (self.fleet.secrets, OBSERVER))
         self._session = open_session(conf, 10.0)
 
         def sink(kind: str) -> Any:
@@ -91,9 +90,9 @@ class Probe(Seen):
         keys = {"event": wire.event_key, "status": wire.status_key, "telemetry": wire.telemetry_key}
         if self.want_poses:
             keys["pose"] = wire.pose_key
-        p = self.cfg.key_prefix
         self._subs = [
-            self._session.declare_subscriber(key(p, "*"), sink(kind)) for kind, key in keys.items()
+            self._session.declare_subscriber(key(cfg.key_prefix, "*"), sink(kind))
+            for kind, key in keys.items()
         ]
         return self
 
@@ -112,7 +111,7 @@ class Probe(Seen):
             except queue.Empty:
                 return
             with contextlib.suppress(wire.WireError):
-                self._on(kind, data, arrival - self.epoch)
+                self._on(kind, data, arrival - self.fleet.epoch)
 
     def _on(self, kind: str, data: bytes, arrival: float) -> None:
         if kind == "event":
@@ -221,7 +220,7 @@ def run_fleet(
     shutil.rmtree(run_dir, ignore_errors=True)
     start, steal0 = time.monotonic(), steal_s()
     with make_fleet(cfg, run_dir, recording=False) as fleet:
-        probe = Probe(cfg, fleet.epoch, poses=poses, secrets=fleet.secrets)
+        probe = Probe(fleet, poses)
         rec = RunRecord(name, cfg, run_dir, fleet.observer, probe)
         with probe:
             _fly(fleet, rec, mission_s, sorted(actions, key=lambda a: a.t))

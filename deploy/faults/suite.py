@@ -42,33 +42,24 @@ BASELINES: dict[str, Callable[[int, Path], RunRecord]] = {
 }
 
 
-def run_suite(
-    out: Path, seed: int = SEED, only: Sequence[str] = (), progress: bool = True
-) -> list[FaultResult]:
+def run_suite(out: Path, seed: int = SEED, only: Sequence[str] = ()) -> list[FaultResult]:
     """Run the scenarios (``only``: a subset, by name) after the baseline runs they need
-    (virtual, processes); returns the rows, the baselines' first."""
+    (virtual, processes), printing each row's outcome; returns the rows, the baselines' first."""
     names = list(only) or list(SCENARIOS)
-    unknown = [x for x in names if x not in SCENARIOS]
-    if unknown:
-        raise ValueError(f"unknown scenarios {unknown}: expected some of {list(SCENARIOS)}")
     rows: list[FaultResult] = []
     bases: dict[str, RunRecord] = {}
     for way, fly in BASELINES.items():
         if any(SCENARIOS[x][1] == way for x in names):
             bases[way] = fly(seed, out)
             rows.append(cloud_agents.baseline_row(bases[way]))
-            if progress:
-                print(
-                    f"baseline ({way}): {rows[-1].outcome} ({bases[way].wall_s:.0f} s)", flush=True
-                )
+            print(f"baseline ({way}): {rows[-1].outcome} ({bases[way].wall_s:.0f} s)", flush=True)
     for name in names:
         fn, kind = SCENARIOS[name]
         row = fn(seed, out, bases[kind] if kind else None)  # type: ignore[arg-type]
         rows.append(row)
-        if progress:
-            print(f"{name} ({row.run}): {row.outcome} ({row.wall_s:.0f} s)", flush=True)
-            for c in row.failed():
-                print(f"  FAILED {c.name}: {c.detail}", flush=True)
+        print(f"{name} ({row.run}): {row.outcome} ({row.wall_s:.0f} s)", flush=True)
+        for c in row.failed():
+            print(f"  FAILED {c.name}: {c.detail}", flush=True)
     return rows
 
 
