@@ -112,15 +112,9 @@ def missing_vehicle(seed: int, out: Path, base: RunRecord | None = None) -> Faul
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as silent:
         silent.bind(("127.0.0.1", 0))  # nothing is ever answered from here
         uri = f"udpout:127.0.0.1:{silent.getsockname()[1]}"
-        ports = fleet_ports(2)
-        sets = [
-            "fleet.n=2",
-            f"fleet.name=miss{free_port()}",
-            f"zenoh.router=tcp/127.0.0.1:{ports.router}",
-            f"cloud.listen=tcp/127.0.0.1:{ports.cloud}",
-            f"vehicles.base_port={ports.base}",
-            f'vehicles.real=[{{agent = 1, uri = "{uri}"}}]',
-        ]
+        sets = ["fleet.n=2", f"fleet.name=miss{free_port()}"]
+        sets += [f"{k}={v}" for k, v in fleet_ports(2).overrides().items()]
+        sets.append(f'vehicles.real=[{{agent = 1, uri = "{uri}"}}]')
         args = [arg for kv in sets for arg in ("--set", kv)]
         rc, err, left = run_up([*args, *QUICK_UP], root, timeout=90)
     logs = list(root.glob("*/logs/radio-*.log"))

@@ -1,8 +1,5 @@
-"""The membership scenario ``agent_leave``: agent 3 dies for good (SIGKILL at FAULT_T,
-``supervision.restart = false``); ``membership.grace_s`` later the cloud takes it off the ring
-(version 1, members 1, 2, 4, 5), its radio lands its vehicle and the four spread to a regular
-square, judged against the live ring (:class:`deploy.launch.observer.Observer`).
-"""
+"""The membership scenario ``agent_leave`` (docs/FAULTS.md): agent 3 dies for good and the four
+left re-form a square, judged against the live ring (:mod:`deploy.launch.observer`)."""
 
 from __future__ import annotations
 

@@ -1,8 +1,6 @@
-"""A starved machine on demand (``circumnav faults --pauses SHARE,MIN_S,MAX_S``): in spells of
-``min_s``-``max_s`` s, each of the fleet's process groups is stopped (SIGSTOP) with probability
-``share``, then let go (SIGCONT) for as long again, as a shared CI machine's hypervisor does.
-Every group stopped is let go at the end, also on an error; the suite's own process is spared.
-"""
+"""A starved machine on demand (``circumnav faults --pauses``, docs/FAULTS.md): the fleet's
+process groups stopped (SIGSTOP) in spells, then let go (SIGCONT).  Every group stopped is let
+go at the end, also on an error; the suite's own process is spared."""
 
 from __future__ import annotations
 

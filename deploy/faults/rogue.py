@@ -1,12 +1,6 @@
-"""The rogue-client scenario: forged rows, poses and commands against a secured process fleet.
-
-From FAULT_T an outsider without credentials tries to open a Zenoh session on the router and on
-the cloud's direct link; an insider holding agent 2's credentials puts every :func:`forgeries`
-at RATE_HZ for BURST_S; a watcher with the observer's identity subscribes to the keys the
-insider writes, to tell what passed the router.  Every forgery must be refused and counted by
-its receiver (the cloud's ``rejected.<reason>``, the radio's ``commands.refused.<reason>``) or
-denied by the ACL; the formation and the separation distance must hold (docs/FAULTS.md).
-"""
+"""The rogue-client scenario (docs/FAULTS.md): an outsider without credentials, an insider
+with agent 2's putting every :func:`forgeries`, and a watcher with the observer's identity
+telling what passed the router, against a secured process fleet."""
 
 from __future__ import annotations
 

@@ -94,12 +94,10 @@ def main(
 ) -> int:
     """``circumnav faults``: run, print the table, write ``out/faults.md``, ``out/faults.json``
     (and the table into ``doc``); exit 1 if a scenario failed, 2 for a bad name or ``pause``."""
-    unknown = [x for x in only if x not in SCENARIOS]
-    if unknown:
-        print(
-            f"error: --only {unknown[0]}: expected one of {', '.join(SCENARIOS)}", file=sys.stderr
-        )
-        return 2
+    for x in only:
+        if x not in SCENARIOS:
+            print(f"error: --only {x}: expected one of {', '.join(SCENARIOS)}", file=sys.stderr)
+            return 2
     before = os.environ.get(pauses.ENV)
     if pause is not None:
         try:

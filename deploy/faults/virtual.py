@@ -1,13 +1,7 @@
-"""A virtual-clock fleet: the fault scenarios that need only link models, flown in one process.
-
-The real software of every part but the transport (the agents' shells, Table I, the vehicles
-behind their offboard watchdog and models, mocap, bearing sensor, the radio's command watchdog
-and Commander) and one seeded link model per link and instance, seeded as the processes seed
-them.  Every delivery, tick and wake-up is an event on a ``(time, sequence)`` heap, so a run is
-a function of ``(config, seed)``; its :class:`deploy.faults.runner.RunRecord` has
-``extras["virtual"]`` True.  Not modelled: the radio's status stream, MAVLink telemetry but
-LOCAL_POSITION_NED, start-up and CPU contention.
-"""
+"""A virtual-clock fleet: the scenarios that need only link models, flown in one process on one
+``(time, sequence)`` event heap (docs/FAULTS.md, "Two ways to fly a scenario"; of the MAVLink
+telemetry, LOCAL_POSITION_NED is modelled); its :class:`deploy.faults.runner.RunRecord` has
+``extras["virtual"]`` True."""
 
 from __future__ import annotations
 
