@@ -17,23 +17,21 @@ from deploy.faults.runner import Action, RunRecord, fault_config, kill, run_flee
 from deploy.faults.settings import FAULT_T, MISSION_S, TOL
 
 
-def _records(rec: RunRecord, role: str) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
-    sup = rec.extras["supervision"]
-    return sup["deaths"], [r for r in sup["restarts"] if r["role"] == role]
+def _restarts(rec: RunRecord, role: str) -> list[dict[str, Any]]:
+    return [r for r in rec.extras["supervision"]["restarts"] if r["role"] == role]
 
 
 def ready_again_t(rec: RunRecord, role: str) -> float:
     """Mission time [s] at which the supervisor found ``role`` ready after its first restart
     (NaN: never restarted)."""
-    _, restarts = _records(rec, role)
+    restarts = _restarts(rec, role)
     return float(restarts[0]["t"]) if restarts else math.nan
 
 
 def supervision_checks(rec: RunRecord, role: str) -> list[Check]:
     """The one death of ``role`` (SIGKILL) and its one restart, and no role given up."""
-    deaths, restarts = _records(rec, role)
-    sup = rec.extras["supervision"]
-    seen = [(d["role"], d["code"]) for d in deaths]
+    sup, restarts = rec.extras["supervision"], _restarts(rec, role)
+    seen = [(d["role"], d["code"]) for d in sup["deaths"]]
     return [
         Check("death_seen", seen == [(role, -9)], f"deaths recorded: {seen or 'none'}"),
         Check(

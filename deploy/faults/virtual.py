@@ -214,22 +214,15 @@ class World:
             last_setpoint=vehicle.VelocitySetpoint((0.0, 0.0, 0.0)),
             last_setpoint_t=START_S,
         )
-        self.crafts = {
-            i: Craft(
-                i,
-                vehicle.VehicleState((x, y, cfg.vehicles.altitude_m)),
-                ready,
-                vehicle_params(cfg, i),
-                vehicle_wind(cfg, i),
-            )
-            for i, (x, y) in enumerate(initial_positions(cfg), start=1)
-        }
+        self.crafts: dict[int, Craft] = {}
+        for i, (x, y) in enumerate(initial_positions(cfg), start=1):
+            state = vehicle.VehicleState((x, y, cfg.vehicles.altitude_m))
+            self.crafts[i] = Craft(i, state, ready, vehicle_params(cfg, i), vehicle_wind(cfg, i))
         self.parser = DatagramParser()
         self.mocap_links = {i: links(cfg, "mocap", i) for i in self.crafts}
         self.bearing_links = {i: links(cfg, "bearing", i) for i in self.crafts}
         self.bearing_rngs = {i: bearing_rng(cfg.initial.seed, i) for i in self.crafts}
-        self.k = 0
-        self.frame = 0
+        self.k = self.frame = 0  # world ticks, mocap frames
         self.counts = dict.fromkeys(
             ("mocap.frames", "mocap.dropped", "bearing.replies", "bearing.lost"), 0
         )
