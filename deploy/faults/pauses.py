@@ -50,12 +50,6 @@ class PauseModel:
             ) from None
         return cls(share, lo, hi, seed)
 
-    def describe(self) -> str:
-        return (
-            f"paused: each process with p = {self.share:g} in spells of "
-            f"{1e3 * self.min_s:.0f}-{1e3 * self.max_s:.0f} ms"
-        )
-
 
 def from_env() -> PauseModel | None:
     """The pauses the environment asks for (``CIRCUMNAV_FAULT_PAUSES``), or None."""
@@ -92,8 +86,10 @@ class Pauses:
 
     def summary(self) -> str:
         """What the run met, for its row's notes."""
+        m = self.model
         return (
-            f"{self.model.describe()} ({self.spells} spells, {self.paused_s:.1f} process-seconds)"
+            f"paused: each process with p = {m.share:g} in spells of {1e3 * m.min_s:.0f}-"
+            f"{1e3 * m.max_s:.0f} ms ({self.spells} spells, {self.paused_s:.1f} process-seconds)"
         )
 
     def _release(self) -> None:
