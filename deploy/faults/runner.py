@@ -188,12 +188,9 @@ def read_rows(db: Path) -> dict[int, CloudRow]:
     """The rows of the cloud's SQLite file (read-only)."""
     if not db.exists():
         return {}
-    conn = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
-    try:
+    with contextlib.closing(sqlite3.connect(f"file:{db}?mode=ro", uri=True)) as conn:
         cur = conn.execute("SELECT agent, tau, phi_x, phi_y, omega, tau_next FROM rows")
         return {a: CloudRow(a, tau, (px, py), om, tn) for a, tau, px, py, om, tn in cur}
-    finally:
-        conn.close()
 
 
 def cloud_db(rec_or_fleet: RunRecord | Fleet) -> Path:
