@@ -72,9 +72,8 @@ def agent_leave(seed: int, out: Path, base: RunRecord) -> FaultResult:
         f"final |beta - pi/2| max {fmt(worst, '.4f')} rad over {len(errors)} angles; "
         f"tolerance {SPACING_TOL:.0%} of pi/2 = {SPACING_TOL * slot:.4f} rad",
     )
-    live = (1, 2, 4, 5)
     before = rate_per_agent(rec, (1, 2, 3, 4, 5), kill_t - RATE_WINDOW_S, kill_t)
-    after = rate_per_agent(rec, live, stop_t - TAIL_S, stop_t)
+    after = rate_per_agent(rec, (1, 2, 4, 5), stop_t - TAIL_S, stop_t)
     ratio = after / before if before > 0 else math.nan
     rate = Check(
         "access_rate",

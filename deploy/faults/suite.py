@@ -7,6 +7,7 @@ import math
 import os
 import sys
 from collections.abc import Callable, Sequence
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -121,8 +122,7 @@ def main(
         + (f" --pauses {pause}" if pause else "")
     )
     block = table_block(rows, command)
-    print()
-    print(format_table(rows))
+    print("\n" + format_table(rows))
     (out / "faults.md").write_text(block + "\n")
     (out / "faults.json").write_text(json.dumps([_row_json(r) for r in rows], indent=1))
     if doc is not None:
@@ -131,9 +131,8 @@ def main(
 
 
 def _row_json(r: FaultResult) -> dict[str, Any]:
-    out = {k: getattr(r, k) for k in ("fault", "run", "parameters", "outcome", "recovery_s")}
-    out["recovery_s"] = r.recovery_s if math.isfinite(r.recovery_s) else None
-    out.update(extra_accesses=r.extra_accesses, data_lost=r.data_lost, notes=r.notes)
-    out.update(wall_s=round(r.wall_s, 1), run_dir=r.run_dir)
-    out["checks"] = [{"name": c.name, "ok": c.ok, "detail": c.detail} for c in r.checks]
+    keys = "fault run parameters outcome recovery_s extra_accesses data_lost notes wall_s run_dir"
+    out = {k: getattr(r, k) for k in keys.split()}
+    out.update(recovery_s=r.recovery_s if math.isfinite(r.recovery_s) else None)
+    out.update(wall_s=round(r.wall_s, 1), checks=[asdict(c) for c in r.checks])
     return out

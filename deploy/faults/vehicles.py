@@ -247,9 +247,8 @@ def clock_offset(seed: int, out: Path, base: RunRecord) -> FaultResult:
     ``clock.sync`` off, then the same skew with the agents synchronised before t = 0."""
     start, n = time.monotonic(), N
     delta = {i: OFFSETS.get(i, 0.0) for i in range(1, n + 1)}
-    rec = run_virtual(
-        "clock_offset", fault_config(seed, {"clock.sync": "false"}), out, offsets=OFFSETS
-    )
+    cfg = fault_config(seed, {"clock.sync": "false"})
+    rec = run_virtual("clock_offset", cfg, out, offsets=OFFSETS)
     t_from = rec.marks["stop"] - 2 * TAIL_S
     est, true, omega = beta_bias(rec, t_from)
     b_est, b_true, _ = beta_bias(base, t_from)
