@@ -1,5 +1,6 @@
 """A process-flown scenario that failed on a starved machine is made again once the machine is
-quiet, at most ``RERUNS`` times; a pass stands (docs/FAULTS.md, "A starved machine")."""
+quiet, at most ``RERUNS`` times: an unscheduled vehicle flies straight on and leaves the circle,
+so such a failure proves nothing; a pass stands (docs/FAULTS.md, "A starved machine")."""
 
 from __future__ import annotations
 

@@ -9,7 +9,7 @@ import itertools
 import math
 import threading
 import time
-from collections import Counter, defaultdict
+from collections import Counter
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -111,12 +111,15 @@ class Tally:
     forgeries: tuple[Forgery, ...] = ()
     sent: Counter[str] = field(default_factory=Counter)
     seen: Counter[str] = field(default_factory=Counter)
-    answers: defaultdict[str, Counter[str]] = field(default_factory=lambda: defaultdict(Counter))
+    answers: dict[str, Counter[str]] = field(default_factory=dict)
     outsider: dict[str, str] = field(default_factory=dict)
     route_live: dict[str, bool] = field(default_factory=dict)
     errors: list[str] = field(default_factory=list)
     payloads: dict[bytes, str] = field(default_factory=dict)  # forged payload -> its name
     asked: dict[int, str] = field(default_factory=dict)  # request id -> forgery name
+
+    def answered(self, name: str) -> Counter[str]:  # read from another thread: never inserts
+        return self.answers.get(name, Counter())
 
     def on_watched(self, sample: Any) -> None:
         name = self.payloads.get(sample.payload.to_bytes())
@@ -130,7 +133,7 @@ class Tally:
             if name is not None:
                 body = reply.body
                 reason = body.reason if isinstance(body, wire.WriteAck | wire.ErrorReply) else "row"
-                self.answers[name][reason] += 1
+                self.answers.setdefault(name, Counter())[reason] += 1
 
 
 class Rogue:
@@ -236,7 +239,7 @@ class Rogue:
                 tally.sent[f.name] += 1
             time.sleep(1.0 / RATE_HZ)
         answered = [f.name for f in _refused_by(tally, "link")]
-        self._until(lambda: all(tally.answers[n].total() >= tally.sent[n] for n in answered))
+        self._until(lambda: all(tally.answered(n).total() >= tally.sent[n] for n in answered))
 
 
 def _refused_by(tally: Tally, via: str) -> list[Forgery]:
@@ -279,7 +282,7 @@ def acl_check(rec: RunRecord, tally: Tally) -> Check:
     denied = [f.name for f in tally.forgeries if f.expect == "acl"]
     passed = {n: tally.seen[n] for n in denied if tally.seen[n]}
     rejected = int(_values(rec, "cloud").get("rejected.future_tau", 0))
-    from_link = rejected - tally.answers["own_row_future"]["future_tau"]
+    from_link = rejected - tally.answered("own_row_future")["future_tau"]
     reached = {i: rec.agent_metrics(i).get("refused", {}).get("future_pose", 0) for i in (1, 2)}
     ok = not passed and from_link == 0 and all(tally.route_live.values())
     detail = (
@@ -296,7 +299,7 @@ def cloud_check(rec: RunRecord, tally: Tally) -> Check:
     cloud = _values(rec, "cloud")
     parts, ok = [], True
     for f in _refused_by(tally, "link"):
-        got, sent = tally.answers[f.name], tally.sent[f.name]
+        got, sent = tally.answered(f.name), tally.sent[f.name]
         counted = int(cloud.get(f"rejected.{f.expect}", 0))
         ok &= got[f.expect] == sent > 0 and counted >= sent
         parts.append(f"{f.name}: {sent} put, answered {dict(got)}, counted {counted}")

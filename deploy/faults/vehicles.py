@@ -28,7 +28,6 @@ from deploy.faults.runner import RunRecord, fault_config, run_fleet
 from deploy.faults.settings import FAULT_T, LOOSE, NOISY, TAIL_S, TOL, N
 from deploy.faults.virtual import run_virtual
 
-NAN = math.nan
 RADIO_LOSS = {"links.mavlink.loss_p": "0.3", "links.mavlink.delay_s": "0.1"}
 MOCAP_GAPS = [[t, t + 0.4] for t in (4.0, 6.5, 9.0, 11.5)]  # [s]: every pose in them is lost
 MOCAP = {  # the overrides of radio_loss and mocap
@@ -101,10 +100,9 @@ def radio_cut(seed: int, out: Path, base: RunRecord) -> FaultResult:
             and (k == "vehicle_held" or (k == "vehicle" and "mode=OFFBOARD" not in d))
         ]
         knows[i] = ev[0] - t0 if ev else math.nan
-        again[i] = (
-            next((s.t for s in st if s.t > t1 and s.mode == "OFFBOARD" and s.armed), NAN) - t1
-        )
-        up[i] = next((t for t, _, _, z in track if t > t1 + 0.5 and z > alt - 0.05), NAN) - t1
+        back = [s.t for s in st if s.t > t1 and s.mode == "OFFBOARD" and s.armed]
+        again[i] = back[0] - t1 if back else math.nan
+        up[i] = next((t for t, _, _, z in track if t > t1 + 0.5 and z > alt - 0.05), math.nan) - t1
     counters = watchdog_counts(rec)
     rec_s = recovery_time(rec.series(), t0, t1, rec.n, cfg.fleet.d_star, TOL)
 

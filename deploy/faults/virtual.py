@@ -395,7 +395,7 @@ class VirtualFleet:
         self.world = World(self)
         self.radio = Radio(self)
         sets, offs = agent_sets or {}, offsets or {}
-        self.agents = {}
+        self.agents: dict[int, Agent] = {}
         for i in range(1, self.n + 1):  # an agent's config: the process's, with its --set
             own = parse_config(dump_config(cfg), dict(sets[i])) if sets.get(i) else cfg
             self.agents[i] = Agent(self, i, offs.get(i, 0.0), own)
