@@ -299,8 +299,7 @@ class Radio:
         cfg = fleet.cfg
         self.fleet = fleet
         agents = range(1, fleet.n + 1)
-        self.radio_of = {i: r for r in cfg.radios for i in r.agents}
-        self.period = {i: 1.0 / self.radio_of[i].setpoint_rate_hz for i in agents}
+        self.period = {i: 1.0 / r.setpoint_rate_hz for r in cfg.radios for i in r.agents}
         self.watchdogs = {i: CommandWatchdog() for i in agents}
         self.velocity = {i: (0.0, 0.0, 0.0) for i in agents}
         self.last_sent = dict.fromkeys(agents, -math.inf)
