@@ -330,16 +330,6 @@ def agent_partition(seed: int, out: Path, base: RunRecord) -> FaultResult:
     return finish("agent_partition", params, rec, base, checks, notes, rec_s)
 
 
-def still_check(rec: RunRecord, agent: int, t0: float, t1: float, name: str) -> Check:
-    track = [(t, x, y, 0.0) for t, x, y in rec.observer.poses.get(agent, []) if t0 <= t <= t1]
-    vmax = max((v for _, v in speeds(track)), default=math.nan)
-    return Check(
-        name,
-        math.isfinite(vmax) and vmax < 0.1,
-        f"vehicle {agent}: max horizontal speed over [{t0:.1f}, {t1:.1f}] s {vmax:.3f} m/s (< 0.1)",
-    )
-
-
 @made_again_if_starved
 def agent_netns(seed: int, out: Path, base: RunRecord) -> FaultResult:
     """Agent 3 in its own network namespace; its veth taken down for 3 s."""
@@ -366,8 +356,15 @@ def agent_netns(seed: int, out: Path, base: RunRecord) -> FaultResult:
     after = [beta for t, _, beta in rec.series() if t >= t0]
     gap = min((min(beta) for beta in after), default=math.nan)
     wound = sum(abs(sum(beta) - TWO_PI) > 1.0 for beta in after)  # samples of winding != 1
+    held = [(t, x, y, 0.0) for t, x, y in rec.observer.poses.get(VICTIM, []) if t0 + 0.6 <= t <= t1]
+    vmax = max((v for _, v in speeds(held)), default=math.nan)
     checks = [
-        still_check(rec, VICTIM, t0 + 0.6, t1, "vehicle_held"),
+        Check(
+            "vehicle_held",
+            math.isfinite(vmax) and vmax < 0.1,
+            f"vehicle {VICTIM}: max horizontal speed over [{t0 + 0.6:.1f}, {t1:.1f}] s "
+            f"{vmax:.3f} m/s (< 0.1)",
+        ),
         # its commands cannot reach its radio either, so its vehicle stands: the others cannot
         # be undisturbed.  Its follower is told by the radio and stops behind it, the agents
         # behind the follower slow in turn, and no two vehicles come closer than beta_min / 2
