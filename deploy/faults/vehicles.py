@@ -51,8 +51,7 @@ def radio_loss(seed: int, out: Path, base: RunRecord) -> FaultResult:
     rec = run_virtual("radio_loss", cfg, out)
     holds = watchdog_counts(rec)
     vals = rec.processes.get("radio-radio0", {}).get("values", {})
-    sent = sum(vals.get(f"linkmodel.{k}.sent", 0) for k in ("mavlink_out", "mavlink_in"))
-    dropped = sum(vals.get(f"linkmodel.{k}.dropped", 0) for k in ("mavlink_out", "mavlink_in"))
+    sent, dropped = (vals.get(f"linkmodel.mavlink_out.{k}", 0) for k in ("sent", "dropped"))
     t1 = rec.marks["stop"]
     ang = window_errors(rec.series(), t1 - TAIL_S, t1, rec.n, 0.9)
     checks = [
