@@ -107,16 +107,13 @@ def formation_diagnosis(rec: RunRecord) -> str:
     for i in range(1, rec.n + 1):
         acc = [a for a in rec.probe.accesses.get(i, []) if a.beta_hat is not None]
         last.append(f"{i}: {acc[-1].beta_hat:.2f}/{acc[-1].omega:.2f}" if acc else f"{i}: -")
-        tail = [
-            (m.t, arr)
-            for m, arr in rec.probe.telemetry
-            if m.agent == i and t1 - TAIL_S <= arr <= t1
-        ]
+        mine = [(m, arr) for m, arr in rec.probe.telemetry if m.agent == i]
+        tail = [(m.t, arr) for m, arr in mine if t1 - TAIL_S <= arr <= t1]
         stamp = estimate_offset(tail) - rec.offsets.get(i, 0.0)
         sync = rec.agent_metrics(i).get("clock", {}).get("offset_s", math.nan)
         clocks.append(f"{i}: {1e3 * stamp:+.1f}/{1e3 * sync:+.2f}")
-        mine = [m for m, _ in rec.probe.telemetry if m.agent == i]
-        x_err.append(f"{math.hypot(mine[-1].x_hat - tx, mine[-1].y_hat - ty):.3f}" if mine else "-")
+        x = mine[-1][0] if mine else None
+        x_err.append("-" if x is None else f"{math.hypot(x.x_hat - tx, x.y_hat - ty):.3f}")
     steps = []
     for name, m in sorted(rec.processes.items()):
         clock = m.get("clock") or {}
