@@ -62,8 +62,7 @@ class EventHeap:
     def run_until(self, t_end: float) -> None:
         heap = self._heap
         while heap and heap[0][0] <= t_end:
-            t, _, fn, args = heapq.heappop(heap)
-            self.now = t
+            self.now, _, fn, args = heapq.heappop(heap)
             fn(*args)
         self.now = t_end
 
@@ -228,8 +227,7 @@ class World:
         )
 
     def tick(self) -> None:
-        heap = self.fleet.heap
-        t = heap.now
+        t = self.fleet.heap.now
         for c in self.crafts.values():
             c.watch(t)
         self.fleet.radio.tick(t)
@@ -241,7 +239,7 @@ class World:
         for c in self.crafts.values():
             c.step(self.dt)
         self.k += 1
-        heap.at(START_S + self.k * self.dt, self.tick)
+        self.fleet.heap.at(START_S + self.k * self.dt, self.tick)
 
     def _capture(self, t: float) -> None:
         truth = np.array([c.state.position for c in self.crafts.values()])
