@@ -190,14 +190,12 @@ class Rogue:
             watcher = stack.enter_context(
                 open_session(client_config(connect, (self.secrets, OBSERVER)), 5.0)
             )
-            keys = [wire.request_key(self.p, VICTIM), wire.pose_key(self.p, "*")]
-            keys.append(wire.cmd_key(self.p, "*"))
-            subs = [watcher.declare_subscriber(k, self.tally.on_watched) for k in keys]
-            subs.append(
-                link.declare_subscriber(wire.reply_key(self.p, INSIDER), self.tally.on_reply)
-            )
-            for sub in subs:
-                stack.callback(sub.undeclare)
+            p = self.p
+            keys = [wire.request_key(p, VICTIM), wire.pose_key(p, "*"), wire.cmd_key(p, "*")]
+            subs = [(watcher, key, self.tally.on_watched) for key in keys]
+            subs.append((link, wire.reply_key(p, INSIDER), self.tally.on_reply))
+            for session, key, callback in subs:
+                stack.callback(session.declare_subscriber(key, callback).undeclare)
             yield router, link
 
     def _until(self, done: Callable[[], bool], poke: Callable[[], None] = lambda: None) -> bool:
