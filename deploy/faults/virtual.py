@@ -34,7 +34,7 @@ from world import offboard, vehicle
 from world.bearing_sensor import bearing_rng, measure
 from world.mavlink_vehicle import decode_setpoint
 from world.mocap import MocapParams, capture, mocap_rng
-from world.parts import link_totals, vehicle_params, vehicle_wind
+from world.parts import vehicle_params, vehicle_wind
 from world.wind import Wind
 
 HOP_S = 0.0005  # one hop between two processes [s] (a Zenoh put on loopback), on every link
@@ -425,8 +425,10 @@ class VirtualFleet:
         w = self.world
         main: dict[str, Any] = dict(w.counts)
         for name, models in (("mocap", w.mocap_links), ("bearing", w.bearing_links)):
-            totals = link_totals([m.counters for m in models.values()])  # as world.reports sums
-            main.update({f"link.{name}.{k}": v for k, v in totals.items()})
+            cs = [m.counters for m in models.values()]
+            main[f"link.{name}.sent"] = sum(c.sent for c in cs)
+            main[f"link.{name}.dropped_partition"] = sum(c.dropped_partition for c in cs)
+            main[f"link.{name}.dropped"] = sum(_dropped(c) for c in cs)
         keys = ("watchdog_holds", "watchdog_lands", "setpoints")
         vehicles = {
             str(i): {k: getattr(c.offboard.counters, k) for k in keys} for i, c in w.crafts.items()
