@@ -133,16 +133,14 @@ def _faults(faults: Any, args: argparse.Namespace) -> int:
     return int(faults.main(Path(args.out), args.seed, args.only or (), doc, args.pauses))
 
 
+def _set_option(p: argparse.ArgumentParser, text: str) -> None:
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=text)
+
+
 def _config_args(p: argparse.ArgumentParser, example: str) -> None:
     """The fleet TOML and its ``--set`` overrides, as every fleet command takes them."""
     p.add_argument("config", nargs="?", help="fleet TOML (default: the embedded default fleet)")
-    p.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help=f"override a config key, e.g. --set {example} (repeatable)",
-    )
+    _set_option(p, f"override a config key, e.g. --set {example} (repeatable)")
 
 
 def _sim_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -345,13 +343,12 @@ def _bench_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[typ
         help="D* held per vehicle model and setpoint mode: each vehicle's mean radius over the "
         "last 30 s and the convergence times, one fleet per row (docs/VEHICLES.md)",
         description="Flies one loopback fleet of 5 per row, one after the other: "
-        "single_integrator, "
-        "second_order, multicopter, multicopter+steady_wind and multicopter+wind (gusts), each "
-        "under velocity setpoints and under position setpoints with velocity feed-forward, and "
-        "`served` (the last vehicle a separate `circumnav vehicle` process, poses from its "
-        "telemetry). Prints the table (with the gusts' floor: what the vehicles' own loop "
-        "leaves) and writes JSON. Rows: --only multicopter/position_velocity, --only served, "
-        "... (all: about 35 min).",
+        "single_integrator, second_order, multicopter, multicopter+steady_wind and "
+        "multicopter+wind (gusts), each under velocity setpoints and under position setpoints "
+        "with velocity feed-forward, and `served` (the last vehicle a separate `circumnav "
+        "vehicle` process, poses from its telemetry). Prints the table (with the gusts' floor: "
+        "what the vehicles' own loop leaves) and writes JSON. Rows: --only "
+        "multicopter/position_velocity, --only served, ... (all: about 35 min).",
     )
     bv.add_argument("--duration", type=float, default=150.0, help="each flight [s] (150)")
     bv.add_argument("--window", type=float, default=30.0, help="radius averaged over [s] (30)")
@@ -363,12 +360,8 @@ def _bench_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[typ
         help="fly on the virtual clock in this process (deploy/faults/virtual.py): a function of "
         "the config and its seeds, whatever the machine's load; no served rows",
     )
-    bv.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a config key on every row, e.g. --set vehicles.wind.seed=11 (repeatable)",
+    _set_option(
+        bv, "override a config key on every row, e.g. --set vehicles.wind.seed=11 (repeatable)"
     )
     bv.set_defaults(func=_lazy("deploy.bench.vehicles", _bench_vehicles))
     bb = bsub.add_parser(

@@ -13,7 +13,6 @@ import contextlib
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -357,19 +356,6 @@ def ready_file(path: str | os.PathLike[str], child: Child | None = None) -> Call
             text = p.read_text(encoding="utf-8")
             return child is None or int(json.loads(text).get("pid", -1)) == child.pid
         except (OSError, ValueError, AttributeError):
-            return False
-
-    return probe
-
-
-def tcp_port(port: int, host: str = "127.0.0.1", timeout_s: float = 0.2) -> Callable[[], bool]:
-    """Probe: a TCP connection to ``host:port`` succeeds (it is closed at once)."""
-
-    def probe() -> bool:
-        try:
-            with socket.create_connection((host, port), timeout=timeout_s):
-                return True
-        except OSError:
             return False
 
     return probe

@@ -171,18 +171,13 @@ class Fleet:
         also when it gave up) is a configuration error naming the vehicle's key."""
         try:
             self._wait(f"radio-{name}")
-            failures = self._vehicle_failures(name)
         except ChildNotReady:
-            failures = self._vehicle_failures(name)
-            if not failures:
+            if not self._vehicle_failures(name):
                 raise
         vs = self.cfg.vehicles
-        for agent, why in failures.items():
-            key, value = "vehicles.base_port", vs.base_port + agent - 1
-            for k, v in enumerate(vs.real):
-                if v.agent == agent:
-                    key, value = f"vehicles.real[{k}].uri", v.uri
-                    break
+        uris = {v.agent: (f"vehicles.real[{k}].uri", v.uri) for k, v in enumerate(vs.real)}
+        for agent, why in self._vehicle_failures(name).items():
+            key, value = uris.get(agent, ("vehicles.base_port", vs.base_port + agent - 1))
             raise ConfigError(
                 f"{key} = {value!r}: expected a vehicle that answers MAVLink "
                 f"(radio {name}, agent {agent}: {why})",

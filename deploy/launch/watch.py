@@ -51,23 +51,12 @@ class RestartBudget:
         return delay
 
 
-@dataclass(slots=True)
-class _Starting:
-    probe: Callable[[], bool]
-    since: float  # monotonic [s]
-    deadline: float
-
-
-def _not_an_agent(name: str) -> bool:
-    return not name.startswith("agent-")
-
-
 @dataclass(eq=False)
 class Watch:
     """Watches ``children`` (a live mapping: children added later are watched too).
 
     ``ready(name, child)`` makes the readiness probe of a (re)started child; ``mission_time()``
-    stamps the records; ``essential(name)``: the run cannot go on without this role."""
+    stamps the records."""
 
     policy: SupervisionSection
     children: Mapping[str, Child]
@@ -75,7 +64,6 @@ class Watch:
     mission_time: Callable[[], float]
     log_path: Path
     ready_timeout_s: float
-    essential: Callable[[str], bool] = _not_an_agent
     echo: Callable[[str], None] = field(default=lambda _line: None)
     deaths: list[dict[str, Any]] = field(default_factory=list)
     restarts: list[dict[str, Any]] = field(default_factory=list)
@@ -84,7 +72,8 @@ class Watch:
     left_out: set[str] = field(default_factory=set)  # agents dead for good (restart = false)
     _budgets: dict[str, RestartBudget] = field(default_factory=dict)
     _due: dict[str, float] = field(default_factory=dict)  # name -> monotonic restart time
-    _starting: dict[str, _Starting] = field(default_factory=dict)
+    # name -> (readiness probe, monotonic restart time) of a restarted child not yet ready
+    _starting: dict[str, tuple[Callable[[], bool], float]] = field(default_factory=dict)
 
     def poll(self) -> None:
         """Look at every child once; start a restart that is due; never waits."""
@@ -114,7 +103,7 @@ class Watch:
         self.deaths.append({"t": self._t(), "role": name, "code": code})
         what = f"{name} (pid {child.pid}) died with exit code {code}"
         if not self.policy.restart:
-            if self.essential(name):
+            if not name.startswith("agent-"):  # the run can go on without an agent only
                 self._fail(child, f"{what}; supervision.restart = false: the run cannot go on")
             else:
                 self.left_out.add(name)
@@ -136,19 +125,18 @@ class Watch:
         except SupervisorError as exc:
             self._fail(child, f"{name} could not be restarted: {exc}")
             return
-        probe = self.ready(name, child)
-        self._starting[name] = _Starting(probe, now, now + self.ready_timeout_s)
+        self._starting[name] = (self.ready(name, child), now)
 
     def _check_ready(self, name: str, child: Child, now: float) -> None:
-        st = self._starting[name]
-        if st.probe():
+        probe, since = self._starting[name]
+        if probe():
             del self._starting[name]
-            took = now - st.since
+            took = now - since
             self.restarts.append(
                 {"t": self._t(), "role": name, "pid": child.pid, "ready_s": round(took, 3)}
             )
             self._say(child, f"{name} restarted (pid {child.pid}), ready in {took:.2f} s")
-        elif now >= st.deadline:
+        elif now >= since + self.ready_timeout_s:
             why = f"{name} was restarted but not ready again within {self.ready_timeout_s:.0f} s"
             self._fail(child, why)
 

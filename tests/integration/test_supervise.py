@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -27,13 +26,12 @@ from deploy.launch.supervise import (
     Supervisor,
     SupervisorError,
     ready_file,
-    tcp_port,
 )
 
 pytestmark = pytest.mark.integration
 
 CHILD = """
-import os, signal, socket, subprocess, sys, time
+import os, signal, subprocess, sys, time
 from pathlib import Path
 
 from deploy.base.orphan import die_with_launcher
@@ -69,14 +67,6 @@ def main():
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         write_ready_file(args[0])
         idle()
-    elif mode == "tcp":  # listens on a given loopback port after a short start-up
-        time.sleep(0.1)
-        server = socket.create_server(("127.0.0.1", int(args[0])))
-        try:
-            while True:
-                server.accept()[0].close()
-        except KeyboardInterrupt:
-            pass
     elif mode == "spawner":  # leaves a grandchild that ignores SIGINT in its process group
         code = "import signal, time\\nsignal.signal(signal.SIGINT, signal.SIG_IGN)\\n" \\
                "while True: time.sleep(0.02)"
@@ -121,12 +111,6 @@ def gone(pid: int) -> bool:
         return True
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @pytest.fixture
 def env(tmp_path: Path) -> dict[str, str]:
     (tmp_path / "sv_child.py").write_text(CHILD, encoding="utf-8")
@@ -160,16 +144,6 @@ def test_ready_file_probe_and_clean_stop(
     assert gone(child.pid)
     log = (tmp_path / "logs" / "a.log").read_text()
     assert f"child ready pid {child.pid}" in log and "clean shutdown" in log
-
-
-def test_tcp_port_probe(sup: Supervisor, env: dict[str, str]) -> None:
-    port = free_port()
-    probe = tcp_port(port)
-    assert not probe()
-    child = start(sup, env, "server", "tcp", str(port))
-    child.wait_ready(probe, timeout=10.0)
-    assert sup.stop_all() == {"server": 0}
-    assert not probe()
 
 
 def test_child_that_dies_before_ready_reports_its_log(
