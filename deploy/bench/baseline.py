@@ -17,7 +17,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from deploy.bench.common import median, ms
+from deploy.bench.common import medians, ms
 
 CHILD = """
 import json, sys
@@ -90,10 +90,7 @@ def compare(
                     f"p99 {r['p99_ms']:.2f} ms, cores {r['cores']:.2f}",
                     flush=True,
                 )
-        summary = {
-            side: {key: median([r[key] for r in rs]) for key in ("p50_ms", "p99_ms", "cores")}
-            for side, rs in runs.items()
-        }
+        summary = {side: medians(rs) for side, rs in runs.items()}
         out["sizes"][str(n)] = {"runs": runs, "median": summary}
     return out
 

@@ -37,10 +37,18 @@ def loopback() -> str:
     return f"tcp/127.0.0.1:{free_port()}"
 
 
-def median(xs: list[Any]) -> float | None:
-    """The median of the figures that are there (not None, not NaN); None if none is."""
-    ok = [float(x) for x in xs if x is not None and not math.isnan(x)]
-    return statistics.median(ok) if ok else None
+FIGURES: Final = ("p50_ms", "p99_ms", "cores")
+"""What an A/B compares of each flight: latency p50 and p99 [ms] and the cores used."""
+
+
+def medians(runs: list[dict[str, Any]]) -> dict[str, float | None]:
+    """Per figure of :data:`FIGURES`, the median over ``runs`` of the values that are there
+    (not None, not NaN); None if none is."""
+    out = {}
+    for k in FIGURES:
+        ok = [float(x) for r in runs if (x := r[k]) is not None and not math.isnan(x)]
+        out[k] = statistics.median(ok) if ok else None
+    return out
 
 
 def ms(summary: dict[str, Any], key: str) -> float | None:

@@ -25,10 +25,11 @@ from deploy.base.ports import loopback_overrides
 from deploy.bench.access import isolation, transport_floor
 from deploy.bench.capacity import SHAPES, sweep
 from deploy.bench.common import (
+    FIGURES,
     ZENOH_DEFAULT_QOS,
     cores,
     machine_floor,
-    median,
+    medians,
     ms,
     quantiles_ms,
 )
@@ -70,13 +71,11 @@ class Plan:
     extras: bool = True  # section 4
 
     @classmethod
-    def quick(cls, sizes: tuple[int, ...] = (3,), duration: float = 3.0) -> Plan:
+    def quick(cls) -> Plan:
         """Every section once, small and short: an end-to-end check, not a measurement."""
-        short = dict(floor_s=min(duration, 2.0), machine_s=1.0, access_s=0.5, samples=100)
+        short = dict(floor_s=2.0, machine_s=1.0, access_s=0.5, samples=100)
         small = dict(links=(True,), clients=2, shapes=((1, 4),), capacity_s=(0.2, 0.5))
-        return cls(
-            sizes, duration, 0.0, 1, ("qos", "zenoh_default"), extras=False, **short, **small
-        )
+        return cls((3,), 3.0, 0.0, 1, ("qos", "zenoh_default"), extras=False, **short, **small)
 
     def flight(self, n: int) -> float:
         return max(self.duration, self.access_duration) if n == min(self.sizes) else self.duration
@@ -134,7 +133,6 @@ def fleet_run(
 
 
 def _pump_until(fleet: Any, until: float) -> None:
-    """Pump ``fleet`` until monotonic time ``until``, sampling its processes' usage."""
     while (left := until - time.monotonic()) > 0:
         fleet.pump(min(1.0, left))
         fleet.sample_usage()
@@ -199,8 +197,7 @@ def compare(n: int, points: list[dict[str, Any]], variants: tuple[str, ...]) -> 
     ratio to the first (``ratio_over_<first>``; > 1: the first is faster or cheaper)."""
     out: dict[str, Any] = {"n": n, "target_p99_ms": TARGET_P99_MS.get(n), "runs": points}
     for v in variants:
-        mine = [p for p in points if p["variant"] == v]
-        out[v] = {k: median([p[k] for p in mine]) for k in ("p50_ms", "p99_ms", "cores")}
+        out[v] = medians([p for p in points if p["variant"] == v])
     a = out[variants[0]]
     out[f"ratio_over_{variants[0]}"] = {
         v: {k: None if not a[k] or out[v][k] is None else out[v][k] / a[k] for k in a}
@@ -234,8 +231,9 @@ def _ab(
                 failure = exc
                 first_line = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
                 print(f"N={n} ({v}, round {k + 1}): failed: {first_line}", flush=True)
-                figures = dict.fromkeys(("p50_ms", "p99_ms", "cores"))
-                points.append({"variant": v, "pair": k, "error": first_line, **figures})
+                points.append(
+                    {"variant": v, "pair": k, "error": first_line, **dict.fromkeys(FIGURES)}
+                )
                 continue
             points.append({"variant": v, "pair": k, **point(runs[-1])})
     if not runs and failure is not None:

@@ -46,7 +46,6 @@ class Observer:
         self.rings.append((max(t, self.rings[-1][0]), Ring(msg.version, members)))
 
     def ring_at(self, t: float) -> Ring:
-        """The ring in force at ``t``."""
         return self.rings[max(bisect_right(self.rings, t, key=lambda r: r[0]) - 1, 0)][1]
 
     def ring_history(self) -> list[dict[str, Any]]:
@@ -137,9 +136,8 @@ class Observer:
     def convergence(self, tol: float = 0.01) -> dict[str, float]:
         """First times from which distances stay within tol·D* and angles within tol·2πm/N
         (N: the members of the ring in force)."""
-        ser = self.series()
         t_dist = t_angle = math.nan
-        for t, dist, beta in ser:
+        for t, dist, beta in self.series():
             m, errors = angle_errors(beta)
             ok_d = max(abs(d) for d in dist) <= tol * self.d_star
             ok_a = max(abs(e) for e in errors) <= tol * TWO_PI * m / self.n

@@ -66,7 +66,6 @@ def _throttle(text: str) -> tuple[str, float]:
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
-    """Parse the command line of ``python -m deploy.launch.router``."""
     parser = argparse.ArgumentParser(
         prog="python -m deploy.launch.router",
         description="Run the Zenoh router of a circumnav deployment (multicast scouting off).",
@@ -94,7 +93,6 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 
 
 def run(argv: Sequence[str] | None = None) -> int:
-    """Entry point: parse ``argv`` and route."""
     args = parse_args(argv)
     zenoh_runtime.select(args.zenoh_runtime)  # before the first session
     throttles = list(args.throttle)

@@ -125,7 +125,6 @@ def summary_figure(obs: Observer, cfg: DeployConfig) -> Figure:
 
 
 def plot_summary(obs: Observer, path: Path, cfg: DeployConfig) -> None:
-    """Write :func:`summary_figure` to ``path`` (PNG)."""
     fig = summary_figure(obs, cfg)
     try:
         fig.savefig(path, dpi=110)

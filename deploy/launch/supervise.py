@@ -176,7 +176,6 @@ class Child:
             return None
 
     def log_tail(self, max_lines: int = 20) -> str:
-        """The last ``max_lines`` lines of the child's log."""
         try:
             data = self.log_path.read_bytes()[-16384:]
         except OSError:

@@ -44,11 +44,8 @@ WATCH_S = 0.05  # how often pump() looks at the children [s]
 
 def _flags(**options: object) -> list[str]:
     """``--name value`` for each option that is not None (underscores become dashes)."""
-    out: list[str] = []
-    for name, value in options.items():
-        if value is not None:
-            out += [f"--{name.replace('_', '-')}", str(value)]
-    return out
+    given = ((f"--{k.replace('_', '-')}", str(v)) for k, v in options.items() if v is not None)
+    return [arg for pair in given for arg in pair]
 
 
 @dataclass(slots=True)

@@ -134,10 +134,6 @@ def format_summary(rrd: Path, entities: Mapping[str, Entity]) -> str:
     return "\n".join(lines)
 
 
-def has_display(env: Mapping[str, str]) -> bool:
-    return bool(env.get("DISPLAY") or env.get("WAYLAND_DISPLAY"))
-
-
 def view(run: Path, print_only: bool = False, env: Mapping[str, str] | None = None) -> int:
     """The body of ``circumnav view``: the viewer on ``run``'s recording, or its listing
     (``print_only``, or no display); exit status 1 with one line when there is none."""
@@ -147,7 +143,7 @@ def view(run: Path, print_only: bool = False, env: Mapping[str, str] | None = No
     except ViewError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
-    if print_only or not has_display(env):
+    if print_only or not (env.get("DISPLAY") or env.get("WAYLAND_DISPLAY")):
         if not print_only:
             print("no display (DISPLAY, WAYLAND_DISPLAY): listing the recording instead")
         print(format_summary(rrd, summarize(rrd)))
