@@ -270,10 +270,8 @@ def _fleet_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[typ
     vw.add_argument("--print", action="store_true", help="list the entities, open no viewer")
     vw.set_defaults(func=_lazy("deploy.launch.view", lambda m, a: m.view(a.run, a.print)))
 
-    for role, (module, text) in ROLES.items():
-        rp = sub.add_parser(role, help=text, add_help=False)
-        rp.add_argument("rest", nargs=argparse.REMAINDER, help="options of python -m " + module)
-        rp.set_defaults(func=_role(module))
+    for role, (_, text) in ROLES.items():  # listed here, run by main() before any parsing
+        sub.add_parser(role, help=text, add_help=False)
 
     fa = sub.add_parser(
         "faults",

@@ -367,7 +367,7 @@ class Fleet:
         (self.run_dir / "poses.csv").write_text("t,agent,x,y\n" + "".join(poses))
         events = (f"{t:.4f},{i}\n" for i, ts in sorted(self.observer.accesses.items()) for t in ts)
         (self.run_dir / "accesses.csv").write_text("t,agent\n" + "".join(events))
-        (self.run_dir / "metrics.json").write_text(json.dumps(m, indent=2, default=_jsonable))
+        (self.run_dir / "metrics.json").write_text(json.dumps(m, indent=2, default=str))
         from deploy.launch.summary import plot_summary
 
         plot_summary(self.observer, self.run_dir / "summary.png", self.cfg)
@@ -375,10 +375,6 @@ class Fleet:
             write_supervision(self.run_dir, rid, self.watch.deaths, self.watch.restarts)
             merge_parts(self.run_dir)
         return m
-
-
-def _jsonable(x: Any) -> Any:
-    return None if isinstance(x, float) and not math.isfinite(x) else str(x)
 
 
 def _say(text: str, err: bool = False) -> None:
