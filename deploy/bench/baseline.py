@@ -32,14 +32,6 @@ result = fleet_run(n, duration, out, json.loads(sys.argv[4]))
 """
 
 
-def thinned(pose_hz: float) -> dict[str, str]:
-    """The overrides of agents taking ``pose_hz`` poses a second (0: every mocap frame), their
-    commands' timer below that rate."""
-    if pose_hz == 0:
-        return {}
-    return {"rates.agent_pose_hz": f"{pose_hz:g}", "rates.control_hz": f"{0.8 * pose_hz:g}"}
-
-
 def flight(
     checkout: Path, n: int, duration: float, out: Path, extra: dict[str, str]
 ) -> dict[str, Any]:
@@ -79,11 +71,14 @@ def compare(
         "sides": {k: str(v) for k, v in sides.items()},
         "sizes": {},
     }
+    # agents taking pose_hz poses a second (0: every mocap frame), their commands' timer below it
+    thin = {"rates.agent_pose_hz": f"{pose_hz:g}", "rates.control_hz": f"{0.8 * pose_hz:g}"}
+    extra = thin if pose_hz else {}
     for n in sizes:
         runs: dict[str, list[dict[str, Any]]] = {side: [] for side in sides}
         for k in range(pairs):
             for side, checkout in sides.items():
-                r = flight(checkout, n, duration, work / f"n{n}" / f"{side}{k}", thinned(pose_hz))
+                r = flight(checkout, n, duration, work / f"n{n}" / f"{side}{k}", extra)
                 runs[side].append(r)
                 print(
                     f"N = {n:3d} {side:9s} round {k + 1}: p50 {r['p50_ms']:.2f} ms, "

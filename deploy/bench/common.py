@@ -9,7 +9,6 @@ import queue
 import select
 import statistics
 import time
-from dataclasses import asdict
 from pathlib import Path
 from typing import Any, Final
 
@@ -25,11 +24,6 @@ READY_TIMEOUT_S: Final = 120.0
 ZENOH_DEFAULTS: Final = QosSection(express=False, priority="data", drop_poses=False)
 """Zenoh's default priority, no express, and every hot publisher BLOCK (the bench's
 ``zenoh_default`` side)."""
-
-ZENOH_DEFAULT_QOS: Final = {
-    f"zenoh.qos.{k}": str(v).lower() for k, v in asdict(ZENOH_DEFAULTS).items()
-}
-"""The overrides that give a fleet's hot-path publishers :data:`ZENOH_DEFAULTS`."""
 
 
 def loopback() -> str:

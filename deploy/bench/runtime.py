@@ -26,7 +26,7 @@ from deploy.bench.access import isolation, transport_floor
 from deploy.bench.capacity import SHAPES, sweep
 from deploy.bench.common import (
     FIGURES,
-    ZENOH_DEFAULT_QOS,
+    ZENOH_DEFAULTS,
     cores,
     machine_floor,
     medians,
@@ -41,7 +41,7 @@ TARGET_P99_MS: Final = {5: 5.0, 20: 10.0, 50: 26.0}
 
 VARIANTS: Final[dict[str, dict[str, str]]] = {
     "qos": {},
-    "zenoh_default": dict(ZENOH_DEFAULT_QOS),
+    "zenoh_default": {f"zenoh.qos.{k}": str(v).lower() for k, v in asdict(ZENOH_DEFAULTS).items()},
     "express": {"zenoh.qos.express": "true", "zenoh.runtime": "pools"},
     "qos_pools": {"zenoh.runtime": "pools"},
     "insecure": {"zenoh.auth.enabled": "false"},

@@ -43,7 +43,6 @@ class Lifeline:
             )
         assert self._proc.stdin is not None
         self._pipe: IO[bytes] | None = self._proc.stdin
-        self.pid = self._proc.pid
 
     def _send(self, line: str) -> None:
         if self._pipe is not None:
