@@ -24,8 +24,7 @@ from deploy.base.config import DeployConfig
 from deploy.launch.observer import Observer
 
 Rgba = tuple[float, float, float, float]
-LEGEND_ROWS = 25
-"""At most this many agents per column of the figure legend."""
+LEGEND_ROWS = 25  # at most this many agents per column of the figure legend
 
 
 def agent_gid(i: int) -> str:

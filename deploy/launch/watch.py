@@ -21,8 +21,7 @@ from typing import Any, Final
 from deploy.base.config import SupervisionSection
 from deploy.launch.supervise import Child, SupervisorError
 
-WINDOW_S: Final = 60.0
-"""The window of ``max_restarts_per_min`` [s]."""
+WINDOW_S: Final = 60.0  # the window of ``max_restarts_per_min`` [s]
 
 
 @dataclass(slots=True)
