@@ -172,8 +172,7 @@ def _accesses(
     results = [q.get(timeout=120) for _ in procs]
     for pr in procs:
         pr.join(10)
-    failed = [r for r in results if r[0] != "ok"]
-    if failed:
+    if failed := [r for r in results if r[0] != "ok"]:
         raise RuntimeError(f"throughput clients failed: {failed}")
     used = {k: v - cpu0[k] for k, v in cpu_s().items()}
     return rtts, [x for r in results for x in r[2]], used

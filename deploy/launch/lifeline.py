@@ -95,8 +95,7 @@ def reap(lines: IO[str]) -> list[int]:
 def main() -> int:
     for sig in (signal.SIGINT, signal.SIGHUP):
         signal.signal(sig, signal.SIG_IGN)
-    killed = reap(sys.stdin)
-    if killed:
+    if killed := reap(sys.stdin):
         print(f"lifeline: the launcher is gone; SIGKILL to process groups {killed}", flush=True)
     return 0
 

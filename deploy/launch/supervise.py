@@ -304,8 +304,7 @@ class Supervisor:
     def stop_all(self, order: Sequence[str] = ()) -> dict[str, int | None]:
         """Stop the children in ``order``, then the others, last started first; exit codes by
         name.  Every child is stopped even if one fails; the first failure is raised after."""
-        unknown = [n for n in order if n not in self.children]
-        if unknown:
+        if unknown := [n for n in order if n not in self.children]:
             raise SupervisorError(f"stop_all: no children named {unknown}")
         rest = [n for n in reversed(self.children) if n not in order]
         codes: dict[str, int | None] = {}
