@@ -17,6 +17,7 @@ import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any, Final
 
@@ -241,34 +242,6 @@ def _ab(
     return compare(n, points, variants), runs[0]
 
 
-def floor_ab(
-    n: int, duration: float, pairs: int, variants: tuple[str, ...]
-) -> tuple[dict[str, Any], dict[str, Any]]:
-    """The fleet floor of ``n`` on each side of the A/B: (the A/B, the first floor)."""
-
-    def run(v: str, k: int) -> dict[str, Any]:
-        qos, runtime = _side(v)
-        r = fleet_floor(n, duration, qos=qos, runtime=runtime)
-        print(describe(r), flush=True)
-        return r
-
-    return _ab(n, pairs, variants, run, _floor_point)
-
-
-def fleet_ab(
-    n: int, flight: float, pairs: int, variants: tuple[str, ...], tmp: Path
-) -> tuple[dict[str, Any], dict[str, Any]]:
-    """The fleet of ``n`` on each side of the A/B, ``flight`` s each: (the A/B, the first run)."""
-
-    def run(v: str, k: int) -> dict[str, Any]:
-        r = fleet_run(n, flight, tmp / f"{v}-{n}-{k}", VARIANTS[v])
-        latency, all_cores = _latency_ms(r["pose_to_setpoint"]), r["flight_cores"]["all"]
-        print(f"fleet N={n} ({flight:g} s, {v}): pose->setpoint {latency}; cores {all_cores:.2f}")
-        return r
-
-    return _ab(n, pairs, variants, run, _fleet_point)
-
-
 def _latency_ms(lat: dict[str, Any]) -> str:
     """A radio's latency summary [s] as one line [ms]: the whole flight's p50 / p99 / max."""
     if not lat.get("count"):
@@ -356,13 +329,28 @@ def _isolation_section(res: dict[str, Any], plan: Plan) -> None:
 
 
 def _fleet_section(res: dict[str, Any], plan: Plan, tmp: Path) -> None:
+    """Per fleet size, its floor and then the fleet itself on each side of the A/B."""
+
+    def floor(n: int, v: str, k: int) -> dict[str, Any]:
+        qos, runtime = _side(v)
+        r = fleet_floor(n, plan.floor_s, qos=qos, runtime=runtime)
+        print(describe(r), flush=True)
+        return r
+
+    def fleet(n: int, v: str, k: int) -> dict[str, Any]:
+        r = fleet_run(n, plan.flight(n), tmp / f"{v}-{n}-{k}", VARIANTS[v])
+        latency, all_cores = _latency_ms(r["pose_to_setpoint"]), r["flight_cores"]["all"]
+        head = f"fleet N={n} ({plan.flight(n):g} s, {v})"
+        print(f"{head}: pose->setpoint {latency}; cores {all_cores:.2f}")
+        return r
+
     for key in ("fleet_floor_ab", "fleet_floor", "qos_ab", "fleet"):
         res[key] = []
     for n in plan.sizes:
-        ab, first = floor_ab(n, plan.floor_s, plan.pairs, plan.variants)
+        ab, first = _ab(n, plan.pairs, plan.variants, partial(floor, n), _floor_point)
         res["fleet_floor_ab"].append(ab)
         res["fleet_floor"].append(first)
-        ab, first = fleet_ab(n, plan.flight(n), plan.pairs, plan.variants, tmp)
+        ab, first = _ab(n, plan.pairs, plan.variants, partial(fleet, n), _fleet_point)
         res["qos_ab"].append(ab)
         res["fleet"].append(first)
         print(_describe_fleet(first, f", {plan.variants[0]}"), flush=True)

@@ -28,13 +28,7 @@ from deploy.base.security import OBSERVER, insecure_warning, make_credentials, r
 from deploy.base.session import client_config, direct, open_session
 from deploy.launch.observer import Observer, angle_errors
 from deploy.launch.router import pose_throttles
-from deploy.launch.supervise import (
-    Child,
-    ChildNotReady,
-    Supervisor,
-    deferred_signals,
-    ready_file,
-)
+from deploy.launch.supervise import Child, ChildNotReady, Supervisor, deferred_signals, ready_file
 from deploy.launch.view import merge_parts, write_supervision
 from deploy.launch.watch import Watch
 
