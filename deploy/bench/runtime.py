@@ -232,9 +232,8 @@ def _ab(
                 failure = exc
                 first_line = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
                 print(f"N={n} ({v}, round {k + 1}): failed: {first_line}", flush=True)
-                points.append(
-                    {"variant": v, "pair": k, "error": first_line, **dict.fromkeys(FIGURES)}
-                )
+                figures = dict.fromkeys(FIGURES)
+                points.append({"variant": v, "pair": k, "error": first_line, **figures})
                 continue
             points.append({"variant": v, "pair": k, **point(runs[-1])})
     if not runs and failure is not None:
