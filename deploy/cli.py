@@ -86,12 +86,6 @@ def _status(args: argparse.Namespace) -> int:
     return 0
 
 
-def _role(module: str) -> Command:
-    """``python -m module`` in this process, every option handed to its own parser."""
-    name = module if "." in module else f"{module}.__main__"
-    return _lazy(name, lambda m, a: int(m.run(a.rest)))
-
-
 def _bench_runtime(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
@@ -391,11 +385,11 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-ROLES = {
-    "cloud": ("cloud", "run the cloud repository alone (circumnav cloud --help)"),
-    "world": ("world", "run the world / mocap emulator alone"),
-    "radio": ("radio", "run one radio bridge alone"),
-    "agent": ("agent", "run one agent alone"),
+ROLES = {  # the module whose run(argv) is ``python -m`` of the role, and its line of help
+    "cloud": ("cloud.__main__", "run the cloud repository alone (circumnav cloud --help)"),
+    "world": ("world.__main__", "run the world / mocap emulator alone"),
+    "radio": ("radio.__main__", "run one radio bridge alone"),
+    "agent": ("agent.__main__", "run one agent alone"),
     "vehicle": ("world.vehicle_main", "emulated PX4-like vehicle(s) alone, PX4 SITL style"),
     "router": ("deploy.launch.router", "run the Zenoh router alone"),
 }
@@ -404,7 +398,9 @@ ROLES = {
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in ROLES:  # a role alone: hand every option to its own parser
-        return _role(ROLES[argv[0]][0])(argparse.Namespace(rest=argv[1:]))
+        import importlib
+
+        return int(importlib.import_module(ROLES[argv[0]][0]).run(argv[1:]))
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
