@@ -49,8 +49,6 @@ class Fleet:
     cfg: DeployConfig
     run_dir: Path
     recording: bool = True
-    extra_env: dict[str, str] = field(default_factory=dict)
-    agent_args: dict[int, list[str]] = field(default_factory=dict)
     sup: Supervisor = field(init=False)
     epoch: float = field(init=False, default=0.0)
     recording_id: str | None = field(init=False, default=None)
@@ -108,7 +106,7 @@ class Fleet:
 
     def _start(self, name: str, argv: list[str]) -> Child:
         self.ready_path(name).unlink(missing_ok=True)
-        return self.sup.start(name, argv, env=self.extra_env)
+        return self.sup.start(name, argv)
 
     def _wait(self, name: str) -> None:
         child = self.sup.children[name]
@@ -145,8 +143,7 @@ class Fleet:
         self._open_observer()
         agents = [f"agent-{i}" for i in range(1, cfg.fleet.n + 1)]
         for i, name in enumerate(agents, start=1):
-            extra = self.agent_args.get(i, [])
-            self._start(name, ["agent", "--id", str(i), *self._common(name), *extra])
+            self._start(name, ["agent", "--id", str(i), *self._common(name)])
         for r in cfg.radios:
             self._wait_radio(r.name)
         for name in agents:
