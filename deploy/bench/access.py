@@ -128,8 +128,7 @@ def _bare_cloud(router: str, fleet: str, listen: str | None, ready: Path) -> Non
         def on_request(sample: Any) -> None:
             msg = msgpack.unpackb(sample.payload.to_bytes())  # only the number is read
             key = str(sample.key_expr).replace("/cloud/req/", "/cloud/rep/")
-            pub = publishers.get(key)
-            if pub is None:
+            if (pub := publishers.get(key)) is None:
                 pub = publishers[key] = declare_publisher(s, key, "access", QosSection())
             pub.put(msgpack.packb({**replies[msg["k"]], "req": msg["req"]}))
 

@@ -83,8 +83,7 @@ def reap(lines: IO[str]) -> list[int]:
                 held.pop(pgid, None)
     killed = []
     for pgid, started in held.items():
-        now = start_time(pgid)
-        if now is not None and now != started:
+        if (now := start_time(pgid)) is not None and now != started:
             continue  # the PID belongs to a new process: the old group is gone
         with contextlib.suppress(ProcessLookupError, PermissionError):
             os.killpg(pgid, signal.SIGKILL)

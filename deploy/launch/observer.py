@@ -127,8 +127,7 @@ class Observer:
         t1 = min(self.poses[a][-1][0] for a in last)
         out, k = [], 0
         while (t := t0 + k * self.sample_period) <= t1:
-            s = self.snapshot(t)
-            if s is not None:
+            if (s := self.snapshot(t)) is not None:
                 out.append((t, *s))
             k += 1
         return out

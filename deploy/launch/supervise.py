@@ -187,8 +187,7 @@ class Child:
         exits first or ``timeout`` [s] passes."""
         deadline = time.monotonic() + timeout
         while not probe():
-            rc = self.popen.poll()
-            if rc is not None:
+            if (rc := self.popen.poll()) is not None:
                 why = f"{self.name} exited with code {rc} before it was ready"
             elif time.monotonic() >= deadline:
                 why = f"{self.name} (pid {self.pid}) not ready within {timeout} s"

@@ -148,8 +148,7 @@ class Fleet:
             self._wait_radio(r.name)
         for name in agents:
             self._wait(name)
-        late = self.mission_time()
-        if late > 0:
+        if (late := self.mission_time()) > 0:
             print(f"warning: the fleet was ready {late:.1f} s after t = 0", file=sys.stderr)
         while self.mission_time() < 0:
             self.pump(min(0.1, -self.mission_time()))

@@ -77,8 +77,7 @@ def find_recording(run: Path) -> Path:
         )
     if rerun_exe() is None:
         raise ViewError(f"{run}: no {MERGED} and no `rerun` executable to merge rrd/*.rrd")
-    got = merge_parts(run)
-    if got is None:
+    if (got := merge_parts(run)) is None:
         raise ViewError(f"{run}: `rerun rrd merge` of rrd/*.rrd wrote nothing")
     return got
 
@@ -148,8 +147,7 @@ def view(run: Path, print_only: bool = False, env: Mapping[str, str] | None = No
             print("no display (DISPLAY, WAYLAND_DISPLAY): listing the recording instead")
         print(format_summary(rrd, summarize(rrd)))
         return 0
-    exe = rerun_exe()
-    if exe is None:
+    if (exe := rerun_exe()) is None:
         print("error: no `rerun` executable (pip install rerun-sdk)", file=sys.stderr)
         return 1
     return subprocess.run([exe, str(rrd)], check=False, env=dict(env)).returncode

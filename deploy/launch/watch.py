@@ -109,8 +109,7 @@ class Watch:
                 self._say(child, f"{what}; not restarted (supervision.restart = false)")
             return
         budget = self._budgets.setdefault(name, RestartBudget.of(self.policy))
-        delay = budget.on_death(now)
-        if delay is None:
+        if (delay := budget.on_death(now)) is None:
             over = f"more than {self.policy.max_restarts_per_min} times within {WINDOW_S:.0f} s"
             self._fail(child, f"{what}: it died {over} (supervision.max_restarts_per_min)")
             return
