@@ -59,13 +59,9 @@ def _trajectories(ax: Axes, obs: Observer, cfg: DeployConfig, colours: dict[int,
     a = np.linspace(0.0, 2 * np.pi, 121)
     circle = (x + d_star * np.cos(a), y + d_star * np.sin(a))
     ax.plot(*circle, "k--", lw=0.6, gid="d_star", label=f"D* = {d_star:g} m")
-    grey = {"color": "0.4", "ls": "none"}
-    markers = [
-        Line2D([], [], marker="o", ms=4, label="start", **grey),  # type: ignore[arg-type]
-        Line2D([], [], marker="s", ms=5, label="end", **grey),  # type: ignore[arg-type]
-    ]
-    handles, _ = ax.get_legend_handles_labels()
-    ax.legend(handles=handles + markers, fontsize=7, loc="upper right")
+    for marker, ms, label in (("o", 4, "start"), ("s", 5, "end")):  # in the legend only
+        ax.plot([], [], marker, color="0.4", ms=ms, label=label)
+    ax.legend(fontsize=7, loc="upper right")
     ax.set(aspect="equal", title="trajectories (mocap)", xlabel="x [m]", ylabel="y [m]")
 
 
