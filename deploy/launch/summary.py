@@ -91,13 +91,8 @@ def _accesses(ax: Axes, obs: Observer, n: int, colours: dict[int, Rgba]) -> None
     for i, c in colours.items():
         ts = obs.accesses.get(i, [])
         ax.plot(ts, [i] * len(ts), "|", color=c, ms=8, gid=agent_gid(i))
-    ax.set(
-        yticks=range(1, n + 1, math.ceil(n / 20)),
-        ylim=(0.5, n + 0.5),
-        title="cloud accesses",
-        xlabel="t [s]",
-        ylabel="agent i",
-    )
+    ax.set(yticks=range(1, n + 1, math.ceil(n / 20)), ylim=(0.5, n + 0.5))
+    ax.set(title="cloud accesses", xlabel="t [s]", ylabel="agent i")
 
 
 def summary_figure(obs: Observer, cfg: DeployConfig) -> Figure:
