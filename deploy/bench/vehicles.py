@@ -216,11 +216,8 @@ def angle_figures(obs: Observer, t_from: float) -> dict[str, float]:
 
 def print_table(results: list[dict[str, Any]], window: float) -> None:
     head = f"{'model':<44} {'setpoints':<18} {'radius [m] (last ' + str(int(window)) + ' s)':<28}"
-    print(
-        head
-        + f" {'err %':>6} {'ang %':>6} {'t_dist s':>8} {'t_ang s':>8} {'lead s':>7} {'gain':>6}"
-        " floor %  m  closest m"
-    )
+    head += f" {'err %':>6} {'ang %':>6} {'t_dist s':>8} {'t_ang s':>8} {'lead s':>7} {'gain':>6}"
+    print(head + " floor %  m  closest m")
     for r in results:
         rs = r["mean_radius_m"].values()
         span = f"{min(rs):.4f}-{max(rs):.4f}" if rs else "-"
