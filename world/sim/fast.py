@@ -45,11 +45,10 @@ def run_circle(theta0, om0, kappa, alpha, rule, horizon, min_dwell, at_once, ka,
     return stats[0], log
 
 
-def accesses(theta0, om0, kappa, alpha, rule, horizon, min_dwell, at_once, ka, gamma, log_cap):  # type: ignore[no-untyped-def]
+def accesses(*args):  # type: ignore[no-untyped-def]
     """As ``run_circle``, with only the logged accesses (at most ``log_cap``)."""
-    log = np.empty((log_cap, LOG_COLUMNS))
-    stats, k = _call(theta0, om0, kappa, alpha, rule, horizon, min_dwell, at_once, ka, gamma, log)
-    return stats[0], log[: min(k, log_cap)]
+    st, log = run_circle(*args)
+    return st, log[~np.isnan(log[:, 0])]
 
 
 def run_many(thetas, om0s, *args):  # type: ignore[no-untyped-def]

@@ -63,11 +63,6 @@ class MembershipSettings:
             return (leave,)
         return leave, Join(self.join, self.agent, self.join_position)
 
-    def marks(self) -> dict[str, float]:
-        """The instants the spacing error is reported just before [s]."""
-        join = {"before_join": self.join} if self.join is not None else {}
-        return {"before_leave": self.leave, **join, "end": self.horizon}
-
 
 def scenario(st: MembershipSettings) -> Scenario:
     p = ControlParams(n=st.n, d_star=1.0, kappa=st.kappa, alpha=st.alpha, rule=st.rule)
@@ -106,6 +101,7 @@ def summarise(st: MembershipSettings, res: ReferenceResult) -> dict[str, Any]:
     tr = res.trace
     assert tr is not None
     ring_change = st.leave + st.grace
+    # the last 30 s before the leave, the join and T; the spacing error is taken at each end
     windows = {"before_leave": (max(0.0, st.leave - 30.0), st.leave)}
     reformed = {"after_leave": reformed_at(tr, ring_change, st.join or math.inf)}
     if st.join is not None:
@@ -119,15 +115,13 @@ def summarise(st: MembershipSettings, res: ReferenceResult) -> dict[str, Any]:
     }
     return {
         "settings": asdict(st),
-        "spacing_error": {name: error_before(tr, t) for name, t in st.marks().items()},
+        "spacing_error": {name: error_before(tr, t) for name, (_, t) in windows.items()},
         "reformed_at": reformed,
         "reformed_tol": REFORMED_TOL,
         "access_rate_hz": {k: access_rate(tr, *w) for k, w in windows.items()},
         "access_windows": windows,
         "counters": counters,
-        "ring_end": {"version": res.ring.version, "members": list(res.ring.members)}
-        if res.ring is not None
-        else None,
+        "ring_end": {"version": res.ring.version, "members": list(res.ring.members)},
         "record": res.record.as_dict(),
     }
 

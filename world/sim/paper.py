@@ -13,7 +13,7 @@ from agent.core.params import ControlParams
 from world.sim import native
 from world.sim.experiment import Batch, circle_trace, paired_tests, run_rules, summarise
 from world.sim.metrics import RunRecord
-from world.sim.reference import Trace, simulate
+from world.sim.reference import simulate
 from world.sim.scenario import Scenario, off_circle_positions
 
 # Section VII-A as printed: means over 100 runs.
@@ -120,42 +120,28 @@ def run_planar(st: PaperSettings, out: Path | None) -> dict[str, object]:
     }
 
 
-class FigureWriter:
-    """Draws the figures in a child forked at the start (importing matplotlib and drawing take
-    longer than the rest): Fig. 4 at once, Figs. 2-3 from the traces sent over a pipe."""
+def _draw(conn, st: PaperSettings, out: Path) -> None:  # type: ignore[no-untyped-def]
+    """The figure writer: Fig. 4, then Figs. 2-3 from the (trace, title, file name) sent."""
+    from world.sim.figures import plot_angles
 
-    def __init__(self, st: PaperSettings, out: Path) -> None:
-        import multiprocessing as mp
-
-        ctx = mp.get_context("fork")
-        self._conn, child = ctx.Pipe()
-        self._proc = ctx.Process(target=self._draw, args=(child, st, out), daemon=True)
-        self._proc.start()
-
-    @staticmethod
-    def _draw(conn, st: PaperSettings, out: Path) -> None:  # type: ignore[no-untyped-def]
-        from world.sim.figures import plot_angles
-
-        run_planar(st, out)  # Fig. 4
-        for trace, title, name in conn.recv():
-            plot_angles(trace, st.base.n, title, out / name)
-
-    def send(self, angles: list[tuple[Trace, str, str]]) -> None:
-        """Figs. 2-3's (trace, title, file name)."""
-        self._conn.send(angles)
-
-    def finish(self) -> None:
-        self._proc.join()
-        if self._proc.exitcode != 0:
-            raise RuntimeError(f"the figure writer failed (exit status {self._proc.exitcode})")
+    run_planar(st, out)
+    for trace, title, name in conn.recv():
+        plot_angles(trace, st.base.n, title, out / name)
 
 
 def run_paper(st: PaperSettings, out: Path | None, progress: bool = True) -> dict[str, object]:
-    """Section VII.  On a fresh install the kernel compiles in a child process (``native.prepare``)
-    while this one runs Section VII-B and the figure writer imports matplotlib."""
+    """Section VII.  A child forked first draws the figures (``_draw``; importing matplotlib and
+    drawing take longer than the rest).  On a fresh install the kernel compiles in another child
+    (``native.prepare``) while this process runs Section VII-B."""
+    writer = None
     if out is not None:
+        import multiprocessing as mp
+
         out.mkdir(parents=True, exist_ok=True)
-    writer = FigureWriter(st, out) if out is not None else None
+        ctx = mp.get_context("fork")
+        conn, child = ctx.Pipe()
+        writer = ctx.Process(target=_draw, args=(child, st, out), daemon=True)
+        writer.start()
     native.prepare()
     planar = run_planar(st, None)
     seeds = tuple(range(st.seed0, st.seed0 + st.runs))
@@ -164,9 +150,7 @@ def run_paper(st: PaperSettings, out: Path | None, progress: bool = True) -> dic
         figs = (("A", "fig2_beta_rule_a.png", "Fig. 2"), ("B", "fig3_beta_rule_b.png", "Fig. 3"))
         seed = st.figure_seed
         title = "{}: β_i(t), Rule {}, seed " + str(seed)
-        writer.send(
-            [(circle_trace(batches[r], seed), title.format(fig, r), f) for r, f, fig in figs]
-        )
+        conn.send([(circle_trace(batches[r], seed), title.format(fig, r), f) for r, f, fig in figs])
     bar = None
     if progress:
         from tqdm import tqdm
@@ -195,7 +179,9 @@ def run_paper(st: PaperSettings, out: Path | None, progress: bool = True) -> dic
         (out / "summary.json").write_text(json.dumps(result, indent=2, default=float))
         write_runs_csv(out / "runs.csv", records["A"] + records["B"])
     if writer is not None:
-        writer.finish()
+        writer.join()
+        if writer.exitcode != 0:
+            raise RuntimeError(f"the figure writer failed (exit status {writer.exitcode})")
     return result
 
 

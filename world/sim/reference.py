@@ -61,8 +61,8 @@ class ReferenceResult:
     agents: list[AgentCore]
     trace: Trace | None
     final_positions: list[Vec]
-    retired: list[AgentCore] = field(default_factory=list)
-    ring: Ring | None = None
+    retired: list[AgentCore]
+    ring: Ring
 
 
 def true_angles(target: Vec, ys: list[Vec], present: list[bool] | None = None) -> list[float]:
@@ -264,30 +264,25 @@ class _Run:
                 self.acc_gen[k] += 1
                 self.push(a.on_membership(t, ring), ACCESS, k, self.acc_gen[k])
 
-    def event(self, t: float, kind: int, i: int, gen: int) -> bool:
-        """Handle one event; False if it was dropped (replaced or of an agent that left)."""
-        if kind == ACCESS:
-            if gen != self.acc_gen[i]:
-                return False
-            self.access(i, t)
-        elif kind == MEASURE:
-            if gen != self.meas_gen[i]:  # a measurement an access has replaced
-                return False
-            self.measure(i, t)
-            if self.tr is not None:
-                self.sample(t)
-        elif kind == MEMBER:
-            self.member(t, gen)
-        else:
-            self.drop(t, i)
-        return True
-
     def run(self, max_events: int) -> None:
+        """Handle the events up to T; one replaced or of an agent that left is dropped."""
         events, horizon = 0, self.scn.horizon
         while self.heap and self.heap[0][0] <= horizon:
             t, kind, _, i, gen = heapq.heappop(self.heap)
-            if not self.event(t, kind, i, gen):
-                continue
+            if kind == ACCESS:
+                if gen != self.acc_gen[i]:
+                    continue
+                self.access(i, t)
+            elif kind == MEASURE:
+                if gen != self.meas_gen[i]:  # a measurement an access has replaced
+                    continue
+                self.measure(i, t)
+                if self.tr is not None:
+                    self.sample(t)
+            elif kind == MEMBER:
+                self.member(t, gen)
+            else:
+                self.drop(t, i)
             events += 1
             if events > max_events:
                 raise RuntimeError(f"more than {max_events} events before t = {horizon}")

@@ -75,15 +75,13 @@ class Scenario:
         for k, y in enumerate(self.initial):
             if math.hypot(y[0] - self.target[0], y[1] - self.target[1]) == 0.0:
                 raise ValueError(f"initial[{k}] = {y}: coincides with the target (Assumption 1)")
-        if not (math.isfinite(self.horizon) and self.horizon > 0):
-            raise ValueError(f"horizon = {self.horizon!r}: expected a number > 0")
-        if not (math.isfinite(self.download_age) and self.download_age >= 0):
-            raise ValueError(f"download_age = {self.download_age!r}: expected a number >= 0")
+        for name, bound in (("horizon", ">"), ("download_age", ">="), ("grace", ">=")):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and (v > 0 if bound == ">" else v >= 0)):
+                raise ValueError(f"{name} = {v!r}: expected a number {bound} 0")
         for name, allowed in CHOICES.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} = {getattr(self, name)!r}: expected one of {allowed}")
-        if not (math.isfinite(self.grace) and self.grace >= 0):
-            raise ValueError(f"grace = {self.grace!r}: expected a number >= 0")
         check_membership(self.membership, self.params.n, self.target)
 
 
