@@ -14,6 +14,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
@@ -75,18 +76,16 @@ def whole_process(repeats: int = 3, baseline: Path | None = None) -> dict[str, o
     fresh copy of the packages, and of ``repeats`` warm runs on the last; with ``baseline`` (a
     checkout), its copies too, run in turn with this one's."""
     sides = {"this": ROOT} | ({"baseline": baseline} if baseline is not None else {})
-    runs: dict[tuple[str, str], list[tuple[float, float]]] = {}
+    runs: defaultdict[tuple[str, str], list[tuple[float, float]]] = defaultdict(list)
     with tempfile.TemporaryDirectory(prefix="circumnav-bench-") as tmp:
         last: dict[str, Path] = {}
         for k in range(repeats):
             for side, checkout in sides.items():
                 last[side] = fresh_copy(checkout, Path(tmp) / f"{side}{k}")
-                timed = _timed_process(last[side], Path(tmp) / "paper")
-                runs.setdefault((side, "cold"), []).append(timed)
+                runs[side, "cold"].append(_timed_process(last[side], Path(tmp) / "paper"))
         for _ in range(repeats):
             for side in sides:
-                timed = _timed_process(last[side], Path(tmp) / "paper")
-                runs.setdefault((side, "warm"), []).append(timed)
+                runs[side, "warm"].append(_timed_process(last[side], Path(tmp) / "paper"))
     out: dict[str, Any] = {"command": "python " + " ".join(PAPER_ARGV), "repeats": repeats}
     for side, checkout in sides.items():
         res = {kind: _summary(runs[side, kind], kind) for kind in ("cold", "warm")}

@@ -37,13 +37,11 @@ SUITE = (
 )
 
 
-def run_setting(
-    st: Setting, rules: tuple[str, ...] = RULES, seed0: int = 0, progress: Any = None
-) -> dict[str, Any]:
-    seeds = tuple(range(seed0, seed0 + st.runs))
+def run_setting(st: Setting, progress: Any = None) -> dict[str, Any]:
+    seeds = tuple(range(st.runs))
     batches = {
         r: Batch(params_for(r, st.n, st.lookahead), seeds, st.horizon, download_age=st.download_age)
-        for r in rules
+        for r in RULES
     }
     recs, wall = run_rules(batches, progress)
     return {
@@ -54,7 +52,7 @@ def run_setting(
         "dwell": {r: dwell_binds(v) for r, v in recs.items()},
         "tests": {
             f"{a}_vs_{b}": paired_tests(recs[a], recs[b])
-            for a, b in itertools.combinations(sorted(rules), 2)
+            for a, b in itertools.combinations(RULES, 2)
         },
     }
 
@@ -96,7 +94,7 @@ def format_setting(res: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def main(out: Path, suite: bool, st: Setting, progress: bool = True) -> dict[str, Any]:
+def main(out: Path, suite: bool, st: Setting, progress: bool = True) -> None:
     from tqdm import tqdm
 
     settings = tuple(replace(s, lookahead=st.lookahead) for s in SUITE) if suite else (st,)
@@ -123,4 +121,3 @@ def main(out: Path, suite: bool, st: Setting, progress: bool = True) -> dict[str
     ]
     (out / "runs.jsonl").write_text("".join(json.dumps(row, default=float) + "\n" for row in rows))
     print(f"wrote {out}/compare.json, runs.jsonl, pareto_*.png")
-    return {"results": blob}

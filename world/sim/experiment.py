@@ -132,7 +132,7 @@ def run_batch(
 def run_rules(
     batches: dict[str, Batch], progress: Callable[[int], None] | None = None
 ) -> tuple[dict[str, list[RunRecord]], dict[str, float]]:
-    """``run_batch`` of each rule's batch, and the seconds each took."""
+    """The records of each rule's batch, and the seconds each took."""
     records: dict[str, list[RunRecord]] = {}
     wall: dict[str, float] = {}
     for rule, batch in batches.items():

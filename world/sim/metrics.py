@@ -50,7 +50,6 @@ class RunRecord:
 
     @property
     def freq_total_hz(self) -> float:
-        """All accesses over [0, T] divided by T."""
         return self.accesses_total / self.horizon
 
     @property
@@ -60,7 +59,6 @@ class RunRecord:
 
     @property
     def freq_after_hz(self) -> float:
-        """Accesses after t_c divided by T - t_c."""
         if not self.converged or self.t_c >= self.horizon:
             return math.nan
         return self.accesses_after / (self.horizon - self.t_c)

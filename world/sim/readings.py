@@ -31,24 +31,20 @@ def windows_of(log: np.ndarray, edges: list[float]) -> list[dict[str, float]]:
     return out
 
 
-def study(
-    seed: int = 0,
-    bound_horizon: float = 100.0,
-    literal_horizon: float = 12.0,
-    min_dwell: float = 1e-4,
-) -> dict[str, Any]:
-    p = replace(BASE, min_dwell=min_dwell)
-    st, log = circle_log(Batch(p, (seed,), bound_horizon), seed, 2_000_000)
-    edges = [0, 5, 10, 25, 50, 75, bound_horizon]
+def study(seed: int = 0) -> dict[str, Any]:
+    """Seed ``seed`` read "bound" over 100 s and literally over 12 s, the dwell at 0.1 ms."""
+    p = replace(BASE, min_dwell=1e-4)
+    st, log = circle_log(Batch(p, (seed,), 100.0), seed, 2_000_000)
+    edges = [0, 5, 10, 25, 50, 75, 100.0]
     bound = {"t_c": float(st[0]), "dwell_binds": int(st[4]), "windows": windows_of(log, edges)}
     pl = replace(p, rule_a=RuleAParams(reading="literal"))
-    b = Batch(pl, (seed,), literal_horizon, engine="reference")
+    b = Batch(pl, (seed,), 12.0, engine="reference")
     res = simulate(scenario_for(b, seed), seed, trace=True)
     assert res.trace is not None
     llog = np.array([(t, i, bh, tn) for t, i, bh, _, tn in res.trace.access_log])
-    r, edges = res.record, [0, 5, 8, 10, 11, literal_horizon]
+    r, edges = res.record, [0, 5, 8, 10, 11, 12.0]
     literal = {"t_c": r.t_c, "dwell_binds": r.dwell_binds, "windows": windows_of(llog, edges)}
-    return {"seed": seed, "min_dwell_s": min_dwell, "bound": bound, "literal": literal}
+    return {"seed": seed, "min_dwell_s": p.min_dwell, "bound": bound, "literal": literal}
 
 
 def print_study(res: dict[str, Any]) -> None:

@@ -5,13 +5,11 @@ A's access counts by a third, through the number of access waves after t_c (abou
 """
 
 from collections import Counter
-from dataclasses import replace
 
 import numpy as np
 
 from agent.core.params import ControlParams
 from world.sim.experiment import Batch, run_batch
-from world.sim.metrics import RunRecord
 from world.sim.scenario import FirstAccesses, T0Omega, T0Policy
 
 Convention = tuple[T0Policy, FirstAccesses, T0Omega]
@@ -27,25 +25,16 @@ CONVENTIONS: tuple[Convention, ...] = (
 )
 
 
-def label(c: Convention) -> str:
+def row(c: Convention, runs: int) -> dict[str, object]:
+    """Rule A on seeds 0..runs - 1 under convention ``c``: its row of the table."""
     t0, first, omega = c
-    return f"{t0}, {first}" if t0 == "sequential" else f"{t0}, {first}, ω(0) = {omega}"
-
-
-def run_convention(c: Convention, runs: int = 100, rule: str = "A") -> list[RunRecord]:
-    t0, first, omega = c
-    p = replace(BASE, rule=rule)  # type: ignore[arg-type]
-    return run_batch(
-        Batch(p, tuple(range(runs)), 25.0, t0=t0, first_accesses=first, t0_omega=omega)
-    )
-
-
-def row(c: Convention, recs: list[RunRecord]) -> dict[str, object]:
+    batch = Batch(BASE, tuple(range(runs)), 25.0, t0=t0, first_accesses=first, t0_omega=omega)
+    recs = run_batch(batch)
     conv = [r for r in recs if r.converged]
     f = np.array([r.freq_after_hz for r in conv])
     waves = Counter(r.waves for r in conv)
     return {
-        "convention": label(c),
+        "convention": f"{t0}, {first}" if t0 == "sequential" else f"{t0}, {first}, ω(0) = {omega}",
         "runs": len(recs),
         "converged": len(conv),
         "t_c": float(np.mean([r.t_c for r in conv])),
@@ -72,8 +61,7 @@ def format_rows(rows: list[dict[str, object]]) -> str:
     return "\n".join(lines)
 
 
-def main(runs: int = 100) -> list[dict[str, object]]:
-    rows = [row(c, run_convention(c, runs)) for c in CONVENTIONS]
+def main(runs: int = 100) -> None:
+    rows = [row(c, runs) for c in CONVENTIONS]
     print(f"Rule A, Section VII-A (N = 5, κ = 1, α = 0.5, T = 25 s), seeds 0..{runs - 1}:\n")
     print(format_rows(rows))
-    return rows
