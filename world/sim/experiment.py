@@ -144,10 +144,11 @@ def run_rules(
 
 def circle_log(batch: Batch, seed: int, log_cap: int = 1_000_000) -> tuple[np.ndarray, np.ndarray]:
     """Run ``seed`` on the fast engine: its stats and its accesses (t, agent, β̂, τ_next)."""
-    from world.sim.fast import accesses
+    from world.sim.fast import run_circle
 
     th0 = initial_angles(seed, batch.params.n, batch.sort)
-    return accesses(*kernel_args(batch, th0), log_cap)  # type: ignore[no-any-return]
+    st, log = run_circle(*kernel_args(batch, th0), log_cap)
+    return st, log[~np.isnan(log[:, 0])]  # the rows past the last access are NaN
 
 
 def circle_trace(batch: Batch, seed: int, log_cap: int = 1_000_000) -> Trace:

@@ -1,7 +1,6 @@
-"""The compiled engine for Section VII-A: ``run_circle``, ``accesses`` and ``run_many`` call one
-native kernel (its source and what it models: ``world.sim.kernel``; how it is compiled, kept
-and loaded: ``world.sim.native``).
-"""
+"""The compiled engine for Section VII-A: ``run_circle`` and ``run_many`` call one native kernel
+(its source and what it models: ``world.sim.kernel``; how it is compiled, kept and loaded:
+``world.sim.native``)."""
 
 import math
 from typing import Any
@@ -11,7 +10,7 @@ import numpy as np
 from world.sim.layout import LOG_COLUMNS, RULE_A, RULE_B, RULE_C, STATS, WORK_EXTRA, WORK_PER_AGENT
 from world.sim.native import kernel
 
-__all__ = ["RULE_A", "RULE_B", "RULE_C", "STATS", "accesses", "run_circle", "run_many"]
+__all__ = ["RULE_A", "RULE_B", "RULE_C", "STATS", "run_circle", "run_many"]
 
 
 def _c(a: Any) -> np.ndarray:
@@ -28,12 +27,12 @@ def _call(thetas, om0s, kappa, alpha, rule, horizon, min_dwell, at_once, ka, gam
         raise ValueError(f"ka, gamma: shapes {ka.shape}, {gamma.shape}, expected (7,), ({n},)")
     work, stats = np.empty(WORK_PER_AGENT * n + WORK_EXTRA), np.empty((runs, STATS))
     scalars = (float(kappa), float(alpha), int(rule), float(horizon), float(min_dwell))
-    logged = kernel()(
+    kernel()(
         runs, n, th.ctypes.data, om.ctypes.data, *scalars, int(bool(at_once)),
         ka.ctypes.data, gamma.ctypes.data, log.shape[0], log.ctypes.data,
         work.ctypes.data, stats.ctypes.data,
     )  # fmt: skip
-    return stats, logged
+    return stats
 
 
 def run_circle(theta0, om0, kappa, alpha, rule, horizon, min_dwell, at_once, ka, gamma, log_cap):  # type: ignore[no-untyped-def]
@@ -41,14 +40,8 @@ def run_circle(theta0, om0, kappa, alpha, rule, horizon, min_dwell, at_once, ka,
     access reads it, else each reads the uploads before it).  Returns stats[STATS] and the first
     ``log_cap`` accesses as (t, agent, beta_hat, tau_next), NaN past the last."""
     log = np.full((log_cap, LOG_COLUMNS), math.nan)
-    stats, _ = _call(theta0, om0, kappa, alpha, rule, horizon, min_dwell, at_once, ka, gamma, log)
+    stats = _call(theta0, om0, kappa, alpha, rule, horizon, min_dwell, at_once, ka, gamma, log)
     return stats[0], log
-
-
-def accesses(*args):  # type: ignore[no-untyped-def]
-    """As ``run_circle``, with only the logged accesses (at most ``log_cap``)."""
-    st, log = run_circle(*args)
-    return st, log[~np.isnan(log[:, 0])]
 
 
 def run_many(thetas, om0s, *args):  # type: ignore[no-untyped-def]
@@ -57,4 +50,4 @@ def run_many(thetas, om0s, *args):  # type: ignore[no-untyped-def]
     th = _c(thetas)
     if th.ndim != 2:
         raise ValueError(f"thetas: {th.ndim} dimensions, expected 2 (runs x N)")
-    return _call(th, om0s, *args, np.empty((0, LOG_COLUMNS)))[0]
+    return _call(th, om0s, *args, np.empty((0, LOG_COLUMNS)))

@@ -1,10 +1,5 @@
-"""``circumnav sim membership``: an agent leaves the ring and comes back (docs/MEMBERSHIP.md).
-
-By default the default fleet's N = 5 (κ = 0.2, α = 0.4, Rule B, starts off the circle): agent 3
-leaves at 60 s, comes back where it left at 140 s, T = 240 s.  Writes ``membership.png`` and
-``summary.json``; prints the spacing error max_i |β_i - 2πm/N_live| before the leave, before
-the join and at the end.
-"""
+"""``circumnav sim membership``: an agent leaves the ring and comes back (docs/MEMBERSHIP.md);
+the spacing error max_i |β_i - 2πm/N_live| before the leave, before the join and at the end."""
 
 from __future__ import annotations
 

@@ -1,13 +1,9 @@
 """The Section VII-A kernel's native code (``world.sim.kernel``): compiled by numba once per
-machine, kept, and loaded into every process without numba (how and why: docs/REPRODUCTION.md).
-
-The object is kept in a cache folder (``cache_dirs``) under a key of the kernel's source, numba,
-llvmlite, Python and the CPU, loaded with llvmlite's MCJIT and called through ctypes.  When none
-is kept, a child process compiles it and hands it over on a pipe (``start``, ``prepare``;
-``kernel`` waits for it).  The object calls libm and the Python C API, resolved in this process,
-and numba's runtime only on paths the kernel never takes (``_RUNTIME``), defined here as traps;
-a kernel that needed more runs as numba's own function.  ``NUMBA_DISABLE_JIT=1``: the kernel's
-Python source runs instead.
+machine (in a child process), kept, and loaded into every process with llvmlite's MCJIT, without
+numba (how and why: docs/REPRODUCTION.md).  The object calls libm and the Python C API, resolved
+in this process, and numba's runtime only on paths the kernel never takes (``_RUNTIME``), defined
+here as traps; a kernel that needed more runs as numba's own function.  ``NUMBA_DISABLE_JIT=1``:
+the kernel's Python source runs instead.
 """
 
 import atexit
@@ -112,15 +108,6 @@ def _runtime_unreached(ir: str) -> bool:
     return True
 
 
-def _stubs(externals: list[str]) -> str:
-    """LLVM IR defining the runtime helpers among ``externals`` as traps."""
-    out = ["declare void @llvm.trap()"]
-    for name in externals:
-        if name.startswith(_RUNTIME):
-            out.append(f'define void @"{name}"() {{\n  call void @llvm.trap()\n  unreachable\n}}')
-    return "\n".join(out)
-
-
 def _resolvable(name: str) -> bool:
     """A runtime helper (a trap), or a symbol of the process: the Python C API and libm."""
     return name.startswith(_RUNTIME) or hasattr(ctypes.pythonapi, name)
@@ -157,11 +144,14 @@ def _load(llvm: Any, header: dict[str, Any], obj: bytes) -> Callable[..., int]:
     missing = [n for n in externals if not _resolvable(n)]
     if missing:
         raise RuntimeError(f"kernel object: unresolvable functions {missing}")
+    ir = ["declare void @llvm.trap()"]  # the runtime helpers as traps, the rest of this process
     for name in externals:
-        if not name.startswith(_RUNTIME):
+        if name.startswith(_RUNTIME):
+            ir.append(f'define void @"{name}"() {{\n  call void @llvm.trap()\n  unreachable\n}}')
+        else:
             llvm.add_symbol(name, ctypes.cast(getattr(ctypes.pythonapi, name), _ptr).value)
     tm = _target_machine(llvm, _host(llvm)[2])
-    engine = llvm.create_mcjit_compiler(llvm.parse_assembly(_stubs(externals)), tm)
+    engine = llvm.create_mcjit_compiler(llvm.parse_assembly("\n".join(ir)), tm)
     engine.add_object_file(llvm.ObjectFileRef.from_data(obj))
     engine.finalize_object()
     address = engine.get_function_address(header["symbol"])
