@@ -7,10 +7,10 @@ from typing import Any
 
 import numpy as np
 
-from world.sim.layout import LOG_COLUMNS, RULE_A, RULE_B, RULE_C, STATS, WORK_EXTRA, WORK_PER_AGENT
+from world.sim.layout import LOG_COLUMNS, RULE_A, RULE_B, STATS, WORK_EXTRA, WORK_PER_AGENT
 from world.sim.native import kernel
 
-__all__ = ["RULE_A", "RULE_B", "RULE_C", "STATS", "run_circle", "run_many"]
+__all__ = ["RULE_A", "RULE_B", "STATS", "run_circle", "run_many"]
 
 
 def _c(a: Any) -> np.ndarray:

@@ -5,7 +5,7 @@ scratch per agent."""
 import math
 
 TWO_PI = 2.0 * math.pi
-RULE_A, RULE_B, RULE_C = 0, 1, 2
+RULE_A, RULE_B = 0, 1
 STATS = 11
 """Entries of a run's stats: t_c, accesses before t_c, after, measurements, dwell binds,
 shortest interval, events, final max |β_i - 2πm/N|, final winding m, initial winding, waves."""

@@ -52,18 +52,15 @@ class MembershipSettings:
         if self.join is not None and not self.leave < self.join <= self.horizon:
             raise ValueError(f"join = {self.join!r}: expected leave < join <= horizon")
 
-    def events(self) -> tuple[MembershipEvent, ...]:
-        leave = Leave(self.leave, self.agent)
-        if self.join is None:
-            return (leave,)
-        return leave, Join(self.join, self.agent, self.join_position)
-
 
 def scenario(st: MembershipSettings) -> Scenario:
     p = ControlParams(n=st.n, d_star=1.0, kappa=st.kappa, alpha=st.alpha, rule=st.rule)
     rng = np.random.default_rng(st.seed)
     initial = off_circle_positions(rng, TARGET, st.n, st.r_min, st.r_max)
-    return Scenario(p, TARGET, initial, st.horizon, membership=st.events(), grace=st.grace)
+    events: tuple[MembershipEvent, ...] = (Leave(st.leave, st.agent),)
+    if st.join is not None:
+        events += (Join(st.join, st.agent, st.join_position),)
+    return Scenario(p, TARGET, initial, st.horizon, membership=events, grace=st.grace)
 
 
 def error_before(trace: Trace, t: float) -> dict[str, float]:

@@ -107,10 +107,6 @@ def winding_number(betas: list[float] | tuple[float, ...]) -> int:
     return round(sum(betas) / (2.0 * math.pi))
 
 
-def is_converged(betas: list[float], beta_target: float, tol: float = CONVERGENCE_TOL) -> bool:
-    return all(abs(b - beta_target) <= tol * beta_target for b in betas)
-
-
 def live(betas: Sequence[float]) -> list[float]:
     """The angles of the agents in the plane: ``betas`` without its NaNs (agents that left)."""
     return [b for b in betas if not math.isnan(b)]

@@ -16,7 +16,7 @@ from agent.core.agent import AgentCore
 from agent.core.geometry import Vec, angle_ccw, bearing, heading, rot, sub, wrap_2pi
 from agent.core.membership import Ring, full_ring
 from agent.core.row import CloudRow
-from world.sim.metrics import RunRecord, is_converged, live, spacing_error, winding_number
+from world.sim.metrics import CONVERGENCE_TOL, RunRecord, live, spacing_error, winding_number
 from world.sim.scenario import Join, Leave, Scenario
 
 MEASURE, ACCESS, MEMBER, RING = 0, 1, 2, 3
@@ -203,7 +203,8 @@ class _Run:
         n = len(betas)
         m = round(b_i * n / (2.0 * math.pi))
         target = 2.0 * math.pi * m / n
-        if 0 < m <= n and m not in self.first and is_converged(betas, target):
+        tol = CONVERGENCE_TOL * target
+        if 0 < m <= n and m not in self.first and all(abs(b - target) <= tol for b in betas):
             self.first[m] = (t, self.accesses)
             self.hist = [0] * (self.n + 1)
 

@@ -109,17 +109,16 @@ def load(args: argparse.Namespace):  # type: ignore[no-untyped-def]
 
 def build(cfg) -> Scenario:  # type: ignore[no-untyped-def]
     """The scenario of a :class:`deploy.base.config.DeployConfig`."""
-    import numpy as np
-
     from deploy.base.config import initial_positions
     from deploy.base.session import control_params
-    from world.sim.scenario import Scenario, on_circle_angles, positions_from_angles
+    from world.sim.experiment import initial_angles
+    from world.sim.scenario import Scenario, positions_from_angles
 
     p = control_params(cfg)
     target = (cfg.target.x, cfg.target.y)
     sim = cfg.sim
     if sim.mode == "circle" and cfg.initial.positions is None:
-        th = on_circle_angles(np.random.default_rng(cfg.initial.seed), p.n, not sim.unsorted)
+        th = initial_angles(cfg.initial.seed, p.n, not sim.unsorted)
         pos = positions_from_angles(target, p.d_star, th)
     else:
         pos = initial_positions(cfg)
