@@ -160,17 +160,6 @@ def _mark_agent(ax: Any, st: MembershipSettings, trace: Trace) -> None:
             ax.plot(*y, marker, ms=8, mew=2, color=colour, mfc="none")
 
 
-def run(st: MembershipSettings, out: Path) -> dict[str, Any]:
-    """Simulate ``st``, write ``out``/membership.png and summary.json; returns the summary."""
-    res = simulate(scenario(st), st.seed, trace=True)
-    summary = summarise(st, res)
-    out.mkdir(parents=True, exist_ok=True)
-    assert res.trace is not None
-    plot(st, res.trace, out / "membership.png")
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=True) + "\n")
-    return summary
-
-
 def report(summary: dict[str, Any]) -> str:
     lines = [f"{'when':14s} {'t [s]':>8s} {'N_live':>6s} {'error [rad]':>12s} {'relative':>9s}"]
     for name, e in summary["spacing_error"].items():
@@ -200,17 +189,24 @@ def _position(text: str | None) -> Vec | Literal["gap"] | None:
 
 
 def main(args: Any) -> int:
-    """The command: settings from ``args`` (see deploy/cli.py), the run, the report."""
+    """The command: settings from ``args`` (see deploy/cli.py), the run, its figure, summary
+    and report."""
     given = {
         k: getattr(args, k) for k in ("n", "agent", "leave", "horizon", "grace", "rule", "seed")
     }
     join = None if args.join < 0 else args.join
     try:
         st = MembershipSettings(**given, join=join, join_position=_position(args.join_position))
-        scenario(st)  # the scenario's own checks (grace, positions)
+        scn = scenario(st)  # with the scenario's own checks (grace, positions)
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None
+    res = simulate(scn, st.seed, trace=True)
+    summary = summarise(st, res)
     out = Path(args.out)
-    print(report(run(st, out)))
+    out.mkdir(parents=True, exist_ok=True)
+    assert res.trace is not None
+    plot(st, res.trace, out / "membership.png")
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=True) + "\n")
+    print(report(summary))
     print(f"\nwrote {out}/membership.png and {out}/summary.json")
     return 0
