@@ -1,8 +1,6 @@
 """``circumnav sim membership``: an agent leaves the ring and comes back (docs/MEMBERSHIP.md);
 the spacing error max_i |β_i - 2πm/N_live| before the leave, before the join and at the end."""
 
-from __future__ import annotations
-
 import itertools
 import json
 import math
