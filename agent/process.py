@@ -172,12 +172,10 @@ def sync_clock(
         sent = clock.now()
         replies = list(session.get(key, timeout=CLOCK_QUERY_S))
         received = clock.now()
-        for reply in replies[:1]:
-            server = clock_reading(reply)
-            if server is not None:
-                samples.append(ClockSample(sent, server, received))
         if not replies:
             time.sleep(0.05)  # no world yet
+        elif (server := clock_reading(replies[0])) is not None:
+            samples.append(ClockSample(sent, server, received))
     return estimate(samples, cfg.clock.max_rtt_s)
 
 

@@ -1,23 +1,11 @@
-"""The pose the law runs on under position setpoints with velocity feed-forward (pure; not the
-paper).
+"""The pose the law runs on under position setpoints with velocity feed-forward, and the
+tracking error fed back outside the vehicle's loop (pure; not the paper).  Why, and the loop it
+closes: docs/VEHICLES.md, layers 4 and 5 and "Wind".
 
-With ``radios.mode = "position_velocity"`` the vehicle's own position loop holds the integral of
-the commands, and the measured pose is that plus the loop's tracking error (gusts).  Fed to (8b)
-and (9b) as it is, the raw pose makes the law answer an error the vehicle is already correcting:
-each gust leaks into the commanded path and stays there as a slow radial wander, since the
-re-anchoring of (9a) takes it back only slowly (docs/VEHICLES.md, "Wind").  So the shell runs
-the law on :class:`IntegratedPose`: the integral of the law's own velocity (4), pulled toward the
+:class:`IntegratedPose` is the integral of the law's own velocity (4), pulled toward the
 measured pose with a time constant (a complementary filter: the measured pose below 1/T, the
 law's integrator above) and never farther from it than a bound.  Bearings (9a) keep the measured
 pose of their instant.
-
-What the vehicle's loop leaves of a gust, the integral minus the measured pose, is also fed
-back outside that loop: each command gets :meth:`IntegratedPose.correction`, that difference over
-an ``integral_time`` T_c, so the goal (the integral of the commands) gets the integral of the
-tracking error.  With the pull, the loop it closes on the pose error is ``T / ((1 + s T) T_c)``
-(over the vehicle's response to the goal): a low-pass of gain T / T_c, which attenuates the error
-at the formation's rate ω*, where it sets the radius averaged over a turn (docs/VEHICLES.md,
-"Wind"); (8b) never sees it.
 """
 
 from __future__ import annotations
@@ -48,8 +36,7 @@ class IntegratedPose:
             got = (self.time_constant, self.max_offset)
             raise ValueError(f"IntegratedPose(time_constant, max_offset) = {got}: expected > 0")
         if not self.integral_time >= 0.0:
-            got = self.integral_time
-            raise ValueError(f"IntegratedPose.integral_time = {got}: expected >= 0")
+            raise ValueError(f"IntegratedPose.integral_time = {self.integral_time}: expected >= 0")
 
     def at(self, t: float, measured: Vec) -> Vec:
         """The pose [m] at ``t`` [s]: the law's velocity held since the last call integrated,

@@ -116,14 +116,12 @@ class RingBook:
     def __init__(self, n: int, ring: Ring | None = None) -> None:
         self.n = n
         self._readable: dict[int, set[int]] = {i: {i, i % n + 1} for i in range(1, n + 1)}
-        self.ring = full_ring(n)
-        self.state = wire.ring_state(self.ring)
-        self.encoded = wire.encode(self.state)
-        self.set(ring or self.ring)
+        self.set(ring or full_ring(n))
 
     def set(self, ring: Ring) -> None:
         """Serve ``ring`` from now on."""
-        self.ring, self.state = ring, wire.ring_state(ring)
+        self.ring: Ring = ring
+        self.state = wire.ring_state(ring)
         self.encoded = wire.encode(self.state)
         for i in ring.members:
             self._readable[i].add(ring.neighbour(i))

@@ -198,11 +198,8 @@ class AgentCore:
             raise CoreError(f"agent {self.i}: time went backwards ({t} < {self._t_last})")
         self._t_last = t
 
-    def _swept_at(self, t: float) -> float:
-        return self._swept + self.omega * (t - self._t_change)
-
     def _set_omega(self, t: float, omega: float) -> None:
-        self._swept = self._swept_at(t)
+        self._swept += self.omega * (t - self._t_change)
         self._t_change = t
         self.omega = omega
 

@@ -4,18 +4,18 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from agent.core.geometry import Vec, add, angle_ccw, normalized, perp, rot, scale, sub
+from agent.core.geometry import Vec, angle_ccw, bearing, perp, rot
 from agent.core.row import CloudRow
 
 
 def target_estimate(y_meas: Vec, phi_meas: Vec, d_star: float) -> Vec:
     """x̂_i = y_i(t_{i,k}) + D* φ_i(t_{i,k}), eq. (9a)."""
-    return add(y_meas, scale(d_star, phi_meas))
+    return (y_meas[0] + d_star * phi_meas[0], y_meas[1] + d_star * phi_meas[1])
 
 
 def bearing_estimate(x_hat: Vec, y: Vec) -> Vec:
     """φ̂_i(t) = (x̂_i - y_i(t)) / ‖x̂_i - y_i(t)‖, eq. (9b)."""
-    return normalized(sub(x_hat, y))
+    return bearing(x_hat, y)
 
 
 def angle_estimate(phi_hat_i: Vec, row_j: CloudRow, t: float) -> float:
@@ -33,7 +33,8 @@ def angular_speed(kappa: float, alpha: float, beta_hat: float) -> float:
 def velocity(d_star: float, omega: float, phi_hat: Vec) -> Vec:
     """u_i(t) = D* ω_{i,k} φ̂_i(t)^⊥, eq. (8b) [m/s]: counterclockwise about x̂ (Section V;
     φ̂ turns counterclockwise at ω, the sign of (10) as printed is a slip)."""
-    return scale(d_star * omega, perp(phi_hat))
+    a, (px, py) = d_star * omega, perp(phi_hat)
+    return (a * px, a * py)
 
 
 def predict_position(

@@ -49,24 +49,12 @@ def perp(u: Vec) -> Vec:
     return (u[1], -u[0])
 
 
-def norm(u: Vec) -> float:
-    return math.hypot(u[0], u[1])
-
-
 def sub(u: Vec, v: Vec) -> Vec:
     return (u[0] - v[0], u[1] - v[1])
 
 
-def add(u: Vec, v: Vec) -> Vec:
-    return (u[0] + v[0], u[1] + v[1])
-
-
-def scale(a: float, u: Vec) -> Vec:
-    return (a * u[0], a * u[1])
-
-
 def normalized(u: Vec) -> Vec:
-    n = norm(u)
+    n = math.hypot(u[0], u[1])
     if n == 0.0:
         raise ValueError("cannot normalise the zero vector")
     return (u[0] / n, u[1] / n)

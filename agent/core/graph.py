@@ -38,11 +38,6 @@ def incidence(n: int, edges: list[tuple[int, int]]) -> np.ndarray:
     return b
 
 
-def in_incidence(b: np.ndarray) -> np.ndarray:
-    """B° : B with its negative entries replaced by zero."""
-    return np.where(b > 0.0, b, 0.0)
-
-
 @dataclass(frozen=True, slots=True)
 class RingConstants:
     """Constants of Rule A for the directed ring of ``n`` agents with gain κ.
@@ -65,7 +60,7 @@ def reduced_edge_laplacian(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Eq. (3) for the ring: returns (L_r, B_T, M) with M = B_T° + B_C° (B_T† B_C)^T."""
     edges = ring_edges(n)
     b = incidence(n, edges)
-    bo = in_incidence(b)
+    bo = np.where(b > 0.0, b, 0.0)  # B°: B with its negative entries replaced by zero
     b_t, b_c = b[:, : n - 1], b[:, n - 1 :]
     bo_t, bo_c = bo[:, : n - 1], bo[:, n - 1 :]
     b_t_pinv = np.linalg.pinv(b_t)  # left pseudo-inverse: B_T has full column rank

@@ -179,11 +179,6 @@ class ControlParams:
         if not isinstance(self.fresh_bearing, bool):
             raise ValueError(f"fresh_bearing = {self.fresh_bearing!r}: expected true or false")
 
-    def neighbour(self, i: int) -> int:
-        """j = i % N + 1 on the full ring of N (Remark 1); the core follows
-        ``AgentCore.ring.neighbour(i)``."""
-        return i % self.n + 1
-
     @property
     def beta_star(self) -> float:
         """2π/N, the angle of the regular polygon of the full ring (``Ring.beta_star``: the

@@ -20,8 +20,7 @@ class RuleA(HoldsBetaHat):
 
     name = "A"
 
-    def __init__(self, params: ControlParams, ring: Ring | None = None) -> None:
-        ring = full_ring(params.n) if ring is None else ring
+    def __init__(self, params: ControlParams, ring: Ring) -> None:
         self.k = rule_a.RuleAConstants.from_params(params, ring.n)
         self._place = {a: k + 1 for k, a in enumerate(ring.members)}  # id -> place on the ring
 
@@ -42,10 +41,11 @@ class RuleB(HoldsBetaHat):
 def make_rule(params: ControlParams, ring: Ring | None = None) -> AccessRule:
     """The rule object for one agent on ``ring`` (default: all ``params.n`` agents), chosen by
     ``params.rule``; the ring needs at least 2 members."""
-    if ring is not None and ring.n < 2:
+    ring = full_ring(params.n) if ring is None else ring
+    if ring.n < 2:
         raise ValueError(f"ring.members = {ring.members}: a rule needs a ring of at least 2")
     if params.rule == "A":
         return RuleA(params, ring)
     if params.rule == "B":
         return RuleB()
-    return RuleC(params, None if ring is None else ring.n)
+    return RuleC(params, ring.n)
