@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter, deque
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import Any, Protocol
 
 from agent.core.agent import AgentCore, Phase
@@ -289,7 +289,7 @@ class AgentShell:
         if not self._hello_done:  # nothing was asked of the cloud before this first row
             self._write(now, self.core.initial_row(now, self._y(now)))
             self._hello_done = True
-        if self._hello_done and not self._access_busy and now >= self.core.tau_next:
+        if not self._access_busy and now >= self.core.tau_next:
             self._access(now)
         self._control(now)
         self._telemetry(now)
@@ -553,7 +553,6 @@ class AgentShell:
         self.transport.publish_event(wire.AgentEvent(self.i, now, kind, detail[:200]))
 
     def metrics(self) -> dict[str, Any]:
-        c = self.core.counters
         rtts = [a.rtt_download + a.rtt_upload for a in self.accesses]
         rtt = sorted(r for r in rtts if math.isfinite(r))
 
@@ -562,8 +561,8 @@ class AgentShell:
 
         out: dict[str, Any] = {
             "agent": self.i,
-            "core": {k: getattr(c, k) for k in c.__dataclass_fields__},
-            "shell": {k: getattr(self.counters, k) for k in self.counters.__dataclass_fields__},
+            "core": asdict(self.core.counters),
+            "shell": asdict(self.counters),
             "access_rtt_p50_s": pct(0.5),
             "access_rtt_p99_s": pct(0.99),
             "pose_noise_std_m": self.core.pose_noise.std,  # learnt from the poses (C5')

@@ -301,8 +301,7 @@ class AgentCore:
             self.neighbour_row = row
             if self.neighbour_gone and row.tau > self._t_left:
                 self.neighbour_gone = False  # a row written after it left: it is back
-            if self.neighbour_gone and self.params.min_separation > 0.0:
-                row = self._held_view(row)
+            row = self._held_view(row)
         overtaken = False
         if row is None:
             self.counters.no_row += 1
@@ -311,22 +310,19 @@ class AgentCore:
             bound = False
         else:
             p = self.params
+            guarded = p.min_separation > 0.0  # the separation guard (not the paper)
             beta_hat = angle_estimate(phi_hat, row, t)  # (12)
-            horizon = math.inf
-            if p.min_separation > 0.0:  # the separation guard (not the paper)
+            if guarded:
                 beta_hat = self._unwrap(t, beta_hat, before)
                 overtaken = beta_hat < 0.0
                 self.counters.overtaken += overtaken
             held_gap = self.rule.held_gap(beta_hat, row.omega)  # β̂, or Rule C's (C0)
             omega = angular_speed(p.kappa, p.alpha, held_gap)  # (8a)
-            if p.min_separation > 0.0:
-                horizon = self._safe_horizon(t, beta_hat, omega, row)
+            horizon = self._safe_horizon(t, beta_hat, omega, row) if guarded else math.inf
             # hold below β_min, or when the gap could close to it within two guard leads
             guard = beta_hat < p.min_separation or horizon < 2.0 * p.guard_lead
             held = guard or self.vehicle_held
-            if held:
-                omega = 0.0
-            self._set_omega(t, omega)
+            self._set_omega(t, 0.0 if held else omega)
             if held:
                 self.counters.separation_holds += guard
                 tau_next = t + p.hold_poll
@@ -452,8 +448,7 @@ class AgentCore:
         row = self.neighbour_row
         if row is None or self._base is None:
             return None
-        if self.neighbour_gone and self.params.min_separation > 0.0:
-            row = self._held_view(row)
+        row = self._held_view(row)
         tau, beta_hat, travel = self._base
         return tau, beta_hat, self._travel - travel, row
 
@@ -487,8 +482,9 @@ class AgentCore:
         return raw
 
     def _held_view(self, row: CloudRow) -> CloudRow:
-        """A gone neighbour's row extrapolated until its radio held it, then still."""
-        if row.omega == 0.0:
+        """The neighbour's row; with the separation guard, a gone neighbour's extrapolated until
+        its radio held it, then still."""
+        if not (self.neighbour_gone and self.params.min_separation > 0.0) or row.omega == 0.0:
             return row
         t_held = max(row.tau, self._t_stopped)
         phi = rot(row.phi_hat, row.omega * (t_held - row.tau))
