@@ -149,23 +149,6 @@ def _lipschitz(k: RuleAConstants, j: int, tau: float, omega_i: float, omega_j: f
     return k.kappa * (abs(omega_i) + abs(omega_j) + mu_max) + k.b * threshold(k, tau)
 
 
-def sigma_slope(
-    k: RuleAConstants,
-    j: int,
-    tau: float,
-    omega_i: float,
-    omega_j: float,
-    tau_j_next: float,
-    t: float,
-) -> float:
-    """dσ/dt for the "bound" reading (the derivative Newton's method uses)."""
-    tj = max(tau_j_next, tau)
-    d = abs(omega_i - omega_j)
-    if t > tj:
-        d += mu(k, j, t)
-    return k.kappa * d
-
-
 def next_access(
     k: RuleAConstants,
     j: int,
@@ -183,8 +166,10 @@ def next_access(
         lo, hi = _lipschitz_bracket(f, tau, _lipschitz(k, j, tau, omega_i, omega_j))
         return _bisect(f, lo, hi)
 
-    def df(t: float) -> float:
-        return sigma_slope(k, j, tau, omega_i, omega_j, tau_j_next, t) + k.b * threshold(k, t)
+    tj, d = max(tau_j_next, tau), abs(omega_i - omega_j)
+
+    def df(t: float) -> float:  # f' = dσ/dt + λ_ς ς(t) of the "bound" reading
+        return k.kappa * (d + mu(k, j, t) if t > tj else d) + k.b * threshold(k, t)
 
     lo, hi, t0 = monotone_bracket(k, f, j, tau, omega_i, omega_j, tau_j_next)
     return safeguarded_newton(f, df, lo, hi, t0)
