@@ -21,12 +21,9 @@ input                  meaning                                      output
 A late answer is an input with a later ``t``; an older row than one seen (by ``tau``) is
 replaced by the newest; a lost answer is ``on_access_timeout``.  The agent keeps its last ω.
 
-Membership (not the paper; docs/MEMBERSHIP.md).  The agent follows ``ring.neighbour(i)``, and
-the rule's constants are those of the live ring (N_live agents, agent i at its place on it);
-a newer ring rebuilds them, and a RUNNING agent accesses at once.  Every row it uploads
-carries ``ring.version``.  A row written under another version, or by an agent that is not
-the current neighbour (requested under the old ring), is never paired with this ring's
-constants: it counts as ``ring_mismatch`` and the access is one without a row.
+Membership (not the paper; docs/MEMBERSHIP.md, "The core's input and the rows' version"): the
+agent follows ``ring.neighbour(i)`` with the live ring's constants, its rows carry
+``ring.version``, and a row of another ring counts as ``ring_mismatch``, an access without a row.
 
 =====================  ===========================================  ==========================
 where agent i stands   what it does at an access                    next access
