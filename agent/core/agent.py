@@ -56,7 +56,7 @@ from agent.core.estimates import (
     target_estimate,
     velocity,
 )
-from agent.core.geometry import Vec, heading, rot, wrap_pi
+from agent.core.geometry import TWO_PI, Vec, heading, rot, wrap_pi
 from agent.core.membership import Ring, full_ring
 from agent.core.noise import PoseNoise
 from agent.core.params import ControlParams
@@ -64,7 +64,6 @@ from agent.core.row import CloudRow
 from agent.core.rules import make_rule
 
 HALF_PI = 0.5 * math.pi
-TWO_PI = 2.0 * math.pi
 _NO_RING = Ring(0, ())  # AgentCore.ring's default: replaced by full_ring(params.n)
 
 

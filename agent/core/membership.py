@@ -11,10 +11,9 @@ the place of its position in ``members``.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
-TWO_PI = 2.0 * math.pi
+from agent.core.geometry import TWO_PI
 
 
 @dataclass(frozen=True, slots=True)
