@@ -121,8 +121,7 @@ class AgentShell:
     control_period: float = 0.02
     command_hold: float = 0.01
     telemetry_period: float = 0.1
-    altitude: float = 1.0  # [m], held by the vertical velocity command
-    altitude_gain: float = 1.0
+    altitude: float = 1.0  # [m], held by the vertical velocity command (gain 1/s)
     velocity_lead: float = 0.0
     velocity_gain: float = 1.0
     start_time: float = -math.inf
@@ -524,7 +523,7 @@ class AgentShell:
                 cx, cy = track.correction()  # outside (8b): the vehicle's tracking error
             vx, vy = self.core.velocity(y, hold, self.velocity_lead)  # (8b)
             vx, vy = self.velocity_gain * vx + cx, self.velocity_gain * vy + cy
-        vz = self.altitude_gain * (self.altitude - self._pose_z) if self._pose else 0.0
+        vz = self.altitude - self._pose_z if self._pose else 0.0
         self._u = (vx, vy)
         if len(self._commands) < 64:  # ≥ 0.64 s of commands: more than dead reckoning uses
             self._commands.append((now, self._u))

@@ -113,10 +113,9 @@ class RingBook:
     neighbour's on the fixed ring and on every ring held since the book was opened (an agent
     that has not learnt the latest ring yet asks for the neighbour of the one it holds)."""
 
-    def __init__(self, n: int, ring: Ring | None = None) -> None:
-        self.n = n
+    def __init__(self, n: int) -> None:
         self._readable: dict[int, set[int]] = {i: {i, i % n + 1} for i in range(1, n + 1)}
-        self.set(ring or full_ring(n))
+        self.set(full_ring(n))
 
     def set(self, ring: Ring) -> None:
         """Serve ``ring`` from now on."""

@@ -45,6 +45,7 @@ CREATE TABLE IF NOT EXISTS rings (
 """
 PAGE_SIZE: Final = 1024
 """SQLite page size [bytes] of a new file (an existing file keeps its own)."""
+LOG_BATCH: Final = 8192  # access log entries buffered before they are written
 MISSION_TOLERANCE_S: Final = 1e-6
 """Two mission epochs [s] closer than this are the same mission (a float through argv)."""
 
@@ -63,17 +64,12 @@ class RowStore:
     Use it from one thread at a time (any thread may); close it to flush the access log."""
 
     def __init__(
-        self,
-        path: str | Path,
-        log_batch: int = 8192,
-        durability: str = "process",
-        mission: float | None = None,
+        self, path: str | Path, durability: str = "process", mission: float | None = None
     ) -> None:
         if durability not in ("process", "power"):
             raise ValueError(f"durability = {durability!r}: expected 'process' or 'power'")
         self._conn = sqlite3.connect(str(path), isolation_level=None, check_same_thread=False)
         self._log: list[_LogEntry] = []
-        self._log_batch = log_batch
         self.archived = 0
         """Rows moved to ``rows_archive`` on opening (another mission's)."""
         self.archived_mission: float | None = None
@@ -193,7 +189,7 @@ class RowStore:
         if what not in ("read", "write", "reject"):  # the CHECK would refuse the whole batch
             raise ValueError(f"access kind {what!r}: expected read, write or reject")
         self._log.append((time.time(), who, what, agent, tau, reason))
-        if len(self._log) >= self._log_batch:
+        if len(self._log) >= LOG_BATCH:
             self.flush()
 
     def flush(self) -> None:
