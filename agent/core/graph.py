@@ -49,7 +49,6 @@ class RingConstants:
         norm_bt: ‖B_T‖ (2-norm), used in eq. (25).
     """
 
-    n: int
     lam: float
     delta: float
     gamma: tuple[float, ...]
@@ -76,6 +75,4 @@ def ring_constants(n: int, kappa: float = 1.0) -> RingConstants:
     lam = float(np.min(eigvals.real))
     delta = float(np.linalg.norm(v, 2) * np.linalg.norm(np.linalg.inv(v), 2))
     gamma = tuple(float(kappa * np.linalg.norm(m[i])) for i in range(n))
-    return RingConstants(
-        n=n, lam=lam, delta=delta, gamma=gamma, norm_bt=float(np.linalg.norm(b_t, 2))
-    )
+    return RingConstants(lam, delta, gamma, float(np.linalg.norm(b_t, 2)))
