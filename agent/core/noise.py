@@ -12,19 +12,14 @@ from dataclasses import dataclass
 
 from agent.core.geometry import Vec
 
+WEIGHT = 0.005  # the weight of each new residual (1/WEIGHT ≈ the number of poses averaged)
+MAX_GAP_S = 0.05  # a triple of poses spanning more [s] is skipped: a dropout, not a line
+
 
 @dataclass(slots=True)
 class PoseNoise:
-    """An exponentially weighted estimate of the std of the pose noise per axis [m].
+    """An exponentially weighted estimate of the std of the pose noise per axis [m]."""
 
-    Attributes:
-        weight: the weight of each new residual (1/weight ≈ the number of poses averaged).
-        max_gap: triples of poses more than this apart [s] are skipped (a dropout: the motion
-            over the gap is no longer a straight line to within the noise).
-    """
-
-    weight: float = 0.005
-    max_gap: float = 0.05
     _prev: tuple[float, Vec] | None = None
     _last: tuple[float, Vec] | None = None
     _var: float = 0.0  # EWMA of the normalised squared residual per axis [m²]
@@ -36,7 +31,7 @@ class PoseNoise:
         if last is not None and t <= last[0]:
             return
         prev, self._prev, self._last = self._prev, last, (t, y)
-        if prev is None or last is None or t - prev[0] > self.max_gap:
+        if prev is None or last is None or t - prev[0] > MAX_GAP_S:
             return
         (t0, y0), (t1, y1) = prev, last
         a, b = (t - t1) / (t - t0), (t1 - t0) / (t - t0)  # y1 ≈ a y0 + b y
@@ -44,7 +39,7 @@ class PoseNoise:
         ry = y1[1] - (a * y0[1] + b * y[1])
         sample = 0.5 * (rx * rx + ry * ry) / (1.0 + a * a + b * b)
         self._count += 1
-        w = max(self.weight, 1.0 / self._count)  # a plain mean until 1/weight samples
+        w = max(WEIGHT, 1.0 / self._count)  # a plain mean until 1/WEIGHT samples
         self._var += w * (sample - self._var)
 
     @property
