@@ -219,6 +219,7 @@ def run_fleet(
     with make_fleet(cfg, run_dir, recording=False) as fleet:
         probe = Probe(fleet, poses)
         rec = RunRecord(name, cfg, run_dir, fleet.observer, probe)
+        rec.extras["ready_at_s"] = fleet.ready_at_s
         with probe:
             _fly(fleet, rec, mission_s, sorted(actions, key=lambda a: a.t))
             rec.marks["stop"] = fleet.mission_time()
@@ -238,7 +239,7 @@ def run_fleet(
         rec.extras["steal_pct"] = steal
     rec.extras["stall"] = machine_stall(rec)
     world = rec.processes.get("world", {}).get("main", {})
-    facts = {"steal_pct": rec.extras.get("steal_pct"), "stall": rec.extras["stall"], "world": world}
+    facts = {k: rec.extras.get(k) for k in ("steal_pct", "ready_at_s", "stall")} | {"world": world}
     (rec.run_dir / "machine.json").write_text(json.dumps(facts, indent=1))
     return rec
 
@@ -316,15 +317,22 @@ def stolen_pct(s0: float | None, s1: float | None, seconds: float) -> float | No
 
 def machine_stall(rec: RunRecord) -> str | None:
     """Why the run does not count as a quiet machine's, or None (:func:`starved`)."""
-    return starved(rec.processes.get("world", {}).get("main", {}), rec.extras.get("steal_pct"))
+    world = rec.processes.get("world", {}).get("main", {})
+    return starved(world, rec.extras.get("steal_pct"), rec.extras.get("ready_at_s", math.nan))
 
 
-def starved(world: Mapping[str, Any], steal_pct: float | None) -> str | None:
-    """Why a run does not count as a quiet machine's, or None: the world's loop (its ``main``
-    metrics) fell behind, or the hypervisor took at least ``STALL_STEAL_PCT`` [%]."""
+def starved(
+    world: Mapping[str, Any], steal_pct: float | None, ready_at_s: float = math.nan
+) -> str | None:
+    """Why a run does not count as a quiet machine's, or None: the fleet's start-up did not keep
+    up (all its processes ready only after t = 0, ``ready_at_s`` [s] of mission time), the
+    world's loop (its ``main`` metrics) fell behind, or the hypervisor took at least
+    ``STALL_STEAL_PCT`` [%]."""
     skipped, late = world.get("tick.skipped_steps", 0), world.get("tick.late_mean_ms", 0.0)
     overruns, ticks = world.get("tick.overruns", 0), world.get("tick.ticks", 0)
     why = []
+    if ready_at_s > 0:
+        why.append(f"the fleet was ready {ready_at_s:.1f} s after t = 0 (its start-up starved)")
     if skipped > 0 or late > settings.STALL_LATE_MEAN_MS:
         why.append(
             f"world loop stalled ({skipped} steps skipped, ticks {late:.1f} ms late on average)"

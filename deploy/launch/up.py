@@ -60,6 +60,7 @@ class Fleet:
     secrets: Path | None = field(init=False, default=None)  # security: run_dir/secrets
     watch: Watch = field(init=False)  # supervision: restarts, deaths (deploy.launch.watch)
     _next_watch: float = field(init=False, default=0.0)
+    ready_at_s: float = field(init=False, default=math.nan)  # mission time all were ready at
 
     def __post_init__(self) -> None:
         zenoh_runtime.select(self.cfg.zenoh.runtime)  # the launcher's own observer session
@@ -150,6 +151,7 @@ class Fleet:
             self._wait(name)
         if (late := self.mission_time()) > 0:
             print(f"warning: the fleet was ready {late:.1f} s after t = 0", file=sys.stderr)
+        self.ready_at_s = late
         while self.mission_time() < 0:
             self.pump(min(0.1, -self.mission_time()))
 
@@ -344,6 +346,7 @@ class Fleet:
             "resources": self.usage,
             "exit_codes": exit_codes or {},
             "supervision": self.watch.as_dict(),
+            "ready_at_s": self.ready_at_s,
         }
 
     def write_results(self, exit_codes: dict[str, int | None] | None = None) -> dict[str, Any]:

@@ -84,6 +84,24 @@ def test_a_run_on_a_starved_machine_is_told_apart(world, steal, stalled):
         assert stalled in why and "hypervisor took 12.5 %" in why
 
 
+QUIET_WORLD = {"tick.ticks": 6000, "tick.overruns": 3, "tick.late_mean_ms": 0.2}
+
+
+@pytest.mark.parametrize(
+    ("ready_at_s", "stalled"),
+    [(-2.2, False), (0.0, False), (math.nan, False), (6.1, True)],  # NaN: no start recorded
+)
+def test_a_fleet_ready_only_after_t0_is_a_starved_start_up(ready_at_s, stalled):
+    from types import SimpleNamespace
+
+    extras = {"steal_pct": 0.4, "ready_at_s": ready_at_s}
+    rec = SimpleNamespace(processes={"world": {"main": QUIET_WORLD}}, extras=extras)
+    why = runner.machine_stall(rec)
+    assert (why is not None) == stalled
+    if stalled:
+        assert why.startswith("the fleet was ready 6.1 s after t = 0 (its start-up starved)")
+
+
 def _row_of(
     outcome: str, stalls: tuple[str, ...] = (), wall_s: float = 10.0, notes: str = "n"
 ) -> FaultResult:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -60,11 +61,12 @@ def fly_until_judged(
     missed: Callable[[T], bool],
     world_of: Callable[[T], dict[str, Any]],
     run_dir: Path,
+    ready_at_of: Callable[[T], float] = lambda _: math.nan,
 ) -> tuple[T, list[str]]:
     """``fly(run_dir)``, flown again (in ``run_dir`` + "-again<k>", after a quiet wait) while
     it ``missed`` its mission on a starved machine (:func:`deploy.faults.starved`, from the
-    world's metrics ``world_of`` and the hypervisor's share): a miss on a machine that kept up
-    stands, as does a pass.  Returns the last flight and why each earlier one was flown again
+    world's metrics ``world_of``, the mission time the fleet was ready at ``ready_at_of`` and
+    the hypervisor's share): a miss on a machine that kept up stands, as does a pass.  Returns the last flight and why each earlier one was flown again
     (for the assertion's message)."""
     from deploy import faults
 
@@ -75,7 +77,7 @@ def fly_until_judged(
 
     def why_again(flown: tuple[T, float | None]) -> str | None:
         made, steal = flown
-        stall = faults.starved(world_of(made), steal)
+        stall = faults.starved(world_of(made), steal, ready_at_of(made))
         return None if stall is None or not missed(made) else stall
 
     (made, _), earlier = faults.again_while(

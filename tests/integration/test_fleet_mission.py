@@ -65,7 +65,11 @@ def mission(tmp_path_factory):
 
     run_dir = tmp_path_factory.mktemp("mission") / "run"
     made, REFLOWN[:] = fly_until_judged(
-        fly, missed, lambda m: m[4]["processes"].get("world", {}).get("main", {}), run_dir
+        fly,
+        missed,
+        lambda m: m[4]["processes"].get("world", {}).get("main", {}),
+        run_dir,
+        lambda m: m[4]["ready_at_s"],
     )
     return made
 

@@ -41,3 +41,23 @@ def test_a_flight_that_missed_on_a_starved_machine_is_flown_again(
         and w.endswith("then quiet after 2 s")
         for w in why
     )
+
+
+def test_a_miss_after_a_start_up_that_did_not_keep_up_is_flown_again(tmp_path, monkeypatch):
+    monkeypatch.setattr(faults, "wait_for_quiet", lambda: "quiet after 2 s")
+    flights = [("miss", QUIET, 6.1), ("miss", QUIET, -2.3)]  # (outcome, world, ready at [s])
+    dirs = []
+
+    def fly(run_dir):
+        dirs.append(run_dir)
+        return flights[len(dirs) - 1]
+
+    made, why = fly_until_judged(
+        fly, lambda m: m[0] == "miss", lambda m: m[1], tmp_path / "run", lambda m: m[2]
+    )
+    assert made is flights[1] and len(dirs) == 2  # the second miss, on time, stands
+    (again,) = why
+    assert again.startswith(
+        "flight 1 missed on a starved machine (the fleet was ready 6.1 s after t = 0 (its "
+        "start-up starved)"
+    )

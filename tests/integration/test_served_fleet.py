@@ -51,7 +51,11 @@ def test_a_vehicle_served_by_its_own_process_flies_in_formation(tmp_path) -> Non
         return d > 0.05 or b > 0.10 * 2.0 * math.pi / 5
 
     flown, again = fly_until_judged(
-        fly, missed, lambda f: f[3]["processes"].get("world", {}).get("main", {}), tmp_path / "run"
+        fly,
+        missed,
+        lambda f: f[3]["processes"].get("world", {}).get("main", {}),
+        tmp_path / "run",
+        lambda f: f[3]["ready_at_s"],
     )
     cfg, _, codes, metrics, obs = flown
     assert all(c == 0 for c in codes.values()), codes
