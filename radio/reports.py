@@ -8,6 +8,7 @@ import dataclasses
 from typing import Any, Final
 
 from deploy.base import realtime, wire
+from deploy.base.linkmodel import summed
 from deploy.base.session import write_json
 from radio.served_vehicle import Vehicle
 from radio.startup import LinkState
@@ -81,12 +82,10 @@ def _link_totals(vehicles: list[Vehicle], now: float) -> dict[str, wire.MetricVa
     out["mavlink.delayed_send_errors"] = sum(v.transport.send_errors for v in vehicles)
     for name in ("command", "mavlink_out", "mavlink_in"):
         lines = [_lines(v)[name] for v in vehicles]
-        counters = [line.model.counters for line in lines if line is not None]
-        out[f"linkmodel.{name}.sent"] = sum(c.sent for c in counters)
-        out[f"linkmodel.{name}.delivered"] = sum(c.delivered for c in counters)
-        out[f"linkmodel.{name}.dropped"] = sum(
-            c.dropped_loss + c.dropped_burst + c.dropped_partition for c in counters
-        )
+        c = summed(line.model.counters for line in lines if line is not None)
+        out[f"linkmodel.{name}.sent"] = c.sent
+        out[f"linkmodel.{name}.delivered"] = c.delivered
+        out[f"linkmodel.{name}.dropped"] = c.dropped
     return out
 
 

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any, Final
 
 from deploy.base import realtime, wire
-from deploy.base.linkmodel import LinkCounters
+from deploy.base.linkmodel import summed
 from deploy.base.session import write_json
 
 VEHICLE_TOTALS: Final = (
@@ -59,9 +59,7 @@ def main_values(w: Any, now: float) -> dict[str, wire.MetricValue]:
     values["inbox.dropped"] = w.inbox.dropped
     links = {"mocap": [em.line for em in w.emulated], "bearing": [ch.line for ch in channels]}
     for link, lines in links.items():
-        total = Counter(LinkCounters().as_dict())  # every field, from 0
-        for line in lines:
-            total.update(line.model.counters.as_dict())
+        total = summed(line.model.counters for line in lines).as_dict()
         total["total_delay_s"] = round(float(total["total_delay_s"]), 6)
         values.update(_prefixed(f"link.{link}", total))
     return values

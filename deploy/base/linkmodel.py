@@ -18,6 +18,7 @@ perfect link.
 from __future__ import annotations
 
 import heapq
+from collections.abc import Iterable
 from dataclasses import dataclass, fields
 from typing import Any, Generic, Literal, TypeVar, get_args
 
@@ -98,6 +99,19 @@ class LinkCounters:
     def as_dict(self) -> dict[str, float]:
         """Counters by name, for run records."""
         return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @property
+    def dropped(self) -> int:
+        """Messages dropped for any reason (loss, burst, partition)."""
+        return self.dropped_loss + self.dropped_burst + self.dropped_partition
+
+
+def summed(counters: Iterable[LinkCounters]) -> LinkCounters:
+    """The counters of several links (one per instance of a link), field by field."""
+    cs, zero = list(counters), LinkCounters()
+    return LinkCounters(
+        *(sum((getattr(c, f.name) for c in cs), getattr(zero, f.name)) for f in fields(zero))
+    )
 
 
 class LinkModel:

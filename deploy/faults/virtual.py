@@ -22,7 +22,7 @@ from agent.process import new_shell
 from cloud.table import Reject, RowTable
 from deploy.base import wire
 from deploy.base.config import DeployConfig, dump_config, initial_positions, parse_config
-from deploy.base.linkmodel import LinkCounters, LinkModel
+from deploy.base.linkmodel import LinkModel, summed
 from deploy.faults.runner import RunRecord, Seen, write_csv
 from deploy.faults.settings import MISSION_S
 from deploy.launch.observer import Observer
@@ -371,10 +371,6 @@ class Radio:
             self.fleet.heap.at(d + HOP_S, self.fleet.world.setpoint, i, v)
 
 
-def _dropped(c: LinkCounters) -> int:
-    return c.dropped_loss + c.dropped_burst + c.dropped_partition
-
-
 class VirtualFleet:
     """The whole fleet on one event heap (module docstring)."""
 
@@ -425,10 +421,10 @@ class VirtualFleet:
         w = self.world
         main: dict[str, Any] = dict(w.counts)
         for name, models in (("mocap", w.mocap_links), ("bearing", w.bearing_links)):
-            cs = [m.counters for m in models.values()]
-            main[f"link.{name}.sent"] = sum(c.sent for c in cs)
-            main[f"link.{name}.dropped_partition"] = sum(c.dropped_partition for c in cs)
-            main[f"link.{name}.dropped"] = sum(_dropped(c) for c in cs)
+            c = summed(m.counters for m in models.values())
+            main[f"link.{name}.sent"] = c.sent
+            main[f"link.{name}.dropped_partition"] = c.dropped_partition
+            main[f"link.{name}.dropped"] = c.dropped
         keys = ("watchdog_holds", "watchdog_lands", "setpoints")
         vehicles = {
             str(i): {k: getattr(c.offboard.counters, k) for k in keys} for i, c in w.crafts.items()
@@ -438,9 +434,9 @@ class VirtualFleet:
         for radio in self.cfg.radios:
             values: dict[str, Any] = {}
             for leg, models in legs.items():
-                cs = [models[i].counters for i in radio.agents]
-                values[f"linkmodel.{leg}.sent"] = sum(c.sent for c in cs)
-                values[f"linkmodel.{leg}.dropped"] = sum(_dropped(c) for c in cs)
+                c = summed(models[i].counters for i in radio.agents)
+                values[f"linkmodel.{leg}.sent"] = c.sent
+                values[f"linkmodel.{leg}.dropped"] = c.dropped
             out[f"radio-{radio.name}"] = {"values": values}
         return out
 

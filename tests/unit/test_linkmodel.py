@@ -13,7 +13,14 @@ import math
 import numpy as np
 import pytest
 
-from deploy.base.linkmodel import DelayLine, LinkCounters, LinkModel, LinkModelConfig, link_rng
+from deploy.base.linkmodel import (
+    DelayLine,
+    LinkCounters,
+    LinkModel,
+    LinkModelConfig,
+    link_rng,
+    summed,
+)
 
 N_SIGMA = 5.0
 
@@ -346,3 +353,19 @@ def test_delay_line_lost_items_never_come_out() -> None:
     queued = [line.push(t, i) for i, t in enumerate([0.5, 1.0, 1.5, 2.0])]
     assert queued == [1, 0, 0, 1]
     assert line.pop_due(10.0) == [0, 3]
+
+
+def test_several_links_counters_sum_field_by_field():
+    a = LinkCounters(sent=5, delivered=4, dropped_loss=1, total_delay_s=0.25)
+    b = LinkCounters(sent=3, delivered=1, dropped_burst=1, dropped_partition=1, total_delay_s=0.5)
+    total = summed([a, b])
+    assert total == LinkCounters(
+        sent=8,
+        delivered=5,
+        dropped_loss=1,
+        dropped_burst=1,
+        dropped_partition=1,
+        total_delay_s=0.75,
+    )
+    assert total.dropped == 3 and a.dropped == 1
+    assert summed([]) == LinkCounters()
