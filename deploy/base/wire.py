@@ -208,6 +208,13 @@ def _members(name: str, v: Any) -> tuple[int, ...]:
     return out
 
 
+def _check_whole(msg: Any) -> None:
+    """The checks that span several fields of a message, encoded or decoded: a bearing's
+    (phi_x, phi_y) is a unit vector."""
+    if type(msg) is Bearing:
+        _unit("phi", msg.phi_x, msg.phi_y)
+
+
 @dataclass(frozen=True, slots=True)
 class _Schema:
     kind: str
@@ -294,8 +301,7 @@ def _to_obj(msg: Message) -> dict[str, Any]:
         elif isinstance(value, Mapping):
             value = dict(value)
         out[name] = value
-    if type(msg) is Bearing:
-        _unit("phi", msg.phi_x, msg.phi_y)
+    _check_whole(msg)
     return out
 
 
@@ -369,8 +375,7 @@ def _from_obj(obj: dict[Any, Any], expected: type | None = None) -> Any:
             raise WireError("missing_field", f"{kind}.{name}")
         values.append(check(name, obj[name]))
     msg = schema.cls(*values)
-    if type(msg) is Bearing:
-        _unit("phi", msg.phi_x, msg.phi_y)
+    _check_whole(msg)
     return msg
 
 
