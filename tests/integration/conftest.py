@@ -66,8 +66,8 @@ def fly_until_judged(
     """``fly(run_dir)``, flown again (in ``run_dir`` + "-again<k>", after a quiet wait) while
     it ``missed`` its mission on a starved machine (:func:`deploy.faults.starved`, from the
     world's metrics ``world_of``, the mission time the fleet was ready at ``ready_at_of`` and
-    the hypervisor's share): a miss on a machine that kept up stands, as does a pass.  Returns the last flight and why each earlier one was flown again
-    (for the assertion's message)."""
+    the hypervisor's share): a miss on a machine that kept up stands, as does a pass.  Returns
+    the last flight and why each earlier one was flown again (for the assertion's message)."""
     from deploy import faults
 
     def flight(where: Path) -> tuple[T, float | None]:
